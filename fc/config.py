@@ -1,0 +1,146 @@
+"""The flight controller's configuration: YAML in, validated frozen dataclasses out.
+
+Every tunable has a name, a unit (in its description), a range and a default here, in one place; the shipped
+``defaults.yaml`` reproduces the paper (DECISIONS.md). Loading merges a user's YAML over the defaults and
+validates: an unknown key, a wrong type or a value out of range raises ``ConfigError`` naming the key, the
+value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import ConfigDict, Field, Strict, TypeAdapter, model_validator
+from pydantic.dataclasses import dataclass
+
+from sitl_common.config import ConfigError, load_layers
+
+__all__ = ["ConfigError", "FcConfig", "load_config"]
+
+_CFG = ConfigDict(extra="forbid")
+
+
+def _real(*, le: float, ge: float | None = None, gt: float | None = None, unit: str = "") -> Any:
+    return Annotated[float, Strict(), Field(ge=ge, gt=gt, le=le, description=unit)]
+
+
+def _triple(*, le: float, ge: float | None = None, gt: float | None = None, unit: str = "") -> Any:
+    return tuple[_real(le=le, ge=ge, gt=gt, unit=unit), _real(le=le, ge=ge, gt=gt, unit=unit),
+                 _real(le=le, ge=ge, gt=gt, unit=unit)]
+
+
+Rate = Annotated[int, Strict(), Field(ge=1, le=100_000, description="Hz; must divide 1e6")]
+
+
+@dataclass(frozen=True, config=_CFG)
+class ModelConfig:
+    """The controller's model of the vehicle (Table 1); used for drag feed-forward and the observers."""
+
+    mass_kg: _real(gt=0, le=1000, unit="kg") = 1.06
+    arm_length_m: _real(gt=0, le=10, unit="m") = 0.255
+    gravity_mps2: _real(ge=0, le=100, unit="m/s^2") = 9.8
+    drag_xyz_kgps: _triple(ge=0, le=100, unit="kg/s") = (0.01, 0.01, 0.01)
+    drag_rpy: _triple(ge=0, le=100, unit="N s") = (0.012, 0.012, 0.012)
+    inertia_kgm2: _triple(gt=0, le=1000, unit="kg m^2") = (0.02, 0.02, 0.05)
+
+    def damping_per_s(self) -> tuple[float, ...]:
+        """Linear damping per channel (x, y, z, roll, pitch, yaw) in 1/s: K/m and l K / I."""
+        kx, ky, kz = self.drag_xyz_kgps
+        return (
+            kx / self.mass_kg,
+            ky / self.mass_kg,
+            kz / self.mass_kg,
+            *(self.arm_length_m * k / i for k, i in zip(self.drag_rpy, self.inertia_kgm2, strict=True)),
+        )
+
+
+@dataclass(frozen=True, config=_CFG)
+class PositionConfig:
+    """Position PD gains per axis (x, y, z); defaults are Table 2 Case I."""
+
+    kp: _triple(ge=0, le=1e4, unit="1/s^2") = (5.0, 5.0, 5.0)
+    kd: _triple(ge=0, le=1e4, unit="1/s") = (5.0, 5.0, 5.0)
+
+
+@dataclass(frozen=True, config=_CFG)
+class AttitudeConfig:
+    """Attitude PD gains per axis (roll, pitch, yaw) and whether desired-rate feed-forward is used."""
+
+    kp: _triple(ge=0, le=1e7, unit="1/s^2") = (10000.0, 10000.0, 5.0)
+    kd: _triple(ge=0, le=1e5, unit="1/s") = (140.0, 140.0, 5.0)
+    feedforward: Annotated[bool, Strict()] = False
+
+
+@dataclass(frozen=True, config=_CFG)
+class ObserverConfig:
+    """The six ESOs (Eq. 24-25): gains (Table 3), fal settings, output choice and compensation gains k_i."""
+
+    enabled: Annotated[bool, Strict()] = True
+    beta: _triple(gt=0, le=1e8, unit="1/s, 1/s^2, 1/s^3 (scaled by fal)") = (100.0, 950.0, 6800.0)
+    alpha: _triple(gt=0, le=1, unit="") = (1.0, 0.5, 0.25)
+    delta: _real(gt=0, le=100, unit="same unit as the channel's output") = 0.01
+    compensation: tuple[_real(ge=0, le=2), _real(ge=0, le=2), _real(ge=0, le=2),
+                        _real(ge=0, le=2), _real(ge=0, le=2), _real(ge=0, le=2)] = (1.0,) * 6
+    output: Literal["position", "filtered_velocity"] = "position"
+    tau_s: _real(gt=0, le=10, unit="s") = 0.02
+
+
+@dataclass(frozen=True, config=_CFG)
+class LimitsConfig:
+    """Saturation bounds u_M (Eq. 2) and the tilt limit on phi_d, theta_d."""
+
+    thrust_max_mps2: _real(gt=0, le=1000, unit="m/s^2") = 39.2
+    angular_accel_max_radps2: _triple(gt=0, le=1e6, unit="rad/s^2") = (1000.0, 1000.0, 1000.0)
+    tilt_max_deg: _real(gt=0, le=89, unit="deg") = 60.0
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        return (self.thrust_max_mps2, *self.angular_accel_max_radps2)
+
+    @property
+    def tilt_max_rad(self) -> float:
+        return math.radians(self.tilt_max_deg)
+
+
+@dataclass(frozen=True, config=_CFG)
+class RatesConfig:
+    """Loop rates. Each must divide 1e6 so ticks land on whole microseconds."""
+
+    position_hz: Rate = 100
+    attitude_hz: Rate = 500
+    observer_hz: Rate = 500
+
+    @model_validator(mode="after")
+    def _whole_us(self) -> RatesConfig:
+        for name in ("position_hz", "attitude_hz", "observer_hz"):
+            value = getattr(self, name)
+            if 1_000_000 % value:
+                raise ValueError(f"rates.{name}={value} must divide 1000000 (whole microsecond periods)")
+        return self
+
+
+@dataclass(frozen=True, config=_CFG)
+class FcConfig:
+    model: ModelConfig = ModelConfig()
+    position: PositionConfig = PositionConfig()
+    attitude: AttitudeConfig = AttitudeConfig()
+    observer: ObserverConfig = ObserverConfig()
+    limits: LimitsConfig = LimitsConfig()
+    rates: RatesConfig = RatesConfig()
+
+
+_ADAPTER = TypeAdapter(FcConfig)
+
+
+def defaults_dict() -> dict[str, Any]:
+    """The shipped defaults as a plain mapping."""
+    return yaml.safe_load(resources.files("fc").joinpath("defaults.yaml").read_text(encoding="utf-8")) or {}
+
+
+def load_config(path: str | Path | None = None, *, overrides: dict[str, Any] | None = None) -> FcConfig:
+    """Defaults, then the YAML file at ``path`` (if any), then ``overrides``; validated (``ConfigError``)."""
+    return load_layers(_ADAPTER, defaults_dict(), path, overrides)

@@ -1,0 +1,31 @@
+# Flight-controller defaults: the paper's controller with DECISIONS.md's reading of what it leaves out.
+model:                       # the controller's model of the vehicle (Table 1)
+  mass_kg: 1.06
+  arm_length_m: 0.255
+  gravity_mps2: 9.8
+  drag_xyz_kgps: [0.01, 0.01, 0.01]     # K1..K3
+  drag_rpy: [0.012, 0.012, 0.012]       # K4..K6 (enter as l K / I)
+  inertia_kgm2: [0.02, 0.02, 0.05]      # Ix, Iy, Iz (roll, pitch, yaw)
+position:                    # Table 2, Case I (x, y, z)
+  kp: [5.0, 5.0, 5.0]
+  kd: [5.0, 5.0, 5.0]
+attitude:                    # roll, pitch (wn = 100 rad/s, zeta = 0.7), yaw
+  kp: [10000.0, 10000.0, 5.0]
+  kd: [140.0, 140.0, 5.0]
+  feedforward: false         # desired roll/pitch rates and accelerations not fed forward
+observer:                    # the six ESOs (Table 3, Han's fal)
+  enabled: true
+  beta: [100.0, 950.0, 6800.0]
+  alpha: [1.0, 0.5, 0.25]
+  delta: 0.01
+  compensation: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # k_i of Eq. 19-20 (x, y, z, roll, pitch, yaw)
+  output: position           # or filtered_velocity (Eq. 22, tau_s)
+  tau_s: 0.02
+limits:
+  thrust_max_mps2: 39.2      # u_M of U1: 4 g
+  angular_accel_max_radps2: [1000.0, 1000.0, 1000.0]
+  tilt_max_deg: 60.0
+rates:
+  position_hz: 100
+  attitude_hz: 500
+  observer_hz: 500

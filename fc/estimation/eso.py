@@ -1,0 +1,92 @@
+"""Han's nonlinear extended state observer (Eq. 24-25), one channel, explicit state, ``dt`` passed in.
+
+For a channel ``x_ddot = a_known - c x_dot + d`` (``a_known`` the acceleration the controller knows it
+commands, ``c`` the model's linear damping in 1/s, ``d`` everything else), the third-order ESO estimates
+``z1 ~ y``, ``z2 ~ x_dot`` and ``z3 ~ d`` from the output ``y`` alone:
+
+    e = z1 - y
+    z1' = z2 - beta1 fal(e, alpha1, delta)                        (output "position", Han's form)
+    z1' = (z2 - z1) / tau - beta1 fal(e, alpha1, delta)           (output "filtered_velocity", Eq. 22-24)
+    z2' = z3 - beta2 fal(e, alpha2, delta) + a_known - c z2
+    z3' = -beta3 fal(e, alpha3, delta)
+
+discretised with forward Euler at the observer rate (Han's discrete form: the estimate used at tick k is the one
+propagated from tick k-1; ``step`` folds in ``y_k`` and the command held over the next interval).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+def fal(e: float, alpha: float, delta: float) -> float:
+    """Eq. 25: linear with slope ``delta**(alpha-1)`` inside ``|e| <= delta``, ``|e|**alpha sign(e)`` outside."""
+    if abs(e) <= delta:
+        return e / delta ** (1.0 - alpha)
+    return math.copysign(abs(e) ** alpha, e)
+
+
+@dataclass(frozen=True, slots=True)
+class EsoGains:
+    """Observer gains and fal settings of one channel (Table 3 defaults, alpha/delta per DECISIONS.md)."""
+
+    beta1: float = 100.0
+    beta2: float = 950.0
+    beta3: float = 6800.0
+    alpha1: float = 1.0
+    alpha2: float = 0.5
+    alpha3: float = 0.25
+    delta: float = 0.01
+    damping_per_s: float = 0.0
+    output: str = "position"
+    tau_s: float = 0.02
+
+
+class Eso:
+    """One channel's observer. ``z1, z2, z3`` are public state; ``reset`` starts them at a measured state."""
+
+    __slots__ = ("_filtered", "_k1", "_k2", "_k3", "e", "gains", "z1", "z2", "z3")
+
+    def __init__(self, gains: EsoGains) -> None:
+        if gains.output not in ("position", "filtered_velocity"):
+            raise ValueError(f"ESO output must be 'position' or 'filtered_velocity', got {gains.output!r}")
+        self.gains = gains
+        self._filtered = gains.output == "filtered_velocity"
+        # fal's inner slope per stage, precomputed: fal(e) = e * k inside |e| <= delta.
+        d = gains.delta
+        self._k1 = d ** (gains.alpha1 - 1.0)
+        self._k2 = d ** (gains.alpha2 - 1.0)
+        self._k3 = d ** (gains.alpha3 - 1.0)
+        self.reset(y=0.0, rate=0.0)
+
+    def reset(self, *, y: float, rate: float = 0.0, disturbance: float = 0.0) -> None:
+        """Start at the measured output ``y`` and rate, with disturbance estimate ``disturbance``."""
+        self.z1 = y
+        self.z2 = rate
+        self.z3 = disturbance
+        self.e = 0.0
+
+    def step(self, y: float, a_known: float, dt: float) -> None:
+        """Fold in the output ``y`` measured now and propagate over ``dt`` s with the known input ``a_known``."""
+        g = self.gains
+        e = self.z1 - y
+        self.e = e
+        ae = abs(e)
+        delta = g.delta
+        if ae <= delta:
+            f1 = e * self._k1
+            f2 = e * self._k2
+            f3 = e * self._k3
+        else:
+            f1 = math.copysign(ae**g.alpha1, e) if g.alpha1 != 1.0 else e
+            f2 = math.copysign(ae**g.alpha2, e)
+            f3 = math.copysign(ae**g.alpha3, e)
+        z1, z2, z3 = self.z1, self.z2, self.z3
+        if self._filtered:
+            dz1 = (z2 - z1) / g.tau_s - g.beta1 * f1
+        else:
+            dz1 = z2 - g.beta1 * f1
+        self.z1 = z1 + dt * dz1
+        self.z2 = z2 + dt * (z3 - g.beta2 * f2 + a_known - g.damping_per_s * z2)
+        self.z3 = z3 - dt * g.beta3 * f3

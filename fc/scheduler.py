@@ -1,0 +1,33 @@
+"""Fixed-rate dividers driven by a passed-in time (integer microseconds); never reads a clock.
+
+The flight-controller process and the in-process runner tick the very same dividers, so a loop runs at the
+same simulated instants in both.
+"""
+
+from __future__ import annotations
+
+
+class Divider:
+    """Due once per period: at the first tick and then at every multiple of the period after it."""
+
+    __slots__ = ("next_us", "period_us", "rate_hz")
+
+    def __init__(self, rate_hz: int) -> None:
+        if rate_hz <= 0 or 1_000_000 % rate_hz:
+            raise ValueError(f"rate {rate_hz} Hz must be positive and divide 1e6 (whole microseconds)")
+        self.rate_hz = rate_hz
+        self.period_us = 1_000_000 // rate_hz
+        self.next_us: int | None = None
+
+    def reset(self) -> None:
+        """Forget the phase: the next ``due`` call is due."""
+        self.next_us = None
+
+    def due(self, t_us: int) -> bool:
+        """True if the loop should run at ``t_us``; late calls run once and re-align to the period grid."""
+        nxt = self.next_us
+        if nxt is not None and t_us < nxt:
+            return False
+        period = self.period_us
+        self.next_us = (t_us // period + 1) * period
+        return True

@@ -1,0 +1,72 @@
+"""The paper's five cases as validated scenarios (``cases.yaml``): gains, start, trajectory, disturbance."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any
+
+import yaml
+from pydantic import ConfigDict, Field, Strict, TypeAdapter, model_validator
+from pydantic.dataclasses import dataclass
+
+from gcs_scripts.trajectories import Trajectory
+from simlink.disturbance import Component
+from sitl_common.config import load_layers
+
+_CFG = ConfigDict(extra="forbid")
+_Real = Annotated[float, Strict()]
+_Vec3 = tuple[_Real, _Real, _Real]
+PAPER_CASES = ("step", "helix", "yaw_gust", "z_gust", "helix_z_gust")
+
+
+@dataclass(frozen=True, config=_CFG)
+class GainSet:
+    """Position PD gains (x, y, z): a row of Table 2."""
+
+    kp: tuple[Annotated[float, Strict(), Field(ge=0, le=1e4)], ...]
+    kd: tuple[Annotated[float, Strict(), Field(ge=0, le=1e4)], ...]
+
+
+@dataclass(frozen=True, config=_CFG)
+class Case:
+    """One scenario: the vehicle starts at rest at ``initial_position_m`` (yaw 0) and is released at t = 0."""
+
+    duration_s: Annotated[float, Strict(), Field(gt=0, le=3600, description="s")]
+    gains: str
+    trajectory: Trajectory
+    initial_position_m: _Vec3 = (0.0, 0.0, 0.0)
+    disturbance: tuple[Component, ...] = ()
+
+    @property
+    def initial_state(self) -> tuple[float, ...]:
+        return (*self.initial_position_m, *(0.0,) * 9)
+
+
+@dataclass(frozen=True, config=_CFG)
+class CaseBook:
+    gain_sets: dict[str, GainSet]
+    cases: dict[str, Case]
+
+    @model_validator(mode="after")
+    def _known_gains(self) -> CaseBook:
+        for name, case in self.cases.items():
+            if case.gains not in self.gain_sets:
+                raise ValueError(
+                    f"cases.{name}.gains = {case.gains!r}: not one of gain_sets {sorted(self.gain_sets)}"
+                )
+        return self
+
+    def controller_overrides(self, name: str, *, eso: bool) -> dict[str, Any]:
+        """The flight-controller configuration overrides that fly case ``name`` with or without the ESO."""
+        gains = self.gain_sets[self.cases[name].gains]
+        return {"position": {"kp": list(gains.kp), "kd": list(gains.kd)}, "observer": {"enabled": eso}}
+
+
+_ADAPTER = TypeAdapter(CaseBook)
+
+
+def load_cases(path: str | Path | None = None, *, overrides: dict[str, Any] | None = None) -> CaseBook:
+    """The shipped ``cases.yaml`` (or ``path`` over it, then ``overrides``), validated."""
+    text = resources.files("gcs_scripts").joinpath("cases.yaml").read_text(encoding="utf-8")
+    return load_layers(_ADAPTER, yaml.safe_load(text), path, overrides)

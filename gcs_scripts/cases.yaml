@@ -1,0 +1,37 @@
+# The paper's five simulation cases (Section 4; DECISIONS.md), each flown with PD alone and with PD+ESO.
+# Times are case time: t = 0 when the vehicle is released. Frame: the paper's (ENU, z up).
+gain_sets:                 # Table 2 (position PD gains, x y z)
+  case_I:  {kp: [5.0, 5.0, 5.0],    kd: [5.0, 5.0, 5.0]}
+  case_II: {kp: [10.0, 20.0, 35.0], kd: [10.0, 25.0, 35.0]}
+cases:
+  step:                    # 4.1 Case I
+    duration_s: 10.0
+    gains: case_I
+    initial_position_m: [0.0, 0.0, 0.0]
+    trajectory: {kind: hold, position_m: [5.0, 5.0, 10.0], yaw_deg: 0.0}
+  helix:                   # 4.1 Case II
+    duration_s: 10.0
+    gains: case_II
+    initial_position_m: [0.0, 1.0, 0.0]
+    trajectory: {kind: helix, radius_m: 1.0, omega_radps: 3.0, climb_mps: 1.0}
+  yaw_gust:                # 4.2 Case I
+    duration_s: 10.0
+    gains: case_I
+    initial_position_m: [0.0, 0.0, 0.0]
+    trajectory: {kind: hold, position_m: [0.0, 0.0, 0.0], yaw_deg: 60.0}
+    disturbance:
+      - {kind: half_sine, channel: yaw, start_s: 5.0, end_s: 7.0, amplitude: 3.0}
+  z_gust:                  # 4.2 Case II
+    duration_s: 10.0
+    gains: case_I
+    initial_position_m: [0.0, 0.0, 0.0]
+    trajectory: {kind: hold, position_m: [5.0, 5.0, 10.0], yaw_deg: 0.0}
+    disturbance:
+      - {kind: pulse, channel: z, start_s: 5.0, end_s: 7.0, amplitude: 3.0}
+  helix_z_gust:            # 4.2 Case III
+    duration_s: 10.0
+    gains: case_II
+    initial_position_m: [0.0, 1.0, 0.0]
+    trajectory: {kind: helix, radius_m: 1.0, omega_radps: 3.0, climb_mps: 1.0}
+    disturbance:
+      - {kind: pulse, channel: z, start_s: 5.0, end_s: 7.0, amplitude: 3.0}

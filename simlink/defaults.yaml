@@ -1,0 +1,21 @@
+# Plant defaults: the paper's vehicle (Table 1, errata per DECISIONS.md) and the physics step.
+vehicle:
+  mass_kg: 1.06
+  arm_length_m: 0.255          # l: the drag moments enter as l K / I
+  gravity_mps2: 9.8
+  drag_x_kgps: 0.01            # K1
+  drag_y_kgps: 0.01            # K2
+  drag_z_kgps: 0.01            # K3
+  drag_roll: 0.012             # K4
+  drag_pitch: 0.012            # K5
+  drag_yaw: 0.012              # K6
+  inertia_x_kgm2: 0.02         # roll
+  inertia_y_kgm2: 0.02         # pitch
+  inertia_z_kgm2: 0.05         # yaw
+  thrust_max_mps2: 39.2        # u_M of U1 (4 g): the plant applies u_M tanh(U / u_M)
+  roll_accel_max_radps2: 1000.0
+  pitch_accel_max_radps2: 1000.0
+  yaw_accel_max_radps2: 1000.0
+physics:
+  rate_hz: 1000
+  integrator: rk4
