@@ -19,7 +19,7 @@ observer:                    # the six ESOs (Table 3, Han's fal)
   alpha: [1.0, 0.5, 0.25]
   delta: 0.01
   compensation: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # k_i of Eq. 19-20 (x, y, z, roll, pitch, yaw)
-  output: position           # or filtered_velocity (Eq. 22, tau_s)
+  output: position           # or filtered_velocity (Eq. 22, tau_s): needs observer_hz >= ~5000 with these betas
   tau_s: 0.02
 limits:
   thrust_max_mps2: 39.2      # u_M of U1: 4 g

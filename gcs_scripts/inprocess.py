@@ -6,13 +6,14 @@ the SITL stack is held against. Case time starts at release (t = 0).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fc.config import load_config as load_fc_config
-from fc.control.cascade import Cascade, Measurement
+from fc.control.cascade import Cascade, Measurement, Setpoint
 from gcs_scripts.cases import Case, CaseBook
 from gcs_scripts.trace import Trace, lumped_disturbance
 from simlink.config import load_config as load_sim_config
@@ -47,43 +48,58 @@ def run_case(
         integrator=simc.physics.integrator,
     )
     cascade = Cascade(fcc)
-    trajectory = case.trajectory
     n_steps = round(case.duration_s * simc.physics.rate_hz)
-    sim.release()
-    rows: list[tuple[Any, ...]] = []
-    append = rows.append
-    esos = cascade.esos
-    snapshot = tuple((e.z1, e.z2, e.z3) for e in esos)
-    next_tick = cascade.next_tick_us
-    controls = cascade.controls
-    sp = None
-    for _ in range(n_steps + 1):
-        t_us = sim.t_us
-        if t_us >= next_tick():
-            sp = trajectory(t_us * 1e-6)
-            controls = cascade.update(t_us, Measurement.from_state(sim.state), sp)
-            if record:
-                snapshot = tuple((e.z1, e.z2, e.z3) for e in esos)
-        if record:
-            append((t_us, sim.state, cascade.u_clip, sp.pos, sp.yaw_rad, snapshot))
-        sim.step(controls)
-    if not record:
+    states = np.empty((n_steps + 1, 12)) if record else None
+    ticks: list[tuple[Any, ...]] = []
+    fly(sim, cascade, case.trajectory, n_steps=n_steps, states=states, ticks=ticks if record else None)
+    if states is None:
         return None
-    return _to_trace(rows, sim)
+    return _to_trace(states, ticks, sim)
 
 
-def _to_trace(rows: list[tuple[Any, ...]], sim: Simulator) -> Trace:
-    t_s = np.array([r[0] for r in rows], dtype=float) * 1e-6
-    state = np.array([r[1] for r in rows], dtype=float)
-    u_cmd = np.array([r[2] for r in rows], dtype=float)
+def fly(
+    sim: Simulator,
+    cascade: Cascade,
+    trajectory: Callable[[float], Setpoint],
+    *,
+    n_steps: int,
+    states: np.ndarray | None = None,
+    ticks: list[tuple[Any, ...]] | None = None,
+) -> None:
+    """Release the vehicle and run ``n_steps`` physics steps (plus the final sample) of the closed loop.
+
+    Between controller ticks the plant advances several steps in one call with the controls held. If given,
+    ``states`` (n_steps + 1, 12) receives the true state at every physics step and ``ticks`` one row per
+    controller tick: (t_us, u_clip, setpoint position, setpoint yaw, ESO states).
+    """
+    sim.release()
+    esos = cascade.esos
+    step_us = sim.step_us
+    k = 0
+    while k <= n_steps:
+        t_us = sim.t_us
+        sp = trajectory(t_us * 1e-6)
+        controls = cascade.update(t_us, Measurement.from_state(sim.state), sp)
+        if ticks is not None:
+            ticks.append((t_us, cascade.u_clip, sp.pos, sp.yaw_rad, tuple((e.z1, e.z2, e.z3) for e in esos)))
+        n = max(1, min(n_steps + 1 - k, -(-(cascade.next_tick_us() - t_us) // step_us)))
+        sim.advance(controls, n, None if states is None else states[k : k + n])
+        k += n
+
+
+def _to_trace(states: np.ndarray, ticks: list[tuple[Any, ...]], sim: Simulator) -> Trace:
+    t_s = np.arange(states.shape[0]) * (sim.step_us * 1e-6)
+    tick_t = np.array([r[0] for r in ticks], dtype=float) * 1e-6
+    held = np.searchsorted(tick_t, t_s + 1e-9, side="right") - 1
+    u_cmd = np.array([r[1] for r in ticks], dtype=float)[held]
     d_inj = np.array([sim.disturbance(t) for t in t_s], dtype=float)
     return Trace(
         t_s=t_s,
-        state=state,
-        ref_pos=np.array([r[3] for r in rows], dtype=float),
-        ref_yaw=np.array([r[4] for r in rows], dtype=float),
+        state=states,
+        ref_pos=np.array([r[2] for r in ticks], dtype=float)[held],
+        ref_yaw=np.array([r[3] for r in ticks], dtype=float)[held],
         u_cmd=u_cmd,
         d_inj=d_inj,
-        d_true=lumped_disturbance(state, u_cmd, d_inj, bounds=sim.params.input_bounds),
-        eso=np.array([r[5] for r in rows], dtype=float),
+        d_true=lumped_disturbance(states, u_cmd, d_inj, bounds=sim.params.input_bounds),
+        eso=np.array([r[4] for r in ticks], dtype=float)[held],
     )

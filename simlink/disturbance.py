@@ -102,5 +102,9 @@ class Disturbance:
                 out[index] += value(t_s)
         return ZERO_DISTURBANCE if out is None else tuple(out)
 
+    def active_between(self, t0_s: float, t1_s: float) -> bool:
+        """Whether any component acts somewhere in ``[t0_s, t1_s]``."""
+        return any(start_s <= t1_s and t0_s < end_s for _, start_s, end_s, _ in self._components)
+
     def __bool__(self) -> bool:
         return bool(self._components)

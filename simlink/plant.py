@@ -96,9 +96,21 @@ def derivative(
     ``damping`` is ``VehicleParams.damping()`` (1/s per channel); pass it precomputed, it is on the hot path.
     Units: position m, velocity m/s, acceleration m/s^2; angles rad, rates rad/s, angular acceleration rad/s^2.
     """
-    _, _, _, phi, theta, psi, vx, vy, vz, p, q, r = state
-    U1, U2, U3, U4 = u_applied
-    cx, cy, cz, cr, cp, cw = damping
+    return derivative_kernel(state, u_applied, d, damping, gravity_mps2)
+
+
+def derivative_kernel(state, u_applied, d, damping, gravity_mps2):
+    """Positional form of ``derivative``; plain float math so ``simlink.fast`` can JIT-compile this very source."""
+    phi = state[3]
+    theta = state[4]
+    psi = state[5]
+    vx = state[6]
+    vy = state[7]
+    vz = state[8]
+    p = state[9]
+    q = state[10]
+    r = state[11]
+    U1 = u_applied[0]
     cph = math.cos(phi)
     sph = math.sin(phi)
     cth = math.cos(theta)
@@ -112,12 +124,12 @@ def derivative(
         p,
         q,
         r,
-        U1 * (cph * sth * cps + sph * sps) - cx * vx + d[0],
-        U1 * (cph * sth * sps - sph * cps) - cy * vy + d[1],
-        U1 * cph * cth - gravity_mps2 - cz * vz + d[2],
-        U2 - cr * p + d[3],
-        U3 - cp * q + d[4],
-        U4 - cw * r + d[5],
+        U1 * (cph * sth * cps + sph * sps) - damping[0] * vx + d[0],
+        U1 * (cph * sth * sps - sph * cps) - damping[1] * vy + d[1],
+        U1 * cph * cth - gravity_mps2 - damping[2] * vz + d[2],
+        u_applied[1] - damping[3] * p + d[3],
+        u_applied[2] - damping[4] * q + d[4],
+        u_applied[3] - damping[5] * r + d[5],
     )
 
 

@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from simlink import fast
 from simlink.disturbance import Disturbance
 from simlink.integrate import INTEGRATORS
 from simlink.plant import VehicleParams, derivative
@@ -28,6 +31,7 @@ class Simulator:
         disturbance: Disturbance | None = None,
         physics_hz: int = 1000,
         integrator: str = "rk4",
+        compiled: bool = True,
     ) -> None:
         if len(initial_state) != 12:
             raise ValueError(f"initial_state needs 12 entries, got {len(initial_state)}")
@@ -38,6 +42,10 @@ class Simulator:
         self.step_us = 1_000_000 // physics_hz
         self._h_s = 1.0 / physics_hz
         self._integrate = INTEGRATORS[integrator]
+        # The compiled kernel implements RK4 only; other integrators (and compiled=False) take the reference path.
+        self._compiled = compiled and integrator == "rk4"
+        self._zeros: dict[int, np.ndarray] = {}
+        self._scratch: dict[int, np.ndarray] = {}
         self._disturbance = disturbance if disturbance is not None else Disturbance()
         self._damping = params.damping()
         self._gravity = params.gravity_mps2
@@ -64,20 +72,57 @@ class Simulator:
 
     def step(self, controls: tuple[float, float, float, float]) -> None:
         """Advance one physics step with ``controls`` (normalised, held over the step)."""
+        self.advance(controls, 1)
+
+    def advance(
+        self, controls: tuple[float, float, float, float], n_steps: int, out: np.ndarray | None = None
+    ) -> None:
+        """Advance ``n_steps`` physics steps with ``controls`` held; ``out[k]`` (if given) gets the state at the
+        start of step k. Before release the state is held and case time does not run."""
         if not self.released:
+            if out is not None:
+                out[:n_steps] = self.state
             return
         applied = self.applied_inputs(controls)
         self.applied = applied
-        dist = self._disturbance
-        damping = self._damping
-        gravity = self._gravity
+        h = self._h_s
         t0_s = self.t_us * 1e-6
+        if self._compiled:
+            dist = self._disturbance_samples(t0_s, n_steps)
+            buf = out if out is not None else self._scratch_rows(n_steps)
+            self.state = fast.rk4_steps(
+                self.state, applied, damping=self._damping, gravity_mps2=self._gravity, h_s=h, dist=dist, out=buf
+            )
+        else:
+            dist_fn, damping, gravity = self._disturbance, self._damping, self._gravity
 
-        def f(t_s: float, x: tuple[float, ...]) -> tuple[float, ...]:
-            return derivative(x, applied, dist(t_s), damping=damping, gravity_mps2=gravity)
+            def f(t_s: float, x: tuple[float, ...]) -> tuple[float, ...]:
+                return derivative(x, applied, dist_fn(t_s), damping=damping, gravity_mps2=gravity)
 
-        self.state = self._integrate(f, t0_s, self.state, self._h_s)
-        self.t_us += self.step_us
+            state = self.state
+            for k in range(n_steps):
+                if out is not None:
+                    out[k] = state
+                state = self._integrate(f, t0_s + k * h, state, h)
+            self.state = state
+        self.t_us += n_steps * self.step_us
+
+    def _disturbance_samples(self, t0_s: float, n_steps: int) -> np.ndarray:
+        """The disturbance at every RK4 stage time of the next ``n_steps`` steps, shape (2 n + 1, 6)."""
+        h = self._h_s
+        if not self._disturbance.active_between(t0_s, t0_s + n_steps * h):
+            zeros = self._zeros.get(n_steps)
+            if zeros is None:
+                zeros = self._zeros[n_steps] = np.zeros((2 * n_steps + 1, 6))
+            return zeros
+        half = 0.5 * h
+        return np.array([self._disturbance(t0_s + j * half) for j in range(2 * n_steps + 1)])
+
+    def _scratch_rows(self, n_steps: int) -> np.ndarray:
+        buf = self._scratch.get(n_steps)
+        if buf is None:
+            buf = self._scratch[n_steps] = np.empty((n_steps, 12))
+        return buf
 
     def disturbance(self, t_s: float) -> tuple[float, ...]:
         """The injected disturbance at case time ``t_s``."""

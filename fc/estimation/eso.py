@@ -83,10 +83,7 @@ class Eso:
             f2 = math.copysign(ae**g.alpha2, e)
             f3 = math.copysign(ae**g.alpha3, e)
         z1, z2, z3 = self.z1, self.z2, self.z3
-        if self._filtered:
-            dz1 = (z2 - z1) / g.tau_s - g.beta1 * f1
-        else:
-            dz1 = z2 - g.beta1 * f1
+        dz1 = (z2 - z1) / g.tau_s - g.beta1 * f1 if self._filtered else z2 - g.beta1 * f1
         self.z1 = z1 + dt * dz1
         self.z2 = z2 + dt * (z3 - g.beta2 * f2 + a_known - g.damping_per_s * z2)
         self.z3 = z3 - dt * g.beta3 * f3

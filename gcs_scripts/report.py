@@ -1,0 +1,249 @@
+"""Metrics -> report: the targets of the flight-core issue beside the paper's claims, and the figures.
+
+``write_report(out_dir, metrics, traces)`` writes ``report.md`` and PNG figures in the spirit of the paper's
+Figures 6-14. ``metrics`` is the ``metrics.json`` document; ``traces`` maps (case, controller) to a ``Trace``
+(figures are skipped for cases without one).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs_scripts.trace import Trace
+
+CONTROLLERS = ("pd", "pd_eso")
+LABELS = {"pd": "PD", "pd_eso": "PD+ESO"}
+
+
+@dataclass(frozen=True)
+class Target:
+    """One row of the acceptance table. ``check`` maps the value to pass/fail; None means "no target"."""
+
+    case: str
+    metric: str
+    paper: str
+    pd: tuple[str, Callable[[float], bool]] | None
+    pd_eso: tuple[str, Callable[[float], bool]] | None
+
+
+def _le(limit: float) -> tuple[str, Callable[[float], bool]]:
+    return (f"<= {limit:g}", lambda v: v <= limit)
+
+
+def _ge(limit: float) -> tuple[str, Callable[[float], bool]]:
+    return (f">= {limit:g}", lambda v: v >= limit)
+
+
+def _within(center: float, tol: float) -> tuple[str, Callable[[float], bool]]:
+    return (f"{center:g} +- {tol:g}", lambda v: abs(v - center) <= tol)
+
+
+TARGETS: tuple[Target, ...] = (
+    Target("step", "settle_5pct_s", "tracks within 3 s", _le(3.0), _le(3.0)),
+    Target("step", "settle_2pct_s", "-", None, None),
+    Target("step", "overshoot_pct", "no overshoot", _le(0.5), _le(0.5)),
+    Target("step", "steady_error_m", "-", None, _le(0.005)),
+    Target("step", "path_deviation_m", "similar to the straight line", _le(0.10), _le(0.10)),
+    Target("helix", "error_at_1s_m", "tracks within 1 s", _le(0.20), _le(0.20)),
+    Target("helix", "last_error_above_5cm_s", "-", None, None),
+    Target("helix", "rms_error_5_10s_m", "high tracking precision", _le(0.025), _le(0.020)),
+    Target("helix", "steady_tilt_deg", "(geometry: atan(9/9.8) = 42.6)", _within(42.6, 1.5), _within(42.6, 1.5)),
+    Target("helix", "steady_thrust_mps2", "-", None, None),
+    Target("yaw_gust", "peak_yaw_deg", "PD: peak over 80 deg", _ge(80.0), None),
+    Target("yaw_gust", "peak_deviation_deg", "PD+ESO: smaller changes", None, _le(2.0)),
+    Target("yaw_gust", "eso_max_error_ratio", "estimation error is small", None, _le(0.10)),
+    Target("z_gust", "peak_z_m", "PD: peak over 10.5 m", _ge(10.5), None),
+    Target("z_gust", "peak_deviation_m", "PD+ESO: smaller changes", None, _le(0.03)),
+    Target("z_gust", "eso_90pct_s", "small delay", None, _le(0.15)),
+    Target("z_gust", "eso_error_at_6s", "zero estimation error in steady state", None, None),
+    Target("helix_z_gust", "peak_z_deviation_m", "PD alone: bigger tracking error", None, _le(0.01)),
+    Target("helix_z_gust", "rms_error_5_9s_m", "PD+ESO tracks well", None, None),
+)
+
+# PD+ESO must cut the disturbance-caused peak by at least this factor against PD.
+RATIOS = (
+    ("yaw_gust", "peak_deviation_deg", 10.0),
+    ("z_gust", "peak_deviation_m", 10.0),
+    ("helix_z_gust", "peak_z_deviation_m", 5.0),
+)
+
+
+def evaluate(metrics: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every target and ratio as rows: case, metric, controller, target text, value, passed."""
+    rows = []
+    cases = metrics["cases"]
+    for t in TARGETS:
+        for ctrl in CONTROLLERS:
+            spec = getattr(t, ctrl)
+            if spec is None or t.case not in cases:
+                continue
+            value = cases[t.case][ctrl][t.metric]
+            rows.append({"case": t.case, "metric": t.metric, "controller": ctrl, "target": spec[0],
+                         "value": value, "passed": bool(spec[1](value))})
+    for case, metric, factor in RATIOS:
+        if case not in cases:
+            continue
+        pd, eso = cases[case]["pd"][metric], cases[case]["pd_eso"][metric]
+        ratio = pd / eso if eso > 0 else math.inf
+        rows.append({"case": case, "metric": f"{metric} PD / PD+ESO", "controller": "ratio",
+                     "target": f">= {factor:g}", "value": ratio, "passed": ratio >= factor})
+    return rows
+
+
+def _fmt(v: float) -> str:
+    if v is None:
+        return "-"
+    if math.isinf(v):
+        return "inf"
+    return f"{v:.4g}" if abs(v) < 1000 else f"{v:.0f}"
+
+
+def markdown(metrics: dict[str, Any], *, reference: dict[str, Any] | None = None,
+             notes: list[str] | None = None) -> str:
+    """The report: one table row per metric, PD and PD+ESO beside the paper and the target."""
+    rows = evaluate(metrics)
+    verdict = {(r["case"], r["metric"], r["controller"]): r for r in rows}
+    lines = [
+        "# The paper's five cases: PD alone vs PD+ESO",
+        "",
+        f"Mode: **{metrics['mode']}**. Metrics from the plant's true state (SI units, degrees where named).",
+        "",
+        "| case | metric | paper | target PD | PD | target PD+ESO | PD+ESO |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    cases = metrics["cases"]
+    for t in TARGETS:
+        if t.case not in cases:
+            continue
+        cells = []
+        for ctrl in CONTROLLERS:
+            value = cases[t.case][ctrl][t.metric]
+            row = verdict.get((t.case, t.metric, ctrl))
+            mark = "" if row is None else (" ✅" if row["passed"] else " ❌")
+            text = _fmt(value) + mark
+            if reference is not None and t.case in reference["cases"]:
+                text += f" (ref {_fmt(reference['cases'][t.case][ctrl][t.metric])})"
+            cells.append(("-" if row is None else row["target"], text))
+        lines.append(f"| {t.case} | {t.metric} | {t.paper} | {cells[0][0]} | {cells[0][1]} | "
+                     f"{cells[1][0]} | {cells[1][1]} |")
+    lines += ["", "| case | disturbance peak cut (PD / PD+ESO) | target | value |", "|---|---|---|---|"]
+    for r in rows:
+        if r["controller"] == "ratio":
+            lines.append(f"| {r['case']} | {r['metric']} | {r['target']} | {_fmt(r['value'])}"
+                         f"{' ✅' if r['passed'] else ' ❌'} |")
+    failed = [r for r in rows if not r["passed"]]
+    lines += ["", f"**{len(rows) - len(failed)} of {len(rows)} targets met.**", ""]
+    if failed:
+        lines.append("Targets not met with the documented defaults:")
+        lines += [f"- {r['case']} {r['metric']} ({LABELS.get(r['controller'], r['controller'])}): "
+                  f"{_fmt(r['value'])}, target {r['target']}" for r in failed]
+        lines.append("")
+    for note in notes or []:
+        lines += [note, ""]
+    return "\n".join(lines)
+
+
+def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace]) -> list[Path]:
+    """PNG figures after the paper's Figures 6-14, for whichever cases have traces."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        path = out_dir / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    def both(case: str) -> bool:
+        return all((case, c) in traces for c in CONTROLLERS)
+
+    for case, fig_name, title in (("step", "fig06_step_response.png", "Step response (Fig. 6)"),
+                                  ("helix", "fig08_helix_tracking.png", "Helix tracking (Fig. 8)")):
+        if not both(case):
+            continue
+        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+        ref = traces[(case, "pd")]
+        for i, axis in enumerate("xyz"):
+            ax = axes[i]
+            ax.plot(ref.t_s, ref.ref_pos[:, i], "k--", lw=1, label="reference")
+            for ctrl in CONTROLLERS:
+                tr = traces[(case, ctrl)]
+                ax.plot(tr.t_s, tr.pos[:, i], lw=1.2, label=LABELS[ctrl])
+            ax.set_ylabel(f"{axis} [m]")
+            ax.grid(alpha=0.3)
+        axes[0].legend(loc="best")
+        axes[0].set_title(title)
+        axes[-1].set_xlabel("t [s]")
+        save(fig, fig_name)
+    for case, fig_name, title in (("step", "fig07_step_3d.png", "3-D path, step (Fig. 7)"),
+                                  ("helix", "fig09_helix_3d.png", "3-D path, helix (Fig. 9)")):
+        if not both(case):
+            continue
+        fig = plt.figure(figsize=(7, 6))
+        ax = fig.add_subplot(projection="3d")
+        ref = traces[(case, "pd")]
+        if case == "step":
+            ax.plot(*np.stack([ref.pos[0], ref.ref_pos[-1]]).T, "k--", lw=1, label="straight line")
+        else:
+            ax.plot(*ref.ref_pos.T, "k--", lw=1, label="reference")
+        for ctrl in CONTROLLERS:
+            ax.plot(*traces[(case, ctrl)].pos.T, lw=1.2, label=LABELS[ctrl])
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        ax.legend()
+        ax.set_title(title)
+        save(fig, fig_name)
+    for case, ch, unit, fig_name, title in (
+        ("yaw_gust", 5, "rad/s^2", "fig10_yaw_eso_estimate.png", "ESO estimate, yaw disturbance (Fig. 10)"),
+        ("z_gust", 2, "m/s^2", "fig12_z_eso_estimate.png", "ESO estimate, z disturbance (Fig. 12)"),
+    ):
+        if (case, "pd_eso") not in traces:
+            continue
+        tr = traces[(case, "pd_eso")]
+        fig, ax = plt.subplots(figsize=(8, 4))
+        ax.plot(tr.t_s, tr.d_inj[:, ch], "k--", lw=1, label="injected d")
+        ax.plot(tr.t_s, tr.d_true[:, ch], "k", lw=0.8, alpha=0.6, label="true lumped d (incl. tanh shortfall)")
+        ax.plot(tr.t_s, tr.d_hat[:, ch], lw=1.2, label="ESO estimate z3")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(f"d [{unit}]")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        ax.set_title(title)
+        save(fig, fig_name)
+    comparisons = (
+        ("yaw_gust", "fig11_yaw_response.png", "Yaw under disturbance (Fig. 11)", "yaw [deg]",
+         lambda tr: np.degrees(tr.att[:, 2]), lambda tr: np.degrees(tr.ref_yaw)),
+        ("z_gust", "fig13_z_response.png", "z under disturbance (Fig. 13)", "z [m]",
+         lambda tr: tr.pos[:, 2], lambda tr: tr.ref_pos[:, 2]),
+        ("helix_z_gust", "fig14_helix_z_gust.png", "Helix z error under disturbance (Fig. 14)",
+         "z - z_ref [m]", lambda tr: tr.pos[:, 2] - tr.ref_pos[:, 2], lambda tr: 0.0 * tr.t_s),
+    )
+    for case, fig_name, title, ylabel, series, ref_series in comparisons:
+        if not both(case):
+            continue
+        fig, ax = plt.subplots(figsize=(8, 4))
+        ref = traces[(case, "pd")]
+        ax.plot(ref.t_s, ref_series(ref), "k--", lw=1, label="reference")
+        for ctrl in CONTROLLERS:
+            tr = traces[(case, ctrl)]
+            ax.plot(tr.t_s, series(tr), lw=1.2, label=LABELS[ctrl])
+        ax.axvspan(5.0, 7.0, color="0.9", label="disturbance")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend()
+        ax.set_title(title)
+        save(fig, fig_name)
+    return written

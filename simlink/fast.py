@@ -1,0 +1,72 @@
+"""JIT-compiled plant stepping: the same derivative source as ``simlink.plant``, compiled with numba.
+
+The in-process runner and the plant process spend most of their time here: many RK4 steps of a 12-state
+model with the inputs held between controller ticks. Plain CPython costs about 7 us per RK4 step (numpy is
+slower still on a problem this small); compiled, a call that advances several steps costs a few microseconds,
+most of it argument conversion. ``simlink.integrate.rk4_step`` over ``simlink.plant.derivative`` remains the
+reference the tests hold this against.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from simlink.plant import derivative_kernel
+
+_derivative = numba.njit(cache=True)(derivative_kernel)
+
+
+@numba.njit(cache=True)
+def _rk4_steps(x0, u, damping, gravity, h, dist, out):
+    # dist has 2 n + 1 rows: the disturbance at t_k, t_k + h/2, ... t_n. out[k] receives the state at t_k.
+    n = out.shape[0]
+    x = np.empty(12)
+    for i in range(12):
+        x[i] = x0[i]
+    xt = np.empty(12)
+    half = 0.5 * h
+    sixth = h / 6.0
+    for k in range(n):
+        for i in range(12):
+            out[k, i] = x[i]
+        d0 = (dist[2 * k, 0], dist[2 * k, 1], dist[2 * k, 2], dist[2 * k, 3], dist[2 * k, 4], dist[2 * k, 5])
+        j = 2 * k + 1
+        dm = (dist[j, 0], dist[j, 1], dist[j, 2], dist[j, 3], dist[j, 4], dist[j, 5])
+        j = 2 * k + 2
+        d1 = (dist[j, 0], dist[j, 1], dist[j, 2], dist[j, 3], dist[j, 4], dist[j, 5])
+        s = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
+        k1 = _derivative(s, u, d0, damping, gravity)
+        for i in range(12):
+            xt[i] = x[i] + half * k1[i]
+        k2 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
+                         u, dm, damping, gravity)
+        for i in range(12):
+            xt[i] = x[i] + half * k2[i]
+        k3 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
+                         u, dm, damping, gravity)
+        for i in range(12):
+            xt[i] = x[i] + h * k3[i]
+        k4 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
+                         u, d1, damping, gravity)
+        for i in range(12):
+            x[i] = x[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+    return (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
+
+
+def rk4_steps(
+    x0: tuple[float, ...],
+    u_applied: tuple[float, float, float, float],
+    *,
+    damping: tuple[float, ...],
+    gravity_mps2: float,
+    h_s: float,
+    dist: np.ndarray,
+    out: np.ndarray,
+) -> tuple[float, ...]:
+    """Advance ``out.shape[0]`` RK4 steps of ``h_s`` with inputs held; ``out[k]`` gets the state at step k.
+
+    ``dist`` (2 n + 1, 6) holds the disturbance at every RK4 stage time ``t_0, t_0 + h/2, ..., t_0 + n h``.
+    Returns the state after the last step.
+    """
+    return _rk4_steps(x0, u_applied, damping, gravity_mps2, h_s, dist, out)

@@ -1,0 +1,54 @@
+"""The main job end to end: ``sitl paper --in-process`` as a user runs it, in a subprocess."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from gcs_scripts.cases import PAPER_CASES
+
+KEYS = {
+    "step": {"settle_5pct_s", "settle_2pct_s", "overshoot_pct", "steady_error_m", "path_deviation_m"},
+    "helix": {"error_at_1s_m", "last_error_above_5cm_s", "rms_error_5_10s_m", "steady_tilt_deg",
+              "steady_thrust_mps2"},
+    "yaw_gust": {"peak_yaw_deg", "peak_deviation_deg", "eso_max_error_ratio"},
+    "z_gust": {"peak_z_m", "peak_deviation_m", "eso_90pct_s", "eso_error_at_6s"},
+    "helix_z_gust": {"peak_z_deviation_m", "rms_error_5_9s_m"},
+}
+
+
+def test_sitl_paper_in_process_writes_metrics_report_and_figures(tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs_scripts.cli", "paper", "--in-process", "--out", str(out)],
+        capture_output=True, text=True, timeout=300, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "[10/10]" in proc.stderr  # progress is shown
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["mode"] == "in-process"
+    assert set(doc["cases"]) == set(PAPER_CASES)
+    for case, keys in KEYS.items():
+        for ctrl in ("pd", "pd_eso"):
+            assert keys <= set(doc["cases"][case][ctrl])
+    assert doc["cases"]["z_gust"]["pd"]["peak_z_m"] >= 10.5
+    report = (out / "report.md").read_text()
+    assert "| z_gust | peak_z_m | PD: peak over 10.5 m |" in report
+    assert "targets met" in report
+    figures = sorted(p.name for p in out.glob("fig*.png"))
+    assert len(figures) == 9
+    assert all((out / f).stat().st_size > 10_000 for f in figures)
+
+
+def test_bad_config_is_a_clear_error(tmp_path: Path) -> None:
+    bad = tmp_path / "fc.yaml"
+    bad.write_text("observer:\n  delta: -1.0\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs_scripts.cli", "paper", "--in-process", "--out", str(tmp_path / "r"),
+         "--fc-config", str(bad)],
+        capture_output=True, text=True, timeout=120, check=False,
+    )
+    assert proc.returncode == 2
+    assert "observer.delta = -1.0: Input should be greater than 0" in proc.stderr
