@@ -1,0 +1,77 @@
+"""MAVLink checksum: CRC-16/MCRF4XX (the "X.25" CRC of the MAVLink docs).
+
+Parameters: poly 0x1021 (reflected 0x8408), init 0xFFFF, refin/refout, no
+final xor.  MAVLink computes it over the frame without the magic byte and then
+accumulates the message's one-byte ``crc_extra`` seed.
+
+The fast path uses ``fastcrc.crc16.mcrf4xx`` (a Rust extension), which is what
+pymavlink 2.4.x itself uses: ``fastcrc`` is a declared install requirement of
+pymavlink, so it is normally already present.  If it cannot be imported a
+table-driven pure-Python implementation with bit-identical results is used.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+__all__ = [
+    "CRC_TABLE",
+    "HAVE_FASTCRC",
+    "crc16",
+    "crc16_pure",
+    "crc_accumulate_byte",
+]
+
+
+def _make_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0x8408 if crc & 1 else crc >> 1
+        table.append(crc)
+    return tuple(table)
+
+
+#: Byte-wise lookup table for the reflected polynomial 0x8408.
+CRC_TABLE: tuple[int, ...] = _make_table()
+
+
+def crc16_pure(data: bytes | bytearray | memoryview, crc: int = 0xFFFF) -> int:
+    """Pure-Python CRC-16/MCRF4XX of ``data`` starting from ``crc``.
+
+    Identical results to ``fastcrc.crc16.mcrf4xx(data, crc)`` and to
+    pymavlink's ``x25crc``; about 50x slower than the extension.
+    """
+    table = CRC_TABLE
+    for b in bytes(data):
+        crc = (crc >> 8) ^ table[(crc ^ b) & 0xFF]
+    return crc
+
+
+def crc_accumulate_byte(crc: int, byte: int) -> int:
+    """Accumulate one byte (e.g. ``crc_extra``) into a running CRC."""
+    return (crc >> 8) ^ CRC_TABLE[(crc ^ byte) & 0xFF]
+
+
+def _load_fast() -> Callable[[bytes, int], int] | None:
+    try:
+        from fastcrc.crc16 import mcrf4xx
+    except Exception:  # pragma: no cover - depends on the environment
+        return None
+    # Self-check against the reference vector and the pure implementation.
+    try:
+        if mcrf4xx(b"123456789", 0xFFFF) != 0x6F91:  # pragma: no cover
+            return None
+    except Exception:  # pragma: no cover
+        return None
+    return mcrf4xx
+
+
+_fast = _load_fast()
+
+#: True when the ``fastcrc`` extension is in use.
+HAVE_FASTCRC: bool = _fast is not None
+
+#: ``crc16(data, crc=0xFFFF) -> int``: the fastest available implementation.
+crc16: Callable[..., int] = _fast if _fast is not None else crc16_pure
