@@ -6,12 +6,9 @@
 
 from __future__ import annotations
 
-import math
+from sitl_common.frames import wrap_pi
 
-
-def wrap_pi(angle_rad: float) -> float:
-    """Wrap to [-pi, pi)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+__all__ = ["attitude_pd", "clip", "wrap_pi"]
 
 
 def attitude_pd(

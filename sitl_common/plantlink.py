@@ -1,0 +1,123 @@
+"""The plant link's message contract: what simlink sends, what fc answers, and how each field maps.
+
+One lockstep exchange at simulated time ``t`` (microseconds since simlink started):
+
+- simlink -> fc, one UDP datagram: ``HIL_SENSOR`` then ``ODOMETRY``, both with ``time_usec = t``.
+  ODOMETRY carries the true state in float precision (HIL_STATE_QUATERNION and HIL_GPS would quantise
+  position to ~1 cm and velocity to ~1 cm/s): ``frame_id = child_frame_id = MAV_FRAME_LOCAL_NED``, so
+  x, y, z is NED position (m) and vx, vy, vz NED velocity (m/s); ``q`` the attitude (w, x, y, z) of body FRD in
+  NED; roll/pitch/yawspeed the FRD body rates (rad/s). HIL_SENSOR carries the IMU's specific force (FRD, m/s^2),
+  gyro (FRD, rad/s), a magnetometer (gauss), barometric pressure (hPa) and pressure altitude (m).
+- fc -> simlink: ``HIL_ACTUATOR_CONTROLS`` with the same ``time_usec``; ``controls[0..3]`` are the paper's
+  U1..U4 clipped to +-u_M and normalised by u_M (``U1 / u_M`` in [0, 1], ``U2..4 / u_M`` in [-1, 1]); the rest
+  zero. ``mode`` has MAV_MODE_FLAG_SAFETY_ARMED (128) set while armed; ``flags`` = 1 (LOCKSTEP).
+
+simlink holds the vehicle at its initial state until the first controls with the armed flag arrive; the
+step they answer is case time 0. Both sides import this module; neither imports the other.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from mavlean import Encoder, Frame
+from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
+from sitl_common import frames
+
+MAV_FRAME_LOCAL_NED = 1
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP = 1
+HIL_SENSOR_ALL_FIELDS = 0x1FFF
+ZERO_CONTROLS_12 = (0.0,) * 12
+STANDARD_GRAVITY = 9.80665
+# A mid-latitude field (gauss) in NED; the simulated magnetometer rotates it into the body frame.
+EARTH_FIELD_NED_GAUSS = (0.21, 0.01, 0.42)
+
+Vec3 = tuple[float, float, float]
+ID_STATE = MSG_ID_ODOMETRY
+ID_SENSOR = MSG_ID_HIL_SENSOR
+ID_CONTROLS = MSG_ID_HIL_ACTUATOR_CONTROLS
+
+
+class PlantState(NamedTuple):
+    """The true state as the flight controller receives it, back in the paper's frame (ENU, ZYX Euler)."""
+
+    time_usec: int
+    pos: Vec3
+    vel: Vec3
+    att: Vec3
+    euler_rates: Vec3
+
+
+def encode_state(
+    enc: Encoder,
+    *,
+    time_usec: int,
+    state: tuple[float, ...],
+    accel_enu: Vec3,
+    gravity_mps2: float,
+) -> bytes:
+    """One datagram: HIL_SENSOR + ODOMETRY for the paper-frame 12-state ``state`` at ``time_usec``.
+
+    ``accel_enu`` is the true acceleration (m/s^2, ENU) for the IMU's specific force.
+    """
+    pos = (state[0], state[1], state[2])
+    att = (state[3], state[4], state[5])
+    vel = (state[6], state[7], state[8])
+    rates = (state[9], state[10], state[11])
+    roll, pitch, yaw = frames.euler_enu_to_ned(att)
+    q = frames.quat_from_euler(roll, pitch, yaw)
+    n, e, d = frames.enu_to_ned(pos)
+    vn, ve, vd = frames.enu_to_ned(vel)
+    p, qr, r = frames.flu_to_frd(frames.body_rates_flu(att, rates))
+    specific = (accel_enu[0], accel_enu[1], accel_enu[2] + gravity_mps2)
+    ax, ay, az = frames.flu_to_frd(frames.rotate_world_to_body(att, specific))
+    mag_enu = frames.ned_to_enu(EARTH_FIELD_NED_GAUSS)
+    mx, my, mz = frames.flu_to_frd(frames.rotate_world_to_body(att, mag_enu))
+    altitude = pos[2]
+    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * altitude) ** 5.25588
+    sensor = enc.hil_sensor(
+        time_usec=time_usec, xacc=ax, yacc=ay, zacc=az, xgyro=p, ygyro=qr, zgyro=r, xmag=mx, ymag=my, zmag=mz,
+        abs_pressure=pressure_hpa, diff_pressure=0.0, pressure_alt=altitude, temperature=15.0,
+        fields_updated=HIL_SENSOR_ALL_FIELDS, id=0,
+    )
+    odometry = enc.odometry(
+        time_usec=time_usec, frame_id=MAV_FRAME_LOCAL_NED, child_frame_id=MAV_FRAME_LOCAL_NED, x=n, y=e, z=d, q=q,
+        vx=vn, vy=ve, vz=vd, rollspeed=p, pitchspeed=qr, yawspeed=r,
+    )
+    return sensor + odometry
+
+
+def decode_state(frame: Frame) -> PlantState:
+    """An ODOMETRY frame (decoded by ``mavlean.Parser``) -> the paper-frame state."""
+    f = frame.fields
+    q = f.q
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) or 1.0
+    roll, pitch, yaw = frames.euler_from_quat((q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm))
+    att = frames.euler_ned_to_enu((roll, pitch, yaw))
+    rates_flu = frames.frd_to_flu((f.rollspeed, f.pitchspeed, f.yawspeed))
+    return PlantState(
+        time_usec=f.time_usec,
+        pos=frames.ned_to_enu((f.x, f.y, f.z)),
+        vel=frames.ned_to_enu((f.vx, f.vy, f.vz)),
+        att=att,
+        euler_rates=frames.euler_rates_from_body(att, rates_flu),
+    )
+
+
+def encode_controls(enc: Encoder, *, time_usec: int, controls: tuple[float, ...], armed: bool) -> bytes:
+    """HIL_ACTUATOR_CONTROLS answering the state stamped ``time_usec``."""
+    return enc.hil_actuator_controls(
+        time_usec=time_usec,
+        controls=(*controls, *ZERO_CONTROLS_12),
+        mode=MAV_MODE_FLAG_SAFETY_ARMED if armed else 0,
+        flags=HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP,
+    )
+
+
+def decode_controls(frame: Frame) -> tuple[int, tuple[float, float, float, float], bool]:
+    """A HIL_ACTUATOR_CONTROLS frame -> (time_usec, normalised U1..U4, armed)."""
+    f = frame.fields
+    c = f.controls
+    return f.time_usec, (c[0], c[1], c[2], c[3]), bool(f.mode & MAV_MODE_FLAG_SAFETY_ARMED)

@@ -1,0 +1,91 @@
+"""ENU <-> NED and the plant-link encoding: round trips against rotation matrices and pymavlink."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from mavlean import Encoder, Parser
+from sitl_common import frames, plantlink
+
+
+def _rot(phi: float, theta: float, psi: float) -> np.ndarray:
+    def rx(a: float) -> np.ndarray:
+        return np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+
+    def ry(a: float) -> np.ndarray:
+        return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+
+    def rz(a: float) -> np.ndarray:
+        return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+
+    return rz(psi) @ ry(theta) @ rx(phi)
+
+
+def test_euler_mapping_matches_the_rotation_matrices() -> None:
+    rng = np.random.default_rng(3)
+    t = np.array([[0, 1, 0], [1, 0, 0], [0, 0, -1.0]])
+    tb = np.diag([1.0, -1.0, -1.0])
+    for _ in range(200):
+        att = tuple(rng.uniform([-1.2, -1.2, -math.pi], [1.2, 1.2, math.pi]))
+        r_ned = t @ _rot(*att) @ tb
+        roll, pitch, yaw = frames.euler_enu_to_ned(att)
+        assert np.allclose(r_ned, _rot(roll, pitch, yaw), atol=1e-12)
+        back = frames.euler_ned_to_enu((roll, pitch, yaw))
+        assert back[0:2] == pytest.approx(att[0:2], abs=1e-12)
+        assert frames.wrap_pi(back[2] - att[2]) == pytest.approx(0.0, abs=1e-12)
+        q = frames.quat_from_euler(roll, pitch, yaw)
+        assert frames.euler_from_quat(q) == pytest.approx((roll, pitch, yaw), abs=1e-9)
+
+
+def test_body_rates_round_trip_and_match_the_kinematics() -> None:
+    rng = np.random.default_rng(4)
+    h = 1e-6
+    for _ in range(100):
+        att = rng.uniform(-1.0, 1.0, 3)
+        rates = rng.uniform(-2.0, 2.0, 3)
+        w = frames.body_rates_flu(tuple(att), tuple(rates))
+        # Skew of R^T dR/dt is the body rate.
+        r0, r1 = _rot(*att), _rot(*(att + h * rates))
+        omega = (r0.T @ (r1 - r0)) / h
+        assert (omega[2, 1], omega[0, 2], omega[1, 0]) == pytest.approx(w, abs=1e-5)
+        assert frames.euler_rates_from_body(tuple(att), w) == pytest.approx(tuple(rates), abs=1e-12)
+
+
+def test_vectors_and_yaw() -> None:
+    assert frames.enu_to_ned((1.0, 2.0, 3.0)) == (2.0, 1.0, -3.0)
+    assert frames.ned_to_enu(frames.enu_to_ned((1.0, 2.0, 3.0))) == (1.0, 2.0, 3.0)
+    assert frames.yaw_enu_to_ned(0.0) == pytest.approx(math.pi / 2)  # facing East
+    assert frames.yaw_enu_to_ned(math.pi / 2) == pytest.approx(0.0)  # facing North
+    assert frames.rotate_world_to_body((0.0, 0.0, math.pi / 2), (0.0, 1.0, 0.0)) == pytest.approx((1.0, 0.0, 0.0))
+
+
+def test_state_round_trip_through_the_wire() -> None:
+    state = (1.5, -2.25, 10.0, 0.2, -0.3, 1.1, 0.5, -0.25, 1.0, 0.1, -0.2, 0.3)
+    datagram = plantlink.encode_state(Encoder(1, 1), time_usec=123_456_000, state=state, accel_enu=(0.0, 0.0, 0.0),
+                                      gravity_mps2=9.8)
+    parser = Parser()
+    got = parser.feed(datagram)
+    assert [f.msg_id for f in got] == [plantlink.ID_SENSOR, plantlink.ID_STATE]
+    decoded = plantlink.decode_state(got[1])
+    assert decoded.time_usec == 123_456_000
+    flat = (*decoded.pos, *decoded.att, *decoded.vel, *decoded.euler_rates)
+    assert flat == pytest.approx(state, abs=2e-6)  # float32 on the wire
+    # pymavlink reads the same datagram; the IMU at rest-in-acceleration-free flight shows gravity in body axes.
+    mav = mavlink.MAVLink(None)
+    msgs = mav.parse_buffer(datagram)
+    sensor = msgs[0]
+    assert math.sqrt(sensor.xacc**2 + sensor.yacc**2 + sensor.zacc**2) == pytest.approx(9.8, rel=1e-6)
+    assert msgs[1].get_type() == "ODOMETRY" and msgs[1].z == pytest.approx(-10.0)
+
+
+def test_controls_round_trip() -> None:
+    frame = Parser().feed(plantlink.encode_controls(Encoder(1, 1), time_usec=42, controls=(0.3, -0.1, 0.2, 1.0),
+                                                    armed=True))[0]
+    t, controls, armed = plantlink.decode_controls(frame)
+    assert t == 42 and armed and controls == pytest.approx((0.3, -0.1, 0.2, 1.0), abs=1e-7)
+    frame = Parser().feed(plantlink.encode_controls(Encoder(1, 1), time_usec=44, controls=(0.0,) * 4, armed=False))[0]
+    assert plantlink.decode_controls(frame)[2] is False
