@@ -1,6 +1,11 @@
-"""``sitl``: the project's command line. Subcommands:
+"""``sitl``: the project's command line.
 
-- ``sitl paper --in-process --out results/``: the paper's five cases, PD and PD+ESO, metrics/report/figures.
+- ``sitl paper [--in-process] --out results/``: the paper's five cases, PD and PD+ESO: metrics, report, figures.
+  Without ``--in-process`` every case is flown through the SITL stack (simlink + fc processes, MAVLink/UDP,
+  lockstep at ``--speed``), with the in-process reference beside it.
+- ``sitl up [--instances N] [--speed S]``: start simlink + fc, print the ports, stop on Ctrl-C.
+- ``sitl log --url udpin:0.0.0.0:14550 --out gcs.mcap``: record every MAVLink message received.
+- ``sitl report DIR... --out results/``: logs of flights -> the same metrics, report and figures.
 """
 
 from __future__ import annotations
@@ -17,14 +22,33 @@ def _paper(args: argparse.Namespace) -> int:
     from gcs_scripts.paper import run_paper
     from gcs_scripts.report import evaluate
 
-    if not args.in_process:
-        print("sitl paper: only --in-process is available in this version", file=sys.stderr)
-        return 2
-    metrics = run_paper(Path(args.out), cases=tuple(args.case or PAPER_CASES), fc_config=args.fc_config,
-                        sim_config=args.sim_config, cases_file=args.cases)
+    metrics = run_paper(Path(args.out), mode="in-process" if args.in_process else "sitl",
+                        cases=tuple(args.case or PAPER_CASES), fc_config=args.fc_config,
+                        sim_config=args.sim_config, cases_file=args.cases, speed=args.speed)
     rows = evaluate(metrics)
     met = sum(r["passed"] for r in rows)
-    print(f"{met} of {len(rows)} targets met; see {Path(args.out) / 'report.md'}")
+    print(f"{met} of {len(rows)} checks passed; see {Path(args.out) / 'report.md'}")
+    return 0
+
+
+def _up(args: argparse.Namespace) -> int:
+    from gcs_scripts.launch import sitl_up
+
+    return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None)
+
+
+def _log(args: argparse.Namespace) -> int:
+    from gcs_scripts.record import record_until_signalled
+
+    return record_until_signalled(args.url, Path(args.out), duration_s=args.duration)
+
+
+def _report(args: argparse.Namespace) -> int:
+    from gcs_scripts.paper import report_from_logs
+
+    dirs = [Path(d) for d in args.logs]
+    report_from_logs(dirs, Path(args.out), cases_file=args.cases, sim_config=args.sim_config)
+    print(f"wrote {Path(args.out) / 'metrics.json'} and {Path(args.out) / 'report.md'}")
     return 0
 
 
@@ -34,12 +58,28 @@ def main(argv: list[str] | None = None) -> int:
     paper = sub.add_parser("paper", help="fly the paper's five cases (PD and PD+ESO) and report")
     paper.add_argument("--in-process", action="store_true", help="couple controller and plant in one process")
     paper.add_argument("--out", default="results", help="output directory (default: results/)")
-    paper.add_argument("--case", action="append", choices=PAPER_CASES,
-                       help="fly only this case (repeatable)")
+    paper.add_argument("--case", action="append", choices=PAPER_CASES, help="fly only this case (repeatable)")
+    paper.add_argument("--speed", default="max", help="SITL speed factor: max (default), 0, or a number")
     paper.add_argument("--fc-config", help="flight-controller YAML over fc/defaults.yaml")
     paper.add_argument("--sim-config", help="plant YAML over simlink/defaults.yaml")
     paper.add_argument("--cases", help="cases YAML over gcs_scripts/cases.yaml")
     paper.set_defaults(func=_paper)
+    up = sub.add_parser("up", help="start simlink + fc (ground plane, landed at the origin)")
+    up.add_argument("--instances", type=int, default=1)
+    up.add_argument("--speed", default="1", help="1 = real time (default), max = as fast as possible")
+    up.add_argument("--log-dir", help="write sim.mcap and fc.mcap per vehicle here")
+    up.set_defaults(func=_up)
+    log = sub.add_parser("log", help="record every MAVLink message received to MCAP")
+    log.add_argument("--url", default="udpin:0.0.0.0:14550")
+    log.add_argument("--out", default="gcs.mcap")
+    log.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
+    log.set_defaults(func=_log)
+    report = sub.add_parser("report", help="flight log directories -> metrics.json, report.md, figures")
+    report.add_argument("logs", nargs="+", help="directories with sim.mcap, fc.mcap and run.json")
+    report.add_argument("--out", default="results")
+    report.add_argument("--cases")
+    report.add_argument("--sim-config")
+    report.set_defaults(func=_report)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

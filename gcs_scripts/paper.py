@@ -33,39 +33,86 @@ NOTES = [
 def run_paper(
     out_dir: Path,
     *,
+    mode: str = "in-process",
     cases: tuple[str, ...] = PAPER_CASES,
     fc_config: str | None = None,
     sim_config: str | None = None,
     cases_file: str | None = None,
+    speed: str = "max",
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Fly every case in-process with both controllers; write metrics.json, report.md, figures, traces."""
+    """Fly every case with both controllers (in-process, or through the SITL stack with the in-process
+    reference beside it); write metrics.json, report.md, figures and traces (and, for SITL, the logs)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "traces").mkdir(exist_ok=True)
     book = load_cases(cases_file)
-    metrics: dict[str, Any] = {"mode": "in-process", "cases": {}}
+    metrics: dict[str, Any] = {"mode": mode, "cases": {}}
+    reference: dict[str, Any] | None = {"mode": "in-process", "cases": {}} if mode == "sitl" else None
     traces: dict[tuple[str, str], Trace] = {}
     total = len(cases) * len(CONTROLLERS)
     done = 0
     for name in cases:
         metrics["cases"][name] = {}
+        if reference is not None:
+            reference["cases"][name] = {}
         for ctrl in CONTROLLERS:
+            eso = ctrl == "pd_eso"
             t0 = time.perf_counter()
-            trace = run_case(book, name, eso=ctrl == "pd_eso", fc_config=fc_config, sim_config=sim_config)
+            if mode == "sitl":
+                from gcs_scripts.sitl_flight import fly_case_sitl
+
+                trace = fly_case_sitl(book, name, eso=eso, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
+                                      speed=speed, fc_config=fc_config, sim_config=sim_config)
+            else:
+                trace = run_case(book, name, eso=eso, fc_config=fc_config, sim_config=sim_config)
             wall = time.perf_counter() - t0
             assert trace is not None
             traces[(name, ctrl)] = trace
             trace.save(str(out_dir / "traces" / f"{name}_{ctrl}.npz"))
             metrics["cases"][name][ctrl] = METRICS[name](trace)
+            if reference is not None:
+                ref_trace = run_case(book, name, eso=eso, fc_config=fc_config, sim_config=sim_config)
+                assert ref_trace is not None
+                reference["cases"][name][ctrl] = METRICS[name](ref_trace)
             done += 1
             if progress:
                 sim_s = float(trace.t_s[-1])
                 print(f"[{done}/{total}] {name:<13} {LABELS[ctrl]:<7} {sim_s:5.1f} s simulated in "
-                      f"{wall:5.2f} s ({sim_s / wall:4.0f}x)", file=sys.stderr, flush=True)
+                      f"{wall:5.2f} s wall ({mode})", file=sys.stderr, flush=True)
+    if reference is not None:
+        metrics["in_process_reference"] = reference["cases"]
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
-    (out_dir / "report.md").write_text(markdown(metrics, notes=NOTES), encoding="utf-8")
+    (out_dir / "report.md").write_text(markdown(metrics, reference=reference, notes=NOTES), encoding="utf-8")
     figures = write_figures(out_dir, traces)
     if progress:
         print(f"wrote {out_dir / 'metrics.json'}, {out_dir / 'report.md'} and {len(figures)} figures",
               file=sys.stderr)
+    return metrics
+
+
+def report_from_logs(flight_dirs: list[Path], out_dir: Path, *, cases_file: str | None = None,
+                     sim_config: str | None = None) -> dict[str, Any]:
+    """``sitl report``: flight log directories (sim.mcap, fc.mcap, run.json) -> metrics.json, report.md,
+    figures; the same metrics and report as a ``sitl paper`` run."""
+    from gcs_scripts.logs import trace_from_logs
+    from simlink.config import load_config as load_sim_config
+
+    book = load_cases(cases_file)
+    bounds = load_sim_config(sim_config).vehicle.input_bounds
+    metrics: dict[str, Any] = {"mode": "sitl", "cases": {}}
+    traces: dict[tuple[str, str], Trace] = {}
+    for flight in flight_dirs:
+        run_file = flight / "run.json"
+        if not run_file.exists():
+            raise FileNotFoundError(f"{flight}: no run.json naming the case and controller")
+        run = json.loads(run_file.read_text())
+        name, ctrl = run["case"], run["controller"]
+        trace = trace_from_logs(flight, book=book, bounds=bounds)
+        traces[(name, ctrl)] = trace
+        metrics["cases"].setdefault(name, {})[ctrl] = METRICS[name](trace)
+    complete = {n: v for n, v in metrics["cases"].items() if set(v) == set(CONTROLLERS)}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    (out_dir / "report.md").write_text(markdown({**metrics, "cases": complete}, notes=NOTES), encoding="utf-8")
+    write_figures(out_dir, traces)
     return metrics

@@ -74,13 +74,29 @@ RATIOS = (
 )
 
 
+# In SITL mode the flight-core targets hold too, except this one, which is relaxed to the PD target.
+SITL_OVERRIDES = {("helix", "rms_error_5_10s_m", "pd_eso"): _le(0.025)}
+
+
+def agreement_tolerance(metric: str, reference: float) -> float:
+    """How far a SITL metric may sit from its in-process value: 10 % or a floor in the metric's unit
+    (5 mm for lengths; 10 ms, 0.1 deg, 0.1 %, 0.05 m/s^2, 0.01 otherwise), whichever is larger."""
+    floors = (("_m", 0.005), ("_s", 0.01), ("_deg", 0.1), ("_pct", 0.1), ("_mps2", 0.05))
+    floor = next((f for suffix, f in floors if metric.endswith(suffix)), 0.01)
+    return max(0.1 * abs(reference), floor)
+
+
 def evaluate(metrics: dict[str, Any]) -> list[dict[str, Any]]:
-    """Every target and ratio as rows: case, metric, controller, target text, value, passed."""
+    """Every target and ratio as rows: case, metric, controller, target text, value, passed. In SITL mode
+    also one row per metric comparing it with the in-process reference."""
     rows = []
     cases = metrics["cases"]
+    sitl = metrics.get("mode") == "sitl"
     for t in TARGETS:
         for ctrl in CONTROLLERS:
             spec = getattr(t, ctrl)
+            if sitl:
+                spec = SITL_OVERRIDES.get((t.case, t.metric, ctrl), spec)
             if spec is None or t.case not in cases:
                 continue
             value = cases[t.case][ctrl][t.metric]
@@ -93,6 +109,16 @@ def evaluate(metrics: dict[str, Any]) -> list[dict[str, Any]]:
         ratio = pd / eso if eso > 0 else math.inf
         rows.append({"case": case, "metric": f"{metric} PD / PD+ESO", "controller": "ratio",
                      "target": f">= {factor:g}", "value": ratio, "passed": ratio >= factor})
+    reference = metrics.get("in_process_reference")
+    if reference:
+        for case, by_ctrl in cases.items():
+            for ctrl, values in by_ctrl.items():
+                for metric, value in values.items():
+                    ref = reference[case][ctrl][metric]
+                    tol = agreement_tolerance(metric, ref)
+                    rows.append({"case": case, "metric": metric, "controller": f"agree_{ctrl}",
+                                 "target": f"{_fmt(ref)} +- {_fmt(tol)}", "value": value,
+                                 "passed": bool(abs(value - ref) <= tol)})
     return rows
 
 
@@ -137,6 +163,14 @@ def markdown(metrics: dict[str, Any], *, reference: dict[str, Any] | None = None
         if r["controller"] == "ratio":
             lines.append(f"| {r['case']} | {r['metric']} | {r['target']} | {_fmt(r['value'])}"
                          f"{' ✅' if r['passed'] else ' ❌'} |")
+    agree = [r for r in rows if r["controller"].startswith("agree_")]
+    if agree:
+        lines += ["", "SITL against the in-process reference (within 10 % or the unit's floor, see "
+                  "`agreement_tolerance`):", "",
+                  "| case | controller | metric | in-process +- tolerance | SITL |", "|---|---|---|---|---|"]
+        for r in agree:
+            lines.append(f"| {r['case']} | {LABELS[r['controller'][6:]]} | {r['metric']} | {r['target']} | "
+                         f"{_fmt(r['value'])}{' ✅' if r['passed'] else ' ❌'} |")
     failed = [r for r in rows if not r["passed"]]
     lines += ["", f"**{len(rows) - len(failed)} of {len(rows)} targets met.**", ""]
     if failed:

@@ -100,8 +100,12 @@ class McapLog:
         return channel_id
 
     def write(self, channel_id: int, t_ns: int, record: dict[str, Any]) -> None:
-        """Append ``record`` (JSON-serialisable; NaN becomes null) at log time ``t_ns``."""
-        self.write_raw(channel_id, t_ns, json.dumps(record, allow_nan=True).replace("NaN", "null").encode())
+        """Append ``record`` (JSON-serialisable; non-finite floats become null) at log time ``t_ns``."""
+        try:
+            data = json.dumps(record, allow_nan=False)
+        except ValueError:
+            data = json.dumps(_finite(record), allow_nan=False)
+        self.write_raw(channel_id, t_ns, data.encode())
 
     def write_raw(self, channel_id: int, t_ns: int, data: bytes) -> None:
         """Append an already JSON-encoded message."""
@@ -121,6 +125,16 @@ class McapLog:
             self._writer.finish()
         finally:
             self._stream.close()
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
 
 
 def read_messages(path: str | Path, topics: list[str] | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:

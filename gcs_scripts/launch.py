@@ -1,0 +1,199 @@
+"""Start and stop the SITL processes (simlink + fc) as a unit; ``sitl up``.
+
+``Stack`` spawns ``python -m simlink`` and ``python -m fc`` with the ports, configs and logs it is given, waits
+for each to report its bound ports, and stops both with SIGTERM (their logs are then complete). It never
+waits on a sleep: it waits on the processes' output lines with timeouts.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+_LISTEN = re.compile(r"simlink: listening on udp://([\d.]+):(\d+)")
+_FC = re.compile(r"^fc: ")
+
+
+class LaunchError(RuntimeError):
+    """A process of the stack failed to start or died."""
+
+
+class _Child:
+    """A subprocess whose stdout/stderr lines are collected by reader threads."""
+
+    def __init__(self, name: str, argv: list[str], *, env: dict[str, str] | None = None) -> None:
+        self.name = name
+        self.argv = argv
+        self.proc = subprocess.Popen(
+            argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1, env=env,
+            start_new_session=True,
+        )
+        self.lines: queue.Queue[tuple[str, str]] = queue.Queue()
+        self.output: list[str] = []
+        self._lock = threading.Lock()
+        for stream, tag in ((self.proc.stdout, "out"), (self.proc.stderr, "err")):
+            threading.Thread(target=self._pump, args=(stream, tag), daemon=True).start()
+
+    def _pump(self, stream: IO[str] | None, tag: str) -> None:
+        assert stream is not None
+        for line in stream:
+            line = line.rstrip("\n")
+            with self._lock:
+                self.output.append(line)
+            self.lines.put((tag, line))
+
+    def wait_line(self, pattern: re.Pattern[str], timeout_s: float) -> re.Match[str]:
+        """Block until a line matching ``pattern`` arrives (or the process dies, or the timeout passes)."""
+        deadline = _monotonic() + timeout_s
+        while True:
+            remaining = deadline - _monotonic()
+            if remaining <= 0:
+                raise LaunchError(f"{self.name}: no line matching {pattern.pattern!r} within {timeout_s} s\n"
+                                  + self.text())
+            try:
+                _, line = self.lines.get(timeout=min(remaining, 0.5))
+            except queue.Empty:
+                if self.proc.poll() is not None:
+                    raise LaunchError(f"{self.name} exited with {self.proc.returncode}\n{self.text()}") from None
+                continue
+            match = pattern.search(line)
+            if match:
+                return match
+
+    def text(self) -> str:
+        with self._lock:
+            return "\n".join(self.output)
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        """SIGTERM, then wait; SIGKILL if it does not go."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=timeout_s)
+        return self.proc.returncode
+
+
+def _monotonic() -> float:
+    import time
+
+    return time.monotonic()
+
+
+@dataclass
+class Stack:
+    """simlink + fc for one vehicle. Ports default to PX4's per-instance layout; 0 picks free ports."""
+
+    instance: int = 0
+    speed: str = "max"
+    fc_config: Path | None = None
+    sim_config: Path | None = None
+    scenario: Path | None = None
+    log_dir: Path | None = None
+    sim_port: int | None = None
+    gcs_bind: int | None = None
+    gcs_remote: str | None = None
+    api_bind: int | None = None
+    api_remote: str | None = None
+    extra_sim_args: list[str] = field(default_factory=list)
+    extra_fc_args: list[str] = field(default_factory=list)
+    sim: _Child | None = None
+    fc: _Child | None = None
+
+    def start(self, timeout_s: float = 60.0) -> Stack:
+        """Start simlink, wait for its port, start fc against it, wait for fc's start line."""
+        env = dict(os.environ)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        sim_argv = [sys.executable, "-m", "simlink", "--instance", str(self.instance), "--speed", self.speed]
+        if self.sim_port is not None:
+            sim_argv += ["--bind", f"127.0.0.1:{self.sim_port}"]
+        if self.sim_config:
+            sim_argv += ["--config", str(self.sim_config)]
+        if self.scenario:
+            sim_argv += ["--scenario", str(self.scenario)]
+        if self.log_dir:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            sim_argv += ["--log", str(self.log_dir / "sim.mcap")]
+        self.sim = _Child("simlink", sim_argv + self.extra_sim_args, env=env)
+        match = self.sim.wait_line(_LISTEN, timeout_s)
+        self.sim_port = int(match.group(2))
+        fc_argv = [sys.executable, "-m", "fc", "--instance", str(self.instance),
+                   "--sim", f"127.0.0.1:{self.sim_port}"]
+        for flag, value in (("--gcs-bind", self.gcs_bind), ("--gcs-remote", self.gcs_remote),
+                            ("--api-bind", self.api_bind), ("--api-remote", self.api_remote),
+                            ("--config", self.fc_config)):
+            if value is not None:
+                fc_argv += [flag, str(value)]
+        if self.log_dir:
+            fc_argv += ["--log", str(self.log_dir / "fc.mcap")]
+        self.fc = _Child("fc", fc_argv + self.extra_fc_args, env=env)
+        match = self.fc.wait_line(_FC, timeout_s)
+        self.fc_banner = match.string
+        return self
+
+    def alive(self) -> bool:
+        return all(c is not None and c.proc.poll() is None for c in (self.sim, self.fc))
+
+    def stop(self) -> dict[str, int]:
+        """Stop fc, then simlink (SIGTERM, logs complete); return their exit codes."""
+        codes = {}
+        for child in (self.fc, self.sim):
+            if child is not None:
+                codes[child.name] = child.stop()
+        return codes
+
+    def __enter__(self) -> Stack:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True) -> int:
+    """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies."""
+    stacks = []
+    scenario = None
+    if world_ground:
+        scenario_path = Path(log_dir or ".") / ".sitl_up_scenario.yaml"
+        scenario_path.parent.mkdir(parents=True, exist_ok=True)
+        scenario_path.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
+        scenario = scenario_path
+    stopping = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stopping.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        for i in range(instances):
+            stack = Stack(instance=i, speed=speed, scenario=scenario,
+                          log_dir=None if log_dir is None else log_dir / f"vehicle{i}")
+            stack.start()
+            stacks.append(stack)
+            print(f"vehicle {i}: system id {1 + i}; simlink udp 127.0.0.1:{stack.sim_port}; "
+                  f"{stack.fc_banner}", flush=True)
+        print("sitl up: running; Ctrl-C stops", flush=True)
+        while not stopping.wait(0.5):
+            for i, stack in enumerate(stacks):
+                if not stack.alive():
+                    print(f"sitl up: vehicle {i} died:\n{(stack.fc.text() if stack.fc else '')}\n"
+                          f"{(stack.sim.text() if stack.sim else '')}", file=sys.stderr)
+                    return 1
+        return 0
+    except LaunchError as exc:
+        print(f"sitl up: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        for stack in stacks:
+            stack.stop()

@@ -1,0 +1,67 @@
+"""The GCS-side recorder (``sitl log``): every MAVLink message received, one MCAP channel per message type.
+
+Records are pymavlink's ``to_dict()`` (field names as in the MAVLink definitions); log time is the
+recorder's wall clock (a GCS is a real-world process), and records carrying ``time_boot_ms`` or
+``time_usec`` keep it as a field, so plots can use the vehicle's simulated time.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from sitl_common.mcaplog import McapLog
+
+
+class GcsRecorder:
+    """Callable on each pymavlink message; ``close()`` finishes the MCAP file."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.log = McapLog(path)
+        self._channels: dict[str, int] = {}
+        self.count = 0
+
+    def __call__(self, msg: Any) -> None:
+        kind = msg.get_type()
+        channel = self._channels.get(kind)
+        if channel is None:
+            channel = self.log.channel(f"/mavlink/{kind}", {"title": kind, "type": "object"})
+            self._channels[kind] = channel
+        record = msg.to_dict()
+        record["_src"] = [msg.get_srcSystem(), msg.get_srcComponent()]
+        for key, value in list(record.items()):
+            if isinstance(value, bytes | bytearray):
+                record[key] = list(value)
+        self.log.write(channel, time.time_ns(), record)
+        self.count += 1
+
+    def close(self) -> None:
+        self.log.close()
+
+
+def record_until_signalled(url: str, out: Path, *, duration_s: float | None = None) -> int:
+    """``sitl log``: record everything arriving at ``url`` until Ctrl-C/SIGTERM (or ``duration_s``)."""
+    from gcs_scripts.client import Vehicle
+
+    recorder = GcsRecorder(out)
+    vehicle = Vehicle(url, on_message=recorder)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    print(f"sitl log: recording {url} -> {out}; Ctrl-C stops", flush=True)
+    end = None if duration_s is None else time.monotonic() + duration_s
+    try:
+        while not stop.is_set() and (end is None or time.monotonic() < end):
+            vehicle.recv(0.2)
+    finally:
+        recorder.close()
+        vehicle.close()
+    print(f"sitl log: {recorder.count} messages written to {out}", flush=True)
+    return 0

@@ -1,0 +1,67 @@
+"""Fly one case through the real SITL stack: simlink + fc processes, this script as the GCS over MAVLink."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import yaml
+from pydantic import TypeAdapter
+
+from gcs_scripts.cases import CaseBook
+from gcs_scripts.client import Vehicle
+from gcs_scripts.launch import Stack
+from gcs_scripts.logs import trace_from_logs
+from gcs_scripts.record import GcsRecorder
+from gcs_scripts.trace import Trace
+from simlink.config import load_config as load_sim_config
+from simlink.disturbance import Component
+from sitl_common.config import merge, read_yaml
+
+_COMPONENT = TypeAdapter(Component)
+
+
+def write_flight_files(book: CaseBook, name: str, *, eso: bool, flight_dir: Path,
+                       fc_config: str | Path | None = None) -> tuple[Path, Path]:
+    """The fc configuration (gains of the case, observer on/off) and simlink scenario for one flight."""
+    flight_dir.mkdir(parents=True, exist_ok=True)
+    case = book.cases[name]
+    user = read_yaml(fc_config) if fc_config else {}
+    fc_path = flight_dir / "fc.yaml"
+    fc_path.write_text(yaml.safe_dump(merge(user, book.controller_overrides(name, eso=eso))), encoding="utf-8")
+    scenario = {
+        "initial_position_m": list(case.initial_position_m),
+        "disturbance": [_COMPONENT.dump_python(c) for c in case.disturbance],
+        "ground": False,
+    }
+    scenario_path = flight_dir / "scenario.yaml"
+    scenario_path.write_text(yaml.safe_dump(scenario), encoding="utf-8")
+    return fc_path, scenario_path
+
+
+def fly_case_sitl(book: CaseBook, name: str, *, eso: bool, flight_dir: Path, speed: str = "max",
+                  fc_config: str | Path | None = None, sim_config: str | Path | None = None,
+                  timeout_s: float = 600.0) -> Trace:
+    """Start the stack for case ``name``, fly it from this process as a GCS would, stop, rebuild the trace."""
+    fc_path, scenario_path = write_flight_files(book, name, eso=eso, flight_dir=flight_dir, fc_config=fc_config)
+    case = book.cases[name]
+    recorder = GcsRecorder(flight_dir / "gcs.mcap")
+    vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder)
+    stack = Stack(speed=speed, fc_config=fc_path, sim_config=Path(sim_config) if sim_config else None,
+                  scenario=scenario_path, log_dir=flight_dir, sim_port=0, gcs_bind=0, api_bind=0,
+                  api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9")
+    try:
+        stack.start()
+        vehicle.wait_heartbeat(timeout_s=30.0)
+        vehicle.fly(case.trajectory, duration_s=case.duration_s, timeout_s=timeout_s)
+    finally:
+        codes = stack.stop()
+        recorder.close()
+        vehicle.close()
+        (flight_dir / "run.json").write_text(json.dumps(
+            {"case": name, "controller": "pd_eso" if eso else "pd", "speed": speed, "exit_codes": codes}, indent=2))
+        for child in (stack.sim, stack.fc):
+            if child is not None:
+                (flight_dir / f"{child.name}.out").write_text(child.text() + "\n", encoding="utf-8")
+    bounds = load_sim_config(sim_config).vehicle.input_bounds
+    return trace_from_logs(flight_dir, book=book, bounds=bounds)
