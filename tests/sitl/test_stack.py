@@ -1,0 +1,103 @@
+"""The whole stack: simlink and fc as real processes over real UDP, this test as the GCS over MAVLink."""
+
+from __future__ import annotations
+
+import functools
+import signal
+from pathlib import Path
+
+import pytest
+
+from gcs_scripts.cases import load_cases
+from gcs_scripts.client import Vehicle
+from gcs_scripts.inprocess import run_case
+from gcs_scripts.launch import Stack
+from gcs_scripts.metrics import METRICS
+from gcs_scripts.report import agreement_tolerance
+from gcs_scripts.sitl_flight import fly_case_sitl
+from sitl_common.mcaplog import read_messages
+
+pytestmark = pytest.mark.sitl
+
+
+@functools.cache
+def _reference(case: str, eso: bool) -> dict[str, float]:
+    trace = run_case(load_cases(), case, eso=eso)
+    assert trace is not None
+    return METRICS[case](trace)
+
+
+def _assert_agrees(sitl: dict[str, float], ref: dict[str, float]) -> None:
+    for key, value in ref.items():
+        assert abs(sitl[key] - value) <= agreement_tolerance(key, value), (key, sitl[key], value)
+
+
+def test_step_case_through_the_stack(tmp_path: Path) -> None:
+    book = load_cases()
+    pd = METRICS["step"](fly_case_sitl(book, "step", eso=False, flight_dir=tmp_path / "pd"))
+    eso = METRICS["step"](fly_case_sitl(book, "step", eso=True, flight_dir=tmp_path / "eso"))
+    for m in (pd, eso):
+        assert m["settle_5pct_s"] <= 3.0
+        assert m["overshoot_pct"] <= 0.5
+    assert eso["steady_error_m"] <= 0.005
+    assert eso["path_deviation_m"] <= 0.10
+    _assert_agrees(pd, _reference("step", False))
+    _assert_agrees(eso, _reference("step", True))
+    # Every log is complete and readable after the processes were stopped with SIGTERM.
+    for name in ("sim.mcap", "fc.mcap", "gcs.mcap"):
+        assert sum(1 for _ in read_messages(tmp_path / "eso" / name)) > 1000
+
+
+def test_z_gust_case_through_the_stack(tmp_path: Path) -> None:
+    book = load_cases()
+    pd = METRICS["z_gust"](fly_case_sitl(book, "z_gust", eso=False, flight_dir=tmp_path / "pd"))
+    eso = METRICS["z_gust"](fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "eso"))
+    assert pd["peak_z_m"] >= 10.5
+    assert eso["peak_deviation_m"] <= 0.03
+    assert eso["eso_90pct_s"] <= 0.15
+    assert pd["peak_deviation_m"] >= 10.0 * eso["peak_deviation_m"]
+    _assert_agrees(eso, _reference("z_gust", True))
+
+
+def _released_states(flight_dir: Path) -> list[tuple[int, tuple[float, ...]]]:
+    fc_ticks = [r for _, _, r in read_messages(flight_dir / "fc.mcap", topics=["/fc/tick"]) if r["armed"]]
+    t_arm = min(r["t_us"] for r in fc_ticks)
+    return [(r["t_us"] - t_arm, tuple(r["state"]))
+            for _, _, r in read_messages(flight_dir / "sim.mcap", topics=["/sim/state"]) if r["t_us"] >= t_arm]
+
+
+def test_lockstep_runs_are_bit_identical_at_any_speed(tmp_path: Path) -> None:
+    book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 6.0}}})
+    fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "fast", speed="max")
+    fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "slow", speed="4")
+    fast, slow = _released_states(tmp_path / "fast"), _released_states(tmp_path / "slow")
+    n = min(len(fast), len(slow))
+    assert n >= 2900  # 6 s of case time at 500 exchanges per second
+    assert fast[:n] == slow[:n]  # exact float equality: the same plant trajectory bit for bit
+
+
+def _wait_statustext(vehicle: Vehicle, text: str, timeout_s: float) -> None:
+    vehicle.wait_for(lambda m: m.get_type() == "STATUSTEXT" and text in m.text.lower(), timeout_s=timeout_s,
+                     what=f"STATUSTEXT containing {text!r}")
+
+
+def test_killing_simlink_leaves_fc_alive_and_reporting(stack_and_vehicle: tuple[Stack, Vehicle]) -> None:
+    stack, vehicle = stack_and_vehicle
+    vehicle.arm()
+    assert stack.sim is not None and stack.fc is not None
+    stack.sim.proc.send_signal(signal.SIGKILL)
+    stack.sim.proc.wait(timeout=10)
+    _wait_statustext(vehicle, "plant link lost", timeout_s=15.0)
+    vehicle.wait_heartbeat(timeout_s=5.0)  # fc keeps its heartbeat going on the wall clock
+    assert stack.fc.proc.poll() is None
+
+
+def test_killing_fc_leaves_simlink_alive_and_reporting(stack_and_vehicle: tuple[Stack, Vehicle]) -> None:
+    stack, _ = stack_and_vehicle
+    assert stack.sim is not None and stack.fc is not None
+    stack.fc.proc.send_signal(signal.SIGKILL)
+    stack.fc.proc.wait(timeout=10)
+    import re
+
+    stack.sim.wait_line(re.compile(r"not responding"), timeout_s=15.0)
+    assert stack.sim.proc.poll() is None
