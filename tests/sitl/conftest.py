@@ -7,8 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from gcs_scripts.client import Vehicle
-from gcs_scripts.launch import Stack
+# Temporary while the fc and simlink process shells are being written: remove when both land.
+pytest.importorskip("fc.app")
+pytest.importorskip("simlink.app")
+
+from gcs_scripts.client import Vehicle  # noqa: E402
+from gcs_scripts.launch import Stack  # noqa: E402
 
 
 @pytest.fixture
