@@ -26,7 +26,7 @@ class LaunchError(RuntimeError):
     """A process of the stack failed to start or died."""
 
 
-class _Child:
+class Child:
     """A subprocess whose stdout/stderr lines are collected by reader threads."""
 
     def __init__(self, name: str, argv: list[str], *, env: dict[str, str] | None = None) -> None:
@@ -107,8 +107,8 @@ class Stack:
     api_remote: str | None = None
     extra_sim_args: list[str] = field(default_factory=list)
     extra_fc_args: list[str] = field(default_factory=list)
-    sim: _Child | None = None
-    fc: _Child | None = None
+    sim: Child | None = None
+    fc: Child | None = None
 
     def start(self, timeout_s: float = 60.0) -> Stack:
         """Start simlink, wait for its port, start fc against it, wait for fc's start line."""
@@ -124,7 +124,7 @@ class Stack:
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             sim_argv += ["--log", str(self.log_dir / "sim.mcap")]
-        self.sim = _Child("simlink", sim_argv + self.extra_sim_args, env=env)
+        self.sim = Child("simlink", sim_argv + self.extra_sim_args, env=env)
         match = self.sim.wait_line(_LISTEN, timeout_s)
         self.sim_port = int(match.group(2))
         fc_argv = [sys.executable, "-m", "fc", "--instance", str(self.instance),
@@ -136,7 +136,7 @@ class Stack:
                 fc_argv += [flag, str(value)]
         if self.log_dir:
             fc_argv += ["--log", str(self.log_dir / "fc.mcap")]
-        self.fc = _Child("fc", fc_argv + self.extra_fc_args, env=env)
+        self.fc = Child("fc", fc_argv + self.extra_fc_args, env=env)
         match = self.fc.wait_line(_FC, timeout_s)
         self.fc_banner = match.string
         return self
@@ -181,8 +181,9 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
                           log_dir=None if log_dir is None else log_dir / f"vehicle{i}")
             stack.start()
             stacks.append(stack)
-            print(f"vehicle {i}: system id {1 + i}; simlink udp 127.0.0.1:{stack.sim_port}; "
-                  f"{stack.fc_banner}", flush=True)
+            assert stack.sim is not None and stack.fc is not None
+            print(f"vehicle {i}: system id {1 + i}; simlink udp 127.0.0.1:{stack.sim_port} "
+                  f"(pid {stack.sim.proc.pid}); fc pid {stack.fc.proc.pid}; {stack.fc_banner}", flush=True)
         print("sitl up: running; Ctrl-C stops", flush=True)
         while not stopping.wait(0.5):
             for i, stack in enumerate(stacks):

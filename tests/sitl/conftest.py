@@ -11,8 +11,8 @@ import pytest
 pytest.importorskip("fc.app")
 pytest.importorskip("simlink.app")
 
-from gcs_scripts.client import Vehicle  # noqa: E402
-from gcs_scripts.launch import Stack  # noqa: E402
+from gcs_scripts.client import Vehicle
+from gcs_scripts.launch import Stack
 
 
 @pytest.fixture
