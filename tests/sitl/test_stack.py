@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import re
 import signal
 from pathlib import Path
 
@@ -81,8 +82,9 @@ def _wait_statustext(vehicle: Vehicle, text: str, timeout_s: float) -> None:
                      what=f"STATUSTEXT containing {text!r}")
 
 
-def test_killing_simlink_leaves_fc_alive_and_reporting(stack_and_vehicle: tuple[Stack, Vehicle]) -> None:
-    stack, vehicle = stack_and_vehicle
+def test_killing_simlink_leaves_fc_alive_and_reporting(sitl_vehicle: Vehicle) -> None:
+    stack: Stack = sitl_vehicle.stack  # type: ignore[attr-defined]
+    vehicle = sitl_vehicle
     vehicle.arm()
     assert stack.sim is not None and stack.fc is not None
     stack.sim.proc.send_signal(signal.SIGKILL)
@@ -92,12 +94,10 @@ def test_killing_simlink_leaves_fc_alive_and_reporting(stack_and_vehicle: tuple[
     assert stack.fc.proc.poll() is None
 
 
-def test_killing_fc_leaves_simlink_alive_and_reporting(stack_and_vehicle: tuple[Stack, Vehicle]) -> None:
-    stack, _ = stack_and_vehicle
+def test_killing_fc_leaves_simlink_alive_and_reporting(sitl_vehicle: Vehicle) -> None:
+    stack: Stack = sitl_vehicle.stack  # type: ignore[attr-defined]
     assert stack.sim is not None and stack.fc is not None
     stack.fc.proc.send_signal(signal.SIGKILL)
     stack.fc.proc.wait(timeout=10)
-    import re
-
     stack.sim.wait_line(re.compile(r"not responding"), timeout_s=15.0)
     assert stack.sim.proc.poll() is None

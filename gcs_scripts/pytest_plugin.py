@@ -1,0 +1,59 @@
+"""pytest plugin: a SITL vehicle for your own mission-script tests.
+
+Installed with this package (entry point ``pytest11: sitl``), it provides the fixture ``sitl_vehicle``: a
+simlink + fc stack on free UDP ports (ground plane, landed at the origin, lockstep as fast as the machine
+allows) and a connected ``gcs_scripts.client.Vehicle`` (heartbeat already received). The stack is stopped
+after the test; its logs are in the test's ``tmp_path / "sitl"``.
+
+    def test_takeoff(sitl_vehicle):
+        sitl_vehicle.fly(lambda t: Setpoint(pos=(0.0, 0.0, 2.0)), duration_s=5.0)
+        assert sitl_vehicle.last["LOCAL_POSITION_NED"].z == pytest.approx(-2.0, abs=0.1)
+
+Mark a test with ``@pytest.mark.sitl_scenario(initial_position_m=[0, 0, 5], ground=False, speed="max")`` to
+change the world; ``fc_config`` (a mapping) overrides the flight controller's configuration.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from gcs_scripts.client import Vehicle
+from gcs_scripts.launch import Stack
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "sitl_scenario(**world): world and fc overrides for the sitl_vehicle fixture")
+
+
+@pytest.fixture
+def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Vehicle]:
+    """A connected client of a fresh SITL stack on free ports; ``.stack`` is the running ``Stack``."""
+    marker = request.node.get_closest_marker("sitl_scenario")
+    options: dict[str, Any] = dict(marker.kwargs) if marker else {}
+    speed = str(options.pop("speed", "max"))
+    fc_overrides = options.pop("fc_config", None)
+    world = {"initial_position_m": [0.0, 0.0, 0.0], "ground": True, **options}
+    root = tmp_path / "sitl"
+    root.mkdir(parents=True, exist_ok=True)
+    scenario = root / "scenario.yaml"
+    scenario.write_text(yaml.safe_dump(world), encoding="utf-8")
+    fc_config = None
+    if fc_overrides:
+        fc_config = root / "fc.yaml"
+        fc_config.write_text(yaml.safe_dump(fc_overrides), encoding="utf-8")
+    vehicle = Vehicle("udpin:127.0.0.1:0")
+    stack = Stack(speed=speed, scenario=scenario, fc_config=fc_config, log_dir=root, sim_port=0, gcs_bind=0,
+                  api_bind=0, api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9")
+    try:
+        stack.start()
+        vehicle.stack = stack  # type: ignore[attr-defined]
+        vehicle.wait_heartbeat(timeout_s=30.0)
+        yield vehicle
+    finally:
+        stack.stop()
+        vehicle.close()
