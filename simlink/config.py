@@ -1,10 +1,13 @@
-"""The plant simulator's configuration: the true vehicle, the physics rate and integrator, the world.
+"""The plant simulator's configuration: the true vehicle, the physics rate and integrator, the lockstep link;
+and the scenario the process flies (start, disturbance, ground).
 
 YAML over the shipped ``defaults.yaml``, validated (``sitl_common.config.ConfigError`` names key, value, range).
+A scenario file (``python -m simlink --scenario FILE``) is validated the same way over ``Scenario``'s defaults.
 """
 
 from __future__ import annotations
 
+import math
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -13,8 +16,9 @@ import yaml
 from pydantic import ConfigDict, Field, Strict, TypeAdapter, model_validator
 from pydantic.dataclasses import dataclass
 
+from simlink.disturbance import Component
 from simlink.plant import VehicleParams
-from sitl_common.config import load_layers
+from sitl_common.config import ConfigError, load_layers
 
 _CFG = ConfigDict(extra="forbid")
 
@@ -32,12 +36,71 @@ class PhysicsConfig:
 
 
 @dataclass(frozen=True, config=_CFG)
+class LinkConfig:
+    """The lockstep plant link (docs/sitl.md): exchange rate and the wall-clock timeouts of the loss handling."""
+
+    exchange_hz: Annotated[int, Strict(), Field(ge=1, le=100_000, description="Hz; must divide 1e6")] = 500
+    resend_timeout_ms: Annotated[float, Strict(), Field(gt=0, le=10_000, description="ms")] = 20.0
+    resend_backoff_max_s: Annotated[float, Strict(), Field(gt=0, le=60, description="s")] = 1.0
+    peer_timeout_s: Annotated[float, Strict(), Field(gt=0, le=3600, description="s")] = 2.0
+    pace_max_lag_s: Annotated[float, Strict(), Field(gt=0, le=3600, description="s")] = 0.1
+    spin_us: Annotated[float, Strict(), Field(ge=0, le=100_000, description="us")] = 500.0
+
+    @model_validator(mode="after")
+    def _whole_us(self) -> LinkConfig:
+        if 1_000_000 % self.exchange_hz:
+            raise ValueError(f"link.exchange_hz={self.exchange_hz} must divide 1000000 (whole microsecond periods)")
+        return self
+
+
+@dataclass(frozen=True, config=_CFG)
 class SimConfig:
     vehicle: VehicleParams = VehicleParams()
     physics: PhysicsConfig = PhysicsConfig()
+    link: LinkConfig = LinkConfig()
+
+    def exchange_steps(self) -> int:
+        """Physics steps per lockstep exchange; ``ConfigError`` unless physics.rate_hz is a multiple of it."""
+        rate, hz = self.physics.rate_hz, self.link.exchange_hz
+        if rate % hz:
+            raise ConfigError(
+                f"link.exchange_hz = {hz}: must divide physics.rate_hz = {rate} (whole physics steps per exchange)"
+            )
+        return rate // hz
+
+
+_Real = Annotated[float, Strict()]
+_Coord = Annotated[float, Strict(), Field(ge=-1e6, le=1e6, description="m")]
+
+
+@dataclass(frozen=True, config=_CFG)
+class Scenario:
+    """What the plant process flies: the vehicle starts at rest at ``initial_position_m`` (ENU, m) with yaw
+    ``initial_yaw_deg`` and level attitude; ``disturbance`` components act in case time (as in
+    ``gcs_scripts/cases.yaml``); ``ground`` adds the ground plane z >= 0 (``simlink.world``). The paper's cases
+    fly without ground (the default)."""
+
+    initial_position_m: tuple[_Coord, _Coord, _Coord] = (0.0, 0.0, 0.0)
+    initial_yaw_deg: Annotated[float, Strict(), Field(ge=-360.0, le=360.0, description="deg")] = 0.0
+    disturbance: tuple[Component, ...] = ()
+    ground: Annotated[bool, Strict()] = False
+
+    @model_validator(mode="after")
+    def _above_ground(self) -> Scenario:
+        z = self.initial_position_m[2]
+        if self.ground and z < 0.0:
+            raise ValueError(f"initial_position_m[2] = {z}: must be >= 0 with ground: true (z up, ground at 0)")
+        return self
+
+    @property
+    def initial_state(self) -> tuple[float, ...]:
+        """The paper-frame 12-state: at rest, level, at the initial position and yaw."""
+        x, y, z = self.initial_position_m
+        return (x, y, z, 0.0, 0.0, math.radians(self.initial_yaw_deg), *(0.0,) * 6)
 
 
 _ADAPTER = TypeAdapter(SimConfig)
+_SCENARIO = TypeAdapter(Scenario)
 
 
 def defaults_dict() -> dict[str, Any]:
@@ -48,3 +111,8 @@ def defaults_dict() -> dict[str, Any]:
 def load_config(path: str | Path | None = None, *, overrides: dict[str, Any] | None = None) -> SimConfig:
     """Defaults, then the YAML file at ``path`` (if any), then ``overrides``; validated."""
     return load_layers(_ADAPTER, defaults_dict(), path, overrides)
+
+
+def load_scenario(path: str | Path | None = None, *, overrides: dict[str, Any] | None = None) -> Scenario:
+    """``Scenario``'s defaults (origin, yaw 0, no disturbance, no ground), then the YAML at ``path``, validated."""
+    return load_layers(_SCENARIO, {}, path, overrides)

@@ -19,3 +19,10 @@ vehicle:
 physics:
   rate_hz: 1000
   integrator: rk4
+link:                          # the lockstep plant link (docs/sitl.md)
+  exchange_hz: 500             # state/controls exchanges per simulated second; must divide physics.rate_hz
+  resend_timeout_ms: 20.0      # wall ms without a valid reply before the same state is resent
+  resend_backoff_max_s: 1.0    # consecutive resends of one state double their interval up to this (wall s)
+  peer_timeout_s: 2.0          # wall s without a valid reply before "flight controller not responding"
+  pace_max_lag_s: 0.1          # --speed S: fall behind the paced clock by more than this and it is re-anchored
+  spin_us: 500.0               # faster than real time: busy-poll (yielding) this long for a reply before blocking

@@ -1,0 +1,577 @@
+"""``sitl-sim`` / ``python -m simlink``: the plant simulator process, serving the lockstep plant link over UDP.
+
+The contract is docs/sitl.md; the message contract ``sitl_common.plantlink``. In short: bind
+``127.0.0.1:4560+N``, print ``simlink: listening on udp://HOST:PORT``, wait for any MAVLink frame from the flight
+controller (fc sends HEARTBEAT to the plant port at start), then exchange: send ``HIL_SENSOR + ODOMETRY`` at
+simulated time t (starting at 0), wait for ``HIL_ACTUATOR_CONTROLS`` with ``time_usec == t``, integrate one
+exchange period (``physics.rate_hz / link.exchange_hz`` RK4 steps with the controls held), t += period, pace,
+send again. The vehicle is held at the scenario's initial state until the first controls with the armed flag;
+the step they answer is case time 0. Run until SIGINT/SIGTERM (or ``--duration`` simulated seconds); the MCAP
+log (``--log``; log time = simulated time, ``t_us * 1000`` ns) is finished on the way out and one line of
+counters goes to stderr. Exit codes: 0 normal or signalled, 2 bad arguments or configuration (the message names
+key, value and range), 1 cannot bind / open.
+
+Waiting: every wait is a select() with a timeout (resend timer, pacing deadline, 1 s while no peer); a signal
+wakes it at once (``signal.set_wakeup_fd``). Faster than real time, right after sending a state the loop
+busy-polls (yielding the core) for up to ``link.spin_us`` before blocking, because a reply normally comes far
+sooner than a blocked process is woken; a missing peer therefore costs no CPU beyond that bounded window.
+
+Identity: frames are sent as system ``1 + instance`` (the vehicle whose sensors the plant simulates; override
+with ``--system-id``), component 200 (``MAV_COMP_ID_IMU``, as PX4's Gazebo bridge sends HIL_SENSOR).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import select
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+from typing import Any, TextIO
+
+from mavlean import Encoder, Parser
+from simlink.config import Scenario, SimConfig, load_config, load_scenario
+from simlink.disturbance import Disturbance
+from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
+from simlink.plant import derivative
+from simlink.sim import Simulator
+from simlink.world import apply_ground
+from sitl_common import plantlink
+from sitl_common.config import ConfigError
+from sitl_common.mcaplog import McapLog, RecordFormat
+
+BASE_PORT = 4560
+MAV_COMP_ID_IMU = 200
+_ZERO3 = (0.0, 0.0, 0.0)
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)
+_ZERO6 = (0.0,) * 6
+_RECV_BYTES = 65536
+_IDLE_WAIT_S = 1.0
+
+STATE_FORMAT = RecordFormat(
+    "SimState",
+    [
+        ("t_us", "int"),  # simulated time (HIL time_usec) of the state
+        ("case_t_us", "int"),  # the Simulator's case time (0 until release)
+        ("released", "int"),
+        ("landed", "int"),  # ground plane: sitting on the ground (always 0 without ground)
+        ("state", 12),  # paper frame (ENU, ZYX Euler): x y z phi theta psi vx vy vz phi' theta' psi'
+        ("d", 6),  # injected disturbance at case_t_us (zeros while held)
+        ("controls", 4),  # normalised controls received for t_us
+        ("applied", 4),  # u_M tanh(control) applied over [t_us, t_us + period) (zeros while held)
+    ],
+    exact=True,
+)
+EVENT_SCHEMA: dict[str, Any] = {
+    "title": "SimEvent",
+    "type": "object",
+    "properties": {
+        "t_us": {"type": "integer"},
+        "case_t_us": {"type": "integer"},
+        "event": {"type": "string"},
+        "text": {"type": "string"},
+    },
+}
+
+
+class LinkServer:
+    """The plant process's loop: one Simulator behind one UDP socket. ``run()`` returns when stopped."""
+
+    def __init__(
+        self,
+        *,
+        config: SimConfig,
+        scenario: Scenario,
+        sock: socket.socket,
+        speed: float = 0.0,
+        system_id: int = 1,
+        component_id: int = MAV_COMP_ID_IMU,
+        log: McapLog | None = None,
+        duration_s: float | None = None,
+        quiet: bool = False,
+        err: TextIO | None = None,
+    ) -> None:
+        self.config = config
+        self.scenario = scenario
+        self.n_steps = config.exchange_steps()
+        link = config.link
+        self.period_us = 1_000_000 // link.exchange_hz
+        self.sim = Simulator(
+            params=config.vehicle,
+            initial_state=scenario.initial_state,
+            disturbance=Disturbance(scenario.disturbance),
+            physics_hz=config.physics.rate_hz,
+            integrator=config.physics.integrator,
+        )
+        self.lockstep = Lockstep(
+            period_us=self.period_us,
+            resend_timeout_s=link.resend_timeout_ms * 1e-3,
+            resend_backoff_max_s=link.resend_backoff_max_s,
+            peer_timeout_s=link.peer_timeout_s,
+        )
+        self.pacer = Pacer(speed, max_lag_s=link.pace_max_lag_s)
+        # Busy-poll for replies only when running faster than real time: at real time or slower the wake-up
+        # latency of a blocking wait does not matter and the core is better left idle.
+        self.spin_s = link.spin_us * 1e-6 if (speed == 0.0 or speed > 1.0) else 0.0
+        self.sock = sock
+        sock.setblocking(False)
+        self.encoder = Encoder(system_id, component_id)
+        self.parser = Parser(hot_ids=(plantlink.ID_CONTROLS,))
+        self.log = log
+        self.duration_us = None if duration_s is None else round(duration_s * 1e6)
+        self.quiet = quiet
+        self.err = sys.stderr if err is None else err
+        self.peer: Any = None
+        self.ground = scenario.ground
+        self.landed = self.ground and scenario.initial_state[2] <= 0.0
+        self.stopping = False
+        self.bad_datagrams = 0
+        self.other_frames = 0
+        self.invalid_controls = 0
+        self.recv_errors = 0
+        self.send_errors = 0
+        self.peer_changes = 0
+        self._damping = config.vehicle.damping()
+        self._gravity = config.vehicle.gravity_mps2
+        self._has_disturbance = bool(scenario.disturbance)
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        if log is not None:
+            self._state_ch = log.channel("/sim/state", STATE_FORMAT.schema)
+            self._event_ch = log.channel("/sim/event", EVENT_SCHEMA)
+        self._state_bytes = self._encode(0)
+
+    # --- control from outside (signal handlers) ---------------------------------------------------------------
+
+    @property
+    def wakeup_fd(self) -> int:
+        """A non-blocking fd for ``signal.set_wakeup_fd``: a signal wakes the loop at once."""
+        return self._wake_w.fileno()
+
+    def stop(self) -> None:
+        """Ask the loop to finish (safe from a signal handler)."""
+        self.stopping = True
+
+    # --- the loop ------------------------------------------------------------------------------------------
+
+    def run(self) -> None:
+        """Wait for the flight controller, then serve exchanges until ``stop()`` (or ``--duration``)."""
+        if self._wait_for_peer():
+            self._serve()
+
+    def close(self) -> None:
+        """Release the wake-up socket pair (after the signal wake-up fd has been restored)."""
+        self._wake_r.close()
+        self._wake_w.close()
+
+    def _wait_for_peer(self) -> bool:
+        """Block until any datagram with a valid MAVLink frame arrives; remember its sender."""
+        rlist = [self.sock, self._wake_r]
+        while not self.stopping:
+            ready = select.select(rlist, [], [], _IDLE_WAIT_S)[0]
+            if self._wake_r in ready:
+                self._drain_wake()
+                continue
+            if not ready:
+                continue
+            got = self._recv()
+            if got is None:
+                continue
+            data, addr = got
+            if self.parser.feed(data):
+                self.peer = addr
+                self._event("peer", f"flight controller at {_fmt_addr(addr)}")
+                return True
+            self.bad_datagrams += 1
+        return False
+
+    def _serve(self) -> None:
+        ls = self.lockstep
+        pacer = self.pacer
+        sock = self.sock
+        wake = self._wake_r
+        rlist = [sock, wake]
+        sel = select.select
+        poll = select.poll()
+        poll.register(sock, select.POLLIN)
+        poll.register(wake, select.POLLIN)
+        poll0 = poll.poll
+        wake_fd = wake.fileno()
+        spin_s = self.spin_s
+        monotonic = time.monotonic
+        sched_yield = os.sched_yield
+        feed = self.parser.feed
+        decode = plantlink.decode_controls
+        id_controls = plantlink.ID_CONTROLS
+        accept = Reply.ACCEPT
+        recovered = Reply.ACCEPT_RECOVERED
+        pending_send = True
+        while not self.stopping:
+            now = monotonic()
+            spin = 0.0
+            if pending_send:
+                wait = pacer.wait_s(ls.t_us, now)
+                if wait <= 0.0:
+                    self._send(self._state_bytes)
+                    ls.sent_state(now)
+                    pending_send = False
+                    wait = ls.deadline - now
+                    spin = spin_s
+                elif wait <= spin_s:
+                    spin = wait  # a short pacing wait: poll it out rather than oversleep in a blocking wait
+            else:
+                wait = ls.deadline - now
+                if wait <= 0.0:
+                    self._on_timeout(now)
+                    continue
+            if spin > 0.0:
+                # Bounded busy-poll, yielding the core to anything runnable: a reply usually comes within tens of
+                # microseconds, well below the wake-up latency of a blocking wait. Then block as usual.
+                end = now + min(spin, wait)
+                events = poll0(0)
+                while not events and monotonic() < end:
+                    sched_yield()
+                    events = poll0(0)
+                if events:
+                    if any(fd == wake_fd for fd, _ in events):
+                        self._drain_wake()
+                        continue
+                else:
+                    wait = now + wait - monotonic()
+                    if wait <= 0.0:
+                        continue
+                    ready = sel(rlist, [], [], wait)[0]
+                    if not ready:
+                        continue
+                    if wake in ready:
+                        self._drain_wake()
+                        continue
+            else:
+                ready = sel(rlist, [], [], wait)[0]
+                if not ready:
+                    continue
+                if wake in ready:
+                    self._drain_wake()
+                    continue
+            try:
+                data, addr = sock.recvfrom(_RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError:
+                self.recv_errors += 1
+                continue
+            frames = feed(data)
+            if not frames:
+                self.bad_datagrams += 1
+                continue
+            if addr != self.peer:
+                self._switch_peer(addr, resend=not pending_send)
+            for frame in frames:
+                if frame.msg_id != id_controls:
+                    self.other_frames += 1
+                    continue
+                t_us, controls, armed = decode(frame)
+                c0, c1, c2, c3 = controls
+                if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
+                    self.invalid_controls += 1  # NaN would poison the plant for good: refuse it, like a lost reply
+                    continue
+                reply = ls.on_controls(t_us)
+                if reply is accept or reply is recovered:
+                    if reply is recovered:
+                        self._event("peer back", "flight controller back")
+                    self._exchange(t_us, controls, armed)
+                    pending_send = True
+                    if self.duration_us is not None and ls.t_us >= self.duration_us:
+                        self.stopping = True
+
+    def _exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
+        """Controls for state t_us accepted: (release,) log, integrate one period, ground, encode state(t+T)."""
+        sim = self.sim
+        if armed and not sim.released:
+            sim.release()
+            self._event("released", "vehicle released: case time 0", t_us=t_us)
+        released = sim.released
+        if self.log is not None:
+            case_t = sim.t_us
+            if released:
+                d = sim.disturbance(case_t * 1e-6)
+                applied = sim.applied_inputs(controls)
+            else:
+                d, applied = _ZERO6, _ZERO4
+            self.log.write_raw(
+                self._state_ch,
+                t_us * 1000,
+                STATE_FORMAT.encode((t_us, case_t, released, self.landed, *sim.state, *d, *controls, *applied)),
+            )
+        sim.advance(controls, self.n_steps)
+        if released and self.ground:
+            d_z = sim.disturbance(sim.t_us * 1e-6)[2] if self._has_disturbance else 0.0
+            sim.state, landed = apply_ground(sim.state, sim.applied, params=sim.params, disturbance_z=d_z)
+            if landed != self.landed:
+                self.landed = landed
+                self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
+        self._state_bytes = self._encode(t_us + self.period_us)
+
+    def _encode(self, t_us: int) -> bytes:
+        sim = self.sim
+        if sim.released and not self.landed:
+            d = sim.disturbance(sim.t_us * 1e-6) if self._has_disturbance else _ZERO6
+            accel = derivative(sim.state, sim.applied, d, damping=self._damping, gravity_mps2=self._gravity)[6:9]
+        else:
+            accel = _ZERO3  # held before release, or sitting on the ground: the support carries the weight
+        return plantlink.encode_state(
+            self.encoder, time_usec=t_us, state=sim.state, accel_enu=accel, gravity_mps2=self._gravity
+        )
+
+    # --- rare paths ----------------------------------------------------------------------------------------
+
+    def _on_timeout(self, now: float) -> None:
+        ls = self.lockstep
+        action = ls.on_timeout(now)
+        if action & Timeout.PEER_LOST:
+            silent = ls.waiting_for(now)
+            self._event("peer lost", f"flight controller not responding for {silent:.1f} s")
+        if action & Timeout.RESEND:
+            self._send(self._state_bytes)
+
+    def _switch_peer(self, addr: Any, *, resend: bool) -> None:
+        old = self.peer
+        self.peer = addr
+        self.peer_changes += 1
+        self._event("peer changed", f"flight controller moved from {_fmt_addr(old)} to {_fmt_addr(addr)}")
+        if resend:
+            # The new fc is waiting for state: give it the current one now, and restart the resend timer.
+            self._send(self._state_bytes)
+            self.lockstep.sent_state(time.monotonic())
+
+    def _send(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.peer)
+        except OSError:
+            self.send_errors += 1  # a lost packet as far as lockstep is concerned: the resend timer covers it
+
+    def _recv(self) -> tuple[bytes, Any] | None:
+        try:
+            return self.sock.recvfrom(_RECV_BYTES)
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError:
+            self.recv_errors += 1
+            return None
+
+    def _drain_wake(self) -> None:
+        try:
+            while self._wake_r.recv(4096):
+                pass
+        except OSError:
+            pass
+
+    def _event(self, event: str, text: str, *, t_us: int | None = None) -> None:
+        t = self.lockstep.t_us if t_us is None else t_us
+        if not self.quiet:
+            print(f"simlink: {text} (t_us={t})", file=self.err, flush=True)
+        if self.log is not None:
+            self.log.write(
+                self._event_ch, t * 1000, {"t_us": t, "case_t_us": self.sim.t_us, "event": event, "text": text}
+            )
+
+    def counters(self) -> dict[str, int]:
+        """Everything counted so far (the exit line prints these)."""
+        ls = self.lockstep
+        p = self.parser
+        return {
+            "exchanges": ls.exchanges,
+            "resends": ls.resends,
+            "stale": ls.counts[Reply.STALE],
+            "duplicate": ls.counts[Reply.DUPLICATE],
+            "future": ls.counts[Reply.FUTURE],
+            "invalid_controls": self.invalid_controls,
+            "bad_datagrams": self.bad_datagrams,
+            "bad_frames": p.bad_crc + p.truncated + p.unknown_id + p.bad_flags,
+            "bad_crc": p.bad_crc,
+            "truncated": p.truncated,
+            "unknown_id": p.unknown_id,
+            "bad_flags": p.bad_flags,
+            "garbage_bytes": p.garbage_bytes,
+            "other_frames": self.other_frames,
+            "peer_changes": self.peer_changes,
+            "send_errors": self.send_errors,
+            "recv_errors": self.recv_errors,
+            "t_us": ls.t_us,
+            "case_t_us": self.sim.t_us,
+        }
+
+    def counters_line(self) -> str:
+        """One line: ``simlink: exchanges=N resends=N stale=N ...`` (bad_frames = bad_crc + truncated +
+        unknown_id + bad_flags from the Parser; bad_datagrams = datagrams without a single valid frame)."""
+        return "simlink: " + " ".join(f"{k}={v}" for k, v in self.counters().items())
+
+
+def _fmt_addr(addr: Any) -> str:
+    if addr is None:
+        return "(none)"
+    host, port = addr[0], addr[1]
+    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+
+
+# --- command line --------------------------------------------------------------------------------------------
+
+
+def parse_speed(text: str) -> float:
+    """``max`` or ``0`` -> 0.0 (as fast as possible); a positive number -> that factor (1 = real time)."""
+    if text.strip().lower() == "max":
+        return 0.0
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speed = {text!r}: expected max, 0 or a positive number") from None
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"--speed = {text!r}: must be max, 0 or a positive finite number")
+    return value
+
+
+def parse_bind(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (``[v6addr]:PORT`` for IPv6) -> (host, port); port 0 asks the OS for a free one."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise argparse.ArgumentTypeError(f"--bind = {text!r}: expected HOST:PORT, e.g. 127.0.0.1:4560")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    try:
+        number = int(port)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--bind = {text!r}: port {port!r} is not an integer") from None
+    if not 0 <= number <= 65535:
+        raise argparse.ArgumentTypeError(f"--bind = {text!r}: port must be in 0..65535")
+    return host, number
+
+
+def _u8(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= value <= 255:
+        raise argparse.ArgumentTypeError(f"{value} must be in 0..255")
+    return value
+
+
+def _instance(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= value <= 254:
+        raise argparse.ArgumentTypeError(f"{value} must be in 0..254")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"{value} must be a positive finite number")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sitl-sim",
+        description="The quadrotor plant simulator: serves the lockstep HIL link (docs/sitl.md) over UDP.",
+    )
+    p.add_argument("--config", metavar="FILE", help="plant YAML over simlink/defaults.yaml")
+    p.add_argument("--scenario", metavar="FILE",
+                   help="scenario YAML: initial_position_m [x,y,z] (ENU), initial_yaw_deg, disturbance [...], ground")
+    p.add_argument("--instance", type=_instance, default=0, metavar="N", help="vehicle instance: port 4560+N")
+    p.add_argument("--bind", type=parse_bind, metavar="HOST:PORT",
+                   help="UDP address to serve on (default 127.0.0.1:4560+N; port 0 = any free port)")
+    p.add_argument("--speed", type=parse_speed, default=0.0, metavar="S",
+                   help="pace at S x real time (1 = real time); max or 0 = as fast as possible (default)")
+    p.add_argument("--log", metavar="PATH.mcap", help="write /sim/state (every exchange) and /sim/event to MCAP")
+    p.add_argument("--exchange-hz", type=int, default=None, metavar="HZ",
+                   help="lockstep exchanges per simulated second (default link.exchange_hz, 500)")
+    p.add_argument("--system-id", type=_u8, default=None, metavar="ID", help="MAVLink system id (default 1+N)")
+    p.add_argument("--component-id", type=_u8, default=MAV_COMP_ID_IMU, metavar="ID",
+                   help=f"MAVLink component id (default {MAV_COMP_ID_IMU}, MAV_COMP_ID_IMU)")
+    p.add_argument("--duration", type=_positive, default=None, metavar="S",
+                   help="exit 0 after S simulated seconds of exchanges (default: run until signalled)")
+    p.add_argument("--quiet", action="store_true", help="no event lines on stderr (the counters line remains)")
+    return p
+
+
+def _bind(host: str, port: int) -> socket.socket:
+    info = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM, proto=socket.IPPROTO_UDP)
+    family, kind, proto, _, addr = info[0]
+    sock = socket.socket(family, kind, proto)
+    try:
+        sock.bind(addr)
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
+def _warm_up(config: SimConfig, n_steps: int) -> None:
+    """Load the compiled kernel (numba cache) before listening, so the first exchange is not slow."""
+    sim = Simulator(params=config.vehicle, physics_hz=config.physics.rate_hz, integrator=config.physics.integrator)
+    sim.release()
+    sim.advance((0.25, 0.0, 0.0, 0.0), n_steps)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    err = sys.stderr
+    overrides = {"link": {"exchange_hz": args.exchange_hz}} if args.exchange_hz is not None else None
+    try:
+        config = load_config(args.config, overrides=overrides)
+        n_steps = config.exchange_steps()
+        scenario = load_scenario(args.scenario)
+    except ConfigError as exc:
+        print(f"simlink: configuration error:\n{exc}", file=err)
+        return 2
+    host, port = args.bind if args.bind is not None else ("127.0.0.1", BASE_PORT + args.instance)
+    system_id = args.system_id if args.system_id is not None else 1 + args.instance
+    _warm_up(config, n_steps)
+    try:
+        sock = _bind(host, port)
+    except OSError as exc:
+        print(f"simlink: cannot bind udp://{host}:{port}: {exc}", file=err)
+        return 1
+    log = None
+    try:
+        if args.log:
+            try:
+                log = McapLog(Path(args.log))
+            except OSError as exc:
+                print(f"simlink: cannot open log {args.log}: {exc}", file=err)
+                return 1
+        server = LinkServer(config=config, scenario=scenario, sock=sock, speed=args.speed, system_id=system_id,
+                            component_id=args.component_id, log=log, duration_s=args.duration, quiet=args.quiet,
+                            err=err)
+
+        def _on_signal(signum: int, frame: object) -> None:
+            server.stop()
+
+        previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        old_fd = signal.set_wakeup_fd(server.wakeup_fd, warn_on_full_buffer=False)
+        try:
+            bound = sock.getsockname()
+            print(f"simlink: listening on udp://{_fmt_addr(bound)}", flush=True)
+            server.run()
+        finally:
+            signal.set_wakeup_fd(old_fd)
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+            server.close()
+        print(server.counters_line(), file=err, flush=True)
+        return 0
+    finally:
+        if log is not None:
+            log.close()
+        sock.close()

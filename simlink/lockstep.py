@@ -1,0 +1,175 @@
+"""The lockstep protocol of the plant link (docs/sitl.md) as pure state machines: no sockets, no clock.
+
+``Lockstep`` decides what a reply means and when to resend; ``Pacer`` says how long to wait before sending the
+state for simulated time t at a speed factor. Wall time is passed in (seconds, any monotonic origin), so both are
+unit-tested with a fake clock; ``simlink.app`` drives them from its socket loop.
+
+One exchange: state(t) is sent (``sent_state``); the reply ``HIL_ACTUATOR_CONTROLS`` with ``time_usec == t``
+is accepted (``on_controls`` -> ``ACCEPT``) and t advances by one period; every other reply is classified and
+ignored: ``DUPLICATE`` answers the state accepted last (fc answering a resend it had already answered),
+``STALE`` is older still, ``FUTURE`` answers a state that was never sent. Without a valid reply the caller
+resends the same state bytes at ``deadline`` (``on_timeout``); consecutive resends of one state double their
+interval from the resend timeout up to ``resend_backoff_max_s``, so a missing peer costs a few wake-ups a second.
+``peer_timeout_s`` (wall) after the state went out without a valid reply the peer is reported lost, once
+(``PEER_LOST``); the first valid reply after that is ``ACCEPT_RECOVERED``.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum, IntFlag
+
+
+class Reply(IntEnum):
+    """What a received ``HIL_ACTUATOR_CONTROLS`` is, relative to the state being waited for."""
+
+    ACCEPT = 0
+    ACCEPT_RECOVERED = 1  # accepted, and the peer had been reported lost
+    DUPLICATE = 2
+    STALE = 3
+    FUTURE = 4
+
+
+class Timeout(IntFlag):
+    """What ``on_timeout`` asks the caller to do (both may be set)."""
+
+    NONE = 0
+    RESEND = 1  # send the current state bytes again
+    PEER_LOST = 2  # report the peer lost (once per loss)
+
+
+class Lockstep:
+    """The server side of the lockstep link. ``t_us`` is the simulated time of the current state."""
+
+    __slots__ = (
+        "_interval_s",
+        "_lost_at_s",
+        "_resend_at_s",
+        "_sent_s",
+        "awaiting",
+        "backoff_max_s",
+        "counts",
+        "exchanges",
+        "peer_lost",
+        "peer_timeout_s",
+        "period_us",
+        "resend_timeout_s",
+        "resends",
+        "t_us",
+    )
+
+    def __init__(
+        self,
+        *,
+        period_us: int,
+        resend_timeout_s: float = 0.02,
+        resend_backoff_max_s: float = 1.0,
+        peer_timeout_s: float = 2.0,
+        t0_us: int = 0,
+    ) -> None:
+        if period_us <= 0:
+            raise ValueError(f"period_us must be positive, got {period_us}")
+        if not (resend_timeout_s > 0 and resend_backoff_max_s > 0 and peer_timeout_s > 0):
+            raise ValueError("timeouts must be positive")
+        self.period_us = int(period_us)
+        self.resend_timeout_s = float(resend_timeout_s)
+        self.backoff_max_s = max(float(resend_backoff_max_s), self.resend_timeout_s)
+        self.peer_timeout_s = float(peer_timeout_s)
+        self.t_us = int(t0_us)
+        self.awaiting = False  # state(t_us) has been sent and not yet answered
+        self.peer_lost = False
+        self.exchanges = 0
+        self.resends = 0
+        self.counts = {Reply.DUPLICATE: 0, Reply.STALE: 0, Reply.FUTURE: 0}
+        self._interval_s = self.resend_timeout_s
+        self._resend_at_s = math.inf
+        self._lost_at_s = math.inf
+        self._sent_s = 0.0
+
+    @property
+    def deadline(self) -> float:
+        """Wall time of the next ``on_timeout`` action (inf when nothing is awaited)."""
+        if not self.awaiting:
+            return math.inf
+        return self._resend_at_s if self.peer_lost else min(self._resend_at_s, self._lost_at_s)
+
+    def waiting_for(self, now: float) -> float:
+        """Wall seconds since the current state was sent (0 when nothing is awaited)."""
+        return now - self._sent_s if self.awaiting else 0.0
+
+    def sent_state(self, now: float) -> None:
+        """State ``t_us`` went out for the first time (or to a new peer): start waiting for its reply."""
+        self.awaiting = True
+        self._sent_s = now
+        self._interval_s = self.resend_timeout_s
+        self._resend_at_s = now + self._interval_s
+        self._lost_at_s = now + self.peer_timeout_s
+
+    def on_controls(self, time_usec: int) -> Reply:
+        """Classify a reply stamped ``time_usec``; on ``ACCEPT*`` t has advanced and nothing is awaited."""
+        t = self.t_us
+        if time_usec == t and self.awaiting:
+            self.t_us = t + self.period_us
+            self.awaiting = False
+            self.exchanges += 1
+            self._resend_at_s = self._lost_at_s = math.inf
+            if self.peer_lost:
+                self.peer_lost = False
+                return Reply.ACCEPT_RECOVERED
+            return Reply.ACCEPT
+        if time_usec == t - self.period_us and self.exchanges:
+            kind = Reply.DUPLICATE
+        elif time_usec < t:
+            kind = Reply.STALE
+        else:
+            kind = Reply.FUTURE
+        self.counts[kind] += 1
+        return kind
+
+    def on_timeout(self, now: float) -> Timeout:
+        """Call when ``now >= deadline``: resend (with back-off) and/or report the peer lost."""
+        if not self.awaiting:
+            return Timeout.NONE
+        action = Timeout.NONE
+        if not self.peer_lost and now >= self._lost_at_s:
+            self.peer_lost = True
+            action |= Timeout.PEER_LOST
+        if now >= self._resend_at_s:
+            self.resends += 1
+            self._interval_s = min(2.0 * self._interval_s, self.backoff_max_s)
+            self._resend_at_s = now + self._interval_s
+            action |= Timeout.RESEND
+        return action
+
+
+class Pacer:
+    """Paces sends at ``speed`` x real time: state(t) is due at ``anchor + t / speed`` (wall seconds).
+
+    ``speed <= 0`` means as fast as possible (never wait). The anchor is set by the first call; if the sender
+    falls behind by more than ``max_lag_s`` (a stalled peer, a slow machine) the anchor moves so the lost wall
+    time is not made up in a burst. Pacing only delays sends: lockstep keeps results independent of speed.
+    """
+
+    __slots__ = ("_anchor_s", "_inv", "max_lag_s", "speed")
+
+    def __init__(self, speed: float, *, max_lag_s: float = 0.1) -> None:
+        if not speed >= 0 or math.isinf(speed):
+            raise ValueError(f"speed must be finite and >= 0 (0 = as fast as possible), got {speed}")
+        self.speed = float(speed)
+        self.max_lag_s = float(max_lag_s)
+        self._inv = 1e-6 / self.speed if self.speed > 0 else 0.0
+        self._anchor_s: float | None = None
+
+    def wait_s(self, t_us: int, now: float) -> float:
+        """Seconds to wait before sending the state for ``t_us`` (<= 0: send now)."""
+        if self._inv == 0.0:
+            return 0.0
+        offset = t_us * self._inv
+        if self._anchor_s is None:
+            self._anchor_s = now - offset
+            return 0.0
+        wait = self._anchor_s + offset - now
+        if wait < -self.max_lag_s:
+            self._anchor_s = now - offset
+            return 0.0
+        return wait
