@@ -42,7 +42,8 @@ from simlink.sim import Simulator
 from simlink.world import apply_ground
 from sitl_common import plantlink
 from sitl_common.config import ConfigError
-from sitl_common.mcaplog import McapLog, RecordFormat
+from sitl_common.logwriter import AsyncMcapLog
+from sitl_common.mcaplog import RecordFormat
 
 BASE_PORT = 4560
 MAV_COMP_ID_IMU = 200
@@ -90,7 +91,7 @@ class LinkServer:
         speed: float = 0.0,
         system_id: int = 1,
         component_id: int = MAV_COMP_ID_IMU,
-        log: McapLog | None = None,
+        log: AsyncMcapLog | None = None,
         duration_s: float | None = None,
         quiet: bool = False,
         err: TextIO | None = None,
@@ -142,7 +143,7 @@ class LinkServer:
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
         if log is not None:
-            self._state_ch = log.channel("/sim/state", STATE_FORMAT.schema)
+            self._state_ch = log.record_channel("/sim/state", STATE_FORMAT)
             self._event_ch = log.channel("/sim/event", EVENT_SCHEMA)
         self._state_bytes = self._encode(0)
 
@@ -303,10 +304,8 @@ class LinkServer:
                 applied = sim.applied_inputs(controls)
             else:
                 d, applied = _ZERO6, _ZERO4
-            self.log.write_raw(
-                self._state_ch,
-                t_us * 1000,
-                STATE_FORMAT.encode((t_us, case_t, released, self.landed, *sim.state, *d, *controls, *applied)),
+            self.log.write_record(
+                self._state_ch, t_us * 1000, (t_us, case_t, released, self.landed, *sim.state, *d, *controls, *applied)
             )
         sim.advance(controls, self.n_steps)
         if released and self.ground:
@@ -547,7 +546,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.log:
             try:
-                log = McapLog(Path(args.log))
+                log = AsyncMcapLog(Path(args.log))
             except OSError as exc:
                 print(f"simlink: cannot open log {args.log}: {exc}", file=err)
                 return 1

@@ -53,7 +53,28 @@ class RecordFormat:
                 raise ValueError(f"field {name!r}: kind must be 'int', 'float' or a positive array length")
         self._template = "{" + ",".join(parts) + "}"
         self.fields = fields
+        self.exact = exact
+        self.width = sum(kind if isinstance(kind, int) else 1 for _, kind in fields)
+        self._int_positions = tuple(self._positions(fields, "int"))
         self.schema = number_schema(title, kinds)
+
+    @staticmethod
+    def _positions(fields: list[tuple[str, int | str]], wanted: str) -> list[int]:
+        out, k = [], 0
+        for _, kind in fields:
+            if kind == wanted:
+                out.append(k)
+            k += kind if isinstance(kind, int) else 1
+        return out
+
+    def restore(self, values: tuple[float, ...]) -> tuple[float, ...]:
+        """Values that crossed a pipe as doubles: make the integer fields ints again."""
+        if not self._int_positions:
+            return values
+        out = list(values)
+        for k in self._int_positions:
+            out[k] = int(out[k])
+        return tuple(out)
 
     def encode(self, values: tuple[float, ...]) -> bytes:
         text = self._template % values

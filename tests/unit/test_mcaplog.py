@@ -35,3 +35,56 @@ def test_log_round_trip(tmp_path: Path) -> None:
     ticks = [m for m in msgs if m[0] == "/tick"]
     assert ticks[999][1] == 999_000 and ticks[999][2] == {"t_us": 999, "x": [499.5, -1.0]}
     assert next(iter(read_messages(path, topics=["/event"])))[2] == {"text": "hello"}
+
+
+def test_async_log_writes_the_same_file_from_a_child(tmp_path: Path) -> None:
+    from sitl_common.logwriter import AsyncMcapLog
+
+    path = tmp_path / "b.mcap"
+    log = AsyncMcapLog(path)
+    fmt = RecordFormat("Tick", [("t_us", "int"), ("x", 2)], exact=True)
+    ch = log.record_channel("/tick", fmt)
+    ev = log.channel("/event", {"title": "Event", "type": "object"})
+    for k in range(20_000):  # several flushes
+        log.write_record(ch, k * 1000, (k * 2000, 0.1 * k, 1 / 3))
+    log.write(ev, 7, {"text": "done"})
+    log.close()
+    log.close()
+    ticks = list(read_messages(path, topics=["/tick"]))
+    assert len(ticks) == 20_000
+    assert ticks[12345][1] == 12_345_000
+    assert ticks[12345][2] == {"t_us": 24_690_000, "x": [0.1 * 12345, 1 / 3]}  # exact doubles across the pipe
+    assert next(iter(read_messages(path, topics=["/event"])))[2] == {"text": "done"}
+
+
+def test_async_log_is_complete_when_the_writer_is_killed(tmp_path: Path) -> None:
+    import os
+    import select
+    import signal
+    import subprocess
+    import sys
+
+    script = (
+        "import os, signal\n"
+        "from sitl_common.logwriter import AsyncMcapLog\n"
+        "from sitl_common.mcaplog import RecordFormat\n"
+        f"log = AsyncMcapLog({str(tmp_path / 'c.mcap')!r})\n"
+        "print(log._proc.pid, flush=True)\n"
+        "ch = log.record_channel('/tick', RecordFormat('T', [('k', 'int')]))\n"
+        "for k in range(5000):\n"
+        "    log.write_record(ch, k, (k,))\n"
+        "log.flush()\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], check=False, timeout=60, capture_output=True, text=True)
+    assert proc.returncode == -signal.SIGKILL
+    writer_pid = int(proc.stdout.split()[0])
+    try:
+        pidfd = os.pidfd_open(writer_pid)
+    except ProcessLookupError:
+        pidfd = None  # already finished
+    if pidfd is not None:
+        ready, _, _ = select.select([pidfd], [], [], 30.0)  # wait for the orphaned writer to exit
+        os.close(pidfd)
+        assert ready, "the log writer did not finish after its parent was killed"
+    assert sum(1 for _ in read_messages(tmp_path / "c.mcap")) == 5000

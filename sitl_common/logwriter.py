@@ -1,0 +1,175 @@
+"""An MCAP log written by a child process, so the loops that log pay ~1 us per record instead of ~15 us.
+
+``AsyncMcapLog`` (in the logging process) packs records as raw doubles into a buffer and hands them to a
+child (``python -m sitl_common.logwriter PATH``) through a pipe; the child formats JSON (``RecordFormat``) and
+writes the MCAP file with ``McapLog``. The child finishes the file when the pipe closes, whichever way the
+parent ends (``close()``, SIGTERM, even SIGKILL: at most the unflushed buffer is lost), and ignores SIGINT so
+a Ctrl-C in the terminal cannot cut the file short.
+
+Pipe protocol, little-endian: ``b"C" u16 channel u32 n <n bytes JSON {topic, schema, format}>`` registers a
+channel; ``b"R" u16 channel i64 t_ns u16 count <count f64>`` is a record of a formatted channel;
+``b"J" u16 channel i64 t_ns u32 n <n bytes JSON>`` an already encoded message.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from sitl_common.mcaplog import McapLog, RecordFormat
+
+_C = struct.Struct("<cHI")
+_R = struct.Struct("<cHqH")
+_J = struct.Struct("<cHqI")
+FLUSH_BYTES = 32 * 1024
+
+
+class AsyncMcapLog:
+    """Same calls as ``McapLog`` plus ``record_channel``/``write_record``; the writing happens in a child."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._proc = subprocess.Popen([sys.executable, "-m", "sitl_common.logwriter", str(self.path)],
+                                      stdin=subprocess.PIPE, start_new_session=False)
+        assert self._proc.stdin is not None
+        self._pipe: BinaryIO = self._proc.stdin
+        self._buf = bytearray()
+        self._structs: dict[int, struct.Struct] = {}
+        self._next = 0
+        self.closed = False
+        self.messages = 0
+
+    def _register(self, topic: str, schema: dict[str, Any], fmt: RecordFormat | None) -> int:
+        ch = self._next
+        self._next += 1
+        spec = None if fmt is None else {"title": fmt.schema["title"], "fields": fmt.fields, "exact": fmt.exact}
+        body = json.dumps({"topic": topic, "schema": schema, "format": spec}).encode()
+        self._buf += _C.pack(b"C", ch, len(body)) + body
+        return ch
+
+    def channel(self, topic: str, schema: dict[str, Any]) -> int:
+        """A channel for JSON dict records (``write``/``write_raw``)."""
+        return self._register(topic, schema, None)
+
+    def record_channel(self, topic: str, fmt: RecordFormat) -> int:
+        """A channel of fixed-shape records (``write_record``), formatted by the child with ``fmt``."""
+        ch = self._register(topic, fmt.schema, fmt)
+        self._structs[ch] = struct.Struct(f"<{fmt.width}d")
+        return ch
+
+    def write_record(self, channel_id: int, t_ns: int, values: tuple[float, ...]) -> None:
+        st = self._structs[channel_id]
+        buf = self._buf
+        buf += _R.pack(b"R", channel_id, t_ns, len(values))
+        buf += st.pack(*values)
+        self.messages += 1
+        if len(buf) >= FLUSH_BYTES:
+            self.flush()
+
+    def write(self, channel_id: int, t_ns: int, record: dict[str, Any]) -> None:
+        self.write_raw(channel_id, t_ns, json.dumps(record, default=str).encode())
+
+    def write_raw(self, channel_id: int, t_ns: int, data: bytes) -> None:
+        self._buf += _J.pack(b"J", channel_id, t_ns, len(data)) + data
+        self.messages += 1
+        if len(self._buf) >= FLUSH_BYTES:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._buf and not self.closed:
+            try:
+                self._pipe.write(self._buf)
+                self._pipe.flush()
+            except (BrokenPipeError, OSError):
+                self.closed = True
+            self._buf = bytearray()
+
+    def close(self, timeout_s: float = 30.0) -> None:
+        """Flush, close the pipe and wait for the child to finish the file. Idempotent."""
+        if self.closed and self._proc.poll() is not None:
+            return
+        self.flush()
+        self.closed = True
+        with contextlib.suppress(OSError):
+            self._pipe.close()
+        try:
+            self._proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+
+
+def _read_exact(stream: BinaryIO, n: int) -> bytes | None:
+    data = stream.read(n)
+    if data is None or len(data) < n:
+        return None
+    return data
+
+
+def serve(path: str, stream: BinaryIO) -> int:
+    """The child: read the protocol from ``stream`` until EOF, write ``path``."""
+    log = McapLog(path)
+    formats: dict[int, tuple[int, RecordFormat | None, struct.Struct | None]] = {}
+    try:
+        while True:
+            kind = stream.read(1)
+            if not kind:
+                break
+            if kind == b"C":
+                head = _read_exact(stream, _C.size - 1)
+                if head is None:
+                    break
+                ch, n = struct.unpack("<HI", head)
+                body = _read_exact(stream, n)
+                if body is None:
+                    break
+                spec = json.loads(body)
+                fmt = None
+                if spec["format"] is not None:
+                    f = spec["format"]
+                    fmt = RecordFormat(f["title"], [tuple(x) for x in f["fields"]], exact=f["exact"])
+                real = log.channel(spec["topic"], spec["schema"])
+                formats[ch] = (real, fmt, None if fmt is None else struct.Struct(f"<{fmt.width}d"))
+            elif kind == b"R":
+                head = _read_exact(stream, _R.size - 1)
+                if head is None:
+                    break
+                ch, t_ns, count = struct.unpack("<HqH", head)
+                real, fmt, st = formats[ch]
+                body = _read_exact(stream, 8 * count)
+                if body is None or fmt is None or st is None:
+                    break
+                log.write_raw(real, t_ns, fmt.encode(fmt.restore(st.unpack(body))))
+            elif kind == b"J":
+                head = _read_exact(stream, _J.size - 1)
+                if head is None:
+                    break
+                ch, t_ns, n = struct.unpack("<HqI", head)
+                body = _read_exact(stream, n)
+                if body is None:
+                    break
+                log.write_raw(formats[ch][0], t_ns, body)
+            else:
+                print(f"logwriter: corrupt stream (record kind {kind!r}); closing {path}", file=sys.stderr)
+                break
+    finally:
+        log.close()
+    return 0
+
+
+def main() -> int:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # finish on EOF, not on the terminal's Ctrl-C
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the parent's close() (or its death) ends us via EOF
+    return serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=1 << 16))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
