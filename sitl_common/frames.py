@@ -115,3 +115,11 @@ def rotate_world_to_body(att: Vec3, v_world: Vec3) -> Vec3:
         r[0][1] * x + r[1][1] * y + r[2][1] * z,
         r[0][2] * x + r[1][2] * y + r[2][2] * z,
     )
+
+
+def yaw_rate_ned_to_enu(rate_radps: float) -> float:
+    """d/dt of ``yaw_ned_to_enu`` (yaw_enu = pi/2 - yaw_ned): the rate flips sign."""
+    return -rate_radps
+
+
+yaw_rate_enu_to_ned = yaw_rate_ned_to_enu

@@ -1,0 +1,66 @@
+"""The flight controller's onboard log: one MCAP file (``--log PATH.mcap``), log time = simulated time.
+
+Channels:
+
+- ``/fc/tick``, one record per controller tick (every cascade tick while armed, every exchange while
+  disarmed), formatted as JSON (``RecordFormat``) by a log-writer child process (``AsyncMcapLog``):
+  ``t_us`` (simulated us), ``case_t_us`` (``t_us - t_arm``; -1 while disarmed), ``armed`` (0/1),
+  ``meas`` (12: pos, att, vel, euler_rates; ENU, ZYX Euler), ``sp`` (10: pos 3, vel 3, acc 3, yaw; the setpoint
+  the cascade flew at this tick, the last one while disarmed), ``u_raw`` (4), ``u_clip`` (4: what was sent, times
+  u_M; zeros while disarmed), ``z1``, ``z2``, ``z3`` (6 each: the ESO states of x, y, z, roll, pitch, yaw).
+- ``/fc/event``, JSON records ``{"t_us", "event", ...}``: arm/disarm, mode changes, refusals, plant link
+  lost/restored/restarted.
+
+``close()`` finishes the file; the process calls it when SIGINT/SIGTERM stop its loop.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from sitl_common.logwriter import AsyncMcapLog
+from sitl_common.mcaplog import RecordFormat, number_schema
+
+TICK_FIELDS: list[tuple[str, int | str]] = [
+    ("t_us", "int"),
+    ("case_t_us", "int"),
+    ("armed", "int"),
+    ("meas", 12),
+    ("sp", 10),
+    ("u_raw", 4),
+    ("u_clip", 4),
+    ("z1", 6),
+    ("z2", 6),
+    ("z3", 6),
+]
+TICK_TOPIC = "/fc/tick"
+EVENT_TOPIC = "/fc/event"
+
+
+class FcLog:
+    """``tick(values)`` with the flat values of :data:`TICK_FIELDS`; ``event(t_us, name, **detail)``."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._log = AsyncMcapLog(self.path)  # formatting and writing happen in a child process
+        self._fmt = RecordFormat("fc_tick", TICK_FIELDS)
+        self._tick_ch = self._log.record_channel(TICK_TOPIC, self._fmt)
+        self._event_ch = self._log.channel(
+            EVENT_TOPIC, number_schema("fc_event", {"t_us": "integer", "event": "string", "text": "string"})
+        )
+        self._write_record = self._log.write_record
+
+    def tick(self, values: tuple[Any, ...]) -> None:
+        """One ``/fc/tick`` record; ``values[0]`` is ``t_us``."""
+        self._write_record(self._tick_ch, values[0] * 1000, values)
+
+    def event(self, t_us: int, event: str, **detail: Any) -> None:
+        self._log.write(self._event_ch, t_us * 1000, {"t_us": t_us, "event": event, **detail})
+
+    @property
+    def closed(self) -> bool:
+        return self._log.closed
+
+    def close(self) -> None:
+        self._log.close()

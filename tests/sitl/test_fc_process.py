@@ -1,0 +1,545 @@
+"""The flight-controller process end to end: ``python -m fc`` on real UDP sockets, a fake plant and a fake GCS.
+
+The fake plant speaks the plant link with mavlean (fixed states, or a background thread stepping them); the GCS
+and API sides are pymavlink. Every wait is on a condition with a timeout; nothing asserts on timing.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import queue
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from fc.commander import AutoSubMode, MainMode, px4_custom_mode
+from mavlean import Encoder, Parser
+from sitl_common import frames, plantlink
+from sitl_common.mcaplog import read_messages
+
+pytestmark = pytest.mark.sitl
+
+TIMEOUT_S = 20.0
+STEP_US = 2000
+# ENU position, ZYX Euler, velocity, Euler rates: hovering at rest, yawed.
+HOVER = (0.5, -1.0, 2.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+GRAVITY = 9.8
+THRUST_MAX = 39.2
+ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
+CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+POS_VEL_YAW_MASK = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                    | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+POS_YAW_MASK = (POS_VEL_YAW_MASK | mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+                | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+
+
+# ---- the fake plant ------------------------------------------------------------------------------------------
+@dataclass
+class Reply:
+    t_us: int
+    controls: tuple[float, float, float, float]
+    armed: bool
+    raw: bytes
+
+
+class FakePlant:
+    """simlink's side of the lockstep: learns fc's address from its HEARTBEAT, sends states, reads replies."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.enc = Encoder(1, 200)
+        self.parser = Parser()
+        self.fc_addr: tuple[str, int] | None = None
+        self.heartbeats = 0
+        self.replies: list[Reply] = []
+        self.t_us = 0
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._cond = threading.Condition()
+
+    def datagram(self, t_us: int, state: tuple[float, ...] = HOVER) -> bytes:
+        return plantlink.encode_state(self.enc, time_usec=t_us, state=state, accel_enu=(0.0, 0.0, 0.0),
+                                      gravity_mps2=GRAVITY)
+
+    def _receive(self, deadline: float) -> list[Any]:
+        """One datagram's frames (HEARTBEATs counted and fc's address learnt); [] on timeout."""
+        self.sock.settimeout(max(0.001, min(0.2, deadline - time.monotonic())))
+        try:
+            data, addr = self.sock.recvfrom(65536)
+        except TimeoutError:
+            return []
+        got = self.parser.feed(data)
+        for f in got:
+            if f.msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                self.heartbeats += 1
+                self.fc_addr = addr
+        return got
+
+    def wait_heartbeat(self, timeout: float = TIMEOUT_S, count: int = 1) -> tuple[str, int]:
+        deadline = time.monotonic() + timeout
+        target = self.heartbeats + count
+        while self.heartbeats < target:
+            assert time.monotonic() < deadline, "no HEARTBEAT from fc on the plant port"
+            self._receive(deadline)
+        assert self.fc_addr is not None
+        return self.fc_addr
+
+    def send(self, data: bytes) -> None:
+        assert self.fc_addr is not None
+        self.sock.sendto(data, self.fc_addr)
+
+    def exchange(self, t_us: int, state: tuple[float, ...] = HOVER, timeout: float = TIMEOUT_S,
+                 datagram: bytes | None = None) -> Reply:
+        """Send the state at ``t_us`` (resent every 0.2 s) until the reply with the same time arrives."""
+        if self.fc_addr is None:
+            self.wait_heartbeat()
+        data = datagram if datagram is not None else self.datagram(t_us, state)
+        deadline = time.monotonic() + timeout
+        self.send(data)
+        resend = time.monotonic() + 0.2
+        while True:
+            now = time.monotonic()
+            assert now < deadline, f"no HIL_ACTUATOR_CONTROLS for t={t_us}"
+            if now >= resend:
+                self.send(data)
+                resend = now + 0.2
+            for f in self._receive(min(deadline, resend)):
+                if f.msg_id == plantlink.ID_CONTROLS:
+                    t, controls, armed = plantlink.decode_controls(f)
+                    reply = Reply(t, controls, armed, f.raw)
+                    with self._cond:
+                        self.replies.append(reply)
+                        self._cond.notify_all()
+                    if t == t_us:
+                        return reply
+
+    def step(self, state: tuple[float, ...] = HOVER) -> Reply:
+        self.t_us += STEP_US
+        return self.exchange(self.t_us, state)
+
+    def start(self, state: tuple[float, ...] = HOVER) -> None:
+        """Step continuously in a thread until :meth:`stop` (exchanges as fast as fc answers)."""
+        self._stop.clear()
+
+        def loop() -> None:
+            while not self._stop.is_set():
+                self.step(state)
+
+        self._thread = threading.Thread(target=loop, daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(TIMEOUT_S)
+            self._thread = None
+
+    def wait_replies(self, pred: Callable[[list[Reply]], Any], what: str, timeout: float = TIMEOUT_S) -> Any:
+        """Block until ``pred(replies)`` is truthy (the stepping thread notifies each reply); return its value."""
+        with self._cond:
+            value = self._cond.wait_for(lambda: pred(self.replies), timeout)
+        assert value, f"timed out waiting for {what}"
+        return value
+
+    def first_armed(self) -> Reply:
+        return self.wait_replies(lambda rs: next((r for r in rs if r.armed), None), "an armed reply")
+
+
+# ---- the fake GCS --------------------------------------------------------------------------------------------
+class Gcs:
+    """A pymavlink ground station on its own UDP socket; keeps every message it has received."""
+
+    def __init__(self, system_id: int = 255, component_id: int = 190) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.mav = mavlink.MAVLink(None, system_id, component_id)
+        self.mav.robust_parsing = True
+        self.fc_addr: tuple[str, int] | None = None
+        self.seen: list[Any] = []
+        self._scanned = 0
+
+    def send(self, msg: Any) -> None:
+        assert self.fc_addr is not None
+        self.sock.sendto(msg.pack(self.mav), self.fc_addr)
+
+    def send_raw(self, data: bytes) -> None:
+        assert self.fc_addr is not None
+        self.sock.sendto(data, self.fc_addr)
+
+    def command(self, command: int, *params: float, target: int = 1, confirmation: int = 0) -> None:
+        p = (*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)[:7]
+        self.send(self.mav.command_long_encode(target, 1, command, confirmation, *p))
+
+    def setpoint(self, pos_ned: tuple[float, float, float], yaw: float = 0.0, *, mask: int = POS_YAW_MASK,
+                 vel: tuple[float, float, float] = (0.0, 0.0, 0.0), ms: int = 0) -> None:
+        self.send(self.mav.set_position_target_local_ned_encode(
+            ms, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, mask, *pos_ned, *vel, 0.0, 0.0, 0.0, yaw, 0.0))
+
+    def _pump(self, deadline: float) -> None:
+        self.sock.settimeout(max(0.001, min(0.2, deadline - time.monotonic())))
+        try:
+            data, _ = self.sock.recvfrom(65536)
+        except TimeoutError:
+            return
+        self.seen.extend(self.mav.parse_buffer(data) or [])
+
+    def expect(self, pred: Callable[[Any], bool], timeout: float = TIMEOUT_S, what: str = "a message") -> Any:
+        """The next message (after the last one returned) for which ``pred`` holds."""
+        deadline = time.monotonic() + timeout
+        while True:
+            while self._scanned < len(self.seen):
+                msg = self.seen[self._scanned]
+                self._scanned += 1
+                if pred(msg):
+                    return msg
+            assert time.monotonic() < deadline, f"timed out waiting for {what}"
+            self._pump(deadline)
+
+    def expect_type(self, name: str, pred: Callable[[Any], bool] = lambda m: True, **kw: Any) -> Any:
+        return self.expect(lambda m: m.get_type() == name and pred(m), what=name, **kw)
+
+    def ack(self, command: int) -> Any:
+        return self.expect_type("COMMAND_ACK", lambda m: m.command == command)
+
+    def statustext(self, contains: str) -> Any:
+        return self.expect_type("STATUSTEXT", lambda m: contains.lower() in m.text.lower())
+
+
+# ---- the process ---------------------------------------------------------------------------------------------
+@dataclass
+class Stack:
+    proc: subprocess.Popen[str]
+    plant: FakePlant
+    gcs: Gcs
+    api: Gcs
+    log: Path
+    stdout: queue.Queue[str]
+    stderr: list[str] = field(default_factory=list)
+    start_line: str = ""
+
+    def terminate(self, sig: int = signal.SIGTERM) -> int:
+        self.plant.stop()
+        self.proc.send_signal(sig)
+        return self.proc.wait(TIMEOUT_S)
+
+    def arm(self) -> Reply:
+        self.gcs.command(ARM, 1.0)
+        assert self.gcs.ack(ARM).result == mavlink.MAV_RESULT_ACCEPTED
+        return self.plant.first_armed()
+
+
+def _reader(stream: Any, sink: Callable[[str], None]) -> None:
+    for line in stream:
+        sink(line)
+
+
+def start_fc(tmp_path: Path, *extra: str) -> Stack:
+    plant, gcs, api = FakePlant(), Gcs(), Gcs()
+    log = tmp_path / "fc.mcap"
+    cmd = [sys.executable, "-m", "fc", "--sim", f"127.0.0.1:{plant.port}", "--gcs-bind", "0",
+           "--gcs-remote", f"127.0.0.1:{gcs.port}", "--api-bind", "0", "--api-remote", f"127.0.0.1:{api.port}",
+           "--system-id", "1", "--log", str(log), *extra]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    out: queue.Queue[str] = queue.Queue()
+    stack = Stack(proc, plant, gcs, api, log, out)
+    threading.Thread(target=_reader, args=(proc.stdout, out.put), daemon=True).start()
+    threading.Thread(target=_reader, args=(proc.stderr, stack.stderr.append), daemon=True).start()
+    try:
+        line = out.get(timeout=60)
+    except queue.Empty:
+        proc.kill()
+        raise AssertionError(f"fc printed no start line; stderr: {''.join(stack.stderr)}") from None
+    m = re.search(r"gcs udp://[\d.]+:(\d+)->.* api udp://[\d.]+:(\d+)->", line)
+    assert m, line
+    gcs.fc_addr = ("127.0.0.1", int(m.group(1)))
+    api.fc_addr = ("127.0.0.1", int(m.group(2)))
+    stack.start_line = line
+    return stack
+
+
+@pytest.fixture
+def stack(tmp_path: Path) -> Iterator[Stack]:
+    s = start_fc(tmp_path)
+    try:
+        yield s
+    finally:
+        s.plant.stop()
+        if s.proc.poll() is None:
+            s.proc.send_signal(signal.SIGTERM)
+            try:
+                s.proc.wait(TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                s.proc.kill()
+                s.proc.wait()
+        for sock in (s.plant.sock, s.gcs.sock, s.api.sock):
+            sock.close()
+
+
+# ---- tests ---------------------------------------------------------------------------------------------------
+def test_start_line_and_heartbeat_fields(stack: Stack) -> None:
+    line = stack.start_line
+    assert line.startswith(f"fc: plant udp://127.0.0.1:{stack.plant.port} gcs udp://0.0.0.0:")
+    assert f"->127.0.0.1:{stack.gcs.port} api udp://0.0.0.0:" in line
+    stack.plant.wait_heartbeat()  # fc announces itself to the plant before any state
+    for side in (stack.gcs, stack.api):
+        hb = side.expect_type("HEARTBEAT")
+        assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+        assert hb.type == mavlink.MAV_TYPE_QUADROTOR
+        assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
+        assert hb.custom_mode == px4_custom_mode(MainMode.AUTO, AutoSubMode.LOITER) == (4 << 16) | (3 << 24)
+        assert hb.base_mode & CUSTOM and not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert hb.system_status == mavlink.MAV_STATE_STANDBY
+
+
+def test_arm_gives_ack_armed_heartbeat_and_case_t0_at_the_arm_tick(stack: Stack) -> None:
+    stack.plant.start()
+    stack.plant.wait_replies(lambda rs: len(rs) > 10, "exchanges")
+    assert not any(r.armed for r in stack.plant.replies)
+    assert all(r.controls == (0.0, 0.0, 0.0, 0.0) for r in stack.plant.replies)  # disarmed: zero controls
+    first = stack.arm()
+    hb = stack.gcs.expect_type("HEARTBEAT", lambda m: m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb.base_mode & CUSTOM and hb.system_status == mavlink.MAV_STATE_ACTIVE
+    for side in (stack.gcs, stack.api):
+        case_t0 = side.expect_type("NAMED_VALUE_INT", lambda m: m.name == "CASE_T0")
+        assert case_t0.value * 1000 == first.t_us
+    # Hover at the held point, level: the thrust command is g (normalised by u_M) at the arm tick.
+    assert first.controls[0] == pytest.approx(GRAVITY / THRUST_MAX, abs=1e-6)
+    assert first.controls[1:] == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
+
+
+def test_offboard_is_refused_without_setpoints_and_accepted_with_them(stack: Stack) -> None:
+    gcs = stack.gcs
+    stack.plant.start()
+    stack.plant.wait_replies(len, "exchanges")
+    gcs.command(SET_MODE, CUSTOM, MainMode.OFFBOARD, 0)
+    assert gcs.ack(SET_MODE).result == mavlink.MAV_RESULT_DENIED
+    gcs.statustext("offboard")
+    # A setpoint 1 m above the hover point (NED z is down), then OFFBOARD.
+    n, e, d = frames.enu_to_ned(HOVER[0:3])
+    gcs.setpoint((n, e, d - 1.0), frames.yaw_enu_to_ned(HOVER[5]))
+    gcs.command(SET_MODE, CUSTOM, MainMode.OFFBOARD, 0)
+    assert gcs.ack(SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
+    hb = gcs.expect_type("HEARTBEAT", lambda m: m.custom_mode == px4_custom_mode(MainMode.OFFBOARD))
+    assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    first = stack.arm()
+    # Climbing to the setpoint: more thrust than hover; yaw on target: no yaw torque.
+    assert first.controls[0] > GRAVITY / THRUST_MAX + 0.05
+    assert first.controls[3] == pytest.approx(0.0, abs=1e-5)
+    # Back to a hold mode while armed.
+    gcs.command(SET_MODE, CUSTOM, MainMode.AUTO, AutoSubMode.LOITER)
+    assert gcs.ack(SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
+    gcs.expect_type("HEARTBEAT", lambda m: m.custom_mode == px4_custom_mode(MainMode.AUTO, AutoSubMode.LOITER))
+    # Unsupported modes and velocity-only setpoints are refused with a STATUSTEXT.
+    gcs.command(SET_MODE, CUSTOM, MainMode.MANUAL, 0)
+    assert gcs.ack(SET_MODE).result == mavlink.MAV_RESULT_DENIED
+    gcs.setpoint((0.0, 0.0, 0.0), mask=0b111 | (0b111 << 6) | 1024 | 2048, vel=(1.0, 0.0, 0.0))
+    gcs.statustext("velocity")
+
+
+def test_offboard_setpoint_is_propagated_from_the_arm_instant_and_flown(stack: Stack) -> None:
+    """A vertical point mass (z'' = U1 - g) flown by fc: a climb at 0.5 m/s sent once, before arming."""
+    plant, gcs = stack.plant, stack.gcs
+    dt = STEP_US * 1e-6
+    z, vz = HOVER[2], 0.0
+
+    def state() -> tuple[float, ...]:
+        return (*HOVER[0:2], z, *HOVER[3:8], vz, *HOVER[9:12])
+
+    plant.step(state())
+    gcs.setpoint(frames.enu_to_ned(HOVER[0:3]), frames.yaw_enu_to_ned(HOVER[5]), mask=POS_VEL_YAW_MASK,
+                 vel=frames.enu_to_ned((0.0, 0.0, 0.5)))
+    gcs.command(SET_MODE, CUSTOM, MainMode.OFFBOARD, 0)
+    assert gcs.ack(SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
+    gcs.command(ARM, 1.0)
+    assert gcs.ack(ARM).result == mavlink.MAV_RESULT_ACCEPTED
+    flown = 0
+    while flown < 1500:  # 3 s of case time
+        reply = plant.step(state())
+        if reply.armed:  # released at the first armed reply, then integrated with the controls held
+            vz += (reply.controls[0] * THRUST_MAX - GRAVITY) * dt
+            z += vz * dt
+            flown += 1
+    assert z == pytest.approx(HOVER[2] + 0.5 * 3.0, abs=0.05)
+    assert vz == pytest.approx(0.5, abs=0.05)
+    lpos = gcs.expect_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms * 1000 >= plant.t_us - 20_000)
+    assert lpos.z == pytest.approx(-z, abs=0.01)
+
+
+def test_exactly_one_ack_per_command_copy(stack: Stack) -> None:
+    gcs = stack.gcs
+    for confirmation in range(3):
+        gcs.command(ARM, 0.0, confirmation=confirmation)  # disarm while disarmed: accepted, no change
+    gcs.command(ARM, 1.0, target=99)  # another system: ignored, no ACK
+    gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF, target=0)  # target 0 = any; unsupported
+    gcs.send(gcs.mav.command_int_encode(1, 1, 0, mavlink.MAV_CMD_DO_REPOSITION, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert gcs.ack(mavlink.MAV_CMD_NAV_TAKEOFF).result == mavlink.MAV_RESULT_UNSUPPORTED
+    assert gcs.ack(mavlink.MAV_CMD_DO_REPOSITION).result == mavlink.MAV_RESULT_UNSUPPORTED
+    acks = [m for m in gcs.seen if m.get_type() == "COMMAND_ACK"]
+    arm_acks = [m for m in acks if m.command == ARM]
+    assert len(arm_acks) == 3
+    assert all(m.result == mavlink.MAV_RESULT_ACCEPTED for m in arm_acks)
+    assert all(m.target_system == 255 and m.target_component == 190 for m in acks)
+    assert len(acks) == 5
+    # The arm for system 99 did nothing.
+    assert not any(m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+                   for m in gcs.seen)
+
+
+def test_arming_without_plant_state_is_denied(stack: Stack) -> None:
+    stack.gcs.command(ARM, 1.0)
+    assert stack.gcs.ack(ARM).result == mavlink.MAV_RESULT_DENIED
+    stack.gcs.statustext("arming denied")
+
+
+def test_lockstep_echo_cache_stale_and_restart(stack: Stack) -> None:
+    plant = stack.plant
+    r1 = plant.exchange(10_000)
+    assert r1.t_us == 10_000 and not r1.armed
+    again = plant.exchange(10_000)  # a repeated state: the cached reply, byte for byte
+    assert again.raw == r1.raw
+    r2 = plant.exchange(12_000)
+    assert r2.raw != r1.raw
+    stack.gcs.command(ARM, 1.0)
+    assert stack.gcs.ack(ARM).result == mavlink.MAV_RESULT_ACCEPTED
+    armed = plant.exchange(14_000)
+    assert armed.armed
+    assert plant.exchange(14_000).raw == armed.raw
+    # A slightly older state is stale: no reply; the next new state is answered as usual.
+    n_before = len(plant.replies)
+    plant.send(plant.datagram(13_000))
+    r3 = plant.exchange(16_000)
+    assert r3.armed
+    assert [r.t_us for r in plant.replies[n_before:]] == [16_000]
+    # Far older: simlink restarted; fc disarms and takes the new time base.
+    restarted = plant.exchange(0)
+    assert not restarted.armed and restarted.controls == (0.0, 0.0, 0.0, 0.0)
+    stack.gcs.statustext("plant restarted")
+    assert not plant.exchange(2000).armed
+
+
+def test_telemetry_matches_the_plant_state_in_ned(stack: Stack) -> None:
+    state = (3.0, -4.0, 5.0, 0.1, -0.2, 0.3, 0.5, 0.25, -1.0, 0.0, 0.0, 0.0)
+    stack.plant.start(state)
+    n, e, d = frames.enu_to_ned(state[0:3])
+    vn, ve, vd = frames.enu_to_ned(state[6:9])
+    roll, pitch, yaw = frames.euler_enu_to_ned(state[3:6])
+    for side in (stack.gcs, stack.api):
+        lpos = side.expect_type("LOCAL_POSITION_NED")
+        assert (lpos.x, lpos.y, lpos.z) == pytest.approx((n, e, d), abs=1e-5)
+        assert (lpos.vx, lpos.vy, lpos.vz) == pytest.approx((vn, ve, vd), abs=1e-5)
+        att = side.expect_type("ATTITUDE")
+        assert (att.roll, att.pitch, att.yaw) == pytest.approx((roll, pitch, yaw), abs=1e-5)
+        assert (att.rollspeed, att.pitchspeed, att.yawspeed) == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
+        # time_boot_ms is simulated time.
+        assert att.time_boot_ms * 1000 <= stack.plant.t_us
+
+
+def test_garbage_on_every_port_does_not_crash_it(stack: Stack) -> None:
+    plant, gcs = stack.plant, stack.gcs
+    plant.exchange(2000)
+    good = gcs.mav.command_long_encode(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(gcs.mav)
+    bad_crc = good[:-1] + bytes([good[-1] ^ 0xFF])
+    junk = [b"", b"\x00", b"\xfd", b"\xfe\x05", b"\xfd" * 300, os.urandom(1500), good[:-3], bad_crc,
+            b"\xfd\xff\x00\x00\x00\x01\x01\x4c\x00\x00" + b"\x00" * 10, os.urandom(60000)]
+    nan = float("nan")
+    weird = [
+        gcs.mav.command_long_encode(1, 1, ARM, 0, nan, nan, nan, nan, nan, nan, nan).pack(gcs.mav),
+        gcs.mav.command_long_encode(1, 1, SET_MODE, 0, nan, float("inf"), -1e30, 0, 0, 0, 0).pack(gcs.mav),
+        gcs.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0, nan, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        .pack(gcs.mav),
+        gcs.mav.set_position_target_local_ned_encode(0, 1, 1, 99, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        .pack(gcs.mav),
+        gcs.mav.set_mode_encode(1, 0xFF, 0xFFFFFFFF).pack(gcs.mav),
+    ]
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for data in junk:
+            for addr in (gcs.fc_addr, stack.api.fc_addr, plant.fc_addr):
+                stranger.sendto(data, addr)
+            plant.send(data)  # from simlink's own address too
+            gcs.send_raw(data)
+        for data in weird:
+            gcs.send_raw(data)
+            stack.api.send_raw(data)
+        # A plant-side ODOMETRY with NaNs is dropped, not flown.
+        bad_state = plant.datagram(3000, (nan,) * 12)
+        plant.send(bad_state)
+    finally:
+        stranger.close()
+    # Still answering: the plant and both links.
+    assert plant.exchange(4000).t_us == 4000
+    gcs.statustext("non-finite")  # the NaN setpoint was refused
+    gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF)
+    assert gcs.ack(mavlink.MAV_CMD_NAV_TAKEOFF).result == mavlink.MAV_RESULT_UNSUPPORTED
+    stack.api.command(mavlink.MAV_CMD_NAV_LAND)
+    assert stack.api.ack(mavlink.MAV_CMD_NAV_LAND).result == mavlink.MAV_RESULT_UNSUPPORTED
+    assert stack.proc.poll() is None
+    assert stack.terminate() == 0
+    assert "internal error" not in "".join(stack.stderr)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_leaves_a_readable_log(stack: Stack, sig: int) -> None:
+    plant = stack.plant
+    for _ in range(5):
+        plant.step()
+    stack.gcs.command(ARM, 1.0)
+    assert stack.gcs.ack(ARM).result == mavlink.MAV_RESULT_ACCEPTED
+    replies = [plant.step() for _ in range(50)]
+    assert all(r.armed for r in replies)
+    assert stack.terminate(sig) == 0
+    ticks = [rec for _, _, rec in read_messages(stack.log, ["/fc/tick"])]
+    assert len(ticks) == 55
+    armed = [r for r in ticks if r["armed"]]
+    assert len(armed) == 50
+    t_arm = armed[0]["t_us"]
+    assert t_arm == replies[0].t_us and armed[0]["case_t_us"] == 0
+    assert [r["case_t_us"] for r in armed] == [r.t_us - t_arm for r in replies]
+    assert all(len(r["meas"]) == 12 and len(r["sp"]) == 10 and len(r["z3"]) == 6 for r in ticks)
+    assert armed[0]["meas"] == pytest.approx(list(HOVER[0:12]), abs=1e-6)
+    assert armed[0]["sp"][0:3] == pytest.approx(list(HOVER[0:3]), abs=1e-6)  # hold the arming point
+    # What was sent is what was logged (normalised by u_M).
+    assert armed[-1]["u_clip"][0] / THRUST_MAX == pytest.approx(replies[-1].controls[0], abs=1e-6)
+    events = [rec["event"] for _, _, rec in read_messages(stack.log, ["/fc/event"])]
+    assert "arm" in events and "arm_tick" in events
+
+
+def test_plant_link_loss_and_restore(stack: Stack) -> None:
+    plant, gcs = stack.plant, stack.gcs
+    for _ in range(10):
+        plant.step()
+    gcs.statustext("plant link lost")
+    hb_plant = plant.heartbeats
+    gcs.expect_type("HEARTBEAT")  # heartbeats go on while the plant is away
+    gcs.expect_type("HEARTBEAT")
+    plant.wait_heartbeat(count=1)  # and fc keeps calling the plant
+    assert plant.heartbeats > hb_plant
+    plant.step()
+    gcs.statustext("plant link restored")
+    assert math.isfinite(plant.step().controls[0])
+
+
+def test_bad_config_exits_2(tmp_path: Path) -> None:
+    bad = tmp_path / "fc.yaml"
+    bad.write_text("observer:\n  delta: -1.0\n")
+    proc = subprocess.run([sys.executable, "-m", "fc", "--config", str(bad)], capture_output=True, text=True,
+                          timeout=60, check=False)
+    assert proc.returncode == 2
+    assert "observer.delta = -1.0: Input should be greater than 0" in proc.stderr
