@@ -158,9 +158,15 @@ class Vehicle:
             pre_arm_s: float = 0.3, timeout_s: float = 600.0) -> None:
         """Stream ``trajectory(t_case)`` from before arming to ``duration_s`` of case time, as PX4 wants it:
         setpoints first, then OFFBOARD, then arm. Setpoints are sent on the vehicle's simulated clock at
-        ``rate_hz`` (each telemetry message advances it)."""
+        ``rate_hz`` (each telemetry message advances it).
+
+        Each sample is taken half a period ahead and stamped with that time: the flight controller propagates
+        a sample with its velocity and acceleration until the next one arrives, so centring the sample on the
+        interval it serves makes the propagation error (a sawtooth in acceleration of r w^3 dt on a helix)
+        average out instead of acting as a steady lag."""
         self.case_t0_ms = None
         period_ms = 1000.0 / rate_hz
+        lead_ms = round(0.5 * period_ms)
         deadline = time.monotonic() + timeout_s
         start_ms = None
         next_ms = -math.inf
@@ -193,4 +199,4 @@ class Vehicle:
                 return
             if self.time_boot_ms >= next_ms:
                 next_ms = self.time_boot_ms + period_ms
-                self.send_setpoint(trajectory(t_case), stamp_ms=self.time_boot_ms)
+                self.send_setpoint(trajectory(t_case + lead_ms * 1e-3), stamp_ms=self.time_boot_ms + lead_ms)
