@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Set up and run, on a machine that has only Python (3.11+):
 
-    python3 dev.py paper      # the main job: the paper's five cases -> results/
+    python3 dev.py paper      # the main job: the paper's five cases through the SITL stack -> results/
+                              #   (add --in-process for the single-process reference run)
     python3 dev.py test       # the test suite (what CI runs)
     python3 dev.py lint       # ruff
     python3 dev.py bench      # benchmarks
@@ -50,7 +51,7 @@ def main(argv: list[str]) -> int:
     command, rest = argv[0], argv[1:]
     ensure_env()
     if command == "paper":
-        return run("-m", "gcs_scripts.cli", "paper", "--in-process", "--out", "results/", *rest)
+        return run("-m", "gcs_scripts.cli", "paper", "--out", "results/", *rest)
     if command == "test":
         return run("-m", "pytest", *rest)
     if command == "lint":

@@ -101,3 +101,16 @@ def test_killing_fc_leaves_simlink_alive_and_reporting(sitl_vehicle: Vehicle) ->
     stack.fc.proc.wait(timeout=10)
     stack.sim.wait_line(re.compile(r"not responding"), timeout_s=15.0)
     assert stack.sim.proc.poll() is None
+
+
+def test_helix_case_through_the_stack(tmp_path: Path) -> None:
+    """The setpoint stream matters here: 50 Hz samples, propagated by fc with their feed-forward."""
+    book = load_cases()
+    for eso in (False, True):
+        m = METRICS["helix"](fly_case_sitl(book, "helix", eso=eso, flight_dir=tmp_path / str(eso)))
+        ref = _reference("helix", eso)
+        assert m["error_at_1s_m"] <= 0.20
+        assert m["rms_error_5_10s_m"] <= 0.025  # the SITL target (in-process: 0.020 with the ESO)
+        assert m["steady_tilt_deg"] == pytest.approx(42.6, abs=1.5)
+        tol = agreement_tolerance("error_at_1s_m", ref["error_at_1s_m"])
+        assert abs(m["error_at_1s_m"] - ref["error_at_1s_m"]) <= tol
