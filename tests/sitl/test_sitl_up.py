@@ -42,3 +42,25 @@ def test_sitl_up(tmp_path: Path, kill: str) -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_sitl_up_many_vehicles_have_their_own_ids_and_ports(tmp_path: Path) -> None:
+    from gcs_scripts.client import Vehicle
+
+    listeners = [Vehicle(f"udpin:127.0.0.1:{14540 + i}") for i in range(2)]
+    child = Child("sitl up", [sys.executable, "-m", "gcs_scripts.cli", "up", "--instances", "2", "--speed", "max"])
+    try:
+        child.wait_line(re.compile("running"), timeout_s=90)
+        text = child.text()
+        assert "vehicle 1: system id 2; simlink udp 127.0.0.1:4561" in text and "18571" in text, text
+        for i, listener in enumerate(listeners):
+            hb = listener.wait_heartbeat(timeout_s=30)
+            assert hb.get_srcSystem() == 1 + i
+        child.proc.send_signal(signal.SIGINT)
+        assert child.proc.wait(timeout=30) == 0
+    finally:
+        if child.proc.poll() is None:
+            child.proc.kill()
+            child.proc.wait()
+        for listener in listeners:
+            listener.close()
