@@ -13,6 +13,7 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -163,11 +164,10 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies."""
     stacks = []
     scenario = None
+    scratch = tempfile.TemporaryDirectory(prefix="sitl-up-")
     if world_ground:
-        scenario_path = Path(log_dir or ".") / ".sitl_up_scenario.yaml"
-        scenario_path.parent.mkdir(parents=True, exist_ok=True)
-        scenario_path.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
-        scenario = scenario_path
+        scenario = Path(scratch.name) / "scenario.yaml"
+        scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
     stopping = threading.Event()
 
     def on_signal(signum: int, frame: object) -> None:
@@ -198,3 +198,4 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     finally:
         for stack in stacks:
             stack.stop()
+        scratch.cleanup()
