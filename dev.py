@@ -25,6 +25,8 @@ ROOT = Path(__file__).resolve().parent
 VENV = ROOT / ".venv"
 BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 PY = BIN / ("python.exe" if os.name == "nt" else "python")
+# MAVProxy without its GUI dependencies (opencv, vtk: ~850 MB); the console runs on pymavlink + pyserial.
+MAVPROXY = "mavproxy>=1.8.70"
 
 
 def ensure_env() -> None:
@@ -37,6 +39,7 @@ def ensure_env() -> None:
         venv.EnvBuilder(with_pip=True).create(VENV)
     subprocess.run([str(PY), "-m", "pip", "install", "--quiet", "--upgrade", "pip"], check=True)
     subprocess.run([str(PY), "-m", "pip", "install", "--quiet", "-e", f"{ROOT}[test]"], check=True)
+    subprocess.run([str(PY), "-m", "pip", "install", "--quiet", "--no-deps", MAVPROXY], check=True)
     stamp.write_text(digest)
 
 

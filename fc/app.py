@@ -12,8 +12,12 @@ simulated time of the plant's states (docs/sitl.md):
 - armed: the arm tick is ``t_arm``, the observers are reset at the measured state, the cascade runs on case
   time ``t - t_arm``, ``CASE_T0`` (``t_arm`` in ms) goes to the GCS links on arming and at 1 Hz;
   disarmed: zero controls, the cascade does not run;
-- telemetry in simulated time: HEARTBEAT 1 Hz (and at once on arm/mode changes), ATTITUDE + LOCAL_POSITION_NED
-  at 50 Hz on the GCS link and 100 Hz on the API link.
+- telemetry in simulated time, per link (``fc.mavlink.telemetry``: PX4-like default rates, each changeable with
+  SET_MESSAGE_INTERVAL), only when due; HEARTBEAT at once on arm/mode changes;
+- modes, failsafes and the land detector (``fc.commander``), offboard setpoints and the AUTO modes' references
+  (``fc.setpoint``). Failsafe timeouts (``COM_OF_LOSS_T``, ``COM_DL_LOSS_T``) count in simulated time, PX4's
+  clock in lockstep, and must also have passed in wall time: a GCS that streams in real time is never declared
+  lost because the simulation runs many times faster than real time (at real time both clocks agree).
 """
 
 from __future__ import annotations
@@ -34,12 +38,29 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from fc.commander import (
+    ACTION_HOLD,
+    ACTION_LAND,
+    LAND,
+    LANDED,
+    MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_LANDED_STATE_IN_AIR,
+    MAV_LANDED_STATE_LANDING,
+    MAV_LANDED_STATE_ON_GROUND,
+    MAV_LANDED_STATE_TAKEOFF,
     MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
+    TAKEOFF,
     Commander,
+    LandDetector,
     Outcome,
     Readiness,
     decode_custom_mode,
@@ -47,12 +68,41 @@ from fc.commander import (
 from fc.config import ConfigError, FcConfig, load_config
 from fc.control.cascade import Cascade, Measurement, Setpoint
 from fc.log import FcLog
-from fc.mavlink.gcs import Command, GcsLink, ModeRequest, PositionTarget
+from fc.mavlink import telemetry as tm
+from fc.mavlink.gcs import (
+    MSG_ID_PING,
+    AttitudeTargetRequest,
+    Command,
+    FtpRequest,
+    GcsLink,
+    ModeRequest,
+    ParamRequest,
+    PeerHeartbeat,
+    PositionTarget,
+    TimeRequest,
+)
 from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
-from fc.mavlink.telemetry import time_boot_ms
+from fc.mavlink.telemetry import API_RATES_HZ, CAPABILITIES, GCS_RATES_HZ, Streams, time_boot_ms
+from fc.params import (
+    MAV_CMD_PREFLIGHT_STORAGE,
+    MSG_ID_PARAM_REQUEST_LIST,
+    MSG_ID_PARAM_REQUEST_READ,
+    ParamError,
+    ParamServer,
+    ParamStore,
+    ftp_nak,
+    storage_command,
+)
 from fc.scheduler import Divider
-from fc.setpoint import SetpointStore
+from fc.setpoint import (
+    AttitudeTarget,
+    Fence,
+    SetpointError,
+    SetpointStore,
+    attitude_from_target,
+    ramp_toward,
+)
 from sitl_common import frames, plantlink
 from sitl_common.plantlink import PlantState
 
@@ -71,11 +121,24 @@ MAX_TRACEBACKS = 5
 #: After a reply, while the plant answers faster than this (wall), wait for its next state without sleeping.
 SPIN_S = 0.0005
 
-GCS_TELEMETRY_HZ = 50
-API_TELEMETRY_HZ = 100
-HEARTBEAT_HZ = 1
 CASE_T0_HZ = 1
 CASE_T0_NAME = "CASE_T0"
+#: Failsafe checks and the AUTO modes' progress run at this rate (simulated time).
+FAILSAFE_HZ = 50
+MAV_TYPE_GCS = 6
+#: PX4 parameters the commander uses, with PX4's defaults, for names the ParamStore does not hold.
+PX4_DEFAULTS: dict[str, float] = {
+    "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 4, "COM_FAIL_ACT_T": 5.0, "COM_DL_LOSS_T": 10.0, "NAV_DLL_ACT": 0,
+    "GF_MAX_HOR_DIST": 0.0, "GF_MAX_VER_DIST": 0.0,
+    "MIS_TAKEOFF_ALT": 2.5,  # m above home
+    "MPC_TKO_SPEED": 1.5,  # m/s
+    "MPC_LAND_SPEED": 0.7,  # m/s
+    "COM_DISARM_LAND": 2.0,  # s landed before the automatic disarm
+}
+#: AUTO.LAND's descending reference stays at most this far (m) below the vehicle; a takeoff is complete within
+#: TAKEOFF_DONE_M of its altitude.
+LAND_LEASH_M = 1.0
+TAKEOFF_DONE_M = 0.1
 
 _ZERO3 = (0.0, 0.0, 0.0)
 
@@ -92,17 +155,21 @@ class Options:
     system_id: int
     log_path: Path | None = None
     quiet: bool = False
+    params_path: Path | None = None  # --params: loaded at start; MAV_CMD_PREFLIGHT_STORAGE 0 re-reads it
+    params_save: Path | None = None  # --params-save: MAV_CMD_PREFLIGHT_STORAGE 1 writes it (0 reads it once it exists)
 
 
 class FlightController:
     """The process's state and loop. ``run`` until ``stop`` (safe from a signal handler); then ``close``."""
 
     def __init__(self, config: FcConfig, opts: Options, *, err: TextIO = sys.stderr,
-                 wall_clock: Callable[[], float] = time.monotonic) -> None:
+                 wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None) -> None:
         self.opts = opts
         self._err = err
         self._wall = wall_clock
         self.cascade = Cascade(config)
+        self.param_store = params if params is not None else ParamStore(config)  # fc.params: every tunable
+        self.param_server = ParamServer(self.param_store)
         self.commander = Commander()
         self.setpoints = SetpointStore()
         sysid = opts.system_id
@@ -128,13 +195,34 @@ class FlightController:
         self._sp = Setpoint(_ZERO3)
         self._controls: tuple[float, float, float, float] = ZERO_CONTROLS
         self._ticked = False
-        # Telemetry dividers, simulated time.
-        self._hb_div = Divider(HEARTBEAT_HZ)
-        self._gcs_div = Divider(GCS_TELEMETRY_HZ)
-        self._api_div = Divider(API_TELEMETRY_HZ)
+        # Telemetry (per link) and the commander's periodic checks, simulated time.
+        self.streams = {"gcs": Streams(GCS_RATES_HZ), "api": Streams(API_RATES_HZ)}
         self._case_div = Divider(CASE_T0_HZ)
-        self._sim_dividers = (self._hb_div, self._gcs_div, self._api_div, self._case_div)
-        self._due_us = 0  # the earliest next_us of the dividers: nothing to check before it
+        self._fs_div = Divider(FAILSAFE_HZ)
+        self._sim_dividers = (self._case_div, self._fs_div)
+        self._due_us = 0  # the earliest time anything periodic is due: nothing to check before it
+        # The vehicle: latest state, home, land detector, the AUTO modes' references, offboard attitude target.
+        self._st: PlantState | None = None
+        self._odo: Any = None
+        self._home: tuple[float, float, float] | None = None
+        self.land = LandDetector()
+        self._g = config.model.gravity_mps2
+        self._landed_since: int | None = None
+        self._nav_z: float | None = None  # AUTO.TAKEOFF / AUTO.LAND: the moving vertical reference (ENU z)
+        self._nav_target_z = 0.0
+        self._nav_t: int | None = None
+        self._att_target: AttitudeTarget | None = None
+        self._attitude_offboard = False  # the latest offboard setpoint was SET_ATTITUDE_TARGET
+        # Commander outcomes (outcome, command, event) of a tick, applied after the reply.
+        self._pending: list[tuple[Outcome, int, str | None]] = []
+        self._p = dict(PX4_DEFAULTS)  # parameter values the commander uses (refreshed at housekeeping)
+        self._read_params()
+        # GCS liveness (simulated and wall time of the last GCS HEARTBEAT; None before the first).
+        self._gcs_hb_us: int | None = None
+        self._gcs_hb_wall = 0.0
+        self._gcs_lost = False
+        self._plant_lost_armed = False
+        self.setpoint_attitude_refused = 0
         # Wall-clock liveness.
         self._plant_up = False
         self._ever_up = False
@@ -161,22 +249,32 @@ class FlightController:
 
     def close(self) -> None:
         if self.log is not None:
+            self._log_event("counters", **self.stats())  # what arrived and what was dropped, as the exit line
             self.log.close()
         self.plant.close()
         for link in self.links:
             link.close()
 
     def stats(self) -> dict[str, int]:
+        """Every counter (the exit line prints these; ``plant_*`` from the plant port's parser, ``gcs_*`` and
+        ``api_*`` from each GCS link's: what was received, what was dropped and why)."""
         p = self.plant
-        return {
+        pp = p.parser
+        out = {
             "states": p.states, "repeats": p.repeats, "stale": p.stale, "restarts": p.restarts,
-            "bad_state": p.bad_state, "foreign": p.foreign, "plant_garbage_bytes": p.parser.garbage_bytes,
-            "gcs_datagrams": self.gcs.datagrams, "gcs_malformed": self.gcs.malformed,
-            "api_datagrams": self.api.datagrams, "api_malformed": self.api.malformed,
+            "bad_state": p.bad_state, "foreign": p.foreign, "plant_garbage_bytes": pp.garbage_bytes,
+            "plant_bad_crc": pp.bad_crc, "plant_truncated": pp.truncated, "plant_unknown_id": pp.unknown_id,
+        }
+        for link in self.links:
+            for key, value in link.counters().items():
+                out[f"{link.name}_{key}"] = value
+        out.update({
             "not_for_us": self.gcs.not_for_us + self.api.not_for_us,
             "setpoints": self.setpoints.accepted, "setpoints_refused": self.setpoints.refused,
+            "attitude_setpoints_refused": self.setpoint_attitude_refused,
             "setpoint_refusals_suppressed": self.refusals_suppressed, "internal_errors": self.internal_errors,
-        }
+        })
+        return out
 
     def run(self, wake: socket.socket | None = None) -> None:
         """Serve until :meth:`stop`. ``wake`` (readable on a signal) interrupts the wait at once."""
@@ -192,6 +290,8 @@ class FlightController:
         spin_yield = getattr(os, "sched_yield", None)
         while not self._stop:
             timeout = self._next_housekeeping - now
+            if self.param_server.streaming:  # a PARAM_REQUEST_LIST answer goes out in wall-paced bursts
+                timeout = min(timeout, self.param_server.pump(now))
             events = None
             if self._spin_until > now and spin_yield is not None:
                 # The plant has been answering within the spin window: poll without sleeping for a moment, its next
@@ -263,6 +363,10 @@ class FlightController:
         self._state_seen()
         plant.states += 1
         self._t_now = t
+        self._st = st
+        self._odo = frame.fields
+        if self._home is None:
+            self._home = st.pos  # PX4: home where the position first became valid, then at each arming
         armed = self._tick(t, st)
         reply = plant.controls(t, self._controls, armed)
         self._reply = reply
@@ -280,6 +384,12 @@ class FlightController:
             self._plant_up = True
             if self._ever_up:
                 self._notify(MAV_SEVERITY_INFO, "plant link restored", "plant_link_restored")
+                if self._plant_lost_armed and self.commander.armed:
+                    # The vehicle was armed with nothing to fly it: take no chances, land it (the land detector
+                    # then disarms). In lockstep the plant waited, so its state is consistent with ours.
+                    out = self.commander.trigger_failsafe("plant link was lost", ACTION_LAND, self._t_now)
+                    self._pending.append((out, MAV_CMD_DO_SET_MODE, "failsafe"))
+            self._plant_lost_armed = False
             self._ever_up = True
 
     def _restart(self, t: int) -> None:
@@ -292,9 +402,13 @@ class FlightController:
         self._t_arm = None
         self._hold = None
         self.setpoints.clear()
+        self._att_target = None
         for div in self._sim_dividers:
             div.reset()
+        for streams in self.streams.values():
+            streams.reset()
         self._due_us = 0
+        self._gcs_hb_us = None if self._gcs_hb_us is None else t
         out = self.commander.disarm(reason="plant restarted")
         self._notify(MAV_SEVERITY_CRITICAL, "plant restarted: new time base", "plant_restarted",
                      t_us=t, last_t_us=last)
@@ -316,6 +430,10 @@ class FlightController:
             t_arm = self._t_arm = t
             cascade.reset(meas)
             self._hold = None
+            self._nav_z = None
+            self._home = meas.pos
+            self.land.reset()
+            self._landed_since = None
             self._case_div.reset()
             self._due_us = 0
             self._on_arm_tick(t)
@@ -324,41 +442,207 @@ class FlightController:
             hold = self._hold = Setpoint(meas.pos, yaw_rad=meas.att[2])
         case_t = t - t_arm
         if case_t >= cascade.next_tick_us():
-            sp = hold
-            if self.commander.offboard:
-                sp = self.setpoints.setpoint_at(t, t_arm, hold.yaw_rad) or hold
+            sp = self._reference(t, t_arm, meas, hold)
             self._sp = sp
+            land = self.land
+            if land.on_ground:  # on the ground (or touching it): the support's reaction is no disturbance
+                cascade.reset_observers(meas)
             self._controls = cascade.update(case_t, meas, sp)
+            before = land.state
+            descending = self.commander.mode == LAND
+            if land.update(t, cascade.u_clip[0], self._g, meas.vel, descending=descending) == LANDED \
+                    and before != LANDED:
+                self._landed_since = t
             self._ticked = True
         else:
             self._ticked = False
         return True
 
+    def _reference(self, t: int, t_arm: int, meas: Measurement, hold: Setpoint) -> Setpoint:
+        """The setpoint of the mode in force at this cascade tick (sets or clears the attitude override)."""
+        cmd = self.commander
+        cascade = self.cascade
+        if cmd.offboard:
+            if self._attitude_offboard and self._att_target is not None:
+                a = self._att_target
+                cascade.attitude_override = (a.thrust_mps2, a.att[0], a.att[1])
+                return Setpoint(meas.pos, meas.vel, yaw_rad=a.att[2])
+            cascade.attitude_override = None
+            horizon = round(self._p["COM_OF_LOSS_T"] * 1e6)
+            sp = self.setpoints.setpoint_at(t, t_arm, hold.yaw_rad, meas_pos=meas.pos, meas_vel=meas.vel,
+                                            meas_yaw=meas.att[2], horizon_us=horizon, fence=self._fence())
+            return sp or hold
+        cascade.attitude_override = None
+        mode = cmd.mode
+        if mode != TAKEOFF and mode != LAND:
+            return hold
+        # AUTO.TAKEOFF / AUTO.LAND: a vertical reference moving at the mode's speed above the held x, y.
+        z = self._nav_z
+        last = self._nav_t
+        self._nav_t = t
+        dt = 0.0 if last is None or z is None else (t - last) * 1e-6
+        if z is None:
+            z = meas.pos[2]
+            if mode == TAKEOFF:
+                self._nav_target_z = self._takeoff_target(meas.pos[2])
+        if mode == TAKEOFF:
+            speed = self._p["MPC_TKO_SPEED"]
+            z = ramp_toward(z, self._nav_target_z, speed * dt)
+            vz = 0.0 if z == self._nav_target_z else math.copysign(speed, self._nav_target_z - z)
+        else:
+            speed = self._p["MPC_LAND_SPEED"]
+            z = max(z - speed * dt, meas.pos[2] - LAND_LEASH_M)
+            vz = -speed
+        self._nav_z = z
+        return Setpoint((hold.pos[0], hold.pos[1], z), (0.0, 0.0, vz), yaw_rad=hold.yaw_rad)
+
+    def _takeoff_target(self, z_now: float) -> float:
+        """NAV_TAKEOFF param7 (local altitude; 0 or NaN: not given) or MIS_TAKEOFF_ALT above home."""
+        alt = self.commander.takeoff_altitude
+        if alt is None or alt == 0.0:
+            home_z = self._home[2] if self._home is not None else z_now
+            return home_z + self._p["MIS_TAKEOFF_ALT"]
+        return float(alt)
+
+    def _fence(self) -> Fence | None:
+        p = self._p
+        if self._home is None or (p["GF_MAX_HOR_DIST"] <= 0.0 and p["GF_MAX_VER_DIST"] <= 0.0):
+            return None
+        return Fence(self._home, p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"])
+
     def _after_tick(self, t: int, st: PlantState, odo: Any, armed: bool) -> None:
-        """What can wait until the reply is on its way: log, CASE_T0, telemetry."""
+        """What can wait until the reply is on its way: log, pending mode changes, checks, telemetry."""
         log = self.log
         if log is not None and self._ticked:
             self._log_tick(log, t, st, armed)
+        if self._pending:
+            pending, self._pending = self._pending, []
+            for out, command, event in pending:
+                self._apply(out, command=command, event=event)
         if t < self._due_us:
             return
         if armed and self._case_div.due(t):
             self._send_case_t0()
-        gcs_due = self._gcs_div.due(t)
-        api_due = self._api_div.due(t)
-        if gcs_due or api_due:
-            ms = time_boot_ms(t)
-            att = frames.euler_enu_to_ned(st.att)
-            rates = (odo.rollspeed, odo.pitchspeed, odo.yawspeed)
-            pos = (odo.x, odo.y, odo.z)
-            vel = (odo.vx, odo.vy, odo.vz)
-            gcs, api = self.gcs, self.api
-            if gcs_due and gcs.udp.dests:
-                gcs.send(gcs.outbox.attitude_position(ms, att, rates, pos, vel))
-            if api_due and api.udp.dests:
-                api.send(api.outbox.attitude_position(ms, att, rates, pos, vel))
-        if self._hb_div.due(t):
-            self._send_heartbeat()
-        self._due_us = min(d.next_us or 0 for d in self._sim_dividers if d is not self._case_div or armed)
+        if self._fs_div.due(t):
+            self._checks(t, st)
+        due_us = min(d.next_us or 0 for d in self._sim_dividers if d is not self._case_div or armed)
+        for link in self.links:
+            streams = self.streams[link.name]
+            due = streams.due(t)
+            if due and link.udp.dests:
+                link.send(b"".join([self._stream_frame(link, msg_id, t, st, odo) for msg_id in due]))
+            due_us = min(due_us, streams.next_us)
+        self._due_us = due_us
+
+    def _stream_frame(self, link: GcsLink, msg_id: int, t: int, st: PlantState, odo: Any) -> bytes:
+        """One telemetry message for ``link`` at ``t`` (or b"" if there is nothing to send)."""
+        ob = link.outbox
+        ms = time_boot_ms(t)
+        if msg_id == tm.ATTITUDE:
+            return ob.attitude(ms, frames.euler_enu_to_ned(st.att), (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
+        if msg_id == tm.LOCAL_POSITION_NED:
+            return ob.local_position_ned(ms, (odo.x, odo.y, odo.z), (odo.vx, odo.vy, odo.vz))
+        if msg_id == tm.HEARTBEAT:
+            cmd = self.commander
+            return ob.heartbeat(base_mode=cmd.base_mode, custom_mode=cmd.custom_mode, system_status=cmd.system_status)
+        if msg_id == tm.ATTITUDE_QUATERNION:
+            q = odo.q
+            return ob.attitude_quaternion(ms, (q[0], q[1], q[2], q[3]), (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
+        if msg_id == tm.DEBUG_VECT:
+            d = self.cascade.disturbance_estimates
+            return (ob.debug_vect(tm.ESO_DXYZ, t, frames.enu_to_ned((d[0], d[1], d[2])))
+                    + ob.debug_vect(tm.ESO_DRPY, t, (d[3], -d[4], -d[5])))
+        if msg_id == tm.POSITION_TARGET_LOCAL_NED:
+            sp = self._sp
+            return ob.position_target_local_ned(ms, frames.enu_to_ned(sp.pos), frames.enu_to_ned(sp.vel),
+                                                frames.enu_to_ned(sp.acc), frames.yaw_enu_to_ned(sp.yaw_rad),
+                                                frames.yaw_rate_ned_to_enu(sp.yaw_rate_radps))
+        if msg_id == tm.ATTITUDE_TARGET:
+            c = self.cascade
+            roll, pitch, yaw = frames.euler_enu_to_ned(c.att_ref)
+            thrust = c.u_clip[0] / c.config.limits.thrust_max_mps2
+            return ob.attitude_target(ms, frames.quat_from_euler(roll, pitch, yaw), thrust)
+        if msg_id == tm.SYS_STATUS:
+            healthy = self._plant_up and self._st is not None
+            errors = sum(x.malformed for x in self.links)
+            return ob.sys_status(healthy=healthy, prearm_ok=healthy and not self.commander.armed,
+                                 armed=self.commander.armed, errors_comm=errors)
+        if msg_id == tm.EXTENDED_SYS_STATE:
+            return ob.extended_sys_state(self._landed_state())
+        if msg_id == tm.HOME_POSITION:
+            home = self._home
+            return b"" if home is None else ob.home_position(t, frames.enu_to_ned(home))
+        if msg_id == tm.ESTIMATOR_STATUS:
+            return ob.estimator_status(t, self._st is not None)
+        if msg_id == tm.SYSTEM_TIME:
+            return ob.system_time(int(time.time() * 1e6), ms)
+        if msg_id == tm.AUTOPILOT_VERSION:
+            return ob.autopilot_version(CAPABILITIES, link.system_id)
+        return b""
+
+    def _landed_state(self) -> int:
+        cmd = self.commander
+        if not cmd.armed or self.land.state == LANDED:
+            return MAV_LANDED_STATE_ON_GROUND
+        if cmd.mode == TAKEOFF:
+            return MAV_LANDED_STATE_TAKEOFF
+        if cmd.mode == LAND:
+            return MAV_LANDED_STATE_LANDING
+        return MAV_LANDED_STATE_IN_AIR
+
+    def _checks(self, t: int, st: PlantState) -> None:
+        """The commander's periodic work (FAILSAFE_HZ, simulated time): failsafes, takeoff done, auto-disarm."""
+        cmd = self.commander
+        p = self._p
+        now = self._wall()
+        # GCS link: lost after COM_DL_LOSS_T without a GCS HEARTBEAT, on both clocks (module docstring).
+        if self._gcs_hb_us is not None and not self._gcs_lost:
+            loss = p["COM_DL_LOSS_T"]
+            if (t - self._gcs_hb_us) * 1e-6 > loss and now - self._gcs_hb_wall > loss:
+                self._gcs_lost = True
+                act = int(p["NAV_DLL_ACT"])
+                if cmd.armed and act in (1, 3):
+                    out = cmd.trigger_failsafe("GCS link lost", ACTION_HOLD if act == 1 else ACTION_LAND, t)
+                    self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+                else:
+                    self._notify(MAV_SEVERITY_CRITICAL, "GCS link lost", "gcs_link_lost")
+        if not cmd.armed:
+            return
+        # Offboard setpoints: lost after COM_OF_LOSS_T, on both clocks; back while the failsafe still holds.
+        loss = p["COM_OF_LOSS_T"]
+        age_us, age_wall = self._offboard_age(t, now)
+        lost = age_us * 1e-6 > loss and age_wall > loss
+        if cmd.offboard and lost:
+            act = int(p["COM_OBL_RC_ACT"])
+            out = cmd.trigger_failsafe("offboard setpoints lost", ACTION_HOLD if act == 5 else ACTION_LAND, t)
+            self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+        elif cmd.failsafe == "offboard setpoints lost" and not lost:
+            out2 = cmd.clear_failsafe("offboard setpoints lost")
+            if out2 is not None:
+                self.setpoints.restart_references()
+                self._apply(out2, command=MAV_CMD_DO_SET_MODE, event="failsafe_cleared")
+        step = cmd.failsafe_step(t, round(p["COM_FAIL_ACT_T"] * 1e6))
+        if step is not None:
+            self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+        # AUTO.TAKEOFF done: at the altitude, hold there.
+        if cmd.mode == TAKEOFF and self._nav_z is not None and self._nav_z == self._nav_target_z \
+                and abs(st.pos[2] - self._nav_target_z) < TAKEOFF_DONE_M:
+            self._apply(cmd.takeoff_complete(), command=MAV_CMD_DO_SET_MODE)
+            self._hold = Setpoint((st.pos[0], st.pos[1], self._nav_target_z), yaw_rad=self._sp.yaw_rad)
+        # Landed: disarm after COM_DISARM_LAND.
+        since = self._landed_since
+        if since is not None and self.land.state == LANDED and (t - since) * 1e-6 >= p["COM_DISARM_LAND"]:
+            self._apply(cmd.disarm(reason="landed"), command=MAV_CMD_COMPONENT_ARM_DISARM)
+
+    def _offboard_age(self, t: int, now: float) -> tuple[int, float]:
+        """Simulated (us) and wall (s) time since the latest accepted offboard setpoint of either kind."""
+        s = self.setpoints.newest
+        age_us, age_wall = (math.inf, math.inf) if s is None else (t - s.received_us, now - s.received_wall_s)
+        a = self._att_target
+        if a is not None:
+            age_us = min(age_us, t - a.received_us)
+            age_wall = min(age_wall, now - a.received_wall_s)
+        return age_us, age_wall  # type: ignore[return-value]
 
     def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:
         c = self.cascade
@@ -398,19 +682,111 @@ class FlightController:
                 self._on_command(link, req)
             elif isinstance(req, ModeRequest):
                 self._on_mode_request(link, req)
+            elif isinstance(req, ParamRequest):
+                self._on_param(link, req)
+            elif isinstance(req, FtpRequest):  # no FTP server: NAK, so clients fall back to PARAM_* at once
+                link.udp.sendto(ftp_nak(link.outbox.encoder, req.payload, req.src_system, req.src_component),
+                                req.addr)
+            elif isinstance(req, PeerHeartbeat):
+                if req.mav_type == MAV_TYPE_GCS:
+                    self._on_gcs_heartbeat()
+            elif isinstance(req, AttitudeTargetRequest):
+                self._on_attitude_target(req)
+            elif isinstance(req, TimeRequest):
+                self._on_time_request(link, req)
 
     def _readiness(self) -> Readiness:
         store = self.setpoints
+        now_us, now = self._now_us(), self._wall()
+        a = self._att_target
+        fresh = store.fresh(now_us, now) or (a is not None and (now_us - a.received_us <= 500_000
+                                                                or now - a.received_wall_s <= 0.5))
         return Readiness(
             plant_ok=self._plant_up,
-            setpoint_fresh=store.fresh(self._now_us(), self._wall()),
-            has_setpoint=store.has_setpoint,
+            setpoint_fresh=fresh,
+            has_setpoint=store.has_setpoint or a is not None,
+            state_valid=self._st is not None,
         )
 
     def _on_command(self, link: GcsLink, req: Command) -> None:
+        if req.command == MAV_CMD_PREFLIGHT_STORAGE:
+            self._on_param_storage(link, req)
+            return
+        if req.command in (MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE,
+                           MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            self._on_telemetry_command(link, req)
+            return
         out = self.commander.command(req.command, req.params, self._readiness())
         link.send(link.outbox.command_ack(req.command, out.result, req.src_system, req.src_component))
         self._apply(out, command=req.command)
+
+    def _on_telemetry_command(self, link: GcsLink, req: Command) -> None:
+        """SET_MESSAGE_INTERVAL (this link's stream), REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES: the ACK,
+        then the message (as PX4)."""
+        streams = self.streams[link.name]
+        p = req.params
+        msg_id = round(p[0]) if math.isfinite(p[0]) and 0 <= p[0] < 1 << 24 else -1
+        reply = b""
+        text = None
+        if req.command == MAV_CMD_SET_MESSAGE_INTERVAL:
+            interval = p[1] if len(p) > 1 and math.isfinite(p[1]) else math.nan
+            if interval != interval:
+                result, text = MAV_RESULT_DENIED, "SET_MESSAGE_INTERVAL: interval is not a number"
+            elif streams.set_interval(msg_id, -1 if interval < 0 else round(interval)):
+                result = MAV_RESULT_ACCEPTED
+                self._due_us = 0
+            else:
+                result, text = MAV_RESULT_UNSUPPORTED, f"SET_MESSAGE_INTERVAL: no stream of message {msg_id}"
+        else:
+            if req.command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+                msg_id = tm.AUTOPILOT_VERSION
+            st, odo = self._st, self._odo
+            if msg_id == tm.AUTOPILOT_VERSION or (st is not None and streams.streamable(msg_id)):
+                reply = self._stream_frame(link, msg_id, self._t_now, st, odo)  # type: ignore[arg-type]
+            if reply:
+                result = MAV_RESULT_ACCEPTED
+            elif streams.streamable(msg_id):
+                result, text = MAV_RESULT_TEMPORARILY_REJECTED, f"message {msg_id} not available yet"
+            else:
+                result, text = MAV_RESULT_UNSUPPORTED, f"REQUEST_MESSAGE: message {msg_id} not supported"
+        link.send(link.outbox.command_ack(req.command, result, req.src_system, req.src_component))
+        if reply:
+            link.send(reply)
+        if text:
+            self._refusal(text, command=req.command)
+
+    def _on_gcs_heartbeat(self) -> None:
+        self._gcs_hb_us = self._t_now
+        self._gcs_hb_wall = self._wall()
+        if self._gcs_lost:
+            self._gcs_lost = False
+            out = self.commander.clear_failsafe("GCS link lost")
+            if out is not None:
+                self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe_cleared")
+            else:
+                self._notify(MAV_SEVERITY_INFO, "GCS link regained", "gcs_link_regained")
+
+    def _on_attitude_target(self, req: AttitudeTargetRequest) -> None:
+        lim = self.cascade.config.limits
+        try:
+            target = attitude_from_target(type_mask=req.type_mask, q=req.q, thrust=req.thrust,
+                                          thrust_max_mps2=lim.thrust_max_mps2, tilt_max_rad=lim.tilt_max_rad,
+                                          now_us=self._now_us(), now_wall_s=self._wall())
+        except SetpointError as exc:
+            self.setpoint_attitude_refused += 1
+            self._refusal(str(exc))
+            return
+        self._att_target = target
+        self._attitude_offboard = True
+
+    def _on_time_request(self, link: GcsLink, req: TimeRequest) -> None:
+        """TIMESYNC requests (tc1 = 0) get tc1 = our time in ns (simulated, PX4's clock in lockstep); PING
+        requests (target 0) are echoed to their sender."""
+        if req.msg_id == MSG_ID_PING:
+            if req.target_system == 0:
+                link.udp.sendto(link.outbox.ping(req.a, req.b, req.src_system, req.src_component), req.addr)
+        elif req.a == 0:
+            link.udp.sendto(link.outbox.timesync(self._t_now * 1000, req.b), req.addr)
 
     def _on_mode_request(self, link: GcsLink, req: ModeRequest) -> None:
         main, sub = decode_custom_mode(req.custom_mode)
@@ -418,20 +794,27 @@ class FlightController:
         link.send(link.outbox.command_ack(MAV_CMD_DO_SET_MODE, out.result, req.src_system, req.src_component))
         self._apply(out, command=MAV_CMD_DO_SET_MODE)
 
-    def _apply(self, out: Outcome, *, command: int) -> None:
-        """Act on the commander's answer: refusal text, or a change (heartbeat now, event, new hold point)."""
+    def _apply(self, out: Outcome, *, command: int, event: str | None = None) -> None:
+        """Act on the commander's answer: refusal text, or a change (heartbeat now, event, new hold point).
+        An accepted answer that changes nothing but has a text (a failsafe notice) is announced."""
         if out.result != MAV_RESULT_ACCEPTED:
             if out.text:  # one STATUSTEXT per refused command (commands are few; setpoint streams are not)
                 self._notify(MAV_SEVERITY_WARNING, out.text, "refused", command=command, result=out.result)
             return
         if not out.changed:
+            if out.text and event is not None:
+                self._notify(out.severity, out.text, event)
             return
         cmd = self.commander
         # Arming: t_arm is the next tick. A mode change: hold where the vehicle is at the next tick.
         self._hold = None
+        self._nav_z = None
+        if cmd.offboard and command == MAV_CMD_DO_SET_MODE:
+            self.setpoints.restart_references()
         if not cmd.armed:
             self._t_arm = None
-        event = "mode" if command == MAV_CMD_DO_SET_MODE else ("arm" if cmd.armed else "disarm")
+        if event is None:
+            event = "mode" if command != MAV_CMD_COMPONENT_ARM_DISARM else ("arm" if cmd.armed else "disarm")
         self._log_event(event, mode=cmd.mode_name, armed=cmd.armed, text=out.text or "")
         self._send_heartbeat()
         if out.text:
@@ -439,22 +822,76 @@ class FlightController:
         self._say(f"fc: {out.text}")
 
     def _on_position_target(self, req: PositionTarget) -> None:
-        reason = self.setpoints.submit(self._now_us(), self._wall(), **req.fields)
+        st = self._st
+        reason = self.setpoints.submit(self._now_us(), self._wall(), att_enu=st.att if st is not None else _ZERO3,
+                                       fence=self._fence(), **req.fields)
         if reason is not None:
             self._refusal(reason)
+        else:
+            self._attitude_offboard = False
+
+    # ---- parameters (fc.params) ----------------------------------------------------------------------------
+    def _on_param(self, link: GcsLink, req: ParamRequest) -> None:
+        server = self.param_server
+        if req.msg_id == MSG_ID_PARAM_REQUEST_LIST:
+            server.request_list(link)
+            return
+        if req.msg_id == MSG_ID_PARAM_REQUEST_READ:
+            out = server.read(link, req.param_id, req.param_index)
+        else:
+            out = server.set(self.links, req.param_id, req.param_value, req.param_type)
+        if out.text:
+            self._refusal(out.text, param=req.param_id)
+        if out.changed:
+            self._params_changed(out.changed)
+
+    def _on_param_storage(self, link: GcsLink, req: Command) -> None:
+        opts = self.opts
+        out = storage_command(self.param_store, req.params[0], load_path=opts.params_path,
+                              save_path=opts.params_save)
+        link.send(link.outbox.command_ack(req.command, out.result, req.src_system, req.src_component))
+        if out.text:
+            ok = out.result == MAV_RESULT_ACCEPTED
+            self._notify(MAV_SEVERITY_INFO if ok else MAV_SEVERITY_WARNING, out.text, "param_storage")
+        if out.changed:
+            self._params_changed(out.changed)
+            indexes = [i for i in map(self.param_store.index_of, out.changed) if i is not None]
+            for each in self.links:  # every GCS learns the new values
+                self.param_server.queue(each, indexes)
+
+    def _params_changed(self, names: Sequence[str]) -> None:
+        """Accepted parameter changes: the cascade reads the new configuration at its next tick."""
+        store = self.param_store
+        if any(store.definition(n).path is not None for n in names):
+            self.cascade.configure(store.to_config())
+        values = [store.get(n) for n in names]
+        self._log_event("param", names=list(names), values=values)
+        self._say("fc: param " + ", ".join(f"{n}={v:g}" for n, v in zip(names, values)))
 
     # ---- wall-clock housekeeping ---------------------------------------------------------------------------
     def _housekeeping(self, now: float) -> None:
         self._next_housekeeping = now + HOUSEKEEPING_S
+        self._read_params()
         if self._plant_up and now - self._last_state_wall > LINK_TIMEOUT_S:
             self._plant_up = False
-            self._notify(MAV_SEVERITY_CRITICAL, "plant link lost", "plant_link_lost")
+            armed = self.commander.armed
+            self._plant_lost_armed = armed
+            text = "plant link lost: armed, nothing to fly" if armed else "plant link lost"
+            self._notify(MAV_SEVERITY_CRITICAL, text, "plant_link_lost")
         if not self._plant_up and now >= self._next_wall_hb:
             self._next_wall_hb = now + WALL_HEARTBEAT_S
             cmd = self.commander
             self.plant.send_heartbeat(base_mode=cmd.base_mode, custom_mode=cmd.custom_mode,
                                       system_status=cmd.system_status)
             self._send_heartbeat()
+
+    def _read_params(self) -> None:
+        """The commander's parameters from the ParamStore (PX4's defaults for names it does not hold)."""
+        store = getattr(self, "param_store", None)
+        p = self._p
+        for name in PX4_DEFAULTS:
+            if store is not None and name in store:
+                p[name] = float(store.get(name))
 
     # ---- output helpers ------------------------------------------------------------------------------------
     def _now_us(self) -> int:
@@ -576,6 +1013,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--system-id", type=int, metavar="ID", help="MAVLink system id (default 1+N)")
     p.add_argument("--log", metavar="PATH.mcap", help="onboard log (MCAP: /fc/tick, /fc/event)")
     p.add_argument("--quiet", action="store_true", help="only the start line (no status lines, no summary)")
+    p.add_argument("--params", metavar="FILE.yaml", help="parameter file (NAME: value, fc.params) loaded at start")
+    p.add_argument("--params-save", metavar="FILE.yaml",
+                   help="where MAV_CMD_PREFLIGHT_STORAGE saves the parameters (none: saving is denied)")
     return p
 
 
@@ -600,6 +1040,8 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
     return Options(
         sim=sim, gcs_bind=gcs_bind, gcs_remote=gcs_remote, api_bind=api_bind, api_remote=api_remote,
         system_id=sysid, log_path=Path(args.log) if args.log else None, quiet=args.quiet,
+        params_path=Path(args.params) if args.params else None,
+        params_save=Path(args.params_save) if args.params_save else None,
     )
 
 
@@ -612,8 +1054,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"fc: configuration error:\n{exc}", file=sys.stderr)
         return 2
+    store = ParamStore(config)
+    if opts.params_path is not None:
+        try:
+            store.load_yaml(opts.params_path)
+        except ParamError as exc:
+            print(f"fc: parameter error:\n{exc}", file=sys.stderr)
+            return 2
     try:
-        fc = FlightController(config, opts)
+        fc = FlightController(store.to_config(), opts, params=store)
     except OSError as exc:
         print(f"fc: cannot start: {exc}", file=sys.stderr)
         return 1

@@ -1,15 +1,25 @@
-"""The commander: armed state and flight mode, PX4 conventions. A pure state machine (no I/O, no clock).
+"""The commander: armed state, flight mode, failsafes and the land detector, PX4 conventions. Pure state
+machines (no I/O, no clock: every time is passed in).
 
-Modes use PX4's ``custom_mode`` encoding, ``main_mode << 16 | sub_mode << 24``. What flies for now:
+Modes use PX4's ``custom_mode`` encoding, ``main_mode << 16 | sub_mode << 24``. What flies:
 
 - ``AUTO.LOITER`` (the boot mode) and ``POSCTL``: hold the position and yaw the vehicle had when it armed or
   when the mode was entered (the flight-controller process captures the hold point at its next tick);
-- ``OFFBOARD``: follow ``SET_POSITION_TARGET_LOCAL_NED``; entering it needs a setpoint that arrived within the
-  last 0.5 s (the caller judges freshness and passes it in); arming in it needs a stored setpoint.
+- ``AUTO.TAKEOFF`` (DO_SET_MODE or NAV_TAKEOFF): climb straight up to the takeoff altitude (NAV_TAKEOFF param7,
+  an altitude in the local frame whose origin is 0 m AMSL, or ``MIS_TAKEOFF_ALT`` above home), then
+  ``AUTO.LOITER``;
+- ``AUTO.LAND`` (DO_SET_MODE or NAV_LAND): descend at ``MPC_LAND_SPEED`` until the land detector disarms;
+- ``OFFBOARD``: follow SET_POSITION_TARGET_LOCAL_NED / SET_ATTITUDE_TARGET; entering it needs a setpoint
+  stream (one within the last 0.5 s, i.e. faster than 2 Hz; the caller judges freshness); arming in it needs a
+  stored setpoint.
 
 Every other mode is refused. Each call returns an :class:`Outcome`: the ``MAV_RESULT`` to acknowledge with, a
 STATUSTEXT to send (refusals and notices) and whether the armed state or the mode changed (the process then
 sends a HEARTBEAT at once and logs an event).
+
+Failsafes (:meth:`Commander.trigger_failsafe`), as PX4's failsafe framework: the vehicle first holds
+(``AUTO.LOITER``) for ``COM_FAIL_ACT_T``, then takes the action (land, or keep holding); if the cause clears
+while it is still holding it goes back to the mode it was in; a mode change by the user or disarming ends it.
 """
 
 from __future__ import annotations
@@ -26,8 +36,13 @@ MAV_RESULT_UNSUPPORTED = 3
 MAV_RESULT_FAILED = 4
 
 # MAV_CMD
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 
 # MAV_MODE_FLAG
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
@@ -68,9 +83,24 @@ class AutoSubMode(IntEnum):
 
 #: (main, sub) of the modes this controller flies. POSCTL and OFFBOARD have sub mode 0.
 SUPPORTED_MODES: frozenset[tuple[int, int]] = frozenset(
-    {(MainMode.AUTO, AutoSubMode.LOITER), (MainMode.POSCTL, 0), (MainMode.OFFBOARD, 0)}
+    {(MainMode.AUTO, AutoSubMode.LOITER), (MainMode.POSCTL, 0), (MainMode.OFFBOARD, 0),
+     (MainMode.AUTO, AutoSubMode.TAKEOFF), (MainMode.AUTO, AutoSubMode.LAND)}
 )
 BOOT_MODE: tuple[int, int] = (MainMode.AUTO, AutoSubMode.LOITER)
+LOITER: tuple[int, int] = (MainMode.AUTO, AutoSubMode.LOITER)
+TAKEOFF: tuple[int, int] = (MainMode.AUTO, AutoSubMode.TAKEOFF)
+LAND: tuple[int, int] = (MainMode.AUTO, AutoSubMode.LAND)
+OFFBOARD: tuple[int, int] = (MainMode.OFFBOARD, 0)
+
+# Failsafe actions (after the hold of COM_FAIL_ACT_T).
+ACTION_HOLD = "hold"
+ACTION_LAND = "land"
+
+# MAV_LANDED_STATE
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATE_IN_AIR = 2
+MAV_LANDED_STATE_TAKEOFF = 3
+MAV_LANDED_STATE_LANDING = 4
 
 
 def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
@@ -103,6 +133,7 @@ class Readiness(NamedTuple):
     plant_ok: bool = True  # a plant state arrived recently
     setpoint_fresh: bool = False  # an offboard setpoint arrived within the last 0.5 s
     has_setpoint: bool = False  # an offboard setpoint is stored
+    state_valid: bool = True  # the latest state estimate is finite (a valid position and attitude)
 
 
 class Outcome(NamedTuple):
@@ -127,6 +158,15 @@ class Commander:
     def __init__(self, mode: tuple[int, int] = BOOT_MODE) -> None:
         self.armed = False
         self.main_mode, self.sub_mode = int(mode[0]), int(mode[1])
+        #: NAV_TAKEOFF param7 of the latest takeoff command (local altitude, m), None: MIS_TAKEOFF_ALT above home.
+        self.takeoff_altitude: float | None = None
+        # The failsafe in force: its cause, action, start (simulated us), whether it is still in its hold
+        # phase, and the mode to go back to if the cause clears while holding.
+        self.failsafe: str | None = None
+        self.failsafe_action = ACTION_HOLD
+        self.failsafe_since_us = 0
+        self.failsafe_holding = False
+        self._user_mode: tuple[int, int] = BOOT_MODE
 
     # ---- views ---------------------------------------------------------------------------------------------
     @property
@@ -146,6 +186,10 @@ class Commander:
         return self.main_mode == MainMode.OFFBOARD
 
     @property
+    def mode(self) -> tuple[int, int]:
+        return (self.main_mode, self.sub_mode)
+
+    @property
     def mode_name(self) -> str:
         return mode_name(self.main_mode, self.sub_mode)
 
@@ -153,18 +197,26 @@ class Commander:
     def arm(self, ready: Readiness, *, force: bool = False) -> Outcome:
         if self.armed:
             return Outcome(MAV_RESULT_ACCEPTED)
-        if not force:
+        if not force:  # pre-arm checks (a copy of an accepted arm command is accepted again, as PX4 does)
             if not ready.plant_ok:
-                return Outcome(MAV_RESULT_DENIED, "Arming denied: no plant state")
+                return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: no plant state")
+            if not ready.state_valid:
+                return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: state estimate not valid")
             if self.offboard and not ready.has_setpoint:
                 return Outcome(MAV_RESULT_DENIED, "Arming denied: OFFBOARD without a setpoint")
+            if self.mode == LAND:
+                return Outcome(MAV_RESULT_DENIED, "Arming denied: in AUTO.LAND")
         self.armed = True
+        self._end_failsafe()
         return Outcome(MAV_RESULT_ACCEPTED, f"Armed ({self.mode_name})", True, MAV_SEVERITY_INFO)
 
     def disarm(self, *, reason: str = "") -> Outcome:
         if not self.armed:
             return Outcome(MAV_RESULT_ACCEPTED)
         self.armed = False
+        self._end_failsafe()
+        if self.mode in (LAND, TAKEOFF):  # PX4: a landed (or aborted) auto flight ends in the hold mode
+            self.main_mode, self.sub_mode = LOITER
         text = f"Disarmed: {reason}" if reason else "Disarmed"
         return Outcome(MAV_RESULT_ACCEPTED, text, True, MAV_SEVERITY_INFO)
 
@@ -178,9 +230,86 @@ class Commander:
         if (main_mode, sub_mode) == (self.main_mode, self.sub_mode):
             return Outcome(MAV_RESULT_ACCEPTED)
         if main_mode == MainMode.OFFBOARD and not ready.setpoint_fresh:
-            return Outcome(MAV_RESULT_DENIED, "OFFBOARD denied: no setpoint in the last 0.5 s")
-        self.main_mode, self.sub_mode = main_mode, sub_mode
-        return Outcome(MAV_RESULT_ACCEPTED, f"Mode {name}", True, MAV_SEVERITY_INFO)
+            return Outcome(MAV_RESULT_DENIED, "OFFBOARD denied: no setpoint stream (> 2 Hz)")
+        return self._switch((main_mode, sub_mode), f"Mode {name}")
+
+    def _switch(self, mode: tuple[int, int], text: str) -> Outcome:
+        """A mode change asked for by a user: it ends a failsafe."""
+        self._end_failsafe()
+        self.main_mode, self.sub_mode = int(mode[0]), int(mode[1])
+        return Outcome(MAV_RESULT_ACCEPTED, text, True, MAV_SEVERITY_INFO)
+
+    def takeoff(self, altitude: float | None) -> Outcome:
+        """NAV_TAKEOFF: AUTO.TAKEOFF to ``altitude`` (local, m; None: MIS_TAKEOFF_ALT above home)."""
+        if altitude is not None and not math.isfinite(altitude):
+            altitude = None
+        self.takeoff_altitude = altitude
+        if self.mode == TAKEOFF:
+            return Outcome(MAV_RESULT_ACCEPTED, "Takeoff", True, MAV_SEVERITY_INFO)  # a new altitude
+        return self._switch(TAKEOFF, "Takeoff")
+
+    def land(self) -> Outcome:
+        """NAV_LAND: AUTO.LAND where the vehicle is (the position parameters are not used)."""
+        if self.mode == LAND:
+            return Outcome(MAV_RESULT_ACCEPTED)
+        return self._switch(LAND, "Landing")
+
+    def takeoff_complete(self) -> Outcome:
+        """The takeoff altitude is reached: AUTO.LOITER there."""
+        if self.mode != TAKEOFF:
+            return Outcome(MAV_RESULT_ACCEPTED)
+        self.main_mode, self.sub_mode = LOITER
+        return Outcome(MAV_RESULT_ACCEPTED, "Takeoff complete: AUTO.LOITER", True, MAV_SEVERITY_INFO)
+
+    # ---- failsafes -----------------------------------------------------------------------------------------
+    def trigger_failsafe(self, cause: str, action: str, t_us: int) -> Outcome:
+        """``cause`` (e.g. "offboard setpoints lost") happened at ``t_us``: hold now, ``action`` later.
+
+        A failsafe already in force keeps its start and its mode to go back to; a landing is never turned back
+        into a hold."""
+        if not self.armed:
+            return Outcome(MAV_RESULT_ACCEPTED)
+        if self.failsafe is None:
+            self._user_mode = self.mode
+            self.failsafe_since_us = t_us
+            self.failsafe_holding = self.mode != LAND
+            self.failsafe_action = action
+        elif action == ACTION_LAND:
+            self.failsafe_action = ACTION_LAND
+        self.failsafe = cause
+        then = "then land" if self.failsafe_action == ACTION_LAND else "holding"
+        if self.mode in (LOITER, LAND):
+            return Outcome(MAV_RESULT_ACCEPTED, f"Failsafe: {cause}, {then}", False, MAV_SEVERITY_CRITICAL)
+        self.main_mode, self.sub_mode = LOITER
+        return Outcome(MAV_RESULT_ACCEPTED, f"Failsafe: {cause}, {then}", True, MAV_SEVERITY_CRITICAL)
+
+    def failsafe_step(self, t_us: int, hold_us: int) -> Outcome | None:
+        """After ``hold_us`` of holding, take the failsafe's action; ``None`` when nothing changes."""
+        if self.failsafe is None or not self.failsafe_holding or t_us - self.failsafe_since_us < hold_us:
+            return None
+        self.failsafe_holding = False
+        if self.failsafe_action != ACTION_LAND or self.mode == LAND:
+            return None
+        self.main_mode, self.sub_mode = LAND
+        return Outcome(MAV_RESULT_ACCEPTED, f"Failsafe: {self.failsafe}: landing", True, MAV_SEVERITY_CRITICAL)
+
+    def clear_failsafe(self, cause: str, *, resume: bool = True) -> Outcome | None:
+        """The cause is gone: while still holding, back to the mode the vehicle was in (if ``resume``)."""
+        if self.failsafe != cause:
+            return None
+        if not self.failsafe_holding:
+            return None  # already acting (landing): stays until the user changes mode or the vehicle disarms
+        mode = self._user_mode
+        self._end_failsafe()
+        if not resume or mode == self.mode:
+            return Outcome(MAV_RESULT_ACCEPTED, f"Failsafe cleared: {cause} back", False, MAV_SEVERITY_INFO)
+        self.main_mode, self.sub_mode = mode
+        return Outcome(MAV_RESULT_ACCEPTED, f"Failsafe cleared: {cause} back, {self.mode_name}", True,
+                       MAV_SEVERITY_INFO)
+
+    def _end_failsafe(self) -> None:
+        self.failsafe = None
+        self.failsafe_holding = False
 
     def command(self, command: int, params: tuple[float, ...], ready: Readiness) -> Outcome:
         """One COMMAND_LONG / COMMAND_INT (``params`` = param1..param4 at least); always one result."""
@@ -197,4 +326,75 @@ class Commander:
             if base is None or main is None or sub is None:
                 return Outcome(MAV_RESULT_DENIED, "DO_SET_MODE: parameters are not numbers")
             return self.set_mode(base, main, sub, ready)
+        if command == MAV_CMD_NAV_TAKEOFF:
+            if not ready.plant_ok:
+                return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: no plant state")
+            return self.takeoff(p[6] if len(p) > 6 and isinstance(p[6], float) else None)
+        if command == MAV_CMD_NAV_LAND:
+            if not self.armed:
+                return Outcome(MAV_RESULT_DENIED, "Land denied: not armed")
+            return self.land()
         return Outcome(MAV_RESULT_UNSUPPORTED)
+
+
+# ---- the land detector -----------------------------------------------------------------------------------------
+AIRBORNE, GROUND_CONTACT, LANDED = 0, 1, 2
+
+
+class LandDetector:
+    """PX4's multicopter land detector, simplified: states AIRBORNE -> GROUND_CONTACT -> LANDED.
+
+    A tick is a ground-contact candidate when the vehicle does not move vertically (``|vz| < max_vz``) nor fast
+    horizontally (``|v_xy| < max_vxy``) although the thrust command is low (below ``low_thrust`` of hover) or a
+    descent is commanded (AUTO.LAND: the vehicle should be sinking). Candidates for ``contact_s`` make
+    GROUND_CONTACT (the observers are then held at the measured state, so the support's reaction is not learnt as
+    a disturbance that the controller would compensate by pushing on); ``landed_s`` more with low thrust make
+    LANDED. A non-candidate tick is AIRBORNE again, except that LANDED leaves
+    only on a thrust that is no longer low (a takeoff). Free fall with low thrust is never a candidate for long:
+    the vertical speed grows past ``max_vz`` within a few tens of milliseconds.
+    """
+
+    __slots__ = ("_since_us", "contact_s", "landed_s", "low_thrust", "max_vxy", "max_vz", "state")
+
+    def __init__(self, *, low_thrust: float = 0.3, max_vz: float = 0.25, max_vxy: float = 0.5,
+                 contact_s: float = 0.35, landed_s: float = 1.0) -> None:
+        self.low_thrust = low_thrust
+        self.max_vz = max_vz
+        self.max_vxy = max_vxy
+        self.contact_s = contact_s
+        self.landed_s = landed_s
+        self.state = LANDED
+        self._since_us: int | None = None
+
+    def reset(self, state: int = LANDED) -> None:
+        self.state = state
+        self._since_us = None
+
+    @property
+    def on_ground(self) -> bool:
+        return self.state != AIRBORNE
+
+    def update(self, t_us: int, thrust_mps2: float, hover_mps2: float, vel: tuple[float, float, float], *,
+               descending: bool = False) -> int:
+        """One tick: the thrust commanded (m/s^2), hover thrust, the measured velocity and whether a descent is
+        commanded (AUTO.LAND); returns the state."""
+        low = thrust_mps2 < self.low_thrust * hover_mps2
+        if self.state == LANDED:
+            if not low:
+                self.state = AIRBORNE
+                self._since_us = None
+            return self.state
+        still = abs(vel[2]) < self.max_vz and vel[0] * vel[0] + vel[1] * vel[1] < self.max_vxy * self.max_vxy
+        if not (still and (low or descending)):
+            self.state = AIRBORNE
+            self._since_us = None
+            return AIRBORNE
+        since = self._since_us
+        if since is None:
+            since = self._since_us = t_us
+        held = (t_us - since) * 1e-6
+        if low and held >= self.contact_s + self.landed_s:
+            self.state = LANDED
+        elif held >= self.contact_s:
+            self.state = GROUND_CONTACT
+        return self.state

@@ -1,15 +1,34 @@
-"""Offboard setpoints: SET_POSITION_TARGET_LOCAL_NED in, the cascade's ENU ``Setpoint`` out. Pure (time passed in).
+"""Offboard setpoints in, the cascade's ENU ``Setpoint`` out; the references of the AUTO modes. Pure (time passed in).
 
-A sample is accepted or refused as a whole (the last good one is kept on refusal). ``type_mask`` follows PX4's
-POSITION_TARGET_TYPEMASK: a set bit means "ignore this field". Each of the position, velocity and acceleration
-groups is used entirely or ignored entirely (an ignored group is zero); position must be used (velocity-only and
-acceleration-only setpoints come later); ``FORCE_SET`` is refused; yaw is either used (optionally with a
-yaw-rate feed-forward) or ignored together with yaw rate (then the caller's hold yaw is flown). A NaN or
-infinity in a used field refuses the sample. Frame: ``MAV_FRAME_LOCAL_NED`` only.
+SET_POSITION_TARGET_LOCAL_NED, as PX4's ``mavlink_receiver`` takes it (``type_mask`` bit set = ignore):
 
-Time (docs/sitl.md): ``time_boot_ms`` stamps the sample in fc time (simulated ms), 0 means "now" (the
-receipt time). At time ``t`` the sample is propagated with its feed-forward over
-``dt = t - max(stamp, t_arm)``: ``p + v dt + a dt^2 / 2``, ``v + a dt``, ``yaw + yaw_rate dt``.
+- frames ``MAV_FRAME_LOCAL_NED`` and ``MAV_FRAME_BODY_NED``. In BODY_NED the position fields are ignored (as PX4
+  does), the velocity is rotated by the vehicle's heading and the acceleration by its full attitude; yaw stays
+  absolute. Other frames are refused.
+- Per axis, each of position, velocity and acceleration is used or ignored; an axis must use at least one of them,
+  and x and y must use position alike and velocity alike (PX4's ``PositionControl`` input check). So position,
+  velocity, acceleration, position + velocity, position + velocity + acceleration, and per-axis mixes such as
+  horizontal position with vertical velocity, all fly. ``FORCE_SET`` with acceleration is refused.
+- Yaw used (optionally with a yaw-rate feed-forward), yaw rate alone (the yaw reference integrates it from the
+  yaw at the time), or neither (the caller's hold yaw is flown).
+- A NaN or infinity in a used field refuses the sample; so does a position outside the geofence
+  (``Fence``: horizontal distance and height from home). A refused sample leaves the last good one in force.
+
+How each axis is flown by the paper's position PD (Eq. 19), which needs a position reference:
+
+- position axis: ``p + v dt + a dt^2 / 2``, ``v + a dt``, ``a`` with ``dt = t - max(stamp, t_arm)``
+  (docs/sitl.md; a zero stamp means "now");
+- velocity axis (no position): a moving reference ``p_ref += v_ref dt`` integrated tick by tick from the
+  measured position, kept within ``LEASH_M`` of the measurement (so a saturated or blocked vehicle does not
+  build up a distant target) and inside the fence; ``v_ref`` and ``a_ref`` as above;
+- acceleration axis (no position, no velocity): the reference follows the measurement (``p_ref`` = measured
+  position, ``v_ref`` = measured velocity) so only the acceleration feed-forward acts, as PX4's acceleration
+  setpoints do.
+
+Propagation stops ``horizon_us`` after the sample arrived (the offboard loss timeout ``COM_OF_LOSS_T``): beyond
+that the reference stands still where the propagation left it, until the failsafe takes over.
+
+SET_ATTITUDE_TARGET: quaternion (body FRD in NED) and normalised thrust, see :func:`attitude_from_target`.
 """
 
 from __future__ import annotations
@@ -21,6 +40,7 @@ from fc.control.cascade import Setpoint
 from sitl_common import frames
 
 MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_BODY_NED = 8
 
 # POSITION_TARGET_TYPEMASK (bit set = ignore)
 IGNORE_X = 1
@@ -39,45 +59,110 @@ IGNORE_POSITION = IGNORE_X | IGNORE_Y | IGNORE_Z
 IGNORE_VELOCITY = IGNORE_VX | IGNORE_VY | IGNORE_VZ
 IGNORE_ACCELERATION = IGNORE_AX | IGNORE_AY | IGNORE_AZ
 
-#: A setpoint that arrived within this window (either clock) allows entering OFFBOARD.
+# ATTITUDE_TARGET_TYPEMASK (bit set = ignore)
+ATT_IGNORE_ROLL_RATE = 1
+ATT_IGNORE_PITCH_RATE = 2
+ATT_IGNORE_YAW_RATE = 4
+ATT_IGNORE_THRUST = 64
+ATT_IGNORE_ATTITUDE = 128
+ATT_IGNORE_RATES = ATT_IGNORE_ROLL_RATE | ATT_IGNORE_PITCH_RATE | ATT_IGNORE_YAW_RATE
+
+#: A setpoint that arrived within this window (either clock) allows entering OFFBOARD (PX4: a stream > 2 Hz).
 FRESH_WINDOW_US = 500_000
 FRESH_WINDOW_S = 0.5
+#: A velocity axis's moving reference stays within this distance (m) of the measured position.
+LEASH_M = 1.0
 
 Vec3 = tuple[float, float, float]
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
+_NAN = math.nan
 
 
-class Sample(NamedTuple):
-    """One accepted setpoint, already in the paper's frame (ENU, yaw from East, counter-clockwise)."""
-
-    stamp_us: int  # fc (simulated) time the sample refers to
-    pos: Vec3
-    vel: Vec3
-    acc: Vec3
-    yaw: float | None  # None: yaw ignored, the caller's hold yaw is flown
-    yaw_rate: float
-    received_us: int  # simulated time of receipt
-    received_wall_s: float  # wall time of receipt (freshness only)
+MAX_PENDING = 256  # queued future samples kept at most (5 s of a 50 Hz stream)
 
 
 class SetpointError(ValueError):
     """A setpoint that is not accepted; the message says why (for a STATUSTEXT)."""
 
 
-def _group(mask: int, bits: int, name: str) -> bool:
-    """True if the group is used; a group partly ignored is refused."""
-    got = mask & bits
-    if got == 0:
-        return True
-    if got == bits:
-        return False
-    raise SetpointError(f"setpoint: partial {name} mask not supported")
+class Fence(NamedTuple):
+    """The geofence around home (ENU): a horizontal radius and a height above/below home; 0 disables a limit."""
+
+    home: Vec3
+    max_hor_m: float = 0.0
+    max_ver_m: float = 0.0
+
+    def violation(self, pos: Vec3) -> str | None:
+        """Why ``pos`` (ENU; NaN components are not checked) is outside, or ``None``."""
+        h = self.home
+        if self.max_hor_m > 0.0 and pos[0] == pos[0] and pos[1] == pos[1]:
+            d = math.hypot(pos[0] - h[0], pos[1] - h[1])
+            if d > self.max_hor_m:
+                return f"setpoint outside geofence: {d:.0f} m from home > {self.max_hor_m:g} m"
+        if self.max_ver_m > 0.0 and pos[2] == pos[2]:
+            dz = abs(pos[2] - h[2])
+            if dz > self.max_ver_m:
+                return f"setpoint outside geofence: {dz:.0f} m height > {self.max_ver_m:g} m"
+        return None
+
+    def clamp(self, pos: list[float]) -> None:
+        """Move ``pos`` (ENU, in place) back inside the fence."""
+        h = self.home
+        if self.max_hor_m > 0.0:
+            dx, dy = pos[0] - h[0], pos[1] - h[1]
+            d = math.hypot(dx, dy)
+            if d > self.max_hor_m:
+                k = self.max_hor_m / d
+                pos[0], pos[1] = h[0] + dx * k, h[1] + dy * k
+        if self.max_ver_m > 0.0:
+            pos[2] = min(h[2] + self.max_ver_m, max(h[2] - self.max_ver_m, pos[2]))
+
+
+class Sample(NamedTuple):
+    """One accepted setpoint, in the paper's frame (ENU, yaw from East, counter-clockwise); NaN = not used."""
+
+    stamp_us: int  # fc (simulated) time the sample refers to
+    pos: Vec3
+    vel: Vec3
+    acc: Vec3
+    yaw: float | None  # None: yaw not commanded
+    yaw_rate: float | None  # None: yaw rate not commanded
+    received_us: int  # simulated time of receipt
+    received_wall_s: float  # wall time of receipt (freshness only)
 
 
 def _finite(values: tuple[float, ...], name: str) -> None:
     for v in values:
         if not math.isfinite(v):
             raise SetpointError(f"setpoint: non-finite {name}")
+
+
+def _pick(mask: int, bits: tuple[int, int, int], values: Vec3, name: str) -> Vec3:
+    """``values`` with NaN where the mask ignores an axis; a used non-finite value raises."""
+    out = [_NAN, _NAN, _NAN]
+    for i in range(3):
+        if not mask & bits[i]:
+            v = values[i]
+            if not math.isfinite(v):
+                raise SetpointError(f"setpoint: non-finite {name}")
+            out[i] = float(v)
+    return (out[0], out[1], out[2])
+
+
+def _rotate_body(att_enu: Vec3, v_frd: Vec3, *, heading_only: bool) -> Vec3:
+    """A body-NED/FRD vector into NED with the vehicle's heading (``heading_only``) or full attitude."""
+    roll, pitch, yaw = frames.euler_enu_to_ned(att_enu)
+    if heading_only:
+        roll = pitch = 0.0
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    x, y, z = v_frd
+    return (
+        cy * cp * x + (cy * sp * sr - sy * cr) * y + (cy * sp * cr + sy * sr) * z,
+        sy * cp * x + (sy * sp * sr + cy * cr) * y + (sy * sp * cr - cy * sr) * z,
+        -sp * x + cp * sr * y + cp * cr * z,
+    )
 
 
 def sample_from_local_ned(
@@ -98,83 +183,185 @@ def sample_from_local_ned(
     yaw_rate: float,
     now_us: int,
     now_wall_s: float = 0.0,
+    att_enu: Vec3 = _ZERO,
+    fence: Fence | None = None,
 ) -> Sample:
-    """Validate and convert one SET_POSITION_TARGET_LOCAL_NED; raises :class:`SetpointError`."""
-    if coordinate_frame != MAV_FRAME_LOCAL_NED:
-        raise SetpointError(f"setpoint: frame {coordinate_frame} not supported (LOCAL_NED only)")
+    """Validate and convert one SET_POSITION_TARGET_LOCAL_NED; raises :class:`SetpointError`.
+
+    ``att_enu`` is the vehicle's attitude now (for BODY_NED); ``fence`` the geofence positions must be inside.
+    """
     mask = int(type_mask)
-    use_pos = _group(mask, IGNORE_POSITION, "position")
-    use_vel = _group(mask, IGNORE_VELOCITY, "velocity")
-    use_acc = _group(mask, IGNORE_ACCELERATION, "acceleration")
+    frame = int(coordinate_frame)
+    if frame not in (MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_NED):
+        raise SetpointError(f"setpoint: frame {frame} not supported (LOCAL_NED, BODY_NED)")
+    if frame == MAV_FRAME_BODY_NED:
+        mask |= IGNORE_POSITION  # PX4 ignores body-frame positions
+    pos = _pick(mask, (IGNORE_X, IGNORE_Y, IGNORE_Z), (x, y, z), "position")
+    vel = _pick(mask, (IGNORE_VX, IGNORE_VY, IGNORE_VZ), (vx, vy, vz), "velocity")
+    acc = _pick(mask, (IGNORE_AX, IGNORE_AY, IGNORE_AZ), (afx, afy, afz), "acceleration")
+    if frame == MAV_FRAME_BODY_NED:
+        # As PX4: a partly ignored body vector has its ignored components zero, and is rotated whole.
+        if mask & IGNORE_VELOCITY != IGNORE_VELOCITY:
+            vel = _rotate_body(att_enu, _zero_nan(vel), heading_only=True)
+        if mask & IGNORE_ACCELERATION != IGNORE_ACCELERATION:
+            acc = _rotate_body(att_enu, _zero_nan(acc), heading_only=False)
+    used_acc = any(a == a for a in acc)
+    if used_acc and mask & FORCE_SET:
+        raise SetpointError("setpoint: force setpoints not supported")
+    if not any(v == v for v in (*pos, *vel, *acc)):
+        raise SetpointError("setpoint: no position, velocity or acceleration")
+    for i in range(3):
+        if pos[i] != pos[i] and vel[i] != vel[i] and acc[i] != acc[i]:
+            raise SetpointError(f"setpoint: axis {'xyz'[i]} has no position, velocity or acceleration")
+    if (pos[0] == pos[0]) != (pos[1] == pos[1]) or (vel[0] == vel[0]) != (vel[1] == vel[1]):
+        raise SetpointError("setpoint: x and y must use position and velocity alike")
     use_yaw = not mask & IGNORE_YAW
     use_rate = not mask & IGNORE_YAW_RATE
-    if not use_pos:
-        raise SetpointError("setpoint: velocity/acceleration-only not supported yet")
-    if use_acc and mask & FORCE_SET:
-        raise SetpointError("setpoint: force setpoints not supported")
-    if use_rate and not use_yaw:
-        raise SetpointError("setpoint: yaw rate without yaw not supported yet")
-    pos_ned = (x, y, z)
-    _finite(pos_ned, "position")
-    vel_ned = (vx, vy, vz) if use_vel else _ZERO
-    acc_ned = (afx, afy, afz) if use_acc else _ZERO
-    _finite(vel_ned, "velocity")
-    _finite(acc_ned, "acceleration")
     if use_yaw:
         _finite((yaw,), "yaw")
-    rate = yaw_rate if use_rate else 0.0
-    _finite((rate,), "yaw rate")
+    if use_rate:
+        _finite((yaw_rate,), "yaw rate")
+    pos_enu = frames.ned_to_enu(pos)
+    if fence is not None:
+        why = fence.violation(pos_enu)
+        if why is not None:
+            raise SetpointError(why)
     stamp_us = int(time_boot_ms) * 1000 if time_boot_ms else now_us
     return Sample(
         stamp_us=stamp_us,
-        pos=frames.ned_to_enu(pos_ned),
-        vel=frames.ned_to_enu(vel_ned),
-        acc=frames.ned_to_enu(acc_ned),
+        pos=pos_enu,
+        vel=frames.ned_to_enu(vel),
+        acc=frames.ned_to_enu(acc),
         yaw=frames.yaw_ned_to_enu(yaw) if use_yaw else None,
-        yaw_rate=frames.yaw_rate_ned_to_enu(rate),
+        yaw_rate=frames.yaw_rate_ned_to_enu(yaw_rate) if use_rate else None,
         received_us=now_us,
         received_wall_s=now_wall_s,
     )
 
 
-def propagate(sample: Sample, t_us: int, t_arm_us: int, hold_yaw: float) -> Setpoint:
-    """The sample at ``t_us`` (docs/sitl.md): feed-forward over ``dt = t - max(stamp, t_arm)``."""
-    dt = (t_us - max(sample.stamp_us, t_arm_us)) * 1e-6
-    p, v, a = sample.pos, sample.vel, sample.acc
+def _zero_nan(v: Vec3) -> Vec3:
+    return (v[0] if v[0] == v[0] else 0.0, v[1] if v[1] == v[1] else 0.0, v[2] if v[2] == v[2] else 0.0)
+
+
+def propagate(sample: Sample, t_us: int, t_arm_us: int, hold_yaw: float, *,
+              horizon_us: int | None = None) -> Setpoint:
+    """A position-axis sample at ``t_us`` (docs/sitl.md): feed-forward over ``dt = t - max(stamp, t_arm)``.
+
+    Axes without a position come out as NaN positions (:class:`SetpointStore` fills them in). Beyond
+    ``horizon_us`` after the sample's receipt the reference stops where the propagation left it.
+    """
+    base = max(sample.stamp_us, t_arm_us)
+    moving = 1.0
+    if horizon_us is not None:
+        limit = max(sample.received_us, base) + horizon_us
+        if t_us > limit:
+            t_us = limit
+            moving = 0.0
+    dt_us = t_us - base
+    dt = dt_us * 1e-6
     h = 0.5 * dt * dt
-    if sample.yaw is None:
-        yaw = hold_yaw
-    else:
-        yaw = frames.wrap_pi(sample.yaw + sample.yaw_rate * dt) if sample.yaw_rate else sample.yaw
-    return Setpoint(
-        pos=(p[0] + v[0] * dt + a[0] * h, p[1] + v[1] * dt + a[1] * h, p[2] + v[2] * dt + a[2] * h),
-        vel=(v[0] + a[0] * dt, v[1] + a[1] * dt, v[2] + a[2] * dt),
-        acc=a,
-        yaw_rad=yaw,
-        yaw_rate_radps=sample.yaw_rate,
-    )
+    pos, vel, acc = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+    for i in range(3):
+        p, v, a = sample.pos[i], sample.vel[i], sample.acc[i]
+        v = v if v == v else 0.0
+        a = a if a == a else 0.0
+        pos[i] = p + v * dt + a * h  # NaN stays NaN
+        vel[i] = (v + a * dt) * moving
+        acc[i] = a * moving
+    rate = sample.yaw_rate or 0.0
+    yaw = hold_yaw if sample.yaw is None else sample.yaw
+    if rate and sample.yaw is not None:
+        yaw = frames.wrap_pi(yaw + rate * dt)
+    return Setpoint(pos=(pos[0], pos[1], pos[2]), vel=(vel[0], vel[1], vel[2]), acc=(acc[0], acc[1], acc[2]),
+                    yaw_rad=yaw, yaw_rate_radps=rate * moving)
+
+
+def interpolate(s0: Sample, s1: Sample, t_us: int, hold_yaw: float = 0.0) -> Setpoint | None:
+    """Between two samples of a full position/velocity/acceleration stream (``s0.stamp <= t < s1.stamp``):
+    cubic Hermite on position and velocity, linear on acceleration and yaw. ``None`` if either sample lacks
+    position, velocity or acceleration on some axis (then propagation applies).
+
+    On the paper's helix (r = 1 m, w = 3 rad/s) sampled every 20 ms this is within 1e-7 m of the trajectory,
+    where propagating the nearer sample with constant acceleration errs by up to r w^3 (10 ms) = 0.27 m/s^2
+    in acceleration.
+    """
+    h_us = s1.stamp_us - s0.stamp_us
+    if h_us <= 0:
+        return None
+    for smp in (s0, s1):
+        for vec in (smp.pos, smp.vel, smp.acc):
+            if vec[0] != vec[0] or vec[1] != vec[1] or vec[2] != vec[2]:
+                return None
+    h = h_us * 1e-6
+    u = (t_us - s0.stamp_us) / h_us
+    u2, u3 = u * u, u * u * u
+    h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
+    d00, d10, d01, d11 = (6 * u2 - 6 * u) / h, 3 * u2 - 4 * u + 1, (-6 * u2 + 6 * u) / h, 3 * u2 - 2 * u
+    pos, vel, acc = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+    for i in range(3):
+        p0, p1, v0, v1 = s0.pos[i], s1.pos[i], s0.vel[i], s1.vel[i]
+        pos[i] = h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1
+        vel[i] = d00 * p0 + d10 * v0 + d01 * p1 + d11 * v1
+        acc[i] = s0.acc[i] + u * (s1.acc[i] - s0.acc[i])
+    yaw0 = s0.yaw
+    yaw = yaw0
+    if yaw0 is not None and s1.yaw is not None:
+        yaw = frames.wrap_pi(yaw0 + u * frames.wrap_pi(s1.yaw - yaw0))
+    rate = s0.yaw_rate or 0.0
+    return Setpoint(pos=(pos[0], pos[1], pos[2]), vel=(vel[0], vel[1], vel[2]), acc=(acc[0], acc[1], acc[2]),
+                    yaw_rad=hold_yaw if yaw is None else yaw, yaw_rate_radps=rate)
 
 
 class SetpointStore:
-    """The latest good offboard sample, with counters. ``setpoint_at`` gives the cascade's setpoint at a time."""
+    """The latest good offboard sample, with counters; ``setpoint_at`` gives the cascade's setpoint at a time."""
 
-    __slots__ = ("accepted", "latest", "refused")
+    __slots__ = ("_last_t", "_pending", "_ref_pos", "_ref_yaw", "accepted", "latest", "newest", "refused")
 
     def __init__(self) -> None:
         self.latest: Sample | None = None
+        # Samples stamped ahead of the vehicle's clock wait here until they are the nearest to a tick: a GCS that
+        # streams ahead of time then gives the same references whatever its latency (docs/sitl.md).
+        self._pending: list[Sample] = []
+        self.newest: Sample | None = None  # the last sample to arrive (for freshness), pending or not
         self.accepted = 0
         self.refused = 0
+        self._ref_pos: list[float | None] = [None, None, None]  # moving references of velocity axes
+        self._ref_yaw: float | None = None  # integrated yaw of a yaw-rate-only setpoint
+        self._last_t: int | None = None
 
-    def submit(self, now_us: int, now_wall_s: float = 0.0, **fields: float) -> str | None:
+    def submit(self, now_us: int, now_wall_s: float = 0.0, *, att_enu: Vec3 = _ZERO, fence: Fence | None = None,
+               **fields: float) -> str | None:
         """Offer one SET_POSITION_TARGET_LOCAL_NED (its fields by name): ``None`` if accepted, else why not."""
         try:
-            sample = sample_from_local_ned(now_us=now_us, now_wall_s=now_wall_s, **fields)
+            sample = sample_from_local_ned(now_us=now_us, now_wall_s=now_wall_s, att_enu=att_enu, fence=fence,
+                                           **fields)
         except SetpointError as exc:
             self.refused += 1
             return str(exc)
-        self.latest = sample
+        for i in range(3):
+            if sample.pos[i] == sample.pos[i] or sample.vel[i] != sample.vel[i]:
+                self._ref_pos[i] = None  # position (or acceleration-only) axis: no moving reference
+        if not (sample.yaw is None and sample.yaw_rate is not None):
+            self._ref_yaw = None  # yaw commanded, or not at all: no integrated yaw
         self.accepted += 1
+        self.newest = sample
+        if sample.stamp_us > now_us and self.latest is not None:
+            pending = self._pending
+            if len(pending) >= MAX_PENDING:
+                pending.pop(0)
+            pending.append(sample)
+            pending.sort(key=lambda x: x.stamp_us)
+        else:
+            self._pending.clear()  # a sample for now supersedes any queued ones
+            self.latest = sample
         return None
+
+    def _select(self, t_us: int) -> tuple[Sample | None, Sample | None]:
+        """Promote queued samples that are due; return the current sample and the next queued one (if any)."""
+        pending = self._pending
+        while pending and pending[0].stamp_us <= t_us:
+            self.latest = pending.pop(0)
+        return self.latest, (pending[0] if pending else None)
 
     @property
     def has_setpoint(self) -> bool:
@@ -186,18 +373,125 @@ class SetpointStore:
         Simulated time is the vehicle's clock (as in PX4 lockstep); wall time is the GCS's, which matters when the
         simulation runs many times faster than real time.
         """
-        s = self.latest
+        s = self.newest
         if s is None:
             return False
         return now_us - s.received_us <= FRESH_WINDOW_US or now_wall_s - s.received_wall_s <= FRESH_WINDOW_S
 
-    def setpoint_at(self, t_us: int, t_arm_us: int, hold_yaw: float) -> Setpoint | None:
-        """The setpoint at ``t_us`` (armed at ``t_arm_us``); ``None`` if no sample was ever accepted."""
-        s = self.latest
+    def age(self, now_us: int, now_wall_s: float) -> tuple[float, float]:
+        """Seconds since the latest sample arrived, (simulated, wall); infinite without one."""
+        s = self.newest
+        if s is None:
+            return math.inf, math.inf
+        return (now_us - s.received_us) * 1e-6, now_wall_s - s.received_wall_s
+
+    def setpoint_at(self, t_us: int, t_arm_us: int, hold_yaw: float, *, meas_pos: Vec3 = _ZERO,
+                    meas_vel: Vec3 = _ZERO, meas_yaw: float = 0.0, horizon_us: int | None = None,
+                    fence: Fence | None = None) -> Setpoint | None:
+        """The setpoint at ``t_us`` (armed at ``t_arm_us``); ``None`` if no sample was ever accepted.
+
+        Call it once per position-loop tick: velocity axes and a yaw-rate-only yaw integrate from the last call.
+        """
+        s, nxt = self._select(t_us)
         if s is None:
             return None
-        return propagate(s, t_us, t_arm_us, hold_yaw)
+        sp = None
+        if nxt is not None and s.stamp_us >= t_arm_us:
+            sp = interpolate(s, nxt, t_us, hold_yaw)
+        if sp is None:
+            sp = propagate(s, t_us, t_arm_us, hold_yaw, horizon_us=horizon_us)
+        last = self._last_t
+        self._last_t = t_us
+        dt = 0.0 if last is None or t_us < last else (t_us - last) * 1e-6
+        pos = sp.pos
+        yaw_integrates = s.yaw is None and s.yaw_rate is not None
+        if pos[0] == pos[0] and pos[1] == pos[1] and pos[2] == pos[2] and not yaw_integrates:
+            return sp  # the common case: a position setpoint
+        p = list(pos)
+        v = list(sp.vel)
+        ref = self._ref_pos
+        for i in range(3):
+            if p[i] == p[i]:
+                continue
+            if s.vel[i] == s.vel[i]:
+                r = ref[i]
+                r = meas_pos[i] if r is None else r + v[i] * dt
+                r = min(meas_pos[i] + LEASH_M, max(meas_pos[i] - LEASH_M, r))
+                ref[i] = r
+                p[i] = r
+            else:  # acceleration only: the reference follows the vehicle, only the feed-forward acts
+                p[i] = meas_pos[i]
+                v[i] = meas_vel[i]
+        if fence is not None:
+            fence.clamp(p)
+            for i in range(3):
+                if ref[i] is not None:
+                    ref[i] = p[i]
+        yaw = sp.yaw_rad
+        if yaw_integrates:
+            ry = self._ref_yaw
+            ry = meas_yaw if ry is None else frames.wrap_pi(ry + sp.yaw_rate_radps * dt)
+            self._ref_yaw = ry
+            yaw = ry
+        return Setpoint(pos=(p[0], p[1], p[2]), vel=(v[0], v[1], v[2]), acc=sp.acc, yaw_rad=yaw,
+                        yaw_rate_radps=sp.yaw_rate_radps)
+
+    def restart_references(self) -> None:
+        """Start moving references afresh from the measurement at the next call (entering OFFBOARD)."""
+        self._ref_pos = [None, None, None]
+        self._ref_yaw = None
+        self._last_t = None
 
     def clear(self) -> None:
         """Forget the sample (a new time base)."""
         self.latest = None
+        self.newest = None
+        self._pending.clear()
+        self.restart_references()
+
+
+# ---- SET_ATTITUDE_TARGET -------------------------------------------------------------------------------------
+class AttitudeTarget(NamedTuple):
+    """An accepted SET_ATTITUDE_TARGET in the paper's frame: ZYX Euler reference (rad) and U1 (m/s^2)."""
+
+    att: Vec3
+    thrust_mps2: float
+    received_us: int
+    received_wall_s: float
+
+
+def attitude_from_target(*, type_mask: int, q: tuple[float, float, float, float], thrust: float,
+                         thrust_max_mps2: float, tilt_max_rad: float, now_us: int,
+                         now_wall_s: float = 0.0) -> AttitudeTarget:
+    """Validate and convert one SET_ATTITUDE_TARGET; raises :class:`SetpointError`.
+
+    The quaternion (w, x, y, z; body FRD in NED) is flown as the attitude loop's reference; the body rates are
+    ignored (the attitude PD has no rate reference without ``attitude.feedforward``). ``thrust`` is PX4's
+    normalised collective thrust 0..1, mapped linearly onto 0..u_M: ``U1 = thrust * thrust_max_mps2`` (with the
+    paper's u_M = 4 g, hover is thrust = g / u_M = 0.25). Roll and pitch beyond the tilt limit are refused.
+    """
+    mask = int(type_mask)
+    if mask & ATT_IGNORE_ATTITUDE:
+        raise SetpointError("attitude target: body-rate-only setpoints not supported")
+    if mask & ATT_IGNORE_THRUST:
+        raise SetpointError("attitude target: thrust must be given")
+    _finite(tuple(q), "quaternion")
+    _finite((thrust,), "thrust")
+    n = math.sqrt(sum(c * c for c in q))
+    if not 0.9 < n < 1.1:
+        raise SetpointError("attitude target: quaternion not normalised")
+    if not 0.0 <= thrust <= 1.0:
+        raise SetpointError("attitude target: thrust outside 0..1")
+    w, x, y, z = (c / n for c in q)
+    att = frames.euler_ned_to_enu(frames.euler_from_quat((w, x, y, z)))
+    if abs(att[0]) > tilt_max_rad or abs(att[1]) > tilt_max_rad:
+        raise SetpointError("attitude target: tilt beyond the limit")
+    return AttitudeTarget(att, thrust * thrust_max_mps2, now_us, now_wall_s)
+
+
+# ---- the AUTO modes' references ------------------------------------------------------------------------------
+def ramp_toward(current: float, target: float, step: float) -> float:
+    """``current`` moved toward ``target`` by at most ``step`` (>= 0)."""
+    if current < target:
+        return min(target, current + step)
+    return max(target, current - step)

@@ -155,18 +155,20 @@ class Vehicle:
         return (self.time_boot_ms - self.case_t0_ms) * 1e-3
 
     def fly(self, trajectory: Callable[[float], Setpoint], *, duration_s: float, rate_hz: float = 50.0,
-            pre_arm_s: float = 0.3, timeout_s: float = 600.0) -> None:
+            lead_s: float = 0.1, pre_arm_s: float = 0.3, timeout_s: float = 600.0) -> None:
         """Stream ``trajectory(t_case)`` from before arming to ``duration_s`` of case time, as PX4 wants it:
         setpoints first, then OFFBOARD, then arm. Setpoints are sent on the vehicle's simulated clock at
         ``rate_hz`` (each telemetry message advances it).
 
-        Each sample is taken half a period ahead and stamped with that time: the flight controller propagates
-        a sample with its velocity and acceleration until the next one arrives, so centring the sample on the
-        interval it serves makes the propagation error (a sawtooth in acceleration of r w^3 dt on a helix)
-        average out instead of acting as a steady lag."""
+        Each sample is sent ``lead_s`` ahead of the vehicle's clock, stamped with the time it is for: fc queues
+        samples stamped in the future and flies, at each tick, the one stamped nearest to it, propagated with its
+        velocity and acceleration over at most half a streaming period. So this script's own latency (up to
+        ``lead_s`` of simulated time) does not change what the vehicle flies. On arming the samples for the
+        first ``lead_s`` go out at once.
+        """
         self.case_t0_ms = None
         period_ms = 1000.0 / rate_hz
-        lead_ms = round(0.5 * period_ms)
+        lead_ms = round(lead_s * 1000.0)
         deadline = time.monotonic() + timeout_s
         start_ms = None
         next_ms = -math.inf
@@ -186,7 +188,12 @@ class Vehicle:
         self.send_setpoint(trajectory(0.0), stamp_ms=self.time_boot_ms)
         self.arm()
         self.wait_for(lambda m: self.case_t0_ms is not None, timeout_s=30.0, what="CASE_T0")
-        next_ms = -math.inf
+        assert self.case_t0_ms is not None
+        sent_ms = float(self.time_boot_ms - self.case_t0_ms)  # case time (ms) of the last sample sent
+        k = 0
+        while k * period_ms <= sent_ms + lead_ms:  # catch up: every sample from the release to the lead
+            self.send_setpoint(trajectory(k * period_ms * 1e-3), stamp_ms=self.case_t0_ms + round(k * period_ms))
+            k += 1
         while True:
             if time.monotonic() > deadline:
                 raise ClientError(f"timed out flying {duration_s} s of case time")
@@ -197,6 +204,6 @@ class Vehicle:
             assert t_case is not None
             if t_case >= duration_s:
                 return
-            if self.time_boot_ms >= next_ms:
-                next_ms = self.time_boot_ms + period_ms
-                self.send_setpoint(trajectory(t_case + lead_ms * 1e-3), stamp_ms=self.time_boot_ms + lead_ms)
+            while k * period_ms <= t_case * 1000.0 + lead_ms:
+                self.send_setpoint(trajectory(k * period_ms * 1e-3), stamp_ms=self.case_t0_ms + round(k * period_ms))
+                k += 1

@@ -2,8 +2,8 @@
 
 Installed with this package (entry point ``pytest11: sitl``), it provides the fixture ``sitl_vehicle``: a
 simlink + fc stack on free UDP ports (ground plane, landed at the origin, lockstep as fast as the machine
-allows) and a connected ``gcs_scripts.client.Vehicle`` (heartbeat already received). The stack is stopped
-after the test; its logs are in the test's ``tmp_path / "sitl"``.
+allows) and a connected ``gcs_scripts.client.Vehicle`` (heartbeat and position already received: ready to arm).
+The stack is stopped after the test; its logs are in the test's ``tmp_path / "sitl"``.
 
     def test_takeoff(sitl_vehicle):
         sitl_vehicle.fly(lambda t: Setpoint(pos=(0.0, 0.0, 2.0)), duration_s=5.0)
@@ -53,6 +53,8 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Veh
         stack.start()
         vehicle.stack = stack  # type: ignore[attr-defined]
         vehicle.wait_heartbeat(timeout_s=30.0)
+        # Ready to arm once fc has the plant's state (its position telemetry starts with the first state).
+        vehicle.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED", timeout_s=30.0, what="LOCAL_POSITION_NED")
         yield vehicle
     finally:
         stack.stop()

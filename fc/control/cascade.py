@@ -59,6 +59,8 @@ class Cascade:
         self.u_clip: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.att_ref: Vec3 = (0.0, 0.0, 0.0)
         self.started = False
+        #: ``(U1, phi_d, theta_d)`` flown instead of the position loop's output (SET_ATTITUDE_TARGET), or None.
+        self.attitude_override: tuple[float, float, float] | None = None
 
     def configure(self, config: FcConfig) -> None:
         """(Re)read gains, limits and rates; takes effect at the next tick. Observer states are kept."""
@@ -118,6 +120,17 @@ class Cascade:
             div.reset()
         self.started = True
 
+    def reset_observers(self, meas: Measurement) -> None:
+        """The observers back at the measured state with zero disturbance estimate (loop phases and outputs kept):
+        called while the vehicle sits on the ground, where the support's reaction is no disturbance to learn."""
+        psi = self._psi + wrap_pi(meas.att[2] - self._psi)
+        outputs = (*meas.pos, meas.att[0], meas.att[1], psi)
+        rates = (*meas.vel, *meas.rates)
+        filtered = self._filtered
+        for eso, y, v in zip(self.esos, outputs, rates):
+            eso.reset(y=v if filtered else y, rate=v)
+        self._vel_lpf = list(rates)
+
     def next_tick_us(self) -> int:
         """The earliest time at which some loop is due (0 before the first tick): callers may skip until then."""
         if not self.started:
@@ -145,7 +158,12 @@ class Cascade:
         esos = self.esos
         eso_on = self._eso_on
         u_raw = list(self.u_raw)
-        if pos_due:
+        if pos_due and self.attitude_override is not None:
+            thrust, phi_d, theta_d = self.attitude_override
+            self._att_rate_ref = (0.0, 0.0)
+            u_raw[0] = thrust
+            self.att_ref = (phi_d, theta_d, self.att_ref[2])
+        elif pos_due:
             vel = (esos[0].z2, esos[1].z2, esos[2].z2) if eso_on else meas.vel
             u1 = position_pd(
                 pos=meas.pos, vel=vel, ref_pos=sp.pos, ref_vel=sp.vel, ref_acc=sp.acc,

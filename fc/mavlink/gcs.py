@@ -24,6 +24,20 @@ MSG_ID_SET_POSITION_TARGET_LOCAL_NED = mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGE
 HANDLED_IDS = frozenset(
     {MSG_ID_SET_MODE, MSG_ID_COMMAND_INT, MSG_ID_COMMAND_LONG, MSG_ID_SET_POSITION_TARGET_LOCAL_NED}
 )
+# The parameter protocol and MAVLink FTP (answered by fc.params).
+MSG_ID_PARAM_REQUEST_READ = mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ
+MSG_ID_PARAM_REQUEST_LIST = mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST
+MSG_ID_PARAM_SET = mavlink.MAVLINK_MSG_ID_PARAM_SET
+MSG_ID_FILE_TRANSFER_PROTOCOL = mavlink.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL
+PARAM_IDS = frozenset({MSG_ID_PARAM_REQUEST_READ, MSG_ID_PARAM_REQUEST_LIST, MSG_ID_PARAM_SET})
+HANDLED_IDS = HANDLED_IDS | PARAM_IDS | {MSG_ID_FILE_TRANSFER_PROTOCOL}
+# Link liveness, attitude setpoints, time synchronisation; REQUEST_DATA_STREAM is tolerated (no answer).
+MSG_ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+MSG_ID_SET_ATTITUDE_TARGET = mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
+MSG_ID_TIMESYNC = mavlink.MAVLINK_MSG_ID_TIMESYNC
+MSG_ID_PING = mavlink.MAVLINK_MSG_ID_PING
+MSG_ID_REQUEST_DATA_STREAM = mavlink.MAVLINK_MSG_ID_REQUEST_DATA_STREAM
+HANDLED_IDS = HANDLED_IDS | {MSG_ID_HEARTBEAT, MSG_ID_SET_ATTITUDE_TARGET, MSG_ID_TIMESYNC, MSG_ID_PING}
 
 #: The SET_POSITION_TARGET_LOCAL_NED fields a setpoint is made of (``fc.setpoint.sample_from_local_ned``).
 POSITION_TARGET_FIELDS = ("coordinate_frame", "type_mask", "time_boot_ms", "x", "y", "z", "vx", "vy", "vz",
@@ -58,7 +72,63 @@ class PositionTarget(NamedTuple):
     addr: Address
 
 
+class ParamRequest(NamedTuple):
+    """PARAM_REQUEST_LIST, PARAM_REQUEST_READ (``param_index`` -1: by name) or PARAM_SET (``msg_id`` says which)."""
+
+    msg_id: int
+    param_id: str
+    param_index: int
+    param_value: float
+    param_type: int
+    src_system: int
+    src_component: int
+    addr: Address
+
+
+class FtpRequest(NamedTuple):
+    """FILE_TRANSFER_PROTOCOL: the 251-byte FTP payload."""
+
+    payload: bytes
+    src_system: int
+    src_component: int
+    addr: Address
+
+
+class PeerHeartbeat(NamedTuple):
+    """A HEARTBEAT from a peer (a GCS has ``mav_type`` MAV_TYPE_GCS)."""
+
+    mav_type: int
+    src_system: int
+    src_component: int
+    addr: Address
+
+
+class AttitudeTargetRequest(NamedTuple):
+    """SET_ATTITUDE_TARGET: ``q`` (w, x, y, z; body FRD in NED), normalised ``thrust``, ``type_mask``."""
+
+    type_mask: int
+    q: tuple[float, float, float, float]
+    thrust: float
+    src_system: int
+    addr: Address
+
+
+class TimeRequest(NamedTuple):
+    """TIMESYNC (``a`` = tc1, ``b`` = ts1) or PING (``a`` = time_usec, ``b`` = seq; ``target_*`` as sent)."""
+
+    msg_id: int
+    a: int
+    b: int
+    target_system: int
+    target_component: int
+    src_system: int
+    src_component: int
+    addr: Address
+
+
 Request = Command | ModeRequest | PositionTarget
+Request = Request | ParamRequest | FtpRequest
+Request = Request | PeerHeartbeat | AttitudeTargetRequest | TimeRequest
 
 
 class GcsLink:
@@ -76,6 +146,9 @@ class GcsLink:
         self.frames = 0
         self.malformed = 0  # datagrams with bytes that are not valid frames, frames pymavlink cannot decode
         self.not_for_us = 0  # requests for another system or component
+        # Valid frames of messages this controller does not handle, REQUEST_DATA_STREAM among them (MAVLink 1
+        # stream control, which PX4 ignores too: tolerated, no answer).
+        self.ignored = 0
 
     def send(self, data: bytes) -> None:
         self.udp.send(data)
@@ -104,6 +177,7 @@ class GcsLink:
         out: list[Request] = []
         for frame in frames:
             if frame.msg_id not in HANDLED_IDS:
+                self.ignored += 1
                 continue
             try:
                 msg = self._mav.decode(bytearray(frame.raw))
@@ -118,6 +192,20 @@ class GcsLink:
         return out
 
     def _request(self, msg_id: int, msg: Any, sysid: int, compid: int, addr: Address) -> Request | None:
+        if msg_id in PARAM_IDS or msg_id == MSG_ID_FILE_TRANSFER_PROTOCOL:
+            return self._param_request(msg_id, msg, sysid, compid, addr)
+        if msg_id == MSG_ID_HEARTBEAT:
+            return PeerHeartbeat(int(msg.type), sysid, compid, addr)
+        if msg_id == MSG_ID_SET_ATTITUDE_TARGET:
+            if not self._for_us(msg.target_system, msg.target_component):
+                return None
+            q = (float(msg.q[0]), float(msg.q[1]), float(msg.q[2]), float(msg.q[3]))
+            return AttitudeTargetRequest(int(msg.type_mask), q, float(msg.thrust), sysid, addr)
+        if msg_id == MSG_ID_TIMESYNC:
+            return TimeRequest(msg_id, int(msg.tc1), int(msg.ts1), 0, 0, sysid, compid, addr)
+        if msg_id == MSG_ID_PING:
+            return TimeRequest(msg_id, int(msg.time_usec), int(msg.seq), int(msg.target_system),
+                               int(msg.target_component), sysid, compid, addr)
         if msg_id == MSG_ID_COMMAND_LONG:
             if not self._for_us(msg.target_system, msg.target_component):
                 return None
@@ -137,6 +225,27 @@ class GcsLink:
                 return None
             return ModeRequest(int(msg.base_mode), int(msg.custom_mode), sysid, compid, addr)
         return None
+
+    def counters(self) -> dict[str, int]:
+        """What this link received and dropped (the parser's counts included)."""
+        p = self._parser
+        return {
+            "datagrams": self.datagrams, "frames": self.frames, "malformed": self.malformed,
+            "bad_crc": p.bad_crc, "truncated": p.truncated, "unknown_id": p.unknown_id, "bad_flags": p.bad_flags,
+            "garbage_bytes": p.garbage_bytes, "ignored": self.ignored, "not_for_us": self.not_for_us,
+        }
+
+    def _param_request(self, msg_id: int, msg: Any, sysid: int, compid: int,
+                       addr: Address) -> ParamRequest | FtpRequest | None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return None
+        if msg_id == MSG_ID_FILE_TRANSFER_PROTOCOL:
+            return FtpRequest(bytes(msg.payload), sysid, compid, addr)
+        name = getattr(msg, "param_id", "")
+        index = int(getattr(msg, "param_index", -1))
+        value = float(getattr(msg, "param_value", 0.0))
+        ptype = int(getattr(msg, "param_type", 0))
+        return ParamRequest(msg_id, name, index, value, ptype, sysid, compid, addr)
 
     def close(self) -> None:
         self.udp.close()

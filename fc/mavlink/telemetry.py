@@ -1,8 +1,14 @@
-"""Outgoing MAVLink frames of the GCS links (and the plant-link HEARTBEAT), one :class:`Outbox` per link.
+"""Outgoing MAVLink frames of the GCS links (and the plant-link HEARTBEAT), one :class:`Outbox` per link, and the
+per-link stream schedule (:class:`Streams`).
 
 Encoded with ``mavlean.Encoder`` (byte-identical to pymavlink's ``common`` dialect, a few microseconds instead of
-tens), one sequence counter per link as PX4 does. ATTITUDE and LOCAL_POSITION_NED go out as one datagram
-holding both frames.
+tens), one sequence counter per link as PX4 does. The streams due at one tick go out as one datagram.
+
+Default rates (Hz; simulated time), PX4's "normal" profile on the GCS link and "onboard" on the API link, except
+ATTITUDE and LOCAL_POSITION_NED, which stay at 50/100 Hz because GCS scripts take their time base (and the pace
+of their setpoint stream) from them, and ATTITUDE_QUATERNION and the ESO DEBUG_VECTs at 10 Hz on the API link (a
+Python client parsing every message must keep up at --speed max). Each can be changed per link with
+MAV_CMD_SET_MESSAGE_INTERVAL.
 """
 
 from __future__ import annotations
@@ -22,8 +28,70 @@ _LOCAL_POSITION_NED = get_layout("LOCAL_POSITION_NED")
 _STATUSTEXT = get_layout("STATUSTEXT")
 _NAMED_VALUE_INT = get_layout("NAMED_VALUE_INT")
 _COMMAND_ACK = get_layout("COMMAND_ACK")
+_SYS_STATUS = get_layout("SYS_STATUS")
+_EXTENDED_SYS_STATE = get_layout("EXTENDED_SYS_STATE")
+_ATTITUDE_QUATERNION = get_layout("ATTITUDE_QUATERNION")
+_POSITION_TARGET_LOCAL_NED = get_layout("POSITION_TARGET_LOCAL_NED")
+_ATTITUDE_TARGET = get_layout("ATTITUDE_TARGET")
+_HOME_POSITION = get_layout("HOME_POSITION")
+_ESTIMATOR_STATUS = get_layout("ESTIMATOR_STATUS")
+_SYSTEM_TIME = get_layout("SYSTEM_TIME")
+_DEBUG_VECT = get_layout("DEBUG_VECT")
+_TIMESYNC = get_layout("TIMESYNC")
+_PING = get_layout("PING")
+_AUTOPILOT_VERSION = get_layout("AUTOPILOT_VERSION")
 _U32 = 0xFFFFFFFF
 STATUSTEXT_MAX = 50
+
+# Message ids of the streams.
+HEARTBEAT = _HEARTBEAT.msg_id
+SYS_STATUS = _SYS_STATUS.msg_id
+SYSTEM_TIME = _SYSTEM_TIME.msg_id
+ATTITUDE = _ATTITUDE.msg_id
+ATTITUDE_QUATERNION = _ATTITUDE_QUATERNION.msg_id
+LOCAL_POSITION_NED = _LOCAL_POSITION_NED.msg_id
+ATTITUDE_TARGET = _ATTITUDE_TARGET.msg_id
+POSITION_TARGET_LOCAL_NED = _POSITION_TARGET_LOCAL_NED.msg_id
+ESTIMATOR_STATUS = _ESTIMATOR_STATUS.msg_id
+HOME_POSITION = _HOME_POSITION.msg_id
+EXTENDED_SYS_STATE = _EXTENDED_SYS_STATE.msg_id
+DEBUG_VECT = _DEBUG_VECT.msg_id
+AUTOPILOT_VERSION = _AUTOPILOT_VERSION.msg_id
+
+#: Default stream rates (Hz) of the GCS link and of the API link. DEBUG_VECT carries the ESO estimates.
+GCS_RATES_HZ: dict[int, float] = {
+    HEARTBEAT: 1.0, SYS_STATUS: 1.0, EXTENDED_SYS_STATE: 1.0, ATTITUDE: 50.0, ATTITUDE_QUATERNION: 10.0,
+    LOCAL_POSITION_NED: 50.0, POSITION_TARGET_LOCAL_NED: 1.5, ATTITUDE_TARGET: 2.0, HOME_POSITION: 0.5,
+    ESTIMATOR_STATUS: 0.5, SYSTEM_TIME: 1.0, DEBUG_VECT: 10.0,
+}
+API_RATES_HZ: dict[int, float] = {
+    HEARTBEAT: 1.0, SYS_STATUS: 5.0, EXTENDED_SYS_STATE: 5.0, ATTITUDE: 100.0, ATTITUDE_QUATERNION: 10.0,
+    LOCAL_POSITION_NED: 100.0, POSITION_TARGET_LOCAL_NED: 10.0, ATTITUDE_TARGET: 10.0, HOME_POSITION: 0.5,
+    ESTIMATOR_STATUS: 1.0, SYSTEM_TIME: 1.0, DEBUG_VECT: 10.0,
+}
+#: Names of the ESO disturbance estimates (DEBUG_VECT.name): translational (NED, m/s^2), rotational (rad/s^2).
+ESO_DXYZ = "ESO_DXYZ"
+ESO_DRPY = "ESO_DRPY"
+
+# MAV_PROTOCOL_CAPABILITY bits of what this controller does.
+CAP_COMMAND_INT = 8
+CAP_PARAM_ENCODE_BYTEWISE = 16
+CAP_SET_ATTITUDE_TARGET = 64
+CAP_SET_POSITION_TARGET_LOCAL_NED = 128
+CAP_MAVLINK2 = 8192
+CAPABILITIES = (CAP_MAVLINK2 | CAP_COMMAND_INT | CAP_SET_POSITION_TARGET_LOCAL_NED | CAP_SET_ATTITUDE_TARGET
+                | CAP_PARAM_ENCODE_BYTEWISE)
+#: AUTOPILOT_VERSION.flight_sw_version: 0.1.0, release (PX4's major << 24 | minor << 16 | patch << 8 | type).
+FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255
+
+# SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR).
+_SENSORS = (1 | 2 | 4 | 8  # gyro, accelerometer, magnetometer, absolute pressure
+            | 0x400 | 0x800 | 0x1000 | 0x2000 | 0x4000 | 0x8000  # rate, attitude, yaw, z, xy control, motors
+            | 0x200000)  # AHRS
+SENSOR_PREARM_CHECK = 0x10000000
+# ESTIMATOR_STATUS flags: attitude, horizontal/vertical velocity, relative horizontal position, vertical
+# position, predicted relative horizontal position.
+ESTIMATOR_FLAGS_GOOD = 1 | 2 | 4 | 8 | 32 | 256
 
 Vec3 = tuple[float, float, float]
 
@@ -31,6 +99,71 @@ Vec3 = tuple[float, float, float]
 def time_boot_ms(t_us: int) -> int:
     """Simulated microseconds -> MAVLink ``time_boot_ms`` (uint32, wraps after 49.7 days)."""
     return (t_us // 1000) & _U32
+
+
+class Streams:
+    """One link's telemetry schedule in simulated time: an interval per message id, and when each is next due.
+
+    ``set_interval(msg_id, us)``: ``-1`` disables, ``0`` restores the default, anything else is the interval.
+    ``due(t)`` lists the ids due at ``t`` (each then re-arms one interval later, re-aligned if it was late);
+    ``next_us`` is the earliest time anything is due (callers skip the check before it).
+    """
+
+    __slots__ = ("_defaults", "_interval", "_next", "next_us")
+
+    def __init__(self, rates_hz: dict[int, float]) -> None:
+        self._defaults = {m: round(1e6 / hz) for m, hz in rates_hz.items()}
+        self._interval: dict[int, int] = dict(self._defaults)
+        self._next: dict[int, int] = {}
+        self.next_us = 0
+
+    def streamable(self, msg_id: int) -> bool:
+        return msg_id in self._defaults
+
+    def interval_us(self, msg_id: int) -> int:
+        """The current interval (us), -1 if disabled; ``KeyError`` if there is no such stream."""
+        return self._interval[msg_id]
+
+    def set_interval(self, msg_id: int, interval_us: int) -> bool:
+        """False if ``msg_id`` is not a stream of this link."""
+        if msg_id not in self._defaults:
+            return False
+        self._interval[msg_id] = self._defaults[msg_id] if interval_us == 0 else (-1 if interval_us < 0
+                                                                                 else interval_us)
+        self._next.pop(msg_id, None)  # due at the next tick, then on the new interval
+        self.next_us = 0
+        return True
+
+    def reset(self) -> None:
+        """Forget the phases (a new time base): everything is due at the next tick."""
+        self._next.clear()
+        self.next_us = 0
+
+    def due(self, t_us: int) -> list[int]:
+        if t_us < self.next_us:
+            return []
+        out = []
+        nxt = self._next
+        earliest = None
+        for msg_id, interval in self._interval.items():
+            if interval < 0:
+                continue
+            n = nxt.get(msg_id)
+            if n is None or t_us >= n:
+                out.append(msg_id)
+                n = t_us + interval if n is None or t_us - n >= interval else n + interval
+                nxt[msg_id] = n
+            if earliest is None or n < earliest:
+                earliest = n
+        self.next_us = earliest if earliest is not None else 1 << 62
+        return out
+
+    def push(self, msg_id: int, t_us: int) -> None:
+        """``msg_id`` was just sent at ``t_us`` outside the schedule: its next one is an interval later."""
+        interval = self._interval.get(msg_id, -1)
+        if interval > 0:
+            self._next[msg_id] = t_us + interval
+            self.next_us = min(self.next_us, t_us + interval)
 
 
 class Outbox:
@@ -74,3 +207,65 @@ class Outbox:
     def command_ack(self, command: int, result: int, target_system: int, target_component: int) -> bytes:
         payload = _COMMAND_ACK.pack_fields(command, result, 0, 0, target_system, target_component)
         return self._frame(_COMMAND_ACK.msg_id, payload)
+
+    def attitude(self, ms: int, att_ned: Vec3, rates_frd: Vec3) -> bytes:
+        return self._frame(self._att_id, self._pack_att(ms, att_ned[0], att_ned[1], att_ned[2],
+                                                        rates_frd[0], rates_frd[1], rates_frd[2]))
+
+    def local_position_ned(self, ms: int, pos_ned: Vec3, vel_ned: Vec3) -> bytes:
+        return self._frame(self._lpos_id, self._pack_lpos(ms, pos_ned[0], pos_ned[1], pos_ned[2],
+                                                          vel_ned[0], vel_ned[1], vel_ned[2]))
+
+    def attitude_quaternion(self, ms: int, q: tuple[float, float, float, float], rates_frd: Vec3) -> bytes:
+        payload = _ATTITUDE_QUATERNION.pack_fields(ms, q[0], q[1], q[2], q[3], rates_frd[0], rates_frd[1],
+                                                   rates_frd[2], (0.0, 0.0, 0.0, 0.0))
+        return self._frame(_ATTITUDE_QUATERNION.msg_id, payload)
+
+    def sys_status(self, *, healthy: bool, prearm_ok: bool, armed: bool, errors_comm: int) -> bytes:
+        present = _SENSORS | SENSOR_PREARM_CHECK
+        enabled = present if armed else (_SENSORS & 0x20000F) | SENSOR_PREARM_CHECK
+        health = (_SENSORS if healthy else 0) | (SENSOR_PREARM_CHECK if prearm_ok else 0)
+        payload = _SYS_STATUS.pack_fields(present, enabled, health, 0, 0xFFFF, -1, -1, 0, min(errors_comm, 0xFFFF),
+                                          0, 0, 0, 0, 0, 0, 0)
+        return self._frame(_SYS_STATUS.msg_id, payload)
+
+    def extended_sys_state(self, landed_state: int) -> bytes:
+        return self._frame(_EXTENDED_SYS_STATE.msg_id, _EXTENDED_SYS_STATE.pack_fields(0, landed_state))
+
+    def position_target_local_ned(self, ms: int, pos: Vec3, vel: Vec3, acc: Vec3, yaw: float, yaw_rate: float,
+                                  type_mask: int = 0) -> bytes:
+        payload = _POSITION_TARGET_LOCAL_NED.pack_fields(ms, 1, type_mask, pos[0], pos[1], pos[2], vel[0], vel[1],
+                                                         vel[2], acc[0], acc[1], acc[2], yaw, yaw_rate)
+        return self._frame(_POSITION_TARGET_LOCAL_NED.msg_id, payload)
+
+    def attitude_target(self, ms: int, q: tuple[float, float, float, float], thrust: float) -> bytes:
+        payload = _ATTITUDE_TARGET.pack_fields(ms, 7, q, 0.0, 0.0, 0.0, thrust)  # body rates not used
+        return self._frame(_ATTITUDE_TARGET.msg_id, payload)
+
+    def home_position(self, t_us: int, home_ned: Vec3) -> bytes:
+        """Local home (NED); the local origin is at latitude/longitude 0 and 0 m AMSL, so altitude = -D."""
+        payload = _HOME_POSITION.pack_fields(0, 0, round(-home_ned[2] * 1000.0), home_ned[0], home_ned[1],
+                                             home_ned[2], (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, t_us)
+        return self._frame(_HOME_POSITION.msg_id, payload)
+
+    def estimator_status(self, t_us: int, valid: bool) -> bytes:
+        payload = _ESTIMATOR_STATUS.pack_fields(t_us, ESTIMATOR_FLAGS_GOOD if valid else 0, 0.0, 0.0, 0.0, 0.0,
+                                                0.0, 0.0, 0.0, 0.0)
+        return self._frame(_ESTIMATOR_STATUS.msg_id, payload)
+
+    def system_time(self, unix_us: int, ms: int) -> bytes:
+        return self._frame(_SYSTEM_TIME.msg_id, _SYSTEM_TIME.pack_fields(unix_us, ms))
+
+    def debug_vect(self, name: str, t_us: int, v: Vec3) -> bytes:
+        return self._frame(_DEBUG_VECT.msg_id, _DEBUG_VECT.pack_fields(name.encode()[:10], t_us, v[0], v[1], v[2]))
+
+    def timesync(self, tc1: int, ts1: int) -> bytes:
+        return self._frame(_TIMESYNC.msg_id, _TIMESYNC.pack_fields(tc1, ts1))
+
+    def ping(self, time_usec: int, seq: int, target_system: int, target_component: int) -> bytes:
+        return self._frame(_PING.msg_id, _PING.pack_fields(time_usec, seq, target_system, target_component))
+
+    def autopilot_version(self, capabilities: int, uid: int) -> bytes:
+        payload = _AUTOPILOT_VERSION.pack_fields(capabilities, FLIGHT_SW_VERSION, 0, 0, 0, bytes(8), bytes(8),
+                                                 bytes(8), 0, 0, uid, bytes(18))
+        return self._frame(_AUTOPILOT_VERSION.msg_id, payload)

@@ -346,15 +346,17 @@ def test_offboard_is_refused_without_setpoints_and_accepted_with_them(stack: Sta
     gcs.command(SET_MODE, CUSTOM, MainMode.AUTO, AutoSubMode.LOITER)
     assert gcs.ack(SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
     gcs.expect_type("HEARTBEAT", lambda m: m.custom_mode == px4_custom_mode(MainMode.AUTO, AutoSubMode.LOITER))
-    # Unsupported modes and velocity-only setpoints are refused with a STATUSTEXT.
+    # Unsupported modes and setpoints in unsupported frames are refused with a STATUSTEXT.
     gcs.command(SET_MODE, CUSTOM, MainMode.MANUAL, 0)
     assert gcs.ack(SET_MODE).result == mavlink.MAV_RESULT_DENIED
-    gcs.setpoint((0.0, 0.0, 0.0), mask=0b111 | (0b111 << 6) | 1024 | 2048, vel=(1.0, 0.0, 0.0))
-    gcs.statustext("velocity")
+    gcs.send(gcs.mav.set_position_target_local_ned_encode(0, 1, 1, mavlink.MAV_FRAME_LOCAL_OFFSET_NED, POS_YAW_MASK,
+                                                          0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    gcs.statustext("frame")
 
 
 def test_offboard_setpoint_is_propagated_from_the_arm_instant_and_flown(stack: Stack) -> None:
-    """A vertical point mass (z'' = U1 - g) flown by fc: a climb at 0.5 m/s sent once, before arming."""
+    """A vertical point mass (z'' = U1 - g) flown by fc: a climb at 0.5 m/s, one sample stamped before arming and
+    streamed unchanged at 50 Hz (the stream keeps OFFBOARD alive; the stamp makes fc propagate it)."""
     plant, gcs = stack.plant, stack.gcs
     dt = STEP_US * 1e-6
     z, vz = HOVER[2], 0.0
@@ -363,14 +365,24 @@ def test_offboard_setpoint_is_propagated_from_the_arm_instant_and_flown(stack: S
         return (*HOVER[0:2], z, *HOVER[3:8], vz, *HOVER[9:12])
 
     plant.step(state())
-    gcs.setpoint(frames.enu_to_ned(HOVER[0:3]), frames.yaw_enu_to_ned(HOVER[5]), mask=POS_VEL_YAW_MASK,
-                 vel=frames.enu_to_ned((0.0, 0.0, 0.5)))
+
+    def send_sample() -> None:
+        gcs.setpoint(frames.enu_to_ned(HOVER[0:3]), frames.yaw_enu_to_ned(HOVER[5]), mask=POS_VEL_YAW_MASK,
+                     vel=frames.enu_to_ned((0.0, 0.0, 0.5)), ms=plant.t_us // 1000 if stamp is None else stamp)
+
+    stamp = None
+    send_sample()
+    stamp = plant.t_us // 1000
     gcs.command(SET_MODE, CUSTOM, MainMode.OFFBOARD, 0)
     assert gcs.ack(SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
     gcs.command(ARM, 1.0)
     assert gcs.ack(ARM).result == mavlink.MAV_RESULT_ACCEPTED
     flown = 0
+    sent_z: dict[int, float] = {}
     while flown < 1500:  # 3 s of case time
+        if plant.t_us % 20_000 == 0:
+            send_sample()
+        sent_z[plant.t_us + STEP_US] = z
         reply = plant.step(state())
         if reply.armed:  # released at the first armed reply, then integrated with the controls held
             vz += (reply.controls[0] * THRUST_MAX - GRAVITY) * dt
@@ -379,7 +391,8 @@ def test_offboard_setpoint_is_propagated_from_the_arm_instant_and_flown(stack: S
     assert z == pytest.approx(HOVER[2] + 0.5 * 3.0, abs=0.05)
     assert vz == pytest.approx(0.5, abs=0.05)
     lpos = gcs.expect_type("LOCAL_POSITION_NED", lambda m: m.time_boot_ms * 1000 >= plant.t_us - 20_000)
-    assert lpos.z == pytest.approx(-z, abs=0.01)
+    assert lpos.z == pytest.approx(-sent_z[lpos.time_boot_ms * 1000], abs=1e-5)  # the state of that time
+    assert lpos.z == pytest.approx(-z, abs=0.015)
 
 
 def test_exactly_one_ack_per_command_copy(stack: Stack) -> None:
@@ -387,9 +400,9 @@ def test_exactly_one_ack_per_command_copy(stack: Stack) -> None:
     for confirmation in range(3):
         gcs.command(ARM, 0.0, confirmation=confirmation)  # disarm while disarmed: accepted, no change
     gcs.command(ARM, 1.0, target=99)  # another system: ignored, no ACK
-    gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF, target=0)  # target 0 = any; unsupported
+    gcs.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, target=0)  # target 0 = any; unsupported
     gcs.send(gcs.mav.command_int_encode(1, 1, 0, mavlink.MAV_CMD_DO_REPOSITION, 0, 0, 0, 0, 0, 0, 0, 0, 0))
-    assert gcs.ack(mavlink.MAV_CMD_NAV_TAKEOFF).result == mavlink.MAV_RESULT_UNSUPPORTED
+    assert gcs.ack(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == mavlink.MAV_RESULT_UNSUPPORTED
     assert gcs.ack(mavlink.MAV_CMD_DO_REPOSITION).result == mavlink.MAV_RESULT_UNSUPPORTED
     acks = [m for m in gcs.seen if m.get_type() == "COMMAND_ACK"]
     arm_acks = [m for m in acks if m.command == ARM]
@@ -404,7 +417,7 @@ def test_exactly_one_ack_per_command_copy(stack: Stack) -> None:
 
 def test_arming_without_plant_state_is_denied(stack: Stack) -> None:
     stack.gcs.command(ARM, 1.0)
-    assert stack.gcs.ack(ARM).result == mavlink.MAV_RESULT_DENIED
+    assert stack.gcs.ack(ARM).result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
     stack.gcs.statustext("arming denied")
 
 
@@ -486,10 +499,10 @@ def test_garbage_on_every_port_does_not_crash_it(stack: Stack) -> None:
     # Still answering: the plant and both links.
     assert plant.exchange(4000).t_us == 4000
     gcs.statustext("non-finite")  # the NaN setpoint was refused
-    gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF)
-    assert gcs.ack(mavlink.MAV_CMD_NAV_TAKEOFF).result == mavlink.MAV_RESULT_UNSUPPORTED
+    gcs.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    assert gcs.ack(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == mavlink.MAV_RESULT_UNSUPPORTED
     stack.api.command(mavlink.MAV_CMD_NAV_LAND)
-    assert stack.api.ack(mavlink.MAV_CMD_NAV_LAND).result == mavlink.MAV_RESULT_UNSUPPORTED
+    assert stack.api.ack(mavlink.MAV_CMD_NAV_LAND).result == mavlink.MAV_RESULT_DENIED  # not armed
     assert stack.proc.poll() is None
     assert stack.terminate() == 0
     assert "internal error" not in "".join(stack.stderr)
@@ -543,3 +556,29 @@ def test_bad_config_exits_2(tmp_path: Path) -> None:
                           timeout=60, check=False)
     assert proc.returncode == 2
     assert "observer.delta = -1.0: Input should be greater than 0" in proc.stderr
+
+
+def test_attitude_target_bypasses_the_position_loop(stack: Stack) -> None:
+    """SET_ATTITUDE_TARGET in OFFBOARD: U1 = thrust * u_M (so the normalised control is the thrust itself) and the
+    quaternion is the attitude reference; a NaN one is refused and the last good one stays in force."""
+    plant, gcs = stack.plant, stack.gcs
+    plant.start()
+    plant.wait_replies(len, "exchanges")
+    roll, pitch, yaw = frames.euler_enu_to_ned(HOVER[3:6])
+    q = frames.quat_from_euler(roll + 0.1, pitch, yaw)  # 0.1 rad of roll from the current attitude
+
+    def send(qq: tuple[float, ...], thrust: float) -> None:
+        gcs.send(gcs.mav.set_attitude_target_encode(0, 1, 1, 0b111, list(qq), 0, 0, 0, thrust))
+
+    send(q, 0.3)
+    gcs.command(SET_MODE, CUSTOM, MainMode.OFFBOARD, 0)
+    assert gcs.ack(SET_MODE).result == mavlink.MAV_RESULT_ACCEPTED
+    send((math.nan, 0.0, 0.0, 0.0), 0.9)
+    gcs.statustext("non-finite quaternion")
+    first = stack.arm()
+    assert first.controls[0] == pytest.approx(0.3, abs=1e-6)
+    assert first.controls[1] > 0.0  # rolling toward the target
+    att = gcs.expect_type("ATTITUDE_TARGET", lambda m: m.thrust > 0.0)
+    assert att.thrust == pytest.approx(0.3, abs=1e-6)
+    r, _, _ = frames.euler_from_quat(tuple(att.q))
+    assert r == pytest.approx(roll + 0.1, abs=1e-5)

@@ -7,19 +7,32 @@ import math
 import pytest
 
 from fc.commander import (
+    ACTION_HOLD,
+    ACTION_LAND,
+    AIRBORNE,
     BOOT_MODE,
     FORCE_MAGIC,
+    GROUND_CONTACT,
+    LAND,
+    LANDED,
+    LOITER,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_TAKEOFF,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_MODE_FLAG_SAFETY_ARMED,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_RESULT_UNSUPPORTED,
     MAV_STATE_ACTIVE,
     MAV_STATE_STANDBY,
+    OFFBOARD,
+    TAKEOFF,
     AutoSubMode,
     Commander,
+    LandDetector,
     MainMode,
     Readiness,
     decode_custom_mode,
@@ -75,7 +88,9 @@ def test_arm_disarm_transitions() -> None:
 def test_arming_checks_and_force() -> None:
     c = Commander()
     out = c.command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), NO_PLANT)
-    assert out.result == MAV_RESULT_DENIED and out.text and not out.changed and not c.armed
+    assert out.result == MAV_RESULT_TEMPORARILY_REJECTED and out.text and not out.changed and not c.armed
+    out = c.command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), Readiness(plant_ok=True, state_valid=False))
+    assert out.result == MAV_RESULT_TEMPORARILY_REJECTED and "estimate" in (out.text or "") and not c.armed
     assert arm(c, NO_PLANT, force=True) == MAV_RESULT_ACCEPTED and c.armed
     # OFFBOARD needs a stored setpoint to arm in.
     c = Commander()
@@ -109,9 +124,10 @@ def test_hold_modes_accepted_others_denied() -> None:
     assert set_mode(c, MainMode.POSCTL) == MAV_RESULT_ACCEPTED and c.custom_mode == px4_custom_mode(3)
     assert set_mode(c, MainMode.AUTO, AutoSubMode.LOITER) == MAV_RESULT_ACCEPTED
     assert c.custom_mode == px4_custom_mode(4, 3)
+    assert set_mode(c, MainMode.AUTO, AutoSubMode.TAKEOFF) == MAV_RESULT_ACCEPTED and c.mode == TAKEOFF
+    assert set_mode(c, MainMode.AUTO, AutoSubMode.LOITER) == MAV_RESULT_ACCEPTED
     for main, sub in [(MainMode.MANUAL, 0), (MainMode.ALTCTL, 0), (MainMode.ACRO, 0), (MainMode.STABILIZED, 0),
-                      (MainMode.AUTO, AutoSubMode.MISSION), (MainMode.AUTO, AutoSubMode.RTL),
-                      (MainMode.AUTO, AutoSubMode.LAND), (MainMode.AUTO, AutoSubMode.TAKEOFF), (MainMode.AUTO, 0),
+                      (MainMode.AUTO, AutoSubMode.MISSION), (MainMode.AUTO, AutoSubMode.RTL), (MainMode.AUTO, 0),
                       (MainMode.POSCTL, 1), (99, 0)]:
         out = c.command(MAV_CMD_DO_SET_MODE, (float(CUSTOM), float(main), float(sub)), READY)
         assert out.result == MAV_RESULT_DENIED and out.text, (main, sub)
@@ -132,7 +148,7 @@ def test_set_mode_without_custom_flag_and_bad_params() -> None:
     assert c.set_mode(CUSTOM, MainMode.POSCTL, 0, READY).result == MAV_RESULT_ACCEPTED
 
 
-@pytest.mark.parametrize("command", [16, 20, 21, 22, 176 + 1, 511, 512, 520, 31000])
+@pytest.mark.parametrize("command", [16, 20, 176 + 1, 511, 512, 520, 31000])
 def test_other_commands_are_unsupported(command: int) -> None:
     c = Commander()
     out = c.command(command, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0), READY)
@@ -144,3 +160,78 @@ def test_disarm_reason() -> None:
     arm(c)
     out = c.disarm(reason="plant restarted")
     assert out.changed and not c.armed and "plant restarted" in (out.text or "")
+
+
+def test_takeoff_and_land_commands() -> None:
+    c = Commander()
+    assert c.command(MAV_CMD_NAV_LAND, (), READY).result == MAV_RESULT_DENIED  # not armed
+    assert c.command(MAV_CMD_NAV_TAKEOFF, (), NO_PLANT).result == MAV_RESULT_TEMPORARILY_REJECTED
+    nan = math.nan
+    out = c.command(MAV_CMD_NAV_TAKEOFF, (nan, nan, nan, nan, nan, nan, 12.5), READY)
+    assert out.result == MAV_RESULT_ACCEPTED and out.changed and c.mode == TAKEOFF and c.takeoff_altitude == 12.5
+    out = c.command(MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nan), READY)
+    assert out.result == MAV_RESULT_ACCEPTED and c.takeoff_altitude is None  # NaN: MIS_TAKEOFF_ALT
+    assert arm(c) == MAV_RESULT_ACCEPTED
+    out = c.takeoff_complete()
+    assert out.changed and c.mode == LOITER
+    assert not c.takeoff_complete().changed
+    out = c.command(MAV_CMD_NAV_LAND, (), READY)
+    assert out.result == MAV_RESULT_ACCEPTED and out.changed and c.mode == LAND
+    assert arm(Commander(LAND)) == MAV_RESULT_DENIED  # no arming into a landing
+    out = c.disarm(reason="landed")
+    assert out.changed and not c.armed and c.mode == LOITER  # a finished landing ends in the hold mode
+
+
+def test_failsafe_holds_then_lands_and_clears_while_holding() -> None:
+    c = Commander(OFFBOARD)
+    assert arm(c) == MAV_RESULT_ACCEPTED
+    out = c.trigger_failsafe("offboard setpoints lost", ACTION_LAND, 1_000_000)
+    assert out.changed and c.mode == LOITER and "offboard setpoints lost" in (out.text or "")
+    assert c.failsafe_step(1_000_000 + 4_999_999, 5_000_000) is None
+    # The cause clears while holding: back to OFFBOARD.
+    back = c.clear_failsafe("offboard setpoints lost")
+    assert back is not None and back.changed and c.mode == OFFBOARD and c.failsafe is None
+    # Again, and this time the hold runs out: land; then a returning stream does not undo the landing.
+    c.trigger_failsafe("offboard setpoints lost", ACTION_LAND, 10_000_000)
+    landing = c.failsafe_step(15_000_000, 5_000_000)
+    assert landing is not None and landing.changed and c.mode == LAND
+    assert c.clear_failsafe("offboard setpoints lost") is None and c.mode == LAND
+    # A user mode change ends it.
+    assert set_mode(c, MainMode.POSCTL) == MAV_RESULT_ACCEPTED and c.failsafe is None
+
+
+def test_failsafe_hold_action_and_disarmed_vehicles() -> None:
+    c = Commander()
+    assert not c.trigger_failsafe("GCS link lost", ACTION_HOLD, 0).changed and c.failsafe is None  # disarmed
+    arm(c)
+    out = c.trigger_failsafe("GCS link lost", ACTION_HOLD, 0)  # already holding: announced, no mode change
+    assert out.text and not out.changed and c.failsafe == "GCS link lost"
+    assert c.failsafe_step(10**9, 5_000_000) is None and c.mode == LOITER  # hold means keep holding
+    assert c.clear_failsafe("offboard setpoints lost") is None  # another cause
+    c.disarm()
+    assert c.failsafe is None
+
+
+def test_land_detector_sequence() -> None:
+    d = LandDetector()
+    g = 9.8
+    assert d.state == LANDED
+    assert d.update(0, g, g, (0.0, 0.0, 0.0)) == AIRBORNE  # hover thrust: airborne at once (a takeoff)
+    t = 0
+    # Descending: not a candidate even with low thrust.
+    assert d.update(t, 0.1 * g, g, (0.0, 0.0, -0.7)) == AIRBORNE
+    # Sitting still with low thrust: ground contact after 0.35 s, landed 1 s later.
+    states = []
+    for _ in range(200):
+        t += 10_000
+        states.append(d.update(t, 0.1 * g, g, (0.0, 0.0, 0.0)))
+    assert states[0] == AIRBORNE and GROUND_CONTACT in states and states[-1] == LANDED
+    first_contact = states.index(GROUND_CONTACT)
+    first_landed = states.index(LANDED)
+    assert 30 <= first_contact <= 40 and 130 <= first_landed <= 140
+    # A thrust above the low threshold takes off again.
+    assert d.update(t + 10_000, 0.5 * g, g, (0.0, 0.0, 0.0)) == AIRBORNE
+    # Low thrust in free fall never becomes contact.
+    for _ in range(100):
+        t += 10_000
+        assert d.update(t, 0.0, g, (0.0, 0.0, -1.0)) == AIRBORNE

@@ -9,17 +9,27 @@ import pytest
 
 from fc.control.cascade import Setpoint
 from fc.setpoint import (
+    ATT_IGNORE_ATTITUDE,
+    ATT_IGNORE_RATES,
+    ATT_IGNORE_THRUST,
     FORCE_SET,
     IGNORE_ACCELERATION,
     IGNORE_POSITION,
     IGNORE_VELOCITY,
+    IGNORE_VX,
     IGNORE_X,
     IGNORE_YAW,
     IGNORE_YAW_RATE,
+    IGNORE_Z,
+    LEASH_M,
+    MAV_FRAME_BODY_NED,
     MAV_FRAME_LOCAL_NED,
+    Fence,
     SetpointError,
     SetpointStore,
+    attitude_from_target,
     propagate,
+    ramp_toward,
     sample_from_local_ned,
 )
 from sitl_common import frames
@@ -47,8 +57,8 @@ def sample(mask: int, now_us: int = 0, **kw: Any) -> Any:
 def test_position_only_is_converted_to_enu_and_ignores_the_rest() -> None:
     s = sample(POS)
     assert s.pos == frames.ned_to_enu((1.0, 2.0, -3.0)) == (2.0, 1.0, 3.0)
-    assert s.vel == (0.0, 0.0, 0.0) and s.acc == (0.0, 0.0, 0.0)
-    assert s.yaw is None and s.yaw_rate == 0.0
+    assert all(math.isnan(v) for v in (*s.vel, *s.acc))  # not used
+    assert s.yaw is None and s.yaw_rate is None
     sp = propagate(s, 5_000_000, 0, hold_yaw=0.7)
     assert sp == Setpoint((2.0, 1.0, 3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.7, 0.0)
 
@@ -94,6 +104,7 @@ def test_zero_stamp_means_receipt_time() -> None:
 
 def test_yaw_rate_feed_forward_wraps() -> None:
     s = sample(IGNORE_VELOCITY | IGNORE_ACCELERATION, yaw=math.pi / 2 - 3.0, yaw_rate=-1.0)  # yaw_enu = 3.0
+    assert s.yaw_rate == 1.0
     sp = propagate(s, 1_000_000, 0, hold_yaw=0.0)
     assert sp.yaw_rad == pytest.approx(frames.wrap_pi(4.0)) and -math.pi <= sp.yaw_rad < math.pi
 
@@ -101,13 +112,11 @@ def test_yaw_rate_feed_forward_wraps() -> None:
 @pytest.mark.parametrize(
     ("mask", "why"),
     [
-        (IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW | IGNORE_YAW_RATE, "velocity"),  # velocity only
-        (IGNORE_POSITION | IGNORE_VELOCITY | IGNORE_YAW | IGNORE_YAW_RATE, "acceleration"),  # acceleration only
-        (IGNORE_POSITION | IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW, "only"),  # yaw rate only
-        (IGNORE_X | IGNORE_VELOCITY | IGNORE_ACCELERATION, "partial position"),
-        (IGNORE_ACCELERATION & ~64 | IGNORE_YAW, "partial acceleration"),
+        (IGNORE_POSITION | IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW, "no position"),  # yaw rate only
+        (IGNORE_X | IGNORE_VELOCITY | IGNORE_ACCELERATION, "axis x"),
+        (IGNORE_X | IGNORE_ACCELERATION, "x and y"),  # x by velocity, y by position
+        (IGNORE_VX | IGNORE_ACCELERATION, "x and y"),
         (FORCE_SET | IGNORE_VELOCITY | IGNORE_YAW, "force"),
-        (IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW, "yaw rate without yaw"),
     ],
 )
 def test_unsupported_masks_are_refused(mask: int, why: str) -> None:
@@ -115,9 +124,103 @@ def test_unsupported_masks_are_refused(mask: int, why: str) -> None:
         sample(mask)
 
 
+@pytest.mark.parametrize(
+    "mask",
+    [
+        IGNORE_POSITION | IGNORE_ACCELERATION,  # velocity (+ yaw, yaw rate)
+        IGNORE_POSITION | IGNORE_VELOCITY | IGNORE_YAW,  # acceleration + yaw rate
+        IGNORE_ACCELERATION | IGNORE_YAW | IGNORE_YAW_RATE,  # position + velocity
+        0,  # everything
+        IGNORE_Z | IGNORE_ACCELERATION,  # horizontal position + velocity, vertical velocity only
+        IGNORE_ACCELERATION & ~64 | IGNORE_YAW,  # acceleration on x only, as feed-forward
+        IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW,  # yaw rate without yaw
+    ],
+)
+def test_px4_mask_combinations_are_accepted(mask: int) -> None:
+    sample(mask)
+
+
 def test_other_frames_are_refused() -> None:
     with pytest.raises(SetpointError, match="frame"):
-        sample(POS, coordinate_frame=8)  # BODY_NED
+        sample(POS, coordinate_frame=7)  # LOCAL_OFFSET_NED
+
+
+def test_body_ned_rotates_velocity_by_heading_and_ignores_position() -> None:
+    att = frames.euler_ned_to_enu((0.0, 0.0, math.pi / 2))  # facing East
+    s = sample_from_local_ned(now_us=0, att_enu=att, **msg(IGNORE_ACCELERATION, coordinate_frame=MAV_FRAME_BODY_NED,
+                                                            vx=1.0, vy=0.0, vz=-0.5))
+    assert all(math.isnan(v) for v in s.pos)
+    assert s.vel == pytest.approx((1.0, 0.0, 0.5), abs=1e-12)  # forward = East; up 0.5
+    with pytest.raises(SetpointError, match="no position"):
+        sample_from_local_ned(now_us=0, **msg(POS, coordinate_frame=MAV_FRAME_BODY_NED))
+
+
+def test_velocity_only_flies_a_moving_reference_on_a_leash() -> None:
+    store = SetpointStore()
+    assert store.submit(0, **msg(IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW | IGNORE_YAW_RATE,
+                                 vx=1.0, vy=0.0, vz=0.0)) is None  # North 1 m/s = ENU +y
+    here = (5.0, 6.0, 7.0)
+    sp = store.setpoint_at(0, 0, 0.3, meas_pos=here)
+    assert sp is not None and sp.pos == here and sp.vel == (0.0, 1.0, 0.0) and sp.yaw_rad == 0.3
+    sp = store.setpoint_at(100_000, 0, 0.3, meas_pos=here)
+    assert sp is not None and sp.pos == pytest.approx((5.0, 6.1, 7.0))
+    for k in range(2, 40):  # the vehicle does not move: the reference stops a leash ahead
+        sp = store.setpoint_at(k * 100_000, 0, 0.3, meas_pos=here)
+    assert sp is not None and sp.pos == pytest.approx((5.0, 6.0 + LEASH_M, 7.0))
+    # Beyond the horizon the reference stands still.
+    sp = store.setpoint_at(10_000_000, 0, 0.3, meas_pos=here, horizon_us=1_000_000)
+    assert sp is not None and sp.vel == (0.0, 0.0, 0.0)
+
+
+def test_acceleration_only_follows_the_vehicle_with_feed_forward() -> None:
+    store = SetpointStore()
+    store.submit(0, **msg(IGNORE_POSITION | IGNORE_VELOCITY | IGNORE_YAW | IGNORE_YAW_RATE, afx=0.0, afy=0.0,
+                          afz=-1.0))
+    sp = store.setpoint_at(1000, 0, 0.0, meas_pos=(1.0, 2.0, 3.0), meas_vel=(0.1, 0.2, 0.3))
+    assert sp is not None and sp.pos == (1.0, 2.0, 3.0) and sp.vel == pytest.approx((0.1, 0.2, 0.3))
+    assert sp.acc == (0.0, 0.0, 1.0)
+
+
+def test_yaw_rate_only_integrates_from_the_measured_yaw() -> None:
+    store = SetpointStore()
+    store.submit(0, **msg(IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW, yaw_rate=-0.5))  # ENU +0.5 rad/s
+    assert store.setpoint_at(0, 0, 9.0, meas_yaw=1.0).yaw_rad == 1.0  # type: ignore[union-attr]
+    assert store.setpoint_at(1_000_000, 0, 9.0, meas_yaw=1.0).yaw_rad == pytest.approx(1.5)  # type: ignore[union-attr]
+
+
+def test_geofence_refuses_targets_and_clamps_moving_references() -> None:
+    fence = Fence((0.0, 0.0, 0.0), max_hor_m=10.0, max_ver_m=5.0)
+    store = SetpointStore()
+    assert "geofence" in (store.submit(0, fence=fence, **msg(POS, x=20.0, y=0.0, z=-1.0)) or "")
+    assert "geofence" in (store.submit(0, fence=fence, **msg(POS, x=0.0, y=0.0, z=-6.0)) or "")
+    assert store.submit(0, fence=fence, **msg(POS, x=5.0, y=5.0, z=-4.0)) is None
+    assert store.latest is not None and store.latest.pos == (5.0, 5.0, 4.0) and store.refused == 2
+    store.submit(0, fence=fence, **msg(IGNORE_POSITION | IGNORE_ACCELERATION, vx=0.0, vy=0.0, vz=-1.0))
+    sp = None
+    for k in range(100):
+        sp = store.setpoint_at(k * 100_000, 0, 0.0, meas_pos=(0.0, 0.0, 4.9 + 0.01 * k), fence=fence)
+    assert sp is not None and sp.pos[2] == pytest.approx(5.0)
+
+
+def test_attitude_target() -> None:
+    q = frames.quat_from_euler(0.1, -0.2, 0.5)
+    a = attitude_from_target(type_mask=ATT_IGNORE_RATES, q=q, thrust=0.25, thrust_max_mps2=39.2,
+                             tilt_max_rad=1.0, now_us=5)
+    assert a.thrust_mps2 == pytest.approx(9.8) and a.received_us == 5
+    assert a.att == pytest.approx(frames.euler_ned_to_enu((0.1, -0.2, 0.5)))
+    kw: dict[str, Any] = {"thrust_max_mps2": 39.2, "tilt_max_rad": 1.0, "now_us": 0}
+    for mask, qq, thrust, why in [
+        (ATT_IGNORE_ATTITUDE, q, 0.5, "body-rate"), (ATT_IGNORE_THRUST, q, 0.5, "thrust"),
+        (0, (math.nan, 0.0, 0.0, 0.0), 0.5, "non-finite"), (0, (2.0, 0.0, 0.0, 0.0), 0.5, "normalised"),
+        (0, q, 1.5, "0..1"), (0, frames.quat_from_euler(1.2, 0.0, 0.0), 0.5, "tilt"),
+    ]:
+        with pytest.raises(SetpointError, match=why):
+            attitude_from_target(type_mask=mask, q=qq, thrust=thrust, **kw)
+
+
+def test_ramp_toward() -> None:
+    assert ramp_toward(0.0, 1.0, 0.3) == 0.3 and ramp_toward(0.9, 1.0, 0.3) == 1.0
+    assert ramp_toward(1.0, 0.0, 0.3) == 0.7 and ramp_toward(0.1, 0.0, 0.3) == 0.0
 
 
 @pytest.mark.parametrize(
@@ -133,7 +236,7 @@ def test_non_finite_used_fields_are_refused(mask: int, field: str, bad: float) -
 def test_non_finite_ignored_fields_are_fine() -> None:
     nan = math.nan
     s = sample(POS, vx=nan, vy=nan, vz=nan, afx=nan, afy=nan, afz=nan, yaw=nan, yaw_rate=nan)
-    assert s.pos == (2.0, 1.0, 3.0) and s.vel == (0.0, 0.0, 0.0) and s.yaw is None
+    assert s.pos == (2.0, 1.0, 3.0) and all(math.isnan(v) for v in s.vel) and s.yaw is None
 
 
 def test_store_keeps_the_last_good_sample_and_counts() -> None:
@@ -154,7 +257,46 @@ def test_store_keeps_the_last_good_sample_and_counts() -> None:
 def test_freshness_on_either_clock() -> None:
     store = SetpointStore()
     store.submit(1_000_000, 100.0, **msg(POS))
+    assert store.age(1_500_000, 100.25) == pytest.approx((0.5, 0.25))
     assert store.fresh(1_500_000, 200.0)  # 0.5 s of simulated time
     assert not store.fresh(1_500_001, 200.0)
     assert store.fresh(60_000_000, 100.5)  # simulation far ahead, but the GCS sent it 0.5 s ago (wall)
     assert not store.fresh(60_000_000, 100.6)
+
+
+def _helix_msg(t: float, stamp_ms: int) -> dict[str, Any]:
+    """The paper's helix (ENU) at case time t as a SET_POSITION_TARGET_LOCAL_NED (NED)."""
+    x, y, z = math.sin(3 * t), math.cos(3 * t), t
+    vx, vy, vz = 3 * math.cos(3 * t), -3 * math.sin(3 * t), 1.0
+    ax, ay = -9 * math.sin(3 * t), -9 * math.cos(3 * t)
+    mask = IGNORE_YAW_RATE
+    return msg(mask, time_boot_ms=stamp_ms, x=y, y=x, z=-z, vx=vy, vy=vx, vz=-vz, afx=ay, afy=ax, afz=0.0,
+               yaw=math.pi / 2)
+
+
+def test_samples_streamed_ahead_are_queued_and_interpolated() -> None:
+    store = SetpointStore()
+    t_arm = 1_000_000
+    store.submit(t_arm, **_helix_msg(0.0, stamp_ms=1000))
+    for k in range(1, 6):  # 100 ms ahead at 50 Hz, all arriving at the arm instant
+        assert store.submit(t_arm, **_helix_msg(0.02 * k, stamp_ms=1000 + 20 * k)) is None
+    worst = 0.0
+    for j in range(0, 100, 2):  # every 2 ms over the queued span
+        t = j * 1e-3
+        sp = store.setpoint_at(t_arm + j * 1000, t_arm, 0.0)
+        assert sp is not None
+        exact = (math.sin(3 * t), math.cos(3 * t), t)
+        worst = max(worst, max(abs(a - b) for a, b in zip(sp.pos, exact)))
+        assert sp.vel == pytest.approx((3 * math.cos(3 * t), -3 * math.sin(3 * t), 1.0), abs=1e-4)
+        assert sp.acc == pytest.approx((-9 * math.sin(3 * t), -9 * math.cos(3 * t), 0.0), abs=0.1)
+    assert worst < 1e-6  # cubic Hermite between 20 ms samples; propagation alone errs by ~1e-4 m here
+    assert store.fresh(t_arm + 400_000, 0.0)  # freshness counts arrivals, also of queued samples
+
+
+def test_a_sample_for_now_supersedes_queued_ones() -> None:
+    store = SetpointStore()
+    store.submit(0, **msg(POS, x=0.0, y=0.0, z=-1.0))
+    store.submit(0, **msg(POS, time_boot_ms=500, x=5.0, y=0.0, z=-1.0))  # queued for t = 0.5 s
+    assert store.setpoint_at(100_000, 0, 0.0).pos == pytest.approx((0.0, 0.0, 1.0))
+    store.submit(200_000, **msg(POS, x=0.0, y=3.0, z=-1.0))  # unstamped: now, clears the queue
+    assert store.setpoint_at(600_000, 0, 0.0).pos == pytest.approx((3.0, 0.0, 1.0))

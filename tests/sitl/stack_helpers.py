@@ -1,0 +1,145 @@
+"""Shared by the SITL failsafe, hostile-input and telemetry tests: the real stack (simlink + fc on free ports) with
+two pymavlink ground stations (the GCS link's and the API link's), and condition waits on the vehicle's clock."""
+
+from __future__ import annotations
+
+import math
+import re
+import socket
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pymavlink.dialects.v20 import common as mavlink
+from test_fc_process import Gcs
+
+from fc.commander import AutoSubMode, MainMode, px4_custom_mode
+from gcs_scripts.launch import Stack
+
+TIMEOUT_S = 60.0
+ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
+CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+LOITER = px4_custom_mode(MainMode.AUTO, AutoSubMode.LOITER)
+LAND = px4_custom_mode(MainMode.AUTO, AutoSubMode.LAND)
+TAKEOFF = px4_custom_mode(MainMode.AUTO, AutoSubMode.TAKEOFF)
+OFFBOARD = px4_custom_mode(MainMode.OFFBOARD)
+_PORTS = re.compile(r"gcs udp://[\d.]+:(\d+)->.* api udp://[\d.]+:(\d+)->")
+
+
+class Station(Gcs):
+    """A pymavlink GCS that also tracks the vehicle's clock (the latest ``time_boot_ms`` it has seen)."""
+
+    def __init__(self, system_id: int = 255) -> None:
+        super().__init__(system_id=system_id)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+        self.ms = 0  # the vehicle's time, from its timed telemetry
+        self.stamped: list[tuple[int, Any]] = []  # (vehicle ms when received, message)
+
+    def _pump(self, deadline: float) -> None:
+        self.sock.settimeout(max(0.001, min(0.2, deadline - time.monotonic())))
+        try:
+            data, _ = self.sock.recvfrom(65536)
+        except TimeoutError:
+            return
+        msgs = self.mav.parse_buffer(data) or []
+        for m in msgs:
+            t = getattr(m, "time_boot_ms", None)
+            if t is not None and m.get_type() in ("ATTITUDE", "LOCAL_POSITION_NED"):
+                self.ms = max(self.ms, int(t))
+        for m in msgs:
+            self.stamped.append((self.ms, m))
+        self.seen.extend(msgs)
+
+    def wait(self, pred: Callable[[], Any], what: str, timeout: float = TIMEOUT_S) -> Any:
+        """Receive until ``pred()`` is truthy; return its value."""
+        deadline = time.monotonic() + timeout
+        while True:
+            value = pred()
+            if value:
+                return value
+            assert time.monotonic() < deadline, f"timed out waiting for {what}"
+            self._pump(deadline)
+
+    def run_for(self, seconds: float, timeout: float = TIMEOUT_S) -> None:
+        """Receive for ``seconds`` of the vehicle's (simulated) time."""
+        start = self.wait(lambda: self.ms, "telemetry")
+        self.wait(lambda: self.ms >= start + seconds * 1000, f"{seconds} s of vehicle time", timeout)
+
+    def heartbeat(self) -> None:
+        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+
+    def ack_result(self, command: int, *params: float, timeout: float = TIMEOUT_S) -> int:
+        self.command(command, *params)
+        return int(self.expect_type("COMMAND_ACK", lambda m: m.command == command, timeout=timeout).result)
+
+    def last(self, kind: str) -> Any:
+        for m in reversed(self.seen):
+            if m.get_type() == kind:
+                return m
+        return None
+
+    def mode_is(self, custom_mode: int, armed: bool | None = None) -> Callable[[], bool]:
+        def check() -> bool:
+            hb = self.last("HEARTBEAT")
+            return (hb is not None and hb.custom_mode == custom_mode
+                    and (armed is None or bool(hb.base_mode & ARMED_FLAG) == armed))
+        return check
+
+    def has_text(self, text: str) -> Callable[[], bool]:
+        low = text.lower()
+        return lambda: any(m.get_type() == "STATUSTEXT" and low in m.text.lower() for m in self.seen)
+
+    def altitude(self) -> float:
+        lpos = self.last("LOCAL_POSITION_NED")
+        return math.nan if lpos is None else -lpos.z
+
+
+@dataclass
+class Vehicle:
+    stack: Stack
+    gcs: Station
+    api: Station
+    log_dir: Path
+
+    def fc_stderr(self) -> str:
+        assert self.stack.fc is not None
+        return self.stack.fc.text()
+
+
+@contextmanager
+def vehicle(tmp_path: Path, *, ground: bool = True, initial: tuple[float, float, float] = (0.0, 0.0, 0.0),
+            speed: str = "max", params: dict[str, float] | None = None) -> Iterator[Vehicle]:
+    """simlink + fc on free ports; the GCS and API links' telemetry to two Stations (heartbeat and position
+    received: the plant link is up)."""
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(yaml.safe_dump({"initial_position_m": list(initial), "ground": ground}), encoding="utf-8")
+    extra: list[str] = []
+    if params:
+        pfile = tmp_path / "params.yaml"
+        pfile.write_text(yaml.safe_dump(params), encoding="utf-8")
+        extra = ["--params", str(pfile)]
+    gcs, api = Station(), Station(system_id=254)
+    stack = Stack(speed=speed, scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
+                  gcs_remote=f"127.0.0.1:{gcs.port}", api_remote=f"127.0.0.1:{api.port}", extra_fc_args=extra)
+    try:
+        stack.start()
+        m = _PORTS.search(stack.fc_banner)
+        assert m, stack.fc_banner
+        gcs.fc_addr = ("127.0.0.1", int(m.group(1)))
+        api.fc_addr = ("127.0.0.1", int(m.group(2)))
+        for station in (gcs, api):
+            station.expect_type("HEARTBEAT", timeout=TIMEOUT_S)
+            station.heartbeat()  # become a peer of the link: answers come back to this socket
+            station.wait(lambda s=station: s.last("LOCAL_POSITION_NED"), "telemetry (the plant link is up)")
+        yield Vehicle(stack, gcs, api, tmp_path)
+    finally:
+        stack.stop()
+        gcs.sock.close()
+        api.sock.close()

@@ -1,0 +1,121 @@
+"""Each failsafe through the real stack (simlink with its ground plane + fc, pymavlink ground stations).
+
+Offboard setpoint loss, GCS link loss and plant link loss: each is reported (STATUSTEXT), the vehicle holds
+(AUTO.LOITER in the HEARTBEAT), then lands (AUTO.LAND) and the land detector disarms it. Waits are conditions with
+timeouts; the loss timeouts need the time to pass on the vehicle's clock and on the wall clock (fc/app.py).
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+from stack_helpers import ARM, ARMED_FLAG, CUSTOM, LAND, LOITER, OFFBOARD, SET_MODE, Station, vehicle
+
+pytestmark = pytest.mark.sitl
+
+POS_MASK = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+            | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+            | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+TIMEOUT_S = 90.0
+
+
+def _stream_until(station: Station, target_ned: tuple[float, float, float], done: Callable[[], Any],
+                  what: str, *, heartbeats: tuple[Station, ...] = ()) -> Any:
+    """Stream a position setpoint at 50 Hz of vehicle time (and GCS heartbeats at 2 Hz wall) until ``done()``."""
+    next_ms = -math.inf
+    next_hb = -math.inf
+    deadline = time.monotonic() + TIMEOUT_S
+    while True:
+        value = done()
+        if value:
+            return value
+        assert time.monotonic() < deadline, f"timed out streaming until {what}"
+        if station.ms >= next_ms:
+            next_ms = station.ms + 20
+            station.send(station.mav.set_position_target_local_ned_encode(
+                station.ms, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, POS_MASK, *target_ned, 0, 0, 0, 0, 0, 0, 0.0, 0.0))
+        if time.monotonic() >= next_hb:
+            next_hb = time.monotonic() + 0.5
+            for s in heartbeats:
+                s.heartbeat()
+        station._pump(time.monotonic() + 0.05)
+
+
+def _disarmed(station: Station) -> Callable[[], bool]:
+    return lambda: (h := station.last("HEARTBEAT")) is not None and not h.base_mode & ARMED_FLAG
+
+
+def test_offboard_setpoint_loss_holds_resumes_then_holds_and_lands(tmp_path: Path) -> None:
+    with vehicle(tmp_path, ground=True) as v:
+        api, gcs = v.api, v.gcs
+        target = (0.0, 0.0, -3.0)
+        _stream_until(api, target, lambda: api.ms > 500, "a pre-arm stream", heartbeats=(gcs,))
+        assert api.ack_result(SET_MODE, CUSTOM, 6, 0) == mavlink.MAV_RESULT_ACCEPTED
+        assert api.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+        _stream_until(api, target, lambda: abs(api.altitude() - 3.0) < 0.05, "3 m up", heartbeats=(gcs,))
+        # The stream stops: fc leaves OFFBOARD for the failsafe hold and says why.
+        api.wait(api.mode_is(LOITER, armed=True), "the failsafe hold", TIMEOUT_S)
+        api.wait(api.has_text("offboard setpoints lost"), "the failsafe STATUSTEXT")
+        # It comes back while the failsafe still holds (COM_FAIL_ACT_T = 5 s): back to OFFBOARD.
+        _stream_until(api, target, api.mode_is(OFFBOARD, armed=True), "OFFBOARD again", heartbeats=(gcs,))
+        api.wait(api.has_text("failsafe cleared"), "the all-clear STATUSTEXT")
+        # Lost for good: hold, then land after COM_FAIL_ACT_T, then the land detector disarms.
+        api.wait(api.mode_is(LOITER, armed=True), "the failsafe hold", TIMEOUT_S)
+        api.wait(api.mode_is(LAND, armed=True), "the failsafe landing", TIMEOUT_S)
+        api.wait(api.has_text("landing"), "the landing STATUSTEXT")
+        api.wait(_disarmed(api), "disarmed by the land detector", TIMEOUT_S)
+        assert api.altitude() == pytest.approx(0.0, abs=0.01)
+
+
+def test_gcs_link_loss_is_reported_and_lands(tmp_path: Path) -> None:
+    params = {"NAV_DLL_ACT": 3, "COM_DL_LOSS_T": 5}  # land (PX4's default is 0: disabled); the shortest timeout
+    with vehicle(tmp_path, ground=True, params=params) as v:
+        gcs, api = v.gcs, v.api
+        nan = math.nan
+        assert gcs.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+        assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 3.0) == \
+            mavlink.MAV_RESULT_ACCEPTED
+        deadline = time.monotonic() + TIMEOUT_S
+        while not gcs.mode_is(LOITER, armed=True)() or gcs.altitude() < 2.9:  # heartbeats while taking off
+            assert time.monotonic() < deadline, "no takeoff"
+            gcs.heartbeat()
+            gcs._pump(time.monotonic() + 0.3)
+        assert not gcs.has_text("gcs link lost")()
+        # The ground station goes silent (no HEARTBEAT from any GCS): reported, hold, land, disarmed.
+        api.wait(api.has_text("GCS link lost"), "the GCS-loss STATUSTEXT", TIMEOUT_S)
+        api.wait(api.mode_is(LAND, armed=True), "the failsafe landing", TIMEOUT_S)
+        api.wait(_disarmed(api), "disarmed by the land detector", TIMEOUT_S)
+        # It comes back: regained (reported), nothing else happens.
+        gcs.heartbeat()
+        gcs.wait(gcs.has_text("GCS link regained"), "the GCS-regained STATUSTEXT")
+
+
+def test_plant_link_loss_is_reported_and_on_restore_the_vehicle_lands_and_disarms(tmp_path: Path) -> None:
+    with vehicle(tmp_path, ground=True) as v:
+        gcs = v.gcs
+        sim = v.stack.sim
+        assert sim is not None
+        nan = math.nan
+        assert gcs.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+        assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 2.0) == \
+            mavlink.MAV_RESULT_ACCEPTED
+        gcs.wait(gcs.mode_is(LOITER, armed=True), "the takeoff", TIMEOUT_S)
+        sim.proc.send_signal(signal.SIGSTOP)  # the plant stops answering
+        try:
+            gcs.wait(gcs.has_text("plant link lost: armed"), "the plant-loss STATUSTEXT", TIMEOUT_S)
+            gcs.expect_type("HEARTBEAT", timeout=TIMEOUT_S)  # fc goes on talking to the ground
+        finally:
+            sim.proc.send_signal(signal.SIGCONT)
+        gcs.wait(gcs.has_text("plant link restored"), "the plant-restored STATUSTEXT", TIMEOUT_S)
+        gcs.wait(gcs.has_text("plant link was lost"), "the failsafe STATUSTEXT", TIMEOUT_S)
+        gcs.wait(gcs.mode_is(LAND, armed=True), "the failsafe landing", TIMEOUT_S)
+        gcs.wait(_disarmed(gcs), "disarmed by the land detector", TIMEOUT_S)
+        assert gcs.altitude() == pytest.approx(0.0, abs=0.01)

@@ -1,0 +1,218 @@
+"""Real MAVProxy against fc + simlink: it tries MAVLink FTP for the parameters, gets a NAK, falls back to the
+parameter protocol and loads the whole list; ``param show`` / ``param set`` / ``param fetch`` work, INT32 values
+round-trip bytewise (MAVProxy decodes them PX4-style because fc's HEARTBEAT says MAV_AUTOPILOT_PX4), a refused
+value comes back as the old value with a STATUSTEXT, and ``arm throttle`` arms the vehicle.
+
+MAVProxy runs as a subprocess with commands on its standard input (interactive mode reads them line by line;
+end of input quits it). fc's GCS link gets MAVProxy as a peer (``--master=udpout:`` to fc's GCS port); a
+pymavlink listener on the API link checks what fc broadcasts. simlink runs at real time, as with a real GCS.
+Every wait is on a line or a message with a timeout.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from fc.commander import MainMode, px4_custom_mode
+from fc.params import ALL_PARAMS, MAV_PARAM_TYPE_INT32, value_from_wire
+from gcs_scripts.launch import Stack
+
+pytestmark = pytest.mark.sitl
+
+TIMEOUT_S = 30.0
+COUNT = len(ALL_PARAMS)
+
+
+class MavProxy:
+    """``python -m MAVProxy.mavproxy`` with its output collected line by line."""
+
+    def __init__(self, fc_gcs_port: int, cwd: Path) -> None:
+        argv = [sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpout:127.0.0.1:{fc_gcs_port}",
+                "--no-state", "--default-modules=ftp,param,arm,mode,cmdlong", "--source-system=255"]
+        self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True, bufsize=1, cwd=cwd, start_new_session=True,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        self.lines: list[str] = []
+        self._cond = threading.Condition()
+        self._scanned = 0
+        threading.Thread(target=self._pump, args=(self.proc.stdout,), daemon=True).start()
+
+    def _pump(self, stream: IO[str] | None) -> None:
+        assert stream is not None
+        for line in stream:
+            with self._cond:
+                self.lines.append(line.rstrip("\n"))
+                self._cond.notify_all()
+        with self._cond:
+            self._cond.notify_all()
+
+    def command(self, text: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(text + "\n")
+        self.proc.stdin.flush()
+
+    def expect(self, pattern: str, timeout: float = TIMEOUT_S) -> re.Match[str]:
+        """The next output line (after the last one matched) with ``pattern`` in it."""
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+
+        def found() -> re.Match[str] | None:
+            while self._scanned < len(self.lines):
+                m = regex.search(self.lines[self._scanned])
+                self._scanned += 1
+                if m:
+                    return m
+            return None
+
+        with self._cond:
+            while True:
+                m = found()
+                if m:
+                    return m
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or (self.proc.poll() is not None and self._scanned >= len(self.lines)):
+                    raise AssertionError(f"MAVProxy printed no line matching {pattern!r}:\n" + "\n".join(self.lines))
+                self._cond.wait(min(remaining, 0.5))
+
+    def quit(self) -> None:
+        """End of input stops MAVProxy; a signal if it does not go."""
+        try:
+            if self.proc.stdin is not None:
+                self.proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+
+
+class Listener:
+    """A pymavlink endpoint on fc's API link, read by a thread (so nothing queues up unread in the kernel)."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.mav = mavlink.MAVLink(None, 255, 191)
+        self.mav.robust_parsing = True
+        self.seen: list[Any] = []
+        self._scanned = 0
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._pump, daemon=True)
+        self._thread.start()
+
+    def _pump(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65536)
+            except (TimeoutError, OSError):
+                continue
+            msgs = self.mav.parse_buffer(data) or []
+            with self._cond:
+                self.seen.extend(msgs)
+                self._cond.notify_all()
+
+    def expect_type(self, name: str, pred: Callable[[Any], Any] = lambda m: True, timeout: float = TIMEOUT_S) -> Any:
+        """The next ``name`` message (after the last one returned) for which ``pred`` holds."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                while self._scanned < len(self.seen):
+                    msg = self.seen[self._scanned]
+                    self._scanned += 1
+                    if msg.get_type() == name and pred(msg):
+                        return msg
+                remaining = deadline - time.monotonic()
+                assert remaining > 0, f"timed out waiting for {name}"
+                self._cond.wait(min(remaining, 0.5))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self.sock.close()
+
+
+@pytest.fixture
+def vehicle(tmp_path: Path) -> Iterator[tuple[Stack, Listener, MavProxy]]:
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
+    listener = Listener()  # on the API link: sees fc's broadcasts
+    stack = Stack(speed="1", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
+                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{listener.port}")
+    proxy: MavProxy | None = None
+    try:
+        stack.start()
+        m = re.search(r"gcs udp://[\d.]+:(\d+)->", stack.fc_banner)
+        assert m, stack.fc_banner
+        proxy = MavProxy(int(m.group(1)), tmp_path)
+        yield stack, listener, proxy
+    finally:
+        if proxy is not None:
+            proxy.quit()
+        stack.stop()
+        listener.close()
+
+
+def test_mavproxy_loads_sets_and_arms(vehicle: tuple[Stack, Listener, MavProxy]) -> None:
+    stack, listener, proxy = vehicle
+    # The whole list by the parameter protocol (the FTP attempt was NAKed; "(ftp)" would mean it was served).
+    m = proxy.expect(r"Received (\d+) parameters( \(ftp\))?")
+    assert int(m.group(1)) == COUNT and m.group(2) is None
+
+    proxy.command("param show POS_KP_Z")
+    proxy.expect(r"POS_KP_Z\s+5\.0\b")
+    proxy.command("param show RATE_POS")
+    proxy.expect(r"RATE_POS\s+100\b")  # INT32, decoded bytewise by MAVProxy
+
+    # A REAL32 set: applied in fc, broadcast on the other link too, read back by MAVProxy.
+    proxy.command("param set POS_KP_Z 6.5")
+    assert listener.expect_type("PARAM_VALUE", lambda p: p.param_id == "POS_KP_Z").param_value == 6.5
+    proxy.command("param fetch POS_KP_Z")
+    proxy.expect(r"POS_KP_Z = 6\.5000000")
+
+    # An INT32 set: MAVProxy encodes it bytewise, fc decodes it by the declared type.
+    proxy.command("param set RATE_POS 200")
+    p = listener.expect_type("PARAM_VALUE", lambda p: p.param_id == "RATE_POS")
+    assert p.param_type == MAV_PARAM_TYPE_INT32 and value_from_wire(p.param_value, p.param_type) == 200
+
+    # Out of range: refused; MAVProxy shows fc's STATUSTEXT and the value stays.
+    proxy.command("param set POS_KP_Z 99999")
+    proxy.expect(r"POS_KP_Z 99999: out of range \[0, 10000\]")
+    assert listener.expect_type("PARAM_VALUE", lambda p: p.param_id == "POS_KP_Z").param_value == 6.5
+
+    # Arm, then POSCTL (MAVProxy's "mode POSCTL" passes PX4's mode tuple where pymavlink wants numbers, so the
+    # mode goes as a plain DO_SET_MODE: custom mode enabled, main mode 3).
+    proxy.command("arm throttle")
+    proxy.expect(r"COMPONENT_ARM_DISARM: ACCEPTED")
+    armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    listener.expect_type("HEARTBEAT", lambda h: h.base_mode & armed)
+    proxy.command(f"long DO_SET_MODE 1 {int(MainMode.POSCTL)} 0")
+    posctl = px4_custom_mode(MainMode.POSCTL)
+    hb = listener.expect_type("HEARTBEAT", lambda h: h.custom_mode == posctl)
+    assert hb.base_mode & armed
+
+    assert stack.fc is not None
+    fc_log = stack.fc.text()
+    assert "fc: param POS_KP_Z=6.5" in fc_log and "fc: param RATE_POS=200" in fc_log
+    assert stack.alive()

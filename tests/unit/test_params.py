@@ -1,0 +1,359 @@
+"""fc.params: the parameter table is the FcConfig schema; the store range-checks; the wire encoding is PX4's."""
+
+from __future__ import annotations
+
+import math
+import struct
+import typing
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from pymavlink.dialects.v20 import common as mavlink
+
+from fc.config import FcConfig, defaults_dict, load_config
+from fc.params import (
+    ALL_PARAMS,
+    CONFIG_PARAMS,
+    FAILSAFE_PARAMS,
+    MAV_PARAM_TYPE_INT32,
+    MAV_PARAM_TYPE_REAL32,
+    UNNAMED,
+    ParamError,
+    ParamServer,
+    ParamStore,
+    describe_table,
+    ftp_nak,
+    ftp_reply_payload,
+    storage_command,
+    value_from_wire,
+    value_to_wire,
+)
+from mavlean import Encoder
+
+
+def _schema_leaves() -> list[str]:
+    """Every scalar and tuple element of FcConfig as ``section.field`` or ``section.field[i]``."""
+    out = []
+    for section, sinfo in FcConfig.__pydantic_fields__.items():
+        for fname, finfo in sinfo.annotation.__pydantic_fields__.items():
+            ann = finfo.annotation
+            if typing.get_origin(ann) is tuple:
+                out += [f"{section}.{fname}[{i}]" for i in range(len(typing.get_args(ann)))]
+            else:
+                out.append(f"{section}.{fname}")
+    return out
+
+
+def _yaml_default(path: str) -> Any:
+    """The value of ``section.field[i]`` in fc/defaults.yaml."""
+    data = defaults_dict()
+    head, _, idx = path.partition("[")
+    section, fname = head.split(".")
+    value = data[section][fname]
+    return value[int(idx[:-1])] if idx else value
+
+
+# ---- the table -----------------------------------------------------------------------------------------------
+def test_every_config_leaf_has_exactly_one_parameter() -> None:
+    assert UNNAMED == ()
+    assert sorted(d.path for d in CONFIG_PARAMS) == sorted(_schema_leaves())
+    assert len(CONFIG_PARAMS) == 49
+
+
+def test_names_are_short_unique_ascii_upper_case() -> None:
+    names = [d.name for d in ALL_PARAMS]
+    assert len(set(names)) == len(names)
+    for name in names:
+        assert 0 < len(name) <= 16 and name.isascii() and name == name.upper() and " " not in name
+
+
+def test_defaults_are_fc_defaults_yaml() -> None:
+    for d in CONFIG_PARAMS:
+        expected = _yaml_default(d.path)
+        if d.values is not None:  # bool / Literal: the code of the YAML value
+            assert d.config_value(d.default) == expected, d.name
+        else:
+            assert d.default == expected, d.name
+    store = ParamStore()
+    assert store.to_config() == load_config()
+
+
+def test_types_ranges_and_units_come_from_the_schema() -> None:
+    by = {d.name: d for d in ALL_PARAMS}
+    mass = by["MDL_MASS"]
+    assert (mass.type, mass.min, mass.max, mass.min_exclusive, mass.unit) == (MAV_PARAM_TYPE_REAL32, 0, 1000, True,
+                                                                              "kg")
+    assert by["POS_KP_Z"].path == "position.kp[2]" and by["POS_KP_Z"].unit == "1/s^2"
+    assert (by["POS_KP_Z"].min, by["POS_KP_Z"].max, by["POS_KP_Z"].min_exclusive) == (0, 1e4, False)
+    assert by["ATT_FF"].type == MAV_PARAM_TYPE_INT32 and by["ATT_FF"].values == {0: "off", 1: "on"}
+    assert by["ESO_EN"].default == 1
+    assert by["ESO_OUT"].values == {0: "position", 1: "filtered_velocity"} and by["ESO_OUT"].default == 0
+    assert by["RATE_ESO"].type == MAV_PARAM_TYPE_INT32 and by["RATE_ESO"].divides == 1_000_000
+    assert by["ESO_K_YAW"].path == "observer.compensation[5]"
+    listing = describe_table()
+    assert all(d.name in listing for d in ALL_PARAMS) and "(0, 1000]" in listing
+    for d in ALL_PARAMS:
+        assert d.description and d.min <= d.default <= d.max, d.name
+
+
+def test_failsafe_block() -> None:
+    by = {d.name: d for d in FAILSAFE_PARAMS}
+    assert by["COM_OF_LOSS_T"].default == 1.0 and (by["COM_OF_LOSS_T"].min, by["COM_OF_LOSS_T"].max) == (0, 60)
+    assert by["COM_OBL_RC_ACT"].type == MAV_PARAM_TYPE_INT32 and by["COM_OBL_RC_ACT"].default == 4  # Land ...
+    assert by["COM_FAIL_ACT_T"].default == 5.0  # ... after holding 5 s
+    assert by["COM_DL_LOSS_T"].default == 10 and by["NAV_DLL_ACT"].values is not None
+    assert by["GF_MAX_HOR_DIST"].default == 0.0 and by["GF_MAX_VER_DIST"].unit == "m"
+    assert all(d.path is None for d in FAILSAFE_PARAMS)
+    store = ParamStore()
+    assert store.get("COM_OF_LOSS_T") == 1.0 and store.get("COM_DL_LOSS_T") == 10
+
+
+# ---- the store -----------------------------------------------------------------------------------------------
+def test_set_in_range_changes_the_config() -> None:
+    store = ParamStore()
+    assert store.set("POS_KP_Z", 6.5) == (True, "")
+    assert store.set("ESO_OUT", 1) == (True, "")
+    assert store.set("ATT_FF", True) == (True, "")
+    assert store.set("RATE_POS", 200.0) == (True, "")  # an integral float is an integer
+    cfg = store.to_config()
+    assert cfg.position.kp == (5.0, 5.0, 6.5)
+    assert cfg.observer.output == "filtered_velocity" and cfg.attitude.feedforward is True
+    assert cfg.rates.position_hz == 200 and isinstance(store.get("RATE_POS"), int)
+    assert store.version == 4
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "reason"),
+    [
+        ("POS_KP_Z", 1e5, "POS_KP_Z 100000: out of range [0, 10000]"),
+        ("POS_KP_Z", -1.0, "out of range [0, 10000]"),
+        ("MDL_MASS", 0.0, "MDL_MASS 0: out of range (0, 1000]"),
+        ("POS_KP_Z", math.nan, "not a finite number"),
+        ("POS_KP_Z", math.inf, "not a finite number"),
+        ("ESO_EN", 2, "ESO_EN 2: not one of 0, 1"),
+        ("ESO_EN", 0.5, "not an integer"),
+        ("ESO_OUT", 7, "not one of 0, 1"),
+        ("RATE_POS", 300, "RATE_POS 300: must divide 1000000"),
+        ("RATE_ATT", 0, "out of range [1, 100000]"),
+        ("COM_OBL_RC_ACT", 3, "COM_OBL_RC_ACT 3: not one of 0, 4, 5"),
+        ("ESO_OUT", "velocity", "not one of position, filtered_velocity"),
+        ("NO_SUCH_PARAM", 1.0, "unknown parameter NO_SUCH_PARAM"),
+        ("POS_KP_Z", "abc", "not a number"),
+    ],
+)
+def test_set_refuses_and_keeps_the_old_value(name: str, value: Any, reason: str) -> None:
+    store = ParamStore()
+    before = store.values()
+    ok, why = store.set(name, value)
+    assert not ok and reason in why
+    assert store.values() == before and store.version == 0
+    if isinstance(value, float | int):  # what a PARAM_SET can carry: the reason fits one STATUSTEXT
+        assert len(why) <= 50
+
+
+def test_store_starts_from_a_given_config() -> None:
+    cfg = load_config(overrides={"position": {"kd": [1.0, 2.0, 3.0]}, "observer": {"enabled": False}})
+    store = ParamStore(cfg)
+    assert (store.get("POS_KD_X"), store.get("POS_KD_Z"), store.get("ESO_EN")) == (1.0, 3.0, 0)
+    assert store.definition("POS_KD_Z").default == 5.0
+    assert store.to_config() == cfg
+
+
+def test_a_leaf_without_a_parameter_keeps_the_given_config_value() -> None:
+    cfg = load_config(overrides={"model": {"gravity_mps2": 9.81}})
+    store = ParamStore(cfg, table=[d for d in ALL_PARAMS if d.name != "MDL_G"])
+    assert store.set("POS_KP_X", 2.0) == (True, "")
+    out = store.to_config()
+    assert out.model.gravity_mps2 == 9.81 and out.position.kp == (2.0, 5.0, 5.0)
+
+
+def test_yaml_round_trip_and_reset(tmp_path: Path) -> None:
+    store = ParamStore()
+    store.set("POS_KP_Z", 7.25)
+    store.set("ESO_OUT", 1)
+    store.set("COM_OF_LOSS_T", 2.5)
+    path = tmp_path / "p.yaml"
+    store.save_yaml(path)
+    data = yaml.safe_load(path.read_text())
+    assert list(data) == [d.name for d in ALL_PARAMS]
+    assert data["POS_KP_Z"] == 7.25 and data["ESO_OUT"] == 1 and data["RATE_POS"] == 100
+    fresh = ParamStore()
+    assert sorted(fresh.load_yaml(path)) == ["COM_OF_LOSS_T", "ESO_OUT", "POS_KP_Z"]
+    assert fresh.values() == store.values() and fresh.to_config() == store.to_config()
+    assert sorted(fresh.reset()) == ["COM_OF_LOSS_T", "ESO_OUT", "POS_KP_Z"]
+    assert fresh.values() == ParamStore().values()
+
+
+def test_yaml_partial_file_and_labels(tmp_path: Path) -> None:
+    path = tmp_path / "p.yaml"
+    path.write_text("POS_KD_Y: 2\nESO_OUT: filtered_velocity\nESO_EN: false\n")
+    store = ParamStore()
+    store.load_yaml(path)
+    assert store.get("POS_KD_Y") == 2.0 and isinstance(store.get("POS_KD_Y"), float)
+    assert store.get("ESO_OUT") == 1 and store.get("ESO_EN") == 0
+    assert store.get("POS_KD_X") == 5.0  # not in the file: unchanged
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("POS_KP_Q: 1.0\n", "unknown parameter 'POS_KP_Q'"),
+        ("POS_KP_Z: 20000\n", "POS_KP_Z 20000: out of range [0, 10000]"),
+        ("RATE_ESO: 300\n", "RATE_ESO 300: must divide 1000000"),
+        ("- 1\n- 2\n", "top level must be a mapping"),
+        ("POS_KP_Z: [1\n", "cannot read parameters"),
+    ],
+)
+def test_yaml_errors_name_the_parameter_and_change_nothing(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text("POS_KP_X: 9.0\n" + text if text[0].isalpha() else text)
+    store = ParamStore()
+    with pytest.raises(ParamError, match=message.replace("[", r"\[").replace("(", r"\(")) as info:
+        store.load_yaml(path)
+    assert str(path) in str(info.value)
+    assert store.values() == ParamStore().values()
+
+
+# ---- wire encoding -------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("value", [0, 1, 100, 500, 100_000, -7])
+def test_int32_travels_bytewise_in_the_float_field(value: int) -> None:
+    d = ParamStore().definition("RATE_POS")
+    wire = value_to_wire(d, value)
+    assert struct.pack("<f", wire) == struct.pack("<i", value)  # PX4: the int32 bytes read as float32
+    assert value_from_wire(wire, MAV_PARAM_TYPE_INT32) == value
+    # ... and survives a pymavlink PARAM_VALUE encode/decode
+    mav = mavlink.MAVLink(None, 1, 1)
+    msg = mavlink.MAVLink(None, 255, 190).decode(bytearray(
+        mav.param_value_encode(b"RATE_POS", wire, MAV_PARAM_TYPE_INT32, 57, 46).pack(mav)))
+    assert value_from_wire(msg.param_value, msg.param_type) == value
+
+
+def test_other_integer_types_and_real32_decoding() -> None:
+    def as_float(fmt: str, v: int) -> float:
+        return struct.unpack(">f", struct.pack(fmt, v))[0]  # how MAVProxy / pymavlink's mavparm encode them
+
+    assert value_from_wire(as_float(">xxxB", 200), 1) == 200
+    assert value_from_wire(as_float(">xxxb", -3), 2) == -3
+    assert value_from_wire(as_float(">xxH", 40000), 3) == 40000
+    assert value_from_wire(as_float(">xxh", -300), 4) == -300
+    assert value_from_wire(as_float(">I", 123456), 5) == 123456
+    assert value_from_wire(as_float(">i", 123456), MAV_PARAM_TYPE_INT32) == 123456
+    f32 = struct.unpack("<f", struct.pack("<f", 0.255))[0]
+    assert f32 != 0.255 and value_from_wire(f32, MAV_PARAM_TYPE_REAL32) == 0.255  # the decimal the user typed
+    assert value_from_wire(5.0, MAV_PARAM_TYPE_REAL32) == 5.0
+    assert value_from_wire(1.0, 11) is None  # REAL64 is not taken
+
+
+# ---- the protocol --------------------------------------------------------------------------------------------
+class FakeLink:
+    def __init__(self) -> None:
+        self.outbox = type("Outbox", (), {"encoder": Encoder(1, 1)})()
+        self.sent: list[bytes] = []
+        self.mav = mavlink.MAVLink(None, 255, 190)
+
+    def send(self, data: bytes) -> None:
+        self.sent.append(data)
+
+    def messages(self) -> list[Any]:
+        out = [self.mav.decode(bytearray(b)) for b in self.sent]
+        self.sent.clear()
+        return out
+
+
+def test_list_is_paced_complete_and_consistent() -> None:
+    store = ParamStore()
+    server = ParamServer(store)
+    link = FakeLink()
+    server.request_list(link)
+    assert server.streaming and not link.sent
+    t = 0.0
+    bursts = 0
+    while server.streaming:
+        wait = server.pump(t)
+        bursts += 1
+        assert len(link.sent) <= 10 * bursts
+        t += wait if math.isfinite(wait) else 0.0
+    msgs = link.messages()
+    assert bursts > 1
+    assert [m.param_index for m in msgs] == list(range(store.count))
+    assert {m.param_count for m in msgs} == {store.count}
+    assert [m.param_id for m in msgs] == [d.name for d in store.table]
+    assert server.pump(t) == math.inf
+
+
+def test_read_by_name_index_and_unknown() -> None:
+    store = ParamStore()
+    server = ParamServer(store)
+    link = FakeLink()
+    assert server.read(link, "ESO_DELTA", -1).text is None
+    assert server.read(link, "", store.index_of("RATE_ATT")).text is None
+    a, b = link.messages()
+    assert (a.param_id, a.param_index, a.param_type) == ("ESO_DELTA", store.index_of("ESO_DELTA"), 9)
+    assert a.param_value == pytest.approx(0.01)
+    assert b.param_id == "RATE_ATT" and value_from_wire(b.param_value, b.param_type) == 500
+    assert server.read(link, "NOPE", -1).text == "unknown param NOPE"
+    assert server.read(link, "", store.count).text == f"unknown param index {store.count}"
+    assert link.messages() == []  # unknown: no PARAM_VALUE
+
+
+def test_set_echoes_on_every_link_new_or_old_value() -> None:
+    store = ParamStore()
+    server = ParamServer(store)
+    a, b = FakeLink(), FakeLink()
+    out = server.set((a, b), "POS_KP_Z", 6.0, MAV_PARAM_TYPE_REAL32)
+    assert out.changed == ("POS_KP_Z",) and out.text is None
+    for link in (a, b):
+        (m,) = link.messages()
+        assert m.param_id == "POS_KP_Z" and m.param_value == 6.0
+    out = server.set((a,), "POS_KP_Z", 1e6, MAV_PARAM_TYPE_REAL32)
+    assert out.changed == () and "out of range" in (out.text or "")
+    (m,) = a.messages()
+    assert m.param_value == 6.0  # the old value
+    wire = value_to_wire(store.definition("ESO_EN"), 0)
+    assert server.set((a,), "ESO_EN", wire, MAV_PARAM_TYPE_INT32).changed == ("ESO_EN",)
+    (m,) = a.messages()
+    assert m.param_type == MAV_PARAM_TYPE_INT32 and value_from_wire(m.param_value, m.param_type) == 0
+    assert server.set((a,), "ESO_EN", 1.0, MAV_PARAM_TYPE_REAL32).changed == ("ESO_EN",)  # numeric REAL32: taken
+    a.messages()
+    assert server.set((a,), "NOPE", 1.0, MAV_PARAM_TYPE_REAL32).text == "unknown param NOPE"
+    assert a.messages() == []
+    assert server.set((a,), "POS_KP_Z", 6.0, MAV_PARAM_TYPE_REAL32).changed == ()  # same value: echoed only
+    assert len(a.messages()) == 1
+
+
+def test_storage_command(tmp_path: Path) -> None:
+    store = ParamStore()
+    save = tmp_path / "saved.yaml"
+    assert storage_command(store, 1, load_path=None, save_path=None).result == mavlink.MAV_RESULT_DENIED
+    assert storage_command(store, 0, load_path=None, save_path=None).result == mavlink.MAV_RESULT_DENIED
+    store.set("POS_KP_Y", 3.0)
+    assert storage_command(store, 1, load_path=None, save_path=save).result == mavlink.MAV_RESULT_ACCEPTED
+    store.set("POS_KP_Y", 4.0)
+    out = storage_command(store, 0, load_path=None, save_path=save)
+    assert out.result == mavlink.MAV_RESULT_ACCEPTED and out.changed == ("POS_KP_Y",)
+    assert store.get("POS_KP_Y") == 3.0
+    out = storage_command(store, 2, load_path=None, save_path=save)
+    assert out.changed == ("POS_KP_Y",) and store.get("POS_KP_Y") == 5.0
+    save.write_text("POS_KP_Y: -1\n")
+    out = storage_command(store, 0, load_path=None, save_path=save)
+    assert out.result == mavlink.MAV_RESULT_FAILED and "POS_KP_Y" in (out.text or "")
+    assert storage_command(store, 3, load_path=None, save_path=save).result == mavlink.MAV_RESULT_UNSUPPORTED
+
+
+@pytest.mark.parametrize(("opcode", "reply", "error"), [(4, 129, 10), (15, 129, 4), (3, 129, 10), (6, 129, 9),
+                                                        (1, 128, None), (2, 128, None), (99, 129, 7)])
+def test_ftp_answer(opcode: int, reply: int, error: int | None) -> None:
+    request = struct.pack("<HBBBBBBI", 41, 3, opcode, 0, 0, 0, 0, 0) + b"@PARAM/param.pck"
+    payload = ftp_reply_payload(request)
+    assert len(payload) == 251
+    seq, session, op, size, req_opcode = struct.unpack_from("<HBBBB", payload)
+    assert (seq, session, op, req_opcode) == (42, 3, reply, opcode)
+    if error is None:
+        assert size == 0
+    else:
+        assert size == 1 and payload[12] == error
+    frame = ftp_nak(Encoder(1, 1), request, 255, 230)
+    msg = mavlink.MAVLink(None, 255, 230).decode(bytearray(frame))
+    assert (msg.target_system, msg.target_component) == (255, 230) and bytes(msg.payload) == payload
