@@ -30,6 +30,7 @@ import signal
 import socket
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -449,24 +450,23 @@ def parse_bind(text: str) -> tuple[str, int]:
     return host, number
 
 
-def _u8(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= value <= 255:
-        raise argparse.ArgumentTypeError(f"{value} must be in 0..255")
-    return value
+def _int_in(low: int, high: int) -> Callable[[str], int]:
+    """An argparse type: an integer in ``low..high``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{value} must be in {low}..{high}")
+        return value
+
+    return parse
 
 
-def _instance(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= value <= 254:
-        raise argparse.ArgumentTypeError(f"{value} must be in 0..254")
-    return value
+_u8 = _int_in(0, 255)
+_instance = _int_in(0, 254)
 
 
 def _positive(text: str) -> float:

@@ -133,17 +133,6 @@ def derivative_kernel(state, u_applied, d, damping, gravity_mps2):
     )
 
 
-def thrust_direction(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
-    """The body z axis in the world frame: the factors multiplying U1 in Eq. 13 (errata applied)."""
-    cph = math.cos(phi)
-    sph = math.sin(phi)
-    cth = math.cos(theta)
-    sth = math.sin(theta)
-    cps = math.cos(psi)
-    sps = math.sin(psi)
-    return (cph * sth * cps + sph * sps, cph * sth * sps - sph * cps, cph * cth)
-
-
 def hover_thrust_mps2(params: VehicleParams) -> float:
     """The commanded U1 whose tanh image exactly balances gravity: ``u_M artanh(g / u_M)``."""
     return params.thrust_max_mps2 * math.atanh(params.gravity_mps2 / params.thrust_max_mps2)
