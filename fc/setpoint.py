@@ -79,6 +79,7 @@ _NAN = math.nan
 
 
 MAX_PENDING = 256  # queued future samples kept at most (5 s of a 50 Hz stream)
+STAMP_WINDOW_US = 1_000_000  # a setpoint stamp within 1 s of fc's clock is on that clock; others mean "now"
 
 
 class SetpointError(ValueError):
@@ -226,7 +227,11 @@ def sample_from_local_ned(
         why = fence.violation(pos_enu)
         if why is not None:
             raise SetpointError(why)
+    # Only a stamp on the vehicle's own clock means anything: MAVSDK, for one, stamps with the host's uptime
+    # (PX4 ignores the field). A stamp more than STAMP_WINDOW_US from fc's time is taken as "now".
     stamp_us = int(time_boot_ms) * 1000 if time_boot_ms else now_us
+    if abs(stamp_us - now_us) > STAMP_WINDOW_US:
+        stamp_us = now_us
     return Sample(
         stamp_us=stamp_us,
         pos=pos_enu,
