@@ -79,7 +79,9 @@ _NAN = math.nan
 
 
 MAX_PENDING = 256  # queued future samples kept at most (5 s of a 50 Hz stream)
-STAMP_WINDOW_US = 1_000_000  # a setpoint stamp within 1 s of fc's clock is on that clock; others mean "now"
+# A setpoint stamp from 60 s behind to 1 s ahead of fc's clock is on that clock; any other means "now".
+STAMP_BEHIND_US = 60_000_000
+STAMP_AHEAD_US = 1_000_000
 
 
 class SetpointError(ValueError):
@@ -228,9 +230,10 @@ def sample_from_local_ned(
         if why is not None:
             raise SetpointError(why)
     # Only a stamp on the vehicle's own clock means anything: MAVSDK, for one, stamps with the host's uptime
-    # (PX4 ignores the field). A stamp more than STAMP_WINDOW_US from fc's time is taken as "now".
+    # (PX4 ignores the field). A stamp more than STAMP_AHEAD_US ahead of fc's time or STAMP_BEHIND_US behind it
+    # is not on that clock and is taken as "now".
     stamp_us = int(time_boot_ms) * 1000 if time_boot_ms else now_us
-    if abs(stamp_us - now_us) > STAMP_WINDOW_US:
+    if not now_us - STAMP_BEHIND_US <= stamp_us <= now_us + STAMP_AHEAD_US:
         stamp_us = now_us
     return Sample(
         stamp_us=stamp_us,

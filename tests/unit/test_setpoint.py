@@ -300,3 +300,11 @@ def test_a_sample_for_now_supersedes_queued_ones() -> None:
     assert store.setpoint_at(100_000, 0, 0.0).pos == pytest.approx((0.0, 0.0, 1.0))
     store.submit(200_000, **msg(POS, x=0.0, y=3.0, z=-1.0))  # unstamped: now, clears the queue
     assert store.setpoint_at(600_000, 0, 0.0).pos == pytest.approx((3.0, 0.0, 1.0))
+
+
+def test_a_stamp_off_the_vehicle_clock_means_now() -> None:
+    # MAVSDK stamps with the host's uptime (here 6720 s) while the vehicle's clock reads 3 s.
+    now = 3_000_000
+    assert sample(POS, now_us=now, time_boot_ms=6_720_035).stamp_us == now
+    assert sample(POS, now_us=now, time_boot_ms=3_500).stamp_us == 3_500_000  # 0.5 s ahead: on our clock
+    assert sample(POS, now_us=now, time_boot_ms=2_000).stamp_us == 2_000_000  # 1 s old: on our clock
