@@ -201,6 +201,13 @@ def test_mavproxy_loads_sets_and_arms(vehicle: tuple[Stack, Listener, MavProxy])
     proxy.expect(r"POS_KP_Z 99999: out of range \[0, 10000\]")
     assert listener.expect_type("PARAM_VALUE", lambda p: p.param_id == "POS_KP_Z").param_value == 6.5
 
+    # A position target needs OFFBOARD, which (as on PX4) wants a setpoint stream; MAVProxy sends single
+    # messages, so give the one sample a long life and keep the landed vehicle armed until it climbs.
+    for name, value in (("COM_OF_LOSS_T", 60.0), ("COM_DISARM_LAND", -1.0)):
+        proxy.command(f"param set {name} {value}")
+        assert listener.expect_type("PARAM_VALUE", lambda p, n=name: p.param_id == n).param_value == value
+    proxy.command("module load message")
+
     # Arm, then POSCTL (MAVProxy's "mode POSCTL" passes PX4's mode tuple where pymavlink wants numbers, so the
     # mode goes as a plain DO_SET_MODE: custom mode enabled, main mode 3).
     proxy.command("arm throttle")
@@ -211,6 +218,16 @@ def test_mavproxy_loads_sets_and_arms(vehicle: tuple[Stack, Listener, MavProxy])
     posctl = px4_custom_mode(MainMode.POSCTL)
     hb = listener.expect_type("HEARTBEAT", lambda h: h.custom_mode == posctl)
     assert hb.base_mode & armed
+
+    # Position target: SET_POSITION_TARGET_LOCAL_NED (position only, LOCAL_NED: 1 m north, 2 m up), then OFFBOARD.
+    proxy.command("message SET_POSITION_TARGET_LOCAL_NED 0 1 1 1 3576 1.0 0.0 -2.0 0 0 0 0 0 0 0 0")
+    proxy.command(f"long DO_SET_MODE 1 {int(MainMode.OFFBOARD)} 0")
+    offboard = px4_custom_mode(MainMode.OFFBOARD)
+    listener.expect_type("HEARTBEAT", lambda h: h.custom_mode == offboard and h.base_mode & armed)
+    there = listener.expect_type(
+        "LOCAL_POSITION_NED", lambda m: abs(m.x - 1.0) < 0.05 and abs(m.y) < 0.05 and abs(m.z + 2.0) < 0.05,
+        timeout=30.0)
+    assert abs(there.vz) < 0.2
 
     assert stack.fc is not None
     fc_log = stack.fc.text()
