@@ -15,6 +15,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -53,9 +54,9 @@ class Child:
 
     def wait_line(self, pattern: re.Pattern[str], timeout_s: float) -> re.Match[str]:
         """Block until a line matching ``pattern`` arrives (or the process dies, or the timeout passes)."""
-        deadline = _monotonic() + timeout_s
+        deadline = time.monotonic() + timeout_s
         while True:
-            remaining = deadline - _monotonic()
+            remaining = deadline - time.monotonic()
             if remaining <= 0:
                 raise LaunchError(f"{self.name}: no line matching {pattern.pattern!r} within {timeout_s} s\n"
                                   + self.text())
@@ -83,12 +84,6 @@ class Child:
                 self.proc.kill()
                 self.proc.wait(timeout=timeout_s)
         return self.proc.returncode
-
-
-def _monotonic() -> float:
-    import time
-
-    return time.monotonic()
 
 
 @dataclass
