@@ -274,22 +274,27 @@ def start_fc(tmp_path: Path, *extra: str) -> Stack:
     return stack
 
 
+def stop_fc(s: Stack) -> None:
+    """Stop the fake plant and fc (SIGTERM, then kill), close the test's sockets."""
+    s.plant.stop()
+    if s.proc.poll() is None:
+        s.proc.send_signal(signal.SIGTERM)
+        try:
+            s.proc.wait(TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            s.proc.kill()
+            s.proc.wait()
+    for sock in (s.plant.sock, s.gcs.sock, s.api.sock):
+        sock.close()
+
+
 @pytest.fixture
 def stack(tmp_path: Path) -> Iterator[Stack]:
     s = start_fc(tmp_path)
     try:
         yield s
     finally:
-        s.plant.stop()
-        if s.proc.poll() is None:
-            s.proc.send_signal(signal.SIGTERM)
-            try:
-                s.proc.wait(TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                s.proc.kill()
-                s.proc.wait()
-        for sock in (s.plant.sock, s.gcs.sock, s.api.sock):
-            sock.close()
+        stop_fc(s)
 
 
 # ---- tests ---------------------------------------------------------------------------------------------------

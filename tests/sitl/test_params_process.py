@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 import yaml
 from pymavlink.dialects.v20 import common as mavlink
-from test_fc_process import GRAVITY, TIMEOUT_S, Gcs, Stack, start_fc
+from test_fc_process import GRAVITY, Gcs, Stack, start_fc, stop_fc
 
 from fc.params import ALL_PARAMS, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, value_from_wire
 
@@ -24,26 +24,13 @@ INDEX = {d.name: i for i, d in enumerate(ALL_PARAMS)}
 STORAGE = mavlink.MAV_CMD_PREFLIGHT_STORAGE
 
 
-def _stop(s: Stack) -> None:
-    s.plant.stop()
-    if s.proc.poll() is None:
-        s.proc.terminate()
-        try:
-            s.proc.wait(TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            s.proc.kill()
-            s.proc.wait()
-    for sock in (s.plant.sock, s.gcs.sock, s.api.sock):
-        sock.close()
-
-
 @pytest.fixture
 def stack(tmp_path: Path) -> Iterator[Stack]:
     s = start_fc(tmp_path)
     try:
         yield s
     finally:
-        _stop(s)
+        stop_fc(s)
 
 
 def _value(msg: Any) -> float | int:
@@ -176,7 +163,7 @@ def test_param_file_storage_command_save_and_reload(tmp_path: Path) -> None:
         assert gcs.ack(STORAGE).result == mavlink.MAV_RESULT_ACCEPTED
         assert _param(gcs, "POS_KD_Z").param_value == 5.0
     finally:
-        _stop(s)
+        stop_fc(s)
 
 
 def test_storage_without_a_file_is_denied(stack: Stack) -> None:
