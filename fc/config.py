@@ -9,15 +9,13 @@ value and what is allowed.
 from __future__ import annotations
 
 import math
-from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import ConfigDict, Field, Strict, TypeAdapter, model_validator
 from pydantic.dataclasses import dataclass
 
-from sitl_common.config import ConfigError, load_layers
+from sitl_common.config import ConfigError, load_layers, package_yaml
 
 __all__ = ["ConfigError", "FcConfig", "load_config"]
 
@@ -138,7 +136,7 @@ _ADAPTER = TypeAdapter(FcConfig)
 
 def defaults_dict() -> dict[str, Any]:
     """The shipped defaults as a plain mapping."""
-    return yaml.safe_load(resources.files("fc").joinpath("defaults.yaml").read_text(encoding="utf-8")) or {}
+    return package_yaml("fc")
 
 
 def load_config(path: str | Path | None = None, *, overrides: dict[str, Any] | None = None) -> FcConfig:

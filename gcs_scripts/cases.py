@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any
 
-import yaml
 from pydantic import ConfigDict, Field, Strict, TypeAdapter, model_validator
 from pydantic.dataclasses import dataclass
 
 from gcs_scripts.trajectories import Trajectory
 from simlink.disturbance import Component
-from sitl_common.config import load_layers
+from sitl_common.config import load_layers, package_yaml
 
 _CFG = ConfigDict(extra="forbid")
 _Real = Annotated[float, Strict()]
@@ -68,5 +66,4 @@ _ADAPTER = TypeAdapter(CaseBook)
 
 def load_cases(path: str | Path | None = None, *, overrides: dict[str, Any] | None = None) -> CaseBook:
     """The shipped ``cases.yaml`` (or ``path`` over it, then ``overrides``), validated."""
-    text = resources.files("gcs_scripts").joinpath("cases.yaml").read_text(encoding="utf-8")
-    return load_layers(_ADAPTER, yaml.safe_load(text), path, overrides)
+    return load_layers(_ADAPTER, package_yaml("gcs_scripts", "cases.yaml"), path, overrides)

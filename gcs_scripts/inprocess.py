@@ -19,6 +19,7 @@ from gcs_scripts.trace import Trace, lumped_disturbance
 from simlink.config import load_config as load_sim_config
 from simlink.disturbance import Disturbance
 from simlink.sim import Simulator
+from sitl_common.config import merge
 
 
 def run_case(
@@ -35,8 +36,6 @@ def run_case(
     case: Case = book.cases[name]
     overrides = book.controller_overrides(name, eso=eso)
     if fc_overrides:
-        from sitl_common.config import merge
-
         overrides = merge(overrides, fc_overrides)
     fcc = load_fc_config(fc_config, overrides=overrides)
     simc = load_sim_config(sim_config)

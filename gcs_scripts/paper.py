@@ -47,14 +47,14 @@ def run_paper(
     (out_dir / "traces").mkdir(exist_ok=True)
     book = load_cases(cases_file)
     metrics: dict[str, Any] = {"mode": mode, "cases": {}}
-    reference: dict[str, Any] | None = {"mode": "in-process", "cases": {}} if mode == "sitl" else None
+    reference: dict[str, Any] | None = {} if mode == "sitl" else None
     traces: dict[tuple[str, str], Trace] = {}
     total = len(cases) * len(CONTROLLERS)
     done = 0
     for name in cases:
         metrics["cases"][name] = {}
         if reference is not None:
-            reference["cases"][name] = {}
+            reference[name] = {}
         for ctrl in CONTROLLERS:
             eso = ctrl == "pd_eso"
             t0 = time.perf_counter()
@@ -73,16 +73,16 @@ def run_paper(
             if reference is not None:
                 ref_trace = run_case(book, name, eso=eso, fc_config=fc_config, sim_config=sim_config)
                 assert ref_trace is not None
-                reference["cases"][name][ctrl] = METRICS[name](ref_trace)
+                reference[name][ctrl] = METRICS[name](ref_trace)
             done += 1
             if progress:
                 sim_s = float(trace.t_s[-1])
                 print(f"[{done}/{total}] {name:<13} {LABELS[ctrl]:<7} {sim_s:5.1f} s simulated in "
                       f"{wall:5.2f} s wall ({mode})", file=sys.stderr, flush=True)
     if reference is not None:
-        metrics["in_process_reference"] = reference["cases"]
+        metrics["in_process_reference"] = reference
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
-    (out_dir / "report.md").write_text(markdown(metrics, reference=reference, notes=NOTES), encoding="utf-8")
+    (out_dir / "report.md").write_text(markdown(metrics, notes=NOTES), encoding="utf-8")
     figures = write_figures(out_dir, traces)
     if progress:
         print(f"wrote {out_dir / 'metrics.json'}, {out_dir / 'report.md'} and {len(figures)} figures",

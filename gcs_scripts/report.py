@@ -130,8 +130,7 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}" if abs(v) < 1000 else f"{v:.0f}"
 
 
-def markdown(metrics: dict[str, Any], *, reference: dict[str, Any] | None = None,
-             notes: list[str] | None = None) -> str:
+def markdown(metrics: dict[str, Any], *, notes: list[str] | None = None) -> str:
     """The report: one table row per metric, PD and PD+ESO beside the paper and the target."""
     rows = evaluate(metrics)
     verdict = {(r["case"], r["metric"], r["controller"]): r for r in rows}
@@ -144,6 +143,7 @@ def markdown(metrics: dict[str, Any], *, reference: dict[str, Any] | None = None
         "|---|---|---|---|---|---|---|",
     ]
     cases = metrics["cases"]
+    reference = metrics.get("in_process_reference")
     for t in TARGETS:
         if t.case not in cases:
             continue
@@ -153,8 +153,8 @@ def markdown(metrics: dict[str, Any], *, reference: dict[str, Any] | None = None
             row = verdict.get((t.case, t.metric, ctrl))
             mark = "" if row is None else (" ✅" if row["passed"] else " ❌")
             text = _fmt(value) + mark
-            if reference is not None and t.case in reference["cases"]:
-                text += f" (ref {_fmt(reference['cases'][t.case][ctrl][t.metric])})"
+            if reference is not None and t.case in reference:
+                text += f" (ref {_fmt(reference[t.case][ctrl][t.metric])})"
             cells.append(("-" if row is None else row["target"], text))
         lines.append(f"| {t.case} | {t.metric} | {t.paper} | {cells[0][0]} | {cells[0][1]} | "
                      f"{cells[1][0]} | {cells[1][1]} |")

@@ -8,17 +8,15 @@ A scenario file (``python -m simlink --scenario FILE``) is validated the same wa
 from __future__ import annotations
 
 import math
-from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import ConfigDict, Field, Strict, TypeAdapter, model_validator
 from pydantic.dataclasses import dataclass
 
 from simlink.disturbance import Component
 from simlink.plant import VehicleParams
-from sitl_common.config import ConfigError, load_layers
+from sitl_common.config import ConfigError, load_layers, package_yaml
 
 _CFG = ConfigDict(extra="forbid")
 
@@ -105,7 +103,7 @@ _SCENARIO = TypeAdapter(Scenario)
 
 def defaults_dict() -> dict[str, Any]:
     """The shipped defaults as a plain mapping."""
-    return yaml.safe_load(resources.files("simlink").joinpath("defaults.yaml").read_text(encoding="utf-8")) or {}
+    return package_yaml("simlink")
 
 
 def load_config(path: str | Path | None = None, *, overrides: dict[str, Any] | None = None) -> SimConfig:

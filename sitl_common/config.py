@@ -7,6 +7,7 @@ validation failures into one line per problem naming the key, the value and what
 from __future__ import annotations
 
 import copy
+from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -51,6 +52,11 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: top level must be a mapping, got {type(data).__name__}")
     return data
+
+
+def package_yaml(package: str, name: str = "defaults.yaml") -> dict[str, Any]:
+    """A YAML mapping shipped inside ``package`` (its defaults), as a plain dict."""
+    return yaml.safe_load(resources.files(package).joinpath(name).read_text(encoding="utf-8")) or {}
 
 
 def validate(adapter: TypeAdapter[T], data: dict[str, Any], *, source: str) -> T:
