@@ -93,9 +93,12 @@ def test_gcs_link_loss_is_reported_and_lands(tmp_path: Path) -> None:
         api.wait(api.has_text("GCS link lost"), "the GCS-loss STATUSTEXT", TIMEOUT_S)
         api.wait(api.mode_is(LAND, armed=True), "the failsafe landing", TIMEOUT_S)
         api.wait(_disarmed(api), "disarmed by the land detector", TIMEOUT_S)
-        # It comes back: regained (reported), nothing else happens.
-        gcs.heartbeat()
-        gcs.wait(gcs.has_text("GCS link regained"), "the GCS-regained STATUSTEXT")
+        # It comes back, heartbeating as a ground station does (one UDP datagram may be lost): regained, reported.
+        deadline = time.monotonic() + TIMEOUT_S
+        while not gcs.has_text("GCS link regained")():
+            assert time.monotonic() < deadline, "timed out waiting for the GCS-regained STATUSTEXT"
+            gcs.heartbeat()
+            gcs._pump(time.monotonic() + 0.3)
 
 
 def test_plant_link_loss_is_reported_and_on_restore_the_vehicle_lands_and_disarms(tmp_path: Path) -> None:
