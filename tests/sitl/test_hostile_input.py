@@ -72,6 +72,16 @@ def _plant_port(text: str) -> int:
     return int(m.group(1))
 
 
+def _udp_drops(port: int) -> int:
+    """Datagrams the kernel dropped for the UDP socket bound to ``port`` (a full receive buffer), from /proc."""
+    total = 0
+    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
+        fields = line.split()
+        if int(fields[1].split(":")[1], 16) == port:
+            total += int(fields[-1])
+    return total
+
+
 def _counters(text: str) -> dict[str, int]:
     line = next(ln for ln in text.splitlines() if ln.startswith("fc: stopped;"))
     return {k: int(v) for k, v in re.findall(r"(\w+)=(-?\d+)", line)}
@@ -114,6 +124,7 @@ def test_fc_keeps_holding_counts_the_garbage_and_logs_every_exchange(tmp_path: P
         lpos = api.last("LOCAL_POSITION_NED")
         assert worst <= HOLD_TOL_M and math.dist((lpos.x, lpos.y, lpos.z), hold_xyz) <= HOLD_TOL_M
         assert api.mode_is(LOITER, armed=True)()  # nothing the junk said changed the mode or disarmed it
+        plant_drops = _udp_drops(plant_addr[1])  # what the flood overflowed never reached fc
         stack = v.stack
     codes = stack.stop()
     assert codes == {"fc": 0, "simlink": 0}
@@ -124,7 +135,9 @@ def test_fc_keeps_holding_counts_the_garbage_and_logs_every_exchange(tmp_path: P
     for link in ("gcs", "api"):
         assert c[f"{link}_bad_crc"] >= ROUNDS and c[f"{link}_unknown_id"] >= ROUNDS, c
         assert c[f"{link}_garbage_bytes"] > 0 and c[f"{link}_malformed"] > 0, c
-    assert c["foreign"] >= ROUNDS * len(junk), c  # the plant port's strangers, dropped unparsed
+    # Every stranger's datagram on the plant port is counted by fc and dropped unparsed, unless the kernel
+    # dropped it first (a flood overflows the receive buffer; UDP promises no delivery).
+    assert c["foreign"] + plant_drops >= ROUNDS * len(junk), (c, plant_drops)
     assert c["setpoints_refused"] >= ROUNDS and c["attitude_setpoints_refused"] >= ROUNDS, c
     assert c["not_for_us"] >= ROUNDS and c["internal_errors"] == 0
     events = [r for _, _, r in read_messages(v.log_dir / "fc.mcap", ["/fc/event"]) if r["event"] == "counters"]
