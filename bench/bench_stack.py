@@ -19,12 +19,40 @@ from gcs_scripts.cases import PAPER_CASES, load_cases
 from gcs_scripts.client import Vehicle
 from gcs_scripts.launch import Stack
 from gcs_scripts.sitl_flight import write_flight_files
+from sitl_common.cpus import move, others, plan_cpus
 
 
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU seconds of a live process, from /proc/PID/stat."""
+def cpu_seconds(pid: int) -> tuple[float, float]:
+    """(user, system) CPU seconds of a live process, from /proc/PID/stat."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    tick = os.sysconf("SC_CLK_TCK")
+    return int(fields[11]) / tick, int(fields[12]) / tick
+
+
+def children(pid: int) -> list[int]:
+    """Direct children of a live process (its log writer)."""
+    try:
+        return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def processes(stack: Stack) -> dict[str, int]:
+    """Name -> pid of every process of the stack (simlink, fc and their log writers)."""
+    assert stack.sim is not None and stack.fc is not None
+    out = {}
+    for name, child in (("simlink", stack.sim), ("fc", stack.fc)):
+        out[name] = child.proc.pid
+        for k, pid in enumerate(children(child.proc.pid)):
+            out[f"{name} log{'' if k == 0 else k}"] = pid
+    return out
+
+
+def snapshot(pids: dict[str, int]) -> dict[str, tuple[float, float]]:
+    out = {name: cpu_seconds(pid) for name, pid in pids.items()}
+    t = os.times()
+    out["gcs (this)"] = (t.user, t.system)
+    return out
 
 
 ECHO = (
@@ -39,14 +67,19 @@ ECHO = (
 )
 
 
-def udp_floor_us(n: int = 3000) -> float:
-    """Median round trip of a 300-byte datagram to an echo process (both blocking): the wake-up floor."""
+def udp_floor_us(cpus: tuple[int, int] | None = None, n: int = 3000) -> float:
+    """Median round trip of a 300-byte datagram to an echo process (both blocking): the wake-up floor.
+    ``cpus``: (this process's CPU, the echo's CPU) for the measurement; None leaves placement to the kernel."""
     import socket
     import statistics
     import subprocess
     import sys
 
     child = subprocess.Popen([sys.executable, "-c", ECHO], stdout=subprocess.PIPE, text=True)
+    mine = os.sched_getaffinity(0)
+    if cpus is not None:
+        os.sched_setaffinity(child.pid, {cpus[1]})
+        os.sched_setaffinity(0, {cpus[0]})
     assert child.stdout is not None
     port = int(child.stdout.readline())
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -60,6 +93,7 @@ def udp_floor_us(n: int = 3000) -> float:
         samples.append(time.perf_counter() - t0)
     sock.sendto(b"stop", ("127.0.0.1", port))
     child.wait(timeout=10)
+    os.sched_setaffinity(0, mine)
     return statistics.median(samples) * 1e6
 
 
@@ -70,7 +104,11 @@ def main() -> None:
     parser.add_argument("--speed", default="max")
     parser.add_argument("--no-logs", action="store_true", help="run simlink and fc without MCAP logs")
     parser.add_argument("--sim-config", type=Path, default=None, help="simlink YAML (e.g. link.spin_us)")
+    parser.add_argument("--no-pin", action="store_true",
+                        help="leave CPU placement to the kernel (default: simlink + fc on one CPU, as sitl up does)")
     args = parser.parse_args()
+    all_cpus = sorted(os.sched_getaffinity(0))
+    cpu = None if args.no_pin else plan_cpus(1)[0]
     book = load_cases(overrides={"cases": {args.case: {"duration_s": args.duration}}})
     case = book.cases[args.case]
     with tempfile.TemporaryDirectory() as tmp:
@@ -79,27 +117,27 @@ def main() -> None:
         marks: dict[str, float] = {}
         vehicle = Vehicle("udpin:127.0.0.1:0")
 
-        cpu_armed: dict[str, float] = {}
+        cpu_armed: dict[str, tuple[float, float]] = {}
+        pids: dict[str, int] = {}
 
         def on_message(msg: object) -> None:
             if vehicle.case_t0_ms is not None and "armed" not in marks:
                 marks["armed"] = time.perf_counter()
-                assert stack.sim is not None and stack.fc is not None
-                cpu_armed.update({"simlink": cpu_seconds(stack.sim.proc.pid), "fc": cpu_seconds(stack.fc.proc.pid),
-                                  "gcs (this)": time.process_time()})
+                cpu_armed.update(snapshot(pids))
 
         vehicle.on_message = on_message
         stack = Stack(speed=args.speed, fc_config=fc_path, scenario=scenario, sim_config=args.sim_config,
                       log_dir=None if args.no_logs else flight, sim_port=0, gcs_bind=0, api_bind=0,
-                      api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9")
+                      api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", cpu=cpu)
         stack.start()
+        if cpu is not None:
+            move(others(cpu))  # the GCS with the log writers, off the lockstep pair's CPU
         try:
             vehicle.wait_heartbeat()
-            assert stack.sim is not None and stack.fc is not None
+            pids.update(processes(stack))
             vehicle.fly(case.trajectory, duration_s=case.duration_s)
             end = time.perf_counter()
-            cpu1 = {"simlink": cpu_seconds(stack.sim.proc.pid), "fc": cpu_seconds(stack.fc.proc.pid),
-                    "gcs (this)": time.process_time()}
+            cpu1 = snapshot(pids)
         finally:
             stack.stop()
             vehicle.close()
@@ -109,12 +147,22 @@ def main() -> None:
         print(f"armed flight: {wall:.2f} s wall -> real-time factor {case.duration_s / wall:.1f}x")
         exchanges = case.duration_s * 500
         print(f"exchanges: {exchanges:.0f} in the armed part -> {wall / exchanges * 1e6:.0f} us wall each")
-        print("CPU per exchange in the armed part (includes each process's bounded busy-poll while it waits):")
+        where = f"simlink + fc on CPU {cpu}, the rest elsewhere" if cpu is not None else "unpinned, busy-polling"
+        print(f"CPU per exchange in the armed part ({where}), user + system:")
         for name in cpu_armed:
-            print(f"  {name:<11} {(cpu1[name] - cpu_armed[name]) / exchanges * 1e6:6.0f} us")
+            user, sys_ = ((cpu1[name][k] - cpu_armed[name][k]) / exchanges * 1e6 for k in (0, 1))
+            print(f"  {name:<12} {user + sys_:6.0f} us  (user {user:.0f}, system {sys_:.0f})")
         print(stack.sim.text().splitlines()[-1] if stack.sim and stack.sim.text() else "")
-        print(f"floor: a bare blocking UDP round trip between two Python processes here: {udp_floor_us():.0f} us "
-              "(an exchange needs one, plus simlink's and fc's compute)")
+        print("floor: a bare blocking UDP round trip between two Python processes here (an exchange needs one, "
+              "plus simlink's and fc's compute):")
+        os.sched_setaffinity(0, set(all_cpus))
+        cpus = all_cpus
+        if len(cpus) >= 2:
+            print(f"  both on CPU {cpus[-1]}: {udp_floor_us((cpus[-1], cpus[-1])):.0f} us; "
+                  f"on CPUs {cpus[0]} and {cpus[-1]}: {udp_floor_us((cpus[0], cpus[-1])):.0f} us; "
+                  f"placed by the kernel: {udp_floor_us():.0f} us")
+        else:
+            print(f"  {udp_floor_us():.0f} us")
 
 
 if __name__ == "__main__":

@@ -103,7 +103,7 @@ from fc.setpoint import (
     attitude_from_target,
     ramp_toward,
 )
-from sitl_common import frames, plantlink
+from sitl_common import cpus, frames, plantlink
 from sitl_common.plantlink import PlantState
 
 #: No state for this long (wall) means the plant link is lost.
@@ -157,6 +157,7 @@ class Options:
     quiet: bool = False
     params_path: Path | None = None  # --params: loaded at start; MAV_CMD_PREFLIGHT_STORAGE 0 re-reads it
     params_save: Path | None = None  # --params-save: MAV_CMD_PREFLIGHT_STORAGE 1 writes it (0 reads it once it exists)
+    cpu: int | None = None  # --cpu: this process runs on that CPU (main pins it), its log writer on the others
 
 
 class FlightController:
@@ -180,7 +181,8 @@ class FlightController:
             opened.append(self.gcs)
             self.api = GcsLink("api", opts.api_bind, opts.api_remote, sysid)
             opened.append(self.api)
-            self.log = FcLog(opts.log_path) if opts.log_path is not None else None
+            log_cpus = None if opts.cpu is None else cpus.others(opts.cpu)
+            self.log = FcLog(opts.log_path, cpus=log_cpus) if opts.log_path is not None else None
         except OSError:
             for item in opened:
                 item.close()
@@ -379,7 +381,8 @@ class FlightController:
 
     def _state_seen(self) -> None:
         now = self._last_state_wall = self._wall()
-        self._fast_plant = now - self._replied_wall < SPIN_S
+        # Pinned to one CPU (--cpu, shared with simlink in sitl up), a busy-poll would only keep simlink off it.
+        self._fast_plant = now - self._replied_wall < SPIN_S and self.opts.cpu is None
         if not self._plant_up:
             self._plant_up = True
             if self._ever_up:
@@ -1016,6 +1019,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", metavar="FILE.yaml", help="parameter file (NAME: value, fc.params) loaded at start")
     p.add_argument("--params-save", metavar="FILE.yaml",
                    help="where MAV_CMD_PREFLIGHT_STORAGE saves the parameters (none: saving is denied)")
+    p.add_argument("--cpu", type=int, metavar="N",
+                   help="run on CPU N only, without busy-polling, the log writer on the other CPUs (sitl up puts "
+                        "simlink and fc on one CPU: sitl_common/cpus.py)")
     return p
 
 
@@ -1026,6 +1032,8 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
     sysid = args.system_id if args.system_id is not None else 1 + n
     if not 1 <= sysid <= 255:
         parser.error(f"--system-id {sysid}: must be in 1..255")
+    if args.cpu is not None and args.cpu not in cpus.allowed():
+        parser.error(f"--cpu {args.cpu}: not a CPU this process may use (allowed: {sorted(cpus.allowed())})")
     sim = args.sim or ("127.0.0.1", 4560 + n)
     if sim[1] == 0:
         parser.error("--sim: port 0 is not simlink's address")
@@ -1041,7 +1049,7 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
         sim=sim, gcs_bind=gcs_bind, gcs_remote=gcs_remote, api_bind=api_bind, api_remote=api_remote,
         system_id=sysid, log_path=Path(args.log) if args.log else None, quiet=args.quiet,
         params_path=Path(args.params) if args.params else None,
-        params_save=Path(args.params_save) if args.params_save else None,
+        params_save=Path(args.params_save) if args.params_save else None, cpu=args.cpu,
     )
 
 
@@ -1066,6 +1074,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         print(f"fc: cannot start: {exc}", file=sys.stderr)
         return 1
+    if opts.cpu is not None:
+        cpus.pin(opts.cpu)  # after the log writer started: it stays on the other CPUs
     wake_r, wake_w = socket.socketpair()
     wake_r.setblocking(False)
     wake_w.setblocking(False)

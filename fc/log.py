@@ -41,9 +41,9 @@ EVENT_TOPIC = "/fc/event"
 class FcLog:
     """``tick(values)`` with the flat values of :data:`TICK_FIELDS`; ``event(t_us, name, **detail)``."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, cpus: set[int] | None = None) -> None:
         self.path = Path(path)
-        self._log = AsyncMcapLog(self.path)  # formatting and writing happen in a child process
+        self._log = AsyncMcapLog(self.path, cpus=cpus)  # formatting and writing happen in a child process
         self._fmt = RecordFormat("fc_tick", TICK_FIELDS)
         self._tick_ch = self._log.record_channel(TICK_TOPIC, self._fmt)
         self._event_ch = self._log.channel(

@@ -17,6 +17,9 @@ from pathlib import Path
 from gcs_scripts.cases import PAPER_CASES
 from sitl_common.config import ConfigError
 
+NO_PIN_HELP = ("leave CPU placement to the kernel (default: each vehicle's simlink + fc share one CPU, the log "
+               "writers and the ground station use the others; docs/sitl.md)")
+
 
 def _paper(args: argparse.Namespace) -> int:
     from gcs_scripts.paper import run_paper
@@ -24,7 +27,7 @@ def _paper(args: argparse.Namespace) -> int:
 
     metrics = run_paper(Path(args.out), mode="in-process" if args.in_process else "sitl",
                         cases=tuple(args.case or PAPER_CASES), fc_config=args.fc_config,
-                        sim_config=args.sim_config, cases_file=args.cases, speed=args.speed)
+                        sim_config=args.sim_config, cases_file=args.cases, speed=args.speed, pin=not args.no_pin)
     rows = evaluate(metrics)
     met = sum(r["passed"] for r in rows)
     print(f"{met} of {len(rows)} checks passed; see {Path(args.out) / 'report.md'}")
@@ -34,7 +37,8 @@ def _paper(args: argparse.Namespace) -> int:
 def _up(args: argparse.Namespace) -> int:
     from gcs_scripts.launch import sitl_up
 
-    return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None)
+    return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
+                   pin=not args.no_pin)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -63,11 +67,13 @@ def main(argv: list[str] | None = None) -> int:
     paper.add_argument("--fc-config", help="flight-controller YAML over fc/defaults.yaml")
     paper.add_argument("--sim-config", help="plant YAML over simlink/defaults.yaml")
     paper.add_argument("--cases", help="cases YAML over gcs_scripts/cases.yaml")
+    paper.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
     paper.set_defaults(func=_paper)
     up = sub.add_parser("up", help="start simlink + fc (ground plane, landed at the origin)")
     up.add_argument("--instances", type=int, default=1)
     up.add_argument("--speed", default="1", help="1 = real time (default), max = as fast as possible")
     up.add_argument("--log-dir", help="write sim.mcap and fc.mcap per vehicle here")
+    up.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
     up.set_defaults(func=_up)
     log = sub.add_parser("log", help="record every MAVLink message received to MCAP")
     log.add_argument("--url", default="udpin:0.0.0.0:14550")

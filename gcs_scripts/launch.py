@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from sitl_common.cpus import plan_cpus
+
 _LISTEN = re.compile(r"simlink: listening on udp://([\d.]+):(\d+)")
 _FC = re.compile(r"^fc: ")
 
@@ -101,6 +103,7 @@ class Stack:
     gcs_remote: str | None = None
     api_bind: int | None = None
     api_remote: str | None = None
+    cpu: int | None = None  # both processes on this CPU, their log writers elsewhere (sitl_common/cpus.py)
     extra_sim_args: list[str] = field(default_factory=list)
     extra_fc_args: list[str] = field(default_factory=list)
     sim: Child | None = None
@@ -120,6 +123,8 @@ class Stack:
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             sim_argv += ["--log", str(self.log_dir / "sim.mcap")]
+        pin = [] if self.cpu is None else ["--cpu", str(self.cpu)]
+        sim_argv += pin
         self.sim = Child("simlink", sim_argv + self.extra_sim_args, env=env)
         match = self.sim.wait_line(_LISTEN, timeout_s)
         self.sim_port = int(match.group(2))
@@ -132,7 +137,7 @@ class Stack:
                 fc_argv += [flag, str(value)]
         if self.log_dir:
             fc_argv += ["--log", str(self.log_dir / "fc.mcap")]
-        self.fc = Child("fc", fc_argv + self.extra_fc_args, env=env)
+        self.fc = Child("fc", fc_argv + pin + self.extra_fc_args, env=env)
         match = self.fc.wait_line(_FC, timeout_s)
         self.fc_banner = match.string
         return self
@@ -155,9 +160,11 @@ class Stack:
         self.stop()
 
 
-def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True) -> int:
-    """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies."""
+def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True) -> int:
+    """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies.
+    ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``)."""
     stacks = []
+    placement = plan_cpus(instances) if pin else [None] * instances
     scenario = None
     scratch = tempfile.TemporaryDirectory(prefix="sitl-up-")
     if world_ground:
@@ -173,12 +180,13 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     try:
         for i in range(instances):
             stack = Stack(instance=i, speed=speed, scenario=scenario,
-                          log_dir=None if log_dir is None else log_dir / f"vehicle{i}")
+                          log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i])
             stack.start()
             stacks.append(stack)
             assert stack.sim is not None and stack.fc is not None
+            where = "" if stack.cpu is None else f" (both on CPU {stack.cpu})"
             print(f"vehicle {i}: system id {1 + i}; simlink udp 127.0.0.1:{stack.sim_port} "
-                  f"(pid {stack.sim.proc.pid}); fc pid {stack.fc.proc.pid}; {stack.fc_banner}", flush=True)
+                  f"(pid {stack.sim.proc.pid}); fc pid {stack.fc.proc.pid}{where}; {stack.fc_banner}", flush=True)
         print("sitl up: running; Ctrl-C stops", flush=True)
         while not stopping.wait(0.5):
             for i, stack in enumerate(stacks):

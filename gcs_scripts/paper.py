@@ -39,6 +39,7 @@ def run_paper(
     sim_config: str | None = None,
     cases_file: str | None = None,
     speed: str = "max",
+    pin: bool = True,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Fly every case with both controllers (in-process, or through the SITL stack with the in-process
@@ -62,7 +63,7 @@ def run_paper(
                 from gcs_scripts.sitl_flight import fly_case_sitl
 
                 trace = fly_case_sitl(book, name, eso=eso, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
-                                      speed=speed, fc_config=fc_config, sim_config=sim_config)
+                                      speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin)
             else:
                 trace = run_case(book, name, eso=eso, fc_config=fc_config, sim_config=sim_config)
             wall = time.perf_counter() - t0

@@ -16,7 +16,9 @@ from gcs_scripts.record import GcsRecorder
 from gcs_scripts.trace import Trace
 from simlink.config import load_config as load_sim_config
 from simlink.disturbance import Component
+from sitl_common import cpus
 from sitl_common.config import merge, read_yaml
+from sitl_common.cpus import plan_cpus
 
 _COMPONENT = TypeAdapter(Component)
 
@@ -41,20 +43,29 @@ def write_flight_files(book: CaseBook, name: str, *, eso: bool, flight_dir: Path
 
 def fly_case_sitl(book: CaseBook, name: str, *, eso: bool, flight_dir: Path, speed: str = "max",
                   fc_config: str | Path | None = None, sim_config: str | Path | None = None,
-                  timeout_s: float = 600.0) -> Trace:
-    """Start the stack for case ``name``, fly it from this process as a GCS would, stop, rebuild the trace."""
+                  timeout_s: float = 600.0, pin: bool = True) -> Trace:
+    """Start the stack for case ``name``, fly it from this process as a GCS would, stop, rebuild the trace.
+
+    ``pin``: simlink + fc on one CPU and this process (the GCS) on the others for the flight
+    (``sitl_common.cpus``); a no-op on a one-CPU machine."""
     fc_path, scenario_path = write_flight_files(book, name, eso=eso, flight_dir=flight_dir, fc_config=fc_config)
     case = book.cases[name]
     recorder = GcsRecorder(flight_dir / "gcs.mcap")
     vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder)
     stack = Stack(speed=speed, fc_config=fc_path, sim_config=Path(sim_config) if sim_config else None,
                   scenario=scenario_path, log_dir=flight_dir, sim_port=0, gcs_bind=0, api_bind=0,
-                  api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9")
+                  api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9",
+                  cpu=plan_cpus(1)[0] if pin else None)
+    mine = cpus.allowed()
     try:
         stack.start()
+        if stack.cpu is not None:
+            cpus.move(cpus.others(stack.cpu))
         vehicle.wait_heartbeat(timeout_s=30.0)
         vehicle.fly(case.trajectory, duration_s=case.duration_s, timeout_s=timeout_s)
     finally:
+        if stack.cpu is not None:
+            cpus.move(mine)
         codes = stack.stop()
         recorder.close()
         vehicle.close()

@@ -41,7 +41,7 @@ from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
 from simlink.plant import derivative
 from simlink.sim import Simulator
 from simlink.world import apply_ground
-from sitl_common import plantlink
+from sitl_common import cpus, plantlink
 from sitl_common.config import ConfigError
 from sitl_common.logwriter import AsyncMcapLog
 from sitl_common.mcaplog import RecordFormat
@@ -96,6 +96,7 @@ class LinkServer:
         duration_s: float | None = None,
         quiet: bool = False,
         err: TextIO | None = None,
+        busy_poll: bool = True,
     ) -> None:
         self.config = config
         self.scenario = scenario
@@ -117,8 +118,9 @@ class LinkServer:
         )
         self.pacer = Pacer(speed, max_lag_s=link.pace_max_lag_s)
         # Busy-poll for replies only when running faster than real time: at real time or slower the wake-up
-        # latency of a blocking wait does not matter and the core is better left idle.
-        self.spin_s = link.spin_us * 1e-6 if (speed == 0.0 or speed > 1.0) else 0.0
+        # latency of a blocking wait does not matter and the core is better left idle. Never when sharing one CPU
+        # with fc (busy_poll=False, --cpu): the poll would only keep fc off it.
+        self.spin_s = link.spin_us * 1e-6 if busy_poll and (speed == 0.0 or speed > 1.0) else 0.0
         self.sock = sock
         sock.setblocking(False)
         self.encoder = Encoder(system_id, component_id)
@@ -469,6 +471,17 @@ _u8 = _int_in(0, 255)
 _instance = _int_in(0, 254)
 
 
+def _cpu(text: str) -> int:
+    allowed = sorted(cpus.allowed())
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value not in allowed:
+        raise argparse.ArgumentTypeError(f"{value} is not a CPU this process may use (allowed: {allowed})")
+    return value
+
+
 def _positive(text: str) -> float:
     try:
         value = float(text)
@@ -501,6 +514,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive, default=None, metavar="S",
                    help="exit 0 after S simulated seconds of exchanges (default: run until signalled)")
     p.add_argument("--quiet", action="store_true", help="no event lines on stderr (the counters line remains)")
+    p.add_argument("--cpu", type=_cpu, default=None, metavar="N",
+                   help="run on CPU N only, without busy-polling, the log writer on the other CPUs (sitl up puts "
+                        "simlink and fc on one CPU: sitl_common/cpus.py)")
     return p
 
 
@@ -546,13 +562,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.log:
             try:
-                log = AsyncMcapLog(Path(args.log))
+                log = AsyncMcapLog(Path(args.log), cpus=None if args.cpu is None else cpus.others(args.cpu))
             except OSError as exc:
                 print(f"simlink: cannot open log {args.log}: {exc}", file=err)
                 return 1
         server = LinkServer(config=config, scenario=scenario, sock=sock, speed=args.speed, system_id=system_id,
                             component_id=args.component_id, log=log, duration_s=args.duration, quiet=args.quiet,
-                            err=err)
+                            err=err, busy_poll=args.cpu is None)
+        if args.cpu is not None:
+            cpus.pin(args.cpu)  # after the log writer started: it stays on the other CPUs
 
         def _on_signal(signum: int, frame: object) -> None:
             server.stop()

@@ -34,11 +34,15 @@ FLUSH_BYTES = 32 * 1024
 class AsyncMcapLog:
     """Same calls as ``McapLog`` plus ``record_channel``/``write_record``; the writing happens in a child."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, cpus: set[int] | None = None) -> None:
+        """``cpus``: run the writer on these CPUs only (``sitl_common.cpus``: away from the lockstep pair)."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._proc = subprocess.Popen([sys.executable, "-m", "sitl_common.logwriter", str(self.path)],
                                       stdin=subprocess.PIPE, start_new_session=False)
+        if cpus:
+            with contextlib.suppress(OSError):  # a writer on any CPU still writes the log
+                os.sched_setaffinity(self._proc.pid, cpus)
         assert self._proc.stdin is not None
         self._pipe: BinaryIO = self._proc.stdin
         self._buf = bytearray()

@@ -64,3 +64,56 @@ def test_sitl_up_many_vehicles_have_their_own_ids_and_ports(tmp_path: Path) -> N
             child.proc.wait()
         for listener in listeners:
             listener.close()
+
+
+def _cpus_allowed(pid: int) -> set[int]:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("Cpus_allowed_list:"):
+            out: set[int] = set()
+            for part in line.split(":", 1)[1].strip().split(","):
+                lo, _, hi = part.partition("-")
+                out.update(range(int(lo), int(hi or lo) + 1))
+            return out
+    raise AssertionError(f"no Cpus_allowed_list for {pid}")
+
+
+def _children(pid: int) -> list[int]:
+    return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or len(os.sched_getaffinity(0)) < 2,
+                    reason="CPU placement needs Linux and two CPUs")
+@pytest.mark.parametrize("pin", [True, False])
+def test_sitl_up_puts_simlink_and_fc_on_one_cpu_and_their_log_writers_elsewhere(tmp_path: Path, pin: bool) -> None:
+    argv = [sys.executable, "-m", "gcs_scripts.cli", "up", "--speed", "max", "--log-dir", str(tmp_path)]
+    child = Child("sitl up", argv + ([] if pin else ["--no-pin"]))
+    everything = set(os.sched_getaffinity(0))
+    try:
+        child.wait_line(re.compile("running"), timeout_s=60)
+        text = child.text()
+        sim_pid, fc_pid = (int(p) for p in re.findall(r"pid (\d+)", text))
+        writers = _children(sim_pid) + _children(fc_pid)
+        assert len(writers) == 2, writers  # one log writer each
+        if pin:
+            hot = max(everything)
+            assert f"(both on CPU {hot})" in text, text
+            assert _cpus_allowed(sim_pid) == _cpus_allowed(fc_pid) == {hot}
+            for pid in writers:
+                assert _cpus_allowed(pid) == everything - {hot}
+        else:
+            assert "both on CPU" not in text
+            for pid in (sim_pid, fc_pid, *writers):
+                assert _cpus_allowed(pid) == everything
+        child.proc.send_signal(signal.SIGINT)
+        assert child.proc.wait(timeout=30) == 0
+    finally:
+        if child.proc.poll() is None:
+            child.proc.kill()
+            child.proc.wait()
+
+
+@pytest.mark.parametrize("module", ["simlink", "fc"])
+def test_a_cpu_the_process_may_not_use_is_refused_by_name(module: str) -> None:
+    child = Child(module, [sys.executable, "-m", module, "--cpu", "4096"])
+    line = child.wait_line(re.compile(r"--cpu.*4096.*allowed: \["), timeout_s=30).string
+    assert child.proc.wait(timeout=30) == 2, line
