@@ -66,6 +66,7 @@ from fc.commander import (
     decode_custom_mode,
 )
 from fc.config import ConfigError, FcConfig, load_config
+from fc.control import kernel
 from fc.control.cascade import Cascade, Measurement, Setpoint
 from fc.log import FcLog
 from fc.mavlink import telemetry as tm
@@ -649,7 +650,6 @@ class FlightController:
 
     def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:
         c = self.cascade
-        e = c.esos
         sp = self._sp
         if armed:
             case_t = t - (self._t_arm or 0)
@@ -659,10 +659,7 @@ class FlightController:
             u_raw = u_clip = ZERO_CONTROLS
         log.tick((
             t, case_t, int(armed), *st.pos, *st.att, *st.vel, *st.euler_rates,
-            *sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, *u_raw, *u_clip,
-            e[0].z1, e[1].z1, e[2].z1, e[3].z1, e[4].z1, e[5].z1,
-            e[0].z2, e[1].z2, e[2].z2, e[3].z2, e[4].z2, e[5].z2,
-            e[0].z3, e[1].z3, e[2].z3, e[3].z3, e[4].z3, e[5].z3,
+            *sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, *u_raw, *u_clip, *c.observer_states,
         ))
 
     def _on_arm_tick(self, t: int) -> None:
@@ -1062,6 +1059,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"fc: configuration error:\n{exc}", file=sys.stderr)
         return 2
+    kernel.warm_up()  # load (or compile) the cascade's kernel before the start line: the first tick is on time
     store = ParamStore(config)
     if opts.params_path is not None:
         try:

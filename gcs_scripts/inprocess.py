@@ -72,7 +72,6 @@ def fly(
     controller tick: (t_us, u_clip, setpoint position, setpoint yaw, ESO states).
     """
     sim.release()
-    esos = cascade.esos
     step_us = sim.step_us
     k = 0
     while k <= n_steps:
@@ -80,7 +79,8 @@ def fly(
         sp = trajectory(t_us * 1e-6)
         controls = cascade.update(t_us, Measurement.from_state(sim.state), sp)
         if ticks is not None:
-            ticks.append((t_us, cascade.u_clip, sp.pos, sp.yaw_rad, tuple((e.z1, e.z2, e.z3) for e in esos)))
+            z = cascade.observer_states
+            ticks.append((t_us, cascade.u_clip, sp.pos, sp.yaw_rad, tuple(z[i::6] for i in range(6))))
         n = max(1, min(n_steps + 1 - k, -(-(cascade.next_tick_us() - t_us) // step_us)))
         sim.advance(controls, n, None if states is None else states[k : k + n])
         k += n

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from sitl_common.frames import wrap_pi
 
-__all__ = ["attitude_pd", "clip", "wrap_pi"]
+__all__ = ["attitude_pd", "attitude_pd_core", "clip", "wrap_pi"]
 
 
 def attitude_pd(
@@ -24,6 +24,13 @@ def attitude_pd(
     k_comp: float,
 ) -> float:
     """Eq. 20 for one axis; ``angle_error_rad`` is ``angle - angle_ref`` (wrapped by the caller for yaw)."""
+    return attitude_pd_core(angle_error_rad, rate_radps, rate_ref_radps, acc_ref_radps2, d_hat, kp, kd,
+                            damping_per_s, k_comp)
+
+
+def attitude_pd_core(angle_error_rad: float, rate_radps: float, rate_ref_radps: float, acc_ref_radps2: float,
+                     d_hat: float, kp: float, kd: float, damping_per_s: float, k_comp: float) -> float:
+    """:func:`attitude_pd` with positional arguments (compiled by ``fc.control.kernel``)."""
     return (
         -kp * angle_error_rad
         - kd * (rate_radps - rate_ref_radps)

@@ -1,6 +1,8 @@
 """Position loop: the PD law with feed-forward of Eq. 19 and the inversion of the virtual inputs (Eq. 13).
 
-Pure functions of plain floats, paper frame (ENU, z up). Units: m, m/s, m/s^2, rad.
+Pure functions of plain floats, paper frame (ENU, z up). Units: m, m/s, m/s^2, rad. The ``*_core`` functions
+hold the math with positional arguments so ``fc.control.kernel`` can compile it (numba); the keyword-only
+functions are the readable interface to the same code.
 """
 
 from __future__ import annotations
@@ -28,6 +30,12 @@ def position_pd(
 
     ``vel`` is whatever velocity the loop uses (the ESO's z2, or a measurement for PD alone).
     """
+    return position_pd_core(pos, vel, ref_pos, ref_vel, ref_acc, d_hat, kp, kd, damping_per_s, gravity_mps2, k_comp)
+
+
+def position_pd_core(pos: Vec3, vel: Vec3, ref_pos: Vec3, ref_vel: Vec3, ref_acc: Vec3, d_hat: Vec3, kp: Vec3,
+                     kd: Vec3, damping_per_s: Vec3, gravity_mps2: float, k_comp: Vec3) -> Vec3:
+    """:func:`position_pd` with positional arguments (compiled by ``fc.control.kernel``)."""
     out = [0.0, 0.0, 0.0]
     for i in range(3):
         out[i] = (
@@ -47,6 +55,11 @@ def invert_virtual_inputs(u1: Vec3, psi_rad: float, *, tilt_max_rad: float) -> t
     ``U1 = |u1|``, ``phi_d = asin((u1x sin psi - u1y cos psi) / U1)``,
     ``theta_d = atan2(u1x cos psi + u1y sin psi, u1z)``. A zero vector gives (0, 0, 0).
     """
+    return invert_core(u1, psi_rad, tilt_max_rad)
+
+
+def invert_core(u1: Vec3, psi_rad: float, tilt_max_rad: float) -> tuple[float, float, float]:
+    """:func:`invert_virtual_inputs` with positional arguments (compiled by ``fc.control.kernel``)."""
     ux, uy, uz = u1
     thrust = math.sqrt(ux * ux + uy * uy + uz * uz)
     if thrust < 1e-9:

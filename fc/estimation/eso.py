@@ -67,23 +67,37 @@ class Eso:
         self.z3 = disturbance
         self.e = 0.0
 
+    @property
+    def fal_slopes(self) -> tuple[float, float, float]:
+        """fal's slope inside ``|e| <= delta`` per stage, ``delta**(alpha_i - 1)``."""
+        return self._k1, self._k2, self._k3
+
     def step(self, y: float, a_known: float, dt: float) -> None:
         """Fold in the output ``y`` measured now and propagate over ``dt`` s with the known input ``a_known``."""
         g = self.gains
-        e = self.z1 - y
-        self.e = e
-        ae = abs(e)
-        delta = g.delta
-        if ae <= delta:
-            f1 = e * self._k1
-            f2 = e * self._k2
-            f3 = e * self._k3
-        else:
-            f1 = math.copysign(ae**g.alpha1, e) if g.alpha1 != 1.0 else e
-            f2 = math.copysign(ae**g.alpha2, e)
-            f3 = math.copysign(ae**g.alpha3, e)
-        z1, z2, z3 = self.z1, self.z2, self.z3
-        dz1 = (z2 - z1) / g.tau_s - g.beta1 * f1 if self._filtered else z2 - g.beta1 * f1
-        self.z1 = z1 + dt * dz1
-        self.z2 = z2 + dt * (z3 - g.beta2 * f2 + a_known - g.damping_per_s * z2)
-        self.z3 = z3 - dt * g.beta3 * f3
+        self.z1, self.z2, self.z3, self.e = eso_step(
+            self.z1, self.z2, self.z3, y, a_known, dt, g.beta1, g.beta2, g.beta3, g.alpha1, g.alpha2, g.alpha3,
+            g.delta, self._k1, self._k2, self._k3, g.damping_per_s, g.tau_s, self._filtered,
+        )
+
+
+def eso_step(z1: float, z2: float, z3: float, y: float, a_known: float, dt: float, beta1: float, beta2: float,
+             beta3: float, alpha1: float, alpha2: float, alpha3: float, delta: float, k1: float, k2: float,
+             k3: float, damping_per_s: float, tau_s: float, filtered: bool) -> tuple[float, float, float, float]:
+    """One forward-Euler step of the observer; returns the new ``(z1, z2, z3)`` and the error ``e = z1 - y``.
+
+    The math of :meth:`Eso.step` with positional arguments (``fc.control.kernel`` compiles it for the six
+    channels of the cascade): ``k1..k3`` are fal's inner slopes ``delta**(alpha_i - 1)``.
+    """
+    e = z1 - y
+    ae = abs(e)
+    if ae <= delta:
+        f1 = e * k1
+        f2 = e * k2
+        f3 = e * k3
+    else:
+        f1 = math.copysign(ae**alpha1, e) if alpha1 != 1.0 else e
+        f2 = math.copysign(ae**alpha2, e)
+        f3 = math.copysign(ae**alpha3, e)
+    dz1 = (z2 - z1) / tau_s - beta1 * f1 if filtered else z2 - beta1 * f1
+    return (z1 + dt * dz1, z2 + dt * (z3 - beta2 * f2 + a_known - damping_per_s * z2), z3 - dt * beta3 * f3, e)

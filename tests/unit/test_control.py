@@ -105,7 +105,7 @@ def test_yaw_unwrapping_avoids_observer_jumps(eso: bool) -> None:
     for k in range(200):
         psi = wrap_pi(math.pi - 0.02 + 0.0002 * k)  # crosses +pi -> -pi at k = 100
         cascade.update(k * 2000, _hover_meas(psi=psi), sp)
-    assert abs(cascade.esos[5].z1 - (math.pi - 0.02 + 0.0002 * 199)) < 0.01  # continuous, no 2 pi jump
+    assert abs(cascade.observer(5)[0] - (math.pi - 0.02 + 0.0002 * 199)) < 0.01  # continuous, no 2 pi jump
     if not eso:
         # PD alone: kp * wrapped error (0.03 rad) + kd * 0 rate: the law sees the short way round.
         assert abs(cascade.u_raw[3]) < 0.2

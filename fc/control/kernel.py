@@ -1,0 +1,182 @@
+"""One tick of the PD+ESO cascade as a compiled kernel over flat arrays (numba), from the same math functions.
+
+``Cascade`` (``fc.control.cascade``) keeps the schedule, the configuration and the interface; per tick it calls
+``tick(s, p, flags, thrust, phi_d, theta_d, meas, sp)``, which runs the due loops and the six observers on
+
+- ``s``, the controller state (float64, layout ``S_*`` below): observer states ``z1``, ``z2``, ``z3`` (six
+  channels x, y, z, roll, pitch, yaw each), the last observer errors, the unwrapped yaw, the attitude reference
+  and its rate feed-forward, ``u_raw``, ``u_clip`` and the normalised controls;
+- ``p``, the parameters (float64, layout ``P_*``), filled by ``Cascade.configure``;
+- ``flags`` (``POS_DUE | ATT_DUE | OBS_DUE | OVERRIDE``); with ``OVERRIDE``, (``thrust``, ``phi_d``,
+  ``theta_d``) of an attitude setpoint replace the position loop's output;
+- ``meas`` = (x, y, z, vx, vy, vz, phi, theta, psi, p, q, r) and ``sp`` = (x, y, z, vx, vy, vz, ax, ay, az,
+  yaw, yaw_rate), float64 arrays; paper frame (ENU, ZYX Euler), SI units.
+
+It calls the math of ``fc.control.position``, ``fc.control.attitude`` and ``fc.estimation.eso`` (their
+``*_core`` / ``eso_step`` functions, registered here as jitable), so there is one source of the equations.
+``cascade_tick`` is the plain-Python function; ``tick`` is it compiled (numba, cached on disk). Compiled and
+plain give the same floats bit for bit (tests/unit/test_kernel.py). Why compile: in the SITL stack the cascade
+runs once per lockstep exchange, and as plain Python it was the largest single cost of the fc process.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba.extending import register_jitable
+
+from fc.control import attitude, position
+from fc.estimation import eso
+from sitl_common import frames
+
+# ---- state layout (s) ------------------------------------------------------------------------------------
+S_Z1 = 0  # 6: observer z1 of x, y, z, roll, pitch, yaw
+S_Z2 = 6  # 6: z2
+S_Z3 = 12  # 6: z3 (the disturbance estimates)
+S_E = 18  # 6: the last observer errors z1 - y
+S_PSI = 24  # the unwrapped yaw (rad)
+S_ATT_REF = 25  # 3: phi_d, theta_d, psi_d (rad)
+S_RATE_REF = 28  # 2: phi_d, theta_d rate feed-forward (rad/s)
+S_U_RAW = 30  # 4: U1..U4 before the clip
+S_U_CLIP = 34  # 4: after the clip (what is sent, times u_M)
+S_CTRL = 38  # 4: u_clip / u_M
+S_LPF = 42  # 6: low-passed velocities (filtered_velocity output)
+S_SIZE = 48
+
+# ---- parameter layout (p) --------------------------------------------------------------------------------
+P_KP_POS = 0  # 3
+P_KD_POS = 3  # 3
+P_KP_ATT = 6  # 3
+P_KD_ATT = 9  # 3
+P_DAMPING = 12  # 6: linear damping per channel (1/s)
+P_K_COMP = 18  # 6: disturbance compensation gains (zero for PD alone)
+P_BOUNDS = 24  # 4: u_M per control
+P_GRAVITY = 28
+P_TILT_MAX = 29
+P_DT_OBS = 30
+P_DT_POS = 31
+P_LPF_GAIN = 32
+P_FEEDFORWARD = 33  # 0/1
+P_ESO_ON = 34  # 0/1: the loops use the observers' z2 (else the measured rates)
+P_FILTERED = 35  # 0/1: observer output is the low-passed velocity (Eq. 22)
+P_BETA = 36  # 3
+P_ALPHA = 39  # 3
+P_DELTA = 42
+P_FAL_SLOPE = 43  # 3: delta**(alpha_i - 1)
+P_TAU = 46
+P_SIZE = 47
+
+POS_DUE = 1
+ATT_DUE = 2
+OBS_DUE = 4
+OVERRIDE = 8
+
+
+def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d: float, theta_d: float,
+                 meas: np.ndarray, sp: np.ndarray) -> tuple[float, float, float, float]:
+    """Run the loops ``flags`` says are due and return the normalised controls; updates ``s`` in place."""
+    psi = s[S_PSI] + frames.wrap_pi(meas[8] - s[S_PSI])  # continuous yaw: no 2 pi jump for the yaw observer
+    s[S_PSI] = psi
+    phi = meas[6]
+    theta = meas[7]
+    eso_on = p[P_ESO_ON] != 0.0
+    feedforward = p[P_FEEDFORWARD] != 0.0
+    if flags & POS_DUE:
+        if flags & OVERRIDE:
+            s[S_RATE_REF] = 0.0
+            s[S_RATE_REF + 1] = 0.0
+            s[S_U_RAW] = thrust
+            s[S_ATT_REF] = phi_d
+            s[S_ATT_REF + 1] = theta_d
+        else:
+            vel = (s[S_Z2], s[S_Z2 + 1], s[S_Z2 + 2]) if eso_on else (meas[3], meas[4], meas[5])
+            u1 = position.position_pd_core(
+                (meas[0], meas[1], meas[2]), vel, (sp[0], sp[1], sp[2]), (sp[3], sp[4], sp[5]),
+                (sp[6], sp[7], sp[8]), (s[S_Z3], s[S_Z3 + 1], s[S_Z3 + 2]),
+                (p[P_KP_POS], p[P_KP_POS + 1], p[P_KP_POS + 2]), (p[P_KD_POS], p[P_KD_POS + 1], p[P_KD_POS + 2]),
+                (p[P_DAMPING], p[P_DAMPING + 1], p[P_DAMPING + 2]), p[P_GRAVITY],
+                (p[P_K_COMP], p[P_K_COMP + 1], p[P_K_COMP + 2]),
+            )
+            u_thrust, u_phi, u_theta = position.invert_core(u1, psi, p[P_TILT_MAX])
+            if feedforward:
+                s[S_RATE_REF] = (u_phi - s[S_ATT_REF]) / p[P_DT_POS]
+                s[S_RATE_REF + 1] = (u_theta - s[S_ATT_REF + 1]) / p[P_DT_POS]
+            s[S_U_RAW] = u_thrust
+            s[S_ATT_REF] = u_phi
+            s[S_ATT_REF + 1] = u_theta
+    if flags & ATT_DUE:
+        psi_d = sp[9]
+        s[S_ATT_REF + 2] = psi_d
+        errors = (phi - s[S_ATT_REF], theta - s[S_ATT_REF + 1], frames.wrap_pi(psi - psi_d))
+        rate_refs = (s[S_RATE_REF], s[S_RATE_REF + 1], sp[10]) if feedforward else (0.0, 0.0, 0.0)
+        for i in range(3):
+            rate = s[S_Z2 + 3 + i] if eso_on else meas[9 + i]
+            s[S_U_RAW + 1 + i] = attitude.attitude_pd_core(
+                errors[i], rate, rate_refs[i], 0.0, s[S_Z3 + 3 + i], p[P_KP_ATT + i], p[P_KD_ATT + i],
+                p[P_DAMPING + 3 + i], p[P_K_COMP + 3 + i],
+            )
+    for i in range(4):
+        bound = p[P_BOUNDS + i]
+        u = attitude.clip(s[S_U_RAW + i], bound)
+        s[S_U_CLIP + i] = u
+        s[S_CTRL + i] = u / bound
+    if flags & OBS_DUE:
+        _observe(s, p, meas, psi)
+    return (s[S_CTRL], s[S_CTRL + 1], s[S_CTRL + 2], s[S_CTRL + 3])
+
+
+def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None:
+    """Each ESO folds in this measurement and propagates with the clipped command it will see held."""
+    phi = meas[6]
+    theta = meas[7]
+    cph, sph = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cps, sps = math.cos(psi), math.sin(psi)
+    thrust = s[S_U_CLIP]
+    known = (
+        thrust * (cph * sth * cps + sph * sps),
+        thrust * (cph * sth * sps - sph * cps),
+        thrust * cph * cth - p[P_GRAVITY],
+        s[S_U_CLIP + 1],
+        s[S_U_CLIP + 2],
+        s[S_U_CLIP + 3],
+    )
+    filtered = p[P_FILTERED] != 0.0
+    if filtered:
+        gain = p[P_LPF_GAIN]
+        for i in range(6):
+            rate = meas[3 + i] if i < 3 else meas[6 + i]  # vx, vy, vz, then the Euler rates
+            s[S_LPF + i] += gain * (rate - s[S_LPF + i])
+        outputs = (s[S_LPF], s[S_LPF + 1], s[S_LPF + 2], s[S_LPF + 3], s[S_LPF + 4], s[S_LPF + 5])
+    else:
+        outputs = (meas[0], meas[1], meas[2], phi, theta, psi)
+    dt = p[P_DT_OBS]
+    for i in range(6):
+        z1, z2, z3, e = eso.eso_step(
+            s[S_Z1 + i], s[S_Z2 + i], s[S_Z3 + i], outputs[i], known[i], dt,
+            p[P_BETA], p[P_BETA + 1], p[P_BETA + 2], p[P_ALPHA], p[P_ALPHA + 1], p[P_ALPHA + 2], p[P_DELTA],
+            p[P_FAL_SLOPE], p[P_FAL_SLOPE + 1], p[P_FAL_SLOPE + 2], p[P_DAMPING + i], p[P_TAU], filtered,
+        )
+        s[S_Z1 + i] = z1
+        s[S_Z2 + i] = z2
+        s[S_Z3 + i] = z3
+        s[S_E + i] = e
+
+
+for _fn in (position.position_pd_core, position.invert_core, attitude.attitude_pd_core, attitude.clip,
+            eso.eso_step, frames.wrap_pi, _observe):
+    register_jitable(_fn)  # plain Python when called from Python; compiled into ``tick``
+
+#: ``cascade_tick`` compiled (the first call compiles, or loads numba's on-disk cache). numba keys that cache
+#: on this file only: after editing the math modules it calls, remove ``fc/control/__pycache__/kernel*.nb*``
+#: (test_kernel's compiled-equals-plain test fails on a stale cache).
+tick = numba.njit(cache=True)(cascade_tick)
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) now, so the first real tick is not slow."""
+    s = np.zeros(S_SIZE)
+    p = np.ones(P_SIZE)
+    tick(s, p, POS_DUE | ATT_DUE | OBS_DUE | OVERRIDE, 0.0, 0.0, 0.0, np.zeros(12), np.zeros(11))

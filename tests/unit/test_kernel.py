@@ -1,0 +1,72 @@
+"""The compiled cascade tick (fc.control.kernel) against its own plain-Python source and the reference ESO."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fc.config import load_config
+from fc.control import kernel as k
+from fc.control.cascade import Cascade, Measurement, Setpoint
+from fc.estimation.eso import Eso, EsoGains
+
+ALL = k.POS_DUE | k.ATT_DUE | k.OBS_DUE
+
+
+def _params(overrides: dict | None = None) -> np.ndarray:
+    return Cascade(load_config(None, overrides=overrides))._p.copy()
+
+
+@pytest.mark.parametrize("overrides", [None, {"observer": {"enabled": False}}, {"attitude": {"feedforward": True}},
+                                       {"observer": {"output": "filtered_velocity"}}])
+def test_compiled_tick_equals_its_python_source_bit_for_bit(overrides: dict | None) -> None:
+    """Also catches a stale numba cache after an edit of the math modules the kernel calls."""
+    p = _params(overrides)
+    rng = np.random.default_rng(11)
+    s_jit, s_py = np.zeros(k.S_SIZE), np.zeros(k.S_SIZE)
+    for n in range(400):
+        flags = int(rng.integers(1, 16))
+        ov = tuple(rng.normal(size=3))
+        meas, sp = rng.normal(size=12) * 0.5, rng.normal(size=11)
+        out_jit = k.tick(s_jit, p, flags, *ov, meas, sp)
+        out_py = k.cascade_tick(s_py, p, flags, *ov, meas, sp)
+        assert out_jit == out_py, n
+        assert np.array_equal(s_jit, s_py), n
+
+
+def test_kernel_observers_step_like_six_reference_esos() -> None:
+    """With every loop due each tick, the kernel's observers follow six ``Eso`` objects fed the same inputs."""
+    config = load_config(None)
+    p = _params()
+    obs = config.observer
+    damping = config.model.damping_per_s()
+    refs = [Eso(EsoGains(beta1=obs.beta[0], beta2=obs.beta[1], beta3=obs.beta[2], alpha1=obs.alpha[0],
+                         alpha2=obs.alpha[1], alpha3=obs.alpha[2], delta=obs.delta, damping_per_s=damping[i]))
+            for i in range(6)]
+    s = np.zeros(k.S_SIZE)
+    rng = np.random.default_rng(3)
+    dt = 1.0 / config.rates.observer_hz
+    for _ in range(300):
+        meas = rng.normal(size=12) * 0.2
+        meas[8] = 0.0  # yaw near zero: the kernel's unwrapped yaw equals the measurement
+        k.tick(s, p, ALL, 0.0, 0.0, 0.0, meas, rng.normal(size=11))
+        u = s[k.S_U_CLIP:k.S_U_CLIP + 4]
+        phi, theta, psi = meas[6], meas[7], meas[8]
+        known = (u[0] * (np.cos(phi) * np.sin(theta) * np.cos(psi) + np.sin(phi) * np.sin(psi)),
+                 u[0] * (np.cos(phi) * np.sin(theta) * np.sin(psi) - np.sin(phi) * np.cos(psi)),
+                 u[0] * np.cos(phi) * np.cos(theta) - config.model.gravity_mps2, u[1], u[2], u[3])
+        outputs = (meas[0], meas[1], meas[2], phi, theta, psi)
+        for i, ref in enumerate(refs):
+            ref.step(float(outputs[i]), float(known[i]), dt)
+            assert (s[k.S_Z1 + i], s[k.S_Z2 + i], s[k.S_Z3 + i]) == pytest.approx((ref.z1, ref.z2, ref.z3),
+                                                                                   rel=1e-12, abs=1e-12)
+
+
+def test_cascade_accepts_integer_inputs_without_a_new_compiled_signature() -> None:
+    cascade = Cascade(load_config(None))
+    k.warm_up()
+    before = len(k.tick.signatures)
+    meas = Measurement((0, 0, 1), (0, 0, 0), (0, 0, 0), (0, 0, 0))
+    out = cascade.update(0, meas, Setpoint((1, 0, 1)))
+    assert all(isinstance(x, float) for x in out)
+    assert len(k.tick.signatures) == before
