@@ -27,6 +27,7 @@ from sitl_common import plantlink
 
 HOVER = (0.5, -1.0, 2.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 PREFIX = os.environ.get("FC_PREFIX", "").split()
+FC_ARGS = os.environ.get("FC_ARGS", "").split()  # e.g. FC_ARGS="--cpu 1" with taskset -c 1: fc beside its plant
 REPEAT = int(os.environ.get("REPEAT", "3"))
 TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -61,7 +62,7 @@ def run_fc(n: int, armed: bool, log: bool) -> tuple[float, float]:
     tmp = tempfile.mkdtemp()
     cmd = [sys.executable, *PREFIX, "-m", "fc", "--quiet", "--sim", f"127.0.0.1:{plant.getsockname()[1]}",
            "--gcs-bind", "0", "--gcs-remote", f"127.0.0.1:{gcs.getsockname()[1]}", "--api-bind", "0",
-           "--api-remote", "127.0.0.1:0"]
+           "--api-remote", "127.0.0.1:0", *FC_ARGS]
     if log:
         cmd += ["--log", os.path.join(tmp, "fc.mcap")]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)

@@ -650,16 +650,14 @@ class FlightController:
 
     def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:
         c = self.cascade
+        if armed:  # the cascade ran this tick: its arrays hold the measurement, setpoint, controls and observers
+            log.tick_record(t, t - (self._t_arm or 0), c.tick_record())
+            return
         sp = self._sp
-        if armed:
-            case_t = t - (self._t_arm or 0)
-            u_raw, u_clip = c.u_raw, c.u_clip
-        else:
-            case_t = -1
-            u_raw = u_clip = ZERO_CONTROLS
         log.tick((
-            t, case_t, int(armed), *st.pos, *st.att, *st.vel, *st.euler_rates,
-            *sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, *u_raw, *u_clip, *c.observer_states,
+            t, -1, 0, *st.pos, *st.vel, *st.att, *st.euler_rates,
+            *sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps, *ZERO_CONTROLS, *ZERO_CONTROLS,
+            *c.observer_states,
         ))
 
     def _on_arm_tick(self, t: int) -> None:

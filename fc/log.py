@@ -5,9 +5,11 @@ Channels:
 - ``/fc/tick``, one record per controller tick (every cascade tick while armed, every exchange while
   disarmed), formatted as JSON (``RecordFormat``) by a log-writer child process (``AsyncMcapLog``):
   ``t_us`` (simulated us), ``case_t_us`` (``t_us - t_arm``; -1 while disarmed), ``armed`` (0/1),
-  ``meas`` (12: pos, att, vel, euler_rates; ENU, ZYX Euler), ``sp`` (10: pos 3, vel 3, acc 3, yaw; the setpoint
-  the cascade flew at this tick, the last one while disarmed), ``u_raw`` (4), ``u_clip`` (4: what was sent, times
-  u_M; zeros while disarmed), ``z1``, ``z2``, ``z3`` (6 each: the ESO states of x, y, z, roll, pitch, yaw).
+  ``meas`` (12: pos, vel, att, euler_rates; ENU, ZYX Euler), ``sp`` (11: pos 3, vel 3, acc 3, yaw, yaw rate; the
+  setpoint the cascade flew at this tick, the last one while disarmed), ``u_raw`` (4), ``u_clip`` (4: what was
+  sent, times u_M; zeros while disarmed), ``z1``, ``z2``, ``z3`` (6 each: the ESO states of x, y, z, roll, pitch,
+  yaw). Armed, the record after the first three fields is the cascade's own arrays
+  (``Cascade.tick_record``), copied without a Python float in between.
 - ``/fc/event``, JSON records ``{"t_us", "event", ...}``: arm/disarm, mode changes, refusals, plant link
   lost/restored/restarted.
 
@@ -27,7 +29,7 @@ TICK_FIELDS: list[tuple[str, int | str]] = [
     ("case_t_us", "int"),
     ("armed", "int"),
     ("meas", 12),
-    ("sp", 10),
+    ("sp", 11),
     ("u_raw", 4),
     ("u_clip", 4),
     ("z1", 6),
@@ -39,7 +41,8 @@ EVENT_TOPIC = "/fc/event"
 
 
 class FcLog:
-    """``tick(values)`` with the flat values of :data:`TICK_FIELDS`; ``event(t_us, name, **detail)``."""
+    """``tick(values)`` with the flat values of :data:`TICK_FIELDS`, or ``tick_record(t_us, case_t_us, body)``
+    for an armed tick with the rest packed (``Cascade.tick_record``); ``event(t_us, name, **detail)``."""
 
     def __init__(self, path: str | Path, *, cpus: set[int] | None = None) -> None:
         self.path = Path(path)
@@ -50,10 +53,15 @@ class FcLog:
             EVENT_TOPIC, number_schema("fc_event", {"t_us": "integer", "event": "string", "text": "string"})
         )
         self._write_record = self._log.write_record
+        self._write_bytes = self._log.write_record_bytes
 
     def tick(self, values: tuple[Any, ...]) -> None:
         """One ``/fc/tick`` record; ``values[0]`` is ``t_us``."""
         self._write_record(self._tick_ch, values[0] * 1000, values)
+
+    def tick_record(self, t_us: int, case_t_us: int, body: bytes) -> None:
+        """One armed ``/fc/tick`` record: ``body`` packs ``meas`` .. ``z3`` as little-endian float64."""
+        self._write_bytes(self._tick_ch, t_us * 1000, (t_us, case_t_us, 1), body)
 
     def event(self, t_us: int, event: str, **detail: Any) -> None:
         self._log.write(self._event_ch, t_us * 1000, {"t_us": t_us, "event": event, **detail})

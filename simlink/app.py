@@ -35,10 +35,10 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from mavlean import Encoder, Parser
+from simlink import fast
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
 from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
-from simlink.plant import derivative
 from simlink.sim import Simulator
 from simlink.world import apply_ground
 from sitl_common import cpus, plantlink
@@ -48,7 +48,6 @@ from sitl_common.mcaplog import RecordFormat
 
 BASE_PORT = 4560
 MAV_COMP_ID_IMU = 200
-_ZERO3 = (0.0, 0.0, 0.0)
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _ZERO6 = (0.0,) * 6
 _RECV_BYTES = 65536
@@ -321,14 +320,12 @@ class LinkServer:
 
     def _encode(self, t_us: int) -> bytes:
         sim = self.sim
-        if sim.released and not self.landed:
-            d = sim.disturbance(sim.t_us * 1e-6) if self._has_disturbance else _ZERO6
-            accel = derivative(sim.state, sim.applied, d, damping=self._damping, gravity_mps2=self._gravity)[6:9]
-        else:
-            accel = _ZERO3  # held before release, or sitting on the ground: the support carries the weight
-        return plantlink.encode_state(
-            self.encoder, time_usec=t_us, state=sim.state, accel_enu=accel, gravity_mps2=self._gravity
-        )
+        # Held before release, or sitting on the ground, the support carries the weight: no acceleration.
+        supported = not sim.released or self.landed
+        d = sim.disturbance(sim.t_us * 1e-6) if self._has_disturbance and not supported else _ZERO6
+        fields = fast.sensor_fields(sim.state, sim.applied, d, damping=self._damping, gravity_mps2=self._gravity,
+                                    supported=supported)
+        return plantlink.encode_state_fields(self.encoder, t_us, fields)
 
     # --- rare paths ----------------------------------------------------------------------------------------
 
@@ -537,6 +534,8 @@ def _warm_up(config: SimConfig, n_steps: int) -> None:
     sim = Simulator(params=config.vehicle, physics_hz=config.physics.rate_hz, integrator=config.physics.integrator)
     sim.release()
     sim.advance((0.25, 0.0, 0.0, 0.0), n_steps)
+    fast.sensor_fields(sim.state, sim.applied, (0.0,) * 6, damping=config.vehicle.damping(),
+                       gravity_mps2=config.vehicle.gravity_mps2, supported=False)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
 from simlink.plant import derivative_kernel
+from sitl_common import frames, plantlink
 
 _derivative = numba.njit(cache=True)(derivative_kernel)
 
@@ -70,3 +72,34 @@ def rk4_steps(
     Returns the state after the last step.
     """
     return _rk4_steps(x0, u_applied, damping, gravity_mps2, h_s, dist, out)
+
+
+for _fn in (frames.wrap_pi, frames.yaw_enu_to_ned, frames.euler_enu_to_ned, frames.quat_from_euler, frames.enu_to_ned,
+            frames.ned_to_enu, frames.flu_to_frd, frames.body_rates_flu, frames.rotate_world_to_body,
+            plantlink.state_fields):
+    register_jitable(_fn)  # plain Python when called from Python; compiled into _sensor_fields
+
+
+@numba.njit(cache=True)
+def _sensor_fields(x, u, d, damping, gravity, supported):
+    if supported:
+        accel = (0.0, 0.0, 0.0)
+    else:
+        k = _derivative(x, u, d, damping, gravity)
+        accel = (k[6], k[7], k[8])
+    return plantlink.state_fields(x, accel, gravity)
+
+
+def sensor_fields(
+    state: tuple[float, ...],
+    u_applied: tuple[float, float, float, float],
+    d: tuple[float, ...],
+    *,
+    damping: tuple[float, ...],
+    gravity_mps2: float,
+    supported: bool,
+) -> tuple[float, ...]:
+    """``plantlink.state_fields`` of ``state``, compiled, with the true acceleration from the plant's derivative
+    under ``u_applied`` and disturbance ``d`` (zero when ``supported``: held before release or resting on the
+    ground). The numbers of one state datagram (``plantlink.encode_state_fields`` packs them)."""
+    return _sensor_fields(state, u_applied, d, damping, gravity_mps2, supported)

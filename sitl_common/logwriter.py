@@ -29,6 +29,7 @@ _C = struct.Struct("<cHI")
 _R = struct.Struct("<cHqH")
 _J = struct.Struct("<cHqI")
 FLUSH_BYTES = 32 * 1024
+_HEAD = [struct.Struct(f"<{n}d") for n in range(8)]
 
 
 class AsyncMcapLog:
@@ -74,6 +75,21 @@ class AsyncMcapLog:
         buf = self._buf
         buf += _R.pack(b"R", channel_id, t_ns, len(values))
         buf += st.pack(*values)
+        self.messages += 1
+        if len(buf) >= FLUSH_BYTES:
+            self.flush()
+
+    def write_record_bytes(self, channel_id: int, t_ns: int, head: tuple[float, ...], body: bytes) -> None:
+        """``write_record`` of ``(*head, *values)`` where ``body`` is the values already packed as little-endian
+        float64 (e.g. a numpy array's ``tobytes()``): no Python floats in between."""
+        st = self._structs[channel_id]
+        count = st.size // 8
+        if len(head) * 8 + len(body) != st.size:
+            raise ValueError(f"record of {len(head)} + {len(body) // 8} values for a channel of {count}")
+        buf = self._buf
+        buf += _R.pack(b"R", channel_id, t_ns, count)
+        buf += _HEAD[len(head)].pack(*head)
+        buf += body
         self.messages += 1
         if len(buf) >= FLUSH_BYTES:
             self.flush()

@@ -19,10 +19,12 @@ step they answer is case time 0. Both sides import this module; neither imports 
 from __future__ import annotations
 
 import math
+import struct
 from typing import NamedTuple
 
 from mavlean import Encoder, Frame
-from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
+from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY, UNKNOWN_COVARIANCE
+from mavlean.layout import get_layout
 from sitl_common import frames
 
 MAV_FRAME_LOCAL_NED = 1
@@ -50,6 +52,55 @@ class PlantState(NamedTuple):
     euler_rates: Vec3
 
 
+def state_fields(state: tuple[float, ...], accel_enu: Vec3, gravity_mps2: float) -> tuple[float, ...]:
+    """The 24 numbers of one state datagram, for the paper-frame 12-state ``state``.
+
+    HIL_SENSOR: specific force (FRD, m/s^2; ``accel_enu`` is the true acceleration), gyro (FRD, rad/s), magnetometer
+    (gauss), absolute pressure (hPa), pressure altitude (m); ODOMETRY: NED position (m), quaternion (w, x, y, z),
+    NED velocity (m/s), FRD body rates (rad/s). Plain float math over ``sitl_common.frames`` (simlink runs it
+    compiled: simlink/fast.py).
+    """
+    pos = (state[0], state[1], state[2])
+    att = (state[3], state[4], state[5])
+    vel = (state[6], state[7], state[8])
+    rates = (state[9], state[10], state[11])
+    roll, pitch, yaw = frames.euler_enu_to_ned(att)
+    qw, qx, qy, qz = frames.quat_from_euler(roll, pitch, yaw)
+    n, e, d = frames.enu_to_ned(pos)
+    vn, ve, vd = frames.enu_to_ned(vel)
+    p, qr, r = frames.flu_to_frd(frames.body_rates_flu(att, rates))
+    specific = (accel_enu[0], accel_enu[1], accel_enu[2] + gravity_mps2)
+    ax, ay, az = frames.flu_to_frd(frames.rotate_world_to_body(att, specific))
+    mx, my, mz = frames.flu_to_frd(frames.rotate_world_to_body(att, frames.ned_to_enu(EARTH_FIELD_NED_GAUSS)))
+    altitude = pos[2]
+    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * altitude) ** 5.25588
+    return (ax, ay, az, p, qr, r, mx, my, mz, pressure_hpa, altitude, n, e, d, qw, qx, qy, qz, vn, ve, vd, p, qr, r)
+
+
+# Wire order of the two messages (checked against the codec's layouts at import): HIL_SENSOR is time_usec, 13
+# floats, fields_updated, id; ODOMETRY is time_usec, x y z, q[4], vx vy vz, body rates, two covariances[21], then
+# frame_id, child_frame_id and three extension bytes, all constant here.
+_SENSOR_LAYOUT = get_layout(MSG_ID_HIL_SENSOR)
+_ODOMETRY_LAYOUT = get_layout(MSG_ID_ODOMETRY)
+if (_SENSOR_LAYOUT.packer.format != "<QfffffffffffffIB"
+        or _ODOMETRY_LAYOUT.packer.format != "<Qfff4fffffff21f21fBBBBb"):
+    raise ImportError("plantlink: HIL_SENSOR / ODOMETRY wire layout is not the one this module packs")
+_SENSOR_PACK = _SENSOR_LAYOUT.packer.pack
+_ODOMETRY_HEAD = struct.Struct("<Q13f")
+_ODOMETRY_TAIL = struct.pack("<21f21fBBBBb", *UNKNOWN_COVARIANCE, *UNKNOWN_COVARIANCE, MAV_FRAME_LOCAL_NED,
+                             MAV_FRAME_LOCAL_NED, 0, 0, 0)
+
+
+def encode_state_fields(enc: Encoder, time_usec: int, f: tuple[float, ...]) -> bytes:
+    """One datagram, HIL_SENSOR + ODOMETRY at ``time_usec``, from :func:`state_fields`' numbers (the bytes of
+    ``Encoder.hil_sensor`` + ``Encoder.odometry``, without their keyword handling)."""
+    sensor = _SENSOR_PACK(time_usec, f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], 0.0, f[10], 15.0,
+                          HIL_SENSOR_ALL_FIELDS, 0)
+    odometry = _ODOMETRY_HEAD.pack(time_usec, f[11], f[12], f[13], f[14], f[15], f[16], f[17], f[18], f[19], f[20],
+                                   f[21], f[22], f[23]) + _ODOMETRY_TAIL
+    return enc.encode_payload(MSG_ID_HIL_SENSOR, sensor) + enc.encode_payload(MSG_ID_ODOMETRY, odometry)
+
+
 def encode_state(
     enc: Encoder,
     *,
@@ -62,31 +113,7 @@ def encode_state(
 
     ``accel_enu`` is the true acceleration (m/s^2, ENU) for the IMU's specific force.
     """
-    pos = (state[0], state[1], state[2])
-    att = (state[3], state[4], state[5])
-    vel = (state[6], state[7], state[8])
-    rates = (state[9], state[10], state[11])
-    roll, pitch, yaw = frames.euler_enu_to_ned(att)
-    q = frames.quat_from_euler(roll, pitch, yaw)
-    n, e, d = frames.enu_to_ned(pos)
-    vn, ve, vd = frames.enu_to_ned(vel)
-    p, qr, r = frames.flu_to_frd(frames.body_rates_flu(att, rates))
-    specific = (accel_enu[0], accel_enu[1], accel_enu[2] + gravity_mps2)
-    ax, ay, az = frames.flu_to_frd(frames.rotate_world_to_body(att, specific))
-    mag_enu = frames.ned_to_enu(EARTH_FIELD_NED_GAUSS)
-    mx, my, mz = frames.flu_to_frd(frames.rotate_world_to_body(att, mag_enu))
-    altitude = pos[2]
-    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * altitude) ** 5.25588
-    sensor = enc.hil_sensor(
-        time_usec=time_usec, xacc=ax, yacc=ay, zacc=az, xgyro=p, ygyro=qr, zgyro=r, xmag=mx, ymag=my, zmag=mz,
-        abs_pressure=pressure_hpa, diff_pressure=0.0, pressure_alt=altitude, temperature=15.0,
-        fields_updated=HIL_SENSOR_ALL_FIELDS, id=0,
-    )
-    odometry = enc.odometry(
-        time_usec=time_usec, frame_id=MAV_FRAME_LOCAL_NED, child_frame_id=MAV_FRAME_LOCAL_NED, x=n, y=e, z=d, q=q,
-        vx=vn, vy=ve, vz=vd, rollspeed=p, pitchspeed=qr, yawspeed=r,
-    )
-    return sensor + odometry
+    return encode_state_fields(enc, time_usec, state_fields(state, accel_enu, gravity_mps2))
 
 
 def decode_state(frame: Frame) -> PlantState:

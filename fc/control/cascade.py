@@ -16,6 +16,7 @@ holds the configuration and presents the state.
 from __future__ import annotations
 
 import math
+import sys
 from typing import NamedTuple
 
 import numpy as np
@@ -27,6 +28,7 @@ from fc.estimation.eso import Eso, EsoGains
 from fc.scheduler import Divider
 
 Vec3 = tuple[float, float, float]
+_BIG_ENDIAN = sys.byteorder == "big"
 
 
 class Measurement(NamedTuple):
@@ -60,8 +62,11 @@ class Cascade:
     def __init__(self, config: FcConfig) -> None:
         self._s = np.zeros(k.S_SIZE)  # the controller state (fc.control.kernel's layout)
         self._p = np.zeros(k.P_SIZE)
-        self._meas = np.zeros(12)  # this tick's measurement and setpoint, flat (float64 whatever came in)
-        self._sp = np.zeros(11)
+        # This tick's measurement (pos, vel, att, rates) and setpoint (pos, vel, acc, yaw, yaw rate), flat and
+        # float64 whatever came in; one array, so the onboard log can take both in one copy.
+        self._io = np.zeros(23)
+        self._meas = self._io[:12]
+        self._sp = self._io[12:]
         self.configure(config)
         self.controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.started = False
@@ -124,6 +129,13 @@ class Cascade:
     def observer_states(self) -> tuple[float, ...]:
         """z1 of the six channels (x, y, z, roll, pitch, yaw), then their z2, then their z3: 18 floats."""
         return tuple(self._s[k.S_Z1:k.S_Z3 + 6].tolist())
+
+    def tick_record(self) -> bytes:
+        """The last tick as 49 float64 (native order): meas (12: pos, vel, att, rates), sp (11: pos, vel, acc,
+        yaw, yaw rate), u_raw (4), u_clip (4), z1, z2, z3 (6 each): the body of the onboard log's record."""
+        if _BIG_ENDIAN:  # the log's wire order is little-endian
+            return self._io.astype("<f8").tobytes() + self._s[:k.S_RECORD].astype("<f8").tobytes()
+        return self._io.tobytes() + self._s[:k.S_RECORD].tobytes()
 
     def observer(self, channel: int) -> tuple[float, float, float]:
         """(z1, z2, z3) of one channel (0..5: x, y, z, roll, pitch, yaw)."""

@@ -32,15 +32,16 @@ from fc.estimation import eso
 from sitl_common import frames
 
 # ---- state layout (s) ------------------------------------------------------------------------------------
-S_Z1 = 0  # 6: observer z1 of x, y, z, roll, pitch, yaw
-S_Z2 = 6  # 6: z2
-S_Z3 = 12  # 6: z3 (the disturbance estimates)
-S_E = 18  # 6: the last observer errors z1 - y
-S_PSI = 24  # the unwrapped yaw (rad)
-S_ATT_REF = 25  # 3: phi_d, theta_d, psi_d (rad)
-S_RATE_REF = 28  # 2: phi_d, theta_d rate feed-forward (rad/s)
-S_U_RAW = 30  # 4: U1..U4 before the clip
-S_U_CLIP = 34  # 4: after the clip (what is sent, times u_M)
+S_U_RAW = 0  # 4: U1..U4 before the clip
+S_U_CLIP = 4  # 4: after the clip (what is sent, times u_M)
+S_Z1 = 8  # 6: observer z1 of x, y, z, roll, pitch, yaw
+S_Z2 = 14  # 6: z2
+S_Z3 = 20  # 6: z3 (the disturbance estimates)
+S_RECORD = 26  # s[:S_RECORD] is u_raw, u_clip, z1, z2, z3: the order of the onboard log's record (fc.log)
+S_E = 26  # 6: the last observer errors z1 - y
+S_PSI = 32  # the unwrapped yaw (rad)
+S_ATT_REF = 33  # 3: phi_d, theta_d, psi_d (rad)
+S_RATE_REF = 36  # 2: phi_d, theta_d rate feed-forward (rad/s)
 S_CTRL = 38  # 4: u_clip / u_M
 S_LPF = 42  # 6: low-passed velocities (filtered_velocity output)
 S_SIZE = 48

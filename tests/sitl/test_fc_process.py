@@ -530,8 +530,9 @@ def test_a_signal_leaves_a_readable_log(stack: Stack, sig: int) -> None:
     t_arm = armed[0]["t_us"]
     assert t_arm == replies[0].t_us and armed[0]["case_t_us"] == 0
     assert [r["case_t_us"] for r in armed] == [r.t_us - t_arm for r in replies]
-    assert all(len(r["meas"]) == 12 and len(r["sp"]) == 10 and len(r["z3"]) == 6 for r in ticks)
-    assert armed[0]["meas"] == pytest.approx(list(HOVER[0:12]), abs=1e-6)
+    assert all(len(r["meas"]) == 12 and len(r["sp"]) == 11 and len(r["z3"]) == 6 for r in ticks)
+    # meas is pos, vel, att, Euler rates; HOVER is the plant's layout (pos, att, vel, rates)
+    assert armed[0]["meas"] == pytest.approx([*HOVER[0:3], *HOVER[6:9], *HOVER[3:6], *HOVER[9:12]], abs=1e-6)
     assert armed[0]["sp"][0:3] == pytest.approx(list(HOVER[0:3]), abs=1e-6)  # hold the arming point
     # What was sent is what was logged (normalised by u_M).
     assert armed[-1]["u_clip"][0] / THRUST_MAX == pytest.approx(replies[-1].controls[0], abs=1e-6)

@@ -89,3 +89,41 @@ def test_controls_round_trip() -> None:
     assert t == 42 and armed and controls == pytest.approx((0.3, -0.1, 0.2, 1.0), abs=1e-7)
     frame = Parser().feed(plantlink.encode_controls(Encoder(1, 1), time_usec=44, controls=(0.0,) * 4, armed=False))[0]
     assert plantlink.decode_controls(frame)[2] is False
+
+
+def test_state_datagram_is_the_codecs_keyword_encoding_byte_for_byte() -> None:
+    """encode_state packs in wire order itself; it must equal Encoder.hil_sensor + Encoder.odometry."""
+    rng = np.random.default_rng(5)
+    fast, ref = Encoder(3, 200, seq=250), Encoder(3, 200, seq=250)  # sequence wrap included
+    for _ in range(50):
+        state = tuple(float(x) for x in rng.normal(size=12))
+        accel = tuple(float(x) for x in rng.normal(size=3))
+        f = plantlink.state_fields(state, accel, 9.8)
+        expected = ref.hil_sensor(
+            time_usec=77_000, xacc=f[0], yacc=f[1], zacc=f[2], xgyro=f[3], ygyro=f[4], zgyro=f[5], xmag=f[6],
+            ymag=f[7], zmag=f[8], abs_pressure=f[9], diff_pressure=0.0, pressure_alt=f[10], temperature=15.0,
+            fields_updated=plantlink.HIL_SENSOR_ALL_FIELDS, id=0,
+        ) + ref.odometry(
+            time_usec=77_000, frame_id=plantlink.MAV_FRAME_LOCAL_NED, child_frame_id=plantlink.MAV_FRAME_LOCAL_NED,
+            x=f[11], y=f[12], z=f[13], q=f[14:18], vx=f[18], vy=f[19], vz=f[20], rollspeed=f[21], pitchspeed=f[22],
+            yawspeed=f[23],
+        )
+        assert plantlink.encode_state(fast, time_usec=77_000, state=state, accel_enu=accel, gravity_mps2=9.8) \
+            == expected
+
+
+def test_simlinks_compiled_sensor_fields_equal_the_plain_python_ones() -> None:
+    from simlink import fast
+    from simlink.plant import derivative
+
+    rng = np.random.default_rng(9)
+    damping = (0.01, 0.01, 0.01, 0.15, 0.15, 0.06)
+    for k in range(100):
+        state = tuple(float(x) for x in rng.normal(size=12))
+        u = tuple(float(x) for x in rng.uniform(0.0, 20.0, size=4))
+        d = tuple(float(x) for x in rng.normal(size=6))
+        supported = k % 4 == 0
+        accel = (0.0, 0.0, 0.0) if supported else derivative(state, u, d, damping=damping, gravity_mps2=9.8)[6:9]
+        expected = plantlink.state_fields(state, accel, 9.8)
+        got = fast.sensor_fields(state, u, d, damping=damping, gravity_mps2=9.8, supported=supported)
+        assert got == pytest.approx(expected, rel=1e-12, abs=1e-12)
