@@ -472,9 +472,9 @@ class FlightController:
                 cascade.attitude_override = (a.thrust_mps2, a.att[0], a.att[1])
                 return Setpoint(meas.pos, meas.vel, yaw_rad=a.att[2])
             cascade.attitude_override = None
-            horizon = round(self._p["COM_OF_LOSS_T"] * 1e6)
             sp = self.setpoints.setpoint_at(t, t_arm, hold.yaw_rad, meas_pos=meas.pos, meas_vel=meas.vel,
-                                            meas_yaw=meas.att[2], horizon_us=horizon, fence=self._fence())
+                                            meas_yaw=meas.att[2], horizon_us=self._offboard_horizon_us,
+                                            fence=self._fence())
             return sp or hold
         cascade.attitude_override = None
         mode = cmd.mode
@@ -890,6 +890,7 @@ class FlightController:
         for name in PX4_DEFAULTS:
             if store is not None and name in store:
                 p[name] = float(store.get(name))
+        self._offboard_horizon_us = round(p["COM_OF_LOSS_T"] * 1e6)  # per tick below: computed here, once
 
     # ---- output helpers ------------------------------------------------------------------------------------
     def _now_us(self) -> int:

@@ -132,6 +132,7 @@ class Sample(NamedTuple):
     yaw_rate: float | None  # None: yaw rate not commanded
     received_us: int  # simulated time of receipt
     received_wall_s: float  # wall time of receipt (freshness only)
+    full: bool = False  # position, velocity and acceleration on every axis (what interpolate needs)
 
 
 def _finite(values: tuple[float, ...], name: str) -> None:
@@ -244,6 +245,7 @@ def sample_from_local_ned(
         yaw_rate=frames.yaw_rate_ned_to_enu(yaw_rate) if use_rate else None,
         received_us=now_us,
         received_wall_s=now_wall_s,
+        full=all(v == v for v in (*pos, *vel, *acc)),
     )
 
 
@@ -294,30 +296,29 @@ def interpolate(s0: Sample, s1: Sample, t_us: int, hold_yaw: float = 0.0) -> Set
     in acceleration.
     """
     h_us = s1.stamp_us - s0.stamp_us
-    if h_us <= 0:
+    if h_us <= 0 or not (s0.full and s1.full):
         return None
-    for smp in (s0, s1):
-        for vec in (smp.pos, smp.vel, smp.acc):
-            if vec[0] != vec[0] or vec[1] != vec[1] or vec[2] != vec[2]:
-                return None
     h = h_us * 1e-6
     u = (t_us - s0.stamp_us) / h_us
     u2, u3 = u * u, u * u * u
     h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
     d00, d10, d01, d11 = (6 * u2 - 6 * u) / h, 3 * u2 - 4 * u + 1, (-6 * u2 + 6 * u) / h, 3 * u2 - 2 * u
-    pos, vel, acc = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-    for i in range(3):
-        p0, p1, v0, v1 = s0.pos[i], s1.pos[i], s0.vel[i], s1.vel[i]
-        pos[i] = h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1
-        vel[i] = d00 * p0 + d10 * v0 + d01 * p1 + d11 * v1
-        acc[i] = s0.acc[i] + u * (s1.acc[i] - s0.acc[i])
+    (px0, py0, pz0), (px1, py1, pz1) = s0.pos, s1.pos
+    (vx0, vy0, vz0), (vx1, vy1, vz1) = s0.vel, s1.vel
+    (ax0, ay0, az0), (ax1, ay1, az1) = s0.acc, s1.acc
+    pos = (h00 * px0 + h10 * h * vx0 + h01 * px1 + h11 * h * vx1,
+           h00 * py0 + h10 * h * vy0 + h01 * py1 + h11 * h * vy1,
+           h00 * pz0 + h10 * h * vz0 + h01 * pz1 + h11 * h * vz1)
+    vel = (d00 * px0 + d10 * vx0 + d01 * px1 + d11 * vx1,
+           d00 * py0 + d10 * vy0 + d01 * py1 + d11 * vy1,
+           d00 * pz0 + d10 * vz0 + d01 * pz1 + d11 * vz1)
+    acc = (ax0 + u * (ax1 - ax0), ay0 + u * (ay1 - ay0), az0 + u * (az1 - az0))
     yaw0 = s0.yaw
     yaw = yaw0
     if yaw0 is not None and s1.yaw is not None:
         yaw = frames.wrap_pi(yaw0 + u * frames.wrap_pi(s1.yaw - yaw0))
-    rate = s0.yaw_rate or 0.0
-    return Setpoint(pos=(pos[0], pos[1], pos[2]), vel=(vel[0], vel[1], vel[2]), acc=(acc[0], acc[1], acc[2]),
-                    yaw_rad=hold_yaw if yaw is None else yaw, yaw_rate_radps=rate)
+    return Setpoint(pos=pos, vel=vel, acc=acc, yaw_rad=hold_yaw if yaw is None else yaw,
+                    yaw_rate_radps=s0.yaw_rate or 0.0)
 
 
 class SetpointStore:

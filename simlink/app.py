@@ -254,11 +254,18 @@ class LinkServer:
                     if wake in ready:
                         self._drain_wake()
                         continue
-            else:
+            elif pending_send:  # a pacing wait: select's timeout has sub-millisecond resolution
                 ready = sel(rlist, [], [], wait)[0]
                 if not ready:
                     continue
                 if wake in ready:
+                    self._drain_wake()
+                    continue
+            else:  # waiting for the reply until the resend deadline: poll (cheaper; rounds up to whole ms)
+                events = poll0(wait * 1e3)
+                if not events:
+                    continue
+                if any(fd == wake_fd for fd, _ in events):
                     self._drain_wake()
                     continue
             try:
