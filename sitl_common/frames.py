@@ -117,6 +117,28 @@ def rotate_world_to_body(att: Vec3, v_world: Vec3) -> Vec3:
     )
 
 
+def paper_state_from_ned(x: float, y: float, z: float, q: Quat, vx: float, vy: float, vz: float, p: float,
+                         q_rate: float, r: float) -> tuple[Vec3, Vec3, Vec3, Vec3]:
+    """An ODOMETRY-like NED state -> the paper's (pos, vel, att, euler_rates), ENU and ZYX Euler.
+
+    NED position and velocity, the attitude quaternion (w, x, y, z; normalised here) of body FRD in NED and the
+    FRD body rates. The composition ``ned_to_enu``, ``euler_from_quat``, ``euler_ned_to_enu``, ``frd_to_flu``,
+    ``euler_rates_from_body`` in one function: it runs once per lockstep exchange in fc.
+    """
+    w, qx, qy, qz = q
+    norm = math.sqrt(w * w + qx * qx + qy * qy + qz * qz) or 1.0
+    w, qx, qy, qz = w / norm, qx / norm, qy / norm, qz / norm
+    phi = math.atan2(2.0 * (w * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    theta = -math.asin(max(-1.0, min(1.0, 2.0 * (w * qy - qz * qx))))
+    psi = wrap_pi(math.pi / 2.0 - math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+    # Body rates FRD -> FLU (q, r flip), then to Euler-angle rates.
+    q_flu, r_flu = -q_rate, -r
+    sph, cph = math.sin(phi), math.cos(phi)
+    tth, cth = math.tan(theta), math.cos(theta)
+    s = q_flu * sph + r_flu * cph
+    return ((y, x, -z), (vy, vx, -vz), (phi, theta, psi), (p + s * tth, q_flu * cph - r_flu * sph, s / cth))
+
+
 def yaw_rate_ned_to_enu(rate_radps: float) -> float:
     """d/dt of ``yaw_ned_to_enu`` (yaw_enu = pi/2 - yaw_ned): the rate flips sign."""
     return -rate_radps

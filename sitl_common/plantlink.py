@@ -18,7 +18,6 @@ step they answer is case time 0. Both sides import this module; neither imports 
 
 from __future__ import annotations
 
-import math
 import struct
 from typing import NamedTuple
 
@@ -82,9 +81,13 @@ def state_fields(state: tuple[float, ...], accel_enu: Vec3, gravity_mps2: float)
 # frame_id, child_frame_id and three extension bytes, all constant here.
 _SENSOR_LAYOUT = get_layout(MSG_ID_HIL_SENSOR)
 _ODOMETRY_LAYOUT = get_layout(MSG_ID_ODOMETRY)
+_CONTROLS_LAYOUT = get_layout(MSG_ID_HIL_ACTUATOR_CONTROLS)  # time_usec, flags, controls[16], mode
 if (_SENSOR_LAYOUT.packer.format != "<QfffffffffffffIB"
-        or _ODOMETRY_LAYOUT.packer.format != "<Qfff4fffffff21f21fBBBBb"):
-    raise ImportError("plantlink: HIL_SENSOR / ODOMETRY wire layout is not the one this module packs")
+        or _ODOMETRY_LAYOUT.packer.format != "<Qfff4fffffff21f21fBBBBb"
+        or _CONTROLS_LAYOUT.packer.format != "<QQ16fB"):
+    raise ImportError("plantlink: HIL_SENSOR / ODOMETRY / HIL_ACTUATOR_CONTROLS wire layout is not the one this "
+                      "module packs")
+_CONTROLS_PACK = _CONTROLS_LAYOUT.packer.pack
 _SENSOR_PACK = _SENSOR_LAYOUT.packer.pack
 _ODOMETRY_HEAD = struct.Struct("<Q13f")
 _ODOMETRY_TAIL = struct.pack("<21f21fBBBBb", *UNKNOWN_COVARIANCE, *UNKNOWN_COVARIANCE, MAV_FRAME_LOCAL_NED,
@@ -119,28 +122,19 @@ def encode_state(
 def decode_state(frame: Frame) -> PlantState:
     """An ODOMETRY frame (decoded by ``mavlean.Parser``) -> the paper-frame state."""
     f = frame.fields
-    q = f.q
-    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) or 1.0
-    roll, pitch, yaw = frames.euler_from_quat((q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm))
-    att = frames.euler_ned_to_enu((roll, pitch, yaw))
-    rates_flu = frames.frd_to_flu((f.rollspeed, f.pitchspeed, f.yawspeed))
-    return PlantState(
-        time_usec=f.time_usec,
-        pos=frames.ned_to_enu((f.x, f.y, f.z)),
-        vel=frames.ned_to_enu((f.vx, f.vy, f.vz)),
-        att=att,
-        euler_rates=frames.euler_rates_from_body(att, rates_flu),
-    )
+    pos, vel, att, euler_rates = frames.paper_state_from_ned(f.x, f.y, f.z, f.q, f.vx, f.vy, f.vz, f.rollspeed,
+                                                             f.pitchspeed, f.yawspeed)
+    return PlantState(f.time_usec, pos, vel, att, euler_rates)
 
 
 def encode_controls(enc: Encoder, *, time_usec: int, controls: tuple[float, ...], armed: bool) -> bytes:
-    """HIL_ACTUATOR_CONTROLS answering the state stamped ``time_usec``."""
-    return enc.hil_actuator_controls(
-        time_usec=time_usec,
-        controls=(*controls, *ZERO_CONTROLS_12),
-        mode=MAV_MODE_FLAG_SAFETY_ARMED if armed else 0,
-        flags=HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP,
-    )
+    """HIL_ACTUATOR_CONTROLS answering the state stamped ``time_usec`` (the bytes of
+    ``Encoder.hil_actuator_controls``, packed in wire order here: it is on the lockstep's hot path)."""
+    c0, c1, c2, c3 = controls
+    return enc.encode_payload(MSG_ID_HIL_ACTUATOR_CONTROLS, _CONTROLS_PACK(
+        time_usec, HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP, c0, c1, c2, c3, *ZERO_CONTROLS_12,
+        MAV_MODE_FLAG_SAFETY_ARMED if armed else 0,
+    ))
 
 
 def decode_controls(frame: Frame) -> tuple[int, tuple[float, float, float, float], bool]:

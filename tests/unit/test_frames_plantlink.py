@@ -127,3 +127,27 @@ def test_simlinks_compiled_sensor_fields_equal_the_plain_python_ones() -> None:
         expected = plantlink.state_fields(state, accel, 9.8)
         got = fast.sensor_fields(state, u, d, damping=damping, gravity_mps2=9.8, supported=supported)
         assert got == pytest.approx(expected, rel=1e-12, abs=1e-12)
+
+
+def test_controls_datagram_is_the_codecs_keyword_encoding_byte_for_byte() -> None:
+    fast, ref = Encoder(1, 1, seq=254), Encoder(1, 1, seq=254)
+    for k, controls in enumerate([(0.25, 0.0, -0.0, 1.0), (1.0, -1.0, 0.5, -0.25), (0.0, 0.0, 0.0, 0.0)] * 2):
+        armed = k % 2 == 0
+        expected = ref.hil_actuator_controls(time_usec=2000 * k, controls=(*controls, *(0.0,) * 12),
+                                             mode=plantlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0,
+                                             flags=plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+        assert plantlink.encode_controls(fast, time_usec=2000 * k, controls=controls, armed=armed) == expected
+
+
+def test_paper_state_from_ned_is_the_composition_of_the_single_conversions() -> None:
+    rng = np.random.default_rng(21)
+    for _ in range(200):
+        x, y, z, vx, vy, vz, p, q, r = (float(v) for v in rng.normal(size=9))
+        quat = tuple(float(v) for v in rng.normal(size=4) * rng.uniform(0.5, 2.0))  # not unit: normalised
+        n = math.sqrt(sum(c * c for c in quat))
+        att = frames.euler_ned_to_enu(frames.euler_from_quat(tuple(c / n for c in quat)))
+        expected = (frames.ned_to_enu((x, y, z)), frames.ned_to_enu((vx, vy, vz)), att,
+                    frames.euler_rates_from_body(att, frames.frd_to_flu((p, q, r))))
+        got = frames.paper_state_from_ned(x, y, z, quat, vx, vy, vz, p, q, r)
+        for a, b in zip(got, expected, strict=True):
+            assert a == pytest.approx(b, rel=1e-12, abs=1e-12)
