@@ -47,6 +47,20 @@ class Station(Gcs):
             data, _ = self.sock.recvfrom(65536)
         except TimeoutError:
             return
+        self._ingest(data)
+
+    def drain(self) -> None:
+        """Read everything already queued: after a phase of not listening, the socket buffer may be full, and
+        the kernel drops what arrives next (a reply to the next request, say)."""
+        self.sock.setblocking(False)
+        try:
+            while True:
+                data, _ = self.sock.recvfrom(65536)
+                self._ingest(data)
+        except BlockingIOError:
+            pass
+
+    def _ingest(self, data: bytes) -> None:
         msgs = self.mav.parse_buffer(data) or []
         for m in msgs:
             t = getattr(m, "time_boot_ms", None)

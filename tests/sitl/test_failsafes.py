@@ -93,7 +93,9 @@ def test_gcs_link_loss_is_reported_and_lands(tmp_path: Path) -> None:
         api.wait(api.has_text("GCS link lost"), "the GCS-loss STATUSTEXT", TIMEOUT_S)
         api.wait(api.mode_is(LAND, armed=True), "the failsafe landing", TIMEOUT_S)
         api.wait(_disarmed(api), "disarmed by the land detector", TIMEOUT_S)
-        # It comes back, heartbeating as a ground station does (one UDP datagram may be lost): regained, reported.
+        # It comes back, heartbeating as a ground station does: regained, reported. It reads what queued up while
+        # it was silent first, or the kernel would drop the report on its full socket buffer.
+        gcs.drain()
         deadline = time.monotonic() + TIMEOUT_S
         while not gcs.has_text("GCS link regained")():
             assert time.monotonic() < deadline, "timed out waiting for the GCS-regained STATUSTEXT"
