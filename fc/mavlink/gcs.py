@@ -1,7 +1,8 @@
 """A GCS link (the GCS port and the API port): receive, validate and decode requests; send telemetry and answers.
 
-Incoming datagrams go through ``mavlean.Parser`` (never raises, CRC-checked, counts bad bytes) and the frames
-this controller handles are decoded by pymavlink (``MAVLink.decode``). What comes out of :meth:`GcsLink.read`
+Incoming datagrams go through ``mavlean.Parser`` (never raises, CRC-checked, counts bad bytes); of the frames
+this controller handles, HEARTBEAT and SET_POSITION_TARGET_LOCAL_NED (the steady stream of an offboard script)
+are decoded by the parser itself, the others by pymavlink (``MAVLink.decode``). What comes out of :meth:`GcsLink.read`
 is a list of requests addressed to us (target system 0 or ours, target component 0 or ours); everything else
 is counted and dropped. A sender of a valid frame becomes a destination of the link.
 """
@@ -139,7 +140,9 @@ class GcsLink:
         self.udp = UdpLink(name, bind, remote)
         self.outbox = Outbox(system_id)
         self.system_id = system_id
-        self._parser = Parser(hot_ids=())
+        # The two frames a streaming offboard script sends all the time are decoded by mavlean (the same record
+        # fields and values as pymavlink's, tested), the rest by pymavlink.
+        self._parser = Parser(hot_ids=(MSG_ID_HEARTBEAT, MSG_ID_SET_POSITION_TARGET_LOCAL_NED))
         self._mav = mavlink.MAVLink(None, system_id, MAV_COMP_ID_AUTOPILOT1)
         self._mav.robust_parsing = True
         self.datagrams = 0
@@ -180,7 +183,7 @@ class GcsLink:
                 self.ignored += 1
                 continue
             try:
-                msg = self._mav.decode(bytearray(frame.raw))
+                msg = frame.fields if frame.fields is not None else self._mav.decode(bytearray(frame.raw))
                 req = self._request(frame.msg_id, msg, frame.sysid, frame.compid, addr)
             except Exception:  # a peer's bytes must never take the process down
                 self.malformed += 1
