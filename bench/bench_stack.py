@@ -1,16 +1,19 @@
 """Real-time factor of the full SITL stack: simlink + fc processes in lockstep, a GCS streaming setpoints.
 
-    python bench/bench_stack.py [--case helix] [--duration 10] [--speed max]
+    python bench/bench_stack.py [--case helix] [--duration 30] [--runs 3] [--speed max] [--no-pin] [--no-logs]
 
 Flies the case through MAVLink/UDP at the default rates (physics 1 kHz, 500 Hz exchanges, GCS setpoints at
-50 Hz) and prints simulated seconds per wall second over the armed part of the flight, plus where the CPU
-time went: each process's user+system seconds per simulated second (from /proc), and the exchange count.
+50 Hz, onboard logs on) with the CPU placement ``sitl up`` uses, ``--runs`` times, and prints per run the
+simulated seconds per wall second over the armed part of the flight and where the CPU time went (each
+process's user and system time per exchange, from /proc, log writers included), then the median real-time
+factor, and the floor: a bare UDP round trip between two Python processes on one CPU and across two.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -97,20 +100,11 @@ def udp_floor_us(cpus: tuple[int, int] | None = None, n: int = 3000) -> float:
     return statistics.median(samples) * 1e6
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--case", choices=PAPER_CASES, default="helix")
-    parser.add_argument("--duration", type=float, default=10.0)
-    parser.add_argument("--speed", default="max")
-    parser.add_argument("--no-logs", action="store_true", help="run simlink and fc without MCAP logs")
-    parser.add_argument("--sim-config", type=Path, default=None, help="simlink YAML (e.g. link.spin_us)")
-    parser.add_argument("--no-pin", action="store_true",
-                        help="leave CPU placement to the kernel (default: simlink + fc on one CPU, as sitl up does)")
-    args = parser.parse_args()
-    all_cpus = sorted(os.sched_getaffinity(0))
-    cpu = None if args.no_pin else plan_cpus(1)[0]
+def fly_once(args: argparse.Namespace, cpu: int | None) -> float:
+    """One flight; prints its numbers and returns its real-time factor."""
     book = load_cases(overrides={"cases": {args.case: {"duration_s": args.duration}}})
     case = book.cases[args.case]
+    mine = os.sched_getaffinity(0)
     with tempfile.TemporaryDirectory() as tmp:
         flight = Path(tmp)
         fc_path, scenario = write_flight_files(book, args.case, eso=True, flight_dir=flight)
@@ -141,28 +135,47 @@ def main() -> None:
         finally:
             stack.stop()
             vehicle.close()
+            move(mine)
         wall = end - marks["armed"]
-        print(f"case {args.case}, {case.duration_s:g} s simulated, speed {args.speed}, "
-              f"logs {'off' if args.no_logs else 'on'}")
-        print(f"armed flight: {wall:.2f} s wall -> real-time factor {case.duration_s / wall:.1f}x")
+        factor = case.duration_s / wall
         exchanges = case.duration_s * 500
-        print(f"exchanges: {exchanges:.0f} in the armed part -> {wall / exchanges * 1e6:.0f} us wall each")
-        where = f"simlink + fc on CPU {cpu}, the rest elsewhere" if cpu is not None else "unpinned, busy-polling"
-        print(f"CPU per exchange in the armed part ({where}), user + system:")
+        print(f"armed flight: {wall:.2f} s wall -> real-time factor {factor:.1f}x "
+              f"({wall / exchanges * 1e6:.0f} us wall per exchange, {exchanges:.0f} exchanges)")
         for name in cpu_armed:
             user, sys_ = ((cpu1[name][k] - cpu_armed[name][k]) / exchanges * 1e6 for k in (0, 1))
-            print(f"  {name:<12} {user + sys_:6.0f} us  (user {user:.0f}, system {sys_:.0f})")
-        print(stack.sim.text().splitlines()[-1] if stack.sim and stack.sim.text() else "")
-        print("floor: a bare blocking UDP round trip between two Python processes here (an exchange needs one, "
-              "plus simlink's and fc's compute):")
-        os.sched_setaffinity(0, set(all_cpus))
-        cpus = all_cpus
-        if len(cpus) >= 2:
-            print(f"  both on CPU {cpus[-1]}: {udp_floor_us((cpus[-1], cpus[-1])):.0f} us; "
-                  f"on CPUs {cpus[0]} and {cpus[-1]}: {udp_floor_us((cpus[0], cpus[-1])):.0f} us; "
-                  f"placed by the kernel: {udp_floor_us():.0f} us")
-        else:
-            print(f"  {udp_floor_us():.0f} us")
+            print(f"  {name:<12} {user + sys_:6.0f} us CPU per exchange (user {user:.0f}, system {sys_:.0f})")
+        print("  " + (stack.sim.text().splitlines()[-1] if stack.sim and stack.sim.text() else ""))
+        return factor
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--case", choices=PAPER_CASES, default="helix")
+    parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds per flight")
+    parser.add_argument("--runs", type=int, default=3, help="flights; the median is the result")
+    parser.add_argument("--speed", default="max")
+    parser.add_argument("--no-logs", action="store_true", help="run simlink and fc without MCAP logs")
+    parser.add_argument("--sim-config", type=Path, default=None, help="simlink YAML (e.g. link.spin_us)")
+    parser.add_argument("--no-pin", action="store_true",
+                        help="leave CPU placement to the kernel (default: simlink + fc on one CPU, as sitl up does)")
+    args = parser.parse_args()
+    all_cpus = sorted(os.sched_getaffinity(0))
+    cpu = None if args.no_pin else plan_cpus(1)[0]
+    where = f"simlink + fc on CPU {cpu}, log writers and GCS on the others" if cpu is not None \
+        else "placed by the kernel, busy-polling"
+    print(f"case {args.case}, {args.duration:g} s simulated per flight, speed {args.speed}, "
+          f"logs {'off' if args.no_logs else 'on'}, {where}")
+    factors = [fly_once(args, cpu) for _ in range(max(1, args.runs))]
+    print(f"real-time factor, median of {len(factors)}: {statistics.median(factors):.1f}x "
+          f"(runs: {', '.join(f'{f:.1f}' for f in factors)})")
+    print("floor: a bare blocking UDP round trip between two Python processes here (an exchange needs one, "
+          "plus simlink's and fc's compute):")
+    if len(all_cpus) >= 2:
+        print(f"  both on CPU {all_cpus[-1]}: {udp_floor_us((all_cpus[-1], all_cpus[-1])):.0f} us; "
+              f"on CPUs {all_cpus[0]} and {all_cpus[-1]}: {udp_floor_us((all_cpus[0], all_cpus[-1])):.0f} us; "
+              f"placed by the kernel: {udp_floor_us():.0f} us")
+    else:
+        print(f"  {udp_floor_us():.0f} us")
 
 
 if __name__ == "__main__":

@@ -454,7 +454,7 @@ class FlightController:
             self._controls = cascade.update(case_t, meas, sp)
             before = land.state
             descending = self.commander.mode == LAND
-            if land.update(t, cascade.u_clip[0], self._g, meas.vel, descending=descending) == LANDED \
+            if land.update(t, cascade.thrust_mps2, self._g, meas.vel, descending=descending) == LANDED \
                     and before != LANDED:
                 self._landed_since = t
             self._ticked = True

@@ -14,6 +14,7 @@ channel; ``b"R" u16 channel i64 t_ns u16 count <count f64>`` is a record of a fo
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
 import signal
@@ -29,6 +30,7 @@ _C = struct.Struct("<cHI")
 _R = struct.Struct("<cHqH")
 _J = struct.Struct("<cHqI")
 FLUSH_BYTES = 32 * 1024
+PIPE_BYTES = 1 << 20  # Linux's default pipe-max-size for unprivileged processes
 _HEAD = [struct.Struct(f"<{n}d") for n in range(8)]
 
 
@@ -45,6 +47,10 @@ class AsyncMcapLog:
             with contextlib.suppress(OSError):  # a writer on any CPU still writes the log
                 os.sched_setaffinity(self._proc.pid, cpus)
         assert self._proc.stdin is not None
+        if hasattr(fcntl, "F_SETPIPE_SZ"):
+            # Room for ~2000 records: the loop does not block on the pipe while the child is still importing.
+            with contextlib.suppress(OSError):
+                fcntl.fcntl(self._proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
         self._pipe: BinaryIO = self._proc.stdin
         self._buf = bytearray()
         self._structs: dict[int, struct.Struct] = {}

@@ -121,6 +121,11 @@ class Cascade:
         return tuple(self._s[k.S_U_CLIP:k.S_U_CLIP + 4].tolist())  # type: ignore[return-value]
 
     @property
+    def thrust_mps2(self) -> float:
+        """U1 after the clip (m/s^2): ``u_clip[0]``."""
+        return float(self._s[k.S_U_CLIP])
+
+    @property
     def att_ref(self) -> Vec3:
         """(phi_d, theta_d, psi_d) of the last ticks (rad)."""
         return tuple(self._s[k.S_ATT_REF:k.S_ATT_REF + 3].tolist())  # type: ignore[return-value]
@@ -179,7 +184,10 @@ class Cascade:
         """The earliest time at which some loop is due (0 before the first tick): callers may skip until then."""
         if not self.started:
             return 0
-        return min(d.next_us if d.next_us is not None else 0 for d in (self.pos_div, self.att_div, self.obs_div))
+        a, b, c = self.pos_div.next_us, self.att_div.next_us, self.obs_div.next_us
+        if a is None or b is None or c is None:
+            return 0
+        return min(a, b, c)
 
     def update(self, t_us: int, meas: Measurement, sp: Setpoint) -> tuple[float, float, float, float]:
         """Run whichever loops are due at ``t_us``; return the normalised controls ``clip(U) / u_M``."""
