@@ -132,6 +132,11 @@ class Vehicle:
         return self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                             main_mode, sub_mode)
 
+    def set_message_rate(self, message_id: int, rate_hz: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL on this link (0 Hz: stop the stream); returns the MAV_RESULT."""
+        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_us)
+
     def set_offboard(self) -> None:
         result = self.set_mode(PX4_MAIN_OFFBOARD)
         if result != mavlink.MAV_RESULT_ACCEPTED:
@@ -155,7 +160,7 @@ class Vehicle:
         return (self.time_boot_ms - self.case_t0_ms) * 1e-3
 
     def fly(self, trajectory: Callable[[float], Setpoint], *, duration_s: float, rate_hz: float = 50.0,
-            lead_s: float = 0.1, pre_arm_s: float = 0.3, timeout_s: float = 600.0) -> None:
+            lead_s: float = 0.5, pre_arm_s: float = 0.3, timeout_s: float = 600.0) -> None:
         """Stream ``trajectory(t_case)`` from before arming to ``duration_s`` of case time, as PX4 wants it:
         setpoints first, then OFFBOARD, then arm. Setpoints are sent on the vehicle's simulated clock at
         ``rate_hz`` (each telemetry message advances it).
@@ -164,9 +169,15 @@ class Vehicle:
         samples stamped in the future and flies, at each tick, the one stamped nearest to it, propagated with its
         velocity and acceleration over at most half a streaming period. So this script's own latency (up to
         ``lead_s`` of simulated time) does not change what the vehicle flies. On arming the samples for the
-        first ``lead_s`` go out at once.
+        first ``lead_s`` go out at once. At ``--speed max`` (20x and more) half a second of simulated time is
+        ~25 ms of this script's wall time: the margin for being scheduled late on a busy CPU.
         """
         self.case_t0_ms = None
+        # Only what this loop uses, at its own rate (as MAVSDK and QGC ask for their streams): at --speed max a
+        # script that has to parse the onboard profile's 100 Hz ATTITUDE and LOCAL_POSITION_NED falls behind
+        # the vehicle, and every setpoint it sends is late by its backlog.
+        for message_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
+            self.set_message_rate(message_id, rate_hz)
         period_ms = 1000.0 / rate_hz
         lead_ms = round(lead_s * 1000.0)
         deadline = time.monotonic() + timeout_s

@@ -30,6 +30,7 @@ _C = struct.Struct("<cHI")
 _R = struct.Struct("<cHqH")
 _J = struct.Struct("<cHqI")
 FLUSH_BYTES = 32 * 1024
+NICE = 10
 PIPE_BYTES = 1 << 20  # Linux's default pipe-max-size for unprivileged processes
 _HEAD = [struct.Struct(f"<{n}d") for n in range(8)]
 
@@ -194,6 +195,8 @@ def serve(path: str, stream: BinaryIO) -> int:
 def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # finish on EOF, not on the terminal's Ctrl-C
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the parent's close() (or its death) ends us via EOF
+    with contextlib.suppress(OSError):
+        os.nice(NICE)  # bulk work: a ground station sharing the CPU answers first; the 1 MB pipe absorbs the lag
     return serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=1 << 16))
 
 
