@@ -54,13 +54,14 @@ def others(cpu: int, pid: int = 0) -> set[int]:
 
 
 def plan_cpus(instances: int, cpus: set[int] | None = None) -> list[int | None]:
-    """One CPU per instance for its lockstep pair: the highest CPUs first (CPU 0 takes most interrupts),
-    never the lowest allowed one (left to the log writers and the GCS), cycling when instances outnumber them.
-    ``None`` for every instance with fewer than two CPUs or no pinning on this OS."""
+    """One CPU per instance for its lockstep pair: the highest CPUs first (CPU 0 takes most interrupts), so a
+    single vehicle leaves the lowest CPU to its log writers and the GCS, and more vehicles spread over all CPUs
+    (cycling when they outnumber them). ``None`` for every instance with fewer than two CPUs or no pinning on
+    this OS."""
     if instances < 1:
         raise ValueError("instances must be >= 1")
     pool = sorted(allowed() if cpus is None else cpus)
     if len(pool) < 2 or (cpus is None and not available()):
         return [None] * instances
-    hot = pool[1:][::-1]
-    return [hot[i % len(hot)] for i in range(instances)]
+    order = pool[::-1]
+    return [order[i % len(order)] for i in range(instances)]

@@ -9,10 +9,11 @@ import pytest
 from sitl_common import cpus
 
 
-def test_plan_puts_pairs_on_the_highest_cpus_and_leaves_the_lowest_free() -> None:
+def test_plan_puts_pairs_on_the_highest_cpus_first_and_spreads_many_over_all() -> None:
     assert cpus.plan_cpus(1, {0, 1}) == [1]
-    assert cpus.plan_cpus(2, {0, 1}) == [1, 1]
-    assert cpus.plan_cpus(4, {0, 1, 2, 3}) == [3, 2, 1, 3]
+    assert cpus.plan_cpus(2, {0, 1}) == [1, 0]
+    assert cpus.plan_cpus(3, {0, 1}) == [1, 0, 1]
+    assert cpus.plan_cpus(5, {0, 1, 2, 3}) == [3, 2, 1, 0, 3]
     assert cpus.plan_cpus(2, {4, 6, 9}) == [9, 6]
 
 
