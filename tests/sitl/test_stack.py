@@ -68,9 +68,11 @@ def _released_states(flight_dir: Path) -> list[tuple[int, tuple[float, ...]]]:
 
 
 def test_lockstep_runs_are_bit_identical_at_any_speed(tmp_path: Path) -> None:
+    """At --speed max with simlink and fc sharing a CPU, and at --speed 4 placed by the kernel (busy-polling):
+    the same plant trajectory."""
     book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 6.0}}})
-    fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "fast", speed="max")
-    fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "slow", speed="4")
+    fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "fast", speed="max", pin=True)
+    fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "slow", speed="4", pin=False)
     fast, slow = _released_states(tmp_path / "fast"), _released_states(tmp_path / "slow")
     n = min(len(fast), len(slow))
     assert n >= 2900  # 6 s of case time at 500 exchanges per second
