@@ -1028,6 +1028,8 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
     sysid = args.system_id if args.system_id is not None else 1 + n
     if not 1 <= sysid <= 255:
         parser.error(f"--system-id {sysid}: must be in 1..255")
+    if args.cpu is not None and not cpus.available():
+        parser.error("--cpu: this OS does not let a process choose its CPUs")
     if args.cpu is not None and args.cpu not in cpus.allowed():
         parser.error(f"--cpu {args.cpu}: not a CPU this process may use (allowed: {sorted(cpus.allowed())})")
     sim = args.sim or ("127.0.0.1", 4560 + n)

@@ -476,6 +476,8 @@ _instance = _int_in(0, 254)
 
 
 def _cpu(text: str) -> int:
+    if not cpus.available():
+        raise argparse.ArgumentTypeError("this OS does not let a process choose its CPUs")
     allowed = sorted(cpus.allowed())
     try:
         value = int(text)
