@@ -163,7 +163,8 @@ class Vehicle:
             lead_s: float = 0.5, pre_arm_s: float = 0.3, timeout_s: float = 600.0) -> None:
         """Stream ``trajectory(t_case)`` from before arming to ``duration_s`` of case time, as PX4 wants it:
         setpoints first, then OFFBOARD, then arm. Setpoints are sent on the vehicle's simulated clock at
-        ``rate_hz`` (each telemetry message advances it).
+        ``rate_hz`` (each telemetry message advances it). It first asks this link for LOCAL_POSITION_NED and
+        ATTITUDE at ``rate_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL); they stay at that rate afterwards.
 
         Each sample is sent ``lead_s`` ahead of the vehicle's clock, stamped with the time it is for: fc queues
         samples stamped in the future and flies, at each tick, the one stamped nearest to it, propagated with its
