@@ -539,7 +539,9 @@ def _bind(host: str, port: int) -> socket.socket:
 
 
 def _warm_up(config: SimConfig, n_steps: int) -> None:
-    """Load the compiled kernel (numba cache) before listening, so the first exchange is not slow."""
+    """Load the compiled kernels (numba cache) before listening, so the first exchange is not slow, and check
+    they are today's code (``fast.verify``)."""
+    fast.verify()
     sim = Simulator(params=config.vehicle, physics_hz=config.physics.rate_hz, integrator=config.physics.integrator)
     sim.release()
     sim.advance((0.25, 0.0, 0.0, 0.0), n_steps)

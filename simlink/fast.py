@@ -103,3 +103,24 @@ def sensor_fields(
     under ``u_applied`` and disturbance ``d`` (zero when ``supported``: held before release or resting on the
     ground). The numbers of one state datagram (``plantlink.encode_state_fields`` packs them)."""
     return _sensor_fields(state, u_applied, d, damping, gravity_mps2, supported)
+
+
+def verify() -> None:
+    """Make sure the compiled kernels are today's code: numba keys each cache on the compiling module only, so
+    after an edit of ``simlink.plant``, ``sitl_common.plantlink`` or ``sitl_common.frames`` a cached kernel would
+    still run the old equations. Each kernel, compiled and in plain Python, must agree bit for bit on a probe;
+    if not, it is compiled afresh (and its cache rewritten). simlink calls this before it listens."""
+    x = tuple(0.1 * (i + 1) for i in range(12))
+    u = (10.0, 0.5, -0.3, 0.2)
+    d = (0.1, -0.2, 0.3, 0.01, -0.02, 0.03)
+    damping = (0.01, 0.01, 0.01, 0.15, 0.15, 0.06)
+    dist = np.tile(np.array(d), (5, 1))
+    probes = (
+        (_sensor_fields, lambda f: f(x, u, d, damping, 9.8, False)),
+        (_rk4_steps, lambda f: (f(x, u, damping, 9.8, 1e-3, dist, out := np.empty((2, 12))), out.tolist())),
+    )
+    for kernel, probe in probes:
+        if probe(kernel) != probe(kernel.py_func):
+            kernel.recompile()
+            if probe(kernel) != probe(kernel.py_func):
+                raise RuntimeError(f"simlink.fast: compiled {kernel.py_func.__name__} disagrees with its source")

@@ -60,6 +60,7 @@ class Cascade:
     the measured velocity in place of the ESO's z2."""
 
     def __init__(self, config: FcConfig) -> None:
+        k.warm_up()  # once per process: loads the compiled tick and checks it is today's code
         self._s = np.zeros(k.S_SIZE)  # the controller state (fc.control.kernel's layout)
         self._p = np.zeros(k.P_SIZE)
         # This tick's measurement (pos, vel, att, rates) and setpoint (pos, vel, acc, yaw, yaw rate), flat and

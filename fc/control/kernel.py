@@ -22,6 +22,7 @@ runs once per lockstep exchange, and as plain Python it was the largest single c
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -171,13 +172,41 @@ for _fn in (position.position_pd_core, position.invert_core, attitude.attitude_p
     register_jitable(_fn)  # plain Python when called from Python; compiled into ``tick``
 
 #: ``cascade_tick`` compiled (the first call compiles, or loads numba's on-disk cache). numba keys that cache
-#: on this file only: after editing the math modules it calls, remove ``fc/control/__pycache__/kernel*.nb*``
-#: (test_kernel's compiled-equals-plain test fails on a stale cache).
+#: on this file only; ``warm_up`` catches a cache older than the math modules it calls, and recompiles.
 tick = numba.njit(cache=True)(cascade_tick)
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) now, so the first real tick is not slow."""
+    """Compile (or load numba's cache) now, so the first real tick is on time; and make sure the compiled code is
+    today's: numba keys its cache on this file only, so after an edit of a math module it calls, the cached
+    kernel would be yesterday's equations. One tick compiled and one in plain Python must agree bit for bit;
+    if they do not, the kernel is compiled afresh (and the cache rewritten). Once per process."""
+    global _verified
+    if _verified:
+        return
+    for attempt in range(2):
+        out_jit, s_jit = _probe(tick)
+        out_py, s_py = _probe(cascade_tick)
+        if out_jit == out_py and np.array_equal(s_jit, s_py):
+            _verified = True
+            return
+        if attempt == 0:
+            tick.recompile()
+    raise RuntimeError("fc.control.kernel: the compiled cascade tick disagrees with its Python source")
+
+
+_verified = False
+
+
+def _probe(fn: Callable[..., tuple[float, ...]]) -> tuple[tuple[float, ...], np.ndarray]:
+    """Two ticks with every loop due on fixed non-trivial inputs (both branches of fal, the override)."""
     s = np.zeros(S_SIZE)
-    p = np.ones(P_SIZE)
-    tick(s, p, POS_DUE | ATT_DUE | OBS_DUE | OVERRIDE, 0.0, 0.0, 0.0, np.zeros(12), np.zeros(11))
+    p = np.linspace(0.5, 2.0, P_SIZE)
+    p[P_FEEDFORWARD] = p[P_ESO_ON] = 1.0
+    p[P_FILTERED] = 0.0
+    p[P_DELTA] = 0.01
+    meas = np.linspace(-0.3, 0.4, 12)
+    sp = np.linspace(0.2, -0.5, 11)
+    fn(s, p, POS_DUE | ATT_DUE | OBS_DUE | OVERRIDE, 9.0, 0.1, -0.1, meas, sp)
+    out = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.5, sp)
+    return out, s
