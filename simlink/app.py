@@ -232,6 +232,7 @@ class LinkServer:
                 if wait <= 0.0:
                     self._on_timeout(now)
                     continue
+            events = None
             if spin > 0.0:
                 # Bounded busy-poll, yielding the core to anything runnable: a reply usually comes within tens of
                 # microseconds, well below the wake-up latency of a blocking wait. Then block as usual.
@@ -240,34 +241,20 @@ class LinkServer:
                 while not events and monotonic() < end:
                     sched_yield()
                     events = poll0(0)
-                if events:
-                    if any(fd == wake_fd for fd, _ in events):
-                        self._drain_wake()
-                        continue
-                else:
+                if not events:
                     wait = now + wait - monotonic()
                     if wait <= 0.0:
                         continue
-                    ready = sel(rlist, [], [], wait)[0]
-                    if not ready:
-                        continue
-                    if wake in ready:
-                        self._drain_wake()
-                        continue
-            elif pending_send:  # a pacing wait: select's timeout has sub-millisecond resolution
-                ready = sel(rlist, [], [], wait)[0]
-                if not ready:
-                    continue
-                if wake in ready:
-                    self._drain_wake()
-                    continue
-            else:  # waiting for the reply until the resend deadline: poll (cheaper; rounds up to whole ms)
-                events = poll0(wait * 1e3)
+            if not events:
+                if pending_send:  # a pacing wait: select's timeout has sub-millisecond resolution
+                    events = [(r.fileno(), 0) for r in sel(rlist, [], [], wait)[0]]
+                else:  # waiting for the reply until the resend deadline: poll (cheaper; rounds up to whole ms)
+                    events = poll0(wait * 1e3)
                 if not events:
                     continue
-                if any(fd == wake_fd for fd, _ in events):
-                    self._drain_wake()
-                    continue
+            if any(fd == wake_fd for fd, _ in events):
+                self._drain_wake()
+                continue
             try:
                 data, addr = sock.recvfrom(_RECV_BYTES)
             except (BlockingIOError, InterruptedError):
