@@ -66,7 +66,6 @@ from fc.commander import (
     decode_custom_mode,
 )
 from fc.config import ConfigError, FcConfig, load_config
-from fc.control import kernel
 from fc.control.cascade import Cascade, Measurement, Setpoint
 from fc.log import FcLog
 from fc.mavlink import telemetry as tm
@@ -1060,7 +1059,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"fc: configuration error:\n{exc}", file=sys.stderr)
         return 2
-    kernel.warm_up()  # load (or compile) the cascade's kernel before the start line: the first tick is on time
     store = ParamStore(config)
     if opts.params_path is not None:
         try:

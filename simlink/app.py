@@ -532,8 +532,6 @@ def _warm_up(config: SimConfig, n_steps: int) -> None:
     sim = Simulator(params=config.vehicle, physics_hz=config.physics.rate_hz, integrator=config.physics.integrator)
     sim.release()
     sim.advance((0.25, 0.0, 0.0, 0.0), n_steps)
-    fast.sensor_fields(sim.state, sim.applied, (0.0,) * 6, damping=config.vehicle.damping(),
-                       gravity_mps2=config.vehicle.gravity_mps2, supported=False)
 
 
 def main(argv: list[str] | None = None) -> int:

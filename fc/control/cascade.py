@@ -178,7 +178,6 @@ class Cascade:
         s[k.S_Z1:k.S_Z1 + 6] = rates if self._filtered else outputs
         s[k.S_Z2:k.S_Z2 + 6] = rates
         s[k.S_Z3:k.S_Z3 + 6] = 0.0
-        s[k.S_E:k.S_E + 6] = 0.0
         s[k.S_LPF:k.S_LPF + 6] = rates
 
     def next_tick_us(self) -> int:

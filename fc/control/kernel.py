@@ -4,7 +4,7 @@
 ``tick(s, p, flags, thrust, phi_d, theta_d, meas, sp)``, which runs the due loops and the six observers on
 
 - ``s``, the controller state (float64, layout ``S_*`` below): observer states ``z1``, ``z2``, ``z3`` (six
-  channels x, y, z, roll, pitch, yaw each), the last observer errors, the unwrapped yaw, the attitude reference
+  channels x, y, z, roll, pitch, yaw each), the unwrapped yaw, the attitude reference
   and its rate feed-forward, ``u_raw``, ``u_clip`` and the normalised controls;
 - ``p``, the parameters (float64, layout ``P_*``), filled by ``Cascade.configure``;
 - ``flags`` (``POS_DUE | ATT_DUE | OBS_DUE | OVERRIDE``); with ``OVERRIDE``, (``thrust``, ``phi_d``,
@@ -39,13 +39,12 @@ S_Z1 = 8  # 6: observer z1 of x, y, z, roll, pitch, yaw
 S_Z2 = 14  # 6: z2
 S_Z3 = 20  # 6: z3 (the disturbance estimates)
 S_RECORD = 26  # s[:S_RECORD] is u_raw, u_clip, z1, z2, z3: the order of the onboard log's record (fc.log)
-S_E = 26  # 6: the last observer errors z1 - y
-S_PSI = 32  # the unwrapped yaw (rad)
-S_ATT_REF = 33  # 3: phi_d, theta_d, psi_d (rad)
-S_RATE_REF = 36  # 2: phi_d, theta_d rate feed-forward (rad/s)
-S_CTRL = 38  # 4: u_clip / u_M
-S_LPF = 42  # 6: low-passed velocities (filtered_velocity output)
-S_SIZE = 48
+S_PSI = 26  # the unwrapped yaw (rad)
+S_ATT_REF = 27  # 3: phi_d, theta_d, psi_d (rad)
+S_RATE_REF = 30  # 2: phi_d, theta_d rate feed-forward (rad/s)
+S_CTRL = 32  # 4: u_clip / u_M
+S_LPF = 36  # 6: low-passed velocities (filtered_velocity output)
+S_SIZE = 42
 
 # ---- parameter layout (p) --------------------------------------------------------------------------------
 P_KP_POS = 0  # 3
@@ -156,7 +155,7 @@ def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None
         outputs = (meas[0], meas[1], meas[2], phi, theta, psi)
     dt = p[P_DT_OBS]
     for i in range(6):
-        z1, z2, z3, e = eso.eso_step(
+        z1, z2, z3, _ = eso.eso_step(
             s[S_Z1 + i], s[S_Z2 + i], s[S_Z3 + i], outputs[i], known[i], dt,
             p[P_BETA], p[P_BETA + 1], p[P_BETA + 2], p[P_ALPHA], p[P_ALPHA + 1], p[P_ALPHA + 2], p[P_DELTA],
             p[P_FAL_SLOPE], p[P_FAL_SLOPE + 1], p[P_FAL_SLOPE + 2], p[P_DAMPING + i], p[P_TAU], filtered,
@@ -164,7 +163,6 @@ def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None
         s[S_Z1 + i] = z1
         s[S_Z2 + i] = z2
         s[S_Z3 + i] = z3
-        s[S_E + i] = e
 
 
 for _fn in (position.position_pd_core, position.invert_core, attitude.attitude_pd_core, attitude.clip,
