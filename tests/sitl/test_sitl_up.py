@@ -6,6 +6,8 @@ import os
 import re
 import signal
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -15,20 +17,34 @@ from gcs_scripts.launch import Child
 pytestmark = pytest.mark.sitl
 
 
+@contextmanager
+def _sitl_up(*args: str, timeout_s: float = 60.0) -> Iterator[Child]:
+    """``sitl up ARGS`` running (its "running" line seen); killed on the way out if the test left it alive."""
+    child = Child("sitl up", [sys.executable, "-m", "gcs_scripts.cli", "up", *args])
+    try:
+        child.wait_line(re.compile("running"), timeout_s=timeout_s)
+        yield child
+    finally:
+        if child.proc.poll() is None:
+            child.proc.kill()
+            child.proc.wait()
+
+
+def _ctrl_c(child: Child) -> int:
+    child.proc.send_signal(signal.SIGINT)
+    return child.proc.wait(timeout=30)
+
+
 @pytest.mark.parametrize("kill", ["ctrl_c", "child_dies"])
 def test_sitl_up(tmp_path: Path, kill: str) -> None:
-    child = Child("sitl up", [sys.executable, "-m", "gcs_scripts.cli", "up", "--speed", "max",
-                               "--log-dir", str(tmp_path)])
-    proc = child.proc
-    try:
-        child.wait_line(re.compile("running"), timeout_s=60)
+    with _sitl_up("--speed", "max", "--log-dir", str(tmp_path)) as child:
+        proc = child.proc
         text = child.text()
         assert "simlink udp 127.0.0.1:4560" in text and "18570" in text and "14580" in text, text
         pids = [int(p) for p in re.findall(r"pid (\d+)", text)]
         assert len(pids) == 2
         if kill == "ctrl_c":
-            proc.send_signal(signal.SIGINT)
-            assert proc.wait(timeout=30) == 0
+            assert _ctrl_c(child) == 0
             for pid in pids:  # both children are gone
                 with pytest.raises(ProcessLookupError):
                     os.kill(pid, 0)
@@ -38,43 +54,23 @@ def test_sitl_up(tmp_path: Path, kill: str) -> None:
             assert proc.wait(timeout=30) != 0
             with pytest.raises(ProcessLookupError):
                 os.kill(pids[0], 0)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
 
 
 def test_sitl_up_many_vehicles_have_their_own_ids_and_ports(tmp_path: Path) -> None:
     from gcs_scripts.client import Vehicle
 
     listeners = [Vehicle(f"udpin:127.0.0.1:{14540 + i}") for i in range(2)]
-    child = Child("sitl up", [sys.executable, "-m", "gcs_scripts.cli", "up", "--instances", "2", "--speed", "max"])
     try:
-        child.wait_line(re.compile("running"), timeout_s=90)
-        text = child.text()
-        assert "vehicle 1: system id 2; simlink udp 127.0.0.1:4561" in text and "18571" in text, text
-        for i, listener in enumerate(listeners):
-            hb = listener.wait_heartbeat(timeout_s=30)
-            assert hb.get_srcSystem() == 1 + i
-        child.proc.send_signal(signal.SIGINT)
-        assert child.proc.wait(timeout=30) == 0
+        with _sitl_up("--instances", "2", "--speed", "max", timeout_s=90) as child:
+            text = child.text()
+            assert "vehicle 1: system id 2; simlink udp 127.0.0.1:4561" in text and "18571" in text, text
+            for i, listener in enumerate(listeners):
+                hb = listener.wait_heartbeat(timeout_s=30)
+                assert hb.get_srcSystem() == 1 + i
+            assert _ctrl_c(child) == 0
     finally:
-        if child.proc.poll() is None:
-            child.proc.kill()
-            child.proc.wait()
         for listener in listeners:
             listener.close()
-
-
-def _cpus_allowed(pid: int) -> set[int]:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("Cpus_allowed_list:"):
-            out: set[int] = set()
-            for part in line.split(":", 1)[1].strip().split(","):
-                lo, _, hi = part.partition("-")
-                out.update(range(int(lo), int(hi or lo) + 1))
-            return out
-    raise AssertionError(f"no Cpus_allowed_list for {pid}")
 
 
 def _children(pid: int) -> list[int]:
@@ -85,11 +81,8 @@ def _children(pid: int) -> list[int]:
                     reason="CPU placement needs Linux and two CPUs")
 @pytest.mark.parametrize("pin", [True, False])
 def test_sitl_up_puts_simlink_and_fc_on_one_cpu_and_their_log_writers_elsewhere(tmp_path: Path, pin: bool) -> None:
-    argv = [sys.executable, "-m", "gcs_scripts.cli", "up", "--speed", "max", "--log-dir", str(tmp_path)]
-    child = Child("sitl up", argv + ([] if pin else ["--no-pin"]))
     everything = set(os.sched_getaffinity(0))
-    try:
-        child.wait_line(re.compile("running"), timeout_s=60)
+    with _sitl_up("--speed", "max", "--log-dir", str(tmp_path), *([] if pin else ["--no-pin"])) as child:
         text = child.text()
         sim_pid, fc_pid = (int(p) for p in re.findall(r"pid (\d+)", text))
         writers = _children(sim_pid) + _children(fc_pid)
@@ -97,19 +90,14 @@ def test_sitl_up_puts_simlink_and_fc_on_one_cpu_and_their_log_writers_elsewhere(
         if pin:
             hot = max(everything)
             assert f"(both on CPU {hot})" in text, text
-            assert _cpus_allowed(sim_pid) == _cpus_allowed(fc_pid) == {hot}
+            assert os.sched_getaffinity(sim_pid) == os.sched_getaffinity(fc_pid) == {hot}
             for pid in writers:
-                assert _cpus_allowed(pid) == everything - {hot}
+                assert os.sched_getaffinity(pid) == everything - {hot}
         else:
             assert "both on CPU" not in text
             for pid in (sim_pid, fc_pid, *writers):
-                assert _cpus_allowed(pid) == everything
-        child.proc.send_signal(signal.SIGINT)
-        assert child.proc.wait(timeout=30) == 0
-    finally:
-        if child.proc.poll() is None:
-            child.proc.kill()
-            child.proc.wait()
+                assert os.sched_getaffinity(pid) == everything
+        assert _ctrl_c(child) == 0
 
 
 @pytest.mark.parametrize("module", ["simlink", "fc"])
