@@ -79,9 +79,10 @@ _NAN = math.nan
 
 
 MAX_PENDING = 256  # queued future samples kept at most (5 s of a 50 Hz stream)
-# A setpoint stamp from 60 s behind to 1 s ahead of fc's clock is on that clock; any other means "now".
+# A setpoint stamp from 60 s behind to 5 s ahead of fc's clock is on that clock; any other means "now" (MAVSDK
+# stamps with the host's uptime, hours away). 5 s leaves room for a script streaming 2 s ahead (gcs_scripts).
 STAMP_BEHIND_US = 60_000_000
-STAMP_AHEAD_US = 1_000_000
+STAMP_AHEAD_US = 5_000_000
 
 
 class SetpointError(ValueError):

@@ -11,6 +11,7 @@ trajectory is sampled on the vehicle's simulated clock, never on the wall clock.
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from collections.abc import Callable
@@ -160,7 +161,7 @@ class Vehicle:
         return (self.time_boot_ms - self.case_t0_ms) * 1e-3
 
     def fly(self, trajectory: Callable[[float], Setpoint], *, duration_s: float, rate_hz: float = 50.0,
-            lead_s: float = 0.5, pre_arm_s: float = 0.3, timeout_s: float = 600.0) -> None:
+            lead_s: float = 2.0, pre_arm_s: float = 0.3, timeout_s: float = 600.0) -> None:
         """Stream ``trajectory(t_case)`` from before arming to ``duration_s`` of case time, as PX4 wants it:
         setpoints first, then OFFBOARD, then arm. Setpoints are sent on the vehicle's simulated clock at
         ``rate_hz`` (each telemetry message advances it). It first asks this link for LOCAL_POSITION_NED and
@@ -170,9 +171,23 @@ class Vehicle:
         samples stamped in the future and flies, at each tick, the one stamped nearest to it, propagated with its
         velocity and acceleration over at most half a streaming period. So this script's own latency (up to
         ``lead_s`` of simulated time) does not change what the vehicle flies. On arming the samples for the
-        first ``lead_s`` go out at once. At ``--speed max`` (20x and more) half a second of simulated time is
-        ~25 ms of this script's wall time: the margin for being scheduled late on a busy CPU.
+        first ``lead_s`` go out at once. At ``--speed max`` (20x and more) 2 s of simulated time are ~90 ms of
+        this script's wall time: the margin for being stalled (measured: with 0.5 s, one 30 ms stall of this
+        process took the helix's RMS error from 0.016 to 0.23 m). For the same reason the cyclic garbage
+        collector leaves the objects that existed before the flight alone while it streams (``gc.freeze``): in a
+        big process (a pytest session) one full collection took 87 ms.
         """
+        frozen_before = gc.get_freeze_count() > 0
+        gc.freeze()
+        try:
+            self._fly(trajectory, duration_s=duration_s, rate_hz=rate_hz, lead_s=lead_s, pre_arm_s=pre_arm_s,
+                      timeout_s=timeout_s)
+        finally:
+            if not frozen_before:  # the caller's own frozen objects stay frozen
+                gc.unfreeze()
+
+    def _fly(self, trajectory: Callable[[float], Setpoint], *, duration_s: float, rate_hz: float, lead_s: float,
+             pre_arm_s: float, timeout_s: float) -> None:
         self.case_t0_ms = None
         # Only what this loop uses, at its own rate (as MAVSDK and QGC ask for their streams): at --speed max a
         # script that has to parse the onboard profile's 100 Hz ATTITUDE and LOCAL_POSITION_NED falls behind

@@ -307,4 +307,6 @@ def test_a_stamp_off_the_vehicle_clock_means_now() -> None:
     now = 3_000_000
     assert sample(POS, now_us=now, time_boot_ms=6_720_035).stamp_us == now
     assert sample(POS, now_us=now, time_boot_ms=3_500).stamp_us == 3_500_000  # 0.5 s ahead: on our clock
+    assert sample(POS, now_us=now, time_boot_ms=7_900).stamp_us == 7_900_000  # 4.9 s ahead: still on it
+    assert sample(POS, now_us=now, time_boot_ms=8_100).stamp_us == now  # 5.1 s ahead: not our clock
     assert sample(POS, now_us=now, time_boot_ms=2_000).stamp_us == 2_000_000  # 1 s old: on our clock
