@@ -39,8 +39,7 @@ from simlink import fast
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
 from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
-from simlink.sim import Simulator
-from simlink.world import apply_ground
+from simlink.world.pipeline import World
 from sitl_common import cpus, plantlink
 from sitl_common.config import ConfigError
 from sitl_common.logwriter import AsyncMcapLog
@@ -60,10 +59,13 @@ STATE_FORMAT = RecordFormat(
         ("case_t_us", "int"),  # the Simulator's case time (0 until release)
         ("released", "int"),
         ("landed", "int"),  # ground plane: sitting on the ground (always 0 without ground)
-        ("state", 12),  # paper frame (ENU, ZYX Euler): x y z phi theta psi vx vy vz phi' theta' psi'
-        ("d", 6),  # injected disturbance at case_t_us (zeros while held)
+        ("state", 12),  # the true state, paper frame (ENU, ZYX Euler): x y z phi theta psi vx vy vz phi' theta' psi'
+        ("d", 6),  # injected disturbance at case_t_us (zeros while held; the wind is logged apart)
         ("controls", 4),  # normalised controls received for t_us
-        ("applied", 4),  # u_M tanh(control) applied over [t_us, t_us + period) (zeros while held)
+        ("applied", 4),  # inputs applied over the last physics step of [t_us, t_us + period) (zeros while held)
+        ("meas", 12),  # what fc was sent for t_us (the world's sensors; = state in the ideal world)
+        ("wind", 3),  # the wind velocity at t_us, ENU m/s
+        ("dropped", "int"),  # 1: this measurement was dropped (the previous one repeated)
     ],
     exact=True,
 )
@@ -102,12 +104,14 @@ class LinkServer:
         self.n_steps = config.exchange_steps()
         link = config.link
         self.period_us = 1_000_000 // link.exchange_hz
-        self.sim = Simulator(
+        self.sim = World(
             params=config.vehicle,
+            world=scenario.world,
             initial_state=scenario.initial_state,
             disturbance=Disturbance(scenario.disturbance),
             physics_hz=config.physics.rate_hz,
-            integrator=config.physics.integrator,
+            exchange_hz=link.exchange_hz,
+            ground=scenario.ground,
         )
         self.lockstep = Lockstep(
             period_us=self.period_us,
@@ -129,8 +133,7 @@ class LinkServer:
         self.quiet = quiet
         self.err = sys.stderr if err is None else err
         self.peer: Any = None
-        self.ground = scenario.ground
-        self.landed = self.ground and scenario.initial_state[2] <= 0.0
+        self.landed = self.sim.landed
         self.stopping = False
         self.bad_datagrams = 0
         self.other_frames = 0
@@ -138,9 +141,8 @@ class LinkServer:
         self.recv_errors = 0
         self.send_errors = 0
         self.peer_changes = 0
-        self._damping = config.vehicle.damping()
+        self._damping = self.sim.damping
         self._gravity = config.vehicle.gravity_mps2
-        self._has_disturbance = bool(scenario.disturbance)
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
@@ -287,39 +289,36 @@ class LinkServer:
                         self.stopping = True
 
     def _exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
-        """Controls for state t_us accepted: (release,) log, integrate one period, ground, encode state(t+T)."""
+        """Controls for state t_us accepted: (release,) one world exchange (integrate one period, contact,
+        sensors), log, encode the measurement of t + T."""
         sim = self.sim
         if armed and not sim.released:
-            sim.release()
+            sim.release(controls)
             self._event("released", "vehicle released: case time 0", t_us=t_us)
-        released = sim.released
         if self.log is not None:
-            case_t = sim.t_us
-            if released:
-                d = sim.disturbance(case_t * 1e-6)
-                applied = sim.applied_inputs(controls)
-            else:
-                d, applied = _ZERO6, _ZERO4
-            self.log.write_record(
-                self._state_ch, t_us * 1000, (t_us, case_t, released, self.landed, *sim.state, *d, *controls, *applied)
-            )
-        sim.advance(controls, self.n_steps)
-        if released and self.ground:
-            d_z = sim.disturbance(sim.t_us * 1e-6)[2] if self._has_disturbance else 0.0
-            sim.state, landed = apply_ground(sim.state, sim.applied, params=sim.params, disturbance_z=d_z)
-            if landed != self.landed:
-                self.landed = landed
-                self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
+            case_t, released, landed = sim.t_us, sim.released, self.landed
+            before = (*sim.state, *sim.injected())
+            seen = (*sim.measurement, *sim.wind_now(), int(sim.dropped))
+            sim.exchange(controls, armed)
+            applied = sim.applied if released else _ZERO4
+            self.log.write_record(self._state_ch, t_us * 1000,
+                                  (t_us, case_t, released, landed, *before, *controls, *applied, *seen))
+        else:
+            sim.exchange(controls, armed)
+        landed = sim.landed
+        if landed != self.landed:
+            self.landed = landed
+            self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
         self._state_bytes = self._encode(t_us + self.period_us)
 
     def _encode(self, t_us: int) -> bytes:
         sim = self.sim
         # Held before release, or sitting on the ground, the support carries the weight: no acceleration.
         supported = not sim.released or self.landed
-        d = sim.disturbance(sim.t_us * 1e-6) if self._has_disturbance and not supported else _ZERO6
-        fields = fast.sensor_fields(sim.state, sim.applied, d, damping=self._damping, gravity_mps2=self._gravity,
-                                    supported=supported)
-        return plantlink.encode_state_fields(self.encoder, t_us, fields)
+        d = _ZERO6 if supported else sim.environment()
+        fields = fast.measured_fields(sim.measurement, sim.state, sim.applied, d, damping=self._damping,
+                                      gravity_mps2=self._gravity, supported=supported)
+        return plantlink.encode_state_fields(self.encoder, t_us, fields, sim.dropped)
 
     # --- rare paths ----------------------------------------------------------------------------------------
 
@@ -493,6 +492,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="plant YAML over simlink/defaults.yaml")
     p.add_argument("--scenario", metavar="FILE",
                    help="scenario YAML: initial_position_m [x,y,z] (ENU), initial_yaw_deg, disturbance [...], ground")
+    p.add_argument("--world", metavar="NAME|FILE", default=None,
+                   help="the world under the scenario: a named world (simlink/worlds: ideal, mocap, rtk, realistic) "
+                        "or a world YAML; the scenario's own world: keys lay over it (default: ideal)")
     p.add_argument("--instance", type=_instance, default=0, metavar="N", help="vehicle instance: port 4560+N")
     p.add_argument("--bind", type=parse_bind, metavar="HOST:PORT",
                    help="UDP address to serve on (default 127.0.0.1:4560+N; port 0 = any free port)")
@@ -529,9 +531,8 @@ def _warm_up(config: SimConfig, n_steps: int) -> None:
     """Load the compiled kernels (numba cache) before listening, so the first exchange is not slow, and check
     they are today's code (``fast.verify``)."""
     fast.verify()
-    sim = Simulator(params=config.vehicle, physics_hz=config.physics.rate_hz, integrator=config.physics.integrator)
-    sim.release()
-    sim.advance((0.25, 0.0, 0.0, 0.0), n_steps)
+    sim = World(params=config.vehicle, physics_hz=config.physics.rate_hz, exchange_hz=config.link.exchange_hz)
+    sim.exchange((0.25, 0.0, 0.0, 0.0), True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -541,7 +542,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = load_config(args.config, overrides=overrides)
         n_steps = config.exchange_steps()
-        scenario = load_scenario(args.scenario)
+        scenario = load_scenario(args.scenario, world=args.world)
+        if config.physics.integrator != "rk4":
+            raise ConfigError(f"physics.integrator = {config.physics.integrator!r}: the plant process integrates "
+                              "with rk4 (the compiled world pipeline); euler is simlink.sim.Simulator's only")
     except ConfigError as exc:
         print(f"simlink: configuration error:\n{exc}", file=err)
         return 2

@@ -16,6 +16,7 @@ from pydantic.dataclasses import dataclass
 
 from simlink.disturbance import Component
 from simlink.plant import VehicleParams
+from simlink.world.config import WorldConfig, world_layer
 from sitl_common.config import ConfigError, load_layers, package_yaml
 
 _CFG = ConfigDict(extra="forbid")
@@ -76,12 +77,14 @@ class Scenario:
     """What the plant process flies: the vehicle starts at rest at ``initial_position_m`` (ENU, m) with yaw
     ``initial_yaw_deg`` and level attitude; ``disturbance`` components act in case time (as in
     ``gcs_scripts/cases.yaml``); ``ground`` adds the ground plane z >= 0 (``simlink.world``). The paper's cases
-    fly without ground (the default)."""
+    fly without ground (the default). ``world``: sensors, actuators, wind, rotor drag, model mismatch, compute
+    delay (``simlink.world.config``; the default is the ideal world)."""
 
     initial_position_m: tuple[_Coord, _Coord, _Coord] = (0.0, 0.0, 0.0)
     initial_yaw_deg: Annotated[float, Strict(), Field(ge=-360.0, le=360.0, description="deg")] = 0.0
     disturbance: tuple[Component, ...] = ()
     ground: Annotated[bool, Strict()] = False
+    world: WorldConfig = WorldConfig()
 
     @model_validator(mode="after")
     def _above_ground(self) -> Scenario:
@@ -111,6 +114,10 @@ def load_config(path: str | Path | None = None, *, overrides: dict[str, Any] | N
     return load_layers(_ADAPTER, defaults_dict(), path, overrides)
 
 
-def load_scenario(path: str | Path | None = None, *, overrides: dict[str, Any] | None = None) -> Scenario:
-    """``Scenario``'s defaults (origin, yaw 0, no disturbance, no ground), then the YAML at ``path``, validated."""
-    return load_layers(_SCENARIO, {}, path, overrides)
+def load_scenario(path: str | Path | None = None, *, overrides: dict[str, Any] | None = None,
+                  world: str | Path | None = None) -> Scenario:
+    """``Scenario``'s defaults (origin, yaw 0, no disturbance, no ground, the ideal world), then the named world
+    (``world``: a name from ``simlink/worlds/`` or a world YAML) as the ``world`` key, then the YAML at ``path``,
+    then ``overrides``; validated."""
+    base = {"world": world_layer(world)} if world is not None else {}
+    return load_layers(_SCENARIO, base, path, overrides)

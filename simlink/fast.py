@@ -105,6 +105,32 @@ def sensor_fields(
     return _sensor_fields(state, u_applied, d, damping, gravity_mps2, supported)
 
 
+@numba.njit(cache=True)
+def _measured_fields(meas, x, u, d, damping, gravity, supported):
+    if supported:
+        accel = (0.0, 0.0, 0.0)
+    else:
+        k = _derivative(x, u, d, damping, gravity)
+        accel = (k[6], k[7], k[8])
+    return plantlink.state_fields(meas, accel, gravity)
+
+
+def measured_fields(
+    measured: tuple[float, ...],
+    truth: tuple[float, ...],
+    u_applied: tuple[float, float, float, float],
+    d: tuple[float, ...],
+    *,
+    damping: tuple[float, ...],
+    gravity_mps2: float,
+    supported: bool,
+) -> tuple[float, ...]:
+    """``plantlink.state_fields`` of the ``measured`` 12-state (what the sensors report), with the IMU's
+    acceleration from the true state's derivative under ``u_applied`` and the environment ``d`` (zero when
+    ``supported``), compiled. The numbers of one state datagram of the world pipeline."""
+    return _measured_fields(measured, truth, u_applied, d, damping, gravity_mps2, supported)
+
+
 def verify() -> None:
     """Make sure the compiled kernels are today's code: numba keys each cache on the compiling module only, so
     after an edit of ``simlink.plant``, ``sitl_common.plantlink`` or ``sitl_common.frames`` a cached kernel would
@@ -117,6 +143,7 @@ def verify() -> None:
     dist = np.tile(np.array(d), (5, 1))
     probes = (
         (_sensor_fields, lambda f: f(x, u, d, damping, 9.8, False)),
+        (_measured_fields, lambda f: f(tuple(v * 1.01 for v in x), x, u, d, damping, 9.8, False)),
         (_rk4_steps, lambda f: (f(x, u, damping, 9.8, 1e-3, dist, out := np.empty((2, 12))), out.tolist())),
     )
     for kernel, probe in probes:

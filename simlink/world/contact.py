@@ -40,13 +40,22 @@ def apply_ground(
     ``disturbance_z`` the injected vertical disturbance (m/s^2) at this instant; only ``params.gravity_mps2``
     is used. ``new_state`` is ``state`` itself when the ground does not act.
     """
+    acts, landed, new = ground_core(state, applied_inputs[0], params.gravity_mps2, disturbance_z)
+    return (new if acts else state), landed
+
+
+def ground_core(state, u1_mps2, gravity_mps2, disturbance_z):
+    """Positional, plain-float form of ``apply_ground`` (``simlink.world.kernel`` compiles this very source):
+    ``(acts, landed, new_state)``; ``new_state`` is only meaningful when ``acts``."""
     if state[2] > 0.0:
-        return state, False
+        return False, False, state
     phi = state[3]
     theta = state[4]
-    net_up = applied_inputs[0] * math.cos(phi) * math.cos(theta) - params.gravity_mps2 + disturbance_z
+    net_up = u1_mps2 * math.cos(phi) * math.cos(theta) - gravity_mps2 + disturbance_z
     if net_up <= 0.0:
-        return (state[0], state[1], 0.0, 0.0, 0.0, state[5], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), True
+        return True, True, (state[0], state[1], 0.0, 0.0, 0.0, state[5], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     if state[2] == 0.0 and state[8] >= 0.0:
-        return state, False
-    return (*state[:2], 0.0, *state[3:8], max(state[8], 0.0), *state[9:]), False
+        return False, False, state
+    vz = state[8] if state[8] > 0.0 else 0.0
+    return True, False, (state[0], state[1], 0.0, state[3], state[4], state[5], state[6], state[7], vz, state[9],
+                         state[10], state[11])

@@ -1,0 +1,180 @@
+"""One lockstep exchange of the world, compiled (numba), from the same model functions as the pure pieces.
+
+Per physics step of ``h``: actuators (``simlink.world.actuators.lag_step`` per control, then ``u_M tanh`` and the
+mass / inertia mismatch), environment (the additive disturbance and the wind's drag on the air-relative
+velocity, ``damping * (w - v) = -damping v + damping w``: the wind enters as the acceleration ``damping * w``
+beside the disturbance), RK4 of the rigid body (``simlink.plant.derivative_kernel``), the true state into the
+delay line. Then once per exchange: contact (``simlink.world.contact.ground_core``) and sensors
+(``simlink.world.sensors.measure_core`` on the state ``delay_steps`` old).
+
+Arrays: ``x`` (12) the true state; ``act`` (4) the actuator states; ``p`` the parameters (``P_*``); ``dist``
+(2 n + 1, 6) the disturbance at every RK4 stage time; ``wind`` (n + 1, 3) the wind at every step instant
+(linear in between); ``hist`` (R, 12) the delay line; ``iv`` (``I_*``) integer state; ``noise`` (25) this
+sample's row; ``walk`` (12) the bias walk; ``meas`` (12) the measurement (kept when dropped); ``applied`` (4)
+the inputs applied over the last step; ``env`` (n or 0, 6) the injected disturbance at each step start (recorded if it
+has rows; the wind is logged apart); ``out`` (n, 12) the state at each step start.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba.extending import register_jitable
+
+from simlink.fast import _derivative
+from simlink.world.actuators import lag_step
+from simlink.world.contact import ground_core
+from simlink.world.sensors import measure_core
+
+P_BOUNDS = 0  # 4: u_M per control
+P_IN_SCALE = 4  # 4: 1 / mass_scale, 1 / inertia_scale (x3)
+P_DAMPING = 8  # 6: the plant's true linear damping (1/s)
+P_GRAVITY = 14
+P_H = 15
+P_DECAY = 16  # 4: exp(-h / tau)
+P_MAX_STEP = 20  # 4: rate limit * h
+P_SIGMA = 24  # 12
+P_BIAS = 36  # 12
+P_WALK = 48  # 12: bias_walk_sigma sqrt(T)
+P_DROPOUT = 60
+P_GROUND = 61  # 0/1
+P_SIZE = 62
+
+I_HEAD = 0  # the delay line's newest row
+I_DELAY = 1  # delay_steps
+I_LANDED = 2
+I_DROPPED = 3
+I_SIZE = 4
+
+for _fn in (lag_step, ground_core, measure_core):
+    register_jitable(_fn)
+
+
+def world_exchange(x, act, ctrl, p, dist, wind, hist, iv, noise, walk, meas, applied, env, out):
+    """Advance ``out.shape[0]`` physics steps with the command ``ctrl`` held, then contact and one sample."""
+    n = out.shape[0]
+    R = hist.shape[0]
+    h = p[P_H]
+    half = 0.5 * h
+    sixth = h / 6.0
+    g = p[P_GRAVITY]
+    damping = (p[P_DAMPING], p[P_DAMPING + 1], p[P_DAMPING + 2], p[P_DAMPING + 3], p[P_DAMPING + 4],
+               p[P_DAMPING + 5])
+    D0 = damping[0]
+    D1 = damping[1]
+    D2 = damping[2]
+    record = env.shape[0] > 0
+    head = iv[I_HEAD]
+    xt = np.empty(12)
+    for k in range(n):
+        for i in range(12):
+            out[k, i] = x[i]
+        for i in range(4):
+            act[i] = lag_step(act[i], ctrl[i], p[P_DECAY + i], p[P_MAX_STEP + i])
+            applied[i] = p[P_BOUNDS + i] * math.tanh(act[i]) * p[P_IN_SCALE + i]
+        u = (applied[0], applied[1], applied[2], applied[3])
+        j = 2 * k
+        d0 = (dist[j, 0] + D0 * wind[k, 0], dist[j, 1] + D1 * wind[k, 1], dist[j, 2] + D2 * wind[k, 2],
+              dist[j, 3], dist[j, 4], dist[j, 5])
+        if record:
+            for i in range(6):
+                env[k, i] = dist[j, i]
+        j = 2 * k + 1
+        dm = (dist[j, 0] + D0 * 0.5 * (wind[k, 0] + wind[k + 1, 0]),
+              dist[j, 1] + D1 * 0.5 * (wind[k, 1] + wind[k + 1, 1]),
+              dist[j, 2] + D2 * 0.5 * (wind[k, 2] + wind[k + 1, 2]), dist[j, 3], dist[j, 4], dist[j, 5])
+        j = 2 * k + 2
+        d1 = (dist[j, 0] + D0 * wind[k + 1, 0], dist[j, 1] + D1 * wind[k + 1, 1], dist[j, 2] + D2 * wind[k + 1, 2],
+              dist[j, 3], dist[j, 4], dist[j, 5])
+        s = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
+        k1 = _derivative(s, u, d0, damping, g)
+        for i in range(12):
+            xt[i] = x[i] + half * k1[i]
+        k2 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
+                         u, dm, damping, g)
+        for i in range(12):
+            xt[i] = x[i] + half * k2[i]
+        k3 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
+                         u, dm, damping, g)
+        for i in range(12):
+            xt[i] = x[i] + h * k3[i]
+        k4 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
+                         u, d1, damping, g)
+        for i in range(12):
+            x[i] = x[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+        head = head + 1
+        if head == R:
+            head = 0
+        for i in range(12):
+            hist[head, i] = x[i]
+    iv[I_HEAD] = head
+    if p[P_GROUND] > 0.0:
+        dz = dist[2 * n, 2] + D2 * wind[n, 2]
+        s = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
+        acts, landed, new = ground_core(s, applied[0], g, dz)
+        iv[I_LANDED] = 1 if landed else 0
+        if acts:
+            for i in range(12):
+                x[i] = new[i]
+                hist[head, i] = new[i]
+    src = head - iv[I_DELAY]
+    while src < 0:
+        src += R
+    dropped = measure_core(hist[src], noise, walk, p[P_SIGMA:P_SIGMA + 12], p[P_BIAS:P_BIAS + 12],
+                           p[P_WALK:P_WALK + 12], p[P_DROPOUT], True, meas)
+    iv[I_DROPPED] = 1 if dropped else 0
+
+
+exchange = numba.njit(cache=True)(world_exchange)
+
+
+_verified = False
+
+
+def warm_up() -> None:
+    """``verify`` once per process (loads numba's cache: the first exchange is then on time)."""
+    global _verified
+    if not _verified:
+        verify()
+        _verified = True
+
+
+def verify() -> None:
+    """The compiled exchange must be today's source (numba caches per compiling module only: after an edit of
+    plant, actuators, contact or sensors a cached kernel would run the old models). Compiled and plain Python
+    must agree bit for bit on a probe with every model on; if not, recompile once; if still not, refuse."""
+    for attempt in range(2):
+        if _probe(exchange) == _probe(world_exchange):
+            return
+        if attempt == 0:
+            exchange.recompile()
+    raise RuntimeError("simlink.world.kernel: the compiled exchange disagrees with its Python source")
+
+
+def _probe(fn) -> list[float]:
+    n = 2
+    x = np.linspace(-0.2, 0.3, 12)
+    x[2] = -0.001  # touching the ground: contact acts
+    act = np.array([0.2, 0.01, -0.02, 0.03])
+    p = np.linspace(0.1, 0.9, P_SIZE)
+    p[P_BOUNDS:P_BOUNDS + 4] = (39.2, 1000.0, 1000.0, 1000.0)
+    p[P_GRAVITY] = 9.8
+    p[P_H] = 1e-3
+    p[P_MAX_STEP] = 1e-3
+    p[P_DROPOUT] = 0.01
+    p[P_GROUND] = 1.0
+    dist = np.linspace(-0.5, 0.5, (2 * n + 1) * 6).reshape(2 * n + 1, 6)
+    wind = np.linspace(3.0, 6.0, (n + 1) * 3).reshape(n + 1, 3)
+    hist = np.tile(x, (4, 1))
+    iv = np.array([0, 3, 0, 0], dtype=np.int64)
+    noise = np.linspace(-1.0, 1.0, 25)
+    noise[24] = 0.5
+    walk = np.zeros(12)
+    meas = np.zeros(12)
+    applied = np.zeros(4)
+    env = np.zeros((n, 6))
+    out = np.zeros((n, 12))
+    fn(x, act, (0.3, -0.1, 0.2, 0.05), p, dist, wind, hist, iv, noise, walk, meas, applied, env, out)
+    return [*x, *act, *hist.ravel(), *iv, *walk, *meas, *applied, *env.ravel(), *out.ravel()]

@@ -1,0 +1,242 @@
+"""The world pipeline: the one plant interface both the plant process and the in-process runner use.
+
+    actuators (lag, rate limit, tanh) -> environment (disturbance + wind, once per step) -> contact (ground)
+    -> sensors (what fc measures)
+
+``World`` holds the true rigid-body state, the state beyond it (actuator lags, the wind filters, the delay
+line, the bias walks, the compute-delay queue) and the seeded generators; one ``exchange(controls, armed)`` per
+lockstep period. The protocol is the lockstep's: fc is given ``measurement`` (of the state at ``t``), answers
+with controls, ``exchange`` applies them (after ``compute_delay_exchanges`` more exchanges) and integrates to
+``t + T``. The vehicle is held at its initial state, and case time does not run, until the first armed controls;
+the exchange they answer is case time 0.
+
+Randomness: ``numpy.random.SeedSequence(world.seed)`` spawns one generator per model (wind, sensors), each
+drawing in fixed-size blocks, so the noise depends only on the seed and on how many samples were taken: the same
+in-process as in SITL, at any speed.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from simlink.disturbance import Disturbance
+from simlink.plant import VehicleParams
+from simlink.world import kernel as wk
+from simlink.world.actuators import lag_coefficients
+from simlink.world.config import WorldConfig
+from simlink.world.sensors import Noise, measure_core, sensor_arrays
+from simlink.world.wind import Wind
+
+_WIND_BLOCK = 4096
+
+
+def true_damping(params: VehicleParams, world: WorldConfig) -> tuple[float, ...]:
+    """The plant's linear damping per channel (1/s) with the world's rotor drag and mismatch applied."""
+    mm, aero = world.mismatch, world.aero
+    m = params.mass_kg * mm.mass_scale
+    arm = params.arm_length_m
+    s = mm.drag_scale
+    return (
+        (params.drag_x_kgps * s + aero.rotor_drag_xy_kgps) / m,
+        (params.drag_y_kgps * s + aero.rotor_drag_xy_kgps) / m,
+        (params.drag_z_kgps * s + aero.rotor_drag_z_kgps) / m,
+        arm * params.drag_roll * s / (params.inertia_x_kgm2 * mm.inertia_scale),
+        arm * params.drag_pitch * s / (params.inertia_y_kgm2 * mm.inertia_scale),
+        arm * params.drag_yaw * s / (params.inertia_z_kgm2 * mm.inertia_scale),
+    )
+
+
+class World:
+    """One vehicle in its world. ``measurement`` is what fc is told now; ``state`` the truth."""
+
+    def __init__(
+        self,
+        *,
+        params: VehicleParams,
+        world: WorldConfig | None = None,
+        initial_state: tuple[float, ...] = (0.0,) * 12,
+        disturbance: Disturbance | None = None,
+        physics_hz: int = 1000,
+        exchange_hz: int = 500,
+        ground: bool = False,
+    ) -> None:
+        if len(initial_state) != 12:
+            raise ValueError(f"initial_state needs 12 entries, got {len(initial_state)}")
+        if 1_000_000 % physics_hz or physics_hz % exchange_hz:
+            raise ValueError(f"physics_hz={physics_hz} must divide 1e6 and be a multiple of exchange_hz="
+                             f"{exchange_hz}")
+        wk.warm_up()
+        self.params = params
+        self.world = world if world is not None else WorldConfig()
+        self.physics_hz = physics_hz
+        self.step_us = 1_000_000 // physics_hz
+        self.n_steps = physics_hz // exchange_hz
+        self.period_us = self.n_steps * self.step_us
+        h = 1.0 / physics_hz
+        self.h_s = h
+        self.initial_state = tuple(float(v) for v in initial_state)
+        self.ground = ground
+        self.disturbance = disturbance if disturbance is not None else Disturbance()
+        self.damping = true_damping(params, self.world)
+        w = self.world
+        p = np.zeros(wk.P_SIZE)
+        p[wk.P_BOUNDS:wk.P_BOUNDS + 4] = params.input_bounds
+        ms, js = w.mismatch.mass_scale, w.mismatch.inertia_scale
+        p[wk.P_IN_SCALE:wk.P_IN_SCALE + 4] = (1.0 / ms, 1.0 / js, 1.0 / js, 1.0 / js)
+        p[wk.P_DAMPING:wk.P_DAMPING + 6] = self.damping
+        p[wk.P_GRAVITY] = params.gravity_mps2
+        p[wk.P_H] = h
+        decay, max_step = lag_coefficients(w.actuators, h_s=h)
+        p[wk.P_DECAY:wk.P_DECAY + 4] = decay
+        p[wk.P_MAX_STEP:wk.P_MAX_STEP + 4] = max_step
+        sigma, bias, walk = sensor_arrays(w.sensors, period_s=self.period_us * 1e-6)
+        p[wk.P_SIGMA:wk.P_SIGMA + 12] = sigma
+        p[wk.P_BIAS:wk.P_BIAS + 12] = bias
+        p[wk.P_WALK:wk.P_WALK + 12] = walk
+        p[wk.P_DROPOUT] = w.sensors.dropout_prob
+        p[wk.P_GROUND] = float(ground)
+        self._p = p
+        self.wind = Wind(w.wind, h_s=h)
+        self.noise = Noise(random=w.sensors.random)
+        self._hist = np.zeros((w.sensors.delay_steps + 1, 12))
+        self._x = np.zeros(12)
+        self._act = np.zeros(4)
+        self._iv = np.zeros(wk.I_SIZE, dtype=np.int64)
+        self._walk = np.zeros(12)
+        self._meas = np.zeros(12)
+        self._applied = np.zeros(4)
+        self._no_env = np.zeros((0, 6))
+        self._zero_dist = np.zeros((2 * self.n_steps + 1, 6))
+        self._scratch = np.empty((self.n_steps, 12))
+        self._delay = w.compute_delay_exchanges
+        self._fifo: deque[tuple[float, float, float, float]] = deque()
+        self.reset()
+
+    # --- state ----------------------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Back to the initial state, unreleased, case time zero, every generator re-seeded."""
+        wind_seq, sensor_seq = np.random.SeedSequence(self.world.seed).spawn(2)
+        self.wind.reset(np.random.default_rng(wind_seq))
+        self.noise.reset(np.random.default_rng(sensor_seq))
+        self._x[:] = self.initial_state
+        self._hist[:] = self._x
+        self._act[:] = 0.0
+        self._walk[:] = 0.0
+        self._applied[:] = 0.0
+        self._iv[:] = 0
+        self._iv[wk.I_DELAY] = self.world.sensors.delay_steps
+        self._iv[wk.I_LANDED] = int(self.ground and self.initial_state[2] <= 0.0)
+        self._fifo.clear()
+        if self.wind.turbulent:
+            self._wind_block = self.wind.samples(_WIND_BLOCK)
+        else:
+            self._wind_block = np.tile(self.wind.mean, (self.n_steps + 1, 1))
+        self._wind_i = 0
+        self._last_dist = self._zero_dist
+        self.t_us = 0
+        self.released = False
+        self.dropped = False
+        # The held vehicle's measurement: sample 0, not committed until release.
+        p = self._p
+        measure_core(self._x, self.noise.row(), self._walk, p[wk.P_SIGMA:wk.P_SIGMA + 12], p[wk.P_BIAS:wk.P_BIAS + 12],
+                     p[wk.P_WALK:wk.P_WALK + 12], p[wk.P_DROPOUT], False, self._meas)
+        self.measurement = tuple(self._meas.tolist())
+
+    @property
+    def state(self) -> tuple[float, ...]:
+        """The true rigid-body state (paper frame, ``simlink.plant`` layout)."""
+        return tuple(self._x.tolist())
+
+    @property
+    def landed(self) -> bool:
+        return bool(self._iv[wk.I_LANDED])
+
+    @property
+    def applied(self) -> tuple[float, float, float, float]:
+        """The inputs applied over the last physics step (m/s^2, rad/s^2; zeros while held)."""
+        return tuple(self._applied.tolist())  # type: ignore[return-value]
+
+    @property
+    def actuator_state(self) -> tuple[float, float, float, float]:
+        return tuple(self._act.tolist())  # type: ignore[return-value]
+
+    def environment(self) -> tuple[float, ...]:
+        """The environment's acceleration (disturbance + wind drag) at the current instant, per channel."""
+        if not self.released:
+            return (0.0,) * 6
+        d = self._last_dist[2 * self.n_steps]
+        w = self._wind_block[self._wind_i]
+        D = self.damping
+        return (float(d[0] + D[0] * w[0]), float(d[1] + D[1] * w[1]), float(d[2] + D[2] * w[2]), float(d[3]),
+                float(d[4]), float(d[5]))
+
+    def injected(self) -> tuple[float, ...]:
+        """The scenario's injected disturbance (without the wind) at the current instant, per channel."""
+        if not self.released:
+            return (0.0,) * 6
+        return tuple(self._last_dist[2 * self.n_steps].tolist())
+
+    def wind_now(self) -> tuple[float, float, float]:
+        """The wind velocity (ENU, m/s) at the current instant."""
+        w = self._wind_block[self._wind_i]
+        return (float(w[0]), float(w[1]), float(w[2]))
+
+    # --- stepping -------------------------------------------------------------------------------------------
+
+    def release(self, controls: tuple[float, float, float, float]) -> None:
+        """Start the case with ``controls`` (the first armed command): the motors have been delivering it while
+        held, and it fills the compute-delay queue; the held measurement becomes sample 0."""
+        self.released = True
+        self._act[:] = controls
+        self._fifo.clear()
+        self._fifo.extend([controls] * self._delay)
+
+    def exchange(self, controls: tuple[float, float, float, float], armed: bool, *,
+                 out: np.ndarray | None = None, env: np.ndarray | None = None) -> None:
+        """The answer ``controls`` to the current measurement: release (if ``armed`` and not yet released),
+        apply (after the compute delay), integrate one period, contact, next measurement. ``out`` (n, 12), if
+        given, gets the true state at each physics step's start; ``env`` (n, 6) the injected disturbance there."""
+        if not self.released:
+            if not armed:
+                if out is not None:
+                    out[:] = self._x
+                return
+            self.release(controls)
+        if self._delay:
+            self._fifo.append(controls)
+            controls = self._fifo.popleft()
+        n = self.n_steps
+        t0_s = self.t_us * 1e-6
+        dist = self._dist(t0_s)
+        i = self._wind_i
+        wb = self._wind_block
+        if self.wind.turbulent:
+            if i + n >= wb.shape[0]:
+                wb = self._wind_block = np.concatenate([wb[i:], self.wind.samples(_WIND_BLOCK)])
+                i = 0
+            wind = wb[i:i + n + 1]
+            self._wind_i = i + n
+        else:
+            wind = wb
+        noise = self.noise
+        noise.advance()
+        wk.exchange(self._x, self._act, controls, self._p, dist, wind, self._hist, self._iv, noise.row(), self._walk,
+                   self._meas, self._applied, self._no_env if env is None else env,
+                   self._scratch if out is None else out)
+        self._last_dist = dist
+        self.t_us += self.period_us
+        self.dropped = bool(self._iv[wk.I_DROPPED])
+        self.measurement = tuple(self._meas.tolist())
+
+    def _dist(self, t0_s: float) -> np.ndarray:
+        """The disturbance at every RK4 stage time of the next exchange: evaluated once, here."""
+        n = self.n_steps
+        h = self.h_s
+        if not self.disturbance.active_between(t0_s, t0_s + n * h):
+            return self._zero_dist
+        half = 0.5 * h
+        fn = self.disturbance
+        return np.array([fn(t0_s + j * half) for j in range(2 * n + 1)])
