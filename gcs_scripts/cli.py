@@ -21,13 +21,18 @@ NO_PIN_HELP = ("leave CPU placement to the kernel (default: each vehicle's simli
                "writers and the ground station use the others; docs/sitl.md)")
 
 
+WORLD_HELP = ("the world: a name from simlink/worlds (ideal, mocap, rtk, realistic) or a world YAML "
+              "(sensors, actuators, wind, mismatch, delays; docs/world.md)")
+
+
 def _paper(args: argparse.Namespace) -> int:
     from gcs_scripts.paper import run_paper
     from gcs_scripts.report import evaluate
 
     metrics = run_paper(Path(args.out), mode="in-process" if args.in_process else "sitl",
                         cases=tuple(args.case or PAPER_CASES), fc_config=args.fc_config,
-                        sim_config=args.sim_config, cases_file=args.cases, speed=args.speed, pin=not args.no_pin)
+                        sim_config=args.sim_config, cases_file=args.cases, speed=args.speed, pin=not args.no_pin,
+                        world=args.world)
     rows = evaluate(metrics)
     met = sum(r["passed"] for r in rows)
     print(f"{met} of {len(rows)} checks passed; see {Path(args.out) / 'report.md'}")
@@ -38,7 +43,7 @@ def _up(args: argparse.Namespace) -> int:
     from gcs_scripts.launch import sitl_up
 
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
-                   pin=not args.no_pin)
+                   pin=not args.no_pin, world=args.world)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -67,12 +72,14 @@ def main(argv: list[str] | None = None) -> int:
     paper.add_argument("--fc-config", help="flight-controller YAML over fc/defaults.yaml")
     paper.add_argument("--sim-config", help="plant YAML over simlink/defaults.yaml")
     paper.add_argument("--cases", help="cases YAML over gcs_scripts/cases.yaml")
+    paper.add_argument("--world", default="ideal", help=WORLD_HELP + " (default: ideal, the paper's world)")
     paper.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
     paper.set_defaults(func=_paper)
     up = sub.add_parser("up", help="start simlink + fc (ground plane, landed at the origin)")
     up.add_argument("--instances", type=int, default=1)
     up.add_argument("--speed", default="1", help="1 = real time (default), max = as fast as possible")
     up.add_argument("--log-dir", help="write sim.mcap and fc.mcap per vehicle here")
+    up.add_argument("--world", default=None, help=WORLD_HELP + " (default: ideal)")
     up.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
     up.set_defaults(func=_up)
     log = sub.add_parser("log", help="record every MAVLink message received to MCAP")

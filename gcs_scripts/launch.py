@@ -103,6 +103,7 @@ class Stack:
     gcs_remote: str | None = None
     api_bind: int | None = None
     api_remote: str | None = None
+    world: str | None = None  # a named world or world YAML under the scenario (simlink --world)
     cpu: int | None = None  # both processes on this CPU, their log writers elsewhere (sitl_common/cpus.py)
     extra_sim_args: list[str] = field(default_factory=list)
     extra_fc_args: list[str] = field(default_factory=list)
@@ -120,6 +121,8 @@ class Stack:
             sim_argv += ["--config", str(self.sim_config)]
         if self.scenario:
             sim_argv += ["--scenario", str(self.scenario)]
+        if self.world:
+            sim_argv += ["--world", str(self.world)]
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             sim_argv += ["--log", str(self.log_dir / "sim.mcap")]
@@ -160,7 +163,8 @@ class Stack:
         self.stop()
 
 
-def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True) -> int:
+def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True,
+            world: str | None = None) -> int:
     """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies.
     ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``)."""
     stacks = []
@@ -179,7 +183,7 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     signal.signal(signal.SIGTERM, on_signal)
     try:
         for i in range(instances):
-            stack = Stack(instance=i, speed=speed, scenario=scenario,
+            stack = Stack(instance=i, speed=speed, scenario=scenario, world=world,
                           log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i])
             stack.start()
             stacks.append(stack)

@@ -13,6 +13,7 @@ from gcs_scripts.inprocess import run_case
 from gcs_scripts.metrics import METRICS
 from gcs_scripts.report import CONTROLLERS, LABELS, markdown, write_figures
 from gcs_scripts.trace import Trace
+from simlink.world.config import DEFAULT_WORLD, load_world, world_params
 
 NOTES = [
     "Notes on reading these numbers:",
@@ -41,13 +42,17 @@ def run_paper(
     speed: str = "max",
     pin: bool = True,
     progress: bool = True,
+    world: str = DEFAULT_WORLD,
 ) -> dict[str, Any]:
-    """Fly every case with both controllers (in-process, or through the SITL stack with the in-process
-    reference beside it); write metrics.json, report.md, figures and traces (and, for SITL, the logs)."""
+    """Fly every case with both controllers in ``world`` (a named world or a world YAML; in-process, or through
+    the SITL stack with the in-process reference beside it); write metrics.json, report.md, figures and traces
+    (and, for SITL, the logs)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "traces").mkdir(exist_ok=True)
     book = load_cases(cases_file)
-    metrics: dict[str, Any] = {"mode": mode, "cases": {}}
+    world_cfg = load_world(world)
+    metrics: dict[str, Any] = {"mode": mode, "world": str(world), "world_params": world_params(world_cfg),
+                               "cases": {}}
     reference: dict[str, Any] | None = {} if mode == "sitl" else None
     traces: dict[tuple[str, str], Trace] = {}
     total = len(cases) * len(CONTROLLERS)
@@ -63,16 +68,18 @@ def run_paper(
                 from gcs_scripts.sitl_flight import fly_case_sitl
 
                 trace = fly_case_sitl(book, name, eso=eso, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
-                                      speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin)
+                                      speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin,
+                                      world=world_cfg)
             else:
-                trace = run_case(book, name, eso=eso, fc_config=fc_config, sim_config=sim_config)
+                trace = run_case(book, name, eso=eso, fc_config=fc_config, sim_config=sim_config, world=world_cfg)
             wall = time.perf_counter() - t0
             assert trace is not None
             traces[(name, ctrl)] = trace
             trace.save(str(out_dir / "traces" / f"{name}_{ctrl}.npz"))
             metrics["cases"][name][ctrl] = METRICS[name](trace)
             if reference is not None:
-                ref_trace = run_case(book, name, eso=eso, fc_config=fc_config, sim_config=sim_config)
+                ref_trace = run_case(book, name, eso=eso, fc_config=fc_config, sim_config=sim_config,
+                                     world=world_cfg)
                 assert ref_trace is not None
                 reference[name][ctrl] = METRICS[name](ref_trace)
             done += 1

@@ -10,7 +10,8 @@ The stack is stopped after the test; its logs are in the test's ``tmp_path / "si
         assert sitl_vehicle.last["LOCAL_POSITION_NED"].z == pytest.approx(-2.0, abs=0.1)
 
 Mark a test with ``@pytest.mark.sitl_scenario(initial_position_m=[0, 0, 5], ground=False, speed="max")`` to
-change the world; ``fc_config`` (a mapping) overrides the flight controller's configuration.
+change the scenario; ``world="realistic"`` (a named world or world YAML, ``simlink/worlds``) puts the vehicle in
+another world; ``fc_config`` (a mapping) overrides the flight controller's configuration.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Veh
     options: dict[str, Any] = dict(marker.kwargs) if marker else {}
     speed = str(options.pop("speed", "max"))
     fc_overrides = options.pop("fc_config", None)
+    world_name = options.pop("world", None)
     world = {"initial_position_m": [0.0, 0.0, 0.0], "ground": True, **options}
     root = tmp_path / "sitl"
     root.mkdir(parents=True, exist_ok=True)
@@ -47,8 +49,8 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Veh
         fc_config = root / "fc.yaml"
         fc_config.write_text(yaml.safe_dump(fc_overrides), encoding="utf-8")
     vehicle = Vehicle("udpin:127.0.0.1:0")
-    stack = Stack(speed=speed, scenario=scenario, fc_config=fc_config, log_dir=root, sim_port=0, gcs_bind=0,
-                  api_bind=0, api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9")
+    stack = Stack(speed=speed, scenario=scenario, world=world_name, fc_config=fc_config, log_dir=root, sim_port=0,
+                  gcs_bind=0, api_bind=0, api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9")
     try:
         stack.start()
         vehicle.stack = stack  # type: ignore[attr-defined]

@@ -16,6 +16,7 @@ from gcs_scripts.record import GcsRecorder
 from gcs_scripts.trace import Trace
 from simlink.config import load_config as load_sim_config
 from simlink.disturbance import Component
+from simlink.world.config import WorldConfig, world_params
 from sitl_common import cpus
 from sitl_common.config import merge, read_yaml
 from sitl_common.cpus import plan_cpus
@@ -24,17 +25,23 @@ _COMPONENT = TypeAdapter(Component)
 
 
 def write_flight_files(book: CaseBook, name: str, *, eso: bool, flight_dir: Path,
-                       fc_config: str | Path | None = None) -> tuple[Path, Path]:
-    """The fc configuration (gains of the case, observer on/off) and simlink scenario for one flight."""
+                       fc_config: str | Path | None = None, world: WorldConfig | None = None,
+                       fc_overrides: dict | None = None) -> tuple[Path, Path]:
+    """The fc configuration (gains of the case, observer on/off) and simlink scenario (with its world: the
+    ideal one unless ``world``) for one flight."""
     flight_dir.mkdir(parents=True, exist_ok=True)
     case = book.cases[name]
     user = read_yaml(fc_config) if fc_config else {}
     fc_path = flight_dir / "fc.yaml"
-    fc_path.write_text(yaml.safe_dump(merge(user, book.controller_overrides(name, eso=eso))), encoding="utf-8")
+    overrides = book.controller_overrides(name, eso=eso)
+    if fc_overrides:
+        overrides = merge(overrides, fc_overrides)
+    fc_path.write_text(yaml.safe_dump(merge(user, overrides)), encoding="utf-8")
     scenario = {
         "initial_position_m": list(case.initial_position_m),
         "disturbance": [_COMPONENT.dump_python(c) for c in case.disturbance],
         "ground": False,
+        "world": world_params(world if world is not None else WorldConfig()),
     }
     scenario_path = flight_dir / "scenario.yaml"
     scenario_path.write_text(yaml.safe_dump(scenario), encoding="utf-8")
@@ -43,12 +50,14 @@ def write_flight_files(book: CaseBook, name: str, *, eso: bool, flight_dir: Path
 
 def fly_case_sitl(book: CaseBook, name: str, *, eso: bool, flight_dir: Path, speed: str = "max",
                   fc_config: str | Path | None = None, sim_config: str | Path | None = None,
-                  timeout_s: float = 600.0, pin: bool = True) -> Trace:
+                  timeout_s: float = 600.0, pin: bool = True, world: WorldConfig | None = None,
+                  fc_overrides: dict | None = None) -> Trace:
     """Start the stack for case ``name``, fly it from this process as a GCS would, stop, rebuild the trace.
 
     ``pin``: simlink + fc on one CPU and this process (the GCS) on the others for the flight
     (``sitl_common.cpus``); a no-op on a one-CPU machine."""
-    fc_path, scenario_path = write_flight_files(book, name, eso=eso, flight_dir=flight_dir, fc_config=fc_config)
+    fc_path, scenario_path = write_flight_files(book, name, eso=eso, flight_dir=flight_dir, fc_config=fc_config,
+                                                world=world, fc_overrides=fc_overrides)
     case = book.cases[name]
     recorder = GcsRecorder(flight_dir / "gcs.mcap")
     vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder)
