@@ -16,6 +16,8 @@ from gcs_scripts.launch import Stack
 from gcs_scripts.metrics import METRICS
 from gcs_scripts.report import agreement_tolerance
 from gcs_scripts.sitl_flight import fly_case_sitl
+from gcs_scripts.trace import Trace
+from simlink.world.config import load_world
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl
@@ -60,23 +62,54 @@ def test_z_gust_case_through_the_stack(tmp_path: Path) -> None:
     _assert_agrees(eso, _reference("z_gust", True))
 
 
+EVERY_MODEL_ON = Path(__file__).parent.parent / "data" / "every_model_on.yaml"
+# Attitude gains the lagged motors of that world can carry (the paper's wn = 100 rad/s rings with tau = 25 ms).
+SOFT_ATTITUDE = {"attitude": {"kp": [900.0, 900.0, 5.0], "kd": [42.0, 42.0, 5.0]}}
+
+
 def _released_states(flight_dir: Path) -> list[tuple[int, tuple[float, ...]]]:
     fc_ticks = [r for _, _, r in read_messages(flight_dir / "fc.mcap", topics=["/fc/tick"]) if r["armed"]]
     t_arm = min(r["t_us"] for r in fc_ticks)
-    return [(r["t_us"] - t_arm, tuple(r["state"]))
+    return [(r["t_us"] - t_arm, (*r["state"], *r["meas"], *r["wind"], r["dropped"]))
             for _, _, r in read_messages(flight_dir / "sim.mcap", topics=["/sim/state"]) if r["t_us"] >= t_arm]
 
 
 def test_lockstep_runs_are_bit_identical_at_any_speed(tmp_path: Path) -> None:
-    """At --speed max with simlink and fc sharing a CPU, and at --speed 4 placed by the kernel (busy-polling):
-    the same plant trajectory."""
+    """At --speed max with simlink and fc sharing a CPU, and at --speed 4 placed by the kernel (busy-polling),
+    with every world model on (noise, bias walks, delay, dropouts, motor lag and rate limit, Dryden wind, rotor
+    drag, mismatch, compute delay): the same true trajectory, measurements, wind and dropouts."""
     book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 6.0}}})
-    fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "fast", speed="max", pin=True)
-    fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "slow", speed="4", pin=False)
+    world = load_world(EVERY_MODEL_ON)
+    for name, speed, pin in (("fast", "max", True), ("slow", "4", False)):
+        fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / name, speed=speed, pin=pin, world=world,
+                      fc_overrides=SOFT_ATTITUDE)
     fast, slow = _released_states(tmp_path / "fast"), _released_states(tmp_path / "slow")
     n = min(len(fast), len(slow))
     assert n >= 2900  # 6 s of case time at 500 exchanges per second
     assert fast[:n] == slow[:n]  # exact float equality: the same plant trajectory bit for bit
+    assert sum(row[-1] for _, row in fast[:n]) > 50  # dropouts happened (5 % of ~3000)
+    assert len({row[-2] for _, row in fast[:n]}) > 1000  # the wind is turbulent
+
+
+def test_every_world_model_flies_the_same_in_process_and_through_sitl(tmp_path: Path) -> None:
+    """The in-process runner and the SITL stack draw the same noise and wind and take the same dropouts: z_gust
+    with every model on gives the same metrics and the same true trajectory (up to the plant link's float32)."""
+    book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 6.0}}})
+    world = load_world(EVERY_MODEL_ON)
+    sitl = fly_case_sitl(book, "z_gust", eso=False, flight_dir=tmp_path / "pd", world=world,
+                         fc_overrides=SOFT_ATTITUDE)
+    ref = run_case(book, "z_gust", eso=False, world=world, fc_overrides=SOFT_ATTITUDE)
+    assert ref is not None
+    # The SITL log runs on past the case's end (the stack is stopped after the last setpoint): compare the case.
+    keep = sitl.t_s <= ref.t_s[-1] + 1e-9
+    sitl = Trace(**{k: getattr(sitl, k)[keep] for k in Trace.__dataclass_fields__})
+    m, r = METRICS["z_gust"](sitl), METRICS["z_gust"](ref)
+    assert m["peak_deviation_m"] == pytest.approx(r["peak_deviation_m"], abs=1e-3)
+    assert m["peak_z_m"] == pytest.approx(r["peak_z_m"], abs=1e-3)
+    steps = ref.state[::2][: len(sitl.t_s)]  # in-process rows per physics step, SITL per exchange
+    assert len(sitl.t_s) == len(steps)
+    assert abs(sitl.state[:, :3] - steps[:, :3]).max() < 1e-5  # float32 on the link: ~1e-6 m at 10 m
+    assert 0.2 < r["peak_deviation_m"] < 1.0  # the gust and the wind act: a real flight, not a flat line
 
 
 def _wait_statustext(vehicle: Vehicle, text: str, timeout_s: float) -> None:

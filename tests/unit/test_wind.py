@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -47,7 +48,7 @@ def test_turbulence_variance_and_psd_match_the_dryden_spectra() -> None:
         assert x.var() == pytest.approx(sigma**2, rel=0.05)
         f, s = scipy.signal.welch(x, fs=1.0 / H_S, nperseg=8192)
         analytic = 2.0 * math.pi * psd(2.0 * math.pi * f, sigma=sigma, L=L, V=V)
-        for lo, hi in zip(f_band[:-1], f_band[1:]):
+        for lo, hi in itertools.pairwise(f_band):
             band = (f >= lo) & (f < hi)
             assert s[band].mean() == pytest.approx(analytic[band].mean(), rel=0.12), (axis, lo, hi)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from simlink.world.config import (
     WorldConfig,
     load_world,
     realistic,
+    world_layer,
     world_names,
     world_params,
 )
@@ -30,20 +32,8 @@ P = VehicleParams()
 HOVER = math.atanh(P.gravity_mps2 / P.thrust_max_mps2)  # normalised U1 whose tanh image balances gravity
 
 # Every model on: the world the determinism and SITL agreement tests fly.
-EVERYTHING = {
-    "seed": 11,
-    "sensors": {"position": {"noise_sigma": [0.005, 0.005, 0.008], "bias": [0.01, -0.01, 0.0],
-                             "bias_walk_sigma": [0.001, 0.001, 0.001]},
-                "velocity": {"noise_sigma": [0.02, 0.02, 0.02]},
-                "attitude": {"noise_sigma": [0.002, 0.002, 0.002], "bias_walk_sigma": [1e-4, 1e-4, 1e-4]},
-                "rates": {"noise_sigma": [0.0195, 0.0195, 0.0195]},
-                "delay_steps": 5, "dropout_prob": 0.05},
-    "actuators": {"tau_s": [0.025, 0.02, 0.02, 0.03], "rate_limit_per_s": [20.0, 500.0, 500.0, 500.0]},
-    "wind": {"mean_mps": [5.0, 1.0, 0.0], "turbulence": "light", "altitude_m": 10.0},
-    "aero": {"rotor_drag_xy_kgps": 0.178, "rotor_drag_z_kgps": 0.02},
-    "mismatch": {"mass_scale": 1.1, "inertia_scale": 1.1, "drag_scale": 1.5},
-    "compute_delay_exchanges": 1,
-}
+EVERY_MODEL_ON = Path(__file__).parent.parent / "data" / "every_model_on.yaml"
+EVERYTHING = world_layer(EVERY_MODEL_ON)
 
 
 def test_actuator_lag_follows_the_first_order_step_response() -> None:
