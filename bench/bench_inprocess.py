@@ -1,9 +1,12 @@
 """Real-time factor of the in-process runner (simulated seconds per wall second) at the default rates.
 
-    python bench/bench_inprocess.py [--repeat N] [--case NAME]
+    python bench/bench_inprocess.py [--repeat N] [--case NAME] [--world NAME ...]
 
-Prints the factor for each case with PD+ESO, with and without trace recording, and where the time goes
-(plant stepping, controller, trajectory) from a profile of one run. One vehicle, one core.
+Prints the factor for each case with PD+ESO, with and without trace recording, in the ideal world (the
+baseline, measured in the same run) and in each ``--world`` (default: ``realistic``, every model on: sensor
+noise and delay, motor lag, Dryden wind, rotor drag, mismatch, compute delay), with the ratio to the baseline;
+then where the time goes (plant stepping, controller, trajectory) from a profile of one run. One vehicle, one
+core.
 """
 
 from __future__ import annotations
@@ -16,30 +19,52 @@ import time
 
 from gcs_scripts.cases import PAPER_CASES, load_cases
 from gcs_scripts.inprocess import run_case
+from simlink.world.config import load_world, world_names
+
+# The realistic world's motors are too slow for the paper's attitude gains (wn = 100 rad/s): softer ones keep
+# every case flying, so the bench times a flight and not a divergence.
+SOFT_ATTITUDE = {"attitude": {"kp": [900.0, 900.0, 5.0], "kd": [42.0, 42.0, 5.0]}}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--case", choices=PAPER_CASES, default=None)
+    parser.add_argument("--world", action="append", choices=world_names(), default=None)
     args = parser.parse_args()
     book = load_cases()
-    run_case(book, "step", eso=True, record=False)  # JIT warm-up (cached on disk after the first ever run)
+    worlds = ["ideal", *(args.world or ["realistic"])]
+    configs = {w: load_world(w) for w in worlds}
+    for w in worlds:  # JIT warm-up (cached on disk after the first ever run)
+        run_case(book, "step", eso=True, record=False, world=configs[w], fc_overrides=SOFT_ATTITUDE)
     names = [args.case] if args.case else list(PAPER_CASES)
-    print(f"{'case':<14} {'record':<7} {'sim s':>6} {'wall ms (median)':>17} {'real-time factor':>17}")
+    print(f"{'world':<10} {'case':<14} {'record':<7} {'sim s':>6} {'wall ms (median)':>17} {'real-time factor':>17}"
+          f" {'vs ideal':>9}")
+    totals: dict[tuple[str, bool], list[float]] = {}
     for name in names:
         duration = book.cases[name].duration_s
         for record in (False, True):
-            walls = []
-            for _ in range(args.repeat):
-                t0 = time.perf_counter()
-                run_case(book, name, eso=True, record=record)
-                walls.append(time.perf_counter() - t0)
-            wall = statistics.median(walls)
-            print(f"{name:<14} {record!s:<7} {duration:>6.1f} {wall * 1e3:>17.1f} {duration / wall:>16.0f}x")
+            base = None
+            for w in worlds:
+                overrides = None if w == "ideal" else SOFT_ATTITUDE
+                walls = []
+                for _ in range(args.repeat):
+                    t0 = time.perf_counter()
+                    run_case(book, name, eso=True, record=record, world=configs[w], fc_overrides=overrides)
+                    walls.append(time.perf_counter() - t0)
+                wall = statistics.median(walls)
+                factor = duration / wall
+                base = factor if w == "ideal" else base
+                totals.setdefault((w, record), []).append(factor)
+                print(f"{w:<10} {name:<14} {record!s:<7} {duration:>6.1f} {wall * 1e3:>17.1f} {factor:>16.0f}x"
+                      f" {factor / base:>8.2f}x")
+    print()
+    for (w, record), factors in totals.items():
+        print(f"median over cases: {w:<10} record={record!s:<5} {statistics.median(factors):5.0f}x real time")
     profile = cProfile.Profile()
-    profile.runcall(run_case, book, names[0], eso=True, record=False)
-    print(f"\nwhere the time goes ({names[0]}, PD+ESO, no recording; profiled, so slower than above):")
+    profile.runcall(run_case, book, names[0], eso=True, record=False, world=configs[worlds[-1]],
+                    fc_overrides=SOFT_ATTITUDE)
+    print(f"\nwhere the time goes ({names[0]}, PD+ESO, {worlds[-1]}, no recording; profiled, so slower than above):")
     pstats.Stats(profile).sort_stats("tottime").print_stats(10)
 
 

@@ -106,5 +106,10 @@ class Disturbance:
         """Whether any component acts somewhere in ``[t0_s, t1_s]``."""
         return any(start_s <= t1_s and t0_s < end_s for _, start_s, end_s, _ in self._components)
 
+    @property
+    def span(self) -> tuple[float, float]:
+        """``(first start, last end)`` of the components (``(inf, -inf)`` without any): nothing acts outside."""
+        return (min((c[1] for c in self._components), default=math.inf), self._active_until_s)
+
     def __bool__(self) -> bool:
         return bool(self._components)

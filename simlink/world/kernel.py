@@ -7,12 +7,13 @@ beside the disturbance), RK4 of the rigid body (``simlink.plant.derivative_kerne
 delay line. Then once per exchange: contact (``simlink.world.contact.ground_core``) and sensors
 (``simlink.world.sensors.measure_core`` on the state ``delay_steps`` old).
 
-Arrays: ``x`` (12) the true state; ``act`` (4) the actuator states; ``p`` the parameters (``P_*``); ``dist``
-(2 n + 1, 6) the disturbance at every RK4 stage time; ``wind`` (n + 1, 3) the wind at every step instant
-(linear in between); ``hist`` (R, 12) the delay line; ``iv`` (``I_*``) integer state; ``noise`` (25) this
-sample's row; ``walk`` (12) the bias walk; ``meas`` (12) the measurement (kept when dropped); ``applied`` (4)
-the inputs applied over the last step; ``env`` (n or 0, 6) the injected disturbance at each step start (recorded if it
-has rows; the wind is logged apart); ``out`` (n, 12) the state at each step start.
+Arrays: ``s`` (``S_*``) the float state: true state, actuator states, bias walk, measurement (kept when
+dropped), inputs applied over the last step; ``p`` the parameters (``P_*``); ``dist`` (2 n + 1, 6) the
+disturbance at every RK4 stage time; ``wind_block`` the wind at every step instant from row ``iv[I_WIND]`` on
+(linear in between; a block of n + 1 rows is steady wind and stays put); ``hist`` (R, 12) the delay line;
+``iv`` (``I_*``) integer state; ``noise_block`` (B, 25) rows of noise, the next one ``iv[I_NOISE] + 1``;
+``env`` (n or 0, 6) the injected disturbance at each step start (recorded if it has rows; the wind is logged
+apart); ``out`` (n, 12) the state at each step start.
 """
 
 from __future__ import annotations
@@ -46,14 +47,33 @@ I_HEAD = 0  # the delay line's newest row
 I_DELAY = 1  # delay_steps
 I_LANDED = 2
 I_DROPPED = 3
-I_SIZE = 4
+I_WIND = 4  # the wind block's row of the current instant
+I_NOISE = 5  # the noise block's row of the current measurement (the kernel takes the next)
+I_SIZE = 6
+
+S_X = 0  # 12: the true rigid-body state
+S_ACT = 12  # 4: actuator states (normalised)
+S_WALK = 16  # 12: the sensors' bias walk
+S_MEAS = 28  # 12: the measurement (kept when dropped)
+S_APPLIED = 40  # 4: the inputs applied over the last physics step
+S_SIZE = 44
 
 for _fn in (lag_step, ground_core, measure_core):
     register_jitable(_fn)
 
 
-def world_exchange(x, act, ctrl, p, dist, wind, hist, iv, noise, walk, meas, applied, env, out):
+def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out):
     """Advance ``out.shape[0]`` physics steps with the command ``ctrl`` held, then contact and one sample."""
+    x = s[S_X:S_X + 12]
+    act = s[S_ACT:S_ACT + 4]
+    walk = s[S_WALK:S_WALK + 12]
+    meas = s[S_MEAS:S_MEAS + 12]
+    applied = s[S_APPLIED:S_APPLIED + 4]
+    w0 = iv[I_WIND]
+    wind = wind_block[w0:]
+    iv[I_WIND] = w0 + out.shape[0] if wind_block.shape[0] > out.shape[0] + 1 else 0
+    iv[I_NOISE] += 1
+    noise = noise_block[iv[I_NOISE]]
     n = out.shape[0]
     R = hist.shape[0]
     h = p[P_H]
@@ -88,8 +108,8 @@ def world_exchange(x, act, ctrl, p, dist, wind, hist, iv, noise, walk, meas, app
         j = 2 * k + 2
         d1 = (dist[j, 0] + D0 * wind[k + 1, 0], dist[j, 1] + D1 * wind[k + 1, 1], dist[j, 2] + D2 * wind[k + 1, 2],
               dist[j, 3], dist[j, 4], dist[j, 5])
-        s = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
-        k1 = _derivative(s, u, d0, damping, g)
+        xs = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
+        k1 = _derivative(xs, u, d0, damping, g)
         for i in range(12):
             xt[i] = x[i] + half * k1[i]
         k2 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
@@ -112,8 +132,8 @@ def world_exchange(x, act, ctrl, p, dist, wind, hist, iv, noise, walk, meas, app
     iv[I_HEAD] = head
     if p[P_GROUND] > 0.0:
         dz = dist[2 * n, 2] + D2 * wind[n, 2]
-        s = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
-        acts, landed, new = ground_core(s, applied[0], g, dz)
+        xs = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
+        acts, landed, new = ground_core(xs, applied[0], g, dz)
         iv[I_LANDED] = 1 if landed else 0
         if acts:
             for i in range(12):
@@ -155,9 +175,9 @@ def verify() -> None:
 
 def _probe(fn) -> list[float]:
     n = 2
-    x = np.linspace(-0.2, 0.3, 12)
-    x[2] = -0.001  # touching the ground: contact acts
-    act = np.array([0.2, 0.01, -0.02, 0.03])
+    s = np.linspace(-0.2, 0.3, S_SIZE)
+    s[S_X + 2] = -0.001  # touching the ground: contact acts
+    s[S_WALK:S_WALK + 12] = 0.0
     p = np.linspace(0.1, 0.9, P_SIZE)
     p[P_BOUNDS:P_BOUNDS + 4] = (39.2, 1000.0, 1000.0, 1000.0)
     p[P_GRAVITY] = 9.8
@@ -166,15 +186,12 @@ def _probe(fn) -> list[float]:
     p[P_DROPOUT] = 0.01
     p[P_GROUND] = 1.0
     dist = np.linspace(-0.5, 0.5, (2 * n + 1) * 6).reshape(2 * n + 1, 6)
-    wind = np.linspace(3.0, 6.0, (n + 1) * 3).reshape(n + 1, 3)
-    hist = np.tile(x, (4, 1))
-    iv = np.array([0, 3, 0, 0], dtype=np.int64)
-    noise = np.linspace(-1.0, 1.0, 25)
-    noise[24] = 0.5
-    walk = np.zeros(12)
-    meas = np.zeros(12)
-    applied = np.zeros(4)
+    wind = np.linspace(3.0, 6.0, (2 * n + 2) * 3).reshape(2 * n + 2, 3)
+    hist = np.tile(s[:12], (4, 1))
+    iv = np.array([0, 3, 0, 0, 1, 0], dtype=np.int64)
+    noise = np.linspace(-1.0, 1.0, 3 * 25).reshape(3, 25)
+    noise[1, 24] = 0.5
     env = np.zeros((n, 6))
     out = np.zeros((n, 12))
-    fn(x, act, (0.3, -0.1, 0.2, 0.05), p, dist, wind, hist, iv, noise, walk, meas, applied, env, out)
-    return [*x, *act, *hist.ravel(), *iv, *walk, *meas, *applied, *env.ravel(), *out.ravel()]
+    fn(s, (0.3, -0.1, 0.2, 0.05), p, dist, wind, hist, iv, noise, env, out)
+    return [*s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]

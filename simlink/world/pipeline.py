@@ -26,7 +26,7 @@ from simlink.plant import VehicleParams
 from simlink.world import kernel as wk
 from simlink.world.actuators import lag_coefficients
 from simlink.world.config import WorldConfig
-from simlink.world.sensors import Noise, measure_core, sensor_arrays
+from simlink.world.sensors import BLOCK, Noise, measure_core, sensor_arrays
 from simlink.world.wind import Wind
 
 _WIND_BLOCK = 4096
@@ -101,12 +101,14 @@ class World:
         self.wind = Wind(w.wind, h_s=h)
         self.noise = Noise(random=w.sensors.random)
         self._hist = np.zeros((w.sensors.delay_steps + 1, 12))
-        self._x = np.zeros(12)
-        self._act = np.zeros(4)
+        self._s = np.zeros(wk.S_SIZE)
+        self._x = self._s[wk.S_X:wk.S_X + 12]
+        self._act = self._s[wk.S_ACT:wk.S_ACT + 4]
+        self._walk = self._s[wk.S_WALK:wk.S_WALK + 12]
+        self._meas = self._s[wk.S_MEAS:wk.S_MEAS + 12]
+        self._applied = self._s[wk.S_APPLIED:wk.S_APPLIED + 4]
         self._iv = np.zeros(wk.I_SIZE, dtype=np.int64)
-        self._walk = np.zeros(12)
-        self._meas = np.zeros(12)
-        self._applied = np.zeros(4)
+        self._dist_lo, self._dist_hi = self.disturbance.span
         self._no_env = np.zeros((0, 6))
         self._zero_dist = np.zeros((2 * self.n_steps + 1, 6))
         self._scratch = np.empty((self.n_steps, 12))
@@ -134,13 +136,15 @@ class World:
             self._wind_block = self.wind.samples(_WIND_BLOCK)
         else:
             self._wind_block = np.tile(self.wind.mean, (self.n_steps + 1, 1))
-        self._wind_i = 0
         self._last_dist = self._zero_dist
+        self._wind_left = self._wind_block.shape[0] - 1  # rows after the current instant's
+        self._noise_left = BLOCK - 1 - self.noise.index  # rows after the current measurement's
         self.t_us = 0
         self.released = False
         self.dropped = False
         # The held vehicle's measurement: sample 0, not committed until release.
         p = self._p
+        self._iv[wk.I_NOISE] = self.noise.index
         measure_core(self._x, self.noise.row(), self._walk, p[wk.P_SIGMA:wk.P_SIGMA + 12], p[wk.P_BIAS:wk.P_BIAS + 12],
                      p[wk.P_WALK:wk.P_WALK + 12], p[wk.P_DROPOUT], False, self._meas)
         self.measurement = tuple(self._meas.tolist())
@@ -168,7 +172,7 @@ class World:
         if not self.released:
             return (0.0,) * 6
         d = self._last_dist[2 * self.n_steps]
-        w = self._wind_block[self._wind_i]
+        w = self._wind_block[self._iv[wk.I_WIND]]
         D = self.damping
         return (float(d[0] + D[0] * w[0]), float(d[1] + D[1] * w[1]), float(d[2] + D[2] * w[2]), float(d[3]),
                 float(d[4]), float(d[5]))
@@ -181,7 +185,7 @@ class World:
 
     def wind_now(self) -> tuple[float, float, float]:
         """The wind velocity (ENU, m/s) at the current instant."""
-        w = self._wind_block[self._wind_i]
+        w = self._wind_block[self._iv[wk.I_WIND]]
         return (float(w[0]), float(w[1]), float(w[2]))
 
     # --- stepping -------------------------------------------------------------------------------------------
@@ -210,25 +214,26 @@ class World:
             controls = self._fifo.popleft()
         n = self.n_steps
         t0_s = self.t_us * 1e-6
-        dist = self._dist(t0_s)
-        i = self._wind_i
-        wb = self._wind_block
-        if self.wind.turbulent:
-            if i + n >= wb.shape[0]:
-                wb = self._wind_block = np.concatenate([wb[i:], self.wind.samples(_WIND_BLOCK)])
-                i = 0
-            wind = wb[i:i + n + 1]
-            self._wind_i = i + n
-        else:
-            wind = wb
-        noise = self.noise
-        noise.advance()
-        wk.exchange(self._x, self._act, controls, self._p, dist, wind, self._hist, self._iv, noise.row(), self._walk,
-                   self._meas, self._applied, self._no_env if env is None else env,
-                   self._scratch if out is None else out)
+        iv = self._iv
+        quiet = t0_s + n * self.h_s < self._dist_lo or t0_s >= self._dist_hi
+        dist = self._zero_dist if quiet else self._dist(t0_s)
+        # Python-side counters of the rows left in the wind and noise blocks (the kernel advances the indices).
+        if self._wind_left < n:
+            i = int(iv[wk.I_WIND])
+            self._wind_block = np.concatenate([self._wind_block[i:], self.wind.samples(_WIND_BLOCK)])
+            iv[wk.I_WIND] = 0
+            self._wind_left = self._wind_block.shape[0] - 1
+        self._wind_left -= n if self.wind.turbulent else 0
+        if self._noise_left == 0:
+            self.noise.refill()
+            iv[wk.I_NOISE] = -1
+            self._noise_left = BLOCK
+        self._noise_left -= 1
+        wk.exchange(self._s, controls, self._p, dist, self._wind_block, self._hist, iv, self.noise.block,
+                    self._no_env if env is None else env, self._scratch if out is None else out)
         self._last_dist = dist
         self.t_us += self.period_us
-        self.dropped = bool(self._iv[wk.I_DROPPED])
+        self.dropped = iv[wk.I_DROPPED] == 1
         self.measurement = tuple(self._meas.tolist())
 
     def _dist(self, t0_s: float) -> np.ndarray:

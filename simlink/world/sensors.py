@@ -85,9 +85,13 @@ class Noise:
     def advance(self) -> None:
         self.index += 1
         if self.index == BLOCK:
-            if self.random:
-                self.block = self._draw()
-            self.index = 0
+            self.refill()
+
+    def refill(self) -> None:
+        """The next block (the same rows again without randomness); the current row becomes its first."""
+        if self.random:
+            self.block = self._draw()
+        self.index = 0
 
 
 class Sensors:
