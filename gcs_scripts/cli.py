@@ -41,6 +41,10 @@ def _paper(args: argparse.Namespace) -> int:
 
 def _up(args: argparse.Namespace) -> int:
     from gcs_scripts.launch import sitl_up
+    from simlink.world.config import load_world
+
+    if args.world is not None:
+        load_world(args.world)  # refused here, naming key and range, before anything starts
 
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
                    pin=not args.no_pin, world=args.world)

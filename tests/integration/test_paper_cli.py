@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from gcs_scripts.cases import PAPER_CASES
+from simlink.world.config import WorldConfig, realistic, world_params
 
 KEYS = {
     "step": {"settle_5pct_s", "settle_2pct_s", "overshoot_pct", "steady_error_m", "path_deviation_m"},
@@ -29,6 +30,7 @@ def test_sitl_paper_in_process_writes_metrics_report_and_figures(tmp_path: Path)
     assert "[10/10]" in proc.stderr  # progress is shown
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["mode"] == "in-process"
+    assert doc["world"] == "ideal" and doc["world_params"] == world_params(WorldConfig())  # the default world
     assert set(doc["cases"]) == set(PAPER_CASES)
     for case, keys in KEYS.items():
         for ctrl in ("pd", "pd_eso"):
@@ -52,3 +54,34 @@ def test_bad_config_is_a_clear_error(tmp_path: Path) -> None:
     )
     assert proc.returncode == 2
     assert "observer.delta = -1.0: Input should be greater than 0" in proc.stderr
+
+
+def test_sitl_paper_flies_a_named_world_and_records_its_parameters(tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs_scripts.cli", "paper", "--in-process", "--world", "realistic", "--case",
+         "yaw_gust", "--out", str(out)],
+        capture_output=True, text=True, timeout=300, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["world"] == "realistic"
+    params = doc["world_params"]
+    assert params == world_params(realistic())
+    assert params["actuators"]["tau_s"] == [0.025] * 4 and params["sensors"]["delay_steps"] == 5
+    assert params["wind"]["mean_mps"] == [5.0, 0.0, 0.0] and params["mismatch"]["mass_scale"] == 1.1
+    # The yaw loop is slow enough for the lagged motors: the case flies, and the world shows in its numbers.
+    pd = doc["cases"]["yaw_gust"]["pd"]
+    assert 20.0 < pd["peak_deviation_deg"] < 40.0
+
+
+def test_bad_world_key_is_a_clear_error(tmp_path: Path) -> None:
+    bad = tmp_path / "world.yaml"
+    bad.write_text("sensors:\n  dropout_prob: 0.9\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs_scripts.cli", "paper", "--in-process", "--out", str(tmp_path / "r"),
+         "--world", str(bad)],
+        capture_output=True, text=True, timeout=120, check=False,
+    )
+    assert proc.returncode == 2
+    assert "sensors.dropout_prob = 0.9: Input should be less than or equal to 0.5" in proc.stderr
