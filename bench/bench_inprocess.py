@@ -24,7 +24,7 @@ def main() -> None:
     parser.add_argument("--case", choices=PAPER_CASES, default=None)
     args = parser.parse_args()
     book = load_cases()
-    run_case(book, "step", eso=True, record=False)  # JIT warm-up (cached on disk after the first ever run)
+    run_case(book, "step", controller="pd_eso", record=False)  # JIT warm-up (cached on disk after the first ever run)
     names = [args.case] if args.case else list(PAPER_CASES)
     print(f"{'case':<14} {'record':<7} {'sim s':>6} {'wall ms (median)':>17} {'real-time factor':>17}")
     for name in names:
@@ -33,12 +33,12 @@ def main() -> None:
             walls = []
             for _ in range(args.repeat):
                 t0 = time.perf_counter()
-                run_case(book, name, eso=True, record=record)
+                run_case(book, name, controller="pd_eso", record=record)
                 walls.append(time.perf_counter() - t0)
             wall = statistics.median(walls)
             print(f"{name:<14} {record!s:<7} {duration:>6.1f} {wall * 1e3:>17.1f} {duration / wall:>16.0f}x")
     profile = cProfile.Profile()
-    profile.runcall(run_case, book, names[0], eso=True, record=False)
+    profile.runcall(run_case, book, names[0], controller="pd_eso", record=False)
     print(f"\nwhere the time goes ({names[0]}, PD+ESO, no recording; profiled, so slower than above):")
     pstats.Stats(profile).sort_stats("tottime").print_stats(10)
 

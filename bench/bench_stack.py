@@ -107,7 +107,7 @@ def fly_once(args: argparse.Namespace, cpu: int | None) -> float:
     mine = os.sched_getaffinity(0)
     with tempfile.TemporaryDirectory() as tmp:
         flight = Path(tmp)
-        fc_path, scenario = write_flight_files(book, args.case, eso=True, flight_dir=flight)
+        fc_path, scenario = write_flight_files(book, args.case, controller="pd_eso", flight_dir=flight)
         marks: dict[str, float] = {}
         vehicle = Vehicle("udpin:127.0.0.1:0")
 

@@ -8,14 +8,16 @@ from typing import Annotated, Any
 from pydantic import ConfigDict, Field, Strict, TypeAdapter, model_validator
 from pydantic.dataclasses import dataclass
 
+from fc.config import load_config as load_fc_config
 from gcs_scripts.trajectories import Trajectory
 from simlink.disturbance import Component
-from sitl_common.config import load_layers, package_yaml
+from sitl_common.config import ConfigError, load_layers, merge, package_yaml
 
 _CFG = ConfigDict(extra="forbid")
 _Real = Annotated[float, Strict()]
 _Vec3 = tuple[_Real, _Real, _Real]
 PAPER_CASES = ("step", "helix", "yaw_gust", "z_gust", "helix_z_gust")
+PAPER_CONTROLLERS = ("pd", "pd_eso")
 
 
 @dataclass(frozen=True, config=_CFG)
@@ -42,9 +44,19 @@ class Case:
 
 
 @dataclass(frozen=True, config=_CFG)
+class Controller:
+    """A named flight-controller configuration: a label for reports and the fc configuration it lays over the
+    case's gains (any key of fc/defaults.yaml)."""
+
+    label: str
+    fc: dict[str, Any]
+
+
+@dataclass(frozen=True, config=_CFG)
 class CaseBook:
     gain_sets: dict[str, GainSet]
     cases: dict[str, Case]
+    controllers: dict[str, Controller]
 
     @model_validator(mode="after")
     def _known_gains(self) -> CaseBook:
@@ -53,12 +65,20 @@ class CaseBook:
                 raise ValueError(
                     f"cases.{name}.gains = {case.gains!r}: not one of gain_sets {sorted(self.gain_sets)}"
                 )
+        for name, controller in self.controllers.items():
+            try:
+                load_fc_config(overrides=controller.fc)
+            except ConfigError as err:
+                raise ValueError(f"controllers.{name}.fc: {err}") from None
         return self
 
-    def controller_overrides(self, name: str, *, eso: bool) -> dict[str, Any]:
-        """The flight-controller configuration overrides that fly case ``name`` with or without the ESO."""
+    def controller_overrides(self, name: str, *, controller: str) -> dict[str, Any]:
+        """The flight-controller configuration overrides that fly case ``name`` with the named ``controller``:
+        the case's position gains, then the controller's own configuration over them."""
+        if controller not in self.controllers:
+            raise KeyError(f"controller {controller!r}: not one of {sorted(self.controllers)}")
         gains = self.gain_sets[self.cases[name].gains]
-        return {"position": {"kp": list(gains.kp), "kd": list(gains.kd)}, "observer": {"enabled": eso}}
+        return merge({"position": {"kp": list(gains.kp), "kd": list(gains.kd)}}, self.controllers[controller].fc)
 
 
 _ADAPTER = TypeAdapter(CaseBook)

@@ -1,5 +1,8 @@
 # The paper's five simulation cases (Section 4; DECISIONS.md), each flown with PD alone and with PD+ESO.
 # Times are case time: t = 0 when the vehicle is released. Frame: the paper's (ENU, z up).
+controllers:               # named flight-controller configurations, laid over the case's gains
+  pd:      {label: PD,     fc: {observer: {enabled: false}}}   # PD alone (measured velocity)
+  pd_eso:  {label: PD+ESO, fc: {observer: {enabled: true}}}    # the paper's PD+ESO (Table 3 observer)
 gain_sets:                 # Table 2 (position PD gains, x y z)
   case_I:  {kp: [5.0, 5.0, 5.0],    kd: [5.0, 5.0, 5.0]}
   case_II: {kp: [10.0, 20.0, 35.0], kd: [10.0, 25.0, 35.0]}

@@ -26,15 +26,16 @@ def run_case(
     book: CaseBook,
     name: str,
     *,
-    eso: bool,
+    controller: str,
     fc_config: str | Path | None = None,
     sim_config: str | Path | None = None,
     fc_overrides: dict[str, Any] | None = None,
     record: bool = True,
 ) -> Trace | None:
-    """Fly case ``name`` (PD+ESO if ``eso`` else PD alone) and return its trace (``None`` if not recording)."""
+    """Fly case ``name`` with the named ``controller`` of the case book (``pd``, ``pd_eso``, ...) and return
+    its trace (``None`` if not recording)."""
     case: Case = book.cases[name]
-    overrides = book.controller_overrides(name, eso=eso)
+    overrides = book.controller_overrides(name, controller=controller)
     if fc_overrides:
         overrides = merge(overrides, fc_overrides)
     fcc = load_fc_config(fc_config, overrides=overrides)

@@ -57,22 +57,21 @@ def run_paper(
         if reference is not None:
             reference[name] = {}
         for ctrl in CONTROLLERS:
-            eso = ctrl == "pd_eso"
             t0 = time.perf_counter()
             if mode == "sitl":
                 from gcs_scripts.sitl_flight import fly_case_sitl
 
-                trace = fly_case_sitl(book, name, eso=eso, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
+                trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
                                       speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin)
             else:
-                trace = run_case(book, name, eso=eso, fc_config=fc_config, sim_config=sim_config)
+                trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config)
             wall = time.perf_counter() - t0
             assert trace is not None
             traces[(name, ctrl)] = trace
             trace.save(str(out_dir / "traces" / f"{name}_{ctrl}.npz"))
             metrics["cases"][name][ctrl] = METRICS[name](trace)
             if reference is not None:
-                ref_trace = run_case(book, name, eso=eso, fc_config=fc_config, sim_config=sim_config)
+                ref_trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config)
                 assert ref_trace is not None
                 reference[name][ctrl] = METRICS[name](ref_trace)
             done += 1

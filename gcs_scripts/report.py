@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from gcs_scripts.cases import PAPER_CONTROLLERS
 from gcs_scripts.trace import Trace
 
-CONTROLLERS = ("pd", "pd_eso")
+CONTROLLERS = PAPER_CONTROLLERS
 LABELS = {"pd": "PD", "pd_eso": "PD+ESO"}
 
 

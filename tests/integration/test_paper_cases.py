@@ -13,7 +13,7 @@ from gcs_scripts.metrics import METRICS
 
 @functools.cache
 def metrics(case: str, controller: str) -> dict[str, float]:
-    trace = run_case(load_cases(), case, eso=controller == "pd_eso")
+    trace = run_case(load_cases(), case, controller=controller)
     assert trace is not None
     return METRICS[case](trace)
 

@@ -53,8 +53,8 @@ def test_sitl_log_records_every_message_and_survives_ctrl_c(tmp_path: Path) -> N
 def test_sitl_report_rebuilds_the_metrics_from_logs(tmp_path: Path) -> None:
     book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 8.0}}})
     flights = {}
-    for ctrl, eso in (("pd", False), ("pd_eso", True)):
-        trace = fly_case_sitl(book, "z_gust", eso=eso, flight_dir=tmp_path / ctrl)
+    for ctrl in ("pd", "pd_eso"):
+        trace = fly_case_sitl(book, "z_gust", controller=ctrl, flight_dir=tmp_path / ctrl)
         flights[ctrl] = METRICS["z_gust"](trace)
     cases = tmp_path / "cases.yaml"
     cases.write_text("cases:\n  z_gust:\n    duration_s: 8.0\n")

@@ -22,8 +22,8 @@ pytestmark = pytest.mark.sitl
 
 
 @functools.cache
-def _reference(case: str, eso: bool) -> dict[str, float]:
-    trace = run_case(load_cases(), case, eso=eso)
+def _reference(case: str, controller: str) -> dict[str, float]:
+    trace = run_case(load_cases(), case, controller=controller)
     assert trace is not None
     return METRICS[case](trace)
 
@@ -35,15 +35,15 @@ def _assert_agrees(sitl: dict[str, float], ref: dict[str, float]) -> None:
 
 def test_step_case_through_the_stack(tmp_path: Path) -> None:
     book = load_cases()
-    pd = METRICS["step"](fly_case_sitl(book, "step", eso=False, flight_dir=tmp_path / "pd"))
-    eso = METRICS["step"](fly_case_sitl(book, "step", eso=True, flight_dir=tmp_path / "eso"))
+    pd = METRICS["step"](fly_case_sitl(book, "step", controller="pd", flight_dir=tmp_path / "pd"))
+    eso = METRICS["step"](fly_case_sitl(book, "step", controller="pd_eso", flight_dir=tmp_path / "eso"))
     for m in (pd, eso):
         assert m["settle_5pct_s"] <= 3.0
         assert m["overshoot_pct"] <= 0.5
     assert eso["steady_error_m"] <= 0.005
     assert eso["path_deviation_m"] <= 0.10
-    _assert_agrees(pd, _reference("step", False))
-    _assert_agrees(eso, _reference("step", True))
+    _assert_agrees(pd, _reference("step", "pd"))
+    _assert_agrees(eso, _reference("step", "pd_eso"))
     # Every log is complete and readable after the processes were stopped with SIGTERM.
     for name in ("sim.mcap", "fc.mcap", "gcs.mcap"):
         assert sum(1 for _ in read_messages(tmp_path / "eso" / name)) > 1000
@@ -51,13 +51,13 @@ def test_step_case_through_the_stack(tmp_path: Path) -> None:
 
 def test_z_gust_case_through_the_stack(tmp_path: Path) -> None:
     book = load_cases()
-    pd = METRICS["z_gust"](fly_case_sitl(book, "z_gust", eso=False, flight_dir=tmp_path / "pd"))
-    eso = METRICS["z_gust"](fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "eso"))
+    pd = METRICS["z_gust"](fly_case_sitl(book, "z_gust", controller="pd", flight_dir=tmp_path / "pd"))
+    eso = METRICS["z_gust"](fly_case_sitl(book, "z_gust", controller="pd_eso", flight_dir=tmp_path / "eso"))
     assert pd["peak_z_m"] >= 10.5
     assert eso["peak_deviation_m"] <= 0.03
     assert eso["eso_90pct_s"] <= 0.15
     assert pd["peak_deviation_m"] >= 10.0 * eso["peak_deviation_m"]
-    _assert_agrees(eso, _reference("z_gust", True))
+    _assert_agrees(eso, _reference("z_gust", "pd_eso"))
 
 
 def _released_states(flight_dir: Path) -> list[tuple[int, tuple[float, ...]]]:
@@ -71,8 +71,8 @@ def test_lockstep_runs_are_bit_identical_at_any_speed(tmp_path: Path) -> None:
     """At --speed max with simlink and fc sharing a CPU, and at --speed 4 placed by the kernel (busy-polling):
     the same plant trajectory."""
     book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 6.0}}})
-    fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "fast", speed="max", pin=True)
-    fly_case_sitl(book, "z_gust", eso=True, flight_dir=tmp_path / "slow", speed="4", pin=False)
+    fly_case_sitl(book, "z_gust", controller="pd_eso", flight_dir=tmp_path / "fast", speed="max", pin=True)
+    fly_case_sitl(book, "z_gust", controller="pd_eso", flight_dir=tmp_path / "slow", speed="4", pin=False)
     fast, slow = _released_states(tmp_path / "fast"), _released_states(tmp_path / "slow")
     n = min(len(fast), len(slow))
     assert n >= 2900  # 6 s of case time at 500 exchanges per second
@@ -108,9 +108,9 @@ def test_killing_fc_leaves_simlink_alive_and_reporting(sitl_vehicle: Vehicle) ->
 def test_helix_case_through_the_stack(tmp_path: Path) -> None:
     """The setpoint stream matters here: 50 Hz samples, propagated by fc with their feed-forward."""
     book = load_cases()
-    for eso in (False, True):
-        m = METRICS["helix"](fly_case_sitl(book, "helix", eso=eso, flight_dir=tmp_path / str(eso)))
-        ref = _reference("helix", eso)
+    for ctrl in ("pd", "pd_eso"):
+        m = METRICS["helix"](fly_case_sitl(book, "helix", controller=ctrl, flight_dir=tmp_path / ctrl))
+        ref = _reference("helix", ctrl)
         assert m["error_at_1s_m"] <= 0.20
         assert m["rms_error_5_10s_m"] <= 0.025  # the SITL target (in-process: 0.020 with the ESO)
         assert m["steady_tilt_deg"] == pytest.approx(42.6, abs=1.5)

@@ -5,6 +5,7 @@ from pathlib import Path
 import pytest
 
 from fc.config import ConfigError, load_config
+from fc.config import load_config as load_fc_config
 from fc.scheduler import Divider
 from gcs_scripts.cases import load_cases
 from simlink.config import load_config as load_sim_config
@@ -69,3 +70,19 @@ def test_cases_reference_known_gain_sets() -> None:
         load_cases(overrides={"cases": {"step": {"gains": "case_III"}}})
     with pytest.raises(ConfigError, match=r"vehicle\.mass_kg = 0\.0"):
         load_sim_config(overrides={"vehicle": {"mass_kg": 0.0}})
+
+
+def test_named_controllers_lay_their_fc_configuration_over_the_case_gains() -> None:
+    book = load_cases()
+    pd = load_fc_config(overrides=book.controller_overrides("helix", controller="pd"))
+    eso = load_fc_config(overrides=book.controller_overrides("helix", controller="pd_eso"))
+    assert (pd.observer.enabled, eso.observer.enabled) == (False, True)
+    assert pd.position.kp == eso.position.kp == (10.0, 20.0, 35.0)  # Table 2 Case II
+    with pytest.raises(KeyError, match="not one of"):
+        book.controller_overrides("helix", controller="pid")
+
+
+def test_a_controller_with_an_invalid_fc_key_is_refused_by_name() -> None:
+    bad = {"controllers": {"pd_fast": {"label": "PD fast", "fc": {"position": {"kp": [-1.0, 5.0, 5.0]}}}}}
+    with pytest.raises(ConfigError, match=r"controllers\.pd_fast\.fc: .*position\.kp"):
+        load_cases(overrides=bad)
