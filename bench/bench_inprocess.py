@@ -36,7 +36,7 @@ def main() -> None:
     worlds = ["ideal", *(args.world or ["realistic"])]
     configs = {w: load_world(w) for w in worlds}
     for w in worlds:  # JIT warm-up (cached on disk after the first ever run)
-        run_case(book, "step", eso=True, record=False, world=configs[w], fc_overrides=SOFT_ATTITUDE)
+        run_case(book, "step", controller="pd_eso", record=False, world=configs[w], fc_overrides=SOFT_ATTITUDE)
     names = [args.case] if args.case else list(PAPER_CASES)
     print(f"{'world':<10} {'case':<14} {'record':<7} {'sim s':>6} {'wall ms (median)':>17} {'real-time factor':>17}"
           f" {'vs ideal':>9}")
@@ -50,7 +50,7 @@ def main() -> None:
                 walls = []
                 for _ in range(args.repeat):
                     t0 = time.perf_counter()
-                    run_case(book, name, eso=True, record=record, world=configs[w], fc_overrides=overrides)
+                    run_case(book, name, controller="pd_eso", record=record, world=configs[w], fc_overrides=overrides)
                     walls.append(time.perf_counter() - t0)
                 wall = statistics.median(walls)
                 factor = duration / wall
@@ -62,7 +62,7 @@ def main() -> None:
     for (w, record), factors in totals.items():
         print(f"median over cases: {w:<10} record={record!s:<5} {statistics.median(factors):5.0f}x real time")
     profile = cProfile.Profile()
-    profile.runcall(run_case, book, names[0], eso=True, record=False, world=configs[worlds[-1]],
+    profile.runcall(run_case, book, names[0], controller="pd_eso", record=False, world=configs[worlds[-1]],
                     fc_overrides=SOFT_ATTITUDE)
     print(f"\nwhere the time goes ({names[0]}, PD+ESO, {worlds[-1]}, no recording; profiled, so slower than above):")
     pstats.Stats(profile).sort_stats("tottime").print_stats(10)

@@ -24,16 +24,16 @@ from sitl_common.cpus import plan_cpus
 _COMPONENT = TypeAdapter(Component)
 
 
-def write_flight_files(book: CaseBook, name: str, *, eso: bool, flight_dir: Path,
+def write_flight_files(book: CaseBook, name: str, *, controller: str, flight_dir: Path,
                        fc_config: str | Path | None = None, world: WorldConfig | None = None,
                        fc_overrides: dict | None = None) -> tuple[Path, Path]:
-    """The fc configuration (gains of the case, observer on/off) and simlink scenario (with its world: the
-    ideal one unless ``world``) for one flight."""
+    """The fc configuration (the case's gains under the named controller's configuration, then
+    ``fc_overrides``) and the simlink scenario (with its world: the ideal one unless ``world``) for one flight."""
     flight_dir.mkdir(parents=True, exist_ok=True)
     case = book.cases[name]
     user = read_yaml(fc_config) if fc_config else {}
     fc_path = flight_dir / "fc.yaml"
-    overrides = book.controller_overrides(name, eso=eso)
+    overrides = book.controller_overrides(name, controller=controller)
     if fc_overrides:
         overrides = merge(overrides, fc_overrides)
     fc_path.write_text(yaml.safe_dump(merge(user, overrides)), encoding="utf-8")
@@ -48,7 +48,7 @@ def write_flight_files(book: CaseBook, name: str, *, eso: bool, flight_dir: Path
     return fc_path, scenario_path
 
 
-def fly_case_sitl(book: CaseBook, name: str, *, eso: bool, flight_dir: Path, speed: str = "max",
+def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Path, speed: str = "max",
                   fc_config: str | Path | None = None, sim_config: str | Path | None = None,
                   timeout_s: float = 600.0, pin: bool = True, world: WorldConfig | None = None,
                   fc_overrides: dict | None = None) -> Trace:
@@ -56,8 +56,8 @@ def fly_case_sitl(book: CaseBook, name: str, *, eso: bool, flight_dir: Path, spe
 
     ``pin``: simlink + fc on one CPU and this process (the GCS) on the others for the flight
     (``sitl_common.cpus``); a no-op on a one-CPU machine."""
-    fc_path, scenario_path = write_flight_files(book, name, eso=eso, flight_dir=flight_dir, fc_config=fc_config,
-                                                world=world, fc_overrides=fc_overrides)
+    fc_path, scenario_path = write_flight_files(book, name, controller=controller, flight_dir=flight_dir,
+                                                fc_config=fc_config, world=world, fc_overrides=fc_overrides)
     case = book.cases[name]
     recorder = GcsRecorder(flight_dir / "gcs.mcap")
     vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder)
@@ -79,7 +79,7 @@ def fly_case_sitl(book: CaseBook, name: str, *, eso: bool, flight_dir: Path, spe
         recorder.close()
         vehicle.close()
         (flight_dir / "run.json").write_text(json.dumps(
-            {"case": name, "controller": "pd_eso" if eso else "pd", "speed": speed, "exit_codes": codes}, indent=2))
+            {"case": name, "controller": controller, "speed": speed, "exit_codes": codes}, indent=2))
         for child in (stack.sim, stack.fc):
             if child is not None:
                 (flight_dir / f"{child.name}.out").write_text(child.text() + "\n", encoding="utf-8")
