@@ -4,8 +4,8 @@ One lockstep exchange at simulated time ``t`` (microseconds since simlink starte
 
 - simlink -> fc, one UDP datagram: ``HIL_SENSOR`` then ``ODOMETRY``, both with ``time_usec = t``.
   ODOMETRY carries what the world's sensors measure (the true state in the ideal world; ``quality`` -1 when the
-  measurement was dropped and the previous one repeats) in float precision (HIL_STATE_QUATERNION and HIL_GPS would quantise
-  position to ~1 cm and velocity to ~1 cm/s): ``frame_id = child_frame_id = MAV_FRAME_LOCAL_NED``, so
+  measurement was dropped and the previous one repeats) in float precision (HIL_STATE_QUATERNION and HIL_GPS
+  would quantise position to ~1 cm and velocity to ~1 cm/s): ``frame_id = child_frame_id = MAV_FRAME_LOCAL_NED``, so
   x, y, z is NED position (m) and vx, vy, vz NED velocity (m/s); ``q`` the attitude (w, x, y, z) of body FRD in
   NED; roll/pitch/yawspeed the FRD body rates (rad/s). HIL_SENSOR carries the IMU's specific force (FRD, m/s^2),
   gyro (FRD, rad/s), a magnetometer (gauss), barometric pressure (hPa) and pressure altitude (m).
