@@ -2,11 +2,11 @@
 
     python bench/bench_inprocess.py [--repeat N] [--case NAME] [--world NAME ...]
 
-Prints the factor for each case with PD+ESO, with and without trace recording, in the ideal world (the
-baseline, measured in the same run) and in each ``--world`` (default: ``realistic``, every model on: sensor
-noise and delay, motor lag, Dryden wind, rotor drag, mismatch, compute delay), with the ratio to the baseline;
-then where the time goes (plant stepping, controller, trajectory) from a profile of one run. One vehicle, one
-core.
+Prints the factor for each case (PD alone, softer attitude gains: see CONTROLLER), with and without trace
+recording, in the ideal world (the baseline, measured in the same run) and in each ``--world`` (default:
+``realistic``, every model on: sensor noise and delay, motor lag, Dryden wind, rotor drag, mismatch, compute
+delay), with the ratio to the baseline; then where the time goes (plant stepping, controller, trajectory) from a
+profile of one run. One vehicle, one core.
 """
 
 from __future__ import annotations
@@ -21,8 +21,11 @@ from gcs_scripts.cases import PAPER_CASES, load_cases
 from gcs_scripts.inprocess import run_case
 from simlink.world.config import load_world, world_names
 
-# The realistic world's motors are too slow for the paper's attitude gains (wn = 100 rad/s): softer ones keep
-# every case flying, so the bench times a flight and not a divergence.
+# The realistic world's motors are too slow for the paper's attitude gains (wn = 100 rad/s) and its noise too
+# much for the paper's observer: PD alone with softer attitude gains keeps every case flying, so the bench times
+# flights and not divergences (a diverging state costs more per tick, e.g. unwrapping a runaway yaw). The same
+# controller flies every world, the ideal baseline included.
+CONTROLLER = "pd"
 SOFT_ATTITUDE = {"attitude": {"kp": [900.0, 900.0, 5.0], "kd": [42.0, 42.0, 5.0]}}
 
 
@@ -36,7 +39,7 @@ def main() -> None:
     worlds = ["ideal", *(args.world or ["realistic"])]
     configs = {w: load_world(w) for w in worlds}
     for w in worlds:  # JIT warm-up (cached on disk after the first ever run)
-        run_case(book, "step", controller="pd_eso", record=False, world=configs[w], fc_overrides=SOFT_ATTITUDE)
+        run_case(book, "step", controller=CONTROLLER, record=False, world=configs[w], fc_overrides=SOFT_ATTITUDE)
     names = [args.case] if args.case else list(PAPER_CASES)
     print(f"{'world':<10} {'case':<14} {'record':<7} {'sim s':>6} {'wall ms (median)':>17} {'real-time factor':>17}"
           f" {'vs ideal':>9}")
@@ -46,11 +49,11 @@ def main() -> None:
         for record in (False, True):
             base = None
             for w in worlds:
-                overrides = None if w == "ideal" else SOFT_ATTITUDE
                 walls = []
                 for _ in range(args.repeat):
                     t0 = time.perf_counter()
-                    run_case(book, name, controller="pd_eso", record=record, world=configs[w], fc_overrides=overrides)
+                    run_case(book, name, controller=CONTROLLER, record=record, world=configs[w],
+                             fc_overrides=SOFT_ATTITUDE)
                     walls.append(time.perf_counter() - t0)
                 wall = statistics.median(walls)
                 factor = duration / wall
@@ -62,9 +65,10 @@ def main() -> None:
     for (w, record), factors in totals.items():
         print(f"median over cases: {w:<10} record={record!s:<5} {statistics.median(factors):5.0f}x real time")
     profile = cProfile.Profile()
-    profile.runcall(run_case, book, names[0], controller="pd_eso", record=False, world=configs[worlds[-1]],
+    profile.runcall(run_case, book, names[0], controller=CONTROLLER, record=False, world=configs[worlds[-1]],
                     fc_overrides=SOFT_ATTITUDE)
-    print(f"\nwhere the time goes ({names[0]}, PD+ESO, {worlds[-1]}, no recording; profiled, so slower than above):")
+    print(f"\nwhere the time goes ({names[0]}, {CONTROLLER}, {worlds[-1]}, no recording; profiled, so slower than "
+          "above):")
     pstats.Stats(profile).sort_stats("tottime").print_stats(10)
 
 

@@ -29,7 +29,7 @@ from simlink.world.config import WorldConfig
 from simlink.world.sensors import BLOCK, Noise, measure_core, sensor_arrays
 from simlink.world.wind import Wind
 
-_WIND_BLOCK = 4096
+_WIND_BLOCK = 2048  # physics steps per draw of the wind's noise
 
 
 def true_damping(params: VehicleParams, world: WorldConfig) -> tuple[float, ...]:

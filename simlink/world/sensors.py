@@ -23,7 +23,7 @@ import numpy as np
 
 from simlink.world.config import SensorsConfig
 
-BLOCK = 4096
+BLOCK = 1024
 ROW = 25  # 12 white, 12 walk increments, 1 uniform
 # The 12-state layout's slots of each measured quantity.
 SLOTS = {"position": (0, 1, 2), "attitude": (3, 4, 5), "velocity": (6, 7, 8), "rates": (9, 10, 11)}

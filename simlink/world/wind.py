@@ -22,6 +22,7 @@ speed: a hovering vehicle's airspeed, the frozen turbulence field carried past i
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numba
@@ -120,6 +121,18 @@ def _filter_block(Ad, Ld, C, x, e, out):
             x[r] = xn[r]
 
 
+@functools.lru_cache(maxsize=64)
+def design(altitude_m: float, turbulence: str, V: float,
+           h_s: float) -> tuple[dict[str, float], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(params, C, Ad, Ld, P_chol)`` of the discretised filters (cached: a campaign builds many worlds)."""
+    params = dryden_low_altitude(altitude_m, turbulence)
+    A, B, C = shaping_filters(params, V)
+    Ad, Ld, P_chol = discretise(A, B, h_s=h_s)
+    for a in (C, Ad, Ld, P_chol):
+        a.setflags(write=False)
+    return params, C, Ad, Ld, P_chol
+
+
 class Wind:
     """The wind velocity (ENU, m/s) at every physics step instant, in blocks: ``samples(count)``.
 
@@ -136,9 +149,8 @@ class Wind:
         if self.turbulent:
             V = math.hypot(*config.mean_mps)
             self.airspeed_mps = V
-            self.params = dryden_low_altitude(config.altitude_m, config.turbulence)
-            A, B, self.C = shaping_filters(self.params, V)
-            self.Ad, self.Ld, self.P_chol = discretise(A, B, h_s=h_s)
+            params, self.C, self.Ad, self.Ld, self.P_chol = design(config.altitude_m, config.turbulence, V, h_s)
+            self.params = dict(params)
             heading = math.atan2(config.mean_mps[1], config.mean_mps[0]) if math.hypot(*config.mean_mps[:2]) > 0 \
                 else 0.0
             c, s = math.cos(heading), math.sin(heading)
