@@ -90,7 +90,10 @@ def run_paper(
     if reference is not None:
         metrics["in_process_reference"] = reference
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
-    (out_dir / "report.md").write_text(markdown(metrics, notes=NOTES), encoding="utf-8")
+    notes = NOTES if world == DEFAULT_WORLD else [
+        f"World: `{world}` (`metrics.json` `world_params`; docs/world.md). The notes below were written for the "
+        "ideal world; targets are the paper's.", *NOTES]
+    (out_dir / "report.md").write_text(markdown(metrics, notes=notes), encoding="utf-8")
     figures = write_figures(out_dir, traces)
     if progress:
         print(f"wrote {out_dir / 'metrics.json'}, {out_dir / 'report.md'} and {len(figures)} figures",

@@ -231,3 +231,14 @@ def test_bad_world_keys_are_refused_naming_key_and_range(override: dict, message
 def test_unknown_world_name_is_refused() -> None:
     with pytest.raises(ConfigError, match="not one of"):
         load_world("mars")
+
+
+def test_a_scenario_carries_a_world_over_a_named_one_and_bad_keys_name_their_path() -> None:
+    from simlink.config import load_scenario
+
+    sc = load_scenario(world="realistic", overrides={"world": {"seed": 5, "wind": {"turbulence": "none"}}})
+    assert sc.world.seed == 5 and sc.world.wind.turbulence == "none"
+    assert sc.world.actuators.tau_s == realistic().actuators.tau_s  # the rest from the named world
+    with pytest.raises(ConfigError, match=r"world\.mismatch\.mass_scale = 5\.0: Input should be less than or equal "
+                                          r"to 2"):
+        load_scenario(overrides={"world": {"mismatch": {"mass_scale": 5.0}}})
