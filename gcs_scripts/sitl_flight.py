@@ -79,7 +79,8 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
         recorder.close()
         vehicle.close()
         (flight_dir / "run.json").write_text(json.dumps(
-            {"case": name, "controller": controller, "speed": speed, "exit_codes": codes}, indent=2))
+            {"case": name, "controller": controller, "speed": speed, "exit_codes": codes,
+             "world_params": world_params(world if world is not None else WorldConfig())}, indent=2))
         for child in (stack.sim, stack.fc):
             if child is not None:
                 (flight_dir / f"{child.name}.out").write_text(child.text() + "\n", encoding="utf-8")

@@ -168,6 +168,18 @@ def realistic() -> WorldConfig:
     return load_world("realistic")
 
 
+def timing(world: WorldConfig, *, physics_hz: int = 1000, exchange_hz: int = 500) -> dict[str, Any]:
+    """The world's lags in seconds, for a loop analysis: the measurement delay, the compute delay, their sum
+    (the pure delay from a state to the controls that answer it taking effect, besides the exchange's zero-order
+    hold) and the actuators' time constants and rate limits."""
+    measurement = world.sensors.delay_steps / physics_hz
+    compute = world.compute_delay_exchanges / exchange_hz
+    return {"measurement_delay_s": measurement, "compute_delay_s": compute, "total_delay_s": measurement + compute,
+            "exchange_period_s": 1.0 / exchange_hz, "actuator_tau_s": list(world.actuators.tau_s),
+            "actuator_rate_limit_per_s": None if world.actuators.rate_limit_per_s is None
+            else list(world.actuators.rate_limit_per_s)}
+
+
 def world_params(world: WorldConfig) -> dict[str, Any]:
     """Every model's parameters as flown, SI units, keys as in the world YAML (``metrics.json``'s
     ``world_params``)."""

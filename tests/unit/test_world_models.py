@@ -242,3 +242,13 @@ def test_a_scenario_carries_a_world_over_a_named_one_and_bad_keys_name_their_pat
     with pytest.raises(ConfigError, match=r"world\.mismatch\.mass_scale = 5\.0: Input should be less than or equal "
                                           r"to 2"):
         load_scenario(overrides={"world": {"mismatch": {"mass_scale": 5.0}}})
+
+
+def test_timing_gives_the_realistic_worlds_lags_in_seconds() -> None:
+    from simlink.world.config import timing
+
+    t = timing(realistic())
+    assert t["measurement_delay_s"] == pytest.approx(0.005)
+    assert t["compute_delay_s"] == pytest.approx(0.002)
+    assert t["total_delay_s"] == pytest.approx(0.007)
+    assert t["actuator_tau_s"] == [0.025] * 4 and t["actuator_rate_limit_per_s"] is None
