@@ -6,7 +6,8 @@ Prints the factor for each case (PD alone, softer attitude gains: see CONTROLLER
 recording, in the ideal world (the baseline, measured in the same run) and in each ``--world`` (default:
 ``realistic``, every model on: sensor noise and delay, motor lag, Dryden wind, rotor drag, mismatch, compute
 delay), with the ratio to the baseline; then where the time goes (plant stepping, controller, trajectory) from a
-profile of one run. One vehicle, one core.
+profile of one run. One vehicle, one core. Each time is the best of ``--repeat`` runs, the worlds interleaved
+per case, so a busy machine slows the baseline and the world alike.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def main() -> None:
     for w in worlds:  # JIT warm-up (cached on disk after the first ever run)
         run_case(book, "step", controller=CONTROLLER, record=False, world=configs[w], fc_overrides=SOFT_ATTITUDE)
     names = [args.case] if args.case else list(PAPER_CASES)
-    print(f"{'world':<10} {'case':<14} {'record':<7} {'sim s':>6} {'wall ms (median)':>17} {'real-time factor':>17}"
+    print(f"{'world':<10} {'case':<14} {'record':<7} {'sim s':>6} {'wall ms (best)':>17} {'real-time factor':>17}"
           f" {'vs ideal':>9}")
     totals: dict[tuple[str, bool], list[float]] = {}
     for name in names:
@@ -55,7 +56,7 @@ def main() -> None:
                     run_case(book, name, controller=CONTROLLER, record=record, world=configs[w],
                              fc_overrides=SOFT_ATTITUDE)
                     walls.append(time.perf_counter() - t0)
-                wall = statistics.median(walls)
+                wall = min(walls)  # the least disturbed run: on a shared machine the median carries the others' load
                 factor = duration / wall
                 base = factor if w == "ideal" else base
                 totals.setdefault((w, record), []).append(factor)

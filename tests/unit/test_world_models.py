@@ -252,3 +252,18 @@ def test_timing_gives_the_realistic_worlds_lags_in_seconds() -> None:
     assert t["compute_delay_s"] == pytest.approx(0.002)
     assert t["total_delay_s"] == pytest.approx(0.007)
     assert t["actuator_tau_s"] == [0.025] * 4 and t["actuator_rate_limit_per_s"] is None
+
+
+@pytest.mark.parametrize("name", world_names())
+def test_every_named_world_flies_in_process(name: str) -> None:
+    """Each shipped world, flown: the yaw gust with PD alone (attitude gains for lagged motors), every metric
+    finite and the gust's yaw deviation in the band PD shows in the ideal world (23 deg) give or take the world."""
+    from gcs_scripts.cases import load_cases
+    from gcs_scripts.inprocess import run_case
+    from gcs_scripts.metrics import METRICS
+
+    book = load_cases(overrides={"cases": {"yaw_gust": {"duration_s": 8.0}}})
+    soft = {"attitude": {"kp": [900.0, 900.0, 5.0], "kd": [42.0, 42.0, 5.0]}}
+    m = METRICS["yaw_gust"](run_case(book, "yaw_gust", controller="pd", world=name, fc_overrides=soft))
+    assert all(math.isfinite(v) for v in m.values()), m
+    assert 18.0 < m["peak_deviation_deg"] < 30.0
