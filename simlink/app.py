@@ -56,7 +56,7 @@ STATE_FORMAT = RecordFormat(
     "SimState",
     [
         ("t_us", "int"),  # simulated time (HIL time_usec) of the state
-        ("case_t_us", "int"),  # the Simulator's case time (0 until release)
+        ("case_t_us", "int"),  # the world's case time (0 until release)
         ("released", "int"),
         ("landed", "int"),  # ground plane: sitting on the ground (always 0 without ground)
         ("state", 12),  # the true state, paper frame (ENU, ZYX Euler): x y z phi theta psi vx vy vz phi' theta' psi'
@@ -82,7 +82,8 @@ EVENT_SCHEMA: dict[str, Any] = {
 
 
 class LinkServer:
-    """The plant process's loop: one Simulator behind one UDP socket. ``run()`` returns when stopped."""
+    """The plant process's loop: one world (``simlink.world.pipeline.World``) behind one UDP socket. ``run()``
+    returns when stopped."""
 
     def __init__(
         self,

@@ -267,3 +267,17 @@ def test_every_named_world_flies_in_process(name: str) -> None:
     m = METRICS["yaw_gust"](run_case(book, "yaw_gust", controller="pd", world=name, fc_overrides=soft))
     assert all(math.isfinite(v) for v in m.values()), m
     assert 18.0 < m["peak_deviation_deg"] < 30.0
+
+
+def test_the_euler_integrator_is_refused_by_the_world_runners(tmp_path: Path) -> None:
+    """``physics.integrator: euler`` stays ``simlink.sim.Simulator``'s (the reference); the compiled world
+    integrates with RK4 only, and says so rather than flying something else."""
+    from gcs_scripts.cases import load_cases
+    from gcs_scripts.inprocess import run_case
+    from simlink.app import main
+
+    cfg = tmp_path / "sim.yaml"
+    cfg.write_text("physics:\n  integrator: euler\n")
+    with pytest.raises(ConfigError, match=r"physics\.integrator = 'euler'"):
+        run_case(load_cases(), "step", controller="pd", sim_config=cfg)
+    assert main(["--config", str(cfg), "--bind", "127.0.0.1:0"]) == 2
