@@ -117,6 +117,8 @@ def report_from_logs(flight_dirs: list[Path], out_dir: Path, *, cases_file: str 
         if not run_file.exists():
             raise FileNotFoundError(f"{flight}: no run.json naming the case and controller")
         run = json.loads(run_file.read_text())
+        if "world_params" in run:  # flights logged before worlds existed have none
+            metrics.setdefault("world_params", run["world_params"])
         name, ctrl = run["case"], run["controller"]
         trace = trace_from_logs(flight, book=book, bounds=bounds)
         traces[(name, ctrl)] = trace

@@ -16,6 +16,7 @@ from gcs_scripts.client import Vehicle
 from gcs_scripts.launch import Child, Stack
 from gcs_scripts.metrics import METRICS
 from gcs_scripts.sitl_flight import fly_case_sitl
+from simlink.world.config import WorldConfig, world_params
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl
@@ -64,6 +65,7 @@ def test_sitl_report_rebuilds_the_metrics_from_logs(tmp_path: Path) -> None:
     assert child.proc.wait(timeout=120) == 0, child.text()
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["mode"] == "sitl"
+    assert doc["world_params"] == world_params(WorldConfig())  # the world the flights flew, from run.json
     for ctrl, expected in flights.items():
         assert doc["cases"]["z_gust"][ctrl] == pytest.approx(expected)
     assert "| z_gust | peak_z_m |" in (out / "report.md").read_text()
