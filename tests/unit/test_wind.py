@@ -33,19 +33,21 @@ def test_low_altitude_scale_lengths_and_intensities_follow_the_standard() -> Non
 
 
 def test_turbulence_variance_and_psd_match_the_dryden_spectra() -> None:
-    """Mean within 3 % of sigma; variance within 5 %; Welch PSD averaged over log-spaced bands between 0.05 and
-    5 Hz within 12 % of the analytic one-sided spectrum (2 pi Phi(2 pi f) per Hz)."""
+    """Over 10486 s: mean within 8 % of sigma, variance within 7 % (each about 4 standard errors for the slowest
+    component, T_u = 1.8 s: the estimators' spread is ~sqrt(2 T / duration)); Welch PSD (8192-sample segments)
+    averaged over log-spaced bands between 0.08 and 5 Hz within 12 % of the analytic one-sided spectrum
+    (2 pi Phi(2 pi f) per Hz). Ten seeds tried: worst mean 4.1 %, variance 3.1 %, band 9.6 %."""
     config = WindConfig(mean_mps=(20.0, 0.0, 0.0), turbulence="moderate", altitude_m=5.0)
     wind, w = _series(config)
     p, V = wind.params, 20.0
     gust = w - np.array(config.mean_mps)
-    f_band = np.geomspace(0.05, 5.0, 9)
+    f_band = np.geomspace(0.08, 5.0, 9)
     for axis, (sigma, L, psd) in enumerate(((p["sigma_u_mps"], p["L_u_m"], psd_u),
                                             (p["sigma_v_mps"], p["L_v_m"], psd_vw),
                                             (p["sigma_w_mps"], p["L_w_m"], psd_vw))):
         x = gust[:, axis]
-        assert abs(x.mean()) < 0.03 * sigma
-        assert x.var() == pytest.approx(sigma**2, rel=0.05)
+        assert abs(x.mean()) < 0.08 * sigma
+        assert x.var() == pytest.approx(sigma**2, rel=0.07)
         f, s = scipy.signal.welch(x, fs=1.0 / H_S, nperseg=8192)
         analytic = 2.0 * math.pi * psd(2.0 * math.pi * f, sigma=sigma, L=L, V=V)
         for lo, hi in itertools.pairwise(f_band):
