@@ -33,7 +33,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -79,10 +79,12 @@ from fc.mavlink.gcs import (
     ParamRequest,
     PeerHeartbeat,
     PositionTarget,
+    SetupSigning,
     TimeRequest,
 )
 from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
+from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, key_from_passphrase
 from fc.mavlink.telemetry import API_RATES_HZ, CAPABILITIES, GCS_RATES_HZ, Streams, time_boot_ms
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
@@ -106,6 +108,8 @@ from fc.setpoint import (
 from sitl_common import cpus, frames, plantlink
 from sitl_common.plantlink import PlantState
 
+#: Where the GCS and API links bind unless ``--listen`` says otherwise: reachable from this machine only.
+LOOPBACK = "127.0.0.1"
 #: No state for this long (wall) means the plant link is lost.
 LINK_TIMEOUT_S = 1.0
 #: HEARTBEAT period (wall) to simlink before its first state / while the link is down, and to the GCS links
@@ -158,6 +162,8 @@ class Options:
     params_path: Path | None = None  # --params: loaded at start; MAV_CMD_PREFLIGHT_STORAGE 0 re-reads it
     params_save: Path | None = None  # --params-save: MAV_CMD_PREFLIGHT_STORAGE 1 writes it (0 reads it once it exists)
     cpu: int | None = None  # --cpu: this process runs on that CPU (main pins it), its log writer on the others
+    signing_key: bytes | None = field(default=None, repr=False)  # --signing-key / --signing-passphrase
+    setup_signing: bool = True  # SETUP_SIGNING accepted (from this machine, signed with the key if there is one)
 
 
 class FlightController:
@@ -176,10 +182,13 @@ class FlightController:
         sysid = opts.system_id
         self.plant = PlantLink(opts.sim, sysid)
         opened: list[PlantLink | GcsLink] = [self.plant]
+        # MAVLink 2 signing of the GCS and API links (fc.mavlink.signing): link ids 0 and 1.
+        self.signing = VehicleSigning(opts.signing_key) if opts.signing_key is not None else None
+        sign = self.signing
         try:
-            self.gcs = GcsLink("gcs", opts.gcs_bind, opts.gcs_remote, sysid)
+            self.gcs = GcsLink("gcs", opts.gcs_bind, opts.gcs_remote, sysid, sign.link(0) if sign else None)
             opened.append(self.gcs)
-            self.api = GcsLink("api", opts.api_bind, opts.api_remote, sysid)
+            self.api = GcsLink("api", opts.api_bind, opts.api_remote, sysid, sign.link(1) if sign else None)
             opened.append(self.api)
             log_cpus = None if opts.cpu is None else cpus.others(opts.cpu)
             self.log = FcLog(opts.log_path, cpus=log_cpus) if opts.log_path is not None else None
@@ -188,6 +197,7 @@ class FlightController:
                 item.close()
             raise
         self.links = (self.gcs, self.api)
+        self.setup_signing_refused = 0
         # Time base (simulated) and the lockstep cache.
         self._last_t: int | None = None  # the last state answered (the lockstep cache's key)
         self._t_now = 0  # simulated time of the tick being run / last run (0 before the first state)
@@ -244,7 +254,7 @@ class FlightController:
     def describe(self) -> str:
         sim = self.opts.sim
         return (f"fc: plant udp://{sim[0]}:{sim[1]} gcs {self.gcs.udp.describe()} "
-                f"api {self.api.udp.describe()}")
+                f"api {self.api.udp.describe()}" + ("; MAVLink 2 signing on" if self.signing is not None else ""))
 
     def stop(self) -> None:
         self._stop = True
@@ -275,8 +285,24 @@ class FlightController:
             "setpoints": self.setpoints.accepted, "setpoints_refused": self.setpoints.refused,
             "attitude_setpoints_refused": self.setpoint_attitude_refused,
             "setpoint_refusals_suppressed": self.refusals_suppressed, "internal_errors": self.internal_errors,
+            "setup_signing_refused": self.setup_signing_refused,
         })
         return out
+
+    def exposure_warning(self) -> str | None:
+        """The warning for GCS/API links reachable from beyond this machine without signing (None if not)."""
+        if self.signing is not None:
+            return None
+        exposed = [f"{link.name} {link.udp.local[0]}:{link.udp.local[1]}" for link in self.links
+                   if not is_loopback(link.udp.local)]
+        if not exposed:
+            return None
+        return ("WARNING: " + ", ".join(exposed) + " open beyond this machine without signing: anyone who "
+                "reaches them can fly the vehicle (--signing-key)")
+
+    def warn_exposed(self) -> None:
+        if self.exposure_warning() is not None:
+            self._statustext(MAV_SEVERITY_CRITICAL, "links open to the network unsigned")
 
     def run(self, wake: socket.socket | None = None) -> None:
         """Serve until :meth:`stop`. ``wake`` (readable on a signal) interrupts the wait at once."""
@@ -672,7 +698,11 @@ class FlightController:
 
     # ---- GCS links -----------------------------------------------------------------------------------------
     def _read_gcs(self, link: GcsLink) -> None:
-        for req in link.read():
+        peers = len(link.udp.peers)
+        requests = link.read()
+        if len(link.udp.peers) != peers:
+            self.warn_exposed()  # a new peer: tell it too
+        for req in requests:
             if isinstance(req, PositionTarget):
                 self._on_position_target(req)
             elif isinstance(req, Command):
@@ -691,6 +721,39 @@ class FlightController:
                 self._on_attitude_target(req)
             elif isinstance(req, TimeRequest):
                 self._on_time_request(link, req)
+            elif isinstance(req, SetupSigning):
+                self._on_setup_signing(req)
+
+    def _on_setup_signing(self, req: SetupSigning) -> None:
+        """SETUP_SIGNING, as ArduPilot and PX4 handle it (the new key on every link at once; an all-zero key with
+        time stamp 0 turns signing off), accepted only from this machine (the references trust their USB link
+        for it) and, on a signed vehicle, only signed with the current key; refusals in a STATUSTEXT."""
+        reason = None
+        if not req.verified:
+            reason = "SETUP_SIGNING refused: not signed with our key"
+        elif not self.opts.setup_signing:
+            reason = "SETUP_SIGNING refused: disabled on this vehicle"
+        elif not is_loopback(req.addr):
+            reason = "SETUP_SIGNING refused: only from this machine"
+        elif len(req.secret_key) != 32:
+            reason = "SETUP_SIGNING refused: key is not 32 bytes"
+        if reason is not None:
+            self.setup_signing_refused += 1
+            self._refusal(reason)
+            return
+        if not any(req.secret_key) and req.initial_timestamp == 0:
+            self.signing = None
+            for link in self.links:
+                link.set_signing(None)
+            self._notify(MAV_SEVERITY_WARNING, "signing disabled (SETUP_SIGNING)", "signing")
+            self.warn_exposed()
+            return
+        if self.signing is None:
+            self.signing = VehicleSigning(req.secret_key)
+            for i, link in enumerate(self.links):
+                link.set_signing(self.signing.link(i))
+        self.signing.set_key(req.secret_key, req.initial_timestamp)
+        self._notify(MAV_SEVERITY_INFO, "signing key set (SETUP_SIGNING)", "signing")  # never the key itself
 
     def _readiness(self) -> Readiness:
         store = self.setpoints
@@ -868,6 +931,8 @@ class FlightController:
     # ---- wall-clock housekeeping ---------------------------------------------------------------------------
     def _housekeeping(self, now: float) -> None:
         self._next_housekeeping = now + HOUSEKEEPING_S
+        if self.signing is not None:
+            self.signing.advance()
         self._read_params()
         if self._plant_up and now - self._last_state_wall > LINK_TIMEOUT_S:
             self._plant_up = False
@@ -986,12 +1051,24 @@ def _hostport(text: str) -> Address:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _bind(text: str) -> Address:
-    """``PORT`` (on 0.0.0.0) or ``HOST:PORT``."""
+def _bind(text: str) -> tuple[str | None, int]:
+    """``PORT`` (on the ``--listen`` host) or ``HOST:PORT``."""
     try:
-        return parse_hostport(text, default_host="0.0.0.0")
+        host, port = parse_hostport(text, default_host="")
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+    return (host or None, port)
+
+
+def _bind_address(given: tuple[str | None, int] | None, listen: str, default_port: int) -> Address:
+    if given is None:
+        return (listen, default_port)
+    return (given[0] or listen, given[1])
+
+
+def is_loopback(addr: Address) -> bool:
+    """Only this machine can reach a socket bound to ``addr``."""
+    return addr[0].startswith("127.")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -1002,10 +1079,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="fc YAML laid over fc/defaults.yaml")
     p.add_argument("--instance", type=int, default=0, metavar="N", help="offsets every default port, sysid 1+N")
     p.add_argument("--sim", type=_hostport, metavar="HOST:PORT", help="simlink (default 127.0.0.1:4560+N)")
-    p.add_argument("--gcs-bind", type=_bind, metavar="PORT", help="GCS link port (default 18570+N; 0 = any)")
+    p.add_argument("--listen", metavar="HOST", default=LOOPBACK,
+                   help=f"address the GCS and API links bind (default {LOOPBACK}: this machine only; 0.0.0.0 = every "
+                        "interface; beyond loopback without signing fc warns)")
+    p.add_argument("--gcs-bind", type=_bind, metavar="[HOST:]PORT",
+                   help="GCS link port (default 18570+N; 0 = any), on the --listen host unless given")
     p.add_argument("--gcs-remote", type=_hostport, metavar="HOST:PORT",
                    help="GCS default destination (default 127.0.0.1:14550; port 0 = peers only)")
-    p.add_argument("--api-bind", type=_bind, metavar="PORT", help="API link port (default 14580+N; 0 = any)")
+    p.add_argument("--api-bind", type=_bind, metavar="[HOST:]PORT",
+                   help="API link port (default 14580+N; 0 = any), on the --listen host unless given")
     p.add_argument("--api-remote", type=_hostport, metavar="HOST:PORT",
                    help="API default destination (default 127.0.0.1:14540+N; port 0 = peers only)")
     p.add_argument("--system-id", type=int, metavar="ID", help="MAVLink system id (default 1+N)")
@@ -1014,6 +1096,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", metavar="FILE.yaml", help="parameter file (NAME: value, fc.params) loaded at start")
     p.add_argument("--params-save", metavar="FILE.yaml",
                    help="where MAV_CMD_PREFLIGHT_STORAGE saves the parameters (none: saving is denied)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing: the vehicle's secret key, 64 hexadecimal characters in FILE; fc then "
+                        "signs what it sends and accepts only frames signed with it (docs/sitl.md)")
+    p.add_argument("--signing-passphrase", metavar="TEXT",
+                   help="the signing key as the SHA-256 of TEXT (MAVProxy's 'signing setup TEXT'); visible to "
+                        "other users in the process list: prefer --signing-key")
+    p.add_argument("--no-setup-signing", action="store_true",
+                   help="refuse SETUP_SIGNING (default: accepted from this machine, signed if a key is set)")
     p.add_argument("--cpu", type=int, metavar="N",
                    help="run on CPU N only, without busy-polling, the log writer on the other CPUs (sitl up puts "
                         "simlink and fc on one CPU: sitl_common/cpus.py)")
@@ -1038,15 +1128,26 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
         sim = resolve(*sim)
         gcs_remote = resolve(*(args.gcs_remote or ("127.0.0.1", 14550)))
         api_remote = resolve(*(args.api_remote or ("127.0.0.1", 14540 + n)))
-        gcs_bind = resolve(*(args.gcs_bind or ("0.0.0.0", 18570 + n)))
-        api_bind = resolve(*(args.api_bind or ("0.0.0.0", 14580 + n)))
+        gcs_bind = resolve(*_bind_address(args.gcs_bind, args.listen, 18570 + n))
+        api_bind = resolve(*_bind_address(args.api_bind, args.listen, 14580 + n))
     except OSError as exc:
         parser.error(f"cannot resolve an address: {exc}")
+    if args.signing_key and args.signing_passphrase:
+        parser.error("--signing-key and --signing-passphrase: give one")
+    key = None
+    try:
+        if args.signing_key:
+            key = key_from_file(Path(args.signing_key))
+        elif args.signing_passphrase is not None:
+            key = key_from_passphrase(args.signing_passphrase)
+    except SigningKeyError as exc:
+        parser.error(str(exc))
     return Options(
         sim=sim, gcs_bind=gcs_bind, gcs_remote=gcs_remote, api_bind=api_bind, api_remote=api_remote,
         system_id=sysid, log_path=Path(args.log) if args.log else None, quiet=args.quiet,
         params_path=Path(args.params) if args.params else None,
         params_save=Path(args.params_save) if args.params_save else None, cpu=args.cpu,
+        signing_key=key, setup_signing=not args.no_setup_signing,
     )
 
 
@@ -1087,6 +1188,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         previous[sig] = signal.signal(sig, on_signal)
     try:
         print(fc.describe(), flush=True)
+        warning = fc.exposure_warning()
+        if warning is not None:
+            print(f"fc: {warning}", file=sys.stderr, flush=True)
+            fc.warn_exposed()  # and a STATUSTEXT (again to each new peer)
         # Everything built so far lives as long as the process: keep it out of the cyclic GC's generations, so
         # a full collection does not walk pymavlink's tables in the middle of a lockstep exchange.
         gc.collect()

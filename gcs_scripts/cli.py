@@ -37,8 +37,18 @@ def _paper(args: argparse.Namespace) -> int:
 def _up(args: argparse.Namespace) -> int:
     from gcs_scripts.launch import sitl_up
 
+    key = None
+    if args.signing_key:
+        from fc.mavlink.signing import SigningKeyError, key_from_file
+
+        key = Path(args.signing_key)
+        try:
+            key_from_file(key)  # refused here, before anything starts, with fc's message (never the key)
+        except SigningKeyError as exc:
+            print(f"sitl up: {exc}", file=sys.stderr)
+            return 2
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
-                   pin=not args.no_pin)
+                   pin=not args.no_pin, signing_key=key)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -74,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--speed", default="1", help="1 = real time (default), max = as fast as possible")
     up.add_argument("--log-dir", help="write sim.mcap and fc.mcap per vehicle here")
     up.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
+    up.add_argument("--signing-key", metavar="FILE",
+                    help="MAVLink 2 signing with the key in FILE (64 hexadecimal characters), passed to every fc")
     up.set_defaults(func=_up)
     log = sub.add_parser("log", help="record every MAVLink message received to MCAP")
     log.add_argument("--url", default="udpin:0.0.0.0:14550")

@@ -104,6 +104,7 @@ class Stack:
     api_bind: int | None = None
     api_remote: str | None = None
     cpu: int | None = None  # both processes on this CPU, their log writers elsewhere (sitl_common/cpus.py)
+    signing_key: Path | None = None  # fc --signing-key: MAVLink 2 signing on the GCS and API links
     extra_sim_args: list[str] = field(default_factory=list)
     extra_fc_args: list[str] = field(default_factory=list)
     sim: Child | None = None
@@ -132,7 +133,7 @@ class Stack:
                    "--sim", f"127.0.0.1:{self.sim_port}"]
         for flag, value in (("--gcs-bind", self.gcs_bind), ("--gcs-remote", self.gcs_remote),
                             ("--api-bind", self.api_bind), ("--api-remote", self.api_remote),
-                            ("--config", self.fc_config)):
+                            ("--config", self.fc_config), ("--signing-key", self.signing_key)):
             if value is not None:
                 fc_argv += [flag, str(value)]
         if self.log_dir:
@@ -160,9 +161,11 @@ class Stack:
         self.stop()
 
 
-def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True) -> int:
+def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True,
+            signing_key: Path | None = None) -> int:
     """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies.
-    ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``)."""
+    ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``); ``signing_key``: every fc
+    signs with that key (``sitl-fc --signing-key``)."""
     stacks = []
     placement = plan_cpus(instances) if pin else [None] * instances
     scenario = None
@@ -180,7 +183,8 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     try:
         for i in range(instances):
             stack = Stack(instance=i, speed=speed, scenario=scenario,
-                          log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i])
+                          log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i],
+                          signing_key=signing_key)
             stack.start()
             stacks.append(stack)
             assert stack.sim is not None and stack.fc is not None

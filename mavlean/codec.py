@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import common as _dialect
@@ -108,13 +108,21 @@ class Encoder:
     ``struct.error``.  Not thread-safe (the sequence counter is shared).
     """
 
-    __slots__ = ("_compid", "_seq", "_sysid")
+    __slots__ = ("_compid", "_seq", "_sysid", "signer")
 
-    def __init__(self, system_id: int, component_id: int, *, seq: int = 0) -> None:
-        """Create an encoder; ``seq`` is the first sequence number used."""
+    def __init__(self, system_id: int, component_id: int, *, seq: int = 0,
+                 signer: Callable[[bytearray], bytes] | None = None) -> None:
+        """Create an encoder; ``seq`` is the first sequence number used.
+
+        ``signer`` (settable later as :attr:`signer`): MAVLink 2 signing. Each frame is then built with the
+        "signed" incompat flag (its CRC covers the flag) and handed to ``signer`` as a ``bytearray``, which
+        returns it with the 13-byte signature appended (``fc.mavlink.signing`` does that with pymavlink's
+        ``MAVLink_message.sign_packet``).
+        """
         self._sysid = _check_u8("system_id", system_id)
         self._compid = _check_u8("component_id", component_id)
         self._seq = int(seq) & 0xFF
+        self.signer = signer
 
     @property
     def system_id(self) -> int:
@@ -140,6 +148,10 @@ class Encoder:
         p = payload.rstrip(b"\x00") or payload[:1]
         seq = self._seq
         self._seq = (seq + 1) & 0xFF
+        signer = self.signer
+        if signer is not None:
+            body = bytes((len(p), _IFLAG_SIGNED, 0, seq, self._sysid, self._compid)) + key[0] + p
+            return signer(bytearray(b"\xfd" + body + _CRC_LE.pack(crc16(body + key[1]))))
         body = bytes((len(p), 0, 0, seq, self._sysid, self._compid)) + key[0] + p
         return b"\xfd" + body + _CRC_LE.pack(crc16(body + key[1]))
 

@@ -16,6 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavlean import Parser
 
 from .link import RECV_BYTES, Address, UdpLink
+from .signing import GOOD, UNSIGNED, UNSIGNED_OK, LinkSigning
 from .telemetry import MAV_COMP_ID_AUTOPILOT1, Outbox
 
 MSG_ID_SET_MODE = mavlink.MAVLINK_MSG_ID_SET_MODE
@@ -39,6 +40,9 @@ MSG_ID_TIMESYNC = mavlink.MAVLINK_MSG_ID_TIMESYNC
 MSG_ID_PING = mavlink.MAVLINK_MSG_ID_PING
 MSG_ID_REQUEST_DATA_STREAM = mavlink.MAVLINK_MSG_ID_REQUEST_DATA_STREAM
 HANDLED_IDS = HANDLED_IDS | {MSG_ID_HEARTBEAT, MSG_ID_SET_ATTITUDE_TARGET, MSG_ID_TIMESYNC, MSG_ID_PING}
+# MAVLink 2 signing (fc.mavlink.signing).
+MSG_ID_SETUP_SIGNING = mavlink.MAVLINK_MSG_ID_SETUP_SIGNING
+HANDLED_IDS = HANDLED_IDS | {MSG_ID_SETUP_SIGNING}
 
 #: The SET_POSITION_TARGET_LOCAL_NED fields a setpoint is made of (``fc.setpoint.sample_from_local_ned``).
 POSITION_TARGET_FIELDS = ("coordinate_frame", "type_mask", "time_boot_ms", "x", "y", "z", "vx", "vy", "vz",
@@ -127,15 +131,29 @@ class TimeRequest(NamedTuple):
     addr: Address
 
 
+class SetupSigning(NamedTuple):
+    """SETUP_SIGNING for us. ``verified``: it passed the link's signature check (always, on an unsigned link);
+    a SETUP_SIGNING that did not is still handed on (and nothing else of its frame), so it can be refused
+    with a STATUSTEXT."""
+
+    secret_key: bytes
+    initial_timestamp: int
+    verified: bool
+    src_system: int
+    src_component: int
+    addr: Address
+
+
 Request = Command | ModeRequest | PositionTarget
 Request = Request | ParamRequest | FtpRequest
-Request = Request | PeerHeartbeat | AttitudeTargetRequest | TimeRequest
+Request = Request | PeerHeartbeat | AttitudeTargetRequest | TimeRequest | SetupSigning
 
 
 class GcsLink:
     """One MAVLink link to ground stations / APIs, with its own sequence counter and counters."""
 
-    def __init__(self, name: str, bind: Address, remote: Address | None, system_id: int) -> None:
+    def __init__(self, name: str, bind: Address, remote: Address | None, system_id: int,
+                 signing: LinkSigning | None = None) -> None:
         self.name = name
         self.udp = UdpLink(name, bind, remote)
         self.outbox = Outbox(system_id)
@@ -152,6 +170,13 @@ class GcsLink:
         # Valid frames of messages this controller does not handle, REQUEST_DATA_STREAM among them (MAVLink 1
         # stream control, which PX4 ignores too: tolerated, no answer).
         self.ignored = 0
+        self.signing: LinkSigning | None = None
+        self.set_signing(signing)
+
+    def set_signing(self, signing: LinkSigning | None) -> None:
+        """Sign what this link sends and accept only what is signed (None: neither). Counters carry over."""
+        self.signing = signing
+        self.outbox.encoder.signer = None if signing is None else signing.sign
 
     def send(self, data: bytes) -> None:
         self.udp.send(data)
@@ -176,9 +201,19 @@ class GcsLink:
         if not frames:
             return []
         self.frames += len(frames)
-        self.udp.add_peer(addr)
+        signing = self.signing
         out: list[Request] = []
+        accepted = False
         for frame in frames:
+            if signing is not None:  # verified before anything is decoded for the commander
+                verdict = signing.check(frame.raw, frame.sysid, frame.compid)
+                if verdict != GOOD and not (verdict == UNSIGNED and frame.msg_id in UNSIGNED_OK):
+                    if verdict == UNSIGNED:
+                        signing.unsigned += 1
+                    if frame.msg_id == MSG_ID_SETUP_SIGNING:
+                        out.append(SetupSigning(b"", 0, False, frame.sysid, frame.compid, addr))
+                    continue
+            accepted = True
             if frame.msg_id not in HANDLED_IDS:
                 self.ignored += 1
                 continue
@@ -192,6 +227,8 @@ class GcsLink:
                 self.not_for_us += 1
             else:
                 out.append(req)
+        if accepted:  # only a peer that sent something acceptable gets the link's telemetry
+            self.udp.add_peer(addr)
         return out
 
     def _request(self, msg_id: int, msg: Any, sysid: int, compid: int, addr: Address) -> Request | None:
@@ -227,6 +264,10 @@ class GcsLink:
             if not self._for_us(msg.target_system, None):
                 return None
             return ModeRequest(int(msg.base_mode), int(msg.custom_mode), sysid, compid, addr)
+        if msg_id == MSG_ID_SETUP_SIGNING:
+            if not self._for_us(msg.target_system, msg.target_component):
+                return None
+            return SetupSigning(bytes(msg.secret_key), int(msg.initial_timestamp), True, sysid, compid, addr)
         return None
 
     def counters(self) -> dict[str, int]:
@@ -236,6 +277,7 @@ class GcsLink:
             "datagrams": self.datagrams, "frames": self.frames, "malformed": self.malformed,
             "bad_crc": p.bad_crc, "truncated": p.truncated, "unknown_id": p.unknown_id, "bad_flags": p.bad_flags,
             "garbage_bytes": p.garbage_bytes, "ignored": self.ignored, "not_for_us": self.not_for_us,
+            **(self.signing.counters() if self.signing is not None else {}),
         }
 
     def _param_request(self, msg_id: int, msg: Any, sysid: int, compid: int,

@@ -300,8 +300,8 @@ def stack(tmp_path: Path) -> Iterator[Stack]:
 # ---- tests ---------------------------------------------------------------------------------------------------
 def test_start_line_and_heartbeat_fields(stack: Stack) -> None:
     line = stack.start_line
-    assert line.startswith(f"fc: plant udp://127.0.0.1:{stack.plant.port} gcs udp://0.0.0.0:")
-    assert f"->127.0.0.1:{stack.gcs.port} api udp://0.0.0.0:" in line
+    assert line.startswith(f"fc: plant udp://127.0.0.1:{stack.plant.port} gcs udp://127.0.0.1:")
+    assert f"->127.0.0.1:{stack.gcs.port} api udp://127.0.0.1:" in line
     stack.plant.wait_heartbeat()  # fc announces itself to the plant before any state
     for side in (stack.gcs, stack.api):
         hb = side.expect_type("HEARTBEAT")
