@@ -39,9 +39,11 @@ COUNT = len(ALL_PARAMS)
 class MavProxy:
     """``python -m MAVProxy.mavproxy`` with its output collected line by line."""
 
-    def __init__(self, fc_gcs_port: int, cwd: Path) -> None:
-        argv = [sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpout:127.0.0.1:{fc_gcs_port}",
-                "--no-state", "--default-modules=ftp,param,arm,mode,cmdlong", "--source-system=255"]
+    def __init__(self, fc_gcs_port: int, cwd: Path, modules: str = "ftp,param,arm,mode,cmdlong",
+                 master: str | None = None) -> None:
+        master = master or f"udpout:127.0.0.1:{fc_gcs_port}"
+        argv = [sys.executable, "-m", "MAVProxy.mavproxy", f"--master={master}",
+                "--no-state", f"--default-modules={modules}", "--source-system=255"]
         self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      text=True, bufsize=1, cwd=cwd, start_new_session=True,
                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -233,3 +235,61 @@ def test_mavproxy_loads_sets_and_arms(vehicle: tuple[Stack, Listener, MavProxy])
     fc_log = stack.fc.text()
     assert "fc: param POS_KP_Z=6.5" in fc_log and "fc: param RATE_POS=200" in fc_log
     assert stack.alive()
+
+
+def test_mavproxy_with_signing_arms_flies_offboard_and_lands(tmp_path: Path) -> None:
+    """fc with ``--signing-passphrase``; MAVProxy's ``signing key`` derives the same key (SHA-256 of the text).
+    Signed, MAVProxy loads the parameters, sets two, arms, flies OFFBOARD to a target and lands; every frame of
+    its fc accepted was correctly signed."""
+    passphrase = "quad-eso-sitl-test"
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
+    listener = Listener()
+    # MAVProxy listens where fc sends (as README says: --master=udpin:...:14550): a link that hears signed
+    # MAVLink 2 first, which MAVProxy's "signing key" wants; fc adds no unsigned sender as a peer.
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    gcs_port = probe.getsockname()[1]
+    probe.close()
+    stack = Stack(speed="1", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
+                  gcs_remote=f"127.0.0.1:{gcs_port}", api_remote=f"127.0.0.1:{listener.port}",
+                  extra_fc_args=["--signing-passphrase", passphrase])
+    proxy: MavProxy | None = None
+    try:
+        stack.start()
+        m = re.search(r"gcs udp://[\d.]+:(\d+)->", stack.fc_banner)
+        assert m and "signing on" in stack.fc_banner, stack.fc_banner
+        proxy = MavProxy(int(m.group(1)), tmp_path, modules="signing,arm,mode,cmdlong,param,message",
+                         master=f"udpin:127.0.0.1:{gcs_port}")
+        proxy.expect(r"PX4|Detected vehicle|online system 1")
+        proxy.command(f"signing key {passphrase}")
+        proxy.expect(r"Setup signing key")
+        proxy.expect(r"Received \d+ parameters")  # fetched once MAVProxy's requests are signed
+        armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        for name, value in (("COM_OF_LOSS_T", 60.0), ("COM_DISARM_LAND", -1.0)):
+            proxy.command(f"param set {name} {value}")
+            assert listener.expect_type("PARAM_VALUE", lambda p, n=name: p.param_id == n).param_value == value
+        proxy.command("arm throttle")
+        proxy.expect(r"COMPONENT_ARM_DISARM: ACCEPTED")
+        listener.expect_type("HEARTBEAT", lambda h: h.base_mode & armed)
+        proxy.command("message SET_POSITION_TARGET_LOCAL_NED 0 1 1 1 3576 0.0 0.0 -1.0 0 0 0 0 0 0 0 0")
+        proxy.command(f"long DO_SET_MODE 1 {int(MainMode.OFFBOARD)} 0")
+        offboard = px4_custom_mode(MainMode.OFFBOARD)
+        listener.expect_type("HEARTBEAT", lambda h: h.custom_mode == offboard and h.base_mode & armed)
+        listener.expect_type("LOCAL_POSITION_NED", lambda p: abs(p.z + 1.0) < 0.05, timeout=30.0)
+        proxy.command("long NAV_LAND 0 0 0 0 0 0 0")
+        proxy.expect(r"NAV_LAND: ACCEPTED")
+        listener.expect_type("EXTENDED_SYS_STATE",
+                             lambda e: e.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND, timeout=30.0)
+        proxy.command("disarm")
+        listener.expect_type("HEARTBEAT", lambda h: not h.base_mode & armed)
+    finally:
+        if proxy is not None:
+            proxy.quit()
+        stack.stop()
+        listener.close()
+    assert stack.fc is not None
+    exit_line = stack.fc.text().split("fc: stopped; ")[-1].splitlines()[0]
+    counters = {k: int(v) for k, v in (kv.split("=") for kv in exit_line.split())}
+    assert counters["gcs_signed_ok"] > 10 and counters["gcs_bad_signature"] == 0
+    assert passphrase not in stack.fc.text()
