@@ -114,6 +114,7 @@ class LinkServer:
             resend_timeout_s=link.resend_timeout_ms * 1e-3,
             resend_backoff_max_s=link.resend_backoff_max_s,
             peer_timeout_s=link.peer_timeout_s,
+            resend_timeout_min_s=link.resend_timeout_min_ms * 1e-3,
         )
         self.pacer = Pacer(speed, max_lag_s=link.pace_max_lag_s)
         # Busy-poll for replies only when running faster than real time: at real time or slower the wake-up
@@ -138,6 +139,7 @@ class LinkServer:
         self.recv_errors = 0
         self.send_errors = 0
         self.peer_changes = 0
+        self.foreign = 0  # valid frames from another address while the peer is alive: ignored
         self._damping = config.vehicle.damping()
         self._gravity = config.vehicle.gravity_mps2
         self._has_disturbance = bool(scenario.disturbance)
@@ -188,6 +190,7 @@ class LinkServer:
             data, addr = got
             if self.parser.feed(data):
                 self.peer = addr
+                self.lockstep.heard(time.monotonic())
                 self._event("peer", f"flight controller at {_fmt_addr(addr)}")
                 return True
             self.bad_datagrams += 1
@@ -246,7 +249,9 @@ class LinkServer:
                     if wait <= 0.0:
                         continue
             if not events:
-                if pending_send:  # a pacing wait: select's timeout has sub-millisecond resolution
+                # A pacing wait or a short (adaptive) resend deadline: select's timeout has sub-millisecond
+                # resolution, poll would round it up to 1 ms.
+                if pending_send or wait < 0.002:
                     events = [(r.fileno(), 0) for r in sel(rlist, [], [], wait)[0]]
                 else:  # waiting for the reply until the resend deadline: poll (cheaper; rounds up to whole ms)
                     events = poll0(wait * 1e3)
@@ -266,8 +271,13 @@ class LinkServer:
             if not frames:
                 self.bad_datagrams += 1
                 continue
+            now = monotonic()
             if addr != self.peer:
+                if not ls.peer_silent(now):  # one flight controller at a time: a stranger changes nothing
+                    self.foreign += 1
+                    continue
                 self._switch_peer(addr, resend=not pending_send)
+            ls.heard(now)
             for frame in frames:
                 if frame.msg_id != id_controls:
                     self.other_frames += 1
@@ -277,7 +287,7 @@ class LinkServer:
                 if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
                     self.invalid_controls += 1  # NaN would poison the plant for good: refuse it, like a lost reply
                     continue
-                reply = ls.on_controls(t_us)
+                reply = ls.on_controls(t_us, now)
                 if reply is accept or reply is recovered:
                     if reply is recovered:
                         self._event("peer back", "flight controller back")
@@ -393,6 +403,8 @@ class LinkServer:
             "garbage_bytes": p.garbage_bytes,
             "other_frames": self.other_frames,
             "peer_changes": self.peer_changes,
+            "foreign": self.foreign,
+            "rto_us": round(ls.rto_s * 1e6),
             "send_errors": self.send_errors,
             "recv_errors": self.recv_errors,
             "t_us": ls.t_us,

@@ -39,6 +39,7 @@ class LinkConfig:
 
     exchange_hz: Annotated[int, Strict(), Field(ge=1, le=100_000, description="Hz; must divide 1e6")] = 500
     resend_timeout_ms: Annotated[float, Strict(), Field(gt=0, le=10_000, description="ms")] = 20.0
+    resend_timeout_min_ms: Annotated[float, Strict(), Field(gt=0, le=10_000, description="ms")] = 0.5
     resend_backoff_max_s: Annotated[float, Strict(), Field(gt=0, le=60, description="s")] = 1.0
     peer_timeout_s: Annotated[float, Strict(), Field(gt=0, le=3600, description="s")] = 2.0
     pace_max_lag_s: Annotated[float, Strict(), Field(gt=0, le=3600, description="s")] = 0.1
@@ -48,6 +49,9 @@ class LinkConfig:
     def _whole_us(self) -> LinkConfig:
         if 1_000_000 % self.exchange_hz:
             raise ValueError(f"link.exchange_hz={self.exchange_hz} must divide 1000000 (whole microsecond periods)")
+        if self.resend_timeout_min_ms > self.resend_timeout_ms:
+            raise ValueError(f"link.resend_timeout_min_ms={self.resend_timeout_min_ms} must not exceed "
+                             f"link.resend_timeout_ms={self.resend_timeout_ms} (the floor and the ceiling)")
         return self
 
 

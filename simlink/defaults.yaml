@@ -21,7 +21,8 @@ physics:
   integrator: rk4
 link:                          # the lockstep plant link (docs/sitl.md)
   exchange_hz: 500             # state/controls exchanges per simulated second; must divide physics.rate_hz
-  resend_timeout_ms: 20.0      # wall ms without a valid reply before the same state is resent
+  resend_timeout_ms: 20.0      # wall ms: ceiling (and first value) of the adaptive resend timeout
+  resend_timeout_min_ms: 0.5   # wall ms: its floor (the timeout is smoothed RTT + 4 x RTT variation, RFC 6298)
   resend_backoff_max_s: 1.0    # consecutive resends of one state double their interval up to this (wall s)
   peer_timeout_s: 2.0          # wall s without a valid reply before "flight controller not responding"
   pace_max_lag_s: 0.1          # --speed S: fall behind the paced clock by more than this and it is re-anchored

@@ -10,6 +10,17 @@ ignored: ``DUPLICATE`` answers the state accepted last (fc answering a resend it
 ``STALE`` is older still, ``FUTURE`` answers a state that was never sent. Without a valid reply the caller
 resends the same state bytes at ``deadline`` (``on_timeout``); consecutive resends of one state double their
 interval from the resend timeout up to ``resend_backoff_max_s``, so a missing peer costs a few wake-ups a second.
+
+The resend timeout adapts to the measured exchange time as TCP's retransmission timer does (RFC 6298): each
+reply accepted for a state that was sent once (Karn: never a resent one) is a round-trip sample R (wall time from
+the send to the reply, passed as ``now`` to ``on_controls``); ``srtt`` and ``rttvar`` are smoothed with gains 1/8
+and 1/4, and the timeout is ``srtt + 4 rttvar`` clamped to [``resend_timeout_min_s``, ``resend_timeout_s``]: the
+configured timeout is the ceiling and the value before the first sample. A lost datagram then costs about one
+exchange's time plus its jitter instead of the fixed ceiling.
+
+Peer lock: the caller keeps one peer address; ``heard(now)`` records each valid frame from it, and a frame from
+another address may take the peer over only when ``peer_silent(now)`` (nothing heard for ``peer_timeout_s``),
+the restart case; until then such frames are the caller's to count and ignore.
 ``peer_timeout_s`` (wall) after the state went out without a valid reply the peer is reported lost, once
 (``PEER_LOST``); the first valid reply after that is ``ACCEPT_RECOVERED``.
 """
@@ -42,9 +53,11 @@ class Lockstep:
     """The server side of the lockstep link. ``t_us`` is the simulated time of the current state."""
 
     __slots__ = (
+        "_heard_s",
         "_interval_s",
         "_lost_at_s",
         "_resend_at_s",
+        "_resent",
         "_sent_s",
         "awaiting",
         "backoff_max_s",
@@ -53,8 +66,12 @@ class Lockstep:
         "peer_lost",
         "peer_timeout_s",
         "period_us",
+        "resend_timeout_min_s",
         "resend_timeout_s",
         "resends",
+        "rto_s",
+        "rttvar_s",
+        "srtt_s",
         "t_us",
     )
 
@@ -65,14 +82,24 @@ class Lockstep:
         resend_timeout_s: float = 0.02,
         resend_backoff_max_s: float = 1.0,
         peer_timeout_s: float = 2.0,
+        resend_timeout_min_s: float | None = None,
         t0_us: int = 0,
     ) -> None:
         if period_us <= 0:
             raise ValueError(f"period_us must be positive, got {period_us}")
         if not (resend_timeout_s > 0 and resend_backoff_max_s > 0 and peer_timeout_s > 0):
             raise ValueError("timeouts must be positive")
+        floor = resend_timeout_s if resend_timeout_min_s is None else resend_timeout_min_s
+        if not 0 < floor <= resend_timeout_s:
+            raise ValueError("resend_timeout_min_s must be in (0, resend_timeout_s]")
         self.period_us = int(period_us)
         self.resend_timeout_s = float(resend_timeout_s)
+        self.resend_timeout_min_s = float(floor)
+        self.rto_s = self.resend_timeout_s  # RFC 6298's RTO: the ceiling until the first sample
+        self.srtt_s: float | None = None
+        self.rttvar_s = 0.0
+        self._resent = False
+        self._heard_s = -math.inf
         self.backoff_max_s = max(float(resend_backoff_max_s), self.resend_timeout_s)
         self.peer_timeout_s = float(peer_timeout_s)
         self.t_us = int(t0_us)
@@ -101,14 +128,18 @@ class Lockstep:
         """State ``t_us`` went out for the first time (or to a new peer): start waiting for its reply."""
         self.awaiting = True
         self._sent_s = now
-        self._interval_s = self.resend_timeout_s
+        self._resent = False
+        self._interval_s = self.rto_s
         self._resend_at_s = now + self._interval_s
         self._lost_at_s = now + self.peer_timeout_s
 
-    def on_controls(self, time_usec: int) -> Reply:
-        """Classify a reply stamped ``time_usec``; on ``ACCEPT*`` t has advanced and nothing is awaited."""
+    def on_controls(self, time_usec: int, now: float | None = None) -> Reply:
+        """Classify a reply stamped ``time_usec``; on ``ACCEPT*`` t has advanced and nothing is awaited. ``now``
+        (wall s): the round trip of a state sent once is a sample of the resend timeout's estimate."""
         t = self.t_us
         if time_usec == t and self.awaiting:
+            if now is not None and not self._resent:
+                self._sample(now - self._sent_s)
             self.t_us = t + self.period_us
             self.awaiting = False
             self.exchanges += 1
@@ -126,6 +157,29 @@ class Lockstep:
         self.counts[kind] += 1
         return kind
 
+    def _sample(self, rtt_s: float) -> None:
+        """RFC 6298 (2.2, 2.3) with K = 4, clock granularity 0, clamped to [floor, ceiling]."""
+        if rtt_s < 0.0:
+            return
+        srtt = self.srtt_s
+        if srtt is None:
+            srtt = rtt_s
+            self.rttvar_s = 0.5 * rtt_s
+        else:
+            self.rttvar_s = 0.75 * self.rttvar_s + 0.25 * abs(srtt - rtt_s)
+            srtt = 0.875 * srtt + 0.125 * rtt_s
+        self.srtt_s = srtt
+        rto = srtt + 4.0 * self.rttvar_s
+        self.rto_s = min(max(rto, self.resend_timeout_min_s), self.resend_timeout_s)
+
+    def heard(self, now: float) -> None:
+        """A valid frame came from the peer at ``now``."""
+        self._heard_s = now
+
+    def peer_silent(self, now: float) -> bool:
+        """Nothing heard from the peer for ``peer_timeout_s``: another address may take over."""
+        return now - self._heard_s >= self.peer_timeout_s
+
     def on_timeout(self, now: float) -> Timeout:
         """Call when ``now >= deadline``: resend (with back-off) and/or report the peer lost."""
         if not self.awaiting:
@@ -136,6 +190,7 @@ class Lockstep:
             action |= Timeout.PEER_LOST
         if now >= self._resend_at_s:
             self.resends += 1
+            self._resent = True
             self._interval_s = min(2.0 * self._interval_s, self.backoff_max_s)
             self._resend_at_s = now + self._interval_s
             action |= Timeout.RESEND

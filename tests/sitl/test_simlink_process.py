@@ -328,7 +328,8 @@ def test_a_new_flight_controller_takes_over(procs: list, tmp_cfg: Path) -> None:
     assert c["exchanges"] == 20 and c["peer_changes"] == 1
 
 
-def _fly_scripted(procs: list, tmp_path: Path, speed: str, name: str) -> tuple[dict[int, bytes], list, float]:
+def _fly_scripted(procs: list, tmp_path: Path, speed: str, name: str,
+                  stranger: bool = False) -> tuple[dict[int, bytes], list, float]:
     scenario = _scenario(tmp_path, (
         "initial_position_m: [0.0, 1.0, 2.0]\n"
         "disturbance:\n"
@@ -337,6 +338,9 @@ def _fly_scripted(procs: list, tmp_path: Path, speed: str, name: str) -> tuple[d
     ))
     log = tmp_path / f"{name}.mcap"
     sim, fc = _start(procs, "--scenario", str(scenario), "--speed", speed, "--duration", "0.2", "--log", str(log))
+    intruder = FakeFc(sim.port) if stranger else None
+    if intruder is not None:
+        procs.append(intruder)
     start = time.monotonic()  # before hello: the pacer's anchor (the first send) is later than this
     fc.hello()
     seen: dict[int, bytes] = {}
@@ -345,13 +349,15 @@ def _fly_scripted(procs: list, tmp_path: Path, speed: str, name: str) -> tuple[d
         assert seen.setdefault(t, raw) == raw  # a resend is the same bytes
         armed = t >= 5 * PERIOD
         u = (HOVER + 0.3 * math.sin(t * 1e-4), 2.0 * math.cos(t * 3e-5), -1.5, 0.5 * math.sin(t * 2e-5))
+        if intruder is not None:  # valid controls for the state being waited for, just before fc's own reply
+            intruder.reply(t, (1.0, -1.0, 1.0, -1.0), armed=True)
         fc.reply(t, u, armed=armed)
         if t == 200_000 - PERIOD:
             break
         t, _, raw = fc.next_state(t)
         elapsed = time.monotonic() - start  # state t arrived: it was sent no earlier than anchor + t / speed
     c = sim.wait_exit()  # --duration: exits by itself after 0.2 simulated seconds
-    assert c["exchanges"] == 100
+    assert c["exchanges"] == 100 and c["foreign"] == (100 if stranger else 0) and c["peer_changes"] == 0
     return seen, [r for _, _, r in read_messages(log, topics=["/sim/state"])], elapsed
 
 
@@ -365,6 +371,12 @@ def test_results_do_not_depend_on_speed(procs: list, tmp_path: Path) -> None:
     # --speed 2 paces: state 0.198 s cannot arrive earlier than 0.099 s (wall) after the hello (a lower bound
     # that holds however slow the machine is).
     assert paced_s >= 0.198 / 2 - 1e-6
+
+
+def test_a_stranger_injecting_controls_changes_nothing(procs: list, tmp_path: Path) -> None:
+    clean_states, clean_log, _ = _fly_scripted(procs, tmp_path, "max", "clean")
+    hit_states, hit_log, _ = _fly_scripted(procs, tmp_path, "max", "hit", stranger=True)
+    assert hit_states == clean_states and hit_log == clean_log  # counted as foreign (above), bit for bit the same
 
 
 def test_ground_holds_a_landed_vehicle_until_thrust_exceeds_weight(procs: list, tmp_path: Path) -> None:

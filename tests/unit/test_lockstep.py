@@ -125,3 +125,53 @@ def test_link_config_defaults_and_checks() -> None:
         load_config(overrides={"link": {"exchange_hz": 3}})
     with pytest.raises(ConfigError, match=r"link\.peer_timeout_s = 0\.0"):
         load_config(overrides={"link": {"peer_timeout_s": 0.0}})
+
+
+def test_resend_timeout_adapts_to_the_round_trip_rfc6298_within_floor_and_ceiling() -> None:
+    ls = _ls(resend_timeout_s=0.02, resend_timeout_min_s=0.0005)
+    assert ls.rto_s == 0.02  # before any sample: the ceiling
+    now = 0.0
+    ls.sent_state(now)
+    assert ls.on_controls(0, now + 0.001) is Reply.ACCEPT  # first sample R = 1 ms: srtt = R, rttvar = R / 2
+    assert ls.srtt_s == pytest.approx(0.001) and ls.rttvar_s == pytest.approx(0.0005)
+    assert ls.rto_s == pytest.approx(0.003)
+    ls.sent_state(1.0)
+    assert ls.deadline == pytest.approx(1.003)
+    assert ls.on_controls(2000, 1.0 + 0.002) is Reply.ACCEPT  # R = 2 ms
+    assert ls.rttvar_s == pytest.approx(0.75 * 0.0005 + 0.25 * 0.001)
+    assert ls.srtt_s == pytest.approx(0.875 * 0.001 + 0.125 * 0.002)
+    assert ls.rto_s == pytest.approx(ls.srtt_s + 4 * ls.rttvar_s)
+    for k in range(2, 200):  # steady 50 us round trips: down to the floor
+        ls.sent_state(float(k))
+        ls.on_controls(k * 2000, k + 50e-6)
+    assert ls.srtt_s == pytest.approx(50e-6, rel=1e-3) and ls.rto_s == 0.0005
+    for k in range(200, 260):  # 1 s round trips: up to the ceiling
+        ls.sent_state(float(k))
+        ls.on_controls(k * 2000, k + 1.0)
+    assert ls.rto_s == 0.02
+
+
+def test_a_resent_state_gives_no_round_trip_sample_karn() -> None:
+    ls = _ls(resend_timeout_s=0.02, resend_timeout_min_s=0.0005)
+    ls.sent_state(0.0)
+    assert ls.on_timeout(0.02) & Timeout.RESEND
+    assert ls.on_controls(0, 0.5) is Reply.ACCEPT  # which send does it answer? not a sample
+    assert ls.srtt_s is None and ls.rto_s == 0.02
+    ls.sent_state(1.0)
+    assert ls.on_controls(2000, 1.001) is Reply.ACCEPT
+    assert ls.srtt_s == pytest.approx(0.001)
+
+
+def test_a_floor_above_the_ceiling_is_refused() -> None:
+    with pytest.raises(ValueError):
+        _ls(resend_timeout_s=0.001, resend_timeout_min_s=0.002)
+
+
+def test_the_peer_may_change_only_after_it_was_silent_for_the_peer_timeout() -> None:
+    ls = _ls(peer_timeout_s=0.5)
+    assert ls.peer_silent(0.0)  # nobody heard yet
+    ls.heard(10.0)
+    assert not ls.peer_silent(10.0) and not ls.peer_silent(10.49)
+    assert ls.peer_silent(10.5)
+    ls.heard(10.6)
+    assert not ls.peer_silent(11.0)
