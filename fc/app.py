@@ -138,6 +138,7 @@ PX4_DEFAULTS: dict[str, float] = {
     "MPC_TKO_SPEED": 1.5,  # m/s
     "MPC_LAND_SPEED": 0.7,  # m/s
     "COM_DISARM_LAND": 2.0,  # s landed before the automatic disarm
+    "SIM_OF_WAIT": 0,  # 1: a tick waits for the offboard stream to cover it (docs/sitl.md)
 }
 #: AUTO.LAND's descending reference stays at most this far (m) below the vehicle; a takeoff is complete within
 #: TAKEOFF_DONE_M of its altitude.
@@ -249,6 +250,11 @@ class FlightController:
         self._spin_until = 0.0
         self._replied_wall = -1.0
         self._fast_plant = False
+        # SIM_OF_WAIT: the plant state held until the setpoint stream covers its time, and since when (wall).
+        self._held: Any = None
+        self._held_since = 0.0
+        self._wait_suspended = False
+        self.held_states = 0
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def describe(self) -> str:
@@ -285,7 +291,7 @@ class FlightController:
             "setpoints": self.setpoints.accepted, "setpoints_refused": self.setpoints.refused,
             "attitude_setpoints_refused": self.setpoint_attitude_refused,
             "setpoint_refusals_suppressed": self.refusals_suppressed, "internal_errors": self.internal_errors,
-            "setup_signing_refused": self.setup_signing_refused,
+            "setup_signing_refused": self.setup_signing_refused, "held_states": self.held_states,
         })
         return out
 
@@ -380,6 +386,19 @@ class FlightController:
                 plant.stale += 1
                 return
             self._restart(t)
+        if self._of_wait and self._t_arm is not None and not self._wait_suspended and self._stream_behind(t):
+            # SIM_OF_WAIT: the script's samples do not reach t yet; answer when they do (or when it is done),
+            # unless it has been silent for COM_OF_LOSS_T of wall time (then the failsafes take over as usual).
+            self._state_seen()
+            now = self._wall()
+            if self._held is None:
+                self._held_since = now
+                self.held_states += 1
+            if now - self._held_since < self._p["COM_OF_LOSS_T"]:
+                self._held = frame
+                return
+            self._held = None
+            self._wait_suspended = True  # until the next sample: a dead script must not make every tick wait
         try:
             st = plantlink.decode_state(frame)
         except (ValueError, ZeroDivisionError, OverflowError):
@@ -404,6 +423,21 @@ class FlightController:
         now = self._wall()
         self._spin_until = now + SPIN_S if self._fast_plant else 0.0
         self._replied_wall = now
+
+    def _stream_behind(self, t: int) -> bool:
+        """Armed in OFFBOARD on a position stream whose newest sample is not stamped after ``t``."""
+        cmd = self.commander
+        if not cmd.armed or not cmd.offboard or self._attitude_offboard:
+            return False
+        newest = self.setpoints.newest
+        return newest is None or newest.stamp_us <= t
+
+    def _release_held(self) -> None:
+        """Answer the held state if nothing holds it any more (a sample arrived, SIM_OF_WAIT 0, a mode change)."""
+        frame = self._held
+        if frame is not None and not (self._of_wait and self._stream_behind(frame.fields.time_usec)):
+            self._held = None
+            self._on_state(frame)
 
     def _state_seen(self) -> None:
         now = self._last_state_wall = self._wall()
@@ -723,6 +757,8 @@ class FlightController:
                 self._on_time_request(link, req)
             elif isinstance(req, SetupSigning):
                 self._on_setup_signing(req)
+        if self._held is not None:
+            self._release_held()
 
     def _on_setup_signing(self, req: SetupSigning) -> None:
         """SETUP_SIGNING, as ArduPilot and PX4 handle it (the new key on every link at once; an all-zero key with
@@ -889,6 +925,7 @@ class FlightController:
             self._refusal(reason)
         else:
             self._attitude_offboard = False
+            self._wait_suspended = False
 
     # ---- parameters (fc.params) ----------------------------------------------------------------------------
     def _on_param(self, link: GcsLink, req: ParamRequest) -> None:
@@ -925,6 +962,7 @@ class FlightController:
         if any(store.definition(n).path is not None for n in names):
             self.cascade.configure(store.to_config())
         values = [store.get(n) for n in names]
+        self._read_params()  # the commander's parameters too, at once (SIM_OF_WAIT must act on this tick)
         self._log_event("param", names=list(names), values=values)
         self._say("fc: param " + ", ".join(f"{n}={v:g}" for n, v in zip(names, values)))
 
@@ -934,6 +972,10 @@ class FlightController:
         if self.signing is not None:
             self.signing.advance()
         self._read_params()
+        if self._held is not None and now - self._held_since >= self._p["COM_OF_LOSS_T"]:
+            frame, self._held = self._held, None
+            self._wait_suspended = True  # the script has been silent too long: stop waiting until it streams again
+            self._on_state(frame)
         if self._plant_up and now - self._last_state_wall > LINK_TIMEOUT_S:
             self._plant_up = False
             armed = self.commander.armed
@@ -955,6 +997,7 @@ class FlightController:
             if store is not None and name in store:
                 p[name] = float(store.get(name))
         self._offboard_horizon_us = round(p["COM_OF_LOSS_T"] * 1e6)  # per tick below: computed here, once
+        self._of_wait = p["SIM_OF_WAIT"] == 1
 
     # ---- output helpers ------------------------------------------------------------------------------------
     def _now_us(self) -> int:

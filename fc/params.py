@@ -29,7 +29,8 @@ six-channel ``ESO_K_`` group spells yaw ``_YAW`` so ``_Y`` stays the y axis ther
 :data:`FAILSAFE_PARAMS` are PX4's names and enum values for the commander's failsafes (not part of FcConfig;
 read with ``ParamStore.get(name)``): ``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``, ``COM_FAIL_ACT_T``,
 ``COM_DL_LOSS_T``, ``NAV_DLL_ACT``, ``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, ``MIS_TAKEOFF_ALT``,
-``MPC_TKO_SPEED``, ``MPC_LAND_SPEED``, ``COM_DISARM_LAND``.
+``MPC_TKO_SPEED``, ``MPC_LAND_SPEED``, ``COM_DISARM_LAND``; and ``SIM_OF_WAIT`` (the SITL's deterministic
+script mode, no PX4 parameter).
 
 The store
 ---------
@@ -314,6 +315,9 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
     ParamDef("MPC_LAND_SPEED", MAV_PARAM_TYPE_REAL32, 0.7, 0.1, 5.0, "m/s", "landing descent speed"),
     ParamDef("COM_DISARM_LAND", MAV_PARAM_TYPE_REAL32, 2.0, -1.0, 20.0, "s",
              "time landed before the automatic disarm (-1 = never)"),
+    ParamDef("SIM_OF_WAIT", MAV_PARAM_TYPE_INT32, 0, 0, 1, "",
+             "SITL: simulated time waits for the offboard setpoint stream (docs/sitl.md); a script sets 1 before "
+             "it streams and 0 when it is done", values={0: "Off (PX4: the vehicle waits for no one)", 1: "Wait"}),
 )
 
 #: Every parameter in protocol order: ``param_index`` is the position here.

@@ -7,12 +7,18 @@ Setpoints are given in the paper's frame (ENU) and converted to NED in ``sitl_co
 Case time: the flight controller announces the arm instant as ``NAMED_VALUE_INT "CASE_T0"`` (ms of
 ``time_boot_ms``); the client's case time is ``time_boot_ms - CASE_T0`` of the telemetry it receives, so a
 trajectory is sampled on the vehicle's simulated clock, never on the wall clock.
+
+Deterministic flights (``Vehicle(sync=True)`` or ``fly(..., sync=True)``): before streaming, the client sets the
+vehicle's ``SIM_OF_WAIT`` to 1, so fc holds each tick until this script's samples cover it, and sets it back to 0
+when its trajectory is done (the declaration that no more samples come). The plant trajectory then does not
+depend on when the samples arrive, even if this process is stalled (docs/sitl.md).
 """
 
 from __future__ import annotations
 
 import gc
 import math
+import struct
 import time
 from collections.abc import Callable
 from typing import Any
@@ -39,7 +45,9 @@ class Vehicle:
     """One autopilot seen through one UDP endpoint."""
 
     def __init__(self, url: str = "udpin:127.0.0.1:14540", *, source_system: int = 245,
-                 source_component: int = 190, on_message: Callable[[Any], None] | None = None) -> None:
+                 source_component: int = 190, on_message: Callable[[Any], None] | None = None,
+                 sync: bool = False) -> None:
+        self.sync = sync  # fly() sets SIM_OF_WAIT around its stream (module docstring)
         self.conn = mavutil.mavlink_connection(url, source_system=source_system,
                                                source_component=source_component, robust_parsing=True)
         self.on_message = on_message
@@ -121,6 +129,21 @@ class Vehicle:
             return int(ack.result)
         raise ClientError(f"no COMMAND_ACK for command {command} after {retries} tries")
 
+    def set_param_int(self, name: str, value: int, *, timeout_s: float = 5.0, retries: int = 3) -> None:
+        """PARAM_SET of an INT32 parameter (bytewise, as PX4), resent until the echoed PARAM_VALUE has the value."""
+        wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        for _ in range(retries):
+            self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(), wire,
+                                         mavlink.MAV_PARAM_TYPE_INT32)
+            try:
+                self.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name
+                              and struct.pack("<f", m.param_value) == struct.pack("<f", wire),
+                              timeout_s=timeout_s / retries, what=f"PARAM_VALUE {name}")
+            except ClientError:
+                continue
+            return
+        raise ClientError(f"PARAM_SET {name} = {value}: no matching PARAM_VALUE after {retries} tries")
+
     def arm(self) -> None:
         result = self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         if result != mavlink.MAV_RESULT_ACCEPTED:
@@ -161,7 +184,7 @@ class Vehicle:
         return (self.time_boot_ms - self.case_t0_ms) * 1e-3
 
     def fly(self, trajectory: Callable[[float], Setpoint], *, duration_s: float, rate_hz: float = 50.0,
-            lead_s: float = 2.0, pre_arm_s: float = 0.3, timeout_s: float = 600.0) -> None:
+            lead_s: float = 2.0, pre_arm_s: float = 0.3, timeout_s: float = 600.0, sync: bool | None = None) -> None:
         """Stream ``trajectory(t_case)`` from before arming to ``duration_s`` of case time, as PX4 wants it:
         setpoints first, then OFFBOARD, then arm. Setpoints are sent on the vehicle's simulated clock at
         ``rate_hz`` (each telemetry message advances it). It first asks this link for LOCAL_POSITION_NED and
@@ -177,11 +200,16 @@ class Vehicle:
         collector leaves the objects that existed before the flight alone while it streams (``gc.freeze``): in a
         big process (a pytest session) one full collection took 87 ms.
         """
+        sync = self.sync if sync is None else sync
         frozen_before = gc.get_freeze_count() > 0
         gc.freeze()
         try:
+            if sync:
+                self.set_param_int("SIM_OF_WAIT", 1)
             self._fly(trajectory, duration_s=duration_s, rate_hz=rate_hz, lead_s=lead_s, pre_arm_s=pre_arm_s,
                       timeout_s=timeout_s)
+            if sync:
+                self.set_param_int("SIM_OF_WAIT", 0)  # done: the vehicle waits for no more samples
         finally:
             if not frozen_before:  # the caller's own frozen objects stay frozen
                 gc.unfreeze()

@@ -46,7 +46,7 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Veh
     if fc_overrides:
         fc_config = root / "fc.yaml"
         fc_config.write_text(yaml.safe_dump(fc_overrides), encoding="utf-8")
-    vehicle = Vehicle("udpin:127.0.0.1:0")
+    vehicle = Vehicle("udpin:127.0.0.1:0", sync=True)  # fly() is deterministic (SIM_OF_WAIT, docs/sitl.md)
     stack = Stack(speed=speed, scenario=scenario, fc_config=fc_config, log_dir=root, sim_port=0, gcs_bind=0,
                   api_bind=0, api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9")
     try:

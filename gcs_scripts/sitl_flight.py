@@ -54,7 +54,7 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
                                                 fc_config=fc_config)
     case = book.cases[name]
     recorder = GcsRecorder(flight_dir / "gcs.mcap")
-    vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder)
+    vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder, sync=True)  # deterministic: SIM_OF_WAIT
     stack = Stack(speed=speed, fc_config=fc_path, sim_config=Path(sim_config) if sim_config else None,
                   scenario=scenario_path, log_dir=flight_dir, sim_port=0, gcs_bind=0, api_bind=0,
                   api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9",

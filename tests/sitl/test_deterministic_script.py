@@ -1,0 +1,83 @@
+"""Deterministic flights with a script (SIM_OF_WAIT, docs/sitl.md): the same helix flown twice through the real
+stack by a script in its own process gives the same plant trajectory bit for bit, although the second time the
+script is stopped (SIGSTOP) for 200 ms of wall time mid-flight: fc holds its tick until the script's samples
+cover it, so the stall stalls the simulation instead of changing it."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from gcs_scripts.launch import Stack
+from sitl_common.mcaplog import read_messages
+
+pytestmark = pytest.mark.sitl
+
+DURATION_S = 3.0
+# The script streams 0.2 s ahead of the vehicle (Vehicle.fly's default is 2 s): a 200 ms stall is then far more
+# than its lead at any speed above real time, so without SIM_OF_WAIT the vehicle would fly on stale samples.
+SCRIPT = """
+import sys
+from gcs_scripts.client import Vehicle
+from gcs_scripts.trajectories import Helix
+v = Vehicle("udpin:127.0.0.1:" + sys.argv[1], sync=True)
+print(v.local_port, flush=True)
+v.wait_heartbeat()
+v.fly(Helix(kind="helix", center_m=(0.0, -1.0, 1.0)), duration_s=float(sys.argv[2]), lead_s=0.2)
+print("done", flush=True)
+"""
+
+
+def _flight(tmp_path: Path, *, stall: bool) -> tuple[list[dict[str, Any]], dict[str, int]]:
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(yaml.safe_dump({"initial_position_m": [0.0, 0.0, 1.0], "ground": False}), encoding="utf-8")
+    script = subprocess.Popen([sys.executable, "-c", SCRIPT, "0", str(DURATION_S)], stdout=subprocess.PIPE,
+                              text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    assert script.stdout is not None
+    port = int(script.stdout.readline())
+    stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
+                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{port}")
+    try:
+        stack.start()
+        assert stack.fc is not None
+        if stall:
+            stack.fc.wait_line(re.compile(r"fc: armed, t_arm"), 60.0)
+            os.kill(script.pid, signal.SIGSTOP)  # the script stands still for 200 ms of wall time
+            threading.Event().wait(0.2)
+            os.kill(script.pid, signal.SIGCONT)
+        assert script.stdout.readline().strip() == "done"
+        assert script.wait(60) == 0
+    finally:
+        if script.poll() is None:
+            script.kill()
+            script.wait()
+        stack.stop()
+    assert stack.fc is not None
+    m = re.search(r"fc: stopped; (.*)", stack.fc.text())
+    assert m, stack.fc.text()
+    counters = {k: int(v) for k, v in (kv.split("=") for kv in m.group(1).split())}
+    records = [{k: v for k, v in r.items() if k != "t_us"}
+               for _, _, r in read_messages(tmp_path / "sim.mcap", topics=["/sim/state"])
+               if r["released"] and r["case_t_us"] <= DURATION_S * 1e6]
+    return records, counters
+
+
+def test_a_stalled_script_changes_nothing_in_the_plant_trajectory(tmp_path: Path) -> None:
+    first, _ = _flight(tmp_path / "first", stall=False)
+    second, c2 = _flight(tmp_path / "stalled", stall=True)
+    assert len(first) == round(DURATION_S * 500) + 1
+    assert second == first  # every record from release to the end of the stream, bit for bit
+    # The vehicle flew the helix (not a hold), and the stall made fc wait for the script at least once.
+    xs = [r["state"][0] for r in first]
+    assert max(xs) - min(xs) > 1.5
+    assert c2["held_states"] >= 1
