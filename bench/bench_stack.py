@@ -7,6 +7,17 @@ Flies the case through MAVLink/UDP at the default rates (physics 1 kHz, 500 Hz e
 simulated seconds per wall second over the armed part of the flight and where the CPU time went (each
 process's user and system time per exchange, from /proc, log writers included), then the median real-time
 factor, and the floor: a bare UDP round trip between two Python processes on one CPU and across two.
+
+The baseline, measured in the same invocation with the same CPU placement: a naive pymavlink ping-pong of the
+plant-link messages (one process encodes HIL_SENSOR + ODOMETRY with pymavlink and sends them in one datagram,
+the other parses them with pymavlink and answers HIL_ACTUATOR_CONTROLS; no physics, no control, no logs,
+no telemetry), 500 exchanges per simulated second. The bench prints the stack's real-time factor, the
+ping-pong's, and their ratio (stack / ping-pong).
+
+``--lossy``: each run also flies twice through a UDP relay process between fc and simlink
+(``tests/sitl/relay.py``, seeded), once passing everything and once dropping 5 %, duplicating 2 % and reordering
+2 % of the datagrams each way, and the bench prints the lossy / lossless wall-time ratio of the armed flight (the
+cost of the losses alone, the relay's own hop being in both).
 """
 
 from __future__ import annotations
@@ -100,8 +111,70 @@ def udp_floor_us(cpus: tuple[int, int] | None = None, n: int = 3000) -> float:
     return statistics.median(samples) * 1e6
 
 
-def fly_once(args: argparse.Namespace, cpu: int | None) -> float:
-    """One flight; prints its numbers and returns its real-time factor."""
+PONG = (
+    "import socket, sys\n"
+    "from pymavlink.dialects.v20 import common as m\n"
+    "s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(('127.0.0.1', 0))\n"
+    "print(s.getsockname()[1], flush=True)\n"
+    "mav = m.MAVLink(None, 1, 1)\n"
+    "while True:\n"
+    "    data, addr = s.recvfrom(2048)\n"
+    "    if data == b'stop':\n"
+    "        break\n"
+    "    msgs = mav.parse_buffer(data) or []\n"
+    "    t = msgs[-1].time_usec\n"
+    "    out = m.MAVLink_hil_actuator_controls_message(t, [0.25, 0.0, 0.0, 0.0] + [0.0] * 12, 129, 0)\n"
+    "    s.sendto(out.pack(mav), addr)\n"
+)
+PING = (
+    "import socket, sys, time\n"
+    "from pymavlink.dialects.v20 import common as m\n"
+    "port, n = int(sys.argv[1]), int(sys.argv[2])\n"
+    "s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.connect(('127.0.0.1', port))\n"
+    "mav = m.MAVLink(None, 1, 200)\n"
+    "nan = float('nan')\n"
+    "t0 = time.perf_counter()\n"
+    "for k in range(n):\n"
+    "    t = k * 2000\n"
+    "    a = m.MAVLink_hil_sensor_message(t, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.0, 0.4, 1013.0, 0.0, 1.5,"
+    " 20.0, 0x1fff, 0).pack(mav)\n"
+    "    b = m.MAVLink_odometry_message(t, 1, 2, 0.1, 0.2, -1.5, [1.0, 0.0, 0.0, 0.0], 0.1, 0.2, 0.3, 0.01, 0.02,"
+    " 0.03, [nan] + [0.0] * 20, [nan] + [0.0] * 20, 0, 0, 0).pack(mav)\n"
+    "    s.send(a + b)\n"
+    "    msgs = mav.parse_buffer(s.recv(2048)) or []\n"
+    "    assert msgs[-1].time_usec == t\n"
+    "print(time.perf_counter() - t0, flush=True)\n"
+)
+
+
+def ping_pong_factor(cpu: int | None, n: int = 5000) -> float:
+    """Real-time factor of the naive pymavlink ping-pong (module docstring), both processes on ``cpu``."""
+    import subprocess
+    import sys
+
+    pong = subprocess.Popen([sys.executable, "-c", PONG], stdout=subprocess.PIPE, text=True)
+    try:
+        if cpu is not None:
+            os.sched_setaffinity(pong.pid, {cpu})
+        assert pong.stdout is not None
+        port = int(pong.stdout.readline())
+        ping = subprocess.Popen([sys.executable, "-c", PING, str(port), str(n)], stdout=subprocess.PIPE, text=True)
+        if cpu is not None:
+            os.sched_setaffinity(ping.pid, {cpu})  # before it imports pymavlink: the loop runs there
+        out, _ = ping.communicate(timeout=300)
+        wall = float(out.strip().splitlines()[-1])
+    finally:
+        import socket
+
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stop:
+            stop.sendto(b"stop", ("127.0.0.1", port))
+        pong.wait(timeout=10)
+    return n * 0.002 / wall
+
+
+def fly_once(args: argparse.Namespace, cpu: int | None, *,
+             relay_probs: tuple[float, float, float] | None = None) -> tuple[float, float]:
+    """One flight; prints its numbers and returns its real-time factor and the armed flight's wall time."""
     book = load_cases(overrides={"cases": {args.case: {"duration_s": args.duration}}})
     case = book.cases[args.case]
     mine = os.sched_getaffinity(0)
@@ -120,9 +193,28 @@ def fly_once(args: argparse.Namespace, cpu: int | None) -> float:
                 cpu_armed.update(snapshot(pids))
 
         vehicle.on_message = on_message
+        relay = None
+        extra: list[str] = []
+        sim_port = 0
+        if relay_probs is not None:  # the tests' relay, in its own process on the GCS's CPUs
+            import socket
+            import subprocess
+            import sys
+
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+                probe.bind(("127.0.0.1", 0))
+                sim_port = probe.getsockname()[1]
+            script = Path(__file__).resolve().parents[1] / "tests" / "sitl" / "relay.py"
+            relay = subprocess.Popen([sys.executable, str(script), str(sim_port), "10", *map(str, relay_probs)],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+            if cpu is not None:
+                os.sched_setaffinity(relay.pid, others(cpu))
+            assert relay.stdout is not None
+            extra = ["--sim", f"127.0.0.1:{int(relay.stdout.readline())}"]
         stack = Stack(speed=args.speed, fc_config=fc_path, scenario=scenario, sim_config=args.sim_config,
-                      log_dir=None if args.no_logs else flight, sim_port=0, gcs_bind=0, api_bind=0,
-                      api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", cpu=cpu)
+                      log_dir=None if args.no_logs else flight, sim_port=sim_port, gcs_bind=0, api_bind=0,
+                      api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", cpu=cpu,
+                      extra_fc_args=extra)
         stack.start()
         if cpu is not None:
             move(others(cpu))  # the GCS with the log writers, off the lockstep pair's CPU
@@ -136,16 +228,21 @@ def fly_once(args: argparse.Namespace, cpu: int | None) -> float:
             stack.stop()
             vehicle.close()
             move(mine)
+            if relay is not None:
+                relay_counts, _ = relay.communicate(timeout=10)
         wall = end - marks["armed"]
         factor = case.duration_s / wall
         exchanges = case.duration_s * 500
-        print(f"armed flight: {wall:.2f} s wall -> real-time factor {factor:.1f}x "
+        label = "" if relay_probs is None else f"through the relay {relay_probs} (drop, dup, reorder): "
+        print(f"{label}armed flight: {wall:.2f} s wall -> real-time factor {factor:.1f}x "
               f"({wall / exchanges * 1e6:.0f} us wall per exchange, {exchanges:.0f} exchanges)")
         for name in cpu_armed:
             user, sys_ = ((cpu1[name][k] - cpu_armed[name][k]) / exchanges * 1e6 for k in (0, 1))
             print(f"  {name:<12} {user + sys_:6.0f} us CPU per exchange (user {user:.0f}, system {sys_:.0f})")
         print("  " + (stack.sim.text().splitlines()[-1] if stack.sim and stack.sim.text() else ""))
-        return factor
+        if relay is not None:
+            print("  relay: " + relay_counts.strip())
+        return factor, wall
 
 
 def main() -> None:
@@ -156,6 +253,8 @@ def main() -> None:
     parser.add_argument("--speed", default="max")
     parser.add_argument("--no-logs", action="store_true", help="run simlink and fc without MCAP logs")
     parser.add_argument("--sim-config", type=Path, default=None, help="simlink YAML (e.g. link.spin_us)")
+    parser.add_argument("--lossy", action="store_true",
+                        help="also fly each run through an impairing relay (5 %% drop, 2 %% dup, 2 %% reorder)")
     parser.add_argument("--no-pin", action="store_true",
                         help="leave CPU placement to the kernel (default: simlink + fc on one CPU, as sitl up does)")
     args = parser.parse_args()
@@ -165,9 +264,24 @@ def main() -> None:
         else "placed by the kernel, busy-polling"
     print(f"case {args.case}, {args.duration:g} s simulated per flight, speed {args.speed}, "
           f"logs {'off' if args.no_logs else 'on'}, {where}")
-    factors = [fly_once(args, cpu) for _ in range(max(1, args.runs))]
-    print(f"real-time factor, median of {len(factors)}: {statistics.median(factors):.1f}x "
+    factors, lossy_ratios, pongs = [], [], []
+    for _ in range(max(1, args.runs)):
+        factor, _ = fly_once(args, cpu)
+        factors.append(factor)
+        if args.lossy:  # the same relay process without and with impairment: the cost of the losses alone
+            clean_wall = fly_once(args, cpu, relay_probs=(0.0, 0.0, 0.0))[1]
+            lossy_ratios.append(fly_once(args, cpu, relay_probs=(0.05, 0.02, 0.02))[1] / clean_wall)
+        pongs.append(ping_pong_factor(cpu))  # interleaved with the flights: the same machine load
+        print(f"naive pymavlink ping-pong of the plant-link messages: {pongs[-1]:.1f}x")
+    stack_rtf, pong_rtf = statistics.median(factors), statistics.median(pongs)
+    print(f"real-time factor, median of {len(factors)}: {stack_rtf:.1f}x "
           f"(runs: {', '.join(f'{f:.1f}' for f in factors)})")
+    print(f"naive pymavlink ping-pong, median of {len(pongs)}: {pong_rtf:.1f}x "
+          f"(runs: {', '.join(f'{f:.1f}' for f in pongs)})")
+    print(f"ratio stack / ping-pong: {stack_rtf / pong_rtf:.2f} (target >= 2)")
+    if lossy_ratios:
+        print(f"lossy / lossless relay, wall time of the armed flight, median: {statistics.median(lossy_ratios):.2f} "
+              f"(runs: {', '.join(f'{r:.2f}' for r in lossy_ratios)}; target <= 2)")
     print("floor: a bare blocking UDP round trip between two Python processes here (an exchange needs one, "
           "plus simlink's and fc's compute):")
     if len(all_cpus) >= 2:

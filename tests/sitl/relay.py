@@ -94,3 +94,22 @@ class ImpairingRelay:
         self._thread.join(5)
         for s in (self.fc_side, self.sim_side, self._stop_r, self._stop_w):
             s.close()
+
+
+def main() -> None:
+    """``python tests/sitl/relay.py SIM_PORT SEED [DROP DUP REORDER]``: run a relay in its own process (the bench
+    does, so the relay does not share the GCS's interpreter); prints its port, stops on SIGTERM or end of input."""
+    import sys
+
+    sim_port, seed = int(sys.argv[1]), int(sys.argv[2])
+    probs = [float(x) for x in sys.argv[3:6]] or [0.05, 0.02, 0.02]
+    relay = ImpairingRelay(("127.0.0.1", sim_port), seed=seed, impairment=Impairment(*probs))
+    print(relay.port, flush=True)
+    sys.stdin.read()  # until the parent closes our input
+    relay.close()
+    print(" ".join(f"{name}_{k}={v}" for name, d in (("up", relay.up), ("down", relay.down))
+                   for k, v in d.counts.items()), flush=True)
+
+
+if __name__ == "__main__":
+    main()
