@@ -81,3 +81,31 @@ def test_a_stalled_script_changes_nothing_in_the_plant_trajectory(tmp_path: Path
     xs = [r["state"][0] for r in first]
     assert max(xs) - min(xs) > 1.5
     assert c2["held_states"] >= 1
+
+
+def test_a_script_that_dies_waiting_is_given_up_on_and_the_offboard_failsafe_acts(tmp_path: Path) -> None:
+    """SIM_OF_WAIT = 1 and then silence (the script never declares it is done): fc waits COM_OF_LOSS_T of wall
+    time, then answers the plant again, and the offboard-loss failsafe takes over as without SIM_OF_WAIT."""
+    from fc.control.cascade import Setpoint
+    from gcs_scripts.client import Vehicle
+
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(yaml.safe_dump({"initial_position_m": [0.0, 0.0, 1.0], "ground": False}), encoding="utf-8")
+    v = Vehicle("udpin:127.0.0.1:0")
+    stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
+                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{v.local_port}")
+    try:
+        stack.start()
+        v.wait_heartbeat()
+        v.set_param_int("SIM_OF_WAIT", 1)
+        v.fly(lambda t: Setpoint(pos=(0.0, 0.0, 1.5)), duration_s=0.5, lead_s=0.2, sync=False)  # no "done"
+        end_ms = v.time_boot_ms
+        v.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "offboard setpoints lost" in m.text.lower(),
+                   timeout_s=30.0, what="the offboard-loss failsafe")
+        assert v.time_boot_ms - end_ms > 500  # simulated time went on past the stream's end (0.2 s ahead)
+    finally:
+        stack.stop()
+        v.close()
+    assert stack.fc is not None
+    m = re.search(r"held_states=(\d+)", stack.fc.text())
+    assert m and int(m.group(1)) >= 1
