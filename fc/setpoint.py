@@ -33,7 +33,9 @@ SET_ATTITUDE_TARGET: quaternion (body FRD in NED) and normalised thrust, see :fu
 
 from __future__ import annotations
 
+import bisect
 import math
+from operator import attrgetter
 from typing import NamedTuple
 
 from fc.control.cascade import Setpoint
@@ -78,6 +80,7 @@ _ZERO: Vec3 = (0.0, 0.0, 0.0)
 _NAN = math.nan
 
 
+_STAMP = attrgetter("stamp_us")
 MAX_PENDING = 256  # queued future samples kept at most (5 s of a 50 Hz stream)
 # A setpoint stamp from 60 s behind to 5 s ahead of fc's clock is on that clock; any other means "now" (MAVSDK
 # stamps with the host's uptime, hours away). 5 s leaves room for a script streaming 2 s ahead (gcs_scripts).
@@ -359,8 +362,10 @@ class SetpointStore:
             pending = self._pending
             if len(pending) >= MAX_PENDING:
                 pending.pop(0)
-            pending.append(sample)
-            pending.sort(key=lambda x: x.stamp_us)
+            if pending and sample.stamp_us < pending[-1].stamp_us:  # out of order: where a stable sort puts it
+                bisect.insort_right(pending, sample, key=_STAMP)
+            else:  # the usual case, a stream in time order: no sort of the whole queue per sample
+                pending.append(sample)
         else:
             self._pending.clear()  # a sample for now supersedes any queued ones
             self.latest = sample
