@@ -105,3 +105,17 @@ def test_a_cpu_the_process_may_not_use_is_refused_by_name(module: str) -> None:
     child = Child(module, [sys.executable, "-m", module, "--cpu", "4096"])
     line = child.wait_line(re.compile(r"--cpu.*4096.*allowed: \["), timeout_s=30).string
     assert child.proc.wait(timeout=30) == 2, line
+
+
+def test_sitl_up_signing_key_reaches_fc_and_a_bad_key_file_is_refused(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.key"
+    bad.write_text("not a key", encoding="ascii")
+    child = Child("sitl up", [sys.executable, "-m", "gcs_scripts.cli", "up", "--signing-key", str(bad)])
+    child.wait_line(re.compile("must hold 64 hexadecimal characters"), timeout_s=60)
+    assert child.proc.wait(timeout=60) == 2 and "not a key" not in child.text()
+    key = tmp_path / "vehicle.key"
+    key.write_text("5a" * 32, encoding="ascii")
+    with _sitl_up("--speed", "max", "--signing-key", str(key)) as up:
+        text = up.text()
+        assert "MAVLink 2 signing on" in text and "5a" * 32 not in text, text
+        assert _ctrl_c(up) == 0

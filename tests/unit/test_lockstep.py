@@ -125,6 +125,9 @@ def test_link_config_defaults_and_checks() -> None:
         load_config(overrides={"link": {"exchange_hz": 3}})
     with pytest.raises(ConfigError, match=r"link\.peer_timeout_s = 0\.0"):
         load_config(overrides={"link": {"peer_timeout_s": 0.0}})
+    assert cfg.link.resend_timeout_min_ms == 0.5
+    with pytest.raises(ConfigError, match=r"resend_timeout_min_ms=30\.0 must not exceed link\.resend_timeout_ms=20\.0"):
+        load_config(overrides={"link": {"resend_timeout_min_ms": 30.0}})
 
 
 def test_resend_timeout_adapts_to_the_round_trip_rfc6298_within_floor_and_ceiling() -> None:
