@@ -153,6 +153,7 @@ def ping_pong_factor(cpu: int | None, n: int = 5000) -> float:
     import sys
 
     pong = subprocess.Popen([sys.executable, "-c", PONG], stdout=subprocess.PIPE, text=True)
+    port = 0
     try:
         if cpu is not None:
             os.sched_setaffinity(pong.pid, {cpu})
@@ -166,8 +167,11 @@ def ping_pong_factor(cpu: int | None, n: int = 5000) -> float:
     finally:
         import socket
 
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stop:
-            stop.sendto(b"stop", ("127.0.0.1", port))
+        if port:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stop:
+                stop.sendto(b"stop", ("127.0.0.1", port))
+        else:
+            pong.kill()
         pong.wait(timeout=10)
     return n * 0.002 / wall
 
