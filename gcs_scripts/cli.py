@@ -46,8 +46,18 @@ def _up(args: argparse.Namespace) -> int:
     if args.world is not None:
         load_world(args.world)  # refused here, naming key and range, before anything starts
 
+    key = None
+    if args.signing_key:
+        from fc.mavlink.signing import SigningKeyError, key_from_file
+
+        key = Path(args.signing_key)
+        try:
+            key_from_file(key)  # refused here, before anything starts, with fc's message (never the key)
+        except SigningKeyError as exc:
+            print(f"sitl up: {exc}", file=sys.stderr)
+            return 2
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
-                   pin=not args.no_pin, world=args.world)
+                   pin=not args.no_pin, signing_key=key, world=args.world)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -85,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--log-dir", help="write sim.mcap and fc.mcap per vehicle here")
     up.add_argument("--world", default=None, help=WORLD_HELP + " (default: ideal)")
     up.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
+    up.add_argument("--signing-key", metavar="FILE",
+                    help="MAVLink 2 signing with the key in FILE (64 hexadecimal characters), passed to every fc")
     up.set_defaults(func=_up)
     log = sub.add_parser("log", help="record every MAVLink message received to MCAP")
     log.add_argument("--url", default="udpin:0.0.0.0:14550")
