@@ -37,11 +37,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from fc.battery import BATTERY_DEFAULTS, CRITICAL, EMERGENCY, LOW, Battery
 from fc.commander import (
     ACTION_HOLD,
     ACTION_LAND,
+    ACTION_RTL,
     LAND,
     LANDED,
+    LOITER,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
@@ -58,6 +61,8 @@ from fc.commander import (
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
+    MISSION,
+    RTL,
     TAKEOFF,
     Commander,
     LandDetector,
@@ -67,6 +72,7 @@ from fc.commander import (
 )
 from fc.config import ConfigError, FcConfig, load_config
 from fc.control.cascade import Cascade, Measurement, Setpoint
+from fc.geo import DEFAULT_HOME, GeoError, GeoFrame, parse_home
 from fc.log import FcLog
 from fc.mavlink import telemetry as tm
 from fc.mavlink.gcs import (
@@ -75,6 +81,8 @@ from fc.mavlink.gcs import (
     Command,
     FtpRequest,
     GcsLink,
+    GlobalTarget,
+    MissionRequest,
     ModeRequest,
     ParamRequest,
     PeerHeartbeat,
@@ -86,6 +94,9 @@ from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
 from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, key_from_passphrase
 from fc.mavlink.telemetry import API_RATES_HZ, CAPABILITIES, GCS_RATES_HZ, Streams, time_boot_ms
+from fc.mission import MissionServer
+from fc.mission_link import MissionLink
+from fc.navigator import NAV_DEFAULTS, Task
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
     MSG_ID_PARAM_REQUEST_LIST,
@@ -139,6 +150,8 @@ PX4_DEFAULTS: dict[str, float] = {
     "MPC_LAND_SPEED": 0.7,  # m/s
     "COM_DISARM_LAND": 2.0,  # s landed before the automatic disarm
     "SIM_OF_WAIT": 0,  # 1: a tick waits for the offboard stream to cover it (docs/sitl.md)
+    "COM_LOW_BAT_ACT": 0,
+    **NAV_DEFAULTS, **BATTERY_DEFAULTS,
 }
 #: AUTO.LAND's descending reference stays at most this far (m) below the vehicle; a takeoff is complete within
 #: TAKEOFF_DONE_M of its altitude.
@@ -165,6 +178,7 @@ class Options:
     cpu: int | None = None  # --cpu: this process runs on that CPU (main pins it), its log writer on the others
     signing_key: bytes | None = field(default=None, repr=False)  # --signing-key / --signing-passphrase
     setup_signing: bool = True  # SETUP_SIGNING accepted (from this machine, signed with the key if there is one)
+    home: tuple[float, float, float] = DEFAULT_HOME  # --home: the local frame's geodetic origin (fc.geo)
 
 
 class FlightController:
@@ -180,6 +194,10 @@ class FlightController:
         self.param_server = ParamServer(self.param_store)
         self.commander = Commander()
         self.setpoints = SetpointStore()
+        self.geo = GeoFrame(opts.home)
+        self.missions = MissionServer()  # fc.mission: beside the parameter server
+        self.nav_task: Task | None = None  # fc.navigator: AUTO.MISSION, AUTO.RTL, AUTO.LOITER at a goto target
+        self._mission_io = MissionLink(self)
         sysid = opts.system_id
         self.plant = PlantLink(opts.sim, sysid)
         opened: list[PlantLink | GcsLink] = [self.plant]
@@ -230,6 +248,8 @@ class FlightController:
         self._pending: list[tuple[Outcome, int, str | None]] = []
         self._p = dict(PX4_DEFAULTS)  # parameter values the commander uses (refreshed at housekeeping)
         self._read_params()
+        self.battery = Battery(self._p)
+        self._bat_level_seen = 1
         # GCS liveness (simulated and wall time of the last GCS HEARTBEAT; None before the first).
         self._gcs_hb_us: int | None = None
         self._gcs_hb_wall = 0.0
@@ -512,7 +532,8 @@ class FlightController:
                 cascade.reset_observers(meas)
             self._controls = cascade.update(case_t, meas, sp)
             before = land.state
-            descending = self.commander.mode == LAND
+            task = self.nav_task
+            descending = self.commander.mode == LAND or (task is not None and task.descending)
             if land.update(t, cascade.thrust_mps2, self._g, meas.vel, descending=descending) == LANDED \
                     and before != LANDED:
                 self._landed_since = t
@@ -537,6 +558,11 @@ class FlightController:
             return sp or hold
         cascade.attitude_override = None
         mode = cmd.mode
+        task = self.nav_task
+        if task is not None and mode in (MISSION, RTL, LOITER):
+            sp = task.reference(t, meas.pos, meas.att[2])
+            self._mission_io.events(task)
+            return sp
         if mode != TAKEOFF and mode != LAND:
             return hold
         # AUTO.TAKEOFF / AUTO.LAND: a vertical reference moving at the mode's speed above the held x, y.
@@ -560,12 +586,12 @@ class FlightController:
         return Setpoint((hold.pos[0], hold.pos[1], z), (0.0, 0.0, vz), yaw_rad=hold.yaw_rad)
 
     def _takeoff_target(self, z_now: float) -> float:
-        """NAV_TAKEOFF param7 (local altitude; 0 or NaN: not given) or MIS_TAKEOFF_ALT above home."""
+        """NAV_TAKEOFF param7 (altitude AMSL, as PX4; 0 or NaN: not given) or MIS_TAKEOFF_ALT above home."""
         alt = self.commander.takeoff_altitude
         if alt is None or alt == 0.0:
             home_z = self._home[2] if self._home is not None else z_now
             return home_z + self._p["MIS_TAKEOFF_ALT"]
-        return float(alt)
+        return float(alt) - self.geo.origin[2]
 
     def _fence(self) -> Fence | None:
         p = self._p
@@ -628,13 +654,36 @@ class FlightController:
         if msg_id == tm.SYS_STATUS:
             healthy = self._plant_up and self._st is not None
             errors = sum(x.malformed for x in self.links)
+            b = self.battery
             return ob.sys_status(healthy=healthy, prearm_ok=healthy and not self.commander.armed,
-                                 armed=self.commander.armed, errors_comm=errors)
+                                 armed=self.commander.armed, errors_comm=errors,
+                                 battery=(b.voltage_v, b.current_a, b.remaining))
         if msg_id == tm.EXTENDED_SYS_STATE:
             return ob.extended_sys_state(self._landed_state())
         if msg_id == tm.HOME_POSITION:
             home = self._home
-            return b"" if home is None else ob.home_position(t, frames.enu_to_ned(home))
+            return b"" if home is None else ob.home_position(t, frames.enu_to_ned(home), self.geo.to_geodetic(home))
+        if msg_id == tm.GLOBAL_POSITION_INT:
+            home_z = self._home[2] if self._home is not None else 0.0
+            return ob.global_position_int(ms, self.geo.to_geodetic(st.pos), st.pos[2] - home_z,
+                                          (odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]))
+        if msg_id == tm.GPS_RAW_INT:
+            return ob.gps_raw_int(t, self.geo.to_geodetic(st.pos), (odo.vx, odo.vy, odo.vz))
+        if msg_id == tm.GPS_GLOBAL_ORIGIN:
+            return ob.gps_global_origin(t, self.geo.origin)
+        if msg_id == tm.VFR_HUD:
+            c = self.cascade
+            throttle = c.u_clip[0] / c.config.limits.thrust_max_mps2 if self.commander.armed else 0.0
+            return ob.vfr_hud((odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]), throttle,
+                              self.geo.origin[2] + st.pos[2])
+        if msg_id == tm.BATTERY_STATUS:
+            b = self.battery
+            return ob.battery_status(voltage_v=b.voltage_v, current_a=b.current_a, used_mah=b.used_mah,
+                                     remaining=b.remaining, n_cells=int(self._p["BAT1_N_CELLS"]),
+                                     charge_state=b.level)
+        if msg_id == tm.MISSION_CURRENT:
+            m = self.missions.mission_current()
+            return ob.message(m.name, m.fields)
         if msg_id == tm.ESTIMATOR_STATUS:
             return ob.estimator_status(t, self._st is not None)
         if msg_id == tm.SYSTEM_TIME:
@@ -664,11 +713,13 @@ class FlightController:
             if (t - self._gcs_hb_us) * 1e-6 > loss and now - self._gcs_hb_wall > loss:
                 self._gcs_lost = True
                 act = int(p["NAV_DLL_ACT"])
-                if cmd.armed and act in (1, 3):
-                    out = cmd.trigger_failsafe("GCS link lost", ACTION_HOLD if act == 1 else ACTION_LAND, t)
+                if cmd.armed and act in (1, 2, 3):
+                    action = {1: ACTION_HOLD, 2: ACTION_RTL, 3: ACTION_LAND}[act]
+                    out = cmd.trigger_failsafe("GCS link lost", action, t)
                     self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
                 else:
                     self._notify(MAV_SEVERITY_CRITICAL, "GCS link lost", "gcs_link_lost")
+        self._battery_check(t)
         if not cmd.armed:
             return
         # Offboard setpoints: lost after COM_OF_LOSS_T, on both clocks; back while the failsafe still holds.
@@ -677,7 +728,8 @@ class FlightController:
         lost = age_us * 1e-6 > loss and age_wall > loss
         if cmd.offboard and lost:
             act = int(p["COM_OBL_RC_ACT"])
-            out = cmd.trigger_failsafe("offboard setpoints lost", ACTION_HOLD if act == 5 else ACTION_LAND, t)
+            action = ACTION_HOLD if act == 5 else (ACTION_RTL if act == 3 else ACTION_LAND)
+            out = cmd.trigger_failsafe("offboard setpoints lost", action, t)
             self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
         elif cmd.failsafe == "offboard setpoints lost" and not lost:
             out2 = cmd.clear_failsafe("offboard setpoints lost")
@@ -696,6 +748,26 @@ class FlightController:
         since = self._landed_since
         if since is not None and self.land.state == LANDED and (t - since) * 1e-6 >= p["COM_DISARM_LAND"]:
             self._apply(cmd.disarm(reason="landed"), command=MAV_CMD_COMPONENT_ARM_DISARM)
+
+    def _battery_check(self, t: int) -> None:
+        """The battery model at FAILSAFE_HZ, and COM_LOW_BAT_ACT (PX4: warn at low; at critical, land or
+        return; at emergency, land)."""
+        cmd = self.commander
+        bat = self.battery
+        bat.update(t, self.cascade.thrust_mps2 / self._g if cmd.armed else 0.0)
+        level = bat.level
+        if level <= self._bat_level_seen:
+            return
+        self._bat_level_seen = level
+        names = {LOW: "low", CRITICAL: "critical", EMERGENCY: "emergency"}
+        text = f"battery {names.get(level, '?')}: {bat.remaining * 100.0:.0f}% remaining"
+        act = int(self._p["COM_LOW_BAT_ACT"])
+        if not cmd.armed or level == LOW or act == 0:
+            self._notify(MAV_SEVERITY_CRITICAL if level > LOW else MAV_SEVERITY_WARNING, text, "battery")
+            return
+        action = ACTION_RTL if act == 3 and level == CRITICAL else ACTION_LAND
+        out = cmd.trigger_failsafe(text, action, t)
+        self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
 
     def _offboard_age(self, t: int, now: float) -> tuple[int, float]:
         """Simulated (us) and wall (s) time since the latest accepted offboard setpoint of either kind."""
@@ -757,6 +829,10 @@ class FlightController:
                 self._on_time_request(link, req)
             elif isinstance(req, SetupSigning):
                 self._on_setup_signing(req)
+            elif isinstance(req, MissionRequest):
+                self._mission_io.on_request(link, req)
+            elif isinstance(req, GlobalTarget):
+                self._mission_io.on_global_target(req)
         if self._held is not None:
             self._release_held()
 
@@ -802,6 +878,7 @@ class FlightController:
             setpoint_fresh=fresh,
             has_setpoint=store.has_setpoint or a is not None,
             state_valid=self._st is not None,
+            has_mission=bool(self.missions.items),
         )
 
     def _on_command(self, link: GcsLink, req: Command) -> None:
@@ -811,6 +888,8 @@ class FlightController:
         if req.command in (MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE,
                            MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             self._on_telemetry_command(link, req)
+            return
+        if self._mission_io.on_command(link, req):
             return
         out = self.commander.command(req.command, req.params, self._readiness())
         link.send(link.outbox.command_ack(req.command, out.result, req.src_system, req.src_component))
@@ -905,6 +984,7 @@ class FlightController:
         # Arming: t_arm is the next tick. A mode change: hold where the vehicle is at the next tick.
         self._hold = None
         self._nav_z = None
+        self._mission_io.mode_changed()
         if cmd.offboard and command == MAV_CMD_DO_SET_MODE:
             self.setpoints.restart_references()
         if not cmd.armed:
@@ -969,6 +1049,7 @@ class FlightController:
     # ---- wall-clock housekeeping ---------------------------------------------------------------------------
     def _housekeeping(self, now: float) -> None:
         self._next_housekeeping = now + HOUSEKEEPING_S
+        self._mission_io.pump(now)
         if self.signing is not None:
             self.signing.advance()
         self._read_params()
@@ -1147,6 +1228,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "other users in the process list: prefer --signing-key")
     p.add_argument("--no-setup-signing", action="store_true",
                    help="refuse SETUP_SIGNING (default: accepted from this machine, signed if a key is set)")
+    p.add_argument("--home", metavar="LAT,LON,ALT",
+                   help="geodetic origin of the local frame (deg, deg, m AMSL; default PX4 SITL's "
+                        f"{DEFAULT_HOME[0]},{DEFAULT_HOME[1]},{DEFAULT_HOME[2]:g})")
     p.add_argument("--cpu", type=int, metavar="N",
                    help="run on CPU N only, without busy-polling, the log writer on the other CPUs (sitl up puts "
                         "simlink and fc on one CPU: sitl_common/cpus.py)")
@@ -1177,6 +1261,12 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
         parser.error(f"cannot resolve an address: {exc}")
     if args.signing_key and args.signing_passphrase:
         parser.error("--signing-key and --signing-passphrase: give one")
+    home = DEFAULT_HOME
+    if args.home:
+        try:
+            home = parse_home(args.home)
+        except GeoError as exc:
+            parser.error(f"--home: {exc}")
     key = None
     try:
         if args.signing_key:
@@ -1190,7 +1280,7 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
         system_id=sysid, log_path=Path(args.log) if args.log else None, quiet=args.quiet,
         params_path=Path(args.params) if args.params else None,
         params_save=Path(args.params_save) if args.params_save else None, cpu=args.cpu,
-        signing_key=key, setup_signing=not args.no_setup_signing,
+        signing_key=key, setup_signing=not args.no_setup_signing, home=home,
     )
 
 

@@ -6,7 +6,7 @@ Modes use PX4's ``custom_mode`` encoding, ``main_mode << 16 | sub_mode << 24``. 
 - ``AUTO.LOITER`` (the boot mode) and ``POSCTL``: hold the position and yaw the vehicle had when it armed or
   when the mode was entered (the flight-controller process captures the hold point at its next tick);
 - ``AUTO.TAKEOFF`` (DO_SET_MODE or NAV_TAKEOFF): climb straight up to the takeoff altitude (NAV_TAKEOFF param7,
-  an altitude in the local frame whose origin is 0 m AMSL, or ``MIS_TAKEOFF_ALT`` above home), then
+  an altitude AMSL as PX4's, or ``MIS_TAKEOFF_ALT`` above home), then
   ``AUTO.LOITER``;
 - ``AUTO.LAND`` (DO_SET_MODE or NAV_LAND): descend at ``MPC_LAND_SPEED`` until the land detector disarms;
 - ``OFFBOARD``: follow SET_POSITION_TARGET_LOCAL_NED / SET_ATTITUDE_TARGET; entering it needs a setpoint
@@ -36,9 +36,11 @@ MAV_RESULT_UNSUPPORTED = 3
 MAV_RESULT_FAILED = 4
 
 # MAV_CMD
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_MISSION_START = 300
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
@@ -84,17 +86,21 @@ class AutoSubMode(IntEnum):
 #: (main, sub) of the modes this controller flies. POSCTL and OFFBOARD have sub mode 0.
 SUPPORTED_MODES: frozenset[tuple[int, int]] = frozenset(
     {(MainMode.AUTO, AutoSubMode.LOITER), (MainMode.POSCTL, 0), (MainMode.OFFBOARD, 0),
-     (MainMode.AUTO, AutoSubMode.TAKEOFF), (MainMode.AUTO, AutoSubMode.LAND)}
+     (MainMode.AUTO, AutoSubMode.TAKEOFF), (MainMode.AUTO, AutoSubMode.LAND),
+     (MainMode.AUTO, AutoSubMode.MISSION), (MainMode.AUTO, AutoSubMode.RTL)}
 )
 BOOT_MODE: tuple[int, int] = (MainMode.AUTO, AutoSubMode.LOITER)
 LOITER: tuple[int, int] = (MainMode.AUTO, AutoSubMode.LOITER)
 TAKEOFF: tuple[int, int] = (MainMode.AUTO, AutoSubMode.TAKEOFF)
 LAND: tuple[int, int] = (MainMode.AUTO, AutoSubMode.LAND)
 OFFBOARD: tuple[int, int] = (MainMode.OFFBOARD, 0)
+MISSION: tuple[int, int] = (MainMode.AUTO, AutoSubMode.MISSION)
+RTL: tuple[int, int] = (MainMode.AUTO, AutoSubMode.RTL)
 
 # Failsafe actions (after the hold of COM_FAIL_ACT_T).
 ACTION_HOLD = "hold"
 ACTION_LAND = "land"
+ACTION_RTL = "rtl"
 
 # MAV_LANDED_STATE
 MAV_LANDED_STATE_ON_GROUND = 1
@@ -134,6 +140,7 @@ class Readiness(NamedTuple):
     setpoint_fresh: bool = False  # an offboard setpoint arrived within the last 0.5 s
     has_setpoint: bool = False  # an offboard setpoint is stored
     state_valid: bool = True  # the latest state estimate is finite (a valid position and attitude)
+    has_mission: bool = False  # a mission is stored (AUTO.MISSION needs one)
 
 
 class Outcome(NamedTuple):
@@ -158,7 +165,7 @@ class Commander:
     def __init__(self, mode: tuple[int, int] = BOOT_MODE) -> None:
         self.armed = False
         self.main_mode, self.sub_mode = int(mode[0]), int(mode[1])
-        #: NAV_TAKEOFF param7 of the latest takeoff command (local altitude, m), None: MIS_TAKEOFF_ALT above home.
+        #: NAV_TAKEOFF param7 of the latest takeoff command (altitude AMSL, m), None: MIS_TAKEOFF_ALT above home.
         self.takeoff_altitude: float | None = None
         # The failsafe in force: its cause, action, start (simulated us), whether it is still in its hold
         # phase, and the mode to go back to if the cause clears while holding.
@@ -215,7 +222,7 @@ class Commander:
             return Outcome(MAV_RESULT_ACCEPTED)
         self.armed = False
         self._end_failsafe()
-        if self.mode in (LAND, TAKEOFF):  # PX4: a landed (or aborted) auto flight ends in the hold mode
+        if self.mode in (LAND, TAKEOFF, RTL):  # PX4: a landed (or aborted) auto flight ends in the hold mode
             self.main_mode, self.sub_mode = LOITER
         text = f"Disarmed: {reason}" if reason else "Disarmed"
         return Outcome(MAV_RESULT_ACCEPTED, text, True, MAV_SEVERITY_INFO)
@@ -229,6 +236,10 @@ class Commander:
             return Outcome(MAV_RESULT_DENIED, f"Mode {name} not supported")
         if (main_mode, sub_mode) == (self.main_mode, self.sub_mode):
             return Outcome(MAV_RESULT_ACCEPTED)
+        if (main_mode, sub_mode) == MISSION and not ready.has_mission:
+            return Outcome(MAV_RESULT_DENIED, "Mode AUTO.MISSION denied: no mission")
+        if (main_mode, sub_mode) == RTL and not self.armed:
+            return Outcome(MAV_RESULT_DENIED, "Mode AUTO.RTL denied: not armed")
         if main_mode == MainMode.OFFBOARD and not ready.setpoint_fresh:
             return Outcome(MAV_RESULT_DENIED, "OFFBOARD denied: no setpoint stream (> 2 Hz)")
         return self._switch((main_mode, sub_mode), f"Mode {name}")
@@ -277,7 +288,7 @@ class Commander:
         elif action == ACTION_LAND:
             self.failsafe_action = ACTION_LAND
         self.failsafe = cause
-        then = "then land" if self.failsafe_action == ACTION_LAND else "holding"
+        then = {ACTION_LAND: "then land", ACTION_RTL: "then return"}.get(self.failsafe_action, "holding")
         if self.mode in (LOITER, LAND):
             return Outcome(MAV_RESULT_ACCEPTED, f"Failsafe: {cause}, {then}", False, MAV_SEVERITY_CRITICAL)
         self.main_mode, self.sub_mode = LOITER
@@ -288,6 +299,10 @@ class Commander:
         if self.failsafe is None or not self.failsafe_holding or t_us - self.failsafe_since_us < hold_us:
             return None
         self.failsafe_holding = False
+        if self.failsafe_action == ACTION_RTL and self.mode not in (LAND, RTL):
+            self.main_mode, self.sub_mode = RTL
+            return Outcome(MAV_RESULT_ACCEPTED, f"Failsafe: {self.failsafe}: returning", True,
+                           MAV_SEVERITY_CRITICAL)
         if self.failsafe_action != ACTION_LAND or self.mode == LAND:
             return None
         self.main_mode, self.sub_mode = LAND
@@ -334,6 +349,14 @@ class Commander:
             if not self.armed:
                 return Outcome(MAV_RESULT_DENIED, "Land denied: not armed")
             return self.land()
+        if command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            if not self.armed:
+                return Outcome(MAV_RESULT_DENIED, "Return denied: not armed")
+            return Outcome(MAV_RESULT_ACCEPTED) if self.mode == RTL else self._switch(RTL, "Returning to launch")
+        if command == MAV_CMD_MISSION_START:
+            if not ready.has_mission:
+                return Outcome(MAV_RESULT_DENIED, "Mission start denied: no mission")
+            return Outcome(MAV_RESULT_ACCEPTED) if self.mode == MISSION else self._switch(MISSION, "Mission start")
         return Outcome(MAV_RESULT_UNSUPPORTED)
 
 

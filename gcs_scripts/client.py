@@ -21,7 +21,7 @@ import math
 import struct
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 from pymavlink import mavutil
 
@@ -33,6 +33,36 @@ mavlink = mavutil.mavlink
 PX4_MAIN_OFFBOARD = 6
 PX4_MAIN_AUTO = 4
 PX4_SUB_AUTO_LOITER = 3
+PX4_SUB_AUTO_MISSION = 4
+PX4_SUB_AUTO_RTL = 5
+PX4_SUB_AUTO_LAND = 6
+MISSION_STATE_COMPLETE = 5
+
+
+class MissionItem(NamedTuple):
+    """One mission item as MISSION_ITEM_INT carries it: ``lat``/``lon`` in degrees (NaN: here), ``alt`` in m
+    (above home in the default frame GLOBAL_RELATIVE_ALT_INT, AMSL in GLOBAL_INT), ``params`` param1..4."""
+
+    command: int
+    lat: float = math.nan
+    lon: float = math.nan
+    alt: float = math.nan
+    params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, math.nan)
+    frame: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+
+
+def waypoint(lat: float, lon: float, alt: float, *, hold_s: float = 0.0, radius_m: float = 0.0,
+             yaw_deg: float = math.nan) -> MissionItem:
+    return MissionItem(mavlink.MAV_CMD_NAV_WAYPOINT, lat, lon, alt, (hold_s, radius_m, 0.0, yaw_deg))
+
+
+def takeoff(alt: float) -> MissionItem:
+    return MissionItem(mavlink.MAV_CMD_NAV_TAKEOFF, math.nan, math.nan, alt)
+
+
+def return_to_launch() -> MissionItem:
+    return MissionItem(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0, 0.0),
+                       mavlink.MAV_FRAME_MISSION)
 # Position, velocity, acceleration and yaw used; yaw rate ignored (PX4's POSITION_TARGET_TYPEMASK bits).
 MASK_PVA_YAW = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
@@ -129,6 +159,20 @@ class Vehicle:
             return int(ack.result)
         raise ClientError(f"no COMMAND_ACK for command {command} after {retries} tries")
 
+    def set_param_float(self, name: str, value: float, *, timeout_s: float = 5.0, retries: int = 3) -> None:
+        """PARAM_SET of a REAL32 parameter, resent until the echoed PARAM_VALUE has the value."""
+        wire = struct.unpack("<f", struct.pack("<f", float(value)))[0]
+        for _ in range(retries):
+            self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(), wire,
+                                         mavlink.MAV_PARAM_TYPE_REAL32)
+            try:
+                self.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name
+                              and m.param_value == wire, timeout_s=timeout_s / retries, what=f"PARAM_VALUE {name}")
+            except ClientError:
+                continue
+            return
+        raise ClientError(f"PARAM_SET {name} = {value}: no matching PARAM_VALUE after {retries} tries")
+
     def set_param_int(self, name: str, value: int, *, timeout_s: float = 5.0, retries: int = 3) -> None:
         """PARAM_SET of an INT32 parameter (bytewise, as PX4), resent until the echoed PARAM_VALUE has the value."""
         wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
@@ -155,6 +199,135 @@ class Vehicle:
     def set_mode(self, main_mode: int, sub_mode: int = 0) -> int:
         return self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                             main_mode, sub_mode)
+
+    def _mode_of(self, msg: Any) -> tuple[int, int]:
+        return (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+
+    def _hb_is(self, main: int, sub: int) -> Callable[[Any], bool]:
+        return lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and self._mode_of(m) == (main, sub)
+
+    def _refused(self, what: str, result: int) -> ClientError:
+        return ClientError(f"{what} refused (MAV_RESULT {result}): {self.statustext[-3:]}")
+
+    # -- missions (the mission protocol, as against PX4) -------------------------------------------------------
+    def upload_mission(self, items: list[MissionItem], *, timeout_s: float = 10.0) -> None:
+        """MISSION_COUNT, then each MISSION_ITEM_INT the vehicle asks for, until its MISSION_ACK (a refusal
+        raises ``ClientError`` naming the MAV_MISSION_RESULT)."""
+        mav = self.conn.mav
+        ts, tc = self.target_system, self.target_component
+        mav.mission_count_send(ts, tc, len(items), mavlink.MAV_MISSION_TYPE_MISSION)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise ClientError(f"mission upload timed out after {timeout_s} s")
+            msg = self.wait_for(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"),
+                                timeout_s=left, what="the vehicle's mission requests")
+            if msg.get_type() == "MISSION_ACK":
+                if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                    raise ClientError(f"mission refused (MAV_MISSION_RESULT {msg.type}): {self.statustext[-2:]}")
+                return
+            seq = int(msg.seq)
+            if not 0 <= seq < len(items):
+                raise ClientError(f"the vehicle asked for item {seq} of {len(items)}")
+            it = items[seq]
+            glob = it.frame != mavlink.MAV_FRAME_MISSION
+            x = (round(it.lat * 1e7) if glob and math.isfinite(it.lat) else 0x7FFFFFFF if glob else 0)
+            y = (round(it.lon * 1e7) if glob and math.isfinite(it.lon) else 0x7FFFFFFF if glob else 0)
+            if glob and not math.isfinite(it.lat):
+                x = y = 0  # "here" (PX4 reads 0, 0 of a takeoff/land as the current position)
+            mav.mission_item_int_send(ts, tc, seq, it.frame, it.command, 0, 1, *it.params, x, y, it.alt,
+                                      mavlink.MAV_MISSION_TYPE_MISSION)
+
+    def start_mission(self, *, timeout_s: float = 10.0) -> None:
+        """Arm if not armed, then AUTO.MISSION (DO_SET_MODE); waits for the mode in the HEARTBEAT."""
+        if not self.armed:
+            self.arm()
+        result = self.set_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_MISSION)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            raise self._refused("AUTO.MISSION", result)
+        self.wait_for(self._hb_is(PX4_MAIN_AUTO, PX4_SUB_AUTO_MISSION), timeout_s=timeout_s, what="AUTO.MISSION")
+
+    def wait_mission_done(self, *, timeout_s: float = 120.0) -> list[int]:
+        """Until MISSION_CURRENT says complete (or the vehicle disarmed after the mission's landing); returns
+        the MISSION_ITEM_REACHED sequence numbers seen."""
+        reached: list[int] = []
+
+        def done(m: Any) -> bool:
+            if m.get_type() == "MISSION_ITEM_REACHED":
+                reached.append(int(m.seq))
+            return m.get_type() == "MISSION_CURRENT" and m.mission_state == MISSION_STATE_COMPLETE
+
+        self.wait_for(done, timeout_s=timeout_s, what="the mission's end (MISSION_CURRENT complete)")
+        return reached
+
+    @property
+    def armed(self) -> bool:
+        hb = self.last.get("HEARTBEAT")
+        return hb is not None and bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def goto(self, *, lat: float | None = None, lon: float | None = None, alt_amsl: float | None = None,
+             enu: tuple[float, float, float] | None = None, tolerance_m: float = 0.3,
+             timeout_s: float = 60.0) -> None:
+        """DO_REPOSITION (geodetic: lat/lon deg, alt m AMSL; or ``enu`` in the local frame, converted with the
+        vehicle's GPS_GLOBAL_ORIGIN), then wait until the vehicle is within ``tolerance_m`` of it."""
+        if enu is not None:
+            import pymap3d
+            origin = self.wait_for(lambda m: m.get_type() == "GPS_GLOBAL_ORIGIN", timeout_s=10.0,
+                                   what="GPS_GLOBAL_ORIGIN") if "GPS_GLOBAL_ORIGIN" not in self.last \
+                else self.last["GPS_GLOBAL_ORIGIN"]
+            lat, lon, alt_amsl = pymap3d.enu2geodetic(enu[0], enu[1], enu[2], origin.latitude * 1e-7,
+                                                      origin.longitude * 1e-7, origin.altitude * 1e-3)
+        if lat is None or lon is None or alt_amsl is None:
+            raise ValueError("goto: give lat, lon and alt_amsl, or enu")
+        result = self.command_int(mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_FRAME_GLOBAL_INT, -1.0,
+                                  mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0.0, math.nan,
+                                  round(float(lat) * 1e7), round(float(lon) * 1e7), float(alt_amsl))
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            raise self._refused("goto", result)
+        import pymap3d
+
+        def near(m: Any) -> bool:
+            if m.get_type() != "GLOBAL_POSITION_INT":
+                return False
+            e, n, u = pymap3d.geodetic2enu(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, lat, lon, alt_amsl)
+            return math.sqrt(e * e + n * n + u * u) <= tolerance_m
+
+        self.wait_for(near, timeout_s=timeout_s, what=f"the goto target within {tolerance_m} m")
+
+    def rtl(self, *, wait_disarmed: bool = True, timeout_s: float = 120.0) -> None:
+        """NAV_RETURN_TO_LAUNCH; waits for AUTO.RTL, then (``wait_disarmed``) for the landing's disarm."""
+        result = self.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            raise self._refused("return to launch", result)
+        self.wait_for(self._hb_is(PX4_MAIN_AUTO, PX4_SUB_AUTO_RTL), timeout_s=10.0, what="AUTO.RTL")
+        if wait_disarmed:
+            self.wait_disarmed(timeout_s=timeout_s)
+
+    def land(self, *, wait_disarmed: bool = True, timeout_s: float = 120.0) -> None:
+        result = self.command(mavlink.MAV_CMD_NAV_LAND)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            raise self._refused("land", result)
+        if wait_disarmed:
+            self.wait_disarmed(timeout_s=timeout_s)
+
+    def wait_disarmed(self, *, timeout_s: float = 120.0) -> None:
+        self.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+                      and not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED, timeout_s=timeout_s, what="disarmed")
+
+    def command_int(self, command: int, frame: int, *params: float, timeout_s: float = 5.0, retries: int = 3) -> int:
+        """COMMAND_INT (param1..4, x, y as int, z), resent until its COMMAND_ACK; returns the MAV_RESULT."""
+        p1, p2, p3, p4, x, y, z = params
+        for _ in range(retries):
+            self.conn.mav.command_int_send(self.target_system, self.target_component, frame, command, 0, 0,
+                                           p1, p2, p3, p4, int(x), int(y), z)
+            try:
+                ack = self.wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
+                                    timeout_s=timeout_s / retries, what=f"COMMAND_ACK for {command}")
+            except ClientError:
+                continue
+            return int(ack.result)
+        raise ClientError(f"no COMMAND_ACK for command {command} after {retries} tries")
 
     def set_message_rate(self, message_id: int, rate_hz: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL on this link (0 Hz: stop the stream); returns the MAV_RESULT."""

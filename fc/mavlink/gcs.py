@@ -43,6 +43,14 @@ HANDLED_IDS = HANDLED_IDS | {MSG_ID_HEARTBEAT, MSG_ID_SET_ATTITUDE_TARGET, MSG_I
 # MAVLink 2 signing (fc.mavlink.signing).
 MSG_ID_SETUP_SIGNING = mavlink.MAVLINK_MSG_ID_SETUP_SIGNING
 HANDLED_IDS = HANDLED_IDS | {MSG_ID_SETUP_SIGNING}
+# The mission protocol (answered by fc.mission) and geodetic position targets.
+MISSION_IDS = frozenset({mavlink.MAVLINK_MSG_ID_MISSION_COUNT, mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT,
+                         mavlink.MAVLINK_MSG_ID_MISSION_ITEM, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
+                         mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST,
+                         mavlink.MAVLINK_MSG_ID_MISSION_ACK, mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL,
+                         mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT})
+MSG_ID_SET_POSITION_TARGET_GLOBAL_INT = mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT
+HANDLED_IDS = HANDLED_IDS | MISSION_IDS | {MSG_ID_SET_POSITION_TARGET_GLOBAL_INT}
 
 #: The SET_POSITION_TARGET_LOCAL_NED fields a setpoint is made of (``fc.setpoint.sample_from_local_ned``).
 POSITION_TARGET_FIELDS = ("coordinate_frame", "type_mask", "time_boot_ms", "x", "y", "z", "vx", "vy", "vz",
@@ -56,6 +64,25 @@ class Command(NamedTuple):
     params: tuple[float, ...]
     src_system: int
     src_component: int
+    addr: Address
+    frame: int = -1  # COMMAND_INT's frame (x, y are degrees * 1e7 in its global frames); -1: COMMAND_LONG
+
+
+class MissionRequest(NamedTuple):
+    """A mission-protocol message (``msg``: the decoded record) for fc.mission."""
+
+    msg_id: int
+    msg: Any
+    src_system: int
+    src_component: int
+    addr: Address
+
+
+class GlobalTarget(NamedTuple):
+    """SET_POSITION_TARGET_GLOBAL_INT (the decoded record)."""
+
+    msg: Any
+    src_system: int
     addr: Address
 
 
@@ -147,6 +174,7 @@ class SetupSigning(NamedTuple):
 Request = Command | ModeRequest | PositionTarget
 Request = Request | ParamRequest | FtpRequest
 Request = Request | PeerHeartbeat | AttitudeTargetRequest | TimeRequest | SetupSigning
+Request = Request | MissionRequest | GlobalTarget
 
 
 class GcsLink:
@@ -255,7 +283,15 @@ class GcsLink:
             if not self._for_us(msg.target_system, msg.target_component):
                 return None
             params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-            return Command(int(msg.command), params, sysid, compid, addr)
+            return Command(int(msg.command), params, sysid, compid, addr, int(msg.frame))
+        if msg_id in MISSION_IDS:
+            if not self._for_us(msg.target_system, msg.target_component):
+                return None
+            return MissionRequest(msg_id, msg, sysid, compid, addr)
+        if msg_id == MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
+            if not self._for_us(msg.target_system, msg.target_component):
+                return None
+            return GlobalTarget(msg, sysid, addr)
         if msg_id == MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
             if not self._for_us(msg.target_system, msg.target_component):
                 return None

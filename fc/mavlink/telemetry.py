@@ -13,6 +13,8 @@ MAV_CMD_SET_MESSAGE_INTERVAL.
 
 from __future__ import annotations
 
+import math
+
 from mavlean import Encoder, get_layout
 
 MAV_TYPE_QUADROTOR = 2
@@ -40,6 +42,12 @@ _DEBUG_VECT = get_layout("DEBUG_VECT")
 _TIMESYNC = get_layout("TIMESYNC")
 _PING = get_layout("PING")
 _AUTOPILOT_VERSION = get_layout("AUTOPILOT_VERSION")
+_GLOBAL_POSITION_INT = get_layout("GLOBAL_POSITION_INT")
+_GPS_RAW_INT = get_layout("GPS_RAW_INT")
+_GPS_GLOBAL_ORIGIN = get_layout("GPS_GLOBAL_ORIGIN")
+_VFR_HUD = get_layout("VFR_HUD")
+_BATTERY_STATUS = get_layout("BATTERY_STATUS")
+_MISSION_CURRENT = get_layout("MISSION_CURRENT")
 _U32 = 0xFFFFFFFF
 STATUSTEXT_MAX = 50
 
@@ -57,29 +65,48 @@ HOME_POSITION = _HOME_POSITION.msg_id
 EXTENDED_SYS_STATE = _EXTENDED_SYS_STATE.msg_id
 DEBUG_VECT = _DEBUG_VECT.msg_id
 AUTOPILOT_VERSION = _AUTOPILOT_VERSION.msg_id
+GLOBAL_POSITION_INT = _GLOBAL_POSITION_INT.msg_id
+GPS_RAW_INT = _GPS_RAW_INT.msg_id
+GPS_GLOBAL_ORIGIN = _GPS_GLOBAL_ORIGIN.msg_id
+VFR_HUD = _VFR_HUD.msg_id
+BATTERY_STATUS = _BATTERY_STATUS.msg_id
+MISSION_CURRENT = _MISSION_CURRENT.msg_id
 
 #: Default stream rates (Hz) of the GCS link and of the API link. DEBUG_VECT carries the ESO estimates.
 GCS_RATES_HZ: dict[int, float] = {
     HEARTBEAT: 1.0, SYS_STATUS: 1.0, EXTENDED_SYS_STATE: 1.0, ATTITUDE: 50.0, ATTITUDE_QUATERNION: 10.0,
     LOCAL_POSITION_NED: 50.0, POSITION_TARGET_LOCAL_NED: 1.5, ATTITUDE_TARGET: 2.0, HOME_POSITION: 0.5,
     ESTIMATOR_STATUS: 0.5, SYSTEM_TIME: 1.0, DEBUG_VECT: 10.0,
+    GLOBAL_POSITION_INT: 5.0, GPS_RAW_INT: 1.0, GPS_GLOBAL_ORIGIN: 0.2, VFR_HUD: 4.0, BATTERY_STATUS: 0.5,
+    MISSION_CURRENT: 1.0,
 }
 API_RATES_HZ: dict[int, float] = {
     HEARTBEAT: 1.0, SYS_STATUS: 5.0, EXTENDED_SYS_STATE: 5.0, ATTITUDE: 100.0, ATTITUDE_QUATERNION: 10.0,
     LOCAL_POSITION_NED: 100.0, POSITION_TARGET_LOCAL_NED: 10.0, ATTITUDE_TARGET: 10.0, HOME_POSITION: 0.5,
     ESTIMATOR_STATUS: 1.0, SYSTEM_TIME: 1.0, DEBUG_VECT: 10.0,
+    GLOBAL_POSITION_INT: 50.0, GPS_RAW_INT: 5.0, GPS_GLOBAL_ORIGIN: 0.2, VFR_HUD: 10.0, BATTERY_STATUS: 0.5,
+    MISSION_CURRENT: 1.0,
 }
+#: GPS_RAW_INT of the simulated receiver: 3D fix, satellites, HDOP/VDOP (x100), accuracies (mm).
+GPS_FIX_3D = 3
+GPS_SATELLITES = 10
+GPS_EPH = 80
+GPS_EPV = 120
+GPS_H_ACC_MM = 500
+GPS_V_ACC_MM = 800
 #: Names of the ESO disturbance estimates (DEBUG_VECT.name): translational (NED, m/s^2), rotational (rad/s^2).
 ESO_DXYZ = "ESO_DXYZ"
 ESO_DRPY = "ESO_DRPY"
 
 # MAV_PROTOCOL_CAPABILITY bits of what this controller does.
+CAP_MISSION_INT = 4
 CAP_COMMAND_INT = 8
 CAP_PARAM_ENCODE_BYTEWISE = 16
 CAP_SET_ATTITUDE_TARGET = 64
 CAP_SET_POSITION_TARGET_LOCAL_NED = 128
 CAP_MAVLINK2 = 8192
-CAPABILITIES = (CAP_MAVLINK2 | CAP_COMMAND_INT | CAP_SET_POSITION_TARGET_LOCAL_NED | CAP_SET_ATTITUDE_TARGET
+CAPABILITIES = (CAP_MAVLINK2 | CAP_MISSION_INT | CAP_COMMAND_INT
+                | CAP_SET_POSITION_TARGET_LOCAL_NED | CAP_SET_ATTITUDE_TARGET
                 | CAP_PARAM_ENCODE_BYTEWISE)
 #: AUTOPILOT_VERSION.flight_sw_version: 0.1.0, release (PX4's major << 24 | minor << 16 | patch << 8 | type).
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255
@@ -94,6 +121,10 @@ SENSOR_PREARM_CHECK = 0x10000000
 ESTIMATOR_FLAGS_GOOD = 1 | 2 | 4 | 8 | 32 | 256
 
 Vec3 = tuple[float, float, float]
+
+
+def _i16(x: float) -> int:
+    return max(-32768, min(32767, round(x)))
 
 
 def time_boot_ms(t_us: int) -> int:
@@ -221,11 +252,15 @@ class Outbox:
                                                    rates_frd[2], (0.0, 0.0, 0.0, 0.0))
         return self._frame(_ATTITUDE_QUATERNION.msg_id, payload)
 
-    def sys_status(self, *, healthy: bool, prearm_ok: bool, armed: bool, errors_comm: int) -> bytes:
+    def sys_status(self, *, healthy: bool, prearm_ok: bool, armed: bool, errors_comm: int,
+                   battery: tuple[float, float, float] | None = None) -> bytes:
+        """``battery``: (voltage V, current A, remaining 0..1), None: not reported."""
         present = _SENSORS | SENSOR_PREARM_CHECK
         enabled = present if armed else (_SENSORS & 0x20000F) | SENSOR_PREARM_CHECK
         health = (_SENSORS if healthy else 0) | (SENSOR_PREARM_CHECK if prearm_ok else 0)
-        payload = _SYS_STATUS.pack_fields(present, enabled, health, 0, 0xFFFF, -1, -1, 0, min(errors_comm, 0xFFFF),
+        mv, ca, rem = (0xFFFF, -1, -1) if battery is None else (
+            min(0xFFFE, round(battery[0] * 1000.0)), min(32767, round(battery[1] * 100.0)), round(battery[2] * 100))
+        payload = _SYS_STATUS.pack_fields(present, enabled, health, 0, mv, ca, rem, 0, min(errors_comm, 0xFFFF),
                                           0, 0, 0, 0, 0, 0, 0)
         return self._frame(_SYS_STATUS.msg_id, payload)
 
@@ -242,11 +277,53 @@ class Outbox:
         payload = _ATTITUDE_TARGET.pack_fields(ms, 7, q, 0.0, 0.0, 0.0, thrust)  # body rates not used
         return self._frame(_ATTITUDE_TARGET.msg_id, payload)
 
-    def home_position(self, t_us: int, home_ned: Vec3) -> bytes:
-        """Local home (NED); the local origin is at latitude/longitude 0 and 0 m AMSL, so altitude = -D."""
-        payload = _HOME_POSITION.pack_fields(0, 0, round(-home_ned[2] * 1000.0), home_ned[0], home_ned[1],
-                                             home_ned[2], (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, t_us)
+    def home_position(self, t_us: int, home_ned: Vec3, geo: Vec3) -> bytes:
+        """Home: local (NED, m) and geodetic (lat, lon deg, alt m AMSL)."""
+        payload = _HOME_POSITION.pack_fields(round(geo[0] * 1e7), round(geo[1] * 1e7), round(geo[2] * 1000.0),
+                                             home_ned[0], home_ned[1], home_ned[2], (1.0, 0.0, 0.0, 0.0), 0.0, 0.0,
+                                             0.0, t_us)
         return self._frame(_HOME_POSITION.msg_id, payload)
+
+    def global_position_int(self, ms: int, geo: Vec3, rel_alt_m: float, vel_ned: Vec3, hdg_rad: float) -> bytes:
+        hdg = round(math.degrees(hdg_rad) % 360.0 * 100.0) % 36000
+        payload = _GLOBAL_POSITION_INT.pack_fields(
+            ms, round(geo[0] * 1e7), round(geo[1] * 1e7), round(geo[2] * 1000.0), round(rel_alt_m * 1000.0),
+            _i16(vel_ned[0] * 100.0), _i16(vel_ned[1] * 100.0), _i16(vel_ned[2] * 100.0), hdg)
+        return self._frame(_GLOBAL_POSITION_INT.msg_id, payload)
+
+    def gps_raw_int(self, t_us: int, geo: Vec3, vel_ned: Vec3) -> bytes:
+        ground = math.hypot(vel_ned[0], vel_ned[1])
+        cog = round(math.degrees(math.atan2(vel_ned[1], vel_ned[0])) % 360.0 * 100.0) % 36000 if ground > 0.2 \
+            else 0xFFFF
+        payload = _GPS_RAW_INT.pack_fields(
+            t_us, GPS_FIX_3D, round(geo[0] * 1e7), round(geo[1] * 1e7), round(geo[2] * 1000.0), GPS_EPH, GPS_EPV,
+            min(0xFFFE, round(ground * 100.0)), cog, GPS_SATELLITES, round(geo[2] * 1000.0), GPS_H_ACC_MM,
+            GPS_V_ACC_MM, 100, 0, 0)
+        return self._frame(_GPS_RAW_INT.msg_id, payload)
+
+    def gps_global_origin(self, t_us: int, origin: Vec3) -> bytes:
+        payload = _GPS_GLOBAL_ORIGIN.pack_fields(round(origin[0] * 1e7), round(origin[1] * 1e7),
+                                                 round(origin[2] * 1000.0), t_us)
+        return self._frame(_GPS_GLOBAL_ORIGIN.msg_id, payload)
+
+    def vfr_hud(self, vel_ned: Vec3, hdg_rad: float, throttle: float, alt_m: float) -> bytes:
+        ground = math.hypot(vel_ned[0], vel_ned[1])
+        payload = _VFR_HUD.pack_fields(ground, ground, round(math.degrees(hdg_rad)) % 360,
+                                       max(0, min(100, round(throttle * 100.0))), alt_m, -vel_ned[2])
+        return self._frame(_VFR_HUD.msg_id, payload)
+
+    def battery_status(self, *, voltage_v: float, current_a: float, used_mah: float, remaining: float,
+                       n_cells: int, charge_state: int) -> bytes:
+        cell_mv = min(0xFFFE, round(voltage_v / max(1, n_cells) * 1000.0))
+        cells = [cell_mv if i < n_cells else 0xFFFF for i in range(10)]
+        payload = _BATTERY_STATUS.pack_fields(0, 1, 3, 0x7FFF, cells, round(current_a * 100.0), round(used_mah), -1,
+                                              round(remaining * 100.0), 0, charge_state, (0, 0, 0, 0), 0, 0)
+        return self._frame(_BATTERY_STATUS.msg_id, payload)
+
+    def message(self, name: str, fields: dict) -> bytes:
+        """Any message by name and fields (the mission server's answers)."""
+        layout = get_layout(name)
+        return self._frame(layout.msg_id, layout.pack_fields(**fields))
 
     def estimator_status(self, t_us: int, valid: bool) -> bytes:
         payload = _ESTIMATOR_STATUS.pack_fields(t_us, ESTIMATOR_FLAGS_GOOD if valid else 0, 0.0, 0.0, 0.0, 0.0,

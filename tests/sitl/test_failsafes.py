@@ -81,7 +81,7 @@ def test_gcs_link_loss_is_reported_and_lands(tmp_path: Path) -> None:
         gcs, api = v.gcs, v.api
         nan = math.nan
         assert gcs.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
-        assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 3.0) == \
+        assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 491.0) == \
             mavlink.MAV_RESULT_ACCEPTED
         deadline = time.monotonic() + TIMEOUT_S
         while not gcs.mode_is(LOITER, armed=True)() or gcs.altitude() < 2.9:  # heartbeats while taking off
@@ -110,7 +110,7 @@ def test_plant_link_loss_is_reported_and_on_restore_the_vehicle_lands_and_disarm
         assert sim is not None
         nan = math.nan
         assert gcs.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
-        assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 2.0) == \
+        assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 490.0) == \
             mavlink.MAV_RESULT_ACCEPTED
         gcs.wait(gcs.mode_is(LOITER, armed=True), "the takeoff", TIMEOUT_S)
         sim.proc.send_signal(signal.SIGSTOP)  # the plant stops answering

@@ -93,7 +93,7 @@ def test_fc_keeps_holding_counts_the_garbage_and_logs_every_exchange(tmp_path: P
         gcs, api = v.gcs, v.api
         nan = math.nan
         assert gcs.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
-        assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 2.0) == \
+        assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 490.0) == \
             mavlink.MAV_RESULT_ACCEPTED
         api.wait(api.mode_is(LOITER, armed=True), "the hold after the takeoff")
         api.run_for(6.0)  # settled in the hold

@@ -26,7 +26,12 @@ NAMES = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT", mavlink.MAVLINK_MSG_ID_S
          mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: "ATTITUDE_TARGET",
          mavlink.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
          mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: "ESTIMATOR_STATUS", mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: "SYSTEM_TIME",
-         mavlink.MAVLINK_MSG_ID_DEBUG_VECT: "DEBUG_VECT"}
+         mavlink.MAVLINK_MSG_ID_DEBUG_VECT: "DEBUG_VECT",
+         mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT",
+         mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: "GPS_RAW_INT",
+         mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: "GPS_GLOBAL_ORIGIN",
+         mavlink.MAVLINK_MSG_ID_VFR_HUD: "VFR_HUD", mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
+         mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT"}
 
 
 def _rate(station: Station, kind: str, start_ms: int, end_ms: int) -> float:
@@ -63,6 +68,18 @@ def test_streams_arrive_at_their_default_rates_on_each_link(tmp_path: Path) -> N
         assert v.api.last("ESTIMATOR_STATUS").flags & mavlink.ESTIMATOR_ATTITUDE
         st = v.api.last("SYS_STATUS")
         assert st.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        # The battery model (fc.battery): a full 4S pack at idle current sags by 0.5 A * 0.02 Ohm.
+        assert st.voltage_battery == pytest.approx(4 * 4200 - 10, abs=3) and st.battery_remaining == 100
+        assert st.current_battery == 50
+        bat = v.api.last("BATTERY_STATUS")
+        assert bat.voltages[:4] == [st.voltage_battery // 4] * 4 or abs(bat.voltages[0] - 4197) <= 2
+        # The geodetic position at home (on the ground), its origin, the HUD's altitude AMSL.
+        g = v.api.last("GLOBAL_POSITION_INT")
+        assert (g.lat, g.lon) == (473977420, 85455940) and abs(g.alt - 488000) < 20 and abs(g.relative_alt) < 20
+        o = v.api.last("GPS_GLOBAL_ORIGIN")
+        assert (o.latitude, o.longitude, o.altitude) == (473977420, 85455940, 488000)
+        assert v.api.last("VFR_HUD").alt == pytest.approx(488.0, abs=0.02)
+        assert v.api.last("MISSION_CURRENT").mission_state == 1  # MISSION_STATE_NO_MISSION
         q = v.api.last("ATTITUDE_QUATERNION")
         assert math.hypot(q.q1, q.q2, q.q3, q.q4) == pytest.approx(1.0, abs=1e-5)
 
@@ -85,7 +102,7 @@ def test_set_message_interval_changes_disables_and_restores_a_stream(tmp_path: P
         start, end = _window(api, WINDOW_S)
         assert _near(_rate(api, "ATTITUDE_QUATERNION", start, end), API_RATES_HZ[quat], WINDOW_S)
         # No such stream: UNSUPPORTED; REQUEST_DATA_STREAM (MAVLink 1) is tolerated without an answer.
-        assert api.ack_result(interval, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 100_000) == mavlink.MAV_RESULT_UNSUPPORTED
+        assert api.ack_result(interval, mavlink.MAVLINK_MSG_ID_RAW_IMU, 100_000) == mavlink.MAV_RESULT_UNSUPPORTED
         api.send(api.mav.request_data_stream_encode(1, 1, 0, 10, 1))
         api.run_for(0.5)
         assert api.ack_result(ARM, 0.0) == mavlink.MAV_RESULT_ACCEPTED
@@ -103,15 +120,21 @@ def test_request_message_timesync_and_ping(tmp_path: Path) -> None:
         for bit in (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2, mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
                     mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
                     mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET,
-                    mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE):
+                    mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+                    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT):  # fc.mission
             assert ver.capabilities & bit
-        assert not ver.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT  # no missions here
         assert gcs.ack_result(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1) == mavlink.MAV_RESULT_ACCEPTED
         gcs.expect_type("AUTOPILOT_VERSION")
         assert gcs.ack_result(request, mavlink.MAVLINK_MSG_ID_HOME_POSITION) == mavlink.MAV_RESULT_ACCEPTED
         home = gcs.expect_type("HOME_POSITION")
         assert (home.x, home.y, home.z) == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
-        assert gcs.ack_result(request, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT) == mavlink.MAV_RESULT_UNSUPPORTED
+        # The geodetic home: PX4 SITL's default, the local frame's origin (fc.geo).
+        assert (home.latitude, home.longitude, home.altitude) == (473977420, 85455940, 488000)
+        assert gcs.ack_result(request, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT) == mavlink.MAV_RESULT_ACCEPTED
+        gps = gcs.expect_type("GPS_RAW_INT")
+        assert gps.fix_type == 3 and gps.satellites_visible >= 6 and gps.eph < 200
+        assert abs(gps.lat - 473977420) < 10 and abs(gps.lon - 85455940) < 10  # on the ground at home (< 0.1 m)
+        assert gcs.ack_result(request, mavlink.MAVLINK_MSG_ID_RAW_IMU) == mavlink.MAV_RESULT_UNSUPPORTED
         # TIMESYNC: a request (tc1 = 0) is answered with the vehicle's time in ns; PING requests are echoed.
         gcs.send(gcs.mav.timesync_encode(0, 123456789))
         ts = gcs.expect_type("TIMESYNC", lambda m: m.ts1 == 123456789)
@@ -126,7 +149,7 @@ def test_takeoff_to_altitude_then_land_and_the_land_detector_disarms(tmp_path: P
     with vehicle(tmp_path, ground=True) as v:
         api = v.api
         assert api.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
-        assert api.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 4.0) == \
+        assert api.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 492.0) == \
             mavlink.MAV_RESULT_ACCEPTED
         api.wait(api.mode_is(TAKEOFF, armed=True), "AUTO.TAKEOFF")
         api.wait(lambda: (s := api.last("EXTENDED_SYS_STATE")) and s.landed_state == mavlink.MAV_LANDED_STATE_TAKEOFF,

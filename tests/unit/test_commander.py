@@ -148,7 +148,7 @@ def test_set_mode_without_custom_flag_and_bad_params() -> None:
     assert c.set_mode(CUSTOM, MainMode.POSCTL, 0, READY).result == MAV_RESULT_ACCEPTED
 
 
-@pytest.mark.parametrize("command", [16, 20, 176 + 1, 511, 512, 520, 31000])
+@pytest.mark.parametrize("command", [16, 176 + 1, 511, 512, 520, 31000])
 def test_other_commands_are_unsupported(command: int) -> None:
     c = Commander()
     out = c.command(command, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0), READY)

@@ -137,7 +137,7 @@ def test_set_in_range_changes_the_config() -> None:
         ("ESO_OUT", 7, "not one of 0, 1"),
         ("RATE_POS", 300, "RATE_POS 300: must divide 1000000"),
         ("RATE_ATT", 0, "out of range [1, 100000]"),
-        ("COM_OBL_RC_ACT", 3, "COM_OBL_RC_ACT 3: not one of 0, 4, 5"),
+        ("COM_OBL_RC_ACT", 2, "COM_OBL_RC_ACT 2: not one of 0, 3, 4, 5"),
         ("ESO_OUT", "velocity", "not one of position, filtered_velocity"),
         ("NO_SUCH_PARAM", 1.0, "unknown parameter NO_SUCH_PARAM"),
         ("POS_KP_Z", "abc", "not a number"),

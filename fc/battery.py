@@ -1,0 +1,66 @@
+"""A simple battery model (no I/O, no clock): what BATTERY_STATUS and SYS_STATUS report and what the
+low-battery failsafe (``COM_LOW_BAT_ACT``) acts on.
+
+The current drawn follows the thrust: ``I = BAT_I_IDLE + BAT_I_HOVER * (T / T_hover)^1.5`` (momentum theory:
+rotor power ~ thrust^1.5); the charge used is its integral over simulated time; the remaining fraction is
+``1 - used / BAT1_CAPACITY``. The terminal voltage is ``n_cells * (V_empty + (V_charged - V_empty) * remaining)
+- I * R`` (an open-circuit voltage linear in the charge, sagging with the current through the pack's internal
+resistance). PX4's names where they exist: ``BAT1_CAPACITY`` (mAh), ``BAT1_N_CELLS``, ``BAT1_V_EMPTY``,
+``BAT1_V_CHARGED`` (V per cell), ``BAT1_R_INTERNAL`` (ohm), ``BAT_LOW_THR``, ``BAT_CRIT_THR``,
+``BAT_EMERGEN_THR``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+BATTERY_DEFAULTS: dict[str, float] = {
+    "BAT1_CAPACITY": 5000.0, "BAT1_N_CELLS": 4, "BAT1_V_EMPTY": 3.5, "BAT1_V_CHARGED": 4.2,
+    "BAT1_R_INTERNAL": 0.02, "BAT_I_IDLE": 0.5, "BAT_I_HOVER": 9.0,
+    "BAT_LOW_THR": 0.15, "BAT_CRIT_THR": 0.07, "BAT_EMERGEN_THR": 0.05,
+}
+
+# Warning levels (MAV_BATTERY_CHARGE_STATE)
+OK, LOW, CRITICAL, EMERGENCY = 1, 2, 3, 4
+
+
+class Battery:
+    """``update(t_us, thrust_ratio)`` integrates; ``voltage_v``, ``current_a``, ``used_mah``, ``remaining``."""
+
+    def __init__(self, params: Mapping[str, float]) -> None:
+        self.p = params
+        self.reset()
+
+    def reset(self) -> None:
+        self.used_mah = 0.0
+        self.current_a = self.p["BAT_I_IDLE"]
+        self._t_us: int | None = None
+
+    @property
+    def remaining(self) -> float:
+        return max(0.0, 1.0 - self.used_mah / self.p["BAT1_CAPACITY"])
+
+    @property
+    def voltage_v(self) -> float:
+        p = self.p
+        ocv = p["BAT1_V_EMPTY"] + (p["BAT1_V_CHARGED"] - p["BAT1_V_EMPTY"]) * self.remaining
+        return max(0.0, p["BAT1_N_CELLS"] * ocv - self.current_a * p["BAT1_R_INTERNAL"])
+
+    @property
+    def level(self) -> int:
+        r, p = self.remaining, self.p
+        if r <= p["BAT_EMERGEN_THR"]:
+            return EMERGENCY
+        if r <= p["BAT_CRIT_THR"]:
+            return CRITICAL
+        if r <= p["BAT_LOW_THR"]:
+            return LOW
+        return OK
+
+    def update(self, t_us: int, thrust_ratio: float) -> None:
+        """``thrust_ratio``: the thrust commanded over hover thrust (0 disarmed)."""
+        last, self._t_us = self._t_us, t_us
+        p = self.p
+        self.current_a = p["BAT_I_IDLE"] + p["BAT_I_HOVER"] * max(0.0, thrust_ratio) ** 1.5
+        if last is not None and t_us > last:
+            self.used_mah += self.current_a * (t_us - last) * 1e-6 / 3.6

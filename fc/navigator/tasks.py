@@ -1,0 +1,267 @@
+"""The navigator's tasks (see ``fc.navigator``). Each: ``enter(t_us, pos, yaw)``, ``reference(t_us, pos, yaw)``
+(the setpoint at that simulated time, velocity and acceleration fed forward), ``events`` (drained by the caller),
+``descending`` (the land detector's hint) and ``done``.
+
+A leg is a :class:`fc.navigator.trajectory.Leg` at ``MPC_XY_CRUISE`` / ``MPC_Z_V_AUTO_UP`` / ``MPC_Z_V_AUTO_DN``
+with ``MPC_ACC_HOR`` / ``MPC_ACC_UP_MAX``. A waypoint is reached when its leg has arrived and the vehicle is within
+the acceptance radius (item param2, else ``NAV_ACC_RAD``) horizontally and ``NAV_MC_ALT_RAD`` vertically; it then
+holds for the item's hold time (param1). Landing (NAV_LAND, the end of RTL) descends at ``MPC_LAND_SPEED`` on a
+reference kept at most ``LAND_LEASH_M`` below the vehicle until the land detector disarms it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from typing import NamedTuple
+
+from fc.control.cascade import Setpoint
+from fc.mission import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_DO_JUMP,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MissionItem,
+)
+from fc.navigator.trajectory import Leg, leg_limits
+
+Vec3 = tuple[float, float, float]
+
+#: The navigator's parameters, PX4's names and defaults (NAV_ACC_RAD: PX4's 10 m is for large vehicles; 2 m here).
+NAV_DEFAULTS: dict[str, float] = {
+    "MPC_XY_CRUISE": 5.0, "MPC_ACC_HOR": 3.0, "MPC_Z_V_AUTO_UP": 3.0, "MPC_Z_V_AUTO_DN": 1.5,
+    "MPC_ACC_UP_MAX": 4.0, "MPC_ACC_DOWN_MAX": 3.0, "NAV_ACC_RAD": 2.0, "NAV_MC_ALT_RAD": 0.8,
+    "RTL_RETURN_ALT": 60.0, "RTL_DESCEND_ALT": 30.0, "MPC_LAND_SPEED": 0.7, "MIS_TAKEOFF_ALT": 2.5,
+}
+LAND_LEASH_M = 1.0
+
+
+class Event(NamedTuple):
+    kind: str  # "reached" (seq), "current" (seq), "complete", "landing", "rtl"
+    seq: int = -1
+
+
+class Task:
+    """Base: hold ``target`` (ENU) after flying a leg there."""
+
+    descending = False
+
+    def __init__(self, params: Mapping[str, float]) -> None:
+        self.p = params
+        self.events: list[Event] = []
+        self.done = False
+        self._leg: Leg | None = None
+        self._leg_t0 = 0
+        self._yaw = 0.0
+        self._speed: float | None = None  # DO_CHANGE_SPEED (m/s), None: MPC_XY_CRUISE
+        self._land_z: float | None = None
+        self._land_t: int | None = None
+
+    def take_events(self) -> list[Event]:
+        ev, self.events = self.events, []
+        return ev
+
+    def _fly_to(self, t_us: int, start: Vec3, target: Vec3) -> None:
+        p = self.p
+        v_xy = self._speed if self._speed is not None else p["MPC_XY_CRUISE"]
+        v, a = leg_limits(start, target, v_xy=v_xy, v_up=p["MPC_Z_V_AUTO_UP"], v_down=p["MPC_Z_V_AUTO_DN"],
+                          a_xy=p["MPC_ACC_HOR"], a_z=min(p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"]))
+        self._leg = Leg(start, target, v_max=v, a_max=a)
+        self._leg_t0 = t_us
+
+    def _leg_sp(self, t_us: int) -> Setpoint:
+        leg = self._leg
+        assert leg is not None
+        pos, vel, acc = leg.sample((t_us - self._leg_t0) * 1e-6)
+        return Setpoint(pos, vel, acc, yaw_rad=self._yaw)
+
+    def _arrived(self, t_us: int, pos: Vec3, radius_m: float | None = None) -> bool:
+        leg = self._leg
+        if leg is None or (t_us - self._leg_t0) * 1e-6 < leg.duration_s:
+            return False
+        e = leg.end
+        r = radius_m if radius_m is not None and radius_m > 0.0 else self.p["NAV_ACC_RAD"]
+        return math.hypot(pos[0] - e[0], pos[1] - e[1]) <= r and abs(pos[2] - e[2]) <= self.p["NAV_MC_ALT_RAD"]
+
+    def _land_sp(self, t_us: int, pos: Vec3, xy: tuple[float, float]) -> Setpoint:
+        """Descend at MPC_LAND_SPEED above ``xy`` (the reference leashed to the vehicle)."""
+        self.descending = True
+        speed = self.p["MPC_LAND_SPEED"]
+        z, last = self._land_z, self._land_t
+        dt = 0.0 if last is None or z is None else (t_us - last) * 1e-6
+        z = pos[2] if z is None else z
+        z = max(z - speed * dt, pos[2] - LAND_LEASH_M)
+        self._land_z, self._land_t = z, t_us
+        return Setpoint((xy[0], xy[1], z), (0.0, 0.0, -speed), yaw_rad=self._yaw)
+
+
+class GotoTask(Task):
+    """AUTO.LOITER at a target (DO_REPOSITION, SET_POSITION_TARGET_GLOBAL_INT): a leg there, then hold it."""
+
+    def __init__(self, params: Mapping[str, float], target: Vec3, yaw_rad: float | None,
+                 speed_mps: float | None = None) -> None:
+        super().__init__(params)
+        self.target = target
+        self._target_yaw = yaw_rad
+        if speed_mps is not None and speed_mps > 0.0:
+            self._speed = speed_mps
+
+    def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
+        self._yaw = yaw if self._target_yaw is None else self._target_yaw
+        self._fly_to(t_us, pos, self.target)
+
+    def reference(self, t_us: int, pos: Vec3, yaw: float) -> Setpoint:
+        if self._leg is None:
+            self.enter(t_us, pos, yaw)
+        if not self.done and self._arrived(t_us, pos):
+            self.done = True
+        return self._leg_sp(t_us)
+
+
+class RtlTask(Task):
+    """AUTO.RTL: climb to ``RTL_RETURN_ALT`` above home (if lower), fly home at that altitude, descend to
+    ``RTL_DESCEND_ALT``, land (the land detector disarms)."""
+
+    def __init__(self, params: Mapping[str, float], home: Vec3) -> None:
+        super().__init__(params)
+        self.home = home
+        self.phase = "climb"
+
+    def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
+        self._yaw = yaw
+        self.phase = "climb"
+        z = max(pos[2], self.home[2] + self.p["RTL_RETURN_ALT"])
+        self._fly_to(t_us, pos, (pos[0], pos[1], z))
+
+    def reference(self, t_us: int, pos: Vec3, yaw: float) -> Setpoint:
+        if self._leg is None:
+            self.enter(t_us, pos, yaw)
+        leg = self._leg
+        assert leg is not None
+        if self.phase == "land":
+            return self._land_sp(t_us, pos, (self.home[0], self.home[1]))
+        if self._arrived(t_us, pos, radius_m=1.0):
+            end = leg.end
+            if self.phase == "climb":
+                self.phase = "return"
+                self._fly_to(t_us, end, (self.home[0], self.home[1], end[2]))
+            elif self.phase == "return":
+                self.phase = "descend"
+                z = min(end[2], self.home[2] + self.p["RTL_DESCEND_ALT"])
+                self._fly_to(t_us, end, (end[0], end[1], z))
+            else:
+                self.phase = "land"
+                self.events.append(Event("landing"))
+                return self._land_sp(t_us, pos, (self.home[0], self.home[1]))
+        return self._leg_sp(t_us)
+
+
+class MissionTask(Task):
+    """AUTO.MISSION over ``items`` from ``start_seq``; ``to_local(item) -> ENU`` places an item (None: here)."""
+
+    def __init__(self, params: Mapping[str, float], items: list[MissionItem], start_seq: int,
+                 to_local: Callable[[MissionItem, Vec3], Vec3], home: Vec3) -> None:
+        super().__init__(params)
+        self.items = items
+        self.seq = start_seq
+        self._to_local = to_local
+        self.home = home
+        self._jumps: dict[int, int] = {}  # DO_JUMP seq -> jumps taken
+        self._hold_until: int | None = None
+        self._sub: RtlTask | None = None
+        self._landing = False
+        self._hold_sp: Setpoint | None = None
+
+    def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
+        self._yaw = yaw
+        self.events.append(Event("current", self.seq))
+        self._start_item(t_us, pos)
+
+    def _start_item(self, t_us: int, pos: Vec3) -> None:
+        """Run the DO items at ``seq``, then start the leg of the NAV item there (or complete)."""
+        guard = 0
+        while self.seq < len(self.items):
+            guard += 1
+            if guard > 10 * len(self.items) + 10:  # a jump loop with nothing to fly: stop
+                break
+            it = self.items[self.seq]
+            if it.command == MAV_CMD_DO_CHANGE_SPEED:
+                speed = it.params[1]
+                if math.isfinite(speed) and speed > 0.0:
+                    self._speed = speed
+                self._next(reached=True)
+                continue
+            if it.command == MAV_CMD_DO_JUMP:
+                target, repeat = int(it.params[0]), int(it.params[1])
+                taken = self._jumps.get(it.seq, 0)
+                if repeat < 0 or taken < repeat:
+                    self._jumps[it.seq] = taken + 1
+                    self.events.append(Event("reached", it.seq))
+                    self.seq = target
+                    self.events.append(Event("current", self.seq))
+                else:
+                    self._next(reached=True)
+                continue
+            if it.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                self._sub = RtlTask(self.p, self.home)
+                self._sub._speed = self._speed
+                self._sub.enter(t_us, pos, self._yaw)
+                return
+            target = self._to_local(it, pos)
+            if it.command == MAV_CMD_NAV_TAKEOFF:
+                target = (pos[0], pos[1], target[2])
+            elif it.command == MAV_CMD_NAV_LAND:
+                target = (target[0], target[1], pos[2])  # over the landing point first, then descend
+            if math.isfinite(it.params[3]) and it.command != MAV_CMD_NAV_TAKEOFF:
+                self._yaw = math.radians(90.0 - it.params[3])  # param4: yaw, deg clockwise from north (ENU yaw)
+            self._fly_to(t_us, self._leg.end if self._leg is not None else pos, target)
+            self._hold_sp = None
+            self._hold_until = None
+            return
+        self._complete()
+
+    def _next(self, *, reached: bool) -> None:
+        if reached:
+            self.events.append(Event("reached", self.seq))
+        self.seq += 1
+        if self.seq < len(self.items):
+            self.events.append(Event("current", self.seq))
+
+    def _complete(self) -> None:
+        if not self.done:
+            self.done = True
+            self.events.append(Event("complete"))
+
+    def reference(self, t_us: int, pos: Vec3, yaw: float) -> Setpoint:
+        if self._leg is None and self._sub is None and not self.done:
+            self.enter(t_us, pos, yaw)
+        if self._sub is not None:
+            sp = self._sub.reference(t_us, pos, yaw)
+            self.descending = self._sub.descending
+            for ev in self._sub.take_events():
+                self.events.append(ev)
+            return sp
+        if self.done:
+            if self._hold_sp is None:
+                self._hold_sp = Setpoint(pos, yaw_rad=self._yaw) if self._leg is None else self._leg_sp(t_us)
+            return self._hold_sp
+        it = self.items[self.seq]
+        if self._landing:
+            return self._land_sp(t_us, pos, (self._leg.end[0], self._leg.end[1]) if self._leg else pos[:2])
+        radius = it.params[1] if it.command == 16 and math.isfinite(it.params[1]) else None
+        if self._hold_until is None and self._arrived(t_us, pos, radius):
+            if it.command == MAV_CMD_NAV_LAND:
+                self._landing = True
+                self.events.append(Event("landing"))
+                return self._land_sp(t_us, pos, (self._leg.end[0], self._leg.end[1]))  # type: ignore[union-attr]
+            hold = it.params[0] if it.command in (16, MAV_CMD_NAV_LOITER_TIME) and math.isfinite(it.params[0]) \
+                else 0.0
+            self._hold_until = t_us + round(max(0.0, hold) * 1e6)
+        if self._hold_until is not None and t_us >= self._hold_until:
+            sp = self._leg_sp(t_us)
+            self._next(reached=True)
+            self._start_item(t_us, pos)
+            return sp if self.done else self._leg_sp(t_us)
+        return self._leg_sp(t_us)

@@ -1,0 +1,75 @@
+"""Missions, goto and return-to-launch through the real stack, driven by the project's own client
+(``gcs_scripts.client.Vehicle`` via the ``sitl_vehicle`` fixture): upload, start, progress, finish, RTL and the
+land detector's disarm; geodetic telemetry against the local position."""
+
+from __future__ import annotations
+
+import math
+
+import pymap3d
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from gcs_scripts.client import ClientError, MissionItem, return_to_launch, takeoff, waypoint
+
+pytestmark = pytest.mark.sitl
+
+HOME = (47.397742, 8.545594, 488.0)
+
+
+def _geo(e: float, n: float) -> tuple[float, float]:
+    lat, lon, _ = pymap3d.enu2geodetic(e, n, 0.0, *HOME)
+    return float(lat), float(lon)
+
+
+def _local(v) -> tuple[float, float, float]:
+    lp = v.last["LOCAL_POSITION_NED"]
+    return (lp.y, lp.x, -lp.z)  # ENU
+
+
+def test_mission_flies_its_waypoints_then_returns_and_disarms(sitl_vehicle) -> None:
+    v = sitl_vehicle
+    v.set_param_float("RTL_RETURN_ALT", 4.0)
+    v.set_param_float("RTL_DESCEND_ALT", 2.0)
+    items = [takeoff(3.0), waypoint(*_geo(0.0, 4.0), 3.0), waypoint(*_geo(4.0, 4.0), 4.0, hold_s=1.0),
+             MissionItem(mavlink.MAV_CMD_DO_CHANGE_SPEED, 0.0, 0.0, 0.0, (1.0, 2.0, -1.0, 0.0),
+                         mavlink.MAV_FRAME_MISSION),
+             waypoint(*_geo(4.0, 0.0), 3.0), return_to_launch()]
+    v.upload_mission(items)
+    track: list[tuple[float, float, float]] = []
+    v.on_message = lambda m: track.append((m.y, m.x, -m.z)) if m.get_type() == "LOCAL_POSITION_NED" else None
+    v.start_mission()
+    reached = v.wait_mission_done(timeout_s=120.0)
+    assert reached == [0, 1, 2, 3, 4, 5]
+    v.wait_disarmed(timeout_s=60.0)
+    # It passed each waypoint within its acceptance radius (NAV_ACC_RAD 2 m) and came home.
+    for e, n, u in [(0.0, 4.0, 3.0), (4.0, 4.0, 4.0), (4.0, 0.0, 3.0)]:
+        assert min(math.dist(p, (e, n, u)) for p in track) < 0.5
+    assert max(p[2] for p in track) == pytest.approx(4.0, abs=0.3)  # RTL_RETURN_ALT above home, no higher
+    home = _local(v)
+    assert math.hypot(home[0], home[1]) < 0.3 and abs(home[2]) < 0.05
+
+
+def test_a_bad_item_is_refused_with_its_result(sitl_vehicle) -> None:
+    v = sitl_vehicle
+    with pytest.raises(ClientError, match="MAV_MISSION_RESULT 3"):
+        v.upload_mission([takeoff(3.0), MissionItem(31000, 0.0, 0.0, 0.0)])
+    with pytest.raises(ClientError, match=r"AUTO\.MISSION refused"):
+        v.start_mission()  # nothing was stored: no mission
+
+
+def test_goto_geodetic_and_local_then_land(sitl_vehicle) -> None:
+    v = sitl_vehicle
+    v.arm()
+    assert v.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 490.0) == 0
+    lat, lon = _geo(3.0, -2.0)
+    v.goto(lat=lat, lon=lon, alt_amsl=HOME[2] + 2.5, tolerance_m=0.2)
+    e, n, u = _local(v)
+    assert (e, n, u) == pytest.approx((3.0, -2.0, 2.5), abs=0.25)
+    # Geodetic telemetry is the local position, converted: within a few cm.
+    g = v.wait_for(lambda m: m.get_type() == "GLOBAL_POSITION_INT", timeout_s=5.0, what="GLOBAL_POSITION_INT")
+    ge, gn, gu = pymap3d.geodetic2enu(g.lat * 1e-7, g.lon * 1e-7, g.alt * 1e-3, *HOME)
+    assert (ge, gn, gu) == pytest.approx(_local(v), abs=0.1)
+    v.goto(enu=(0.0, 1.0, 2.0), tolerance_m=0.2)
+    v.land(timeout_s=60.0)
+    assert _local(v)[2] == pytest.approx(0.0, abs=0.05)
