@@ -38,8 +38,10 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from fc.commander import (
+    ACTION_DISARM,
     ACTION_HOLD,
     ACTION_LAND,
+    ACTION_POSITION,
     LAND,
     LANDED,
     MAV_CMD_COMPONENT_ARM_DISARM,
@@ -85,6 +87,7 @@ from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
 from fc.mavlink.telemetry import API_RATES_HZ, CAPABILITIES, GCS_RATES_HZ, Streams, time_boot_ms
 from fc.params import (
+    FAILSAFE_PARAMS,
     MAV_CMD_PREFLIGHT_STORAGE,
     MSG_ID_PARAM_REQUEST_LIST,
     MSG_ID_PARAM_REQUEST_READ,
@@ -126,15 +129,11 @@ CASE_T0_NAME = "CASE_T0"
 #: Failsafe checks and the AUTO modes' progress run at this rate (simulated time).
 FAILSAFE_HZ = 50
 MAV_TYPE_GCS = 6
-#: PX4 parameters the commander uses, with PX4's defaults, for names the ParamStore does not hold.
-PX4_DEFAULTS: dict[str, float] = {
-    "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 4, "COM_FAIL_ACT_T": 5.0, "COM_DL_LOSS_T": 10.0, "NAV_DLL_ACT": 0,
-    "GF_MAX_HOR_DIST": 0.0, "GF_MAX_VER_DIST": 0.0,
-    "MIS_TAKEOFF_ALT": 2.5,  # m above home
-    "MPC_TKO_SPEED": 1.5,  # m/s
-    "MPC_LAND_SPEED": 0.7,  # m/s
-    "COM_DISARM_LAND": 2.0,  # s landed before the automatic disarm
-}
+#: The commander's parameters (fc.params.FAILSAFE_PARAMS: names and defaults live there, in one table) and what
+#: each supported COM_OBL_RC_ACT / NAV_DLL_ACT value does (the table refuses the others; NAV_DLL_ACT 0: report only).
+FAILSAFE_NAMES: tuple[str, ...] = tuple(d.name for d in FAILSAFE_PARAMS)
+OBL_ACTIONS = {0: ACTION_POSITION, 4: ACTION_LAND, 5: ACTION_HOLD, 7: ACTION_DISARM}
+DLL_ACTIONS = {1: ACTION_HOLD, 3: ACTION_LAND, 6: ACTION_DISARM}
 #: AUTO.LAND's descending reference stays at most this far (m) below the vehicle; a takeoff is complete within
 #: TAKEOFF_DONE_M of its altitude.
 LAND_LEASH_M = 1.0
@@ -217,7 +216,7 @@ class FlightController:
         self._attitude_offboard = False  # the latest offboard setpoint was SET_ATTITUDE_TARGET
         # Commander outcomes (outcome, command, event) of a tick, applied after the reply.
         self._pending: list[tuple[Outcome, int, str | None]] = []
-        self._p = dict(PX4_DEFAULTS)  # parameter values the commander uses (refreshed at housekeeping)
+        self._p = {d.name: float(d.default) for d in FAILSAFE_PARAMS}  # the commander's (refreshed at housekeeping)
         self._read_params()
         # GCS liveness (simulated and wall time of the last GCS HEARTBEAT; None before the first).
         self._gcs_hb_us: int | None = None
@@ -603,9 +602,9 @@ class FlightController:
             loss = p["COM_DL_LOSS_T"]
             if (t - self._gcs_hb_us) * 1e-6 > loss and now - self._gcs_hb_wall > loss:
                 self._gcs_lost = True
-                act = int(p["NAV_DLL_ACT"])
-                if cmd.armed and act in (1, 3):
-                    out = cmd.trigger_failsafe("GCS link lost", ACTION_HOLD if act == 1 else ACTION_LAND, t)
+                action = DLL_ACTIONS.get(int(p["NAV_DLL_ACT"]))
+                if cmd.armed and action is not None:
+                    out = cmd.trigger_failsafe("GCS link lost", action, t)
                     self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
                 else:
                     self._notify(MAV_SEVERITY_CRITICAL, "GCS link lost", "gcs_link_lost")
@@ -616,8 +615,8 @@ class FlightController:
         age_us, age_wall = self._offboard_age(t, now)
         lost = age_us * 1e-6 > loss and age_wall > loss
         if cmd.offboard and lost:
-            act = int(p["COM_OBL_RC_ACT"])
-            out = cmd.trigger_failsafe("offboard setpoints lost", ACTION_HOLD if act == 5 else ACTION_LAND, t)
+            action = OBL_ACTIONS[int(p["COM_OBL_RC_ACT"])]  # the table admits no other value
+            out = cmd.trigger_failsafe("offboard setpoints lost", action, t)
             self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
         elif cmd.failsafe == "offboard setpoints lost" and not lost:
             out2 = cmd.clear_failsafe("offboard setpoints lost")
@@ -632,9 +631,10 @@ class FlightController:
                 and abs(st.pos[2] - self._nav_target_z) < TAKEOFF_DONE_M:
             self._apply(cmd.takeoff_complete(), command=MAV_CMD_DO_SET_MODE)
             self._hold = Setpoint((st.pos[0], st.pos[1], self._nav_target_z), yaw_rad=self._sp.yaw_rad)
-        # Landed: disarm after COM_DISARM_LAND.
+        # Landed: disarm after COM_DISARM_LAND (negative: never, as in PX4).
         since = self._landed_since
-        if since is not None and self.land.state == LANDED and (t - since) * 1e-6 >= p["COM_DISARM_LAND"]:
+        delay = p["COM_DISARM_LAND"]
+        if since is not None and delay >= 0.0 and self.land.state == LANDED and (t - since) * 1e-6 >= delay:
             self._apply(cmd.disarm(reason="landed"), command=MAV_CMD_COMPONENT_ARM_DISARM)
 
     def _offboard_age(self, t: int, now: float) -> tuple[int, float]:
@@ -883,10 +883,10 @@ class FlightController:
             self._send_heartbeat()
 
     def _read_params(self) -> None:
-        """The commander's parameters from the ParamStore (PX4's defaults for names it does not hold)."""
+        """The commander's parameters from the ParamStore (the table's defaults for names it does not hold)."""
         store = getattr(self, "param_store", None)
         p = self._p
-        for name in PX4_DEFAULTS:
+        for name in FAILSAFE_NAMES:
             if store is not None and name in store:
                 p[name] = float(store.get(name))
         self._offboard_horizon_us = round(p["COM_OF_LOSS_T"] * 1e6)  # per tick below: computed here, once

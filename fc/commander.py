@@ -18,8 +18,9 @@ STATUSTEXT to send (refusals and notices) and whether the armed state or the mod
 sends a HEARTBEAT at once and logs an event).
 
 Failsafes (:meth:`Commander.trigger_failsafe`), as PX4's failsafe framework: the vehicle first holds
-(``AUTO.LOITER``) for ``COM_FAIL_ACT_T``, then takes the action (land, or keep holding); if the cause clears
-while it is still holding it goes back to the mode it was in; a mode change by the user or disarming ends it.
+(``AUTO.LOITER``) for ``COM_FAIL_ACT_T``, then takes the action (keep holding, POSCTL, land or disarm); if
+the cause clears while it is still holding it goes back to the mode it was in; a mode change by the user or
+disarming ends it.
 """
 
 from __future__ import annotations
@@ -92,9 +93,15 @@ TAKEOFF: tuple[int, int] = (MainMode.AUTO, AutoSubMode.TAKEOFF)
 LAND: tuple[int, int] = (MainMode.AUTO, AutoSubMode.LAND)
 OFFBOARD: tuple[int, int] = (MainMode.OFFBOARD, 0)
 
-# Failsafe actions (after the hold of COM_FAIL_ACT_T).
+# Failsafe actions (after the hold of COM_FAIL_ACT_T): keep holding (AUTO.LOITER), POSCTL (PX4's Position mode;
+# with no RC sticks it holds the position too), AUTO.LAND, disarm (motors off where the vehicle is).
 ACTION_HOLD = "hold"
+ACTION_POSITION = "position"
 ACTION_LAND = "land"
+ACTION_DISARM = "disarm"
+POSCTL: tuple[int, int] = (MainMode.POSCTL, 0)
+_THEN = {ACTION_HOLD: "holding", ACTION_POSITION: "then Position mode", ACTION_LAND: "then land",
+         ACTION_DISARM: "then disarm"}
 
 # MAV_LANDED_STATE
 MAV_LANDED_STATE_ON_GROUND = 1
@@ -277,7 +284,7 @@ class Commander:
         elif action == ACTION_LAND:
             self.failsafe_action = ACTION_LAND
         self.failsafe = cause
-        then = "then land" if self.failsafe_action == ACTION_LAND else "holding"
+        then = _THEN[self.failsafe_action]
         if self.mode in (LOITER, LAND):
             return Outcome(MAV_RESULT_ACCEPTED, f"Failsafe: {cause}, {then}", False, MAV_SEVERITY_CRITICAL)
         self.main_mode, self.sub_mode = LOITER
@@ -288,7 +295,15 @@ class Commander:
         if self.failsafe is None or not self.failsafe_holding or t_us - self.failsafe_since_us < hold_us:
             return None
         self.failsafe_holding = False
-        if self.failsafe_action != ACTION_LAND or self.mode == LAND:
+        action = self.failsafe_action
+        if action == ACTION_DISARM:
+            out = self.disarm(reason=f"failsafe: {self.failsafe}")
+            return out._replace(severity=MAV_SEVERITY_CRITICAL)
+        if action == ACTION_POSITION and self.mode != LAND:
+            self.main_mode, self.sub_mode = POSCTL
+            return Outcome(MAV_RESULT_ACCEPTED, f"Failsafe: {self.failsafe}: Position mode", True,
+                           MAV_SEVERITY_CRITICAL)
+        if action != ACTION_LAND or self.mode == LAND:
             return None
         self.main_mode, self.sub_mode = LAND
         return Outcome(MAV_RESULT_ACCEPTED, f"Failsafe: {self.failsafe}: landing", True, MAV_SEVERITY_CRITICAL)

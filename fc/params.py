@@ -124,6 +124,8 @@ class ParamDef:
     min_exclusive: bool = False
     max_exclusive: bool = False
     values: Mapping[int, str] | None = None
+    # Values the reference (PX4) documents that fc does not fly: value -> why; refused with that reason.
+    refused: Mapping[int, str] | None = None
     divides: int | None = None  # the value must divide this (loop rates: whole-microsecond periods)
     # Where the value goes in FcConfig: (section, field, element index or None) and how it converts.
     _section: str | None = field(default=None, repr=False, compare=False)
@@ -159,6 +161,8 @@ class ParamDef:
             if value != int(value):
                 return None, f"{self.name} {value:g}: not an integer"
             value = int(value)
+            if self.refused is not None and value in self.refused:
+                return None, f"{self.name} {value}: {self.refused[value]}"
             if self.values is not None:
                 if value not in self.values:
                     return None, f"{self.name} {value}: not one of {', '.join(map(str, self.values))}"
@@ -293,18 +297,31 @@ def _config_table() -> tuple[tuple[ParamDef, ...], tuple[str, ...]]:
 
 CONFIG_PARAMS, UNNAMED = _config_table()
 
-#: The commander's failsafe and AUTO-mode settings (PX4 names, units and enum values; a subset of PX4's actions).
+# PX4's documented failsafe actions that fc does not fly: a PARAM_SET or a parameter file with one is refused
+# with this reason (never mapped to another action). PX4: COM_OBL_RC_ACT 0 Position, 1 Altitude, 2 Manual,
+# 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm; NAV_DLL_ACT 0 Disabled, 1 Hold, 2 Return, 3 Land, 5 Terminate,
+# 6 Disarm.
+# A reason fits one STATUSTEXT (50 characters with the name and value); docs/sitl.md says more.
+_NO_RTL = "Return unsupported (no RTL yet)"
+_NO_TERMINATE = "Terminate unsupported"
+_OBL_REFUSED: dict[int, str] = {1: "Altitude unsupported (no RC)", 2: "Manual unsupported (no RC)", 3: _NO_RTL,
+                                6: _NO_TERMINATE}
+_DLL_REFUSED: dict[int, str] = {2: _NO_RTL, 5: _NO_TERMINATE}
+
+#: The commander's failsafe and AUTO-mode settings (PX4 names, units and enum values; a subset of PX4's actions;
+#: the defaults here are the only ones: fc/app.py reads them from this table).
 FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
     ParamDef("COM_OF_LOSS_T", MAV_PARAM_TYPE_REAL32, 1.0, 0.0, 60.0, "s",
              "offboard loss timeout: no setpoint for this long while in OFFBOARD triggers COM_OBL_RC_ACT"),
-    ParamDef("COM_OBL_RC_ACT", MAV_PARAM_TYPE_INT32, 4, 0, 5, "",
-             "offboard loss action (after holding COM_FAIL_ACT_T)", values={0: "Position", 4: "Land", 5: "Hold"}),
+    ParamDef("COM_OBL_RC_ACT", MAV_PARAM_TYPE_INT32, 4, 0, 7, "",
+             "offboard loss action (after holding COM_FAIL_ACT_T)",
+             values={0: "Position", 4: "Land", 5: "Hold", 7: "Disarm"}, refused=_OBL_REFUSED),
     ParamDef("COM_FAIL_ACT_T", MAV_PARAM_TYPE_REAL32, 5.0, 0.0, 25.0, "s",
              "failsafe reaction delay: hold position this long before the failsafe action"),
     ParamDef("COM_DL_LOSS_T", MAV_PARAM_TYPE_INT32, 10, 5, 300, "s",
              "GCS connection loss time: no GCS HEARTBEAT for this long triggers NAV_DLL_ACT"),
-    ParamDef("NAV_DLL_ACT", MAV_PARAM_TYPE_INT32, 0, 0, 3, "", "GCS connection loss action",
-             values={0: "Disabled", 1: "Hold", 3: "Land"}),
+    ParamDef("NAV_DLL_ACT", MAV_PARAM_TYPE_INT32, 0, 0, 6, "", "GCS connection loss action",
+             values={0: "Disabled", 1: "Hold", 3: "Land", 6: "Disarm"}, refused=_DLL_REFUSED),
     ParamDef("GF_MAX_HOR_DIST", MAV_PARAM_TYPE_REAL32, 0.0, 0.0, 10000.0, "m",
              "geofence: largest horizontal distance from home (0 = off)"),
     ParamDef("GF_MAX_VER_DIST", MAV_PARAM_TYPE_REAL32, 0.0, 0.0, 10000.0, "m",

@@ -7,8 +7,10 @@ import math
 import pytest
 
 from fc.commander import (
+    ACTION_DISARM,
     ACTION_HOLD,
     ACTION_LAND,
+    ACTION_POSITION,
     AIRBORNE,
     BOOT_MODE,
     FORCE_MAGIC,
@@ -29,6 +31,7 @@ from fc.commander import (
     MAV_STATE_ACTIVE,
     MAV_STATE_STANDBY,
     OFFBOARD,
+    POSCTL,
     TAKEOFF,
     AutoSubMode,
     Commander,
@@ -210,6 +213,23 @@ def test_failsafe_hold_action_and_disarmed_vehicles() -> None:
     assert c.clear_failsafe("offboard setpoints lost") is None  # another cause
     c.disarm()
     assert c.failsafe is None
+
+
+def test_failsafe_position_and_disarm_actions_after_the_hold() -> None:
+    c = Commander(OFFBOARD)
+    arm(c)
+    out = c.trigger_failsafe("offboard setpoints lost", ACTION_POSITION, 0)
+    assert out.changed and c.mode == LOITER and "then Position mode" in (out.text or "")
+    assert c.failsafe_step(999_999, 1_000_000) is None and c.mode == LOITER
+    step = c.failsafe_step(1_000_000, 1_000_000)
+    assert step is not None and step.changed and c.mode == POSCTL and c.armed
+    c2 = Commander(OFFBOARD)
+    arm(c2)
+    assert "then disarm" in (c2.trigger_failsafe("GCS link lost", ACTION_DISARM, 0).text or "")
+    assert c2.armed and c2.mode == LOITER  # it holds first (COM_FAIL_ACT_T)
+    step = c2.failsafe_step(1_000_000, 1_000_000)
+    assert step is not None and step.changed and not c2.armed and c2.failsafe is None
+    assert "GCS link lost" in (step.text or "")
 
 
 def test_land_detector_sequence() -> None:

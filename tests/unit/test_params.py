@@ -110,6 +110,29 @@ def test_failsafe_block() -> None:
     assert store.get("COM_OF_LOSS_T") == 1.0 and store.get("COM_DL_LOSS_T") == 10
 
 
+def test_failsafe_actions_cover_px4s_documented_values() -> None:
+    """Every value PX4 documents for COM_OBL_RC_ACT (0..7) and NAV_DLL_ACT (0, 1, 2, 3, 5, 6) is either one fc
+    flies (fc.app maps each to an action) or refused with a reason: none is silently another action."""
+    from fc.app import DLL_ACTIONS, OBL_ACTIONS
+
+    by = {d.name: d for d in FAILSAFE_PARAMS}
+    for name, documented, flown in (("COM_OBL_RC_ACT", range(8), OBL_ACTIONS),
+                                    ("NAV_DLL_ACT", (0, 1, 2, 3, 5, 6), {0: None, **DLL_ACTIONS})):
+        d = by[name]
+        assert d.values is not None and d.refused is not None
+        assert set(d.values) == set(flown), name
+        assert set(d.values) | set(d.refused) == set(documented) and not set(d.values) & set(d.refused), name
+
+
+def test_param_file_with_an_unsupported_failsafe_action_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "p.yaml"
+    path.write_text("COM_OBL_RC_ACT: 3\nPOS_KP_Z: 6.0\n", encoding="utf-8")
+    store = ParamStore()
+    with pytest.raises(ParamError, match=r"p.yaml: COM_OBL_RC_ACT 3: Return unsupported"):
+        store.load_yaml(path)
+    assert store.get("COM_OBL_RC_ACT") == 4 and store.get("POS_KP_Z") == 5.0  # nothing changed
+
+
 # ---- the store -----------------------------------------------------------------------------------------------
 def test_set_in_range_changes_the_config() -> None:
     store = ParamStore()
@@ -137,7 +160,14 @@ def test_set_in_range_changes_the_config() -> None:
         ("ESO_OUT", 7, "not one of 0, 1"),
         ("RATE_POS", 300, "RATE_POS 300: must divide 1000000"),
         ("RATE_ATT", 0, "out of range [1, 100000]"),
-        ("COM_OBL_RC_ACT", 3, "COM_OBL_RC_ACT 3: not one of 0, 4, 5"),
+        ("COM_OBL_RC_ACT", 1, "COM_OBL_RC_ACT 1: Altitude unsupported"),
+        ("COM_OBL_RC_ACT", 2, "COM_OBL_RC_ACT 2: Manual unsupported"),
+        ("COM_OBL_RC_ACT", 3, "COM_OBL_RC_ACT 3: Return unsupported"),
+        ("COM_OBL_RC_ACT", 6, "COM_OBL_RC_ACT 6: Terminate unsupported"),
+        ("COM_OBL_RC_ACT", 8, "COM_OBL_RC_ACT 8: not one of 0, 4, 5, 7"),
+        ("NAV_DLL_ACT", 2, "NAV_DLL_ACT 2: Return unsupported"),
+        ("NAV_DLL_ACT", 5, "NAV_DLL_ACT 5: Terminate unsupported"),
+        ("NAV_DLL_ACT", 4, "NAV_DLL_ACT 4: not one of 0, 1, 3, 6"),
         ("ESO_OUT", "velocity", "not one of position, filtered_velocity"),
         ("NO_SUCH_PARAM", 1.0, "unknown parameter NO_SUCH_PARAM"),
         ("POS_KP_Z", "abc", "not a number"),
