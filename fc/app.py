@@ -861,6 +861,7 @@ class FlightController:
         store = self.param_store
         if any(store.definition(n).path is not None for n in names):
             self.cascade.configure(store.to_config())
+        self._read_params()  # the commander's at once, not at the next housekeeping (wall-paced)
         values = [store.get(n) for n in names]
         self._log_event("param", names=list(names), values=values)
         self._say("fc: param " + ", ".join(f"{n}={v:g}" for n, v in zip(names, values)))

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import re
 import socket
+import struct
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -18,6 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from test_fc_process import Gcs
 
 from fc.commander import AutoSubMode, MainMode, px4_custom_mode
+from fc.params import ALL_PARAMS, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, value_from_wire
 from gcs_scripts.launch import Stack
 
 TIMEOUT_S = 60.0
@@ -29,6 +31,11 @@ LOITER = px4_custom_mode(MainMode.AUTO, AutoSubMode.LOITER)
 LAND = px4_custom_mode(MainMode.AUTO, AutoSubMode.LAND)
 TAKEOFF = px4_custom_mode(MainMode.AUTO, AutoSubMode.TAKEOFF)
 OFFBOARD = px4_custom_mode(MainMode.OFFBOARD)
+POSCTL = px4_custom_mode(MainMode.POSCTL)
+POS_MASK = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+            | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+            | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 _PORTS = re.compile(r"gcs udp://[\d.]+:(\d+)->.* api udp://[\d.]+:(\d+)->")
 
 
@@ -157,3 +164,46 @@ def vehicle(tmp_path: Path, *, ground: bool = True, initial: tuple[float, float,
         stack.stop()
         gcs.sock.close()
         api.sock.close()
+
+
+def param_set(station: Station, name: str, value: float, *, timeout: float = TIMEOUT_S) -> float:
+    """PARAM_SET ``name`` (INT32 bytewise for the table's integer parameters, REAL32 otherwise); returns the value
+    fc echoes (the new one, or the old one if it refused)."""
+    d = next(p for p in ALL_PARAMS if p.name == name)
+    ptype = MAV_PARAM_TYPE_INT32 if d.is_int else MAV_PARAM_TYPE_REAL32
+    raw = struct.unpack("<f", struct.pack("<i", int(value)))[0] if d.is_int else float(value)
+    station.send(station.mav.param_set_encode(1, 1, name.encode(), raw, ptype))
+    echo = station.expect_type("PARAM_VALUE", lambda m: m.param_id == name, timeout=timeout)
+    return float(value_from_wire(echo.param_value, echo.param_type))  # type: ignore[arg-type]
+
+
+def stream_until(station: Station, target_ned: tuple[float, float, float], done: Callable[[], Any], what: str, *,
+                 heartbeats: tuple[Station, ...] = (), timeout: float = TIMEOUT_S) -> Any:
+    """Stream a position setpoint at 50 Hz of vehicle time (and GCS heartbeats at 2 Hz wall) until ``done()``."""
+    next_ms = -math.inf
+    next_hb = -math.inf
+    deadline = time.monotonic() + timeout
+    while True:
+        value = done()
+        if value:
+            return value
+        assert time.monotonic() < deadline, f"timed out streaming until {what}"
+        if station.ms >= next_ms:
+            next_ms = station.ms + 20
+            station.send(station.mav.set_position_target_local_ned_encode(
+                station.ms, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, POS_MASK, *target_ned, 0, 0, 0, 0, 0, 0, 0.0, 0.0))
+        if time.monotonic() >= next_hb:
+            next_hb = time.monotonic() + 0.5
+            for s in heartbeats:
+                s.heartbeat()
+        station._pump(time.monotonic() + 0.05)
+
+
+def after_ms(station: Station, seconds: float) -> Callable[[], bool]:
+    """True once ``seconds`` of vehicle time have passed from now (the station's clock)."""
+    until = station.ms + seconds * 1000.0
+    return lambda: station.ms >= until
+
+
+def disarmed(station: Station) -> Callable[[], bool]:
+    return lambda: (h := station.last("HEARTBEAT")) is not None and not h.base_mode & ARMED_FLAG

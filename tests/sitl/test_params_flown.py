@@ -1,0 +1,209 @@
+"""Parameters changed and flown through the real stack (simlink + fc, pymavlink stations), measured from the
+vehicle's telemetry and from fc's onboard log (fc.mcap).
+
+One short flight (module fixture, --speed max) serves every test here; each test reads what it needs from it:
+takeoff at MPC_TKO_SPEED, OFFBOARD position steps before and after a PARAM_SET of POS_KP_Z, a PARAM_SET of RATE_POS
+in flight, a landing at MPC_LAND_SPEED with COM_DISARM_LAND = -1 (never), then COM_DISARM_LAND = 0.5 set on the
+ground.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+from stack_helpers import (
+    ARM,
+    CUSTOM,
+    LOITER,
+    SET_MODE,
+    after_ms,
+    disarmed,
+    param_set,
+    stream_until,
+    vehicle,
+)
+
+from fc.log import EVENT_TOPIC, TICK_TOPIC
+from sitl_common.mcaplog import read_messages
+
+pytestmark = pytest.mark.sitl
+
+TKO_SPEED = 2.5  # m/s (default 1.5)
+# m/s (default 0.7). Not faster: with POS_KP_Z = POS_KD_Z = 5, AUTO.LAND's reference (1 m leash below the
+# vehicle, descending at the land speed) asks for a downward u1z on the ground above ~0.96 m/s, and U1 = |u1| is
+# then never the land detector's low thrust (reported as a defect, issue 13's follow-up).
+LAND_SPEED = 0.9
+TAKEOFF_ALT = 2.0  # m above home
+KP_Z_AFTER = 8.0  # POS_KP_Z default 5
+RATE_POS_AFTER = 50  # Hz (default 100)
+STEP_M = 0.5
+
+
+@dataclass
+class Flight:
+    ticks: list[dict[str, Any]]  # /fc/tick, armed records
+    events: list[dict[str, Any]]
+    still_armed_after_landing_s: float  # vehicle time it stayed armed on the ground with COM_DISARM_LAND = -1
+    landed_armed: bool
+    disarm_set_ms: int  # vehicle time of the PARAM_SET COM_DISARM_LAND = 0.5
+    disarmed_ms: int  # first vehicle time the station saw the disarmed HEARTBEAT
+    echoes: dict[str, float]
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
+    tmp = tmp_path_factory.mktemp("params_flown")
+    params = {"MPC_TKO_SPEED": TKO_SPEED, "MPC_LAND_SPEED": LAND_SPEED, "MIS_TAKEOFF_ALT": TAKEOFF_ALT,
+              "COM_DISARM_LAND": -1.0}
+    echoes: dict[str, float] = {}
+    with vehicle(tmp, params=params) as v:
+        gcs, api = v.gcs, v.api
+        nan = math.nan
+        assert gcs.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+        assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, nan) == \
+            mavlink.MAV_RESULT_ACCEPTED
+        gcs.wait(lambda: gcs.mode_is(LOITER, armed=True)() and gcs.altitude() > TAKEOFF_ALT - 0.1, "the takeoff")
+        # OFFBOARD: hold 2 m, step up 0.5 m with POS_KP_Z = 5, set POS_KP_Z = 8, step back down.
+        z = -TAKEOFF_ALT
+        stream_until(api, (0.0, 0.0, z), after_ms(api, 0.3), "a pre-OFFBOARD stream", heartbeats=(gcs,))
+        assert api.ack_result(SET_MODE, CUSTOM, 6, 0) == mavlink.MAV_RESULT_ACCEPTED
+        stream_until(api, (0.0, 0.0, z), after_ms(api, 0.5), "hover in OFFBOARD", heartbeats=(gcs,))
+        stream_until(api, (0.0, 0.0, z - STEP_M), after_ms(api, 1.5), "the first step", heartbeats=(gcs,))
+        echoes["POS_KP_Z"] = param_set(gcs, "POS_KP_Z", KP_Z_AFTER)
+        stream_until(api, (0.0, 0.0, z - STEP_M), after_ms(api, 0.3), "hover after the gain change")
+        stream_until(api, (0.0, 0.0, z), after_ms(api, 1.5), "the second step", heartbeats=(gcs,))
+        # The position loop rate, changed in flight.
+        echoes["RATE_POS"] = param_set(gcs, "RATE_POS", RATE_POS_AFTER)
+        stream_until(api, (0.0, 0.0, z), after_ms(api, 1.0), "hover at the new rate", heartbeats=(gcs,))
+        # Land (POS_KP_Z back to 5: see LAND_SPEED); COM_DISARM_LAND = -1 keeps it armed on the ground.
+        echoes["POS_KP_Z_back"] = param_set(gcs, "POS_KP_Z", 5.0)
+        assert gcs.ack_result(mavlink.MAV_CMD_NAV_LAND) == mavlink.MAV_RESULT_ACCEPTED
+        landed = mavlink.MAV_LANDED_STATE_ON_GROUND
+        api.wait(lambda: (m := api.last("EXTENDED_SYS_STATE")) is not None and m.landed_state == landed
+                 and api.altitude() < 0.05, "landed")
+        on_ground_ms = api.ms
+        api.run_for(4.0)
+        still = (api.ms - on_ground_ms) / 1000.0
+        hb = api.last("HEARTBEAT")
+        landed_armed = bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        set_ms = api.ms
+        echoes["COM_DISARM_LAND"] = param_set(gcs, "COM_DISARM_LAND", 0.5)
+        api.wait(disarmed(api), "the automatic disarm")
+        disarmed_ms = api.ms
+    ticks = [r for _, _, r in read_messages(tmp / "fc.mcap", [TICK_TOPIC]) if r["armed"] == 1]
+    events = [r for _, _, r in read_messages(tmp / "fc.mcap", [EVENT_TOPIC])]
+    yield Flight(ticks, events, still, landed_armed, set_ms, disarmed_ms, echoes)
+
+
+def _series(ticks: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    return {
+        "t": np.array([r["t_us"] for r in ticks], dtype=float) * 1e-6,
+        "z": np.array([r["meas"][2] for r in ticks]),
+        "vz": np.array([r["meas"][5] for r in ticks]),
+        "sp_z": np.array([r["sp"][2] for r in ticks]),
+        "u1": np.array([r["u_raw"][0] for r in ticks]),
+    }
+
+
+def _event_t(flight: Flight, event: str, **match: Any) -> float:
+    for e in flight.events:
+        if e["event"] == event and all(e.get(k) == v for k, v in match.items()):
+            return e["t_us"] * 1e-6
+    raise AssertionError(f"no {event} event {match} in fc.mcap")
+
+
+def _param_t(flight: Flight, name: str) -> float:
+    for e in flight.events:
+        if e["event"] == "param" and name in e.get("names", []):
+            return e["t_us"] * 1e-6
+    raise AssertionError(f"no param event for {name}")
+
+
+def _ramp(s: dict[str, np.ndarray], sel: np.ndarray) -> tuple[float, float]:
+    """(slope of the logged z reference, median measured vertical speed) over ``sel``."""
+    slope = float(np.polyfit(s["t"][sel], s["sp_z"][sel], 1)[0])
+    return slope, float(np.median(s["vz"][sel]))
+
+
+# The reference moves at exactly the parameter's speed; the vehicle follows it with the position loop's lag
+# (kp = kd = 5: closed-loop poles at -1.4 and -3.6 1/s), catching up the initial lag: over a 2 m climb or descent
+# its speed runs up to ~10% above the reference's. 12% still tells every value apart from the default (1.5 and
+# 0.7 m/s: 40% and 22% away).
+VEHICLE_REL = 0.12
+
+
+def test_takeoff_climbs_at_mpc_tko_speed(flight: Flight) -> None:
+    s = _series(flight.ticks)
+    t_done = _event_t(flight, "mode", mode="AUTO.LOITER", text="Takeoff complete: AUTO.LOITER")
+    sel = (s["z"] > 0.5) & (s["z"] < 1.5) & (s["t"] < t_done)  # the middle of the climb
+    assert sel.sum() > 50
+    slope, vz = _ramp(s, sel)
+    assert slope == pytest.approx(TKO_SPEED, rel=1e-3)
+    assert vz == pytest.approx(TKO_SPEED, rel=VEHICLE_REL)
+
+
+def test_land_descends_at_mpc_land_speed(flight: Flight) -> None:
+    s = _series(flight.ticks)
+    t_land = _event_t(flight, "mode", mode="AUTO.LAND")
+    sel = (s["z"] > 0.5) & (s["z"] < 1.5) & (s["t"] > t_land)
+    assert sel.sum() > 50
+    slope, vz = _ramp(s, sel)
+    assert slope == pytest.approx(-LAND_SPEED, rel=1e-3)
+    assert vz == pytest.approx(-LAND_SPEED, rel=VEHICLE_REL)
+
+
+def test_com_disarm_land_negative_never_disarms_then_a_positive_value_does(flight: Flight) -> None:
+    assert flight.landed_armed and flight.still_armed_after_landing_s >= 4.0  # -1: no disarm after 4 s landed
+    assert flight.echoes["COM_DISARM_LAND"] == 0.5
+    # Landed for longer than 0.5 s already: the next failsafe check (50 Hz) disarms, as logged on the vehicle.
+    t_set = _param_t(flight, "COM_DISARM_LAND")
+    disarm = next(e for e in flight.events if e["event"] == "disarm")
+    assert "landed" in disarm["text"] and 0.0 <= disarm["t_us"] * 1e-6 - t_set <= 0.02 + 1e-9
+    assert flight.disarmed_ms >= flight.disarm_set_ms
+
+
+def _kp_at_step(s: dict[str, np.ndarray], t_from: float, t_to: float) -> float:
+    """The thrust response to a setpoint step: the jump of U1 at the first position tick after the step, over the
+    jump of the position error there (velocity still ~0, the disturbance estimate unchanged in 10 ms)."""
+    sel = np.flatnonzero((s["t"] >= t_from) & (s["t"] < t_to))
+    sp = s["sp_z"][sel]
+    i = sel[int(np.flatnonzero(np.abs(np.diff(sp)) > 0.3)[0]) + 1]  # first tick flying the new setpoint
+    changes = np.flatnonzero(np.diff(s["u1"]) != 0.0) + 1  # ticks where the position loop ran
+    j = int(changes[changes >= i][0])
+    k = int(changes[changes < i][-1])
+    e_j = s["z"][j] - s["sp_z"][j]
+    e_k = s["z"][k] - s["sp_z"][k]
+    return -(s["u1"][j] - s["u1"][k]) / (e_j - e_k)
+
+
+def test_pos_kp_z_set_in_flight_changes_the_thrust_response(flight: Flight) -> None:
+    s = _series(flight.ticks)
+    t_gain = _param_t(flight, "POS_KP_Z")
+    t_rate = _param_t(flight, "RATE_POS")
+    assert flight.echoes["POS_KP_Z"] == KP_Z_AFTER
+    t_offboard = _event_t(flight, "mode", mode="OFFBOARD")
+    assert _kp_at_step(s, t_offboard, t_gain) == pytest.approx(5.0, rel=0.05)
+    assert _kp_at_step(s, t_gain, t_rate) == pytest.approx(KP_Z_AFTER, rel=0.05)
+
+
+def test_rate_pos_set_in_flight_changes_the_position_loop_rate(flight: Flight) -> None:
+    """The position loop's period, measured as the spacing of U1 updates in fc.mcap (U1 is held between position
+    ticks), before and after the PARAM_SET."""
+    s = _series(flight.ticks)
+    t_rate = _param_t(flight, "RATE_POS")
+    t_land = _event_t(flight, "mode", mode="AUTO.LAND")
+    assert flight.echoes["RATE_POS"] == RATE_POS_AFTER
+    t_changes = s["t"][np.flatnonzero(np.diff(s["u1"]) != 0.0) + 1]
+    before = np.diff(t_changes[(t_changes > t_rate - 1.0) & (t_changes < t_rate)])
+    after = np.diff(t_changes[(t_changes > t_rate + 0.1) & (t_changes < t_land)])
+    assert len(before) > 50 and len(after) > 30
+    assert float(np.median(before)) == pytest.approx(1.0 / 100, abs=1e-6)
+    assert float(np.median(after)) == pytest.approx(1.0 / RATE_POS_AFTER, abs=1e-6)
+    # And the tick records themselves (the attitude loop and the observers, 500 Hz) keep their 2 ms spacing.
+    assert float(np.median(np.diff(s["t"][s["t"] > t_rate]))) == pytest.approx(0.002, abs=1e-6)
