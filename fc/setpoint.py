@@ -102,11 +102,11 @@ class Fence(NamedTuple):
         if self.max_hor_m > 0.0 and pos[0] == pos[0] and pos[1] == pos[1]:
             d = math.hypot(pos[0] - h[0], pos[1] - h[1])
             if d > self.max_hor_m:
-                return f"setpoint outside geofence: {d:.0f} m from home > {self.max_hor_m:g} m"
+                return f"outside geofence: {d:.1f} m from home > {self.max_hor_m:g} m"
         if self.max_ver_m > 0.0 and pos[2] == pos[2]:
             dz = abs(pos[2] - h[2])
             if dz > self.max_ver_m:
-                return f"setpoint outside geofence: {dz:.0f} m height > {self.max_ver_m:g} m"
+                return f"outside geofence: {dz:.1f} m vertical > {self.max_ver_m:g} m"
         return None
 
     def clamp(self, pos: list[float]) -> None:
