@@ -2,18 +2,22 @@
 
 ``McapLog`` writes; ``read_messages`` reads back ``(topic, log_time_ns, record)``. ``close()`` finishes the file
 (summary and index); the processes call it from their SIGINT/SIGTERM handling so a log is complete after
-Ctrl-C or a kill. Chunks are small so a crashed writer loses at most the last chunk.
+Ctrl-C or a kill. Chunks are small so a crashed writer loses at most the last chunk: ``read_messages`` reads a
+file without its summary (its writer was killed) up to the last complete chunk and stops there without an
+error; ``is_complete`` tells the two apart.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import struct
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from mcap.reader import make_reader
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, Writer
 
 
@@ -158,9 +162,32 @@ def _finite(value: Any) -> Any:
     return value
 
 
+def is_complete(path: str | Path) -> bool:
+    """True if ``path`` was finished (it ends with the summary and the footer), False if it was cut short."""
+    try:
+        with open(path, "rb") as stream:
+            return make_reader(stream).get_summary() is not None
+    except (McapError, OSError, ValueError, EOFError):
+        return False
+
+
 def read_messages(path: str | Path, topics: list[str] | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    """Every JSON message of ``path`` (optionally only ``topics``) as (topic, log_time_ns, record)."""
+    """Every JSON message of ``path`` (optionally only ``topics``) as (topic, log_time_ns, record). A file cut
+    short (no summary) is read in file order up to its last complete chunk; the cut itself is not an error."""
+    if is_complete(path):
+        with open(path, "rb") as stream:
+            reader = make_reader(stream)
+            for _schema, channel, message in reader.iter_messages(topics=topics):
+                yield channel.topic, message.log_time, json.loads(message.data)
+        return
     with open(path, "rb") as stream:
-        reader = make_reader(stream)
-        for _schema, channel, message in reader.iter_messages(topics=topics):
+        reader = NonSeekingReader(stream, validate_crcs=True)
+        messages = reader.iter_messages(topics=topics, log_time_order=False)  # file order: nothing read ahead
+        while True:
+            try:
+                _schema, channel, message = next(messages)
+            except StopIteration:
+                return
+            except (McapError, EOFError, ValueError, struct.error):  # the cut tail: what came before it stands
+                return
             yield channel.topic, message.log_time, json.loads(message.data)

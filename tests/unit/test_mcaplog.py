@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from sitl_common.mcaplog import McapLog, RecordFormat, read_messages
+from sitl_common.mcaplog import McapLog, RecordFormat, is_complete, read_messages
 
 
 def test_record_format_is_valid_json_and_exact(tmp_path: Path) -> None:
@@ -88,3 +88,25 @@ def test_async_log_is_complete_when_the_writer_is_killed(tmp_path: Path) -> None
         os.close(pidfd)
         assert ready, "the log writer did not finish after its parent was killed"
     assert sum(1 for _ in read_messages(tmp_path / "c.mcap")) == 5000
+
+
+def test_a_file_cut_anywhere_reads_back_a_prefix_without_error(tmp_path: Path) -> None:
+    """A writer killed mid-file leaves no summary: the reader returns the messages of every complete chunk, in
+    order from the first, and stops at the cut; a finished file reads whole."""
+    path = tmp_path / "full.mcap"
+    log = McapLog(path, chunk_size=2048)
+    ch = log.channel("/a", {"title": "a"})
+    for i in range(600):
+        log.write(ch, i * 1000, {"i": i, "pad": "x" * 40})
+    log.close()
+    data = path.read_bytes()
+    assert is_complete(path) and [r["i"] for _, _, r in read_messages(path)] == list(range(600))
+    lengths = []
+    for cut in range(0, len(data), 97):
+        part = tmp_path / "cut.mcap"
+        part.write_bytes(data[:cut])
+        got = [r["i"] for _, _, r in read_messages(part)]
+        assert not is_complete(part)
+        assert got == list(range(len(got)))  # a prefix: nothing out of order, nothing skipped
+        lengths.append(len(got))
+    assert lengths == sorted(lengths) and lengths[-1] > 550  # more survives the later the cut
