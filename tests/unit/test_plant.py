@@ -96,20 +96,37 @@ def test_compiled_kernel_matches_reference_integrator() -> None:
 
 
 def test_saturation_bound_and_eq5() -> None:
-    bound = 39.2
-    u = np.linspace(-5 * bound, 5 * bound, 200001)
-    g = np.array(actuator(tuple(u[:4]), bounds=(bound,) * 4))  # the function itself on a few points
-    assert np.all(np.abs(g) < bound)
-    g_all = bound * np.tanh(u / bound)
-    assert np.all(np.abs(g_all) < bound)
-    assert np.all(np.diff(g_all) > 0)  # strictly monotone
-    sat = np.clip(u, -bound, bound)
-    d1 = np.abs(sat - g_all)
-    eq5 = bound * (1.0 - math.tanh(1.0))
-    assert d1.max() <= eq5 + 1e-12
-    # The Eq. 5 bound is attained exactly at |u| = u_M.
-    assert abs(bound - bound * math.tanh(1.0)) == pytest.approx(eq5)
-    assert d1[np.argmin(np.abs(u - bound))] == pytest.approx(eq5, rel=1e-6)
+    """``actuator`` (Eq. 3) swept over +-5 u_M in every channel with the vehicle's own bounds, against the closed
+    forms: its image stays inside +-u_M, is odd and strictly increasing with slope 1 at 0 (g(u) = u - u^3 /
+    (3 u_M^2) + O(u^5)); its distance to the hard clip, D(u) = |clip(u) - g(u)|, is u - u_M tanh(u / u_M)
+    inside the band and u_M (1 - tanh(|u| / u_M)) outside, rises to Eq. 5's bound u_M (1 - tanh 1) at
+    |u| = u_M and falls after, never above it."""
+    bounds = P.input_bounds
+    n = 4001  # odd: includes 0 and +-u_M exactly (the sweep is in steps of u_M / 400)
+    for ch, bound in enumerate(bounds):
+        u = np.arange(-(n // 2), n // 2 + 1) * (bound / 400.0)  # exactly symmetric
+        g = np.empty(n)
+        for k, uk in enumerate(u):
+            controls = [0.0, 0.0, 0.0, 0.0]
+            controls[ch] = float(uk)
+            g[k] = actuator(tuple(controls), bounds=bounds)[ch]  # type: ignore[arg-type]
+        assert np.all(np.abs(g) < bound)
+        assert np.all(np.diff(g) > 0.0)
+        np.testing.assert_array_equal(g, -g[::-1])  # odd
+        small = np.abs(u) <= 0.01 * bound
+        np.testing.assert_allclose(g[small], u[small] - u[small] ** 3 / (3.0 * bound**2), rtol=0, atol=1e-9 * bound)
+        dev = np.abs(np.clip(u, -bound, bound) - g)
+        inside = np.abs(u) <= bound
+        au = np.abs(u)
+        closed = np.where(inside, au - bound * np.tanh(au / bound), bound * (1.0 - np.tanh(au / bound)))
+        np.testing.assert_allclose(dev, closed, rtol=1e-9, atol=1e-12 * bound)
+        eq5 = bound * (1.0 - math.tanh(1.0))
+        assert dev.max() <= eq5 * (1.0 + 1e-12)
+        assert au[np.argmax(dev)] == pytest.approx(bound, rel=1e-12)  # attained at |u| = u_M
+        assert dev.max() == pytest.approx(eq5, rel=1e-12)
+        half = n // 2
+        assert np.all(np.diff(dev[half:][inside[half:]]) > 0.0)  # rising inside the band
+        assert np.all(np.diff(dev[half:][~inside[half:]]) < 0.0)  # falling outside it
 
 
 def test_unreleased_plant_holds_its_initial_state() -> None:
