@@ -14,6 +14,7 @@ from fc.setpoint import (
     ATT_IGNORE_THRUST,
     FORCE_SET,
     IGNORE_ACCELERATION,
+    IGNORE_AX,
     IGNORE_POSITION,
     IGNORE_VELOCITY,
     IGNORE_VX,
@@ -124,6 +125,47 @@ def test_unsupported_masks_are_refused(mask: int, why: str) -> None:
         sample(mask)
 
 
+# What msg()'s fields are in the paper frame (ENU), and the vehicle the masks below are flown on.
+_P = frames.ned_to_enu((1.0, 2.0, -3.0))
+_V = frames.ned_to_enu((0.4, -0.2, -0.5))
+_A = frames.ned_to_enu((0.1, 0.2, -0.3))
+_Y = frames.yaw_ned_to_enu(0.25)
+_R = frames.yaw_rate_ned_to_enu(0.1)
+_MEAS_POS, _MEAS_VEL, _MEAS_YAW, _HOLD_YAW = (5.0, 6.0, 7.0), (0.1, 0.2, 0.3), 0.7, 0.3
+_0 = (0.0, 0.0, 0.0)
+
+
+def _add(*vs: tuple[float, ...], k: tuple[float, ...] | None = None) -> tuple[float, ...]:
+    k = k or (1.0,) * len(vs)
+    return tuple(sum(w * v[i] for w, v in zip(k, vs)) for i in range(3))
+
+
+def _flown(mask: int, dt: float) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], float, float]:
+    """(pos, vel, acc, yaw, yaw rate) the vehicle is to fly ``dt`` after the sample (ENU), by docs/sitl.md:
+    position axes propagate p + v dt + a dt^2/2, velocity-only axes fly a reference integrated from the
+    vehicle's position, acceleration-only axes follow the vehicle with the feed-forward, a yaw rate without a yaw
+    integrates from the vehicle's yaw, no yaw and no rate holds ``hold_yaw``."""
+    h = 0.5 * dt * dt
+    a_x = frames.ned_to_enu((0.1, 0.0, 0.0))  # NED x (North) only: ENU y
+    table = {
+        IGNORE_POSITION | IGNORE_ACCELERATION:
+            (_add(_MEAS_POS, _V, k=(1.0, dt)), _V, _0, _Y + _R * dt, _R),
+        IGNORE_POSITION | IGNORE_VELOCITY | IGNORE_YAW:
+            (_MEAS_POS, _MEAS_VEL, _A, _MEAS_YAW + _R * dt, _R),
+        IGNORE_ACCELERATION | IGNORE_YAW | IGNORE_YAW_RATE:
+            (_add(_P, _V, k=(1.0, dt)), _V, _0, _HOLD_YAW, 0.0),
+        0:
+            (_add(_P, _V, _A, k=(1.0, dt, h)), _add(_V, _A, k=(1.0, dt)), _A, _Y + _R * dt, _R),
+        IGNORE_Z | IGNORE_ACCELERATION:
+            ((_P[0] + _V[0] * dt, _P[1] + _V[1] * dt, _MEAS_POS[2] + _V[2] * dt), _V, _0, _Y + _R * dt, _R),
+        IGNORE_ACCELERATION & ~IGNORE_AX | IGNORE_YAW:
+            (_add(_P, _V, a_x, k=(1.0, dt, h)), _add(_V, a_x, k=(1.0, dt)), a_x, _MEAS_YAW + _R * dt, _R),
+        IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW:
+            (_P, _0, _0, _MEAS_YAW + _R * dt, _R),
+    }
+    return table[mask]
+
+
 @pytest.mark.parametrize(
     "mask",
     [
@@ -132,12 +174,24 @@ def test_unsupported_masks_are_refused(mask: int, why: str) -> None:
         IGNORE_ACCELERATION | IGNORE_YAW | IGNORE_YAW_RATE,  # position + velocity
         0,  # everything
         IGNORE_Z | IGNORE_ACCELERATION,  # horizontal position + velocity, vertical velocity only
-        IGNORE_ACCELERATION & ~64 | IGNORE_YAW,  # acceleration on x only, as feed-forward
+        IGNORE_ACCELERATION & ~IGNORE_AX | IGNORE_YAW,  # acceleration on x only, as feed-forward
         IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW,  # yaw rate without yaw
     ],
 )
 def test_px4_mask_combinations_are_accepted(mask: int) -> None:
-    sample(mask)
+    """Each mask PX4 takes is accepted and flown as it says: the setpoint the cascade gets at the sample's
+    instant and 0.1 s later (the vehicle not moving), field by field."""
+    store = SetpointStore()
+    assert store.submit(0, **msg(mask)) is None
+    for t_us in (0, 100_000):
+        sp = store.setpoint_at(t_us, 0, _HOLD_YAW, meas_pos=_MEAS_POS, meas_vel=_MEAS_VEL, meas_yaw=_MEAS_YAW)
+        assert sp is not None
+        pos, vel, acc, yaw, rate = _flown(mask, t_us * 1e-6)
+        assert sp.pos == pytest.approx(pos, abs=1e-12), "position"
+        assert sp.vel == pytest.approx(vel, abs=1e-12), "velocity"
+        assert sp.acc == pytest.approx(acc, abs=1e-12), "acceleration"
+        assert sp.yaw_rad == pytest.approx(frames.wrap_pi(yaw), abs=1e-12), "yaw"
+        assert sp.yaw_rate_radps == pytest.approx(rate, abs=1e-12), "yaw rate"
 
 
 def test_other_frames_are_refused() -> None:
