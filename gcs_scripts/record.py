@@ -60,6 +60,8 @@ def record_until_signalled(url: str, out: Path, *, duration_s: float | None = No
     try:
         while not stop.is_set() and (end is None or time.monotonic() < end):
             vehicle.recv(0.2)
+        while vehicle.recv(0.05) is not None:  # what already arrived is recorded too
+            pass
     finally:
         recorder.close()
         vehicle.close()

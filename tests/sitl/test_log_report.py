@@ -7,14 +7,19 @@ import re
 import signal
 import socket
 import sys
+import threading
+from collections import Counter
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_scripts.cases import load_cases
 from gcs_scripts.client import Vehicle
+from gcs_scripts.inprocess import run_case
 from gcs_scripts.launch import Child, Stack
 from gcs_scripts.metrics import METRICS
+from gcs_scripts.report import agreement_tolerance
 from gcs_scripts.sitl_flight import fly_case_sitl
 from sitl_common.mcaplog import read_messages
 
@@ -27,26 +32,62 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+class _Tap:
+    """fc's GCS link goes to this socket: it counts every message fc sent (by type) and passes each datagram on
+    to the recorder."""
+
+    def __init__(self, forward_port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.1)
+        self.port = self.sock.getsockname()[1]
+        self.forward = ("127.0.0.1", forward_port)
+        self.counts: Counter[str] = Counter()
+        self.stop = threading.Event()
+        self._mav = mavlink.MAVLink(None)
+        self._mav.robust_parsing = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self.stop.is_set():
+            try:
+                data, _ = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            for m in self._mav.parse_buffer(data) or []:
+                self.counts[m.get_type()] += 1
+            self.sock.sendto(data, self.forward)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=10)
+        self.sock.close()
+
+
 def test_sitl_log_records_every_message_and_survives_ctrl_c(tmp_path: Path) -> None:
     port = _free_port()
     out = tmp_path / "gcs.mcap"
     recorder = Child("sitl log", [sys.executable, "-m", "gcs_scripts.cli", "log", "--url",
                                   f"udpin:127.0.0.1:{port}", "--out", str(out)])
     recorder.wait_line(re.compile("recording"), timeout_s=30)
+    tap = _Tap(port)
     api = Vehicle("udpin:127.0.0.1:0")
-    with Stack(speed="1", sim_port=0, gcs_bind=0, api_bind=0, gcs_remote=f"127.0.0.1:{port}",
-               api_remote=f"127.0.0.1:{api.local_port}"):
-        # fc sends the same streams to both links: three heartbeats on the API link mean the recorder has had
-        # three on the GCS link too.
-        for _ in range(3):
-            api.wait_heartbeat(timeout_s=30)
-    api.close()
+    try:
+        with Stack(speed="1", sim_port=0, gcs_bind=0, api_bind=0, gcs_remote=f"127.0.0.1:{tap.port}",
+                   api_remote=f"127.0.0.1:{api.local_port}"):
+            for _ in range(3):  # three heartbeats on the API link: the GCS link has had its streams running too
+                api.wait_heartbeat(timeout_s=30)
+    finally:
+        api.close()
+        tap.close()  # fc has stopped: everything it sent has passed the tap
     recorder.proc.send_signal(signal.SIGINT)
     assert recorder.proc.wait(timeout=30) == 0
-    msgs = list(read_messages(out))
-    kinds = {topic for topic, _, _ in msgs}
-    assert {"/mavlink/HEARTBEAT", "/mavlink/ATTITUDE", "/mavlink/LOCAL_POSITION_NED"} <= kinds
-    hb = next(rec for topic, _, rec in msgs if topic == "/mavlink/HEARTBEAT")
+    recorded = Counter(topic.removeprefix("/mavlink/") for topic, _, _ in read_messages(out))
+    assert tap.counts["HEARTBEAT"] >= 3 and tap.counts["ATTITUDE"] > 50
+    assert recorded == tap.counts  # every message fc sent on the link, each exactly once
+    assert f"{sum(tap.counts.values())} messages written" in recorder.text()
+    hb = next(rec for topic, _, rec in read_messages(out) if topic == "/mavlink/HEARTBEAT")
     assert hb["autopilot"] == 12 and hb["type"] == 2  # PX4, quadrotor
 
 
@@ -64,7 +105,14 @@ def test_sitl_report_rebuilds_the_metrics_from_logs(tmp_path: Path) -> None:
     assert child.proc.wait(timeout=120) == 0, child.text()
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["mode"] == "sitl"
-    for ctrl, expected in flights.items():
-        assert doc["cases"]["z_gust"][ctrl] == pytest.approx(expected)
+    # Held to the in-process run of the same case (the same modules, no sockets, no logs), within the report's
+    # SITL-vs-in-process agreement tolerance: a log -> trace step that lost or shifted samples would show here.
+    for ctrl, eso in (("pd", False), ("pd_eso", True)):
+        got = doc["cases"]["z_gust"][ctrl]
+        ref = METRICS["z_gust"](run_case(book, "z_gust", eso=eso))
+        assert set(got) == set(ref)
+        for key, value in ref.items():
+            assert abs(got[key] - value) <= agreement_tolerance(key, value), (ctrl, key, got[key], value)
+        assert got == pytest.approx(flights[ctrl], rel=1e-9)  # and the same as from the flight's own trace
     assert "| z_gust | peak_z_m |" in (out / "report.md").read_text()
     assert (out / "fig13_z_response.png").stat().st_size > 10_000
