@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import itertools
 import re
 import signal
 from pathlib import Path
@@ -16,7 +17,7 @@ from gcs_scripts.launch import Stack
 from gcs_scripts.metrics import METRICS
 from gcs_scripts.report import agreement_tolerance
 from gcs_scripts.sitl_flight import fly_case_sitl
-from sitl_common.mcaplog import read_messages
+from sitl_common.mcaplog import is_complete, read_messages
 
 pytestmark = pytest.mark.sitl
 
@@ -44,9 +45,21 @@ def test_step_case_through_the_stack(tmp_path: Path) -> None:
     assert eso["path_deviation_m"] <= 0.10
     _assert_agrees(pd, _reference("step", False))
     _assert_agrees(eso, _reference("step", True))
-    # Every log is complete and readable after the processes were stopped with SIGTERM.
+    # Every log is complete after the processes were stopped with SIGTERM: one /sim/state and one /fc/tick per
+    # lockstep exchange (500 Hz), the same instants in both, none missing from the first to the last.
+    flight = tmp_path / "eso"
     for name in ("sim.mcap", "fc.mcap", "gcs.mcap"):
-        assert sum(1 for _ in read_messages(tmp_path / "eso" / name)) > 1000
+        assert is_complete(flight / name), name
+    sim_t = [r["t_us"] for _, _, r in read_messages(flight / "sim.mcap", topics=["/sim/state"])]
+    fc_t = [r["t_us"] for _, _, r in read_messages(flight / "fc.mcap", topics=["/fc/tick"])]
+    assert sim_t[0] == 0 and all(b - a == 2000 for a, b in itertools.pairwise(sim_t))
+    assert fc_t == sim_t[:len(fc_t)] and len(sim_t) - len(fc_t) <= 1  # simlink may have sent one state more
+    case_s = book.cases["step"].duration_s
+    assert sim_t[-1] >= case_s * 1e6
+    # The GCS's log: the vehicle's position telemetry over the whole flight, in order.
+    lpos = [r["time_boot_ms"]
+            for _, _, r in read_messages(flight / "gcs.mcap", topics=["/mavlink/LOCAL_POSITION_NED"])]
+    assert lpos == sorted(lpos) and lpos[-1] - lpos[0] >= case_s * 1000 * 0.99
 
 
 def test_z_gust_case_through_the_stack(tmp_path: Path) -> None:
