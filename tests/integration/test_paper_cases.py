@@ -25,8 +25,9 @@ def test_step() -> None:
         assert m["overshoot_pct"] <= 0.5
     assert eso["steady_error_m"] <= 0.005
     assert eso["path_deviation_m"] <= 0.10
-    # PD alone misses the 10 cm path target by ~1.5 cm (report.md explains: clip + tanh shorten thrust, not
-    # gravity, while the command is saturated). Hold it where it is so a regression shows.
+    # Relaxed from the paper's 0.10 m: PD alone misses the 10 cm path target by ~1.5 cm (measured 0.115 m;
+    # report.md explains: clip + tanh shorten thrust, not gravity, while the command is saturated, so the path
+    # sags). The paper's PD+ESO target holds above. Hold PD where it is so a regression shows.
     assert pd["path_deviation_m"] <= 0.12
     # PD alone carries the tanh shortfall at hover as a steady z error: about 0.2 / kp = 4 cm.
     assert 0.03 <= pd["steady_error_m"] <= 0.05

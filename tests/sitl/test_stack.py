@@ -125,7 +125,11 @@ def test_helix_case_through_the_stack(tmp_path: Path) -> None:
         m = METRICS["helix"](fly_case_sitl(book, "helix", eso=eso, flight_dir=tmp_path / str(eso)))
         ref = _reference("helix", eso)
         assert m["error_at_1s_m"] <= 0.20
-        assert m["rms_error_5_10s_m"] <= 0.025  # the SITL target (in-process: 0.020 with the ESO)
+        # 0.025 m for both controllers: the paper's PD target. With the ESO the in-process target is 0.020; in SITL
+        # it is relaxed to 0.025 (gcs_scripts/report.py SITL_OVERRIDES, report.md says so) because the reference
+        # comes as a 50 Hz MAVLink stream from a Python GCS on a shared CPU, where a late sample moves the
+        # reference. Measured: 0.0161 m with the ESO (in-process 0.0160), 0.0197 m PD alone (README).
+        assert m["rms_error_5_10s_m"] <= 0.025
         assert m["steady_tilt_deg"] == pytest.approx(42.6, abs=1.5)
         tol = agreement_tolerance("error_at_1s_m", ref["error_at_1s_m"])
         assert abs(m["error_at_1s_m"] - ref["error_at_1s_m"]) <= tol
