@@ -28,6 +28,7 @@ from mavsdk.plugins.offboard import AccelerationNed, Offboard, PositionNedYaw, V
 from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
+from fc.params import ALL_PARAMS  # noqa: E402
 from gcs_scripts.launch import Stack  # noqa: E402
 
 pytestmark = pytest.mark.sitl
@@ -95,6 +96,11 @@ class Watch:
                        f"mode={self.mode}, landed={self.landed}, t={self.t_us} us)")
         return value
 
+    def within(self, pred: Callable[[], Any], timeout_s: float = TIMEOUT_S) -> bool:
+        """Whether ``pred`` came true within ``timeout_s`` (a wait whose outcome a test asserts later)."""
+        with self.cond:
+            return bool(self.cond.wait_for(pred, timeout=timeout_s))
+
     def near(self, target: tuple[float, float, float], tol_m: float) -> Callable[[], bool]:
         return lambda: self.pos is not None and math.dist(self.pos, target) <= tol_m
 
@@ -143,24 +149,6 @@ def _session(root: Path, speed: str = SPEED) -> Iterator[Session]:
         assert codes.get("fc") == 0, stack.fc.text() if stack.fc else codes
 
 
-@pytest.fixture(scope="module")
-def session(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
-    """One vehicle and one MAVSDK client for the tests below, which fly one flight in file order."""
-    with _session(tmp_path_factory.mktemp("mavsdk")) as s:
-        yield s
-
-
-def test_all_params_are_read_through_mavsdk(session: Session) -> None:
-    params = session.param.get_all_params()
-    names = [p.name for p in params.int_params] + [p.name for p in params.float_params]
-    assert len(names) > 50, names
-    assert len(set(names)) == len(names)
-    floats = {p.name: p.value for p in params.float_params}
-    assert floats["POS_KP_Z"] == 5.0
-    assert session.param.get_param_float("POS_KP_Z") == 5.0
-    assert floats["COM_OF_LOSS_T"] == pytest.approx(1.0)
-
-
 def _fly_circle(session: Session, *, feed_forward: bool) -> list[tuple[float, float, float]]:
     """Stream a circle (north towards east: clockwise from above) through TARGET, centre RADIUS_M south of it,
     for CIRCLE_S vehicle seconds: one setpoint per telemetry sample, at the vehicle's time. Return, per telemetry
@@ -200,30 +188,89 @@ START = (0.0, 0.0, -1.0)  # the setpoint offboard starts with
 UPDATE_TIMEOUT_S = 10.0  # wall seconds to reach an updated setpoint (3 vehicle s at 2x: plenty)
 
 
-def test_arm_and_offboard_to_the_first_setpoint(session: Session) -> None:
-    w = session.watch
-    assert w.wait(lambda: w.armed is not None, "armed state") and w.armed is False
-    w.wait(lambda: w.landed is not None, "landed state")
-    assert w.landed == LandedState.ON_GROUND
-    session.action.arm()
-    w.wait(lambda: w.armed, "armed")
-    # Offboard as on PX4: a setpoint first (MAVSDK then resends it at 20 Hz), then start.
-    session.offboard.set_position_ned(PositionNedYaw(*START, 0.0))
-    session.offboard.start()
-    w.wait(lambda: w.mode == FlightMode.OFFBOARD, "OFFBOARD in the heartbeat")
-    assert session.offboard.is_active()
-    w.wait(w.near(START, 0.05), f"position within 0.05 m of {START}")
-    w.wait(lambda: w.landed == LandedState.IN_AIR, "landed state IN_AIR")
+@dataclass
+class Flight:
+    """What one MAVSDK session saw, step by step: the parameters of a fresh vehicle, arming and OFFBOARD to a
+    first setpoint, a setpoint update and a position-only circle, Action.land. Each test below asserts on its
+    part (and stands alone: the fixture flies the whole flight whichever test runs)."""
+
+    param_names: list[str]
+    param_floats: dict[str, float]
+    pos_kp_z: float
+    armed_before: bool | None
+    landed_before: LandedState | None
+    offboard_mode: bool
+    offboard_active: bool
+    at_start: bool
+    in_air: bool
+    at_target: bool
+    circle: list[tuple[float, float, float]]
+    circle_end_offboard: bool
+    back_at_target: bool
+    above: tuple[float, float, float] | None
+    land_mode: bool
+    disarmed: bool
+    on_ground: bool
+    landed_pos: tuple[float, float, float] | None
+    disarm_text: bool
 
 
-def test_offboard_setpoint_updates_goto_and_circle(session: Session) -> None:
-    w = session.watch
-    assert w.armed and w.mode == FlightMode.OFFBOARD
-    session.offboard.set_position_ned(PositionNedYaw(*TARGET, 0.0))
-    w.wait(w.near(TARGET, 0.1), f"position within 0.1 m of {TARGET}", UPDATE_TIMEOUT_S)
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
+    with _session(tmp_path_factory.mktemp("mavsdk")) as s:
+        w = s.watch
+        params = s.param.get_all_params()
+        names = [p.name for p in params.int_params] + [p.name for p in params.float_params]
+        floats = {p.name: p.value for p in params.float_params}
+        kp_z = s.param.get_param_float("POS_KP_Z")
+        w.wait(lambda: w.armed is not None and w.landed is not None, "armed and landed state")
+        armed_before, landed_before = w.armed, w.landed
+        s.action.arm()
+        w.wait(lambda: w.armed, "armed")
+        # Offboard as on PX4: a setpoint first (MAVSDK then resends it at 20 Hz), then start.
+        s.offboard.set_position_ned(PositionNedYaw(*START, 0.0))
+        s.offboard.start()
+        offboard_mode = w.within(lambda: w.mode == FlightMode.OFFBOARD)
+        offboard_active = s.offboard.is_active()
+        at_start = w.within(w.near(START, 0.05))
+        in_air = w.within(lambda: w.landed == LandedState.IN_AIR)
+        s.offboard.set_position_ned(PositionNedYaw(*TARGET, 0.0))
+        at_target = w.within(w.near(TARGET, 0.1), UPDATE_TIMEOUT_S)
+        # A circle of radius 1 m through the target, position setpoints only (as most MAVSDK examples do).
+        circle = _fly_circle(s, feed_forward=False)
+        circle_end_offboard = bool(w.armed and w.mode == FlightMode.OFFBOARD)
+        s.offboard.set_position_ned(PositionNedYaw(*TARGET, 0.0))
+        back = w.within(w.near(TARGET, 0.1), UPDATE_TIMEOUT_S)
+        # Action.land from offboard flight: AUTO.LAND descends, the land detector disarms on the ground plane.
+        above = w.pos
+        s.action.land()
+        land_mode = w.within(lambda: w.mode == FlightMode.LAND)
+        disarmed = w.within(lambda: w.armed is False)
+        on_ground = w.within(lambda: w.landed == LandedState.ON_GROUND)
+        landed_pos = w.pos
+        disarm_text = w.within(lambda: any("disarmed" in t.lower() for t in w.texts))
+    return Flight(names, floats, kp_z, armed_before, landed_before, offboard_mode, offboard_active, at_start,
+                  in_air, at_target, circle, circle_end_offboard, back, above, land_mode, disarmed, on_ground,
+                  landed_pos, disarm_text)
 
-    # A circle of radius 1 m through the target, position setpoints only (as most MAVSDK examples do).
-    circle = _fly_circle(session, feed_forward=False)
+
+def test_all_params_are_read_through_mavsdk(flight: Flight) -> None:
+    names = flight.param_names
+    assert len(names) == len(ALL_PARAMS) and set(names) == {d.name for d in ALL_PARAMS}  # each once
+    assert flight.param_floats["POS_KP_Z"] == 5.0 and flight.pos_kp_z == 5.0
+    assert flight.param_floats["COM_OF_LOSS_T"] == pytest.approx(1.0)
+
+
+def test_arm_and_offboard_to_the_first_setpoint(flight: Flight) -> None:
+    assert flight.armed_before is False and flight.landed_before == LandedState.ON_GROUND
+    assert flight.offboard_mode and flight.offboard_active  # OFFBOARD in the heartbeat
+    assert flight.at_start, f"position within 0.05 m of {START}"
+    assert flight.in_air, "landed state IN_AIR"
+
+
+def test_offboard_setpoint_updates_goto_and_circle(flight: Flight) -> None:
+    assert flight.at_target, f"position within 0.1 m of {TARGET}"
+    circle = flight.circle
     assert len(circle) > 100
     radial = max(abs(r) for r, _, _ in circle)
     height = max(abs(h) for _, h, _ in circle)
@@ -235,27 +282,21 @@ def test_offboard_setpoint_updates_goto_and_circle(session: Session) -> None:
     assert max(late) - min(late) <= 0.02, (min(late), max(late))
     assert height <= 0.05, height
     assert swept >= 0.8 * 2.0 * math.pi * (CIRCLE_S - 0.5) / PERIOD_S, swept  # it went round, the commanded way
-    assert w.armed and w.mode == FlightMode.OFFBOARD
-    session.offboard.set_position_ned(PositionNedYaw(*TARGET, 0.0))
-    w.wait(w.near(TARGET, 0.1), "back at the target", UPDATE_TIMEOUT_S)
+    assert flight.circle_end_offboard
+    assert flight.back_at_target
 
 
-def test_land_disarms_on_the_ground(session: Session) -> None:
-    """Action.land from offboard flight (wherever the step above left it): AUTO.LAND descends, the land detector
-    disarms on the ground plane, straight below."""
-    w = session.watch
-    assert w.armed and w.landed == LandedState.IN_AIR and w.pos is not None
-    above = w.pos
-    assert above[2] <= -0.9, above  # flying, at least the first setpoint's height
-    session.action.land()
-    w.wait(lambda: w.mode == FlightMode.LAND, "LAND in the heartbeat")
-    w.wait(lambda: w.armed is False, "disarmed by the land detector")
-    w.wait(lambda: w.landed == LandedState.ON_GROUND, "landed state ON_GROUND")
-    assert w.pos is not None
-    n, e, d = w.pos
-    assert math.hypot(n - above[0], e - above[1]) <= 0.1, (above, w.pos)  # straight down
-    assert abs(d) <= 0.05, w.pos  # on the ground plane (z = 0)
-    w.wait(lambda: any("disarmed" in t.lower() for t in w.texts), "a STATUSTEXT saying why it disarmed")
+def test_land_disarms_on_the_ground(flight: Flight) -> None:
+    """Action.land from offboard flight: AUTO.LAND descends, the land detector disarms on the ground plane,
+    straight below."""
+    above = flight.above
+    assert above is not None and above[2] <= -0.9, above  # flying, at least the first setpoint's height
+    assert flight.land_mode and flight.disarmed and flight.on_ground
+    assert flight.landed_pos is not None
+    n, e, d = flight.landed_pos
+    assert math.hypot(n - above[0], e - above[1]) <= 0.1, (above, flight.landed_pos)  # straight down
+    assert abs(d) <= 0.05, flight.landed_pos  # on the ground plane (z = 0)
+    assert flight.disarm_text, "a STATUSTEXT saying why it disarmed"
 
 
 def test_offboard_stop_holds_position(tmp_path: Path) -> None:
