@@ -3,7 +3,7 @@
 - ``sitl paper [--in-process] --out results/``: the paper's five cases, PD and PD+ESO: metrics, report, figures.
   Without ``--in-process`` every case is flown through the SITL stack (simlink + fc processes, MAVLink/UDP,
   lockstep at ``--speed``), with the in-process reference beside it.
-- ``sitl up [--instances N] [--speed S]``: start simlink + fc, print the ports, stop on Ctrl-C.
+- ``sitl up [--instances N] [--speed S] [--free-ports]``: start simlink + fc, print the ports, stop on Ctrl-C.
 - ``sitl log --url udpin:0.0.0.0:14550 --out gcs.mcap``: record every MAVLink message received.
 - ``sitl report DIR... --out results/``: logs of flights -> the same metrics, report and figures.
 """
@@ -38,7 +38,7 @@ def _up(args: argparse.Namespace) -> int:
     from gcs_scripts.launch import sitl_up
 
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
-                   pin=not args.no_pin)
+                   pin=not args.no_pin, free_ports=args.free_ports)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -74,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--speed", default="1", help="1 = real time (default), max = as fast as possible")
     up.add_argument("--log-dir", help="write sim.mcap and fc.mcap per vehicle here")
     up.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
+    up.add_argument("--free-ports", action="store_true",
+                    help="bind free ports instead of PX4's (printed) and send only to peers that talk first "
+                         "(beside a running stack, or in tests)")
     up.set_defaults(func=_up)
     log = sub.add_parser("log", help="record every MAVLink message received to MCAP")
     log.add_argument("--url", default="udpin:0.0.0.0:14550")

@@ -18,7 +18,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from sitl_common.cpus import plan_cpus
 
@@ -160,9 +160,11 @@ class Stack:
         self.stop()
 
 
-def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True) -> int:
+def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True,
+            free_ports: bool = False) -> int:
     """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies.
-    ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``)."""
+    ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``). ``free_ports``: every
+    socket on a free port (printed) and no default destination: fc talks to the peers that talk to it."""
     stacks = []
     placement = plan_cpus(instances) if pin else [None] * instances
     scenario = None
@@ -179,8 +181,12 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     signal.signal(signal.SIGTERM, on_signal)
     try:
         for i in range(instances):
+            ports: dict[str, Any] = {}
+            if free_ports:
+                ports = {"sim_port": 0, "gcs_bind": 0, "api_bind": 0, "gcs_remote": "127.0.0.1:0",
+                         "api_remote": "127.0.0.1:0"}
             stack = Stack(instance=i, speed=speed, scenario=scenario,
-                          log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i])
+                          log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i], **ports)
             stack.start()
             stacks.append(stack)
             assert stack.sim is not None and stack.fc is not None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import signal
@@ -9,10 +10,13 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import pytest
+from stack_helpers import Station
 
 from gcs_scripts.launch import Child
+from sitl_common.mcaplog import is_complete, read_messages
 
 pytestmark = pytest.mark.sitl
 
@@ -35,42 +39,72 @@ def _ctrl_c(child: Child) -> int:
     return child.proc.wait(timeout=30)
 
 
+_VEHICLE = re.compile(r"vehicle (\d+): system id (\d+); simlink udp 127\.0\.0\.1:(\d+) \(pid (\d+)\); fc pid (\d+)"
+                      r".* gcs udp://[\d.]+:(\d+)->\(peers only\) api udp://[\d.]+:(\d+)->\(peers only\)")
+_DEFAULT_PORTS = {14540, 14550, *range(4560, 4570), *range(14580, 14590), *range(18570, 18580)}
+
+
+def _vehicles(text: str) -> list[dict[str, int]]:
+    keys = ("instance", "sysid", "sim_port", "sim_pid", "fc_pid", "gcs_port", "api_port")
+    return [dict(zip(keys, map(int, m.groups()), strict=True)) for m in _VEHICLE.finditer(text)]
+
+
+def _talk(api_port: int) -> tuple[int, Any]:
+    """A ground station on the vehicle's API port: a HEARTBEAT makes it a peer; fc's HEARTBEAT comes back."""
+    station = Station()
+    try:
+        station.fc_addr = ("127.0.0.1", api_port)
+        station.heartbeat()
+        hb = station.expect_type("HEARTBEAT", timeout=30)
+        station.wait(lambda: station.last("LOCAL_POSITION_NED"), "position telemetry", timeout=30)
+        return hb.get_srcSystem(), hb
+    finally:
+        station.sock.close()
+
+
 @pytest.mark.parametrize("kill", ["ctrl_c", "child_dies"])
 def test_sitl_up(tmp_path: Path, kill: str) -> None:
-    with _sitl_up("--speed", "max", "--log-dir", str(tmp_path)) as child:
+    with _sitl_up("--speed", "max", "--log-dir", str(tmp_path), "--free-ports") as child:
         proc = child.proc
-        text = child.text()
-        assert "simlink udp 127.0.0.1:4560" in text and "18570" in text and "14580" in text, text
-        pids = [int(p) for p in re.findall(r"pid (\d+)", text)]
-        assert len(pids) == 2
+        (v,) = _vehicles(child.text())
+        ports = {v["sim_port"], v["gcs_port"], v["api_port"]}
+        assert len(ports) == 3 and not ports & _DEFAULT_PORTS, v  # free ports, never PX4's defaults
+        sysid, hb = _talk(v["api_port"])
+        assert sysid == 1 and hb.autopilot == 12 and hb.type == 2  # PX4, quadrotor
+        pids = [v["sim_pid"], v["fc_pid"]]
         if kill == "ctrl_c":
             assert _ctrl_c(child) == 0
             for pid in pids:  # both children are gone
                 with pytest.raises(ProcessLookupError):
                     os.kill(pid, 0)
-            assert (tmp_path / "vehicle0" / "sim.mcap").stat().st_size > 0
+            # Both logs finished, one state and one tick record per exchange from the first, at the same instants,
+            # and fc's counters (its exit line) at the end of its log.
+            logs = tmp_path / "vehicle0"
+            assert is_complete(logs / "sim.mcap") and is_complete(logs / "fc.mcap")
+            sim_t = [r["t_us"] for _, _, r in read_messages(logs / "sim.mcap", ["/sim/state"])]
+            fc_t = [r["t_us"] for _, _, r in read_messages(logs / "fc.mcap", ["/fc/tick"])]
+            assert len(sim_t) > 100 and sim_t[0] == 0
+            assert all(b - a == 2000 for a, b in itertools.pairwise(sim_t))
+            assert fc_t == sim_t[:len(fc_t)] and len(sim_t) - len(fc_t) <= 1
+            events = [r["event"] for _, _, r in read_messages(logs / "fc.mcap", ["/fc/event"])]
+            assert events[-1] == "counters"
         else:
             os.kill(pids[1], signal.SIGKILL)  # fc dies
             assert proc.wait(timeout=30) != 0
             with pytest.raises(ProcessLookupError):
                 os.kill(pids[0], 0)
+            assert "vehicle 0 died" in child.text()
 
 
-def test_sitl_up_many_vehicles_have_their_own_ids_and_ports(tmp_path: Path) -> None:
-    from gcs_scripts.client import Vehicle
-
-    listeners = [Vehicle(f"udpin:127.0.0.1:{14540 + i}") for i in range(2)]
-    try:
-        with _sitl_up("--instances", "2", "--speed", "max", timeout_s=90) as child:
-            text = child.text()
-            assert "vehicle 1: system id 2; simlink udp 127.0.0.1:4561" in text and "18571" in text, text
-            for i, listener in enumerate(listeners):
-                hb = listener.wait_heartbeat(timeout_s=30)
-                assert hb.get_srcSystem() == 1 + i
-            assert _ctrl_c(child) == 0
-    finally:
-        for listener in listeners:
-            listener.close()
+def test_sitl_up_many_vehicles_have_their_own_ids_and_ports() -> None:
+    with _sitl_up("--instances", "2", "--speed", "max", "--free-ports", timeout_s=90) as child:
+        vehicles = _vehicles(child.text())
+        assert [v["instance"] for v in vehicles] == [0, 1] and [v["sysid"] for v in vehicles] == [1, 2]
+        ports = [p for v in vehicles for p in (v["sim_port"], v["gcs_port"], v["api_port"])]
+        assert len(set(ports)) == 6 and not set(ports) & _DEFAULT_PORTS, vehicles
+        for v in vehicles:
+            assert _talk(v["api_port"])[0] == v["sysid"]
+        assert _ctrl_c(child) == 0
 
 
 def _children(pid: int) -> list[int]:
@@ -82,7 +116,8 @@ def _children(pid: int) -> list[int]:
 @pytest.mark.parametrize("pin", [True, False])
 def test_sitl_up_puts_simlink_and_fc_on_one_cpu_and_their_log_writers_elsewhere(tmp_path: Path, pin: bool) -> None:
     everything = set(os.sched_getaffinity(0))
-    with _sitl_up("--speed", "max", "--log-dir", str(tmp_path), *([] if pin else ["--no-pin"])) as child:
+    with _sitl_up("--speed", "max", "--log-dir", str(tmp_path), "--free-ports",
+                  *([] if pin else ["--no-pin"])) as child:
         text = child.text()
         sim_pid, fc_pid = (int(p) for p in re.findall(r"pid (\d+)", text))
         writers = _children(sim_pid) + _children(fc_pid)
