@@ -541,18 +541,32 @@ def test_a_signal_leaves_a_readable_log(stack: Stack, sig: int) -> None:
 
 
 def test_plant_link_loss_and_restore(stack: Stack) -> None:
+    """Armed, the plant goes silent: reported, fc keeps heartbeating to the ground and calling the plant. The
+    plant comes back: lockstep resumes (each new state answered at its own time, not with the cached reply), the
+    failsafe takes the vehicle into the hold, and fc flies it (hover thrust)."""
     plant, gcs = stack.plant, stack.gcs
-    for _ in range(10):
-        plant.step()
-    gcs.statustext("plant link lost")
+    plant.start()
+    stack.arm()
+    plant.wait_replies(lambda rs: sum(r.armed for r in rs) >= 10, "armed exchanges")
+    plant.stop()
+    last = plant.replies[-1]
+    gcs.statustext("plant link lost: armed, nothing to fly")
     hb_plant = plant.heartbeats
     gcs.expect_type("HEARTBEAT")  # heartbeats go on while the plant is away
     gcs.expect_type("HEARTBEAT")
     plant.wait_heartbeat(count=1)  # and fc keeps calling the plant
     assert plant.heartbeats > hb_plant
-    plant.step()
+    back = plant.step()
+    assert back.t_us == plant.t_us == last.t_us + STEP_US and back.raw != last.raw and back.armed
     gcs.statustext("plant link restored")
-    assert math.isfinite(plant.step().controls[0])
+    gcs.statustext("plant link was lost")  # the failsafe: hold, then land
+    loiter = px4_custom_mode(MainMode.AUTO, AutoSubMode.LOITER)
+    gcs.expect_type("HEARTBEAT", lambda m: m.custom_mode == loiter and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    replies = [plant.step() for _ in range(50)]
+    assert [r.t_us for r in replies] == [back.t_us + k * STEP_US for k in range(1, 51)]
+    assert all(r.armed for r in replies)
+    hover = math.atanh(GRAVITY / 39.2)  # tanh^-1(g / u_M): the normalised command that holds the weight
+    assert replies[-1].controls[0] == pytest.approx(hover, rel=0.05)
 
 
 def test_bad_config_exits_2(tmp_path: Path) -> None:
