@@ -197,7 +197,8 @@ _verified = False
 
 
 def _probe(fn: Callable[..., tuple[float, ...]]) -> tuple[tuple[float, ...], np.ndarray]:
-    """Two ticks with every loop due on fixed non-trivial inputs (both branches of fal, the override)."""
+    """Three ticks with every loop due on fixed non-trivial inputs (both branches of fal, the override, a
+    downward demand that the inversion takes as no thrust along z)."""
     s = np.zeros(S_SIZE)
     p = np.linspace(0.5, 2.0, P_SIZE)
     p[P_FEEDFORWARD] = p[P_ESO_ON] = 1.0
@@ -206,5 +207,8 @@ def _probe(fn: Callable[..., tuple[float, ...]]) -> tuple[tuple[float, ...], np.
     meas = np.linspace(-0.3, 0.4, 12)
     sp = np.linspace(0.2, -0.5, 11)
     fn(s, p, POS_DUE | ATT_DUE | OBS_DUE | OVERRIDE, 9.0, 0.1, -0.1, meas, sp)
+    high = meas * 0.5
+    high[2] = 100.0  # far above the reference: u1z < 0
+    first = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, high, sp)
     out = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.5, sp)
-    return out, s
+    return (*first, *out), s

@@ -54,6 +54,11 @@ def invert_virtual_inputs(u1: Vec3, psi_rad: float, *, tilt_max_rad: float) -> t
 
     ``U1 = |u1|``, ``phi_d = asin((u1x sin psi - u1y cos psi) / U1)``,
     ``theta_d = atan2(u1x cos psi + u1y sin psi, u1z)``. A zero vector gives (0, 0, 0).
+
+    Rotors do not pull downwards: a ``u1z < 0`` (a demand to fall faster than gravity) is taken as 0, so the
+    thrust is what the horizontal demand needs and no more. Taken literally it would give a large ``U1`` with
+    ``theta_d`` near 180 deg that the tilt limit cuts to 60: a hard push in the wrong direction, and on the ground
+    (AUTO.LAND's leash below the vehicle at a high MPC_LAND_SPEED) never the land detector's low thrust.
     """
     return invert_core(u1, psi_rad, tilt_max_rad)
 
@@ -61,6 +66,7 @@ def invert_virtual_inputs(u1: Vec3, psi_rad: float, *, tilt_max_rad: float) -> t
 def invert_core(u1: Vec3, psi_rad: float, tilt_max_rad: float) -> tuple[float, float, float]:
     """:func:`invert_virtual_inputs` with positional arguments (compiled by ``fc.control.kernel``)."""
     ux, uy, uz = u1
+    uz = max(uz, 0.0)  # no downward thrust (invert_virtual_inputs)
     thrust = math.sqrt(ux * ux + uy * uy + uz * uz)
     if thrust < 1e-9:
         return 0.0, 0.0, 0.0

@@ -35,10 +35,10 @@ from sitl_common.mcaplog import read_messages
 pytestmark = pytest.mark.sitl
 
 TKO_SPEED = 2.5  # m/s (default 1.5)
-# m/s (default 0.7). Not faster: with POS_KP_Z = POS_KD_Z = 5, AUTO.LAND's reference (1 m leash below the
-# vehicle, descending at the land speed) asks for a downward u1z on the ground above ~0.96 m/s, and U1 = |u1| is
-# then never the land detector's low thrust (reported as a defect, issue 13's follow-up).
-LAND_SPEED = 0.9
+# m/s (default 0.7). Fast enough that AUTO.LAND's reference (a 1 m leash below the vehicle, descending at this
+# speed) asks the position loop for a downward u1z on the ground (g - kp - kd v < 0 with kp = kd = 5): the
+# inversion gives no thrust then (fc.control.position), the land detector's low thrust, and it lands.
+LAND_SPEED = 1.2
 TAKEOFF_ALT = 2.0  # m above home
 KP_Z_AFTER = 8.0  # POS_KP_Z default 5
 RATE_POS_AFTER = 50  # Hz (default 100)
@@ -81,7 +81,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
         # The position loop rate, changed in flight.
         echoes["RATE_POS"] = param_set(gcs, "RATE_POS", RATE_POS_AFTER)
         stream_until(api, (0.0, 0.0, z), after_ms(api, 1.0), "hover at the new rate", heartbeats=(gcs,))
-        # Land (POS_KP_Z back to 5: see LAND_SPEED); COM_DISARM_LAND = -1 keeps it armed on the ground.
+        # Land (POS_KP_Z back to its default); COM_DISARM_LAND = -1 keeps it armed on the ground.
         echoes["POS_KP_Z_back"] = param_set(gcs, "POS_KP_Z", 5.0)
         assert gcs.ack_result(mavlink.MAV_CMD_NAV_LAND) == mavlink.MAV_RESULT_ACCEPTED
         landed = mavlink.MAV_LANDED_STATE_ON_GROUND

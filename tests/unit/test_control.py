@@ -31,6 +31,13 @@ def test_inversion_applies_the_tilt_limit_and_handles_zero() -> None:
     assert invert_virtual_inputs((0.0, 0.0, 0.0), 0.3, tilt_max_rad=1.0) == (0.0, 0.0, 0.0)
 
 
+def test_inversion_gives_no_downward_thrust() -> None:
+    """u1z < 0 asks for more than free fall: no thrust along z (not |u| pointed down by a flip)."""
+    assert invert_virtual_inputs((0.0, 0.0, -3.0), 0.2, tilt_max_rad=1.0) == (0.0, 0.0, 0.0)
+    thrust, phi, theta = invert_virtual_inputs((0.5, 0.0, -3.0), 0.0, tilt_max_rad=math.radians(60))
+    assert thrust == pytest.approx(0.5) and phi == 0.0 and theta == pytest.approx(math.radians(60))
+
+
 def test_position_pd_error_dynamics_follow_eq17() -> None:
     """z_e'' + (kd + K/m) z_e' + kp z_e = 0 for the z channel of Eq. 14 under the law of Eq. 15."""
     kp, kd, c, g = 5.0, 5.0, 0.01 / 1.06, 9.8
@@ -80,7 +87,9 @@ def test_cascade_holds_outputs_between_ticks_at_configured_rates() -> None:
     cascade = Cascade(load_config())
     sp = Setpoint(pos=(1.0, 0.0, 0.0))
     thrusts, yaws = [], []
-    meas_seq = [_hover_meas(z=0.001 * k, psi=0.0001 * k) for k in range(40)]
+    # A slow climb (0.1 m/s): a faster ramp with zero measured velocity winds the z observer up past g, and the
+    # thrust then sits at the no-downward-thrust floor, unchanging from one position tick to the next.
+    meas_seq = [_hover_meas(z=0.0001 * k, psi=0.0001 * k) for k in range(40)]
     for k in range(40):  # 40 ms at 1 kHz
         cascade.update(k * 1000, meas_seq[k], sp)
         thrusts.append(cascade.u_raw[0])
