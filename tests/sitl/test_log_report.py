@@ -94,8 +94,8 @@ def test_sitl_log_records_every_message_and_survives_ctrl_c(tmp_path: Path) -> N
 def test_sitl_report_rebuilds_the_metrics_from_logs(tmp_path: Path) -> None:
     book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 8.0}}})
     flights = {}
-    for ctrl, eso in (("pd", False), ("pd_eso", True)):
-        trace = fly_case_sitl(book, "z_gust", eso=eso, flight_dir=tmp_path / ctrl)
+    for ctrl in ("pd", "pd_eso"):
+        trace = fly_case_sitl(book, "z_gust", controller=ctrl, flight_dir=tmp_path / ctrl)
         flights[ctrl] = METRICS["z_gust"](trace)
     cases = tmp_path / "cases.yaml"
     cases.write_text("cases:\n  z_gust:\n    duration_s: 8.0\n")
@@ -107,9 +107,9 @@ def test_sitl_report_rebuilds_the_metrics_from_logs(tmp_path: Path) -> None:
     assert doc["mode"] == "sitl"
     # Held to the in-process run of the same case (the same modules, no sockets, no logs), within the report's
     # SITL-vs-in-process agreement tolerance: a log -> trace step that lost or shifted samples would show here.
-    for ctrl, eso in (("pd", False), ("pd_eso", True)):
+    for ctrl in ("pd", "pd_eso"):
         got = doc["cases"]["z_gust"][ctrl]
-        ref = METRICS["z_gust"](run_case(book, "z_gust", eso=eso))
+        ref = METRICS["z_gust"](run_case(book, "z_gust", controller=ctrl))
         assert set(got) == set(ref)
         for key, value in ref.items():
             assert abs(got[key] - value) <= agreement_tolerance(key, value), (ctrl, key, got[key], value)
