@@ -57,6 +57,7 @@ def _talk(api_port: int) -> tuple[int, Any]:
         station.heartbeat()
         hb = station.expect_type("HEARTBEAT", timeout=30)
         station.wait(lambda: station.last("LOCAL_POSITION_NED"), "position telemetry", timeout=30)
+        station.run_for(1.0, timeout=30)  # a second of vehicle time: the lockstep runs
         return hb.get_srcSystem(), hb
     finally:
         station.sock.close()
@@ -83,7 +84,7 @@ def test_sitl_up(tmp_path: Path, kill: str) -> None:
             assert is_complete(logs / "sim.mcap") and is_complete(logs / "fc.mcap")
             sim_t = [r["t_us"] for _, _, r in read_messages(logs / "sim.mcap", ["/sim/state"])]
             fc_t = [r["t_us"] for _, _, r in read_messages(logs / "fc.mcap", ["/fc/tick"])]
-            assert len(sim_t) > 100 and sim_t[0] == 0
+            assert len(sim_t) >= 500 and sim_t[0] == 0  # at least the second the station saw
             assert all(b - a == 2000 for a, b in itertools.pairwise(sim_t))
             assert fc_t == sim_t[:len(fc_t)] and len(sim_t) - len(fc_t) <= 1
             events = [r["event"] for _, _, r in read_messages(logs / "fc.mcap", ["/fc/event"])]
