@@ -52,8 +52,10 @@ class _Tap:
     def _run(self) -> None:
         while not self.stop.is_set():
             try:
-                data, _ = self.sock.recvfrom(65536)
+                data, addr = self.sock.recvfrom(65536)
             except TimeoutError:
+                continue
+            if addr[1] == self.forward[1]:  # the recorder's own GCS heartbeats: not fc's, not passed on
                 continue
             for m in self._mav.parse_buffer(data) or []:
                 self.counts[m.get_type()] += 1
