@@ -16,41 +16,16 @@ from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
-from stack_helpers import ARM, ARMED_FLAG, CUSTOM, LAND, LOITER, OFFBOARD, SET_MODE, Station, vehicle
+from stack_helpers import ARM, CUSTOM, LAND, LOITER, OFFBOARD, SET_MODE, Station, disarmed, stream_until, vehicle
 
 pytestmark = pytest.mark.sitl
 
-POS_MASK = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
-            | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
-            | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-            | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 TIMEOUT_S = 90.0
 
 
 def _stream_until(station: Station, target_ned: tuple[float, float, float], done: Callable[[], Any],
                   what: str, *, heartbeats: tuple[Station, ...] = ()) -> Any:
-    """Stream a position setpoint at 50 Hz of vehicle time (and GCS heartbeats at 2 Hz wall) until ``done()``."""
-    next_ms = -math.inf
-    next_hb = -math.inf
-    deadline = time.monotonic() + TIMEOUT_S
-    while True:
-        value = done()
-        if value:
-            return value
-        assert time.monotonic() < deadline, f"timed out streaming until {what}"
-        if station.ms >= next_ms:
-            next_ms = station.ms + 20
-            station.send(station.mav.set_position_target_local_ned_encode(
-                station.ms, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, POS_MASK, *target_ned, 0, 0, 0, 0, 0, 0, 0.0, 0.0))
-        if time.monotonic() >= next_hb:
-            next_hb = time.monotonic() + 0.5
-            for s in heartbeats:
-                s.heartbeat()
-        station._pump(time.monotonic() + 0.05)
-
-
-def _disarmed(station: Station) -> Callable[[], bool]:
-    return lambda: (h := station.last("HEARTBEAT")) is not None and not h.base_mode & ARMED_FLAG
+    return stream_until(station, target_ned, done, what, heartbeats=heartbeats, timeout=TIMEOUT_S)
 
 
 def test_offboard_setpoint_loss_holds_resumes_then_holds_and_lands(tmp_path: Path) -> None:
@@ -71,7 +46,7 @@ def test_offboard_setpoint_loss_holds_resumes_then_holds_and_lands(tmp_path: Pat
         api.wait(api.mode_is(LOITER, armed=True), "the failsafe hold", TIMEOUT_S)
         api.wait(api.mode_is(LAND, armed=True), "the failsafe landing", TIMEOUT_S)
         api.wait(api.has_text("landing"), "the landing STATUSTEXT")
-        api.wait(_disarmed(api), "disarmed by the land detector", TIMEOUT_S)
+        api.wait(disarmed(api), "disarmed by the land detector", TIMEOUT_S)
         assert api.altitude() == pytest.approx(0.0, abs=0.01)
 
 
@@ -92,7 +67,7 @@ def test_gcs_link_loss_is_reported_and_lands(tmp_path: Path) -> None:
         # The ground station goes silent (no HEARTBEAT from any GCS): reported, hold, land, disarmed.
         api.wait(api.has_text("GCS link lost"), "the GCS-loss STATUSTEXT", TIMEOUT_S)
         api.wait(api.mode_is(LAND, armed=True), "the failsafe landing", TIMEOUT_S)
-        api.wait(_disarmed(api), "disarmed by the land detector", TIMEOUT_S)
+        api.wait(disarmed(api), "disarmed by the land detector", TIMEOUT_S)
         # It comes back, heartbeating as a ground station does: regained, reported. It reads what queued up while
         # it was silent first, or the kernel would drop the report on its full socket buffer.
         gcs.drain()
@@ -122,5 +97,5 @@ def test_plant_link_loss_is_reported_and_on_restore_the_vehicle_lands_and_disarm
         gcs.wait(gcs.has_text("plant link restored"), "the plant-restored STATUSTEXT", TIMEOUT_S)
         gcs.wait(gcs.has_text("plant link was lost"), "the failsafe STATUSTEXT", TIMEOUT_S)
         gcs.wait(gcs.mode_is(LAND, armed=True), "the failsafe landing", TIMEOUT_S)
-        gcs.wait(_disarmed(gcs), "disarmed by the land detector", TIMEOUT_S)
+        gcs.wait(disarmed(gcs), "disarmed by the land detector", TIMEOUT_S)
         assert gcs.altitude() == pytest.approx(0.0, abs=0.01)
