@@ -104,6 +104,7 @@ class Stack:
     api_bind: int | None = None
     api_remote: str | None = None
     cpu: int | None = None  # both processes on this CPU, their log writers elsewhere (sitl_common/cpus.py)
+    signing_key: Path | None = None  # fc --signing-key: MAVLink 2 signing on the GCS and API links
     extra_sim_args: list[str] = field(default_factory=list)
     extra_fc_args: list[str] = field(default_factory=list)
     sim: Child | None = None
@@ -132,7 +133,7 @@ class Stack:
                    "--sim", f"127.0.0.1:{self.sim_port}"]
         for flag, value in (("--gcs-bind", self.gcs_bind), ("--gcs-remote", self.gcs_remote),
                             ("--api-bind", self.api_bind), ("--api-remote", self.api_remote),
-                            ("--config", self.fc_config)):
+                            ("--config", self.fc_config), ("--signing-key", self.signing_key)):
             if value is not None:
                 fc_argv += [flag, str(value)]
         if self.log_dir:
@@ -161,10 +162,11 @@ class Stack:
 
 
 def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True,
-            free_ports: bool = False) -> int:
+            signing_key: Path | None = None, free_ports: bool = False) -> int:
     """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies.
-    ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``). ``free_ports``: every
-    socket on a free port (printed) and no default destination: fc talks to the peers that talk to it."""
+    ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``); ``signing_key``: every fc
+    signs with that key (``sitl-fc --signing-key``). ``free_ports``: every socket on a free port (printed) and no
+    default destination: fc talks to the peers that talk to it."""
     stacks = []
     placement = plan_cpus(instances) if pin else [None] * instances
     scenario = None
@@ -186,7 +188,8 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
                 ports = {"sim_port": 0, "gcs_bind": 0, "api_bind": 0, "gcs_remote": "127.0.0.1:0",
                          "api_remote": "127.0.0.1:0"}
             stack = Stack(instance=i, speed=speed, scenario=scenario,
-                          log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i], **ports)
+                          log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i],
+                          signing_key=signing_key, **ports)
             stack.start()
             stacks.append(stack)
             assert stack.sim is not None and stack.fc is not None
