@@ -546,6 +546,7 @@ def test_plant_link_loss_and_restore(stack: Stack) -> None:
     failsafe takes the vehicle into the hold, and fc flies it (hover thrust)."""
     plant, gcs = stack.plant, stack.gcs
     plant.start()
+    plant.wait_replies(len, "exchanges")  # fc has a state: arming is not refused for the want of one
     stack.arm()
     plant.wait_replies(lambda rs: sum(r.armed for r in rs) >= 10, "armed exchanges")
     plant.stop()
