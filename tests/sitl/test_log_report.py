@@ -21,6 +21,7 @@ from gcs_scripts.launch import Child, Stack
 from gcs_scripts.metrics import METRICS
 from gcs_scripts.report import agreement_tolerance
 from gcs_scripts.sitl_flight import fly_case_sitl
+from simlink.world.config import WorldConfig, world_params
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl
@@ -107,6 +108,7 @@ def test_sitl_report_rebuilds_the_metrics_from_logs(tmp_path: Path) -> None:
     assert child.proc.wait(timeout=120) == 0, child.text()
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["mode"] == "sitl"
+    assert doc["world_params"] == world_params(WorldConfig())  # the world the flights flew, from run.json
     # Held to the in-process run of the same case (the same modules, no sockets, no logs), within the report's
     # SITL-vs-in-process agreement tolerance: a log -> trace step that lost or shifted samples would show here.
     for ctrl in ("pd", "pd_eso"):
