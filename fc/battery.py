@@ -14,11 +14,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-BATTERY_DEFAULTS: dict[str, float] = {
-    "BAT1_CAPACITY": 5000.0, "BAT1_N_CELLS": 4, "BAT1_V_EMPTY": 3.5, "BAT1_V_CHARGED": 4.2,
-    "BAT1_R_INTERNAL": 0.02, "BAT_I_IDLE": 0.5, "BAT_I_HOVER": 9.0,
-    "BAT_LOW_THR": 0.15, "BAT_CRIT_THR": 0.07, "BAT_EMERGEN_THR": 0.05,
-}
+from fc.params import FAILSAFE_PARAMS
+
+#: The model's parameters (defaults, units and ranges in fc.params, the one table).
+BATTERY_NAMES = ("BAT1_CAPACITY", "BAT1_N_CELLS", "BAT1_V_EMPTY", "BAT1_V_CHARGED", "BAT1_R_INTERNAL", "BAT_I_IDLE",
+                 "BAT_I_HOVER", "BAT_LOW_THR", "BAT_CRIT_THR", "BAT_EMERGEN_THR")
+BATTERY_DEFAULTS: dict[str, float] = {d.name: float(d.default) for d in FAILSAFE_PARAMS if d.name in BATTERY_NAMES}
 
 # Warning levels (MAV_BATTERY_CHARGE_STATE)
 OK, LOW, CRITICAL, EMERGENCY = 1, 2, 3, 4

@@ -26,15 +26,15 @@ from fc.mission import (
     MissionItem,
 )
 from fc.navigator.trajectory import Leg, leg_limits
+from fc.params import FAILSAFE_PARAMS
 
 Vec3 = tuple[float, float, float]
 
-#: The navigator's parameters, PX4's names and defaults (NAV_ACC_RAD: PX4's 10 m is for large vehicles; 2 m here).
-NAV_DEFAULTS: dict[str, float] = {
-    "MPC_XY_CRUISE": 5.0, "MPC_ACC_HOR": 3.0, "MPC_Z_V_AUTO_UP": 3.0, "MPC_Z_V_AUTO_DN": 1.5,
-    "MPC_ACC_UP_MAX": 4.0, "MPC_ACC_DOWN_MAX": 3.0, "NAV_ACC_RAD": 2.0, "NAV_MC_ALT_RAD": 0.8,
-    "RTL_RETURN_ALT": 60.0, "RTL_DESCEND_ALT": 30.0, "MPC_LAND_SPEED": 0.7, "MIS_TAKEOFF_ALT": 2.5,
-}
+#: The navigator's parameters: PX4's names; defaults, units and ranges in fc.params (the one table).
+NAV_NAMES = ("MPC_XY_CRUISE", "MPC_ACC_HOR", "MPC_Z_V_AUTO_UP", "MPC_Z_V_AUTO_DN", "MPC_ACC_UP_MAX",
+             "MPC_ACC_DOWN_MAX", "NAV_ACC_RAD", "NAV_MC_ALT_RAD", "RTL_RETURN_ALT", "RTL_DESCEND_ALT",
+             "MPC_LAND_SPEED", "MIS_TAKEOFF_ALT")
+NAV_DEFAULTS: dict[str, float] = {d.name: float(d.default) for d in FAILSAFE_PARAMS if d.name in NAV_NAMES}
 LAND_LEASH_M = 1.0
 
 
