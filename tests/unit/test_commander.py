@@ -255,3 +255,37 @@ def test_land_detector_sequence() -> None:
     for _ in range(100):
         t += 10_000
         assert d.update(t, 0.0, g, (0.0, 0.0, -1.0)) == AIRBORNE
+
+
+def test_mission_needs_a_mission_and_rtl_needs_to_be_armed() -> None:
+    from fc.commander import MAV_CMD_MISSION_START, MAV_CMD_NAV_RETURN_TO_LAUNCH, MISSION, RTL
+
+    c = Commander()
+    with_mission = READY._replace(has_mission=True)
+    out = c.set_mode(CUSTOM, MainMode.AUTO, AutoSubMode.MISSION, READY)
+    assert out.result == MAV_RESULT_DENIED and "no mission" in (out.text or "")
+    assert c.command(MAV_CMD_MISSION_START, (0.0, 0.0), READY).result == MAV_RESULT_DENIED
+    assert c.command(MAV_CMD_NAV_RETURN_TO_LAUNCH, (), READY).result == MAV_RESULT_DENIED  # not armed
+    assert set_mode(c, MainMode.AUTO, AutoSubMode.MISSION, with_mission) == MAV_RESULT_ACCEPTED and c.mode == MISSION
+    assert arm(c, with_mission) == MAV_RESULT_ACCEPTED  # PX4 arms in AUTO.MISSION
+    out = c.command(MAV_CMD_NAV_RETURN_TO_LAUNCH, (), READY)
+    assert out.result == MAV_RESULT_ACCEPTED and out.changed and c.mode == RTL
+    assert c.command(MAV_CMD_NAV_RETURN_TO_LAUNCH, (), READY).changed is False  # already returning
+    out = c.command(MAV_CMD_MISSION_START, (0.0, 0.0), with_mission)
+    assert out.result == MAV_RESULT_ACCEPTED and c.mode == MISSION
+    c.main_mode, c.sub_mode = RTL
+    c.disarm(reason="landed")
+    assert c.mode == (MainMode.AUTO, AutoSubMode.LOITER)  # a landed RTL ends in the hold mode, as PX4
+
+
+def test_rtl_failsafe_holds_then_returns() -> None:
+    from fc.commander import ACTION_RTL, RTL
+
+    c = Commander()
+    arm(c)
+    set_mode(c, MainMode.OFFBOARD)
+    out = c.trigger_failsafe("offboard setpoints lost", ACTION_RTL, 1_000_000)
+    assert out.changed and "then return" in (out.text or "") and c.mode == (MainMode.AUTO, AutoSubMode.LOITER)
+    assert c.failsafe_step(1_400_000, 500_000) is None
+    step = c.failsafe_step(1_500_000, 500_000)
+    assert step is not None and step.changed and c.mode == RTL and "returning" in (step.text or "")
