@@ -131,7 +131,7 @@ class MissionLink:
 
     def _reposition(self, req: Command) -> tuple[int, str | None]:
         """DO_REPOSITION (MAVSDK goto_location): AUTO.LOITER at lat/lon/alt (AMSL, or above home in a relative
-        frame), param1 ground speed (m/s, -1 default), param4 yaw (deg, NaN: keep)."""
+        frame), param1 ground speed (m/s, -1 default), param4 yaw (rad, as PX4 and MAVSDK; NaN: keep)."""
         fc = self.fc
         cmd = fc.commander
         st = fc._st
@@ -156,7 +156,7 @@ class MissionLink:
             z = (fc._home[2] if fc._home is not None else 0.0) + alt
         else:
             z = alt - fc.geo.origin[2]
-        yaw = math.radians(90.0 - p[3]) if math.isfinite(p[3]) else None
+        yaw = math.pi / 2.0 - p[3] if math.isfinite(p[3]) else None  # param4: NED yaw in rad, as PX4 reads it
         speed = p[0] if math.isfinite(p[0]) and p[0] > 0.0 else None
         task = GotoTask(fc._p, (e, n, z), yaw, speed)
         if cmd.mode == LOITER:
