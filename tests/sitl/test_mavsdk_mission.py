@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -39,7 +38,7 @@ class Flight:
     progress: list[tuple[int, int]] = field(default_factory=list)
     finished: bool = False
     track: list[tuple[float, float, float]] = field(default_factory=list)  # NED
-    geo_vs_local: list[float] = field(default_factory=list)  # m: position() converted vs position_velocity_ned
+    geo_vs_local: list[float] = field(default_factory=list)  # m: position() (3D) vs position_velocity_ned
     rtl_mode: bool = False
     landed: bool = False
     disarmed: bool = False
@@ -87,8 +86,8 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
         with lock:
             p = positions[-1]
         n, e, d = w.pos
-        ge, gn, _ = pymap3d.geodetic2enu(p.latitude_deg, p.longitude_deg, HOME[2], *HOME)
-        out.geo_vs_local.append(math.hypot(ge - e, gn - n))
+        ge, gn, gu = pymap3d.geodetic2enu(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m, *HOME)
+        out.geo_vs_local.append(math.dist((ge, gn, gu), (e, n, -d)))
         # goto_location: absolute altitude (AMSL), yaw in degrees.
         lat, lon, alt = _geo(*GOTO_ENU)
         s.action.goto_location(lat, lon, alt, 0.0)
@@ -99,7 +98,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
             p = positions[-1]
         n, e, d = w.pos
         ge, gn, gu = pymap3d.geodetic2enu(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m, *HOME)
-        out.geo_vs_local.append(math.hypot(ge - e, gn - n))
+        out.geo_vs_local.append(math.dist((ge, gn, gu), (e, n, -d)))
         # Return to launch: AUTO.RTL, climb to RTL_RETURN_ALT, home, land, disarm.
         s.action.return_to_launch()
         out.rtl_mode = w.within(lambda: w.mode == FlightMode.RETURN_TO_LAUNCH)
@@ -127,7 +126,8 @@ def test_telemetry_position_matches_the_local_position(flight: Flight) -> None:
     assert flight.geo_vs_local and max(flight.geo_vs_local) < 0.5, flight.geo_vs_local
     h = flight.home
     assert h is not None and h.latitude_deg == pytest.approx(HOME[0], abs=1e-6)
-    assert h.longitude_deg == pytest.approx(HOME[1], abs=1e-6) and h.absolute_altitude_m == pytest.approx(488.0, abs=0.05)
+    assert h.longitude_deg == pytest.approx(HOME[1], abs=1e-6)
+    assert h.absolute_altitude_m == pytest.approx(488.0, abs=0.05)
 
 
 def test_goto_location_reaches_its_target(flight: Flight) -> None:
