@@ -293,3 +293,56 @@ def test_mavproxy_with_signing_arms_flies_offboard_and_lands(tmp_path: Path) -> 
     counters = {k: int(v) for k, v in (kv.split("=") for kv in exit_line.split())}
     assert counters["gcs_signed_ok"] > 10 and counters["gcs_bad_signature"] == 0
     assert passphrase not in stack.fc.text()
+
+
+def test_mavproxy_wp_load_list_and_fly_the_mission(tmp_path: Path) -> None:
+    """``wp load`` of a QGC WPL 110 file (home item, takeoff, two waypoints, land), ``wp list`` reads it back,
+    DO_SET_MODE AUTO.MISSION flies it (at 4x real time): each item reached, landed and disarmed at the end."""
+    import pymap3d
+
+    home = (47.397742, 8.545594, 488.0)
+    lat1, lon1, _ = pymap3d.enu2geodetic(0.0, 3.0, 0.0, *home)  # 3 m north
+    lat2, lon2, _ = pymap3d.enu2geodetic(3.0, 3.0, 0.0, *home)  # and 3 m east
+    rows = [(0, 1, 0, 16, home[0], home[1], home[2]), (1, 0, 3, 22, 0.0, 0.0, 2.0),
+            (2, 0, 3, 16, lat1, lon1, 2.0), (3, 0, 3, 16, lat2, lon2, 2.5), (4, 0, 3, 21, lat2, lon2, 0.0)]
+    wpl = tmp_path / "square.waypoints"
+    wpl.write_text("QGC WPL 110\n" + "".join(
+        f"{i}\t{cur}\t{frame}\t{cmd}\t0\t0\t0\t0\t{lat:.8f}\t{lon:.8f}\t{alt}\t1\n"
+        for i, cur, frame, cmd, lat, lon, alt in rows), encoding="utf-8")
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
+    listener = Listener()
+    stack = Stack(speed="4", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
+                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{listener.port}")
+    proxy: MavProxy | None = None
+    try:
+        stack.start()
+        m = re.search(r"gcs udp://[\d.]+:(\d+)->", stack.fc_banner)
+        assert m, stack.fc_banner
+        proxy = MavProxy(int(m.group(1)), tmp_path, modules="wp,arm,mode,cmdlong")
+        proxy.expect(r"PX4|Detected vehicle|online system 1")
+        proxy.command(f"wp load {wpl}")
+        proxy.expect(r"Sent all 5 waypoints")
+        proxy.command("wp list")
+        proxy.expect(r"Requesting 5 waypoints")
+        listed = [proxy.expect(rf"^{cmd} {frame} ") for _, _, frame, cmd, *_ in rows]
+        _, _, lat, lon, alt = listed[3].string.split()[:5]
+        assert abs(float(lat) - lat2) < 1e-7 and abs(float(lon) - lon2) < 1e-7 and float(alt) == 2.5  # 1e-7: int32
+        proxy.command("arm throttle")
+        proxy.expect(r"COMPONENT_ARM_DISARM: ACCEPTED")
+        proxy.command(f"long DO_SET_MODE 1 {int(MainMode.AUTO)} 4")
+        mission = px4_custom_mode(MainMode.AUTO, 4)
+        armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        listener.expect_type("HEARTBEAT", lambda h: h.custom_mode == mission and h.base_mode & armed)
+        for seq in (0, 1, 2, 3):
+            listener.expect_type("MISSION_ITEM_REACHED", lambda r, s=seq: r.seq == s, timeout=60.0)
+        corner = listener.expect_type("GLOBAL_POSITION_INT", lambda p: p.relative_alt < 2400)  # descending
+        assert abs(corner.lat * 1e-7 - lat2) < 5e-6 and abs(corner.lon * 1e-7 - lon2) < 5e-6  # < 0.5 m
+        listener.expect_type("HEARTBEAT", lambda h: not h.base_mode & armed, timeout=60.0)
+        done = listener.expect_type("MISSION_CURRENT", lambda c: c.mission_state == 5)  # COMPLETE
+        assert done.total == 5
+    finally:
+        if proxy is not None:
+            proxy.quit()
+        stack.stop()
+        listener.close()
