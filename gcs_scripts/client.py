@@ -88,6 +88,7 @@ class Vehicle:
         self.last: dict[str, Any] = {}
         self.statustext: list[str] = []
         self._last_gcs_heartbeat = -math.inf
+        self.leg_time_s = 0.0  # how far the current (or last) fly() leg got, on the vehicle's clock
 
     @property
     def local_port(self) -> int:
@@ -387,9 +388,18 @@ class Vehicle:
             if not frozen_before:  # the caller's own frozen objects stay frozen
                 gc.unfreeze()
 
+    def _offboard_now(self) -> bool:
+        hb = self.last.get("HEARTBEAT")
+        return hb is not None and self.armed and (hb.custom_mode >> 16) & 0xFF == PX4_MAIN_OFFBOARD
+
     def _fly(self, trajectory: Callable[[float], Setpoint], *, duration_s: float, rate_hz: float, lead_s: float,
              pre_arm_s: float, timeout_s: float) -> None:
-        self.case_t0_ms = None
+        """One leg. Disarmed: the first leg (stream, OFFBOARD, arm; its t = 0 is the arming, CASE_T0). Armed: a
+        chained leg, flown on from wherever the vehicle is, its t = 0 the moment it starts (no re-arming; OFFBOARD
+        again first if the vehicle is in another mode)."""
+        chained = self.armed
+        if not chained:
+            self.case_t0_ms = None
         # Only what this loop uses, at its own rate (as MAVSDK and QGC ask for their streams): at --speed max a
         # script that has to parse the onboard profile's 100 Hz ATTITUDE and LOCAL_POSITION_NED falls behind
         # the vehicle, and every setpoint it sends is late by its backlog.
@@ -400,7 +410,7 @@ class Vehicle:
         deadline = time.monotonic() + timeout_s
         start_ms = None
         next_ms = -math.inf
-        while True:  # pre-arm stream of the trajectory's first sample
+        while not self._offboard_now():  # pre-OFFBOARD stream of the trajectory's first sample
             msg = self.recv(0.5)
             if time.monotonic() > deadline:
                 raise ClientError("timed out streaming pre-arm setpoints")
@@ -412,26 +422,31 @@ class Vehicle:
                 self.send_setpoint(trajectory(0.0), stamp_ms=self.time_boot_ms)
             if self.time_boot_ms - start_ms >= pre_arm_s * 1000.0:
                 break
-        self.set_offboard()
-        self.send_setpoint(trajectory(0.0), stamp_ms=self.time_boot_ms)
-        self.arm()
-        self.wait_for(lambda m: self.case_t0_ms is not None, timeout_s=30.0, what="CASE_T0")
-        assert self.case_t0_ms is not None
-        sent_ms = float(self.time_boot_ms - self.case_t0_ms)  # case time (ms) of the last sample sent
+        if not self._offboard_now():
+            self.set_offboard()
+        if chained:
+            t0_ms = self.time_boot_ms  # this leg's t = 0
+        else:
+            self.send_setpoint(trajectory(0.0), stamp_ms=self.time_boot_ms)
+            self.arm()
+            self.wait_for(lambda m: self.case_t0_ms is not None, timeout_s=30.0, what="CASE_T0")
+            assert self.case_t0_ms is not None
+            t0_ms = self.case_t0_ms
+        sent_ms = float(self.time_boot_ms - t0_ms)  # leg time (ms) of the last sample sent
         k = 0
-        while k * period_ms <= sent_ms + lead_ms:  # catch up: every sample from the release to the lead
-            self.send_setpoint(trajectory(k * period_ms * 1e-3), stamp_ms=self.case_t0_ms + round(k * period_ms))
+        while k * period_ms <= sent_ms + lead_ms:  # catch up: every sample from the leg's start to the lead
+            self.send_setpoint(trajectory(k * period_ms * 1e-3), stamp_ms=t0_ms + round(k * period_ms))
             k += 1
         while True:
             if time.monotonic() > deadline:
-                raise ClientError(f"timed out flying {duration_s} s of case time")
+                raise ClientError(f"timed out flying {duration_s} s of leg time")
             msg = self.recv(1.0)
             if msg is None or msg.get_type() not in ("LOCAL_POSITION_NED", "ATTITUDE"):
                 continue
-            t_case = self.case_time_s()
-            assert t_case is not None
+            t_case = (self.time_boot_ms - t0_ms) * 1e-3
+            self.leg_time_s = t_case
             if t_case >= duration_s:
                 return
             while k * period_ms <= t_case * 1000.0 + lead_ms:
-                self.send_setpoint(trajectory(k * period_ms * 1e-3), stamp_ms=self.case_t0_ms + round(k * period_ms))
+                self.send_setpoint(trajectory(k * period_ms * 1e-3), stamp_ms=t0_ms + round(k * period_ms))
                 k += 1

@@ -73,3 +73,20 @@ def test_goto_geodetic_and_local_then_land(sitl_vehicle) -> None:
     v.goto(enu=(0.0, 1.0, 2.0), tolerance_m=0.2)
     v.land(timeout_s=60.0)
     assert _local(v)[2] == pytest.approx(0.0, abs=0.05)
+
+
+def test_chained_fly_legs_each_run_their_own_time_from_where_the_vehicle_is(sitl_vehicle) -> None:
+    from fc.control.cascade import Setpoint
+
+    v = sitl_vehicle
+    v.fly(lambda t: Setpoint(pos=(0.0, 0.0, 2.0)), duration_s=4.0)
+    t0 = v.case_t0_ms
+    first_end = v.time_boot_ms
+    assert _local(v) == pytest.approx((0.0, 0.0, 2.0), abs=0.05)
+    # Leg 2: 3 m east in 3 s (a ramp from where leg 1 left it), then held: its t starts at 0 again.
+    v.fly(lambda t: Setpoint(pos=(min(t / 3.0, 1.0) * 3.0, 0.0, 2.0), vel=(1.0 if t < 3.0 else 0.0, 0.0, 0.0)),
+          duration_s=5.0)
+    assert v.case_t0_ms == t0  # not re-armed
+    assert v.leg_time_s >= 5.0 and (v.time_boot_ms - first_end) * 1e-3 >= 5.0  # the whole leg, on the vehicle
+    assert _local(v) == pytest.approx((3.0, 0.0, 2.0), abs=0.05)
+    assert sum("Armed" in t for t in v.statustext) == 1
