@@ -6,6 +6,8 @@
 - ``sitl up [--instances N] [--speed S] [--free-ports]``: start simlink + fc, print the ports, stop on Ctrl-C.
 - ``sitl log --url udpin:0.0.0.0:14550 --out gcs.mcap``: record every MAVLink message received.
 - ``sitl report DIR... --out results/``: logs of flights -> the same metrics, report and figures.
+- ``sitl mission FILE --out DIR``: fly a QGC .plan or WPL 110 mission through the stack; path vs planned legs,
+  tracking error per leg (``gcs_scripts.mission``).
 """
 
 from __future__ import annotations
@@ -75,6 +77,22 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mission(args: argparse.Namespace) -> int:
+    from gcs_scripts.mission import main as mission_main
+
+    params = {}
+    for text in args.param or []:
+        name, sep, value = text.partition("=")
+        try:
+            params[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            print(f"sitl mission: --param {text!r}: expected NAME=NUMBER", file=sys.stderr)
+            return 2
+    return mission_main(args.file, args.out, speed=args.speed, params=params)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="sitl", description="Quadrotor PD+ESO SITL stack")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -112,6 +130,13 @@ def main(argv: list[str] | None = None) -> int:
     report.add_argument("--cases")
     report.add_argument("--sim-config")
     report.set_defaults(func=_report)
+    mission = sub.add_parser("mission", help="fly a mission file (QGC .plan or WPL 110) and report")
+    mission.add_argument("file", help="the mission: a QGroundControl .plan or a QGC WPL 110 waypoint file")
+    mission.add_argument("--out", default="results/mission", help="report and logs (default: results/mission)")
+    mission.add_argument("--speed", default="max", help="SITL speed factor: max (default) or a number")
+    mission.add_argument("--param", action="append", metavar="NAME=VALUE",
+                         help="set a vehicle parameter before the upload (e.g. RTL_RETURN_ALT=5; repeatable)")
+    mission.set_defaults(func=_mission)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -160,6 +160,20 @@ class Vehicle:
             return int(ack.result)
         raise ClientError(f"no COMMAND_ACK for command {command} after {retries} tries")
 
+    def set_param(self, name: str, value: float, *, timeout_s: float = 5.0) -> None:
+        """PARAM_SET by the type the vehicle reports for ``name`` (PARAM_REQUEST_READ first); a refusal (the
+        echo keeps the old value) raises ``ClientError`` with the vehicle's STATUSTEXT."""
+        self.conn.mav.param_request_read_send(self.target_system, self.target_component, name.encode(), -1)
+        pv = self.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name, timeout_s=timeout_s,
+                           what=f"PARAM_VALUE {name} (is it a parameter?)")
+        try:
+            if pv.param_type == mavlink.MAV_PARAM_TYPE_INT32:
+                self.set_param_int(name, int(value), timeout_s=timeout_s)
+            else:
+                self.set_param_float(name, value, timeout_s=timeout_s)
+        except ClientError:
+            raise ClientError(f"{name} = {value} refused: {self.statustext[-1:]}") from None
+
     def set_param_float(self, name: str, value: float, *, timeout_s: float = 5.0, retries: int = 3) -> None:
         """PARAM_SET of a REAL32 parameter, resent until the echoed PARAM_VALUE has the value."""
         wire = struct.unpack("<f", struct.pack("<f", float(value)))[0]
