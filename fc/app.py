@@ -745,8 +745,9 @@ class FlightController:
             self._apply(cmd.disarm(reason="landed"), command=MAV_CMD_COMPONENT_ARM_DISARM)
 
     def _battery_check(self, t: int) -> None:
-        """The battery model at FAILSAFE_HZ, and COM_LOW_BAT_ACT (PX4: warn at low; at critical, land or
-        return; at emergency, land)."""
+        """The battery model at FAILSAFE_HZ, and COM_LOW_BAT_ACT as PX4: a warning at each new level; then
+        2 Land: at critical, hold COM_FAIL_ACT_T and land; 3 Return: at critical, hold and return (AUTO.RTL),
+        at emergency land at once; 0 Warning: warnings only."""
         cmd = self.commander
         bat = self.battery
         bat.update(t, self.cascade.thrust_mps2 / self._g if cmd.armed else 0.0)
@@ -755,13 +756,16 @@ class FlightController:
             return
         self._bat_level_seen = level
         names = {LOW: "low", CRITICAL: "critical", EMERGENCY: "emergency"}
-        text = f"battery {names.get(level, '?')}: {bat.remaining * 100.0:.0f}% remaining"
+        text = f"battery {names.get(level, '?')}: {bat.remaining * 100.0:.0f}% left"
         act = int(self._p["COM_LOW_BAT_ACT"])
         if not cmd.armed or level == LOW or act == 0:
             self._notify(MAV_SEVERITY_CRITICAL if level > LOW else MAV_SEVERITY_WARNING, text, "battery")
             return
-        action = ACTION_RTL if act == 3 and level == CRITICAL else ACTION_LAND
-        out = cmd.trigger_failsafe(text, action, t)
+        if level == EMERGENCY and cmd.mode != LAND and (act == 3 or cmd.failsafe is not None):
+            self._notify(MAV_SEVERITY_CRITICAL, text + ": landing", "battery")
+            self._apply(cmd.land(), command=MAV_CMD_DO_SET_MODE, event="failsafe")
+            return
+        out = cmd.trigger_failsafe(text, ACTION_RTL if act == 3 else ACTION_LAND, t)
         self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
 
     def _offboard_age(self, t: int, now: float) -> tuple[int, float]:
