@@ -29,8 +29,10 @@ six-channel ``ESO_K_`` group spells yaw ``_YAW`` so ``_Y`` stays the y axis ther
 :data:`FAILSAFE_PARAMS` are PX4's names and enum values for the commander's failsafes (not part of FcConfig;
 read with ``ParamStore.get(name)``): ``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``, ``COM_FAIL_ACT_T``,
 ``COM_DL_LOSS_T``, ``NAV_DLL_ACT``, ``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, ``MIS_TAKEOFF_ALT``,
-``MPC_TKO_SPEED``, ``MPC_LAND_SPEED``, ``COM_DISARM_LAND``; and ``SIM_OF_WAIT`` (the SITL's deterministic
-script mode, no PX4 parameter). Their defaults are the only ones (fc/app.py reads them from here). An enum
+``MPC_TKO_SPEED``, ``MPC_LAND_SPEED``, ``COM_DISARM_LAND``; the navigator's (``MPC_XY_CRUISE``, ``MPC_ACC_HOR``,
+``MPC_Z_V_AUTO_UP/DN``, ``MPC_ACC_UP_MAX``, ``MPC_ACC_DOWN_MAX``, ``NAV_ACC_RAD``, ``NAV_MC_ALT_RAD``,
+``RTL_RETURN_ALT``, ``RTL_DESCEND_ALT``); the battery model's (``BAT1_*``, ``BAT_*``, ``COM_LOW_BAT_ACT``); and
+``SIM_OF_WAIT`` (the SITL's deterministic script mode, no PX4 parameter). Their defaults are the only ones (fc/app.py reads them from here). An enum
 value PX4 documents that fc does not fly (``ParamDef.refused``: Return, Terminate, the RC modes) is refused with
 its reason, like any value outside the table, never mapped to another action.
 
