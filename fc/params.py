@@ -32,9 +32,9 @@ read with ``ParamStore.get(name)``): ``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``, ``CO
 ``MPC_TKO_SPEED``, ``MPC_LAND_SPEED``, ``COM_DISARM_LAND``; the navigator's (``MPC_XY_CRUISE``, ``MPC_ACC_HOR``,
 ``MPC_Z_V_AUTO_UP/DN``, ``MPC_ACC_UP_MAX``, ``MPC_ACC_DOWN_MAX``, ``NAV_ACC_RAD``, ``NAV_MC_ALT_RAD``,
 ``RTL_RETURN_ALT``, ``RTL_DESCEND_ALT``); the battery model's (``BAT1_*``, ``BAT_*``, ``COM_LOW_BAT_ACT``); and
-``SIM_OF_WAIT`` (the SITL's deterministic script mode, no PX4 parameter). Their defaults are the only ones (fc/app.py reads them from here). An enum
-value PX4 documents that fc does not fly (``ParamDef.refused``: Return, Terminate, the RC modes) is refused with
-its reason, like any value outside the table, never mapped to another action.
+``SIM_OF_WAIT`` (the SITL's deterministic script mode, no PX4 parameter). Their defaults are the only ones
+(fc/app.py, fc.navigator and fc.battery read them from here). An enum value PX4 documents that fc does not fly
+(``ParamDef.refused``: Terminate, the RC modes) is refused with its reason, like any value outside the table, never mapped to another action.
 
 The store
 ---------
