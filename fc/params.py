@@ -34,7 +34,8 @@ read with ``ParamStore.get(name)``): ``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``, ``CO
 ``RTL_RETURN_ALT``, ``RTL_DESCEND_ALT``); the battery model's (``BAT1_*``, ``BAT_*``, ``COM_LOW_BAT_ACT``); and
 ``SIM_OF_WAIT`` (the SITL's deterministic script mode, no PX4 parameter). Their defaults are the only ones
 (fc/app.py, fc.navigator and fc.battery read them from here). An enum value PX4 documents that fc does not fly
-(``ParamDef.refused``: Terminate, the RC modes) is refused with its reason, like any value outside the table, never mapped to another action.
+(``ParamDef.refused``: Terminate, the RC modes) is refused with its reason, like any value outside the table,
+never mapped to another action.
 
 The store
 ---------
