@@ -46,7 +46,6 @@ from fc.commander import (
     ACTION_RTL,
     LAND,
     LANDED,
-    LOITER,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
@@ -63,8 +62,6 @@ from fc.commander import (
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
-    MISSION,
-    RTL,
     TAKEOFF,
     Commander,
     LandDetector,
@@ -98,7 +95,7 @@ from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, k
 from fc.mavlink.telemetry import API_RATES_HZ, CAPABILITIES, GCS_RATES_HZ, Streams, time_boot_ms
 from fc.mission import MissionServer
 from fc.mission_link import MissionLink
-from fc.navigator import Task
+from fc.navigator import TakeoffTask, Task
 from fc.params import (
     FAILSAFE_PARAMS,
     MAV_CMD_PREFLIGHT_STORAGE,
@@ -117,7 +114,6 @@ from fc.setpoint import (
     SetpointError,
     SetpointStore,
     attitude_from_target,
-    ramp_toward,
 )
 from sitl_common import cpus, frames, plantlink
 from sitl_common.plantlink import PlantState
@@ -149,10 +145,6 @@ MAV_TYPE_GCS = 6
 FAILSAFE_NAMES: tuple[str, ...] = tuple(d.name for d in FAILSAFE_PARAMS)
 OBL_ACTIONS = {0: ACTION_POSITION, 3: ACTION_RTL, 4: ACTION_LAND, 5: ACTION_HOLD, 7: ACTION_DISARM}
 DLL_ACTIONS = {1: ACTION_HOLD, 2: ACTION_RTL, 3: ACTION_LAND, 6: ACTION_DISARM}
-#: AUTO.LAND's descending reference stays at most this far (m) below the vehicle; a takeoff is complete within
-#: TAKEOFF_DONE_M of its altitude.
-LAND_LEASH_M = 1.0
-TAKEOFF_DONE_M = 0.1
 
 _ZERO3 = (0.0, 0.0, 0.0)
 
@@ -235,9 +227,6 @@ class FlightController:
         self.land = LandDetector()
         self._g = config.model.gravity_mps2
         self._landed_since: int | None = None
-        self._nav_z: float | None = None  # AUTO.TAKEOFF / AUTO.LAND: the moving vertical reference (ENU z)
-        self._nav_target_z = 0.0
-        self._nav_t: int | None = None
         self._att_target: AttitudeTarget | None = None
         self._attitude_offboard = False  # the latest offboard setpoint was SET_ATTITUDE_TARGET
         # Commander outcomes (outcome, command, event) of a tick, applied after the reply.
@@ -509,7 +498,6 @@ class FlightController:
             t_arm = self._t_arm = t
             cascade.reset(meas)
             self._hold = None
-            self._nav_z = None
             self._home = meas.pos
             self.land.reset()
             self._landed_since = None
@@ -553,33 +541,13 @@ class FlightController:
                                             fence=self._fence())
             return sp or hold
         cascade.attitude_override = None
-        mode = cmd.mode
-        task = self.nav_task
-        if task is not None and mode in (MISSION, RTL, LOITER):
-            sp = task.reference(t, meas.pos, meas.att[2])
-            self._mission_io.events(task)
-            return sp
-        if mode != TAKEOFF and mode != LAND:
+        task = self.nav_task  # fc.navigator: the task of the AUTO mode in force (None: hold)
+        if task is None:
             return hold
-        # AUTO.TAKEOFF / AUTO.LAND: a vertical reference moving at the mode's speed above the held x, y.
-        z = self._nav_z
-        last = self._nav_t
-        self._nav_t = t
-        dt = 0.0 if last is None or z is None else (t - last) * 1e-6
-        if z is None:
-            z = meas.pos[2]
-            if mode == TAKEOFF:
-                self._nav_target_z = self._takeoff_target(meas.pos[2])
-        if mode == TAKEOFF:
-            speed = self._p["MPC_TKO_SPEED"]
-            z = ramp_toward(z, self._nav_target_z, speed * dt)
-            vz = 0.0 if z == self._nav_target_z else math.copysign(speed, self._nav_target_z - z)
-        else:
-            speed = self._p["MPC_LAND_SPEED"]
-            z = max(z - speed * dt, meas.pos[2] - LAND_LEASH_M)
-            vz = -speed
-        self._nav_z = z
-        return Setpoint((hold.pos[0], hold.pos[1], z), (0.0, 0.0, vz), yaw_rad=hold.yaw_rad)
+        sp = task.reference(t, meas.pos, meas.att[2])
+        if task.events:
+            self._mission_io.events(task)
+        return sp
 
     def _takeoff_target(self, z_now: float) -> float:
         """NAV_TAKEOFF param7 (altitude AMSL, as PX4; 0 or NaN: not given) or MIS_TAKEOFF_ALT above home."""
@@ -734,10 +702,10 @@ class FlightController:
         if step is not None:
             self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
         # AUTO.TAKEOFF done: at the altitude, hold there.
-        if cmd.mode == TAKEOFF and self._nav_z is not None and self._nav_z == self._nav_target_z \
-                and abs(st.pos[2] - self._nav_target_z) < TAKEOFF_DONE_M:
+        task = self.nav_task
+        if cmd.mode == TAKEOFF and isinstance(task, TakeoffTask) and task.done:
             self._apply(cmd.takeoff_complete(), command=MAV_CMD_DO_SET_MODE)
-            self._hold = Setpoint((st.pos[0], st.pos[1], self._nav_target_z), yaw_rad=self._sp.yaw_rad)
+            self._hold = Setpoint((st.pos[0], st.pos[1], task.target_z), yaw_rad=self._sp.yaw_rad)
         # Landed: disarm after COM_DISARM_LAND (negative: never, as in PX4).
         since = self._landed_since
         delay = p["COM_DISARM_LAND"]
@@ -982,7 +950,6 @@ class FlightController:
         cmd = self.commander
         # Arming: t_arm is the next tick. A mode change: hold where the vehicle is at the next tick.
         self._hold = None
-        self._nav_z = None
         self._mission_io.mode_changed()
         if cmd.offboard and command == MAV_CMD_DO_SET_MODE:
             self.setpoints.restart_references()

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from fc.commander import (
+    LAND,
     LOITER,
     MAV_CMD_DO_SET_MODE,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -23,6 +24,7 @@ from fc.commander import (
     MAV_SEVERITY_WARNING,
     MISSION,
     RTL,
+    TAKEOFF,
 )
 from fc.mission import (
     GLOBAL_FRAMES,
@@ -34,7 +36,7 @@ from fc.mission import (
     Msg,
     item_from_wire,
 )
-from fc.navigator import GotoTask, MissionTask, RtlTask, Task
+from fc.navigator import GotoTask, LandTask, MissionTask, RtlTask, TakeoffTask, Task
 
 if TYPE_CHECKING:
     from fc.app import FlightController
@@ -259,6 +261,10 @@ class MissionLink:
             fc.nav_task = RtlTask(fc._p, fc._home if fc._home is not None else (0.0, 0.0, 0.0))
         elif cmd.mode == LOITER and self._goto is not None:
             fc.nav_task = self._goto
+        elif cmd.mode == TAKEOFF:
+            fc.nav_task = TakeoffTask(fc._p, fc._takeoff_target)
+        elif cmd.mode == LAND:
+            fc.nav_task = LandTask(fc._p)
         self._broadcast([server.mission_current()])
 
     def events(self, task: Task) -> None:

@@ -6,11 +6,12 @@ at each cascade tick (``reference(t_us, pos, yaw) -> Setpoint``) and reports pro
 MISSION_ITEM_REACHED / MISSION_CURRENT and mode changes. Positions are ENU metres in fc's local frame, whose origin
 is the geodetic home (``fc.geo``).
 
-Tasks (``fc.navigator.tasks``): :class:`~fc.navigator.tasks.GotoTask` (AUTO.LOITER at a DO_REPOSITION /
-SET_POSITION_TARGET_GLOBAL_INT target), :class:`~fc.navigator.tasks.MissionTask` (AUTO.MISSION),
+Tasks (``fc.navigator.tasks``): :class:`~fc.navigator.tasks.TakeoffTask` (AUTO.TAKEOFF),
+:class:`~fc.navigator.tasks.LandTask` (AUTO.LAND), :class:`~fc.navigator.tasks.GotoTask` (AUTO.LOITER at a
+DO_REPOSITION target), :class:`~fc.navigator.tasks.MissionTask` (AUTO.MISSION),
 :class:`~fc.navigator.tasks.RtlTask` (AUTO.RTL). The parameters are PX4's names (:data:`NAV_DEFAULTS`).
 """
 
-from fc.navigator.tasks import NAV_DEFAULTS, Event, GotoTask, MissionTask, RtlTask, Task
+from fc.navigator.tasks import NAV_DEFAULTS, Event, GotoTask, LandTask, MissionTask, RtlTask, TakeoffTask, Task
 
-__all__ = ["NAV_DEFAULTS", "Event", "GotoTask", "MissionTask", "RtlTask", "Task"]
+__all__ = ["NAV_DEFAULTS", "Event", "GotoTask", "LandTask", "MissionTask", "RtlTask", "TakeoffTask", "Task"]

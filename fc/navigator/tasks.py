@@ -1,4 +1,5 @@
-"""The navigator's tasks (see ``fc.navigator``). Each: ``enter(t_us, pos, yaw)``, ``reference(t_us, pos, yaw)``
+"""The navigator's tasks (see ``fc.navigator``): AUTO.TAKEOFF, AUTO.LAND, AUTO.LOITER at a goto target,
+AUTO.MISSION, AUTO.RTL. Each: ``enter(t_us, pos, yaw)``, ``reference(t_us, pos, yaw)``
 (the setpoint at that simulated time, velocity and acceleration fed forward), ``events`` (drained by the caller),
 ``descending`` (the land detector's hint) and ``done``.
 
@@ -33,9 +34,11 @@ Vec3 = tuple[float, float, float]
 #: The navigator's parameters: PX4's names; defaults, units and ranges in fc.params (the one table).
 NAV_NAMES = ("MPC_XY_CRUISE", "MPC_ACC_HOR", "MPC_Z_V_AUTO_UP", "MPC_Z_V_AUTO_DN", "MPC_ACC_UP_MAX",
              "MPC_ACC_DOWN_MAX", "NAV_ACC_RAD", "NAV_MC_ALT_RAD", "RTL_RETURN_ALT", "RTL_DESCEND_ALT",
-             "MPC_LAND_SPEED", "MIS_TAKEOFF_ALT")
+             "MPC_LAND_SPEED", "MIS_TAKEOFF_ALT", "MPC_TKO_SPEED")
 NAV_DEFAULTS: dict[str, float] = {d.name: float(d.default) for d in FAILSAFE_PARAMS if d.name in NAV_NAMES}
 LAND_LEASH_M = 1.0
+#: A takeoff is complete within this of its altitude (once its reference got there).
+TAKEOFF_DONE_M = 0.1
 
 
 class Event(NamedTuple):
@@ -95,6 +98,60 @@ class Task:
         z = max(z - speed * dt, pos[2] - LAND_LEASH_M)
         self._land_z, self._land_t = z, t_us
         return Setpoint((xy[0], xy[1], z), (0.0, 0.0, -speed), yaw_rad=self._yaw)
+
+
+class TakeoffTask(Task):
+    """AUTO.TAKEOFF: straight up from where it was entered at ``MPC_TKO_SPEED`` to ``target_z(z_now)`` (the
+    process's rule: NAV_TAKEOFF's altitude or MIS_TAKEOFF_ALT above home); ``done`` once the reference is there
+    and the vehicle within ``TAKEOFF_DONE_M`` of it."""
+
+    def __init__(self, params: Mapping[str, float], target_z: Callable[[float], float]) -> None:
+        super().__init__(params)
+        self._target_fn = target_z
+        self.target_z = 0.0
+        self._z: float | None = None
+        self._t: int | None = None
+        self._xy = (0.0, 0.0)
+
+    def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
+        self._xy, self._z, self._t, self._yaw = (pos[0], pos[1]), pos[2], t_us, yaw
+        self.target_z = self._target_fn(pos[2])
+
+    def reference(self, t_us: int, pos: Vec3, yaw: float) -> Setpoint:
+        if self._z is None or self._t is None:
+            self.enter(t_us, pos, yaw)
+        assert self._z is not None and self._t is not None
+        speed = self.p["MPC_TKO_SPEED"]
+        dt = (t_us - self._t) * 1e-6
+        self._t = t_us
+        step = speed * dt
+        z = min(self.target_z, self._z + step) if self._z < self.target_z else max(self.target_z, self._z - step)
+        self._z = z
+        vz = 0.0 if z == self.target_z else math.copysign(speed, self.target_z - z)
+        if z == self.target_z and abs(pos[2] - self.target_z) < TAKEOFF_DONE_M:
+            self.done = True
+        return Setpoint((self._xy[0], self._xy[1], z), (0.0, 0.0, vz), yaw_rad=self._yaw)
+
+
+class LandTask(Task):
+    """AUTO.LAND: down at ``MPC_LAND_SPEED`` where it was entered, the reference leashed to the vehicle (at most
+    ``LAND_LEASH_M`` below it); the land detector ends it (disarm)."""
+
+    descending = True
+
+    def __init__(self, params: Mapping[str, float]) -> None:
+        super().__init__(params)
+        self._xy: tuple[float, float] | None = None
+
+    def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
+        self._xy, self._yaw = (pos[0], pos[1]), yaw
+        self._land_z, self._land_t = None, None
+
+    def reference(self, t_us: int, pos: Vec3, yaw: float) -> Setpoint:
+        if self._xy is None:
+            self.enter(t_us, pos, yaw)
+        assert self._xy is not None
+        return self._land_sp(t_us, pos, self._xy)
 
 
 class GotoTask(Task):

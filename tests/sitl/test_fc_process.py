@@ -405,10 +405,10 @@ def test_exactly_one_ack_per_command_copy(stack: Stack) -> None:
     for confirmation in range(3):
         gcs.command(ARM, 0.0, confirmation=confirmation)  # disarm while disarmed: accepted, no change
     gcs.command(ARM, 1.0, target=99)  # another system: ignored, no ACK
-    gcs.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, target=0)  # target 0 = any; unsupported
+    gcs.command(mavlink.MAV_CMD_DO_SET_SERVO, target=0)  # target 0 = any; unsupported
     gcs.send(gcs.mav.command_int_encode(1, 1, 0, mavlink.MAV_CMD_DO_REPOSITION, 0, 0, 0, 0, 0, 0, 0, 0, 0))
-    assert gcs.ack(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == mavlink.MAV_RESULT_UNSUPPORTED
-    assert gcs.ack(mavlink.MAV_CMD_DO_REPOSITION).result == mavlink.MAV_RESULT_UNSUPPORTED
+    assert gcs.ack(mavlink.MAV_CMD_DO_SET_SERVO).result == mavlink.MAV_RESULT_UNSUPPORTED
+    assert gcs.ack(mavlink.MAV_CMD_DO_REPOSITION).result == mavlink.MAV_RESULT_DENIED  # not armed
     acks = [m for m in gcs.seen if m.get_type() == "COMMAND_ACK"]
     arm_acks = [m for m in acks if m.command == ARM]
     assert len(arm_acks) == 3
@@ -505,7 +505,7 @@ def test_garbage_on_every_port_does_not_crash_it(stack: Stack) -> None:
     assert plant.exchange(4000).t_us == 4000
     gcs.statustext("non-finite")  # the NaN setpoint was refused
     gcs.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
-    assert gcs.ack(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == mavlink.MAV_RESULT_UNSUPPORTED
+    assert gcs.ack(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == mavlink.MAV_RESULT_DENIED  # not armed
     stack.api.command(mavlink.MAV_CMD_NAV_LAND)
     assert stack.api.ack(mavlink.MAV_CMD_NAV_LAND).result == mavlink.MAV_RESULT_DENIED  # not armed
     assert stack.proc.poll() is None

@@ -199,3 +199,26 @@ def test_battery_drains_with_thrust_and_sags_with_current() -> None:
     assert b.level == CRITICAL
     # Critical at 7 % left: 93 % of 100 mAh at 9.5 A from t = 0, 35.2 s (to the 0.1 s step).
     assert t * 1e-6 == pytest.approx(0.93 * 100.0 * 3.6 / 9.5, abs=0.11)
+
+
+def test_takeoff_ramps_at_its_speed_and_is_done_at_its_altitude() -> None:
+    from fc.navigator import TakeoffTask
+
+    task = TakeoffTask(dict(NAV_DEFAULTS, MPC_TKO_SPEED=1.5), lambda z_now: z_now + 3.0)
+    sim = Sim(task, pos=(1.0, 2.0, 0.5))
+    sim.run(lambda: task.done)
+    assert task.target_z == 3.5 and sim.pos == pytest.approx((1.0, 2.0, 3.5))
+    assert (sim.t - 1_000_000) * 1e-6 == pytest.approx(3.0 / 1.5, abs=0.02)  # 3 m at MPC_TKO_SPEED
+    assert {sp.vel[2] for _, sp in sim.track[:-1]} == {1.5}
+
+
+def test_land_descends_at_its_speed_leashed_to_the_vehicle() -> None:
+    from fc.navigator import LandTask
+
+    task = LandTask(NAV_DEFAULTS)
+    task.enter(0, (1.0, 1.0, 3.0), 0.0)
+    sp = None
+    for k in range(1, 301):  # 3 s; the vehicle does not move (blocked): the reference stops 1 m below it
+        sp = task.reference(k * DT_US, (1.0, 1.0, 3.0), 0.0)
+    assert sp is not None and sp.pos == pytest.approx((1.0, 1.0, 2.0)) and sp.vel[2] == -NAV_DEFAULTS["MPC_LAND_SPEED"]
+    assert task.descending
