@@ -31,6 +31,12 @@ def _triple(*, le: float, ge: float | None = None, gt: float | None = None, unit
                  _real(le=le, ge=ge, gt=gt, unit=unit)]
 
 
+def _six(*, le: float, ge: float | None = None, gt: float | None = None, unit: str = "") -> Any:
+    """One value per channel: x, y, z, roll, pitch, yaw."""
+    r = _real(le=le, ge=ge, gt=gt, unit=unit)
+    return tuple[r, r, r, r, r, r]
+
+
 Rate = Annotated[int, Strict(), Field(ge=1, le=100_000, description="Hz; must divide 1e6")]
 
 
@@ -85,6 +91,21 @@ class ObserverConfig:
                         _real(ge=0, le=2), _real(ge=0, le=2), _real(ge=0, le=2)] = (1.0,) * 6
     output: Literal["position", "filtered_velocity"] = "position"
     tau_s: _real(gt=0, le=10, unit="s") = 0.02
+    # Per channel (x, y, z, roll, pitch, yaw): the options for noisy measurements (fc.estimation.eso, docs).
+    bandwidth_radps: _six(ge=0, le=1e4, unit="rad/s (0: Han's fal ESO with beta, alpha; > 0: linear ESO, "
+                          "beta = 3w, 3w^2, w^3)") = (0.0,) * 6
+    delta_per_channel: _six(ge=0, le=100, unit="channel's output unit (0: observer.delta)") = (0.0,) * 6
+    prefilter_tau_s: _six(ge=0, le=1, unit="s (0: off)") = (0.0,) * 6
+
+    def channel_gains(self, channel: int) -> tuple[tuple[float, float, float], tuple[float, float, float], float]:
+        """``(beta, alpha, delta)`` the observer of ``channel`` (0..5) runs with, options applied."""
+        from fc.estimation.eso import linear_gains
+
+        w = self.bandwidth_radps[channel]
+        delta = self.delta_per_channel[channel] or self.delta
+        if w > 0.0:
+            return linear_gains(w), (1.0, 1.0, 1.0), delta
+        return self.beta, self.alpha, delta
 
 
 @dataclass(frozen=True, config=_CFG)

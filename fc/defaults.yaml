@@ -21,6 +21,10 @@ observer:                    # the six ESOs (Table 3, Han's fal)
   compensation: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # k_i of Eq. 19-20 (x, y, z, roll, pitch, yaw)
   output: position           # or filtered_velocity (Eq. 22, tau_s): needs observer_hz >= ~5000 with these betas
   tau_s: 0.02
+  # Per channel [x, y, z, roll, pitch, yaw]; zeros keep the paper's observer (docs/observer.md):
+  bandwidth_radps: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # > 0: linear ESO, beta = 3w, 3w^2, w^3 (Gao 2003)
+  delta_per_channel: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0] # fal's linear zone per channel (0: delta above)
+  prefilter_tau_s: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # first-order prefilter on y (0: off)
 limits:
   thrust_max_mps2: 39.2      # u_M of U1: 4 g
   angular_accel_max_radps2: [1000.0, 1000.0, 1000.0]

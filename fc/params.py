@@ -18,7 +18,8 @@ group     parameters (config path)
 ``ATT_``  ``ATT_KP_R/P/Y``, ``ATT_KD_R/P/Y`` (roll, pitch, yaw), ``ATT_FF`` (INT32 0/1: rate feed-forward)
 ``ESO_``  ``ESO_EN`` (INT32 0/1), ``ESO_B1..B3`` (beta), ``ESO_A1..A3`` (alpha), ``ESO_DELTA``,
           ``ESO_K_X/Y/Z/R/P/YAW`` (compensation k_i of the six channels), ``ESO_OUT`` (INT32 enum: 0 position,
-          1 filtered_velocity), ``ESO_TAU``
+          1 filtered_velocity), ``ESO_TAU``; per channel: ``ESO_W_X/Y/Z/R/P/YAW`` (linear-ESO bandwidth,
+          0 = Han's), ``ESO_DLT_X..YAW`` (fal delta, 0 = ESO_DELTA), ``ESO_PF_X..YAW`` (prefilter tau, 0 = off)
 ``LIM_``  ``LIM_THR_MAX``, ``LIM_ACC_R/P/Y``, ``LIM_TILT``
 ``RATE_`` ``RATE_POS``, ``RATE_ATT``, ``RATE_ESO`` (INT32 Hz; must divide 1e6)
 ========  ===================================================================================================
@@ -204,6 +205,12 @@ _NAMES: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
                               "disturbance compensation gain k_i", (*_XYZ, *_RPY)),
     "observer.output": (("ESO_OUT",), "ESO output fed back", ()),
     "observer.tau_s": (("ESO_TAU",), "ESO filtered-velocity time constant", ()),
+    "observer.bandwidth_radps": (("ESO_W_X", "ESO_W_Y", "ESO_W_Z", "ESO_W_R", "ESO_W_P", "ESO_W_YAW"),
+                                 "linear ESO bandwidth (0 = Han's fal ESO)", (*_XYZ, *_RPY)),
+    "observer.delta_per_channel": (("ESO_DLT_X", "ESO_DLT_Y", "ESO_DLT_Z", "ESO_DLT_R", "ESO_DLT_P",
+                                    "ESO_DLT_YAW"), "ESO fal linear zone delta (0 = ESO_DELTA)", (*_XYZ, *_RPY)),
+    "observer.prefilter_tau_s": (("ESO_PF_X", "ESO_PF_Y", "ESO_PF_Z", "ESO_PF_R", "ESO_PF_P", "ESO_PF_YAW"),
+                                 "ESO prefilter time constant on y (0 = off)", (*_XYZ, *_RPY)),
     "limits.thrust_max_mps2": (("LIM_THR_MAX",), "thrust bound u_M of U1", ()),
     "limits.angular_accel_max_radps2": (("LIM_ACC_R", "LIM_ACC_P", "LIM_ACC_Y"), "angular acceleration bound u_M",
                                         _RPY),

@@ -24,7 +24,7 @@ import numpy as np
 from fc.config import FcConfig
 from fc.control import kernel as k
 from fc.control.attitude import wrap_pi
-from fc.estimation.eso import Eso, EsoGains
+from fc.estimation.eso import Eso, EsoGains, prefilter_gain
 from fc.scheduler import Divider
 
 Vec3 = tuple[float, float, float]
@@ -79,11 +79,14 @@ class Cascade:
         self.config = config
         model, obs = config.model, config.observer
         damping = model.damping_per_s()
-        gains = EsoGains(beta1=obs.beta[0], beta2=obs.beta[1], beta3=obs.beta[2], alpha1=obs.alpha[0],
-                         alpha2=obs.alpha[1], alpha3=obs.alpha[2], delta=obs.delta, output=obs.output,
-                         tau_s=obs.tau_s)
-        reference = Eso(gains)  # validates the output kind; its fal slopes are the kernel's
         rates = config.rates
+        dt_obs = 1.0 / rates.observer_hz
+        channels = []
+        for c in range(6):
+            beta, alpha, delta = obs.channel_gains(c)
+            gains = EsoGains(beta1=beta[0], beta2=beta[1], beta3=beta[2], alpha1=alpha[0], alpha2=alpha[1],
+                             alpha3=alpha[2], delta=delta, output=obs.output, tau_s=obs.tau_s)
+            channels.append((beta, alpha, delta, Eso(gains).fal_slopes))  # Eso validates; its slopes are ours
         p = self._p
         p[k.P_KP_POS:k.P_KP_POS + 3] = config.position.kp
         p[k.P_KD_POS:k.P_KD_POS + 3] = config.position.kd
@@ -100,10 +103,13 @@ class Cascade:
         p[k.P_FEEDFORWARD] = float(config.attitude.feedforward)
         p[k.P_ESO_ON] = float(obs.enabled)
         p[k.P_FILTERED] = float(obs.output == "filtered_velocity")
-        p[k.P_BETA:k.P_BETA + 3] = obs.beta
-        p[k.P_ALPHA:k.P_ALPHA + 3] = obs.alpha
-        p[k.P_DELTA] = obs.delta
-        p[k.P_FAL_SLOPE:k.P_FAL_SLOPE + 3] = reference.fal_slopes
+        for c, (beta, alpha, delta, slopes) in enumerate(channels):
+            p[k.P_BETA + 3 * c:k.P_BETA + 3 * c + 3] = beta
+            p[k.P_ALPHA + 3 * c:k.P_ALPHA + 3 * c + 3] = alpha
+            p[k.P_DELTA + c] = delta
+            p[k.P_FAL_SLOPE + 3 * c:k.P_FAL_SLOPE + 3 * c + 3] = slopes
+            tau = obs.prefilter_tau_s[c]
+            p[k.P_PF_GAIN + c] = prefilter_gain(tau, dt_obs) if tau > 0.0 else 0.0
         p[k.P_TAU] = obs.tau_s
         self._filtered = obs.output == "filtered_velocity"
         self.pos_div = Divider(rates.position_hz)
@@ -179,6 +185,7 @@ class Cascade:
         s[k.S_Z2:k.S_Z2 + 6] = rates
         s[k.S_Z3:k.S_Z3 + 6] = 0.0
         s[k.S_LPF:k.S_LPF + 6] = rates
+        s[k.S_PF:k.S_PF + 6] = s[k.S_Z1:k.S_Z1 + 6]  # prefilters start at the output the observers start at
 
     def next_tick_us(self) -> int:
         """The earliest time at which some loop is due (0 before the first tick): callers may skip until then."""

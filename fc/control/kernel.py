@@ -44,7 +44,8 @@ S_ATT_REF = 27  # 3: phi_d, theta_d, psi_d (rad)
 S_RATE_REF = 30  # 2: phi_d, theta_d rate feed-forward (rad/s)
 S_CTRL = 32  # 4: u_clip / u_M
 S_LPF = 36  # 6: low-passed velocities (filtered_velocity output)
-S_SIZE = 42
+S_PF = 42  # 6: the prefiltered observer outputs y_f (channels whose prefilter is on)
+S_SIZE = 48
 
 # ---- parameter layout (p) --------------------------------------------------------------------------------
 P_KP_POS = 0  # 3
@@ -62,12 +63,14 @@ P_LPF_GAIN = 32
 P_FEEDFORWARD = 33  # 0/1
 P_ESO_ON = 34  # 0/1: the loops use the observers' z2 (else the measured rates)
 P_FILTERED = 35  # 0/1: observer output is the low-passed velocity (Eq. 22)
-P_BETA = 36  # 3
-P_ALPHA = 39  # 3
-P_DELTA = 42
-P_FAL_SLOPE = 43  # 3: delta**(alpha_i - 1)
-P_TAU = 46
-P_SIZE = 47
+# Observer settings per channel c (0..5: x, y, z, roll, pitch, yaw), options applied (ObserverConfig.channel_gains)
+P_BETA = 36  # 18: beta_j of channel c at P_BETA + 3 c + j
+P_ALPHA = 54  # 18: alpha_j, same layout
+P_DELTA = 72  # 6: fal's linear zone per channel
+P_FAL_SLOPE = 78  # 18: delta_c**(alpha_j - 1), same layout as beta
+P_TAU = 96
+P_PF_GAIN = 97  # 6: prefilter gain 1 - exp(-dt/tau) per channel; 0 = no prefilter
+P_SIZE = 103
 
 POS_DUE = 1
 ATT_DUE = 2
@@ -155,10 +158,18 @@ def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None
         outputs = (meas[0], meas[1], meas[2], phi, theta, psi)
     dt = p[P_DT_OBS]
     for i in range(6):
+        y = outputs[i]
+        gain = p[P_PF_GAIN + i]
+        if gain != 0.0:
+            y = eso.prefilter_step(s[S_PF + i], y, gain)
+            s[S_PF + i] = y
+        j = P_BETA + 3 * i
+        a = P_ALPHA + 3 * i
+        f = P_FAL_SLOPE + 3 * i
         z1, z2, z3, _ = eso.eso_step(
-            s[S_Z1 + i], s[S_Z2 + i], s[S_Z3 + i], outputs[i], known[i], dt,
-            p[P_BETA], p[P_BETA + 1], p[P_BETA + 2], p[P_ALPHA], p[P_ALPHA + 1], p[P_ALPHA + 2], p[P_DELTA],
-            p[P_FAL_SLOPE], p[P_FAL_SLOPE + 1], p[P_FAL_SLOPE + 2], p[P_DAMPING + i], p[P_TAU], filtered,
+            s[S_Z1 + i], s[S_Z2 + i], s[S_Z3 + i], y, known[i], dt,
+            p[j], p[j + 1], p[j + 2], p[a], p[a + 1], p[a + 2], p[P_DELTA + i],
+            p[f], p[f + 1], p[f + 2], p[P_DAMPING + i], p[P_TAU], filtered,
         )
         s[S_Z1 + i] = z1
         s[S_Z2 + i] = z2
@@ -166,7 +177,7 @@ def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None
 
 
 for _fn in (position.position_pd_core, position.invert_core, attitude.attitude_pd_core, attitude.clip,
-            eso.eso_step, frames.wrap_pi, _observe):
+            eso.eso_step, eso.prefilter_step, frames.wrap_pi, _observe):
     register_jitable(_fn)  # plain Python when called from Python; compiled into ``tick``
 
 #: ``cascade_tick`` compiled (the first call compiles, or loads numba's on-disk cache). numba keys that cache
@@ -202,7 +213,8 @@ def _probe(fn: Callable[..., tuple[float, ...]]) -> tuple[tuple[float, ...], np.
     p = np.linspace(0.5, 2.0, P_SIZE)
     p[P_FEEDFORWARD] = p[P_ESO_ON] = 1.0
     p[P_FILTERED] = 0.0
-    p[P_DELTA] = 0.01
+    p[P_DELTA:P_DELTA + 6] = 0.01
+    p[P_PF_GAIN:P_PF_GAIN + 3] = 0.0  # prefilter off on three channels, on (gains 1.9..2) on the others
     meas = np.linspace(-0.3, 0.4, 12)
     sp = np.linspace(0.2, -0.5, 11)
     fn(s, p, POS_DUE | ATT_DUE | OBS_DUE | OVERRIDE, 9.0, 0.1, -0.1, meas, sp)

@@ -12,6 +12,19 @@ commands, ``c`` the model's linear damping in 1/s, ``d`` everything else), the t
 
 discretised with forward Euler at the observer rate (Han's discrete form: the estimate used at tick k is the one
 propagated from tick k-1; ``step`` folds in ``y_k`` and the command held over the next interval).
+
+Options for noisy measurements (each per channel in ``fc.config.ObserverConfig``; docs/observer.md):
+
+- **Linear ESO, bandwidth parameterised** (Gao, "Scaling and bandwidth-parameterization based controller
+  tuning", ACC 2003): ``alpha = (1, 1, 1)`` and ``beta = (3 w, 3 w^2, w^3)`` (:func:`linear_gains`), which puts
+  the three poles of the observer's error dynamics at ``-w``: one number trades estimation speed for noise.
+- **fal's linear-zone width delta**: inside ``|e| <= delta`` fal is linear with slope ``delta**(alpha-1)``, so
+  for errors of the size of the measurement noise Han's ESO is a linear ESO with gains
+  ``beta_i delta**(alpha_i-1)`` (Table 3 with delta = 0.01: 100, 9500, 2.1e5). A wider delta lowers that gain.
+- **First-order prefilter on y** (:func:`prefilter_gain`): ``y_f += a (y - y_f)``, ``a = 1 - exp(-dt/tau)``,
+  the discrete first-order low-pass that Han ("From PID to active disturbance rejection control", IEEE TIE
+  56(3), 2009, Sec. III) places before the observer as the noise-filtering stage of ADRC (there a tracking
+  differentiator; its linear approximation is this filter). The observer then sees ``y`` delayed by about tau.
 """
 
 from __future__ import annotations
@@ -25,6 +38,22 @@ def fal(e: float, alpha: float, delta: float) -> float:
     if abs(e) <= delta:
         return e / delta ** (1.0 - alpha)
     return math.copysign(abs(e) ** alpha, e)
+
+
+def linear_gains(bandwidth_radps: float) -> tuple[float, float, float]:
+    """Gao's bandwidth parameterisation: ``(3 w, 3 w^2, w^3)``, all three observer poles at ``-w``."""
+    w = bandwidth_radps
+    return 3.0 * w, 3.0 * w * w, w * w * w
+
+
+def prefilter_gain(tau_s: float, dt: float) -> float:
+    """The first-order prefilter's gain per step, ``1 - exp(-dt / tau)`` (exact discretisation of 1/(tau s + 1))."""
+    return 1.0 - math.exp(-dt / tau_s)
+
+
+def prefilter_step(y_f: float, y: float, gain: float) -> float:
+    """One step of the prefilter: ``y_f + gain (y - y_f)``."""
+    return y_f + gain * (y - y_f)
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,12 +70,19 @@ class EsoGains:
     damping_per_s: float = 0.0
     output: str = "position"
     tau_s: float = 0.02
+    prefilter_tau_s: float = 0.0  # first-order prefilter on y (s); 0 = off
+
+    @classmethod
+    def linear(cls, bandwidth_radps: float, **kwargs: float | str) -> EsoGains:
+        """The linear ESO of bandwidth ``w`` (Gao 2003): ``beta = (3 w, 3 w^2, w^3)``, ``alpha = (1, 1, 1)``."""
+        b1, b2, b3 = linear_gains(bandwidth_radps)
+        return cls(beta1=b1, beta2=b2, beta3=b3, alpha1=1.0, alpha2=1.0, alpha3=1.0, **kwargs)  # type: ignore[arg-type]
 
 
 class Eso:
     """One channel's observer. ``z1, z2, z3`` are public state; ``reset`` starts them at a measured state."""
 
-    __slots__ = ("_filtered", "_k1", "_k2", "_k3", "e", "gains", "z1", "z2", "z3")
+    __slots__ = ("_filtered", "_k1", "_k2", "_k3", "e", "gains", "y_f", "z1", "z2", "z3")
 
     def __init__(self, gains: EsoGains) -> None:
         if gains.output not in ("position", "filtered_velocity"):
@@ -66,6 +102,7 @@ class Eso:
         self.z2 = rate
         self.z3 = disturbance
         self.e = 0.0
+        self.y_f = self.z1  # the prefilter starts at the output the observer starts at
 
     @property
     def fal_slopes(self) -> tuple[float, float, float]:
@@ -75,6 +112,9 @@ class Eso:
     def step(self, y: float, a_known: float, dt: float) -> None:
         """Fold in the output ``y`` measured now and propagate over ``dt`` s with the known input ``a_known``."""
         g = self.gains
+        if g.prefilter_tau_s > 0.0:
+            self.y_f = prefilter_step(self.y_f, y, prefilter_gain(g.prefilter_tau_s, dt))
+            y = self.y_f
         self.z1, self.z2, self.z3, self.e = eso_step(
             self.z1, self.z2, self.z3, y, a_known, dt, g.beta1, g.beta2, g.beta3, g.alpha1, g.alpha2, g.alpha3,
             g.delta, self._k1, self._k2, self._k3, g.damping_per_s, g.tau_s, self._filtered,

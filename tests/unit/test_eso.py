@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
-from fc.estimation.eso import Eso, EsoGains, fal
+from fc.estimation.eso import Eso, EsoGains, fal, linear_gains, prefilter_gain
 
 
 def test_fal_is_odd_continuous_and_linear_inside_delta() -> None:
@@ -72,3 +73,86 @@ def test_filtered_velocity_output_estimates_the_disturbance_too() -> None:
     assert eso.z2 == pytest.approx(v, abs=1e-3)
     with pytest.raises(ValueError, match="output"):
         Eso(EsoGains(output="bogus"))
+
+
+# ---- the options for noisy measurements (per channel in ObserverConfig) -----------------------------------------
+def _disturbance_step(gains: EsoGains, *, seconds: float, dt: float, d: float = 2.0) -> list[tuple[float, float]]:
+    """x'' = d (a constant from t = 0), measured exactly; the ESO's z3 at each step."""
+    eso = Eso(gains)
+    eso.reset(y=0.0, rate=0.0)
+    x = v = 0.0
+    out = []
+    for k in range(round(seconds / dt)):
+        eso.step(x, 0.0, dt)
+        x += dt * v + 0.5 * dt * dt * d  # exact for a constant acceleration
+        v += dt * d
+        out.append(((k + 1) * dt, eso.z3))
+    return out
+
+
+def test_linear_gains_put_the_three_error_poles_at_minus_w() -> None:
+    w = 30.0
+    b1, b2, b3 = linear_gains(w)
+    assert (b1, b2, b3) == (90.0, 2700.0, 27000.0)
+    error_dynamics = np.array([[-b1, 1.0, 0.0], [-b2, 0.0, 1.0], [-b3, 0.0, 0.0]])  # A - L C of the ESO
+    poles = np.linalg.eigvals(error_dynamics)
+    assert np.allclose(poles, -w, atol=0.05 * w)  # a triple root: eigvals resolve it to ~1e-5 relative
+    assert np.allclose(np.poly(error_dynamics), np.poly([-w, -w, -w]), rtol=1e-12)
+
+
+def test_linear_eso_step_response_is_the_analytic_triple_pole_response() -> None:
+    """z3 after a disturbance step D: Z3/D = w^3 / (s (s + w)^3), i.e. D (1 - e^-wt (1 + wt + (wt)^2 / 2))."""
+    w, d, dt = 20.0, 2.0, 1e-4
+    run = _disturbance_step(EsoGains.linear(w), seconds=0.6, dt=dt, d=d)
+    worst = 0.0
+    for t, z3 in run:
+        wt = w * t
+        expected = d * (1.0 - math.exp(-wt) * (1.0 + wt + 0.5 * wt * wt))
+        worst = max(worst, abs(z3 - expected))
+    assert worst < 0.01 * d  # forward Euler at 10 kHz against the continuous answer
+    t63 = next(t for t, z3 in run if z3 >= 0.5 * d)
+    assert t63 == pytest.approx(2.674 / w, rel=0.02)  # the median of a Gamma(3, 1/w): 2.674 / w
+
+
+def test_inside_delta_han_eso_is_the_linear_eso_with_gains_beta_delta_to_alpha_minus_one() -> None:
+    delta = 0.5  # wide enough that every error of this run stays inside
+    han = Eso(EsoGains(delta=delta))
+    b = han.gains
+    slopes = han.fal_slopes
+    assert slopes == pytest.approx((delta ** (b.alpha1 - 1), delta ** (b.alpha2 - 1), delta ** (b.alpha3 - 1)))
+    lin = Eso(EsoGains(beta1=b.beta1 * slopes[0], beta2=b.beta2 * slopes[1], beta3=b.beta3 * slopes[2],
+                       alpha1=1.0, alpha2=1.0, alpha3=1.0))
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        y, a = float(rng.normal(scale=0.01)), float(rng.normal())
+        han.step(y, a, 0.002)
+        lin.step(y, a, 0.002)
+        assert abs(han.e) <= delta
+        assert (han.z1, han.z2, han.z3) == pytest.approx((lin.z1, lin.z2, lin.z3), rel=1e-9, abs=1e-12)
+
+
+def test_prefilter_is_the_exact_first_order_lag_of_y() -> None:
+    tau, dt = 0.01, 0.002
+    eso = Eso(EsoGains.linear(10.0, prefilter_tau_s=tau))
+    eso.reset(y=0.0)
+    for n in range(1, 30):
+        eso.step(1.0, 0.0, dt)  # a unit step in y
+        assert eso.y_f == pytest.approx(1.0 - math.exp(-n * dt / tau), rel=1e-12)
+    assert prefilter_gain(tau, dt) == pytest.approx(1.0 - math.exp(-0.2))
+
+
+def test_prefilter_cuts_white_measurement_noise_in_the_disturbance_estimate() -> None:
+    """The point of the option: with 5 mm white noise on y at 500 Hz, a 10 ms prefilter lowers the spread of z3
+    of a 60 rad/s linear ESO to about half (0.53 measured; the filter's corner, 100 rad/s, sits near w)."""
+    def spread(tau: float) -> float:
+        eso = Eso(EsoGains.linear(60.0, prefilter_tau_s=tau))
+        eso.reset(y=0.0)
+        rng = np.random.default_rng(9)
+        z3 = []
+        for _ in range(5000):
+            eso.step(float(rng.normal(scale=0.005)), 0.0, 0.002)
+            z3.append(eso.z3)
+        return float(np.std(z3[1000:]))
+
+    ratio = spread(0.01) / spread(0.0)
+    assert 0.4 < ratio < 0.65

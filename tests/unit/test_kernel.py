@@ -94,3 +94,65 @@ def test_warm_up_accepts_the_current_kernel() -> None:
     k._verified = False
     k.warm_up()
     assert k._verified
+
+
+OPTIONS = {"observer": {"bandwidth_radps": [30.0, 30.0, 20.0, 0.0, 60.0, 0.0],
+                        "delta_per_channel": [0.0, 0.0, 0.0, 0.05, 0.0, 0.02],
+                        "prefilter_tau_s": [0.005, 0.0, 0.01, 0.002, 0.0, 0.0]}}
+
+
+def test_compiled_tick_equals_its_python_source_with_the_per_channel_observer_options() -> None:
+    p = _params(OPTIONS)
+    rng = np.random.default_rng(12)
+    s_jit, s_py = np.zeros(k.S_SIZE), np.zeros(k.S_SIZE)
+    for n in range(400):
+        flags = int(rng.integers(1, 16))
+        ov = tuple(rng.normal(size=3))
+        meas, sp = rng.normal(size=12) * 0.5, rng.normal(size=11)
+        assert k.tick(s_jit, p, flags, *ov, meas, sp) == k.cascade_tick(s_py, p, flags, *ov, meas, sp), n
+        assert np.array_equal(s_jit, s_py), n
+
+
+def test_kernel_observers_follow_reference_esos_with_per_channel_options() -> None:
+    """Per channel: the linear ESO's beta = 3w, 3w^2, w^3, its own delta and prefilter, as ``Eso`` has them."""
+    config = load_config(None, overrides=OPTIONS)
+    obs = config.observer
+    damping = config.model.damping_per_s()
+    assert obs.channel_gains(0) == ((90.0, 2700.0, 27000.0), (1.0, 1.0, 1.0), 0.01)
+    assert obs.channel_gains(3) == ((100.0, 950.0, 6800.0), (1.0, 0.5, 0.25), 0.05)
+    refs = []
+    for i in range(6):
+        beta, alpha, delta = obs.channel_gains(i)
+        refs.append(Eso(EsoGains(beta1=beta[0], beta2=beta[1], beta3=beta[2], alpha1=alpha[0], alpha2=alpha[1],
+                                 alpha3=alpha[2], delta=delta, damping_per_s=damping[i],
+                                 prefilter_tau_s=obs.prefilter_tau_s[i])))
+    cascade = Cascade(config)
+    meas0 = Measurement((0.1, -0.2, 0.3), (0.0, 0.0, 0.0), (0.01, -0.02, 0.0), (0.0, 0.0, 0.0))
+    cascade.reset(meas0)
+    for i, ref in enumerate(refs):
+        ref.reset(y=(*meas0.pos, *meas0.att)[i])
+    s, p = cascade._s, cascade._p
+    rng = np.random.default_rng(4)
+    dt = 1.0 / config.rates.observer_hz
+    for _ in range(300):
+        meas = rng.normal(size=12) * 0.05
+        meas[8] = 0.0
+        k.tick(s, p, ALL, 0.0, 0.0, 0.0, meas, rng.normal(size=11))
+        u = s[k.S_U_CLIP:k.S_U_CLIP + 4]
+        phi, theta = meas[6], meas[7]
+        known = (u[0] * np.cos(phi) * np.sin(theta), -u[0] * np.sin(phi),
+                 u[0] * np.cos(phi) * np.cos(theta) - config.model.gravity_mps2, u[1], u[2], u[3])
+        outputs = (meas[0], meas[1], meas[2], phi, theta, 0.0)
+        for i, ref in enumerate(refs):
+            ref.step(float(outputs[i]), float(known[i]), dt)
+            assert (s[k.S_Z1 + i], s[k.S_Z2 + i], s[k.S_Z3 + i]) == pytest.approx((ref.z1, ref.z2, ref.z3),
+                                                                                   rel=1e-9, abs=1e-9)
+
+
+def test_paper_default_parameters_are_the_shared_table3_gains_on_every_channel() -> None:
+    """Zeros in the per-channel options keep the paper's observer: same beta, alpha, delta on all six, no prefilter."""
+    p = _params()
+    assert np.array_equal(p[k.P_BETA:k.P_BETA + 18], np.tile([100.0, 950.0, 6800.0], 6))
+    assert np.array_equal(p[k.P_ALPHA:k.P_ALPHA + 18], np.tile([1.0, 0.5, 0.25], 6))
+    assert np.array_equal(p[k.P_DELTA:k.P_DELTA + 6], np.full(6, 0.01))
+    assert not p[k.P_PF_GAIN:k.P_PF_GAIN + 6].any()

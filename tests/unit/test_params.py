@@ -59,7 +59,7 @@ def _yaml_default(path: str) -> Any:
 def test_every_config_leaf_has_exactly_one_parameter() -> None:
     assert UNNAMED == ()
     assert sorted(d.path for d in CONFIG_PARAMS) == sorted(_schema_leaves())
-    assert len(CONFIG_PARAMS) == 49
+    assert len(CONFIG_PARAMS) == 67
 
 
 def test_names_are_short_unique_ascii_upper_case() -> None:
@@ -96,6 +96,24 @@ def test_types_ranges_and_units_come_from_the_schema() -> None:
     assert all(d.name in listing for d in ALL_PARAMS) and "(0, 1000]" in listing
     for d in ALL_PARAMS:
         assert d.description and d.min <= d.default <= d.max, d.name
+
+
+def test_per_channel_observer_options_are_parameters_with_range_and_unit() -> None:
+    by = {d.name: d for d in ALL_PARAMS}
+    assert by["ESO_W_YAW"].path == "observer.bandwidth_radps[5]" and by["ESO_W_YAW"].unit.startswith("rad/s")
+    assert (by["ESO_W_X"].min, by["ESO_W_X"].max, by["ESO_W_X"].default) == (0, 1e4, 0.0)
+    assert by["ESO_DLT_R"].path == "observer.delta_per_channel[3]" and by["ESO_DLT_R"].max == 100
+    assert by["ESO_PF_Z"].path == "observer.prefilter_tau_s[2]" and by["ESO_PF_Z"].unit.startswith("s")
+    assert by["ESO_PF_Z"].max == 1
+    store = ParamStore()
+    assert store.set("ESO_W_Z", 25.0) == (True, "")
+    assert store.set("ESO_PF_P", 0.004) == (True, "")
+    assert store.set("ESO_DLT_YAW", 0.05) == (True, "")
+    assert store.set("ESO_PF_X", 2.0) == (False, "ESO_PF_X 2: out of range [0, 1]")
+    obs = store.to_config().observer
+    assert obs.channel_gains(2) == ((75.0, 1875.0, 15625.0), (1.0, 1.0, 1.0), 0.01)
+    assert obs.channel_gains(5) == ((100.0, 950.0, 6800.0), (1.0, 0.5, 0.25), 0.05)
+    assert obs.prefilter_tau_s == (0.0, 0.0, 0.0, 0.0, 0.004, 0.0)
 
 
 def test_failsafe_block() -> None:
