@@ -6,6 +6,8 @@
 - ``sitl up [--instances N] [--speed S]``: start simlink + fc, print the ports, stop on Ctrl-C.
 - ``sitl log --url udpin:0.0.0.0:14550 --out gcs.mcap``: record every MAVLink message received.
 - ``sitl report DIR... --out results/``: logs of flights -> the same metrics, report and figures.
+- ``sitl analyze [--config F] [--world W] [--controller C] [--case N]``: per channel, the paper's circle
+  criterion and the loop linearised at hover with the world's lags and delays (poles, margins, noise gain).
 """
 
 from __future__ import annotations
@@ -56,6 +58,31 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _analyze(args: argparse.Namespace) -> int:
+    import json
+
+    from gcs_scripts.analyze import format_table, load_world, run_analyze, to_json
+
+    try:
+        runs = run_analyze(config_file=args.config, world=args.world, controller=args.controller,
+                           cases=tuple(args.case or ()), cases_file=args.cases, e_max=args.e_max)
+        world = load_world(args.world)
+    except (KeyError, ValueError) as exc:
+        print(f"sitl analyze: {exc.args[0] if exc.args else exc}", file=sys.stderr)
+        return 2
+    document = {}
+    unstable = 0
+    for case, ctrl, results in runs:
+        print(format_table(results, title=f"## {case} / {ctrl} in world {world.name!r}"))
+        print()
+        unstable += sum(not r.stable for r in results)
+        document.setdefault(case, {})[ctrl] = to_json(results, world)
+    if args.json:
+        Path(args.json).write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
+    print(f"{unstable} unstable channel loop(s)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="sitl", description="Quadrotor PD+ESO SITL stack")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -86,6 +113,17 @@ def main(argv: list[str] | None = None) -> int:
     report.add_argument("--cases")
     report.add_argument("--sim-config")
     report.set_defaults(func=_report)
+    analyze = sub.add_parser("analyze", help="circle criterion, poles, margins and noise gain per channel")
+    analyze.add_argument("--config", help="flight-controller YAML over fc/defaults.yaml")
+    analyze.add_argument("--world", default="ideal", help="ideal (default), realistic, or a YAML file")
+    analyze.add_argument("--controller", help="a named controller of the case book (default: all)")
+    analyze.add_argument("--case", action="append", help="a case whose gains to use (repeatable; default: one "
+                         "case per gain set)")
+    analyze.add_argument("--cases", help="cases YAML over gcs_scripts/cases.yaml")
+    analyze.add_argument("--e-max", type=float, default=1.0, help="error range (m, rad) the circle criterion's "
+                         "sector covers (default 1)")
+    analyze.add_argument("--json", help="also write the results as JSON here")
+    analyze.set_defaults(func=_analyze)
     args = parser.parse_args(argv)
     try:
         return args.func(args)
