@@ -297,7 +297,8 @@ def analyze_channel(config: FcConfig, world: LoopWorld, channel: int, *, e_max: 
     ss_closed = ct.ss(closed)
     t_nu = ct.ss(ss_closed.A, ss_closed.B[:, [0]], ss_closed.C[[0], :], ss_closed.D[[0], [0]])
     fs = float(config.rates.observer_hz)
-    w = np.linspace(0.0, math.pi * fs, 20001)[1:]
+    nyquist = math.pi * fs
+    w = np.unique(np.concatenate([np.geomspace(1e-2, nyquist, 6000), np.linspace(0.0, nyquist, 4001)[1:]]))
     mag = np.abs(t_nu(1j * w)).ravel() if stable else np.full(w.shape, math.inf)
     # discrete white noise of variance s^2 at fs has the flat two-sided PSD s^2 / fs over |f| < fs / 2
     rms_gain = float(math.sqrt(2.0 / fs * np.trapezoid(mag**2, w / (2 * math.pi)))) if stable else math.inf
