@@ -425,7 +425,8 @@ def run_analyze(*, config_file: str | None = None, world: str = "ideal", control
     out = []
     for case in cases:
         for ctrl in controllers:
-            config = load_config(config_file, overrides=book.controller_overrides(case, controller=ctrl))
+            overrides = book.controller_overrides(case, controller=ctrl, world=loop_world.name)
+            config = load_config(config_file, overrides=overrides)
             results = [analyze_channel(config, loop_world, c, e_max=e_max) for c in range(6)]
             out.append((case, ctrl, results))
     return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -18,6 +19,14 @@ _Real = Annotated[float, Strict()]
 _Vec3 = tuple[_Real, _Real, _Real]
 PAPER_CASES = ("step", "helix", "yaw_gust", "z_gust", "helix_z_gust")
 PAPER_CONTROLLERS = ("pd", "pd_eso")
+#: The controllers ``sitl paper`` flies in a world other than ``ideal``: the paper's two and the recommended one.
+WORLD_CONTROLLERS = ("pd", "pd_eso", "pd_eso_robust")
+
+
+def paper_controllers(world: str) -> tuple[str, ...]:
+    """What ``sitl paper --world NAME`` flies: PD and PD+ESO in the paper's ideal world, and the robust
+    configuration beside them in any other."""
+    return PAPER_CONTROLLERS if world == "ideal" else WORLD_CONTROLLERS
 
 
 @dataclass(frozen=True, config=_CFG)
@@ -46,10 +55,12 @@ class Case:
 @dataclass(frozen=True, config=_CFG)
 class Controller:
     """A named flight-controller configuration: a label for reports and the fc configuration it lays over the
-    case's gains (any key of fc/defaults.yaml)."""
+    case's gains (any key of fc/defaults.yaml); ``worlds`` adds, per named world, what that world needs on top
+    (e.g. attitude gains the world's actuator lag allows: docs/observer.md)."""
 
     label: str
     fc: dict[str, Any]
+    worlds: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
 
 
 @dataclass(frozen=True, config=_CFG)
@@ -57,6 +68,8 @@ class CaseBook:
     gain_sets: dict[str, GainSet]
     cases: dict[str, Case]
     controllers: dict[str, Controller]
+    #: Per named world, gain sets that replace Table 2's rows there (a row the world's loops cannot fly).
+    world_gain_sets: dict[str, dict[str, GainSet]] = dataclasses.field(default_factory=dict)
 
     @model_validator(mode="after")
     def _known_gains(self) -> CaseBook:
@@ -65,20 +78,43 @@ class CaseBook:
                 raise ValueError(
                     f"cases.{name}.gains = {case.gains!r}: not one of gain_sets {sorted(self.gain_sets)}"
                 )
+        for world, sets in self.world_gain_sets.items():
+            for set_name in sets:
+                if set_name not in self.gain_sets:
+                    raise ValueError(f"world_gain_sets.{world}.{set_name}: not one of gain_sets "
+                                     f"{sorted(self.gain_sets)}")
         for name, controller in self.controllers.items():
             try:
                 load_fc_config(overrides=controller.fc)
             except ConfigError as err:
                 raise ValueError(f"controllers.{name}.fc: {err}") from None
+            for world, extra in controller.worlds.items():
+                try:
+                    load_fc_config(overrides=merge(controller.fc, extra))
+                except ConfigError as err:
+                    raise ValueError(f"controllers.{name}.worlds.{world}: {err}") from None
         return self
 
-    def controller_overrides(self, name: str, *, controller: str) -> dict[str, Any]:
-        """The flight-controller configuration overrides that fly case ``name`` with the named ``controller``:
-        the case's position gains, then the controller's own configuration over them."""
+    def gains_for(self, name: str, *, world: str = "ideal") -> GainSet:
+        """The position gains case ``name`` flies in ``world``: its Table 2 row, or the world's replacement."""
+        set_name = self.cases[name].gains
+        return self.world_gain_sets.get(world, {}).get(set_name, self.gain_sets[set_name])
+
+    def controller_overrides(self, name: str, *, controller: str, world: str = "ideal") -> dict[str, Any]:
+        """The flight-controller configuration overrides that fly case ``name`` with the named ``controller`` in
+        ``world``: the case's position gains (the world's replacement row, if any), then the controller's own
+        configuration, then what the controller adds for that world."""
         if controller not in self.controllers:
             raise KeyError(f"controller {controller!r}: not one of {sorted(self.controllers)}")
-        gains = self.gain_sets[self.cases[name].gains]
-        return merge({"position": {"kp": list(gains.kp), "kd": list(gains.kd)}}, self.controllers[controller].fc)
+        gains = self.gains_for(name, world=world)
+        ctrl = self.controllers[controller]
+        out = merge({"position": {"kp": list(gains.kp), "kd": list(gains.kd)}}, ctrl.fc)
+        return merge(out, ctrl.worlds.get(world, {}))
+
+    def label(self, controller: str) -> str:
+        """The report label of a named controller (its name if the book does not have it)."""
+        found = self.controllers.get(controller)
+        return found.label if found is not None else controller
 
 
 _ADAPTER = TypeAdapter(CaseBook)

@@ -19,6 +19,9 @@ from pathlib import Path
 from gcs_scripts.cases import PAPER_CASES
 from sitl_common.config import ConfigError
 
+#: The worlds the plant can fly (``sitl paper --world``).
+PLANT_WORLDS = ("ideal",)
+
 NO_PIN_HELP = ("leave CPU placement to the kernel (default: each vehicle's simlink + fc share one CPU, the log "
                "writers and the ground station use the others; docs/sitl.md)")
 
@@ -29,7 +32,8 @@ def _paper(args: argparse.Namespace) -> int:
 
     metrics = run_paper(Path(args.out), mode="in-process" if args.in_process else "sitl",
                         cases=tuple(args.case or PAPER_CASES), fc_config=args.fc_config,
-                        sim_config=args.sim_config, cases_file=args.cases, speed=args.speed, pin=not args.no_pin)
+                        sim_config=args.sim_config, cases_file=args.cases, speed=args.speed, pin=not args.no_pin,
+                        world=args.world)
     rows = evaluate(metrics)
     met = sum(r["passed"] for r in rows)
     print(f"{met} of {len(rows)} checks passed; see {Path(args.out) / 'report.md'}")
@@ -95,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     paper.add_argument("--sim-config", help="plant YAML over simlink/defaults.yaml")
     paper.add_argument("--cases", help="cases YAML over gcs_scripts/cases.yaml")
     paper.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
+    paper.add_argument("--world", default="ideal", choices=PLANT_WORLDS,
+                       help="the plant's world (default: ideal, the paper's); other worlds also fly PD+ESO robust")
     paper.set_defaults(func=_paper)
     up = sub.add_parser("up", help="start simlink + fc (ground plane, landed at the origin)")
     up.add_argument("--instances", type=int, default=1)

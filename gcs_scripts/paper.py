@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from gcs_scripts.cases import PAPER_CASES, load_cases
+from gcs_scripts.cases import PAPER_CASES, load_cases, paper_controllers
 from gcs_scripts.inprocess import run_case
 from gcs_scripts.metrics import METRICS
-from gcs_scripts.report import CONTROLLERS, LABELS, markdown, write_figures
+from gcs_scripts.report import controllers_of, markdown, write_figures
 from gcs_scripts.trace import Trace
 
 NOTES = [
@@ -41,53 +42,105 @@ def run_paper(
     speed: str = "max",
     pin: bool = True,
     progress: bool = True,
+    world: str = "ideal",
+    controllers: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
-    """Fly every case with both controllers (in-process, or through the SITL stack with the in-process
-    reference beside it); write metrics.json, report.md, figures and traces (and, for SITL, the logs)."""
+    """Fly every case with the world's controllers (``paper_controllers(world)``: PD and PD+ESO in the ideal
+    world, and PD+ESO robust beside them in any other; or ``controllers``), in-process or through the SITL stack
+    with the in-process reference beside it; write metrics.json, report.md, figures and traces (and, for SITL,
+    the logs)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "traces").mkdir(exist_ok=True)
     book = load_cases(cases_file)
-    metrics: dict[str, Any] = {"mode": mode, "cases": {}}
+    flown = controllers or paper_controllers(world)
+    for ctrl in flown:
+        if ctrl not in book.controllers:
+            raise KeyError(f"controller {ctrl!r}: not one of {sorted(book.controllers)}")
+    labels = {c: book.label(c) for c in flown}
+    metrics: dict[str, Any] = {"mode": mode, "world": world, "controllers": list(flown), "labels": labels,
+                               "cases": {}}
     reference: dict[str, Any] | None = {} if mode == "sitl" else None
     traces: dict[tuple[str, str], Trace] = {}
-    total = len(cases) * len(CONTROLLERS)
+    total = len(cases) * len(flown)
     done = 0
     for name in cases:
         metrics["cases"][name] = {}
         if reference is not None:
             reference[name] = {}
-        for ctrl in CONTROLLERS:
+        for ctrl in flown:
             t0 = time.perf_counter()
             if mode == "sitl":
                 from gcs_scripts.sitl_flight import fly_case_sitl
 
                 trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
-                                      speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin)
+                                      speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin,
+                                      world=world)
             else:
-                trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config)
+                trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
+                                 world=world)
             wall = time.perf_counter() - t0
             assert trace is not None
             traces[(name, ctrl)] = trace
             trace.save(str(out_dir / "traces" / f"{name}_{ctrl}.npz"))
             metrics["cases"][name][ctrl] = METRICS[name](trace)
             if reference is not None:
-                ref_trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config)
+                ref_trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
+                                     world=world)
                 assert ref_trace is not None
                 reference[name][ctrl] = METRICS[name](ref_trace)
             done += 1
             if progress:
                 sim_s = float(trace.t_s[-1])
-                print(f"[{done}/{total}] {name:<13} {LABELS[ctrl]:<7} {sim_s:5.1f} s simulated in "
+                print(f"[{done}/{total}] {name:<13} {labels[ctrl]:<13} {sim_s:5.1f} s simulated in "
                       f"{wall:5.2f} s wall ({mode})", file=sys.stderr, flush=True)
     if reference is not None:
         metrics["in_process_reference"] = reference
+    notes = NOTES if world == "ideal" else world_notes(metrics, book=book, world=world, fc_config=fc_config)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
-    (out_dir / "report.md").write_text(markdown(metrics, notes=NOTES), encoding="utf-8")
-    figures = write_figures(out_dir, traces)
+    (out_dir / "report.md").write_text(markdown(metrics, notes=notes), encoding="utf-8")
+    figures = write_figures(out_dir, traces, labels=labels)
     if progress:
         print(f"wrote {out_dir / 'metrics.json'}, {out_dir / 'report.md'} and {len(figures)} figures",
               file=sys.stderr)
     return metrics
+
+
+def world_notes(metrics: dict[str, Any], *, book: Any, world: str, fc_config: str | None = None) -> list[str]:
+    """The report's notes for a world other than the ideal one: per controller, what ``sitl analyze`` finds of
+    its loops in this world (the case book's configuration as flown), so the report says why a controller fails
+    there. Derived from the analysis, not written by hand."""
+    from fc.config import load_config
+    from gcs_scripts.analyze import CHANNELS, analyze_channel, load_world
+
+    try:
+        loop_world = load_world(world)
+    except ValueError:
+        return [f"No loop model of world {world!r} for `sitl analyze`: no loop notes."]
+    lines = [f"Why a controller holds or fails in this world: `sitl analyze --world {world} --case step` (each "
+             "channel's loop linearised at hover with the world's actuator lag and delays; phase margin, and the "
+             "RMS command noise that the world's measurement noise causes):", ""]
+    for ctrl in metrics["controllers"]:
+        config = load_config(fc_config, overrides=book.controller_overrides("step", controller=ctrl, world=world))
+        results = [analyze_channel(config, loop_world, c) for c in range(6)]
+        cells = []
+        for c, r in enumerate(results):
+            noise = "inf" if not math.isfinite(r.noise_to_command_rms) else f"{r.noise_to_command_rms:.3g}"
+            cells.append(f"{CHANNELS[c]} PM {r.phase_margin_deg:.0f} deg, noise {noise}"
+                         + ("" if r.stable else " **unstable**"))
+        unstable = [CHANNELS[c] for c, r in enumerate(results) if not r.stable]
+        if unstable:
+            verdict = (f"the loops of {', '.join(unstable)} are unstable here: the flight diverges (see the metrics "
+                       "above)")
+        else:
+            worst = min(results, key=lambda r: r.phase_margin_deg)
+            verdict = f"every loop stable (smallest phase margin {worst.phase_margin_deg:.0f} deg, {worst.channel})"
+        lines.append(f"- **{book.label(ctrl)}**: {verdict}. " + "; ".join(cells) + ".")
+    lines += ["", "The noise column is the command's RMS (m/s^2, rad/s^2) from the world's white measurement noise. "
+              "The paper's PD+ESO runs a 100 rad/s attitude loop (kp = 1e4, kd = 140), which keeps no phase margin "
+              "behind the motors' lag and the delays, and its observers are, inside fal's zone, linear ESOs with "
+              "gains beta_i delta^(alpha_i - 1) = 100, 9500, 2.1e5: metres per second squared of command noise "
+              "from millimetres of position noise. docs/observer.md shows how PD+ESO robust was derived."]
+    return ["\n".join(lines)]
 
 
 def report_from_logs(flight_dirs: list[Path], out_dir: Path, *, cases_file: str | None = None,
@@ -110,9 +163,12 @@ def report_from_logs(flight_dirs: list[Path], out_dir: Path, *, cases_file: str 
         trace = trace_from_logs(flight, book=book, bounds=bounds)
         traces[(name, ctrl)] = trace
         metrics["cases"].setdefault(name, {})[ctrl] = METRICS[name](trace)
-    complete = {n: v for n, v in metrics["cases"].items() if set(v) == set(CONTROLLERS)}
+    flown = controllers_of(metrics)
+    metrics["controllers"] = list(flown)
+    metrics["labels"] = {c: book.label(c) for c in flown}
+    complete = {n: v for n, v in metrics["cases"].items() if set(v) == set(flown)}
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     (out_dir / "report.md").write_text(markdown({**metrics, "cases": complete}, notes=NOTES), encoding="utf-8")
-    write_figures(out_dir, traces)
+    write_figures(out_dir, traces, labels=metrics["labels"])
     return metrics

@@ -1,8 +1,11 @@
 """Metrics -> report: the targets of the flight-core issue beside the paper's claims, and the figures.
 
-``write_report(out_dir, metrics, traces)`` writes ``report.md`` and PNG figures in the spirit of the paper's
-Figures 6-14. ``metrics`` is the ``metrics.json`` document; ``traces`` maps (case, controller) to a ``Trace``
-(figures are skipped for cases without one).
+``markdown(metrics)`` and ``write_figures(out_dir, traces)`` write ``report.md`` and PNG figures in the spirit of
+the paper's Figures 6-14. ``metrics`` is the ``metrics.json`` document; ``traces`` maps (case, controller) to a
+``Trace`` (figures are skipped for cases without one). The controllers are whichever were flown
+(``metrics["controllers"]``, labels from ``metrics["labels"]``, i.e. the case book): in the ideal world the
+paper's targets (``TARGETS``, ``RATIOS``) apply; in any other world the realistic-world targets
+(``WORLD_TARGETS``, ``WORLD_RATIOS``, ``WORLD_NO_WORSE``).
 """
 
 from __future__ import annotations
@@ -18,8 +21,23 @@ import numpy as np
 from gcs_scripts.cases import PAPER_CONTROLLERS
 from gcs_scripts.trace import Trace
 
-CONTROLLERS = PAPER_CONTROLLERS
-LABELS = {"pd": "PD", "pd_eso": "PD+ESO"}
+CONTROLLERS = PAPER_CONTROLLERS  # what the ideal world flies (and the default when metrics do not say)
+LABELS = {"pd": "PD", "pd_eso": "PD+ESO", "pd_eso_robust": "PD+ESO robust"}
+
+
+def controllers_of(metrics: dict[str, Any]) -> tuple[str, ...]:
+    """The controllers a metrics document holds, in the order flown."""
+    listed = metrics.get("controllers")
+    if listed:
+        return tuple(listed)
+    seen: list[str] = []
+    for by_ctrl in metrics["cases"].values():
+        seen += [c for c in by_ctrl if c not in seen]
+    return tuple(seen) or CONTROLLERS
+
+
+def label_of(metrics: dict[str, Any], controller: str) -> str:
+    return metrics.get("labels", {}).get(controller) or LABELS.get(controller, controller)
 
 
 @dataclass(frozen=True)
@@ -75,6 +93,23 @@ RATIOS = (
 )
 
 
+# Targets in any world other than the paper's ideal one (issue 8): (case, metric, controller, spec).
+_HELIX_RMS = _le(0.10)
+WORLD_TARGETS: tuple[tuple[str, str, str, tuple[str, Callable[[float], bool]]], ...] = tuple(
+    (case, metric, ctrl, _HELIX_RMS)
+    for case, metric in (("helix", "rms_error_5_10s_m"),)
+    for ctrl in ("pd", "pd_eso_robust")
+)
+# ... every metric of these controllers finite (nothing diverges) ...
+WORLD_FINITE = ("pd", "pd_eso_robust")
+# ... the robust observer cuts the disturbance-caused peak against PD ...
+WORLD_RATIOS = (
+    ("yaw_gust", "peak_deviation_deg", "pd", "pd_eso_robust", 5.0),
+    ("z_gust", "peak_deviation_m", "pd", "pd_eso_robust", 5.0),
+)
+# ... and tracks the helix no worse than PD.
+WORLD_NO_WORSE = (("helix", "rms_error_5_10s_m", "pd_eso_robust", "pd"),)
+
 # In SITL mode the flight-core targets hold too, except this one, which is relaxed to the PD target.
 SITL_OVERRIDES = {("helix", "rms_error_5_10s_m", "pd_eso"): _le(0.025)}
 
@@ -90,6 +125,23 @@ def agreement_tolerance(metric: str, reference: float) -> float:
 def evaluate(metrics: dict[str, Any]) -> list[dict[str, Any]]:
     """Every target and ratio as rows: case, metric, controller, target text, value, passed. In SITL mode
     also one row per metric comparing it with the in-process reference."""
+    paper_world = metrics.get("world", "ideal") == "ideal"
+    rows = _evaluate_paper(metrics) if paper_world else _evaluate_world(metrics)
+    reference = metrics.get("in_process_reference")
+    if reference:
+        for case, by_ctrl in metrics["cases"].items():
+            for ctrl, values in by_ctrl.items():
+                for metric, value in values.items():
+                    ref = reference[case][ctrl][metric]
+                    tol = agreement_tolerance(metric, ref)
+                    both_inf = not math.isfinite(ref) and not math.isfinite(value)
+                    rows.append({"case": case, "metric": metric, "controller": f"agree_{ctrl}",
+                                 "target": f"{_fmt(ref)} +- {_fmt(tol)}", "value": value,
+                                 "passed": bool(abs(value - ref) <= tol) or both_inf})
+    return rows
+
+
+def _evaluate_paper(metrics: dict[str, Any]) -> list[dict[str, Any]]:
     rows = []
     cases = metrics["cases"]
     sitl = metrics.get("mode") == "sitl"
@@ -98,28 +150,49 @@ def evaluate(metrics: dict[str, Any]) -> list[dict[str, Any]]:
             spec = getattr(t, ctrl)
             if sitl:
                 spec = SITL_OVERRIDES.get((t.case, t.metric, ctrl), spec)
-            if spec is None or t.case not in cases:
+            if spec is None or t.case not in cases or ctrl not in cases[t.case]:
                 continue
             value = cases[t.case][ctrl][t.metric]
             rows.append({"case": t.case, "metric": t.metric, "controller": ctrl, "target": spec[0],
                          "value": value, "passed": bool(spec[1](value))})
     for case, metric, factor in RATIOS:
-        if case not in cases:
+        if case not in cases or not {"pd", "pd_eso"} <= set(cases[case]):
             continue
         pd, eso = cases[case]["pd"][metric], cases[case]["pd_eso"][metric]
         ratio = pd / eso if eso > 0 else math.inf
         rows.append({"case": case, "metric": f"{metric} PD / PD+ESO", "controller": "ratio",
                      "target": f">= {factor:g}", "value": ratio, "passed": ratio >= factor})
-    reference = metrics.get("in_process_reference")
-    if reference:
-        for case, by_ctrl in cases.items():
-            for ctrl, values in by_ctrl.items():
-                for metric, value in values.items():
-                    ref = reference[case][ctrl][metric]
-                    tol = agreement_tolerance(metric, ref)
-                    rows.append({"case": case, "metric": metric, "controller": f"agree_{ctrl}",
-                                 "target": f"{_fmt(ref)} +- {_fmt(tol)}", "value": value,
-                                 "passed": bool(abs(value - ref) <= tol)})
+    return rows
+
+
+def _evaluate_world(metrics: dict[str, Any]) -> list[dict[str, Any]]:
+    rows = []
+    cases = metrics["cases"]
+    for case, metric, ctrl, spec in WORLD_TARGETS:
+        if case in cases and ctrl in cases[case]:
+            value = cases[case][ctrl][metric]
+            rows.append({"case": case, "metric": metric, "controller": ctrl, "target": spec[0], "value": value,
+                         "passed": bool(math.isfinite(value) and spec[1](value))})
+    for case, by_ctrl in cases.items():
+        for ctrl in WORLD_FINITE:
+            if ctrl in by_ctrl:
+                bad = [m for m, v in by_ctrl[ctrl].items() if not math.isfinite(v)]
+                rows.append({"case": case, "metric": "every metric finite", "controller": ctrl,
+                             "target": "finite", "value": float(len(bad)), "passed": not bad,
+                             "detail": ", ".join(bad)})
+    for case, metric, num, den, factor in WORLD_RATIOS:
+        if case in cases and {num, den} <= set(cases[case]):
+            a, b = cases[case][num][metric], cases[case][den][metric]
+            ratio = a / b if b > 0 else math.inf
+            rows.append({"case": case, "metric": f"{metric} {label_of(metrics, num)} / {label_of(metrics, den)}",
+                         "controller": "ratio", "target": f">= {factor:g}", "value": ratio,
+                         "passed": bool(math.isfinite(a) and ratio >= factor)})
+    for case, metric, ctrl, than in WORLD_NO_WORSE:
+        if case in cases and {ctrl, than} <= set(cases[case]):
+            a, b = cases[case][ctrl][metric], cases[case][than][metric]
+            rows.append({"case": case, "metric": f"{metric} {label_of(metrics, ctrl)} <= {label_of(metrics, than)}",
+                         "controller": "ratio", "target": f"<= {_fmt(b)}", "value": a,
+                         "passed": bool(math.isfinite(a) and a <= b)})
     return rows
 
 
@@ -132,16 +205,21 @@ def _fmt(v: float) -> str:
 
 
 def markdown(metrics: dict[str, Any], *, notes: list[str] | None = None) -> str:
-    """The report: one table row per metric, PD and PD+ESO beside the paper and the target."""
+    """The report: one table row per metric, each controller flown beside the paper and its target."""
     rows = evaluate(metrics)
     verdict = {(r["case"], r["metric"], r["controller"]): r for r in rows}
+    ctrls = controllers_of(metrics)
+    labels = [label_of(metrics, c) for c in ctrls]
+    world = metrics.get("world", "ideal")
+    title = " vs ".join(labels)
     lines = [
-        "# The paper's five cases: PD alone vs PD+ESO",
+        f"# The paper's five cases: {title}",
         "",
-        f"Mode: **{metrics['mode']}**. Metrics from the plant's true state (SI units, degrees where named).",
+        f"Mode: **{metrics['mode']}**. World: **{world}**. Metrics from the plant's true state (SI units, degrees "
+        "where named).",
         "",
-        "| case | metric | paper | target PD | PD | target PD+ESO | PD+ESO |",
-        "|---|---|---|---|---|---|---|",
+        "| case | metric | paper | " + " | ".join(f"target {lab} | {lab}" for lab in labels) + " |",
+        "|---|---|---|" + "---|---|" * len(ctrls),
     ]
     cases = metrics["cases"]
     reference = metrics.get("in_process_reference")
@@ -149,19 +227,25 @@ def markdown(metrics: dict[str, Any], *, notes: list[str] | None = None) -> str:
         if t.case not in cases:
             continue
         cells = []
-        for ctrl in CONTROLLERS:
-            value = cases[t.case][ctrl][t.metric]
+        for ctrl in ctrls:
+            value = cases[t.case].get(ctrl, {}).get(t.metric)
             row = verdict.get((t.case, t.metric, ctrl))
             mark = "" if row is None else (" ✅" if row["passed"] else " ❌")
             text = _fmt(value) + mark
-            if reference is not None and t.case in reference:
+            if reference is not None and t.case in reference and ctrl in reference[t.case]:
                 text += f" (ref {_fmt(reference[t.case][ctrl][t.metric])})"
-            cells.append(("-" if row is None else row["target"], text))
-        lines.append(f"| {t.case} | {t.metric} | {t.paper} | {cells[0][0]} | {cells[0][1]} | "
-                     f"{cells[1][0]} | {cells[1][1]} |")
-    lines += ["", "| case | disturbance peak cut (PD / PD+ESO) | target | value |", "|---|---|---|---|"]
-    for r in rows:
-        if r["controller"] == "ratio":
+            cells.append(f"{'-' if row is None else row['target']} | {text}")
+        lines.append(f"| {t.case} | {t.metric} | {t.paper} | " + " | ".join(cells) + " |")
+    finite = [r for r in rows if r["metric"] == "every metric finite"]
+    if finite:
+        lines += ["", "| case | controller | every metric finite (nothing diverges) |", "|---|---|---|"]
+        for r in finite:
+            text = "yes ✅" if r["passed"] else f"no ❌ ({r['detail']})"
+            lines.append(f"| {r['case']} | {label_of(metrics, r['controller'])} | {text} |")
+    ratio_rows = [r for r in rows if r["controller"] == "ratio"]
+    if ratio_rows:
+        lines += ["", "| case | comparison | target | value |", "|---|---|---|---|"]
+        for r in ratio_rows:
             lines.append(f"| {r['case']} | {r['metric']} | {r['target']} | {_fmt(r['value'])}"
                          f"{' ✅' if r['passed'] else ' ❌'} |")
     agree = [r for r in rows if r["controller"].startswith("agree_")]
@@ -170,13 +254,13 @@ def markdown(metrics: dict[str, Any], *, notes: list[str] | None = None) -> str:
                   "`agreement_tolerance`):", "",
                   "| case | controller | metric | in-process +- tolerance | SITL |", "|---|---|---|---|---|"]
         for r in agree:
-            lines.append(f"| {r['case']} | {LABELS[r['controller'][6:]]} | {r['metric']} | {r['target']} | "
+            lines.append(f"| {r['case']} | {label_of(metrics, r['controller'][6:])} | {r['metric']} | {r['target']} | "
                          f"{_fmt(r['value'])}{' ✅' if r['passed'] else ' ❌'} |")
     failed = [r for r in rows if not r["passed"]]
     lines += ["", f"**{len(rows) - len(failed)} of {len(rows)} targets met.**", ""]
     if failed:
         lines.append("Targets not met with the documented defaults:")
-        lines += [f"- {r['case']} {r['metric']} ({LABELS.get(r['controller'], r['controller'])}): "
+        lines += [f"- {r['case']} {r['metric']} ({label_of(metrics, r['controller'])}): "
                   f"{_fmt(r['value'])}, target {r['target']}" for r in failed]
         lines.append("")
     for note in notes or []:
@@ -184,7 +268,8 @@ def markdown(metrics: dict[str, Any], *, notes: list[str] | None = None) -> str:
     return "\n".join(lines)
 
 
-def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace]) -> list[Path]:
+def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
+                  labels: dict[str, str] | None = None) -> list[Path]:
     """PNG figures after the paper's Figures 6-14, for whichever cases have traces."""
     import matplotlib
 
@@ -192,6 +277,27 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace]) -> list[P
     import matplotlib.pyplot as plt
 
     written: list[Path] = []
+    flown: list[str] = []
+    for _case, ctrl in traces:
+        if ctrl not in flown:
+            flown.append(ctrl)
+    order = [c for c in (*CONTROLLERS, *LABELS) if c in flown] + [c for c in flown if c not in LABELS]
+    CONTROLLERS_FLOWN = tuple(dict.fromkeys(order))
+    labels = labels or {}
+
+    def name_of(ctrl: str) -> str:
+        return labels.get(ctrl) or LABELS.get(ctrl, ctrl)
+
+    def limit(ax: Any, series: list[np.ndarray], reference: np.ndarray) -> None:
+        """Keep the axes on the flights that stay near the reference: a diverged flight would flatten the rest."""
+        span = float(np.nanmax(reference) - np.nanmin(reference)) if reference.size else 0.0
+        pad = max(1.0, span)
+        kept = [s for s in series if np.all(np.isfinite(s)) and np.nanmax(np.abs(s - reference)) < 10 * pad]
+        if len(kept) < len(series):
+            values = np.concatenate([reference, *kept])
+            lo, hi = float(np.nanmin(values)), float(np.nanmax(values))
+            margin = 0.1 * max(hi - lo, 1e-3)
+            ax.set_ylim(lo - margin, hi + margin)
 
     def save(fig: Any, name: str) -> None:
         path = out_dir / name
@@ -201,7 +307,7 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace]) -> list[P
         written.append(path)
 
     def both(case: str) -> bool:
-        return all((case, c) in traces for c in CONTROLLERS)
+        return all((case, c) in traces for c in CONTROLLERS_FLOWN)
 
     for case, fig_name, title in (("step", "fig06_step_response.png", "Step response (Fig. 6)"),
                                   ("helix", "fig08_helix_tracking.png", "Helix tracking (Fig. 8)")):
@@ -212,9 +318,10 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace]) -> list[P
         for i, axis in enumerate("xyz"):
             ax = axes[i]
             ax.plot(ref.t_s, ref.ref_pos[:, i], "k--", lw=1, label="reference")
-            for ctrl in CONTROLLERS:
+            for ctrl in CONTROLLERS_FLOWN:
                 tr = traces[(case, ctrl)]
-                ax.plot(tr.t_s, tr.pos[:, i], lw=1.2, label=LABELS[ctrl])
+                ax.plot(tr.t_s, tr.pos[:, i], lw=1.2, label=name_of(ctrl))
+            limit(ax, [traces[(case, c)].pos[:, i] for c in CONTROLLERS_FLOWN], ref.ref_pos[:, i])
             ax.set_ylabel(f"{axis} [m]")
             ax.grid(alpha=0.3)
         axes[0].legend(loc="best")
@@ -232,8 +339,12 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace]) -> list[P
             ax.plot(*np.stack([ref.pos[0], ref.ref_pos[-1]]).T, "k--", lw=1, label="straight line")
         else:
             ax.plot(*ref.ref_pos.T, "k--", lw=1, label="reference")
-        for ctrl in CONTROLLERS:
-            ax.plot(*traces[(case, ctrl)].pos.T, lw=1.2, label=LABELS[ctrl])
+        for ctrl in CONTROLLERS_FLOWN:
+            tr = traces[(case, ctrl)]
+            if not np.all(np.isfinite(tr.pos)) or np.nanmax(np.abs(tr.pos - tr.ref_pos)) > 20.0:
+                ax.plot([], [], lw=1.2, label=f"{name_of(ctrl)} (diverged: not drawn)")
+                continue
+            ax.plot(*tr.pos.T, lw=1.2, label=name_of(ctrl))
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")
@@ -244,13 +355,18 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace]) -> list[P
         ("yaw_gust", 5, "rad/s^2", "fig10_yaw_eso_estimate.png", "ESO estimate, yaw disturbance (Fig. 10)"),
         ("z_gust", 2, "m/s^2", "fig12_z_eso_estimate.png", "ESO estimate, z disturbance (Fig. 12)"),
     ):
-        if (case, "pd_eso") not in traces:
+        observed = [c for c in CONTROLLERS_FLOWN if c != "pd" and (case, c) in traces]
+        if not observed:
             continue
-        tr = traces[(case, "pd_eso")]
+        tr = traces[(case, observed[0])]
         fig, ax = plt.subplots(figsize=(8, 4))
         ax.plot(tr.t_s, tr.d_inj[:, ch], "k--", lw=1, label="injected d")
-        ax.plot(tr.t_s, tr.d_true[:, ch], "k", lw=0.8, alpha=0.6, label="true lumped d (incl. tanh shortfall)")
-        ax.plot(tr.t_s, tr.d_hat[:, ch], lw=1.2, label="ESO estimate z3")
+        ax.plot(tr.t_s, tr.d_true[:, ch], "k", lw=0.8, alpha=0.6,
+                label=f"true lumped d (incl. tanh shortfall; {name_of(observed[0])})")
+        for ctrl in observed:
+            ax.plot(traces[(case, ctrl)].t_s, traces[(case, ctrl)].d_hat[:, ch], lw=1.2,
+                    label=f"ESO estimate z3, {name_of(ctrl)}")
+        limit(ax, [traces[(case, c)].d_hat[:, ch] for c in observed], tr.d_inj[:, ch])
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"d [{unit}]")
         ax.grid(alpha=0.3)
@@ -271,9 +387,10 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace]) -> list[P
         fig, ax = plt.subplots(figsize=(8, 4))
         ref = traces[(case, "pd")]
         ax.plot(ref.t_s, ref_series(ref), "k--", lw=1, label="reference")
-        for ctrl in CONTROLLERS:
+        for ctrl in CONTROLLERS_FLOWN:
             tr = traces[(case, ctrl)]
-            ax.plot(tr.t_s, series(tr), lw=1.2, label=LABELS[ctrl])
+            ax.plot(tr.t_s, series(tr), lw=1.2, label=name_of(ctrl))
+        limit(ax, [series(traces[(case, c)]) for c in CONTROLLERS_FLOWN], np.asarray(ref_series(ref)))
         ax.axvspan(5.0, 7.0, color="0.9", label="disturbance")
         ax.set_xlabel("t [s]")
         ax.set_ylabel(ylabel)
