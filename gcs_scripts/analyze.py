@@ -60,11 +60,18 @@ class LoopWorld:
     inertia_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     pos_noise_m: float = 0.0
     att_noise_rad: float = 0.0
+    vel_noise_mps: float = 0.0
+    rate_noise_radps: float = 0.0
+    extra_damping_per_s: tuple[float, float, float, float, float, float] = (0.0,) * 6  # the plant's, not fc's
     source: str = "built-in"
 
     @property
     def noise(self) -> tuple[float, ...]:
         return (self.pos_noise_m,) * 3 + (self.att_noise_rad,) * 3
+
+    @property
+    def rate_noise(self) -> tuple[float, ...]:
+        return (self.vel_noise_mps,) * 3 + (self.rate_noise_radps,) * 3
 
     def gain(self, channel: int) -> float:
         """``b``: acceleration the plant gives per unit commanded (model over truth)."""
@@ -74,7 +81,8 @@ class LoopWorld:
 WORLDS = {
     "ideal": LoopWorld(),
     "realistic": LoopWorld(name="realistic", motor_tau_s=0.02, meas_delay_s=0.005, compute_delay_s=0.002,
-                           mass_scale=1.1, inertia_scale=(1.1, 1.1, 1.1), pos_noise_m=0.005, att_noise_rad=0.001),
+                           mass_scale=1.1, inertia_scale=(1.1, 1.1, 1.1), pos_noise_m=0.005, att_noise_rad=0.001,
+                           source="the issue's floor"),
 }
 
 
@@ -210,19 +218,19 @@ def _channel_blocks(law: ChannelLaw, world: LoopWorld, channel: int, p: str, *, 
         _controller(law, p, inj_scale=inj_scale, open_injection=open_injection),
         _delay(cmd_delay, f"{p}uc", f"{p}ud", f"{p}cd"),
         _lag(world.motor_tau_s, f"{p}ud", f"{p}ua", f"{p}lag"),
-        _plant(world.gain(channel), law.damping, p),
+        _plant(world.gain(channel), law.damping + world.extra_damping_per_s[channel], p),
         _delay(world.meas_delay_s, f"{p}x", f"{p}xd", f"{p}md"),
         _delay(world.meas_delay_s, f"{p}v", f"{p}vd", f"{p}vdl"),
         ct.summing_junction(inputs=[f"{p}xd", f"{p}n"], output=f"{p}ym", name=f"{p}noise"),
-        ct.summing_junction(inputs=[f"{p}vd"], output=f"{p}vm", name=f"{p}vpass"),
+        ct.summing_junction(inputs=[f"{p}vd", f"{p}nv"], output=f"{p}vm", name=f"{p}vpass"),
     ]
 
 
 def _system(config: FcConfig, world: LoopWorld, channel: int, *, open_loop: bool, inj_scale: float = 1.0,
             open_injection: bool = False) -> ct.InterconnectedSystem:
     """The linearised loop of ``channel``. Inputs: ``uin`` (the command path's input, when ``open_loop``), ``n``
-    (noise on the channel's measurement), ``w`` (ESO correction, when ``open_injection``). Outputs: ``u`` (the
-    command), ``e`` (the ESO error)."""
+    and ``nv`` (noise on the channel's measured output and rate), ``w`` (ESO correction, when
+    ``open_injection``). Outputs: ``u`` (the command), ``e`` (the ESO error)."""
     rates = config.rates
     eso_step = 1.0 / rates.observer_hz
     law = channel_law(config, channel)
@@ -239,13 +247,13 @@ def _system(config: FcConfig, world: LoopWorld, channel: int, *, open_loop: bool
         blocks.append(_delay(0.5 / rates.position_hz, "p_uc", "p_ucd", "p_hold"))
         blocks.append(ct.ss([], [], [], [[sign / g]], inputs="p_ucd", outputs="a_r", name="p_invert"))
         # translation: x'' = sign g angle - c x'
-        A = np.array([[0.0, 1.0], [0.0, -law.damping]])
+        A = np.array([[0.0, 1.0], [0.0, -law.damping - world.extra_damping_per_s[channel]]])
         blocks.append(ct.ss(A, [[0.0], [sign * g]], np.eye(2), [[0.0], [0.0]], inputs="a_x",
                             outputs=["p_x", "p_v"], name="p_plant"))
         blocks += [_delay(world.meas_delay_s, "p_x", "p_xd", "p_md"),
                    _delay(world.meas_delay_s, "p_v", "p_vd", "p_vdl"),
                    ct.summing_junction(inputs=["p_xd", "p_n"], output="p_ym", name="p_noise"),
-                   ct.summing_junction(inputs=["p_vd"], output="p_vm", name="p_vpass"),
+                   ct.summing_junction(inputs=["p_vd", "p_nv"], output="p_vm", name="p_vpass"),
                    # the x / y observer is told sign g * (measured angle)
                    _delay(world.meas_delay_s, "a_x", "a_xm", "p_amd"),
                    ct.ss([], [], [], [[sign * g]], inputs="a_xm", outputs="p_am", name="p_known"),
@@ -254,7 +262,7 @@ def _system(config: FcConfig, world: LoopWorld, channel: int, *, open_loop: bool
         hold = 0.5 / (rates.position_hz if channel == 2 else rates.attitude_hz)
         blocks += _channel_blocks(law, world, channel, "p_", hold_s=hold, eso_step_s=eso_step, inj_scale=inj_scale,
                                   open_injection=open_injection)
-    inplist = ["p_n"] + (["p_w"] if open_injection else [])
+    inplist = ["p_n", "p_nv"] + (["p_w"] if open_injection else [])
     if open_loop:
         blocks.append(ct.summing_junction(inputs=["uin"], output="p_uc", name="p_open"))
         inplist = ["uin", *inplist]
@@ -273,9 +281,10 @@ class ChannelResult:
     phase_margin_deg: float
     crossover_radps: float
     delay_margin_ms: float
-    noise_rms_gain: float  # RMS command per RMS white measurement noise (sampled at the observer rate)
+    noise_rms_gain: float  # RMS command per RMS white noise on the measured output (sampled at the observer rate)
     noise_peak_gain: float  # peak of |T_{n -> u}(j w)|
-    noise_to_command_rms: float  # with the world's noise level
+    rate_noise_rms_gain: float  # the same for noise on the measured rate (used by PD alone)
+    noise_to_command_rms: float  # with the world's noise levels on both
     circle: dict[str, Any] = field(default_factory=dict)
 
 
@@ -295,18 +304,27 @@ def analyze_channel(config: FcConfig, world: LoopWorld, channel: int, *, e_max: 
     gm, pm, _sm, _wpc, wgc, _wms = ct.stability_margins(ct.frd(loop, FREQS))
     delay_margin = math.radians(pm) / wgc * 1e3 if wgc and math.isfinite(wgc) and wgc > 0 and pm > 0 else 0.0
     ss_closed = ct.ss(closed)
-    t_nu = ct.ss(ss_closed.A, ss_closed.B[:, [0]], ss_closed.C[[0], :], ss_closed.D[[0], [0]])
     fs = float(config.rates.observer_hz)
     nyquist = math.pi * fs
     w = np.unique(np.concatenate([np.geomspace(1e-2, nyquist, 6000), np.linspace(0.0, nyquist, 4001)[1:]]))
-    mag = np.abs(t_nu(1j * w)).ravel() if stable else np.full(w.shape, math.inf)
-    # discrete white noise of variance s^2 at fs has the flat two-sided PSD s^2 / fs over |f| < fs / 2
-    rms_gain = float(math.sqrt(2.0 / fs * np.trapezoid(mag**2, w / (2 * math.pi)))) if stable else math.inf
+
+    def gains(column: int) -> tuple[float, float]:
+        """RMS and peak gain from white noise at input ``column`` to the command. Discrete white noise of
+        variance s^2 at fs has the flat two-sided PSD s^2 / fs over |f| < fs / 2."""
+        if not stable:
+            return math.inf, math.inf
+        t_nu = ct.ss(ss_closed.A, ss_closed.B[:, [column]], ss_closed.C[[0], :], ss_closed.D[[0], [column]])
+        mag = np.abs(t_nu(1j * w)).ravel()
+        return float(math.sqrt(2.0 / fs * np.trapezoid(mag**2, w / (2 * math.pi)))), float(mag.max())
+
+    rms_gain, peak_gain = gains(0)
+    rate_gain, _ = gains(1)
+    total = math.hypot(rms_gain * world.noise[channel], rate_gain * world.rate_noise[channel]) if stable else math.inf
     result = ChannelResult(
         channel=CHANNELS[channel], stable=stable, rightmost_poles=[complex(z) for z in rightmost],
         gain_margin_db=_db(gm), phase_margin_deg=float(pm), crossover_radps=float(wgc),
-        delay_margin_ms=float(delay_margin), noise_rms_gain=rms_gain, noise_peak_gain=float(mag.max()),
-        noise_to_command_rms=rms_gain * world.noise[channel],
+        delay_margin_ms=float(delay_margin), noise_rms_gain=rms_gain, noise_peak_gain=peak_gain,
+        rate_noise_rms_gain=rate_gain, noise_to_command_rms=total,
     )
     result.circle = circle_criterion(config, world, channel, e_max=e_max)
     return result
@@ -334,8 +352,8 @@ def circle_criterion(config: FcConfig, world: LoopWorld, channel: int, *, e_max:
         return {"applies": False, "why": "no observer (PD alone)"}
     a = law.alpha_min
     sys = ct.ss(_system(config, world, channel, open_loop=False, open_injection=True))
-    # G: from the correction w (input 1) to -e (output 1): e = -G w, w = kappa e (negative feedback)
-    G = -ct.ss(sys.A, sys.B[:, [1]], sys.C[[1], :], sys.D[[1], [1]])
+    # G: from the correction w (input 2) to -e (output 1): e = -G w, w = kappa e (negative feedback)
+    G = -ct.ss(sys.A, sys.B[:, [2]], sys.C[[1], :], sys.D[[1], [2]])
 
     def k_of(e: float) -> float:
         return 1.0 if a == 1.0 else min(1.0, (e / law.delta) ** (a - 1.0))

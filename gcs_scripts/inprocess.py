@@ -31,13 +31,11 @@ def run_case(
     sim_config: str | Path | None = None,
     fc_overrides: dict[str, Any] | None = None,
     record: bool = True,
-    world: str = "ideal",
 ) -> Trace | None:
     """Fly case ``name`` with the named ``controller`` of the case book (``pd``, ``pd_eso``, ...) and return
-    its trace (``None`` if not recording). ``world`` selects the controller's and the gain sets' settings for
-    that world (``CaseBook.controller_overrides``)."""
+    its trace (``None`` if not recording)."""
     case: Case = book.cases[name]
-    overrides = book.controller_overrides(name, controller=controller, world=world)
+    overrides = book.controller_overrides(name, controller=controller)
     if fc_overrides:
         overrides = merge(overrides, fc_overrides)
     fcc = load_fc_config(fc_config, overrides=overrides)

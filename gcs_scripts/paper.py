@@ -69,15 +69,17 @@ def run_paper(
             reference[name] = {}
         for ctrl in flown:
             t0 = time.perf_counter()
+            # what the controller and the case's gain set are in this world (cases.yaml: worlds, world_gain_sets)
+            per_world = book.controller_overrides(name, controller=ctrl, world=world)
             if mode == "sitl":
                 from gcs_scripts.sitl_flight import fly_case_sitl
 
                 trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
                                       speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin,
-                                      world=world)
+                                      fc_overrides=per_world)
             else:
                 trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                 world=world)
+                                 fc_overrides=per_world)
             wall = time.perf_counter() - t0
             assert trace is not None
             traces[(name, ctrl)] = trace
@@ -85,7 +87,7 @@ def run_paper(
             metrics["cases"][name][ctrl] = METRICS[name](trace)
             if reference is not None:
                 ref_trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                     world=world)
+                                     fc_overrides=per_world)
                 assert ref_trace is not None
                 reference[name][ctrl] = METRICS[name](ref_trace)
             done += 1

@@ -24,15 +24,17 @@ _COMPONENT = TypeAdapter(Component)
 
 
 def write_flight_files(book: CaseBook, name: str, *, controller: str, flight_dir: Path,
-                       fc_config: str | Path | None = None, world: str = "ideal") -> tuple[Path, Path]:
-    """The fc configuration (the case's gains under the named controller's configuration) and the simlink
-    scenario for one flight."""
+                       fc_config: str | Path | None = None, fc_overrides: dict | None = None) -> tuple[Path, Path]:
+    """The fc configuration (the case's gains under the named controller's configuration, then
+    ``fc_overrides``) and the simlink scenario for one flight."""
     flight_dir.mkdir(parents=True, exist_ok=True)
     case = book.cases[name]
     user = read_yaml(fc_config) if fc_config else {}
     fc_path = flight_dir / "fc.yaml"
-    fc_yaml = merge(user, book.controller_overrides(name, controller=controller, world=world))
-    fc_path.write_text(yaml.safe_dump(fc_yaml), encoding="utf-8")
+    overrides = book.controller_overrides(name, controller=controller)
+    if fc_overrides:
+        overrides = merge(overrides, fc_overrides)
+    fc_path.write_text(yaml.safe_dump(merge(user, overrides)), encoding="utf-8")
     scenario = {
         "initial_position_m": list(case.initial_position_m),
         "disturbance": [_COMPONENT.dump_python(c) for c in case.disturbance],
@@ -45,13 +47,13 @@ def write_flight_files(book: CaseBook, name: str, *, controller: str, flight_dir
 
 def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Path, speed: str = "max",
                   fc_config: str | Path | None = None, sim_config: str | Path | None = None,
-                  timeout_s: float = 600.0, pin: bool = True, world: str = "ideal") -> Trace:
+                  timeout_s: float = 600.0, pin: bool = True, fc_overrides: dict | None = None) -> Trace:
     """Start the stack for case ``name``, fly it from this process as a GCS would, stop, rebuild the trace.
 
     ``pin``: simlink + fc on one CPU and this process (the GCS) on the others for the flight
     (``sitl_common.cpus``); a no-op on a one-CPU machine."""
     fc_path, scenario_path = write_flight_files(book, name, controller=controller, flight_dir=flight_dir,
-                                                fc_config=fc_config, world=world)
+                                                fc_config=fc_config, fc_overrides=fc_overrides)
     case = book.cases[name]
     recorder = GcsRecorder(flight_dir / "gcs.mcap")
     vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder)
@@ -73,7 +75,7 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
         recorder.close()
         vehicle.close()
         (flight_dir / "run.json").write_text(json.dumps(
-            {"case": name, "controller": controller, "world": world, "speed": speed, "exit_codes": codes}, indent=2))
+            {"case": name, "controller": controller, "speed": speed, "exit_codes": codes}, indent=2))
         for child in (stack.sim, stack.fc):
             if child is not None:
                 (flight_dir / f"{child.name}.out").write_text(child.text() + "\n", encoding="utf-8")
