@@ -25,9 +25,9 @@ the case book, a user's YAML) and the world's actuator lag and delays:
    between the two (>= 0 passes). A linear ESO (alpha = 1) has the sector [1, 1]: the criterion is then the
    closed loop's stability.
 
-Worlds: ``ideal`` (the paper's: nothing between the controller and the plant) and ``realistic`` (the issue's
-least-hard realistic world: 20 ms motor lag, 5 ms measurement delay, one 2 ms exchange of compute delay, mass
-and inertia +10 %, 5 mm / 1 mrad noise), or a YAML file of :class:`LoopWorld`'s keys (``--world FILE``).
+Worlds: the simlink worlds (``simlink/worlds``: ``ideal``, ``mocap``, ``rtk``, ``realistic``, or a world YAML),
+as :func:`from_world_config` reads them: actuator lag, measurement and compute delay, mass and inertia scale,
+sensor noise, the plant's extra damping.
 """
 
 from __future__ import annotations
@@ -78,31 +78,47 @@ class LoopWorld:
         return 1.0 / (self.mass_scale if channel < 3 else self.inertia_scale[channel - 3])
 
 
-WORLDS = {
-    "ideal": LoopWorld(),
-    "realistic": LoopWorld(name="realistic", motor_tau_s=0.02, meas_delay_s=0.005, compute_delay_s=0.002,
-                           mass_scale=1.1, inertia_scale=(1.1, 1.1, 1.1), pos_noise_m=0.005, att_noise_rad=0.001,
-                           source="the issue's floor"),
-}
+WORLDS = {"ideal": LoopWorld()}
 
 
-def load_world(name_or_file: str) -> LoopWorld:
-    """A built-in world by name, or a YAML file of LoopWorld keys; ``ValueError`` naming the choices."""
-    if name_or_file in WORLDS:
-        return WORLDS[name_or_file]
-    path = Path(name_or_file)
-    if path.suffix in (".yaml", ".yml") and path.exists():
-        import yaml
+def from_world_config(world: Any, *, name: str, sim_config: str | Path | None = None) -> LoopWorld:
+    """What the linear analysis takes of a simlink world (``simlink.world.config.WorldConfig``): the slowest
+    actuator lag, the measurement delay (physics steps) and the compute delay (exchanges) in seconds, the mass
+    and inertia scales, each sensor's largest noise sigma, and the damping the world adds to the plant (rotor
+    drag, drag mismatch). Not in the linear loop: biases, dropouts, the wind (its mean is a constant
+    disturbance; the turbulence an input, not a property of the loop)."""
+    from simlink.config import load_config as load_sim_config
+    from simlink.world.config import WorldConfig
+    from simlink.world.pipeline import true_damping
 
-        data = yaml.safe_load(path.read_text()) or {}
-        allowed = set(LoopWorld.__dataclass_fields__) - {"source"}
-        unknown = set(data) - allowed
-        if unknown:
-            raise ValueError(f"{path}: unknown keys {sorted(unknown)}; allowed {sorted(allowed)}")
-        if "inertia_scale" in data:
-            data["inertia_scale"] = tuple(float(v) for v in data["inertia_scale"])
-        return LoopWorld(**{"name": path.stem, **data, "source": str(path)})
-    raise ValueError(f"world {name_or_file!r}: not one of {sorted(WORLDS)} nor a YAML file")
+    simc = load_sim_config(sim_config)
+    s = world.sensors
+    extra = tuple(a - b for a, b in zip(true_damping(simc.vehicle, world), true_damping(simc.vehicle, WorldConfig())))
+    return LoopWorld(
+        name=name, motor_tau_s=max(world.actuators.tau_s),
+        meas_delay_s=s.delay_steps / simc.physics.rate_hz,
+        compute_delay_s=world.compute_delay_exchanges / simc.link.exchange_hz,
+        mass_scale=world.mismatch.mass_scale, inertia_scale=(world.mismatch.inertia_scale,) * 3,
+        pos_noise_m=max(s.position.noise_sigma), att_noise_rad=max(s.attitude.noise_sigma),
+        vel_noise_mps=max(s.velocity.noise_sigma), rate_noise_radps=max(s.rates.noise_sigma),
+        extra_damping_per_s=extra, source=f"simlink world {name!r}",  # type: ignore[arg-type]
+    )
+
+
+def load_world(name_or_file: str, *, sim_config: str | Path | None = None) -> LoopWorld:
+    """A simlink world by name (``simlink/worlds``: ideal, mocap, rtk, realistic) or world YAML file, as the
+    linear analysis sees it; ``ValueError`` naming the choices."""
+    from simlink.world.config import load_world as load_sim_world
+    from simlink.world.config import world_names
+
+    from sitl_common.config import ConfigError
+
+    try:
+        world = load_sim_world(name_or_file)
+    except ConfigError as exc:
+        raise ValueError(str(exc)) from None
+    name = name_or_file if name_or_file in world_names() else Path(name_or_file).stem
+    return from_world_config(world, name=name, sim_config=sim_config)
 
 
 # ---- building blocks (python-control I/O systems with named signals) --------------------------------------------

@@ -11,11 +11,11 @@ controllers:               # named flight-controller configurations, laid over t
   pd_eso_robust:           # the recommended configuration for a realistic world (docs/observer.md)
     label: PD+ESO robust
     fc:
-      position: {kp: [5.0, 5.0, 10.0], kd: [5.0, 5.0, 10.0]}   # every case: the ESO does Case II's z work
-      attitude: {kp: [100.0, 100.0, 5.0], kd: [20.0, 20.0, 5.0], feedforward: true}
+      position: {kp: [5.0, 5.0, 5.0], kd: [5.0, 5.0, 5.0]}  # every case at Case I: the ESO does Case II's z work
+      attitude: {kp: [196.0, 196.0, 5.0], kd: [28.0, 28.0, 5.0], feedforward: true}
       observer:
         enabled: true
-        bandwidth_radps: [20.0, 20.0, 20.0, 100.0, 100.0, 20.0]   # linear ESOs (Gao 2003)
+        bandwidth_radps: [30.0, 30.0, 30.0, 150.0, 150.0, 30.0]   # linear ESOs (Gao 2003)
         compensation: [1.0, 1.0, 1.0, 0.0, 0.0, 1.0]   # roll/pitch: z2 as the rate, no compensation
 gain_sets:                 # Table 2 (position PD gains, x y z)
   case_I:  {kp: [5.0, 5.0, 5.0],    kd: [5.0, 5.0, 5.0]}

@@ -19,11 +19,12 @@ from pathlib import Path
 from gcs_scripts.cases import PAPER_CASES
 from sitl_common.config import ConfigError
 
-#: The worlds the plant can fly (``sitl paper --world``).
-PLANT_WORLDS = ("ideal",)
-
 NO_PIN_HELP = ("leave CPU placement to the kernel (default: each vehicle's simlink + fc share one CPU, the log "
                "writers and the ground station use the others; docs/sitl.md)")
+
+
+WORLD_HELP = ("the world: a name from simlink/worlds (ideal, mocap, rtk, realistic) or a world YAML "
+              "(sensors, actuators, wind, mismatch, delays; docs/world.md)")
 
 
 def _paper(args: argparse.Namespace) -> int:
@@ -42,9 +43,13 @@ def _paper(args: argparse.Namespace) -> int:
 
 def _up(args: argparse.Namespace) -> int:
     from gcs_scripts.launch import sitl_up
+    from simlink.world.config import load_world
+
+    if args.world is not None:
+        load_world(args.world)  # refused here, naming key and range, before anything starts
 
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
-                   pin=not args.no_pin)
+                   pin=not args.no_pin, world=args.world)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -98,14 +103,15 @@ def main(argv: list[str] | None = None) -> int:
     paper.add_argument("--fc-config", help="flight-controller YAML over fc/defaults.yaml")
     paper.add_argument("--sim-config", help="plant YAML over simlink/defaults.yaml")
     paper.add_argument("--cases", help="cases YAML over gcs_scripts/cases.yaml")
+    paper.add_argument("--world", default="ideal", help=WORLD_HELP + " (default: ideal, the paper's world; "
+                       "any other also flies PD+ESO robust)")
     paper.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
-    paper.add_argument("--world", default="ideal", choices=PLANT_WORLDS,
-                       help="the plant's world (default: ideal, the paper's); other worlds also fly PD+ESO robust")
     paper.set_defaults(func=_paper)
     up = sub.add_parser("up", help="start simlink + fc (ground plane, landed at the origin)")
     up.add_argument("--instances", type=int, default=1)
     up.add_argument("--speed", default="1", help="1 = real time (default), max = as fast as possible")
     up.add_argument("--log-dir", help="write sim.mcap and fc.mcap per vehicle here")
+    up.add_argument("--world", default=None, help=WORLD_HELP + " (default: ideal)")
     up.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
     up.set_defaults(func=_up)
     log = sub.add_parser("log", help="record every MAVLink message received to MCAP")
@@ -121,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     report.set_defaults(func=_report)
     analyze = sub.add_parser("analyze", help="circle criterion, poles, margins and noise gain per channel")
     analyze.add_argument("--config", help="flight-controller YAML over fc/defaults.yaml")
-    analyze.add_argument("--world", default="ideal", help="ideal (default), realistic, or a YAML file")
+    analyze.add_argument("--world", default="ideal", help=WORLD_HELP + " (default: ideal)")
     analyze.add_argument("--controller", help="a named controller of the case book (default: all)")
     analyze.add_argument("--case", action="append", help="a case whose gains to use (repeatable; default: one "
                          "case per gain set)")

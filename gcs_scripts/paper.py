@@ -14,6 +14,7 @@ from gcs_scripts.inprocess import run_case
 from gcs_scripts.metrics import METRICS
 from gcs_scripts.report import controllers_of, markdown, write_figures
 from gcs_scripts.trace import Trace
+from simlink.world.config import DEFAULT_WORLD, load_world, world_params
 
 NOTES = [
     "Notes on reading these numbers:",
@@ -42,22 +43,24 @@ def run_paper(
     speed: str = "max",
     pin: bool = True,
     progress: bool = True,
-    world: str = "ideal",
+    world: str = DEFAULT_WORLD,
     controllers: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
-    """Fly every case with the world's controllers (``paper_controllers(world)``: PD and PD+ESO in the ideal
-    world, and PD+ESO robust beside them in any other; or ``controllers``), in-process or through the SITL stack
-    with the in-process reference beside it; write metrics.json, report.md, figures and traces (and, for SITL,
-    the logs)."""
+    """Fly every case in ``world`` (a named world or a world YAML) with the world's controllers
+    (``paper_controllers(world)``: PD and PD+ESO in the ideal world, and PD+ESO robust beside them in any other;
+    or ``controllers``), in-process or through the SITL stack with the in-process reference beside it; write
+    metrics.json, report.md, figures and traces (and, for SITL, the logs)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "traces").mkdir(exist_ok=True)
     book = load_cases(cases_file)
-    flown = controllers or paper_controllers(world)
+    world_cfg = load_world(world)
+    flown = controllers or paper_controllers(str(world))
     for ctrl in flown:
         if ctrl not in book.controllers:
             raise KeyError(f"controller {ctrl!r}: not one of {sorted(book.controllers)}")
     labels = {c: book.label(c) for c in flown}
-    metrics: dict[str, Any] = {"mode": mode, "world": world, "controllers": list(flown), "labels": labels,
+    metrics: dict[str, Any] = {"mode": mode, "world": str(world), "world_params": world_params(world_cfg),
+                               "controllers": list(flown), "labels": labels,
                                "cases": {}}
     reference: dict[str, Any] | None = {} if mode == "sitl" else None
     traces: dict[tuple[str, str], Trace] = {}
@@ -70,16 +73,16 @@ def run_paper(
         for ctrl in flown:
             t0 = time.perf_counter()
             # what the controller and the case's gain set are in this world (cases.yaml: worlds, world_gain_sets)
-            per_world = book.controller_overrides(name, controller=ctrl, world=world)
+            per_world = book.controller_overrides(name, controller=ctrl, world=str(world))
             if mode == "sitl":
                 from gcs_scripts.sitl_flight import fly_case_sitl
 
                 trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
                                       speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin,
-                                      fc_overrides=per_world)
+                                      world=world_cfg, fc_overrides=per_world)
             else:
                 trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                 fc_overrides=per_world)
+                                 world=world_cfg, fc_overrides=per_world)
             wall = time.perf_counter() - t0
             assert trace is not None
             traces[(name, ctrl)] = trace
@@ -87,7 +90,7 @@ def run_paper(
             metrics["cases"][name][ctrl] = METRICS[name](trace)
             if reference is not None:
                 ref_trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                     fc_overrides=per_world)
+                                     world=world_cfg, fc_overrides=per_world)
                 assert ref_trace is not None
                 reference[name][ctrl] = METRICS[name](ref_trace)
             done += 1
@@ -97,7 +100,8 @@ def run_paper(
                       f"{wall:5.2f} s wall ({mode})", file=sys.stderr, flush=True)
     if reference is not None:
         metrics["in_process_reference"] = reference
-    notes = NOTES if world == "ideal" else world_notes(metrics, book=book, world=world, fc_config=fc_config)
+    notes = NOTES if world == DEFAULT_WORLD else world_notes(metrics, book=book, world=str(world),
+                                                             fc_config=fc_config)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     (out_dir / "report.md").write_text(markdown(metrics, notes=notes), encoding="utf-8")
     figures = write_figures(out_dir, traces, labels=labels)

@@ -90,7 +90,7 @@ def test_the_papers_attitude_loop_loses_its_phase_margin_to_the_realistic_worlds
     book = load_cases()
     config = load_config(None, overrides=book.controller_overrides("step", controller="pd"))
     ideal = an.analyze_channel(config, an.WORLDS["ideal"], 3)
-    real = an.analyze_channel(config, an.WORLDS["realistic"], 3)
+    real = an.analyze_channel(config, an.load_world("realistic"), 3)
     assert ideal.stable and ideal.phase_margin_deg > 45.0
     assert not real.stable and real.phase_margin_deg < 0.0
 
@@ -118,4 +118,4 @@ def test_cli_analyze_prints_the_table_and_refuses_an_unknown_world(capsys: pytes
     assert main(["analyze", "--controller", "pd", "--case", "step", "--world", "ideal"]) == 0
     assert "| roll | yes |" in capsys.readouterr().out
     assert main(["analyze", "--world", "nowhere"]) == 2
-    assert "world 'nowhere': not one of ['ideal', 'realistic']" in capsys.readouterr().err
+    assert "world = 'nowhere': not one of" in capsys.readouterr().err
