@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from gcs_scripts.cases import PAPER_CASES, load_cases, paper_controllers
 from gcs_scripts.inprocess import run_case
 from gcs_scripts.metrics import METRICS
@@ -87,12 +89,12 @@ def run_paper(
             assert trace is not None
             traces[(name, ctrl)] = trace
             trace.save(str(out_dir / "traces" / f"{name}_{ctrl}.npz"))
-            metrics["cases"][name][ctrl] = METRICS[name](trace)
+            metrics["cases"][name][ctrl] = {**METRICS[name](trace), **bounded(trace)}
             if reference is not None:
                 ref_trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
                                      world=world_cfg, fc_overrides=per_world)
                 assert ref_trace is not None
-                reference[name][ctrl] = METRICS[name](ref_trace)
+                reference[name][ctrl] = {**METRICS[name](ref_trace), **bounded(ref_trace)}
             done += 1
             if progress:
                 sim_s = float(trace.t_s[-1])
@@ -109,6 +111,14 @@ def run_paper(
         print(f"wrote {out_dir / 'metrics.json'}, {out_dir / 'report.md'} and {len(figures)} figures",
               file=sys.stderr)
     return metrics
+
+
+def bounded(trace: Trace) -> dict[str, float]:
+    """``late_error_max_m``: the largest 3-D tracking error over the flight's second half (inf if the state is not
+    finite): the divergence check of the realistic-world targets (a diverged flight's metrics can be finite)."""
+    half = trace.t_s >= 0.5 * float(trace.t_s[-1])
+    err = np.linalg.norm(trace.pos[half] - trace.ref_pos[half], axis=1)
+    return {"late_error_max_m": float(err.max()) if np.all(np.isfinite(err)) else math.inf}
 
 
 def world_notes(metrics: dict[str, Any], *, book: Any, world: str, fc_config: str | None = None) -> list[str]:

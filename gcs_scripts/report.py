@@ -83,6 +83,8 @@ TARGETS: tuple[Target, ...] = (
     Target("z_gust", "eso_error_at_6s", "zero estimation error in steady state", None, None),
     Target("helix_z_gust", "peak_z_deviation_m", "PD alone: bigger tracking error", None, _le(0.01)),
     Target("helix_z_gust", "rms_error_5_9s_m", "PD+ESO tracks well", None, None),
+    *(Target(case, "late_error_max_m", "-", None, None) for case in
+      ("step", "helix", "yaw_gust", "z_gust", "helix_z_gust")),
 )
 
 # PD+ESO must cut the disturbance-caused peak by at least this factor against PD.
@@ -100,8 +102,10 @@ WORLD_TARGETS: tuple[tuple[str, str, str, tuple[str, Callable[[float], bool]]], 
     for case, metric in (("helix", "rms_error_5_10s_m"),)
     for ctrl in ("pd", "pd_eso_robust")
 )
-# ... every metric of these controllers finite (nothing diverges) ...
+# ... nothing diverges for these controllers: every metric finite and the tracking error over the flight's second
+# half (late_error_max_m, gcs_scripts.paper.bounded) under this bound ...
 WORLD_FINITE = ("pd", "pd_eso_robust")
+LATE_ERROR_MAX_M = 1.0
 # ... the robust observer cuts the disturbance-caused peak against PD ...
 WORLD_RATIOS = (
     ("yaw_gust", "peak_deviation_deg", "pd", "pd_eso_robust", 5.0),
@@ -176,10 +180,14 @@ def _evaluate_world(metrics: dict[str, Any]) -> list[dict[str, Any]]:
     for case, by_ctrl in cases.items():
         for ctrl in WORLD_FINITE:
             if ctrl in by_ctrl:
-                bad = [m for m, v in by_ctrl[ctrl].items() if not math.isfinite(v)]
-                rows.append({"case": case, "metric": "every metric finite", "controller": ctrl,
-                             "target": "finite", "value": float(len(bad)), "passed": not bad,
-                             "detail": ", ".join(bad)})
+                values = by_ctrl[ctrl]
+                bad = [m for m, v in values.items() if not math.isfinite(v)]
+                late = values.get("late_error_max_m", 0.0)
+                if math.isfinite(late) and late > LATE_ERROR_MAX_M:
+                    bad.append(f"late_error_max_m = {_fmt(late)} m")
+                rows.append({"case": case, "metric": "nothing diverges", "controller": ctrl,
+                             "target": f"finite, late error <= {LATE_ERROR_MAX_M:g} m", "value": float(len(bad)),
+                             "passed": not bad, "detail": ", ".join(bad)})
     for case, metric, num, den, factor in WORLD_RATIOS:
         if case in cases and {num, den} <= set(cases[case]):
             a, b = cases[case][num][metric], cases[case][den][metric]
@@ -236,9 +244,10 @@ def markdown(metrics: dict[str, Any], *, notes: list[str] | None = None) -> str:
                 text += f" (ref {_fmt(reference[t.case][ctrl][t.metric])})"
             cells.append(f"{'-' if row is None else row['target']} | {text}")
         lines.append(f"| {t.case} | {t.metric} | {t.paper} | " + " | ".join(cells) + " |")
-    finite = [r for r in rows if r["metric"] == "every metric finite"]
+    finite = [r for r in rows if r["metric"] == "nothing diverges"]
     if finite:
-        lines += ["", "| case | controller | every metric finite (nothing diverges) |", "|---|---|---|"]
+        lines += ["", f"| case | controller | nothing diverges (every metric finite, largest error over the second "
+                  f"half <= {LATE_ERROR_MAX_M:g} m) |", "|---|---|---|"]
         for r in finite:
             text = "yes ✅" if r["passed"] else f"no ❌ ({r['detail']})"
             lines.append(f"| {r['case']} | {label_of(metrics, r['controller'])} | {text} |")
