@@ -110,7 +110,6 @@ def load_world(name_or_file: str, *, sim_config: str | Path | None = None) -> Lo
     linear analysis sees it; ``ValueError`` naming the choices."""
     from simlink.world.config import load_world as load_sim_world
     from simlink.world.config import world_names
-
     from sitl_common.config import ConfigError
 
     try:
