@@ -307,7 +307,9 @@ def _db(x: float) -> float:
     return 20.0 * math.log10(x) if x > 0 and math.isfinite(x) else math.inf
 
 
-def analyze_channel(config: FcConfig, world: LoopWorld, channel: int, *, e_max: float = E_MAX) -> ChannelResult:
+def analyze_channel(config: FcConfig, world: LoopWorld, channel: int, *, e_max: float = E_MAX,
+                    circle: bool = True) -> ChannelResult:
+    """The loop analysis of one channel (module docstring); ``circle=False`` skips the circle criterion."""
     closed = _system(config, world, channel, open_loop=False)
     poles = closed.poles()
     stable = bool(np.all(poles.real < 0.0))
@@ -341,7 +343,8 @@ def analyze_channel(config: FcConfig, world: LoopWorld, channel: int, *, e_max: 
         delay_margin_ms=float(delay_margin), noise_rms_gain=rms_gain, noise_peak_gain=peak_gain,
         rate_noise_rms_gain=rate_gain, noise_to_command_rms=total,
     )
-    result.circle = circle_criterion(config, world, channel, e_max=e_max)
+    result.circle = circle_criterion(config, world, channel, e_max=e_max) if circle else {"applies": False,
+                                                                                          "why": "not run"}
     return result
 
 

@@ -137,7 +137,7 @@ def world_notes(metrics: dict[str, Any], *, book: Any, world: str, fc_config: st
              "RMS command noise that the world's measurement noise causes):", ""]
     for ctrl in metrics["controllers"]:
         config = load_config(fc_config, overrides=book.controller_overrides("step", controller=ctrl, world=world))
-        results = [analyze_channel(config, loop_world, c) for c in range(6)]
+        results = [analyze_channel(config, loop_world, c, circle=False) for c in range(6)]
         cells = []
         for c, r in enumerate(results):
             noise = "inf" if not math.isfinite(r.noise_to_command_rms) else f"{r.noise_to_command_rms:.3g}"

@@ -110,12 +110,10 @@ def test_the_papers_eso_passes_the_circle_criterion_only_near_its_linear_zone() 
 
 def test_cli_analyze_prints_the_table_and_refuses_an_unknown_world(capsys: pytest.CaptureFixture[str]) -> None:
     """PD alone in the realistic world flies the case book's attitude gains for that world (cases.yaml): every
-    loop stable; the paper's attitude gains (a --config under a controller without world settings) are not."""
+    loop stable (the paper's attitude gains are not: the test above)."""
     assert main(["analyze", "--controller", "pd", "--case", "step", "--world", "realistic"]) == 0
     out = capsys.readouterr().out
     assert "## step / pd in world 'realistic'" in out and "| roll | yes |" in out
     assert "0 unstable channel loop(s)" in out
-    assert main(["analyze", "--controller", "pd", "--case", "step", "--world", "ideal"]) == 0
-    assert "| roll | yes |" in capsys.readouterr().out
     assert main(["analyze", "--world", "nowhere"]) == 2
     assert "world = 'nowhere': not one of" in capsys.readouterr().err

@@ -1,0 +1,47 @@
+"""The realistic world's targets (issue 8), flown in-process from the true state: PD and PD+ESO robust do not
+diverge, the robust observer cuts the disturbance-caused peaks >= 5x against PD and tracks the helix within
+0.10 m and no worse than PD; the paper's PD+ESO diverges there (its loops are unstable: sitl analyze)."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from gcs_scripts.cases import load_cases
+from gcs_scripts.inprocess import run_case
+from gcs_scripts.metrics import METRICS
+from gcs_scripts.paper import bounded
+
+WORLD = "realistic"
+
+
+@functools.cache
+def metrics(case: str, controller: str) -> dict[str, float]:
+    book = load_cases()
+    with np.errstate(all="ignore"):  # the paper's observer diverges here
+        trace = run_case(book, case, controller=controller, world=WORLD,
+                         fc_overrides=book.controller_overrides(case, controller=controller, world=WORLD))
+    assert trace is not None
+    return {**METRICS[case](trace), **bounded(trace)}
+
+
+def test_robust_observer_cuts_the_gust_peaks_at_least_fivefold_against_pd() -> None:
+    for case, metric in (("z_gust", "peak_deviation_m"), ("yaw_gust", "peak_deviation_deg")):
+        pd, robust = metrics(case, "pd"), metrics(case, "pd_eso_robust")
+        assert pd[metric] / robust[metric] >= 5.0, (case, pd[metric], robust[metric])
+        for m in (pd, robust):
+            assert all(np.isfinite(v) for v in m.values())
+            assert m["late_error_max_m"] < 1.0
+
+
+def test_robust_observer_tracks_the_helix_within_10_cm_and_no_worse_than_pd() -> None:
+    pd, robust = metrics("helix", "pd"), metrics("helix", "pd_eso_robust")
+    assert robust["rms_error_5_10s_m"] < 0.10
+    assert robust["rms_error_5_10s_m"] <= pd["rms_error_5_10s_m"]
+    assert pd["late_error_max_m"] < 1.0 and robust["late_error_max_m"] < 1.0
+
+
+def test_the_papers_observer_diverges_in_the_realistic_world() -> None:
+    paper = metrics("helix", "pd_eso")
+    assert not paper["late_error_max_m"] < 10.0  # metres to hundreds of metres (or not finite)
