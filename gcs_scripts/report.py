@@ -135,6 +135,9 @@ def evaluate(metrics: dict[str, Any]) -> list[dict[str, Any]]:
     if reference:
         for case, by_ctrl in metrics["cases"].items():
             for ctrl, values in by_ctrl.items():
+                late = reference[case][ctrl].get("late_error_max_m", 0.0)
+                if not late <= LATE_ERROR_MAX_M:
+                    continue  # a diverged flight is chaotic: two runs of it need not agree (reported, not held)
                 for metric, value in values.items():
                     ref = reference[case][ctrl][metric]
                     tol = agreement_tolerance(metric, ref)
@@ -301,7 +304,8 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
         """Keep the axes on the flights that stay near the reference: a diverged flight would flatten the rest."""
         span = float(np.nanmax(reference) - np.nanmin(reference)) if reference.size else 0.0
         pad = max(1.0, span)
-        kept = [s for s in series if np.all(np.isfinite(s)) and np.nanmax(np.abs(s - reference)) < 10 * pad]
+        bound = float(np.nanmax(np.abs(reference))) + 10 * pad if reference.size else 10 * pad
+        kept = [s for s in series if np.all(np.isfinite(s)) and float(np.nanmax(np.abs(s))) < bound]
         if len(kept) < len(series):
             values = np.concatenate([reference, *kept])
             lo, hi = float(np.nanmin(values)), float(np.nanmax(values))

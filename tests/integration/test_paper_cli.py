@@ -73,6 +73,16 @@ def test_sitl_paper_flies_a_named_world_and_records_its_parameters(tmp_path: Pat
     # The yaw loop is slow enough for the lagged motors: the case flies, and the world shows in its numbers.
     pd = doc["cases"]["yaw_gust"]["pd"]
     assert 20.0 < pd["peak_deviation_deg"] < 40.0
+    # Outside the ideal world the recommended observer flies beside the paper's two (labels from the case book),
+    # and the report says, from the loop analysis, why the paper's PD+ESO fails there.
+    assert doc["controllers"] == ["pd", "pd_eso", "pd_eso_robust"]
+    assert doc["labels"]["pd_eso_robust"] == "PD+ESO robust"
+    robust = doc["cases"]["yaw_gust"]["pd_eso_robust"]
+    assert pd["peak_deviation_deg"] / robust["peak_deviation_deg"] >= 5.0
+    report = (out / "report.md").read_text()
+    assert "| target PD+ESO robust | PD+ESO robust |" in report
+    assert "| yaw_gust | peak_deviation_deg PD / PD+ESO robust | >= 5 |" in report
+    assert "**PD+ESO**: the loops of x, y, roll, pitch are unstable here" in report
 
 
 def test_bad_world_key_is_a_clear_error(tmp_path: Path) -> None:

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
-from gcs_scripts.report import controllers_of, evaluate, markdown
+import numpy as np
+
+from gcs_scripts.report import controllers_of, evaluate, markdown, write_figures
+from gcs_scripts.trace import Trace
 
 
 def _doc(*, robust_late: float = 0.02, robust_yaw: float = 2.0) -> dict:
@@ -51,3 +55,26 @@ def test_the_ideal_world_report_keeps_the_papers_two_columns() -> None:
     text = markdown(doc)
     assert "| case | metric | paper | target PD | PD | target PD+ESO | PD+ESO |" in text
     assert "| z_gust | peak_deviation_m PD / PD+ESO | >= 10 | 26 ✅ |" in text
+
+
+def _trace(n: int, *, blow_up: float = 0.0) -> Trace:
+    t = np.arange(n) * 0.002
+    state = np.zeros((n, 12))
+    state[:, 2] = 10.0 + blow_up * t**3
+    ref = np.zeros((n, 3))
+    ref[:, 2] = 10.0
+    d = np.zeros((n, 6))
+    d[(t >= 5.0) & (t < 7.0), 2] = 3.0
+    eso = np.zeros((n, 6, 3))
+    eso[:, 2, 2] = d[:, 2] + blow_up * t**3
+    return Trace(t_s=t, state=state, ref_pos=ref, ref_yaw=np.zeros(n), u_cmd=np.zeros((n, 4)), d_inj=d,
+                 d_true=d, eso=eso)
+
+
+def test_figures_show_every_controller_flown_even_with_uneven_lengths_and_a_diverged_flight(tmp_path: Path) -> None:
+    """SITL traces differ in length by a few samples; a diverged flight must not flatten the others' axes."""
+    traces = {("z_gust", "pd"): _trace(5011), ("z_gust", "pd_eso"): _trace(5013, blow_up=1.0),
+              ("z_gust", "pd_eso_robust"): _trace(5012)}
+    written = write_figures(tmp_path, traces, labels={"pd_eso_robust": "PD+ESO robust"})
+    assert sorted(p.name for p in written) == ["fig12_z_eso_estimate.png", "fig13_z_response.png"]
+    assert all(p.stat().st_size > 10_000 for p in written)
