@@ -60,7 +60,7 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
                                                 fc_config=fc_config, world=world, fc_overrides=fc_overrides)
     case = book.cases[name]
     recorder = GcsRecorder(flight_dir / "gcs.mcap")
-    vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder)
+    vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder, sync=True)  # deterministic: SIM_OF_WAIT
     stack = Stack(speed=speed, fc_config=fc_path, sim_config=Path(sim_config) if sim_config else None,
                   scenario=scenario_path, log_dir=flight_dir, sim_port=0, gcs_bind=0, api_bind=0,
                   api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9",
@@ -79,7 +79,8 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
         recorder.close()
         vehicle.close()
         (flight_dir / "run.json").write_text(json.dumps(
-            {"case": name, "controller": controller, "speed": speed, "exit_codes": codes}, indent=2))
+            {"case": name, "controller": controller, "speed": speed, "exit_codes": codes,
+             "world_params": world_params(world if world is not None else WorldConfig())}, indent=2))
         for child in (stack.sim, stack.fc):
             if child is not None:
                 (flight_dir / f"{child.name}.out").write_text(child.text() + "\n", encoding="utf-8")

@@ -242,3 +242,42 @@ def test_a_scenario_carries_a_world_over_a_named_one_and_bad_keys_name_their_pat
     with pytest.raises(ConfigError, match=r"world\.mismatch\.mass_scale = 5\.0: Input should be less than or equal "
                                           r"to 2"):
         load_scenario(overrides={"world": {"mismatch": {"mass_scale": 5.0}}})
+
+
+def test_timing_gives_the_realistic_worlds_lags_in_seconds() -> None:
+    from simlink.world.config import timing
+
+    t = timing(realistic())
+    assert t["measurement_delay_s"] == pytest.approx(0.005)
+    assert t["compute_delay_s"] == pytest.approx(0.002)
+    assert t["total_delay_s"] == pytest.approx(0.007)
+    assert t["actuator_tau_s"] == [0.025] * 4 and t["actuator_rate_limit_per_s"] is None
+
+
+@pytest.mark.parametrize("name", world_names())
+def test_every_named_world_flies_in_process(name: str) -> None:
+    """Each shipped world, flown: the yaw gust with PD alone (attitude gains for lagged motors), every metric
+    finite and the gust's yaw deviation in the band PD shows in the ideal world (23 deg) give or take the world."""
+    from gcs_scripts.cases import load_cases
+    from gcs_scripts.inprocess import run_case
+    from gcs_scripts.metrics import METRICS
+
+    book = load_cases(overrides={"cases": {"yaw_gust": {"duration_s": 8.0}}})
+    soft = {"attitude": {"kp": [900.0, 900.0, 5.0], "kd": [42.0, 42.0, 5.0]}}
+    m = METRICS["yaw_gust"](run_case(book, "yaw_gust", controller="pd", world=name, fc_overrides=soft))
+    assert all(math.isfinite(v) for v in m.values()), m
+    assert 18.0 < m["peak_deviation_deg"] < 30.0
+
+
+def test_the_euler_integrator_is_refused_by_the_world_runners(tmp_path: Path) -> None:
+    """``physics.integrator: euler`` stays ``simlink.sim.Simulator``'s (the reference); the compiled world
+    integrates with RK4 only, and says so rather than flying something else."""
+    from gcs_scripts.cases import load_cases
+    from gcs_scripts.inprocess import run_case
+    from simlink.app import main
+
+    cfg = tmp_path / "sim.yaml"
+    cfg.write_text("physics:\n  integrator: euler\n")
+    with pytest.raises(ConfigError, match=r"physics\.integrator = 'euler'"):
+        run_case(load_cases(), "step", controller="pd", sim_config=cfg)
+    assert main(["--config", str(cfg), "--bind", "127.0.0.1:0"]) == 2
