@@ -67,23 +67,26 @@ def test_linear_eso_loop_separates_into_the_pd_poles_and_the_observer_triple_pol
 
 
 def test_a_gain_set_the_simulation_shows_unstable_is_flagged_unstable() -> None:
-    """The helix (Table 2 Case II) with PD alone: roll/pitch at wn = 20 rad/s diverge in the simulation (the
-    paper's reading needs wn >= ~50, DECISIONS), and analyze finds the y loop unstable; at wn = 40 both agree it
-    holds."""
+    """PD alone in the realistic world (25 ms motors, 7 ms of delays): with the paper's attitude gains (wn = 100
+    rad/s) the simulation diverges (hundreds of metres in 10 s) and analyze finds roll/pitch unstable; with the
+    case book's realistic attitude gains (kp 100, kd 20) both agree it holds."""
     book = load_cases()
+    world = an.load_world("realistic")
     verdicts = {}
-    for wn in (20.0, 40.0):
-        over = {"attitude": {"kp": [wn * wn, wn * wn, 5.0], "kd": [1.4 * wn, 1.4 * wn, 5.0]}}
-        config = load_config(None, overrides=merge(book.controller_overrides("helix", controller="pd"), over))
-        r = an.analyze_channel(config, an.WORLDS["ideal"], 1)
-        trace = run_case(book, "helix", controller="pd", fc_overrides=over)
+    for settings in ("ideal", "realistic"):  # whose controller settings: the paper's, or the realistic world's
+        over = book.controller_overrides("yaw_gust", controller="pd", world=settings)
+        config = load_config(None, overrides=over)
+        loops = [an.analyze_channel(config, world, c, circle=False) for c in (3, 4)]
+        with np.errstate(all="ignore"):
+            trace = run_case(book, "yaw_gust", controller="pd", world="realistic", fc_overrides=over)
         assert trace is not None
         late = np.linalg.norm(trace.pos - trace.ref_pos, axis=1)[-2000:]  # the last 2 s
-        verdicts[wn] = (r.stable, r.phase_margin_deg, float(np.nanmax(late)))
-    assert verdicts[20.0][0] is False and verdicts[20.0][1] < 0.0
-    assert verdicts[20.0][2] > 10.0  # diverged (hundreds of metres)
-    assert verdicts[40.0][0] is True and verdicts[40.0][1] > 20.0
-    assert verdicts[40.0][2] < 0.05
+        verdicts[settings] = ([r.stable for r in loops], min(r.phase_margin_deg for r in loops),
+                              float(np.nanmax(late)))
+    assert verdicts["ideal"][0] == [False, False] and verdicts["ideal"][1] < 0.0
+    assert not verdicts["ideal"][2] < 10.0  # diverged (or not finite)
+    assert verdicts["realistic"][0] == [True, True] and verdicts["realistic"][1] > 30.0
+    assert verdicts["realistic"][2] < 1.0
 
 
 def test_the_papers_attitude_loop_loses_its_phase_margin_to_the_realistic_worlds_lag_and_delay() -> None:
