@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from gcs_scripts.cases import PAPER_CASES, load_cases
+import numpy as np
+
+from gcs_scripts.cases import PAPER_CASES, load_cases, paper_controllers
 from gcs_scripts.inprocess import run_case
 from gcs_scripts.metrics import METRICS
-from gcs_scripts.report import CONTROLLERS, LABELS, markdown, write_figures
+from gcs_scripts.report import controllers_of, markdown, write_figures
 from gcs_scripts.trace import Trace
 from simlink.world.config import DEFAULT_WORLD, load_world, world_params
 
@@ -43,62 +46,117 @@ def run_paper(
     pin: bool = True,
     progress: bool = True,
     world: str = DEFAULT_WORLD,
+    controllers: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
-    """Fly every case with both controllers in ``world`` (a named world or a world YAML; in-process, or through
-    the SITL stack with the in-process reference beside it); write metrics.json, report.md, figures and traces
-    (and, for SITL, the logs)."""
+    """Fly every case in ``world`` (a named world or a world YAML) with the world's controllers
+    (``paper_controllers(world)``: PD and PD+ESO in the ideal world, and PD+ESO robust beside them in any other;
+    or ``controllers``), in-process or through the SITL stack with the in-process reference beside it; write
+    metrics.json, report.md, figures and traces (and, for SITL, the logs)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "traces").mkdir(exist_ok=True)
     book = load_cases(cases_file)
     world_cfg = load_world(world)
+    flown = controllers or paper_controllers(str(world))
+    for ctrl in flown:
+        if ctrl not in book.controllers:
+            raise KeyError(f"controller {ctrl!r}: not one of {sorted(book.controllers)}")
+    labels = {c: book.label(c) for c in flown}
     metrics: dict[str, Any] = {"mode": mode, "world": str(world), "world_params": world_params(world_cfg),
+                               "controllers": list(flown), "labels": labels,
                                "cases": {}}
     reference: dict[str, Any] | None = {} if mode == "sitl" else None
     traces: dict[tuple[str, str], Trace] = {}
-    total = len(cases) * len(CONTROLLERS)
+    total = len(cases) * len(flown)
     done = 0
     for name in cases:
         metrics["cases"][name] = {}
         if reference is not None:
             reference[name] = {}
-        for ctrl in CONTROLLERS:
+        for ctrl in flown:
             t0 = time.perf_counter()
+            # what the controller and the case's gain set are in this world (cases.yaml: worlds, world_gain_sets)
+            per_world = book.controller_overrides(name, controller=ctrl, world=str(world))
             if mode == "sitl":
                 from gcs_scripts.sitl_flight import fly_case_sitl
 
                 trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
                                       speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin,
-                                      world=world_cfg)
+                                      world=world_cfg, fc_overrides=per_world)
             else:
                 trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                 world=world_cfg)
+                                 world=world_cfg, fc_overrides=per_world)
             wall = time.perf_counter() - t0
             assert trace is not None
             traces[(name, ctrl)] = trace
             trace.save(str(out_dir / "traces" / f"{name}_{ctrl}.npz"))
-            metrics["cases"][name][ctrl] = METRICS[name](trace)
+            metrics["cases"][name][ctrl] = {**METRICS[name](trace), **bounded(trace)}
             if reference is not None:
                 ref_trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                     world=world_cfg)
+                                     world=world_cfg, fc_overrides=per_world)
                 assert ref_trace is not None
-                reference[name][ctrl] = METRICS[name](ref_trace)
+                reference[name][ctrl] = {**METRICS[name](ref_trace), **bounded(ref_trace)}
             done += 1
             if progress:
                 sim_s = float(trace.t_s[-1])
-                print(f"[{done}/{total}] {name:<13} {LABELS[ctrl]:<7} {sim_s:5.1f} s simulated in "
+                print(f"[{done}/{total}] {name:<13} {labels[ctrl]:<13} {sim_s:5.1f} s simulated in "
                       f"{wall:5.2f} s wall ({mode})", file=sys.stderr, flush=True)
     if reference is not None:
         metrics["in_process_reference"] = reference
+    notes = NOTES if world == DEFAULT_WORLD else world_notes(metrics, book=book, world=str(world),
+                                                             fc_config=fc_config)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
-    notes = NOTES if world == DEFAULT_WORLD else [
-        f"World: `{world}` (`metrics.json` `world_params`; docs/world.md). The notes below were written for the "
-        "ideal world; targets are the paper's.", *NOTES]
     (out_dir / "report.md").write_text(markdown(metrics, notes=notes), encoding="utf-8")
-    figures = write_figures(out_dir, traces)
+    figures = write_figures(out_dir, traces, labels=labels)
     if progress:
         print(f"wrote {out_dir / 'metrics.json'}, {out_dir / 'report.md'} and {len(figures)} figures",
               file=sys.stderr)
     return metrics
+
+
+def bounded(trace: Trace) -> dict[str, float]:
+    """``late_error_max_m``: the largest 3-D tracking error over the flight's second half (inf if the state is not
+    finite): the divergence check of the realistic-world targets (a diverged flight's metrics can be finite)."""
+    half = trace.t_s >= 0.5 * float(trace.t_s[-1])
+    err = np.linalg.norm(trace.pos[half] - trace.ref_pos[half], axis=1)
+    return {"late_error_max_m": float(err.max()) if np.all(np.isfinite(err)) else math.inf}
+
+
+def world_notes(metrics: dict[str, Any], *, book: Any, world: str, fc_config: str | None = None) -> list[str]:
+    """The report's notes for a world other than the ideal one: per controller, what ``sitl analyze`` finds of
+    its loops in this world (the case book's configuration as flown), so the report says why a controller fails
+    there. Derived from the analysis, not written by hand."""
+    from fc.config import load_config
+    from gcs_scripts.analyze import CHANNELS, analyze_channel, load_world
+
+    try:
+        loop_world = load_world(world)
+    except ValueError:
+        return [f"No loop model of world {world!r} for `sitl analyze`: no loop notes."]
+    lines = [f"Why a controller holds or fails in this world: `sitl analyze --world {world} --case step` (each "
+             "channel's loop linearised at hover with the world's actuator lag and delays; phase margin, and the "
+             "RMS command noise that the world's measurement noise causes):", ""]
+    for ctrl in metrics["controllers"]:
+        config = load_config(fc_config, overrides=book.controller_overrides("step", controller=ctrl, world=world))
+        results = [analyze_channel(config, loop_world, c, circle=False) for c in range(6)]
+        cells = []
+        for c, r in enumerate(results):
+            noise = "inf" if not math.isfinite(r.noise_to_command_rms) else f"{r.noise_to_command_rms:.3g}"
+            cells.append(f"{CHANNELS[c]} PM {r.phase_margin_deg:.0f} deg, noise {noise}"
+                         + ("" if r.stable else " **unstable**"))
+        unstable = [CHANNELS[c] for c, r in enumerate(results) if not r.stable]
+        if unstable:
+            verdict = (f"the loops of {', '.join(unstable)} are unstable here: the flight diverges (see the metrics "
+                       "above)")
+        else:
+            worst = min(results, key=lambda r: r.phase_margin_deg)
+            verdict = f"every loop stable (smallest phase margin {worst.phase_margin_deg:.0f} deg, {worst.channel})"
+        lines.append(f"- **{book.label(ctrl)}**: {verdict}. " + "; ".join(cells) + ".")
+    lines += ["", "The noise column is the command's RMS (m/s^2, rad/s^2) from the world's white measurement noise. "
+              "The paper's PD+ESO runs a 100 rad/s attitude loop (kp = 1e4, kd = 140), which keeps no phase margin "
+              "behind the motors' lag and the delays, and its observers are, inside fal's zone, linear ESOs with "
+              "gains beta_i delta^(alpha_i - 1) = 100, 9500, 2.1e5: metres per second squared of command noise "
+              "from millimetres of position noise. docs/observer.md shows how PD+ESO robust was derived."]
+    return ["\n".join(lines)]
 
 
 def report_from_logs(flight_dirs: list[Path], out_dir: Path, *, cases_file: str | None = None,
@@ -123,9 +181,12 @@ def report_from_logs(flight_dirs: list[Path], out_dir: Path, *, cases_file: str 
         trace = trace_from_logs(flight, book=book, bounds=bounds)
         traces[(name, ctrl)] = trace
         metrics["cases"].setdefault(name, {})[ctrl] = METRICS[name](trace)
-    complete = {n: v for n, v in metrics["cases"].items() if set(v) == set(CONTROLLERS)}
+    flown = controllers_of(metrics)
+    metrics["controllers"] = list(flown)
+    metrics["labels"] = {c: book.label(c) for c in flown}
+    complete = {n: v for n, v in metrics["cases"].items() if set(v) == set(flown)}
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     (out_dir / "report.md").write_text(markdown({**metrics, "cases": complete}, notes=NOTES), encoding="utf-8")
-    write_figures(out_dir, traces)
+    write_figures(out_dir, traces, labels=metrics["labels"])
     return metrics
