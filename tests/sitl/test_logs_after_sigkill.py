@@ -71,7 +71,7 @@ def _fly_up(v) -> int:  # type: ignore[no-untyped-def]
     gcs = v.gcs
     nan = math.nan
     assert gcs.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
-    assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 2.0) == \
+    assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 490.0) == \
         mavlink.MAV_RESULT_ACCEPTED
     gcs.wait(lambda: gcs.altitude() > 1.0, "1 m up")
     return gcs.ms * 1000
