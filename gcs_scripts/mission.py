@@ -99,17 +99,18 @@ def fly_mission(items: list[MissionItem], out: Path, *, speed: str = "max", time
     out.mkdir(parents=True, exist_ok=True)
     scenario = out / "scenario.yaml"
     scenario.write_text(yaml.safe_dump({"initial_position_m": [0.0, 0.0, 0.0], "ground": True}), encoding="utf-8")
-    samples: list[tuple[int, int, tuple[float, float, float], tuple[float, float, float] | None]] = []
-    state: dict[str, Any] = {"seq": 0, "ref": None}
+    raw: list[tuple[int, int, tuple[float, float, float]]] = []  # (time_boot_ms, current item, ENU position)
+    refs: dict[int, tuple[float, float, float]] = {}  # time_boot_ms -> the reference flown then (ENU)
+    state: dict[str, Any] = {"seq": 0}
 
     def on_message(m: Any) -> None:
         kind = m.get_type()
         if kind == "MISSION_CURRENT":
             state["seq"] = int(m.seq)
         elif kind == "POSITION_TARGET_LOCAL_NED":
-            state["ref"] = (m.y, m.x, -m.z)
+            refs[int(m.time_boot_ms)] = (m.y, m.x, -m.z)
         elif kind == "LOCAL_POSITION_NED":
-            samples.append((int(m.time_boot_ms), state["seq"], (m.y, m.x, -m.z), state["ref"]))
+            raw.append((int(m.time_boot_ms), state["seq"], (m.y, m.x, -m.z)))
 
     vehicle = Vehicle("udpin:127.0.0.1:0", on_message=on_message)
     stack = Stack(speed=speed, scenario=scenario, log_dir=out, sim_port=0, gcs_bind=0, api_bind=0,
@@ -133,9 +134,28 @@ def fly_mission(items: list[MissionItem], out: Path, *, speed: str = "max", time
     finally:
         stack.stop()
         vehicle.close()
+    samples = _paired(raw, refs)
     report = _report(items, origin, samples, reached)
     _write(out, report, samples)
     return report
+
+
+def _paired(raw: list[Any], refs: dict[int, tuple[float, float, float]]) -> list[Any]:
+    """Each position sample with the reference at its time, interpolated between the reference's own samples
+    (both streams 50 Hz, on the vehicle's clock, in different phases); None outside the reference's span."""
+    import numpy as np
+
+    if not refs:
+        return [(ms, seq, p, None) for ms, seq, p in raw]
+    t_ref = np.array(sorted(refs), dtype=float)
+    r = np.array([refs[int(t)] for t in t_ref])
+    out = []
+    for ms, seq, p in raw:
+        if not t_ref[0] <= ms <= t_ref[-1]:
+            out.append((ms, seq, p, None))
+            continue
+        out.append((ms, seq, p, tuple(float(np.interp(ms, t_ref, r[:, i])) for i in range(3))))
+    return out
 
 
 def _report(items: list[MissionItem], origin: tuple[float, float, float], samples: list[Any],
