@@ -13,6 +13,9 @@ Channels:
 - ``/fc/event``, JSON records ``{"t_us", "event", ...}``: arm/disarm, mode changes, refusals, plant link
   lost/restored/restarted.
 
+The writer child also derives Foxglove channels from ``/fc/tick`` (``/fc/tf``, ``/fc/setpoint``, ``/fc/scene``,
+``/fc/eso``, ``/fc/position_error``: ``sitl_common.foxglove_out``).
+
 ``close()`` finishes the file; the process calls it when SIGINT/SIGTERM stop its loop.
 """
 
@@ -44,9 +47,12 @@ class FcLog:
     """``tick(values)`` with the flat values of :data:`TICK_FIELDS`, or ``tick_record(t_us, case_t_us, body)``
     for an armed tick with the rest packed (``Cascade.tick_record``); ``event(t_us, name, **detail)``."""
 
-    def __init__(self, path: str | Path, *, cpus: set[int] | None = None) -> None:
+    def __init__(self, path: str | Path, *, cpus: set[int] | None = None, arm_length_m: float | None = None) -> None:
+        """``arm_length_m``: the vehicle model's arm length, for the Foxglove scene the writer child derives."""
         self.path = Path(path)
-        self._log = AsyncMcapLog(self.path, cpus=cpus)  # formatting and writing happen in a child process
+        meta = None if arm_length_m is None else {"arm_length_m": arm_length_m}
+        # Formatting and writing (and the Foxglove channels, sitl_common.foxglove_out) happen in a child process.
+        self._log = AsyncMcapLog(self.path, cpus=cpus, meta=meta)
         self._fmt = RecordFormat("fc_tick", TICK_FIELDS)
         self._tick_ch = self._log.record_channel(TICK_TOPIC, self._fmt)
         self._event_ch = self._log.channel(

@@ -106,6 +106,7 @@ class Stack:
     cpu: int | None = None  # both processes on this CPU, their log writers elsewhere (sitl_common/cpus.py)
     extra_sim_args: list[str] = field(default_factory=list)
     extra_fc_args: list[str] = field(default_factory=list)
+    env: dict[str, str] = field(default_factory=dict)  # added to both processes' environment (LiveServer.env)
     sim: Child | None = None
     fc: Child | None = None
 
@@ -113,6 +114,7 @@ class Stack:
         """Start simlink, wait for its port, start fc against it, wait for fc's start line."""
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
+        env.update(self.env)
         sim_argv = [sys.executable, "-m", "simlink", "--instance", str(self.instance), "--speed", self.speed]
         if self.sim_port is not None:
             sim_argv += ["--bind", f"127.0.0.1:{self.sim_port}"]

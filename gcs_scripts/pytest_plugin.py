@@ -10,7 +10,9 @@ The stack is stopped after the test; its logs are in the test's ``tmp_path / "si
         assert sitl_vehicle.last["LOCAL_POSITION_NED"].z == pytest.approx(-2.0, abs=0.1)
 
 Mark a test with ``@pytest.mark.sitl_scenario(initial_position_m=[0, 0, 5], ground=False, speed="max")`` to
-change the world; ``fc_config`` (a mapping) overrides the flight controller's configuration.
+change the world; ``fc_config`` (a mapping) overrides the flight controller's configuration; ``foxglove=True``
+serves the vehicle live on a Foxglove WebSocket on a free port (``sitl_vehicle.foxglove``: the
+``gcs_scripts.foxglove_live.LiveServer``, its ``.port``).
 """
 
 from __future__ import annotations
@@ -37,6 +39,11 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Veh
     options: dict[str, Any] = dict(marker.kwargs) if marker else {}
     speed = str(options.pop("speed", "max"))
     fc_overrides = options.pop("fc_config", None)
+    live = None
+    if options.pop("foxglove", False):
+        from gcs_scripts.foxglove_live import LiveServer  # foxglove-sdk only for the tests that ask for it
+
+        live = LiveServer(port=0)
     world = {"initial_position_m": [0.0, 0.0, 0.0], "ground": True, **options}
     root = tmp_path / "sitl"
     root.mkdir(parents=True, exist_ok=True)
@@ -48,10 +55,12 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Veh
         fc_config.write_text(yaml.safe_dump(fc_overrides), encoding="utf-8")
     vehicle = Vehicle("udpin:127.0.0.1:0")
     stack = Stack(speed=speed, scenario=scenario, fc_config=fc_config, log_dir=root, sim_port=0, gcs_bind=0,
-                  api_bind=0, api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9")
+                  api_bind=0, api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9",
+                  env={} if live is None else live.env(0))
     try:
         stack.start()
         vehicle.stack = stack  # type: ignore[attr-defined]
+        vehicle.foxglove = live  # type: ignore[attr-defined]
         vehicle.wait_heartbeat(timeout_s=30.0)
         # Ready to arm once fc has the plant's state (its position telemetry starts with the first state).
         vehicle.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED", timeout_s=30.0, what="LOCAL_POSITION_NED")
@@ -59,3 +68,5 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Veh
     finally:
         stack.stop()
         vehicle.close()
+        if live is not None:
+            live.close()

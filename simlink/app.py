@@ -557,7 +557,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.log:
             try:
-                log = AsyncMcapLog(Path(args.log), cpus=None if args.cpu is None else cpus.others(args.cpu))
+                log = AsyncMcapLog(Path(args.log), cpus=None if args.cpu is None else cpus.others(args.cpu),
+                                   meta={"arm_length_m": config.vehicle.arm_length_m})  # the Foxglove scene's size
             except OSError as exc:
                 print(f"simlink: cannot open log {args.log}: {exc}", file=err)
                 return 1

@@ -9,6 +9,11 @@ a Ctrl-C in the terminal cannot cut the file short.
 Pipe protocol, little-endian: ``b"C" u16 channel u32 n <n bytes JSON {topic, schema, format}>`` registers a
 channel; ``b"R" u16 channel i64 t_ns u16 count <count f64>`` is a record of a formatted channel;
 ``b"J" u16 channel i64 t_ns u32 n <n bytes JSON>`` an already encoded message.
+
+The records of ``/sim/state`` and ``/fc/tick`` also feed ``sitl_common.foxglove_out`` in the child: Foxglove
+well-known-schema channels in the same file, and, if ``SITL_FOXGLOVE_LIVE`` names a live server, datagrams to
+it. The lockstep processes pay nothing for either (the child's optional second argument, JSON, carries the
+configuration values those messages need).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import sys
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from sitl_common import foxglove_out
 from sitl_common.mcaplog import McapLog, RecordFormat
 
 _C = struct.Struct("<cHI")
@@ -38,12 +44,15 @@ _HEAD = [struct.Struct(f"<{n}d") for n in range(8)]
 class AsyncMcapLog:
     """Same calls as ``McapLog`` plus ``record_channel``/``write_record``; the writing happens in a child."""
 
-    def __init__(self, path: str | Path, *, cpus: set[int] | None = None) -> None:
-        """``cpus``: run the writer on these CPUs only (``sitl_common.cpus``: away from the lockstep pair)."""
+    def __init__(self, path: str | Path, *, cpus: set[int] | None = None, meta: dict[str, Any] | None = None) -> None:
+        """``cpus``: run the writer on these CPUs only (``sitl_common.cpus``: away from the lockstep pair).
+        ``meta``: what the child's Foxglove messages need from the configuration (``arm_length_m``)."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._proc = subprocess.Popen([sys.executable, "-m", "sitl_common.logwriter", str(self.path)],
-                                      stdin=subprocess.PIPE, start_new_session=False)
+        argv = [sys.executable, "-m", "sitl_common.logwriter", str(self.path)]
+        if meta:
+            argv.append(json.dumps(meta))
+        self._proc = subprocess.Popen(argv, stdin=subprocess.PIPE, start_new_session=False)
         if cpus:
             with contextlib.suppress(OSError):  # a writer on any CPU still writes the log
                 os.sched_setaffinity(self._proc.pid, cpus)
@@ -141,10 +150,46 @@ def _read_exact(stream: BinaryIO, n: int) -> bytes | None:
     return data
 
 
-def serve(path: str, stream: BinaryIO) -> int:
-    """The child: read the protocol from ``stream`` until EOF, write ``path``."""
+def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
+              live: foxglove_out.LiveSender | None) -> list[foxglove_out.Deriver]:
+    """The Foxglove messages derived from ``topic``'s records (none for other topics): into the file, and to the
+    live server if there is one."""
+    if topic not in (foxglove_out.SIM_SOURCE, foxglove_out.FC_SOURCE):
+        return []
+    arm = float(meta.get("arm_length_m", foxglove_out.DEFAULT_ARM_LENGTH_M))
+    ids: list[int] = []
+
+    def to_file(index: int, t_ns: int, data: bytes) -> None:
+        log.write_raw(ids[index], t_ns, data)
+
+    out = foxglove_out.Deriver(topic, fmt.fields, to_file, arm_length_m=arm)
+    ids.extend(log.schema_channel(c.topic, schema_name=c.schema_name, schema_encoding=c.schema_encoding,
+                                  schema_data=c.schema_data, message_encoding=c.message_encoding)
+               for c in out.channels())
+    derivers = [out]
+    if live is not None:
+        prefix = os.environ.get(foxglove_out.LIVE_PREFIX_ENV, "")
+        specs: list[foxglove_out.ChannelSpec] = []
+
+        def to_live(index: int, t_ns: int, data: bytes) -> None:
+            live.send(specs[index], t_ns, data)
+
+        remote = foxglove_out.Deriver(topic, fmt.fields, to_live, arm_length_m=arm, rates=foxglove_out.LIVE_RATES,
+                                      prefix=prefix)
+        specs.extend(remote.channels())
+        derivers.append(remote)
+    return derivers
+
+
+def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
+          live: foxglove_out.LiveSender | None = None) -> int:
+    """The child: read the protocol from ``stream`` until EOF, write ``path``. The records of ``/sim/state``
+    and ``/fc/tick`` also feed ``sitl_common.foxglove_out`` (Foxglove channels in the same file; ``live``: and
+    to the live server)."""
     log = McapLog(path)
     formats: dict[int, tuple[int, RecordFormat | None, struct.Struct | None]] = {}
+    derived: dict[int, list[foxglove_out.Deriver]] = {}
+    meta = meta or {}
     try:
         while True:
             kind = stream.read(1)
@@ -165,6 +210,10 @@ def serve(path: str, stream: BinaryIO) -> int:
                     fmt = RecordFormat(f["title"], [tuple(x) for x in f["fields"]], exact=f["exact"])
                 real = log.channel(spec["topic"], spec["schema"])
                 formats[ch] = (real, fmt, None if fmt is None else struct.Struct(f"<{fmt.width}d"))
+                if fmt is not None:
+                    derivers = _derivers(log, spec["topic"], fmt, meta, live)
+                    if derivers:
+                        derived[ch] = derivers
             elif kind == b"R":
                 head = _read_exact(stream, _R.size - 1)
                 if head is None:
@@ -174,7 +223,11 @@ def serve(path: str, stream: BinaryIO) -> int:
                 body = _read_exact(stream, 8 * count)
                 if body is None or fmt is None or st is None:
                     break
-                log.write_raw(real, t_ns, fmt.encode(fmt.restore(st.unpack(body))))
+                values = fmt.restore(st.unpack(body))
+                log.write_raw(real, t_ns, fmt.encode(values))
+                if ch in derived:
+                    for deriver in derived[ch]:
+                        deriver.feed(t_ns, values)
             elif kind == b"J":
                 head = _read_exact(stream, _J.size - 1)
                 if head is None:
@@ -197,7 +250,10 @@ def main() -> int:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the parent's close() (or its death) ends us via EOF
     with contextlib.suppress(OSError):
         os.nice(NICE)  # bulk work: a ground station sharing the CPU answers first; the 1 MB pipe absorbs the lag
-    return serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=1 << 16))
+    meta = json.loads(sys.argv[2]) if len(sys.argv) > 2 else None
+    live_addr = os.environ.get(foxglove_out.LIVE_ENV)
+    live = foxglove_out.LiveSender(live_addr) if live_addr else None
+    return serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=1 << 16), meta=meta, live=live)
 
 
 if __name__ == "__main__":

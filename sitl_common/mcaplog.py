@@ -120,6 +120,16 @@ class McapLog:
         self._seq[channel_id] = 0
         return channel_id
 
+    def schema_channel(self, topic: str, *, schema_name: str, schema_encoding: str, schema_data: bytes,
+                       message_encoding: str) -> int:
+        """Register a channel with a schema given as bytes (e.g. foxglove-sdk's protobuf schemas); messages go
+        in with ``write_raw``, already encoded."""
+        schema_id = self._writer.register_schema(name=schema_name, encoding=schema_encoding, data=schema_data)
+        channel_id = self._writer.register_channel(topic=topic, message_encoding=message_encoding,
+                                                   schema_id=schema_id)
+        self._seq[channel_id] = 0
+        return channel_id
+
     def write(self, channel_id: int, t_ns: int, record: dict[str, Any]) -> None:
         """Append ``record`` (JSON-serialisable; non-finite floats become null) at log time ``t_ns``."""
         try:
@@ -159,8 +169,10 @@ def _finite(value: Any) -> Any:
 
 
 def read_messages(path: str | Path, topics: list[str] | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    """Every JSON message of ``path`` (optionally only ``topics``) as (topic, log_time_ns, record)."""
+    """Every JSON message of ``path`` (optionally only ``topics``) as (topic, log_time_ns, record); channels of
+    other encodings (the Foxglove protobuf channels, ``sitl_common.foxglove_out``) are skipped."""
     with open(path, "rb") as stream:
         reader = make_reader(stream)
         for _schema, channel, message in reader.iter_messages(topics=topics):
-            yield channel.topic, message.log_time, json.loads(message.data)
+            if channel.message_encoding == "json":
+                yield channel.topic, message.log_time, json.loads(message.data)

@@ -1,0 +1,337 @@
+"""Foxglove well-known-schema messages derived from the log records, in the log-writer child.
+
+The lockstep processes log what they always logged (``/sim/state`` every exchange, ``/fc/tick`` every tick); the
+log-writer child (``sitl_common.logwriter``, niced, on the other CPU) hands each record of those two channels to
+a :class:`Deriver`, which at its own rates builds Foxglove messages with foxglove-sdk (``foxglove.messages``:
+protobuf, the SDK's own ``encode()`` and schema bytes) and JSON plot channels. The child writes them into the
+same MCAP file beside the existing channels, through the ``mcap`` library's writer: foxglove-sdk's own MCAP
+writer (``foxglove.open_mcap``) owns the file it writes, so it cannot share one with the JSON channels the
+report reads, and a sibling file would split one flight over more files on more timelines. Log time and
+every message's ``timestamp`` are the record's simulated time.
+
+Frames: ``world`` is the paper's frame (ENU, z up: Foxglove's own convention); ``body`` (sim.mcap: the true
+pose) and ``body_measured`` (fc.mcap: the pose fc measured) are the body frames (x forward, z up), ZYX Euler
+``(phi, theta, psi)`` as the plant integrates them. Topics (``PREFIX`` is empty in the log files):
+
+- sim.mcap: ``/sim/tf`` (FrameTransform world -> body), ``/sim/scene`` (SceneUpdate: the vehicle, arms and
+  rotors sized from the configuration's arm length, and its trail), ``/sim/disturbance`` (the injected
+  disturbance, JSON ``x y z roll pitch yaw``).
+- fc.mcap: ``/fc/tf`` (world -> body_measured), ``/fc/setpoint`` (PoseInFrame: setpoint position and yaw),
+  ``/fc/scene`` (the vehicle as measured, its trail and the reference path flown so far), ``/fc/eso`` (the
+  ESO disturbance estimates z3, same fields and units as ``/sim/disturbance``), ``/fc/position_error``
+  (measured position minus setpoint, ``x y z norm``).
+
+The same derivers feed the live WebSocket (``gcs_scripts.foxglove_live``) at the live rates.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import struct
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from foxglove import messages as fm
+
+SIM_SOURCE = "/sim/state"
+FC_SOURCE = "/fc/tick"
+WORLD = "world"
+DEFAULT_ARM_LENGTH_M = 0.255  # only for a writer given no configuration (the processes pass theirs)
+
+PLOT_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+def _plot_schema(title: str, fields: Sequence[str], description: str) -> dict[str, Any]:
+    return {"title": title, "description": description, "type": "object",
+            "properties": {f: {"type": "number"} for f in fields}}
+
+
+JSON_SCHEMAS: dict[str, dict[str, Any]] = {
+    "Disturbance": _plot_schema("Disturbance", PLOT_FIELDS,
+                                "additive disturbance of the paper's model: x y z in m/s^2, roll pitch yaw in rad/s^2"),
+    "PositionError": _plot_schema("PositionError", ("x", "y", "z", "norm"),
+                                  "measured position minus setpoint, m (paper frame, ENU)"),
+}
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """A channel a deriver writes: topic, schema (name, encoding, bytes), message encoding."""
+
+    topic: str
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+    message_encoding: str
+
+
+def _protobuf(topic: str, cls: Any) -> ChannelSpec:
+    schema = cls.get_schema()
+    return ChannelSpec(topic, schema.name, schema.encoding, bytes(schema.data), "protobuf")
+
+
+def _json(topic: str, name: str) -> ChannelSpec:
+    return ChannelSpec(topic, name, "jsonschema", json.dumps(JSON_SCHEMAS[name]).encode(), "json")
+
+
+def schema_for(name: str) -> tuple[str, bytes, str]:
+    """(schema encoding, schema bytes, message encoding) of a schema name a deriver uses (the live server's
+    lookup: datagrams carry the name only)."""
+    if name in JSON_SCHEMAS:
+        return "jsonschema", json.dumps(JSON_SCHEMAS[name]).encode(), "json"
+    if name.startswith("foxglove."):
+        schema = getattr(fm, name.removeprefix("foxglove.")).get_schema()
+        return schema.encoding, bytes(schema.data), "protobuf"
+    raise KeyError(name)
+
+
+@dataclass(frozen=True)
+class Rates:
+    """Simulated-time rates (Hz) of the derived messages."""
+
+    pose_hz: float = 100.0
+    setpoint_hz: float = 50.0
+    scene_hz: float = 10.0
+    plot_hz: float = 100.0
+
+
+FILE_RATES = Rates()
+LIVE_RATES = Rates(pose_hz=50.0, setpoint_hz=50.0, scene_hz=10.0, plot_hz=50.0)
+
+
+def quaternion_zyx(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    """ZYX Euler (roll phi, pitch theta, yaw psi) -> unit quaternion (x, y, z, w) of body in world."""
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy)
+
+
+def _stamp(t_ns: int) -> fm.Timestamp:
+    return fm.Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
+
+
+def _quat(q: tuple[float, float, float, float]) -> fm.Quaternion:
+    return fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
+
+
+class Polyline:
+    """Points at least ``spacing_m`` apart, the newest ``max_points``."""
+
+    def __init__(self, *, spacing_m: float, max_points: int) -> None:
+        self.spacing2 = spacing_m * spacing_m
+        self.max_points = max_points
+        self.points: list[tuple[float, float, float]] = []
+
+    def add(self, x: float, y: float, z: float) -> None:
+        pts = self.points
+        if pts:
+            lx, ly, lz = pts[-1]
+            if (x - lx) ** 2 + (y - ly) ** 2 + (z - lz) ** 2 < self.spacing2:
+                return
+        pts.append((x, y, z))
+        if len(pts) > self.max_points:
+            del pts[: len(pts) - self.max_points]
+
+    def primitive(self, *, color: fm.Color, thickness_px: float) -> fm.LinePrimitive:
+        return fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, pose=_IDENTITY, thickness=thickness_px,
+                                scale_invariant=True, points=[fm.Point3(x=p[0], y=p[1], z=p[2]) for p in self.points],
+                                color=color)
+
+
+_NO_ROTATION = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+_IDENTITY = fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=0.0), orientation=_NO_ROTATION)
+
+
+def vehicle_model(*, arm_length_m: float, color: fm.Color) -> dict[str, list[Any]]:
+    """A quadrotor in X configuration in its body frame: two crossed arms of 2 l, a rotor disc at each arm's
+    end (diameter 0.9 l), a body block and an arrow along body x (forward)."""
+    l_m = arm_length_m
+    arm_w = max(0.08 * l_m, 0.005)
+    cubes, cylinders = [], []
+    for angle in (math.pi / 4, -math.pi / 4):
+        q = quaternion_zyx(0.0, 0.0, angle)
+        cubes.append(fm.CubePrimitive(pose=fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=0.0), orientation=_quat(q)),
+                                      size=fm.Vector3(x=2 * l_m, y=arm_w, z=arm_w / 2), color=color))
+    cubes.append(fm.CubePrimitive(pose=_IDENTITY, size=fm.Vector3(x=0.5 * l_m, y=0.35 * l_m, z=0.15 * l_m),
+                                  color=color))
+    for k in range(4):
+        angle = math.pi / 4 + k * math.pi / 2
+        front = k in (0, 3)
+        pos = fm.Vector3(x=l_m * math.cos(angle), y=l_m * math.sin(angle), z=arm_w)
+        cylinders.append(fm.CylinderPrimitive(
+            pose=fm.Pose(position=pos, orientation=_NO_ROTATION),
+            size=fm.Vector3(x=0.9 * l_m, y=0.9 * l_m, z=0.02 * l_m + 0.002), bottom_scale=1.0, top_scale=1.0,
+            color=_FRONT_ROTOR if front else _REAR_ROTOR))
+    arrows = [fm.ArrowPrimitive(pose=_IDENTITY, shaft_length=0.9 * l_m, shaft_diameter=0.06 * l_m,
+                                head_length=0.3 * l_m, head_diameter=0.15 * l_m, color=_FRONT_ROTOR)]
+    return {"cubes": cubes, "cylinders": cylinders, "arrows": arrows}
+
+
+_FRONT_ROTOR = fm.Color(r=0.9, g=0.2, b=0.2, a=0.8)
+_REAR_ROTOR = fm.Color(r=0.3, g=0.3, b=0.3, a=0.8)
+_TRUE_COLOR = fm.Color(r=0.15, g=0.35, b=0.9, a=1.0)
+_MEAS_COLOR = fm.Color(r=0.2, g=0.75, b=0.3, a=0.6)
+_REF_COLOR = fm.Color(r=0.95, g=0.6, b=0.1, a=1.0)
+
+Emit = Callable[[int, int, bytes], None]  # (index into channels(), log time ns, message bytes)
+
+
+class _Every:
+    """A simulated-time rate limiter: ``due(t_ns)`` is true at most once per period."""
+
+    __slots__ = ("next_ns", "period_ns")
+
+    def __init__(self, hz: float) -> None:
+        self.period_ns = round(1e9 / hz)
+        self.next_ns = -1
+
+    def due(self, t_ns: int) -> bool:
+        if t_ns < self.next_ns:
+            return t_ns < self.next_ns - self.period_ns  # time went back (a restarted peer): start again
+        self.next_ns = t_ns + self.period_ns
+        return True
+
+
+class Deriver:
+    """Foxglove messages from the records of one source channel (``/sim/state`` or ``/fc/tick``).
+
+    ``fields`` is the source's record layout (``RecordFormat.fields``); ``feed(t_ns, values)`` takes one record
+    and calls ``emit`` for each message due. ``prefix`` goes in front of every topic (``/PREFIX/sim/tf``) and
+    frame but ``world`` (``PREFIX/body``): the live server's per-vehicle names.
+    """
+
+    def __init__(self, source: str, fields: Sequence[tuple[str, int | str]], emit: Emit, *,
+                 arm_length_m: float = DEFAULT_ARM_LENGTH_M, rates: Rates = FILE_RATES, prefix: str = "") -> None:
+        if source not in (SIM_SOURCE, FC_SOURCE):
+            raise ValueError(f"no Foxglove messages derive from {source!r}")
+        offsets, k = {}, 0
+        for name, kind in fields:
+            offsets[name] = k
+            k += kind if isinstance(kind, int) else 1
+        self.sim = source == SIM_SOURCE
+        role = "sim" if self.sim else "fc"
+        top = f"/{prefix}" if prefix else ""
+        frame_pre = f"{prefix}/" if prefix else ""
+        self.frame = frame_pre + ("body" if self.sim else "body_measured")
+        self.emit = emit
+        if self.sim:
+            self._pos = offsets["state"]
+            self._att = offsets["state"] + 3
+            self._dist = offsets["d"]
+        else:
+            self._pos = offsets["meas"]
+            self._att = offsets["meas"] + 6
+            self._sp = offsets["sp"]
+            self._dist = offsets["z3"]
+        specs = [_protobuf(f"{top}/{role}/tf", fm.FrameTransform), _protobuf(f"{top}/{role}/scene", fm.SceneUpdate),
+                 _json(f"{top}/{role}/{'disturbance' if self.sim else 'eso'}", "Disturbance")]
+        if not self.sim:
+            specs += [_protobuf(f"{top}/fc/setpoint", fm.PoseInFrame),
+                      _json(f"{top}/fc/position_error", "PositionError")]
+        self._specs = specs
+        self._pose = _Every(rates.pose_hz)
+        self._scene = _Every(rates.scene_hz)
+        self._plot = _Every(rates.plot_hz)
+        self._setpoint = _Every(rates.setpoint_hz)
+        color = _TRUE_COLOR if self.sim else _MEAS_COLOR
+        self._model = vehicle_model(arm_length_m=arm_length_m, color=color)
+        self._color = color
+        self._trail = Polyline(spacing_m=0.02, max_points=1000)
+        self._ref = Polyline(spacing_m=0.02, max_points=2000)
+        self._entity_pre = frame_pre
+
+    def channels(self) -> list[ChannelSpec]:
+        return list(self._specs)
+
+    def feed(self, t_ns: int, values: Sequence[float]) -> None:
+        p = self._pos
+        x, y, z = values[p], values[p + 1], values[p + 2]
+        if self._pose.due(t_ns):
+            a = self._att
+            q = quaternion_zyx(values[a], values[a + 1], values[a + 2])
+            self.emit(0, t_ns, fm.FrameTransform(
+                timestamp=_stamp(t_ns), parent_frame_id=WORLD, child_frame_id=self.frame,
+                translation=fm.Vector3(x=x, y=y, z=z), rotation=_quat(q)).encode())
+            self._trail.add(x, y, z)
+            if not self.sim:
+                s = self._sp
+                self._ref.add(values[s], values[s + 1], values[s + 2])
+        if self._plot.due(t_ns):
+            d = self._dist
+            self.emit(2, t_ns, json.dumps(dict(zip(PLOT_FIELDS, values[d:d + 6]))).encode())
+            if not self.sim:
+                s = self._sp
+                ex, ey, ez = x - values[s], y - values[s + 1], z - values[s + 2]
+                self.emit(4, t_ns, json.dumps({"x": ex, "y": ey, "z": ez,
+                                               "norm": math.sqrt(ex * ex + ey * ey + ez * ez)}).encode())
+        if not self.sim and self._setpoint.due(t_ns):
+            s = self._sp
+            q = quaternion_zyx(0.0, 0.0, values[s + 9])
+            self.emit(3, t_ns, fm.PoseInFrame(
+                timestamp=_stamp(t_ns), frame_id=WORLD,
+                pose=fm.Pose(position=fm.Vector3(x=values[s], y=values[s + 1], z=values[s + 2]),
+                             orientation=_quat(q))).encode())
+        if self._scene.due(t_ns):
+            self.emit(1, t_ns, self._scene_update(t_ns).encode())
+
+    def _scene_update(self, t_ns: int) -> fm.SceneUpdate:
+        stamp = _stamp(t_ns)
+        name = "vehicle" if self.sim else "vehicle_measured"
+        pre = self._entity_pre
+        entities = [
+            fm.SceneEntity(timestamp=stamp, frame_id=self.frame, id=pre + name, frame_locked=True, **self._model),
+            fm.SceneEntity(timestamp=stamp, frame_id=WORLD, id=pre + name + "_trail",
+                           lines=[self._trail.primitive(color=self._color, thickness_px=2.0)]),
+        ]
+        if not self.sim:
+            entities.append(fm.SceneEntity(timestamp=stamp, frame_id=WORLD, id=pre + "reference_path",
+                                           lines=[self._ref.primitive(color=_REF_COLOR, thickness_px=2.0)]))
+        return fm.SceneUpdate(entities=entities)
+
+
+# --- live: datagrams to the WebSocket server ------------------------------------------------------------------
+
+_LIVE_HEAD = struct.Struct("<qHH")  # log time ns, topic length, schema name length; then topic, name, data
+LIVE_ENV = "SITL_FOXGLOVE_LIVE"  # HOST:PORT of the live server's ingest socket (gcs_scripts.foxglove_live)
+LIVE_PREFIX_ENV = "SITL_FOXGLOVE_PREFIX"  # the vehicle's topic/frame prefix ("" for vehicle 0)
+
+
+def pack_live(topic: str, schema_name: str, t_ns: int, data: bytes) -> bytes:
+    t, s = topic.encode(), schema_name.encode()
+    return _LIVE_HEAD.pack(t_ns, len(t), len(s)) + t + s + data
+
+
+def unpack_live(datagram: bytes) -> tuple[str, str, int, bytes]:
+    """(topic, schema name, log time ns, message) of a live datagram; ValueError if it is not one."""
+    if len(datagram) < _LIVE_HEAD.size:
+        raise ValueError("short datagram")
+    t_ns, nt, ns = _LIVE_HEAD.unpack_from(datagram)
+    a = _LIVE_HEAD.size
+    if len(datagram) < a + nt + ns:
+        raise ValueError("truncated datagram")
+    return datagram[a:a + nt].decode(), datagram[a + nt:a + nt + ns].decode(), t_ns, datagram[a + nt + ns:]
+
+
+class LiveSender:
+    """Sends a deriver's messages as datagrams to the live server; never blocks (a full buffer drops)."""
+
+    def __init__(self, address: str) -> None:
+        host, _, port = address.rpartition(":")
+        self.addr = (host or "127.0.0.1", int(port))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.dropped = 0
+
+    def send(self, spec: ChannelSpec, t_ns: int, data: bytes) -> None:
+        try:
+            self.sock.sendto(pack_live(spec.topic, spec.schema_name, t_ns, data), self.addr)
+        except OSError:
+            self.dropped += 1
+
+    def close(self) -> None:
+        self.sock.close()

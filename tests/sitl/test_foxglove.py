@@ -1,0 +1,197 @@
+"""Foxglove channels: in the logs (decoded with the mcap reader and protobuf) and live over the WebSocket."""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import struct
+import threading
+from pathlib import Path
+from typing import Any
+
+import pytest
+from mcap.reader import make_reader
+from mcap.records import Schema
+from mcap_protobuf.decoder import DecoderFactory
+
+from fc.control.cascade import Setpoint
+from sitl_common.frames import quat_from_euler
+from sitl_common.mcaplog import read_messages
+
+pytestmark = pytest.mark.sitl
+
+ARM_LENGTH_M = 0.255  # simlink/defaults.yaml and fc/defaults.yaml
+TARGET = (0.6, -0.3, 5.5)
+YAW = 0.4
+GUST = {"kind": "pulse", "channel": "x", "start_s": 1.0, "end_s": 5.0, "amplitude": 1.5}
+
+
+def _decoded(path: Path) -> dict[str, list[tuple[str, int, Any]]]:
+    """Every protobuf message of ``path`` by topic: (schema name, log time, decoded message)."""
+    out: dict[str, list[tuple[str, int, Any]]] = {}
+    with open(path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None
+        topics = [c.topic for c in summary.channels.values() if c.message_encoding == "protobuf"]
+        for schema, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
+            out.setdefault(channel.topic, []).append((schema.name, message.log_time, decoded))
+    return out
+
+
+def _json(path: Path, topic: str) -> dict[int, dict[str, Any]]:
+    return {t: r for _, t, r in read_messages(path, topics=[topic])}
+
+
+def _quat_xyzw(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    w, x, y, z = quat_from_euler(phi, theta, psi)
+    return (x, y, z, w)
+
+
+@pytest.mark.sitl_scenario(initial_position_m=[0.0, 0.0, 5.0], ground=False, disturbance=[GUST])
+def test_logs_carry_foxglove_pose_setpoint_scene_and_estimates(sitl_vehicle):
+    sitl_vehicle.fly(lambda t: Setpoint(pos=TARGET, yaw_rad=YAW), duration_s=6.0)
+    sitl_vehicle.stack.stop()  # the logs are complete
+    root = Path(sitl_vehicle.stack.log_dir)
+    sim, fc = _decoded(root / "sim.mcap"), _decoded(root / "fc.mcap")
+    names = {topic: msgs[0][0] for topic, msgs in {**sim, **fc}.items()}
+    assert names == {"/sim/tf": "foxglove.FrameTransform", "/sim/scene": "foxglove.SceneUpdate",
+                     "/fc/tf": "foxglove.FrameTransform", "/fc/scene": "foxglove.SceneUpdate",
+                     "/fc/setpoint": "foxglove.PoseInFrame"}
+
+    # True pose: every transform is the plant's state at its log time (simulated), at 100 Hz.
+    states = {t: r for t, r in _json(root / "sim.mcap", "/sim/state").items()}
+    tfs = sim["/sim/tf"]
+    span_s = (max(states) - min(states)) * 1e-9
+    assert len(tfs) == pytest.approx(100 * span_s, abs=2)
+    for _, t_ns, tf in tfs:
+        s = states[t_ns]["state"]
+        assert (tf.parent_frame_id, tf.child_frame_id) == ("world", "body")
+        assert tf.timestamp.ToNanoseconds() == t_ns
+        assert (tf.translation.x, tf.translation.y, tf.translation.z) == (s[0], s[1], s[2])
+        q = (tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w)
+        assert q == pytest.approx(_quat_xyzw(s[3], s[4], s[5]), abs=1e-12)
+    last = tfs[-1][2]
+    assert (last.translation.x, last.translation.y, last.translation.z) == pytest.approx(TARGET, abs=0.05)
+    assert 2 * math.atan2(last.rotation.z, last.rotation.w) == pytest.approx(YAW, abs=0.02)
+
+    # Measured pose (fc.mcap) follows the true one; the setpoint is the one flown.
+    ticks = _json(root / "fc.mcap", "/fc/tick")
+    for _, t_ns, tf in fc["/fc/tf"]:
+        assert tf.child_frame_id == "body_measured"
+        m = ticks[t_ns]["meas"]
+        # /fc/tick is JSON with 9 significant digits; the transform carries the full double
+        assert (tf.translation.x, tf.translation.y, tf.translation.z) == pytest.approx(m[:3], rel=1e-8, abs=1e-12)
+        if t_ns in states:
+            s = states[t_ns]["state"]
+            assert math.dist((m[0], m[1], m[2]), s[:3]) < 0.05
+    sp = fc["/fc/setpoint"][-1][2]
+    assert (sp.pose.position.x, sp.pose.position.y, sp.pose.position.z) == pytest.approx(TARGET, abs=1e-6)
+    assert 2 * math.atan2(sp.pose.orientation.z, sp.pose.orientation.w) == pytest.approx(YAW, abs=1e-6)
+
+    # The scene: a vehicle with four rotors at the arm length, locked to the body frame; its trail ends where
+    # the vehicle is; fc's reference path ends at the target. 10 Hz.
+    scenes = sim["/sim/scene"]
+    assert len(scenes) == pytest.approx(10 * span_s, abs=2)
+    entities = {e.id: e for e in scenes[-1][2].entities}
+    vehicle = entities["vehicle"]
+    assert vehicle.frame_id == "body" and vehicle.frame_locked
+    radii = [math.hypot(c.pose.position.x, c.pose.position.y) for c in vehicle.cylinders]
+    assert radii == pytest.approx([ARM_LENGTH_M] * 4)
+    assert {round(c.size.x, 6) for c in vehicle.cylinders} == {round(0.9 * ARM_LENGTH_M, 6)}
+    end = entities["vehicle_trail"].lines[0].points[-1]
+    assert (end.x, end.y, end.z) == pytest.approx(TARGET, abs=0.05)
+    fc_entities = {e.id: e for e in fc["/fc/scene"][-1][2].entities}
+    ref = fc_entities["reference_path"].lines[0].points
+    assert (ref[-1].x, ref[-1].y, ref[-1].z) == pytest.approx(TARGET, abs=1e-6)
+    assert "vehicle_measured" in fc_entities
+
+    # Plottable: the ESO's estimate of x beside the injected gust; at the end of the gust it has it.
+    dist = _json(root / "sim.mcap", "/sim/disturbance")
+    eso = _json(root / "fc.mcap", "/fc/eso")
+    err = _json(root / "fc.mcap", "/fc/position_error")
+    assert set(dist[max(dist)]) == {"x", "y", "z", "roll", "pitch", "yaw"} == set(eso[max(eso)])
+    t_arm = min(t for t, r in ticks.items() if r["armed"])
+    t_probe = t_arm + 4_900_000_000  # case time 4.9 s: the gust has held 3.9 s
+    probe = min(eso, key=lambda t: abs(t - t_probe))
+    assert dist[probe]["x"] == GUST["amplitude"]
+    assert eso[probe]["x"] == pytest.approx(GUST["amplitude"], abs=0.15)
+    assert eso[probe]["x"] == pytest.approx(ticks[probe]["z3"][0], rel=1e-8)
+    final = err[max(err)]
+    assert final["norm"] == pytest.approx(math.sqrt(final["x"] ** 2 + final["y"] ** 2 + final["z"] ** 2))
+    assert final["norm"] < 0.05
+
+
+def _live_transforms(port: int, topic: str, got: list[tuple[int, tuple[float, float, float]]],
+                     ready: threading.Event, stop: threading.Event, arrived: threading.Condition,
+                     negotiated: list[str | None]) -> None:
+    """A Foxglove WebSocket client (protocol foxglove.websocket.v1): subscribe to ``topic``, decode each
+    FrameTransform with the advertised protobuf schema, collect (log time, translation)."""
+    from websockets.sync.client import connect
+
+    # foxglove-sdk 0.30 speaks the protocol under the subprotocol name foxglove.sdk.v1 (the Foxglove app offers it
+    # and foxglove.websocket.v1); the messages used here are foxglove.websocket.v1's.
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
+                 open_timeout=10) as ws:
+        negotiated.append(ws.subprotocol)
+        decode = None
+        while not stop.is_set():
+            try:
+                frame = ws.recv(timeout=0.5)
+            except TimeoutError:
+                continue
+            if isinstance(frame, str):
+                msg = json.loads(frame)
+                if msg.get("op") == "advertise" and decode is None:
+                    for ch in msg["channels"]:
+                        if ch["topic"] == topic:
+                            schema = Schema(id=1, name=ch["schemaName"], encoding=ch["schemaEncoding"],
+                                            data=base64.b64decode(ch["schema"]))
+                            decode = DecoderFactory().decoder_for(ch["encoding"], schema)
+                            sub = {"op": "subscribe", "subscriptions": [{"id": 7, "channelId": ch["id"]}]}
+                            ws.send(json.dumps(sub))
+                            ready.set()
+                continue
+            if frame[0] == 0x01 and decode is not None:  # message data: opcode, subscription id, log time, payload
+                sub, t_ns = struct.unpack_from("<IQ", frame, 1)
+                if sub == 7:
+                    tf = decode(frame[13:])
+                    with arrived:
+                        got.append((t_ns, (tf.translation.x, tf.translation.y, tf.translation.z)))
+                        arrived.notify_all()
+
+
+def sitl_vehicle_time_ns(msg: Any) -> int:
+    """The simulated time of a telemetry message (``time_boot_ms``; fc's clock is simlink's ``time_usec``)."""
+    return msg.time_boot_ms * 1_000_000
+
+
+@pytest.mark.sitl_scenario(foxglove=True)
+def test_live_websocket_pose_follows_the_vehicle(sitl_vehicle):
+    live = sitl_vehicle.foxglove
+    got: list[tuple[int, tuple[float, float, float]]] = []
+    ready, stop, arrived = threading.Event(), threading.Event(), threading.Condition()
+    negotiated: list[str | None] = []
+    client = threading.Thread(target=_live_transforms,
+                              args=(live.port, "/sim/tf", got, ready, stop, arrived, negotiated), daemon=True)
+    client.start()
+    try:
+        assert ready.wait(30.0), "the live server never advertised /sim/tf"
+        sitl_vehicle.fly(lambda t: Setpoint(pos=(0.5, 0.0, 2.0)), duration_s=5.0)
+        pos = sitl_vehicle.last["LOCAL_POSITION_NED"]
+        # the view lags the vehicle by at most the live rate's period and a datagram's way
+        with arrived:
+            arrived.wait_for(lambda: bool(got) and got[-1][0] >= sitl_vehicle_time_ns(pos), timeout=10.0)
+    finally:
+        stop.set()
+        client.join(timeout=10)
+    assert negotiated == ["foxglove.sdk.v1"]
+    assert len(got) > 100
+    times = [t for t, _ in got]
+    assert times == sorted(times)
+    rate_hz = (len(got) - 1) / ((times[-1] - times[0]) * 1e-9)
+    assert rate_hz == pytest.approx(50.0, rel=0.1)  # live rate, in simulated time, none lost on loopback
+    assert got[0][1][2] == pytest.approx(0.0, abs=0.01)  # on the ground at first
+    assert got[-1][1] == pytest.approx((pos.y, pos.x, -pos.z), abs=0.05)  # ENU of the vehicle's NED position
+    assert got[-1][1] == pytest.approx((0.5, 0.0, 2.0), abs=0.05)
