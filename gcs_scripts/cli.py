@@ -3,7 +3,8 @@
 - ``sitl paper [--in-process] --out results/``: the paper's five cases, PD and PD+ESO: metrics, report, figures.
   Without ``--in-process`` every case is flown through the SITL stack (simlink + fc processes, MAVLink/UDP,
   lockstep at ``--speed``), with the in-process reference beside it.
-- ``sitl up [--instances N] [--speed S]``: start simlink + fc, print the ports, stop on Ctrl-C.
+- ``sitl up [--instances N] [--speed S] [--foxglove [PORT]]``: start simlink + fc, print the ports, stop on
+  Ctrl-C; ``--foxglove`` serves them live to Foxglove.
 - ``sitl log --url udpin:0.0.0.0:14550 --out gcs.mcap``: record every MAVLink message received.
 - ``sitl report DIR... --out results/``: logs of flights -> the same metrics, report and figures.
 """
@@ -34,11 +35,24 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
+FOXGLOVE_PORT = 8765  # Foxglove's default WebSocket port (gcs_scripts.foxglove_live.DEFAULT_PORT)
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number (0..65535)") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is not a port number (0..65535)")
+    return port
+
+
 def _up(args: argparse.Namespace) -> int:
     from gcs_scripts.launch import sitl_up
 
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
-                   pin=not args.no_pin)
+                   pin=not args.no_pin, foxglove_port=args.foxglove)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -74,6 +88,9 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--speed", default="1", help="1 = real time (default), max = as fast as possible")
     up.add_argument("--log-dir", help="write sim.mcap and fc.mcap per vehicle here")
     up.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
+    up.add_argument("--foxglove", type=_port, nargs="?", const=FOXGLOVE_PORT, default=None, metavar="PORT",
+                    help="serve every vehicle live on a Foxglove WebSocket, ws://127.0.0.1:PORT "
+                         f"(default {FOXGLOVE_PORT}; 0 = a free port, printed)")
     up.set_defaults(func=_up)
     log = sub.add_parser("log", help="record every MAVLink message received to MCAP")
     log.add_argument("--url", default="udpin:0.0.0.0:14550")

@@ -18,9 +18,13 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
+from sitl_common import cpus
 from sitl_common.cpus import plan_cpus
+
+if TYPE_CHECKING:
+    from gcs_scripts.foxglove_live import LiveServer
 
 _LISTEN = re.compile(r"simlink: listening on udp://([\d.]+):(\d+)")
 _FC = re.compile(r"^fc: ")
@@ -162,13 +166,42 @@ class Stack:
         self.stop()
 
 
-def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True) -> int:
+def _start_live(port: int, pair_cpu: int | None) -> LiveServer:
+    """foxglove-sdk's server, its threads off the lockstep pair's CPU (threads inherit the creating thread's
+    CPUs; this thread gets all of its CPUs back afterwards, so the vehicles it starts can pin themselves)."""
+    from gcs_scripts.foxglove_live import LiveServer
+
+    mine = cpus.allowed()
+    if pair_cpu is not None:
+        cpus.move(cpus.others(pair_cpu))
+    try:
+        return LiveServer(port=port)
+    finally:
+        if pair_cpu is not None:
+            cpus.move(mine)
+
+
+def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True,
+            foxglove_port: int | None = None) -> int:
     """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies.
-    ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``)."""
+    ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``). ``foxglove_port``: serve
+    every vehicle live on a Foxglove WebSocket there (``gcs_scripts.foxglove_live``); without ``log_dir`` the
+    logs that feed it go to a scratch directory."""
     stacks = []
     placement = plan_cpus(instances) if pin else [None] * instances
     scenario = None
     scratch = tempfile.TemporaryDirectory(prefix="sitl-up-")
+    live = None
+    if foxglove_port is not None:
+        try:
+            live = _start_live(foxglove_port, placement[0] if instances == 1 else None)
+        except RuntimeError as exc:  # foxglove-sdk: the port is taken, or not ours to bind
+            print(f"sitl up: cannot serve Foxglove on port {foxglove_port}: {exc}", file=sys.stderr)
+            scratch.cleanup()
+            return 1
+        print(f"sitl up: Foxglove WebSocket on ws://127.0.0.1:{live.port} (Foxglove: Open connection)", flush=True)
+        if log_dir is None:
+            log_dir = Path(scratch.name) / "logs"
     if world_ground:
         scenario = Path(scratch.name) / "scenario.yaml"
         scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
@@ -182,7 +215,8 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     try:
         for i in range(instances):
             stack = Stack(instance=i, speed=speed, scenario=scenario,
-                          log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i])
+                          log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i],
+                          env={} if live is None else live.env(i))
             stack.start()
             stacks.append(stack)
             assert stack.sim is not None and stack.fc is not None
@@ -203,4 +237,6 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     finally:
         for stack in stacks:
             stack.stop()
+        if live is not None:
+            live.close()
         scratch.cleanup()

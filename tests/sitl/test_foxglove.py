@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import re
 import struct
 import threading
 from pathlib import Path
@@ -123,75 +124,133 @@ def test_logs_carry_foxglove_pose_setpoint_scene_and_estimates(sitl_vehicle):
     assert final["norm"] < 0.05
 
 
-def _live_transforms(port: int, topic: str, got: list[tuple[int, tuple[float, float, float]]],
-                     ready: threading.Event, stop: threading.Event, arrived: threading.Condition,
-                     negotiated: list[str | None]) -> None:
-    """A Foxglove WebSocket client (protocol foxglove.websocket.v1): subscribe to ``topic``, decode each
-    FrameTransform with the advertised protobuf schema, collect (log time, translation)."""
-    from websockets.sync.client import connect
+class FoxgloveClient:
+    """A Foxglove WebSocket client in a thread (protocol foxglove.websocket.v1, which foxglove-sdk 0.30 serves
+    under the subprotocol name foxglove.sdk.v1; the Foxglove app offers both): collects the advertised
+    channels, subscribes to ``topics`` as they are advertised, decodes each message with the advertised
+    protobuf schema; ``got[topic]`` is a list of (log time ns, decoded message)."""
 
-    # foxglove-sdk 0.30 speaks the protocol under the subprotocol name foxglove.sdk.v1 (the Foxglove app offers it
-    # and foxglove.websocket.v1); the messages used here are foxglove.websocket.v1's.
-    with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
-                 open_timeout=10) as ws:
-        negotiated.append(ws.subprotocol)
-        decode = None
-        while not stop.is_set():
-            try:
-                frame = ws.recv(timeout=0.5)
-            except TimeoutError:
-                continue
-            if isinstance(frame, str):
-                msg = json.loads(frame)
-                if msg.get("op") == "advertise" and decode is None:
+    def __init__(self, port: int, topics: list[str]) -> None:
+        self.port = port
+        self.topics = topics
+        self.advertised: dict[str, dict[str, Any]] = {}
+        self.got: dict[str, list[tuple[int, Any]]] = {t: [] for t in topics}
+        self.subprotocol: str | None = None
+        self.cond = threading.Condition()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def wait(self, predicate: Any, timeout_s: float) -> bool:
+        with self.cond:
+            return self.cond.wait_for(predicate, timeout=timeout_s)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10)
+
+    def _run(self) -> None:
+        from websockets.sync.client import connect
+
+        decoders: dict[int, tuple[str, Any]] = {}
+        with connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
+                     open_timeout=10) as ws:
+            self.subprotocol = ws.subprotocol
+            while not self._stop.is_set():
+                try:
+                    frame = ws.recv(timeout=0.2)
+                except TimeoutError:
+                    continue
+                if isinstance(frame, str):
+                    msg = json.loads(frame)
+                    if msg.get("op") != "advertise":
+                        continue
+                    subs = []
                     for ch in msg["channels"]:
-                        if ch["topic"] == topic:
+                        with self.cond:
+                            self.advertised[ch["topic"]] = ch
+                            self.cond.notify_all()
+                        if ch["topic"] in self.topics:
                             schema = Schema(id=1, name=ch["schemaName"], encoding=ch["schemaEncoding"],
                                             data=base64.b64decode(ch["schema"]))
-                            decode = DecoderFactory().decoder_for(ch["encoding"], schema)
-                            sub = {"op": "subscribe", "subscriptions": [{"id": 7, "channelId": ch["id"]}]}
-                            ws.send(json.dumps(sub))
-                            ready.set()
-                continue
-            if frame[0] == 0x01 and decode is not None:  # message data: opcode, subscription id, log time, payload
-                sub, t_ns = struct.unpack_from("<IQ", frame, 1)
-                if sub == 7:
-                    tf = decode(frame[13:])
-                    with arrived:
-                        got.append((t_ns, (tf.translation.x, tf.translation.y, tf.translation.z)))
-                        arrived.notify_all()
+                            sub_id = len(decoders) + 1
+                            decoders[sub_id] = (ch["topic"], DecoderFactory().decoder_for(ch["encoding"], schema))
+                            subs.append({"id": sub_id, "channelId": ch["id"]})
+                    if subs:
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                elif frame[0] == 0x01:  # message data: opcode u8, subscription id u32, log time u64, payload
+                    sub_id, t_ns = struct.unpack_from("<IQ", frame, 1)
+                    topic, decode = decoders[sub_id]
+                    with self.cond:
+                        self.got[topic].append((t_ns, decode(frame[13:])))
+                        self.cond.notify_all()
 
 
-def sitl_vehicle_time_ns(msg: Any) -> int:
-    """The simulated time of a telemetry message (``time_boot_ms``; fc's clock is simlink's ``time_usec``)."""
-    return msg.time_boot_ms * 1_000_000
+def _xyz(tf: Any) -> tuple[float, float, float]:
+    return (tf.translation.x, tf.translation.y, tf.translation.z)
 
 
 @pytest.mark.sitl_scenario(foxglove=True)
 def test_live_websocket_pose_follows_the_vehicle(sitl_vehicle):
-    live = sitl_vehicle.foxglove
-    got: list[tuple[int, tuple[float, float, float]]] = []
-    ready, stop, arrived = threading.Event(), threading.Event(), threading.Condition()
-    negotiated: list[str | None] = []
-    client = threading.Thread(target=_live_transforms,
-                              args=(live.port, "/sim/tf", got, ready, stop, arrived, negotiated), daemon=True)
-    client.start()
+    client = FoxgloveClient(sitl_vehicle.foxglove.port, ["/sim/tf"])
+    got = client.got["/sim/tf"]
     try:
-        assert ready.wait(30.0), "the live server never advertised /sim/tf"
+        assert client.wait(lambda: bool(got), 30.0), "no /sim/tf from the live server"
         sitl_vehicle.fly(lambda t: Setpoint(pos=(0.5, 0.0, 2.0)), duration_s=5.0)
         pos = sitl_vehicle.last["LOCAL_POSITION_NED"]
-        # the view lags the vehicle by at most the live rate's period and a datagram's way
-        with arrived:
-            arrived.wait_for(lambda: bool(got) and got[-1][0] >= sitl_vehicle_time_ns(pos), timeout=10.0)
+        t_pos = pos.time_boot_ms * 1_000_000  # simulated time (fc's clock is simlink's time_usec)
+        # the view lags the vehicle by at most the live period (20 ms simulated) and a datagram's way
+        assert client.wait(lambda: got[-1][0] >= t_pos - 20_000_000, 10.0)
+        with client.cond:
+            seen = list(got)
     finally:
-        stop.set()
-        client.join(timeout=10)
-    assert negotiated == ["foxglove.sdk.v1"]
-    assert len(got) > 100
-    times = [t for t, _ in got]
+        client.close()
+    assert client.subprotocol == "foxglove.sdk.v1"
+    assert len(seen) > 100
+    times = [t for t, _ in seen]
     assert times == sorted(times)
-    rate_hz = (len(got) - 1) / ((times[-1] - times[0]) * 1e-9)
-    assert rate_hz == pytest.approx(50.0, rel=0.1)  # live rate, in simulated time, none lost on loopback
-    assert got[0][1][2] == pytest.approx(0.0, abs=0.01)  # on the ground at first
-    assert got[-1][1] == pytest.approx((pos.y, pos.x, -pos.z), abs=0.05)  # ENU of the vehicle's NED position
-    assert got[-1][1] == pytest.approx((0.5, 0.0, 2.0), abs=0.05)
+    rate_hz = (len(seen) - 1) / ((times[-1] - times[0]) * 1e-9)
+    assert rate_hz == pytest.approx(50.0, rel=0.1)  # the live rate, in simulated time; none lost on loopback
+    assert _xyz(seen[0][1])[2] == pytest.approx(0.0, abs=0.01)  # on the ground at first
+    at = min(seen, key=lambda m: abs(m[0] - t_pos))[1]
+    assert _xyz(at) == pytest.approx((pos.y, pos.x, -pos.z), abs=0.05)  # ENU of the vehicle's own NED report
+    assert _xyz(seen[-1][1]) == pytest.approx((0.5, 0.0, 2.0), abs=0.05)
+
+
+def test_sitl_up_foxglove_serves_every_vehicle(tmp_path: Path) -> None:
+    from test_sitl_up import _ctrl_c, _sitl_up
+
+    with _sitl_up("--instances", "2", "--speed", "max", "--foxglove", "0", timeout_s=90) as child:
+        port = int(re.search(r"Foxglove WebSocket on ws://127\.0\.0\.1:(\d+)", child.text()).group(1))
+        client = FoxgloveClient(port, ["/sim/tf", "/vehicle1/sim/tf", "/vehicle1/fc/tf"])
+        try:
+            wanted = {"/sim/tf", "/sim/scene", "/fc/tf", "/fc/setpoint", "/fc/scene", "/fc/eso",
+                      "/vehicle1/sim/tf", "/vehicle1/fc/scene"}
+            assert client.wait(lambda: wanted <= set(client.advertised) and all(client.got.values()), 30.0), \
+                sorted(client.advertised)
+            with client.cond:
+                tf0, tf1 = client.got["/sim/tf"][-1][1], client.got["/vehicle1/sim/tf"][-1][1]
+                meas1 = client.got["/vehicle1/fc/tf"][-1][1]
+        finally:
+            client.close()
+        assert (tf0.child_frame_id, tf1.child_frame_id, meas1.child_frame_id) == \
+            ("body", "vehicle1/body", "vehicle1/body_measured")
+        assert client.advertised["/fc/scene"]["schemaName"] == "foxglove.SceneUpdate"
+        assert client.advertised["/fc/eso"]["encoding"] == "json"
+        assert _xyz(tf1) == pytest.approx((0.0, 0.0, 0.0), abs=0.01)  # landed at the origin
+        assert _ctrl_c(child) == 0
+
+
+def test_sitl_up_foxglove_port_in_use_is_refused() -> None:
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        out = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "up", "--foxglove", str(port)],
+                             capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1
+    assert f"cannot serve Foxglove on port {port}" in out.stderr and "in use" in out.stderr
