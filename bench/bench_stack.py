@@ -1,6 +1,7 @@
 """Real-time factor of the full SITL stack: simlink + fc processes in lockstep, a GCS streaming setpoints.
 
     python bench/bench_stack.py [--case helix] [--duration 30] [--runs 3] [--speed max] [--no-pin] [--no-logs]
+                                [--foxglove off|logs|live|compare]
 
 Flies the case through MAVLink/UDP at the default rates (physics 1 kHz, 500 Hz exchanges, GCS setpoints at
 50 Hz, onboard logs on) with the CPU placement ``sitl up`` uses, ``--runs`` times, and prints per run the
@@ -20,9 +21,10 @@ from pathlib import Path
 
 from gcs_scripts.cases import PAPER_CASES, load_cases
 from gcs_scripts.client import Vehicle
-from gcs_scripts.launch import Stack
+from gcs_scripts.launch import Stack, start_live
 from gcs_scripts.sitl_flight import write_flight_files
 from sitl_common.cpus import move, others, plan_cpus
+from sitl_common.foxglove_out import LOGS_ENV
 
 
 def cpu_seconds(pid: int) -> tuple[float, float]:
@@ -100,8 +102,13 @@ def udp_floor_us(cpus: tuple[int, int] | None = None, n: int = 3000) -> float:
     return statistics.median(samples) * 1e6
 
 
-def fly_once(args: argparse.Namespace, cpu: int | None) -> float:
-    """One flight; prints its numbers and returns its real-time factor."""
+FOXGLOVE_MODES = {"off": "no Foxglove channels", "logs": "Foxglove channels in the logs",
+                  "live": "Foxglove channels in the logs and live on a WebSocket"}
+
+
+def fly_once(args: argparse.Namespace, cpu: int | None, foxglove: str = "logs") -> float:
+    """One flight; prints its numbers and returns its real-time factor. ``foxglove``: a key of
+    ``FOXGLOVE_MODES``."""
     book = load_cases(overrides={"cases": {args.case: {"duration_s": args.duration}}})
     case = book.cases[args.case]
     mine = os.sched_getaffinity(0)
@@ -120,9 +127,12 @@ def fly_once(args: argparse.Namespace, cpu: int | None) -> float:
                 cpu_armed.update(snapshot(pids))
 
         vehicle.on_message = on_message
+        live = start_live(0, cpu) if foxglove == "live" else None
+        env = {LOGS_ENV: "0"} if foxglove == "off" else ({} if live is None else live.env(0))
+        print(f"{FOXGLOVE_MODES[foxglove]}:")
         stack = Stack(speed=args.speed, fc_config=fc_path, scenario=scenario, sim_config=args.sim_config,
                       log_dir=None if args.no_logs else flight, sim_port=0, gcs_bind=0, api_bind=0,
-                      api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", cpu=cpu)
+                      api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", cpu=cpu, env=env)
         stack.start()
         if cpu is not None:
             move(others(cpu))  # the GCS with the log writers, off the lockstep pair's CPU
@@ -135,6 +145,9 @@ def fly_once(args: argparse.Namespace, cpu: int | None) -> float:
         finally:
             stack.stop()
             vehicle.close()
+            if live is not None:
+                print(f"  live server: {live.received} messages received")
+                live.close()
             move(mine)
         wall = end - marks["armed"]
         factor = case.duration_s / wall
@@ -158,6 +171,10 @@ def main() -> None:
     parser.add_argument("--sim-config", type=Path, default=None, help="simlink YAML (e.g. link.spin_us)")
     parser.add_argument("--no-pin", action="store_true",
                         help="leave CPU placement to the kernel (default: simlink + fc on one CPU, as sitl up does)")
+    parser.add_argument("--foxglove", choices=[*FOXGLOVE_MODES, "compare"], default="logs",
+                        help="Foxglove channels: off, in the logs (default, as sitl paper), logs and live (as sitl "
+                             "up --foxglove); compare: each run flies off, logs and live in turn, and the medians' "
+                             "ratios to off are printed")
     args = parser.parse_args()
     all_cpus = sorted(os.sched_getaffinity(0))
     cpu = None if args.no_pin else plan_cpus(1)[0]
@@ -165,9 +182,16 @@ def main() -> None:
         else "placed by the kernel, busy-polling"
     print(f"case {args.case}, {args.duration:g} s simulated per flight, speed {args.speed}, "
           f"logs {'off' if args.no_logs else 'on'}, {where}")
-    factors = [fly_once(args, cpu) for _ in range(max(1, args.runs))]
-    print(f"real-time factor, median of {len(factors)}: {statistics.median(factors):.1f}x "
-          f"(runs: {', '.join(f'{f:.1f}' for f in factors)})")
+    modes = list(FOXGLOVE_MODES) if args.foxglove == "compare" else [args.foxglove]
+    factors: dict[str, list[float]] = {m: [] for m in modes}
+    for _ in range(max(1, args.runs)):
+        for mode in modes:
+            factors[mode].append(fly_once(args, cpu, mode))
+    for mode, runs in factors.items():
+        ratio = "" if mode == modes[0] or len(modes) == 1 else \
+            f", {statistics.median(runs) / statistics.median(factors[modes[0]]):.3f} of {modes[0]}"
+        print(f"real-time factor, {FOXGLOVE_MODES[mode]}, median of {len(runs)}: {statistics.median(runs):.1f}x "
+              f"(runs: {', '.join(f'{f:.1f}' for f in runs)}){ratio}")
     print("floor: a bare blocking UDP round trip between two Python processes here (an exchange needs one, "
           "plus simlink's and fc's compute):")
     if len(all_cpus) >= 2:

@@ -166,7 +166,7 @@ class Stack:
         self.stop()
 
 
-def _start_live(port: int, pair_cpu: int | None) -> LiveServer:
+def start_live(port: int, pair_cpu: int | None) -> LiveServer:
     """foxglove-sdk's server, its threads off the lockstep pair's CPU (threads inherit the creating thread's
     CPUs; this thread gets all of its CPUs back afterwards, so the vehicles it starts can pin themselves)."""
     from gcs_scripts.foxglove_live import LiveServer
@@ -194,7 +194,7 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     live = None
     if foxglove_port is not None:
         try:
-            live = _start_live(foxglove_port, placement[0] if instances == 1 else None)
+            live = start_live(foxglove_port, placement[0] if instances == 1 else None)
         except RuntimeError as exc:  # foxglove-sdk: the port is taken, or not ours to bind
             print(f"sitl up: cannot serve Foxglove on port {foxglove_port}: {exc}", file=sys.stderr)
             scratch.cleanup()

@@ -36,6 +36,8 @@ from typing import Any
 
 from foxglove import messages as fm
 
+from sitl_common.mcaplog import RecordFormat
+
 SIM_SOURCE = "/sim/state"
 FC_SOURCE = "/fc/tick"
 WORLD = "world"
@@ -44,16 +46,12 @@ DEFAULT_ARM_LENGTH_M = 0.255  # only for a writer given no configuration (the pr
 PLOT_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
-def _plot_schema(title: str, fields: Sequence[str], description: str) -> dict[str, Any]:
-    return {"title": title, "description": description, "type": "object",
-            "properties": {f: {"type": "number"} for f in fields}}
-
-
+_DISTURBANCE = RecordFormat("Disturbance", [(f, "float") for f in PLOT_FIELDS])
+_POSITION_ERROR = RecordFormat("PositionError", [(f, "float") for f in ("x", "y", "z", "norm")])
 JSON_SCHEMAS: dict[str, dict[str, Any]] = {
-    "Disturbance": _plot_schema("Disturbance", PLOT_FIELDS,
-                                "additive disturbance of the paper's model: x y z in m/s^2, roll pitch yaw in rad/s^2"),
-    "PositionError": _plot_schema("PositionError", ("x", "y", "z", "norm"),
-                                  "measured position minus setpoint, m (paper frame, ENU)"),
+    "Disturbance": {**_DISTURBANCE.schema, "description": "additive disturbance of the paper's model: x y z in "
+                    "m/s^2, roll pitch yaw in rad/s^2 (paper frame, ENU / body FLU)"},
+    "PositionError": {**_POSITION_ERROR.schema, "description": "measured position minus setpoint, m (ENU)"},
 }
 
 
@@ -100,6 +98,7 @@ class Rates:
 
 FILE_RATES = Rates()
 LIVE_RATES = Rates(pose_hz=50.0, setpoint_hz=50.0, scene_hz=10.0, plot_hz=50.0)
+LIVE_MAX_HZ = 50.0  # live, per channel, when the file's messages are forwarded as they are
 
 
 def quaternion_zyx(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
@@ -120,27 +119,29 @@ def _quat(q: tuple[float, float, float, float]) -> fm.Quaternion:
 
 
 class Polyline:
-    """Points at least ``spacing_m`` apart, the newest ``max_points``."""
+    """Points at least ``spacing_m`` apart, the newest ``max_points`` (kept as Foxglove points: a scene update
+    builds none)."""
 
     def __init__(self, *, spacing_m: float, max_points: int) -> None:
         self.spacing2 = spacing_m * spacing_m
         self.max_points = max_points
-        self.points: list[tuple[float, float, float]] = []
+        self.points: list[fm.Point3] = []
+        self._last: tuple[float, float, float] | None = None
 
     def add(self, x: float, y: float, z: float) -> None:
-        pts = self.points
-        if pts:
-            lx, ly, lz = pts[-1]
+        if self._last is not None:
+            lx, ly, lz = self._last
             if (x - lx) ** 2 + (y - ly) ** 2 + (z - lz) ** 2 < self.spacing2:
                 return
-        pts.append((x, y, z))
+        self._last = (x, y, z)
+        pts = self.points
+        pts.append(fm.Point3(x=x, y=y, z=z))
         if len(pts) > self.max_points:
             del pts[: len(pts) - self.max_points]
 
     def primitive(self, *, color: fm.Color, thickness_px: float) -> fm.LinePrimitive:
         return fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, pose=_IDENTITY, thickness=thickness_px,
-                                scale_invariant=True, points=[fm.Point3(x=p[0], y=p[1], z=p[2]) for p in self.points],
-                                color=color)
+                                scale_invariant=True, points=self.points, color=color)
 
 
 _NO_ROTATION = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
@@ -181,7 +182,7 @@ _REF_COLOR = fm.Color(r=0.95, g=0.6, b=0.1, a=1.0)
 Emit = Callable[[int, int, bytes], None]  # (index into channels(), log time ns, message bytes)
 
 
-class _Every:
+class Every:
     """A simulated-time rate limiter: ``due(t_ns)`` is true at most once per period."""
 
     __slots__ = ("next_ns", "period_ns")
@@ -234,21 +235,24 @@ class Deriver:
             specs += [_protobuf(f"{top}/fc/setpoint", fm.PoseInFrame),
                       _json(f"{top}/fc/position_error", "PositionError")]
         self._specs = specs
-        self._pose = _Every(rates.pose_hz)
-        self._scene = _Every(rates.scene_hz)
-        self._plot = _Every(rates.plot_hz)
-        self._setpoint = _Every(rates.setpoint_hz)
+        self._gate = Every(max(rates.pose_hz, rates.scene_hz, rates.plot_hz, rates.setpoint_hz))
+        self._pose = Every(rates.pose_hz)
+        self._scene = Every(rates.scene_hz)
+        self._plot = Every(rates.plot_hz)
+        self._setpoint = Every(rates.setpoint_hz)
         color = _TRUE_COLOR if self.sim else _MEAS_COLOR
         self._model = vehicle_model(arm_length_m=arm_length_m, color=color)
         self._color = color
-        self._trail = Polyline(spacing_m=0.02, max_points=1000)
-        self._ref = Polyline(spacing_m=0.02, max_points=2000)
+        self._trail = Polyline(spacing_m=0.05, max_points=300)
+        self._ref = Polyline(spacing_m=0.05, max_points=600)
         self._entity_pre = frame_pre
 
     def channels(self) -> list[ChannelSpec]:
         return list(self._specs)
 
     def feed(self, t_ns: int, values: Sequence[float]) -> None:
+        if not self._gate.due(t_ns):  # most records: nothing is due
+            return
         p = self._pos
         x, y, z = values[p], values[p + 1], values[p + 2]
         if self._pose.due(t_ns):
@@ -263,12 +267,11 @@ class Deriver:
                 self._ref.add(values[s], values[s + 1], values[s + 2])
         if self._plot.due(t_ns):
             d = self._dist
-            self.emit(2, t_ns, json.dumps(dict(zip(PLOT_FIELDS, values[d:d + 6]))).encode())
+            self.emit(2, t_ns, _DISTURBANCE.encode(tuple(values[d:d + 6])))
             if not self.sim:
                 s = self._sp
                 ex, ey, ez = x - values[s], y - values[s + 1], z - values[s + 2]
-                self.emit(4, t_ns, json.dumps({"x": ex, "y": ey, "z": ez,
-                                               "norm": math.sqrt(ex * ex + ey * ey + ez * ez)}).encode())
+                self.emit(4, t_ns, _POSITION_ERROR.encode((ex, ey, ez, math.sqrt(ex * ex + ey * ey + ez * ez))))
         if not self.sim and self._setpoint.due(t_ns):
             s = self._sp
             q = quaternion_zyx(0.0, 0.0, values[s + 9])
@@ -297,6 +300,7 @@ class Deriver:
 # --- live: datagrams to the WebSocket server ------------------------------------------------------------------
 
 _LIVE_HEAD = struct.Struct("<qHH")  # log time ns, topic length, schema name length; then topic, name, data
+LOGS_ENV = "SITL_FOXGLOVE_LOGS"  # "0": no Foxglove channels in the log files (bench/bench_stack.py's baseline)
 LIVE_ENV = "SITL_FOXGLOVE_LIVE"  # HOST:PORT of the live server's ingest socket (gcs_scripts.foxglove_live)
 LIVE_PREFIX_ENV = "SITL_FOXGLOVE_PREFIX"  # the vehicle's topic/frame prefix ("" for vehicle 0)
 

@@ -153,30 +153,41 @@ def _read_exact(stream: BinaryIO, n: int) -> bytes | None:
 def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
               live: foxglove_out.LiveSender | None) -> list[foxglove_out.Deriver]:
     """The Foxglove messages derived from ``topic``'s records (none for other topics): into the file, and to the
-    live server if there is one."""
+    live server if there is one (the file's messages themselves, at most ``LIVE_MAX_HZ`` per channel, when the
+    names are the same; a deriver of their own for a prefixed vehicle)."""
     if topic not in (foxglove_out.SIM_SOURCE, foxglove_out.FC_SOURCE):
         return []
     arm = float(meta.get("arm_length_m", foxglove_out.DEFAULT_ARM_LENGTH_M))
-    ids: list[int] = []
-
-    def to_file(index: int, t_ns: int, data: bytes) -> None:
-        log.write_raw(ids[index], t_ns, data)
-
-    out = foxglove_out.Deriver(topic, fmt.fields, to_file, arm_length_m=arm)
-    ids.extend(log.schema_channel(c.topic, schema_name=c.schema_name, schema_encoding=c.schema_encoding,
-                                  schema_data=c.schema_data, message_encoding=c.message_encoding)
-               for c in out.channels())
-    derivers = [out]
-    if live is not None:
-        prefix = os.environ.get(foxglove_out.LIVE_PREFIX_ENV, "")
+    to_file = os.environ.get(foxglove_out.LOGS_ENV) != "0"
+    prefix = os.environ.get(foxglove_out.LIVE_PREFIX_ENV, "") if live is not None else ""
+    tee = live is not None and to_file and not prefix
+    derivers = []
+    if to_file:
+        ids: list[int] = []
         specs: list[foxglove_out.ChannelSpec] = []
+        limits: list[foxglove_out.Every] = []
 
-        def to_live(index: int, t_ns: int, data: bytes) -> None:
-            live.send(specs[index], t_ns, data)
+        def write(index: int, t_ns: int, data: bytes) -> None:
+            log.write_raw(ids[index], t_ns, data)
+            if tee and limits[index].due(t_ns):
+                live.send(specs[index], t_ns, data)
 
-        remote = foxglove_out.Deriver(topic, fmt.fields, to_live, arm_length_m=arm, rates=foxglove_out.LIVE_RATES,
+        out = foxglove_out.Deriver(topic, fmt.fields, write, arm_length_m=arm)
+        specs.extend(out.channels())
+        limits.extend(foxglove_out.Every(foxglove_out.LIVE_MAX_HZ) for _ in specs)
+        ids.extend(log.schema_channel(c.topic, schema_name=c.schema_name, schema_encoding=c.schema_encoding,
+                                      schema_data=c.schema_data, message_encoding=c.message_encoding)
+                   for c in specs)
+        derivers.append(out)
+    if live is not None and not tee:
+        live_specs: list[foxglove_out.ChannelSpec] = []
+
+        def send(index: int, t_ns: int, data: bytes) -> None:
+            live.send(live_specs[index], t_ns, data)
+
+        remote = foxglove_out.Deriver(topic, fmt.fields, send, arm_length_m=arm, rates=foxglove_out.LIVE_RATES,
                                       prefix=prefix)
-        specs.extend(remote.channels())
+        live_specs.extend(remote.channels())
         derivers.append(remote)
     return derivers
 
