@@ -50,6 +50,7 @@ class LiveServer:
         self._channels: dict[str, Any] = {}
         self.received = 0
         self.malformed = 0
+        self._counted = threading.Condition()
         self._stop_r, self._stop_w = socket.socketpair()
         self._thread = threading.Thread(target=self._pump, name="foxglove-live", daemon=True)
         self._thread.start()
@@ -80,11 +81,20 @@ class LiveServer:
             try:
                 topic, schema_name, t_ns, data = foxglove_out.unpack_live(datagram)
                 channel = self._channel(topic, schema_name)
-            except (ValueError, KeyError, UnicodeDecodeError):
-                self.malformed += 1
+            except (ValueError, KeyError, AttributeError, UnicodeDecodeError):
+                with self._counted:
+                    self.malformed += 1
+                    self._counted.notify_all()
                 continue
             channel.log(data, log_time=t_ns)
-            self.received += 1
+            with self._counted:
+                self.received += 1
+                self._counted.notify_all()
+
+    def wait_for(self, predicate: Any, timeout_s: float) -> bool:
+        """Wait until ``predicate()`` (of ``received``/``malformed``) holds; False after ``timeout_s``."""
+        with self._counted:
+            return self._counted.wait_for(predicate, timeout=timeout_s)
 
     def close(self) -> None:
         with contextlib.suppress(OSError):

@@ -20,6 +20,9 @@ pose) and ``body_measured`` (fc.mcap: the pose fc measured) are the body frames 
   ``/fc/scene`` (the vehicle as measured, its trail and the reference path flown so far), ``/fc/eso`` (the
   ESO disturbance estimates z3, same fields and units as ``/sim/disturbance``), ``/fc/position_error``
   (measured position minus setpoint, ``x y z norm``).
+- With a geodetic home in the writer's configuration values (``{"home": {"lat_deg", "lon_deg", "alt_m"}}``,
+  the origin of the local ENU frame): ``/sim/location`` and ``/fc/location`` (``foxglove.LocationFix``, pymap3d's
+  ENU -> geodetic) at the scene rate. No process passes one yet (the stack has no geodetic home).
 
 The same derivers feed the live WebSocket (``gcs_scripts.foxglove_live``) at the live rates.
 """
@@ -34,6 +37,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import pymap3d
 from foxglove import messages as fm
 
 from sitl_common.mcaplog import RecordFormat
@@ -41,6 +45,7 @@ from sitl_common.mcaplog import RecordFormat
 SIM_SOURCE = "/sim/state"
 FC_SOURCE = "/fc/tick"
 WORLD = "world"
+LOCATION_TOPIC = "/sim/location"  # foxglove.LocationFix of the true position, when a geodetic home is given
 DEFAULT_ARM_LENGTH_M = 0.255  # only for a writer given no configuration (the processes pass theirs)
 
 PLOT_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -116,6 +121,30 @@ def _stamp(t_ns: int) -> fm.Timestamp:
 
 def _quat(q: tuple[float, float, float, float]) -> fm.Quaternion:
     return fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
+
+
+@dataclass(frozen=True)
+class GeodeticHome:
+    """The geodetic position of the local frame's origin (WGS84): latitude, longitude deg, ellipsoid height m.
+    ``fix(...)``: a ``foxglove.LocationFix`` of an ENU position (m from the origin), with pymap3d."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float = 0.0
+
+    def fix(self, t_ns: int, east_m: float, north_m: float, up_m: float, *, frame: str) -> fm.LocationFix:
+        lat, lon, alt = pymap3d.enu2geodetic(east_m, north_m, up_m, self.lat_deg, self.lon_deg, self.alt_m)
+        return fm.LocationFix(timestamp=_stamp(t_ns), frame_id=frame, latitude=float(lat), longitude=float(lon),
+                              altitude=float(alt))
+
+    @classmethod
+    def from_meta(cls, meta: dict[str, Any]) -> GeodeticHome | None:
+        """The ``home`` of a writer's configuration values (``{"lat_deg", "lon_deg", "alt_m"}``), if any."""
+        home = meta.get("home")
+        if home is None:
+            return None
+        return cls(lat_deg=float(home["lat_deg"]), lon_deg=float(home["lon_deg"]),
+                   alt_m=float(home.get("alt_m", 0.0)))
 
 
 class Polyline:
@@ -207,7 +236,8 @@ class Deriver:
     """
 
     def __init__(self, source: str, fields: Sequence[tuple[str, int | str]], emit: Emit, *,
-                 arm_length_m: float = DEFAULT_ARM_LENGTH_M, rates: Rates = FILE_RATES, prefix: str = "") -> None:
+                 arm_length_m: float = DEFAULT_ARM_LENGTH_M, rates: Rates = FILE_RATES, prefix: str = "",
+                 home: GeodeticHome | None = None) -> None:
         if source not in (SIM_SOURCE, FC_SOURCE):
             raise ValueError(f"no Foxglove messages derive from {source!r}")
         offsets, k = {}, 0
@@ -234,6 +264,9 @@ class Deriver:
         if not self.sim:
             specs += [_protobuf(f"{top}/fc/setpoint", fm.PoseInFrame),
                       _json(f"{top}/fc/position_error", "PositionError")]
+        self.home = home
+        if home is not None:
+            specs.append(_protobuf(f"{top}/{role}/location", fm.LocationFix))
         self._specs = specs
         self._gate = Every(max(rates.pose_hz, rates.scene_hz, rates.plot_hz, rates.setpoint_hz))
         self._pose = Every(rates.pose_hz)
@@ -281,6 +314,8 @@ class Deriver:
                              orientation=_quat(q))).encode())
         if self._scene.due(t_ns):
             self.emit(1, t_ns, self._scene_update(t_ns).encode())
+            if self.home is not None:
+                self.emit(len(self._specs) - 1, t_ns, self.home.fix(t_ns, x, y, z, frame=self.frame).encode())
 
     def _scene_update(self, t_ns: int) -> fm.SceneUpdate:
         stamp = _stamp(t_ns)

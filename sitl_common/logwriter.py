@@ -46,7 +46,8 @@ class AsyncMcapLog:
 
     def __init__(self, path: str | Path, *, cpus: set[int] | None = None, meta: dict[str, Any] | None = None) -> None:
         """``cpus``: run the writer on these CPUs only (``sitl_common.cpus``: away from the lockstep pair).
-        ``meta``: what the child's Foxglove messages need from the configuration (``arm_length_m``)."""
+        ``meta``: what the child's Foxglove messages need from the configuration (``arm_length_m``; ``home``,
+        a geodetic origin: ``sitl_common.foxglove_out``)."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         argv = [sys.executable, "-m", "sitl_common.logwriter", str(self.path)]
@@ -158,6 +159,7 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
     if topic not in (foxglove_out.SIM_SOURCE, foxglove_out.FC_SOURCE):
         return []
     arm = float(meta.get("arm_length_m", foxglove_out.DEFAULT_ARM_LENGTH_M))
+    home = foxglove_out.GeodeticHome.from_meta(meta)
     to_file = os.environ.get(foxglove_out.LOGS_ENV) != "0"
     prefix = os.environ.get(foxglove_out.LIVE_PREFIX_ENV, "") if live is not None else ""
     tee = live is not None and to_file and not prefix
@@ -172,7 +174,7 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
             if tee and limits[index].due(t_ns):
                 live.send(specs[index], t_ns, data)
 
-        out = foxglove_out.Deriver(topic, fmt.fields, write, arm_length_m=arm)
+        out = foxglove_out.Deriver(topic, fmt.fields, write, arm_length_m=arm, home=home)
         specs.extend(out.channels())
         limits.extend(foxglove_out.Every(foxglove_out.LIVE_MAX_HZ) for _ in specs)
         ids.extend(log.schema_channel(c.topic, schema_name=c.schema_name, schema_encoding=c.schema_encoding,
@@ -186,7 +188,7 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
             live.send(live_specs[index], t_ns, data)
 
         remote = foxglove_out.Deriver(topic, fmt.fields, send, arm_length_m=arm, rates=foxglove_out.LIVE_RATES,
-                                      prefix=prefix)
+                                      prefix=prefix, home=home)
         live_specs.extend(remote.channels())
         derivers.append(remote)
     return derivers

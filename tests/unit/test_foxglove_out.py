@@ -1,0 +1,134 @@
+"""The Foxglove channels the log writer derives (sitl_common.foxglove_out), the live datagrams, the docs layout."""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from fc.log import TICK_FIELDS
+from gcs_scripts import foxglove_layout
+from simlink.app import STATE_FORMAT
+from sitl_common import foxglove_out
+from sitl_common.frames import quat_from_euler
+from sitl_common.logwriter import AsyncMcapLog
+from sitl_common.mcaplog import read_messages
+
+
+def test_quaternion_zyx_is_the_frames_modules_quaternion() -> None:
+    rng = np.random.default_rng(7)
+    for phi, theta, psi in rng.uniform(-3.0, 3.0, size=(50, 3)):
+        w, x, y, z = quat_from_euler(phi, theta, psi)
+        assert foxglove_out.quaternion_zyx(phi, theta, psi) == pytest.approx((x, y, z, w), abs=1e-12)
+
+
+def test_rates_are_simulated_time_and_restart_when_time_goes_back() -> None:
+    got: list[tuple[int, int]] = []
+    d = foxglove_out.Deriver(foxglove_out.SIM_SOURCE, STATE_FORMAT.fields, lambda i, t, b: got.append((i, t)))
+    values = (0.0,) * STATE_FORMAT.width
+    for k in range(500):  # 1 s of 2 ms exchanges
+        d.feed(k * 2_000_000, values)
+    tf = [t for i, t in got if i == 0]
+    assert len(tf) == 100 and tf[:2] == [0, 10_000_000]
+    assert sum(1 for i, _ in got if i == 1) == 10  # scene 10 Hz
+    got.clear()
+    d.feed(0, values)  # a restarted plant: time back at 0
+    assert (0, 0) in got
+
+
+def _records(path: Path, home: dict[str, float] | None) -> None:
+    log = AsyncMcapLog(path, meta={"arm_length_m": 0.4, **({"home": home} if home else {})})
+    ch = log.record_channel(foxglove_out.SIM_SOURCE, STATE_FORMAT)
+    for k in range(200):  # 0.4 s; the vehicle at E 100 m, N 200 m, up 10 m, yawed 0.5 rad
+        state = (100.0, 200.0, 10.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        log.write_record(ch, k * 2_000_000, (k * 2000, k * 2000, 1, 0, *state, *(0.0,) * 14))
+    log.close()
+
+
+def test_location_fix_once_a_geodetic_home_is_given(tmp_path: Path) -> None:
+    home = {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0}
+    _records(tmp_path / "home.mcap", home)
+    _records(tmp_path / "none.mcap", None)
+    with open(tmp_path / "home.mcap", "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        fixes = [(s.name, m) for s, _, _, m in reader.iter_decoded_messages(topics=["/sim/location"])]
+        f.seek(0)
+        scenes = [m for _, _, _, m in make_reader(f, decoder_factories=[DecoderFactory()])
+                  .iter_decoded_messages(topics=["/sim/scene"])]
+    assert len(fixes) == 4 and {name for name, _ in fixes} == {"foxglove.LocationFix"}
+    fix = fixes[-1][1]
+    # 200 m north, 100 m east of 47 N 8 E, 410 m up on WGS84: meridian radius M, prime-vertical radius N there
+    a_m, e2, phi = 6_378_137.0, 6.69437999014e-3, math.radians(47.0)
+    m_m = a_m * (1 - e2) / (1 - e2 * math.sin(phi) ** 2) ** 1.5
+    n_m = a_m / math.sqrt(1 - e2 * math.sin(phi) ** 2)
+    assert fix.latitude == pytest.approx(47.0 + math.degrees(200.0 / (m_m + 410.0)), abs=1e-7)  # ~1 cm
+    assert fix.longitude == pytest.approx(8.0 + math.degrees(100.0 / ((n_m + 410.0) * math.cos(phi))), abs=1e-7)
+    assert fix.altitude == pytest.approx(410.0, abs=0.01)
+    assert fix.frame_id == "body"
+    # the scene's rotors sit at the configured arm length (0.4 m)
+    rotors = next(e for e in scenes[-1].entities if e.id == "vehicle").cylinders
+    assert [math.hypot(c.pose.position.x, c.pose.position.y) for c in rotors] == pytest.approx([0.4] * 4)
+    with open(tmp_path / "none.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    assert "/sim/location" not in {c.topic for c in summary.channels.values()}
+    assert len([r for _, _, r in read_messages(tmp_path / "none.mcap", topics=["/sim/state"])]) == 200
+
+
+def test_file_channels_off_leaves_the_log_as_it_was(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(foxglove_out.LOGS_ENV, "0")
+    _records(tmp_path / "off.mcap", None)
+    with open(tmp_path / "off.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    assert {c.topic for c in summary.channels.values()} == {"/sim/state"}
+
+
+def test_live_server_counts_a_malformed_datagram_and_keeps_serving() -> None:
+    from gcs_scripts.foxglove_live import LiveServer
+
+    with LiveServer(port=0) as live, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        host, port = live.ingest_address.split(":")
+        tx.sendto(b"\x01\x02", (host, int(port)))  # too short
+        tx.sendto(foxglove_out.pack_live("/x", "NoSuchSchema", 5, b"{}"), (host, int(port)))  # unknown schema
+        tx.sendto(foxglove_out.pack_live("/sim/disturbance", "Disturbance", 5, b'{"x": 1}'), (host, int(port)))
+        assert live.wait_for(lambda: live.received + live.malformed >= 3, timeout_s=10.0)
+        assert (live.malformed, live.received) == (2, 1)
+
+
+def _topics(layout: dict) -> set[str]:
+    out = set()
+    for panel_id, config in layout["configById"].items():
+        out |= set(config.get("topics", {}))
+        out |= {p["value"].split(".", 1)[0] for p in config.get("paths", [])}
+        if panel_id.startswith("map!"):
+            out.add(config["followTopic"])
+    return out
+
+
+def _leaves(node: str | dict) -> list[str]:
+    return [node] if isinstance(node, str) else _leaves(node["first"]) + _leaves(node["second"])
+
+
+def test_docs_layout_is_the_generated_one_and_shows_only_channels_that_exist() -> None:
+    shipped = foxglove_layout.LAYOUT_PATH.read_text(encoding="utf-8")
+    assert shipped == foxglove_layout.layout_json(), "regenerate: python -m gcs_scripts.foxglove_layout"
+    layout = json.loads(shipped)
+    home = foxglove_out.GeodeticHome(lat_deg=0.0, lon_deg=0.0)
+    sim = foxglove_out.Deriver(foxglove_out.SIM_SOURCE, STATE_FORMAT.fields, lambda *a: None, home=home)
+    fc = foxglove_out.Deriver(foxglove_out.FC_SOURCE, TICK_FIELDS, lambda *a: None, home=home)
+    channels = {c.topic: c for c in sim.channels() + fc.channels()}
+    assert _topics(layout) <= set(channels)
+    assert sorted(_leaves(layout["layout"])) == sorted(layout["configById"])
+    (three_d,) = [c for k, c in layout["configById"].items() if k.startswith("3D!")]
+    assert three_d["followTf"] == sim.frame and three_d["fixedFrame"] == foxglove_out.WORLD
+    plotted = {p["value"] for c in layout["configById"].values() for p in c.get("paths", [])}
+    for value in plotted:  # each plotted field is a property of its channel's JSON schema
+        topic, field = value.split(".", 1)
+        assert field in json.loads(channels[topic].schema_data)["properties"]
