@@ -37,7 +37,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import pymap3d
 from foxglove import messages as fm
 
 from sitl_common.mcaplog import RecordFormat
@@ -133,6 +132,8 @@ class GeodeticHome:
     alt_m: float = 0.0
 
     def fix(self, t_ns: int, east_m: float, north_m: float, up_m: float, *, frame: str) -> fm.LocationFix:
+        import pymap3d  # only with a home: it brings numpy, ~0.1 s of the writer's start-up
+
         lat, lon, alt = pymap3d.enu2geodetic(east_m, north_m, up_m, self.lat_deg, self.lon_deg, self.alt_m)
         return fm.LocationFix(timestamp=_stamp(t_ns), frame_id=frame, latitude=float(lat), longitude=float(lon),
                               altitude=float(alt))
