@@ -33,6 +33,7 @@ import json
 import math
 import socket
 import struct
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -213,7 +214,8 @@ Emit = Callable[[int, int, bytes], None]  # (index into channels(), log time ns,
 
 
 class Every:
-    """A simulated-time rate limiter: ``due(t_ns)`` is true at most once per period."""
+    """A rate limiter on a nanosecond clock (simulated time, or the live sender's wall clock): ``due(t_ns)`` is
+    true at most once per period, and again at once if the clock went back (a restarted plant)."""
 
     __slots__ = ("next_ns", "period_ns")
 
@@ -222,8 +224,8 @@ class Every:
         self.next_ns = -1
 
     def due(self, t_ns: int) -> bool:
-        if t_ns < self.next_ns:
-            return t_ns < self.next_ns - self.period_ns  # time went back (a restarted peer): start again
+        if t_ns < self.next_ns and t_ns >= self.next_ns - self.period_ns:
+            return False
         self.next_ns = t_ns + self.period_ns
         return True
 
@@ -358,18 +360,35 @@ def unpack_live(datagram: bytes) -> tuple[str, str, int, bytes]:
 
 
 class LiveSender:
-    """Sends a deriver's messages as datagrams to the live server; never blocks (a full buffer drops)."""
+    """Sends a deriver's messages as datagrams to the live server; never blocks (a full buffer drops).
 
-    def __init__(self, address: str) -> None:
+    The view needs frames at a display's pace, not the simulation's: besides the derivers' simulated-time
+    rates, each topic is also held to ``LIVE_MAX_HZ`` (scenes ``LIVE_RATES.scene_hz``) of ``clock`` (wall,
+    monotonic ns), so at 20x real time the viewer still gets ~50 poses a second, each stamped with its
+    simulated time, and the writer does not encode for nothing."""
+
+    def __init__(self, address: str, *, clock: Callable[[], int] = time.monotonic_ns) -> None:
         host, _, port = address.rpartition(":")
         self.addr = (host or "127.0.0.1", int(port))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
+        self.clock = clock
+        self._wall: dict[str, Every] = {}
         self.dropped = 0
+        self.sent = 0
+
+    def due(self, spec: ChannelSpec) -> bool:
+        """Whether ``spec``'s topic may send now (wall-clock rate)."""
+        limit = self._wall.get(spec.topic)
+        if limit is None:
+            hz = LIVE_RATES.scene_hz if spec.schema_name == "foxglove.SceneUpdate" else LIVE_MAX_HZ
+            limit = self._wall[spec.topic] = Every(hz)
+        return limit.due(self.clock())
 
     def send(self, spec: ChannelSpec, t_ns: int, data: bytes) -> None:
         try:
             self.sock.sendto(pack_live(spec.topic, spec.schema_name, t_ns, data), self.addr)
+            self.sent += 1
         except OSError:
             self.dropped += 1
 

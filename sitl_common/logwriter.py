@@ -26,6 +26,7 @@ import signal
 import struct
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -36,6 +37,7 @@ _C = struct.Struct("<cHI")
 _R = struct.Struct("<cHqH")
 _J = struct.Struct("<cHqI")
 FLUSH_BYTES = 32 * 1024
+LIVE_FLUSH_S = 0.01
 NICE = 10
 PIPE_BYTES = 1 << 20  # Linux's default pipe-max-size for unprivileged processes
 _HEAD = [struct.Struct(f"<{n}d") for n in range(8)]
@@ -66,6 +68,11 @@ class AsyncMcapLog:
         self._buf = bytearray()
         self._structs: dict[int, struct.Struct] = {}
         self._next = 0
+        # Feeding a live view (SITL_FOXGLOVE_LIVE), records also go to the child within LIVE_FLUSH_S of wall time,
+        # so the view does not lag by a 32 KB buffer (~0.26 s of records at real time); at 20x real time the
+        # buffer fills faster than that anyway.
+        self._live_flush_s = LIVE_FLUSH_S if os.environ.get(foxglove_out.LIVE_ENV) else 0.0
+        self._next_flush_s = 0.0
         self.closed = False
         self.messages = 0
 
@@ -93,7 +100,7 @@ class AsyncMcapLog:
         buf += _R.pack(b"R", channel_id, t_ns, len(values))
         buf += st.pack(*values)
         self.messages += 1
-        if len(buf) >= FLUSH_BYTES:
+        if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
     def write_record_bytes(self, channel_id: int, t_ns: int, head: tuple[float, ...], body: bytes) -> None:
@@ -108,7 +115,7 @@ class AsyncMcapLog:
         buf += _HEAD[len(head)].pack(*head)
         buf += body
         self.messages += 1
-        if len(buf) >= FLUSH_BYTES:
+        if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
     def write(self, channel_id: int, t_ns: int, record: dict[str, Any]) -> None:
@@ -117,10 +124,12 @@ class AsyncMcapLog:
     def write_raw(self, channel_id: int, t_ns: int, data: bytes) -> None:
         self._buf += _J.pack(b"J", channel_id, t_ns, len(data)) + data
         self.messages += 1
-        if len(self._buf) >= FLUSH_BYTES:
+        if len(self._buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
     def flush(self) -> None:
+        if self._live_flush_s:
+            self._next_flush_s = time.monotonic() + self._live_flush_s
         if self._buf and not self.closed:
             try:
                 self._pipe.write(self._buf)
@@ -154,8 +163,8 @@ def _read_exact(stream: BinaryIO, n: int) -> bytes | None:
 def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
               live: foxglove_out.LiveSender | None) -> list[foxglove_out.Deriver]:
     """The Foxglove messages derived from ``topic``'s records (none for other topics): into the file, and to the
-    live server if there is one (the file's messages themselves, at most ``LIVE_MAX_HZ`` per channel, when the
-    names are the same; a deriver of their own for a prefixed vehicle)."""
+    live server if there is one (the file's messages themselves, at most ``LIVE_MAX_HZ`` per channel in simulated
+    and in wall time, when the names are the same; a deriver of their own for a prefixed vehicle)."""
     if topic not in (foxglove_out.SIM_SOURCE, foxglove_out.FC_SOURCE):
         return []
     arm = float(meta.get("arm_length_m", foxglove_out.DEFAULT_ARM_LENGTH_M))
@@ -171,7 +180,7 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
 
         def write(index: int, t_ns: int, data: bytes) -> None:
             log.write_raw(ids[index], t_ns, data)
-            if tee and limits[index].due(t_ns):
+            if tee and limits[index].due(t_ns) and live.due(specs[index]):
                 live.send(specs[index], t_ns, data)
 
         out = foxglove_out.Deriver(topic, fmt.fields, write, arm_length_m=arm, home=home)
@@ -185,7 +194,8 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
         live_specs: list[foxglove_out.ChannelSpec] = []
 
         def send(index: int, t_ns: int, data: bytes) -> None:
-            live.send(live_specs[index], t_ns, data)
+            if live.due(live_specs[index]):
+                live.send(live_specs[index], t_ns, data)
 
         remote = foxglove_out.Deriver(topic, fmt.fields, send, arm_length_m=arm, rates=foxglove_out.LIVE_RATES,
                                       prefix=prefix, home=home)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import itertools
 import json
 import math
 import re
@@ -190,7 +191,7 @@ def _xyz(tf: Any) -> tuple[float, float, float]:
     return (tf.translation.x, tf.translation.y, tf.translation.z)
 
 
-@pytest.mark.sitl_scenario(foxglove=True)
+@pytest.mark.sitl_scenario(foxglove=True, speed="4")  # paced: a viewer's 50 Hz wall is every 80 ms simulated
 def test_live_websocket_pose_follows_the_vehicle(sitl_vehicle):
     client = FoxgloveClient(sitl_vehicle.foxglove.port, ["/sim/tf"])
     got = client.got["/sim/tf"]
@@ -199,21 +200,24 @@ def test_live_websocket_pose_follows_the_vehicle(sitl_vehicle):
         sitl_vehicle.fly(lambda t: Setpoint(pos=(0.5, 0.0, 2.0)), duration_s=5.0)
         pos = sitl_vehicle.last["LOCAL_POSITION_NED"]
         t_pos = pos.time_boot_ms * 1_000_000  # simulated time (fc's clock is simlink's time_usec)
-        # the view lags the vehicle by at most the live period (20 ms simulated) and a datagram's way
-        assert client.wait(lambda: got[-1][0] >= t_pos - 20_000_000, 10.0)
+        # the view lags the vehicle by a live period (20 ms wall, up to ~0.4 s simulated at 20x) and a datagram
+        assert client.wait(lambda: got[-1][0] >= t_pos - 1_000_000_000, 10.0)
+        sitl_vehicle.stack.stop()  # the log is complete: the truth to compare with
         with client.cond:
             seen = list(got)
     finally:
         client.close()
     assert client.subprotocol == "foxglove.sdk.v1"
-    assert len(seen) > 100
     times = [t for t, _ in seen]
-    assert times == sorted(times)
-    rate_hz = (len(seen) - 1) / ((times[-1] - times[0]) * 1e-9)
-    assert rate_hz == pytest.approx(50.0, rel=0.1)  # the live rate, in simulated time; none lost on loopback
+    assert len(seen) >= 30 and times == sorted(times)  # ~60 in the 5 s flown (1.25 s wall)
+    # at most 50 Hz in simulated time (and in wall time: at --speed max far fewer per simulated second)
+    assert min(b - a for a, b in itertools.pairwise(times)) >= 20_000_000
+    # every pose the viewer got is the plant's true state at its time stamp, bit for bit
+    states = _json(Path(sitl_vehicle.stack.log_dir) / "sim.mcap", "/sim/state")
+    for t_ns, tf in seen:
+        assert _xyz(tf) == tuple(states[t_ns]["state"][:3])
     assert _xyz(seen[0][1])[2] == pytest.approx(0.0, abs=0.01)  # on the ground at first
-    at = min(seen, key=lambda m: abs(m[0] - t_pos))[1]
-    assert _xyz(at) == pytest.approx((pos.y, pos.x, -pos.z), abs=0.05)  # ENU of the vehicle's own NED report
+    assert _xyz(seen[-1][1]) == pytest.approx((pos.y, pos.x, -pos.z), abs=0.05)  # ENU of the vehicle's NED report
     assert _xyz(seen[-1][1]) == pytest.approx((0.5, 0.0, 2.0), abs=0.05)
 
 

@@ -42,6 +42,22 @@ def test_rates_are_simulated_time_and_restart_when_time_goes_back() -> None:
     assert (0, 0) in got
 
 
+def test_live_sender_holds_each_topic_to_a_display_rate_of_its_clock() -> None:
+    wall = [0]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.bind(("127.0.0.1", 0))
+        sender = foxglove_out.LiveSender(f"127.0.0.1:{rx.getsockname()[1]}", clock=lambda: wall[0])
+        d = foxglove_out.Deriver(foxglove_out.SIM_SOURCE, STATE_FORMAT.fields, lambda *a: None)
+        tf, scene = d.channels()[0], d.channels()[1]
+        allowed = {tf.topic: 0, scene.topic: 0}
+        for k in range(1000):  # 1 s of wall time in 1 ms steps: a simulation far faster than real time
+            wall[0] = k * 1_000_000
+            for spec in (tf, scene):
+                allowed[spec.topic] += sender.due(spec)
+        sender.close()
+    assert allowed == {tf.topic: 50, scene.topic: 10}
+
+
 def _records(path: Path, home: dict[str, float] | None) -> None:
     log = AsyncMcapLog(path, meta={"arm_length_m": 0.4, **({"home": home} if home else {})})
     ch = log.record_channel(foxglove_out.SIM_SOURCE, STATE_FORMAT)
