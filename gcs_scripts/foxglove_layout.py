@@ -22,7 +22,7 @@ from typing import Any
 
 import foxglove.layouts as fl
 
-from sitl_common.foxglove_out import LOCATION_TOPIC
+from sitl_common.foxglove_out import LOCATION_TOPIC, PLAN_TOPIC
 
 LAYOUT_PATH = Path(__file__).resolve().parent.parent / "docs" / "foxglove-layout.json"
 _XYZ_COLORS = {"x": "#e6194b", "y": "#3cb44b", "z": "#4363d8"}
@@ -31,7 +31,7 @@ _XYZ_COLORS = {"x": "#e6194b", "y": "#3cb44b", "z": "#4363d8"}
 def layout() -> fl.Layout:
     """The layout: 3D view on the left; position error, ESO estimates and map on the right."""
     three_d = fl.ThreeDeePanel(
-        title="vehicle (blue: true, green: measured; orange: reference path, arrow: setpoint)",
+        title="vehicle (blue: true, green: measured; orange: reference flown, grey: plan, arrow: setpoint)",
         config=fl.ThreeDeeConfig(
             follow_tf="body",
             fixed_frame="world",
@@ -44,6 +44,7 @@ def layout() -> fl.Layout:
                 "/sim/scene": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
                 "/fc/scene": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
                 "/fc/setpoint": fl.BaseRendererPoseTopicSettings(visible=True, type="arrow", color="#f59a23"),
+                PLAN_TOPIC: fl.BaseRendererSceneUpdateTopicSettings(visible=True),
             },
             layers={"grid": fl.BaseRendererGridLayerSettings(visible=True, frame_id="world", size=20.0,
                                                                divisions=20)},

@@ -19,6 +19,7 @@ from simlink.disturbance import Component
 from sitl_common import cpus
 from sitl_common.config import merge, read_yaml
 from sitl_common.cpus import plan_cpus
+from sitl_common.foxglove_out import write_plan
 
 _COMPONENT = TypeAdapter(Component)
 
@@ -53,6 +54,10 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
     fc_path, scenario_path = write_flight_files(book, name, controller=controller, flight_dir=flight_dir,
                                                 fc_config=fc_config)
     case = book.cases[name]
+    # The planned path for Foxglove (plan.mcap beside sim.mcap and fc.mcap), sampled at 50 Hz of case time.
+    steps = max(1, round(case.duration_s * 50))
+    write_plan(flight_dir / "plan.mcap", [tuple(case.trajectory(k * case.duration_s / steps).pos)
+                                          for k in range(steps + 1)])
     recorder = GcsRecorder(flight_dir / "gcs.mcap")
     vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder)
     stack = Stack(speed=speed, fc_config=fc_path, sim_config=Path(sim_config) if sim_config else None,

@@ -24,7 +24,9 @@ pose) and ``body_measured`` (fc.mcap: the pose fc measured) are the body frames 
   the origin of the local ENU frame): ``/sim/location`` and ``/fc/location`` (``foxglove.LocationFix``, pymap3d's
   ENU -> geodetic) at the scene rate. No process passes one yet (the stack has no geodetic home).
 
-The same derivers feed the live WebSocket (``gcs_scripts.foxglove_live``) at the live rates.
+A scripted flight (``sitl paper``) also writes ``plan.mcap`` beside them: ``/plan/scene``, the whole planned
+path, known before the flight (``write_plan``). The same derivers feed the live WebSocket
+(``gcs_scripts.foxglove_live``) at the live rates.
 """
 
 from __future__ import annotations
@@ -36,11 +38,12 @@ import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from foxglove import messages as fm
 
-from sitl_common.mcaplog import RecordFormat
+from sitl_common.mcaplog import McapLog, RecordFormat
 
 SIM_SOURCE = "/sim/state"
 FC_SOURCE = "/fc/tick"
@@ -209,6 +212,7 @@ _REAR_ROTOR = fm.Color(r=0.3, g=0.3, b=0.3, a=0.8)
 _TRUE_COLOR = fm.Color(r=0.15, g=0.35, b=0.9, a=1.0)
 _MEAS_COLOR = fm.Color(r=0.2, g=0.75, b=0.3, a=0.6)
 _REF_COLOR = fm.Color(r=0.95, g=0.6, b=0.1, a=1.0)
+_PLAN_COLOR = fm.Color(r=0.6, g=0.6, b=0.6, a=0.8)
 
 Emit = Callable[[int, int, bytes], None]  # (index into channels(), log time ns, message bytes)
 
@@ -333,6 +337,31 @@ class Deriver:
             entities.append(fm.SceneEntity(timestamp=stamp, frame_id=WORLD, id=pre + "reference_path",
                                            lines=[self._ref.primitive(color=_REF_COLOR, thickness_px=2.0)]))
         return fm.SceneUpdate(entities=entities)
+
+
+# --- the planned path of a scripted flight ---------------------------------------------------------------------
+
+PLAN_TOPIC = "/plan/scene"
+
+
+def write_plan(path: str | Path, positions: Sequence[tuple[float, float, float]], *, t_ns: int = 0) -> None:
+    """``path`` (e.g. a flight's ``plan.mcap``): one ``foxglove.SceneUpdate`` on ``/plan/scene`` at log time
+    ``t_ns`` holding the whole planned path (``positions``, world frame, ENU m) as one line, kept for ever, so
+    it is there from the start of the timeline when opened beside ``sim.mcap`` and ``fc.mcap``."""
+    line = Polyline(spacing_m=0.01, max_points=max(2, len(positions)))
+    for x, y, z in positions:
+        line.add(x, y, z)
+    update = fm.SceneUpdate(entities=[fm.SceneEntity(
+        timestamp=_stamp(t_ns), frame_id=WORLD, id="planned_path",
+        lines=[line.primitive(color=_PLAN_COLOR, thickness_px=1.5)])])
+    spec = _protobuf(PLAN_TOPIC, fm.SceneUpdate)
+    log = McapLog(path)
+    try:
+        ch = log.schema_channel(spec.topic, schema_name=spec.schema_name, schema_encoding=spec.schema_encoding,
+                                schema_data=spec.schema_data, message_encoding=spec.message_encoding)
+        log.write_raw(ch, t_ns, update.encode())
+    finally:
+        log.close()
 
 
 # --- live: datagrams to the WebSocket server ------------------------------------------------------------------

@@ -140,6 +140,8 @@ def test_docs_layout_is_the_generated_one_and_shows_only_channels_that_exist() -
     sim = foxglove_out.Deriver(foxglove_out.SIM_SOURCE, STATE_FORMAT.fields, lambda *a: None, home=home)
     fc = foxglove_out.Deriver(foxglove_out.FC_SOURCE, TICK_FIELDS, lambda *a: None, home=home)
     channels = {c.topic: c for c in sim.channels() + fc.channels()}
+    channels[foxglove_out.PLAN_TOPIC] = foxglove_out.ChannelSpec(foxglove_out.PLAN_TOPIC, "foxglove.SceneUpdate",
+                                                                 "protobuf", b"", "protobuf")
     assert _topics(layout) <= set(channels)
     assert sorted(_leaves(layout["layout"])) == sorted(layout["configById"])
     (three_d,) = [c for k, c in layout["configById"].items() if k.startswith("3D!")]
@@ -148,3 +150,22 @@ def test_docs_layout_is_the_generated_one_and_shows_only_channels_that_exist() -
     for value in plotted:  # each plotted field is a property of its channel's JSON schema
         topic, field = value.split(".", 1)
         assert field in json.loads(channels[topic].schema_data)["properties"]
+
+
+def test_plan_file_holds_the_whole_planned_path_from_the_start(tmp_path: Path) -> None:
+    from gcs_scripts.cases import load_cases
+
+    case = load_cases().cases["helix"]
+    positions = [tuple(case.trajectory(k * 0.02).pos) for k in range(round(case.duration_s / 0.02) + 1)]
+    foxglove_out.write_plan(tmp_path / "plan.mcap", positions)
+    with open(tmp_path / "plan.mcap", "rb") as f:
+        msgs = [(s.name, m.log_time, d) for s, _, m, d in
+                make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+    assert len(msgs) == 1 and msgs[0][:2] == ("foxglove.SceneUpdate", 0)
+    (entity,) = msgs[0][2].entities
+    assert entity.frame_id == "world" and entity.id == "planned_path"
+    points = [(p.x, p.y, p.z) for p in entity.lines[0].points]
+    assert points[0] == positions[0] and points[-1] == pytest.approx(positions[-1], abs=0.01)
+    # points 1 cm apart or more: every planned position is within 1 cm of the line's points
+    for x, y, z in positions[::25]:
+        assert min(math.dist((x, y, z), p) for p in points) < 0.01
