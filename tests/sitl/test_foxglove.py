@@ -127,7 +127,8 @@ def test_logs_carry_foxglove_pose_setpoint_scene_and_estimates(sitl_vehicle):
 
 class FoxgloveClient:
     """A Foxglove WebSocket client in a thread (protocol foxglove.websocket.v1, which foxglove-sdk 0.30 serves
-    under the subprotocol name foxglove.sdk.v1; the Foxglove app offers both): collects the advertised
+    only under the subprotocol name foxglove.sdk.v1: asked for foxglove.websocket.v1 alone it answers HTTP 400,
+    so the client offers both names, the new one first): collects the advertised
     channels, subscribes to ``topics`` as they are advertised, decodes each message with the advertised
     protobuf schema; ``got[topic]`` is a list of (log time ns, decoded message)."""
 
