@@ -3,8 +3,8 @@
 - ``sitl paper [--in-process] --out results/``: the paper's five cases, PD and PD+ESO: metrics, report, figures.
   Without ``--in-process`` every case is flown through the SITL stack (simlink + fc processes, MAVLink/UDP,
   lockstep at ``--speed``), with the in-process reference beside it.
-- ``sitl up [--instances N] [--speed S] [--foxglove [PORT]]``: start simlink + fc, print the ports, stop on
-  Ctrl-C; ``--foxglove`` serves them live to Foxglove.
+- ``sitl up [--instances N] [--speed S] [--signing-key FILE] [--foxglove [PORT]]``: start simlink + fc, print the
+  ports, stop on Ctrl-C; ``--foxglove`` serves them live to Foxglove.
 - ``sitl log --url udpin:0.0.0.0:14550 --out gcs.mcap``: record every MAVLink message received.
 - ``sitl report DIR... --out results/``: logs of flights -> the same metrics, report and figures.
 """
@@ -51,8 +51,18 @@ def _port(text: str) -> int:
 def _up(args: argparse.Namespace) -> int:
     from gcs_scripts.launch import sitl_up
 
+    key = None
+    if args.signing_key:
+        from fc.mavlink.signing import SigningKeyError, key_from_file
+
+        key = Path(args.signing_key)
+        try:
+            key_from_file(key)  # refused here, before anything starts, with fc's message (never the key)
+        except SigningKeyError as exc:
+            print(f"sitl up: {exc}", file=sys.stderr)
+            return 2
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
-                   pin=not args.no_pin, foxglove_port=args.foxglove)
+                   pin=not args.no_pin, signing_key=key, foxglove_port=args.foxglove)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -88,6 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--speed", default="1", help="1 = real time (default), max = as fast as possible")
     up.add_argument("--log-dir", help="write sim.mcap and fc.mcap per vehicle here")
     up.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
+    up.add_argument("--signing-key", metavar="FILE",
+                    help="MAVLink 2 signing with the key in FILE (64 hexadecimal characters), passed to every fc")
     up.add_argument("--foxglove", type=_port, nargs="?", const=FOXGLOVE_PORT, default=None, metavar="PORT",
                     help="serve every vehicle live on a Foxglove WebSocket, ws://127.0.0.1:PORT "
                          f"(default {FOXGLOVE_PORT}; 0 = a free port, printed)")
