@@ -96,16 +96,18 @@ def schema_for(name: str) -> tuple[str, bytes, str]:
 
 @dataclass(frozen=True)
 class Rates:
-    """Simulated-time rates (Hz) of the derived messages."""
+    """Simulated-time rates (Hz) of the derived messages: what a view needs (the full-rate numbers stay in
+    /sim/state and /fc/tick); each doubling of pose_hz and plot_hz costs the writer ~1.3 us per /sim/state and
+    ~2.6 us per /fc/tick record (bench/bench_logwriter.py)."""
 
-    pose_hz: float = 100.0
+    pose_hz: float = 50.0
     setpoint_hz: float = 50.0
     scene_hz: float = 10.0
-    plot_hz: float = 100.0
+    plot_hz: float = 50.0
 
 
 FILE_RATES = Rates()
-LIVE_RATES = Rates(pose_hz=50.0, setpoint_hz=50.0, scene_hz=10.0, plot_hz=50.0)
+LIVE_RATES = Rates()
 LIVE_MAX_HZ = 50.0  # live, per channel, when the file's messages are forwarded as they are
 
 

@@ -62,11 +62,11 @@ def test_logs_carry_foxglove_pose_setpoint_scene_and_estimates(sitl_vehicle):
                      "/fc/tf": "foxglove.FrameTransform", "/fc/scene": "foxglove.SceneUpdate",
                      "/fc/setpoint": "foxglove.PoseInFrame"}
 
-    # True pose: every transform is the plant's state at its log time (simulated), at 100 Hz.
+    # True pose: every transform is the plant's state at its log time (simulated), at 50 Hz.
     states = {t: r for t, r in _json(root / "sim.mcap", "/sim/state").items()}
     tfs = sim["/sim/tf"]
     span_s = (max(states) - min(states)) * 1e-9
-    assert len(tfs) == pytest.approx(100 * span_s, abs=2)
+    assert len(tfs) == pytest.approx(50 * span_s, abs=2)
     for _, t_ns, tf in tfs:
         s = states[t_ns]["state"]
         assert (tf.parent_frame_id, tf.child_frame_id) == ("world", "body")

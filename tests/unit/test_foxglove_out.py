@@ -35,7 +35,7 @@ def test_rates_are_simulated_time_and_restart_when_time_goes_back() -> None:
     for k in range(500):  # 1 s of 2 ms exchanges
         d.feed(k * 2_000_000, values)
     tf = [t for i, t in got if i == 0]
-    assert len(tf) == 100 and tf[:2] == [0, 10_000_000]
+    assert len(tf) == 50 and tf[:2] == [0, 20_000_000]
     assert sum(1 for i, _ in got if i == 1) == 10  # scene 10 Hz
     got.clear()
     d.feed(0, values)  # a restarted plant: time back at 0
