@@ -31,6 +31,8 @@ from simlink.app import STATE_FORMAT
 from sitl_common import foxglove_out, logwriter
 from sitl_common.mcaplog import RecordFormat
 
+_FC_WIDTH = RecordFormat("fc_tick", TICK_FIELDS).width
+
 
 def stream(fmt: RecordFormat, topic: str, records: list[tuple[float, ...]]) -> bytes:
     """What an ``AsyncMcapLog`` writes into the pipe for ``records`` on one channel."""
@@ -54,8 +56,9 @@ def sim_records(n: int) -> list[tuple[float, ...]]:
     out = []
     for k in range(n):
         x, y, z, psi = helix(k)
-        out.append((k * 2000, k * 2000, 1, 0, x, y, z, 0.01, -0.01, psi, *(0.1,) * 6, *(0.0,) * 6, *(0.25,) * 4,
-                    *(9.8,) * 4))
+        head = (k * 2000, k * 2000, 1, 0, x, y, z, 0.01, -0.01, psi, *(0.1,) * 6, *(0.0,) * 6, *(0.25,) * 4,
+                *(9.8,) * 4)
+        out.append((*head, *(0.0,) * (STATE_FORMAT.width - len(head))))  # the rest (the world's fields): zeros
     return out
 
 
@@ -65,7 +68,8 @@ def fc_records(n: int) -> list[tuple[float, ...]]:
         x, y, z, psi = helix(k)
         meas = (x, y, z, 0.1, 0.1, 0.1, 0.01, -0.01, psi, 0.0, 0.0, 0.0)
         sp = (x + 0.01, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, psi, 0.0)
-        out.append((k * 2000, k * 2000, 1, *meas, *sp, *(0.1,) * 8, *(0.2,) * 18))
+        head = (k * 2000, k * 2000, 1, *meas, *sp, *(0.1,) * 8, *(0.2,) * 18)
+        out.append((*head, *(0.0,) * (_FC_WIDTH - len(head))))
     return out
 
 

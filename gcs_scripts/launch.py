@@ -107,6 +107,7 @@ class Stack:
     gcs_remote: str | None = None
     api_bind: int | None = None
     api_remote: str | None = None
+    world: str | None = None  # a named world or world YAML under the scenario (simlink --world)
     cpu: int | None = None  # both processes on this CPU, their log writers elsewhere (sitl_common/cpus.py)
     signing_key: Path | None = None  # fc --signing-key: MAVLink 2 signing on the GCS and API links
     extra_sim_args: list[str] = field(default_factory=list)
@@ -127,6 +128,8 @@ class Stack:
             sim_argv += ["--config", str(self.sim_config)]
         if self.scenario:
             sim_argv += ["--scenario", str(self.scenario)]
+        if self.world:
+            sim_argv += ["--world", str(self.world)]
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             sim_argv += ["--log", str(self.log_dir / "sim.mcap")]
@@ -183,7 +186,7 @@ def start_live(port: int, pair_cpu: int | None) -> LiveServer:
 
 
 def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True,
-            signing_key: Path | None = None, foxglove_port: int | None = None) -> int:
+            signing_key: Path | None = None, world: str | None = None, foxglove_port: int | None = None) -> int:
     """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies.
     ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``); ``signing_key``: every fc
     signs with that key (``sitl-fc --signing-key``). ``foxglove_port``: serve every vehicle live on a Foxglove
@@ -216,7 +219,7 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     signal.signal(signal.SIGTERM, on_signal)
     try:
         for i in range(instances):
-            stack = Stack(instance=i, speed=speed, scenario=scenario,
+            stack = Stack(instance=i, speed=speed, scenario=scenario, world=world,
                           log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i],
                           signing_key=signing_key, env={} if live is None else live.env(i))
             stack.start()

@@ -63,7 +63,8 @@ def _records(path: Path, home: dict[str, float] | None) -> None:
     ch = log.record_channel(foxglove_out.SIM_SOURCE, STATE_FORMAT)
     for k in range(200):  # 0.4 s; the vehicle at E 100 m, N 200 m, up 10 m, yawed 0.5 rad
         state = (100.0, 200.0, 10.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        log.write_record(ch, k * 2_000_000, (k * 2000, k * 2000, 1, 0, *state, *(0.0,) * 14))
+        head = (k * 2000, k * 2000, 1, 0, *state)
+        log.write_record(ch, k * 2_000_000, (*head, *(0.0,) * (STATE_FORMAT.width - len(head))))
     log.close()
 
 
