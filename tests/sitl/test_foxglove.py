@@ -225,7 +225,7 @@ def test_live_websocket_pose_follows_the_vehicle(sitl_vehicle):
 def test_sitl_up_foxglove_serves_every_vehicle(tmp_path: Path) -> None:
     from test_sitl_up import _ctrl_c, _sitl_up
 
-    with _sitl_up("--instances", "2", "--speed", "max", "--foxglove", "0", timeout_s=90) as child:
+    with _sitl_up("--instances", "2", "--speed", "max", "--free-ports", "--foxglove", "0", timeout_s=90) as child:
         port = int(re.search(r"Foxglove WebSocket on ws://127\.0\.0\.1:(\d+)", child.text()).group(1))
         client = FoxgloveClient(port, ["/sim/tf", "/vehicle1/sim/tf", "/vehicle1/fc/tf"])
         try:
@@ -255,7 +255,7 @@ def test_sitl_up_foxglove_port_in_use_is_refused() -> None:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        out = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "up", "--foxglove", str(port)],
+        out = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "up", "--free-ports", "--foxglove", str(port)],
                              capture_output=True, text=True, timeout=60)
     assert out.returncode == 1
     assert f"cannot serve Foxglove on port {port}" in out.stderr and "in use" in out.stderr
