@@ -11,7 +11,7 @@ controllers:               # named flight-controller configurations, laid over t
   pd_eso_robust:           # the recommended configuration for a realistic world (docs/observer.md)
     label: PD+ESO robust
     fc:
-      position: {kp: [12.0, 12.0, 5.0], kd: [8.0, 8.0, 5.0]}  # every case: the ESO does the z work Case II's kp 35 did
+      position: {kp: [5.0, 5.0, 5.0], kd: [5.0, 5.0, 5.0]}  # every case at Case I: the ESO does Case II's z work
       attitude: {kp: [196.0, 196.0, 5.0], kd: [28.0, 28.0, 5.0], feedforward: true}
       observer:
         enabled: true
@@ -21,8 +21,8 @@ gain_sets:                 # Table 2 (position PD gains, x y z)
   case_I:  {kp: [5.0, 5.0, 5.0],    kd: [5.0, 5.0, 5.0]}
   case_II: {kp: [10.0, 20.0, 35.0], kd: [10.0, 25.0, 35.0]}
 world_gain_sets:           # rows a world's loops cannot fly, replaced there (every controller)
-  realistic:               # Case II's y (20, 25) outruns the realistic attitude loop; x, y at 12 / 8 keep PD's
-    case_II: {kp: [12.0, 12.0, 35.0], kd: [8.0, 8.0, 35.0]}   # loop stable (PM 12 deg, delay margin 33 ms)
+  realistic:               # x, y at Case I: Case II's y (20, 25) outruns the realistic attitude loop
+    case_II: {kp: [5.0, 5.0, 35.0], kd: [5.0, 5.0, 35.0]}
 cases:
   step:                    # 4.1 Case I
     duration_s: 10.0

@@ -35,10 +35,9 @@ def test_robust_observer_cuts_the_gust_peaks_at_least_fivefold_against_pd() -> N
             assert m["late_error_max_m"] < 1.0
 
 
-def test_pd_and_the_robust_observer_track_the_helix_within_10_cm_the_robust_no_worse_than_pd() -> None:
+def test_robust_observer_tracks_the_helix_within_10_cm_and_no_worse_than_pd() -> None:
     pd, robust = metrics("helix", "pd"), metrics("helix", "pd_eso_robust")
     assert robust["rms_error_5_10s_m"] < 0.10
-    assert pd["rms_error_5_10s_m"] < 0.10  # x, y at 12 / 8 in this world (cases.yaml world_gain_sets)
     assert robust["rms_error_5_10s_m"] <= pd["rms_error_5_10s_m"]
     assert pd["late_error_max_m"] < 1.0 and robust["late_error_max_m"] < 1.0
 

@@ -95,11 +95,11 @@ def test_a_world_can_replace_a_gain_set_and_add_controller_settings() -> None:
     ideal = load_fc_config(overrides=book.controller_overrides("helix", controller="pd"))
     real = load_fc_config(overrides=book.controller_overrides("helix", controller="pd", world="realistic"))
     assert ideal.position.kp == (10.0, 20.0, 35.0) and ideal.attitude.kp == (10000.0, 10000.0, 5.0)
-    assert real.position.kp == (12.0, 12.0, 35.0) and real.attitude.kp == (100.0, 100.0, 5.0)
+    assert real.position.kp == (5.0, 5.0, 35.0) and real.attitude.kp == (100.0, 100.0, 5.0)
     assert real.attitude.feedforward is True and real.observer.enabled is False
     paper_eso = load_fc_config(overrides=book.controller_overrides("helix", controller="pd_eso", world="realistic"))
     assert paper_eso.attitude.kp == (10000.0, 10000.0, 5.0)  # reported as it is
-    assert paper_eso.position.kp == (12.0, 12.0, 35.0)
+    assert paper_eso.position.kp == (5.0, 5.0, 35.0)
     robust = load_fc_config(overrides=book.controller_overrides("z_gust", controller="pd_eso_robust",
                                                                 world="realistic"))
     assert robust.observer.bandwidth_radps[2] > 0.0 and robust.observer.compensation[3] == 0.0
