@@ -3,7 +3,8 @@
 - ``sitl paper [--in-process] --out results/``: the paper's five cases, PD and PD+ESO: metrics, report, figures.
   Without ``--in-process`` every case is flown through the SITL stack (simlink + fc processes, MAVLink/UDP,
   lockstep at ``--speed``), with the in-process reference beside it.
-- ``sitl up [--instances N] [--speed S] [--free-ports]``: start simlink + fc, print the ports, stop on Ctrl-C.
+- ``sitl up [--instances N] [--speed S] [--free-ports] [--foxglove [PORT]]``: start simlink + fc, print the ports,
+  stop on Ctrl-C; ``--foxglove`` serves them live to Foxglove.
 - ``sitl log --url udpin:0.0.0.0:14550 --out gcs.mcap``: record every MAVLink message received.
 - ``sitl report DIR... --out results/``: logs of flights -> the same metrics, report and figures.
 - ``sitl mission FILE --out DIR``: fly a QGC .plan or WPL 110 mission through the stack; path vs planned legs,
@@ -43,6 +44,19 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
+FOXGLOVE_PORT = 8765  # Foxglove's default WebSocket port (gcs_scripts.foxglove_live.DEFAULT_PORT)
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number (0..65535)") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is not a port number (0..65535)")
+    return port
+
+
 def _up(args: argparse.Namespace) -> int:
     from gcs_scripts.launch import sitl_up
     from simlink.world.config import load_world
@@ -61,7 +75,8 @@ def _up(args: argparse.Namespace) -> int:
             print(f"sitl up: {exc}", file=sys.stderr)
             return 2
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
-                   pin=not args.no_pin, signing_key=key, world=args.world, free_ports=args.free_ports)
+                   pin=not args.no_pin, signing_key=key, world=args.world, free_ports=args.free_ports,
+                   foxglove_port=args.foxglove)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -146,6 +161,9 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--free-ports", action="store_true",
                     help="bind free ports instead of PX4's (printed) and send only to peers that talk first "
                          "(beside a running stack, or in tests)")
+    up.add_argument("--foxglove", type=_port, nargs="?", const=FOXGLOVE_PORT, default=None, metavar="PORT",
+                    help="serve every vehicle live on a Foxglove WebSocket, ws://127.0.0.1:PORT "
+                         f"(default {FOXGLOVE_PORT}; 0 = a free port, printed)")
     up.set_defaults(func=_up)
     log = sub.add_parser("log", help="record every MAVLink message received to MCAP")
     log.add_argument("--url", default="udpin:0.0.0.0:14550")
