@@ -6,6 +6,8 @@
 - ``sitl up [--instances N] [--speed S]``: start simlink + fc, print the ports, stop on Ctrl-C.
 - ``sitl log --url udpin:0.0.0.0:14550 --out gcs.mcap``: record every MAVLink message received.
 - ``sitl report DIR... --out results/``: logs of flights -> the same metrics, report and figures.
+- ``sitl campaign run SPEC.yaml --out DIR`` / ``report DIR`` / ``replay DIR RUN_ID``: many flights from a spec
+  (``gcs_scripts/campaign``).
 """
 
 from __future__ import annotations
@@ -86,6 +88,9 @@ def main(argv: list[str] | None = None) -> int:
     report.add_argument("--cases")
     report.add_argument("--sim-config")
     report.set_defaults(func=_report)
+    from gcs_scripts.campaign.cli import add_parser as add_campaign
+
+    add_campaign(sub)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

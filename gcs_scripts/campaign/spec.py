@@ -485,8 +485,10 @@ def _problems_of_data(data: dict[str, Any], book: CaseBook | None, source: str) 
     return problems, dims
 
 
-def build_spec(data: dict[str, Any], *, cases_data: dict[str, Any] | None = None, source: str = "spec") -> Spec:
-    """Validate a spec mapping (all problems at once, one line each) and return the ``Spec``."""
+def build_spec(data: dict[str, Any], *, cases_data: dict[str, Any] | None = None, source: str = "spec",
+               check_runs: bool = True) -> Spec:
+    """Validate a spec mapping (all problems at once, one line each) and return the ``Spec``. ``check_runs``:
+    also validate every run's values together (a worker rebuilding an already checked spec skips it)."""
     try:
         book = load_cases(overrides=cases_data) if cases_data else load_cases()
     except ConfigError as exc:
@@ -524,7 +526,7 @@ def build_spec(data: dict[str, Any], *, cases_data: dict[str, Any] | None = None
         raise SpecError("\n".join(f"{source}: {p}" for p in problems))
     # Every run's values together (e.g. a gust's start against its end), reported once per distinct problem.
     seen: dict[str, list[str]] = {}
-    for i in range(spec.total):
+    for i in range(spec.total if check_runs else 0):
         controller, _, _, values = spec.values(i)
         for p in spec.check_layered(spec.layered(controller, values)):
             seen.setdefault(re.sub(r"= [^:]*:", "= ...:", p, count=1), []).append(spec.run_id(i))
@@ -558,6 +560,13 @@ def load_spec(path: str | Path, *, cases: str | Path | None = None) -> Spec:
     return build_spec(data, cases_data=cases_data, source=str(path))
 
 
-def spec_from_record(record: dict[str, Any]) -> Spec:
-    """The ``Spec`` stored in a campaign directory's ``campaign.json``."""
-    return build_spec(record["spec"], cases_data=record.get("cases"), source=record.get("source", "campaign.json"))
+def spec_record(spec: Spec) -> dict[str, Any]:
+    """What identifies a campaign (stored as ``campaign.json``; sent to workers): JSON-able, self-contained."""
+    return {"name": spec.name, "digest": spec.digest, "total": spec.total, "source": spec.source,
+            "spec": spec.data, "cases": spec.cases_data}
+
+
+def spec_from_record(record: dict[str, Any], *, check_runs: bool = True) -> Spec:
+    """The ``Spec`` of a ``spec_record`` (e.g. a campaign directory's ``campaign.json``)."""
+    return build_spec(record["spec"], cases_data=record.get("cases"), source=record.get("source", "campaign.json"),
+                      check_runs=check_runs)

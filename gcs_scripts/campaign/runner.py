@@ -1,0 +1,113 @@
+"""Flying a campaign's runs: ``fly_run`` (one run -> one result row) and ``fly_chunk`` (a chunk of runs -> rows).
+
+``fly_chunk`` is the unit an executor hands to a worker (a process of the local pool, a Dask task). It is also
+the seam for the batch engine: today it flies its runs one after another through ``fly_run`` (the per-flight
+in-process runner, ``gcs_scripts.inprocess.run_case``); a chunk flyer that advances many vehicles at once
+(``gcs_scripts.campaign.batch.fly_batch(book, runs, record=...)``, each run being the keyword arguments
+``run_case_args`` gives) slots in at ``_fly_inprocess`` and returns the same rows.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs_scripts.campaign.spec import Run, Spec, spec_from_record
+from gcs_scripts.inprocess import DivergedError, run_case
+from gcs_scripts.metrics import METRICS
+from gcs_scripts.trace import Trace
+
+THROUGH = ("inprocess", "sitl")
+STATUSES = ("ok", "diverged", "failed")
+
+
+def run_case_args(spec: Spec, run: Run) -> dict[str, Any]:
+    """The keyword arguments of the ``run_case`` call that flies ``run`` (also one run of the batch engine)."""
+    return {"name": spec.case, "controller": run.controller, "fc_overrides": run.fc_overrides,
+            "sim_overrides": run.sim_overrides, "scenario_overrides": run.scenario_overrides, "seed": run.seed,
+            "divergence_m": spec.divergence_m}
+
+
+def column_value(spec: Spec, key: str, value: Any) -> Any:
+    """A dimension's value as stored in the table: a float if the dimension is numeric, else JSON text."""
+    dim = next(d for d in spec.dimensions if d.key == key)
+    return float(value) if dim.numeric else json.dumps(value)
+
+
+def base_row(spec: Spec, run: Run) -> dict[str, Any]:
+    row: dict[str, Any] = {"run_id": run.run_id, "index": run.index, "controller": run.controller,
+                           "grid": run.grid, "sample": run.sample, "seed": run.seed}
+    for key, value in run.values.items():
+        row[key] = column_value(spec, key, value)
+    return row
+
+
+def diverged_reason(trace: Trace, *, limit_m: float) -> str | None:
+    """After the fact (flights that could not stop early, e.g. through SITL): why ``trace`` counts as diverged."""
+    if not np.all(np.isfinite(trace.state)):
+        return "state not finite"
+    err = np.linalg.norm(trace.pos - trace.ref_pos, axis=1)
+    worst = float(err.max())
+    if worst > limit_m + float(err[0]):
+        return f"position {worst:.3g} m off the reference (limit {limit_m:g} m + {float(err[0]):.3g} m at release)"
+    return None
+
+
+def fly_run(spec: Spec, run: Run, *, through: str = "inprocess", record: bool = False,
+            flight_dir: Path | None = None) -> tuple[dict[str, Any], Trace | None]:
+    """Fly one run; return its table row (status ok / diverged / failed, its metrics, wall time) and, if
+    ``record``, its trace. A run never raises: an exception becomes a ``failed`` row with its text."""
+    row = base_row(spec, run)
+    t0 = time.perf_counter()
+    trace: Trace | None = None
+    status, error = "ok", ""
+    metrics: dict[str, float] = {}
+    try:
+        if through == "sitl":
+            from gcs_scripts.campaign.sitl import fly_run_sitl
+
+            trace = fly_run_sitl(spec, run, flight_dir=flight_dir)
+            reason = diverged_reason(trace, limit_m=spec.divergence_m)
+            if reason:
+                status, error = "diverged", reason
+        else:
+            trace = run_case(spec.book, **run_case_args(spec, run), record=True)
+        if status == "ok" and trace is not None:
+            metrics = METRICS[spec.case](trace)
+    except DivergedError as exc:
+        status, error = "diverged", str(exc)
+    except Exception as exc:  # a run that raises is a row, never the end of the campaign
+        status, error = "failed", f"{type(exc).__name__}: {exc}"
+    row.update({k: float(v) for k, v in metrics.items()})
+    row.update({"status": status, "error": error, "wall_s": time.perf_counter() - t0})
+    return row, (trace if record else None)
+
+
+@lru_cache(maxsize=4)
+def _spec(record_json: str) -> Spec:
+    return spec_from_record(json.loads(record_json), check_runs=False)
+
+
+def fly_chunk(record: dict[str, Any], indices: Sequence[int], *, through: str = "inprocess",
+              work_dir: str | None = None) -> list[dict[str, Any]]:
+    """Fly runs ``indices`` of the campaign ``record`` (``spec_record``) and return their rows, in order.
+
+    One call per chunk: the executors' task. ``work_dir`` (SITL) receives each flight's logs."""
+    spec = _spec(json.dumps(record, sort_keys=True))
+    runs = [spec.run(int(i)) for i in indices]
+    if through == "sitl":
+        return [fly_run(spec, r, through="sitl",
+                        flight_dir=None if work_dir is None else Path(work_dir) / r.run_id)[0] for r in runs]
+    return _fly_inprocess(spec, runs)
+
+
+def _fly_inprocess(spec: Spec, runs: list[Run]) -> list[dict[str, Any]]:
+    """The chunk flyer of the in-process path (the batch engine's slot: same runs in, same rows out)."""
+    return [fly_run(spec, r)[0] for r in runs]
+
