@@ -25,7 +25,7 @@ from typing import Any
 from tqdm import tqdm
 
 from gcs_scripts.campaign.results import CampaignDir
-from gcs_scripts.campaign.runner import THROUGH, fly_chunk
+from gcs_scripts.campaign.runner import THROUGH, fly_chunk, metric_names
 from gcs_scripts.campaign.spec import Spec, spec_record
 
 EXECUTORS = ("local", "dask")
@@ -72,7 +72,7 @@ def run_campaign(spec: Spec, out_dir: str | Path, *, executor: str = "local", wo
     store.claim(spec)
     done = store.done()
     missing = [i for i in range(spec.total) if i not in done]
-    record = spec_record(spec)
+    record = {**spec_record(spec), "metrics": list(metric_names(spec))}
     work_dir = str(store.path / "flights") if through == "sitl" else None
     t0 = time.perf_counter()
     counts = dict.fromkeys(("ok", "diverged", "failed"), 0)

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from gcs_scripts.campaign.results import FIRST, LAST, CampaignDir
-from gcs_scripts.campaign.runner import fly_run
+from gcs_scripts.campaign.runner import fly_run, metric_names
 from gcs_scripts.campaign.spec import spec_from_record
 from gcs_scripts.report import agreement_tolerance
 from gcs_scripts.trace import Trace
@@ -48,7 +48,7 @@ def replay(campaign_dir: Path, run_id: str, out_dir: Path, *, through: str = "in
         raise KeyError(f"run {run_id!r} has not been flown in {campaign_dir} yet")
     table_row = hits[0]
     out_dir.mkdir(parents=True, exist_ok=True)
-    row, trace = fly_run(spec, spec.run(index), through=through, record=True,
+    row, trace = fly_run(spec, spec.run(index), through=through, record=True, metrics_of_case=metric_names(spec),
                          flight_dir=out_dir / "logs" if through == "sitl" else None)
     metrics = [k for k in table_row if k not in FIRST and k not in LAST and not k.startswith(("fc.", "sim.",
                                                                                               "scenario."))]

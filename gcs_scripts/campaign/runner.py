@@ -59,11 +59,30 @@ def diverged_reason(trace: Trace, *, limit_m: float) -> str | None:
     return None
 
 
+@lru_cache(maxsize=8)
+def _metric_names(record_json: str) -> tuple[str, ...]:
+    spec = _spec(record_json)
+    trace = run_case(spec.book, spec.case, controller=spec.controllers[0])
+    assert trace is not None
+    return tuple(METRICS[spec.case](trace))
+
+
+def metric_names(spec: Spec) -> tuple[str, ...]:
+    """The metric keys of the campaign's case (from one flight of the case as shipped), so that every row has
+    every metric column, ``None`` where a run has none (diverged, failed)."""
+    from gcs_scripts.campaign.spec import spec_record
+
+    return _metric_names(json.dumps(spec_record(spec), sort_keys=True))
+
+
 def fly_run(spec: Spec, run: Run, *, through: str = "inprocess", record: bool = False,
-            flight_dir: Path | None = None) -> tuple[dict[str, Any], Trace | None]:
+            flight_dir: Path | None = None, metrics_of_case: Sequence[str] = ()) -> tuple[dict[str, Any],
+                                                                                         Trace | None]:
     """Fly one run; return its table row (status ok / diverged / failed, its metrics, wall time) and, if
-    ``record``, its trace. A run never raises: an exception becomes a ``failed`` row with its text."""
+    ``record``, its trace. A run never raises: an exception becomes a ``failed`` row with its text.
+    ``metrics_of_case``: metric columns every row gets (``None`` where this run has no value)."""
     row = base_row(spec, run)
+    row.update(dict.fromkeys(metrics_of_case))
     t0 = time.perf_counter()
     trace: Trace | None = None
     status, error = "ok", ""
@@ -99,15 +118,16 @@ def fly_chunk(record: dict[str, Any], indices: Sequence[int], *, through: str = 
     """Fly runs ``indices`` of the campaign ``record`` (``spec_record``) and return their rows, in order.
 
     One call per chunk: the executors' task. ``work_dir`` (SITL) receives each flight's logs."""
-    spec = _spec(json.dumps(record, sort_keys=True))
+    spec = _spec(json.dumps({k: v for k, v in record.items() if k != "metrics"}, sort_keys=True))
+    names = tuple(record.get("metrics", ()))
     runs = [spec.run(int(i)) for i in indices]
     if through == "sitl":
-        return [fly_run(spec, r, through="sitl",
+        return [fly_run(spec, r, through="sitl", metrics_of_case=names,
                         flight_dir=None if work_dir is None else Path(work_dir) / r.run_id)[0] for r in runs]
-    return _fly_inprocess(spec, runs)
+    return _fly_inprocess(spec, runs, names)
 
 
-def _fly_inprocess(spec: Spec, runs: list[Run]) -> list[dict[str, Any]]:
+def _fly_inprocess(spec: Spec, runs: list[Run], names: tuple[str, ...]) -> list[dict[str, Any]]:
     """The chunk flyer of the in-process path (the batch engine's slot: same runs in, same rows out)."""
-    return [fly_run(spec, r)[0] for r in runs]
+    return [fly_run(spec, r, metrics_of_case=names)[0] for r in runs]
 
