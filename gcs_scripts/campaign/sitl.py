@@ -1,0 +1,56 @@
+"""One campaign run through the real stack (``--through sitl``): simlink + fc processes on their own free
+ports, this process as the ground station, the trace rebuilt from the logs (``gcs_scripts.sitl_flight``).
+
+The run's values reach the processes as files: the case with its scenario overrides and the controller with
+its fc overrides make a one-run case book (fc.yaml and scenario.yaml are written from it); the plant's overrides
+become ``--config sim.yaml``. Several runs fly at once when the executor has several workers: each worker
+process starts its own stack on its own ports (CPU placement left to the kernel).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+from pathlib import Path
+
+import yaml
+from pydantic import TypeAdapter
+
+from gcs_scripts.campaign.spec import Run, Spec
+from gcs_scripts.cases import Case, CaseBook, Controller
+from gcs_scripts.sitl_flight import fly_case_sitl
+from gcs_scripts.trace import Trace
+from sitl_common.config import merge, validate
+
+_CASE = TypeAdapter(Case)
+
+
+def run_book(spec: Spec, run: Run) -> CaseBook:
+    """The case book in which flying ``spec.case`` with ``run.controller`` is this run (fc and scenario)."""
+    book = spec.book
+    case = book.cases[spec.case]
+    if run.scenario_overrides:
+        case = validate(_CASE, merge(_CASE.dump_python(case), run.scenario_overrides), source="scenario overrides")
+    ctrl = book.controllers[run.controller]
+    controller = Controller(label=ctrl.label, fc=merge(ctrl.fc, run.fc_overrides))
+    return dataclasses.replace(book, cases={**book.cases, spec.case: case},
+                               controllers={**book.controllers, run.controller: controller})
+
+
+def fly_run_sitl(spec: Spec, run: Run, *, flight_dir: Path | None = None, speed: str = "max") -> Trace:
+    """Fly ``run`` through simlink + fc; its logs go to ``flight_dir`` (a scratch directory if None)."""
+    scratch = None
+    if flight_dir is None:
+        scratch = tempfile.TemporaryDirectory(prefix=f"campaign-{run.run_id}-")
+        flight_dir = Path(scratch.name)
+    try:
+        flight_dir.mkdir(parents=True, exist_ok=True)
+        sim_config = None
+        if run.sim_overrides:
+            sim_config = flight_dir / "sim.yaml"
+            sim_config.write_text(yaml.safe_dump(run.sim_overrides), encoding="utf-8")
+        return fly_case_sitl(run_book(spec, run), spec.case, controller=run.controller, flight_dir=flight_dir,
+                             speed=speed, sim_config=sim_config, pin=False)
+    finally:
+        if scratch is not None:
+            scratch.cleanup()

@@ -1,0 +1,56 @@
+"""A small campaign flown both ways, in-process and through the real stack (simlink + fc over UDP, two vehicles
+at once on their own ports): the rows agree within the paper report's SITL-vs-in-process tolerances."""
+
+from __future__ import annotations
+
+import re
+
+import pyarrow.parquet as pq
+import pytest
+import yaml
+
+from gcs_scripts.campaign.executors import run_campaign
+from gcs_scripts.campaign.replay import replay
+from gcs_scripts.campaign.spec import load_spec
+from gcs_scripts.report import agreement_tolerance
+
+pytestmark = pytest.mark.sitl
+
+SPEC = {
+    "name": "sitl_check",
+    "case": "z_gust",
+    "controllers": ["pd", "pd_eso"],
+    "samples": 1,
+    "seed": 2,
+    "fixed": {"scenario.duration_s": 2.0, "scenario.initial_position_m": [5.0, 5.0, 10.0],
+              "scenario.disturbance[0].start_s": 0.5, "scenario.disturbance[0].end_s": 1.5},
+    "dimensions": {"scenario.disturbance[0].amplitude": {"grid": [4.0]},
+                   "sim.vehicle.mass_kg": {"uniform": [0.9, 1.2]}},
+}
+
+
+def test_campaign_through_sitl_agrees_with_in_process(tmp_path):
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump(SPEC), encoding="utf-8")
+    run_campaign(load_spec(path), tmp_path / "inprocess", workers=2, progress=False)
+    summary = run_campaign(load_spec(path), tmp_path / "sitl", workers=2, through="sitl", progress=False)
+    assert summary.counts == {"ok": 2, "diverged": 0, "failed": 0}
+    ref = pq.read_table(tmp_path / "inprocess" / "results.parquet").to_pylist()
+    got = pq.read_table(tmp_path / "sitl" / "results.parquet").to_pylist()
+    assert [r["run_id"] for r in got] == [r["run_id"] for r in ref] == ["pd-g0-s0", "pd_eso-g0-s0"]
+    for a, b in zip(ref, got):
+        assert a["sim.vehicle.mass_kg"] == b["sim.vehicle.mass_kg"]
+        for m in ("peak_z_m", "peak_deviation_m", "eso_90pct_s", "eso_error_at_6s"):
+            assert abs(b[m] - a[m]) <= agreement_tolerance(m, a[m]), (b["run_id"], m, b[m], a[m])
+    # the ESO's advantage survives the trip through the stack
+    assert got[1]["peak_deviation_m"] * 5 < got[0]["peak_deviation_m"]
+    ports = set()
+    for r in got:
+        flight = tmp_path / "sitl" / "flights" / r["run_id"]
+        assert (flight / "sim.mcap").stat().st_size > 0 and (flight / "fc.mcap").stat().st_size > 0
+        ports.add(re.search(r"listening on udp://[\d.]+:(\d+)", (flight / "simlink.out").read_text()).group(1))
+        assert yaml.safe_load((flight / "sim.yaml").read_text()) == {"vehicle": {"mass_kg": r["sim.vehicle.mass_kg"]}}
+    assert len(ports) == 2
+    again = replay(tmp_path / "sitl", "pd_eso-g0-s0", tmp_path / "replay", through="sitl")
+    assert again.agrees, again.lines
+    assert (tmp_path / "replay" / "logs" / "sim.mcap").exists()
