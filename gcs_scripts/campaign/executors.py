@@ -54,10 +54,10 @@ def chunks_of(indices: Sequence[int], size: int) -> list[list[int]]:
 
 
 def chunk_size(n_missing: int, workers: int, requested: int | None) -> int:
-    """Runs per task: as asked, else about four tasks per worker, at most 32 runs (what a kill may lose)."""
+    """Runs per task: as asked, else about four tasks per worker, at most 16 runs (what a kill may lose)."""
     if requested:
         return requested
-    return max(1, min(32, math.ceil(n_missing / (4 * max(1, workers)))))
+    return max(1, min(16, math.ceil(n_missing / (4 * max(1, workers)))))
 
 
 def run_campaign(spec: Spec, out_dir: str | Path, *, executor: str = "local", workers: int | None = None,

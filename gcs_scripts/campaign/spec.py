@@ -56,7 +56,7 @@ NAMESPACES = ("fc", "sim", "scenario")
 DISTRIBUTIONS = ("grid", "choice", "uniform", "loguniform", "normal")
 RANDOM = ("choice", "uniform", "loguniform", "normal")
 TOP_KEYS = {"name", "case", "cases", "controllers", "samples", "seed", "fixed", "dimensions", "divergence", "chunk",
-            "description", "report"}
+            "description"}
 NORMAL_SPAN_SD = 6.0  # an untruncated normal's support is checked over mean +- this many standard deviations
 
 _FC = TypeAdapter(FcConfig)
