@@ -94,7 +94,7 @@ def write_report(campaign_dir: Path, out_dir: Path | None = None, *, heatmap: tu
     lines = [f"# Campaign `{spec.name}`: case `{spec.case}`", "",
              f"{len(table)} of {spec.total} runs in the table; controllers "
              f"{', '.join(f'`{c}` ({spec.book.controllers[c].label})' for c in spec.controllers)}; "
-             f"{spec.samples} random samples x {spec.n_grid} grid points each; root seed {spec.seed}. "
+             f"{spec.samples} random samples x {spec.n_grid} grid point(s) each; root seed {spec.seed}. "
              f"Dimensions:", ""]
     for d in spec.dimensions:
         detail = (f"{len(d.values)} values" if d.kind in ("grid", "choice")
@@ -144,8 +144,23 @@ def write_report(campaign_dir: Path, out_dir: Path | None = None, *, heatmap: tu
         for c, n, counts, cells in share_rows:
             lines.append(f"| {c} | {n} | {counts[0]} | {counts[1]} | {counts[2]} | "
                          + " | ".join(x.split(": ")[-1] for x in cells) + " |")
+    common = next(((t.metric, t.pd_eso) for t in TARGETS if t.case == spec.case and t.metric == headline
+                   and t.pd_eso is not None), None)
+    if common is not None:
+        shares = []
+        for c in spec.controllers:
+            mine = controller == c
+            v = values.get(headline, np.full(len(table), np.nan))[mine]
+            ok = status[mine] == "ok"
+            met = [bool(o and not math.isnan(x) and common[1][1](x)) for x, o in zip(v, ok)]
+            shares.append(f"{spec.book.controllers[c].label} {100.0 * np.mean(met):.0f} %" if met else f"{c} -")
+        headlines.append(f"- Every controller against PD+ESO's target `{headline} {common[1][0]}`: "
+                         + ", ".join(shares) + ".")
     lines[lines.index("## Outcomes and targets") + 1:lines.index("## Outcomes and targets") + 1] = [
-        "", "Headline:", "", *headlines]
+        "", "Headline:", "", *headlines, "",
+        "Targets are the paper's (`gcs_scripts/report.py`); PD's `>=` targets restate the paper's claim that PD "
+        "alone is pushed off by the disturbance, so meeting them means being disturbed. Diverged and failed runs "
+        "count as missing every target."]
 
     # Distributions.
     if metrics:
