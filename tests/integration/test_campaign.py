@@ -178,3 +178,38 @@ def test_cli_refuses_bad_spec_and_options_before_flying(tmp_path, capsys):
     assert main(["campaign", "run", str(good), "--out", str(out), "--workers", "0"]) == 2
     assert "--workers 0: must be >= 1" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_local_pool_worker_killed_mid_campaign_costs_only_its_chunk(tmp_path, capsys):
+    import threading
+
+    import psutil
+
+    path = write_spec(tmp_path, samples=6)  # 36 runs
+    out = tmp_path / "out"
+    store = CampaignDir(out)
+    killed = {}
+
+    def kill_a_pool_worker() -> None:
+        deadline = time.monotonic() + 60.0
+        while len(store.part_files()) < 3:
+            if time.monotonic() > deadline:
+                return
+            time.sleep(0.02)
+        workers = [p for p in psutil.Process().children() if "resource_tracker" not in " ".join(p.cmdline())]
+        killed["parts_before"] = len(store.part_files())
+        killed["pid"] = workers[0].pid
+        os.kill(workers[0].pid, signal.SIGKILL)
+
+    killer = threading.Thread(target=kill_a_pool_worker, daemon=True)
+    killer.start()
+    summary = run_campaign(load_spec(path), out, workers=2, chunk=1, progress=False)
+    killer.join(timeout=30)
+    assert "pid" in killed and killed["parts_before"] < 36
+    assert "campaign: a worker process died; flying the" in capsys.readouterr().err
+    rows = pq.read_table(out / "results.parquet").to_pylist()
+    assert [r["index"] for r in rows] == list(range(36))
+    assert summary.flown == 36
+    reference = tmp_path / "reference"
+    run_campaign(load_spec(path), reference, workers=2, progress=False)
+    assert rows_without_wall(CampaignDir(out).table()) == rows_without_wall(CampaignDir(reference).table())
