@@ -20,6 +20,7 @@ import numpy as np
 from gcs_scripts.campaign.results import FIRST, LAST, CampaignDir
 from gcs_scripts.campaign.spec import Dimension, Spec, spec_from_record
 from gcs_scripts.report import TARGETS
+from sitl_common.config import ConfigError
 
 # The metric the heat maps and the worst-runs list rank by (larger is worse), per case.
 HEADLINE = {"step": "path_deviation_m", "helix": "rms_error_5_10s_m", "yaw_gust": "peak_deviation_deg",
@@ -84,7 +85,7 @@ def write_report(campaign_dir: Path, out_dir: Path | None = None, *, heatmap: tu
     metrics = [n for n in table.column_names if n not in FIRST and n not in LAST and n not in dims]
     headline = metric or HEADLINE.get(spec.case, metrics[0] if metrics else "")
     if metric is not None and metric not in metrics:
-        raise ValueError(f"--metric {metric!r}: not a metric of this campaign ({', '.join(metrics)})")
+        raise ConfigError(f"--metric {metric!r}: not a metric of this campaign ({', '.join(metrics)})")
     status = _column(table, "status")
     controller = _column(table, "controller")
     values = {m: np.array([np.nan if v is None else v for v in _column(table, m)], dtype=float) for m in metrics}
@@ -194,9 +195,11 @@ def write_report(campaign_dir: Path, out_dir: Path | None = None, *, heatmap: tu
 
     # Heat map over two dimensions.
     keys = list(heatmap) if heatmap else [d.key for d in spec.dimensions][:2]
+    if heatmap and len(keys) != 2:
+        raise ConfigError(f"--heatmap {','.join(keys)}: two dimension keys, comma-separated")
     for k in keys:
         if k not in dims:
-            raise ValueError(f"--heatmap {k!r}: not a dimension of this campaign ({', '.join(dims)})")
+            raise ConfigError(f"--heatmap {k!r}: not a dimension of this campaign ({', '.join(dims)})")
     if len(keys) == 2 and headline in values:
         fig, axes = plt.subplots(1, len(spec.controllers), figsize=(5.0 * len(spec.controllers), 4.2),
                                  squeeze=False)

@@ -95,16 +95,17 @@ def test_sigkilled_campaign_loses_only_runs_in_flight_and_continues(tmp_path):
     kept = {r["run_id"]: r for r in store.table().to_pylist()}
     assert len(kept) == len(done) >= 4
     assert len(done) < 48
-    result = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    result = subprocess.run(argv[:-1], cwd=ROOT, capture_output=True, text=True, timeout=120)  # with progress
     assert result.returncode == 0, result.stderr
     assert f"{48 - len(done)} runs flown" in result.stdout
+    assert "48/48" in result.stderr and "run/s" in result.stderr  # the progress bar: done/total, rate
     final = {r["run_id"]: r for r in pq.read_table(out / "results.parquet").to_pylist()}
     assert len(final) == 48
     for run_id, row in kept.items():
         assert final[run_id] == row
 
 
-def test_report_counts_targets_heat_map_ranking_and_worst_runs(tmp_path):
+def test_report_counts_targets_heat_map_ranking_and_worst_runs(tmp_path, capsys):
     spec = load_spec(write_spec(tmp_path))
     out = tmp_path / "out"
     run_campaign(spec, out, workers=2, progress=False)
@@ -136,6 +137,17 @@ def test_report_counts_targets_heat_map_ranking_and_worst_runs(tmp_path):
     n_bad = len(failed_ids) + sum(div.values())
     if n_bad < 10:
         assert worst[n_bad].split("`")[1] == ok_rows[0]["run_id"]
+    assert main(["campaign", "report", str(out), "--out", str(tmp_path / "r2"), "--metric", "peak_z_m",
+                 "--heatmap", "sim.vehicle.thrust_max_mps2,scenario.disturbance[0].amplitude"]) == 0
+    text = (tmp_path / "r2" / "report.md").read_text()
+    assert "## Heat map: mean `peak_z_m` over `sim.vehicle.thrust_max_mps2` x `scenario.disturbance[0].amplitude`" \
+        in text
+    assert "then by `peak_z_m`, largest first" in text
+    assert main(["campaign", "report", str(out), "--heatmap", "sim.vehicle.mass"]) == 2
+    assert main(["campaign", "report", str(out), "--metric", "peak"]) == 2
+    err = capsys.readouterr().err
+    assert "--heatmap sim.vehicle.mass: two dimension keys, comma-separated" in err
+    assert "--metric 'peak': not a metric of this campaign (peak_z_m, peak_deviation_m" in err
 
 
 def test_replay_reproduces_the_rows_metrics_exactly(tmp_path, capsys):

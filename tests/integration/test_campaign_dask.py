@@ -16,6 +16,7 @@ from campaign_helpers import rows_without_wall, write_spec
 from gcs_scripts.campaign.executors import run_campaign
 from gcs_scripts.campaign.results import CampaignDir
 from gcs_scripts.campaign.spec import load_spec
+from gcs_scripts.cli import main
 
 
 def _wait(condition, timeout_s: float, what: str) -> None:
@@ -55,7 +56,7 @@ def cluster(tmp_path):
             p.wait(timeout=10)
 
 
-def test_dask_cluster_gives_the_local_rows_and_survives_a_killed_worker(tmp_path, cluster):
+def test_dask_cluster_gives_the_local_rows_and_survives_a_killed_worker(tmp_path, cluster, capsys):
     address, workers = cluster
     path = write_spec(tmp_path, samples=6)  # 36 runs
     local = run_campaign(load_spec(path), tmp_path / "local", executor="local", workers=2, progress=False)
@@ -72,12 +73,15 @@ def test_dask_cluster_gives_the_local_rows_and_survives_a_killed_worker(tmp_path
 
     killer = threading.Thread(target=kill_one_worker_mid_campaign, daemon=True)
     killer.start()
-    summary = run_campaign(load_spec(path), out, executor="dask", scheduler=address, chunk=1, progress=False)
+    assert main(["campaign", "run", str(path), "--out", str(out), "--executor", "dask", "--scheduler", address,
+                 "--chunk", "1", "--no-progress"]) == 0
     killer.join(timeout=30)
+    summary_line = capsys.readouterr().out
     assert killed["rc"] == -signal.SIGKILL
     assert killed["parts_before"] < 36, "the worker was killed after the campaign had finished"
-    assert summary.flown == 36 and local.flown == 36
-    assert summary.counts == local.counts
+    assert local.flown == 36
+    counts = ", ".join(f"{v} {k}" for k, v in local.counts.items())
+    assert f"mixed: 36 runs flown ({counts})" in summary_line
     assert rows_without_wall(store.table()) == rows_without_wall(CampaignDir(tmp_path / "local").table())
     assert len(store.part_files()) == 36  # one part per chunk: nothing finished was lost or flown twice
 
