@@ -157,3 +157,24 @@ def test_a_dimension_over_the_controllers_gains_wins():
                                         "fc.observer.enabled": {"grid": [False]}})
     for r in spec.runs():
         assert r.fc_overrides == {"position": {"kp": [8.0, 8.0, 8.0]}, "observer": {"enabled": False}}
+
+
+def test_spec_cases_file_adds_a_controller_and_is_part_of_the_digest(tmp_path):
+    from gcs_scripts.campaign.spec import load_spec
+
+    (tmp_path / "my_cases.yaml").write_text(
+        "controllers:\n  pd_eso_fast: {label: PD+ESO fast, fc: {observer: {enabled: true, beta: [200.0, 3800.0, "
+        "54400.0]}}}\n", encoding="utf-8")
+    (tmp_path / "spec.yaml").write_text(
+        "name: c\ncase: step\ncases: my_cases.yaml\ncontrollers: [pd_eso, pd_eso_fast]\n"
+        "dimensions:\n  fc.position.kd: {grid: [[5.0, 5.0, 5.0]]}\n", encoding="utf-8")
+    spec = load_spec(tmp_path / "spec.yaml")
+    assert spec.total == 2
+    assert spec.base("fc", "pd_eso_fast")["observer"]["beta"] == [200.0, 3800.0, 54400.0]
+    assert spec.base("fc", "pd_eso")["observer"]["beta"] == [100.0, 950.0, 6800.0]
+    (tmp_path / "other.yaml").write_text(
+        "controllers:\n  pd_eso_fast: {label: PD+ESO fast, fc: {observer: {enabled: true, beta: [300.0, 3800.0, "
+        "54400.0]}}}\n", encoding="utf-8")
+    other = load_spec(tmp_path / "spec.yaml", cases=tmp_path / "other.yaml")  # --cases wins over the spec's
+    assert other.base("fc", "pd_eso_fast")["observer"]["beta"][0] == 300.0
+    assert other.digest != spec.digest
