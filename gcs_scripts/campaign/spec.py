@@ -227,6 +227,17 @@ def parse_dimension(key: str, raw: Any, problems: list[str]) -> Dimension | None
         problems.append(f"{where}: {kind} takes no {', '.join(map(str, bad))}"
                         + (f" (allowed: {', '.join(sorted(allowed_extra))})" if allowed_extra else ""))
         return None
+    if kind == "grid" and isinstance(arg, dict):  # {linspace: [start, stop, n]} or {geomspace: [start, stop, n]}
+        form = next(iter(arg)) if len(arg) == 1 else None
+        spread = arg.get(form) if form in ("linspace", "geomspace") else None
+        if (not isinstance(spread, list) or len(spread) != 3 or not all(_number(x) for x in spread[:2])
+                or not isinstance(spread[2], int) or isinstance(spread[2], bool) or spread[2] < 1
+                or (form == "geomspace" and not (spread[0] > 0 and spread[1] > 0))):
+            problems.append(f"{where}: grid takes a list of values, {{linspace: [start, stop, n]}} or {{geomspace: "
+                            f"[start, stop, n]}} (n >= 1; geomspace: start, stop > 0), got {arg!r}")
+            return None
+        values = getattr(np, form)(float(spread[0]), float(spread[1]), spread[2])
+        return Dimension(key, namespace, path, kind, values=tuple(float(v) for v in values))
     if kind in ("grid", "choice"):
         if not isinstance(arg, list) or not arg:
             problems.append(f"{where}: {kind} needs a non-empty list of values, got {arg!r}")

@@ -178,3 +178,16 @@ def test_spec_cases_file_adds_a_controller_and_is_part_of_the_digest(tmp_path):
     other = load_spec(tmp_path / "spec.yaml", cases=tmp_path / "other.yaml")  # --cases wins over the spec's
     assert other.base("fc", "pd_eso_fast")["observer"]["beta"][0] == 300.0
     assert other.digest != spec.digest
+
+
+def test_grid_linspace_and_geomspace_spread_values():
+    spec = _spec(samples=1, controllers=["pd"], dimensions={
+        "scenario.disturbance[0].amplitude": {"grid": {"linspace": [0.5, 2.0, 4]}},
+        "fc.observer.delta": {"grid": {"geomspace": [0.001, 0.1, 3]}}})
+    amps = sorted({r.values["scenario.disturbance[0].amplitude"] for r in spec.runs()})
+    deltas = sorted({r.values["fc.observer.delta"] for r in spec.runs()})
+    assert amps == [0.5, 1.0, 1.5, 2.0]
+    assert deltas == pytest.approx([0.001, 0.01, 0.1], rel=1e-12)
+    assert spec.total == 12
+    with pytest.raises(SpecError, match=r"grid takes a list of values, \{linspace"):
+        _spec(dimensions={"fc.observer.delta": {"grid": {"geomspace": [0.0, 0.1, 3]}}})
