@@ -443,6 +443,9 @@ class Spec:
                 for item in exc.errors():
                     key = ".".join(str(p) for p in item["loc"])
                     problems.append(f"{namespace}.{key} = {item.get('input')!r}: {item['msg']}")
+            if namespace == "scenario" and full.get("gains") not in self.book.gain_sets:
+                problems.append(f"scenario.gains = {full.get('gains')!r}: not one of the gain sets "
+                                f"{', '.join(sorted(self.book.gain_sets))}")
         return problems
 
 

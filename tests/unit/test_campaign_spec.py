@@ -191,3 +191,16 @@ def test_grid_linspace_and_geomspace_spread_values():
     assert spec.total == 12
     with pytest.raises(SpecError, match=r"grid takes a list of values, \{linspace"):
         _spec(dimensions={"fc.observer.delta": {"grid": {"geomspace": [0.0, 0.1, 3]}}})
+
+
+def test_sweeping_the_cases_gain_set_flies_its_gains():
+    spec = _spec(samples=1, controllers=["pd"], fixed={"scenario.duration_s": 0.5},
+                 dimensions={"scenario.gains": {"grid": ["case_I", "case_II"]}})
+    a, b = (run_case(spec.book, "z_gust", controller="pd", scenario_overrides=r.scenario_overrides)
+            for r in spec.runs())
+    assert not np.array_equal(a.u_cmd, b.u_cmd)
+    direct = run_case(load_cases(overrides={"cases": {"z_gust": {"gains": "case_II", "duration_s": 0.5}}}),
+                      "z_gust", controller="pd")
+    assert np.array_equal(b.state, direct.state)
+    with pytest.raises(SpecError, match=r"scenario\.gains = 'case_III': not one of the gain sets case_I, case_II"):
+        _spec(dimensions={"scenario.gains": {"grid": ["case_III"]}})
