@@ -204,8 +204,6 @@ def write_report(campaign_dir: Path, out_dir: Path | None = None, *, heatmap: tu
         fig, axes = plt.subplots(1, len(spec.controllers), figsize=(5.0 * len(spec.controllers), 4.2),
                                  squeeze=False)
         edges = [_edges(dims[k], dim_values[k]) for k in keys]
-        finite = values[headline][np.isfinite(values[headline]) & (status == "ok")]
-        vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
         for ax, c in zip(axes[0], spec.controllers):
             sel = (controller == c) & (status == "ok") & np.isfinite(values[headline])
             grid = np.full((len(edges[1]) - 1, len(edges[0]) - 1), np.nan)
@@ -217,16 +215,28 @@ def write_report(campaign_dir: Path, out_dir: Path | None = None, *, heatmap: tu
                     cell = v[(ix == i) & (iy == j)]
                     if cell.size:
                         grid[j, i] = cell.mean()
-            mesh = ax.pcolormesh(edges[0], edges[1], grid, vmin=vmin, vmax=vmax, cmap="viridis")
-            ax.set_xlabel(keys[0] + ("" if dims[keys[0]].numeric else " (option)"))
-            ax.set_ylabel(keys[1] + ("" if dims[keys[1]].numeric else " (option)"))
+            mesh = ax.pcolormesh(edges[0], edges[1], grid, cmap="viridis")  # each controller its own scale
+            if grid.size <= 64:
+                for j in range(grid.shape[0]):
+                    for i in range(grid.shape[1]):
+                        if np.isfinite(grid[j, i]):
+                            ax.text((edges[0][i] + edges[0][i + 1]) / 2, (edges[1][j] + edges[1][j + 1]) / 2,
+                                    f"{grid[j, i]:.3g}", ha="center", va="center", fontsize=6, color="w")
+            ax.set_xlabel(keys[0])
+            ax.set_ylabel(keys[1])
+            for k, set_ticks in ((keys[0], ax.set_xticks), (keys[1], ax.set_yticks)):
+                if not dims[k].numeric:  # categorical: one cell per option, labelled with the option
+                    set_ticks(range(len(dims[k].values)), [_short(v) for v in dims[k].values], fontsize=6,
+                              rotation=20 if set_ticks == ax.set_xticks else 0)
             ax.set_title(f"{spec.book.controllers[c].label}: mean {headline}", fontsize=9)
             fig.colorbar(mesh, ax=ax)
         fig.tight_layout()
         fig.savefig(out_dir / "heatmap.png", dpi=100)
         plt.close(fig)
         figures.append("heatmap.png")
-        lines += ["", f"## Heat map: mean `{headline}` over `{keys[0]}` x `{keys[1]}`", "", "![heat map](heatmap.png)"]
+        lines += ["", f"## Heat map: mean `{headline}` over `{keys[0]}` x `{keys[1]}`", "",
+                  "Each controller on its own colour scale; cells give the mean over the ok runs in them.", "",
+                  "![heat map](heatmap.png)"]
 
     # Sensitivity: Spearman rank correlation of each dimension with each metric.
     if dims and metrics:
@@ -299,3 +309,8 @@ def _edges(dim: Dimension, v: np.ndarray) -> np.ndarray:
     if hi <= lo:
         hi = lo + 1.0
     return np.linspace(lo, hi, HEATMAP_BINS + 1)
+
+
+def _short(value: Any, width: int = 22) -> str:
+    text = json.dumps(value).replace(" ", "")
+    return text if len(text) <= width else text[: width - 3] + "..."
