@@ -30,8 +30,8 @@ STATUSES = ("ok", "diverged", "failed")
 def run_case_args(spec: Spec, run: Run) -> dict[str, Any]:
     """The keyword arguments of the ``run_case`` call that flies ``run`` (also one run of the batch engine)."""
     return {"name": spec.case, "controller": run.controller, "fc_overrides": run.fc_overrides,
-            "sim_overrides": run.sim_overrides, "scenario_overrides": run.scenario_overrides, "seed": run.seed,
-            "divergence_m": spec.divergence_m}
+            "sim_overrides": run.sim_overrides, "scenario_overrides": run.scenario_overrides, "world": spec.world,
+            "seed": run.seed, "divergence_m": spec.divergence_m}
 
 
 def column_value(spec: Spec, key: str, value: Any) -> Any:

@@ -2,8 +2,9 @@
 ports, this process as the ground station, the trace rebuilt from the logs (``gcs_scripts.sitl_flight``).
 
 The run's values reach the processes as files: the case with its scenario overrides and the controller with
-its fc overrides make a one-run case book (fc.yaml and scenario.yaml are written from it); the plant's overrides
-become ``--config sim.yaml``. Several runs fly at once when the executor has several workers: each worker
+its fc overrides make a one-run case book (fc.yaml and scenario.yaml are written from it, the scenario with the
+run's world: the spec's, the ``scenario.world`` overrides over it, the run's seed); the plant's overrides become
+``--config sim.yaml``. Several runs fly at once when the executor has several workers: each worker
 process starts its own stack on its own ports (CPU placement left to the kernel).
 """
 
@@ -18,6 +19,7 @@ from pydantic import TypeAdapter
 
 from gcs_scripts.campaign.spec import Run, Spec
 from gcs_scripts.cases import Case, CaseBook, Controller
+from gcs_scripts.inprocess import resolve_world
 from gcs_scripts.sitl_flight import fly_case_sitl
 from gcs_scripts.trace import Trace
 from sitl_common.config import merge, validate
@@ -29,8 +31,9 @@ def run_book(spec: Spec, run: Run) -> CaseBook:
     """The case book in which flying ``spec.case`` with ``run.controller`` is this run (fc and scenario)."""
     book = spec.book
     case = book.cases[spec.case]
-    if run.scenario_overrides:
-        case = validate(_CASE, merge(_CASE.dump_python(case), run.scenario_overrides), source="scenario overrides")
+    scenario = {k: v for k, v in run.scenario_overrides.items() if k != "world"}
+    if scenario:
+        case = validate(_CASE, merge(_CASE.dump_python(case), scenario), source="scenario overrides")
     ctrl = book.controllers[run.controller]
     controller = Controller(label=ctrl.label, fc=merge(ctrl.fc, run.fc_overrides))
     return dataclasses.replace(book, cases={**book.cases, spec.case: case},
@@ -49,8 +52,9 @@ def fly_run_sitl(spec: Spec, run: Run, *, flight_dir: Path | None = None, speed:
         if run.sim_overrides:
             sim_config = flight_dir / "sim.yaml"
             sim_config.write_text(yaml.safe_dump(run.sim_overrides), encoding="utf-8")
+        world = resolve_world(spec.world, overrides=run.scenario_overrides.get("world"), seed=run.seed)
         return fly_case_sitl(run_book(spec, run), spec.case, controller=run.controller, flight_dir=flight_dir,
-                             speed=speed, sim_config=sim_config, pin=False)
+                             speed=speed, sim_config=sim_config, pin=False, world=world)
     finally:
         if scratch is not None:
             scratch.cleanup()

@@ -50,18 +50,21 @@ from fc.config import load_config as load_fc_config
 from gcs_scripts.cases import Case, CaseBook, load_cases
 from simlink.config import SimConfig
 from simlink.config import load_config as load_sim_config
+from simlink.world.config import WorldConfig, load_world, world_params
 from sitl_common.config import ConfigError, merge, read_yaml
 
 NAMESPACES = ("fc", "sim", "scenario")
 DISTRIBUTIONS = ("grid", "choice", "uniform", "loguniform", "normal")
 RANDOM = ("choice", "uniform", "loguniform", "normal")
 TOP_KEYS = {"name", "case", "cases", "controllers", "samples", "seed", "fixed", "dimensions", "divergence", "chunk",
+            "world",
             "description"}
 NORMAL_SPAN_SD = 6.0  # an untruncated normal's support is checked over mean +- this many standard deviations
 
 _FC = TypeAdapter(FcConfig)
 _SIM = TypeAdapter(SimConfig)
 _CASE = TypeAdapter(Case)
+_WORLD = TypeAdapter(WorldConfig)
 _TOKEN = re.compile(r"\.?([A-Za-z_][A-Za-z0-9_]*)|\[(\d+)\]")
 
 
@@ -373,7 +376,17 @@ class Spec:
                                                                                                controller=c))))
               for c in self.controllers}
         return {"fc": fc, "sim": _jsonable(_SIM.dump_python(load_sim_config())),
-                "scenario": _jsonable(_CASE.dump_python(book.cases[self.case]))}
+                "scenario": {**_jsonable(_CASE.dump_python(book.cases[self.case])),
+                             "world": _jsonable(world_params(self.world))}}
+
+    @cached_property
+    def world(self) -> WorldConfig:
+        """The world every run starts from (``world:``: a name of simlink/worlds/ or a mapping; default ideal);
+        ``scenario.world.*`` keys lay over it, and each run's seed becomes its seed."""
+        world = self.data.get("world", "ideal")
+        if isinstance(world, dict):
+            return load_world("ideal", overrides=world)
+        return load_world(world)
 
     def base(self, namespace: str, controller: str) -> Any:
         return self._bases["fc"][controller] if namespace == "fc" else self._bases[namespace]
@@ -436,13 +449,17 @@ class Spec:
         """Validation messages (``key = value: what is allowed``) of the configurations laid with values."""
         problems = []
         for namespace, (full, _) in layered.items():
-            adapter = {"fc": _FC, "sim": _SIM, "scenario": _CASE}[namespace]
-            try:
-                adapter.validate_python(full)
-            except ValidationError as exc:
-                for item in exc.errors():
-                    key = ".".join(str(p) for p in item["loc"])
-                    problems.append(f"{namespace}.{key} = {item.get('input')!r}: {item['msg']}")
+            parts = [(namespace, {"fc": _FC, "sim": _SIM, "scenario": _CASE}[namespace], full)]
+            if namespace == "scenario":
+                full = {k: v for k, v in full.items() if k != "world"}
+                parts = [("scenario", _CASE, full), ("scenario.world", _WORLD, layered[namespace][0]["world"])]
+            for prefix, adapter, data in parts:
+                try:
+                    adapter.validate_python(data)
+                except ValidationError as exc:
+                    for item in exc.errors():
+                        key = ".".join(str(p) for p in item["loc"])
+                        problems.append(f"{prefix}.{key} = {item.get('input')!r}: {item['msg']}")
             if namespace == "scenario" and full.get("gains") not in self.book.gain_sets:
                 problems.append(f"scenario.gains = {full.get('gains')!r}: not one of the gain sets "
                                 f"{', '.join(sorted(self.book.gain_sets))}")
@@ -471,6 +488,17 @@ def _problems_of_data(data: dict[str, Any], book: CaseBook | None, source: str) 
         v = data.get(key)
         if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < lo):
             problems.append(f"{key} = {v!r}: an integer >= {lo}")
+    world = data.get("world")
+    if world is not None:
+        try:
+            if isinstance(world, dict):
+                load_world("ideal", overrides=world)
+            elif isinstance(world, str):
+                load_world(world)
+            else:
+                raise ConfigError(f"world = {world!r}: a world name or a mapping of world keys")
+        except ConfigError as exc:
+            problems += [f"world: {line}" for line in str(exc).splitlines()]
     div = data.get("divergence")
     if div is not None:
         m = div.get("max_error_m") if isinstance(div, dict) else None
@@ -509,7 +537,8 @@ def build_spec(data: dict[str, Any], *, cases_data: dict[str, Any] | None = None
         raise SpecError(f"{source}: cases: {exc}") from None
     problems, dims = _problems_of_data(data, book, source)
     ctrls = [c for c in data.get("controllers") or [] if isinstance(c, str) and c in book.controllers]
-    if not isinstance(data.get("case"), str) or data["case"] not in book.cases or not ctrls:
+    if (not isinstance(data.get("case"), str) or data["case"] not in book.cases or not ctrls
+            or any(p.startswith("world:") for p in problems)):
         raise SpecError("\n".join(f"{source}: {p}" for p in problems))
     # Keys and ranges are checked even when the structure had problems (with the controllers that exist).
     spec = Spec(data=_jsonable({**data, "controllers": list(dict.fromkeys(ctrls))}), cases_data=cases_data,

@@ -204,3 +204,24 @@ def test_sweeping_the_cases_gain_set_flies_its_gains():
     assert np.array_equal(b.state, direct.state)
     with pytest.raises(SpecError, match=r"scenario\.gains = 'case_III': not one of the gain sets case_I, case_II"):
         _spec(dimensions={"scenario.gains": {"grid": ["case_III"]}})
+
+
+def test_world_keys_sweep_and_each_runs_seed_drives_its_noise():
+    from gcs_scripts.campaign.runner import run_case_args
+
+    spec = _spec(samples=2, controllers=["pd_eso"],
+                 fixed={"scenario.duration_s": 0.6, "scenario.initial_position_m": [5.0, 5.0, 10.0]},
+                 dimensions={"scenario.world.sensors.position.noise_sigma[2]": {"grid": [0.0, 0.01]},
+                             "scenario.world.wind.mean_mps[0]": {"grid": [2.0]}})
+    quiet0, quiet1, noisy0, noisy1 = (run_case(spec.book, **run_case_args(spec, r)) for r in spec.runs())
+    assert spec.run(2).scenario_overrides["world"]["sensors"] == {"position": {"noise_sigma": [0.0, 0.0, 0.01]}}
+    assert np.array_equal(quiet0.state, quiet1.state)  # no noise: the seed changes nothing
+    assert not np.array_equal(noisy0.state, noisy1.state)  # noise: each run's seed draws its own
+    assert not np.array_equal(quiet0.state, noisy0.state)
+    again = run_case(spec.book, **run_case_args(spec, spec.run(3)))
+    assert np.array_equal(again.state, noisy1.state)
+    with pytest.raises(SpecError, match=r"scenario\.world\.sensors\.position\.noise_sigma\.2 = 20\.0: Input should "
+                                        r"be less than or equal to 10"):
+        _spec(dimensions={"scenario.world.sensors.position.noise_sigma[2]": {"grid": [20.0]}})
+    with pytest.raises(SpecError, match="world: world = 'realistc': not one of"):
+        _spec(world="realistc")
