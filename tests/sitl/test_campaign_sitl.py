@@ -1,5 +1,6 @@
 """A small campaign flown both ways, in-process and through the real stack (simlink + fc over UDP, two vehicles
-at once on their own ports): the rows agree within the paper report's SITL-vs-in-process tolerances."""
+at once on their own ports), in a world with wind and position noise: the rows agree within the paper report's
+SITL-vs-in-process tolerances."""
 
 from __future__ import annotations
 
@@ -23,7 +24,10 @@ SPEC = {
     "samples": 1,
     "seed": 2,
     "fixed": {"scenario.duration_s": 2.0, "scenario.initial_position_m": [5.0, 5.0, 10.0],
-              "scenario.disturbance[0].start_s": 0.5, "scenario.disturbance[0].end_s": 1.5},
+              "scenario.disturbance[0].start_s": 0.5, "scenario.disturbance[0].end_s": 1.5,
+              # the world reaches the processes too, the run's seed with it (the same noise both ways)
+              "scenario.world.wind.mean_mps": [2.0, 0.0, 0.0],
+              "scenario.world.sensors.position.noise_sigma": [0.001, 0.001, 0.001]},
     "dimensions": {"scenario.disturbance[0].amplitude": {"grid": [4.0]},
                    "sim.vehicle.mass_kg": {"uniform": [0.9, 1.2]}},
 }
@@ -44,6 +48,13 @@ def test_campaign_through_sitl_agrees_with_in_process(tmp_path):
             assert abs(b[m] - a[m]) <= agreement_tolerance(m, a[m]), (b["run_id"], m, b[m], a[m])
     # the ESO's advantage survives the trip through the stack
     assert got[1]["peak_deviation_m"] * 5 < got[0]["peak_deviation_m"]
+    runs = load_spec(path).runs()
+    for r in got:
+        flight = tmp_path / "sitl" / "flights" / r["run_id"]
+        world = yaml.safe_load((flight / "scenario.yaml").read_text())["world"]
+        assert world["seed"] == next(x.seed for x in runs if x.run_id == r["run_id"]) == r["seed"]
+        assert world["wind"]["mean_mps"] == [2.0, 0.0, 0.0]
+        assert world["sensors"]["position"]["noise_sigma"] == [0.001, 0.001, 0.001]
     ports = set()
     for r in got:
         flight = tmp_path / "sitl" / "flights" / r["run_id"]
