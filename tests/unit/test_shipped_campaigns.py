@@ -36,7 +36,7 @@ def test_eso_noise_sweeps_sensor_noise_and_observer_bandwidth_for_pd_and_pd_eso(
     spec = load_spec(CAMPAIGNS / "eso_noise.yaml")
     assert spec.controllers == ("pd", "pd_eso")
     keys = [d.key for d in spec.dimensions]
-    assert keys[:2] == ["scenario.world.sensors.position.noise_sigma", "fc.observer.beta"]
+    assert keys[:2] == ["scenario.world.sensors.position.noise_sigma", "fc.observer.bandwidth_radps"]
     assert spec.total == 2 * 4 * 4 * spec.samples
     noisy = next(r for r in spec.runs() if r.values[keys[0]] == [0.01, 0.01, 0.01])
     assert noisy.scenario_overrides["world"] == {"sensors": {"position": {"noise_sigma": [0.01, 0.01, 0.01]}}}
