@@ -18,9 +18,13 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
+from sitl_common import cpus
 from sitl_common.cpus import plan_cpus
+
+if TYPE_CHECKING:
+    from gcs_scripts.foxglove_live import LiveServer
 
 _LISTEN = re.compile(r"simlink: listening on udp://([\d.]+):(\d+)")
 _FC = re.compile(r"^fc: ")
@@ -108,6 +112,7 @@ class Stack:
     signing_key: Path | None = None  # fc --signing-key: MAVLink 2 signing on the GCS and API links
     extra_sim_args: list[str] = field(default_factory=list)
     extra_fc_args: list[str] = field(default_factory=list)
+    env: dict[str, str] = field(default_factory=dict)  # added to both processes' environment (LiveServer.env)
     sim: Child | None = None
     fc: Child | None = None
 
@@ -115,6 +120,7 @@ class Stack:
         """Start simlink, wait for its port, start fc against it, wait for fc's start line."""
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
+        env.update(self.env)
         sim_argv = [sys.executable, "-m", "simlink", "--instance", str(self.instance), "--speed", self.speed]
         if self.sim_port is not None:
             sim_argv += ["--bind", f"127.0.0.1:{self.sim_port}"]
@@ -164,16 +170,45 @@ class Stack:
         self.stop()
 
 
+def start_live(port: int, pair_cpu: int | None) -> LiveServer:
+    """foxglove-sdk's server, its threads off the lockstep pair's CPU (threads inherit the creating thread's
+    CPUs; this thread gets all of its CPUs back afterwards, so the vehicles it starts can pin themselves)."""
+    from gcs_scripts.foxglove_live import LiveServer
+
+    mine = cpus.allowed()
+    if pair_cpu is not None:
+        cpus.move(cpus.others(pair_cpu))
+    try:
+        return LiveServer(port=port)
+    finally:
+        if pair_cpu is not None:
+            cpus.move(mine)
+
+
 def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True,
-            signing_key: Path | None = None, world: str | None = None, free_ports: bool = False) -> int:
+            signing_key: Path | None = None, world: str | None = None, free_ports: bool = False,
+            foxglove_port: int | None = None) -> int:
     """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies.
     ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``); ``signing_key``: every fc
     signs with that key (``sitl-fc --signing-key``). ``free_ports``: every socket on a free port (printed) and no
-    default destination: fc talks to the peers that talk to it."""
+    default destination: fc talks to the peers that talk to it. ``foxglove_port``: serve every vehicle live on a
+    Foxglove WebSocket there (``gcs_scripts.foxglove_live``); without ``log_dir`` the logs that feed it go to a
+    scratch directory."""
     stacks = []
     placement = plan_cpus(instances) if pin else [None] * instances
     scenario = None
     scratch = tempfile.TemporaryDirectory(prefix="sitl-up-")
+    live = None
+    if foxglove_port is not None:
+        try:
+            live = start_live(foxglove_port, placement[0] if instances == 1 else None)
+        except RuntimeError as exc:  # foxglove-sdk: the port is taken, or not ours to bind
+            print(f"sitl up: cannot serve Foxglove on port {foxglove_port}: {exc}", file=sys.stderr)
+            scratch.cleanup()
+            return 1
+        print(f"sitl up: Foxglove WebSocket on ws://127.0.0.1:{live.port} (Foxglove: Open connection)", flush=True)
+        if log_dir is None:
+            log_dir = Path(scratch.name) / "logs"
     if world_ground:
         scenario = Path(scratch.name) / "scenario.yaml"
         scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
@@ -192,7 +227,7 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
                          "api_remote": "127.0.0.1:0"}
             stack = Stack(instance=i, speed=speed, scenario=scenario, world=world,
                           log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i],
-                          signing_key=signing_key, **ports)
+                          signing_key=signing_key, env={} if live is None else live.env(i), **ports)
             stack.start()
             stacks.append(stack)
             assert stack.sim is not None and stack.fc is not None
@@ -213,4 +248,6 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     finally:
         for stack in stacks:
             stack.stop()
+        if live is not None:
+            live.close()
         scratch.cleanup()
