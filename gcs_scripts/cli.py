@@ -9,6 +9,8 @@
 - ``sitl report DIR... --out results/``: logs of flights -> the same metrics, report and figures.
 - ``sitl mission FILE --out DIR``: fly a QGC .plan or WPL 110 mission through the stack; path vs planned legs,
   tracking error per leg (``gcs_scripts.mission``).
+- ``sitl campaign run SPEC.yaml --out DIR`` / ``report DIR`` / ``replay DIR RUN_ID``: many flights from a spec
+  (``gcs_scripts/campaign``).
 - ``sitl analyze [--config F] [--world W] [--controller C] [--case N]``: per channel, the paper's circle
   criterion and the loop linearised at hover with the world's lags and delays (poles, margins, noise gain).
 """
@@ -194,6 +196,9 @@ def main(argv: list[str] | None = None) -> int:
                          "sector covers (default 1)")
     analyze.add_argument("--json", help="also write the results as JSON here")
     analyze.set_defaults(func=_analyze)
+    from gcs_scripts.campaign.cli import add_parser as add_campaign
+
+    add_campaign(sub)
     args = parser.parse_args(argv)
     try:
         return args.func(args)
