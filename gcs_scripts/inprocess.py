@@ -30,16 +30,18 @@ def run_case(
     fc_config: str | Path | None = None,
     sim_config: str | Path | None = None,
     fc_overrides: dict[str, Any] | None = None,
+    sim_overrides: dict[str, Any] | None = None,
     record: bool = True,
 ) -> Trace | None:
     """Fly case ``name`` with the named ``controller`` of the case book (``pd``, ``pd_eso``, ...) and return
-    its trace (``None`` if not recording)."""
+    its trace (``None`` if not recording). ``fc_overrides`` lay over the controller's configuration,
+    ``sim_overrides`` over the plant's (``simlink/defaults.yaml`` keys, e.g. a mass the controller does not know)."""
     case: Case = book.cases[name]
     overrides = book.controller_overrides(name, controller=controller)
     if fc_overrides:
         overrides = merge(overrides, fc_overrides)
     fcc = load_fc_config(fc_config, overrides=overrides)
-    simc = load_sim_config(sim_config)
+    simc = load_sim_config(sim_config, overrides=sim_overrides)
     sim = Simulator(
         params=simc.vehicle,
         initial_state=case.initial_state,
@@ -89,17 +91,44 @@ def fly(
 
 def _to_trace(states: np.ndarray, ticks: list[tuple[Any, ...]], sim: Simulator) -> Trace:
     t_s = np.arange(states.shape[0]) * (sim.step_us * 1e-6)
-    tick_t = np.array([r[0] for r in ticks], dtype=float) * 1e-6
-    held = np.searchsorted(tick_t, t_s + 1e-9, side="right") - 1
-    u_cmd = np.array([r[1] for r in ticks], dtype=float)[held]
-    d_inj = np.array([sim.disturbance(t) for t in t_s], dtype=float)
+    return trace_from_ticks(
+        states,
+        t_s=t_s,
+        tick_us=np.array([r[0] for r in ticks], dtype=float),
+        u_clip=np.array([r[1] for r in ticks], dtype=float),
+        ref_pos=np.array([r[2] for r in ticks], dtype=float),
+        ref_yaw=np.array([r[3] for r in ticks], dtype=float),
+        eso=np.array([r[4] for r in ticks], dtype=float),
+        d_inj=np.array([sim.disturbance(t) for t in t_s], dtype=float),
+        bounds=sim.params.input_bounds,
+    )
+
+
+def trace_from_ticks(
+    states: np.ndarray,
+    *,
+    t_s: np.ndarray,
+    tick_us: np.ndarray,
+    u_clip: np.ndarray,
+    ref_pos: np.ndarray,
+    ref_yaw: np.ndarray,
+    eso: np.ndarray,
+    d_inj: np.ndarray,
+    bounds: tuple[float, ...],
+) -> Trace:
+    """The trace of a flight from the state at every physics step (case time ``t_s``) and one row per controller
+    tick (``tick_us`` its time, then what it commanded, the setpoint and the observers' (6, 3) states), each
+    held until the next tick; ``d_inj`` the injected disturbance at ``t_s``. The batch engine builds its traces
+    here too."""
+    held = np.searchsorted(tick_us * 1e-6, t_s + 1e-9, side="right") - 1
+    u_cmd = u_clip[held]
     return Trace(
         t_s=t_s,
         state=states,
-        ref_pos=np.array([r[2] for r in ticks], dtype=float)[held],
-        ref_yaw=np.array([r[3] for r in ticks], dtype=float)[held],
+        ref_pos=ref_pos[held],
+        ref_yaw=ref_yaw[held],
         u_cmd=u_cmd,
         d_inj=d_inj,
-        d_true=lumped_disturbance(states, u_cmd, d_inj, bounds=sim.params.input_bounds),
-        eso=np.array([r[4] for r in ticks], dtype=float)[held],
+        d_true=lumped_disturbance(states, u_cmd, d_inj, bounds=bounds),
+        eso=eso[held],
     )

@@ -26,6 +26,37 @@ _Time = Annotated[float, Strict(), Field(ge=0.0, le=1e6, description="s")]
 _CFG = ConfigDict(extra="forbid")
 
 
+# ---- the shapes' math, positional (one signature for all, so a compiled batch engine can call them) ----------
+# ``(t_s, start_s, end_s, amplitude, frequency_hz, phase_rad) -> value`` inside the window; the components'
+# ``value`` methods call these, and ``gcs_scripts.campaign.batch`` compiles the very same functions (numba).
+
+
+def pulse_value(t_s: float, start_s: float, end_s: float, amplitude: float, frequency_hz: float,
+                phase_rad: float) -> float:
+    return amplitude
+
+
+def half_sine_value(t_s: float, start_s: float, end_s: float, amplitude: float, frequency_hz: float,
+                    phase_rad: float) -> float:
+    return amplitude * math.sin(math.pi * (t_s - start_s) / (end_s - start_s))
+
+
+def one_minus_cosine_value(t_s: float, start_s: float, end_s: float, amplitude: float, frequency_hz: float,
+                           phase_rad: float) -> float:
+    phase = 2.0 * math.pi * (t_s - start_s) / (end_s - start_s)
+    return 0.5 * amplitude * (1.0 - math.cos(phase))
+
+
+def sinusoid_value(t_s: float, start_s: float, end_s: float, amplitude: float, frequency_hz: float,
+                   phase_rad: float) -> float:
+    return amplitude * math.sin(2.0 * math.pi * frequency_hz * (t_s - start_s) + phase_rad)
+
+
+#: the shapes in a fixed order: a compiled caller identifies a component's shape by its index here
+SHAPES = ("pulse", "half_sine", "one_minus_cosine", "sinusoid")
+
+
+
 @dataclass(frozen=True, slots=True, config=_CFG)
 class _Window:
     channel: Channel
@@ -49,7 +80,7 @@ class Pulse(_Window):
     kind: Literal["pulse"] = "pulse"
 
     def value(self, t_s: float) -> float:
-        return self.amplitude
+        return pulse_value(t_s, self.start_s, self.end_s, self.amplitude, 0.0, 0.0)
 
 
 @dataclass(frozen=True, slots=True, config=_CFG)
@@ -57,7 +88,7 @@ class HalfSine(_Window):
     kind: Literal["half_sine"] = "half_sine"
 
     def value(self, t_s: float) -> float:
-        return self.amplitude * math.sin(math.pi * (t_s - self.start_s) / (self.end_s - self.start_s))
+        return half_sine_value(t_s, self.start_s, self.end_s, self.amplitude, 0.0, 0.0)
 
 
 @dataclass(frozen=True, slots=True, config=_CFG)
@@ -65,8 +96,7 @@ class OneMinusCosine(_Window):
     kind: Literal["one_minus_cosine"] = "one_minus_cosine"
 
     def value(self, t_s: float) -> float:
-        phase = 2.0 * math.pi * (t_s - self.start_s) / (self.end_s - self.start_s)
-        return 0.5 * self.amplitude * (1.0 - math.cos(phase))
+        return one_minus_cosine_value(t_s, self.start_s, self.end_s, self.amplitude, 0.0, 0.0)
 
 
 @dataclass(frozen=True, slots=True, config=_CFG)
@@ -76,7 +106,7 @@ class Sinusoid(_Window):
     kind: Literal["sinusoid"] = "sinusoid"
 
     def value(self, t_s: float) -> float:
-        return self.amplitude * math.sin(2.0 * math.pi * self.frequency_hz * (t_s - self.start_s) + self.phase_rad)
+        return sinusoid_value(t_s, self.start_s, self.end_s, self.amplitude, self.frequency_hz, self.phase_rad)
 
 
 Component = Annotated[Pulse | HalfSine | OneMinusCosine | Sinusoid, Field(discriminator="kind")]

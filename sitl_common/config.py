@@ -7,6 +7,7 @@ validation failures into one line per problem naming the key, the value and what
 from __future__ import annotations
 
 import copy
+import functools
 from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
@@ -55,7 +56,14 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
 
 def package_yaml(package: str, name: str = "defaults.yaml") -> dict[str, Any]:
-    """A YAML mapping shipped inside ``package`` (its defaults), as a plain dict."""
+    """A YAML mapping shipped inside ``package`` (its defaults), as a plain dict (a fresh copy each call)."""
+    return copy.deepcopy(_package_yaml(package, name))
+
+
+@functools.cache
+def _package_yaml(package: str, name: str) -> dict[str, Any]:
+    # Parsed once per process: parsing costs milliseconds, more than validating, and every in-process flight
+    # loads both configurations (a campaign loads them thousands of times).
     return yaml.safe_load(resources.files(package).joinpath(name).read_text(encoding="utf-8")) or {}
 
 
