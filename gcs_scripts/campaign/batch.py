@@ -228,15 +228,30 @@ def _key(path: str | Path | None, overrides: Mapping[str, Any] | None) -> str:
     return json.dumps([None if path is None else str(path), overrides or {}], sort_keys=True, default=repr)
 
 
+#: loop schedules and setpoint tables of this process, by value (a campaign's executor calls ``fly_batch`` once
+#: per chunk of runs of one case: these are built once, not per chunk); bounded, oldest dropped first
+_SCHEDULES: dict[tuple[int, ...], np.ndarray] = {}
+_SETPOINTS: dict[tuple[Any, ...], np.ndarray] = {}
+_CACHE_MAX = 64
+
+
+def _remember(cache: dict[Any, np.ndarray], key: Any, value: np.ndarray) -> np.ndarray:
+    if len(cache) >= _CACHE_MAX:
+        del cache[next(iter(cache))]
+    value.flags.writeable = False
+    cache[key] = value
+    return value
+
+
 class _Prep:
-    """Configurations, schedules and setpoint tables, each built once per distinct value (one batch)."""
+    """Configurations (once per distinct value in one call), schedules and setpoint tables (per process)."""
 
     def __init__(self, book: CaseBook) -> None:
         self.book = book
         self._fc: dict[str, FcConfig] = {}
         self._sim: dict[str, SimConfig] = {}
-        self._sched: dict[tuple[int, ...], np.ndarray] = {}
-        self._sp: dict[tuple[Any, ...], np.ndarray] = {}
+        self._sched = _SCHEDULES
+        self._sp = _SETPOINTS
 
     def configs(self, run: BatchRun) -> tuple[Case, FcConfig, SimConfig]:
         book = self.book
@@ -281,8 +296,7 @@ class _Prep:
             out.append((t_us, flags, n))
             k += n
             t_us += n * step_us
-        rows = self._sched[key] = np.array(out, dtype=np.int64)
-        return rows
+        return _remember(self._sched, key, np.array(out, dtype=np.int64))
 
     def setpoints(self, sched_key: tuple[int, ...], sched: np.ndarray, trajectory: Any) -> np.ndarray:
         key = (sched_key, trajectory)
@@ -292,7 +306,7 @@ class _Prep:
             for i, t_us in enumerate(sched[:, 0].tolist()):
                 sp = trajectory(t_us * 1e-6)
                 table[i] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
-            self._sp[key] = table
+            table = _remember(self._sp, key, table)
         return table
 
 

@@ -1,0 +1,139 @@
+"""Vehicle-seconds of flight per wall second: the batch engine against the per-flight runner, same runs, same run.
+
+    python bench/bench_campaign.py [--runs N] [--repeat R] [--workers W]
+
+The runs: the five paper cases with PD and PD+ESO in turn, each with its own true mass and yaw inertia (sim
+overrides drawn from a seeded generator: a plant the controller does not know), default rates (physics 1 kHz
+RK4, attitude/ESO 500 Hz, position 100 Hz). Measured, in this order:
+
+- ``run_case(record=False)`` one flight after another (one core), and over a pool of W processes (all cores);
+- ``fly_batch(record=False)``: one process one thread; one process with numba threads (prange); W processes
+  each flying its share with one thread (what a campaign's process pool does);
+- ``fly_batch(record=True)`` (traces built) and with each case's metrics computed, in W processes.
+
+Each figure is the median of R repetitions (the per-flight runner: one pass, it is the slow one). The ratio is
+against the per-flight runner over the same pool of W processes. Numbers on a shared machine move with the
+neighbours' load: read the ratio, and repeat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from gcs_scripts.campaign.batch import BatchRun, final_states, fly_batch
+from gcs_scripts.cases import PAPER_CASES, PAPER_CONTROLLERS, load_cases
+from gcs_scripts.inprocess import run_case
+from gcs_scripts.metrics import METRICS
+
+_BOOK = None
+
+
+def _book():  # one case book per process
+    global _BOOK
+    if _BOOK is None:
+        _BOOK = load_cases()
+    return _BOOK
+
+
+def make_runs(n: int, rng: np.random.Generator) -> list[BatchRun]:
+    combos = [(c, k) for c in PAPER_CASES for k in PAPER_CONTROLLERS]
+    runs = []
+    for i in range(n):
+        case, controller = combos[i % len(combos)]
+        vehicle = {"mass_kg": float(rng.normal(1.06, 0.05)), "inertia_z_kgm2": float(rng.uniform(0.045, 0.055))}
+        sim = {"vehicle": vehicle}
+        runs.append(BatchRun(case, controller, sim_overrides=sim))
+    return runs
+
+
+def per_flight(runs: list[BatchRun]) -> int:
+    book = _book()
+    for r in runs:
+        run_case(book, r.case, controller=r.controller, sim_overrides=dict(r.sim_overrides), record=False)
+    return len(runs)
+
+
+def batch(runs: list[BatchRun], parallel: bool = False) -> int:
+    final_states(_book(), runs, parallel=parallel)
+    return len(runs)
+
+
+def batch_traces(runs: list[BatchRun]) -> int:
+    fly_batch(_book(), runs, record=True)
+    return len(runs)
+
+
+def batch_metrics(runs: list[BatchRun]) -> int:
+    book = _book()
+    for r, trace in zip(runs, fly_batch(book, runs, record=True)):
+        METRICS[r.case](trace)
+    return len(runs)
+
+
+def _pooled(pool: ProcessPoolExecutor, fn: Callable[[list[BatchRun]], int], runs: list[BatchRun], w: int) -> None:
+    shares = [runs[i::w] for i in range(w)]
+    for f in [pool.submit(fn, s) for s in shares]:
+        f.result()
+
+
+def _timed(fn: Callable[[], None], repeat: int) -> float:
+    walls = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        walls.append(time.perf_counter() - t0)
+    return statistics.median(walls)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--runs", type=int, default=40)
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)))
+    args = parser.parse_args()
+    runs = make_runs(args.runs, np.random.default_rng(1))
+    book = _book()
+    vehicle_s = sum(book.cases[r.case].duration_s for r in runs)
+    w = args.workers
+    batch(runs[:2])  # compile or load the numba caches here and in the workers before any timing
+    batch(runs[:2], parallel=True)
+    per_flight(runs[:1])
+    rows: list[tuple[str, float]] = []
+    with ProcessPoolExecutor(w) as pool:
+        _pooled(pool, batch, runs[: 2 * w], w)
+        _pooled(pool, per_flight, runs[:w], w)
+        rows.append(("run_case(record=False), 1 process", _timed(lambda: per_flight(runs), 1)))
+        rows.append((f"run_case(record=False), {w} processes", _timed(lambda: _pooled(pool, per_flight, runs, w), 1)))
+        rows.append(("fly_batch(record=False), 1 process", _timed(lambda: batch(runs), args.repeat)))
+        rows.append((f"fly_batch(record=False), prange on {numba_threads()} threads",
+                     _timed(lambda: batch(runs, parallel=True), args.repeat)))
+        rows.append((f"fly_batch(record=False), {w} processes",
+                     _timed(lambda: _pooled(pool, batch, runs, w), args.repeat)))
+        rows.append((f"fly_batch(record=True), {w} processes",
+                     _timed(lambda: _pooled(pool, batch_traces, runs, w), args.repeat)))
+        rows.append((f"fly_batch + metrics, {w} processes",
+                     _timed(lambda: _pooled(pool, batch_metrics, runs, w), args.repeat)))
+    baseline = vehicle_s / rows[1][1]
+    print(f"{len(runs)} runs, {vehicle_s:.0f} vehicle-seconds, default rates; load average {os.getloadavg()[0]:.1f} "
+          f"on {os.cpu_count()} CPUs (shared machine: numbers move with the neighbours' load)")
+    print(f"{'path':<46} {'wall s':>8} {'vehicle-s / wall s':>19} {'x per-flight':>13}")
+    for name, wall in rows:
+        rate = vehicle_s / wall
+        print(f"{name:<46} {wall:>8.3f} {rate:>19.0f} {rate / baseline:>12.1f}x")
+
+
+def numba_threads() -> int:
+    import numba
+
+    return numba.get_num_threads()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,127 @@
+"""The batch engine (gcs_scripts.campaign.batch) against the per-flight runner (gcs_scripts.inprocess.run_case)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fc.config import load_config as load_fc_config
+from fc.control.cascade import Cascade
+from gcs_scripts.campaign.batch import BatchRun, UnsupportedRunError, final_states, fly_batch, supported
+from gcs_scripts.cases import PAPER_CASES, PAPER_CONTROLLERS, load_cases
+from gcs_scripts.inprocess import fly, run_case
+from gcs_scripts.metrics import METRICS
+from simlink.config import load_config as load_sim_config
+from simlink.disturbance import Disturbance
+from simlink.sim import Simulator
+
+MISMATCH = {"vehicle": {"mass_kg": 1.25, "inertia_x_kgm2": 0.026, "inertia_z_kgm2": 0.04}}
+# Cases beside the paper's: every disturbance shape overlapping on several channels (with a mass mismatch on
+# top), and the paper's z gust changed (later, larger, a different shape).
+EXTRA_CASES = {
+    "cases": {
+        "all_shapes": {
+            "duration_s": 2.5, "gains": "case_II", "initial_position_m": [0.0, 1.0, 0.0],
+            "trajectory": {"kind": "helix", "radius_m": 1.0, "omega_radps": 3.0, "climb_mps": 1.0},
+            "disturbance": [
+                {"kind": "pulse", "channel": "x", "start_s": 0.3, "end_s": 0.9, "amplitude": 1.5},
+                {"kind": "half_sine", "channel": "yaw", "start_s": 0.5, "end_s": 1.7, "amplitude": 2.0},
+                {"kind": "one_minus_cosine", "channel": "z", "start_s": 0.2, "end_s": 1.1, "amplitude": -2.0},
+                {"kind": "sinusoid", "channel": "z", "start_s": 1.0, "end_s": 2.2, "amplitude": 1.0,
+                 "frequency_hz": 3.0, "phase_rad": 0.4},
+                {"kind": "sinusoid", "channel": "roll", "start_s": 0.0, "end_s": 2.5, "amplitude": 0.5,
+                 "frequency_hz": 7.0},
+            ],
+        },
+        "z_gust": {"disturbance": [{"kind": "half_sine", "channel": "z", "start_s": 6.0, "end_s": 7.5,
+                                    "amplitude": 4.5}]},
+    }
+}
+
+
+def _assert_traces_equal(ref, got, label: str) -> None:
+    for field in ref.__dataclass_fields__:
+        a, b = getattr(ref, field), getattr(got, field)
+        assert a.shape == b.shape, (label, field)
+        assert np.array_equal(a, b), (label, field, float(np.max(np.abs(a - b))))
+
+
+def test_every_paper_case_with_both_controllers_equals_run_case_bit_for_bit() -> None:
+    """One batch of mixed cases and controllers: every trace array (state at every physics step, commands,
+    setpoints, observer states, disturbances) equal bit for bit, hence every metric."""
+    book = load_cases()
+    runs = [BatchRun(case, controller) for case in PAPER_CASES for controller in PAPER_CONTROLLERS]
+    runs.append(BatchRun("z_gust", "pd_eso", sim_overrides=MISMATCH))
+    traces = fly_batch(book, runs)
+    assert len(traces) == len(runs)
+    for run, got in zip(runs, traces, strict=True):
+        ref = run_case(book, run.case, controller=run.controller, sim_overrides=run.sim_overrides)
+        label = f"{run.case}/{run.controller}/{run.sim_overrides}"
+        _assert_traces_equal(ref, got, label)
+        assert METRICS[run.case](got) == METRICS[run.case](ref), label
+    # the mismatched plant flew differently from the nominal one (the override reached the plant: in this model
+    # mass and inertia enter through the drag terms, so the ESO keeps the difference to a fraction of a mm)
+    nominal, mismatched = traces[PAPER_CASES.index("z_gust") * 2 + 1], traces[-1]
+    assert np.max(np.abs(nominal.pos[:, 2] - mismatched.pos[:, 2])) > 1e-4
+
+
+def test_changed_disturbances_rates_and_gains_equal_run_case_bit_for_bit() -> None:
+    """Every disturbance shape (overlapping, several channels), a changed gust, a mass/inertia mismatch, other
+    loop rates and physics rate, other observer gains and its filtered-velocity output, in one batch."""
+    book = load_cases(overrides=EXTRA_CASES)
+    runs = [
+        BatchRun("all_shapes", "pd_eso"),
+        BatchRun("all_shapes", "pd", sim_overrides=MISMATCH),
+        BatchRun("all_shapes", "pd_eso", fc_overrides={"rates": {"position_hz": 50, "attitude_hz": 250,
+                                                                  "observer_hz": 400}},
+                 sim_overrides={"physics": {"rate_hz": 2000}}),
+        BatchRun("all_shapes", "pd_eso", fc_overrides={"observer": {"beta": [45.0, 675.0, 3375.0],
+                                                                     "output": "filtered_velocity"},
+                                                        "attitude": {"feedforward": True}}),
+        BatchRun("z_gust", "pd_eso", sim_overrides=MISMATCH),
+    ]
+    for run, got in zip(runs, fly_batch(book, runs), strict=True):
+        ref = run_case(book, run.case, controller=run.controller, fc_overrides=run.fc_overrides,
+                       sim_overrides=run.sim_overrides)
+        _assert_traces_equal(ref, got, f"{run}")
+    assert fly_batch(book, runs[2:3])[0].state.shape == (5001, 12)  # 2.5 s at 2 kHz, plus the final sample
+
+
+def test_threads_and_chunks_do_not_change_a_flight() -> None:
+    book = load_cases(overrides=EXTRA_CASES)
+    runs = [BatchRun("all_shapes", c, sim_overrides={"vehicle": {"mass_kg": m}})
+            for c in PAPER_CONTROLLERS for m in (0.9, 1.06, 1.2)]
+    serial = final_states(book, runs)
+    assert np.array_equal(final_states(book, runs, parallel=True), serial)
+    assert np.array_equal(final_states(book, runs, chunk=2), serial)
+    threaded = fly_batch(book, runs, parallel=True, chunk=4)
+    for got, ref in zip(threaded, fly_batch(book, runs), strict=True):
+        _assert_traces_equal(ref, got, "threads")
+    assert len({tuple(row) for row in serial.round(6)}) == len(runs)  # six different flights
+
+
+def test_final_states_are_the_plants_state_after_its_last_step() -> None:
+    """``final_states`` keeps only the last state: the Simulator's own after the runner's loop."""
+    book = load_cases(overrides=EXTRA_CASES)
+    case = book.cases["all_shapes"]
+    simc = load_sim_config(None, overrides=MISMATCH)
+    sim = Simulator(params=simc.vehicle, initial_state=case.initial_state, disturbance=Disturbance(case.disturbance))
+    cascade = Cascade(load_fc_config(None, overrides=book.controller_overrides("all_shapes", controller="pd_eso")))
+    fly(sim, cascade, case.trajectory, n_steps=round(case.duration_s * 1000))
+    got = final_states(book, [BatchRun("all_shapes", "pd_eso", sim_overrides=MISMATCH)])
+    assert got.shape == (1, 12)
+    assert tuple(got[0]) == sim.state
+
+
+def test_a_run_it_cannot_fly_exactly_is_refused_before_anything_flies() -> None:
+    book = load_cases()
+    euler = BatchRun("step", "pd", sim_overrides={"physics": {"integrator": "euler"}})
+    assert supported(book, BatchRun("step", "pd")) is None
+    assert "integrator" in (supported(book, euler) or "")
+    with pytest.raises(UnsupportedRunError, match=r"run 1 \(step, pd\).*euler.*run_case"):
+        fly_batch(book, [BatchRun("helix", "pd_eso"), euler])
+    with pytest.raises(KeyError, match="nope"):
+        fly_batch(book, [BatchRun("nope", "pd")])
+    with pytest.raises(KeyError, match="controller 'nope'"):
+        fly_batch(book, [BatchRun("step", "nope")])
+    assert fly_batch(book, []) == []
