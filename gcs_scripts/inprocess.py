@@ -6,11 +6,13 @@ the SITL stack is held against. Case time starts at release (t = 0).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import TypeAdapter
 
 from fc.config import load_config as load_fc_config
 from fc.control.cascade import Cascade, Measurement, Setpoint
@@ -19,7 +21,19 @@ from gcs_scripts.trace import Trace, lumped_disturbance
 from simlink.config import load_config as load_sim_config
 from simlink.disturbance import Disturbance
 from simlink.sim import Simulator
-from sitl_common.config import merge
+from sitl_common.config import merge, validate
+
+DIVERGENCE_CHECK_US = 10_000
+_CASE = TypeAdapter(Case)
+
+
+class DivergedError(RuntimeError):
+    """A flight stopped early: its state left the finite or went too far from its reference."""
+
+    def __init__(self, t_s: float, reason: str) -> None:
+        super().__init__(f"diverged at t = {t_s:.3f} s: {reason}")
+        self.t_s = t_s
+        self.reason = reason
 
 
 def run_case(
@@ -31,12 +45,23 @@ def run_case(
     sim_config: str | Path | None = None,
     fc_overrides: dict[str, Any] | None = None,
     sim_overrides: dict[str, Any] | None = None,
+    scenario_overrides: dict[str, Any] | None = None,
+    seed: int | None = None,
+    divergence_m: float | None = None,
     record: bool = True,
 ) -> Trace | None:
     """Fly case ``name`` with the named ``controller`` of the case book (``pd``, ``pd_eso``, ...) and return
-    its trace (``None`` if not recording). ``fc_overrides`` lay over the controller's configuration,
-    ``sim_overrides`` over the plant's (``simlink/defaults.yaml`` keys, e.g. a mass the controller does not know)."""
+    its trace (``None`` if not recording).
+
+    ``fc_overrides`` lays over the controller's configuration, ``sim_overrides`` over the plant's,
+    ``scenario_overrides`` over the case's own fields (duration_s, initial_position_m, disturbance, ...).
+    ``seed`` seeds the run's stochastic models (the plant and controller of main have none yet: it is accepted
+    so a campaign's runs carry it). ``divergence_m``: stop early with ``DivergedError`` once the state is not finite
+    or the position is farther from the reference than this plus the distance at release (checked every
+    10 ms of case time)."""
     case: Case = book.cases[name]
+    if scenario_overrides:
+        case = validate(_CASE, merge(_CASE.dump_python(case), scenario_overrides), source="scenario overrides")
     overrides = book.controller_overrides(name, controller=controller)
     if fc_overrides:
         overrides = merge(overrides, fc_overrides)
@@ -53,7 +78,8 @@ def run_case(
     n_steps = round(case.duration_s * simc.physics.rate_hz)
     states = np.empty((n_steps + 1, 12)) if record else None
     ticks: list[tuple[Any, ...]] = []
-    fly(sim, cascade, case.trajectory, n_steps=n_steps, states=states, ticks=ticks if record else None)
+    fly(sim, cascade, case.trajectory, n_steps=n_steps, states=states, ticks=ticks if record else None,
+        divergence_m=divergence_m)
     if states is None:
         return None
     return _to_trace(states, ticks, sim)
@@ -67,19 +93,35 @@ def fly(
     n_steps: int,
     states: np.ndarray | None = None,
     ticks: list[tuple[Any, ...]] | None = None,
+    divergence_m: float | None = None,
 ) -> None:
     """Release the vehicle and run ``n_steps`` physics steps (plus the final sample) of the closed loop.
 
     Between controller ticks the plant advances several steps in one call with the controls held. If given,
     ``states`` (n_steps + 1, 12) receives the true state at every physics step and ``ticks`` one row per
-    controller tick: (t_us, u_clip, setpoint position, setpoint yaw, ESO states).
+    controller tick: (t_us, u_clip, setpoint position, setpoint yaw, ESO states). ``divergence_m``: raise
+    ``DivergedError`` once (checked every ``DIVERGENCE_CHECK_US``) the state is not finite or the position is
+    farther from the setpoint than this plus its distance at release (a step case starts far from its goal).
     """
     sim.release()
     step_us = sim.step_us
     k = 0
+    check_us = 0 if divergence_m is not None else None
+    start_error_m = None
     while k <= n_steps:
         t_us = sim.t_us
         sp = trajectory(t_us * 1e-6)
+        if check_us is not None and t_us >= check_us:
+            check_us = t_us + DIVERGENCE_CHECK_US
+            state = sim.state
+            if not math.isfinite(math.fsum(state)):
+                raise DivergedError(t_us * 1e-6, "state not finite")
+            error = math.dist(state[0:3], sp.pos)
+            if start_error_m is None:
+                start_error_m = error
+            if error > divergence_m + start_error_m:
+                raise DivergedError(t_us * 1e-6, f"position {error:.3g} m off the reference (limit "
+                                    f"{divergence_m:g} m + {start_error_m:.3g} m at release)")
         controls = cascade.update(t_us, Measurement.from_state(sim.state), sp)
         if ticks is not None:
             z = cascade.observer_states
@@ -118,8 +160,8 @@ def trace_from_ticks(
 ) -> Trace:
     """The trace of a flight from the state at every physics step (case time ``t_s``) and one row per controller
     tick (``tick_us`` its time, then what it commanded, the setpoint and the observers' (6, 3) states), each
-    held until the next tick; ``d_inj`` the injected disturbance at ``t_s``. The batch engine builds its traces
-    here too."""
+    held until the next tick; ``d_inj`` the injected disturbance at ``t_s``. The batch engine
+    (``gcs_scripts.campaign.batch``) builds its traces here too."""
     held = np.searchsorted(tick_us * 1e-6, t_s + 1e-9, side="right") - 1
     u_cmd = u_clip[held]
     return Trace(

@@ -1,9 +1,11 @@
 """The batch engine: many in-process flights advanced in one compiled call (numba), equal to ``run_case``'s.
 
-``fly_batch(book, runs)`` flies each ``BatchRun`` (what one ``gcs_scripts.inprocess.run_case`` call takes) and
-returns the same ``Trace`` that call would: the state at every physics step bit for bit, and so every trace
-array and every metric (tests/unit/test_batch.py holds it against ``run_case`` on every paper case with both
-controllers, a mass/inertia mismatch and a changed disturbance).
+``fly_batch(book, runs)`` flies each ``BatchRun`` (the keyword arguments of one
+``gcs_scripts.inprocess.run_case`` call) and returns, per run, what that call returns or raises: the same
+``Trace`` (the state at every physics step bit for bit, and so every trace array and every metric;
+tests/unit/test_batch.py holds it against ``run_case`` on every paper case with both controllers, a
+mass/inertia mismatch, every disturbance shape, changed gusts, other loop and physics rates and observer
+settings), or the same ``DivergedError`` (same instant, same text) when the divergence limit stops it early.
 
 What is compiled, and from where (one source of the equations):
 
@@ -15,19 +17,24 @@ What is compiled, and from where (one source of the equations):
 - disturbances are ``simlink.disturbance``'s shape functions (``pulse_value`` ...), compiled, sampled at every
   RK4 stage time exactly as the Simulator samples them.
 
-What is precomputed in Python, once per distinct value: the configurations; the loop schedule (which loops are
-due at which tick and how many physics steps follow it: ``fc.scheduler.Divider`` driven as the runner drives
-it) per (physics rate, loop rates, duration); the setpoints per (schedule, trajectory), from the trajectory
-objects themselves (setpoints are a function of case time only). Vehicles in one call may differ in every
-gain, rate, vehicle parameter, case, trajectory and disturbance.
+What is precomputed in Python, once per distinct value: the configurations and cases; the loop schedule (which
+loops are due at which tick and how many physics steps follow it: ``fc.scheduler.Divider`` driven as the runner
+drives it) per (physics rate, loop rates, duration); the setpoints per (schedule, trajectory), from the
+trajectory objects themselves (setpoints are a function of case time only). Vehicles in one call may differ in
+every gain, rate, vehicle parameter, case, trajectory and disturbance.
 
 Recording: with ``record=True`` the kernel writes the state at every physics step (the metrics read it at that
-rate), the clipped command and the observer states per tick and the injected disturbance per step, which is
-everything ``Trace`` holds; ``inprocess.trace_from_ticks`` assembles it as the runner does. With
-``record=False`` nothing is kept but the final state (``final_states``).
+rate), the clipped command and the observer states per tick and the injected disturbance per step: everything
+``Trace`` holds, assembled by ``inprocess.trace_from_ticks`` as the runner does. With ``record=False`` it keeps
+nothing but the last state (``final_states``).
 
-Not supported (``UnsupportedRunError`` names the run and the reason; fly those with ``run_case``): the Euler
-integrator (``sim.physics.integrator: euler``; the compiled plant is RK4 only, as in ``Simulator``).
+The divergence check (``divergence_m``) runs compiled at ``run_case``'s instants; where its float arithmetic
+could decide otherwise than ``math.fsum`` / ``math.dist`` (a distance within 1e-12 of the limit, infinities of
+both signs, values near overflow) the run is flown again by ``run_case``, whose outcome it then is.
+
+Not supported (``UnsupportedRunError`` before anything flies, naming the run and the reason; fly those with
+``run_case``): the Euler integrator (``sim.physics.integrator: euler``; the compiled plant is RK4 only, as in
+``Simulator``).
 """
 
 from __future__ import annotations
@@ -35,13 +42,14 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numba
 import numpy as np
 from numba.extending import register_jitable
+from pydantic import TypeAdapter
 
 from fc.config import FcConfig
 from fc.config import load_config as load_fc_config
@@ -49,28 +57,33 @@ from fc.control import kernel
 from fc.control.cascade import Cascade, Measurement
 from fc.scheduler import Divider
 from gcs_scripts.cases import Case, CaseBook
-from gcs_scripts.inprocess import trace_from_ticks
+from gcs_scripts.inprocess import DIVERGENCE_CHECK_US, DivergedError, run_case, trace_from_ticks
 from gcs_scripts.trace import Trace
 from simlink import disturbance as dist
 from simlink import fast
 from simlink.config import SimConfig
 from simlink.config import load_config as load_sim_config
-from sitl_common.config import merge
+from sitl_common.config import merge, validate
 
 __all__ = ["BatchRun", "UnsupportedRunError", "final_states", "fly_batch", "supported"]
 
 
 @dataclass(frozen=True)
 class BatchRun:
-    """One flight: exactly the arguments of one ``run_case`` call (case and controller names of the book, the
-    configuration files and the overrides laid over them)."""
+    """One flight: exactly the keyword arguments of one ``run_case`` call (``run_case(book, **asdict(run))``):
+    the case ``name`` and ``controller`` of the book, the configuration files, the overrides laid over the
+    controller's configuration, the plant's and the case's own fields, the run's seed (no model of the plant or
+    controller draws random numbers yet; carried as ``run_case`` carries it) and the divergence limit."""
 
-    case: str
+    name: str
     controller: str
     fc_config: str | Path | None = None
     sim_config: str | Path | None = None
     fc_overrides: Mapping[str, Any] | None = None
     sim_overrides: Mapping[str, Any] | None = None
+    scenario_overrides: Mapping[str, Any] | None = None
+    seed: int | None = None
+    divergence_m: float | None = None
 
 
 class UnsupportedRunError(ValueError):
@@ -83,9 +96,14 @@ for _fn in (dist.pulse_value, dist.half_sine_value, dist.one_minus_cosine_value,
 
 # comps rows: shape index (dist.SHAPES), channel index, start_s, end_s, amplitude, frequency_hz, phase_rad
 _C_SHAPE, _C_CHANNEL, _C_START, _C_END, _C_AMP, _C_FREQ, _C_PHASE = range(7)
-# plant rows: u_M (4), damping (6), gravity, step h_s, the end of the last disturbance window (-inf if none)
-_PL_BOUNDS, _PL_DAMPING, _PL_GRAVITY, _PL_H, _PL_UNTIL = 0, 4, 10, 11, 12
-_PL_SIZE = 13
+# plant rows: u_M (4), damping (6), gravity, step h_s, the end of the last disturbance window (-inf if none),
+# the divergence threshold (limit + distance at release; NaN: no check)
+_PL_BOUNDS, _PL_DAMPING, _PL_GRAVITY, _PL_H, _PL_UNTIL, _PL_THRESHOLD = 0, 4, 10, 11, 12, 13
+_PL_SIZE = 14
+# status rows: outcome, case time (us) and tick of the stop
+OK, NOT_FINITE, TOO_FAR, UNDECIDED = 0, 1, 2, 3  # UNDECIDED: too close to call here; run_case decides
+_CHECK_US = DIVERGENCE_CHECK_US
+_CLOSE = 1e-12  # relative: math.dist and a sqrt of squares agree far closer than this
 # ivec rows: schedule offset, length, setpoint-table offset, components offset, count, state-record offset,
 # tick-record offset, physics step (us)
 _IV_SCHED, _IV_NTICK, _IV_SP, _IV_COMP, _IV_NCOMP, _IV_STATE, _IV_TICK, _IV_STEP_US = range(8)
@@ -119,8 +137,39 @@ def _disturbance_at(t_s, comps, c0, nc, until_s, row):
 
 
 @register_jitable
+def _diverged(x, sp, threshold):
+    """``inprocess.fly``'s divergence check on state ``x`` and setpoint row ``sp``: OK, NOT_FINITE, TOO_FAR, or
+    UNDECIDED where math.fsum / math.dist could decide otherwise (both infinities, near overflow, a distance
+    within rounding of the threshold)."""
+    pos_inf = neg_inf = nan = big = False
+    for j in range(12):
+        xj = x[j]
+        if math.isnan(xj):
+            nan = True
+        elif xj == math.inf:
+            pos_inf = True
+        elif xj == -math.inf:
+            neg_inf = True
+        elif abs(xj) > 1e300:
+            big = True
+    if pos_inf and neg_inf:
+        return UNDECIDED  # math.fsum raises
+    if nan or pos_inf or neg_inf:
+        return NOT_FINITE
+    if big:
+        return UNDECIDED  # math.fsum may overflow
+    dx = x[0] - sp[0]
+    dy = x[1] - sp[1]
+    dz = x[2] - sp[2]
+    error = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if abs(error - threshold) <= _CLOSE * threshold:
+        return UNDECIDED
+    return TOO_FAR if error > threshold else OK
+
+
+@register_jitable
 def _fly_vehicle(v, x0, s_all, par, plant, ivec, sched, sptab, comps, states_out, dinj_out, ticks_u, ticks_z,
-                 xf, record):
+                 xf, status, record):
     """Vehicle ``v``'s whole flight: ``inprocess.fly`` with ``Cascade.update`` and ``Simulator.advance``."""
     so = ivec[v, _IV_SCHED]
     nt = ivec[v, _IV_NTICK]
@@ -136,6 +185,10 @@ def _fly_vehicle(v, x0, s_all, par, plant, ivec, sched, sptab, comps, states_out
     gravity = pl[_PL_GRAVITY]
     h = pl[_PL_H]
     until_s = pl[_PL_UNTIL]
+    threshold = pl[_PL_THRESHOLD]
+    check = not math.isnan(threshold)
+    check_us = 0
+    status[v, 0] = OK
     half = 0.5 * h
     s = s_all[v]
     p = par[v]
@@ -154,6 +207,17 @@ def _fly_vehicle(v, x0, s_all, par, plant, ivec, sched, sptab, comps, states_out
         t_us = sched[so + i, 0]
         flags = sched[so + i, 1]
         n = sched[so + i, 2]
+        if check and t_us >= check_us:
+            check_us = t_us + _CHECK_US
+            outcome = _diverged(x, sptab[spo + i], threshold)
+            if outcome == UNDECIDED:
+                status[v, 0] = UNDECIDED  # flies on: run_case flies this run again and decides
+                check = False
+            elif outcome != OK:
+                status[v, 0] = outcome
+                status[v, 1] = t_us
+                status[v, 2] = i
+                break
         # Measurement.from_state: pos, vel, att, rates
         meas[0] = x[0]
         meas[1] = x[1]
@@ -194,22 +258,23 @@ def _fly_vehicle(v, x0, s_all, par, plant, ivec, sched, sptab, comps, states_out
         k += n
     for j in range(12):
         xf[v, j] = x[j]
-    if record and nc > 0:
+    if record and nc > 0 and status[v, 0] == OK:
         for kk in range(k):
             _disturbance_at(kk * step_s, comps, c0, nc, until_s, dinj_out[sto + kk])
 
 
-def _fly_all(x0, s_all, par, plant, ivec, sched, sptab, comps, states_out, dinj_out, ticks_u, ticks_z, xf, record):
+def _fly_all(x0, s_all, par, plant, ivec, sched, sptab, comps, states_out, dinj_out, ticks_u, ticks_z, xf, status,
+             record):
     for v in range(x0.shape[0]):
         _fly_vehicle(v, x0, s_all, par, plant, ivec, sched, sptab, comps, states_out, dinj_out, ticks_u, ticks_z,
-                     xf, record)
+                     xf, status, record)
 
 
 def _fly_all_prange(a_x0, a_s, a_par, a_plant, a_ivec, a_sched, a_sptab, a_comps, a_states, a_dinj, a_ticks_u,
-                    a_ticks_z, a_xf, a_record):
+                    a_ticks_z, a_xf, a_status, a_record):
     for v in numba.prange(a_x0.shape[0]):
         _fly_vehicle(v, a_x0, a_s, a_par, a_plant, a_ivec, a_sched, a_sptab, a_comps, a_states, a_dinj, a_ticks_u,
-                     a_ticks_z, a_xf, a_record)
+                     a_ticks_z, a_xf, a_status, a_record)
 
 
 _KERNELS = {
@@ -244,20 +309,30 @@ def _remember(cache: dict[Any, np.ndarray], key: Any, value: np.ndarray) -> np.n
 
 
 class _Prep:
-    """Configurations (once per distinct value in one call), schedules and setpoint tables (per process)."""
+    """Configurations and cases (once per distinct value in one call), schedules and setpoint tables (per
+    process)."""
 
     def __init__(self, book: CaseBook) -> None:
         self.book = book
         self._fc: dict[str, FcConfig] = {}
         self._sim: dict[str, SimConfig] = {}
+        self._case: dict[str, Case] = {}
         self._sched = _SCHEDULES
         self._sp = _SETPOINTS
 
     def configs(self, run: BatchRun) -> tuple[Case, FcConfig, SimConfig]:
+        """What ``run_case`` builds from the same arguments: the case (with the scenario overrides) and the two
+        configurations."""
         book = self.book
-        if run.case not in book.cases:
-            raise KeyError(f"case {run.case!r}: not one of {sorted(book.cases)}")
-        overrides = book.controller_overrides(run.case, controller=run.controller)
+        case = book.cases[run.name]  # KeyError as run_case's
+        if run.scenario_overrides:
+            key = _key(run.name, run.scenario_overrides)
+            got = self._case.get(key)
+            if got is None:
+                got = self._case[key] = validate(_CASE, merge(_CASE.dump_python(case), dict(run.scenario_overrides)),
+                                                 source="scenario overrides")
+            case = got
+        overrides = book.controller_overrides(run.name, controller=run.controller)
         if run.fc_overrides:
             overrides = merge(overrides, dict(run.fc_overrides))
         key = _key(run.fc_config, overrides)
@@ -269,7 +344,7 @@ class _Prep:
         simc = self._sim.get(key)
         if simc is None:
             simc = self._sim[key] = load_sim_config(run.sim_config, overrides=sim_overrides)
-        return book.cases[run.case], fcc, simc
+        return case, fcc, simc
 
     def reason(self, run: BatchRun) -> str | None:
         _, _, simc = self.configs(run)
@@ -310,6 +385,9 @@ class _Prep:
         return table
 
 
+_CASE = TypeAdapter(Case)
+
+
 def _components(case: Case) -> list[tuple[float, ...]]:
     return [(float(dist.SHAPES.index(c.kind)), float(c.index), c.start_s, c.end_s, c.amplitude,
              getattr(c, "frequency_hz", 0.0), getattr(c, "phase_rad", 0.0)) for c in case.disturbance]
@@ -320,12 +398,15 @@ class _Batch:
 
     def __init__(self, prep: _Prep, runs: Sequence[BatchRun], record: bool) -> None:
         n = len(runs)
+        self.runs = runs
         self.x0 = np.zeros((n, 12))
         self.s = np.zeros((n, kernel.S_SIZE))
         self.par = np.zeros((n, kernel.P_SIZE))
         self.plant = np.zeros((n, _PL_SIZE))
         self.ivec = np.zeros((n, _IV_SIZE), dtype=np.int64)
         self.bounds: list[tuple[float, ...]] = []
+        self.start_error: list[float] = []
+        self.n_rows: list[int] = []
         scheds: list[np.ndarray] = []
         sched_at: dict[int, int] = {}
         tables: list[np.ndarray] = []
@@ -333,9 +414,6 @@ class _Batch:
         comps: list[tuple[float, ...]] = []
         n_sched = n_sp = n_states = n_ticks = 0
         for v, run in enumerate(runs):
-            why = prep.reason(run)
-            if why is not None:
-                raise UnsupportedRunError(f"run {v} ({run.case}, {run.controller}): {why}; fly it with run_case")
             case, fcc, simc = prep.configs(run)
             physics_hz = simc.physics.rate_hz
             step_us = 1_000_000 // physics_hz
@@ -364,9 +442,14 @@ class _Batch:
             self.plant[v, _PL_GRAVITY] = vehicle.gravity_mps2
             self.plant[v, _PL_H] = 1.0 / physics_hz
             self.plant[v, _PL_UNTIL] = max((c[_C_END] for c in components), default=-math.inf)
+            # run_case's distance at release: the first check is at t = 0, on the initial state
+            start_error = math.dist(case.initial_state[0:3], table[0, 0:3].tolist())
+            self.start_error.append(start_error)
+            self.plant[v, _PL_THRESHOLD] = math.nan if run.divergence_m is None else run.divergence_m + start_error
             self.ivec[v] = (sched_at[id(sched)], sched.shape[0], table_at[id(table)], len(comps), len(components),
                             n_states, n_ticks, step_us)
             self.bounds.append(vehicle.input_bounds)
+            self.n_rows.append(n_steps + 1)
             comps.extend(components)
             n_states += n_steps + 1
             n_ticks += sched.shape[0]
@@ -380,14 +463,30 @@ class _Batch:
         self.ticks_u = np.empty((ticks, 4))
         self.ticks_z = np.empty((ticks, 18))
         self.xf = np.empty((n, 12))
+        self.status = np.zeros((n, 3), dtype=np.int64)
         self.record = record
 
     def run(self, parallel: bool) -> None:
         _KERNELS[parallel](self.x0, self.s, self.par, self.plant, self.ivec, self.sched, self.sptab, self.comps,
-                           self.states, self.dinj, self.ticks_u, self.ticks_z, self.xf, self.record)
+                           self.states, self.dinj, self.ticks_u, self.ticks_z, self.xf, self.status, self.record)
 
-    def trace(self, v: int, run_states: int) -> Trace:
+    def outcome(self, v: int) -> Trace | DivergedError | None:
+        """What ``run_case`` returns for run ``v`` (or the DivergedError it raises); UNDECIDED is the caller's."""
+        status, t_us, tick = self.status[v].tolist()
+        if status == NOT_FINITE:
+            return DivergedError(t_us * 1e-6, "state not finite")
+        if status == TOO_FAR:
+            divergence_m = self.runs[v].divergence_m
+            sp = self.sptab[self.ivec[v, _IV_SP] + tick]
+            error = math.dist(tuple(self.xf[v, 0:3].tolist()), tuple(sp[0:3].tolist()))
+            start = self.start_error[v]
+            return DivergedError(t_us * 1e-6, f"position {error:.3g} m off the reference (limit "
+                                 f"{divergence_m:g} m + {start:.3g} m at release)")
+        return self.trace(v) if self.record else None
+
+    def trace(self, v: int) -> Trace:
         so, nt, spo, _, _, sto, to, step_us = self.ivec[v].tolist()
+        run_states = self.n_rows[v]
         states = self.states[sto:sto + run_states]
         sp = self.sptab[spo:spo + nt]
         return trace_from_ticks(
@@ -404,27 +503,34 @@ class _Batch:
 
 
 # ---- the interface ---------------------------------------------------------------------------------------
+Outcome = Trace | None | Exception
+
+
 def fly_batch(book: CaseBook, runs: Sequence[BatchRun], *, record: bool = True, parallel: bool = False,
-              chunk: int = 64) -> list[Trace]:
-    """Fly every run and return its trace, equal to ``run_case(book, run.case, controller=run.controller, ...)``
-    (the state at every physics step bit for bit). ``record=False`` returns no traces (``final_states`` keeps
-    the last states): the speed of ``run_case(record=False)``'s job. ``parallel`` advances the vehicles of a chunk
-    on numba threads (prange) instead of one after another. Runs go to the kernel ``chunk`` at a time (memory:
-    about 1.6 MB per 10 s of recorded flight). ``UnsupportedRunError`` before anything flies if a run cannot be
-    flown exactly (``supported`` says why)."""
-    traces, _ = _fly(book, runs, record=record, parallel=parallel, chunk=chunk)
-    return traces
+              chunk: int = 64) -> list[Outcome]:
+    """Fly every run; per run what ``run_case(book, **asdict(run), record=record)`` returns (its ``Trace``, the
+    state at every physics step bit for bit; ``None`` if not recording) or the exception it raises (a
+    ``DivergedError`` when the run stops early; with the same text), in the order of ``runs``.
+
+    ``parallel`` advances the vehicles of a chunk on numba threads (prange) instead of one after another (leave
+    it off inside a process pool). Runs go to the kernel ``chunk`` at a time (memory: about 1.6 MB per 10 s of
+    recorded flight). Before anything flies, a run that cannot be flown exactly raises ``UnsupportedRunError``
+    (``supported`` says why), a run naming an unknown case or controller ``KeyError``, a bad override
+    ``ConfigError``, as ``run_case`` would."""
+    outcomes, _ = _fly(book, runs, record=record, parallel=parallel, chunk=chunk)
+    return outcomes
 
 
 def final_states(book: CaseBook, runs: Sequence[BatchRun], *, parallel: bool = False,
                  chunk: int = 256) -> np.ndarray:
-    """The state (n, 12) after each run's last physics step, without recording anything on the way."""
+    """The state (n, 12) after each run's last physics step (or where a divergence check stopped it), recording
+    nothing on the way."""
     _, xf = _fly(book, runs, record=False, parallel=parallel, chunk=chunk)
     return xf
 
 
 def _fly(book: CaseBook, runs: Sequence[BatchRun], *, record: bool, parallel: bool,
-         chunk: int) -> tuple[list[Trace], np.ndarray]:
+         chunk: int) -> tuple[list[Outcome], np.ndarray]:
     if chunk < 1:
         raise ValueError(f"chunk = {chunk}: must be >= 1")
     verify()
@@ -432,20 +538,28 @@ def _fly(book: CaseBook, runs: Sequence[BatchRun], *, record: bool, parallel: bo
     for v, run in enumerate(runs):  # refuse before anything flies
         why = prep.reason(run)
         if why is not None:
-            raise UnsupportedRunError(f"run {v} ({run.case}, {run.controller}): {why}; fly it with run_case")
-    traces: list[Trace] = []
+            raise UnsupportedRunError(f"run {v} ({run.name}, {run.controller}): {why}; fly it with run_case")
+    outcomes: list[Outcome] = []
     finals = []
     for start in range(0, len(runs), chunk):
         part = runs[start:start + chunk]
         batch = _Batch(prep, part, record)
         batch.run(parallel)
         finals.append(batch.xf)
-        if record:
-            for v, run in enumerate(part):
-                case = book.cases[run.case]
-                physics_hz = prep.configs(run)[2].physics.rate_hz
-                traces.append(batch.trace(v, round(case.duration_s * physics_hz) + 1))
-    return traces, (np.concatenate(finals) if finals else np.zeros((0, 12)))
+        for v, run in enumerate(part):
+            if batch.status[v, 0] == UNDECIDED:
+                outcomes.append(_run_case(book, run, record))
+            else:
+                outcomes.append(batch.outcome(v))
+    return outcomes, (np.concatenate(finals) if finals else np.zeros((0, 12)))
+
+
+def _run_case(book: CaseBook, run: BatchRun, record: bool) -> Outcome:
+    """The per-flight runner's answer, where the batch engine's divergence check could not decide exactly."""
+    try:
+        return run_case(book, **asdict(run), record=record)
+    except Exception as exc:  # what run_case raises is this run's outcome, as its return value would be
+        return exc
 
 
 _verified = False
@@ -480,7 +594,7 @@ def _probe(fn: Any) -> list[Any]:
     cascade.reset(Measurement.from_state(tuple(x0[0])))
     s = cascade._s.copy()[None, :]
     par = cascade._p.copy()[None, :]
-    plant = np.array([[39.2, 1000.0, 1000.0, 1000.0, 0.01, 0.01, 0.01, 0.15, 0.15, 0.06, 9.8, 1e-3, 0.011]])
+    plant = np.array([[39.2, 1000.0, 1000.0, 1000.0, 0.01, 0.01, 0.01, 0.15, 0.15, 0.06, 9.8, 1e-3, 0.011, 100.0]])
     sched = np.array([[0, 7, 2], [2000, 6, 2], [4000, 7, 2], [6000, 6, 2], [8000, 7, 2], [10000, 6, 2],
                       [12000, 7, 1]], dtype=np.int64)
     ivec = np.array([[0, sched.shape[0], 0, 0, 4, 0, 0, 1000]], dtype=np.int64)
@@ -488,6 +602,6 @@ def _probe(fn: Any) -> list[Any]:
     comps = np.array([[0, 2, 0.0, 0.005, 1.5, 0, 0], [1, 5, 0.001, 0.009, 2.0, 0, 0],
                       [2, 0, 0.0021, 0.011, -1.0, 0, 0], [3, 3, 0.0, 0.01, 0.7, 40.0, 0.3]])
     out = [np.empty((n_steps + 1, 12)), np.zeros((n_steps + 1, 6)), np.empty((sched.shape[0], 4)),
-           np.empty((sched.shape[0], 18)), np.empty((1, 12))]
+           np.empty((sched.shape[0], 18)), np.empty((1, 12)), np.zeros((1, 3), dtype=np.int64)]
     fn(x0, s, par, plant, ivec, sched, sptab, comps, *out, True)
     return [a.tolist() for a in (*out, s)]

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import numpy as np
 import pytest
 
 from fc.config import load_config as load_fc_config
 from fc.control.cascade import Cascade
+from gcs_scripts.campaign import batch
 from gcs_scripts.campaign.batch import BatchRun, UnsupportedRunError, final_states, fly_batch, supported
 from gcs_scripts.cases import PAPER_CASES, PAPER_CONTROLLERS, load_cases
-from gcs_scripts.inprocess import fly, run_case
+from gcs_scripts.inprocess import DivergedError, fly, run_case
 from gcs_scripts.metrics import METRICS
 from simlink.config import load_config as load_sim_config
 from simlink.disturbance import Disturbance
@@ -55,10 +58,10 @@ def test_every_paper_case_with_both_controllers_equals_run_case_bit_for_bit() ->
     traces = fly_batch(book, runs)
     assert len(traces) == len(runs)
     for run, got in zip(runs, traces, strict=True):
-        ref = run_case(book, run.case, controller=run.controller, sim_overrides=run.sim_overrides)
-        label = f"{run.case}/{run.controller}/{run.sim_overrides}"
+        ref = run_case(book, **asdict(run))
+        label = f"{run.name}/{run.controller}/{run.sim_overrides}"
         _assert_traces_equal(ref, got, label)
-        assert METRICS[run.case](got) == METRICS[run.case](ref), label
+        assert METRICS[run.name](got) == METRICS[run.name](ref), label
     # the mismatched plant flew differently from the nominal one (the override reached the plant: in this model
     # mass and inertia enter through the drag terms, so the ESO keeps the difference to a fraction of a mm)
     nominal, mismatched = traces[PAPER_CASES.index("z_gust") * 2 + 1], traces[-1]
@@ -81,9 +84,7 @@ def test_changed_disturbances_rates_and_gains_equal_run_case_bit_for_bit() -> No
         BatchRun("z_gust", "pd_eso", sim_overrides=MISMATCH),
     ]
     for run, got in zip(runs, fly_batch(book, runs), strict=True):
-        ref = run_case(book, run.case, controller=run.controller, fc_overrides=run.fc_overrides,
-                       sim_overrides=run.sim_overrides)
-        _assert_traces_equal(ref, got, f"{run}")
+        _assert_traces_equal(run_case(book, **asdict(run)), got, f"{run}")
     assert fly_batch(book, runs[2:3])[0].state.shape == (5001, 12)  # 2.5 s at 2 kHz, plus the final sample
 
 
@@ -125,3 +126,67 @@ def test_a_run_it_cannot_fly_exactly_is_refused_before_anything_flies() -> None:
     with pytest.raises(KeyError, match="controller 'nope'"):
         fly_batch(book, [BatchRun("step", "nope")])
     assert fly_batch(book, []) == []
+
+
+def test_scenario_overrides_and_divergence_stops_are_run_cases() -> None:
+    """Scenario overrides (the case's own fields), a seed, and the divergence limit: a run that stops early gives
+    the DivergedError run_case raises, word for word; the others fly on to the same traces."""
+    book = load_cases()
+    gust = {"duration_s": 4.0, "initial_position_m": [0.0, 0.0, 1.0],
+            "disturbance": [{"kind": "one_minus_cosine", "channel": "z", "start_s": 1.0, "end_s": 2.5,
+                             "amplitude": 5.0}]}
+    runs = [
+        BatchRun("z_gust", "pd_eso", scenario_overrides=gust, seed=7),
+        BatchRun("z_gust", "pd", scenario_overrides=gust, seed=8, divergence_m=0.5),
+        BatchRun("helix", "pd", divergence_m=0.3),  # the helix's first 0.15 s lag the reference by > 0.3 m
+        BatchRun("helix", "pd_eso", divergence_m=0.05),
+        BatchRun("step", "pd", divergence_m=0.5),  # starts 12.2 m off its goal: the limit counts from there
+    ]
+    outcomes = fly_batch(book, runs)
+    diverged = 0
+    for run, got in zip(runs, outcomes, strict=True):
+        try:
+            ref = run_case(book, **asdict(run))
+        except DivergedError as exc:
+            assert isinstance(got, DivergedError), run
+            assert str(got) == str(exc) and got.t_s == exc.t_s, run
+            diverged += 1
+        else:
+            _assert_traces_equal(ref, got, f"{run}")
+    assert diverged == 2
+    assert outcomes[0].state.shape == (4001, 12) and outcomes[0].state[0, 2] == 1.0
+    again = fly_batch(book, runs[2:3], record=False)[0]
+    assert isinstance(again, DivergedError) and str(again) == str(outcomes[2])
+    assert fly_batch(book, runs[:1], record=False) == [None]
+
+
+def test_a_check_too_close_to_call_is_left_to_run_case() -> None:
+    """A zero limit: at release the distance equals the threshold exactly, which the compiled check leaves to
+    run_case (math.dist could round the other way); the outcome is run_case's own."""
+    book = load_cases()
+    run = BatchRun("helix", "pd", divergence_m=0.0)
+    with pytest.raises(DivergedError) as ref:
+        run_case(book, **asdict(run))
+    (got,) = fly_batch(book, [run])
+    assert isinstance(got, DivergedError) and str(got) == str(ref.value)
+
+
+def test_the_divergence_check_decides_only_what_run_case_would_decide_the_same() -> None:
+    """NaN or one-signed infinities: not finite; both infinities (math.fsum raises) or a distance within rounding
+    of the limit: undecided (the run is flown again by run_case)."""
+    sp = np.zeros(11)
+    state = np.zeros(12)
+    check = batch._diverged  # plain Python here; the kernel compiles the same function
+    assert check(state, sp, 1.0) == batch.OK
+    far = state.copy()
+    far[0:3] = (3.0, 4.0, 0.0)
+    assert check(far, sp, 4.9) == batch.TOO_FAR
+    assert check(far, sp, 5.1) == batch.OK
+    assert check(far, sp, 5.0) == batch.UNDECIDED
+    for bad in ((np.nan,), (np.inf,), (-np.inf,), (np.nan, np.inf)):
+        x = state.copy()
+        x[6:6 + len(bad)] = bad
+        assert check(x, sp, 1.0) == batch.NOT_FINITE, bad
+    both = state.copy()
+    both[9:11] = (np.inf, -np.inf)
+    assert check(both, sp, 1.0) == batch.UNDECIDED
