@@ -1,6 +1,6 @@
 """Vehicle-seconds of flight per wall second: the batch engine against the per-flight runner, same runs, same run.
 
-    python bench/bench_campaign.py [--runs N] [--repeat R] [--workers W]
+    python bench/bench_campaign.py [--runs N] [--rounds R] [--workers W]
 
 The runs: the five paper cases with PD and PD+ESO in turn, each with its own true mass and yaw inertia (sim
 overrides drawn from a seeded generator: a plant the controller does not know), default rates (physics 1 kHz
@@ -11,9 +11,9 @@ RK4, attitude/ESO 500 Hz, position 100 Hz). Measured, in this order:
   each flying its share with one thread (what a campaign's process pool does);
 - ``fly_batch(record=True)`` (traces built) and with each case's metrics computed, in W processes.
 
-Each figure is the median of R repetitions (the per-flight runner: one pass, it is the slow one). The ratio is
-against the per-flight runner over the same pool of W processes. Numbers on a shared machine move with the
-neighbours' load: read the ratio, and repeat.
+Each figure is the median of R rounds, each round timing every path once in turn (the one-process per-flight
+runner: one pass, for reference). The ratio is against the per-flight runner over the same pool of W processes.
+Numbers on a shared machine move with the neighbours' load: read the ratio, and repeat.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import statistics
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
 
 import numpy as np
 
@@ -56,7 +57,7 @@ def make_runs(n: int, rng: np.random.Generator) -> list[BatchRun]:
 def per_flight(runs: list[BatchRun]) -> int:
     book = _book()
     for r in runs:
-        run_case(book, r.case, controller=r.controller, sim_overrides=dict(r.sim_overrides), record=False)
+        run_case(book, **asdict(r), record=False)
     return len(runs)
 
 
@@ -73,7 +74,7 @@ def batch_traces(runs: list[BatchRun]) -> int:
 def batch_metrics(runs: list[BatchRun]) -> int:
     book = _book()
     for r, trace in zip(runs, fly_batch(book, runs, record=True)):
-        METRICS[r.case](trace)
+        METRICS[r.name](trace)
     return len(runs)
 
 
@@ -83,46 +84,46 @@ def _pooled(pool: ProcessPoolExecutor, fn: Callable[[list[BatchRun]], int], runs
         f.result()
 
 
-def _timed(fn: Callable[[], None], repeat: int) -> float:
-    walls = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        walls.append(time.perf_counter() - t0)
-    return statistics.median(walls)
+def _once(fn: Callable[[], None]) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--runs", type=int, default=40)
-    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--runs", type=int, default=60)
+    parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)))
     args = parser.parse_args()
     runs = make_runs(args.runs, np.random.default_rng(1))
     book = _book()
-    vehicle_s = sum(book.cases[r.case].duration_s for r in runs)
+    vehicle_s = sum(book.cases[r.name].duration_s for r in runs)
     w = args.workers
     batch(runs[:2])  # compile or load the numba caches here and in the workers before any timing
     batch(runs[:2], parallel=True)
     per_flight(runs[:1])
-    rows: list[tuple[str, float]] = []
     with ProcessPoolExecutor(w) as pool:
         _pooled(pool, batch, runs[: 2 * w], w)
         _pooled(pool, per_flight, runs[:w], w)
-        rows.append(("run_case(record=False), 1 process", _timed(lambda: per_flight(runs), 1)))
-        rows.append((f"run_case(record=False), {w} processes", _timed(lambda: _pooled(pool, per_flight, runs, w), 1)))
-        rows.append(("fly_batch(record=False), 1 process", _timed(lambda: batch(runs), args.repeat)))
-        rows.append((f"fly_batch(record=False), prange on {numba_threads()} threads",
-                     _timed(lambda: batch(runs, parallel=True), args.repeat)))
-        rows.append((f"fly_batch(record=False), {w} processes",
-                     _timed(lambda: _pooled(pool, batch, runs, w), args.repeat)))
-        rows.append((f"fly_batch(record=True), {w} processes",
-                     _timed(lambda: _pooled(pool, batch_traces, runs, w), args.repeat)))
-        rows.append((f"fly_batch + metrics, {w} processes",
-                     _timed(lambda: _pooled(pool, batch_metrics, runs, w), args.repeat)))
+        paths: list[tuple[str, Callable[[], None]]] = [
+            (f"run_case(record=False), {w} processes", lambda: _pooled(pool, per_flight, runs, w)),
+            ("fly_batch(record=False), 1 process", lambda: batch(runs)),
+            (f"fly_batch(record=False), prange on {numba_threads()} threads", lambda: batch(runs, parallel=True)),
+            (f"fly_batch(record=False), {w} processes", lambda: _pooled(pool, batch, runs, w)),
+            (f"fly_batch(record=True), {w} processes", lambda: _pooled(pool, batch_traces, runs, w)),
+            (f"fly_batch + metrics, {w} processes", lambda: _pooled(pool, batch_metrics, runs, w)),
+        ]
+        walls: dict[str, list[float]] = {name: [] for name, _ in paths}
+        single = _once(lambda: per_flight(runs))
+        for _ in range(args.rounds):  # interleaved, so a neighbour's burst of load hits every path alike
+            for name, fn in paths:
+                walls[name].append(_once(fn))
+    rows = [("run_case(record=False), 1 process", single)] + [(n, statistics.median(v)) for n, v in walls.items()]
     baseline = vehicle_s / rows[1][1]
-    print(f"{len(runs)} runs, {vehicle_s:.0f} vehicle-seconds, default rates; load average {os.getloadavg()[0]:.1f} "
-          f"on {os.cpu_count()} CPUs (shared machine: numbers move with the neighbours' load)")
+    print(f"{len(runs)} runs, {vehicle_s:.0f} vehicle-seconds, default rates, median of {args.rounds} interleaved "
+          f"rounds; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (shared machine: numbers move "
+          "with the neighbours' load)")
     print(f"{'path':<46} {'wall s':>8} {'vehicle-s / wall s':>19} {'x per-flight':>13}")
     for name, wall in rows:
         rate = vehicle_s / wall
