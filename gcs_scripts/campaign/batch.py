@@ -533,7 +533,7 @@ def _fly(book: CaseBook, runs: Sequence[BatchRun], *, record: bool, parallel: bo
          chunk: int) -> tuple[list[Outcome], np.ndarray]:
     if chunk < 1:
         raise ValueError(f"chunk = {chunk}: must be >= 1")
-    verify()
+    verify(parallel)
     prep = _Prep(book)
     for v, run in enumerate(runs):  # refuse before anything flies
         why = prep.reason(run)
@@ -562,29 +562,28 @@ def _run_case(book: CaseBook, run: BatchRun, record: bool) -> Outcome:
         return exc
 
 
-_verified = False
+_verified: set[bool] = set()
 
 
-def verify() -> None:
-    """Make sure the compiled batch kernels are today's code (numba keys their cache on this file only, not on
-    the kernel, plant and disturbance modules they compile in): a short probe flight with every disturbance
-    shape, compiled and in plain Python (over the compiled tick and RK4, which check themselves), must agree bit
-    for bit; if not, the kernels are compiled afresh. Once per process."""
-    global _verified
-    if _verified:
+def verify(parallel: bool = False) -> None:
+    """Make sure the compiled batch kernel (the threaded one if ``parallel``) is today's code (numba keys its
+    cache on this file only, not on the kernel, plant and disturbance modules it compiles in): a short probe
+    flight with every disturbance shape, compiled and in plain Python (over the compiled tick and RK4, which
+    check themselves), must agree bit for bit; if not, the kernel is compiled afresh. Once per process."""
+    if parallel in _verified:
         return
     kernel.warm_up()
     fast.verify()
-    for compiled in _KERNELS.values():
-        for attempt in range(2):
-            if _probe(compiled) == _probe(compiled.py_func):
-                break
-            if attempt == 0:
-                compiled.recompile()
-        else:
-            raise RuntimeError(f"gcs_scripts.campaign.batch: compiled {compiled.py_func.__name__} disagrees with "
-                               "its source")
-    _verified = True
+    compiled = _KERNELS[parallel]
+    for attempt in range(2):
+        if _probe(compiled) == _probe(compiled.py_func):
+            break
+        if attempt == 0:
+            compiled.recompile()
+    else:
+        raise RuntimeError(f"gcs_scripts.campaign.batch: compiled {compiled.py_func.__name__} disagrees with its "
+                           "source")
+    _verified.add(parallel)
 
 
 def _probe(fn: Any) -> list[Any]:
