@@ -70,7 +70,7 @@ def test_every_paper_case_with_both_controllers_equals_run_case_bit_for_bit() ->
 
 def test_changed_disturbances_rates_and_gains_equal_run_case_bit_for_bit() -> None:
     """Every disturbance shape (overlapping, several channels), a changed gust, a mass/inertia mismatch, other
-    loop rates and physics rate, other observer gains and its filtered-velocity output, in one batch."""
+    loop rates and physics rates, other observer gains and its filtered-velocity output, in one batch."""
     book = load_cases(overrides=EXTRA_CASES)
     runs = [
         BatchRun("all_shapes", "pd_eso"),
@@ -82,6 +82,10 @@ def test_changed_disturbances_rates_and_gains_equal_run_case_bit_for_bit() -> No
                                                                      "output": "filtered_velocity"},
                                                         "attitude": {"feedforward": True}}),
         BatchRun("z_gust", "pd_eso", sim_overrides=MISMATCH),
+        # loop periods that are no multiple of the physics step (ticks run late and re-align), an odd duration
+        BatchRun("all_shapes", "pd_eso", fc_overrides={"rates": {"position_hz": 125, "attitude_hz": 200,
+                                                                  "observer_hz": 400}},
+                 sim_overrides={"physics": {"rate_hz": 800}}, scenario_overrides={"duration_s": 1.2345}),
     ]
     for run, got in zip(runs, fly_batch(book, runs), strict=True):
         _assert_traces_equal(run_case(book, **asdict(run)), got, f"{run}")
