@@ -24,7 +24,6 @@ import statistics
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict
 
 import numpy as np
 
@@ -57,7 +56,7 @@ def make_runs(n: int, rng: np.random.Generator) -> list[BatchRun]:
 def per_flight(runs: list[BatchRun]) -> int:
     book = _book()
     for r in runs:
-        run_case(book, **asdict(r), record=False)
+        run_case(book, **r.kwargs(), record=False)
     return len(runs)
 
 

@@ -42,7 +42,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +70,7 @@ __all__ = ["BatchRun", "UnsupportedRunError", "final_states", "fly_batch", "supp
 
 @dataclass(frozen=True)
 class BatchRun:
-    """One flight: exactly the keyword arguments of one ``run_case`` call (``run_case(book, **asdict(run))``):
+    """One flight: exactly the keyword arguments of one ``run_case`` call (``run_case(book, **run.kwargs())``):
     the case ``name`` and ``controller`` of the book, the configuration files, the overrides laid over the
     controller's configuration, the plant's and the case's own fields, the run's seed (no model of the plant or
     controller draws random numbers yet; carried as ``run_case`` carries it) and the divergence limit."""
@@ -84,6 +84,11 @@ class BatchRun:
     scenario_overrides: Mapping[str, Any] | None = None
     seed: int | None = None
     divergence_m: float | None = None
+
+    def kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of the equivalent ``run_case(book, **run.kwargs())`` (shallow, unlike
+        ``dataclasses.asdict``: configuration objects stay objects)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 class UnsupportedRunError(ValueError):
@@ -508,7 +513,7 @@ Outcome = Trace | None | Exception
 
 def fly_batch(book: CaseBook, runs: Sequence[BatchRun], *, record: bool = True, parallel: bool = False,
               chunk: int = 64) -> list[Outcome]:
-    """Fly every run; per run what ``run_case(book, **asdict(run), record=record)`` returns (its ``Trace``, the
+    """Fly every run; per run what ``run_case(book, **run.kwargs(), record=record)`` returns (its ``Trace``, the
     state at every physics step bit for bit; ``None`` if not recording) or the exception it raises (a
     ``DivergedError`` when the run stops early; with the same text), in the order of ``runs``.
 
@@ -557,7 +562,7 @@ def _fly(book: CaseBook, runs: Sequence[BatchRun], *, record: bool, parallel: bo
 def _run_case(book: CaseBook, run: BatchRun, record: bool) -> Outcome:
     """The per-flight runner's answer, where the batch engine's divergence check could not decide exactly."""
     try:
-        return run_case(book, **asdict(run), record=record)
+        return run_case(book, **run.kwargs(), record=record)
     except Exception as exc:  # what run_case raises is this run's outcome, as its return value would be
         return exc
 

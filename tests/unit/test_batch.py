@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
-
 import numpy as np
 import pytest
 
@@ -58,7 +56,7 @@ def test_every_paper_case_with_both_controllers_equals_run_case_bit_for_bit() ->
     traces = fly_batch(book, runs)
     assert len(traces) == len(runs)
     for run, got in zip(runs, traces, strict=True):
-        ref = run_case(book, **asdict(run))
+        ref = run_case(book, **run.kwargs())
         label = f"{run.name}/{run.controller}/{run.sim_overrides}"
         _assert_traces_equal(ref, got, label)
         assert METRICS[run.name](got) == METRICS[run.name](ref), label
@@ -88,7 +86,7 @@ def test_changed_disturbances_rates_and_gains_equal_run_case_bit_for_bit() -> No
                  sim_overrides={"physics": {"rate_hz": 800}}, scenario_overrides={"duration_s": 1.2345}),
     ]
     for run, got in zip(runs, fly_batch(book, runs), strict=True):
-        _assert_traces_equal(run_case(book, **asdict(run)), got, f"{run}")
+        _assert_traces_equal(run_case(book, **run.kwargs()), got, f"{run}")
     assert fly_batch(book, runs[2:3])[0].state.shape == (5001, 12)  # 2.5 s at 2 kHz, plus the final sample
 
 
@@ -150,7 +148,7 @@ def test_scenario_overrides_and_divergence_stops_are_run_cases() -> None:
     diverged = 0
     for run, got in zip(runs, outcomes, strict=True):
         try:
-            ref = run_case(book, **asdict(run))
+            ref = run_case(book, **run.kwargs())
         except DivergedError as exc:
             assert isinstance(got, DivergedError), run
             assert str(got) == str(exc) and got.t_s == exc.t_s, run
@@ -170,7 +168,7 @@ def test_a_check_too_close_to_call_is_left_to_run_case() -> None:
     book = load_cases()
     run = BatchRun("helix", "pd", divergence_m=0.0)
     with pytest.raises(DivergedError) as ref:
-        run_case(book, **asdict(run))
+        run_case(book, **run.kwargs())
     (got,) = fly_batch(book, [run])
     assert isinstance(got, DivergedError) and str(got) == str(ref.value)
 
