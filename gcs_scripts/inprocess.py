@@ -6,6 +6,7 @@ the SITL stack is held against. Case time starts at release (t = 0).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -62,6 +63,8 @@ def run_case(
     case: Case = book.cases[name]
     if scenario_overrides:
         case = validate(_CASE, merge(_CASE.dump_python(case), scenario_overrides), source="scenario overrides")
+        if case.gains != book.cases[name].gains:  # the case's gain set is overridden too: the book must know it
+            book = dataclasses.replace(book, cases={**book.cases, name: case})
     overrides = book.controller_overrides(name, controller=controller)
     if fc_overrides:
         overrides = merge(overrides, fc_overrides)

@@ -39,6 +39,7 @@ Not supported (``UnsupportedRunError`` before anything flies, naming the run and
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -337,6 +338,8 @@ class _Prep:
                 got = self._case[key] = validate(_CASE, merge(_CASE.dump_python(case), dict(run.scenario_overrides)),
                                                  source="scenario overrides")
             case = got
+            if case.gains != book.cases[run.name].gains:  # as run_case: the overridden case's gain set
+                book = dataclasses.replace(book, cases={**book.cases, run.name: case})
         overrides = book.controller_overrides(run.name, controller=run.controller)
         if run.fc_overrides:
             overrides = merge(overrides, dict(run.fc_overrides))

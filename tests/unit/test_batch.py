@@ -143,6 +143,7 @@ def test_scenario_overrides_and_divergence_stops_are_run_cases() -> None:
         BatchRun("helix", "pd", divergence_m=0.3),  # the helix's first 0.15 s lag the reference by > 0.3 m
         BatchRun("helix", "pd_eso", divergence_m=0.05),
         BatchRun("step", "pd", divergence_m=0.5),  # starts 12.2 m off its goal: the limit counts from there
+        BatchRun("step", "pd_eso", scenario_overrides={"gains": "case_II", "duration_s": 3.0}),  # other gains
     ]
     outcomes = fly_batch(book, runs)
     diverged = 0
@@ -156,6 +157,8 @@ def test_scenario_overrides_and_divergence_stops_are_run_cases() -> None:
         else:
             _assert_traces_equal(ref, got, f"{run}")
     assert diverged == 2
+    assert not np.array_equal(outcomes[-1].state, fly_batch(book, [BatchRun("step", "pd_eso", scenario_overrides={
+        "duration_s": 3.0})])[0].state)  # the gain set was overridden, not only the case's label
     assert outcomes[0].state.shape == (4001, 12) and outcomes[0].state[0, 2] == 1.0
     again = fly_batch(book, runs[2:3], record=False)[0]
     assert isinstance(again, DivergedError) and str(again) == str(outcomes[2])
