@@ -1,7 +1,10 @@
-"""The in-process runner: the flight controller's cascade and the plant in one loop, no sockets.
+"""The in-process runner: the flight controller's cascade and the plant's world in one loop, no sockets.
 
-The same modules and the same scheduler the SITL processes run; the fast path for batch work and the reference
-the SITL stack is held against. Case time starts at release (t = 0).
+The same modules, the same scheduler and the same world pipeline (``simlink.world.pipeline.World``) the SITL
+processes run, exchanged at the lockstep rate: each exchange the cascade is given the world's measurement and
+its controls go back through ``World.exchange``, exactly as over the plant link (without the link's float32
+quantisation). The fast path for batch work and the reference the SITL stack is held against. Case time starts
+at release (t = 0).
 """
 
 from __future__ import annotations
@@ -21,8 +24,9 @@ from gcs_scripts.cases import Case, CaseBook
 from gcs_scripts.trace import Trace, lumped_disturbance
 from simlink.config import load_config as load_sim_config
 from simlink.disturbance import Disturbance
-from simlink.sim import Simulator
-from sitl_common.config import merge, validate
+from simlink.world.config import WorldConfig, load_world
+from simlink.world.pipeline import World
+from sitl_common.config import ConfigError, merge, validate
 
 DIVERGENCE_CHECK_US = 10_000
 _CASE = TypeAdapter(Case)
@@ -37,6 +41,23 @@ class DivergedError(RuntimeError):
         self.reason = reason
 
 
+def build_world(case: Case, *, sim_config: str | Path | None = None, world: WorldConfig | None = None,
+                sim_overrides: dict[str, Any] | None = None) -> World:
+    """The world of case ``case``: the plant of ``sim_config`` (and ``sim_overrides``) in ``world`` (default:
+    ideal), no ground."""
+    simc = load_sim_config(sim_config, overrides=sim_overrides)
+    if simc.physics.integrator != "rk4":
+        raise ConfigError(f"physics.integrator = {simc.physics.integrator!r}: the world pipeline integrates with rk4")
+    return World(
+        params=simc.vehicle,
+        world=world,
+        initial_state=case.initial_state,
+        disturbance=Disturbance(case.disturbance),
+        physics_hz=simc.physics.rate_hz,
+        exchange_hz=simc.link.exchange_hz,
+    )
+
+
 def run_case(
     book: CaseBook,
     name: str,
@@ -49,17 +70,17 @@ def run_case(
     scenario_overrides: dict[str, Any] | None = None,
     seed: int | None = None,
     divergence_m: float | None = None,
+    world: WorldConfig | str | None = None,
     record: bool = True,
 ) -> Trace | None:
-    """Fly case ``name`` with the named ``controller`` of the case book (``pd``, ``pd_eso``, ...) and return
-    its trace (``None`` if not recording).
+    """Fly case ``name`` with the named ``controller`` of the case book (``pd``, ``pd_eso``, ...) in ``world``
+    (a ``WorldConfig``, a world name or file; default ideal) and return its trace (``None`` if not recording).
 
     ``fc_overrides`` lays over the controller's configuration, ``sim_overrides`` over the plant's,
     ``scenario_overrides`` over the case's own fields (duration_s, initial_position_m, disturbance, ...).
-    ``seed`` seeds the run's stochastic models (the plant and controller of main have none yet: it is accepted
-    so a campaign's runs carry it). ``divergence_m``: stop early with ``DivergedError`` once the state is not finite
-    or the position is farther from the reference than this plus the distance at release (checked every
-    10 ms of case time)."""
+    ``seed`` is carried for a campaign's runs (the world's generators are seeded by ``world.seed``).
+    ``divergence_m``: stop early with ``DivergedError`` once the state is not finite or the position is farther
+    from the reference than this plus the distance at release (checked every 10 ms of case time)."""
     case: Case = book.cases[name]
     if scenario_overrides:
         case = validate(_CASE, merge(_CASE.dump_python(case), scenario_overrides), source="scenario overrides")
@@ -69,83 +90,92 @@ def run_case(
     if fc_overrides:
         overrides = merge(overrides, fc_overrides)
     fcc = load_fc_config(fc_config, overrides=overrides)
-    simc = load_sim_config(sim_config, overrides=sim_overrides)
-    sim = Simulator(
-        params=simc.vehicle,
-        initial_state=case.initial_state,
-        disturbance=Disturbance(case.disturbance),
-        physics_hz=simc.physics.rate_hz,
-        integrator=simc.physics.integrator,
-    )
+    wc = world if isinstance(world, WorldConfig) else load_world(world if world is not None else "ideal")
+    plant = build_world(case, sim_config=sim_config, world=wc, sim_overrides=sim_overrides)
     cascade = Cascade(fcc)
-    n_steps = round(case.duration_s * simc.physics.rate_hz)
-    states = np.empty((n_steps + 1, 12)) if record else None
+    n_exchanges = round(case.duration_s * 1e6 / plant.period_us)
+    n_rows = n_exchanges * plant.n_steps + 1
+    states = np.empty((n_rows, 12)) if record else None
+    env = np.empty((n_rows, 6)) if record else None
     ticks: list[tuple[Any, ...]] = []
-    fly(sim, cascade, case.trajectory, n_steps=n_steps, states=states, ticks=ticks if record else None,
-        divergence_m=divergence_m)
-    if states is None:
+    fly(plant, cascade, case.trajectory, n_exchanges=n_exchanges, states=states, env=env,
+        ticks=ticks if record else None, divergence_m=divergence_m)
+    if states is None or env is None:
         return None
-    return _to_trace(states, ticks, sim)
+    return _to_trace(states, env, ticks, plant)
 
 
 def fly(
-    sim: Simulator,
+    plant: World,
     cascade: Cascade,
     trajectory: Callable[[float], Setpoint],
     *,
-    n_steps: int,
+    n_exchanges: int,
     states: np.ndarray | None = None,
+    env: np.ndarray | None = None,
     ticks: list[tuple[Any, ...]] | None = None,
     divergence_m: float | None = None,
 ) -> None:
-    """Release the vehicle and run ``n_steps`` physics steps (plus the final sample) of the closed loop.
+    """Release the vehicle and run ``n_exchanges`` lockstep exchanges of the closed loop.
 
-    Between controller ticks the plant advances several steps in one call with the controls held. If given,
-    ``states`` (n_steps + 1, 12) receives the true state at every physics step and ``ticks`` one row per
-    controller tick: (t_us, u_clip, setpoint position, setpoint yaw, ESO states). ``divergence_m``: raise
-    ``DivergedError`` once (checked every ``DIVERGENCE_CHECK_US``) the state is not finite or the position is
-    farther from the setpoint than this plus its distance at release (a step case starts far from its goal).
-    """
-    sim.release()
-    step_us = sim.step_us
-    k = 0
+    If given, ``states`` (n_exchanges * n_steps + 1, 12) receives the true state at every physics step (the last
+    row the final state), ``env`` the injected disturbance there, and ``ticks`` one row per controller
+    tick: (t_us, u_clip, setpoint position, setpoint yaw, ESO states). ``divergence_m``: raise
+    ``DivergedError`` once (checked at the first tick of every ``DIVERGENCE_CHECK_US``) the true state is not
+    finite or the position is farther from the setpoint than this plus its distance at release (a step case
+    starts far from its goal)."""
+    n = plant.n_steps
+    update = cascade.update
+    exchange = plant.exchange
+    t_us = 0
     check_us = 0 if divergence_m is not None else None
     start_error_m = None
-    while k <= n_steps:
-        t_us = sim.t_us
-        sp = trajectory(t_us * 1e-6)
-        if check_us is not None and t_us >= check_us:
-            check_us = t_us + DIVERGENCE_CHECK_US
-            state = sim.state
-            if not math.isfinite(math.fsum(state)):
-                raise DivergedError(t_us * 1e-6, "state not finite")
-            error = math.dist(state[0:3], sp.pos)
-            if start_error_m is None:
-                start_error_m = error
-            if error > divergence_m + start_error_m:
-                raise DivergedError(t_us * 1e-6, f"position {error:.3g} m off the reference (limit "
-                                    f"{divergence_m:g} m + {start_error_m:.3g} m at release)")
-        controls = cascade.update(t_us, Measurement.from_state(sim.state), sp)
-        if ticks is not None:
-            z = cascade.observer_states
-            ticks.append((t_us, cascade.u_clip, sp.pos, sp.yaw_rad, tuple(z[i::6] for i in range(6))))
-        n = max(1, min(n_steps + 1 - k, -(-(cascade.next_tick_us() - t_us) // step_us)))
-        sim.advance(controls, n, None if states is None else states[k : k + n])
-        k += n
+    for k in range(n_exchanges + 1):
+        meas = plant.measurement
+        m = Measurement((meas[0], meas[1], meas[2]), (meas[6], meas[7], meas[8]), (meas[3], meas[4], meas[5]),
+                        (meas[9], meas[10], meas[11]))
+        ticked = t_us >= cascade.next_tick_us()
+        if ticked:
+            sp = trajectory(t_us * 1e-6)
+            if check_us is not None and t_us >= check_us:
+                check_us = t_us + DIVERGENCE_CHECK_US
+                state = plant.state
+                if not math.isfinite(math.fsum(state)):
+                    raise DivergedError(t_us * 1e-6, "state not finite")
+                error = math.dist(state[0:3], sp.pos)
+                if start_error_m is None:
+                    start_error_m = error
+                if error > divergence_m + start_error_m:
+                    raise DivergedError(t_us * 1e-6, f"position {error:.3g} m off the reference (limit "
+                                        f"{divergence_m:g} m + {start_error_m:.3g} m at release)")
+            controls = update(t_us, m, sp)
+            if ticks is not None:
+                z = cascade.observer_states
+                ticks.append((t_us, cascade.u_clip, sp.pos, sp.yaw_rad, tuple(z[i::6] for i in range(6))))
+        else:
+            controls = cascade.controls
+        if k == n_exchanges:
+            break
+        rows = slice(k * n, (k + 1) * n)
+        exchange(controls, True, out=None if states is None else states[rows], env=None if env is None else env[rows])
+        t_us += plant.period_us
+    if states is not None:
+        states[-1] = plant.state
+    if env is not None:
+        env[-1] = plant.injected()
 
 
-def _to_trace(states: np.ndarray, ticks: list[tuple[Any, ...]], sim: Simulator) -> Trace:
-    t_s = np.arange(states.shape[0]) * (sim.step_us * 1e-6)
+def _to_trace(states: np.ndarray, env: np.ndarray, ticks: list[tuple[Any, ...]], plant: World) -> Trace:
     return trace_from_ticks(
         states,
-        t_s=t_s,
+        t_s=np.arange(states.shape[0]) * (plant.step_us * 1e-6),
         tick_us=np.array([r[0] for r in ticks], dtype=float),
         u_clip=np.array([r[1] for r in ticks], dtype=float),
         ref_pos=np.array([r[2] for r in ticks], dtype=float),
         ref_yaw=np.array([r[3] for r in ticks], dtype=float),
         eso=np.array([r[4] for r in ticks], dtype=float),
-        d_inj=np.array([sim.disturbance(t) for t in t_s], dtype=float),
-        bounds=sim.params.input_bounds,
+        d_inj=env,
+        bounds=plant.params.input_bounds,
     )
 
 

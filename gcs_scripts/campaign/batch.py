@@ -64,6 +64,10 @@ from simlink import disturbance as dist
 from simlink import fast
 from simlink.config import SimConfig
 from simlink.config import load_config as load_sim_config
+from simlink.world import kernel as wk
+from simlink.world.config import WorldConfig, load_world
+from simlink.world.pipeline import World
+from simlink.world.sensors import ROW as NOISE_ROW
 from sitl_common.config import merge, validate
 
 __all__ = ["BatchRun", "UnsupportedRunError", "final_states", "fly_batch", "supported"]
@@ -85,6 +89,7 @@ class BatchRun:
     scenario_overrides: Mapping[str, Any] | None = None
     seed: int | None = None
     divergence_m: float | None = None
+    world: WorldConfig | str | None = None
 
     def kwargs(self) -> dict[str, Any]:
         """The keyword arguments of the equivalent ``run_case(book, **run.kwargs())`` (shallow, unlike
@@ -102,18 +107,20 @@ for _fn in (dist.pulse_value, dist.half_sine_value, dist.one_minus_cosine_value,
 
 # comps rows: shape index (dist.SHAPES), channel index, start_s, end_s, amplitude, frequency_hz, phase_rad
 _C_SHAPE, _C_CHANNEL, _C_START, _C_END, _C_AMP, _C_FREQ, _C_PHASE = range(7)
-# plant rows: u_M (4), damping (6), gravity, step h_s, the end of the last disturbance window (-inf if none),
-# the divergence threshold (limit + distance at release; NaN: no check)
-_PL_BOUNDS, _PL_DAMPING, _PL_GRAVITY, _PL_H, _PL_UNTIL, _PL_THRESHOLD = 0, 4, 10, 11, 12, 13
-_PL_SIZE = 14
+# plant rows: step h_s, the end of the last disturbance window (-inf if none), the divergence threshold (limit +
+# distance at release; NaN: no check)
+_PL_H, _PL_UNTIL, _PL_THRESHOLD = 0, 1, 2
+_PL_SIZE = 3
 # status rows: outcome, case time (us) and tick of the stop
 OK, NOT_FINITE, TOO_FAR, UNDECIDED = 0, 1, 2, 3  # UNDECIDED: too close to call here; run_case decides
 _CHECK_US = DIVERGENCE_CHECK_US
 _CLOSE = 1e-12  # relative: math.dist and a sqrt of squares agree far closer than this
-# ivec rows: schedule offset, length, setpoint-table offset, components offset, count, state-record offset,
-# tick-record offset, physics step (us)
-_IV_SCHED, _IV_NTICK, _IV_SP, _IV_COMP, _IV_NCOMP, _IV_STATE, _IV_TICK, _IV_STEP_US = range(8)
-_IV_SIZE = 8
+# ivec rows: schedule offset and rows (one per exchange), setpoint-table offset, components offset and count,
+# state-record offset, tick-record offset, physics steps per exchange, delay-line offset and rows, noise-block
+# offset and rows, wind-block offset and rows, compute delay (exchanges)
+(_IV_SCHED, _IV_NX, _IV_SP, _IV_COMP, _IV_NCOMP, _IV_STATE, _IV_TICK, _IV_N, _IV_HIST, _IV_NHIST, _IV_NOISE,
+ _IV_NNOISE, _IV_WIND, _IV_NWIND, _IV_DELAY) = range(15)
+_IV_SIZE = 15
 
 
 @register_jitable
@@ -174,21 +181,22 @@ def _diverged(x, sp, threshold):
 
 
 @register_jitable
-def _fly_vehicle(v, x0, s_all, par, plant, ivec, sched, sptab, comps, states_out, dinj_out, ticks_u, ticks_z,
-                 xf, status, record):
-    """Vehicle ``v``'s whole flight: ``inprocess.fly`` with ``Cascade.update`` and ``Simulator.advance``."""
+def _fly_vehicle(v, ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, plant, ivec, sched, sptab, comps,
+                 states_out, dinj_out, ticks_u, ticks_z, tick_rows, status, record):
+    """Vehicle ``v``'s whole flight: ``inprocess.fly`` with ``Cascade.update`` and ``World.exchange``."""
     so = ivec[v, _IV_SCHED]
-    nt = ivec[v, _IV_NTICK]
+    nx = ivec[v, _IV_NX] - 1
     spo = ivec[v, _IV_SP]
     c0 = ivec[v, _IV_COMP]
     nc = ivec[v, _IV_NCOMP]
     sto = ivec[v, _IV_STATE]
     to = ivec[v, _IV_TICK]
-    step_s = ivec[v, _IV_STEP_US] * 1e-6
+    n = ivec[v, _IV_N]
+    hist = hist_all[ivec[v, _IV_HIST]: ivec[v, _IV_HIST] + ivec[v, _IV_NHIST]]
+    noise = noise_all[ivec[v, _IV_NOISE]: ivec[v, _IV_NOISE] + ivec[v, _IV_NNOISE]]
+    wind = wind_all[ivec[v, _IV_WIND]: ivec[v, _IV_WIND] + ivec[v, _IV_NWIND]]
+    delay = ivec[v, _IV_DELAY]
     pl = plant[v]
-    b1, b2, b3, b4 = pl[0], pl[1], pl[2], pl[3]
-    damping = (pl[4], pl[5], pl[6], pl[7], pl[8], pl[9])
-    gravity = pl[_PL_GRAVITY]
     h = pl[_PL_H]
     until_s = pl[_PL_UNTIL]
     threshold = pl[_PL_THRESHOLD]
@@ -198,89 +206,112 @@ def _fly_vehicle(v, x0, s_all, par, plant, ivec, sched, sptab, comps, states_out
     half = 0.5 * h
     s = s_all[v]
     p = par[v]
-    nmax = 1
-    for i in range(nt):
-        nmax = max(nmax, sched[so + i, 2])
-    dbuf = np.zeros((2 * nmax + 1, 6))
-    scratch = np.empty((nmax, 12))
+    w = ws[v]
+    d = np.zeros((2 * n + 1, 6))
+    scratch = np.empty((n, 12))
+    no_env = np.zeros((0, 6))
+    fifo = np.empty((max(delay, 1), 4))
+    head = 0
     meas = np.empty(12)
-    x = (x0[v, 0], x0[v, 1], x0[v, 2], x0[v, 3], x0[v, 4], x0[v, 5], x0[v, 6], x0[v, 7], x0[v, 8], x0[v, 9],
-         x0[v, 10], x0[v, 11])
     c1 = c2 = c3 = c4 = 0.0
     dirty = False
-    k = 0
-    for i in range(nt):
-        t_us = sched[so + i, 0]
-        flags = sched[so + i, 1]
-        n = sched[so + i, 2]
-        if check and t_us >= check_us:
-            check_us = t_us + _CHECK_US
-            outcome = _diverged(x, sptab[spo + i], threshold)
-            if outcome == UNDECIDED:
-                status[v, 0] = UNDECIDED  # flies on: run_case flies this run again and decides
-                check = False
-            elif outcome != OK:
-                status[v, 0] = outcome
-                status[v, 1] = t_us
-                status[v, 2] = i
-                break
-        # Measurement.from_state: pos, vel, att, rates
-        meas[0] = x[0]
-        meas[1] = x[1]
-        meas[2] = x[2]
-        meas[3] = x[6]
-        meas[4] = x[7]
-        meas[5] = x[8]
-        meas[6] = x[3]
-        meas[7] = x[4]
-        meas[8] = x[5]
-        meas[9] = x[9]
-        meas[10] = x[10]
-        meas[11] = x[11]
-        if flags != 0:
-            c1, c2, c3, c4 = kernel.tick(s, p, flags, 0.0, 0.0, 0.0, meas, sptab[spo + i])
-        if record:
-            for j in range(4):
-                ticks_u[to + i, j] = s[kernel.S_U_CLIP + j]
-            for j in range(18):
-                ticks_z[to + i, j] = s[kernel.S_Z1 + j]
-        u = (b1 * math.tanh(c1), b2 * math.tanh(c2), b3 * math.tanh(c3), b4 * math.tanh(c4))
+    ti = 0
+    for e in range(nx + 1):
+        t_us = sched[so + e, 0]
+        flags = sched[so + e, 1]
+        if flags != 0:  # the runner ticks the cascade (t_us >= its next tick)
+            if check and t_us >= check_us:
+                check_us = t_us + _CHECK_US
+                outcome = _diverged(w[wk.S_X: wk.S_X + 12], sptab[spo + e], threshold)
+                if outcome == UNDECIDED:
+                    status[v, 0] = UNDECIDED  # flies on: run_case flies this run again and decides
+                    check = False
+                elif outcome != OK:
+                    status[v, 0] = outcome
+                    status[v, 1] = t_us
+                    status[v, 2] = e
+                    return
+            # Measurement from the world's measurement (plant layout): pos, vel, att, rates
+            m0 = wk.S_MEAS
+            meas[0] = w[m0]
+            meas[1] = w[m0 + 1]
+            meas[2] = w[m0 + 2]
+            meas[3] = w[m0 + 6]
+            meas[4] = w[m0 + 7]
+            meas[5] = w[m0 + 8]
+            meas[6] = w[m0 + 3]
+            meas[7] = w[m0 + 4]
+            meas[8] = w[m0 + 5]
+            meas[9] = w[m0 + 9]
+            meas[10] = w[m0 + 10]
+            meas[11] = w[m0 + 11]
+            c1, c2, c3, c4 = kernel.tick(s, p, flags, 0.0, 0.0, 0.0, meas, sptab[spo + e])
+            if record:
+                for j in range(4):
+                    ticks_u[to + ti, j] = s[kernel.S_U_CLIP + j]
+                for j in range(18):
+                    ticks_z[to + ti, j] = s[kernel.S_Z1 + j]
+                tick_rows[to + ti] = e
+            ti += 1
+        if e == nx:
+            break
+        if e == 0:  # World.release: the motors deliver the first command, which fills the compute-delay queue
+            w[wk.S_ACT] = c1
+            w[wk.S_ACT + 1] = c2
+            w[wk.S_ACT + 2] = c3
+            w[wk.S_ACT + 3] = c4
+            for j in range(delay):
+                fifo[j, 0] = c1
+                fifo[j, 1] = c2
+                fifo[j, 2] = c3
+                fifo[j, 3] = c4
+        ctrl = (c1, c2, c3, c4)
+        if delay > 0:
+            ctrl = (fifo[head, 0], fifo[head, 1], fifo[head, 2], fifo[head, 3])
+            fifo[head, 0] = c1
+            fifo[head, 1] = c2
+            fifo[head, 2] = c3
+            fifo[head, 3] = c4
+            head = head + 1 if head + 1 < delay else 0
         t0_s = t_us * 1e-6
         t1_s = t0_s + n * h
         active = False
         for c in range(c0, c0 + nc):
             if comps[c, _C_START] <= t1_s and t0_s < comps[c, _C_END]:
                 active = True
-        d = dbuf[: 2 * n + 1]
         if active:
             for j in range(2 * n + 1):
                 _disturbance_at(t0_s + j * half, comps, c0, nc, until_s, d[j])
             dirty = True
         elif dirty:
-            dbuf[:] = 0.0
+            d[:] = 0.0
             dirty = False
-        out = states_out[sto + k: sto + k + n] if record else scratch[:n]
-        x = fast._rk4_steps(x, u, damping, gravity, h, d, out)
-        k += n
-    for j in range(12):
-        xf[v, j] = x[j]
-    if record and nc > 0 and status[v, 0] == OK:
-        for kk in range(k):
-            _disturbance_at(kk * step_s, comps, c0, nc, until_s, dinj_out[sto + kk])
+        rows = sto + e * n
+        if record:
+            wk.exchange(w, ctrl, wp[v], d, wind, hist, wiv[v], noise, dinj_out[rows: rows + n],
+                        states_out[rows: rows + n])
+        else:
+            wk.exchange(w, ctrl, wp[v], d, wind, hist, wiv[v], noise, no_env, scratch)
+    if record:
+        rows = sto + nx * n
+        for j in range(12):
+            states_out[rows, j] = w[wk.S_X + j]
+        for j in range(6):
+            dinj_out[rows, j] = d[2 * n, j]  # World.injected(): the last exchange's end (zero if it was quiet)
 
 
-def _fly_all(x0, s_all, par, plant, ivec, sched, sptab, comps, states_out, dinj_out, ticks_u, ticks_z, xf, status,
-             record):
-    for v in range(x0.shape[0]):
-        _fly_vehicle(v, x0, s_all, par, plant, ivec, sched, sptab, comps, states_out, dinj_out, ticks_u, ticks_z,
-                     xf, status, record)
+def _fly_all(ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, plant, ivec, sched, sptab, comps, states_out,
+             dinj_out, ticks_u, ticks_z, tick_rows, status, record):
+    for v in range(s_all.shape[0]):
+        _fly_vehicle(v, ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, plant, ivec, sched, sptab, comps,
+                     states_out, dinj_out, ticks_u, ticks_z, tick_rows, status, record)
 
 
-def _fly_all_prange(a_x0, a_s, a_par, a_plant, a_ivec, a_sched, a_sptab, a_comps, a_states, a_dinj, a_ticks_u,
-                    a_ticks_z, a_xf, a_status, a_record):
-    for v in numba.prange(a_x0.shape[0]):
-        _fly_vehicle(v, a_x0, a_s, a_par, a_plant, a_ivec, a_sched, a_sptab, a_comps, a_states, a_dinj, a_ticks_u,
-                     a_ticks_z, a_xf, a_status, a_record)
+def _fly_all_prange(a_ws, a_wp, a_wiv, a_hist, a_noise, a_wind, a_s, a_par, a_plant, a_ivec, a_sched, a_sptab,
+                    a_comps, a_states, a_dinj, a_ticks_u, a_ticks_z, a_tick_rows, a_status, a_record):
+    for v in numba.prange(a_s.shape[0]):
+        _fly_vehicle(v, a_ws, a_wp, a_wiv, a_hist, a_noise, a_wind, a_s, a_par, a_plant, a_ivec, a_sched, a_sptab,
+                     a_comps, a_states, a_dinj, a_ticks_u, a_ticks_z, a_tick_rows, a_status, a_record)
 
 
 _KERNELS = {
@@ -323,8 +354,19 @@ class _Prep:
         self._fc: dict[str, FcConfig] = {}
         self._sim: dict[str, SimConfig] = {}
         self._case: dict[str, Case] = {}
+        self._world: dict[str, WorldConfig] = {}
         self._sched = _SCHEDULES
         self._sp = _SETPOINTS
+
+    def world(self, run: BatchRun) -> WorldConfig:
+        w = run.world
+        if isinstance(w, WorldConfig):
+            return w
+        key = str(w)
+        got = self._world.get(key)
+        if got is None:
+            got = self._world[key] = load_world(w if w is not None else "ideal")
+        return got
 
     def configs(self, run: BatchRun) -> tuple[Case, FcConfig, SimConfig]:
         """What ``run_case`` builds from the same arguments: the case (with the scenario overrides) and the two
@@ -360,33 +402,35 @@ class _Prep:
             return f"sim.physics.integrator = {simc.physics.integrator!r}: the batch engine integrates with rk4 only"
         return None
 
-    def schedule(self, step_us: int, rates: tuple[int, int, int], n_steps: int) -> np.ndarray:
-        """Rows (t_us, flags, physics steps until the next row) of ``inprocess.fly``'s loop: the dividers of
-        ``Cascade.update`` and the runner's skip to ``Cascade.next_tick_us``. State never enters it."""
-        key = (step_us, *rates, n_steps)
+    def schedule(self, period_us: int, rates: tuple[int, int, int], n_exchanges: int) -> np.ndarray:
+        """Rows (t_us, flags) of ``inprocess.fly``'s loop, one per exchange: the cascade ticks where ``t_us`` has
+        reached ``Cascade.next_tick_us()`` and runs the loops its dividers say are due (flags 0: no tick). State
+        never enters it."""
+        key = (period_us, *rates, n_exchanges)
         rows = self._sched.get(key)
         if rows is not None:
             return rows
         pos, att, obs = (Divider(r) for r in rates)
         out = []
-        k = 0
-        t_us = 0
-        while k <= n_steps:
-            flags = ((kernel.POS_DUE if pos.due(t_us) else 0) | (kernel.ATT_DUE if att.due(t_us) else 0)
-                     | (kernel.OBS_DUE if obs.due(t_us) else 0))
-            nxt = min(pos.next_us, att.next_us, obs.next_us)  # type: ignore[type-var]
-            n = max(1, min(n_steps + 1 - k, -(-(nxt - t_us) // step_us)))
-            out.append((t_us, flags, n))
-            k += n
-            t_us += n * step_us
+        nxt = 0
+        for k in range(n_exchanges + 1):
+            t_us = k * period_us
+            flags = 0
+            if t_us >= nxt:
+                flags = ((kernel.POS_DUE if pos.due(t_us) else 0) | (kernel.ATT_DUE if att.due(t_us) else 0)
+                         | (kernel.OBS_DUE if obs.due(t_us) else 0))
+                nxt = min(pos.next_us, att.next_us, obs.next_us)  # type: ignore[type-var]
+            out.append((t_us, flags))
         return _remember(self._sched, key, np.array(out, dtype=np.int64))
 
     def setpoints(self, sched_key: tuple[int, ...], sched: np.ndarray, trajectory: Any) -> np.ndarray:
         key = (sched_key, trajectory)
         table = self._sp.get(key)
         if table is None:
-            table = np.empty((sched.shape[0], 11))
-            for i, t_us in enumerate(sched[:, 0].tolist()):
+            table = np.full((sched.shape[0], 11), np.nan)  # rows without a tick stay NaN (never read)
+            for i, (t_us, flags) in enumerate(sched.tolist()):
+                if not flags:
+                    continue
                 sp = trajectory(t_us * 1e-6)
                 table[i] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
             table = _remember(self._sp, key, table)
@@ -407,28 +451,34 @@ class _Batch:
     def __init__(self, prep: _Prep, runs: Sequence[BatchRun], record: bool) -> None:
         n = len(runs)
         self.runs = runs
-        self.x0 = np.zeros((n, 12))
         self.s = np.zeros((n, kernel.S_SIZE))
         self.par = np.zeros((n, kernel.P_SIZE))
+        self.ws = np.zeros((n, wk.S_SIZE))
+        self.wp = np.zeros((n, wk.P_SIZE))
+        self.wiv = np.zeros((n, wk.I_SIZE), dtype=np.int64)
         self.plant = np.zeros((n, _PL_SIZE))
         self.ivec = np.zeros((n, _IV_SIZE), dtype=np.int64)
         self.bounds: list[tuple[float, ...]] = []
         self.start_error: list[float] = []
-        self.n_rows: list[int] = []
+        self.step_us: list[int] = []
         scheds: list[np.ndarray] = []
         sched_at: dict[int, int] = {}
         tables: list[np.ndarray] = []
         table_at: dict[int, int] = {}
         comps: list[tuple[float, ...]] = []
-        n_sched = n_sp = n_states = n_ticks = 0
+        hists: list[np.ndarray] = []
+        noises: list[np.ndarray] = []
+        winds: list[np.ndarray] = []
+        n_sched = n_sp = n_states = n_ticks = n_hist = n_noise = n_wind = quiet_rows = 0
         for v, run in enumerate(runs):
             case, fcc, simc = prep.configs(run)
-            physics_hz = simc.physics.rate_hz
-            step_us = 1_000_000 // physics_hz
-            n_steps = round(case.duration_s * physics_hz)
+            world = World(params=simc.vehicle, world=prep.world(run), initial_state=case.initial_state,
+                          disturbance=dist.Disturbance(case.disturbance), physics_hz=simc.physics.rate_hz,
+                          exchange_hz=simc.link.exchange_hz)
+            n_exchanges = round(case.duration_s * 1e6 / world.period_us)
             rates = (fcc.rates.position_hz, fcc.rates.attitude_hz, fcc.rates.observer_hz)
-            key = (step_us, *rates, n_steps)
-            sched = prep.schedule(step_us, rates, n_steps)
+            key = (world.period_us, *rates, n_exchanges)
+            sched = prep.schedule(world.period_us, rates, n_exchanges)
             if id(sched) not in sched_at:
                 sched_at[id(sched)] = n_sched
                 scheds.append(sched)
@@ -439,44 +489,68 @@ class _Batch:
                 tables.append(table)
                 n_sp += table.shape[0]
             cascade = Cascade(fcc)
-            cascade.reset(Measurement.from_state(case.initial_state))
+            cascade.reset(Measurement.from_state(world.measurement))  # what update() does at the first tick
             self.s[v] = cascade._s
             self.par[v] = cascade._p
-            self.x0[v] = case.initial_state
-            vehicle = simc.vehicle
+            self.ws[v] = world._s
+            self.wp[v] = world._p
+            self.wiv[v] = world._iv
+            hist = world._hist.copy()
+            noise = _noise_rows(world, n_exchanges + 2)  # None: no randomness, the shared quiet rows below
+            wind = _wind_rows(world, n_exchanges * world.n_steps + 1)
             components = _components(case)
-            self.plant[v, _PL_BOUNDS:_PL_BOUNDS + 4] = vehicle.input_bounds
-            self.plant[v, _PL_DAMPING:_PL_DAMPING + 6] = vehicle.damping()
-            self.plant[v, _PL_GRAVITY] = vehicle.gravity_mps2
-            self.plant[v, _PL_H] = 1.0 / physics_hz
+            self.plant[v, _PL_H] = world.h_s
             self.plant[v, _PL_UNTIL] = max((c[_C_END] for c in components), default=-math.inf)
             # run_case's distance at release: the first check is at t = 0, on the initial state
             start_error = math.dist(case.initial_state[0:3], table[0, 0:3].tolist())
             self.start_error.append(start_error)
             self.plant[v, _PL_THRESHOLD] = math.nan if run.divergence_m is None else run.divergence_m + start_error
+            n_rows = n_exchanges * world.n_steps + 1
             self.ivec[v] = (sched_at[id(sched)], sched.shape[0], table_at[id(table)], len(comps), len(components),
-                            n_states, n_ticks, step_us)
-            self.bounds.append(vehicle.input_bounds)
-            self.n_rows.append(n_steps + 1)
+                            n_states, n_ticks, world.n_steps, n_hist, hist.shape[0], -1 if noise is None else n_noise,
+                            n_exchanges + 2 if noise is None else noise.shape[0], n_wind, wind.shape[0],
+                            world.world.compute_delay_exchanges)
+            self.bounds.append(simc.vehicle.input_bounds)
+            self.step_us.append(world.step_us)
             comps.extend(components)
-            n_states += n_steps + 1
-            n_ticks += sched.shape[0]
-        self.sched = np.concatenate(scheds) if scheds else np.zeros((0, 3), dtype=np.int64)
+            hists.append(hist)
+            if noise is None:
+                quiet_rows = max(quiet_rows, n_exchanges + 2)
+            else:
+                noises.append(noise)
+                n_noise += noise.shape[0]
+            winds.append(wind)
+            n_states += n_rows
+            n_ticks += int(np.count_nonzero(sched[:, 1]))
+            n_hist += hist.shape[0]
+            n_wind += wind.shape[0]
+        self.sched = np.concatenate(scheds) if scheds else np.zeros((0, 2), dtype=np.int64)
         self.sptab = np.concatenate(tables) if tables else np.zeros((0, 11))
         self.comps = np.array(comps, dtype=float).reshape(-1, 7)
+        self.hist = np.concatenate(hists) if hists else np.zeros((0, 12))
+        quiet = np.zeros((quiet_rows, NOISE_ROW))
+        quiet[:, NOISE_ROW - 1] = 1.0  # as Noise without randomness: never below a dropout probability
+        self.ivec[self.ivec[:, _IV_NOISE] < 0, _IV_NOISE] = n_noise
+        self.noise = np.concatenate([*noises, quiet])
+        self.wind = np.concatenate(winds) if winds else np.zeros((0, 3))
         rows = n_states if record else 0
         ticks = n_ticks if record else 0
         self.states = np.empty((rows, 12))
-        self.dinj = np.zeros((rows, 6))
+        self.dinj = np.empty((rows, 6))
         self.ticks_u = np.empty((ticks, 4))
         self.ticks_z = np.empty((ticks, 18))
-        self.xf = np.empty((n, 12))
+        self.tick_rows = np.empty(ticks, dtype=np.int64)
         self.status = np.zeros((n, 3), dtype=np.int64)
         self.record = record
 
     def run(self, parallel: bool) -> None:
-        _KERNELS[parallel](self.x0, self.s, self.par, self.plant, self.ivec, self.sched, self.sptab, self.comps,
-                           self.states, self.dinj, self.ticks_u, self.ticks_z, self.xf, self.status, self.record)
+        _KERNELS[parallel](self.ws, self.wp, self.wiv, self.hist, self.noise, self.wind, self.s, self.par,
+                           self.plant, self.ivec, self.sched, self.sptab, self.comps, self.states, self.dinj,
+                           self.ticks_u, self.ticks_z, self.tick_rows, self.status, self.record)
+
+    @property
+    def xf(self) -> np.ndarray:
+        return self.ws[:, wk.S_X:wk.S_X + 12].copy()
 
     def outcome(self, v: int) -> Trace | DivergedError | None:
         """What ``run_case`` returns for run ``v`` (or the DivergedError it raises); UNDECIDED is the caller's."""
@@ -486,28 +560,55 @@ class _Batch:
         if status == TOO_FAR:
             divergence_m = self.runs[v].divergence_m
             sp = self.sptab[self.ivec[v, _IV_SP] + tick]
-            error = math.dist(tuple(self.xf[v, 0:3].tolist()), tuple(sp[0:3].tolist()))
+            error = math.dist(tuple(self.ws[v, wk.S_X:wk.S_X + 3].tolist()), tuple(sp[0:3].tolist()))
             start = self.start_error[v]
             return DivergedError(t_us * 1e-6, f"position {error:.3g} m off the reference (limit "
                                  f"{divergence_m:g} m + {start:.3g} m at release)")
         return self.trace(v) if self.record else None
 
     def trace(self, v: int) -> Trace:
-        so, nt, spo, _, _, sto, to, step_us = self.ivec[v].tolist()
-        run_states = self.n_rows[v]
-        states = self.states[sto:sto + run_states]
-        sp = self.sptab[spo:spo + nt]
+        iv = self.ivec[v]
+        so, nx1, spo, sto, to = (int(iv[i]) for i in (_IV_SCHED, _IV_NX, _IV_SP, _IV_STATE, _IV_TICK))
+        n_rows = (nx1 - 1) * int(iv[_IV_N]) + 1
+        nt = int(np.count_nonzero(self.sched[so:so + nx1, 1]))
+        rows = self.tick_rows[to:to + nt]
+        sp = self.sptab[spo + rows]
         return trace_from_ticks(
-            states,
-            t_s=np.arange(run_states) * (step_us * 1e-6),
-            tick_us=self.sched[so:so + nt, 0].astype(float),
+            self.states[sto:sto + n_rows],
+            t_s=np.arange(n_rows) * (self.step_us[v] * 1e-6),
+            tick_us=self.sched[so + rows, 0].astype(float),
             u_clip=self.ticks_u[to:to + nt],
             ref_pos=sp[:, 0:3],
             ref_yaw=sp[:, 9],
             eso=np.ascontiguousarray(self.ticks_z[to:to + nt].reshape(nt, 3, 6).transpose(0, 2, 1)),
-            d_inj=self.dinj[sto:sto + run_states],
+            d_inj=self.dinj[sto:sto + n_rows],
             bounds=self.bounds[v],
         )
+
+
+def _noise_rows(world: World, rows: int) -> np.ndarray | None:
+    """The sensor noise rows the world would take (block after block from its generator), at least ``rows``;
+    ``None`` if its sensors draw nothing."""
+    noise = world.noise
+    if not noise.random:
+        return None
+    blocks = [noise.block.copy()]
+    while sum(b.shape[0] for b in blocks) < rows:
+        noise.refill()
+        blocks.append(noise.block.copy())
+    return np.concatenate(blocks)
+
+
+def _wind_rows(world: World, rows: int) -> np.ndarray:
+    """The wind at every step instant the world would see (its blocks, in order), at least ``rows`` (+ one
+    exchange); still air or a steady wind: the world's one short block, which the kernel holds in place."""
+    block = world._wind_block
+    if not world.wind.turbulent:
+        return block.copy()
+    blocks = [block.copy()]
+    while sum(b.shape[0] for b in blocks) < rows + world.n_steps + 1:
+        blocks.append(world.wind.samples(4096))
+    return np.concatenate(blocks)
 
 
 # ---- the interface ---------------------------------------------------------------------------------------
@@ -594,21 +695,29 @@ def verify(parallel: bool = False) -> None:
     _verified.add(parallel)
 
 
+_PROBE_CASE = {
+    "duration_s": 0.024, "gains": "case_II", "initial_position_m": [0.0, 1.0, 0.5],
+    "trajectory": {"kind": "helix", "radius_m": 1.0, "omega_radps": 3.0, "climb_mps": 1.0},
+    "disturbance": [
+        {"kind": "pulse", "channel": "z", "start_s": 0.0, "end_s": 0.005, "amplitude": 1.5},
+        {"kind": "half_sine", "channel": "yaw", "start_s": 0.001, "end_s": 0.009, "amplitude": 2.0},
+        {"kind": "one_minus_cosine", "channel": "x", "start_s": 0.0021, "end_s": 0.011, "amplitude": -1.0},
+        {"kind": "sinusoid", "channel": "roll", "start_s": 0.0, "end_s": 0.02, "amplitude": 0.7,
+         "frequency_hz": 40.0, "phase_rad": 0.3},
+    ],
+}
+
+
 def _probe(fn: Any) -> list[Any]:
-    n_steps = 12
-    cascade = Cascade(load_fc_config(None, overrides={"rates": {"position_hz": 250}}))
-    x0 = np.linspace(0.1, -0.2, 12)[None, :]
-    cascade.reset(Measurement.from_state(tuple(x0[0])))
-    s = cascade._s.copy()[None, :]
-    par = cascade._p.copy()[None, :]
-    plant = np.array([[39.2, 1000.0, 1000.0, 1000.0, 0.01, 0.01, 0.01, 0.15, 0.15, 0.06, 9.8, 1e-3, 0.011, 100.0]])
-    sched = np.array([[0, 7, 2], [2000, 6, 2], [4000, 7, 2], [6000, 6, 2], [8000, 7, 2], [10000, 6, 2],
-                      [12000, 7, 1]], dtype=np.int64)
-    ivec = np.array([[0, sched.shape[0], 0, 0, 4, 0, 0, 1000]], dtype=np.int64)
-    sptab = np.linspace(-1.0, 2.0, sched.shape[0] * 11).reshape(-1, 11)
-    comps = np.array([[0, 2, 0.0, 0.005, 1.5, 0, 0], [1, 5, 0.001, 0.009, 2.0, 0, 0],
-                      [2, 0, 0.0021, 0.011, -1.0, 0, 0], [3, 3, 0.0, 0.01, 0.7, 40.0, 0.3]])
-    out = [np.empty((n_steps + 1, 12)), np.zeros((n_steps + 1, 6)), np.empty((sched.shape[0], 4)),
-           np.empty((sched.shape[0], 18)), np.empty((1, 12)), np.zeros((1, 3), dtype=np.int64)]
-    fn(x0, s, par, plant, ivec, sched, sptab, comps, *out, True)
-    return [a.tolist() for a in (*out, s)]
+    """A short flight in the realistic world (noise, delays, lags, turbulence) with every disturbance shape, a
+    position loop at 250 Hz and a divergence check, recorded."""
+    from gcs_scripts.cases import load_cases
+
+    book = load_cases(overrides={"cases": {"_probe": _PROBE_CASE}})
+    run = BatchRun("_probe", "pd_eso", fc_overrides={"rates": {"position_hz": 250}}, world="realistic",
+                   divergence_m=100.0)
+    b = _Batch(_Prep(book), [run], True)
+    fn(b.ws, b.wp, b.wiv, b.hist, b.noise, b.wind, b.s, b.par, b.plant, b.ivec, b.sched, b.sptab, b.comps, b.states,
+       b.dinj, b.ticks_u, b.ticks_z, b.tick_rows, b.status, True)
+    return [a.tolist() for a in (b.ws, b.wiv, b.hist, b.s, b.states, b.dinj, b.ticks_u, b.ticks_z, b.tick_rows,
+                                 b.status)]

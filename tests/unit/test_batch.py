@@ -14,7 +14,8 @@ from gcs_scripts.inprocess import DivergedError, fly, run_case
 from gcs_scripts.metrics import METRICS
 from simlink.config import load_config as load_sim_config
 from simlink.disturbance import Disturbance
-from simlink.sim import Simulator
+from simlink.world.config import load_world
+from simlink.world.pipeline import World
 
 MISMATCH = {"vehicle": {"mass_kg": 1.25, "inertia_x_kgm2": 0.026, "inertia_z_kgm2": 0.04}}
 # Cases beside the paper's: every disturbance shape overlapping on several channels (with a mass mismatch on
@@ -83,7 +84,8 @@ def test_changed_disturbances_rates_and_gains_equal_run_case_bit_for_bit() -> No
         # loop periods that are no multiple of the physics step (ticks run late and re-align), an odd duration
         BatchRun("all_shapes", "pd_eso", fc_overrides={"rates": {"position_hz": 125, "attitude_hz": 200,
                                                                   "observer_hz": 400}},
-                 sim_overrides={"physics": {"rate_hz": 800}}, scenario_overrides={"duration_s": 1.2345}),
+                 sim_overrides={"physics": {"rate_hz": 800}, "link": {"exchange_hz": 400}},
+                 scenario_overrides={"duration_s": 1.2345}),
     ]
     for run, got in zip(runs, fly_batch(book, runs), strict=True):
         _assert_traces_equal(run_case(book, **run.kwargs()), got, f"{run}")
@@ -103,17 +105,33 @@ def test_threads_and_chunks_do_not_change_a_flight() -> None:
     assert len({tuple(row) for row in serial.round(6)}) == len(runs)  # six different flights
 
 
-def test_final_states_are_the_plants_state_after_its_last_step() -> None:
-    """``final_states`` keeps only the last state: the Simulator's own after the runner's loop."""
+def test_final_states_are_the_worlds_state_after_its_last_exchange() -> None:
+    """``final_states`` keeps only the last state: the World's own after the runner's loop."""
     book = load_cases(overrides=EXTRA_CASES)
     case = book.cases["all_shapes"]
     simc = load_sim_config(None, overrides=MISMATCH)
-    sim = Simulator(params=simc.vehicle, initial_state=case.initial_state, disturbance=Disturbance(case.disturbance))
+    world = World(params=simc.vehicle, world=load_world("realistic"), initial_state=case.initial_state,
+                  disturbance=Disturbance(case.disturbance))
     cascade = Cascade(load_fc_config(None, overrides=book.controller_overrides("all_shapes", controller="pd_eso")))
-    fly(sim, cascade, case.trajectory, n_steps=round(case.duration_s * 1000))
-    got = final_states(book, [BatchRun("all_shapes", "pd_eso", sim_overrides=MISMATCH)])
+    fly(world, cascade, case.trajectory, n_exchanges=round(case.duration_s * 500))
+    got = final_states(book, [BatchRun("all_shapes", "pd_eso", sim_overrides=MISMATCH, world="realistic")])
     assert got.shape == (1, 12)
-    assert tuple(got[0]) == sim.state
+    assert tuple(got[0]) == world.state
+
+
+@pytest.mark.parametrize("world", ["ideal", "mocap", "rtk", "realistic"])
+def test_every_named_world_equals_run_case_bit_for_bit(world: str) -> None:
+    """Sensor noise, bias walk, dropouts, delays, motor lag, compute delay, wind and turbulence, rotor drag and
+    mismatch: the same noise and wind draws, the same flight; and another seed, another flight."""
+    book = load_cases(overrides=EXTRA_CASES)
+    runs = [BatchRun("all_shapes", c, world=world) for c in PAPER_CONTROLLERS]
+    seeded = load_world(world, overrides={"seed": 12345})
+    runs.append(BatchRun("all_shapes", "pd_eso", world=seeded))
+    got = fly_batch(book, runs)
+    for run, trace in zip(runs, got, strict=True):
+        _assert_traces_equal(run_case(book, **run.kwargs()), trace, f"{run}")
+    if load_world(world).sensors.random:
+        assert not np.array_equal(got[1].state, got[2].state)
 
 
 def test_a_run_it_cannot_fly_exactly_is_refused_before_anything_flies() -> None:
