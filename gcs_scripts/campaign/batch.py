@@ -5,26 +5,32 @@
 ``Trace`` (the state at every physics step bit for bit, and so every trace array and every metric;
 tests/unit/test_batch.py holds it against ``run_case`` on every paper case with both controllers, a
 mass/inertia mismatch, every disturbance shape, changed gusts, other loop and physics rates and observer
-settings), or the same ``DivergedError`` (same instant, same text) when the divergence limit stops it early.
+settings, every named world and one with every world model on), or the same ``DivergedError`` (same instant,
+same text) when the divergence limit stops it early.
 
 What is compiled, and from where (one source of the equations):
 
 - the controller tick is ``fc.control.kernel.tick`` (the cascade's own compiled tick over ``position``,
   ``attitude`` and ``estimation.eso``), fed the parameter and state arrays a real ``Cascade`` builds
   (``configure`` and ``reset``), so gains, limits, observer settings and rates are the configuration's;
-- the plant is ``simlink.fast._rk4_steps`` (RK4 over ``simlink.plant.derivative_kernel``) with the tanh
-  actuator applied to the held controls, as ``simlink.sim.Simulator.advance`` does;
+- the plant and its world are ``simlink.world.kernel.exchange`` (the world pipeline's own compiled exchange:
+  actuator lag and rate limit, tanh, mismatch, disturbance + wind drag, RK4 over
+  ``simlink.plant.derivative_kernel``, the sensors' delay line, contact, ``measure_core``), fed the parameter
+  and state arrays a real ``World`` builds; the compute-delay queue of ``World.exchange`` runs in the kernel;
 - disturbances are ``simlink.disturbance``'s shape functions (``pulse_value`` ...), compiled, sampled at every
-  RK4 stage time exactly as the Simulator samples them.
+  RK4 stage time of each exchange exactly as ``World`` samples them.
 
-What is precomputed in Python, once per distinct value: the configurations and cases; the loop schedule (which
-loops are due at which tick and how many physics steps follow it: ``fc.scheduler.Divider`` driven as the runner
-drives it) per (physics rate, loop rates, duration); the setpoints per (schedule, trajectory), from the
-trajectory objects themselves (setpoints are a function of case time only). Vehicles in one call may differ in
-every gain, rate, vehicle parameter, case, trajectory and disturbance.
+What is precomputed in Python: per run, the world's sensor noise and wind blocks, drawn from the World's own
+generators by its own ``Noise`` and ``Wind`` in the blocks it would draw (only for worlds that draw: ideal
+sensors share one quiet block, still or steady air one short wind block); once per distinct value, the
+configurations and cases, the loop schedule (at which exchanges the cascade ticks and which loops are due:
+``fc.scheduler.Divider`` driven as the runner drives it) per (exchange period, loop rates, duration), and the
+setpoints per (schedule, trajectory), from the trajectory objects themselves (setpoints are a function of case
+time only). Vehicles in one call may differ in every gain, rate, vehicle parameter, world, case, trajectory and
+disturbance.
 
-Recording: with ``record=True`` the kernel writes the state at every physics step (the metrics read it at that
-rate), the clipped command and the observer states per tick and the injected disturbance per step: everything
+Recording: with ``record=True`` the kernel writes the state and the injected disturbance at every physics step
+(the metrics read them at that rate) and the clipped command and the observer states per tick: everything
 ``Trace`` holds, assembled by ``inprocess.trace_from_ticks`` as the runner does. With ``record=False`` it keeps
 nothing but the last state (``final_states``).
 
@@ -32,9 +38,8 @@ The divergence check (``divergence_m``) runs compiled at ``run_case``'s instants
 could decide otherwise than ``math.fsum`` / ``math.dist`` (a distance within 1e-12 of the limit, infinities of
 both signs, values near overflow) the run is flown again by ``run_case``, whose outcome it then is.
 
-Not supported (``UnsupportedRunError`` before anything flies, naming the run and the reason; fly those with
-``run_case``): the Euler integrator (``sim.physics.integrator: euler``; the compiled plant is RK4 only, as in
-``Simulator``).
+Not supported, as in ``run_case``: the Euler integrator (``sim.physics.integrator: euler``; the world pipeline
+integrates with RK4): ``UnsupportedRunError`` before anything flies, naming the run (``supported`` says why).
 """
 
 from __future__ import annotations
@@ -61,7 +66,6 @@ from gcs_scripts.cases import Case, CaseBook
 from gcs_scripts.inprocess import DIVERGENCE_CHECK_US, DivergedError, run_case, trace_from_ticks
 from gcs_scripts.trace import Trace
 from simlink import disturbance as dist
-from simlink import fast
 from simlink.config import SimConfig
 from simlink.config import load_config as load_sim_config
 from simlink.world import kernel as wk
@@ -98,7 +102,7 @@ class BatchRun:
 
 
 class UnsupportedRunError(ValueError):
-    """A run the batch engine cannot fly exactly as ``run_case`` would; fly it with ``run_case``."""
+    """A run the batch engine cannot fly exactly as ``run_case`` would (today: what ``run_case`` refuses too)."""
 
 
 # ---- compiled part ---------------------------------------------------------------------------------------
@@ -647,7 +651,7 @@ def _fly(book: CaseBook, runs: Sequence[BatchRun], *, record: bool, parallel: bo
     for v, run in enumerate(runs):  # refuse before anything flies
         why = prep.reason(run)
         if why is not None:
-            raise UnsupportedRunError(f"run {v} ({run.name}, {run.controller}): {why}; fly it with run_case")
+            raise UnsupportedRunError(f"run {v} ({run.name}, {run.controller}): {why}")
     outcomes: list[Outcome] = []
     finals = []
     for start in range(0, len(runs), chunk):
@@ -682,7 +686,7 @@ def verify(parallel: bool = False) -> None:
     if parallel in _verified:
         return
     kernel.warm_up()
-    fast.verify()
+    wk.warm_up()
     compiled = _KERNELS[parallel]
     for attempt in range(2):
         if _probe(compiled) == _probe(compiled.py_func):

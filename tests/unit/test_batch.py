@@ -14,7 +14,7 @@ from gcs_scripts.inprocess import DivergedError, fly, run_case
 from gcs_scripts.metrics import METRICS
 from simlink.config import load_config as load_sim_config
 from simlink.disturbance import Disturbance
-from simlink.world.config import load_world
+from simlink.world.config import load_world, world_names, world_params
 from simlink.world.pipeline import World
 
 MISMATCH = {"vehicle": {"mass_kg": 1.25, "inertia_x_kgm2": 0.026, "inertia_z_kgm2": 0.04}}
@@ -119,18 +119,40 @@ def test_final_states_are_the_worlds_state_after_its_last_exchange() -> None:
     assert tuple(got[0]) == world.state
 
 
-@pytest.mark.parametrize("world", ["ideal", "mocap", "rtk", "realistic"])
-def test_every_named_world_equals_run_case_bit_for_bit(world: str) -> None:
-    """Sensor noise, bias walk, dropouts, delays, motor lag, compute delay, wind and turbulence, rotor drag and
-    mismatch: the same noise and wind draws, the same flight; and another seed, another flight."""
+# Every world model at once, beyond what the named worlds use: bias, bias walk, dropouts, a rate limit on the
+# motor lag, a longer compute delay, rotor drag on z, mismatch of drag; and a steady wind without turbulence.
+EVERYTHING = {
+    "seed": 99,
+    "sensors": {"position": {"noise_sigma": [0.004, 0.004, 0.008], "bias": [0.01, -0.02, 0.005],
+                             "bias_walk_sigma": [0.001, 0.001, 0.002]},
+                "velocity": {"noise_sigma": [0.02, 0.02, 0.02]},
+                "attitude": {"noise_sigma": [0.002, 0.002, 0.002], "bias": [0.001, 0.0, -0.001]},
+                "rates": {"noise_sigma": [0.02, 0.02, 0.02], "bias_walk_sigma": [0.001, 0.001, 0.001]},
+                "delay_steps": 3, "dropout_prob": 0.05},
+    "actuators": {"tau_s": [0.02, 0.01, 0.01, 0.03], "rate_limit_per_s": [40.0, 200.0, 200.0, 100.0]},
+    "wind": {"mean_mps": [3.0, -4.0, 0.5], "turbulence": "moderate", "altitude_m": 20.0},
+    "aero": {"rotor_drag_xy_kgps": 0.15, "rotor_drag_z_kgps": 0.05},
+    "mismatch": {"mass_scale": 0.9, "inertia_scale": 1.2, "drag_scale": 2.0},
+    "compute_delay_exchanges": 3,
+}
+STEADY_WIND = {"wind": {"mean_mps": [2.0, 1.0, 0.0]}, "actuators": {"tau_s": [0.02, 0.02, 0.02, 0.02]}}
+
+
+@pytest.mark.parametrize("world", ["ideal", "mocap", "rtk", "realistic", "everything", "steady_wind"])
+def test_every_world_equals_run_case_bit_for_bit(world: str) -> None:
+    """The named worlds, one with every model on and one with a steady wind: the same noise and wind draws, the
+    same flight, both controllers; another seed, another flight."""
     book = load_cases(overrides=EXTRA_CASES)
-    runs = [BatchRun("all_shapes", c, world=world) for c in PAPER_CONTROLLERS]
-    seeded = load_world(world, overrides={"seed": 12345})
+    config = {"everything": load_world("ideal", overrides=EVERYTHING),
+              "steady_wind": load_world("ideal", overrides=STEADY_WIND)}.get(world) or load_world(world)
+    seeded = load_world("ideal", overrides={**world_params(config), "seed": 12345})
+    runs = [BatchRun("all_shapes", c, world=world if world in world_names() else config)
+            for c in PAPER_CONTROLLERS]
     runs.append(BatchRun("all_shapes", "pd_eso", world=seeded))
     got = fly_batch(book, runs)
     for run, trace in zip(runs, got, strict=True):
         _assert_traces_equal(run_case(book, **run.kwargs()), trace, f"{run}")
-    if load_world(world).sensors.random:
+    if config.sensors.random:
         assert not np.array_equal(got[1].state, got[2].state)
 
 
@@ -139,7 +161,7 @@ def test_a_run_it_cannot_fly_exactly_is_refused_before_anything_flies() -> None:
     euler = BatchRun("step", "pd", sim_overrides={"physics": {"integrator": "euler"}})
     assert supported(book, BatchRun("step", "pd")) is None
     assert "integrator" in (supported(book, euler) or "")
-    with pytest.raises(UnsupportedRunError, match=r"run 1 \(step, pd\).*euler.*run_case"):
+    with pytest.raises(UnsupportedRunError, match=r"run 1 \(step, pd\).*euler.*rk4"):
         fly_batch(book, [BatchRun("helix", "pd_eso"), euler])
     with pytest.raises(KeyError, match="nope"):
         fly_batch(book, [BatchRun("nope", "pd")])
