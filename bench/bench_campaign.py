@@ -1,10 +1,11 @@
 """Vehicle-seconds of flight per wall second: the batch engine against the per-flight runner, same runs, same run.
 
-    python bench/bench_campaign.py [--runs N] [--rounds R] [--workers W]
+    python bench/bench_campaign.py [--runs N] [--rounds R] [--workers W] [--world NAME]
 
 The runs: the five paper cases with PD and PD+ESO in turn, each with its own true mass and yaw inertia (sim
 overrides drawn from a seeded generator: a plant the controller does not know), default rates (physics 1 kHz
-RK4, attitude/ESO 500 Hz, position 100 Hz). Measured, in this order:
+RK4, attitude/ESO 500 Hz, position 100 Hz), in the ideal world or ``--world NAME`` (``realistic``: noise,
+delays, motor lag, turbulence). Measured, in this order:
 
 - ``run_case(record=False)`` one flight after another (one core), and over a pool of W processes (all cores);
 - ``fly_batch(record=False)``: one process one thread; one process with numba threads (prange); W processes
@@ -31,6 +32,7 @@ from gcs_scripts.campaign.batch import BatchRun, final_states, fly_batch
 from gcs_scripts.cases import PAPER_CASES, PAPER_CONTROLLERS, load_cases
 from gcs_scripts.inprocess import run_case
 from gcs_scripts.metrics import METRICS
+from simlink.world.config import world_names
 
 _BOOK = None
 
@@ -42,14 +44,14 @@ def _book():  # one case book per process
     return _BOOK
 
 
-def make_runs(n: int, rng: np.random.Generator) -> list[BatchRun]:
+def make_runs(n: int, rng: np.random.Generator, world: str = "ideal") -> list[BatchRun]:
     combos = [(c, k) for c in PAPER_CASES for k in PAPER_CONTROLLERS]
     runs = []
     for i in range(n):
         case, controller = combos[i % len(combos)]
         vehicle = {"mass_kg": float(rng.normal(1.06, 0.05)), "inertia_z_kgm2": float(rng.uniform(0.045, 0.055))}
         sim = {"vehicle": vehicle}
-        runs.append(BatchRun(case, controller, sim_overrides=sim))
+        runs.append(BatchRun(case, controller, sim_overrides=sim, world=world))
     return runs
 
 
@@ -94,8 +96,9 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=60)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)))
+    parser.add_argument("--world", default="ideal", choices=world_names())
     args = parser.parse_args()
-    runs = make_runs(args.runs, np.random.default_rng(1))
+    runs = make_runs(args.runs, np.random.default_rng(1), args.world)
     book = _book()
     vehicle_s = sum(book.cases[r.name].duration_s for r in runs)
     w = args.workers
@@ -120,9 +123,9 @@ def main() -> None:
                 walls[name].append(_once(fn))
     rows = [("run_case(record=False), 1 process", single)] + [(n, statistics.median(v)) for n, v in walls.items()]
     baseline = vehicle_s / rows[1][1]
-    print(f"{len(runs)} runs, {vehicle_s:.0f} vehicle-seconds, default rates, median of {args.rounds} interleaved "
-          f"rounds; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (shared machine: numbers move "
-          "with the neighbours' load)")
+    print(f"{len(runs)} runs, {vehicle_s:.0f} vehicle-seconds, world {args.world}, default rates, median of "
+          f"{args.rounds} interleaved rounds; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
+          "(shared machine: numbers move with the neighbours' load)")
     print(f"{'path':<46} {'wall s':>8} {'vehicle-s / wall s':>19} {'x per-flight':>13}")
     for name, wall in rows:
         rate = vehicle_s / wall
