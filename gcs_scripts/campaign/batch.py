@@ -699,28 +699,46 @@ def verify(parallel: bool = False) -> None:
     _verified.add(parallel)
 
 
-_PROBE_CASE = {
-    "duration_s": 0.024, "gains": "case_II", "initial_position_m": [0.0, 1.0, 0.5],
-    "trajectory": {"kind": "helix", "radius_m": 1.0, "omega_radps": 3.0, "climb_mps": 1.0},
-    "disturbance": [
-        {"kind": "pulse", "channel": "z", "start_s": 0.0, "end_s": 0.005, "amplitude": 1.5},
-        {"kind": "half_sine", "channel": "yaw", "start_s": 0.001, "end_s": 0.009, "amplitude": 2.0},
-        {"kind": "one_minus_cosine", "channel": "x", "start_s": 0.0021, "end_s": 0.011, "amplitude": -1.0},
-        {"kind": "sinusoid", "channel": "roll", "start_s": 0.0, "end_s": 0.02, "amplitude": 0.7,
-         "frequency_hz": 40.0, "phase_rad": 0.3},
-    ],
+_PROBE_CASES = {
+    "_probe": {
+        "duration_s": 0.024, "gains": "case_II", "initial_position_m": [0.0, 1.0, 0.5],
+        "trajectory": {"kind": "helix", "radius_m": 1.0, "omega_radps": 3.0, "climb_mps": 1.0},
+        "disturbance": [
+            {"kind": "pulse", "channel": "z", "start_s": 0.0, "end_s": 0.005, "amplitude": 1.5},
+            {"kind": "half_sine", "channel": "yaw", "start_s": 0.001, "end_s": 0.009, "amplitude": 2.0},
+            {"kind": "one_minus_cosine", "channel": "x", "start_s": 0.0021, "end_s": 0.011, "amplitude": -1.0},
+            {"kind": "sinusoid", "channel": "roll", "start_s": 0.0, "end_s": 0.02, "amplitude": 0.7,
+             "frequency_hz": 40.0, "phase_rad": 0.3},
+        ],
+    },
+    # far above its hold point: the position loop demands more than gravity downwards (u1z < 0)
+    "_probe_down": {"duration_s": 0.012, "gains": "case_I", "initial_position_m": [0.0, 0.0, 50.0],
+                    "trajectory": {"kind": "hold", "position_m": [1.0, -1.0, 0.0], "yaw_deg": 30.0}},
+}
+# every world model on, each taking its less common branch somewhere in the probe
+_PROBE_WORLD = {
+    "sensors": {"position": {"noise_sigma": [0.01, 0.01, 0.01], "bias": [0.01, 0.0, 0.0],
+                             "bias_walk_sigma": [0.01, 0.01, 0.01]},
+                "rates": {"noise_sigma": [0.02, 0.02, 0.02]}, "delay_steps": 2, "dropout_prob": 0.3},
+    "actuators": {"tau_s": [0.02, 0.0, 0.01, 0.01], "rate_limit_per_s": [5.0, 100.0, 100.0, 100.0]},
+    "wind": {"mean_mps": [5.0, 1.0, 0.0], "turbulence": "light"},
+    "aero": {"rotor_drag_xy_kgps": 0.1},
+    "mismatch": {"mass_scale": 1.1, "inertia_scale": 0.9},
+    "compute_delay_exchanges": 2,
 }
 
 
 def _probe(fn: Any) -> list[Any]:
-    """A short flight in the realistic world (noise, delays, lags, turbulence) with every disturbance shape, a
-    position loop at 250 Hz and a divergence check, recorded."""
+    """Short flights with every world model and disturbance shape, a position loop at 250 Hz, a downward demand
+    and a divergence check, recorded."""
     from gcs_scripts.cases import load_cases
 
-    book = load_cases(overrides={"cases": {"_probe": _PROBE_CASE}})
-    run = BatchRun("_probe", "pd_eso", fc_overrides={"rates": {"position_hz": 250}}, world="realistic",
-                   divergence_m=100.0)
-    b = _Batch(_Prep(book), [run], True)
+    book = load_cases(overrides={"cases": _PROBE_CASES})
+    world = load_world("ideal", overrides=_PROBE_WORLD)
+    runs = [BatchRun("_probe", "pd_eso", fc_overrides={"rates": {"position_hz": 250}}, world=world,
+                     divergence_m=100.0),
+            BatchRun("_probe_down", "pd_eso", fc_overrides={"attitude": {"feedforward": True}}, world=world)]
+    b = _Batch(_Prep(book), runs, True)
     fn(b.ws, b.wp, b.wiv, b.hist, b.noise, b.wind, b.s, b.par, b.plant, b.ivec, b.sched, b.sptab, b.comps, b.states,
        b.dinj, b.ticks_u, b.ticks_z, b.tick_rows, b.status, True)
     return [a.tolist() for a in (b.ws, b.wiv, b.hist, b.s, b.states, b.dinj, b.ticks_u, b.ticks_z, b.tick_rows,
