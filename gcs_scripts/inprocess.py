@@ -24,7 +24,7 @@ from gcs_scripts.cases import Case, CaseBook
 from gcs_scripts.trace import Trace, lumped_disturbance
 from simlink.config import load_config as load_sim_config
 from simlink.disturbance import Disturbance
-from simlink.world.config import WorldConfig, load_world
+from simlink.world.config import WorldConfig, load_world, validate_world, world_params
 from simlink.world.pipeline import World
 from sitl_common.config import ConfigError, merge, validate
 
@@ -58,6 +58,19 @@ def build_world(case: Case, *, sim_config: str | Path | None = None, world: Worl
     )
 
 
+def resolve_world(world: WorldConfig | str | None, *, overrides: dict[str, Any] | None = None,
+                  seed: int | None = None) -> WorldConfig:
+    """``world`` (a ``WorldConfig``, a world name or file; default ideal), its seed set to ``seed`` (if given),
+    then ``overrides`` (a mapping over the world's keys; an explicit ``seed`` there wins)."""
+    wc = world if isinstance(world, WorldConfig) else load_world(world if world is not None else "ideal")
+    if seed is None and not overrides:
+        return wc
+    data = world_params(wc)
+    if seed is not None:
+        data["seed"] = int(seed)
+    return validate_world(merge(data, overrides or {}), source="world overrides")
+
+
 def run_case(
     book: CaseBook,
     name: str,
@@ -68,20 +81,24 @@ def run_case(
     fc_overrides: dict[str, Any] | None = None,
     sim_overrides: dict[str, Any] | None = None,
     scenario_overrides: dict[str, Any] | None = None,
+    world: WorldConfig | str | None = None,
     seed: int | None = None,
     divergence_m: float | None = None,
-    world: WorldConfig | str | None = None,
     record: bool = True,
 ) -> Trace | None:
     """Fly case ``name`` with the named ``controller`` of the case book (``pd``, ``pd_eso``, ...) in ``world``
     (a ``WorldConfig``, a world name or file; default ideal) and return its trace (``None`` if not recording).
 
     ``fc_overrides`` lays over the controller's configuration, ``sim_overrides`` over the plant's,
-    ``scenario_overrides`` over the case's own fields (duration_s, initial_position_m, disturbance, ...).
-    ``seed`` is carried for a campaign's runs (the world's generators are seeded by ``world.seed``).
+    ``scenario_overrides`` over the case's own fields (duration_s, initial_position_m, disturbance, ...) and,
+    under its ``world`` key, over the world's. ``seed`` becomes the world's seed (its noise, wind and dropouts).
     ``divergence_m``: stop early with ``DivergedError`` once the state is not finite or the position is farther
     from the reference than this plus the distance at release (checked every 10 ms of case time)."""
     case: Case = book.cases[name]
+    world_overrides = None
+    if scenario_overrides:
+        scenario_overrides = dict(scenario_overrides)
+        world_overrides = scenario_overrides.pop("world", None)
     if scenario_overrides:
         case = validate(_CASE, merge(_CASE.dump_python(case), scenario_overrides), source="scenario overrides")
         if case.gains != book.cases[name].gains:  # the case's gain set is overridden too: the book must know it
@@ -90,7 +107,7 @@ def run_case(
     if fc_overrides:
         overrides = merge(overrides, fc_overrides)
     fcc = load_fc_config(fc_config, overrides=overrides)
-    wc = world if isinstance(world, WorldConfig) else load_world(world if world is not None else "ideal")
+    wc = resolve_world(world, overrides=world_overrides, seed=seed)
     plant = build_world(case, sim_config=sim_config, world=wc, sim_overrides=sim_overrides)
     cascade = Cascade(fcc)
     n_exchanges = round(case.duration_s * 1e6 / plant.period_us)
@@ -121,9 +138,9 @@ def fly(
     If given, ``states`` (n_exchanges * n_steps + 1, 12) receives the true state at every physics step (the last
     row the final state), ``env`` the injected disturbance there, and ``ticks`` one row per controller
     tick: (t_us, u_clip, setpoint position, setpoint yaw, ESO states). ``divergence_m``: raise
-    ``DivergedError`` once (checked at the first tick of every ``DIVERGENCE_CHECK_US``) the true state is not
-    finite or the position is farther from the setpoint than this plus its distance at release (a step case
-    starts far from its goal)."""
+    ``DivergedError`` once (checked every ``DIVERGENCE_CHECK_US``) the true state is not finite or the position
+    is farther from the reference than this plus its distance at release (a step case starts far from its goal).
+    """
     n = plant.n_steps
     update = cascade.update
     exchange = plant.exchange
@@ -131,23 +148,23 @@ def fly(
     check_us = 0 if divergence_m is not None else None
     start_error_m = None
     for k in range(n_exchanges + 1):
+        if check_us is not None and t_us >= check_us:
+            check_us = t_us + DIVERGENCE_CHECK_US
+            state = plant.state
+            if not math.isfinite(math.fsum(state)):
+                raise DivergedError(t_us * 1e-6, "state not finite")
+            error = math.dist(state[0:3], trajectory(t_us * 1e-6).pos)
+            if start_error_m is None:
+                start_error_m = error
+            if error > divergence_m + start_error_m:
+                raise DivergedError(t_us * 1e-6, f"position {error:.3g} m off the reference (limit "
+                                    f"{divergence_m:g} m + {start_error_m:.3g} m at release)")
         meas = plant.measurement
         m = Measurement((meas[0], meas[1], meas[2]), (meas[6], meas[7], meas[8]), (meas[3], meas[4], meas[5]),
                         (meas[9], meas[10], meas[11]))
         ticked = t_us >= cascade.next_tick_us()
         if ticked:
             sp = trajectory(t_us * 1e-6)
-            if check_us is not None and t_us >= check_us:
-                check_us = t_us + DIVERGENCE_CHECK_US
-                state = plant.state
-                if not math.isfinite(math.fsum(state)):
-                    raise DivergedError(t_us * 1e-6, "state not finite")
-                error = math.dist(state[0:3], sp.pos)
-                if start_error_m is None:
-                    start_error_m = error
-                if error > divergence_m + start_error_m:
-                    raise DivergedError(t_us * 1e-6, f"position {error:.3g} m off the reference (limit "
-                                        f"{divergence_m:g} m + {start_error_m:.3g} m at release)")
             controls = update(t_us, m, sp)
             if ticks is not None:
                 z = cascade.observer_states

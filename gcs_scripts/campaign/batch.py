@@ -63,7 +63,7 @@ from fc.control import kernel
 from fc.control.cascade import Cascade, Measurement
 from fc.scheduler import Divider
 from gcs_scripts.cases import Case, CaseBook
-from gcs_scripts.inprocess import DIVERGENCE_CHECK_US, DivergedError, run_case, trace_from_ticks
+from gcs_scripts.inprocess import DIVERGENCE_CHECK_US, DivergedError, resolve_world, run_case, trace_from_ticks
 from gcs_scripts.trace import Trace
 from simlink import disturbance as dist
 from simlink.config import SimConfig
@@ -81,8 +81,8 @@ __all__ = ["BatchRun", "UnsupportedRunError", "final_states", "fly_batch", "supp
 class BatchRun:
     """One flight: exactly the keyword arguments of one ``run_case`` call (``run_case(book, **run.kwargs())``):
     the case ``name`` and ``controller`` of the book, the configuration files, the overrides laid over the
-    controller's configuration, the plant's and the case's own fields, the run's seed (no model of the plant or
-    controller draws random numbers yet; carried as ``run_case`` carries it) and the divergence limit."""
+    controller's configuration, the plant's and the case's own fields (its ``world`` key: the world's), the world,
+    the run's seed (the world's seed: its noise, wind and dropouts) and the divergence limit."""
 
     name: str
     controller: str
@@ -91,9 +91,9 @@ class BatchRun:
     fc_overrides: Mapping[str, Any] | None = None
     sim_overrides: Mapping[str, Any] | None = None
     scenario_overrides: Mapping[str, Any] | None = None
+    world: WorldConfig | str | None = None
     seed: int | None = None
     divergence_m: float | None = None
-    world: WorldConfig | str | None = None
 
     def kwargs(self) -> dict[str, Any]:
         """The keyword arguments of the equivalent ``run_case(book, **run.kwargs())`` (shallow, unlike
@@ -223,18 +223,18 @@ def _fly_vehicle(v, ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, plan
     for e in range(nx + 1):
         t_us = sched[so + e, 0]
         flags = sched[so + e, 1]
+        if check and t_us >= check_us:  # run_case's divergence check: every exchange of a new 10 ms
+            check_us = t_us + _CHECK_US
+            outcome = _diverged(w[wk.S_X: wk.S_X + 12], sptab[spo + e], threshold)
+            if outcome == UNDECIDED:
+                status[v, 0] = UNDECIDED  # flies on: run_case flies this run again and decides
+                check = False
+            elif outcome != OK:
+                status[v, 0] = outcome
+                status[v, 1] = t_us
+                status[v, 2] = e
+                return
         if flags != 0:  # the runner ticks the cascade (t_us >= its next tick)
-            if check and t_us >= check_us:
-                check_us = t_us + _CHECK_US
-                outcome = _diverged(w[wk.S_X: wk.S_X + 12], sptab[spo + e], threshold)
-                if outcome == UNDECIDED:
-                    status[v, 0] = UNDECIDED  # flies on: run_case flies this run again and decides
-                    check = False
-                elif outcome != OK:
-                    status[v, 0] = outcome
-                    status[v, 1] = t_us
-                    status[v, 2] = e
-                    return
             # Measurement from the world's measurement (plant layout): pos, vel, att, rates
             m0 = wk.S_MEAS
             meas[0] = w[m0]
@@ -363,13 +363,15 @@ class _Prep:
         self._sp = _SETPOINTS
 
     def world(self, run: BatchRun) -> WorldConfig:
-        w = run.world
-        if isinstance(w, WorldConfig):
-            return w
-        key = str(w)
+        """``run_case``'s world: ``run.world`` with the run's seed and the scenario's ``world`` overrides."""
+        overrides = (run.scenario_overrides or {}).get("world")
+        if isinstance(run.world, WorldConfig) and run.seed is None and not overrides:
+            return run.world
+        key = _key(repr(run.world) if isinstance(run.world, WorldConfig) else run.world, {"seed": run.seed,
+                                                                                          "world": overrides})
         got = self._world.get(key)
         if got is None:
-            got = self._world[key] = load_world(w if w is not None else "ideal")
+            got = self._world[key] = resolve_world(run.world, overrides=overrides, seed=run.seed)
         return got
 
     def configs(self, run: BatchRun) -> tuple[Case, FcConfig, SimConfig]:
@@ -377,11 +379,12 @@ class _Prep:
         configurations."""
         book = self.book
         case = book.cases[run.name]  # KeyError as run_case's
-        if run.scenario_overrides:
-            key = _key(run.name, run.scenario_overrides)
+        scenario = {k: v for k, v in (run.scenario_overrides or {}).items() if k != "world"}  # world: world()
+        if scenario:
+            key = _key(run.name, scenario)
             got = self._case.get(key)
             if got is None:
-                got = self._case[key] = validate(_CASE, merge(_CASE.dump_python(case), dict(run.scenario_overrides)),
+                got = self._case[key] = validate(_CASE, merge(_CASE.dump_python(case), scenario),
                                                  source="scenario overrides")
             case = got
             if case.gains != book.cases[run.name].gains:  # as run_case: the overridden case's gain set
@@ -431,10 +434,8 @@ class _Prep:
         key = (sched_key, trajectory)
         table = self._sp.get(key)
         if table is None:
-            table = np.full((sched.shape[0], 11), np.nan)  # rows without a tick stay NaN (never read)
-            for i, (t_us, flags) in enumerate(sched.tolist()):
-                if not flags:
-                    continue
+            table = np.empty((sched.shape[0], 11))  # every exchange: the divergence check reads it without a tick
+            for i, t_us in enumerate(sched[:, 0].tolist()):
                 sp = trajectory(t_us * 1e-6)
                 table[i] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
             table = _remember(self._sp, key, table)

@@ -156,6 +156,19 @@ def test_every_world_equals_run_case_bit_for_bit(world: str) -> None:
         assert not np.array_equal(got[1].state, got[2].state)
 
 
+def test_a_runs_seed_and_scenario_world_overrides_reach_the_world_as_in_run_case() -> None:
+    """``seed`` becomes the world's seed; the scenario's ``world`` key lays over the world."""
+    book = load_cases(overrides=EXTRA_CASES)
+    gusty = {"world": {"wind": {"mean_mps": [4.0, 0.0, 0.0], "turbulence": "light"}}, "duration_s": 1.5}
+    runs = [BatchRun("all_shapes", "pd_eso", world="realistic", seed=s) for s in (5, 6)]
+    runs += [BatchRun("all_shapes", "pd", world="mocap", seed=5, scenario_overrides=gusty)]
+    got = fly_batch(book, runs)
+    for run, trace in zip(runs, got, strict=True):
+        _assert_traces_equal(run_case(book, **run.kwargs()), trace, f"{run}")
+    assert not np.array_equal(got[0].state, got[1].state)
+    assert got[2].state.shape == (1501, 12)
+
+
 def test_a_run_it_cannot_fly_exactly_is_refused_before_anything_flies() -> None:
     book = load_cases()
     euler = BatchRun("step", "pd", sim_overrides={"physics": {"integrator": "euler"}})
