@@ -81,6 +81,10 @@ def test_changed_disturbances_rates_and_gains_equal_run_case_bit_for_bit() -> No
                                                                      "output": "filtered_velocity"},
                                                         "attitude": {"feedforward": True}}),
         BatchRun("z_gust", "pd_eso", sim_overrides=MISMATCH),
+        # per-channel observers: linear ESOs on some channels, prefilters on others
+        BatchRun("all_shapes", "pd_eso", world="rtk",
+                 fc_overrides={"observer": {"bandwidth_radps": [0.0, 0.0, 40.0, 80.0, 80.0, 0.0],
+                                            "prefilter_tau_s": [0.01, 0.01, 0.0, 0.0, 0.0, 0.02]}}),
         # loop periods that are no multiple of the physics step (ticks run late and re-align), an odd duration
         BatchRun("all_shapes", "pd_eso", fc_overrides={"rates": {"position_hz": 125, "attitude_hz": 200,
                                                                   "observer_hz": 400}},
