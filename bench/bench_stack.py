@@ -1,6 +1,7 @@
 """Real-time factor of the full SITL stack: simlink + fc processes in lockstep, a GCS streaming setpoints.
 
     python bench/bench_stack.py [--case helix] [--duration 30] [--runs 3] [--speed max] [--no-pin] [--no-logs]
+                                [--foxglove off|logs|live|compare]
 
 Flies the case through MAVLink/UDP at the default rates (physics 1 kHz, 500 Hz exchanges, GCS setpoints at
 50 Hz, onboard logs on) with the CPU placement ``sitl up`` uses, ``--runs`` times, and prints per run the
@@ -31,9 +32,10 @@ from pathlib import Path
 
 from gcs_scripts.cases import PAPER_CASES, load_cases
 from gcs_scripts.client import Vehicle
-from gcs_scripts.launch import Stack
+from gcs_scripts.launch import Stack, start_live
 from gcs_scripts.sitl_flight import write_flight_files
 from sitl_common.cpus import move, others, plan_cpus
+from sitl_common.foxglove_out import LOGS_ENV
 
 
 def cpu_seconds(pid: int) -> tuple[float, float]:
@@ -111,6 +113,10 @@ def udp_floor_us(cpus: tuple[int, int] | None = None, n: int = 3000) -> float:
     return statistics.median(samples) * 1e6
 
 
+FOXGLOVE_MODES = {"off": "no Foxglove channels", "logs": "Foxglove channels in the logs",
+                  "live": "Foxglove channels in the logs and live on a WebSocket"}
+
+
 PONG = (
     "import socket, sys\n"
     "from pymavlink.dialects.v20 import common as m\n"
@@ -177,8 +183,9 @@ def ping_pong_factor(cpu: int | None, n: int = 5000) -> float:
 
 
 def fly_once(args: argparse.Namespace, cpu: int | None, *,
-             relay_probs: tuple[float, float, float] | None = None) -> tuple[float, float]:
-    """One flight; prints its numbers and returns its real-time factor and the armed flight's wall time."""
+             relay_probs: tuple[float, float, float] | None = None, foxglove: str = "logs") -> tuple[float, float]:
+    """One flight; prints its numbers and returns its real-time factor and the armed flight's wall time.
+    ``foxglove``: a key of ``FOXGLOVE_MODES``."""
     book = load_cases(overrides={"cases": {args.case: {"duration_s": args.duration}}})
     case = book.cases[args.case]
     mine = os.sched_getaffinity(0)
@@ -197,6 +204,9 @@ def fly_once(args: argparse.Namespace, cpu: int | None, *,
                 cpu_armed.update(snapshot(pids))
 
         vehicle.on_message = on_message
+        live = start_live(0, cpu) if foxglove == "live" else None
+        env = {LOGS_ENV: "0"} if foxglove == "off" else ({} if live is None else live.env(0))
+        print(f"{FOXGLOVE_MODES[foxglove]}:")
         relay = None
         extra: list[str] = []
         sim_port = 0
@@ -218,7 +228,7 @@ def fly_once(args: argparse.Namespace, cpu: int | None, *,
         stack = Stack(speed=args.speed, fc_config=fc_path, scenario=scenario, sim_config=args.sim_config,
                       log_dir=None if args.no_logs else flight, sim_port=sim_port, gcs_bind=0, api_bind=0,
                       api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", cpu=cpu,
-                      extra_fc_args=extra)
+                      extra_fc_args=extra, env=env)
         stack.start()
         if cpu is not None:
             move(others(cpu))  # the GCS with the log writers, off the lockstep pair's CPU
@@ -231,6 +241,9 @@ def fly_once(args: argparse.Namespace, cpu: int | None, *,
         finally:
             stack.stop()
             vehicle.close()
+            if live is not None:
+                print(f"  live server: {live.received} messages received")
+                live.close()
             move(mine)
             if relay is not None:
                 relay_counts, _ = relay.communicate(timeout=10)
@@ -261,6 +274,10 @@ def main() -> None:
                         help="also fly each run through an impairing relay (5 %% drop, 2 %% dup, 2 %% reorder)")
     parser.add_argument("--no-pin", action="store_true",
                         help="leave CPU placement to the kernel (default: simlink + fc on one CPU, as sitl up does)")
+    parser.add_argument("--foxglove", choices=[*FOXGLOVE_MODES, "compare"], default="logs",
+                        help="Foxglove channels: off, in the logs (default, as sitl paper), logs and live (as sitl "
+                             "up --foxglove); compare: each run flies off, logs and live in turn, and the medians' "
+                             "ratios to off are printed")
     args = parser.parse_args()
     all_cpus = sorted(os.sched_getaffinity(0))
     cpu = None if args.no_pin else plan_cpus(1)[0]
@@ -268,9 +285,20 @@ def main() -> None:
         else "placed by the kernel, busy-polling"
     print(f"case {args.case}, {args.duration:g} s simulated per flight, speed {args.speed}, "
           f"logs {'off' if args.no_logs else 'on'}, {where}")
+    if args.foxglove == "compare":  # each run flies off, logs and live in turn: the same machine load
+        modes = list(FOXGLOVE_MODES)
+        by_mode: dict[str, list[float]] = {m: [] for m in modes}
+        for _ in range(max(1, args.runs)):
+            for mode in modes:
+                by_mode[mode].append(fly_once(args, cpu, foxglove=mode)[0])
+        base = statistics.median(by_mode["off"])
+        for mode, runs in by_mode.items():
+            print(f"real-time factor, {FOXGLOVE_MODES[mode]}, median of {len(runs)}: {statistics.median(runs):.1f}x "
+                  f"(runs: {', '.join(f'{f:.1f}' for f in runs)}), {statistics.median(runs) / base:.3f} of off")
+        return
     factors, lossy_ratios, pongs = [], [], []
     for _ in range(max(1, args.runs)):
-        factor, _ = fly_once(args, cpu)
+        factor, _ = fly_once(args, cpu, foxglove=args.foxglove)
         factors.append(factor)
         if args.lossy:  # the same relay process without and with impairment: the cost of the losses alone
             clean_wall = fly_once(args, cpu, relay_probs=(0.0, 0.0, 0.0))[1]
