@@ -183,17 +183,44 @@ def fly(
 
 
 def _to_trace(states: np.ndarray, env: np.ndarray, ticks: list[tuple[Any, ...]], plant: World) -> Trace:
-    t_s = np.arange(states.shape[0]) * (plant.step_us * 1e-6)
-    tick_t = np.array([r[0] for r in ticks], dtype=float) * 1e-6
-    held = np.searchsorted(tick_t, t_s + 1e-9, side="right") - 1
-    u_cmd = np.array([r[1] for r in ticks], dtype=float)[held]
+    return trace_from_ticks(
+        states,
+        t_s=np.arange(states.shape[0]) * (plant.step_us * 1e-6),
+        tick_us=np.array([r[0] for r in ticks], dtype=float),
+        u_clip=np.array([r[1] for r in ticks], dtype=float),
+        ref_pos=np.array([r[2] for r in ticks], dtype=float),
+        ref_yaw=np.array([r[3] for r in ticks], dtype=float),
+        eso=np.array([r[4] for r in ticks], dtype=float),
+        d_inj=env,
+        bounds=plant.params.input_bounds,
+    )
+
+
+def trace_from_ticks(
+    states: np.ndarray,
+    *,
+    t_s: np.ndarray,
+    tick_us: np.ndarray,
+    u_clip: np.ndarray,
+    ref_pos: np.ndarray,
+    ref_yaw: np.ndarray,
+    eso: np.ndarray,
+    d_inj: np.ndarray,
+    bounds: tuple[float, ...],
+) -> Trace:
+    """The trace of a flight from the state at every physics step (case time ``t_s``) and one row per controller
+    tick (``tick_us`` its time, then what it commanded, the setpoint and the observers' (6, 3) states), each
+    held until the next tick; ``d_inj`` the injected disturbance at ``t_s``. The batch engine
+    (``gcs_scripts.campaign.batch``) builds its traces here too."""
+    held = np.searchsorted(tick_us * 1e-6, t_s + 1e-9, side="right") - 1
+    u_cmd = u_clip[held]
     return Trace(
         t_s=t_s,
         state=states,
-        ref_pos=np.array([r[2] for r in ticks], dtype=float)[held],
-        ref_yaw=np.array([r[3] for r in ticks], dtype=float)[held],
+        ref_pos=ref_pos[held],
+        ref_yaw=ref_yaw[held],
         u_cmd=u_cmd,
-        d_inj=env,
-        d_true=lumped_disturbance(states, u_cmd, env, bounds=plant.params.input_bounds),
-        eso=np.array([r[4] for r in ticks], dtype=float)[held],
+        d_inj=d_inj,
+        d_true=lumped_disturbance(states, u_cmd, d_inj, bounds=bounds),
+        eso=eso[held],
     )
