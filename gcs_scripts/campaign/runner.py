@@ -128,6 +128,41 @@ def fly_chunk(record: dict[str, Any], indices: Sequence[int], *, through: str = 
 
 
 def _fly_inprocess(spec: Spec, runs: list[Run], names: tuple[str, ...]) -> list[dict[str, Any]]:
-    """The chunk flyer of the in-process path (the batch engine's slot: same runs in, same rows out)."""
-    return [fly_run(spec, r, metrics_of_case=names)[0] for r in runs]
+    """The chunk flyer of the in-process path: the runs the batch engine can fly exactly go through it in one
+    compiled call (``batch.fly_batch``: the same flights as ``run_case``, bit for bit); the rest, and every run
+    of a chunk the engine refuses as a whole (a bad override: ``fly_run`` makes that a ``failed`` row), fly one by
+    one through ``run_case``. Each batched row's wall time is its share of the batch call."""
+    from gcs_scripts.campaign.batch import BatchRun, fly_batch, supported
+
+    batch_runs = {r.index: BatchRun(**run_case_args(spec, r)) for r in runs}
+    batched = [r for r in runs if supported(spec.book, batch_runs[r.index]) is None]
+    rows: dict[int, dict[str, Any]] = {}
+    if batched:
+        t0 = time.perf_counter()
+        try:
+            outcomes = fly_batch(spec.book, [batch_runs[r.index] for r in batched], record=True)
+        except Exception:  # refused before flying: each run's own error comes from run_case below
+            outcomes = None
+        if outcomes is not None:
+            share = (time.perf_counter() - t0) / len(batched)
+            for r, outcome in zip(batched, outcomes):
+                rows[r.index] = _row_from_outcome(spec, r, outcome, names=names, wall_s=share)
+    return [rows[r.index] if r.index in rows else fly_run(spec, r, metrics_of_case=names)[0] for r in runs]
+
+
+def _row_from_outcome(spec: Spec, run: Run, outcome: Any, *, names: Sequence[str], wall_s: float) -> dict[str, Any]:
+    """The row ``fly_run`` writes for a run whose flight (a ``Trace``) or exception is ``outcome``."""
+    row = base_row(spec, run)
+    row.update(dict.fromkeys(names))
+    status, error = "ok", ""
+    try:
+        if isinstance(outcome, BaseException):
+            raise outcome
+        row.update({k: float(v) for k, v in METRICS[spec.case](outcome).items()})
+    except DivergedError as exc:
+        status, error = "diverged", str(exc)
+    except Exception as exc:  # as fly_run: a run that raises is a row
+        status, error = "failed", f"{type(exc).__name__}: {exc}"
+    row.update({"status": status, "error": error, "wall_s": wall_s})
+    return row
 
