@@ -113,6 +113,8 @@ def test_request_message_timesync_and_ping(tmp_path: Path) -> None:
         assert (home.x, home.y, home.z) == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
         assert gcs.ack_result(request, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT) == mavlink.MAV_RESULT_UNSUPPORTED
         # TIMESYNC: a request (tc1 = 0) is answered with the vehicle's time in ns; PING requests are echoed.
+        # The vehicle's clock is the plant's: under load simlink may not have run yet, so wait until it has.
+        gcs.wait(lambda: gcs.ms > 0, "the vehicle's clock to run")
         gcs.send(gcs.mav.timesync_encode(0, 123456789))
         ts = gcs.expect_type("TIMESYNC", lambda m: m.ts1 == 123456789)
         assert ts.tc1 > 0 and abs(ts.tc1 // 1_000_000 - gcs.ms) < 1000  # simulated time
