@@ -77,32 +77,7 @@ def rk4_steps(
 for _fn in (frames.wrap_pi, frames.yaw_enu_to_ned, frames.euler_enu_to_ned, frames.quat_from_euler, frames.enu_to_ned,
             frames.ned_to_enu, frames.flu_to_frd, frames.body_rates_flu, frames.rotate_world_to_body,
             plantlink.state_fields):
-    register_jitable(_fn)  # plain Python when called from Python; compiled into _sensor_fields
-
-
-@numba.njit(cache=True)
-def _sensor_fields(x, u, d, damping, gravity, supported):
-    if supported:
-        accel = (0.0, 0.0, 0.0)
-    else:
-        k = _derivative(x, u, d, damping, gravity)
-        accel = (k[6], k[7], k[8])
-    return plantlink.state_fields(x, accel, gravity)
-
-
-def sensor_fields(
-    state: tuple[float, ...],
-    u_applied: tuple[float, float, float, float],
-    d: tuple[float, ...],
-    *,
-    damping: tuple[float, ...],
-    gravity_mps2: float,
-    supported: bool,
-) -> tuple[float, ...]:
-    """``plantlink.state_fields`` of ``state``, compiled, with the true acceleration from the plant's derivative
-    under ``u_applied`` and disturbance ``d`` (zero when ``supported``: held before release or resting on the
-    ground). The numbers of one state datagram (``plantlink.encode_state_fields`` packs them)."""
-    return _sensor_fields(state, u_applied, d, damping, gravity_mps2, supported)
+    register_jitable(_fn)  # plain Python when called from Python; compiled into _measured_fields
 
 
 @numba.njit(cache=True)
@@ -142,7 +117,6 @@ def verify() -> None:
     damping = (0.01, 0.01, 0.01, 0.15, 0.15, 0.06)
     dist = np.tile(np.array(d), (5, 1))
     probes = (
-        (_sensor_fields, lambda f: f(x, u, d, damping, 9.8, False)),
         (_measured_fields, lambda f: f(tuple(v * 1.01 for v in x), x, u, d, damping, 9.8, False)),
         (_rk4_steps, lambda f: (f(x, u, damping, 9.8, 1e-3, dist, out := np.empty((2, 12))), out.tolist())),
     )
