@@ -176,27 +176,23 @@ class Vehicle:
 
     def set_param_float(self, name: str, value: float, *, timeout_s: float = 5.0, retries: int = 3) -> None:
         """PARAM_SET of a REAL32 parameter, resent until the echoed PARAM_VALUE has the value."""
-        wire = struct.unpack("<f", struct.pack("<f", float(value)))[0]
-        for _ in range(retries):
-            self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(), wire,
-                                         mavlink.MAV_PARAM_TYPE_REAL32)
-            try:
-                self.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name
-                              and m.param_value == wire, timeout_s=timeout_s / retries, what=f"PARAM_VALUE {name}")
-            except ClientError:
-                continue
-            return
-        raise ClientError(f"PARAM_SET {name} = {value}: no matching PARAM_VALUE after {retries} tries")
+        self._param_set(name, value, struct.pack("<f", float(value)), mavlink.MAV_PARAM_TYPE_REAL32,
+                        timeout_s=timeout_s, retries=retries)
 
     def set_param_int(self, name: str, value: int, *, timeout_s: float = 5.0, retries: int = 3) -> None:
         """PARAM_SET of an INT32 parameter (bytewise, as PX4), resent until the echoed PARAM_VALUE has the value."""
-        wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        self._param_set(name, value, struct.pack("<i", int(value)), mavlink.MAV_PARAM_TYPE_INT32,
+                        timeout_s=timeout_s, retries=retries)
+
+    def _param_set(self, name: str, value: float, wire_bytes: bytes, param_type: int, *, timeout_s: float,
+                   retries: int) -> None:
+        """Send PARAM_SET with the 4 bytes ``wire_bytes`` until a PARAM_VALUE of ``name`` echoes them."""
+        wire = struct.unpack("<f", wire_bytes)[0]
         for _ in range(retries):
-            self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(), wire,
-                                         mavlink.MAV_PARAM_TYPE_INT32)
+            self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(), wire, param_type)
             try:
                 self.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name
-                              and struct.pack("<f", m.param_value) == struct.pack("<f", wire),
+                              and struct.pack("<f", m.param_value) == wire_bytes,
                               timeout_s=timeout_s / retries, what=f"PARAM_VALUE {name}")
             except ClientError:
                 continue
