@@ -150,15 +150,28 @@ class Vehicle:
     def command(self, command: int, *params: float, timeout_s: float = 5.0, retries: int = 3) -> int:
         """COMMAND_LONG, resent until its COMMAND_ACK arrives; returns the MAV_RESULT."""
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        return self._until_ack(command, lambda attempt: self.conn.mav.command_long_send(
+            self.target_system, self.target_component, command, attempt, *p), timeout_s=timeout_s, retries=retries)
+
+    def _until_ack(self, command: int, send: Callable[[int], object], *, timeout_s: float, retries: int) -> int:
+        """``send(attempt)`` until a COMMAND_ACK for ``command`` arrives; its MAV_RESULT."""
+        ack = self._resend_until(send, lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
+                                 what=f"COMMAND_ACK for {command}", timeout_s=timeout_s, retries=retries)
+        if ack is None:
+            raise ClientError(f"no COMMAND_ACK for command {command} after {retries} tries")
+        return int(ack.result)
+
+    def _resend_until(self, send: Callable[[int], object], pred: Callable[[Any], bool], *, what: str,
+                      timeout_s: float, retries: int) -> Any:
+        """``send(attempt)``, then wait ``timeout_s / retries`` for a message matching ``pred``, ``retries``
+        times; the matching message, or ``None``."""
         for attempt in range(retries):
-            self.conn.mav.command_long_send(self.target_system, self.target_component, command, attempt, *p)
+            send(attempt)
             try:
-                ack = self.wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
-                                    timeout_s=timeout_s / retries, what=f"COMMAND_ACK for {command}")
+                return self.wait_for(pred, timeout_s=timeout_s / retries, what=what)
             except ClientError:
                 continue
-            return int(ack.result)
-        raise ClientError(f"no COMMAND_ACK for command {command} after {retries} tries")
+        return None
 
     def set_param(self, name: str, value: float, *, timeout_s: float = 5.0) -> None:
         """PARAM_SET by the type the vehicle reports for ``name`` (PARAM_REQUEST_READ first); a refusal (the
@@ -188,16 +201,14 @@ class Vehicle:
                    retries: int) -> None:
         """Send PARAM_SET with the 4 bytes ``wire_bytes`` until a PARAM_VALUE of ``name`` echoes them."""
         wire = struct.unpack("<f", wire_bytes)[0]
-        for _ in range(retries):
-            self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(), wire, param_type)
-            try:
-                self.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name
-                              and struct.pack("<f", m.param_value) == wire_bytes,
-                              timeout_s=timeout_s / retries, what=f"PARAM_VALUE {name}")
-            except ClientError:
-                continue
-            return
-        raise ClientError(f"PARAM_SET {name} = {value}: no matching PARAM_VALUE after {retries} tries")
+        echo = self._resend_until(
+            lambda _attempt: self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(),
+                                                          wire, param_type),
+            lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name
+            and struct.pack("<f", m.param_value) == wire_bytes,
+            what=f"PARAM_VALUE {name}", timeout_s=timeout_s, retries=retries)
+        if echo is None:
+            raise ClientError(f"PARAM_SET {name} = {value}: no matching PARAM_VALUE after {retries} tries")
 
     def arm(self) -> None:
         result = self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -329,16 +340,9 @@ class Vehicle:
     def command_int(self, command: int, frame: int, *params: float, timeout_s: float = 5.0, retries: int = 3) -> int:
         """COMMAND_INT (param1..4, x, y as int, z), resent until its COMMAND_ACK; returns the MAV_RESULT."""
         p1, p2, p3, p4, x, y, z = params
-        for _ in range(retries):
-            self.conn.mav.command_int_send(self.target_system, self.target_component, frame, command, 0, 0,
-                                           p1, p2, p3, p4, int(x), int(y), z)
-            try:
-                ack = self.wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
-                                    timeout_s=timeout_s / retries, what=f"COMMAND_ACK for {command}")
-            except ClientError:
-                continue
-            return int(ack.result)
-        raise ClientError(f"no COMMAND_ACK for command {command} after {retries} tries")
+        return self._until_ack(command, lambda _attempt: self.conn.mav.command_int_send(
+            self.target_system, self.target_component, frame, command, 0, 0, p1, p2, p3, p4, int(x), int(y), z),
+            timeout_s=timeout_s, retries=retries)
 
     def set_message_rate(self, message_id: int, rate_hz: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL on this link (0 Hz: stop the stream); returns the MAV_RESULT."""
