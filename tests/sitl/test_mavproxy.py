@@ -20,6 +20,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
@@ -155,25 +156,34 @@ class Listener:
         self.sock.close()
 
 
-@pytest.fixture
-def vehicle(tmp_path: Path) -> Iterator[tuple[Stack, Listener, MavProxy]]:
+@contextmanager
+def landed_vehicle(tmp_path: Path, *, speed: str = "1",
+                   **mavproxy_options: Any) -> Iterator[tuple[Stack, Listener, MavProxy]]:
+    """A stack on the ground at the origin (free ports), a listener on its API link and MAVProxy on its GCS link;
+    all three stopped on the way out."""
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
     listener = Listener()  # on the API link: sees fc's broadcasts
-    stack = Stack(speed="1", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
+    stack = Stack(speed=speed, scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
                   gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{listener.port}")
     proxy: MavProxy | None = None
     try:
         stack.start()
         m = re.search(r"gcs udp://[\d.]+:(\d+)->", stack.fc_banner)
         assert m, stack.fc_banner
-        proxy = MavProxy(int(m.group(1)), tmp_path)
+        proxy = MavProxy(int(m.group(1)), tmp_path, **mavproxy_options)
         yield stack, listener, proxy
     finally:
         if proxy is not None:
             proxy.quit()
         stack.stop()
         listener.close()
+
+
+@pytest.fixture
+def vehicle(tmp_path: Path) -> Iterator[tuple[Stack, Listener, MavProxy]]:
+    with landed_vehicle(tmp_path) as parts:
+        yield parts
 
 
 def test_mavproxy_loads_sets_and_arms(vehicle: tuple[Stack, Listener, MavProxy]) -> None:
@@ -309,17 +319,7 @@ def test_mavproxy_wp_load_list_and_fly_the_mission(tmp_path: Path) -> None:
     wpl.write_text("QGC WPL 110\n" + "".join(
         f"{i}\t{cur}\t{frame}\t{cmd}\t0\t0\t0\t0\t{lat:.8f}\t{lon:.8f}\t{alt}\t1\n"
         for i, cur, frame, cmd, lat, lon, alt in rows), encoding="utf-8")
-    scenario = tmp_path / "scenario.yaml"
-    scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
-    listener = Listener()
-    stack = Stack(speed="4", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
-                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{listener.port}")
-    proxy: MavProxy | None = None
-    try:
-        stack.start()
-        m = re.search(r"gcs udp://[\d.]+:(\d+)->", stack.fc_banner)
-        assert m, stack.fc_banner
-        proxy = MavProxy(int(m.group(1)), tmp_path, modules="wp,arm,mode,cmdlong")
+    with landed_vehicle(tmp_path, speed="4", modules="wp,arm,mode,cmdlong") as (_stack, listener, proxy):
         proxy.expect(r"PX4|Detected vehicle|online system 1")
         proxy.command(f"wp load {wpl}")
         proxy.expect(r"Sent all 5 waypoints")
@@ -341,8 +341,4 @@ def test_mavproxy_wp_load_list_and_fly_the_mission(tmp_path: Path) -> None:
         listener.expect_type("HEARTBEAT", lambda h: not h.base_mode & armed, timeout=60.0)
         done = listener.expect_type("MISSION_CURRENT", lambda c: c.mission_state == 5)  # COMPLETE
         assert done.total == 5
-    finally:
-        if proxy is not None:
-            proxy.quit()
-        stack.stop()
-        listener.close()
+
