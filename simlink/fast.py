@@ -19,6 +19,29 @@ from sitl_common import frames, plantlink
 _derivative = numba.njit(cache=True)(derivative_kernel)
 
 
+@register_jitable
+def rk4_step_into(x, xt, u, d0, dm, d1, damping, gravity, h, half, sixth):
+    """One RK4 step of the plant, in place: ``x`` (12) from t to t + h with ``u`` held and the disturbance
+    ``d0``, ``dm``, ``d1`` at t, t + h/2 and t + h; ``xt`` is scratch; ``half`` = h/2, ``sixth`` = h/6.
+    Plain Python from Python; compiled into every kernel that calls it (this module's and the world's)."""
+    s = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
+    k1 = _derivative(s, u, d0, damping, gravity)
+    for i in range(12):
+        xt[i] = x[i] + half * k1[i]
+    k2 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
+                     u, dm, damping, gravity)
+    for i in range(12):
+        xt[i] = x[i] + half * k2[i]
+    k3 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
+                     u, dm, damping, gravity)
+    for i in range(12):
+        xt[i] = x[i] + h * k3[i]
+    k4 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
+                     u, d1, damping, gravity)
+    for i in range(12):
+        x[i] = x[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+
+
 @numba.njit(cache=True)
 def _rk4_steps(x0, u, damping, gravity, h, dist, out):
     # dist has 2 n + 1 rows: the disturbance at t_k, t_k + h/2, ... t_n. out[k] receives the state at t_k.
@@ -37,22 +60,7 @@ def _rk4_steps(x0, u, damping, gravity, h, dist, out):
         dm = (dist[j, 0], dist[j, 1], dist[j, 2], dist[j, 3], dist[j, 4], dist[j, 5])
         j = 2 * k + 2
         d1 = (dist[j, 0], dist[j, 1], dist[j, 2], dist[j, 3], dist[j, 4], dist[j, 5])
-        s = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
-        k1 = _derivative(s, u, d0, damping, gravity)
-        for i in range(12):
-            xt[i] = x[i] + half * k1[i]
-        k2 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
-                         u, dm, damping, gravity)
-        for i in range(12):
-            xt[i] = x[i] + half * k2[i]
-        k3 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
-                         u, dm, damping, gravity)
-        for i in range(12):
-            xt[i] = x[i] + h * k3[i]
-        k4 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
-                         u, d1, damping, gravity)
-        for i in range(12):
-            x[i] = x[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+        rk4_step_into(x, xt, u, d0, dm, d1, damping, gravity, h, half, sixth)
     return (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
 
 

@@ -24,7 +24,7 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from simlink.fast import _derivative
+from simlink.fast import rk4_step_into
 from simlink.world.actuators import lag_step
 from simlink.world.contact import ground_core
 from simlink.world.sensors import measure_core
@@ -108,22 +108,7 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
         j = 2 * k + 2
         d1 = (dist[j, 0] + D0 * wind[k + 1, 0], dist[j, 1] + D1 * wind[k + 1, 1], dist[j, 2] + D2 * wind[k + 1, 2],
               dist[j, 3], dist[j, 4], dist[j, 5])
-        xs = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
-        k1 = _derivative(xs, u, d0, damping, g)
-        for i in range(12):
-            xt[i] = x[i] + half * k1[i]
-        k2 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
-                         u, dm, damping, g)
-        for i in range(12):
-            xt[i] = x[i] + half * k2[i]
-        k3 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
-                         u, dm, damping, g)
-        for i in range(12):
-            xt[i] = x[i] + h * k3[i]
-        k4 = _derivative((xt[0], xt[1], xt[2], xt[3], xt[4], xt[5], xt[6], xt[7], xt[8], xt[9], xt[10], xt[11]),
-                         u, d1, damping, g)
-        for i in range(12):
-            x[i] = x[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+        rk4_step_into(x, xt, u, d0, dm, d1, damping, g, h, half, sixth)
         head = head + 1
         if head == R:
             head = 0
