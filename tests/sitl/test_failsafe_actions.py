@@ -117,7 +117,10 @@ def test_unsupported_failsafe_action_in_a_params_file_stops_fc_at_start(tmp_path
 
 def _gcs_loss(tmp_path: Path, action: int) -> dict[str, object]:
     """One vehicle in OFFBOARD at ALT_M; the ground station goes silent (the API keeps streaming setpoints)."""
-    params = {"COM_FAIL_ACT_T": ACT_S, "COM_DL_LOSS_T": 5, "NAV_DLL_ACT": action, "RTL_RETURN_ALT": 3.0}
+    # COM_OF_LOSS_T 10 s: four vehicles' streams share one Python process here, and a 0.25 s stall of one (1 s of
+    # vehicle time at 4x) tripped the offboard-loss failsafe in a fresh-clone CI run: not what this test is about.
+    params = {"COM_FAIL_ACT_T": ACT_S, "COM_DL_LOSS_T": 5, "NAV_DLL_ACT": action, "RTL_RETURN_ALT": 3.0,
+              "COM_OF_LOSS_T": 10.0}
     with vehicle(tmp_path, params=params, speed="4") as v:
         gcs, api = v.gcs, v.api
         _offboard_up(api, gcs)
@@ -141,7 +144,7 @@ def test_gcs_loss_actions_disabled_hold_return_and_disarm(tmp_path: Path) -> Non
     hb = out[0]["heartbeat"]
     assert hb.custom_mode == OFFBOARD and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert out[0]["altitude"] == pytest.approx(ALT_M, abs=0.1)
-    assert not any("Failsafe" in t for t in out[0]["texts"])  # type: ignore[union-attr]
+    assert not any("Failsafe" in t for t in out[0]["texts"]), out[0]["texts"]  # type: ignore[union-attr]
     # 1 Hold: AUTO.LOITER, still there after COM_FAIL_ACT_T.
     hb = out[1]["heartbeat"]
     assert hb.custom_mode == LOITER and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
