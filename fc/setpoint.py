@@ -292,12 +292,17 @@ def propagate(sample: Sample, t_us: int, t_arm_us: int, hold_yaw: float, *,
 
 def interpolate(s0: Sample, s1: Sample, t_us: int, hold_yaw: float = 0.0) -> Setpoint | None:
     """Between two samples of a full position/velocity/acceleration stream (``s0.stamp <= t < s1.stamp``):
-    cubic Hermite on position and velocity, linear on acceleration and yaw. ``None`` if either sample lacks
+    each level a cubic Hermite of its own samples and their derivatives - position from (p, v), velocity from
+    (v, a), acceleration the derivative of the velocity's cubic - and yaw linear. ``None`` if either sample lacks
     position, velocity or acceleration on some axis (then propagation applies).
 
-    On the paper's helix (r = 1 m, w = 3 rad/s) sampled every 20 ms this is within 1e-7 m of the trajectory,
-    where propagating the nearer sample with constant acceleration errs by up to r w^3 (10 ms) = 0.27 m/s^2
-    in acceleration.
+    On the paper's helix (r = 1 m, w = 3 rad/s) streamed at 50 Hz in float32 (as SET_POSITION_TARGET_LOCAL_NED
+    carries it) this is within 4.5e-7 m, 2.2e-7 m/s and 2.8e-5 m/s^2 of the trajectory (the position error is
+    the samples' float32 rounding). Linear acceleration errs by r w^4 h^2 / 8 = 4e-3 m/s^2 at mid-interval, which
+    the attitude feed-forward (the difference of two tilt references over one position period) amplifies into
+    tenths of rad/s^2 of command; the quintic Hermite on position, exact to 1e-12 m in real numbers, takes its
+    acceleration as the second derivative of float32 positions (7e-3 m/s^2). Propagating the nearer sample with
+    constant acceleration errs by up to r w^3 (10 ms) = 0.27 m/s^2.
     """
     h_us = s1.stamp_us - s0.stamp_us
     if h_us <= 0 or not (s0.full and s1.full):
@@ -313,10 +318,12 @@ def interpolate(s0: Sample, s1: Sample, t_us: int, hold_yaw: float = 0.0) -> Set
     pos = (h00 * px0 + h10 * h * vx0 + h01 * px1 + h11 * h * vx1,
            h00 * py0 + h10 * h * vy0 + h01 * py1 + h11 * h * vy1,
            h00 * pz0 + h10 * h * vz0 + h01 * pz1 + h11 * h * vz1)
-    vel = (d00 * px0 + d10 * vx0 + d01 * px1 + d11 * vx1,
-           d00 * py0 + d10 * vy0 + d01 * py1 + d11 * vy1,
-           d00 * pz0 + d10 * vz0 + d01 * pz1 + d11 * vz1)
-    acc = (ax0 + u * (ax1 - ax0), ay0 + u * (ay1 - ay0), az0 + u * (az1 - az0))
+    vel = (h00 * vx0 + h10 * h * ax0 + h01 * vx1 + h11 * h * ax1,
+           h00 * vy0 + h10 * h * ay0 + h01 * vy1 + h11 * h * ay1,
+           h00 * vz0 + h10 * h * az0 + h01 * vz1 + h11 * h * az1)
+    acc = (d00 * vx0 + d10 * ax0 + d01 * vx1 + d11 * ax1,
+           d00 * vy0 + d10 * ay0 + d01 * vy1 + d11 * ay1,
+           d00 * vz0 + d10 * az0 + d01 * vz1 + d11 * az1)
     yaw0 = s0.yaw
     yaw = yaw0
     if yaw0 is not None and s1.yaw is not None:

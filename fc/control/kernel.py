@@ -45,7 +45,8 @@ S_RATE_REF = 30  # 2: phi_d, theta_d rate feed-forward (rad/s)
 S_CTRL = 32  # 4: u_clip / u_M
 S_LPF = 36  # 6: low-passed velocities (filtered_velocity output)
 S_PF = 42  # 6: the prefiltered observer outputs y_f (channels whose prefilter is on)
-S_SIZE = 48
+S_REF_SET = 48  # 1 once a position tick (or an attitude override) has set the tilt reference, 0 after a reset
+S_SIZE = 49
 
 # ---- parameter layout (p) --------------------------------------------------------------------------------
 P_KP_POS = 0  # 3
@@ -94,6 +95,7 @@ def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d:
             s[S_U_RAW] = thrust
             s[S_ATT_REF] = phi_d
             s[S_ATT_REF + 1] = theta_d
+            s[S_REF_SET] = 1.0
         else:
             vel = (s[S_Z2], s[S_Z2 + 1], s[S_Z2 + 2]) if eso_on else (meas[3], meas[4], meas[5])
             u1 = position.position_pd_core(
@@ -104,12 +106,16 @@ def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d:
                 (p[P_K_COMP], p[P_K_COMP + 1], p[P_K_COMP + 2]),
             )
             u_thrust, u_phi, u_theta = position.invert_core(u1, psi, p[P_TILT_MAX])
-            if feedforward:
+            # The rate feed-forward is the tilt reference's change over one position period; the first reference
+            # after a reset has no predecessor (the zeros there are no reference), so it feeds no rate forward: a
+            # step from 0 to the helix's 44 deg tilt over 10 ms would command 77 rad/s and tumble the vehicle.
+            if feedforward and s[S_REF_SET] != 0.0:
                 s[S_RATE_REF] = (u_phi - s[S_ATT_REF]) / p[P_DT_POS]
                 s[S_RATE_REF + 1] = (u_theta - s[S_ATT_REF + 1]) / p[P_DT_POS]
             s[S_U_RAW] = u_thrust
             s[S_ATT_REF] = u_phi
             s[S_ATT_REF + 1] = u_theta
+            s[S_REF_SET] = 1.0
     if flags & ATT_DUE:
         psi_d = sp[9]
         s[S_ATT_REF + 2] = psi_d

@@ -156,3 +156,28 @@ def test_paper_default_parameters_are_the_shared_table3_gains_on_every_channel()
     assert np.array_equal(p[k.P_ALPHA:k.P_ALPHA + 18], np.tile([1.0, 0.5, 0.25], 6))
     assert np.array_equal(p[k.P_DELTA:k.P_DELTA + 6], np.full(6, 0.01))
     assert not p[k.P_PF_GAIN:k.P_PF_GAIN + 6].any()
+
+
+def test_the_first_tilt_reference_after_a_reset_feeds_no_rate_forward() -> None:
+    """The attitude feed-forward is the tilt reference's change over one position period; the first position tick
+    after a reset has no earlier reference, so it feeds forward nothing (the helix's first tilt reference, 44 deg
+    from the zeros a reset leaves, would otherwise command 77 rad/s and tumble the vehicle past 90 deg of pitch).
+    The next tick differences the two references it has."""
+    config = load_config(None, overrides={"attitude": {"feedforward": True}})
+    cascade = Cascade(config)
+    level = Measurement((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    helix = Setpoint(pos=(0.0, 1.0, 0.0), vel=(3.0, 0.0, 1.0), acc=(0.0, -9.0, 0.0))
+    cascade.reset(level)
+    cascade.update(0, level, helix)
+    s = cascade._s
+    first = s[k.S_ATT_REF:k.S_ATT_REF + 2].copy()
+    assert abs(first[0]) > 0.3  # a large tilt reference from the start...
+    assert s[k.S_RATE_REF] == 0.0 and s[k.S_RATE_REF + 1] == 0.0  # ...with no rate fed forward
+    dt_pos_us = round(1e6 / config.rates.position_hz)
+    cascade.update(dt_pos_us, level, helix._replace(acc=(0.0, -8.0, 0.0)))
+    second = s[k.S_ATT_REF:k.S_ATT_REF + 2]
+    assert s[k.S_RATE_REF] == pytest.approx((second[0] - first[0]) * 1e6 / dt_pos_us, rel=1e-12)
+    assert s[k.S_RATE_REF] != 0.0
+    cascade.reset(level)  # a new flight: no predecessor again
+    cascade.update(0, level, helix)
+    assert s[k.S_RATE_REF] == 0.0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 from typing import Any
 
 import pytest
@@ -345,6 +346,36 @@ def test_samples_streamed_ahead_are_queued_and_interpolated() -> None:
         assert sp.acc == pytest.approx((-9 * math.sin(3 * t), -9 * math.cos(3 * t), 0.0), abs=0.1)
     assert worst < 1e-6  # cubic Hermite between 20 ms samples; propagation alone errs by ~1e-4 m here
     assert store.fresh(t_arm + 400_000, 0.0)  # freshness counts arrivals, also of queued samples
+
+
+def test_interpolation_reproduces_a_float32_helix_stream_at_every_level() -> None:
+    """Ten seconds of the paper's helix streamed at 50 Hz in float32 (what SET_POSITION_TARGET_LOCAL_NED carries):
+    at every 2 ms tick fc's reference is within the samples' own float32 rounding of the trajectory in position
+    (4.5e-7 m at 10 m of climb) and within 3e-7 m/s and 3e-5 m/s^2 in velocity and acceleration. Linear
+    interpolation of the acceleration errs by r w^4 h^2 / 8 = 4e-3 m/s^2 midway between samples."""
+    f32 = struct.Struct("<f")
+
+    def rounded(fields: dict[str, Any]) -> dict[str, Any]:
+        return {k: f32.unpack(f32.pack(v))[0] if isinstance(v, float) else v for k, v in fields.items()}
+
+    store = SetpointStore()
+    t_arm = 1_000_000
+    sent = 0
+    worst = [0.0, 0.0, 0.0]
+    for j in range(0, 10_000, 2):
+        t = j * 1e-3
+        while sent * 20 <= j + 2000:  # each sample 2 s ahead of the vehicle's clock, as Vehicle.fly streams
+            assert store.submit(t_arm + j * 1000, **rounded(_helix_msg(sent * 20 * 1e-3, stamp_ms=1000 + 20 * sent))) \
+                is None
+            sent += 1
+        sp = store.setpoint_at(t_arm + j * 1000, t_arm, 0.0)
+        exact = ((math.sin(3 * t), math.cos(3 * t), t), (3 * math.cos(3 * t), -3 * math.sin(3 * t), 1.0),
+                 (-9 * math.sin(3 * t), -9 * math.cos(3 * t), 0.0))
+        for level, (got, want) in enumerate(zip((sp.pos, sp.vel, sp.acc), exact)):
+            worst[level] = max(worst[level], max(abs(a - b) for a, b in zip(got, want)))
+    assert worst[0] < 4.8e-7  # half a float32 step at 8..16 m
+    assert worst[1] < 3e-7
+    assert worst[2] < 3e-5
 
 
 def test_a_sample_for_now_supersedes_queued_ones() -> None:
