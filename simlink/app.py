@@ -34,6 +34,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
+import numpy as np
+
 from mavlean import Encoder, Parser
 from simlink import fast
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
@@ -114,6 +116,7 @@ class LinkServer:
             exchange_hz=link.exchange_hz,
             ground=scenario.ground,
         )
+        self._env_rows = np.zeros((self.sim.n_steps, 6))  # the injected disturbance per physics step (logged)
         self.lockstep = Lockstep(
             period_us=self.period_us,
             resend_timeout_s=link.resend_timeout_ms * 1e-3,
@@ -308,9 +311,15 @@ class LinkServer:
             self._event("released", "vehicle released: case time 0", t_us=t_us)
         if self.log is not None:
             case_t, released, landed = sim.t_us, sim.released, self.landed
-            before = (*sim.state, *sim.injected())
+            state = sim.state
             seen = (*sim.measurement, *sim.wind_now(), int(sim.dropped))
-            sim.exchange(controls, armed)
+            # The injected disturbance at this instant as the exchange samples it (its first physics step's row,
+            # what the in-process runner records there; World.injected() is the previous exchange's end, zero
+            # at an onset that exchange did not reach).
+            env = self._env_rows
+            env[0] = 0.0
+            sim.exchange(controls, armed, env=env)
+            before = (*state, *env[0].tolist())
             applied = sim.applied if released else _ZERO4
             self.log.write_record(self._state_ch, t_us * 1000,
                                   (t_us, case_t, released, landed, *before, *controls, *applied, *seen))

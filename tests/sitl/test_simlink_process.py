@@ -368,6 +368,10 @@ def test_results_do_not_depend_on_speed(procs: list, tmp_path: Path) -> None:
     assert paced_states == fast_states  # every datagram bit for bit
     assert paced_log == fast_log and len(fast_log) == 100  # the exact (repr) state, d, applied records
     assert any(r["d"][2] == 3.0 for r in fast_log) and any(r["d"][5] != 0.0 for r in fast_log)
+    # d is the disturbance at the row's instant as its exchange samples it (what the in-process runner records
+    # there): the pulse, 3 for start <= t < end, at t = case_t_us * 1e-6 (50_000 * 1e-6 is just below 0.05)
+    released = [r for r in fast_log if r["released"]]
+    assert [r["d"][2] for r in released] == [3.0 if 0.05 <= r["case_t_us"] * 1e-6 < 0.12 else 0.0 for r in released]
     # --speed 2 paces: state 0.198 s cannot arrive earlier than 0.099 s (wall) after the hello (a lower bound
     # that holds however slow the machine is).
     assert paced_s >= 0.198 / 2 - 1e-6
