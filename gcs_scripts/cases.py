@@ -56,11 +56,13 @@ class Case:
 class Controller:
     """A named flight-controller configuration: a label for reports and the fc configuration it lays over the
     case's gains (any key of fc/defaults.yaml); ``worlds`` adds, per named world, what that world needs on top
-    (e.g. attitude gains the world's actuator lag allows: docs/observer.md)."""
+    (e.g. attitude gains the world's actuator lag allows: docs/observer.md); ``gain_sets``, per named world, the
+    position gains this controller flies there in place of a gain set's row (its own loops' derivation)."""
 
     label: str
     fc: dict[str, Any]
     worlds: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    gain_sets: dict[str, dict[str, GainSet]] = dataclasses.field(default_factory=dict)
 
 
 @dataclass(frozen=True, config=_CFG)
@@ -84,6 +86,11 @@ class CaseBook:
                     raise ValueError(f"world_gain_sets.{world}.{set_name}: not one of gain_sets "
                                      f"{sorted(self.gain_sets)}")
         for name, controller in self.controllers.items():
+            for world, sets in controller.gain_sets.items():
+                for set_name in sets:
+                    if set_name not in self.gain_sets:
+                        raise ValueError(f"controllers.{name}.gain_sets.{world}.{set_name}: not one of gain_sets "
+                                         f"{sorted(self.gain_sets)}")
             try:
                 load_fc_config(overrides=controller.fc)
             except ConfigError as err:
@@ -95,18 +102,22 @@ class CaseBook:
                     raise ValueError(f"controllers.{name}.worlds.{world}: {err}") from None
         return self
 
-    def gains_for(self, name: str, *, world: str = "ideal") -> GainSet:
-        """The position gains case ``name`` flies in ``world``: its Table 2 row, or the world's replacement."""
+    def gains_for(self, name: str, *, world: str = "ideal", controller: str | None = None) -> GainSet:
+        """The position gains case ``name`` flies in ``world`` (with ``controller``): the controller's own row for
+        the case's gain set in that world, else the world's replacement row, else the Table 2 row."""
         set_name = self.cases[name].gains
+        own = self.controllers[controller].gain_sets.get(world, {}) if controller is not None else {}
+        if set_name in own:
+            return own[set_name]
         return self.world_gain_sets.get(world, {}).get(set_name, self.gain_sets[set_name])
 
     def controller_overrides(self, name: str, *, controller: str, world: str = "ideal") -> dict[str, Any]:
         """The flight-controller configuration overrides that fly case ``name`` with the named ``controller`` in
-        ``world``: the case's position gains (the world's replacement row, if any), then the controller's own
-        configuration, then what the controller adds for that world."""
+        ``world``: the case's position gains (the controller's or the world's replacement row, if any), then the
+        controller's own configuration, then what the controller adds for that world."""
         if controller not in self.controllers:
             raise KeyError(f"controller {controller!r}: not one of {sorted(self.controllers)}")
-        gains = self.gains_for(name, world=world)
+        gains = self.gains_for(name, world=world, controller=controller)
         ctrl = self.controllers[controller]
         out = merge({"position": {"kp": list(gains.kp), "kd": list(gains.kd)}}, ctrl.fc)
         return merge(out, ctrl.worlds.get(world, {}))

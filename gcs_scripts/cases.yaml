@@ -5,24 +5,27 @@ controllers:               # named flight-controller configurations, laid over t
   pd:                      # PD alone (measured velocity)
     label: PD
     fc: {observer: {enabled: false}}
-    worlds:                # the paper's attitude gains (wn = 100) are unstable behind 20 ms motors + 7 ms delay
-      realistic: {attitude: {kp: [100.0, 100.0, 5.0], kd: [20.0, 20.0, 5.0], feedforward: true}}
+    worlds:                # the paper's attitude gains (wn = 100) are unstable behind 25 ms motors + 7 ms delay
+      realistic: {attitude: {kp: [196.0, 196.0, 5.0], kd: [28.0, 28.0, 5.0], feedforward: true}}
   pd_eso:  {label: PD+ESO, fc: {observer: {enabled: true}}}    # the paper's PD+ESO (Table 3 observer), as is
   pd_eso_robust:           # the recommended configuration for a realistic world (docs/observer.md)
     label: PD+ESO robust
     fc:
-      position: {kp: [5.0, 5.0, 5.0], kd: [5.0, 5.0, 5.0]}  # every case at Case I: the ESO does Case II's z work
       attitude: {kp: [196.0, 196.0, 5.0], kd: [28.0, 28.0, 5.0], feedforward: true}
       observer:
         enabled: true
         bandwidth_radps: [30.0, 30.0, 30.0, 150.0, 150.0, 30.0]   # linear ESOs (Gao 2003)
         compensation: [1.0, 1.0, 1.0, 0.0, 0.0, 1.0]   # roll/pitch: z2 as the rate, no compensation
+    gain_sets:             # its own position gains (the z observer costs margin: Case II's z row is unstable)
+      realistic:
+        case_I:  {kp: [5.0, 5.0, 5.0], kd: [5.0, 5.0, 5.0]}
+        case_II: {kp: [5.0, 5.0, 10.0], kd: [5.0, 5.0, 3.0]}  # z stiffer on the helix: the attitude lag's thrust deficit
 gain_sets:                 # Table 2 (position PD gains, x y z)
   case_I:  {kp: [5.0, 5.0, 5.0],    kd: [5.0, 5.0, 5.0]}
   case_II: {kp: [10.0, 20.0, 35.0], kd: [10.0, 25.0, 35.0]}
-world_gain_sets:           # rows a world's loops cannot fly, replaced there (every controller)
-  realistic:               # x, y at Case I: Case II's y (20, 25) outruns the realistic attitude loop
-    case_II: {kp: [5.0, 5.0, 35.0], kd: [5.0, 5.0, 35.0]}
+world_gain_sets:           # rows a world's loops cannot fly, replaced there (every controller without its own)
+  realistic:               # Case II's y (20, 25) outruns the realistic attitude loop: x, y, z derived for PD there
+    case_II: {kp: [10.0, 10.0, 100.0], kd: [6.0, 6.0, 25.0]}
 cases:
   step:                    # 4.1 Case I
     duration_s: 10.0
