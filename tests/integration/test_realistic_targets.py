@@ -1,6 +1,7 @@
 """The realistic world's targets (issue 8), flown in-process from the true state: PD and PD+ESO robust do not
-diverge, the robust observer cuts the disturbance-caused peaks >= 5x against PD and tracks the helix within
-0.10 m and no worse than PD; the paper's PD+ESO diverges there (its loops are unstable: sitl analyze)."""
+diverge and track the helix within 0.10 m, the robust observer cuts the disturbance-caused peaks >= 5x against
+PD and tracks the helix no worse than PD; the paper's PD+ESO diverges there (its loops are unstable: sitl
+analyze)."""
 
 from __future__ import annotations
 
@@ -35,8 +36,9 @@ def test_robust_observer_cuts_the_gust_peaks_at_least_fivefold_against_pd() -> N
             assert m["late_error_max_m"] < 1.0
 
 
-def test_robust_observer_tracks_the_helix_within_10_cm_and_no_worse_than_pd() -> None:
+def test_pd_and_the_robust_observer_track_the_helix_within_10_cm_robust_no_worse() -> None:
     pd, robust = metrics("helix", "pd"), metrics("helix", "pd_eso_robust")
+    assert pd["rms_error_5_10s_m"] < 0.10  # PD's realistic gains (docs/observer.md): 0.089 m
     assert robust["rms_error_5_10s_m"] < 0.10
     assert robust["rms_error_5_10s_m"] <= pd["rms_error_5_10s_m"]
     assert pd["late_error_max_m"] < 1.0 and robust["late_error_max_m"] < 1.0

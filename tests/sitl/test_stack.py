@@ -125,6 +125,30 @@ def test_every_world_model_flies_the_same_in_process_and_through_sitl(tmp_path: 
     assert 0.2 < r["peak_deviation_m"] < 1.0  # the gust and the wind act: a real flight, not a flat line
 
 
+def test_the_realistic_helix_flies_the_same_in_process_and_through_sitl(tmp_path: Path) -> None:
+    """The realistic world with the recommended configuration on the helix: the reference streamed at 50 Hz in
+    float32 and interpolated by fc, the attitude feed-forward differencing it, noise, wind, delays and lagged
+    motors. Through the stack the flight is the in-process one up to the links' float32: the same state to
+    1e-4 m over 3 s (before the interpolation took velocity and acceleration from their own Hermite cubics, and
+    before the first tilt reference stopped feeding a rate forward, the two runs were metres apart by 1 s)."""
+    book = load_cases(overrides={"cases": {"helix": {"duration_s": 3.0}}})
+    world = load_world("realistic")
+    per_world = book.controller_overrides("helix", controller="pd_eso_robust", world="realistic")
+    sitl = fly_case_sitl(book, "helix", controller="pd_eso_robust", flight_dir=tmp_path / "robust", world=world,
+                         fc_overrides=per_world)
+    ref = run_case(book, "helix", controller="pd_eso_robust", world=world, fc_overrides=per_world)
+    assert ref is not None
+    keep = sitl.t_s <= ref.t_s[-1] + 1e-9
+    sitl = Trace(**{k: getattr(sitl, k)[keep] for k in Trace.__dataclass_fields__})
+    steps = ref.state[::2][: len(sitl.t_s)]  # in-process rows per physics step, SITL per exchange
+    assert len(sitl.t_s) == len(steps) >= 1500
+    assert abs(sitl.state[:, :3] - steps[:, :3]).max() < 1e-4
+    assert abs(sitl.state[:, 3:6] - steps[:, 3:6]).max() < 1e-3  # attitude (rad)
+    m, r = METRICS["helix"](sitl), METRICS["helix"](ref)
+    assert m["error_at_1s_m"] == pytest.approx(r["error_at_1s_m"], abs=1e-4)
+    assert 0.1 < r["error_at_1s_m"] < 1.0  # a real start: the vehicle still catching up with the helix
+
+
 def _wait_statustext(vehicle: Vehicle, text: str, timeout_s: float) -> None:
     vehicle.wait_for(lambda m: m.get_type() == "STATUSTEXT" and text in m.text.lower(), timeout_s=timeout_s,
                      what=f"STATUSTEXT containing {text!r}")
