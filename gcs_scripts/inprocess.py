@@ -29,6 +29,8 @@ from simlink.world.pipeline import World
 from sitl_common.config import ConfigError, merge, validate
 
 DIVERGENCE_CHECK_US = 10_000
+#: A trajectory's ``reference_at``: case times (N,) -> positions (N, 3) and yaws (N,).
+Reference = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 _CASE = TypeAdapter(Case)
 
 
@@ -119,7 +121,7 @@ def run_case(
         ticks=ticks if record else None, divergence_m=divergence_m)
     if states is None or env is None:
         return None
-    return _to_trace(states, env, ticks, plant)
+    return _to_trace(states, env, ticks, plant, reference=case.trajectory.reference_at)
 
 
 def fly(
@@ -182,7 +184,8 @@ def fly(
         env[-1] = plant.injected()
 
 
-def _to_trace(states: np.ndarray, env: np.ndarray, ticks: list[tuple[Any, ...]], plant: World) -> Trace:
+def _to_trace(states: np.ndarray, env: np.ndarray, ticks: list[tuple[Any, ...]], plant: World, *,
+              reference: Reference | None = None) -> Trace:
     return trace_from_ticks(
         states,
         t_s=np.arange(states.shape[0]) * (plant.step_us * 1e-6),
@@ -193,6 +196,7 @@ def _to_trace(states: np.ndarray, env: np.ndarray, ticks: list[tuple[Any, ...]],
         eso=np.array([r[4] for r in ticks], dtype=float),
         d_inj=env,
         bounds=plant.params.input_bounds,
+        reference=reference,
     )
 
 
@@ -207,18 +211,26 @@ def trace_from_ticks(
     eso: np.ndarray,
     d_inj: np.ndarray,
     bounds: tuple[float, ...],
+    reference: Reference | None = None,
 ) -> Trace:
     """The trace of a flight from the state at every physics step (case time ``t_s``) and one row per controller
     tick (``tick_us`` its time, then what it commanded, the setpoint and the observers' (6, 3) states), each
-    held until the next tick; ``d_inj`` the injected disturbance at ``t_s``. The batch engine
-    (``gcs_scripts.campaign.batch``) builds its traces here too."""
+    held until the next tick; ``d_inj`` the injected disturbance at ``t_s``. With ``reference`` (a
+    trajectory's ``reference_at``) the reference is the trajectory at every row's own time, as the SITL trace
+    takes it (``gcs_scripts.logs``), rather than the tick's setpoint held between ticks: the metrics then hold
+    the true state to the trajectory at the same instant (held, the helix's reference lags half the rows by one
+    physics step: 3 mm at 3 m/s). The batch engine (``gcs_scripts.campaign.batch``) builds its traces here too."""
     held = np.searchsorted(tick_us * 1e-6, t_s + 1e-9, side="right") - 1
     u_cmd = u_clip[held]
+    if reference is not None:
+        row_pos, row_yaw = reference(t_s)
+    else:
+        row_pos, row_yaw = ref_pos[held], ref_yaw[held]
     return Trace(
         t_s=t_s,
         state=states,
-        ref_pos=ref_pos[held],
-        ref_yaw=ref_yaw[held],
+        ref_pos=row_pos,
+        ref_yaw=row_yaw,
         u_cmd=u_cmd,
         d_inj=d_inj,
         d_true=lumped_disturbance(states, u_cmd, d_inj, bounds=bounds),

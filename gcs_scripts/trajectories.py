@@ -1,7 +1,8 @@
 """Reference trajectories as functions of case time (paper frame, ENU): ``traj(t_s) -> Setpoint``.
 
 Every trajectory gives position, velocity and acceleration feed-forward and yaw, so a flight controller can
-propagate a setpoint between samples and the PD law of Eq. 19 gets its feed-forward terms.
+propagate a setpoint between samples and the PD law of Eq. 19 gets its feed-forward terms; ``reference_at``
+gives position and yaw at many times at once (the reference a trace's metrics hold the true state to).
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
+import numpy as np
 from pydantic import ConfigDict, Field, Strict
 from pydantic.dataclasses import dataclass
 
@@ -29,6 +31,11 @@ class Hold:
 
     def __call__(self, t_s: float) -> Setpoint:
         return Setpoint(pos=self.position_m, yaw_rad=math.radians(self.yaw_deg))
+
+    def reference_at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position (N, 3) and yaw (N,) at the times ``t_s`` (N,), as ``__call__`` gives them one by one."""
+        n = len(t_s)
+        return np.tile(np.array(self.position_m, dtype=float), (n, 1)), np.full(n, math.radians(self.yaw_deg))
 
 
 @dataclass(frozen=True, config=_CFG)
@@ -52,6 +59,13 @@ class Helix:
             acc=(-r * w * w * s, -r * w * w * c, 0.0),
             yaw_rad=math.radians(self.yaw_deg),
         )
+
+    def reference_at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position (N, 3) and yaw (N,) at the times ``t_s`` (N,), as ``__call__`` gives them one by one."""
+        r, w = self.radius_m, self.omega_radps
+        cx, cy, cz = self.center_m
+        pos = np.column_stack([cx + r * np.sin(w * t_s), cy + r * np.cos(w * t_s), cz + self.climb_mps * t_s])
+        return pos, np.full(len(t_s), math.radians(self.yaw_deg))
 
 
 Trajectory = Annotated[Hold | Helix, Field(discriminator="kind")]

@@ -466,6 +466,7 @@ class _Batch:
         self.bounds: list[tuple[float, ...]] = []
         self.start_error: list[float] = []
         self.step_us: list[int] = []
+        self.references: list[Any] = []  # each run's trajectory.reference_at (the trace's reference per row)
         scheds: list[np.ndarray] = []
         sched_at: dict[int, int] = {}
         tables: list[np.ndarray] = []
@@ -489,6 +490,7 @@ class _Batch:
                 scheds.append(sched)
                 n_sched += sched.shape[0]
             table = prep.setpoints(key, sched, case.trajectory)
+            self.references.append(case.trajectory.reference_at)
             if id(table) not in table_at:
                 table_at[id(table)] = n_sp
                 tables.append(table)
@@ -588,6 +590,7 @@ class _Batch:
             eso=np.ascontiguousarray(self.ticks_z[to:to + nt].reshape(nt, 3, 6).transpose(0, 2, 1)),
             d_inj=self.dinj[sto:sto + n_rows],
             bounds=self.bounds[v],
+            reference=self.references[v],
         )
 
 
