@@ -106,7 +106,9 @@ def test_lockstep_runs_are_bit_identical_at_any_speed(tmp_path: Path) -> None:
 
 def test_every_world_model_flies_the_same_in_process_and_through_sitl(tmp_path: Path) -> None:
     """The in-process runner and the SITL stack draw the same noise and wind and take the same dropouts: z_gust
-    with every model on gives the same metrics and the same true trajectory (up to the plant link's float32)."""
+    with every model on gives the same metrics and the same true trajectory (up to the plant link's float32:
+    measured 2.4e-8 m on the peaks, 4.6e-8 m on the state; the observer's error 1 s into the gust, one noisy
+    sample, to 1e-4 of its value)."""
     book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 6.0}}})
     world = load_world(EVERY_MODEL_ON)
     sitl = fly_case_sitl(book, "z_gust", controller="pd", flight_dir=tmp_path / "pd", world=world,
@@ -117,11 +119,12 @@ def test_every_world_model_flies_the_same_in_process_and_through_sitl(tmp_path: 
     keep = sitl.t_s <= ref.t_s[-1] + 1e-9
     sitl = Trace(**{k: getattr(sitl, k)[keep] for k in Trace.__dataclass_fields__})
     m, r = METRICS["z_gust"](sitl), METRICS["z_gust"](ref)
-    assert m["peak_deviation_m"] == pytest.approx(r["peak_deviation_m"], abs=1e-3)
-    assert m["peak_z_m"] == pytest.approx(r["peak_z_m"], abs=1e-3)
+    assert m["peak_deviation_m"] == pytest.approx(r["peak_deviation_m"], abs=1e-6)
+    assert m["peak_z_m"] == pytest.approx(r["peak_z_m"], abs=1e-6)
+    assert m["eso_error_at_6s"] == pytest.approx(r["eso_error_at_6s"], rel=1e-3)  # the same tick sampled
     steps = ref.state[::2][: len(sitl.t_s)]  # in-process rows per physics step, SITL per exchange
     assert len(sitl.t_s) == len(steps)
-    assert abs(sitl.state[:, :3] - steps[:, :3]).max() < 1e-5  # float32 on the link: ~1e-6 m at 10 m
+    assert abs(sitl.state[:, :3] - steps[:, :3]).max() < 1e-6  # the link's float32 measurement: 4.6e-8 m
     assert 0.2 < r["peak_deviation_m"] < 1.0  # the gust and the wind act: a real flight, not a flat line
 
 
