@@ -31,12 +31,12 @@ six-channel ``ESO_K_`` group spells yaw ``_YAW`` so ``_Y`` stays the y axis ther
 read with ``ParamStore.get(name)``): ``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``, ``COM_FAIL_ACT_T``,
 ``COM_DL_LOSS_T``, ``NAV_DLL_ACT``, ``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, ``MIS_TAKEOFF_ALT``,
 ``MPC_TKO_SPEED``, ``MPC_LAND_SPEED``, ``COM_DISARM_LAND``; the navigator's (``MPC_XY_CRUISE``, ``MPC_ACC_HOR``,
-``MPC_Z_V_AUTO_UP/DN``, ``MPC_ACC_UP_MAX``, ``MPC_ACC_DOWN_MAX``, ``NAV_ACC_RAD``, ``NAV_MC_ALT_RAD``,
-``RTL_RETURN_ALT``, ``RTL_DESCEND_ALT``); the battery model's (``BAT1_*``, ``BAT_*``, ``COM_LOW_BAT_ACT``); and
-``SIM_OF_WAIT`` (the SITL's deterministic script mode, no PX4 parameter). Their defaults are the only ones
-(fc/app.py, fc.navigator and fc.battery read them from here). An enum value PX4 documents that fc does not fly
-(``ParamDef.refused``: Terminate, the RC modes) is refused with its reason, like any value outside the table,
-never mapped to another action.
+``MPC_Z_V_AUTO_UP/DN``, ``MPC_ACC_UP_MAX``, ``MPC_ACC_DOWN_MAX``, ``MPC_JERK_AUTO``, ``NAV_ACC_RAD``,
+``NAV_MC_ALT_RAD``, ``RTL_RETURN_ALT``, ``RTL_DESCEND_ALT``); the battery model's (``BAT1_*``, ``BAT_*``,
+``COM_LOW_BAT_ACT``); and ``SIM_OF_WAIT`` (the SITL's deterministic script mode, no PX4 parameter). Their
+defaults are the only ones (fc/app.py, fc.navigator and fc.battery read them from here). An enum value PX4
+documents that fc does not fly (``ParamDef.refused``: Terminate, the RC modes) is refused with its reason, like
+any value outside the table, never mapped to another action.
 
 The store
 ---------
@@ -349,6 +349,8 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
     ParamDef("MPC_Z_V_AUTO_DN", MAV_PARAM_TYPE_REAL32, 1.5, 0.5, 4.0, "m/s", "auto modes' descent speed"),
     ParamDef("MPC_ACC_UP_MAX", MAV_PARAM_TYPE_REAL32, 4.0, 1.0, 15.0, "m/s^2", "auto modes' up acceleration"),
     ParamDef("MPC_ACC_DOWN_MAX", MAV_PARAM_TYPE_REAL32, 3.0, 1.0, 15.0, "m/s^2", "auto modes' down acceleration"),
+    # PX4 v1.14 mc_pos_control: MPC_JERK_AUTO 4 m/s^3, 1..80 (each axis; fc.navigator.trajectory)
+    ParamDef("MPC_JERK_AUTO", MAV_PARAM_TYPE_REAL32, 4.0, 1.0, 80.0, "m/s^3", "auto modes' jerk limit"),
     ParamDef("NAV_ACC_RAD", MAV_PARAM_TYPE_REAL32, 2.0, 0.05, 200.0, "m",
              "waypoint acceptance radius (horizontal) when the item gives none"),
     ParamDef("NAV_MC_ALT_RAD", MAV_PARAM_TYPE_REAL32, 0.8, 0.05, 200.0, "m", "waypoint acceptance (vertical)"),

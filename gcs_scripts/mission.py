@@ -11,12 +11,15 @@ uploaded as it is, PX4 flies it as a waypoint). The report (``report.md``, ``leg
 ``path.png``): per leg between consecutive position items, the planned leg, the time flown, the largest and RMS
 distance of the flown path from the leg's straight line (for RTL: the line home, which its climb and descent
 leave on purpose), and the tracking error (distance between the vehicle
-and the navigator's reference, from POSITION_TARGET_LOCAL_NED) RMS and largest.
+and the navigator's reference, from POSITION_TARGET_LOCAL_NED) RMS and largest; and the reference's own largest
+acceleration and jerk (horizontal and vertical, from the acceleration it feeds forward, differenced between
+its 50 Hz samples), to hold against MPC_ACC_HOR / MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX and MPC_JERK_AUTO.
 """
 
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 from pathlib import Path
@@ -101,6 +104,7 @@ def fly_mission(items: list[MissionItem], out: Path, *, speed: str = "max", time
     scenario.write_text(yaml.safe_dump({"initial_position_m": [0.0, 0.0, 0.0], "ground": True}), encoding="utf-8")
     raw: list[tuple[int, int, tuple[float, float, float]]] = []  # (time_boot_ms, current item, ENU position)
     refs: dict[int, tuple[float, float, float]] = {}  # time_boot_ms -> the reference flown then (ENU)
+    ref_acc: list[tuple[int, int, tuple[float, float, float]]] = []  # (time_boot_ms, item, ENU acceleration)
     state: dict[str, Any] = {"seq": 0}
 
     def on_message(m: Any) -> None:
@@ -109,6 +113,7 @@ def fly_mission(items: list[MissionItem], out: Path, *, speed: str = "max", time
             state["seq"] = int(m.seq)
         elif kind == "POSITION_TARGET_LOCAL_NED":
             refs[int(m.time_boot_ms)] = (m.y, m.x, -m.z)
+            ref_acc.append((int(m.time_boot_ms), state["seq"], (m.afy, m.afx, -m.afz)))
         elif kind == "LOCAL_POSITION_NED":
             raw.append((int(m.time_boot_ms), state["seq"], (m.y, m.x, -m.z)))
 
@@ -135,7 +140,7 @@ def fly_mission(items: list[MissionItem], out: Path, *, speed: str = "max", time
         stack.stop()
         vehicle.close()
     samples = _paired(raw, refs)
-    report = _report(items, origin, samples, reached)
+    report = _report(items, origin, samples, reached, ref_acc)
     _write(out, report, samples)
     return report
 
@@ -158,8 +163,26 @@ def _paired(raw: list[Any], refs: dict[int, tuple[float, float, float]]) -> list
     return out
 
 
+def _reference_peaks(acc: list[tuple[int, int, tuple[float, float, float]]], seq: int) -> dict[str, float | None]:
+    """The largest acceleration and jerk (horizontal norm, vertical) of the reference while ``seq`` was current."""
+    pts = sorted({ms: a for ms, s, a in acc if s == seq}.items())
+    out: dict[str, float | None] = {"ref_acc_h_max_mps2": None, "ref_acc_v_max_mps2": None,
+                                    "ref_jerk_h_max_mps3": None, "ref_jerk_v_max_mps3": None}
+    if not pts:
+        return out
+    out["ref_acc_h_max_mps2"] = round(max(math.hypot(a[0], a[1]) for _, a in pts), 4)
+    out["ref_acc_v_max_mps2"] = round(max(abs(a[2]) for _, a in pts), 4)
+    jerks = [((a1[0] - a0[0]) / dt, (a1[1] - a0[1]) / dt, (a1[2] - a0[2]) / dt)
+             for (t0, a0), (t1, a1) in itertools.pairwise(pts) if (dt := (t1 - t0) * 1e-3) > 0.0]
+    if jerks:
+        out["ref_jerk_h_max_mps3"] = round(max(math.hypot(j[0], j[1]) for j in jerks), 4)
+        out["ref_jerk_v_max_mps3"] = round(max(abs(j[2]) for j in jerks), 4)
+    return out
+
+
 def _report(items: list[MissionItem], origin: tuple[float, float, float], samples: list[Any],
-            reached: list[int]) -> dict[str, Any]:
+            reached: list[int], ref_acc: list[tuple[int, int, tuple[float, float, float]]] | None = None
+            ) -> dict[str, Any]:
     legs = []
     here = (0.0, 0.0, 0.0)
     prev: tuple[float, float, float] | None = here
@@ -183,6 +206,7 @@ def _report(items: list[MissionItem], origin: tuple[float, float, float], sample
             "tracking_error_max_m": round(max(err), 4) if err else None,
             "tracking_error_rms_m": round(math.sqrt(sum(e * e for e in err) / len(err)), 4) if err else None,
             "reached": seq in reached,
+            **_reference_peaks(ref_acc or [], seq),
         })
         prev = end
     return {"origin": list(origin), "items": len(items), "reached": reached, "legs": legs}
@@ -205,12 +229,15 @@ def _write(out: Path, report: dict[str, Any], samples: list[Any]) -> None:
         for ms, seq, p, r in samples:
             w.writerow([ms, seq, *(f"{x:.4f}" for x in p), *(f"{x:.4f}" for x in (r or (math.nan,) * 3))])
     lines = ["# Mission flight", "", f"{report['items']} items; reached: {report['reached']}", "",
-             "| item | command | planned (m) | time (s) | path dev. max / RMS (m) | tracking err. max / RMS (m) |",
-             "|---|---|---|---|---|---|"]
+             "| item | command | planned (m) | time (s) | path dev. max / RMS (m) | tracking err. max / RMS (m) "
+             "| ref. acc. h / v (m/s^2) | ref. jerk h / v (m/s^3) |",
+             "|---|---|---|---|---|---|---|---|"]
     for leg in report["legs"]:
         lines.append(f"| {leg['seq']} | {leg['command']} | {leg['planned_m']} | {leg['duration_s']} | "
                      f"{leg['path_deviation_max_m']} / {leg['path_deviation_rms_m']} | "
-                     f"{leg['tracking_error_max_m']} / {leg['tracking_error_rms_m']} |")
+                     f"{leg['tracking_error_max_m']} / {leg['tracking_error_rms_m']} | "
+                     f"{leg['ref_acc_h_max_mps2']} / {leg['ref_acc_v_max_mps2']} | "
+                     f"{leg['ref_jerk_h_max_mps3']} / {leg['ref_jerk_v_max_mps3']} |")
     (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     import matplotlib
 

@@ -3,8 +3,9 @@ AUTO.MISSION, AUTO.RTL. Each: ``enter(t_us, pos, yaw)``, ``reference(t_us, pos, 
 (the setpoint at that simulated time, velocity and acceleration fed forward), ``events`` (drained by the caller),
 ``descending`` (the land detector's hint) and ``done``.
 
-A leg is a :class:`fc.navigator.trajectory.Leg` at ``MPC_XY_CRUISE`` / ``MPC_Z_V_AUTO_UP`` / ``MPC_Z_V_AUTO_DN``
-with ``MPC_ACC_HOR`` / ``MPC_ACC_UP_MAX``. A waypoint is reached when its leg has arrived and the vehicle is within
+A leg is a :class:`fc.navigator.trajectory.Leg` (jerk-limited, time-optimal, Ruckig) at ``MPC_XY_CRUISE`` /
+``MPC_Z_V_AUTO_UP`` / ``MPC_Z_V_AUTO_DN`` with ``MPC_ACC_HOR`` / ``MPC_ACC_UP_MAX`` / ``MPC_ACC_DOWN_MAX`` and
+``MPC_JERK_AUTO``. A waypoint is reached when its leg has arrived and the vehicle is within
 the acceptance radius (item param2, else ``NAV_ACC_RAD``) horizontally and ``NAV_MC_ALT_RAD`` vertically; it then
 holds for the item's hold time (param1). Landing (NAV_LAND, the end of RTL) descends at ``MPC_LAND_SPEED`` on a
 reference kept at most ``LAND_LEASH_M`` below the vehicle until the land detector disarms it.
@@ -33,7 +34,7 @@ Vec3 = tuple[float, float, float]
 
 #: The navigator's parameters: PX4's names; defaults, units and ranges in fc.params (the one table).
 NAV_NAMES = ("MPC_XY_CRUISE", "MPC_ACC_HOR", "MPC_Z_V_AUTO_UP", "MPC_Z_V_AUTO_DN", "MPC_ACC_UP_MAX",
-             "MPC_ACC_DOWN_MAX", "NAV_ACC_RAD", "NAV_MC_ALT_RAD", "RTL_RETURN_ALT", "RTL_DESCEND_ALT",
+             "MPC_ACC_DOWN_MAX", "MPC_JERK_AUTO", "NAV_ACC_RAD", "NAV_MC_ALT_RAD", "RTL_RETURN_ALT", "RTL_DESCEND_ALT",
              "MPC_LAND_SPEED", "MIS_TAKEOFF_ALT", "MPC_TKO_SPEED")
 NAV_DEFAULTS: dict[str, float] = {d.name: float(d.default) for d in FAILSAFE_PARAMS if d.name in NAV_NAMES}
 LAND_LEASH_M = 1.0
@@ -69,9 +70,10 @@ class Task:
     def _fly_to(self, t_us: int, start: Vec3, target: Vec3) -> None:
         p = self.p
         v_xy = self._speed if self._speed is not None else p["MPC_XY_CRUISE"]
-        v, a = leg_limits(start, target, v_xy=v_xy, v_up=p["MPC_Z_V_AUTO_UP"], v_down=p["MPC_Z_V_AUTO_DN"],
-                          a_xy=p["MPC_ACC_HOR"], a_z=min(p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"]))
-        self._leg = Leg(start, target, v_max=v, a_max=a)
+        lim = leg_limits(start, target, v_xy=v_xy, v_up=p["MPC_Z_V_AUTO_UP"], v_down=p["MPC_Z_V_AUTO_DN"],
+                         a_xy=p["MPC_ACC_HOR"], a_up=p["MPC_ACC_UP_MAX"], a_down=p["MPC_ACC_DOWN_MAX"],
+                         j=p["MPC_JERK_AUTO"])
+        self._leg = Leg(start, target, v_max=lim.v_max, a_max=lim.a_max, d_max=lim.d_max, j_max=lim.j_max)
         self._leg_t0 = t_us
 
     def _leg_sp(self, t_us: int) -> Setpoint:

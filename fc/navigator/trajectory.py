@@ -1,69 +1,105 @@
-"""A straight leg flown on a time-optimal trapezoidal speed profile: pure math (numpy only).
+"""A straight leg flown on a time-optimal, jerk-limited profile along the line (Ruckig): pure math, no I/O.
 
-The leg from ``start`` to ``end`` (ENU, m) is flown at up to ``v_max`` (m/s) with up to ``a_max`` (m/s^2);
-a short leg is a triangle. ``sample(tau)`` (s since the leg began) gives the reference position, velocity and
-acceleration, all three fed forward to the cascade, so the reference is feasible for the controller (bounded
-acceleration, continuous velocity). The acceleration steps at the profile's corners (jerk is not bounded here:
-``MPC_JERK_AUTO`` is not used yet).
+The leg from ``start`` to ``end`` (ENU, m) is one degree of freedom, the distance ``s`` along the line, flown
+from rest to rest on the time-optimal profile under a speed limit ``v_max`` (m/s), an acceleration limit
+``a_max`` along the leg and ``d_max`` against it (m/s^2, may differ: up and down are PX4's two limits) and a jerk
+limit ``j_max`` (m/s^3). Ruckig (the field's standard online trajectory generator) computes that profile
+exactly: up to seven phases of constant jerk (jerk up, constant acceleration, jerk down, cruise, and the same
+braking), shorter legs skip the phases they cannot reach. ``sample(tau)`` (s since the leg began) gives the
+reference position, velocity and acceleration, all three fed forward to the cascade: the acceleration is
+continuous and its rate bounded, so the reference is feasible for the controller.
+
+:func:`leg_limits` turns PX4's per-axis limits (horizontal: ``MPC_XY_CRUISE``, ``MPC_ACC_HOR``; vertical:
+``MPC_Z_V_AUTO_UP/DN``, ``MPC_ACC_UP_MAX`` / ``MPC_ACC_DOWN_MAX``; ``MPC_JERK_AUTO`` on each) into the leg's
+limits along ``s``, so that neither the horizontal nor the vertical part of the reference exceeds its own.
+A long leg (cruise reached) takes ``L / v + v / (2 a) + a / (2 j) + v / (2 d) + d / (2 j)``.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
+
+from ruckig import InputParameter, Result, Ruckig, Trajectory
 
 Vec3 = tuple[float, float, float]
+
+
+class LegLimits(NamedTuple):
+    """Limits along a leg: speed m/s, acceleration along the leg and against it m/s^2, jerk m/s^3."""
+
+    v_max: float
+    a_max: float
+    d_max: float
+    j_max: float
 
 
 class Leg:
     """One straight leg; ``duration_s`` is when it arrives (at rest)."""
 
-    __slots__ = ("_a", "_dir", "_t_acc", "_t_cruise", "_v", "duration_s", "end", "length_m", "start")
+    __slots__ = ("_dir", "_traj", "duration_s", "end", "length_m", "limits", "start")
 
-    def __init__(self, start: Vec3, end: Vec3, *, v_max: float, a_max: float) -> None:
-        if not (v_max > 0.0 and a_max > 0.0):
-            raise ValueError(f"leg limits must be positive (v_max {v_max!r}, a_max {a_max!r})")
+    def __init__(self, start: Vec3, end: Vec3, *, v_max: float, a_max: float, j_max: float,
+                 d_max: float | None = None) -> None:
+        d_max = a_max if d_max is None else d_max
+        if not all(math.isfinite(x) and x > 0.0 for x in (v_max, a_max, d_max, j_max)):
+            raise ValueError(f"leg limits must be positive and finite (v_max {v_max!r}, a_max {a_max!r}, "
+                             f"d_max {d_max!r}, j_max {j_max!r})")
         self.start = start
         self.end = end
+        self.limits = LegLimits(v_max, a_max, d_max, j_max)
         d = (end[0] - start[0], end[1] - start[1], end[2] - start[2])
         length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         self.length_m = length
         self._dir = (0.0, 0.0, 0.0) if length == 0.0 else (d[0] / length, d[1] / length, d[2] / length)
-        v = min(v_max, math.sqrt(length * a_max))  # a triangle if the leg is too short to reach v_max
-        self._v = v
-        self._a = a_max
-        self._t_acc = 0.0 if v == 0.0 else v / a_max
-        self._t_cruise = 0.0 if v == 0.0 else (length - v * self._t_acc) / v
-        self.duration_s = 2.0 * self._t_acc + self._t_cruise
+        self._traj: Trajectory | None = None
+        self.duration_s = 0.0
+        if length > 0.0:
+            inp = InputParameter(1)
+            inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [0.0], [0.0]
+            inp.target_position, inp.target_velocity, inp.target_acceleration = [length], [0.0], [0.0]
+            inp.max_velocity, inp.max_acceleration, inp.max_jerk = [v_max], [a_max], [j_max]
+            inp.min_acceleration = [-d_max]
+            traj = Trajectory(1)
+            result = Ruckig(1).calculate(inp, traj)
+            if result not in (Result.Working, Result.Finished):
+                raise ValueError(f"no trajectory for a {length:.3f} m leg under {self.limits}: {result}")
+            self._traj = traj
+            self.duration_s = float(traj.duration)
 
     def sample(self, tau_s: float) -> tuple[Vec3, Vec3, Vec3]:
         """(position, velocity, acceleration) ``tau_s`` after the start (clamped to the leg)."""
-        ta, tc, v, a = self._t_acc, self._t_cruise, self._v, self._a
-        if tau_s <= 0.0:
-            s, sd, sdd = 0.0, 0.0, 0.0
-        elif tau_s < ta:
-            s, sd, sdd = 0.5 * a * tau_s * tau_s, a * tau_s, a
-        elif tau_s < ta + tc:
-            s, sd, sdd = 0.5 * a * ta * ta + v * (tau_s - ta), v, 0.0
-        elif tau_s < self.duration_s:
-            r = self.duration_s - tau_s
-            s, sd, sdd = self.length_m - 0.5 * a * r * r, a * r, -a
-        else:
-            s, sd, sdd = self.length_m, 0.0, 0.0
+        traj = self._traj
+        if traj is None or tau_s <= 0.0:
+            return self.start, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        if tau_s >= self.duration_s:
+            return self.end, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        ps, vs, as_ = traj.at_time(tau_s)
+        s, sd, sdd = ps[0], vs[0], as_[0]
         u = self._dir
         p0 = self.start
         return ((p0[0] + u[0] * s, p0[1] + u[1] * s, p0[2] + u[2] * s), (u[0] * sd, u[1] * sd, u[2] * sd),
                 (u[0] * sdd, u[1] * sdd, u[2] * sdd))
 
 
-def leg_limits(start: Vec3, end: Vec3, *, v_xy: float, v_up: float, v_down: float,
-               a_xy: float, a_z: float) -> tuple[float, float]:
-    """The leg's (v_max, a_max) so that neither its horizontal nor its vertical part exceeds its limits."""
+def leg_limits(start: Vec3, end: Vec3, *, v_xy: float, v_up: float, v_down: float, a_xy: float, a_up: float,
+               a_down: float, j: float) -> LegLimits:
+    """The leg's limits along its line so that neither its horizontal nor its vertical part exceeds its own.
+
+    Climbing, speeding up accelerates upward (``a_up``) and braking downward (``a_down``); descending, the
+    other way round. The jerk limit ``j`` holds for the horizontal and the vertical part each (PX4 applies
+    ``MPC_JERK_AUTO`` per axis)."""
     dx, dy, dz = end[0] - start[0], end[1] - start[1], end[2] - start[2]
     length = math.sqrt(dx * dx + dy * dy + dz * dz)
     if length == 0.0:
-        return v_xy, a_xy
+        return LegLimits(v_xy, a_xy, a_xy, j)
     h, vz = math.hypot(dx, dy) / length, abs(dz) / length
-    v_z = v_up if dz > 0.0 else v_down
-    v = min(v_xy / h if h > 1e-9 else math.inf, v_z / vz if vz > 1e-9 else math.inf)
-    a = min(a_xy / h if h > 1e-9 else math.inf, a_z / vz if vz > 1e-9 else math.inf)
-    return v, a
+
+    def along(xy: float, z: float) -> float:
+        return min(xy / h if h > 1e-9 else math.inf, z / vz if vz > 1e-9 else math.inf)
+
+    climbing = dz > 0.0
+    return LegLimits(v_max=along(v_xy, v_up if climbing else v_down),
+                     a_max=along(a_xy, a_up if climbing else a_down),
+                     d_max=along(a_xy, a_down if climbing else a_up),
+                     j_max=along(j, j))

@@ -34,8 +34,14 @@ def test_sitl_mission_flies_a_plan_and_reports_each_leg(tmp_path: Path) -> None:
         assert legs[seq]["reached"] and legs[seq]["path_deviation_max_m"] < 0.1, legs[seq]
         assert legs[seq]["tracking_error_rms_m"] < 0.05, legs[seq]
         assert legs[seq]["duration_s"] > 0.5
-    # A 5 m leg at MPC_XY_CRUISE 5 m/s and MPC_ACC_HOR 3 m/s^2: 5/5 + 5/3 = 2.67 s, plus settling.
-    assert 2.3 < legs[1]["duration_s"] < 4.0
+    # A 5 m leg at MPC_XY_CRUISE 5 m/s, MPC_ACC_HOR 3 m/s^2, MPC_JERK_AUTO 4 m/s^3: the jerk-limited profile
+    # reaches neither (Ruckig: 3.44 s; unlimited jerk would be the 2.67 s trapezoid 5/5 + 5/3), plus settling.
+    assert 3.4 < legs[1]["duration_s"] < 4.2
+    for seq in (1, 2):  # the reference fed forward: within MPC_ACC_HOR and MPC_JERK_AUTO (defaults), reaching both
+        assert legs[seq]["ref_acc_h_max_mps2"] == pytest.approx(3.0, rel=1e-3), legs[seq]
+        assert legs[seq]["ref_jerk_h_max_mps3"] == pytest.approx(4.0, rel=0.01), legs[seq]
+        assert legs[seq]["ref_jerk_h_max_mps3"] <= 4.0 * 1.001 and legs[seq]["ref_jerk_v_max_mps3"] < 0.01
+    assert legs[0]["ref_jerk_v_max_mps3"] == pytest.approx(4.0, rel=0.01)  # the takeoff leg: vertical
     assert legs[3]["reached"]  # RTL: home and landed
     track = [r.split(",") for r in (out / "track.csv").read_text(encoding="utf-8").splitlines()[1:]]
     assert max(float(r[4]) for r in track) == pytest.approx(4.0, abs=0.2)  # --param RTL_RETURN_ALT=4 took
@@ -44,6 +50,23 @@ def test_sitl_mission_flies_a_plan_and_reports_each_leg(tmp_path: Path) -> None:
     rows = (out / "track.csv").read_text(encoding="utf-8").splitlines()
     last = rows[-1].split(",")
     assert math.hypot(float(last[2]), float(last[3])) < 0.3 and abs(float(last[4])) < 0.05  # landed at home
+
+
+@pytest.mark.sitl
+def test_mpc_jerk_auto_set_by_param_is_the_peak_jerk_flown(tmp_path: Path) -> None:
+    plan = json.loads((DATA / "square.plan").read_text(encoding="utf-8"))
+    plan["mission"]["items"] = plan["mission"]["items"][:2]  # take off, 5 m north; the mission ends hovering
+    path = tmp_path / "leg.plan"
+    path.write_text(json.dumps(plan), encoding="utf-8")
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "mission", str(path), "--out", str(out),
+                           "--param", "MPC_JERK_AUTO=8"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    leg = json.loads((out / "legs.json").read_text(encoding="utf-8"))["legs"][1]
+    assert leg["reached"] and leg["ref_jerk_h_max_mps3"] == pytest.approx(8.0, rel=0.01), leg
+    assert leg["ref_acc_h_max_mps2"] == pytest.approx(3.0, rel=1e-3)
+    # Ruckig's profile for 5 m at 5 m/s, 3 m/s^2, 8 m/s^3 takes 2.98 s (3.44 s at the default 4 m/s^3).
+    assert 2.9 < leg["duration_s"] < 3.3 and leg["tracking_error_rms_m"] < 0.05
 
 
 def test_wpl_files_are_read_and_bad_files_refused(tmp_path: Path) -> None:

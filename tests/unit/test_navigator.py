@@ -29,29 +29,89 @@ from fc.navigator.trajectory import Leg, leg_limits
 DT_US = 10_000  # 100 Hz, the cascade's position rate
 
 
-def test_leg_respects_its_limits_and_arrives_at_rest() -> None:
-    leg = Leg((0.0, 0.0, 0.0), (30.0, 40.0, 0.0), v_max=5.0, a_max=2.0)
-    ts = np.arange(0.0, leg.duration_s + 1.0, 0.01)
-    samples = [leg.sample(t) for t in ts]
-    speed = [math.hypot(*s[1]) for s in samples]
-    acc = [math.hypot(*s[2]) for s in samples]
-    assert max(speed) == pytest.approx(5.0) and max(acc) == pytest.approx(2.0)
-    assert leg.duration_s == pytest.approx(50.0 / 5.0 + 5.0 / 2.0)  # trapezoid: L/v + v/a
-    assert samples[-1][0] == pytest.approx((30.0, 40.0, 0.0)) and speed[-1] == 0.0
-    # Velocity is the derivative of the position (fed forward consistently).
-    pos = np.array([s[0] for s in samples])
-    vel = np.array([s[1] for s in samples])
-    assert np.max(np.abs(np.gradient(pos[:, 0], 0.01) - vel[:, 0])) < 0.05
-    short = Leg((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), v_max=5.0, a_max=2.0)  # a triangle
-    assert short.duration_s == pytest.approx(2.0 * math.sqrt(1.0 / 2.0))
-    with pytest.raises(ValueError, match="positive"):
-        Leg((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), v_max=0.0, a_max=1.0)
+LIM = dict(v_xy=5.0, v_up=3.0, v_down=1.5, a_xy=3.0, a_up=4.0, a_down=3.0, j=4.0)  # PX4's defaults
+DT_S = 1e-3
+
+
+def _sampled(leg: Leg, dt_s: float = DT_S) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The leg's reference every ``dt_s`` (and a second beyond), and its jerk by differences of the acceleration."""
+    ts = np.arange(0.0, leg.duration_s + 1.0, dt_s)
+    pos, vel, acc = (np.array(x) for x in zip(*(leg.sample(t) for t in ts)))
+    return pos, vel, acc, np.diff(acc, axis=0) / dt_s
+
+
+def _peaks(x: np.ndarray) -> tuple[float, float, float]:
+    """(largest horizontal norm, largest upward, largest downward) of an ENU series."""
+    up, down = float(max(0.0, np.max(x[:, 2]))), float(max(0.0, -np.min(x[:, 2])))
+    return float(np.max(np.hypot(x[:, 0], x[:, 1]))), up, down
+
+
+@pytest.mark.parametrize("end", [(30.0, 40.0, 0.0), (3.0, -2.0, 8.0), (-6.0, 1.0, -5.0), (0.0, 0.0, 2.0),
+                                 (0.4, 0.3, 0.0), (60.0, 0.0, 30.0)])
+def test_leg_reference_stays_within_speed_acceleration_and_jerk_limits(end) -> None:
+    lim = leg_limits((0.0, 0.0, 0.0), end, **LIM)
+    leg = Leg((0.0, 0.0, 0.0), end, v_max=lim.v_max, a_max=lim.a_max, d_max=lim.d_max, j_max=lim.j_max)
+    pos, vel, acc, jerk = _sampled(leg)
+    tol = 1e-6
+    v_h, v_up, v_dn = _peaks(vel)
+    assert v_h <= LIM["v_xy"] + tol and v_up <= LIM["v_up"] + tol and v_dn <= LIM["v_down"] + tol
+    a_h, a_up, a_dn = _peaks(acc)
+    assert a_h <= LIM["a_xy"] + tol and a_up <= LIM["a_up"] + tol and a_dn <= LIM["a_down"] + tol
+    j_h, j_up, j_dn = _peaks(jerk)  # differences of a continuous, piecewise-linear acceleration: <= j exactly
+    assert max(j_h, j_up, j_dn) <= LIM["j"] + 1e-6, (j_h, j_up, j_dn)
+    # Arrives at the waypoint at rest, and stays there.
+    assert leg.sample(leg.duration_s) == (end, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert np.max(np.abs(pos[-1] - end)) == 0.0
+    before = leg.sample(leg.duration_s - 0.01)
+    assert math.dist(before[0], end) < 1e-3 and math.hypot(*before[1]) < 1e-3
+    # Continuous: velocity the derivative of position, acceleration that of velocity (fed forward consistently).
+    assert np.max(np.abs(np.diff(pos, axis=0) / DT_S - 0.5 * (vel[1:] + vel[:-1]))) < 1e-3
+    assert np.max(np.abs(np.diff(vel, axis=0) / DT_S - 0.5 * (acc[1:] + acc[:-1]))) < 1e-3
+    # On the line: every reference point is on the segment.
+    u = np.array(end) / np.linalg.norm(end)
+    s = pos @ u
+    assert np.max(np.linalg.norm(pos - np.outer(s, u), axis=1)) < 1e-9 and s.min() >= 0.0
+
+
+def test_a_long_leg_takes_its_cruise_time_plus_the_jerk_limited_ramps() -> None:
+    v, a, j = 5.0, 3.0, 4.0
+    leg = Leg((0.0, 0.0, 0.0), (100.0, 0.0, 0.0), v_max=v, a_max=a, j_max=j)
+    # Rest to rest reaching v and a: each ramp takes v / a + a / j and covers its half of that at v / 2.
+    assert leg.duration_s == pytest.approx(100.0 / v + v / a + a / j, rel=1e-9)
+    _, vel, acc, jerk = _sampled(leg)
+    assert _peaks(vel)[0] == pytest.approx(v, rel=1e-9) and _peaks(acc)[0] == pytest.approx(a, rel=1e-6)
+    assert _peaks(jerk)[0] == pytest.approx(j, rel=1e-3)
+    # A climb: speeding up upward at MPC_ACC_UP_MAX, braking at MPC_ACC_DOWN_MAX.
+    lim = leg_limits((0.0, 0.0, 0.0), (0.0, 0.0, 60.0), **LIM)
+    assert lim == (3.0, 4.0, 3.0, 4.0)
+    up = Leg((0.0, 0.0, 0.0), (0.0, 0.0, 60.0), v_max=lim.v_max, a_max=lim.a_max, d_max=lim.d_max, j_max=lim.j_max)
+    # Speeding up to 3 m/s cannot reach 4 m/s^2 at 4 m/s^3 (that takes v >= a^2 / j = 4 m/s): a triangle of
+    # acceleration, 2 sqrt(v / j) long, peaking at sqrt(v j); braking reaches 3 m/s^2 (v / d + d / j).
+    ramp_up, ramp_dn = 2.0 * math.sqrt(3.0 / 4.0), 3.0 / 3.0 + 3.0 / 4.0
+    assert up.duration_s == pytest.approx(60.0 / 3.0 + 0.5 * (ramp_up + ramp_dn), rel=1e-9)
+    _, _, acc_up, _ = _sampled(up)
+    assert _peaks(acc_up)[1:] == pytest.approx((math.sqrt(12.0), 3.0), abs=4.0 * DT_S)  # the peak between samples
+    # A descent: the other way round (speeding up downward at MPC_ACC_DOWN_MAX).
+    assert leg_limits((0.0, 0.0, 60.0), (0.0, 0.0, 0.0), **LIM) == (1.5, 3.0, 4.0, 4.0)
+    # A short leg is slower than its trapezoid (2 sqrt(L / a)): the jerk limit costs time.
+    short = Leg((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), v_max=v, a_max=a, j_max=j)
+    assert short.duration_s > 2.0 * math.sqrt(1.0 / a) + 0.1
+    # Symmetric rest-to-rest with neither v nor a reached: four jerk phases of (L / (2 j))^(1/3) each.
+    tiny = Leg((0.0, 0.0, 0.0), (0.01, 0.0, 0.0), v_max=v, a_max=a, j_max=j)
+    assert tiny.duration_s == pytest.approx(4.0 * (0.01 / (2.0 * j)) ** (1.0 / 3.0), rel=1e-6)
+    for bad in (dict(v_max=0.0), dict(a_max=-1.0), dict(j_max=math.inf), dict(d_max=0.0)):
+        with pytest.raises(ValueError, match="positive"):
+            Leg((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), **dict(dict(v_max=v, a_max=a, j_max=j), **bad))
+    zero = Leg((1.0, 2.0, 3.0), (1.0, 2.0, 3.0), v_max=v, a_max=a, j_max=j)
+    assert zero.duration_s == 0.0 and zero.sample(0.5) == ((1.0, 2.0, 3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
 
 def test_leg_limits_keep_each_axis_within_its_own() -> None:
-    v, a = leg_limits((0, 0, 0), (3.0, 4.0, 5.0), v_xy=5.0, v_up=1.0, v_down=1.0, a_xy=3.0, a_z=1.0)
-    vz = v * 5.0 / math.sqrt(50.0)
-    assert vz == pytest.approx(1.0) and v * 5.0 / math.sqrt(50.0) <= 1.0 + 1e-12 and a * 5.0 / math.sqrt(50) <= 1.0
+    lim = leg_limits((0, 0, 0), (3.0, 4.0, 5.0), v_xy=5.0, v_up=1.0, v_down=1.0, a_xy=3.0, a_up=1.0, a_down=2.0,
+                     j=4.0)
+    sz = 5.0 / math.sqrt(50.0)
+    assert lim.v_max * sz == pytest.approx(1.0) and lim.a_max * sz == pytest.approx(1.0)
+    assert lim.d_max * sz == pytest.approx(2.0) and lim.j_max * sz == pytest.approx(4.0)
 
 
 class Sim:
@@ -92,7 +152,7 @@ def item(seq: int, command: int, x: float = math.nan, y: float = math.nan, z: fl
 
 
 def test_mission_flies_its_items_in_order_with_hold_speed_and_jump() -> None:
-    items = [item(0, MAV_CMD_NAV_TAKEOFF, z=3.0), item(1, MAV_CMD_NAV_WAYPOINT, 10.0, 0.0, 3.0, (2.0, 0, 0, math.nan)),
+    items = [item(0, MAV_CMD_NAV_TAKEOFF, z=3.0), item(1, MAV_CMD_NAV_WAYPOINT, 20.0, 0.0, 3.0, (2.0, 0, 0, math.nan)),
              item(2, MAV_CMD_DO_CHANGE_SPEED, params=(1.0, 2.0, -1.0, 0.0)),
              item(3, MAV_CMD_NAV_WAYPOINT, 10.0, 10.0, 3.0),
              item(4, MAV_CMD_DO_JUMP, params=(3.0, 1.0, 0.0, 0.0)),  # repeat item 3 once more
@@ -103,12 +163,12 @@ def test_mission_flies_its_items_in_order_with_hold_speed_and_jump() -> None:
     reached = [e.seq for e in sim.events if e.kind == "reached"]
     assert reached == [0, 1, 2, 3, 4, 3, 4, 5]
     # Held 2 s at item 1 (its reference did not move for that long).
-    at1 = [t for t, sp in sim.track if sp.pos == pytest.approx((10.0, 0.0, 3.0)) and sp.vel == (0.0, 0.0, 0.0)]
+    at1 = [t for t, sp in sim.track if sp.pos == pytest.approx((20.0, 0.0, 3.0)) and sp.vel == (0.0, 0.0, 0.0)]
     assert (at1[-1] - at1[0]) * 1e-6 == pytest.approx(2.0, abs=0.05)
-    # After DO_CHANGE_SPEED 2 m/s: no faster than that; before it MPC_XY_CRUISE (5 m/s).
+    # After DO_CHANGE_SPEED 2 m/s: no faster than that; before it MPC_XY_CRUISE (5 m/s; the 20 m leg reaches it).
     speeds = [math.hypot(sp.vel[0], sp.vel[1]) for _, sp in sim.track]
     assert max(speeds) == pytest.approx(5.0, abs=1e-6)
-    t_change = next(t for t, sp in sim.track if sp.pos == pytest.approx((10.0, 0.0, 3.0))) + 2_000_000
+    t_change = next(t for t, sp in sim.track if sp.pos == pytest.approx((20.0, 0.0, 3.0))) + 2_000_000
     later = [math.hypot(sp.vel[0], sp.vel[1]) for t, sp in sim.track if t > t_change + 20_000]
     assert max(later) <= 2.0 + 1e-9
     # Landing: descends at MPC_LAND_SPEED over the landing point.
@@ -154,6 +214,21 @@ def test_goto_flies_to_its_target_and_holds() -> None:
     assert max(math.hypot(sp.vel[0], sp.vel[1]) for _, sp in sim.track) <= 1.0 + 1e-9
     assert sim.track[-1][1].yaw_rad == pytest.approx(math.radians(30.0))
     assert sim.track[-1][0] - sim.t == 0 and (sim.t - 1_000_000) * 1e-6 >= 5.0  # 5 m at 1 m/s at least
+
+
+@pytest.mark.parametrize("jerk", [1.0, 4.0, 20.0, 80.0])  # PX4's range 1..80, its default 4
+def test_mpc_jerk_auto_sets_the_peak_jerk_of_the_reference(jerk: float) -> None:
+    task = GotoTask(dict(P, MPC_JERK_AUTO=jerk), (30.0, 0.0, 2.0), None)
+    sim = Sim(task, pos=(0.0, 0.0, 2.0))
+    sim.run(lambda: task.done)
+    t = np.array([t for t, _ in sim.track]) * 1e-6
+    acc = np.array([sp.acc[0] for _, sp in sim.track])
+    peak = float(np.max(np.abs(np.diff(acc) / np.diff(t))))  # at the navigator's 100 Hz
+    # Jerk phases last a / j >= 37 ms (a = 3, j = 80), so some 10 ms differences see the whole jerk.
+    assert peak == pytest.approx(jerk, rel=0.01) and peak <= jerk * (1 + 1e-9)
+    # The acceleration reaches MPC_ACC_HOR only if the speed allows (v >= a^2 / j), else it peaks at sqrt(v j).
+    a_peak = min(NAV_DEFAULTS["MPC_ACC_HOR"], math.sqrt(NAV_DEFAULTS["MPC_XY_CRUISE"] * jerk))
+    assert float(np.max(np.abs(acc))) == pytest.approx(a_peak, abs=jerk * DT_US * 1e-6)
 
 
 def test_rtl_item_in_a_mission_hands_over_to_rtl() -> None:
