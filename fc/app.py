@@ -225,6 +225,7 @@ class FlightController:
         self._st: PlantState | None = None
         self._odo: Any = None
         self._home: tuple[float, float, float] | None = None
+        self._gps: plantlink.GpsReport | None = None  # the last HIL_GPS from simlink (None: it sends none)
         self.land = LandDetector()
         self._g = config.model.gravity_mps2
         self._landed_since: int | None = None
@@ -376,6 +377,8 @@ class FlightController:
         for frame in plant.parser.feed(data):
             if frame.msg_id == plantlink.ID_STATE:
                 self._on_state(frame)
+            elif frame.msg_id == plantlink.ID_GPS:  # the world's GPS receiver (a few Hz): GPS_RAW_INT reports it
+                self._gps = plantlink.decode_gps(frame)
 
     def _on_state(self, frame: Any) -> None:
         plant = self.plant
@@ -633,6 +636,8 @@ class FlightController:
             return ob.global_position_int(ms, self.geo.to_geodetic(st.pos), st.pos[2] - home_z,
                                           (odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]))
         if msg_id == tm.GPS_RAW_INT:
+            if self._gps is not None:  # simlink's receiver (HIL_GPS); without one, a fix made of the state
+                return ob.gps_raw_int_report(t, self._gps)
             return ob.gps_raw_int(t, self.geo.to_geodetic(st.pos), (odo.vx, odo.vy, odo.vz))
         if msg_id == tm.GPS_GLOBAL_ORIGIN:
             return ob.gps_global_origin(t, self.geo.origin)

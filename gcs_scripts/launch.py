@@ -110,6 +110,7 @@ class Stack:
     world: str | None = None  # a named world or world YAML under the scenario (simlink --world)
     cpu: int | None = None  # both processes on this CPU, their log writers elsewhere (sitl_common/cpus.py)
     signing_key: Path | None = None  # fc --signing-key: MAVLink 2 signing on the GCS and API links
+    home: tuple[float, float, float] | None = None  # --home LAT,LON,ALT of both (fc's frame, simlink's GPS)
     extra_sim_args: list[str] = field(default_factory=list)
     extra_fc_args: list[str] = field(default_factory=list)
     env: dict[str, str] = field(default_factory=dict)  # added to both processes' environment (LiveServer.env)
@@ -130,6 +131,9 @@ class Stack:
             sim_argv += ["--scenario", str(self.scenario)]
         if self.world:
             sim_argv += ["--world", str(self.world)]
+        # --home=VALUE: a southern or western home starts with "-", which argparse would take for an option
+        home = [] if self.home is None else ["--home=" + ",".join(repr(float(x)) for x in self.home)]
+        sim_argv += home
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             sim_argv += ["--log", str(self.log_dir / "sim.mcap")]
@@ -147,6 +151,7 @@ class Stack:
                 fc_argv += [flag, str(value)]
         if self.log_dir:
             fc_argv += ["--log", str(self.log_dir / "fc.mcap")]
+        fc_argv += home
         self.fc = Child("fc", fc_argv + pin + self.extra_fc_args, env=env)
         match = self.fc.wait_line(_FC, timeout_s)
         self.fc_banner = match.string

@@ -38,6 +38,7 @@ from mavlean import Encoder, Parser
 from simlink import fast
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
+from simlink.gps_link import GpsLink
 from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
 from simlink.world.pipeline import World
 from sitl_common import cpus, plantlink
@@ -51,6 +52,7 @@ _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _ZERO6 = (0.0,) * 6
 _RECV_BYTES = 65536
 _IDLE_WAIT_S = 1.0
+_NEVER_US = 1 << 62
 
 STATE_FORMAT = RecordFormat(
     "SimState",
@@ -153,6 +155,9 @@ class LinkServer:
             self._state_ch = log.record_channel("/sim/state", STATE_FORMAT)
             self._event_ch = log.channel("/sim/event", EVENT_SCHEMA)
         self._state_bytes = self._encode(0)
+        # The world's GPS receiver (None without one): a HIL_GPS fix rides in the datagram when one is due.
+        self._gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log)
+        self._gps_due_us = _NEVER_US if self._gps is None else self._gps.next_us
 
     # --- control from outside (signal handlers) ---------------------------------------------------------------
 
@@ -320,7 +325,12 @@ class LinkServer:
         if landed != self.landed:
             self.landed = landed
             self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
-        self._state_bytes = self._encode(t_us + self.period_us)
+        t_next = t_us + self.period_us
+        self._state_bytes = self._encode(t_next)
+        if t_next >= self._gps_due_us:  # the GPS divider: one fix every 1 / gps.rate_hz s of simulated time
+            gps = self._gps
+            self._state_bytes += gps.frame(t_next, sim.t_us, sim.state)  # type: ignore[union-attr]
+            self._gps_due_us = gps.next_us  # type: ignore[union-attr]
 
     def _encode(self, t_us: int) -> bytes:
         sim = self.sim
@@ -508,6 +518,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--world", metavar="NAME|FILE", default=None,
                    help="the world under the scenario: a named world (simlink/worlds: ideal, mocap, rtk, realistic) "
                         "or a world YAML; the scenario's own world: keys lay over it (default: ideal)")
+    p.add_argument("--home", metavar="LAT,LON,ALT", default=None,
+                   help="geodetic origin of the local frame (deg, deg, m AMSL), where GPS fixes are placed; must "
+                        "match fc's --home (default: the scenario's home, 47.397742,8.545594,488)")
     p.add_argument("--instance", type=_instance, default=0, metavar="N", help="vehicle instance: port 4560+N")
     p.add_argument("--bind", type=parse_bind, metavar="HOST:PORT",
                    help="UDP address to serve on (default 127.0.0.1:4560+N; port 0 = any free port)")
@@ -526,6 +539,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run on CPU N only, without busy-polling, the log writer on the other CPUs (sitl up puts "
                         "simlink and fc on one CPU: sitl_common/cpus.py)")
     return p
+
+
+def _home_override(text: str | None) -> dict[str, Any] | None:
+    """``--home LAT,LON,ALT`` -> the scenario's ``home`` (validated with the scenario: a bad value names its
+    range)."""
+    if text is None:
+        return None
+    parts = text.split(",")
+    try:
+        values = [float(x) for x in parts]
+    except ValueError:
+        values = []
+    if len(values) != 3:
+        raise ConfigError(f"--home = {text!r}: expected LAT,LON,ALT (three numbers)")
+    return {"home": values}
 
 
 def _bind(host: str, port: int) -> socket.socket:
@@ -555,7 +583,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = load_config(args.config, overrides=overrides)
         n_steps = config.exchange_steps()
-        scenario = load_scenario(args.scenario, world=args.world)
+        scenario = load_scenario(args.scenario, world=args.world, overrides=_home_override(args.home))
         if config.physics.integrator != "rk4":
             raise ConfigError(f"physics.integrator = {config.physics.integrator!r}: the plant process integrates "
                               "with rk4 (the compiled world pipeline); euler is simlink.sim.Simulator's only")

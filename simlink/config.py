@@ -74,6 +74,9 @@ class SimConfig:
 
 _Real = Annotated[float, Strict()]
 _Coord = Annotated[float, Strict(), Field(ge=-1e6, le=1e6, description="m")]
+_Lat = Annotated[float, Field(ge=-90.0, le=90.0, description="deg")]
+_Lon = Annotated[float, Field(ge=-180.0, le=180.0, description="deg")]
+_Alt = Annotated[float, Field(ge=-1000.0, le=20000.0, description="m AMSL")]
 
 
 @dataclass(frozen=True, config=_CFG)
@@ -89,6 +92,9 @@ class Scenario:
     disturbance: tuple[Component, ...] = ()
     ground: Annotated[bool, Strict()] = False
     world: WorldConfig = WorldConfig()
+    #: The geodetic point of the local frame's origin (lat deg, lon deg, alt m AMSL): where the GPS model puts
+    #: its fixes (HIL_GPS). fc's default home (PX4 SITL's); ``sitl-sim --home`` and fc's ``--home`` must agree.
+    home: tuple[_Lat, _Lon, _Alt] = (47.397742, 8.545594, 488.0)
 
     @model_validator(mode="after")
     def _above_ground(self) -> Scenario:

@@ -13,12 +13,18 @@ One lockstep exchange at simulated time ``t`` (microseconds since simlink starte
   U1..U4 clipped to +-u_M and normalised by u_M (``U1 / u_M`` in [0, 1], ``U2..4 / u_M`` in [-1, 1]); the rest
   zero. ``mode`` has MAV_MODE_FLAG_SAFETY_ARMED (128) set while armed; ``flags`` = 1 (LOCKSTEP).
 
+- simlink -> fc, in a world with a GPS receiver (``world.gps``), every ``1 / gps.rate_hz`` s of simulated time:
+  ``HIL_GPS`` appended to that exchange's datagram (``time_usec = t``): fix type, lat / lon (degE7) and alt (mm
+  AMSL) of the receiver's measurement placed from simlink's home, eph / epv (cm), vel / vn / ve / vd (cm/s),
+  cog (cdeg), satellites. fc's GPS_RAW_INT reports the last one (without it, fc's own from the state).
+
 simlink holds the vehicle at its initial state until the first controls with the armed flag arrive; the
 step they answer is case time 0. Both sides import this module; neither imports the other.
 """
 
 from __future__ import annotations
 
+import math
 import struct
 from typing import NamedTuple
 
@@ -40,6 +46,8 @@ Vec3 = tuple[float, float, float]
 ID_STATE = MSG_ID_ODOMETRY
 ID_SENSOR = MSG_ID_HIL_SENSOR
 ID_CONTROLS = MSG_ID_HIL_ACTUATOR_CONTROLS
+_HIL_GPS = get_layout("HIL_GPS")
+ID_GPS = _HIL_GPS.msg_id
 
 
 class PlantState(NamedTuple):
@@ -148,3 +156,45 @@ def decode_controls(frame: Frame) -> tuple[int, tuple[float, float, float, float
     f = frame.fields
     c = f.controls
     return f.time_usec, (c[0], c[1], c[2], c[3]), bool(f.mode & MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+class GpsReport(NamedTuple):
+    """A HIL_GPS as fc reads it (MAVLink units: degE7, mm, cm, cm/s, cdeg)."""
+
+    time_usec: int
+    fix_type: int
+    lat: int
+    lon: int
+    alt: int
+    eph: int
+    epv: int
+    vel: int
+    vn: int
+    ve: int
+    vd: int
+    cog: int
+    satellites_visible: int
+
+
+def _i16(x: float) -> int:
+    return max(-32767, min(32767, round(x)))
+
+
+def encode_gps(enc: Encoder, *, time_usec: int, fix_type: int, lat_deg: float, lon_deg: float, alt_m: float,
+               vel_ned_mps: Vec3, eph_cm: int, epv_cm: int, cog_cdeg: int, satellites: int) -> bytes:
+    """One HIL_GPS frame (appended by simlink to the exchange's datagram when a fix is due)."""
+    vn, ve, vd = (x * 100.0 for x in vel_ned_mps)
+    vel = min(0xFFFE, round(math.hypot(vn, ve)))
+    return enc.encode_payload(ID_GPS, _HIL_GPS.pack_fields(
+        time_usec=time_usec, fix_type=fix_type, lat=round(lat_deg * 1e7), lon=round(lon_deg * 1e7),
+        alt=round(alt_m * 1000.0), eph=eph_cm, epv=epv_cm, vel=vel, vn=_i16(vn), ve=_i16(ve), vd=_i16(vd),
+        cog=cog_cdeg, satellites_visible=satellites, id=0, yaw=0))
+
+
+def decode_gps(frame: Frame) -> GpsReport:
+    """A HIL_GPS frame (not among the parser's hot ids: decoded here from its bytes) -> its fields."""
+    raw = frame.raw
+    payload = raw[10:10 + raw[1]] if raw[0] == 0xFD else raw[6:6 + raw[1]]  # MAVLink 2 / 1 header
+    f = _HIL_GPS.unpack_payload(bytes(payload))
+    return GpsReport(f.time_usec, f.fix_type, f.lat, f.lon, f.alt, f.eph, f.epv, f.vel, f.vn, f.ve, f.vd, f.cog,
+                     f.satellites_visible)

@@ -14,6 +14,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from mavlean import Encoder, get_layout
 
@@ -299,6 +300,16 @@ class Outbox:
             t_us, GPS_FIX_3D, round(geo[0] * 1e7), round(geo[1] * 1e7), round(geo[2] * 1000.0), GPS_EPH, GPS_EPV,
             min(0xFFFE, round(ground * 100.0)), cog, GPS_SATELLITES, round(geo[2] * 1000.0), GPS_H_ACC_MM,
             GPS_V_ACC_MM, 100, 0, 0)
+        return self._frame(_GPS_RAW_INT.msg_id, payload)
+
+    def gps_raw_int_report(self, t_us: int, g: Any) -> bytes:
+        """GPS_RAW_INT of the plant's receiver (a ``plantlink.GpsReport`` of HIL_GPS): its fix type, satellites,
+        position, eph/epv (cm; h_acc/v_acc the same in mm, unknown stays unknown), speed and course."""
+        h_acc = 0 if g.eph == 0xFFFF else g.eph * 10
+        v_acc = 0 if g.epv == 0xFFFF else g.epv * 10
+        payload = _GPS_RAW_INT.pack_fields(
+            t_us, g.fix_type, g.lat, g.lon, g.alt, g.eph, g.epv, g.vel, g.cog, g.satellites_visible, g.alt, h_acc,
+            v_acc, 0, 0, 0)
         return self._frame(_GPS_RAW_INT.msg_id, payload)
 
     def gps_global_origin(self, t_us: int, origin: Vec3) -> bytes:

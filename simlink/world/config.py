@@ -1,4 +1,4 @@
-"""The world's configuration: sensors, actuators, wind, aerodynamics, model mismatch, compute delay.
+"""The world's configuration: sensors, actuators, wind, aerodynamics, model mismatch, compute delay, GPS.
 
 One validated schema (pydantic, as every configuration of the project), laid as the ``world:`` key of a scenario
 (``simlink.config.Scenario``). Named worlds are YAML files in ``simlink/worlds/`` (``ideal``, ``mocap``, ``rtk``,
@@ -124,6 +124,42 @@ class MismatchConfig:
 
 
 @dataclass(frozen=True, config=_CFG)
+class GpsOutage:
+    """No fix from ``start_s`` to ``end_s`` (case time, s): fix type NO_FIX, no satellites."""
+
+    start_s: _real(ge=0.0, le=1e6, unit="s (case time)")
+    end_s: _real(ge=0.0, le=1e6, unit="s (case time)")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> GpsOutage:
+        if not self.end_s > self.start_s:
+            raise ValueError(f"gps outage end_s = {self.end_s} must be after start_s = {self.start_s}")
+        return self
+
+
+_OptSigma = Annotated[float, Strict(), Field(ge=0.0, le=100.0, description="m | m/s")] | None
+
+
+@dataclass(frozen=True, config=_CFG)
+class GpsConfig:
+    """A GNSS receiver (``simlink.world.gps``): HIL_GPS at ``rate_hz`` of simulated time, the true position and
+    velocity plus white noise of ``horizontal_sigma_m`` (east and north each), ``vertical_sigma_m`` and
+    ``velocity_sigma_mps`` (None: the position / velocity sensor's own ``noise_sigma``), reported with
+    eph / epv = 100 x those sigmas (cm) and ``satellites`` in view at ``fix_type``; during an ``outages``
+    window no fix. Off (the default): no HIL_GPS, fc reports GPS_RAW_INT from its state."""
+
+    enabled: Annotated[bool, Strict()] = False
+    rate_hz: Annotated[int, Strict(), Field(ge=1, le=50, description="Hz (must divide the exchange rate)")] = 10
+    horizontal_sigma_m: _OptSigma = None
+    vertical_sigma_m: _OptSigma = None
+    velocity_sigma_mps: _OptSigma = None
+    satellites: Annotated[int, Strict(), Field(ge=4, le=40, description="satellites in view with a fix")] = 10
+    fix_type: Annotated[int, Strict(), Field(ge=3, le=6, description="GPS_FIX_TYPE: 3 3D, 4 DGPS, 5 RTK float, "
+                                                                       "6 RTK fixed")] = 3
+    outages: tuple[GpsOutage, ...] = ()
+
+
+@dataclass(frozen=True, config=_CFG)
 class WorldConfig:
     """Everything around the rigid body. The defaults are the ideal world."""
 
@@ -134,6 +170,7 @@ class WorldConfig:
     aero: AeroConfig = AeroConfig()
     mismatch: MismatchConfig = MismatchConfig()
     compute_delay_exchanges: Annotated[int, Strict(), Field(ge=0, le=50, description="exchanges")] = 0
+    gps: GpsConfig = GpsConfig()
 
 
 _ADAPTER = TypeAdapter(WorldConfig)

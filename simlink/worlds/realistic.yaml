@@ -20,3 +20,4 @@ mismatch:
   inertia_scale: 1.1
   drag_scale: 1.0
 compute_delay_exchanges: 1
+gps: {enabled: true, fix_type: 6}                      # the RTK receiver: HIL_GPS at 10 Hz, the sensors' noise

@@ -10,3 +10,5 @@ sensors:
   attitude: {noise_sigma: [0.002, 0.002, 0.002]}
   rates: {noise_sigma: [0.0195, 0.0195, 0.0195]}
   delay_steps: 5
+# The receiver (simlink.world.gps): RTK fixed, its noise the position / velocity sensors' (eph = 100 sigma cm: 1).
+gps: {enabled: true, fix_type: 6}

@@ -1,0 +1,88 @@
+"""The world's GPS receiver through the real processes: simlink sends HIL_GPS (10 Hz of simulated time) placed
+from a non-default ``--home``, fc's GPS_RAW_INT reports it (fix, satellites, eph/epv, the measured lat/lon/alt),
+and a configured outage drops the fix and it comes back."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+import pytest
+import yaml
+from pymavlink import mavutil
+
+from fc.control.cascade import Setpoint
+from gcs_scripts.client import Vehicle
+from gcs_scripts.launch import Stack
+from sitl_common.mcaplog import read_messages
+
+pytestmark = pytest.mark.sitl
+mavlink = mavutil.mavlink
+
+HOME = (-33.8568, 151.2153, 20.0)  # not fc's default: both processes take it from Stack(home=...)
+SIGMA_H, SIGMA_V = 0.5, 0.8
+OUTAGE = (2.0, 3.0)  # case time, s
+
+
+def test_gps_raw_int_reports_the_receivers_noisy_fix_and_its_outage(tmp_path: Path) -> None:
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(yaml.safe_dump({
+        "initial_position_m": [0.0, 0.0, 0.0], "ground": True,
+        "world": {"seed": 5, "gps": {"enabled": True, "horizontal_sigma_m": SIGMA_H, "vertical_sigma_m": SIGMA_V,
+                                     "outages": [{"start_s": OUTAGE[0], "end_s": OUTAGE[1]}]}}}), encoding="utf-8")
+    got: list[tuple[int, int, int, int, int, int, int]] = []
+
+    def on_message(m) -> None:
+        if m.get_type() == "GPS_RAW_INT":
+            got.append((m.fix_type, m.satellites_visible, m.eph, m.epv, m.lat, m.lon, m.alt))
+
+    vehicle = Vehicle("udpin:127.0.0.1:0", sync=True, on_message=on_message)
+    stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
+                  api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", home=HOME)
+    try:
+        stack.start()
+        vehicle.wait_heartbeat(timeout_s=30.0)
+        origin = vehicle.wait_for(lambda m: m.get_type() == "GPS_GLOBAL_ORIGIN", timeout_s=30.0, what="origin")
+        assert (origin.latitude, origin.longitude) == (round(HOME[0] * 1e7), round(HOME[1] * 1e7))
+        vehicle.set_message_rate(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 20.0)  # every 10 Hz fix at least once
+        vehicle.fly(lambda t: Setpoint(pos=(0.0, 0.0, 1.5)), duration_s=8.0)
+    finally:
+        stack.stop()
+        vehicle.close()
+    rows = [r for _, _, r in read_messages(tmp_path / "sim.mcap", topics=["/sim/gps"])]
+    by_latlon = {(round(r["lat_deg"] * 1e7), round(r["lon_deg"] * 1e7)): r for r in rows if r["fix_type"] == 3}
+    # Until simlink's first fix reaches fc (it comes with the plant's first states), fc reports its own GPS_RAW_INT
+    # made of the state (eph 80 cm, as without a receiver); from then on, the receiver's.
+    first = next(i for i, g in enumerate(got) if g[2:4] == (50, 80))
+    assert all(g[2:4] == (80, 120) for g in got[:first])
+    got = got[first:]
+    fixed = [g for g in got if g[0] == 3]
+    assert len(fixed) > 40 and {g[1:4] for g in fixed} == {(10, 50, 80)}  # satellites, eph/epv = 100 sigma (cm)
+    # Every GPS_RAW_INT with a fix is one of simlink's fixes (logged beside the truth it measured) ...
+    seen = {(g[4], g[5]): g for g in fixed}
+    assert set(seen) <= set(by_latlon)
+    truth = np.array([by_latlon[k]["true_pos"] for k in seen])
+    enu = np.array([pymap3d.geodetic2enu(g[4] * 1e-7, g[5] * 1e-7, g[6] * 1e-3, *HOME) for g in seen.values()])
+    err = enu - truth
+    # ... scattered about the true position with the world's sigma. How many fixes come before the release (the
+    # held vehicle's) depends on the wall clock, so which draws the flight sees varies: the bounds are statistical,
+    # 3.5 standard errors of a sample standard deviation (sigma / sqrt(2 m) for m samples; m = 2 n pooled east and
+    # north): ~14 % horizontally and ~20 % vertically for n ~ 75 distinct fixes; quantisation (degE7, mm) < 1.2 cm.
+    n = len(err)
+    assert n > 50
+    assert err[:, :2].std() == pytest.approx(SIGMA_H, rel=3.5 / np.sqrt(4.0 * n))
+    assert err[:, 2].std() == pytest.approx(SIGMA_V, rel=3.5 / np.sqrt(2.0 * n))
+    assert np.abs(err[:, :2].mean(axis=0)).max() < 3.5 * SIGMA_H / np.sqrt(n)
+    # The log's own scatter (every fix): the same sigma.
+    log_err = np.array([np.subtract(r["pos"], r["true_pos"]) for r in rows if r["fix_type"] == 3])
+    assert log_err[:, :2].std() == pytest.approx(SIGMA_H, rel=0.2)
+    # The outage: fix type NO_FIX and no satellites in its window of case time, then the fix comes back.
+    out = [r for r in rows if r["fix_type"] == 1]
+    assert out and all(OUTAGE[0] <= r["case_t_us"] * 1e-6 < OUTAGE[1] and r["satellites"] == 0 for r in out)
+    assert len(out) == pytest.approx((OUTAGE[1] - OUTAGE[0]) * 10, abs=1)
+    kinds = [g[0] for g in got]
+    first_out = kinds.index(1)
+    assert all(g[1] == 0 and g[2] == 0xFFFF for g in got if g[0] == 1)
+    assert 3 in kinds[first_out:] and kinds[:first_out].count(3) > 10  # a fix before, none during, a fix after
+    assert sum(k == 1 for k in kinds) >= 10  # ~1 s of NO_FIX at 20 Hz
