@@ -47,12 +47,16 @@ class FcLog:
     """``tick(values)`` with the flat values of :data:`TICK_FIELDS`, or ``tick_record(t_us, case_t_us, body)``
     for an armed tick with the rest packed (``Cascade.tick_record``); ``event(t_us, name, **detail)``."""
 
-    def __init__(self, path: str | Path, *, cpus: set[int] | None = None, arm_length_m: float | None = None) -> None:
-        """``arm_length_m``: the vehicle model's arm length, for the Foxglove scene the writer child derives."""
+    def __init__(self, path: str | Path, *, cpus: set[int] | None = None, arm_length_m: float | None = None,
+                 home: tuple[float, float, float] | None = None) -> None:
+        """``arm_length_m``: the vehicle model's arm length, for the Foxglove scene the writer child derives;
+        ``home``: the local frame's geodetic origin (``--home``: lat deg, lon deg, alt m), for its LocationFix."""
         self.path = Path(path)
-        meta = None if arm_length_m is None else {"arm_length_m": arm_length_m}
+        meta: dict[str, object] = {} if arm_length_m is None else {"arm_length_m": arm_length_m}
+        if home is not None:
+            meta["home"] = {"lat_deg": home[0], "lon_deg": home[1], "alt_m": home[2]}
         # Formatting and writing (and the Foxglove channels, sitl_common.foxglove_out) happen in a child process.
-        self._log = AsyncMcapLog(self.path, cpus=cpus, meta=meta)
+        self._log = AsyncMcapLog(self.path, cpus=cpus, meta=meta or None)
         self._fmt = RecordFormat("fc_tick", TICK_FIELDS)
         self._tick_ch = self._log.record_channel(TICK_TOPIC, self._fmt)
         self._event_ch = self._log.channel(

@@ -9,7 +9,8 @@ It opens any flight (``sim.mcap`` and ``fc.mcap`` of a ``sitl paper`` flight dir
 --foxglove``'s vehicle 0 live): a 3D panel following the true body frame (the vehicle as simulated, the
 vehicle as fc measured it, their trails, the reference path and the setpoint arrow), a plot of the position
 error, a plot of the ESO's disturbance estimates beside the injected disturbance, and a map of
-``/sim/location`` (``foxglove.LocationFix``: present once the configuration gives a geodetic home). The topics
+``/sim/location`` (``foxglove.LocationFix`` of the true position, placed from the vehicle's geodetic home:
+simlink's ``--home``, the same as fc's). The topics
 are those of ``sitl_common.foxglove_out`` (a test keeps the two in step).
 """
 

@@ -603,7 +603,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.log:
             try:
                 log = AsyncMcapLog(Path(args.log), cpus=None if args.cpu is None else cpus.others(args.cpu),
-                                   meta={"arm_length_m": config.vehicle.arm_length_m})  # the Foxglove scene's size
+                                   meta={"arm_length_m": config.vehicle.arm_length_m,  # the Foxglove scene's size
+                                         "home": dict(zip(("lat_deg", "lon_deg", "alt_m"), scenario.home))})
             except OSError as exc:
                 print(f"simlink: cannot open log {args.log}: {exc}", file=err)
                 return 1

@@ -22,7 +22,9 @@ pose) and ``body_measured`` (fc.mcap: the pose fc measured) are the body frames 
   (measured position minus setpoint, ``x y z norm``).
 - With a geodetic home in the writer's configuration values (``{"home": {"lat_deg", "lon_deg", "alt_m"}}``,
   the origin of the local ENU frame): ``/sim/location`` and ``/fc/location`` (``foxglove.LocationFix``, pymap3d's
-  ENU -> geodetic) at the scene rate. No process passes one yet (the stack has no geodetic home).
+  ENU -> geodetic) at the scene rate. The processes pass their home: fc its ``--home`` (the frame HOME_POSITION
+  and GLOBAL_POSITION_INT are placed in), simlink its own ``--home`` / scenario ``home`` (where its GPS fixes
+  are placed; ``Stack(home=...)`` gives both the same).
 
 A scripted flight (``sitl paper``) also writes ``plan.mcap`` beside them: ``/plan/scene``, the whole planned
 path, known before the flight (``write_plan``). The same derivers feed the live WebSocket

@@ -12,12 +12,14 @@ import threading
 from pathlib import Path
 from typing import Any
 
+import pymap3d
 import pytest
 from mcap.reader import make_reader
 from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from fc.control.cascade import Setpoint
+from fc.geo import DEFAULT_HOME
 from sitl_common.frames import quat_from_euler
 from sitl_common.mcaplog import read_messages
 
@@ -60,7 +62,16 @@ def test_logs_carry_foxglove_pose_setpoint_scene_and_estimates(sitl_vehicle):
     names = {topic: msgs[0][0] for topic, msgs in {**sim, **fc}.items()}
     assert names == {"/sim/tf": "foxglove.FrameTransform", "/sim/scene": "foxglove.SceneUpdate",
                      "/fc/tf": "foxglove.FrameTransform", "/fc/scene": "foxglove.SceneUpdate",
-                     "/fc/setpoint": "foxglove.PoseInFrame"}
+                     "/fc/setpoint": "foxglove.PoseInFrame", "/sim/location": "foxglove.LocationFix",
+                     "/fc/location": "foxglove.LocationFix"}
+
+    # LocationFix: the true position placed from the default home (fc's and simlink's), at the scene rate.
+    states_by_t = _json(root / "sim.mcap", "/sim/state")
+    for _, t_ns, fix in sim["/sim/location"]:
+        s = states_by_t[t_ns]["state"]
+        lat, lon, alt = pymap3d.enu2geodetic(s[0], s[1], s[2], *DEFAULT_HOME)
+        assert (fix.latitude, fix.longitude, fix.altitude) == pytest.approx((lat, lon, alt), abs=1e-9)
+    assert len(sim["/sim/location"]) >= 50 and len(fc["/fc/location"]) >= 50
 
     # True pose: every transform is the plant's state at its log time (simulated), at 50 Hz.
     states = {t: r for t, r in _json(root / "sim.mcap", "/sim/state").items()}

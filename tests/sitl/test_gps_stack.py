@@ -1,6 +1,7 @@
 """The world's GPS receiver through the real processes: simlink sends HIL_GPS (10 Hz of simulated time) placed
 from a non-default ``--home``, fc's GPS_RAW_INT reports it (fix, satellites, eph/epv, the measured lat/lon/alt),
-and a configured outage drops the fix and it comes back."""
+and a configured outage drops the fix and it comes back; both logs' Foxglove LocationFix are placed from that
+home."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import numpy as np
 import pymap3d
 import pytest
 import yaml
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 from pymavlink import mavutil
 
 from fc.control.cascade import Setpoint
@@ -86,3 +89,36 @@ def test_gps_raw_int_reports_the_receivers_noisy_fix_and_its_outage(tmp_path: Pa
     assert all(g[1] == 0 and g[2] == 0xFFFF for g in got if g[0] == 1)
     assert 3 in kinds[first_out:] and kinds[:first_out].count(3) > 10  # a fix before, none during, a fix after
     assert sum(k == 1 for k in kinds) >= 10  # ~1 s of NO_FIX at 20 Hz
+
+
+def _fixes(path: Path, topic: str) -> list[tuple[int, float, float, float]]:
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        return [(m.log_time, d.latitude, d.longitude, d.altitude) for _, _, m, d in
+                reader.iter_decoded_messages(topics=[topic])]
+
+
+def test_foxglove_location_fix_is_placed_from_the_vehicles_home(tmp_path: Path) -> None:
+    """Landed at the origin, both logs' LocationFix (``/sim/location`` the truth, ``/fc/location`` what fc
+    measured) are the non-default home given to the stack, to 1e-7 deg."""
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(yaml.safe_dump({"initial_position_m": [0.0, 0.0, 0.0], "ground": True}), encoding="utf-8")
+    vehicle = Vehicle("udpin:127.0.0.1:0")
+    stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
+                  api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", home=HOME)
+    try:
+        stack.start()
+        vehicle.wait_heartbeat(timeout_s=30.0)
+        home = vehicle.wait_for(lambda m: m.get_type() == "HOME_POSITION", timeout_s=30.0, what="HOME_POSITION")
+        # Wait until the vehicle's clock has run over a few scene periods (10 Hz) of both logs.
+        vehicle.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.time_boot_ms > 1000, timeout_s=30.0,
+                         what="1 s of simulated time")
+    finally:
+        stack.stop()
+        vehicle.close()
+    assert (home.latitude, home.longitude) == (round(HOME[0] * 1e7), round(HOME[1] * 1e7))
+    for name, topic in (("sim.mcap", "/sim/location"), ("fc.mcap", "/fc/location")):
+        fixes = _fixes(tmp_path / name, topic)
+        assert len(fixes) >= 5, (name, len(fixes))
+        for _, lat, lon, alt in fixes:
+            assert abs(lat - HOME[0]) < 1e-7 and abs(lon - HOME[1]) < 1e-7 and alt == pytest.approx(HOME[2], abs=1e-3)
