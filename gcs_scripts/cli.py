@@ -76,9 +76,18 @@ def _up(args: argparse.Namespace) -> int:
         except SigningKeyError as exc:
             print(f"sitl up: {exc}", file=sys.stderr)
             return 2
+    home = None
+    if args.home is not None:
+        from fc.geo import GeoError, parse_home
+
+        try:
+            home = parse_home(args.home)  # refused here, before anything starts
+        except GeoError as exc:
+            print(f"sitl up: --home: {exc}", file=sys.stderr)
+            return 2
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
                    pin=not args.no_pin, signing_key=key, world=args.world, free_ports=args.free_ports,
-                   foxglove_port=args.foxglove)
+                   foxglove_port=args.foxglove, home=home)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -163,6 +172,10 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--free-ports", action="store_true",
                     help="bind free ports instead of PX4's (printed) and send only to peers that talk first "
                          "(beside a running stack, or in tests)")
+    up.add_argument("--home", metavar="LAT,LON,ALT", default=None,
+                    help="every vehicle's geodetic home (deg, deg, m AMSL): fc's frame origin and simlink's GPS "
+                         "and Foxglove LocationFix (default PX4 SITL's 47.397742,8.545594,488; a negative "
+                         "latitude needs --home=LAT,LON,ALT)")
     up.add_argument("--foxglove", type=_port, nargs="?", const=FOXGLOVE_PORT, default=None, metavar="PORT",
                     help="serve every vehicle live on a Foxglove WebSocket, ws://127.0.0.1:PORT "
                          f"(default {FOXGLOVE_PORT}; 0 = a free port, printed)")

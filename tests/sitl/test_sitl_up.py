@@ -6,6 +6,7 @@ import itertools
 import os
 import re
 import signal
+import subprocess
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -13,6 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 from stack_helpers import Station
 
 from gcs_scripts.launch import Child
@@ -63,9 +66,13 @@ def _talk(api_port: int) -> tuple[int, Any]:
         station.sock.close()
 
 
+HOME = (-33.8568, 151.2153, 20.0)  # --home: not fc's default
+
+
 @pytest.mark.parametrize("kill", ["ctrl_c", "child_dies"])
 def test_sitl_up(tmp_path: Path, kill: str) -> None:
-    with _sitl_up("--speed", "max", "--log-dir", str(tmp_path), "--free-ports") as child:
+    with _sitl_up("--speed", "max", "--log-dir", str(tmp_path), "--free-ports",
+                  "--home=" + ",".join(map(str, HOME))) as child:
         proc = child.proc
         (v,) = _vehicles(child.text())
         ports = {v["sim_port"], v["gcs_port"], v["api_port"]}
@@ -89,12 +96,26 @@ def test_sitl_up(tmp_path: Path, kill: str) -> None:
             assert fc_t == sim_t[:len(fc_t)] and len(sim_t) - len(fc_t) <= 1
             events = [r["event"] for _, _, r in read_messages(logs / "fc.mcap", ["/fc/event"])]
             assert events[-1] == "counters"
+            # --home reached both: their Foxglove LocationFix of the vehicle landed at the origin is that home.
+            for name, topic in (("sim.mcap", "/sim/location"), ("fc.mcap", "/fc/location")):
+                with open(logs / name, "rb") as f:
+                    fixes = [d for _, _, _, d in make_reader(f, decoder_factories=[DecoderFactory()])
+                             .iter_decoded_messages(topics=[topic])]
+                assert len(fixes) >= 5, name
+                assert all(abs(d.latitude - HOME[0]) < 1e-7 and abs(d.longitude - HOME[1]) < 1e-7 for d in fixes)
         else:
             os.kill(pids[1], signal.SIGKILL)  # fc dies
             assert proc.wait(timeout=30) != 0
             with pytest.raises(ProcessLookupError):
                 os.kill(pids[0], 0)
             assert "vehicle 0 died" in child.text()
+
+
+def test_sitl_up_refuses_a_bad_home_before_it_starts_anything() -> None:
+    proc = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "up", "--home=-95,0,0"], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and "--home: latitude -95.0: must be in -90..90 deg" in proc.stderr
+    assert "vehicle 0" not in proc.stdout
 
 
 def test_sitl_up_many_vehicles_have_their_own_ids_and_ports() -> None:
