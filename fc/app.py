@@ -475,6 +475,7 @@ class FlightController:
         self._hold = None
         self.setpoints.clear()
         self._att_target = None
+        self._gps = None  # the new simlink may have no receiver
         for div in self._sim_dividers:
             div.reset()
         for streams in self.streams.values():

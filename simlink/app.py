@@ -584,6 +584,7 @@ def main(argv: list[str] | None = None) -> int:
         config = load_config(args.config, overrides=overrides)
         n_steps = config.exchange_steps()
         scenario = load_scenario(args.scenario, world=args.world, overrides=_home_override(args.home))
+        GpsLink.check(scenario, exchange_hz=config.link.exchange_hz)
         if config.physics.integrator != "rk4":
             raise ConfigError(f"physics.integrator = {config.physics.integrator!r}: the plant process integrates "
                               "with rk4 (the compiled world pipeline); euler is simlink.sim.Simulator's only")

@@ -13,6 +13,7 @@ from mavlean import Encoder
 from simlink.config import Scenario
 from simlink.world.gps import GpsModel
 from sitl_common import plantlink
+from sitl_common.config import ConfigError
 from sitl_common.mcaplog import RecordFormat
 
 #: ``/sim/gps``: every fix with the truth it measured (ENU, m and m/s; lat/lon deg, alt m AMSL, eph/epv cm).
@@ -56,6 +57,14 @@ class GpsLink:
         model = GpsModel(world.gps, sensors=world.sensors, home=scenario.home, seed=world.seed,
                          exchange_hz=exchange_hz)
         return cls(model, encoder, log)
+
+    @staticmethod
+    def check(scenario: Scenario, *, exchange_hz: int) -> None:
+        """A receiver whose rate does not divide the exchange rate: a ``ConfigError`` naming both."""
+        gps = scenario.world.gps
+        if gps.enabled and exchange_hz % gps.rate_hz:
+            raise ConfigError(f"world.gps.rate_hz = {gps.rate_hz}: must divide the exchange rate "
+                              f"(link.exchange_hz = {exchange_hz})")
 
     @property
     def next_us(self) -> int:

@@ -4,10 +4,12 @@ follows its sigma, eph/epv = 100 sigma, outages, seeding, the configuration's re
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pymap3d
 import pytest
+import yaml
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlean import Encoder, Parser
@@ -117,10 +119,19 @@ def test_hil_gps_round_trips_through_the_lean_parser_and_pymavlink() -> None:
         ("HIL_GPS", 473977421, -85455941, 488250, 50, 11, 100)
 
 
-def test_sitl_sim_home_option_is_validated_before_anything_starts(capsys: pytest.CaptureFixture[str]) -> None:
+def test_sitl_sim_home_and_gps_rate_are_validated_before_anything_starts(capsys: pytest.CaptureFixture[str],
+                                                                        tmp_path: Path) -> None:
     from simlink.app import main
 
     assert main(["--home=1,2", "--bind", "127.0.0.1:0"]) == 2
     assert "--home = '1,2': expected LAT,LON,ALT" in capsys.readouterr().err
     assert main(["--home=95,0,0", "--bind", "127.0.0.1:0"]) == 2
     assert "home.0 = 95.0: Input should be less than or equal to 90" in capsys.readouterr().err
+    assert main(["--scenario", str(_gps_scenario(tmp_path, rate_hz=3)), "--bind", "127.0.0.1:0"]) == 2
+    assert "world.gps.rate_hz = 3: must divide the exchange rate (link.exchange_hz = 500)" in capsys.readouterr().err
+
+
+def _gps_scenario(tmp_path: Path, **gps: object) -> Path:
+    path = tmp_path / "scenario.yaml"
+    path.write_text(yaml.safe_dump({"world": {"gps": {"enabled": True, **gps}}}), encoding="utf-8")
+    return path
