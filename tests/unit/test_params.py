@@ -124,6 +124,8 @@ def test_failsafe_block() -> None:
     assert by["COM_DL_LOSS_T"].default == 10 and by["NAV_DLL_ACT"].values is not None
     assert by["GF_MAX_HOR_DIST"].default == 0.0 and by["GF_MAX_VER_DIST"].unit == "m"
     assert all(d.path is None for d in FAILSAFE_PARAMS)
+    jerk = by["MPC_JERK_AUTO"]  # PX4 v1.14 mc_pos_control: 4 m/s^3, 1..80
+    assert (jerk.default, jerk.min, jerk.max, jerk.unit, jerk.type) == (4.0, 1.0, 80.0, "m/s^3", MAV_PARAM_TYPE_REAL32)
     store = ParamStore()
     assert store.get("COM_OF_LOSS_T") == 1.0 and store.get("COM_DL_LOSS_T") == 10
 
@@ -178,6 +180,8 @@ def test_set_in_range_changes_the_config() -> None:
         ("ESO_OUT", 7, "not one of 0, 1"),
         ("RATE_POS", 300, "RATE_POS 300: must divide 1000000"),
         ("RATE_ATT", 0, "out of range [1, 100000]"),
+        ("MPC_JERK_AUTO", 0.5, "out of range [1, 80]"),
+        ("MPC_JERK_AUTO", 81.0, "out of range [1, 80]"),
         ("COM_OBL_RC_ACT", 1, "COM_OBL_RC_ACT 1: Altitude unsupported"),
         ("COM_OBL_RC_ACT", 2, "COM_OBL_RC_ACT 2: Manual unsupported"),
         ("COM_OBL_RC_ACT", 6, "COM_OBL_RC_ACT 6: Terminate unsupported"),
