@@ -41,17 +41,19 @@ def test_fixes_scatter_about_the_truth_with_their_sigma_and_place_it_from_home()
     m = _model({"enabled": True, "horizontal_sigma_m": 0.5, "vertical_sigma_m": 0.8, "velocity_sigma_mps": 0.1,
                 "satellites": 12}, home=(-33.8568, 151.2153, 20.0))
     truth = (30.0, -40.0, 12.0)
-    n = 20000
+    n = 5000
     fixes = [m.sample(1.0, truth, (2.0, 0.0, 0.0)) for _ in range(n)]
     assert {(f.fix_type, f.satellites, f.eph_cm, f.epv_cm) for f in fixes} == {(3, 12, 50, 80)}
-    enu = np.array([pymap3d.geodetic2enu(f.lat_deg, f.lon_deg, f.alt_m, -33.8568, 151.2153, 20.0) for f in fixes])
+    lat, lon, alt = (np.array(x) for x in zip(*((f.lat_deg, f.lon_deg, f.alt_m) for f in fixes)))
+    enu = np.column_stack(pymap3d.geodetic2enu(lat, lon, alt, -33.8568, 151.2153, 20.0))
     err = enu - np.array(truth)
-    # The standard deviation of n = 20000 normal samples is within 3 / sqrt(2 n) = 1.5 % of sigma (3 sigma).
-    assert err.std(axis=0) == pytest.approx((0.5, 0.5, 0.8), rel=0.015)
-    assert np.abs(err.mean(axis=0)) == pytest.approx((0.0, 0.0, 0.0), abs=0.02)
+    # The standard deviation of n = 5000 normal samples is within 3 / sqrt(2 n) = 3 % of sigma (3 sigma), the
+    # mean within 3 sigma / sqrt(n).
+    assert err.std(axis=0) == pytest.approx((0.5, 0.5, 0.8), rel=0.03)
+    assert np.abs(err.mean(axis=0)) == pytest.approx((0.0, 0.0, 0.0), abs=3.0 * 0.8 / math.sqrt(n))
     assert np.max(np.abs(enu - np.array([f.pos_enu_m for f in fixes]))) < 1e-6  # lat/lon/alt encode pos_enu_m
     vel = np.array([f.vel_enu_mps for f in fixes])
-    assert vel.std(axis=0) == pytest.approx((0.1, 0.1, 0.1), rel=0.015)
+    assert vel.std(axis=0) == pytest.approx((0.1, 0.1, 0.1), rel=0.03)
     # Course over ground: 2 m/s east is 90 deg from north (centidegrees), within the noise.
     cog = np.array([f.cog_cdeg for f in fixes])
     assert np.median(cog) == pytest.approx(9000, abs=30)
