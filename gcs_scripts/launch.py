@@ -110,6 +110,7 @@ class Stack:
     world: str | None = None  # a named world or world YAML under the scenario (simlink --world)
     cpu: int | None = None  # both processes on this CPU, their log writers elsewhere (sitl_common/cpus.py)
     signing_key: Path | None = None  # fc --signing-key: MAVLink 2 signing on the GCS and API links
+    home: tuple[float, float, float] | None = None  # --home LAT,LON,ALT of both (fc's frame, simlink's GPS)
     extra_sim_args: list[str] = field(default_factory=list)
     extra_fc_args: list[str] = field(default_factory=list)
     env: dict[str, str] = field(default_factory=dict)  # added to both processes' environment (LiveServer.env)
@@ -130,6 +131,9 @@ class Stack:
             sim_argv += ["--scenario", str(self.scenario)]
         if self.world:
             sim_argv += ["--world", str(self.world)]
+        # --home=VALUE: a southern or western home starts with "-", which argparse would take for an option
+        home = [] if self.home is None else ["--home=" + ",".join(repr(float(x)) for x in self.home)]
+        sim_argv += home
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             sim_argv += ["--log", str(self.log_dir / "sim.mcap")]
@@ -147,6 +151,7 @@ class Stack:
                 fc_argv += [flag, str(value)]
         if self.log_dir:
             fc_argv += ["--log", str(self.log_dir / "fc.mcap")]
+        fc_argv += home
         self.fc = Child("fc", fc_argv + pin + self.extra_fc_args, env=env)
         match = self.fc.wait_line(_FC, timeout_s)
         self.fc_banner = match.string
@@ -187,13 +192,13 @@ def start_live(port: int, pair_cpu: int | None) -> LiveServer:
 
 def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True,
             signing_key: Path | None = None, world: str | None = None, free_ports: bool = False,
-            foxglove_port: int | None = None) -> int:
+            foxglove_port: int | None = None, home: tuple[float, float, float] | None = None) -> int:
     """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies.
     ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``); ``signing_key``: every fc
     signs with that key (``sitl-fc --signing-key``). ``free_ports``: every socket on a free port (printed) and no
     default destination: fc talks to the peers that talk to it. ``foxglove_port``: serve every vehicle live on a
     Foxglove WebSocket there (``gcs_scripts.foxglove_live``); without ``log_dir`` the logs that feed it go to a
-    scratch directory."""
+    scratch directory. ``home``: every vehicle's geodetic home (``Stack.home``: fc's and simlink's ``--home``)."""
     stacks = []
     placement = plan_cpus(instances) if pin else [None] * instances
     scenario = None
@@ -227,7 +232,7 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
                          "api_remote": "127.0.0.1:0"}
             stack = Stack(instance=i, speed=speed, scenario=scenario, world=world,
                           log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i],
-                          signing_key=signing_key, env={} if live is None else live.env(i), **ports)
+                          signing_key=signing_key, env={} if live is None else live.env(i), home=home, **ports)
             stack.start()
             stacks.append(stack)
             assert stack.sim is not None and stack.fc is not None
