@@ -23,8 +23,9 @@ def _rows(path: Path, topic: str) -> list[dict[str, Any]]:
 
 
 def trace_from_logs(flight_dir: Path, *, book: CaseBook | None = None, bounds: tuple[float, ...]) -> Trace:
-    """The trace of one flight. With ``book`` and a ``run.json`` naming the case, the reference is the case's
-    trajectory; otherwise the setpoint fc tracked."""
+    """The trace of one flight. With ``book`` and a ``run.json`` naming the case, the trace ends at the case's
+    duration (the logs run on until the stack is stopped) and the reference is the case's trajectory; otherwise
+    the whole log, and the setpoint fc tracked."""
     fc_rows = _rows(flight_dir / "fc.mcap", "/fc/tick")
     armed = [r for r in fc_rows if r["armed"]]
     if not armed:
@@ -36,6 +37,11 @@ def trace_from_logs(flight_dir: Path, *, book: CaseBook | None = None, bounds: t
     sim_rows = [r for r in sim_rows if r["t_us"] <= end and r["t_us"] in ticks]
     if not sim_rows:
         raise ValueError(f"{flight_dir}: no plant state after arming")
+    run = flight_dir / "run.json"
+    case = book.cases[json.loads(run.read_text())["case"]] if book is not None and run.exists() else None
+    if case is not None:  # the case, as the in-process trace has it: the log runs on until the stack is stopped
+        end_us = t_arm + round(case.duration_s * 1e6)
+        sim_rows = [r for r in sim_rows if r["t_us"] <= end_us]
     t_us = np.array([r["t_us"] for r in sim_rows], dtype=np.int64)
     tick_rows = [ticks[t] for t in t_us]
     t_s = (t_us - t_arm) * 1e-6
@@ -45,9 +51,7 @@ def trace_from_logs(flight_dir: Path, *, book: CaseBook | None = None, bounds: t
     sp = np.array([r["sp"] for r in tick_rows], dtype=float)
     eso = np.stack([np.array([r[k] for r in tick_rows], dtype=float) for k in ("z1", "z2", "z3")], axis=2)
     ref_pos, ref_yaw = sp[:, 0:3], sp[:, 9]
-    run = flight_dir / "run.json"
-    if book is not None and run.exists():
-        case = book.cases[json.loads(run.read_text())["case"]]
+    if case is not None:
         samples = [case.trajectory(float(t)) for t in t_s]
         ref_pos = np.array([s.pos for s in samples], dtype=float)
         ref_yaw = np.array([s.yaw_rad for s in samples], dtype=float)

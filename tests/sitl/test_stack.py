@@ -141,10 +141,9 @@ def test_the_realistic_helix_flies_the_same_in_process_and_through_sitl(tmp_path
                          fc_overrides=per_world)
     ref = run_case(book, "helix", controller="pd_eso_robust", world=world, fc_overrides=per_world)
     assert ref is not None
-    keep = sitl.t_s <= ref.t_s[-1] + 1e-9
-    sitl = Trace(**{k: getattr(sitl, k)[keep] for k in Trace.__dataclass_fields__})
-    steps = ref.state[::2][: len(sitl.t_s)]  # in-process rows per physics step, SITL per exchange
-    assert len(sitl.t_s) == len(steps) >= 1500
+    assert sitl.t_s[-1] == ref.t_s[-1] == 3.0  # the SITL trace ends with the case, as the in-process one does
+    steps = ref.state[::2]  # in-process rows per physics step, SITL per exchange
+    assert len(sitl.t_s) == len(steps) == 1501
     assert abs(sitl.state[:, :3] - steps[:, :3]).max() < 1e-4
     assert abs(sitl.state[:, 3:6] - steps[:, 3:6]).max() < 1e-3  # attitude (rad)
     m, r = METRICS["helix"](sitl), METRICS["helix"](ref)
