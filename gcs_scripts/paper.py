@@ -132,31 +132,46 @@ def world_notes(metrics: dict[str, Any], *, book: Any, world: str, fc_config: st
         loop_world = load_world(world)
     except ValueError:
         return [f"No loop model of world {world!r} for `sitl analyze`: no loop notes."]
-    lines = [f"Why a controller holds or fails in this world: `sitl analyze --world {world} --case step` (each "
-             "channel's loop linearised at hover with the world's actuator lag and delays; phase margin, and the "
-             "RMS command noise that the world's measurement noise causes):", ""]
+    flown = [c for c in metrics["cases"] if c in book.cases]
+    # one case per gain set flown (Table 2's rows, or the world's or the controller's replacements of them)
+    by_set: dict[str, str] = {}
+    for name in flown:
+        by_set.setdefault(book.cases[name].gains, name)
+    cases = list(by_set.values()) or ["step"]
+    lines = [f"Why a controller holds or fails in this world: `sitl analyze --world {world} "
+             + " ".join(f"--case {c}" for c in cases) + "` (each channel's loop linearised at hover with the world's "
+             "actuator lag and delays; phase margin and gain margin, and the RMS command noise that the world's "
+             "measurement noise causes):", ""]
     for ctrl in metrics["controllers"]:
-        config = load_config(fc_config, overrides=book.controller_overrides("step", controller=ctrl, world=world))
-        results = [analyze_channel(config, loop_world, c, circle=False) for c in range(6)]
-        cells = []
-        for c, r in enumerate(results):
-            noise = "inf" if not math.isfinite(r.noise_to_command_rms) else f"{r.noise_to_command_rms:.3g}"
-            cells.append(f"{CHANNELS[c]} PM {r.phase_margin_deg:.0f} deg, noise {noise}"
-                         + ("" if r.stable else " **unstable**"))
-        unstable = [CHANNELS[c] for c, r in enumerate(results) if not r.stable]
-        if unstable:
-            verdict = (f"the loops of {', '.join(unstable)} are unstable here: the flight diverges (see the metrics "
-                       "above)")
-        else:
-            worst = min(results, key=lambda r: r.phase_margin_deg)
-            verdict = f"every loop stable (smallest phase margin {worst.phase_margin_deg:.0f} deg, {worst.channel})"
-        lines.append(f"- **{book.label(ctrl)}**: {verdict}. " + "; ".join(cells) + ".")
-    lines += ["", "The noise column is the command's RMS (m/s^2, rad/s^2) from the world's white measurement noise. "
+        for case in cases:
+            gains = book.gains_for(case, world=world, controller=ctrl)
+            config = load_config(fc_config, overrides=book.controller_overrides(case, controller=ctrl, world=world))
+            results = [analyze_channel(config, loop_world, c, circle=False) for c in range(6)]
+            cells = []
+            for c, r in enumerate(results):
+                noise = "inf" if not math.isfinite(r.noise_to_command_rms) else f"{r.noise_to_command_rms:.3g}"
+                cells.append(f"{CHANNELS[c]} PM {r.phase_margin_deg:.0f} deg / GM {r.gain_margin_db:.1f} dB, noise "
+                             f"{noise}" + ("" if r.stable else " **unstable**"))
+            unstable = [CHANNELS[c] for c, r in enumerate(results) if not r.stable]
+            if unstable:
+                verdict = (f"the loops of {', '.join(unstable)} are unstable here: the flight diverges (see the "
+                           "metrics above)")
+            else:
+                worst = min(results, key=lambda r: r.phase_margin_deg)
+                verdict = (f"every loop stable (smallest phase margin {worst.phase_margin_deg:.0f} deg, "
+                           f"{worst.channel})")
+            row = f"position kp {_triple(gains.kp)}, kd {_triple(gains.kd)}"
+            lines.append(f"- **{book.label(ctrl)}**, {case} ({row}): {verdict}. " + "; ".join(cells) + ".")
+    lines += ["", "`noise` is the command's RMS (m/s^2, rad/s^2) from the world's white measurement noise. "
               "The paper's PD+ESO runs a 100 rad/s attitude loop (kp = 1e4, kd = 140), which keeps no phase margin "
               "behind the motors' lag and the delays, and its observers are, inside fal's zone, linear ESOs with "
               "gains beta_i delta^(alpha_i - 1) = 100, 9500, 2.1e5: metres per second squared of command noise "
               "from millimetres of position noise. docs/observer.md shows how PD+ESO robust was derived."]
     return ["\n".join(lines)]
+
+
+def _triple(values: tuple[float, ...]) -> str:
+    return "/".join(f"{v:g}" for v in values)
 
 
 def report_from_logs(flight_dirs: list[Path], out_dir: Path, *, cases_file: str | None = None,
