@@ -82,7 +82,11 @@ def test_sitl_paper_flies_a_named_world_and_records_its_parameters(tmp_path: Pat
     report = (out / "report.md").read_text()
     assert "| target PD+ESO robust | PD+ESO robust |" in report
     assert "| yaw_gust | peak_deviation_deg PD / PD+ESO robust | >= 5 |" in report
-    assert "**PD+ESO**: the loops of x, y, roll, pitch are unstable here" in report
+    # one line per controller and gain set flown (here Case I's, the gust's), analysed as flown
+    assert "**PD+ESO**, yaw_gust (position kp 5/5/5, kd 5/5/5): the loops of x, y, roll, pitch are unstable here" \
+        in report
+    assert "**PD**, yaw_gust (position kp 5/5/5, kd 5/5/5): every loop stable" in report
+    assert "--case helix" not in report
 
 
 def test_bad_world_key_is_a_clear_error(tmp_path: Path) -> None:
