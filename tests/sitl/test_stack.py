@@ -8,6 +8,7 @@ import re
 import signal
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gcs_scripts.cases import load_cases
@@ -146,9 +147,11 @@ def test_the_realistic_helix_flies_the_same_in_process_and_through_sitl(tmp_path
     assert len(sitl.t_s) == len(steps) == 1501
     assert abs(sitl.state[:, :3] - steps[:, :3]).max() < 1e-4
     assert abs(sitl.state[:, 3:6] - steps[:, 3:6]).max() < 1e-3  # attitude (rad)
-    m, r = METRICS["helix"](sitl), METRICS["helix"](ref)
-    assert m["error_at_1s_m"] == pytest.approx(r["error_at_1s_m"], abs=1e-4)
-    assert 0.1 < r["error_at_1s_m"] < 1.0  # a real start: the vehicle still catching up with the helix
+    def error_at_1s(trace: Trace) -> float:  # the helix metric (its 5-10 s window is beyond this flight)
+        return float(np.interp(1.0, trace.t_s, np.linalg.norm(trace.pos - trace.ref_pos, axis=1)))
+
+    assert error_at_1s(sitl) == pytest.approx(error_at_1s(ref), abs=1e-4)
+    assert 0.1 < error_at_1s(ref) < 1.0  # a real start: the vehicle still catching up with the helix
 
 
 def _wait_statustext(vehicle: Vehicle, text: str, timeout_s: float) -> None:
