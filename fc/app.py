@@ -37,24 +37,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from fc.battery import CRITICAL, EMERGENCY, LOW, Battery
 from fc.commander import (
-    ACTION_DISARM,
-    ACTION_HOLD,
-    ACTION_LAND,
-    ACTION_POSITION,
-    ACTION_RTL,
-    LAND,
-    LANDED,
-    MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_SET_MODE,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
-    MAV_LANDED_STATE_IN_AIR,
-    MAV_LANDED_STATE_LANDING,
-    MAV_LANDED_STATE_ON_GROUND,
-    MAV_LANDED_STATE_TAKEOFF,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
     MAV_RESULT_TEMPORARILY_REJECTED,
@@ -62,18 +48,14 @@ from fc.commander import (
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
-    TAKEOFF,
     Commander,
-    LandDetector,
-    Outcome,
-    Readiness,
-    decode_custom_mode,
 )
 from fc.config import ConfigError, FcConfig, load_config
-from fc.control.cascade import Cascade, Measurement, Setpoint
-from fc.geo import DEFAULT_HOME, GeoError, GeoFrame, parse_home
+from fc.control.cascade import Cascade
+from fc.geo import DEFAULT_HOME, GeoError, parse_home
 from fc.log import FcLog
 from fc.mavlink import telemetry as tm
+from fc.mavlink.assembly import stream_frame
 from fc.mavlink.gcs import (
     MSG_ID_PING,
     AttitudeTargetRequest,
@@ -92,12 +74,9 @@ from fc.mavlink.gcs import (
 from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
 from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, key_from_passphrase
-from fc.mavlink.telemetry import API_RATES_HZ, CAPABILITIES, GCS_RATES_HZ, Streams, time_boot_ms
+from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, Streams, time_boot_ms
 from fc.mission import MissionServer
-from fc.mission_link import MissionLink
-from fc.navigator import TakeoffTask, Task
 from fc.params import (
-    FAILSAFE_PARAMS,
     MAV_CMD_PREFLIGHT_STORAGE,
     MSG_ID_PARAM_REQUEST_LIST,
     MSG_ID_PARAM_REQUEST_READ,
@@ -107,15 +86,11 @@ from fc.params import (
     ftp_nak,
     storage_command,
 )
+from fc.replies import Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 from fc.scheduler import Divider
-from fc.setpoint import (
-    AttitudeTarget,
-    Fence,
-    SetpointError,
-    SetpointStore,
-    attitude_from_target,
-)
-from sitl_common import cpus, frames, plantlink
+from fc.setpoint import SetpointStore
+from fc.vehicle import MAV_TYPE_GCS, Vehicle
+from sitl_common import cpus, plantlink
 from sitl_common.plantlink import PlantState
 
 #: Where the GCS and API links bind unless ``--listen`` says otherwise: reachable from this machine only.
@@ -137,16 +112,11 @@ SPIN_S = 0.0005
 
 CASE_T0_HZ = 1
 CASE_T0_NAME = "CASE_T0"
-#: Failsafe checks and the AUTO modes' progress run at this rate (simulated time).
-FAILSAFE_HZ = 50
-MAV_TYPE_GCS = 6
-#: The commander's parameters (fc.params.FAILSAFE_PARAMS: names and defaults live there, in one table) and what
-#: each supported COM_OBL_RC_ACT / NAV_DLL_ACT value does (the table refuses the others; NAV_DLL_ACT 0: report only).
-FAILSAFE_NAMES: tuple[str, ...] = tuple(d.name for d in FAILSAFE_PARAMS)
-OBL_ACTIONS = {0: ACTION_POSITION, 3: ACTION_RTL, 4: ACTION_LAND, 5: ACTION_HOLD, 7: ACTION_DISARM}
-DLL_ACTIONS = {1: ACTION_HOLD, 2: ACTION_RTL, 3: ACTION_LAND, 6: ACTION_DISARM}
-
-_ZERO3 = (0.0, 0.0, 0.0)
+#: What a GCS link decodes that the vehicle core handles (``Vehicle.handle``); the commands of SHELL_COMMANDS
+#: (parameter storage, telemetry streams) stay here.
+VEHICLE_REQUESTS = (PositionTarget, Command, ModeRequest, AttitudeTargetRequest, MissionRequest, GlobalTarget)
+SHELL_COMMANDS = frozenset((MAV_CMD_PREFLIGHT_STORAGE, MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE,
+                            MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES))
 
 
 @dataclass(frozen=True)
@@ -170,22 +140,17 @@ class Options:
 
 
 class FlightController:
-    """The process's state and loop. ``run`` until ``stop`` (safe from a signal handler); then ``close``."""
+    """The process shell around the vehicle core (``fc.vehicle``): sockets, wall clock, poll loop, lockstep cache.
+    ``run`` until ``stop`` (safe from a signal handler); then ``close``."""
 
     def __init__(self, config: FcConfig, opts: Options, *, err: TextIO = sys.stderr,
                  wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None) -> None:
         self.opts = opts
         self._err = err
         self._wall = wall_clock
-        self.cascade = Cascade(config)
-        self.param_store = params if params is not None else ParamStore(config)  # fc.params: every tunable
+        self.vehicle = v = Vehicle(config, param_store=params, home=opts.home)
+        self.param_store = v.param_store  # fc.params: every tunable
         self.param_server = ParamServer(self.param_store)
-        self.commander = Commander()
-        self.setpoints = SetpointStore()
-        self.geo = GeoFrame(opts.home)
-        self.missions = MissionServer()  # fc.mission: beside the parameter server
-        self.nav_task: Task | None = None  # fc.navigator: AUTO.MISSION, AUTO.RTL, AUTO.LOITER at a goto target
-        self._mission_io = MissionLink(self)
         sysid = opts.system_id
         self.plant = PlantLink(opts.sim, sysid)
         opened: list[PlantLink | GcsLink] = [self.plant]
@@ -205,43 +170,16 @@ class FlightController:
                 item.close()
             raise
         self.links = (self.gcs, self.api)
+        self._by_name = {link.name: link for link in self.links}
         self.setup_signing_refused = 0
-        # Time base (simulated) and the lockstep cache.
-        self._last_t: int | None = None  # the last state answered (the lockstep cache's key)
-        self._t_now = 0  # simulated time of the tick being run / last run (0 before the first state)
+        # The lockstep cache: the last state answered and its reply bytes.
+        self._last_t: int | None = None
         self._reply = b""
-        self._t_arm: int | None = None
-        self._hold: Setpoint | None = None
-        self._sp = Setpoint(_ZERO3)
-        self._controls: tuple[float, float, float, float] = ZERO_CONTROLS
-        self._ticked = False
-        # Telemetry (per link) and the commander's periodic checks, simulated time.
+        # Telemetry (per link) and CASE_T0, simulated time; the core's failsafe divider beside them.
         self.streams = {"gcs": Streams(GCS_RATES_HZ), "api": Streams(API_RATES_HZ)}
         self._case_div = Divider(CASE_T0_HZ)
-        self._fs_div = Divider(FAILSAFE_HZ)
-        self._sim_dividers = (self._case_div, self._fs_div)
+        self._sim_dividers = (self._case_div, v.fs_div)
         self._due_us = 0  # the earliest time anything periodic is due: nothing to check before it
-        # The vehicle: latest state, home, land detector, the AUTO modes' references, offboard attitude target.
-        self._st: PlantState | None = None
-        self._odo: Any = None
-        self._home: tuple[float, float, float] | None = None
-        self.land = LandDetector()
-        self._g = config.model.gravity_mps2
-        self._landed_since: int | None = None
-        self._att_target: AttitudeTarget | None = None
-        self._attitude_offboard = False  # the latest offboard setpoint was SET_ATTITUDE_TARGET
-        # Commander outcomes (outcome, command, event) of a tick, applied after the reply.
-        self._pending: list[tuple[Outcome, int, str | None]] = []
-        self._p = {d.name: float(d.default) for d in FAILSAFE_PARAMS}  # the commander's (refreshed at housekeeping)
-        self._read_params()
-        self.battery = Battery(self._p)
-        self._bat_level_seen = 1
-        # GCS liveness (simulated and wall time of the last GCS HEARTBEAT; None before the first).
-        self._gcs_hb_us: int | None = None
-        self._gcs_hb_wall = 0.0
-        self._gcs_lost = False
-        self._plant_lost_armed = False
-        self.setpoint_attitude_refused = 0
         # Wall-clock liveness.
         self._plant_up = False
         self._ever_up = False
@@ -261,6 +199,24 @@ class FlightController:
         self._held_since = 0.0
         self._wait_suspended = False
         self.held_states = 0
+        self._v_on_state = v.on_state  # the hot path: bound once
+
+    # ---- what callers read --------------------------------------------------------------------------------
+    @property
+    def commander(self) -> Commander:
+        return self.vehicle.commander
+
+    @property
+    def setpoints(self) -> SetpointStore:
+        return self.vehicle.setpoints
+
+    @property
+    def cascade(self) -> Cascade:
+        return self.vehicle.cascade
+
+    @property
+    def missions(self) -> MissionServer:
+        return self.vehicle.missions
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def describe(self) -> str:
@@ -292,10 +248,11 @@ class FlightController:
         for link in self.links:
             for key, value in link.counters().items():
                 out[f"{link.name}_{key}"] = value
+        v = self.vehicle
         out.update({
             "not_for_us": self.gcs.not_for_us + self.api.not_for_us,
-            "setpoints": self.setpoints.accepted, "setpoints_refused": self.setpoints.refused,
-            "attitude_setpoints_refused": self.setpoint_attitude_refused,
+            "setpoints": v.setpoints.accepted, "setpoints_refused": v.setpoints.refused,
+            "attitude_setpoints_refused": v.setpoint_attitude_refused,
             "setpoint_refusals_suppressed": self.refusals_suppressed, "internal_errors": self.internal_errors,
             "setup_signing_refused": self.setup_signing_refused, "held_states": self.held_states,
         })
@@ -392,7 +349,8 @@ class FlightController:
                 plant.stale += 1
                 return
             self._restart(t)
-        if self._of_wait and self._t_arm is not None and not self._wait_suspended and self._stream_behind(t):
+        v = self.vehicle
+        if v.of_wait and v.t_arm is not None and not self._wait_suspended and v.stream_behind(t):
             # SIM_OF_WAIT: the script's samples do not reach t yet; answer when they do (or when it is done),
             # unless it has been silent for COM_OF_LOSS_T of wall time (then the failsafes take over as usual).
             self._state_seen()
@@ -400,7 +358,7 @@ class FlightController:
             if self._held is None:
                 self._held_since = now
                 self.held_states += 1
-            if now - self._held_since < self._p["COM_OF_LOSS_T"]:
+            if now - self._held_since < v.params["COM_OF_LOSS_T"]:
                 self._held = frame
                 return
             self._held = None
@@ -415,33 +373,23 @@ class FlightController:
             return
         self._state_seen()
         plant.states += 1
-        self._t_now = t
-        self._st = st
-        self._odo = frame.fields
-        if self._home is None:
-            self._home = st.pos  # PX4: home where the position first became valid, then at each arming
-        armed = self._tick(t, st)
-        reply = plant.controls(t, self._controls, armed)
+        odo = frame.fields
+        controls = self._v_on_state(t, st, odo)  # the core: the cascade at t (zero controls disarmed)
+        armed = v.armed
+        reply = plant.controls(t, controls, armed)
         self._reply = reply
         self._last_t = t
         plant.send(reply)
-        self._after_tick(t, st, frame.fields, armed)
+        self._after_tick(t, st, odo, armed)
         now = self._wall()
         self._spin_until = now + SPIN_S if self._fast_plant else 0.0
         self._replied_wall = now
 
-    def _stream_behind(self, t: int) -> bool:
-        """Armed in OFFBOARD on a position stream whose newest sample is not stamped after ``t``."""
-        cmd = self.commander
-        if not cmd.armed or not cmd.offboard or self._attitude_offboard:
-            return False
-        newest = self.setpoints.newest
-        return newest is None or newest.stamp_us <= t
-
     def _release_held(self) -> None:
         """Answer the held state if nothing holds it any more (a sample arrived, SIM_OF_WAIT 0, a mode change)."""
         frame = self._held
-        if frame is not None and not (self._of_wait and self._stream_behind(frame.fields.time_usec)):
+        v = self.vehicle
+        if frame is not None and not (v.of_wait and v.stream_behind(frame.fields.time_usec)):
             self._held = None
             self._on_state(frame)
 
@@ -451,324 +399,104 @@ class FlightController:
         self._fast_plant = now - self._replied_wall < SPIN_S and self.opts.cpu is None
         if not self._plant_up:
             self._plant_up = True
-            if self._ever_up:
-                self._notify(MAV_SEVERITY_INFO, "plant link restored", "plant_link_restored")
-                if self._plant_lost_armed and self.commander.armed:
-                    # The vehicle was armed with nothing to fly it: take no chances, land it (the land detector
-                    # then disarms). In lockstep the plant waited, so its state is consistent with ours.
-                    out = self.commander.trigger_failsafe("plant link was lost", ACTION_LAND, self._t_now)
-                    self._pending.append((out, MAV_CMD_DO_SET_MODE, "failsafe"))
-            self._plant_lost_armed = False
+            v = self.vehicle
+            v.plant_link(True, first=not self._ever_up)  # restored while armed: the core lands the vehicle
             self._ever_up = True
+            self._emit(v.take_replies())
 
     def _restart(self, t: int) -> None:
-        """simlink restarted (its time went far back): disarm, forget the time base and the setpoints."""
+        """simlink restarted (its time went far back): a new time base, here and in the core (which disarms)."""
         self.plant.restarts += 1
         last = self._last_t
         self._last_t = None
-        self._t_now = t
         self._reply = b""
-        self._t_arm = None
-        self._hold = None
-        self.setpoints.clear()
-        self._att_target = None
-        for div in self._sim_dividers:
-            div.reset()
+        self._case_div.reset()
         for streams in self.streams.values():
             streams.reset()
         self._due_us = 0
-        self._gcs_hb_us = None if self._gcs_hb_us is None else t
-        out = self.commander.disarm(reason="plant restarted")
-        self._notify(MAV_SEVERITY_CRITICAL, "plant restarted: new time base", "plant_restarted",
-                     t_us=t, last_t_us=last)
-        if out.changed:
-            self._log_event("disarm", reason="plant restarted")
-            self._send_heartbeat()
-
-    def _tick(self, t: int, st: PlantState) -> bool:
-        """The controller at simulated time ``t``; sets ``self._controls``; returns the armed flag."""
-        if not self.commander.armed:
-            self._t_arm = None
-            self._controls = ZERO_CONTROLS
-            self._ticked = True
-            return False
-        meas = Measurement(st.pos, st.vel, st.att, st.euler_rates)
-        cascade = self.cascade
-        t_arm = self._t_arm
-        if t_arm is None:
-            t_arm = self._t_arm = t
-            cascade.reset(meas)
-            self._hold = None
-            self._home = meas.pos
-            self.land.reset()
-            self._landed_since = None
-            self._case_div.reset()
-            self._due_us = 0
-            self._on_arm_tick(t)
-        hold = self._hold
-        if hold is None:
-            hold = self._hold = Setpoint(meas.pos, yaw_rad=meas.att[2])
-        case_t = t - t_arm
-        if case_t >= cascade.next_tick_us():
-            sp = self._reference(t, t_arm, meas, hold)
-            self._sp = sp
-            land = self.land
-            if land.on_ground:  # on the ground (or touching it): the support's reaction is no disturbance
-                cascade.reset_observers(meas)
-            self._controls = cascade.update(case_t, meas, sp)
-            before = land.state
-            task = self.nav_task
-            descending = self.commander.mode == LAND or (task is not None and task.descending)
-            if land.update(t, cascade.thrust_mps2, self._g, meas.vel, descending=descending) == LANDED \
-                    and before != LANDED:
-                self._landed_since = t
-            self._ticked = True
-        else:
-            self._ticked = False
-        return True
-
-    def _reference(self, t: int, t_arm: int, meas: Measurement, hold: Setpoint) -> Setpoint:
-        """The setpoint of the mode in force at this cascade tick (sets or clears the attitude override)."""
-        cmd = self.commander
-        cascade = self.cascade
-        if cmd.offboard:
-            if self._attitude_offboard and self._att_target is not None:
-                a = self._att_target
-                cascade.attitude_override = (a.thrust_mps2, a.att[0], a.att[1])
-                return Setpoint(meas.pos, meas.vel, yaw_rad=a.att[2])
-            cascade.attitude_override = None
-            sp = self.setpoints.setpoint_at(t, t_arm, hold.yaw_rad, meas_pos=meas.pos, meas_vel=meas.vel,
-                                            meas_yaw=meas.att[2], horizon_us=self._offboard_horizon_us,
-                                            fence=self._fence())
-            return sp or hold
-        cascade.attitude_override = None
-        task = self.nav_task  # fc.navigator: the task of the AUTO mode in force (None: hold)
-        if task is None:
-            return hold
-        sp = task.reference(t, meas.pos, meas.att[2])
-        if task.events:
-            self._mission_io.events(task)
-        return sp
-
-    def _takeoff_target(self, z_now: float) -> float:
-        """NAV_TAKEOFF param7 (altitude AMSL, as PX4; 0 or NaN: not given) or MIS_TAKEOFF_ALT above home."""
-        alt = self.commander.takeoff_altitude
-        if alt is None or alt == 0.0:
-            home_z = self._home[2] if self._home is not None else z_now
-            return home_z + self._p["MIS_TAKEOFF_ALT"]
-        return float(alt) - self.geo.origin[2]
-
-    def _fence(self) -> Fence | None:
-        p = self._p
-        if self._home is None or (p["GF_MAX_HOR_DIST"] <= 0.0 and p["GF_MAX_VER_DIST"] <= 0.0):
-            return None
-        return Fence(self._home, p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"])
+        v = self.vehicle
+        v.restart(t, last)
+        self._emit(v.take_replies())
 
     def _after_tick(self, t: int, st: PlantState, odo: Any, armed: bool) -> None:
-        """What can wait until the reply is on its way: log, pending mode changes, checks, telemetry."""
+        """What can wait until the reply is on its way: the core's replies, log, pending mode changes, checks,
+        telemetry."""
+        v = self.vehicle
+        if v.replies:
+            self._emit(v.take_replies())
+        if armed and v.t_arm == t:  # the arm tick: CASE_T0 at once
+            self._case_div.reset()
+            self._due_us = 0
         log = self.log
-        if log is not None and self._ticked:
+        if log is not None and v.ticked:
             self._log_tick(log, t, st, armed)
-        if self._pending:
-            pending, self._pending = self._pending, []
-            for out, command, event in pending:
-                self._apply(out, command=command, event=event)
+        if v.pending:
+            v.apply_pending()
+            self._emit(v.take_replies())
         if t < self._due_us:
             return
         if armed and self._case_div.due(t):
             self._send_case_t0()
-        if self._fs_div.due(t):
-            self._checks(t, st)
+        if v.fs_div.due(t):
+            v.checks(t, wall_s=self._wall())
+            if v.replies:
+                self._emit(v.take_replies())
         due_us = min(d.next_us or 0 for d in self._sim_dividers if d is not self._case_div or armed)
-        for link in self.links:
+        links = self.links
+        for link in links:
             streams = self.streams[link.name]
             due = streams.due(t)
             if due and link.udp.dests:
-                link.send(b"".join([self._stream_frame(link, msg_id, t, st, odo) for msg_id in due]))
+                link.send(b"".join([stream_frame(v, link, msg_id, t, st, odo, links=links) for msg_id in due]))
             due_us = min(due_us, streams.next_us)
         self._due_us = due_us
 
-    def _stream_frame(self, link: GcsLink, msg_id: int, t: int, st: PlantState, odo: Any) -> bytes:
-        """One telemetry message for ``link`` at ``t`` (or b"" if there is nothing to send)."""
-        ob = link.outbox
-        ms = time_boot_ms(t)
-        if msg_id == tm.ATTITUDE:
-            return ob.attitude(ms, frames.euler_enu_to_ned(st.att), (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
-        if msg_id == tm.LOCAL_POSITION_NED:
-            return ob.local_position_ned(ms, (odo.x, odo.y, odo.z), (odo.vx, odo.vy, odo.vz))
-        if msg_id == tm.HEARTBEAT:
-            cmd = self.commander
-            return ob.heartbeat(base_mode=cmd.base_mode, custom_mode=cmd.custom_mode, system_status=cmd.system_status)
-        if msg_id == tm.ATTITUDE_QUATERNION:
-            q = odo.q
-            return ob.attitude_quaternion(ms, (q[0], q[1], q[2], q[3]), (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
-        if msg_id == tm.DEBUG_VECT:
-            d = self.cascade.disturbance_estimates
-            return (ob.debug_vect(tm.ESO_DXYZ, t, frames.enu_to_ned((d[0], d[1], d[2])))
-                    + ob.debug_vect(tm.ESO_DRPY, t, (d[3], -d[4], -d[5])))
-        if msg_id == tm.POSITION_TARGET_LOCAL_NED:
-            sp = self._sp
-            return ob.position_target_local_ned(ms, frames.enu_to_ned(sp.pos), frames.enu_to_ned(sp.vel),
-                                                frames.enu_to_ned(sp.acc), frames.yaw_enu_to_ned(sp.yaw_rad),
-                                                frames.yaw_rate_ned_to_enu(sp.yaw_rate_radps))
-        if msg_id == tm.ATTITUDE_TARGET:
-            c = self.cascade
-            roll, pitch, yaw = frames.euler_enu_to_ned(c.att_ref)
-            thrust = c.u_clip[0] / c.config.limits.thrust_max_mps2
-            return ob.attitude_target(ms, frames.quat_from_euler(roll, pitch, yaw), thrust)
-        if msg_id == tm.SYS_STATUS:
-            healthy = self._plant_up and self._st is not None
-            errors = sum(x.malformed for x in self.links)
-            b = self.battery
-            return ob.sys_status(healthy=healthy, prearm_ok=healthy and not self.commander.armed,
-                                 armed=self.commander.armed, errors_comm=errors,
-                                 battery=(b.voltage_v, b.current_a, b.remaining))
-        if msg_id == tm.EXTENDED_SYS_STATE:
-            return ob.extended_sys_state(self._landed_state())
-        if msg_id == tm.HOME_POSITION:
-            home = self._home
-            return b"" if home is None else ob.home_position(t, frames.enu_to_ned(home), self.geo.to_geodetic(home))
-        if msg_id == tm.GLOBAL_POSITION_INT:
-            home_z = self._home[2] if self._home is not None else 0.0
-            return ob.global_position_int(ms, self.geo.to_geodetic(st.pos), st.pos[2] - home_z,
-                                          (odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]))
-        if msg_id == tm.GPS_RAW_INT:
-            return ob.gps_raw_int(t, self.geo.to_geodetic(st.pos), (odo.vx, odo.vy, odo.vz))
-        if msg_id == tm.GPS_GLOBAL_ORIGIN:
-            return ob.gps_global_origin(t, self.geo.origin)
-        if msg_id == tm.VFR_HUD:
-            c = self.cascade
-            throttle = c.u_clip[0] / c.config.limits.thrust_max_mps2 if self.commander.armed else 0.0
-            return ob.vfr_hud((odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]), throttle,
-                              self.geo.origin[2] + st.pos[2])
-        if msg_id == tm.BATTERY_STATUS:
-            b = self.battery
-            return ob.battery_status(voltage_v=b.voltage_v, current_a=b.current_a, used_mah=b.used_mah,
-                                     remaining=b.remaining, n_cells=int(self._p["BAT1_N_CELLS"]),
-                                     charge_state=b.level)
-        if msg_id == tm.MISSION_CURRENT:
-            m = self.missions.mission_current()
-            return ob.message(m.name, m.fields)
-        if msg_id == tm.ESTIMATOR_STATUS:
-            return ob.estimator_status(t, self._st is not None)
-        if msg_id == tm.SYSTEM_TIME:
-            return ob.system_time(int(time.time() * 1e6), ms)
-        if msg_id == tm.AUTOPILOT_VERSION:
-            return ob.autopilot_version(CAPABILITIES, link.system_id)
-        return b""
-
-    def _landed_state(self) -> int:
-        cmd = self.commander
-        if not cmd.armed or self.land.state == LANDED:
-            return MAV_LANDED_STATE_ON_GROUND
-        if cmd.mode == TAKEOFF:
-            return MAV_LANDED_STATE_TAKEOFF
-        if cmd.mode == LAND:
-            return MAV_LANDED_STATE_LANDING
-        return MAV_LANDED_STATE_IN_AIR
-
-    def _checks(self, t: int, st: PlantState) -> None:
-        """The commander's periodic work (FAILSAFE_HZ, simulated time): failsafes, takeoff done, auto-disarm."""
-        cmd = self.commander
-        p = self._p
-        now = self._wall()
-        # GCS link: lost after COM_DL_LOSS_T without a GCS HEARTBEAT, on both clocks (module docstring).
-        if self._gcs_hb_us is not None and not self._gcs_lost:
-            loss = p["COM_DL_LOSS_T"]
-            if (t - self._gcs_hb_us) * 1e-6 > loss and now - self._gcs_hb_wall > loss:
-                self._gcs_lost = True
-                action = DLL_ACTIONS.get(int(p["NAV_DLL_ACT"]))
-                if cmd.armed and action is not None:
-                    out = cmd.trigger_failsafe("GCS link lost", action, t)
-                    self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
-                else:
-                    self._notify(MAV_SEVERITY_CRITICAL, "GCS link lost", "gcs_link_lost")
-        self._battery_check(t)
-        if not cmd.armed:
-            return
-        # Offboard setpoints: lost after COM_OF_LOSS_T, on both clocks; back while the failsafe still holds.
-        loss = p["COM_OF_LOSS_T"]
-        age_us, age_wall = self._offboard_age(t, now)
-        lost = age_us * 1e-6 > loss and age_wall > loss
-        if cmd.offboard and lost:
-            action = OBL_ACTIONS[int(p["COM_OBL_RC_ACT"])]  # the table admits no other value
-            out = cmd.trigger_failsafe("offboard setpoints lost", action, t)
-            self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
-        elif cmd.failsafe == "offboard setpoints lost" and not lost:
-            out2 = cmd.clear_failsafe("offboard setpoints lost")
-            if out2 is not None:
-                self.setpoints.restart_references()
-                self._apply(out2, command=MAV_CMD_DO_SET_MODE, event="failsafe_cleared")
-        step = cmd.failsafe_step(t, round(p["COM_FAIL_ACT_T"] * 1e6))
-        if step is not None:
-            self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
-        # AUTO.TAKEOFF done: at the altitude, hold there.
-        task = self.nav_task
-        if cmd.mode == TAKEOFF and isinstance(task, TakeoffTask) and task.done:
-            self._apply(cmd.takeoff_complete(), command=MAV_CMD_DO_SET_MODE)
-            self._hold = Setpoint((st.pos[0], st.pos[1], task.target_z), yaw_rad=self._sp.yaw_rad)
-        # Landed: disarm after COM_DISARM_LAND (negative: never, as in PX4).
-        since = self._landed_since
-        delay = p["COM_DISARM_LAND"]
-        if since is not None and delay >= 0.0 and self.land.state == LANDED and (t - since) * 1e-6 >= delay:
-            self._apply(cmd.disarm(reason="landed"), command=MAV_CMD_COMPONENT_ARM_DISARM)
-
-    def _battery_check(self, t: int) -> None:
-        """The battery model at FAILSAFE_HZ, and COM_LOW_BAT_ACT as PX4: a warning at each new level; then
-        2 Land: at critical, hold COM_FAIL_ACT_T and land; 3 Return: at critical, hold and return (AUTO.RTL),
-        at emergency land at once; 0 Warning: warnings only."""
-        cmd = self.commander
-        bat = self.battery
-        bat.update(t, self.cascade.thrust_mps2 / self._g if cmd.armed else 0.0)
-        level = bat.level
-        if level <= self._bat_level_seen:
-            return
-        self._bat_level_seen = level
-        names = {LOW: "low", CRITICAL: "critical", EMERGENCY: "emergency"}
-        text = f"battery {names.get(level, '?')}: {bat.remaining * 100.0:.0f}% left"
-        act = int(self._p["COM_LOW_BAT_ACT"])
-        if not cmd.armed or level == LOW or act == 0:
-            self._notify(MAV_SEVERITY_CRITICAL if level > LOW else MAV_SEVERITY_WARNING, text, "battery")
-            return
-        if level == EMERGENCY and cmd.mode != LAND and (act == 3 or cmd.failsafe is not None):
-            self._notify(MAV_SEVERITY_CRITICAL, text + ": landing", "battery")
-            self._apply(cmd.land(), command=MAV_CMD_DO_SET_MODE, event="failsafe")
-            return
-        out = cmd.trigger_failsafe(text, ACTION_RTL if act == 3 else ACTION_LAND, t)
-        self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
-
-    def _offboard_age(self, t: int, now: float) -> tuple[int, float]:
-        """Simulated (us) and wall (s) time since the latest accepted offboard setpoint of either kind."""
-        s = self.setpoints.newest
-        age_us, age_wall = (math.inf, math.inf) if s is None else (t - s.received_us, now - s.received_wall_s)
-        a = self._att_target
-        if a is not None:
-            age_us = min(age_us, t - a.received_us)
-            age_wall = min(age_wall, now - a.received_wall_s)
-        return age_us, age_wall  # type: ignore[return-value]
-
     def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:
-        c = self.cascade
+        v = self.vehicle
+        c = v.cascade
         if armed:  # the cascade ran this tick: its arrays hold the measurement, setpoint, controls and observers
-            log.tick_record(t, t - (self._t_arm or 0), c.tick_record())
+            log.tick_record(t, t - (v.t_arm or 0), c.tick_record())
             return
-        sp = self._sp
+        sp = v.sp
         log.tick((
             t, -1, 0, *st.pos, *st.vel, *st.att, *st.euler_rates,
             *sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps, *ZERO_CONTROLS, *ZERO_CONTROLS,
             *c.observer_states,
         ))
 
-    def _on_arm_tick(self, t: int) -> None:
-        self._log_event("arm_tick", t_arm_us=t, mode=self.commander.mode_name)
-        self._say(f"fc: armed, t_arm = {t} us ({self.commander.mode_name})")
-
     def _send_case_t0(self) -> None:
-        t_arm = self._t_arm
+        v = self.vehicle
+        t_arm = v.t_arm
         if t_arm is None:
             return
         for link in self.links:
-            link.send(link.outbox.named_value_int(time_boot_ms(self._now_us()), CASE_T0_NAME, t_arm // 1000))
+            link.send(link.outbox.named_value_int(time_boot_ms(v.t_now), CASE_T0_NAME, t_arm // 1000))
+
+    # ---- the core's replies --------------------------------------------------------------------------------
+    def _emit(self, replies: Sequence[Reply]) -> None:
+        """Send, log and print what the core answered, in its order."""
+        for r in replies:
+            kind = type(r)
+            if kind is Text:
+                self._statustext(r.severity, r.text)  # type: ignore[union-attr]
+            elif kind is LogEvent:
+                if self.log is not None:
+                    self.log.event(r.t_us, r.event, **r.detail)  # type: ignore[union-attr]
+            elif kind is Say:
+                self._say(r.line)  # type: ignore[union-attr]
+            elif kind is Heartbeat:
+                self._send_heartbeat()
+            elif kind is Ack:
+                link = self._by_name[r.link]  # type: ignore[union-attr]
+                link.send(link.outbox.command_ack(r.command, r.result, r.target_system,  # type: ignore[union-attr]
+                                                  r.target_component))  # type: ignore[union-attr]
+            elif kind is Messages:
+                name = r.link  # type: ignore[union-attr]
+                for link in self.links if name is None else (self._by_name[name],):
+                    ob = link.outbox
+                    link.send(b"".join(ob.message(m.name, m.fields) for m in r.msgs))  # type: ignore[union-attr]
+            elif kind is Refusal:
+                self._refusal(r.text, **r.detail)  # type: ignore[union-attr]
 
     # ---- GCS links -----------------------------------------------------------------------------------------
     def _read_gcs(self, link: GcsLink) -> None:
@@ -776,13 +504,19 @@ class FlightController:
         requests = link.read()
         if len(link.udp.peers) != peers:
             self.warn_exposed()  # a new peer: tell it too
+        v = self.vehicle
+        accepted = v.setpoints.accepted
+        name = link.name
         for req in requests:
-            if isinstance(req, PositionTarget):
-                self._on_position_target(req)
+            if isinstance(req, VEHICLE_REQUESTS) and not (isinstance(req, Command) and req.command in SHELL_COMMANDS):
+                replies = v.handle(req, link=name, wall_s=self._wall())
+                if replies:
+                    self._emit(replies)
             elif isinstance(req, Command):
-                self._on_command(link, req)
-            elif isinstance(req, ModeRequest):
-                self._on_mode_request(link, req)
+                if req.command == MAV_CMD_PREFLIGHT_STORAGE:
+                    self._on_param_storage(link, req)
+                else:
+                    self._on_telemetry_command(link, req)
             elif isinstance(req, ParamRequest):
                 self._on_param(link, req)
             elif isinstance(req, FtpRequest):  # no FTP server: NAK, so clients fall back to PARAM_* at once
@@ -790,17 +524,13 @@ class FlightController:
                                 req.addr)
             elif isinstance(req, PeerHeartbeat):
                 if req.mav_type == MAV_TYPE_GCS:
-                    self._on_gcs_heartbeat()
-            elif isinstance(req, AttitudeTargetRequest):
-                self._on_attitude_target(req)
+                    self._emit(v.gcs_heartbeat(wall_s=self._wall()))
             elif isinstance(req, TimeRequest):
                 self._on_time_request(link, req)
             elif isinstance(req, SetupSigning):
                 self._on_setup_signing(req)
-            elif isinstance(req, MissionRequest):
-                self._mission_io.on_request(link, req)
-            elif isinstance(req, GlobalTarget):
-                self._mission_io.on_global_target(req)
+        if v.setpoints.accepted != accepted:
+            self._wait_suspended = False  # SIM_OF_WAIT: the script streams again
         if self._held is not None:
             self._release_held()
 
@@ -835,34 +565,6 @@ class FlightController:
         self.signing.set_key(req.secret_key, req.initial_timestamp)
         self._notify(MAV_SEVERITY_INFO, "signing key set (SETUP_SIGNING)", "signing")  # never the key itself
 
-    def _readiness(self) -> Readiness:
-        store = self.setpoints
-        now_us, now = self._now_us(), self._wall()
-        a = self._att_target
-        fresh = store.fresh(now_us, now) or (a is not None and (now_us - a.received_us <= 500_000
-                                                                or now - a.received_wall_s <= 0.5))
-        return Readiness(
-            plant_ok=self._plant_up,
-            setpoint_fresh=fresh,
-            has_setpoint=store.has_setpoint or a is not None,
-            state_valid=self._st is not None,
-            has_mission=bool(self.missions.items),
-        )
-
-    def _on_command(self, link: GcsLink, req: Command) -> None:
-        if req.command == MAV_CMD_PREFLIGHT_STORAGE:
-            self._on_param_storage(link, req)
-            return
-        if req.command in (MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE,
-                           MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            self._on_telemetry_command(link, req)
-            return
-        if self._mission_io.on_command(link, req):
-            return
-        out = self.commander.command(req.command, req.params, self._readiness())
-        link.send(link.outbox.command_ack(req.command, out.result, req.src_system, req.src_component))
-        self._apply(out, command=req.command)
-
     def _on_telemetry_command(self, link: GcsLink, req: Command) -> None:
         """SET_MESSAGE_INTERVAL (this link's stream), REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES: the ACK,
         then the message (as PX4)."""
@@ -883,9 +585,10 @@ class FlightController:
         else:
             if req.command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
                 msg_id = tm.AUTOPILOT_VERSION
-            st, odo = self._st, self._odo
+            v = self.vehicle
+            st, odo = v.st, v.odo
             if msg_id == tm.AUTOPILOT_VERSION or (st is not None and streams.streamable(msg_id)):
-                reply = self._stream_frame(link, msg_id, self._t_now, st, odo)  # type: ignore[arg-type]
+                reply = stream_frame(v, link, msg_id, v.t_now, st, odo, links=self.links)  # type: ignore[arg-type]
             if reply:
                 result = MAV_RESULT_ACCEPTED
             elif streams.streamable(msg_id):
@@ -898,30 +601,6 @@ class FlightController:
         if text:
             self._refusal(text, command=req.command)
 
-    def _on_gcs_heartbeat(self) -> None:
-        self._gcs_hb_us = self._t_now
-        self._gcs_hb_wall = self._wall()
-        if self._gcs_lost:
-            self._gcs_lost = False
-            out = self.commander.clear_failsafe("GCS link lost")
-            if out is not None:
-                self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe_cleared")
-            else:
-                self._notify(MAV_SEVERITY_INFO, "GCS link regained", "gcs_link_regained")
-
-    def _on_attitude_target(self, req: AttitudeTargetRequest) -> None:
-        lim = self.cascade.config.limits
-        try:
-            target = attitude_from_target(type_mask=req.type_mask, q=req.q, thrust=req.thrust,
-                                          thrust_max_mps2=lim.thrust_max_mps2, tilt_max_rad=lim.tilt_max_rad,
-                                          now_us=self._now_us(), now_wall_s=self._wall())
-        except SetpointError as exc:
-            self.setpoint_attitude_refused += 1
-            self._refusal(str(exc))
-            return
-        self._att_target = target
-        self._attitude_offboard = True
-
     def _on_time_request(self, link: GcsLink, req: TimeRequest) -> None:
         """TIMESYNC requests (tc1 = 0) get tc1 = our time in ns (simulated, PX4's clock in lockstep); PING
         requests (target 0) are echoed to their sender."""
@@ -929,50 +608,7 @@ class FlightController:
             if req.target_system == 0:
                 link.udp.sendto(link.outbox.ping(req.a, req.b, req.src_system, req.src_component), req.addr)
         elif req.a == 0:
-            link.udp.sendto(link.outbox.timesync(self._t_now * 1000, req.b), req.addr)
-
-    def _on_mode_request(self, link: GcsLink, req: ModeRequest) -> None:
-        main, sub = decode_custom_mode(req.custom_mode)
-        out = self.commander.set_mode(req.base_mode, main, sub, self._readiness())
-        link.send(link.outbox.command_ack(MAV_CMD_DO_SET_MODE, out.result, req.src_system, req.src_component))
-        self._apply(out, command=MAV_CMD_DO_SET_MODE)
-
-    def _apply(self, out: Outcome, *, command: int, event: str | None = None) -> None:
-        """Act on the commander's answer: refusal text, or a change (heartbeat now, event, new hold point).
-        An accepted answer that changes nothing but has a text (a failsafe notice) is announced."""
-        if out.result != MAV_RESULT_ACCEPTED:
-            if out.text:  # one STATUSTEXT per refused command (commands are few; setpoint streams are not)
-                self._notify(MAV_SEVERITY_WARNING, out.text, "refused", command=command, result=out.result)
-            return
-        if not out.changed:
-            if out.text and event is not None:
-                self._notify(out.severity, out.text, event)
-            return
-        cmd = self.commander
-        # Arming: t_arm is the next tick. A mode change: hold where the vehicle is at the next tick.
-        self._hold = None
-        self._mission_io.mode_changed()
-        if cmd.offboard and command == MAV_CMD_DO_SET_MODE:
-            self.setpoints.restart_references()
-        if not cmd.armed:
-            self._t_arm = None
-        if event is None:
-            event = "mode" if command != MAV_CMD_COMPONENT_ARM_DISARM else ("arm" if cmd.armed else "disarm")
-        self._log_event(event, mode=cmd.mode_name, armed=cmd.armed, text=out.text or "")
-        self._send_heartbeat()
-        if out.text:
-            self._statustext(out.severity, out.text)
-        self._say(f"fc: {out.text}")
-
-    def _on_position_target(self, req: PositionTarget) -> None:
-        st = self._st
-        reason = self.setpoints.submit(self._now_us(), self._wall(), att_enu=st.att if st is not None else _ZERO3,
-                                       fence=self._fence(), **req.fields)
-        if reason is not None:
-            self._refusal(reason)
-        else:
-            self._attitude_offboard = False
-            self._wait_suspended = False
+            link.udp.sendto(link.outbox.timesync(self.vehicle.t_now * 1000, req.b), req.addr)
 
     # ---- parameters (fc.params) ----------------------------------------------------------------------------
     def _on_param(self, link: GcsLink, req: ParamRequest) -> None:
@@ -1004,53 +640,36 @@ class FlightController:
                 self.param_server.queue(each, indexes)
 
     def _params_changed(self, names: Sequence[str]) -> None:
-        """Accepted parameter changes: the cascade reads the new configuration at its next tick."""
-        store = self.param_store
-        if any(store.definition(n).path is not None for n in names):
-            self.cascade.configure(store.to_config())
-        values = [store.get(n) for n in names]
-        self._read_params()  # the commander's parameters too, at once (SIM_OF_WAIT must act on this tick)
-        self._log_event("param", names=list(names), values=values)
-        self._say("fc: param " + ", ".join(f"{n}={v:g}" for n, v in zip(names, values)))
+        """Accepted parameter changes: the core (cascade, commander's parameters) reads them at once."""
+        v = self.vehicle
+        v.params_changed(names)
+        self._emit(v.take_replies())
 
     # ---- wall-clock housekeeping ---------------------------------------------------------------------------
     def _housekeeping(self, now: float) -> None:
         self._next_housekeeping = now + HOUSEKEEPING_S
-        self._mission_io.pump(now)
+        v = self.vehicle
+        replies = v.housekeeping(wall_s=now)  # the mission upload's retries; the commander's parameters
+        if replies:
+            self._emit(replies)
         if self.signing is not None:
             self.signing.advance()
-        self._read_params()
-        if self._held is not None and now - self._held_since >= self._p["COM_OF_LOSS_T"]:
+        if self._held is not None and now - self._held_since >= v.params["COM_OF_LOSS_T"]:
             frame, self._held = self._held, None
             self._wait_suspended = True  # the script has been silent too long: stop waiting until it streams again
             self._on_state(frame)
         if self._plant_up and now - self._last_state_wall > LINK_TIMEOUT_S:
             self._plant_up = False
-            armed = self.commander.armed
-            self._plant_lost_armed = armed
-            text = "plant link lost: armed, nothing to fly" if armed else "plant link lost"
-            self._notify(MAV_SEVERITY_CRITICAL, text, "plant_link_lost")
+            v.plant_link(False)
+            self._emit(v.take_replies())
         if not self._plant_up and now >= self._next_wall_hb:
             self._next_wall_hb = now + WALL_HEARTBEAT_S
-            cmd = self.commander
+            cmd = v.commander
             self.plant.send_heartbeat(base_mode=cmd.base_mode, custom_mode=cmd.custom_mode,
                                       system_status=cmd.system_status)
             self._send_heartbeat()
 
-    def _read_params(self) -> None:
-        """The commander's parameters from the ParamStore (the table's defaults for names it does not hold)."""
-        store = getattr(self, "param_store", None)
-        p = self._p
-        for name in FAILSAFE_NAMES:
-            if store is not None and name in store:
-                p[name] = float(store.get(name))
-        self._offboard_horizon_us = round(p["COM_OF_LOSS_T"] * 1e6)  # per tick below: computed here, once
-        self._of_wait = p["SIM_OF_WAIT"] == 1
-
     # ---- output helpers ------------------------------------------------------------------------------------
-    def _now_us(self) -> int:
-        return self._t_now
-
     def _send_heartbeat(self) -> None:
         cmd = self.commander
         base, custom, status = cmd.base_mode, cmd.custom_mode, cmd.system_status
@@ -1082,7 +701,7 @@ class FlightController:
 
     def _log_event(self, event: str, **detail: Any) -> None:
         if self.log is not None:
-            self.log.event(self._now_us(), event, **detail)
+            self.log.event(self.vehicle.t_now, event, **detail)
 
     def _say(self, line: str) -> None:
         if not self.opts.quiet:

@@ -1,8 +1,9 @@
-"""The flight-controller process's glue between the GCS links, the mission server (``fc.mission``) and the
-navigator (``fc.navigator``): mission-protocol requests in, answers out on the requesting link; the navigator
-task of each mode (AUTO.MISSION, AUTO.RTL, AUTO.LOITER at a goto target); the navigator's progress out as
-MISSION_CURRENT / MISSION_ITEM_REACHED on every link; DO_REPOSITION, DO_SET_MISSION_CURRENT and
-SET_POSITION_TARGET_GLOBAL_INT (converted to the local frame, then the offboard setpoint path).
+"""The vehicle core's glue between the mission server (``fc.mission``) and the navigator (``fc.navigator``):
+mission-protocol requests in, answers out (``fc.vehicle.Messages`` to the requesting link); the AUTO.MISSION task
+and the mission state at each mode change (the navigator makes the other modes' tasks); the navigator's progress
+out as MISSION_CURRENT / MISSION_ITEM_REACHED on every link; DO_REPOSITION, DO_SET_MISSION_CURRENT and
+SET_POSITION_TARGET_GLOBAL_INT (converted to the local frame, then the offboard setpoint path). No sockets: links
+are named, the shell sends.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ from typing import TYPE_CHECKING, Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from fc.commander import (
-    LAND,
     LOITER,
     MAV_CMD_DO_SET_MODE,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -23,8 +23,6 @@ from fc.commander import (
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
     MISSION,
-    RTL,
-    TAKEOFF,
 )
 from fc.mission import (
     GLOBAL_FRAMES,
@@ -36,11 +34,12 @@ from fc.mission import (
     Msg,
     item_from_wire,
 )
-from fc.navigator import GotoTask, LandTask, MissionTask, RtlTask, TakeoffTask, Task
+from fc.navigator import GotoTask, MissionTask, Task
+from fc.replies import Ack, Messages
 
 if TYPE_CHECKING:
-    from fc.app import FlightController
-    from fc.mavlink.gcs import Command, GcsLink, GlobalTarget, MissionRequest
+    from fc.mavlink.gcs import Command, GlobalTarget, MissionRequest
+    from fc.vehicle import Vehicle
 
 MAV_CMD_DO_REPOSITION = 192
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
@@ -50,21 +49,19 @@ _M = mavlink
 
 
 class MissionLink:
-    def __init__(self, fc: FlightController) -> None:
+    def __init__(self, fc: Vehicle) -> None:
         self.fc = fc
-        self._upload_link: GcsLink | None = None
+        self._upload_link: str | None = None
         self._goto: GotoTask | None = None  # a goto waiting for the mode change to AUTO.LOITER
 
     # ---- protocol --------------------------------------------------------------------------------------
-    def _send(self, link: GcsLink, msgs: list[Msg]) -> None:
+    def _send(self, link: str | None, msgs: list[Msg]) -> None:
         if msgs:
-            ob = link.outbox
-            link.send(b"".join(ob.message(m.name, m.fields) for m in msgs))
+            self.fc.replies.append(Messages(msgs, link))
         self._texts()
 
     def _broadcast(self, msgs: list[Msg]) -> None:
-        for link in self.fc.links:
-            self._send(link, msgs)
+        self._send(None, msgs)
 
     def _texts(self) -> None:
         server = self.fc.missions
@@ -73,11 +70,11 @@ class MissionLink:
             for text in texts:
                 self.fc._notify(MAV_SEVERITY_WARNING, text, "mission")
 
-    def on_request(self, link: GcsLink, req: MissionRequest) -> None:
+    def on_request(self, link: str, req: MissionRequest) -> None:
         server = self.fc.missions
         msg, mid = req.msg, req.msg_id
         partner = (req.src_system, req.src_component)
-        now = self.fc._wall()
+        now = self.fc.wall_s
         mtype = int(getattr(msg, "mission_type", 0))
         version = server.version
         if mid == _M.MAVLINK_MSG_ID_MISSION_COUNT:
@@ -110,12 +107,13 @@ class MissionLink:
             self._send(link, self.fc.missions.pump(now))
 
     # ---- commands -------------------------------------------------------------------------------------
-    def on_command(self, link: GcsLink, req: Command) -> bool:
+    def on_command(self, link: str, req: Command) -> bool:
+
         if req.command == MAV_CMD_DO_SET_MISSION_CURRENT:
             seq = req.params[0]
             ok = math.isfinite(seq) and 0 <= seq < len(self.fc.missions.items)
             result = MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED
-            link.send(link.outbox.command_ack(req.command, result, req.src_system, req.src_component))
+            self.fc.replies.append(Ack(req.command, result, req.src_system, req.src_component, link))
             if ok:
                 self._broadcast(self.fc.missions.set_current_request(int(seq)))
                 self._restart_mission_task()
@@ -124,7 +122,7 @@ class MissionLink:
             return True
         if req.command == MAV_CMD_DO_REPOSITION:
             result, text = self._reposition(req)
-            link.send(link.outbox.command_ack(req.command, result, req.src_system, req.src_component))
+            self.fc.replies.append(Ack(req.command, result, req.src_system, req.src_component, link))
             if text:
                 self.fc._notify(MAV_SEVERITY_WARNING if result != MAV_RESULT_ACCEPTED else MAV_SEVERITY_INFO,
                                 text, "reposition")
@@ -136,7 +134,7 @@ class MissionLink:
         frame), param1 ground speed (m/s, -1 default), param4 yaw (rad, as PX4 and MAVSDK; NaN: keep)."""
         fc = self.fc
         cmd = fc.commander
-        st = fc._st
+        st = fc.st
         if not cmd.armed or st is None:
             return MAV_RESULT_DENIED, "Reposition denied: not armed"
         p = req.params
@@ -155,22 +153,22 @@ class MissionLink:
         if not math.isfinite(alt):
             z = here[2]
         elif req.frame in RELATIVE_FRAMES:
-            z = (fc._home[2] if fc._home is not None else 0.0) + alt
+            z = (fc.home[2] if fc.home is not None else 0.0) + alt
         else:
             z = alt - fc.geo.origin[2]
         yaw = math.pi / 2.0 - p[3] if math.isfinite(p[3]) else None  # param4: NED yaw in rad, as PX4 reads it
         speed = p[0] if math.isfinite(p[0]) and p[0] > 0.0 else None
-        task = GotoTask(fc._p, (e, n, z), yaw, speed)
+        task = GotoTask(fc.params, (e, n, z), yaw, speed)
         if cmd.mode == LOITER:
-            fc.nav_task = task
+            fc.navigator.task = task
             return MAV_RESULT_ACCEPTED, None
         self._goto = task
-        out = cmd.set_mode(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER[0], LOITER[1], fc._readiness())
+        out = cmd.set_mode(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER[0], LOITER[1], fc.readiness())
         fc._apply(out, command=MAV_CMD_DO_SET_MODE)
         self._goto = None
         if out.result != MAV_RESULT_ACCEPTED:
             return MAV_RESULT_TEMPORARILY_REJECTED, out.text
-        fc.nav_task = task
+        fc.navigator.task = task
         return MAV_RESULT_ACCEPTED, None
 
     def on_global_target(self, req: GlobalTarget) -> None:
@@ -192,7 +190,7 @@ class MissionLink:
                 return
             e, n, _ = fc.geo.to_local(lat, lon, fc.geo.origin[2])
             if frame in (_M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, _M.MAV_FRAME_GLOBAL_RELATIVE_ALT):
-                up = (fc._home[2] if fc._home is not None else 0.0) + float(m.alt)
+                up = (fc.home[2] if fc.home is not None else 0.0) + float(m.alt)
             else:
                 up = float(m.alt) - fc.geo.origin[2]
             d = -up
@@ -201,14 +199,7 @@ class MissionLink:
             "time_boot_ms": int(m.time_boot_ms), "x": n, "y": e, "z": d, "vx": m.vx, "vy": m.vy, "vz": m.vz,
             "afx": m.afx, "afy": m.afy, "afz": m.afz, "yaw": m.yaw, "yaw_rate": m.yaw_rate,
         }
-        st = fc._st
-        reason = fc.setpoints.submit(fc._now_us(), fc._wall(), att_enu=st.att if st is not None else (0.0, 0.0, 0.0),
-                                     fence=fc._fence(), **fields)
-        if reason is not None:
-            fc._refusal(reason)
-        else:
-            fc._attitude_offboard = False
-            fc._wait_suspended = False
+        fc.submit_setpoint(fields)
 
     # ---- the navigator --------------------------------------------------------------------------------
     def _to_local(self, item: MissionItem, pos: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -220,7 +211,7 @@ class MissionLink:
         if not math.isfinite(item.alt_m):
             z = pos[2]
         elif item.relative_alt:
-            z = (fc._home[2] if fc._home is not None else 0.0) + item.alt_m
+            z = (fc.home[2] if fc.home is not None else 0.0) + item.alt_m
         else:
             z = item.alt_m - fc.geo.origin[2]
         return (e, n, z)
@@ -236,20 +227,24 @@ class MissionLink:
             start = 0
         server.current = start
         server.state = MISSION_STATE_ACTIVE
-        home = fc._home if fc._home is not None else (0.0, 0.0, 0.0)
-        fc.nav_task = MissionTask(fc._p, server.items, start, self._to_local, home)
+        home = fc.home if fc.home is not None else (0.0, 0.0, 0.0)
+        fc.navigator.task = MissionTask(fc.params, server.items, start, self._to_local, home)
 
     def mode_changed(self) -> None:
-        """The commander changed mode or the armed state: the navigator task of the new mode."""
+        """The commander changed mode or the armed state: the navigator task of the new mode (AUTO.MISSION's
+        here: it needs the mission), the mission's state."""
         fc = self.fc
         cmd = fc.commander
         server = fc.missions
-        old = fc.nav_task
+        nav = fc.navigator
+        old = nav.task
         if isinstance(old, MissionTask) and not cmd.armed and old.descending:  # landed at the mission's end
             self._broadcast(server.item_reached(old.seq))
             server.state = MISSION_STATE_COMPLETE
             self._broadcast([server.mission_current()])
-        fc.nav_task = None
+        nav.mode_changed(cmd.mode, armed=cmd.armed, offboard=cmd.offboard, goto=self._goto,
+                         home=fc.home if fc.home is not None else (0.0, 0.0, 0.0),
+                         takeoff_target=fc.takeoff_target)
         server.in_mission_mode = cmd.mode == MISSION
         if not cmd.armed:
             if server.state == MISSION_STATE_ACTIVE:
@@ -257,14 +252,6 @@ class MissionLink:
             return
         if cmd.mode == MISSION:
             self._restart_mission_task()
-        elif cmd.mode == RTL:
-            fc.nav_task = RtlTask(fc._p, fc._home if fc._home is not None else (0.0, 0.0, 0.0))
-        elif cmd.mode == LOITER and self._goto is not None:
-            fc.nav_task = self._goto
-        elif cmd.mode == TAKEOFF:
-            fc.nav_task = TakeoffTask(fc._p, fc._takeoff_target)
-        elif cmd.mode == LAND:
-            fc.nav_task = LandTask(fc._p)
         self._broadcast([server.mission_current()])
 
     def events(self, task: Task) -> None:

@@ -328,7 +328,8 @@ def interpolate(s0: Sample, s1: Sample, t_us: int, hold_yaw: float = 0.0) -> Set
 class SetpointStore:
     """The latest good offboard sample, with counters; ``setpoint_at`` gives the cascade's setpoint at a time."""
 
-    __slots__ = ("_last_t", "_pending", "_ref_pos", "_ref_yaw", "accepted", "latest", "newest", "refused")
+    __slots__ = ("_last_t", "_pending", "_ref_pos", "_ref_yaw", "accepted", "attitude", "attitude_active", "latest",
+                 "newest", "refused")
 
     def __init__(self) -> None:
         self.latest: Sample | None = None
@@ -341,6 +342,9 @@ class SetpointStore:
         self._ref_pos: list[float | None] = [None, None, None]  # moving references of velocity axes
         self._ref_yaw: float | None = None  # integrated yaw of a yaw-rate-only setpoint
         self._last_t: int | None = None
+        # SET_ATTITUDE_TARGET: the latest accepted one, and whether it (not a position sample) came last.
+        self.attitude: AttitudeTarget | None = None
+        self.attitude_active = False
 
     def submit(self, now_us: int, now_wall_s: float = 0.0, *, att_enu: Vec3 = _ZERO, fence: Fence | None = None,
                **fields: float) -> str | None:
@@ -358,6 +362,7 @@ class SetpointStore:
             self._ref_yaw = None  # yaw commanded, or not at all: no integrated yaw
         self.accepted += 1
         self.newest = sample
+        self.attitude_active = False
         if sample.stamp_us > now_us and self.latest is not None:
             pending = self._pending
             if len(pending) >= MAX_PENDING:
@@ -451,6 +456,35 @@ class SetpointStore:
         return Setpoint(pos=(p[0], p[1], p[2]), vel=(v[0], v[1], v[2]), acc=sp.acc, yaw_rad=yaw,
                         yaw_rate_radps=sp.yaw_rate_radps)
 
+    def submit_attitude(self, target: AttitudeTarget) -> None:
+        """An accepted SET_ATTITUDE_TARGET (:func:`attitude_from_target`): OFFBOARD flies it until a position
+        sample arrives."""
+        self.attitude = target
+        self.attitude_active = True
+
+    @property
+    def has_any(self) -> bool:
+        """A position sample or an attitude target was ever accepted (OFFBOARD may be entered)."""
+        return self.latest is not None or self.attitude is not None
+
+    def fresh_any(self, now_us: int, now_wall_s: float) -> bool:
+        """:meth:`fresh`, or an attitude target within the same window."""
+        a = self.attitude
+        return self.fresh(now_us, now_wall_s) or (a is not None and (now_us - a.received_us <= FRESH_WINDOW_US
+                                                                     or now_wall_s - a.received_wall_s
+                                                                     <= FRESH_WINDOW_S))
+
+    def offboard_age(self, now_us: int, now_wall_s: float) -> tuple[float, float]:
+        """Simulated (us) and wall (s) time since the latest accepted offboard setpoint of either kind (inf: none)."""
+        s = self.newest
+        age_us, age_wall = (math.inf, math.inf) if s is None else (now_us - s.received_us,
+                                                                    now_wall_s - s.received_wall_s)
+        a = self.attitude
+        if a is not None:
+            age_us = min(age_us, now_us - a.received_us)
+            age_wall = min(age_wall, now_wall_s - a.received_wall_s)
+        return age_us, age_wall
+
     def restart_references(self) -> None:
         """Start moving references afresh from the measurement at the next call (entering OFFBOARD)."""
         self._ref_pos = [None, None, None]
@@ -458,9 +492,10 @@ class SetpointStore:
         self._last_t = None
 
     def clear(self) -> None:
-        """Forget the sample (a new time base)."""
+        """Forget the samples and the attitude target (a new time base)."""
         self.latest = None
         self.newest = None
+        self.attitude = None
         self._pending.clear()
         self.restart_references()
 

@@ -130,8 +130,8 @@ def test_failsafe_block() -> None:
 
 def test_failsafe_actions_cover_px4s_documented_values() -> None:
     """Every value PX4 documents for COM_OBL_RC_ACT (0..7) and NAV_DLL_ACT (0, 1, 2, 3, 5, 6) is either one fc
-    flies (fc.app maps each to an action) or refused with a reason: none is silently another action."""
-    from fc.app import DLL_ACTIONS, OBL_ACTIONS
+    flies (fc.failsafe maps each to an action) or refused with a reason: none is silently another action."""
+    from fc.failsafe import DLL_ACTIONS, OBL_ACTIONS
 
     by = {d.name: d for d in FAILSAFE_PARAMS}
     for name, documented, flown in (("COM_OBL_RC_ACT", range(8), OBL_ACTIONS),

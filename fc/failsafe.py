@@ -1,0 +1,178 @@
+"""The failsafe monitor: what is lost or running out, turned into :class:`fc.commander.Commander` outcomes.
+
+Checked at ``FAILSAFE_HZ`` of simulated time by the vehicle core (``fc.vehicle``), which passes the simulated time
+and the wall time in (no clock is read here):
+
+- GCS link: lost after ``COM_DL_LOSS_T`` without a GCS HEARTBEAT; then ``NAV_DLL_ACT``; regained on the next one;
+- offboard setpoints: lost after ``COM_OF_LOSS_T`` without a sample of either kind (in OFFBOARD); then
+  ``COM_OBL_RC_ACT``; the failsafe clears when the stream is back while it still holds;
+- battery: ``COM_LOW_BAT_ACT`` at each new level of the model (``fc.battery``);
+- escalation: the failsafe's hold of ``COM_FAIL_ACT_T``, then its action (``Commander.failsafe_step``);
+- landed: disarm ``COM_DISARM_LAND`` after the land detector's LANDED (negative: never, as in PX4);
+- plant link: lost while armed, then restored: land.
+
+Both loss timeouts count in simulated time (PX4's clock in lockstep) and must also have passed in wall time: a GCS
+that streams in real time is never declared lost because the simulation runs many times faster than real time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from fc.battery import CRITICAL, EMERGENCY, LOW, Battery
+from fc.commander import (
+    ACTION_DISARM,
+    ACTION_HOLD,
+    ACTION_LAND,
+    ACTION_POSITION,
+    ACTION_RTL,
+    LAND,
+    LANDED,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_SEVERITY_CRITICAL,
+    MAV_SEVERITY_INFO,
+    MAV_SEVERITY_WARNING,
+    Commander,
+    LandDetector,
+    Outcome,
+)
+from fc.control.cascade import Cascade
+from fc.setpoint import SetpointStore
+
+#: What each supported COM_OBL_RC_ACT / NAV_DLL_ACT value does (fc.params' table refuses the others;
+#: NAV_DLL_ACT 0: report only).
+OBL_ACTIONS = {0: ACTION_POSITION, 3: ACTION_RTL, 4: ACTION_LAND, 5: ACTION_HOLD, 7: ACTION_DISARM}
+DLL_ACTIONS = {1: ACTION_HOLD, 2: ACTION_RTL, 3: ACTION_LAND, 6: ACTION_DISARM}
+
+Apply = Callable[..., None]  # apply(outcome, *, command, event=None)
+Notify = Callable[..., None]  # notify(severity, text, event, **detail)
+
+
+class FailsafeMonitor:
+    """Loss and exhaustion detection; outcomes go to ``apply`` at once (or to ``defer``: after the tick's reply)."""
+
+    def __init__(self, commander: Commander, setpoints: SetpointStore, battery: Battery, land: LandDetector,
+                 cascade: Cascade, params: dict[str, float], *, gravity_mps2: float, apply: Apply, notify: Notify,
+                 defer: Callable[[tuple[Outcome, int, str | None]], None]) -> None:
+        self.cmd = commander
+        self.setpoints = setpoints
+        self.battery = battery
+        self.land = land
+        self.cascade = cascade
+        self.p = params
+        self._g = gravity_mps2
+        self._apply = apply
+        self._notify = notify
+        self._defer = defer
+        self.reset()
+
+    def reset(self) -> None:
+        self.gcs_hb_us: int | None = None  # simulated time of the last GCS HEARTBEAT (None before the first)
+        self.gcs_hb_wall = 0.0
+        self.gcs_lost = False
+        self.plant_lost_armed = False
+        self.bat_level_seen = 1
+        self.landed_since: int | None = None  # when the land detector last said LANDED (armed)
+
+    # ---- events ----------------------------------------------------------------------------------------
+    def gcs_heartbeat(self, t_us: int, wall_s: float) -> None:
+        self.gcs_hb_us = t_us
+        self.gcs_hb_wall = wall_s
+        if self.gcs_lost:
+            self.gcs_lost = False
+            out = self.cmd.clear_failsafe("GCS link lost")
+            if out is not None:
+                self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe_cleared")
+            else:
+                self._notify(MAV_SEVERITY_INFO, "GCS link regained", "gcs_link_regained")
+
+    def new_time_base(self, t_us: int) -> None:
+        """The plant restarted at ``t_us``: the GCS's HEARTBEAT age counts from there."""
+        self.gcs_hb_us = None if self.gcs_hb_us is None else t_us
+
+    def plant_link_lost(self) -> None:
+        armed = self.cmd.armed
+        self.plant_lost_armed = armed
+        text = "plant link lost: armed, nothing to fly" if armed else "plant link lost"
+        self._notify(MAV_SEVERITY_CRITICAL, text, "plant_link_lost")
+
+    def plant_link_restored(self, t_us: int, *, first: bool) -> None:
+        if not first:
+            self._notify(MAV_SEVERITY_INFO, "plant link restored", "plant_link_restored")
+            if self.plant_lost_armed and self.cmd.armed:
+                # The vehicle was armed with nothing to fly it: take no chances, land it (the land detector then
+                # disarms). In lockstep the plant waited, so its state is consistent with ours.
+                out = self.cmd.trigger_failsafe("plant link was lost", ACTION_LAND, t_us)
+                self._defer((out, MAV_CMD_DO_SET_MODE, "failsafe"))
+        self.plant_lost_armed = False
+
+    # ---- periodic checks -------------------------------------------------------------------------------
+    def check(self, t: int, wall_s: float) -> bool:
+        """GCS link, battery, and (armed) offboard stream and escalation; returns whether it got that far armed."""
+        cmd = self.cmd
+        p = self.p
+        now = wall_s
+        if self.gcs_hb_us is not None and not self.gcs_lost:
+            loss = p["COM_DL_LOSS_T"]
+            if (t - self.gcs_hb_us) * 1e-6 > loss and now - self.gcs_hb_wall > loss:
+                self.gcs_lost = True
+                action = DLL_ACTIONS.get(int(p["NAV_DLL_ACT"]))
+                if cmd.armed and action is not None:
+                    out = cmd.trigger_failsafe("GCS link lost", action, t)
+                    self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+                else:
+                    self._notify(MAV_SEVERITY_CRITICAL, "GCS link lost", "gcs_link_lost")
+        self.battery_check(t)
+        if not cmd.armed:
+            return False
+        loss = p["COM_OF_LOSS_T"]
+        age_us, age_wall = self.setpoints.offboard_age(t, now)
+        lost = age_us * 1e-6 > loss and age_wall > loss
+        if cmd.offboard and lost:
+            action = OBL_ACTIONS[int(p["COM_OBL_RC_ACT"])]  # the table admits no other value
+            out = cmd.trigger_failsafe("offboard setpoints lost", action, t)
+            self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+        elif cmd.failsafe == "offboard setpoints lost" and not lost:
+            out2 = cmd.clear_failsafe("offboard setpoints lost")
+            if out2 is not None:
+                self.setpoints.restart_references()
+                self._apply(out2, command=MAV_CMD_DO_SET_MODE, event="failsafe_cleared")
+        step = cmd.failsafe_step(t, round(p["COM_FAIL_ACT_T"] * 1e6))
+        if step is not None:
+            self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+        return True
+
+    def check_landed(self, t: int) -> None:
+        """Landed: disarm after COM_DISARM_LAND (negative: never)."""
+        since = self.landed_since
+        delay = self.p["COM_DISARM_LAND"]
+        if since is not None and delay >= 0.0 and self.land.state == LANDED and (t - since) * 1e-6 >= delay:
+            self._apply(self.cmd.disarm(reason="landed"), command=MAV_CMD_COMPONENT_ARM_DISARM)
+
+    def battery_check(self, t: int) -> None:
+        """The battery model, and COM_LOW_BAT_ACT as PX4: a warning at each new level; then 2 Land: at critical,
+        hold COM_FAIL_ACT_T and land; 3 Return: at critical, hold and return (AUTO.RTL), at emergency land at
+        once; 0 Warning: warnings only."""
+        cmd = self.cmd
+        bat = self.battery
+        bat.update(t, self.cascade.thrust_mps2 / self._g if cmd.armed else 0.0)
+        level = bat.level
+        if level <= self.bat_level_seen:
+            return
+        self.bat_level_seen = level
+        names = {LOW: "low", CRITICAL: "critical", EMERGENCY: "emergency"}
+        text = f"battery {names.get(level, '?')}: {bat.remaining * 100.0:.0f}% left"
+        act = int(self.p["COM_LOW_BAT_ACT"])
+        if not cmd.armed or level == LOW or act == 0:
+            self._notify(MAV_SEVERITY_CRITICAL if level > LOW else MAV_SEVERITY_WARNING, text, "battery")
+            return
+        if level == EMERGENCY and cmd.mode != LAND and (act == 3 or cmd.failsafe is not None):
+            self._notify(MAV_SEVERITY_CRITICAL, text + ": landing", "battery")
+            self._apply(cmd.land(), command=MAV_CMD_DO_SET_MODE, event="failsafe")
+            return
+        out = cmd.trigger_failsafe(text, ACTION_RTL if act == 3 else ACTION_LAND, t)
+        self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+
+
+__all__ = ["DLL_ACTIONS", "OBL_ACTIONS", "FailsafeMonitor"]

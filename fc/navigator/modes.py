@@ -1,0 +1,153 @@
+"""The navigator proper: which task flies the mode in force, and the two tasks that are not AUTO legs.
+
+:class:`HoldTask` (AUTO.LOITER without a target, POSCTL, ALTCTL, ... : hold where the mode was entered, or at a
+given point after a takeoff) and :class:`OffboardTask` (OFFBOARD: the :class:`fc.setpoint.SetpointStore` lookup,
+or its SET_ATTITUDE_TARGET), beside the AUTO tasks of ``fc.navigator.tasks``.
+
+:class:`Navigator` makes the task of each mode (:meth:`Navigator.mode_changed`), enters the hold-type tasks at the
+first state after the change (where the vehicle is then; the AUTO tasks enter at their first reference, as they
+always did) and gives the reference at each cascade tick. No I/O, no clock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+from fc.commander import LAND, LOITER, RTL, TAKEOFF
+from fc.control.cascade import Measurement, Setpoint
+from fc.navigator.tasks import GotoTask, LandTask, RtlTask, TakeoffTask, Task
+from fc.setpoint import Fence, SetpointStore
+
+Vec3 = tuple[float, float, float]
+
+
+class HoldTask(Task):
+    """Hold ``at`` if given, else where the task is entered (position and yaw)."""
+
+    enters_on_state = True
+
+    def __init__(self, params: Mapping[str, float], at: Setpoint | None = None) -> None:
+        super().__init__(params)
+        self._at = at
+        self.sp = at
+
+    def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
+        if self._at is None:
+            self.sp = Setpoint(pos, yaw_rad=yaw)
+
+    def reference(self, t_us: int, pos: Vec3, yaw: float) -> Setpoint:
+        if self.sp is None:
+            self.enter(t_us, pos, yaw)
+        assert self.sp is not None
+        return self.sp
+
+
+class OffboardTask(Task):
+    """OFFBOARD: the latest SET_ATTITUDE_TARGET if it came last (``attitude_override`` for the cascade), else the
+    offboard setpoint stream at the tick (``SetpointStore.setpoint_at``), else hold where the mode was entered."""
+
+    enters_on_state = True
+
+    def __init__(self, params: Mapping[str, float], setpoints: SetpointStore) -> None:
+        super().__init__(params)
+        self.setpoints = setpoints
+        self.hold: Setpoint | None = None
+        self.attitude_override: tuple[float, float, float] | None = None
+
+    def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
+        self.hold = Setpoint(pos, yaw_rad=yaw)
+
+    def reference(self, t_us: int, pos: Vec3, yaw: float) -> Setpoint:
+        """Without the stream's context (tests, a caller that has only a position): hold."""
+        if self.hold is None:
+            self.enter(t_us, pos, yaw)
+        assert self.hold is not None
+        return self.hold
+
+    def reference_at(self, t_us: int, t_arm_us: int, meas: Measurement, *, horizon_us: int,
+                     fence: Fence | None) -> Setpoint:
+        store = self.setpoints
+        a = store.attitude
+        if store.attitude_active and a is not None:
+            self.attitude_override = (a.thrust_mps2, a.att[0], a.att[1])
+            return Setpoint(meas.pos, meas.vel, yaw_rad=a.att[2])
+        self.attitude_override = None
+        hold = self.hold
+        if hold is None:
+            self.enter(t_us, meas.pos, meas.att[2])
+            hold = self.hold
+            assert hold is not None
+        sp = store.setpoint_at(t_us, t_arm_us, hold.yaw_rad, meas_pos=meas.pos, meas_vel=meas.vel,
+                               meas_yaw=meas.att[2], horizon_us=horizon_us, fence=fence)
+        return sp or hold
+
+
+class Navigator:
+    """The task of the mode in force (``task``; an :class:`OffboardTask` in OFFBOARD, a :class:`HoldTask` in
+    the modes without a reference of their own)."""
+
+    def __init__(self, params: Mapping[str, float], setpoints: SetpointStore) -> None:
+        self.p = params
+        self.setpoints = setpoints
+        self.task: Task = HoldTask(params)
+        #: The task waits for the first state after a change (a hold-type task is entered there).
+        self.fresh = True
+        self.attitude_override: tuple[float, float, float] | None = None
+
+    def reset(self) -> None:
+        """A new time base or a new arming: hold-type tasks are entered afresh at the next state."""
+        task = self.task
+        if isinstance(task, HoldTask):
+            task.sp = task._at
+        elif isinstance(task, OffboardTask):
+            task.hold = None
+        self.fresh = True
+
+    def mode_changed(self, mode: tuple[int, int], *, armed: bool, offboard: bool, goto: GotoTask | None,
+                     home: Vec3, takeoff_target: Callable[[float], float]) -> None:
+        """The task of the new mode (AUTO.MISSION's is made by the mission glue, which knows the items)."""
+        p = self.p
+        task: Task
+        if not armed:
+            task = HoldTask(p)
+        elif offboard:
+            task = OffboardTask(p, self.setpoints)
+        elif mode == RTL:
+            task = RtlTask(p, home)
+        elif mode == LOITER and goto is not None:
+            task = goto
+        elif mode == TAKEOFF:
+            task = TakeoffTask(p, takeoff_target)
+        elif mode == LAND:
+            task = LandTask(p)
+        else:
+            task = HoldTask(p)
+        self.task = task
+        self.fresh = True
+
+    def hold_at(self, sp: Setpoint) -> None:
+        """Hold ``sp`` (AUTO.LOITER after a takeoff: at its altitude)."""
+        self.task = HoldTask(self.p, sp)
+        self.fresh = True
+
+    def enter_state(self, t_us: int, pos: Vec3, yaw: float) -> None:
+        """The first state after a change: hold-type tasks are entered here."""
+        self.fresh = False
+        task = self.task
+        if getattr(task, "enters_on_state", False):
+            task.enter(t_us, pos, yaw)  # type: ignore[attr-defined]
+
+    def reference(self, t_us: int, t_arm_us: int, meas: Measurement, *, horizon_us: int,
+                  fence: Fence | None) -> Setpoint:
+        """The setpoint at this cascade tick; ``attitude_override`` is the offboard attitude target, or None."""
+        task = self.task
+        if type(task) is OffboardTask:
+            sp = task.reference_at(t_us, t_arm_us, meas, horizon_us=horizon_us, fence=fence)
+            self.attitude_override = task.attitude_override
+            return sp
+        self.attitude_override = None
+        return task.reference(t_us, meas.pos, meas.att[2])  # type: ignore[attr-defined]
+
+    @property
+    def descending(self) -> bool:
+        return self.task.descending

@@ -1,0 +1,428 @@
+"""The vehicle core: the flight controller without sockets and without a clock.
+
+Time comes in as arguments: the simulated time ``t_us`` of each plant state, and the wall time ``wall_s`` where
+PX4-like double-clock loss checks and the mission upload's retries need it. The process shell (``fc.app``) feeds
+it and sends what it answers:
+
+- ``on_state(t_us, state, odo) -> controls`` at each new plant state (the controls of HIL_ACTUATOR_CONTROLS; the
+  cascade runs armed, zero controls disarmed); then, once the reply is on its way, ``after_state(t_us,
+  wall_s=...)``: commander outcomes of the tick, the failsafe monitor and the navigator's progress at FAILSAFE_HZ;
+- ``handle(request, link=..., wall_s=...) -> replies`` for what a GCS link decoded (``fc.mavlink.gcs``: commands,
+  mode requests, offboard setpoints, GCS HEARTBEATs, the mission protocol);
+- ``status()``: the snapshot (mode, armed, landed state, setpoint, home, battery, estimates) that logs, tests and
+  the outputs read; telemetry (``fc.mavlink.assembly``) reads the same fields.
+
+Replies are typed (:class:`Ack`, :class:`Text`, :class:`Heartbeat`, :class:`LogEvent`, :class:`Say`,
+:class:`Refusal`, :class:`Messages`); the shell encodes them per link. Everything the core produced between two
+calls is in ``replies`` (``take_replies()`` drains it).
+
+Pieces: ``Commander`` (modes, arming; ``fc.commander``), ``FailsafeMonitor`` (``fc.failsafe``), ``Navigator``
+(one task per mode; ``fc.navigator``), ``SetpointStore`` (offboard samples and the attitude target;
+``fc.setpoint``), ``MissionServer`` with its glue (``fc.mission``, ``fc.mission_link``), the land detector, the
+battery model and the cascade (``fc.control``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+from fc.battery import Battery
+from fc.commander import (
+    LAND,
+    LANDED,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_LANDED_STATE_IN_AIR,
+    MAV_LANDED_STATE_LANDING,
+    MAV_LANDED_STATE_ON_GROUND,
+    MAV_LANDED_STATE_TAKEOFF,
+    MAV_RESULT_ACCEPTED,
+    MAV_SEVERITY_CRITICAL,
+    MAV_SEVERITY_WARNING,
+    TAKEOFF,
+    Commander,
+    LandDetector,
+    Outcome,
+    Readiness,
+    decode_custom_mode,
+)
+from fc.config import FcConfig
+from fc.control.cascade import Cascade, Measurement, Setpoint
+from fc.failsafe import FailsafeMonitor
+from fc.geo import DEFAULT_HOME, GeoFrame
+from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
+from fc.mavlink.plant import ZERO_CONTROLS
+from fc.mission import MissionServer
+from fc.mission_link import MissionLink
+from fc.navigator import TakeoffTask
+from fc.navigator.modes import Navigator
+from fc.params import FAILSAFE_PARAMS, ParamStore
+from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
+from fc.scheduler import Divider
+from fc.setpoint import Fence, SetpointError, SetpointStore, attitude_from_target
+from sitl_common.plantlink import PlantState
+
+#: Failsafe checks and the AUTO modes' progress run at this rate (simulated time).
+FAILSAFE_HZ = 50
+#: The commander's parameters (fc.params.FAILSAFE_PARAMS: names and defaults live there, in one table).
+FAILSAFE_NAMES: tuple[str, ...] = tuple(d.name for d in FAILSAFE_PARAMS)
+MAV_TYPE_GCS = 6
+
+_ZERO3 = (0.0, 0.0, 0.0)
+
+__all__ = ["HEARTBEAT", "Ack", "Heartbeat", "LogEvent", "Messages", "Refusal", "Reply", "Say", "Status", "Text",
+           "Vehicle"]
+
+
+class Status(NamedTuple):
+    """The vehicle at one moment, as logs, tests and the outputs read it (ENU metres in fc's local frame)."""
+
+    t_us: int
+    armed: bool
+    mode: tuple[int, int]
+    mode_name: str
+    failsafe: str | None
+    landed_state: int
+    t_arm_us: int | None
+    pos_enu: tuple[float, float, float] | None
+    setpoint: Setpoint
+    controls: tuple[float, float, float, float]
+    home_enu: tuple[float, float, float] | None
+    battery_remaining: float
+    battery_voltage_v: float
+    disturbance_estimates: tuple[float, ...]
+    task: str
+
+
+class Vehicle:
+    """The core (module docstring). ``param_store`` holds every tunable; ``home`` the geodetic origin."""
+
+    def __init__(self, config: FcConfig, *, param_store: ParamStore | None = None,
+                 home: tuple[float, float, float] = DEFAULT_HOME) -> None:
+        self.cascade = Cascade(config)
+        self.param_store = param_store if param_store is not None else ParamStore(config)
+        self.commander = Commander()
+        self.setpoints = SetpointStore()
+        self.geo = GeoFrame(home)
+        self.missions = MissionServer()  # fc.mission: beside the parameter server
+        self.replies: list[Reply] = []
+        self._p = {d.name: float(d.default) for d in FAILSAFE_PARAMS}  # the commander's (refreshed at housekeeping)
+        self.read_params()
+        self.navigator = Navigator(self._p, self.setpoints)
+        self.land = LandDetector()
+        self._g = config.model.gravity_mps2
+        self.battery = Battery(self._p)
+        # Commander outcomes (outcome, command, event) of a tick, applied after the reply.
+        self.pending: list[tuple[Outcome, int, str | None]] = []
+        self.failsafe = FailsafeMonitor(self.commander, self.setpoints, self.battery, self.land, self.cascade,
+                                        self._p, gravity_mps2=self._g, apply=self._apply, notify=self._notify,
+                                        defer=self.pending.append)
+        self._mission_io = MissionLink(self)
+        self.fs_div = Divider(FAILSAFE_HZ)
+        # Time base (simulated) and the tick's results.
+        self.t_now = 0  # simulated time of the state being handled / last handled (0 before the first)
+        self.t_arm: int | None = None
+        self.sp = Setpoint(_ZERO3)
+        self.controls: tuple[float, float, float, float] = ZERO_CONTROLS
+        self.armed = False  # the armed flag of the last tick (what the reply says)
+        self.ticked = False  # the cascade ran at the last state
+        self.st: PlantState | None = None
+        self.odo: Any = None  # the state's raw fields (the plant link's odometry: quaternion, body rates)
+        self.home: tuple[float, float, float] | None = None
+        self.plant_up = False  # set by the shell (wall-clock liveness of the plant link)
+        self.wall_s = 0.0  # the wall time of the call being handled
+        self.setpoint_attitude_refused = 0
+
+    # ---- parameters ------------------------------------------------------------------------------------------
+    def read_params(self) -> None:
+        """The commander's parameters from the ParamStore (the table's defaults for names it does not hold)."""
+        store = self.param_store
+        p = self._p
+        for name in FAILSAFE_NAMES:
+            if name in store:
+                p[name] = float(store.get(name))
+        self.offboard_horizon_us = round(p["COM_OF_LOSS_T"] * 1e6)  # per tick: computed here, once
+        self.of_wait = p["SIM_OF_WAIT"] == 1
+
+    @property
+    def params(self) -> dict[str, float]:
+        return self._p
+
+    def params_changed(self, names: Sequence[str]) -> None:
+        """Accepted parameter changes: the cascade reads the new configuration at its next tick."""
+        store = self.param_store
+        if any(store.definition(n).path is not None for n in names):
+            self.cascade.configure(store.to_config())
+        values = [store.get(n) for n in names]
+        self.read_params()  # the commander's parameters too, at once (SIM_OF_WAIT must act on this tick)
+        self._log_event("param", names=list(names), values=values)
+        self._say("fc: param " + ", ".join(f"{n}={v:g}" for n, v in zip(names, values)))
+
+    # ---- plant states ----------------------------------------------------------------------------------------
+    def on_state(self, t: int, st: PlantState, odo: Any = None) -> tuple[float, float, float, float]:
+        """The controller at simulated time ``t``: the controls to answer (``armed``: the flag to send)."""
+        self.t_now = t
+        self.st = st
+        self.odo = odo
+        if self.home is None:
+            self.home = st.pos  # PX4: home where the position first became valid, then at each arming
+        if not self.commander.armed:
+            self.t_arm = None
+            self.armed = False
+            self.ticked = True
+            controls = self.controls = ZERO_CONTROLS
+            return controls
+        self.armed = True
+        meas = Measurement(st.pos, st.vel, st.att, st.euler_rates)
+        cascade = self.cascade
+        nav = self.navigator
+        t_arm = self.t_arm
+        if t_arm is None:
+            t_arm = self.t_arm = t
+            cascade.reset(meas)
+            nav.reset()
+            self.home = meas.pos
+            self.land.reset()
+            self.failsafe.landed_since = None
+            self._on_arm_tick(t)
+        if nav.fresh:
+            nav.enter_state(t, meas.pos, meas.att[2])
+        case_t = t - t_arm
+        if case_t >= cascade.next_tick_us():
+            sp = nav.reference(t, t_arm, meas, horizon_us=self.offboard_horizon_us, fence=self.fence())
+            cascade.attitude_override = nav.attitude_override
+            task = nav.task
+            if task.events:
+                self._mission_io.events(task)
+            self.sp = sp
+            land = self.land
+            if land.on_ground:  # on the ground (or touching it): the support's reaction is no disturbance
+                cascade.reset_observers(meas)
+            self.controls = cascade.update(case_t, meas, sp)
+            before = land.state
+            descending = self.commander.mode == LAND or task.descending
+            if land.update(t, cascade.thrust_mps2, self._g, meas.vel, descending=descending) == LANDED \
+                    and before != LANDED:
+                self.failsafe.landed_since = t
+            self.ticked = True
+        else:
+            self.ticked = False
+        return self.controls
+
+    def after_state(self, t: int, *, wall_s: float) -> None:
+        """After the reply: the tick's pending outcomes (:meth:`apply_pending`) and the periodic checks if due."""
+        if self.pending:
+            self.apply_pending()
+        if self.fs_div.due(t):
+            self.checks(t, wall_s=wall_s)
+
+    def apply_pending(self) -> None:
+        pending, self.pending[:] = list(self.pending), []
+        for out, command, event in pending:
+            self._apply(out, command=command, event=event)
+
+    def checks(self, t: int, *, wall_s: float) -> None:
+        """The commander's periodic work (FAILSAFE_HZ, simulated time): failsafes, takeoff done, auto-disarm."""
+        self.wall_s = wall_s
+        cmd = self.commander
+        if not self.failsafe.check(t, wall_s):
+            return
+        # AUTO.TAKEOFF done: at the altitude, hold there.
+        task = self.navigator.task
+        st = self.st
+        if cmd.mode == TAKEOFF and isinstance(task, TakeoffTask) and task.done and st is not None:
+            self._apply(cmd.takeoff_complete(), command=MAV_CMD_DO_SET_MODE)
+            self.navigator.hold_at(Setpoint((st.pos[0], st.pos[1], task.target_z), yaw_rad=self.sp.yaw_rad))
+        self.failsafe.check_landed(t)
+
+    def restart(self, t: int, last_t: int | None) -> None:
+        """The plant restarted (its time went far back): disarm, forget the time base and the setpoints."""
+        self.t_now = t
+        self.t_arm = None
+        self.navigator.reset()
+        self.setpoints.clear()
+        self.fs_div.reset()
+        self.failsafe.new_time_base(t)
+        out = self.commander.disarm(reason="plant restarted")
+        self._notify(MAV_SEVERITY_CRITICAL, "plant restarted: new time base", "plant_restarted",
+                     t_us=t, last_t_us=last_t)
+        if out.changed:
+            self._log_event("disarm", reason="plant restarted")
+            self.replies.append(HEARTBEAT)
+
+    def plant_link(self, up: bool, *, first: bool = False) -> None:
+        """The shell's wall-clock liveness of the plant link changed (``first``: the first state ever)."""
+        self.plant_up = up
+        if up:
+            self.failsafe.plant_link_restored(self.t_now, first=first)
+        else:
+            self.failsafe.plant_link_lost()
+
+    def stream_behind(self, t: int) -> bool:
+        """Armed in OFFBOARD on a position stream whose newest sample is not stamped after ``t`` (SIM_OF_WAIT)."""
+        cmd = self.commander
+        if not cmd.armed or not cmd.offboard or self.setpoints.attitude_active:
+            return False
+        newest = self.setpoints.newest
+        return newest is None or newest.stamp_us <= t
+
+    # ---- requests --------------------------------------------------------------------------------------------
+    def handle(self, req: Any, *, link: str, wall_s: float) -> list[Reply]:
+        """One decoded GCS request (``fc.mavlink.gcs``) arrived on ``link`` at ``wall_s``: the replies."""
+        self.wall_s = wall_s
+        if isinstance(req, PositionTarget):
+            self.submit_setpoint(req.fields)
+        elif isinstance(req, Command):
+            self._on_command(link, req)
+        elif isinstance(req, ModeRequest):
+            main, sub = decode_custom_mode(req.custom_mode)
+            out = self.commander.set_mode(req.base_mode, main, sub, self.readiness())
+            self.replies.append(Ack(MAV_CMD_DO_SET_MODE, out.result, req.src_system, req.src_component, link))
+            self._apply(out, command=MAV_CMD_DO_SET_MODE)
+        elif isinstance(req, AttitudeTargetRequest):
+            self._on_attitude_target(req)
+        elif isinstance(req, MissionRequest):
+            self._mission_io.on_request(link, req)
+        elif isinstance(req, GlobalTarget):
+            self._mission_io.on_global_target(req)
+        else:
+            raise TypeError(f"not a vehicle request: {type(req).__name__}")
+        return self.take_replies()
+
+    def gcs_heartbeat(self, *, wall_s: float) -> list[Reply]:
+        """A GCS's HEARTBEAT (MAV_TYPE_GCS) arrived: the link is alive (the GCS-loss failsafe clears)."""
+        self.wall_s = wall_s
+        self.failsafe.gcs_heartbeat(self.t_now, wall_s)
+        return self.take_replies()
+
+    def housekeeping(self, *, wall_s: float) -> list[Reply]:
+        """Wall-paced work: the mission upload's retries; the commander's parameters re-read."""
+        self.wall_s = wall_s
+        self._mission_io.pump(wall_s)
+        self.read_params()
+        return self.take_replies()
+
+    def take_replies(self) -> list[Reply]:
+        out, self.replies = self.replies, []
+        return out
+
+    def _on_command(self, link: str, req: Command) -> None:
+        if self._mission_io.on_command(link, req):
+            return
+        out = self.commander.command(req.command, req.params, self.readiness())
+        self.replies.append(Ack(req.command, out.result, req.src_system, req.src_component, link))
+        self._apply(out, command=req.command)
+
+    def submit_setpoint(self, fields: dict[str, Any]) -> None:
+        """One SET_POSITION_TARGET_LOCAL_NED (by field name): into the store, or refused."""
+        st = self.st
+        reason = self.setpoints.submit(self.t_now, self.wall_s, att_enu=st.att if st is not None else _ZERO3,
+                                       fence=self.fence(), **fields)
+        if reason is not None:
+            self._refusal(reason)
+
+    def _on_attitude_target(self, req: AttitudeTargetRequest) -> None:
+        lim = self.cascade.config.limits
+        try:
+            target = attitude_from_target(type_mask=req.type_mask, q=req.q, thrust=req.thrust,
+                                          thrust_max_mps2=lim.thrust_max_mps2, tilt_max_rad=lim.tilt_max_rad,
+                                          now_us=self.t_now, now_wall_s=self.wall_s)
+        except SetpointError as exc:
+            self.setpoint_attitude_refused += 1
+            self._refusal(str(exc))
+            return
+        self.setpoints.submit_attitude(target)
+
+    def readiness(self) -> Readiness:
+        store = self.setpoints
+        return Readiness(
+            plant_ok=self.plant_up,
+            setpoint_fresh=store.fresh_any(self.t_now, self.wall_s),
+            has_setpoint=store.has_any,
+            state_valid=self.st is not None,
+            has_mission=bool(self.missions.items),
+        )
+
+    def _apply(self, out: Outcome, *, command: int, event: str | None = None) -> None:
+        """Act on the commander's answer: refusal text, or a change (heartbeat now, event, the new mode's task).
+        An accepted answer that changes nothing but has a text (a failsafe notice) is announced."""
+        if out.result != MAV_RESULT_ACCEPTED:
+            if out.text:  # one STATUSTEXT per refused command (commands are few; setpoint streams are not)
+                self._notify(MAV_SEVERITY_WARNING, out.text, "refused", command=command, result=out.result)
+            return
+        if not out.changed:
+            if out.text and event is not None:
+                self._notify(out.severity, out.text, event)
+            return
+        cmd = self.commander
+        # Arming: t_arm is the next tick. A mode change: the new mode's task, entered at the next state.
+        self._mission_io.mode_changed()
+        if cmd.offboard and command == MAV_CMD_DO_SET_MODE:
+            self.setpoints.restart_references()
+        if not cmd.armed:
+            self.t_arm = None
+        if event is None:
+            event = "mode" if command != MAV_CMD_COMPONENT_ARM_DISARM else ("arm" if cmd.armed else "disarm")
+        self._log_event(event, mode=cmd.mode_name, armed=cmd.armed, text=out.text or "")
+        self.replies.append(HEARTBEAT)
+        if out.text:
+            self.replies.append(Text(out.severity, out.text))
+        self._say(f"fc: {out.text}")
+
+    # ---- what the navigator and the outputs read --------------------------------------------------------------
+    def takeoff_target(self, z_now: float) -> float:
+        """NAV_TAKEOFF param7 (altitude AMSL, as PX4; 0 or NaN: not given) or MIS_TAKEOFF_ALT above home."""
+        alt = self.commander.takeoff_altitude
+        if alt is None or alt == 0.0:
+            home_z = self.home[2] if self.home is not None else z_now
+            return home_z + self._p["MIS_TAKEOFF_ALT"]
+        return float(alt) - self.geo.origin[2]
+
+    def fence(self) -> Fence | None:
+        p = self._p
+        if self.home is None or (p["GF_MAX_HOR_DIST"] <= 0.0 and p["GF_MAX_VER_DIST"] <= 0.0):
+            return None
+        return Fence(self.home, p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"])
+
+    def landed_state(self) -> int:
+        cmd = self.commander
+        if not cmd.armed or self.land.state == LANDED:
+            return MAV_LANDED_STATE_ON_GROUND
+        if cmd.mode == TAKEOFF:
+            return MAV_LANDED_STATE_TAKEOFF
+        if cmd.mode == LAND:
+            return MAV_LANDED_STATE_LANDING
+        return MAV_LANDED_STATE_IN_AIR
+
+    def status(self) -> Status:
+        cmd = self.commander
+        st = self.st
+        return Status(
+            t_us=self.t_now, armed=cmd.armed, mode=cmd.mode, mode_name=cmd.mode_name, failsafe=cmd.failsafe,
+            landed_state=self.landed_state(), t_arm_us=self.t_arm, pos_enu=st.pos if st is not None else None,
+            setpoint=self.sp, controls=self.controls, home_enu=self.home,
+            battery_remaining=self.battery.remaining, battery_voltage_v=self.battery.voltage_v,
+            disturbance_estimates=tuple(float(x) for x in self.cascade.disturbance_estimates),
+            task=type(self.navigator.task).__name__,
+        )
+
+    # ---- output helpers -----------------------------------------------------------------------------------
+    def _on_arm_tick(self, t: int) -> None:
+        self._log_event("arm_tick", t_arm_us=t, mode=self.commander.mode_name)
+        self._say(f"fc: armed, t_arm = {t} us ({self.commander.mode_name})")
+
+    def _notify(self, severity: int, text: str, event: str, **detail: Any) -> None:
+        replies = self.replies
+        replies.append(Text(severity, text))
+        replies.append(LogEvent(self.t_now, event, {"text": text, **detail}))
+        replies.append(Say(f"fc: {text}"))
+
+    def _refusal(self, text: str, **detail: Any) -> None:
+        self.replies.append(Refusal(text, detail))
+
+    def _log_event(self, event: str, **detail: Any) -> None:
+        self.replies.append(LogEvent(self.t_now, event, detail))
+
+    def _say(self, line: str) -> None:
+        self.replies.append(Say(line))
