@@ -31,7 +31,6 @@ import signal
 import socket
 import sys
 import time
-import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,54 +40,33 @@ from fc.commander import (
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
-    MAV_RESULT_ACCEPTED,
-    MAV_RESULT_DENIED,
-    MAV_RESULT_TEMPORARILY_REJECTED,
-    MAV_RESULT_UNSUPPORTED,
-    MAV_SEVERITY_CRITICAL,
-    MAV_SEVERITY_INFO,
-    MAV_SEVERITY_WARNING,
-    Commander,
 )
 from fc.config import ConfigError, FcConfig, load_config
-from fc.control.cascade import Cascade
+from fc.gcs_service import GcsServices
 from fc.geo import DEFAULT_HOME, GeoError, parse_home
 from fc.log import FcLog
-from fc.mavlink import telemetry as tm
 from fc.mavlink.assembly import stream_frame
 from fc.mavlink.gcs import (
-    MSG_ID_PING,
     AttitudeTargetRequest,
     Command,
-    FtpRequest,
     GcsLink,
     GlobalTarget,
     MissionRequest,
     ModeRequest,
-    ParamRequest,
     PeerHeartbeat,
     PositionTarget,
-    SetupSigning,
-    TimeRequest,
 )
 from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
 from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, key_from_passphrase
 from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, Streams, time_boot_ms
-from fc.mission import MissionServer
+from fc.outputs import Outputs
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
-    MSG_ID_PARAM_REQUEST_LIST,
-    MSG_ID_PARAM_REQUEST_READ,
     ParamError,
-    ParamServer,
     ParamStore,
-    ftp_nak,
-    storage_command,
 )
-from fc.replies import Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 from fc.scheduler import Divider
-from fc.setpoint import SetpointStore
 from fc.vehicle import MAV_TYPE_GCS, Vehicle
 from sitl_common import cpus, plantlink
 from sitl_common.plantlink import PlantState
@@ -102,10 +80,6 @@ LINK_TIMEOUT_S = 1.0
 WALL_HEARTBEAT_S = 1.0
 #: Housekeeping period (wall): liveness checks; also the poll timeout.
 HOUSEKEEPING_S = 0.1
-#: The same setpoint refusal goes out at most this often (wall); the others are counted.
-REFUSAL_REPEAT_S = 1.0
-#: Tracebacks printed for unexpected errors while handling a datagram (then only counted).
-MAX_TRACEBACKS = 5
 
 #: After a reply, while the plant answers faster than this (wall), wait for its next state without sleeping.
 SPIN_S = 0.0005
@@ -146,17 +120,14 @@ class FlightController:
     def __init__(self, config: FcConfig, opts: Options, *, err: TextIO = sys.stderr,
                  wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None) -> None:
         self.opts = opts
-        self._err = err
         self._wall = wall_clock
         self.vehicle = v = Vehicle(config, param_store=params, home=opts.home)
         self.param_store = v.param_store  # fc.params: every tunable
-        self.param_server = ParamServer(self.param_store)
         sysid = opts.system_id
         self.plant = PlantLink(opts.sim, sysid)
         opened: list[PlantLink | GcsLink] = [self.plant]
         # MAVLink 2 signing of the GCS and API links (fc.mavlink.signing): link ids 0 and 1.
-        self.signing = VehicleSigning(opts.signing_key) if opts.signing_key is not None else None
-        sign = self.signing
+        sign = VehicleSigning(opts.signing_key) if opts.signing_key is not None else None
         try:
             self.gcs = GcsLink("gcs", opts.gcs_bind, opts.gcs_remote, sysid, sign.link(0) if sign else None)
             opened.append(self.gcs)
@@ -170,13 +141,18 @@ class FlightController:
                 item.close()
             raise
         self.links = (self.gcs, self.api)
-        self._by_name = {link.name: link for link in self.links}
-        self.setup_signing_refused = 0
+        self.out = Outputs(v, self.links, self.log, wall=wall_clock, quiet=opts.quiet, err=err)
         # The lockstep cache: the last state answered and its reply bytes.
         self._last_t: int | None = None
         self._reply = b""
         # Telemetry (per link) and CASE_T0, simulated time; the core's failsafe divider beside them.
         self.streams = {"gcs": Streams(GCS_RATES_HZ), "api": Streams(API_RATES_HZ)}
+        self.services = GcsServices(v, self.links, self.streams, self.out, signing=sign,
+                                    setup_signing=opts.setup_signing, params_path=opts.params_path,
+                                    params_save=opts.params_save, reset_due=self._reset_due)
+        self.param_server = self.services.param_server
+        self.exposure_warning = self.services.exposure_warning
+        self.warn_exposed = self.services.warn_exposed
         self._case_div = Divider(CASE_T0_HZ)
         self._sim_dividers = (self._case_div, v.fs_div)
         self._due_us = 0  # the earliest time anything periodic is due: nothing to check before it
@@ -186,9 +162,6 @@ class FlightController:
         self._last_state_wall = 0.0
         self._next_wall_hb = 0.0
         self._next_housekeeping = 0.0
-        self._refusals: dict[str, float] = {}
-        self.refusals_suppressed = 0
-        self.internal_errors = 0
         self._warned_foreign = False
         self._stop = False
         self._spin_until = 0.0
@@ -201,35 +174,21 @@ class FlightController:
         self.held_states = 0
         self._v_on_state = v.on_state  # the hot path: bound once
 
-    # ---- what callers read --------------------------------------------------------------------------------
-    @property
-    def commander(self) -> Commander:
-        return self.vehicle.commander
-
-    @property
-    def setpoints(self) -> SetpointStore:
-        return self.vehicle.setpoints
-
-    @property
-    def cascade(self) -> Cascade:
-        return self.vehicle.cascade
-
-    @property
-    def missions(self) -> MissionServer:
-        return self.vehicle.missions
-
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def describe(self) -> str:
         sim = self.opts.sim
-        return (f"fc: plant udp://{sim[0]}:{sim[1]} gcs {self.gcs.udp.describe()} "
-                f"api {self.api.udp.describe()}" + ("; MAVLink 2 signing on" if self.signing is not None else ""))
+        signed = "; MAVLink 2 signing on" if self.services.signing is not None else ""
+        return f"fc: plant udp://{sim[0]}:{sim[1]} gcs {self.gcs.udp.describe()} api {self.api.udp.describe()}{signed}"
+
+    def _reset_due(self) -> None:
+        self._due_us = 0  # a stream's interval changed: look again at the next state
 
     def stop(self) -> None:
         self._stop = True
 
     def close(self) -> None:
         if self.log is not None:
-            self._log_event("counters", **self.stats())  # what arrived and what was dropped, as the exit line
+            self.out.log_event("counters", **self.stats())  # what arrived and what was dropped, as the exit line
             self.log.close()
         self.plant.close()
         for link in self.links:
@@ -253,25 +212,10 @@ class FlightController:
             "not_for_us": self.gcs.not_for_us + self.api.not_for_us,
             "setpoints": v.setpoints.accepted, "setpoints_refused": v.setpoints.refused,
             "attitude_setpoints_refused": v.setpoint_attitude_refused,
-            "setpoint_refusals_suppressed": self.refusals_suppressed, "internal_errors": self.internal_errors,
-            "setup_signing_refused": self.setup_signing_refused, "held_states": self.held_states,
+            "setpoint_refusals_suppressed": self.out.refusals_suppressed, "internal_errors": self.out.internal_errors,
+            "setup_signing_refused": self.services.setup_signing_refused, "held_states": self.held_states,
         })
         return out
-
-    def exposure_warning(self) -> str | None:
-        """The warning for GCS/API links reachable from beyond this machine without signing (None if not)."""
-        if self.signing is not None:
-            return None
-        exposed = [f"{link.name} {link.udp.local[0]}:{link.udp.local[1]}" for link in self.links
-                   if not is_loopback(link.udp.local)]
-        if not exposed:
-            return None
-        return ("WARNING: " + ", ".join(exposed) + " open beyond this machine without signing: anyone who "
-                "reaches them can fly the vehicle (--signing-key)")
-
-    def warn_exposed(self) -> None:
-        if self.exposure_warning() is not None:
-            self._statustext(MAV_SEVERITY_CRITICAL, "links open to the network unsigned")
 
     def run(self, wake: socket.socket | None = None) -> None:
         """Serve until :meth:`stop`. ``wake`` (readable on a signal) interrupts the wait at once."""
@@ -311,7 +255,7 @@ class FlightController:
                     elif wake is not None:
                         _drain(wake)
                 except Exception:  # a bug must not take the vehicle down with it: report, count, go on
-                    self._internal_error()
+                    self.out.internal_error()
             now = wall()
             if now >= self._next_housekeeping:
                 self._housekeeping(now)
@@ -327,7 +271,7 @@ class FlightController:
             plant.foreign += 1
             if not self._warned_foreign:
                 self._warned_foreign = True
-                self._say(f"fc: ignoring plant-port datagrams from {addr[0]}:{addr[1]} "
+                self.out.say(f"fc: ignoring plant-port datagrams from {addr[0]}:{addr[1]} "
                           f"(simlink is {plant.sim[0]}:{plant.sim[1]})")
             return
         for frame in plant.parser.feed(data):
@@ -402,7 +346,7 @@ class FlightController:
             v = self.vehicle
             v.plant_link(True, first=not self._ever_up)  # restored while armed: the core lands the vehicle
             self._ever_up = True
-            self._emit(v.take_replies())
+            self.out.emit(v.take_replies())
 
     def _restart(self, t: int) -> None:
         """simlink restarted (its time went far back): a new time base, here and in the core (which disarms)."""
@@ -416,14 +360,14 @@ class FlightController:
         self._due_us = 0
         v = self.vehicle
         v.restart(t, last)
-        self._emit(v.take_replies())
+        self.out.emit(v.take_replies())
 
     def _after_tick(self, t: int, st: PlantState, odo: Any, armed: bool) -> None:
         """What can wait until the reply is on its way: the core's replies, log, pending mode changes, checks,
         telemetry."""
         v = self.vehicle
         if v.replies:
-            self._emit(v.take_replies())
+            self.out.emit(v.take_replies())
         if armed and v.t_arm == t:  # the arm tick: CASE_T0 at once
             self._case_div.reset()
             self._due_us = 0
@@ -432,7 +376,7 @@ class FlightController:
             self._log_tick(log, t, st, armed)
         if v.pending:
             v.apply_pending()
-            self._emit(v.take_replies())
+            self.out.emit(v.take_replies())
         if t < self._due_us:
             return
         if armed and self._case_div.due(t):
@@ -440,7 +384,7 @@ class FlightController:
         if v.fs_div.due(t):
             v.checks(t, wall_s=self._wall())
             if v.replies:
-                self._emit(v.take_replies())
+                self.out.emit(v.take_replies())
         due_us = min(d.next_us or 0 for d in self._sim_dividers if d is not self._case_div or armed)
         links = self.links
         for link in links:
@@ -472,32 +416,6 @@ class FlightController:
         for link in self.links:
             link.send(link.outbox.named_value_int(time_boot_ms(v.t_now), CASE_T0_NAME, t_arm // 1000))
 
-    # ---- the core's replies --------------------------------------------------------------------------------
-    def _emit(self, replies: Sequence[Reply]) -> None:
-        """Send, log and print what the core answered, in its order."""
-        for r in replies:
-            kind = type(r)
-            if kind is Text:
-                self._statustext(r.severity, r.text)  # type: ignore[union-attr]
-            elif kind is LogEvent:
-                if self.log is not None:
-                    self.log.event(r.t_us, r.event, **r.detail)  # type: ignore[union-attr]
-            elif kind is Say:
-                self._say(r.line)  # type: ignore[union-attr]
-            elif kind is Heartbeat:
-                self._send_heartbeat()
-            elif kind is Ack:
-                link = self._by_name[r.link]  # type: ignore[union-attr]
-                link.send(link.outbox.command_ack(r.command, r.result, r.target_system,  # type: ignore[union-attr]
-                                                  r.target_component))  # type: ignore[union-attr]
-            elif kind is Messages:
-                name = r.link  # type: ignore[union-attr]
-                for link in self.links if name is None else (self._by_name[name],):
-                    ob = link.outbox
-                    link.send(b"".join(ob.message(m.name, m.fields) for m in r.msgs))  # type: ignore[union-attr]
-            elif kind is Refusal:
-                self._refusal(r.text, **r.detail)  # type: ignore[union-attr]
-
     # ---- GCS links -----------------------------------------------------------------------------------------
     def _read_gcs(self, link: GcsLink) -> None:
         peers = len(link.udp.peers)
@@ -511,139 +429,16 @@ class FlightController:
             if isinstance(req, VEHICLE_REQUESTS) and not (isinstance(req, Command) and req.command in SHELL_COMMANDS):
                 replies = v.handle(req, link=name, wall_s=self._wall())
                 if replies:
-                    self._emit(replies)
-            elif isinstance(req, Command):
-                if req.command == MAV_CMD_PREFLIGHT_STORAGE:
-                    self._on_param_storage(link, req)
-                else:
-                    self._on_telemetry_command(link, req)
-            elif isinstance(req, ParamRequest):
-                self._on_param(link, req)
-            elif isinstance(req, FtpRequest):  # no FTP server: NAK, so clients fall back to PARAM_* at once
-                link.udp.sendto(ftp_nak(link.outbox.encoder, req.payload, req.src_system, req.src_component),
-                                req.addr)
+                    self.out.emit(replies)
             elif isinstance(req, PeerHeartbeat):
                 if req.mav_type == MAV_TYPE_GCS:
-                    self._emit(v.gcs_heartbeat(wall_s=self._wall()))
-            elif isinstance(req, TimeRequest):
-                self._on_time_request(link, req)
-            elif isinstance(req, SetupSigning):
-                self._on_setup_signing(req)
+                    self.out.emit(v.gcs_heartbeat(wall_s=self._wall()))
+            else:  # parameters, telemetry requests, time, signing, FTP
+                self.services.handle(link, req)
         if v.setpoints.accepted != accepted:
             self._wait_suspended = False  # SIM_OF_WAIT: the script streams again
         if self._held is not None:
             self._release_held()
-
-    def _on_setup_signing(self, req: SetupSigning) -> None:
-        """SETUP_SIGNING, as ArduPilot and PX4 handle it (the new key on every link at once; an all-zero key with
-        time stamp 0 turns signing off), accepted only from this machine (the references trust their USB link
-        for it) and, on a signed vehicle, only signed with the current key; refusals in a STATUSTEXT."""
-        reason = None
-        if not req.verified:
-            reason = "SETUP_SIGNING refused: not signed with our key"
-        elif not self.opts.setup_signing:
-            reason = "SETUP_SIGNING refused: disabled on this vehicle"
-        elif not is_loopback(req.addr):
-            reason = "SETUP_SIGNING refused: only from this machine"
-        elif len(req.secret_key) != 32:
-            reason = "SETUP_SIGNING refused: key is not 32 bytes"
-        if reason is not None:
-            self.setup_signing_refused += 1
-            self._refusal(reason)
-            return
-        if not any(req.secret_key) and req.initial_timestamp == 0:
-            self.signing = None
-            for link in self.links:
-                link.set_signing(None)
-            self._notify(MAV_SEVERITY_WARNING, "signing disabled (SETUP_SIGNING)", "signing")
-            self.warn_exposed()
-            return
-        if self.signing is None:
-            self.signing = VehicleSigning(req.secret_key)
-            for i, link in enumerate(self.links):
-                link.set_signing(self.signing.link(i))
-        self.signing.set_key(req.secret_key, req.initial_timestamp)
-        self._notify(MAV_SEVERITY_INFO, "signing key set (SETUP_SIGNING)", "signing")  # never the key itself
-
-    def _on_telemetry_command(self, link: GcsLink, req: Command) -> None:
-        """SET_MESSAGE_INTERVAL (this link's stream), REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES: the ACK,
-        then the message (as PX4)."""
-        streams = self.streams[link.name]
-        p = req.params
-        msg_id = round(p[0]) if math.isfinite(p[0]) and 0 <= p[0] < 1 << 24 else -1
-        reply = b""
-        text = None
-        if req.command == MAV_CMD_SET_MESSAGE_INTERVAL:
-            interval = p[1] if len(p) > 1 and math.isfinite(p[1]) else math.nan
-            if interval != interval:
-                result, text = MAV_RESULT_DENIED, "SET_MESSAGE_INTERVAL: interval is not a number"
-            elif streams.set_interval(msg_id, -1 if interval < 0 else round(interval)):
-                result = MAV_RESULT_ACCEPTED
-                self._due_us = 0
-            else:
-                result, text = MAV_RESULT_UNSUPPORTED, f"SET_MESSAGE_INTERVAL: no stream of message {msg_id}"
-        else:
-            if req.command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-                msg_id = tm.AUTOPILOT_VERSION
-            v = self.vehicle
-            st, odo = v.st, v.odo
-            if msg_id == tm.AUTOPILOT_VERSION or (st is not None and streams.streamable(msg_id)):
-                reply = stream_frame(v, link, msg_id, v.t_now, st, odo, links=self.links)  # type: ignore[arg-type]
-            if reply:
-                result = MAV_RESULT_ACCEPTED
-            elif streams.streamable(msg_id):
-                result, text = MAV_RESULT_TEMPORARILY_REJECTED, f"message {msg_id} not available yet"
-            else:
-                result, text = MAV_RESULT_UNSUPPORTED, f"REQUEST_MESSAGE: message {msg_id} not supported"
-        link.send(link.outbox.command_ack(req.command, result, req.src_system, req.src_component))
-        if reply:
-            link.send(reply)
-        if text:
-            self._refusal(text, command=req.command)
-
-    def _on_time_request(self, link: GcsLink, req: TimeRequest) -> None:
-        """TIMESYNC requests (tc1 = 0) get tc1 = our time in ns (simulated, PX4's clock in lockstep); PING
-        requests (target 0) are echoed to their sender."""
-        if req.msg_id == MSG_ID_PING:
-            if req.target_system == 0:
-                link.udp.sendto(link.outbox.ping(req.a, req.b, req.src_system, req.src_component), req.addr)
-        elif req.a == 0:
-            link.udp.sendto(link.outbox.timesync(self.vehicle.t_now * 1000, req.b), req.addr)
-
-    # ---- parameters (fc.params) ----------------------------------------------------------------------------
-    def _on_param(self, link: GcsLink, req: ParamRequest) -> None:
-        server = self.param_server
-        if req.msg_id == MSG_ID_PARAM_REQUEST_LIST:
-            server.request_list(link)
-            return
-        if req.msg_id == MSG_ID_PARAM_REQUEST_READ:
-            out = server.read(link, req.param_id, req.param_index)
-        else:
-            out = server.set(self.links, req.param_id, req.param_value, req.param_type)
-        if out.text:
-            self._refusal(out.text, param=req.param_id)
-        if out.changed:
-            self._params_changed(out.changed)
-
-    def _on_param_storage(self, link: GcsLink, req: Command) -> None:
-        opts = self.opts
-        out = storage_command(self.param_store, req.params[0], load_path=opts.params_path,
-                              save_path=opts.params_save)
-        link.send(link.outbox.command_ack(req.command, out.result, req.src_system, req.src_component))
-        if out.text:
-            ok = out.result == MAV_RESULT_ACCEPTED
-            self._notify(MAV_SEVERITY_INFO if ok else MAV_SEVERITY_WARNING, out.text, "param_storage")
-        if out.changed:
-            self._params_changed(out.changed)
-            indexes = [i for i in map(self.param_store.index_of, out.changed) if i is not None]
-            for each in self.links:  # every GCS learns the new values
-                self.param_server.queue(each, indexes)
-
-    def _params_changed(self, names: Sequence[str]) -> None:
-        """Accepted parameter changes: the core (cascade, commander's parameters) reads them at once."""
-        v = self.vehicle
-        v.params_changed(names)
-        self._emit(v.take_replies())
 
     # ---- wall-clock housekeeping ---------------------------------------------------------------------------
     def _housekeeping(self, now: float) -> None:
@@ -651,9 +446,10 @@ class FlightController:
         v = self.vehicle
         replies = v.housekeeping(wall_s=now)  # the mission upload's retries; the commander's parameters
         if replies:
-            self._emit(replies)
-        if self.signing is not None:
-            self.signing.advance()
+            self.out.emit(replies)
+        signing = self.services.signing
+        if signing is not None:
+            signing.advance()
         if self._held is not None and now - self._held_since >= v.params["COM_OF_LOSS_T"]:
             frame, self._held = self._held, None
             self._wait_suspended = True  # the script has been silent too long: stop waiting until it streams again
@@ -661,58 +457,13 @@ class FlightController:
         if self._plant_up and now - self._last_state_wall > LINK_TIMEOUT_S:
             self._plant_up = False
             v.plant_link(False)
-            self._emit(v.take_replies())
+            self.out.emit(v.take_replies())
         if not self._plant_up and now >= self._next_wall_hb:
             self._next_wall_hb = now + WALL_HEARTBEAT_S
             cmd = v.commander
             self.plant.send_heartbeat(base_mode=cmd.base_mode, custom_mode=cmd.custom_mode,
                                       system_status=cmd.system_status)
-            self._send_heartbeat()
-
-    # ---- output helpers ------------------------------------------------------------------------------------
-    def _send_heartbeat(self) -> None:
-        cmd = self.commander
-        base, custom, status = cmd.base_mode, cmd.custom_mode, cmd.system_status
-        for link in self.links:
-            link.send(link.outbox.heartbeat(base_mode=base, custom_mode=custom, system_status=status))
-
-    def _statustext(self, severity: int, text: str) -> None:
-        for link in self.links:
-            link.send(link.outbox.statustext(severity, text))
-
-    def _notify(self, severity: int, text: str, event: str, **detail: Any) -> None:
-        self._statustext(severity, text)
-        self._log_event(event, text=text, **detail)
-        self._say(f"fc: {text}")
-
-    def _refusal(self, text: str, **detail: Any) -> None:
-        """A refused setpoint: STATUSTEXT + event, the same text at most once per REFUSAL_REPEAT_S (wall)."""
-        now = self._wall()
-        last = self._refusals.get(text)
-        if last is not None and now - last < REFUSAL_REPEAT_S:
-            self.refusals_suppressed += 1
-            return
-        if len(self._refusals) > 64:
-            self._refusals.clear()
-        self._refusals[text] = now
-        self._statustext(MAV_SEVERITY_WARNING, text)
-        self._log_event("refused", text=text, **detail)
-        self._say(f"fc: {text}")
-
-    def _log_event(self, event: str, **detail: Any) -> None:
-        if self.log is not None:
-            self.log.event(self.vehicle.t_now, event, **detail)
-
-    def _say(self, line: str) -> None:
-        if not self.opts.quiet:
-            print(line, file=self._err, flush=True)
-
-    def _internal_error(self) -> None:
-        self.internal_errors += 1
-        if self.internal_errors <= MAX_TRACEBACKS:
-            print("fc: internal error (the loop goes on):", file=self._err)
-            traceback.print_exc(file=self._err)
-            self._err.flush()
+            self.out.heartbeat()
 
 
 def _waiter(fds: list[int]) -> Callable[[float], list[tuple[int, int]]]:
@@ -774,11 +525,6 @@ def _bind_address(given: tuple[str | None, int] | None, listen: str, default_por
     if given is None:
         return (listen, default_port)
     return (given[0] or listen, given[1])
-
-
-def is_loopback(addr: Address) -> bool:
-    """Only this machine can reach a socket bound to ``addr``."""
-    return addr[0].startswith("127.")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -70,6 +70,7 @@ FAILSAFE_NAMES: tuple[str, ...] = tuple(d.name for d in FAILSAFE_PARAMS)
 MAV_TYPE_GCS = 6
 
 _ZERO3 = (0.0, 0.0, 0.0)
+_NO_REPLIES: tuple[Reply, ...] = ()
 
 __all__ = ["HEARTBEAT", "Ack", "Heartbeat", "LogEvent", "Messages", "Refusal", "Reply", "Say", "Status", "Text",
            "Vehicle"]
@@ -268,7 +269,7 @@ class Vehicle:
         return newest is None or newest.stamp_us <= t
 
     # ---- requests --------------------------------------------------------------------------------------------
-    def handle(self, req: Any, *, link: str, wall_s: float) -> list[Reply]:
+    def handle(self, req: object, *, link: str, wall_s: float) -> Sequence[Reply]:
         """One decoded GCS request (``fc.mavlink.gcs``) arrived on ``link`` at ``wall_s``: the replies."""
         self.wall_s = wall_s
         if isinstance(req, PositionTarget):
@@ -290,21 +291,25 @@ class Vehicle:
             raise TypeError(f"not a vehicle request: {type(req).__name__}")
         return self.take_replies()
 
-    def gcs_heartbeat(self, *, wall_s: float) -> list[Reply]:
+    def gcs_heartbeat(self, *, wall_s: float) -> Sequence[Reply]:
         """A GCS's HEARTBEAT (MAV_TYPE_GCS) arrived: the link is alive (the GCS-loss failsafe clears)."""
         self.wall_s = wall_s
         self.failsafe.gcs_heartbeat(self.t_now, wall_s)
         return self.take_replies()
 
-    def housekeeping(self, *, wall_s: float) -> list[Reply]:
+    def housekeeping(self, *, wall_s: float) -> Sequence[Reply]:
         """Wall-paced work: the mission upload's retries; the commander's parameters re-read."""
         self.wall_s = wall_s
         self._mission_io.pump(wall_s)
         self.read_params()
         return self.take_replies()
 
-    def take_replies(self) -> list[Reply]:
-        out, self.replies = self.replies, []
+    def take_replies(self) -> Sequence[Reply]:
+        """What the core produced since the last call (and forgets it)."""
+        out = self.replies
+        if not out:
+            return _NO_REPLIES
+        self.replies = []
         return out
 
     def _on_command(self, link: str, req: Command) -> None:

@@ -1,0 +1,206 @@
+"""The GCS-link services of the process that are not the vehicle (PX4's mavlink module keeps them apart the same
+way): parameters (``fc.params``: PARAM_* and MAV_CMD_PREFLIGHT_STORAGE), telemetry stream requests
+(SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES), TIMESYNC and PING, MAVLink 2 signing
+(SETUP_SIGNING, the warning for links open beyond this machine unsigned) and the FTP refusal. Everything else a GCS
+link decodes goes to the vehicle core (``fc.vehicle``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from fc.commander import (
+    MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
+    MAV_SEVERITY_CRITICAL,
+    MAV_SEVERITY_INFO,
+    MAV_SEVERITY_WARNING,
+)
+from fc.mavlink import telemetry as tm
+from fc.mavlink.assembly import stream_frame
+from fc.mavlink.gcs import MSG_ID_PING, Command, FtpRequest, GcsLink, ParamRequest, SetupSigning, TimeRequest
+from fc.mavlink.link import Address
+from fc.mavlink.signing import VehicleSigning
+from fc.mavlink.telemetry import Streams
+from fc.outputs import Outputs
+from fc.params import (
+    MAV_CMD_PREFLIGHT_STORAGE,
+    MSG_ID_PARAM_REQUEST_LIST,
+    MSG_ID_PARAM_REQUEST_READ,
+    ParamServer,
+    ftp_nak,
+    storage_command,
+)
+from fc.vehicle import Vehicle
+
+
+def is_loopback(addr: Address) -> bool:
+    """Only this machine can reach a socket bound to ``addr``."""
+    return addr[0].startswith("127.")
+
+
+class GcsServices:
+    """The services above for ``links``; ``signing`` is the vehicle's (None: unsigned), replaced by SETUP_SIGNING."""
+
+    def __init__(self, vehicle: Vehicle, links: Sequence[GcsLink], streams: dict[str, Streams], out: Outputs, *,
+                 signing: VehicleSigning | None, setup_signing: bool, params_path: Path | None,
+                 params_save: Path | None, reset_due: Callable[[], None]) -> None:
+        self.vehicle = vehicle
+        self.links = tuple(links)
+        self.streams = streams
+        self.out = out
+        self.param_store = vehicle.param_store
+        self.param_server = ParamServer(self.param_store)
+        self.signing = signing
+        self.setup_signing_enabled = setup_signing
+        self.setup_signing_refused = 0
+        self.params_path = params_path
+        self.params_save = params_save
+        self._reset_due = reset_due
+
+    def handle(self, link: GcsLink, req: object) -> None:
+        """One request of these services (a Command: MAV_CMD_PREFLIGHT_STORAGE or a telemetry command)."""
+        if isinstance(req, Command):
+            if req.command == MAV_CMD_PREFLIGHT_STORAGE:
+                self._param_storage(link, req)
+            else:
+                self._telemetry_command(link, req)
+        elif isinstance(req, ParamRequest):
+            self._param(link, req)
+        elif isinstance(req, FtpRequest):  # no FTP server: NAK, so clients fall back to PARAM_* at once
+            link.udp.sendto(ftp_nak(link.outbox.encoder, req.payload, req.src_system, req.src_component), req.addr)
+        elif isinstance(req, TimeRequest):
+            self._time_request(link, req)
+        elif isinstance(req, SetupSigning):
+            self._setup_signing(req)
+
+    def exposure_warning(self) -> str | None:
+        """The warning for GCS/API links reachable from beyond this machine without signing (None if not)."""
+        if self.signing is not None:
+            return None
+        exposed = [f"{link.name} {link.udp.local[0]}:{link.udp.local[1]}" for link in self.links
+                   if not is_loopback(link.udp.local)]
+        if not exposed:
+            return None
+        return ("WARNING: " + ", ".join(exposed) + " open beyond this machine without signing: anyone who "
+                "reaches them can fly the vehicle (--signing-key)")
+
+    def warn_exposed(self) -> None:
+        if self.exposure_warning() is not None:
+            self.out.statustext(MAV_SEVERITY_CRITICAL, "links open to the network unsigned")
+
+    def _setup_signing(self, req: SetupSigning) -> None:
+        """SETUP_SIGNING, as ArduPilot and PX4 handle it (the new key on every link at once; an all-zero key with
+        time stamp 0 turns signing off), accepted only from this machine (the references trust their USB link
+        for it) and, on a signed vehicle, only signed with the current key; refusals in a STATUSTEXT."""
+        reason = None
+        if not req.verified:
+            reason = "SETUP_SIGNING refused: not signed with our key"
+        elif not self.setup_signing_enabled:
+            reason = "SETUP_SIGNING refused: disabled on this vehicle"
+        elif not is_loopback(req.addr):
+            reason = "SETUP_SIGNING refused: only from this machine"
+        elif len(req.secret_key) != 32:
+            reason = "SETUP_SIGNING refused: key is not 32 bytes"
+        if reason is not None:
+            self.setup_signing_refused += 1
+            self.out.refusal(reason)
+            return
+        if not any(req.secret_key) and req.initial_timestamp == 0:
+            self.signing = None
+            for link in self.links:
+                link.set_signing(None)
+            self.out.notify(MAV_SEVERITY_WARNING, "signing disabled (SETUP_SIGNING)", "signing")
+            self.warn_exposed()
+            return
+        if self.signing is None:
+            self.signing = VehicleSigning(req.secret_key)
+            for i, link in enumerate(self.links):
+                link.set_signing(self.signing.link(i))
+        self.signing.set_key(req.secret_key, req.initial_timestamp)
+        self.out.notify(MAV_SEVERITY_INFO, "signing key set (SETUP_SIGNING)", "signing")  # never the key itself
+
+    def _telemetry_command(self, link: GcsLink, req: Command) -> None:
+        """SET_MESSAGE_INTERVAL (this link's stream), REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES: the ACK,
+        then the message (as PX4)."""
+        streams = self.streams[link.name]
+        p = req.params
+        msg_id = round(p[0]) if math.isfinite(p[0]) and 0 <= p[0] < 1 << 24 else -1
+        reply = b""
+        text = None
+        if req.command == MAV_CMD_SET_MESSAGE_INTERVAL:
+            interval = p[1] if len(p) > 1 and math.isfinite(p[1]) else math.nan
+            if interval != interval:
+                result, text = MAV_RESULT_DENIED, "SET_MESSAGE_INTERVAL: interval is not a number"
+            elif streams.set_interval(msg_id, -1 if interval < 0 else round(interval)):
+                result = MAV_RESULT_ACCEPTED
+                self._reset_due()
+            else:
+                result, text = MAV_RESULT_UNSUPPORTED, f"SET_MESSAGE_INTERVAL: no stream of message {msg_id}"
+        else:
+            if req.command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+                msg_id = tm.AUTOPILOT_VERSION
+            v = self.vehicle
+            st, odo = v.st, v.odo
+            if msg_id == tm.AUTOPILOT_VERSION or (st is not None and streams.streamable(msg_id)):
+                reply = stream_frame(v, link, msg_id, v.t_now, st, odo, links=self.links)  # type: ignore[arg-type]
+            if reply:
+                result = MAV_RESULT_ACCEPTED
+            elif streams.streamable(msg_id):
+                result, text = MAV_RESULT_TEMPORARILY_REJECTED, f"message {msg_id} not available yet"
+            else:
+                result, text = MAV_RESULT_UNSUPPORTED, f"REQUEST_MESSAGE: message {msg_id} not supported"
+        link.send(link.outbox.command_ack(req.command, result, req.src_system, req.src_component))
+        if reply:
+            link.send(reply)
+        if text:
+            self.out.refusal(text, command=req.command)
+
+    def _time_request(self, link: GcsLink, req: TimeRequest) -> None:
+        """TIMESYNC requests (tc1 = 0) get tc1 = our time in ns (simulated, PX4's clock in lockstep); PING
+        requests (target 0) are echoed to their sender."""
+        if req.msg_id == MSG_ID_PING:
+            if req.target_system == 0:
+                link.udp.sendto(link.outbox.ping(req.a, req.b, req.src_system, req.src_component), req.addr)
+        elif req.a == 0:
+            link.udp.sendto(link.outbox.timesync(self.vehicle.t_now * 1000, req.b), req.addr)
+
+    # ---- parameters (fc.params) ----------------------------------------------------------------------------
+    def _param(self, link: GcsLink, req: ParamRequest) -> None:
+        server = self.param_server
+        if req.msg_id == MSG_ID_PARAM_REQUEST_LIST:
+            server.request_list(link)
+            return
+        if req.msg_id == MSG_ID_PARAM_REQUEST_READ:
+            out = server.read(link, req.param_id, req.param_index)
+        else:
+            out = server.set(self.links, req.param_id, req.param_value, req.param_type)
+        if out.text:
+            self.out.refusal(out.text, param=req.param_id)
+        if out.changed:
+            self.params_changed(out.changed)
+
+    def _param_storage(self, link: GcsLink, req: Command) -> None:
+        out = storage_command(self.param_store, req.params[0], load_path=self.params_path,
+                              save_path=self.params_save)
+        link.send(link.outbox.command_ack(req.command, out.result, req.src_system, req.src_component))
+        if out.text:
+            ok = out.result == MAV_RESULT_ACCEPTED
+            self.out.notify(MAV_SEVERITY_INFO if ok else MAV_SEVERITY_WARNING, out.text, "param_storage")
+        if out.changed:
+            self.params_changed(out.changed)
+            indexes = [i for i in map(self.param_store.index_of, out.changed) if i is not None]
+            for each in self.links:  # every GCS learns the new values
+                self.param_server.queue(each, indexes)
+
+    def params_changed(self, names: Sequence[str]) -> None:
+        """Accepted parameter changes: the core (cascade, commander's parameters) reads them at once."""
+        v = self.vehicle
+        v.params_changed(names)
+        self.out.emit(v.take_replies())
