@@ -17,8 +17,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 from stack_helpers import ARM, CUSTOM, OFFBOARD, POS_MASK, SET_MODE, Station, after_ms, stream_until, vehicle
 
-from fc.outputs import REFUSAL_REPEAT_S
 from fc.log import EVENT_TOPIC
+from fc.outputs import REFUSAL_REPEAT_S
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl
