@@ -1,0 +1,281 @@
+"""The vehicle core (fc.vehicle) without sockets, on a fake clock: the paper's plant (simlink's model, RK4 at the
+exchange rate, the ground plane) stepped in the loop, simulated time and wall time passed in by the test."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+
+from fc.commander import (
+    LAND,
+    LOITER,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_LANDED_STATE_IN_AIR,
+    MAV_LANDED_STATE_ON_GROUND,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_RESULT_ACCEPTED,
+    MISSION,
+    OFFBOARD,
+    RTL,
+    TAKEOFF,
+    px4_custom_mode,
+)
+from fc.config import load_config
+from fc.mavlink.gcs import Command, MissionRequest, ModeRequest, PositionTarget
+from fc.mission import MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_MISSION_TYPE_MISSION, MissionItem
+from fc.navigator.modes import HoldTask, OffboardTask
+from fc.params import ParamStore
+from fc.replies import Ack, Heartbeat, Messages, Text
+from fc.vehicle import Vehicle
+from simlink.plant import VehicleParams
+from simlink.sim import Simulator
+from simlink.world.contact import apply_ground
+from sitl_common.plantlink import PlantState
+
+EXCHANGE_HZ = 500
+STEP_US = 1_000_000 // EXCHANGE_HZ
+GCS = dict(src_system=255, src_component=190)
+ADDR = ("127.0.0.1", 14550)
+MSG_ID_MISSION_COUNT = 44
+MSG_ID_MISSION_ITEM_INT = 73
+MAV_CMD_NAV_WAYPOINT = 16
+POS_ONLY = 0b0000_1111_1111_1000  # SET_POSITION_TARGET_LOCAL_NED: position (and yaw rate ignored)
+POS_YAW = 0b0000_1001_1111_1000  # position + yaw
+
+
+class Bench:
+    """The core in the loop with the plant; ``wall_rate`` wall seconds pass per simulated second (0: frozen)."""
+
+    def __init__(self, params: dict[str, float] | None = None, *, wall_rate: float = 1.0) -> None:
+        config = load_config()
+        store = ParamStore(config)
+        for name, value in (params or {}).items():
+            ok, why = store.set(name, value)
+            assert ok, why
+        self.v = Vehicle(store.to_config(), param_store=store)
+        self.vp = VehicleParams()
+        self.sim = Simulator(params=self.vp, physics_hz=EXCHANGE_HZ, compiled=False)  # on the ground at the origin
+        self.sim.release()
+        self.t_us = 1_000_000
+        self.wall_s = 500.0
+        self.wall_rate = wall_rate
+        self.replies: list[Any] = []
+        self.stream: dict[str, float] | None = None  # offboard setpoint fields sent at 50 Hz while set
+        self.v.plant_link(True, first=True)
+        self.step()  # a first state: home, a valid estimate
+
+    # ---- the loop ----------------------------------------------------------------------------------------------
+    def step(self) -> None:
+        s = self.sim.state
+        t = self.t_us
+        if self.stream is not None and t % 20_000 == 0:
+            self.send(PositionTarget({"time_boot_ms": 0, **self.stream}, 255, ADDR))
+        st = PlantState(t, (s[0], s[1], s[2]), (s[6], s[7], s[8]), (s[3], s[4], s[5]), (s[9], s[10], s[11]))
+        controls = self.v.on_state(t, st)
+        self.v.after_state(t, wall_s=self.wall_s)
+        self.replies += self.v.take_replies()
+        self.sim.step(controls)
+        self.sim.state, _ = apply_ground(self.sim.state, self.sim.applied, params=self.vp)
+        self.t_us += STEP_US
+        self.wall_s += STEP_US * 1e-6 * self.wall_rate
+
+    def run(self, seconds: float, until: Any = None) -> float:
+        """Step for ``seconds`` of simulated time or until ``until()``; the simulated seconds it took."""
+        t0 = self.t_us
+        for _ in range(round(seconds * EXCHANGE_HZ)):
+            self.step()
+            if until is not None and until():
+                break
+        return (self.t_us - t0) * 1e-6
+
+    # ---- requests ----------------------------------------------------------------------------------------------
+    def send(self, req: Any) -> list[Any]:
+        out = list(self.v.handle(req, link="gcs", wall_s=self.wall_s))
+        self.replies += out
+        return out
+
+    def command(self, command: int, *params: float) -> int:
+        p = (*params, *(0.0,) * (7 - len(params)))
+        acks = [r for r in self.send(Command(command, p, 255, 190, ADDR)) if isinstance(r, Ack)]
+        assert len(acks) == 1 and acks[0].command == command and acks[0].link == "gcs"
+        return acks[0].result
+
+    def set_mode(self, mode: tuple[int, int]) -> int:
+        req = ModeRequest(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4_custom_mode(*mode), 255, 190, ADDR)
+        (ack,) = [r for r in self.send(req) if isinstance(r, Ack)]
+        return ack.result
+
+    def arm(self) -> None:
+        assert self.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == MAV_RESULT_ACCEPTED
+
+    def take_off(self) -> None:
+        self.arm()
+        assert self.command(MAV_CMD_NAV_TAKEOFF, *(math.nan,) * 7) == MAV_RESULT_ACCEPTED
+        self.run(10.0, until=lambda: self.v.commander.mode == LOITER)
+        assert self.v.commander.mode == LOITER and abs(self.pos[2] - 2.5) < 0.15
+
+    # ---- what the test reads ---------------------------------------------------------------------------------
+    @property
+    def pos(self) -> tuple[float, float, float]:
+        s = self.sim.state
+        return (s[0], s[1], s[2])
+
+    def texts(self) -> list[str]:
+        return [r.text for r in self.replies if isinstance(r, Text)]
+
+    def messages(self, name: str) -> list[dict[str, Any]]:
+        return [m.fields for r in self.replies if isinstance(r, Messages) for m in r.msgs if m.name == name]
+
+
+def offboard_stream(x_n: float, y_e: float, z_d: float) -> dict[str, float]:
+    return {"coordinate_frame": 1, "type_mask": POS_ONLY, "x": x_n, "y": y_e, "z": z_d, "vx": 0.0, "vy": 0.0,
+            "vz": 0.0, "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": 0.0, "yaw_rate": 0.0}
+
+
+def fly_offboard(bench: Bench) -> None:
+    """Stream a setpoint 3 m up (NED 2 m north, 1 m east), enter OFFBOARD, arm, fly there."""
+    bench.stream = offboard_stream(2.0, 1.0, -3.0)
+    bench.run(0.2)
+    assert bench.set_mode(OFFBOARD) == MAV_RESULT_ACCEPTED
+    bench.arm()
+    bench.run(8.0)
+
+
+def test_offboard_setpoint_stream_flies_the_vehicle_there_through_on_state() -> None:
+    b = Bench()
+    assert b.v.status().landed_state == MAV_LANDED_STATE_ON_GROUND
+    fly_offboard(b)
+    e, n, u = b.pos
+    assert (e, n, u) == pytest.approx((1.0, 2.0, 3.0), abs=0.05)  # ENU of NED (2, 1, -3)
+    status = b.v.status()
+    assert status.armed and status.mode == OFFBOARD and isinstance(b.v.navigator.task, OffboardTask)
+    assert status.landed_state == MAV_LANDED_STATE_IN_AIR
+    assert status.setpoint.pos == pytest.approx((1.0, 2.0, 3.0))
+    hover = b.vp.gravity_mps2 / b.v.cascade.config.limits.thrust_max_mps2
+    assert status.controls[0] == pytest.approx(hover, rel=0.05)  # the normalised thrust holding it up
+    assert any(isinstance(r, Heartbeat) for r in b.replies)  # arm and mode changes announced at once
+
+
+@pytest.mark.parametrize(("action", "then"), [(4, LAND), (5, LOITER)])
+def test_offboard_loss_holds_com_fail_act_t_then_does_com_obl_rc_act(action: int, then: tuple[int, int]) -> None:
+    b = Bench({"COM_OBL_RC_ACT": action, "COM_OF_LOSS_T": 0.5, "COM_FAIL_ACT_T": 1.0})
+    fly_offboard(b)
+    b.stream = None
+    lost_after = b.run(3.0, until=lambda: b.v.commander.failsafe is not None)
+    assert lost_after == pytest.approx(0.52, abs=0.03)  # COM_OF_LOSS_T, checked at 50 Hz
+    assert b.v.commander.mode == LOITER and "offboard setpoints lost" in " ".join(b.texts())
+    assert isinstance(b.v.navigator.task, HoldTask)
+    held = b.run(3.0, until=lambda: b.v.commander.mode != LOITER)
+    if then == LOITER:
+        assert held == pytest.approx(3.0, abs=0.01) and b.v.commander.mode == LOITER  # hold is the action
+        assert b.pos == pytest.approx((1.0, 2.0, 3.0), abs=0.1)
+    else:
+        assert held == pytest.approx(1.0, abs=0.03) and b.v.commander.mode == then
+
+
+def test_offboard_loss_needs_the_wall_clock_too() -> None:
+    """A simulation far faster than real time: no wall time passes, so the stream is not declared lost."""
+    b = Bench({"COM_OF_LOSS_T": 0.5}, wall_rate=0.0)
+    fly_offboard(b)
+    b.stream = None
+    b.run(2.0)
+    assert b.v.commander.failsafe is None and b.v.commander.mode == OFFBOARD
+
+
+def test_gcs_loss_after_com_dl_loss_t_does_nav_dll_act_return() -> None:
+    b = Bench({"NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 5, "COM_FAIL_ACT_T": 0.5, "RTL_RETURN_ALT": 4.0,
+               "RTL_DESCEND_ALT": 3.0})
+    b.v.gcs_heartbeat(wall_s=b.wall_s)
+    heard_us = b.t_us
+    b.take_off()
+    b.run(10.0, until=lambda: b.v.commander.failsafe is not None)
+    assert b.v.commander.failsafe == "GCS link lost"
+    assert (b.t_us - STEP_US - heard_us) * 1e-6 == pytest.approx(5.0, abs=0.03)  # COM_DL_LOSS_T, at 50 Hz
+    assert b.v.commander.mode == LOITER  # holding COM_FAIL_ACT_T first
+    held = b.run(2.0, until=lambda: b.v.commander.mode == RTL)
+    assert b.v.commander.mode == RTL and held == pytest.approx(0.5, abs=0.03)
+    back = b.v.gcs_heartbeat(wall_s=b.wall_s)  # the GCS is back: the return carries on (acting, not holding)
+    assert b.v.commander.mode == RTL and "GCS link regained" in [r.text for r in back if isinstance(r, Text)]
+
+
+def test_takeoff_completes_to_a_hold_at_mis_takeoff_alt() -> None:
+    b = Bench()
+    b.arm()
+    assert b.command(MAV_CMD_NAV_TAKEOFF, *(math.nan,) * 7) == MAV_RESULT_ACCEPTED
+    assert b.v.commander.mode == TAKEOFF
+    took = b.run(10.0, until=lambda: b.v.commander.mode == LOITER)
+    assert 2.5 / 1.5 < took < 4.0  # MIS_TAKEOFF_ALT 2.5 m at MPC_TKO_SPEED 1.5 m/s, then within 0.1 m
+    task = b.v.navigator.task
+    assert isinstance(task, HoldTask) and task.sp is not None and task.sp.pos[2] == pytest.approx(2.5)
+    b.run(3.0)
+    assert b.pos == pytest.approx((0.0, 0.0, 2.5), abs=0.05)
+    assert "Takeoff complete: AUTO.LOITER" in b.texts()
+
+
+def test_land_then_the_land_detector_disarms_after_com_disarm_land() -> None:
+    b = Bench({"COM_DISARM_LAND": 1.0})
+    b.take_off()
+    assert b.command(MAV_CMD_NAV_LAND) == MAV_RESULT_ACCEPTED and b.v.commander.mode == LAND
+    b.run(15.0, until=lambda: b.v.failsafe.landed_since is not None)
+    landed_us = b.v.failsafe.landed_since
+    assert landed_us is not None and abs(b.pos[2]) < 0.01
+    b.run(3.0, until=lambda: not b.v.commander.armed)
+    assert not b.v.commander.armed and b.v.commander.mode == LOITER
+    assert (b.t_us - STEP_US - landed_us) * 1e-6 == pytest.approx(1.0, abs=0.03)  # COM_DISARM_LAND, at 50 Hz
+    assert "Disarmed: landed" in b.texts()
+    b.step()  # the next state is answered with zero controls, disarmed
+    assert not b.v.armed and b.v.status().controls == (0.0, 0.0, 0.0, 0.0)
+
+
+def upload(b: Bench, items: list[MissionItem]) -> None:
+    def req(msg_id: int, **fields: Any) -> MissionRequest:
+        return MissionRequest(msg_id, SimpleNamespace(**{"mission_type": MAV_MISSION_TYPE_MISSION, **fields}), 255,
+                              190, ADDR)
+
+    b.send(req(MSG_ID_MISSION_COUNT, count=len(items)))
+    for it in items:
+        b.send(req(MSG_ID_MISSION_ITEM_INT, **it.wire()))
+    assert [f["type"] for f in b.messages("MISSION_ACK")] == [0]  # MAV_MISSION_ACCEPTED
+    assert len(b.v.missions.items) == len(items)
+
+
+def test_a_mission_of_three_waypoints_is_flown_through_on_state_reaching_each_item() -> None:
+    b = Bench()
+    geo = b.v.geo
+    points = [(8.0, 0.0), (8.0, 6.0), (0.0, 6.0)]  # ENU east, north (m)
+    items = [MissionItem(0, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, math.nan),
+                         0.0, 0.0, 3.0)]  # lat/lon 0: here
+    for seq, (e, n) in enumerate(points, start=1):
+        lat, lon, _ = geo.to_geodetic((e, n, 0.0))
+        items.append(MissionItem(seq, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_CMD_NAV_WAYPOINT,
+                                 (0.0, 0.5, 0.0, math.nan), lat, lon, 3.0))
+    upload(b, items)
+    assert b.set_mode(MISSION) == MAV_RESULT_ACCEPTED
+    b.arm()
+    b.run(40.0, until=lambda: len(b.messages("MISSION_ITEM_REACHED")) == 4)
+    assert [f["seq"] for f in b.messages("MISSION_ITEM_REACHED")] == [0, 1, 2, 3]
+    assert b.pos == pytest.approx((0.0, 6.0, 3.0), abs=0.5)  # within the items' acceptance radius (0.5 m)
+    assert "Mission finished" in b.texts()
+
+
+def test_rtl_climbs_returns_home_and_lands() -> None:
+    b = Bench({"RTL_RETURN_ALT": 4.0, "RTL_DESCEND_ALT": 2.0, "COM_DISARM_LAND": 0.5})
+    fly_offboard(b)  # 2.2 m from home at 3 m
+    assert b.command(MAV_CMD_NAV_RETURN_TO_LAUNCH) == MAV_RESULT_ACCEPTED and b.v.commander.mode == RTL
+    top = 0.0
+
+    def disarmed() -> bool:
+        nonlocal top
+        top = max(top, b.pos[2])
+        return not b.v.commander.armed
+
+    b.run(30.0, until=disarmed)
+    assert not b.v.commander.armed
+    assert top == pytest.approx(4.0, abs=0.2)  # climbed to RTL_RETURN_ALT first
+    assert math.hypot(b.pos[0], b.pos[1]) < 0.3 and abs(b.pos[2]) < 0.01  # landed at home
