@@ -1,23 +1,25 @@
-"""The flight-controller process (``sitl-fc``, ``python -m fc``): the cascade flown over MAVLink, PX4 conventions.
+"""The flight-controller process (``sitl-fc``, ``python -m fc``): the shell around the vehicle core.
 
-One thread, one poll loop over the plant socket, the GCS and API sockets and a signal wake-up socket. The wall
+The vehicle itself (modes, failsafes, navigator, offboard setpoints, the cascade) is ``fc.vehicle.Vehicle``: no
+sockets, no clock. This module is the process: the sockets (plant link, GCS and API links, a signal wake-up
+socket), one thread and one poll loop over them, the wall clock, the lockstep cache and argument parsing. The wall
 clock is read only for liveness and I/O pacing (plant link lost, HEARTBEAT to peers that are not talking yet,
 freshness of a GCS's setpoint stream, STATUSTEXT rate limiting, and a bounded busy-poll of at most ``SPIN_S``
-after a reply while the plant answers that fast, as simlink does); everything the vehicle does runs on the
-simulated time of the plant's states (docs/sitl.md):
+after a reply while the plant answers that fast, as simlink does) and handed to the core where its PX4-like
+double-clock loss checks need it; everything the vehicle does runs on the simulated time of the plant's states
+(docs/sitl.md):
 
-- a state with a new ``t`` runs one tick at ``t`` and is answered with HIL_ACTUATOR_CONTROLS(t), sent before the
-  tick's telemetry and logging so simlink integrates while fc finishes; a repeated ``t`` gets the cached reply
-  bytes; an older ``t`` is stale, unless far older (simlink restarted: disarm, new time base);
-- armed: the arm tick is ``t_arm``, the observers are reset at the measured state, the cascade runs on case
-  time ``t - t_arm``, ``CASE_T0`` (``t_arm`` in ms) goes to the GCS links on arming and at 1 Hz;
-  disarmed: zero controls, the cascade does not run;
-- telemetry in simulated time, per link (``fc.mavlink.telemetry``: PX4-like default rates, each changeable with
-  SET_MESSAGE_INTERVAL), only when due; HEARTBEAT at once on arm/mode changes;
-- modes, failsafes and the land detector (``fc.commander``), offboard setpoints and the AUTO modes' references
-  (``fc.setpoint``). Failsafe timeouts (``COM_OF_LOSS_T``, ``COM_DL_LOSS_T``) count in simulated time, PX4's
-  clock in lockstep, and must also have passed in wall time: a GCS that streams in real time is never declared
-  lost because the simulation runs many times faster than real time (at real time both clocks agree).
+- a state with a new ``t`` is given to the core (``Vehicle.on_state``) and answered with HIL_ACTUATOR_CONTROLS(t),
+  sent before the core's replies, the log, the periodic checks and telemetry so simlink integrates while fc
+  finishes; a repeated ``t`` gets the cached reply bytes; an older ``t`` is stale, unless far older (simlink
+  restarted: the core disarms, new time base);
+- SIM_OF_WAIT: armed in OFFBOARD, a state the script's samples do not reach yet is held until they do;
+- ``CASE_T0`` (``t_arm`` in ms) goes to the GCS links on arming and at 1 Hz; telemetry in simulated time, per
+  link (``fc.mavlink.telemetry`` schedules, ``fc.mavlink.assembly`` builds each message from the core's state),
+  only when due; HEARTBEAT at once on arm/mode changes;
+- what the GCS links decode goes to the core (``Vehicle.handle``) or to the process's own services
+  (``fc.gcs_service``: parameters, stream requests, TIMESYNC, signing); the core's replies go out through
+  ``fc.outputs``.
 """
 
 from __future__ import annotations

@@ -68,7 +68,7 @@ class MissionLink:
         if server.texts:
             texts, server.texts = server.texts, []
             for text in texts:
-                self.fc._notify(MAV_SEVERITY_WARNING, text, "mission")
+                self.fc.notify(MAV_SEVERITY_WARNING, text, "mission")
 
     def on_request(self, link: str, req: MissionRequest) -> None:
         server = self.fc.missions
@@ -97,7 +97,7 @@ class MissionLink:
             out = []
         self._send(link, out)
         if server.version != version:
-            self.fc._log_event("mission", items=len(server.items))
+            self.fc.log_event("mission", items=len(server.items))
             if self.fc.commander.mode == MISSION:
                 self._restart_mission_task()
 
@@ -118,13 +118,13 @@ class MissionLink:
                 self._broadcast(self.fc.missions.set_current_request(int(seq)))
                 self._restart_mission_task()
             else:
-                self.fc._notify(MAV_SEVERITY_WARNING, f"DO_SET_MISSION_CURRENT {seq!r}: no such item", "refused")
+                self.fc.notify(MAV_SEVERITY_WARNING, f"DO_SET_MISSION_CURRENT {seq!r}: no such item", "refused")
             return True
         if req.command == MAV_CMD_DO_REPOSITION:
             result, text = self._reposition(req)
             self.fc.replies.append(Ack(req.command, result, req.src_system, req.src_component, link))
             if text:
-                self.fc._notify(MAV_SEVERITY_WARNING if result != MAV_RESULT_ACCEPTED else MAV_SEVERITY_INFO,
+                self.fc.notify(MAV_SEVERITY_WARNING if result != MAV_RESULT_ACCEPTED else MAV_SEVERITY_INFO,
                                 text, "reposition")
             return True
         return False
@@ -164,7 +164,7 @@ class MissionLink:
             return MAV_RESULT_ACCEPTED, None
         self._goto = task
         out = cmd.set_mode(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER[0], LOITER[1], fc.readiness())
-        fc._apply(out, command=MAV_CMD_DO_SET_MODE)
+        fc.apply(out, command=MAV_CMD_DO_SET_MODE)
         self._goto = None
         if out.result != MAV_RESULT_ACCEPTED:
             return MAV_RESULT_TEMPORARILY_REJECTED, out.text
@@ -178,7 +178,7 @@ class MissionLink:
         frame = int(m.coordinate_frame)
         if frame not in (_M.MAV_FRAME_GLOBAL_INT, _M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, _M.MAV_FRAME_GLOBAL,
                          _M.MAV_FRAME_GLOBAL_RELATIVE_ALT):
-            fc._refusal(f"SET_POSITION_TARGET_GLOBAL_INT: frame {frame} not supported")
+            fc.refusal(f"SET_POSITION_TARGET_GLOBAL_INT: frame {frame} not supported")
             return
         lat, lon = int(m.lat_int) * 1e-7, int(m.lon_int) * 1e-7
         ignore_pos = int(m.type_mask) & 0b111 == 0b111
@@ -186,7 +186,7 @@ class MissionLink:
             n = e = d = 0.0
         else:
             if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or not math.isfinite(m.alt):
-                fc._refusal("SET_POSITION_TARGET_GLOBAL_INT: position out of range")
+                fc.refusal("SET_POSITION_TARGET_GLOBAL_INT: position out of range")
                 return
             e, n, _ = fc.geo.to_local(lat, lon, fc.geo.origin[2])
             if frame in (_M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, _M.MAV_FRAME_GLOBAL_RELATIVE_ALT):
@@ -267,7 +267,7 @@ class MissionLink:
             elif ev.kind == "complete":
                 server.state = MISSION_STATE_COMPLETE
                 out.append(server.mission_current())
-                self.fc._notify(MAV_SEVERITY_INFO, "Mission finished", "mission_finished")
+                self.fc.notify(MAV_SEVERITY_INFO, "Mission finished", "mission_finished")
             elif ev.kind == "landing":
-                self.fc._log_event("landing")
+                self.fc.log_event("landing")
         self._broadcast(out)

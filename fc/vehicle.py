@@ -117,7 +117,7 @@ class Vehicle:
         # Commander outcomes (outcome, command, event) of a tick, applied after the reply.
         self.pending: list[tuple[Outcome, int, str | None]] = []
         self.failsafe = FailsafeMonitor(self.commander, self.setpoints, self.battery, self.land, self.cascade,
-                                        self._p, gravity_mps2=self._g, apply=self._apply, notify=self._notify,
+                                        self._p, gravity_mps2=self._g, apply=self.apply, notify=self.notify,
                                         defer=self.pending.append)
         self._mission_io = MissionLink(self)
         self.fs_div = Divider(FAILSAFE_HZ)
@@ -157,8 +157,8 @@ class Vehicle:
             self.cascade.configure(store.to_config())
         values = [store.get(n) for n in names]
         self.read_params()  # the commander's parameters too, at once (SIM_OF_WAIT must act on this tick)
-        self._log_event("param", names=list(names), values=values)
-        self._say("fc: param " + ", ".join(f"{n}={v:g}" for n, v in zip(names, values)))
+        self.log_event("param", names=list(names), values=values)
+        self.say("fc: param " + ", ".join(f"{n}={v:g}" for n, v in zip(names, values)))
 
     # ---- plant states ----------------------------------------------------------------------------------------
     def on_state(self, t: int, st: PlantState, odo: Any = None) -> tuple[float, float, float, float]:
@@ -221,7 +221,7 @@ class Vehicle:
     def apply_pending(self) -> None:
         pending, self.pending[:] = list(self.pending), []
         for out, command, event in pending:
-            self._apply(out, command=command, event=event)
+            self.apply(out, command=command, event=event)
 
     def checks(self, t: int, *, wall_s: float) -> None:
         """The commander's periodic work (FAILSAFE_HZ, simulated time): failsafes, takeoff done, auto-disarm."""
@@ -233,7 +233,7 @@ class Vehicle:
         task = self.navigator.task
         st = self.st
         if cmd.mode == TAKEOFF and isinstance(task, TakeoffTask) and task.done and st is not None:
-            self._apply(cmd.takeoff_complete(), command=MAV_CMD_DO_SET_MODE)
+            self.apply(cmd.takeoff_complete(), command=MAV_CMD_DO_SET_MODE)
             self.navigator.hold_at(Setpoint((st.pos[0], st.pos[1], task.target_z), yaw_rad=self.sp.yaw_rad))
         self.failsafe.check_landed(t)
 
@@ -246,10 +246,10 @@ class Vehicle:
         self.fs_div.reset()
         self.failsafe.new_time_base(t)
         out = self.commander.disarm(reason="plant restarted")
-        self._notify(MAV_SEVERITY_CRITICAL, "plant restarted: new time base", "plant_restarted",
+        self.notify(MAV_SEVERITY_CRITICAL, "plant restarted: new time base", "plant_restarted",
                      t_us=t, last_t_us=last_t)
         if out.changed:
-            self._log_event("disarm", reason="plant restarted")
+            self.log_event("disarm", reason="plant restarted")
             self.replies.append(HEARTBEAT)
 
     def plant_link(self, up: bool, *, first: bool = False) -> None:
@@ -280,7 +280,7 @@ class Vehicle:
             main, sub = decode_custom_mode(req.custom_mode)
             out = self.commander.set_mode(req.base_mode, main, sub, self.readiness())
             self.replies.append(Ack(MAV_CMD_DO_SET_MODE, out.result, req.src_system, req.src_component, link))
-            self._apply(out, command=MAV_CMD_DO_SET_MODE)
+            self.apply(out, command=MAV_CMD_DO_SET_MODE)
         elif isinstance(req, AttitudeTargetRequest):
             self._on_attitude_target(req)
         elif isinstance(req, MissionRequest):
@@ -317,7 +317,7 @@ class Vehicle:
             return
         out = self.commander.command(req.command, req.params, self.readiness())
         self.replies.append(Ack(req.command, out.result, req.src_system, req.src_component, link))
-        self._apply(out, command=req.command)
+        self.apply(out, command=req.command)
 
     def submit_setpoint(self, fields: dict[str, Any]) -> None:
         """One SET_POSITION_TARGET_LOCAL_NED (by field name): into the store, or refused."""
@@ -325,7 +325,7 @@ class Vehicle:
         reason = self.setpoints.submit(self.t_now, self.wall_s, att_enu=st.att if st is not None else _ZERO3,
                                        fence=self.fence(), **fields)
         if reason is not None:
-            self._refusal(reason)
+            self.refusal(reason)
 
     def _on_attitude_target(self, req: AttitudeTargetRequest) -> None:
         lim = self.cascade.config.limits
@@ -335,7 +335,7 @@ class Vehicle:
                                           now_us=self.t_now, now_wall_s=self.wall_s)
         except SetpointError as exc:
             self.setpoint_attitude_refused += 1
-            self._refusal(str(exc))
+            self.refusal(str(exc))
             return
         self.setpoints.submit_attitude(target)
 
@@ -349,16 +349,16 @@ class Vehicle:
             has_mission=bool(self.missions.items),
         )
 
-    def _apply(self, out: Outcome, *, command: int, event: str | None = None) -> None:
+    def apply(self, out: Outcome, *, command: int, event: str | None = None) -> None:
         """Act on the commander's answer: refusal text, or a change (heartbeat now, event, the new mode's task).
         An accepted answer that changes nothing but has a text (a failsafe notice) is announced."""
         if out.result != MAV_RESULT_ACCEPTED:
             if out.text:  # one STATUSTEXT per refused command (commands are few; setpoint streams are not)
-                self._notify(MAV_SEVERITY_WARNING, out.text, "refused", command=command, result=out.result)
+                self.notify(MAV_SEVERITY_WARNING, out.text, "refused", command=command, result=out.result)
             return
         if not out.changed:
             if out.text and event is not None:
-                self._notify(out.severity, out.text, event)
+                self.notify(out.severity, out.text, event)
             return
         cmd = self.commander
         # Arming: t_arm is the next tick. A mode change: the new mode's task, entered at the next state.
@@ -369,11 +369,11 @@ class Vehicle:
             self.t_arm = None
         if event is None:
             event = "mode" if command != MAV_CMD_COMPONENT_ARM_DISARM else ("arm" if cmd.armed else "disarm")
-        self._log_event(event, mode=cmd.mode_name, armed=cmd.armed, text=out.text or "")
+        self.log_event(event, mode=cmd.mode_name, armed=cmd.armed, text=out.text or "")
         self.replies.append(HEARTBEAT)
         if out.text:
             self.replies.append(Text(out.severity, out.text))
-        self._say(f"fc: {out.text}")
+        self.say(f"fc: {out.text}")
 
     # ---- what the navigator and the outputs read --------------------------------------------------------------
     def takeoff_target(self, z_now: float) -> float:
@@ -414,20 +414,20 @@ class Vehicle:
 
     # ---- output helpers -----------------------------------------------------------------------------------
     def _on_arm_tick(self, t: int) -> None:
-        self._log_event("arm_tick", t_arm_us=t, mode=self.commander.mode_name)
-        self._say(f"fc: armed, t_arm = {t} us ({self.commander.mode_name})")
+        self.log_event("arm_tick", t_arm_us=t, mode=self.commander.mode_name)
+        self.say(f"fc: armed, t_arm = {t} us ({self.commander.mode_name})")
 
-    def _notify(self, severity: int, text: str, event: str, **detail: Any) -> None:
+    def notify(self, severity: int, text: str, event: str, **detail: Any) -> None:
         replies = self.replies
         replies.append(Text(severity, text))
         replies.append(LogEvent(self.t_now, event, {"text": text, **detail}))
         replies.append(Say(f"fc: {text}"))
 
-    def _refusal(self, text: str, **detail: Any) -> None:
+    def refusal(self, text: str, **detail: Any) -> None:
         self.replies.append(Refusal(text, detail))
 
-    def _log_event(self, event: str, **detail: Any) -> None:
+    def log_event(self, event: str, **detail: Any) -> None:
         self.replies.append(LogEvent(self.t_now, event, detail))
 
-    def _say(self, line: str) -> None:
+    def say(self, line: str) -> None:
         self.replies.append(Say(line))
