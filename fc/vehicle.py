@@ -191,7 +191,8 @@ class Vehicle:
             nav.enter_state(t, meas.pos, meas.att[2])
         case_t = t - t_arm
         if case_t >= cascade.next_tick_us():
-            sp = nav.reference(t, t_arm, meas, horizon_us=self.offboard_horizon_us, fence=self.fence())
+            sp = nav.reference(t, t_arm, meas, offboard=self.commander.offboard, horizon_us=self.offboard_horizon_us,
+                               fence=self.fence())
             cascade.attitude_override = nav.attitude_override
             task = nav.task
             if task.events:

@@ -137,14 +137,20 @@ class Navigator:
         if getattr(task, "enters_on_state", False):
             task.enter(t_us, pos, yaw)  # type: ignore[attr-defined]
 
-    def reference(self, t_us: int, t_arm_us: int, meas: Measurement, *, horizon_us: int,
+    def reference(self, t_us: int, t_arm_us: int, meas: Measurement, *, offboard: bool, horizon_us: int,
                   fence: Fence | None) -> Setpoint:
-        """The setpoint at this cascade tick; ``attitude_override`` is the offboard attitude target, or None."""
+        """The setpoint at this cascade tick; ``attitude_override`` is the offboard attitude target, or None.
+
+        ``offboard``: the commander is in OFFBOARD. It left it without the task having changed yet only for a
+        failsafe decided before the tick and applied after its reply (plant link back): hold then."""
         task = self.task
         if type(task) is OffboardTask:
-            sp = task.reference_at(t_us, t_arm_us, meas, horizon_us=horizon_us, fence=fence)
-            self.attitude_override = task.attitude_override
-            return sp
+            if offboard:
+                sp = task.reference_at(t_us, t_arm_us, meas, horizon_us=horizon_us, fence=fence)
+                self.attitude_override = task.attitude_override
+                return sp
+            self.attitude_override = None
+            return task.reference(t_us, meas.pos, meas.att[2])
         self.attitude_override = None
         return task.reference(t_us, meas.pos, meas.att[2])  # type: ignore[attr-defined]
 
