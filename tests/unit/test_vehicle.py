@@ -279,3 +279,17 @@ def test_rtl_climbs_returns_home_and_lands() -> None:
     assert not b.v.commander.armed
     assert top == pytest.approx(4.0, abs=0.2)  # climbed to RTL_RETURN_ALT first
     assert math.hypot(b.pos[0], b.pos[1]) < 0.3 and abs(b.pos[2]) < 0.01  # landed at home
+
+
+def test_plant_link_lost_while_armed_then_back_lands_the_vehicle() -> None:
+    b = Bench()
+    b.take_off()
+    b.v.plant_link(False)  # the shell saw no state for LINK_TIMEOUT_S (wall)
+    assert "plant link lost: armed, nothing to fly" in [r.text for r in b.v.take_replies() if isinstance(r, Text)]
+    b.v.plant_link(True)  # states again: the failsafe is decided now, applied after the next state's reply
+    assert b.v.commander.failsafe == "plant link was lost" and b.v.pending
+    b.step()
+    assert not b.v.pending and isinstance(b.v.navigator.task, HoldTask)
+    b.run(8.0, until=lambda: b.v.commander.mode == LAND)
+    assert b.v.commander.mode == LAND  # after COM_FAIL_ACT_T of hold
+    assert b.pos == pytest.approx((0.0, 0.0, 2.5), abs=0.1)  # it held where it was
