@@ -136,7 +136,7 @@ class FlightController:
             self.api = GcsLink("api", opts.api_bind, opts.api_remote, sysid, sign.link(1) if sign else None)
             opened.append(self.api)
             log_cpus = None if opts.cpu is None else cpus.others(opts.cpu)
-            self.log = (FcLog(opts.log_path, cpus=log_cpus, arm_length_m=config.model.arm_length_m)
+            self.log = (FcLog(opts.log_path, cpus=log_cpus, arm_length_m=config.model.arm_length_m, home=opts.home)
                         if opts.log_path is not None else None)
         except OSError:
             for item in opened:
@@ -279,6 +279,8 @@ class FlightController:
         for frame in plant.parser.feed(data):
             if frame.msg_id == plantlink.ID_STATE:
                 self._on_state(frame)
+            elif frame.msg_id == plantlink.ID_GPS:  # the world's GPS receiver (a few Hz): GPS_RAW_INT reports it
+                self.vehicle.gps = plantlink.decode_gps(frame)
 
     def _on_state(self, frame: Any) -> None:
         plant = self.plant

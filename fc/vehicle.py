@@ -61,6 +61,7 @@ from fc.params import FAILSAFE_PARAMS, ParamStore
 from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 from fc.scheduler import Divider
 from fc.setpoint import Fence, SetpointError, SetpointStore, attitude_from_target
+from sitl_common import plantlink
 from sitl_common.plantlink import PlantState
 
 #: Failsafe checks and the AUTO modes' progress run at this rate (simulated time).
@@ -131,6 +132,7 @@ class Vehicle:
         self.st: PlantState | None = None
         self.odo: Any = None  # the state's raw fields (the plant link's odometry: quaternion, body rates)
         self.home: tuple[float, float, float] | None = None
+        self.gps: plantlink.GpsReport | None = None  # the last HIL_GPS from simlink (None: it sends none)
         self.plant_up = False  # set by the shell (wall-clock liveness of the plant link)
         self.wall_s = 0.0  # the wall time of the call being handled
         self.setpoint_attitude_refused = 0
@@ -244,6 +246,7 @@ class Vehicle:
         self.t_arm = None
         self.navigator.reset()
         self.setpoints.clear()
+        self.gps = None  # the new simlink may have no receiver
         self.fs_div.reset()
         self.failsafe.new_time_base(t)
         out = self.commander.disarm(reason="plant restarted")

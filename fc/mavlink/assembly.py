@@ -69,6 +69,8 @@ def stream_frame(v: Vehicle, link: GcsLink, msg_id: int, t: int, st: PlantState,
         return ob.global_position_int(ms, v.geo.to_geodetic(st.pos), st.pos[2] - home_z,
                                       (odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]))
     if msg_id == tm.GPS_RAW_INT:
+        if v.gps is not None:  # simlink's receiver (HIL_GPS); without one, a fix made of the state
+            return ob.gps_raw_int_report(t, v.gps)
         return ob.gps_raw_int(t, v.geo.to_geodetic(st.pos), (odo.vx, odo.vy, odo.vz))
     if msg_id == tm.GPS_GLOBAL_ORIGIN:
         return ob.gps_global_origin(t, v.geo.origin)
