@@ -29,6 +29,8 @@ import math
 from enum import IntEnum
 from typing import NamedTuple
 
+from fc.mission import TARGET_ALT_LIMIT_M
+
 # MAV_RESULT
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_TEMPORARILY_REJECTED = 1
@@ -359,7 +361,11 @@ class Commander:
         if command == MAV_CMD_NAV_TAKEOFF:
             if not ready.plant_ok:
                 return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: no plant state")
-            return self.takeoff(p[6] if len(p) > 6 and isinstance(p[6], float) else None)
+            alt = p[6] if len(p) > 6 and isinstance(p[6], float) else None
+            if alt is not None and math.isfinite(alt) and abs(alt) > TARGET_ALT_LIMIT_M:
+                return Outcome(MAV_RESULT_DENIED, f"Takeoff denied: altitude {alt!r} m beyond "
+                                                  f"+-{TARGET_ALT_LIMIT_M:.0f}")
+            return self.takeoff(alt)
         if command == MAV_CMD_NAV_LAND:
             if not self.armed:
                 return Outcome(MAV_RESULT_DENIED, "Land denied: not armed")

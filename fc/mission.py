@@ -17,6 +17,10 @@ Download: MISSION_REQUEST_LIST -> MISSION_COUNT; MISSION_REQUEST_INT / MISSION_R
 the client's MISSION_ACK ends it. MISSION_CLEAR_ALL clears (MISSION_ACK ACCEPTED). MISSION_SET_CURRENT -> the
 navigator's new current item and MISSION_CURRENT (an out-of-range seq: STATUSTEXT, nothing changes).
 
+Targets: an altitude (AMSL or above home) beyond :data:`TARGET_ALT_LIMIT_M` and a DO_CHANGE_SPEED below
+:data:`MIN_TARGET_SPEED_MPS` are refused (MAV_MISSION_INVALID_PARAM7 / PARAM2; DO_REPOSITION and NAV_TAKEOFF refuse
+them too): no trajectory exists for such a leg (``fc.navigator.trajectory``).
+
 Mission types: only ``MAV_MISSION_TYPE_MISSION``. Uploading a geofence or rally points is refused with
 MISSION_ACK ``MAV_MISSION_UNSUPPORTED``; downloading them answers MISSION_COUNT 0 (there are none); clearing
 them is accepted (nothing to clear).
@@ -27,6 +31,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
+
+#: The largest altitude magnitude (m, AMSL or above home) a target may give: a mission item, DO_REPOSITION,
+#: NAV_TAKEOFF. Beyond it the target is refused (100 km; Ruckig finds no trajectory for a leg above ~1e14 m).
+TARGET_ALT_LIMIT_M = 100_000.0
+#: The slowest horizontal speed (m/s) a DO_CHANGE_SPEED item or DO_REPOSITION may ask: MPC_XY_CRUISE's minimum
+#: (fc.params); a slower one is refused (a leg at 1e-6 m/s would take years, and Ruckig gives up).
+MIN_TARGET_SPEED_MPS = 0.5
 
 # MAV_MISSION_RESULT
 MAV_MISSION_ACCEPTED = 0
@@ -152,6 +163,9 @@ def check_item(item: MissionItem, count: int) -> tuple[int, str] | None:
             return MAV_MISSION_INVALID_PARAM6_Y, f"item {item.seq}: longitude {item.lon_deg!r} out of range"
         if not math.isfinite(item.alt_m) and cmd != MAV_CMD_NAV_LAND:
             return MAV_MISSION_INVALID_PARAM7, f"item {item.seq}: altitude {item.alt_m!r} not a number"
+        if abs(item.alt_m) > TARGET_ALT_LIMIT_M:
+            return MAV_MISSION_INVALID_PARAM7, (f"item {item.seq}: altitude {item.alt_m!r} m beyond "
+                                                f"+-{TARGET_ALT_LIMIT_M:.0f}")
         if cmd in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME) and p[0] < 0.0:
             return MAV_MISSION_INVALID_PARAM1, f"item {item.seq}: hold time {p[0]!r} is negative"
         if cmd == MAV_CMD_NAV_WAYPOINT and p[1] < 0.0:
@@ -164,6 +178,8 @@ def check_item(item: MissionItem, count: int) -> tuple[int, str] | None:
             return MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: DO_JUMP repeat {p[1]!r} invalid"
     elif cmd == MAV_CMD_DO_CHANGE_SPEED and math.isfinite(p[1]) and p[1] > 20.0:
         return MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: speed {p[1]!r} m/s above 20"
+    elif cmd == MAV_CMD_DO_CHANGE_SPEED and 0.0 < p[1] < MIN_TARGET_SPEED_MPS:
+        return MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: speed {p[1]!r} m/s below {MIN_TARGET_SPEED_MPS}"
     return None
 
 

@@ -26,10 +26,12 @@ from fc.commander import (
 )
 from fc.mission import (
     GLOBAL_FRAMES,
+    MIN_TARGET_SPEED_MPS,
     MISSION_STATE_ACTIVE,
     MISSION_STATE_COMPLETE,
     MISSION_STATE_NOT_STARTED,
     RELATIVE_FRAMES,
+    TARGET_ALT_LIMIT_M,
     MissionItem,
     Msg,
     item_from_wire,
@@ -139,6 +141,10 @@ class MissionLink:
             return MAV_RESULT_DENIED, "Reposition denied: not armed"
         p = req.params
         lat, lon, alt = p[4], p[5], p[6]
+        if math.isfinite(alt) and abs(alt) > TARGET_ALT_LIMIT_M:
+            return MAV_RESULT_DENIED, f"Reposition denied: altitude {alt!r} m beyond +-{TARGET_ALT_LIMIT_M:.0f}"
+        if 0.0 < p[0] < MIN_TARGET_SPEED_MPS:
+            return MAV_RESULT_DENIED, f"Reposition denied: speed {p[0]!r} m/s below {MIN_TARGET_SPEED_MPS}"
         if req.frame >= 0 and req.frame in GLOBAL_FRAMES:
             lat, lon = lat * 1e-7, lon * 1e-7
         elif req.frame >= 0:

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from ruckig import InputParameter, Result, Ruckig, Trajectory
+from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
 
 Vec3 = tuple[float, float, float]
 
@@ -61,7 +61,10 @@ class Leg:
             inp.max_velocity, inp.max_acceleration, inp.max_jerk = [v_max], [a_max], [j_max]
             inp.min_acceleration = [-d_max]
             traj = Trajectory(1)
-            result = Ruckig(1).calculate(inp, traj)
+            try:
+                result = Ruckig(1).calculate(inp, traj)
+            except RuckigError as exc:  # e.g. a leg of 1e15 m: the documented error, not Ruckig's own
+                raise ValueError(f"no trajectory for a {length:.3g} m leg under {self.limits}: {exc}") from exc
             if result not in (Result.Working, Result.Finished):
                 raise ValueError(f"no trajectory for a {length:.3f} m leg under {self.limits}: {result}")
             self._traj = traj

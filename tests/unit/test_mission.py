@@ -9,6 +9,7 @@ import math
 import pytest
 
 from fc.mission import (
+    MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_DO_JUMP,
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
@@ -16,6 +17,7 @@ from fc.mission import (
     MAV_FRAME_MISSION,
     MAV_MISSION_ACCEPTED,
     MAV_MISSION_INVALID_PARAM1,
+    MAV_MISSION_INVALID_PARAM2,
     MAV_MISSION_INVALID_PARAM5_X,
     MAV_MISSION_INVALID_PARAM6_Y,
     MAV_MISSION_INVALID_PARAM7,
@@ -112,6 +114,9 @@ def test_an_item_out_of_sequence_ends_the_upload_and_keeps_the_old_mission() -> 
     (wp(1, alt=math.nan), MAV_MISSION_INVALID_PARAM7),
     (wp(1, params=(-1.0, 0, 0, 0)), MAV_MISSION_INVALID_PARAM1),  # negative hold time
     (wp(1, command=MAV_CMD_DO_JUMP, frame=MAV_FRAME_MISSION, params=(5.0, 1.0, 0, 0)), MAV_MISSION_INVALID_PARAM1),
+    (wp(1, alt=1e15), MAV_MISSION_INVALID_PARAM7),  # beyond TARGET_ALT_LIMIT_M: no trajectory reaches it
+    (wp(1, command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, params=(1.0, 1e-6, -1.0, 0)),
+     MAV_MISSION_INVALID_PARAM2),  # below MIN_TARGET_SPEED_MPS
 ])
 def test_a_bad_item_is_refused_with_its_specific_result(item: MissionItem, result: int) -> None:
     s = MissionServer()

@@ -102,6 +102,8 @@ def test_a_long_leg_takes_its_cruise_time_plus_the_jerk_limited_ramps() -> None:
     for bad in (dict(v_max=0.0), dict(a_max=-1.0), dict(j_max=math.inf), dict(d_max=0.0)):
         with pytest.raises(ValueError, match="positive"):
             Leg((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), **dict(dict(v_max=v, a_max=a, j_max=j), **bad))
+    with pytest.raises(ValueError, match="no trajectory"):  # Ruckig's own error, as the documented one
+        Leg((0.0, 0.0, 0.0), (0.0, 0.0, 1e15), v_max=v, a_max=a, j_max=j)
     zero = Leg((1.0, 2.0, 3.0), (1.0, 2.0, 3.0), v_max=v, a_max=a, j_max=j)
     assert zero.duration_s == 0.0 and zero.sample(0.5) == ((1.0, 2.0, 3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 

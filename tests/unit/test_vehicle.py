@@ -218,6 +218,23 @@ def test_takeoff_completes_to_a_hold_at_mis_takeoff_alt() -> None:
     assert "Takeoff complete: AUTO.LOITER" in b.texts()
 
 
+def test_targets_no_trajectory_reaches_are_refused_and_the_hold_flies_on() -> None:
+    """A DO_REPOSITION or NAV_TAKEOFF 1e15 m up, or at 1e-9 m/s, has no jerk-limited leg (Ruckig fails): each is
+    denied with its reason, and the vehicle keeps holding where it was (the cascade ticks on)."""
+    b = Bench()
+    b.take_off()
+    lat, lon = b.v.geo.origin[0], b.v.geo.origin[1]
+    MAV_CMD_DO_REPOSITION, MAV_RESULT_DENIED = 192, 2
+    assert b.command(MAV_CMD_DO_REPOSITION, -1.0, 0.0, 0.0, math.nan, lat, lon, 1e15) == MAV_RESULT_DENIED
+    assert b.command(MAV_CMD_DO_REPOSITION, 1e-9, 0.0, 0.0, math.nan, lat + 0.01, lon, 500.0) == MAV_RESULT_DENIED
+    assert b.command(MAV_CMD_NAV_TAKEOFF, *(math.nan,) * 6, 1e15) == MAV_RESULT_DENIED
+    assert b.texts()[-3:] == ["Reposition denied: altitude 1000000000000000.0 m beyond +-100000",
+                              "Reposition denied: speed 1e-09 m/s below 0.5",
+                              "Takeoff denied: altitude 1000000000000000.0 m beyond +-100000"]
+    b.run(2.0)
+    assert b.v.commander.mode == LOITER and b.pos == pytest.approx((0.0, 0.0, 2.5), abs=0.1)
+
+
 def test_land_then_the_land_detector_disarms_after_com_disarm_land() -> None:
     b = Bench({"COM_DISARM_LAND": 1.0})
     b.take_off()
