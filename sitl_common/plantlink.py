@@ -180,6 +180,10 @@ def _i16(x: float) -> int:
     return max(-32767, min(32767, round(x)))
 
 
+def _i32(x: float) -> int:
+    return max(-2147483647, min(2147483647, round(x)))
+
+
 def encode_gps(enc: Encoder, *, time_usec: int, fix_type: int, lat_deg: float, lon_deg: float, alt_m: float,
                vel_ned_mps: Vec3, eph_cm: int, epv_cm: int, cog_cdeg: int, satellites: int) -> bytes:
     """One HIL_GPS frame (appended by simlink to the exchange's datagram when a fix is due)."""
@@ -187,7 +191,7 @@ def encode_gps(enc: Encoder, *, time_usec: int, fix_type: int, lat_deg: float, l
     vel = min(0xFFFE, round(math.hypot(vn, ve)))
     return enc.encode_payload(ID_GPS, _HIL_GPS.pack_fields(
         time_usec=time_usec, fix_type=fix_type, lat=round(lat_deg * 1e7), lon=round(lon_deg * 1e7),
-        alt=round(alt_m * 1000.0), eph=eph_cm, epv=epv_cm, vel=vel, vn=_i16(vn), ve=_i16(ve), vd=_i16(vd),
+        alt=_i32(alt_m * 1000.0), eph=eph_cm, epv=epv_cm, vel=vel, vn=_i16(vn), ve=_i16(ve), vd=_i16(vd),
         cog=cog_cdeg, satellites_visible=satellites, id=0, yaw=0))
 
 

@@ -11,8 +11,9 @@ Every ``1 / rate_hz`` s of simulated time (10 Hz by default, as Gazebo's plugin)
   convention of PX4's SITL (its Gazebo bridge sends the plugin's standard deviations times 100 as HIL_GPS
   eph/epv). MAVLink names the fields HDOP/VDOP x 100: the relation is HDOP = sigma_h / UERE for a user
   equivalent range error of 1 m.
-- ``satellites`` in view and ``fix_type`` (3 = 3D) while there is a fix; in an outage window (case time) fix type
-  1 (NO_FIX), no satellites, eph/epv unknown (UINT16_MAX), the last fix's position and zero velocity.
+- ``satellites`` in view and ``fix_type`` (3 = 3D) while there is a fix; in an outage window (case time), or
+  of a non-finite (diverged) truth, fix type 1 (NO_FIX), no satellites, eph/epv unknown (UINT16_MAX), the last
+  fix's position and zero velocity.
 
 The noise comes from its own generator, the world seed's third child (``SeedSequence(seed).spawn(3)[2]``; the wind
 and the sensors keep the first two), six draws per fix whether or not there is one: the fixes depend only on the
@@ -97,6 +98,7 @@ class GpsModel:
         self.last: GpsFix | None = None
 
     def in_outage(self, case_t_s: float) -> bool:
+        """``case_t_s`` (s) lies in a configured outage window."""
         return any(a <= case_t_s < b for a, b in self._outages)
 
     def sample(self, case_t_s: float, pos_enu: Vec3, vel_enu: Vec3) -> GpsFix:
@@ -105,7 +107,8 @@ class GpsModel:
         self.next_us += self.period_us
         self.fixes += 1
         z = self._rng.standard_normal(6)
-        if self.in_outage(case_t_s):
+        if self.in_outage(case_t_s) or not all(math.isfinite(x) for x in (*pos_enu, *vel_enu)):
+            # an outage, or a diverged plant's non-finite truth (no receiver measures that): no fix
             last = self.last
             if last is None:
                 lat, lon, alt = self.home

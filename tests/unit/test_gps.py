@@ -137,3 +137,14 @@ def _gps_scenario(tmp_path: Path, **gps: object) -> Path:
     path = tmp_path / "scenario.yaml"
     path.write_text(yaml.safe_dump({"world": {"gps": {"enabled": True, **gps}}}), encoding="utf-8")
     return path
+
+
+def test_a_diverged_plant_gets_no_fix_and_a_far_altitude_saturates_instead_of_crashing_the_encoder() -> None:
+    m = _model({"enabled": True})
+    good = m.sample(0.0, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0))
+    bad = m.sample(0.1, (math.nan, 0.0, math.inf), (0.0, 0.0, 0.0))
+    assert bad.fix_type == GPS_FIX_TYPE_NO_FIX and bad.satellites == 0 and bad.lat_deg == good.lat_deg
+    data = plantlink.encode_gps(Encoder(1, 200), time_usec=1, fix_type=3, lat_deg=0.0, lon_deg=0.0, alt_m=1e9,
+                                vel_ned_mps=(0.0, 0.0, 0.0), eph_cm=1, epv_cm=1, cog_cdeg=0, satellites=10)
+    (frame,) = Parser(hot_ids=(plantlink.ID_STATE,)).feed(data)
+    assert plantlink.decode_gps(frame).alt == 2**31 - 1  # int32 mm: saturated at 2147 km
