@@ -310,3 +310,5 @@ def test_plant_link_lost_while_armed_then_back_lands_the_vehicle() -> None:
     b.run(8.0, until=lambda: b.v.commander.mode == LAND)
     assert b.v.commander.mode == LAND  # after COM_FAIL_ACT_T of hold
     assert b.pos == pytest.approx((0.0, 0.0, 2.5), abs=0.1)  # it held where it was
+    b.run(15.0, until=lambda: not b.v.commander.armed)  # then it lands there and the land detector disarms it
+    assert not b.v.commander.armed and abs(b.pos[2]) < 0.01 and math.hypot(b.pos[0], b.pos[1]) < 0.1
