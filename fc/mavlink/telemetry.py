@@ -14,9 +14,12 @@ MAV_CMD_SET_MESSAGE_INTERVAL.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING
 
 from mavlean import Encoder, get_layout
+
+if TYPE_CHECKING:
+    from sitl_common.plantlink import GpsReport
 
 MAV_TYPE_QUADROTOR = 2
 MAV_AUTOPILOT_PX4 = 12
@@ -302,7 +305,7 @@ class Outbox:
             GPS_V_ACC_MM, 100, 0, 0)
         return self._frame(_GPS_RAW_INT.msg_id, payload)
 
-    def gps_raw_int_report(self, t_us: int, g: Any) -> bytes:
+    def gps_raw_int_report(self, t_us: int, g: GpsReport) -> bytes:
         """GPS_RAW_INT of the plant's receiver (a ``plantlink.GpsReport`` of HIL_GPS): its fix type, satellites,
         position, eph/epv (cm; h_acc/v_acc the same in mm, unknown stays unknown), speed and course."""
         h_acc = 0 if g.eph == 0xFFFF else g.eph * 10
