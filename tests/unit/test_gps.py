@@ -148,3 +148,39 @@ def test_a_diverged_plant_gets_no_fix_and_a_far_altitude_saturates_instead_of_cr
                                 vel_ned_mps=(0.0, 0.0, 0.0), eph_cm=1, epv_cm=1, cog_cdeg=0, satellites=10)
     (frame,) = Parser(hot_ids=(plantlink.ID_STATE,)).feed(data)
     assert plantlink.decode_gps(frame).alt == 2**31 - 1  # int32 mm: saturated at 2147 km
+
+
+@pytest.mark.parametrize(("rate_hz", "fix_type"), [(1, 3), (10, 4), (25, 5), (50, 6)])
+def test_the_plant_process_sends_one_hil_gps_per_period_with_the_configured_fix_type(rate_hz: int,
+                                                                                     fix_type: int) -> None:
+    """simlink's exchange path (``LinkServer._exchange``, no peer): over 2 s of simulated time at the 500 Hz
+    exchange rate, HIL_GPS rides in every ``500 / rate_hz``-th state datagram, stamped with that datagram's time,
+    with the world's ``fix_type`` (the documented rates' ends 1 and 50 and two between; every type 3..6)."""
+    import socket
+
+    from simlink.app import LinkServer
+    from simlink.config import load_config
+
+    config = load_config()
+    scenario = load_scenario(overrides={"world": {"gps": {"enabled": True, "rate_hz": rate_hz, "fix_type": fix_type}},
+                                        "initial_position_m": [0.0, 0.0, 2.0]})
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    try:
+        server = LinkServer(config=config, scenario=scenario, sock=sock, quiet=True)
+        parser = Parser(hot_ids=(plantlink.ID_STATE,))
+        hover = config.vehicle.gravity_mps2 / config.vehicle.input_bounds[0]
+        period = server.period_us
+        stamps = []
+        for k in range(1000):
+            server._exchange(k * period, (hover, 0.0, 0.0, 0.0), True)
+            stamps += [(f, (k + 1) * period) for f in parser.feed(server._state_bytes) if f.msg_id == plantlink.ID_GPS]
+    finally:
+        sock.close()
+    reports = [(plantlink.decode_gps(f), t) for f, t in stamps]
+    step_us = 1_000_000 // rate_hz
+    assert [g.time_usec for g, _ in reports] == [t for _, t in reports]  # stamped with the datagram's time
+    # The first fix (due at t = 0) rides in the first exchange's datagram (t = 2 ms: the one of t = 0 is encoded
+    # before the receiver exists), then one per period on its grid: 2 s x rate in all.
+    assert [t for _, t in reports] == [period, *range(step_us, 2_000_001, step_us)]
+    assert {g.fix_type for g, _ in reports} == {fix_type}
