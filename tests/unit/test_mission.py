@@ -117,6 +117,8 @@ def test_an_item_out_of_sequence_ends_the_upload_and_keeps_the_old_mission() -> 
     (wp(1, alt=1e15), MAV_MISSION_INVALID_PARAM7),  # beyond TARGET_ALT_LIMIT_M: no trajectory reaches it
     (wp(1, command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, params=(1.0, 1e-6, -1.0, 0)),
      MAV_MISSION_INVALID_PARAM2),  # below MIN_TARGET_SPEED_MPS
+    (wp(1, command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, params=(1.0, 25.0, -1.0, 0)),
+     MAV_MISSION_INVALID_PARAM2),  # above MPC_XY_CRUISE's 20 m/s
 ])
 def test_a_bad_item_is_refused_with_its_specific_result(item: MissionItem, result: int) -> None:
     s = MissionServer()
