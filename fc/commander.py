@@ -363,8 +363,8 @@ class Commander:
                 return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: no plant state")
             alt = p[6] if len(p) > 6 and isinstance(p[6], float) else None
             if alt is not None and math.isfinite(alt) and abs(alt) > TARGET_ALT_LIMIT_M:
-                return Outcome(MAV_RESULT_DENIED, f"Takeoff denied: altitude {alt!r} m beyond "
-                                                  f"+-{TARGET_ALT_LIMIT_M:.0f}")
+                return Outcome(MAV_RESULT_DENIED, f"Takeoff denied: altitude beyond "
+                                                  f"+-{TARGET_ALT_LIMIT_M / 1e3:.0f} km")
             return self.takeoff(alt)
         if command == MAV_CMD_NAV_LAND:
             if not self.armed:

@@ -164,8 +164,8 @@ def check_item(item: MissionItem, count: int) -> tuple[int, str] | None:
         if not math.isfinite(item.alt_m) and cmd != MAV_CMD_NAV_LAND:
             return MAV_MISSION_INVALID_PARAM7, f"item {item.seq}: altitude {item.alt_m!r} not a number"
         if abs(item.alt_m) > TARGET_ALT_LIMIT_M:
-            return MAV_MISSION_INVALID_PARAM7, (f"item {item.seq}: altitude {item.alt_m!r} m beyond "
-                                                f"+-{TARGET_ALT_LIMIT_M:.0f}")
+            return MAV_MISSION_INVALID_PARAM7, (f"item {item.seq}: altitude {item.alt_m:.3g} m beyond "
+                                                f"+-{TARGET_ALT_LIMIT_M / 1e3:.0f} km")
         if cmd in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME) and p[0] < 0.0:
             return MAV_MISSION_INVALID_PARAM1, f"item {item.seq}: hold time {p[0]!r} is negative"
         if cmd == MAV_CMD_NAV_WAYPOINT and p[1] < 0.0:
@@ -179,7 +179,7 @@ def check_item(item: MissionItem, count: int) -> tuple[int, str] | None:
     elif cmd == MAV_CMD_DO_CHANGE_SPEED and math.isfinite(p[1]) and p[1] > 20.0:
         return MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: speed {p[1]!r} m/s above 20"
     elif cmd == MAV_CMD_DO_CHANGE_SPEED and 0.0 < p[1] < MIN_TARGET_SPEED_MPS:
-        return MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: speed {p[1]!r} m/s below {MIN_TARGET_SPEED_MPS}"
+        return MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: speed {p[1]:.3g} m/s below {MIN_TARGET_SPEED_MPS}"
     return None
 
 

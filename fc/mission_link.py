@@ -142,9 +142,9 @@ class MissionLink:
         p = req.params
         lat, lon, alt = p[4], p[5], p[6]
         if math.isfinite(alt) and abs(alt) > TARGET_ALT_LIMIT_M:
-            return MAV_RESULT_DENIED, f"Reposition denied: altitude {alt!r} m beyond +-{TARGET_ALT_LIMIT_M:.0f}"
+            return MAV_RESULT_DENIED, f"Reposition denied: altitude beyond +-{TARGET_ALT_LIMIT_M / 1e3:.0f} km"
         if 0.0 < p[0] < MIN_TARGET_SPEED_MPS:
-            return MAV_RESULT_DENIED, f"Reposition denied: speed {p[0]!r} m/s below {MIN_TARGET_SPEED_MPS}"
+            return MAV_RESULT_DENIED, f"Reposition denied: speed below {MIN_TARGET_SPEED_MPS} m/s"
         if req.frame >= 0 and req.frame in GLOBAL_FRAMES:
             lat, lon = lat * 1e-7, lon * 1e-7
         elif req.frame >= 0:

@@ -228,9 +228,9 @@ def test_targets_no_trajectory_reaches_are_refused_and_the_hold_flies_on() -> No
     assert b.command(MAV_CMD_DO_REPOSITION, -1.0, 0.0, 0.0, math.nan, lat, lon, 1e15) == MAV_RESULT_DENIED
     assert b.command(MAV_CMD_DO_REPOSITION, 1e-9, 0.0, 0.0, math.nan, lat + 0.01, lon, 500.0) == MAV_RESULT_DENIED
     assert b.command(MAV_CMD_NAV_TAKEOFF, *(math.nan,) * 6, 1e15) == MAV_RESULT_DENIED
-    assert b.texts()[-3:] == ["Reposition denied: altitude 1000000000000000.0 m beyond +-100000",
-                              "Reposition denied: speed 1e-09 m/s below 0.5",
-                              "Takeoff denied: altitude 1000000000000000.0 m beyond +-100000"]
+    # (STATUSTEXT carries 50 characters: each reason fits)
+    assert b.texts()[-3:] == ["Reposition denied: altitude beyond +-100 km", "Reposition denied: speed below 0.5 m/s",
+                              "Takeoff denied: altitude beyond +-100 km"]
     b.run(2.0)
     assert b.v.commander.mode == LOITER and b.pos == pytest.approx((0.0, 0.0, 2.5), abs=0.1)
 
