@@ -156,14 +156,43 @@ def test_the_plant_process_sends_one_hil_gps_per_period_with_the_configured_fix_
     """simlink's exchange path (``LinkServer._exchange``, no peer): over 2 s of simulated time at the 500 Hz
     exchange rate, HIL_GPS rides in every ``500 / rate_hz``-th state datagram, stamped with that datagram's time,
     with the world's ``fix_type`` (the documented rates' ends 1 and 50 and two between; every type 3..6)."""
+    datagrams = _exchanges({"world": {"gps": {"enabled": True, "rate_hz": rate_hz, "fix_type": fix_type}}}, 1000)
+    stamps = [(f, t) for t, frames in datagrams for f in frames if f.msg_id == plantlink.ID_GPS]
+    reports = [(plantlink.decode_gps(f), t) for f, t in stamps]
+    step_us = 1_000_000 // rate_hz
+    assert [g.time_usec for g, _ in reports] == [t for _, t in reports]  # stamped with the datagram's time
+    # The first fix (due at t = 0) rides in the first exchange's datagram (t = 2 ms: the one of t = 0 is encoded
+    # before the receiver exists), then one per period on its grid: 2 s x rate in all.
+    assert [t for _, t in reports] == [2000, *range(step_us, 2_000_001, step_us)]
+    assert {g.fix_type for g, _ in reports} == {fix_type}
+
+
+def test_a_receiver_leaves_the_worlds_other_draws_alone() -> None:
+    """The realistic world (noise on every sensor, turbulent wind) with and without its receiver: every HIL_SENSOR
+    and ODOMETRY payload simlink sends is the same to the byte (the GPS generator is the seed's own third child)."""
+    on = _exchanges({"world": {"seed": 4}}, 300, world="realistic")
+    off = _exchanges({"world": {"seed": 4, "gps": {"enabled": False}}}, 300, world="realistic")
+    assert any(f.msg_id == plantlink.ID_GPS for _, frames in on for f in frames)
+    assert not any(f.msg_id == plantlink.ID_GPS for _, frames in off for f in frames)
+    def payload(f: object) -> bytes:  # the frames' sequence numbers differ (HIL_GPS takes some): compare payloads
+        raw = f.raw  # type: ignore[attr-defined]
+        return bytes(raw[10:10 + raw[1]])
+
+    state = [[payload(f) for f in frames if f.msg_id != plantlink.ID_GPS] for _, frames in on]
+    assert state == [[payload(f) for f in frames] for _, frames in off]
+    assert len({tuple(d) for d in state}) == len(state)  # the noise and the wind move: a real comparison
+
+
+def _exchanges(overrides: dict, n: int, *, world: str | None = None) -> list[tuple[int, list]]:
+    """simlink's exchange path (``LinkServer._exchange``, no peer) for ``n`` exchanges of a hovering vehicle: each
+    state datagram's time and its frames."""
     import socket
 
     from simlink.app import LinkServer
     from simlink.config import load_config
 
     config = load_config()
-    scenario = load_scenario(overrides={"world": {"gps": {"enabled": True, "rate_hz": rate_hz, "fix_type": fix_type}},
-                                        "initial_position_m": [0.0, 0.0, 2.0]})
+    scenario = load_scenario(world=world, overrides={**overrides, "initial_position_m": [0.0, 0.0, 2.0]})
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     try:
@@ -171,16 +200,10 @@ def test_the_plant_process_sends_one_hil_gps_per_period_with_the_configured_fix_
         parser = Parser(hot_ids=(plantlink.ID_STATE,))
         hover = config.vehicle.gravity_mps2 / config.vehicle.input_bounds[0]
         period = server.period_us
-        stamps = []
-        for k in range(1000):
+        out = []
+        for k in range(n):
             server._exchange(k * period, (hover, 0.0, 0.0, 0.0), True)
-            stamps += [(f, (k + 1) * period) for f in parser.feed(server._state_bytes) if f.msg_id == plantlink.ID_GPS]
+            out.append(((k + 1) * period, parser.feed(server._state_bytes)))
     finally:
         sock.close()
-    reports = [(plantlink.decode_gps(f), t) for f, t in stamps]
-    step_us = 1_000_000 // rate_hz
-    assert [g.time_usec for g, _ in reports] == [t for _, t in reports]  # stamped with the datagram's time
-    # The first fix (due at t = 0) rides in the first exchange's datagram (t = 2 ms: the one of t = 0 is encoded
-    # before the receiver exists), then one per period on its grid: 2 s x rate in all.
-    assert [t for _, t in reports] == [period, *range(step_us, 2_000_001, step_us)]
-    assert {g.fix_type for g, _ in reports} == {fix_type}
+    return out
