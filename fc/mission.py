@@ -17,9 +17,10 @@ Download: MISSION_REQUEST_LIST -> MISSION_COUNT; MISSION_REQUEST_INT / MISSION_R
 the client's MISSION_ACK ends it. MISSION_CLEAR_ALL clears (MISSION_ACK ACCEPTED). MISSION_SET_CURRENT -> the
 navigator's new current item and MISSION_CURRENT (an out-of-range seq: STATUSTEXT, nothing changes).
 
-Targets: an altitude (AMSL or above home) beyond :data:`TARGET_ALT_LIMIT_M` and a DO_CHANGE_SPEED below
-:data:`MIN_TARGET_SPEED_MPS` are refused (MAV_MISSION_INVALID_PARAM7 / PARAM2; DO_REPOSITION and NAV_TAKEOFF refuse
-them too): no trajectory exists for such a leg (``fc.navigator.trajectory``).
+Targets: an altitude (AMSL or above home) beyond :data:`TARGET_ALT_LIMIT_M` and a DO_CHANGE_SPEED outside
+:data:`MIN_TARGET_SPEED_MPS` .. :data:`MAX_TARGET_SPEED_MPS` are refused (MAV_MISSION_INVALID_PARAM7 / PARAM2;
+DO_REPOSITION and NAV_TAKEOFF refuse them too): no jerk-limited leg (``fc.navigator.trajectory``) reaches a target
+that far or flies that slowly, and the fastest is ``MPC_XY_CRUISE``'s maximum.
 
 Mission types: only ``MAV_MISSION_TYPE_MISSION``. Uploading a geofence or rally points is refused with
 MISSION_ACK ``MAV_MISSION_UNSUPPORTED``; downloading them answers MISSION_COUNT 0 (there are none); clearing
@@ -38,6 +39,8 @@ TARGET_ALT_LIMIT_M = 100_000.0
 #: The slowest horizontal speed (m/s) a DO_CHANGE_SPEED item or DO_REPOSITION may ask: MPC_XY_CRUISE's minimum
 #: (fc.params); a slower one is refused (a leg at 1e-6 m/s would take years, and Ruckig gives up).
 MIN_TARGET_SPEED_MPS = 0.5
+#: The fastest (m/s): MPC_XY_CRUISE's maximum; faster is refused the same way.
+MAX_TARGET_SPEED_MPS = 20.0
 
 # MAV_MISSION_RESULT
 MAV_MISSION_ACCEPTED = 0
@@ -176,8 +179,8 @@ def check_item(item: MissionItem, count: int) -> tuple[int, str] | None:
             return MAV_MISSION_INVALID_PARAM1, f"item {item.seq}: DO_JUMP target {target!r} not an item"
         if not (math.isfinite(p[1]) and p[1] >= -1.0):
             return MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: DO_JUMP repeat {p[1]!r} invalid"
-    elif cmd == MAV_CMD_DO_CHANGE_SPEED and math.isfinite(p[1]) and p[1] > 20.0:
-        return MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: speed {p[1]!r} m/s above 20"
+    elif cmd == MAV_CMD_DO_CHANGE_SPEED and math.isfinite(p[1]) and p[1] > MAX_TARGET_SPEED_MPS:
+        return MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: speed {p[1]!r} m/s above {MAX_TARGET_SPEED_MPS:.0f}"
     elif cmd == MAV_CMD_DO_CHANGE_SPEED and 0.0 < p[1] < MIN_TARGET_SPEED_MPS:
         return MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: speed {p[1]:.3g} m/s below {MIN_TARGET_SPEED_MPS}"
     return None

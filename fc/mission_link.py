@@ -26,6 +26,7 @@ from fc.commander import (
 )
 from fc.mission import (
     GLOBAL_FRAMES,
+    MAX_TARGET_SPEED_MPS,
     MIN_TARGET_SPEED_MPS,
     MISSION_STATE_ACTIVE,
     MISSION_STATE_COMPLETE,
@@ -145,6 +146,8 @@ class MissionLink:
             return MAV_RESULT_DENIED, f"Reposition denied: altitude beyond +-{TARGET_ALT_LIMIT_M / 1e3:.0f} km"
         if 0.0 < p[0] < MIN_TARGET_SPEED_MPS:
             return MAV_RESULT_DENIED, f"Reposition denied: speed below {MIN_TARGET_SPEED_MPS} m/s"
+        if math.isfinite(p[0]) and p[0] > MAX_TARGET_SPEED_MPS:
+            return MAV_RESULT_DENIED, f"Reposition denied: speed above {MAX_TARGET_SPEED_MPS:.0f} m/s"
         if req.frame >= 0 and req.frame in GLOBAL_FRAMES:
             lat, lon = lat * 1e-7, lon * 1e-7
         elif req.frame >= 0:

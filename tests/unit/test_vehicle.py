@@ -220,17 +220,19 @@ def test_takeoff_completes_to_a_hold_at_mis_takeoff_alt() -> None:
 
 def test_targets_no_trajectory_reaches_are_refused_and_the_hold_flies_on() -> None:
     """A DO_REPOSITION or NAV_TAKEOFF 1e15 m up, or at 1e-9 m/s, has no jerk-limited leg (Ruckig fails): each is
-    denied with its reason, and the vehicle keeps holding where it was (the cascade ticks on)."""
+    denied with its reason (as is a speed above MPC_XY_CRUISE's 20 m/s), and the vehicle keeps holding where it was
+    (the cascade ticks on)."""
     b = Bench()
     b.take_off()
     lat, lon = b.v.geo.origin[0], b.v.geo.origin[1]
     MAV_CMD_DO_REPOSITION, MAV_RESULT_DENIED = 192, 2
     assert b.command(MAV_CMD_DO_REPOSITION, -1.0, 0.0, 0.0, math.nan, lat, lon, 1e15) == MAV_RESULT_DENIED
     assert b.command(MAV_CMD_DO_REPOSITION, 1e-9, 0.0, 0.0, math.nan, lat + 0.01, lon, 500.0) == MAV_RESULT_DENIED
+    assert b.command(MAV_CMD_DO_REPOSITION, 1e30, 0.0, 0.0, math.nan, lat + 0.01, lon, 500.0) == MAV_RESULT_DENIED
     assert b.command(MAV_CMD_NAV_TAKEOFF, *(math.nan,) * 6, 1e15) == MAV_RESULT_DENIED
     # (STATUSTEXT carries 50 characters: each reason fits)
-    assert b.texts()[-3:] == ["Reposition denied: altitude beyond +-100 km", "Reposition denied: speed below 0.5 m/s",
-                              "Takeoff denied: altitude beyond +-100 km"]
+    assert b.texts()[-4:] == ["Reposition denied: altitude beyond +-100 km", "Reposition denied: speed below 0.5 m/s",
+                              "Reposition denied: speed above 20 m/s", "Takeoff denied: altitude beyond +-100 km"]
     b.run(2.0)
     assert b.v.commander.mode == LOITER and b.pos == pytest.approx((0.0, 0.0, 2.5), abs=0.1)
 
