@@ -62,7 +62,7 @@ from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
 from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, key_from_passphrase
 from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, Streams, time_boot_ms
-from fc.outputs import Outputs
+from fc.outputs import STATUS_CHECK_HZ, Outputs, StatusRecords
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
     ParamError,
@@ -157,6 +157,9 @@ class FlightController:
         self.warn_exposed = self.services.warn_exposed
         self._case_div = Divider(CASE_T0_HZ)
         self._sim_dividers = (self._case_div, v.fs_div)
+        # The onboard log's /fc/status records: the snapshot looked at STATUS_CHECK_HZ (simulated time).
+        self._status_div = Divider(STATUS_CHECK_HZ)
+        self._status_log = StatusRecords()
         self._due_us = 0  # the earliest time anything periodic is due: nothing to check before it
         # Wall-clock liveness.
         self._plant_up = False
@@ -359,6 +362,7 @@ class FlightController:
         self._last_t = None
         self._reply = b""
         self._case_div.reset()
+        self._status_div.reset()
         for streams in self.streams.values():
             streams.reset()
         self._due_us = 0
@@ -391,12 +395,18 @@ class FlightController:
                 self.out.emit(v.take_replies())
         due_us = min(d.next_us or 0 for d in self._sim_dividers if d is not self._case_div or armed)
         links = self.links
+        status = None  # one snapshot for every due stream of every link, and for the log's status record
         for link in links:
             streams = self.streams[link.name]
             due = streams.due(t)
             if due and link.udp.dests:
-                link.send(b"".join([stream_frame(v, link, msg_id, t, st, odo, links=links) for msg_id in due]))
+                if status is None:
+                    status = v.status()
+                link.send(b"".join([stream_frame(status, link, msg_id, links=links) for msg_id in due]))
             due_us = min(due_us, streams.next_us)
+        if log is not None and self._status_div.due(t):
+            self._status_log.offer(log, status if status is not None else v.status())
+        due_us = min(due_us, self._status_div.next_us or 0) if log is not None else due_us
         self._due_us = due_us
 
     def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:

@@ -147,9 +147,8 @@ class GcsServices:
             if req.command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
                 msg_id = tm.AUTOPILOT_VERSION
             v = self.vehicle
-            st, odo = v.st, v.odo
-            if msg_id == tm.AUTOPILOT_VERSION or (st is not None and streams.streamable(msg_id)):
-                reply = stream_frame(v, link, msg_id, v.t_now, st, odo, links=self.links)  # type: ignore[arg-type]
+            if msg_id == tm.AUTOPILOT_VERSION or (v.st is not None and streams.streamable(msg_id)):
+                reply = stream_frame(v.status(), link, msg_id, links=self.links)
             if reply:
                 result = MAV_RESULT_ACCEPTED
             elif streams.streamable(msg_id):

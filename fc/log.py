@@ -12,9 +12,15 @@ Channels:
   (``Cascade.tick_record``), copied without a Python float in between.
 - ``/fc/event``, JSON records ``{"t_us", "event", ...}``: arm/disarm, mode changes, refusals, plant link
   lost/restored/restarted.
+- ``/fc/status``, JSON records of the vehicle's status snapshot (``fc.vehicle.Status``), written when its
+  summary changes and once a second besides (``fc.outputs.StatusRecords``): ``t_us``, ``mode`` (PX4's name),
+  ``armed``, ``failsafe`` (its cause, "" for none), ``landed_state`` (MAV_LANDED_STATE without the prefix),
+  ``task`` (the navigator's), ``mission_seq``, ``mission_state`` (MISSION_CURRENT's), ``battery_remaining``
+  (0..1), ``battery_voltage_v``, ``changed`` (false: the periodic record).
 
 The writer child also derives Foxglove channels from ``/fc/tick`` (``/fc/tf``, ``/fc/setpoint``, ``/fc/scene``,
-``/fc/eso``, ``/fc/position_error``: ``sitl_common.foxglove_out``).
+``/fc/eso``, ``/fc/position_error``) and ``/fc/status_log`` (a ``foxglove.Log`` line at each status change)
+from ``/fc/status`` (``sitl_common.foxglove_out``).
 
 ``close()`` finishes the file; the process calls it when SIGINT/SIGTERM stop its loop.
 """
@@ -41,6 +47,11 @@ TICK_FIELDS: list[tuple[str, int | str]] = [
 ]
 TICK_TOPIC = "/fc/tick"
 EVENT_TOPIC = "/fc/event"
+STATUS_TOPIC = "/fc/status"
+STATUS_SCHEMA: dict[str, str] = {"t_us": "integer", "mode": "string", "armed": "boolean", "failsafe": "string",
+                                 "landed_state": "string", "task": "string", "mission_seq": "integer",
+                                 "mission_state": "integer", "battery_remaining": "number",
+                                 "battery_voltage_v": "number", "changed": "boolean"}
 
 
 class FcLog:
@@ -62,6 +73,7 @@ class FcLog:
         self._event_ch = self._log.channel(
             EVENT_TOPIC, number_schema("fc_event", {"t_us": "integer", "event": "string", "text": "string"})
         )
+        self._status_ch = self._log.channel(STATUS_TOPIC, number_schema("fc_status", STATUS_SCHEMA))
         self._write_record = self._log.write_record
         self._write_bytes = self._log.write_record_bytes
 
@@ -75,6 +87,10 @@ class FcLog:
 
     def event(self, t_us: int, event: str, **detail: Any) -> None:
         self._log.write(self._event_ch, t_us * 1000, {"t_us": t_us, "event": event, **detail})
+
+    def status(self, t_us: int, record: dict[str, Any]) -> None:
+        """One ``/fc/status`` record (``fc.outputs.status_record``)."""
+        self._log.write(self._status_ch, t_us * 1000, record)
 
     @property
     def closed(self) -> bool:

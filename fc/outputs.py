@@ -1,5 +1,6 @@
 """The process's outputs besides telemetry: the vehicle core's replies (``fc.replies``) encoded per GCS link, the
-onboard log's events, console lines, refusals rate-limited on the wall clock, internal-error reports."""
+onboard log's events and status records (:class:`StatusRecords`), console lines, refusals rate-limited on the wall
+clock, internal-error reports."""
 
 from __future__ import annotations
 
@@ -14,10 +15,15 @@ from fc.replies import Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, 
 
 if TYPE_CHECKING:
     from fc.mavlink.gcs import GcsLink
-    from fc.vehicle import Vehicle
+    from fc.vehicle import Status, Vehicle
 
 #: The same refusal goes out at most this often (wall); the others are counted.
 REFUSAL_REPEAT_S = 1.0
+#: The shell looks at the vehicle's status snapshot this often (simulated time) for the log's /fc/status records.
+STATUS_CHECK_HZ = 50
+#: ... and writes one at each change of its summary, and at least this often (simulated time).
+STATUS_PERIOD_US = 1_000_000
+LANDED_NAMES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
 #: Tracebacks printed for unexpected errors while handling a datagram (then only counted).
 MAX_TRACEBACKS = 5
 
@@ -106,3 +112,34 @@ class Outputs:
             print("fc: internal error (the loop goes on):", file=self._err)
             traceback.print_exc(file=self._err)
             self._err.flush()
+
+
+def status_record(s: Status) -> dict[str, Any]:
+    """The ``/fc/status`` record of a snapshot (fc.log.STATUS_FIELDS)."""
+    m = s.mission
+    return {"t_us": s.t_us, "mode": s.mode_name, "armed": s.armed, "failsafe": s.failsafe or "",
+            "landed_state": LANDED_NAMES.get(s.landed_state, str(s.landed_state)), "task": s.task,
+            "mission_seq": m["seq"], "mission_state": m["mission_state"],
+            "battery_remaining": round(s.battery_remaining, 4), "battery_voltage_v": round(s.battery_voltage_v, 3)}
+
+
+class StatusRecords:
+    """Writes the vehicle's status (:func:`status_record`) to the onboard log when its summary (mode, armed,
+    failsafe, landed state, task, mission item and state) changes, and every ``STATUS_PERIOD_US`` besides
+    (``changed`` false: the battery's slow decline)."""
+
+    def __init__(self) -> None:
+        self._last: tuple[Any, ...] | None = None
+        self._next_us = 0
+        self.written = 0
+
+    def offer(self, log: FcLog, s: Status) -> None:
+        key = (s.mode, s.armed, s.failsafe, s.landed_state, s.task, s.mission["seq"], s.mission["mission_state"])
+        changed = key != self._last
+        t = s.t_us
+        if not changed and self._next_us - STATUS_PERIOD_US <= t < self._next_us:
+            return
+        self._last = key
+        self._next_us = t + STATUS_PERIOD_US
+        self.written += 1
+        log.status(t, {**status_record(s), "changed": changed})

@@ -9,8 +9,9 @@ it and sends what it answers:
   wall_s=...)``: commander outcomes of the tick, the failsafe monitor and the navigator's progress at FAILSAFE_HZ;
 - ``handle(request, link=..., wall_s=...) -> replies`` for what a GCS link decoded (``fc.mavlink.gcs``: commands,
   mode requests, offboard setpoints, GCS HEARTBEATs, the mission protocol);
-- ``status()``: the snapshot (mode, armed, landed state, setpoint, home, battery, estimates) that logs, tests and
-  the outputs read; telemetry (``fc.mavlink.assembly``) reads the same fields.
+- ``status()``: the snapshot (:class:`Status`: mode, armed, failsafe, landed state, task, setpoint, home,
+  battery, mission, estimates), the one read interface: telemetry (``fc.mavlink.assembly``), the onboard log's
+  ``/fc/status`` records, the Foxglove output derived from them and tests read it.
 
 Replies are typed (:class:`Ack`, :class:`Text`, :class:`Heartbeat`, :class:`LogEvent`, :class:`Say`,
 :class:`Refusal`, :class:`Messages`); the shell encodes them per link. Everything the core produced between two
@@ -78,7 +79,11 @@ __all__ = ["HEARTBEAT", "Ack", "Heartbeat", "LogEvent", "Messages", "Refusal", "
 
 
 class Status(NamedTuple):
-    """The vehicle at one moment, as logs, tests and the outputs read it (ENU metres in fc's local frame)."""
+    """The vehicle at one moment (ENU metres in fc's local frame): the one read interface of the core.
+
+    Telemetry (``fc.mavlink.assembly``: every stream and REQUEST_MESSAGE), the onboard log's ``/fc/status``
+    records (and the Foxglove ``/fc/status_log`` derived from them) and tests read it; it is taken once per
+    telemetry tick where something is due (``Vehicle.status()``), never per exchange."""
 
     t_us: int
     armed: bool
@@ -95,6 +100,27 @@ class Status(NamedTuple):
     battery_voltage_v: float
     disturbance_estimates: tuple[float, ...]
     task: str
+    #: HEARTBEAT's fields (PX4's mode encoding, fc.commander).
+    base_mode: int
+    custom_mode: int
+    system_status: int
+    #: The plant link is up and a state arrived (SYS_STATUS health).
+    healthy: bool
+    #: The plant state of ``t_us`` and its raw fields (odometry: NED position/velocity, quaternion, body rates).
+    state: PlantState | None
+    odo: Any
+    #: The cascade's attitude reference (ENU ZYX Euler, rad) and thrust as a fraction of its maximum (0 disarmed).
+    att_ref_rad: tuple[float, float, float]
+    thrust: float
+    battery_current_a: float
+    battery_used_mah: float
+    battery_level: int
+    battery_cells: int
+    #: The mission: MISSION_CURRENT's fields (seq, total, mission_state, mission_mode).
+    mission: dict[str, int]
+    #: The last HIL_GPS report (None: simlink sends none) and the local frame's geodetic origin.
+    gps: plantlink.GpsReport | None
+    geo: GeoFrame
 
 
 class Vehicle:
@@ -405,15 +431,25 @@ class Vehicle:
         return MAV_LANDED_STATE_IN_AIR
 
     def status(self) -> Status:
+        """The snapshot (:class:`Status`) at the last state handled."""
         cmd = self.commander
         st = self.st
+        c = self.cascade
+        b = self.battery
+        armed = cmd.armed
         return Status(
-            t_us=self.t_now, armed=cmd.armed, mode=cmd.mode, mode_name=cmd.mode_name, failsafe=cmd.failsafe,
+            t_us=self.t_now, armed=armed, mode=cmd.mode, mode_name=cmd.mode_name, failsafe=cmd.failsafe,
             landed_state=self.landed_state(), t_arm_us=self.t_arm, pos_enu=st.pos if st is not None else None,
             setpoint=self.sp, controls=self.controls, home_enu=self.home,
-            battery_remaining=self.battery.remaining, battery_voltage_v=self.battery.voltage_v,
-            disturbance_estimates=tuple(float(x) for x in self.cascade.disturbance_estimates),
+            battery_remaining=b.remaining, battery_voltage_v=b.voltage_v,
+            disturbance_estimates=tuple(float(x) for x in c.disturbance_estimates),
             task=type(self.navigator.task).__name__,
+            base_mode=cmd.base_mode, custom_mode=cmd.custom_mode, system_status=cmd.system_status,
+            healthy=self.plant_up and st is not None, state=st, odo=self.odo, att_ref_rad=c.att_ref,
+            thrust=c.u_clip[0] / c.config.limits.thrust_max_mps2 if armed else 0.0,
+            battery_current_a=b.current_a, battery_used_mah=b.used_mah, battery_level=b.level,
+            battery_cells=int(self._p["BAT1_N_CELLS"]),
+            mission=self.missions.mission_current().fields, gps=self.gps, geo=self.geo,
         )
 
     # ---- output helpers -----------------------------------------------------------------------------------

@@ -19,7 +19,9 @@ pose) and ``body_measured`` (fc.mcap: the pose fc measured) are the body frames 
 - fc.mcap: ``/fc/tf`` (world -> body_measured), ``/fc/setpoint`` (PoseInFrame: setpoint position and yaw),
   ``/fc/scene`` (the vehicle as measured, its trail and the reference path flown so far), ``/fc/eso`` (the
   ESO disturbance estimates z3, same fields and units as ``/sim/disturbance``), ``/fc/position_error``
-  (measured position minus setpoint, ``x y z norm``).
+  (measured position minus setpoint, ``x y z norm``), ``/fc/status_log`` (``foxglove.Log``, for the Log
+  panel: one line at each change of the vehicle's status, from fc's ``/fc/status`` JSON records, which Foxglove
+  also shows as they are: mode, armed, failsafe, landed state, task, mission item, battery).
 - With a geodetic home in the writer's configuration values (``{"home": {"lat_deg", "lon_deg", "alt_m"}}``,
   the origin of the local ENU frame): ``/sim/location`` and ``/fc/location`` (``foxglove.LocationFix``, pymap3d's
   ENU -> geodetic) at the scene rate. The processes pass their home: fc its ``--home`` (the frame HOME_POSITION
@@ -49,6 +51,8 @@ from sitl_common.mcaplog import McapLog, RecordFormat
 
 SIM_SOURCE = "/sim/state"
 FC_SOURCE = "/fc/tick"
+STATUS_SOURCE = "/fc/status"  # fc's JSON status records (fc.log): a foxglove.Log line at each change
+STATUS_LOG_TOPIC = "/fc/status_log"
 WORLD = "world"
 LOCATION_TOPIC = "/sim/location"  # foxglove.LocationFix of the true position, when a geodetic home is given
 DEFAULT_ARM_LENGTH_M = 0.255  # only for a writer given no configuration (the processes pass theirs)
@@ -341,6 +345,41 @@ class Deriver:
             entities.append(fm.SceneEntity(timestamp=stamp, frame_id=WORLD, id=pre + "reference_path",
                                            lines=[self._ref.primitive(color=_REF_COLOR, thickness_px=2.0)]))
         return fm.SceneUpdate(entities=entities)
+
+
+class StatusDeriver:
+    """``foxglove.Log`` lines on ``/fc/status_log`` from fc's ``/fc/status`` JSON records (``feed_json``): one
+    per record that reports a change (``"changed": true``), the periodic ones skipped; a failsafe in force
+    makes the line a warning. ``prefix`` as for :class:`Deriver`."""
+
+    def __init__(self, emit: Emit, *, prefix: str = "") -> None:
+        top = f"/{prefix}" if prefix else ""
+        self.emit = emit
+        self._specs = [_protobuf(top + STATUS_LOG_TOPIC, fm.Log)]
+
+    def channels(self) -> list[ChannelSpec]:
+        return list(self._specs)
+
+    def feed_json(self, t_ns: int, body: bytes) -> None:
+        try:
+            rec = json.loads(body)
+        except ValueError:
+            return
+        if not isinstance(rec, dict) or not rec.get("changed", True):
+            return
+        self.emit(0, t_ns, status_log(t_ns, rec).encode())
+
+
+def status_log(t_ns: int, rec: dict[str, Any]) -> fm.Log:
+    """The Log line of one status record: ``MODE armed|disarmed LANDED_STATE task ... [failsafe: CAUSE]``."""
+    failsafe = rec.get("failsafe") or ""
+    text = (f"{rec.get('mode', '?')} {'armed' if rec.get('armed') else 'disarmed'} {rec.get('landed_state', '?')}"
+            f" task {rec.get('task', '?')} item {rec.get('mission_seq', '?')}"
+            f" battery {100.0 * float(rec.get('battery_remaining', 0.0)):.0f}%")
+    if failsafe:
+        text += f" failsafe: {failsafe}"
+    return fm.Log(timestamp=_stamp(t_ns), level=fm.LogLevel.Warning if failsafe else fm.LogLevel.Info,
+                  message=text, name="fc", file="", line=0)
 
 
 # --- the planned path of a scripted flight ---------------------------------------------------------------------

@@ -10,10 +10,10 @@ Pipe protocol, little-endian: ``b"C" u16 channel u32 n <n bytes JSON {topic, sch
 channel; ``b"R" u16 channel i64 t_ns u16 count <count f64>`` is a record of a formatted channel;
 ``b"J" u16 channel i64 t_ns u32 n <n bytes JSON>`` an already encoded message.
 
-The records of ``/sim/state`` and ``/fc/tick`` also feed ``sitl_common.foxglove_out`` in the child: Foxglove
-well-known-schema channels in the same file, and, if ``SITL_FOXGLOVE_LIVE`` names a live server, datagrams to
-it. The lockstep processes pay nothing for either (the child's optional second argument, JSON, carries the
-configuration values those messages need).
+The records of ``/sim/state`` and ``/fc/tick`` (and fc's ``/fc/status``) also feed ``sitl_common.foxglove_out``
+in the child: Foxglove well-known-schema channels in the same file, and, if ``SITL_FOXGLOVE_LIVE`` names a live
+server, datagrams to it. The lockstep processes pay nothing for either (the child's optional second argument,
+JSON, carries the configuration values those messages need).
 """
 
 from __future__ import annotations
@@ -204,6 +204,33 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
     return derivers
 
 
+def _status_derivers(log: McapLog, live: foxglove_out.LiveSender | None) -> list[foxglove_out.StatusDeriver]:
+    """``/fc/status_log`` from fc's ``/fc/status`` records: into the file, and to the live server if any."""
+    out = []
+    if os.environ.get(foxglove_out.LOGS_ENV) != "0":
+        ids: list[int] = []
+
+        def write(index: int, t_ns: int, data: bytes) -> None:
+            log.write_raw(ids[index], t_ns, data)
+
+        to_file = foxglove_out.StatusDeriver(write)
+        ids.extend(log.schema_channel(c.topic, schema_name=c.schema_name, schema_encoding=c.schema_encoding,
+                                      schema_data=c.schema_data, message_encoding=c.message_encoding)
+                   for c in to_file.channels())
+        out.append(to_file)
+    if live is not None:
+        prefix = os.environ.get(foxglove_out.LIVE_PREFIX_ENV, "")
+        specs: list[foxglove_out.ChannelSpec] = []
+
+        def send(index: int, t_ns: int, data: bytes) -> None:
+            live.send(specs[index], t_ns, data)  # status changes are few: no rate limit
+
+        remote = foxglove_out.StatusDeriver(send, prefix=prefix)
+        specs.extend(remote.channels())
+        out.append(remote)
+    return out
+
+
 def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
           live: foxglove_out.LiveSender | None = None) -> int:
     """The child: read the protocol from ``stream`` until EOF, write ``path``. The records of ``/sim/state``
@@ -212,6 +239,7 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
     log = McapLog(path)
     formats: dict[int, tuple[int, RecordFormat | None, struct.Struct | None]] = {}
     derived: dict[int, list[foxglove_out.Deriver]] = {}
+    status_derived: dict[int, list[foxglove_out.StatusDeriver]] = {}
     meta = meta or {}
     try:
         while True:
@@ -237,6 +265,8 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                     derivers = _derivers(log, spec["topic"], fmt, meta, live)
                     if derivers:
                         derived[ch] = derivers
+                elif spec["topic"] == foxglove_out.STATUS_SOURCE:
+                    status_derived[ch] = _status_derivers(log, live)
             elif kind == b"R":
                 head = _read_exact(stream, _R.size - 1)
                 if head is None:
@@ -260,6 +290,8 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                 if body is None:
                     break
                 log.write_raw(formats[ch][0], t_ns, body)
+                for sd in status_derived.get(ch, ()):
+                    sd.feed_json(t_ns, body)
             else:
                 print(f"logwriter: corrupt stream (record kind {kind!r}); closing {path}", file=sys.stderr)
                 break

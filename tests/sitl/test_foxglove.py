@@ -63,7 +63,11 @@ def test_logs_carry_foxglove_pose_setpoint_scene_and_estimates(sitl_vehicle):
     assert names == {"/sim/tf": "foxglove.FrameTransform", "/sim/scene": "foxglove.SceneUpdate",
                      "/fc/tf": "foxglove.FrameTransform", "/fc/scene": "foxglove.SceneUpdate",
                      "/fc/setpoint": "foxglove.PoseInFrame", "/sim/location": "foxglove.LocationFix",
-                     "/fc/location": "foxglove.LocationFix"}
+                     "/fc/location": "foxglove.LocationFix", "/fc/status_log": "foxglove.Log"}
+    # The status log: a line at each change of fc's status records, the first disarmed, then armed in OFFBOARD.
+    lines = [m.message for _, _, m in fc["/fc/status_log"]]
+    assert lines[0].split()[:2] == ["POSCTL", "disarmed"] or "disarmed" in lines[0]
+    assert any(line.startswith("OFFBOARD armed IN_AIR") for line in lines), lines
 
     # LocationFix: the true position placed from the default home (fc's and simlink's), at the scene rate.
     states_by_t = _json(root / "sim.mcap", "/sim/state")

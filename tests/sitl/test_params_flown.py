@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 from pymavlink.dialects.v20 import common as mavlink
 from stack_helpers import (
     ARM,
@@ -29,7 +31,7 @@ from stack_helpers import (
     vehicle,
 )
 
-from fc.log import EVENT_TOPIC, TICK_TOPIC
+from fc.log import EVENT_TOPIC, STATUS_TOPIC, TICK_TOPIC
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl
@@ -54,6 +56,8 @@ class Flight:
     disarm_set_ms: int  # vehicle time of the PARAM_SET COM_DISARM_LAND = 0.5
     disarmed_ms: int  # first vehicle time the station saw the disarmed HEARTBEAT
     echoes: dict[str, float]
+    status: list[dict[str, Any]]  # /fc/status
+    status_log: list[tuple[int, str]]  # /fc/status_log (foxglove.Log): log time ns, line
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +102,12 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
         disarmed_ms = api.ms
     ticks = [r for _, _, r in read_messages(tmp / "fc.mcap", [TICK_TOPIC]) if r["armed"] == 1]
     events = [r for _, _, r in read_messages(tmp / "fc.mcap", [EVENT_TOPIC])]
-    yield Flight(ticks, events, still, landed_armed, set_ms, disarmed_ms, echoes)
+    status = [r for _, _, r in read_messages(tmp / "fc.mcap", [STATUS_TOPIC])]
+    with open(tmp / "fc.mcap", "rb") as f:
+        status_log = [(m.log_time, d.message) for _, _, m, d in
+                      make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                          topics=["/fc/status_log"])]
+    yield Flight(ticks, events, still, landed_armed, set_ms, disarmed_ms, echoes, status, status_log)
 
 
 def _series(ticks: list[dict[str, Any]]) -> dict[str, np.ndarray]:
@@ -207,3 +216,32 @@ def test_rate_pos_set_in_flight_changes_the_position_loop_rate(flight: Flight) -
     assert float(np.median(after)) == pytest.approx(1.0 / RATE_POS_AFTER, abs=1e-6)
     # And the tick records themselves (the attitude loop and the observers, 500 Hz) keep their 2 ms spacing.
     assert float(np.median(np.diff(s["t"][s["t"] > t_rate]))) == pytest.approx(0.002, abs=1e-6)
+
+
+def test_status_records_follow_the_flights_modes_in_order_and_foxglove_shows_each_change(flight: Flight) -> None:
+    st = flight.status
+    changes = [r for r in st if r["changed"]]
+    modes = [r["mode"] for r in changes]
+    seq = [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
+    # On the ground in AUTO.LOITER (fc's start), the takeoff, its hold, OFFBOARD, the landing; disarmed in LOITER.
+    assert seq == ["AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.LOITER", "OFFBOARD", "AUTO.LAND", "AUTO.LOITER"], seq
+    armed = [r["armed"] for r in changes]
+    assert armed[0] is False and armed[-1] is False and True in armed  # disarmed, flown, disarmed by the detector
+    # The landed state moves TAKEOFF -> IN_AIR -> LANDING -> ON_GROUND, each record at its own time.
+    landed = [r["landed_state"] for r in changes]
+    dedup = [x for i, x in enumerate(landed) if i == 0 or x != landed[i - 1]]
+    assert dedup[-5:] == ["ON_GROUND", "TAKEOFF", "IN_AIR", "LANDING", "ON_GROUND"] or \
+        dedup[-4:] == ["TAKEOFF", "IN_AIR", "LANDING", "ON_GROUND"], dedup
+    assert [r["t_us"] for r in st] == sorted(r["t_us"] for r in st)
+    # Each mode change is in the log within a failsafe-check period (20 ms) of its /fc/event.
+    for e in flight.events:
+        if e["event"] == "mode":
+            first = next(r for r in changes if r["t_us"] >= e["t_us"] and r["mode"] == e["mode"])
+            assert first["t_us"] - e["t_us"] <= 20_000 + 2_000
+    # The periodic records keep coming between changes (1 s), the battery draining while armed.
+    assert max(b["t_us"] - a["t_us"] for a, b in zip(st, st[1:])) <= 1_000_000 + 20_000
+    flown = [r["battery_remaining"] for r in st if r["armed"]]
+    assert flown[-1] < flown[0] <= 1.0
+    # Foxglove's Log panel: one line per change record, at its time.
+    assert [t for t, _ in flight.status_log] == [r["t_us"] * 1000 for r in changes]
+    assert any(line.startswith("OFFBOARD armed IN_AIR task OffboardTask") for _, line in flight.status_log)

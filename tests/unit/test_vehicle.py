@@ -293,3 +293,45 @@ def test_plant_link_lost_while_armed_then_back_lands_the_vehicle() -> None:
     b.run(8.0, until=lambda: b.v.commander.mode == LAND)
     assert b.v.commander.mode == LAND  # after COM_FAIL_ACT_T of hold
     assert b.pos == pytest.approx((0.0, 0.0, 2.5), abs=0.1)  # it held where it was
+
+
+def _decode(frame: bytes) -> Any:
+    from pymavlink.dialects.v20 import common as mavlink
+
+    (msg,) = mavlink.MAVLink(None).parse_buffer(frame)
+    return msg
+
+
+def test_telemetry_is_built_from_the_status_snapshot_and_says_what_it_says() -> None:
+    from fc.mavlink import telemetry as tm
+    from fc.mavlink.assembly import stream_frame
+    from fc.mavlink.telemetry import Outbox
+
+    b = Bench()
+    link = SimpleNamespace(outbox=Outbox(1), system_id=1, malformed=0)
+    seen = []
+    b.arm()
+    assert b.command(MAV_CMD_NAV_TAKEOFF, *(math.nan,) * 7) == MAV_RESULT_ACCEPTED
+    for _ in range(3):  # taking off, holding after it, landing
+        b.run(0.6)
+        s = b.v.status()
+        hb = _decode(stream_frame(s, link, tm.HEARTBEAT, links=[link]))
+        ext = _decode(stream_frame(s, link, tm.EXTENDED_SYS_STATE, links=[link]))
+        sys_status = _decode(stream_frame(s, link, tm.SYS_STATUS, links=[link]))
+        cur = _decode(stream_frame(s, link, tm.MISSION_CURRENT, links=[link]))
+        assert (hb.custom_mode, hb.base_mode, hb.system_status) == (s.custom_mode, s.base_mode, s.system_status)
+        assert hb.custom_mode == px4_custom_mode(*s.mode) and bool(hb.base_mode & 128) == s.armed
+        assert ext.landed_state == s.landed_state
+        assert sys_status.voltage_battery == round(s.battery_voltage_v * 1000)
+        assert sys_status.battery_remaining == round(s.battery_remaining * 100)
+        assert cur.seq == s.mission["seq"]
+        seen.append((s.mode, s.landed_state, s.task))
+        if s.mode == LOITER:
+            b.command(MAV_CMD_NAV_LAND)
+        else:
+            b.run(5.0, until=lambda: b.v.commander.mode == LOITER)
+    assert seen[0] == (TAKEOFF, 3, "TakeoffTask")  # MAV_LANDED_STATE_TAKEOFF
+    assert seen[1][:2] == (LOITER, MAV_LANDED_STATE_IN_AIR)
+    assert seen[2] == (LAND, 4, "LandTask")  # MAV_LANDED_STATE_LANDING
+    # The battery drains in flight: the snapshot and SYS_STATUS both below full.
+    assert b.v.status().battery_remaining < 1.0
