@@ -9,6 +9,7 @@ ground.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -239,7 +240,7 @@ def test_status_records_follow_the_flights_modes_in_order_and_foxglove_shows_eac
             first = next(r for r in changes if r["t_us"] >= e["t_us"] and r["mode"] == e["mode"])
             assert first["t_us"] - e["t_us"] <= 20_000 + 2_000
     # The periodic records keep coming between changes (1 s), the battery draining while armed.
-    assert max(b["t_us"] - a["t_us"] for a, b in zip(st, st[1:])) <= 1_000_000 + 20_000
+    assert max(b["t_us"] - a["t_us"] for a, b in itertools.pairwise(st)) <= 1_000_000 + 20_000
     flown = [r["battery_remaining"] for r in st if r["armed"]]
     assert flown[-1] < flown[0] <= 1.0
     # Foxglove's Log panel: one line per change record, at its time.
