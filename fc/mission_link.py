@@ -1,6 +1,7 @@
 """The vehicle core's glue between the mission server (``fc.mission``) and the navigator (``fc.navigator``):
-mission-protocol requests in, answers out (``fc.vehicle.Messages`` to the requesting link); the AUTO.MISSION task
-and the mission state at each mode change (the navigator makes the other modes' tasks); the navigator's progress
+mission-protocol requests in, answers out (``fc.vehicle.Messages`` to the requesting link); the mission's state
+and where AUTO.MISSION starts (:class:`fc.navigator.modes.MissionStart`) at each mode change, for the navigator,
+which makes every mode's task (AUTO.MISSION's too); the navigator's progress
 out as MISSION_CURRENT / MISSION_ITEM_REACHED on every link; DO_REPOSITION, DO_SET_MISSION_CURRENT and
 SET_POSITION_TARGET_GLOBAL_INT (converted to the local frame, then the offboard setpoint path). No sockets: links
 are named, the shell sends.
@@ -34,7 +35,8 @@ from fc.mission import (
     Msg,
     item_from_wire,
 )
-from fc.navigator import GotoTask, MissionTask, Task
+from fc.navigator import MissionTask, Task
+from fc.navigator.modes import GotoTarget, MissionStart
 from fc.replies import Ack, Messages
 
 if TYPE_CHECKING:
@@ -52,7 +54,7 @@ class MissionLink:
     def __init__(self, fc: Vehicle) -> None:
         self.fc = fc
         self._upload_link: str | None = None
-        self._goto: GotoTask | None = None  # a goto waiting for the mode change to AUTO.LOITER
+        self._goto: GotoTarget | None = None  # a goto waiting for the mode change to AUTO.LOITER
 
     # ---- protocol --------------------------------------------------------------------------------------
     def _send(self, link: str | None, msgs: list[Msg]) -> None:
@@ -158,17 +160,18 @@ class MissionLink:
             z = alt - fc.geo.origin[2]
         yaw = math.pi / 2.0 - p[3] if math.isfinite(p[3]) else None  # param4: NED yaw in rad, as PX4 reads it
         speed = p[0] if math.isfinite(p[0]) and p[0] > 0.0 else None
-        task = GotoTask(fc.params, (e, n, z), yaw, speed)
+        target = GotoTarget((e, n, z), yaw, speed)
         if cmd.mode == LOITER:
-            fc.navigator.task = task
+            fc.navigator.goto(target)
             return MAV_RESULT_ACCEPTED, None
-        self._goto = task
+        self._goto = target
         out = cmd.set_mode(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER[0], LOITER[1], fc.readiness())
         fc.apply(out, command=MAV_CMD_DO_SET_MODE)
         self._goto = None
         if out.result != MAV_RESULT_ACCEPTED:
             return MAV_RESULT_TEMPORARILY_REJECTED, out.text
-        fc.navigator.task = task
+        if out.changed is False:  # already AUTO.LOITER by another way (no mode change made the task)
+            fc.navigator.goto(target)
         return MAV_RESULT_ACCEPTED, None
 
     def on_global_target(self, req: GlobalTarget) -> None:
@@ -216,23 +219,27 @@ class MissionLink:
             z = item.alt_m - fc.geo.origin[2]
         return (e, n, z)
 
-    def _restart_mission_task(self) -> None:
-        fc = self.fc
-        if fc.commander.mode != MISSION:
-            return
-        server = fc.missions
+    def _mission_start(self) -> MissionStart:
+        """Where AUTO.MISSION starts (a requested current item, else the current one; from 0 after a completed
+        mission), the server's state set active."""
+        server = self.fc.missions
         seq = server.take_requested_current()
         start = server.current if seq is None else seq
         if server.state == MISSION_STATE_COMPLETE or start >= len(server.items):
             start = 0
         server.current = start
         server.state = MISSION_STATE_ACTIVE
-        home = fc.home if fc.home is not None else (0.0, 0.0, 0.0)
-        fc.navigator.task = MissionTask(fc.params, server.items, start, self._to_local, home)
+        return MissionStart(server.items, start, self._to_local)
+
+    def _restart_mission_task(self) -> None:
+        fc = self.fc
+        if fc.commander.mode != MISSION:
+            return
+        fc.navigator.start_mission(self._mission_start(), home=fc.home if fc.home is not None else (0.0, 0.0, 0.0))
 
     def mode_changed(self) -> None:
-        """The commander changed mode or the armed state: the navigator task of the new mode (AUTO.MISSION's
-        here: it needs the mission), the mission's state."""
+        """The commander changed mode or the armed state: the navigator's task of the new mode (with the mission
+        to fly in AUTO.MISSION), the mission's state."""
         fc = self.fc
         cmd = fc.commander
         server = fc.missions
@@ -242,16 +249,15 @@ class MissionLink:
             self._broadcast(server.item_reached(old.seq))
             server.state = MISSION_STATE_COMPLETE
             self._broadcast([server.mission_current()])
+        mission = self._mission_start() if cmd.armed and cmd.mode == MISSION and not cmd.offboard else None
         nav.mode_changed(cmd.mode, armed=cmd.armed, offboard=cmd.offboard, goto=self._goto,
                          home=fc.home if fc.home is not None else (0.0, 0.0, 0.0),
-                         takeoff_target=fc.takeoff_target)
+                         takeoff_target=fc.takeoff_target, mission=mission)
         server.in_mission_mode = cmd.mode == MISSION
         if not cmd.armed:
             if server.state == MISSION_STATE_ACTIVE:
                 server.state = MISSION_STATE_NOT_STARTED
             return
-        if cmd.mode == MISSION:
-            self._restart_mission_task()
         self._broadcast([server.mission_current()])
 
     def events(self, task: Task) -> None:

@@ -12,13 +12,32 @@ always did) and gives the reference at each cascade tick. No I/O, no clock.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from typing import NamedTuple
 
-from fc.commander import LAND, LOITER, RTL, TAKEOFF
+from fc.commander import LAND, LOITER, MISSION, RTL, TAKEOFF
 from fc.control.cascade import Measurement, Setpoint
-from fc.navigator.tasks import GotoTask, LandTask, RtlTask, TakeoffTask, Task
+from fc.mission import MissionItem
+from fc.navigator.tasks import GotoTask, LandTask, MissionTask, RtlTask, TakeoffTask, Task
 from fc.setpoint import Fence, SetpointStore
 
 Vec3 = tuple[float, float, float]
+
+
+class MissionStart(NamedTuple):
+    """What AUTO.MISSION's task flies: the stored ``items`` from ``start_seq``; ``to_local(item, pos) -> ENU``
+    places an item in the local frame (``pos``: where the vehicle is, for an item without a position)."""
+
+    items: list[MissionItem]
+    start_seq: int
+    to_local: Callable[[MissionItem, Vec3], Vec3]
+
+
+class GotoTarget(NamedTuple):
+    """AUTO.LOITER at a target (DO_REPOSITION, a GCS's goto): ENU m, yaw (None: keep), speed (None: cruise)."""
+
+    target: Vec3
+    yaw_rad: float | None
+    speed_mps: float | None
 
 
 class HoldTask(Task):
@@ -103,9 +122,11 @@ class Navigator:
             task.hold = None
         self.fresh = True
 
-    def mode_changed(self, mode: tuple[int, int], *, armed: bool, offboard: bool, goto: GotoTask | None,
-                     home: Vec3, takeoff_target: Callable[[float], float]) -> None:
-        """The task of the new mode (AUTO.MISSION's is made by the mission glue, which knows the items)."""
+    def mode_changed(self, mode: tuple[int, int], *, armed: bool, offboard: bool, goto: GotoTarget | None,
+                     home: Vec3, takeoff_target: Callable[[float], float],
+                     mission: MissionStart | None = None) -> None:
+        """The task of the new mode: ``goto`` for AUTO.LOITER entered to fly to a target, ``mission`` for
+        AUTO.MISSION (the mission server's items and where to start; None: no mission, hold)."""
         p = self.p
         task: Task
         if not armed:
@@ -115,15 +136,25 @@ class Navigator:
         elif mode == RTL:
             task = RtlTask(p, home)
         elif mode == LOITER and goto is not None:
-            task = goto
+            task = GotoTask(p, goto.target, goto.yaw_rad, goto.speed_mps)
         elif mode == TAKEOFF:
             task = TakeoffTask(p, takeoff_target)
         elif mode == LAND:
             task = LandTask(p)
+        elif mode == MISSION and mission is not None:
+            task = MissionTask(p, mission.items, mission.start_seq, mission.to_local, home)
         else:
             task = HoldTask(p)
         self.task = task
         self.fresh = True
+
+    def start_mission(self, mission: MissionStart, *, home: Vec3) -> None:
+        """AUTO.MISSION afresh from ``mission.start_seq`` (a new upload, DO_SET_MISSION_CURRENT in flight)."""
+        self.task = MissionTask(self.p, mission.items, mission.start_seq, mission.to_local, home)
+
+    def goto(self, target: GotoTarget) -> None:
+        """Already in AUTO.LOITER: fly to a new target."""
+        self.task = GotoTask(self.p, target.target, target.yaw_rad, target.speed_mps)
 
     def hold_at(self, sp: Setpoint) -> None:
         """Hold ``sp`` (AUTO.LOITER after a takeoff: at its altitude)."""

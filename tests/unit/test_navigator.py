@@ -297,3 +297,23 @@ def test_land_descends_at_its_speed_leashed_to_the_vehicle() -> None:
         sp = task.reference(k * DT_US, (1.0, 1.0, 3.0), 0.0)
     assert sp is not None and sp.pos == pytest.approx((1.0, 1.0, 2.0)) and sp.vel[2] == -NAV_DEFAULTS["MPC_LAND_SPEED"]
     assert task.descending
+
+
+def test_navigator_makes_auto_missions_task_like_every_other_modes() -> None:
+    from fc.commander import LOITER, MISSION
+    from fc.navigator.modes import GotoTarget, HoldTask, MissionStart, Navigator
+    from fc.setpoint import SetpointStore
+
+    nav = Navigator(P, SetpointStore())
+    items = [item(0, MAV_CMD_NAV_WAYPOINT, 0.0, 5.0, 2.0), item(1, MAV_CMD_NAV_WAYPOINT, 5.0, 5.0, 2.0)]
+    kw = dict(armed=True, offboard=False, goto=None, home=(0.0, 0.0, 0.0), takeoff_target=lambda z: z + 2.5)
+    nav.mode_changed(MISSION, mission=MissionStart(items, 1, local), **kw)
+    task = nav.task
+    assert isinstance(task, MissionTask) and task.seq == 1 and task.items is items
+    task.enter(0, (0.0, 0.0, 2.0), 0.0)
+    assert [(e.kind, e.seq) for e in task.take_events()] == [("current", 1)]
+    assert task._leg is not None and task._leg.end == (5.0, 5.0, 2.0)  # flies item 1 first
+    nav.mode_changed(MISSION, mission=None, **kw)  # no mission stored: hold
+    assert isinstance(nav.task, HoldTask)
+    nav.mode_changed(LOITER, **{**kw, "goto": GotoTarget((1.0, 2.0, 3.0), None, 2.0)})
+    assert isinstance(nav.task, GotoTask) and nav.task.target == (1.0, 2.0, 3.0) and nav.task._speed == 2.0
