@@ -7,8 +7,10 @@ A leg is a :class:`fc.navigator.trajectory.Leg` (jerk-limited, time-optimal, Ruc
 ``MPC_Z_V_AUTO_UP`` / ``MPC_Z_V_AUTO_DN`` with ``MPC_ACC_HOR`` / ``MPC_ACC_UP_MAX`` / ``MPC_ACC_DOWN_MAX`` and
 ``MPC_JERK_AUTO``. A waypoint is reached when its leg has arrived and the vehicle is within
 the acceptance radius (item param2, else ``NAV_ACC_RAD``) horizontally and ``NAV_MC_ALT_RAD`` vertically; it then
-holds for the item's hold time (param1). Landing (NAV_LAND, the end of RTL) descends at ``MPC_LAND_SPEED`` on a
-reference kept at most ``LAND_LEASH_M`` below the vehicle until the land detector disarms it.
+holds for the item's hold time (param1). AUTO.TAKEOFF climbs on such a leg at ``MPC_TKO_SPEED``. Landing
+(AUTO.LAND, NAV_LAND, the end of RTL) speeds up from rest to ``MPC_LAND_SPEED`` jerk-limited
+(:class:`fc.navigator.trajectory.Descent`: ``MPC_ACC_DOWN_MAX``, ``MPC_JERK_AUTO``) and descends on at that speed,
+the reference kept at most ``LAND_LEASH_M`` below the vehicle, until the land detector disarms it.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from fc.mission import (
     MAV_CMD_NAV_TAKEOFF,
     MissionItem,
 )
-from fc.navigator.trajectory import Leg, leg_limits
+from fc.navigator.trajectory import Descent, Leg, leg_limits
 from fc.params import FAILSAFE_PARAMS
 
 Vec3 = tuple[float, float, float]
@@ -60,8 +62,9 @@ class Task:
         self._leg_t0 = 0
         self._yaw = 0.0
         self._speed: float | None = None  # DO_CHANGE_SPEED (m/s), None: MPC_XY_CRUISE
-        self._land_z: float | None = None
-        self._land_t: int | None = None
+        self._descent: Descent | None = None  # the landing's profile, from its start
+        self._descent_t0 = 0
+        self._descent_dz = 0.0  # how far the leash has held the profile up (m)
 
     def take_events(self) -> list[Event]:
         ev, self.events = self.events, []
@@ -90,49 +93,58 @@ class Task:
         r = radius_m if radius_m is not None and radius_m > 0.0 else self.p["NAV_ACC_RAD"]
         return math.hypot(pos[0] - e[0], pos[1] - e[1]) <= r and abs(pos[2] - e[2]) <= self.p["NAV_MC_ALT_RAD"]
 
-    def _land_sp(self, t_us: int, pos: Vec3, xy: tuple[float, float]) -> Setpoint:
-        """Descend at MPC_LAND_SPEED above ``xy`` (the reference leashed to the vehicle)."""
+    def _land_sp(self, t_us: int, pos: Vec3, xy: tuple[float, float], z0: float | None = None) -> Setpoint:
+        """Descend above ``xy`` from ``z0`` (None: where the vehicle is) on the jerk-limited :class:`Descent` to
+        MPC_LAND_SPEED, with its velocity and acceleration fed forward, the reference leashed to the vehicle (at
+        most LAND_LEASH_M below it: on the ground it stays there, pushing down, until the land detector fires)."""
         self.descending = True
-        speed = self.p["MPC_LAND_SPEED"]
-        z, last = self._land_z, self._land_t
-        dt = 0.0 if last is None or z is None else (t_us - last) * 1e-6
-        z = pos[2] if z is None else z
-        z = max(z - speed * dt, pos[2] - LAND_LEASH_M)
-        self._land_z, self._land_t = z, t_us
-        return Setpoint((xy[0], xy[1], z), (0.0, 0.0, -speed), yaw_rad=self._yaw)
+        d = self._descent
+        if d is None:
+            p = self.p
+            d = self._descent = Descent(pos[2] if z0 is None else z0, -p["MPC_LAND_SPEED"],
+                                        a_max=p["MPC_ACC_DOWN_MAX"], j_max=p["MPC_JERK_AUTO"])
+            self._descent_t0, self._descent_dz = t_us, 0.0
+        z, vz, az = d.sample((t_us - self._descent_t0) * 1e-6)
+        z += self._descent_dz
+        floor = pos[2] - LAND_LEASH_M
+        if z < floor:  # the leash: the profile goes on from here
+            self._descent_dz += floor - z
+            z = floor
+        return Setpoint((xy[0], xy[1], z), (0.0, 0.0, vz), (0.0, 0.0, az), yaw_rad=self._yaw)
 
 
 class TakeoffTask(Task):
-    """AUTO.TAKEOFF: straight up from where it was entered at ``MPC_TKO_SPEED`` to ``target_z(z_now)`` (the
-    process's rule: NAV_TAKEOFF's altitude or MIS_TAKEOFF_ALT above home); ``done`` once the reference is there
-    and the vehicle within ``TAKEOFF_DONE_M`` of it."""
+    """AUTO.TAKEOFF: straight up from where it was entered to ``target_z(z_now)`` (the process's rule:
+    NAV_TAKEOFF's altitude or MIS_TAKEOFF_ALT above home) on a jerk-limited leg (:class:`Leg`) at
+    ``MPC_TKO_SPEED`` with ``MPC_ACC_UP_MAX`` / ``MPC_ACC_DOWN_MAX`` and ``MPC_JERK_AUTO`` (PX4's auto modes
+    smooth the takeoff with these); ``done`` once the leg has arrived and the vehicle is within
+    ``TAKEOFF_DONE_M`` of it."""
 
     def __init__(self, params: Mapping[str, float], target_z: Callable[[float], float]) -> None:
         super().__init__(params)
         self._target_fn = target_z
         self.target_z = 0.0
-        self._z: float | None = None
-        self._t: int | None = None
-        self._xy = (0.0, 0.0)
 
     def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
-        self._xy, self._z, self._t, self._yaw = (pos[0], pos[1]), pos[2], t_us, yaw
+        self._yaw = yaw
         self.target_z = self._target_fn(pos[2])
+        p = self.p
+        start, end = pos, (pos[0], pos[1], self.target_z)
+        speed = p["MPC_TKO_SPEED"]
+        lim = leg_limits(start, end, v_xy=speed, v_up=speed, v_down=speed, a_xy=p["MPC_ACC_HOR"],
+                         a_up=p["MPC_ACC_UP_MAX"], a_down=p["MPC_ACC_DOWN_MAX"], j=p["MPC_JERK_AUTO"])
+        self._leg = Leg(start, end, v_max=lim.v_max, a_max=lim.a_max, d_max=lim.d_max, j_max=lim.j_max)
+        self._leg_t0 = t_us
 
     def reference(self, t_us: int, pos: Vec3, yaw: float) -> Setpoint:
-        if self._z is None or self._t is None:
+        if self._leg is None:
             self.enter(t_us, pos, yaw)
-        assert self._z is not None and self._t is not None
-        speed = self.p["MPC_TKO_SPEED"]
-        dt = (t_us - self._t) * 1e-6
-        self._t = t_us
-        step = speed * dt
-        z = min(self.target_z, self._z + step) if self._z < self.target_z else max(self.target_z, self._z - step)
-        self._z = z
-        vz = 0.0 if z == self.target_z else math.copysign(speed, self.target_z - z)
-        if z == self.target_z and abs(pos[2] - self.target_z) < TAKEOFF_DONE_M:
+        leg = self._leg
+        assert leg is not None
+        if not self.done and (t_us - self._leg_t0) * 1e-6 >= leg.duration_s \
+                and abs(pos[2] - self.target_z) < TAKEOFF_DONE_M:
             self.done = True
-        return Setpoint((self._xy[0], self._xy[1], z), (0.0, 0.0, vz), yaw_rad=self._yaw)
+        return self._leg_sp(t_us)
 
 
 class LandTask(Task):
@@ -147,7 +159,7 @@ class LandTask(Task):
 
     def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
         self._xy, self._yaw = (pos[0], pos[1]), yaw
-        self._land_z, self._land_t = None, None
+        self._descent = None
 
     def reference(self, t_us: int, pos: Vec3, yaw: float) -> Setpoint:
         if self._xy is None:
@@ -200,7 +212,7 @@ class RtlTask(Task):
         leg = self._leg
         assert leg is not None
         if self.phase == "land":
-            return self._land_sp(t_us, pos, (self.home[0], self.home[1]))
+            return self._land_sp(t_us, pos, (self.home[0], self.home[1]), leg.end[2])
         if self._arrived(t_us, pos, radius_m=1.0):
             end = leg.end
             if self.phase == "climb":
@@ -213,7 +225,7 @@ class RtlTask(Task):
             else:
                 self.phase = "land"
                 self.events.append(Event("landing"))
-                return self._land_sp(t_us, pos, (self.home[0], self.home[1]))
+                return self._land_sp(t_us, pos, (self.home[0], self.home[1]), end[2])
         return self._leg_sp(t_us)
 
 
@@ -308,13 +320,15 @@ class MissionTask(Task):
             return self._hold_sp
         it = self.items[self.seq]
         if self._landing:
-            return self._land_sp(t_us, pos, (self._leg.end[0], self._leg.end[1]) if self._leg else pos[:2])
+            end = self._leg.end if self._leg else pos
+            return self._land_sp(t_us, pos, (end[0], end[1]), end[2])
         radius = it.params[1] if it.command == 16 and math.isfinite(it.params[1]) else None
         if self._hold_until is None and self._arrived(t_us, pos, radius):
             if it.command == MAV_CMD_NAV_LAND:
                 self._landing = True
                 self.events.append(Event("landing"))
-                return self._land_sp(t_us, pos, (self._leg.end[0], self._leg.end[1]))  # type: ignore[union-attr]
+                end = self._leg.end  # type: ignore[union-attr]
+                return self._land_sp(t_us, pos, (end[0], end[1]), end[2])
             hold = it.params[0] if it.command in (16, MAV_CMD_NAV_LOITER_TIME) and math.isfinite(it.params[0]) \
                 else 0.0
             self._hold_until = t_us + round(max(0.0, hold) * 1e6)

@@ -13,6 +13,11 @@ continuous and its rate bounded, so the reference is feasible for the controller
 ``MPC_Z_V_AUTO_UP/DN``, ``MPC_ACC_UP_MAX`` / ``MPC_ACC_DOWN_MAX``; ``MPC_JERK_AUTO`` on each) into the leg's
 limits along ``s``, so that neither the horizontal nor the vertical part of the reference exceeds its own.
 A long leg (cruise reached) takes ``L / v + v / (2 a) + a / (2 j) + v / (2 d) + d / (2 j)``.
+
+:class:`Descent` is the landing's profile: from rest at ``z0`` to a steady vertical speed (``MPC_LAND_SPEED``)
+on Ruckig's velocity interface (jerk-limited, ``MPC_ACC_DOWN_MAX`` / ``MPC_JERK_AUTO``), then on at that speed
+for ever: a landing ends when the land detector fires, not when the reference reaches the ground (PX4's
+landing descends at MPC_LAND_SPEED until then).
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from ruckig import InputParameter, Result, Ruckig, Trajectory
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
 
 Vec3 = tuple[float, float, float]
 
@@ -103,3 +108,46 @@ def leg_limits(start: Vec3, end: Vec3, *, v_xy: float, v_up: float, v_down: floa
                      a_max=along(a_xy, a_up if climbing else a_down),
                      d_max=along(a_xy, a_down if climbing else a_up),
                      j_max=along(j, j))
+
+
+class Descent:
+    """Vertical: from rest at ``z0`` (m) to the steady speed ``v_mps`` (signed: negative descends), the change
+    of speed jerk-limited (``a_max`` m/s^2, ``j_max`` m/s^3, time-optimal, Ruckig's velocity interface), then
+    on at ``v_mps`` without end. ``ramp_s``: when the steady speed is reached."""
+
+    __slots__ = ("_traj", "limits", "ramp_s", "v_mps", "z0", "z_ramp")
+
+    def __init__(self, z0: float, v_mps: float, *, a_max: float, j_max: float) -> None:
+        if not all(math.isfinite(x) and x > 0.0 for x in (a_max, j_max)) or not math.isfinite(v_mps):
+            raise ValueError(f"descent limits must be positive and finite (v {v_mps!r}, a_max {a_max!r}, "
+                             f"j_max {j_max!r})")
+        self.z0 = z0
+        self.v_mps = v_mps
+        self.limits = LegLimits(abs(v_mps), a_max, a_max, j_max)
+        self._traj: Trajectory | None = None
+        self.ramp_s = 0.0
+        self.z_ramp = z0
+        if v_mps != 0.0:
+            inp = InputParameter(1)
+            inp.control_interface = ControlInterface.Velocity
+            inp.current_position, inp.current_velocity, inp.current_acceleration = [z0], [0.0], [0.0]
+            inp.target_velocity, inp.target_acceleration = [v_mps], [0.0]
+            inp.max_velocity, inp.max_acceleration, inp.max_jerk = [abs(v_mps)], [a_max], [j_max]
+            inp.min_acceleration = [-a_max]
+            traj = Trajectory(1)
+            result = Ruckig(1).calculate(inp, traj)
+            if result not in (Result.Working, Result.Finished):
+                raise ValueError(f"no descent profile to {v_mps} m/s under {self.limits}: {result}")
+            self._traj = traj
+            self.ramp_s = float(traj.duration)
+            self.z_ramp = float(traj.at_time(self.ramp_s)[0][0])
+
+    def sample(self, tau_s: float) -> tuple[float, float, float]:
+        """(z, vz, az) ``tau_s`` after the start (at rest at ``z0`` before it)."""
+        traj = self._traj
+        if traj is None or tau_s <= 0.0:
+            return self.z0, 0.0, 0.0
+        if tau_s >= self.ramp_s:
+            return self.z_ramp + self.v_mps * (tau_s - self.ramp_s), self.v_mps, 0.0
+        ps, vs, as_ = traj.at_time(tau_s)
+        return ps[0], vs[0], as_[0]

@@ -42,7 +42,10 @@ TKO_SPEED = 2.5  # m/s (default 1.5)
 # speed) asks the position loop for a downward u1z on the ground (g - kp - kd v < 0 with kp = kd = 5): the
 # inversion gives no thrust then (fc.control.position), the land detector's low thrust, and it lands.
 LAND_SPEED = 1.2
-TAKEOFF_ALT = 2.0  # m above home
+TAKEOFF_ALT = 4.0  # m above home
+# m/s^3 (default 4): the takeoff and the landing are jerk-limited legs; at 10 the takeoff's climb reaches
+# MPC_TKO_SPEED after ~1.3 m and cruises to ~2.6 m, the landing reaches MPC_LAND_SPEED after ~0.4 m.
+JERK = 10.0
 KP_Z_AFTER = 8.0  # POS_KP_Z default 5
 RATE_POS_AFTER = 50  # Hz (default 100)
 STEP_M = 0.5
@@ -65,7 +68,7 @@ class Flight:
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
     tmp = tmp_path_factory.mktemp("params_flown")
     params = {"MPC_TKO_SPEED": TKO_SPEED, "MPC_LAND_SPEED": LAND_SPEED, "MIS_TAKEOFF_ALT": TAKEOFF_ALT,
-              "COM_DISARM_LAND": -1.0}
+              "COM_DISARM_LAND": -1.0, "MPC_JERK_AUTO": JERK}
     echoes: dict[str, float] = {}
     with vehicle(tmp, params=params) as v:
         gcs, api = v.gcs, v.api
@@ -117,6 +120,8 @@ def _series(ticks: list[dict[str, Any]]) -> dict[str, np.ndarray]:
         "z": np.array([r["meas"][2] for r in ticks]),
         "vz": np.array([r["meas"][5] for r in ticks]),
         "sp_z": np.array([r["sp"][2] for r in ticks]),
+        "sp_vz": np.array([r["sp"][5] for r in ticks]),
+        "sp_az": np.array([r["sp"][8] for r in ticks]),
         "u1": np.array([r["u_raw"][0] for r in ticks]),
     }
 
@@ -151,7 +156,7 @@ VEHICLE_REL = 0.12
 def test_takeoff_climbs_at_mpc_tko_speed(flight: Flight) -> None:
     s = _series(flight.ticks)
     t_done = _event_t(flight, "mode", mode="AUTO.LOITER", text="Takeoff complete: AUTO.LOITER")
-    sel = (s["z"] > 0.5) & (s["z"] < 1.5) & (s["t"] < t_done)  # the middle of the climb
+    sel = (s["z"] > 1.5) & (s["z"] < 2.5) & (s["t"] < t_done)  # the middle of the climb, after the ramp-up
     assert sel.sum() > 50
     slope, vz = _ramp(s, sel)
     assert slope == pytest.approx(TKO_SPEED, rel=1e-3)
@@ -246,3 +251,30 @@ def test_status_records_follow_the_flights_modes_in_order_and_foxglove_shows_eac
     # Foxglove's Log panel: one line per change record, at its time.
     assert [t for t, _ in flight.status_log] == [r["t_us"] * 1000 for r in changes]
     assert any(line.startswith("OFFBOARD armed IN_AIR task OffboardTask") for _, line in flight.status_log)
+
+
+def _reference_within(s: dict[str, np.ndarray], sel: np.ndarray, *, v_max: float, a_up: float, a_down: float) -> None:
+    """The logged reference (the setpoint the cascade flew at each tick) over ``sel``: speed, acceleration and
+    jerk within their limits, its velocity continuous (no step: each change at most a_max times the tick)."""
+    t, vz, az = s["t"][sel], s["sp_vz"][sel], s["sp_az"][sel]
+    dt = np.diff(t)
+    assert np.max(np.abs(vz)) <= v_max * (1 + 1e-6)
+    assert np.max(az) <= a_up * (1 + 1e-6) and -np.min(az) <= a_down * (1 + 1e-6)
+    moved = dt > 0
+    assert np.max(np.abs(np.diff(vz))[moved] / dt[moved]) <= max(a_up, a_down) * (1 + 1e-6)
+    assert np.max(np.abs(np.diff(az))[moved] / dt[moved]) <= JERK * (1 + 1e-6)
+
+
+def test_takeoff_and_land_references_are_jerk_limited_through_the_stack(flight: Flight) -> None:
+    s = _series(flight.ticks)
+    t_tko = _event_t(flight, "arm_tick")
+    t_done = _event_t(flight, "mode", mode="AUTO.LOITER", text="Takeoff complete: AUTO.LOITER")
+    climb = (s["t"] >= t_tko) & (s["t"] < t_done)
+    _reference_within(s, climb, v_max=TKO_SPEED, a_up=4.0, a_down=3.0)  # MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX
+    assert s["sp_vz"][climb][0] < 0.05 and np.max(s["sp_vz"][climb]) == pytest.approx(TKO_SPEED, abs=1e-6)
+    assert s["z"][climb][-1] == pytest.approx(TAKEOFF_ALT, abs=0.1)  # MIS_TAKEOFF_ALT reached
+    t_land = _event_t(flight, "mode", mode="AUTO.LAND")
+    landing = (s["t"] >= t_land) & (s["z"] > 0.05)
+    _reference_within(s, landing, v_max=LAND_SPEED, a_up=3.0, a_down=3.0)
+    vz = s["sp_vz"][landing]
+    assert vz[0] > -0.05 and vz[-1] == pytest.approx(-LAND_SPEED, abs=1e-9)  # from rest; still descending at touchdown

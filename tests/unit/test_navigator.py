@@ -4,6 +4,7 @@ geodetic frame (fc.geo) and the battery model (fc.battery)."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -276,15 +277,72 @@ def test_battery_drains_with_thrust_and_sags_with_current() -> None:
     assert t * 1e-6 == pytest.approx(0.93 * 100.0 * 3.6 / 9.5, abs=0.11)
 
 
-def test_takeoff_ramps_at_its_speed_and_is_done_at_its_altitude() -> None:
+def _sampled_task(task, pos, until, dt_us: int = 1_000, max_s: float = 30.0, move=True):
+    """A task's reference every ``dt_us`` (a perfect vehicle at it if ``move``): times s, z, vz, az."""
+    t = 1_000_000
+    task.enter(t, pos, 0.0)
+    out = []
+    for _ in range(round(max_s * 1e6 / dt_us)):
+        t += dt_us
+        sp = task.reference(t, pos, 0.0)
+        if move:
+            pos = sp.pos
+        out.append((t * 1e-6, sp.pos[2], sp.vel[2], sp.acc[2]))
+        if until(sp):
+            break
+    return tuple(np.array(x) for x in zip(*out))
+
+
+def _assert_within(z, vz, az, dt_s, *, v_max, a_up, a_down, j_max) -> None:
+    """The sampled reference stays within its limits, its velocity the integral of its acceleration (no step)."""
+    tol = 1e-9
+    assert np.max(np.abs(vz)) <= v_max + tol
+    assert np.max(az) <= a_up + tol and -np.min(az) <= a_down + tol
+    jerk = np.diff(az) / dt_s
+    assert np.max(np.abs(jerk)) <= j_max * (1 + 1e-6)
+    assert np.max(np.abs(np.diff(vz))) <= max(a_up, a_down) * dt_s + 1e-9  # no velocity step
+    assert np.allclose(np.diff(z), (vz[1:] + vz[:-1]) / 2 * dt_s, atol=1e-6)  # the feed-forward is the motion's
+
+
+@pytest.mark.parametrize("speed", [1.5, 3.0])
+def test_takeoff_climbs_jerk_limited_to_mpc_tko_speed_and_is_done_at_its_altitude(speed: float) -> None:
     from fc.navigator import TakeoffTask
 
-    task = TakeoffTask(dict(NAV_DEFAULTS, MPC_TKO_SPEED=1.5), lambda z_now: z_now + 3.0)
-    sim = Sim(task, pos=(1.0, 2.0, 0.5))
-    sim.run(lambda: task.done)
-    assert task.target_z == 3.5 and sim.pos == pytest.approx((1.0, 2.0, 3.5))
-    assert (sim.t - 1_000_000) * 1e-6 == pytest.approx(3.0 / 1.5, abs=0.02)  # 3 m at MPC_TKO_SPEED
-    assert {sp.vel[2] for _, sp in sim.track[:-1]} == {1.5}
+    p = dict(NAV_DEFAULTS, MPC_TKO_SPEED=speed)
+    task = TakeoffTask(p, lambda z_now: z_now + 10.0)
+    t, z, vz, az = _sampled_task(task, (1.0, 2.0, 0.5), lambda sp: task.done)
+    assert task.target_z == 10.5 and z[-1] == pytest.approx(10.5)
+    _assert_within(z, vz, az, 1e-3, v_max=speed, a_up=p["MPC_ACC_UP_MAX"], a_down=p["MPC_ACC_DOWN_MAX"],
+                   j_max=p["MPC_JERK_AUTO"])
+    assert vz[0] < 0.01 and az[0] < 0.01  # from rest: no step of velocity or acceleration
+    assert np.max(vz) == pytest.approx(speed, abs=1e-9)  # cruises at MPC_TKO_SPEED after the ramp-up
+    cruise = np.abs(vz - speed) < 1e-9
+    assert (t[cruise][-1] - t[cruise][0]) > 1.0
+    # Time-optimal: 10 m at v, ramps of 2 sqrt(v / j) each way while sqrt(v j) stays under the accelerations,
+    # else v / (2 a) + a / (2 j) each.
+    j = p["MPC_JERK_AUTO"]
+
+    def ramp(a: float) -> float:
+        return 2 * math.sqrt(speed / j) if math.sqrt(speed * j) <= a else speed / a + a / j
+
+    expected = 10.0 / speed + ramp(p["MPC_ACC_UP_MAX"]) / 2 + ramp(p["MPC_ACC_DOWN_MAX"]) / 2
+    assert t[-1] - 1.0 == pytest.approx(expected, abs=2e-3)
+
+
+def test_land_speeds_up_jerk_limited_to_mpc_land_speed_and_keeps_descending() -> None:
+    from fc.navigator import LandTask
+
+    p = dict(NAV_DEFAULTS, MPC_LAND_SPEED=1.2)
+    task = LandTask(p)
+    t, z, vz, az = _sampled_task(task, (1.0, 1.0, 3.0), lambda sp: sp.pos[2] < -2.0)
+    _assert_within(z, vz, az, 1e-3, v_max=1.2, a_up=p["MPC_ACC_DOWN_MAX"], a_down=p["MPC_ACC_DOWN_MAX"],
+                   j_max=p["MPC_JERK_AUTO"])
+    assert vz[0] > -0.01 and z[0] == pytest.approx(3.0, abs=1e-4)  # from where it was entered, at rest
+    ramp_s = 2 * math.sqrt(1.2 / p["MPC_JERK_AUTO"])  # sqrt(v j) = 2.2 < MPC_ACC_DOWN_MAX: no constant phase
+    after = t - 1.0 > ramp_s + 1e-3
+    assert np.all(vz[after] == -1.2) and np.all(az[after] == 0.0)
+    # Past the ground (z = 0) at MPC_LAND_SPEED: the reference does not stop there, the land detector ends it.
+    assert vz[-1] == -1.2 and z[-1] < -2.0
 
 
 def test_land_descends_at_its_speed_leashed_to_the_vehicle() -> None:
@@ -297,6 +355,10 @@ def test_land_descends_at_its_speed_leashed_to_the_vehicle() -> None:
         sp = task.reference(k * DT_US, (1.0, 1.0, 3.0), 0.0)
     assert sp is not None and sp.pos == pytest.approx((1.0, 1.0, 2.0)) and sp.vel[2] == -NAV_DEFAULTS["MPC_LAND_SPEED"]
     assert task.descending
+    # The vehicle moves on down: the reference goes on from the leash, without a jump.
+    zs = [task.reference(k * DT_US, (1.0, 1.0, 3.0 - 0.7 * (k - 300) * DT_US * 1e-6), 0.0).pos[2]
+          for k in range(301, 311)]
+    assert max(abs(b - a) for a, b in itertools.pairwise([2.0, *zs])) <= 0.7 * DT_US * 1e-6 + 1e-9
 
 
 def test_navigator_makes_auto_missions_task_like_every_other_modes() -> None:
