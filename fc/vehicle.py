@@ -442,7 +442,7 @@ class Vehicle:
             landed_state=self.landed_state(), t_arm_us=self.t_arm, pos_enu=st.pos if st is not None else None,
             setpoint=self.sp, controls=self.controls, home_enu=self.home,
             battery_remaining=b.remaining, battery_voltage_v=b.voltage_v,
-            disturbance_estimates=tuple(float(x) for x in c.disturbance_estimates),
+            disturbance_estimates=c.disturbance_estimates,
             task=type(self.navigator.task).__name__,
             base_mode=cmd.base_mode, custom_mode=cmd.custom_mode, system_status=cmd.system_status,
             healthy=self.plant_up and st is not None, state=st, odo=self.odo, att_ref_rad=c.att_ref,
