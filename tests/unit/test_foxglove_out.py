@@ -170,3 +170,29 @@ def test_plan_file_holds_the_whole_planned_path_from_the_start(tmp_path: Path) -
     # points 1 cm apart or more: every planned position is within 1 cm of the line's points
     for x, y, z in positions[::25]:
         assert min(math.dist((x, y, z), p) for p in points) < 0.01
+
+
+def test_status_records_become_foxglove_log_lines_at_each_change(tmp_path: Path) -> None:
+    from fc.log import STATUS_SCHEMA, STATUS_TOPIC
+    from sitl_common.mcaplog import number_schema
+
+    path = tmp_path / "status.mcap"
+    log = AsyncMcapLog(path)
+    ch = log.channel(STATUS_TOPIC, number_schema("fc_status", STATUS_SCHEMA))
+    base = {"armed": True, "landed_state": "IN_AIR", "task": "HoldTask", "mission_seq": 0, "mission_state": 0,
+            "battery_remaining": 0.8, "battery_voltage_v": 16.0}
+    recs = [(1_000, {**base, "mode": "AUTO.LOITER", "failsafe": "", "changed": True}),
+            (2_000, {**base, "mode": "AUTO.LOITER", "failsafe": "", "changed": False}),  # periodic: no line
+            (3_000, {**base, "mode": "AUTO.RTL", "failsafe": "gcs_link", "task": "RtlTask", "changed": True})]
+    for t_us, rec in recs:
+        log.write(ch, t_us * 1000, {"t_us": t_us, **rec})
+    log.close()
+    with open(path, "rb") as f:
+        lines = [(s.name, m.log_time, d) for s, _, m, d in make_reader(f, decoder_factories=[DecoderFactory()])
+                 .iter_decoded_messages(topics=[foxglove_out.STATUS_LOG_TOPIC])]
+    assert [(name, t) for name, t, _ in lines] == [("foxglove.Log", 1_000_000), ("foxglove.Log", 3_000_000)]
+    first, second = lines[0][2], lines[1][2]
+    assert first.message == "AUTO.LOITER armed IN_AIR task HoldTask item 0 battery 80%" and first.level == 2  # INFO
+    assert second.message.startswith("AUTO.RTL armed") and second.message.endswith("failsafe: gcs_link")
+    assert second.level == 3 and second.timestamp.ToNanoseconds() == 3_000_000  # WARNING, at its simulated time
+    assert len(list(read_messages(path, topics=[STATUS_TOPIC]))) == 3  # the records themselves, all kept
