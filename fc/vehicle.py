@@ -47,6 +47,8 @@ from fc.commander import (
     Outcome,
     Readiness,
     decode_custom_mode,
+    mode_name,
+    px4_custom_mode,
 )
 from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
@@ -72,6 +74,7 @@ FAILSAFE_NAMES: tuple[str, ...] = tuple(d.name for d in FAILSAFE_PARAMS)
 MAV_TYPE_GCS = 6
 
 _ZERO3 = (0.0, 0.0, 0.0)
+_new_status = tuple.__new__  # Status from its fields in order (NamedTuple's keyword __new__ costs ~10x more)
 _NO_REPLIES: tuple[Reply, ...] = ()
 
 __all__ = ["HEARTBEAT", "Ack", "Heartbeat", "LogEvent", "Messages", "Refusal", "Reply", "Say", "Status", "Text",
@@ -431,26 +434,24 @@ class Vehicle:
         return MAV_LANDED_STATE_IN_AIR
 
     def status(self) -> Status:
-        """The snapshot (:class:`Status`) at the last state handled."""
+        """The snapshot (:class:`Status`) at the last state handled (built positionally: it is taken at every
+        telemetry tick)."""
         cmd = self.commander
         st = self.st
         c = self.cascade
         b = self.battery
         armed = cmd.armed
-        return Status(
-            t_us=self.t_now, armed=armed, mode=cmd.mode, mode_name=cmd.mode_name, failsafe=cmd.failsafe,
-            landed_state=self.landed_state(), t_arm_us=self.t_arm, pos_enu=st.pos if st is not None else None,
-            setpoint=self.sp, controls=self.controls, home_enu=self.home,
-            battery_remaining=b.remaining, battery_voltage_v=b.voltage_v,
-            disturbance_estimates=c.disturbance_estimates,
-            task=type(self.navigator.task).__name__,
-            base_mode=cmd.base_mode, custom_mode=cmd.custom_mode, system_status=cmd.system_status,
-            healthy=self.plant_up and st is not None, state=st, odo=self.odo, att_ref_rad=c.att_ref,
-            thrust=c.u_clip[0] / c.config.limits.thrust_max_mps2 if armed else 0.0,
-            battery_current_a=b.current_a, battery_used_mah=b.used_mah, battery_level=b.level,
-            battery_cells=int(self._p["BAT1_N_CELLS"]),
-            mission=self.missions.mission_current().fields, gps=self.gps, geo=self.geo,
-        )
+        main, sub = cmd.main_mode, cmd.sub_mode
+        remaining = b.remaining
+        return _new_status(Status, (
+            self.t_now, armed, (main, sub), mode_name(main, sub), cmd.failsafe, self.landed_state(), self.t_arm,
+            st.pos if st is not None else None, self.sp, self.controls, self.home, remaining, b.voltage_v,
+            c.disturbance_estimates, type(self.navigator.task).__name__,
+            cmd.base_mode, px4_custom_mode(main, sub), cmd.system_status, self.plant_up and st is not None,
+            st, self.odo, c.att_ref, c.thrust_mps2 / c.config.limits.thrust_max_mps2 if armed else 0.0,
+            b.current_a, b.used_mah, b.level, int(self._p["BAT1_N_CELLS"]), self.missions.mission_current().fields,
+            self.gps, self.geo,
+        ))
 
     # ---- output helpers -----------------------------------------------------------------------------------
     def _on_arm_tick(self, t: int) -> None:

@@ -26,6 +26,13 @@ def stream_frame(s: Status, link: GcsLink, msg_id: int, *, links: Sequence[GcsLi
     """One telemetry message for ``link`` from the snapshot ``s`` (or b"" if there is nothing to send: no plant
     state yet, no home); ``links``: every GCS link (SYS_STATUS counts their malformed frames)."""
     ob = link.outbox
+    st, odo = s.state, s.odo
+    if st is not None:  # the two most frequent streams first
+        if msg_id == tm.ATTITUDE:
+            return ob.attitude(time_boot_ms(s.t_us), frames.euler_enu_to_ned(st.att),
+                               (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
+        if msg_id == tm.LOCAL_POSITION_NED:
+            return ob.local_position_ned(time_boot_ms(s.t_us), (odo.x, odo.y, odo.z), (odo.vx, odo.vy, odo.vz))
     if msg_id == tm.HEARTBEAT:
         return ob.heartbeat(base_mode=s.base_mode, custom_mode=s.custom_mode, system_status=s.system_status)
     if msg_id == tm.AUTOPILOT_VERSION:
@@ -67,13 +74,8 @@ def stream_frame(s: Status, link: GcsLink, msg_id: int, *, links: Sequence[GcsLi
         d = s.disturbance_estimates
         return (ob.debug_vect(tm.ESO_DXYZ, t, frames.enu_to_ned((d[0], d[1], d[2])))
                 + ob.debug_vect(tm.ESO_DRPY, t, (d[3], -d[4], -d[5])))
-    st, odo = s.state, s.odo
     if st is None or odo is None:  # the messages below describe the plant state: none before the first
         return b""
-    if msg_id == tm.ATTITUDE:
-        return ob.attitude(ms, frames.euler_enu_to_ned(st.att), (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
-    if msg_id == tm.LOCAL_POSITION_NED:
-        return ob.local_position_ned(ms, (odo.x, odo.y, odo.z), (odo.vx, odo.vy, odo.vz))
     if msg_id == tm.ATTITUDE_QUATERNION:
         q = odo.q
         return ob.attitude_quaternion(ms, (q[0], q[1], q[2], q[3]), (odo.rollspeed, odo.pitchspeed, odo.yawspeed))

@@ -326,6 +326,17 @@ def test_telemetry_is_built_from_the_status_snapshot_and_says_what_it_says() -> 
         assert sys_status.battery_remaining == round(s.battery_remaining * 100)
         assert cur.seq == s.mission["seq"]
         seen.append((s.mode, s.landed_state, s.task))
+        # Every field by name is the core's own (the snapshot is built positionally).
+        v, cmd = b.v, b.v.commander
+        assert len(s) == len(type(s)._fields)
+        assert (s.t_us, s.armed, s.mode_name, s.failsafe, s.t_arm_us, s.setpoint, s.controls, s.home_enu) == \
+            (v.t_now, cmd.armed, cmd.mode_name, cmd.failsafe, v.t_arm, v.sp, v.controls, v.home)
+        assert (s.state, s.pos_enu, s.odo, s.gps, s.geo, s.healthy) == (v.st, v.st.pos, v.odo, v.gps, v.geo, True)
+        assert (s.battery_current_a, s.battery_used_mah, s.battery_level, s.battery_cells) == \
+            (v.battery.current_a, v.battery.used_mah, v.battery.level, 4)
+        assert s.att_ref_rad == v.cascade.att_ref and s.disturbance_estimates == v.cascade.disturbance_estimates
+        assert s.thrust == pytest.approx(v.cascade.u_clip[0] / v.cascade.config.limits.thrust_max_mps2)
+        assert s.mission == v.missions.mission_current().fields
         if s.mode == LOITER:
             b.command(MAV_CMD_NAV_LAND)
         else:
