@@ -8,9 +8,9 @@
 It opens any flight (``sim.mcap`` and ``fc.mcap`` of a ``sitl paper`` flight directory, or ``sitl up
 --foxglove``'s vehicle 0 live): a 3D panel following the true body frame (the vehicle as simulated, the
 vehicle as fc measured it, their trails, the reference path and the setpoint arrow), a plot of the position
-error, a plot of the ESO's disturbance estimates beside the injected disturbance, and a map of
+error, a plot of the ESO's disturbance estimates beside the injected disturbance, a map of
 ``/sim/location`` (``foxglove.LocationFix`` of the true position, placed from the vehicle's geodetic home:
-simlink's ``--home``, the same as fc's). The topics
+simlink's ``--home``, the same as fc's) and a Log panel of fc's status changes (``/fc/status_log``). The topics
 are those of ``sitl_common.foxglove_out`` (a test keeps the two in step).
 """
 
@@ -23,7 +23,7 @@ from typing import Any
 
 import foxglove.layouts as fl
 
-from sitl_common.foxglove_out import LOCATION_TOPIC, PLAN_TOPIC
+from sitl_common.foxglove_out import LOCATION_TOPIC, PLAN_TOPIC, STATUS_LOG_TOPIC
 
 LAYOUT_PATH = Path(__file__).resolve().parent.parent / "docs" / "foxglove-layout.json"
 _XYZ_COLORS = {"x": "#e6194b", "y": "#3cb44b", "z": "#4363d8"}
@@ -68,8 +68,10 @@ def layout() -> fl.Layout:
         ], show_legend=True),
     )
     geo = fl.MapPanel(title="map (/sim/location)", config=fl.MapConfig(follow_topic=LOCATION_TOPIC, zoom_level=19))
+    status = fl.LogPanel(title="fc status (mode, armed, landed state, task, item, battery)",
+                         config=fl.LogConfig(topic_to_render=STATUS_LOG_TOPIC))
     right = fl.SplitContainer(direction="column", items=[fl.SplitItem(content=error), fl.SplitItem(content=eso),
-                                                         fl.SplitItem(content=geo)])
+                                                         fl.SplitItem(content=geo), fl.SplitItem(content=status)])
     return fl.Layout(content=fl.SplitContainer(direction="row", items=[
         fl.SplitItem(proportion=3, content=three_d), fl.SplitItem(proportion=2, content=right)]))
 
@@ -79,7 +81,7 @@ def _series(value: str, label: str, color: str, *, line_style: str = "solid") ->
                          timestamp_method="receiveTime")
 
 
-_APP_PANEL_TYPES = {"ThreeDee": "3D", "Plot": "Plot", "Map": "map"}  # SDK panelType -> the app's panel id prefix
+_APP_PANEL_TYPES = {"ThreeDee": "3D", "Plot": "Plot", "Map": "map", "Log": "RosOut"}  # SDK panelType -> the app's panel id prefix
 
 
 def app_layout(sdk_layout: fl.Layout) -> dict[str, Any]:

@@ -126,6 +126,8 @@ def _topics(layout: dict) -> set[str]:
         out |= {p["value"].split(".", 1)[0] for p in config.get("paths", [])}
         if panel_id.startswith("map!"):
             out.add(config["followTopic"])
+        if panel_id.startswith("RosOut!"):  # the app's Log panel
+            out.add(config["topicToRender"])
     return out
 
 
@@ -141,6 +143,7 @@ def test_docs_layout_is_the_generated_one_and_shows_only_channels_that_exist() -
     sim = foxglove_out.Deriver(foxglove_out.SIM_SOURCE, STATE_FORMAT.fields, lambda *a: None, home=home)
     fc = foxglove_out.Deriver(foxglove_out.FC_SOURCE, TICK_FIELDS, lambda *a: None, home=home)
     channels = {c.topic: c for c in sim.channels() + fc.channels()}
+    channels.update((c.topic, c) for c in foxglove_out.StatusDeriver(lambda *a: None).channels())
     channels[foxglove_out.PLAN_TOPIC] = foxglove_out.ChannelSpec(foxglove_out.PLAN_TOPIC, "foxglove.SceneUpdate",
                                                                  "protobuf", b"", "protobuf")
     assert _topics(layout) <= set(channels)
