@@ -81,7 +81,8 @@ def _series(value: str, label: str, color: str, *, line_style: str = "solid") ->
                          timestamp_method="receiveTime")
 
 
-_APP_PANEL_TYPES = {"ThreeDee": "3D", "Plot": "Plot", "Map": "map", "Log": "RosOut"}  # SDK panelType -> the app's panel id prefix
+# SDK panelType -> the app's panel id prefix (the app's Log panel is "RosOut", its old name)
+_APP_PANEL_TYPES = {"ThreeDee": "3D", "Plot": "Plot", "Map": "map", "Log": "RosOut"}
 
 
 def app_layout(sdk_layout: fl.Layout) -> dict[str, Any]:
