@@ -34,10 +34,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
+import numpy as np
+
 from mavlean import Encoder, Parser
-from simlink import fast
+from simlink import fast, fastlink
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
+from simlink.fastlink import StateDatagram
 from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
 from simlink.world.pipeline import World
 from sitl_common import cpus, plantlink
@@ -145,6 +148,8 @@ class LinkServer:
         self.peer_changes = 0
         self.foreign = 0  # valid frames from another address while the peer is alive: ignored
         self._damping = self.sim.damping
+        self._damping_arr = np.array(self.sim.damping, dtype=np.float64)
+        self._datagram = StateDatagram()
         self._gravity = config.vehicle.gravity_mps2
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
@@ -323,8 +328,25 @@ class LinkServer:
         self._state_bytes = self._encode(t_us + self.period_us)
 
     def _encode(self, t_us: int) -> bytes:
+        """The state datagram for ``t_us`` (compiled: ``simlink.fastlink``; ``_encode_reference`` is the same bytes
+        in Python, and the way out for values that do not fit float32)."""
         sim = self.sim
         # Held before release, or sitting on the ground, the support carries the weight: no acceleration.
+        supported = not sim.released or self.landed
+        meas, x, u, dist, wind = sim.sensor_inputs()
+        enc = self.encoder
+        seq = enc.seq
+        dg = self._datagram
+        n = dg.write(meas=meas, x=x, u=u, dist=dist, wind=wind, damping=self._damping_arr, gravity_mps2=self._gravity,
+                     supported=supported, dropped=sim.dropped, t_us=t_us, seq=seq, system_id=enc.system_id,
+                     component_id=enc.component_id)
+        if n < 0:
+            return self._encode_reference(t_us)
+        enc.seq = seq + 2
+        return dg.out[:n].tobytes()
+
+    def _encode_reference(self, t_us: int) -> bytes:
+        sim = self.sim
         supported = not sim.released or self.landed
         d = _ZERO6 if supported else sim.environment()
         fields = fast.measured_fields(sim.measurement, sim.state, sim.applied, d, damping=self._damping,
@@ -544,6 +566,7 @@ def _warm_up(config: SimConfig, n_steps: int) -> None:
     """Load the compiled kernels (numba cache) before listening, so the first exchange is not slow, and check
     they are today's code (``fast.verify``)."""
     fast.verify()
+    fastlink.verify()
     sim = World(params=config.vehicle, physics_hz=config.physics.rate_hz, exchange_hz=config.link.exchange_hz)
     sim.exchange((0.25, 0.0, 0.0, 0.0), True)
 

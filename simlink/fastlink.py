@@ -1,0 +1,173 @@
+"""The plant link's state datagram, compiled: ``HIL_SENSOR + ODOMETRY`` framed into a preallocated buffer.
+
+Per exchange simlink sends one datagram (``sitl_common.plantlink``: the 24 numbers of ``state_fields`` of the
+world's measurement, the IMU's specific force from the true state's derivative). In Python that is a numba call
+with tuples (~8 us of argument conversion), two ``struct`` packs, MAVLink 2 truncation and two CRCs. Here it is
+one compiled call over the world's own arrays that writes the finished datagram, sequence numbers and CRCs
+(MCRF4XX with each message's ``crc_extra``) included, into ``out`` and returns its length.
+
+The bytes are those of ``plantlink.encode_state_fields(Encoder(sysid, compid, seq=seq), t_us,
+fast.measured_fields(...), dropped)``, the reference the unit tests hold this to byte for byte on random inputs.
+A finite value too large for float32 (where ``struct`` raises ``OverflowError``) returns -1: the caller then
+takes the reference path, which raises as before.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from mavlean.codec import MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
+from mavlean.crc import CRC_TABLE
+from mavlean.layout import get_layout
+from simlink.fast import _derivative
+from sitl_common import plantlink
+
+_SENSOR = get_layout(MSG_ID_HIL_SENSOR)
+_ODOMETRY = get_layout(MSG_ID_ODOMETRY)
+if (_SENSOR.packer.format != "<QfffffffffffffIB" or _ODOMETRY.packer.format != "<Qfff4fffffff21f21fBBBBb"
+        or _SENSOR.size != 65 or _ODOMETRY.size != 233):
+    raise ImportError("simlink.fastlink: HIL_SENSOR / ODOMETRY wire layout is not the one this module packs")
+SENSOR_CRC_EXTRA = _SENSOR.crc_extra
+ODOMETRY_CRC_EXTRA = _ODOMETRY.crc_extra
+_CRC = np.array(CRC_TABLE, dtype=np.uint16)
+# ODOMETRY after its 13 floats (byte 60 on): the two covariances and the frame bytes, constant but for quality.
+_TAIL = np.frombuffer(plantlink._ODOMETRY_TAIL, dtype=np.uint8).copy()
+_TAIL_DROPPED = np.frombuffer(plantlink._ODOMETRY_TAIL_DROPPED, dtype=np.uint8).copy()
+_FLT_MAX = float(np.finfo(np.float32).max)
+#: Bytes ``out`` must hold: two frames of full (untruncated) payload.
+DATAGRAM_BYTES = 2 * 12 + 65 + 233
+# Scratch: HIL_SENSOR payload at byte 0 (68 bytes: 17 float32 slots), ODOMETRY payload at byte 68 (236 bytes).
+_SCRATCH_F32 = 17 + 59
+_ODO_OFF = 68
+
+
+@numba.njit(cache=True)
+def _frame(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra, crc_table):
+    """One MAVLink 2 frame of the payload ``pay[start:start + size]`` (trailing zeros dropped, >= 1 byte kept) at
+    ``out[pos]``; returns the position after it."""
+    plen = size
+    while plen > 1 and pay[start + plen - 1] == 0:
+        plen -= 1
+    out[pos] = 0xFD
+    out[pos + 1] = plen
+    out[pos + 2] = 0
+    out[pos + 3] = 0
+    out[pos + 4] = seq
+    out[pos + 5] = sysid
+    out[pos + 6] = compid
+    out[pos + 7] = msg_id & 0xFF
+    out[pos + 8] = (msg_id >> 8) & 0xFF
+    out[pos + 9] = (msg_id >> 16) & 0xFF
+    for k in range(plen):
+        out[pos + 10 + k] = pay[start + k]
+    crc = 0xFFFF
+    end = pos + 10 + plen
+    for k in range(pos + 1, end):
+        crc = (crc >> 8) ^ crc_table[(crc ^ out[k]) & 0xFF]
+    crc = (crc >> 8) ^ crc_table[(crc ^ crc_extra) & 0xFF]
+    out[end] = crc & 0xFF
+    out[end + 1] = (crc >> 8) & 0xFF
+    return end + 2
+
+
+@numba.njit(cache=True)
+def _put_u64(pay, off, v):
+    for k in range(8):
+        pay[off + k] = (v >> (8 * k)) & 0xFF
+
+
+@numba.njit(cache=True)
+def _f32(f32, idx, v):
+    """float32 slot ``idx`` = v as struct's 'f' packs it; False if struct would raise (finite, too large)."""
+    if abs(v) > _FLT_MAX and not math.isinf(v):
+        r = np.float32(v)
+        if math.isinf(r):
+            return False
+    f32[idx] = v
+    return True
+
+
+@numba.njit(cache=True)
+def _datagram(out, f32, pay, tail, meas, x, u, dist, wind, damping, gravity, supported, t_us, seq, sysid, compid,
+              crc_table):
+    if supported:
+        accel = (0.0, 0.0, 0.0)
+    else:
+        # The environment as World.environment() has it: the disturbance plus the wind's drag, per channel.
+        d = (dist[0] + damping[0] * wind[0], dist[1] + damping[1] * wind[1], dist[2] + damping[2] * wind[2],
+             dist[3], dist[4], dist[5])
+        k = _derivative((x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11]),
+                        (u[0], u[1], u[2], u[3]), (d[0], d[1], d[2], d[3], d[4], d[5]),
+                        (damping[0], damping[1], damping[2], damping[3], damping[4], damping[5]), gravity)
+        accel = (k[6], k[7], k[8])
+    f = plantlink.state_fields((meas[0], meas[1], meas[2], meas[3], meas[4], meas[5], meas[6], meas[7], meas[8],
+                                meas[9], meas[10], meas[11]), accel, gravity)
+    ok = True
+    # HIL_SENSOR: time_usec, xacc..zmag (9), abs_pressure, diff_pressure 0, pressure_alt, temperature 15,
+    # fields_updated, id 0.
+    _put_u64(pay, 0, t_us)
+    for i in range(10):
+        ok &= _f32(f32, 2 + i, f[i])
+    f32[12] = 0.0
+    ok &= _f32(f32, 13, f[10])
+    f32[14] = 15.0
+    fields = plantlink.HIL_SENSOR_ALL_FIELDS
+    pay[60] = fields & 0xFF
+    pay[61] = (fields >> 8) & 0xFF
+    pay[62] = (fields >> 16) & 0xFF
+    pay[63] = (fields >> 24) & 0xFF
+    pay[64] = 0
+    # ODOMETRY: time_usec, 13 floats (x y z, q, vx vy vz, body rates), then the constant tail.
+    _put_u64(pay, _ODO_OFF, t_us)
+    for i in range(13):
+        ok &= _f32(f32, 19 + i, f[11 + i])
+    for k in range(tail.shape[0]):
+        pay[_ODO_OFF + 60 + k] = tail[k]
+    if not ok:
+        return -1
+    n = _frame(out, 0, pay, 0, 65, seq, sysid, compid, MSG_ID_HIL_SENSOR, SENSOR_CRC_EXTRA, crc_table)
+    return _frame(out, n, pay, _ODO_OFF, 233, (seq + 1) & 0xFF, sysid, compid, MSG_ID_ODOMETRY, ODOMETRY_CRC_EXTRA,
+                  crc_table)
+
+
+class StateDatagram:
+    """The state datagram's buffers; ``write(...)`` fills :attr:`out` and returns the datagram's length."""
+
+    __slots__ = ("_f32", "_pay", "out")
+
+    def __init__(self) -> None:
+        self.out = np.zeros(DATAGRAM_BYTES, dtype=np.uint8)
+        self._f32 = np.zeros(_SCRATCH_F32, dtype=np.float32)
+        self._pay = self._f32.view(np.uint8)
+
+    def write(self, *, meas: np.ndarray, x: np.ndarray, u: np.ndarray, dist: np.ndarray, wind: np.ndarray,
+              damping: np.ndarray, gravity_mps2: float, supported: bool, dropped: bool, t_us: int, seq: int,
+              system_id: int, component_id: int) -> int:
+        """The datagram for the measurement ``meas`` (12) of the true state ``x`` (12) under the applied inputs
+        ``u`` (4) in the environment ``dist`` (6, the injected disturbance) + ``damping`` (6) * ``wind`` (3, ENU)
+        at ``t_us``, frames numbered ``seq`` and ``seq + 1``; ``supported``: no acceleration (held, or on the
+        ground). Returns its length (-1: a value out of float32 range, see the module docstring)."""
+        return _datagram(self.out, self._f32, self._pay, _TAIL_DROPPED if dropped else _TAIL, meas, x, u, dist,
+                         wind, damping, gravity_mps2, supported, t_us, seq, system_id, component_id, _CRC)
+
+
+def verify() -> None:
+    """The compiled kernel must be today's code (see ``simlink.fast.verify``: numba keys its cache on this module
+    only, and ``_datagram`` compiles ``plantlink.state_fields`` and the plant's derivative in): compiled and plain
+    Python must write the same bytes on a probe, or it is compiled afresh."""
+    probe_args = (np.linspace(0.1, 1.2, 12), np.linspace(-0.5, 0.6, 12), np.array([10.0, 0.5, -0.3, 0.2]),
+                  np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
+                  np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, 123456789, 254, 3, 200)
+
+    def probe(fn: object) -> bytes:
+        dg = StateDatagram()
+        n = fn(dg.out, dg._f32, dg._pay, _TAIL_DROPPED, *probe_args, _CRC)  # type: ignore[operator]
+        return dg.out[:n].tobytes()
+
+    if probe(_datagram) != probe(_datagram.py_func):
+        _datagram.recompile()
+        if probe(_datagram) != probe(_datagram.py_func):
+            raise RuntimeError("simlink.fastlink: compiled _datagram disagrees with its source")

@@ -1,0 +1,85 @@
+"""simlink.fastlink (the compiled state datagram) == the Python reference path, byte for byte."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mavlean import Encoder, Parser
+from simlink import fast, fastlink
+from simlink.fastlink import StateDatagram
+from sitl_common import plantlink
+
+
+def reference(meas, x, u, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid, compid) -> bytes:
+    """What simlink sent before the compiled path: measured_fields + encode_state_fields with an Encoder."""
+    d = (0.0,) * 6 if supported else (float(dist[0] + damping[0] * wind[0]), float(dist[1] + damping[1] * wind[1]),
+                                      float(dist[2] + damping[2] * wind[2]), float(dist[3]), float(dist[4]),
+                                      float(dist[5]))
+    fields = fast.measured_fields(tuple(meas.tolist()), tuple(x.tolist()), tuple(u.tolist()), d,
+                                  damping=tuple(damping.tolist()), gravity_mps2=gravity, supported=supported)
+    return plantlink.encode_state_fields(Encoder(sysid, compid, seq=seq), t_us, fields, dropped)
+
+
+def compiled(dg: StateDatagram, meas, x, u, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid,
+             compid) -> int:
+    return dg.write(meas=meas, x=x, u=u, dist=dist, wind=wind, damping=damping, gravity_mps2=gravity,
+                    supported=supported, dropped=dropped, t_us=t_us, seq=seq, system_id=sysid, component_id=compid)
+
+
+def random_case(rng: np.random.Generator, k: int) -> tuple:
+    meas = rng.normal(0.0, [1.0, 10.0, 100.0, 1e4][k % 4], 12)
+    x = meas + rng.normal(0.0, 0.01, 12)
+    if k % 7 == 0:
+        meas[rng.integers(12)] = 0.0  # exact zeros: truncation of the payload's tail
+        meas[:] = 0.0 if k % 14 == 0 else meas
+    if k % 11 == 0:
+        meas[rng.integers(12)] = rng.choice([math.nan, math.inf, -math.inf])
+    u = rng.normal(0.0, 5.0, 4)
+    dist = rng.normal(0.0, 0.5, 6)
+    wind = rng.normal(0.0, 3.0, 3)
+    damping = rng.uniform(0.0, 0.3, 6)
+    return (meas, x, u, dist, wind, damping, float(rng.uniform(1.0, 20.0)), bool(k % 5 == 0), bool(k % 3 == 0),
+            int(rng.integers(0, 2**63)) if k % 2 else 2000 * k, int(rng.integers(256)), int(rng.integers(256)),
+            int(rng.integers(256)))
+
+
+def test_state_datagram_is_the_reference_bytes_on_random_inputs() -> None:
+    rng = np.random.default_rng(3)
+    dg = StateDatagram()
+    for k in range(600):
+        case = random_case(rng, k)
+        n = compiled(dg, *case)
+        assert n > 0
+        assert dg.out[:n].tobytes() == reference(*case), k
+
+
+def test_state_datagram_parses_as_two_valid_frames_with_consecutive_seq() -> None:
+    rng = np.random.default_rng(4)
+    dg = StateDatagram()
+    case = list(random_case(rng, 1))
+    case[10] = 255  # the second frame's seq wraps to 0
+    n = compiled(dg, *case)
+    parser = Parser(hot_ids=(plantlink.ID_STATE, plantlink.ID_SENSOR))
+    frames = parser.feed(dg.out[:n].tobytes())
+    assert [(f.msg_id, f.seq) for f in frames] == [(plantlink.ID_SENSOR, 255), (plantlink.ID_STATE, 0)]
+    assert parser.garbage_bytes == 0 and parser.bad_crc == 0
+    assert frames[1].fields.time_usec == case[9]
+    assert frames[1].fields.quality == (-1 if case[8] else 0)
+
+
+@pytest.mark.parametrize("big", [4e38, -1e39, 1e300])
+def test_a_value_beyond_float32_takes_the_reference_path_which_raises(big: float) -> None:
+    rng = np.random.default_rng(5)
+    case = list(random_case(rng, 1))
+    case[0] = case[0].copy()
+    case[0][0] = big  # the measured x: ODOMETRY's north... (through state_fields, still far beyond float32)
+    assert compiled(StateDatagram(), *case) == -1
+    with pytest.raises(OverflowError):
+        reference(*case)
+
+
+def test_verify_accepts_todays_kernel() -> None:
+    fastlink.verify()
