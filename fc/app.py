@@ -134,6 +134,9 @@ MAX_TRACEBACKS = 5
 
 #: After a reply, while the plant answers faster than this (wall), wait for its next state without sleeping.
 SPIN_S = 0.0005
+#: While the plant keeps its next state queued, up to this many plant datagrams are read in a row without a poll
+#: (~1.5 us each); then one poll serves every socket: a GCS datagram waits at most this many exchanges.
+PLANT_BURST = 4
 
 CASE_T0_HZ = 1
 CASE_T0_NAME = "CASE_T0"
@@ -328,7 +331,29 @@ class FlightController:
         now = wall()
         self._housekeeping(now)
         spin_yield = getattr(os, "sched_yield", None)
+        recv_plant = self.plant.sock.recvfrom
+        on_plant = self._on_plant_datagram
+        unpolled = 0  # plant datagrams read since the last poll of every socket
         while not self._stop:
+            if unpolled and unpolled < PLANT_BURST:
+                # The plant was the one ready: its next state is normally queued already (the reply woke simlink,
+                # which ran and answered): read it without a poll. Every PLANT_BURST datagrams, and whenever the
+                # plant socket is empty, the poll below serves every socket (the GCS links' latency bound).
+                try:
+                    data, addr = recv_plant(RECV_BYTES)
+                except OSError:  # nothing queued (BlockingIOError) or an error: the poll below tells
+                    unpolled = 0
+                else:
+                    unpolled += 1
+                    try:
+                        on_plant(data, addr)
+                    except Exception:  # a bug must not take the vehicle down with it: report, count, go on
+                        self._internal_error()
+                    now = wall()
+                    if now >= self._next_housekeeping:
+                        self._housekeeping(now)
+                    continue
+            unpolled = 0
             timeout = self._next_housekeeping - now
             if self.param_server.streaming:  # a PARAM_REQUEST_LIST answer goes out in wall-paced bursts
                 timeout = min(timeout, self.param_server.pump(now))
@@ -346,6 +371,7 @@ class FlightController:
             for fd, _ in events:
                 try:
                     if fd == plant_fd:
+                        unpolled = 1
                         read_plant()
                     elif fd == gcs_fd:
                         self._read_gcs(self.gcs)
@@ -361,11 +387,14 @@ class FlightController:
 
     # ---- plant link ----------------------------------------------------------------------------------------
     def _read_plant(self) -> None:
-        plant = self.plant
         try:
-            data, addr = plant.sock.recvfrom(RECV_BYTES)
+            data, addr = self.plant.sock.recvfrom(RECV_BYTES)
         except OSError:
             return
+        self._on_plant_datagram(data, addr)
+
+    def _on_plant_datagram(self, data: bytes, addr: Address) -> None:
+        plant = self.plant
         if addr != plant.sim:
             plant.foreign += 1
             if not self._warned_foreign:
@@ -373,11 +402,16 @@ class FlightController:
                 self._say(f"fc: ignoring plant-port datagrams from {addr[0]}:{addr[1]} "
                           f"(simlink is {plant.sim[0]}:{plant.sim[1]})")
             return
+        fast = plant.reader.read(data)  # simlink's plain state datagram (fc.mavlink.fastplant); else the parser
+        if fast is not None:
+            self._on_state(fast[0], fast[1])
+            return
         for frame in plant.parser.feed(data):
             if frame.msg_id == plantlink.ID_STATE:
                 self._on_state(frame)
 
-    def _on_state(self, frame: Any) -> None:
+    def _on_state(self, frame: Any, decoded: PlantState | None = None) -> None:
+        """A state frame (ODOMETRY); ``decoded``: its ``plantlink.decode_state``, if already made."""
         plant = self.plant
         t = frame.fields.time_usec
         last = self._last_t
@@ -406,7 +440,7 @@ class FlightController:
             self._held = None
             self._wait_suspended = True  # until the next sample: a dead script must not make every tick wait
         try:
-            st = plantlink.decode_state(frame)
+            st = decoded if decoded is not None else plantlink.decode_state(frame)
         except (ValueError, ZeroDivisionError, OverflowError):
             plant.bad_state += 1
             return

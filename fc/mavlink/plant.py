@@ -11,6 +11,7 @@ from mavlean import Parser
 from mavlean.codec import MSG_ID_ODOMETRY
 from sitl_common import plantlink
 
+from .fastplant import StateReader
 from .link import Address, open_udp
 from .telemetry import Outbox
 
@@ -35,13 +36,14 @@ def classify(t_us: int, last_us: int | None) -> int:
 class PlantLink:
     """Socket, parser and encoder of the plant link, and its counters."""
 
-    __slots__ = ("bad_state", "foreign", "outbox", "parser", "repeats", "restarts", "send_errors", "sim", "sock",
-                 "stale", "states")
+    __slots__ = ("bad_state", "foreign", "outbox", "parser", "reader", "repeats", "restarts", "send_errors", "sim",
+                 "sock", "stale", "states")
 
     def __init__(self, sim: Address, system_id: int) -> None:
         self.sim = sim
         self.sock = open_udp(("127.0.0.1" if sim[0].startswith("127.") else "0.0.0.0", 0))
         self.parser = Parser(hot_ids=(MSG_ID_ODOMETRY,))
+        self.reader = StateReader(self.parser)  # the plain state datagram, without the parser's scan
         self.outbox = Outbox(system_id)
         self.states = 0  # new states answered with a tick
         self.repeats = 0  # repeated states answered from the cache
