@@ -219,11 +219,6 @@ class LinkServer:
         spin_s = self.spin_s
         monotonic = time.monotonic
         sched_yield = os.sched_yield
-        feed = self.parser.feed
-        decode = plantlink.decode_controls
-        id_controls = plantlink.ID_CONTROLS
-        accept = Reply.ACCEPT
-        recovered = Reply.ACCEPT_RECOVERED
         pending_send = True
         while not self.stopping:
             now = monotonic()
@@ -242,6 +237,20 @@ class LinkServer:
                 wait = ls.deadline - now
                 if wait <= 0.0:
                     self._on_timeout(now)
+                    continue
+            if not pending_send:
+                # Awaiting the reply: on one CPU fc runs as soon as the state wakes it, so its answer is normally
+                # queued by the time this loop runs again; read it without a wait (a signal's stop flag is checked
+                # above, the wake-up socket is drained by the next wait).
+                try:
+                    data, addr = sock.recvfrom(_RECV_BYTES)
+                except (BlockingIOError, InterruptedError):
+                    pass
+                except OSError:
+                    self.recv_errors += 1
+                    continue
+                else:
+                    pending_send = self._on_datagram(data, addr, pending_send)
                     continue
             events = None
             if spin > 0.0:
@@ -275,34 +284,42 @@ class LinkServer:
             except OSError:
                 self.recv_errors += 1
                 continue
-            frames = feed(data)
-            if not frames:
-                self.bad_datagrams += 1
+            pending_send = self._on_datagram(data, addr, pending_send)
+
+    def _on_datagram(self, data: bytes, addr: Any, pending_send: bool) -> bool:
+        """One datagram from the link; returns the new ``pending_send`` (True: a reply was accepted, the next
+        state is to be sent)."""
+        frames = self.parser.feed(data)
+        if not frames:
+            self.bad_datagrams += 1
+            return pending_send
+        ls = self.lockstep
+        now = time.monotonic()
+        if addr != self.peer:
+            if not ls.peer_silent(now):  # one flight controller at a time: a stranger changes nothing
+                self.foreign += 1
+                return pending_send
+            self._switch_peer(addr, resend=not pending_send)
+        ls.heard(now)
+        id_controls = plantlink.ID_CONTROLS
+        for frame in frames:
+            if frame.msg_id != id_controls:
+                self.other_frames += 1
                 continue
-            now = monotonic()
-            if addr != self.peer:
-                if not ls.peer_silent(now):  # one flight controller at a time: a stranger changes nothing
-                    self.foreign += 1
-                    continue
-                self._switch_peer(addr, resend=not pending_send)
-            ls.heard(now)
-            for frame in frames:
-                if frame.msg_id != id_controls:
-                    self.other_frames += 1
-                    continue
-                t_us, controls, armed = decode(frame)
-                c0, c1, c2, c3 = controls
-                if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
-                    self.invalid_controls += 1  # NaN would poison the plant for good: refuse it, like a lost reply
-                    continue
-                reply = ls.on_controls(t_us, now)
-                if reply is accept or reply is recovered:
-                    if reply is recovered:
-                        self._event("peer back", "flight controller back")
-                    self._exchange(t_us, controls, armed)
-                    pending_send = True
-                    if self.duration_us is not None and ls.t_us >= self.duration_us:
-                        self.stopping = True
+            t_us, controls, armed = plantlink.decode_controls(frame)
+            c0, c1, c2, c3 = controls
+            if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
+                self.invalid_controls += 1  # NaN would poison the plant for good: refuse it, like a lost reply
+                continue
+            reply = ls.on_controls(t_us, now)
+            if reply is Reply.ACCEPT or reply is Reply.ACCEPT_RECOVERED:
+                if reply is Reply.ACCEPT_RECOVERED:
+                    self._event("peer back", "flight controller back")
+                self._exchange(t_us, controls, armed)
+                pending_send = True
+                if self.duration_us is not None and ls.t_us >= self.duration_us:
+                    self.stopping = True
+        return pending_send
 
     def _exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
         """Controls for state t_us accepted: (release,) one world exchange (integrate one period, contact,
