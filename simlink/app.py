@@ -54,6 +54,7 @@ _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _ZERO6 = (0.0,) * 6
 _RECV_BYTES = 65536
 _IDLE_WAIT_S = 1.0
+_ONE_REPLY = (None,)  # the frames of a datagram fastlink.read_controls decoded: one reply, already decoded
 
 STATE_FORMAT = RecordFormat(
     "SimState",
@@ -289,10 +290,15 @@ class LinkServer:
     def _on_datagram(self, data: bytes, addr: Any, pending_send: bool) -> bool:
         """One datagram from the link; returns the new ``pending_send`` (True: a reply was accepted, the next
         state is to be sent)."""
-        frames = self.parser.feed(data)
-        if not frames:
-            self.bad_datagrams += 1
-            return pending_send
+        fast = fastlink.read_controls(data)  # fc's plain reply, without the parser's scan
+        if fast is None:
+            frames = self.parser.feed(data)
+            if not frames:
+                self.bad_datagrams += 1
+                return pending_send
+        else:
+            frames = _ONE_REPLY
+            self.parser.frames += 1  # as if the parser had seen it
         ls = self.lockstep
         now = time.monotonic()
         if addr != self.peer:
@@ -303,10 +309,13 @@ class LinkServer:
         ls.heard(now)
         id_controls = plantlink.ID_CONTROLS
         for frame in frames:
-            if frame.msg_id != id_controls:
+            if frame is None:
+                t_us, controls, armed = fast  # type: ignore[misc]
+            elif frame.msg_id != id_controls:
                 self.other_frames += 1
                 continue
-            t_us, controls, armed = plantlink.decode_controls(frame)
+            else:
+                t_us, controls, armed = plantlink.decode_controls(frame)
             c0, c1, c2, c3 = controls
             if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
                 self.invalid_controls += 1  # NaN would poison the plant for good: refuse it, like a lost reply

@@ -10,17 +10,21 @@ The bytes are those of ``plantlink.encode_state_fields(Encoder(sysid, compid, se
 fast.measured_fields(...), dropped)``, the reference the unit tests hold this to byte for byte on random inputs.
 A finite value too large for float32 (where ``struct`` raises ``OverflowError``) returns -1: the caller then
 takes the reference path, which raises as before.
+
+``read_controls`` is the other direction: fc's reply, one plain HIL_ACTUATOR_CONTROLS frame, checked and decoded
+without the general parser's scan (anything else goes to the parser).
 """
 
 from __future__ import annotations
 
 import math
+import struct
 
 import numba
 import numpy as np
 
-from mavlean.codec import MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
-from mavlean.crc import CRC_TABLE
+from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
+from mavlean.crc import CRC_TABLE, crc16
 from mavlean.layout import get_layout
 from simlink.fast import _derivative
 from sitl_common import plantlink
@@ -171,3 +175,35 @@ def verify() -> None:
         _datagram.recompile()
         if probe(_datagram) != probe(_datagram.py_func):
             raise RuntimeError("simlink.fastlink: compiled _datagram disagrees with its source")
+
+
+_CONTROLS = get_layout(MSG_ID_HIL_ACTUATOR_CONTROLS)
+if _CONTROLS.packer.format != "<QQ16fB" or _CONTROLS.size != 81:
+    raise ImportError("simlink.fastlink: HIL_ACTUATOR_CONTROLS wire layout is not the one this module reads")
+_CONTROLS_ID = _CONTROLS.frame_key[0]
+_CONTROLS_EXTRA = _CONTROLS.crc_extra
+_CONTROLS_HEAD = struct.Struct("<QQ4f").unpack_from  # time_usec, flags, controls[0..3]
+_CONTROLS_PAD = bytes(_CONTROLS.size)
+_CRC_LE = struct.Struct("<H").unpack_from
+
+
+def read_controls(data: bytes) -> tuple[int, tuple[float, float, float, float], bool] | None:
+    """``plantlink.decode_controls`` of fc's plain reply, a datagram that is exactly one unsigned MAVLink 2
+    HIL_ACTUATOR_CONTROLS frame (magic, length within the definition, incompat flags 0, id and CRC checked as
+    ``mavlean.Parser`` checks them); None for anything else, which the caller gives to the parser (whose
+    ``frames`` counter it then advances by one itself on success, see ``LinkServer._on_datagram``)."""
+    n = len(data)
+    if n < 12 or data[0] != 0xFD or data[2] or data[7:10] != _CONTROLS_ID:
+        return None
+    plen = data[1]
+    if plen > 81 or n != 12 + plen:
+        return None
+    crc = crc16(data[1:10 + plen])
+    if (crc >> 8) ^ CRC_TABLE[(crc ^ _CONTROLS_EXTRA) & 0xFF] != _CRC_LE(data, 10 + plen)[0]:
+        return None
+    if plen >= 32:
+        t_us, _flags, c0, c1, c2, c3 = _CONTROLS_HEAD(data, 10)
+    else:
+        t_us, _flags, c0, c1, c2, c3 = _CONTROLS_HEAD(data[10:10 + plen] + _CONTROLS_PAD[plen:32])
+    mode = data[90] if plen == 81 else 0
+    return t_us, (c0, c1, c2, c3), bool(mode & plantlink.MAV_MODE_FLAG_SAFETY_ARMED)

@@ -83,3 +83,59 @@ def test_a_value_beyond_float32_takes_the_reference_path_which_raises(big: float
 
 def test_verify_accepts_todays_kernel() -> None:
     fastlink.verify()
+
+
+def replies(rng: np.random.Generator, count: int) -> list[bytes]:
+    out = []
+    for k in range(count):
+        enc = Encoder(int(rng.integers(256)), int(rng.integers(256)), seq=int(rng.integers(256)))
+        controls = tuple(float(v) for v in rng.uniform(-1.0, 1.0, 4))
+        if k % 4 == 0:  # trailing zeros: truncated payloads (disarmed: the mode byte is zero too)
+            keep = int(rng.integers(4))
+            controls = controls[:keep] + (0.0,) * (4 - keep)
+        if k % 13 == 0:
+            controls = (math.nan, *controls[1:])
+        out.append(plantlink.encode_controls(enc, time_usec=int(rng.integers(0, 2**63)), controls=controls,
+                                             armed=bool(k % 2)))
+    return out
+
+
+def check_reply(datagram: bytes) -> None:
+    parser = Parser(hot_ids=(plantlink.ID_CONTROLS,))
+    frames = parser.feed(datagram)
+    got = fastlink.read_controls(datagram)
+    if got is None:
+        return  # the parser's datagram: LinkServer gives it to the parser
+    # Fast path only for what the parser reads as exactly one controls frame and nothing else.
+    assert [f.msg_id for f in frames] == [plantlink.ID_CONTROLS]
+    assert parser.garbage_bytes == 0
+    assert repr(got) == repr(plantlink.decode_controls(frames[0]))
+
+
+def test_read_controls_is_the_parsers_decode_on_fcs_replies() -> None:
+    rng = np.random.default_rng(21)
+    for datagram in replies(rng, 400):
+        assert fastlink.read_controls(datagram) is not None
+        check_reply(datagram)
+
+
+def test_read_controls_leaves_every_damaged_reply_to_the_parser_or_reads_it_identically() -> None:
+    rng = np.random.default_rng(22)
+    good = replies(rng, 100)
+    seen_fast = 0
+    for k in range(2000):
+        data = bytearray(good[k % len(good)])
+        kind = k % 5
+        if kind == 0:
+            data[int(rng.integers(len(data)))] ^= 1 << int(rng.integers(8))
+        elif kind == 1:
+            del data[int(rng.integers(1, len(data))):]
+        elif kind == 2:
+            data += bytes(rng.integers(0, 256, int(rng.integers(1, 12)), dtype=np.uint8))
+        elif kind == 3:
+            data[2] = 1  # signed flag (no signature: the parser calls it truncated or a bad CRC)
+        else:
+            data += good[(k + 1) % len(good)]  # two replies in one datagram
+        seen_fast += fastlink.read_controls(bytes(data)) is not None
+        check_reply(bytes(data))
+    assert seen_fast == 0  # every kind of damage above leaves the fast path
