@@ -54,6 +54,8 @@ _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _ZERO6 = (0.0,) * 6
 _RECV_BYTES = 65536
 _IDLE_WAIT_S = 1.0
+#: After a reply was not queued yet when simlink looked, this many exchanges wait for it first before looking again.
+EARLY_PROBE = 32
 _ONE_REPLY = (None,)  # the frames of a datagram fastlink.read_controls decoded: one reply, already decoded
 
 STATE_FORMAT = RecordFormat(
@@ -148,6 +150,7 @@ class LinkServer:
         self.send_errors = 0
         self.peer_changes = 0
         self.foreign = 0  # valid frames from another address while the peer is alive: ignored
+        self.early_reads = 0  # replies read before waiting for them (already queued)
         self._damping = self.sim.damping
         self._damping_arr = np.array(self.sim.damping, dtype=np.float64)
         self._datagram = StateDatagram()
@@ -221,6 +224,7 @@ class LinkServer:
         monotonic = time.monotonic
         sched_yield = os.sched_yield
         pending_send = True
+        early = 1  # > 0: try to read the reply before waiting for it (see below)
         while not self.stopping:
             now = monotonic()
             spin = 0.0
@@ -239,18 +243,22 @@ class LinkServer:
                 if wait <= 0.0:
                     self._on_timeout(now)
                     continue
-            if not pending_send:
-                # Awaiting the reply: on one CPU fc runs as soon as the state wakes it, so its answer is normally
-                # queued by the time this loop runs again; read it without a wait (a signal's stop flag is checked
-                # above, the wake-up socket is drained by the next wait).
+            if not pending_send and early <= 0:
+                early += 1
+            elif not pending_send:
+                # Awaiting the reply: if fc ran as soon as the state woke it (it does when the kernel lets the
+                # woken process preempt the sender), its answer is queued already; read it without a wait (a
+                # signal's stop flag is checked above, the wake-up socket is drained by the next wait). After a
+                # miss the loop waits first for EARLY_PROBE exchanges, then tries again.
                 try:
                     data, addr = sock.recvfrom(_RECV_BYTES)
                 except (BlockingIOError, InterruptedError):
-                    pass
+                    early = -EARLY_PROBE
                 except OSError:
                     self.recv_errors += 1
                     continue
                 else:
+                    self.early_reads += 1
                     pending_send = self._on_datagram(data, addr, pending_send)
                     continue
             events = None
@@ -457,6 +465,7 @@ class LinkServer:
             "recv_errors": self.recv_errors,
             "t_us": ls.t_us,
             "case_t_us": self.sim.t_us,
+            "early_reads": self.early_reads,
         }
 
     def counters_line(self) -> str:
