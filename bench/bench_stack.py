@@ -253,10 +253,20 @@ def fly_once(args: argparse.Namespace, cpu: int | None, *,
         label = "" if relay_probs is None else f"through the relay {relay_probs} (drop, dup, reorder): "
         print(f"{label}armed flight: {wall:.2f} s wall -> real-time factor {factor:.1f}x "
               f"({wall / exchanges * 1e6:.0f} us wall per exchange, {exchanges:.0f} exchanges)")
+        per = {}
         for name in cpu_armed:
             user, sys_ = ((cpu1[name][k] - cpu_armed[name][k]) / exchanges * 1e6 for k in (0, 1))
+            per[name] = user + sys_
             print(f"  {name:<12} {user + sys_:6.0f} us CPU per exchange (user {user:.0f}, system {sys_:.0f})")
+        pair = per.get("simlink", 0.0) + per.get("fc", 0.0)
+        rest = sum(v for k, v in per.items() if k not in ("simlink", "fc"))
+        where = f"CPU {cpu}" if cpu is not None else "their CPUs"
+        print(f"  per exchange: simlink + fc {pair:.0f} us of CPU on {where}, log writers + GCS {rest:.0f} us on the "
+              f"others, {wall / exchanges * 1e6:.0f} us of wall time (the busier side sets the pace)")
         print("  " + (stack.sim.text().splitlines()[-1] if stack.sim and stack.sim.text() else ""))
+        fc_lines = [line for line in (stack.fc.text().splitlines() if stack.fc else []) if "plant_early_reads" in line]
+        if fc_lines:
+            print("  " + fc_lines[-1])
         if relay is not None:
             print("  relay: " + relay_counts.strip())
         return factor, wall

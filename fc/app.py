@@ -254,6 +254,7 @@ class FlightController:
         self._refusals: dict[str, float] = {}
         self.refusals_suppressed = 0
         self.internal_errors = 0
+        self.plant_early_reads = 0  # plant datagrams read without a poll (run: PLANT_BURST)
         self._warned_foreign = False
         self._stop = False
         self._spin_until = 0.0
@@ -301,6 +302,7 @@ class FlightController:
             "attitude_setpoints_refused": self.setpoint_attitude_refused,
             "setpoint_refusals_suppressed": self.refusals_suppressed, "internal_errors": self.internal_errors,
             "setup_signing_refused": self.setup_signing_refused, "held_states": self.held_states,
+            "plant_early_reads": self.plant_early_reads,
         })
         return out
 
@@ -345,6 +347,7 @@ class FlightController:
                     unpolled = 0
                 else:
                     unpolled += 1
+                    self.plant_early_reads += 1
                     try:
                         on_plant(data, addr)
                     except Exception:  # a bug must not take the vehicle down with it: report, count, go on
