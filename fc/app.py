@@ -201,7 +201,7 @@ class FlightController:
             self.api = GcsLink("api", opts.api_bind, opts.api_remote, sysid, sign.link(1) if sign else None)
             opened.append(self.api)
             log_cpus = None if opts.cpu is None else cpus.others(opts.cpu)
-            self.log = (FcLog(opts.log_path, cpus=log_cpus, arm_length_m=config.model.arm_length_m)
+            self.log = (FcLog(opts.log_path, cpus=log_cpus, arm_length_m=config.model.arm_length_m, home=opts.home)
                         if opts.log_path is not None else None)
         except OSError:
             for item in opened:
@@ -228,6 +228,7 @@ class FlightController:
         self._st: PlantState | None = None
         self._odo: Any = None
         self._home: tuple[float, float, float] | None = None
+        self._gps: plantlink.GpsReport | None = None  # the last HIL_GPS from simlink (None: it sends none)
         self.land = LandDetector()
         self._g = config.model.gravity_mps2
         self._landed_since: int | None = None
@@ -412,6 +413,8 @@ class FlightController:
         for frame in plant.parser.feed(data):
             if frame.msg_id == plantlink.ID_STATE:
                 self._on_state(frame)
+            elif frame.msg_id == plantlink.ID_GPS:  # the world's GPS receiver (a few Hz): GPS_RAW_INT reports it
+                self._gps = plantlink.decode_gps(frame)
 
     def _on_state(self, frame: Any, decoded: PlantState | None = None) -> None:
         """A state frame (ODOMETRY); ``decoded``: its ``plantlink.decode_state``, if already made."""
@@ -509,6 +512,7 @@ class FlightController:
         self._hold = None
         self.setpoints.clear()
         self._att_target = None
+        self._gps = None  # the new simlink may have no receiver
         for div in self._sim_dividers:
             div.reset()
         for streams in self.streams.values():
@@ -670,6 +674,8 @@ class FlightController:
             return ob.global_position_int(ms, self.geo.to_geodetic(st.pos), st.pos[2] - home_z,
                                           (odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]))
         if msg_id == tm.GPS_RAW_INT:
+            if self._gps is not None:  # simlink's receiver (HIL_GPS); without one, a fix made of the state
+                return ob.gps_raw_int_report(t, self._gps)
             return ob.gps_raw_int(t, self.geo.to_geodetic(st.pos), (odo.vx, odo.vy, odo.vz))
         if msg_id == tm.GPS_GLOBAL_ORIGIN:
             return ob.gps_global_origin(t, self.geo.origin)
