@@ -156,6 +156,7 @@ class LinkServer:
         self._damping = self.sim.damping
         self._damping_arr = np.array(self.sim.damping, dtype=np.float64)
         self._datagram = StateDatagram()
+        self._sysid, self._compid = system_id, component_id
         self._gravity = config.vehicle.gravity_mps2
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
@@ -377,13 +378,12 @@ class LinkServer:
         sim = self.sim
         # Held before release, or sitting on the ground, the support carries the weight: no acceleration.
         supported = not sim.released or self.landed
-        meas, x, u, dist, wind = sim.sensor_inputs()
+        s, dist, wind = sim.sensor_inputs()
         enc = self.encoder
         seq = enc.seq
         dg = self._datagram
-        n = dg.write(meas=meas, x=x, u=u, dist=dist, wind=wind, damping=self._damping_arr, gravity_mps2=self._gravity,
-                     supported=supported, dropped=sim.dropped, t_us=t_us, seq=seq, system_id=enc.system_id,
-                     component_id=enc.component_id)
+        n = dg.write(s, dist, wind, self._damping_arr, self._gravity, supported, sim.dropped, t_us, seq,
+                     self._sysid, self._compid)
         if n < 0:
             return self._encode_reference(t_us)
         enc.seq = seq + 2

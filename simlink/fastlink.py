@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import struct
+from typing import Any
 
 import numba
 import numpy as np
@@ -27,6 +28,7 @@ from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_I
 from mavlean.crc import CRC_TABLE, crc16
 from mavlean.layout import get_layout
 from simlink.fast import _derivative
+from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
 from sitl_common import plantlink
 
 _SENSOR = get_layout(MSG_ID_HIL_SENSOR)
@@ -95,8 +97,11 @@ def _f32(f32, idx, v):
 
 
 @numba.njit(cache=True)
-def _datagram(out, f32, pay, tail, meas, x, u, dist, wind, damping, gravity, supported, t_us, seq, sysid, compid,
-              crc_table):
+def _datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid, compid):
+    pay = f32.view(np.uint8)
+    meas = s[S_MEAS:S_MEAS + 12]
+    x = s[S_X:S_X + 12]
+    u = s[S_APPLIED:S_APPLIED + 4]
     if supported:
         accel = (0.0, 0.0, 0.0)
     else:
@@ -104,7 +109,7 @@ def _datagram(out, f32, pay, tail, meas, x, u, dist, wind, damping, gravity, sup
         d = (dist[0] + damping[0] * wind[0], dist[1] + damping[1] * wind[1], dist[2] + damping[2] * wind[2],
              dist[3], dist[4], dist[5])
         k = _derivative((x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11]),
-                        (u[0], u[1], u[2], u[3]), (d[0], d[1], d[2], d[3], d[4], d[5]),
+                        (u[0], u[1], u[2], u[3]), d,
                         (damping[0], damping[1], damping[2], damping[3], damping[4], damping[5]), gravity)
         accel = (k[6], k[7], k[8])
     f = plantlink.state_fields((meas[0], meas[1], meas[2], meas[3], meas[4], meas[5], meas[6], meas[7], meas[8],
@@ -128,47 +133,51 @@ def _datagram(out, f32, pay, tail, meas, x, u, dist, wind, damping, gravity, sup
     _put_u64(pay, _ODO_OFF, t_us)
     for i in range(13):
         ok &= _f32(f32, 19 + i, f[11 + i])
+    tail = _TAIL_DROPPED if dropped else _TAIL
     for k in range(tail.shape[0]):
         pay[_ODO_OFF + 60 + k] = tail[k]
     if not ok:
         return -1
-    n = _frame(out, 0, pay, 0, 65, seq, sysid, compid, MSG_ID_HIL_SENSOR, SENSOR_CRC_EXTRA, crc_table)
+    n = _frame(out, 0, pay, 0, 65, seq, sysid, compid, MSG_ID_HIL_SENSOR, SENSOR_CRC_EXTRA, _CRC)
     return _frame(out, n, pay, _ODO_OFF, 233, (seq + 1) & 0xFF, sysid, compid, MSG_ID_ODOMETRY, ODOMETRY_CRC_EXTRA,
-                  crc_table)
+                  _CRC)
 
 
 class StateDatagram:
     """The state datagram's buffers; ``write(...)`` fills :attr:`out` and returns the datagram's length."""
 
-    __slots__ = ("_f32", "_pay", "out")
+    __slots__ = ("_f32", "out")
 
     def __init__(self) -> None:
         self.out = np.zeros(DATAGRAM_BYTES, dtype=np.uint8)
         self._f32 = np.zeros(_SCRATCH_F32, dtype=np.float32)
-        self._pay = self._f32.view(np.uint8)
 
-    def write(self, *, meas: np.ndarray, x: np.ndarray, u: np.ndarray, dist: np.ndarray, wind: np.ndarray,
-              damping: np.ndarray, gravity_mps2: float, supported: bool, dropped: bool, t_us: int, seq: int,
-              system_id: int, component_id: int) -> int:
-        """The datagram for the measurement ``meas`` (12) of the true state ``x`` (12) under the applied inputs
-        ``u`` (4) in the environment ``dist`` (6, the injected disturbance) + ``damping`` (6) * ``wind`` (3, ENU)
-        at ``t_us``, frames numbered ``seq`` and ``seq + 1``; ``supported``: no acceleration (held, or on the
-        ground). Returns its length (-1: a value out of float32 range, see the module docstring)."""
-        return _datagram(self.out, self._f32, self._pay, _TAIL_DROPPED if dropped else _TAIL, meas, x, u, dist,
-                         wind, damping, gravity_mps2, supported, t_us, seq, system_id, component_id, _CRC)
+    def write(self, s: np.ndarray, dist: np.ndarray, wind: np.ndarray, damping: np.ndarray, gravity_mps2: float,
+              supported: bool, dropped: bool, t_us: int, seq: int, system_id: int, component_id: int) -> int:
+        """The datagram of the world's float state ``s`` (``simlink.world.kernel``'s ``S_*`` layout: the
+        measurement, the true state and the inputs applied over the last step) in the environment ``dist`` (6,
+        the injected disturbance) + ``damping`` (6) * ``wind`` (3, ENU) at ``t_us``, frames numbered ``seq`` and
+        ``seq + 1``; ``supported``: no acceleration (held, or on the ground); ``dropped``: ODOMETRY quality -1.
+        Returns its length (-1: a value out of float32 range, see the module docstring). Positional: it runs
+        every exchange."""
+        return _datagram(self.out, self._f32, s, dist, wind, damping, gravity_mps2, supported, dropped, t_us, seq,
+                         system_id, component_id)
 
 
 def verify() -> None:
     """The compiled kernel must be today's code (see ``simlink.fast.verify``: numba keys its cache on this module
     only, and ``_datagram`` compiles ``plantlink.state_fields`` and the plant's derivative in): compiled and plain
     Python must write the same bytes on a probe, or it is compiled afresh."""
-    probe_args = (np.linspace(0.1, 1.2, 12), np.linspace(-0.5, 0.6, 12), np.array([10.0, 0.5, -0.3, 0.2]),
-                  np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
-                  np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, 123456789, 254, 3, 200)
+    s = np.zeros(S_SIZE)
+    s[S_X:S_X + 12] = np.linspace(-0.5, 0.6, 12)
+    s[S_MEAS:S_MEAS + 12] = np.linspace(0.1, 1.2, 12)
+    s[S_APPLIED:S_APPLIED + 4] = (10.0, 0.5, -0.3, 0.2)
+    probe_args = (s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
+                  np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789, 254, 3, 200)
 
-    def probe(fn: object) -> bytes:
+    def probe(fn: Any) -> bytes:
         dg = StateDatagram()
-        n = fn(dg.out, dg._f32, dg._pay, _TAIL_DROPPED, *probe_args, _CRC)  # type: ignore[operator]
+        n = fn(dg.out, dg._f32, *probe_args)
         return dg.out[:n].tobytes()
 
     if probe(_datagram) != probe(_datagram.py_func):

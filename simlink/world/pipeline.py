@@ -183,13 +183,12 @@ class World:
             return (0.0,) * 6
         return tuple(self._last_dist[2 * self.n_steps].tolist())
 
-    def sensor_inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Views (not copies, valid until the next ``exchange``) of what the state datagram is made of: the
-        measurement (12), the true state (12), the inputs applied over the last step (4), the injected disturbance
-        (6) and the wind (3, ENU) at the current instant (``simlink.fastlink``; ``environment()`` is the
-        disturbance plus ``damping * wind``)."""
-        return (self._meas, self._x, self._applied, self._last_dist[2 * self.n_steps],
-                self._wind_block[self._iv[wk.I_WIND]])
+    def sensor_inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Views (not copies, valid until the next ``exchange``) of what the state datagram is made of: the float
+        state (``simlink.world.kernel``'s ``S_*`` layout: the measurement, the true state, the inputs applied over
+        the last step, ...), the injected disturbance (6) and the wind (3, ENU) at the current instant
+        (``simlink.fastlink``; ``environment()`` is the disturbance plus ``damping * wind``)."""
+        return self._s, self._last_dist[2 * self.n_steps], self._wind_block[self._iv[wk.I_WIND]]
 
     def wind_now(self) -> tuple[float, float, float]:
         """The wind velocity (ENU, m/s) at the current instant."""

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import math
+import socket
 
 import numpy as np
 import pytest
 
 from mavlean import Encoder, Parser
 from simlink import fast, fastlink
+from simlink.app import LinkServer
+from simlink.config import load_config, load_scenario
 from simlink.fastlink import StateDatagram
+from simlink.world import kernel as wk
 from sitl_common import plantlink
 
 
@@ -25,8 +29,11 @@ def reference(meas, x, u, dist, wind, damping, gravity, supported, dropped, t_us
 
 def compiled(dg: StateDatagram, meas, x, u, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid,
              compid) -> int:
-    return dg.write(meas=meas, x=x, u=u, dist=dist, wind=wind, damping=damping, gravity_mps2=gravity,
-                    supported=supported, dropped=dropped, t_us=t_us, seq=seq, system_id=sysid, component_id=compid)
+    s = np.full(wk.S_SIZE, 1e300)  # the world's float state; what is not read is poison
+    s[wk.S_MEAS:wk.S_MEAS + 12] = meas
+    s[wk.S_X:wk.S_X + 12] = x
+    s[wk.S_APPLIED:wk.S_APPLIED + 4] = u
+    return dg.write(s, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid, compid)
 
 
 def random_case(rng: np.random.Generator, k: int) -> tuple:
@@ -139,3 +146,28 @@ def test_read_controls_leaves_every_damaged_reply_to_the_parser_or_reads_it_iden
         seen_fast += fastlink.read_controls(bytes(data)) is not None
         check_reply(bytes(data))
     assert seen_fast == 0  # every kind of damage above leaves the fast path
+
+
+@pytest.mark.parametrize("world", ["ideal", "realistic"])
+def test_linkserver_sends_the_reference_bytes_while_the_world_flies(world: str) -> None:
+    """LinkServer._encode (the compiled datagram over World.sensor_inputs) against _encode_reference (the Python
+    encoding over the World's tuples) for every exchange of a short flight: held, released, wind, drops."""
+    config = load_config(None)
+    scenario = load_scenario(None, world=world)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        server = LinkServer(config=config, scenario=scenario, sock=sock, quiet=True)
+        try:
+            rng = np.random.default_rng(31)
+            t = 0
+            for k in range(400):
+                armed = k >= 20
+                controls = (0.5 + 0.05 * float(rng.normal()), *(0.02 * rng.normal(size=3)).tolist())
+                server.sim.exchange(controls, armed)
+                t += server.period_us
+                seq = server.encoder.seq
+                fast_bytes = server._encode(t)
+                server.encoder.seq = seq
+                assert fast_bytes == server._encode_reference(t), k
+        finally:
+            server.close()
