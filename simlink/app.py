@@ -51,7 +51,6 @@ from sitl_common.mcaplog import RecordFormat
 
 BASE_PORT = 4560
 MAV_COMP_ID_IMU = 200
-_ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _ZERO6 = (0.0,) * 6
 _RECV_BYTES = 65536
 _IDLE_WAIT_S = 1.0
@@ -156,6 +155,7 @@ class LinkServer:
         self._damping = self.sim.damping
         self._damping_arr = np.array(self.sim.damping, dtype=np.float64)
         self._datagram = StateDatagram()
+        self._record = fastlink.StateRecord()
         self._sysid, self._compid = system_id, component_id
         self._gravity = config.vehicle.gravity_mps2
         self._wake_r, self._wake_w = socket.socketpair()
@@ -352,13 +352,16 @@ class LinkServer:
             sim.release(controls)
             self._event("released", "vehicle released: case time 0", t_us=t_us)
         if self.log is not None:
+            # The record (STATE_FORMAT) from the world's arrays (simlink.fastlink.StateRecord): the instant the
+            # exchange starts from, then what it applied.
             case_t, released, landed = sim.t_us, sim.released, self.landed
-            before = (*sim.state, *sim.injected())
-            seen = (*sim.measurement, *sim.wind_now(), int(sim.dropped))
+            rec = self._record
+            s, dist, wind = sim.sensor_inputs()
+            rec.before(s, dist, wind, released, sim.dropped)
             sim.exchange(controls, armed)
-            applied = sim.applied if released else _ZERO4
-            self.log.write_record(self._state_ch, t_us * 1000,
-                                  (t_us, case_t, released, landed, *before, *controls, *applied, *seen))
+            rec.after(s, controls, released)
+            self.log.write_record_bytes(self._state_ch, t_us * 1000, (t_us, case_t, released, landed),
+                                        rec.body_bytes())
         else:
             sim.exchange(controls, armed)
         landed = sim.landed

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import struct
+import sys
 from typing import Any
 
 import numba
@@ -162,6 +163,60 @@ class StateDatagram:
         every exchange."""
         return _datagram(self.out, self._f32, s, dist, wind, damping, gravity_mps2, supported, dropped, t_us, seq,
                          system_id, component_id)
+
+
+#: The ``/sim/state`` record after its four leading integers (``simlink.app.STATE_FORMAT``): state 12, d 6,
+#: controls 4, applied 4, meas 12, wind 3, dropped: the body ``StateRecord`` fills.
+RECORD_BODY = 42
+_LITTLE = sys.byteorder == "little"
+
+
+@numba.njit(cache=True)
+def _record_before(rec, s, dist, wind, released, dropped):
+    for i in range(12):
+        rec[i] = s[S_X + i]
+        rec[26 + i] = s[S_MEAS + i]
+    for i in range(6):
+        rec[12 + i] = dist[i] if released else 0.0
+    for i in range(3):
+        rec[38 + i] = wind[i]
+    rec[41] = 1.0 if dropped else 0.0
+
+
+@numba.njit(cache=True)
+def _record_after(rec, s, c0, c1, c2, c3, released):
+    rec[18] = c0
+    rec[19] = c1
+    rec[20] = c2
+    rec[21] = c3
+    for i in range(4):
+        rec[22 + i] = s[S_APPLIED + i] if released else 0.0
+
+
+class StateRecord:
+    """One ``/sim/state`` record's body, filled from the world's arrays without a Python float in between:
+    ``before(...)`` with the instant the exchange starts from, ``after(...)`` once it ran; :attr:`body` is then
+    the 42 float64 of ``state .. dropped`` (``AsyncMcapLog.write_record_bytes`` takes it with the four leading
+    integers as its head). The tests hold it to the tuple simlink packed before, byte for byte."""
+
+    __slots__ = ("body",)
+
+    def __init__(self) -> None:
+        self.body = np.zeros(RECORD_BODY)
+
+    def body_bytes(self) -> bytes:
+        """The body as little-endian float64 (the log's wire order)."""
+        return self.body.tobytes() if _LITTLE else self.body.astype("<f8").tobytes()
+
+    def before(self, s: np.ndarray, dist: np.ndarray, wind: np.ndarray, released: bool, dropped: bool) -> None:
+        """The true state and measurement in ``s`` (``S_*`` layout), the injected disturbance ``dist`` (zeros unless
+        ``released``), the wind, the dropped flag: what the world is at the exchange's start."""
+        _record_before(self.body, s, dist, wind, released, dropped)
+
+    def after(self, s: np.ndarray, controls: tuple[float, float, float, float], released: bool) -> None:
+        """The controls received and the inputs applied over the exchange's last step (zeros unless ``released``
+        before it)."""
+        _record_after(self.body, s, controls[0], controls[1], controls[2], controls[3], released)
 
 
 def verify() -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import socket
+import struct
 
 import numpy as np
 import pytest
@@ -169,5 +170,62 @@ def test_linkserver_sends_the_reference_bytes_while_the_world_flies(world: str) 
                 fast_bytes = server._encode(t)
                 server.encoder.seq = seq
                 assert fast_bytes == server._encode_reference(t), k
+        finally:
+            server.close()
+
+
+class RecordingLog:
+    """What LinkServer hands its log, kept: (t_ns, the record's bytes as the pipe carries them)."""
+
+    def __init__(self) -> None:
+        self.records: list[tuple[int, bytes]] = []
+
+    def record_channel(self, topic: str, fmt: object) -> int:
+        return 0 if topic == "/sim/state" else 2
+
+    def channel(self, topic: str, schema: object) -> int:
+        return 1
+
+    def write_record_bytes(self, channel_id: int, t_ns: int, head: tuple, body: bytes) -> None:
+        assert channel_id == 0
+        self.records.append((t_ns, struct.pack(f"<{len(head)}d", *head) + body))
+
+    def write_record(self, channel_id: int, t_ns: int, values: tuple) -> None:
+        assert channel_id != 0  # /sim/state goes through write_record_bytes; the GPS's own records come here
+
+    def write(self, channel_id: int, t_ns: int, record: dict) -> None:
+        pass
+
+
+@pytest.mark.parametrize("world", ["ideal", "realistic"])
+def test_state_records_are_the_tuples_simlink_packed_before(world: str) -> None:
+    """LinkServer's /sim/state records (simlink.fastlink.StateRecord over the world's arrays) against the tuple
+    the Python path built from a second, identical World's properties, byte for byte, held and released."""
+    config = load_config(None)
+    scenario = load_scenario(None, world=world)
+    log = RecordingLog()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        server = LinkServer(config=config, scenario=scenario, sock=sock, quiet=True, log=log)  # type: ignore[arg-type]
+        twin = LinkServer(config=config, scenario=scenario, sock=sock, quiet=True).sim
+        try:
+            rng = np.random.default_rng(32)
+            expected = []
+            for k in range(300):
+                t_us = k * server.period_us
+                armed = k >= 30
+                controls = (0.5 + 0.05 * float(rng.normal()), *(0.02 * rng.normal(size=3)).tolist())
+                if armed and not twin.released:
+                    twin.release(controls)
+                case_t, released = twin.t_us, twin.released
+                landed = twin.landed
+                before = (*twin.state, *twin.injected())
+                seen = (*twin.measurement, *twin.wind_now(), int(twin.dropped))
+                twin.exchange(controls, armed)
+                applied = twin.applied if released else (0.0,) * 4
+                values = (t_us, case_t, released, landed, *before, *controls, *applied, *seen)
+                expected.append((t_us * 1000, struct.pack(f"<{len(values)}d", *values)))
+                server._exchange(t_us, controls, armed)
+            assert log.records == expected
         finally:
             server.close()
