@@ -39,7 +39,7 @@ import socket
 import struct
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -133,16 +133,22 @@ def _quat(q: tuple[float, float, float, float]) -> fm.Quaternion:
 @dataclass(frozen=True)
 class GeodeticHome:
     """The geodetic position of the local frame's origin (WGS84): latitude, longitude deg, ellipsoid height m.
-    ``fix(...)``: a ``foxglove.LocationFix`` of an ENU position (m from the origin), with pymap3d."""
+    ``fix(...)``: a ``foxglove.LocationFix`` of an ENU position (m from the origin), pymap3d's conversion
+    (``sitl_common.geodesy``)."""
 
     lat_deg: float
     lon_deg: float
     alt_m: float = 0.0
+    _origin: Any = field(default=None, init=False, repr=False, compare=False)
 
     def fix(self, t_ns: int, east_m: float, north_m: float, up_m: float, *, frame: str) -> fm.LocationFix:
-        import pymap3d  # only with a home: it brings numpy, ~0.1 s of the writer's start-up
+        origin = self._origin
+        if origin is None:  # only with a home, and once: pymap3d brings numpy, ~0.1 s of the writer's start-up
+            from sitl_common.geodesy import EnuOrigin
 
-        lat, lon, alt = pymap3d.enu2geodetic(east_m, north_m, up_m, self.lat_deg, self.lon_deg, self.alt_m)
+            origin = EnuOrigin(self.lat_deg, self.lon_deg, self.alt_m)
+            object.__setattr__(self, "_origin", origin)
+        lat, lon, alt = origin.to_geodetic(east_m, north_m, up_m)  # pymap3d.enu2geodetic's, in scalar math
         return fm.LocationFix(timestamp=_stamp(t_ns), frame_id=frame, latitude=float(lat), longitude=float(lon),
                               altitude=float(alt))
 

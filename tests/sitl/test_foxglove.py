@@ -70,7 +70,9 @@ def test_logs_carry_foxglove_pose_setpoint_scene_and_estimates(sitl_vehicle):
     for _, t_ns, fix in sim["/sim/location"]:
         s = states_by_t[t_ns]["state"]
         lat, lon, alt = pymap3d.enu2geodetic(s[0], s[1], s[2], *DEFAULT_HOME)
-        assert (fix.latitude, fix.longitude, fix.altitude) == pytest.approx((lat, lon, alt), abs=1e-9)
+        # sitl_common.geodesy: pymap3d's formulas in scalar math, ~1e-14 deg and ~2e-9 m from pymap3d's numpy
+        assert (fix.latitude, fix.longitude) == pytest.approx((lat, lon), abs=1e-9)
+        assert fix.altitude == pytest.approx(alt, abs=1e-8)
     assert len(sim["/sim/location"]) >= 50 and len(fc["/fc/location"]) >= 50
 
     # True pose: every transform is the plant's state at its log time (simulated), at 50 Hz.

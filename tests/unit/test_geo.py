@@ -1,12 +1,16 @@
-"""fc.geo.GeoFrame.to_geodetic (scalar float math on the telemetry path) against pymap3d.enu2geodetic."""
+"""sitl_common.geodesy (pymap3d's ENU -> geodetic in scalar float math) against pymap3d.enu2geodetic: fc's GeoFrame
+(telemetry) and the log writers' LocationFix."""
 
 from __future__ import annotations
 
 import numpy as np
 import pymap3d
 import pytest
+from foxglove import messages as fm
 
 from fc.geo import DEFAULT_HOME, GeoFrame
+from sitl_common.foxglove_out import GeodeticHome
+from sitl_common.geodesy import EnuOrigin
 
 
 @pytest.mark.parametrize("origin", [DEFAULT_HOME, (0.0, 0.0, 0.0), (-33.9, 151.2, 50.0), (89.99, -179.9, 3000.0),
@@ -30,3 +34,16 @@ def test_to_geodetic_round_trips_through_to_local() -> None:
     for enu in ((0.0, 0.0, 0.0), (12.5, -3.0, 40.0), (-2500.0, 800.0, -100.0)):
         back = frame.to_local(*frame.to_geodetic(enu))
         assert back == pytest.approx(enu, abs=1e-6)
+
+
+def test_the_log_writers_location_fix_is_pymap3d_enu2geodetic() -> None:
+    home = GeodeticHome(lat_deg=-33.9, lon_deg=151.2, alt_m=50.0)
+    origin = EnuOrigin(-33.9, 151.2, 50.0)
+    for enu in ((0.0, 0.0, 0.0), (3.0, -4.0, 12.0), (-1500.0, 2500.0, 300.0)):
+        lat, lon, alt = origin.to_geodetic(*enu)
+        ref = [float(v) for v in pymap3d.enu2geodetic(*enu, -33.9, 151.2, 50.0)]
+        assert (lat, lon) == pytest.approx(ref[:2], abs=1e-9)
+        assert alt == pytest.approx(ref[2], abs=1e-6)
+        expected = fm.LocationFix(timestamp=fm.Timestamp(sec=1, nsec=0), frame_id="body", latitude=lat, longitude=lon,
+                                  altitude=alt)
+        assert home.fix(1_000_000_000, *enu, frame="body").encode() == expected.encode()
