@@ -121,6 +121,7 @@ class LinkServer:
             exchange_hz=link.exchange_hz,
             ground=scenario.ground,
         )
+        self._env_rows = np.zeros((self.sim.n_steps, 6))  # the injected disturbance per physics step (logged)
         self.lockstep = Lockstep(
             period_us=self.period_us,
             resend_timeout_s=link.resend_timeout_ms * 1e-3,
@@ -356,10 +357,15 @@ class LinkServer:
             # exchange starts from, then what it applied.
             case_t, released, landed = sim.t_us, sim.released, self.landed
             rec = self._record
-            s, dist, wind = sim.sensor_inputs()
-            rec.before(s, dist, wind, released, sim.dropped)
-            sim.exchange(controls, armed)
-            rec.after(s, controls, released)
+            s, _dist, wind = sim.sensor_inputs()
+            rec.before(s, wind, sim.dropped)
+            # The injected disturbance at this instant as the exchange samples it (its first physics step's row,
+            # what the in-process runner records there; World.injected() is the previous exchange's end, zero
+            # at an onset that exchange did not reach).
+            env = self._env_rows
+            env[0] = 0.0
+            sim.exchange(controls, armed, env=env)
+            rec.after(s, env[0], controls, released)
             self.log.write_record_bytes(self._state_ch, t_us * 1000, (t_us, case_t, released, landed),
                                         rec.body_bytes())
         else:

@@ -172,19 +172,19 @@ _LITTLE = sys.byteorder == "little"
 
 
 @numba.njit(cache=True)
-def _record_before(rec, s, dist, wind, released, dropped):
+def _record_before(rec, s, wind, dropped):
     for i in range(12):
         rec[i] = s[S_X + i]
         rec[26 + i] = s[S_MEAS + i]
-    for i in range(6):
-        rec[12 + i] = dist[i] if released else 0.0
     for i in range(3):
         rec[38 + i] = wind[i]
     rec[41] = 1.0 if dropped else 0.0
 
 
 @numba.njit(cache=True)
-def _record_after(rec, s, c0, c1, c2, c3, released):
+def _record_after(rec, s, d, c0, c1, c2, c3, released):
+    for i in range(6):
+        rec[12 + i] = d[i]
     rec[18] = c0
     rec[19] = c1
     rec[20] = c2
@@ -208,15 +208,16 @@ class StateRecord:
         """The body as little-endian float64 (the log's wire order)."""
         return self.body.tobytes() if _LITTLE else self.body.astype("<f8").tobytes()
 
-    def before(self, s: np.ndarray, dist: np.ndarray, wind: np.ndarray, released: bool, dropped: bool) -> None:
-        """The true state and measurement in ``s`` (``S_*`` layout), the injected disturbance ``dist`` (zeros unless
-        ``released``), the wind, the dropped flag: what the world is at the exchange's start."""
-        _record_before(self.body, s, dist, wind, released, dropped)
+    def before(self, s: np.ndarray, wind: np.ndarray, dropped: bool) -> None:
+        """The true state and measurement in ``s`` (``S_*`` layout), the wind, the dropped flag: what the world is
+        at the exchange's start."""
+        _record_before(self.body, s, wind, dropped)
 
-    def after(self, s: np.ndarray, controls: tuple[float, float, float, float], released: bool) -> None:
-        """The controls received and the inputs applied over the exchange's last step (zeros unless ``released``
-        before it)."""
-        _record_after(self.body, s, controls[0], controls[1], controls[2], controls[3], released)
+    def after(self, s: np.ndarray, d: np.ndarray, controls: tuple[float, float, float, float],
+              released: bool) -> None:
+        """The injected disturbance ``d`` (6) as the exchange sampled it at its start, the controls received and
+        the inputs applied over its last step (zeros unless ``released`` before it)."""
+        _record_after(self.body, s, d, controls[0], controls[1], controls[2], controls[3], released)
 
 
 def verify() -> None:

@@ -202,7 +202,9 @@ def test_state_records_are_the_tuples_simlink_packed_before(world: str) -> None:
     """LinkServer's /sim/state records (simlink.fastlink.StateRecord over the world's arrays) against the tuple
     the Python path built from a second, identical World's properties, byte for byte, held and released."""
     config = load_config(None)
-    scenario = load_scenario(None, world=world)
+    # A pulse in z from 0.1 s of case time on: the injected disturbance is in the records too.
+    scenario = load_scenario(None, world=world, overrides={"disturbance": [
+        {"kind": "pulse", "channel": "z", "start_s": 0.1, "end_s": 0.3, "amplitude": 3.0}]})
     log = RecordingLog()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))
@@ -219,13 +221,16 @@ def test_state_records_are_the_tuples_simlink_packed_before(world: str) -> None:
                     twin.release(controls)
                 case_t, released = twin.t_us, twin.released
                 landed = twin.landed
-                before = (*twin.state, *twin.injected())
+                state = twin.state
                 seen = (*twin.measurement, *twin.wind_now(), int(twin.dropped))
-                twin.exchange(controls, armed)
+                env = np.zeros((twin.n_steps, 6))
+                twin.exchange(controls, armed, env=env)
+                before = (*state, *env[0].tolist())
                 applied = twin.applied if released else (0.0,) * 4
                 values = (t_us, case_t, released, landed, *before, *controls, *applied, *seen)
                 expected.append((t_us * 1000, struct.pack(f"<{len(values)}d", *values)))
                 server._exchange(t_us, controls, armed)
             assert log.records == expected
+            assert any(struct.unpack_from("<d", r, 8 * 18)[0] != 0.0 for _, r in log.records)  # d_z seen
         finally:
             server.close()
