@@ -85,6 +85,9 @@ HOUSEKEEPING_S = 0.1
 
 #: After a reply, while the plant answers faster than this (wall), wait for its next state without sleeping.
 SPIN_S = 0.0005
+#: While the plant keeps its next state queued, up to this many plant datagrams are read in a row without a poll
+#: (~1.5 us each); then one poll serves every socket: a GCS datagram waits at most this many exchanges.
+PLANT_BURST = 4
 
 CASE_T0_HZ = 1
 CASE_T0_NAME = "CASE_T0"
@@ -167,6 +170,7 @@ class FlightController:
         self._last_state_wall = 0.0
         self._next_wall_hb = 0.0
         self._next_housekeeping = 0.0
+        self.plant_early_reads = 0  # plant datagrams read without a poll (run: PLANT_BURST)
         self._warned_foreign = False
         self._stop = False
         self._spin_until = 0.0
@@ -219,6 +223,7 @@ class FlightController:
             "attitude_setpoints_refused": v.setpoint_attitude_refused,
             "setpoint_refusals_suppressed": self.out.refusals_suppressed, "internal_errors": self.out.internal_errors,
             "setup_signing_refused": self.services.setup_signing_refused, "held_states": self.held_states,
+            "plant_early_reads": self.plant_early_reads,
         })
         return out
 
@@ -234,7 +239,30 @@ class FlightController:
         now = wall()
         self._housekeeping(now)
         spin_yield = getattr(os, "sched_yield", None)
+        recv_plant = self.plant.sock.recvfrom
+        on_plant = self._on_plant_datagram
+        unpolled = 0  # plant datagrams read since the last poll of every socket
         while not self._stop:
+            if unpolled and unpolled < PLANT_BURST:
+                # The plant was the one ready: its next state is normally queued already (the reply woke simlink,
+                # which ran and answered): read it without a poll. Every PLANT_BURST datagrams, and whenever the
+                # plant socket is empty, the poll below serves every socket (the GCS links' latency bound).
+                try:
+                    data, addr = recv_plant(RECV_BYTES)
+                except OSError:  # nothing queued (BlockingIOError) or an error: the poll below tells
+                    unpolled = 0
+                else:
+                    unpolled += 1
+                    self.plant_early_reads += 1
+                    try:
+                        on_plant(data, addr)
+                    except Exception:  # a bug must not take the vehicle down with it: report, count, go on
+                        self.out.internal_error()
+                    now = wall()
+                    if now >= self._next_housekeeping:
+                        self._housekeeping(now)
+                    continue
+            unpolled = 0
             timeout = self._next_housekeeping - now
             if self.param_server.streaming:  # a PARAM_REQUEST_LIST answer goes out in wall-paced bursts
                 timeout = min(timeout, self.param_server.pump(now))
@@ -252,6 +280,7 @@ class FlightController:
             for fd, _ in events:
                 try:
                     if fd == plant_fd:
+                        unpolled = 1
                         read_plant()
                     elif fd == gcs_fd:
                         self._read_gcs(self.gcs)
@@ -267,11 +296,14 @@ class FlightController:
 
     # ---- plant link ----------------------------------------------------------------------------------------
     def _read_plant(self) -> None:
-        plant = self.plant
         try:
-            data, addr = plant.sock.recvfrom(RECV_BYTES)
+            data, addr = self.plant.sock.recvfrom(RECV_BYTES)
         except OSError:
             return
+        self._on_plant_datagram(data, addr)
+
+    def _on_plant_datagram(self, data: bytes, addr: Address) -> None:
+        plant = self.plant
         if addr != plant.sim:
             plant.foreign += 1
             if not self._warned_foreign:
@@ -279,13 +311,18 @@ class FlightController:
                 self.out.say(f"fc: ignoring plant-port datagrams from {addr[0]}:{addr[1]} "
                           f"(simlink is {plant.sim[0]}:{plant.sim[1]})")
             return
+        fast = plant.reader.read(data)  # simlink's plain state datagram (fc.mavlink.fastplant); else the parser
+        if fast is not None:
+            self._on_state(fast[0], fast[1])
+            return
         for frame in plant.parser.feed(data):
             if frame.msg_id == plantlink.ID_STATE:
                 self._on_state(frame)
             elif frame.msg_id == plantlink.ID_GPS:  # the world's GPS receiver (a few Hz): GPS_RAW_INT reports it
                 self.vehicle.gps = plantlink.decode_gps(frame)
 
-    def _on_state(self, frame: Any) -> None:
+    def _on_state(self, frame: Any, decoded: PlantState | None = None) -> None:
+        """A state frame (ODOMETRY); ``decoded``: its ``plantlink.decode_state``, if already made."""
         plant = self.plant
         t = frame.fields.time_usec
         last = self._last_t
@@ -315,7 +352,7 @@ class FlightController:
             self._held = None
             self._wait_suspended = True  # until the next sample: a dead script must not make every tick wait
         try:
-            st = plantlink.decode_state(frame)
+            st = decoded if decoded is not None else plantlink.decode_state(frame)
         except (ValueError, ZeroDivisionError, OverflowError):
             plant.bad_state += 1
             return

@@ -37,9 +37,10 @@ from typing import Any, TextIO
 import numpy as np
 
 from mavlean import Encoder, Parser
-from simlink import fast
+from simlink import fast, fastlink
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
+from simlink.fastlink import StateDatagram
 from simlink.gps_link import GpsLink
 from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
 from simlink.world.pipeline import World
@@ -50,10 +51,12 @@ from sitl_common.mcaplog import RecordFormat
 
 BASE_PORT = 4560
 MAV_COMP_ID_IMU = 200
-_ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _ZERO6 = (0.0,) * 6
 _RECV_BYTES = 65536
 _IDLE_WAIT_S = 1.0
+#: After a reply was not queued yet when simlink looked, this many exchanges wait for it first before looking again.
+EARLY_PROBE = 32
+_ONE_REPLY = (None,)  # the frames of a datagram fastlink.read_controls decoded: one reply, already decoded
 _NEVER_US = 1 << 62
 
 STATE_FORMAT = RecordFormat(
@@ -149,7 +152,12 @@ class LinkServer:
         self.send_errors = 0
         self.peer_changes = 0
         self.foreign = 0  # valid frames from another address while the peer is alive: ignored
+        self.early_reads = 0  # replies read before waiting for them (already queued)
         self._damping = self.sim.damping
+        self._damping_arr = np.array(self.sim.damping, dtype=np.float64)
+        self._datagram = StateDatagram()
+        self._record = fastlink.StateRecord()
+        self._sysid, self._compid = system_id, component_id
         self._gravity = config.vehicle.gravity_mps2
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
@@ -222,12 +230,8 @@ class LinkServer:
         spin_s = self.spin_s
         monotonic = time.monotonic
         sched_yield = os.sched_yield
-        feed = self.parser.feed
-        decode = plantlink.decode_controls
-        id_controls = plantlink.ID_CONTROLS
-        accept = Reply.ACCEPT
-        recovered = Reply.ACCEPT_RECOVERED
         pending_send = True
+        early = 1  # > 0: try to read the reply before waiting for it (see below)
         while not self.stopping:
             now = monotonic()
             spin = 0.0
@@ -245,6 +249,24 @@ class LinkServer:
                 wait = ls.deadline - now
                 if wait <= 0.0:
                     self._on_timeout(now)
+                    continue
+            if not pending_send and early <= 0:
+                early += 1
+            elif not pending_send:
+                # Awaiting the reply: if fc ran as soon as the state woke it (it does when the kernel lets the
+                # woken process preempt the sender), its answer is queued already; read it without a wait (a
+                # signal's stop flag is checked above, the wake-up socket is drained by the next wait). After a
+                # miss the loop waits first for EARLY_PROBE exchanges, then tries again.
+                try:
+                    data, addr = sock.recvfrom(_RECV_BYTES)
+                except (BlockingIOError, InterruptedError):
+                    early = -EARLY_PROBE
+                except OSError:
+                    self.recv_errors += 1
+                    continue
+                else:
+                    self.early_reads += 1
+                    pending_send = self._on_datagram(data, addr, pending_send)
                     continue
             events = None
             if spin > 0.0:
@@ -278,34 +300,50 @@ class LinkServer:
             except OSError:
                 self.recv_errors += 1
                 continue
-            frames = feed(data)
+            pending_send = self._on_datagram(data, addr, pending_send)
+
+    def _on_datagram(self, data: bytes, addr: Any, pending_send: bool) -> bool:
+        """One datagram from the link; returns the new ``pending_send`` (True: a reply was accepted, the next
+        state is to be sent)."""
+        fast = fastlink.read_controls(data)  # fc's plain reply, without the parser's scan
+        if fast is None:
+            frames = self.parser.feed(data)
             if not frames:
                 self.bad_datagrams += 1
+                return pending_send
+        else:
+            frames = _ONE_REPLY
+            self.parser.frames += 1  # as if the parser had seen it
+        ls = self.lockstep
+        now = time.monotonic()
+        if addr != self.peer:
+            if not ls.peer_silent(now):  # one flight controller at a time: a stranger changes nothing
+                self.foreign += 1
+                return pending_send
+            self._switch_peer(addr, resend=not pending_send)
+        ls.heard(now)
+        id_controls = plantlink.ID_CONTROLS
+        for frame in frames:
+            if frame is None:
+                t_us, controls, armed = fast  # type: ignore[misc]
+            elif frame.msg_id != id_controls:
+                self.other_frames += 1
                 continue
-            now = monotonic()
-            if addr != self.peer:
-                if not ls.peer_silent(now):  # one flight controller at a time: a stranger changes nothing
-                    self.foreign += 1
-                    continue
-                self._switch_peer(addr, resend=not pending_send)
-            ls.heard(now)
-            for frame in frames:
-                if frame.msg_id != id_controls:
-                    self.other_frames += 1
-                    continue
-                t_us, controls, armed = decode(frame)
-                c0, c1, c2, c3 = controls
-                if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
-                    self.invalid_controls += 1  # NaN would poison the plant for good: refuse it, like a lost reply
-                    continue
-                reply = ls.on_controls(t_us, now)
-                if reply is accept or reply is recovered:
-                    if reply is recovered:
-                        self._event("peer back", "flight controller back")
-                    self._exchange(t_us, controls, armed)
-                    pending_send = True
-                    if self.duration_us is not None and ls.t_us >= self.duration_us:
-                        self.stopping = True
+            else:
+                t_us, controls, armed = plantlink.decode_controls(frame)
+            c0, c1, c2, c3 = controls
+            if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
+                self.invalid_controls += 1  # NaN would poison the plant for good: refuse it, like a lost reply
+                continue
+            reply = ls.on_controls(t_us, now)
+            if reply is Reply.ACCEPT or reply is Reply.ACCEPT_RECOVERED:
+                if reply is Reply.ACCEPT_RECOVERED:
+                    self._event("peer back", "flight controller back")
+                self._exchange(t_us, controls, armed)
+                pending_send = True
+                if self.duration_us is not None and ls.t_us >= self.duration_us:
+                    self.stopping = True
+        return pending_send
 
     def _exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
         """Controls for state t_us accepted: (release,) one world exchange (integrate one period, contact,
@@ -315,19 +353,21 @@ class LinkServer:
             sim.release(controls)
             self._event("released", "vehicle released: case time 0", t_us=t_us)
         if self.log is not None:
+            # The record (STATE_FORMAT) from the world's arrays (simlink.fastlink.StateRecord): the instant the
+            # exchange starts from, then what it applied.
             case_t, released, landed = sim.t_us, sim.released, self.landed
-            state = sim.state
-            seen = (*sim.measurement, *sim.wind_now(), int(sim.dropped))
+            rec = self._record
+            s, _dist, wind = sim.sensor_inputs()
+            rec.before(s, wind, sim.dropped)
             # The injected disturbance at this instant as the exchange samples it (its first physics step's row,
             # what the in-process runner records there; World.injected() is the previous exchange's end, zero
             # at an onset that exchange did not reach).
             env = self._env_rows
             env[0] = 0.0
             sim.exchange(controls, armed, env=env)
-            before = (*state, *env[0].tolist())
-            applied = sim.applied if released else _ZERO4
-            self.log.write_record(self._state_ch, t_us * 1000,
-                                  (t_us, case_t, released, landed, *before, *controls, *applied, *seen))
+            rec.after(s, env[0], controls, released)
+            self.log.write_record_bytes(self._state_ch, t_us * 1000, (t_us, case_t, released, landed),
+                                        rec.body_bytes())
         else:
             sim.exchange(controls, armed)
         landed = sim.landed
@@ -342,8 +382,24 @@ class LinkServer:
             self._gps_due_us = gps.next_us  # type: ignore[union-attr]
 
     def _encode(self, t_us: int) -> bytes:
+        """The state datagram for ``t_us`` (compiled: ``simlink.fastlink``; ``_encode_reference`` is the same bytes
+        in Python, and the way out for values that do not fit float32)."""
         sim = self.sim
         # Held before release, or sitting on the ground, the support carries the weight: no acceleration.
+        supported = not sim.released or self.landed
+        s, dist, wind = sim.sensor_inputs()
+        enc = self.encoder
+        seq = enc.seq
+        dg = self._datagram
+        n = dg.write(s, dist, wind, self._damping_arr, self._gravity, supported, sim.dropped, t_us, seq,
+                     self._sysid, self._compid)
+        if n < 0:
+            return self._encode_reference(t_us)
+        enc.seq = seq + 2
+        return dg.out[:n].tobytes()
+
+    def _encode_reference(self, t_us: int) -> bytes:
+        sim = self.sim
         supported = not sim.released or self.landed
         d = _ZERO6 if supported else sim.environment()
         fields = fast.measured_fields(sim.measurement, sim.state, sim.applied, d, damping=self._damping,
@@ -428,6 +484,7 @@ class LinkServer:
             "recv_errors": self.recv_errors,
             "t_us": ls.t_us,
             "case_t_us": self.sim.t_us,
+            "early_reads": self.early_reads,
         }
 
     def counters_line(self) -> str:
@@ -581,6 +638,7 @@ def _warm_up(config: SimConfig, n_steps: int) -> None:
     """Load the compiled kernels (numba cache) before listening, so the first exchange is not slow, and check
     they are today's code (``fast.verify``)."""
     fast.verify()
+    fastlink.verify()
     sim = World(params=config.vehicle, physics_hz=config.physics.rate_hz, exchange_hz=config.link.exchange_hz)
     sim.exchange((0.25, 0.0, 0.0, 0.0), True)
 
