@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from stack_helpers import ARM, LOITER, vehicle
 
 from fc.log import EVENT_TOPIC, TICK_FIELDS, TICK_TOPIC
+from simlink.fastlink import RECORD_BODY
 from sitl_common.logwriter import FLUSH_BYTES
 from sitl_common.mcaplog import is_complete, read_messages
 
@@ -32,6 +33,8 @@ TICK_US = 2000  # one fc tick record per exchange (500 Hz), armed or not
 _TICK_DOUBLES = sum(n if isinstance(n, int) else 1 for _, n in TICK_FIELDS)
 #: Records a killed fc can have had in its unflushed buffer (each: 13 bytes of header and the doubles).
 MAX_LOST_TICKS = FLUSH_BYTES // (13 + 8 * _TICK_DOUBLES) + 1
+#: The same for simlink's /sim/state records (4 head values and the body): smaller, so more of them fit.
+MAX_LOST_STATES = FLUSH_BYTES // (13 + 8 * (4 + RECORD_BODY)) + 1
 
 
 def _writers(pid: int) -> list[int]:
@@ -97,7 +100,7 @@ def test_sigkill_of_fc_and_simlink_mid_flight_leaves_complete_logs(tmp_path: Pat
     assert len(np.unique(np.diff(states))) == 1
     # Up to the kill, but for at most the unflushed buffer.
     assert ticks[-1] >= seen_us - MAX_LOST_TICKS * TICK_US
-    assert states[-1] >= ticks[-1] - MAX_LOST_TICKS * TICK_US
+    assert states[-1] >= ticks[-1] - MAX_LOST_STATES * TICK_US
     events = [r["event"] for _, _, r in read_messages(tmp_path / "fc.mcap", [EVENT_TOPIC])]
     assert "arm" in events and "counters" not in events  # the exit line's counters need an orderly stop
 
