@@ -62,7 +62,7 @@ from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
 from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, key_from_passphrase
 from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, Streams, time_boot_ms
-from fc.outputs import Outputs
+from fc.outputs import STATUS_CHECK_HZ, Outputs, StatusRecords
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
     ParamError,
@@ -85,6 +85,9 @@ HOUSEKEEPING_S = 0.1
 
 #: After a reply, while the plant answers faster than this (wall), wait for its next state without sleeping.
 SPIN_S = 0.0005
+#: While the plant keeps its next state queued, up to this many plant datagrams are read in a row without a poll
+#: (~1.5 us each); then one poll serves every socket: a GCS datagram waits at most this many exchanges.
+PLANT_BURST = 4
 
 CASE_T0_HZ = 1
 CASE_T0_NAME = "CASE_T0"
@@ -157,6 +160,9 @@ class FlightController:
         self.warn_exposed = self.services.warn_exposed
         self._case_div = Divider(CASE_T0_HZ)
         self._sim_dividers = (self._case_div, v.fs_div)
+        # The onboard log's /fc/status records: the snapshot looked at STATUS_CHECK_HZ (simulated time).
+        self._status_div = Divider(STATUS_CHECK_HZ)
+        self._status_log = StatusRecords()
         self._due_us = 0  # the earliest time anything periodic is due: nothing to check before it
         # Wall-clock liveness.
         self._plant_up = False
@@ -164,6 +170,7 @@ class FlightController:
         self._last_state_wall = 0.0
         self._next_wall_hb = 0.0
         self._next_housekeeping = 0.0
+        self.plant_early_reads = 0  # plant datagrams read without a poll (run: PLANT_BURST)
         self._warned_foreign = False
         self._stop = False
         self._spin_until = 0.0
@@ -216,6 +223,7 @@ class FlightController:
             "attitude_setpoints_refused": v.setpoint_attitude_refused,
             "setpoint_refusals_suppressed": self.out.refusals_suppressed, "internal_errors": self.out.internal_errors,
             "setup_signing_refused": self.services.setup_signing_refused, "held_states": self.held_states,
+            "plant_early_reads": self.plant_early_reads,
         })
         return out
 
@@ -231,7 +239,30 @@ class FlightController:
         now = wall()
         self._housekeeping(now)
         spin_yield = getattr(os, "sched_yield", None)
+        recv_plant = self.plant.sock.recvfrom
+        on_plant = self._on_plant_datagram
+        unpolled = 0  # plant datagrams read since the last poll of every socket
         while not self._stop:
+            if unpolled and unpolled < PLANT_BURST:
+                # The plant was the one ready: its next state is normally queued already (the reply woke simlink,
+                # which ran and answered): read it without a poll. Every PLANT_BURST datagrams, and whenever the
+                # plant socket is empty, the poll below serves every socket (the GCS links' latency bound).
+                try:
+                    data, addr = recv_plant(RECV_BYTES)
+                except OSError:  # nothing queued (BlockingIOError) or an error: the poll below tells
+                    unpolled = 0
+                else:
+                    unpolled += 1
+                    self.plant_early_reads += 1
+                    try:
+                        on_plant(data, addr)
+                    except Exception:  # a bug must not take the vehicle down with it: report, count, go on
+                        self.out.internal_error()
+                    now = wall()
+                    if now >= self._next_housekeeping:
+                        self._housekeeping(now)
+                    continue
+            unpolled = 0
             timeout = self._next_housekeeping - now
             if self.param_server.streaming:  # a PARAM_REQUEST_LIST answer goes out in wall-paced bursts
                 timeout = min(timeout, self.param_server.pump(now))
@@ -249,6 +280,7 @@ class FlightController:
             for fd, _ in events:
                 try:
                     if fd == plant_fd:
+                        unpolled = 1
                         read_plant()
                     elif fd == gcs_fd:
                         self._read_gcs(self.gcs)
@@ -264,11 +296,14 @@ class FlightController:
 
     # ---- plant link ----------------------------------------------------------------------------------------
     def _read_plant(self) -> None:
-        plant = self.plant
         try:
-            data, addr = plant.sock.recvfrom(RECV_BYTES)
+            data, addr = self.plant.sock.recvfrom(RECV_BYTES)
         except OSError:
             return
+        self._on_plant_datagram(data, addr)
+
+    def _on_plant_datagram(self, data: bytes, addr: Address) -> None:
+        plant = self.plant
         if addr != plant.sim:
             plant.foreign += 1
             if not self._warned_foreign:
@@ -276,13 +311,18 @@ class FlightController:
                 self.out.say(f"fc: ignoring plant-port datagrams from {addr[0]}:{addr[1]} "
                           f"(simlink is {plant.sim[0]}:{plant.sim[1]})")
             return
+        fast = plant.reader.read(data)  # simlink's plain state datagram (fc.mavlink.fastplant); else the parser
+        if fast is not None:
+            self._on_state(fast[0], fast[1])
+            return
         for frame in plant.parser.feed(data):
             if frame.msg_id == plantlink.ID_STATE:
                 self._on_state(frame)
             elif frame.msg_id == plantlink.ID_GPS:  # the world's GPS receiver (a few Hz): GPS_RAW_INT reports it
                 self.vehicle.gps = plantlink.decode_gps(frame)
 
-    def _on_state(self, frame: Any) -> None:
+    def _on_state(self, frame: Any, decoded: PlantState | None = None) -> None:
+        """A state frame (ODOMETRY); ``decoded``: its ``plantlink.decode_state``, if already made."""
         plant = self.plant
         t = frame.fields.time_usec
         last = self._last_t
@@ -312,7 +352,7 @@ class FlightController:
             self._held = None
             self._wait_suspended = True  # until the next sample: a dead script must not make every tick wait
         try:
-            st = plantlink.decode_state(frame)
+            st = decoded if decoded is not None else plantlink.decode_state(frame)
         except (ValueError, ZeroDivisionError, OverflowError):
             plant.bad_state += 1
             return
@@ -359,6 +399,7 @@ class FlightController:
         self._last_t = None
         self._reply = b""
         self._case_div.reset()
+        self._status_div.reset()
         for streams in self.streams.values():
             streams.reset()
         self._due_us = 0
@@ -391,12 +432,18 @@ class FlightController:
                 self.out.emit(v.take_replies())
         due_us = min(d.next_us or 0 for d in self._sim_dividers if d is not self._case_div or armed)
         links = self.links
+        status = None  # one snapshot for every due stream of every link, and for the log's status record
         for link in links:
             streams = self.streams[link.name]
             due = streams.due(t)
             if due and link.udp.dests:
-                link.send(b"".join([stream_frame(v, link, msg_id, t, st, odo, links=links) for msg_id in due]))
+                if status is None:
+                    status = v.status()
+                link.send(b"".join([stream_frame(status, link, msg_id, links=links) for msg_id in due]))
             due_us = min(due_us, streams.next_us)
+        if log is not None and self._status_div.due(t):
+            self._status_log.offer(log, status if status is not None else v.status())
+        due_us = min(due_us, self._status_div.next_us or 0) if log is not None else due_us
         self._due_us = due_us
 
     def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:

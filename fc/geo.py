@@ -9,9 +9,11 @@ which is what a flat-earth SITL needs (the geoid separation is a constant offset
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import pymap3d
+
+from sitl_common.geodesy import EnuOrigin
 
 #: PX4 SITL's default home: latitude, longitude (deg), altitude AMSL (m).
 DEFAULT_HOME: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
@@ -48,18 +50,19 @@ class GeoFrame:
     """The local ENU frame whose origin (local 0, 0, 0) is ``origin`` = (lat deg, lon deg, alt m AMSL)."""
 
     origin: tuple[float, float, float] = DEFAULT_HOME
+    _enu: EnuOrigin = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_geodetic(*self.origin)
+        object.__setattr__(self, "_enu", EnuOrigin(*self.origin))
 
     def to_geodetic(self, enu: tuple[float, float, float]) -> tuple[float, float, float]:
-        """Local ENU (m) -> (lat deg, lon deg, alt m AMSL)."""
-        lat0, lon0, h0 = self.origin
-        lat, lon, h = pymap3d.enu2geodetic(enu[0], enu[1], enu[2], lat0, lon0, h0)
-        return (float(lat), float(lon), float(h))
+        """Local ENU (m) -> (lat deg, lon deg, alt m AMSL): ``pymap3d.enu2geodetic``'s result (module docstring)."""
+        return self._enu.to_geodetic(enu[0], enu[1], enu[2])
 
     def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt m AMSL) -> local ENU (m)."""
         lat0, lon0, h0 = self.origin
         e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m, lat0, lon0, h0)
         return (float(e), float(n), float(u))
+

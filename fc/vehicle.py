@@ -9,8 +9,9 @@ it and sends what it answers:
   wall_s=...)``: commander outcomes of the tick, the failsafe monitor and the navigator's progress at FAILSAFE_HZ;
 - ``handle(request, link=..., wall_s=...) -> replies`` for what a GCS link decoded (``fc.mavlink.gcs``: commands,
   mode requests, offboard setpoints, GCS HEARTBEATs, the mission protocol);
-- ``status()``: the snapshot (mode, armed, landed state, setpoint, home, battery, estimates) that logs, tests and
-  the outputs read; telemetry (``fc.mavlink.assembly``) reads the same fields.
+- ``status()``: the snapshot (:class:`Status`: mode, armed, failsafe, landed state, task, setpoint, home,
+  battery, mission, estimates), the one read interface: telemetry (``fc.mavlink.assembly``), the onboard log's
+  ``/fc/status`` records, the Foxglove output derived from them and tests read it.
 
 Replies are typed (:class:`Ack`, :class:`Text`, :class:`Heartbeat`, :class:`LogEvent`, :class:`Say`,
 :class:`Refusal`, :class:`Messages`); the shell encodes them per link. Everything the core produced between two
@@ -46,6 +47,8 @@ from fc.commander import (
     Outcome,
     Readiness,
     decode_custom_mode,
+    mode_name,
+    px4_custom_mode,
 )
 from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
@@ -71,6 +74,7 @@ FAILSAFE_NAMES: tuple[str, ...] = tuple(d.name for d in FAILSAFE_PARAMS)
 MAV_TYPE_GCS = 6
 
 _ZERO3 = (0.0, 0.0, 0.0)
+_new_status = tuple.__new__  # Status from its fields in order (NamedTuple's keyword __new__ costs ~10x more)
 _NO_REPLIES: tuple[Reply, ...] = ()
 
 __all__ = ["HEARTBEAT", "Ack", "Heartbeat", "LogEvent", "Messages", "Refusal", "Reply", "Say", "Status", "Text",
@@ -78,7 +82,11 @@ __all__ = ["HEARTBEAT", "Ack", "Heartbeat", "LogEvent", "Messages", "Refusal", "
 
 
 class Status(NamedTuple):
-    """The vehicle at one moment, as logs, tests and the outputs read it (ENU metres in fc's local frame)."""
+    """The vehicle at one moment (ENU metres in fc's local frame): the one read interface of the core.
+
+    Telemetry (``fc.mavlink.assembly``: every stream and REQUEST_MESSAGE), the onboard log's ``/fc/status``
+    records (and the Foxglove ``/fc/status_log`` derived from them) and tests read it; it is taken once per
+    telemetry tick where something is due (``Vehicle.status()``), never per exchange."""
 
     t_us: int
     armed: bool
@@ -95,6 +103,27 @@ class Status(NamedTuple):
     battery_voltage_v: float
     disturbance_estimates: tuple[float, ...]
     task: str
+    #: HEARTBEAT's fields (PX4's mode encoding, fc.commander).
+    base_mode: int
+    custom_mode: int
+    system_status: int
+    #: The plant link is up and a state arrived (SYS_STATUS health).
+    healthy: bool
+    #: The plant state of ``t_us`` and its raw fields (odometry: NED position/velocity, quaternion, body rates).
+    state: PlantState | None
+    odo: Any
+    #: The cascade's attitude reference (ENU ZYX Euler, rad) and thrust as a fraction of its maximum (0 disarmed).
+    att_ref_rad: tuple[float, float, float]
+    thrust: float
+    battery_current_a: float
+    battery_used_mah: float
+    battery_level: int
+    battery_cells: int
+    #: The mission: MISSION_CURRENT's fields (seq, total, mission_state, mission_mode).
+    mission: dict[str, int]
+    #: The last HIL_GPS report (None: simlink sends none) and the local frame's geodetic origin.
+    gps: plantlink.GpsReport | None
+    geo: GeoFrame
 
 
 class Vehicle:
@@ -405,16 +434,24 @@ class Vehicle:
         return MAV_LANDED_STATE_IN_AIR
 
     def status(self) -> Status:
+        """The snapshot (:class:`Status`) at the last state handled (built positionally: it is taken at every
+        telemetry tick)."""
         cmd = self.commander
         st = self.st
-        return Status(
-            t_us=self.t_now, armed=cmd.armed, mode=cmd.mode, mode_name=cmd.mode_name, failsafe=cmd.failsafe,
-            landed_state=self.landed_state(), t_arm_us=self.t_arm, pos_enu=st.pos if st is not None else None,
-            setpoint=self.sp, controls=self.controls, home_enu=self.home,
-            battery_remaining=self.battery.remaining, battery_voltage_v=self.battery.voltage_v,
-            disturbance_estimates=tuple(float(x) for x in self.cascade.disturbance_estimates),
-            task=type(self.navigator.task).__name__,
-        )
+        c = self.cascade
+        b = self.battery
+        armed = cmd.armed
+        main, sub = cmd.main_mode, cmd.sub_mode
+        remaining = b.remaining
+        return _new_status(Status, (
+            self.t_now, armed, (main, sub), mode_name(main, sub), cmd.failsafe, self.landed_state(), self.t_arm,
+            st.pos if st is not None else None, self.sp, self.controls, self.home, remaining, b.voltage_v,
+            c.disturbance_estimates, type(self.navigator.task).__name__,
+            cmd.base_mode, px4_custom_mode(main, sub), cmd.system_status, self.plant_up and st is not None,
+            st, self.odo, c.att_ref, c.thrust_mps2 / c.config.limits.thrust_max_mps2 if armed else 0.0,
+            b.current_a, b.used_mah, b.level, int(self._p["BAT1_N_CELLS"]), self.missions.mission_current().fields,
+            self.gps, self.geo,
+        ))
 
     # ---- output helpers -----------------------------------------------------------------------------------
     def _on_arm_tick(self, t: int) -> None:

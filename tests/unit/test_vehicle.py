@@ -314,3 +314,56 @@ def test_plant_link_lost_while_armed_then_back_lands_the_vehicle() -> None:
     assert b.pos == pytest.approx((0.0, 0.0, 2.5), abs=0.1)  # it held where it was
     b.run(15.0, until=lambda: not b.v.commander.armed)  # then it lands there and the land detector disarms it
     assert not b.v.commander.armed and abs(b.pos[2]) < 0.01 and math.hypot(b.pos[0], b.pos[1]) < 0.1
+
+
+def _decode(frame: bytes) -> Any:
+    from pymavlink.dialects.v20 import common as mavlink
+
+    (msg,) = mavlink.MAVLink(None).parse_buffer(frame)
+    return msg
+
+
+def test_telemetry_is_built_from_the_status_snapshot_and_says_what_it_says() -> None:
+    from fc.mavlink import telemetry as tm
+    from fc.mavlink.assembly import stream_frame
+    from fc.mavlink.telemetry import Outbox
+
+    b = Bench()
+    link = SimpleNamespace(outbox=Outbox(1), system_id=1, malformed=0)
+    seen = []
+    b.arm()
+    assert b.command(MAV_CMD_NAV_TAKEOFF, *(math.nan,) * 7) == MAV_RESULT_ACCEPTED
+    for _ in range(3):  # taking off, holding after it, landing
+        b.run(0.6)
+        s = b.v.status()
+        hb = _decode(stream_frame(s, link, tm.HEARTBEAT, links=[link]))
+        ext = _decode(stream_frame(s, link, tm.EXTENDED_SYS_STATE, links=[link]))
+        sys_status = _decode(stream_frame(s, link, tm.SYS_STATUS, links=[link]))
+        cur = _decode(stream_frame(s, link, tm.MISSION_CURRENT, links=[link]))
+        assert (hb.custom_mode, hb.base_mode, hb.system_status) == (s.custom_mode, s.base_mode, s.system_status)
+        assert hb.custom_mode == px4_custom_mode(*s.mode) and bool(hb.base_mode & 128) == s.armed
+        assert ext.landed_state == s.landed_state
+        assert sys_status.voltage_battery == round(s.battery_voltage_v * 1000)
+        assert sys_status.battery_remaining == round(s.battery_remaining * 100)
+        assert cur.seq == s.mission["seq"]
+        seen.append((s.mode, s.landed_state, s.task))
+        # Every field by name is the core's own (the snapshot is built positionally).
+        v, cmd = b.v, b.v.commander
+        assert len(s) == len(type(s)._fields)
+        assert (s.t_us, s.armed, s.mode_name, s.failsafe, s.t_arm_us, s.setpoint, s.controls, s.home_enu) == \
+            (v.t_now, cmd.armed, cmd.mode_name, cmd.failsafe, v.t_arm, v.sp, v.controls, v.home)
+        assert (s.state, s.pos_enu, s.odo, s.gps, s.geo, s.healthy) == (v.st, v.st.pos, v.odo, v.gps, v.geo, True)
+        assert (s.battery_current_a, s.battery_used_mah, s.battery_level, s.battery_cells) == \
+            (v.battery.current_a, v.battery.used_mah, v.battery.level, 4)
+        assert s.att_ref_rad == v.cascade.att_ref and s.disturbance_estimates == v.cascade.disturbance_estimates
+        assert s.thrust == pytest.approx(v.cascade.u_clip[0] / v.cascade.config.limits.thrust_max_mps2)
+        assert s.mission == v.missions.mission_current().fields
+        if s.mode == LOITER:
+            b.command(MAV_CMD_NAV_LAND)
+        else:
+            b.run(5.0, until=lambda: b.v.commander.mode == LOITER)
+    assert seen[0] == (TAKEOFF, 3, "TakeoffTask")  # MAV_LANDED_STATE_TAKEOFF
+    assert seen[1][:2] == (LOITER, MAV_LANDED_STATE_IN_AIR)
+    assert seen[2] == (LAND, 4, "LandTask")  # MAV_LANDED_STATE_LANDING
+    # The battery drains in flight: the snapshot and SYS_STATUS both below full.
+    assert b.v.status().battery_remaining < 1.0

@@ -1,0 +1,274 @@
+"""The plant link's state datagram, compiled: ``HIL_SENSOR + ODOMETRY`` framed into a preallocated buffer.
+
+Per exchange simlink sends one datagram (``sitl_common.plantlink``: the 24 numbers of ``state_fields`` of the
+world's measurement, the IMU's specific force from the true state's derivative). In Python that is a numba call
+with tuples (~8 us of argument conversion), two ``struct`` packs, MAVLink 2 truncation and two CRCs. Here it is
+one compiled call over the world's own arrays that writes the finished datagram, sequence numbers and CRCs
+(MCRF4XX with each message's ``crc_extra``) included, into ``out`` and returns its length.
+
+The bytes are those of ``plantlink.encode_state_fields(Encoder(sysid, compid, seq=seq), t_us,
+fast.measured_fields(...), dropped)``, the reference the unit tests hold this to byte for byte on random inputs.
+A finite value too large for float32 (where ``struct`` raises ``OverflowError``) returns -1: the caller then
+takes the reference path, which raises as before.
+
+``read_controls`` is the other direction: fc's reply, one plain HIL_ACTUATOR_CONTROLS frame, checked and decoded
+without the general parser's scan (anything else goes to the parser).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import sys
+from typing import Any
+
+import numba
+import numpy as np
+
+from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
+from mavlean.crc import CRC_TABLE, crc16
+from mavlean.layout import get_layout
+from simlink.fast import _derivative
+from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
+from sitl_common import plantlink
+
+_SENSOR = get_layout(MSG_ID_HIL_SENSOR)
+_ODOMETRY = get_layout(MSG_ID_ODOMETRY)
+if (_SENSOR.packer.format != "<QfffffffffffffIB" or _ODOMETRY.packer.format != "<Qfff4fffffff21f21fBBBBb"
+        or _SENSOR.size != 65 or _ODOMETRY.size != 233):
+    raise ImportError("simlink.fastlink: HIL_SENSOR / ODOMETRY wire layout is not the one this module packs")
+SENSOR_CRC_EXTRA = _SENSOR.crc_extra
+ODOMETRY_CRC_EXTRA = _ODOMETRY.crc_extra
+_CRC = np.array(CRC_TABLE, dtype=np.uint16)
+# ODOMETRY after its 13 floats (byte 60 on): the two covariances and the frame bytes, constant but for quality.
+_TAIL = np.frombuffer(plantlink._ODOMETRY_TAIL, dtype=np.uint8).copy()
+_TAIL_DROPPED = np.frombuffer(plantlink._ODOMETRY_TAIL_DROPPED, dtype=np.uint8).copy()
+_FLT_MAX = float(np.finfo(np.float32).max)
+#: Bytes ``out`` must hold: two frames of full (untruncated) payload.
+DATAGRAM_BYTES = 2 * 12 + 65 + 233
+# Scratch: HIL_SENSOR payload at byte 0 (68 bytes: 17 float32 slots), ODOMETRY payload at byte 68 (236 bytes).
+_SCRATCH_F32 = 17 + 59
+_ODO_OFF = 68
+
+
+@numba.njit(cache=True)
+def _frame(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra, crc_table):
+    """One MAVLink 2 frame of the payload ``pay[start:start + size]`` (trailing zeros dropped, >= 1 byte kept) at
+    ``out[pos]``; returns the position after it."""
+    plen = size
+    while plen > 1 and pay[start + plen - 1] == 0:
+        plen -= 1
+    out[pos] = 0xFD
+    out[pos + 1] = plen
+    out[pos + 2] = 0
+    out[pos + 3] = 0
+    out[pos + 4] = seq
+    out[pos + 5] = sysid
+    out[pos + 6] = compid
+    out[pos + 7] = msg_id & 0xFF
+    out[pos + 8] = (msg_id >> 8) & 0xFF
+    out[pos + 9] = (msg_id >> 16) & 0xFF
+    for k in range(plen):
+        out[pos + 10 + k] = pay[start + k]
+    crc = 0xFFFF
+    end = pos + 10 + plen
+    for k in range(pos + 1, end):
+        crc = (crc >> 8) ^ crc_table[(crc ^ out[k]) & 0xFF]
+    crc = (crc >> 8) ^ crc_table[(crc ^ crc_extra) & 0xFF]
+    out[end] = crc & 0xFF
+    out[end + 1] = (crc >> 8) & 0xFF
+    return end + 2
+
+
+@numba.njit(cache=True)
+def _put_u64(pay, off, v):
+    for k in range(8):
+        pay[off + k] = (v >> (8 * k)) & 0xFF
+
+
+@numba.njit(cache=True)
+def _f32(f32, idx, v):
+    """float32 slot ``idx`` = v as struct's 'f' packs it; False if struct would raise (finite, too large)."""
+    if abs(v) > _FLT_MAX and not math.isinf(v):
+        r = np.float32(v)
+        if math.isinf(r):
+            return False
+    f32[idx] = v
+    return True
+
+
+@numba.njit(cache=True)
+def _datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid, compid):
+    pay = f32.view(np.uint8)
+    meas = s[S_MEAS:S_MEAS + 12]
+    x = s[S_X:S_X + 12]
+    u = s[S_APPLIED:S_APPLIED + 4]
+    if supported:
+        accel = (0.0, 0.0, 0.0)
+    else:
+        # The environment as World.environment() has it: the disturbance plus the wind's drag, per channel.
+        d = (dist[0] + damping[0] * wind[0], dist[1] + damping[1] * wind[1], dist[2] + damping[2] * wind[2],
+             dist[3], dist[4], dist[5])
+        k = _derivative((x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11]),
+                        (u[0], u[1], u[2], u[3]), d,
+                        (damping[0], damping[1], damping[2], damping[3], damping[4], damping[5]), gravity)
+        accel = (k[6], k[7], k[8])
+    f = plantlink.state_fields((meas[0], meas[1], meas[2], meas[3], meas[4], meas[5], meas[6], meas[7], meas[8],
+                                meas[9], meas[10], meas[11]), accel, gravity)
+    ok = True
+    # HIL_SENSOR: time_usec, xacc..zmag (9), abs_pressure, diff_pressure 0, pressure_alt, temperature 15,
+    # fields_updated, id 0.
+    _put_u64(pay, 0, t_us)
+    for i in range(10):
+        ok &= _f32(f32, 2 + i, f[i])
+    f32[12] = 0.0
+    ok &= _f32(f32, 13, f[10])
+    f32[14] = 15.0
+    fields = plantlink.HIL_SENSOR_ALL_FIELDS
+    pay[60] = fields & 0xFF
+    pay[61] = (fields >> 8) & 0xFF
+    pay[62] = (fields >> 16) & 0xFF
+    pay[63] = (fields >> 24) & 0xFF
+    pay[64] = 0
+    # ODOMETRY: time_usec, 13 floats (x y z, q, vx vy vz, body rates), then the constant tail.
+    _put_u64(pay, _ODO_OFF, t_us)
+    for i in range(13):
+        ok &= _f32(f32, 19 + i, f[11 + i])
+    tail = _TAIL_DROPPED if dropped else _TAIL
+    for k in range(tail.shape[0]):
+        pay[_ODO_OFF + 60 + k] = tail[k]
+    if not ok:
+        return -1
+    n = _frame(out, 0, pay, 0, 65, seq, sysid, compid, MSG_ID_HIL_SENSOR, SENSOR_CRC_EXTRA, _CRC)
+    return _frame(out, n, pay, _ODO_OFF, 233, (seq + 1) & 0xFF, sysid, compid, MSG_ID_ODOMETRY, ODOMETRY_CRC_EXTRA,
+                  _CRC)
+
+
+class StateDatagram:
+    """The state datagram's buffers; ``write(...)`` fills :attr:`out` and returns the datagram's length."""
+
+    __slots__ = ("_f32", "out")
+
+    def __init__(self) -> None:
+        self.out = np.zeros(DATAGRAM_BYTES, dtype=np.uint8)
+        self._f32 = np.zeros(_SCRATCH_F32, dtype=np.float32)
+
+    def write(self, s: np.ndarray, dist: np.ndarray, wind: np.ndarray, damping: np.ndarray, gravity_mps2: float,
+              supported: bool, dropped: bool, t_us: int, seq: int, system_id: int, component_id: int) -> int:
+        """The datagram of the world's float state ``s`` (``simlink.world.kernel``'s ``S_*`` layout: the
+        measurement, the true state and the inputs applied over the last step) in the environment ``dist`` (6,
+        the injected disturbance) + ``damping`` (6) * ``wind`` (3, ENU) at ``t_us``, frames numbered ``seq`` and
+        ``seq + 1``; ``supported``: no acceleration (held, or on the ground); ``dropped``: ODOMETRY quality -1.
+        Returns its length (-1: a value out of float32 range, see the module docstring). Positional: it runs
+        every exchange."""
+        return _datagram(self.out, self._f32, s, dist, wind, damping, gravity_mps2, supported, dropped, t_us, seq,
+                         system_id, component_id)
+
+
+#: The ``/sim/state`` record after its four leading integers (``simlink.app.STATE_FORMAT``): state 12, d 6,
+#: controls 4, applied 4, meas 12, wind 3, dropped: the body ``StateRecord`` fills.
+RECORD_BODY = 42
+_LITTLE = sys.byteorder == "little"
+
+
+@numba.njit(cache=True)
+def _record_before(rec, s, wind, dropped):
+    for i in range(12):
+        rec[i] = s[S_X + i]
+        rec[26 + i] = s[S_MEAS + i]
+    for i in range(3):
+        rec[38 + i] = wind[i]
+    rec[41] = 1.0 if dropped else 0.0
+
+
+@numba.njit(cache=True)
+def _record_after(rec, s, d, c0, c1, c2, c3, released):
+    for i in range(6):
+        rec[12 + i] = d[i]
+    rec[18] = c0
+    rec[19] = c1
+    rec[20] = c2
+    rec[21] = c3
+    for i in range(4):
+        rec[22 + i] = s[S_APPLIED + i] if released else 0.0
+
+
+class StateRecord:
+    """One ``/sim/state`` record's body, filled from the world's arrays without a Python float in between:
+    ``before(...)`` with the instant the exchange starts from, ``after(...)`` once it ran; :attr:`body` is then
+    the 42 float64 of ``state .. dropped`` (``AsyncMcapLog.write_record_bytes`` takes it with the four leading
+    integers as its head). The tests hold it to the tuple simlink packed before, byte for byte."""
+
+    __slots__ = ("body",)
+
+    def __init__(self) -> None:
+        self.body = np.zeros(RECORD_BODY)
+
+    def body_bytes(self) -> bytes:
+        """The body as little-endian float64 (the log's wire order)."""
+        return self.body.tobytes() if _LITTLE else self.body.astype("<f8").tobytes()
+
+    def before(self, s: np.ndarray, wind: np.ndarray, dropped: bool) -> None:
+        """The true state and measurement in ``s`` (``S_*`` layout), the wind, the dropped flag: what the world is
+        at the exchange's start."""
+        _record_before(self.body, s, wind, dropped)
+
+    def after(self, s: np.ndarray, d: np.ndarray, controls: tuple[float, float, float, float],
+              released: bool) -> None:
+        """The injected disturbance ``d`` (6) as the exchange sampled it at its start, the controls received and
+        the inputs applied over its last step (zeros unless ``released`` before it)."""
+        _record_after(self.body, s, d, controls[0], controls[1], controls[2], controls[3], released)
+
+
+def verify() -> None:
+    """The compiled kernel must be today's code (see ``simlink.fast.verify``: numba keys its cache on this module
+    only, and ``_datagram`` compiles ``plantlink.state_fields`` and the plant's derivative in): compiled and plain
+    Python must write the same bytes on a probe, or it is compiled afresh."""
+    s = np.zeros(S_SIZE)
+    s[S_X:S_X + 12] = np.linspace(-0.5, 0.6, 12)
+    s[S_MEAS:S_MEAS + 12] = np.linspace(0.1, 1.2, 12)
+    s[S_APPLIED:S_APPLIED + 4] = (10.0, 0.5, -0.3, 0.2)
+    probe_args = (s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
+                  np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789, 254, 3, 200)
+
+    def probe(fn: Any) -> bytes:
+        dg = StateDatagram()
+        n = fn(dg.out, dg._f32, *probe_args)
+        return dg.out[:n].tobytes()
+
+    if probe(_datagram) != probe(_datagram.py_func):
+        _datagram.recompile()
+        if probe(_datagram) != probe(_datagram.py_func):
+            raise RuntimeError("simlink.fastlink: compiled _datagram disagrees with its source")
+
+
+_CONTROLS = get_layout(MSG_ID_HIL_ACTUATOR_CONTROLS)
+if _CONTROLS.packer.format != "<QQ16fB" or _CONTROLS.size != 81:
+    raise ImportError("simlink.fastlink: HIL_ACTUATOR_CONTROLS wire layout is not the one this module reads")
+_CONTROLS_ID = _CONTROLS.frame_key[0]
+_CONTROLS_EXTRA = _CONTROLS.crc_extra
+_CONTROLS_HEAD = struct.Struct("<QQ4f").unpack_from  # time_usec, flags, controls[0..3]
+_CONTROLS_PAD = bytes(_CONTROLS.size)
+_CRC_LE = struct.Struct("<H").unpack_from
+
+
+def read_controls(data: bytes) -> tuple[int, tuple[float, float, float, float], bool] | None:
+    """``plantlink.decode_controls`` of fc's plain reply, a datagram that is exactly one unsigned MAVLink 2
+    HIL_ACTUATOR_CONTROLS frame (magic, length within the definition, incompat flags 0, id and CRC checked as
+    ``mavlean.Parser`` checks them); None for anything else, which the caller gives to the parser (whose
+    ``frames`` counter it then advances by one itself on success, see ``LinkServer._on_datagram``)."""
+    n = len(data)
+    if n < 12 or data[0] != 0xFD or data[2] or data[7:10] != _CONTROLS_ID:
+        return None
+    plen = data[1]
+    if plen > 81 or n != 12 + plen:
+        return None
+    crc = crc16(data[1:10 + plen])
+    if (crc >> 8) ^ CRC_TABLE[(crc ^ _CONTROLS_EXTRA) & 0xFF] != _CRC_LE(data, 10 + plen)[0]:
+        return None
+    if plen >= 32:
+        t_us, _flags, c0, c1, c2, c3 = _CONTROLS_HEAD(data, 10)
+    else:
+        t_us, _flags, c0, c1, c2, c3 = _CONTROLS_HEAD(data[10:10 + plen] + _CONTROLS_PAD[plen:32])
+    mode = data[90] if plen == 81 else 0
+    return t_us, (c0, c1, c2, c3), bool(mode & plantlink.MAV_MODE_FLAG_SAFETY_ARMED)
