@@ -210,7 +210,8 @@ class FlightController:
         pp = p.parser
         out = {
             "states": p.states, "repeats": p.repeats, "stale": p.stale, "restarts": p.restarts,
-            "bad_state": p.bad_state, "foreign": p.foreign, "plant_garbage_bytes": pp.garbage_bytes,
+            "stale_gps": p.stale_gps, "bad_state": p.bad_state, "foreign": p.foreign,
+            "plant_garbage_bytes": pp.garbage_bytes,
             "plant_bad_crc": pp.bad_crc, "plant_truncated": pp.truncated, "plant_unknown_id": pp.unknown_id,
         }
         for link in self.links:
@@ -319,7 +320,12 @@ class FlightController:
             if frame.msg_id == plantlink.ID_STATE:
                 self._on_state(frame)
             elif frame.msg_id == plantlink.ID_GPS:  # the world's GPS receiver (a few Hz): GPS_RAW_INT reports it
-                self.vehicle.gps = plantlink.decode_gps(frame)
+                gps = plantlink.decode_gps(frame)
+                last_gps = self.vehicle.gps
+                if last_gps is None or gps.time_usec > last_gps.time_usec:
+                    self.vehicle.gps = gps
+                else:  # a duplicated or reordered datagram's fix: older than the one reported
+                    plant.stale_gps += 1
 
     def _on_state(self, frame: Any, decoded: PlantState | None = None) -> None:
         """A state frame (ODOMETRY); ``decoded``: its ``plantlink.decode_state``, if already made."""

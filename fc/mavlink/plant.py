@@ -37,7 +37,7 @@ class PlantLink:
     """Socket, parser and encoder of the plant link, and its counters."""
 
     __slots__ = ("bad_state", "foreign", "outbox", "parser", "reader", "repeats", "restarts", "send_errors", "sim",
-                 "sock", "stale", "states")
+                 "sock", "stale", "stale_gps", "states")
 
     def __init__(self, sim: Address, system_id: int) -> None:
         self.sim = sim
@@ -48,6 +48,7 @@ class PlantLink:
         self.states = 0  # new states answered with a tick
         self.repeats = 0  # repeated states answered from the cache
         self.stale = 0  # older states ignored
+        self.stale_gps = 0  # HIL_GPS not newer than the fix reported (duplicated or reordered datagrams)
         self.restarts = 0  # far older states: simlink restarted
         self.bad_state = 0  # ODOMETRY that did not decode to a finite state
         self.foreign = 0  # datagrams from another address than simlink's

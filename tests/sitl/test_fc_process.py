@@ -603,3 +603,29 @@ def test_attitude_target_bypasses_the_position_loop(stack: Stack) -> None:
     assert att.thrust == pytest.approx(0.3, abs=1e-6)
     r, _, _ = frames.euler_from_quat(tuple(att.q))
     assert r == pytest.approx(roll + 0.1, abs=1e-5)
+
+
+def test_an_older_hil_gps_than_the_fix_reported_is_counted_and_ignored(stack: Stack) -> None:
+    """A duplicated or reordered datagram's HIL_GPS (its time not after the latest fix's) must not replace the
+    fix GPS_RAW_INT reports; it is counted (stale_gps on fc's exit line)."""
+    plant, api = stack.plant, stack.api
+
+    def with_fix(t_us: int, fix_t_us: int, lat_deg: float) -> bytes:
+        return plant.datagram(t_us) + plantlink.encode_gps(
+            plant.enc, time_usec=fix_t_us, fix_type=3, lat_deg=lat_deg, lon_deg=8.5, alt_m=490.0,
+            vel_ned_mps=(0.0, 0.0, 0.0), eph_cm=50, epv_cm=80, cog_cdeg=0, satellites=10)
+
+    plant.exchange(10_000, datagram=with_fix(10_000, 10_000, 47.0))
+    plant.exchange(12_000, datagram=with_fix(12_000, 8_000, 1.0))  # an older fix, in a new state's datagram
+    plant.exchange(14_000, datagram=with_fix(14_000, 10_000, 2.0))  # the same fix time again
+    api.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT)
+    assert api.ack(mavlink.MAV_CMD_REQUEST_MESSAGE).result == mavlink.MAV_RESULT_ACCEPTED
+    api.expect_type("GPS_RAW_INT", lambda m: m.eph == 50)  # the requested one (streamed ones may precede it)
+    from_fix = [m for m in api.seen if m.get_type() == "GPS_RAW_INT" and m.eph == 50]  # not from the state
+    assert from_fix and {(m.lat, m.fix_type, m.satellites_visible) for m in from_fix} == {(470_000_000, 3, 10)}
+    plant.exchange(16_000, datagram=with_fix(16_000, 16_000, 48.0))  # a newer one is taken
+    api.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT)
+    assert api.expect_type("GPS_RAW_INT", lambda m: m.lat != 470_000_000).lat == 480_000_000
+    assert stack.terminate() == 0
+    stop = next(line for line in stack.stderr if line.startswith("fc: stopped;"))
+    assert re.search(r"\bstale_gps=2\b", stop), stop
