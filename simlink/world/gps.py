@@ -5,8 +5,9 @@ Every ``1 / rate_hz`` s of simulated time (10 Hz by default, as Gazebo's plugin)
 - position: the true position plus white Gaussian noise, ``sigma_h`` on east and north each and ``sigma_v`` up
   (``gps.horizontal_sigma_m`` / ``vertical_sigma_m``; unset: the world's position sensor, ``sqrt((s_e^2 + s_n^2)
   / 2)`` and ``s_u``), placed on the WGS-84 ellipsoid from the home (the local frame's geodetic origin) with
-  pymap3d; velocity likewise with ``sigma_vel`` (``velocity_sigma_mps``; unset: the velocity sensor's RMS of its
-  three sigmas); course over ground from the noisy velocity.
+  pymap3d's conversion (``sitl_common.geodesy``, as fc's telemetry); velocity likewise with ``sigma_vel``
+  (``velocity_sigma_mps``; unset: the velocity sensor's RMS of its three sigmas); course over ground from the
+  noisy velocity.
 - accuracy: ``eph = 100 sigma_h``, ``epv = 100 sigma_v`` (cm, at least 1): the 1-sigma errors in cm, the
   convention of PX4's SITL (its Gazebo bridge sends the plugin's standard deviations times 100 as HIL_GPS
   eph/epv). MAVLink names the fields HDOP/VDOP x 100: the relation is HDOP = sigma_h / UERE for a user
@@ -28,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from simlink.world.config import GpsConfig, SensorsConfig
+from sitl_common.geodesy import EnuOrigin
 
 GPS_FIX_TYPE_NO_FIX = 1
 UNKNOWN_U16 = 0xFFFF
@@ -77,11 +79,10 @@ class GpsModel:
     def __init__(self, gps: GpsConfig, *, sensors: SensorsConfig, home: Vec3, seed: int, exchange_hz: int) -> None:
         if exchange_hz % gps.rate_hz:
             raise ValueError(f"gps.rate_hz = {gps.rate_hz} must divide the exchange rate {exchange_hz} Hz")
-        import pymap3d  # only with a receiver: the ideal world's plant process does not need it
-
-        self._enu2geodetic = pymap3d.enu2geodetic
         self.config = gps
         self.home = (float(home[0]), float(home[1]), float(home[2]))
+        # fc's telemetry and the log writers' conversion (pymap3d's, in scalar math); made only with a receiver
+        self._origin = EnuOrigin(*self.home)
         self.period_us = 1_000_000 // gps.rate_hz
         self.sigma_h, self.sigma_v, self.sigma_vel = gps_sigmas(gps, sensors)
         self.eph_cm = accuracy_cm(self.sigma_h)
@@ -121,8 +122,7 @@ class GpsModel:
             sh, sv, sw = self.sigma_h, self.sigma_v, self.sigma_vel
             pos = (pos_enu[0] + sh * z[0], pos_enu[1] + sh * z[1], pos_enu[2] + sv * z[2])
             vel = (vel_enu[0] + sw * z[3], vel_enu[1] + sw * z[4], vel_enu[2] + sw * z[5])
-            lat0, lon0, h0 = self.home
-            lat, lon, alt = self._enu2geodetic(pos[0], pos[1], pos[2], lat0, lon0, h0)
+            lat, lon, alt = self._origin.to_geodetic(pos[0], pos[1], pos[2])
             ground = math.hypot(vel[0], vel[1])
             cog = round(math.degrees(math.atan2(vel[0], vel[1])) % 360.0 * 100.0) % 36000 if ground > 0.2 \
                 else UNKNOWN_U16
