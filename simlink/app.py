@@ -37,7 +37,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from mavlean import Encoder, Parser
-from simlink import fast, fastlink
+from simlink import fast, fastlink, hotpath
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
 from simlink.fastlink import StateDatagram
@@ -58,6 +58,7 @@ _IDLE_WAIT_S = 1.0
 EARLY_PROBE = 32
 _ONE_REPLY = (None,)  # the frames of a datagram fastlink.read_controls decoded: one reply, already decoded
 _NEVER_US = 1 << 62
+_monotonic = time.monotonic
 
 STATE_FORMAT = RecordFormat(
     "SimState",
@@ -106,6 +107,7 @@ class LinkServer:
         quiet: bool = False,
         err: TextIO | None = None,
         busy_poll: bool = True,
+        hot: bool = True,
     ) -> None:
         self.config = config
         self.scenario = scenario
@@ -169,6 +171,13 @@ class LinkServer:
         # The world's GPS receiver (None without one): a HIL_GPS fix rides in the datagram when one is due.
         self._gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log)
         self._gps_due_us = _NEVER_US if self._gps is None else self._gps.next_us
+        # The accepted-reply path as one compiled call (simlink.hotpath); hot=False: every datagram takes the
+        # general path (the reference the tests hold the hot path to).
+        self._hot = hotpath.HotPath(world=self.sim, datagram=self._datagram, record=self._record,
+                                    period_us=self.period_us, system_id=system_id, component_id=component_id,
+                                    log=log is not None, rx_bytes=_RECV_BYTES)
+        self._use_hot = hot
+        self._out_view = memoryview(self._datagram.out)  # slicing a memoryview is cheaper than an ndarray
 
     # --- control from outside (signal handlers) ---------------------------------------------------------------
 
@@ -230,15 +239,22 @@ class LinkServer:
         spin_s = self.spin_s
         monotonic = time.monotonic
         sched_yield = os.sched_yield
+        recv_into = sock.recvfrom_into
+        rx = self._hot.rx
+        sendto = sock.sendto
+        paced = pacer.speed > 0.0  # else Pacer.wait_s is always 0
         pending_send = True
         early = 1  # > 0: try to read the reply before waiting for it (see below)
         while not self.stopping:
             now = monotonic()
             spin = 0.0
             if pending_send:
-                wait = pacer.wait_s(ls.t_us, now)
+                wait = pacer.wait_s(ls.t_us, now) if paced else 0.0
                 if wait <= 0.0:
-                    self._send(self._state_bytes)
+                    try:
+                        sendto(self._state_bytes, self.peer)
+                    except OSError:
+                        self.send_errors += 1  # a lost packet as far as lockstep is concerned: the resend timer
                     ls.sent_state(now)
                     pending_send = False
                     wait = ls.deadline - now
@@ -258,7 +274,7 @@ class LinkServer:
                 # signal's stop flag is checked above, the wake-up socket is drained by the next wait). After a
                 # miss the loop waits first for EARLY_PROBE exchanges, then tries again.
                 try:
-                    data, addr = sock.recvfrom(_RECV_BYTES)
+                    nbytes, addr = recv_into(rx)
                 except (BlockingIOError, InterruptedError):
                     early = -EARLY_PROBE
                 except OSError:
@@ -266,7 +282,7 @@ class LinkServer:
                     continue
                 else:
                     self.early_reads += 1
-                    pending_send = self._on_datagram(data, addr, pending_send)
+                    pending_send = self._on_datagram(nbytes, addr, pending_send)
                     continue
             events = None
             if spin > 0.0:
@@ -290,21 +306,71 @@ class LinkServer:
                     events = poll0(wait * 1e3)
                 if not events:
                     continue
-            if any(fd == wake_fd for fd, _ in events):
+            if len(events) > 1 or events[0][0] == wake_fd:  # the wake-up socket is ready (two fds are watched)
                 self._drain_wake()
                 continue
             try:
-                data, addr = sock.recvfrom(_RECV_BYTES)
+                nbytes, addr = recv_into(rx)
             except (BlockingIOError, InterruptedError):
                 continue
             except OSError:
                 self.recv_errors += 1
                 continue
-            pending_send = self._on_datagram(data, addr, pending_send)
+            pending_send = self._on_datagram(nbytes, addr, pending_send)
 
-    def _on_datagram(self, data: bytes, addr: Any, pending_send: bool) -> bool:
-        """One datagram from the link; returns the new ``pending_send`` (True: a reply was accepted, the next
-        state is to be sent)."""
+    def _on_datagram(self, nbytes: int, addr: Any, pending_send: bool) -> bool:
+        """The datagram in ``self._hot.rx[:nbytes]``; returns the new ``pending_send`` (True: a reply was accepted,
+        the next state is to be sent). The awaited reply from the peer takes the compiled path
+        (``simlink.hotpath``) unless it is anything unusual; everything else, and that, the general path."""
+        ls = self.lockstep
+        if ls.awaiting and addr == self.peer and not ls.peer_lost and self._use_hot:
+            now = _monotonic()
+            t_us = ls.t_us
+            enc = self.encoder
+            seq = enc.seq
+            log = self.log
+            if log is None:
+                code = self._hot.step(nbytes, t_us, seq)
+                if code >= 0:
+                    self._accepted(code, t_us, seq, now)
+                    return True
+            else:
+                sim = self.sim
+                case_t, released, landed = sim.t_us, sim.released, self.landed
+                code = self._hot.step(nbytes, t_us, seq)
+                if code >= 0:
+                    log.write_record_bytes(self._state_ch, t_us * 1000, (t_us, case_t, released, landed),
+                                           self._record.body_bytes())
+                    self._accepted(code, t_us, seq, now)
+                    return True
+        return self._on_general(self._hot.rx[:nbytes].tobytes(), addr, pending_send)
+
+    def _accepted(self, code: int, t_us: int, seq: int, now: float) -> None:
+        """The hot path took the reply to ``t_us`` (``code``: ``HotPath.step``'s): what the general path does
+        around the exchange (``_on_general``, ``_exchange``): counters, lockstep, landed event, state bytes, GPS."""
+        self.parser.frames += 1  # as if the parser had seen it
+        ls = self.lockstep
+        ls.heard(now)
+        ls.accept(now)  # on_controls(t_us, now): awaited, not lost, and HotPath.step checked the time -> ACCEPT
+        t_next = t_us + self.period_us
+        if code >= hotpath.LANDED_CHANGED:
+            code -= hotpath.LANDED_CHANGED
+            landed = self.landed = self.sim.landed
+            self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
+        if code:
+            self.encoder.seq = seq + 2
+            self._state_bytes = self._out_view[:code].tobytes()
+        else:
+            self._state_bytes = self._encode_reference(t_next)
+        if t_next >= self._gps_due_us:
+            gps = self._gps
+            self._state_bytes += gps.frame(t_next, self.sim.t_us, self.sim.state)  # type: ignore[union-attr]
+            self._gps_due_us = gps.next_us  # type: ignore[union-attr]
+        if self.duration_us is not None and ls.t_us >= self.duration_us:
+            self.stopping = True
+
+    def _on_general(self, data: bytes, addr: Any, pending_send: bool) -> bool:
+        """One datagram from the link, the general way (parser, lockstep classification, ``_exchange``)."""
         fast = fastlink.read_controls(data)  # fc's plain reply, without the parser's scan
         if fast is None:
             frames = self.parser.feed(data)
@@ -639,6 +705,7 @@ def _warm_up(config: SimConfig, n_steps: int) -> None:
     they are today's code (``fast.verify``)."""
     fast.verify()
     fastlink.verify()
+    hotpath.verify()
     sim = World(params=config.vehicle, physics_hz=config.physics.rate_hz, exchange_hz=config.link.exchange_hz)
     sim.exchange((0.25, 0.0, 0.0, 0.0), True)
 

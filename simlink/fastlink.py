@@ -18,7 +18,6 @@ without the general parser's scan (anything else goes to the parser).
 from __future__ import annotations
 
 import math
-import struct
 import sys
 from typing import Any
 
@@ -26,7 +25,7 @@ import numba
 import numpy as np
 
 from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
-from mavlean.crc import CRC_TABLE, crc16
+from mavlean.crc import CRC_TABLE
 from mavlean.layout import get_layout
 from simlink.fast import _derivative
 from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
@@ -52,6 +51,15 @@ _ODO_OFF = 68
 
 
 @numba.njit(cache=True)
+def _crc(buf, start, end, crc_extra, crc_table):
+    """MAVLink's CRC (MCRF4XX) of ``buf[start:end]`` followed by the message's ``crc_extra``."""
+    crc = 0xFFFF
+    for k in range(start, end):
+        crc = (crc >> 8) ^ crc_table[(crc ^ buf[k]) & 0xFF]
+    return (crc >> 8) ^ crc_table[(crc ^ crc_extra) & 0xFF]
+
+
+@numba.njit(cache=True)
 def _frame(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra, crc_table):
     """One MAVLink 2 frame of the payload ``pay[start:start + size]`` (trailing zeros dropped, >= 1 byte kept) at
     ``out[pos]``; returns the position after it."""
@@ -70,11 +78,8 @@ def _frame(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra, cr
     out[pos + 9] = (msg_id >> 16) & 0xFF
     for k in range(plen):
         out[pos + 10 + k] = pay[start + k]
-    crc = 0xFFFF
     end = pos + 10 + plen
-    for k in range(pos + 1, end):
-        crc = (crc >> 8) ^ crc_table[(crc ^ out[k]) & 0xFF]
-    crc = (crc >> 8) ^ crc_table[(crc ^ crc_extra) & 0xFF]
+    crc = _crc(out, pos + 1, end, crc_extra, crc_table)
     out[end] = crc & 0xFF
     out[end + 1] = (crc >> 8) & 0xFF
     return end + 2
@@ -246,29 +251,47 @@ _CONTROLS = get_layout(MSG_ID_HIL_ACTUATOR_CONTROLS)
 if _CONTROLS.packer.format != "<QQ16fB" or _CONTROLS.size != 81:
     raise ImportError("simlink.fastlink: HIL_ACTUATOR_CONTROLS wire layout is not the one this module reads")
 _CONTROLS_ID = _CONTROLS.frame_key[0]
+if len(_CONTROLS_ID) != 3:
+    raise ImportError("simlink.fastlink: HIL_ACTUATOR_CONTROLS frame key is not a 3-byte message id")
+_CONTROLS_ID0, _CONTROLS_ID1, _CONTROLS_ID2 = _CONTROLS_ID
 _CONTROLS_EXTRA = _CONTROLS.crc_extra
-_CONTROLS_HEAD = struct.Struct("<QQ4f").unpack_from  # time_usec, flags, controls[0..3]
-_CONTROLS_PAD = bytes(_CONTROLS.size)
-_CRC_LE = struct.Struct("<H").unpack_from
+_ARMED = plantlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+@numba.njit(cache=True)
+def controls_frame(data, n, scratch):
+    """fc's plain reply in ``data[:n]`` (bytes or a uint8 array): exactly one unsigned MAVLink 2
+    HIL_ACTUATOR_CONTROLS frame (magic, length within the definition, incompat flags 0, id and CRC checked as
+    ``mavlean.Parser`` checks them), decoded as ``plantlink.decode_controls`` decodes it (payload truncation:
+    zeros). Returns ``(ok, time_usec, c0, c1, c2, c3, armed)``; ``ok`` False: anything else (the rest is then
+    zeros). ``scratch``: a float32 array of at least 8 (the payload's head is copied there to read its floats)."""
+    if (n < 12 or data[0] != 0xFD or data[2] != 0 or data[7] != _CONTROLS_ID0 or data[8] != _CONTROLS_ID1
+            or data[9] != _CONTROLS_ID2):
+        return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
+    plen = np.int64(data[1])
+    if plen > 81 or n != 12 + plen:
+        return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
+    crc = _crc(data, 1, 10 + plen, _CONTROLS_EXTRA, _CRC)
+    if crc != np.int64(data[10 + plen]) | (np.int64(data[11 + plen]) << 8):
+        return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
+    b = scratch.view(np.uint8)  # time_usec, flags, controls[0..3] (the first 32 payload bytes, zero padded)
+    for k in range(32):
+        b[k] = data[10 + k] if k < plen else 0
+    t_us = scratch[0:2].view(np.uint64)[0]
+    mode = data[90] if plen == 81 else 0
+    return (True, t_us, np.float64(scratch[4]), np.float64(scratch[5]), np.float64(scratch[6]),
+            np.float64(scratch[7]), (mode & _ARMED) != 0)
+
+
+_READ_SCRATCH = np.zeros(8, dtype=np.float32)
 
 
 def read_controls(data: bytes) -> tuple[int, tuple[float, float, float, float], bool] | None:
     """``plantlink.decode_controls`` of fc's plain reply, a datagram that is exactly one unsigned MAVLink 2
-    HIL_ACTUATOR_CONTROLS frame (magic, length within the definition, incompat flags 0, id and CRC checked as
-    ``mavlean.Parser`` checks them); None for anything else, which the caller gives to the parser (whose
-    ``frames`` counter it then advances by one itself on success, see ``LinkServer._on_datagram``)."""
-    n = len(data)
-    if n < 12 or data[0] != 0xFD or data[2] or data[7:10] != _CONTROLS_ID:
+    HIL_ACTUATOR_CONTROLS frame (``controls_frame``, compiled: the hot path's own check); None for anything else,
+    which the caller gives to the parser (whose ``frames`` counter it then advances by one itself on success, see
+    ``LinkServer._on_datagram``)."""
+    ok, t_us, c0, c1, c2, c3, armed = controls_frame(data, len(data), _READ_SCRATCH)
+    if not ok:
         return None
-    plen = data[1]
-    if plen > 81 or n != 12 + plen:
-        return None
-    crc = crc16(data[1:10 + plen])
-    if (crc >> 8) ^ CRC_TABLE[(crc ^ _CONTROLS_EXTRA) & 0xFF] != _CRC_LE(data, 10 + plen)[0]:
-        return None
-    if plen >= 32:
-        t_us, _flags, c0, c1, c2, c3 = _CONTROLS_HEAD(data, 10)
-    else:
-        t_us, _flags, c0, c1, c2, c3 = _CONTROLS_HEAD(data[10:10 + plen] + _CONTROLS_PAD[plen:32])
-    mode = data[90] if plen == 81 else 0
-    return t_us, (c0, c1, c2, c3), bool(mode & plantlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    return int(t_us), (c0, c1, c2, c3), armed

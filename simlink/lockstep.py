@@ -118,7 +118,8 @@ class Lockstep:
         """Wall time of the next ``on_timeout`` action (inf when nothing is awaited)."""
         if not self.awaiting:
             return math.inf
-        return self._resend_at_s if self.peer_lost else min(self._resend_at_s, self._lost_at_s)
+        resend, lost = self._resend_at_s, self._lost_at_s
+        return resend if self.peer_lost or resend <= lost else lost
 
     def waiting_for(self, now: float) -> float:
         """Wall seconds since the current state was sent (0 when nothing is awaited)."""
@@ -138,16 +139,7 @@ class Lockstep:
         (wall s): the round trip of a state sent once is a sample of the resend timeout's estimate."""
         t = self.t_us
         if time_usec == t and self.awaiting:
-            if now is not None and not self._resent:
-                self._sample(now - self._sent_s)
-            self.t_us = t + self.period_us
-            self.awaiting = False
-            self.exchanges += 1
-            self._resend_at_s = self._lost_at_s = math.inf
-            if self.peer_lost:
-                self.peer_lost = False
-                return Reply.ACCEPT_RECOVERED
-            return Reply.ACCEPT
+            return self.accept(now)
         if time_usec == t - self.period_us and self.exchanges:
             kind = Reply.DUPLICATE
         elif time_usec < t:
@@ -156,6 +148,20 @@ class Lockstep:
             kind = Reply.FUTURE
         self.counts[kind] += 1
         return kind
+
+    def accept(self, now: float | None = None) -> Reply:
+        """The reply for the awaited state ``t_us`` (the caller checked its time and ``awaiting``): what
+        ``on_controls`` does with it (``ACCEPT`` or ``ACCEPT_RECOVERED``)."""
+        if now is not None and not self._resent:
+            self._sample(now - self._sent_s)
+        self.t_us += self.period_us
+        self.awaiting = False
+        self.exchanges += 1
+        self._resend_at_s = self._lost_at_s = math.inf
+        if self.peer_lost:
+            self.peer_lost = False
+            return Reply.ACCEPT_RECOVERED
+        return Reply.ACCEPT
 
     def _sample(self, rtt_s: float) -> None:
         """RFC 6298 (2.2, 2.3) with K = 4, clock granularity 0, clamped to [floor, ceiling]."""
@@ -170,7 +176,8 @@ class Lockstep:
             srtt = 0.875 * srtt + 0.125 * rtt_s
         self.srtt_s = srtt
         rto = srtt + 4.0 * self.rttvar_s
-        self.rto_s = min(max(rto, self.resend_timeout_min_s), self.resend_timeout_s)
+        lo, hi = self.resend_timeout_min_s, self.resend_timeout_s
+        self.rto_s = hi if rto > hi else (rto if rto > lo else lo)  # min(max(rto, lo), hi): no NaN here
 
     def heard(self, now: float) -> None:
         """A valid frame came from the peer at ``now``."""

@@ -49,7 +49,18 @@ I_LANDED = 2
 I_DROPPED = 3
 I_WIND = 4  # the wind block's row of the current instant
 I_NOISE = 5  # the noise block's row of the current measurement (the kernel takes the next)
-I_SIZE = 6
+# The World's own integer state beyond the exchange's (``world_exchange`` neither reads nor writes these; the
+# compiled hot path of the plant process does, ``simlink.hotpath``):
+I_T = 6  # case time (us): 0 until release, then + period per exchange
+I_RELEASED = 7  # 0/1
+I_WIND_LEFT = 8  # rows of the wind block after the current instant's
+I_NOISE_LEFT = 9  # rows of the noise block after the current measurement's
+I_DIST_LIVE = 10  # 1: the last exchange's disturbance rows are not the zero block
+I_TURBULENT = 11  # 0/1: the wind block is consumed (else it is steady wind and stays put)
+I_COMPUTE_DELAY = 12  # world.compute_delay_exchanges
+I_N = 13  # physics steps per exchange
+I_R = 14  # rows of the delay line
+I_SIZE = 15
 
 S_X = 0  # 12: the true rigid-body state
 S_ACT = 12  # 4: actuator states (normalised)
@@ -57,6 +68,26 @@ S_WALK = 16  # 12: the sensors' bias walk
 S_MEAS = 28  # 12: the measurement (kept when dropped)
 S_APPLIED = 40  # 4: the inputs applied over the last physics step
 S_SIZE = 44
+
+# The World's float arena (one array, so the plant process's hot path passes one argument for all of it):
+# ``s`` (S_SIZE), ``p`` (P_SIZE), the disturbance's active span, then rows that depend on n (physics steps per
+# exchange) and R (delay-line rows): the zero disturbance (2 n + 1, 6), the scratch states (n, 12), the delay
+# line (R, 12).
+F_S = 0
+F_P = S_SIZE
+F_DIST_LO = F_P + P_SIZE  # Disturbance.span: nothing acts outside [lo, hi)
+F_DIST_HI = F_DIST_LO + 1
+F_ROWS = F_DIST_HI + 1
+
+
+@register_jitable
+def arena_offsets(n: int, rows: int) -> tuple[int, int, int, int]:
+    """(zero disturbance, scratch, delay line, total size) in the float arena for ``n`` steps, ``rows``."""
+    zd = F_ROWS
+    scratch = zd + (2 * n + 1) * 6
+    hist = scratch + n * 12
+    return zd, scratch, hist, hist + rows * 12
+
 
 for _fn in (lag_step, ground_core, measure_core):
     register_jitable(_fn)

@@ -81,7 +81,12 @@ class World:
         self.disturbance = disturbance if disturbance is not None else Disturbance()
         self.damping = true_damping(params, self.world)
         w = self.world
-        p = np.zeros(wk.P_SIZE)
+        n = self.n_steps
+        rows = w.sensors.delay_steps + 1
+        zd, scratch, hist, size = wk.arena_offsets(n, rows)
+        # One float arena (``simlink.world.kernel``'s F_* layout) holds every float array of the exchange.
+        self._f = np.zeros(size)
+        p = self._f[wk.F_P:wk.F_P + wk.P_SIZE]
         p[wk.P_BOUNDS:wk.P_BOUNDS + 4] = params.input_bounds
         ms, js = w.mismatch.mass_scale, w.mismatch.inertia_scale
         p[wk.P_IN_SCALE:wk.P_IN_SCALE + 4] = (1.0 / ms, 1.0 / js, 1.0 / js, 1.0 / js)
@@ -100,8 +105,8 @@ class World:
         self._p = p
         self.wind = Wind(w.wind, h_s=h)
         self.noise = Noise(random=w.sensors.random)
-        self._hist = np.zeros((w.sensors.delay_steps + 1, 12))
-        self._s = np.zeros(wk.S_SIZE)
+        self._hist = self._f[hist:hist + rows * 12].reshape(rows, 12)
+        self._s = self._f[wk.F_S:wk.F_S + wk.S_SIZE]
         self._x = self._s[wk.S_X:wk.S_X + 12]
         self._act = self._s[wk.S_ACT:wk.S_ACT + 4]
         self._walk = self._s[wk.S_WALK:wk.S_WALK + 12]
@@ -109,9 +114,11 @@ class World:
         self._applied = self._s[wk.S_APPLIED:wk.S_APPLIED + 4]
         self._iv = np.zeros(wk.I_SIZE, dtype=np.int64)
         self._dist_lo, self._dist_hi = self.disturbance.span
+        self._f[wk.F_DIST_LO] = self._dist_lo
+        self._f[wk.F_DIST_HI] = self._dist_hi
         self._no_env = np.zeros((0, 6))
-        self._zero_dist = np.zeros((2 * self.n_steps + 1, 6))
-        self._scratch = np.empty((self.n_steps, 12))
+        self._zero_dist = self._f[zd:scratch].reshape(2 * n + 1, 6)
+        self._scratch = self._f[scratch:hist].reshape(n, 12)
         self._delay = w.compute_delay_exchanges
         self._fifo: deque[tuple[float, float, float, float]] = deque()
         self.reset()
@@ -128,26 +135,49 @@ class World:
         self._act[:] = 0.0
         self._walk[:] = 0.0
         self._applied[:] = 0.0
-        self._iv[:] = 0
-        self._iv[wk.I_DELAY] = self.world.sensors.delay_steps
-        self._iv[wk.I_LANDED] = int(self.ground and self.initial_state[2] <= 0.0)
+        iv = self._iv
+        iv[:] = 0
+        iv[wk.I_DELAY] = self.world.sensors.delay_steps
+        iv[wk.I_LANDED] = int(self.ground and self.initial_state[2] <= 0.0)
+        iv[wk.I_TURBULENT] = int(self.wind.turbulent)
+        iv[wk.I_COMPUTE_DELAY] = self._delay
+        iv[wk.I_N] = self.n_steps
+        iv[wk.I_R] = self._hist.shape[0]
         self._fifo.clear()
         if self.wind.turbulent:
             self._wind_block = self.wind.samples(_WIND_BLOCK)
         else:
             self._wind_block = np.tile(self.wind.mean, (self.n_steps + 1, 1))
         self._last_dist = self._zero_dist
-        self._wind_left = self._wind_block.shape[0] - 1  # rows after the current instant's
-        self._noise_left = BLOCK - 1 - self.noise.index  # rows after the current measurement's
-        self.t_us = 0
-        self.released = False
-        self.dropped = False
+        iv[wk.I_WIND_LEFT] = self._wind_block.shape[0] - 1  # rows after the current instant's
+        iv[wk.I_NOISE_LEFT] = BLOCK - 1 - self.noise.index  # rows after the current measurement's
         # The held vehicle's measurement: sample 0, not committed until release.
         p = self._p
         self._iv[wk.I_NOISE] = self.noise.index
         measure_core(self._x, self.noise.row(), self._walk, p[wk.P_SIGMA:wk.P_SIGMA + 12], p[wk.P_BIAS:wk.P_BIAS + 12],
                      p[wk.P_WALK:wk.P_WALK + 12], p[wk.P_DROPOUT], False, self._meas)
-        self.measurement = tuple(self._meas.tolist())
+
+    # Case time, the release and the dropped flag live in the integer state (the compiled hot path of the plant
+    # process advances them too, ``simlink.hotpath``).
+
+    @property
+    def t_us(self) -> int:
+        """Case time (us): 0 until release."""
+        return int(self._iv[wk.I_T])
+
+    @property
+    def released(self) -> bool:
+        return bool(self._iv[wk.I_RELEASED])
+
+    @property
+    def dropped(self) -> bool:
+        """The last measurement was dropped (``measurement`` is the one before)."""
+        return bool(self._iv[wk.I_DROPPED])
+
+    @property
+    def measurement(self) -> tuple[float, ...]:
+        """What fc is told now (the world's sensors of the state at the current instant)."""
+        return tuple(self._meas.tolist())
 
     @property
     def state(self) -> tuple[float, ...]:
@@ -200,7 +230,7 @@ class World:
     def release(self, controls: tuple[float, float, float, float]) -> None:
         """Start the case with ``controls`` (the first armed command): the motors have been delivering it while
         held, and it fills the compute-delay queue; the held measurement becomes sample 0."""
-        self.released = True
+        self._iv[wk.I_RELEASED] = 1
         self._act[:] = controls
         self._fifo.clear()
         self._fifo.extend([controls] * self._delay)
@@ -220,28 +250,28 @@ class World:
             self._fifo.append(controls)
             controls = self._fifo.popleft()
         n = self.n_steps
-        t0_s = self.t_us * 1e-6
         iv = self._iv
+        t0_s = int(iv[wk.I_T]) * 1e-6
         quiet = t0_s + n * self.h_s < self._dist_lo or t0_s >= self._dist_hi
         dist = self._zero_dist if quiet else self._dist(t0_s)
-        # Python-side counters of the rows left in the wind and noise blocks (the kernel advances the indices).
-        if self._wind_left < n:
+        # The rows left in the wind and noise blocks (the kernel advances the indices; Python refills).
+        if iv[wk.I_WIND_LEFT] < n:
             i = int(iv[wk.I_WIND])
             self._wind_block = np.concatenate([self._wind_block[i:], self.wind.samples(_WIND_BLOCK)])
             iv[wk.I_WIND] = 0
-            self._wind_left = self._wind_block.shape[0] - 1
-        self._wind_left -= n if self.wind.turbulent else 0
-        if self._noise_left == 0:
+            iv[wk.I_WIND_LEFT] = self._wind_block.shape[0] - 1
+        if self.wind.turbulent:
+            iv[wk.I_WIND_LEFT] -= n
+        if iv[wk.I_NOISE_LEFT] == 0:
             self.noise.refill()
             iv[wk.I_NOISE] = -1
-            self._noise_left = BLOCK
-        self._noise_left -= 1
+            iv[wk.I_NOISE_LEFT] = BLOCK
+        iv[wk.I_NOISE_LEFT] -= 1
         wk.exchange(self._s, controls, self._p, dist, self._wind_block, self._hist, iv, self.noise.block,
                     self._no_env if env is None else env, self._scratch if out is None else out)
         self._last_dist = dist
-        self.t_us += self.period_us
-        self.dropped = iv[wk.I_DROPPED] == 1
-        self.measurement = tuple(self._meas.tolist())
+        iv[wk.I_DIST_LIVE] = dist is not self._zero_dist
+        iv[wk.I_T] += self.period_us
 
     def _dist(self, t0_s: float) -> np.ndarray:
         """The disturbance at every RK4 stage time of the next exchange: evaluated once, here."""
