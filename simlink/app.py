@@ -43,6 +43,7 @@ from simlink.disturbance import Disturbance
 from simlink.fastlink import StateDatagram
 from simlink.gps_link import GpsLink
 from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
+from simlink.world.kernel import I_T
 from simlink.world.pipeline import World
 from sitl_common import cpus, plantlink
 from sitl_common.config import ConfigError
@@ -52,7 +53,7 @@ from sitl_common.mcaplog import RecordFormat
 BASE_PORT = 4560
 MAV_COMP_ID_IMU = 200
 _ZERO6 = (0.0,) * 6
-_RECV_BYTES = 65536
+_RECV_BYTES = hotpath.RX_BYTES
 _IDLE_WAIT_S = 1.0
 #: After a reply was not queued yet when simlink looked, this many exchanges wait for it first before looking again.
 EARLY_PROBE = 32
@@ -157,8 +158,15 @@ class LinkServer:
         self.early_reads = 0  # replies read before waiting for them (already queued)
         self._damping = self.sim.damping
         self._damping_arr = np.array(self.sim.damping, dtype=np.float64)
-        self._datagram = StateDatagram()
-        self._record = fastlink.StateRecord()
+        # The accepted-reply path as one compiled call (simlink.hotpath), which owns the link's buffers; hot=False:
+        # every datagram takes the general path (the reference the tests hold the hot path to).
+        self._hot = hotpath.HotPath(world=self.sim, period_us=self.period_us, system_id=system_id,
+                                    component_id=component_id, log=log is not None)
+        self._use_hot = hot
+        self._world_iv = self.sim._iv
+        self._datagram: StateDatagram = self._hot.datagram
+        self._record = self._hot.record
+        self._out_view = memoryview(self._datagram.out)  # slicing a memoryview is cheaper than an ndarray
         self._sysid, self._compid = system_id, component_id
         self._gravity = config.vehicle.gravity_mps2
         self._wake_r, self._wake_w = socket.socketpair()
@@ -171,13 +179,6 @@ class LinkServer:
         # The world's GPS receiver (None without one): a HIL_GPS fix rides in the datagram when one is due.
         self._gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log)
         self._gps_due_us = _NEVER_US if self._gps is None else self._gps.next_us
-        # The accepted-reply path as one compiled call (simlink.hotpath); hot=False: every datagram takes the
-        # general path (the reference the tests hold the hot path to).
-        self._hot = hotpath.HotPath(world=self.sim, datagram=self._datagram, record=self._record,
-                                    period_us=self.period_us, system_id=system_id, component_id=component_id,
-                                    log=log is not None, rx_bytes=_RECV_BYTES)
-        self._use_hot = hot
-        self._out_view = memoryview(self._datagram.out)  # slicing a memoryview is cheaper than an ndarray
 
     # --- control from outside (signal handlers) ---------------------------------------------------------------
 
@@ -336,7 +337,7 @@ class LinkServer:
                     return True
             else:
                 sim = self.sim
-                case_t, released, landed = sim.t_us, sim.released, self.landed
+                case_t, released, landed = int(self._world_iv[I_T]), sim.released, self.landed  # sim.t_us
                 code = self._hot.step(nbytes, t_us, seq)
                 if code >= 0:
                     log.write_record_bytes(self._state_ch, t_us * 1000, (t_us, case_t, released, landed),

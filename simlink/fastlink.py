@@ -46,7 +46,7 @@ _FLT_MAX = float(np.finfo(np.float32).max)
 #: Bytes ``out`` must hold: two frames of full (untruncated) payload.
 DATAGRAM_BYTES = 2 * 12 + 65 + 233
 # Scratch: HIL_SENSOR payload at byte 0 (68 bytes: 17 float32 slots), ODOMETRY payload at byte 68 (236 bytes).
-_SCRATCH_F32 = 17 + 59
+SCRATCH_F32 = 17 + 59
 _ODO_OFF = 68
 
 
@@ -154,9 +154,11 @@ class StateDatagram:
 
     __slots__ = ("_f32", "out")
 
-    def __init__(self) -> None:
-        self.out = np.zeros(DATAGRAM_BYTES, dtype=np.uint8)
-        self._f32 = np.zeros(_SCRATCH_F32, dtype=np.float32)
+    def __init__(self, *, out: np.ndarray | None = None, scratch: np.ndarray | None = None) -> None:
+        """``out`` (uint8, >= DATAGRAM_BYTES) and ``scratch`` (float32, SCRATCH_F32): buffers to use (views of
+        ``simlink.hotpath``'s arena), else new ones."""
+        self.out = np.zeros(DATAGRAM_BYTES, dtype=np.uint8) if out is None else out
+        self._f32 = np.zeros(SCRATCH_F32, dtype=np.float32) if scratch is None else scratch
 
     def write(self, s: np.ndarray, dist: np.ndarray, wind: np.ndarray, damping: np.ndarray, gravity_mps2: float,
               supported: bool, dropped: bool, t_us: int, seq: int, system_id: int, component_id: int) -> int:
@@ -206,8 +208,9 @@ class StateRecord:
 
     __slots__ = ("body",)
 
-    def __init__(self) -> None:
-        self.body = np.zeros(RECORD_BODY)
+    def __init__(self, *, body: np.ndarray | None = None) -> None:
+        """``body``: the float64 buffer (RECORD_BODY) to fill (a view of ``simlink.hotpath``'s arena), else new."""
+        self.body = np.zeros(RECORD_BODY) if body is None else body
 
     def body_bytes(self) -> bytes:
         """The body as little-endian float64 (the log's wire order)."""

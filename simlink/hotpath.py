@@ -36,17 +36,27 @@ GENERAL = -1
 #: Added to the length when the exchange changed the ground contact (landed / lifted off).
 LANDED_CHANGED = 1 << 16
 
-# The link's integer constants (``HotPath``'s ``li`` array).
+#: Receive buffer bytes (a UDP datagram's maximum, as ``recvfrom`` is asked for).
+RX_BYTES = 65536
+# The link's arena: one uint8 array (so the compiled call takes one argument for all of it), 8-aligned regions:
+# the receive buffer, the state datagram, its float32 scratch, the /sim/state record body, the link's integers.
+_A_RX = 0
+_A_OUT = _A_RX + RX_BYTES
+_A_F32 = _A_OUT + (fastlink.DATAGRAM_BYTES + 7) // 8 * 8
+_A_REC = _A_F32 + fastlink.SCRATCH_F32 * 4
+_A_LI = _A_REC + fastlink.RECORD_BODY * 8
 L_PERIOD = 0
 L_SYSID = 1
 L_COMPID = 2
 L_LOG = 3
 L_SIZE = 4
+_A_SIZE = _A_LI + L_SIZE * 8
 
 
 @numba.njit(cache=True)
-def _step(rx, nbytes, t_us, seq, f, iv, wind_block, noise_block, rec, out, f32, li):
-    ok, time_usec, c0, c1, c2, c3, armed = controls_frame(rx, nbytes, f32)
+def _step(link, nbytes, t_us, seq, f, iv, wind_block, noise_block):
+    f32 = link[_A_F32:_A_REC].view(np.float32)
+    ok, time_usec, c0, c1, c2, c3, armed = controls_frame(link[_A_RX:_A_OUT], nbytes, f32)
     if not ok or time_usec != np.uint64(t_us):
         return GENERAL
     if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
@@ -63,6 +73,8 @@ def _step(rx, nbytes, t_us, seq, f, iv, wind_block, noise_block, rec, out, f32, 
             return GENERAL
     elif armed:
         return GENERAL
+    li = link[_A_LI:_A_SIZE].view(np.int64)
+    rec = link[_A_REC:_A_LI].view(np.float64)
     zd, sc, hi, size = wk.arena_offsets(n, iv[wk.I_R])
     s = f[wk.F_S:wk.F_S + wk.S_SIZE]
     p = f[wk.F_P:wk.F_P + wk.P_SIZE]
@@ -82,9 +94,9 @@ def _step(rx, nbytes, t_us, seq, f, iv, wind_block, noise_block, rec, out, f32, 
         # The injected disturbance the exchange sampled at its start: zero (a disturbance takes the general path).
         _record_after(rec, s, zero[0], c0, c1, c2, c3, released)
     landed = iv[wk.I_LANDED]
-    m = _datagram(out, f32, s, zero[2 * n], wind_block[iv[wk.I_WIND]], p[wk.P_DAMPING:wk.P_DAMPING + 6],
-                  p[wk.P_GRAVITY], (not released) or landed != 0, iv[wk.I_DROPPED] != 0, t_us + li[L_PERIOD], seq,
-                  li[L_SYSID], li[L_COMPID])
+    m = _datagram(link[_A_OUT:_A_F32], f32, s, zero[2 * n], wind_block[iv[wk.I_WIND]],
+                  p[wk.P_DAMPING:wk.P_DAMPING + 6], p[wk.P_GRAVITY], (not released) or landed != 0,
+                  iv[wk.I_DROPPED] != 0, t_us + li[L_PERIOD], seq, li[L_SYSID], li[L_COMPID])
     code = m if m > 0 else 0
     if landed != landed0:
         code += LANDED_CHANGED
@@ -92,20 +104,23 @@ def _step(rx, nbytes, t_us, seq, f, iv, wind_block, noise_block, rec, out, f32, 
 
 
 class HotPath:
-    """The compiled accepted-reply path of one LinkServer over its World, state datagram and record."""
+    """The compiled accepted-reply path of one LinkServer over its World; it owns the link's buffers (one arena):
+    :attr:`rx` (receive), :attr:`datagram` (the state datagram) and :attr:`record` (the /sim/state body)."""
 
-    __slots__ = ("_li", "datagram", "record", "rx", "world")
+    __slots__ = ("_f", "_iv", "_link", "datagram", "record", "rx", "world")
 
-    def __init__(self, *, world: World, datagram: fastlink.StateDatagram, record: fastlink.StateRecord,
-                 period_us: int, system_id: int, component_id: int, log: bool, rx_bytes: int = 65536) -> None:
+    def __init__(self, *, world: World, period_us: int, system_id: int, component_id: int, log: bool) -> None:
         if world.period_us != period_us:
             raise ValueError(f"the world's exchange period {world.period_us} us is not the link's {period_us} us")
         self.world = world
-        self.datagram = datagram
-        self.record = record
-        #: Receive buffer: ``socket.recvfrom_into(rx)``, then ``step(rx, nbytes, ...)``.
-        self.rx = np.zeros(rx_bytes, dtype=np.uint8)
-        self._li = np.array([period_us, system_id, component_id, int(log)], dtype=np.int64)
+        self._f = world._f
+        self._iv = world._iv
+        link = self._link = np.zeros(_A_SIZE, dtype=np.uint8)
+        #: Receive buffer: ``socket.recvfrom_into(rx)``, then ``step(nbytes, ...)``.
+        self.rx = link[_A_RX:_A_OUT]
+        self.datagram = fastlink.StateDatagram(out=link[_A_OUT:_A_F32], scratch=link[_A_F32:_A_REC].view(np.float32))
+        self.record = fastlink.StateRecord(body=link[_A_REC:_A_LI].view(np.float64))
+        link[_A_LI:_A_SIZE].view(np.int64)[:] = (period_us, system_id, component_id, int(log))
 
     def step(self, nbytes: int, t_us: int, seq: int) -> int:
         """The reply in ``rx[:nbytes]`` to state ``t_us`` (awaited, from the peer); the next state's frames
@@ -113,9 +128,7 @@ class HotPath:
         ``datagram.out`` (0: out of float32 range), ``+ LANDED_CHANGED`` if the ground contact changed.
         Positional: it runs every exchange."""
         w = self.world
-        dg = self.datagram
-        return _step(self.rx, nbytes, t_us, seq, w._f, w._iv, w._wind_block, w.noise.block, self.record.body,
-                     dg.out, dg._f32, self._li)
+        return _step(self._link, nbytes, t_us, seq, self._f, self._iv, w._wind_block, w.noise.block)
 
 
 def verify() -> None:
@@ -143,8 +156,7 @@ def _probe(fn) -> list:
     world = World(params=load_config(None).vehicle, world=world_config,
                   initial_state=(0.0,) * 12, ground=True)
     world.exchange((0.0, 0.0, 0.0, 0.0), True)
-    hot = HotPath(world=world, datagram=fastlink.StateDatagram(), record=fastlink.StateRecord(),
-                  period_us=world.period_us, system_id=3, component_id=200, log=True)
+    hot = HotPath(world=world, period_us=world.period_us, system_id=3, component_id=200, log=True)
     enc = Encoder(1, 1)
     got: list = []
     for k in range(8):  # on the ground, a hop (lift-off, landing)
@@ -152,7 +164,6 @@ def _probe(fn) -> list:
                                          armed=True)
         hot.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
         w = world
-        code = fn(hot.rx, len(data), 2000 * k, k, w._f, w._iv, w._wind_block, w.noise.block, hot.record.body,
-                  hot.datagram.out, hot.datagram._f32, hot._li)
-        got += [code, *w._f.tolist(), *w._iv.tolist(), *hot.record.body.tolist(), *hot.datagram.out.tolist()]
+        code = fn(hot._link, len(data), 2000 * k, k, w._f, w._iv, w._wind_block, w.noise.block)
+        got += [code, *w._f.tolist(), *w._iv.tolist(), *hot._link[_A_OUT:].tolist()]
     return got

@@ -149,6 +149,7 @@ class World:
         else:
             self._wind_block = np.tile(self.wind.mean, (self.n_steps + 1, 1))
         self._last_dist = self._zero_dist
+        self.released = False  # mirrored in iv[I_RELEASED] for the compiled hot path (which never releases)
         iv[wk.I_WIND_LEFT] = self._wind_block.shape[0] - 1  # rows after the current instant's
         iv[wk.I_NOISE_LEFT] = BLOCK - 1 - self.noise.index  # rows after the current measurement's
         # The held vehicle's measurement: sample 0, not committed until release.
@@ -157,17 +158,13 @@ class World:
         measure_core(self._x, self.noise.row(), self._walk, p[wk.P_SIGMA:wk.P_SIGMA + 12], p[wk.P_BIAS:wk.P_BIAS + 12],
                      p[wk.P_WALK:wk.P_WALK + 12], p[wk.P_DROPOUT], False, self._meas)
 
-    # Case time, the release and the dropped flag live in the integer state (the compiled hot path of the plant
+    # Case time and the dropped flag live in the integer state (the compiled hot path of the plant
     # process advances them too, ``simlink.hotpath``).
 
     @property
     def t_us(self) -> int:
         """Case time (us): 0 until release."""
         return int(self._iv[wk.I_T])
-
-    @property
-    def released(self) -> bool:
-        return bool(self._iv[wk.I_RELEASED])
 
     @property
     def dropped(self) -> bool:
@@ -230,6 +227,7 @@ class World:
     def release(self, controls: tuple[float, float, float, float]) -> None:
         """Start the case with ``controls`` (the first armed command): the motors have been delivering it while
         held, and it fills the compute-delay queue; the held measurement becomes sample 0."""
+        self.released = True
         self._iv[wk.I_RELEASED] = 1
         self._act[:] = controls
         self._fifo.clear()
