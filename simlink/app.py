@@ -42,6 +42,7 @@ from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
 from simlink.fastlink import StateDatagram
 from simlink.gps_link import GpsLink
+from simlink.hotpath import LANDED_CHANGED
 from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
 from simlink.world.kernel import I_T
 from simlink.world.pipeline import World
@@ -256,9 +257,8 @@ class LinkServer:
                         sendto(self._state_bytes, self.peer)
                     except OSError:
                         self.send_errors += 1  # a lost packet as far as lockstep is concerned: the resend timer
-                    ls.sent_state(now)
                     pending_send = False
-                    wait = ls.deadline - now
+                    wait = ls.sent_state(now) - now  # the deadline
                     spin = spin_s
                 elif wait <= spin_s:
                     spin = wait  # a short pacing wait: poll it out rather than oversleep in a blocking wait
@@ -330,45 +330,35 @@ class LinkServer:
             enc = self.encoder
             seq = enc.seq
             log = self.log
-            if log is None:
-                code = self._hot.step(nbytes, t_us, seq)
-                if code >= 0:
-                    self._accepted(code, t_us, seq, now)
-                    return True
-            else:
-                sim = self.sim
-                case_t, released, landed = int(self._world_iv[I_T]), sim.released, self.landed  # sim.t_us
-                code = self._hot.step(nbytes, t_us, seq)
-                if code >= 0:
-                    log.write_record_bytes(self._state_ch, t_us * 1000, (t_us, case_t, released, landed),
-                                           self._record.body_bytes())
-                    self._accepted(code, t_us, seq, now)
-                    return True
+            if log is not None:  # the record's head: the instant the exchange starts from
+                head = (t_us, int(self._world_iv[I_T]), self.sim.released, self.landed)
+            code = self._hot.step(nbytes, t_us, seq)
+            if code >= 0:
+                # What the general path does around the exchange (_on_general, _exchange): record, counters,
+                # lockstep, landed event, state bytes, GPS, duration.
+                if log is not None:
+                    log.write_record_bytes(self._state_ch, t_us * 1000, head, self._record.body_bytes())
+                self.parser.frames += 1  # as if the parser had seen it
+                ls.heard(now)
+                ls.accept(now)  # on_controls(t_us, now): awaited, not lost, the time checked by step -> ACCEPT
+                t_next = t_us + self.period_us
+                if code >= LANDED_CHANGED:
+                    code -= LANDED_CHANGED
+                    landed = self.landed = self.sim.landed
+                    self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
+                if code:
+                    enc.seq = seq + 2
+                    self._state_bytes = self._out_view[:code].tobytes()
+                else:
+                    self._state_bytes = self._encode_reference(t_next)
+                if t_next >= self._gps_due_us:
+                    gps = self._gps
+                    self._state_bytes += gps.frame(t_next, self.sim.t_us, self.sim.state)  # type: ignore[union-attr]
+                    self._gps_due_us = gps.next_us  # type: ignore[union-attr]
+                if self.duration_us is not None and ls.t_us >= self.duration_us:
+                    self.stopping = True
+                return True
         return self._on_general(self._hot.rx[:nbytes].tobytes(), addr, pending_send)
-
-    def _accepted(self, code: int, t_us: int, seq: int, now: float) -> None:
-        """The hot path took the reply to ``t_us`` (``code``: ``HotPath.step``'s): what the general path does
-        around the exchange (``_on_general``, ``_exchange``): counters, lockstep, landed event, state bytes, GPS."""
-        self.parser.frames += 1  # as if the parser had seen it
-        ls = self.lockstep
-        ls.heard(now)
-        ls.accept(now)  # on_controls(t_us, now): awaited, not lost, and HotPath.step checked the time -> ACCEPT
-        t_next = t_us + self.period_us
-        if code >= hotpath.LANDED_CHANGED:
-            code -= hotpath.LANDED_CHANGED
-            landed = self.landed = self.sim.landed
-            self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
-        if code:
-            self.encoder.seq = seq + 2
-            self._state_bytes = self._out_view[:code].tobytes()
-        else:
-            self._state_bytes = self._encode_reference(t_next)
-        if t_next >= self._gps_due_us:
-            gps = self._gps
-            self._state_bytes += gps.frame(t_next, self.sim.t_us, self.sim.state)  # type: ignore[union-attr]
-            self._gps_due_us = gps.next_us  # type: ignore[union-attr]
-        if self.duration_us is not None and ls.t_us >= self.duration_us:
-            self.stopping = True
 
     def _on_general(self, data: bytes, addr: Any, pending_send: bool) -> bool:
         """One datagram from the link, the general way (parser, lockstep classification, ``_exchange``)."""

@@ -125,14 +125,16 @@ class Lockstep:
         """Wall seconds since the current state was sent (0 when nothing is awaited)."""
         return now - self._sent_s if self.awaiting else 0.0
 
-    def sent_state(self, now: float) -> None:
-        """State ``t_us`` went out for the first time (or to a new peer): start waiting for its reply."""
+    def sent_state(self, now: float) -> float:
+        """State ``t_us`` went out for the first time (or to a new peer): start waiting for its reply. Returns
+        ``deadline``."""
         self.awaiting = True
         self._sent_s = now
         self._resent = False
-        self._interval_s = self.rto_s
-        self._resend_at_s = now + self._interval_s
-        self._lost_at_s = now + self.peer_timeout_s
+        interval = self._interval_s = self.rto_s
+        resend = self._resend_at_s = now + interval
+        lost = self._lost_at_s = now + self.peer_timeout_s
+        return resend if self.peer_lost or resend <= lost else lost
 
     def on_controls(self, time_usec: int, now: float | None = None) -> Reply:
         """Classify a reply stamped ``time_usec``; on ``ACCEPT*`` t has advanced and nothing is awaited. ``now``
