@@ -93,7 +93,9 @@ EVENT_SCHEMA: dict[str, Any] = {
 
 class LinkServer:
     """The plant process's loop: one world (``simlink.world.pipeline.World``) behind one UDP socket. ``run()``
-    returns when stopped."""
+    returns when stopped. ``hot=False``: every datagram takes the general path (parser, lockstep classification,
+    ``World.exchange``), the reference ``tests/unit/test_hotpath.py`` holds the compiled accepted-reply path
+    (``simlink.hotpath``) to."""
 
     def __init__(
         self,
