@@ -112,6 +112,7 @@ class HotPath:
     def __init__(self, *, world: World, period_us: int, system_id: int, component_id: int, log: bool) -> None:
         if world.period_us != period_us:
             raise ValueError(f"the world's exchange period {world.period_us} us is not the link's {period_us} us")
+        warm_up()
         self.world = world
         self._f = world._f
         self._iv = world._iv
@@ -131,10 +132,21 @@ class HotPath:
         return _step(self._link, nbytes, t_us, seq, self._f, self._iv, w._wind_block, w.noise.block)
 
 
+_verified = False
+
+
+def warm_up() -> None:
+    """``verify`` once per process (every HotPath is built after it: a stale cache never runs)."""
+    if not _verified:
+        verify()
+
+
 def verify() -> None:
     """``_step`` compiles the world's exchange, the controls check, the record and the datagram in, but numba keys
     its cache on this module only: compiled and plain Python must agree bit for bit on a probe (a world with
     ground contact, wind, noise and a delay line, logging), or it is compiled afresh; if still not, refuse."""
+    global _verified
+    _verified = True  # the probe's own HotPath does not verify again
     for attempt in range(2):
         if _probe(_step) == _probe(_step.py_func):
             return

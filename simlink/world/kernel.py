@@ -8,7 +8,7 @@ delay line. Then once per exchange: contact (``simlink.world.contact.ground_core
 (``simlink.world.sensors.measure_core`` on the state ``delay_steps`` old).
 
 Arrays: ``s`` (``S_*``) the float state: true state, actuator states, bias walk, measurement (kept when
-dropped), inputs applied over the last step; ``p`` the parameters (``P_*``); ``dist`` (2 n + 1, 6) the
+dropped), inputs applied over the last step, RK4 scratch; ``p`` the parameters (``P_*``); ``dist`` (2 n + 1, 6) the
 disturbance at every RK4 stage time; ``wind_block`` the wind at every step instant from row ``iv[I_WIND]`` on
 (linear in between; a block of n + 1 rows is steady wind and stays put); ``hist`` (R, 12) the delay line;
 ``iv`` (``I_*``) integer state; ``noise_block`` (B, 25) rows of noise, the next one ``iv[I_NOISE] + 1``;
@@ -67,7 +67,8 @@ S_ACT = 12  # 4: actuator states (normalised)
 S_WALK = 16  # 12: the sensors' bias walk
 S_MEAS = 28  # 12: the measurement (kept when dropped)
 S_APPLIED = 40  # 4: the inputs applied over the last physics step
-S_SIZE = 44
+S_XT = 44  # 12: RK4's stage scratch (no state: written before it is read, every step)
+S_SIZE = 56
 
 # The World's float arena (one array, so the plant process's hot path passes one argument for all of it):
 # ``s`` (S_SIZE), ``p`` (P_SIZE), the disturbance's active span, then rows that depend on n (physics steps per
@@ -118,7 +119,7 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
     D2 = damping[2]
     record = env.shape[0] > 0
     head = iv[I_HEAD]
-    xt = np.empty(12)
+    xt = s[S_XT:S_XT + 12]  # scratch in place: no allocation per exchange
     for k in range(n):
         for i in range(12):
             out[k, i] = x[i]
