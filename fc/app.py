@@ -38,7 +38,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+import numpy as np
+
+from fc import exchange as fx
 from fc.commander import (
+    AIRBORNE,
+    LAND,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -48,6 +53,7 @@ from fc.gcs_service import GcsServices
 from fc.geo import DEFAULT_HOME, GeoError, parse_home
 from fc.log import FcLog
 from fc.mavlink.assembly import stream_frame
+from fc.mavlink.fastplant import decode as decode_state_datagram
 from fc.mavlink.gcs import (
     AttitudeTargetRequest,
     Command,
@@ -62,6 +68,7 @@ from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
 from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, key_from_passphrase
 from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, Streams, time_boot_ms
+from fc.navigator.modes import HoldTask
 from fc.outputs import STATUS_CHECK_HZ, Outputs, StatusRecords
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
@@ -123,7 +130,10 @@ class FlightController:
     ``run`` until ``stop`` (safe from a signal handler); then ``close``."""
 
     def __init__(self, config: FcConfig, opts: Options, *, err: TextIO = sys.stderr,
-                 wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None) -> None:
+                 wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None,
+                 fast_path: bool = True) -> None:
+        """``fast_path``: take the steady exchanges through the compiled kernel (``fc.exchange``); False: every
+        exchange takes the general path (the reference the tests hold the fast path to)."""
         self.opts = opts
         self._wall = wall_clock
         self.vehicle = v = Vehicle(config, param_store=params, home=opts.home)
@@ -181,7 +191,27 @@ class FlightController:
         self._held_since = 0.0
         self._wait_suspended = False
         self.held_states = 0
-        self._v_on_state = v.on_state  # the hot path: bound once
+        self._v_on_state = v.on_state  # the general path: bound once
+        # The exchange kernel (fc.exchange): its arrays, whether its fi holds the core's current state (loaded at
+        # the next datagram after any general work), and whether it took exchanges the core has not caught up
+        # with yet (_fx_sync brings the core, the cascade's dividers, the land detector and the counters there).
+        self.fast_path = fast_path and sys.byteorder == "little"  # the kernel writes native floats
+        if self.fast_path:
+            fx.warm_up()
+        b = self._fx = fx.Buffers()
+        self._fx_data = np.zeros(RECV_BYTES, dtype=np.uint8)  # every plant datagram is received into this
+        self._fx_args = (self._fx_data, b.fi, b.ff, v.cascade._s, v.cascade._p, v.cascade._io, b.out, b.rec,
+                         b.work)
+        self._fx_rest = self._fx_args[1:]
+        self._fx_cascade = v.cascade  # the arrays above are this cascade's
+        self._fx_views = [memoryview(b.out)[:k] for k in range(fx.OUT_SIZE + 1)]
+        self._fx_record = memoryview(b.rec).cast("B")
+        self._fx_ready = False
+        self._fx_dirty = False
+        self._fx_mode = fx.MODE_OFF
+        self.fast_exchanges = 0  # exchanges the kernel took (the rest took the general path)
+        b.fi[fx.FI_SYSID] = sysid
+        b.fi[fx.FI_COMPID] = self.plant.outbox.encoder.component_id
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def describe(self) -> str:
@@ -196,6 +226,7 @@ class FlightController:
         self._stop = True
 
     def close(self) -> None:
+        self._fx_leave()
         if self.log is not None:
             self.out.log_event("counters", **self.stats())  # what arrived and what was dropped, as the exit line
             self.log.close()
@@ -206,6 +237,7 @@ class FlightController:
     def stats(self) -> dict[str, int]:
         """Every counter (the exit line prints these; ``plant_*`` from the plant port's parser, ``gcs_*`` and
         ``api_*`` from each GCS link's: what was received, what was dropped and why)."""
+        self._fx_leave()
         p = self.plant
         pp = p.parser
         out = {
@@ -224,7 +256,7 @@ class FlightController:
             "attitude_setpoints_refused": v.setpoint_attitude_refused,
             "setpoint_refusals_suppressed": self.out.refusals_suppressed, "internal_errors": self.out.internal_errors,
             "setup_signing_refused": self.services.setup_signing_refused, "held_states": self.held_states,
-            "plant_early_reads": self.plant_early_reads,
+            "plant_early_reads": self.plant_early_reads, "fast_exchanges": self.fast_exchanges,
         })
         return out
 
@@ -240,8 +272,9 @@ class FlightController:
         now = wall()
         self._housekeeping(now)
         spin_yield = getattr(os, "sched_yield", None)
-        recv_plant = self.plant.sock.recvfrom
-        on_plant = self._on_plant_datagram
+        recv_plant = self.plant.sock.recvfrom_into
+        buf = self._fx_data
+        on_plant = self._on_plant_received
         unpolled = 0  # plant datagrams read since the last poll of every socket
         while not self._stop:
             if unpolled and unpolled < PLANT_BURST:
@@ -249,14 +282,14 @@ class FlightController:
                 # which ran and answered): read it without a poll. Every PLANT_BURST datagrams, and whenever the
                 # plant socket is empty, the poll below serves every socket (the GCS links' latency bound).
                 try:
-                    data, addr = recv_plant(RECV_BYTES)
+                    nbytes, addr = recv_plant(buf)
                 except OSError:  # nothing queued (BlockingIOError) or an error: the poll below tells
                     unpolled = 0
                 else:
                     unpolled += 1
                     self.plant_early_reads += 1
                     try:
-                        on_plant(data, addr)
+                        on_plant(nbytes, addr)
                     except Exception:  # a bug must not take the vehicle down with it: report, count, go on
                         self.out.internal_error()
                     now = wall()
@@ -298,12 +331,161 @@ class FlightController:
     # ---- plant link ----------------------------------------------------------------------------------------
     def _read_plant(self) -> None:
         try:
-            data, addr = self.plant.sock.recvfrom(RECV_BYTES)
+            nbytes, addr = self.plant.sock.recvfrom_into(self._fx_data)
         except OSError:
             return
-        self._on_plant_datagram(data, addr)
+        self._on_plant_received(nbytes, addr)
+
+    def _on_plant_received(self, nbytes: int, addr: Address) -> None:
+        """A plant-port datagram of ``nbytes`` in ``_fx_data``: the exchange kernel's if it takes it, else the
+        general path's."""
+        if addr == self.plant.sim and self.fast_path:
+            if not self._fx_ready:
+                self._fx_load()
+            if self._fx_mode:
+                try:
+                    ret = fx.exchange(self._fx_data, nbytes, *self._fx_rest)
+                except ArithmeticError:  # the frame conversion divided by zero: the general path counts it
+                    ret = fx.DECLINED
+                if ret >= 0:
+                    self._fx_took(ret)
+                    return
+        self._on_plant_datagram(self._fx_data[:nbytes].tobytes(), addr)
+
+    def _fx_took(self, ret: int) -> None:
+        """The kernel answered a state (``ret``: fc.exchange's code): what the general path does after
+        ``Vehicle.on_state``, for the exchange it took."""
+        self._fx_dirty = True
+        self.fast_exchanges += 1
+        wall = self._wall
+        # _state_seen (the plant link is up, or the kernel would have been off)
+        now = self._last_state_wall = wall()
+        self._fast_plant = now - self._replied_wall < SPIN_S and self.opts.cpu is None
+        self.plant.send(self._fx_views[(ret >> 4) & 0xFF])
+        t = ret >> 12
+        if ret & fx.LOGGED:
+            log = self.log
+            if log is not None:
+                log.tick_packed(t, self._fx_record)
+        if ret & fx.LANDED_NOW:
+            self.vehicle.failsafe.landed_since = t
+        if ret & fx.DUE:
+            self._fx_leave()
+            self._periodic(t, bool(ret & fx.ARMED))
+        now = wall()
+        self._spin_until = now + SPIN_S if self._fast_plant else 0.0
+        self._replied_wall = now
+
+    def _fx_leave(self) -> None:
+        """Before any general work: the core up to date with the exchanges the kernel took, and the kernel's
+        state to be loaded afresh at the next datagram."""
+        self._fx_ready = False
+        self._fx.fi[fx.FI_MODE] = fx.MODE_OFF
+        if self._fx_dirty:
+            self._fx_sync()
+
+    def _fx_sync(self) -> None:
+        """The core, the cascade's dividers, the land detector, the lockstep cache and the counters as the general
+        path would have left them after the exchanges the kernel took."""
+        self._fx_dirty = False
+        b = self._fx
+        fi = b.fi
+        count = int(fi[fx.FI_COUNT])
+        fi[fx.FI_COUNT] = 0
+        plant = self.plant
+        plant.states += count
+        plant.parser.frames += 2 * count
+        t = int(fi[fx.FI_LAST_T])
+        self._last_t = t
+        self._reply = b.out[:int(fi[fx.FI_REPLY_LEN])].tobytes()
+        plant.outbox.encoder.seq = int(fi[fx.FI_SEQ])
+        keep = int(fi[fx.FI_KEEP_LEN])
+        decoded = decode_state_datagram(b.work[fx.WORK_KEEP:fx.WORK_KEEP + keep].tobytes())
+        assert decoded is not None and decoded[1] is not None  # the kernel took it: it decodes
+        v = self.vehicle
+        v.t_now = t
+        v.st = decoded[1]
+        v.odo = decoded[0].fields
+        if self._fx_mode == fx.MODE_HOLD:
+            c = v.cascade
+            v.ticked = bool(fi[fx.FI_TICKED])
+            c.pos_div.next_us = int(fi[fx.FI_POS_NEXT])
+            c.att_div.next_us = int(fi[fx.FI_ATT_NEXT])
+            c.obs_div.next_us = int(fi[fx.FI_OBS_NEXT])
+            controls = tuple(c._s[fx.ck.S_CTRL:fx.ck.S_CTRL + 4].tolist())
+            c.controls = v.controls = controls  # type: ignore[assignment]
+            land = v.land
+            land.state = int(fi[fx.FI_LAND_STATE])
+            since = int(fi[fx.FI_LAND_SINCE])
+            land._since_us = None if since < 0 else since
+
+    def _fx_eligible(self) -> int:
+        """Which exchanges the kernel may take in the core's present state: MODE_DISARMED (disarmed, the first
+        disarmed state handled), MODE_HOLD (armed in a hold that was entered and ticked, airborne, no
+        attitude target), else MODE_OFF. Whatever else could make an exchange differ is a reason for OFF."""
+        v = self.vehicle
+        if (self._last_t is None or not self._plant_up or self._held is not None or v.home is None or v.pending
+                or v.replies or v.st is None or v.cascade is not self._fx_cascade
+                or self.plant.outbox.encoder.signer is not None):
+            return fx.MODE_OFF
+        cmd = v.commander
+        if not cmd.armed:
+            if v.armed or v.t_arm is not None or not v.ticked or v.controls is not ZERO_CONTROLS:
+                return fx.MODE_OFF
+            return fx.MODE_DISARMED
+        if v.t_arm is None or not v.armed or cmd.offboard:
+            return fx.MODE_OFF
+        nav = v.navigator
+        task = nav.task
+        c = v.cascade
+        if (nav.fresh or type(task) is not HoldTask or task.sp is None or v.sp is not task.sp or task.events
+                or nav.attitude_override is not None or c.attitude_override is not None or not c.started
+                or v.land.state != AIRBORNE or c.pos_div.next_us is None or c.att_div.next_us is None
+                or c.obs_div.next_us is None):
+            return fx.MODE_OFF
+        return fx.MODE_HOLD
+
+    def _fx_load(self) -> None:
+        """The kernel's fi / ff from the core's present state (at the first datagram after general work)."""
+        self._fx_ready = True
+        mode = self._fx_mode = self._fx_eligible()
+        b = self._fx
+        fi, ff = b.fi, b.ff
+        fi[fx.FI_MODE] = mode
+        if mode == fx.MODE_OFF:
+            return
+        v = self.vehicle
+        fi[fx.FI_LAST_T] = self._last_t
+        fi[fx.FI_DUE] = self._due_us
+        fi[fx.FI_SEQ] = self.plant.outbox.encoder.seq
+        fi[fx.FI_COUNT] = 0
+        sp = v.sp
+        ff[fx.FF_SP:fx.FF_SP + 11] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
+        if mode != fx.MODE_HOLD:
+            return
+        c = v.cascade
+        t_arm = v.t_arm
+        assert t_arm is not None
+        fi[fx.FI_T_ARM] = t_arm
+        fi[fx.FI_POS_NEXT] = c.pos_div.next_us
+        fi[fx.FI_ATT_NEXT] = c.att_div.next_us
+        fi[fx.FI_OBS_NEXT] = c.obs_div.next_us
+        fi[fx.FI_POS_PERIOD] = c.pos_div.period_us
+        fi[fx.FI_ATT_PERIOD] = c.att_div.period_us
+        fi[fx.FI_OBS_PERIOD] = c.obs_div.period_us
+        land = v.land
+        fi[fx.FI_LAND_STATE] = land.state
+        fi[fx.FI_LAND_SINCE] = -1 if land._since_us is None else land._since_us
+        fi[fx.FI_DESCENDING] = v.commander.mode == LAND or v.navigator.task.descending
+        ff[fx.FF_HOVER] = v._g
+        ff[fx.FF_LOW_THRUST] = land.low_thrust
+        ff[fx.FF_MAX_VZ] = land.max_vz
+        ff[fx.FF_MAX_VXY] = land.max_vxy
+        ff[fx.FF_CONTACT_S] = land.contact_s
+        ff[fx.FF_LANDED_S] = land.landed_s
 
     def _on_plant_datagram(self, data: bytes, addr: Address) -> None:
+        self._fx_leave()
         plant = self.plant
         if addr != plant.sim:
             plant.foreign += 1
@@ -428,8 +610,14 @@ class FlightController:
         if v.pending:
             v.apply_pending()
             self.out.emit(v.take_replies())
-        if t < self._due_us:
-            return
+        if t >= self._due_us:
+            self._periodic(t, armed)
+
+    def _periodic(self, t: int, armed: bool) -> None:
+        """The periodic part of an exchange, when something is due (``_due_us``): CASE_T0, the core's checks,
+        telemetry, the log's status record."""
+        v = self.vehicle
+        log = self.log
         if armed and self._case_div.due(t):
             self._send_case_t0()
         if v.fs_div.due(t):
@@ -475,6 +663,7 @@ class FlightController:
 
     # ---- GCS links -----------------------------------------------------------------------------------------
     def _read_gcs(self, link: GcsLink) -> None:
+        self._fx_leave()
         peers = len(link.udp.peers)
         requests = link.read()
         if len(link.udp.peers) != peers:
@@ -499,6 +688,7 @@ class FlightController:
 
     # ---- wall-clock housekeeping ---------------------------------------------------------------------------
     def _housekeeping(self, now: float) -> None:
+        self._fx_leave()
         self._next_housekeeping = now + HOUSEKEEPING_S
         v = self.vehicle
         replies = v.housekeeping(wall_s=now)  # the mission upload's retries; the commander's parameters

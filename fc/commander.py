@@ -421,24 +421,35 @@ class LandDetector:
     def update(self, t_us: int, thrust_mps2: float, hover_mps2: float, vel: tuple[float, float, float], *,
                descending: bool = False) -> int:
         """One tick: the thrust commanded (m/s^2), hover thrust, the measured velocity and whether a descent is
-        commanded (AUTO.LAND); returns the state."""
-        low = thrust_mps2 < self.low_thrust * hover_mps2
-        if self.state == LANDED:
-            if not low:
-                self.state = AIRBORNE
-                self._since_us = None
-            return self.state
-        still = abs(vel[2]) < self.max_vz and vel[0] * vel[0] + vel[1] * vel[1] < self.max_vxy * self.max_vxy
-        if not (still and (low or descending)):
-            self.state = AIRBORNE
-            self._since_us = None
-            return AIRBORNE
+        commanded (AUTO.LAND); returns the state (:func:`land_step`)."""
         since = self._since_us
-        if since is None:
-            since = self._since_us = t_us
-        held = (t_us - since) * 1e-6
-        if low and held >= self.contact_s + self.landed_s:
-            self.state = LANDED
-        elif held >= self.contact_s:
-            self.state = GROUND_CONTACT
-        return self.state
+        state, since = land_step(self.state, -1 if since is None else since, t_us, thrust_mps2, hover_mps2,
+                                 vel[0], vel[1], vel[2], descending, self.low_thrust, self.max_vz, self.max_vxy,
+                                 self.contact_s, self.landed_s)
+        self.state = state
+        self._since_us = None if since < 0 else since
+        return state
+
+
+def land_step(state: int, since_us: int, t_us: int, thrust_mps2: float, hover_mps2: float, vx: float, vy: float,
+              vz: float, descending: bool, low_thrust: float, max_vz: float, max_vxy: float, contact_s: float,
+              landed_s: float) -> tuple[int, int]:
+    """:class:`LandDetector`'s step on plain values: (state, since_us) after one tick (``since_us`` -1: none).
+    The one implementation: the detector calls it, and fc's compiled exchange kernel (``fc.exchange``)."""
+    low = thrust_mps2 < low_thrust * hover_mps2
+    if state == LANDED:
+        if not low:
+            return AIRBORNE, -1
+        return state, since_us
+    still = abs(vz) < max_vz and vx * vx + vy * vy < max_vxy * max_vxy
+    if not (still and (low or descending)):
+        return AIRBORNE, -1
+    since = since_us
+    if since < 0:
+        since = t_us
+    held = (t_us - since) * 1e-6
+    if low and held >= contact_s + landed_s:
+        state = LANDED
+    elif held >= contact_s:
+        state = GROUND_CONTACT
+    return state, since

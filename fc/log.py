@@ -85,6 +85,11 @@ class FcLog:
         """One armed ``/fc/tick`` record: ``body`` packs ``meas`` .. ``z3`` as little-endian float64."""
         self._write_bytes(self._tick_ch, t_us * 1000, (t_us, case_t_us, 1), body)
 
+    def tick_packed(self, t_us: int, values: Any) -> None:
+        """One ``/fc/tick`` record whose 52 values (``t_us`` first) are already packed as little-endian float64
+        (a buffer: fc.exchange's record): the same bytes as :meth:`tick` of those values."""
+        self._write_bytes(self._tick_ch, t_us * 1000, (), values)
+
     def event(self, t_us: int, event: str, **detail: Any) -> None:
         self._log.write(self._event_ch, t_us * 1000, {"t_us": t_us, "event": event, **detail})
 

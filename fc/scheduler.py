@@ -28,6 +28,11 @@ class Divider:
         nxt = self.next_us
         if nxt is not None and t_us < nxt:
             return False
-        period = self.period_us
-        self.next_us = (t_us // period + 1) * period
+        self.next_us = next_due_us(t_us, self.period_us)
         return True
+
+
+def next_due_us(t_us: int, period_us: int) -> int:
+    """The period grid's next instant after ``t_us`` (the one implementation: ``Divider`` and fc's compiled
+    exchange kernel, ``fc.exchange``)."""
+    return (t_us // period_us + 1) * period_us

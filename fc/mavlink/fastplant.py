@@ -53,31 +53,39 @@ class StateReader:
         """(the ODOMETRY frame, its paper-frame state) of a plain state datagram; None for anything else (give it
         to the parser). The state is None where ``plantlink.decode_state`` would raise (the caller's decode then
         raises and counts it as it does for the parser's frames)."""
-        n = len(data)
-        if n < 24 or data[0] != 0xFD or data[2] or data[7:10] != _SENSOR_ID:
-            return None
-        l1 = data[1]
-        e1 = 12 + l1
-        if l1 > _SENSOR_MAX or n < e1 + 12 or data[e1] != 0xFD or data[e1 + 2] or data[e1 + 7:e1 + 10] != _ODOMETRY_ID:
-            return None
-        l2 = data[e1 + 1]
-        if l2 > _ODOMETRY_MAX or e1 + 12 + l2 != n:
-            return None
-        table = CRC_TABLE
-        crc = crc16(data[1:10 + l1])
-        if (crc >> 8) ^ table[(crc ^ _SENSOR_EXTRA) & 0xFF] != _CRC2(data, 10 + l1)[0]:
-            return None
-        crc = crc16(data[e1 + 1:e1 + 10 + l2])
-        if (crc >> 8) ^ table[(crc ^ _ODOMETRY_EXTRA) & 0xFF] != _CRC2(data, e1 + 10 + l2)[0]:
-            return None
-        p0 = e1 + 10
-        flat = _UNPACK(data, p0) if l2 == _ODOMETRY_MAX else _UNPACK(data[p0:p0 + l2] + _PAD[l2:])
-        f = tuple.__new__(_RECORD, _ITEMS(flat))
-        self.parser.frames += 2
-        frame = tuple.__new__(Frame, (MSG_ID_ODOMETRY, data[e1 + 4], data[e1 + 5], data[e1 + 6], f, data[e1:]))
-        try:
-            pos, vel, att, rates = frames.paper_state_from_ned(f.x, f.y, f.z, f.q, f.vx, f.vy, f.vz, f.rollspeed,
-                                                               f.pitchspeed, f.yawspeed)
-        except (ValueError, ZeroDivisionError, OverflowError):
-            return frame, None
-        return frame, tuple.__new__(PlantState, (f.time_usec, pos, vel, att, rates))
+        out = decode(data)
+        if out is not None:
+            self.parser.frames += 2
+        return out
+
+
+def decode(data: bytes) -> tuple[Frame, PlantState | None] | None:
+    """:meth:`StateReader.read` without counting: what a plain state datagram decodes to (fc.exchange's kernel
+    keeps the datagrams it took, and the shell decodes the last one with this when the core's state is read)."""
+    n = len(data)
+    if n < 24 or data[0] != 0xFD or data[2] or data[7:10] != _SENSOR_ID:
+        return None
+    l1 = data[1]
+    e1 = 12 + l1
+    if l1 > _SENSOR_MAX or n < e1 + 12 or data[e1] != 0xFD or data[e1 + 2] or data[e1 + 7:e1 + 10] != _ODOMETRY_ID:
+        return None
+    l2 = data[e1 + 1]
+    if l2 > _ODOMETRY_MAX or e1 + 12 + l2 != n:
+        return None
+    table = CRC_TABLE
+    crc = crc16(data[1:10 + l1])
+    if (crc >> 8) ^ table[(crc ^ _SENSOR_EXTRA) & 0xFF] != _CRC2(data, 10 + l1)[0]:
+        return None
+    crc = crc16(data[e1 + 1:e1 + 10 + l2])
+    if (crc >> 8) ^ table[(crc ^ _ODOMETRY_EXTRA) & 0xFF] != _CRC2(data, e1 + 10 + l2)[0]:
+        return None
+    p0 = e1 + 10
+    flat = _UNPACK(data, p0) if l2 == _ODOMETRY_MAX else _UNPACK(data[p0:p0 + l2] + _PAD[l2:])
+    f = tuple.__new__(_RECORD, _ITEMS(flat))
+    frame = tuple.__new__(Frame, (MSG_ID_ODOMETRY, data[e1 + 4], data[e1 + 5], data[e1 + 6], f, data[e1:]))
+    try:
+        pos, vel, att, rates = frames.paper_state_from_ned(f.x, f.y, f.z, f.q, f.vx, f.vy, f.vz, f.rollspeed,
+                                                           f.pitchspeed, f.yawspeed)
+    except (ValueError, ZeroDivisionError, OverflowError):
+        return frame, None
+    return frame, tuple.__new__(PlantState, (f.time_usec, pos, vel, att, rates))
