@@ -90,7 +90,7 @@ class FcLog:
         (a buffer: fc.exchange's record): the same bytes as :meth:`tick` of those values."""
         self._write_bytes(self._tick_ch, t_us * 1000, (), values)
 
-    def event(self, t_us: int, event: str, **detail: Any) -> None:
+    def event(self, t_us: int, event: str, /, **detail: Any) -> None:
         self._log.write(self._event_ch, t_us * 1000, {"t_us": t_us, "event": event, **detail})
 
     def status(self, t_us: int, record: dict[str, Any]) -> None:

@@ -1,0 +1,335 @@
+"""fc's exchange kernel (fc.exchange) held to the general path: two FlightControllers, one with the fast path and
+one without, fed the same datagrams and GCS requests over a flight (disarmed, takeoff, hold, a parameter change,
+OFFBOARD, hold again, land, auto-disarm, a plant restart) with damaged, repeated, stale, foreign, non-finite and
+GPS-bearing datagrams among the states. Every reply, every GCS datagram, every log byte, every counter and the
+final status must be the same; the plant is the paper's model in the loop (simlink's Simulator), driven by the
+general controller's replies."""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+import fc.log
+import fc.mavlink.assembly
+from fc import exchange as fx
+from fc.app import FlightController, Options
+from fc.commander import AIRBORNE, LAND, LANDED, LOITER, OFFBOARD, TAKEOFF, LandDetector, land_step, px4_custom_mode
+from fc.config import load_config
+from fc.control import kernel as ck
+from fc.mavlink.plant import ZERO_CONTROLS
+from fc.params import ParamStore
+from mavlean import Encoder, Parser
+from simlink.plant import VehicleParams
+from simlink.sim import Simulator
+from simlink.world.contact import apply_ground
+from sitl_common import plantlink
+from sitl_common.logwriter import AsyncMcapLog
+
+SIM = ("127.0.0.1", 45999)
+STEP_US = 2000
+GCS_PEER = ("127.0.0.1", 45998)
+
+
+class PackedLog(AsyncMcapLog):
+    """The log writer's packing without its child: the bytes the pipe would carry."""
+
+    def __init__(self, path: str | Path, *, cpus: set[int] | None = None, meta: dict[str, Any] | None = None) -> None:
+        self.path = Path(path)
+        self._buf = bytearray()
+        self._structs = {}
+        self._next = 0
+        self._live_flush_s = 0.0
+        self._next_flush_s = 0.0
+        self.closed = False
+        self.messages = 0
+        self._pipe = io.BytesIO()
+
+    def close(self, timeout_s: float = 30.0) -> None:
+        self.flush()
+        self.closed = True
+
+    def bytes(self) -> bytes:
+        return self._pipe.getvalue() + bytes(self._buf)
+
+
+class Tap:
+    """A socket stand-in: what is sent is kept, what is received comes from ``inbox``."""
+
+    def __init__(self, local: tuple[str, int]) -> None:
+        self.sent: list[tuple[bytes, Any]] = []
+        self.inbox: list[tuple[bytes, Any]] = []
+        self.local = local
+
+    def sendto(self, data: Any, dest: Any) -> int:
+        self.sent.append((bytes(data), dest))
+        return len(data)
+
+    def recvfrom(self, _n: int) -> tuple[bytes, Any]:
+        if not self.inbox:
+            raise BlockingIOError
+        return self.inbox.pop(0)
+
+    def getsockname(self) -> tuple[str, int]:
+        return self.local
+
+    def close(self) -> None:
+        pass
+
+
+class Pair:
+    """The two controllers, the plant and the clock."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.wall = [100.0]
+        self.fcs = [self._make(tmp / f"fc{k}.mcap", fast) for k, fast in enumerate((False, True))]
+        self.general, self.fast = self.fcs
+        self.vp = VehicleParams()
+        self.sim = Simulator(params=self.vp, physics_hz=500, compiled=True)
+        self.sim.release()
+        self.enc = Encoder(1, 200)
+        self.gps_enc = Encoder(1, 200)
+        self.mav = mavlink.MAVLink(None, 255, 190)
+        self.t = 1_000_000
+        self.parser = Parser()
+        self.exchanges = 0
+        self.stream: tuple[float, float, float] | None = None
+
+    def _make(self, log_path: Path, fast: bool) -> FlightController:
+        config = load_config()
+        store = ParamStore(config)
+        opts = Options(sim=SIM, gcs_bind=("127.0.0.1", 0), gcs_remote=("127.0.0.1", 45997),
+                       api_bind=("127.0.0.1", 0), api_remote=None, system_id=1, log_path=log_path, quiet=True)
+        fcn = FlightController(store.to_config(), opts, params=store, wall_clock=lambda: self.wall[0],
+                               err=io.StringIO(), fast_path=fast)
+        fcn.plant.sock.close()
+        fcn.plant.sock = Tap(("127.0.0.1", 0))
+        for link in fcn.links:
+            link.udp.sock.close()
+            link.udp.sock = Tap(link.udp.local)
+        fcn._housekeeping(self.wall[0])
+        return fcn
+
+    # ---- inputs ---------------------------------------------------------------------------------------------
+    def datagram(self, data: bytes, addr: tuple[str, int] = SIM) -> None:
+        for f in self.fcs:
+            f._fx_data[:len(data)] = np.frombuffer(data, dtype=np.uint8)
+            f._on_plant_received(len(data), addr)
+
+    def gcs(self, msg: Any) -> None:
+        data = msg.pack(self.mav)
+        for f in self.fcs:
+            f.gcs.udp.sock.inbox.append((data, GCS_PEER))
+            f._read_gcs(f.gcs)
+
+    def housekeeping(self) -> None:
+        for f in self.fcs:
+            f._housekeeping(self.wall[0])
+
+    def state_datagram(self, t: int, state: tuple[float, ...] | None = None) -> bytes:
+        s = self.sim.state if state is None else state
+        return plantlink.encode_state(self.enc, time_usec=t, state=tuple(s), accel_enu=(0.01, -0.02, 0.03),
+                                      gravity_mps2=9.81)
+
+    # ---- the loop -------------------------------------------------------------------------------------------
+    def step(self, extra: bytes = b"") -> None:
+        """One exchange at the next t: the state (plus ``extra``), the plant stepped on the general reply."""
+        t = self.t
+        if self.stream is not None and t % 20_000 == 0:
+            x, y, z = self.stream
+            self.gcs(self.mav.set_position_target_local_ned_encode(
+                0, 1, 1, 1, 0b0000_1111_1111_1000, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0))
+        n_before = len(self.general.plant.sock.sent)
+        self.datagram(self.state_datagram(t) + extra)
+        self.exchanges += 1
+        sent = self.general.plant.sock.sent
+        controls = ZERO_CONTROLS
+        if len(sent) > n_before:
+            (frame,) = self.parser.feed(sent[-1][0])
+            t_reply, controls, _armed = plantlink.decode_controls(frame)
+            assert t_reply == t
+        self.sim.step(controls)
+        self.sim.state, _ = apply_ground(self.sim.state, self.sim.applied, params=self.vp)
+        self.t += STEP_US
+        self.wall[0] += 0.0005  # 4x real time
+        if self.exchanges % 200 == 0:
+            self.housekeeping()
+
+    def run(self, n: int, *, damage: bool = False) -> None:
+        rng = np.random.default_rng(self.exchanges)
+        for k in range(n):
+            if damage and k % 7 == 3:  # a damaged copy of this exchange's state first
+                good = bytearray(self.state_datagram(self.t))
+                kind = k % 5
+                if kind == 0:
+                    good[int(rng.integers(1, len(good)))] ^= 1 << int(rng.integers(0, 8))
+                elif kind == 1:
+                    good = good[:int(rng.integers(1, len(good)))]
+                elif kind == 2:
+                    good += b"\x00garbage"
+                elif kind == 3:
+                    good = bytearray(self.state_datagram(self.t, (math.nan, *self.sim.state[1:])))
+                else:
+                    good = bytearray(self.state_datagram(self.t - 4 * STEP_US))  # stale
+                self.datagram(bytes(good))
+            if damage and k % 11 == 5:
+                self.datagram(self.state_datagram(self.t), ("127.0.0.1", 1234))  # foreign
+            extra = b""
+            if damage and k % 50 == 25:
+                extra = plantlink.encode_gps(self.gps_enc, time_usec=self.t, fix_type=3, lat_deg=47.39, lon_deg=8.54,
+                                             alt_m=490.0, vel_ned_mps=(0.1, 0.0, 0.0), eph_cm=80, epv_cm=120,
+                                             cog_cdeg=0, satellites=10)
+            self.step(extra)
+            if damage and k % 13 == 6:  # the same state again: a repeat
+                self.datagram(self.state_datagram(self.t - STEP_US))
+
+    def command(self, command: int, *params: float) -> None:
+        p = (*params, *(0.0,) * (7 - len(params)))
+        self.gcs(self.mav.command_long_encode(1, 1, command, 0, *p))
+
+    def set_mode(self, mode: tuple[int, int]) -> None:
+        self.gcs(self.mav.set_mode_encode(1, 1, px4_custom_mode(*mode)))
+
+    # ---- the comparison -------------------------------------------------------------------------------------
+    def assert_same(self) -> None:
+        g, f = self.general, self.fast
+        assert f.plant.sock.sent == g.plant.sock.sent
+        for lg, lf in zip(g.links, f.links):
+            assert lf.udp.sock.sent == lg.udp.sock.sent
+        sg, sf = g.stats(), f.stats()
+        assert sg.pop("fast_exchanges") == 0
+        sf.pop("fast_exchanges")
+        assert sf == sg
+        assert repr(f.vehicle.status()) == repr(g.vehicle.status())
+        assert f.plant.outbox.encoder.seq == g.plant.outbox.encoder.seq
+        assert f.plant.parser.frames == g.plant.parser.frames
+        assert (f._last_t, f._reply, f._due_us) == (g._last_t, g._reply, g._due_us)
+        cf, cg = f.vehicle.cascade, g.vehicle.cascade
+        assert np.array_equal(cf._s, cg._s) and np.array_equal(cf._io, cg._io)
+        assert [d.next_us for d in (cf.pos_div, cf.att_div, cf.obs_div)] == \
+            [d.next_us for d in (cg.pos_div, cg.att_div, cg.obs_div)]
+        assert (f.vehicle.land.state, f.vehicle.land._since_us) == (g.vehicle.land.state, g.vehicle.land._since_us)
+        assert f.vehicle.failsafe.landed_since == g.vehicle.failsafe.landed_since
+        assert f.log is not None and g.log is not None
+        assert f.log._log.bytes() == g.log._log.bytes()  # type: ignore[attr-defined]
+
+    def close(self) -> None:
+        for f in self.fcs:
+            f.close()
+
+
+@pytest.fixture
+def pair(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Any:
+    monkeypatch.setattr(fc.log, "AsyncMcapLog", PackedLog)
+    monkeypatch.setattr(fc.mavlink.assembly.time, "time", lambda: 1.8e9)  # SYSTEM_TIME's Unix time: the same
+    p = Pair(tmp_path)
+    yield p
+    p.close()
+
+
+def test_fast_path_gives_the_general_paths_bytes_counters_and_state_over_a_flight(pair: Pair) -> None:
+    b = pair
+    b.run(300, damage=True)  # disarmed on the ground
+    b.assert_same()
+    disarmed_fast = b.fast.fast_exchanges
+    assert disarmed_fast > 250  # the disarmed exchanges took the kernel (damaged ones did not)
+    b.command(400, 1.0)  # arm
+    b.command(22, *(math.nan,) * 7)  # NAV_TAKEOFF: AUTO.TAKEOFF, then a hold (AUTO.LOITER) at its altitude
+    b.run(2500)
+    assert b.general.vehicle.commander.mode == LOITER and b.general.vehicle.land.state == AIRBORNE
+    assert b.general.vehicle.st is not None and b.general.vehicle.st.pos[2] > 2.0
+    b.assert_same()
+    before = b.fast.fast_exchanges
+    b.run(1000, damage=True)  # the hold, with damage among the states
+    b.assert_same()
+    assert b.fast.fast_exchanges - before > 800
+    b.gcs(b.mav.param_set_encode(1, 1, b"POS_KP_Z", 6.0, mavlink.MAV_PARAM_TYPE_REAL32))
+    b.run(300, damage=True)
+    b.assert_same()
+    b.stream = (1.0, 0.5, -3.0)  # NED: OFFBOARD to 3 m up, 1 m north, 0.5 m east
+    b.run(50)
+    b.set_mode(OFFBOARD)
+    b.run(700)
+    assert b.general.vehicle.commander.offboard
+    b.assert_same()
+    b.set_mode(LOITER)  # a hold where the vehicle is
+    b.stream = None
+    b.run(500, damage=True)
+    b.assert_same()
+    b.set_mode(LAND)
+    b.run(6000)
+    assert not b.general.vehicle.commander.armed and b.general.vehicle.land.state == LANDED  # auto-disarmed
+    b.run(200, damage=True)
+    b.assert_same()
+    b.t = 0  # simlink restarted
+    b.run(200, damage=True)
+    b.assert_same()
+    assert b.general.plant.restarts == 1 and b.general.plant.repeats > 0 and b.general.plant.stale > 0
+    assert b.general.plant.foreign > 0 and b.general.plant.bad_state > 0
+    assert b.general.vehicle.gps is not None
+    assert b.fast.fast_exchanges > 0.4 * b.exchanges  # the takeoff, OFFBOARD and the landing are general
+
+
+def test_fast_path_off_at_the_arm_tick_and_while_a_task_needs_the_general_path(pair: Pair) -> None:
+    b = pair
+    b.run(20)
+    f = b.fast
+    assert f._fx_eligible() == fx.MODE_DISARMED
+    b.command(400, 1.0)  # armed: the arm tick (t_arm, the cascade's reset) is the general path's
+    assert f._fx_eligible() == fx.MODE_OFF
+    taken = f.fast_exchanges
+    b.run(1)
+    assert f.fast_exchanges == taken and f.vehicle.t_arm is not None
+    b.run(5)
+    b.command(22, *(math.nan,) * 7)
+    b.run(200)
+    assert f.vehicle.commander.mode == TAKEOFF and f._fx_eligible() == fx.MODE_OFF  # a takeoff leg: Python's
+    taken = f.fast_exchanges
+    b.run(100)
+    assert f.fast_exchanges == taken
+    b.assert_same()
+
+
+def test_land_step_is_the_land_detectors_arithmetic() -> None:
+    det = LandDetector(contact_s=0.01, landed_s=0.015)
+    det.reset(AIRBORNE)
+    states = []
+    for k in range(40):
+        thrust = 1.0 if k < 30 else 9.0
+        states.append(det.update(k * 1000, thrust, 9.81, (0.0, 0.0, 0.0)))
+    assert states[:10] == [AIRBORNE] * 10 and states[10] != AIRBORNE and LANDED in states[:30]
+    assert states[30:] == [AIRBORNE] * 10  # a thrust no longer low leaves LANDED
+    assert land_step(AIRBORNE, -1, 5, 0.0, 9.81, 0.0, 0.0, 1.0, False, 0.3, 0.25, 0.5, 0.35, 1.0) == (AIRBORNE, -1)
+
+
+def test_kernel_declines_what_it_does_not_take_and_changes_nothing() -> None:
+    fx.warm_up()
+    b = fx.Buffers()
+    s, p, io_ = np.zeros(ck.S_SIZE), np.zeros(ck.P_SIZE), np.zeros(23)
+    enc = Encoder(1, 200)
+    good = plantlink.encode_state(enc, time_usec=10_000, state=(0.0,) * 12, accel_enu=(0, 0, 0), gravity_mps2=9.81)
+    b.fi[fx.FI_MODE] = fx.MODE_DISARMED
+    b.fi[fx.FI_LAST_T] = 8000
+    b.fi[fx.FI_DUE] = 1 << 40
+
+    def run(data: bytes) -> int:
+        b.data[:len(data)] = np.frombuffer(data, dtype=np.uint8)
+        return fx.exchange(b.data, len(data), b.fi, b.ff, s, p, io_, b.out, b.rec, b.work)
+
+    fi0 = b.fi.copy()
+    for bad in (good[:-1], good + b"\x00", good[:5] + bytes([good[5] ^ 1]) + good[6:],
+                bytes([0xFE]) + good[1:]):
+        assert run(bad) == fx.DECLINED
+        assert np.array_equal(b.fi, fi0)
+    ret = run(good)
+    assert ret >= 0 and ret >> 12 == 10_000 and ret & fx.LOGGED and not ret & (fx.ARMED | fx.DUE)
+    reply = bytes(b.out[:(ret >> 4) & 0xFF])
+    assert reply == plantlink.encode_controls(Encoder(0, 0, seq=0), time_usec=10_000, controls=ZERO_CONTROLS,
+                                              armed=False)
+    assert run(good) == fx.DECLINED  # the same t again: a repeat is the shell's
