@@ -35,6 +35,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -370,8 +371,16 @@ class FlightController:
         if ret & fx.LANDED_NOW:
             self.vehicle.failsafe.landed_since = t
         if ret & fx.DUE:
+            mode = self._fx_mode
             self._fx_leave()
+            key = self._fx_key()
             self._periodic(t, bool(ret & fx.ARMED))
+            if key == self._fx_key() and self._fx_eligible() == mode:
+                # Nothing the kernel holds changed (the checks, telemetry and status records read the core; what
+                # would change a mode, a task or a setpoint shows in the key): on with it, the next due time set.
+                self._fx.fi[fx.FI_MODE] = mode
+                self._fx.fi[fx.FI_DUE] = self._due_us
+                self._fx_ready = True
         now = wall()
         self._spin_until = now + SPIN_S if self._fast_plant else 0.0
         self._replied_wall = now
@@ -400,12 +409,8 @@ class FlightController:
         self._reply = b.out[:int(fi[fx.FI_REPLY_LEN])].tobytes()
         plant.outbox.encoder.seq = int(fi[fx.FI_SEQ])
         keep = int(fi[fx.FI_KEEP_LEN])
-        decoded = decode_state_datagram(b.work[fx.WORK_KEEP:fx.WORK_KEEP + keep].tobytes())
-        assert decoded is not None and decoded[1] is not None  # the kernel took it: it decodes
         v = self.vehicle
-        v.t_now = t
-        v.st = decoded[1]
-        v.odo = decoded[0].fields
+        v.state_from(t, partial(_decode_kept, b.work[fx.WORK_KEEP:fx.WORK_KEEP + keep].tobytes()))
         if self._fx_mode == fx.MODE_HOLD:
             c = v.cascade
             v.ticked = bool(fi[fx.FI_TICKED])
@@ -419,13 +424,22 @@ class FlightController:
             since = int(fi[fx.FI_LAND_SINCE])
             land._since_us = None if since < 0 else since
 
+    def _fx_key(self) -> tuple[Any, ...]:
+        """What the kernel's loaded state depends on besides the counters and times it keeps itself."""
+        v = self.vehicle
+        cmd = v.commander
+        c = v.cascade
+        return (cmd.armed, cmd.mode, cmd.offboard, v.navigator.task, v.navigator.fresh, v.sp, v.t_arm,
+                c.attitude_override, c.pos_div, c.att_div, c.obs_div, v.land.state, v.land._since_us,
+                self.plant.outbox.encoder.seq, self._last_t, self._plant_up, self._held)
+
     def _fx_eligible(self) -> int:
         """Which exchanges the kernel may take in the core's present state: MODE_DISARMED (disarmed, the first
         disarmed state handled), MODE_HOLD (armed in a hold that was entered and ticked, airborne, no
         attitude target), else MODE_OFF. Whatever else could make an exchange differ is a reason for OFF."""
         v = self.vehicle
         if (self._last_t is None or not self._plant_up or self._held is not None or v.home is None or v.pending
-                or v.replies or v.st is None or v.cascade is not self._fx_cascade
+                or v.replies or (v._st is None and v._state_source is None) or v.cascade is not self._fx_cascade
                 or self.plant.outbox.encoder.signer is not None):
             return fx.MODE_OFF
         cmd = v.commander
@@ -711,6 +725,13 @@ class FlightController:
             self.plant.send_heartbeat(base_mode=cmd.base_mode, custom_mode=cmd.custom_mode,
                                       system_status=cmd.system_status)
             self.out.heartbeat()
+
+
+def _decode_kept(data: bytes) -> tuple[PlantState, Any]:
+    """(st, odo) of a datagram the exchange kernel took (it decodes: the kernel checked it)."""
+    decoded = decode_state_datagram(data)
+    assert decoded is not None and decoded[1] is not None
+    return decoded[1], decoded[0].fields
 
 
 def _waiter(fds: list[int]) -> Callable[[float], list[tuple[int, int]]]:

@@ -263,31 +263,45 @@ def propagate(sample: Sample, t_us: int, t_arm_us: int, hold_yaw: float, *,
 
     Axes without a position come out as NaN positions (:class:`SetpointStore` fills them in). Beyond
     ``horizon_us`` after the sample's receipt the reference stops where the propagation left it.
+    (:func:`propagate_core` on the sample's fields: the one implementation, which fc's compiled exchange kernel
+    calls too.)
     """
-    base = max(sample.stamp_us, t_arm_us)
+    p, v, a = sample.pos, sample.vel, sample.acc
+    yaw = sample.yaw
+    r = propagate_core(t_us, t_arm_us, sample.stamp_us, sample.received_us, -1 if horizon_us is None else horizon_us,
+                       p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2], 0.0 if yaw is None else yaw,
+                       yaw is not None, sample.yaw_rate or 0.0, hold_yaw)
+    return Setpoint(pos=(r[0], r[1], r[2]), vel=(r[3], r[4], r[5]), acc=(r[6], r[7], r[8]), yaw_rad=r[9],
+                    yaw_rate_radps=r[10])
+
+
+def propagate_core(t_us: int, t_arm_us: int, stamp_us: int, received_us: int, horizon_us: int, px: float,
+                   py: float, pz: float, vx: float, vy: float, vz: float, ax: float, ay: float, az: float,
+                   yaw: float, has_yaw: bool, rate: float, hold_yaw: float) -> tuple[float, ...]:
+    """:func:`propagate` on plain values (``horizon_us`` -1: none; ``rate`` 0 when not commanded): pos, vel, acc
+    (3 each), yaw, yaw rate."""
+    base = max(stamp_us, t_arm_us)
     moving = 1.0
-    if horizon_us is not None:
-        limit = max(sample.received_us, base) + horizon_us
+    if horizon_us >= 0:
+        limit = max(received_us, base) + horizon_us
         if t_us > limit:
             t_us = limit
             moving = 0.0
     dt_us = t_us - base
     dt = dt_us * 1e-6
     h = 0.5 * dt * dt
-    pos, vel, acc = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-    for i in range(3):
-        p, v, a = sample.pos[i], sample.vel[i], sample.acc[i]
-        v = v if v == v else 0.0
-        a = a if a == a else 0.0
-        pos[i] = p + v * dt + a * h  # NaN stays NaN
-        vel[i] = (v + a * dt) * moving
-        acc[i] = a * moving
-    rate = sample.yaw_rate or 0.0
-    yaw = hold_yaw if sample.yaw is None else sample.yaw
-    if rate and sample.yaw is not None:
-        yaw = frames.wrap_pi(yaw + rate * dt)
-    return Setpoint(pos=(pos[0], pos[1], pos[2]), vel=(vel[0], vel[1], vel[2]), acc=(acc[0], acc[1], acc[2]),
-                    yaw_rad=yaw, yaw_rate_radps=rate * moving)
+    vx = vx if vx == vx else 0.0
+    vy = vy if vy == vy else 0.0
+    vz = vz if vz == vz else 0.0
+    ax = ax if ax == ax else 0.0
+    ay = ay if ay == ay else 0.0
+    az = az if az == az else 0.0
+    out_yaw = yaw if has_yaw else hold_yaw
+    if rate != 0.0 and has_yaw:
+        out_yaw = frames.wrap_pi(out_yaw + rate * dt)
+    return (px + vx * dt + ax * h, py + vy * dt + ay * h, pz + vz * dt + az * h,  # NaN stays NaN
+            (vx + ax * dt) * moving, (vy + ay * dt) * moving, (vz + az * dt) * moving,
+            ax * moving, ay * moving, az * moving, out_yaw, rate * moving)
 
 
 def interpolate(s0: Sample, s1: Sample, t_us: int, hold_yaw: float = 0.0) -> Setpoint | None:
@@ -302,34 +316,51 @@ def interpolate(s0: Sample, s1: Sample, t_us: int, hold_yaw: float = 0.0) -> Set
     the attitude feed-forward (the difference of two tilt references over one position period) amplifies into
     tenths of rad/s^2 of command; the quintic Hermite on position, exact to 1e-12 m in real numbers, takes its
     acceleration as the second derivative of float32 positions (7e-3 m/s^2). Propagating the nearer sample with
-    constant acceleration errs by up to r w^3 (10 ms) = 0.27 m/s^2.
+    constant acceleration errs by up to r w^3 (10 ms) = 0.27 m/s^2. (:func:`interpolate_core`: the one
+    implementation, which fc's compiled exchange kernel calls too.)
     """
     h_us = s1.stamp_us - s0.stamp_us
     if h_us <= 0 or not (s0.full and s1.full):
         return None
-    h = h_us * 1e-6
-    u = (t_us - s0.stamp_us) / h_us
-    u2, u3 = u * u, u * u * u
-    h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
-    d00, d10, d01, d11 = (6 * u2 - 6 * u) / h, 3 * u2 - 4 * u + 1, (-6 * u2 + 6 * u) / h, 3 * u2 - 2 * u
     (px0, py0, pz0), (px1, py1, pz1) = s0.pos, s1.pos
     (vx0, vy0, vz0), (vx1, vy1, vz1) = s0.vel, s1.vel
     (ax0, ay0, az0), (ax1, ay1, az1) = s0.acc, s1.acc
-    pos = (h00 * px0 + h10 * h * vx0 + h01 * px1 + h11 * h * vx1,
-           h00 * py0 + h10 * h * vy0 + h01 * py1 + h11 * h * vy1,
-           h00 * pz0 + h10 * h * vz0 + h01 * pz1 + h11 * h * vz1)
-    vel = (h00 * vx0 + h10 * h * ax0 + h01 * vx1 + h11 * h * ax1,
-           h00 * vy0 + h10 * h * ay0 + h01 * vy1 + h11 * h * ay1,
-           h00 * vz0 + h10 * h * az0 + h01 * vz1 + h11 * h * az1)
-    acc = (d00 * vx0 + d10 * ax0 + d01 * vx1 + d11 * ax1,
-           d00 * vy0 + d10 * ay0 + d01 * vy1 + d11 * ay1,
-           d00 * vz0 + d10 * az0 + d01 * vz1 + d11 * az1)
-    yaw0 = s0.yaw
-    yaw = yaw0
-    if yaw0 is not None and s1.yaw is not None:
-        yaw = frames.wrap_pi(yaw0 + u * frames.wrap_pi(s1.yaw - yaw0))
-    return Setpoint(pos=pos, vel=vel, acc=acc, yaw_rad=hold_yaw if yaw is None else yaw,
-                    yaw_rate_radps=s0.yaw_rate or 0.0)
+    y0, y1 = s0.yaw, s1.yaw
+    r = interpolate_core(t_us, s0.stamp_us, s1.stamp_us, px0, py0, pz0, vx0, vy0, vz0, ax0, ay0, az0,
+                         px1, py1, pz1, vx1, vy1, vz1, ax1, ay1, az1, 0.0 if y0 is None else y0, y0 is not None,
+                         0.0 if y1 is None else y1, y1 is not None, s0.yaw_rate or 0.0, hold_yaw)
+    return Setpoint(pos=(r[0], r[1], r[2]), vel=(r[3], r[4], r[5]), acc=(r[6], r[7], r[8]), yaw_rad=r[9],
+                    yaw_rate_radps=r[10])
+
+
+def interpolate_core(t_us: int, stamp0_us: int, stamp1_us: int, px0: float, py0: float, pz0: float, vx0: float,
+                     vy0: float, vz0: float, ax0: float, ay0: float, az0: float, px1: float, py1: float,
+                     pz1: float, vx1: float, vy1: float, vz1: float, ax1: float, ay1: float, az1: float,
+                     yaw0: float, has_yaw0: bool, yaw1: float, has_yaw1: bool, rate0: float,
+                     hold_yaw: float) -> tuple[float, ...]:
+    """:func:`interpolate` on plain values (``stamp0 < stamp1``, both samples full; ``rate0`` 0 when not
+    commanded): pos, vel, acc (3 each), yaw, yaw rate."""
+    h_us = stamp1_us - stamp0_us
+    h = h_us * 1e-6
+    u = (t_us - stamp0_us) / h_us
+    u2, u3 = u * u, u * u * u
+    h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
+    d00, d10, d01, d11 = (6 * u2 - 6 * u) / h, 3 * u2 - 4 * u + 1, (-6 * u2 + 6 * u) / h, 3 * u2 - 2 * u
+    yaw = hold_yaw
+    if has_yaw0:
+        yaw = yaw0
+        if has_yaw1:
+            yaw = frames.wrap_pi(yaw0 + u * frames.wrap_pi(yaw1 - yaw0))
+    return (h00 * px0 + h10 * h * vx0 + h01 * px1 + h11 * h * vx1,
+            h00 * py0 + h10 * h * vy0 + h01 * py1 + h11 * h * vy1,
+            h00 * pz0 + h10 * h * vz0 + h01 * pz1 + h11 * h * vz1,
+            h00 * vx0 + h10 * h * ax0 + h01 * vx1 + h11 * h * ax1,
+            h00 * vy0 + h10 * h * ay0 + h01 * vy1 + h11 * h * ay1,
+            h00 * vz0 + h10 * h * az0 + h01 * vz1 + h11 * h * az1,
+            d00 * vx0 + d10 * ax0 + d01 * vx1 + d11 * ax1,
+            d00 * vy0 + d10 * ay0 + d01 * vy1 + d11 * ay1,
+            d00 * vz0 + d10 * az0 + d01 * vz1 + d11 * az1,
+            yaw, rate0)
 
 
 class SetpointStore:

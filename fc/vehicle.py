@@ -25,7 +25,7 @@ battery model and the cascade (``fc.control``).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from fc.battery import Battery
@@ -158,8 +158,9 @@ class Vehicle:
         self.controls: tuple[float, float, float, float] = ZERO_CONTROLS
         self.armed = False  # the armed flag of the last tick (what the reply says)
         self.ticked = False  # the cascade ran at the last state
-        self.st: PlantState | None = None
-        self.odo: Any = None  # the state's raw fields (the plant link's odometry: quaternion, body rates)
+        self._st: PlantState | None = None
+        self._odo: Any = None  # the state's raw fields (the plant link's odometry: quaternion, body rates)
+        self._state_source: Callable[[], tuple[PlantState, Any]] | None = None
         self.home: tuple[float, float, float] | None = None
         self.gps: plantlink.GpsReport | None = None  # the last HIL_GPS from simlink (None: it sends none)
         self.plant_up = False  # set by the shell (wall-clock liveness of the plant link)
@@ -192,11 +193,51 @@ class Vehicle:
         self.say("fc: param " + ", ".join(f"{n}={v:g}" for n, v in zip(names, values)))
 
     # ---- plant states ----------------------------------------------------------------------------------------
+    @property
+    def st(self) -> PlantState | None:
+        """The plant state of ``t_now`` (paper frame)."""
+        if self._state_source is not None:
+            self._materialize()
+        return self._st
+
+    @st.setter
+    def st(self, value: PlantState | None) -> None:
+        if self._state_source is not None:
+            self._materialize()
+        self._st = value
+
+    @property
+    def odo(self) -> Any:
+        """The raw fields of ``st``'s ODOMETRY (quaternion, NED, FRD body rates)."""
+        if self._state_source is not None:
+            self._materialize()
+        return self._odo
+
+    @odo.setter
+    def odo(self, value: Any) -> None:
+        if self._state_source is not None:
+            self._materialize()
+        self._odo = value
+
+    def state_from(self, t: int, source: Callable[[], tuple[PlantState, Any]]) -> None:
+        """The state of ``t`` was handled outside :meth:`on_state` (the process's exchange kernel, fc.exchange):
+        ``source()`` gives (``st``, ``odo``) when they are first read."""
+        self.t_now = t
+        self._state_source = source
+
+    def _materialize(self) -> None:
+        source = self._state_source
+        assert source is not None
+        self._state_source = None
+        self._st, self._odo = source()
+
     def on_state(self, t: int, st: PlantState, odo: Any = None) -> tuple[float, float, float, float]:
         """The controller at simulated time ``t``: the controls to answer (``armed``: the flag to send)."""
         self.t_now = t
-        self.st = st
-        self.odo = odo
+        if self._state_source is not None:
+            self._state_source = None
+        self._st = st
+        self._odo = odo
         if self.home is None:
             self.home = st.pos  # PX4: home where the position first became valid, then at each arming
         if not self.commander.armed:
