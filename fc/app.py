@@ -39,8 +39,6 @@ from functools import partial
 from pathlib import Path
 from typing import Any, TextIO
 
-import numpy as np
-
 from fc import exchange as fx
 from fc.commander import (
     AIRBORNE,
@@ -50,6 +48,7 @@ from fc.commander import (
     MAV_CMD_SET_MESSAGE_INTERVAL,
 )
 from fc.config import ConfigError, FcConfig, load_config
+from fc.control.cascade import Setpoint
 from fc.gcs_service import GcsServices
 from fc.geo import DEFAULT_HOME, GeoError, parse_home
 from fc.log import FcLog
@@ -69,7 +68,7 @@ from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
 from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, key_from_passphrase
 from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, Streams, time_boot_ms
-from fc.navigator.modes import HoldTask
+from fc.navigator.modes import HoldTask, OffboardTask
 from fc.outputs import STATUS_CHECK_HZ, Outputs, StatusRecords
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
@@ -200,13 +199,12 @@ class FlightController:
         if self.fast_path:
             fx.warm_up()
         b = self._fx = fx.Buffers()
-        self._fx_data = np.zeros(RECV_BYTES, dtype=np.uint8)  # every plant datagram is received into this
-        self._fx_args = (self._fx_data, b.fi, b.ff, v.cascade._s, v.cascade._p, v.cascade._io, b.out, b.rec,
-                         b.work)
-        self._fx_rest = self._fx_args[1:]
+        assert fx.U8_DATA_BYTES == RECV_BYTES
+        self._fx_data = b.u8[fx.U8_DATA:fx.U8_DATA + RECV_BYTES]  # every plant datagram is received into this
+        self._fx_c = v.cascade.arrays
         self._fx_cascade = v.cascade  # the arrays above are this cascade's
-        self._fx_views = [memoryview(b.out)[:k] for k in range(fx.OUT_SIZE + 1)]
-        self._fx_record = memoryview(b.rec).cast("B")
+        self._fx_views = [memoryview(b.u8)[fx.U8_OUT:fx.U8_OUT + k] for k in range(fx.OUT_SIZE + 1)]
+        self._fx_record = memoryview(b.f64[fx.FF_REC:fx.FF_REC + 52]).cast("B")
         self._fx_ready = False
         self._fx_dirty = False
         self._fx_mode = fx.MODE_OFF
@@ -345,7 +343,8 @@ class FlightController:
                 self._fx_load()
             if self._fx_mode:
                 try:
-                    ret = fx.exchange(self._fx_data, nbytes, *self._fx_rest)
+                    b = self._fx
+                    ret = fx.exchange(b.u8, nbytes, b.fi, b.f64, self._fx_c)
                 except ArithmeticError:  # the frame conversion divided by zero: the general path counts it
                     ret = fx.DECLINED
                 if ret >= 0:
@@ -394,8 +393,8 @@ class FlightController:
             self._fx_sync()
 
     def _fx_sync(self) -> None:
-        """The core, the cascade's dividers, the land detector, the lockstep cache and the counters as the general
-        path would have left them after the exchanges the kernel took."""
+        """The core, the cascade's dividers, the land detector, the setpoint store, the lockstep cache and the
+        counters as the general path would have left them after the exchanges the kernel took."""
         self._fx_dirty = False
         b = self._fx
         fi = b.fi
@@ -406,32 +405,51 @@ class FlightController:
         plant.parser.frames += 2 * count
         t = int(fi[fx.FI_LAST_T])
         self._last_t = t
-        self._reply = b.out[:int(fi[fx.FI_REPLY_LEN])].tobytes()
+        self._reply = b.u8[fx.U8_OUT:fx.U8_OUT + int(fi[fx.FI_REPLY_LEN])].tobytes()
         plant.outbox.encoder.seq = int(fi[fx.FI_SEQ])
         keep = int(fi[fx.FI_KEEP_LEN])
         v = self.vehicle
-        v.state_from(t, partial(_decode_kept, b.work[fx.WORK_KEEP:fx.WORK_KEEP + keep].tobytes()))
-        if self._fx_mode == fx.MODE_HOLD:
-            c = v.cascade
-            v.ticked = bool(fi[fx.FI_TICKED])
-            c.pos_div.next_us = int(fi[fx.FI_POS_NEXT])
-            c.att_div.next_us = int(fi[fx.FI_ATT_NEXT])
-            c.obs_div.next_us = int(fi[fx.FI_OBS_NEXT])
-            controls = tuple(c._s[fx.ck.S_CTRL:fx.ck.S_CTRL + 4].tolist())
-            c.controls = v.controls = controls  # type: ignore[assignment]
-            land = v.land
-            land.state = int(fi[fx.FI_LAND_STATE])
-            since = int(fi[fx.FI_LAND_SINCE])
-            land._since_us = None if since < 0 else since
+        v.state_from(t, partial(_decode_kept, b.u8[fx.U8_KEEP:fx.U8_KEEP + keep].tobytes()))
+        mode = self._fx_mode
+        if mode < fx.MODE_HOLD:
+            return
+        c = v.cascade
+        v.ticked = bool(fi[fx.FI_TICKED])
+        c.pos_div.next_us = int(fi[fx.FI_POS_NEXT])
+        c.att_div.next_us = int(fi[fx.FI_ATT_NEXT])
+        c.obs_div.next_us = int(fi[fx.FI_OBS_NEXT])
+        controls = tuple(c._s[fx.ck.S_CTRL:fx.ck.S_CTRL + 4].tolist())
+        c.controls = v.controls = controls  # type: ignore[assignment]
+        land = v.land
+        land.state = int(fi[fx.FI_LAND_STATE])
+        since = int(fi[fx.FI_LAND_SINCE])
+        land._since_us = None if since < 0 else since
+        if mode == fx.MODE_OFFBOARD:
+            store = v.setpoints
+            promoted = int(fi[fx.FI_BASE])
+            if promoted:
+                pending = store._pending
+                for _ in range(promoted):
+                    store.latest = pending.pop(0)
+                self._fx_load_slots()
+            last = int(fi[fx.FI_SP_LAST_T])
+            store._last_t = None if last < 0 else last
+            if fi[fx.FI_SP_SET]:
+                fi[fx.FI_SP_SET] = 0
+                r = b.f64[fx.FF_SP:fx.FF_SP + 11].tolist()
+                v.sp = Setpoint((r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8]), r[9], r[10])
 
     def _fx_key(self) -> tuple[Any, ...]:
         """What the kernel's loaded state depends on besides the counters and times it keeps itself."""
         v = self.vehicle
         cmd = v.commander
         c = v.cascade
+        store = v.setpoints
         return (cmd.armed, cmd.mode, cmd.offboard, v.navigator.task, v.navigator.fresh, v.sp, v.t_arm,
                 c.attitude_override, c.pos_div, c.att_div, c.obs_div, v.land.state, v.land._since_us,
-                self.plant.outbox.encoder.seq, self._last_t, self._plant_up, self._held)
+                self.plant.outbox.encoder.seq, self._last_t, self._plant_up, self._held, store.latest,
+                len(store._pending), store.newest, store.attitude_active, store._last_t, v.of_wait,
+                self._wait_suspended, v.offboard_horizon_us)
 
     def _fx_eligible(self) -> int:
         """Which exchanges the kernel may take in the core's present state: MODE_DISARMED (disarmed, the first
@@ -447,24 +465,36 @@ class FlightController:
             if v.armed or v.t_arm is not None or not v.ticked or v.controls is not ZERO_CONTROLS:
                 return fx.MODE_OFF
             return fx.MODE_DISARMED
-        if v.t_arm is None or not v.armed or cmd.offboard:
+        if v.t_arm is None or not v.armed:
             return fx.MODE_OFF
         nav = v.navigator
         task = nav.task
         c = v.cascade
-        if (nav.fresh or type(task) is not HoldTask or task.sp is None or v.sp is not task.sp or task.events
-                or nav.attitude_override is not None or c.attitude_override is not None or not c.started
-                or v.land.state != AIRBORNE or c.pos_div.next_us is None or c.att_div.next_us is None
-                or c.obs_div.next_us is None):
+        if (nav.fresh or task.events or nav.attitude_override is not None or c.attitude_override is not None
+                or not c.started or v.land.state != AIRBORNE or c.pos_div.next_us is None
+                or c.att_div.next_us is None or c.obs_div.next_us is None):
             return fx.MODE_OFF
-        return fx.MODE_HOLD
+        if not cmd.offboard:
+            if type(task) is not HoldTask or task.sp is None or v.sp is not task.sp:
+                return fx.MODE_OFF
+            return fx.MODE_HOLD
+        # OFFBOARD on a position stream (SetpointStore.setpoint_at's common case), no attitude target
+        store = v.setpoints
+        if (type(task) is not OffboardTask or task.hold is None or store.attitude_active or store.latest is None
+                or (v.of_wait and not self._wait_suspended and store.newest is None)):
+            return fx.MODE_OFF
+        for sample in (store.latest, *store._pending[:fx.NSLOT - 1]):
+            p = sample.pos
+            if p[0] != p[0] or p[1] != p[1] or p[2] != p[2] or (sample.yaw is None and sample.yaw_rate is not None):
+                return fx.MODE_OFF  # a velocity or acceleration axis, an integrated yaw: the general path
+        return fx.MODE_OFFBOARD
 
     def _fx_load(self) -> None:
         """The kernel's fi / ff from the core's present state (at the first datagram after general work)."""
         self._fx_ready = True
         mode = self._fx_mode = self._fx_eligible()
         b = self._fx
-        fi, ff = b.fi, b.ff
+        fi, ff = b.fi, b.f64
         fi[fx.FI_MODE] = mode
         if mode == fx.MODE_OFF:
             return
@@ -475,7 +505,7 @@ class FlightController:
         fi[fx.FI_COUNT] = 0
         sp = v.sp
         ff[fx.FF_SP:fx.FF_SP + 11] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
-        if mode != fx.MODE_HOLD:
+        if mode < fx.MODE_HOLD:
             return
         c = v.cascade
         t_arm = v.t_arm
@@ -497,6 +527,35 @@ class FlightController:
         ff[fx.FF_MAX_VXY] = land.max_vxy
         ff[fx.FF_CONTACT_S] = land.contact_s
         ff[fx.FF_LANDED_S] = land.landed_s
+        if mode == fx.MODE_OFFBOARD:
+            store = v.setpoints
+            task = v.navigator.task
+            assert isinstance(task, OffboardTask) and task.hold is not None
+            ff[fx.FF_HOLD_YAW] = task.hold.yaw_rad
+            fi[fx.FI_OF_WAIT] = v.of_wait and not self._wait_suspended
+            fi[fx.FI_NEWEST] = store.newest.stamp_us if store.newest is not None else 0
+            fi[fx.FI_HORIZON] = v.offboard_horizon_us
+            fi[fx.FI_SP_LAST_T] = -1 if store._last_t is None else store._last_t
+            fi[fx.FI_SP_SET] = 0
+            self._fx_load_slots()
+
+    def _fx_load_slots(self) -> None:
+        """The store's latest sample and the first queued ones into the kernel's slots."""
+        store = self.vehicle.setpoints
+        b = self._fx
+        fi, ff = b.fi, b.f64
+        samples = (store.latest, *store._pending[:fx.NSLOT - 1])
+        fi[fx.FI_NSLOT] = len(samples)
+        fi[fx.FI_PENDING] = len(store._pending)
+        fi[fx.FI_BASE] = 0
+        for k, sample in enumerate(samples):
+            assert sample is not None
+            yaw = sample.yaw
+            fi[fx.FI_SLOT + 3 * k:fx.FI_SLOT + 3 * k + 3] = (
+                sample.stamp_us, sample.received_us,
+                (fx.SLOT_HAS_YAW if yaw is not None else 0) | (fx.SLOT_FULL if sample.full else 0))
+            ff[fx.FF_SLOT + 11 * k:fx.FF_SLOT + 11 * k + 11] = (
+                *sample.pos, *sample.vel, *sample.acc, 0.0 if yaw is None else yaw, sample.yaw_rate or 0.0)
 
     def _on_plant_datagram(self, data: bytes, addr: Address) -> None:
         self._fx_leave()

@@ -44,6 +44,7 @@ from numba.extending import register_jitable
 from fc.commander import AIRBORNE, LANDED, land_step
 from fc.control import kernel as ck
 from fc.scheduler import next_due_us
+from fc.setpoint import interpolate_core, propagate_core
 from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
 from mavlean.crc import CRC_TABLE
 from mavlean.layout import get_layout
@@ -69,7 +70,7 @@ _CRC = np.array(CRC_TABLE, dtype=np.int64)
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 # ---- fi (int64) -------------------------------------------------------------------------------------------
-FI_MODE = 0  # OFF / DISARMED / HOLD: which exchanges this path takes (the shell sets it)
+FI_MODE = 0  # OFF / DISARMED / HOLD / OFFBOARD: which exchanges this path takes (the shell sets it)
 FI_LAST_T = 1  # the last state answered (us)
 FI_DUE = 2  # the shell's next periodic work (us): at or after it, DUE
 FI_SEQ = 3  # the plant link's MAVLink sequence (its Encoder's)
@@ -87,31 +88,58 @@ FI_LAND_SINCE = 14  # -1: None
 FI_DESCENDING = 15  # 0/1: the land detector's hint (AUTO.LAND, a descending task)
 FI_TICKED = 16  # the cascade ran at the last exchange (Vehicle.ticked)
 FI_COUNT = 17  # exchanges taken since the shell last read it (states; the parser's frames, two per state)
-FI_KEEP_LEN = 18  # length of the datagram kept at work[WORK_KEEP:]
+FI_KEEP_LEN = 18  # length of the datagram kept at U8_KEEP
 FI_REPLY_LEN = 19
-FI_SIZE = 20
+# OFFBOARD: the setpoint store's samples (fc.setpoint.SetpointStore): slot 0 its latest, 1.. its queue's first
+FI_OF_WAIT = 20  # SIM_OF_WAIT in force: a state the newest sample is not stamped after is the shell's
+FI_NEWEST = 21  # the newest sample's stamp (us)
+FI_HORIZON = 22  # COM_OF_LOSS_T (us): propagation stops this long after a sample's receipt
+FI_SP_LAST_T = 23  # the store's last setpoint time (-1: None)
+FI_SP_SET = 24  # 1: a setpoint was computed since the shell last read ff[FF_SP]
+FI_NSLOT = 25  # slots loaded (1 + queued samples loaded)
+FI_PENDING = 26  # samples queued in the store (loaded or not)
+FI_BASE = 27  # the slot that is the store's latest now (queued samples promoted since the load)
+FI_SLOT = 28  # NSLOT x (stamp, received, flags)
+FI_SIZE = FI_SLOT + 3 * 4
+NSLOT = 4
+SLOT_HAS_YAW = 1
+SLOT_FULL = 2
 
 MODE_OFF = 0
 MODE_DISARMED = 1
 MODE_HOLD = 2
+MODE_OFFBOARD = 3
 
-# ---- ff (float64) -----------------------------------------------------------------------------------------
+# ---- f64 (float64) ----------------------------------------------------------------------------------------
 FF_HOVER = 0  # gravity (hover thrust, m/s^2)
 FF_LOW_THRUST = 1  # the land detector's thresholds (fc.commander.LandDetector)
 FF_MAX_VZ = 2
 FF_MAX_VXY = 3
 FF_CONTACT_S = 4
 FF_LANDED_S = 5
-FF_SP = 6  # 11: the setpoint (pos, vel, acc, yaw, yaw rate): the hold's, or the last one flown (disarmed)
+FF_SP = 6  # 11: the setpoint (pos, vel, acc, yaw, yaw rate): the hold's, the last one flown (disarmed), or the
+#           one the OFFBOARD stream gave at the last tick
 FF_MEAS = 17  # 12: this exchange's measurement (pos, vel, att, euler rates)
-FF_SIZE = 29
+FF_HOLD_YAW = 29  # OFFBOARD: the yaw held where no sample commands one
+FF_SLOT = 30  # NSLOT x 11: each slot's pos, vel, acc (NaN: not used), yaw, yaw rate (0: none)
+FF_REC = FF_SLOT + 11 * NSLOT  # 52: the /fc/tick record's values
+F64_SIZE = FF_REC + 52
 
-WORK_SCRATCH = 0  # 64 bytes: the ODOMETRY payload's first fields, zero-padded (MAVLink 2 truncation)
-WORK_F32 = 64  # 4 bytes: one float32 being packed
-WORK_KEEP = 128
-WORK_SIZE = 128 + 512
+# ---- u8 ---------------------------------------------------------------------------------------------------
+U8_DATA = 0  # the received datagram (the shell receives into u8[:U8_DATA_BYTES])
+U8_DATA_BYTES = 8192
+U8_OUT = U8_DATA_BYTES  # the reply frame
 OUT_SIZE = 12 + CONTROLS_SIZE
-REC_SIZE = 52
+U8_SCRATCH = U8_OUT + 96  # 64 bytes: the ODOMETRY payload's first fields, zero-padded (MAVLink 2 truncation)
+U8_F32 = U8_SCRATCH + 64  # 8 bytes: one float32 being packed
+U8_KEEP = U8_F32 + 64  # the accepted datagram (FI_KEEP_LEN bytes)
+U8_SIZE = U8_KEEP + 512
+
+# ---- c (float64): the cascade's arrays, end to end (fc.control.cascade.Cascade.arrays) ---------------------
+C_S = 0
+C_P = ck.S_SIZE
+C_IO = ck.S_SIZE + ck.P_SIZE
+C_SIZE = C_IO + 23
 
 ARMED = 1
 LOGGED = 2
@@ -124,6 +152,8 @@ T_MAX_US = 1 << 50
 register_jitable(frames.paper_state_from_ned)
 register_jitable(land_step)
 register_jitable(next_due_us)
+register_jitable(propagate_core)
+register_jitable(interpolate_core)
 
 
 @register_jitable
@@ -135,25 +165,47 @@ def _crc(buf, start, end, extra, crc_table):
 
 
 @register_jitable
-def _f32_bytes(out, pos, x, work):
-    """``x`` as little-endian float32 at ``out[pos]`` (``struct.pack('<f')``'s rounding)."""
-    work[WORK_F32:WORK_F32 + 4].view(np.float32)[0] = x
+def _f32_bytes(u8, pos, x):
+    """``x`` as little-endian float32 at ``u8[pos]`` (``struct.pack('<f')``'s rounding)."""
+    u8[U8_F32:U8_F32 + 4].view(np.float32)[0] = x
     for k in range(4):
-        out[pos + k] = work[WORK_F32 + k]
+        u8[pos + k] = u8[U8_F32 + k]
 
 
-def exchange_py(data: np.ndarray, n: int, fi: np.ndarray, ff: np.ndarray, s: np.ndarray, p: np.ndarray,
-                io: np.ndarray, out: np.ndarray, rec: np.ndarray, work: np.ndarray) -> int:
+@register_jitable
+def _offboard_setpoint(fi, f64, t, k, t_arm):
+    """The store's setpoint at ``t`` with slot ``k`` its latest (``SetpointStore.setpoint_at``'s common case: a
+    position stream): interpolated towards the next slot, or propagated."""
+    o = FF_SLOT + 11 * k
+    stamp = fi[FI_SLOT + 3 * k]
+    flags = fi[FI_SLOT + 3 * k + 2]
+    if k + 1 < fi[FI_NSLOT] and stamp >= t_arm:
+        stamp1 = fi[FI_SLOT + 3 * (k + 1)]
+        flags1 = fi[FI_SLOT + 3 * (k + 1) + 2]
+        if stamp1 - stamp > 0 and flags & SLOT_FULL and flags1 & SLOT_FULL:
+            o1 = o + 11
+            return interpolate_core(t, stamp, stamp1, f64[o], f64[o + 1], f64[o + 2], f64[o + 3], f64[o + 4],
+                                    f64[o + 5], f64[o + 6], f64[o + 7], f64[o + 8], f64[o1], f64[o1 + 1],
+                                    f64[o1 + 2], f64[o1 + 3], f64[o1 + 4], f64[o1 + 5], f64[o1 + 6], f64[o1 + 7],
+                                    f64[o1 + 8], f64[o + 9], flags & SLOT_HAS_YAW != 0, f64[o1 + 9],
+                                    flags1 & SLOT_HAS_YAW != 0, f64[o + 10], f64[FF_HOLD_YAW])
+    return propagate_core(t, t_arm, stamp, fi[FI_SLOT + 3 * k + 1], fi[FI_HORIZON], f64[o], f64[o + 1], f64[o + 2],
+                          f64[o + 3], f64[o + 4], f64[o + 5], f64[o + 6], f64[o + 7], f64[o + 8], f64[o + 9],
+                          flags & SLOT_HAS_YAW != 0, f64[o + 10], f64[FF_HOLD_YAW])
+
+
+def exchange_py(u8: np.ndarray, n: int, fi: np.ndarray, f64: np.ndarray, c: np.ndarray) -> int:
     """The kernel's source (module docstring); :data:`exchange` is it compiled. Plain Python runs it too
     (:func:`warm_up` compares the two)."""
-    return _exchange(data, n, fi, ff, s, p, io, out, rec, work)
+    return _exchange(u8, n, fi, f64, c)
 
 
-def _exchange(data, n, fi, ff, s, p, io, out, rec, work):
+def _exchange(u8, n, fi, f64, c):
     crc_table = _CRC
     mode = fi[FI_MODE]
     if mode == MODE_OFF:
         return DECLINED
+    data = u8
     # ---- the datagram: fastplant's checks, in its order -------------------------------------------------
     if n < 24 or data[0] != 0xFD or data[2] != 0 or data[7] != SENSOR_ID0 or data[8] != 0 or data[9] != 0:
         return DECLINED
@@ -175,14 +227,16 @@ def _exchange(data, n, fi, ff, s, p, io, out, rec, work):
     # ---- ODOMETRY's fields (a truncated payload reads as zeros) -----------------------------------------
     p0 = e1 + 10
     for k in range(64):
-        work[WORK_SCRATCH + k] = data[p0 + k] if k < l2 else 0
-    raw = work[WORK_SCRATCH:WORK_SCRATCH + 64]
+        u8[U8_SCRATCH + k] = data[p0 + k] if k < l2 else 0
+    raw = u8[U8_SCRATCH:U8_SCRATCH + 64]
     t_u = raw[0:8].view(np.uint64)[0]
     if t_u >= T_MAX_US:
         return DECLINED
     t = int(t_u)
     if t <= fi[FI_LAST_T]:
         return DECLINED  # a repeat, stale or restart: the shell's lockstep logic
+    if mode == MODE_OFFBOARD and fi[FI_OF_WAIT] != 0 and fi[FI_NEWEST] <= t:
+        return DECLINED  # SIM_OF_WAIT: the shell holds this state
     f = raw[8:64].view(np.float32)
     for k in range(13):
         if not math.isfinite(f[k]):
@@ -195,27 +249,49 @@ def _exchange(data, n, fi, ff, s, p, io, out, rec, work):
         + (0.0 + att[0] + att[1] + att[2]) + (0.0 + rates[0] + rates[1] + rates[2])
     if not math.isfinite(total):
         return DECLINED  # bad_state: the general path counts it
-    armed = mode == MODE_HOLD
-    if armed and fi[FI_LAND_STATE] != AIRBORNE:
-        return DECLINED  # on the ground the observers are reset at each tick: the general path
+    armed = mode >= MODE_HOLD
+    ticking = False
+    case_t = 0
+    k_sp = 0
+    if armed:
+        if fi[FI_LAND_STATE] != AIRBORNE:
+            return DECLINED  # on the ground the observers are reset at each tick: the general path
+        case_t = t - fi[FI_T_ARM]
+        ticking = case_t >= min(fi[FI_POS_NEXT], fi[FI_ATT_NEXT], fi[FI_OBS_NEXT])
+        if ticking and mode == MODE_OFFBOARD:
+            # SetpointStore._select: queued samples due at t become the latest
+            k_sp = fi[FI_BASE]
+            nslot = fi[FI_NSLOT]
+            while k_sp + 1 < nslot and fi[FI_SLOT + 3 * (k_sp + 1)] <= t:
+                k_sp += 1
+            if k_sp + 1 == nslot and fi[FI_PENDING] > nslot - 1:
+                return DECLINED  # the next queued sample is not loaded: the general path
     # ---- accepted: from here on the exchange is this path's ---------------------------------------------
-    m = ff[FF_MEAS:FF_MEAS + 12]
+    m = f64[FF_MEAS:FF_MEAS + 12]
     for i in range(3):
         m[i] = pos[i]
         m[3 + i] = vel[i]
         m[6 + i] = att[i]
         m[9 + i] = rates[i]
     for k in range(n):
-        work[WORK_KEEP + k] = data[k]
+        u8[U8_KEEP + k] = data[k]
     fi[FI_KEEP_LEN] = n
     fi[FI_LAST_T] = t
     fi[FI_COUNT] += 1
+    s = c[C_S:C_P]
+    io = c[C_IO:C_SIZE]
+    rec = f64[FF_REC:FF_REC + 52]
     flags = 0
     if armed:
         flags |= ARMED
-        case_t = t - fi[FI_T_ARM]
-        nxt = min(fi[FI_POS_NEXT], fi[FI_ATT_NEXT], fi[FI_OBS_NEXT])
-        if case_t >= nxt:
+        if ticking:
+            if mode == MODE_OFFBOARD:
+                fi[FI_BASE] = k_sp
+                sp = _offboard_setpoint(fi, f64, t, k_sp, fi[FI_T_ARM])
+                for k in range(11):
+                    f64[FF_SP + k] = sp[k]
+                fi[FI_SP_LAST_T] = t
+                fi[FI_SP_SET] = 1
             due = 0
             if case_t >= fi[FI_POS_NEXT]:
                 fi[FI_POS_NEXT] = next_due_us(case_t, fi[FI_POS_PERIOD])
@@ -229,13 +305,12 @@ def _exchange(data, n, fi, ff, s, p, io, out, rec, work):
             for k in range(12):
                 io[k] = m[k]
             for k in range(11):
-                io[12 + k] = ff[FF_SP + k]
-            ck.tick(s, p, due, 0.0, 0.0, 0.0, io[:12], io[12:])
+                io[12 + k] = f64[FF_SP + k]
+            ck.tick(s, c[C_P:C_IO], due, 0.0, 0.0, 0.0, io[:12], io[12:])
             before = fi[FI_LAND_STATE]
-            since = fi[FI_LAND_SINCE]
-            state, since = land_step(before, since, t, s[ck.S_U_CLIP], ff[FF_HOVER],
-                                     m[3], m[4], m[5], fi[FI_DESCENDING] != 0, ff[FF_LOW_THRUST], ff[FF_MAX_VZ],
-                                     ff[FF_MAX_VXY], ff[FF_CONTACT_S], ff[FF_LANDED_S])
+            state, since = land_step(before, fi[FI_LAND_SINCE], t, s[ck.S_U_CLIP], f64[FF_HOVER], m[3], m[4], m[5],
+                                     fi[FI_DESCENDING] != 0, f64[FF_LOW_THRUST], f64[FF_MAX_VZ], f64[FF_MAX_VXY],
+                                     f64[FF_CONTACT_S], f64[FF_LANDED_S])
             fi[FI_LAND_STATE] = state
             fi[FI_LAND_SINCE] = since
             if state == LANDED and before != LANDED:
@@ -260,46 +335,47 @@ def _exchange(data, n, fi, ff, s, p, io, out, rec, work):
         for k in range(12):
             rec[3 + k] = m[k]
         for k in range(11):
-            rec[15 + k] = ff[FF_SP + k]
+            rec[15 + k] = f64[FF_SP + k]
         for k in range(8):
             rec[26 + k] = 0.0
         for k in range(18):
             rec[34 + k] = s[ck.S_Z1 + k]
         c0 = c1 = c2 = c3 = 0.0
     # ---- HIL_ACTUATOR_CONTROLS (plantlink.encode_controls) ----------------------------------------------
-    pay = 10
+    pay = U8_OUT + 10
     tt = t
     for k in range(8):
-        out[pay + k] = tt & 0xFF
+        u8[pay + k] = tt & 0xFF
         tt >>= 8
-    out[pay + 8] = 1  # flags: LOCKSTEP
+    u8[pay + 8] = 1  # flags: LOCKSTEP
     for k in range(9, 16):
-        out[pay + k] = 0
-    _f32_bytes(out, pay + 16, c0, work)
-    _f32_bytes(out, pay + 20, c1, work)
-    _f32_bytes(out, pay + 24, c2, work)
-    _f32_bytes(out, pay + 28, c3, work)
+        u8[pay + k] = 0
+    _f32_bytes(u8, pay + 16, c0)
+    _f32_bytes(u8, pay + 20, c1)
+    _f32_bytes(u8, pay + 24, c2)
+    _f32_bytes(u8, pay + 28, c3)
     for k in range(32, 80):
-        out[pay + k] = 0
-    out[pay + 80] = MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+        u8[pay + k] = 0
+    u8[pay + 80] = MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
     plen = CONTROLS_SIZE
-    while plen > 1 and out[pay + plen - 1] == 0:
+    while plen > 1 and u8[pay + plen - 1] == 0:
         plen -= 1
     seq = fi[FI_SEQ]
     fi[FI_SEQ] = (seq + 1) & 0xFF
-    out[0] = 0xFD
-    out[1] = plen
-    out[2] = 0
-    out[3] = 0
-    out[4] = seq
-    out[5] = fi[FI_SYSID]
-    out[6] = fi[FI_COMPID]
-    out[7] = CONTROLS_ID
-    out[8] = 0
-    out[9] = 0
-    crc = _crc(out, 1, 10 + plen, CONTROLS_EXTRA, crc_table)
-    out[10 + plen] = crc & 0xFF
-    out[11 + plen] = crc >> 8
+    o = U8_OUT
+    u8[o] = 0xFD
+    u8[o + 1] = plen
+    u8[o + 2] = 0
+    u8[o + 3] = 0
+    u8[o + 4] = seq
+    u8[o + 5] = fi[FI_SYSID]
+    u8[o + 6] = fi[FI_COMPID]
+    u8[o + 7] = CONTROLS_ID
+    u8[o + 8] = 0
+    u8[o + 9] = 0
+    crc = _crc(u8, o + 1, o + 10 + plen, CONTROLS_EXTRA, crc_table)
+    u8[o + 10 + plen] = crc & 0xFF
+    u8[o + 11 + plen] = crc >> 8
     length = 12 + plen
     fi[FI_REPLY_LEN] = length
     if t >= fi[FI_DUE]:
@@ -314,17 +390,14 @@ exchange: Callable[..., int] = _exchange_compiled
 
 
 class Buffers:
-    """The kernel's preallocated arrays (but the cascade's, which the shell passes from ``Cascade``)."""
+    """The kernel's preallocated arrays (but the cascade's, ``Cascade.arrays``)."""
 
-    __slots__ = ("data", "ff", "fi", "out", "rec", "work")
+    __slots__ = ("f64", "fi", "u8")
 
     def __init__(self) -> None:
-        self.data = np.zeros(2048, dtype=np.uint8)  # >= fc.mavlink.link.RECV_BYTES is the shell's concern
+        self.u8 = np.zeros(U8_SIZE, dtype=np.uint8)
         self.fi = np.zeros(FI_SIZE, dtype=np.int64)
-        self.ff = np.zeros(FF_SIZE)
-        self.out = np.zeros(OUT_SIZE, dtype=np.uint8)
-        self.rec = np.zeros(REC_SIZE)
-        self.work = np.zeros(WORK_SIZE, dtype=np.uint8)
+        self.f64 = np.zeros(F64_SIZE)
 
 
 def warm_up() -> None:
@@ -350,22 +423,24 @@ _verified = False
 
 
 def _probe(fn: Callable[..., int]) -> list[np.ndarray]:
-    """Exchanges in both modes on a fixed datagram-shaped input: a hold whose loops fall due at different
-    exchanges, the land detector's candidate branch, a disarmed exchange, a declined one."""
+    """Exchanges in each mode on fixed datagram-shaped inputs: a hold whose loops fall due at different
+    exchanges, an OFFBOARD stream interpolated, promoted and propagated, the land detector's candidate branch,
+    a disarmed exchange, a declined one."""
     from mavlean import Encoder
     from sitl_common import plantlink
 
     ck.warm_up()
     enc = Encoder(1, 200)
     b = Buffers()
-    s = np.linspace(-0.2, 0.3, ck.S_SIZE)
-    p = np.linspace(0.5, 2.0, ck.P_SIZE)
+    c = np.zeros(C_SIZE)
+    c[C_S:C_P] = np.linspace(-0.2, 0.3, ck.S_SIZE)
+    p = c[C_P:C_IO]
+    p[:] = np.linspace(0.5, 2.0, ck.P_SIZE)
     p[ck.P_FEEDFORWARD] = p[ck.P_ESO_ON] = 1.0
     p[ck.P_FILTERED] = 0.0
     p[ck.P_DELTA:ck.P_DELTA + 6] = 0.01
-    io = np.zeros(23)
-    fi, ff = b.fi, b.ff
-    fi[FI_MODE] = MODE_HOLD
+    fi, f64 = b.fi, b.f64
+    fi[FI_MODE] = MODE_OFFBOARD
     fi[FI_LAST_T] = 1000
     fi[FI_DUE] = 9000
     fi[FI_SEQ] = 250
@@ -374,17 +449,26 @@ def _probe(fn: Callable[..., int]) -> list[np.ndarray]:
     fi[FI_POS_PERIOD], fi[FI_ATT_PERIOD], fi[FI_OBS_PERIOD] = 10000, 4000, 2000
     fi[FI_POS_NEXT], fi[FI_ATT_NEXT], fi[FI_OBS_NEXT] = 0, 0, 0
     fi[FI_LAND_SINCE] = -1
-    ff[FF_HOVER] = 9.81
-    ff[FF_LOW_THRUST], ff[FF_MAX_VZ], ff[FF_MAX_VXY], ff[FF_CONTACT_S], ff[FF_LANDED_S] = 5.0, 0.25, 0.5, 0.002, 1.0
-    ff[FF_SP:FF_SP + 11] = np.linspace(0.1, -0.4, 11)
+    fi[FI_HORIZON] = 5000
+    fi[FI_NSLOT], fi[FI_PENDING] = 3, 2
+    for k in range(3):
+        fi[FI_SLOT + 3 * k:FI_SLOT + 3 * k + 3] = (1000 + 3000 * k, 900 + 3000 * k, (SLOT_FULL | SLOT_HAS_YAW) if k < 2
+                                                    else SLOT_HAS_YAW)
+        f64[FF_SLOT + 11 * k:FF_SLOT + 11 * k + 11] = np.linspace(0.1 * k, -0.4, 11)
+    f64[FF_HOVER] = 9.81
+    f64[FF_LOW_THRUST], f64[FF_MAX_VZ], f64[FF_MAX_VXY] = 5.0, 0.25, 0.5
+    f64[FF_CONTACT_S], f64[FF_LANDED_S] = 0.014, 1.0
+    f64[FF_SP:FF_SP + 11] = np.linspace(0.1, -0.4, 11)
     codes = []
-    for k in range(6):
+    for k in range(9):
         t = 2000 * (k + 1)
-        if k == 4:
+        if k == 5:
+            fi[FI_MODE] = MODE_HOLD
+        if k == 7:
             fi[FI_MODE] = MODE_DISARMED
         state = (0.1 * k, -0.2, 1.0 + 0.01 * k, 0.05, -0.03, 0.4, 0.01, 0.002 * k, -0.01, 0.02, 0.0, -0.1)
-        gram = plantlink.encode_state(enc, time_usec=t if k != 5 else 3000, state=state, accel_enu=(0.1, 0.0, 0.2),
+        gram = plantlink.encode_state(enc, time_usec=t if k != 8 else 3000, state=state, accel_enu=(0.1, 0.0, 0.2),
                                       gravity_mps2=9.81)
-        b.data[:len(gram)] = np.frombuffer(gram, dtype=np.uint8)
-        codes.append(fn(b.data, len(gram), fi, ff, s, p, io, b.out, b.rec, b.work))
-    return [np.array(codes), fi, ff, s, io, b.out, b.rec, b.work]
+        b.u8[:len(gram)] = np.frombuffer(gram, dtype=np.uint8)
+        codes.append(fn(b.u8, len(gram), fi, f64, c))
+    return [np.array(codes), fi, f64, c, b.u8]

@@ -61,11 +61,14 @@ class Cascade:
 
     def __init__(self, config: FcConfig) -> None:
         k.warm_up()  # once per process: loads the compiled tick and checks it is today's code
-        self._s = np.zeros(k.S_SIZE)  # the controller state (fc.control.kernel's layout)
-        self._p = np.zeros(k.P_SIZE)
-        # This tick's measurement (pos, vel, att, rates) and setpoint (pos, vel, acc, yaw, yaw rate), flat and
-        # float64 whatever came in; one array, so the onboard log can take both in one copy.
-        self._io = np.zeros(23)
+        # The controller state (fc.control.kernel's layout), the parameters, and this tick's measurement (pos, vel,
+        # att, rates) and setpoint (pos, vel, acc, yaw, yaw rate), flat and float64 whatever came in (one array, so
+        # the onboard log can take both in one copy): views of one array, ``arrays`` (fc.exchange's kernel takes
+        # them in one argument).
+        self.arrays = np.zeros(k.S_SIZE + k.P_SIZE + 23)
+        self._s = self.arrays[:k.S_SIZE]
+        self._p = self.arrays[k.S_SIZE:k.S_SIZE + k.P_SIZE]
+        self._io = self.arrays[k.S_SIZE + k.P_SIZE:]
         self._meas = self._io[:12]
         self._sp = self._io[12:]
         self.configure(config)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import math
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,6 @@ from fc import exchange as fx
 from fc.app import FlightController, Options
 from fc.commander import AIRBORNE, LAND, LANDED, LOITER, OFFBOARD, TAKEOFF, LandDetector, land_step, px4_custom_mode
 from fc.config import load_config
-from fc.control import kernel as ck
 from fc.mavlink.plant import ZERO_CONTROLS
 from fc.params import ParamStore
 from mavlean import Encoder, Parser
@@ -35,6 +35,7 @@ from sitl_common.logwriter import AsyncMcapLog
 SIM = ("127.0.0.1", 45999)
 STEP_US = 2000
 GCS_PEER = ("127.0.0.1", 45998)
+INT_ONE = struct.unpack("<f", struct.pack("<i", 1))[0]  # PARAM_SET of an INT32 1, bytewise as PX4
 
 
 class PackedLog(AsyncMcapLog):
@@ -100,6 +101,7 @@ class Pair:
         self.parser = Parser()
         self.exchanges = 0
         self.stream: tuple[float, float, float] | None = None
+        self.helix_t0: int | None = None  # a helix streamed 200 ms ahead, full samples (interpolated, queued)
 
     def _make(self, log_path: Path, fast: bool) -> FlightController:
         config = load_config()
@@ -145,6 +147,8 @@ class Pair:
             x, y, z = self.stream
             self.gcs(self.mav.set_position_target_local_ned_encode(
                 0, 1, 1, 1, 0b0000_1111_1111_1000, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0))
+        if self.helix_t0 is not None and t % 20_000 == 0:
+            self.gcs(self.helix_sample(t + 200_000))
         n_before = len(self.general.plant.sock.sent)
         self.datagram(self.state_datagram(t) + extra)
         self.exchanges += 1
@@ -188,6 +192,17 @@ class Pair:
             self.step(extra)
             if damage and k % 13 == 6:  # the same state again: a repeat
                 self.datagram(self.state_datagram(self.t - STEP_US))
+
+    def helix_sample(self, stamp_us: int) -> Any:
+        """SET_POSITION_TARGET_LOCAL_NED of the paper's helix (r 1 m, 3 rad/s, 0.2 m/s up) at ``stamp_us``:
+        position, velocity, acceleration and yaw (NED)."""
+        assert self.helix_t0 is not None
+        tau = (stamp_us - self.helix_t0) * 1e-6
+        w = 3.0
+        c, s = math.cos(w * tau), math.sin(w * tau)
+        return self.mav.set_position_target_local_ned_encode(
+            stamp_us // 1000, 1, 1, 1, 2048, 1.0 + c - 1.0, s, -3.0 - 0.2 * tau, -w * s, w * c, -0.2,
+            -w * w * c, -w * w * s, 0.0, 0.3 * tau, 0.0)
 
     def command(self, command: int, *params: float) -> None:
         p = (*params, *(0.0,) * (7 - len(params)))
@@ -258,8 +273,19 @@ def test_fast_path_gives_the_general_paths_bytes_counters_and_state_over_a_fligh
     b.run(700)
     assert b.general.vehicle.commander.offboard
     b.assert_same()
-    b.set_mode(LOITER)  # a hold where the vehicle is
     b.stream = None
+    b.helix_t0 = b.t  # the stream a script flies a case with: samples queued ahead, interpolated, SIM_OF_WAIT
+    b.gcs(b.mav.param_set_encode(1, 1, b"SIM_OF_WAIT", INT_ONE, mavlink.MAV_PARAM_TYPE_INT32))
+    assert b.general.vehicle.of_wait and b.fast.vehicle.of_wait
+    before = b.fast.fast_exchanges
+    b.run(1500, damage=True)
+    b.gcs(b.mav.param_set_encode(1, 1, b"SIM_OF_WAIT", 0.0, mavlink.MAV_PARAM_TYPE_INT32))
+    assert b.general.vehicle.commander.offboard and b.general.vehicle.of_wait is False
+    assert len(b.general.vehicle.setpoints._pending) >= 8
+    b.assert_same()
+    assert b.fast.fast_exchanges - before > 1000
+    b.set_mode(LOITER)  # a hold where the vehicle is
+    b.helix_t0 = None
     b.run(500, damage=True)
     b.assert_same()
     b.set_mode(LAND)
@@ -311,7 +337,7 @@ def test_land_step_is_the_land_detectors_arithmetic() -> None:
 def test_kernel_declines_what_it_does_not_take_and_changes_nothing() -> None:
     fx.warm_up()
     b = fx.Buffers()
-    s, p, io_ = np.zeros(ck.S_SIZE), np.zeros(ck.P_SIZE), np.zeros(23)
+    c = np.zeros(fx.C_SIZE)
     enc = Encoder(1, 200)
     good = plantlink.encode_state(enc, time_usec=10_000, state=(0.0,) * 12, accel_enu=(0, 0, 0), gravity_mps2=9.81)
     b.fi[fx.FI_MODE] = fx.MODE_DISARMED
@@ -319,8 +345,8 @@ def test_kernel_declines_what_it_does_not_take_and_changes_nothing() -> None:
     b.fi[fx.FI_DUE] = 1 << 40
 
     def run(data: bytes) -> int:
-        b.data[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-        return fx.exchange(b.data, len(data), b.fi, b.ff, s, p, io_, b.out, b.rec, b.work)
+        b.u8[:len(data)] = np.frombuffer(data, dtype=np.uint8)
+        return fx.exchange(b.u8, len(data), b.fi, b.f64, c)
 
     fi0 = b.fi.copy()
     for bad in (good[:-1], good + b"\x00", good[:5] + bytes([good[5] ^ 1]) + good[6:],
@@ -329,7 +355,7 @@ def test_kernel_declines_what_it_does_not_take_and_changes_nothing() -> None:
         assert np.array_equal(b.fi, fi0)
     ret = run(good)
     assert ret >= 0 and ret >> 12 == 10_000 and ret & fx.LOGGED and not ret & (fx.ARMED | fx.DUE)
-    reply = bytes(b.out[:(ret >> 4) & 0xFF])
+    reply = bytes(b.u8[fx.U8_OUT:fx.U8_OUT + ((ret >> 4) & 0xFF)])
     assert reply == plantlink.encode_controls(Encoder(0, 0, seq=0), time_usec=10_000, controls=ZERO_CONTROLS,
                                               armed=False)
     assert run(good) == fx.DECLINED  # the same t again: a repeat is the shell's
