@@ -53,7 +53,7 @@ from fc.gcs_service import GcsServices
 from fc.geo import DEFAULT_HOME, GeoError, parse_home
 from fc.log import FcLog
 from fc.mavlink.assembly import stream_frame
-from fc.mavlink.fastplant import decode as decode_state_datagram
+from fc.mavlink.fastplant import odometry_fields
 from fc.mavlink.gcs import (
     AttitudeTargetRequest,
     Command,
@@ -204,7 +204,12 @@ class FlightController:
         self._fx_c = v.cascade.arrays
         self._fx_cascade = v.cascade  # the arrays above are this cascade's
         self._fx_views = [memoryview(b.u8)[fx.U8_OUT:fx.U8_OUT + k] for k in range(fx.OUT_SIZE + 1)]
-        self._fx_record = memoryview(b.f64[fx.FF_REC:fx.FF_REC + 52]).cast("B")
+        self._fx_record = memoryview(b.u8)[fx.U8_LOG:fx.U8_LOG + fx.LOG_RECORD_BYTES]
+        self._fx_kernel = fx.exchange
+        self._fx_u8, self._fx_fi, self._fx_f64 = b.u8, b.fi, b.f64
+        self._may_spin = opts.cpu is None  # pinned to one CPU (--cpu, shared with simlink), no busy-poll
+        if self.log is not None:
+            b.fi[fx.FI_LOG_CHANNEL] = self.log.tick_channel
         self._fx_ready = False
         self._fx_dirty = False
         self._fx_mode = fx.MODE_OFF
@@ -336,37 +341,37 @@ class FlightController:
         self._on_plant_received(nbytes, addr)
 
     def _on_plant_received(self, nbytes: int, addr: Address) -> None:
-        """A plant-port datagram of ``nbytes`` in ``_fx_data``: the exchange kernel's if it takes it, else the
-        general path's."""
+        """A plant-port datagram of ``nbytes`` in ``_fx_data``: the exchange kernel's if it takes it (then what
+        the general path does around ``Vehicle.on_state`` for it, here), else the general path's."""
         if addr == self.plant.sim and self.fast_path:
             if not self._fx_ready:
                 self._fx_load()
             if self._fx_mode:
                 try:
-                    b = self._fx
-                    ret = fx.exchange(b.u8, nbytes, b.fi, b.f64, self._fx_c)
+                    ret = self._fx_kernel(self._fx_u8, nbytes, self._fx_fi, self._fx_f64, self._fx_c)
                 except ArithmeticError:  # the frame conversion divided by zero: the general path counts it
-                    ret = fx.DECLINED
+                    ret = -1
                 if ret >= 0:
-                    self._fx_took(ret)
+                    self._fx_dirty = True
+                    self.fast_exchanges += 1
+                    wall = self._wall
+                    now = self._last_state_wall = wall()  # _state_seen (the link is up, or the kernel is off)
+                    self._fast_plant = now - self._replied_wall < SPIN_S and self._may_spin
+                    self.plant.send(self._fx_views[(ret >> 4) & 0xFF])
+                    flags = ret & 15
+                    if flags & 2 and self.log is not None:  # fx.LOGGED: the record, packed for the log's pipe
+                        self.log.tick_packed(self._fx_record)
+                    if flags & 12:  # fx.LANDED_NOW, fx.DUE
+                        self._fx_events(ret)
+                    now = wall()
+                    self._spin_until = now + SPIN_S if self._fast_plant else 0.0
+                    self._replied_wall = now
                     return
         self._on_plant_datagram(self._fx_data[:nbytes].tobytes(), addr)
 
-    def _fx_took(self, ret: int) -> None:
-        """The kernel answered a state (``ret``: fc.exchange's code): what the general path does after
-        ``Vehicle.on_state``, for the exchange it took."""
-        self._fx_dirty = True
-        self.fast_exchanges += 1
-        wall = self._wall
-        # _state_seen (the plant link is up, or the kernel would have been off)
-        now = self._last_state_wall = wall()
-        self._fast_plant = now - self._replied_wall < SPIN_S and self.opts.cpu is None
-        self.plant.send(self._fx_views[(ret >> 4) & 0xFF])
+    def _fx_events(self, ret: int) -> None:
+        """The kernel's exchange ``ret`` said the land detector landed, or periodic work is due."""
         t = ret >> 12
-        if ret & fx.LOGGED:
-            log = self.log
-            if log is not None:
-                log.tick_packed(t, self._fx_record)
         if ret & fx.LANDED_NOW:
             self.vehicle.failsafe.landed_since = t
         if ret & fx.DUE:
@@ -377,12 +382,10 @@ class FlightController:
             if key == self._fx_key() and self._fx_eligible() == mode:
                 # Nothing the kernel holds changed (the checks, telemetry and status records read the core; what
                 # would change a mode, a task or a setpoint shows in the key): on with it, the next due time set.
-                self._fx.fi[fx.FI_MODE] = mode
-                self._fx.fi[fx.FI_DUE] = self._due_us
+                fi = self._fx_fi
+                fi[fx.FI_MODE] = mode
+                fi[fx.FI_DUE] = self._due_us
                 self._fx_ready = True
-        now = wall()
-        self._spin_until = now + SPIN_S if self._fast_plant else 0.0
-        self._replied_wall = now
 
     def _fx_leave(self) -> None:
         """Before any general work: the core up to date with the exchanges the kernel took, and the kernel's
@@ -397,45 +400,46 @@ class FlightController:
         counters as the general path would have left them after the exchanges the kernel took."""
         self._fx_dirty = False
         b = self._fx
-        fi = b.fi
-        count = int(fi[fx.FI_COUNT])
-        fi[fx.FI_COUNT] = 0
+        fi_arr = b.fi
+        fi = fi_arr.tolist()
+        count = fi[fx.FI_COUNT]
+        fi_arr[fx.FI_COUNT] = 0
         plant = self.plant
         plant.states += count
         plant.parser.frames += 2 * count
-        t = int(fi[fx.FI_LAST_T])
-        self._last_t = t
-        self._reply = b.u8[fx.U8_OUT:fx.U8_OUT + int(fi[fx.FI_REPLY_LEN])].tobytes()
-        plant.outbox.encoder.seq = int(fi[fx.FI_SEQ])
-        keep = int(fi[fx.FI_KEEP_LEN])
+        t = self._last_t = fi[fx.FI_LAST_T]
+        u8 = b.u8
+        self._reply = u8[fx.U8_OUT:fx.U8_OUT + fi[fx.FI_REPLY_LEN]].tobytes()
+        plant.outbox.encoder.seq = fi[fx.FI_SEQ]
         v = self.vehicle
-        v.state_from(t, partial(_decode_kept, b.u8[fx.U8_KEEP:fx.U8_KEEP + keep].tobytes()))
+        v.state_from(t, partial(_state_kept, t, b.f64[fx.FF_MEAS:fx.FF_MEAS + 12].tolist(),
+                                u8[fx.U8_KEEP:fx.U8_KEEP + fi[fx.FI_KEEP_LEN]].tobytes()))
         mode = self._fx_mode
         if mode < fx.MODE_HOLD:
             return
         c = v.cascade
-        v.ticked = bool(fi[fx.FI_TICKED])
-        c.pos_div.next_us = int(fi[fx.FI_POS_NEXT])
-        c.att_div.next_us = int(fi[fx.FI_ATT_NEXT])
-        c.obs_div.next_us = int(fi[fx.FI_OBS_NEXT])
+        v.ticked = fi[fx.FI_TICKED] != 0
+        c.pos_div.next_us = fi[fx.FI_POS_NEXT]
+        c.att_div.next_us = fi[fx.FI_ATT_NEXT]
+        c.obs_div.next_us = fi[fx.FI_OBS_NEXT]
         controls = tuple(c._s[fx.ck.S_CTRL:fx.ck.S_CTRL + 4].tolist())
         c.controls = v.controls = controls  # type: ignore[assignment]
         land = v.land
-        land.state = int(fi[fx.FI_LAND_STATE])
-        since = int(fi[fx.FI_LAND_SINCE])
+        land.state = fi[fx.FI_LAND_STATE]
+        since = fi[fx.FI_LAND_SINCE]
         land._since_us = None if since < 0 else since
         if mode == fx.MODE_OFFBOARD:
             store = v.setpoints
-            promoted = int(fi[fx.FI_BASE])
+            promoted = fi[fx.FI_BASE]
             if promoted:
                 pending = store._pending
                 for _ in range(promoted):
                     store.latest = pending.pop(0)
                 self._fx_load_slots()
-            last = int(fi[fx.FI_SP_LAST_T])
+            last = fi[fx.FI_SP_LAST_T]
             store._last_t = None if last < 0 else last
             if fi[fx.FI_SP_SET]:
-                fi[fx.FI_SP_SET] = 0
+                fi_arr[fx.FI_SP_SET] = 0
                 r = b.f64[fx.FF_SP:fx.FF_SP + 11].tolist()
                 v.sp = Setpoint((r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8]), r[9], r[10])
 
@@ -786,11 +790,13 @@ class FlightController:
             self.out.heartbeat()
 
 
-def _decode_kept(data: bytes) -> tuple[PlantState, Any]:
-    """(st, odo) of a datagram the exchange kernel took (it decodes: the kernel checked it)."""
-    decoded = decode_state_datagram(data)
-    assert decoded is not None and decoded[1] is not None
-    return decoded[1], decoded[0].fields
+def _state_kept(t: int, meas: list[float], data: bytes) -> tuple[PlantState, Any]:
+    """(st, odo) of a datagram the exchange kernel took: its measurement (the kernel's, from the same
+    ``frames.paper_state_from_ned``) and its ODOMETRY fields (the datagram was checked)."""
+    m = meas
+    st = tuple.__new__(PlantState, (t, (m[0], m[1], m[2]), (m[3], m[4], m[5]), (m[6], m[7], m[8]),
+                                     (m[9], m[10], m[11])))
+    return st, odometry_fields(data)
 
 
 def _waiter(fds: list[int]) -> Callable[[float], list[tuple[int, int]]]:

@@ -99,7 +99,8 @@ FI_SP_SET = 24  # 1: a setpoint was computed since the shell last read ff[FF_SP]
 FI_NSLOT = 25  # slots loaded (1 + queued samples loaded)
 FI_PENDING = 26  # samples queued in the store (loaded or not)
 FI_BASE = 27  # the slot that is the store's latest now (queued samples promoted since the load)
-FI_SLOT = 28  # NSLOT x (stamp, received, flags)
+FI_LOG_CHANNEL = 28  # the log's /fc/tick channel id
+FI_SLOT = 29  # NSLOT x (stamp, received, flags)
 FI_SIZE = FI_SLOT + 3 * 4
 NSLOT = 4
 SLOT_HAS_YAW = 1
@@ -133,7 +134,9 @@ OUT_SIZE = 12 + CONTROLS_SIZE
 U8_SCRATCH = U8_OUT + 96  # 64 bytes: the ODOMETRY payload's first fields, zero-padded (MAVLink 2 truncation)
 U8_F32 = U8_SCRATCH + 64  # 8 bytes: one float32 being packed
 U8_KEEP = U8_F32 + 64  # the accepted datagram (FI_KEEP_LEN bytes)
-U8_SIZE = U8_KEEP + 512
+U8_LOG = U8_KEEP + 512  # the /fc/tick record as the log writer's pipe carries it (sitl_common.logwriter)
+LOG_RECORD_BYTES = 13 + 8 * 52  # b"R", u16 channel, i64 t_ns, u16 count, then the 52 values as float64
+U8_SIZE = U8_LOG + LOG_RECORD_BYTES + 3
 
 # ---- c (float64): the cascade's arrays, end to end (fc.control.cascade.Cascade.arrays) ---------------------
 C_S = 0
@@ -192,6 +195,25 @@ def _offboard_setpoint(fi, f64, t, k, t_arm):
     return propagate_core(t, t_arm, stamp, fi[FI_SLOT + 3 * k + 1], fi[FI_HORIZON], f64[o], f64[o + 1], f64[o + 2],
                           f64[o + 3], f64[o + 4], f64[o + 5], f64[o + 6], f64[o + 7], f64[o + 8], f64[o + 9],
                           flags & SLOT_HAS_YAW != 0, f64[o + 10], f64[FF_HOLD_YAW])
+
+
+@register_jitable
+def _pack_record(u8, rec, channel, t):
+    """The log writer's ``b"R"`` record of ``rec`` (52 values) for ``channel`` at ``t`` us
+    (``AsyncMcapLog.write_record``'s bytes)."""
+    o = U8_LOG
+    u8[o] = 0x52  # "R"
+    u8[o + 1] = channel & 0xFF
+    u8[o + 2] = (channel >> 8) & 0xFF
+    t_ns = t * 1000
+    for k in range(8):
+        u8[o + 3 + k] = t_ns & 0xFF
+        t_ns >>= 8
+    u8[o + 11] = 52
+    u8[o + 12] = 0
+    raw = rec.view(np.uint8)
+    for k in range(8 * 52):
+        u8[o + 13 + k] = raw[k]
 
 
 def exchange_py(u8: np.ndarray, n: int, fi: np.ndarray, f64: np.ndarray, c: np.ndarray) -> int:
@@ -378,6 +400,8 @@ def _exchange(u8, n, fi, f64, c):
     u8[o + 11 + plen] = crc >> 8
     length = 12 + plen
     fi[FI_REPLY_LEN] = length
+    if flags & LOGGED:
+        _pack_record(u8, rec, fi[FI_LOG_CHANNEL], t)
     if t >= fi[FI_DUE]:
         flags |= DUE
     return (t << 12) | (length << 4) | flags

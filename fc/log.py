@@ -76,6 +76,7 @@ class FcLog:
         self._status_ch = self._log.channel(STATUS_TOPIC, number_schema("fc_status", STATUS_SCHEMA))
         self._write_record = self._log.write_record
         self._write_bytes = self._log.write_record_bytes
+        self._write_packed = self._log.write_packed
 
     def tick(self, values: tuple[Any, ...]) -> None:
         """One ``/fc/tick`` record; ``values[0]`` is ``t_us``."""
@@ -85,10 +86,15 @@ class FcLog:
         """One armed ``/fc/tick`` record: ``body`` packs ``meas`` .. ``z3`` as little-endian float64."""
         self._write_bytes(self._tick_ch, t_us * 1000, (t_us, case_t_us, 1), body)
 
-    def tick_packed(self, t_us: int, values: Any) -> None:
-        """One ``/fc/tick`` record whose 52 values (``t_us`` first) are already packed as little-endian float64
-        (a buffer: fc.exchange's record): the same bytes as :meth:`tick` of those values."""
-        self._write_bytes(self._tick_ch, t_us * 1000, (), values)
+    @property
+    def tick_channel(self) -> int:
+        """The ``/fc/tick`` channel's id on the writer's pipe (fc.exchange packs whole records for it)."""
+        return self._tick_ch
+
+    def tick_packed(self, record: Any) -> None:
+        """One ``/fc/tick`` record already packed for the writer's pipe (a buffer: fc.exchange's record, the
+        same bytes :meth:`tick` and :meth:`tick_record` pack)."""
+        self._write_packed(record)
 
     def event(self, t_us: int, event: str, /, **detail: Any) -> None:
         self._log.write(self._event_ch, t_us * 1000, {"t_us": t_us, "event": event, **detail})

@@ -118,6 +118,15 @@ class AsyncMcapLog:
         if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
+    def write_packed(self, record: bytes | memoryview) -> None:
+        """One record already packed as the pipe carries it (``b"R"`` header and values: fc.exchange's kernel
+        packs its ``/fc/tick`` records itself)."""
+        buf = self._buf
+        buf += record
+        self.messages += 1
+        if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
+            self.flush()
+
     def write(self, channel_id: int, t_ns: int, record: dict[str, Any]) -> None:
         self.write_raw(channel_id, t_ns, json.dumps(record, default=str).encode())
 

@@ -15,6 +15,7 @@ paths to the same frames, states and counters on valid and damaged datagrams.
 from __future__ import annotations
 
 import struct
+from typing import Any
 
 from mavlean import Frame, Parser
 from mavlean.codec import MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
@@ -89,3 +90,13 @@ def decode(data: bytes) -> tuple[Frame, PlantState | None] | None:
     except (ValueError, ZeroDivisionError, OverflowError):
         return frame, None
     return frame, tuple.__new__(PlantState, (f.time_usec, pos, vel, att, rates))
+
+
+def odometry_fields(data: bytes) -> Any:
+    """The ODOMETRY fields (``Frame.fields``) of a plain state datagram already checked (``decode``'s, or fc's
+    exchange kernel's checks): no check here."""
+    e1 = 12 + data[1]
+    l2 = data[e1 + 1]
+    p0 = e1 + 10
+    flat = _UNPACK(data, p0) if l2 == _ODOMETRY_MAX else _UNPACK(data[p0:p0 + l2] + _PAD[l2:])
+    return tuple.__new__(_RECORD, _ITEMS(flat))
