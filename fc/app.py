@@ -377,11 +377,14 @@ class FlightController:
         if ret & fx.DUE:
             mode = self._fx_mode
             self._fx_leave()
-            key = self._fx_key()
+            # Telemetry, CASE_T0 and the status records only read the core; the checks (FAILSAFE_HZ) may change
+            # what the kernel holds (a mode, a task, arming): then the key and the eligibility tell.
+            fs_next = self.vehicle.fs_div.next_us
+            checks = fs_next is None or t >= fs_next
+            key = self._fx_key() if checks else None
             self._periodic(t, bool(ret & fx.ARMED))
-            if key == self._fx_key() and self._fx_eligible() == mode:
-                # Nothing the kernel holds changed (the checks, telemetry and status records read the core; what
-                # would change a mode, a task or a setpoint shows in the key): on with it, the next due time set.
+            if not checks or (key == self._fx_key() and self._fx_eligible() == mode):
+                # Nothing the kernel holds changed: on with it, the next due time set.
                 fi = self._fx_fi
                 fi[fx.FI_MODE] = mode
                 fi[fx.FI_DUE] = self._due_us
