@@ -13,6 +13,11 @@ double-clock loss checks need it; everything the vehicle does runs on the simula
   sent before the core's replies, the log, the periodic checks and telemetry so simlink integrates while fc
   finishes; a repeated ``t`` gets the cached reply bytes; an older ``t`` is stale, unless far older (simlink
   restarted: the core disarms, new time base);
+- in the steady states (disarmed, a hold, an OFFBOARD position stream; airborne) the exchange kernel
+  (``fc.exchange``) takes the state instead, from the datagram to the reply and the log record in one compiled
+  call with the very functions the core runs; the shell brings the core up to date (``_fx_sync``) before any
+  general work and loads the kernel afresh after it (``_fx_load``), and everything the kernel does not take goes
+  the general way;
 - SIM_OF_WAIT: armed in OFFBOARD, a state the script's samples do not reach yet is held until they do;
 - ``CASE_T0`` (``t_arm`` in ms) goes to the GCS links on arming and at 1 Hz; telemetry in simulated time, per
   link (``fc.mavlink.telemetry`` schedules, ``fc.mavlink.assembly`` builds each message from the core's state),
@@ -375,20 +380,39 @@ class FlightController:
         if ret & fx.LANDED_NOW:
             self.vehicle.failsafe.landed_since = t
         if ret & fx.DUE:
+            armed = bool(ret & fx.ARMED)
+            fs_next = self.vehicle.fs_div.next_us
+            checks = fs_next is None or t >= fs_next
+            if not checks and not self._core_read_at(t, armed):
+                # Only the schedules of links nothing is sent to are due: they advance, the core is not read.
+                self._periodic(t, armed)
+                self._fx_fi[fx.FI_DUE] = self._due_us
+                return
             mode = self._fx_mode
             self._fx_leave()
             # Telemetry, CASE_T0 and the status records only read the core; the checks (FAILSAFE_HZ) may change
             # what the kernel holds (a mode, a task, arming): then the key and the eligibility tell.
-            fs_next = self.vehicle.fs_div.next_us
-            checks = fs_next is None or t >= fs_next
             key = self._fx_key() if checks else None
-            self._periodic(t, bool(ret & fx.ARMED))
+            self._periodic(t, armed)
             if not checks or (key == self._fx_key() and self._fx_eligible() == mode):
                 # Nothing the kernel holds changed: on with it, the next due time set.
                 fi = self._fx_fi
                 fi[fx.FI_MODE] = mode
                 fi[fx.FI_DUE] = self._due_us
                 self._fx_ready = True
+
+    def _core_read_at(self, t: int, armed: bool) -> bool:
+        """Whether :meth:`_periodic` at ``t`` reads the core, the core's checks aside: CASE_T0, the log's status
+        record or a stream due on a link with somewhere to send it."""
+        nxt = self._case_div.next_us
+        if armed and (nxt is None or t >= nxt):
+            return True
+        if self.log is not None:
+            nxt = self._status_div.next_us
+            if nxt is None or t >= nxt:
+                return True
+        streams = self.streams
+        return any(link.udp.dests and t >= streams[link.name].next_us for link in self.links)
 
     def _fx_leave(self) -> None:
         """Before any general work: the core up to date with the exchanges the kernel took, and the kernel's
