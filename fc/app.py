@@ -174,7 +174,6 @@ class FlightController:
         self.exposure_warning = self.services.exposure_warning
         self.warn_exposed = self.services.warn_exposed
         self._case_div = Divider(CASE_T0_HZ)
-        self._sim_dividers = (self._case_div, v.fs_div)
         # The onboard log's /fc/status records: the snapshot looked at STATUS_CHECK_HZ (simulated time).
         self._status_div = Divider(STATUS_CHECK_HZ)
         self._status_log = StatusRecords()
@@ -412,7 +411,10 @@ class FlightController:
             if nxt is None or t >= nxt:
                 return True
         streams = self.streams
-        return any(link.udp.dests and t >= streams[link.name].next_us for link in self.links)
+        for link in self.links:  # noqa: SIM110 - a loop: no generator at every due time
+            if link.udp.dests and t >= streams[link.name].next_us:
+                return True
+        return False
 
     def _fx_leave(self) -> None:
         """Before any general work: the core up to date with the exchanges the kernel took, and the kernel's
@@ -728,7 +730,13 @@ class FlightController:
             v.checks(t, wall_s=self._wall())
             if v.replies:
                 self.out.emit(v.take_replies())
-        due_us = min(d.next_us or 0 for d in self._sim_dividers if d is not self._case_div or armed)
+        # The earliest next due time of the simulated-time dividers (CASE_T0 only armed), the links' streams and the
+        # status records (None: due at once); plain comparisons, as this runs at every due time.
+        due_us = v.fs_div.next_us or 0
+        if armed:
+            nxt = self._case_div.next_us or 0
+            if nxt < due_us:
+                due_us = nxt
         links = self.links
         status = None  # one snapshot for every due stream of every link, and for the log's status record
         for link in links:
@@ -738,10 +746,14 @@ class FlightController:
                 if status is None:
                     status = v.status()
                 link.send(b"".join([stream_frame(status, link, msg_id, links=links) for msg_id in due]))
-            due_us = min(due_us, streams.next_us)
-        if log is not None and self._status_div.due(t):
-            self._status_log.offer(log, status if status is not None else v.status())
-        due_us = min(due_us, self._status_div.next_us or 0) if log is not None else due_us
+            if streams.next_us < due_us:
+                due_us = streams.next_us
+        if log is not None:
+            if self._status_div.due(t):
+                self._status_log.offer(log, status if status is not None else v.status())
+            nxt = self._status_div.next_us or 0
+            if nxt < due_us:
+                due_us = nxt
         self._due_us = due_us
 
     def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:
