@@ -18,7 +18,6 @@ import io
 import math
 import os
 import socket
-import struct
 import sys
 import tempfile
 import time
@@ -26,24 +25,19 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fc.log import TICK_FIELDS
+from fc.log import TICK_FORMAT
 from simlink.app import STATE_FORMAT
 from sitl_common import foxglove_out, logwriter
 from sitl_common.mcaplog import RecordFormat
 
-_FC_WIDTH = RecordFormat("fc_tick", TICK_FIELDS).width
+_FC_WIDTH = TICK_FORMAT.width
 
 
 def stream(fmt: RecordFormat, topic: str, records: list[tuple[float, ...]]) -> bytes:
-    """What an ``AsyncMcapLog`` writes into the pipe for ``records`` on one channel."""
-    import json
-
-    spec = {"title": fmt.schema["title"], "fields": fmt.fields, "exact": fmt.exact}
-    body = json.dumps({"topic": topic, "schema": fmt.schema, "format": spec}).encode()
-    out = bytearray(struct.pack("<cHI", b"C", 0, len(body)) + body)
-    rec = struct.Struct(f"<{fmt.width}d")
+    """What an ``AsyncMcapLog`` writes into the pipe for ``records`` on one channel of ``fmt``."""
+    out = bytearray(logwriter.channel_bytes(0, topic, fmt.schema, fmt))
     for k, values in enumerate(records):
-        out += struct.pack("<cHqH", b"R", 0, k * 2_000_000, fmt.width) + rec.pack(*values)
+        out += logwriter.record_bytes(0, k * 2_000_000, fmt, values)
     return bytes(out)
 
 
@@ -101,7 +95,7 @@ def main() -> None:
     args = parser.parse_args()
     n = round(args.seconds * 500)
     streams = {"/sim/state": stream(STATE_FORMAT, "/sim/state", sim_records(n)),
-               "/fc/tick": stream(RecordFormat("fc_tick", TICK_FIELDS), "/fc/tick", fc_records(n))}
+               "/fc/tick": stream(TICK_FORMAT, "/fc/tick", fc_records(n))}
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     address = f"127.0.0.1:{sink.getsockname()[1]}"

@@ -3,7 +3,8 @@
 Channels:
 
 - ``/fc/tick``, one record per controller tick (every cascade tick while armed, every exchange while
-  disarmed), formatted as JSON (``RecordFormat``) by a log-writer child process (``AsyncMcapLog``):
+  disarmed), a binary record (``TICK_FORMAT``: ros2msg schema ``quad_eso_sitl/msg/FcTick``, CDR messages,
+  ``sitl_common.mcaplog``; the exact doubles) written by a log-writer child process (``AsyncMcapLog``):
   ``t_us`` (simulated us), ``case_t_us`` (``t_us - t_arm``; -1 while disarmed), ``armed`` (0/1),
   ``meas`` (12: pos, vel, att, euler_rates; ENU, ZYX Euler), ``sp`` (11: pos 3, vel 3, acc 3, yaw, yaw rate; the
   setpoint the cascade flew at this tick, the last one while disarmed), ``u_raw`` (4), ``u_clip`` (4: what was
@@ -45,6 +46,7 @@ TICK_FIELDS: list[tuple[str, int | str]] = [
     ("z2", 6),
     ("z3", 6),
 ]
+TICK_FORMAT = RecordFormat("FcTick", TICK_FIELDS, encoding="cdr")  # binary records (sitl_common.mcaplog)
 TICK_TOPIC = "/fc/tick"
 EVENT_TOPIC = "/fc/event"
 STATUS_TOPIC = "/fc/status"
@@ -68,7 +70,7 @@ class FcLog:
             meta["home"] = {"lat_deg": home[0], "lon_deg": home[1], "alt_m": home[2]}
         # Formatting and writing (and the Foxglove channels, sitl_common.foxglove_out) happen in a child process.
         self._log = AsyncMcapLog(self.path, cpus=cpus, meta=meta or None)
-        self._fmt = RecordFormat("fc_tick", TICK_FIELDS)
+        self._fmt = TICK_FORMAT
         self._tick_ch = self._log.record_channel(TICK_TOPIC, self._fmt)
         self._event_ch = self._log.channel(
             EVENT_TOPIC, number_schema("fc_event", {"t_us": "integer", "event": "string", "text": "string"})

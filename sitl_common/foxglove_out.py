@@ -305,8 +305,17 @@ class Deriver:
         return list(self._specs)
 
     def feed(self, t_ns: int, values: Sequence[float]) -> None:
-        if not self._gate.due(t_ns):  # most records: nothing is due
-            return
+        """One record: ``derive`` if the rate gate lets it through."""
+        if self._gate.due(t_ns):  # most records: nothing is due
+            self.derive(t_ns, values)
+
+    def due(self, t_ns: int) -> bool:
+        """The rate gate (the fastest of the rates): whether a record at ``t_ns`` is to be handed to ``derive``
+        (the writer child decodes a binary record only then). Each true answer starts the next period."""
+        return self._gate.due(t_ns)
+
+    def derive(self, t_ns: int, values: Sequence[float]) -> None:
+        """The messages due at ``t_ns`` from one record that passed ``due``."""
         p = self._pos
         x, y, z = values[p], values[p + 1], values[p + 2]
         if self._pose.due(t_ns):

@@ -1,14 +1,17 @@
 """An MCAP log written by a child process, so the loops that log pay ~1 us per record instead of ~15 us.
 
-``AsyncMcapLog`` (in the logging process) packs records as raw doubles into a buffer and hands them to a
-child (``python -m sitl_common.logwriter PATH``) through a pipe; the child formats JSON (``RecordFormat``) and
-writes the MCAP file with ``McapLog``. The child finishes the file when the pipe closes, whichever way the
-parent ends (``close()``, SIGTERM, even SIGKILL: at most the unflushed buffer is lost), and ignores SIGINT so
-a Ctrl-C in the terminal cannot cut the file short.
+``AsyncMcapLog`` (in the logging process) packs records as raw 8-byte values into a buffer and hands them to a
+child (``python -m sitl_common.logwriter PATH``) through a pipe; the child writes the MCAP file with ``McapLog``:
+a binary channel's message is the CDR header and the bytes the pipe carried (``sitl_common.mcaplog``, "Binary
+records"), a JSON channel's is formatted by ``RecordFormat``. The child finishes the file when the pipe
+closes, whichever way the parent ends (``close()``, SIGTERM, even SIGKILL: at most the unflushed buffer is lost),
+and ignores SIGINT so a Ctrl-C in the terminal cannot cut the file short.
 
-Pipe protocol, little-endian: ``b"C" u16 channel u32 n <n bytes JSON {topic, schema, format}>`` registers a
-channel; ``b"R" u16 channel i64 t_ns u16 count <count f64>`` is a record of a formatted channel;
-``b"J" u16 channel i64 t_ns u32 n <n bytes JSON>`` an already encoded message.
+Pipe protocol, little-endian: ``b"C" u16 channel u32 n <n bytes JSON {topic, schema, format}>``
+registers a channel (``format.encoding`` ``"cdr"``: binary records, ``"json"``: formatted as JSON);
+``b"R" u16 channel i64 t_ns u16 count <count values>`` is a record of a formatted channel, each value 8 bytes as
+``RecordFormat.struct`` lays them out (int64 for an ``"int"`` field, float64 for the others: the binary record
+body itself); ``b"J" u16 channel i64 t_ns u32 n <n bytes JSON>`` an already encoded message.
 
 The records of ``/sim/state`` and ``/fc/tick`` (and fc's ``/fc/status``) also feed ``sitl_common.foxglove_out``
 in the child: Foxglove well-known-schema channels in the same file, and, if ``SITL_FOXGLOVE_LIVE`` names a live
@@ -30,17 +33,36 @@ import time
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from mcap.writer import CompressionType
+
 from sitl_common import foxglove_out
-from sitl_common.mcaplog import McapLog, RecordFormat
+from sitl_common.mcaplog import CDR, CDR_HEADER, CHUNK_BYTES, COMPRESSION, McapLog, RecordFormat
 
 _C = struct.Struct("<cHI")
 _R = struct.Struct("<cHqH")
 _J = struct.Struct("<cHqI")
+_R_BODY = struct.Struct("<HqH")  # the "R" header after its kind byte
+_J_BODY = struct.Struct("<HqI")
+_C_BODY = struct.Struct("<HI")
 FLUSH_BYTES = 32 * 1024
 LIVE_FLUSH_S = 0.01
 NICE = 10
 PIPE_BYTES = 1 << 20  # Linux's default pipe-max-size for unprivileged processes
-_HEAD = [struct.Struct(f"<{n}d") for n in range(8)]
+READ_BYTES = 1 << 16  # the child's reads from the pipe
+_HEADS = 8  # write_record_bytes: heads of up to 7 values
+
+
+def channel_bytes(ch: int, topic: str, schema: dict[str, Any], fmt: RecordFormat | None) -> bytes:
+    """The ``C`` message registering pipe channel ``ch`` (``AsyncMcapLog``; bench/bench_logwriter.py)."""
+    spec = None if fmt is None else {"title": fmt.title, "fields": fmt.fields, "exact": fmt.exact,
+                                     "encoding": fmt.encoding}
+    body = json.dumps({"topic": topic, "schema": schema, "format": spec}).encode()
+    return _C.pack(b"C", ch, len(body)) + body
+
+
+def record_bytes(ch: int, t_ns: int, fmt: RecordFormat, values: tuple[Any, ...]) -> bytes:
+    """The ``R`` message of one record (what ``write_record`` appends)."""
+    return _R.pack(b"R", ch, t_ns, fmt.width) + fmt.pack(values)
 
 
 class AsyncMcapLog:
@@ -66,7 +88,10 @@ class AsyncMcapLog:
                 fcntl.fcntl(self._proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
         self._pipe: BinaryIO = self._proc.stdin
         self._buf = bytearray()
-        self._structs: dict[int, struct.Struct] = {}
+        self._formats: dict[int, RecordFormat] = {}
+        # write_record_bytes: per channel, the record's byte size, its value count and, per head length n, the
+        # struct of the "R" header plus the record's first n values (one pack for both)
+        self._bytes_specs: dict[int, tuple[int, int, list[struct.Struct]]] = {}
         self._next = 0
         # Feeding a live view (SITL_FOXGLOVE_LIVE), records also go to the child within LIVE_FLUSH_S of wall time,
         # so the view does not lag by a 32 KB buffer (~0.26 s of records at real time); at 20x real time the
@@ -79,9 +104,7 @@ class AsyncMcapLog:
     def _register(self, topic: str, schema: dict[str, Any], fmt: RecordFormat | None) -> int:
         ch = self._next
         self._next += 1
-        spec = None if fmt is None else {"title": fmt.schema["title"], "fields": fmt.fields, "exact": fmt.exact}
-        body = json.dumps({"topic": topic, "schema": schema, "format": spec}).encode()
-        self._buf += _C.pack(b"C", ch, len(body)) + body
+        self._buf += channel_bytes(ch, topic, schema, fmt)
         return ch
 
     def channel(self, topic: str, schema: dict[str, Any]) -> int:
@@ -89,30 +112,38 @@ class AsyncMcapLog:
         return self._register(topic, schema, None)
 
     def record_channel(self, topic: str, fmt: RecordFormat) -> int:
-        """A channel of fixed-shape records (``write_record``), formatted by the child with ``fmt``."""
+        """A channel of fixed-shape records (``write_record``/``write_record_bytes``), written as ``fmt.encoding``
+        says: ``"cdr"`` binary records (ros2msg schema, the bytes as they came), ``"json"`` formatted by the
+        child (``RecordFormat.encode``)."""
         ch = self._register(topic, fmt.schema, fmt)
-        self._structs[ch] = struct.Struct(f"<{fmt.width}d")
+        self._formats[ch] = fmt
+        heads = [struct.Struct("<cHqH" + fmt.codes[:n]) for n in range(min(_HEADS, fmt.width + 1))]
+        self._bytes_specs[ch] = (fmt.struct.size, fmt.width, heads)
         return ch
 
-    def write_record(self, channel_id: int, t_ns: int, values: tuple[float, ...]) -> None:
-        st = self._structs[channel_id]
+    def write_record(self, channel_id: int, t_ns: int, values: tuple[Any, ...]) -> None:
+        """One record of the channel's format: flat values in field order (integer fields as ints)."""
+        fmt = self._formats[channel_id]
         buf = self._buf
         buf += _R.pack(b"R", channel_id, t_ns, len(values))
-        buf += st.pack(*values)
+        buf += fmt.pack(values)
         self.messages += 1
         if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
-    def write_record_bytes(self, channel_id: int, t_ns: int, head: tuple[float, ...], body: bytes) -> None:
-        """``write_record`` of ``(*head, *values)`` where ``body`` is the values already packed as little-endian
-        float64 (e.g. a numpy array's ``tobytes()``): no Python floats in between."""
-        st = self._structs[channel_id]
-        count = st.size // 8
-        if len(head) * 8 + len(body) != st.size:
+    def write_record_bytes(self, channel_id: int, t_ns: int, head: tuple[Any, ...], body: bytes) -> None:
+        """``write_record`` of ``(*head, *values)`` where ``body`` is the values after ``head`` already packed
+        as the record lays them out (little-endian float64 for float fields: e.g. a numpy array's
+        ``tobytes()``): no Python floats in between. ``head``: at most 7 leading values."""
+        size, count, heads = self._bytes_specs[channel_id]
+        if len(head) * 8 + len(body) != size:
             raise ValueError(f"record of {len(head)} + {len(body) // 8} values for a channel of {count}")
         buf = self._buf
-        buf += _R.pack(b"R", channel_id, t_ns, count)
-        buf += _HEAD[len(head)].pack(*head)
+        try:
+            buf += heads[len(head)].pack(b"R", channel_id, t_ns, count, *head)
+        except struct.error:  # an integer field given as a float (or a numpy scalar): as write_record does
+            coerced = self._formats[channel_id].coerce((*head, *(0.0,) * (count - len(head))))[:len(head)]
+            buf += heads[len(head)].pack(b"R", channel_id, t_ns, count, *coerced)
         buf += body
         self.messages += 1
         if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
@@ -151,13 +182,6 @@ class AsyncMcapLog:
         except subprocess.TimeoutExpired:
             self._proc.kill()
             self._proc.wait()
-
-
-def _read_exact(stream: BinaryIO, n: int) -> bytes | None:
-    data = stream.read(n)
-    if data is None or len(data) < n:
-        return None
-    return data
 
 
 def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
@@ -231,73 +255,140 @@ def _status_derivers(log: McapLog, live: foxglove_out.LiveSender | None) -> list
     return out
 
 
+class _Channel:
+    """A pipe channel in the child: its MCAP channel, how its records are written, what derives from them."""
+
+    __slots__ = ("cdr", "derivers", "fmt", "real", "seq", "status", "unpack", "width")
+
+    def __init__(self, real: int, fmt: RecordFormat | None, cdr: bool) -> None:
+        self.real = real
+        self.fmt = fmt
+        self.cdr = cdr
+        self.width = -1 if fmt is None else fmt.width
+        self.unpack = None if fmt is None else fmt.struct.unpack_from
+        self.seq = 0
+        self.derivers: list[foxglove_out.Deriver] = []
+        self.status: list[foxglove_out.StatusDeriver] = []
+
+
 def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
-          live: foxglove_out.LiveSender | None = None) -> int:
-    """The child: read the protocol from ``stream`` until EOF, write ``path``. The records of ``/sim/state``
-    and ``/fc/tick`` also feed ``sitl_common.foxglove_out`` (Foxglove channels in the same file; ``live``: and
-    to the live server)."""
-    log = McapLog(path)
-    formats: dict[int, tuple[int, RecordFormat | None, struct.Struct | None]] = {}
-    derived: dict[int, list[foxglove_out.Deriver]] = {}
-    status_derived: dict[int, list[foxglove_out.StatusDeriver]] = {}
+          live: foxglove_out.LiveSender | None = None, chunk_size: int | None = None,
+          compression: CompressionType | None = None) -> int:
+    """The child: read the protocol from ``stream`` until EOF, write ``path`` (``chunk_size``, ``compression``:
+    the mcap writer's, ``sitl_common.mcaplog``'s defaults if None). The records of ``/sim/state`` and
+    ``/fc/tick`` also feed ``sitl_common.foxglove_out`` (Foxglove channels in the same file; ``live``: and to
+    the live server), decoded only when a deriver's rate gate lets one through. Returns 0, or 1 if the stream
+    was corrupt (the file is finished with what came before)."""
+    log = McapLog(path, chunk_size=CHUNK_BYTES if chunk_size is None else chunk_size,
+                  compression=COMPRESSION if compression is None else compression)
+    add = log.add_message
+    chans: dict[int, _Channel] = {}
     meta = meta or {}
+    read = getattr(stream, "read1", stream.read)
+    r_unpack = _R_BODY.unpack_from
+    j_unpack = _J_BODY.unpack_from
+    header = CDR_HEADER
+    pending = b""
+    corrupt = ""
     try:
-        while True:
-            kind = stream.read(1)
-            if not kind:
+        while not corrupt:
+            chunk = read(READ_BYTES)
+            if not chunk:
                 break
-            if kind == b"C":
-                head = _read_exact(stream, _C.size - 1)
-                if head is None:
+            data = pending + chunk if pending else chunk
+            view = memoryview(data)
+            n = len(data)
+            pos = 0
+            while pos < n:
+                kind = data[pos]
+                if kind == 82:  # b"R": a record of a formatted channel
+                    a = pos + 13
+                    if a > n:
+                        break
+                    ch, t_ns, count = r_unpack(data, pos + 1)
+                    end = a + 8 * count
+                    if end > n:
+                        break
+                    c = chans.get(ch)
+                    if c is None or count != c.width:
+                        corrupt = f"record of {count} values on channel {ch}"
+                        break
+                    seq = c.seq
+                    c.seq = seq + 1
+                    if c.cdr:
+                        add(c.real, t_ns, header + view[a:end], t_ns, seq)
+                    else:
+                        add(c.real, t_ns, c.fmt.encode(c.unpack(data, a)), t_ns, seq)
+                    if c.derivers:
+                        values = None
+                        for deriver in c.derivers:
+                            if deriver.due(t_ns):  # most records: nothing is due, nothing is decoded
+                                if values is None:
+                                    values = c.unpack(data, a)
+                                deriver.derive(t_ns, values)
+                    pos = end
+                elif kind == 74:  # b"J": an encoded JSON message
+                    a = pos + 15
+                    if a > n:
+                        break
+                    ch, t_ns, size = j_unpack(data, pos + 1)
+                    end = a + size
+                    if end > n:
+                        break
+                    c = chans.get(ch)
+                    if c is None:
+                        corrupt = f"message on unknown channel {ch}"
+                        break
+                    body = data[a:end]
+                    seq = c.seq
+                    c.seq = seq + 1
+                    add(c.real, t_ns, body, t_ns, seq)
+                    for sd in c.status:
+                        sd.feed_json(t_ns, body)
+                    pos = end
+                elif kind == 67:  # b"C": a channel
+                    a = pos + 7
+                    if a > n:
+                        break
+                    ch, size = _C_BODY.unpack_from(data, pos + 1)
+                    end = a + size
+                    if end > n:
+                        break
+                    try:
+                        chans[ch] = _open_channel(log, json.loads(data[a:end]), meta, live)
+                    except (ValueError, KeyError, TypeError) as exc:
+                        corrupt = f"bad channel {ch}: {exc}"
+                        break
+                    pos = end
+                else:
+                    corrupt = f"record kind {bytes([kind])!r}"
                     break
-                ch, n = struct.unpack("<HI", head)
-                body = _read_exact(stream, n)
-                if body is None:
-                    break
-                spec = json.loads(body)
-                fmt = None
-                if spec["format"] is not None:
-                    f = spec["format"]
-                    fmt = RecordFormat(f["title"], [tuple(x) for x in f["fields"]], exact=f["exact"])
-                real = log.channel(spec["topic"], spec["schema"])
-                formats[ch] = (real, fmt, None if fmt is None else struct.Struct(f"<{fmt.width}d"))
-                if fmt is not None:
-                    derivers = _derivers(log, spec["topic"], fmt, meta, live)
-                    if derivers:
-                        derived[ch] = derivers
-                elif spec["topic"] == foxglove_out.STATUS_SOURCE:
-                    status_derived[ch] = _status_derivers(log, live)
-            elif kind == b"R":
-                head = _read_exact(stream, _R.size - 1)
-                if head is None:
-                    break
-                ch, t_ns, count = struct.unpack("<HqH", head)
-                real, fmt, st = formats[ch]
-                body = _read_exact(stream, 8 * count)
-                if body is None or fmt is None or st is None:
-                    break
-                values = fmt.restore(st.unpack(body))
-                log.write_raw(real, t_ns, fmt.encode(values))
-                if ch in derived:
-                    for deriver in derived[ch]:
-                        deriver.feed(t_ns, values)
-            elif kind == b"J":
-                head = _read_exact(stream, _J.size - 1)
-                if head is None:
-                    break
-                ch, t_ns, n = struct.unpack("<HqI", head)
-                body = _read_exact(stream, n)
-                if body is None:
-                    break
-                log.write_raw(formats[ch][0], t_ns, body)
-                for sd in status_derived.get(ch, ()):
-                    sd.feed_json(t_ns, body)
-            else:
-                print(f"logwriter: corrupt stream (record kind {kind!r}); closing {path}", file=sys.stderr)
-                break
+            view.release()
+            pending = data[pos:]
+        if corrupt:
+            print(f"logwriter: corrupt stream ({corrupt}); closing {path}", file=sys.stderr)
     finally:
         log.close()
-    return 0
+    return 1 if corrupt else 0
+
+
+def _open_channel(log: McapLog, spec: dict[str, Any], meta: dict[str, Any],
+                  live: foxglove_out.LiveSender | None) -> _Channel:
+    """Register the MCAP channel a ``C`` message describes, and its Foxglove derivers."""
+    topic = spec["topic"]
+    fmt = None
+    if spec["format"] is not None:
+        f = spec["format"]
+        fmt = RecordFormat(f["title"], [tuple(x) for x in f["fields"]], exact=f["exact"],
+                           encoding=f.get("encoding", "json"))
+    cdr = fmt is not None and fmt.encoding == CDR
+    real = log.record_channel(topic, fmt) if cdr else log.channel(topic, spec["schema"])
+    c = _Channel(real, fmt, cdr)
+    if fmt is not None:
+        c.derivers = _derivers(log, topic, fmt, meta, live)
+    elif topic == foxglove_out.STATUS_SOURCE:
+        c.status = _status_derivers(log, live)
+    return c
 
 
 def main() -> int:

@@ -1,10 +1,26 @@
-"""MCAP logs with JSON-schema channels (Foxglove opens and plots them), written with the ``mcap`` library.
+"""MCAP logs (Foxglove opens and plots them), written with the ``mcap`` library.
 
-``McapLog`` writes; ``read_messages`` reads back ``(topic, log_time_ns, record)``. ``close()`` finishes the file
-(summary and index); the processes call it from their SIGINT/SIGTERM handling so a log is complete after
-Ctrl-C or a kill. Chunks are small so a crashed writer loses at most the last chunk: ``read_messages`` reads a
-file without its summary (its writer was killed) up to the last complete chunk and stops there without an
-error; ``is_complete`` tells the two apart.
+Channels are JSON (a JSON schema, ``message_encoding`` ``json``) or, for the fixed-shape records written every
+exchange (``/sim/state``, ``/fc/tick``), binary: a ``ros2msg`` schema of 8-byte fields and CDR messages
+(``RecordFormat``, "Binary records" below), which Foxglove decodes natively.
+
+``McapLog`` writes; ``read_messages`` reads back ``(topic, log_time_ns, record)``, a binary record decoded into
+the same dict a JSON one would be; ``read_records`` reads one binary channel as numpy arrays. ``close()``
+finishes the file (summary and index); the processes call it from their SIGINT/SIGTERM handling so a log is
+complete after Ctrl-C or a kill. Chunks are small so a crashed writer loses at most the last chunk:
+``read_messages`` reads a file without its summary (its writer was killed) up to the last complete chunk and
+stops there without an error; ``is_complete`` tells the two apart.
+
+Binary records. A ``RecordFormat``'s fields are 8-byte values: ``"int"`` an ``int64``, ``"float"`` a
+``float64``, an int n a ``float64[n]`` (a fixed-size array: no length prefix in CDR). Its schema
+(``RecordFormat.msgdef``, encoding ``ros2msg``, name ``quad_eso_sitl/msg/TITLE``) lists them in order, one line
+each (``int64 t_us``, ``float64[12] meas``, ...). A message (``message_encoding`` ``cdr``) is the 4-byte CDR
+encapsulation header of little-endian plain CDR (``00 01 00 00``) and then every value in field order as
+little-endian int64 / IEEE 754 float64, nothing between them: CDR aligns each primitive to its size counted from
+the end of the header, and every field here is 8 bytes at an offset that is a multiple of 8. That is
+``RecordFormat.struct`` (``struct`` layout ``<q..d..``) after the header, 4 + 8 * ``width`` bytes, so the writer
+child copies the bytes the pipe carried (``sitl_common.logwriter``) and the file keeps the exact doubles.
+Non-finite floats stay NaN / inf (a JSON record had null).
 """
 
 from __future__ import annotations
@@ -20,6 +36,16 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, Writer
 
+CDR_HEADER = b"\x00\x01\x00\x00"  # CDR encapsulation: plain CDR, little-endian, no options
+SCHEMA_PREFIX = "quad_eso_sitl/msg/"
+ROS2MSG = "ros2msg"
+CDR = "cdr"
+ENCODINGS = ("json", CDR)
+#: The mcap writer's chunking and compression for every log (bench/bench_logwriter.py measured the options:
+#: docs/sitl.md "Logs and what a kill leaves").
+CHUNK_BYTES = 256 * 1024
+COMPRESSION = CompressionType.ZSTD
+
 
 def number_schema(title: str, fields: dict[str, str]) -> dict[str, Any]:
     """A JSON schema for a flat record; ``fields`` maps name -> "number" | "integer" | "string" | "array"."""
@@ -30,14 +56,21 @@ def number_schema(title: str, fields: dict[str, str]) -> dict[str, Any]:
 
 
 class RecordFormat:
-    """A precompiled JSON encoder for a fixed record shape: far cheaper than ``json.dumps`` per message.
+    """A fixed record shape: its JSON encoder (precompiled, far cheaper than ``json.dumps`` per message) and its
+    binary form (``struct``, ``msgdef``, ``decode``: the module docstring's "Binary records").
 
     ``fields`` is a sequence of (name, kind): kind ``"int"`` or ``"float"`` is a scalar, an int n an array of n
-    floats. ``exact=True`` writes floats with ``repr`` (round-trips bit for bit); otherwise 9 significant
+    floats. ``exact=True`` writes JSON floats with ``repr`` (round-trips bit for bit); otherwise 9 significant
     digits. Values come flat, in field order. Non-finite floats fall back to ``json.dumps`` with null.
+    ``title`` names the JSON schema and the ros2msg type (``quad_eso_sitl/msg/TITLE``). ``encoding``: how a log
+    channel of these records writes them (``AsyncMcapLog.record_channel``): ``"json"`` as JSON text, ``"cdr"``
+    as binary records.
     """
 
-    def __init__(self, title: str, fields: list[tuple[str, int | str]], *, exact: bool = False) -> None:
+    def __init__(self, title: str, fields: list[tuple[str, int | str]], *, exact: bool = False,
+                 encoding: str = "json") -> None:
+        if encoding not in ENCODINGS:
+            raise ValueError(f"{title}: encoding must be one of {ENCODINGS}, not {encoding!r}")
         spec = "%r" if exact else "%.9g"
         parts = []
         kinds: dict[str, str] = {}
@@ -56,29 +89,85 @@ class RecordFormat:
             else:
                 raise ValueError(f"field {name!r}: kind must be 'int', 'float' or a positive array length")
         self._template = "{" + ",".join(parts) + "}"
+        self.title = title
+        self.encoding = encoding
         self.fields = fields
         self.exact = exact
         self.width = sum(kind if isinstance(kind, int) else 1 for _, kind in fields)
-        self._int_positions = tuple(self._positions(fields, "int"))
         self.schema = number_schema(title, kinds)
+        #: One letter per value, in order: ``q`` (int64) or ``d`` (float64).
+        self.codes = "".join("q" if kind == "int" else "d" * (1 if kind == "float" else kind)  # type: ignore[operator]
+                             for _, kind in fields)
+        self.struct = struct.Struct("<" + self.codes)
+        self.schema_name = SCHEMA_PREFIX + title
+        lines = [f"# {title}: CDR little-endian, every field 8 bytes, in this order (sitl_common.mcaplog)"]
+        for name, kind in fields:
+            lines.append(f"int64 {name}" if kind == "int" else
+                         f"float64 {name}" if kind == "float" else f"float64[{kind}] {name}")
+        self.msgdef = "\n".join(lines) + "\n"
+        self._slots = []
+        k = 0
+        for name, kind in fields:
+            n = kind if isinstance(kind, int) else 0
+            self._slots.append((name, k, k + n))
+            k += n or 1
 
-    @staticmethod
-    def _positions(fields: list[tuple[str, int | str]], wanted: str) -> list[int]:
-        out, k = [], 0
-        for _, kind in fields:
-            if kind == wanted:
-                out.append(k)
-            k += kind if isinstance(kind, int) else 1
-        return out
+    @classmethod
+    def from_msgdef(cls, schema_name: str, text: str) -> RecordFormat:
+        """The format a ``msgdef`` describes (the reader's way back from a file's schema); ValueError if the text
+        is not one (another ros2msg: nested types, other primitives, sequences)."""
+        if not schema_name.startswith(SCHEMA_PREFIX):
+            raise ValueError(f"schema {schema_name!r} is not a {SCHEMA_PREFIX}* record")
+        fields: list[tuple[str, int | str]] = []
+        for raw in text.splitlines():
+            line = raw.split("#", 1)[0].strip()
+            if not line:
+                continue
+            parts = line.split()
+            if len(parts) != 2:
+                raise ValueError(f"not a record field: {raw!r}")
+            kind, name = parts
+            if kind == "int64":
+                fields.append((name, "int"))
+            elif kind == "float64":
+                fields.append((name, "float"))
+            elif kind.startswith("float64[") and kind.endswith("]") and kind[8:-1].isdigit():
+                fields.append((name, int(kind[8:-1])))
+            else:
+                raise ValueError(f"not a record field type: {raw!r}")
+        return cls(schema_name.removeprefix(SCHEMA_PREFIX), fields, encoding=CDR)
 
-    def restore(self, values: tuple[float, ...]) -> tuple[float, ...]:
-        """Values that crossed a pipe as doubles: make the integer fields ints again."""
-        if not self._int_positions:
-            return values
-        out = list(values)
-        for k in self._int_positions:
-            out[k] = int(out[k])
-        return tuple(out)
+    def pack(self, values: tuple[Any, ...]) -> bytes:
+        """The values' binary record body (no CDR header): what the pipe carries and the message holds after
+        ``CDR_HEADER``. An integer field given as a float (or numpy scalar) is converted with ``int``."""
+        try:
+            return self.struct.pack(*values)
+        except struct.error:
+            return self.struct.pack(*self.coerce(values))
+
+    def coerce(self, values: tuple[Any, ...]) -> tuple[Any, ...]:
+        """``values`` with every integer field ``int(...)`` and every other ``float(...)``."""
+        if len(values) != self.width:
+            raise ValueError(f"{self.title}: {len(values)} values for a record of {self.width}")
+        return tuple(int(v) if c == "q" else float(v) for c, v in zip(self.codes, values, strict=True))
+
+    def decode(self, data: bytes) -> dict[str, Any]:
+        """A binary message (``CDR_HEADER`` + body) -> the record: scalars as int / float, arrays as lists
+        (the dict a JSON record of this format decodes to)."""
+        if data[:4] != CDR_HEADER or len(data) != 4 + self.struct.size:
+            raise ValueError(f"{self.title}: not a little-endian CDR record of {self.struct.size} bytes")
+        values = self.struct.unpack_from(data, 4)
+        return {name: values[a] if b == a else list(values[a:b]) for name, a, b in self._slots}
+
+    def dtype(self) -> Any:
+        """The numpy structured dtype of one binary message (header included): ``read_records``."""
+        import numpy as np
+
+        out: list[tuple[Any, ...]] = [("_cdr", "V4")]
+        for name, kind in self.fields:
+            out.append((name, "<i8") if kind == "int" else (name, "<f8") if kind == "float" else
+                       (name, "<f8", (kind,)))
+        return np.dtype(out)
 
     def encode(self, values: tuple[float, ...]) -> bytes:
         text = self._template % values
@@ -105,15 +194,20 @@ class RecordFormat:
 class McapLog:
     """One MCAP file. ``channel(...)`` registers a topic; ``write(channel, t_ns, record)`` appends a message."""
 
-    def __init__(self, path: str | Path, *, chunk_size: int = 256 * 1024) -> None:
+    def __init__(self, path: str | Path, *, chunk_size: int = CHUNK_BYTES,
+                 compression: CompressionType = COMPRESSION) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=compression)
         self._writer.start(profile="", library="quad-eso-sitl")
         self._seq: dict[int, int] = {}
         self.closed = False
         self.messages = 0
+        #: The library's ``Writer.add_message(channel_id, log_time, data, publish_time, sequence)`` itself, for
+        #: a hot loop that keeps its own sequence numbers (``sitl_common.logwriter.serve``); not counted in
+        #: :attr:`messages`, and not to be called after ``close()``.
+        self.add_message = self._writer.add_message
 
     def channel(self, topic: str, schema: dict[str, Any]) -> int:
         """Register a JSON channel with its JSON schema; returns the channel id."""
@@ -123,6 +217,15 @@ class McapLog:
         channel_id = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
         self._seq[channel_id] = 0
         return channel_id
+
+    def record_channel(self, topic: str, fmt: RecordFormat) -> int:
+        """Register a binary channel of ``fmt``'s records (ros2msg schema, CDR messages: ``write_record``)."""
+        return self.schema_channel(topic, schema_name=fmt.schema_name, schema_encoding=ROS2MSG,
+                                   schema_data=fmt.msgdef.encode(), message_encoding=CDR)
+
+    def write_record(self, channel_id: int, t_ns: int, fmt: RecordFormat, values: tuple[Any, ...]) -> None:
+        """Append one binary record of ``fmt`` (flat values in field order) on a ``record_channel``."""
+        self.write_raw(channel_id, t_ns, CDR_HEADER + fmt.pack(values))
 
     def schema_channel(self, topic: str, *, schema_name: str, schema_encoding: str, schema_data: bytes,
                        message_encoding: str) -> int:
@@ -143,7 +246,7 @@ class McapLog:
         self.write_raw(channel_id, t_ns, data.encode())
 
     def write_raw(self, channel_id: int, t_ns: int, data: bytes) -> None:
-        """Append an already JSON-encoded message."""
+        """Append an already encoded message (JSON, CDR, protobuf: the channel's encoding)."""
         if self.closed:
             return
         seq = self._seq[channel_id]
@@ -181,26 +284,89 @@ def is_complete(path: str | Path) -> bool:
         return False
 
 
+class _Decoders:
+    """Per channel of one file: how its messages become records (JSON, or one of our binary formats), or None
+    for channels the reader skips (the Foxglove protobuf channels, foreign encodings)."""
+
+    def __init__(self) -> None:
+        self._by_channel: dict[int, Any] = {}
+
+    def get(self, schema: Any, channel: Any) -> Any:
+        dec = self._by_channel.get(channel.id, False)
+        if dec is False:
+            dec = None
+            if channel.message_encoding == "json":
+                dec = json.loads
+            elif channel.message_encoding == CDR and schema is not None and schema.encoding == ROS2MSG:
+                try:
+                    dec = RecordFormat.from_msgdef(schema.name, schema.data.decode()).decode
+                except (ValueError, UnicodeDecodeError):
+                    dec = None
+            self._by_channel[channel.id] = dec
+        return dec
+
+
 def read_messages(path: str | Path, topics: list[str] | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    """Every JSON message of ``path`` (optionally only ``topics``) as (topic, log_time_ns, record); channels of
-    other encodings (the Foxglove protobuf channels, ``sitl_common.foxglove_out``) are skipped. A file cut
-    short (no summary) is read in file order up to its last complete chunk; the cut itself is not an error."""
+    """Every record of ``path`` (optionally only ``topics``) as (topic, log_time_ns, record): JSON messages and
+    the binary records of a ``RecordFormat`` (decoded to the same dict); channels of other encodings (the
+    Foxglove protobuf channels, ``sitl_common.foxglove_out``) are skipped. A file cut short (no summary) is read
+    in file order up to its last complete chunk; the cut itself is not an error."""
+    for topic, log_time, decode, data in _raw_messages(path, topics):
+        yield topic, log_time, decode(data)
+
+
+def _raw_messages(path: str | Path, topics: list[str] | None) -> Iterator[tuple[str, int, Any, bytes]]:
+    decoders = _Decoders()
     if is_complete(path):
         with open(path, "rb") as stream:
             reader = make_reader(stream)
-            for _schema, channel, message in reader.iter_messages(topics=topics):
-                if channel.message_encoding == "json":
-                    yield channel.topic, message.log_time, json.loads(message.data)
+            for schema, channel, message in reader.iter_messages(topics=topics):
+                decode = decoders.get(schema, channel)
+                if decode is not None:
+                    yield channel.topic, message.log_time, decode, message.data
         return
     with open(path, "rb") as stream:
         reader = NonSeekingReader(stream, validate_crcs=True)
         messages = reader.iter_messages(topics=topics, log_time_order=False)  # file order: nothing read ahead
         while True:
             try:
-                _schema, channel, message = next(messages)
+                schema, channel, message = next(messages)
             except StopIteration:
                 return
             except (McapError, EOFError, ValueError, struct.error):  # the cut tail: what came before it stands
                 return
-            if channel.message_encoding == "json":
-                yield channel.topic, message.log_time, json.loads(message.data)
+            decode = decoders.get(schema, channel)
+            if decode is not None:
+                yield channel.topic, message.log_time, decode, message.data
+
+
+def read_records(path: str | Path, topic: str) -> dict[str, Any]:
+    """One binary channel (``/sim/state``, ``/fc/tick``) of ``path`` as numpy arrays, in one pass without a
+    dict per record: ``{field: array}`` (int64 scalars, float64 scalars, float64 (N, n) for an array field) and
+    ``"log_time_ns"``. Empty arrays if the topic has no messages; ValueError if its messages are not binary
+    records (a JSON channel: use ``read_messages``)."""
+    import numpy as np
+
+    fmt: RecordFormat | None = None
+    chunks: list[bytes] = []
+    times: list[int] = []
+    for topic_, log_time, decode, data in _raw_messages(path, [topic]):
+        owner = getattr(decode, "__self__", None)
+        if not isinstance(owner, RecordFormat):
+            raise ValueError(f"{path}: {topic_} is not a binary record channel")
+        if fmt is None:
+            fmt = owner
+        elif owner is not fmt and owner.fields != fmt.fields:
+            raise ValueError(f"{path}: {topic_} changes its record format")
+        chunks.append(data)
+        times.append(log_time)
+    if fmt is None:
+        return {"log_time_ns": np.zeros(0, dtype=np.int64)}
+    dtype = fmt.dtype()
+    joined = b"".join(chunks)
+    if len(joined) != dtype.itemsize * len(chunks) or any(c[:4] != CDR_HEADER for c in chunks):
+        raise ValueError(f"{path}: {topic} holds a message that is not a {fmt.title} record")
+    table = np.frombuffer(joined, dtype=dtype)
+    out: dict[str, Any] = {name: np.ascontiguousarray(table[name]) for name, _ in fmt.fields}
+    out["log_time_ns"] = np.array(times, dtype=np.int64)
+    return out

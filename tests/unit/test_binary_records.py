@@ -1,0 +1,232 @@
+"""The binary log records (sitl_common.mcaplog "Binary records": ros2msg schema, CDR messages) and the writer
+child's pipe parsing (sitl_common.logwriter.serve)."""
+
+from __future__ import annotations
+
+import io
+import math
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2._dynamic import serialize_dynamic
+from mcap_ros2.decoder import DecoderFactory
+
+from fc.log import TICK_FORMAT
+from simlink.app import STATE_FORMAT
+from sitl_common import logwriter
+from sitl_common.logwriter import AsyncMcapLog
+from sitl_common.mcaplog import CDR_HEADER, McapLog, RecordFormat, read_messages, read_records
+
+FMT = RecordFormat("Probe", [("t_us", "int"), ("flag", "int"), ("x", 3), ("e", "float"), ("w", 2)], encoding="cdr")
+# Doubles a 9-digit text would not keep, the edges of int64 and of the floats, signed zero, NaN and infinities.
+SPECIAL = [0.1, 1 / 3, -2.5e-17, math.pi, -0.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
+           math.nan, math.inf, -math.inf, 123456.78901234567]
+
+
+def _bits(values: list) -> list:
+    """Floats as their bit patterns (NaN == NaN, -0.0 != 0.0), ints as they are."""
+    return [struct.pack("<d", v) if isinstance(v, float) else v for v in values]
+
+
+def _flat(rec: dict) -> list:
+    out: list = []
+    for name, kind in FMT.fields:
+        out.extend(rec[name] if isinstance(kind, int) else [rec[name]])
+    return out
+
+
+def _records(n: int, rng: np.random.Generator) -> list[tuple]:
+    out = []
+    for k in range(n):
+        floats = rng.standard_normal(6) * 10.0 ** rng.integers(-300, 300, size=6)
+        floats[k % 6] = SPECIAL[k % len(SPECIAL)]
+        t_us = [0, 1, -1, 2**63 - 1, -(2**63), 123_456_789_012_345][k % 6] if k < 6 else k * 2000
+        out.append((t_us, k % 2, *floats.tolist()))
+    return out
+
+
+def test_a_binary_record_round_trips_every_field_bit_for_bit(tmp_path: Path) -> None:
+    rng = np.random.default_rng(11)
+    values = _records(300, rng)
+    path = tmp_path / "a.mcap"
+    log = McapLog(path)
+    ch = log.record_channel("/probe", FMT)
+    for k, v in enumerate(values):
+        log.write_record(ch, k * 1000, FMT, v)
+    log.close()
+    got = list(read_messages(path))
+    assert [t for _, t, _ in got] == [k * 1000 for k in range(300)]
+    assert [_bits(_flat(r)) for _, _, r in got] == [_bits(list(v)) for v in values]
+    assert got[0][2] == {"t_us": 0, "flag": 0, "x": got[0][2]["x"], "e": got[0][2]["e"], "w": got[0][2]["w"]}
+    assert all(type(r["t_us"]) is int and type(r["e"]) is float and len(r["x"]) == 3 for _, _, r in got)
+    table = read_records(path, "/probe")  # the bulk path: the same values
+    assert table["t_us"].dtype == np.int64 and table["x"].shape == (300, 3)
+    assert table["t_us"].tolist() == [v[0] for v in values]
+    assert table["log_time_ns"].tolist() == [k * 1000 for k in range(300)]
+    assert np.array_equal(table["x"].view(np.int64), np.array([v[2:5] for v in values]).view(np.int64))
+    assert np.array_equal(table["w"].view(np.int64), np.array([v[6:8] for v in values]).view(np.int64))
+
+
+def test_the_schema_is_ros2msg_text_that_the_reference_cdr_codec_reads_as_we_write_it(tmp_path: Path) -> None:
+    """Foxglove decodes the channels natively; mcap-ros2-support (the mcap project's own ROS 2 codec) stands in
+    for it: it parses our schema text, decodes our messages to the same values and encodes the same bytes."""
+    assert TICK_FORMAT.msgdef.splitlines()[1:] == [
+        "int64 t_us", "int64 case_t_us", "int64 armed", "float64[12] meas", "float64[11] sp", "float64[4] u_raw",
+        "float64[4] u_clip", "float64[6] z1", "float64[6] z2", "float64[6] z3"]
+    assert STATE_FORMAT.msgdef.splitlines()[1:] == [
+        "int64 t_us", "int64 case_t_us", "int64 released", "int64 landed", "float64[12] state", "float64[6] d",
+        "float64[4] controls", "float64[4] applied", "float64[12] meas", "float64[3] wind", "float64 dropped"]
+    assert TICK_FORMAT.msgdef.startswith("#") and TICK_FORMAT.schema_name == "quad_eso_sitl/msg/FcTick"
+    rng = np.random.default_rng(3)
+    for fmt in (TICK_FORMAT, STATE_FORMAT, FMT):
+        path = tmp_path / f"{fmt.title}.mcap"
+        log = McapLog(path)
+        ch = log.record_channel("/r", fmt)
+        sent = []
+        for k in range(20):
+            v = tuple(int(x) if c == "q" else float(x)
+                      for c, x in zip(fmt.codes, rng.integers(-10**15, 10**15, size=fmt.width) * 1e-3, strict=True))
+            sent.append(v)
+            log.write_record(ch, k, fmt, v)
+        log.close()
+        ours = [r for _, _, r in read_messages(path)]
+        with open(path, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            theirs = [(s, c, m, d) for s, c, m, d in reader.iter_decoded_messages()]
+        assert {(s.encoding, c.message_encoding, s.name) for s, c, _, _ in theirs} == {
+            ("ros2msg", "cdr", fmt.schema_name)}
+        encode = serialize_dynamic(fmt.schema_name, fmt.msgdef)[fmt.schema_name]
+        for rec, (_, _, message, decoded) in zip(ours, theirs, strict=True):
+            for name, kind in fmt.fields:
+                value = getattr(decoded, name)
+                assert (list(value) if isinstance(kind, int) else value) == rec[name]
+            assert encode(rec) == message.data  # the reference encoder writes exactly our bytes
+            assert message.data[:4] == CDR_HEADER and len(message.data) == 4 + 8 * fmt.width
+
+
+def test_format_from_its_schema_text_and_foreign_schemas_are_refused() -> None:
+    back = RecordFormat.from_msgdef(TICK_FORMAT.schema_name, TICK_FORMAT.msgdef)
+    assert back.fields == [tuple(f) for f in TICK_FORMAT.fields] and back.codes == TICK_FORMAT.codes
+    for name, text in (("quad_eso_sitl/msg/X", "float32 x\n"), ("quad_eso_sitl/msg/X", "float64[] x\n"),
+                       ("quad_eso_sitl/msg/X", "geometry_msgs/Point p\n"), ("other/msg/X", "float64 x\n")):
+        with pytest.raises(ValueError):
+            RecordFormat.from_msgdef(name, text)
+    with pytest.raises(ValueError, match="encoding"):
+        RecordFormat("Bad", [("x", "float")], encoding="protobuf")
+    with pytest.raises(ValueError, match="not a little-endian CDR record"):
+        FMT.decode(b"\x00\x00\x00\x00" + bytes(8 * FMT.width))  # big-endian header
+    with pytest.raises(ValueError, match="not a little-endian CDR record"):
+        FMT.decode(CDR_HEADER + bytes(8))
+
+
+def test_a_foreign_cdr_channel_is_skipped_and_read_records_refuses_json(tmp_path: Path) -> None:
+    path = tmp_path / "mixed.mcap"
+    log = McapLog(path)
+    foreign = log.schema_channel("/other", schema_name="std_msgs/msg/Float64", schema_encoding="ros2msg",
+                                 schema_data=b"float64 data\n", message_encoding="cdr")
+    log.write_raw(foreign, 1, CDR_HEADER + struct.pack("<d", 2.0))
+    js = log.channel("/json", {"title": "j"})
+    log.write(js, 2, {"a": 1})
+    rec = log.record_channel("/r", FMT)
+    log.write_record(rec, 3, FMT, (1, 0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0))
+    log.close()
+    assert [(t, r.get("t_us", r)) for t, _, r in read_messages(path)] == [("/json", {"a": 1}), ("/r", 1)]
+    with pytest.raises(ValueError, match="not a binary record channel"):
+        read_records(path, "/json")
+    assert read_records(path, "/none")["log_time_ns"].size == 0
+
+
+def test_a_file_the_child_wrote_reads_back_what_was_sent(tmp_path: Path) -> None:
+    """Through the real pipe and child: write_record and write_record_bytes (a head and a packed body, as fc and
+    simlink log), integers given as floats or numpy scalars converted as before, a JSON channel beside."""
+    rng = np.random.default_rng(5)
+    values = _records(6000, rng)  # several flushes of the parent's buffer and several reads of the child's
+    path = tmp_path / "child.mcap"
+    log = AsyncMcapLog(path)
+    ch = log.record_channel("/probe", FMT)
+    ev = log.channel("/event", {"title": "Event", "type": "object"})
+    for k, v in enumerate(values):
+        if k % 3 == 0:
+            log.write_record(ch, k * 1000, v)
+        elif k % 3 == 1:
+            log.write_record_bytes(ch, k * 1000, v[:2], np.array(v[2:], dtype="<f8").tobytes())
+        else:
+            log.write_record_bytes(ch, k * 1000, (np.int64(v[0]), np.bool_(v[1]), v[2]),
+                                   struct.pack("<5d", *v[3:]))
+    log.write_record(ch, 6000 * 1000, (7.9, True, *(1.0,) * 6))  # a float for an int field: int() as before
+    log.write(ev, 7, {"text": "done"})
+    with pytest.raises(ValueError, match="values for a channel"):
+        log.write_record_bytes(ch, 0, (1,), bytes(8))
+    log.close()
+    got = [r for _, _, r in read_messages(path, topics=["/probe"])]
+    assert len(got) == 6001
+    assert [_bits(_flat(r)) for r in got[:6000]] == [_bits(list(v)) for v in values]
+    assert got[6000]["t_us"] == 7 and got[6000]["flag"] == 1
+    assert next(iter(read_messages(path, topics=["/event"])))[2] == {"text": "done"}
+
+
+class _Trickle(io.RawIOBase):
+    """A pipe that hands the child its bytes in pieces of random sizes (1 byte and up)."""
+
+    def __init__(self, data: bytes, rng: np.random.Generator) -> None:
+        self.data, self.pos, self.rng = data, 0, rng
+
+    def readable(self) -> bool:
+        return True
+
+    def read1(self, n: int = -1) -> bytes:
+        size = int(self.rng.choice([1, 2, 7, 13, 50, 500, 5000]))
+        out = self.data[self.pos:self.pos + min(size, n if n > 0 else size)]
+        self.pos += len(out)
+        return out
+
+
+def _stream(values: list[tuple], json_every: int = 10) -> bytes:
+    out = bytearray(logwriter.channel_bytes(0, "/probe", FMT.schema, FMT))
+    jfmt = RecordFormat("JsonProbe", FMT.fields, exact=True)
+    out += logwriter.channel_bytes(1, "/json_probe", jfmt.schema, jfmt)
+    out += logwriter.channel_bytes(2, "/event", {"title": "e"}, None)
+    for k, v in enumerate(values):
+        out += logwriter.record_bytes(0, k, FMT, v)
+        if k % json_every == 0:
+            out += logwriter.record_bytes(1, k, jfmt, v)
+            body = b'{"k": %d}' % k
+            out += struct.pack("<cHqI", b"J", 2, k, len(body)) + body
+    return bytes(out)
+
+
+def test_the_child_parses_the_pipe_however_its_reads_split_it(tmp_path: Path) -> None:
+    rng = np.random.default_rng(9)
+    values = [v for v in _records(1500, rng) if all(math.isfinite(x) for x in v[2:])]  # JSON: finite floats
+    data = _stream(values)
+    whole, pieces = tmp_path / "whole.mcap", tmp_path / "pieces.mcap"
+    assert logwriter.serve(str(whole), io.BufferedReader(io.BytesIO(data))) == 0
+    assert logwriter.serve(str(pieces), _Trickle(data, rng)) == 0  # type: ignore[arg-type]
+    a, b = list(read_messages(whole)), list(read_messages(pieces))
+    assert len(a) == len(values) + 2 * len(range(0, len(values), 10))
+    assert [(t, n, _bits(_flat(r)) if t != "/event" else r) for t, n, r in a] == \
+        [(t, n, _bits(_flat(r)) if t != "/event" else r) for t, n, r in b]
+    probes = [r for t, _, r in a if t == "/probe"]
+    assert [_bits(_flat(r)) for r in probes] == [_bits(list(v)) for v in values]
+    json_probes = [r for t, _, r in a if t == "/json_probe"]
+    assert json_probes == [probes[k] for k in range(0, len(values), 10)]  # exact JSON: the same values
+
+
+def test_a_corrupt_stream_ends_the_file_with_what_came_before(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    values = _records(50, np.random.default_rng(1))
+    good = _stream(values, json_every=1000)
+    bad = [good + b"X" + bytes(20),  # an unknown record kind
+           good + logwriter.record_bytes(5, 0, FMT, values[0]),  # a channel never registered
+           good + struct.pack("<cHqH", b"R", 0, 0, 3) + bytes(24)]  # a record of the wrong width
+    for k, data in enumerate(bad):
+        path = tmp_path / f"bad{k}.mcap"
+        assert logwriter.serve(str(path), io.BufferedReader(io.BytesIO(data))) == 1
+        assert "corrupt stream" in capsys.readouterr().err
+        got = [r for _, _, r in read_messages(path, topics=["/probe"])]
+        assert [_bits(_flat(r)) for r in got] == [_bits(list(v)) for v in values]
+    cut = tmp_path / "cut.mcap"  # the parent died mid-record: every whole record before it
+    assert logwriter.serve(str(cut), io.BufferedReader(io.BytesIO(good[:-5]))) == 0
+    assert len(list(read_messages(cut, topics=["/probe"]))) == 49
