@@ -47,7 +47,7 @@ from typing import Any
 
 from foxglove import messages as fm
 
-from sitl_common.mcaplog import McapLog, RecordFormat
+from sitl_common.mcaplog import CDR, CDR_HEADER, ROS2MSG, McapLog, RecordFormat
 
 SIM_SOURCE = "/sim/state"
 FC_SOURCE = "/fc/tick"
@@ -60,13 +60,15 @@ DEFAULT_ARM_LENGTH_M = 0.255  # only for a writer given no configuration (the pr
 PLOT_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
-_DISTURBANCE = RecordFormat("Disturbance", [(f, "float") for f in PLOT_FIELDS])
-_POSITION_ERROR = RecordFormat("PositionError", [(f, "float") for f in ("x", "y", "z", "norm")])
-JSON_SCHEMAS: dict[str, dict[str, Any]] = {
-    "Disturbance": {**_DISTURBANCE.schema, "description": "additive disturbance of the paper's model: x y z in "
-                    "m/s^2, roll pitch yaw in rad/s^2 (paper frame, ENU / body FLU)"},
-    "PositionError": {**_POSITION_ERROR.schema, "description": "measured position minus setpoint, m (ENU)"},
-}
+# The plot channels: binary records like /sim/state and /fc/tick (ros2msg schema, CDR: sitl_common.mcaplog).
+_DISTURBANCE = RecordFormat("Disturbance", [(f, "float") for f in PLOT_FIELDS], encoding="cdr",
+                            description="additive disturbance of the paper's model: x y z in m/s^2, roll pitch yaw "
+                                        "in rad/s^2 (paper frame, ENU / body FLU)")
+_POSITION_ERROR = RecordFormat("PositionError", [(f, "float") for f in ("x", "y", "z", "norm")], encoding="cdr",
+                               description="measured position minus setpoint, m (ENU)")
+PLOT_FORMATS: dict[str, RecordFormat] = {f.schema_name: f for f in (_DISTURBANCE, _POSITION_ERROR)}
+_PACK_DISTURBANCE = _DISTURBANCE.struct.pack
+_PACK_POSITION_ERROR = _POSITION_ERROR.struct.pack
 
 
 @dataclass(frozen=True)
@@ -85,15 +87,15 @@ def _protobuf(topic: str, cls: Any) -> ChannelSpec:
     return ChannelSpec(topic, schema.name, schema.encoding, bytes(schema.data), "protobuf")
 
 
-def _json(topic: str, name: str) -> ChannelSpec:
-    return ChannelSpec(topic, name, "jsonschema", json.dumps(JSON_SCHEMAS[name]).encode(), "json")
+def _plot(topic: str, fmt: RecordFormat) -> ChannelSpec:
+    return ChannelSpec(topic, fmt.schema_name, ROS2MSG, fmt.msgdef.encode(), CDR)
 
 
 def schema_for(name: str) -> tuple[str, bytes, str]:
     """(schema encoding, schema bytes, message encoding) of a schema name a deriver uses (the live server's
     lookup: datagrams carry the name only)."""
-    if name in JSON_SCHEMAS:
-        return "jsonschema", json.dumps(JSON_SCHEMAS[name]).encode(), "json"
+    if name in PLOT_FORMATS:
+        return ROS2MSG, PLOT_FORMATS[name].msgdef.encode(), CDR
     if name.startswith("foxglove."):
         schema = getattr(fm, name.removeprefix("foxglove.")).get_schema()
         return schema.encoding, bytes(schema.data), "protobuf"
@@ -281,10 +283,10 @@ class Deriver:
             self._sp = offsets["sp"]
             self._dist = offsets["z3"]
         specs = [_protobuf(f"{top}/{role}/tf", fm.FrameTransform), _protobuf(f"{top}/{role}/scene", fm.SceneUpdate),
-                 _json(f"{top}/{role}/{'disturbance' if self.sim else 'eso'}", "Disturbance")]
+                 _plot(f"{top}/{role}/{'disturbance' if self.sim else 'eso'}", _DISTURBANCE)]
         if not self.sim:
             specs += [_protobuf(f"{top}/fc/setpoint", fm.PoseInFrame),
-                      _json(f"{top}/fc/position_error", "PositionError")]
+                      _plot(f"{top}/fc/position_error", _POSITION_ERROR)]
         self.home = home
         if home is not None:
             specs.append(_protobuf(f"{top}/{role}/location", fm.LocationFix))
@@ -330,11 +332,12 @@ class Deriver:
                 self._ref.add(values[s], values[s + 1], values[s + 2])
         if self._plot.due(t_ns):
             d = self._dist
-            self.emit(2, t_ns, _DISTURBANCE.encode(tuple(values[d:d + 6])))
+            self.emit(2, t_ns, CDR_HEADER + _PACK_DISTURBANCE(*values[d:d + 6]))
             if not self.sim:
                 s = self._sp
                 ex, ey, ez = x - values[s], y - values[s + 1], z - values[s + 2]
-                self.emit(4, t_ns, _POSITION_ERROR.encode((ex, ey, ez, math.sqrt(ex * ex + ey * ey + ez * ez))))
+                norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+                self.emit(4, t_ns, CDR_HEADER + _PACK_POSITION_ERROR(ex, ey, ez, norm))
         if not self.sim and self._setpoint.due(t_ns):
             s = self._sp
             q = quaternion_zyx(0.0, 0.0, values[s + 9])

@@ -201,9 +201,13 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
         ids: list[int] = []
         specs: list[foxglove_out.ChannelSpec] = []
         limits: list[foxglove_out.Every] = []
+        seqs: list[int] = []
+        add = log.add_message  # the library's writer itself: the child keeps the sequence numbers
 
         def write(index: int, t_ns: int, data: bytes) -> None:
-            log.write_raw(ids[index], t_ns, data)
+            seq = seqs[index]
+            seqs[index] = seq + 1
+            add(ids[index], t_ns, data, t_ns, seq)
             if tee and limits[index].due(t_ns) and live.due(specs[index]):
                 live.send(specs[index], t_ns, data)
 
@@ -213,6 +217,7 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
         ids.extend(log.schema_channel(c.topic, schema_name=c.schema_name, schema_encoding=c.schema_encoding,
                                       schema_data=c.schema_data, message_encoding=c.message_encoding)
                    for c in specs)
+        seqs.extend(0 for _ in specs)
         derivers.append(out)
     if live is not None and not tee:
         live_specs: list[foxglove_out.ChannelSpec] = []

@@ -44,7 +44,7 @@ ENCODINGS = ("json", CDR)
 #: The mcap writer's chunking and compression for every log (bench/bench_logwriter.py measured the options:
 #: docs/sitl.md "Logs and what a kill leaves").
 CHUNK_BYTES = 256 * 1024
-COMPRESSION = CompressionType.ZSTD
+COMPRESSION = CompressionType.LZ4
 
 
 def number_schema(title: str, fields: dict[str, str]) -> dict[str, Any]:
@@ -62,13 +62,14 @@ class RecordFormat:
     ``fields`` is a sequence of (name, kind): kind ``"int"`` or ``"float"`` is a scalar, an int n an array of n
     floats. ``exact=True`` writes JSON floats with ``repr`` (round-trips bit for bit); otherwise 9 significant
     digits. Values come flat, in field order. Non-finite floats fall back to ``json.dumps`` with null.
-    ``title`` names the JSON schema and the ros2msg type (``quad_eso_sitl/msg/TITLE``). ``encoding``: how a log
+    ``title`` names the JSON schema and the ros2msg type (``quad_eso_sitl/msg/TITLE``), ``description`` goes in
+    both (comment lines of the ros2msg text). ``encoding``: how a log
     channel of these records writes them (``AsyncMcapLog.record_channel``): ``"json"`` as JSON text, ``"cdr"``
     as binary records.
     """
 
     def __init__(self, title: str, fields: list[tuple[str, int | str]], *, exact: bool = False,
-                 encoding: str = "json") -> None:
+                 encoding: str = "json", description: str = "") -> None:
         if encoding not in ENCODINGS:
             raise ValueError(f"{title}: encoding must be one of {ENCODINGS}, not {encoding!r}")
         spec = "%r" if exact else "%.9g"
@@ -95,12 +96,15 @@ class RecordFormat:
         self.exact = exact
         self.width = sum(kind if isinstance(kind, int) else 1 for _, kind in fields)
         self.schema = number_schema(title, kinds)
+        if description:
+            self.schema["description"] = description
         #: One letter per value, in order: ``q`` (int64) or ``d`` (float64).
         self.codes = "".join("q" if kind == "int" else "d" * (1 if kind == "float" else kind)  # type: ignore[operator]
                              for _, kind in fields)
         self.struct = struct.Struct("<" + self.codes)
         self.schema_name = SCHEMA_PREFIX + title
         lines = [f"# {title}: CDR little-endian, every field 8 bytes, in this order (sitl_common.mcaplog)"]
+        lines += [f"# {text}" for text in description.splitlines()]
         for name, kind in fields:
             lines.append(f"int64 {name}" if kind == "int" else
                          f"float64 {name}" if kind == "float" else f"float64[{kind}] {name}")
@@ -280,7 +284,7 @@ def is_complete(path: str | Path) -> bool:
     try:
         with open(path, "rb") as stream:
             return make_reader(stream).get_summary() is not None
-    except (McapError, OSError, ValueError, EOFError):
+    except (McapError, OSError, ValueError, EOFError, struct.error):  # a cut file's tail read as a footer
         return False
 
 

@@ -258,7 +258,8 @@ def test_sitl_up_foxglove_serves_every_vehicle(tmp_path: Path) -> None:
         assert (tf0.child_frame_id, tf1.child_frame_id, meas1.child_frame_id) == \
             ("body", "vehicle1/body", "vehicle1/body_measured")
         assert client.advertised["/fc/scene"]["schemaName"] == "foxglove.SceneUpdate"
-        assert client.advertised["/fc/eso"]["encoding"] == "json"
+        assert client.advertised["/fc/eso"]["encoding"] == "cdr"  # a binary record (sitl_common.mcaplog)
+        assert client.advertised["/fc/eso"]["schemaEncoding"] == "ros2msg"
         assert _xyz(tf1) == pytest.approx((0.0, 0.0, 0.0), abs=0.01)  # landed at the origin
         assert _ctrl_c(child) == 0
 

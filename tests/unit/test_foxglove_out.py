@@ -18,7 +18,7 @@ from simlink.app import STATE_FORMAT
 from sitl_common import foxglove_out
 from sitl_common.frames import quat_from_euler
 from sitl_common.logwriter import AsyncMcapLog
-from sitl_common.mcaplog import read_messages
+from sitl_common.mcaplog import CDR_HEADER, RecordFormat, read_messages
 
 
 def test_quaternion_zyx_is_the_frames_modules_quaternion() -> None:
@@ -114,7 +114,9 @@ def test_live_server_counts_a_malformed_datagram_and_keeps_serving() -> None:
         host, port = live.ingest_address.split(":")
         tx.sendto(b"\x01\x02", (host, int(port)))  # too short
         tx.sendto(foxglove_out.pack_live("/x", "NoSuchSchema", 5, b"{}"), (host, int(port)))  # unknown schema
-        tx.sendto(foxglove_out.pack_live("/sim/disturbance", "Disturbance", 5, b'{"x": 1}'), (host, int(port)))
+        plot = foxglove_out.PLOT_FORMATS["quad_eso_sitl/msg/Disturbance"]
+        message = CDR_HEADER + plot.pack((1.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        tx.sendto(foxglove_out.pack_live("/sim/disturbance", plot.schema_name, 5, message), (host, int(port)))
         assert live.wait_for(lambda: live.received + live.malformed >= 3, timeout_s=10.0)
         assert (live.malformed, live.received) == (2, 1)
 
@@ -151,9 +153,12 @@ def test_docs_layout_is_the_generated_one_and_shows_only_channels_that_exist() -
     (three_d,) = [c for k, c in layout["configById"].items() if k.startswith("3D!")]
     assert three_d["followTf"] == sim.frame and three_d["fixedFrame"] == foxglove_out.WORLD
     plotted = {p["value"] for c in layout["configById"].values() for p in c.get("paths", [])}
-    for value in plotted:  # each plotted field is a property of its channel's JSON schema
+    for value in plotted:  # each plotted field is a field of its channel's schema (a binary record's ros2msg)
         topic, field = value.split(".", 1)
-        assert field in json.loads(channels[topic].schema_data)["properties"]
+        spec = channels[topic]
+        assert (spec.schema_encoding, spec.message_encoding) == ("ros2msg", "cdr")
+        fields = RecordFormat.from_msgdef(spec.schema_name, spec.schema_data.decode()).fields
+        assert field in {name for name, kind in fields if kind == "float"}
 
 
 def test_plan_file_holds_the_whole_planned_path_from_the_start(tmp_path: Path) -> None:
