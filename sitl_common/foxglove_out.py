@@ -2,11 +2,13 @@
 
 The lockstep processes log what they always logged (``/sim/state`` every exchange, ``/fc/tick`` every tick); the
 log-writer child (``sitl_common.logwriter``, niced, on the other CPU) hands each record of those two channels to
-a :class:`Deriver`, which at its own rates builds Foxglove messages with foxglove-sdk (``foxglove.messages``:
-protobuf, the SDK's own ``encode()`` and schema bytes) and JSON plot channels. The child writes them into the
-same MCAP file beside the existing channels, through the ``mcap`` library's writer: foxglove-sdk's own MCAP
-writer (``foxglove.open_mcap``) owns the file it writes, so it cannot share one with the JSON channels the
-report reads, and a sibling file would split one flight over more files on more timelines. Log time and
+a :class:`Deriver` (``due`` then ``derive``: the child decodes a binary record only when the rate gate lets it
+through), which at its own rates builds Foxglove messages with foxglove-sdk (``foxglove.messages``: protobuf, the
+SDK's own ``encode()`` and schema bytes) and plot channels (binary records: ros2msg + CDR,
+``sitl_common.mcaplog``). The child writes them into the same MCAP file beside the existing channels, through the
+``mcap`` library's writer: foxglove-sdk's own MCAP writer (``foxglove.open_mcap``) owns the file it writes, so it
+cannot share one with the record channels the report reads, and a sibling file would split one flight over more
+files on more timelines. Log time and
 every message's ``timestamp`` are the record's simulated time.
 
 Frames: ``world`` is the paper's frame (ENU, z up: Foxglove's own convention); ``body`` (sim.mcap: the true
@@ -15,7 +17,7 @@ pose) and ``body_measured`` (fc.mcap: the pose fc measured) are the body frames 
 
 - sim.mcap: ``/sim/tf`` (FrameTransform world -> body), ``/sim/scene`` (SceneUpdate: the vehicle, arms and
   rotors sized from the configuration's arm length, and its trail), ``/sim/disturbance`` (the injected
-  disturbance, JSON ``x y z roll pitch yaw``).
+  disturbance, a binary record ``x y z roll pitch yaw``).
 - fc.mcap: ``/fc/tf`` (world -> body_measured), ``/fc/setpoint`` (PoseInFrame: setpoint position and yaw),
   ``/fc/scene`` (the vehicle as measured, its trail and the reference path flown so far), ``/fc/eso`` (the
   ESO disturbance estimates z3, same fields and units as ``/sim/disturbance``), ``/fc/position_error``

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import socket
@@ -12,7 +13,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from fc.log import TICK_FIELDS
+from fc.log import TICK_FIELDS, TICK_FORMAT
 from gcs_scripts import foxglove_layout
 from simlink.app import STATE_FORMAT
 from sitl_common import foxglove_out
@@ -204,3 +205,36 @@ def test_status_records_become_foxglove_log_lines_at_each_change(tmp_path: Path)
     assert second.message.startswith("AUTO.RTL armed") and second.message.endswith("failsafe: gcs_link")
     assert second.level == 3 and second.timestamp.ToNanoseconds() == 3_000_000  # WARNING, at its simulated time
     assert len(list(read_messages(path, topics=[STATUS_TOPIC]))) == 3  # the records themselves, all kept
+
+
+def test_the_childs_derived_messages_are_the_derivers_own_from_every_record(tmp_path: Path) -> None:
+    """The writer child decodes a binary record only when a deriver's rate gate lets it through (due, then
+    derive): what it writes is byte for byte what a Deriver fed every record emits."""
+    from sitl_common import logwriter
+
+    rng = np.random.default_rng(4)
+    records = []
+    for k in range(1200):  # 2.4 s of 2 ms exchanges: 120 gated records, 24 scenes
+        body = rng.standard_normal(TICK_FORMAT.width - 3) * 0.1 + k * 1e-3
+        records.append((k * 2000, k * 2000 - 400_000, int(k >= 200), *body.tolist()))
+    data = bytearray(logwriter.channel_bytes(0, foxglove_out.FC_SOURCE, TICK_FORMAT.schema, TICK_FORMAT))
+    for k, values in enumerate(records):
+        data += logwriter.record_bytes(0, k * 2_000_000, TICK_FORMAT, values)
+    path = tmp_path / "fc.mcap"
+    assert logwriter.serve(str(path), io.BufferedReader(io.BytesIO(bytes(data))), meta={"arm_length_m": 0.3}) == 0
+    expected: dict[str, list[tuple[int, bytes]]] = {}
+    deriver = foxglove_out.Deriver(foxglove_out.FC_SOURCE, TICK_FORMAT.fields,
+                                   lambda i, t, b: expected.setdefault(topics[i], []).append((t, b)),
+                                   arm_length_m=0.3)
+    topics = [c.topic for c in deriver.channels()]
+    for k, values in enumerate(records):
+        deriver.feed(k * 2_000_000, values)
+    got: dict[str, list[tuple[int, bytes]]] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            got.setdefault(channel.topic, []).append((message.log_time, message.data))
+    assert set(got) == set(topics) | {foxglove_out.FC_SOURCE}
+    for topic in topics:
+        assert got[topic] == expected[topic], topic
+    assert len(got["/fc/tf"]) == 120 and len(got["/fc/scene"]) == 24
+    assert [rec for _, rec in got[foxglove_out.FC_SOURCE]] == [CDR_HEADER + TICK_FORMAT.pack(v) for v in records]
