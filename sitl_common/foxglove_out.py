@@ -294,6 +294,10 @@ class Deriver:
             specs.append(_protobuf(f"{top}/{role}/location", fm.LocationFix))
         self._specs = specs
         self._gate = Every(max(rates.pose_hz, rates.scene_hz, rates.plot_hz, rates.setpoint_hz))
+        #: ``due(t_ns)``: the rate gate (the fastest of the rates), whether a record at ``t_ns`` is to be handed to
+        #: ``derive`` (the writer child decodes a binary record only then); each true answer starts the next
+        #: period. The gate's own method: one call per record.
+        self.due = self._gate.due
         self._pose = Every(rates.pose_hz)
         self._scene = Every(rates.scene_hz)
         self._plot = Every(rates.plot_hz)
@@ -313,10 +317,6 @@ class Deriver:
         if self._gate.due(t_ns):  # most records: nothing is due
             self.derive(t_ns, values)
 
-    def due(self, t_ns: int) -> bool:
-        """The rate gate (the fastest of the rates): whether a record at ``t_ns`` is to be handed to ``derive``
-        (the writer child decodes a binary record only then). Each true answer starts the next period."""
-        return self._gate.due(t_ns)
 
     def derive(self, t_ns: int, values: Sequence[float]) -> None:
         """The messages due at ``t_ns`` from one record that passed ``due``."""

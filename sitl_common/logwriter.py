@@ -89,8 +89,8 @@ class AsyncMcapLog:
         self._pipe: BinaryIO = self._proc.stdin
         self._buf = bytearray()
         self._formats: dict[int, RecordFormat] = {}
-        # write_record_bytes: per channel, the record's byte size, its value count and, per head length n, the
-        # struct of the "R" header plus the record's first n values (one pack for both)
+        # per channel: the record's byte size, its value count and, per head length n, the struct of the "R"
+        # header plus the record's first n values (write_record_bytes; [-1] all of them, write_record): one pack
         self._bytes_specs: dict[int, tuple[int, int, list[struct.Struct]]] = {}
         self._next = 0
         # Feeding a live view (SITL_FOXGLOVE_LIVE), records also go to the child within LIVE_FLUSH_S of wall time,
@@ -118,15 +118,19 @@ class AsyncMcapLog:
         ch = self._register(topic, fmt.schema, fmt)
         self._formats[ch] = fmt
         heads = [struct.Struct("<cHqH" + fmt.codes[:n]) for n in range(min(_HEADS, fmt.width + 1))]
+        heads.append(struct.Struct("<cHqH" + fmt.codes))  # [-1]: the whole record (write_record)
         self._bytes_specs[ch] = (fmt.struct.size, fmt.width, heads)
         return ch
 
     def write_record(self, channel_id: int, t_ns: int, values: tuple[Any, ...]) -> None:
         """One record of the channel's format: flat values in field order (integer fields as ints)."""
-        fmt = self._formats[channel_id]
+        _size, count, heads = self._bytes_specs[channel_id]
+        try:
+            self._buf += heads[-1].pack(b"R", channel_id, t_ns, count, *values)  # header and record: one pack
+        except struct.error:  # an integer field given as a float (or a numpy scalar), or a wrong count (raises)
+            fmt = self._formats[channel_id]
+            self._buf += _R.pack(b"R", channel_id, t_ns, count) + fmt.pack(values)
         buf = self._buf
-        buf += _R.pack(b"R", channel_id, t_ns, len(values))
-        buf += fmt.pack(values)
         self.messages += 1
         if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
