@@ -230,3 +230,38 @@ def test_a_corrupt_stream_ends_the_file_with_what_came_before(tmp_path: Path, ca
     cut = tmp_path / "cut.mcap"  # the parent died mid-record: every whole record before it
     assert logwriter.serve(str(cut), io.BufferedReader(io.BytesIO(good[:-5]))) == 0
     assert len(list(read_messages(cut, topics=["/probe"]))) == 49
+
+
+def _flight_logs(flight_dir: Path, *, binary: bool, rng: np.random.Generator) -> None:
+    """sim.mcap and fc.mcap of a short made-up flight: fc armed from tick 20, simlink a few exchanges ahead."""
+    flight_dir.mkdir()
+    tick = TICK_FORMAT if binary else RecordFormat("FcTick", TICK_FORMAT.fields, exact=True)
+    state = STATE_FORMAT if binary else RecordFormat("SimState", STATE_FORMAT.fields, exact=True)
+    for name, fmt, topic in (("fc", tick, "/fc/tick"), ("sim", state, "/sim/state")):
+        log = McapLog(flight_dir / f"{name}.mcap")
+        ch = log.record_channel(topic, fmt) if binary else log.channel(topic, fmt.schema)
+        for k in range(120):
+            t_us = (k + (3 if name == "sim" else 0)) * 2000
+            head = (t_us, t_us - 40_000, int(k >= 20)) if name == "fc" else (t_us, t_us - 40_000, int(k >= 20), 0)
+            values = (*head, *(rng.standard_normal(fmt.width - len(head)) * 3.0).tolist())
+            if binary:
+                log.write_record(ch, t_us * 1000, fmt, values)
+            else:
+                log.write_raw(ch, t_us * 1000, fmt.encode(values))
+        log.close()
+
+
+def test_the_trace_of_binary_logs_is_the_trace_of_the_same_records_as_json(tmp_path: Path) -> None:
+    """gcs_scripts.logs reads binary logs in one numpy pass (read_records) and JSON logs of before row by row:
+    the same records give the same trace, exactly."""
+    from gcs_scripts.logs import trace_from_logs
+
+    bounds = (20.0, 50.0, 50.0, 10.0)
+    _flight_logs(tmp_path / "bin", binary=True, rng=np.random.default_rng(2))
+    _flight_logs(tmp_path / "json", binary=False, rng=np.random.default_rng(2))
+    a = trace_from_logs(tmp_path / "bin", bounds=bounds)
+    b = trace_from_logs(tmp_path / "json", bounds=bounds)
+    assert a.t_s.shape == (100,) and a.t_s[0] == 0.0  # sim rows from the arm tick to fc's last tick
+    for name in a.__dataclass_fields__:
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert np.array_equal(a.state, read_records(tmp_path / "bin" / "sim.mcap", "/sim/state")["state"][17:117])
