@@ -72,7 +72,7 @@ STATE_FORMAT = RecordFormat(
         ("applied", 4),  # inputs applied over the last physics step of [t_us, t_us + period) (zeros while held)
         ("meas", 12),  # what fc was sent for t_us (the world's sensors; = state in the ideal world)
         ("wind", 3),  # the wind velocity at t_us, ENU m/s
-        ("dropped", "float"),  # 1.0: this measurement was dropped (the previous one repeated); StateRecord's f64
+        ("dropped", "int"),  # 1: this measurement was dropped (the previous one repeated)
     ],
     exact=True,
     encoding="cdr",  # binary records (sitl_common.mcaplog: ros2msg schema, CDR messages, the exact doubles)

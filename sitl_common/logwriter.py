@@ -9,9 +9,9 @@ and ignores SIGINT so a Ctrl-C in the terminal cannot cut the file short.
 
 Pipe protocol, little-endian: ``b"C" u16 channel u32 n <n bytes JSON {topic, schema, format}>``
 registers a channel (``format.encoding`` ``"cdr"``: binary records, ``"json"``: formatted as JSON);
-``b"R" u16 channel i64 t_ns u16 count <count values>`` is a record of a formatted channel, each value 8 bytes as
-``RecordFormat.struct`` lays them out (int64 for an ``"int"`` field, float64 for the others: the binary record
-body itself); ``b"J" u16 channel i64 t_ns u32 n <n bytes JSON>`` an already encoded message.
+``b"R" u16 channel i64 t_ns u16 count <count f64>`` is a record of a formatted channel (integer fields as
+doubles too: the values are a binary record's body as they are, ``RecordFormat.struct``);
+``b"J" u16 channel i64 t_ns u32 n <n bytes JSON>`` an already encoded message.
 
 The records of ``/sim/state`` and ``/fc/tick`` (and fc's ``/fc/status``) also feed ``sitl_common.foxglove_out``
 in the child: Foxglove well-known-schema channels in the same file, and, if ``SITL_FOXGLOVE_LIVE`` names a live
@@ -49,7 +49,7 @@ LIVE_FLUSH_S = 0.01
 NICE = 10
 PIPE_BYTES = 1 << 20  # Linux's default pipe-max-size for unprivileged processes
 READ_BYTES = 1 << 16  # the child's reads from the pipe
-_HEADS = 8  # write_record_bytes: heads of up to 7 values
+_R_HEAD = [struct.Struct(f"<cHqH{n}d") for n in range(8)]  # the "R" header and a head of n values
 
 
 def channel_bytes(ch: int, topic: str, schema: dict[str, Any], fmt: RecordFormat | None) -> bytes:
@@ -60,7 +60,7 @@ def channel_bytes(ch: int, topic: str, schema: dict[str, Any], fmt: RecordFormat
     return _C.pack(b"C", ch, len(body)) + body
 
 
-def record_bytes(ch: int, t_ns: int, fmt: RecordFormat, values: tuple[Any, ...]) -> bytes:
+def record_bytes(ch: int, t_ns: int, fmt: RecordFormat, values: tuple[float, ...]) -> bytes:
     """The ``R`` message of one record (what ``write_record`` appends)."""
     return _R.pack(b"R", ch, t_ns, fmt.width) + fmt.pack(values)
 
@@ -88,10 +88,7 @@ class AsyncMcapLog:
                 fcntl.fcntl(self._proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
         self._pipe: BinaryIO = self._proc.stdin
         self._buf = bytearray()
-        self._formats: dict[int, RecordFormat] = {}
-        # per channel: the record's byte size, its value count and, per head length n, the struct of the "R"
-        # header plus the record's first n values (write_record_bytes; [-1] all of them, write_record): one pack
-        self._bytes_specs: dict[int, tuple[int, int, list[struct.Struct]]] = {}
+        self._structs: dict[int, struct.Struct] = {}
         self._next = 0
         # Feeding a live view (SITL_FOXGLOVE_LIVE), records also go to the child within LIVE_FLUSH_S of wall time,
         # so the view does not lag by a 32 KB buffer (~0.26 s of records at real time); at 20x real time the
@@ -116,38 +113,27 @@ class AsyncMcapLog:
         says: ``"cdr"`` binary records (ros2msg schema, the bytes as they came), ``"json"`` formatted by the
         child (``RecordFormat.encode``)."""
         ch = self._register(topic, fmt.schema, fmt)
-        self._formats[ch] = fmt
-        heads = [struct.Struct("<cHqH" + fmt.codes[:n]) for n in range(min(_HEADS, fmt.width + 1))]
-        heads.append(struct.Struct("<cHqH" + fmt.codes))  # [-1]: the whole record (write_record)
-        self._bytes_specs[ch] = (fmt.struct.size, fmt.width, heads)
+        self._structs[ch] = struct.Struct(f"<{fmt.width}d")
         return ch
 
-    def write_record(self, channel_id: int, t_ns: int, values: tuple[Any, ...]) -> None:
-        """One record of the channel's format: flat values in field order (integer fields as ints)."""
-        _size, count, heads = self._bytes_specs[channel_id]
-        try:
-            self._buf += heads[-1].pack(b"R", channel_id, t_ns, count, *values)  # header and record: one pack
-        except struct.error:  # an integer field given as a float (or a numpy scalar), or a wrong count (raises)
-            fmt = self._formats[channel_id]
-            self._buf += _R.pack(b"R", channel_id, t_ns, count) + fmt.pack(values)
+    def write_record(self, channel_id: int, t_ns: int, values: tuple[float, ...]) -> None:
+        st = self._structs[channel_id]
         buf = self._buf
+        buf += _R.pack(b"R", channel_id, t_ns, len(values))
+        buf += st.pack(*values)
         self.messages += 1
         if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
-    def write_record_bytes(self, channel_id: int, t_ns: int, head: tuple[Any, ...], body: bytes) -> None:
-        """``write_record`` of ``(*head, *values)`` where ``body`` is the values after ``head`` already packed
-        as the record lays them out (little-endian float64 for float fields: e.g. a numpy array's
-        ``tobytes()``): no Python floats in between. ``head``: at most 7 leading values."""
-        size, count, heads = self._bytes_specs[channel_id]
-        if len(head) * 8 + len(body) != size:
+    def write_record_bytes(self, channel_id: int, t_ns: int, head: tuple[float, ...], body: bytes) -> None:
+        """``write_record`` of ``(*head, *values)`` where ``body`` is the values already packed as little-endian
+        float64 (e.g. a numpy array's ``tobytes()``): no Python floats in between."""
+        st = self._structs[channel_id]
+        count = st.size // 8
+        if len(head) * 8 + len(body) != st.size:
             raise ValueError(f"record of {len(head)} + {len(body) // 8} values for a channel of {count}")
         buf = self._buf
-        try:
-            buf += heads[len(head)].pack(b"R", channel_id, t_ns, count, *head)
-        except struct.error:  # an integer field given as a float (or a numpy scalar): as write_record does
-            coerced = self._formats[channel_id].coerce((*head, *(0.0,) * (count - len(head))))[:len(head)]
-            buf += heads[len(head)].pack(b"R", channel_id, t_ns, count, *coerced)
+        buf += _R_HEAD[len(head)].pack(b"R", channel_id, t_ns, count, *head)  # the "R" header and head: one pack
         buf += body
         self.messages += 1
         if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
@@ -327,13 +313,13 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                     if c.cdr:
                         add(c.real, t_ns, header + view[a:end], t_ns, seq)
                     else:
-                        add(c.real, t_ns, c.fmt.encode(c.unpack(data, a)), t_ns, seq)
+                        add(c.real, t_ns, c.fmt.encode(c.fmt.restore(c.unpack(data, a))), t_ns, seq)
                     if c.derivers:
                         values = None
                         for deriver in c.derivers:
                             if deriver.due(t_ns):  # most records: nothing is due, nothing is decoded
                                 if values is None:
-                                    values = c.unpack(data, a)
+                                    values = c.fmt.restore(c.unpack(data, a))
                                 deriver.derive(t_ns, values)
                     pos = end
                 elif kind == 74:  # b"J": an encoded JSON message

@@ -11,16 +11,17 @@ complete after Ctrl-C or a kill. Chunks are small so a crashed writer loses at m
 ``read_messages`` reads a file without its summary (its writer was killed) up to the last complete chunk and
 stops there without an error; ``is_complete`` tells the two apart.
 
-Binary records. A ``RecordFormat``'s fields are 8-byte values: ``"int"`` an ``int64``, ``"float"`` a
-``float64``, an int n a ``float64[n]`` (a fixed-size array: no length prefix in CDR). Its schema
-(``RecordFormat.msgdef``, encoding ``ros2msg``, name ``quad_eso_sitl/msg/TITLE``) lists them in order, one line
-each (``int64 t_us``, ``float64[12] meas``, ...). A message (``message_encoding`` ``cdr``) is the 4-byte CDR
-encapsulation header of little-endian plain CDR (``00 01 00 00``) and then every value in field order as
-little-endian int64 / IEEE 754 float64, nothing between them: CDR aligns each primitive to its size counted from
-the end of the header, and every field here is 8 bytes at an offset that is a multiple of 8. That is
-``RecordFormat.struct`` (``struct`` layout ``<q..d..``) after the header, 4 + 8 * ``width`` bytes, so the writer
-child copies the bytes the pipe carried (``sitl_common.logwriter``) and the file keeps the exact doubles.
-Non-finite floats stay NaN / inf (a JSON record had null).
+Binary records. A ``RecordFormat``'s values are all 8-byte IEEE 754 doubles, as the log writer's pipe carries
+them (``sitl_common.logwriter``): a ``"float"`` field is a ``float64``, an int n a ``float64[n]`` (a fixed-size
+array: no length prefix in CDR), and an ``"int"`` field a ``float64`` too, marked ``# integer`` (a whole number,
+exact up to 2^53: simulated microseconds for 285 years; the reader makes it an int again). Its schema
+(``RecordFormat.msgdef``, encoding ``ros2msg``, name ``quad_eso_sitl/msg/TITLE``) lists the fields in order, one a
+line (``float64 t_us  # integer``, ``float64[12] meas``, ...). A message (``message_encoding`` ``cdr``) is the
+4-byte CDR encapsulation header of little-endian plain CDR (``00 01 00 00``) and then every value in field order
+as a little-endian float64, nothing between them (CDR aligns each primitive to its size counted from the end of
+the header; every value here is 8 bytes at a multiple of 8): ``RecordFormat.struct`` (``<Nd``) after the header,
+4 + 8 * ``width`` bytes. So the writer child copies the bytes the pipe carried, without looking at a value, and
+the file keeps the exact doubles. Non-finite floats stay NaN / inf (a JSON record had null).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ SCHEMA_PREFIX = "quad_eso_sitl/msg/"
 ROS2MSG = "ros2msg"
 CDR = "cdr"
 ENCODINGS = ("json", CDR)
+INTEGER_MARK = "# integer"  # a ros2msg comment: this float64 field of a binary record holds a whole number
 #: The mcap writer's chunking and compression for every log (bench/bench_logwriter.py measured the options:
 #: docs/sitl.md "Logs and what a kill leaves").
 CHUNK_BYTES = 256 * 1024
@@ -98,23 +100,42 @@ class RecordFormat:
         self.schema = number_schema(title, kinds)
         if description:
             self.schema["description"] = description
-        #: One letter per value, in order: ``q`` (int64) or ``d`` (float64).
-        self.codes = "".join("q" if kind == "int" else "d" * (1 if kind == "float" else kind)  # type: ignore[operator]
-                             for _, kind in fields)
-        self.struct = struct.Struct("<" + self.codes)
+        self._int_positions = tuple(self._positions(fields, "int"))
+        #: The binary record's layout: every value a little-endian float64, integer fields too (as the log pipe
+        #: carries them: ``sitl_common.logwriter``).
+        self.struct = struct.Struct(f"<{self.width}d")
         self.schema_name = SCHEMA_PREFIX + title
-        lines = [f"# {title}: CDR little-endian, every field 8 bytes, in this order (sitl_common.mcaplog)"]
+        lines = [f"# {title}: CDR little-endian, every field float64 in this order (sitl_common.mcaplog);",
+                 f"# a field marked {INTEGER_MARK!r} holds a whole number (exact up to 2^53)"]
         lines += [f"# {text}" for text in description.splitlines()]
         for name, kind in fields:
-            lines.append(f"int64 {name}" if kind == "int" else
+            lines.append(f"float64 {name}  {INTEGER_MARK}" if kind == "int" else
                          f"float64 {name}" if kind == "float" else f"float64[{kind}] {name}")
         self.msgdef = "\n".join(lines) + "\n"
-        self._slots = []
+        self._slots: list[tuple[str, int, int, bool]] = []
         k = 0
         for name, kind in fields:
             n = kind if isinstance(kind, int) else 0
-            self._slots.append((name, k, k + n))
+            self._slots.append((name, k, k + n, kind == "int"))
             k += n or 1
+
+    @staticmethod
+    def _positions(fields: list[tuple[str, int | str]], wanted: str) -> list[int]:
+        out, k = [], 0
+        for _, kind in fields:
+            if kind == wanted:
+                out.append(k)
+            k += kind if isinstance(kind, int) else 1
+        return out
+
+    def restore(self, values: tuple[float, ...]) -> tuple[float, ...]:
+        """Values that crossed a pipe as doubles: make the integer fields ints again."""
+        if not self._int_positions:
+            return values
+        out = list(values)
+        for k in self._int_positions:
+            out[k] = int(out[k])
+        return tuple(out)
 
     @classmethod
     def from_msgdef(cls, schema_name: str, text: str) -> RecordFormat:
@@ -124,44 +145,38 @@ class RecordFormat:
             raise ValueError(f"schema {schema_name!r} is not a {SCHEMA_PREFIX}* record")
         fields: list[tuple[str, int | str]] = []
         for raw in text.splitlines():
-            line = raw.split("#", 1)[0].strip()
-            if not line:
-                continue
+            line, _, comment = raw.partition("#")
             parts = line.split()
+            if not parts:
+                continue
             if len(parts) != 2:
                 raise ValueError(f"not a record field: {raw!r}")
             kind, name = parts
-            if kind == "int64":
-                fields.append((name, "int"))
-            elif kind == "float64":
-                fields.append((name, "float"))
+            if kind == "float64":
+                fields.append((name, "int" if "#" + comment.rstrip() == INTEGER_MARK else "float"))
             elif kind.startswith("float64[") and kind.endswith("]") and kind[8:-1].isdigit():
                 fields.append((name, int(kind[8:-1])))
             else:
                 raise ValueError(f"not a record field type: {raw!r}")
         return cls(schema_name.removeprefix(SCHEMA_PREFIX), fields, encoding=CDR)
 
-    def pack(self, values: tuple[Any, ...]) -> bytes:
+    def pack(self, values: tuple[float, ...]) -> bytes:
         """The values' binary record body (no CDR header): what the pipe carries and the message holds after
-        ``CDR_HEADER``. An integer field given as a float (or numpy scalar) is converted with ``int``."""
-        try:
-            return self.struct.pack(*values)
-        except struct.error:
-            return self.struct.pack(*self.coerce(values))
-
-    def coerce(self, values: tuple[Any, ...]) -> tuple[Any, ...]:
-        """``values`` with every integer field ``int(...)`` and every other ``float(...)``."""
-        if len(values) != self.width:
-            raise ValueError(f"{self.title}: {len(values)} values for a record of {self.width}")
-        return tuple(int(v) if c == "q" else float(v) for c, v in zip(self.codes, values, strict=True))
+        ``CDR_HEADER``, every value as a little-endian float64."""
+        return self.struct.pack(*values)
 
     def decode(self, data: bytes) -> dict[str, Any]:
-        """A binary message (``CDR_HEADER`` + body) -> the record: scalars as int / float, arrays as lists
-        (the dict a JSON record of this format decodes to)."""
+        """A binary message (``CDR_HEADER`` + body) -> the record: integer fields as int, floats as float, arrays
+        as lists of floats (the dict a JSON record of this format decodes to)."""
         if data[:4] != CDR_HEADER or len(data) != 4 + self.struct.size:
             raise ValueError(f"{self.title}: not a little-endian CDR record of {self.struct.size} bytes")
         values = self.struct.unpack_from(data, 4)
-        return {name: values[a] if b == a else list(values[a:b]) for name, a, b in self._slots}
+        try:
+            return {name: (int(values[a]) if is_int else values[a]) if b == a else list(values[a:b])
+                    for name, a, b, is_int in self._slots}
+        except (ValueError, OverflowError):  # a NaN or infinity in an integer field: left a float
+            return {name: (_whole(values[a]) if is_int else values[a]) if b == a else list(values[a:b])
+                    for name, a, b, is_int in self._slots}
 
     def dtype(self) -> Any:
         """The numpy structured dtype of one binary message (header included): ``read_records``."""
@@ -169,8 +184,7 @@ class RecordFormat:
 
         out: list[tuple[Any, ...]] = [("_cdr", "V4")]
         for name, kind in self.fields:
-            out.append((name, "<i8") if kind == "int" else (name, "<f8") if kind == "float" else
-                       (name, "<f8", (kind,)))
+            out.append((name, "<f8") if not isinstance(kind, int) else (name, "<f8", (kind,)))
         return np.dtype(out)
 
     def encode(self, values: tuple[float, ...]) -> bytes:
@@ -269,6 +283,10 @@ class McapLog:
             self._stream.close()
 
 
+def _whole(value: float) -> int | float:
+    return int(value) if math.isfinite(value) else value
+
+
 def _finite(value: Any) -> Any:
     if isinstance(value, float):
         return value if math.isfinite(value) else None
@@ -346,7 +364,8 @@ def _raw_messages(path: str | Path, topics: list[str] | None) -> Iterator[tuple[
 
 def read_records(path: str | Path, topic: str) -> dict[str, Any]:
     """One binary channel (``/sim/state``, ``/fc/tick``) of ``path`` as numpy arrays, in one pass without a
-    dict per record: ``{field: array}`` (int64 scalars, float64 scalars, float64 (N, n) for an array field) and
+    dict per record: ``{field: array}`` (int64 for an integer field, float64 for a float, float64 (N, n) for an
+    array field) and
     ``"log_time_ns"``. Empty arrays if the topic has no messages; ValueError if its messages are not binary
     records (a JSON channel: use ``read_messages``)."""
     import numpy as np
@@ -371,6 +390,7 @@ def read_records(path: str | Path, topic: str) -> dict[str, Any]:
     if len(joined) != dtype.itemsize * len(chunks) or any(c[:4] != CDR_HEADER for c in chunks):
         raise ValueError(f"{path}: {topic} holds a message that is not a {fmt.title} record")
     table = np.frombuffer(joined, dtype=dtype)
-    out: dict[str, Any] = {name: np.ascontiguousarray(table[name]) for name, _ in fmt.fields}
+    out: dict[str, Any] = {name: table[name].astype(np.int64) if kind == "int" else np.ascontiguousarray(table[name])
+                           for name, kind in fmt.fields}
     out["log_time_ns"] = np.array(times, dtype=np.int64)
     return out

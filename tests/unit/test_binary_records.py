@@ -21,7 +21,7 @@ from sitl_common.logwriter import AsyncMcapLog
 from sitl_common.mcaplog import CDR_HEADER, McapLog, RecordFormat, read_messages, read_records
 
 FMT = RecordFormat("Probe", [("t_us", "int"), ("flag", "int"), ("x", 3), ("e", "float"), ("w", 2)], encoding="cdr")
-# Doubles a 9-digit text would not keep, the edges of int64 and of the floats, signed zero, NaN and infinities.
+# Doubles a 9-digit text would not keep, the edges of the floats, signed zero, NaN and infinities.
 SPECIAL = [0.1, 1 / 3, -2.5e-17, math.pi, -0.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
            math.nan, math.inf, -math.inf, 123456.78901234567]
 
@@ -43,7 +43,7 @@ def _records(n: int, rng: np.random.Generator) -> list[tuple]:
     for k in range(n):
         floats = rng.standard_normal(6) * 10.0 ** rng.integers(-300, 300, size=6)
         floats[k % 6] = SPECIAL[k % len(SPECIAL)]
-        t_us = [0, 1, -1, 2**63 - 1, -(2**63), 123_456_789_012_345][k % 6] if k < 6 else k * 2000
+        t_us = [0, 1, -1, 2**53, -(2**53), 123_456_789_012_345][k % 6] if k < 6 else k * 2000  # exact as f64
         out.append((t_us, k % 2, *floats.tolist()))
     return out
 
@@ -63,7 +63,7 @@ def test_a_binary_record_round_trips_every_field_bit_for_bit(tmp_path: Path) -> 
     assert got[0][2] == {"t_us": 0, "flag": 0, "x": got[0][2]["x"], "e": got[0][2]["e"], "w": got[0][2]["w"]}
     assert all(type(r["t_us"]) is int and type(r["e"]) is float and len(r["x"]) == 3 for _, _, r in got)
     table = read_records(path, "/probe")  # the bulk path: the same values
-    assert table["t_us"].dtype == np.int64 and table["x"].shape == (300, 3)
+    assert table["t_us"].dtype == np.int64 and table["e"].dtype == np.float64 and table["x"].shape == (300, 3)
     assert table["t_us"].tolist() == [v[0] for v in values]
     assert table["log_time_ns"].tolist() == [k * 1000 for k in range(300)]
     assert np.array_equal(table["x"].view(np.int64), np.array([v[2:5] for v in values]).view(np.int64))
@@ -73,12 +73,13 @@ def test_a_binary_record_round_trips_every_field_bit_for_bit(tmp_path: Path) -> 
 def test_the_schema_is_ros2msg_text_that_the_reference_cdr_codec_reads_as_we_write_it(tmp_path: Path) -> None:
     """Foxglove decodes the channels natively; mcap-ros2-support (the mcap project's own ROS 2 codec) stands in
     for it: it parses our schema text, decodes our messages to the same values and encodes the same bytes."""
-    assert TICK_FORMAT.msgdef.splitlines()[1:] == [
-        "int64 t_us", "int64 case_t_us", "int64 armed", "float64[12] meas", "float64[11] sp", "float64[4] u_raw",
-        "float64[4] u_clip", "float64[6] z1", "float64[6] z2", "float64[6] z3"]
-    assert STATE_FORMAT.msgdef.splitlines()[1:] == [
-        "int64 t_us", "int64 case_t_us", "int64 released", "int64 landed", "float64[12] state", "float64[6] d",
-        "float64[4] controls", "float64[4] applied", "float64[12] meas", "float64[3] wind", "float64 dropped"]
+    assert TICK_FORMAT.msgdef.splitlines()[2:] == [
+        "float64 t_us  # integer", "float64 case_t_us  # integer", "float64 armed  # integer", "float64[12] meas",
+        "float64[11] sp", "float64[4] u_raw", "float64[4] u_clip", "float64[6] z1", "float64[6] z2", "float64[6] z3"]
+    assert STATE_FORMAT.msgdef.splitlines()[2:] == [
+        "float64 t_us  # integer", "float64 case_t_us  # integer", "float64 released  # integer",
+        "float64 landed  # integer", "float64[12] state", "float64[6] d", "float64[4] controls", "float64[4] applied",
+        "float64[12] meas", "float64[3] wind", "float64 dropped  # integer"]
     assert TICK_FORMAT.msgdef.startswith("#") and TICK_FORMAT.schema_name == "quad_eso_sitl/msg/FcTick"
     rng = np.random.default_rng(3)
     for fmt in (TICK_FORMAT, STATE_FORMAT, FMT):
@@ -87,8 +88,7 @@ def test_the_schema_is_ros2msg_text_that_the_reference_cdr_codec_reads_as_we_wri
         ch = log.record_channel("/r", fmt)
         sent = []
         for k in range(20):
-            v = tuple(int(x) if c == "q" else float(x)
-                      for c, x in zip(fmt.codes, rng.integers(-10**15, 10**15, size=fmt.width) * 1e-3, strict=True))
+            v = fmt.restore(tuple((rng.integers(-10**15, 10**15, size=fmt.width) * 1e-3).tolist()))
             sent.append(v)
             log.write_record(ch, k, fmt, v)
         log.close()
@@ -109,8 +109,9 @@ def test_the_schema_is_ros2msg_text_that_the_reference_cdr_codec_reads_as_we_wri
 
 def test_format_from_its_schema_text_and_foreign_schemas_are_refused() -> None:
     back = RecordFormat.from_msgdef(TICK_FORMAT.schema_name, TICK_FORMAT.msgdef)
-    assert back.fields == [tuple(f) for f in TICK_FORMAT.fields] and back.codes == TICK_FORMAT.codes
+    assert back.fields == [tuple(f) for f in TICK_FORMAT.fields] and back.msgdef == TICK_FORMAT.msgdef
     for name, text in (("quad_eso_sitl/msg/X", "float32 x\n"), ("quad_eso_sitl/msg/X", "float64[] x\n"),
+                       ("quad_eso_sitl/msg/X", "int64 x\n"),
                        ("quad_eso_sitl/msg/X", "geometry_msgs/Point p\n"), ("other/msg/X", "float64 x\n")):
         with pytest.raises(ValueError):
             RecordFormat.from_msgdef(name, text)
@@ -141,7 +142,8 @@ def test_a_foreign_cdr_channel_is_skipped_and_read_records_refuses_json(tmp_path
 
 def test_a_file_the_child_wrote_reads_back_what_was_sent(tmp_path: Path) -> None:
     """Through the real pipe and child: write_record and write_record_bytes (a head and a packed body, as fc and
-    simlink log), integers given as floats or numpy scalars converted as before, a JSON channel beside."""
+    simlink log; numpy scalars in the head), an integer field given a float read back as int() of it, as the
+    JSON records had it, a JSON channel beside."""
     rng = np.random.default_rng(5)
     values = _records(6000, rng)  # several flushes of the parent's buffer and several reads of the child's
     path = tmp_path / "child.mcap"
@@ -265,3 +267,13 @@ def test_the_trace_of_binary_logs_is_the_trace_of_the_same_records_as_json(tmp_p
     for name in a.__dataclass_fields__:
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     assert np.array_equal(a.state, read_records(tmp_path / "bin" / "sim.mcap", "/sim/state")["state"][17:117])
+
+
+def test_a_non_finite_integer_field_reads_back_as_the_float_it_is(tmp_path: Path) -> None:
+    path = tmp_path / "nan.mcap"
+    log = McapLog(path)
+    ch = log.record_channel("/r", FMT)
+    log.write_record(ch, 1, FMT, (math.nan, math.inf, *(0.5,) * 6))
+    log.close()
+    ((_, _, rec),) = list(read_messages(path))
+    assert math.isnan(rec["t_us"]) and rec["flag"] == math.inf and rec["x"] == [0.5] * 3
