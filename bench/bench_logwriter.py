@@ -1,6 +1,7 @@
 """The log-writer child's cost per record, with and without the Foxglove channels it derives.
 
-    python bench/bench_logwriter.py [--seconds 30] [--repeat 5]
+    python bench/bench_logwriter.py [--seconds 30] [--repeat 5] [--writer foxglove|mcap]
+                                    [--compression lz4|zstd|none] [--chunk-kib 256]
 
 Builds the byte stream a flight's processes send their writers (``--seconds`` of simulated flight: one
 ``/sim/state`` and one ``/fc/tick`` record per 2 ms exchange, the vehicle flying a helix so trails and the
@@ -28,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fc.log import TICK_FORMAT
 from simlink.app import STATE_FORMAT
 from sitl_common import foxglove_out, logwriter
-from sitl_common.mcaplog import RecordFormat
+from sitl_common.mcaplog import CHUNK_BYTES, COMPRESSION, WRITERS, CompressionType, RecordFormat
 
 _FC_WIDTH = TICK_FORMAT.width
 
@@ -67,7 +68,8 @@ def fc_records(n: int) -> list[tuple[float, ...]]:
     return out
 
 
-def run(data: bytes, env: dict[str, str | None], live: foxglove_out.LiveSender | None) -> float:
+def run(data: bytes, env: dict[str, str | None], live: foxglove_out.LiveSender | None, *, writer: str,
+        compression: CompressionType, chunk_size: int) -> float:
     """CPU seconds of one ``serve`` over ``data``."""
     saved = {k: os.environ.get(k) for k in env}
     for k, v in env.items():
@@ -78,7 +80,8 @@ def run(data: bytes, env: dict[str, str | None], live: foxglove_out.LiveSender |
     try:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.process_time()
-            logwriter.serve(str(Path(tmp) / "bench.mcap"), io.BufferedReader(io.BytesIO(data)), live=live)
+            logwriter.serve(str(Path(tmp) / "bench.mcap"), io.BufferedReader(io.BytesIO(data)), live=live,
+                            writer=writer, compression=compression, chunk_size=chunk_size)
             return time.process_time() - t0
     finally:
         for k, v in saved.items():
@@ -92,7 +95,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=30.0, help="simulated seconds of records")
     parser.add_argument("--repeat", type=int, default=5, help="runs per mode; the best counts")
+    parser.add_argument("--writer", choices=WRITERS, default=logwriter.WRITER, help="the MCAP writer (McapLog)")
+    parser.add_argument("--compression", choices=[c.name.lower() for c in CompressionType],
+                        default=COMPRESSION.name.lower(), help="chunk compression")
+    parser.add_argument("--chunk-kib", type=int, default=CHUNK_BYTES // 1024, help="chunk size (uncompressed)")
     args = parser.parse_args()
+    options = {"writer": args.writer, "compression": CompressionType[args.compression.upper()],
+               "chunk_size": args.chunk_kib * 1024}
     n = round(args.seconds * 500)
     streams = {"/sim/state": stream(STATE_FORMAT, "/sim/state", sim_records(n)),
                "/fc/tick": stream(TICK_FORMAT, "/fc/tick", fc_records(n))}
@@ -101,13 +110,14 @@ def main() -> None:
     address = f"127.0.0.1:{sink.getsockname()[1]}"
     modes = {"off": ({foxglove_out.LOGS_ENV: "0"}, False), "logs": ({foxglove_out.LOGS_ENV: None}, False),
              "logs+live": ({foxglove_out.LOGS_ENV: None, foxglove_out.LIVE_PREFIX_ENV: ""}, True)}
-    print(f"{n} records per channel ({args.seconds:g} s simulated), best of {args.repeat}:")
+    print(f"{n} records per channel ({args.seconds:g} s simulated), writer {args.writer}, {args.compression} "
+          f"chunks of {args.chunk_kib} KiB, best of {args.repeat}:")
     for topic, data in streams.items():
         best: dict[str, float] = {m: math.inf for m in modes}
         for _ in range(args.repeat):
             for mode, (env, with_live) in modes.items():
                 live = foxglove_out.LiveSender(address) if with_live else None
-                best[mode] = min(best[mode], run(data, env, live))
+                best[mode] = min(best[mode], run(data, env, live, **options))
                 if live is not None:
                     live.close()
                 while True:  # nobody reads the sink: empty it between runs, it is not the writer's cost

@@ -50,6 +50,9 @@ NICE = 10
 PIPE_BYTES = 1 << 20  # Linux's default pipe-max-size for unprivileged processes
 READ_BYTES = 1 << 16  # the child's reads from the pipe
 _R_HEAD = [struct.Struct(f"<cHqH{n}d") for n in range(8)]  # the "R" header and a head of n values
+#: The child's MCAP writer (``McapLog``'s ``writer``): foxglove-sdk's Rust writer, ~1 us a message against the
+#: mcap package's ~3-5 us (bench/bench_logwriter.py --writer).
+WRITER = "foxglove"
 
 
 def channel_bytes(ch: int, topic: str, schema: dict[str, Any], fmt: RecordFormat | None) -> bytes:
@@ -191,13 +194,10 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
         ids: list[int] = []
         specs: list[foxglove_out.ChannelSpec] = []
         limits: list[foxglove_out.Every] = []
-        seqs: list[int] = []
-        add = log.add_message  # the library's writer itself: the child keeps the sequence numbers
+        appends: list[Any] = []  # McapLog.appender of each channel: the writer's own call
 
         def write(index: int, t_ns: int, data: bytes) -> None:
-            seq = seqs[index]
-            seqs[index] = seq + 1
-            add(ids[index], t_ns, data, t_ns, seq)
+            appends[index](data, log_time=t_ns)
             if tee and limits[index].due(t_ns) and live.due(specs[index]):
                 live.send(specs[index], t_ns, data)
 
@@ -207,7 +207,7 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
         ids.extend(log.schema_channel(c.topic, schema_name=c.schema_name, schema_encoding=c.schema_encoding,
                                       schema_data=c.schema_data, message_encoding=c.message_encoding)
                    for c in specs)
-        seqs.extend(0 for _ in specs)
+        appends.extend(log.appender(i) for i in ids)
         derivers.append(out)
     if live is not None and not tee:
         live_specs: list[foxglove_out.ChannelSpec] = []
@@ -253,30 +253,28 @@ def _status_derivers(log: McapLog, live: foxglove_out.LiveSender | None) -> list
 class _Channel:
     """A pipe channel in the child: its MCAP channel, how its records are written, what derives from them."""
 
-    __slots__ = ("cdr", "derivers", "fmt", "real", "seq", "status", "unpack", "width")
+    __slots__ = ("append", "cdr", "derivers", "fmt", "status", "unpack", "width")
 
-    def __init__(self, real: int, fmt: RecordFormat | None, cdr: bool) -> None:
-        self.real = real
+    def __init__(self, append: Any, fmt: RecordFormat | None, cdr: bool) -> None:
+        self.append = append  # McapLog.appender: append(data, log_time=t_ns)
         self.fmt = fmt
         self.cdr = cdr
         self.width = -1 if fmt is None else fmt.width
         self.unpack = None if fmt is None else fmt.struct.unpack_from
-        self.seq = 0
         self.derivers: list[foxglove_out.Deriver] = []
         self.status: list[foxglove_out.StatusDeriver] = []
 
 
 def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
           live: foxglove_out.LiveSender | None = None, chunk_size: int | None = None,
-          compression: CompressionType | None = None) -> int:
-    """The child: read the protocol from ``stream`` until EOF, write ``path`` (``chunk_size``, ``compression``:
-    the mcap writer's, ``sitl_common.mcaplog``'s defaults if None). The records of ``/sim/state`` and
+          compression: CompressionType | None = None, writer: str = WRITER) -> int:
+    """The child: read the protocol from ``stream`` until EOF, write ``path`` (``writer``, ``chunk_size``,
+    ``compression``: ``McapLog``'s, ``sitl_common.mcaplog``'s defaults if None). The records of ``/sim/state`` and
     ``/fc/tick`` also feed ``sitl_common.foxglove_out`` (Foxglove channels in the same file; ``live``: and to
     the live server), decoded only when a deriver's rate gate lets one through. Returns 0, or 1 if the stream
     was corrupt (the file is finished with what came before)."""
     log = McapLog(path, chunk_size=CHUNK_BYTES if chunk_size is None else chunk_size,
-                  compression=COMPRESSION if compression is None else compression)
-    add = log.add_message
+                  compression=COMPRESSION if compression is None else compression, writer=writer)
     chans: dict[int, _Channel] = {}
     meta = meta or {}
     read = getattr(stream, "read1", stream.read)
@@ -308,12 +306,10 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                     if c is None or count != c.width:
                         corrupt = f"record of {count} values on channel {ch}"
                         break
-                    seq = c.seq
-                    c.seq = seq + 1
                     if c.cdr:
-                        add(c.real, t_ns, header + view[a:end], t_ns, seq)
+                        c.append(header + view[a:end], log_time=t_ns)
                     else:
-                        add(c.real, t_ns, c.fmt.encode(c.fmt.restore(c.unpack(data, a))), t_ns, seq)
+                        c.append(c.fmt.encode(c.fmt.restore(c.unpack(data, a))), log_time=t_ns)
                     if c.derivers:
                         values = None
                         for deriver in c.derivers:
@@ -335,9 +331,7 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                         corrupt = f"message on unknown channel {ch}"
                         break
                     body = data[a:end]
-                    seq = c.seq
-                    c.seq = seq + 1
-                    add(c.real, t_ns, body, t_ns, seq)
+                    c.append(body, log_time=t_ns)
                     for sd in c.status:
                         sd.feed_json(t_ns, body)
                     pos = end
@@ -378,7 +372,7 @@ def _open_channel(log: McapLog, spec: dict[str, Any], meta: dict[str, Any],
                            encoding=f.get("encoding", "json"))
     cdr = fmt is not None and fmt.encoding == CDR
     real = log.record_channel(topic, fmt) if cdr else log.channel(topic, spec["schema"])
-    c = _Channel(real, fmt, cdr)
+    c = _Channel(log.appender(real), fmt, cdr)
     if fmt is not None:
         c.derivers = _derivers(log, topic, fmt, meta, live)
     elif topic == foxglove_out.STATUS_SOURCE:

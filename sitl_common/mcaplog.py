@@ -1,4 +1,4 @@
-"""MCAP logs (Foxglove opens and plots them), written with the ``mcap`` library.
+"""MCAP logs (Foxglove opens and plots them), written with the ``mcap`` library or foxglove-sdk's MCAP writer.
 
 Channels are JSON (a JSON schema, ``message_encoding`` ``json``) or, for the fixed-shape records written every
 exchange (``/sim/state``, ``/fc/tick``), binary: a ``ros2msg`` schema of 8-byte fields and CDR messages
@@ -29,7 +29,7 @@ from __future__ import annotations
 import json
 import math
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -42,11 +42,12 @@ SCHEMA_PREFIX = "quad_eso_sitl/msg/"
 ROS2MSG = "ros2msg"
 CDR = "cdr"
 ENCODINGS = ("json", CDR)
+WRITERS = ("mcap", "foxglove")
 INTEGER_MARK = "# integer"  # a ros2msg comment: this float64 field of a binary record holds a whole number
-#: The mcap writer's chunking and compression for every log (bench/bench_logwriter.py measured the options:
+#: The chunking and compression of every log, either writer (bench/bench_logwriter.py measured the options:
 #: docs/sitl.md "Logs and what a kill leaves").
 CHUNK_BYTES = 256 * 1024
-COMPRESSION = CompressionType.LZ4
+COMPRESSION = CompressionType.ZSTD
 
 
 def number_schema(title: str, fields: dict[str, str]) -> dict[str, Any]:
@@ -210,31 +211,48 @@ class RecordFormat:
 
 
 class McapLog:
-    """One MCAP file. ``channel(...)`` registers a topic; ``write(channel, t_ns, record)`` appends a message."""
+    """One MCAP file. ``channel(...)`` registers a topic; ``write(channel, t_ns, record)`` appends a message.
+
+    ``writer``: which implementation writes the container, both MCAP libraries of the field: ``"mcap"`` the
+    ``mcap`` package's pure-Python ``Writer`` (~3-5 us and ~41,000 instructions a message here), ``"foxglove"``
+    foxglove-sdk's (``foxglove.open_mcap``: the Rust ``mcap`` crate behind a private ``foxglove.Context``, ~1 us
+    a message; the log-writer child's, ``sitl_common.logwriter.WRITER``). The files are the same to a reader but
+    for details the format leaves to the writer: foxglove-sdk numbers a channel's messages from 1, writes a
+    channel's schema and channel records with its first message (a channel without messages is not in the file)
+    and names itself in the header. ``chunk_size`` and ``compression`` apply to both."""
 
     def __init__(self, path: str | Path, *, chunk_size: int = CHUNK_BYTES,
-                 compression: CompressionType = COMPRESSION) -> None:
+                 compression: CompressionType = COMPRESSION, writer: str = "mcap") -> None:
+        if writer not in WRITERS:
+            raise ValueError(f"writer must be one of {WRITERS}, not {writer!r}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=compression)
-        self._writer.start(profile="", library="quad-eso-sitl")
+        self.writer = writer
         self._seq: dict[int, int] = {}
+        self._fx_channels: list[Any] = []
         self.closed = False
         self.messages = 0
-        #: The library's ``Writer.add_message(channel_id, log_time, data, publish_time, sequence)`` itself, for
-        #: a hot loop that keeps its own sequence numbers (``sitl_common.logwriter.serve``); not counted in
-        #: :attr:`messages`, and not to be called after ``close()``.
-        self.add_message = self._writer.add_message
+        if writer == "foxglove":
+            import foxglove
+            from foxglove import mcap as fx_mcap
+
+            kinds = fx_mcap.MCAPCompression
+            kind = {CompressionType.ZSTD: kinds.Zstd, CompressionType.LZ4: kinds.Lz4, CompressionType.NONE: None}[
+                compression]
+            self._fx = foxglove
+            self._context = foxglove.Context()  # its own: no channel of this file reaches another sink
+            options = fx_mcap.MCAPWriteOptions(compression=kind, chunk_size=chunk_size, compression_threads=0)
+            self._fx_writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self._context,
+                                                 writer_options=options)
+        else:
+            self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+            self._writer = Writer(self._stream, chunk_size=chunk_size, compression=compression)
+            self._writer.start(profile="", library="quad-eso-sitl")
 
     def channel(self, topic: str, schema: dict[str, Any]) -> int:
         """Register a JSON channel with its JSON schema; returns the channel id."""
-        schema_id = self._writer.register_schema(
-            name=schema.get("title", topic), encoding="jsonschema", data=json.dumps(schema).encode()
-        )
-        channel_id = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
-        self._seq[channel_id] = 0
-        return channel_id
+        return self.schema_channel(topic, schema_name=schema.get("title", topic), schema_encoding="jsonschema",
+                                   schema_data=json.dumps(schema).encode(), message_encoding="json")
 
     def record_channel(self, topic: str, fmt: RecordFormat) -> int:
         """Register a binary channel of ``fmt``'s records (ros2msg schema, CDR messages: ``write_record``)."""
@@ -249,11 +267,33 @@ class McapLog:
                        message_encoding: str) -> int:
         """Register a channel with a schema given as bytes (e.g. foxglove-sdk's protobuf schemas); messages go
         in with ``write_raw``, already encoded."""
+        if self.writer == "foxglove":
+            fx = self._fx
+            self._fx_channels.append(fx.Channel(topic, message_encoding=message_encoding, context=self._context,
+                                                schema=fx.Schema(name=schema_name, encoding=schema_encoding,
+                                                                 data=schema_data)))
+            return len(self._fx_channels) - 1
         schema_id = self._writer.register_schema(name=schema_name, encoding=schema_encoding, data=schema_data)
         channel_id = self._writer.register_channel(topic=topic, message_encoding=message_encoding,
                                                    schema_id=schema_id)
         self._seq[channel_id] = 0
         return channel_id
+
+    def appender(self, channel_id: int) -> Callable[..., None]:
+        """``append(data, log_time=t_ns)``: ``write_raw`` on ``channel_id`` at the least cost per call, for a hot
+        loop (``sitl_common.logwriter.serve``): foxglove-sdk's ``Channel.log`` itself, or a closure over the mcap
+        ``Writer.add_message``. Not counted in :attr:`messages`; not to be called after ``close()``."""
+        if self.writer == "foxglove":
+            return self._fx_channels[channel_id].log
+        add = self._writer.add_message
+        seqs = self._seq
+
+        def append(data: bytes, log_time: int) -> None:
+            seq = seqs[channel_id]
+            seqs[channel_id] = seq + 1
+            add(channel_id, log_time, data, log_time, seq)
+
+        return append
 
     def write(self, channel_id: int, t_ns: int, record: dict[str, Any]) -> None:
         """Append ``record`` (JSON-serialisable; non-finite floats become null) at log time ``t_ns``."""
@@ -267,9 +307,12 @@ class McapLog:
         """Append an already encoded message (JSON, CDR, protobuf: the channel's encoding)."""
         if self.closed:
             return
-        seq = self._seq[channel_id]
-        self._seq[channel_id] = seq + 1
-        self._writer.add_message(channel_id, log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
+        if self.writer == "foxglove":
+            self._fx_channels[channel_id].log(data, log_time=t_ns)
+        else:
+            seq = self._seq[channel_id]
+            self._seq[channel_id] = seq + 1
+            self._writer.add_message(channel_id, log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
         self.messages += 1
 
     def close(self) -> None:
@@ -277,6 +320,11 @@ class McapLog:
         if self.closed:
             return
         self.closed = True
+        if self.writer == "foxglove":
+            self._fx_writer.close()
+            for channel in self._fx_channels:
+                channel.close()
+            return
         try:
             self._writer.finish()
         finally:

@@ -277,3 +277,59 @@ def test_a_non_finite_integer_field_reads_back_as_the_float_it_is(tmp_path: Path
     log.close()
     ((_, _, rec),) = list(read_messages(path))
     assert math.isnan(rec["t_us"]) and rec["flag"] == math.inf and rec["x"] == [0.5] * 3
+
+
+def _mixed_file(path: Path, writer: str) -> None:
+    log = McapLog(path, writer=writer, chunk_size=4096)
+    rec = log.record_channel("/r", FMT)
+    js = log.channel("/json", {"title": "j", "type": "object"})
+    raw = log.schema_channel("/proto", schema_name="x.Y", schema_encoding="protobuf", schema_data=b"\x01",
+                             message_encoding="protobuf")
+    append = log.appender(rec)
+    for k in range(400):
+        values = (k, k % 2, 0.1 * k, 1 / 3, -0.0, math.pi, 2.0**-1074, 1e300)
+        if k % 2:
+            log.write_record(rec, k * 1000, FMT, values)
+        else:
+            append(CDR_HEADER + FMT.pack(values), log_time=k * 1000)
+        if k % 50 == 0:
+            log.write(js, k * 1000 + 1, {"k": k, "nan": math.nan})
+            log.write_raw(raw, k * 1000 + 2, b"\x08\x01")
+    log.close()
+    log.close()
+
+
+def test_both_mcap_writers_write_files_that_read_the_same(tmp_path: Path) -> None:
+    """McapLog's two writers (the mcap package's, foxglove-sdk's: the child's): the same messages, times and
+    bytes read back, the same records; foxglove-sdk's file is indexed and summarised too."""
+    got = {}
+    for writer in ("mcap", "foxglove"):
+        path = tmp_path / f"{writer}.mcap"
+        _mixed_file(path, writer)
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            assert summary is not None and summary.statistics.message_count == 400 + 8 + 8
+            assert len(summary.chunk_indexes) > 5  # 4 KiB chunks
+            got[writer] = [(c.topic, c.message_encoding, s.encoding, s.name, m.log_time, m.publish_time, m.data)
+                           for s, c, m in reader.iter_messages()]
+        assert next(r for t, _, r in read_messages(path) if t == "/json") == {"k": 0, "nan": None}
+    assert got["mcap"] == got["foxglove"]
+    with pytest.raises(ValueError, match="writer"):
+        McapLog(tmp_path / "x.mcap", writer="rosbag")
+
+
+def test_a_foxglove_written_file_cut_anywhere_reads_back_a_prefix(tmp_path: Path) -> None:
+    path = tmp_path / "full.mcap"
+    _mixed_file(path, "foxglove")
+    data = path.read_bytes()
+    whole = [r["t_us"] for t, _, r in read_messages(path) if t == "/r"]
+    assert whole == list(range(400))
+    lengths = []
+    for cut in range(0, len(data), 211):
+        part = tmp_path / "cut.mcap"
+        part.write_bytes(data[:cut])
+        got = [r["t_us"] for t, _, r in read_messages(part) if t == "/r"]
+        assert got == list(range(len(got)))  # a prefix: nothing out of order, nothing skipped
+        lengths.append(len(got))
+    assert lengths == sorted(lengths) and lengths[-1] > 350
