@@ -107,8 +107,8 @@ def schema_for(name: str) -> tuple[str, bytes, str]:
 @dataclass(frozen=True)
 class Rates:
     """Simulated-time rates (Hz) of the derived messages: what a view needs (the full-rate numbers stay in
-    /sim/state and /fc/tick); each doubling of pose_hz and plot_hz costs the writer ~1.3 us per /sim/state and
-    ~2.6 us per /fc/tick record (bench/bench_logwriter.py)."""
+    /sim/state and /fc/tick); all of them together cost the writer ~1.2 us per /sim/state and ~2.1 us per
+    /fc/tick record at these rates (bench/bench_logwriter.py), about proportional to the rates."""
 
     pose_hz: float = 50.0
     setpoint_hz: float = 50.0
