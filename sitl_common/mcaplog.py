@@ -134,8 +134,12 @@ class RecordFormat:
         if not self._int_positions:
             return values
         out = list(values)
-        for k in self._int_positions:
-            out[k] = int(out[k])
+        try:
+            for k in self._int_positions:
+                out[k] = int(out[k])
+        except (ValueError, OverflowError):  # a NaN or infinity sent for an integer: kept as the float it is
+            for k in self._int_positions:
+                out[k] = _whole(out[k])
         return tuple(out)
 
     @classmethod
@@ -189,7 +193,10 @@ class RecordFormat:
         return np.dtype(out)
 
     def encode(self, values: tuple[float, ...]) -> bytes:
-        text = self._template % values
+        try:
+            text = self._template % values
+        except (ValueError, OverflowError):  # a NaN or infinity in an integer field (%d)
+            return self._fallback(values)
         if "nan" in text or "inf" in text:
             return self._fallback(values)
         return text.encode()
@@ -205,7 +212,8 @@ class RecordFormat:
                 out[name] = [clean(v) for v in values[k : k + kind]]
                 k += kind
             else:
-                out[name] = values[k] if kind == "int" else clean(values[k])
+                v = values[k]
+                out[name] = v if kind == "int" and not isinstance(v, float) else clean(v)
                 k += 1
         return json.dumps(out).encode()
 

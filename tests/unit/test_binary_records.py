@@ -333,3 +333,19 @@ def test_a_foxglove_written_file_cut_anywhere_reads_back_a_prefix(tmp_path: Path
         assert got == list(range(len(got)))  # a prefix: nothing out of order, nothing skipped
         lengths.append(len(got))
     assert lengths == sorted(lengths) and lengths[-1] > 350
+
+
+def test_the_child_takes_a_nan_in_an_integer_field_of_a_json_or_derived_record(tmp_path: Path) -> None:
+    """restore() makes integer fields ints for the JSON text and the Foxglove derivers: a NaN there (anything a
+    logging process could send) stays a float instead of ending the writer."""
+    jfmt = RecordFormat("J", [("t_us", "int"), ("x", 2)])
+    assert jfmt.restore((math.nan, 1.0, 2.0))[0] != jfmt.restore((math.nan, 1.0, 2.0))[0]  # NaN, not an int
+    assert jfmt.restore((3.0, 1.0, 2.0)) == (3, 1.0, 2.0) and type(jfmt.restore((3.0, 1.0, 2.0))[0]) is int
+    data = bytearray(logwriter.channel_bytes(0, "/fc/tick", TICK_FORMAT.schema, TICK_FORMAT))
+    data += logwriter.channel_bytes(1, "/j", jfmt.schema, jfmt)
+    data += logwriter.record_bytes(0, 0, TICK_FORMAT, (math.nan, math.inf, 1.0, *(0.0,) * (TICK_FORMAT.width - 3)))
+    data += logwriter.record_bytes(1, 0, jfmt, (math.nan, 1.0, 2.0))
+    path = tmp_path / "nan.mcap"
+    assert logwriter.serve(str(path), io.BufferedReader(io.BytesIO(bytes(data)))) == 0
+    got = {t: r for t, _, r in read_messages(path)}
+    assert math.isnan(got["/fc/tick"]["t_us"]) and got["/j"] == {"t_us": None, "x": [1.0, 2.0]}
