@@ -197,7 +197,7 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
         appends: list[Any] = []  # McapLog.appender of each channel: the writer's own call
 
         def write(index: int, t_ns: int, data: bytes) -> None:
-            appends[index](data, log_time=t_ns)
+            appends[index](data, t_ns)
             if tee and limits[index].due(t_ns) and live.due(specs[index]):
                 live.send(specs[index], t_ns, data)
 
@@ -256,7 +256,7 @@ class _Channel:
     __slots__ = ("append", "cdr", "derivers", "fmt", "status", "unpack", "width")
 
     def __init__(self, append: Any, fmt: RecordFormat | None, cdr: bool) -> None:
-        self.append = append  # McapLog.appender: append(data, log_time=t_ns)
+        self.append = append  # McapLog.appender: append(data, t_ns)
         self.fmt = fmt
         self.cdr = cdr
         self.width = -1 if fmt is None else fmt.width
@@ -307,9 +307,9 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                         corrupt = f"record of {count} values on channel {ch}"
                         break
                     if c.cdr:
-                        c.append(header + view[a:end], log_time=t_ns)
+                        c.append(header + view[a:end], t_ns)
                     else:
-                        c.append(c.fmt.encode(c.fmt.restore(c.unpack(data, a))), log_time=t_ns)
+                        c.append(c.fmt.encode(c.fmt.restore(c.unpack(data, a))), t_ns)
                     if c.derivers:
                         values = None
                         for deriver in c.derivers:
@@ -331,7 +331,7 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                         corrupt = f"message on unknown channel {ch}"
                         break
                     body = data[a:end]
-                    c.append(body, log_time=t_ns)
+                    c.append(body, t_ns)
                     for sd in c.status:
                         sd.feed_json(t_ns, body)
                     pos = end

@@ -288,18 +288,19 @@ class McapLog:
         return channel_id
 
     def appender(self, channel_id: int) -> Callable[..., None]:
-        """``append(data, log_time=t_ns)``: ``write_raw`` on ``channel_id`` at the least cost per call, for a hot
-        loop (``sitl_common.logwriter.serve``): foxglove-sdk's ``Channel.log`` itself, or a closure over the mcap
-        ``Writer.add_message``. Not counted in :attr:`messages`; not to be called after ``close()``."""
+        """``append(data, t_ns)``: ``write_raw`` on ``channel_id`` at the least cost per call, for a hot loop
+        (``sitl_common.logwriter.serve``): foxglove-sdk's channel's own ``log`` (the native channel's, without
+        the Python wrapper's type checks: ``data`` is bytes), or a closure over the mcap ``Writer.add_message``.
+        Not counted in :attr:`messages`; not to be called after ``close()``."""
         if self.writer == "foxglove":
-            return self._fx_channels[channel_id].log
+            return self._fx_channels[channel_id].base.log
         add = self._writer.add_message
         seqs = self._seq
 
-        def append(data: bytes, log_time: int) -> None:
+        def append(data: bytes, t_ns: int) -> None:
             seq = seqs[channel_id]
             seqs[channel_id] = seq + 1
-            add(channel_id, log_time, data, log_time, seq)
+            add(channel_id, t_ns, data, t_ns, seq)
 
         return append
 

@@ -291,7 +291,7 @@ def _mixed_file(path: Path, writer: str) -> None:
         if k % 2:
             log.write_record(rec, k * 1000, FMT, values)
         else:
-            append(CDR_HEADER + FMT.pack(values), log_time=k * 1000)
+            append(CDR_HEADER + FMT.pack(values), k * 1000)
         if k % 50 == 0:
             log.write(js, k * 1000 + 1, {"k": k, "nan": math.nan})
             log.write_raw(raw, k * 1000 + 2, b"\x08\x01")
