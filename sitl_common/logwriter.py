@@ -49,7 +49,7 @@ LIVE_FLUSH_S = 0.01
 NICE = 10
 PIPE_BYTES = 1 << 20  # Linux's default pipe-max-size for unprivileged processes
 READ_BYTES = 1 << 16  # the child's reads from the pipe
-_R_HEAD = [struct.Struct(f"<cHqH{n}d") for n in range(8)]  # the "R" header and a head of n values
+_HEAD = [struct.Struct(f"<{n}d") for n in range(8)]
 #: The child's MCAP writer (``McapLog``'s ``writer``): foxglove-sdk's Rust writer, ~1 us a message against the
 #: mcap package's ~3-5 us (bench/bench_logwriter.py --writer).
 WRITER = "foxglove"
@@ -136,7 +136,8 @@ class AsyncMcapLog:
         if len(head) * 8 + len(body) != st.size:
             raise ValueError(f"record of {len(head)} + {len(body) // 8} values for a channel of {count}")
         buf = self._buf
-        buf += _R_HEAD[len(head)].pack(b"R", channel_id, t_ns, count, *head)  # the "R" header and head: one pack
+        buf += _R.pack(b"R", channel_id, t_ns, count)
+        buf += _HEAD[len(head)].pack(*head)
         buf += body
         self.messages += 1
         if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
