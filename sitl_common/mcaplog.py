@@ -1,7 +1,7 @@
 """MCAP logs (Foxglove opens and plots them), written with the ``mcap`` library or foxglove-sdk's MCAP writer.
 
 Channels are JSON (a JSON schema, ``message_encoding`` ``json``) or, for the fixed-shape records written every
-exchange (``/sim/state``, ``/fc/tick``), binary: a ``ros2msg`` schema of 8-byte fields and CDR messages
+exchange (``/sim/state``, ``/fc/tick``), binary: a ``ros2msg`` schema of float64 fields and CDR messages
 (``RecordFormat``, "Binary records" below), which Foxglove decodes natively.
 
 ``McapLog`` writes; ``read_messages`` reads back ``(topic, log_time_ns, record)``, a binary record decoded into
