@@ -75,6 +75,7 @@ STATE_FORMAT = RecordFormat(
         ("dropped", "int"),  # 1: this measurement was dropped (the previous one repeated)
     ],
     exact=True,
+    encoding="cdr",  # binary records (sitl_common.mcaplog: ros2msg schema, CDR messages, the exact doubles)
 )
 EVENT_SCHEMA: dict[str, Any] = {
     "title": "SimEvent",

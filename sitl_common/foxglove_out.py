@@ -2,11 +2,13 @@
 
 The lockstep processes log what they always logged (``/sim/state`` every exchange, ``/fc/tick`` every tick); the
 log-writer child (``sitl_common.logwriter``, niced, on the other CPU) hands each record of those two channels to
-a :class:`Deriver`, which at its own rates builds Foxglove messages with foxglove-sdk (``foxglove.messages``:
-protobuf, the SDK's own ``encode()`` and schema bytes) and JSON plot channels. The child writes them into the
-same MCAP file beside the existing channels, through the ``mcap`` library's writer: foxglove-sdk's own MCAP
-writer (``foxglove.open_mcap``) owns the file it writes, so it cannot share one with the JSON channels the
-report reads, and a sibling file would split one flight over more files on more timelines. Log time and
+a :class:`Deriver` (``due`` then ``derive``: the child decodes a binary record only when the rate gate lets it
+through), which at its own rates builds Foxglove messages with foxglove-sdk (``foxglove.messages``: protobuf, the
+SDK's own ``encode()`` and schema bytes) and plot channels (binary records: ros2msg + CDR,
+``sitl_common.mcaplog``). The child writes them into the same MCAP file beside the existing channels, through the
+``mcap`` library's writer: foxglove-sdk's own MCAP writer (``foxglove.open_mcap``) owns the file it writes, so it
+cannot share one with the record channels the report reads, and a sibling file would split one flight over more
+files on more timelines. Log time and
 every message's ``timestamp`` are the record's simulated time.
 
 Frames: ``world`` is the paper's frame (ENU, z up: Foxglove's own convention); ``body`` (sim.mcap: the true
@@ -15,7 +17,7 @@ pose) and ``body_measured`` (fc.mcap: the pose fc measured) are the body frames 
 
 - sim.mcap: ``/sim/tf`` (FrameTransform world -> body), ``/sim/scene`` (SceneUpdate: the vehicle, arms and
   rotors sized from the configuration's arm length, and its trail), ``/sim/disturbance`` (the injected
-  disturbance, JSON ``x y z roll pitch yaw``).
+  disturbance, a binary record ``x y z roll pitch yaw``).
 - fc.mcap: ``/fc/tf`` (world -> body_measured), ``/fc/setpoint`` (PoseInFrame: setpoint position and yaw),
   ``/fc/scene`` (the vehicle as measured, its trail and the reference path flown so far), ``/fc/eso`` (the
   ESO disturbance estimates z3, same fields and units as ``/sim/disturbance``), ``/fc/position_error``
@@ -47,7 +49,7 @@ from typing import Any
 
 from foxglove import messages as fm
 
-from sitl_common.mcaplog import McapLog, RecordFormat
+from sitl_common.mcaplog import CDR, CDR_HEADER, ROS2MSG, McapLog, RecordFormat
 
 SIM_SOURCE = "/sim/state"
 FC_SOURCE = "/fc/tick"
@@ -60,13 +62,15 @@ DEFAULT_ARM_LENGTH_M = 0.255  # only for a writer given no configuration (the pr
 PLOT_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
-_DISTURBANCE = RecordFormat("Disturbance", [(f, "float") for f in PLOT_FIELDS])
-_POSITION_ERROR = RecordFormat("PositionError", [(f, "float") for f in ("x", "y", "z", "norm")])
-JSON_SCHEMAS: dict[str, dict[str, Any]] = {
-    "Disturbance": {**_DISTURBANCE.schema, "description": "additive disturbance of the paper's model: x y z in "
-                    "m/s^2, roll pitch yaw in rad/s^2 (paper frame, ENU / body FLU)"},
-    "PositionError": {**_POSITION_ERROR.schema, "description": "measured position minus setpoint, m (ENU)"},
-}
+# The plot channels: binary records like /sim/state and /fc/tick (ros2msg schema, CDR: sitl_common.mcaplog).
+_DISTURBANCE = RecordFormat("Disturbance", [(f, "float") for f in PLOT_FIELDS], encoding="cdr",
+                            description="additive disturbance of the paper's model: x y z in m/s^2, roll pitch yaw "
+                                        "in rad/s^2 (paper frame, ENU / body FLU)")
+_POSITION_ERROR = RecordFormat("PositionError", [(f, "float") for f in ("x", "y", "z", "norm")], encoding="cdr",
+                               description="measured position minus setpoint, m (ENU)")
+PLOT_FORMATS: dict[str, RecordFormat] = {f.schema_name: f for f in (_DISTURBANCE, _POSITION_ERROR)}
+_PACK_DISTURBANCE = _DISTURBANCE.struct.pack
+_PACK_POSITION_ERROR = _POSITION_ERROR.struct.pack
 
 
 @dataclass(frozen=True)
@@ -85,15 +89,15 @@ def _protobuf(topic: str, cls: Any) -> ChannelSpec:
     return ChannelSpec(topic, schema.name, schema.encoding, bytes(schema.data), "protobuf")
 
 
-def _json(topic: str, name: str) -> ChannelSpec:
-    return ChannelSpec(topic, name, "jsonschema", json.dumps(JSON_SCHEMAS[name]).encode(), "json")
+def _plot(topic: str, fmt: RecordFormat) -> ChannelSpec:
+    return ChannelSpec(topic, fmt.schema_name, ROS2MSG, fmt.msgdef.encode(), CDR)
 
 
 def schema_for(name: str) -> tuple[str, bytes, str]:
     """(schema encoding, schema bytes, message encoding) of a schema name a deriver uses (the live server's
     lookup: datagrams carry the name only)."""
-    if name in JSON_SCHEMAS:
-        return "jsonschema", json.dumps(JSON_SCHEMAS[name]).encode(), "json"
+    if name in PLOT_FORMATS:
+        return ROS2MSG, PLOT_FORMATS[name].msgdef.encode(), CDR
     if name.startswith("foxglove."):
         schema = getattr(fm, name.removeprefix("foxglove.")).get_schema()
         return schema.encoding, bytes(schema.data), "protobuf"
@@ -103,8 +107,8 @@ def schema_for(name: str) -> tuple[str, bytes, str]:
 @dataclass(frozen=True)
 class Rates:
     """Simulated-time rates (Hz) of the derived messages: what a view needs (the full-rate numbers stay in
-    /sim/state and /fc/tick); each doubling of pose_hz and plot_hz costs the writer ~1.3 us per /sim/state and
-    ~2.6 us per /fc/tick record (bench/bench_logwriter.py)."""
+    /sim/state and /fc/tick); all of them together cost the writer ~1.2 us per /sim/state and ~2.1 us per
+    /fc/tick record at these rates (bench/bench_logwriter.py), about proportional to the rates."""
 
     pose_hz: float = 50.0
     setpoint_hz: float = 50.0
@@ -281,15 +285,19 @@ class Deriver:
             self._sp = offsets["sp"]
             self._dist = offsets["z3"]
         specs = [_protobuf(f"{top}/{role}/tf", fm.FrameTransform), _protobuf(f"{top}/{role}/scene", fm.SceneUpdate),
-                 _json(f"{top}/{role}/{'disturbance' if self.sim else 'eso'}", "Disturbance")]
+                 _plot(f"{top}/{role}/{'disturbance' if self.sim else 'eso'}", _DISTURBANCE)]
         if not self.sim:
             specs += [_protobuf(f"{top}/fc/setpoint", fm.PoseInFrame),
-                      _json(f"{top}/fc/position_error", "PositionError")]
+                      _plot(f"{top}/fc/position_error", _POSITION_ERROR)]
         self.home = home
         if home is not None:
             specs.append(_protobuf(f"{top}/{role}/location", fm.LocationFix))
         self._specs = specs
         self._gate = Every(max(rates.pose_hz, rates.scene_hz, rates.plot_hz, rates.setpoint_hz))
+        #: ``due(t_ns)``: the rate gate (the fastest of the rates), whether a record at ``t_ns`` is to be handed to
+        #: ``derive`` (the writer child decodes a binary record only then); each true answer starts the next
+        #: period. The gate's own method: one call per record.
+        self.due = self._gate.due
         self._pose = Every(rates.pose_hz)
         self._scene = Every(rates.scene_hz)
         self._plot = Every(rates.plot_hz)
@@ -305,8 +313,13 @@ class Deriver:
         return list(self._specs)
 
     def feed(self, t_ns: int, values: Sequence[float]) -> None:
-        if not self._gate.due(t_ns):  # most records: nothing is due
-            return
+        """One record: ``derive`` if the rate gate lets it through."""
+        if self._gate.due(t_ns):  # most records: nothing is due
+            self.derive(t_ns, values)
+
+
+    def derive(self, t_ns: int, values: Sequence[float]) -> None:
+        """The messages due at ``t_ns`` from one record that passed ``due``."""
         p = self._pos
         x, y, z = values[p], values[p + 1], values[p + 2]
         if self._pose.due(t_ns):
@@ -321,11 +334,12 @@ class Deriver:
                 self._ref.add(values[s], values[s + 1], values[s + 2])
         if self._plot.due(t_ns):
             d = self._dist
-            self.emit(2, t_ns, _DISTURBANCE.encode(tuple(values[d:d + 6])))
+            self.emit(2, t_ns, CDR_HEADER + _PACK_DISTURBANCE(*values[d:d + 6]))
             if not self.sim:
                 s = self._sp
                 ex, ey, ez = x - values[s], y - values[s + 1], z - values[s + 2]
-                self.emit(4, t_ns, _POSITION_ERROR.encode((ex, ey, ez, math.sqrt(ex * ex + ey * ey + ez * ez))))
+                norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+                self.emit(4, t_ns, CDR_HEADER + _PACK_POSITION_ERROR(ex, ey, ez, norm))
         if not self.sim and self._setpoint.due(t_ns):
             s = self._sp
             q = quaternion_zyx(0.0, 0.0, values[s + 9])
