@@ -20,12 +20,14 @@ import gc
 import math
 import struct
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 from pymavlink import mavutil
 
 from fc.control.cascade import Setpoint
+from gcs_scripts.receive import Receiver, time_boot_ms_of
 from sitl_common import frames
 
 mavlink = mavutil.mavlink
@@ -67,6 +69,10 @@ def return_to_launch() -> MissionItem:
 MASK_PVA_YAW = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
 
+#: The telemetry the client's clock (``time_boot_ms``) follows.
+_CLOCK_TYPES = frozenset({"ATTITUDE", "LOCAL_POSITION_NED", "NAMED_VALUE_INT"})
+
+
 class ClientError(RuntimeError):
     """A condition was not met in time, or a command was refused."""
 
@@ -89,6 +95,12 @@ class Vehicle:
         self.statustext: list[str] = []
         self._last_gcs_heartbeat = -math.inf
         self.leg_time_s = 0.0  # how far the current (or last) fly() leg got, on the vehicle's clock
+        # A listening UDP connection reads whole datagrams and decodes lazily (gcs_scripts.receive); any other
+        # kind of connection goes through mavutil.recv_match.
+        conn = self.conn
+        lean = isinstance(conn, mavutil.mavudp) and conn.udp_server
+        self._rx: Receiver | None = Receiver(conn) if lean else None
+        self._queue: deque[Any] = deque()  # messages of the datagrams read, not yet handed out
 
     @property
     def local_port(self) -> int:
@@ -104,9 +116,10 @@ class Vehicle:
         if kind == "BAD_DATA":
             return
         self.last[kind] = msg
-        t = getattr(msg, "time_boot_ms", None)
-        if t is not None and kind in ("ATTITUDE", "LOCAL_POSITION_NED", "NAMED_VALUE_INT"):
-            self.time_boot_ms = max(self.time_boot_ms, int(t))
+        if kind in _CLOCK_TYPES:
+            t = time_boot_ms_of(msg)  # read from the frame: nothing else of a streamed message is decoded here
+            if t is not None and t > self.time_boot_ms:
+                self.time_boot_ms = t
         if kind == "HEARTBEAT" and msg.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1:
             self.target_system = msg.get_srcSystem()
             self.target_component = msg.get_srcComponent()
@@ -120,9 +133,18 @@ class Vehicle:
     def recv(self, timeout_s: float) -> Any | None:
         """One message (or None after ``timeout_s`` of silence); keeps the GCS heartbeat going."""
         self._heartbeat()
-        msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
-        if msg is not None:
-            self._handle(msg)
+        queue = self._queue
+        if not queue:
+            rx = self._rx
+            if rx is None:
+                msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
+                if msg is None:
+                    return None
+                queue.append(msg)
+            elif not rx.fill(queue, timeout_s):
+                return None
+        msg = queue.popleft()
+        self._handle(msg)
         return msg
 
     def wait_for(self, predicate: Callable[[Any], bool], *, timeout_s: float, what: str) -> Any:

@@ -140,8 +140,11 @@ class Streams:
     """One link's telemetry schedule in simulated time: an interval per message id, and when each is next due.
 
     ``set_interval(msg_id, us)``: ``-1`` disables, ``0`` restores the default, anything else is the interval.
-    ``due(t)`` lists the ids due at ``t`` (each then re-arms one interval later, re-aligned if it was late);
-    ``next_us`` is the earliest time anything is due (callers skip the check before it).
+    ``due(t)`` lists the ids due at ``t``; a stream is due at the first tick of a (re)start, then at the first
+    tick at or after each multiple of its interval (a grid in simulated time, the same for every stream, so
+    the 50 Hz streams and the 10 Hz ones share their ticks and their datagrams; a stream late by a whole
+    interval skips to the next grid point). ``next_us`` is the earliest time anything is due (callers skip the
+    check before it).
     """
 
     __slots__ = ("_defaults", "_interval", "_next", "next_us")
@@ -186,7 +189,10 @@ class Streams:
             n = nxt.get(msg_id)
             if n is None or t_us >= n:
                 out.append(msg_id)
-                n = t_us + interval if n is None or t_us - n >= interval else n + interval
+                # Next on the stream's grid (multiples of its interval in simulated time): the streams of
+                # one rate, and of rates that divide each other, fall due at the same ticks whenever they
+                # were (re)started, so they go out as one datagram.
+                n = n + interval if n is not None and t_us - n < interval else (t_us // interval + 1) * interval
                 nxt[msg_id] = n
             if earliest is None or n < earliest:
                 earliest = n
@@ -194,11 +200,13 @@ class Streams:
         return out
 
     def push(self, msg_id: int, t_us: int) -> None:
-        """``msg_id`` was just sent at ``t_us`` outside the schedule: its next one is an interval later."""
+        """``msg_id`` was just sent at ``t_us`` outside the schedule: its next one is at the first grid point
+        at least an interval later."""
         interval = self._interval.get(msg_id, -1)
         if interval > 0:
-            self._next[msg_id] = t_us + interval
-            self.next_us = min(self.next_us, t_us + interval)
+            n = -(-(t_us + interval) // interval) * interval
+            self._next[msg_id] = n
+            self.next_us = min(self.next_us, n)
 
 
 class Outbox:
