@@ -10,11 +10,12 @@ message types; the API link sends some 230 messages per simulated second.
 of the message's own class (``isinstance`` holds) that holds the frame's bytes and is decoded by pymavlink
 (``MAVLink.decode``, the function ``recv_match`` uses) on the first access to anything but its header
 (``get_type``, ``get_msgId``, ``get_srcSystem``, ``get_srcComponent``, ``get_seq``). Its values are pymavlink's.
-It keeps ``mavutil``'s bookkeeping as ``post_message`` does it (per-system ``messages``, ``mav_count``,
-``mav_loss``, ``uptime``, ``timestamp``, the parser's packet and byte counts, the UDP server's clients).
-Messages that ``post_message`` or the client read when they arrive (HEARTBEAT, PARAM_VALUE, GPS_RAW_INT,
-HIGH_LATENCY2, NAMED_VALUE_INT, STATUSTEXT, and instance-keyed types) are decoded at once and posted by
-``mavutil`` itself.
+It keeps ``mavutil``'s bookkeeping as ``post_message`` does it (per-system ``messages``, instance-keyed ones
+such as ``DEBUG_VECT[ESO_DXYZ]`` included, ``HOME``, ``mav_count``, ``mav_loss``, ``uptime``, ``timestamp``, the
+parser's packet and byte counts, the UDP server's clients); the fields it needs for that (time_boot_ms, an
+instance field) it reads from the frame. Messages that ``post_message`` or the client read in full when they
+arrive (HEARTBEAT, HIGH_LATENCY2, PARAM_VALUE, NAMED_VALUE_INT, STATUSTEXT, and any with a ``usec`` field) are
+decoded at once and posted by ``mavutil`` itself.
 
 Anything unusual takes ``mavutil``'s own path for the whole datagram (``MAVLink.parse_char`` and
 ``post_message``, what ``recv_match`` does): the first datagram (``mavutil`` picks the wire protocol from it),
@@ -32,6 +33,7 @@ import struct
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 from pymavlink import mavutil
@@ -40,10 +42,15 @@ from mavlean import LAYOUTS, Parser
 
 UDP_MAX_PACKET_LEN = mavutil.UDP_MAX_PACKET_LEN
 #: Decoded when they arrive: ``mavutil.post_message`` reads their fields, or the client does (``Vehicle._handle``).
-EAGER_TYPES = frozenset({"HEARTBEAT", "HIGH_LATENCY2", "PARAM_VALUE", "GPS_RAW_INT", "NAMED_VALUE_INT",
-                         "STATUSTEXT", "BAD_DATA"})
+EAGER_TYPES = frozenset({"HEARTBEAT", "HIGH_LATENCY2", "PARAM_VALUE", "NAMED_VALUE_INT", "STATUSTEXT",
+                         "BAD_DATA"})
 _RADIO = (ord("3"), ord("D"))
 _U32 = struct.Struct("<I")
+#: (lazy class or None: decode at once and post with mavutil, payload offset of time_boot_ms or None, reader of
+#: the instance field or None, GPS_RAW_INT: post_message's HOME).
+_Entry = tuple[type | None, int | None, Callable[[bytes], Any] | None, bool]
+_CODES = {"uint8_t": "B", "int8_t": "b", "uint16_t": "H", "int16_t": "h", "uint32_t": "I", "int32_t": "i",
+          "uint64_t": "Q", "int64_t": "q", "float": "f", "double": "d"}
 _SIZES = {"char": 1, "uint8_t": 1, "int8_t": 1, "uint16_t": 2, "int16_t": 2, "uint32_t": 4, "int32_t": 4,
           "uint64_t": 8, "int64_t": 8, "float": 4, "double": 8}
 
@@ -75,13 +82,13 @@ class _Lazy:
         return self.id  # type: ignore[attr-defined]
 
     def get_seq(self) -> int:
-        return self.__dict__["_lz"][1]
+        return self._lz[1]
 
     def get_srcSystem(self) -> int:  # noqa: N802
-        return self.__dict__["_lz"][2]
+        return self._lz[2]
 
     def get_srcComponent(self) -> int:  # noqa: N802
-        return self.__dict__["_lz"][3]
+        return self._lz[3]
 
     def decoded(self) -> bool:
         """Whether pymavlink has decoded this message yet (for tests and curiosity)."""
@@ -100,6 +107,52 @@ def _boot_ms_offset(msg_id: int) -> int | None:
     return None
 
 
+def _instance_reader(layout: Any, field: str, offset: int) -> Callable[[bytes], Any] | None:
+    """The value of the instance field ``field`` (at payload ``offset``) from a frame, as pymavlink decodes it
+    (char arrays: up to the first NUL, ASCII; numbers: the struct value); None if it is neither."""
+    i = layout.wire_fieldnames.index(field)
+    ctype, alen = layout.wire_fieldtypes[i], layout.wire_array_lengths[i]
+    size = _SIZES[ctype] * max(1, alen)
+    if ctype == "char":
+        def read_text(raw: bytes) -> str:
+            return _payload(raw, offset, size).split(b"\x00", 1)[0].decode("ascii", errors="replace")
+        return read_text
+    if alen:
+        return None
+    unpack = struct.Struct("<" + _CODES[ctype]).unpack
+
+    def read_number(raw: bytes) -> Any:
+        return unpack(_payload(raw, offset, size))[0]
+    return read_number
+
+
+def _payload(raw: bytes, offset: int, size: int) -> bytes:
+    """``size`` bytes at payload ``offset`` of the MAVLink 2 frame ``raw``, zero-padded past its (truncated) end."""
+    plen = raw[1]
+    if plen >= offset + size:
+        return raw[10 + offset:10 + offset + size]
+    return (raw[10 + offset:10 + plen] + bytes(size))[:size]
+
+
+def _add_instance(messages: dict[str, Any], kind: str, m: Any, value: Any) -> None:
+    """mavutil.add_message for a message with an instance field (its copies are ``copy.copy``'s: same class,
+    same attributes)."""
+    new = object.__new__
+    cls = type(m)
+
+    def copy(x: Any) -> Any:
+        c = new(cls)
+        c.__dict__.update(x.__dict__)
+        return c
+
+    first = kind not in messages or messages[kind]._instances is None
+    prev = {} if first else messages[kind]._instances
+    prev[value] = m
+    messages[kind] = copy(m)
+    messages[kind]._instances = prev
+    messages[f"{kind}[{value!s}]"] = copy(m)
+
+
 def _has_usec(msgtype: type) -> bool:
     return "usec" in msgtype.fieldnames  # type: ignore[attr-defined]
 
@@ -112,7 +165,7 @@ class Receiver:
         self._parser = Parser(hot_ids=(), accept_v1=False)
         self._poll = select.poll()
         self._poll.register(conn.port.fileno(), select.POLLIN)
-        self._table: dict[int, tuple[type | None, int | None] | None] = {}
+        self._table: dict[int, _Entry | None] = {}
         self._dialect: Any = None
         self._decoder: Any = None
         #: Datagrams read through the lean path and through mavutil's (the unusual ones).
@@ -127,23 +180,26 @@ class Receiver:
             self._decoder = module.MAVLink(None)
             self._table = {}
 
-    def _entry(self, msg_id: int) -> tuple[type | None, int | None] | None:
-        """(lazy class or None: decode at once, payload offset of time_boot_ms or None); None: not for the lean
-        path (unknown to the connection's dialect, or its definition differs from mavlean's)."""
-        module = self._dialect
-        table = self._table
-        msgtype = module.mavlink_map.get(msg_id)
+    def _entry(self, msg_id: int) -> _Entry | None:
+        """How frames of ``msg_id`` are handed out (:data:`_Entry`); None: not on the lean path (unknown to the
+        connection's dialect, or its definition differs from mavlean's)."""
+        msgtype = self._dialect.mavlink_map.get(msg_id)
         layout = LAYOUTS.get(msg_id)
-        entry: tuple[type | None, int | None] | None = None
+        entry: _Entry | None = None
         if msgtype is not None and layout is not None and msgtype.crc_extra == layout.crc_extra \
                 and msgtype.unpacker.size == layout.size:
-            if msgtype.msgname in EAGER_TYPES or msgtype.instance_field is not None or _has_usec(msgtype):
-                entry = (None, None)
+            if msgtype.msgname in EAGER_TYPES or _has_usec(msgtype):
+                entry = (None, None, None, False)
             else:
                 lazy = type(msgtype.__name__, (_Lazy, msgtype), {"_lz_decode": self._decoder.decode,
                                                                    "__module__": __name__})
-                entry = (lazy, _boot_ms_offset(msg_id))
-        table[msg_id] = entry
+                inst = None
+                if msgtype.instance_field is not None:
+                    inst = _instance_reader(layout, msgtype.instance_field, msgtype.instance_offset)
+                    if inst is None:  # a layout this reader does not know: decoded at once
+                        lazy = None
+                entry = (lazy, _boot_ms_offset(msg_id), inst, msgtype.msgname == "GPS_RAW_INT")
+        self._table[msg_id] = entry
         return entry
 
     # -- reading -----------------------------------------------------------------------------------------------
@@ -199,44 +255,81 @@ class Receiver:
             entries.append(entry)
         self.lean_datagrams += 1
         mav.total_bytes_received += len(data)
+        mav.total_packets_received += len(frames)
         now = time.time()
+        new = object.__new__
+        unpack_u32 = _U32.unpack_from
+        # post_message's state, kept in locals over the run of undecoded messages and written back before a
+        # message mavutil posts itself (it reads and writes the same) and at the end: the values it would leave.
         states = conn.sysid_state
         last_seq = conn.last_seq
-        new = object.__new__
-        for f, (lazy, boot_off) in zip(frames, entries, strict=True):
-            mav.total_packets_received += 1
+        src = key = None
+        messages: dict[str, Any] = {}
+        prev = -1
+        counted = lost = 0
+        uptime = None
+        for f, (lazy, boot_off, inst, gps) in zip(frames, entries, strict=True):
             if lazy is None:
+                if key is not None and key != _RADIO:
+                    last_seq[key] = prev
+                src = key = None
+                conn.mav_count += counted
+                conn.mav_loss += lost
+                counted = lost = 0
+                if uptime is not None:
+                    conn.uptime = uptime
+                    uptime = None
                 m = mav.decode(bytearray(f[5]))
                 conn.post_message(m)
                 out.append(m)
                 continue
             m = new(lazy)
-            d = m.__dict__
-            d["_lz"] = f
-            d["_posted"] = True
-            d["_timestamp"] = now
-            if boot_off is not None:  # post_message: uptime from time_boot_ms
-                conn.uptime = _u32_at(f[5], boot_off) * 1.0e-3
-            src, comp, seq = f[2], f[3], f[1]
-            state = states.get(src)
-            if state is None:
-                state = states[src] = mavutil.mavfile_state()
+            m._lz = f  # attribute stores: cheaper than through m.__dict__
+            m._posted = True
+            m._timestamp = now
+            raw = f[5]
+            if boot_off is not None:  # uptime from time_boot_ms
+                uptime = (unpack_u32(raw, 10 + boot_off)[0] if raw[1] >= boot_off + 4
+                          else _u32_at(raw, boot_off)) * 1.0e-3
+            if f[2] != src:
+                src = f[2]
+                state = states.get(src)
+                if state is None:
+                    state = states[src] = mavutil.mavfile_state()
+                messages = state.messages
             kind = lazy.msgname  # type: ignore[attr-defined]
-            state.messages[kind] = m
-            key = (src, comp)
-            if key == _RADIO:
-                for s in states.values():
-                    s.messages[kind] = m
+            if inst is None:
+                messages[kind] = m
             else:
-                prev = last_seq.get(key, -1)
-                if prev != -1:
-                    expected = (prev + 1) % 256
-                    if seq != expected:
-                        conn.mav_loss += (seq - expected) % 256
-                last_seq[key] = seq
-                conn.mav_count += 1
-            conn.timestamp = now
+                _add_instance(messages, kind, m, inst(raw))
+            k = (src, f[3])
+            if k != key:
+                if key is not None and key != _RADIO:
+                    last_seq[key] = prev
+                key = k
+                prev = last_seq.get(k, -1)
+            if k == _RADIO:
+                for st in states.values():
+                    st.messages[kind] = m
+            else:
+                seq = f[1]
+                if prev != -1 and seq != (prev + 1) % 256:
+                    lost += (seq - prev - 1) % 256
+                prev = seq
+                counted += 1
+            if gps:
+                home = messages.get("HOME")
+                if home is not None and home.fix_type < 3:
+                    messages["HOME"] = m
             out.append(m)
+        if key is not None and key != _RADIO:
+            last_seq[key] = prev
+        conn.mav_count += counted
+        conn.mav_loss += lost
+        if uptime is not None:
+            conn.uptime = uptime
+        if entries[-1][0] is not None:
+            conn.timestamp = now
 
     def _general(self, data: bytes, out: deque) -> None:
         """mavutil's path (``mavudp.recv_msg`` over the datagram's messages)."""
@@ -255,17 +348,17 @@ def _u32_at(raw: bytes, off: int) -> int:
     """The uint32 at payload offset ``off`` of the MAVLink 2 frame ``raw`` (zero-padded if truncated)."""
     if raw[1] >= off + 4:
         return _U32.unpack_from(raw, 10 + off)[0]
-    return _U32.unpack((raw[10 + off:10 + raw[1]] + bytes(4))[:4])[0]
+    return _U32.unpack(_payload(raw, off, 4))[0]
 
 
 def time_boot_ms_of(msg: Any) -> int | None:
-    """``msg.time_boot_ms`` without decoding a lazy message whose layout has it at a known offset."""
-    d = msg.__dict__
-    f = d.get("_lz")
-    if f is not None and "_header" not in d:
+    """``msg.time_boot_ms``, read from the frame of a lazy message (decoded or not) whose layout has it."""
+    f = getattr(msg, "_lz", None)
+    if f is not None:
         off = _BOOT_OFFSETS.get(f[0], -1)
         if off >= 0:
-            return _u32_at(f[5], off)
+            raw = f[5]
+            return _U32.unpack_from(raw, 10 + off)[0] if raw[1] >= off + 4 else _u32_at(raw, off)
     t = getattr(msg, "time_boot_ms", None)
     return None if t is None else int(t)
 

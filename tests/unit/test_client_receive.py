@@ -127,7 +127,10 @@ def test_every_telemetry_message_equals_recv_match_s_and_streams_stay_undecoded(
     assert (c.mav_count, c.mav_loss, c.uptime, c.mav.total_packets_received, c.mav.total_bytes_received) == \
         (r.mav_count, r.mav_loss, r.uptime, r.mav.total_packets_received, r.mav.total_bytes_received)
     assert c.messages["ATTITUDE"] is got[1] and sorted(c.messages) == sorted(r.messages)
-    assert all(same(c.messages[k], r.messages[k]) for k in r.messages if k not in ("MAV", "HOME"))
+    assert "DEBUG_VECT[ESO_DXYZ]" in c.messages and "BATTERY_STATUS[0]" in c.messages  # instance-keyed
+    assert not c.messages["DEBUG_VECT[ESO_DXYZ]"].decoded()  # its name was read from the frame
+    assert all(same(c.messages[k], r.messages[k]) for k in r.messages if k != "MAV")  # HOME: the GPS fix
+    assert c.messages["HOME"].get_type() == "GPS_RAW_INT"
 
 
 def test_truncated_payloads_and_a_sequence_gap_are_read_as_mavutil_reads_them(pair: Pair) -> None:
