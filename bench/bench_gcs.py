@@ -6,8 +6,8 @@ setpoints, through the client's receive path and, as the baseline in the same ru
 The telemetry is what fc sends on the API link while ``Vehicle.fly`` streams (``API_RATES_HZ``, ATTITUDE and
 LOCAL_POSITION_NED at 50 Hz, CASE_T0 at 1 Hz), scheduled by fc's own ``Streams`` and encoded by its ``Outbox``,
 the streams due at one tick in one datagram. Per 20 ms of simulated time this process sends that time's
-datagrams to the client's socket, then runs the loop of ``fly()`` on them (``recv`` until nothing is queued,
-the vehicle clock from ATTITUDE/LOCAL_POSITION_NED, a SET_POSITION_TARGET_LOCAL_NED per 20 ms of it). CPU time
+datagrams to the client's socket, then runs the loop of ``fly()`` on them (``Vehicle._recv_all`` until they are
+handled, the vehicle clock from ATTITUDE/LOCAL_POSITION_NED, a SET_POSITION_TARGET_LOCAL_NED per 20 ms of it). CPU time
 (``time.process_time``) per simulated second / 500 exchanges; best of ``--repeat``. The wake-ups of a real
 flight (one per datagram) are not in it: bench_stack's ``gcs (this)`` line has them.
 """
@@ -108,13 +108,16 @@ def fly_on(vehicle: Vehicle, chunks: list[list[bytes]], counts: list[int]) -> fl
         for data in chunk:
             tx.sendto(data, dest)
         c0 = time.process_time()
-        for _ in range(count):
-            msg = vehicle.recv(1.0)
-            if msg.get_type() in ("LOCAL_POSITION_NED", "ATTITUDE"):
-                t_ms = vehicle.time_boot_ms - t0_ms
-                while k * period_ms <= t_ms:
-                    vehicle.send_setpoint(sp, stamp_ms=t0_ms + round(k * period_ms))
-                    k += 1
+        mav = vehicle.conn.mav
+        goal = mav.total_packets_received + count
+        while mav.total_packets_received < goal:  # Vehicle._fly's loop
+            vehicle._pose_seen = False
+            if not vehicle._recv_all(1.0) or not vehicle._pose_seen:
+                continue
+            t_ms = vehicle.time_boot_ms - t0_ms
+            while k * period_ms <= t_ms:
+                vehicle.send_setpoint(sp, stamp_ms=t0_ms + round(k * period_ms))
+                k += 1
         cpu += time.process_time() - c0
         while True:  # the setpoints, as fc would read them (outside the measurement)
             try:
@@ -140,6 +143,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds of telemetry")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--path", choices=("both", "lean", "recv_match", "none"), default="both",
+                    help="one path only (e.g. under valgrind --tool=callgrind: instructions per exchange from the "
+                         "difference of two --seconds)")
     args = ap.parse_args()
     chunks, counts = telemetry(args.seconds)
     messages = sum(counts)
@@ -147,15 +153,18 @@ def main() -> None:
     grams = sum(len(c) for c in chunks)
     print(f"{args.seconds:g} s of API telemetry: {grams} datagrams, {messages} messages "
           f"({grams / args.seconds:.0f} datagrams and {messages / args.seconds:.0f} messages per simulated second)")
+    paths = {"both": (False, True), "lean": (True,), "recv_match": (False,), "none": ()}[args.path]
     best: dict[bool, float] = {}
     for _ in range(max(1, args.repeat)):
-        for lean in (False, True):
+        for lean in paths:
             cpu = measure(lean, chunks, counts)
             best[lean] = min(best.get(lean, cpu), cpu)
     for lean, name in ((False, "mavutil.recv_match"), (True, "client (lean receive)")):
-        print(f"  {name:<24} {best[lean] / exchanges * 1e6:6.2f} us CPU per exchange "
-              f"({best[lean] / messages * 1e6:.2f} us per message)")
-    print(f"ratio recv_match / lean: {best[False] / best[True]:.1f}")
+        if lean in best:
+            print(f"  {name:<24} {best[lean] / exchanges * 1e6:6.2f} us CPU per exchange "
+                  f"({best[lean] / messages * 1e6:.2f} us per message)")
+    if len(best) == 2:
+        print(f"ratio recv_match / lean: {best[False] / best[True]:.1f}")
 
 
 if __name__ == "__main__":

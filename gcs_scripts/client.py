@@ -69,8 +69,9 @@ def return_to_launch() -> MissionItem:
 MASK_PVA_YAW = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
 
-#: The telemetry the client's clock (``time_boot_ms``) follows.
+#: The telemetry the client's clock (``time_boot_ms``) follows, and every type ``Vehicle._handle`` reads.
 _CLOCK_TYPES = frozenset({"ATTITUDE", "LOCAL_POSITION_NED", "NAMED_VALUE_INT"})
+_WATCHED = _CLOCK_TYPES | {"HEARTBEAT", "STATUSTEXT"}
 
 
 class ClientError(RuntimeError):
@@ -101,6 +102,7 @@ class Vehicle:
         lean = isinstance(conn, mavutil.mavudp) and conn.udp_server
         self._rx: Receiver | None = Receiver(conn) if lean else None
         self._queue: deque[Any] = deque()  # messages of the datagrams read, not yet handed out
+        self._pose_seen = False  # an ATTITUDE or LOCAL_POSITION_NED was handled (fly()'s loop resets it)
 
     @property
     def local_port(self) -> int:
@@ -116,19 +118,43 @@ class Vehicle:
         if kind == "BAD_DATA":
             return
         self.last[kind] = msg
-        if kind in _CLOCK_TYPES:
-            t = time_boot_ms_of(msg)  # read from the frame: nothing else of a streamed message is decoded here
-            if t is not None and t > self.time_boot_ms:
-                self.time_boot_ms = t
-        if kind == "HEARTBEAT" and msg.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1:
-            self.target_system = msg.get_srcSystem()
-            self.target_component = msg.get_srcComponent()
-        elif kind == "NAMED_VALUE_INT" and msg.name.rstrip("\x00") == "CASE_T0":
-            self.case_t0_ms = int(msg.value)
-        elif kind == "STATUSTEXT":
-            self.statustext.append(msg.text.rstrip("\x00"))
+        if kind in _WATCHED:
+            if kind in _CLOCK_TYPES:
+                t = time_boot_ms_of(msg)  # read from the frame: nothing else of a streamed message is decoded
+                if t is not None and t > self.time_boot_ms:
+                    self.time_boot_ms = t
+                if kind != "NAMED_VALUE_INT":
+                    self._pose_seen = True
+            if kind == "HEARTBEAT" and msg.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1:
+                self.target_system = msg.get_srcSystem()
+                self.target_component = msg.get_srcComponent()
+            elif kind == "NAMED_VALUE_INT" and msg.name.rstrip("\x00") == "CASE_T0":
+                self.case_t0_ms = int(msg.value)
+            elif kind == "STATUSTEXT":
+                self.statustext.append(msg.text.rstrip("\x00"))
         if self.on_message is not None:
             self.on_message(msg)
+
+    def _recv_all(self, timeout_s: float) -> bool:
+        """Handle the messages of the next datagram (with the lean path; else the next message) and any still
+        queued; False after ``timeout_s`` of silence. fly()'s loop: its decisions follow the vehicle clock,
+        which is the same for every message of one datagram."""
+        self._heartbeat()
+        queue = self._queue
+        if not queue:
+            rx = self._rx
+            if rx is None:
+                msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
+                if msg is None:
+                    return False
+                queue.append(msg)
+            elif not rx.fill(queue, timeout_s):
+                return False
+        handle = self._handle
+        pop = queue.popleft
+        while queue:
+            handle(pop())
+        return True
 
     def recv(self, timeout_s: float) -> Any | None:
         """One message (or None after ``timeout_s`` of silence); keeps the GCS heartbeat going."""
@@ -476,8 +502,8 @@ class Vehicle:
         while True:
             if time.monotonic() > deadline:
                 raise ClientError(f"timed out flying {duration_s} s of leg time")
-            msg = self.recv(1.0)
-            if msg is None or msg.get_type() not in ("LOCAL_POSITION_NED", "ATTITUDE"):
+            self._pose_seen = False
+            if not self._recv_all(1.0) or not self._pose_seen:
                 continue
             t_case = (self.time_boot_ms - t0_ms) * 1e-3
             self.leg_time_s = t_case

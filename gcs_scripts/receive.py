@@ -58,7 +58,8 @@ _SIZES = {"char": 1, "uint8_t": 1, "int8_t": 1, "uint16_t": 2, "int16_t": 2, "ui
 class _Lazy:
     """Mixin of the lazy message classes: header from the frame, fields decoded by pymavlink on first use.
 
-    ``_lz``: the ``mavlean.Frame`` (msg_id, seq, sysid, compid, fields, raw). Everything of pymavlink's message
+    ``_lz``: the ``mavlean.Frame`` (msg_id, seq, sysid, compid, fields, raw); ``_lz_ms``: its ``time_boot_ms``
+    if the message has one (read from the frame). Everything of pymavlink's message
     object other than the header getters (fields, ``_header``, ``_msgbuf``, ``to_dict``'s ``_fieldnames``, ...)
     is missing until the first access to one of them, which decodes ``raw`` with the class's ``_lz_decode``
     (a ``MAVLink.decode``) and takes over the decoded object's attributes.
@@ -68,7 +69,7 @@ class _Lazy:
 
     def __getattr__(self, name: str) -> Any:
         d = self.__dict__
-        if name == "_lz" or "_header" in d or "_lz" not in d:
+        if name.startswith("_lz") or "_header" in d or "_lz" not in d:
             raise AttributeError(name)
         m = self._lz_decode(bytearray(d["_lz"][5]))
         for key, value in m.__dict__.items():
@@ -289,8 +290,9 @@ class Receiver:
             m._timestamp = now
             raw = f[5]
             if boot_off is not None:  # uptime from time_boot_ms
-                uptime = (unpack_u32(raw, 10 + boot_off)[0] if raw[1] >= boot_off + 4
-                          else _u32_at(raw, boot_off)) * 1.0e-3
+                ms = unpack_u32(raw, 10 + boot_off)[0] if raw[1] >= boot_off + 4 else _u32_at(raw, boot_off)
+                m._lz_ms = ms
+                uptime = ms * 1.0e-3
             if f[2] != src:
                 src = f[2]
                 state = states.get(src)
@@ -352,20 +354,9 @@ def _u32_at(raw: bytes, off: int) -> int:
 
 
 def time_boot_ms_of(msg: Any) -> int | None:
-    """``msg.time_boot_ms``, read from the frame of a lazy message (decoded or not) whose layout has it."""
-    f = getattr(msg, "_lz", None)
-    if f is not None:
-        off = _BOOT_OFFSETS.get(f[0], -1)
-        if off >= 0:
-            raw = f[5]
-            return _U32.unpack_from(raw, 10 + off)[0] if raw[1] >= off + 4 else _u32_at(raw, off)
+    """``msg.time_boot_ms`` (None if it has none); of a lazy message as read from its frame, without decoding."""
+    t = getattr(msg, "_lz_ms", None)
+    if t is not None:
+        return t
     t = getattr(msg, "time_boot_ms", None)
     return None if t is None else int(t)
-
-
-_BOOT_OFFSETS: dict[int, int] = {}
-for _mid in LAYOUTS:
-    _off = _boot_ms_offset(_mid)
-    if _off is not None:
-        _BOOT_OFFSETS[_mid] = _off
-del _mid, _off

@@ -10,7 +10,7 @@ and builds every due message of every link from it, and one per MAV_CMD_REQUEST_
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from fc.mavlink import telemetry as tm
@@ -24,70 +24,139 @@ if TYPE_CHECKING:
 
 def stream_frame(s: Status, link: GcsLink, msg_id: int, *, links: Sequence[GcsLink] = ()) -> bytes:
     """One telemetry message for ``link`` from the snapshot ``s`` (or b"" if there is nothing to send: no plant
-    state yet, no home); ``links``: every GCS link (SYS_STATUS counts their malformed frames)."""
-    ob = link.outbox
-    st, odo = s.state, s.odo
-    if st is not None:  # the two most frequent streams first
-        if msg_id == tm.ATTITUDE:
-            return ob.attitude(time_boot_ms(s.t_us), frames.euler_enu_to_ned(st.att),
-                               (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
-        if msg_id == tm.LOCAL_POSITION_NED:
-            return ob.local_position_ned(time_boot_ms(s.t_us), (odo.x, odo.y, odo.z), (odo.vx, odo.vy, odo.vz))
-    if msg_id == tm.HEARTBEAT:
-        return ob.heartbeat(base_mode=s.base_mode, custom_mode=s.custom_mode, system_status=s.system_status)
-    if msg_id == tm.AUTOPILOT_VERSION:
-        return ob.autopilot_version(CAPABILITIES, link.system_id)
-    t = s.t_us
-    ms = time_boot_ms(t)
-    if msg_id == tm.SYS_STATUS:
-        healthy = s.healthy
-        armed = s.armed
-        return ob.sys_status(healthy=healthy, prearm_ok=healthy and not armed, armed=armed,
-                             errors_comm=sum(x.malformed for x in links),
-                             battery=(s.battery_voltage_v, s.battery_current_a, s.battery_remaining))
-    if msg_id == tm.EXTENDED_SYS_STATE:
-        return ob.extended_sys_state(s.landed_state)
-    if msg_id == tm.MISSION_CURRENT:
-        return ob.message("MISSION_CURRENT", s.mission)
-    if msg_id == tm.BATTERY_STATUS:
-        return ob.battery_status(voltage_v=s.battery_voltage_v, current_a=s.battery_current_a,
-                                 used_mah=s.battery_used_mah, remaining=s.battery_remaining, n_cells=s.battery_cells,
-                                 charge_state=s.battery_level)
-    if msg_id == tm.GPS_GLOBAL_ORIGIN:
-        return ob.gps_global_origin(t, s.geo.origin)
-    if msg_id == tm.ESTIMATOR_STATUS:
-        return ob.estimator_status(t, s.state is not None)
-    if msg_id == tm.SYSTEM_TIME:
-        return ob.system_time(int(time.time() * 1e6), ms)
-    if msg_id == tm.HOME_POSITION:
-        home = s.home_enu
-        return b"" if home is None else ob.home_position(t, frames.enu_to_ned(home), s.geo.to_geodetic(home))
-    if msg_id == tm.POSITION_TARGET_LOCAL_NED:
-        sp = s.setpoint
-        return ob.position_target_local_ned(ms, frames.enu_to_ned(sp.pos), frames.enu_to_ned(sp.vel),
-                                            frames.enu_to_ned(sp.acc), frames.yaw_enu_to_ned(sp.yaw_rad),
-                                            frames.yaw_rate_ned_to_enu(sp.yaw_rate_radps))
-    if msg_id == tm.ATTITUDE_TARGET:
-        roll, pitch, yaw = frames.euler_enu_to_ned(s.att_ref_rad)
-        return ob.attitude_target(ms, frames.quat_from_euler(roll, pitch, yaw), s.thrust)
-    if msg_id == tm.DEBUG_VECT:
-        d = s.disturbance_estimates
-        return (ob.debug_vect(tm.ESO_DXYZ, t, frames.enu_to_ned((d[0], d[1], d[2])))
-                + ob.debug_vect(tm.ESO_DRPY, t, (d[3], -d[4], -d[5])))
-    if st is None or odo is None:  # the messages below describe the plant state: none before the first
+    state yet, no home, not a stream); ``links``: every GCS link (SYS_STATUS counts their malformed frames)."""
+    build = _BUILDERS.get(msg_id)
+    return b"" if build is None else build(s, link, links)
+
+
+# One builder per stream, looked up by message id (a dict lookup instead of a chain of comparisons).
+def _attitude(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    st = s.state
+    if st is None:
         return b""
-    if msg_id == tm.ATTITUDE_QUATERNION:
-        q = odo.q
-        return ob.attitude_quaternion(ms, (q[0], q[1], q[2], q[3]), (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
-    if msg_id == tm.GLOBAL_POSITION_INT:
-        home_z = s.home_enu[2] if s.home_enu is not None else 0.0
-        return ob.global_position_int(ms, s.geo.to_geodetic(st.pos), st.pos[2] - home_z,
-                                      (odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]))
-    if msg_id == tm.GPS_RAW_INT:
-        if s.gps is not None:  # simlink's receiver (HIL_GPS); without one, a fix made of the state
-            return ob.gps_raw_int_report(t, s.gps)
-        return ob.gps_raw_int(t, s.geo.to_geodetic(st.pos), (odo.vx, odo.vy, odo.vz))
-    if msg_id == tm.VFR_HUD:
-        return ob.vfr_hud((odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]), s.thrust,
-                          s.geo.origin[2] + st.pos[2])
-    return b""
+    odo = s.odo
+    return link.outbox.attitude(time_boot_ms(s.t_us), frames.euler_enu_to_ned(st.att),
+                                (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
+
+
+def _local_position_ned(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    if s.state is None:
+        return b""
+    odo = s.odo
+    return link.outbox.local_position_ned(time_boot_ms(s.t_us), (odo.x, odo.y, odo.z), (odo.vx, odo.vy, odo.vz))
+
+
+def _heartbeat(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    return link.outbox.heartbeat(base_mode=s.base_mode, custom_mode=s.custom_mode, system_status=s.system_status)
+
+
+def _autopilot_version(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    return link.outbox.autopilot_version(CAPABILITIES, link.system_id)
+
+
+def _sys_status(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    healthy = s.healthy
+    armed = s.armed
+    return link.outbox.sys_status(healthy=healthy, prearm_ok=healthy and not armed, armed=armed,
+                                  errors_comm=sum(x.malformed for x in links),
+                                  battery=(s.battery_voltage_v, s.battery_current_a, s.battery_remaining))
+
+
+def _extended_sys_state(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    return link.outbox.extended_sys_state(s.landed_state)
+
+
+def _mission_current(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    return link.outbox.message("MISSION_CURRENT", s.mission)
+
+
+def _battery_status(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    return link.outbox.battery_status(voltage_v=s.battery_voltage_v, current_a=s.battery_current_a,
+                                      used_mah=s.battery_used_mah, remaining=s.battery_remaining,
+                                      n_cells=s.battery_cells, charge_state=s.battery_level)
+
+
+def _gps_global_origin(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    return link.outbox.gps_global_origin(s.t_us, s.geo.origin)
+
+
+def _estimator_status(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    return link.outbox.estimator_status(s.t_us, s.state is not None)
+
+
+def _system_time(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    return link.outbox.system_time(int(time.time() * 1e6), time_boot_ms(s.t_us))
+
+
+def _home_position(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    home = s.home_enu
+    return b"" if home is None else link.outbox.home_position(s.t_us, frames.enu_to_ned(home),
+                                                              s.geo.to_geodetic(home))
+
+
+def _position_target_local_ned(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    sp = s.setpoint
+    return link.outbox.position_target_local_ned(time_boot_ms(s.t_us), frames.enu_to_ned(sp.pos),
+                                                 frames.enu_to_ned(sp.vel), frames.enu_to_ned(sp.acc),
+                                                 frames.yaw_enu_to_ned(sp.yaw_rad),
+                                                 frames.yaw_rate_ned_to_enu(sp.yaw_rate_radps))
+
+
+def _attitude_target(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    roll, pitch, yaw = frames.euler_enu_to_ned(s.att_ref_rad)
+    return link.outbox.attitude_target(time_boot_ms(s.t_us), frames.quat_from_euler(roll, pitch, yaw), s.thrust)
+
+
+def _debug_vect(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    d = s.disturbance_estimates
+    ob = link.outbox
+    t = s.t_us
+    return (ob.debug_vect(tm.ESO_DXYZ, t, frames.enu_to_ned((d[0], d[1], d[2])))
+            + ob.debug_vect(tm.ESO_DRPY, t, (d[3], -d[4], -d[5])))
+
+
+# The messages below describe the plant state: none before the first.
+def _attitude_quaternion(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    odo = s.odo
+    if s.state is None or odo is None:
+        return b""
+    q = odo.q
+    return link.outbox.attitude_quaternion(time_boot_ms(s.t_us), (q[0], q[1], q[2], q[3]),
+                                           (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
+
+
+def _global_position_int(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    st, odo = s.state, s.odo
+    if st is None or odo is None:
+        return b""
+    home_z = s.home_enu[2] if s.home_enu is not None else 0.0
+    return link.outbox.global_position_int(time_boot_ms(s.t_us), s.geo.to_geodetic(st.pos), st.pos[2] - home_z,
+                                           (odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]))
+
+
+def _gps_raw_int(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    st, odo = s.state, s.odo
+    if st is None or odo is None:
+        return b""
+    if s.gps is not None:  # simlink's receiver (HIL_GPS); without one, a fix made of the state
+        return link.outbox.gps_raw_int_report(s.t_us, s.gps)
+    return link.outbox.gps_raw_int(s.t_us, s.geo.to_geodetic(st.pos), (odo.vx, odo.vy, odo.vz))
+
+
+def _vfr_hud(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    st, odo = s.state, s.odo
+    if st is None or odo is None:
+        return b""
+    return link.outbox.vfr_hud((odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]), s.thrust,
+                               s.geo.origin[2] + st.pos[2])
+
+
+_BUILDERS: dict[int, Callable[[Status, GcsLink, Sequence[GcsLink]], bytes]] = {
+    tm.ATTITUDE: _attitude, tm.LOCAL_POSITION_NED: _local_position_ned, tm.HEARTBEAT: _heartbeat,
+    tm.AUTOPILOT_VERSION: _autopilot_version, tm.SYS_STATUS: _sys_status, tm.EXTENDED_SYS_STATE: _extended_sys_state,
+    tm.MISSION_CURRENT: _mission_current, tm.BATTERY_STATUS: _battery_status,
+    tm.GPS_GLOBAL_ORIGIN: _gps_global_origin, tm.ESTIMATOR_STATUS: _estimator_status, tm.SYSTEM_TIME: _system_time,
+    tm.HOME_POSITION: _home_position, tm.POSITION_TARGET_LOCAL_NED: _position_target_local_ned,
+    tm.ATTITUDE_TARGET: _attitude_target, tm.DEBUG_VECT: _debug_vect, tm.ATTITUDE_QUATERNION: _attitude_quaternion,
+    tm.GLOBAL_POSITION_INT: _global_position_int, tm.GPS_RAW_INT: _gps_raw_int, tm.VFR_HUD: _vfr_hud,
+}

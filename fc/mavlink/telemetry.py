@@ -14,9 +14,10 @@ MAV_CMD_SET_MESSAGE_INTERVAL.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from mavlean import Encoder, get_layout
+from mavlean import Encoder, MessageLayout, get_layout
 
 if TYPE_CHECKING:
     from sitl_common.plantlink import GpsReport
@@ -54,6 +55,49 @@ _BATTERY_STATUS = get_layout("BATTERY_STATUS")
 _MISSION_CURRENT = get_layout("MISSION_CURRENT")
 _U32 = 0xFFFFFFFF
 STATUSTEXT_MAX = 50
+
+
+def _wire_packer(layout: MessageLayout, *wire_fieldnames: str) -> Callable[..., bytes]:
+    """The layout's precompiled ``struct`` pack: the payload from the flat wire-order values (numeric arrays
+    element by element), without ``pack_fields``' reordering; the order the callers use is checked here against
+    the layout (pymavlink's)."""
+    if wire_fieldnames != layout.wire_fieldnames:
+        raise AssertionError(f"{layout.name}: wire order is {layout.wire_fieldnames}")
+    return layout.packer.pack
+
+
+# The streamed messages' packers (the others go through pack_fields): the same bytes as pack_fields
+# (tests/unit/test_telemetry_encoding.py), a few function calls fewer per message.
+_PACK_HEARTBEAT = _wire_packer(_HEARTBEAT, "custom_mode", "type", "autopilot", "base_mode", "system_status",
+                               "mavlink_version")
+_PACK_ATTITUDE = _wire_packer(_ATTITUDE, "time_boot_ms", "roll", "pitch", "yaw", "rollspeed", "pitchspeed",
+                              "yawspeed")
+_PACK_LOCAL_POSITION_NED = _wire_packer(_LOCAL_POSITION_NED, "time_boot_ms", "x", "y", "z", "vx", "vy", "vz")
+_PACK_GLOBAL_POSITION_INT = _wire_packer(_GLOBAL_POSITION_INT, "time_boot_ms", "lat", "lon", "alt", "relative_alt",
+                                         "vx", "vy", "vz", "hdg")
+_PACK_ATTITUDE_QUATERNION = _wire_packer(_ATTITUDE_QUATERNION, "time_boot_ms", "q1", "q2", "q3", "q4", "rollspeed",
+                                         "pitchspeed", "yawspeed", "repr_offset_q")
+_PACK_POSITION_TARGET_LOCAL_NED = _wire_packer(_POSITION_TARGET_LOCAL_NED, "time_boot_ms", "x", "y", "z", "vx", "vy",
+                                               "vz", "afx", "afy", "afz", "yaw", "yaw_rate", "type_mask",
+                                               "coordinate_frame")
+_PACK_ATTITUDE_TARGET = _wire_packer(_ATTITUDE_TARGET, "time_boot_ms", "q", "body_roll_rate", "body_pitch_rate",
+                                     "body_yaw_rate", "thrust", "type_mask")
+_PACK_SYS_STATUS = _wire_packer(
+    _SYS_STATUS, "onboard_control_sensors_present", "onboard_control_sensors_enabled",
+    "onboard_control_sensors_health", "load", "voltage_battery", "current_battery", "drop_rate_comm", "errors_comm",
+    "errors_count1", "errors_count2", "errors_count3", "errors_count4", "battery_remaining",
+    "onboard_control_sensors_present_extended", "onboard_control_sensors_enabled_extended",
+    "onboard_control_sensors_health_extended")
+_PACK_EXTENDED_SYS_STATE = _wire_packer(_EXTENDED_SYS_STATE, "vtol_state", "landed_state")
+_PACK_VFR_HUD = _wire_packer(_VFR_HUD, "airspeed", "groundspeed", "alt", "climb", "heading", "throttle")
+_PACK_DEBUG_VECT = _wire_packer(_DEBUG_VECT, "time_usec", "x", "y", "z", "name")
+_PACK_ESTIMATOR_STATUS = _wire_packer(_ESTIMATOR_STATUS, "time_usec", "vel_ratio", "pos_horiz_ratio",
+                                      "pos_vert_ratio", "mag_ratio", "hagl_ratio", "tas_ratio", "pos_horiz_accuracy",
+                                      "pos_vert_accuracy", "flags")
+_PACK_SYSTEM_TIME = _wire_packer(_SYSTEM_TIME, "time_unix_usec", "time_boot_ms")
+_PACK_GPS_RAW_INT = _wire_packer(_GPS_RAW_INT, "time_usec", "lat", "lon", "alt", "eph", "epv", "vel", "cog",
+                                 "fix_type", "satellites_visible", "alt_ellipsoid", "h_acc", "v_acc", "vel_acc",
+                                 "hdg_acc", "yaw")
 
 # Message ids of the streams.
 HEARTBEAT = _HEARTBEAT.msg_id
@@ -217,8 +261,8 @@ class Outbox:
     def __init__(self, system_id: int, component_id: int = MAV_COMP_ID_AUTOPILOT1) -> None:
         self._enc = Encoder(system_id, component_id)
         self._frame = self._enc.encode_payload
-        self._pack_att = _ATTITUDE.pack_fields
-        self._pack_lpos = _LOCAL_POSITION_NED.pack_fields
+        self._pack_att = _PACK_ATTITUDE
+        self._pack_lpos = _PACK_LOCAL_POSITION_NED
         self._att_id = _ATTITUDE.msg_id
         self._lpos_id = _LOCAL_POSITION_NED.msg_id
 
@@ -228,7 +272,7 @@ class Outbox:
 
     def heartbeat(self, *, base_mode: int, custom_mode: int, system_status: int,
                   mav_type: int = MAV_TYPE_QUADROTOR, autopilot: int = MAV_AUTOPILOT_PX4) -> bytes:
-        payload = _HEARTBEAT.pack_fields(mav_type, autopilot, base_mode, custom_mode, system_status, MAVLINK_VERSION)
+        payload = _PACK_HEARTBEAT(custom_mode, mav_type, autopilot, base_mode, system_status, MAVLINK_VERSION)
         return self._frame(_HEARTBEAT.msg_id, payload)
 
     def attitude_position(self, ms: int, att_ned: Vec3, rates_frd: Vec3, pos_ned: Vec3, vel_ned: Vec3) -> bytes:
@@ -260,8 +304,8 @@ class Outbox:
                                                           vel_ned[0], vel_ned[1], vel_ned[2]))
 
     def attitude_quaternion(self, ms: int, q: tuple[float, float, float, float], rates_frd: Vec3) -> bytes:
-        payload = _ATTITUDE_QUATERNION.pack_fields(ms, q[0], q[1], q[2], q[3], rates_frd[0], rates_frd[1],
-                                                   rates_frd[2], (0.0, 0.0, 0.0, 0.0))
+        payload = _PACK_ATTITUDE_QUATERNION(ms, q[0], q[1], q[2], q[3], rates_frd[0], rates_frd[1], rates_frd[2],
+                                            0.0, 0.0, 0.0, 0.0)
         return self._frame(_ATTITUDE_QUATERNION.msg_id, payload)
 
     def sys_status(self, *, healthy: bool, prearm_ok: bool, armed: bool, errors_comm: int,
@@ -272,21 +316,21 @@ class Outbox:
         health = (_SENSORS if healthy else 0) | (SENSOR_PREARM_CHECK if prearm_ok else 0)
         mv, ca, rem = (0xFFFF, -1, -1) if battery is None else (
             min(0xFFFE, round(battery[0] * 1000.0)), min(32767, round(battery[1] * 100.0)), round(battery[2] * 100))
-        payload = _SYS_STATUS.pack_fields(present, enabled, health, 0, mv, ca, rem, 0, min(errors_comm, 0xFFFF),
-                                          0, 0, 0, 0, 0, 0, 0)
+        payload = _PACK_SYS_STATUS(present, enabled, health, 0, mv, ca, 0, min(errors_comm, 0xFFFF), 0, 0, 0, 0,
+                                   rem, 0, 0, 0)
         return self._frame(_SYS_STATUS.msg_id, payload)
 
     def extended_sys_state(self, landed_state: int) -> bytes:
-        return self._frame(_EXTENDED_SYS_STATE.msg_id, _EXTENDED_SYS_STATE.pack_fields(0, landed_state))
+        return self._frame(_EXTENDED_SYS_STATE.msg_id, _PACK_EXTENDED_SYS_STATE(0, landed_state))
 
     def position_target_local_ned(self, ms: int, pos: Vec3, vel: Vec3, acc: Vec3, yaw: float, yaw_rate: float,
                                   type_mask: int = 0) -> bytes:
-        payload = _POSITION_TARGET_LOCAL_NED.pack_fields(ms, 1, type_mask, pos[0], pos[1], pos[2], vel[0], vel[1],
-                                                         vel[2], acc[0], acc[1], acc[2], yaw, yaw_rate)
+        payload = _PACK_POSITION_TARGET_LOCAL_NED(ms, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2], acc[0], acc[1],
+                                                  acc[2], yaw, yaw_rate, type_mask, 1)
         return self._frame(_POSITION_TARGET_LOCAL_NED.msg_id, payload)
 
     def attitude_target(self, ms: int, q: tuple[float, float, float, float], thrust: float) -> bytes:
-        payload = _ATTITUDE_TARGET.pack_fields(ms, 7, q, 0.0, 0.0, 0.0, thrust)  # body rates not used
+        payload = _PACK_ATTITUDE_TARGET(ms, q[0], q[1], q[2], q[3], 0.0, 0.0, 0.0, thrust, 7)  # no body rates
         return self._frame(_ATTITUDE_TARGET.msg_id, payload)
 
     def home_position(self, t_us: int, home_ned: Vec3, geo: Vec3) -> bytes:
@@ -298,7 +342,7 @@ class Outbox:
 
     def global_position_int(self, ms: int, geo: Vec3, rel_alt_m: float, vel_ned: Vec3, hdg_rad: float) -> bytes:
         hdg = round(math.degrees(hdg_rad) % 360.0 * 100.0) % 36000
-        payload = _GLOBAL_POSITION_INT.pack_fields(
+        payload = _PACK_GLOBAL_POSITION_INT(
             ms, round(geo[0] * 1e7), round(geo[1] * 1e7), round(geo[2] * 1000.0), round(rel_alt_m * 1000.0),
             _i16(vel_ned[0] * 100.0), _i16(vel_ned[1] * 100.0), _i16(vel_ned[2] * 100.0), hdg)
         return self._frame(_GLOBAL_POSITION_INT.msg_id, payload)
@@ -307,9 +351,9 @@ class Outbox:
         ground = math.hypot(vel_ned[0], vel_ned[1])
         cog = round(math.degrees(math.atan2(vel_ned[1], vel_ned[0])) % 360.0 * 100.0) % 36000 if ground > 0.2 \
             else 0xFFFF
-        payload = _GPS_RAW_INT.pack_fields(
-            t_us, GPS_FIX_3D, round(geo[0] * 1e7), round(geo[1] * 1e7), round(geo[2] * 1000.0), GPS_EPH, GPS_EPV,
-            min(0xFFFE, round(ground * 100.0)), cog, GPS_SATELLITES, round(geo[2] * 1000.0), GPS_H_ACC_MM,
+        payload = _PACK_GPS_RAW_INT(
+            t_us, round(geo[0] * 1e7), round(geo[1] * 1e7), round(geo[2] * 1000.0), GPS_EPH, GPS_EPV,
+            min(0xFFFE, round(ground * 100.0)), cog, GPS_FIX_3D, GPS_SATELLITES, round(geo[2] * 1000.0), GPS_H_ACC_MM,
             GPS_V_ACC_MM, 100, 0, 0)
         return self._frame(_GPS_RAW_INT.msg_id, payload)
 
@@ -318,8 +362,8 @@ class Outbox:
         position, eph/epv (cm; h_acc/v_acc the same in mm, unknown stays unknown), speed and course."""
         h_acc = 0 if g.eph == 0xFFFF else g.eph * 10
         v_acc = 0 if g.epv == 0xFFFF else g.epv * 10
-        payload = _GPS_RAW_INT.pack_fields(
-            t_us, g.fix_type, g.lat, g.lon, g.alt, g.eph, g.epv, g.vel, g.cog, g.satellites_visible, g.alt, h_acc,
+        payload = _PACK_GPS_RAW_INT(
+            t_us, g.lat, g.lon, g.alt, g.eph, g.epv, g.vel, g.cog, g.fix_type, g.satellites_visible, g.alt, h_acc,
             v_acc, 0, 0, 0)
         return self._frame(_GPS_RAW_INT.msg_id, payload)
 
@@ -330,8 +374,8 @@ class Outbox:
 
     def vfr_hud(self, vel_ned: Vec3, hdg_rad: float, throttle: float, alt_m: float) -> bytes:
         ground = math.hypot(vel_ned[0], vel_ned[1])
-        payload = _VFR_HUD.pack_fields(ground, ground, round(math.degrees(hdg_rad)) % 360,
-                                       max(0, min(100, round(throttle * 100.0))), alt_m, -vel_ned[2])
+        payload = _PACK_VFR_HUD(ground, ground, alt_m, -vel_ned[2], round(math.degrees(hdg_rad)) % 360,
+                                max(0, min(100, round(throttle * 100.0))))
         return self._frame(_VFR_HUD.msg_id, payload)
 
     def battery_status(self, *, voltage_v: float, current_a: float, used_mah: float, remaining: float,
@@ -348,15 +392,15 @@ class Outbox:
         return self._frame(layout.msg_id, layout.pack_fields(**fields))
 
     def estimator_status(self, t_us: int, valid: bool) -> bytes:
-        payload = _ESTIMATOR_STATUS.pack_fields(t_us, ESTIMATOR_FLAGS_GOOD if valid else 0, 0.0, 0.0, 0.0, 0.0,
-                                                0.0, 0.0, 0.0, 0.0)
+        payload = _PACK_ESTIMATOR_STATUS(t_us, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                         ESTIMATOR_FLAGS_GOOD if valid else 0)
         return self._frame(_ESTIMATOR_STATUS.msg_id, payload)
 
     def system_time(self, unix_us: int, ms: int) -> bytes:
-        return self._frame(_SYSTEM_TIME.msg_id, _SYSTEM_TIME.pack_fields(unix_us, ms))
+        return self._frame(_SYSTEM_TIME.msg_id, _PACK_SYSTEM_TIME(unix_us, ms))
 
     def debug_vect(self, name: str, t_us: int, v: Vec3) -> bytes:
-        return self._frame(_DEBUG_VECT.msg_id, _DEBUG_VECT.pack_fields(name.encode()[:10], t_us, v[0], v[1], v[2]))
+        return self._frame(_DEBUG_VECT.msg_id, _PACK_DEBUG_VECT(t_us, v[0], v[1], v[2], name.encode()[:10]))
 
     def timesync(self, tc1: int, ts1: int) -> bytes:
         return self._frame(_TIMESYNC.msg_id, _TIMESYNC.pack_fields(tc1, ts1))
