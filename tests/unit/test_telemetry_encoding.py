@@ -7,6 +7,7 @@ snapshots of a core on the ground, flying, with and without a GPS receiver, and 
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Sequence
 from types import SimpleNamespace
@@ -387,7 +388,7 @@ def test_the_outbox_methods_are_the_previous_encoding_on_edge_values() -> None:
         assert getattr(new, name)(*args, **kwargs) == getattr(ref, name)(*args, **kwargs), (name, args, kwargs)
     # Values out of a field's range: both refuse them the same way (struct).
     for outbox in (new, ref):
-        with pytest.raises(Exception, match="format|argument|range|requires"):
+        with pytest.raises(struct.error):
             outbox.attitude(-1, zero3, zero3)
 
 
