@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 from pymavlink import mavutil
 
 from fc.control.cascade import Setpoint
-from gcs_scripts.receive import Receiver, time_boot_ms_of
+from gcs_scripts.receive import Receiver, lean_writer, time_boot_ms_of
 from sitl_common import frames
 
 mavlink = mavutil.mavlink
@@ -101,6 +101,8 @@ class Vehicle:
         conn = self.conn
         lean = isinstance(conn, mavutil.mavudp) and conn.udp_server
         self._rx: Receiver | None = Receiver(conn) if lean else None
+        if lean:  # its sends (setpoints, heartbeats) without mavudp.write's per-call bookkeeping
+            conn.write = lean_writer(conn)
         self._queue: deque[Any] = deque()  # messages of the datagrams read, not yet handed out
         self._pose_seen = False  # an ATTITUDE or LOCAL_POSITION_NED was handled (fly()'s loop resets it)
 

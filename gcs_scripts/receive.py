@@ -360,3 +360,26 @@ def time_boot_ms_of(msg: Any) -> int | None:
         return t
     t = getattr(msg, "time_boot_ms", None)
     return None if t is None else int(t)
+
+
+def lean_writer(conn: Any) -> Callable[[bytes], None]:
+    """``mavudp.write`` of a listening connection without a client timeout (``conn.timeout <= 0``, mavutil's
+    default): the datagram to every client that has sent to it, a socket error ending the send as mavutil's does;
+    with a timeout, mavutil's own ``write``. To be set as the connection's ``write`` (``mav.file`` is the
+    connection)."""
+    general = type(conn).write
+    port = conn.port
+    clients = conn.clients
+
+    def write(buf: bytes) -> None:
+        if conn.timeout > 0 or conn.clients is not clients or conn.port is not port:
+            general(conn, buf)
+            return
+        try:
+            for address in clients:
+                port.sendto(buf, address)
+        except OSError:
+            pass
+
+    return write
+

@@ -218,3 +218,36 @@ def _frame_with_id(seq: int, msg_id: int, payload: bytes) -> bytes:
     body = bytes((len(payload), 0, 0, seq, 1, 1)) + msg_id.to_bytes(3, "little") + payload
     return b"\xfd" + body + struct.pack("<H", crc16(body))
 
+
+
+def test_setpoints_go_to_every_client_as_mavutil_sends_them(pair: Pair) -> None:
+    from fc.control.cascade import Setpoint
+
+    peers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    try:
+        for p in peers:  # each becomes a client of both connections (mavutil's udpin)
+            p.bind(("127.0.0.1", 0))
+            p.settimeout(2.0)
+            hb = Outbox(3).heartbeat(base_mode=0, custom_mode=0, system_status=3)
+            p.sendto(hb, ("127.0.0.1", pair.v.local_port))
+            p.sendto(hb, ("127.0.0.1", pair.ref.port.getsockname()[1]))
+            pair.v.recv(2.0)
+            pair.ref.recv_match(blocking=True, timeout=2.0)
+        assert pair.v.conn.clients == pair.ref.clients >= {p.getsockname() for p in peers}
+        sp = Setpoint(pos=(1.0, 2.0, 3.0), vel=(0.1, 0.2, 0.3), acc=(0.0, 0.0, -0.5), yaw_rad=0.5)
+        pair.ref.mav.seq = pair.v.conn.mav.seq
+        pair.v.send_setpoint(sp, stamp_ms=1234)
+        mine = [p.recvfrom(4096)[0] for p in peers]
+        ref = Vehicle.__new__(Vehicle)  # the same setpoint through mavutil's own write
+        ref.conn, ref.target_system, ref.target_component = pair.ref, pair.v.target_system, pair.v.target_component
+        ref.send_setpoint(sp, stamp_ms=1234)
+        theirs = [p.recvfrom(4096)[0] for p in peers]
+        assert mine == theirs and mine[0] == mine[1]
+        pair.v.conn.timeout = 5  # a client timeout: mavutil's own write (it prunes silent clients)
+        before = pair.v.conn.mav.total_packets_sent
+        pair.v.send_setpoint(sp, stamp_ms=1300)
+        assert pair.v.conn.mav.total_packets_sent == before + 1
+        assert all(p.recvfrom(4096)[0][7] == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED for p in peers)
+    finally:
+        for p in peers:
+            p.close()
