@@ -382,7 +382,11 @@ class Outbox:
                        n_cells: int, charge_state: int) -> bytes:
         cell_mv = min(0xFFFE, round(voltage_v / max(1, n_cells) * 1000.0))
         cells = [cell_mv if i < n_cells else 0xFFFF for i in range(10)]
-        payload = _BATTERY_STATUS.pack_fields(0, 1, 3, 0x7FFF, cells, round(current_a * 100.0), round(used_mah), -1,
+        # current_battery is int16 cA: BAT_I_HOVER's 200 A at full thrust is ~800 A, beyond it (clamped, as
+        # SYS_STATUS does); current_consumed int32 mAh.
+        current_ca = max(-32768, min(32767, round(current_a * 100.0)))
+        used = max(-2**31, min(2**31 - 1, round(used_mah)))
+        payload = _BATTERY_STATUS.pack_fields(0, 1, 3, 0x7FFF, cells, current_ca, used, -1,
                                               round(remaining * 100.0), 0, charge_state, (0, 0, 0, 0), 0, 0)
         return self._frame(_BATTERY_STATUS.msg_id, payload)
 

@@ -392,6 +392,32 @@ def test_the_outbox_methods_are_the_previous_encoding_on_edge_values() -> None:
             outbox.attitude(-1, zero3, zero3)
 
 
+def test_battery_status_clamps_a_current_beyond_int16_instead_of_raising() -> None:
+    # BAT_I_HOVER's documented maximum (200 A) at twice the hover thrust draws ~570 A: 57,000 cA does not fit
+    # BATTERY_STATUS.current_battery (int16); it is clamped, as SYS_STATUS clamps it.
+    from pymavlink.dialects.v20 import common as pm
+
+    from fc.battery import Battery
+    from fc.params import ALL_PARAMS
+
+    params = {d.name: d.default for d in ALL_PARAMS}
+    params["BAT_I_HOVER"] = next(d.max for d in ALL_PARAMS if d.name == "BAT_I_HOVER")
+    battery = Battery(params)
+    battery.update(0, 2.0)
+    battery.update(1_000_000, 2.0)
+    assert battery.current_a > 327.67
+    decode = pm.MAVLink(None).parse_buffer
+    frame = Outbox(7).battery_status(voltage_v=battery.voltage_v, current_a=battery.current_a,
+                                     used_mah=battery.used_mah, remaining=battery.remaining, n_cells=4,
+                                     charge_state=1)
+    msg = decode(frame)[0]
+    assert msg.current_battery == 32767
+    assert msg.current_consumed == round(battery.used_mah) > 0
+    low = Outbox(7).battery_status(voltage_v=16.0, current_a=-400.0, used_mah=0.0, remaining=0.5, n_cells=4,
+                                   charge_state=1)
+    assert decode(low)[0].current_battery == -32768
+
+
 def test_the_wire_packers_follow_pymavlink_s_wire_order() -> None:
     # _wire_packer checks the names it is given against the layout at import; one wrong order is refused.
     from fc.mavlink.telemetry import _wire_packer
