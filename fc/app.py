@@ -13,6 +13,11 @@ double-clock loss checks need it; everything the vehicle does runs on the simula
   sent before the core's replies, the log, the periodic checks and telemetry so simlink integrates while fc
   finishes; a repeated ``t`` gets the cached reply bytes; an older ``t`` is stale, unless far older (simlink
   restarted: the core disarms, new time base);
+- in the steady states (disarmed, a hold, an OFFBOARD position stream; airborne) the exchange kernel
+  (``fc.exchange``) takes the state instead, from the datagram to the reply and the log record in one compiled
+  call with the very functions the core runs; the shell brings the core up to date (``_fx_sync``) before any
+  general work and loads the kernel afresh after it (``_fx_load``), and everything the kernel does not take goes
+  the general way;
 - SIM_OF_WAIT: armed in OFFBOARD, a state the script's samples do not reach yet is held until they do;
 - ``CASE_T0`` (``t_arm`` in ms) goes to the GCS links on arming and at 1 Hz; telemetry in simulated time, per
   link (``fc.mavlink.telemetry`` schedules, ``fc.mavlink.assembly`` builds each message from the core's state),
@@ -35,19 +40,25 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any, TextIO
 
+from fc import exchange as fx
 from fc.commander import (
+    AIRBORNE,
+    LAND,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
 )
 from fc.config import ConfigError, FcConfig, load_config
+from fc.control.cascade import Setpoint
 from fc.gcs_service import GcsServices
 from fc.geo import DEFAULT_HOME, GeoError, parse_home
 from fc.log import FcLog
 from fc.mavlink.assembly import stream_frame
+from fc.mavlink.fastplant import odometry_fields
 from fc.mavlink.gcs import (
     AttitudeTargetRequest,
     Command,
@@ -62,6 +73,7 @@ from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
 from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, key_from_passphrase
 from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, Streams, time_boot_ms
+from fc.navigator.modes import HoldTask, OffboardTask
 from fc.outputs import STATUS_CHECK_HZ, Outputs, StatusRecords
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
@@ -123,7 +135,10 @@ class FlightController:
     ``run`` until ``stop`` (safe from a signal handler); then ``close``."""
 
     def __init__(self, config: FcConfig, opts: Options, *, err: TextIO = sys.stderr,
-                 wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None) -> None:
+                 wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None,
+                 fast_path: bool = True) -> None:
+        """``fast_path``: take the steady exchanges through the compiled kernel (``fc.exchange``); False: every
+        exchange takes the general path (the reference the tests hold the fast path to)."""
         self.opts = opts
         self._wall = wall_clock
         self.vehicle = v = Vehicle(config, param_store=params, home=opts.home)
@@ -159,7 +174,6 @@ class FlightController:
         self.exposure_warning = self.services.exposure_warning
         self.warn_exposed = self.services.warn_exposed
         self._case_div = Divider(CASE_T0_HZ)
-        self._sim_dividers = (self._case_div, v.fs_div)
         # The onboard log's /fc/status records: the snapshot looked at STATUS_CHECK_HZ (simulated time).
         self._status_div = Divider(STATUS_CHECK_HZ)
         self._status_log = StatusRecords()
@@ -181,7 +195,31 @@ class FlightController:
         self._held_since = 0.0
         self._wait_suspended = False
         self.held_states = 0
-        self._v_on_state = v.on_state  # the hot path: bound once
+        self._v_on_state = v.on_state  # the general path: bound once
+        # The exchange kernel (fc.exchange): its arrays, whether its fi holds the core's current state (loaded at
+        # the next datagram after any general work), and whether it took exchanges the core has not caught up
+        # with yet (_fx_sync brings the core, the cascade's dividers, the land detector and the counters there).
+        self.fast_path = fast_path and sys.byteorder == "little"  # the kernel writes native floats
+        if self.fast_path:
+            fx.warm_up()
+        b = self._fx = fx.Buffers()
+        assert fx.U8_DATA_BYTES == RECV_BYTES
+        self._fx_data = b.u8[fx.U8_DATA:fx.U8_DATA + RECV_BYTES]  # every plant datagram is received into this
+        self._fx_c = v.cascade.arrays
+        self._fx_cascade = v.cascade  # the arrays above are this cascade's
+        self._fx_views = [memoryview(b.u8)[fx.U8_OUT:fx.U8_OUT + k] for k in range(fx.OUT_SIZE + 1)]
+        self._fx_record = memoryview(b.u8)[fx.U8_LOG:fx.U8_LOG + fx.LOG_RECORD_BYTES]
+        self._fx_kernel = fx.exchange
+        self._fx_u8, self._fx_fi, self._fx_f64 = b.u8, b.fi, b.f64
+        self._may_spin = opts.cpu is None  # pinned to one CPU (--cpu, shared with simlink), no busy-poll
+        if self.log is not None:
+            b.fi[fx.FI_LOG_CHANNEL] = self.log.tick_channel
+        self._fx_ready = False
+        self._fx_dirty = False
+        self._fx_mode = fx.MODE_OFF
+        self.fast_exchanges = 0  # exchanges the kernel took (the rest took the general path)
+        b.fi[fx.FI_SYSID] = sysid
+        b.fi[fx.FI_COMPID] = self.plant.outbox.encoder.component_id
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def describe(self) -> str:
@@ -196,6 +234,7 @@ class FlightController:
         self._stop = True
 
     def close(self) -> None:
+        self._fx_leave()
         if self.log is not None:
             self.out.log_event("counters", **self.stats())  # what arrived and what was dropped, as the exit line
             self.log.close()
@@ -206,6 +245,7 @@ class FlightController:
     def stats(self) -> dict[str, int]:
         """Every counter (the exit line prints these; ``plant_*`` from the plant port's parser, ``gcs_*`` and
         ``api_*`` from each GCS link's: what was received, what was dropped and why)."""
+        self._fx_leave()
         p = self.plant
         pp = p.parser
         out = {
@@ -224,7 +264,7 @@ class FlightController:
             "attitude_setpoints_refused": v.setpoint_attitude_refused,
             "setpoint_refusals_suppressed": self.out.refusals_suppressed, "internal_errors": self.out.internal_errors,
             "setup_signing_refused": self.services.setup_signing_refused, "held_states": self.held_states,
-            "plant_early_reads": self.plant_early_reads,
+            "plant_early_reads": self.plant_early_reads, "fast_exchanges": self.fast_exchanges,
         })
         return out
 
@@ -240,8 +280,9 @@ class FlightController:
         now = wall()
         self._housekeeping(now)
         spin_yield = getattr(os, "sched_yield", None)
-        recv_plant = self.plant.sock.recvfrom
-        on_plant = self._on_plant_datagram
+        recv_plant = self.plant.sock.recvfrom_into
+        buf = self._fx_data
+        on_plant = self._on_plant_received
         unpolled = 0  # plant datagrams read since the last poll of every socket
         while not self._stop:
             if unpolled and unpolled < PLANT_BURST:
@@ -249,14 +290,14 @@ class FlightController:
                 # which ran and answered): read it without a poll. Every PLANT_BURST datagrams, and whenever the
                 # plant socket is empty, the poll below serves every socket (the GCS links' latency bound).
                 try:
-                    data, addr = recv_plant(RECV_BYTES)
+                    nbytes, addr = recv_plant(buf)
                 except OSError:  # nothing queued (BlockingIOError) or an error: the poll below tells
                     unpolled = 0
                 else:
                     unpolled += 1
                     self.plant_early_reads += 1
                     try:
-                        on_plant(data, addr)
+                        on_plant(nbytes, addr)
                     except Exception:  # a bug must not take the vehicle down with it: report, count, go on
                         self.out.internal_error()
                     now = wall()
@@ -298,12 +339,259 @@ class FlightController:
     # ---- plant link ----------------------------------------------------------------------------------------
     def _read_plant(self) -> None:
         try:
-            data, addr = self.plant.sock.recvfrom(RECV_BYTES)
+            nbytes, addr = self.plant.sock.recvfrom_into(self._fx_data)
         except OSError:
             return
-        self._on_plant_datagram(data, addr)
+        self._on_plant_received(nbytes, addr)
+
+    def _on_plant_received(self, nbytes: int, addr: Address) -> None:
+        """A plant-port datagram of ``nbytes`` in ``_fx_data``: the exchange kernel's if it takes it (then what
+        the general path does around ``Vehicle.on_state`` for it, here), else the general path's."""
+        if addr == self.plant.sim and self.fast_path:
+            if not self._fx_ready:
+                self._fx_load()
+            if self._fx_mode:
+                try:
+                    ret = self._fx_kernel(self._fx_u8, nbytes, self._fx_fi, self._fx_f64, self._fx_c)
+                except ArithmeticError:  # the frame conversion divided by zero: the general path counts it
+                    ret = -1
+                if ret >= 0:
+                    self._fx_dirty = True
+                    self.fast_exchanges += 1
+                    wall = self._wall
+                    now = self._last_state_wall = wall()  # _state_seen (the link is up, or the kernel is off)
+                    self._fast_plant = now - self._replied_wall < SPIN_S and self._may_spin
+                    self.plant.send(self._fx_views[(ret >> 4) & 0xFF])
+                    flags = ret & 15
+                    if flags & 2 and self.log is not None:  # fx.LOGGED: the record, packed for the log's pipe
+                        self.log.tick_packed(self._fx_record)
+                    if flags & 12:  # fx.LANDED_NOW, fx.DUE
+                        self._fx_events(ret)
+                    now = wall()
+                    self._spin_until = now + SPIN_S if self._fast_plant else 0.0
+                    self._replied_wall = now
+                    return
+        self._on_plant_datagram(self._fx_data[:nbytes].tobytes(), addr)
+
+    def _fx_events(self, ret: int) -> None:
+        """The kernel's exchange ``ret`` said the land detector landed, or periodic work is due."""
+        t = ret >> 12
+        if ret & fx.LANDED_NOW:
+            self.vehicle.failsafe.landed_since = t
+        if ret & fx.DUE:
+            armed = bool(ret & fx.ARMED)
+            fs_next = self.vehicle.fs_div.next_us
+            checks = fs_next is None or t >= fs_next
+            if not checks and not self._core_read_at(t, armed):
+                # Only the schedules of links nothing is sent to are due: they advance, the core is not read.
+                self._periodic(t, armed)
+                self._fx_fi[fx.FI_DUE] = self._due_us
+                return
+            mode = self._fx_mode
+            self._fx_leave()
+            # Telemetry, CASE_T0 and the status records only read the core; the checks (FAILSAFE_HZ) may change
+            # what the kernel holds (a mode, a task, arming): then the key and the eligibility tell.
+            key = self._fx_key() if checks else None
+            self._periodic(t, armed)
+            if not checks or (key == self._fx_key() and self._fx_eligible() == mode):
+                # Nothing the kernel holds changed: on with it, the next due time set.
+                fi = self._fx_fi
+                fi[fx.FI_MODE] = mode
+                fi[fx.FI_DUE] = self._due_us
+                self._fx_ready = True
+
+    def _core_read_at(self, t: int, armed: bool) -> bool:
+        """Whether :meth:`_periodic` at ``t`` reads the core, the core's checks aside: CASE_T0, the log's status
+        record or a stream due on a link with somewhere to send it."""
+        nxt = self._case_div.next_us
+        if armed and (nxt is None or t >= nxt):
+            return True
+        if self.log is not None:
+            nxt = self._status_div.next_us
+            if nxt is None or t >= nxt:
+                return True
+        streams = self.streams
+        for link in self.links:  # noqa: SIM110 - a loop: no generator at every due time
+            if link.udp.dests and t >= streams[link.name].next_us:
+                return True
+        return False
+
+    def _fx_leave(self) -> None:
+        """Before any general work: the core up to date with the exchanges the kernel took, and the kernel's
+        state to be loaded afresh at the next datagram."""
+        self._fx_ready = False
+        self._fx.fi[fx.FI_MODE] = fx.MODE_OFF
+        if self._fx_dirty:
+            self._fx_sync()
+
+    def _fx_sync(self) -> None:
+        """The core, the cascade's dividers, the land detector, the setpoint store, the lockstep cache and the
+        counters as the general path would have left them after the exchanges the kernel took."""
+        self._fx_dirty = False
+        b = self._fx
+        fi_arr = b.fi
+        fi = fi_arr.tolist()
+        count = fi[fx.FI_COUNT]
+        fi_arr[fx.FI_COUNT] = 0
+        plant = self.plant
+        plant.states += count
+        plant.parser.frames += 2 * count
+        t = self._last_t = fi[fx.FI_LAST_T]
+        u8 = b.u8
+        self._reply = u8[fx.U8_OUT:fx.U8_OUT + fi[fx.FI_REPLY_LEN]].tobytes()
+        plant.outbox.encoder.seq = fi[fx.FI_SEQ]
+        v = self.vehicle
+        v.state_from(t, partial(_state_kept, t, b.f64[fx.FF_MEAS:fx.FF_MEAS + 12].tolist(),
+                                u8[fx.U8_KEEP:fx.U8_KEEP + fi[fx.FI_KEEP_LEN]].tobytes()))
+        mode = self._fx_mode
+        if mode < fx.MODE_HOLD:
+            return
+        c = v.cascade
+        v.ticked = fi[fx.FI_TICKED] != 0
+        c.pos_div.next_us = fi[fx.FI_POS_NEXT]
+        c.att_div.next_us = fi[fx.FI_ATT_NEXT]
+        c.obs_div.next_us = fi[fx.FI_OBS_NEXT]
+        controls = tuple(c._s[fx.ck.S_CTRL:fx.ck.S_CTRL + 4].tolist())
+        c.controls = v.controls = controls  # type: ignore[assignment]
+        land = v.land
+        land.state = fi[fx.FI_LAND_STATE]
+        since = fi[fx.FI_LAND_SINCE]
+        land._since_us = None if since < 0 else since
+        if mode == fx.MODE_OFFBOARD:
+            store = v.setpoints
+            promoted = fi[fx.FI_BASE]
+            if promoted:
+                pending = store._pending
+                for _ in range(promoted):
+                    store.latest = pending.pop(0)
+                self._fx_load_slots()
+            last = fi[fx.FI_SP_LAST_T]
+            store._last_t = None if last < 0 else last
+            if fi[fx.FI_SP_SET]:
+                fi_arr[fx.FI_SP_SET] = 0
+                r = b.f64[fx.FF_SP:fx.FF_SP + 11].tolist()
+                v.sp = Setpoint((r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8]), r[9], r[10])
+
+    def _fx_key(self) -> tuple[Any, ...]:
+        """What the kernel's loaded state depends on besides the counters and times it keeps itself."""
+        v = self.vehicle
+        cmd = v.commander
+        c = v.cascade
+        store = v.setpoints
+        return (cmd.armed, cmd.mode, cmd.offboard, v.navigator.task, v.navigator.fresh, v.sp, v.t_arm,
+                c.attitude_override, c.pos_div, c.att_div, c.obs_div, v.land.state, v.land._since_us,
+                self.plant.outbox.encoder.seq, self._last_t, self._plant_up, self._held, store.latest,
+                len(store._pending), store.newest, store.attitude_active, store._last_t, v.of_wait,
+                self._wait_suspended, v.offboard_horizon_us)
+
+    def _fx_eligible(self) -> int:
+        """Which exchanges the kernel may take in the core's present state: MODE_DISARMED (disarmed, the first
+        disarmed state handled), MODE_HOLD (armed in a hold that was entered and ticked, airborne, no
+        attitude target), else MODE_OFF. Whatever else could make an exchange differ is a reason for OFF."""
+        v = self.vehicle
+        if (self._last_t is None or not self._plant_up or self._held is not None or v.home is None or v.pending
+                or v.replies or (v._st is None and v._state_source is None) or v.cascade is not self._fx_cascade
+                or self.plant.outbox.encoder.signer is not None):
+            return fx.MODE_OFF
+        cmd = v.commander
+        if not cmd.armed:
+            if v.armed or v.t_arm is not None or not v.ticked or v.controls is not ZERO_CONTROLS:
+                return fx.MODE_OFF
+            return fx.MODE_DISARMED
+        if v.t_arm is None or not v.armed:
+            return fx.MODE_OFF
+        nav = v.navigator
+        task = nav.task
+        c = v.cascade
+        if (nav.fresh or task.events or nav.attitude_override is not None or c.attitude_override is not None
+                or not c.started or v.land.state != AIRBORNE or c.pos_div.next_us is None
+                or c.att_div.next_us is None or c.obs_div.next_us is None):
+            return fx.MODE_OFF
+        if not cmd.offboard:
+            if type(task) is not HoldTask or task.sp is None or v.sp is not task.sp:
+                return fx.MODE_OFF
+            return fx.MODE_HOLD
+        # OFFBOARD on a position stream (SetpointStore.setpoint_at's common case), no attitude target
+        store = v.setpoints
+        if (type(task) is not OffboardTask or task.hold is None or store.attitude_active or store.latest is None
+                or (v.of_wait and not self._wait_suspended and store.newest is None)):
+            return fx.MODE_OFF
+        for sample in (store.latest, *store._pending[:fx.NSLOT - 1]):
+            p = sample.pos
+            if p[0] != p[0] or p[1] != p[1] or p[2] != p[2] or (sample.yaw is None and sample.yaw_rate is not None):
+                return fx.MODE_OFF  # a velocity or acceleration axis, an integrated yaw: the general path
+        return fx.MODE_OFFBOARD
+
+    def _fx_load(self) -> None:
+        """The kernel's fi / ff from the core's present state (at the first datagram after general work)."""
+        self._fx_ready = True
+        mode = self._fx_mode = self._fx_eligible()
+        b = self._fx
+        fi, ff = b.fi, b.f64
+        fi[fx.FI_MODE] = mode
+        if mode == fx.MODE_OFF:
+            return
+        v = self.vehicle
+        fi[fx.FI_LAST_T] = self._last_t
+        fi[fx.FI_DUE] = self._due_us
+        fi[fx.FI_SEQ] = self.plant.outbox.encoder.seq
+        fi[fx.FI_COUNT] = 0
+        sp = v.sp
+        ff[fx.FF_SP:fx.FF_SP + 11] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
+        if mode < fx.MODE_HOLD:
+            return
+        c = v.cascade
+        t_arm = v.t_arm
+        assert t_arm is not None
+        fi[fx.FI_T_ARM] = t_arm
+        fi[fx.FI_POS_NEXT] = c.pos_div.next_us
+        fi[fx.FI_ATT_NEXT] = c.att_div.next_us
+        fi[fx.FI_OBS_NEXT] = c.obs_div.next_us
+        fi[fx.FI_POS_PERIOD] = c.pos_div.period_us
+        fi[fx.FI_ATT_PERIOD] = c.att_div.period_us
+        fi[fx.FI_OBS_PERIOD] = c.obs_div.period_us
+        land = v.land
+        fi[fx.FI_LAND_STATE] = land.state
+        fi[fx.FI_LAND_SINCE] = -1 if land._since_us is None else land._since_us
+        fi[fx.FI_DESCENDING] = v.commander.mode == LAND or v.navigator.task.descending
+        ff[fx.FF_HOVER] = v._g
+        ff[fx.FF_LOW_THRUST] = land.low_thrust
+        ff[fx.FF_MAX_VZ] = land.max_vz
+        ff[fx.FF_MAX_VXY] = land.max_vxy
+        ff[fx.FF_CONTACT_S] = land.contact_s
+        ff[fx.FF_LANDED_S] = land.landed_s
+        if mode == fx.MODE_OFFBOARD:
+            store = v.setpoints
+            task = v.navigator.task
+            assert isinstance(task, OffboardTask) and task.hold is not None
+            ff[fx.FF_HOLD_YAW] = task.hold.yaw_rad
+            fi[fx.FI_OF_WAIT] = v.of_wait and not self._wait_suspended
+            fi[fx.FI_NEWEST] = store.newest.stamp_us if store.newest is not None else 0
+            fi[fx.FI_HORIZON] = v.offboard_horizon_us
+            fi[fx.FI_SP_LAST_T] = -1 if store._last_t is None else store._last_t
+            fi[fx.FI_SP_SET] = 0
+            self._fx_load_slots()
+
+    def _fx_load_slots(self) -> None:
+        """The store's latest sample and the first queued ones into the kernel's slots."""
+        store = self.vehicle.setpoints
+        b = self._fx
+        fi, ff = b.fi, b.f64
+        samples = (store.latest, *store._pending[:fx.NSLOT - 1])
+        fi[fx.FI_NSLOT] = len(samples)
+        fi[fx.FI_PENDING] = len(store._pending)
+        fi[fx.FI_BASE] = 0
+        for k, sample in enumerate(samples):
+            assert sample is not None
+            yaw = sample.yaw
+            fi[fx.FI_SLOT + 3 * k:fx.FI_SLOT + 3 * k + 3] = (
+                sample.stamp_us, sample.received_us,
+                (fx.SLOT_HAS_YAW if yaw is not None else 0) | (fx.SLOT_FULL if sample.full else 0))
+            ff[fx.FF_SLOT + 11 * k:fx.FF_SLOT + 11 * k + 11] = (
+                *sample.pos, *sample.vel, *sample.acc, 0.0 if yaw is None else yaw, sample.yaw_rate or 0.0)
 
     def _on_plant_datagram(self, data: bytes, addr: Address) -> None:
+        self._fx_leave()
         plant = self.plant
         if addr != plant.sim:
             plant.foreign += 1
@@ -428,15 +716,27 @@ class FlightController:
         if v.pending:
             v.apply_pending()
             self.out.emit(v.take_replies())
-        if t < self._due_us:
-            return
+        if t >= self._due_us:
+            self._periodic(t, armed)
+
+    def _periodic(self, t: int, armed: bool) -> None:
+        """The periodic part of an exchange, when something is due (``_due_us``): CASE_T0, the core's checks,
+        telemetry, the log's status record."""
+        v = self.vehicle
+        log = self.log
         if armed and self._case_div.due(t):
             self._send_case_t0()
         if v.fs_div.due(t):
             v.checks(t, wall_s=self._wall())
             if v.replies:
                 self.out.emit(v.take_replies())
-        due_us = min(d.next_us or 0 for d in self._sim_dividers if d is not self._case_div or armed)
+        # The earliest next due time of the simulated-time dividers (CASE_T0 only armed), the links' streams and the
+        # status records (None: due at once); plain comparisons, as this runs at every due time.
+        due_us = v.fs_div.next_us or 0
+        if armed:
+            nxt = self._case_div.next_us or 0
+            if nxt < due_us:
+                due_us = nxt
         links = self.links
         status = None  # one snapshot for every due stream of every link, and for the log's status record
         for link in links:
@@ -446,10 +746,14 @@ class FlightController:
                 if status is None:
                     status = v.status()
                 link.send(b"".join([stream_frame(status, link, msg_id, links=links) for msg_id in due]))
-            due_us = min(due_us, streams.next_us)
-        if log is not None and self._status_div.due(t):
-            self._status_log.offer(log, status if status is not None else v.status())
-        due_us = min(due_us, self._status_div.next_us or 0) if log is not None else due_us
+            if streams.next_us < due_us:
+                due_us = streams.next_us
+        if log is not None:
+            if self._status_div.due(t):
+                self._status_log.offer(log, status if status is not None else v.status())
+            nxt = self._status_div.next_us or 0
+            if nxt < due_us:
+                due_us = nxt
         self._due_us = due_us
 
     def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:
@@ -475,6 +779,7 @@ class FlightController:
 
     # ---- GCS links -----------------------------------------------------------------------------------------
     def _read_gcs(self, link: GcsLink) -> None:
+        self._fx_leave()
         peers = len(link.udp.peers)
         requests = link.read()
         if len(link.udp.peers) != peers:
@@ -499,6 +804,7 @@ class FlightController:
 
     # ---- wall-clock housekeeping ---------------------------------------------------------------------------
     def _housekeeping(self, now: float) -> None:
+        self._fx_leave()
         self._next_housekeeping = now + HOUSEKEEPING_S
         v = self.vehicle
         replies = v.housekeeping(wall_s=now)  # the mission upload's retries; the commander's parameters
@@ -521,6 +827,15 @@ class FlightController:
             self.plant.send_heartbeat(base_mode=cmd.base_mode, custom_mode=cmd.custom_mode,
                                       system_status=cmd.system_status)
             self.out.heartbeat()
+
+
+def _state_kept(t: int, meas: list[float], data: bytes) -> tuple[PlantState, Any]:
+    """(st, odo) of a datagram the exchange kernel took: its measurement (the kernel's, from the same
+    ``frames.paper_state_from_ned``) and its ODOMETRY fields (the datagram was checked)."""
+    m = meas
+    st = tuple.__new__(PlantState, (t, (m[0], m[1], m[2]), (m[3], m[4], m[5]), (m[6], m[7], m[8]),
+                                     (m[9], m[10], m[11])))
+    return st, odometry_fields(data)
 
 
 def _waiter(fds: list[int]) -> Callable[[float], list[tuple[int, int]]]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import socket
@@ -12,13 +13,13 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from fc.log import TICK_FIELDS
+from fc.log import TICK_FIELDS, TICK_FORMAT
 from gcs_scripts import foxglove_layout
 from simlink.app import STATE_FORMAT
 from sitl_common import foxglove_out
 from sitl_common.frames import quat_from_euler
 from sitl_common.logwriter import AsyncMcapLog
-from sitl_common.mcaplog import read_messages
+from sitl_common.mcaplog import CDR_HEADER, RecordFormat, read_messages
 
 
 def test_quaternion_zyx_is_the_frames_modules_quaternion() -> None:
@@ -114,7 +115,9 @@ def test_live_server_counts_a_malformed_datagram_and_keeps_serving() -> None:
         host, port = live.ingest_address.split(":")
         tx.sendto(b"\x01\x02", (host, int(port)))  # too short
         tx.sendto(foxglove_out.pack_live("/x", "NoSuchSchema", 5, b"{}"), (host, int(port)))  # unknown schema
-        tx.sendto(foxglove_out.pack_live("/sim/disturbance", "Disturbance", 5, b'{"x": 1}'), (host, int(port)))
+        plot = foxglove_out.PLOT_FORMATS["quad_eso_sitl/msg/Disturbance"]
+        message = CDR_HEADER + plot.pack((1.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        tx.sendto(foxglove_out.pack_live("/sim/disturbance", plot.schema_name, 5, message), (host, int(port)))
         assert live.wait_for(lambda: live.received + live.malformed >= 3, timeout_s=10.0)
         assert (live.malformed, live.received) == (2, 1)
 
@@ -151,9 +154,12 @@ def test_docs_layout_is_the_generated_one_and_shows_only_channels_that_exist() -
     (three_d,) = [c for k, c in layout["configById"].items() if k.startswith("3D!")]
     assert three_d["followTf"] == sim.frame and three_d["fixedFrame"] == foxglove_out.WORLD
     plotted = {p["value"] for c in layout["configById"].values() for p in c.get("paths", [])}
-    for value in plotted:  # each plotted field is a property of its channel's JSON schema
+    for value in plotted:  # each plotted field is a field of its channel's schema (a binary record's ros2msg)
         topic, field = value.split(".", 1)
-        assert field in json.loads(channels[topic].schema_data)["properties"]
+        spec = channels[topic]
+        assert (spec.schema_encoding, spec.message_encoding) == ("ros2msg", "cdr")
+        fields = RecordFormat.from_msgdef(spec.schema_name, spec.schema_data.decode()).fields
+        assert field in {name for name, kind in fields if kind == "float"}
 
 
 def test_plan_file_holds_the_whole_planned_path_from_the_start(tmp_path: Path) -> None:
@@ -199,3 +205,36 @@ def test_status_records_become_foxglove_log_lines_at_each_change(tmp_path: Path)
     assert second.message.startswith("AUTO.RTL armed") and second.message.endswith("failsafe: gcs_link")
     assert second.level == 3 and second.timestamp.ToNanoseconds() == 3_000_000  # WARNING, at its simulated time
     assert len(list(read_messages(path, topics=[STATUS_TOPIC]))) == 3  # the records themselves, all kept
+
+
+def test_the_childs_derived_messages_are_the_derivers_own_from_every_record(tmp_path: Path) -> None:
+    """The writer child decodes a binary record only when a deriver's rate gate lets it through (due, then
+    derive): what it writes is byte for byte what a Deriver fed every record emits."""
+    from sitl_common import logwriter
+
+    rng = np.random.default_rng(4)
+    records = []
+    for k in range(1200):  # 2.4 s of 2 ms exchanges: 120 gated records, 24 scenes
+        body = rng.standard_normal(TICK_FORMAT.width - 3) * 0.1 + k * 1e-3
+        records.append((k * 2000, k * 2000 - 400_000, int(k >= 200), *body.tolist()))
+    data = bytearray(logwriter.channel_bytes(0, foxglove_out.FC_SOURCE, TICK_FORMAT.schema, TICK_FORMAT))
+    for k, values in enumerate(records):
+        data += logwriter.record_bytes(0, k * 2_000_000, TICK_FORMAT, values)
+    path = tmp_path / "fc.mcap"
+    assert logwriter.serve(str(path), io.BufferedReader(io.BytesIO(bytes(data))), meta={"arm_length_m": 0.3}) == 0
+    expected: dict[str, list[tuple[int, bytes]]] = {}
+    deriver = foxglove_out.Deriver(foxglove_out.FC_SOURCE, TICK_FORMAT.fields,
+                                   lambda i, t, b: expected.setdefault(topics[i], []).append((t, b)),
+                                   arm_length_m=0.3)
+    topics = [c.topic for c in deriver.channels()]
+    for k, values in enumerate(records):
+        deriver.feed(k * 2_000_000, values)
+    got: dict[str, list[tuple[int, bytes]]] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            got.setdefault(channel.topic, []).append((message.log_time, message.data))
+    assert set(got) == set(topics) | {foxglove_out.FC_SOURCE}
+    for topic in topics:
+        assert got[topic] == expected[topic], topic
+    assert len(got["/fc/tf"]) == 120 and len(got["/fc/scene"]) == 24
+    assert [rec for _, rec in got[foxglove_out.FC_SOURCE]] == [CDR_HEADER + TICK_FORMAT.pack(v) for v in records]
