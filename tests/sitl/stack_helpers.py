@@ -49,6 +49,9 @@ class Station(Gcs):
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
         self.ms = 0  # the vehicle's time, from its timed telemetry
         self.stamped: list[tuple[int, Any]] = []  # (vehicle ms when received, message)
+        # STATUSTEXT texts (lower case) as they arrive: has_text looks at these, not at every message seen (a scan
+        # of ``seen`` per datagram grows with the flight and let four stations at 4x fall behind their sockets).
+        self.texts: list[str] = []
 
     def _pump(self, deadline: float) -> None:
         self.sock.settimeout(max(0.001, min(0.2, deadline - time.monotonic())))
@@ -77,6 +80,8 @@ class Station(Gcs):
                 self.ms = max(self.ms, int(t))
         for m in msgs:
             self.stamped.append((self.ms, m))
+            if m.get_type() == "STATUSTEXT":
+                self.texts.append(m.text.lower())
         self.seen.extend(msgs)
 
     def wait(self, pred: Callable[[], Any], what: str, timeout: float = TIMEOUT_S) -> Any:
@@ -116,7 +121,7 @@ class Station(Gcs):
 
     def has_text(self, text: str) -> Callable[[], bool]:
         low = text.lower()
-        return lambda: any(m.get_type() == "STATUSTEXT" and low in m.text.lower() for m in self.seen)
+        return lambda: any(low in t for t in self.texts)
 
     def altitude(self) -> float:
         lpos = self.last("LOCAL_POSITION_NED")
