@@ -141,37 +141,36 @@ class Vehicle:
         """Handle the messages of the next datagram (with the lean path; else the next message) and any still
         queued; False after ``timeout_s`` of silence. fly()'s loop: its decisions follow the vehicle clock,
         which is the same for every message of one datagram."""
-        self._heartbeat()
         queue = self._queue
-        if not queue:
-            rx = self._rx
-            if rx is None:
-                msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
-                if msg is None:
-                    return False
-                queue.append(msg)
-            elif not rx.fill(queue, timeout_s):
-                return False
+        if not self._refill(timeout_s):
+            return False
         handle = self._handle
         pop = queue.popleft
         while queue:
             handle(pop())
         return True
 
-    def recv(self, timeout_s: float) -> Any | None:
-        """One message (or None after ``timeout_s`` of silence); keeps the GCS heartbeat going."""
+    def _refill(self, timeout_s: float) -> bool:
+        """Keep the GCS heartbeat going; if nothing is queued, queue the next datagram's messages (the lean path)
+        or the next message (mavutil's); False after ``timeout_s`` of silence."""
         self._heartbeat()
         queue = self._queue
-        if not queue:
-            rx = self._rx
-            if rx is None:
-                msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
-                if msg is None:
-                    return None
-                queue.append(msg)
-            elif not rx.fill(queue, timeout_s):
-                return None
-        msg = queue.popleft()
+        if queue:
+            return True
+        rx = self._rx
+        if rx is None:
+            msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
+            if msg is None:
+                return False
+            queue.append(msg)
+            return True
+        return rx.fill(queue, timeout_s)
+
+    def recv(self, timeout_s: float) -> Any | None:
+        """One message (or None after ``timeout_s`` of silence); keeps the GCS heartbeat going."""
+        if not self._refill(timeout_s):
+            return None
+        msg = self._queue.popleft()
         self._handle(msg)
         return msg
 
