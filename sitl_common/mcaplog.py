@@ -177,11 +177,14 @@ class RecordFormat:
             raise ValueError(f"{self.title}: not a little-endian CDR record of {self.struct.size} bytes")
         values = self.struct.unpack_from(data, 4)
         try:
-            return {name: (int(values[a]) if is_int else values[a]) if b == a else list(values[a:b])
-                    for name, a, b, is_int in self._slots}
+            return self._record(values, int)
         except (ValueError, OverflowError):  # a NaN or infinity in an integer field: left a float
-            return {name: (_whole(values[a]) if is_int else values[a]) if b == a else list(values[a:b])
-                    for name, a, b, is_int in self._slots}
+            return self._record(values, _whole)
+
+    def _record(self, values: tuple[float, ...], whole: Callable[[float], Any]) -> dict[str, Any]:
+        """``decode``'s dict of the unpacked ``values``, integer fields through ``whole``."""
+        return {name: (whole(values[a]) if is_int else values[a]) if b == a else list(values[a:b])
+                for name, a, b, is_int in self._slots}
 
     def dtype(self) -> Any:
         """The numpy structured dtype of one binary message (header included): ``read_records``."""
