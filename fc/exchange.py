@@ -46,7 +46,7 @@ from fc.control import kernel as ck
 from fc.scheduler import next_due_us
 from fc.setpoint import interpolate_core, propagate_core
 from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
-from mavlean.crc import CRC_TABLE
+from mavlean.crc import CRC_TABLE, frame_crc
 from mavlean.layout import get_layout
 from sitl_common import frames
 
@@ -159,12 +159,7 @@ register_jitable(propagate_core)
 register_jitable(interpolate_core)
 
 
-@register_jitable
-def _crc(buf, start, end, extra, crc_table):
-    crc = 0xFFFF
-    for k in range(start, end):
-        crc = (crc >> 8) ^ crc_table[(crc ^ int(buf[k])) & 0xFF]
-    return (crc >> 8) ^ crc_table[(crc ^ extra) & 0xFF]
+_crc = register_jitable(frame_crc)  # mavlean's, compiled into the kernel
 
 
 @register_jitable

@@ -12,7 +12,7 @@ table-driven pure-Python implementation with bit-identical results is used.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 __all__ = [
     "CRC_TABLE",
@@ -20,6 +20,7 @@ __all__ = [
     "crc16",
     "crc16_pure",
     "crc_accumulate_byte",
+    "frame_crc",
 ]
 
 
@@ -52,6 +53,17 @@ def crc16_pure(data: bytes | bytearray | memoryview, crc: int = 0xFFFF) -> int:
 def crc_accumulate_byte(crc: int, byte: int) -> int:
     """Accumulate one byte (e.g. ``crc_extra``) into a running CRC."""
     return (crc >> 8) ^ CRC_TABLE[(crc ^ byte) & 0xFF]
+
+
+def frame_crc(buf: Sequence[int], start: int, end: int, crc_extra: int, table: Sequence[int]) -> int:
+    """The MAVLink CRC of ``buf[start:end]`` (a frame without its magic byte) followed by ``crc_extra``, with
+    ``table`` (``CRC_TABLE`` as a sequence or integer array). Plain Python over any indexable of byte values; the
+    compiled plant-link kernels (``fc.exchange``, ``simlink.fastlink``) compile this same function with numba's
+    ``register_jitable``."""
+    crc = 0xFFFF
+    for k in range(start, end):
+        crc = (crc >> 8) ^ table[(crc ^ int(buf[k])) & 0xFF]
+    return (crc >> 8) ^ table[(crc ^ crc_extra) & 0xFF]
 
 
 def _load_fast() -> Callable[[bytes, int], int] | None:

@@ -23,9 +23,10 @@ from typing import Any
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
 from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
-from mavlean.crc import CRC_TABLE
+from mavlean.crc import CRC_TABLE, frame_crc
 from mavlean.layout import get_layout
 from simlink.fast import _derivative
 from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
@@ -50,13 +51,7 @@ SCRATCH_F32 = 17 + 59
 _ODO_OFF = 68
 
 
-@numba.njit(cache=True)
-def _crc(buf, start, end, crc_extra, crc_table):
-    """MAVLink's CRC (MCRF4XX) of ``buf[start:end]`` followed by the message's ``crc_extra``."""
-    crc = 0xFFFF
-    for k in range(start, end):
-        crc = (crc >> 8) ^ crc_table[(crc ^ buf[k]) & 0xFF]
-    return (crc >> 8) ^ crc_table[(crc ^ crc_extra) & 0xFF]
+_crc = register_jitable(frame_crc)  # mavlean's, compiled into the kernels below
 
 
 @numba.njit(cache=True)

@@ -155,6 +155,21 @@ def test_crc_reference_vector_and_backends_agree() -> None:
             assert mcrc.crc_accumulate_byte(ref, b) == x25crc_slow(data + bytes([b])).crc
 
 
+def test_frame_crc_is_the_crc_of_the_span_then_crc_extra_in_python_and_compiled() -> None:
+    # The one CRC loop the compiled plant-link kernels (fc.exchange, simlink.fastlink) compile.
+    from numba import njit
+
+    compiled = njit(mcrc.frame_crc)
+    table = np.array(mcrc.CRC_TABLE, dtype=np.int64)
+    rng = np.random.default_rng(2)
+    for n in [12, 40, 300]:
+        frame = rng.integers(0, 256, size=n, dtype=np.uint8)
+        for start, end, extra in ((1, n - 2, 0), (1, n // 2, 124), (3, n, 255)):
+            ref = x25crc_slow(frame[start:end].tobytes() + bytes([extra])).crc
+            assert mcrc.frame_crc(frame.tobytes(), start, end, extra, mcrc.CRC_TABLE) == ref
+            assert compiled(frame, start, end, extra, table) == ref
+
+
 def test_pure_python_crc_fallback_end_to_end(monkeypatch: pytest.MonkeyPatch) -> None:
     rng = np.random.default_rng(2)
     layout = get_layout("ODOMETRY")
