@@ -430,19 +430,16 @@ class FlightController:
         self._fx_dirty = False
         b = self._fx
         fi_arr = b.fi
-        fi = fi_arr.tolist()
+        fi = self._fx_sync_clock()
         count = fi[fx.FI_COUNT]
         fi_arr[fx.FI_COUNT] = 0
         plant = self.plant
         plant.states += count
         plant.parser.frames += 2 * count
-        t = self._last_t = fi[fx.FI_LAST_T]
-        u8 = b.u8
-        self._reply = u8[fx.U8_OUT:fx.U8_OUT + fi[fx.FI_REPLY_LEN]].tobytes()
+        self._last_t = fi[fx.FI_LAST_T]
+        self._reply = b.u8[fx.U8_OUT:fx.U8_OUT + fi[fx.FI_REPLY_LEN]].tobytes()
         plant.outbox.encoder.seq = fi[fx.FI_SEQ]
         v = self.vehicle
-        v.state_from(t, partial(_state_kept, t, b.f64[fx.FF_MEAS:fx.FF_MEAS + 12].tolist(),
-                                u8[fx.U8_KEEP:fx.U8_KEEP + fi[fx.FI_KEEP_LEN]].tobytes()))
         mode = self._fx_mode
         if mode < fx.MODE_HOLD:
             return
@@ -458,19 +455,72 @@ class FlightController:
         since = fi[fx.FI_LAND_SINCE]
         land._since_us = None if since < 0 else since
         if mode == fx.MODE_OFFBOARD:
-            store = v.setpoints
-            promoted = fi[fx.FI_BASE]
-            if promoted:
-                pending = store._pending
-                for _ in range(promoted):
-                    store.latest = pending.pop(0)
-                self._fx_load_slots()
-            last = fi[fx.FI_SP_LAST_T]
-            store._last_t = None if last < 0 else last
+            self._fx_sync_store(fi)
             if fi[fx.FI_SP_SET]:
                 fi_arr[fx.FI_SP_SET] = 0
                 r = b.f64[fx.FF_SP:fx.FF_SP + 11].tolist()
                 v.sp = Setpoint((r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8]), r[9], r[10])
+
+    def _fx_intake(self, requests: list[Any], name: str) -> bool:
+        """A datagram of one setpoint (SET_POSITION_TARGET_LOCAL_NED) while the kernel flies the OFFBOARD stream:
+        the core's clock and state and the setpoint store brought to where the kernel has them (``_fx_sync``'s
+        parts that ``Vehicle.handle`` reads; the rest waits for the next full sync), the request handled as on the
+        general path, and if the sample was refused or only joined the end of the store's queue, the kernel's
+        slots, newest stamp and queue length updated and on it goes. Anything else (a sample for now, out of
+        order, the queue full, a slot the kernel cannot fly) leaves the kernel (``_fx_leave``) to be loaded
+        afresh at the next datagram, as after any general work. False: not such a datagram, nothing done."""
+        if len(requests) != 1 or type(requests[0]) is not PositionTarget:
+            return False
+        fi = self._fx_fi
+        v = self.vehicle
+        store = v.setpoints
+        reloaded = False
+        if self._fx_dirty:
+            reloaded = fi[fx.FI_BASE] != 0  # the store's queue promoted: the slots are loaded from it
+            self._fx_sync_store(self._fx_sync_clock())
+        pending = store._pending
+        queued = len(pending)
+        latest = store.latest
+        accepted = store.accepted
+        replies = v.handle(requests[0], link=name, wall_s=self._wall())
+        if replies:
+            self.out.emit(replies)
+        if store.accepted != accepted:
+            newest = store.newest
+            if store.latest is not latest or len(pending) != queued + 1 or pending[-1] is not newest:
+                self._fx_leave()  # a sample for now, out of order, the queue full
+                return True
+            fi[fx.FI_NEWEST] = newest.stamp_us
+            if queued < fx.NSLOT - 1:
+                self._fx_load_slots()  # the sample is one of the slots'
+                reloaded = True
+            else:
+                fi[fx.FI_PENDING] = queued + 1
+        if reloaded and not _flyable(store.latest, pending[:fx.NSLOT - 1]):
+            self._fx_leave()
+        return True
+
+    def _fx_sync_clock(self) -> list[int]:
+        """The core's clock and (lazily) its state at the kernel's last exchange; returns ``fi`` as a list."""
+        b = self._fx
+        fi = b.fi.tolist()
+        t = fi[fx.FI_LAST_T]
+        self.vehicle.state_from(t, partial(_state_kept, t, b.f64[fx.FF_MEAS:fx.FF_MEAS + 12].tolist(),
+                                           b.u8[fx.U8_KEEP:fx.U8_KEEP + fi[fx.FI_KEEP_LEN]].tobytes()))
+        return fi
+
+    def _fx_sync_store(self, fi: list[int]) -> None:
+        """The setpoint store as the kernel left it (OFFBOARD): the queued samples it promoted (the slots then
+        reloaded from the store), its last setpoint time. ``fi``: the kernel's fi as a list."""
+        store = self.vehicle.setpoints
+        promoted = fi[fx.FI_BASE]
+        if promoted:
+            pending = store._pending
+            for _ in range(promoted):
+                store.latest = pending.pop(0)
+            self._fx_load_slots()
+        last = fi[fx.FI_SP_LAST_T]
+        store._last_t = None if last < 0 else last
 
     def _fx_key(self) -> tuple[Any, ...]:
         """What the kernel's loaded state depends on besides the counters and times it keeps itself."""
@@ -516,11 +566,7 @@ class FlightController:
         if (type(task) is not OffboardTask or task.hold is None or store.attitude_active or store.latest is None
                 or (v.of_wait and not self._wait_suspended and store.newest is None)):
             return fx.MODE_OFF
-        for sample in (store.latest, *store._pending[:fx.NSLOT - 1]):
-            p = sample.pos
-            if p[0] != p[0] or p[1] != p[1] or p[2] != p[2] or (sample.yaw is None and sample.yaw_rate is not None):
-                return fx.MODE_OFF  # a velocity or acceleration axis, an integrated yaw: the general path
-        return fx.MODE_OFFBOARD
+        return fx.MODE_OFFBOARD if _flyable(store.latest, store._pending[:fx.NSLOT - 1]) else fx.MODE_OFF
 
     def _fx_load(self) -> None:
         """The kernel's fi / ff from the core's present state (at the first datagram after general work)."""
@@ -779,9 +825,14 @@ class FlightController:
 
     # ---- GCS links -----------------------------------------------------------------------------------------
     def _read_gcs(self, link: GcsLink) -> None:
-        self._fx_leave()
+        # The link's own parse first (it reads nothing of the core): a datagram of setpoints while the kernel
+        # flies the stream is taken without leaving it (_fx_intake); anything else the general way.
         peers = len(link.udp.peers)
         requests = link.read()
+        if (self._fx_mode == fx.MODE_OFFBOARD and self._fx_ready and len(link.udp.peers) == peers
+                and not self._wait_suspended and self._fx_intake(requests, link.name)):
+            return
+        self._fx_leave()
         if len(link.udp.peers) != peers:
             self.warn_exposed()  # a new peer: tell it too
         v = self.vehicle
@@ -827,6 +878,16 @@ class FlightController:
             self.plant.send_heartbeat(base_mode=cmd.base_mode, custom_mode=cmd.custom_mode,
                                       system_status=cmd.system_status)
             self.out.heartbeat()
+
+
+def _flyable(latest: Any, queued: list[Any]) -> bool:
+    """The kernel's slots may hold these samples (the store's latest and its first queued ones): positions on every
+    axis, no integrated yaw (a velocity or acceleration axis, an integrated yaw: the general path)."""
+    for sample in (latest, *queued):
+        p = sample.pos
+        if p[0] != p[0] or p[1] != p[1] or p[2] != p[2] or (sample.yaw is None and sample.yaw_rate is not None):
+            return False
+    return True
 
 
 def _state_kept(t: int, meas: list[float], data: bytes) -> tuple[PlantState, Any]:

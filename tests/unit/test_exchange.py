@@ -35,6 +35,7 @@ from sitl_common.logwriter import AsyncMcapLog
 SIM = ("127.0.0.1", 45999)
 STEP_US = 2000
 GCS_PEER = ("127.0.0.1", 45998)
+API_PEER = ("127.0.0.1", 45995)
 INT_ONE = struct.unpack("<f", struct.pack("<i", 1))[0]  # PARAM_SET of an INT32 1, bytewise as PX4
 
 
@@ -102,6 +103,8 @@ class Pair:
         self.exchanges = 0
         self.stream: tuple[float, float, float] | None = None
         self.helix_t0: int | None = None  # a helix streamed 200 ms ahead, full samples (interpolated, queued)
+        self.helix_api = False  # the helix on the API link (else the GCS link)
+        self.kept = 0  # API datagrams after which the fast controller's kernel stayed loaded
 
     def _make(self, log_path: Path, fast: bool) -> FlightController:
         config = load_config()
@@ -130,6 +133,14 @@ class Pair:
             f.gcs.udp.sock.inbox.append((data, GCS_PEER))
             f._read_gcs(f.gcs)
 
+    def api(self, *msgs: Any) -> None:
+        """``msgs`` in one datagram on the API link, from its peer."""
+        data = b"".join(msg.pack(self.mav) for msg in msgs)
+        for f in self.fcs:
+            f.api.udp.sock.inbox.append((data, API_PEER))
+            f._read_gcs(f.api)
+        self.kept += self.fast._fx_ready
+
     def housekeeping(self) -> None:
         for f in self.fcs:
             f._housekeeping(self.wall[0])
@@ -148,7 +159,7 @@ class Pair:
             self.gcs(self.mav.set_position_target_local_ned_encode(
                 0, 1, 1, 1, 0b0000_1111_1111_1000, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0))
         if self.helix_t0 is not None and t % 20_000 == 0:
-            self.gcs(self.helix_sample(t + 200_000))
+            (self.api if self.helix_api else self.gcs)(self.helix_sample(t + 200_000))
         n_before = len(self.general.plant.sock.sent)
         self.datagram(self.state_datagram(t) + extra)
         self.exchanges += 1
@@ -300,6 +311,56 @@ def test_fast_path_gives_the_general_paths_bytes_counters_and_state_over_a_fligh
     assert b.general.plant.foreign > 0 and b.general.plant.bad_state > 0
     assert b.general.vehicle.gps is not None
     assert b.fast.fast_exchanges > 0.4 * b.exchanges  # the takeoff, OFFBOARD and the landing are general
+
+
+def test_setpoints_taken_while_the_kernel_flies_the_stream_give_the_general_paths_bytes(pair: Pair) -> None:
+    """The helix on the API link, whose peer asked for ATTITUDE and LOCAL_POSITION_NED at 50 Hz (as a GCS script
+    does): the kernel takes the samples that join the store's queue without being left (FlightController.
+    _fx_intake); a sample for now, one out of order, a refused one, one with a velocity axis, a burst of two and a
+    stream stamped too far ahead still end as on the general path."""
+    b = pair
+    for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
+        b.api(b.mav.command_long_encode(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 20_000, 0, 0, 0, 0, 0))
+    b.run(100)
+    b.command(400, 1.0)
+    b.command(22, *(math.nan,) * 7)
+    b.run(2200)
+    b.stream = (0.0, 0.0, -3.0)
+    b.run(50)
+    b.set_mode(OFFBOARD)
+    b.run(100)
+    assert b.general.vehicle.commander.offboard
+    b.stream = None
+    b.helix_t0 = b.t
+    b.helix_api = True
+    kept, fast = b.kept, b.fast.fast_exchanges
+    b.run(600)
+    b.assert_same()
+    assert b.kept - kept >= 25  # of the 30 samples, all but the first ones taken without leaving the kernel
+    assert b.fast.fast_exchanges - fast > 550
+    assert b.general.api.udp.sock.sent and len(b.general.vehicle.setpoints._pending) >= 8
+
+    def sample(stamp_ms: int, mask: int = 2048, frame: int = 1, vx: float = 0.0) -> Any:
+        return b.mav.set_position_target_local_ned_encode(stamp_ms, 1, 1, frame, mask, 0.5, 0.2, -3.0, vx, 0.0, 0.0,
+                                                          0.0, 0.0, 0.0, 0.1, 0.0)
+
+    now_ms = b.t // 1000
+    b.api(sample(now_ms + 150, frame=7))  # refused (frame not supported): nothing queued
+    b.run(3)
+    b.api(sample(now_ms + 5))  # out of order: sorted to the queue's front, one of the kernel's slots
+    b.run(30)
+    b.api(sample(now_ms + 400), sample(now_ms + 420))  # two in one datagram
+    b.run(30)
+    b.assert_same()
+    b.api(sample(0))  # stamped now (time_boot_ms 0): the queue cleared
+    b.run(3)
+    b.api(sample(b.t // 1000 + 3, mask=0b0000_1111_1100_0111, vx=0.3))  # by velocity, into a slot: general
+    b.run(100)
+    b.assert_same()
+    b.api(sample(b.t // 1000 + 9_000))  # beyond STAMP_AHEAD_US: taken as now
+    b.run(200)
+    b.assert_same()
+    assert b.general.vehicle.commander.offboard and b.general.stats()["setpoints_refused"] == 1
 
 
 def test_fast_path_off_at_the_arm_tick_and_while_a_task_needs_the_general_path(pair: Pair) -> None:
