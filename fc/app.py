@@ -518,7 +518,14 @@ class FlightController:
             pending = store._pending
             for _ in range(promoted):
                 store.latest = pending.pop(0)
-            self._fx_load_slots()
+            # The slots from the new latest on are the store's samples still: moved down, the rest loaded.
+            b = self._fx
+            keep = fi[fx.FI_NSLOT] - promoted
+            o = fx.FI_SLOT
+            b.fi[o:o + 3 * keep] = b.fi[o + 3 * promoted:o + 3 * (promoted + keep)]
+            o = fx.FF_SLOT
+            b.f64[o:o + 11 * keep] = b.f64[o + 11 * promoted:o + 11 * (promoted + keep)]
+            self._fx_load_slots(keep)
         last = fi[fx.FI_SP_LAST_T]
         store._last_t = None if last < 0 else last
 
@@ -618,16 +625,19 @@ class FlightController:
             fi[fx.FI_SP_SET] = 0
             self._fx_load_slots()
 
-    def _fx_load_slots(self) -> None:
-        """The store's latest sample and the first queued ones into the kernel's slots."""
+    def _fx_load_slots(self, first: int = 0) -> None:
+        """The store's latest sample and the first queued ones into the kernel's slots, from slot ``first`` on
+        (the ones before it hold their samples already)."""
         store = self.vehicle.setpoints
         b = self._fx
         fi, ff = b.fi, b.f64
-        samples = (store.latest, *store._pending[:fx.NSLOT - 1])
+        pending = store._pending
+        samples = (store.latest, *pending[:fx.NSLOT - 1])
         fi[fx.FI_NSLOT] = len(samples)
-        fi[fx.FI_PENDING] = len(store._pending)
+        fi[fx.FI_PENDING] = len(pending)
         fi[fx.FI_BASE] = 0
-        for k, sample in enumerate(samples):
+        for k in range(first, len(samples)):
+            sample = samples[k]
             assert sample is not None
             yaw = sample.yaw
             fi[fx.FI_SLOT + 3 * k:fx.FI_SLOT + 3 * k + 3] = (

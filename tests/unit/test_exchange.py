@@ -105,6 +105,7 @@ class Pair:
         self.helix_t0: int | None = None  # a helix streamed 200 ms ahead, full samples (interpolated, queued)
         self.helix_api = False  # the helix on the API link (else the GCS link)
         self.kept = 0  # API datagrams after which the fast controller's kernel stayed loaded
+        self.slot_checks = 0  # exchanges after which check_slots compared the kernel's slots with the store
 
     def _make(self, log_path: Path, fast: bool) -> FlightController:
         config = load_config()
@@ -126,6 +127,24 @@ class Pair:
         for f in self.fcs:
             f._fx_data[:len(data)] = np.frombuffer(data, dtype=np.uint8)
             f._on_plant_received(len(data), addr)
+
+    def check_slots(self) -> None:
+        """The fast controller's kernel, flying the stream, holds in its slots the samples it would be loaded
+        with afresh (the store's latest and first queued ones, the kernel's promotions since not yet applied)."""
+        f = self.fast
+        if not (f._fx_ready and f._fx_mode == fx.MODE_OFFBOARD):
+            return
+        fi, ff = f._fx.fi, f._fx.f64
+        store = f.vehicle.setpoints
+        samples = (store.latest, *store._pending)
+        assert fi[fx.FI_NSLOT] == min(len(samples), fx.NSLOT) and fi[fx.FI_PENDING] == len(store._pending)
+        for k in range(fi[fx.FI_NSLOT]):
+            s = samples[k]
+            flags = (fx.SLOT_HAS_YAW if s.yaw is not None else 0) | (fx.SLOT_FULL if s.full else 0)
+            assert list(fi[fx.FI_SLOT + 3 * k:fx.FI_SLOT + 3 * k + 3]) == [s.stamp_us, s.received_us, flags]
+            want = (*s.pos, *s.vel, *s.acc, 0.0 if s.yaw is None else s.yaw, s.yaw_rate or 0.0)
+            assert np.array_equal(ff[fx.FF_SLOT + 11 * k:fx.FF_SLOT + 11 * k + 11], want, equal_nan=True)
+        self.slot_checks += 1
 
     def gcs(self, msg: Any) -> None:
         data = msg.pack(self.mav)
@@ -162,6 +181,7 @@ class Pair:
             (self.api if self.helix_api else self.gcs)(self.helix_sample(t + 200_000))
         n_before = len(self.general.plant.sock.sent)
         self.datagram(self.state_datagram(t) + extra)
+        self.check_slots()
         self.exchanges += 1
         sent = self.general.plant.sock.sent
         controls = ZERO_CONTROLS
@@ -337,6 +357,7 @@ def test_setpoints_taken_while_the_kernel_flies_the_stream_give_the_general_path
     b.run(600)
     b.assert_same()
     assert b.kept - kept >= 25  # of the 30 samples, all but the first ones taken without leaving the kernel
+    assert b.slot_checks > 500
     assert b.fast.fast_exchanges - fast > 550
     assert b.general.api.udp.sock.sent and len(b.general.vehicle.setpoints._pending) >= 8
 
