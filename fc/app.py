@@ -217,9 +217,15 @@ class FlightController:
         self._fx_ready = False
         self._fx_dirty = False
         self._fx_mode = fx.MODE_OFF
-        self.fast_exchanges = 0  # exchanges the kernel took (the rest took the general path)
+        self._fast_synced = 0  # exchanges the kernel took up to the last _fx_sync (fast_exchanges)
+        self._log_packed = self.log.tick_packed if self.log is not None else None
         b.fi[fx.FI_SYSID] = sysid
         b.fi[fx.FI_COMPID] = self.plant.outbox.encoder.component_id
+
+    @property
+    def fast_exchanges(self) -> int:
+        """Exchanges the kernel took (the rest took the general path)."""
+        return self._fast_synced + int(self._fx_fi[fx.FI_COUNT])
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def describe(self) -> str:
@@ -356,20 +362,18 @@ class FlightController:
                 except ArithmeticError:  # the frame conversion divided by zero: the general path counts it
                     ret = -1
                 if ret >= 0:
-                    self._fx_dirty = True
-                    self.fast_exchanges += 1
-                    wall = self._wall
-                    now = self._last_state_wall = wall()  # _state_seen (the link is up, or the kernel is off)
-                    self._fast_plant = now - self._replied_wall < SPIN_S and self._may_spin
+                    self._fx_dirty = True  # (fast_exchanges: the kernel's count, added up at _fx_sync)
+                    now = self._last_state_wall = self._wall()  # _state_seen (the link is up, or the kernel is off)
                     self.plant.send(self._fx_views[(ret >> 4) & 0xFF])
-                    flags = ret & 15
-                    if flags & 2 and self.log is not None:  # fx.LOGGED: the record, packed for the log's pipe
-                        self.log.tick_packed(self._fx_record)
-                    if flags & 12:  # fx.LANDED_NOW, fx.DUE
+                    if ret & 2 and self._log_packed is not None:  # fx.LOGGED: the record, packed for the log's pipe
+                        self._log_packed(self._fx_record)
+                    if ret & 12:  # fx.LANDED_NOW, fx.DUE
                         self._fx_events(ret)
-                    now = wall()
-                    self._spin_until = now + SPIN_S if self._fast_plant else 0.0
-                    self._replied_wall = now
+                    if self._may_spin:  # (pinned, --cpu: _fast_plant stays False, _spin_until 0)
+                        self._fast_plant = now - self._replied_wall < SPIN_S
+                        now = self._wall()
+                        self._spin_until = now + SPIN_S if self._fast_plant else 0.0
+                        self._replied_wall = now
                     return
         self._on_plant_datagram(self._fx_data[:nbytes].tobytes(), addr)
 
@@ -433,6 +437,7 @@ class FlightController:
         fi = self._fx_sync_clock()
         count = fi[fx.FI_COUNT]
         fi_arr[fx.FI_COUNT] = 0
+        self._fast_synced += count
         plant = self.plant
         plant.states += count
         plant.parser.frames += 2 * count

@@ -28,6 +28,7 @@ from ``/fc/status`` (``sitl_common.foxglove_out``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -78,7 +79,9 @@ class FcLog:
         self._status_ch = self._log.channel(STATUS_TOPIC, number_schema("fc_status", STATUS_SCHEMA))
         self._write_record = self._log.write_record
         self._write_bytes = self._log.write_record_bytes
-        self._write_packed = self._log.write_packed
+        # One /fc/tick record already packed for the writer's pipe (a buffer: fc.exchange's record, the same
+        # bytes tick and tick_record pack): the writer's own method, one Python call per exchange fewer.
+        self.tick_packed: Callable[[Any], None] = self._log.write_packed
 
     def tick(self, values: tuple[Any, ...]) -> None:
         """One ``/fc/tick`` record; ``values[0]`` is ``t_us``."""
@@ -93,10 +96,6 @@ class FcLog:
         """The ``/fc/tick`` channel's id on the writer's pipe (fc.exchange packs whole records for it)."""
         return self._tick_ch
 
-    def tick_packed(self, record: Any) -> None:
-        """One ``/fc/tick`` record already packed for the writer's pipe (a buffer: fc.exchange's record, the
-        same bytes :meth:`tick` and :meth:`tick_record` pack)."""
-        self._write_packed(record)
 
     def event(self, t_us: int, event: str, /, **detail: Any) -> None:
         self._log.write(self._event_ch, t_us * 1000, {"t_us": t_us, "event": event, **detail})
