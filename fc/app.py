@@ -57,7 +57,7 @@ from fc.control.cascade import Setpoint
 from fc.gcs_service import GcsServices
 from fc.geo import DEFAULT_HOME, GeoError, parse_home
 from fc.log import FcLog
-from fc.mavlink.assembly import stream_frame
+from fc.mavlink.assembly import stream_frames
 from fc.mavlink.fastplant import odometry_fields
 from fc.mavlink.gcs import (
     AttitudeTargetRequest,
@@ -137,8 +137,9 @@ class FlightController:
     def __init__(self, config: FcConfig, opts: Options, *, err: TextIO = sys.stderr,
                  wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None,
                  fast_path: bool = True) -> None:
-        """``fast_path``: take the steady exchanges through the compiled kernel (``fc.exchange``); False: every
-        exchange takes the general path (the reference the tests hold the fast path to)."""
+        """``fast_path``: take the steady exchanges through the compiled kernel (``fc.exchange``), and build a due
+        time's telemetry once for the unsigned links (``assembly.stream_frames``); False: every exchange takes
+        the general path and every link's frames are built (the reference the tests hold the fast path to)."""
         self.opts = opts
         self._wall = wall_clock
         self.vehicle = v = Vehicle(config, param_store=params, home=opts.home)
@@ -800,13 +801,14 @@ class FlightController:
                 due_us = nxt
         links = self.links
         status = None  # one snapshot for every due stream of every link, and for the log's status record
+        shared = {} if self.fast_path else None  # the frames of one link re-sequenced for the next (assembly)
         for link in links:
             streams = self.streams[link.name]
             due = streams.due(t)
             if due and link.udp.dests:
                 if status is None:
                     status = v.status()
-                link.send(b"".join([stream_frame(status, link, msg_id, links=links) for msg_id in due]))
+                link.send(stream_frames(status, link, due, links=links, shared=shared))
             if streams.next_us < due_us:
                 due_us = streams.next_us
         if log is not None:

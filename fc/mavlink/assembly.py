@@ -29,6 +29,28 @@ def stream_frame(s: Status, link: GcsLink, msg_id: int, *, links: Sequence[GcsLi
     return b"" if build is None else build(s, link, links)
 
 
+def stream_frames(s: Status, link: GcsLink, msg_ids: Sequence[int], *, links: Sequence[GcsLink] = (),
+                  shared: dict[int, bytes] | None = None) -> bytes:
+    """Every message of ``msg_ids`` for ``link`` (:func:`stream_frame`'s, in that order), as one datagram.
+    ``shared``: a dict kept over the links of one due time: what an unsigned link built is re-sequenced for the
+    next unsigned one (``Outbox.resequence``: the same payload with that link's sequence numbers and CRCs) instead
+    of built again, but for the messages that read the clock or the link (:data:`PER_LINK`); None: each built."""
+    ob = link.outbox
+    if shared is None or ob.encoder.signer is not None:
+        return b"".join([stream_frame(s, link, msg_id, links=links) for msg_id in msg_ids])
+    out = []
+    for msg_id in msg_ids:
+        frame = shared.get(msg_id)
+        if frame is not None:
+            out.append(ob.resequence(frame))
+            continue
+        frame = stream_frame(s, link, msg_id, links=links)
+        if msg_id not in PER_LINK:
+            shared[msg_id] = frame
+        out.append(frame)
+    return b"".join(out)
+
+
 # One builder per stream, looked up by message id (a dict lookup instead of a chain of comparisons).
 def _attitude(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
     st = s.state
@@ -160,3 +182,6 @@ _BUILDERS: dict[int, Callable[[Status, GcsLink, Sequence[GcsLink]], bytes]] = {
     tm.ATTITUDE_TARGET: _attitude_target, tm.DEBUG_VECT: _debug_vect, tm.ATTITUDE_QUATERNION: _attitude_quaternion,
     tm.GLOBAL_POSITION_INT: _global_position_int, tm.GPS_RAW_INT: _gps_raw_int, tm.VFR_HUD: _vfr_hud,
 }
+#: Streams whose frames are not the same for every link at one due time: SYSTEM_TIME reads the clock,
+#: AUTOPILOT_VERSION the link's system id.
+PER_LINK = frozenset((tm.SYSTEM_TIME, tm.AUTOPILOT_VERSION))

@@ -14,10 +14,13 @@ MAV_CMD_SET_MESSAGE_INTERVAL.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from mavlean import Encoder, MessageLayout, get_layout
+from mavlean.crc import crc16
+from mavlean.layout import LAYOUTS
 
 if TYPE_CHECKING:
     from sitl_common.plantlink import GpsReport
@@ -54,6 +57,7 @@ _VFR_HUD = get_layout("VFR_HUD")
 _BATTERY_STATUS = get_layout("BATTERY_STATUS")
 _MISSION_CURRENT = get_layout("MISSION_CURRENT")
 _U32 = 0xFFFFFFFF
+_CRC_LE = struct.Struct("<H").pack
 STATUSTEXT_MAX = 50
 
 
@@ -256,10 +260,11 @@ class Streams:
 class Outbox:
     """Frames from (system_id, component 1) with this link's sequence counter."""
 
-    __slots__ = ("_att_id", "_enc", "_frame", "_lpos_id", "_pack_att", "_pack_lpos")
+    __slots__ = ("_att_id", "_enc", "_frame", "_ids", "_lpos_id", "_pack_att", "_pack_lpos")
 
     def __init__(self, system_id: int, component_id: int = MAV_COMP_ID_AUTOPILOT1) -> None:
         self._enc = Encoder(system_id, component_id)
+        self._ids = bytes((self._enc.system_id, self._enc.component_id))
         self._frame = self._enc.encode_payload
         self._pack_att = _PACK_ATTITUDE
         self._pack_lpos = _PACK_LOCAL_POSITION_NED
@@ -269,6 +274,27 @@ class Outbox:
     @property
     def encoder(self) -> Encoder:
         return self._enc
+
+    def resequence(self, data: bytes) -> bytes:
+        """Unsigned MAVLink 2 frames (none, one or more back to back) that another link's Outbox encoded, as
+        this one encodes the same payloads: its sequence numbers (advanced), system and component ids, CRCs
+        (``fc.mavlink.assembly.stream_frames``: a due time's telemetry differs between links in these only)."""
+        enc = self._enc
+        seq = enc.seq
+        ids = self._ids
+        out = []
+        pos = 0
+        n = len(data)
+        while pos < n:
+            plen = data[pos + 1]
+            end = pos + 10 + plen
+            body = bytes((plen, 0, 0, seq)) + ids + data[pos + 7:end]
+            key = data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16
+            out.append(b"\xfd" + body + _CRC_LE(crc16(body + LAYOUTS[key].frame_key[1])))
+            seq = (seq + 1) & 0xFF
+            pos = end + 2
+        enc.seq = seq
+        return b"".join(out)
 
     def heartbeat(self, *, base_mode: int, custom_mode: int, system_status: int,
                   mav_type: int = MAV_TYPE_QUADROTOR, autopilot: int = MAV_AUTOPILOT_PX4) -> bytes:

@@ -17,7 +17,7 @@ import pytest
 
 from fc.config import load_config
 from fc.mavlink import telemetry as tm
-from fc.mavlink.assembly import stream_frame
+from fc.mavlink.assembly import PER_LINK, stream_frame, stream_frames
 from fc.mavlink.telemetry import (
     _ATTITUDE,
     _ATTITUDE_QUATERNION,
@@ -351,6 +351,31 @@ def test_every_stream_of_every_snapshot_is_the_previous_encoding_byte_for_byte()
             assert got == reference_stream_frame(s, ref, msg_id, links=[ref]), (msg_id, s.armed, s.state is None)
             sent += bool(got)
     assert sent > 4 * 19  # every stream of the snapshots with a state, the plant-state ones absent without
+
+
+def test_a_due_times_frames_shared_between_links_are_each_links_own_encoding() -> None:
+    """stream_frames with a shared dict (fc's fast path) gives every link the bytes it gets built alone: its own
+    sequence numbers (wrapping past 255), ids and CRCs, for every stream (DEBUG_VECT's two frames, the empty
+    ones, the clock's SYSTEM_TIME); a signed link neither shares nor takes a shared frame."""
+    ids = [m for m in STREAMS if m != 12_345]
+    for s in _snapshots():
+        for seqs in ((0, 0), (250, 3), (17, 255)):
+            shared_links = [SimpleNamespace(outbox=Outbox(1), system_id=1, malformed=k) for k in (1, 2)]
+            alone_links = [SimpleNamespace(outbox=Outbox(1), system_id=1, malformed=k) for k in (1, 2)]
+            for links in (shared_links, alone_links):
+                for link, seq in zip(links, seqs):
+                    link.outbox.encoder.seq = seq
+            shared: dict[int, bytes] = {}
+            for a, b in zip(shared_links, alone_links):
+                got = stream_frames(s, a, ids, links=shared_links, shared=shared)
+                assert got == stream_frames(s, b, ids, links=alone_links)
+                assert a.outbox.encoder.seq == b.outbox.encoder.seq
+            assert set(shared) == set(ids) - PER_LINK and shared[tm.DEBUG_VECT].count(b"\xfd") >= 2
+    signed = SimpleNamespace(outbox=Outbox(1), system_id=1, malformed=0)
+    signed.outbox.encoder.signer = lambda frame: bytes(frame) + bytes(13)
+    shared = {tm.ATTITUDE: b"not a frame"}
+    got = stream_frames(_snapshots()[1], signed, [tm.ATTITUDE, tm.LOCAL_POSITION_NED], shared=shared)
+    assert shared == {tm.ATTITUDE: b"not a frame"} and got.count(bytes(13)) == 2
 
 
 def test_the_outbox_methods_are_the_previous_encoding_on_edge_values() -> None:
