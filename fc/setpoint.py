@@ -213,13 +213,17 @@ def sample_from_local_ned(
             vel = _rotate_body(att_enu, _zero_nan(vel), heading_only=True)
         if mask & IGNORE_ACCELERATION != IGNORE_ACCELERATION:
             acc = _rotate_body(att_enu, _zero_nan(acc), heading_only=False)
-    used_acc = any(a == a for a in acc)
+    # (plain comparisons, no generators: this runs for every sample of a 50 Hz stream)
+    used_acc = acc[0] == acc[0] or acc[1] == acc[1] or acc[2] == acc[2]
     if used_acc and mask & FORCE_SET:
         raise SetpointError("setpoint: force setpoints not supported")
-    if not any(v == v for v in (*pos, *vel, *acc)):
+    used = (pos[0] == pos[0] or vel[0] == vel[0] or acc[0] == acc[0],
+            pos[1] == pos[1] or vel[1] == vel[1] or acc[1] == acc[1],
+            pos[2] == pos[2] or vel[2] == vel[2] or acc[2] == acc[2])
+    if not (used[0] or used[1] or used[2]):
         raise SetpointError("setpoint: no position, velocity or acceleration")
     for i in range(3):
-        if pos[i] != pos[i] and vel[i] != vel[i] and acc[i] != acc[i]:
+        if not used[i]:
             raise SetpointError(f"setpoint: axis {'xyz'[i]} has no position, velocity or acceleration")
     if (pos[0] == pos[0]) != (pos[1] == pos[1]) or (vel[0] == vel[0]) != (vel[1] == vel[1]):
         raise SetpointError("setpoint: x and y must use position and velocity alike")
@@ -249,7 +253,8 @@ def sample_from_local_ned(
         yaw_rate=frames.yaw_rate_ned_to_enu(yaw_rate) if use_rate else None,
         received_us=now_us,
         received_wall_s=now_wall_s,
-        full=all(v == v for v in (*pos, *vel, *acc)),
+        full=(pos[0] == pos[0] and pos[1] == pos[1] and pos[2] == pos[2] and vel[0] == vel[0] and vel[1] == vel[1]
+              and vel[2] == vel[2] and acc[0] == acc[0] and acc[1] == acc[1] and acc[2] == acc[2]),
     )
 
 

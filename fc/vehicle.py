@@ -63,7 +63,7 @@ from fc.navigator.modes import Navigator
 from fc.params import FAILSAFE_PARAMS, ParamStore
 from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 from fc.scheduler import Divider
-from fc.setpoint import Fence, SetpointError, SetpointStore, attitude_from_target
+from fc.setpoint import MAV_FRAME_BODY_NED, Fence, SetpointError, SetpointStore, attitude_from_target
 from sitl_common import plantlink
 from sitl_common.plantlink import PlantState
 
@@ -395,9 +395,12 @@ class Vehicle:
 
     def submit_setpoint(self, fields: dict[str, Any]) -> None:
         """One SET_POSITION_TARGET_LOCAL_NED (by field name): into the store, or refused."""
-        st = self.st
-        reason = self.setpoints.submit(self.t_now, self.wall_s, att_enu=st.att if st is not None else _ZERO3,
-                                       fence=self.fence(), **fields)
+        att = _ZERO3
+        if fields["coordinate_frame"] == MAV_FRAME_BODY_NED:  # only a body-frame sample reads the attitude
+            st = self.st
+            if st is not None:
+                att = st.att
+        reason = self.setpoints.submit(self.t_now, self.wall_s, att_enu=att, fence=self.fence(), **fields)
         if reason is not None:
             self.refusal(reason)
 
