@@ -58,6 +58,8 @@ _BATTERY_STATUS = get_layout("BATTERY_STATUS")
 _MISSION_CURRENT = get_layout("MISSION_CURRENT")
 _U32 = 0xFFFFFFFF
 _CRC_LE = struct.Struct("<H").pack
+#: crc_extra (as one byte) by the header's 3 message-id bytes.
+_CRC_EXTRA = {layout.frame_key[0]: layout.frame_key[1] for layout in LAYOUTS.values()}
 STATUSTEXT_MAX = 50
 
 
@@ -280,21 +282,18 @@ class Outbox:
         this one encodes the same payloads: its sequence numbers (advanced), system and component ids, CRCs
         (``fc.mavlink.assembly.stream_frames``: a due time's telemetry differs between links in these only)."""
         enc = self._enc
-        seq = enc.seq
         ids = self._ids
         out = []
         pos = 0
         n = len(data)
         while pos < n:
-            plen = data[pos + 1]
-            end = pos + 10 + plen
-            body = bytes((plen, 0, 0, seq)) + ids + data[pos + 7:end]
-            key = data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16
-            out.append(b"\xfd" + body + _CRC_LE(crc16(body + LAYOUTS[key].frame_key[1])))
-            seq = (seq + 1) & 0xFF
+            end = pos + 10 + data[pos + 1]
+            seq = enc.seq
+            enc.seq = seq + 1
+            body = bytes((data[pos + 1], 0, 0, seq)) + ids + data[pos + 7:end]
+            out.append(b"\xfd" + body + _CRC_LE(crc16(body + _CRC_EXTRA[data[pos + 7:pos + 10]])))
             pos = end + 2
-        enc.seq = seq
-        return b"".join(out)
+        return out[0] if len(out) == 1 else b"".join(out)
 
     def heartbeat(self, *, base_mode: int, custom_mode: int, system_status: int,
                   mav_type: int = MAV_TYPE_QUADROTOR, autopilot: int = MAV_AUTOPILOT_PX4) -> bytes:
