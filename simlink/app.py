@@ -23,6 +23,7 @@ with ``--system-id``), component 200 (``MAV_COMP_ID_IMU``, as PX4's Gazebo bridg
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import os
 import select
@@ -751,6 +752,11 @@ def main(argv: list[str] | None = None) -> int:
         try:
             bound = sock.getsockname()
             print(f"simlink: listening on udp://{_fmt_addr(bound)}", flush=True)
+            # Everything built so far (numpy, numba's and pymavlink's tables: ~140k objects) lives as long as the
+            # process: keep it out of the cyclic GC's generations, as fc does, so that a full collection (one
+            # walk of all of them) does not stall an exchange.
+            gc.collect()
+            gc.freeze()
             server.run()
         finally:
             signal.set_wakeup_fd(old_fd)
