@@ -197,13 +197,22 @@ class Streams:
     check before it).
     """
 
-    __slots__ = ("_defaults", "_interval", "_next", "next_us")
+    __slots__ = ("_active", "_defaults", "_interval", "next_us")
 
     def __init__(self, rates_hz: dict[int, float]) -> None:
         self._defaults = {m: round(1e6 / hz) for m, hz in rates_hz.items()}
         self._interval: dict[int, int] = dict(self._defaults)
-        self._next: dict[int, int] = {}
+        # The enabled streams in the schedule's order: [msg_id, interval_us, next due us or None (at the next
+        # tick)]; a flat list walked at every due time (the disabled ones left out).
+        self._active: list[list] = []
+        self._rebuild({})
         self.next_us = 0
+
+    def _rebuild(self, nxt: dict[int, int | None]) -> None:
+        self._active = [[m, interval, nxt.get(m)] for m, interval in self._interval.items() if interval >= 0]
+
+    def _next_times(self) -> dict[int, int | None]:
+        return {e[0]: e[2] for e in self._active}
 
     def streamable(self, msg_id: int) -> bool:
         return msg_id in self._defaults
@@ -218,35 +227,34 @@ class Streams:
             return False
         self._interval[msg_id] = self._defaults[msg_id] if interval_us == 0 else (-1 if interval_us < 0
                                                                                  else interval_us)
-        self._next.pop(msg_id, None)  # due at the next tick, then on the new interval
+        nxt = self._next_times()
+        nxt.pop(msg_id, None)  # due at the next tick, then on the new interval
+        self._rebuild(nxt)
         self.next_us = 0
         return True
 
     def reset(self) -> None:
         """Forget the phases (a new time base): everything is due at the next tick."""
-        self._next.clear()
+        self._rebuild({})
         self.next_us = 0
 
     def due(self, t_us: int) -> list[int]:
         if t_us < self.next_us:
             return []
         out = []
-        nxt = self._next
-        earliest = None
-        for msg_id, interval in self._interval.items():
-            if interval < 0:
-                continue
-            n = nxt.get(msg_id)
+        earliest = 1 << 62
+        for e in self._active:
+            n = e[2]
             if n is None or t_us >= n:
-                out.append(msg_id)
+                out.append(e[0])
                 # Next on the stream's grid (multiples of its interval in simulated time): the streams of
                 # one rate, and of rates that divide each other, fall due at the same ticks whenever they
                 # were (re)started, so they go out as one datagram.
-                n = n + interval if n is not None and t_us - n < interval else (t_us // interval + 1) * interval
-                nxt[msg_id] = n
-            if earliest is None or n < earliest:
+                interval = e[1]
+                n = e[2] = n + interval if n is not None and t_us - n < interval else (t_us // interval + 1) * interval
+            if n < earliest:
                 earliest = n
-        self.next_us = earliest if earliest is not None else 1 << 62
+        self.next_us = earliest
         return out
 
     def push(self, msg_id: int, t_us: int) -> None:
@@ -255,7 +263,9 @@ class Streams:
         interval = self._interval.get(msg_id, -1)
         if interval > 0:
             n = -(-(t_us + interval) // interval) * interval
-            self._next[msg_id] = n
+            for e in self._active:
+                if e[0] == msg_id:
+                    e[2] = n
             self.next_us = min(self.next_us, n)
 
 
