@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import math
 import struct
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+import fc.app
 import fc.log
 import fc.mavlink.assembly
 from fc import exchange as fx
@@ -24,6 +26,7 @@ from fc.app import FlightController, Options
 from fc.commander import AIRBORNE, LAND, LANDED, LOITER, OFFBOARD, TAKEOFF, LandDetector, land_step, px4_custom_mode
 from fc.config import load_config
 from fc.mavlink.plant import ZERO_CONTROLS
+from fc.mavlink.signing import VehicleSigning, signing_timestamp
 from fc.params import ParamStore
 from mavlean import Encoder, Parser
 from simlink.plant import VehicleParams
@@ -36,6 +39,7 @@ SIM = ("127.0.0.1", 45999)
 STEP_US = 2000
 GCS_PEER = ("127.0.0.1", 45998)
 API_PEER = ("127.0.0.1", 45995)
+UNIX_S = 1_765_000_000.0  # the signing clock of both controllers
 INT_ONE = struct.unpack("<f", struct.pack("<i", 1))[0]  # PARAM_SET of an INT32 1, bytewise as PX4
 
 
@@ -88,8 +92,10 @@ class Tap:
 class Pair:
     """The two controllers, the plant and the clock."""
 
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, signing_key: bytes | None = None) -> None:
+        """``signing_key``: MAVLink 2 signing on the GCS and API links, every request signed with it."""
         self.wall = [100.0]
+        self.signing_key = signing_key
         self.fcs = [self._make(tmp / f"fc{k}.mcap", fast) for k, fast in enumerate((False, True))]
         self.general, self.fast = self.fcs
         self.vp = VehicleParams()
@@ -98,6 +104,10 @@ class Pair:
         self.enc = Encoder(1, 200)
         self.gps_enc = Encoder(1, 200)
         self.mav = mavlink.MAVLink(None, 255, 190)
+        if signing_key is not None:
+            sig = self.mav.signing
+            sig.secret_key, sig.sign_outgoing, sig.link_id = signing_key, True, 3
+            sig.timestamp = signing_timestamp(UNIX_S)
         self.t = 1_000_000
         self.parser = Parser()
         self.exchanges = 0
@@ -111,7 +121,8 @@ class Pair:
         config = load_config()
         store = ParamStore(config)
         opts = Options(sim=SIM, gcs_bind=("127.0.0.1", 0), gcs_remote=("127.0.0.1", 45997),
-                       api_bind=("127.0.0.1", 0), api_remote=None, system_id=1, log_path=log_path, quiet=True)
+                       api_bind=("127.0.0.1", 0), api_remote=None, system_id=1, log_path=log_path, quiet=True,
+                       signing_key=self.signing_key)
         fcn = FlightController(store.to_config(), opts, params=store, wall_clock=lambda: self.wall[0],
                                err=io.StringIO(), fast_path=fast)
         fcn.plant.sock.close()
@@ -271,10 +282,12 @@ class Pair:
 
 
 @pytest.fixture
-def pair(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Any:
+def pair(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> Any:
     monkeypatch.setattr(fc.log, "AsyncMcapLog", PackedLog)
     monkeypatch.setattr(fc.mavlink.assembly.time, "time", lambda: 1.8e9)  # SYSTEM_TIME's Unix time: the same
-    p = Pair(tmp_path)
+    # The signing time stamps of both controllers from one clock (their signed frames the same bytes).
+    monkeypatch.setattr(fc.app, "VehicleSigning", partial(VehicleSigning, unix_clock=lambda: UNIX_S))
+    p = Pair(tmp_path, getattr(request, "param", None))
     yield p
     p.close()
 
@@ -333,11 +346,13 @@ def test_fast_path_gives_the_general_paths_bytes_counters_and_state_over_a_fligh
     assert b.fast.fast_exchanges > 0.4 * b.exchanges  # the takeoff, OFFBOARD and the landing are general
 
 
+@pytest.mark.parametrize("pair", [None, bytes(range(32))], ids=["unsigned", "signed"], indirect=True)
 def test_setpoints_taken_while_the_kernel_flies_the_stream_give_the_general_paths_bytes(pair: Pair) -> None:
     """The helix on the API link, whose peer asked for ATTITUDE and LOCAL_POSITION_NED at 50 Hz (as a GCS script
     does): the kernel takes the samples that join the store's queue without being left (FlightController.
     _fx_intake); a sample for now, one out of order, a refused one, one with a velocity axis, a burst of two and a
-    stream stamped too far ahead still end as on the general path."""
+    stream stamped too far ahead still end as on the general path. Signed (MAVLink 2 signing on both links, the
+    requests signed): the same, each link's telemetry its own (signed frames are not shared)."""
     b = pair
     for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
         b.api(b.mav.command_long_encode(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 20_000, 0, 0, 0, 0, 0))
@@ -360,6 +375,7 @@ def test_setpoints_taken_while_the_kernel_flies_the_stream_give_the_general_path
     assert b.slot_checks > 500
     assert b.fast.fast_exchanges - fast > 550
     assert b.general.api.udp.sock.sent and len(b.general.vehicle.setpoints._pending) >= 8
+    assert b.fast.api.udp.sock.sent[-1][0][2] == (1 if b.signing_key else 0)  # the incompat flag: signed
 
     def sample(stamp_ms: int, mask: int = 2048, frame: int = 1, vx: float = 0.0) -> Any:
         return b.mav.set_position_target_local_ned_encode(stamp_ms, 1, 1, frame, mask, 0.5, 0.2, -3.0, vx, 0.0, 0.0,
