@@ -359,7 +359,7 @@ class FlightController:
                 self._fx_load()
             if self._fx_mode:
                 try:
-                    ret = self._fx_kernel(self._fx_u8, nbytes, self._fx_fi, self._fx_f64, self._fx_c)
+                    ret = self._fx_kernel(self._fx_u8, nbytes, self._fx_c)
                 except ArithmeticError:  # the frame conversion divided by zero: the general path counts it
                     ret = -1
                 if ret >= 0:

@@ -20,7 +20,8 @@ byte for byte; tests/unit/test_exchange.py holds the fast path to the general pa
 bytes, counters, the vehicle's state) over flights with mode changes and damaged datagrams, and :func:`warm_up`
 checks at start-up that the compiled kernel is today's source (numba keys its cache on this file only).
 
-Arrays (layouts below): ``data`` (uint8, the received datagram; ``n`` its length), ``fi`` (int64: mode, times,
+Arrays (layouts below; the call passes ``u8`` and the cascade's arrays, ``fi`` and ``ff`` are regions of ``u8``):
+``data`` (uint8, the received datagram; ``n`` its length), ``fi`` (int64: mode, times,
 dividers, land detector, sequence, counters), ``ff`` (float64: land-detector thresholds, the hold setpoint, the
 measurement), ``s`` / ``p`` / ``io`` (the cascade's own state, parameters and measurement+setpoint arrays,
 ``fc.control.kernel``), ``out`` (uint8: the reply frame), ``rec`` (float64: the 52 values of the ``/fc/tick``
@@ -136,7 +137,11 @@ U8_F32 = U8_SCRATCH + 64  # 8 bytes: one float32 being packed
 U8_KEEP = U8_F32 + 64  # the accepted datagram (FI_KEEP_LEN bytes)
 U8_LOG = U8_KEEP + 512  # the /fc/tick record as the log writer's pipe carries it (sitl_common.logwriter)
 LOG_RECORD_BYTES = 13 + 8 * 52  # b"R", u16 channel, i64 t_ns, u16 count, then the 52 values as float64
-U8_SIZE = U8_LOG + LOG_RECORD_BYTES + 3
+# fi and f64 live in u8 too (8-byte aligned), so a call passes two arrays (u8, the cascade's) instead of four:
+# numba's dispatch costs ~0.1 us per array argument, at every exchange.
+U8_FI = (U8_LOG + LOG_RECORD_BYTES + 7) // 8 * 8
+U8_F64 = U8_FI + 8 * FI_SIZE
+U8_SIZE = U8_F64 + 8 * F64_SIZE
 
 # ---- c (float64): the cascade's arrays, end to end (fc.control.cascade.Cascade.arrays) ---------------------
 C_S = 0
@@ -211,13 +216,15 @@ def _pack_record(u8, rec, channel, t):
         u8[o + 13 + k] = raw[k]
 
 
-def exchange_py(u8: np.ndarray, n: int, fi: np.ndarray, f64: np.ndarray, c: np.ndarray) -> int:
+def exchange_py(u8: np.ndarray, n: int, c: np.ndarray) -> int:
     """The kernel's source (module docstring); :data:`exchange` is it compiled. Plain Python runs it too
     (:func:`warm_up` compares the two)."""
-    return _exchange(u8, n, fi, f64, c)
+    return _exchange(u8, n, c)
 
 
-def _exchange(u8, n, fi, f64, c):
+def _exchange(u8, n, c):
+    fi = u8[U8_FI:U8_FI + 8 * FI_SIZE].view(np.int64)
+    f64 = u8[U8_F64:U8_F64 + 8 * F64_SIZE].view(np.float64)
     crc_table = _CRC
     mode = fi[FI_MODE]
     if mode == MODE_OFF:
@@ -409,14 +416,15 @@ exchange: Callable[..., int] = _exchange_compiled
 
 
 class Buffers:
-    """The kernel's preallocated arrays (but the cascade's, ``Cascade.arrays``)."""
+    """The kernel's preallocated arrays (but the cascade's, ``Cascade.arrays``): ``u8``, and ``fi`` / ``f64``,
+    views of its ``U8_FI`` / ``U8_F64`` regions."""
 
     __slots__ = ("f64", "fi", "u8")
 
     def __init__(self) -> None:
         self.u8 = np.zeros(U8_SIZE, dtype=np.uint8)
-        self.fi = np.zeros(FI_SIZE, dtype=np.int64)
-        self.f64 = np.zeros(F64_SIZE)
+        self.fi = self.u8[U8_FI:U8_FI + 8 * FI_SIZE].view(np.int64)
+        self.f64 = self.u8[U8_F64:U8_F64 + 8 * F64_SIZE].view(np.float64)
 
 
 def warm_up() -> None:
@@ -489,5 +497,5 @@ def _probe(fn: Callable[..., int]) -> list[np.ndarray]:
         gram = plantlink.encode_state(enc, time_usec=t if k != 8 else 3000, state=state, accel_enu=(0.1, 0.0, 0.2),
                                       gravity_mps2=9.81)
         b.u8[:len(gram)] = np.frombuffer(gram, dtype=np.uint8)
-        codes.append(fn(b.u8, len(gram), fi, f64, c))
+        codes.append(fn(b.u8, len(gram), c))
     return [np.array(codes), fi, f64, c, b.u8]

@@ -444,7 +444,7 @@ def test_kernel_declines_what_it_does_not_take_and_changes_nothing() -> None:
 
     def run(data: bytes) -> int:
         b.u8[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-        return fx.exchange(b.u8, len(data), b.fi, b.f64, c)
+        return fx.exchange(b.u8, len(data), c)
 
     fi0 = b.fi.copy()
     for bad in (good[:-1], good + b"\x00", good[:5] + bytes([good[5] ^ 1]) + good[6:],
