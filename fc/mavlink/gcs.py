@@ -9,6 +9,7 @@ is counted and dropped. A sender of a valid frame becomes a destination of the l
 
 from __future__ import annotations
 
+from operator import attrgetter
 from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -55,6 +56,7 @@ HANDLED_IDS = HANDLED_IDS | MISSION_IDS | {MSG_ID_SET_POSITION_TARGET_GLOBAL_INT
 #: The SET_POSITION_TARGET_LOCAL_NED fields a setpoint is made of (``fc.setpoint.sample_from_local_ned``).
 POSITION_TARGET_FIELDS = ("coordinate_frame", "type_mask", "time_boot_ms", "x", "y", "z", "vx", "vy", "vz",
                           "afx", "afy", "afz", "yaw", "yaw_rate")
+_POSITION_TARGET_VALUES = attrgetter(*POSITION_TARGET_FIELDS)
 
 
 class Command(NamedTuple):
@@ -260,6 +262,10 @@ class GcsLink:
         return out
 
     def _request(self, msg_id: int, msg: Any, sysid: int, compid: int, addr: Address) -> Request | None:
+        if msg_id == MSG_ID_SET_POSITION_TARGET_LOCAL_NED:  # first: an OFFBOARD stream sends it at 50 Hz
+            if not self._for_us(msg.target_system, msg.target_component):
+                return None
+            return PositionTarget(dict(zip(POSITION_TARGET_FIELDS, _POSITION_TARGET_VALUES(msg))), sysid, addr)
         if msg_id in PARAM_IDS or msg_id == MSG_ID_FILE_TRANSFER_PROTOCOL:
             return self._param_request(msg_id, msg, sysid, compid, addr)
         if msg_id == MSG_ID_HEARTBEAT:
@@ -292,10 +298,6 @@ class GcsLink:
             if not self._for_us(msg.target_system, msg.target_component):
                 return None
             return GlobalTarget(msg, sysid, addr)
-        if msg_id == MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            if not self._for_us(msg.target_system, msg.target_component):
-                return None
-            return PositionTarget({k: getattr(msg, k) for k in POSITION_TARGET_FIELDS}, sysid, addr)
         if msg_id == MSG_ID_SET_MODE:
             if not self._for_us(msg.target_system, None):
                 return None
