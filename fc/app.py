@@ -96,11 +96,12 @@ WALL_HEARTBEAT_S = 1.0
 #: Housekeeping period (wall): liveness checks; also the poll timeout.
 HOUSEKEEPING_S = 0.1
 
-#: After a reply, while the plant answers faster than this (wall), wait for its next state without sleeping.
-SPIN_S = 0.0005
-#: While the plant keeps its next state queued, up to this many plant datagrams are read in a row without a poll
-#: (~1.5 us each); then one poll serves every socket: a GCS datagram waits at most this many exchanges.
-PLANT_BURST = 4
+#: After a reply, while the plant answers faster than this (wall), wait for its next state without sleeping
+#: (SPIN_S); while the plant keeps its next state queued, up to PLANT_BURST plant datagrams are read in a row
+#: without a poll (~1.5 us each), then one poll serves every socket: a GCS datagram waits at most this many
+#: exchanges. Both loops' (fc.fastloop compiles them in).
+SPIN_S = fastloop.SPIN_S
+PLANT_BURST = fastloop.PLANT_BURST
 #: The steady run loop as one compiled call (fc.fastloop) where it can run; False: run's Python loop always.
 FAST_LOOP = True
 

@@ -50,7 +50,7 @@ R_FDS = 2  # GCS / API / wake-up sockets readable (st[I_EVENTS]: bit 0 GCS, 1 AP
 R_HOUSEKEEPING = 3  # the wall clock (sf[F_NOW]) reached the housekeeping deadline
 #: Exchanges per call before the loop returns (R_YIELD): a stop flag is seen within this many.
 BUDGET = 128
-#: As ``fc.app``: the plant datagrams read in a row without a poll, and the busy-poll window.
+#: ``fc.app``'s (both loops'): the plant datagrams read in a row without a poll, the busy-poll window (wall, s).
 PLANT_BURST = 4
 SPIN_S = 0.0005
 
