@@ -149,13 +149,20 @@ class GeodeticHome:
     alt_m: float = 0.0
     _origin: Any = field(default=None, init=False, repr=False, compare=False)
 
-    def fix(self, t_ns: int, east_m: float, north_m: float, up_m: float, *, frame: str) -> fm.LocationFix:
+    def origin(self) -> Any:
+        """The ``sitl_common.geodesy.EnuOrigin`` of this home, built on the first call: pymap3d brings numpy,
+        ~0.15-0.3 s of CPU, so the writer child builds it before it reads its first record (``logwriter.serve``),
+        not at its first LocationFix in the middle of a flight."""
         origin = self._origin
-        if origin is None:  # only with a home, and once: pymap3d brings numpy, ~0.1 s of the writer's start-up
+        if origin is None:
             from sitl_common.geodesy import EnuOrigin
 
             origin = EnuOrigin(self.lat_deg, self.lon_deg, self.alt_m)
             object.__setattr__(self, "_origin", origin)
+        return origin
+
+    def fix(self, t_ns: int, east_m: float, north_m: float, up_m: float, *, frame: str) -> fm.LocationFix:
+        origin = self._origin if self._origin is not None else self.origin()
         lat, lon, alt = origin.to_geodetic(east_m, north_m, up_m)  # pymap3d.enu2geodetic's, in scalar math
         return fm.LocationFix(timestamp=_stamp(t_ns), frame_id=frame, latitude=float(lat), longitude=float(lon),
                               altitude=float(alt))

@@ -196,6 +196,8 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
         return []
     arm = float(meta.get("arm_length_m", foxglove_out.DEFAULT_ARM_LENGTH_M))
     home = foxglove_out.GeodeticHome.from_meta(meta)
+    if home is not None:
+        home.origin()  # pymap3d and numpy imported here (or earlier: serve), not at the first LocationFix
     to_file = os.environ.get(foxglove_out.LOGS_ENV) != "0"
     prefix = os.environ.get(foxglove_out.LIVE_PREFIX_ENV, "") if live is not None else ""
     tee = live is not None and to_file and not prefix
@@ -287,6 +289,9 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                   compression=COMPRESSION if compression is None else compression, writer=writer)
     chans: dict[int, _Channel] = {}
     meta = meta or {}
+    home = foxglove_out.GeodeticHome.from_meta(meta)
+    if home is not None:  # its one-time import (~0.15-0.3 s of CPU) while the parent starts, before any record
+        home.origin()
     read = getattr(stream, "read1", stream.read)
     r_unpack = _R_BODY.unpack_from
     j_unpack = _J_BODY.unpack_from

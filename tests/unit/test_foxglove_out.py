@@ -238,3 +238,34 @@ def test_the_childs_derived_messages_are_the_derivers_own_from_every_record(tmp_
         assert got[topic] == expected[topic], topic
     assert len(got["/fc/tf"]) == 120 and len(got["/fc/scene"]) == 24
     assert [rec for _, rec in got[foxglove_out.FC_SOURCE]] == [CDR_HEADER + TICK_FORMAT.pack(v) for v in records]
+
+
+def test_the_child_builds_its_geodetic_origin_before_it_reads_a_record(tmp_path: Path,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """pymap3d (and numpy with it) costs the writer ~0.15-0.3 s of CPU to import: the child builds the home's
+    origin before its first read from the pipe, not at its first LocationFix in the middle of a flight."""
+    from sitl_common import logwriter
+
+    events: list[str] = []
+    real_origin = foxglove_out.GeodeticHome.origin
+
+    def origin(self: foxglove_out.GeodeticHome) -> object:
+        events.append("origin")
+        return real_origin(self)
+
+    class Stream(io.BufferedReader):
+        def read1(self, size: int = -1) -> bytes:
+            events.append("read")
+            return super().read1(size)
+
+    monkeypatch.setattr(foxglove_out.GeodeticHome, "origin", origin)
+    data = bytearray(logwriter.channel_bytes(0, foxglove_out.SIM_SOURCE, STATE_FORMAT.schema, STATE_FORMAT))
+    for k in range(30):
+        data += logwriter.record_bytes(0, k * 2_000_000, STATE_FORMAT, (k * 2000, k * 2000, 1, 0,
+                                                                        *(0.0,) * (STATE_FORMAT.width - 4)))
+    meta = {"home": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0}}
+    assert logwriter.serve(str(tmp_path / "sim.mcap"), Stream(io.BytesIO(bytes(data))), meta=meta) == 0
+    assert events[0] == "origin" and "read" in events
+    with open(tmp_path / "sim.mcap", "rb") as f:
+        fixes = list(make_reader(f).iter_messages(topics=["/sim/location"]))
+    assert len(fixes) == 1  # 30 records, 60 ms: one scene-rate fix at t = 0
