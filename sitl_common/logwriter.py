@@ -44,11 +44,14 @@ _J = struct.Struct("<cHqI")
 _R_BODY = struct.Struct("<HqH")  # the "R" header after its kind byte
 _J_BODY = struct.Struct("<HqI")
 _C_BODY = struct.Struct("<HI")
-FLUSH_BYTES = 32 * 1024
+#: The parent hands its buffer to the child when it holds this much (~300 /fc/tick records, 0.6 s of simulated
+#: time): each hand-off wakes the child, which then runs with its caches cold. 128 KiB against the 32 KiB of before:
+#: the writers' CPU per exchange in bench_stack ~40 % lower together with ``mcaplog.ZSTD_LEVEL``.
+FLUSH_BYTES = 128 * 1024
 LIVE_FLUSH_S = 0.01
 NICE = 10
 PIPE_BYTES = 1 << 20  # Linux's default pipe-max-size for unprivileged processes
-READ_BYTES = 1 << 16  # the child's reads from the pipe
+READ_BYTES = 2 * FLUSH_BYTES  # the child's reads from the pipe: a hand-off in one read, two if it fell behind
 _HEAD = [struct.Struct(f"<{n}d") for n in range(8)]
 #: The child's MCAP writer (``McapLog``'s ``writer``): foxglove-sdk's Rust writer, ~1 us a message against the
 #: mcap package's ~3-5 us (bench/bench_logwriter.py --writer).
@@ -86,7 +89,8 @@ class AsyncMcapLog:
                 os.sched_setaffinity(self._proc.pid, cpus)
         assert self._proc.stdin is not None
         if hasattr(fcntl, "F_SETPIPE_SZ"):
-            # Room for ~2000 records: the loop does not block on the pipe while the child is still importing.
+            # Room for ~2400 records (8 hand-offs): the loop does not block on the pipe while the child is still
+            # importing.
             with contextlib.suppress(OSError):
                 fcntl.fcntl(self._proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
         self._pipe: BinaryIO = self._proc.stdin
@@ -94,7 +98,7 @@ class AsyncMcapLog:
         self._structs: dict[int, struct.Struct] = {}
         self._next = 0
         # Feeding a live view (SITL_FOXGLOVE_LIVE), records also go to the child within LIVE_FLUSH_S of wall time,
-        # so the view does not lag by a 32 KB buffer (~0.26 s of records at real time); at 20x real time the
+        # so the view does not lag by a FLUSH_BYTES buffer (~0.6 s of records at real time); at 20x real time the
         # buffer fills faster than that anyway.
         self._live_flush_s = LIVE_FLUSH_S if os.environ.get(foxglove_out.LIVE_ENV) else 0.0
         self._next_flush_s = 0.0
@@ -403,7 +407,7 @@ def main() -> int:
     meta = json.loads(sys.argv[2]) if len(sys.argv) > 2 else None
     live_addr = os.environ.get(foxglove_out.LIVE_ENV)
     live = foxglove_out.LiveSender(live_addr) if live_addr else None
-    return serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=1 << 16), meta=meta, live=live)
+    return serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=READ_BYTES), meta=meta, live=live)
 
 
 if __name__ == "__main__":

@@ -48,6 +48,11 @@ INTEGER_MARK = "# integer"  # a ros2msg comment: this float64 field of a binary 
 #: docs/sitl.md "Logs and what a kill leaves").
 CHUNK_BYTES = 256 * 1024
 COMPRESSION = CompressionType.ZSTD
+#: foxglove-sdk's writer's ZSTD level (the log-writer child's): zstd's fastest standard level, where the library's
+#: default is 3. Its streaming compressor costs the child per record ~3,300 of ~35,500 instructions less (an fc
+#: record with the Foxglove channels, bench/callgrind_logwriter.py) and keeps smaller tables in the cache between
+#: the child's wake-ups; the files are ~4 % larger. The mcap package's writer compresses with zstandard's default.
+ZSTD_LEVEL = 1
 
 
 def number_schema(title: str, fields: dict[str, str]) -> dict[str, Any]:
@@ -230,7 +235,8 @@ class McapLog:
     a message; the log-writer child's, ``sitl_common.logwriter.WRITER``). The files are the same to a reader but
     for details the format leaves to the writer: foxglove-sdk numbers a channel's messages from 1, writes a
     channel's schema and channel records with its first message (a channel without messages is not in the file)
-    and names itself in the header. ``chunk_size`` and ``compression`` apply to both."""
+    and names itself in the header. ``chunk_size`` and ``compression`` apply to both (foxglove-sdk's ZSTD at
+    ``ZSTD_LEVEL``)."""
 
     def __init__(self, path: str | Path, *, chunk_size: int = CHUNK_BYTES,
                  compression: CompressionType = COMPRESSION, writer: str = "mcap") -> None:
@@ -252,7 +258,8 @@ class McapLog:
                 compression]
             self._fx = foxglove
             self._context = foxglove.Context()  # its own: no channel of this file reaches another sink
-            options = fx_mcap.MCAPWriteOptions(compression=kind, chunk_size=chunk_size, compression_threads=0)
+            options = fx_mcap.MCAPWriteOptions(compression=kind, chunk_size=chunk_size, compression_threads=0,
+                                               compression_level=ZSTD_LEVEL if kind == kinds.Zstd else 0)
             self._fx_writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self._context,
                                                  writer_options=options)
         else:

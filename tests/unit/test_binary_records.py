@@ -311,6 +311,7 @@ def test_both_mcap_writers_write_files_that_read_the_same(tmp_path: Path) -> Non
             summary = reader.get_summary()
             assert summary is not None and summary.statistics.message_count == 400 + 8 + 8
             assert len(summary.chunk_indexes) > 5  # 4 KiB chunks
+            assert {ci.compression for ci in summary.chunk_indexes} == {"zstd"}  # foxglove-sdk's at ZSTD_LEVEL
             got[writer] = [(c.topic, c.message_encoding, s.encoding, s.name, m.log_time, m.publish_time, m.data)
                            for s, c, m in reader.iter_messages()]
         assert next(r for t, _, r in read_messages(path) if t == "/json") == {"k": 0, "nan": None}
