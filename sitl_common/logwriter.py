@@ -296,20 +296,27 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
     home = foxglove_out.GeodeticHome.from_meta(meta)
     if home is not None:  # its one-time import (~0.15-0.3 s of CPU) while the parent starts, before any record
         home.origin()
-    read = getattr(stream, "read1", stream.read)
+    readinto = getattr(stream, "readinto1", None) or stream.readinto  # one read of the pipe at most
     r_unpack = _R_BODY.unpack_from
     j_unpack = _J_BODY.unpack_from
     header = CDR_HEADER
-    pending = b""
+    # One buffer for the whole stream: each read lands after the bytes of an incomplete message left by the one
+    # before (moved to the front), so no read allocates (a fresh 256 KiB object per read cost the child a page
+    # fault per 4 KiB as the pipe's bytes were copied in).
+    data = bytearray(READ_BYTES)
+    view = memoryview(data)
+    kept = 0
     corrupt = ""
     try:
         while not corrupt:
-            chunk = read(READ_BYTES)
-            if not chunk:
+            if kept == len(data):  # one message longer than the buffer (a large JSON record): room for it
+                view.release()
+                data.extend(bytes(len(data)))
+                view = memoryview(data)
+            got = readinto(view[kept:])
+            if not got:
                 break
-            data = pending + chunk if pending else chunk
-            view = memoryview(data)
-            n = len(data)
+            n = kept + got
             pos = 0
             while pos < n:
                 kind = data[pos]
@@ -349,7 +356,7 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                     if c is None:
                         corrupt = f"message on unknown channel {ch}"
                         break
-                    body = data[a:end]
+                    body = bytes(view[a:end])
                     c.append(body, t_ns)
                     for sd in c.status:
                         sd.feed_json(t_ns, body)
@@ -363,7 +370,7 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                     if end > n:
                         break
                     try:
-                        chans[ch] = _open_channel(log, json.loads(data[a:end]), meta, live)
+                        chans[ch] = _open_channel(log, json.loads(view[a:end].tobytes()), meta, live)
                     except (ValueError, KeyError, TypeError) as exc:
                         corrupt = f"bad channel {ch}: {exc}"
                         break
@@ -371,8 +378,10 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                 else:
                     corrupt = f"record kind {bytes([kind])!r}"
                     break
-            view.release()
-            pending = data[pos:]
+            kept = n - pos
+            if kept and pos:
+                data[:kept] = bytes(view[pos:n])  # the incomplete message to the front (same length: no resize)
+        view.release()
         if corrupt:
             print(f"logwriter: corrupt stream ({corrupt}); closing {path}", file=sys.stderr)
     finally:
@@ -407,7 +416,7 @@ def main() -> int:
     meta = json.loads(sys.argv[2]) if len(sys.argv) > 2 else None
     live_addr = os.environ.get(foxglove_out.LIVE_ENV)
     live = foxglove_out.LiveSender(live_addr) if live_addr else None
-    return serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=READ_BYTES), meta=meta, live=live)
+    return serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=0), meta=meta, live=live)
 
 
 if __name__ == "__main__":

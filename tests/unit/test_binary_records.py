@@ -4,6 +4,7 @@ child's pipe parsing (sitl_common.logwriter.serve)."""
 from __future__ import annotations
 
 import io
+import json
 import math
 import struct
 from pathlib import Path
@@ -179,11 +180,12 @@ class _Trickle(io.RawIOBase):
     def readable(self) -> bool:
         return True
 
-    def read1(self, n: int = -1) -> bytes:
+    def readinto(self, buffer: memoryview) -> int:  # type: ignore[override]
         size = int(self.rng.choice([1, 2, 7, 13, 50, 500, 5000]))
-        out = self.data[self.pos:self.pos + min(size, n if n > 0 else size)]
+        out = self.data[self.pos:self.pos + min(size, len(buffer))]
+        buffer[:len(out)] = out
         self.pos += len(out)
-        return out
+        return len(out)
 
 
 def _stream(values: list[tuple], json_every: int = 10) -> bytes:
@@ -215,6 +217,26 @@ def test_the_child_parses_the_pipe_however_its_reads_split_it(tmp_path: Path) ->
     assert [_bits(_flat(r)) for r in probes] == [_bits(list(v)) for v in values]
     json_probes = [r for t, _, r in a if t == "/json_probe"]
     assert json_probes == [probes[k] for k in range(0, len(values), 10)]  # exact JSON: the same values
+
+
+def test_a_message_longer_than_the_childs_read_buffer_is_read_whole(tmp_path: Path) -> None:
+    """The child reads into one buffer of READ_BYTES; a message longer than that (a large JSON record) grows it,
+    whichever way the reads split the stream, and what follows is read as before."""
+    rng = np.random.default_rng(5)
+    values = _records(40, rng)
+    big = json.dumps({"t_us": 7, "event": "x" * (2 * logwriter.READ_BYTES + 123)}).encode()
+    data = bytearray(_stream(values[:20]))
+    data += struct.pack("<cHqI", b"J", 2, 7_000, len(big)) + big
+    for k, v in enumerate(values[20:], start=20):
+        data += logwriter.record_bytes(0, k, FMT, v)
+    for name, stream in (("whole", io.BufferedReader(io.BytesIO(bytes(data)))), ("pieces", _Trickle(bytes(data), rng))):
+        path = tmp_path / f"{name}.mcap"
+        assert logwriter.serve(str(path), stream) == 0  # type: ignore[arg-type]
+        got = list(read_messages(path))
+        events = [r for t, _, r in got if t == "/event"]
+        assert events[-1] == json.loads(big)
+        probes = [r for t, _, r in got if t == "/probe"]
+        assert [_bits(_flat(r)) for r in probes] == [_bits(list(v)) for v in values]
 
 
 def test_a_corrupt_stream_ends_the_file_with_what_came_before(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

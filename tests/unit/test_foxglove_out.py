@@ -254,9 +254,9 @@ def test_the_child_builds_its_geodetic_origin_before_it_reads_a_record(tmp_path:
         return real_origin(self)
 
     class Stream(io.BufferedReader):
-        def read1(self, size: int = -1) -> bytes:
+        def readinto1(self, buffer: memoryview) -> int:  # type: ignore[override]
             events.append("read")
-            return super().read1(size)
+            return super().readinto1(buffer)
 
     monkeypatch.setattr(foxglove_out.GeodeticHome, "origin", origin)
     data = bytearray(logwriter.channel_bytes(0, foxglove_out.SIM_SOURCE, STATE_FORMAT.schema, STATE_FORMAT))
