@@ -44,11 +44,14 @@ _J = struct.Struct("<cHqI")
 _R_BODY = struct.Struct("<HqH")  # the "R" header after its kind byte
 _J_BODY = struct.Struct("<HqI")
 _C_BODY = struct.Struct("<HI")
-FLUSH_BYTES = 32 * 1024
+#: The parent hands its buffer to the child when it holds this much (~300 /fc/tick records, 0.6 s of simulated
+#: time): each hand-off wakes the child, which then runs with its caches cold. 128 KiB against the 32 KiB of before:
+#: the writers' CPU per exchange in bench_stack ~40 % lower together with ``mcaplog.ZSTD_LEVEL``.
+FLUSH_BYTES = 128 * 1024
 LIVE_FLUSH_S = 0.01
 NICE = 10
 PIPE_BYTES = 1 << 20  # Linux's default pipe-max-size for unprivileged processes
-READ_BYTES = 1 << 16  # the child's reads from the pipe
+READ_BYTES = 2 * FLUSH_BYTES  # the child's reads from the pipe: a hand-off in one read, two if it fell behind
 _HEAD = [struct.Struct(f"<{n}d") for n in range(8)]
 #: The child's MCAP writer (``McapLog``'s ``writer``): foxglove-sdk's Rust writer, ~1 us a message against the
 #: mcap package's ~3-5 us (bench/bench_logwriter.py --writer).
@@ -86,7 +89,8 @@ class AsyncMcapLog:
                 os.sched_setaffinity(self._proc.pid, cpus)
         assert self._proc.stdin is not None
         if hasattr(fcntl, "F_SETPIPE_SZ"):
-            # Room for ~2000 records: the loop does not block on the pipe while the child is still importing.
+            # Room for ~2400 records (8 hand-offs): the loop does not block on the pipe while the child is still
+            # importing.
             with contextlib.suppress(OSError):
                 fcntl.fcntl(self._proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
         self._pipe: BinaryIO = self._proc.stdin
@@ -94,7 +98,7 @@ class AsyncMcapLog:
         self._structs: dict[int, struct.Struct] = {}
         self._next = 0
         # Feeding a live view (SITL_FOXGLOVE_LIVE), records also go to the child within LIVE_FLUSH_S of wall time,
-        # so the view does not lag by a 32 KB buffer (~0.26 s of records at real time); at 20x real time the
+        # so the view does not lag by a FLUSH_BYTES buffer (~0.6 s of records at real time); at 20x real time the
         # buffer fills faster than that anyway.
         self._live_flush_s = LIVE_FLUSH_S if os.environ.get(foxglove_out.LIVE_ENV) else 0.0
         self._next_flush_s = 0.0
@@ -196,6 +200,8 @@ def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
         return []
     arm = float(meta.get("arm_length_m", foxglove_out.DEFAULT_ARM_LENGTH_M))
     home = foxglove_out.GeodeticHome.from_meta(meta)
+    if home is not None:
+        home.origin()  # pymap3d and numpy imported here (or earlier: serve), not at the first LocationFix
     to_file = os.environ.get(foxglove_out.LOGS_ENV) != "0"
     prefix = os.environ.get(foxglove_out.LIVE_PREFIX_ENV, "") if live is not None else ""
     tee = live is not None and to_file and not prefix
@@ -287,20 +293,30 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                   compression=COMPRESSION if compression is None else compression, writer=writer)
     chans: dict[int, _Channel] = {}
     meta = meta or {}
-    read = getattr(stream, "read1", stream.read)
+    home = foxglove_out.GeodeticHome.from_meta(meta)
+    if home is not None:  # its one-time import (~0.15-0.3 s of CPU) while the parent starts, before any record
+        home.origin()
+    readinto = getattr(stream, "readinto1", None) or stream.readinto  # one read of the pipe at most
     r_unpack = _R_BODY.unpack_from
     j_unpack = _J_BODY.unpack_from
     header = CDR_HEADER
-    pending = b""
+    # One buffer for the whole stream: each read lands after the bytes of an incomplete message left by the one
+    # before (moved to the front), so no read allocates (a fresh 256 KiB object per read cost the child a page
+    # fault per 4 KiB as the pipe's bytes were copied in).
+    data = bytearray(READ_BYTES)
+    view = memoryview(data)
+    kept = 0
     corrupt = ""
     try:
         while not corrupt:
-            chunk = read(READ_BYTES)
-            if not chunk:
+            if kept == len(data):  # one message longer than the buffer (a large JSON record): room for it
+                view.release()
+                data.extend(bytes(len(data)))
+                view = memoryview(data)
+            got = readinto(view[kept:])
+            if not got:
                 break
-            data = pending + chunk if pending else chunk
-            view = memoryview(data)
-            n = len(data)
+            n = kept + got
             pos = 0
             while pos < n:
                 kind = data[pos]
@@ -340,7 +356,7 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                     if c is None:
                         corrupt = f"message on unknown channel {ch}"
                         break
-                    body = data[a:end]
+                    body = bytes(view[a:end])
                     c.append(body, t_ns)
                     for sd in c.status:
                         sd.feed_json(t_ns, body)
@@ -354,7 +370,7 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                     if end > n:
                         break
                     try:
-                        chans[ch] = _open_channel(log, json.loads(data[a:end]), meta, live)
+                        chans[ch] = _open_channel(log, json.loads(view[a:end].tobytes()), meta, live)
                     except (ValueError, KeyError, TypeError) as exc:
                         corrupt = f"bad channel {ch}: {exc}"
                         break
@@ -362,8 +378,10 @@ def serve(path: str, stream: BinaryIO, *, meta: dict[str, Any] | None = None,
                 else:
                     corrupt = f"record kind {bytes([kind])!r}"
                     break
-            view.release()
-            pending = data[pos:]
+            kept = n - pos
+            if kept and pos:
+                data[:kept] = bytes(view[pos:n])  # the incomplete message to the front (same length: no resize)
+        view.release()
         if corrupt:
             print(f"logwriter: corrupt stream ({corrupt}); closing {path}", file=sys.stderr)
     finally:
@@ -398,7 +416,7 @@ def main() -> int:
     meta = json.loads(sys.argv[2]) if len(sys.argv) > 2 else None
     live_addr = os.environ.get(foxglove_out.LIVE_ENV)
     live = foxglove_out.LiveSender(live_addr) if live_addr else None
-    return serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=1 << 16), meta=meta, live=live)
+    return serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=0), meta=meta, live=live)
 
 
 if __name__ == "__main__":
