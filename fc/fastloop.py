@@ -80,7 +80,9 @@ F_REPLIED = 3  # _replied_wall (in / out)
 F_LAST_STATE = 4  # _last_state_wall (in / out)
 F_RX_NOW = 5  # R_PLANT with a code: the wall reading at the exchange (_on_plant_received's ``now``)
 F_SIZE = 6
-LOG_BUFFER = 32 * 1024 + fx.LOG_RECORD_BYTES  # logwriter.FLUSH_BYTES and the record that crosses it
+#: The records' buffer: a call appends while less than its room is used (the log's room, at most
+#: LOG_BUFFER - one record: a call ending at a full buffer only hands the records over, the writer flushes later).
+LOG_BUFFER = 32 * 1024
 
 _kernel = fx._exchange_compiled
 _OUT = fx.U8_OUT
@@ -229,7 +231,7 @@ class PlantLoop:
             if room <= 0:
                 return None
             st[I_LOG] = 1
-            st[I_LOG_ROOM] = room
+            st[I_LOG_ROOM] = room if room <= LOG_BUFFER - _REC else LOG_BUFFER - _REC
         else:
             st[I_LOG] = 0
         st[I_LOG_USED] = st[I_RECORDS] = st[I_EARLY_READS] = st[I_SEND_ERRORS] = st[I_TAKEN] = 0
@@ -383,7 +385,7 @@ def _probe(fns: np.ndarray) -> bool:
         sim.settimeout(5.0)
         loop = PlantLoop(plant=fcs, others=[], sim=sim.getsockname(), fns=fns)
         st, sf = loop.st, loop.sf
-        st[I_LOG], st[I_LOG_ROOM], st[I_BUDGET] = 1, LOG_BUFFER, 1
+        st[I_LOG], st[I_LOG_ROOM], st[I_BUDGET] = 1, LOG_BUFFER - _REC, 1
         sf[F_NEXT_HK] = 1e12
         enc = Encoder(1, 200)
         for k in range(4):
