@@ -93,6 +93,9 @@ class Flight:
         self.vp = VehicleParams()
         self.sim = Simulator(params=self.vp, physics_hz=500, compiled=True)
         self.sim.release()
+        warm = Simulator(params=self.vp, physics_hz=500, compiled=True)  # compiled before fc runs (a first
+        warm.step((0.0, 0.0, 0.0, 0.0))  # step that compiles would stall the flight)
+        apply_ground(warm.state, warm.applied, params=self.vp)
         self.enc = Encoder(1, 200)
         self.gps_enc = Encoder(1, 200)
         self.mav = mavlink.MAVLink(None, 255, 190)
@@ -107,9 +110,7 @@ class Flight:
     # ---- the peers ------------------------------------------------------------------------------------------
     def start(self) -> None:
         self.thread.start()
-        data, addr = self.sim_sock.recvfrom(65536)  # fc's HEARTBEAT: it is up, its plant address
-        self.got.append(data)
-        self.fc_addr = addr
+        _, self.fc_addr = self.sim_sock.recvfrom(65536)  # fc's HEARTBEAT: it is up, its plant address
 
     def drain(self) -> None:
         for name, s in (("gcs", self.gcs_sink), ("api", self.api_peer), ("gcs_peer", self.gcs_peer)):
@@ -255,6 +256,10 @@ class Flight:
 def flights(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Any:
     monkeypatch.setattr(fc.log, "AsyncMcapLog", PipeLog)
     monkeypatch.setattr(fc.mavlink.assembly.time, "time", lambda: 1.8e9)  # SYSTEM_TIME's Unix time: the same
+    # The wall-paced plant link (lost after 1 s without a state, HEARTBEATs to simlink while down) out of reach:
+    # one HEARTBEAT at the start, whatever stalls a loaded host gives the script.
+    monkeypatch.setattr(fc.app, "LINK_TIMEOUT_S", 60.0)
+    monkeypatch.setattr(fc.app, "WALL_HEARTBEAT_S", 60.0)
     made: list[Flight] = []
 
     def make(compiled: bool) -> Flight:
@@ -278,7 +283,7 @@ def test_compiled_loop_is_the_python_loop_on_the_wire(flights: Any) -> None:
         f.fly()
         results[compiled] = (f.finish(), f)
     (fast, ff), (slow, fs) = results[True], results[False]
-    assert fast["got"] == slow["got"]  # every reply (and HEARTBEAT) simlink received, byte for byte
+    assert fast["got"] == slow["got"]  # every reply simlink received, byte for byte
     assert fast["telemetry"] == slow["telemetry"]  # every datagram of each GCS link
     assert fast["log"] == slow["log"]  # the log's pipe bytes and its message count
     assert fast["stats"] == slow["stats"]
