@@ -7,9 +7,10 @@ Runs simlink under ``valgrind --tool=callgrind`` with instrumentation off until 
 ``--speed max``, ``--cpu`` (pinned: no busy-poll), the helix case's scenario (``gcs_scripts.sitl_flight``'s
 scenario file: the ideal world, no ground, no disturbance), without and with ``--log`` (the log writer child is
 not counted: it runs outside valgrind). The fake fc answers each state datagram with HIL_ACTUATOR_CONTROLS for its
-``time_usec`` (armed, hover-ish thrust; the encoding precomputed). The load-independent measure of simlink's
-per-exchange work (user-space instructions; the syscalls' kernel time is not in it); a bare Python UDP echo
-server measured the same way is the floor.
+``time_usec`` (armed, hover-ish thrust; the encoding precomputed); the resend timeout's floor is raised to its
+ceiling (``_valgrind_config``), and the exit line's resend counts are printed under each case. The
+load-independent measure of simlink's per-exchange work (user-space instructions; the syscalls' kernel time is
+not in it); a bare Python UDP echo server measured the same way is the floor.
 """
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ from mavlean import Encoder
 from sitl_common import plantlink
 
 HOVER = 0.5
+COUNTERS = {"exchanges", "resends", "stale", "duplicate", "early_reads"}
 
 
 def helix_scenario(directory: str) -> Path:
@@ -40,15 +42,26 @@ def helix_scenario(directory: str) -> Path:
     return scenario
 
 
+def _valgrind_config(directory: str) -> Path:
+    """The resend timeout's floor at its ceiling (20 ms): under valgrind simlink runs ~50 times slower, and a
+    floor of 0.5 ms wall resends states whose replies are on their way (a storm of stale replies that the
+    general path takes), which is not the steady exchange this counts."""
+    path = Path(directory) / "valgrind.yaml"
+    path.write_text("link: {resend_timeout_min_ms: 20.0}\n", encoding="utf-8")
+    return path
+
+
 def run_simlink(n: int, log: bool, out: str, cpu: int) -> float:
     tmp = tempfile.mkdtemp()
     try:
         cmd = ["valgrind", "--tool=callgrind", "--instr-atstart=no", f"--callgrind-out-file={out}",
                sys.executable, "-m", "simlink", "--quiet", "--speed", "max", "--bind", "127.0.0.1:0",
-               "--cpu", str(cpu), "--scenario", str(helix_scenario(tmp))]
+               "--cpu", str(cpu), "--scenario", str(helix_scenario(tmp)),
+               "--config", str(_valgrind_config(tmp))]
         if log:
             cmd += ["--log", os.path.join(tmp, "sim.mcap")]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        err = open(os.path.join(tmp, "stderr"), "w+")  # noqa: SIM115  (closed once the process is gone)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True)
         try:
             assert proc.stdout is not None
             line = proc.stdout.readline()
@@ -76,6 +89,11 @@ def run_simlink(n: int, log: bool, out: str, cpu: int) -> float:
         finally:
             proc.terminate()
             proc.wait()
+            err.seek(0)
+            counters = [line for line in err.read().splitlines() if "exchanges=" in line]
+            err.close()
+            if counters:  # resends and the like: a window with many is not the steady exchange's count
+                print("   ", " ".join(w for w in counters[-1].split() if w.split("=")[0] in COUNTERS), flush=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return _instructions(out) / n

@@ -37,13 +37,13 @@ from typing import Any, TextIO
 import numpy as np
 
 from mavlean import Encoder, Parser
-from simlink import fast, fastlink, hotpath
+from simlink import fast, fastlink, hotpath, serveloop
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
 from simlink.fastlink import StateDatagram
 from simlink.gps_link import GpsLink
 from simlink.hotpath import LANDED_CHANGED
-from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
+from simlink.lockstep import LF_SIZE, LF_SPIN, LI_SIZE, Lockstep, Pacer, Reply, Timeout
 from simlink.world.kernel import I_T
 from simlink.world.pipeline import World
 from sitl_common import cpus, plantlink
@@ -183,6 +183,16 @@ class LinkServer:
         # The world's GPS receiver (None without one): a HIL_GPS fix rides in the datagram when one is due.
         self._gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log)
         self._gps_due_us = _NEVER_US if self._gps is None else self._gps.next_us
+        # The steady exchanges as one compiled loop (simlink.serveloop) where it runs: the hot path, an IPv4
+        # socket, Linux's libc, a log that takes packed records (or none); else (and at a paced speed, or feeding
+        # a live view) the Python loop below serves every exchange.
+        fns = serveloop.libc_functions() if hot and sock.family == socket.AF_INET and sys.byteorder == "little" \
+            else None
+        self._loop = None if fns is None or (log is not None and not hasattr(log, "packed_room")) else \
+            serveloop.ServeLoop(hot=self._hot, sock=sock, wake=self._wake_r, fns=fns)
+        self._ls_f = np.zeros(LF_SIZE)
+        self._ls_i = np.zeros(LI_SIZE, dtype=np.int64)
+        self.loop_calls = 0  # calls of the compiled loop (not a counter of the link: the tests' witness)
 
     # --- control from outside (signal handlers) ---------------------------------------------------------------
 
@@ -248,9 +258,29 @@ class LinkServer:
         rx = self._hot.rx
         sendto = sock.sendto
         paced = pacer.speed > 0.0  # else Pacer.wait_s is always 0
+        loop = None if paced else self._loop
         pending_send = True
+        just_sent = False  # the state went out in this iteration (the compiled loop then spins, as below)
         early = 1  # > 0: try to read the reply before waiting for it (see below)
         while not self.stopping:
+            if loop is not None and not pending_send and not ls.peer_lost:
+                # Awaiting the reply at --speed max: the compiled loop serves the steady exchanges (the same steps
+                # as below, simlink.serveloop) and returns what is Python's.
+                ret = self._run_loop(loop, early, just_sent)
+                just_sent = False
+                if ret >= 0:
+                    early = int(loop.st[serveloop.I_EARLY])
+                    if ret == serveloop.R_DATAGRAM:
+                        pending_send = self._on_datagram(int(loop.st[serveloop.I_NBYTES]), loop.source(), False)
+                    elif ret == serveloop.R_ACCEPTED:
+                        st = loop.st
+                        self._finish_hot(int(st[serveloop.I_CODE]), int(st[serveloop.I_T_ACCEPTED]),
+                                         int(st[serveloop.I_SEQ_ACCEPTED]))
+                        pending_send = True
+                    elif ret == serveloop.R_WAKE:
+                        self._drain_wake()
+                    if ret != serveloop.R_TIMEOUT:
+                        continue  # R_TIMEOUT: the deadline passed, below it is handled (_on_timeout)
             now = monotonic()
             spin = 0.0
             if pending_send:
@@ -263,6 +293,9 @@ class LinkServer:
                     pending_send = False
                     wait = ls.sent_state(now) - now  # the deadline
                     spin = spin_s
+                    if loop is not None and not ls.peer_lost:
+                        just_sent = True  # the compiled loop waits for the reply (above)
+                        continue
                 elif wait <= spin_s:
                     spin = wait  # a short pacing wait: poll it out rather than oversleep in a blocking wait
             else:
@@ -338,30 +371,79 @@ class LinkServer:
             code = self._hot.step(nbytes, t_us, seq)
             if code >= 0:
                 # What the general path does around the exchange (_on_general, _exchange): record, counters,
-                # lockstep, landed event, state bytes, GPS, duration.
+                # lockstep, then _finish_hot: landed event, state bytes, GPS, duration.
                 if log is not None:
                     log.write_record_bytes(self._state_ch, t_us * 1000, head, self._record.body_bytes())
                 self.parser.frames += 1  # as if the parser had seen it
                 ls.heard(now)
                 ls.accept(now)  # on_controls(t_us, now): awaited, not lost, the time checked by step -> ACCEPT
-                t_next = t_us + self.period_us
-                if code >= LANDED_CHANGED:
-                    code -= LANDED_CHANGED
-                    landed = self.landed = self.sim.landed
-                    self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
-                if code:
-                    enc.seq = seq + 2
-                    self._state_bytes = self._out_view[:code].tobytes()
-                else:
-                    self._state_bytes = self._encode_reference(t_next)
-                if t_next >= self._gps_due_us:
-                    gps = self._gps
-                    self._state_bytes += gps.frame(t_next, self.sim.t_us, self.sim.state)  # type: ignore[union-attr]
-                    self._gps_due_us = gps.next_us  # type: ignore[union-attr]
-                if self.duration_us is not None and ls.t_us >= self.duration_us:
-                    self.stopping = True
+                self._finish_hot(code, t_us, seq)
                 return True
         return self._on_general(self._hot.rx[:nbytes].tobytes(), addr, pending_send)
+
+    def _finish_hot(self, code: int, t_us: int, seq: int) -> None:
+        """The rest of an exchange the hot path's step accepted for state ``t_us`` (``code``: its result, the next
+        state's frames numbered ``seq``) once recorded, counted and accepted: the landed event, the state bytes
+        (the reference encoding for code 0), the GPS fix, the duration."""
+        t_next = t_us + self.period_us
+        if code >= LANDED_CHANGED:
+            code -= LANDED_CHANGED
+            landed = self.landed = self.sim.landed
+            self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
+        if code:
+            self.encoder.seq = seq + 2
+            self._state_bytes = self._out_view[:code].tobytes()
+        else:
+            self._state_bytes = self._encode_reference(t_next)
+        if t_next >= self._gps_due_us:
+            gps = self._gps
+            self._state_bytes += gps.frame(t_next, self.sim.t_us, self.sim.state)  # type: ignore[union-attr]
+            self._gps_due_us = gps.next_us  # type: ignore[union-attr]
+        if self.duration_us is not None and self.lockstep.t_us >= self.duration_us:
+            self.stopping = True
+
+    def _run_loop(self, loop: serveloop.ServeLoop, early: int, just_sent: bool) -> int:
+        """One call of the compiled loop from "state sent, reply awaited" (``_serve``); returns its ``R_*`` with
+        everything it changed written back (lockstep, counters, encoder, records to the log), or -1 when it
+        cannot run now (a live view's log)."""
+        log = self.log
+        st = loop.st
+        if log is not None:
+            room = log.packed_room()
+            if room <= 0:
+                return -1
+            st[serveloop.I_LOG] = 1
+            st[serveloop.I_CHANNEL] = self._state_ch
+            st[serveloop.I_LOG_ROOM] = room
+        st[serveloop.I_LOG_USED] = st[serveloop.I_RECORDS] = 0
+        st[serveloop.I_FRAMES] = st[serveloop.I_EARLY_READS] = 0
+        st[serveloop.I_SEND_ERRORS] = st[serveloop.I_RECV_ERRORS] = st[serveloop.I_SENT_LEN] = 0
+        st[serveloop.I_EARLY] = early
+        st[serveloop.I_JUST_SENT] = just_sent  # its first wait is the one right after the send
+        st[serveloop.I_SEQ] = self.encoder.seq
+        st[serveloop.I_GPS_DUE] = self._gps_due_us
+        st[serveloop.I_DURATION] = _NEVER_US if self.duration_us is None else self.duration_us
+        st[serveloop.I_LANDED] = self.landed
+        loop.set_peer(self.peer)
+        ls = self.lockstep
+        lf, li = self._ls_f, self._ls_i
+        ls.pack(lf, li)
+        lf[LF_SPIN] = self.spin_s
+        self.loop_calls += 1
+        ret = loop.run(lf, li)
+        ls.unpack(lf, li)
+        self.encoder.seq = int(st[serveloop.I_SEQ])
+        self.parser.frames += int(st[serveloop.I_FRAMES])
+        self.early_reads += int(st[serveloop.I_EARLY_READS])
+        self.send_errors += int(st[serveloop.I_SEND_ERRORS])
+        self.recv_errors += int(st[serveloop.I_RECV_ERRORS])
+        records = int(st[serveloop.I_RECORDS])
+        if records:
+            log.write_packed(loop.records(), records)  # type: ignore[union-attr]
+        sent = int(st[serveloop.I_SENT_LEN])
+        if sent and ret != serveloop.R_ACCEPTED:  # the state it sent last is the one a resend repeats
+            self._state_bytes = self._out_view[:sent].tobytes()
+        return ret
 
     def _on_general(self, data: bytes, addr: Any, pending_send: bool) -> bool:
         """One datagram from the link, the general way (parser, lockstep classification, ``_exchange``)."""
@@ -700,6 +782,7 @@ def _warm_up(config: SimConfig, n_steps: int) -> None:
     fast.verify()
     fastlink.verify()
     hotpath.verify()
+    serveloop.verify()
     sim = World(params=config.vehicle, physics_hz=config.physics.rate_hz, exchange_hz=config.link.exchange_hz)
     sim.exchange((0.25, 0.0, 0.0, 0.0), True)
 
