@@ -11,10 +11,13 @@ log (``--log``; log time = simulated time, ``t_us * 1000`` ns) is finished on th
 counters goes to stderr. Exit codes: 0 normal or signalled, 2 bad arguments or configuration (the message names
 key, value and range), 1 cannot bind / open.
 
-Waiting: every wait is a select() with a timeout (resend timer, pacing deadline, 1 s while no peer); a signal
-wakes it at once (``signal.set_wakeup_fd``). Faster than real time, right after sending a state the loop
-busy-polls (yielding the core) for up to ``link.spin_us`` before blocking, because a reply normally comes far
-sooner than a blocked process is woken; a missing peer therefore costs no CPU beyond that bounded window.
+Waiting: every wait is a select() / poll() (in the compiled loop a ppoll()) with a timeout (resend timer,
+pacing deadline, 1 s while no peer) on the socket and a wake-up socket, so a signal wakes it at once
+(``signal.set_wakeup_fd``). Faster than real time, right after sending a state the loop busy-polls (yielding the
+core) for up to ``link.spin_us`` before blocking, because a reply normally comes far sooner than a blocked
+process is woken; a missing peer therefore costs no CPU beyond that bounded window. At ``--speed max`` the steady
+exchanges (await the reply, take it on the hot path, log, send the next state) run as one compiled loop
+(``simlink.serveloop``) that returns to this module's loop for everything else.
 
 Identity: frames are sent as system ``1 + instance`` (the vehicle whose sensors the plant simulates; override
 with ``--system-id``), component 200 (``MAV_COMP_ID_IMU``, as PX4's Gazebo bridge sends HIL_SENSOR).
