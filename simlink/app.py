@@ -61,7 +61,7 @@ _ZERO6 = (0.0,) * 6
 _RECV_BYTES = hotpath.RX_BYTES
 _IDLE_WAIT_S = 1.0
 #: After a reply was not queued yet when simlink looked, this many exchanges wait for it first before looking again.
-EARLY_PROBE = 32
+EARLY_PROBE = serveloop.EARLY_PROBE
 _ONE_REPLY = (None,)  # the frames of a datagram fastlink.read_controls decoded: one reply, already decoded
 _NEVER_US = 1 << 62
 _monotonic = time.monotonic

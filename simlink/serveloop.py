@@ -35,10 +35,12 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import errno
 import math
 import socket
 import struct
 import sys
+import time
 
 import numba
 import numpy as np
@@ -80,13 +82,14 @@ R_DATAGRAM = 3  # a datagram in rx[:nbytes] from the sockaddr in ``src`` the ste
 R_ACCEPTED = 4  # the step accepted the reply (counted, logged); Python finishes it (_finish_hot) and sends
 #: Accepted exchanges per call before the loop returns to Python (R_YIELD): a stop flag is seen within this many.
 BUDGET = 128
-#: As ``simlink.app.EARLY_PROBE``: after a reply was not queued when looked for, this many exchanges wait first.
+#: After a reply was not queued yet when looked for, this many exchanges wait for it first before looking again
+#: (both loops: ``simlink.app.EARLY_PROBE`` is this).
 EARLY_PROBE = 32
 
-_EAGAIN = 11
-_EINTR = 4
-_MSG_DONTWAIT = 0x40
-_CLOCK_MONOTONIC = 1
+_EAGAIN = errno.EAGAIN  # = EWOULDBLOCK on Linux
+_EINTR = errno.EINTR
+_MSG_DONTWAIT = getattr(socket, "MSG_DONTWAIT", 0x40)
+_CLOCK_MONOTONIC = getattr(time, "CLOCK_MONOTONIC", 1)  # time.monotonic's clock on Linux
 
 # The loop's integers (``st``).
 I_SOCK = 0  # the UDP socket's fd
