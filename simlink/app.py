@@ -418,7 +418,7 @@ class LinkServer:
                 return -1
             st[serveloop.I_LOG] = 1
             st[serveloop.I_CHANNEL] = self._state_ch
-            st[serveloop.I_LOG_ROOM] = room
+            st[serveloop.I_LOG_ROOM] = loop.log_room(room)
         st[serveloop.I_LOG_USED] = st[serveloop.I_RECORDS] = 0
         st[serveloop.I_FRAMES] = st[serveloop.I_EARLY_READS] = 0
         st[serveloop.I_SEND_ERRORS] = st[serveloop.I_RECV_ERRORS] = st[serveloop.I_SENT_LEN] = 0

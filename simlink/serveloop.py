@@ -73,6 +73,7 @@ from simlink.lockstep import (
     rtt_sample,
 )
 from simlink.world import kernel as wk
+from sitl_common.logwriter import FLUSH_BYTES
 
 #: Return codes of ``_serve`` (``ServeLoop.run``).
 R_YIELD = 0  # BUDGET exchanges done: Python's loop looks at its stop flag, then calls again
@@ -124,7 +125,9 @@ SOCKADDR_BYTES = 128
 _R_HEAD = 13
 RECORD_VALUES = 4 + hotpath.fastlink.RECORD_BODY
 RECORD_BYTES = _R_HEAD + 8 * RECORD_VALUES
-LOG_BUFFER = 32 * 1024 + RECORD_BYTES  # logwriter.FLUSH_BYTES and the record that crosses it
+#: The records' buffer: the log's FLUSH_BYTES and the record that crosses it (``ServeLoop.log_room`` clamps the room
+#: a call is given to this, whatever the log says).
+LOG_BUFFER = FLUSH_BYTES + RECORD_BYTES
 
 
 # --- calling libc through addresses (no address in the compiled code: it caches) ----------------------------
@@ -447,6 +450,12 @@ class ServeLoop:
         w = self._hot.world
         return _serve(self._hot._link, w._f, w._iv, w._wind_block, w.noise.block, lf, li, self.st, self._fns,
                       self._src, self.peer, self._logbuf, self._pfd, self._ts, self._scratch)
+
+    @staticmethod
+    def log_room(room: int) -> int:
+        """The bytes of records a call may pack for a log that takes ``room`` before it flushes: at most what the
+        buffer holds with the record that crosses the limit."""
+        return min(room, LOG_BUFFER - RECORD_BYTES)
 
     def records(self) -> memoryview:
         """The records packed by the last call (``st[I_RECORDS]`` of them)."""

@@ -28,7 +28,7 @@ from simlink import serveloop
 from simlink.app import LinkServer
 from simlink.config import load_config, load_scenario
 from sitl_common import plantlink
-from sitl_common.logwriter import AsyncMcapLog
+from sitl_common.logwriter import FLUSH_BYTES, AsyncMcapLog
 
 pytestmark = pytest.mark.skipif(serveloop.libc_functions() is None, reason="the compiled loop needs Linux's libc")
 
@@ -171,7 +171,7 @@ def serve(name: str, *, compiled: bool, log: bool, busy_poll: bool, fc: FakeFc, 
                                                        ("ground", False, True)],
                          ids=["ground-log-pinned", "gps-log-spin", "ground-nolog-spin"])
 def test_compiled_loop_is_the_python_loop_on_the_wire(name: str, log: bool, busy_poll: bool) -> None:
-    kinds = script(700)
+    kinds = script(900)  # > 2 FLUSH_BYTES of records
     fc = FakeFc()
     try:
         (compiled, server), (python, _) = (serve(name, compiled=c, log=log, busy_poll=busy_poll, fc=fc,
@@ -188,7 +188,7 @@ def test_compiled_loop_is_the_python_loop_on_the_wire(name: str, log: bool, busy
     assert 0 < server.loop_calls < c["exchanges"] / 4
     if log:
         assert compiled[6][1] > c["exchanges"]  # a record per exchange, and the events
-        assert len(compiled[6][0]) > 2 * 32 * 1024  # the pipe got flushes from the compiled loop's records
+        assert len(compiled[6][0]) > 2 * FLUSH_BYTES  # the pipe got flushes from the compiled loop's records
 
 
 def test_stop_wakes_the_compiled_wait() -> None:
