@@ -57,7 +57,7 @@ from fc.control.cascade import Setpoint
 from fc.gcs_service import GcsServices
 from fc.geo import DEFAULT_HOME, GeoError, parse_home
 from fc.log import FcLog
-from fc.mavlink.assembly import stream_frame
+from fc.mavlink.assembly import stream_frames
 from fc.mavlink.fastplant import odometry_fields
 from fc.mavlink.gcs import (
     AttitudeTargetRequest,
@@ -137,8 +137,9 @@ class FlightController:
     def __init__(self, config: FcConfig, opts: Options, *, err: TextIO = sys.stderr,
                  wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None,
                  fast_path: bool = True) -> None:
-        """``fast_path``: take the steady exchanges through the compiled kernel (``fc.exchange``); False: every
-        exchange takes the general path (the reference the tests hold the fast path to)."""
+        """``fast_path``: take the steady exchanges through the compiled kernel (``fc.exchange``), and build a due
+        time's telemetry once for the unsigned links (``assembly.stream_frames``); False: every exchange takes
+        the general path and every link's frames are built (the reference the tests hold the fast path to)."""
         self.opts = opts
         self._wall = wall_clock
         self.vehicle = v = Vehicle(config, param_store=params, home=opts.home)
@@ -217,9 +218,15 @@ class FlightController:
         self._fx_ready = False
         self._fx_dirty = False
         self._fx_mode = fx.MODE_OFF
-        self.fast_exchanges = 0  # exchanges the kernel took (the rest took the general path)
+        self._fast_synced = 0  # exchanges the kernel took up to the last _fx_sync (fast_exchanges)
+        self._log_packed = self.log.tick_packed if self.log is not None else None
         b.fi[fx.FI_SYSID] = sysid
         b.fi[fx.FI_COMPID] = self.plant.outbox.encoder.component_id
+
+    @property
+    def fast_exchanges(self) -> int:
+        """Exchanges the kernel took (the rest took the general path)."""
+        return self._fast_synced + int(self._fx_fi[fx.FI_COUNT])
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def describe(self) -> str:
@@ -352,24 +359,22 @@ class FlightController:
                 self._fx_load()
             if self._fx_mode:
                 try:
-                    ret = self._fx_kernel(self._fx_u8, nbytes, self._fx_fi, self._fx_f64, self._fx_c)
+                    ret = self._fx_kernel(self._fx_u8, nbytes, self._fx_c)
                 except ArithmeticError:  # the frame conversion divided by zero: the general path counts it
                     ret = -1
                 if ret >= 0:
-                    self._fx_dirty = True
-                    self.fast_exchanges += 1
-                    wall = self._wall
-                    now = self._last_state_wall = wall()  # _state_seen (the link is up, or the kernel is off)
-                    self._fast_plant = now - self._replied_wall < SPIN_S and self._may_spin
+                    self._fx_dirty = True  # (fast_exchanges: the kernel's count, added up at _fx_sync)
+                    now = self._last_state_wall = self._wall()  # _state_seen (the link is up, or the kernel is off)
                     self.plant.send(self._fx_views[(ret >> 4) & 0xFF])
-                    flags = ret & 15
-                    if flags & 2 and self.log is not None:  # fx.LOGGED: the record, packed for the log's pipe
-                        self.log.tick_packed(self._fx_record)
-                    if flags & 12:  # fx.LANDED_NOW, fx.DUE
+                    if ret & 2 and self._log_packed is not None:  # fx.LOGGED: the record, packed for the log's pipe
+                        self._log_packed(self._fx_record)
+                    if ret & 12:  # fx.LANDED_NOW, fx.DUE
                         self._fx_events(ret)
-                    now = wall()
-                    self._spin_until = now + SPIN_S if self._fast_plant else 0.0
-                    self._replied_wall = now
+                    if self._may_spin:  # (pinned, --cpu: _fast_plant stays False, _spin_until 0)
+                        self._fast_plant = now - self._replied_wall < SPIN_S
+                        now = self._wall()
+                        self._spin_until = now + SPIN_S if self._fast_plant else 0.0
+                        self._replied_wall = now
                     return
         self._on_plant_datagram(self._fx_data[:nbytes].tobytes(), addr)
 
@@ -430,19 +435,17 @@ class FlightController:
         self._fx_dirty = False
         b = self._fx
         fi_arr = b.fi
-        fi = fi_arr.tolist()
+        fi = self._fx_sync_clock()
         count = fi[fx.FI_COUNT]
         fi_arr[fx.FI_COUNT] = 0
+        self._fast_synced += count
         plant = self.plant
         plant.states += count
         plant.parser.frames += 2 * count
-        t = self._last_t = fi[fx.FI_LAST_T]
-        u8 = b.u8
-        self._reply = u8[fx.U8_OUT:fx.U8_OUT + fi[fx.FI_REPLY_LEN]].tobytes()
+        self._last_t = fi[fx.FI_LAST_T]
+        self._reply = b.u8[fx.U8_OUT:fx.U8_OUT + fi[fx.FI_REPLY_LEN]].tobytes()
         plant.outbox.encoder.seq = fi[fx.FI_SEQ]
         v = self.vehicle
-        v.state_from(t, partial(_state_kept, t, b.f64[fx.FF_MEAS:fx.FF_MEAS + 12].tolist(),
-                                u8[fx.U8_KEEP:fx.U8_KEEP + fi[fx.FI_KEEP_LEN]].tobytes()))
         mode = self._fx_mode
         if mode < fx.MODE_HOLD:
             return
@@ -458,19 +461,79 @@ class FlightController:
         since = fi[fx.FI_LAND_SINCE]
         land._since_us = None if since < 0 else since
         if mode == fx.MODE_OFFBOARD:
-            store = v.setpoints
-            promoted = fi[fx.FI_BASE]
-            if promoted:
-                pending = store._pending
-                for _ in range(promoted):
-                    store.latest = pending.pop(0)
-                self._fx_load_slots()
-            last = fi[fx.FI_SP_LAST_T]
-            store._last_t = None if last < 0 else last
+            self._fx_sync_store(fi)
             if fi[fx.FI_SP_SET]:
                 fi_arr[fx.FI_SP_SET] = 0
                 r = b.f64[fx.FF_SP:fx.FF_SP + 11].tolist()
                 v.sp = Setpoint((r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8]), r[9], r[10])
+
+    def _fx_intake(self, requests: list[Any], name: str) -> bool:
+        """A datagram of one setpoint (SET_POSITION_TARGET_LOCAL_NED) while the kernel flies the OFFBOARD stream:
+        the core's clock and state and the setpoint store brought to where the kernel has them (``_fx_sync``'s
+        parts that ``Vehicle.handle`` reads; the rest waits for the next full sync), the request handled as on the
+        general path, and if the sample was refused or only joined the end of the store's queue, the kernel's
+        slots, newest stamp and queue length updated and on it goes. Anything else (a sample for now, out of
+        order, the queue full, a slot the kernel cannot fly) leaves the kernel (``_fx_leave``) to be loaded
+        afresh at the next datagram, as after any general work. False: not such a datagram, nothing done."""
+        if len(requests) != 1 or type(requests[0]) is not PositionTarget:
+            return False
+        fi = self._fx_fi
+        v = self.vehicle
+        store = v.setpoints
+        reloaded = False
+        if self._fx_dirty:
+            reloaded = fi[fx.FI_BASE] != 0  # the store's queue promoted: the slots are loaded from it
+            self._fx_sync_store(self._fx_sync_clock())
+        pending = store._pending
+        queued = len(pending)
+        latest = store.latest
+        accepted = store.accepted
+        replies = v.handle(requests[0], link=name, wall_s=self._wall())
+        if replies:
+            self.out.emit(replies)
+        if store.accepted != accepted:
+            newest = store.newest
+            if store.latest is not latest or len(pending) != queued + 1 or pending[-1] is not newest:
+                self._fx_leave()  # a sample for now, out of order, the queue full
+                return True
+            fi[fx.FI_NEWEST] = newest.stamp_us
+            if queued < fx.NSLOT - 1:
+                self._fx_load_slots()  # the sample is one of the slots'
+                reloaded = True
+            else:
+                fi[fx.FI_PENDING] = queued + 1
+        if reloaded and not _flyable(store.latest, pending[:fx.NSLOT - 1]):
+            self._fx_leave()
+        return True
+
+    def _fx_sync_clock(self) -> list[int]:
+        """The core's clock and (lazily) its state at the kernel's last exchange; returns ``fi`` as a list."""
+        b = self._fx
+        fi = b.fi.tolist()
+        t = fi[fx.FI_LAST_T]
+        self.vehicle.state_from(t, partial(_state_kept, t, b.f64[fx.FF_MEAS:fx.FF_MEAS + 12].tolist(),
+                                           b.u8[fx.U8_KEEP:fx.U8_KEEP + fi[fx.FI_KEEP_LEN]].tobytes()))
+        return fi
+
+    def _fx_sync_store(self, fi: list[int]) -> None:
+        """The setpoint store as the kernel left it (OFFBOARD): the queued samples it promoted (the slots then
+        reloaded from the store), its last setpoint time. ``fi``: the kernel's fi as a list."""
+        store = self.vehicle.setpoints
+        promoted = fi[fx.FI_BASE]
+        if promoted:
+            pending = store._pending
+            for _ in range(promoted):
+                store.latest = pending.pop(0)
+            # The slots from the new latest on are the store's samples still: moved down, the rest loaded.
+            b = self._fx
+            keep = fi[fx.FI_NSLOT] - promoted
+            o = fx.FI_SLOT
+            b.fi[o:o + 3 * keep] = b.fi[o + 3 * promoted:o + 3 * (promoted + keep)]
+            o = fx.FF_SLOT
+            b.f64[o:o + 11 * keep] = b.f64[o + 11 * promoted:o + 11 * (promoted + keep)]
+            self._fx_load_slots(keep)
+        last = fi[fx.FI_SP_LAST_T]
+        store._last_t = None if last < 0 else last
 
     def _fx_key(self) -> tuple[Any, ...]:
         """What the kernel's loaded state depends on besides the counters and times it keeps itself."""
@@ -516,11 +579,7 @@ class FlightController:
         if (type(task) is not OffboardTask or task.hold is None or store.attitude_active or store.latest is None
                 or (v.of_wait and not self._wait_suspended and store.newest is None)):
             return fx.MODE_OFF
-        for sample in (store.latest, *store._pending[:fx.NSLOT - 1]):
-            p = sample.pos
-            if p[0] != p[0] or p[1] != p[1] or p[2] != p[2] or (sample.yaw is None and sample.yaw_rate is not None):
-                return fx.MODE_OFF  # a velocity or acceleration axis, an integrated yaw: the general path
-        return fx.MODE_OFFBOARD
+        return fx.MODE_OFFBOARD if _flyable(store.latest, store._pending[:fx.NSLOT - 1]) else fx.MODE_OFF
 
     def _fx_load(self) -> None:
         """The kernel's fi / ff from the core's present state (at the first datagram after general work)."""
@@ -572,16 +631,19 @@ class FlightController:
             fi[fx.FI_SP_SET] = 0
             self._fx_load_slots()
 
-    def _fx_load_slots(self) -> None:
-        """The store's latest sample and the first queued ones into the kernel's slots."""
+    def _fx_load_slots(self, first: int = 0) -> None:
+        """The store's latest sample and the first queued ones into the kernel's slots, from slot ``first`` on
+        (the ones before it hold their samples already)."""
         store = self.vehicle.setpoints
         b = self._fx
         fi, ff = b.fi, b.f64
-        samples = (store.latest, *store._pending[:fx.NSLOT - 1])
+        pending = store._pending
+        samples = (store.latest, *pending[:fx.NSLOT - 1])
         fi[fx.FI_NSLOT] = len(samples)
-        fi[fx.FI_PENDING] = len(store._pending)
+        fi[fx.FI_PENDING] = len(pending)
         fi[fx.FI_BASE] = 0
-        for k, sample in enumerate(samples):
+        for k in range(first, len(samples)):
+            sample = samples[k]
             assert sample is not None
             yaw = sample.yaw
             fi[fx.FI_SLOT + 3 * k:fx.FI_SLOT + 3 * k + 3] = (
@@ -739,13 +801,14 @@ class FlightController:
                 due_us = nxt
         links = self.links
         status = None  # one snapshot for every due stream of every link, and for the log's status record
+        shared = {} if self.fast_path else None  # the frames of one link re-sequenced for the next (assembly)
         for link in links:
             streams = self.streams[link.name]
             due = streams.due(t)
             if due and link.udp.dests:
                 if status is None:
                     status = v.status()
-                link.send(b"".join([stream_frame(status, link, msg_id, links=links) for msg_id in due]))
+                link.send(stream_frames(status, link, due, links=links, shared=shared))
             if streams.next_us < due_us:
                 due_us = streams.next_us
         if log is not None:
@@ -779,9 +842,14 @@ class FlightController:
 
     # ---- GCS links -----------------------------------------------------------------------------------------
     def _read_gcs(self, link: GcsLink) -> None:
-        self._fx_leave()
+        # The link's own parse first (it reads nothing of the core): a datagram of setpoints while the kernel
+        # flies the stream is taken without leaving it (_fx_intake); anything else the general way.
         peers = len(link.udp.peers)
         requests = link.read()
+        if (self._fx_mode == fx.MODE_OFFBOARD and self._fx_ready and len(link.udp.peers) == peers
+                and not self._wait_suspended and self._fx_intake(requests, link.name)):
+            return
+        self._fx_leave()
         if len(link.udp.peers) != peers:
             self.warn_exposed()  # a new peer: tell it too
         v = self.vehicle
@@ -827,6 +895,16 @@ class FlightController:
             self.plant.send_heartbeat(base_mode=cmd.base_mode, custom_mode=cmd.custom_mode,
                                       system_status=cmd.system_status)
             self.out.heartbeat()
+
+
+def _flyable(latest: Any, queued: list[Any]) -> bool:
+    """The kernel's slots may hold these samples (the store's latest and its first queued ones): positions on every
+    axis, no integrated yaw (a velocity or acceleration axis, an integrated yaw: the general path)."""
+    for sample in (latest, *queued):
+        p = sample.pos
+        if p[0] != p[0] or p[1] != p[1] or p[2] != p[2] or (sample.yaw is None and sample.yaw_rate is not None):
+            return False
+    return True
 
 
 def _state_kept(t: int, meas: list[float], data: bytes) -> tuple[PlantState, Any]:

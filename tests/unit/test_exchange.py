@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import math
 import struct
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+import fc.app
 import fc.log
 import fc.mavlink.assembly
 from fc import exchange as fx
@@ -24,6 +26,7 @@ from fc.app import FlightController, Options
 from fc.commander import AIRBORNE, LAND, LANDED, LOITER, OFFBOARD, TAKEOFF, LandDetector, land_step, px4_custom_mode
 from fc.config import load_config
 from fc.mavlink.plant import ZERO_CONTROLS
+from fc.mavlink.signing import VehicleSigning, signing_timestamp
 from fc.params import ParamStore
 from mavlean import Encoder, Parser
 from simlink.plant import VehicleParams
@@ -35,6 +38,8 @@ from sitl_common.logwriter import AsyncMcapLog
 SIM = ("127.0.0.1", 45999)
 STEP_US = 2000
 GCS_PEER = ("127.0.0.1", 45998)
+API_PEER = ("127.0.0.1", 45995)
+UNIX_S = 1_765_000_000.0  # the signing clock of both controllers
 INT_ONE = struct.unpack("<f", struct.pack("<i", 1))[0]  # PARAM_SET of an INT32 1, bytewise as PX4
 
 
@@ -87,8 +92,10 @@ class Tap:
 class Pair:
     """The two controllers, the plant and the clock."""
 
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, signing_key: bytes | None = None) -> None:
+        """``signing_key``: MAVLink 2 signing on the GCS and API links, every request signed with it."""
         self.wall = [100.0]
+        self.signing_key = signing_key
         self.fcs = [self._make(tmp / f"fc{k}.mcap", fast) for k, fast in enumerate((False, True))]
         self.general, self.fast = self.fcs
         self.vp = VehicleParams()
@@ -97,17 +104,25 @@ class Pair:
         self.enc = Encoder(1, 200)
         self.gps_enc = Encoder(1, 200)
         self.mav = mavlink.MAVLink(None, 255, 190)
+        if signing_key is not None:
+            sig = self.mav.signing
+            sig.secret_key, sig.sign_outgoing, sig.link_id = signing_key, True, 3
+            sig.timestamp = signing_timestamp(UNIX_S)
         self.t = 1_000_000
         self.parser = Parser()
         self.exchanges = 0
         self.stream: tuple[float, float, float] | None = None
         self.helix_t0: int | None = None  # a helix streamed 200 ms ahead, full samples (interpolated, queued)
+        self.helix_api = False  # the helix on the API link (else the GCS link)
+        self.kept = 0  # API datagrams after which the fast controller's kernel stayed loaded
+        self.slot_checks = 0  # exchanges after which check_slots compared the kernel's slots with the store
 
     def _make(self, log_path: Path, fast: bool) -> FlightController:
         config = load_config()
         store = ParamStore(config)
         opts = Options(sim=SIM, gcs_bind=("127.0.0.1", 0), gcs_remote=("127.0.0.1", 45997),
-                       api_bind=("127.0.0.1", 0), api_remote=None, system_id=1, log_path=log_path, quiet=True)
+                       api_bind=("127.0.0.1", 0), api_remote=None, system_id=1, log_path=log_path, quiet=True,
+                       signing_key=self.signing_key)
         fcn = FlightController(store.to_config(), opts, params=store, wall_clock=lambda: self.wall[0],
                                err=io.StringIO(), fast_path=fast)
         fcn.plant.sock.close()
@@ -124,11 +139,37 @@ class Pair:
             f._fx_data[:len(data)] = np.frombuffer(data, dtype=np.uint8)
             f._on_plant_received(len(data), addr)
 
+    def check_slots(self) -> None:
+        """The fast controller's kernel, flying the stream, holds in its slots the samples it would be loaded
+        with afresh (the store's latest and first queued ones, the kernel's promotions since not yet applied)."""
+        f = self.fast
+        if not (f._fx_ready and f._fx_mode == fx.MODE_OFFBOARD):
+            return
+        fi, ff = f._fx.fi, f._fx.f64
+        store = f.vehicle.setpoints
+        samples = (store.latest, *store._pending)
+        assert fi[fx.FI_NSLOT] == min(len(samples), fx.NSLOT) and fi[fx.FI_PENDING] == len(store._pending)
+        for k in range(fi[fx.FI_NSLOT]):
+            s = samples[k]
+            flags = (fx.SLOT_HAS_YAW if s.yaw is not None else 0) | (fx.SLOT_FULL if s.full else 0)
+            assert list(fi[fx.FI_SLOT + 3 * k:fx.FI_SLOT + 3 * k + 3]) == [s.stamp_us, s.received_us, flags]
+            want = (*s.pos, *s.vel, *s.acc, 0.0 if s.yaw is None else s.yaw, s.yaw_rate or 0.0)
+            assert np.array_equal(ff[fx.FF_SLOT + 11 * k:fx.FF_SLOT + 11 * k + 11], want, equal_nan=True)
+        self.slot_checks += 1
+
     def gcs(self, msg: Any) -> None:
         data = msg.pack(self.mav)
         for f in self.fcs:
             f.gcs.udp.sock.inbox.append((data, GCS_PEER))
             f._read_gcs(f.gcs)
+
+    def api(self, *msgs: Any) -> None:
+        """``msgs`` in one datagram on the API link, from its peer."""
+        data = b"".join(msg.pack(self.mav) for msg in msgs)
+        for f in self.fcs:
+            f.api.udp.sock.inbox.append((data, API_PEER))
+            f._read_gcs(f.api)
+        self.kept += self.fast._fx_ready
 
     def housekeeping(self) -> None:
         for f in self.fcs:
@@ -148,9 +189,10 @@ class Pair:
             self.gcs(self.mav.set_position_target_local_ned_encode(
                 0, 1, 1, 1, 0b0000_1111_1111_1000, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0))
         if self.helix_t0 is not None and t % 20_000 == 0:
-            self.gcs(self.helix_sample(t + 200_000))
+            (self.api if self.helix_api else self.gcs)(self.helix_sample(t + 200_000))
         n_before = len(self.general.plant.sock.sent)
         self.datagram(self.state_datagram(t) + extra)
+        self.check_slots()
         self.exchanges += 1
         sent = self.general.plant.sock.sent
         controls = ZERO_CONTROLS
@@ -240,10 +282,12 @@ class Pair:
 
 
 @pytest.fixture
-def pair(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Any:
+def pair(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> Any:
     monkeypatch.setattr(fc.log, "AsyncMcapLog", PackedLog)
     monkeypatch.setattr(fc.mavlink.assembly.time, "time", lambda: 1.8e9)  # SYSTEM_TIME's Unix time: the same
-    p = Pair(tmp_path)
+    # The signing time stamps of both controllers from one clock (their signed frames the same bytes).
+    monkeypatch.setattr(fc.app, "VehicleSigning", partial(VehicleSigning, unix_clock=lambda: UNIX_S))
+    p = Pair(tmp_path, getattr(request, "param", None))
     yield p
     p.close()
 
@@ -302,6 +346,60 @@ def test_fast_path_gives_the_general_paths_bytes_counters_and_state_over_a_fligh
     assert b.fast.fast_exchanges > 0.4 * b.exchanges  # the takeoff, OFFBOARD and the landing are general
 
 
+@pytest.mark.parametrize("pair", [None, bytes(range(32))], ids=["unsigned", "signed"], indirect=True)
+def test_setpoints_taken_while_the_kernel_flies_the_stream_give_the_general_paths_bytes(pair: Pair) -> None:
+    """The helix on the API link, whose peer asked for ATTITUDE and LOCAL_POSITION_NED at 50 Hz (as a GCS script
+    does): the kernel takes the samples that join the store's queue without being left (FlightController.
+    _fx_intake); a sample for now, one out of order, a refused one, one with a velocity axis, a burst of two and a
+    stream stamped too far ahead still end as on the general path. Signed (MAVLink 2 signing on both links, the
+    requests signed): the same, each link's telemetry its own (signed frames are not shared)."""
+    b = pair
+    for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
+        b.api(b.mav.command_long_encode(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 20_000, 0, 0, 0, 0, 0))
+    b.run(100)
+    b.command(400, 1.0)
+    b.command(22, *(math.nan,) * 7)
+    b.run(2200)
+    b.stream = (0.0, 0.0, -3.0)
+    b.run(50)
+    b.set_mode(OFFBOARD)
+    b.run(100)
+    assert b.general.vehicle.commander.offboard
+    b.stream = None
+    b.helix_t0 = b.t
+    b.helix_api = True
+    kept, fast = b.kept, b.fast.fast_exchanges
+    b.run(600)
+    b.assert_same()
+    assert b.kept - kept >= 25  # of the 30 samples, all but the first ones taken without leaving the kernel
+    assert b.slot_checks > 500
+    assert b.fast.fast_exchanges - fast > 550
+    assert b.general.api.udp.sock.sent and len(b.general.vehicle.setpoints._pending) >= 8
+    assert b.fast.api.udp.sock.sent[-1][0][2] == (1 if b.signing_key else 0)  # the incompat flag: signed
+
+    def sample(stamp_ms: int, mask: int = 2048, frame: int = 1, vx: float = 0.0) -> Any:
+        return b.mav.set_position_target_local_ned_encode(stamp_ms, 1, 1, frame, mask, 0.5, 0.2, -3.0, vx, 0.0, 0.0,
+                                                          0.0, 0.0, 0.0, 0.1, 0.0)
+
+    now_ms = b.t // 1000
+    b.api(sample(now_ms + 150, frame=7))  # refused (frame not supported): nothing queued
+    b.run(3)
+    b.api(sample(now_ms + 5))  # out of order: sorted to the queue's front, one of the kernel's slots
+    b.run(30)
+    b.api(sample(now_ms + 400), sample(now_ms + 420))  # two in one datagram
+    b.run(30)
+    b.assert_same()
+    b.api(sample(0))  # stamped now (time_boot_ms 0): the queue cleared
+    b.run(3)
+    b.api(sample(b.t // 1000 + 3, mask=0b0000_1111_1100_0111, vx=0.3))  # by velocity, into a slot: general
+    b.run(100)
+    b.assert_same()
+    b.api(sample(b.t // 1000 + 9_000))  # beyond STAMP_AHEAD_US: taken as now
+    b.run(200)
+    b.assert_same()
+    assert b.general.vehicle.commander.offboard and b.general.stats()["setpoints_refused"] == 1
+
+
 def test_fast_path_off_at_the_arm_tick_and_while_a_task_needs_the_general_path(pair: Pair) -> None:
     b = pair
     b.run(20)
@@ -346,7 +444,7 @@ def test_kernel_declines_what_it_does_not_take_and_changes_nothing() -> None:
 
     def run(data: bytes) -> int:
         b.u8[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-        return fx.exchange(b.u8, len(data), b.fi, b.f64, c)
+        return fx.exchange(b.u8, len(data), c)
 
     fi0 = b.fi.copy()
     for bad in (good[:-1], good + b"\x00", good[:5] + bytes([good[5] ^ 1]) + good[6:],
