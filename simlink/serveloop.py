@@ -3,7 +3,7 @@
 ``LinkServer._serve`` (``simlink.app``) hands the loop over to :meth:`ServeLoop.run` while it awaits the reply
 to a state it has sent. One numba call (``nogil``: a thread of the process still runs while it blocks) then does
 what the Python loop does per exchange, with the syscalls made through libc (function addresses passed in an
-array; ``_ccall*`` call them, so the compiled code holds no address and numba caches it):
+array; ``sitl_common.fastio``'s intrinsics call them, so the compiled code holds no address and numba caches it):
 
 - the reply's wait: a non-blocking ``recvfrom`` before waiting (``early``: the reply is often queued already;
   after a miss the next ``EARLY_PROBE`` exchanges wait first), the bounded busy-poll after a send when
@@ -33,20 +33,14 @@ counters; loss and resends, duplicates, foreign and damaged datagrams, the wake-
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import ctypes.util
 import errno
 import math
 import socket
 import struct
-import sys
 import time
 
 import numba
 import numpy as np
-from llvmlite import ir
-from numba import types
-from numba.extending import intrinsic
 
 from simlink import hotpath
 from simlink.hotpath import _A_LI, _A_OUT, _A_REC, _A_RX, GENERAL, LANDED_CHANGED, _step
@@ -73,6 +67,19 @@ from simlink.lockstep import (
     rtt_sample,
 )
 from simlink.world import kernel as wk
+from sitl_common.fastio import (  # the libc calls, shared with fc.fastloop
+    F_PPOLL,
+    F_RECVFROM,
+    F_SENDTO,
+    F_YIELD,
+    SOCKADDR_BYTES,
+    libc_functions,
+)
+from sitl_common.fastio import call0_32 as _call0_32
+from sitl_common.fastio import call4_32 as _call4_32
+from sitl_common.fastio import call6_64 as _call6_64
+from sitl_common.fastio import errno as _errno
+from sitl_common.fastio import now as _now
 from sitl_common.logwriter import FLUSH_BYTES
 
 #: Return codes of ``_serve`` (``ServeLoop.run``).
@@ -118,9 +125,6 @@ I_PEER_LEN = 21  # the peer's sockaddr length
 I_JUST_SENT = 22  # 1: the caller sent the state (at Lockstep's sent time) just before this call
 I_SENT_LEN = 23  # the length of the last state datagram this call sent (0: none): the caller's state bytes
 I_SIZE = 24
-#: The libc functions (addresses in ``fns``).
-F_RECVFROM, F_SENDTO, F_PPOLL, F_CLOCK, F_YIELD, F_ERRNO, F_SIZE = range(7)
-SOCKADDR_BYTES = 128
 #: One /sim/state record as the pipe carries it: ``<cHqH`` head, 4 integers and 42 doubles (logwriter's ``_R``).
 _R_HEAD = 13
 RECORD_VALUES = 4 + hotpath.fastlink.RECORD_BODY
@@ -130,85 +134,7 @@ RECORD_BYTES = _R_HEAD + 8 * RECORD_VALUES
 LOG_BUFFER = FLUSH_BYTES + RECORD_BYTES
 
 
-# --- calling libc through addresses (no address in the compiled code: it caches) ----------------------------
-
-
-def _ccall(nargs: int, ret_bits: int):  # type: ignore[no-untyped-def]
-    """An intrinsic ``f(addr, a0, ..., a{nargs-1})``: the C function at ``addr`` with integer (or pointer)
-    arguments passed as 64-bit integers, its ``ret_bits``-bit integer result sign-extended to int64."""
-
-    def typer(typingctx, addr, *args):  # type: ignore[no-untyped-def]
-        if len(args) != nargs or not all(isinstance(a, types.Integer) for a in (addr, *args)):
-            return None
-        sig = types.int64(types.int64, *([types.int64] * nargs))
-
-        def codegen(context, builder, signature, llargs):  # type: ignore[no-untyped-def]
-            i64 = ir.IntType(64)
-            vals = [context.cast(builder, v, t, types.int64) for v, t in zip(llargs, (addr, *args))]
-            fnty = ir.FunctionType(ir.IntType(ret_bits), [i64] * nargs)
-            fn = builder.inttoptr(vals[0], fnty.as_pointer())
-            res = builder.call(fn, vals[1:])
-            return builder.sext(res, i64) if ret_bits < 64 else res
-
-        return sig, codegen
-
-    params = ", ".join(["addr"] + [f"a{k}" for k in range(nargs)])
-    ns: dict = {"typer": typer}
-    exec(f"def call(typingctx, {params}):\n    return typer(typingctx, {params})", ns)  # fixed arity for numba
-    return intrinsic(ns["call"])
-
-
-_call0_32 = _ccall(0, 32)  # sched_yield
-_call0_64 = _ccall(0, 64)  # __errno_location
-_call2_32 = _ccall(2, 32)  # clock_gettime
-_call4_32 = _ccall(4, 32)  # ppoll
-_call6_64 = _ccall(6, 64)  # recvfrom, sendto
-
-
-@intrinsic
-def _load_i32(typingctx, addr):  # type: ignore[no-untyped-def]
-    """The int32 at address ``addr`` (errno)."""
-    if not isinstance(addr, types.Integer):
-        return None
-
-    def codegen(context, builder, signature, llargs):  # type: ignore[no-untyped-def]
-        v = context.cast(builder, llargs[0], addr, types.int64)
-        ptr = builder.inttoptr(v, ir.IntType(32).as_pointer())
-        return builder.sext(builder.load(ptr), ir.IntType(64))
-
-    return types.int64(addr), codegen
-
-
-def libc_functions() -> np.ndarray | None:
-    """The libc addresses ``_serve`` calls (``F_*``), or None where there is no such libc (not Linux)."""
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        names = ["recvfrom", "sendto", "ppoll", "clock_gettime", "sched_yield", "__errno_location"]
-        fns = np.array([ctypes.cast(getattr(libc, n), ctypes.c_void_p).value for n in names], dtype=np.int64)
-    except (OSError, AttributeError, TypeError):
-        return None
-    return fns
-
-
 # --- the loop -----------------------------------------------------------------------------------------------
-
-
-@numba.njit(cache=True, nogil=True)
-def _now(fns, ts):
-    """``time.monotonic()``: the same clock, converted to seconds as CPython converts it
-    (``_PyTime_AsSecondsDouble``), so both loops read the same instants."""
-    _call2_32(fns[F_CLOCK], _CLOCK_MONOTONIC, ts.ctypes.data)
-    ns = ts[0] * 1_000_000_000 + ts[1]
-    if ns % 1_000_000_000 == 0:
-        return float(ns // 1_000_000_000)
-    return float(ns) / 1e9
-
-
-@numba.njit(cache=True, nogil=True)
-def _errno(fns):
-    return _load_i32(_call0_64(fns[F_ERRNO]))
 
 
 @numba.njit(cache=True, nogil=True)
