@@ -114,7 +114,8 @@ def test_sigkill_of_the_fc_log_writer_mid_flight(tmp_path: Path) -> None:
         (writer,) = _writers(fc.proc.pid)
         # The writer runs behind (niced, a 1 MB pipe): kill it once it has 500 records on disk.
         on_disk: list[int] = []
-        _wait(lambda: on_disk.append(len(_ticks_us(tmp_path / "fc.mcap"))) or on_disk[-1] >= 500,
+        fc_mcap = tmp_path / "fc.mcap"  # created by the writer child once it runs: none on disk until then
+        _wait(lambda: on_disk.append(len(_ticks_us(fc_mcap)) if fc_mcap.exists() else 0) or on_disk[-1] >= 500,
               "500 tick records on disk")
         os.kill(writer, signal.SIGKILL)
         gcs.drain()  # the vehicle's time now: at or after the kill
