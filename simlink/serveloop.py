@@ -33,11 +33,8 @@ counters; loss and resends, duplicates, foreign and damaged datagrams, the wake-
 from __future__ import annotations
 
 import contextlib
-import errno
-import math
 import socket
 import struct
-import time
 
 import numba
 import numpy as np
@@ -67,18 +64,11 @@ from simlink.lockstep import (
     rtt_sample,
 )
 from simlink.world import kernel as wk
+from sitl_common import fastio
 from sitl_common.fastio import (  # the libc calls, shared with fc.fastloop
-    F_PPOLL,
-    F_RECVFROM,
-    F_SENDTO,
-    F_YIELD,
     SOCKADDR_BYTES,
     libc_functions,
 )
-from sitl_common.fastio import call0_32 as _call0_32
-from sitl_common.fastio import call4_32 as _call4_32
-from sitl_common.fastio import call6_64 as _call6_64
-from sitl_common.fastio import errno as _errno
 from sitl_common.fastio import now as _now
 from sitl_common.logwriter import FLUSH_BYTES
 
@@ -93,11 +83,6 @@ BUDGET = 128
 #: After a reply was not queued yet when looked for, this many exchanges wait for it first before looking again
 #: (both loops: ``simlink.app.EARLY_PROBE`` is this).
 EARLY_PROBE = 32
-
-_EAGAIN = errno.EAGAIN  # = EWOULDBLOCK on Linux
-_EINTR = errno.EINTR
-_MSG_DONTWAIT = getattr(socket, "MSG_DONTWAIT", 0x40)
-_CLOCK_MONOTONIC = getattr(time, "CLOCK_MONOTONIC", 1)  # time.monotonic's clock on Linux
 
 # The loop's integers (``st``).
 I_SOCK = 0  # the UDP socket's fd
@@ -138,23 +123,6 @@ LOG_BUFFER = FLUSH_BYTES + RECORD_BYTES
 
 
 @numba.njit(cache=True, nogil=True)
-def _ppoll(fns, pfd, ts, wait_s):
-    """``ppoll`` on the socket and the wake-up socket (``pfd``: two ``struct pollfd``) for ``wait_s`` (>= 0);
-    returns (socket revents, wake revents), (0, 0) on a timeout or a signal."""
-    pfd[0] &= 0xFFFFFFFFFFFF  # clear the revents (the upper 16 bits of each 8-byte pollfd), keep fd and events
-    pfd[1] &= 0xFFFFFFFFFFFF
-    sec = math.floor(wait_s)
-    ts[2] = np.int64(sec)
-    ts[3] = np.int64((wait_s - sec) * 1e9)
-    if ts[3] > 999_999_999:
-        ts[3] = 999_999_999
-    r = _call4_32(fns[F_PPOLL], pfd.ctypes.data, 2, ts[2:].ctypes.data, 0)
-    if r <= 0:
-        return 0, 0
-    return (pfd[0] >> 48) & 0xFFFF, (pfd[1] >> 48) & 0xFFFF
-
-
-@numba.njit(cache=True, nogil=True)
 def _put_f64(buf, pos, v, scratch):
     scratch[0] = v
     b = scratch.view(np.uint8)
@@ -169,8 +137,7 @@ def _serve(link, f, iv, wind_block, noise_block, lf, li, st, fns, src, peer, log
     (``I_*``); ``src`` / ``peer``: sockaddr buffers; ``logbuf``: records; ``pfd``: two pollfd; ``ts``: two
     timespec; ``scratch``: float64 scratch."""
     rx = link[_A_RX:_A_OUT]
-    rx_addr = rx.ctypes.data
-    out_addr = link[_A_OUT:].ctypes.data
+    out = link[_A_OUT:]
     src_len = st[I_SIZE:I_SIZE + 1]  # socklen_t slot (st is sized I_SIZE + 1)
     sock = st[I_SOCK]
     period = li[LI_PERIOD]
@@ -200,57 +167,45 @@ def _serve(link, f, iv, wind_block, noise_block, lf, li, st, fns, src, peer, log
         if early <= 0:
             early += 1
         else:
-            src_len[0] = SOCKADDR_BYTES
-            n = _call6_64(fns[F_RECVFROM], sock, rx_addr, rx.shape[0], _MSG_DONTWAIT, src.ctypes.data,
-                          src_len.ctypes.data)
+            n = fastio.recvfrom(fns, sock, rx, src, src_len)
             if n >= 0:
                 st[I_EARLY_READS] += 1
                 got = n
             else:
-                e = _errno(fns)
-                if e in (_EAGAIN, _EINTR):
+                if n == -fastio.EAGAIN:
                     early = -EARLY_PROBE
                 else:
                     st[I_RECV_ERRORS] += 1
                     continue
         if got < 0:
-            ev_sock, ev_wake = 0, 0
+            ready = 0  # fastio.ppoll's mask: 1 the socket, 2 the wake-up socket
             if spin > 0.0:
                 end = now + (spin if spin < wait else wait)
-                ev_sock, ev_wake = _ppoll(fns, pfd, ts, 0.0)
-                while ev_sock == 0 and ev_wake == 0 and _now(fns, ts) < end:
-                    _call0_32(fns[F_YIELD])
-                    ev_sock, ev_wake = _ppoll(fns, pfd, ts, 0.0)
-                if ev_sock == 0 and ev_wake == 0:
+                ready = fastio.ppoll(fns, pfd, ts, 0.0)
+                while ready == 0 and _now(fns, ts) < end:
+                    fastio.sched_yield(fns)
+                    ready = fastio.ppoll(fns, pfd, ts, 0.0)
+                if ready == 0:
                     wait = now + wait - _now(fns, ts)
                     if wait <= 0.0:
                         continue
-            if ev_sock == 0 and ev_wake == 0:
-                ev_sock, ev_wake = _ppoll(fns, pfd, ts, wait)
-                if ev_sock == 0 and ev_wake == 0:
+            if ready == 0:
+                ready = fastio.ppoll(fns, pfd, ts, wait)
+                if ready == 0:
                     continue
-            if ev_wake != 0:
+            if ready & 2:
                 st[I_EARLY] = early
                 return R_WAKE
-            src_len[0] = SOCKADDR_BYTES
-            n = _call6_64(fns[F_RECVFROM], sock, rx_addr, rx.shape[0], _MSG_DONTWAIT, src.ctypes.data,
-                          src_len.ctypes.data)
+            n = fastio.recvfrom(fns, sock, rx, src, src_len)
             if n < 0:
-                e = _errno(fns)
-                if e not in (_EAGAIN, _EINTR):
+                if n != -fastio.EAGAIN:
                     st[I_RECV_ERRORS] += 1
                 continue
             got = n
         # A datagram: the peer's awaited reply on the hot path, or Python's.
         st[I_NBYTES] = got
         st[I_SRC_LEN] = src_len[0]
-        same = src_len[0] == peer_len
-        if same:
-            for k in range(peer_len):
-                if src[k] != peer[k]:
-                    same = False
-                    break
-        if not same:
+        if not fastio.same_inet(src, src_len[0], peer):
             st[I_EARLY] = early
             return R_DATAGRAM
         now = _now(fns, ts)  # _on_datagram's clock reading
@@ -313,10 +268,8 @@ def _serve(link, f, iv, wind_block, noise_block, lf, li, st, fns, src, peer, log
         st[I_SEQ] = (seq + 2) & 0xFF
         # _serve's next iteration: send the state (not paced), then Lockstep.sent_state.
         now = _now(fns, ts)
-        while _call6_64(fns[F_SENDTO], sock, out_addr, code, 0, peer.ctypes.data, peer_len) < 0:
-            if _errno(fns) != _EINTR:
-                st[I_SEND_ERRORS] += 1
-                break
+        if fastio.sendto(fns, sock, out, code, peer, peer_len) < 0:
+            st[I_SEND_ERRORS] += 1
         st[I_SENT_LEN] = code
         li[LI_AWAITING] = 1
         lf[LF_SENT] = now
@@ -351,25 +304,20 @@ class ServeLoop:
         self.peer = np.zeros(SOCKADDR_BYTES, dtype=np.uint8)
         self._peer_key: object = None
         self._logbuf = np.zeros(LOG_BUFFER, dtype=np.uint8)
-        pfd = self._pfd = np.zeros(2, dtype=np.int64)
-        pfd.view(np.int32)[0::2] = (sock.fileno(), wake.fileno())
-        pfd.view(np.int16)[2::4] = 1  # POLLIN
+        self._pfd = fastio.pollfds([sock.fileno(), wake.fileno()])
         self._ts = np.zeros(4, dtype=np.int64)
         self._scratch = np.zeros(2)
 
     def set_peer(self, addr: tuple) -> None:
         """The peer's sockaddr_in (what recvfrom reports for it, and sendto's destination)."""
         if addr != self._peer_key:
-            raw = struct.pack("=H", socket.AF_INET) + struct.pack(">H", addr[1]) + socket.inet_aton(addr[0])
-            raw += bytes(16 - len(raw))
-            self.peer[:16] = np.frombuffer(raw, dtype=np.uint8)
+            self.peer[:] = fastio.inet_sockaddr(addr)
             self.st[I_PEER_LEN] = 16
             self._peer_key = addr
 
     def source(self) -> tuple[str, int]:
         """The sender of the datagram ``R_DATAGRAM`` left in the receive buffer, as ``recvfrom`` gives it."""
-        raw = self._src[:self.st[I_SRC_LEN]].tobytes()
-        return socket.inet_ntoa(raw[4:8]), int.from_bytes(raw[2:4], "big")
+        return fastio.inet_address(self._src, self.st[I_SRC_LEN])
 
     def run(self, lf: np.ndarray, li: np.ndarray) -> int:
         """One call of the compiled loop with the Lockstep packed in ``lf`` / ``li`` (the caller's arrays)."""
