@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from pipe_log import PipeLog
 from pymavlink.dialects.v20 import common as mavlink
 
 import fc.app
@@ -33,7 +34,6 @@ from simlink.plant import VehicleParams
 from simlink.sim import Simulator
 from simlink.world.contact import apply_ground
 from sitl_common import plantlink
-from sitl_common.logwriter import AsyncMcapLog
 
 SIM = ("127.0.0.1", 45999)
 STEP_US = 2000
@@ -41,28 +41,6 @@ GCS_PEER = ("127.0.0.1", 45998)
 API_PEER = ("127.0.0.1", 45995)
 UNIX_S = 1_765_000_000.0  # the signing clock of both controllers
 INT_ONE = struct.unpack("<f", struct.pack("<i", 1))[0]  # PARAM_SET of an INT32 1, bytewise as PX4
-
-
-class PackedLog(AsyncMcapLog):
-    """The log writer's packing without its child: the bytes the pipe would carry."""
-
-    def __init__(self, path: str | Path, *, cpus: set[int] | None = None, meta: dict[str, Any] | None = None) -> None:
-        self.path = Path(path)
-        self._buf = bytearray()
-        self._structs = {}
-        self._next = 0
-        self._live_flush_s = 0.0
-        self._next_flush_s = 0.0
-        self.closed = False
-        self.messages = 0
-        self._pipe = io.BytesIO()
-
-    def close(self, timeout_s: float = 30.0) -> None:
-        self.flush()
-        self.closed = True
-
-    def bytes(self) -> bytes:
-        return self._pipe.getvalue() + bytes(self._buf)
 
 
 class Tap:
@@ -283,7 +261,7 @@ class Pair:
 
 @pytest.fixture
 def pair(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> Any:
-    monkeypatch.setattr(fc.log, "AsyncMcapLog", PackedLog)
+    monkeypatch.setattr(fc.log, "AsyncMcapLog", PipeLog)
     monkeypatch.setattr(fc.mavlink.assembly.time, "time", lambda: 1.8e9)  # SYSTEM_TIME's Unix time: the same
     # The signing time stamps of both controllers from one clock (their signed frames the same bytes).
     monkeypatch.setattr(fc.app, "VehicleSigning", partial(VehicleSigning, unix_clock=lambda: UNIX_S))

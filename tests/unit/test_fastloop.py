@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from pipe_log import PipeLog
 from pymavlink.dialects.v20 import common as mavlink
 
 import fc.app
@@ -40,31 +41,11 @@ from simlink.plant import VehicleParams
 from simlink.sim import Simulator
 from simlink.world.contact import apply_ground
 from sitl_common import plantlink
-from sitl_common.logwriter import AsyncMcapLog
 
 pytestmark = pytest.mark.skipif(fastloop.available() is None, reason="the compiled loop needs Linux's libc")
 
 STEP_US = 2000
 WAIT_S = 10.0
-
-
-class PipeLog(AsyncMcapLog):
-    """The log writer's packing and flushing without its child: the pipe is a BytesIO."""
-
-    def __init__(self, path: str | Path, *, cpus: set[int] | None = None, meta: dict[str, Any] | None = None) -> None:
-        self.path = Path(path)
-        self._buf = bytearray()
-        self._structs = {}
-        self._next = 0
-        self._live_flush_s = 0.0
-        self._next_flush_s = 0.0
-        self.closed = False
-        self.messages = 0
-        self._pipe = io.BytesIO()  # type: ignore[assignment]
-
-    def close(self, timeout_s: float = 30.0) -> None:
-        self.flush()
-        self.closed = True
 
 
 def _socket() -> socket.socket:
@@ -241,7 +222,7 @@ class Flight:
             "seq": fcn.plant.outbox.encoder.seq, "frames": fcn.plant.parser.frames,
             "cache": (fcn._last_t, fcn._reply, fcn._due_us), "cascade": (c._s.tobytes(), c._io.tobytes()),
             "land": (v.land.state, v.land._since_us),
-            "log": (log._pipe.getvalue(), bytes(log._buf), log.messages),  # flushed where the Python loop flushes
+            "log": (log.flushed(), bytes(log._buf), log.messages),  # flushed where the Python loop flushes
         }
         self.early = early
         self.calls = 0 if fcn.plant_loop is None else fcn.plant_loop.calls

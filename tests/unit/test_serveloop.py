@@ -13,7 +13,6 @@ blocked in the compiled loop's wait through its wake-up socket (what a signal do
 
 from __future__ import annotations
 
-import io
 import math
 import socket
 import struct
@@ -22,37 +21,19 @@ import time
 
 import numpy as np
 import pytest
+from pipe_log import PipeLog
 
 from mavlean import Encoder
 from simlink import serveloop
 from simlink.app import LinkServer
 from simlink.config import load_config, load_scenario
 from sitl_common import plantlink
-from sitl_common.logwriter import FLUSH_BYTES, AsyncMcapLog
+from sitl_common.logwriter import FLUSH_BYTES
 
 pytestmark = pytest.mark.skipif(serveloop.libc_functions() is None, reason="the compiled loop needs Linux's libc")
 
 RESEND_MS = 300.0  # fixed (floor = ceiling): a resend only where the script withholds a reply
 WAIT_S = 10.0
-
-
-def pipe_log() -> AsyncMcapLog:
-    """An AsyncMcapLog whose pipe is a BytesIO (no writer child): its own packing and flushing, as simlink has
-    them."""
-    log = AsyncMcapLog.__new__(AsyncMcapLog)
-    log._pipe = io.BytesIO()  # type: ignore[assignment]
-    log._buf = bytearray()
-    log._structs = {}
-    log._next = 0
-    log._live_flush_s = 0.0
-    log._next_flush_s = 0.0
-    log.closed = False
-    log.messages = 0
-    return log
-
-
-def stream(log: AsyncMcapLog) -> bytes:
-    return log._pipe.getvalue() + bytes(log._buf)  # type: ignore[attr-defined]
 
 
 SCENARIOS = {
@@ -142,7 +123,7 @@ def serve(name: str, *, compiled: bool, log: bool, busy_poll: bool, fc: FakeFc, 
                                                    "resend_timeout_min_ms": RESEND_MS}})
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
-    rec = pipe_log() if log else None
+    rec = PipeLog("sim.mcap") if log else None
     server = LinkServer(config=config, scenario=load_scenario(None, **SCENARIOS[name]), sock=sock, quiet=True,
                         log=rec, busy_poll=busy_poll)
     if not compiled:
@@ -161,7 +142,7 @@ def serve(name: str, *, compiled: bool, log: bool, busy_poll: bool, fc: FakeFc, 
     counters = server.counters()
     counters.pop("early_reads")
     result = (got, sim._f.tobytes(), sim._iv.tolist(), counters, server.landed, server.encoder.seq,
-              None if rec is None else (stream(rec), rec.messages), server.parser.frames, server._state_bytes)
+              None if rec is None else (rec.bytes(), rec.messages), server.parser.frames, server._state_bytes)
     server.close()
     sock.close()
     return result, server
