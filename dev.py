@@ -5,7 +5,8 @@
                               #   (add --in-process for the single-process reference run)
     python3 dev.py test       # the test suite (what CI runs)
     python3 dev.py lint       # ruff
-    python3 dev.py bench      # benchmarks
+    python3 dev.py bench [NAME ...]   # benchmarks (all, or bench/bench_NAME.py); each one's output replaces its
+                              #   section of docs/performance.md, stamped with the date, machine and command
     python3 dev.py sitl ...   # any `sitl` subcommand, inside the project's environment
 
 The first call creates .venv/ and installs the project with its test extras; later calls reuse it and
@@ -47,6 +48,42 @@ def run(*args: str) -> int:
     return subprocess.run([str(PY), *args], cwd=ROOT, check=False).returncode
 
 
+PERFORMANCE = ROOT / "docs" / "performance.md"
+
+
+def bench(names: list[str]) -> int:
+    """Run each bench (all of bench/bench_*.py, or bench_NAME.py for each NAME), print its output and replace its
+    section of docs/performance.md with it, stamped with when, where and how it was measured."""
+    import datetime
+    import platform
+    import re
+
+    paths = ([ROOT / "bench" / f"bench_{name}.py" for name in names] if names
+             else sorted((ROOT / "bench").glob("bench_*.py")))
+    missing = [str(p.relative_to(ROOT)) for p in paths if not p.exists()]
+    if missing:
+        print(f"no such bench: {', '.join(missing)}", file=sys.stderr)
+        return 2
+    worst = 0
+    for path in paths:
+        rel = path.relative_to(ROOT).as_posix()
+        proc = subprocess.run([str(PY), rel], cwd=ROOT, check=False, capture_output=True, text=True)
+        sys.stdout.write(proc.stdout)
+        sys.stderr.write(proc.stderr)
+        worst = max(worst, proc.returncode)
+        if proc.returncode != 0:
+            continue
+        when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+        load = ", ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
+        machine = f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, load {load}"
+        body = (f"## {rel}\n\nMeasured {when} on {machine}: `python {rel}`\n\n```\n{proc.stdout.rstrip()}\n```\n")
+        text = PERFORMANCE.read_text() if PERFORMANCE.exists() else "# Performance\n"
+        pattern = re.compile(rf"^## {re.escape(rel)}\n.*?(?=^## |\Z)", re.S | re.M)
+        text = pattern.sub(lambda _m: body + "\n", text) if pattern.search(text) else text.rstrip() + "\n\n" + body
+        PERFORMANCE.write_text(text.rstrip() + "\n")
+    return worst
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)
@@ -60,7 +97,7 @@ def main(argv: list[str]) -> int:
     if command == "lint":
         return run("-m", "ruff", "check", ".", *rest)
     if command == "bench":
-        return max(run(str(path), *rest) for path in sorted((ROOT / "bench").glob("bench_*.py")))
+        return bench(rest)
     if command == "sitl":
         return run("-m", "gcs_scripts.cli", *rest)
     print(f"unknown command {command!r}\n{__doc__}", file=sys.stderr)

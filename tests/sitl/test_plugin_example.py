@@ -1,4 +1,4 @@
-"""The README's example of the pytest plugin, verbatim: a user's mission test in a few lines."""
+"""The pytest plugin's example in README.md and docs/tools.md, verbatim: a user's mission test in a few lines."""
 
 import pytest
 
