@@ -56,7 +56,6 @@ def bench(names: list[str]) -> int:
     section of docs/performance.md with it, stamped with when, where and how it was measured."""
     import datetime
     import platform
-    import re
 
     paths = ([ROOT / "bench" / f"bench_{name}.py" for name in names] if names
              else sorted((ROOT / "bench").glob("bench_*.py")))
@@ -73,15 +72,27 @@ def bench(names: list[str]) -> int:
         worst = max(worst, proc.returncode)
         if proc.returncode != 0:
             continue
-        when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+        when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
         load = ", ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
         machine = f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, load {load}"
-        body = (f"## {rel}\n\nMeasured {when} on {machine}: `python {rel}`\n\n```\n{proc.stdout.rstrip()}\n```\n")
+        body = f"Measured {when} on {machine}: `python {rel}`\n\n```\n{proc.stdout.rstrip()}\n```\n"
         text = PERFORMANCE.read_text() if PERFORMANCE.exists() else "# Performance\n"
-        pattern = re.compile(rf"^## {re.escape(rel)}\n.*?(?=^## |\Z)", re.S | re.M)
-        text = pattern.sub(lambda _m: body + "\n", text) if pattern.search(text) else text.rstrip() + "\n\n" + body
-        PERFORMANCE.write_text(text.rstrip() + "\n")
+        PERFORMANCE.write_text(replace_section(text, rel, body))
     return worst
+
+
+def replace_section(text: str, title: str, body: str) -> str:
+    """``text`` (markdown) with the section headed ``## title`` holding ``body`` instead of what it held, up to the
+    next ``## `` heading; appended at the end if there is no such section."""
+    import re
+
+    section = f"## {title}\n\n{body.strip()}\n"
+    pattern = re.compile(rf"^## {re.escape(title)}\n.*?(?=^## |\Z)", re.S | re.M)
+    if pattern.search(text):
+        text = pattern.sub(lambda _m: section + "\n", text, count=1)
+    else:
+        text = text.rstrip() + "\n\n" + section
+    return text.rstrip() + "\n"
 
 
 def main(argv: list[str]) -> int:
