@@ -104,6 +104,8 @@ SPIN_S = fastloop.SPIN_S
 PLANT_BURST = fastloop.PLANT_BURST
 #: The steady run loop as one compiled call (fc.fastloop) where it can run; False: run's Python loop always.
 FAST_LOOP = True
+#: ``0``: sitl-fc runs run's Python loop (bench/bench_stack.py --loops compare sets it, for that comparison only).
+COMPILED_LOOP_ENV = "SITL_FC_COMPILED_LOOP"
 
 CASE_T0_HZ = 1
 CASE_T0_NAME = "CASE_T0"
@@ -1117,7 +1119,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"fc: parameter error:\n{exc}", file=sys.stderr)
             return 2
     try:
-        fc = FlightController(store.to_config(), opts, params=store)
+        fc = FlightController(store.to_config(), opts, params=store,
+                              fast_loop=os.environ.get(COMPILED_LOOP_ENV, "1") != "0")
     except OSError as exc:
         print(f"fc: cannot start: {exc}", file=sys.stderr)
         return 1

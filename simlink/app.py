@@ -64,6 +64,8 @@ _IDLE_WAIT_S = 1.0
 EARLY_PROBE = serveloop.EARLY_PROBE
 _ONE_REPLY = (None,)  # the frames of a datagram fastlink.read_controls decoded: one reply, already decoded
 _NEVER_US = 1 << 62
+#: ``0``: sitl-sim serves with the Python loop (bench/bench_stack.py --loops compare sets it, for that comparison).
+COMPILED_LOOP_ENV = "SITL_SIM_COMPILED_LOOP"
 _monotonic = time.monotonic
 
 STATE_FORMAT = RecordFormat(
@@ -117,6 +119,7 @@ class LinkServer:
         err: TextIO | None = None,
         busy_poll: bool = True,
         hot: bool = True,
+        serve_loop: bool = True,
     ) -> None:
         self.config = config
         self.scenario = scenario
@@ -192,7 +195,8 @@ class LinkServer:
         # a live view) the Python loop below serves every exchange.
         fns = serveloop.libc_functions() if hot and sock.family == socket.AF_INET and sys.byteorder == "little" \
             else None
-        self._loop = None if fns is None or (log is not None and not hasattr(log, "packed_room")) else \
+        self._loop = None if fns is None or not serve_loop or \
+            (log is not None and not hasattr(log, "packed_room")) else \
             serveloop.ServeLoop(hot=self._hot, sock=sock, wake=self._wake_r, fns=fns)
         self._ls_f = np.zeros(LF_SIZE)
         self._ls_i = np.zeros(LI_SIZE, dtype=np.int64)
@@ -826,7 +830,8 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
         server = LinkServer(config=config, scenario=scenario, sock=sock, speed=args.speed, system_id=system_id,
                             component_id=args.component_id, log=log, duration_s=args.duration, quiet=args.quiet,
-                            err=err, busy_poll=args.cpu is None)
+                            err=err, busy_poll=args.cpu is None,
+                            serve_loop=os.environ.get(COMPILED_LOOP_ENV, "1") != "0")
         if args.cpu is not None:
             cpus.pin(args.cpu)  # after the log writer started: it stays on the other CPUs
 
