@@ -37,11 +37,6 @@ from gcs_scripts.sitl_flight import write_flight_files
 from sitl_common.cpus import move, others, plan_cpus
 from sitl_common.foxglove_out import LOGS_ENV
 
-#: --loops compare: the run loops each variant flies with (fc's, simlink's: True compiled, False Python).
-LOOP_VARIANTS = {"both compiled": (True, True), "fc Python": (False, True), "simlink Python": (True, False),
-                 "both Python": (False, False)}
-FC_LOOP_ENV, SIM_LOOP_ENV = "SITL_FC_COMPILED_LOOP", "SITL_SIM_COMPILED_LOOP"
-
 
 def cpu_seconds(pid: int) -> tuple[float, float]:
     """(user, system) CPU seconds of a live process, from /proc/PID/stat."""
@@ -188,10 +183,9 @@ def ping_pong_factor(cpu: int | None, n: int = 5000) -> float:
 
 
 def fly_once(args: argparse.Namespace, cpu: int | None, *,
-             relay_probs: tuple[float, float, float] | None = None, foxglove: str = "logs",
-             loops: tuple[bool, bool] | None = None) -> tuple[float, float]:
+             relay_probs: tuple[float, float, float] | None = None, foxglove: str = "logs") -> tuple[float, float]:
     """One flight; prints its numbers and returns its real-time factor and the armed flight's wall time.
-    ``foxglove``: a key of ``FOXGLOVE_MODES``; ``loops``: (fc's, simlink's) run loop compiled, None: the default."""
+    ``foxglove``: a key of ``FOXGLOVE_MODES``."""
     book = load_cases(overrides={"cases": {args.case: {"duration_s": args.duration}}})
     case = book.cases[args.case]
     mine = os.sched_getaffinity(0)
@@ -212,11 +206,7 @@ def fly_once(args: argparse.Namespace, cpu: int | None, *,
         vehicle.on_message = on_message
         live = start_live(0, cpu) if foxglove == "live" else None
         env = {LOGS_ENV: "0"} if foxglove == "off" else ({} if live is None else live.env(0))
-        if loops is not None:
-            env = {**env, FC_LOOP_ENV: str(int(loops[0])), SIM_LOOP_ENV: str(int(loops[1]))}
-        print(f"{FOXGLOVE_MODES[foxglove]}" + ("" if loops is None else
-              f", run loops fc {'compiled' if loops[0] else 'Python'}, simlink {'compiled' if loops[1] else 'Python'}")
-              + ":")
+        print(f"{FOXGLOVE_MODES[foxglove]}:")
         relay = None
         extra: list[str] = []
         sim_port = 0
@@ -298,10 +288,6 @@ def main() -> None:
                         help="Foxglove channels: off, in the logs (default, as sitl paper), logs and live (as sitl "
                              "up --foxglove); compare: each run flies off, logs and live in turn, and the medians' "
                              "ratios to off are printed")
-    parser.add_argument("--loops", choices=["default", "compare"], default="default",
-                        help="compare: each run flies every combination of fc's and simlink's run loop (compiled, "
-                             "Python) in turn, then the ping-pong; the medians and the compiled loops' gains are "
-                             "printed")
     args = parser.parse_args()
     all_cpus = sorted(os.sched_getaffinity(0))
     cpu = None if args.no_pin else plan_cpus(1)[0]
@@ -320,29 +306,6 @@ def main() -> None:
             print(f"real-time factor, {FOXGLOVE_MODES[mode]}, median of {len(runs)}: {statistics.median(runs):.1f}x "
                   f"(runs: {', '.join(f'{f:.1f}' for f in runs)}), {statistics.median(runs) / base:.3f} of off")
         return
-    if args.loops == "compare":  # each run flies every variant in turn, then the ping-pong: the same load
-        by_var: dict[str, list[float]] = {v: [] for v in LOOP_VARIANTS}
-        pong_runs: list[float] = []
-        for _ in range(max(1, args.runs)):
-            for name, loops in LOOP_VARIANTS.items():
-                by_var[name].append(fly_once(args, cpu, foxglove=args.foxglove, loops=loops)[0])
-            pong_runs.append(ping_pong_factor(cpu))
-            print(f"naive pymavlink ping-pong of the plant-link messages: {pong_runs[-1]:.1f}x; "
-                  f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-        med = {name: statistics.median(runs) for name, runs in by_var.items()}
-        pong_med = statistics.median(pong_runs)
-        for name, runs in by_var.items():
-            print(f"real-time factor, {name}, median of {len(runs)}: {med[name]:.1f}x "
-                  f"(runs: {', '.join(f'{f:.1f}' for f in runs)}), ratio to the ping-pong {med[name] / pong_med:.2f}")
-        print(f"naive pymavlink ping-pong, median of {len(pong_runs)}: {pong_med:.1f}x "
-              f"(runs: {', '.join(f'{f:.1f}' for f in pong_runs)})")
-        both, none = med["both compiled"], med["both Python"]
-        print(f"gain of fc's compiled loop: {med['both compiled'] / med['fc Python'] - 1:+.1%} (simlink compiled), "
-              f"{med['simlink Python'] / none - 1:+.1%} (simlink Python)")
-        print(f"gain of simlink's compiled loop: {both / med['simlink Python'] - 1:+.1%} (fc compiled), "
-              f"{med['fc Python'] / none - 1:+.1%} (fc Python)")
-        print(f"gain of both compiled loops over both Python: {both / none - 1:+.1%} (rule: keep a loop at >= 15 %)")
-        return
     factors, lossy_ratios, pongs = [], [], []
     for _ in range(max(1, args.runs)):
         factor, _ = fly_once(args, cpu, foxglove=args.foxglove)
@@ -351,7 +314,8 @@ def main() -> None:
             clean_wall = fly_once(args, cpu, relay_probs=(0.0, 0.0, 0.0))[1]
             lossy_ratios.append(fly_once(args, cpu, relay_probs=(0.05, 0.02, 0.02))[1] / clean_wall)
         pongs.append(ping_pong_factor(cpu))  # interleaved with the flights: the same machine load
-        print(f"naive pymavlink ping-pong of the plant-link messages: {pongs[-1]:.1f}x")
+        print(f"naive pymavlink ping-pong of the plant-link messages: {pongs[-1]:.1f}x; "
+              f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     stack_rtf, pong_rtf = statistics.median(factors), statistics.median(pongs)
     print(f"real-time factor, median of {len(factors)}: {stack_rtf:.1f}x "
           f"(runs: {', '.join(f'{f:.1f}' for f in factors)})")

@@ -45,7 +45,6 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from fc import exchange as fx
-from fc import fastloop
 from fc.commander import (
     AIRBORNE,
     LAND,
@@ -99,13 +98,9 @@ HOUSEKEEPING_S = 0.1
 #: After a reply, while the plant answers faster than this (wall), wait for its next state without sleeping
 #: (SPIN_S); while the plant keeps its next state queued, up to PLANT_BURST plant datagrams are read in a row
 #: without a poll (~1.5 us each), then one poll serves every socket: a GCS datagram waits at most this many
-#: exchanges. Both loops' (fc.fastloop compiles them in).
-SPIN_S = fastloop.SPIN_S
-PLANT_BURST = fastloop.PLANT_BURST
-#: The steady run loop as one compiled call (fc.fastloop) where it can run; False: run's Python loop always.
-FAST_LOOP = True
-#: ``0``: sitl-fc runs run's Python loop (bench/bench_stack.py --loops compare sets it, for that comparison only).
-COMPILED_LOOP_ENV = "SITL_FC_COMPILED_LOOP"
+#: exchanges.
+SPIN_S = 0.0005
+PLANT_BURST = 4
 
 CASE_T0_HZ = 1
 CASE_T0_NAME = "CASE_T0"
@@ -142,12 +137,10 @@ class FlightController:
 
     def __init__(self, config: FcConfig, opts: Options, *, err: TextIO = sys.stderr,
                  wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None,
-                 fast_path: bool = True, fast_loop: bool = FAST_LOOP) -> None:
+                 fast_path: bool = True) -> None:
         """``fast_path``: take the steady exchanges through the compiled kernel (``fc.exchange``), and build a due
         time's telemetry once for the unsigned links (``assembly.stream_frames``); False: every exchange takes
-        the general path and every link's frames are built (the reference the tests hold the fast path to).
-        ``fast_loop``: with the fast path, ``run``'s steady iterations as one compiled call (``fc.fastloop``)
-        where it can run (Linux, the wall clock ``time.monotonic``); False: run's Python loop."""
+        the general path and every link's frames are built (the reference the tests hold the fast path to)."""
         self.opts = opts
         self._wall = wall_clock
         self.vehicle = v = Vehicle(config, param_store=params, home=opts.home)
@@ -230,12 +223,6 @@ class FlightController:
         self._log_packed = self.log.tick_packed if self.log is not None else None
         b.fi[fx.FI_SYSID] = sysid
         b.fi[fx.FI_COMPID] = self.plant.outbox.encoder.component_id
-        # run's steady iterations as one compiled call (fc.fastloop): libc's functions where it can run.
-        self._loop_fns = (fastloop.available() if self.fast_path and fast_loop and wall_clock is time.monotonic
-                          else None)
-        if self._loop_fns is not None:
-            fastloop.warm_up()
-        self.plant_loop: fastloop.PlantLoop | None = None  # run's, while it runs
 
     @property
     def fast_exchanges(self) -> int:
@@ -305,14 +292,7 @@ class FlightController:
         buf = self._fx_data
         on_plant = self._on_plant_received
         unpolled = 0  # plant datagrams read since the last poll of every socket
-        loop = self.plant_loop = self._plant_loop(wake)
         while not self._stop:
-            if loop is not None and self._fx_ready and self._fx_mode and not self.param_server.streaming:
-                # The kernel flies: this loop's iterations as one compiled call until something is Python's.
-                stepped = loop.step(self, now, unpolled)
-                if stepped is not None:
-                    now, unpolled = stepped
-                    continue
             if unpolled and unpolled < PLANT_BURST:
                 # The plant was the one ready: its next state is normally queued already (the reply woke simlink,
                 # which ran and answered): read it without a poll. Every PLANT_BURST datagrams, and whenever the
@@ -363,21 +343,6 @@ class FlightController:
             now = wall()
             if now >= self._next_housekeeping:
                 self._housekeeping(now)
-
-    def _plant_loop(self, wake: socket.socket | None) -> fastloop.PlantLoop | None:
-        """The compiled loop over this run's sockets (``fc.fastloop``), or None where it cannot be run's loop."""
-        if self._loop_fns is None or (self.log is not None and self.log.packed_room() <= 0):
-            return None  # (a log that flushes by wall time: a live view)
-        socks = [self.gcs.udp.sock, self.api.udp.sock]
-        handlers: list[Callable[[], None]] = [partial(self._read_gcs, self.gcs), partial(self._read_gcs, self.api)]
-        if wake is not None:
-            socks.append(wake)
-            handlers.append(partial(_drain, wake))
-        try:
-            return fastloop.PlantLoop(plant=self.plant.sock, others=socks, sim=self.plant.sim, fns=self._loop_fns,
-                                      handlers=handlers)
-        except OSError:  # simlink's address is not IPv4
-            return None
 
     # ---- plant link ----------------------------------------------------------------------------------------
     def _read_plant(self) -> None:
@@ -1119,8 +1084,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"fc: parameter error:\n{exc}", file=sys.stderr)
             return 2
     try:
-        fc = FlightController(store.to_config(), opts, params=store,
-                              fast_loop=os.environ.get(COMPILED_LOOP_ENV, "1") != "0")
+        fc = FlightController(store.to_config(), opts, params=store)
     except OSError as exc:
         print(f"fc: cannot start: {exc}", file=sys.stderr)
         return 1

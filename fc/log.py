@@ -91,11 +91,6 @@ class FcLog:
         """One armed ``/fc/tick`` record: ``body`` packs ``meas`` .. ``z3`` as little-endian float64."""
         self._write_bytes(self._tick_ch, t_us * 1000, (t_us, case_t_us, 1), body)
 
-    def packed_room(self) -> int:
-        """Bytes of packed records the writer takes before it flushes (0: it flushes by wall time, a live view;
-        ``AsyncMcapLog.packed_room``): fc.fastloop hands its records over in batches within it."""
-        return self._log.packed_room()
-
     @property
     def tick_channel(self) -> int:
         """The ``/fc/tick`` channel's id on the writer's pipe (fc.exchange packs whole records for it)."""

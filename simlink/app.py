@@ -11,13 +11,12 @@ log (``--log``; log time = simulated time, ``t_us * 1000`` ns) is finished on th
 counters goes to stderr. Exit codes: 0 normal or signalled, 2 bad arguments or configuration (the message names
 key, value and range), 1 cannot bind / open.
 
-Waiting: every wait is a select() / poll() (in the compiled loop a ppoll()) with a timeout (resend timer,
-pacing deadline, 1 s while no peer) on the socket and a wake-up socket, so a signal wakes it at once
-(``signal.set_wakeup_fd``). Faster than real time, right after sending a state the loop busy-polls (yielding the
-core) for up to ``link.spin_us`` before blocking, because a reply normally comes far sooner than a blocked
-process is woken; a missing peer therefore costs no CPU beyond that bounded window. At ``--speed max`` the steady
-exchanges (await the reply, take it on the hot path, log, send the next state) run as one compiled loop
-(``simlink.serveloop``) that returns to this module's loop for everything else.
+Waiting: every wait is a select() / poll() with a timeout (resend timer, pacing deadline, 1 s while no peer) on
+the socket and a wake-up socket, so a signal wakes it at once (``signal.set_wakeup_fd``). Faster than real time,
+right after sending a state the loop busy-polls (yielding the core) for up to ``link.spin_us`` before blocking,
+because a reply normally comes far sooner than a blocked process is woken; a missing peer therefore costs no CPU
+beyond that bounded window. The reply is received into the preallocated buffer the hot path's step reads
+(``recvfrom_into``).
 
 Identity: frames are sent as system ``1 + instance`` (the vehicle whose sensors the plant simulates; override
 with ``--system-id``), component 200 (``MAV_COMP_ID_IMU``, as PX4's Gazebo bridge sends HIL_SENSOR).
@@ -41,13 +40,13 @@ from typing import Any, TextIO
 import numpy as np
 
 from mavlean import Encoder, Parser
-from simlink import fast, fastlink, hotpath, serveloop
+from simlink import fast, fastlink, hotpath
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
 from simlink.fastlink import StateDatagram
 from simlink.gps_link import GpsLink
 from simlink.hotpath import LANDED_CHANGED
-from simlink.lockstep import LF_SIZE, LF_SPIN, LI_SIZE, Lockstep, Pacer, Reply, Timeout
+from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
 from simlink.world.kernel import I_T
 from simlink.world.pipeline import World
 from sitl_common import cpus, plantlink
@@ -61,11 +60,9 @@ _ZERO6 = (0.0,) * 6
 _RECV_BYTES = hotpath.RX_BYTES
 _IDLE_WAIT_S = 1.0
 #: After a reply was not queued yet when simlink looked, this many exchanges wait for it first before looking again.
-EARLY_PROBE = serveloop.EARLY_PROBE
+EARLY_PROBE = 32
 _ONE_REPLY = (None,)  # the frames of a datagram fastlink.read_controls decoded: one reply, already decoded
 _NEVER_US = 1 << 62
-#: ``0``: sitl-sim serves with the Python loop (bench/bench_stack.py --loops compare sets it, for that comparison).
-COMPILED_LOOP_ENV = "SITL_SIM_COMPILED_LOOP"
 _monotonic = time.monotonic
 
 STATE_FORMAT = RecordFormat(
@@ -119,7 +116,6 @@ class LinkServer:
         err: TextIO | None = None,
         busy_poll: bool = True,
         hot: bool = True,
-        serve_loop: bool = True,
     ) -> None:
         self.config = config
         self.scenario = scenario
@@ -190,17 +186,6 @@ class LinkServer:
         # The world's GPS receiver (None without one): a HIL_GPS fix rides in the datagram when one is due.
         self._gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log)
         self._gps_due_us = _NEVER_US if self._gps is None else self._gps.next_us
-        # The steady exchanges as one compiled loop (simlink.serveloop) where it runs: the hot path, an IPv4
-        # socket, Linux's libc, a log that takes packed records (or none); else (and at a paced speed, or feeding
-        # a live view) the Python loop below serves every exchange.
-        fns = serveloop.libc_functions() if hot and sock.family == socket.AF_INET and sys.byteorder == "little" \
-            else None
-        self._loop = None if fns is None or not serve_loop or \
-            (log is not None and not hasattr(log, "packed_room")) else \
-            serveloop.ServeLoop(hot=self._hot, sock=sock, wake=self._wake_r, fns=fns)
-        self._ls_f = np.zeros(LF_SIZE)
-        self._ls_i = np.zeros(LI_SIZE, dtype=np.int64)
-        self.loop_calls = 0  # calls of the compiled loop (not a counter of the link: the tests' witness)
 
     # --- control from outside (signal handlers) ---------------------------------------------------------------
 
@@ -266,29 +251,9 @@ class LinkServer:
         rx = self._hot.rx
         sendto = sock.sendto
         paced = pacer.speed > 0.0  # else Pacer.wait_s is always 0
-        loop = None if paced else self._loop
         pending_send = True
-        just_sent = False  # the state went out in this iteration (the compiled loop then spins, as below)
         early = 1  # > 0: try to read the reply before waiting for it (see below)
         while not self.stopping:
-            if loop is not None and not pending_send and not ls.peer_lost:
-                # Awaiting the reply at --speed max: the compiled loop serves the steady exchanges (the same steps
-                # as below, simlink.serveloop) and returns what is Python's.
-                ret = self._run_loop(loop, early, just_sent)
-                just_sent = False
-                if ret >= 0:
-                    early = int(loop.st[serveloop.I_EARLY])
-                    if ret == serveloop.R_DATAGRAM:
-                        pending_send = self._on_datagram(int(loop.st[serveloop.I_NBYTES]), loop.source(), False)
-                    elif ret == serveloop.R_ACCEPTED:
-                        st = loop.st
-                        self._finish_hot(int(st[serveloop.I_CODE]), int(st[serveloop.I_T_ACCEPTED]),
-                                         int(st[serveloop.I_SEQ_ACCEPTED]))
-                        pending_send = True
-                    elif ret == serveloop.R_WAKE:
-                        self._drain_wake()
-                    if ret != serveloop.R_TIMEOUT:
-                        continue  # R_TIMEOUT: the deadline passed, below it is handled (_on_timeout)
             now = monotonic()
             spin = 0.0
             if pending_send:
@@ -301,9 +266,6 @@ class LinkServer:
                     pending_send = False
                     wait = ls.sent_state(now) - now  # the deadline
                     spin = spin_s
-                    if loop is not None and not ls.peer_lost:
-                        just_sent = True  # the compiled loop waits for the reply (above)
-                        continue
                 elif wait <= spin_s:
                     spin = wait  # a short pacing wait: poll it out rather than oversleep in a blocking wait
             else:
@@ -409,49 +371,6 @@ class LinkServer:
             self._gps_due_us = gps.next_us  # type: ignore[union-attr]
         if self.duration_us is not None and self.lockstep.t_us >= self.duration_us:
             self.stopping = True
-
-    def _run_loop(self, loop: serveloop.ServeLoop, early: int, just_sent: bool) -> int:
-        """One call of the compiled loop from "state sent, reply awaited" (``_serve``); returns its ``R_*`` with
-        everything it changed written back (lockstep, counters, encoder, records to the log), or -1 when it
-        cannot run now (a live view's log)."""
-        log = self.log
-        st = loop.st
-        if log is not None:
-            room = log.packed_room()
-            if room <= 0:
-                return -1
-            st[serveloop.I_LOG] = 1
-            st[serveloop.I_CHANNEL] = self._state_ch
-            st[serveloop.I_LOG_ROOM] = loop.log_room(room)
-        st[serveloop.I_LOG_USED] = st[serveloop.I_RECORDS] = 0
-        st[serveloop.I_FRAMES] = st[serveloop.I_EARLY_READS] = 0
-        st[serveloop.I_SEND_ERRORS] = st[serveloop.I_RECV_ERRORS] = st[serveloop.I_SENT_LEN] = 0
-        st[serveloop.I_EARLY] = early
-        st[serveloop.I_JUST_SENT] = just_sent  # its first wait is the one right after the send
-        st[serveloop.I_SEQ] = self.encoder.seq
-        st[serveloop.I_GPS_DUE] = self._gps_due_us
-        st[serveloop.I_DURATION] = _NEVER_US if self.duration_us is None else self.duration_us
-        st[serveloop.I_LANDED] = self.landed
-        loop.set_peer(self.peer)
-        ls = self.lockstep
-        lf, li = self._ls_f, self._ls_i
-        ls.pack(lf, li)
-        lf[LF_SPIN] = self.spin_s
-        self.loop_calls += 1
-        ret = loop.run(lf, li)
-        ls.unpack(lf, li)
-        self.encoder.seq = int(st[serveloop.I_SEQ])
-        self.parser.frames += int(st[serveloop.I_FRAMES])
-        self.early_reads += int(st[serveloop.I_EARLY_READS])
-        self.send_errors += int(st[serveloop.I_SEND_ERRORS])
-        self.recv_errors += int(st[serveloop.I_RECV_ERRORS])
-        records = int(st[serveloop.I_RECORDS])
-        if records:
-            log.write_packed(loop.records(), records)  # type: ignore[union-attr]
-        sent = int(st[serveloop.I_SENT_LEN])
-        if sent and ret != serveloop.R_ACCEPTED:  # the state it sent last is the one a resend repeats
-            self._state_bytes = self._out_view[:sent].tobytes()
-        return ret
 
     def _on_general(self, data: bytes, addr: Any, pending_send: bool) -> bool:
         """One datagram from the link, the general way (parser, lockstep classification, ``_exchange``)."""
@@ -790,7 +709,6 @@ def _warm_up(config: SimConfig, n_steps: int) -> None:
     fast.verify()
     fastlink.verify()
     hotpath.verify()
-    serveloop.verify()
     sim = World(params=config.vehicle, physics_hz=config.physics.rate_hz, exchange_hz=config.link.exchange_hz)
     sim.exchange((0.25, 0.0, 0.0, 0.0), True)
 
@@ -830,8 +748,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
         server = LinkServer(config=config, scenario=scenario, sock=sock, speed=args.speed, system_id=system_id,
                             component_id=args.component_id, log=log, duration_s=args.duration, quiet=args.quiet,
-                            err=err, busy_poll=args.cpu is None,
-                            serve_loop=os.environ.get(COMPILED_LOOP_ENV, "1") != "0")
+                            err=err, busy_poll=args.cpu is None)
         if args.cpu is not None:
             cpus.pin(args.cpu)  # after the log writer started: it stays on the other CPUs
 

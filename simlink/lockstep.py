@@ -30,39 +30,10 @@ from __future__ import annotations
 import math
 from enum import IntEnum, IntFlag
 
-import numpy as np
-from numba.extending import register_jitable
 
-# ``Lockstep.pack``'s layout: its floats (wall seconds) ...
-LF_SENT = 0
-LF_RESEND_AT = 1
-LF_LOST_AT = 2
-LF_INTERVAL = 3
-LF_HEARD = 4
-LF_SRTT = 5  # NaN: no sample yet (srtt_s None)
-LF_RTTVAR = 6
-LF_RTO = 7
-LF_LO = 8
-LF_HI = 9
-LF_PEER_TIMEOUT = 10
-LF_SPIN = 11  # not the Lockstep's: the caller's busy-poll window (simlink.serveloop)
-LF_SIZE = 12
-# ... and its integers.
-LI_T = 0
-LI_AWAITING = 1
-LI_RESENT = 2
-LI_EXCHANGES = 3
-LI_PERIOD = 4
-LI_PEER_LOST = 5
-LI_SIZE = 6
-
-
-@register_jitable
 def rtt_sample(srtt_s: float, rttvar_s: float, rtt_s: float, lo_s: float, hi_s: float) -> tuple[float, float, float]:
     """RFC 6298 (2.2, 2.3) with K = 4, clock granularity 0: the round trip ``rtt_s`` (>= 0) taken into ``srtt_s``
-    (NaN before the first sample) and ``rttvar_s``; returns them and the timeout clamped to [lo_s, hi_s]. The one
-    implementation of the adaptive resend timer: ``Lockstep`` calls it, and ``simlink.serveloop``'s compiled
-    loop compiles it in."""
+    (NaN before the first sample) and ``rttvar_s``; returns them and the timeout clamped to [lo_s, hi_s]."""
     if srtt_s != srtt_s:
         srtt_s = rtt_s
         rttvar_s = 0.5 * rtt_s
@@ -214,45 +185,6 @@ class Lockstep:
         srtt = math.nan if self.srtt_s is None else self.srtt_s
         self.srtt_s, self.rttvar_s, self.rto_s = rtt_sample(srtt, self.rttvar_s, rtt_s, self.resend_timeout_min_s,
                                                             self.resend_timeout_s)
-
-    def pack(self, lf: np.ndarray, li: np.ndarray) -> None:
-        """The state into ``lf`` (float64, ``LF_*``) and ``li`` (int64, ``LI_*``): what a compiled loop
-        (``simlink.serveloop``) runs the steady exchanges on; ``unpack`` takes it back."""
-        lf[LF_SENT] = self._sent_s
-        lf[LF_RESEND_AT] = self._resend_at_s
-        lf[LF_LOST_AT] = self._lost_at_s
-        lf[LF_INTERVAL] = self._interval_s
-        lf[LF_HEARD] = self._heard_s
-        lf[LF_SRTT] = math.nan if self.srtt_s is None else self.srtt_s
-        lf[LF_RTTVAR] = self.rttvar_s
-        lf[LF_RTO] = self.rto_s
-        lf[LF_LO] = self.resend_timeout_min_s
-        lf[LF_HI] = self.resend_timeout_s
-        lf[LF_PEER_TIMEOUT] = self.peer_timeout_s
-        li[LI_T] = self.t_us
-        li[LI_AWAITING] = self.awaiting
-        li[LI_RESENT] = self._resent
-        li[LI_EXCHANGES] = self.exchanges
-        li[LI_PERIOD] = self.period_us
-        li[LI_PEER_LOST] = self.peer_lost
-
-    def unpack(self, lf: np.ndarray, li: np.ndarray) -> None:
-        """The state a compiled loop changed, back from ``pack``'s arrays (what ``accept``, ``heard`` and
-        ``sent_state`` change)."""
-        self._sent_s = float(lf[LF_SENT])
-        self._resend_at_s = float(lf[LF_RESEND_AT])
-        self._lost_at_s = float(lf[LF_LOST_AT])
-        self._interval_s = float(lf[LF_INTERVAL])
-        self._heard_s = float(lf[LF_HEARD])
-        srtt = float(lf[LF_SRTT])
-        self.srtt_s = None if srtt != srtt else srtt
-        self.rttvar_s = float(lf[LF_RTTVAR])
-        self.rto_s = float(lf[LF_RTO])
-        self.t_us = int(li[LI_T])
-        self.awaiting = bool(li[LI_AWAITING])
-        self._resent = bool(li[LI_RESENT])
-        self.exchanges = int(li[LI_EXCHANGES])
-        self.peer_lost = bool(li[LI_PEER_LOST])
 
     def heard(self, now: float) -> None:
         """A valid frame came from the peer at ``now``."""

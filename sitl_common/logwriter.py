@@ -147,19 +147,14 @@ class AsyncMcapLog:
         if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
-    def write_packed(self, record: bytes | memoryview, count: int = 1) -> None:
+    def write_packed(self, record: bytes | memoryview) -> None:
         """One record already packed as the pipe carries it (``b"R"`` header and values: fc.exchange's kernel
-        packs its ``/fc/tick`` records itself), or ``count`` of them back to back (simlink.serveloop's)."""
+        packs its ``/fc/tick`` records itself)."""
         buf = self._buf
         buf += record
-        self.messages += count
+        self.messages += 1
         if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
-
-    def packed_room(self) -> int:
-        """Bytes ``write_packed`` takes before it flushes (the pipe gets them once the buffer holds
-        ``FLUSH_BYTES``); 0 while a live view flushes by wall time (hand records over one at a time then)."""
-        return 0 if self._live_flush_s else FLUSH_BYTES - len(self._buf)
 
     def write(self, channel_id: int, t_ns: int, record: dict[str, Any]) -> None:
         self.write_raw(channel_id, t_ns, json.dumps(record, default=str).encode())
