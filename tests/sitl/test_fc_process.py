@@ -6,6 +6,7 @@ and API sides are pymavlink. Every wait is on a condition with a timeout; nothin
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import queue
@@ -629,3 +630,111 @@ def test_an_older_hil_gps_than_the_fix_reported_is_counted_and_ignored(stack: St
     assert stack.terminate() == 0
     stop = next(line for line in stack.stderr if line.startswith("fc: stopped;"))
     assert re.search(r"\bstale_gps=2\b", stop), stop
+
+
+def test_every_plant_datagram_class_through_the_run_loop(stack: Stack) -> None:
+    """fc's one run loop (poll, ``recvfrom_into`` into the exchange kernel's buffer, the kernel or the general
+    path) over a steady stream, disarmed and then armed in a hold, with each kind of plant datagram among the
+    states: repeated (answered from the cache, byte for byte), stale, damaged (a flipped ODOMETRY byte),
+    truncated, non-finite, GPS-bearing, from a stranger, and GCS requests between two states. Every reply is
+    decoded by pymavlink (CRC, HIL_ACTUATOR_CONTROLS, its time, consecutive sequence numbers); the exit line's
+    counters equal what the plant sent; the log holds one ``/fc/tick`` record per armed state answered."""
+    plant, gcs = stack.plant, stack.gcs
+    plant.wait_heartbeat()
+    decoder = mavlink.MAVLink(None, 1, 200)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sent = {"states": 0, "repeats": 0, "stale": 0, "bad_crc": 0, "truncated": 0, "bad_state": 0, "foreign": 0}
+    replies: list[Any] = []
+    seqs: list[int] = []  # of every frame fc sent to the plant port (the cached replies aside)
+    answered_armed: list[int] = []
+
+    def answer(t_us: int, data: bytes) -> Any:
+        """Send ``data`` (the state at ``t_us``) until its reply arrives; every resend is a repeat to fc."""
+        plant.send(data)
+        deadline = time.monotonic() + TIMEOUT_S
+        resend = time.monotonic() + 5.0
+        while True:
+            now = time.monotonic()
+            assert now < deadline, f"no reply for t={t_us}"
+            if now >= resend:
+                plant.send(data)
+                sent["repeats"] += 1
+                resend = now + 5.0
+            plant.sock.settimeout(max(0.001, min(deadline, resend) - now))
+            try:
+                raw = plant.sock.recv(65536)
+            except TimeoutError:
+                continue
+            msgs = decoder.parse_buffer(raw) or []
+            assert msgs and all(m.get_type() in ("HIL_ACTUATOR_CONTROLS", "HEARTBEAT") for m in msgs), msgs
+            if replies and raw == replies[-1][1]:
+                continue  # the cached reply to a resend
+            seqs.extend(m.get_seq() for m in msgs)
+            controls = [m for m in msgs if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+            if controls:
+                assert len(controls) == 1 and len(msgs) == 1, msgs
+                replies.append((controls[0], raw))
+                if controls[0].time_usec == t_us:
+                    return controls[0], raw
+
+    def gps(t_us: int) -> bytes:
+        return plantlink.encode_gps(plant.enc, time_usec=t_us, fix_type=3, lat_deg=47.0, lon_deg=8.5, alt_m=490.0,
+                                    vel_ned_mps=(0.0, 0.0, 0.0), eph_cm=50, epv_cm=80, cog_cdeg=0, satellites=10)
+
+    t = 0
+    armed_at = 150
+    try:
+        for k in range(400):
+            t += STEP_US
+            data = plant.datagram(t)
+            if k == armed_at:
+                stack.gcs.command(ARM, 1.0)  # a GCS datagram between two states: read before the next one
+            if k % 40 == 39:
+                data += gps(t)
+            msg, raw = answer(t, data)
+            sent["states"] += 1
+            armed = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            assert msg.time_usec == t and (armed or k < armed_at + 5) and (not armed or k >= armed_at)
+            assert armed or not answered_armed  # armed once, armed to the end
+            if armed:
+                answered_armed.append(t)
+            kind = k % 10
+            if kind == 1:  # the same state again: the cached reply, byte for byte
+                plant.send(data)
+                sent["repeats"] += 1
+                plant.sock.settimeout(TIMEOUT_S)
+                again = plant.sock.recv(65536)
+                assert again == raw
+            elif kind == 3:
+                plant.send(plant.datagram(t - 2 * STEP_US))
+                sent["stale"] += 1
+            elif kind == 5:  # a flipped byte in ODOMETRY's payload: that frame's CRC fails
+                bad = bytearray(plant.datagram(t + STEP_US))
+                bad[-10] ^= 0x40
+                plant.send(bytes(bad))
+                sent["bad_crc"] += 1
+            elif kind == 6:
+                plant.send(plant.datagram(t + STEP_US)[:-4])
+                sent["truncated"] += 1
+            elif kind == 7:
+                plant.send(plant.datagram(t + STEP_US, (math.nan,) * 12))
+                sent["bad_state"] += 1
+            elif kind == 8:  # a stranger's state for the next time: ignored, the next state answered as usual
+                stranger.sendto(plant.datagram(t + STEP_US), plant.fc_addr)
+                sent["foreign"] += 1
+        assert gcs.ack(ARM).result == mavlink.MAV_RESULT_ACCEPTED
+    finally:
+        stranger.close()
+    assert all((b - a) % 256 == 1 for a, b in itertools.pairwise(seqs)), "a frame skipped or reused a sequence"
+    assert [m.time_usec for m, _ in replies] == [STEP_US * (k + 1) for k in range(400)]
+    assert len(answered_armed) > 200
+    assert stack.terminate() == 0
+    stop = next(line for line in stack.stderr if line.startswith("fc: stopped;"))
+    c = {k: int(v) for k, v in re.findall(r"(\w+)=(-?\d+)", stop)}
+    assert (c["states"], c["repeats"], c["stale"], c["bad_state"], c["foreign"]) == \
+        (sent["states"], sent["repeats"], sent["stale"], sent["bad_state"], sent["foreign"]), c
+    assert (c["plant_bad_crc"], c["plant_truncated"], c["restarts"], c["internal_errors"]) == \
+        (sent["bad_crc"], sent["truncated"], 0, 0), c
+    assert c["fast_exchanges"] > sent["states"] // 2, c  # the steady states took the exchange kernel
+    ticks = [r["t_us"] for _, _, r in read_messages(stack.log, topics=["/fc/tick"])]
+    assert [x for x in ticks if x >= answered_armed[0]] == answered_armed

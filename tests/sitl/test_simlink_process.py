@@ -6,6 +6,7 @@ exit), never sleeps; no assertion depends on how fast the machine is.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import random
@@ -19,6 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from mavlean import Encoder, Parser
 from sitl_common import plantlink
@@ -407,3 +409,101 @@ def test_bad_scenario_is_refused_with_exit_code_2(tmp_path: Path) -> None:
     bad = _scenario(tmp_path, "disturbance:\n  - {kind: pulse, channel: z, start_s: 2.0, end_s: 1.0, amplitude: 1}\n")
     done = subprocess.run([*cmd[:-1], str(bad)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "end_s (1.0) must be greater than start_s (2.0)" in done.stderr
+
+
+def test_every_reply_class_through_the_serve_loop(procs: list, tmp_path: Path) -> None:
+    """simlink's one serve loop (poll, ``recvfrom_into`` into the hot path's buffer, the hot path's step or the
+    general path) at ``--speed max`` with its log and GPS fixes, over a long run with each kind of reply among
+    fc's: lost and NaN (each costs a resend, byte for byte), duplicate, stale, future, damaged, garbage, from a
+    stranger and two replies in one datagram. Every datagram simlink sends is decoded by pymavlink (CRCs,
+    HIL_SENSOR + ODOMETRY at one time, HIL_GPS when a fix is due, consecutive sequence numbers); the exit line's
+    counters equal what was sent; the log holds one ``/sim/state`` record per exchange, with the controls that
+    were sent."""
+    cfg = tmp_path / "sim.yaml"
+    cfg.write_text("link:\n  resend_timeout_ms: 300.0\n  resend_timeout_min_ms: 300.0\n", encoding="utf-8")
+    scenario = _scenario(tmp_path, "initial_position_m: [0.0, 0.0, 2.0]\n"
+                                   "world: {gps: {enabled: true, rate_hz: 10}}\n")
+    log = tmp_path / "sim.mcap"
+    sim, fc = _start(procs, "--config", str(cfg), "--scenario", str(scenario), "--log", str(log), "--quiet")
+    stranger = FakeFc(sim.port)
+    procs.append(stranger)
+    decoder = mavlink.MAVLink(None, 1, 1)
+    rng = random.Random(5)
+    sent = {"duplicate": 0, "stale": 0, "future": 0, "invalid_controls": 0, "bad_datagrams": 0, "foreign": 0,
+            "resends": 0}
+    seqs: list[int] = []
+    gps_times: list[int] = []
+    controls_sent: dict[int, tuple[float, float, float, float]] = {}
+
+    def receive(t_expected: int, last: bytes | None) -> tuple[int, bytes]:
+        """The next state datagram, decoded by pymavlink: (its time, its bytes); a resend of ``last`` counted."""
+        while True:
+            fc.sock.settimeout(WAIT_S)
+            raw = fc.sock.recv(65536)
+            if raw == last:
+                sent["resends"] += 1
+                continue
+            msgs = decoder.parse_buffer(raw) or []
+            names = [m.get_type() for m in msgs]
+            assert names in (["HIL_SENSOR", "ODOMETRY"], ["HIL_SENSOR", "ODOMETRY", "HIL_GPS"]), names
+            assert msgs[0].time_usec == msgs[1].time_usec == t_expected
+            seqs.extend(m.get_seq() for m in msgs)
+            if len(msgs) == 3:
+                gps_times.append(msgs[2].time_usec)
+            return t_expected, raw
+
+    def reply(t: int, k: int, c0: float | None = None) -> bytes:
+        c = (0.5 + 0.05 * math.sin(0.01 * k) if c0 is None else c0, 0.01, -0.01, 0.002)
+        return plantlink.encode_controls(fc.enc, time_usec=t, controls=c, armed=True)
+
+    kinds = ["reply"] * 900  # ~350 KB of /sim/state records: past two of the log writer's 128 KiB hand-offs
+    for k, kind in enumerate(["lose", "nan", "duplicate", "stale", "future", "damaged", "garbage", "foreign",
+                              "double"] * 3):
+        kinds[40 + 30 * k] = kind
+    fc.hello()
+    t, raw = receive(0, None)
+    for k, kind in enumerate(kinds):
+        if kind in ("lose", "nan"):
+            if kind == "nan":
+                fc.send(reply(t, k, math.nan))
+                sent["invalid_controls"] += 1
+            fc.sock.settimeout(WAIT_S)
+            assert fc.sock.recv(65536) == raw  # the resend, after the fixed timeout
+            sent["resends"] += 1
+        elif kind == "stale":
+            fc.send(reply(max(0, t - 2 * PERIOD), k))
+            sent["stale"] += 1
+        elif kind == "future":
+            fc.send(reply(t + PERIOD, k))
+            sent["future"] += 1
+        elif kind == "damaged":
+            bad = bytearray(reply(t, k))
+            bad[12 + rng.randrange(20)] ^= 0x10  # in the payload: the CRC fails
+            fc.send(bytes(bad))
+            sent["bad_datagrams"] += 1
+        elif kind == "garbage":
+            fc.send(bytes(rng.randrange(256) for _ in range(40)))
+            sent["bad_datagrams"] += 1
+        elif kind == "foreign":
+            stranger.send(reply(t, k))
+            sent["foreign"] += 1
+        if kind == "double":  # two frames, the second for the state before: stale once the first is accepted
+            fc.send(reply(t, k) + reply(t - PERIOD, k))
+            sent["stale"] += 1
+        else:
+            fc.send(reply(t, k))
+        controls_sent[t] = (0.5 + 0.05 * math.sin(0.01 * k), 0.01, -0.01, 0.002)
+        if kind == "duplicate":
+            fc.send(reply(t, k))
+            sent["duplicate"] += 1
+        t, raw = receive(t + PERIOD, raw)
+    c = sim.stop()
+    assert c["exchanges"] == len(kinds) and c["t_us"] == len(kinds) * PERIOD
+    assert {k: c[k] for k in sent} == sent
+    assert c["other_frames"] == 0 and c["peer_changes"] == 0 and c["send_errors"] == c["recv_errors"] == 0
+    assert all((b - a) % 256 == 1 for a, b in itertools.pairwise(seqs)), "a frame skipped or reused a sequence"
+    # 10 Hz of simulated time: a fix in the first exchanged state's datagram, then every 100 ms of state time.
+    assert gps_times == [PERIOD] + [k * 100_000 for k in range(1, len(kinds) * PERIOD // 100_000 + 1)]
+    rows = [r for _, _, r in read_messages(log, topics=["/sim/state"])]
+    assert [r["t_us"] for r in rows] == [k * PERIOD for k in range(len(kinds))]
+    assert all(r["controls"] == pytest.approx(controls_sent[r["t_us"]], rel=1e-6) for r in rows)
