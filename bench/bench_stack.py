@@ -314,7 +314,8 @@ def main() -> None:
             clean_wall = fly_once(args, cpu, relay_probs=(0.0, 0.0, 0.0))[1]
             lossy_ratios.append(fly_once(args, cpu, relay_probs=(0.05, 0.02, 0.02))[1] / clean_wall)
         pongs.append(ping_pong_factor(cpu))  # interleaved with the flights: the same machine load
-        print(f"naive pymavlink ping-pong of the plant-link messages: {pongs[-1]:.1f}x")
+        print(f"naive pymavlink ping-pong of the plant-link messages: {pongs[-1]:.1f}x; "
+              f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     stack_rtf, pong_rtf = statistics.median(factors), statistics.median(pongs)
     print(f"real-time factor, median of {len(factors)}: {stack_rtf:.1f}x "
           f"(runs: {', '.join(f'{f:.1f}' for f in factors)})")
