@@ -49,7 +49,7 @@ from fc.setpoint import interpolate_core, propagate_core
 from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
 from mavlean.crc import CRC_TABLE, frame_crc
 from mavlean.layout import get_layout
-from sitl_common import frames
+from sitl_common import frames, jit
 
 _SENSOR = get_layout(MSG_ID_HIL_SENSOR)
 _ODOMETRY = get_layout(MSG_ID_ODOMETRY)
@@ -214,12 +214,6 @@ def _pack_record(u8, rec, channel, t):
     raw = rec.view(np.uint8)
     for k in range(8 * 52):
         u8[o + 13 + k] = raw[k]
-
-
-def exchange_py(u8: np.ndarray, n: int, c: np.ndarray) -> int:
-    """The kernel's source (module docstring); :data:`exchange` is it compiled. Plain Python runs it too
-    (:func:`warm_up` compares the two)."""
-    return _exchange(u8, n, c)
 
 
 def _exchange(u8, n, c):
@@ -428,25 +422,10 @@ class Buffers:
 
 
 def warm_up() -> None:
-    """Compile (or load numba's cache) now and make sure the compiled kernel is today's source: numba keys its
-    cache on this file only, so after an edit of a function it calls (frames, the land detector, the dividers)
-    the cached kernel would be yesterday's. A few exchanges compiled and in plain Python must agree bit for bit;
-    if they do not, the kernel is compiled afresh. Once per process."""
-    global _verified
-    if _verified:
-        return
-    for attempt in range(2):
-        a = _probe(_exchange_compiled)
-        b = _probe(exchange_py)
-        if len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b)):
-            _verified = True
-            return
-        if attempt == 0:
-            _exchange_compiled.recompile()
-    raise RuntimeError("fc.exchange: the compiled exchange kernel disagrees with its Python source")
-
-
-_verified = False
+    """Compile (or load numba's cache) now and check the compiled kernel is today's source
+    (``sitl_common.jit.verify``: numba keys the cache on this file only, not on the functions it calls: frames,
+    the land detector, the dividers, the cascade). Once per process."""
+    jit.verify(_exchange_compiled, _probe, name="fc.exchange")
 
 
 def _probe(fn: Callable[..., int]) -> list[np.ndarray]:

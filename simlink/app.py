@@ -802,7 +802,7 @@ def main(argv: list[str] | None = None) -> int:
         GpsLink.check(scenario, exchange_hz=config.link.exchange_hz)
         if config.physics.integrator != "rk4":
             raise ConfigError(f"physics.integrator = {config.physics.integrator!r}: the plant process integrates "
-                              "with rk4 (the compiled world pipeline); euler is simlink.sim.Simulator's only")
+                              "with rk4 (the compiled world pipeline); euler is the tests' reference plant's only")
     except ConfigError as exc:
         print(f"simlink: configuration error:\n{exc}", file=err)
         return 2

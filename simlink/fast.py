@@ -1,20 +1,20 @@
-"""JIT-compiled plant stepping: the same derivative source as ``simlink.plant``, compiled with numba.
+"""The plant's derivative and RK4 step compiled with numba, from the same source as ``simlink.plant``.
 
-The in-process runner and the plant process spend most of their time here: many RK4 steps of a 12-state
-model with the inputs held between controller ticks. Plain CPython costs about 7 us per RK4 step (numpy is
-slower still on a problem this small); compiled, a call that advances several steps costs a few microseconds,
-most of it argument conversion. ``simlink.integrate.rk4_step`` over ``simlink.plant.derivative`` remains the
-reference the tests hold this against.
+``rk4_step_into`` is the one RK4 step the world's exchange (``simlink.world.kernel``) compiles in; plain CPython
+costs about 7 us per RK4 step (numpy is slower still on a problem this small). ``measured_fields`` is the numbers
+of one state datagram, compiled (``simlink.app``'s encoding for values beyond float32). The tests hold these to
+the plain-Python RK4 and derivative (tests/reference).
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba
-import numpy as np
 from numba.extending import register_jitable
 
 from simlink.plant import derivative_kernel
-from sitl_common import frames, plantlink
+from sitl_common import frames, jit, plantlink
 
 _derivative = numba.njit(cache=True)(derivative_kernel)
 
@@ -40,46 +40,6 @@ def rk4_step_into(x, xt, u, d0, dm, d1, damping, gravity, h, half, sixth):
                      u, d1, damping, gravity)
     for i in range(12):
         x[i] = x[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-
-
-@numba.njit(cache=True)
-def _rk4_steps(x0, u, damping, gravity, h, dist, out):
-    # dist has 2 n + 1 rows: the disturbance at t_k, t_k + h/2, ... t_n. out[k] receives the state at t_k.
-    n = out.shape[0]
-    x = np.empty(12)
-    for i in range(12):
-        x[i] = x0[i]
-    xt = np.empty(12)
-    half = 0.5 * h
-    sixth = h / 6.0
-    for k in range(n):
-        for i in range(12):
-            out[k, i] = x[i]
-        d0 = (dist[2 * k, 0], dist[2 * k, 1], dist[2 * k, 2], dist[2 * k, 3], dist[2 * k, 4], dist[2 * k, 5])
-        j = 2 * k + 1
-        dm = (dist[j, 0], dist[j, 1], dist[j, 2], dist[j, 3], dist[j, 4], dist[j, 5])
-        j = 2 * k + 2
-        d1 = (dist[j, 0], dist[j, 1], dist[j, 2], dist[j, 3], dist[j, 4], dist[j, 5])
-        rk4_step_into(x, xt, u, d0, dm, d1, damping, gravity, h, half, sixth)
-    return (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
-
-
-def rk4_steps(
-    x0: tuple[float, ...],
-    u_applied: tuple[float, float, float, float],
-    *,
-    damping: tuple[float, ...],
-    gravity_mps2: float,
-    h_s: float,
-    dist: np.ndarray,
-    out: np.ndarray,
-) -> tuple[float, ...]:
-    """Advance ``out.shape[0]`` RK4 steps of ``h_s`` with inputs held; ``out[k]`` gets the state at step k.
-
-    ``dist`` (2 n + 1, 6) holds the disturbance at every RK4 stage time ``t_0, t_0 + h/2, ..., t_0 + n h``.
-    Returns the state after the last step.
-    """
-    return _rk4_steps(x0, u_applied, damping, gravity_mps2, h_s, dist, out)
 
 
 for _fn in (frames.wrap_pi, frames.yaw_enu_to_ned, frames.euler_enu_to_ned, frames.quat_from_euler, frames.enu_to_ned,
@@ -115,21 +75,14 @@ def measured_fields(
 
 
 def verify() -> None:
-    """Make sure the compiled kernels are today's code: numba keys each cache on the compiling module only, so
-    after an edit of ``simlink.plant``, ``sitl_common.plantlink`` or ``sitl_common.frames`` a cached kernel would
-    still run the old equations. Each kernel, compiled and in plain Python, must agree bit for bit on a probe;
-    if not, it is compiled afresh (and its cache rewritten). simlink calls this before it listens."""
+    """Make sure the compiled ``_measured_fields`` is today's code (``sitl_common.jit.verify``: numba keys each
+    cache on the compiling module only, so after an edit of ``simlink.plant``, ``sitl_common.plantlink`` or
+    ``sitl_common.frames`` a cached kernel would still run the old equations). simlink calls this before it
+    listens."""
+    jit.verify(_measured_fields, _probe, name="simlink.fast")
+
+
+def _probe(fn: Any) -> tuple[float, ...]:
     x = tuple(0.1 * (i + 1) for i in range(12))
-    u = (10.0, 0.5, -0.3, 0.2)
-    d = (0.1, -0.2, 0.3, 0.01, -0.02, 0.03)
-    damping = (0.01, 0.01, 0.01, 0.15, 0.15, 0.06)
-    dist = np.tile(np.array(d), (5, 1))
-    probes = (
-        (_measured_fields, lambda f: f(tuple(v * 1.01 for v in x), x, u, d, damping, 9.8, False)),
-        (_rk4_steps, lambda f: (f(x, u, damping, 9.8, 1e-3, dist, out := np.empty((2, 12))), out.tolist())),
-    )
-    for kernel, probe in probes:
-        if probe(kernel) != probe(kernel.py_func):
-            kernel.recompile()
-            if probe(kernel) != probe(kernel.py_func):
-                raise RuntimeError(f"simlink.fast: compiled {kernel.py_func.__name__} disagrees with its source")
+    return fn(tuple(v * 1.01 for v in x), x, (10.0, 0.5, -0.3, 0.2), (0.1, -0.2, 0.3, 0.01, -0.02, 0.03),
+              (0.01, 0.01, 0.01, 0.15, 0.15, 0.06), 9.8, False)

@@ -30,7 +30,7 @@ from mavlean.crc import CRC_TABLE, frame_crc
 from mavlean.layout import get_layout
 from simlink.fast import _derivative
 from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
-from sitl_common import plantlink
+from sitl_common import jit, plantlink
 
 _SENSOR = get_layout(MSG_ID_HIL_SENSOR)
 _ODOMETRY = get_layout(MSG_ID_ODOMETRY)
@@ -224,25 +224,20 @@ class StateRecord:
 
 
 def verify() -> None:
-    """The compiled kernel must be today's code (see ``simlink.fast.verify``: numba keys its cache on this module
-    only, and ``_datagram`` compiles ``plantlink.state_fields`` and the plant's derivative in): compiled and plain
-    Python must write the same bytes on a probe, or it is compiled afresh."""
+    """The compiled ``_datagram`` must be today's code (``sitl_common.jit.verify``: numba keys its cache on this
+    module only, and it compiles ``plantlink.state_fields`` and the plant's derivative in). Once per process."""
+    jit.verify(_datagram, _probe, name="simlink.fastlink")
+
+
+def _probe(fn: Any) -> bytes:
     s = np.zeros(S_SIZE)
     s[S_X:S_X + 12] = np.linspace(-0.5, 0.6, 12)
     s[S_MEAS:S_MEAS + 12] = np.linspace(0.1, 1.2, 12)
     s[S_APPLIED:S_APPLIED + 4] = (10.0, 0.5, -0.3, 0.2)
-    probe_args = (s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
-                  np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789, 254, 3, 200)
-
-    def probe(fn: Any) -> bytes:
-        dg = StateDatagram()
-        n = fn(dg.out, dg._f32, *probe_args)
-        return dg.out[:n].tobytes()
-
-    if probe(_datagram) != probe(_datagram.py_func):
-        _datagram.recompile()
-        if probe(_datagram) != probe(_datagram.py_func):
-            raise RuntimeError("simlink.fastlink: compiled _datagram disagrees with its source")
+    dg = StateDatagram()
+    n = fn(dg.out, dg._f32, s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
+           np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789, 254, 3, 200)
+    return dg.out[:n].tobytes()
 
 
 _CONTROLS = get_layout(MSG_ID_HIL_ACTUATOR_CONTROLS)

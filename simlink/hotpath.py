@@ -30,6 +30,7 @@ from simlink import fastlink
 from simlink.fastlink import _datagram, _record_after, _record_before, controls_frame
 from simlink.world import kernel as wk
 from simlink.world.pipeline import World
+from sitl_common import jit
 
 #: ``step`` could not take this reply: nothing changed, the general path (parser, lockstep, World) takes it.
 GENERAL = -1
@@ -103,6 +104,10 @@ def _step(link, nbytes, t_us, seq, f, iv, wind_block, noise_block):
     return code
 
 
+#: The compiled step verify checks (``_step`` is what ``HotPath.step`` calls: the tests wrap it to count calls).
+_STEP = _step
+
+
 class HotPath:
     """The compiled accepted-reply path of one LinkServer over its World; it owns the link's buffers (one arena):
     :attr:`rx` (receive), :attr:`datagram` (the state datagram) and :attr:`record` (the /sim/state body)."""
@@ -132,27 +137,15 @@ class HotPath:
         return _step(self._link, nbytes, t_us, seq, self._f, self._iv, w._wind_block, w.noise.block)
 
 
-_verified = False
-
-
-def warm_up() -> None:
-    """``verify`` once per process (every HotPath is built after it: a stale cache never runs)."""
-    if not _verified:
-        verify()
-
-
 def verify() -> None:
     """``_step`` compiles the world's exchange, the controls check, the record and the datagram in, but numba keys
-    its cache on this module only: compiled and plain Python must agree bit for bit on a probe (a world with
-    ground contact, wind, noise and a delay line, logging), or it is compiled afresh; if still not, refuse."""
-    global _verified
-    _verified = True  # the probe's own HotPath does not verify again
-    for attempt in range(2):
-        if _probe(_step) == _probe(_step.py_func):
-            return
-        if attempt == 0:
-            _step.recompile()
-    raise RuntimeError("simlink.hotpath: the compiled step disagrees with its Python source")
+    its cache on this module only: ``sitl_common.jit.verify`` on a probe (a world with ground contact, wind,
+    noise and a delay line, logging). Once per process; every HotPath is built after it (a stale cache never
+    runs)."""
+    jit.verify(_STEP, _probe, name="simlink.hotpath")
+
+
+warm_up = verify
 
 
 def _probe(fn) -> list:

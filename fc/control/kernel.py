@@ -30,7 +30,7 @@ from numba.extending import register_jitable
 
 from fc.control import attitude, position
 from fc.estimation import eso
-from sitl_common import frames
+from sitl_common import frames, jit
 
 # ---- state layout (s) ------------------------------------------------------------------------------------
 S_U_RAW = 0  # 4: U1..U4 before the clip
@@ -192,28 +192,13 @@ tick = numba.njit(cache=True)(cascade_tick)
 
 
 def warm_up() -> None:
-    """Compile (or load numba's cache) now, so the first real tick is on time; and make sure the compiled code is
-    today's: numba keys its cache on this file only, so after an edit of a math module it calls, the cached
-    kernel would be yesterday's equations. One tick compiled and one in plain Python must agree bit for bit;
-    if they do not, the kernel is compiled afresh (and the cache rewritten). Once per process."""
-    global _verified
-    if _verified:
-        return
-    for attempt in range(2):
-        out_jit, s_jit = _probe(tick)
-        out_py, s_py = _probe(cascade_tick)
-        if out_jit == out_py and np.array_equal(s_jit, s_py):
-            _verified = True
-            return
-        if attempt == 0:
-            tick.recompile()
-    raise RuntimeError("fc.control.kernel: the compiled cascade tick disagrees with its Python source")
+    """Compile (or load numba's cache) now, so the first real tick is on time, and check the compiled code is
+    today's (``sitl_common.jit.verify``: numba keys the cache on this file only, not on the math modules it
+    calls). Once per process."""
+    jit.verify(tick, _probe, name="fc.control.kernel")
 
 
-_verified = False
-
-
-def _probe(fn: Callable[..., tuple[float, ...]]) -> tuple[tuple[float, ...], np.ndarray]:
+def _probe(fn: Callable[..., tuple[float, ...]]) -> list:
     """Three ticks with every loop due on fixed non-trivial inputs (both branches of fal, the override, a
     downward demand that the inversion takes as no thrust along z)."""
     s = np.zeros(S_SIZE)
@@ -229,4 +214,4 @@ def _probe(fn: Callable[..., tuple[float, ...]]) -> tuple[tuple[float, ...], np.
     high[2] = 100.0  # far above the reference: u1z < 0
     first = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, high, sp)
     out = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.5, sp)
-    return (*first, *out), s
+    return [(*first, *out), s]

@@ -28,6 +28,7 @@ from simlink.fast import rk4_step_into
 from simlink.world.actuators import lag_step
 from simlink.world.contact import ground_core
 from simlink.world.sensors import measure_core
+from sitl_common import jit
 
 P_BOUNDS = 0  # 4: u_M per control
 P_IN_SCALE = 4  # 4: 1 / mass_scale, 1 / inertia_scale (x3)
@@ -167,27 +168,12 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
 exchange = numba.njit(cache=True)(world_exchange)
 
 
-_verified = False
-
-
 def warm_up() -> None:
-    """``verify`` once per process (loads numba's cache: the first exchange is then on time)."""
-    global _verified
-    if not _verified:
-        verify()
-        _verified = True
-
-
-def verify() -> None:
-    """The compiled exchange must be today's source (numba caches per compiling module only: after an edit of
-    plant, actuators, contact or sensors a cached kernel would run the old models). Compiled and plain Python
-    must agree bit for bit on a probe with every model on; if not, recompile once; if still not, refuse."""
-    for attempt in range(2):
-        if _probe(exchange) == _probe(world_exchange):
-            return
-        if attempt == 0:
-            exchange.recompile()
-    raise RuntimeError("simlink.world.kernel: the compiled exchange disagrees with its Python source")
+    """Load the compiled exchange (numba's cache: the first exchange is then on time) and check it is today's
+    source (``sitl_common.jit.verify``: numba caches per compiling module only, so after an edit of plant,
+    actuators, contact or sensors a cached kernel would run the old models), on a probe with every model on.
+    Once per process."""
+    jit.verify(exchange, _probe, name="simlink.world.kernel")
 
 
 def _probe(fn) -> list[float]:

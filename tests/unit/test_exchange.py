@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from pipe_log import PipeLog
 from pymavlink.dialects.v20 import common as mavlink
+from reference.sim import Simulator
 
 import fc.app
 import fc.log
@@ -31,7 +32,6 @@ from fc.mavlink.signing import VehicleSigning, signing_timestamp
 from fc.params import ParamStore
 from mavlean import Encoder, Parser
 from simlink.plant import VehicleParams
-from simlink.sim import Simulator
 from simlink.world.contact import apply_ground
 from sitl_common import plantlink
 

@@ -89,9 +89,6 @@ def test_a_value_beyond_float32_takes_the_reference_path_which_raises(big: float
         reference(*case)
 
 
-def test_verify_accepts_todays_kernel() -> None:
-    fastlink.verify()
-
 
 def replies(rng: np.random.Generator, count: int) -> list[bytes]:
     out = []

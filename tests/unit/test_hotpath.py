@@ -241,6 +241,3 @@ def test_hot_path_refuses_without_changing_anything() -> None:
         server.close()
         sock.close()
 
-
-def test_verify_accepts_todays_kernel() -> None:
-    hotpath.verify()

@@ -72,30 +72,6 @@ def test_cascade_accepts_integer_inputs_without_a_new_compiled_signature() -> No
     assert len(k.tick.signatures) == before
 
 
-def test_a_compiled_tick_that_disagrees_with_its_source_is_recompiled_then_refused(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    """What warm_up does about a stale numba cache: recompile once, and refuse to fly if it still disagrees."""
-    recompiled = []
-
-    def perturbed(*args: object) -> tuple[float, ...]:
-        out = k.cascade_tick.__wrapped__(*args)  # type: ignore[attr-defined]
-        return (out[0] + 1e-9, *out[1:])
-
-    perturbed.__wrapped__ = k.cascade_tick  # type: ignore[attr-defined]
-    monkeypatch.setattr(k, "_verified", False)
-    monkeypatch.setattr(k, "cascade_tick", perturbed)
-    monkeypatch.setattr(k.tick, "recompile", lambda: recompiled.append(True))
-    with pytest.raises(RuntimeError, match="disagrees with its Python source"):
-        k.warm_up()
-    assert recompiled == [True]
-
-
-def test_warm_up_accepts_the_current_kernel() -> None:
-    k._verified = False
-    k.warm_up()
-    assert k._verified
-
-
 OPTIONS = {"observer": {"bandwidth_radps": [30.0, 30.0, 20.0, 0.0, 60.0, 0.0],
                         "delta_per_channel": [0.0, 0.0, 0.0, 0.05, 0.0, 0.02],
                         "prefilter_tau_s": [0.005, 0.0, 0.01, 0.002, 0.0, 0.0]}}

@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from reference.integrate import euler_step, rk4_step
+from reference.sim import Simulator
 
-from simlink.integrate import euler_step, rk4_step
 from simlink.plant import VehicleParams, actuator, derivative, hover_thrust_mps2
-from simlink.sim import Simulator
 
 P = VehicleParams()
 DAMPING = P.damping()

@@ -8,6 +8,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import pytest
+from reference.sim import Simulator
 
 from fc.commander import (
     LAND,
@@ -34,7 +35,6 @@ from fc.params import ParamStore
 from fc.replies import Ack, Heartbeat, Messages, Text
 from fc.vehicle import Vehicle
 from simlink.plant import VehicleParams
-from simlink.sim import Simulator
 from simlink.world.contact import apply_ground
 from sitl_common.plantlink import PlantState
 

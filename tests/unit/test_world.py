@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 
 import pytest
+from reference.sim import Simulator
 
 from simlink.config import load_scenario
 from simlink.plant import VehicleParams, hover_thrust_mps2
-from simlink.sim import Simulator
 from simlink.world import apply_ground
 from sitl_common.config import ConfigError
 

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reference.sim import Simulator
 
 from simlink.disturbance import Disturbance, Pulse
 from simlink.plant import VehicleParams
-from simlink.sim import Simulator
 from simlink.world import kernel
 from simlink.world.actuators import Actuators
 from simlink.world.config import (
@@ -270,8 +270,8 @@ def test_every_named_world_flies_in_process(name: str) -> None:
 
 
 def test_the_euler_integrator_is_refused_by_the_world_runners(tmp_path: Path) -> None:
-    """``physics.integrator: euler`` stays ``simlink.sim.Simulator``'s (the reference); the compiled world
-    integrates with RK4 only, and says so rather than flying something else."""
+    """``physics.integrator: euler`` stays the tests' reference plant's (``reference.sim.Simulator``); the
+    compiled world integrates with RK4 only, and says so rather than flying something else."""
     from gcs_scripts.cases import load_cases
     from gcs_scripts.inprocess import run_case
     from simlink.app import main

@@ -1,4 +1,6 @@
-"""The plant as a stepped object: state, simulated time, actuator model and disturbance; no I/O, no clock.
+"""The tests' reference plant: a stepped object (state, simulated time, actuator model, disturbance; no I/O, no
+clock) over ``simlink.plant``'s derivative, integrated by ``reference.integrate`` or by the compiled RK4 step the
+world pipeline uses (``simlink.fast.rk4_step_into``, many steps per call).
 
 Time is an integer count of microseconds of *case time* (zero when the vehicle is released). Before release
 the plant holds the vehicle at its initial state (DECISIONS.md: the paper's cases start without ground contact).
@@ -10,14 +12,66 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
-from simlink import fast
+from reference.integrate import INTEGRATORS
 from simlink.disturbance import Disturbance
-from simlink.integrate import INTEGRATORS
+from simlink.fast import rk4_step_into
 from simlink.plant import VehicleParams, derivative
+from sitl_common import jit
 
 HOVER_AT_ORIGIN: tuple[float, ...] = (0.0,) * 12
+
+
+@numba.njit(cache=True)
+def _rk4_steps(x0, u, damping, gravity, h, dist, out):
+    # dist has 2 n + 1 rows: the disturbance at t_k, t_k + h/2, ... t_n. out[k] receives the state at t_k.
+    n = out.shape[0]
+    x = np.empty(12)
+    for i in range(12):
+        x[i] = x0[i]
+    xt = np.empty(12)
+    half = 0.5 * h
+    sixth = h / 6.0
+    for k in range(n):
+        for i in range(12):
+            out[k, i] = x[i]
+        d0 = (dist[2 * k, 0], dist[2 * k, 1], dist[2 * k, 2], dist[2 * k, 3], dist[2 * k, 4], dist[2 * k, 5])
+        j = 2 * k + 1
+        dm = (dist[j, 0], dist[j, 1], dist[j, 2], dist[j, 3], dist[j, 4], dist[j, 5])
+        j = 2 * k + 2
+        d1 = (dist[j, 0], dist[j, 1], dist[j, 2], dist[j, 3], dist[j, 4], dist[j, 5])
+        rk4_step_into(x, xt, u, d0, dm, d1, damping, gravity, h, half, sixth)
+    return (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
+
+
+def rk4_steps(
+    x0: tuple[float, ...],
+    u_applied: tuple[float, float, float, float],
+    *,
+    damping: tuple[float, ...],
+    gravity_mps2: float,
+    h_s: float,
+    dist: np.ndarray,
+    out: np.ndarray,
+) -> tuple[float, ...]:
+    """Advance ``out.shape[0]`` RK4 steps of ``h_s`` with inputs held; ``out[k]`` gets the state at step k.
+
+    ``dist`` (2 n + 1, 6) holds the disturbance at every RK4 stage time ``t_0, t_0 + h/2, ..., t_0 + n h``.
+    Returns the state after the last step.
+    """
+    return _rk4_steps(x0, u_applied, damping, gravity_mps2, h_s, dist, out)
+
+
+def _probe(fn: object) -> list:
+    x = tuple(0.1 * (i + 1) for i in range(12))
+    dist = np.tile(np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), (5, 1))
+    out = np.empty((2, 12))
+    return [fn(x, (10.0, 0.5, -0.3, 0.2), (0.01, 0.01, 0.01, 0.15, 0.15, 0.06), 9.8, 1e-3, dist, out), out]
+
+
+jit.verify(_rk4_steps, _probe, name="reference.sim")  # cached on this file only: check it compiles today's step
 
 
 class Simulator:
@@ -90,7 +144,7 @@ class Simulator:
         if self._compiled:
             dist = self._disturbance_samples(t0_s, n_steps)
             buf = out if out is not None else self._scratch_rows(n_steps)
-            self.state = fast.rk4_steps(
+            self.state = rk4_steps(
                 self.state, applied, damping=self._damping, gravity_mps2=self._gravity, h_s=h, dist=dist, out=buf
             )
         else:

@@ -1,4 +1,4 @@
-"""Fixed-step integrators over tuples of floats.
+"""Fixed-step integrators over tuples of floats (the tests' reference for the compiled RK4).
 
 ``f(t_s, x) -> dx/dt`` is any pure derivative; the step size ``h_s`` is passed in. Tuples of plain floats
 beat numpy arrays by an order of magnitude on a 12-state problem (numpy's per-call overhead dominates).
