@@ -580,11 +580,3 @@ def attitude_from_target(*, type_mask: int, q: tuple[float, float, float, float]
     if abs(att[0]) > tilt_max_rad or abs(att[1]) > tilt_max_rad:
         raise SetpointError("attitude target: tilt beyond the limit")
     return AttitudeTarget(att, thrust * thrust_max_mps2, now_us, now_wall_s)
-
-
-# ---- the AUTO modes' references ------------------------------------------------------------------------------
-def ramp_toward(current: float, target: float, step: float) -> float:
-    """``current`` moved toward ``target`` by at most ``step`` (>= 0)."""
-    if current < target:
-        return min(target, current + step)
-    return max(target, current - step)

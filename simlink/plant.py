@@ -131,8 +131,3 @@ def derivative_kernel(state, u_applied, d, damping, gravity_mps2):
         u_applied[2] - damping[4] * q + d[4],
         u_applied[3] - damping[5] * r + d[5],
     )
-
-
-def hover_thrust_mps2(params: VehicleParams) -> float:
-    """The commanded U1 whose tanh image exactly balances gravity: ``u_M artanh(g / u_M)``."""
-    return params.thrust_max_mps2 * math.atanh(params.gravity_mps2 / params.thrust_max_mps2)

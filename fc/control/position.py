@@ -78,15 +78,3 @@ def invert_core(u1: Vec3, psi_rad: float, tilt_max_rad: float) -> tuple[float, f
     phi_d = min(tilt_max_rad, max(-tilt_max_rad, phi_d))
     theta_d = min(tilt_max_rad, max(-tilt_max_rad, theta_d))
     return thrust, phi_d, theta_d
-
-
-def virtual_inputs(thrust: float, phi: float, theta: float, psi: float) -> Vec3:
-    """Eq. 13 (errata applied): the acceleration vector that thrust ``U1`` at attitude (phi, theta, psi) gives."""
-    cph, sph = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cps, sps = math.cos(psi), math.sin(psi)
-    return (
-        thrust * (cph * sth * cps + sph * sps),
-        thrust * (cph * sth * sps - sph * cps),
-        thrust * cph * cth,
-    )

@@ -49,18 +49,6 @@ def dryden_low_altitude(altitude_m: float, turbulence: str) -> dict[str, float]:
             "L_u_m": l_uv, "L_v_m": l_uv, "L_w_m": h_ft * FT_M}
 
 
-def psd_u(omega: np.ndarray, *, sigma: float, L: float, V: float) -> np.ndarray:
-    """One-sided Dryden PSD of the longitudinal component, (m/s)^2 / (rad/s)."""
-    x = L * omega / V
-    return sigma**2 * (2.0 * L / (math.pi * V)) / (1.0 + x**2)
-
-
-def psd_vw(omega: np.ndarray, *, sigma: float, L: float, V: float) -> np.ndarray:
-    """One-sided Dryden PSD of the lateral and vertical components, (m/s)^2 / (rad/s)."""
-    x = L * omega / V
-    return sigma**2 * (L / (math.pi * V)) * (1.0 + 3.0 * x**2) / (1.0 + x**2) ** 2
-
-
 def shaping_filters(p: dict[str, float], V: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Continuous ``(A, B, C)`` of the three filters, block-diagonal over the 5 states; outputs (u, v, w)."""
     A = np.zeros((N_STATES, N_STATES))

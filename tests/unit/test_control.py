@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from reference.closed_forms import virtual_inputs
 
 from fc.config import load_config
 from fc.control.attitude import attitude_pd, clip, wrap_pi
 from fc.control.cascade import Cascade, Measurement, Setpoint
-from fc.control.position import invert_virtual_inputs, position_pd, virtual_inputs
+from fc.control.position import invert_virtual_inputs, position_pd
 
 
 def test_inversion_round_trip() -> None:

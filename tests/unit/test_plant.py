@@ -6,10 +6,11 @@ import math
 
 import numpy as np
 import pytest
+from reference.closed_forms import hover_thrust_mps2
 from reference.integrate import euler_step, rk4_step
 from reference.sim import Simulator
 
-from simlink.plant import VehicleParams, actuator, derivative, hover_thrust_mps2
+from simlink.plant import VehicleParams, actuator, derivative
 
 P = VehicleParams()
 DAMPING = P.damping()

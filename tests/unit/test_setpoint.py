@@ -31,7 +31,6 @@ from fc.setpoint import (
     SetpointStore,
     attitude_from_target,
     propagate,
-    ramp_toward,
     sample_from_local_ned,
 )
 from sitl_common import frames
@@ -271,11 +270,6 @@ def test_attitude_target() -> None:
     ]:
         with pytest.raises(SetpointError, match=why):
             attitude_from_target(type_mask=mask, q=qq, thrust=thrust, **kw)
-
-
-def test_ramp_toward() -> None:
-    assert ramp_toward(0.0, 1.0, 0.3) == 0.3 and ramp_toward(0.9, 1.0, 0.3) == 1.0
-    assert ramp_toward(1.0, 0.0, 0.3) == 0.7 and ramp_toward(0.1, 0.0, 0.3) == 0.0
 
 
 @pytest.mark.parametrize(

@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 import scipy.signal
+from reference.closed_forms import psd_u, psd_vw
 
 from simlink.world.config import WindConfig
-from simlink.world.wind import Wind, dryden_low_altitude, psd_u, psd_vw
+from simlink.world.wind import Wind, dryden_low_altitude
 
 H_S = 0.01  # the filters are discretised exactly, so any step gives samples of the continuous process
 N = 2**20  # 10486 s: >5000 correlation times of the slowest (u, T = L_u / V = 1.8 s) component

@@ -5,10 +5,11 @@ from __future__ import annotations
 import math
 
 import pytest
+from reference.closed_forms import hover_thrust_mps2
 from reference.sim import Simulator
 
 from simlink.config import load_scenario
-from simlink.plant import VehicleParams, hover_thrust_mps2
+from simlink.plant import VehicleParams
 from simlink.world import apply_ground
 from sitl_common.config import ConfigError
 
