@@ -24,7 +24,7 @@ Arrays (layouts below; the call passes ``u8`` and the cascade's arrays, ``fi`` a
 ``data`` (uint8, the received datagram; ``n`` its length), ``fi`` (int64: mode, times,
 dividers, land detector, sequence, counters), ``ff`` (float64: land-detector thresholds, the hold setpoint, the
 measurement), ``s`` / ``p`` / ``io`` (the cascade's own state, parameters and measurement+setpoint arrays,
-``fc.control.kernel``), ``out`` (uint8: the reply frame), ``rec`` (float64: the 52 values of the ``/fc/tick``
+``fc.control.kernel``), ``out`` (uint8: the reply frame), ``rec`` (float64: the TICK_WIDTH values of the ``/fc/tick``
 record), ``work`` (uint8 scratch; the accepted datagram is kept at ``WORK_KEEP`` for the shell to decode the
 core's ``st`` / ``odo`` from when it needs them).
 
@@ -44,31 +44,20 @@ from numba.extending import register_jitable
 
 from fc.commander import AIRBORNE, LANDED, land_step
 from fc.control import kernel as ck
+from fc.log import TICK_FORMAT
 from fc.scheduler import next_due_us
 from fc.setpoint import interpolate_core, propagate_core
-from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
 from mavlean.crc import CRC_TABLE, frame_crc
-from mavlean.layout import get_layout
-from sitl_common import frames, jit
+from sitl_common import frames, jit, plantlink
+from sitl_common.logwriter import RECORD_HEAD_BYTES, put_record_head
 
-_SENSOR = get_layout(MSG_ID_HIL_SENSOR)
-_ODOMETRY = get_layout(MSG_ID_ODOMETRY)
-_CONTROLS = get_layout(MSG_ID_HIL_ACTUATOR_CONTROLS)
-if (_ODOMETRY.packer.format[:20] != "<Qfff4fffffff21f21fB" or _CONTROLS.packer.format != "<QQ16fB"
-        or _SENSOR.frame_key[0][1:] != b"\x00\x00" or _ODOMETRY.frame_key[0][2:] != b"\x00"):
-    raise ImportError("fc.exchange: ODOMETRY / HIL_ACTUATOR_CONTROLS wire layout is not the one this module reads")
-SENSOR_MAX = _SENSOR.size
-ODOMETRY_MAX = _ODOMETRY.size
-SENSOR_ID0 = _SENSOR.frame_key[0][0]
-ODOMETRY_ID0 = _ODOMETRY.frame_key[0][0]
-ODOMETRY_ID1 = _ODOMETRY.frame_key[0][1]
-SENSOR_EXTRA = _SENSOR.crc_extra
-ODOMETRY_EXTRA = _ODOMETRY.crc_extra
-CONTROLS_EXTRA = _CONTROLS.crc_extra
-CONTROLS_ID = MSG_ID_HIL_ACTUATOR_CONTROLS
-CONTROLS_SIZE = _CONTROLS.size
+CONTROLS_SIZE = plantlink.CONTROLS_SIZE
 _CRC = np.array(CRC_TABLE, dtype=np.int64)
-MAV_MODE_FLAG_SAFETY_ARMED = 128
+#: Values of one ``/fc/tick`` record (``fc.log.TICK_FIELDS``): t, case t, armed, the cascade's 23 inputs
+#: (measurement, setpoint), then its recorded state.
+TICK_WIDTH = TICK_FORMAT.width
+if TICK_WIDTH != 26 + ck.S_RECORD:
+    raise ImportError(f"fc.exchange: /fc/tick has {TICK_WIDTH} values, the kernel writes {26 + ck.S_RECORD}")
 
 # ---- fi (int64) -------------------------------------------------------------------------------------------
 FI_MODE = 0  # OFF / DISARMED / HOLD / OFFBOARD: which exchanges this path takes (the shell sets it)
@@ -124,8 +113,8 @@ FF_SP = 6  # 11: the setpoint (pos, vel, acc, yaw, yaw rate): the hold's, the la
 FF_MEAS = 17  # 12: this exchange's measurement (pos, vel, att, euler rates)
 FF_HOLD_YAW = 29  # OFFBOARD: the yaw held where no sample commands one
 FF_SLOT = 30  # NSLOT x 11: each slot's pos, vel, acc (NaN: not used), yaw, yaw rate (0: none)
-FF_REC = FF_SLOT + 11 * NSLOT  # 52: the /fc/tick record's values
-F64_SIZE = FF_REC + 52
+FF_REC = FF_SLOT + 11 * NSLOT  # TICK_WIDTH: the /fc/tick record's values
+F64_SIZE = FF_REC + TICK_WIDTH
 
 # ---- u8 ---------------------------------------------------------------------------------------------------
 U8_DATA = 0  # the received datagram (the shell receives into u8[:U8_DATA_BYTES])
@@ -136,7 +125,7 @@ U8_SCRATCH = U8_OUT + 96  # 64 bytes: the ODOMETRY payload's first fields, zero-
 U8_F32 = U8_SCRATCH + 64  # 8 bytes: one float32 being packed
 U8_KEEP = U8_F32 + 64  # the accepted datagram (FI_KEEP_LEN bytes)
 U8_LOG = U8_KEEP + 512  # the /fc/tick record as the log writer's pipe carries it (sitl_common.logwriter)
-LOG_RECORD_BYTES = 13 + 8 * 52  # b"R", u16 channel, i64 t_ns, u16 count, then the 52 values as float64
+LOG_RECORD_BYTES = RECORD_HEAD_BYTES + 8 * TICK_WIDTH  # the log writer's R header, then the values as float64
 # fi and f64 live in u8 too (8-byte aligned), so a call passes two arrays (u8, the cascade's) instead of four:
 # numba's dispatch costs ~0.1 us per array argument, at every exchange.
 U8_FI = (U8_LOG + LOG_RECORD_BYTES + 7) // 8 * 8
@@ -164,7 +153,8 @@ register_jitable(propagate_core)
 register_jitable(interpolate_core)
 
 
-_crc = register_jitable(frame_crc)  # mavlean's, compiled into the kernel
+for _fn in (frame_crc, plantlink.frame_into, plantlink.state_frames, plantlink.state_crcs_ok, put_record_head):
+    register_jitable(_fn)  # the wire's one implementation (mavlean, plantlink, the log writer), compiled in
 
 
 @register_jitable
@@ -199,21 +189,12 @@ def _offboard_setpoint(fi, f64, t, k, t_arm):
 
 @register_jitable
 def _pack_record(u8, rec, channel, t):
-    """The log writer's ``b"R"`` record of ``rec`` (52 values) for ``channel`` at ``t`` us
+    """The log writer's ``R`` record of ``rec`` (TICK_WIDTH values) for ``channel`` at ``t`` us
     (``AsyncMcapLog.write_record``'s bytes)."""
-    o = U8_LOG
-    u8[o] = 0x52  # "R"
-    u8[o + 1] = channel & 0xFF
-    u8[o + 2] = (channel >> 8) & 0xFF
-    t_ns = t * 1000
-    for k in range(8):
-        u8[o + 3 + k] = t_ns & 0xFF
-        t_ns >>= 8
-    u8[o + 11] = 52
-    u8[o + 12] = 0
+    put_record_head(u8, U8_LOG, channel, t * 1000, TICK_WIDTH)
     raw = rec.view(np.uint8)
-    for k in range(8 * 52):
-        u8[o + 13 + k] = raw[k]
+    for k in range(8 * TICK_WIDTH):
+        u8[U8_LOG + RECORD_HEAD_BYTES + k] = raw[k]
 
 
 def _exchange(u8, n, c):
@@ -224,24 +205,11 @@ def _exchange(u8, n, c):
     if mode == MODE_OFF:
         return DECLINED
     data = u8
-    # ---- the datagram: fastplant's checks, in its order -------------------------------------------------
-    if n < 24 or data[0] != 0xFD or data[2] != 0 or data[7] != SENSOR_ID0 or data[8] != 0 or data[9] != 0:
-        return DECLINED
-    l1 = int(data[1])
-    e1 = 12 + l1
-    if l1 > SENSOR_MAX or n < e1 + 12:
-        return DECLINED
-    if data[e1] != 0xFD or data[e1 + 2] != 0 or data[e1 + 7] != ODOMETRY_ID0 or data[e1 + 8] != ODOMETRY_ID1 \
-            or data[e1 + 9] != 0:
+    # ---- the datagram: plantlink's checks (fastplant's, in its order) ----------------------------------
+    e1 = plantlink.state_frames(data, n)
+    if e1 < 0 or not plantlink.state_crcs_ok(data, e1, n, crc_table):
         return DECLINED
     l2 = int(data[e1 + 1])
-    if l2 > ODOMETRY_MAX or e1 + 12 + l2 != n:
-        return DECLINED
-    if _crc(data, 1, 10 + l1, SENSOR_EXTRA, crc_table) != int(data[10 + l1]) | (int(data[11 + l1]) << 8):
-        return DECLINED
-    if _crc(data, e1 + 1, e1 + 10 + l2, ODOMETRY_EXTRA, crc_table) != \
-            int(data[e1 + 10 + l2]) | (int(data[e1 + 11 + l2]) << 8):
-        return DECLINED
     # ---- ODOMETRY's fields (a truncated payload reads as zeros) -----------------------------------------
     p0 = e1 + 10
     for k in range(64):
@@ -298,7 +266,7 @@ def _exchange(u8, n, c):
     fi[FI_COUNT] += 1
     s = c[C_S:C_P]
     io = c[C_IO:C_SIZE]
-    rec = f64[FF_REC:FF_REC + 52]
+    rec = f64[FF_REC:FF_REC + TICK_WIDTH]
     flags = 0
     if armed:
         flags |= ARMED
@@ -365,36 +333,20 @@ def _exchange(u8, n, c):
     for k in range(8):
         u8[pay + k] = tt & 0xFF
         tt >>= 8
-    u8[pay + 8] = 1  # flags: LOCKSTEP
-    for k in range(9, 16):
+    u8[pay + 8] = plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP  # flags (u64)
+    for k in range(9, plantlink.CONTROLS_AT):
         u8[pay + k] = 0
-    _f32_bytes(u8, pay + 16, c0)
-    _f32_bytes(u8, pay + 20, c1)
-    _f32_bytes(u8, pay + 24, c2)
-    _f32_bytes(u8, pay + 28, c3)
-    for k in range(32, 80):
+    _f32_bytes(u8, pay + plantlink.CONTROLS_AT, c0)
+    _f32_bytes(u8, pay + plantlink.CONTROLS_AT + 4, c1)
+    _f32_bytes(u8, pay + plantlink.CONTROLS_AT + 8, c2)
+    _f32_bytes(u8, pay + plantlink.CONTROLS_AT + 12, c3)
+    for k in range(plantlink.CONTROLS_AT + 16, plantlink.CONTROLS_MODE_AT):
         u8[pay + k] = 0
-    u8[pay + 80] = MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
-    plen = CONTROLS_SIZE
-    while plen > 1 and u8[pay + plen - 1] == 0:
-        plen -= 1
+    u8[pay + plantlink.CONTROLS_MODE_AT] = plantlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
     seq = fi[FI_SEQ]
     fi[FI_SEQ] = (seq + 1) & 0xFF
-    o = U8_OUT
-    u8[o] = 0xFD
-    u8[o + 1] = plen
-    u8[o + 2] = 0
-    u8[o + 3] = 0
-    u8[o + 4] = seq
-    u8[o + 5] = fi[FI_SYSID]
-    u8[o + 6] = fi[FI_COMPID]
-    u8[o + 7] = CONTROLS_ID
-    u8[o + 8] = 0
-    u8[o + 9] = 0
-    crc = _crc(u8, o + 1, o + 10 + plen, CONTROLS_EXTRA, crc_table)
-    u8[o + 10 + plen] = crc & 0xFF
-    u8[o + 11 + plen] = crc >> 8
-    length = 12 + plen
+    length = plantlink.frame_into(u8, U8_OUT, u8, pay, CONTROLS_SIZE, seq, fi[FI_SYSID], fi[FI_COMPID],
+                                  plantlink.ID_CONTROLS, plantlink.CONTROLS_CRC_EXTRA, crc_table) - U8_OUT
     fi[FI_REPLY_LEN] = length
     if flags & LOGGED:
         _pack_record(u8, rec, fi[FI_LOG_CHANNEL], t)

@@ -25,59 +25,27 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
 from mavlean.crc import CRC_TABLE, frame_crc
-from mavlean.layout import get_layout
 from simlink.fast import _derivative
 from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
 from sitl_common import jit, plantlink
 
-_SENSOR = get_layout(MSG_ID_HIL_SENSOR)
-_ODOMETRY = get_layout(MSG_ID_ODOMETRY)
-if (_SENSOR.packer.format != "<QfffffffffffffIB" or _ODOMETRY.packer.format != "<Qfff4fffffff21f21fBBBBb"
-        or _SENSOR.size != 65 or _ODOMETRY.size != 233):
-    raise ImportError("simlink.fastlink: HIL_SENSOR / ODOMETRY wire layout is not the one this module packs")
-SENSOR_CRC_EXTRA = _SENSOR.crc_extra
-ODOMETRY_CRC_EXTRA = _ODOMETRY.crc_extra
+SENSOR_CRC_EXTRA = plantlink.SENSOR_CRC_EXTRA
+ODOMETRY_CRC_EXTRA = plantlink.ODOMETRY_CRC_EXTRA
 _CRC = np.array(CRC_TABLE, dtype=np.uint16)
 # ODOMETRY after its 13 floats (byte 60 on): the two covariances and the frame bytes, constant but for quality.
 _TAIL = np.frombuffer(plantlink._ODOMETRY_TAIL, dtype=np.uint8).copy()
 _TAIL_DROPPED = np.frombuffer(plantlink._ODOMETRY_TAIL_DROPPED, dtype=np.uint8).copy()
 _FLT_MAX = float(np.finfo(np.float32).max)
 #: Bytes ``out`` must hold: two frames of full (untruncated) payload.
-DATAGRAM_BYTES = 2 * 12 + 65 + 233
+DATAGRAM_BYTES = 2 * 12 + plantlink.SENSOR_SIZE + plantlink.ODOMETRY_SIZE
 # Scratch: HIL_SENSOR payload at byte 0 (68 bytes: 17 float32 slots), ODOMETRY payload at byte 68 (236 bytes).
-SCRATCH_F32 = 17 + 59
-_ODO_OFF = 68
+_ODO_OFF = (plantlink.SENSOR_SIZE + 3) // 4 * 4
+SCRATCH_F32 = (_ODO_OFF + plantlink.ODOMETRY_SIZE + 3) // 4
 
 
-_crc = register_jitable(frame_crc)  # mavlean's, compiled into the kernels below
-
-
-@numba.njit(cache=True)
-def _frame(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra, crc_table):
-    """One MAVLink 2 frame of the payload ``pay[start:start + size]`` (trailing zeros dropped, >= 1 byte kept) at
-    ``out[pos]``; returns the position after it."""
-    plen = size
-    while plen > 1 and pay[start + plen - 1] == 0:
-        plen -= 1
-    out[pos] = 0xFD
-    out[pos + 1] = plen
-    out[pos + 2] = 0
-    out[pos + 3] = 0
-    out[pos + 4] = seq
-    out[pos + 5] = sysid
-    out[pos + 6] = compid
-    out[pos + 7] = msg_id & 0xFF
-    out[pos + 8] = (msg_id >> 8) & 0xFF
-    out[pos + 9] = (msg_id >> 16) & 0xFF
-    for k in range(plen):
-        out[pos + 10 + k] = pay[start + k]
-    end = pos + 10 + plen
-    crc = _crc(out, pos + 1, end, crc_extra, crc_table)
-    out[end] = crc & 0xFF
-    out[end + 1] = (crc >> 8) & 0xFF
-    return end + 2
+for _fn in (frame_crc, plantlink.frame_into):
+    register_jitable(_fn)  # the wire's one implementation (mavlean, plantlink), compiled into the kernels below
 
 
 @numba.njit(cache=True)
@@ -139,9 +107,10 @@ def _datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped, t_u
         pay[_ODO_OFF + 60 + k] = tail[k]
     if not ok:
         return -1
-    n = _frame(out, 0, pay, 0, 65, seq, sysid, compid, MSG_ID_HIL_SENSOR, SENSOR_CRC_EXTRA, _CRC)
-    return _frame(out, n, pay, _ODO_OFF, 233, (seq + 1) & 0xFF, sysid, compid, MSG_ID_ODOMETRY, ODOMETRY_CRC_EXTRA,
-                  _CRC)
+    n = plantlink.frame_into(out, 0, pay, 0, plantlink.SENSOR_SIZE, seq, sysid, compid, plantlink.ID_SENSOR,
+                             SENSOR_CRC_EXTRA, _CRC)
+    return plantlink.frame_into(out, n, pay, _ODO_OFF, plantlink.ODOMETRY_SIZE, (seq + 1) & 0xFF, sysid, compid,
+                                plantlink.ID_STATE, ODOMETRY_CRC_EXTRA, _CRC)
 
 
 class StateDatagram:
@@ -240,14 +209,10 @@ def _probe(fn: Any) -> bytes:
     return dg.out[:n].tobytes()
 
 
-_CONTROLS = get_layout(MSG_ID_HIL_ACTUATOR_CONTROLS)
-if _CONTROLS.packer.format != "<QQ16fB" or _CONTROLS.size != 81:
-    raise ImportError("simlink.fastlink: HIL_ACTUATOR_CONTROLS wire layout is not the one this module reads")
-_CONTROLS_ID = _CONTROLS.frame_key[0]
-if len(_CONTROLS_ID) != 3:
-    raise ImportError("simlink.fastlink: HIL_ACTUATOR_CONTROLS frame key is not a 3-byte message id")
-_CONTROLS_ID0, _CONTROLS_ID1, _CONTROLS_ID2 = _CONTROLS_ID
-_CONTROLS_EXTRA = _CONTROLS.crc_extra
+_CONTROLS_ID0, _CONTROLS_ID1, _CONTROLS_ID2 = plantlink.CONTROLS_ID0, plantlink.CONTROLS_ID1, plantlink.CONTROLS_ID2
+_CONTROLS_EXTRA = plantlink.CONTROLS_CRC_EXTRA
+_CONTROLS_SIZE = plantlink.CONTROLS_SIZE
+_MODE_AT = 10 + plantlink.CONTROLS_MODE_AT  # the mode byte in the frame
 _ARMED = plantlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
@@ -262,16 +227,16 @@ def controls_frame(data, n, scratch):
             or data[9] != _CONTROLS_ID2):
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
     plen = np.int64(data[1])
-    if plen > 81 or n != 12 + plen:
+    if plen > _CONTROLS_SIZE or n != 12 + plen:
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
-    crc = _crc(data, 1, 10 + plen, _CONTROLS_EXTRA, _CRC)
+    crc = frame_crc(data, 1, 10 + plen, _CONTROLS_EXTRA, _CRC)
     if crc != np.int64(data[10 + plen]) | (np.int64(data[11 + plen]) << 8):
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
     b = scratch.view(np.uint8)  # time_usec, flags, controls[0..3] (the first 32 payload bytes, zero padded)
     for k in range(32):
         b[k] = data[10 + k] if k < plen else 0
     t_us = scratch[0:2].view(np.uint64)[0]
-    mode = data[90] if plen == 81 else 0
+    mode = data[_MODE_AT] if plen == _CONTROLS_SIZE else 0
     return (True, t_us, np.float64(scratch[4]), np.float64(scratch[5]), np.float64(scratch[6]),
             np.float64(scratch[7]), (mode & _ARMED) != 0)
 

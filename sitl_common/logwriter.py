@@ -66,6 +66,34 @@ def channel_bytes(ch: int, topic: str, schema: dict[str, Any], fmt: RecordFormat
     return _C.pack(b"C", ch, len(body)) + body
 
 
+#: Bytes of an ``R`` record's header: kind, u16 channel, i64 t_ns, u16 count (``_R``); the values follow as float64.
+RECORD_HEAD_BYTES = _R.size
+
+
+def put_record_head(out, pos, ch, t_ns, count):
+    """``_R.pack(b"R", ch, t_ns, count)`` written into the byte array ``out`` at ``pos`` (the ``count`` values,
+    little-endian float64, are the caller's to put after it). Plain Python; a compiled kernel that packs its own
+    records (fc.exchange) compiles it in (``register_jitable``)."""
+    out[pos] = 0x52  # "R"
+    out[pos + 1] = ch & 0xFF
+    out[pos + 2] = (ch >> 8) & 0xFF
+    for k in range(8):
+        out[pos + 3 + k] = t_ns & 0xFF
+        t_ns >>= 8
+    out[pos + 11] = count & 0xFF
+    out[pos + 12] = (count >> 8) & 0xFF
+
+
+def _check_record_head() -> None:
+    probe = bytearray(RECORD_HEAD_BYTES)
+    put_record_head(probe, 0, 0x1234, 0x0102030405060708, 0x0A0B)
+    if bytes(probe) != _R.pack(b"R", 0x1234, 0x0102030405060708, 0x0A0B):
+        raise ImportError("sitl_common.logwriter: put_record_head does not write the R header as _R packs it")
+
+
+_check_record_head()
+
+
 def record_bytes(ch: int, t_ns: int, fmt: RecordFormat, values: tuple[float, ...]) -> bytes:
     """The ``R`` message of one record (what ``write_record`` appends)."""
     return _R.pack(b"R", ch, t_ns, fmt.width) + fmt.pack(values)

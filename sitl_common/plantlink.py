@@ -26,10 +26,11 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from mavlean import Encoder, Frame
 from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY, UNKNOWN_COVARIANCE
+from mavlean.crc import frame_crc
 from mavlean.layout import get_layout
 from sitl_common import frames
 
@@ -85,17 +86,93 @@ def state_fields(state: tuple[float, ...], accel_enu: Vec3, gravity_mps2: float)
     return (ax, ay, az, p, qr, r, mx, my, mz, pressure_hpa, altitude, n, e, d, qw, qx, qy, qz, vn, ve, vd, p, qr, r)
 
 
-# Wire order of the two messages (checked against the codec's layouts at import): HIL_SENSOR is time_usec, 13
+# ---- the wire layout: the one table both sides' encoders, decoders and compiled kernels are derived from ---------
+# Wire order of the three messages, checked against the codec's layouts at import: HIL_SENSOR is time_usec, 13
 # floats, fields_updated, id; ODOMETRY is time_usec, x y z, q[4], vx vy vz, body rates, two covariances[21], then
-# frame_id, child_frame_id and three extension bytes, all constant here.
+# frame_id, child_frame_id and three extension bytes, all constant here; HIL_ACTUATOR_CONTROLS is time_usec,
+# flags, controls[16], mode.
 _SENSOR_LAYOUT = get_layout(MSG_ID_HIL_SENSOR)
 _ODOMETRY_LAYOUT = get_layout(MSG_ID_ODOMETRY)
-_CONTROLS_LAYOUT = get_layout(MSG_ID_HIL_ACTUATOR_CONTROLS)  # time_usec, flags, controls[16], mode
+_CONTROLS_LAYOUT = get_layout(MSG_ID_HIL_ACTUATOR_CONTROLS)
 if (_SENSOR_LAYOUT.packer.format != "<QfffffffffffffIB"
         or _ODOMETRY_LAYOUT.packer.format != "<Qfff4fffffff21f21fBBBBb"
         or _CONTROLS_LAYOUT.packer.format != "<QQ16fB"):
     raise ImportError("plantlink: HIL_SENSOR / ODOMETRY / HIL_ACTUATOR_CONTROLS wire layout is not the one this "
                       "module packs")
+#: Full (untruncated) payload bytes, the frames' three message-id header bytes and ``crc_extra`` of each message.
+SENSOR_SIZE = _SENSOR_LAYOUT.size
+ODOMETRY_SIZE = _ODOMETRY_LAYOUT.size
+CONTROLS_SIZE = _CONTROLS_LAYOUT.size
+SENSOR_ID0, SENSOR_ID1, SENSOR_ID2 = _SENSOR_LAYOUT.frame_key[0]
+ODOMETRY_ID0, ODOMETRY_ID1, ODOMETRY_ID2 = _ODOMETRY_LAYOUT.frame_key[0]
+CONTROLS_ID0, CONTROLS_ID1, CONTROLS_ID2 = _CONTROLS_LAYOUT.frame_key[0]
+SENSOR_CRC_EXTRA = _SENSOR_LAYOUT.crc_extra
+ODOMETRY_CRC_EXTRA = _ODOMETRY_LAYOUT.crc_extra
+CONTROLS_CRC_EXTRA = _CONTROLS_LAYOUT.crc_extra
+#: Byte offsets in HIL_ACTUATOR_CONTROLS' payload: controls[0] (float32), mode (u8).
+CONTROLS_AT = 16
+CONTROLS_MODE_AT = CONTROLS_SIZE - 1
+#: ODOMETRY's payload bytes through its 13 leading floats (time_usec, x y z, q, vx vy vz, body rates).
+ODOMETRY_HEAD_BYTES = 8 + 4 * 13
+
+
+def frame_into(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra, crc_table):
+    """One unsigned MAVLink 2 frame of the payload ``pay[start:start + size]`` (trailing zeros dropped, >= 1
+    byte kept: MAVLink 2 truncation) at ``out[pos]``; returns the position after it. ``pay`` may be ``out``
+    itself with ``start = pos + 10`` (the payload already in place). Plain Python over byte arrays; the
+    compiled plant-link kernels (``fc.exchange``, ``simlink.fastlink``) compile it in (``register_jitable``)."""
+    plen = size
+    while plen > 1 and pay[start + plen - 1] == 0:
+        plen -= 1
+    out[pos] = 0xFD
+    out[pos + 1] = plen
+    out[pos + 2] = 0
+    out[pos + 3] = 0
+    out[pos + 4] = seq
+    out[pos + 5] = sysid
+    out[pos + 6] = compid
+    out[pos + 7] = msg_id & 0xFF
+    out[pos + 8] = (msg_id >> 8) & 0xFF
+    out[pos + 9] = (msg_id >> 16) & 0xFF
+    for k in range(plen):
+        out[pos + 10 + k] = pay[start + k]
+    end = pos + 10 + plen
+    crc = frame_crc(out, pos + 1, end, crc_extra, crc_table)
+    out[end] = crc & 0xFF
+    out[end + 1] = (crc >> 8) & 0xFF
+    return end + 2
+
+
+def state_frames(data, n):
+    """Where the frames of a plain state datagram ``data[:n]`` are: ``e1``, the offset of its ODOMETRY frame (its
+    HIL_SENSOR frame is at 0), or -1 if it is not exactly an unsigned MAVLink 2 HIL_SENSOR frame then an unsigned
+    ODOMETRY frame (magic, lengths within the definitions, incompat flags 0, ids; the CRCs are the caller's to
+    check: :func:`state_crcs_ok`). Plain Python over bytes or a byte array; fc's exchange kernel compiles it in."""
+    if n < 24 or data[0] != 0xFD or data[2] != 0 or data[7] != SENSOR_ID0 or data[8] != SENSOR_ID1 \
+            or data[9] != SENSOR_ID2:
+        return -1
+    l1 = int(data[1])
+    e1 = 12 + l1
+    if l1 > SENSOR_SIZE or n < e1 + 12:
+        return -1
+    if data[e1] != 0xFD or data[e1 + 2] != 0 or data[e1 + 7] != ODOMETRY_ID0 or data[e1 + 8] != ODOMETRY_ID1 \
+            or data[e1 + 9] != ODOMETRY_ID2:
+        return -1
+    l2 = int(data[e1 + 1])
+    if l2 > ODOMETRY_SIZE or e1 + 12 + l2 != n:
+        return -1
+    return e1
+
+
+def state_crcs_ok(data, e1, n, crc_table):
+    """Both CRCs of the state datagram ``data[:n]`` whose frames :func:`state_frames` found (ODOMETRY at ``e1``),
+    with each message's ``crc_extra`` (compiled into fc's exchange kernel)."""
+    l1 = e1 - 12
+    if frame_crc(data, 1, 10 + l1, SENSOR_CRC_EXTRA, crc_table) != int(data[10 + l1]) | (int(data[11 + l1]) << 8):
+        return False
+    return frame_crc(data, e1 + 1, n - 2, ODOMETRY_CRC_EXTRA, crc_table) == int(data[n - 2]) | (int(data[n - 1]) << 8)
+
+
 _CONTROLS_PACK = _CONTROLS_LAYOUT.packer.pack
 _SENSOR_PACK = _SENSOR_LAYOUT.packer.pack
 _ODOMETRY_HEAD = struct.Struct("<Q13f")
@@ -135,10 +212,15 @@ def encode_state(
 
 def decode_state(frame: Frame) -> PlantState:
     """An ODOMETRY frame (decoded by ``mavlean.Parser``) -> the paper-frame state."""
-    f = frame.fields
+    return state_from_odometry(frame.fields)
+
+
+def state_from_odometry(f: Any) -> PlantState:
+    """ODOMETRY's fields (``Frame.fields``) -> the paper-frame state (raises as ``frames.paper_state_from_ned``
+    does on a degenerate quaternion or values beyond float range)."""
     pos, vel, att, euler_rates = frames.paper_state_from_ned(f.x, f.y, f.z, f.q, f.vx, f.vy, f.vz, f.rollspeed,
                                                              f.pitchspeed, f.yawspeed)
-    return PlantState(f.time_usec, pos, vel, att, euler_rates)
+    return tuple.__new__(PlantState, (f.time_usec, pos, vel, att, euler_rates))
 
 
 def encode_controls(enc: Encoder, *, time_usec: int, controls: tuple[float, ...], armed: bool) -> bytes:

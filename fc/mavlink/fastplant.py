@@ -18,20 +18,16 @@ import struct
 from typing import Any
 
 from mavlean import Frame, Parser
-from mavlean.codec import MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
+from mavlean.codec import MSG_ID_ODOMETRY
 from mavlean.crc import CRC_TABLE, crc16
 from mavlean.layout import get_layout
-from sitl_common import frames
-from sitl_common.plantlink import PlantState
+from sitl_common import plantlink
+from sitl_common.plantlink import PlantState, state_frames, state_from_odometry
 
-_SENSOR = get_layout(MSG_ID_HIL_SENSOR)
 _ODOMETRY = get_layout(MSG_ID_ODOMETRY)
-_SENSOR_MAX = _SENSOR.size
-_ODOMETRY_MAX = _ODOMETRY.size
-_SENSOR_ID = _SENSOR.frame_key[0]
-_ODOMETRY_ID = _ODOMETRY.frame_key[0]
-_SENSOR_EXTRA = _SENSOR.crc_extra
-_ODOMETRY_EXTRA = _ODOMETRY.crc_extra
+_ODOMETRY_MAX = plantlink.ODOMETRY_SIZE
+_SENSOR_EXTRA = plantlink.SENSOR_CRC_EXTRA
+_ODOMETRY_EXTRA = plantlink.ODOMETRY_CRC_EXTRA
 _UNPACK = _ODOMETRY.packer.unpack_from
 _PAD = bytes(_ODOMETRY_MAX)
 _ITEMS = _ODOMETRY.to_record_items
@@ -64,15 +60,11 @@ def decode(data: bytes) -> tuple[Frame, PlantState | None] | None:
     """:meth:`StateReader.read` without counting: what a plain state datagram decodes to (fc.exchange's kernel
     keeps the datagrams it took, and the shell decodes the last one with this when the core's state is read)."""
     n = len(data)
-    if n < 24 or data[0] != 0xFD or data[2] or data[7:10] != _SENSOR_ID:
+    e1 = state_frames(data, n)
+    if e1 < 0:
         return None
-    l1 = data[1]
-    e1 = 12 + l1
-    if l1 > _SENSOR_MAX or n < e1 + 12 or data[e1] != 0xFD or data[e1 + 2] or data[e1 + 7:e1 + 10] != _ODOMETRY_ID:
-        return None
-    l2 = data[e1 + 1]
-    if l2 > _ODOMETRY_MAX or e1 + 12 + l2 != n:
-        return None
+    l1 = e1 - 12
+    l2 = n - e1 - 12
     table = CRC_TABLE
     crc = crc16(data[1:10 + l1])
     if (crc >> 8) ^ table[(crc ^ _SENSOR_EXTRA) & 0xFF] != _CRC2(data, 10 + l1)[0]:
@@ -85,11 +77,9 @@ def decode(data: bytes) -> tuple[Frame, PlantState | None] | None:
     f = tuple.__new__(_RECORD, _ITEMS(flat))
     frame = tuple.__new__(Frame, (MSG_ID_ODOMETRY, data[e1 + 4], data[e1 + 5], data[e1 + 6], f, data[e1:]))
     try:
-        pos, vel, att, rates = frames.paper_state_from_ned(f.x, f.y, f.z, f.q, f.vx, f.vy, f.vz, f.rollspeed,
-                                                           f.pitchspeed, f.yawspeed)
+        return frame, state_from_odometry(f)
     except (ValueError, ZeroDivisionError, OverflowError):
         return frame, None
-    return frame, tuple.__new__(PlantState, (f.time_usec, pos, vel, att, rates))
 
 
 def odometry_fields(data: bytes) -> Any:
