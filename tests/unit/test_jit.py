@@ -157,3 +157,35 @@ def _flat(x: object) -> np.ndarray:
     if isinstance(x, (list, tuple)):
         return np.concatenate([_flat(v) for v in x] or [np.zeros(0)])
     return np.array([float(x)])  # type: ignore[arg-type]
+
+
+_WARM_UP = """
+from fc import exchange as fx
+from fc.control import kernel as ck
+from simlink import fast, fastlink, hotpath
+from simlink.world import kernel as wk
+ck.warm_up(); fx.warm_up(); wk.warm_up(); fast.verify(); fastlink.verify(); hotpath.verify()
+# production calls of two of them: the probes' signatures are the ones these use (no second signature)
+from fc.config import load_config as fc_config
+from fc.control.cascade import Cascade, Measurement, Setpoint
+from simlink.config import load_config as sim_config
+from simlink.world.pipeline import World
+zero = (0.0, 0.0, 0.0)
+Cascade(fc_config(None)).update(0, Measurement((0.0, 0.0, 1.0), zero, zero, zero), Setpoint((1.0, 0.0, 1.0)))
+World(params=sim_config(None).vehicle).exchange((0.25, 0.0, 0.0, 0.0), True)
+kernels = (ck.tick, fx._exchange_compiled, wk.exchange, fast._measured_fields, fastlink._datagram, hotpath._step)
+print(sum(sum(k.stats.cache_misses.values()) for k in kernels), sum(len(k.signatures) for k in kernels))
+"""
+
+
+@pytest.mark.skipif(numba.config.DISABLE_JIT, reason="nothing is compiled or cached with NUMBA_DISABLE_JIT")
+def test_verify_on_a_warm_cache_compiles_nothing() -> None:
+    """Start-up cost: once the cache holds today's kernels, a process's warm-up and verification load them (one
+    signature each, the one production calls) and compile none (no cache miss)."""
+    import subprocess
+    import sys
+
+    runs = [subprocess.run([sys.executable, "-c", _WARM_UP], capture_output=True, text=True, timeout=600, check=True)
+            for _ in range(2)]
+    misses, signatures = (int(v) for v in runs[1].stdout.split())
+    assert (misses, signatures) == (0, 6), runs[1].stdout
