@@ -98,9 +98,7 @@ EVENT_SCHEMA: dict[str, Any] = {
 
 class LinkServer:
     """The plant process's loop: one world (``simlink.world.pipeline.World``) behind one UDP socket. ``run()``
-    returns when stopped. ``hot=False``: every datagram takes the general path (parser, lockstep classification,
-    ``World.exchange``), the reference ``tests/unit/test_hotpath.py`` holds the compiled accepted-reply path
-    (``simlink.hotpath``) to."""
+    returns when stopped."""
 
     def __init__(
         self,
@@ -116,7 +114,6 @@ class LinkServer:
         quiet: bool = False,
         err: TextIO | None = None,
         busy_poll: bool = True,
-        hot: bool = True,
     ) -> None:
         self.config = config
         self.scenario = scenario
@@ -166,11 +163,9 @@ class LinkServer:
         self.early_reads = 0  # replies read before waiting for them (already queued)
         self._damping = self.sim.damping
         self._damping_arr = np.array(self.sim.damping, dtype=np.float64)
-        # The accepted-reply path as one compiled call (simlink.hotpath), which owns the link's buffers; hot=False:
-        # every datagram takes the general path (the reference the tests hold the hot path to).
+        # The accepted-reply path as one compiled call (simlink.hotpath), which owns the link's buffers.
         self._hot = hotpath.HotPath(world=self.sim, period_us=self.period_us, system_id=system_id,
                                     component_id=component_id, log=log is not None)
-        self._use_hot = hot
         self._world_iv = self.sim._iv
         self._datagram: StateDatagram = self._hot.datagram
         self._record = self._hot.record
@@ -190,8 +185,7 @@ class LinkServer:
         # The steady exchanges as one compiled loop (simlink.serveloop) where it runs: the hot path, an IPv4
         # socket, Linux's libc, a log that takes packed records (or none); else (and at a paced speed, or feeding
         # a live view) the Python loop below serves every exchange.
-        fns = serveloop.libc_functions() if hot and sock.family == socket.AF_INET and sys.byteorder == "little" \
-            else None
+        fns = serveloop.libc_functions() if sock.family == socket.AF_INET and sys.byteorder == "little" else None
         self._loop = None if fns is None or (log is not None and not hasattr(log, "packed_room")) else \
             serveloop.ServeLoop(hot=self._hot, sock=sock, wake=self._wake_r, fns=fns)
         self._ls_f = np.zeros(LF_SIZE)
@@ -364,7 +358,7 @@ class LinkServer:
         the next state is to be sent). The awaited reply from the peer takes the compiled path
         (``simlink.hotpath``) unless it is anything unusual; everything else, and that, the general path."""
         ls = self.lockstep
-        if ls.awaiting and addr == self.peer and not ls.peer_lost and self._use_hot:
+        if ls.awaiting and addr == self.peer and not ls.peer_lost:
             now = _monotonic()
             t_us = ls.t_us
             enc = self.encoder

@@ -17,7 +17,7 @@ comes from its peer while a state is awaited, calls :meth:`HotPath.step`: one nu
 and returns the datagram's length (0: a value beyond float32, the caller takes the reference encoding, which
 raises as before), plus ``LANDED_CHANGED`` when the ground contact changed. Python keeps the sockets, the
 lockstep (its wall clock: deadline, RTT sample, counters), the events, the GPS fixes and every case above.
-The tests hold a LinkServer on this path to one on the general path (``hot=False``): datagram bytes, state
+The tests hold a LinkServer on this path to one whose every datagram takes the general path: datagram bytes, state
 bits, record bytes and counters, on valid and damaged input.
 """
 

@@ -1,8 +1,9 @@
 """simlink.hotpath (the accepted-reply path as one compiled call) == LinkServer's general path, bit for bit.
 
-Two LinkServers over the same scenario, one with the hot path and one without (``hot=False``: every datagram
-takes the parser, the lockstep's classification and ``World.exchange``), are fed the same datagrams as
-``_serve`` hands them over (``_on_datagram`` on the receive buffer) - fc's replies on the ground and in the
+Two LinkServers over the same scenario are fed the same datagrams as ``_serve`` hands them over: one through
+``_on_datagram`` on the receive buffer (the hot path, and the general path for what it declines), the reference
+through ``_on_general`` (every datagram takes the parser, the lockstep's classification and ``World.exchange``)
+- fc's replies on the ground and in the
 air, held and released, with damaged, duplicate, stale, future, NaN, foreign and doubled datagrams among them,
 across the noise and wind blocks' refills, a disturbance pulse and GPS fixes - and must agree after every
 datagram: the state datagram's bytes, the World's float and integer state, the /sim/state records and events,
@@ -70,12 +71,12 @@ SCENARIOS = {
 }
 
 
-def make_server(name: str, *, hot: bool, log: bool) -> tuple[LinkServer, RecordingLog | None, socket.socket]:
+def make_server(name: str, *, log: bool) -> tuple[LinkServer, RecordingLog | None, socket.socket]:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     rec = RecordingLog() if log else None
     server = LinkServer(config=load_config(None), scenario=load_scenario(None, **SCENARIOS[name]), sock=sock,
-                        quiet=True, log=rec, hot=hot)  # type: ignore[arg-type]
+                        quiet=True, log=rec)  # type: ignore[arg-type]
     server.peer = PEER
     server.lockstep.heard(0.0)
     return server, rec, sock
@@ -136,10 +137,13 @@ def datagram(kind: str, k: int, t_us: int, period_us: int, enc: Encoder, name: s
     return reply(t_us) + reply(t_us - period_us), PEER
 
 
-def feed(server: LinkServer, data: bytes, addr: tuple, pending_send: bool) -> bool:
-    """What _serve does with one datagram: it lands in the receive buffer, _on_datagram takes it."""
+def feed(server: LinkServer, data: bytes, addr: tuple, pending_send: bool, *, general: bool = False) -> bool:
+    """What _serve does with one datagram: it lands in the receive buffer, _on_datagram takes it; ``general``:
+    the general path takes it, whatever it is (the reference)."""
     rx = server._hot.rx
     rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
+    if general:
+        return server._on_general(data, addr, pending_send)
     return server._on_datagram(len(data), addr, pending_send)
 
 
@@ -166,8 +170,8 @@ def test_hot_path_is_the_general_path_bit_for_bit(name: str, log: bool, monkeypa
     clock = [0.0]  # the wall clock both servers read (the lockstep's RTT samples, peer silence)
     monkeypatch.setattr(app, "_monotonic", lambda: clock[0])
     monkeypatch.setattr(app.time, "monotonic", lambda: clock[0])
-    hot, hot_log, hot_sock = make_server(name, hot=True, log=log)
-    ref, ref_log, ref_sock = make_server(name, hot=False, log=log)
+    hot, hot_log, hot_sock = make_server(name, log=log)
+    ref, ref_log, ref_sock = make_server(name, log=log)
     try:
         # Past the noise block (1024 exchanges) and the turbulent wind block's (2048 steps) first refills.
         n_exchanges = 1100 if name == "noisy-gps-pulse" else 400
@@ -182,7 +186,7 @@ def test_hot_path_is_the_general_path_bit_for_bit(name: str, log: bool, monkeypa
                     pending[id(server)] = False
                 clock[0] = 1.0 + k + 0.0001 * (1 + k % 7)
                 data, addr = datagram(kind, k, server.lockstep.t_us, period, enc, name, rng)
-                pending[id(server)] = feed(server, data, addr, pending[id(server)])
+                pending[id(server)] = feed(server, data, addr, pending[id(server)], general=server is ref)
             assert snapshot(hot) == snapshot(ref), (kind, k)
         if log:
             assert hot_log is not None and ref_log is not None
@@ -207,7 +211,7 @@ def test_hot_path_is_the_general_path_bit_for_bit(name: str, log: bool, monkeypa
 
 def test_hot_path_refuses_without_changing_anything() -> None:
     """Each unusual reply returns GENERAL and leaves the World, the record and the datagram buffer alone."""
-    server, _, sock = make_server("noisy-gps-pulse", hot=True, log=True)
+    server, _, sock = make_server("noisy-gps-pulse", log=True)
     try:
         sim, hp = server.sim, server._hot
         enc = Encoder(1, 1)
