@@ -41,7 +41,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from mavlean import Encoder, Parser
-from simlink import fast, fastlink, hotpath, serveloop
+from simlink import fastlink, hotpath, serveloop
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
 from simlink.fastlink import StateDatagram
@@ -57,7 +57,6 @@ from sitl_common.mcaplog import RecordFormat
 
 BASE_PORT = 4560
 MAV_COMP_ID_IMU = 200
-_ZERO6 = (0.0,) * 6
 _RECV_BYTES = hotpath.RX_BYTES
 _IDLE_WAIT_S = 1.0
 #: After a reply was not queued yet when simlink looked, this many exchanges wait for it first before looking again.
@@ -161,7 +160,6 @@ class LinkServer:
         self.peer_changes = 0
         self.foreign = 0  # valid frames from another address while the peer is alive: ignored
         self.early_reads = 0  # replies read before waiting for them (already queued)
-        self._damping = self.sim.damping
         self._damping_arr = np.array(self.sim.damping, dtype=np.float64)
         # The accepted-reply path as one compiled call (simlink.hotpath), which owns the link's buffers.
         self._hot = hotpath.HotPath(world=self.sim, period_us=self.period_us, system_id=system_id,
@@ -392,7 +390,7 @@ class LinkServer:
             self.encoder.seq = seq + 2
             self._state_bytes = self._out_view[:code].tobytes()
         else:
-            self._state_bytes = self._encode_reference(t_next)
+            raise OverflowError(fastlink.OVERFLOW)
         if t_next >= self._gps_due_us:
             gps = self._gps
             self._state_bytes += gps.frame(t_next, self.sim.t_us, self.sim.state)  # type: ignore[union-attr]
@@ -522,8 +520,8 @@ class LinkServer:
             self._gps_due_us = gps.next_us  # type: ignore[union-attr]
 
     def _encode(self, t_us: int) -> bytes:
-        """The state datagram for ``t_us`` (compiled: ``simlink.fastlink``; ``_encode_reference`` is the same bytes
-        in Python, and the way out for values that do not fit float32)."""
+        """The state datagram for ``t_us`` (compiled: ``simlink.fastlink``); a value beyond float32 raises
+        ``OverflowError`` as ``struct`` does."""
         sim = self.sim
         # Held before release, or sitting on the ground, the support carries the weight: no acceleration.
         supported = not sim.released or self.landed
@@ -534,17 +532,9 @@ class LinkServer:
         n = dg.write(s, dist, wind, self._damping_arr, self._gravity, supported, sim.dropped, t_us, seq,
                      self._sysid, self._compid)
         if n < 0:
-            return self._encode_reference(t_us)
+            raise OverflowError(fastlink.OVERFLOW)
         enc.seq = seq + 2
         return dg.out[:n].tobytes()
-
-    def _encode_reference(self, t_us: int) -> bytes:
-        sim = self.sim
-        supported = not sim.released or self.landed
-        d = _ZERO6 if supported else sim.environment()
-        fields = fast.measured_fields(sim.measurement, sim.state, sim.applied, d, damping=self._damping,
-                                      gravity_mps2=self._gravity, supported=supported)
-        return plantlink.encode_state_fields(self.encoder, t_us, fields, sim.dropped)
 
     # --- rare paths ----------------------------------------------------------------------------------------
 
@@ -776,8 +766,7 @@ def _bind(host: str, port: int) -> socket.socket:
 
 def _warm_up(config: SimConfig, n_steps: int) -> None:
     """Load the compiled kernels (numba cache) before listening, so the first exchange is not slow, and check
-    they are today's code (``fast.verify``)."""
-    fast.verify()
+    they are today's code (``sitl_common.jit.verify``)."""
     fastlink.verify()
     hotpath.verify()
     serveloop.verify()

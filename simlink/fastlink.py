@@ -6,10 +6,10 @@ with tuples (~8 us of argument conversion), two ``struct`` packs, MAVLink 2 trun
 one compiled call over the world's own arrays that writes the finished datagram, sequence numbers and CRCs
 (MCRF4XX with each message's ``crc_extra``) included, into ``out`` and returns its length.
 
-The bytes are those of ``plantlink.encode_state_fields(Encoder(sysid, compid, seq=seq), t_us,
-fast.measured_fields(...), dropped)``, the reference the unit tests hold this to byte for byte on random inputs.
-A finite value too large for float32 (where ``struct`` raises ``OverflowError``) returns -1: the caller then
-takes the reference path, which raises as before.
+The bytes are those of ``plantlink.encode_state_fields(Encoder(sysid, compid, seq=seq), t_us, fields, dropped)``
+of the same numbers (tests/reference/link.py), which the unit tests hold this to byte for byte on random inputs.
+A finite value too large for float32 (where ``struct`` raises ``OverflowError``) returns -1: the caller raises
+``OverflowError(OVERFLOW)``, as the Python encoding did.
 
 ``read_controls`` is the other direction: fc's reply, one plain HIL_ACTUATOR_CONTROLS frame, checked and decoded
 without the general parser's scan (anything else goes to the parser).
@@ -28,7 +28,7 @@ from numba.extending import register_jitable
 from mavlean.crc import CRC_TABLE, frame_crc
 from simlink.fast import _derivative
 from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
-from sitl_common import jit, plantlink
+from sitl_common import frames, jit, plantlink
 
 SENSOR_CRC_EXTRA = plantlink.SENSOR_CRC_EXTRA
 ODOMETRY_CRC_EXTRA = plantlink.ODOMETRY_CRC_EXTRA
@@ -37,6 +37,8 @@ _CRC = np.array(CRC_TABLE, dtype=np.uint16)
 _TAIL = np.frombuffer(plantlink._ODOMETRY_TAIL, dtype=np.uint8).copy()
 _TAIL_DROPPED = np.frombuffer(plantlink._ODOMETRY_TAIL_DROPPED, dtype=np.uint8).copy()
 _FLT_MAX = float(np.finfo(np.float32).max)
+#: What ``struct`` says packing a finite value beyond float32 (the state datagram's -1): the sender raises it.
+OVERFLOW = "float too large to pack with f format"
 #: Bytes ``out`` must hold: two frames of full (untruncated) payload.
 DATAGRAM_BYTES = 2 * 12 + plantlink.SENSOR_SIZE + plantlink.ODOMETRY_SIZE
 # Scratch: HIL_SENSOR payload at byte 0 (68 bytes: 17 float32 slots), ODOMETRY payload at byte 68 (236 bytes).
@@ -44,8 +46,10 @@ _ODO_OFF = (plantlink.SENSOR_SIZE + 3) // 4 * 4
 SCRATCH_F32 = (_ODO_OFF + plantlink.ODOMETRY_SIZE + 3) // 4
 
 
-for _fn in (frame_crc, plantlink.frame_into):
-    register_jitable(_fn)  # the wire's one implementation (mavlean, plantlink), compiled into the kernels below
+for _fn in (frame_crc, plantlink.frame_into, plantlink.state_fields, frames.wrap_pi, frames.yaw_enu_to_ned,
+            frames.euler_enu_to_ned, frames.quat_from_euler, frames.enu_to_ned, frames.ned_to_enu, frames.flu_to_frd,
+            frames.body_rates_flu, frames.rotate_world_to_body):
+    register_jitable(_fn)  # plain Python from Python, one implementation each; compiled into the kernels below
 
 
 @numba.njit(cache=True)

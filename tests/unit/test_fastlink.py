@@ -8,9 +8,10 @@ import struct
 
 import numpy as np
 import pytest
+from reference.link import measured_fields, world_datagram
 
 from mavlean import Encoder, Parser
-from simlink import fast, fastlink
+from simlink import fastlink
 from simlink.app import LinkServer
 from simlink.config import load_config, load_scenario
 from simlink.fastlink import StateDatagram
@@ -23,8 +24,8 @@ def reference(meas, x, u, dist, wind, damping, gravity, supported, dropped, t_us
     d = (0.0,) * 6 if supported else (float(dist[0] + damping[0] * wind[0]), float(dist[1] + damping[1] * wind[1]),
                                       float(dist[2] + damping[2] * wind[2]), float(dist[3]), float(dist[4]),
                                       float(dist[5]))
-    fields = fast.measured_fields(tuple(meas.tolist()), tuple(x.tolist()), tuple(u.tolist()), d,
-                                  damping=tuple(damping.tolist()), gravity_mps2=gravity, supported=supported)
+    fields = measured_fields(tuple(meas.tolist()), tuple(x.tolist()), tuple(u.tolist()), d,
+                             damping=tuple(damping.tolist()), gravity_mps2=gravity, supported=supported)
     return plantlink.encode_state_fields(Encoder(sysid, compid, seq=seq), t_us, fields, dropped)
 
 
@@ -79,13 +80,13 @@ def test_state_datagram_parses_as_two_valid_frames_with_consecutive_seq() -> Non
 
 
 @pytest.mark.parametrize("big", [4e38, -1e39, 1e300])
-def test_a_value_beyond_float32_takes_the_reference_path_which_raises(big: float) -> None:
+def test_a_value_beyond_float32_is_refused_as_struct_refuses_it(big: float) -> None:
     rng = np.random.default_rng(5)
     case = list(random_case(rng, 1))
     case[0] = case[0].copy()
     case[0][0] = big  # the measured x: ODOMETRY's north... (through state_fields, still far beyond float32)
     assert compiled(StateDatagram(), *case) == -1
-    with pytest.raises(OverflowError):
+    with pytest.raises(OverflowError, match=fastlink.OVERFLOW):  # what the sender raises on -1
         reference(*case)
 
 
@@ -148,8 +149,8 @@ def test_read_controls_leaves_every_damaged_reply_to_the_parser_or_reads_it_iden
 
 @pytest.mark.parametrize("world", ["ideal", "realistic"])
 def test_linkserver_sends_the_reference_bytes_while_the_world_flies(world: str) -> None:
-    """LinkServer._encode (the compiled datagram over World.sensor_inputs) against _encode_reference (the Python
-    encoding over the World's tuples) for every exchange of a short flight: held, released, wind, drops."""
+    """LinkServer._encode (the compiled datagram over World.sensor_inputs) against the reference encoding of the
+    World's tuples (tests/reference/link.py) for every exchange of a short flight: held, released, wind, drops."""
     config = load_config(None)
     scenario = load_scenario(None, world=world)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
@@ -166,7 +167,8 @@ def test_linkserver_sends_the_reference_bytes_while_the_world_flies(world: str) 
                 seq = server.encoder.seq
                 fast_bytes = server._encode(t)
                 server.encoder.seq = seq
-                assert fast_bytes == server._encode_reference(t), k
+                assert fast_bytes == world_datagram(server.sim, server.encoder, t, landed=server.landed,
+                                                    gravity_mps2=config.vehicle.gravity_mps2), k
         finally:
             server.close()
 

@@ -112,17 +112,17 @@ def test_same_compares_values_exactly_with_nan_equal_to_nan() -> None:
 def _production_kernels() -> list[tuple[str, object, object]]:
     from fc import exchange as fx
     from fc.control import kernel as ck
-    from simlink import fast, fastlink, hotpath
+    from simlink import fastlink, hotpath
     from simlink.world import kernel as wk
 
     return [("fc.control.kernel", ck.tick, ck.warm_up), ("fc.exchange", fx._exchange_compiled, fx.warm_up),
-            ("simlink.world.kernel", wk.exchange, wk.warm_up), ("simlink.fast", fast._measured_fields, fast.verify),
-            ("simlink.fastlink", fastlink._datagram, fastlink.verify), ("simlink.hotpath", hotpath._step,
-                                                                         hotpath.verify)]
+            ("simlink.world.kernel", wk.exchange, wk.warm_up),
+            ("simlink.fastlink", fastlink._datagram, fastlink.verify),
+            ("simlink.hotpath", hotpath._step, hotpath.verify)]
 
 
-@pytest.mark.parametrize("index", range(6), ids=[
-    "fc.control.kernel", "fc.exchange", "simlink.world.kernel", "simlink.fast", "simlink.fastlink", "simlink.hotpath"])
+@pytest.mark.parametrize("index", range(5), ids=[
+    "fc.control.kernel", "fc.exchange", "simlink.world.kernel", "simlink.fastlink", "simlink.hotpath"])
 def test_each_production_kernel_is_todays_source_and_its_probe_exercises_it(
         index: int, monkeypatch: pytest.MonkeyPatch) -> None:
     """Each process's verify: today's kernel passes without recompiling; its probe, run compiled and
@@ -162,9 +162,9 @@ def _flat(x: object) -> np.ndarray:
 _WARM_UP = """
 from fc import exchange as fx
 from fc.control import kernel as ck
-from simlink import fast, fastlink, hotpath
+from simlink import fastlink, hotpath
 from simlink.world import kernel as wk
-ck.warm_up(); fx.warm_up(); wk.warm_up(); fast.verify(); fastlink.verify(); hotpath.verify()
+ck.warm_up(); fx.warm_up(); wk.warm_up(); fastlink.verify(); hotpath.verify()
 # production calls of two of them: the probes' signatures are the ones these use (no second signature)
 from fc.config import load_config as fc_config
 from fc.control.cascade import Cascade, Measurement, Setpoint
@@ -173,7 +173,7 @@ from simlink.world.pipeline import World
 zero = (0.0, 0.0, 0.0)
 Cascade(fc_config(None)).update(0, Measurement((0.0, 0.0, 1.0), zero, zero, zero), Setpoint((1.0, 0.0, 1.0)))
 World(params=sim_config(None).vehicle).exchange((0.25, 0.0, 0.0, 0.0), True)
-kernels = (ck.tick, fx._exchange_compiled, wk.exchange, fast._measured_fields, fastlink._datagram, hotpath._step)
+kernels = (ck.tick, fx._exchange_compiled, wk.exchange, fastlink._datagram, hotpath._step)
 print(sum(sum(k.stats.cache_misses.values()) for k in kernels), sum(len(k.signatures) for k in kernels))
 """
 
@@ -188,4 +188,4 @@ def test_verify_on_a_warm_cache_compiles_nothing() -> None:
     runs = [subprocess.run([sys.executable, "-c", _WARM_UP], capture_output=True, text=True, timeout=600, check=True)
             for _ in range(2)]
     misses, signatures = (int(v) for v in runs[1].stdout.split())
-    assert (misses, signatures) == (0, 6), runs[1].stdout
+    assert (misses, signatures) == (0, 5), runs[1].stdout
