@@ -6,10 +6,10 @@ with tuples (~8 us of argument conversion), two ``struct`` packs, MAVLink 2 trun
 one compiled call over the world's own arrays that writes the finished datagram, sequence numbers and CRCs
 (MCRF4XX with each message's ``crc_extra``) included, into ``out`` and returns its length.
 
-The bytes are those of ``plantlink.encode_state_fields(Encoder(sysid, compid, seq=seq), t_us,
-fast.measured_fields(...), dropped)``, the reference the unit tests hold this to byte for byte on random inputs.
-A finite value too large for float32 (where ``struct`` raises ``OverflowError``) returns -1: the caller then
-takes the reference path, which raises as before.
+The bytes are those of ``plantlink.encode_state_fields(Encoder(sysid, compid, seq=seq), t_us, fields, dropped)``
+of the same numbers (tests/reference/link.py), which the unit tests hold this to byte for byte on random inputs.
+A finite value too large for float32 (where ``struct`` raises ``OverflowError``) returns -1: the caller raises
+``OverflowError(OVERFLOW)``, as the Python encoding did.
 
 ``read_controls`` is the other direction: fc's reply, one plain HIL_ACTUATOR_CONTROLS frame, checked and decoded
 without the general parser's scan (anything else goes to the parser).
@@ -25,59 +25,31 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY
 from mavlean.crc import CRC_TABLE, frame_crc
-from mavlean.layout import get_layout
 from simlink.fast import _derivative
 from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
-from sitl_common import plantlink
+from sitl_common import frames, jit, plantlink
 
-_SENSOR = get_layout(MSG_ID_HIL_SENSOR)
-_ODOMETRY = get_layout(MSG_ID_ODOMETRY)
-if (_SENSOR.packer.format != "<QfffffffffffffIB" or _ODOMETRY.packer.format != "<Qfff4fffffff21f21fBBBBb"
-        or _SENSOR.size != 65 or _ODOMETRY.size != 233):
-    raise ImportError("simlink.fastlink: HIL_SENSOR / ODOMETRY wire layout is not the one this module packs")
-SENSOR_CRC_EXTRA = _SENSOR.crc_extra
-ODOMETRY_CRC_EXTRA = _ODOMETRY.crc_extra
+SENSOR_CRC_EXTRA = plantlink.SENSOR_CRC_EXTRA
+ODOMETRY_CRC_EXTRA = plantlink.ODOMETRY_CRC_EXTRA
 _CRC = np.array(CRC_TABLE, dtype=np.uint16)
 # ODOMETRY after its 13 floats (byte 60 on): the two covariances and the frame bytes, constant but for quality.
 _TAIL = np.frombuffer(plantlink._ODOMETRY_TAIL, dtype=np.uint8).copy()
 _TAIL_DROPPED = np.frombuffer(plantlink._ODOMETRY_TAIL_DROPPED, dtype=np.uint8).copy()
 _FLT_MAX = float(np.finfo(np.float32).max)
+#: What ``struct`` says packing a finite value beyond float32 (the state datagram's -1): the sender raises it.
+OVERFLOW = "float too large to pack with f format"
 #: Bytes ``out`` must hold: two frames of full (untruncated) payload.
-DATAGRAM_BYTES = 2 * 12 + 65 + 233
+DATAGRAM_BYTES = 2 * 12 + plantlink.SENSOR_SIZE + plantlink.ODOMETRY_SIZE
 # Scratch: HIL_SENSOR payload at byte 0 (68 bytes: 17 float32 slots), ODOMETRY payload at byte 68 (236 bytes).
-SCRATCH_F32 = 17 + 59
-_ODO_OFF = 68
+_ODO_OFF = (plantlink.SENSOR_SIZE + 3) // 4 * 4
+SCRATCH_F32 = (_ODO_OFF + plantlink.ODOMETRY_SIZE + 3) // 4
 
 
-_crc = register_jitable(frame_crc)  # mavlean's, compiled into the kernels below
-
-
-@numba.njit(cache=True)
-def _frame(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra, crc_table):
-    """One MAVLink 2 frame of the payload ``pay[start:start + size]`` (trailing zeros dropped, >= 1 byte kept) at
-    ``out[pos]``; returns the position after it."""
-    plen = size
-    while plen > 1 and pay[start + plen - 1] == 0:
-        plen -= 1
-    out[pos] = 0xFD
-    out[pos + 1] = plen
-    out[pos + 2] = 0
-    out[pos + 3] = 0
-    out[pos + 4] = seq
-    out[pos + 5] = sysid
-    out[pos + 6] = compid
-    out[pos + 7] = msg_id & 0xFF
-    out[pos + 8] = (msg_id >> 8) & 0xFF
-    out[pos + 9] = (msg_id >> 16) & 0xFF
-    for k in range(plen):
-        out[pos + 10 + k] = pay[start + k]
-    end = pos + 10 + plen
-    crc = _crc(out, pos + 1, end, crc_extra, crc_table)
-    out[end] = crc & 0xFF
-    out[end + 1] = (crc >> 8) & 0xFF
-    return end + 2
+for _fn in (frame_crc, plantlink.frame_into, plantlink.state_fields, frames.wrap_pi, frames.yaw_enu_to_ned,
+            frames.euler_enu_to_ned, frames.quat_from_euler, frames.enu_to_ned, frames.ned_to_enu, frames.flu_to_frd,
+            frames.body_rates_flu, frames.rotate_world_to_body):
+    register_jitable(_fn)  # plain Python from Python, one implementation each; compiled into the kernels below
 
 
 @numba.njit(cache=True)
@@ -139,9 +111,10 @@ def _datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped, t_u
         pay[_ODO_OFF + 60 + k] = tail[k]
     if not ok:
         return -1
-    n = _frame(out, 0, pay, 0, 65, seq, sysid, compid, MSG_ID_HIL_SENSOR, SENSOR_CRC_EXTRA, _CRC)
-    return _frame(out, n, pay, _ODO_OFF, 233, (seq + 1) & 0xFF, sysid, compid, MSG_ID_ODOMETRY, ODOMETRY_CRC_EXTRA,
-                  _CRC)
+    n = plantlink.frame_into(out, 0, pay, 0, plantlink.SENSOR_SIZE, seq, sysid, compid, plantlink.ID_SENSOR,
+                             SENSOR_CRC_EXTRA, _CRC)
+    return plantlink.frame_into(out, n, pay, _ODO_OFF, plantlink.ODOMETRY_SIZE, (seq + 1) & 0xFF, sysid, compid,
+                                plantlink.ID_STATE, ODOMETRY_CRC_EXTRA, _CRC)
 
 
 class StateDatagram:
@@ -224,35 +197,26 @@ class StateRecord:
 
 
 def verify() -> None:
-    """The compiled kernel must be today's code (see ``simlink.fast.verify``: numba keys its cache on this module
-    only, and ``_datagram`` compiles ``plantlink.state_fields`` and the plant's derivative in): compiled and plain
-    Python must write the same bytes on a probe, or it is compiled afresh."""
+    """The compiled ``_datagram`` must be today's code (``sitl_common.jit.verify``: numba keys its cache on this
+    module only, and it compiles ``plantlink.state_fields`` and the plant's derivative in). Once per process."""
+    jit.verify(_datagram, _probe, name="simlink.fastlink")
+
+
+def _probe(fn: Any) -> bytes:
     s = np.zeros(S_SIZE)
     s[S_X:S_X + 12] = np.linspace(-0.5, 0.6, 12)
     s[S_MEAS:S_MEAS + 12] = np.linspace(0.1, 1.2, 12)
     s[S_APPLIED:S_APPLIED + 4] = (10.0, 0.5, -0.3, 0.2)
-    probe_args = (s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
-                  np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789, 254, 3, 200)
-
-    def probe(fn: Any) -> bytes:
-        dg = StateDatagram()
-        n = fn(dg.out, dg._f32, *probe_args)
-        return dg.out[:n].tobytes()
-
-    if probe(_datagram) != probe(_datagram.py_func):
-        _datagram.recompile()
-        if probe(_datagram) != probe(_datagram.py_func):
-            raise RuntimeError("simlink.fastlink: compiled _datagram disagrees with its source")
+    dg = StateDatagram()
+    n = fn(dg.out, dg._f32, s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
+           np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789, 254, 3, 200)
+    return dg.out[:n].tobytes()
 
 
-_CONTROLS = get_layout(MSG_ID_HIL_ACTUATOR_CONTROLS)
-if _CONTROLS.packer.format != "<QQ16fB" or _CONTROLS.size != 81:
-    raise ImportError("simlink.fastlink: HIL_ACTUATOR_CONTROLS wire layout is not the one this module reads")
-_CONTROLS_ID = _CONTROLS.frame_key[0]
-if len(_CONTROLS_ID) != 3:
-    raise ImportError("simlink.fastlink: HIL_ACTUATOR_CONTROLS frame key is not a 3-byte message id")
-_CONTROLS_ID0, _CONTROLS_ID1, _CONTROLS_ID2 = _CONTROLS_ID
-_CONTROLS_EXTRA = _CONTROLS.crc_extra
+_CONTROLS_ID0, _CONTROLS_ID1, _CONTROLS_ID2 = plantlink.CONTROLS_ID0, plantlink.CONTROLS_ID1, plantlink.CONTROLS_ID2
+_CONTROLS_EXTRA = plantlink.CONTROLS_CRC_EXTRA
+_CONTROLS_SIZE = plantlink.CONTROLS_SIZE
+_MODE_AT = 10 + plantlink.CONTROLS_MODE_AT  # the mode byte in the frame
 _ARMED = plantlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
@@ -267,16 +231,16 @@ def controls_frame(data, n, scratch):
             or data[9] != _CONTROLS_ID2):
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
     plen = np.int64(data[1])
-    if plen > 81 or n != 12 + plen:
+    if plen > _CONTROLS_SIZE or n != 12 + plen:
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
-    crc = _crc(data, 1, 10 + plen, _CONTROLS_EXTRA, _CRC)
+    crc = frame_crc(data, 1, 10 + plen, _CONTROLS_EXTRA, _CRC)
     if crc != np.int64(data[10 + plen]) | (np.int64(data[11 + plen]) << 8):
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
     b = scratch.view(np.uint8)  # time_usec, flags, controls[0..3] (the first 32 payload bytes, zero padded)
     for k in range(32):
         b[k] = data[10 + k] if k < plen else 0
     t_us = scratch[0:2].view(np.uint64)[0]
-    mode = data[90] if plen == 81 else 0
+    mode = data[_MODE_AT] if plen == _CONTROLS_SIZE else 0
     return (True, t_us, np.float64(scratch[4]), np.float64(scratch[5]), np.float64(scratch[6]),
             np.float64(scratch[7]), (mode & _ARMED) != 0)
 
