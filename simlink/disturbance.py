@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
+import numpy as np
 from pydantic import ConfigDict, Field, Strict, model_validator
 from pydantic.dataclasses import dataclass
 
@@ -28,7 +29,7 @@ _CFG = ConfigDict(extra="forbid")
 
 # ---- the shapes' math, positional (one signature for all, so a compiled batch engine can call them) ----------
 # ``(t_s, start_s, end_s, amplitude, frequency_hz, phase_rad) -> value`` inside the window; the components'
-# ``value`` methods call these, and ``gcs_scripts.campaign.batch`` compiles the very same functions (numba).
+# ``value`` methods call these, and ``simlink.world.step`` compiles the very same functions (numba).
 
 
 def pulse_value(t_s: float, start_s: float, end_s: float, amplitude: float, frequency_hz: float,
@@ -54,6 +55,10 @@ def sinusoid_value(t_s: float, start_s: float, end_s: float, amplitude: float, f
 
 #: the shapes in a fixed order: a compiled caller identifies a component's shape by its index here
 SHAPES = ("pulse", "half_sine", "one_minus_cosine", "sinusoid")
+# ``Disturbance.table`` columns: shape index (SHAPES), channel index, start_s, end_s, amplitude, frequency_hz,
+# phase_rad
+C_SHAPE, C_CHANNEL, C_START, C_END, C_AMP, C_FREQ, C_PHASE = range(7)
+C_SIZE = 7
 
 
 
@@ -115,11 +120,16 @@ Component = Annotated[Pulse | HalfSine | OneMinusCosine | Sinusoid, Field(discri
 class Disturbance:
     """A sum of components; callable as ``d(t_s) -> 6-tuple``. Immutable after construction."""
 
-    __slots__ = ("_active_until_s", "_components")
+    __slots__ = ("_active_until_s", "_components", "table")
 
     def __init__(self, components: tuple[Pulse | HalfSine | OneMinusCosine | Sinusoid, ...] = ()) -> None:
         self._components = tuple((c.index, c.start_s, c.end_s, c.value) for c in components)
         self._active_until_s = max((c.end_s for c in components), default=-math.inf)
+        #: The components as rows (``C_*`` columns), what ``simlink.world.step`` samples (read-only).
+        self.table = np.array([(float(SHAPES.index(c.kind)), float(c.index), c.start_s, c.end_s, c.amplitude,
+                                getattr(c, "frequency_hz", 0.0), getattr(c, "phase_rad", 0.0))
+                               for c in components], dtype=float).reshape(-1, C_SIZE)
+        self.table.flags.writeable = False
 
     def __call__(self, t_s: float) -> tuple[float, ...]:
         if t_s >= self._active_until_s:

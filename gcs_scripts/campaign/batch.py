@@ -1,45 +1,42 @@
-"""The batch engine: many in-process flights advanced in one compiled call (numba), equal to ``run_case``'s.
+"""The in-process closed loop: fc's cascade and the plant's world pipeline, no sockets, flown compiled (numba).
 
-``fly_batch(book, runs)`` flies each ``BatchRun`` (the keyword arguments of one
-``gcs_scripts.inprocess.run_case`` call) and returns, per run, what that call returns or raises: the same
-``Trace`` (the state at every physics step bit for bit, and so every trace array and every metric;
-tests/unit/test_batch.py holds it against ``run_case`` on every paper case with both controllers, a
-mass/inertia mismatch, every disturbance shape, changed gusts, other loop and physics rates and observer
-settings, every named world and one with every world model on), or the same ``DivergedError`` (same instant,
-same text) when the divergence limit stops it early.
+``fly_batch(book, runs)`` flies each ``BatchRun`` (a case of the book, a controller, configurations, overrides,
+a world, a seed, a divergence limit) and returns, per run, its ``Trace`` or the ``DivergedError`` that stopped it.
+This is the one closed loop: ``gcs_scripts.inprocess.run_case`` is ``fly_batch`` with one run, and a campaign's
+process pool gives each worker a chunk of runs. The same modules, the same scheduler and the same world
+pipeline the SITL processes run, exchanged at the lockstep rate: each exchange the cascade is given the world's
+measurement and its controls go back through the World's own exchange (``simlink.world.step.step``), exactly as
+over the plant link (without the link's float32 quantisation). Case time starts at release (t = 0).
 
 What is compiled, and from where (one source of the equations):
 
 - the controller tick is ``fc.control.kernel.tick`` (the cascade's own compiled tick over ``position``,
   ``attitude`` and ``estimation.eso``), fed the parameter and state arrays a real ``Cascade`` builds
   (``configure`` and ``reset``), so gains, limits, observer settings and rates are the configuration's;
-- the plant and its world are ``simlink.world.kernel.exchange`` (the world pipeline's own compiled exchange:
-  actuator lag and rate limit, tanh, mismatch, disturbance + wind drag, RK4 over
-  ``simlink.plant.derivative_kernel``, the sensors' delay line, contact, ``measure_core``), fed the parameter
-  and state arrays a real ``World`` builds; the compute-delay queue of ``World.exchange`` runs in the kernel;
-- disturbances are ``simlink.disturbance``'s shape functions (``pulse_value`` ...), compiled, sampled at every
-  RK4 stage time of each exchange exactly as ``World`` samples them.
+- the plant and its world are ``simlink.world.step.step``, what ``World.exchange`` runs: release, the
+  compute-delay queue, the disturbance sampled at every RK4 stage time (``simlink.disturbance``'s shape
+  functions), and ``simlink.world.kernel.exchange`` (actuator lag and rate limit, tanh, mismatch, disturbance +
+  wind drag, RK4 over ``simlink.plant.derivative_kernel``, the sensors' delay line, contact, ``measure_core``),
+  fed the arrays a real ``World`` builds;
+- the divergence check (``divergence_m``), every ``DIVERGENCE_CHECK_US`` of case time.
 
 What is precomputed in Python: per run, the world's sensor noise and wind blocks, drawn from the World's own
 generators by its own ``Noise`` and ``Wind`` in the blocks it would draw (only for worlds that draw: ideal
 sensors share one quiet block, still or steady air one short wind block); once per distinct value, the
 configurations and cases, the loop schedule (at which exchanges the cascade ticks and which loops are due:
-``fc.scheduler.Divider`` driven as the runner drives it) per (exchange period, loop rates, duration), and the
+``fc.scheduler.Divider`` driven as the cascade drives it) per (exchange period, loop rates, duration), and the
 setpoints per (schedule, trajectory), from the trajectory objects themselves (setpoints are a function of case
 time only). Vehicles in one call may differ in every gain, rate, vehicle parameter, world, case, trajectory and
 disturbance.
 
 Recording: with ``record=True`` the kernel writes the state and the injected disturbance at every physics step
 (the metrics read them at that rate) and the clipped command and the observer states per tick: everything
-``Trace`` holds, assembled by ``inprocess.trace_from_ticks`` as the runner does. With ``record=False`` it keeps
-nothing but the last state (``final_states``).
+``Trace`` holds, assembled by ``trace_from_ticks``. With ``record=False`` it keeps nothing but the last state
+(``final_states``).
 
-The divergence check (``divergence_m``) runs compiled at ``run_case``'s instants; where its float arithmetic
-could decide otherwise than ``math.fsum`` / ``math.dist`` (a distance within 1e-12 of the limit, infinities of
-both signs, values near overflow) the run is flown again by ``run_case``, whose outcome it then is.
-
-Not supported, as in ``run_case``: the Euler integrator (``sim.physics.integrator: euler``; the world pipeline
-integrates with RK4): ``UnsupportedRunError`` before anything flies, naming the run (``supported`` says why).
+``NUMBA_DISABLE_JIT=1`` runs the same functions interpreted. Not supported: the Euler integrator
+(``sim.physics.integrator: euler``; the world pipeline integrates with RK4): ``UnsupportedRunError`` before
+anything flies, naming the run (``supported`` says why).
 """
 
 from __future__ import annotations
@@ -47,7 +44,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -63,26 +60,56 @@ from fc.control import kernel
 from fc.control.cascade import Cascade, Measurement
 from fc.scheduler import Divider
 from gcs_scripts.cases import Case, CaseBook
-from gcs_scripts.inprocess import DIVERGENCE_CHECK_US, DivergedError, resolve_world, run_case, trace_from_ticks
-from gcs_scripts.trace import Trace
+from gcs_scripts.trace import Trace, lumped_disturbance
 from simlink import disturbance as dist
 from simlink.config import SimConfig
 from simlink.config import load_config as load_sim_config
 from simlink.world import kernel as wk
-from simlink.world.config import WorldConfig, load_world
+from simlink.world import step as world_step
+from simlink.world.config import WorldConfig, load_world, validate_world, world_params
 from simlink.world.pipeline import World
 from simlink.world.sensors import ROW as NOISE_ROW
-from sitl_common.config import merge, validate
+from sitl_common.config import ConfigError, merge, validate
 
-__all__ = ["BatchRun", "UnsupportedRunError", "final_states", "fly_batch", "supported"]
+__all__ = ["DIVERGENCE_CHECK_US", "BatchRun", "DivergedError", "UnsupportedRunError", "final_states", "fly_batch",
+           "resolve_world", "supported", "trace_from_ticks"]
+
+DIVERGENCE_CHECK_US = 10_000
+#: A trajectory's ``reference_at``: case times (N,) -> positions (N, 3) and yaws (N,).
+Reference = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+class DivergedError(RuntimeError):
+    """A flight stopped early: its state left the finite or went too far from its reference."""
+
+    def __init__(self, t_s: float, reason: str) -> None:
+        super().__init__(f"diverged at t = {t_s:.3f} s: {reason}")
+        self.t_s = t_s
+        self.reason = reason
+
+
+def resolve_world(world: WorldConfig | str | None, *, overrides: dict[str, Any] | None = None,
+                  seed: int | None = None) -> WorldConfig:
+    """``world`` (a ``WorldConfig``, a world name or file; default ideal), its seed set to ``seed`` (if given),
+    then ``overrides`` (a mapping over the world's keys; an explicit ``seed`` there wins)."""
+    wc = world if isinstance(world, WorldConfig) else load_world(world if world is not None else "ideal")
+    if seed is None and not overrides:
+        return wc
+    data = world_params(wc)
+    if seed is not None:
+        data["seed"] = int(seed)
+    return validate_world(merge(data, overrides or {}), source="world overrides")
 
 
 @dataclass(frozen=True)
 class BatchRun:
-    """One flight: exactly the keyword arguments of one ``run_case`` call (``run_case(book, **run.kwargs())``):
-    the case ``name`` and ``controller`` of the book, the configuration files, the overrides laid over the
-    controller's configuration, the plant's and the case's own fields (its ``world`` key: the world's), the world,
-    the run's seed (the world's seed: its noise, wind and dropouts) and the divergence limit."""
+    """One flight: the case ``name`` and ``controller`` of the book, the configuration files, the overrides laid
+    over the controller's configuration (``fc_overrides``), the plant's (``sim_overrides``) and the case's own
+    fields (``scenario_overrides``: duration_s, initial_position_m, disturbance, ...; under its ``world`` key,
+    the world's), the world (a ``WorldConfig``, a world name or file; default ideal), the run's seed (the world's
+    seed: its noise, wind and dropouts) and the divergence limit (``divergence_m``: stop with ``DivergedError``
+    once the state is not finite or the position is farther from the reference than this plus the distance at
+    release, checked every ``DIVERGENCE_CHECK_US`` of case time)."""
 
     name: str
     controller: str
@@ -96,29 +123,19 @@ class BatchRun:
     divergence_m: float | None = None
 
     def kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of the equivalent ``run_case(book, **run.kwargs())`` (shallow, unlike
+        """The fields as keyword arguments (``run_case(book, **run.kwargs())``; shallow, unlike
         ``dataclasses.asdict``: configuration objects stay objects)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-class UnsupportedRunError(ValueError):
-    """A run the batch engine cannot fly exactly as ``run_case`` would (today: what ``run_case`` refuses too)."""
+class UnsupportedRunError(ConfigError):
+    """A run the closed loop cannot fly (today: the Euler integrator)."""
 
 
 # ---- compiled part ---------------------------------------------------------------------------------------
-for _fn in (dist.pulse_value, dist.half_sine_value, dist.one_minus_cosine_value, dist.sinusoid_value):
-    register_jitable(_fn)  # plain Python when called from Python; compiled into the batch kernels
-
-# comps rows: shape index (dist.SHAPES), channel index, start_s, end_s, amplitude, frequency_hz, phase_rad
-_C_SHAPE, _C_CHANNEL, _C_START, _C_END, _C_AMP, _C_FREQ, _C_PHASE = range(7)
-# plant rows: step h_s, the end of the last disturbance window (-inf if none), the divergence threshold (limit +
-# distance at release; NaN: no check)
-_PL_H, _PL_UNTIL, _PL_THRESHOLD = 0, 1, 2
-_PL_SIZE = 3
-# status rows: outcome, case time (us) and tick of the stop
-OK, NOT_FINITE, TOO_FAR, UNDECIDED = 0, 1, 2, 3  # UNDECIDED: too close to call here; run_case decides
+# status rows: outcome, case time (us) of the stop
+OK, NOT_FINITE, TOO_FAR = 0, 1, 2
 _CHECK_US = DIVERGENCE_CHECK_US
-_CLOSE = 1e-12  # relative: math.dist and a sqrt of squares agree far closer than this
 # ivec rows: schedule offset and rows (one per exchange), setpoint-table offset, components offset and count,
 # state-record offset, tick-record offset, physics steps per exchange, delay-line offset and rows, noise-block
 # offset and rows, wind-block offset and rows, compute delay (exchanges)
@@ -127,114 +144,66 @@ _CLOSE = 1e-12  # relative: math.dist and a sqrt of squares agree far closer tha
 _IV_SIZE = 15
 
 
-@register_jitable
-def _disturbance_at(t_s, comps, c0, nc, until_s, row):
-    """``simlink.disturbance.Disturbance(t_s)`` of the components ``comps[c0:c0 + nc]`` into ``row`` (6)."""
-    for ch in range(6):
-        row[ch] = 0.0
-    if t_s >= until_s:
-        return
-    for c in range(c0, c0 + nc):
-        start = comps[c, _C_START]
-        end = comps[c, _C_END]
-        if start <= t_s < end:
-            shape = int(comps[c, _C_SHAPE])
-            amp = comps[c, _C_AMP]
-            freq = comps[c, _C_FREQ]
-            phase = comps[c, _C_PHASE]
-            if shape == 0:
-                v = dist.pulse_value(t_s, start, end, amp, freq, phase)
-            elif shape == 1:
-                v = dist.half_sine_value(t_s, start, end, amp, freq, phase)
-            elif shape == 2:
-                v = dist.one_minus_cosine_value(t_s, start, end, amp, freq, phase)
-            else:
-                v = dist.sinusoid_value(t_s, start, end, amp, freq, phase)
-            row[int(comps[c, _C_CHANNEL])] += v
+# divergence rows: the limit (m; NaN: no check), then the kernel's distance at release and at the stop
+_DV_LIMIT, _DV_START, _DV_STOP = 0, 1, 2
 
 
 @register_jitable
-def _diverged(x, sp, threshold):
-    """``inprocess.fly``'s divergence check on state ``x`` and setpoint row ``sp``: OK, NOT_FINITE, TOO_FAR, or
-    UNDECIDED where math.fsum / math.dist could decide otherwise (both infinities, near overflow, a distance
-    within rounding of the threshold)."""
-    pos_inf = neg_inf = nan = big = False
+def off_reference(x, sp):
+    """The divergence check's distance: state ``x``'s position from setpoint row ``sp``'s (m); NaN if any
+    component of the state is NaN or infinite."""
     for j in range(12):
-        xj = x[j]
-        if math.isnan(xj):
-            nan = True
-        elif xj == math.inf:
-            pos_inf = True
-        elif xj == -math.inf:
-            neg_inf = True
-        elif abs(xj) > 1e300:
-            big = True
-    if pos_inf and neg_inf:
-        return UNDECIDED  # math.fsum raises
-    if nan or pos_inf or neg_inf:
-        return NOT_FINITE
-    if big:
-        return UNDECIDED  # math.fsum may overflow
+        if not math.isfinite(x[j]):
+            return math.nan
     dx = x[0] - sp[0]
     dy = x[1] - sp[1]
     dz = x[2] - sp[2]
-    error = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if abs(error - threshold) <= _CLOSE * threshold:
-        return UNDECIDED
-    return TOO_FAR if error > threshold else OK
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 @register_jitable
-def _fly_vehicle(v, ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, plant, ivec, sched, sptab, comps,
+def _fly_vehicle(v, ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, div, ivec, sched, sptab, comps,
                  states_out, dinj_out, ticks_u, ticks_z, tick_rows, status, record):
-    """Vehicle ``v``'s whole flight: ``inprocess.fly`` with ``Cascade.update`` and ``World.exchange``."""
+    """Vehicle ``v``'s whole flight: at every exchange the divergence check (every 10 ms of case time), the
+    cascade's tick where the schedule has one (on the world's measurement), the world's exchange."""
     so = ivec[v, _IV_SCHED]
     nx = ivec[v, _IV_NX] - 1
     spo = ivec[v, _IV_SP]
-    c0 = ivec[v, _IV_COMP]
-    nc = ivec[v, _IV_NCOMP]
+    table = comps[ivec[v, _IV_COMP]: ivec[v, _IV_COMP] + ivec[v, _IV_NCOMP]]
     sto = ivec[v, _IV_STATE]
     to = ivec[v, _IV_TICK]
     n = ivec[v, _IV_N]
     hist = hist_all[ivec[v, _IV_HIST]: ivec[v, _IV_HIST] + ivec[v, _IV_NHIST]]
     noise = noise_all[ivec[v, _IV_NOISE]: ivec[v, _IV_NOISE] + ivec[v, _IV_NNOISE]]
     wind = wind_all[ivec[v, _IV_WIND]: ivec[v, _IV_WIND] + ivec[v, _IV_NWIND]]
-    delay = ivec[v, _IV_DELAY]
-    pl = plant[v]
-    h = pl[_PL_H]
-    until_s = pl[_PL_UNTIL]
-    threshold = pl[_PL_THRESHOLD]
-    check = not math.isnan(threshold)
+    check = not math.isnan(div[v, _DV_LIMIT])
     check_us = 0
     status[v, 0] = OK
-    half = 0.5 * h
     s = s_all[v]
     p = par[v]
     w = ws[v]
+    iv = wiv[v]
     d = np.zeros((2 * n + 1, 6))
+    fifo = np.zeros((max(ivec[v, _IV_DELAY], 1), 4))
     scratch = np.empty((n, 12))
     no_env = np.zeros((0, 6))
-    fifo = np.empty((max(delay, 1), 4))
-    head = 0
     meas = np.empty(12)
     c1 = c2 = c3 = c4 = 0.0
-    dirty = False
     ti = 0
     for e in range(nx + 1):
         t_us = sched[so + e, 0]
         flags = sched[so + e, 1]
-        if check and t_us >= check_us:  # run_case's divergence check: every exchange of a new 10 ms
+        if check and t_us >= check_us:
             check_us = t_us + _CHECK_US
-            outcome = _diverged(w[wk.S_X: wk.S_X + 12], sptab[spo + e], threshold)
-            if outcome == UNDECIDED:
-                status[v, 0] = UNDECIDED  # flies on: run_case flies this run again and decides
-                check = False
-            elif outcome != OK:
-                status[v, 0] = outcome
+            error = off_reference(w[wk.S_X: wk.S_X + 12], sptab[spo + e])
+            if e == 0:  # the first check is at release: the limit counts from there (a step starts far off)
+                div[v, _DV_START] = error
+            if math.isnan(error) or error > div[v, _DV_LIMIT] + div[v, _DV_START]:
+                status[v, 0] = NOT_FINITE if math.isnan(error) else TOO_FAR
                 status[v, 1] = t_us
-                status[v, 2] = e
+                div[v, _DV_STOP] = error
                 return
-        if flags != 0:  # the runner ticks the cascade (t_us >= its next tick)
+        if flags != 0:  # the cascade ticks (t_us has reached its next tick)
             # Measurement from the world's measurement (plant layout): pos, vel, att, rates
             m0 = wk.S_MEAS
             meas[0] = w[m0]
@@ -259,43 +228,12 @@ def _fly_vehicle(v, ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, plan
             ti += 1
         if e == nx:
             break
-        if e == 0:  # World.release: the motors deliver the first command, which fills the compute-delay queue
-            w[wk.S_ACT] = c1
-            w[wk.S_ACT + 1] = c2
-            w[wk.S_ACT + 2] = c3
-            w[wk.S_ACT + 3] = c4
-            for j in range(delay):
-                fifo[j, 0] = c1
-                fifo[j, 1] = c2
-                fifo[j, 2] = c3
-                fifo[j, 3] = c4
-        ctrl = (c1, c2, c3, c4)
-        if delay > 0:
-            ctrl = (fifo[head, 0], fifo[head, 1], fifo[head, 2], fifo[head, 3])
-            fifo[head, 0] = c1
-            fifo[head, 1] = c2
-            fifo[head, 2] = c3
-            fifo[head, 3] = c4
-            head = head + 1 if head + 1 < delay else 0
-        t0_s = t_us * 1e-6
-        t1_s = t0_s + n * h
-        active = False
-        for c in range(c0, c0 + nc):
-            if comps[c, _C_START] <= t1_s and t0_s < comps[c, _C_END]:
-                active = True
-        if active:
-            for j in range(2 * n + 1):
-                _disturbance_at(t0_s + j * half, comps, c0, nc, until_s, d[j])
-            dirty = True
-        elif dirty:
-            d[:] = 0.0
-            dirty = False
         rows = sto + e * n
         if record:
-            wk.exchange(w, ctrl, wp[v], d, wind, hist, wiv[v], noise, dinj_out[rows: rows + n],
-                        states_out[rows: rows + n])
+            world_step.step(w, wp[v], iv, (c1, c2, c3, c4), fifo, table, d, wind, hist, noise,
+                            dinj_out[rows: rows + n], states_out[rows: rows + n])
         else:
-            wk.exchange(w, ctrl, wp[v], d, wind, hist, wiv[v], noise, no_env, scratch)
+            world_step.step(w, wp[v], iv, (c1, c2, c3, c4), fifo, table, d, wind, hist, noise, no_env, scratch)
     if record:
         rows = sto + nx * n
         for j in range(12):
@@ -304,18 +242,18 @@ def _fly_vehicle(v, ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, plan
             dinj_out[rows, j] = d[2 * n, j]  # World.injected(): the last exchange's end (zero if it was quiet)
 
 
-def _fly_all(ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, plant, ivec, sched, sptab, comps, states_out,
-             dinj_out, ticks_u, ticks_z, tick_rows, status, record):
+def _fly_all(ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, div, ivec, sched, sptab, comps,
+             states_out, dinj_out, ticks_u, ticks_z, tick_rows, status, record):
     for v in range(s_all.shape[0]):
-        _fly_vehicle(v, ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, plant, ivec, sched, sptab, comps,
-                     states_out, dinj_out, ticks_u, ticks_z, tick_rows, status, record)
+        _fly_vehicle(v, ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, div, ivec, sched, sptab,
+                     comps, states_out, dinj_out, ticks_u, ticks_z, tick_rows, status, record)
 
 
-def _fly_all_prange(a_ws, a_wp, a_wiv, a_hist, a_noise, a_wind, a_s, a_par, a_plant, a_ivec, a_sched, a_sptab,
+def _fly_all_prange(a_ws, a_wp, a_wiv, a_hist, a_noise, a_wind, a_s, a_par, a_div, a_ivec, a_sched, a_sptab,
                     a_comps, a_states, a_dinj, a_ticks_u, a_ticks_z, a_tick_rows, a_status, a_record):
     for v in numba.prange(a_s.shape[0]):
-        _fly_vehicle(v, a_ws, a_wp, a_wiv, a_hist, a_noise, a_wind, a_s, a_par, a_plant, a_ivec, a_sched, a_sptab,
-                     a_comps, a_states, a_dinj, a_ticks_u, a_ticks_z, a_tick_rows, a_status, a_record)
+        _fly_vehicle(v, a_ws, a_wp, a_wiv, a_hist, a_noise, a_wind, a_s, a_par, a_div, a_ivec, a_sched,
+                     a_sptab, a_comps, a_states, a_dinj, a_ticks_u, a_ticks_z, a_tick_rows, a_status, a_record)
 
 
 _KERNELS = {
@@ -326,7 +264,7 @@ _KERNELS = {
 
 # ---- preparation in Python -------------------------------------------------------------------------------
 def supported(book: CaseBook, run: BatchRun) -> str | None:
-    """Why the batch engine cannot fly ``run`` exactly as ``run_case`` (``None`` if it can)."""
+    """Why the closed loop cannot fly ``run`` (``None`` if it can)."""
     return _Prep(book).reason(run)
 
 
@@ -363,7 +301,7 @@ class _Prep:
         self._sp = _SETPOINTS
 
     def world(self, run: BatchRun) -> WorldConfig:
-        """``run_case``'s world: ``run.world`` with the run's seed and the scenario's ``world`` overrides."""
+        """The run's world: ``run.world`` with the run's seed and the scenario's ``world`` overrides."""
         overrides = (run.scenario_overrides or {}).get("world")
         if isinstance(run.world, WorldConfig) and run.seed is None and not overrides:
             return run.world
@@ -375,8 +313,7 @@ class _Prep:
         return got
 
     def configs(self, run: BatchRun) -> tuple[Case, FcConfig, SimConfig]:
-        """What ``run_case`` builds from the same arguments: the case (with the scenario overrides) and the two
-        configurations."""
+        """The case (with the scenario overrides) and the two configurations of the run."""
         book = self.book
         case = book.cases[run.name]  # KeyError as run_case's
         scenario = {k: v for k, v in (run.scenario_overrides or {}).items() if k != "world"}  # world: world()
@@ -387,7 +324,7 @@ class _Prep:
                 got = self._case[key] = validate(_CASE, merge(_CASE.dump_python(case), scenario),
                                                  source="scenario overrides")
             case = got
-            if case.gains != book.cases[run.name].gains:  # as run_case: the overridden case's gain set
+            if case.gains != book.cases[run.name].gains:  # the case's gain set is overridden too: the book must know it
                 book = dataclasses.replace(book, cases={**book.cases, run.name: case})
         overrides = book.controller_overrides(run.name, controller=run.controller)
         if run.fc_overrides:
@@ -406,13 +343,13 @@ class _Prep:
     def reason(self, run: BatchRun) -> str | None:
         _, _, simc = self.configs(run)
         if simc.physics.integrator != "rk4":
-            return f"sim.physics.integrator = {simc.physics.integrator!r}: the batch engine integrates with rk4 only"
+            return f"sim.physics.integrator = {simc.physics.integrator!r}: the world pipeline integrates with rk4 only"
         return None
 
     def schedule(self, period_us: int, rates: tuple[int, int, int], n_exchanges: int) -> np.ndarray:
-        """Rows (t_us, flags) of ``inprocess.fly``'s loop, one per exchange: the cascade ticks where ``t_us`` has
-        reached ``Cascade.next_tick_us()`` and runs the loops its dividers say are due (flags 0: no tick). State
-        never enters it."""
+        """Rows (t_us, flags), one per exchange: the cascade ticks where ``t_us`` has reached
+        ``Cascade.next_tick_us()`` and runs the loops its dividers say are due (flags 0: no tick). State never
+        enters it."""
         key = (period_us, *rates, n_exchanges)
         rows = self._sched.get(key)
         if rows is not None:
@@ -445,11 +382,6 @@ class _Prep:
 _CASE = TypeAdapter(Case)
 
 
-def _components(case: Case) -> list[tuple[float, ...]]:
-    return [(float(dist.SHAPES.index(c.kind)), float(c.index), c.start_s, c.end_s, c.amplitude,
-             getattr(c, "frequency_hz", 0.0), getattr(c, "phase_rad", 0.0)) for c in case.disturbance]
-
-
 class _Batch:
     """The arrays of one kernel call."""
 
@@ -461,17 +393,17 @@ class _Batch:
         self.ws = np.zeros((n, wk.S_SIZE))
         self.wp = np.zeros((n, wk.P_SIZE))
         self.wiv = np.zeros((n, wk.I_SIZE), dtype=np.int64)
-        self.plant = np.zeros((n, _PL_SIZE))
+        self.div = np.full((n, 3), math.nan)
         self.ivec = np.zeros((n, _IV_SIZE), dtype=np.int64)
         self.bounds: list[tuple[float, ...]] = []
-        self.start_error: list[float] = []
         self.step_us: list[int] = []
         self.references: list[Any] = []  # each run's trajectory.reference_at (the trace's reference per row)
         scheds: list[np.ndarray] = []
         sched_at: dict[int, int] = {}
         tables: list[np.ndarray] = []
         table_at: dict[int, int] = {}
-        comps: list[tuple[float, ...]] = []
+        comps: list[np.ndarray] = []
+        n_comps = 0
         hists: list[np.ndarray] = []
         noises: list[np.ndarray] = []
         winds: list[np.ndarray] = []
@@ -505,21 +437,18 @@ class _Batch:
             hist = world._hist.copy()
             noise = _noise_rows(world, n_exchanges + 2)  # None: no randomness, the shared quiet rows below
             wind = _wind_rows(world, n_exchanges * world.n_steps + 1)
-            components = _components(case)
-            self.plant[v, _PL_H] = world.h_s
-            self.plant[v, _PL_UNTIL] = max((c[_C_END] for c in components), default=-math.inf)
-            # run_case's distance at release: the first check is at t = 0, on the initial state
-            start_error = math.dist(case.initial_state[0:3], table[0, 0:3].tolist())
-            self.start_error.append(start_error)
-            self.plant[v, _PL_THRESHOLD] = math.nan if run.divergence_m is None else run.divergence_m + start_error
+            components = world.disturbance.table
+            if run.divergence_m is not None:
+                self.div[v, _DV_LIMIT] = run.divergence_m
             n_rows = n_exchanges * world.n_steps + 1
-            self.ivec[v] = (sched_at[id(sched)], sched.shape[0], table_at[id(table)], len(comps), len(components),
+            self.ivec[v] = (sched_at[id(sched)], sched.shape[0], table_at[id(table)], n_comps, components.shape[0],
                             n_states, n_ticks, world.n_steps, n_hist, hist.shape[0], -1 if noise is None else n_noise,
                             n_exchanges + 2 if noise is None else noise.shape[0], n_wind, wind.shape[0],
                             world.world.compute_delay_exchanges)
             self.bounds.append(simc.vehicle.input_bounds)
             self.step_us.append(world.step_us)
-            comps.extend(components)
+            comps.append(components)
+            n_comps += components.shape[0]
             hists.append(hist)
             if noise is None:
                 quiet_rows = max(quiet_rows, n_exchanges + 2)
@@ -533,7 +462,7 @@ class _Batch:
             n_wind += wind.shape[0]
         self.sched = np.concatenate(scheds) if scheds else np.zeros((0, 2), dtype=np.int64)
         self.sptab = np.concatenate(tables) if tables else np.zeros((0, 11))
-        self.comps = np.array(comps, dtype=float).reshape(-1, 7)
+        self.comps = np.concatenate(comps) if comps else np.zeros((0, dist.C_SIZE))
         self.hist = np.concatenate(hists) if hists else np.zeros((0, 12))
         quiet = np.zeros((quiet_rows, NOISE_ROW))
         quiet[:, NOISE_ROW - 1] = 1.0  # as Noise without randomness: never below a dropout probability
@@ -547,12 +476,12 @@ class _Batch:
         self.ticks_u = np.empty((ticks, 4))
         self.ticks_z = np.empty((ticks, 18))
         self.tick_rows = np.empty(ticks, dtype=np.int64)
-        self.status = np.zeros((n, 3), dtype=np.int64)
+        self.status = np.zeros((n, 2), dtype=np.int64)
         self.record = record
 
     def run(self, parallel: bool) -> None:
         _KERNELS[parallel](self.ws, self.wp, self.wiv, self.hist, self.noise, self.wind, self.s, self.par,
-                           self.plant, self.ivec, self.sched, self.sptab, self.comps, self.states, self.dinj,
+                           self.div, self.ivec, self.sched, self.sptab, self.comps, self.states, self.dinj,
                            self.ticks_u, self.ticks_z, self.tick_rows, self.status, self.record)
 
     @property
@@ -560,17 +489,14 @@ class _Batch:
         return self.ws[:, wk.S_X:wk.S_X + 12].copy()
 
     def outcome(self, v: int) -> Trace | DivergedError | None:
-        """What ``run_case`` returns for run ``v`` (or the DivergedError it raises); UNDECIDED is the caller's."""
-        status, t_us, tick = self.status[v].tolist()
+        """Run ``v``'s trace (``None`` if not recording) or the DivergedError that stopped it."""
+        status, t_us = self.status[v].tolist()
         if status == NOT_FINITE:
             return DivergedError(t_us * 1e-6, "state not finite")
         if status == TOO_FAR:
-            divergence_m = self.runs[v].divergence_m
-            sp = self.sptab[self.ivec[v, _IV_SP] + tick]
-            error = math.dist(tuple(self.ws[v, wk.S_X:wk.S_X + 3].tolist()), tuple(sp[0:3].tolist()))
-            start = self.start_error[v]
+            limit, start, error = self.div[v].tolist()
             return DivergedError(t_us * 1e-6, f"position {error:.3g} m off the reference (limit "
-                                 f"{divergence_m:g} m + {start:.3g} m at release)")
+                                 f"{limit:g} m + {start:.3g} m at release)")
         return self.trace(v) if self.record else None
 
     def trace(self, v: int) -> Trace:
@@ -620,20 +546,19 @@ def _wind_rows(world: World, rows: int) -> np.ndarray:
 
 
 # ---- the interface ---------------------------------------------------------------------------------------
-Outcome = Trace | None | Exception
+Outcome = Trace | DivergedError | None
 
 
 def fly_batch(book: CaseBook, runs: Sequence[BatchRun], *, record: bool = True, parallel: bool = False,
               chunk: int = 64) -> list[Outcome]:
-    """Fly every run; per run what ``run_case(book, **run.kwargs(), record=record)`` returns (its ``Trace``, the
-    state at every physics step bit for bit; ``None`` if not recording) or the exception it raises (a
-    ``DivergedError`` when the run stops early; with the same text), in the order of ``runs``.
+    """Fly every run; per run its ``Trace`` (``None`` if not recording) or the ``DivergedError`` that stopped it
+    early, in the order of ``runs``.
 
     ``parallel`` advances the vehicles of a chunk on numba threads (prange) instead of one after another (leave
     it off inside a process pool). Runs go to the kernel ``chunk`` at a time (memory: about 1.6 MB per 10 s of
-    recorded flight). Before anything flies, a run that cannot be flown exactly raises ``UnsupportedRunError``
+    recorded flight). Before anything flies, a run that cannot be flown raises ``UnsupportedRunError``
     (``supported`` says why), a run naming an unknown case or controller ``KeyError``, a bad override
-    ``ConfigError``, as ``run_case`` would."""
+    ``ConfigError``."""
     outcomes, _ = _fly(book, runs, record=record, parallel=parallel, chunk=chunk)
     return outcomes
 
@@ -663,20 +588,46 @@ def _fly(book: CaseBook, runs: Sequence[BatchRun], *, record: bool, parallel: bo
         batch = _Batch(prep, part, record)
         batch.run(parallel)
         finals.append(batch.xf)
-        for v, run in enumerate(part):
-            if batch.status[v, 0] == UNDECIDED:
-                outcomes.append(_run_case(book, run, record))
-            else:
-                outcomes.append(batch.outcome(v))
+        outcomes.extend(batch.outcome(v) for v in range(len(part)))
     return outcomes, (np.concatenate(finals) if finals else np.zeros((0, 12)))
 
 
-def _run_case(book: CaseBook, run: BatchRun, record: bool) -> Outcome:
-    """The per-flight runner's answer, where the batch engine's divergence check could not decide exactly."""
-    try:
-        return run_case(book, **run.kwargs(), record=record)
-    except Exception as exc:  # what run_case raises is this run's outcome, as its return value would be
-        return exc
+def trace_from_ticks(
+    states: np.ndarray,
+    *,
+    t_s: np.ndarray,
+    tick_us: np.ndarray,
+    u_clip: np.ndarray,
+    ref_pos: np.ndarray,
+    ref_yaw: np.ndarray,
+    eso: np.ndarray,
+    d_inj: np.ndarray,
+    bounds: tuple[float, ...],
+    reference: Reference | None = None,
+) -> Trace:
+    """The trace of a flight from the state at every physics step (case time ``t_s``) and one row per controller
+    tick (``tick_us`` its time, then what it commanded, the setpoint and the observers' (6, 3) states), each
+    held until the next tick; ``d_inj`` the injected disturbance at ``t_s``. With ``reference`` (a
+    trajectory's ``reference_at``) the reference is the trajectory at every row's own time, as the SITL trace
+    takes it (``gcs_scripts.logs``), rather than the tick's setpoint held between ticks: the metrics then hold
+    the true state to the trajectory at the same instant (held, the helix's reference lags half the rows by one
+    physics step: 3 mm at 3 m/s)."""
+    held = np.searchsorted(tick_us * 1e-6, t_s + 1e-9, side="right") - 1
+    u_cmd = u_clip[held]
+    if reference is not None:
+        row_pos, row_yaw = reference(t_s)
+    else:
+        row_pos, row_yaw = ref_pos[held], ref_yaw[held]
+    return Trace(
+        t_s=t_s,
+        state=states,
+        ref_pos=row_pos,
+        ref_yaw=row_yaw,
+        u_cmd=u_cmd,
+        d_inj=d_inj,
+        d_true=lumped_disturbance(states, u_cmd, d_inj, bounds=bounds),
+        eso=eso[held],
+    )
 
 
 _verified: set[bool] = set()
@@ -684,7 +635,7 @@ _verified: set[bool] = set()
 
 def verify(parallel: bool = False) -> None:
     """Make sure the compiled batch kernel (the threaded one if ``parallel``) is today's code (numba keys its
-    cache on this file only, not on the kernel, plant and disturbance modules it compiles in): a short probe
+    cache on this file only, not on the kernel, world step, plant and disturbance modules it compiles in): a short probe
     flight with every disturbance shape, compiled and in plain Python (over the compiled tick and RK4, which
     check themselves), must agree bit for bit; if not, the kernel is compiled afresh. Once per process."""
     if parallel in _verified:
@@ -743,7 +694,7 @@ def _probe(fn: Any) -> list[Any]:
                      divergence_m=100.0),
             BatchRun("_probe_down", "pd_eso", fc_overrides={"attitude": {"feedforward": True}}, world=world)]
     b = _Batch(_Prep(book), runs, True)
-    fn(b.ws, b.wp, b.wiv, b.hist, b.noise, b.wind, b.s, b.par, b.plant, b.ivec, b.sched, b.sptab, b.comps, b.states,
-       b.dinj, b.ticks_u, b.ticks_z, b.tick_rows, b.status, True)
+    fn(b.ws, b.wp, b.wiv, b.hist, b.noise, b.wind, b.s, b.par, b.div, b.ivec, b.sched, b.sptab, b.comps,
+       b.states, b.dinj, b.ticks_u, b.ticks_z, b.tick_rows, b.status, True)
     return [a.tolist() for a in (b.ws, b.wiv, b.hist, b.s, b.states, b.dinj, b.ticks_u, b.ticks_z, b.tick_rows,
                                  b.status)]

@@ -60,7 +60,9 @@ I_TURBULENT = 11  # 0/1: the wind block is consumed (else it is steady wind and 
 I_COMPUTE_DELAY = 12  # world.compute_delay_exchanges
 I_N = 13  # physics steps per exchange
 I_R = 14  # rows of the delay line
-I_SIZE = 15
+I_FIFO = 15  # the compute-delay queue's oldest row (``simlink.world.step``)
+I_PERIOD = 16  # the exchange period (us)
+I_SIZE = 17
 
 S_X = 0  # 12: the true rigid-body state
 S_ACT = 12  # 4: actuator states (normalised)

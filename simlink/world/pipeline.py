@@ -17,13 +17,12 @@ in-process as in SITL, at any speed.
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 
 from simlink.disturbance import Disturbance
 from simlink.plant import VehicleParams
 from simlink.world import kernel as wk
+from simlink.world import step as ws
 from simlink.world.actuators import lag_coefficients
 from simlink.world.config import WorldConfig
 from simlink.world.sensors import BLOCK, Noise, measure_core, sensor_arrays
@@ -83,8 +82,8 @@ class World:
         w = self.world
         n = self.n_steps
         rows = w.sensors.delay_steps + 1
-        zd, scratch, hist, size = wk.arena_offsets(n, rows)
-        # One float arena (``simlink.world.kernel``'s F_* layout) holds every float array of the exchange.
+        _, scratch, hist, size = wk.arena_offsets(n, rows)
+        # One float arena (``simlink.world.kernel``'s F_* layout): the exchange's state, parameters, delay line.
         self._f = np.zeros(size)
         p = self._f[wk.F_P:wk.F_P + wk.P_SIZE]
         p[wk.P_BOUNDS:wk.P_BOUNDS + 4] = params.input_bounds
@@ -113,14 +112,12 @@ class World:
         self._meas = self._s[wk.S_MEAS:wk.S_MEAS + 12]
         self._applied = self._s[wk.S_APPLIED:wk.S_APPLIED + 4]
         self._iv = np.zeros(wk.I_SIZE, dtype=np.int64)
-        self._dist_lo, self._dist_hi = self.disturbance.span
-        self._f[wk.F_DIST_LO] = self._dist_lo
-        self._f[wk.F_DIST_HI] = self._dist_hi
+        self._f[wk.F_DIST_LO], self._f[wk.F_DIST_HI] = self.disturbance.span
         self._no_env = np.zeros((0, 6))
-        self._zero_dist = self._f[zd:scratch].reshape(2 * n + 1, 6)
         self._scratch = self._f[scratch:hist].reshape(n, 12)
         self._delay = w.compute_delay_exchanges
-        self._fifo: deque[tuple[float, float, float, float]] = deque()
+        self._fifo = np.zeros((max(self._delay, 1), 4))  # the compute-delay queue (``simlink.world.step``)
+        self._dist_rows = np.zeros((2 * n + 1, 6))  # the disturbance at the last exchange's RK4 stage times
         self.reset()
 
     # --- state ----------------------------------------------------------------------------------------------
@@ -143,12 +140,13 @@ class World:
         iv[wk.I_COMPUTE_DELAY] = self._delay
         iv[wk.I_N] = self.n_steps
         iv[wk.I_R] = self._hist.shape[0]
-        self._fifo.clear()
+        iv[wk.I_PERIOD] = self.period_us
+        self._fifo[:] = 0.0
+        self._dist_rows[:] = 0.0
         if self.wind.turbulent:
             self._wind_block = self.wind.samples(_WIND_BLOCK)
         else:
             self._wind_block = np.tile(self.wind.mean, (self.n_steps + 1, 1))
-        self._last_dist = self._zero_dist
         self.released = False  # mirrored in iv[I_RELEASED] for the compiled hot path (which never releases)
         iv[wk.I_WIND_LEFT] = self._wind_block.shape[0] - 1  # rows after the current instant's
         iv[wk.I_NOISE_LEFT] = BLOCK - 1 - self.noise.index  # rows after the current measurement's
@@ -198,7 +196,7 @@ class World:
         """The environment's acceleration (disturbance + wind drag) at the current instant, per channel."""
         if not self.released:
             return (0.0,) * 6
-        d = self._last_dist[2 * self.n_steps]
+        d = self._dist_rows[2 * self.n_steps]
         w = self._wind_block[self._iv[wk.I_WIND]]
         D = self.damping
         return (float(d[0] + D[0] * w[0]), float(d[1] + D[1] * w[1]), float(d[2] + D[2] * w[2]), float(d[3]),
@@ -208,14 +206,14 @@ class World:
         """The scenario's injected disturbance (without the wind) at the current instant, per channel."""
         if not self.released:
             return (0.0,) * 6
-        return tuple(self._last_dist[2 * self.n_steps].tolist())
+        return tuple(self._dist_rows[2 * self.n_steps].tolist())
 
     def sensor_inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Views (not copies, valid until the next ``exchange``) of what the state datagram is made of: the float
         state (``simlink.world.kernel``'s ``S_*`` layout: the measurement, the true state, the inputs applied over
         the last step, ...), the injected disturbance (6) and the wind (3, ENU) at the current instant
         (``simlink.fastlink``; ``environment()`` is the disturbance plus ``damping * wind``)."""
-        return self._s, self._last_dist[2 * self.n_steps], self._wind_block[self._iv[wk.I_WIND]]
+        return self._s, self._dist_rows[2 * self.n_steps], self._wind_block[self._iv[wk.I_WIND]]
 
     def wind_now(self) -> tuple[float, float, float]:
         """The wind velocity (ENU, m/s) at the current instant."""
@@ -228,30 +226,22 @@ class World:
         """Start the case with ``controls`` (the first armed command): the motors have been delivering it while
         held, and it fills the compute-delay queue; the held measurement becomes sample 0."""
         self.released = True
-        self._iv[wk.I_RELEASED] = 1
-        self._act[:] = controls
-        self._fifo.clear()
-        self._fifo.extend([controls] * self._delay)
+        ws.release(self._s, self._iv, self._fifo, controls)
 
     def exchange(self, controls: tuple[float, float, float, float], armed: bool, *,
                  out: np.ndarray | None = None, env: np.ndarray | None = None) -> None:
         """The answer ``controls`` to the current measurement: release (if ``armed`` and not yet released),
-        apply (after the compute delay), integrate one period, contact, next measurement. ``out`` (n, 12), if
-        given, gets the true state at each physics step's start; ``env`` (n, 6) the injected disturbance there."""
+        apply (after the compute delay), integrate one period, contact, next measurement
+        (``simlink.world.step.step``). ``out`` (n, 12), if given, gets the true state at each physics step's
+        start; ``env`` (n, 6) the injected disturbance there."""
         if not self.released:
             if not armed:
                 if out is not None:
                     out[:] = self._x
                 return
-            self.release(controls)
-        if self._delay:
-            self._fifo.append(controls)
-            controls = self._fifo.popleft()
+            self.released = True  # step releases
         n = self.n_steps
         iv = self._iv
-        t0_s = int(iv[wk.I_T]) * 1e-6
-        quiet = t0_s + n * self.h_s < self._dist_lo or t0_s >= self._dist_hi
-        dist = self._zero_dist if quiet else self._dist(t0_s)
         # The rows left in the wind and noise blocks (the kernel advances the indices; Python refills).
         if iv[wk.I_WIND_LEFT] < n:
             i = int(iv[wk.I_WIND])
@@ -265,18 +255,6 @@ class World:
             iv[wk.I_NOISE] = -1
             iv[wk.I_NOISE_LEFT] = BLOCK
         iv[wk.I_NOISE_LEFT] -= 1
-        wk.exchange(self._s, controls, self._p, dist, self._wind_block, self._hist, iv, self.noise.block,
-                    self._no_env if env is None else env, self._scratch if out is None else out)
-        self._last_dist = dist
-        iv[wk.I_DIST_LIVE] = dist is not self._zero_dist
-        iv[wk.I_T] += self.period_us
-
-    def _dist(self, t0_s: float) -> np.ndarray:
-        """The disturbance at every RK4 stage time of the next exchange: evaluated once, here."""
-        n = self.n_steps
-        h = self.h_s
-        if not self.disturbance.active_between(t0_s, t0_s + n * h):
-            return self._zero_dist
-        half = 0.5 * h
-        fn = self.disturbance
-        return np.array([fn(t0_s + j * half) for j in range(2 * n + 1)])
+        ws.step(self._s, self._p, iv, controls, self._fifo, self.disturbance.table, self._dist_rows,
+                self._wind_block, self._hist, self.noise.block, self._no_env if env is None else env,
+                self._scratch if out is None else out)
