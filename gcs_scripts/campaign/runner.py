@@ -1,10 +1,9 @@
 """Flying a campaign's runs: ``fly_run`` (one run -> one result row) and ``fly_chunk`` (a chunk of runs -> rows).
 
-``fly_chunk`` is the unit an executor hands to a worker (a process of the local pool, a Dask task). It is also
-the seam for the batch engine: today it flies its runs one after another through ``fly_run`` (the per-flight
-in-process runner, ``gcs_scripts.inprocess.run_case``); a chunk flyer that advances many vehicles at once
-(``gcs_scripts.campaign.batch.fly_batch(book, runs, record=...)``, each run being the keyword arguments
-``run_case_args`` gives) slots in at ``_fly_inprocess`` and returns the same rows.
+``fly_chunk`` is the unit an executor hands to a worker (a process of the local pool, a Dask task). In-process,
+a chunk's runs go through the closed loop in one call (``gcs_scripts.campaign.batch.fly_batch``, each run being
+the keyword arguments ``run_case_args`` gives); ``fly_run`` flies one run through ``run_case`` (the same loop
+with one run), or through SITL.
 """
 
 from __future__ import annotations
@@ -18,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from gcs_scripts.campaign.batch import BatchRun, fly_batch, supported
 from gcs_scripts.campaign.spec import Run, Spec, spec_from_record
 from gcs_scripts.inprocess import DivergedError, run_case
 from gcs_scripts.metrics import METRICS
@@ -28,7 +28,7 @@ STATUSES = ("ok", "diverged", "failed")
 
 
 def run_case_args(spec: Spec, run: Run) -> dict[str, Any]:
-    """The keyword arguments of the ``run_case`` call that flies ``run`` (also one run of the batch engine)."""
+    """The keyword arguments of the ``run_case`` call (and the ``BatchRun``) that flies ``run``."""
     return {"name": spec.case, "controller": run.controller, "fc_overrides": run.fc_overrides,
             "sim_overrides": run.sim_overrides, "scenario_overrides": run.scenario_overrides, "world": spec.world,
             "seed": run.seed, "divergence_m": spec.divergence_m}
@@ -128,12 +128,10 @@ def fly_chunk(record: dict[str, Any], indices: Sequence[int], *, through: str = 
 
 
 def _fly_inprocess(spec: Spec, runs: list[Run], names: tuple[str, ...]) -> list[dict[str, Any]]:
-    """The chunk flyer of the in-process path: the runs the batch engine can fly exactly go through it in one
-    compiled call (``batch.fly_batch``: the same flights as ``run_case``, bit for bit); the rest, and every run
-    of a chunk the engine refuses as a whole (a bad override: ``fly_run`` makes that a ``failed`` row), fly one by
-    one through ``run_case``. Each batched row's wall time is its share of the batch call."""
-    from gcs_scripts.campaign.batch import BatchRun, fly_batch, supported
-
+    """The chunk flyer of the in-process path: the runs the closed loop can fly go through it in one call
+    (``batch.fly_batch``); the rest, and every run of a chunk refused as a whole (a bad override: ``fly_run``
+    makes that a ``failed`` row), fly one by one through ``fly_run``. Each batched row's wall time is its share of
+    the call."""
     batch_runs = {r.index: BatchRun(**run_case_args(spec, r)) for r in runs}
     batched = [r for r in runs if supported(spec.book, batch_runs[r.index]) is None]
     rows: dict[int, dict[str, Any]] = {}
