@@ -643,6 +643,9 @@ def verify(parallel: bool = False) -> None:
     kernel.warm_up()
     wk.warm_up()
     compiled = _KERNELS[parallel]
+    if numba.config.DISABLE_JIT:  # NUMBA_DISABLE_JIT=1: the kernel is its Python source, nothing to check
+        _verified.add(parallel)
+        return
     for attempt in range(2):
         if _probe(compiled) == _probe(compiled.py_func):
             break

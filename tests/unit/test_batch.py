@@ -5,6 +5,9 @@ and determinism for a given seed."""
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -275,3 +278,29 @@ def test_the_divergence_distance_is_the_positions_and_nan_for_a_state_not_finite
         x = state.copy()
         x[6:6 + len(bad)] = bad
         assert math.isnan(check(x, sp)), bad
+
+
+_SHORT_FLIGHT = """
+import sys
+import numpy as np
+from gcs_scripts.cases import load_cases
+from gcs_scripts.inprocess import run_case
+book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 0.3, "disturbance": [
+    {"kind": "pulse", "channel": "z", "start_s": 0.1, "end_s": 0.2, "amplitude": 3.0}]}}})
+trace = run_case(book, "z_gust", controller="pd_eso", world="realistic", divergence_m=100.0)
+np.save(sys.argv[1], np.column_stack([trace.state, trace.d_inj, trace.u_cmd, trace.eso.reshape(-1, 18)]))
+"""
+
+
+def test_numba_disable_jit_flies_the_same_code_interpreted(tmp_path) -> None:
+    """``NUMBA_DISABLE_JIT=1`` (for debugging) runs the closed loop as plain Python: the same flight, bit for bit,
+    as compiled (a gust, the realistic world's noise, lags and compute delay, the divergence check on)."""
+    out = {}
+    for jit in ("0", "1"):
+        env = {**os.environ, "NUMBA_DISABLE_JIT": jit}
+        path = tmp_path / f"jit{jit}.npy"
+        subprocess.run([sys.executable, "-c", _SHORT_FLIGHT, str(path)], env=env, check=True, timeout=600)
+        out[jit] = np.load(path)
+    assert out["0"].shape == (301, 12 + 6 + 4 + 18)
+    assert np.array_equal(out["0"], out["1"])
+    assert np.any(out["0"][:, 12 + 2])  # the gust was injected
