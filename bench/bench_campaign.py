@@ -1,4 +1,4 @@
-"""Vehicle-seconds of flight per wall second: the batch engine against the per-flight runner, same runs, same run.
+"""Vehicle-seconds of flight per wall second: the closed loop a chunk of runs per call against one run per call.
 
     python bench/bench_campaign.py [--runs N] [--rounds R] [--workers W] [--world NAME]
 
@@ -7,13 +7,14 @@ overrides drawn from a seeded generator: a plant the controller does not know), 
 RK4, attitude/ESO 500 Hz, position 100 Hz), in the ideal world or ``--world NAME`` (``realistic``: noise,
 delays, motor lag, turbulence). Measured, in this order:
 
-- ``run_case(record=False)`` one flight after another (one core), and over a pool of W processes (all cores);
+- ``run_case(record=False)`` one flight after another (the closed loop with one run per call: each call pays
+  its own preparation and kernel entry), on one core and over a pool of W processes (all cores);
 - ``fly_batch(record=False)``: one process one thread; one process with numba threads (prange); W processes
   each flying its share with one thread (what a campaign's process pool does);
 - ``fly_batch(record=True)`` (traces built) and with each case's metrics computed, in W processes.
 
 Each figure is the median of R rounds, each round timing every path once in turn (the one-process per-flight
-runner: one pass, for reference). The ratio is against the per-flight runner over the same pool of W processes.
+runner: one pass, for reference). The ratio is against ``run_case`` over the same pool of W processes.
 Numbers on a shared machine move with the neighbours' load: read the ratio, and repeat.
 """
 

@@ -5,9 +5,10 @@
 Prints the factor for each case (PD alone, softer attitude gains: see CONTROLLER), with and without trace
 recording, in the ideal world (the baseline, measured in the same run) and in each ``--world`` (default:
 ``realistic``, every model on: sensor noise and delay, motor lag, Dryden wind, rotor drag, mismatch, compute
-delay), with the ratio to the baseline; then where the time goes (plant stepping, controller, trajectory) from a
-profile of one run. One vehicle, one core. Each time is the best of ``--repeat`` runs, the worlds interleaved
-per case, so a busy machine slows the baseline and the world alike.
+delay), with the ratio to the baseline; then where the time goes from a profile of one run (the flight itself is
+one compiled call, ``gcs_scripts.campaign.batch``: what the profile shows beside it is the run's preparation,
+configurations, world, schedule, setpoints, noise and wind blocks). One vehicle, one core. Each time is the best
+of ``--repeat`` runs, the worlds interleaved per case, so a busy machine slows the baseline and the world alike.
 """
 
 from __future__ import annotations

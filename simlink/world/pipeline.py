@@ -66,7 +66,7 @@ class World:
         if 1_000_000 % physics_hz or physics_hz % exchange_hz:
             raise ValueError(f"physics_hz={physics_hz} must divide 1e6 and be a multiple of exchange_hz="
                              f"{exchange_hz}")
-        wk.warm_up()
+        ws.warm_up()
         self.params = params
         self.world = world if world is not None else WorldConfig()
         self.physics_hz = physics_hz
@@ -232,7 +232,7 @@ class World:
                  out: np.ndarray | None = None, env: np.ndarray | None = None) -> None:
         """The answer ``controls`` to the current measurement: release (if ``armed`` and not yet released),
         apply (after the compute delay), integrate one period, contact, next measurement
-        (``simlink.world.step.step``). ``out`` (n, 12), if given, gets the true state at each physics step's
+        (``simlink.world.step.step``, compiled). ``out`` (n, 12), if given, gets the true state at each physics step's
         start; ``env`` (n, 6) the injected disturbance there."""
         if not self.released:
             if not armed:
@@ -255,6 +255,6 @@ class World:
             iv[wk.I_NOISE] = -1
             iv[wk.I_NOISE_LEFT] = BLOCK
         iv[wk.I_NOISE_LEFT] -= 1
-        ws.step(self._s, self._p, iv, controls, self._fifo, self.disturbance.table, self._dist_rows,
+        ws.step_compiled(self._s, self._p, iv, controls, self._fifo, self.disturbance.table, self._dist_rows,
                 self._wind_block, self._hist, self.noise.block, self._no_env if env is None else env,
                 self._scratch if out is None else out)

@@ -6,17 +6,19 @@ the compute-delay queue), then it queues the command and takes the one ``compute
 the disturbance at every RK4 stage time of the exchange (``disturbance_rows``), advances the physics
 (``simlink.world.kernel.exchange``) and case time by one period.
 
-Written once, over arrays: ``World`` calls these functions as plain Python (around the compiled physics), and the
-in-process closed loop (``gcs_scripts.campaign.batch``) compiles the very same functions into its kernel
-(``register_jitable``). Arrays: ``s``, ``p``, ``iv`` the kernel's float state, parameters and integer state
-(``iv[I_FIFO]`` the queue's oldest row, ``iv[I_PERIOD]`` the exchange period); ``fifo`` (>= delay, 4) the
-compute-delay queue; ``table`` (components, ``simlink.disturbance.C_SIZE``) the disturbance's components
-(``Disturbance.table``); ``dist`` (2 n + 1, 6) the disturbance rows (zero while nothing acts); the rest as
-``kernel.exchange`` takes them.
+Written once, over arrays: ``World`` calls ``step`` compiled (``step_compiled``), and the in-process closed loop
+(``gcs_scripts.campaign.batch``) compiles the very same functions into its kernel (``register_jitable``);
+``NUMBA_DISABLE_JIT=1`` runs them as plain Python. Arrays: ``s``, ``p``, ``iv`` the kernel's float state,
+parameters and integer state (``iv[I_FIFO]`` the queue's oldest row, ``iv[I_PERIOD]`` the exchange period);
+``fifo`` (>= delay, 4) the compute-delay queue; ``table`` (components, ``simlink.disturbance.C_SIZE``) the
+disturbance's components (``Disturbance.table``); ``rows`` (2 n + 1, 6) the disturbance rows (zero while nothing
+acts); the rest as ``kernel.exchange`` takes them.
 """
 
 from __future__ import annotations
 
+import numba
+import numpy as np
 from numba.extending import register_jitable
 
 from simlink import disturbance as dist
@@ -98,3 +100,56 @@ def step(s, p, iv, ctrl, fifo, table, rows, wind_block, hist, noise_block, env, 
     iv[wk.I_DIST_LIVE] = 1 if live else 0
     wk.exchange(s, applied, p, rows, wind_block, hist, iv, noise_block, env, out)
     iv[wk.I_T] += iv[wk.I_PERIOD]
+
+
+#: ``step`` compiled, for ``World.exchange`` (the closed loop compiles ``step`` into its own kernel instead).
+step_compiled = numba.njit(cache=True)(step)
+_verified = False
+
+
+def warm_up() -> None:
+    """Once per process: the compiled ``step`` must agree bit for bit with its Python source on a probe with
+    every branch taken (numba caches per compiling module: after an edit of the kernel or the models it calls, a
+    cached ``step`` would run the old code); if not, it is compiled afresh once, then refused."""
+    global _verified
+    if _verified or numba.config.DISABLE_JIT:
+        return
+    wk.warm_up()
+    for attempt in range(2):
+        if _probe(step_compiled) == _probe(step):
+            _verified = True
+            return
+        if attempt == 0:
+            step_compiled.recompile()
+    raise RuntimeError("simlink.world.step: the compiled step disagrees with its Python source")
+
+
+def _probe(fn) -> list[float]:
+    n = 2
+    s = np.linspace(-0.2, 0.3, wk.S_SIZE)
+    s[wk.S_WALK:wk.S_WALK + 12] = 0.0
+    p = np.linspace(0.1, 0.9, wk.P_SIZE)
+    p[wk.P_BOUNDS:wk.P_BOUNDS + 4] = (39.2, 1000.0, 1000.0, 1000.0)
+    p[wk.P_GRAVITY] = 9.8
+    p[wk.P_H] = 1e-3
+    p[wk.P_DROPOUT] = 0.0
+    p[wk.P_GROUND] = 0.0
+    iv = np.zeros(wk.I_SIZE, dtype=np.int64)
+    iv[wk.I_DELAY] = 1
+    iv[wk.I_COMPUTE_DELAY] = 2
+    iv[wk.I_N] = n
+    iv[wk.I_PERIOD] = 2000
+    table = np.array([(0.0, 2.0, 0.0, 0.003, 1.5, 0.0, 0.0), (1.0, 5.0, 0.001, 0.005, 2.0, 0.0, 0.0),
+                      (2.0, 0.0, 0.0, 0.004, -1.0, 0.0, 0.0), (3.0, 3.0, 0.0, 0.004, 0.7, 40.0, 0.3)])
+    fifo = np.zeros((2, 4))
+    rows = np.zeros((2 * n + 1, 6))
+    wind = np.linspace(3.0, 6.0, 10 * 3).reshape(10, 3)
+    hist = np.tile(s[:12], (2, 1))
+    noise = np.linspace(-1.0, 1.0, 6 * 25).reshape(6, 25)
+    env = np.zeros((n, 6))
+    out = np.zeros((n, 12))
+    got: list[float] = []
+    for k in range(4):  # release, the queue filling and turning over, the disturbance on and off
+        fn(s, p, iv, (0.3 + k, -0.1, 0.2, 0.05 * k), fifo, table, rows, wind, hist, noise, env, out)
+        got += [*s, *iv, *fifo.ravel(), *rows.ravel(), *hist.ravel(), *env.ravel(), *out.ravel()]
+    return got
