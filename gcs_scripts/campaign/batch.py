@@ -315,7 +315,7 @@ class _Prep:
     def configs(self, run: BatchRun) -> tuple[Case, FcConfig, SimConfig]:
         """The case (with the scenario overrides) and the two configurations of the run."""
         book = self.book
-        case = book.cases[run.name]  # KeyError as run_case's
+        case = book.cases[run.name]  # KeyError: an unknown case
         scenario = {k: v for k, v in (run.scenario_overrides or {}).items() if k != "world"}  # world: world()
         if scenario:
             key = _key(run.name, scenario)

@@ -255,6 +255,7 @@ class World:
             iv[wk.I_NOISE] = -1
             iv[wk.I_NOISE_LEFT] = BLOCK
         iv[wk.I_NOISE_LEFT] -= 1
-        ws.step_compiled(self._s, self._p, iv, controls, self._fifo, self.disturbance.table, self._dist_rows,
-                self._wind_block, self._hist, self.noise.block, self._no_env if env is None else env,
-                self._scratch if out is None else out)
+        c0, c1, c2, c3 = controls  # as floats: the one signature the compiled step is checked in
+        ws.step_compiled(self._s, self._p, iv, (float(c0), float(c1), float(c2), float(c3)), self._fifo,
+                         self.disturbance.table, self._dist_rows, self._wind_block, self._hist, self.noise.block,
+                         self._no_env if env is None else env, self._scratch if out is None else out)

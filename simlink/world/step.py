@@ -141,6 +141,7 @@ def _probe(fn) -> list[float]:
     iv[wk.I_PERIOD] = 2000
     table = np.array([(0.0, 2.0, 0.0, 0.003, 1.5, 0.0, 0.0), (1.0, 5.0, 0.001, 0.005, 2.0, 0.0, 0.0),
                       (2.0, 0.0, 0.0, 0.004, -1.0, 0.0, 0.0), (3.0, 3.0, 0.0, 0.004, 0.7, 40.0, 0.3)])
+    table.flags.writeable = False  # as ``Disturbance.table``: the signature World.exchange compiles
     fifo = np.zeros((2, 4))
     rows = np.zeros((2 * n + 1, 6))
     wind = np.linspace(3.0, 6.0, 10 * 3).reshape(10, 3)
