@@ -9,6 +9,8 @@ nothing compiles); they must agree exactly. If they do not, the kernel is compil
 cache) and probed again; if they still disagree, it raises. On a warm cache of today's source it compiles
 nothing: it loads the cached code (what the first call would do anyway) and interprets the probe once.
 
+With ``NUMBA_DISABLE_JIT=1`` a kernel is its plain Python source, and there is nothing to verify.
+
 Each kernel is verified once per process; a probe may build objects that verify the same kernel again (it then
 counts as verified while its probe runs).
 """
@@ -49,7 +51,7 @@ def verify(kernel: Any, probe: Callable[[Callable[..., Any]], Any], *, name: str
     (:func:`same`) ``probe(kernel.py_func)``; if not, recompile once and probe again; if still not, raise
     ``RuntimeError`` naming ``name``. Once per process per kernel."""
     key = id(kernel)
-    if key in _VERIFIED:
+    if key in _VERIFIED or not hasattr(kernel, "py_func"):  # (NUMBA_DISABLE_JIT=1: the kernel is its source)
         return
     _VERIFIED.add(key)
     try:
