@@ -10,19 +10,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from gcs_scripts.campaign.batch import (
-    DIVERGENCE_CHECK_US,
-    BatchRun,
-    DivergedError,
-    fly_batch,
-    resolve_world,
-    trace_from_ticks,
-)
+from gcs_scripts.campaign.batch import BatchRun, DivergedError, fly_batch
 from gcs_scripts.cases import CaseBook
 from gcs_scripts.trace import Trace
 from simlink.world.config import WorldConfig
 
-__all__ = ["DIVERGENCE_CHECK_US", "DivergedError", "resolve_world", "run_case", "trace_from_ticks"]
+__all__ = ["DivergedError", "run_case"]
 
 
 def run_case(

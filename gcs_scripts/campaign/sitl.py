@@ -17,9 +17,9 @@ from pathlib import Path
 import yaml
 from pydantic import TypeAdapter
 
+from gcs_scripts.campaign.batch import resolve_world
 from gcs_scripts.campaign.spec import Run, Spec
 from gcs_scripts.cases import Case, CaseBook, Controller
-from gcs_scripts.inprocess import resolve_world
 from gcs_scripts.sitl_flight import fly_case_sitl
 from gcs_scripts.trace import Trace
 from sitl_common.config import merge, validate
