@@ -69,6 +69,7 @@ from simlink.world import step as world_step
 from simlink.world.config import WorldConfig, load_world, validate_world, world_params
 from simlink.world.pipeline import World
 from simlink.world.sensors import ROW as NOISE_ROW
+from sitl_common import jit
 from sitl_common.config import ConfigError, merge, validate
 
 __all__ = ["DIVERGENCE_CHECK_US", "BatchRun", "DivergedError", "UnsupportedRunError", "final_states", "fly_batch",
@@ -630,31 +631,15 @@ def trace_from_ticks(
     )
 
 
-_verified: set[bool] = set()
-
-
 def verify(parallel: bool = False) -> None:
-    """Make sure the compiled batch kernel (the threaded one if ``parallel``) is today's code (numba keys its
-    cache on this file only, not on the kernel, world step, plant and disturbance modules it compiles in): a short probe
-    flight with every disturbance shape, compiled and in plain Python (over the compiled tick and RK4, which
-    check themselves), must agree bit for bit; if not, the kernel is compiled afresh. Once per process."""
-    if parallel in _verified:
-        return
+    """Make sure the compiled batch kernel (the threaded one if ``parallel``) is today's code
+    (``sitl_common.jit.verify``: numba keys its cache on this file only, not on the kernel, world step, plant and
+    disturbance modules it compiles in): a short probe flight with every disturbance shape, compiled and in plain
+    Python (over the compiled tick and RK4, which check themselves), must agree bit for bit."""
     kernel.warm_up()
     wk.warm_up()
     compiled = _KERNELS[parallel]
-    if numba.config.DISABLE_JIT:  # NUMBA_DISABLE_JIT=1: the kernel is its Python source, nothing to check
-        _verified.add(parallel)
-        return
-    for attempt in range(2):
-        if _probe(compiled) == _probe(compiled.py_func):
-            break
-        if attempt == 0:
-            compiled.recompile()
-    else:
-        raise RuntimeError(f"gcs_scripts.campaign.batch: compiled {compiled.py_func.__name__} disagrees with its "
-                           "source")
-    _verified.add(parallel)
+    jit.verify(compiled, _probe, name="gcs_scripts.campaign.batch")
 
 
 _PROBE_CASES = {

@@ -23,6 +23,7 @@ from numba.extending import register_jitable
 
 from simlink import disturbance as dist
 from simlink.world import kernel as wk
+from sitl_common import jit
 
 for _fn in (dist.pulse_value, dist.half_sine_value, dist.one_minus_cosine_value, dist.sinusoid_value):
     register_jitable(_fn)
@@ -104,24 +105,13 @@ def step(s, p, iv, ctrl, fifo, table, rows, wind_block, hist, noise_block, env, 
 
 #: ``step`` compiled, for ``World.exchange`` (the closed loop compiles ``step`` into its own kernel instead).
 step_compiled = numba.njit(cache=True)(step)
-_verified = False
 
 
 def warm_up() -> None:
-    """Once per process: the compiled ``step`` must agree bit for bit with its Python source on a probe with
-    every branch taken (numba caches per compiling module: after an edit of the kernel or the models it calls, a
-    cached ``step`` would run the old code); if not, it is compiled afresh once, then refused."""
-    global _verified
-    if _verified or numba.config.DISABLE_JIT:
-        return
+    """Once per process: the compiled ``step`` must be today's source (``sitl_common.jit.verify`` on a probe with
+    every branch taken: release, the compute-delay queue filling and turning over, the disturbance on and off)."""
     wk.warm_up()
-    for attempt in range(2):
-        if _probe(step_compiled) == _probe(step):
-            _verified = True
-            return
-        if attempt == 0:
-            step_compiled.recompile()
-    raise RuntimeError("simlink.world.step: the compiled step disagrees with its Python source")
+    jit.verify(step_compiled, _probe, name="simlink.world.step")
 
 
 def _probe(fn) -> list[float]:

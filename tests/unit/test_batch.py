@@ -11,13 +11,14 @@ import sys
 
 import numpy as np
 import pytest
+from reference.closed_forms import hover_thrust_mps2
 
 from gcs_scripts.campaign import batch
 from gcs_scripts.campaign.batch import BatchRun, UnsupportedRunError, final_states, fly_batch, supported
 from gcs_scripts.cases import PAPER_CASES, PAPER_CONTROLLERS, load_cases
 from gcs_scripts.inprocess import DivergedError, run_case
 from simlink.disturbance import Disturbance
-from simlink.plant import VehicleParams, hover_thrust_mps2
+from simlink.plant import VehicleParams
 from simlink.world.config import load_world, world_names, world_params
 
 MISMATCH = {"vehicle": {"mass_kg": 1.25, "inertia_x_kgm2": 0.026, "inertia_z_kgm2": 0.04}}
