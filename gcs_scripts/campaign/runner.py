@@ -72,7 +72,7 @@ def metric_names(spec: Spec) -> tuple[str, ...]:
     every metric column, ``None`` where a run has none (diverged, failed)."""
     from gcs_scripts.campaign.spec import spec_record
 
-    return _metric_names(json.dumps(spec_record(spec), sort_keys=True))
+    return _metric_names(json.dumps(spec_record(spec)))
 
 
 def fly_run(spec: Spec, run: Run, *, through: str = "inprocess", record: bool = False,
@@ -118,7 +118,8 @@ def fly_chunk(record: dict[str, Any], indices: Sequence[int], *, through: str = 
     """Fly runs ``indices`` of the campaign ``record`` (``spec_record``) and return their rows, in order.
 
     One call per chunk: the executors' task. ``work_dir`` (SITL) receives each flight's logs."""
-    spec = _spec(json.dumps({k: v for k, v in record.items() if k != "metrics"}, sort_keys=True))
+    # (keys in the record's order: the order of the spec's dimensions numbers its grid)
+    spec = _spec(json.dumps({k: v for k, v in record.items() if k != "metrics"}))
     names = tuple(record.get("metrics", ()))
     runs = [spec.run(int(i)) for i in indices]
     if through == "sitl":

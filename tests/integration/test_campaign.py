@@ -225,3 +225,39 @@ def test_local_pool_worker_killed_mid_campaign_costs_only_its_chunk(tmp_path, ca
     reference = tmp_path / "reference"
     run_campaign(load_spec(path), reference, workers=2, progress=False)
     assert rows_without_wall(CampaignDir(out).table()) == rows_without_wall(CampaignDir(reference).table())
+
+
+def test_chunk_flies_the_runs_its_spec_numbers_with_two_grid_dimensions(tmp_path):
+    """The grid's numbering follows the order of the spec's dimensions (here not their sorted order): the chunk
+    flyer (and so the table) and the spec (and so replay) give every index the same values."""
+    from gcs_scripts.campaign.runner import fly_chunk
+    from gcs_scripts.campaign.spec import spec_record
+
+    data = {**MIXED_TWO_GRIDS}
+    spec = load_spec(write_spec(tmp_path, data))
+    rows = fly_chunk(spec_record(spec), range(spec.total))
+    for i, row in enumerate(rows):
+        values = spec.run(i).values
+        assert row["sim.vehicle.mass_kg"] == pytest.approx(values["sim.vehicle.mass_kg"])
+        assert row["scenario.disturbance[0].amplitude"] == pytest.approx(values["scenario.disturbance[0].amplitude"])
+    assert {(r["sim.vehicle.mass_kg"], r["scenario.disturbance[0].amplitude"]) for r in rows} == {
+        (m, a) for m in (1.0, 1.1) for a in (1.0, 3.0)}
+
+
+MIXED_TWO_GRIDS = {
+    "name": "two_grids",
+    "case": "z_gust",
+    "controllers": ["pd_eso"],
+    "samples": 1,
+    "seed": 3,
+    "fixed": {
+        "scenario.duration_s": 1.0,
+        "scenario.initial_position_m": [5.0, 5.0, 10.0],
+        "scenario.disturbance[0].start_s": 0.2,
+        "scenario.disturbance[0].end_s": 0.8,
+    },
+    "dimensions": {  # sim. before scenario.: not the sorted order
+        "sim.vehicle.mass_kg": {"grid": [1.0, 1.1]},
+        "scenario.disturbance[0].amplitude": {"grid": [1.0, 3.0]},
+    },
+}
