@@ -3,7 +3,8 @@
 
     python3 dev.py paper      # the main job: the paper's five cases through the SITL stack -> results/
                               #   (add --in-process for the single-process reference run)
-    python3 dev.py test       # the test suite (what CI runs)
+    python3 dev.py test       # the test suite (what CI runs): a parallel tier (pytest-xdist, one worker per
+                              #   CPU) and then the tests marked `serial`; extra arguments go to both tiers
     python3 dev.py lint       # ruff
     python3 dev.py bench      # benchmarks
     python3 dev.py sitl ...   # any `sitl` subcommand, inside the project's environment
@@ -16,8 +17,10 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import subprocess
 import sys
+import time
 import venv
 from pathlib import Path
 
@@ -47,6 +50,57 @@ def run(*args: str) -> int:
     return subprocess.run([str(PY), *args], cwd=ROOT, check=False).returncode
 
 
+# pytest's closing line: "==== 3 failed, 640 passed, 2 skipped in 290.12s (0:04:50) ====" (no "=" with -q)
+_SUMMARY = re.compile(r"^=* ?((?:\d+ \w+(?:, )?)+) in ([\d.]+)s\b.*$", re.MULTILINE)
+_ORDER = ("failed", "passed", "skipped", "deselected", "xfailed", "xpassed", "warnings", "warning", "errors",
+          "error")
+
+
+def run_tier(args: list[str]) -> tuple[int, str]:
+    """pytest with ``args``, its output passed through as it comes; returns its exit code and its output."""
+    proc = subprocess.Popen([str(PY), "-m", "pytest", *args], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+    assert proc.stdout is not None
+    out = bytearray()
+    while chunk := os.read(proc.stdout.fileno(), 65536):
+        out += chunk
+        sys.stdout.buffer.write(chunk)
+        sys.stdout.buffer.flush()
+    return proc.wait(), out.decode(errors="replace")
+
+
+def test(rest: list[str]) -> int:
+    """The suite in two tiers: everything not marked ``serial`` on one xdist worker per CPU, then the ``serial``
+    tests in one process. Ends with one closing line in pytest's format summing both tiers (what CI reads)."""
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    tiers = {"parallel": ["-m", "not serial", "-n", str(n), "--dist", "loadgroup"],
+             "serial": ["-m", "serial", "-p", "no:xdist"]}
+    counts: dict[str, int] = {}
+    codes = []
+    start = time.monotonic()
+    for name, args in tiers.items():
+        print(f"--- dev.py test: {name} tier: pytest {' '.join(args + rest)}", flush=True)
+        code, out = run_tier(args + rest)
+        found = _SUMMARY.findall(out)
+        if found:
+            for part in found[-1][0].split(", "):
+                k, word = part.split(" ", 1)
+                counts[word] = counts.get(word, 0) + int(k)
+        codes.append(code)
+        if code not in (0, 5) and ("-x" in rest or "--exitfirst" in rest):
+            break
+    # 5: nothing collected in a tier (a path with no serial test, say) is no failure when the other one ran.
+    failing = [c for c in codes if c not in (0, 5)]
+    code = max(failing) if failing else (0 if 0 in codes else 5)
+    words = sorted(counts, key=lambda w: _ORDER.index(w) if w in _ORDER else len(_ORDER))
+    summary = ", ".join(f"{counts[w]} {w}" for w in words if w != "deselected") or "no tests ran"
+    total_s = time.monotonic() - start  # both tiers, wall time, start-up of pytest and its workers included
+    minutes, seconds = divmod(round(total_s), 60)
+    hours, minutes = divmod(minutes, 60)
+    print(f"{'=' * 20} {summary} in {total_s:.2f}s ({hours}:{minutes:02d}:{seconds:02d}) {'=' * 20}", flush=True)
+    return code
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)
@@ -56,7 +110,7 @@ def main(argv: list[str]) -> int:
     if command == "paper":
         return run("-m", "gcs_scripts.cli", "paper", "--out", "results/", *rest)
     if command == "test":
-        return run("-m", "pytest", *rest)
+        return test(rest)
     if command == "lint":
         return run("-m", "ruff", "check", ".", *rest)
     if command == "bench":

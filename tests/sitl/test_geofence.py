@@ -21,7 +21,8 @@ from fc.log import EVENT_TOPIC
 from fc.outputs import REFUSAL_REPEAT_S
 from sitl_common.mcaplog import read_messages
 
-pytestmark = pytest.mark.sitl
+# One xdist worker for the module: its module-scoped flight is then flown once.
+pytestmark = [pytest.mark.sitl, pytest.mark.xdist_group("geofence")]
 
 HOME_ENU = (4.0, 0.0, 0.0)  # the vehicle starts (and arms) 4 m east of the origin
 INSIDE_NED = (0.0, 6.0, -1.5)  # 2 m from home (6 m from the origin: outside a fence around the origin)

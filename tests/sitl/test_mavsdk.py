@@ -31,7 +31,8 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa:
 from fc.params import ALL_PARAMS  # noqa: E402
 from gcs_scripts.launch import Stack  # noqa: E402
 
-pytestmark = pytest.mark.sitl
+# One xdist worker for the module: its module-scoped flight is then flown once.
+pytestmark = [pytest.mark.sitl, pytest.mark.xdist_group("mavsdk")]
 
 # x real time: MAVSDK's timeouts are wall-clock, as against PX4 SITL. "max" passes too (about 3x quicker).
 SPEED = os.environ.get("SITL_MAVSDK_SPEED", "2")

@@ -20,7 +20,8 @@ from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan  # noqa: E4
 from mavsdk.plugins.telemetry import FlightMode, LandedState  # noqa: E402
 from test_mavsdk import _session  # noqa: E402
 
-pytestmark = pytest.mark.sitl
+# One xdist worker for the module: its module-scoped flight is then flown once.
+pytestmark = [pytest.mark.sitl, pytest.mark.xdist_group("mavsdk_mission")]
 
 HOME = (47.397742, 8.545594, 488.0)
 #: The mission (ENU metres from home, height above home): a 4 m square at 2.5 m, corners and back.

@@ -35,7 +35,8 @@ from stack_helpers import (
 from fc.log import EVENT_TOPIC, STATUS_TOPIC, TICK_TOPIC
 from sitl_common.mcaplog import read_messages
 
-pytestmark = pytest.mark.sitl
+# One xdist worker for the module: its module-scoped flight is then flown once.
+pytestmark = [pytest.mark.sitl, pytest.mark.xdist_group("params_flown")]
 
 TKO_SPEED = 2.5  # m/s (default 1.5)
 # m/s (default 0.7). Fast enough that AUTO.LAND's reference (a 1 m leash below the vehicle, descending at this

@@ -133,6 +133,7 @@ def _children(pid: int) -> list[int]:
     return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
 
 
+@pytest.mark.serial  # the whole machine's CPUs (an xdist worker has one)
 @pytest.mark.skipif(not sys.platform.startswith("linux") or len(os.sched_getaffinity(0)) < 2,
                     reason="CPU placement needs Linux and two CPUs")
 @pytest.mark.parametrize("pin", [True, False])

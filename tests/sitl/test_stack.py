@@ -88,6 +88,7 @@ def _released_states(flight_dir: Path) -> list[tuple[int, tuple[float, ...]]]:
             for _, _, r in read_messages(flight_dir / "sim.mcap", topics=["/sim/state"]) if r["t_us"] >= t_arm]
 
 
+@pytest.mark.serial  # pinned (simlink and fc on one CPU of two) against placed by the kernel
 def test_lockstep_runs_are_bit_identical_at_any_speed(tmp_path: Path) -> None:
     """At --speed max with simlink and fc sharing a CPU, and at --speed 4 placed by the kernel (busy-polling),
     with every world model on (noise, bias walks, delay, dropouts, motor lag and rate limit, Dryden wind, rotor

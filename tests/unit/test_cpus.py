@@ -34,6 +34,7 @@ def test_pin_refuses_a_cpu_outside_the_allowed_set_and_names_them() -> None:
     assert cpus.allowed() == allowed  # nothing changed
 
 
+@pytest.mark.serial  # the whole machine's CPUs (an xdist worker has one)
 @pytest.mark.skipif(not cpus.available() or len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
 def test_others_excludes_the_pair_cpu_unless_nothing_would_remain() -> None:
     allowed = cpus.allowed()
