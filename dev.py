@@ -74,7 +74,7 @@ def test(rest: list[str]) -> int:
     tests in one process. Ends with one closing line in pytest's format summing both tiers (what CI reads)."""
     n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     tiers = {"parallel": ["-m", "not serial", "-n", str(n), "--dist", "loadgroup"],
-             "serial": ["-m", "serial", "-p", "no:xdist"]}
+             "serial": ["-m", "serial"]}
     counts: dict[str, int] = {}
     codes = []
     start = time.monotonic()

@@ -14,6 +14,8 @@ from sitl_common import cpus
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    # pytest-xdist's own marker, known also where xdist is not loaded (-p no:xdist)
+    config.addinivalue_line("markers", "xdist_group(name): tests of one group run on one xdist worker")
     worker = os.environ.get("PYTEST_XDIST_WORKER")  # "gw0", "gw1", ... in an xdist worker; unset otherwise
     if worker is None or not cpus.available():
         return

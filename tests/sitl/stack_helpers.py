@@ -185,8 +185,9 @@ def param_set(station: Station, name: str, value: float, *, timeout: float = TIM
 
 
 def stream_until(station: Station, target_ned: tuple[float, float, float], done: Callable[[], Any], what: str, *,
-                 heartbeats: tuple[Station, ...] = (), timeout: float = TIMEOUT_S) -> Any:
-    """Stream a position setpoint at 50 Hz of vehicle time (and GCS heartbeats at 2 Hz wall) until ``done()``."""
+                 heartbeats: tuple[Station, ...] = (), timeout: float = TIMEOUT_S, lead_ms: int = 0) -> Any:
+    """Stream a position setpoint at 50 Hz of vehicle time (and GCS heartbeats at 2 Hz wall) until ``done()``;
+    each sample stamped ``lead_ms`` ahead of the vehicle's clock (under SIM_OF_WAIT the vehicle waits for it)."""
     next_ms = -math.inf
     next_hb = -math.inf
     deadline = time.monotonic() + timeout
@@ -198,7 +199,8 @@ def stream_until(station: Station, target_ned: tuple[float, float, float], done:
         if station.ms >= next_ms:
             next_ms = station.ms + 20
             station.send(station.mav.set_position_target_local_ned_encode(
-                station.ms, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, POS_MASK, *target_ned, 0, 0, 0, 0, 0, 0, 0.0, 0.0))
+                station.ms + lead_ms, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, POS_MASK, *target_ned, 0, 0, 0, 0, 0, 0, 0.0,
+                0.0))
         if time.monotonic() >= next_hb:
             next_hb = time.monotonic() + 0.5
             for s in heartbeats:

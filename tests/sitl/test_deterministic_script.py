@@ -1,7 +1,9 @@
 """Deterministic flights with a script (SIM_OF_WAIT, docs/sitl.md): the same helix flown twice through the real
 stack by a script in its own process gives the same plant trajectory bit for bit, although the second time the
 script is stopped (SIGSTOP) for 200 ms of wall time mid-flight: fc holds its tick until the script's samples
-cover it, so the stall stalls the simulation instead of changing it."""
+cover it, so the stall stalls the simulation instead of changing it. The script stops itself as it is about to
+send the sample for STALL_AT_S of case time (so the stop lands inside the flight however loaded the machine is)
+and the test lets it go on 200 ms after it sees it stopped."""
 
 from __future__ import annotations
 
@@ -23,16 +25,25 @@ from sitl_common.mcaplog import read_messages
 pytestmark = pytest.mark.sitl
 
 DURATION_S = 3.0
+STALL_AT_S = 1.5  # case time of the sample the stalled script stops before sending (1.3 s of the vehicle's time)
 # The script streams 0.2 s ahead of the vehicle (Vehicle.fly's default is 2 s): a 200 ms stall is then far more
 # than its lead at any speed above real time, so without SIM_OF_WAIT the vehicle would fly on stale samples.
 SCRIPT = """
-import sys
+import os, signal, sys
 from gcs_scripts.client import Vehicle
 from gcs_scripts.trajectories import Helix
 v = Vehicle("udpin:127.0.0.1:" + sys.argv[1], sync=True)
 print(v.local_port, flush=True)
-v.wait_heartbeat()
-v.fly(Helix(kind="helix", center_m=(0.0, -1.0, 1.0)), duration_s=float(sys.argv[2]), lead_s=0.2)
+v.wait_heartbeat(timeout_s=120.0)  # the stack starts after this script (a cold numba cache compiles)
+helix = Helix(kind="helix", center_m=(0.0, -1.0, 1.0))
+stall_at = float(sys.argv[3])  # < 0: no stall
+def trajectory(t):
+    global stall_at
+    if 0 <= stall_at <= t:
+        stall_at = -1.0
+        os.kill(os.getpid(), signal.SIGSTOP)  # stopped here until the test sends SIGCONT
+    return helix(t)
+v.fly(trajectory, duration_s=float(sys.argv[2]), lead_s=0.2)
 print("done", flush=True)
 """
 
@@ -41,8 +52,8 @@ def _flight(tmp_path: Path, *, stall: bool) -> tuple[list[dict[str, Any]], dict[
     tmp_path.mkdir(parents=True, exist_ok=True)
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text(yaml.safe_dump({"initial_position_m": [0.0, 0.0, 1.0], "ground": False}), encoding="utf-8")
-    script = subprocess.Popen([sys.executable, "-c", SCRIPT, "0", str(DURATION_S)], stdout=subprocess.PIPE,
-                              text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    script = subprocess.Popen([sys.executable, "-c", SCRIPT, "0", str(DURATION_S), str(STALL_AT_S if stall else -1)],
+                              stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     assert script.stdout is not None
     port = int(script.stdout.readline())
     stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
@@ -51,9 +62,13 @@ def _flight(tmp_path: Path, *, stall: bool) -> tuple[list[dict[str, Any]], dict[
         stack.start()
         assert stack.fc is not None
         if stall:
-            stack.fc.wait_line(re.compile(r"fc: armed, t_arm"), 60.0)
-            os.kill(script.pid, signal.SIGSTOP)  # the script stands still for 200 ms of wall time
-            threading.Event().wait(0.2)
+            # Until the script has stopped itself mid-flight (waitpid in a thread: the wait has a timeout).
+            got: list[int] = []
+            waiter = threading.Thread(target=lambda: got.append(os.waitpid(script.pid, os.WUNTRACED)[1]), daemon=True)
+            waiter.start()
+            waiter.join(60.0)
+            assert got and os.WIFSTOPPED(got[0]) and os.WSTOPSIG(got[0]) == signal.SIGSTOP, got
+            threading.Event().wait(0.2)  # the script stands still for 200 ms of wall time
             os.kill(script.pid, signal.SIGCONT)
         assert script.stdout.readline().strip() == "done"
         assert script.wait(60) == 0

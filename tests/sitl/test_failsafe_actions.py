@@ -36,16 +36,17 @@ pytestmark = pytest.mark.sitl
 ALT_M = 1.5
 TARGET = (0.0, 0.0, -ALT_M)
 ACT_S = 0.5
+LEAD_MS = 200  # the GCS-loss streams' samples, ahead of the vehicle's clock
 
 
-def _offboard_up(api: Station, gcs: Station) -> None:
-    """Stream, OFFBOARD, (arm,) climb to ALT_M; GCS heartbeats meanwhile."""
-    stream_until(api, TARGET, after_ms(api, 0.3), "a pre-OFFBOARD stream", heartbeats=(gcs,))
+def _offboard_up(api: Station, gcs: Station, *, lead_ms: int = 0) -> None:
+    """Stream (samples ``lead_ms`` ahead), OFFBOARD, (arm,) climb to ALT_M; GCS heartbeats meanwhile."""
+    stream_until(api, TARGET, after_ms(api, 0.3), "a pre-OFFBOARD stream", heartbeats=(gcs,), lead_ms=lead_ms)
     assert api.ack_result(SET_MODE, CUSTOM, 6, 0) == mavlink.MAV_RESULT_ACCEPTED
     if not api.mode_is(OFFBOARD, armed=True)():
         assert api.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
     stream_until(api, TARGET, lambda: abs(api.altitude() - ALT_M) < 0.05 and api.mode_is(OFFBOARD, armed=True)(),
-                 f"{ALT_M} m up in OFFBOARD", heartbeats=(gcs,))
+                 f"{ALT_M} m up in OFFBOARD", heartbeats=(gcs,), lead_ms=lead_ms)
 
 
 def _holds(station: Station, mode: int, seconds: float) -> None:
@@ -117,23 +118,27 @@ def test_unsupported_failsafe_action_in_a_params_file_stops_fc_at_start(tmp_path
 
 def _gcs_loss(tmp_path: Path, action: int) -> dict[str, object]:
     """One vehicle in OFFBOARD at ALT_M; the ground station goes silent (the API keeps streaming setpoints)."""
-    # COM_OF_LOSS_T 10 s: four vehicles' streams share one Python process here, and a 0.25 s stall of one (1 s of
-    # vehicle time at 4x) tripped the offboard-loss failsafe in a fresh-clone CI run: not what this test is about.
+    # The GCS loss takes COM_DL_LOSS_T of both vehicle and wall time. Four vehicles' streams share one Python
+    # process here, and on a loaded machine one falls behind its vehicle: SIM_OF_WAIT holds each vehicle in
+    # OFFBOARD to its stream (samples LEAD_MS ahead), so the vehicle's time never outruns it, and COM_OF_LOSS_T
+    # 10 s leaves a stall of the streams 10 s of wall time before the offboard-loss failsafe (not what this test
+    # is about) could act.
     params = {"COM_FAIL_ACT_T": ACT_S, "COM_DL_LOSS_T": 5, "NAV_DLL_ACT": action, "RTL_RETURN_ALT": 3.0,
-              "COM_OF_LOSS_T": 10.0}
+              "COM_OF_LOSS_T": 10.0, "SIM_OF_WAIT": 1}
     with vehicle(tmp_path, params=params, speed="4") as v:
         gcs, api = v.gcs, v.api
-        _offboard_up(api, gcs)
-        stream_until(api, TARGET, api.has_text("GCS link lost"), "the GCS-loss STATUSTEXT", timeout=30.0)
+        _offboard_up(api, gcs, lead_ms=LEAD_MS)
+        stream_until(api, TARGET, api.has_text("GCS link lost"), "the GCS-loss STATUSTEXT", lead_ms=LEAD_MS)
         if action == 6:
-            stream_until(api, TARGET, disarmed(api), "the failsafe disarm")
-            stream_until(api, TARGET, lambda: api.altitude() < 0.01, "on the ground")
+            stream_until(api, TARGET, disarmed(api), "the failsafe disarm", lead_ms=LEAD_MS)
+            stream_until(api, TARGET, lambda: api.altitude() < 0.01, "on the ground", lead_ms=LEAD_MS)
             return {"texts": [m.text for m in api.seen if m.get_type() == "STATUSTEXT"]}
-        stream_until(api, TARGET, after_ms(api, ACT_S + 1.0), "past COM_FAIL_ACT_T")
+        stream_until(api, TARGET, after_ms(api, ACT_S + 1.0), "past COM_FAIL_ACT_T", lead_ms=LEAD_MS)
         return {"texts": [m.text for m in api.seen if m.get_type() == "STATUSTEXT"],
                 "heartbeat": api.last("HEARTBEAT"), "altitude": api.altitude()}
 
 
+@pytest.mark.serial  # four vehicles at once
 def test_gcs_loss_actions_disabled_hold_return_and_disarm(tmp_path: Path) -> None:
     """NAV_DLL_ACT 0, 1, 2 and 6, four vehicles at once at 4x real time (the loss takes COM_DL_LOSS_T = 5 s of wall
     time: flown side by side, they share it)."""

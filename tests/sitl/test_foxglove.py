@@ -150,6 +150,8 @@ class FoxgloveClient:
     protobuf schema; ``got[topic]`` is a list of (log time ns, decoded message)."""
 
     def __init__(self, port: int, topics: list[str]) -> None:
+        # Without websockets (a test extra) the test that makes a client is skipped, not timed out in a thread.
+        self._connect = pytest.importorskip("websockets.sync.client").connect
         self.port = port
         self.topics = topics
         self.advertised: dict[str, dict[str, Any]] = {}
@@ -169,8 +171,7 @@ class FoxgloveClient:
         self._thread.join(timeout=10)
 
     def _run(self) -> None:
-        from websockets.sync.client import connect
-
+        connect = self._connect
         decoders: dict[int, tuple[str, Any]] = {}
         with connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
                      open_timeout=10) as ws:
@@ -205,6 +206,9 @@ class FoxgloveClient:
                         self.cond.notify_all()
 
 
+FRAMES = 30  # poses the live viewer gets at least
+
+
 def _xyz(tf: Any) -> tuple[float, float, float]:
     return (tf.translation.x, tf.translation.y, tf.translation.z)
 
@@ -216,6 +220,14 @@ def test_live_websocket_pose_follows_the_vehicle(sitl_vehicle):
     try:
         assert client.wait(lambda: bool(got), 30.0), "no /sim/tf from the live server"
         sitl_vehicle.fly(lambda t: Setpoint(pos=(0.5, 0.0, 2.0)), duration_s=5.0)
+        # The live server sends at most 50 Hz of wall time: ~60 poses in the 5 s flown (1.25 s of wall time at
+        # 4x), fewer where the machine is too loaded to keep 4x. Hold the target on until FRAMES have come (each
+        # further second simulated adds a fourth of a second of wall time for the server to send in).
+        for _ in range(60):
+            with client.cond:
+                if len(got) >= FRAMES:
+                    break
+            sitl_vehicle.fly(lambda t: Setpoint(pos=(0.5, 0.0, 2.0)), duration_s=1.0)
         pos = sitl_vehicle.last["LOCAL_POSITION_NED"]
         t_pos = pos.time_boot_ms * 1_000_000  # simulated time (fc's clock is simlink's time_usec)
         # the view lags the vehicle by a live period (20 ms wall, up to ~0.4 s simulated at 20x) and a datagram
@@ -227,7 +239,7 @@ def test_live_websocket_pose_follows_the_vehicle(sitl_vehicle):
         client.close()
     assert client.subprotocol == "foxglove.sdk.v1"
     times = [t for t, _ in seen]
-    assert len(seen) >= 30 and times == sorted(times)  # ~60 in the 5 s flown (1.25 s wall)
+    assert len(seen) >= FRAMES and times == sorted(times)
     # at most 50 Hz in simulated time (and in wall time: at --speed max far fewer per simulated second)
     assert min(b - a for a, b in itertools.pairwise(times)) >= 20_000_000
     # every pose the viewer got is the plant's true state at its time stamp, bit for bit

@@ -28,7 +28,7 @@ HOME_ENU = (4.0, 0.0, 0.0)  # the vehicle starts (and arms) 4 m east of the orig
 INSIDE_NED = (0.0, 6.0, -1.5)  # 2 m from home (6 m from the origin: outside a fence around the origin)
 OUTSIDE_HOR_NED = (0.0, 8.0, -1.5)  # 4 m from home > 3
 OUTSIDE_VER_NED = (0.0, 6.0, -2.5)  # 2.5 m above home > 2
-BURST = 20  # refused setpoints sent within one REFUSAL_REPEAT_S
+BURST = 20  # refused setpoints sent at once
 HOR_TEXT = "outside geofence: 4.0 m from home > 3 m"
 VER_TEXT = "outside geofence: 2.5 m vertical > 2 m"
 
@@ -46,14 +46,18 @@ def _send(station: Station, ned: tuple[float, float, float]) -> None:
         station.ms, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, POS_MASK, *ned, 0, 0, 0, 0, 0, 0, 0.0, 0.0))
 
 
-def _paced(station: Station, outside: tuple[float, float, float] | None, n: int,
-           positions: list[tuple[float, float, float]]) -> None:
-    """``n`` rounds 5 ms apart (wall; a burst takes a tenth of REFUSAL_REPEAT_S): the inside setpoint (the
-    offboard stream goes on) and, if given, one outside the fence."""
+def _burst(station: Station, outside: tuple[float, float, float], n: int) -> None:
+    """``n`` setpoints outside the fence back to back, each after an inside one (the offboard stream goes on): in
+    one go, so they reach fc well within one REFUSAL_REPEAT_S however loaded the machine is."""
     for _ in range(n):
         _send(station, INSIDE_NED)
-        if outside is not None:
-            _send(station, outside)
+        _send(station, outside)
+
+
+def _paced(station: Station, n: int, positions: list[tuple[float, float, float]]) -> None:
+    """``n`` rounds at least 5 ms apart (wall): the inside setpoint, and the vehicle's position recorded."""
+    for _ in range(n):
+        _send(station, INSIDE_NED)
         until = time.monotonic() + 0.005
         while time.monotonic() < until:
             station._pump(until)
@@ -78,11 +82,12 @@ def fenced(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fenced]:
 
         stream_until(api, INSIDE_NED, there, "the setpoint 2 m from home", heartbeats=(gcs,))
         # A burst outside (horizontal), a pause longer than REFUSAL_REPEAT_S, one more; a burst above.
-        _paced(api, OUTSIDE_HOR_NED, BURST, positions)
-        _paced(api, None, round(1.2 * REFUSAL_REPEAT_S / 0.005), positions)
-        _paced(api, OUTSIDE_HOR_NED, 1, positions)
-        _paced(api, OUTSIDE_VER_NED, BURST, positions)
-        _paced(api, None, 20, positions)
+        _burst(api, OUTSIDE_HOR_NED, BURST)
+        _paced(api, round(1.2 * REFUSAL_REPEAT_S / 0.005), positions)
+        _burst(api, OUTSIDE_HOR_NED, 1)
+        _paced(api, 20, positions)
+        _burst(api, OUTSIDE_VER_NED, BURST)
+        _paced(api, 20, positions)
         assert api.mode_is(OFFBOARD, armed=True)()
         texts = [m.text for m in api.seen if m.get_type() == "STATUSTEXT"]
         v.stack.stop()

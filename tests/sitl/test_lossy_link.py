@@ -21,6 +21,10 @@ from sitl_common.mcaplog import read_messages
 pytestmark = pytest.mark.sitl
 
 HOLD_S = 1.2  # case time compared
+# The adaptive resend timeout's ceiling (wall ms; 20 ms by default): high enough that round trips on a loaded
+# machine (a few ms, spikes of tens) keep the adaptive timeout below it, so the last assertion shows that it
+# adapted and not how busy the machine was.
+CEILING_MS = 1000.0
 
 
 def _free_port() -> int:
@@ -46,12 +50,15 @@ def _flight(tmp_path: Path, *, lossy: bool) -> tuple[list[Any], dict[str, int], 
         "initial_position_m": [0.0, 0.0, 2.0], "ground": False,
         "disturbance": [{"kind": "pulse", "channel": "z", "start_s": 0.3, "end_s": 0.6, "amplitude": 2.0}],
     }), encoding="utf-8")
+    sim_config = tmp_path / "sim.yaml"
+    sim_config.write_text(yaml.safe_dump({"link": {"resend_timeout_ms": CEILING_MS}}), encoding="utf-8")
     sim_port = _free_port()
     relay = ImpairingRelay(("127.0.0.1", sim_port), seed=10) if lossy else None
     extra = ["--sim", f"127.0.0.1:{relay.port}"] if relay is not None else []
     client = Vehicle("udpin:127.0.0.1:0")
-    stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path, sim_port=sim_port, gcs_bind=0, api_bind=0,
-                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{client.local_port}", extra_fc_args=extra)
+    stack = Stack(speed="max", scenario=scenario, sim_config=sim_config, log_dir=tmp_path, sim_port=sim_port,
+                  gcs_bind=0, api_bind=0, gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{client.local_port}",
+                  extra_fc_args=extra)
     try:
         stack.start()
         client.wait_heartbeat()
@@ -86,4 +93,5 @@ def test_lossy_plant_link_flies_the_lossless_trajectory_bit_for_bit(tmp_path: Pa
     assert lossy_sim["resends"] >= clean_sim["resends"] + relay.up.counts["dropped"] // 2
     assert lossy_fc["repeats"] > 0
     assert lossy_sim["duplicate"] + lossy_sim["stale"] > 0  # duplicated / late replies counted and ignored
-    assert lossy_sim["rto_us"] < 20_000  # the adaptive resend timeout is below the fixed ceiling
+    # The adaptive resend timeout started at the ceiling and came down from it (RFC 6298 from the round trips).
+    assert lossy_sim["rto_us"] < CEILING_MS * 1e3 / 10

@@ -90,6 +90,20 @@ class MavProxy:
                     raise AssertionError(f"MAVProxy printed no line matching {pattern!r}:\n" + "\n".join(self.lines))
                 self._cond.wait(min(remaining, 0.5))
 
+    def udp_port(self, timeout: float = TIMEOUT_S) -> int:
+        """The UDP port MAVProxy's process has bound (its udpin master), once it has."""
+        import psutil
+
+        proc = psutil.Process(self.proc.pid)
+        deadline = time.monotonic() + timeout
+        while not (ports := [c.laddr.port for c in proc.net_connections(kind="udp")]):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError("MAVProxy bound no UDP port:\n" + "\n".join(self.lines))
+            with self._cond:  # woken by its output, or every 20 ms
+                self._cond.wait(0.02)
+        (port,) = ports
+        return int(port)
+
     def quit(self) -> None:
         """End of input stops MAVProxy; a signal if it does not go."""
         try:
@@ -256,21 +270,16 @@ def test_mavproxy_with_signing_arms_flies_offboard_and_lands(tmp_path: Path) -> 
     scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
     listener = Listener()
     # MAVProxy listens where fc sends (as README says: --master=udpin:...:14550): a link that hears signed
-    # MAVLink 2 first, which MAVProxy's "signing key" wants; fc adds no unsigned sender as a peer.
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    gcs_port = probe.getsockname()[1]
-    probe.close()
+    # MAVLink 2 first, which MAVProxy's "signing key" wants; fc adds no unsigned sender as a peer. It binds a
+    # port of the kernel's choice (udpin port 0) before fc starts, and fc is told that port.
+    proxy: MavProxy | None = MavProxy(0, tmp_path, modules="signing,arm,mode,cmdlong,param,message",
+                                      master="udpin:127.0.0.1:0")
     stack = Stack(speed="1", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
-                  gcs_remote=f"127.0.0.1:{gcs_port}", api_remote=f"127.0.0.1:{listener.port}",
-                  extra_fc_args=["--signing-passphrase", passphrase])
-    proxy: MavProxy | None = None
+                  api_remote=f"127.0.0.1:{listener.port}", extra_fc_args=["--signing-passphrase", passphrase])
     try:
+        stack.gcs_remote = f"127.0.0.1:{proxy.udp_port()}"
         stack.start()
-        m = re.search(r"gcs udp://[\d.]+:(\d+)->", stack.fc_banner)
-        assert m and "signing on" in stack.fc_banner, stack.fc_banner
-        proxy = MavProxy(int(m.group(1)), tmp_path, modules="signing,arm,mode,cmdlong,param,message",
-                         master=f"udpin:127.0.0.1:{gcs_port}")
+        assert "signing on" in stack.fc_banner, stack.fc_banner
         proxy.expect(r"PX4|Detected vehicle|online system 1")
         proxy.command(f"signing key {passphrase}")
         proxy.expect(r"Setup signing key")

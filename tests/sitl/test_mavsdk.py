@@ -43,10 +43,22 @@ PERIOD_S = 8.0  # one revolution, vehicle time
 CIRCLE_S = 8.0  # vehicle seconds flown on the circle
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def _listening_sdk() -> tuple[Mavsdk, int]:
+    """A MAVSDK ground station listening (``udpin://0.0.0.0:P``) on a port it has bound before fc is told of it.
+    MAVSDK takes no port 0, so P is one the kernel just handed out and gave back: another process may take it in
+    between, and MAVSDK then reports BIND_ERROR and the next port is tried."""
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    results = []
+    for _ in range(20):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            port = int(s.getsockname()[1])
+        result = sdk.add_any_connection(f"udpin://0.0.0.0:{port}")
+        if result.name == "SUCCESS":
+            return sdk, port
+        results.append(result.name)
+    sdk.destroy()
+    raise AssertionError(f"MAVSDK bound no port: {results}")
 
 
 class Watch:
@@ -126,14 +138,11 @@ def _session(root: Path, speed: str = SPEED) -> Iterator[Session]:
     root.mkdir(parents=True, exist_ok=True)
     scenario = root / "scenario.yaml"
     scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
-    port = _free_udp_port()
+    sdk, port = _listening_sdk()
     stack = Stack(speed=speed, scenario=scenario, sim_port=0, gcs_bind=0, api_bind=0,
                   api_remote=f"127.0.0.1:{port}", gcs_remote="127.0.0.1:9", log_dir=root)
-    sdk = None
     try:
         stack.start()
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        assert sdk.add_any_connection(f"udpin://0.0.0.0:{port}").name == "SUCCESS"
         system = sdk.first_autopilot(TIMEOUT_S)
         assert system is not None, "MAVSDK discovered no autopilot (HEARTBEAT from fc on the API link)"
         watch = Watch(Telemetry(system))
@@ -142,8 +151,7 @@ def _session(root: Path, speed: str = SPEED) -> Iterator[Session]:
         watch.wait(lambda: watch.pos is not None and watch.t_us > 0, "position and attitude telemetry")
         yield session
     finally:
-        if sdk is not None:
-            sdk.destroy()
+        sdk.destroy()
         codes = stack.stop()
         for child in (stack.fc, stack.sim):  # shown by pytest when a test fails
             print(child.text() if child else "")
