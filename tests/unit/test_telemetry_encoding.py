@@ -1,7 +1,8 @@
-"""fc's telemetry encoding held to the previous one, byte for byte: ``fc.mavlink.telemetry.Outbox`` (wire-order
-packers) and ``fc.mavlink.assembly.stream_frame`` (a builder per stream) against the code they replaced (below,
-as it was: every message through ``MessageLayout.pack_fields``, the streams in one chain of comparisons), for the
-snapshots of a core on the ground, flying, with and without a GPS receiver, and with no plant state yet.
+"""fc's telemetry encoding held to pymavlink, the MAVLink reference implementation: every stream fc builds
+(``fc.mavlink.assembly.stream_frame`` over ``fc.mavlink.telemetry.Outbox``'s wire-order packers) decodes with
+pymavlink's generated dialect (CRC and CRC_EXTRA checked, nothing left over) into the snapshot's values field by
+field in MAVLink's units, for the snapshots of a core on the ground, flying, with and without a GPS receiver, at
+the fields' limits, and with no plant state yet; and each Outbox method on edge values.
 """
 
 from __future__ import annotations
@@ -14,53 +15,24 @@ from types import SimpleNamespace
 from typing import Any
 
 import pytest
+from pymavlink.dialects.v20 import common as pm
 
 from fc.config import load_config
 from fc.mavlink import telemetry as tm
 from fc.mavlink.assembly import PER_LINK, stream_frame, stream_frames
 from fc.mavlink.telemetry import (
-    _ATTITUDE,
-    _ATTITUDE_QUATERNION,
-    _ATTITUDE_TARGET,
-    _AUTOPILOT_VERSION,
-    _BATTERY_STATUS,
-    _COMMAND_ACK,
-    _DEBUG_VECT,
-    _ESTIMATOR_STATUS,
-    _EXTENDED_SYS_STATE,
-    _GLOBAL_POSITION_INT,
-    _GPS_GLOBAL_ORIGIN,
-    _GPS_RAW_INT,
-    _HEARTBEAT,
-    _HOME_POSITION,
-    _LOCAL_POSITION_NED,
-    _NAMED_VALUE_INT,
-    _PING,
-    _POSITION_TARGET_LOCAL_NED,
     _SENSORS,
-    _STATUSTEXT,
-    _SYS_STATUS,
-    _SYSTEM_TIME,
-    _TIMESYNC,
-    _VFR_HUD,
     CAPABILITIES,
+    ESO_DRPY,
+    ESO_DXYZ,
     ESTIMATOR_FLAGS_GOOD,
     FLIGHT_SW_VERSION,
     GPS_EPH,
     GPS_EPV,
-    GPS_FIX_3D,
     GPS_H_ACC_MM,
-    GPS_SATELLITES,
     GPS_V_ACC_MM,
-    MAV_AUTOPILOT_PX4,
-    MAV_COMP_ID_AUTOPILOT1,
-    MAV_TYPE_QUADROTOR,
-    MAVLINK_VERSION,
     SENSOR_PREARM_CHECK,
-    STATUSTEXT_MAX,
     Outbox,
-    Vec3,
-    _i16,
     time_boot_ms,
 )
 from fc.vehicle import Vehicle
@@ -69,239 +41,155 @@ from mavlean.codec import MSG_ID_ODOMETRY
 from sitl_common import frames, plantlink
 
 GpsReport = plantlink.GpsReport
+UNIX_S = 1_765_000_000.123456  # the host's clock while these tests run (SYSTEM_TIME)
 
 
-# ---- the reference: the previous encoding, as it was ------------------------------------------------------------
-class ReferenceOutbox:
-    """fc.mavlink.telemetry.Outbox before the wire-order packers (every message through pack_fields)."""
-
-    __slots__ = ("_att_id", "_enc", "_frame", "_lpos_id", "_pack_att", "_pack_lpos")
-
-    def __init__(self, system_id: int, component_id: int = MAV_COMP_ID_AUTOPILOT1) -> None:
-        self._enc = Encoder(system_id, component_id)
-        self._frame = self._enc.encode_payload
-        self._pack_att = _ATTITUDE.pack_fields
-        self._pack_lpos = _LOCAL_POSITION_NED.pack_fields
-        self._att_id = _ATTITUDE.msg_id
-        self._lpos_id = _LOCAL_POSITION_NED.msg_id
-
-    @property
-    def encoder(self) -> Encoder:
-        return self._enc
-
-    def heartbeat(self, *, base_mode: int, custom_mode: int, system_status: int,
-                  mav_type: int = MAV_TYPE_QUADROTOR, autopilot: int = MAV_AUTOPILOT_PX4) -> bytes:
-        payload = _HEARTBEAT.pack_fields(mav_type, autopilot, base_mode, custom_mode, system_status, MAVLINK_VERSION)
-        return self._frame(_HEARTBEAT.msg_id, payload)
-
-    def attitude_position(self, ms: int, att_ned: Vec3, rates_frd: Vec3, pos_ned: Vec3, vel_ned: Vec3) -> bytes:
-        """ATTITUDE (NED roll/pitch/yaw, FRD body rates) + LOCAL_POSITION_NED, one datagram."""
-        frame = self._frame
-        att = frame(self._att_id, self._pack_att(ms, att_ned[0], att_ned[1], att_ned[2],
-                                                 rates_frd[0], rates_frd[1], rates_frd[2]))
-        lpos = frame(self._lpos_id, self._pack_lpos(ms, pos_ned[0], pos_ned[1], pos_ned[2],
-                                                    vel_ned[0], vel_ned[1], vel_ned[2]))
-        return att + lpos
-
-    def statustext(self, severity: int, text: str) -> bytes:
-        data = text.encode("ascii", "replace")[:STATUSTEXT_MAX]
-        return self._frame(_STATUSTEXT.msg_id, _STATUSTEXT.pack_fields(severity, data, 0, 0))
-
-    def named_value_int(self, ms: int, name: str, value: int) -> bytes:
-        return self._frame(_NAMED_VALUE_INT.msg_id, _NAMED_VALUE_INT.pack_fields(ms, name.encode()[:10], value))
-
-    def command_ack(self, command: int, result: int, target_system: int, target_component: int) -> bytes:
-        payload = _COMMAND_ACK.pack_fields(command, result, 0, 0, target_system, target_component)
-        return self._frame(_COMMAND_ACK.msg_id, payload)
-
-    def attitude(self, ms: int, att_ned: Vec3, rates_frd: Vec3) -> bytes:
-        return self._frame(self._att_id, self._pack_att(ms, att_ned[0], att_ned[1], att_ned[2],
-                                                        rates_frd[0], rates_frd[1], rates_frd[2]))
-
-    def local_position_ned(self, ms: int, pos_ned: Vec3, vel_ned: Vec3) -> bytes:
-        return self._frame(self._lpos_id, self._pack_lpos(ms, pos_ned[0], pos_ned[1], pos_ned[2],
-                                                          vel_ned[0], vel_ned[1], vel_ned[2]))
-
-    def attitude_quaternion(self, ms: int, q: tuple[float, float, float, float], rates_frd: Vec3) -> bytes:
-        payload = _ATTITUDE_QUATERNION.pack_fields(ms, q[0], q[1], q[2], q[3], rates_frd[0], rates_frd[1],
-                                                   rates_frd[2], (0.0, 0.0, 0.0, 0.0))
-        return self._frame(_ATTITUDE_QUATERNION.msg_id, payload)
-
-    def sys_status(self, *, healthy: bool, prearm_ok: bool, armed: bool, errors_comm: int,
-                   battery: tuple[float, float, float] | None = None) -> bytes:
-        """``battery``: (voltage V, current A, remaining 0..1), None: not reported."""
-        present = _SENSORS | SENSOR_PREARM_CHECK
-        enabled = present if armed else (_SENSORS & 0x20000F) | SENSOR_PREARM_CHECK
-        health = (_SENSORS if healthy else 0) | (SENSOR_PREARM_CHECK if prearm_ok else 0)
-        mv, ca, rem = (0xFFFF, -1, -1) if battery is None else (
-            min(0xFFFE, round(battery[0] * 1000.0)), min(32767, round(battery[1] * 100.0)), round(battery[2] * 100))
-        payload = _SYS_STATUS.pack_fields(present, enabled, health, 0, mv, ca, rem, 0, min(errors_comm, 0xFFFF),
-                                          0, 0, 0, 0, 0, 0, 0)
-        return self._frame(_SYS_STATUS.msg_id, payload)
-
-    def extended_sys_state(self, landed_state: int) -> bytes:
-        return self._frame(_EXTENDED_SYS_STATE.msg_id, _EXTENDED_SYS_STATE.pack_fields(0, landed_state))
-
-    def position_target_local_ned(self, ms: int, pos: Vec3, vel: Vec3, acc: Vec3, yaw: float, yaw_rate: float,
-                                  type_mask: int = 0) -> bytes:
-        payload = _POSITION_TARGET_LOCAL_NED.pack_fields(ms, 1, type_mask, pos[0], pos[1], pos[2], vel[0], vel[1],
-                                                         vel[2], acc[0], acc[1], acc[2], yaw, yaw_rate)
-        return self._frame(_POSITION_TARGET_LOCAL_NED.msg_id, payload)
-
-    def attitude_target(self, ms: int, q: tuple[float, float, float, float], thrust: float) -> bytes:
-        payload = _ATTITUDE_TARGET.pack_fields(ms, 7, q, 0.0, 0.0, 0.0, thrust)  # body rates not used
-        return self._frame(_ATTITUDE_TARGET.msg_id, payload)
-
-    def home_position(self, t_us: int, home_ned: Vec3, geo: Vec3) -> bytes:
-        """Home: local (NED, m) and geodetic (lat, lon deg, alt m AMSL)."""
-        payload = _HOME_POSITION.pack_fields(round(geo[0] * 1e7), round(geo[1] * 1e7), round(geo[2] * 1000.0),
-                                             home_ned[0], home_ned[1], home_ned[2], (1.0, 0.0, 0.0, 0.0), 0.0, 0.0,
-                                             0.0, t_us)
-        return self._frame(_HOME_POSITION.msg_id, payload)
-
-    def global_position_int(self, ms: int, geo: Vec3, rel_alt_m: float, vel_ned: Vec3, hdg_rad: float) -> bytes:
-        hdg = round(math.degrees(hdg_rad) % 360.0 * 100.0) % 36000
-        payload = _GLOBAL_POSITION_INT.pack_fields(
-            ms, round(geo[0] * 1e7), round(geo[1] * 1e7), round(geo[2] * 1000.0), round(rel_alt_m * 1000.0),
-            _i16(vel_ned[0] * 100.0), _i16(vel_ned[1] * 100.0), _i16(vel_ned[2] * 100.0), hdg)
-        return self._frame(_GLOBAL_POSITION_INT.msg_id, payload)
-
-    def gps_raw_int(self, t_us: int, geo: Vec3, vel_ned: Vec3) -> bytes:
-        ground = math.hypot(vel_ned[0], vel_ned[1])
-        cog = round(math.degrees(math.atan2(vel_ned[1], vel_ned[0])) % 360.0 * 100.0) % 36000 if ground > 0.2 \
-            else 0xFFFF
-        payload = _GPS_RAW_INT.pack_fields(
-            t_us, GPS_FIX_3D, round(geo[0] * 1e7), round(geo[1] * 1e7), round(geo[2] * 1000.0), GPS_EPH, GPS_EPV,
-            min(0xFFFE, round(ground * 100.0)), cog, GPS_SATELLITES, round(geo[2] * 1000.0), GPS_H_ACC_MM,
-            GPS_V_ACC_MM, 100, 0, 0)
-        return self._frame(_GPS_RAW_INT.msg_id, payload)
-
-    def gps_raw_int_report(self, t_us: int, g: GpsReport) -> bytes:
-        """GPS_RAW_INT of the plant's receiver (a ``plantlink.GpsReport`` of HIL_GPS): its fix type, satellites,
-        position, eph/epv (cm; h_acc/v_acc the same in mm, unknown stays unknown), speed and course."""
-        h_acc = 0 if g.eph == 0xFFFF else g.eph * 10
-        v_acc = 0 if g.epv == 0xFFFF else g.epv * 10
-        payload = _GPS_RAW_INT.pack_fields(
-            t_us, g.fix_type, g.lat, g.lon, g.alt, g.eph, g.epv, g.vel, g.cog, g.satellites_visible, g.alt, h_acc,
-            v_acc, 0, 0, 0)
-        return self._frame(_GPS_RAW_INT.msg_id, payload)
-
-    def gps_global_origin(self, t_us: int, origin: Vec3) -> bytes:
-        payload = _GPS_GLOBAL_ORIGIN.pack_fields(round(origin[0] * 1e7), round(origin[1] * 1e7),
-                                                 round(origin[2] * 1000.0), t_us)
-        return self._frame(_GPS_GLOBAL_ORIGIN.msg_id, payload)
-
-    def vfr_hud(self, vel_ned: Vec3, hdg_rad: float, throttle: float, alt_m: float) -> bytes:
-        ground = math.hypot(vel_ned[0], vel_ned[1])
-        payload = _VFR_HUD.pack_fields(ground, ground, round(math.degrees(hdg_rad)) % 360,
-                                       max(0, min(100, round(throttle * 100.0))), alt_m, -vel_ned[2])
-        return self._frame(_VFR_HUD.msg_id, payload)
-
-    def battery_status(self, *, voltage_v: float, current_a: float, used_mah: float, remaining: float,
-                       n_cells: int, charge_state: int) -> bytes:
-        cell_mv = min(0xFFFE, round(voltage_v / max(1, n_cells) * 1000.0))
-        cells = [cell_mv if i < n_cells else 0xFFFF for i in range(10)]
-        payload = _BATTERY_STATUS.pack_fields(0, 1, 3, 0x7FFF, cells, round(current_a * 100.0), round(used_mah), -1,
-                                              round(remaining * 100.0), 0, charge_state, (0, 0, 0, 0), 0, 0)
-        return self._frame(_BATTERY_STATUS.msg_id, payload)
-
-    def message(self, name: str, fields: dict) -> bytes:
-        """Any message by name and fields (the mission server's answers)."""
-        layout = get_layout(name)
-        return self._frame(layout.msg_id, layout.pack_fields(**fields))
-
-    def estimator_status(self, t_us: int, valid: bool) -> bytes:
-        payload = _ESTIMATOR_STATUS.pack_fields(t_us, ESTIMATOR_FLAGS_GOOD if valid else 0, 0.0, 0.0, 0.0, 0.0,
-                                                0.0, 0.0, 0.0, 0.0)
-        return self._frame(_ESTIMATOR_STATUS.msg_id, payload)
-
-    def system_time(self, unix_us: int, ms: int) -> bytes:
-        return self._frame(_SYSTEM_TIME.msg_id, _SYSTEM_TIME.pack_fields(unix_us, ms))
-
-    def debug_vect(self, name: str, t_us: int, v: Vec3) -> bytes:
-        return self._frame(_DEBUG_VECT.msg_id, _DEBUG_VECT.pack_fields(name.encode()[:10], t_us, v[0], v[1], v[2]))
-
-    def timesync(self, tc1: int, ts1: int) -> bytes:
-        return self._frame(_TIMESYNC.msg_id, _TIMESYNC.pack_fields(tc1, ts1))
-
-    def ping(self, time_usec: int, seq: int, target_system: int, target_component: int) -> bytes:
-        return self._frame(_PING.msg_id, _PING.pack_fields(time_usec, seq, target_system, target_component))
-
-    def autopilot_version(self, capabilities: int, uid: int) -> bytes:
-        payload = _AUTOPILOT_VERSION.pack_fields(capabilities, FLIGHT_SW_VERSION, 0, 0, 0, bytes(8), bytes(8),
-                                                 bytes(8), 0, 0, uid, bytes(18))
-        return self._frame(_AUTOPILOT_VERSION.msg_id, payload)
+# ---- the reference: pymavlink decodes fc's bytes; every field is held to the snapshot, in MAVLink's units -----------
+_PM = pm.MAVLink(None)
 
 
-def reference_stream_frame(s: Any, link: Any, msg_id: int, *, links: Sequence[Any] = ()) -> bytes:
-    """One telemetry message for ``link`` from the snapshot ``s`` (or b"" if there is nothing to send: no plant
-    state yet, no home); ``links``: every GCS link (SYS_STATUS counts their malformed frames)."""
-    ob = link.outbox
-    st, odo = s.state, s.odo
-    if st is not None:  # the two most frequent streams first
-        if msg_id == tm.ATTITUDE:
-            return ob.attitude(time_boot_ms(s.t_us), frames.euler_enu_to_ned(st.att),
-                               (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
-        if msg_id == tm.LOCAL_POSITION_NED:
-            return ob.local_position_ned(time_boot_ms(s.t_us), (odo.x, odo.y, odo.z), (odo.vx, odo.vy, odo.vz))
-    if msg_id == tm.HEARTBEAT:
-        return ob.heartbeat(base_mode=s.base_mode, custom_mode=s.custom_mode, system_status=s.system_status)
-    if msg_id == tm.AUTOPILOT_VERSION:
-        return ob.autopilot_version(CAPABILITIES, link.system_id)
-    t = s.t_us
+def _f32(x: float) -> float:
+    """``x`` as a float32 field carries it."""
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def _decoded(data: bytes) -> list[Any]:
+    """Every message pymavlink finds in ``data`` (CRC with its CRC_EXTRA checked), none left over."""
+    parser = pm.MAVLink(None)
+    msgs = parser.parse_buffer(data) or []
+    assert parser.total_receive_errors == 0 and not parser.buf[parser.buf_index:], data.hex()
+    return msgs
+
+
+def _same(got: Any, want: Any) -> bool:
+    """A decoded field against its expected value: floats as float32 (NaN is NaN, -0.0 keeps its sign)."""
+    if isinstance(want, float):
+        w = _f32(want)
+        return (math.isnan(got) and math.isnan(w)) or (got == w and math.copysign(1, got) == math.copysign(1, w))
+    if isinstance(want, (list, tuple)):
+        return len(got) == len(want) and all(_same(g, w) for g, w in zip(got, want))
+    return got == want
+
+
+def _check(msg: Any, name: str, fields: dict[str, Any], *, system_id: int) -> None:
+    assert msg.get_type() == name and msg.get_srcSystem() == system_id and msg.get_srcComponent() == 1, msg
+    for field, want in fields.items():
+        assert _same(getattr(msg, field), want), (name, field, getattr(msg, field), want)
+
+
+def _deg_e7(x: float) -> int:
+    return round(x * 1e7)
+
+
+def _cdeg(rad: float) -> int:
+    return round(math.degrees(rad) % 360.0 * 100.0) % 36000
+
+
+def expected(s: Any, link: Any, msg_id: int, links: Sequence[Any]) -> list[tuple[str, dict[str, Any]]]:
+    """What each stream says about the snapshot ``s`` (a ``Vehicle.status()``), field by field in MAVLink's units
+    (common.xml), as (message name, fields); [] where there is nothing to send (no plant state yet, no home)."""
+    st, odo, t = s.state, s.odo, s.t_us
     ms = time_boot_ms(t)
+    plant = st is not None and odo is not None
+    if msg_id == tm.HEARTBEAT:
+        return [("HEARTBEAT", {"type": pm.MAV_TYPE_QUADROTOR, "autopilot": pm.MAV_AUTOPILOT_PX4,
+                               "base_mode": s.base_mode, "custom_mode": s.custom_mode,
+                               "system_status": s.system_status, "mavlink_version": 3})]
+    if msg_id == tm.AUTOPILOT_VERSION:
+        return [("AUTOPILOT_VERSION", {"capabilities": CAPABILITIES, "flight_sw_version": FLIGHT_SW_VERSION,
+                                       "uid": link.system_id})]
     if msg_id == tm.SYS_STATUS:
-        healthy = s.healthy
-        armed = s.armed
-        return ob.sys_status(healthy=healthy, prearm_ok=healthy and not armed, armed=armed,
-                             errors_comm=sum(x.malformed for x in links),
-                             battery=(s.battery_voltage_v, s.battery_current_a, s.battery_remaining))
+        prearm = s.healthy and not s.armed
+        return [("SYS_STATUS", {
+            "errors_comm": min(0xFFFF, sum(x.malformed for x in links)),
+            "voltage_battery": round(s.battery_voltage_v * 1000.0),
+            "current_battery": min(32767, round(s.battery_current_a * 100.0)),
+            "battery_remaining": round(s.battery_remaining * 100.0),
+            "onboard_control_sensors_present": _SENSORS | SENSOR_PREARM_CHECK,
+            "onboard_control_sensors_health": (_SENSORS if s.healthy else 0) | (SENSOR_PREARM_CHECK if prearm else 0),
+        })]
     if msg_id == tm.EXTENDED_SYS_STATE:
-        return ob.extended_sys_state(s.landed_state)
+        return [("EXTENDED_SYS_STATE", {"vtol_state": 0, "landed_state": s.landed_state})]
     if msg_id == tm.MISSION_CURRENT:
-        return ob.message("MISSION_CURRENT", s.mission)
+        return [("MISSION_CURRENT", dict(s.mission))]
     if msg_id == tm.BATTERY_STATUS:
-        return ob.battery_status(voltage_v=s.battery_voltage_v, current_a=s.battery_current_a,
-                                 used_mah=s.battery_used_mah, remaining=s.battery_remaining, n_cells=s.battery_cells,
-                                 charge_state=s.battery_level)
+        cell_mv = round(s.battery_voltage_v / s.battery_cells * 1000.0)
+        return [("BATTERY_STATUS", {
+            "voltages": [cell_mv if i < s.battery_cells else 0xFFFF for i in range(10)],
+            "current_battery": max(-32768, min(32767, round(s.battery_current_a * 100.0))),
+            "current_consumed": round(s.battery_used_mah), "battery_remaining": round(s.battery_remaining * 100.0),
+            "charge_state": s.battery_level, "temperature": 0x7FFF, "energy_consumed": -1})]
     if msg_id == tm.GPS_GLOBAL_ORIGIN:
-        return ob.gps_global_origin(t, s.geo.origin)
+        lat, lon, alt = s.geo.origin
+        return [("GPS_GLOBAL_ORIGIN", {"latitude": _deg_e7(lat), "longitude": _deg_e7(lon),
+                                       "altitude": round(alt * 1000.0), "time_usec": t})]
     if msg_id == tm.ESTIMATOR_STATUS:
-        return ob.estimator_status(t, s.state is not None)
+        return [("ESTIMATOR_STATUS", {"time_usec": t, "flags": ESTIMATOR_FLAGS_GOOD if st is not None else 0})]
     if msg_id == tm.SYSTEM_TIME:
-        return ob.system_time(int(time.time() * 1e6), ms)
+        return [("SYSTEM_TIME", {"time_unix_usec": int(UNIX_S * 1e6), "time_boot_ms": ms})]
     if msg_id == tm.HOME_POSITION:
-        home = s.home_enu
-        return b"" if home is None else ob.home_position(t, frames.enu_to_ned(home), s.geo.to_geodetic(home))
+        if s.home_enu is None:
+            return []
+        lat, lon, alt = s.geo.to_geodetic(s.home_enu)
+        e, n, u = s.home_enu
+        return [("HOME_POSITION", {"latitude": _deg_e7(lat), "longitude": _deg_e7(lon),
+                                   "altitude": round(alt * 1000.0), "x": n, "y": e, "z": -u,
+                                   "q": [1.0, 0.0, 0.0, 0.0], "time_usec": t})]
     if msg_id == tm.POSITION_TARGET_LOCAL_NED:
         sp = s.setpoint
-        return ob.position_target_local_ned(ms, frames.enu_to_ned(sp.pos), frames.enu_to_ned(sp.vel),
-                                            frames.enu_to_ned(sp.acc), frames.yaw_enu_to_ned(sp.yaw_rad),
-                                            frames.yaw_rate_ned_to_enu(sp.yaw_rate_radps))
+        (e, n, u), (ve, vn, vu), (ae, an, au) = sp.pos, sp.vel, sp.acc
+        return [("POSITION_TARGET_LOCAL_NED", {
+            "time_boot_ms": ms, "coordinate_frame": pm.MAV_FRAME_LOCAL_NED, "type_mask": 0,
+            "x": n, "y": e, "z": -u, "vx": vn, "vy": ve, "vz": -vu, "afx": an, "afy": ae, "afz": -au,
+            "yaw": frames.wrap_pi(math.pi / 2 - sp.yaw_rad), "yaw_rate": -sp.yaw_rate_radps})]
     if msg_id == tm.ATTITUDE_TARGET:
-        roll, pitch, yaw = frames.euler_enu_to_ned(s.att_ref_rad)
-        return ob.attitude_target(ms, frames.quat_from_euler(roll, pitch, yaw), s.thrust)
+        phi, theta, psi = s.att_ref_rad
+        return [("ATTITUDE_TARGET", {"time_boot_ms": ms, "type_mask": 7, "thrust": s.thrust,
+                                     "q": list(frames.quat_from_euler(phi, -theta,
+                                                                      frames.wrap_pi(math.pi / 2 - psi))),
+                                     "body_roll_rate": 0.0, "body_pitch_rate": 0.0, "body_yaw_rate": 0.0})]
     if msg_id == tm.DEBUG_VECT:
         d = s.disturbance_estimates
-        return (ob.debug_vect(tm.ESO_DXYZ, t, frames.enu_to_ned((d[0], d[1], d[2])))
-                + ob.debug_vect(tm.ESO_DRPY, t, (d[3], -d[4], -d[5])))
-    if st is None or odo is None:  # the messages below describe the plant state: none before the first
-        return b""
+        return [("DEBUG_VECT", {"name": ESO_DXYZ, "time_usec": t, "x": d[1], "y": d[0], "z": -d[2]}),
+                ("DEBUG_VECT", {"name": ESO_DRPY, "time_usec": t, "x": d[3], "y": -d[4], "z": -d[5]})]
+    if not plant:  # the messages below describe the plant state: none before the first
+        return []
+    (e, n, u), (phi, theta, psi) = st.pos, st.att
+    rates = {"rollspeed": odo.rollspeed, "pitchspeed": odo.pitchspeed, "yawspeed": odo.yawspeed}
+    yaw_ned = frames.wrap_pi(math.pi / 2 - psi)
+    if msg_id == tm.ATTITUDE:
+        return [("ATTITUDE", {"time_boot_ms": ms, "roll": phi, "pitch": -theta, "yaw": yaw_ned, **rates})]
+    if msg_id == tm.LOCAL_POSITION_NED:
+        return [("LOCAL_POSITION_NED", {"time_boot_ms": ms, "x": odo.x, "y": odo.y, "z": odo.z,
+                                        "vx": odo.vx, "vy": odo.vy, "vz": odo.vz})]
     if msg_id == tm.ATTITUDE_QUATERNION:
-        q = odo.q
-        return ob.attitude_quaternion(ms, (q[0], q[1], q[2], q[3]), (odo.rollspeed, odo.pitchspeed, odo.yawspeed))
+        q1, q2, q3, q4 = odo.q
+        return [("ATTITUDE_QUATERNION", {"time_boot_ms": ms, "q1": q1, "q2": q2, "q3": q3, "q4": q4, **rates})]
+    lat, lon, alt = s.geo.to_geodetic(st.pos)
+    ground = math.hypot(odo.vx, odo.vy)
     if msg_id == tm.GLOBAL_POSITION_INT:
-        home_z = s.home_enu[2] if s.home_enu is not None else 0.0
-        return ob.global_position_int(ms, s.geo.to_geodetic(st.pos), st.pos[2] - home_z,
-                                      (odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]))
+        home_u = 0.0 if s.home_enu is None else s.home_enu[2]
+        return [("GLOBAL_POSITION_INT", {
+            "time_boot_ms": ms, "lat": _deg_e7(lat), "lon": _deg_e7(lon), "alt": round(alt * 1000.0),
+            "relative_alt": round((u - home_u) * 1000.0), "vx": round(odo.vx * 100.0), "vy": round(odo.vy * 100.0),
+            "vz": round(odo.vz * 100.0), "hdg": _cdeg(yaw_ned)})]
     if msg_id == tm.GPS_RAW_INT:
-        if s.gps is not None:  # simlink's receiver (HIL_GPS); without one, a fix made of the state
-            return ob.gps_raw_int_report(t, s.gps)
-        return ob.gps_raw_int(t, s.geo.to_geodetic(st.pos), (odo.vx, odo.vy, odo.vz))
+        g = s.gps
+        if g is not None:  # simlink's receiver (HIL_GPS), passed on; h_acc / v_acc its eph / epv in mm
+            return [("GPS_RAW_INT", {
+                "time_usec": t, "fix_type": g.fix_type, "lat": g.lat, "lon": g.lon, "alt": g.alt, "eph": g.eph,
+                "epv": g.epv, "vel": g.vel, "cog": g.cog, "satellites_visible": g.satellites_visible,
+                "h_acc": 0 if g.eph == 0xFFFF else g.eph * 10, "v_acc": 0 if g.epv == 0xFFFF else g.epv * 10})]
+        return [("GPS_RAW_INT", {  # without one, a 3D fix made of the state
+            "time_usec": t, "fix_type": 3, "lat": _deg_e7(lat), "lon": _deg_e7(lon), "alt": round(alt * 1000.0),
+            "eph": GPS_EPH, "epv": GPS_EPV, "vel": round(ground * 100.0),
+            "cog": _cdeg(math.atan2(odo.vy, odo.vx)) if ground > 0.2 else 0xFFFF, "satellites_visible": 10,
+            "alt_ellipsoid": round(alt * 1000.0), "h_acc": GPS_H_ACC_MM, "v_acc": GPS_V_ACC_MM})]
     if msg_id == tm.VFR_HUD:
-        return ob.vfr_hud((odo.vx, odo.vy, odo.vz), frames.yaw_enu_to_ned(st.att[2]), s.thrust,
-                          s.geo.origin[2] + st.pos[2])
-    return b""
+        return [("VFR_HUD", {"airspeed": ground, "groundspeed": ground, "alt": s.geo.origin[2] + u,
+                             "climb": -odo.vz, "heading": round(math.degrees(yaw_ned)) % 360,
+                             "throttle": max(0, min(100, round(s.thrust * 100.0)))})]
+    return []
 
 
 # ---- the tests ---------------------------------------------------------------------------------------------------
@@ -338,17 +226,19 @@ def _snapshots() -> list[Any]:
 
 @pytest.fixture(autouse=True)
 def _frozen_clock(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(time, "time", lambda: 1_765_000_000.123456)  # SYSTEM_TIME's unix time, the same for both
+    monkeypatch.setattr(time, "time", lambda: UNIX_S)  # SYSTEM_TIME's unix time
 
 
-def test_every_stream_of_every_snapshot_is_the_previous_encoding_byte_for_byte() -> None:
-    new = SimpleNamespace(outbox=Outbox(1), system_id=1, malformed=3)
-    ref = SimpleNamespace(outbox=ReferenceOutbox(1), system_id=1, malformed=3)
+def test_every_stream_of_every_snapshot_decodes_with_pymavlink_to_the_snapshots_values() -> None:
+    link = SimpleNamespace(outbox=Outbox(1), system_id=1, malformed=3)
     sent = 0
     for s in _snapshots():
         for msg_id in STREAMS:
-            got = stream_frame(s, new, msg_id, links=[new])
-            assert got == reference_stream_frame(s, ref, msg_id, links=[ref]), (msg_id, s.armed, s.state is None)
+            got = _decoded(stream_frame(s, link, msg_id, links=[link]))
+            want = expected(s, link, msg_id, [link])
+            assert [m.get_type() for m in got] == [name for name, _ in want], (msg_id, s.armed, s.state is None)
+            for msg, (name, fields) in zip(got, want):
+                _check(msg, name, fields, system_id=1)
             sent += bool(got)
     assert sent > 4 * 19  # every stream of the snapshots with a state, the plant-state ones absent without
 
@@ -378,50 +268,71 @@ def test_a_due_times_frames_shared_between_links_are_each_links_own_encoding() -
     assert shared == {tm.ATTITUDE: b"not a frame"} and got.count(bytes(13)) == 2
 
 
-def test_the_outbox_methods_are_the_previous_encoding_on_edge_values() -> None:
-    new, ref = Outbox(7), ReferenceOutbox(7)
+def test_the_outbox_methods_decode_with_pymavlink_on_edge_values() -> None:
+    ob = Outbox(7)
     nan, inf = math.nan, math.inf
     zero3 = (0.0, 0.0, 0.0)
-    cases: list[tuple[str, tuple, dict]] = [
-        ("heartbeat", (), {"base_mode": 0, "custom_mode": 0, "system_status": 0}),  # all zeros: truncated to 1 byte
-        ("heartbeat", (), {"base_mode": 255, "custom_mode": 0xFFFFFFFF, "system_status": 8, "mav_type": 6,
-                           "autopilot": 8}),
-        ("attitude", (0, zero3, zero3), {}),
-        ("attitude", (0xFFFFFFFF, (nan, inf, -inf), (1e-45, -0.0, 3.4e38)), {}),
-        ("local_position_ned", (5, (1.0, -2.0, 3.0), zero3), {}),
-        ("attitude_quaternion", (9, (1.0, 0.0, 0.0, 0.0), zero3), {}),
-        ("sys_status", (), {"healthy": False, "prearm_ok": False, "armed": False, "errors_comm": 70_000,
-                            "battery": None}),
-        ("sys_status", (), {"healthy": True, "prearm_ok": True, "armed": True, "errors_comm": 0,
-                            "battery": (80.0, 500.0, 1.0)}),
-        ("extended_sys_state", (0,), {}),
-        ("position_target_local_ned", (1, (1.0, 2.0, 3.0), zero3, zero3, 0.0, 0.0), {"type_mask": 0xFFFF}),
-        ("position_target_local_ned", (1, zero3, zero3, zero3, 0.0, 0.0), {}),
-        ("attitude_target", (3, (0.0, 0.0, 0.0, 0.0), 0.0), {}),
-        ("global_position_int", (1, (-89.9, -179.9, -400.0), -1e3, (400.0, -400.0, 0.004), -7.0), {}),
-        ("gps_raw_int", (2**63, (47.4, 8.5, 9000.0), (0.1, 0.1, 0.0)), {}),
-        ("gps_raw_int", (1, (47.4, 8.5, 490.0), (-3.0, 4.0, 1.0)), {}),
-        ("gps_raw_int_report", (1, GpsReport(1, 0, 0, 0, 0, 0xFFFF, 0xFFFF, 0, 0, 0, 0, 0xFFFF, 0)), {}),
-        ("vfr_hud", ((0.0, 0.0, 0.0), -0.001, 1.5, -10.0), {}),
-        ("estimator_status", (0, False), {}),
-        ("estimator_status", (2**64 - 1, True), {}),
-        ("system_time", (0, 0), {}),
-        ("debug_vect", ("", 0, zero3), {}),
-        ("debug_vect", ("A_VERY_LONG_NAME", 1, (nan, 1.0, -1.0)), {}),
+    unknown_gps = GpsReport(1, 0, 0, 0, 0, 0xFFFF, 0xFFFF, 0, 0, 0, 0, 0xFFFF, 0)
+    cases: list[tuple[bytes, str, dict[str, Any]]] = [
+        (ob.heartbeat(base_mode=0, custom_mode=0, system_status=0), "HEARTBEAT",
+         {"type": pm.MAV_TYPE_QUADROTOR, "autopilot": pm.MAV_AUTOPILOT_PX4, "base_mode": 0, "custom_mode": 0,
+          "system_status": 0, "mavlink_version": 3}),
+        (ob.heartbeat(base_mode=255, custom_mode=0xFFFFFFFF, system_status=8, mav_type=6, autopilot=8), "HEARTBEAT",
+         {"type": 6, "autopilot": 8, "base_mode": 255, "custom_mode": 0xFFFFFFFF, "system_status": 8}),
+        (ob.attitude(0, zero3, zero3), "ATTITUDE", {"time_boot_ms": 0, "roll": 0.0, "yawspeed": 0.0}),
+        (ob.attitude(0xFFFFFFFF, (nan, inf, -inf), (1e-45, -0.0, 3.4e38)), "ATTITUDE",
+         {"time_boot_ms": 0xFFFFFFFF, "roll": nan, "pitch": inf, "yaw": -inf, "rollspeed": 1e-45,
+          "pitchspeed": -0.0, "yawspeed": 3.4e38}),
+        (ob.local_position_ned(5, (1.0, -2.0, 3.0), (0.1, 0.2, -0.3)), "LOCAL_POSITION_NED",
+         {"time_boot_ms": 5, "x": 1.0, "y": -2.0, "z": 3.0, "vx": 0.1, "vy": 0.2, "vz": -0.3}),
+        (ob.attitude_quaternion(9, (1.0, 0.0, 0.0, 0.0), (0.1, -0.2, 0.3)), "ATTITUDE_QUATERNION",
+         {"time_boot_ms": 9, "q1": 1.0, "q2": 0.0, "q3": 0.0, "q4": 0.0, "rollspeed": 0.1, "pitchspeed": -0.2,
+          "yawspeed": 0.3, "repr_offset_q": [0.0, 0.0, 0.0, 0.0]}),
+        (ob.sys_status(healthy=False, prearm_ok=False, armed=False, errors_comm=70_000, battery=None), "SYS_STATUS",
+         {"errors_comm": 0xFFFF, "voltage_battery": 0xFFFF, "current_battery": -1, "battery_remaining": -1,
+          "onboard_control_sensors_health": 0}),
+        (ob.sys_status(healthy=True, prearm_ok=True, armed=True, errors_comm=0, battery=(80.0, 500.0, 1.0)),
+         "SYS_STATUS", {"errors_comm": 0, "voltage_battery": 0xFFFE, "current_battery": 32767,
+                        "battery_remaining": 100, "onboard_control_sensors_enabled": _SENSORS | SENSOR_PREARM_CHECK,
+                        "onboard_control_sensors_health": _SENSORS | SENSOR_PREARM_CHECK}),
+        (ob.extended_sys_state(0), "EXTENDED_SYS_STATE", {"vtol_state": 0, "landed_state": 0}),
+        (ob.position_target_local_ned(1, (1.0, 2.0, 3.0), zero3, zero3, 0.0, 0.0, type_mask=0xFFFF),
+         "POSITION_TARGET_LOCAL_NED", {"time_boot_ms": 1, "type_mask": 0xFFFF, "coordinate_frame": 1, "x": 1.0,
+                                       "y": 2.0, "z": 3.0}),
+        (ob.attitude_target(3, (0.0, 0.0, 0.0, 0.0), 0.0), "ATTITUDE_TARGET",
+         {"time_boot_ms": 3, "q": [0.0] * 4, "thrust": 0.0, "type_mask": 7}),
+        (ob.global_position_int(1, (-89.9, -179.9, -400.0), -1e3, (400.0, -400.0, 0.004), -7.0),
+         "GLOBAL_POSITION_INT", {"lat": -899_000_000, "lon": -1_799_000_000, "alt": -400_000,
+                                 "relative_alt": -1_000_000, "vx": 32767, "vy": -32768, "vz": 0,
+                                 "hdg": round(math.degrees(-7.0 + 4 * math.pi) * 100.0)}),
+        (ob.gps_raw_int(2**63, (47.4, 8.5, 9000.0), (0.1, 0.1, 0.0)), "GPS_RAW_INT",
+         {"time_usec": 2**63, "lat": 474_000_000, "lon": 85_000_000, "alt": 9_000_000, "vel": 14, "cog": 0xFFFF,
+          "fix_type": 3}),  # slower than 0.2 m/s: no course
+        (ob.gps_raw_int(1, (47.4, 8.5, 490.0), (-3.0, 4.0, 1.0)), "GPS_RAW_INT",
+         {"vel": 500, "cog": round(math.degrees(math.atan2(4.0, -3.0)) * 100.0)}),
+        (ob.gps_raw_int_report(1, unknown_gps), "GPS_RAW_INT",
+         {"fix_type": 0, "eph": 0xFFFF, "epv": 0xFFFF, "cog": 0xFFFF, "h_acc": 0, "v_acc": 0}),
+        (ob.vfr_hud((3.0, -4.0, 0.5), -0.001, 1.5, -10.0), "VFR_HUD",
+         {"groundspeed": 5.0, "airspeed": 5.0, "heading": 0, "throttle": 100, "alt": -10.0, "climb": -0.5}),
+        (ob.estimator_status(0, False), "ESTIMATOR_STATUS", {"time_usec": 0, "flags": 0}),
+        (ob.estimator_status(2**64 - 1, True), "ESTIMATOR_STATUS",
+         {"time_usec": 2**64 - 1, "flags": ESTIMATOR_FLAGS_GOOD}),
+        (ob.system_time(0, 0), "SYSTEM_TIME", {"time_unix_usec": 0, "time_boot_ms": 0}),
+        (ob.debug_vect("", 0, zero3), "DEBUG_VECT", {"name": "", "time_usec": 0}),
+        (ob.debug_vect("A_VERY_LONG_NAME", 1, (nan, 1.0, -1.0)), "DEBUG_VECT",
+         {"name": "A_VERY_LON", "x": nan, "y": 1.0, "z": -1.0}),  # char[10]
     ]
-    for name, args, kwargs in cases:
-        assert getattr(new, name)(*args, **kwargs) == getattr(ref, name)(*args, **kwargs), (name, args, kwargs)
-    # Values out of a field's range: both refuse them the same way (struct).
-    for outbox in (new, ref):
-        with pytest.raises(struct.error):
-            outbox.attitude(-1, zero3, zero3)
+    for frame, name, fields in cases:
+        (msg,) = _decoded(frame)
+        _check(msg, name, fields, system_id=7)
+    # A value out of its field's range is refused (struct), not wrapped.
+    with pytest.raises(struct.error):
+        ob.attitude(-1, zero3, zero3)
 
 
 def test_battery_status_clamps_a_current_beyond_int16_instead_of_raising() -> None:
     # BAT_I_HOVER's documented maximum (200 A) at twice the hover thrust draws ~570 A: 57,000 cA does not fit
     # BATTERY_STATUS.current_battery (int16); it is clamped, as SYS_STATUS clamps it.
-    from pymavlink.dialects.v20 import common as pm
-
     from fc.battery import Battery
     from fc.params import ALL_PARAMS
 
