@@ -7,6 +7,7 @@ COM_FAIL_ACT_T is 0.5 s here (5 s default) to keep the flights short.
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import time
@@ -35,18 +36,26 @@ pytestmark = pytest.mark.sitl
 
 ALT_M = 1.5
 TARGET = (0.0, 0.0, -ALT_M)
+AWAY_NED = (2.0, -2.2, -ALT_M)  # ~3 m from home horizontally
 ACT_S = 0.5
 LEAD_MS = 200  # the GCS-loss streams' samples, ahead of the vehicle's clock
 
 
-def _offboard_up(api: Station, gcs: Station, *, lead_ms: int = 0) -> None:
-    """Stream (samples ``lead_ms`` ahead), OFFBOARD, (arm,) climb to ALT_M; GCS heartbeats meanwhile."""
-    stream_until(api, TARGET, after_ms(api, 0.3), "a pre-OFFBOARD stream", heartbeats=(gcs,), lead_ms=lead_ms)
+def _offboard_up(api: Station, gcs: Station, *, lead_ms: int = 0,
+                 target: tuple[float, float, float] = TARGET) -> None:
+    """Stream ``target`` (NED, at ALT_M; samples ``lead_ms`` ahead), OFFBOARD, (arm,) fly there; GCS heartbeats
+    meanwhile."""
+    stream_until(api, target, after_ms(api, 0.3), "a pre-OFFBOARD stream", heartbeats=(gcs,), lead_ms=lead_ms)
     assert api.ack_result(SET_MODE, CUSTOM, 6, 0) == mavlink.MAV_RESULT_ACCEPTED
     if not api.mode_is(OFFBOARD, armed=True)():
         assert api.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
-    stream_until(api, TARGET, lambda: abs(api.altitude() - ALT_M) < 0.05 and api.mode_is(OFFBOARD, armed=True)(),
-                 f"{ALT_M} m up in OFFBOARD", heartbeats=(gcs,), lead_ms=lead_ms)
+
+    def there() -> bool:
+        p = api.last("LOCAL_POSITION_NED")
+        return (math.dist((p.x, p.y, p.z), target) < 0.05 and math.hypot(p.vx, p.vy, p.vz) < 0.1
+                and api.mode_is(OFFBOARD, armed=True)())
+
+    stream_until(api, target, there, f"{target} in OFFBOARD", heartbeats=(gcs,), lead_ms=lead_ms)
 
 
 def _holds(station: Station, mode: int, seconds: float) -> None:
@@ -84,14 +93,19 @@ def test_offboard_loss_actions_position_hold_disarm_and_return(tmp_path: Path) -
         assert api.altitude() > 1.0  # disarmed in the air ...
         api.wait(lambda: api.altitude() < 0.01, "on the ground")  # ... and fell
         assert v.stack.alive()
-        # 3 Return: hold, then AUTO.RTL: up to RTL_RETURN_ALT above home, home, down, landed and disarmed.
+        # 3 Return: hold AWAY_NED (3 m from home, where it armed), then AUTO.RTL: up to RTL_RETURN_ALT above
+        # home, home, down, landed and disarmed there.
         assert param_set(gcs, "COM_OBL_RC_ACT", 3) == 3
-        _offboard_up(api, gcs)
+        _offboard_up(api, gcs, target=AWAY_NED)
         api.wait(api.mode_is(RTL, armed=True), "AUTO.RTL after COM_FAIL_ACT_T")
         api.wait(api.has_text("offboard setpoints lost: returning"), "the return STATUSTEXT")
         api.wait(lambda: api.altitude() > 2.4, "the climb to RTL_RETURN_ALT")
         api.wait(disarmed(api), "landed and disarmed by the land detector", 60.0)
+        p = api.last("LOCAL_POSITION_NED")
+        assert math.hypot(p.x, p.y) < 0.1, p  # home (the origin), from 3 m away
         assert api.altitude() == pytest.approx(0.0, abs=0.02)
+        api.wait(lambda: (e := api.last("EXTENDED_SYS_STATE")) is not None
+                 and e.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND, "landed state ON_GROUND")
 
 
 def test_unsupported_failsafe_actions_are_refused_at_param_set(tmp_path: Path) -> None:
