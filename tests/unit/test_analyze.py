@@ -120,3 +120,29 @@ def test_cli_analyze_prints_the_table_and_refuses_an_unknown_world(capsys: pytes
     assert "0 unstable channel loop(s)" in out
     assert main(["analyze", "--world", "nowhere"]) == 2
     assert "world = 'nowhere': not one of" in capsys.readouterr().err
+
+
+def test_cli_analyze_json_is_the_table_as_numbers(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--json FILE``: strict JSON (no NaN or Infinity) by case, controller and channel, with the world it was
+    analysed in; each channel's stability, margins and noise gains are the printed table's, to its digits."""
+    import json
+
+    out = tmp_path / "analyze.json"
+    assert main(["analyze", "--controller", "pd", "--case", "step", "--world", "realistic", "--json", str(out)]) == 0
+    table = capsys.readouterr().out
+
+    def strict(name: str) -> None:
+        raise AssertionError(f"{name} in the JSON")
+
+    doc = json.loads(out.read_text(encoding="utf-8"), parse_constant=strict)
+    assert list(doc) == ["step"] and list(doc["step"]) == ["pd"]
+    run = doc["step"]["pd"]
+    assert run["world"]["name"] == "realistic" and run["world"]["motor_tau_s"] > 0.0
+    assert list(run["channels"]) == ["x", "y", "z", "roll", "pitch", "yaw"]
+    for name, ch in run["channels"].items():
+        assert ch["channel"] == name and ch["stable"] is True
+        assert len(ch["rightmost_poles"]) >= 1 and all(re < 0.0 for re, _ in ch["rightmost_poles"])
+        row = (f"| {name} | yes | ", f" | {ch['gain_margin_db']:.1f} | {ch['phase_margin_deg']:.1f} | "
+               f"{ch['crossover_radps']:.1f} | {ch['delay_margin_ms']:.1f} | {ch['noise_rms_gain']:.4g} | "
+               f"{ch['noise_to_command_rms']:.4g} | ")
+        assert any(line.startswith(row[0]) and row[1] in line for line in table.splitlines()), (row, table)
