@@ -16,7 +16,6 @@ from gcs_scripts.client import Vehicle
 from gcs_scripts.inprocess import run_case
 from gcs_scripts.launch import Stack
 from gcs_scripts.metrics import METRICS
-from gcs_scripts.report import agreement_tolerance
 from gcs_scripts.sitl_flight import fly_case_sitl
 from gcs_scripts.trace import Trace
 from simlink.world.config import load_world
@@ -32,9 +31,19 @@ def _reference(case: str, controller: str) -> dict[str, float]:
     return METRICS[case](trace)
 
 
+# How far a SITL metric may sit from the in-process one on the paper's world, by the metric's unit. Measured
+# (step, z_gust and helix, both controllers): lengths 1.4e-6 m at most (the plant link's float32), times one
+# physics step (1 ms: a threshold crossed one row apart), percentages 0, tilt 2.8e-5 deg, thrust 8.3e-6 m/s^2,
+# the observer's error 6 s into the gust 1.3e-4 (one sample of an error of 2-3e-4, float32 measurement noise
+# through the observer's gains). Each bound is about 3x the measured value.
+AGREEMENT = (("_m", 5e-6), ("_s", 1e-3 + 1e-9), ("_pct", 1e-9), ("_deg", 1e-4), ("_mps2", 3e-5),
+             ("eso_error_at_6s", 5e-4))
+
+
 def _assert_agrees(sitl: dict[str, float], ref: dict[str, float]) -> None:
     for key, value in ref.items():
-        assert abs(sitl[key] - value) <= agreement_tolerance(key, value), (key, sitl[key], value)
+        tol = next(t for suffix, t in AGREEMENT if key.endswith(suffix))
+        assert abs(sitl[key] - value) <= tol, (key, sitl[key], value, tol)
 
 
 def test_step_case_through_the_stack(tmp_path: Path) -> None:
@@ -73,6 +82,7 @@ def test_z_gust_case_through_the_stack(tmp_path: Path) -> None:
     assert eso["peak_deviation_m"] <= 0.03
     assert eso["eso_90pct_s"] <= 0.15
     assert pd["peak_deviation_m"] >= 10.0 * eso["peak_deviation_m"]
+    _assert_agrees(pd, _reference("z_gust", "pd"))
     _assert_agrees(eso, _reference("z_gust", "pd_eso"))
 
 
@@ -181,6 +191,9 @@ def test_killing_fc_leaves_simlink_alive_and_reporting(sitl_vehicle: Vehicle) ->
     assert stack.sim.proc.poll() is None
 
 
+HELIX_RMS_M = {"pd": 0.019654, "pd_eso": 0.016055}  # rms_error_5_10s_m through the stack, measured
+
+
 def test_helix_case_through_the_stack(tmp_path: Path) -> None:
     """The setpoint stream matters here: 50 Hz samples, propagated by fc with their feed-forward."""
     book = load_cases()
@@ -188,11 +201,9 @@ def test_helix_case_through_the_stack(tmp_path: Path) -> None:
         m = METRICS["helix"](fly_case_sitl(book, "helix", controller=ctrl, flight_dir=tmp_path / ctrl))
         ref = _reference("helix", ctrl)
         assert m["error_at_1s_m"] <= 0.20
-        # 0.025 m for both controllers: the paper's PD target. With the ESO the in-process target is 0.020; in SITL
-        # it is relaxed to 0.025 (gcs_scripts/report.py SITL_OVERRIDES, report.md says so) because the reference
-        # comes as a 50 Hz MAVLink stream from a Python GCS on a shared CPU, where a late sample moves the
-        # reference. Measured: 0.0161 m with the ESO (in-process 0.0160), 0.0197 m PD alone (README).
-        assert m["rms_error_5_10s_m"] <= 0.025
+        # Measured: 0.016055 m with the ESO, 0.019654 m PD alone (in-process 0.016054 / 0.019653): held to that
+        # plus 1 mm (the flight is deterministic under SIM_OF_WAIT; the millimetre is room for a deliberate
+        # change of the controllers, not for noise), inside the paper's 0.020 / 0.025 m.
+        assert m["rms_error_5_10s_m"] <= HELIX_RMS_M[ctrl] + 0.001
         assert m["steady_tilt_deg"] == pytest.approx(42.6, abs=1.5)
-        tol = agreement_tolerance("error_at_1s_m", ref["error_at_1s_m"])
-        assert abs(m["error_at_1s_m"] - ref["error_at_1s_m"]) <= tol
+        _assert_agrees(m, ref)
