@@ -65,3 +65,26 @@ def test_campaign_through_sitl_agrees_with_in_process(tmp_path):
     again = replay(tmp_path / "sitl", "pd_eso-g0-s0", tmp_path / "replay", through="sitl")
     assert again.agrees, again.lines
     assert (tmp_path / "replay" / "logs" / "sim.mcap").exists()
+
+
+def test_campaign_run_through_sitl_on_the_command_line_flies_each_run_through_the_processes(tmp_path, capsys):
+    """``sitl campaign run SPEC --through sitl``: the flag reaches the runner (every run's flight logs and the
+    processes' output in flights/RUN_ID), and the row is the in-process run's (``--through inprocess``)."""
+    from gcs_scripts.cli import main
+
+    spec = {**SPEC, "controllers": ["pd_eso"], "dimensions": {"scenario.disturbance[0].amplitude": {"grid": [4.0]}}}
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump(spec), encoding="utf-8")
+    for through in ("sitl", "inprocess"):
+        assert main(["campaign", "run", str(path), "--out", str(tmp_path / through), "--through", through,
+                     "--workers", "1"]) == 0
+    capsys.readouterr()
+    (ref,) = pq.read_table(tmp_path / "inprocess" / "results.parquet").to_pylist()
+    (got,) = pq.read_table(tmp_path / "sitl" / "results.parquet").to_pylist()
+    assert got["run_id"] == ref["run_id"] == "pd_eso-g0-s0" and got["status"] == ref["status"] == "ok"
+    flight = tmp_path / "sitl" / "flights" / got["run_id"]
+    assert (flight / "sim.mcap").stat().st_size > 0 and (flight / "fc.mcap").stat().st_size > 0
+    assert re.search(r"listening on udp://[\d.]+:\d+", (flight / "simlink.out").read_text())
+    assert not (tmp_path / "inprocess" / "flights").exists()  # in-process: no processes, no flight logs
+    for m in ("peak_z_m", "peak_deviation_m", "eso_90pct_s"):
+        assert abs(got[m] - ref[m]) <= agreement_tolerance(m, ref[m]), (m, got[m], ref[m])
