@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from gcs_scripts.cases import PAPER_CASES
 from simlink.world.config import WorldConfig, realistic, world_params
 
@@ -99,3 +101,37 @@ def test_bad_world_key_is_a_clear_error(tmp_path: Path) -> None:
     )
     assert proc.returncode == 2
     assert "sensors.dropout_prob = 0.9: Input should be less than or equal to 0.5" in proc.stderr
+
+
+@pytest.mark.sitl
+def test_sitl_paper_through_the_stack_takes_speed_no_pin_and_sim_config(tmp_path: Path) -> None:
+    """``sitl paper --case step --speed 8 --no-pin --sim-config FILE`` (SITL mode, as a user runs it): both
+    controllers flown through simlink + fc at the speed given, on a plant with the given thrust limit (the
+    flights agree with the in-process reference on that plant and differ from the default one's), with the
+    report."""
+    from gcs_scripts.cases import load_cases
+    from gcs_scripts.inprocess import run_case
+    from gcs_scripts.metrics import METRICS
+
+    sim_config = tmp_path / "weak.yaml"
+    sim_config.write_text("vehicle:\n  thrust_max_mps2: 14.0\n", encoding="utf-8")  # 39.2 by default
+    out = tmp_path / "results"
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs_scripts.cli", "paper", "--case", "step", "--speed", "8", "--no-pin",
+         "--sim-config", str(sim_config), "--out", str(out)],
+        capture_output=True, text=True, timeout=600, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "[2/2]" in proc.stderr and "(sitl)" in proc.stderr
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["mode"] == "sitl" and set(doc["cases"]) == {"step"}
+    for ctrl in ("pd", "pd_eso"):
+        flight = out / "logs" / f"step_{ctrl}"
+        run = json.loads((flight / "run.json").read_text())
+        assert run["speed"] == "8" and run["exit_codes"] == {"fc": 0, "simlink": 0}
+        assert "listening on udp://" in (flight / "simlink.out").read_text()
+        got, ref = doc["cases"]["step"][ctrl], doc["in_process_reference"]["step"][ctrl]
+        assert abs(got["path_deviation_m"] - ref["path_deviation_m"]) < 5e-6  # test_stack.AGREEMENT
+        default = METRICS["step"](run_case(load_cases(), "step", controller=ctrl))
+        assert abs(got["path_deviation_m"] - default["path_deviation_m"]) > 1e-2  # the weaker plant flew
+    assert "step" in (out / "report.md").read_text()
