@@ -177,3 +177,45 @@ def test_sitl_up_signing_key_reaches_fc_and_a_bad_key_file_is_refused(tmp_path: 
         text = up.text()
         assert "MAVLink 2 signing on" in text and "5a" * 32 not in text, text
         assert _ctrl_c(up) == 0
+
+
+_DEFAULT_VEHICLE = re.compile(r"vehicle (\d+): system id (\d+); simlink udp 127\.0\.0\.1:(\d+) .* gcs udp://[\d.]+:(\d+)"
+                              r"->127\.0\.0\.1:(\d+) api udp://[\d.]+:(\d+)->127\.0\.0\.1:(\d+)")
+
+
+@pytest.mark.xdist_group("px4_ports")
+def test_sitl_up_default_ports_are_px4s_per_instance_layout() -> None:
+    """Without --free-ports, vehicle N (simlink and fc ``--instance N``) is PX4 SITL's: simlink on 4560+N, fc's
+    GCS link on 18570+N sending to 14550 (every vehicle), its API link on 14580+N sending to 14540+N; the ground
+    stations listening there hear each vehicle's HEARTBEAT with its system id N+1."""
+    import select
+    import socket
+    import time
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    heard: dict[int, set[int]] = {}
+    listeners = {}
+    try:
+        for port in (14550, 14540, 14541):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", port))  # taken by another run on this machine: EADDRINUSE, rerun alone
+            listeners[port] = (s, mavlink.MAVLink(None))
+            heard[port] = set()
+        with _sitl_up("--instances", "2", "--speed", "max", timeout_s=90) as child:
+            rows = [tuple(map(int, m.groups())) for m in _DEFAULT_VEHICLE.finditer(child.text())]
+            assert rows == [(n, n + 1, 4560 + n, 18570 + n, 14550, 14580 + n, 14540 + n) for n in (0, 1)], \
+                child.text()
+            want = {14550: {1, 2}, 14540: {1}, 14541: {2}}
+            deadline = time.monotonic() + 30.0
+            while not all(want[p] <= heard[p] for p in want):
+                assert time.monotonic() < deadline, (heard, want)
+                ready, _, _ = select.select([s for s, _ in listeners.values()], [], [], 0.5)
+                for port, (s, mav) in listeners.items():
+                    if s in ready:
+                        heard[port] |= {m.get_srcSystem() for m in mav.parse_buffer(s.recv(65536)) or []
+                                        if m.get_type() == "HEARTBEAT"}
+            assert _ctrl_c(child) == 0
+    finally:
+        for s, _ in listeners.values():
+            s.close()
