@@ -52,3 +52,28 @@ def test_sitl_up_refuses_a_bad_world_by_name(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == 2
     assert "world = 'mars': not one of ['ideal', 'mocap', 'realistic', 'rtk']" in proc.stderr
+
+
+def test_sitl_up_flies_the_world_named(tmp_path: Path) -> None:
+    """``sitl up --world mocap`` (free ports, logs): a client on the printed API port flies to 2 m, and the plant
+    fc was sent is the motion-capture world's: the measured position is the true one plus its 3.54 mm of noise
+    (the ideal world sends the truth). The paper's PD+ESO holds 2.12 m on average over 5-8 s in that noise
+    (measured; seeded and under SIM_OF_WAIT, so the same every run)."""
+    from test_sitl_up import _ctrl_c, _sitl_up, _vehicles
+
+    with _sitl_up("--world", "mocap", "--speed", "max", "--free-ports", "--log-dir", str(tmp_path)) as child:
+        (v,) = _vehicles(child.text())
+        client = Vehicle(f"udpout:127.0.0.1:{v['api_port']}", sync=True)
+        try:
+            client.wait_heartbeat(timeout_s=30.0)
+            client.fly(lambda t: Setpoint(pos=(0.0, 0.0, 2.0)), duration_s=8.0)
+        finally:
+            client.close()
+        assert _ctrl_c(child) == 0
+    rows = [r for _, _, r in read_messages(tmp_path / "vehicle0" / "sim.mcap", topics=["/sim/state"])
+            if r["released"] and r["case_t_us"] <= 8_000_000]
+    assert len(rows) == 4001  # 8 s at 500 exchanges per second
+    held = np.array([r["state"][2] for r in rows if r["case_t_us"] >= 5_000_000])
+    assert held.mean() == pytest.approx(2.0, abs=0.15) and held.min() > 1.8 and held.max() < 2.3
+    err = np.array([r["meas"][:3] for r in rows]) - np.array([r["state"][:3] for r in rows])
+    assert err.std(axis=0) == pytest.approx([0.00354] * 3, rel=0.2)
