@@ -73,8 +73,9 @@ def test(rest: list[str]) -> int:
     """The suite in two tiers: everything not marked ``serial`` on one xdist worker per CPU, then the ``serial``
     tests in one process. Ends with one closing line in pytest's format summing both tiers (what CI reads)."""
     n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    tiers = {"parallel": ["-m", "not serial", "-n", str(n), "--dist", "loadgroup"],
-             "serial": ["-m", "serial"]}
+    own_n = any(a in ("-n", "--numprocesses") or a.startswith(("-n", "--numprocesses=")) for a in rest)
+    parallel = ["-m", "not serial", "--dist", "loadgroup"] + ([] if own_n else ["-n", str(n)])
+    tiers = {"parallel": parallel, "serial": ["-m", "serial"]}
     counts: dict[str, int] = {}
     codes = []
     start = time.monotonic()
