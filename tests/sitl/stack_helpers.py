@@ -7,6 +7,7 @@ import math
 import re
 import socket
 import struct
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -206,6 +207,22 @@ def stream_until(station: Station, target_ned: tuple[float, float, float], done:
             for s in heartbeats:
                 s.heartbeat()
         station._pump(time.monotonic() + 0.05)
+
+
+def bound_udp_port(pid: int, *, timeout: float = TIMEOUT_S) -> int:
+    """The one UDP port process ``pid`` has bound, once it has (a child told to bind port 0: the kernel's choice,
+    so no other process can take it between a probe and the child's bind)."""
+    import psutil
+
+    proc = psutil.Process(pid)
+    deadline = time.monotonic() + timeout
+    woken = threading.Event()  # never set: a 20 ms wait between looks at the process's sockets
+    while not (ports := [c.laddr.port for c in proc.net_connections(kind="udp")]):
+        assert proc.is_running() and proc.status() != psutil.STATUS_ZOMBIE, f"process {pid} ended unbound"
+        assert time.monotonic() < deadline, f"process {pid} bound no UDP port in {timeout} s"
+        woken.wait(0.02)
+    (port,) = ports
+    return int(port)
 
 
 def after_ms(station: Station, seconds: float) -> Callable[[], bool]:

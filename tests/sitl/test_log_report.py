@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
+from stack_helpers import bound_udp_port
 
 from gcs_scripts.cases import load_cases
 from gcs_scripts.client import Vehicle
@@ -25,12 +26,6 @@ from simlink.world.config import WorldConfig, world_params
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class _Tap:
@@ -69,11 +64,11 @@ class _Tap:
 
 
 def test_sitl_log_records_every_message_and_survives_ctrl_c(tmp_path: Path) -> None:
-    port = _free_port()
     out = tmp_path / "gcs.mcap"
-    recorder = Child("sitl log", [sys.executable, "-m", "gcs_scripts.cli", "log", "--url",
-                                  f"udpin:127.0.0.1:{port}", "--out", str(out)])
+    recorder = Child("sitl log", [sys.executable, "-m", "gcs_scripts.cli", "log", "--url", "udpin:127.0.0.1:0",
+                                  "--out", str(out)])
     recorder.wait_line(re.compile("recording"), timeout_s=30)
+    port = bound_udp_port(recorder.proc.pid)  # the kernel's free port, bound by the recorder itself
     tap = _Tap(port)
     api = Vehicle("udpin:127.0.0.1:0")
     try:

@@ -26,6 +26,7 @@ from typing import IO, Any
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
+from stack_helpers import bound_udp_port
 
 from fc.commander import MainMode, px4_custom_mode
 from fc.params import ALL_PARAMS, MAV_PARAM_TYPE_INT32, value_from_wire
@@ -89,20 +90,6 @@ class MavProxy:
                 if remaining <= 0 or (self.proc.poll() is not None and self._scanned >= len(self.lines)):
                     raise AssertionError(f"MAVProxy printed no line matching {pattern!r}:\n" + "\n".join(self.lines))
                 self._cond.wait(min(remaining, 0.5))
-
-    def udp_port(self, timeout: float = TIMEOUT_S) -> int:
-        """The UDP port MAVProxy's process has bound (its udpin master), once it has."""
-        import psutil
-
-        proc = psutil.Process(self.proc.pid)
-        deadline = time.monotonic() + timeout
-        while not (ports := [c.laddr.port for c in proc.net_connections(kind="udp")]):
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                raise AssertionError("MAVProxy bound no UDP port:\n" + "\n".join(self.lines))
-            with self._cond:  # woken by its output, or every 20 ms
-                self._cond.wait(0.02)
-        (port,) = ports
-        return int(port)
 
     def quit(self) -> None:
         """End of input stops MAVProxy; a signal if it does not go."""
@@ -277,7 +264,7 @@ def test_mavproxy_with_signing_arms_flies_offboard_and_lands(tmp_path: Path) -> 
     stack = Stack(speed="1", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
                   api_remote=f"127.0.0.1:{listener.port}", extra_fc_args=["--signing-passphrase", passphrase])
     try:
-        stack.gcs_remote = f"127.0.0.1:{proxy.udp_port()}"
+        stack.gcs_remote = f"127.0.0.1:{bound_udp_port(proxy.proc.pid)}"
         stack.start()
         assert "signing on" in stack.fc_banner, stack.fc_banner
         proxy.expect(r"PX4|Detected vehicle|online system 1")
