@@ -219,3 +219,33 @@ def test_sitl_up_default_ports_are_px4s_per_instance_layout() -> None:
     finally:
         for s, _ in listeners.values():
             s.close()
+
+
+@pytest.mark.xdist_group("px4_ports")
+def test_instance_n_puts_simlink_and_fc_on_px4s_ports_for_n(tmp_path: Path) -> None:
+    """``sitl-sim --instance 3`` and ``sitl-fc --instance 3`` with no port given: simlink on 4563, fc on
+    18573 (GCS) and 14583 (API) with system id 4, its API link sending to 14543 where a ground station hears
+    it, its GCS link to 14550."""
+    import socket
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from gcs_scripts.launch import Stack
+
+    api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    api.bind(("127.0.0.1", 14543))  # taken by another run on this machine: EADDRINUSE, rerun alone
+    api.settimeout(30.0)
+    stack = Stack(instance=3, speed="max", log_dir=tmp_path)
+    try:
+        stack.start()
+        assert stack.sim_port == 4563
+        assert re.search(r"gcs udp://127\.0\.0\.1:18573->127\.0\.0\.1:14550 api udp://127\.0\.0\.1:14583->"
+                         r"127\.0\.0\.1:14543", stack.fc_banner), stack.fc_banner
+        mav = mavlink.MAVLink(None)
+        hb = None
+        while hb is None:
+            hb = next((m for m in mav.parse_buffer(api.recv(65536)) or [] if m.get_type() == "HEARTBEAT"), None)
+        assert hb.get_srcSystem() == 4 and hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
+    finally:
+        stack.stop()
+        api.close()
