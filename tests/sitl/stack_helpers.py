@@ -7,6 +7,7 @@ import math
 import re
 import socket
 import struct
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -185,8 +186,9 @@ def param_set(station: Station, name: str, value: float, *, timeout: float = TIM
 
 
 def stream_until(station: Station, target_ned: tuple[float, float, float], done: Callable[[], Any], what: str, *,
-                 heartbeats: tuple[Station, ...] = (), timeout: float = TIMEOUT_S) -> Any:
-    """Stream a position setpoint at 50 Hz of vehicle time (and GCS heartbeats at 2 Hz wall) until ``done()``."""
+                 heartbeats: tuple[Station, ...] = (), timeout: float = TIMEOUT_S, lead_ms: int = 0) -> Any:
+    """Stream a position setpoint at 50 Hz of vehicle time (and GCS heartbeats at 2 Hz wall) until ``done()``;
+    each sample stamped ``lead_ms`` ahead of the vehicle's clock (under SIM_OF_WAIT the vehicle waits for it)."""
     next_ms = -math.inf
     next_hb = -math.inf
     deadline = time.monotonic() + timeout
@@ -198,12 +200,29 @@ def stream_until(station: Station, target_ned: tuple[float, float, float], done:
         if station.ms >= next_ms:
             next_ms = station.ms + 20
             station.send(station.mav.set_position_target_local_ned_encode(
-                station.ms, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, POS_MASK, *target_ned, 0, 0, 0, 0, 0, 0, 0.0, 0.0))
+                station.ms + lead_ms, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, POS_MASK, *target_ned, 0, 0, 0, 0, 0, 0, 0.0,
+                0.0))
         if time.monotonic() >= next_hb:
             next_hb = time.monotonic() + 0.5
             for s in heartbeats:
                 s.heartbeat()
         station._pump(time.monotonic() + 0.05)
+
+
+def bound_udp_port(pid: int, *, timeout: float = TIMEOUT_S) -> int:
+    """The one UDP port process ``pid`` has bound, once it has (a child told to bind port 0: the kernel's choice,
+    so no other process can take it between a probe and the child's bind)."""
+    import psutil
+
+    proc = psutil.Process(pid)
+    deadline = time.monotonic() + timeout
+    woken = threading.Event()  # never set: a 20 ms wait between looks at the process's sockets
+    while not (ports := [c.laddr.port for c in proc.net_connections(kind="udp")]):
+        assert proc.is_running() and proc.status() != psutil.STATUS_ZOMBIE, f"process {pid} ended unbound"
+        assert time.monotonic() < deadline, f"process {pid} bound no UDP port in {timeout} s"
+        woken.wait(0.02)
+    (port,) = ports
+    return int(port)
 
 
 def after_ms(station: Station, seconds: float) -> Callable[[], bool]:

@@ -26,6 +26,7 @@ from typing import IO, Any
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
+from stack_helpers import bound_udp_port
 
 from fc.commander import MainMode, px4_custom_mode
 from fc.params import ALL_PARAMS, MAV_PARAM_TYPE_INT32, value_from_wire
@@ -256,21 +257,16 @@ def test_mavproxy_with_signing_arms_flies_offboard_and_lands(tmp_path: Path) -> 
     scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
     listener = Listener()
     # MAVProxy listens where fc sends (as README says: --master=udpin:...:14550): a link that hears signed
-    # MAVLink 2 first, which MAVProxy's "signing key" wants; fc adds no unsigned sender as a peer.
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    gcs_port = probe.getsockname()[1]
-    probe.close()
+    # MAVLink 2 first, which MAVProxy's "signing key" wants; fc adds no unsigned sender as a peer. It binds a
+    # port of the kernel's choice (udpin port 0) before fc starts, and fc is told that port.
+    proxy: MavProxy | None = MavProxy(0, tmp_path, modules="signing,arm,mode,cmdlong,param,message",
+                                      master="udpin:127.0.0.1:0")
     stack = Stack(speed="1", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
-                  gcs_remote=f"127.0.0.1:{gcs_port}", api_remote=f"127.0.0.1:{listener.port}",
-                  extra_fc_args=["--signing-passphrase", passphrase])
-    proxy: MavProxy | None = None
+                  api_remote=f"127.0.0.1:{listener.port}", extra_fc_args=["--signing-passphrase", passphrase])
     try:
+        stack.gcs_remote = f"127.0.0.1:{bound_udp_port(proxy.proc.pid)}"
         stack.start()
-        m = re.search(r"gcs udp://[\d.]+:(\d+)->", stack.fc_banner)
-        assert m and "signing on" in stack.fc_banner, stack.fc_banner
-        proxy = MavProxy(int(m.group(1)), tmp_path, modules="signing,arm,mode,cmdlong,param,message",
-                         master=f"udpin:127.0.0.1:{gcs_port}")
+        assert "signing on" in stack.fc_banner, stack.fc_banner
         proxy.expect(r"PX4|Detected vehicle|online system 1")
         proxy.command(f"signing key {passphrase}")
         proxy.expect(r"Setup signing key")
