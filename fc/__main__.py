@@ -1,5 +1,10 @@
 """``python -m fc``: the flight-controller process (same as the ``sitl-fc`` console script)."""
 
-from fc.app import main
+from sitl_common.startup import mark
+
+mark("fc:start")
+from fc.app import main  # noqa: E402
+
+mark("fc:imported")
 
 raise SystemExit(main())

@@ -54,6 +54,7 @@ from fc.commander import (
     MAV_CMD_SET_MESSAGE_INTERVAL,
 )
 from fc.config import ConfigError, FcConfig, load_config
+from fc.control import kernel as ck
 from fc.control.cascade import Setpoint
 from fc.gcs_service import GcsServices
 from fc.geo import DEFAULT_HOME, GeoError, parse_home
@@ -83,8 +84,9 @@ from fc.params import (
 )
 from fc.scheduler import Divider
 from fc.vehicle import MAV_TYPE_GCS, Vehicle
-from sitl_common import cpus, plantlink
+from sitl_common import cpus, plantlink, ports
 from sitl_common.plantlink import PlantState
+from sitl_common.startup import mark, notice
 
 #: Where the GCS and API links bind unless ``--listen`` says otherwise: reachable from this machine only.
 LOOPBACK = "127.0.0.1"
@@ -149,6 +151,7 @@ class FlightController:
         self.opts = opts
         self._wall = wall_clock
         self.vehicle = v = Vehicle(config, param_store=params, home=opts.home)
+        mark("fc:vehicle")
         self.param_store = v.param_store  # fc.params: every tunable
         sysid = opts.system_id
         self.plant = PlantLink(opts.sim, sysid)
@@ -167,6 +170,7 @@ class FlightController:
             for item in opened:
                 item.close()
             raise
+        mark("fc:links")
         self.links = (self.gcs, self.api)
         self.out = Outputs(v, self.links, self.log, wall=wall_clock, quiet=opts.quiet, err=err)
         # The lockstep cache: the last state answered and its reply bytes.
@@ -209,6 +213,7 @@ class FlightController:
         self.fast_path = fast_path and sys.byteorder == "little"  # the kernel writes native floats
         if self.fast_path:
             fx.warm_up()
+            mark("fc:verified:exchange")
         b = self._fx = fx.Buffers()
         assert fx.U8_DATA_BYTES == RECV_BYTES
         self._fx_data = b.u8[fx.U8_DATA:fx.U8_DATA + RECV_BYTES]  # every plant datagram is received into this
@@ -233,6 +238,7 @@ class FlightController:
                           else None)
         if self._loop_fns is not None:
             fastloop.warm_up()
+            mark("fc:verified:fastloop")
         self.plant_loop: fastloop.PlantLoop | None = None  # run's, while it runs
 
     @property
@@ -1064,7 +1070,7 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
         parser.error("--cpu: this OS does not let a process choose its CPUs")
     if args.cpu is not None and args.cpu not in cpus.allowed():
         parser.error(f"--cpu {args.cpu}: not a CPU this process may use (allowed: {sorted(cpus.allowed())})")
-    sim = args.sim or ("127.0.0.1", 4560 + n)
+    sim = args.sim or ("127.0.0.1", ports.PLANT_BASE + n)
     if sim[1] == 0:
         parser.error("--sim: port 0 is not simlink's address")
     try:
@@ -1116,6 +1122,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ParamError as exc:
             print(f"fc: parameter error:\n{exc}", file=sys.stderr)
             return 2
+    notice("fc", fx, fastloop, ck)
+    mark("fc:config")
     try:
         fc = FlightController(store.to_config(), opts, params=store)
     except OSError as exc:
@@ -1137,6 +1145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         previous[sig] = signal.signal(sig, on_signal)
     try:
         print(fc.describe(), flush=True)
+        mark("fc:ready")
         warning = fc.exposure_warning()
         if warning is not None:
             print(f"fc: {warning}", file=sys.stderr, flush=True)

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from gcs_scripts.cases import PAPER_CASES
 from sitl_common.config import ConfigError
+from sitl_common.startup import mark
 
 NO_PIN_HELP = ("leave CPU placement to the kernel (default: each vehicle's simlink + fc share one CPU, the log "
                "writers and the ground station use the others; docs/sitl.md)")
@@ -147,6 +148,7 @@ def _analyze(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    mark("cli:main")
     parser = argparse.ArgumentParser(prog="sitl", description="Quadrotor PD+ESO SITL stack")
     sub = parser.add_subparsers(dest="command", required=True)
     paper = sub.add_parser("paper", help="fly the paper's five cases (PD and PD+ESO) and report")

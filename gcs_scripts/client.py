@@ -29,6 +29,7 @@ from pymavlink import mavutil
 from fc.control.cascade import Setpoint
 from gcs_scripts.receive import Receiver, lean_writer, time_boot_ms_of
 from sitl_common import frames
+from sitl_common.startup import mark
 
 mavlink = mavutil.mavlink
 
@@ -491,8 +492,10 @@ class Vehicle:
             t0_ms = self.time_boot_ms  # this leg's t = 0
         else:
             self.send_setpoint(trajectory(0.0), stamp_ms=self.time_boot_ms)
+            mark("fly:offboard")
             self.arm()
             self.wait_for(lambda m: self.case_t0_ms is not None, timeout_s=30.0, what="CASE_T0")
+            mark("fly:armed")
             assert self.case_t0_ms is not None
             t0_ms = self.case_t0_ms
         sent_ms = float(self.time_boot_ms - t0_ms)  # leg time (ms) of the last sample sent

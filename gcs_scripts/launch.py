@@ -11,6 +11,7 @@ import os
 import queue
 import re
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -20,14 +21,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
-from sitl_common import cpus
+from sitl_common import cpus, ports
 from sitl_common.cpus import plan_cpus
+from sitl_common.startup import mark
 
 if TYPE_CHECKING:
     from gcs_scripts.foxglove_live import LiveServer
 
 _LISTEN = re.compile(r"simlink: listening on udp://([\d.]+):(\d+)")
 _FC = re.compile(r"^fc: ")
+_NOTICE = re.compile(r"^(simlink|fc): compiling ")
 
 
 class LaunchError(RuntimeError):
@@ -37,12 +40,13 @@ class LaunchError(RuntimeError):
 class Child:
     """A subprocess whose stdout/stderr lines are collected by reader threads."""
 
-    def __init__(self, name: str, argv: list[str], *, env: dict[str, str] | None = None) -> None:
+    def __init__(self, name: str, argv: list[str], *, env: dict[str, str] | None = None,
+                 pass_fds: tuple[int, ...] = ()) -> None:
         self.name = name
         self.argv = argv
         self.proc = subprocess.Popen(
             argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1, env=env,
-            start_new_session=True,
+            start_new_session=True, pass_fds=pass_fds,
         )
         self.lines: queue.Queue[tuple[str, str]] = queue.Queue()
         self.output: list[str] = []
@@ -56,6 +60,8 @@ class Child:
             line = line.rstrip("\n")
             with self._lock:
                 self.output.append(line)
+            if _NOTICE.match(line):  # a cold numba cache: say why this start takes long
+                print(line, file=sys.stderr, flush=True)
             self.lines.put((tag, line))
 
     def wait_line(self, pattern: re.Pattern[str], timeout_s: float) -> re.Match[str]:
@@ -80,10 +86,15 @@ class Child:
         with self._lock:
             return "\n".join(self.output)
 
+    def terminate(self) -> None:
+        """SIGTERM, if it still runs (``stop`` then waits)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+
     def stop(self, timeout_s: float = 10.0) -> int:
         """SIGTERM, then wait; SIGKILL if it does not go."""
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
+            self.terminate()
             try:
                 self.proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
@@ -117,14 +128,40 @@ class Stack:
     sim: Child | None = None
     fc: Child | None = None
 
-    def start(self, timeout_s: float = 60.0) -> Stack:
-        """Start simlink, wait for its port, start fc against it, wait for fc's start line."""
+    def start(self, timeout_s: float = 300.0) -> Stack:
+        """Bind simlink's socket here (its port: ``sim_port``, PX4's 4560+N by default, 0 a free one), start
+        simlink on it and fc against it side by side, wait for both start lines; on a failure stop both.
+        ``timeout_s`` covers a cold numba cache (the kernels compile once, ~40 s on a 2-core machine)."""
+        port = self.sim_port if self.sim_port is not None else ports.PLANT_BASE + self.instance
+        listen = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            listen.bind(("127.0.0.1", port))
+        except OSError as exc:
+            listen.close()
+            raise LaunchError(f"simlink: cannot bind udp://127.0.0.1:{port}: {exc}") from None
+        try:
+            self.sim_port = listen.getsockname()[1]
+            self._spawn(listen.fileno())
+        finally:
+            listen.close()  # simlink holds its own copy
+        try:
+            assert self.sim is not None and self.fc is not None
+            self.sim.wait_line(_LISTEN, timeout_s)
+            mark("stack:sim-listening")
+            match = self.fc.wait_line(_FC, timeout_s)
+            mark("stack:fc-ready")
+        except BaseException:
+            self.stop()
+            raise
+        self.fc_banner = match.string
+        return self
+
+    def _spawn(self, sim_fd: int) -> None:
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
         env.update(self.env)
-        sim_argv = [sys.executable, "-m", "simlink", "--instance", str(self.instance), "--speed", self.speed]
-        if self.sim_port is not None:
-            sim_argv += ["--bind", f"127.0.0.1:{self.sim_port}"]
+        sim_argv = [sys.executable, "-m", "simlink", "--instance", str(self.instance), "--speed", self.speed,
+                    "--socket-fd", str(sim_fd)]
         if self.sim_config:
             sim_argv += ["--config", str(self.sim_config)]
         if self.scenario:
@@ -139,9 +176,8 @@ class Stack:
             sim_argv += ["--log", str(self.log_dir / "sim.mcap")]
         pin = [] if self.cpu is None else ["--cpu", str(self.cpu)]
         sim_argv += pin
-        self.sim = Child("simlink", sim_argv + self.extra_sim_args, env=env)
-        match = self.sim.wait_line(_LISTEN, timeout_s)
-        self.sim_port = int(match.group(2))
+        mark("stack:spawn-sim")
+        self.sim = Child("simlink", sim_argv + self.extra_sim_args, env=env, pass_fds=(sim_fd,))
         fc_argv = [sys.executable, "-m", "fc", "--instance", str(self.instance),
                    "--sim", f"127.0.0.1:{self.sim_port}"]
         for flag, value in (("--gcs-bind", self.gcs_bind), ("--gcs-remote", self.gcs_remote),
@@ -152,20 +188,23 @@ class Stack:
         if self.log_dir:
             fc_argv += ["--log", str(self.log_dir / "fc.mcap")]
         fc_argv += home
+        mark("stack:spawn-fc")
         self.fc = Child("fc", fc_argv + pin + self.extra_fc_args, env=env)
-        match = self.fc.wait_line(_FC, timeout_s)
-        self.fc_banner = match.string
-        return self
 
     def alive(self) -> bool:
         return all(c is not None and c.proc.poll() is None for c in (self.sim, self.fc))
 
     def stop(self) -> dict[str, int]:
-        """Stop fc, then simlink (SIGTERM, logs complete); return their exit codes."""
+        """SIGTERM fc, then simlink, and wait for both (their logs complete, written side by side); return their
+        exit codes."""
+        mark("stack:stop")
+        running = [c for c in (self.fc, self.sim) if c is not None]
+        for child in running:
+            child.terminate()
         codes = {}
-        for child in (self.fc, self.sim):
-            if child is not None:
-                codes[child.name] = child.stop()
+        for child in running:
+            codes[child.name] = child.stop()
+        mark("stack:stopped")
         return codes
 
     def __enter__(self) -> Stack:
@@ -240,6 +279,7 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
             print(f"vehicle {i}: system id {1 + i}; simlink udp 127.0.0.1:{stack.sim_port} "
                   f"(pid {stack.sim.proc.pid}); fc pid {stack.fc.proc.pid}{where}; {stack.fc_banner}", flush=True)
         print("sitl up: running; Ctrl-C stops", flush=True)
+        mark("up:running")
         while not stopping.wait(0.5):
             for i, stack in enumerate(stacks):
                 if not stack.alive():

@@ -17,6 +17,7 @@ from gcs_scripts.metrics import METRICS
 from gcs_scripts.report import controllers_of, markdown, write_figures
 from gcs_scripts.trace import Trace
 from simlink.world.config import DEFAULT_WORLD, load_world, world_params
+from sitl_common.startup import mark
 
 NOTES = [
     "Notes on reading these numbers:",
@@ -52,6 +53,7 @@ def run_paper(
     (``paper_controllers(world)``: PD and PD+ESO in the ideal world, and PD+ESO robust beside them in any other;
     or ``controllers``), in-process or through the SITL stack with the in-process reference beside it; write
     metrics.json, report.md, figures and traces (and, for SITL, the logs)."""
+    mark("paper:start")
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "traces").mkdir(exist_ok=True)
     book = load_cases(cases_file)
@@ -95,6 +97,7 @@ def run_paper(
                                      world=world_cfg, fc_overrides=per_world)
                 assert ref_trace is not None
                 reference[name][ctrl] = {**METRICS[name](ref_trace), **bounded(ref_trace)}
+                mark("paper:reference")
             done += 1
             if progress:
                 sim_s = float(trace.t_s[-1])
@@ -106,7 +109,9 @@ def run_paper(
                                                              fc_config=fc_config)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     (out_dir / "report.md").write_text(markdown(metrics, notes=notes), encoding="utf-8")
+    mark("paper:report")
     figures = write_figures(out_dir, traces, labels=labels)
+    mark("paper:figures")
     if progress:
         print(f"wrote {out_dir / 'metrics.json'}, {out_dir / 'report.md'} and {len(figures)} figures",
               file=sys.stderr)

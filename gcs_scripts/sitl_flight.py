@@ -21,6 +21,7 @@ from sitl_common import cpus
 from sitl_common.config import merge, read_yaml
 from sitl_common.cpus import plan_cpus
 from sitl_common.foxglove_out import write_plan
+from sitl_common.startup import mark
 
 _COMPONENT = TypeAdapter(Component)
 
@@ -57,6 +58,7 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
 
     ``pin``: simlink + fc on one CPU and this process (the GCS) on the others for the flight
     (``sitl_common.cpus``); a no-op on a one-CPU machine."""
+    mark("flight:begin")
     fc_path, scenario_path = write_flight_files(book, name, controller=controller, flight_dir=flight_dir,
                                                 fc_config=fc_config, world=world, fc_overrides=fc_overrides)
     case = book.cases[name]
@@ -64,6 +66,7 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
     steps = max(1, round(case.duration_s * 50))
     write_plan(flight_dir / "plan.mcap", [tuple(case.trajectory(k * case.duration_s / steps).pos)
                                           for k in range(steps + 1)])
+    mark("flight:files")
     recorder = GcsRecorder(flight_dir / "gcs.mcap")
     vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder, sync=True)  # deterministic: SIM_OF_WAIT
     stack = Stack(speed=speed, fc_config=fc_path, sim_config=Path(sim_config) if sim_config else None,
@@ -76,7 +79,9 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
         if stack.cpu is not None:
             cpus.move(cpus.others(stack.cpu))
         vehicle.wait_heartbeat(timeout_s=30.0)
+        mark("flight:heartbeat")
         vehicle.fly(case.trajectory, duration_s=case.duration_s, timeout_s=timeout_s)
+        mark("flight:flown")
     finally:
         if stack.cpu is not None:
             cpus.move(mine)
@@ -89,5 +94,8 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
         for child in (stack.sim, stack.fc):
             if child is not None:
                 (flight_dir / f"{child.name}.out").write_text(child.text() + "\n", encoding="utf-8")
+    mark("flight:stopped")
     bounds = load_sim_config(sim_config).vehicle.input_bounds
-    return trace_from_logs(flight_dir, book=book, bounds=bounds)
+    trace = trace_from_logs(flight_dir, book=book, bounds=bounds)
+    mark("flight:trace")
+    return trace

@@ -1,5 +1,10 @@
 """``python -m simlink``: the plant simulator process (see ``simlink.app``)."""
 
-from simlink.app import main
+from sitl_common.startup import mark
+
+mark("sim:start")
+from simlink.app import main  # noqa: E402
+
+mark("sim:imported")
 
 raise SystemExit(main())

@@ -48,14 +48,16 @@ from simlink.fastlink import StateDatagram
 from simlink.gps_link import GpsLink
 from simlink.hotpath import LANDED_CHANGED
 from simlink.lockstep import LF_SIZE, LF_SPIN, LI_SIZE, Lockstep, Pacer, Reply, Timeout
+from simlink.world import kernel as wk
 from simlink.world.kernel import I_T
 from simlink.world.pipeline import World
-from sitl_common import cpus, plantlink
+from sitl_common import cpus, plantlink, ports
 from sitl_common.config import ConfigError
 from sitl_common.logwriter import AsyncMcapLog
 from sitl_common.mcaplog import RecordFormat
+from sitl_common.startup import mark, notice
 
-BASE_PORT = 4560
+BASE_PORT = ports.PLANT_BASE
 MAV_COMP_ID_IMU = 200
 _ZERO6 = (0.0,) * 6
 _RECV_BYTES = hotpath.RX_BYTES
@@ -736,6 +738,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instance", type=_instance, default=0, metavar="N", help="vehicle instance: port 4560+N")
     p.add_argument("--bind", type=parse_bind, metavar="HOST:PORT",
                    help="UDP address to serve on (default 127.0.0.1:4560+N; port 0 = any free port)")
+    p.add_argument("--socket-fd", type=int, metavar="FD",
+                   help="serve on this inherited, already bound UDP socket instead of binding one (the launcher "
+                        "binds it, so fc can start beside simlink knowing the port)")
     p.add_argument("--speed", type=parse_speed, default=0.0, metavar="S",
                    help="pace at S x real time (1 = real time); max or 0 = as fast as possible (default)")
     p.add_argument("--log", metavar="PATH.mcap", help="write /sim/state (every exchange) and /sim/event to MCAP")
@@ -780,15 +785,30 @@ def _bind(host: str, port: int) -> socket.socket:
     return sock
 
 
+def _inherited(fd: int) -> socket.socket:
+    """The UDP socket behind an inherited descriptor (``--socket-fd``), checked to be one and bound."""
+    sock = socket.socket(fileno=fd)
+    if sock.type != socket.SOCK_DGRAM or sock.getsockname()[1] == 0:
+        sock.close()
+        raise OSError(f"descriptor {fd} is not a bound UDP socket")
+    return sock
+
+
 def _warm_up(config: SimConfig, n_steps: int) -> None:
     """Load the compiled kernels (numba cache) before listening, so the first exchange is not slow, and check
     they are today's code (``fast.verify``)."""
+    notice("simlink", fast, fastlink, hotpath, serveloop, wk)
     fast.verify()
+    mark("sim:verified:fast")
     fastlink.verify()
+    mark("sim:verified:fastlink")
     hotpath.verify()
+    mark("sim:verified:hotpath")
     serveloop.verify()
+    mark("sim:verified:serveloop")
     sim = World(params=config.vehicle, physics_hz=config.physics.rate_hz, exchange_hz=config.link.exchange_hz)
     sim.exchange((0.25, 0.0, 0.0, 0.0), True)
+    mark("sim:verified:world")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -808,11 +828,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     host, port = args.bind if args.bind is not None else ("127.0.0.1", BASE_PORT + args.instance)
     system_id = args.system_id if args.system_id is not None else 1 + args.instance
+    mark("sim:config")
     _warm_up(config, n_steps)
     try:
-        sock = _bind(host, port)
+        sock = _bind(host, port) if args.socket_fd is None else _inherited(args.socket_fd)
     except OSError as exc:
-        print(f"simlink: cannot bind udp://{host}:{port}: {exc}", file=err)
+        where = f"udp://{host}:{port}" if args.socket_fd is None else f"--socket-fd {args.socket_fd}"
+        print(f"simlink: cannot bind {where}: {exc}", file=err)
         return 1
     log = None
     try:
@@ -838,6 +860,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             bound = sock.getsockname()
             print(f"simlink: listening on udp://{_fmt_addr(bound)}", flush=True)
+            mark("sim:ready")
             # Everything built so far (numpy, numba's and pymavlink's tables: ~140k objects) lives as long as the
             # process: keep it out of the cyclic GC's generations, as fc does, so that a full collection (one
             # walk of all of them) does not stall an exchange.

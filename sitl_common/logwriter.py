@@ -37,6 +37,7 @@ from mcap.writer import CompressionType
 
 from sitl_common import foxglove_out
 from sitl_common.mcaplog import CDR, CDR_HEADER, CHUNK_BYTES, COMPRESSION, McapLog, RecordFormat
+from sitl_common.startup import mark
 
 _C = struct.Struct("<cHI")
 _R = struct.Struct("<cHqH")
@@ -83,6 +84,7 @@ class AsyncMcapLog:
         argv = [sys.executable, "-m", "sitl_common.logwriter", str(self.path)]
         if meta:
             argv.append(json.dumps(meta))
+        mark("log:spawn")
         self._proc = subprocess.Popen(argv, stdin=subprocess.PIPE, start_new_session=False)
         if cpus:
             with contextlib.suppress(OSError):  # a writer on any CPU still writes the log
@@ -189,11 +191,13 @@ class AsyncMcapLog:
         self.closed = True
         with contextlib.suppress(OSError):
             self._pipe.close()
+        mark("log:close")
         try:
             self._proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             self._proc.kill()
             self._proc.wait()
+        mark("log:closed")
 
 
 def _derivers(log: McapLog, topic: str, fmt: RecordFormat, meta: dict[str, Any],
@@ -414,6 +418,7 @@ def _open_channel(log: McapLog, spec: dict[str, Any], meta: dict[str, Any],
 
 
 def main() -> int:
+    mark("logchild:imported")
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # finish on EOF, not on the terminal's Ctrl-C
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the parent's close() (or its death) ends us via EOF
     with contextlib.suppress(OSError):
@@ -421,7 +426,9 @@ def main() -> int:
     meta = json.loads(sys.argv[2]) if len(sys.argv) > 2 else None
     live_addr = os.environ.get(foxglove_out.LIVE_ENV)
     live = foxglove_out.LiveSender(live_addr) if live_addr else None
-    return serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=0), meta=meta, live=live)
+    code = serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=0), meta=meta, live=live)
+    mark("logchild:done")
+    return code
 
 
 if __name__ == "__main__":

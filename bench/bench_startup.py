@@ -1,0 +1,224 @@
+"""Where the wall time of start-up goes: ``sitl up`` to ready, one ``sitl paper --case step``, the fixture.
+
+    python bench/bench_startup.py [--runs 3] [--only up|paper|fixture] [--importtime]
+
+Each run starts the real command in a fresh process with ``SITL_STARTUP_TRACE`` naming a file: every process of
+the stack (the command, simlink, fc, their log writers) appends its start-up timestamps to it
+(``sitl_common.startup.mark``), and the bench prints, per event, its median time since the command was spawned
+and the median step from the same process's previous event (interpreter and imports, numba cache load and each
+verify, log writers, sockets, GCS connect, arm, flight, stop, trace rebuild), over ``--runs`` runs.
+
+- ``up``: ``sitl up --free-ports``; ready is fc answering a GCS: the bench sends HEARTBEAT to fc's GCS port (as
+  QGC does) and waits for fc's; then SIGINT and the time to exit.
+- ``paper``: ``sitl paper --case step`` (two SITL flights, the in-process reference, report and figures).
+- ``fixture``: the ``sitl_vehicle`` fixture's set-up (stack started, heartbeat and position received) and
+  tear-down (stack stopped, logs complete), in this process, as pytest runs it.
+- ``--importtime``: also ``python -X importtime`` of each process's entry module: the ten largest imports.
+
+The targets (docs/performance.md "Start-up") are absolute wall times on the project's 2-core machine with warm
+numba caches; the bench prints ``uptime`` first, since the host is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import re
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+ROLES = {"sim:start": "sim", "fc:start": "fc", "logchild:imported": "log"}
+
+
+def read_trace(path: Path, t0_ns: int) -> dict[str, float]:
+    """``SITL_STARTUP_TRACE`` lines -> {key: seconds since t0}. A key is ``ROLE[N]:EVENT[#K]``: the process's role
+    (sim, fc, log, or cmd for the command) numbered by start order, and the event's occurrence in that process."""
+    lines = path.read_text().split() if path.exists() else []
+    rows = [(int(lines[i]), lines[i + 1], int(lines[i + 2])) for i in range(0, len(lines), 3)]
+    roles: dict[int, str] = {}
+    counts: dict[str, int] = defaultdict(int)
+    seen: dict[tuple[int, str], int] = defaultdict(int)
+    out: dict[str, float] = {}
+    for pid, event, t_ns in rows:
+        if pid not in roles:
+            role = ROLES.get(event, "cmd")
+            counts[role] += 1
+            roles[pid] = role if role == "cmd" else f"{role}{counts[role]}"
+        seen[(pid, event)] += 1
+        k = seen[(pid, event)]
+        out[f"{roles[pid]}|{event}" + (f"#{k}" if k > 1 else "")] = (t_ns - t0_ns) * 1e-9
+    return out
+
+
+def heartbeat_bytes() -> bytes:
+    from pymavlink.dialects.v20 import common as mavlink
+
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    mav.robust_parsing = True
+    return mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav)
+
+
+def run_up(trace: Path, env: dict[str, str]) -> dict[str, float]:
+    """``sitl up --free-ports``: spawn -> running -> fc's HEARTBEAT to a GCS that greeted it -> SIGINT -> exit."""
+    t0 = time.time_ns()
+    proc = subprocess.Popen([sys.executable, "-m", "gcs_scripts.cli", "up", "--free-ports"], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    gcs_port = None
+    marks: dict[str, float] = {}
+    for line in proc.stdout:
+        found = re.search(r"gcs udp://[\d.]+:(\d+)", line)
+        if found:
+            gcs_port = int(found.group(1))
+        if line.startswith("sitl up: running"):
+            marks["bench|running seen"] = (time.time_ns() - t0) * 1e-9
+            break
+    if gcs_port is None:
+        proc.kill()
+        raise RuntimeError(f"sitl up did not start:\n{proc.communicate()[1]}")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.05)
+    deadline = time.monotonic() + 30.0
+    hb = heartbeat_bytes()
+    got = False
+    while not got and time.monotonic() < deadline:
+        sock.sendto(hb, ("127.0.0.1", gcs_port))
+        try:
+            while True:
+                data = sock.recv(4096)
+                # MAVLink 2 HEARTBEAT: magic 0xFD, message id 0 (bytes 7..9)
+                if data[:1] == b"\xfd" and data[7:10] == b"\x00\x00\x00":
+                    got = True
+                    break
+        except TimeoutError:
+            continue
+    marks["bench|fc heartbeat received"] = (time.time_ns() - t0) * 1e-9
+    sock.close()
+    t_int = time.time_ns()
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=30)
+    marks["bench|SIGINT"] = (t_int - t0) * 1e-9
+    marks["bench|exited"] = (time.time_ns() - t0) * 1e-9
+    return {**read_trace(trace, t0), **marks}
+
+
+def run_paper(trace: Path, env: dict[str, str]) -> dict[str, float]:
+    """``sitl paper --case step``: spawn -> exit."""
+    with tempfile.TemporaryDirectory(prefix="bench-startup-") as out:
+        t0 = time.time_ns()
+        done = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "paper", "--case", "step", "--out", out],
+                              cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+        t1 = time.time_ns()
+        if done.returncode != 0:
+            raise RuntimeError(f"sitl paper failed:\n{done.stderr}")
+    return {**read_trace(trace, t0), "bench|exited": (t1 - t0) * 1e-9}
+
+
+def run_fixture(trace: Path, env: dict[str, str]) -> dict[str, float]:
+    """The ``sitl_vehicle`` fixture's body in this process: set-up to the yield, then tear-down."""
+    from gcs_scripts import pytest_plugin
+
+    fixture = pytest_plugin.sitl_vehicle
+    fixture = getattr(fixture, "__wrapped__", None) or getattr(fixture, "__pytest_wrapped__", fixture)
+    fixture = getattr(fixture, "obj", fixture)
+
+    class Node:
+        def get_closest_marker(self, name: str) -> None:
+            return None
+
+    class Request:
+        node = Node()
+
+    with tempfile.TemporaryDirectory(prefix="bench-fixture-") as tmp:
+        t0 = time.time_ns()
+        gen = fixture(Request(), Path(tmp))
+        next(gen)
+        t1 = time.time_ns()
+        with contextlib.suppress(StopIteration):
+            next(gen)
+        t2 = time.time_ns()
+    return {**read_trace(trace, t0), "bench|set-up done": (t1 - t0) * 1e-9, "bench|tear-down done": (t2 - t0) * 1e-9}
+
+
+def table(runs: list[dict[str, float]]) -> list[str]:
+    """Per event (ordered by median time): median time since spawn, median step from the process's previous event."""
+    keys = {k for r in runs for k in r}
+    med = {k: statistics.median([r[k] for r in runs if k in r]) for k in keys}
+    order = sorted(keys, key=lambda k: med[k])
+    last: dict[str, float] = {}
+    rows = [f"  {'process':<8} {'event':<34} {'at (s)':>8} {'step (s)':>9}"]
+    for k in order:
+        proc, event = k.split("|", 1)
+        steps = []
+        for r in runs:
+            if k not in r:
+                continue
+            before = [v for kk, v in r.items() if kk.split("|", 1)[0] == proc and v < r[k]]
+            steps.append(r[k] - max(before) if before else r[k])
+        step = statistics.median(steps)
+        last[proc] = med[k]
+        rows.append(f"  {proc:<8} {event:<34} {med[k]:8.3f} {step:9.3f}")
+    return rows
+
+
+def importtime(module: str, env: dict[str, str]) -> list[str]:
+    """The ten largest imports (cumulative) of a fresh ``python -X importtime -c 'import MODULE'``."""
+    done = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {module}"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, check=True)
+    rows = []
+    for line in done.stderr.splitlines()[1:]:
+        parts = line.split("|")
+        if len(parts) == 3 and len(parts[2]) - len(parts[2].lstrip()) <= 3:
+            rows.append((int(parts[1]), parts[2].strip()))
+    rows.sort(reverse=True)
+    return [f"  {us / 1e6:6.3f} s  {name}" for us, name in rows[:10]]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--only", choices=("up", "paper", "fixture"), action="append")
+    parser.add_argument("--importtime", action="store_true")
+    args = parser.parse_args()
+    print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
+    which = args.only or ["up", "paper", "fixture"]
+    runners = {"up": run_up, "paper": run_paper, "fixture": run_fixture}
+    headline = {"up": "bench|fc heartbeat received", "paper": "bench|exited", "fixture": "bench|tear-down done"}
+    summary = []
+    for name in which:
+        runs = []
+        for _ in range(args.runs):
+            with tempfile.TemporaryDirectory(prefix="bench-trace-") as tmp:
+                trace = Path(tmp) / "trace.txt"
+                env = {**os.environ, "SITL_STARTUP_TRACE": str(trace), "PYTHONUNBUFFERED": "1"}
+                if name == "fixture":
+                    os.environ["SITL_STARTUP_TRACE"] = str(trace)  # this process is the fixture's
+                try:
+                    runs.append(runners[name](trace, env))
+                finally:
+                    os.environ.pop("SITL_STARTUP_TRACE", None)
+        print(f"\n{name}: median of {len(runs)} runs")
+        print("\n".join(table(runs)))
+        values = [r[headline[name]] for r in runs]
+        summary.append(f"{name}: {statistics.median(values):.2f} s median ({', '.join(f'{v:.2f}' for v in values)})")
+    if args.importtime:
+        env = dict(os.environ)
+        for module in ("gcs_scripts.cli", "fc.app", "simlink.app", "gcs_scripts.client", "sitl_common.logwriter"):
+            print(f"\nimport {module}:")
+            print("\n".join(importtime(module, env)))
+    print("\n" + "\n".join(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
