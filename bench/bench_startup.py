@@ -9,7 +9,8 @@ and the median step from the same process's previous event (interpreter and impo
 verify, log writers, sockets, GCS connect, arm, flight, stop, trace rebuild), over ``--runs`` runs.
 
 - ``up``: ``sitl up --free-ports``; ready is fc answering a GCS: the bench sends HEARTBEAT to fc's GCS port (as
-  QGC does) and waits for fc's; then SIGINT and the time to exit.
+  QGC does) and times fc's first datagram back (the headline) and its first HEARTBEAT (fc's 1 Hz); then SIGINT
+  and the time to exit.
 - ``paper``: ``sitl paper --case step`` (two SITL flights, the in-process reference, report and figures).
 - ``fixture``: the ``sitl_vehicle`` fixture's set-up (stack started, heartbeat and position received) and
   tear-down (stack stopped, logs complete), in this process, as pytest runs it.
@@ -22,7 +23,6 @@ numba caches; the bench prints ``uptime`` first, since the host is shared.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import re
 import signal
@@ -67,10 +67,10 @@ def heartbeat_bytes() -> bytes:
     return mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav)
 
 
-def run_up(trace: Path, env: dict[str, str]) -> dict[str, float]:
+def run_up(trace: Path, env: dict[str, str], tree: Path) -> dict[str, float]:
     """``sitl up --free-ports``: spawn -> running -> fc's HEARTBEAT to a GCS that greeted it -> SIGINT -> exit."""
     t0 = time.time_ns()
-    proc = subprocess.Popen([sys.executable, "-m", "gcs_scripts.cli", "up", "--free-ports"], cwd=ROOT, env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "gcs_scripts.cli", "up", "--free-ports"], cwd=tree, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout is not None
     gcs_port = None
@@ -96,7 +96,8 @@ def run_up(trace: Path, env: dict[str, str]) -> dict[str, float]:
         try:
             while True:
                 data = sock.recv(4096)
-                # MAVLink 2 HEARTBEAT: magic 0xFD, message id 0 (bytes 7..9)
+                marks.setdefault("bench|fc answers (first datagram)", (time.time_ns() - t0) * 1e-9)
+                # MAVLink 2 HEARTBEAT: magic 0xFD, message id 0 (bytes 7..9); fc sends it at 1 Hz
                 if data[:1] == b"\xfd" and data[7:10] == b"\x00\x00\x00":
                     got = True
                     break
@@ -112,41 +113,57 @@ def run_up(trace: Path, env: dict[str, str]) -> dict[str, float]:
     return {**read_trace(trace, t0), **marks}
 
 
-def run_paper(trace: Path, env: dict[str, str]) -> dict[str, float]:
+def run_paper(trace: Path, env: dict[str, str], tree: Path) -> dict[str, float]:
     """``sitl paper --case step``: spawn -> exit."""
     with tempfile.TemporaryDirectory(prefix="bench-startup-") as out:
         t0 = time.time_ns()
         done = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "paper", "--case", "step", "--out", out],
-                              cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+                              cwd=tree, env=env, capture_output=True, text=True, check=False)
         t1 = time.time_ns()
         if done.returncode != 0:
             raise RuntimeError(f"sitl paper failed:\n{done.stderr}")
     return {**read_trace(trace, t0), "bench|exited": (t1 - t0) * 1e-9}
 
 
-def run_fixture(trace: Path, env: dict[str, str]) -> dict[str, float]:
-    """The ``sitl_vehicle`` fixture's body in this process: set-up to the yield, then tear-down."""
-    from gcs_scripts import pytest_plugin
+FIXTURE = """
+import contextlib, sys, tempfile, time
+from pathlib import Path
+from gcs_scripts import pytest_plugin
 
-    fixture = pytest_plugin.sitl_vehicle
-    fixture = getattr(fixture, "__wrapped__", None) or getattr(fixture, "__pytest_wrapped__", fixture)
-    fixture = getattr(fixture, "obj", fixture)
+fixture = pytest_plugin.sitl_vehicle
+fixture = getattr(fixture, "__wrapped__", None) or getattr(fixture, "__pytest_wrapped__", fixture)
+fixture = getattr(fixture, "obj", fixture)
 
-    class Node:
-        def get_closest_marker(self, name: str) -> None:
-            return None
 
-    class Request:
-        node = Node()
+class Node:
+    def get_closest_marker(self, name):
+        return None
 
-    with tempfile.TemporaryDirectory(prefix="bench-fixture-") as tmp:
-        t0 = time.time_ns()
-        gen = fixture(Request(), Path(tmp))
+
+class Request:
+    node = Node()
+
+
+with tempfile.TemporaryDirectory(prefix="bench-fixture-") as tmp:
+    t0 = time.time_ns()
+    gen = fixture(Request(), Path(tmp))
+    next(gen)
+    t1 = time.time_ns()
+    with contextlib.suppress(StopIteration):
         next(gen)
-        t1 = time.time_ns()
-        with contextlib.suppress(StopIteration):
-            next(gen)
-        t2 = time.time_ns()
+    t2 = time.time_ns()
+print(t0, t1, t2)
+"""
+
+
+def run_fixture(trace: Path, env: dict[str, str], tree: Path) -> dict[str, float]:
+    """The ``sitl_vehicle`` fixture's body (set-up to its yield, then tear-down) in a process that has imported
+    what a test module would (the plugin, the client): the times are from the fixture's call on."""
+    done = subprocess.run([sys.executable, "-c", FIXTURE], cwd=tree, env=env, capture_output=True, text=True,
+                          check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"the fixture failed:\n{done.stderr}")
+    t0, t1, t2 = (int(v) for v in done.stdout.split()[-3:])
     return {**read_trace(trace, t0), "bench|set-up done": (t1 - t0) * 1e-9, "bench|tear-down done": (t2 - t0) * 1e-9}
 
 
@@ -171,9 +188,9 @@ def table(runs: list[dict[str, float]]) -> list[str]:
     return rows
 
 
-def importtime(module: str, env: dict[str, str]) -> list[str]:
+def importtime(module: str, env: dict[str, str], tree: Path) -> list[str]:
     """The ten largest imports (cumulative) of a fresh ``python -X importtime -c 'import MODULE'``."""
-    done = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {module}"], cwd=ROOT, env=env,
+    done = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {module}"], cwd=tree, env=env,
                           capture_output=True, text=True, check=True)
     rows = []
     for line in done.stderr.splitlines()[1:]:
@@ -189,33 +206,31 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--only", choices=("up", "paper", "fixture"), action="append")
     parser.add_argument("--importtime", action="store_true")
+    parser.add_argument("--tree", type=Path, default=ROOT,
+                        help="run another checkout (e.g. a baseline's git archive), this environment's packages")
     args = parser.parse_args()
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
     which = args.only or ["up", "paper", "fixture"]
     runners = {"up": run_up, "paper": run_paper, "fixture": run_fixture}
-    headline = {"up": "bench|fc heartbeat received", "paper": "bench|exited", "fixture": "bench|tear-down done"}
+    headline = {"up": "bench|fc answers (first datagram)", "paper": "bench|exited", "fixture": "bench|tear-down done"}
     summary = []
     for name in which:
         runs = []
         for _ in range(args.runs):
             with tempfile.TemporaryDirectory(prefix="bench-trace-") as tmp:
                 trace = Path(tmp) / "trace.txt"
-                env = {**os.environ, "SITL_STARTUP_TRACE": str(trace), "PYTHONUNBUFFERED": "1"}
-                if name == "fixture":
-                    os.environ["SITL_STARTUP_TRACE"] = str(trace)  # this process is the fixture's
-                try:
-                    runs.append(runners[name](trace, env))
-                finally:
-                    os.environ.pop("SITL_STARTUP_TRACE", None)
+                env = {**os.environ, "SITL_STARTUP_TRACE": str(trace), "PYTHONUNBUFFERED": "1",
+                       "PYTHONPATH": str(args.tree.resolve())}
+                runs.append(runners[name](trace, env, args.tree.resolve()))
         print(f"\n{name}: median of {len(runs)} runs")
         print("\n".join(table(runs)))
         values = [r[headline[name]] for r in runs]
         summary.append(f"{name}: {statistics.median(values):.2f} s median ({', '.join(f'{v:.2f}' for v in values)})")
     if args.importtime:
-        env = dict(os.environ)
+        env = {**os.environ, "PYTHONPATH": str(args.tree.resolve())}
         for module in ("gcs_scripts.cli", "fc.app", "simlink.app", "gcs_scripts.client", "sitl_common.logwriter"):
             print(f"\nimport {module}:")
-            print("\n".join(importtime(module, env)))
+            print("\n".join(importtime(module, env, args.tree.resolve())))
     print("\n" + "\n".join(summary))
     return 0
 

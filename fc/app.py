@@ -1107,6 +1107,7 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    gc.freeze()  # the modules just imported live as long as the process (the collection before run skips them)
     parser = build_parser()
     args = parser.parse_args(argv)
     opts = options_from_args(args, parser)
@@ -1154,6 +1155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # a full collection does not walk pymavlink's tables in the middle of a lockstep exchange.
         gc.collect()
         gc.freeze()
+        mark("fc:run")
         fc.run(wake=wake_r)
     finally:
         fc.close()

@@ -10,6 +10,7 @@ from pydantic import ConfigDict, Field, Strict, TypeAdapter, model_validator
 from pydantic.dataclasses import dataclass
 
 from fc.config import load_config as load_fc_config
+from gcs_scripts import PAPER_CASES as PAPER_CASES  # its home is the package (light for the command line)
 from gcs_scripts.trajectories import Trajectory
 from simlink.disturbance import Component
 from sitl_common.config import ConfigError, load_layers, merge, package_yaml
@@ -17,7 +18,6 @@ from sitl_common.config import ConfigError, load_layers, merge, package_yaml
 _CFG = ConfigDict(extra="forbid")
 _Real = Annotated[float, Strict()]
 _Vec3 = tuple[_Real, _Real, _Real]
-PAPER_CASES = ("step", "helix", "yaw_gust", "z_gust", "helix_z_gust")
 PAPER_CONTROLLERS = ("pd", "pd_eso")
 #: The controllers ``sitl paper`` flies in a world other than ``ideal``: the paper's two and the recommended one.
 WORLD_CONTROLLERS = ("pd", "pd_eso", "pd_eso_robust")

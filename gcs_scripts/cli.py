@@ -18,11 +18,11 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 from pathlib import Path
 
-from gcs_scripts.cases import PAPER_CASES
-from sitl_common.config import ConfigError
+from gcs_scripts import PAPER_CASES
 from sitl_common.startup import mark
 
 NO_PIN_HELP = ("leave CPU placement to the kernel (default: each vehicle's simlink + fc share one CPU, the log "
@@ -62,9 +62,10 @@ def _port(text: str) -> int:
 
 def _up(args: argparse.Namespace) -> int:
     from gcs_scripts.launch import sitl_up
-    from simlink.world.config import load_world
 
     if args.world is not None:
+        from simlink.world.config import load_world
+
         load_world(args.world)  # refused here, naming key and range, before anything starts
 
     key = None
@@ -217,9 +218,19 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except ConfigError as exc:
+    except Exception as exc:
+        # sitl_common.config.ConfigError, without importing the configuration machinery (pydantic) for the
+        # commands that load no configuration: an error of a module never imported cannot have been raised.
+        config = sys.modules.get("sitl_common.config")
+        if config is None or not isinstance(exc, config.ConfigError):
+            raise
         print(f"sitl: configuration error:\n{exc}", file=sys.stderr)
         return 2
+    finally:
+        # What is left lives until the exit: out of the cyclic GC's reach, the interpreter's final collections do
+        # not walk numba's and matplotlib's objects (0.3-1.5 s of exit on a loaded 2-core machine).
+        gc.freeze()
+        mark("cli:done")
 
 
 if __name__ == "__main__":

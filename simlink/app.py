@@ -812,6 +812,7 @@ def _warm_up(config: SimConfig, n_steps: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    gc.freeze()  # the modules just imported live as long as the process (the collection before run skips them)
     args = build_parser().parse_args(argv)
     err = sys.stderr
     overrides = {"link": {"exchange_hz": args.exchange_hz}} if args.exchange_hz is not None else None
@@ -866,6 +867,7 @@ def main(argv: list[str] | None = None) -> int:
             # walk of all of them) does not stall an exchange.
             gc.collect()
             gc.freeze()
+            mark("sim:run")
             server.run()
         finally:
             signal.set_wakeup_fd(old_fd)

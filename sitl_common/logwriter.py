@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import gc
 import json
 import os
 import signal
@@ -428,6 +429,7 @@ def main() -> int:
     live = foxglove_out.LiveSender(live_addr) if live_addr else None
     code = serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=0), meta=meta, live=live)
     mark("logchild:done")
+    gc.freeze()  # the file is complete: the exit's collections need not walk the writer's objects
     return code
 
 

@@ -6,8 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from gcs_scripts.campaign.executors import EXECUTORS
-from gcs_scripts.campaign.runner import THROUGH
+from gcs_scripts.campaign import EXECUTORS, THROUGH
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -24,11 +24,11 @@ from typing import Any
 
 from tqdm import tqdm
 
+from gcs_scripts.campaign import EXECUTORS, THROUGH
 from gcs_scripts.campaign.results import CampaignDir
-from gcs_scripts.campaign.runner import THROUGH, fly_chunk, metric_names
+from gcs_scripts.campaign.runner import fly_chunk, metric_names
 from gcs_scripts.campaign.spec import Spec, spec_record
 
-EXECUTORS = ("local", "dask")
 CONSOLIDATE_EVERY_S = 10.0
 
 

@@ -23,7 +23,6 @@ from gcs_scripts.inprocess import DivergedError, run_case
 from gcs_scripts.metrics import METRICS
 from gcs_scripts.trace import Trace
 
-THROUGH = ("inprocess", "sitl")
 STATUSES = ("ok", "diverged", "failed")
 
 
