@@ -86,15 +86,10 @@ class Child:
         with self._lock:
             return "\n".join(self.output)
 
-    def terminate(self) -> None:
-        """SIGTERM, if it still runs (``stop`` then waits)."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-
     def stop(self, timeout_s: float = 10.0) -> int:
         """SIGTERM, then wait; SIGKILL if it does not go."""
         if self.proc.poll() is None:
-            self.terminate()
+            self.proc.send_signal(signal.SIGTERM)
             try:
                 self.proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
@@ -195,15 +190,14 @@ class Stack:
         return all(c is not None and c.proc.poll() is None for c in (self.sim, self.fc))
 
     def stop(self) -> dict[str, int]:
-        """SIGTERM fc, then simlink, and wait for both (their logs complete, written side by side); return their
-        exit codes."""
+        """Stop fc, then simlink (SIGTERM, logs complete); return their exit codes. In that order simlink's log
+        holds every state fc answered (and one more at most): stopped together, fc could log a tick of a state
+        simlink had not logged yet."""
         mark("stack:stop")
-        running = [c for c in (self.fc, self.sim) if c is not None]
-        for child in running:
-            child.terminate()
         codes = {}
-        for child in running:
-            codes[child.name] = child.stop()
+        for child in (self.fc, self.sim):
+            if child is not None:
+                codes[child.name] = child.stop()
         mark("stack:stopped")
         return codes
 
