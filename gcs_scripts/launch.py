@@ -7,6 +7,7 @@ waits on a sleep: it waits on the processes' output lines with timeouts.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
 import re
@@ -31,6 +32,7 @@ if TYPE_CHECKING:
 _LISTEN = re.compile(r"simlink: listening on udp://([\d.]+):(\d+)")
 _FC = re.compile(r"^fc: ")
 _NOTICE = re.compile(r"^(simlink|fc): compiling ")
+_FC_STOPPING = re.compile(r"^fc: stopping")
 
 
 class LaunchError(RuntimeError):
@@ -190,12 +192,20 @@ class Stack:
         return all(c is not None and c.proc.poll() is None for c in (self.sim, self.fc))
 
     def stop(self) -> dict[str, int]:
-        """Stop fc, then simlink (SIGTERM, logs complete); return their exit codes. In that order simlink's log
-        holds every state fc answered (and one more at most): stopped together, fc could log a tick of a state
-        simlink had not logged yet."""
+        """Stop fc, then simlink (SIGTERM, logs complete); return their exit codes. simlink is signalled once fc
+        answers no more states (its line ``fc: stopping``, or its exit), so simlink's log holds every state fc
+        answered (and one more at most; stopped together, fc could log a tick of a state simlink had not logged
+        yet), and the two finish their logs side by side."""
         mark("stack:stop")
         codes = {}
-        for child in (self.fc, self.sim):
+        fc, sim = self.fc, self.sim
+        if fc is not None and fc.proc.poll() is None:
+            fc.proc.send_signal(signal.SIGTERM)
+            with contextlib.suppress(LaunchError):  # fc exited without the line: it answers nothing either
+                fc.wait_line(_FC_STOPPING, timeout_s=10.0)
+        if sim is not None and sim.proc.poll() is None:
+            sim.proc.send_signal(signal.SIGTERM)
+        for child in (fc, sim):
             if child is not None:
                 codes[child.name] = child.stop()
         mark("stack:stopped")
