@@ -407,3 +407,28 @@ def test_bad_scenario_is_refused_with_exit_code_2(tmp_path: Path) -> None:
     bad = _scenario(tmp_path, "disturbance:\n  - {kind: pulse, channel: z, start_s: 2.0, end_s: 1.0, amplitude: 1}\n")
     done = subprocess.run([*cmd[:-1], str(bad)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "end_s (1.0) must be greater than start_s (2.0)" in done.stderr
+
+
+def test_serves_on_an_inherited_socket_and_refuses_a_descriptor_that_is_not_one() -> None:
+    """``--socket-fd``: the launcher binds simlink's socket and hands it over (fc then knows the port at once)."""
+    listen = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listen.bind(("127.0.0.1", 0))
+    port = listen.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "simlink", "--socket-fd", str(listen.fileno())],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, pass_fds=(listen.fileno(),))
+    listen.close()
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline() == f"simlink: listening on udp://127.0.0.1:{port}\n"
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=WAIT_S)
+    read_end, write_end = os.pipe()
+    try:
+        done = subprocess.run([sys.executable, "-m", "simlink", "--socket-fd", str(read_end)], capture_output=True,
+                              text=True, pass_fds=(read_end,), timeout=120)
+    finally:
+        os.close(read_end)
+        os.close(write_end)
+    assert done.returncode == 1 and f"simlink: cannot bind --socket-fd {read_end}" in done.stderr, done.stderr
+    assert "listening" not in done.stdout
