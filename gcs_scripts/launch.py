@@ -126,9 +126,14 @@ class Stack:
     fc: Child | None = None
 
     def start(self, timeout_s: float = 300.0) -> Stack:
+        """``spawn``, then ``wait_ready``."""
+        self.spawn()
+        return self.wait_ready(timeout_s)
+
+    def spawn(self) -> None:
         """Bind simlink's socket here (its port: ``sim_port``, PX4's 4560+N by default, 0 a free one), start
-        simlink on it and fc against it side by side, wait for both start lines; on a failure stop both.
-        ``timeout_s`` covers a cold numba cache (the kernels compile once, ~40 s on a 2-core machine)."""
+        simlink on it and fc against it side by side; ``wait_ready`` waits for them (the caller may work
+        meanwhile)."""
         port = self.sim_port if self.sim_port is not None else ports.PLANT_BASE + self.instance
         listen = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -141,6 +146,10 @@ class Stack:
             self._spawn(listen.fileno())
         finally:
             listen.close()  # simlink holds its own copy
+
+    def wait_ready(self, timeout_s: float = 300.0) -> Stack:
+        """Wait for both start lines; on a failure stop both. ``timeout_s`` covers a cold numba cache (the
+        kernels compile once, ~40 s on a 2-core machine)."""
         try:
             assert self.sim is not None and self.fc is not None
             self.sim.wait_line(_LISTEN, timeout_s)

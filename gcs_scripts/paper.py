@@ -6,6 +6,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -78,24 +79,34 @@ def run_paper(
             t0 = time.perf_counter()
             # what the controller and the case's gain set are in this world (cases.yaml: worlds, world_gain_sets)
             per_world = book.controller_overrides(name, controller=ctrl, world=str(world))
+
+            def in_process(name: str = name, ctrl: str = ctrl, per_world: dict = per_world) -> Trace:
+                trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
+                                 world=world_cfg, fc_overrides=per_world)
+                assert trace is not None
+                return trace
+
+            ref_traces: list[Trace] = []
+
+            def reference_run(into: list[Trace] = ref_traces, run: Callable[[], Trace] = in_process) -> None:
+                into.append(run())
+
             if mode == "sitl":
                 from gcs_scripts.sitl_flight import fly_case_sitl
 
+                # the in-process reference is computed while the stack's processes load their kernels
                 trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
                                       speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin,
-                                      world=world_cfg, fc_overrides=per_world)
+                                      world=world_cfg, fc_overrides=per_world,
+                                      while_starting=reference_run)
             else:
-                trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                 world=world_cfg, fc_overrides=per_world)
+                trace = in_process()
             wall = time.perf_counter() - t0
-            assert trace is not None
             traces[(name, ctrl)] = trace
             trace.save(str(out_dir / "traces" / f"{name}_{ctrl}.npz"))
             metrics["cases"][name][ctrl] = {**METRICS[name](trace), **bounded(trace)}
             if reference is not None:
-                ref_trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                     world=world_cfg, fc_overrides=per_world)
-                assert ref_trace is not None
+                (ref_trace,) = ref_traces
                 reference[name][ctrl] = {**METRICS[name](ref_trace), **bounded(ref_trace)}
                 mark("paper:reference")
             done += 1

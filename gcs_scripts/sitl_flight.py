@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import yaml
@@ -53,11 +54,13 @@ def write_flight_files(book: CaseBook, name: str, *, controller: str, flight_dir
 def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Path, speed: str = "max",
                   fc_config: str | Path | None = None, sim_config: str | Path | None = None,
                   timeout_s: float = 600.0, pin: bool = True, world: WorldConfig | None = None,
-                  fc_overrides: dict | None = None) -> Trace:
+                  fc_overrides: dict | None = None, while_starting: Callable[[], object] | None = None) -> Trace:
     """Start the stack for case ``name``, fly it from this process as a GCS would, stop, rebuild the trace.
 
     ``pin``: simlink + fc on one CPU and this process (the GCS) on the others for the flight
-    (``sitl_common.cpus``); a no-op on a one-CPU machine."""
+    (``sitl_common.cpus``); a no-op on a one-CPU machine. ``while_starting``: called once the processes are
+    spawned, before waiting for them to be ready (work of this process that needs neither: it runs while they
+    load their kernels)."""
     mark("flight:begin")
     fc_path, scenario_path = write_flight_files(book, name, controller=controller, flight_dir=flight_dir,
                                                 fc_config=fc_config, world=world, fc_overrides=fc_overrides)
@@ -75,7 +78,11 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
                   cpu=plan_cpus(1)[0] if pin else None)
     mine = cpus.allowed()
     try:
-        stack.start()
+        stack.spawn()
+        if while_starting is not None:
+            while_starting()
+            mark("flight:while-starting")
+        stack.wait_ready()
         if stack.cpu is not None:
             cpus.move(cpus.others(stack.cpu))
         vehicle.wait_heartbeat(timeout_s=30.0)
