@@ -52,6 +52,7 @@ class Child:
         )
         self.lines: queue.Queue[tuple[str, str]] = queue.Queue()
         self.output: list[str] = []
+        self._terminated = False
         self._lock = threading.Lock()
         for stream, tag in ((self.proc.stdout, "out"), (self.proc.stderr, "err")):
             threading.Thread(target=self._pump, args=(stream, tag), daemon=True).start()
@@ -88,10 +89,16 @@ class Child:
         with self._lock:
             return "\n".join(self.output)
 
-    def stop(self, timeout_s: float = 10.0) -> int:
-        """SIGTERM, then wait; SIGKILL if it does not go."""
-        if self.proc.poll() is None:
+    def terminate(self) -> None:
+        """SIGTERM, once: a second one could land after the process has put its handler back (exit -15)."""
+        if not self._terminated and self.proc.poll() is None:
+            self._terminated = True
             self.proc.send_signal(signal.SIGTERM)
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        """SIGTERM (unless sent already), then wait; SIGKILL if it does not go."""
+        if self.proc.poll() is None:
+            self.terminate()
             try:
                 self.proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
@@ -209,11 +216,11 @@ class Stack:
         codes = {}
         fc, sim = self.fc, self.sim
         if fc is not None and fc.proc.poll() is None:
-            fc.proc.send_signal(signal.SIGTERM)
+            fc.terminate()
             with contextlib.suppress(LaunchError):  # fc exited without the line: it answers nothing either
                 fc.wait_line(_FC_STOPPING, timeout_s=10.0)
-        if sim is not None and sim.proc.poll() is None:
-            sim.proc.send_signal(signal.SIGTERM)
+        if sim is not None:
+            sim.terminate()
         for child in (fc, sim):
             if child is not None:
                 codes[child.name] = child.stop()
