@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 
 from pymavlink import mavutil
 
-from fc.control.cascade import Setpoint
+from fc.control.samples import Setpoint
 from gcs_scripts.receive import Receiver, lean_writer, time_boot_ms_of
 from sitl_common import frames
 from sitl_common.startup import mark

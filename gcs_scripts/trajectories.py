@@ -14,7 +14,7 @@ import numpy as np
 from pydantic import ConfigDict, Field, Strict
 from pydantic.dataclasses import dataclass
 
-from fc.control.cascade import Setpoint
+from fc.control.samples import Setpoint
 
 _CFG = ConfigDict(extra="forbid")
 _Real = Annotated[float, Strict()]
