@@ -168,11 +168,11 @@ def run_fixture(trace: Path, env: dict[str, str], tree: Path) -> dict[str, float
 
 
 def table(runs: list[dict[str, float]]) -> list[str]:
-    """Per event (ordered by median time): median time since spawn, median step from the process's previous event."""
+    """Per event (ordered by median time): median time since spawn, median step from the process's previous event
+    (for its first, from the latest spawn before it: interpreter start and the imports before the first mark)."""
     keys = {k for r in runs for k in r}
     med = {k: statistics.median([r[k] for r in runs if k in r]) for k in keys}
     order = sorted(keys, key=lambda k: med[k])
-    last: dict[str, float] = {}
     rows = [f"  {'process':<8} {'event':<34} {'at (s)':>8} {'step (s)':>9}"]
     for k in order:
         proc, event = k.split("|", 1)
@@ -181,9 +181,10 @@ def table(runs: list[dict[str, float]]) -> list[str]:
             if k not in r:
                 continue
             before = [v for kk, v in r.items() if kk.split("|", 1)[0] == proc and v < r[k]]
+            if not before:  # a process's first event: since its spawn (the launcher's or its parent's mark)
+                before = [v for kk, v in r.items() if "spawn" in kk and v <= r[k]]
             steps.append(r[k] - max(before) if before else r[k])
         step = statistics.median(steps)
-        last[proc] = med[k]
         rows.append(f"  {proc:<8} {event:<34} {med[k]:8.3f} {step:9.3f}")
     return rows
 
