@@ -37,6 +37,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 ROLES = {"sim:start": "sim", "fc:start": "fc", "logchild:imported": "log"}
+SPAWNS = {"sim": "|stack:spawn-sim", "fc": "|stack:spawn-fc", "log": "|log:spawn"}  # the mark before each role
 
 
 def read_trace(path: Path, t0_ns: int) -> dict[str, float]:
@@ -182,7 +183,8 @@ def table(runs: list[dict[str, float]]) -> list[str]:
                 continue
             before = [v for kk, v in r.items() if kk.split("|", 1)[0] == proc and v < r[k]]
             if not before:  # a process's first event: since its spawn (the launcher's or its parent's mark)
-                before = [v for kk, v in r.items() if "spawn" in kk and v <= r[k]]
+                spawn = SPAWNS.get(proc.rstrip("0123456789"), "")
+                before = [v for kk, v in r.items() if spawn and kk.split("#")[0].endswith(spawn) and v <= r[k]]
             steps.append(r[k] - max(before) if before else r[k])
         step = statistics.median(steps)
         rows.append(f"  {proc:<8} {event:<34} {med[k]:8.3f} {step:9.3f}")
