@@ -6,6 +6,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ from gcs_scripts.metrics import METRICS
 from gcs_scripts.report import controllers_of, markdown, write_figures
 from gcs_scripts.trace import Trace
 from simlink.world.config import DEFAULT_WORLD, load_world, world_params
+from sitl_common.startup import mark
 
 NOTES = [
     "Notes on reading these numbers:",
@@ -52,6 +54,7 @@ def run_paper(
     (``paper_controllers(world)``: PD and PD+ESO in the ideal world, and PD+ESO robust beside them in any other;
     or ``controllers``), in-process or through the SITL stack with the in-process reference beside it; write
     metrics.json, report.md, figures and traces (and, for SITL, the logs)."""
+    mark("paper:start")
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "traces").mkdir(exist_ok=True)
     book = load_cases(cases_file)
@@ -76,25 +79,36 @@ def run_paper(
             t0 = time.perf_counter()
             # what the controller and the case's gain set are in this world (cases.yaml: worlds, world_gain_sets)
             per_world = book.controller_overrides(name, controller=ctrl, world=str(world))
+
+            def in_process(name: str = name, ctrl: str = ctrl, per_world: dict = per_world) -> Trace:
+                trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
+                                 world=world_cfg, fc_overrides=per_world)
+                assert trace is not None
+                return trace
+
+            ref_traces: list[Trace] = []
+
+            def reference_run(into: list[Trace] = ref_traces, run: Callable[[], Trace] = in_process) -> None:
+                into.append(run())
+
             if mode == "sitl":
                 from gcs_scripts.sitl_flight import fly_case_sitl
 
+                # the in-process reference is computed while the stack's processes load their kernels
                 trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
                                       speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin,
-                                      world=world_cfg, fc_overrides=per_world)
+                                      world=world_cfg, fc_overrides=per_world,
+                                      while_starting=reference_run)
             else:
-                trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                 world=world_cfg, fc_overrides=per_world)
+                trace = in_process()
             wall = time.perf_counter() - t0
-            assert trace is not None
             traces[(name, ctrl)] = trace
             trace.save(str(out_dir / "traces" / f"{name}_{ctrl}.npz"))
             metrics["cases"][name][ctrl] = {**METRICS[name](trace), **bounded(trace)}
             if reference is not None:
-                ref_trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                     world=world_cfg, fc_overrides=per_world)
-                assert ref_trace is not None
+                (ref_trace,) = ref_traces
                 reference[name][ctrl] = {**METRICS[name](ref_trace), **bounded(ref_trace)}
+                mark("paper:reference")
             done += 1
             if progress:
                 sim_s = float(trace.t_s[-1])
@@ -106,7 +120,9 @@ def run_paper(
                                                              fc_config=fc_config)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     (out_dir / "report.md").write_text(markdown(metrics, notes=notes), encoding="utf-8")
+    mark("paper:report")
     figures = write_figures(out_dir, traces, labels=labels)
+    mark("paper:figures")
     if progress:
         print(f"wrote {out_dir / 'metrics.json'}, {out_dir / 'report.md'} and {len(figures)} figures",
               file=sys.stderr)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import yaml
@@ -21,6 +22,7 @@ from sitl_common import cpus
 from sitl_common.config import merge, read_yaml
 from sitl_common.cpus import plan_cpus
 from sitl_common.foxglove_out import write_plan
+from sitl_common.startup import mark
 
 _COMPONENT = TypeAdapter(Component)
 
@@ -52,11 +54,14 @@ def write_flight_files(book: CaseBook, name: str, *, controller: str, flight_dir
 def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Path, speed: str = "max",
                   fc_config: str | Path | None = None, sim_config: str | Path | None = None,
                   timeout_s: float = 600.0, pin: bool = True, world: WorldConfig | None = None,
-                  fc_overrides: dict | None = None) -> Trace:
+                  fc_overrides: dict | None = None, while_starting: Callable[[], object] | None = None) -> Trace:
     """Start the stack for case ``name``, fly it from this process as a GCS would, stop, rebuild the trace.
 
     ``pin``: simlink + fc on one CPU and this process (the GCS) on the others for the flight
-    (``sitl_common.cpus``); a no-op on a one-CPU machine."""
+    (``sitl_common.cpus``); a no-op on a one-CPU machine. ``while_starting``: called once the processes are
+    spawned, before waiting for them to be ready (work of this process that needs neither: it runs while they
+    load their kernels)."""
+    mark("flight:begin")
     fc_path, scenario_path = write_flight_files(book, name, controller=controller, flight_dir=flight_dir,
                                                 fc_config=fc_config, world=world, fc_overrides=fc_overrides)
     case = book.cases[name]
@@ -64,6 +69,7 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
     steps = max(1, round(case.duration_s * 50))
     write_plan(flight_dir / "plan.mcap", [tuple(case.trajectory(k * case.duration_s / steps).pos)
                                           for k in range(steps + 1)])
+    mark("flight:files")
     recorder = GcsRecorder(flight_dir / "gcs.mcap")
     vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder, sync=True)  # deterministic: SIM_OF_WAIT
     stack = Stack(speed=speed, fc_config=fc_path, sim_config=Path(sim_config) if sim_config else None,
@@ -72,11 +78,17 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
                   cpu=plan_cpus(1)[0] if pin else None)
     mine = cpus.allowed()
     try:
-        stack.start()
+        stack.spawn()
+        if while_starting is not None:
+            while_starting()
+            mark("flight:while-starting")
+        stack.wait_ready()
         if stack.cpu is not None:
             cpus.move(cpus.others(stack.cpu))
         vehicle.wait_heartbeat(timeout_s=30.0)
+        mark("flight:heartbeat")
         vehicle.fly(case.trajectory, duration_s=case.duration_s, timeout_s=timeout_s)
+        mark("flight:flown")
     finally:
         if stack.cpu is not None:
             cpus.move(mine)
@@ -89,5 +101,8 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
         for child in (stack.sim, stack.fc):
             if child is not None:
                 (flight_dir / f"{child.name}.out").write_text(child.text() + "\n", encoding="utf-8")
+    mark("flight:stopped")
     bounds = load_sim_config(sim_config).vehicle.input_bounds
-    return trace_from_logs(flight_dir, book=book, bounds=bounds)
+    trace = trace_from_logs(flight_dir, book=book, bounds=bounds)
+    mark("flight:trace")
+    return trace
