@@ -48,6 +48,7 @@ from simlink.gps_link import GpsLink
 from simlink.hotpath import LANDED_CHANGED
 from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
 from simlink.world import kernel as wk
+from simlink.world import step as world_step
 from simlink.world.kernel import I_T
 from simlink.world.pipeline import World
 from sitl_common import cpus, plantlink, ports
