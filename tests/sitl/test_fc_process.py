@@ -704,7 +704,11 @@ def test_every_plant_datagram_class_through_the_run_loop(stack: Stack) -> None:
                 sent["repeats"] += 1
                 plant.sock.settimeout(TIMEOUT_S)
                 again = plant.sock.recv(65536)
-                assert again == raw
+                while again != raw:  # only fc's link-down heartbeat (after a stall of a wall second) may come first
+                    beat = decoder.parse_buffer(again) or []
+                    assert [m.get_type() for m in beat] == ["HEARTBEAT"], beat
+                    seqs.append(beat[0].get_seq())
+                    again = plant.sock.recv(65536)
             elif kind == 3:
                 plant.send(plant.datagram(t - 2 * STEP_US))
                 sent["stale"] += 1
