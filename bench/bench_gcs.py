@@ -20,9 +20,14 @@ import time
 from collections.abc import Callable
 
 from fc.control.cascade import Setpoint
+from fc.health import sys_status_sensors
 from fc.mavlink import telemetry as tm
 from fc.mavlink.telemetry import API_RATES_HZ, Outbox, Streams
 from gcs_scripts.client import Vehicle
+
+# SYS_STATUS's masks of a healthy armed vehicle (fc.health).
+HEALTHY = sys_status_sensors(state_seen=True, plant_up=True, gps_present=True, gps_ok=True, battery_ok=True,
+                             can_arm=True)
 
 EXCHANGE_US = 2000
 V3 = (0.25, -1.5, 3.0)
@@ -32,7 +37,7 @@ def builders(ob: Outbox) -> dict[int, Callable[[int], bytes]]:
     """msg_id -> frame(s) at ``t_us``, one per API stream (representative values)."""
     return {
         tm.HEARTBEAT: lambda t: ob.heartbeat(base_mode=157, custom_mode=6 << 16, system_status=4),
-        tm.SYS_STATUS: lambda t: ob.sys_status(healthy=True, prearm_ok=False, armed=True, errors_comm=0,
+        tm.SYS_STATUS: lambda t: ob.sys_status(HEALTHY, errors_comm=0,
                                                battery=(16.5, 3.2, 0.8)),
         tm.EXTENDED_SYS_STATE: lambda t: ob.extended_sys_state(2),
         tm.ATTITUDE: lambda t: ob.attitude(t // 1000, (0.1, -0.2, 0.3), (0.01, 0.02, -0.03)),

@@ -928,7 +928,7 @@ class FlightController:
             cmd = v.commander
             self.plant.send_heartbeat(base_mode=cmd.base_mode, custom_mode=cmd.custom_mode,
                                       system_status=cmd.system_status)
-            self.out.heartbeat()
+            self.out.wall_status()
 
 
 def _flyable(latest: Any, queued: list[Any]) -> bool:

@@ -214,17 +214,25 @@ class Commander:
         if self.armed:
             return Outcome(MAV_RESULT_ACCEPTED)
         if not force:  # pre-arm checks (a copy of an accepted arm command is accepted again, as PX4 does)
-            if not ready.plant_ok:
-                return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: no plant state")
-            if not ready.state_valid:
-                return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: state estimate not valid")
-            if self.offboard and not ready.has_setpoint:
-                return Outcome(MAV_RESULT_DENIED, "Arming denied: OFFBOARD without a setpoint")
-            if self.mode == LAND:
-                return Outcome(MAV_RESULT_DENIED, "Arming denied: in AUTO.LAND")
+            refusal = self.prearm_refusal(ready)
+            if refusal is not None:
+                return refusal
         self.armed = True
         self._end_failsafe()
         return Outcome(MAV_RESULT_ACCEPTED, f"Armed ({self.mode_name})", True, MAV_SEVERITY_INFO)
+
+    def prearm_refusal(self, ready: Readiness) -> Outcome | None:
+        """The pre-arm checks in the current mode: the refusal of the first that fails, None if all pass (also
+        SYS_STATUS's PREARM_CHECK health bit, as PX4's ``can_arm_mode_flags`` for the current mode)."""
+        if not ready.plant_ok:
+            return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: no plant state")
+        if not ready.state_valid:
+            return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: state estimate not valid")
+        if self.offboard and not ready.has_setpoint:
+            return Outcome(MAV_RESULT_DENIED, "Arming denied: OFFBOARD without a setpoint")
+        if self.mode == LAND:
+            return Outcome(MAV_RESULT_DENIED, "Arming denied: in AUTO.LAND")
+        return None
 
     def disarm(self, *, reason: str = "") -> Outcome:
         if not self.armed:

@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 from fc.commander import MAV_SEVERITY_WARNING
 from fc.log import FcLog
+from fc.mavlink import telemetry as tm
+from fc.mavlink.assembly import stream_frame
 from fc.replies import Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 
 if TYPE_CHECKING:
@@ -74,6 +76,14 @@ class Outputs:
         base, custom, status = cmd.base_mode, cmd.custom_mode, cmd.system_status
         for link in self.links:
             link.send(link.outbox.heartbeat(base_mode=base, custom_mode=custom, system_status=status))
+
+    def wall_status(self) -> None:
+        """HEARTBEAT and SYS_STATUS to every link, once a wall second while no plant state comes (the telemetry
+        schedule runs on simulated time, which then stands still): the GCS sees the vehicle and its health."""
+        self.heartbeat()
+        s = self.vehicle.status()
+        for link in self.links:
+            link.send(stream_frame(s, link, tm.SYS_STATUS, links=self.links))
 
     def statustext(self, severity: int, text: str) -> None:
         for link in self.links:

@@ -28,6 +28,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
+from fc.battery import OK as BATTERY_OK
 from fc.battery import Battery
 from fc.commander import (
     LAND,
@@ -54,6 +55,7 @@ from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
 from fc.failsafe import FailsafeMonitor
 from fc.geo import DEFAULT_HOME, GeoFrame
+from fc.health import Sensors, gps_health, sys_status_sensors
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
 from fc.mavlink.plant import ZERO_CONTROLS
 from fc.mission import MissionServer
@@ -124,6 +126,8 @@ class Status(NamedTuple):
     #: The last HIL_GPS report (None: simlink sends none) and the local frame's geodetic origin.
     gps: plantlink.GpsReport | None
     geo: GeoFrame
+    #: SYS_STATUS's sensor masks as PX4 sets them (fc.health).
+    sensors: Sensors
 
 
 class Vehicle:
@@ -494,8 +498,20 @@ class Vehicle:
             cmd.base_mode, px4_custom_mode(main, sub), cmd.system_status, self.plant_up and st is not None,
             st, self.odo, c.att_ref, c.thrust_mps2 / c.config.limits.thrust_max_mps2 if armed else 0.0,
             b.current_a, b.used_mah, b.level, int(self._p["BAT1_N_CELLS"]), self.missions.mission_current().fields,
-            self.gps, self.geo,
+            self.gps, self.geo, self.sensors(),
         ))
+
+    def sensors(self) -> Sensors:
+        """SYS_STATUS's sensor masks now (fc.health: PX4's rule over fc's components)."""
+        seen = self.st is not None
+        up = self.plant_up
+        gps = self.gps
+        gps_present, gps_ok = gps_health(state_seen=seen, plant_up=up,
+                                         fix_type=None if gps is None else gps.fix_type,
+                                         fix_age_us=0 if gps is None else self.t_now - gps.time_usec)
+        return sys_status_sensors(state_seen=seen, plant_up=up, gps_present=gps_present, gps_ok=gps_ok,
+                                  battery_ok=self.battery.level <= BATTERY_OK,
+                                  can_arm=self.commander.prearm_refusal(self.readiness()) is None)
 
     # ---- output helpers -----------------------------------------------------------------------------------
     def _on_arm_tick(self, t: int) -> None:

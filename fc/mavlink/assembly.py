@@ -77,10 +77,7 @@ def _autopilot_version(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> by
 
 
 def _sys_status(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
-    healthy = s.healthy
-    armed = s.armed
-    return link.outbox.sys_status(healthy=healthy, prearm_ok=healthy and not armed, armed=armed,
-                                  errors_comm=sum(x.malformed for x in links),
+    return link.outbox.sys_status(s.sensors, errors_comm=sum(x.malformed for x in links),
                                   battery=(s.battery_voltage_v, s.battery_current_a, s.battery_remaining))
 
 

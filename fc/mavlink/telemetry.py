@@ -23,6 +23,7 @@ from mavlean.crc import crc16
 from mavlean.layout import LAYOUTS
 
 if TYPE_CHECKING:
+    from fc.health import Sensors
     from sitl_common.plantlink import GpsReport
 
 MAV_TYPE_QUADROTOR = 2
@@ -165,11 +166,6 @@ CAPABILITIES = (CAP_MAVLINK2 | CAP_MISSION_INT | CAP_COMMAND_INT
 #: AUTOPILOT_VERSION.flight_sw_version: 0.1.0, release (PX4's major << 24 | minor << 16 | patch << 8 | type).
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255
 
-# SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR).
-_SENSORS = (1 | 2 | 4 | 8  # gyro, accelerometer, magnetometer, absolute pressure
-            | 0x400 | 0x800 | 0x1000 | 0x2000 | 0x4000 | 0x8000  # rate, attitude, yaw, z, xy control, motors
-            | 0x200000)  # AHRS
-SENSOR_PREARM_CHECK = 0x10000000
 # ESTIMATOR_STATUS flags: attitude, horizontal/vertical velocity, relative horizontal position, vertical
 # position, predicted relative horizontal position.
 ESTIMATOR_FLAGS_GOOD = 1 | 2 | 4 | 8 | 32 | 256
@@ -343,16 +339,15 @@ class Outbox:
                                             0.0, 0.0, 0.0, 0.0)
         return self._frame(_ATTITUDE_QUATERNION.msg_id, payload)
 
-    def sys_status(self, *, healthy: bool, prearm_ok: bool, armed: bool, errors_comm: int,
+    def sys_status(self, sensors: Sensors, *, errors_comm: int,
                    battery: tuple[float, float, float] | None = None) -> bytes:
-        """``battery``: (voltage V, current A, remaining 0..1), None: not reported."""
-        present = _SENSORS | SENSOR_PREARM_CHECK
-        enabled = present if armed else (_SENSORS & 0x20000F) | SENSOR_PREARM_CHECK
-        health = (_SENSORS if healthy else 0) | (SENSOR_PREARM_CHECK if prearm_ok else 0)
+        """``sensors``: the sensor masks (fc.health); ``battery``: (voltage V, current A, remaining 0..1), None: not
+        reported."""
         mv, ca, rem = (0xFFFF, -1, -1) if battery is None else (
             min(0xFFFE, round(battery[0] * 1000.0)), min(32767, round(battery[1] * 100.0)), round(battery[2] * 100))
-        payload = _PACK_SYS_STATUS(present, enabled, health, 0, mv, ca, 0, min(errors_comm, 0xFFFF), 0, 0, 0, 0,
-                                   rem, 0, 0, 0)
+        payload = _PACK_SYS_STATUS(sensors.present, sensors.enabled, sensors.health, 0, mv, ca, 0,
+                                   min(errors_comm, 0xFFFF), 0, 0, 0, 0, rem, sensors.present_extended,
+                                   sensors.enabled_extended, sensors.health_extended)
         return self._frame(_SYS_STATUS.msg_id, payload)
 
     def extended_sys_state(self, landed_state: int) -> bytes:

@@ -36,9 +36,15 @@ def test_gps_raw_int_reports_the_receivers_noisy_fix_and_its_outage(tmp_path: Pa
                                      "outages": [{"start_s": OUTAGE[0], "end_s": OUTAGE[1]}]}}}), encoding="utf-8")
     got: list[tuple[int, int, int, int, int, int, int]] = []
 
+    gps_bits: list[tuple[int, int, int]] = []  # SYS_STATUS's GPS present, enabled, health bits
+
     def on_message(m) -> None:
         if m.get_type() == "GPS_RAW_INT":
             got.append((m.fix_type, m.satellites_visible, m.eph, m.epv, m.lat, m.lon, m.alt))
+        elif m.get_type() == "SYS_STATUS":
+            bit = mavlink.MAV_SYS_STATUS_SENSOR_GPS
+            gps_bits.append((m.onboard_control_sensors_present & bit, m.onboard_control_sensors_enabled & bit,
+                             m.onboard_control_sensors_health & bit))
 
     vehicle = Vehicle("udpin:127.0.0.1:0", sync=True, on_message=on_message)
     stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
@@ -49,6 +55,7 @@ def test_gps_raw_int_reports_the_receivers_noisy_fix_and_its_outage(tmp_path: Pa
         origin = vehicle.wait_for(lambda m: m.get_type() == "GPS_GLOBAL_ORIGIN", timeout_s=30.0, what="origin")
         assert (origin.latitude, origin.longitude) == (round(HOME[0] * 1e7), round(HOME[1] * 1e7))
         vehicle.set_message_rate(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 20.0)  # every 10 Hz fix at least once
+        vehicle.set_message_rate(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 20.0)
         vehicle.fly(lambda t: Setpoint(pos=(0.0, 0.0, 1.5)), duration_s=8.0)
     finally:
         stack.stop()
@@ -89,6 +96,19 @@ def test_gps_raw_int_reports_the_receivers_noisy_fix_and_its_outage(tmp_path: Pa
     assert all(g[1] == 0 and g[2] == 0xFFFF for g in got if g[0] == 1)
     assert 3 in kinds[first_out:] and kinds[:first_out].count(3) > 10  # a fix before, none during, a fix after
     assert sum(k == 1 for k in kinds) >= 10  # ~1 s of NO_FIX at 20 Hz
+    # SYS_STATUS's GPS bit (fc.health, as PX4): absent before the first plant state (no global position yet), then
+    # present and enabled throughout, healthy but for the outage.
+    bit = mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    start = next(i for i, b in enumerate(gps_bits) if b[0])
+    assert all(b == (0, 0, bit) for b in gps_bits[:start])
+    gps_bits = gps_bits[start:]
+    assert all(b[:2] == (bit, bit) for b in gps_bits)
+    healthy = [b[2] == bit for b in gps_bits]
+    lost = healthy.index(False)
+    assert all(healthy[:lost]) and lost > 10 and True in healthy[lost:]
+    back = healthy.index(True, lost)
+    assert not any(healthy[lost:back]) and all(healthy[back:])
+    assert back - lost == pytest.approx(sum(k == 1 for k in kinds), abs=3)  # as long as GPS_RAW_INT's NO_FIX
 
 
 def _fixes(path: Path, topic: str) -> list[tuple[int, float, float, float]]:

@@ -15,10 +15,15 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
+from fc.health import sys_status_sensors
 from fc.mavlink.telemetry import Outbox
 from gcs_scripts.client import Vehicle
 from mavlean import get_layout
 from mavlean.crc import crc16
+
+# SYS_STATUS's masks of a healthy armed vehicle (fc.health).
+HEALTHY = sys_status_sensors(state_seen=True, plant_up=True, gps_present=True, gps_ok=True, battery_ok=True,
+                             can_arm=True)
 
 mavlink = mavutil.mavlink
 
@@ -82,7 +87,7 @@ def telemetry(ob: Outbox, ms: int) -> list[bytes]:
         ob.attitude_quaternion(ms, (0.9, 0.1, 0.2, 0.3), v3),
         ob.position_target_local_ned(ms, v3, v3, v3, 0.4, 0.0),
         ob.attitude_target(ms, (1.0, 0.0, 0.0, 0.0), 0.45),
-        ob.sys_status(healthy=True, prearm_ok=False, armed=True, errors_comm=2, battery=(16.5, 3.2, 0.8)),
+        ob.sys_status(HEALTHY, errors_comm=2, battery=(16.5, 3.2, 0.8)),
         ob.extended_sys_state(2),
         ob.home_position(ms * 1000, (0.0, 0.0, 0.0), (47.39, 8.54, 488.0)),
         ob.estimator_status(ms * 1000, True),

@@ -16,6 +16,7 @@ from typing import Any
 import pytest
 
 from fc.config import load_config
+from fc.health import Sensors
 from fc.mavlink import telemetry as tm
 from fc.mavlink.assembly import PER_LINK, stream_frame, stream_frames
 from fc.mavlink.telemetry import (
@@ -37,7 +38,6 @@ from fc.mavlink.telemetry import (
     _NAMED_VALUE_INT,
     _PING,
     _POSITION_TARGET_LOCAL_NED,
-    _SENSORS,
     _STATUSTEXT,
     _SYS_STATUS,
     _SYSTEM_TIME,
@@ -56,7 +56,6 @@ from fc.mavlink.telemetry import (
     MAV_COMP_ID_AUTOPILOT1,
     MAV_TYPE_QUADROTOR,
     MAVLINK_VERSION,
-    SENSOR_PREARM_CHECK,
     STATUSTEXT_MAX,
     Outbox,
     Vec3,
@@ -127,16 +126,14 @@ class ReferenceOutbox:
                                                    rates_frd[2], (0.0, 0.0, 0.0, 0.0))
         return self._frame(_ATTITUDE_QUATERNION.msg_id, payload)
 
-    def sys_status(self, *, healthy: bool, prearm_ok: bool, armed: bool, errors_comm: int,
+    def sys_status(self, sensors: Sensors, *, errors_comm: int,
                    battery: tuple[float, float, float] | None = None) -> bytes:
-        """``battery``: (voltage V, current A, remaining 0..1), None: not reported."""
-        present = _SENSORS | SENSOR_PREARM_CHECK
-        enabled = present if armed else (_SENSORS & 0x20000F) | SENSOR_PREARM_CHECK
-        health = (_SENSORS if healthy else 0) | (SENSOR_PREARM_CHECK if prearm_ok else 0)
+        present, enabled, health = sensors.present, sensors.enabled, sensors.health
         mv, ca, rem = (0xFFFF, -1, -1) if battery is None else (
             min(0xFFFE, round(battery[0] * 1000.0)), min(32767, round(battery[1] * 100.0)), round(battery[2] * 100))
         payload = _SYS_STATUS.pack_fields(present, enabled, health, 0, mv, ca, rem, 0, min(errors_comm, 0xFFFF),
-                                          0, 0, 0, 0, 0, 0, 0)
+                                          0, 0, 0, 0, sensors.present_extended, sensors.enabled_extended,
+                                          sensors.health_extended)
         return self._frame(_SYS_STATUS.msg_id, payload)
 
     def extended_sys_state(self, landed_state: int) -> bytes:
@@ -251,10 +248,7 @@ def reference_stream_frame(s: Any, link: Any, msg_id: int, *, links: Sequence[An
     t = s.t_us
     ms = time_boot_ms(t)
     if msg_id == tm.SYS_STATUS:
-        healthy = s.healthy
-        armed = s.armed
-        return ob.sys_status(healthy=healthy, prearm_ok=healthy and not armed, armed=armed,
-                             errors_comm=sum(x.malformed for x in links),
+        return ob.sys_status(s.sensors, errors_comm=sum(x.malformed for x in links),
                              battery=(s.battery_voltage_v, s.battery_current_a, s.battery_remaining))
     if msg_id == tm.EXTENDED_SYS_STATE:
         return ob.extended_sys_state(s.landed_state)
@@ -390,10 +384,9 @@ def test_the_outbox_methods_are_the_previous_encoding_on_edge_values() -> None:
         ("attitude", (0xFFFFFFFF, (nan, inf, -inf), (1e-45, -0.0, 3.4e38)), {}),
         ("local_position_ned", (5, (1.0, -2.0, 3.0), zero3), {}),
         ("attitude_quaternion", (9, (1.0, 0.0, 0.0, 0.0), zero3), {}),
-        ("sys_status", (), {"healthy": False, "prearm_ok": False, "armed": False, "errors_comm": 70_000,
-                            "battery": None}),
-        ("sys_status", (), {"healthy": True, "prearm_ok": True, "armed": True, "errors_comm": 0,
-                            "battery": (80.0, 500.0, 1.0)}),
+        ("sys_status", (Sensors(0, 0, 0),), {"errors_comm": 70_000, "battery": None}),
+        ("sys_status", (Sensors(0xFFFFFFFF, 0x80000001, 0x10000020, 1, 1, 1),), {"errors_comm": 0,
+                                                                               "battery": (80.0, 500.0, 1.0)}),
         ("extended_sys_state", (0,), {}),
         ("position_target_local_ned", (1, (1.0, 2.0, 3.0), zero3, zero3, 0.0, 0.0), {"type_mask": 0xFFFF}),
         ("position_target_local_ned", (1, zero3, zero3, zero3, 0.0, 0.0), {}),

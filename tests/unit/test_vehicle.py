@@ -367,3 +367,69 @@ def test_telemetry_is_built_from_the_status_snapshot_and_says_what_it_says() -> 
     assert seen[2] == (LAND, 4, "LandTask")  # MAV_LANDED_STATE_LANDING
     # The battery drains in flight: the snapshot and SYS_STATUS both below full.
     assert b.v.status().battery_remaining < 1.0
+
+
+def test_sys_status_sensor_bits_are_pxs_and_clear_when_their_source_fails() -> None:
+    """SYS_STATUS as PX4 sets it (fc.health): the plant-fed sources (IMU, magnetometer, barometer, attitude and
+    local position estimates, the odometry as VISION_POSITION) and the global position (GPS) present, enabled and
+    healthy on a vehicle with a plant state, PREARM_CHECK healthy while it can arm; a lost plant link clears
+    their health (they stay enabled: required, missing), a receiver's lost or stale fix clears GPS's."""
+    from pymavlink.dialects.v20 import common as m
+
+    from fc.mavlink import telemetry as tm
+    from fc.mavlink.assembly import stream_frame
+    from fc.mavlink.telemetry import Outbox
+    from sitl_common.plantlink import GpsReport
+
+    plant = (m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL | m.MAV_SYS_STATUS_SENSOR_3D_MAG
+             | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | m.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+             | m.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | m.MAV_SYS_STATUS_AHRS
+             | m.MAV_SYS_STATUS_SENSOR_VISION_POSITION)
+    gps = m.MAV_SYS_STATUS_SENSOR_GPS
+    battery = m.MAV_SYS_STATUS_SENSOR_BATTERY
+    absent_ok = (m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | m.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+                 | m.MAV_SYS_STATUS_LOGGING | m.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE)
+    prearm = m.MAV_SYS_STATUS_PREARM_CHECK
+    b = Bench()
+    link = SimpleNamespace(outbox=Outbox(1), system_id=1, malformed=0)
+
+    def sys_status() -> Any:
+        return _decode(stream_frame(b.v.status(), link, tm.SYS_STATUS, links=[link]))
+
+    ok = sys_status()
+    assert ok.onboard_control_sensors_present == plant | gps | battery
+    assert ok.onboard_control_sensors_enabled == plant | gps | battery
+    assert ok.onboard_control_sensors_health == plant | gps | battery | absent_ok | prearm
+    assert (ok.onboard_control_sensors_present_extended, ok.onboard_control_sensors_enabled_extended,
+            ok.onboard_control_sensors_health_extended) == (0, 0, m.MAV_SYS_STATUS_RECOVERY_SYSTEM)
+    b.arm()
+    assert sys_status().onboard_control_sensors_health & prearm  # still could arm (PX4: can_arm in this mode)
+    b.command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+    # The plant link lost: its sources unhealthy but still present and enabled; no arming.
+    b.v.plant_link(False)
+    lost = sys_status()
+    assert lost.onboard_control_sensors_present == plant | gps | battery
+    assert lost.onboard_control_sensors_enabled == plant | gps | battery
+    assert lost.onboard_control_sensors_health == battery | absent_ok
+    b.v.plant_link(True)
+    assert sys_status().onboard_control_sensors_health == ok.onboard_control_sensors_health
+    # A receiver's fix: healthy while 3D and current; NO_FIX or a fix over 1 s old is no global position.
+    t = b.v.t_now
+    fix = GpsReport(t, 3, 473977420, 85455940, 488000, 80, 120, 0, 0, 0, 0, 0, 10)
+    b.v.gps = fix
+    assert sys_status().onboard_control_sensors_health & gps
+    b.v.gps = fix._replace(fix_type=1)
+    no_fix = sys_status()
+    assert (no_fix.onboard_control_sensors_present & gps, no_fix.onboard_control_sensors_enabled & gps,
+            no_fix.onboard_control_sensors_health & gps) == (gps, gps, 0)
+    assert no_fix.onboard_control_sensors_health & plant == plant  # the odometry is still there
+    b.v.gps = fix._replace(time_usec=t - 1_000_000)
+    assert sys_status().onboard_control_sensors_health & gps
+    b.v.gps = fix._replace(time_usec=t - 1_000_001)
+    assert not sys_status().onboard_control_sensors_health & gps
+    # AUTO.LAND cannot arm: PREARM_CHECK unhealthy, the sensors as before.
+    b.v.gps = None
+    assert b.set_mode(LAND) == MAV_RESULT_ACCEPTED
+    in_land = sys_status()
+    assert b.v.commander.mode == LAND
+    assert in_land.onboard_control_sensors_health == ok.onboard_control_sensors_health & ~prearm
