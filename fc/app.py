@@ -51,6 +51,7 @@ from fc.commander import (
     LAND,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
     MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_REQUEST_PROTOCOL_VERSION,
     MAV_CMD_SET_MESSAGE_INTERVAL,
 )
 from fc.config import ConfigError, FcConfig, load_config
@@ -111,7 +112,7 @@ CASE_T0_NAME = "CASE_T0"
 #: (parameter storage, telemetry streams) stay here.
 VEHICLE_REQUESTS = (PositionTarget, Command, ModeRequest, AttitudeTargetRequest, MissionRequest, GlobalTarget)
 SHELL_COMMANDS = frozenset((MAV_CMD_PREFLIGHT_STORAGE, MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE,
-                            MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES))
+                            MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MAV_CMD_REQUEST_PROTOCOL_VERSION))
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,7 @@ MAV_CMD_MISSION_START = 300
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_PROTOCOL_VERSION = 519
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 
 # MAV_MODE_FLAG
@@ -188,6 +189,12 @@ class Commander:
     @property
     def custom_mode(self) -> int:
         return px4_custom_mode(self.main_mode, self.sub_mode)
+
+    @property
+    def intended_custom_mode(self) -> int:
+        """The mode the user last asked for (CURRENT_MODE.intended_custom_mode): the one a failsafe left."""
+        mode = self._user_mode if self.failsafe is not None else self.mode
+        return px4_custom_mode(*mode)
 
     @property
     def base_mode(self) -> int:

@@ -1,8 +1,8 @@
 """The GCS-link services of the process that are not the vehicle (PX4's mavlink module keeps them apart the same
 way): parameters (``fc.params``: PARAM_* and MAV_CMD_PREFLIGHT_STORAGE), telemetry stream requests
-(SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES), TIMESYNC and PING, MAVLink 2 signing
-(SETUP_SIGNING, the warning for links open beyond this machine unsigned) and the FTP refusal. Everything else a GCS
-link decodes goes to the vehicle core (``fc.vehicle``).
+(SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, REQUEST_PROTOCOL_VERSION), TIMESYNC and
+PING, MAVLink 2 signing (SETUP_SIGNING, the warning for links open beyond this machine unsigned) and the FTP
+refusal. Everything else a GCS link decodes goes to the vehicle core (``fc.vehicle``).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from pathlib import Path
 
 from fc.commander import (
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    MAV_CMD_REQUEST_PROTOCOL_VERSION,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
@@ -22,6 +23,7 @@ from fc.commander import (
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
 )
+from fc.mavlink import standard_modes as sm
 from fc.mavlink import telemetry as tm
 from fc.mavlink.assembly import stream_frame
 from fc.mavlink.gcs import MSG_ID_PING, Command, FtpRequest, GcsLink, ParamRequest, SetupSigning, TimeRequest
@@ -146,10 +148,25 @@ class GcsServices:
         else:
             if req.command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
                 msg_id = tm.AUTOPILOT_VERSION
+            elif req.command == MAV_CMD_REQUEST_PROTOCOL_VERSION:
+                msg_id = sm.PROTOCOL_VERSION
             v = self.vehicle
-            if msg_id == tm.AUTOPILOT_VERSION or (v.st is not None and streams.streamable(msg_id)):
+            enc = link.outbox.encoder
+            if msg_id == sm.PROTOCOL_VERSION:
+                reply = sm.protocol_version(enc)
+            elif msg_id == sm.AVAILABLE_MODES:  # param2: the mode's index from 1, 0 every mode
+                index = round(p[1]) if len(p) > 1 and math.isfinite(p[1]) else -1
+                reply = sm.available_modes(enc, index)
+                if not reply:
+                    text = f"AVAILABLE_MODES: no mode index {index} (1..{len(sm.MODES)}, 0 all)"
+            elif msg_id == sm.AVAILABLE_MODES_MONITOR:
+                reply = sm.available_modes_monitor(enc)
+            elif msg_id in (tm.AUTOPILOT_VERSION, tm.CURRENT_MODE) or (v.st is not None
+                                                                       and streams.streamable(msg_id)):
                 reply = stream_frame(v.status(), link, msg_id, links=self.links)
-            if reply:
+            if text:
+                result = MAV_RESULT_DENIED
+            elif reply:
                 result = MAV_RESULT_ACCEPTED
             elif streams.streamable(msg_id):
                 result, text = MAV_RESULT_TEMPORARILY_REJECTED, f"message {msg_id} not available yet"

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 from fc.commander import MAV_SEVERITY_WARNING
 from fc.log import FcLog
+from fc.mavlink import standard_modes
 from fc.mavlink import telemetry as tm
 from fc.mavlink.assembly import stream_frame
 from fc.replies import Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
@@ -57,8 +58,9 @@ class Outputs:
                     self.log.event(r.t_us, r.event, **r.detail)  # type: ignore[union-attr]
             elif kind is Say:
                 self.say(r.line)  # type: ignore[union-attr]
-            elif kind is Heartbeat:
+            elif kind is Heartbeat:  # an arm or mode change: HEARTBEAT and CURRENT_MODE at once
                 self.heartbeat()
+                self.current_mode()
             elif kind is Ack:
                 link = self._by_name[r.link]  # type: ignore[union-attr]
                 link.send(link.outbox.command_ack(r.command, r.result, r.target_system,  # type: ignore[union-attr]
@@ -76,6 +78,12 @@ class Outputs:
         base, custom, status = cmd.base_mode, cmd.custom_mode, cmd.system_status
         for link in self.links:
             link.send(link.outbox.heartbeat(base_mode=base, custom_mode=custom, system_status=status))
+
+    def current_mode(self) -> None:
+        cmd = self.vehicle.commander
+        mode, intended = cmd.mode, cmd.intended_custom_mode
+        for link in self.links:
+            link.send(standard_modes.current_mode(link.outbox.encoder, mode, intended))
 
     def wall_status(self) -> None:
         """HEARTBEAT and SYS_STATUS to every link, once a wall second while no plant state comes (the telemetry

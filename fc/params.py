@@ -65,6 +65,7 @@ import math
 import os
 import struct
 import typing
+import zlib
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -612,8 +613,27 @@ MSG_ID_PARAM_SET = 23
 LIST_BURST = 10
 #: Wall time between two bursts of a list stream.
 LIST_PERIOD_S = 0.002
-#: A client's request to stop the stream (PX4's hash check; no hash is sent here).
+#: PX4's parameter-set hash: read by name it is answered with the hash (:func:`hash_check`); set, it stops a
+#: list stream (the GCS has the list cached).
 HASH_CHECK = "_HASH_CHECK"
+
+
+def _crc32_part(data: bytes, crc: int) -> int:
+    """NuttX's ``crc32part`` (PX4's and QGC's ``QGC::crc32``): CRC-32's reflected table update with no initial or
+    final inversion, i.e. zlib's CRC-32 with both inversions undone."""
+    return zlib.crc32(data, crc ^ 0xFFFFFFFF) ^ 0xFFFFFFFF
+
+
+def hash_check(store: ParamStore) -> int:
+    """PX4's ``param_hash_check``: the CRC over every parameter in name order (PX4's table is sorted; QGC walks
+    its cache's QMap, sorted too) of its name's bytes and its 4 value bytes (int32 or float32, little-endian).
+    QGC computes the same over its cache and, if equal, uses the cache instead of downloading the list."""
+    crc = 0
+    for d in sorted(store.table, key=lambda d: d.name.encode("ascii")):
+        value = store.get(d.name)
+        crc = _crc32_part(d.name.encode("ascii"), crc)
+        crc = _crc32_part(_I32.pack(int(value)) if d.is_int else _F32.pack(float(value)), crc)
+    return crc
 
 _PARAM_VALUE = get_layout("PARAM_VALUE")
 
@@ -677,7 +697,14 @@ class ParamServer:
             if index >= store.count:
                 return ParamOutcome(text=f"unknown param index {index}")
         else:
-            if name == HASH_CHECK:
+            if name == HASH_CHECK:  # PX4: a PARAM_VALUE of type UINT32, index -1, the hash's bytes as the value
+                payload = _PARAM_VALUE.pack_fields(_param_id(HASH_CHECK), 0.0, MAV_PARAM_TYPE_UINT32, store.count,
+                                                   0xFFFF)  # PX4's -1 in the uint16
+                # param_value leads the wire order: the hash's bytes as they are (through a Python float a
+                # signalling-NaN pattern would come back quieted).
+                payload = _U32.pack(hash_check(store)) + payload[4:]
+                link.send(link.outbox.encoder.encode_payload(_PARAM_VALUE.msg_id, payload))
+                self.sent += 1
                 return ParamOutcome()
             found = store.index_of(name)
             if found is None:

@@ -128,6 +128,8 @@ class Status(NamedTuple):
     geo: GeoFrame
     #: SYS_STATUS's sensor masks as PX4 sets them (fc.health).
     sensors: Sensors
+    #: CURRENT_MODE.intended_custom_mode: the mode the user last asked for (a failsafe's mode is not).
+    intended_custom_mode: int
 
 
 class Vehicle:
@@ -498,7 +500,7 @@ class Vehicle:
             cmd.base_mode, px4_custom_mode(main, sub), cmd.system_status, self.plant_up and st is not None,
             st, self.odo, c.att_ref, c.thrust_mps2 / c.config.limits.thrust_max_mps2 if armed else 0.0,
             b.current_a, b.used_mah, b.level, int(self._p["BAT1_N_CELLS"]), self.missions.mission_current().fields,
-            self.gps, self.geo, self.sensors(),
+            self.gps, self.geo, self.sensors(), cmd.intended_custom_mode,
         ))
 
     def sensors(self) -> Sensors:

@@ -24,7 +24,7 @@ from .codec import (
     Parser,
 )
 from .crc import HAVE_FASTCRC, crc16, crc16_pure
-from .layout import LAYOUTS, LAYOUTS_BY_NAME, MessageLayout, get_layout
+from .layout import LAYOUTS, LAYOUTS_BY_NAME, MessageLayout, get_layout, layout_from_class
 
 __all__ = [
     "DEFAULT_HOT_IDS",
@@ -45,4 +45,5 @@ __all__ = [
     "crc16",
     "crc16_pure",
     "get_layout",
+    "layout_from_class",
 ]

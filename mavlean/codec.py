@@ -165,6 +165,11 @@ class Encoder:
         layout = LAYOUTS[msg_id]
         return self._frame(layout.frame_key, payload)
 
+    def encode_frame(self, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
+        """Frame an already packed (untruncated) wire-order payload of a message outside the common dialect,
+        given its id and CRC extra (``layout_from_class(cls).msg_id`` / ``.crc_extra``)."""
+        return self._frame((int(msg_id).to_bytes(3, "little"), bytes((int(crc_extra),))), payload)
+
     def encode(self, msg_id: int, values: Sequence[Any]) -> bytes:
         """Encode ``values`` given in flat wire order (see ``MessageLayout``).
 

@@ -34,6 +34,7 @@ __all__ = [
     "LAYOUTS_BY_NAME",
     "MessageLayout",
     "get_layout",
+    "layout_from_class",
 ]
 
 _TYPE_CODES: Mapping[str, str] = MappingProxyType(
@@ -279,6 +280,13 @@ LAYOUTS: Mapping[int, MessageLayout] = MappingProxyType(
 
 #: Same layouts keyed by message name, e.g. ``"ODOMETRY"``.
 LAYOUTS_BY_NAME: Mapping[str, MessageLayout] = MappingProxyType({lay.name: lay for lay in LAYOUTS.values()})
+
+
+def layout_from_class(cls: type) -> MessageLayout:
+    """The layout of one pymavlink generated message class of any dialect (e.g. ``development``'s standard-modes
+    messages, which ``common`` lacks), derived and cross-checked as the common dialect's are. It is not added to
+    :data:`LAYOUTS` (the parser knows the common dialect only)."""
+    return _build(cls)
 
 
 def get_layout(msg: int | str) -> MessageLayout:

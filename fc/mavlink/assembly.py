@@ -9,10 +9,12 @@ and builds every due message of every link from it, and one per MAV_CMD_REQUEST_
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
+from fc.mavlink import standard_modes
 from fc.mavlink import telemetry as tm
 from fc.mavlink.telemetry import CAPABILITIES, time_boot_ms
 from sitl_common import frames
@@ -170,6 +172,20 @@ def _vfr_hud(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
                                s.geo.origin[2] + st.pos[2])
 
 
+def _altitude(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    st = s.state
+    if st is None:
+        return b""
+    up = st.pos[2]
+    home = s.home_enu
+    return link.outbox.altitude(s.t_us, amsl_m=s.geo.origin[2] + up, local_m=up,
+                                relative_m=up - home[2] if home is not None else math.nan)
+
+
+def _current_mode(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    return standard_modes.current_mode(link.outbox.encoder, s.mode, s.intended_custom_mode)
+
+
 _BUILDERS: dict[int, Callable[[Status, GcsLink, Sequence[GcsLink]], bytes]] = {
     tm.ATTITUDE: _attitude, tm.LOCAL_POSITION_NED: _local_position_ned, tm.HEARTBEAT: _heartbeat,
     tm.AUTOPILOT_VERSION: _autopilot_version, tm.SYS_STATUS: _sys_status, tm.EXTENDED_SYS_STATE: _extended_sys_state,
@@ -178,6 +194,7 @@ _BUILDERS: dict[int, Callable[[Status, GcsLink, Sequence[GcsLink]], bytes]] = {
     tm.HOME_POSITION: _home_position, tm.POSITION_TARGET_LOCAL_NED: _position_target_local_ned,
     tm.ATTITUDE_TARGET: _attitude_target, tm.DEBUG_VECT: _debug_vect, tm.ATTITUDE_QUATERNION: _attitude_quaternion,
     tm.GLOBAL_POSITION_INT: _global_position_int, tm.GPS_RAW_INT: _gps_raw_int, tm.VFR_HUD: _vfr_hud,
+    tm.ALTITUDE: _altitude, tm.CURRENT_MODE: _current_mode,
 }
 #: Streams whose frames are not the same for every link at one due time: SYSTEM_TIME reads the clock,
 #: AUTOPILOT_VERSION the link's system id.

@@ -18,6 +18,7 @@ import struct
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from fc.mavlink.standard_modes import CURRENT_MODE_LAYOUT
 from mavlean import Encoder, MessageLayout, get_layout
 from mavlean.crc import crc16
 from mavlean.layout import LAYOUTS
@@ -57,10 +58,12 @@ _GPS_GLOBAL_ORIGIN = get_layout("GPS_GLOBAL_ORIGIN")
 _VFR_HUD = get_layout("VFR_HUD")
 _BATTERY_STATUS = get_layout("BATTERY_STATUS")
 _MISSION_CURRENT = get_layout("MISSION_CURRENT")
+_ALTITUDE = get_layout("ALTITUDE")
 _U32 = 0xFFFFFFFF
 _CRC_LE = struct.Struct("<H").pack
 #: crc_extra (as one byte) by the header's 3 message-id bytes.
 _CRC_EXTRA = {layout.frame_key[0]: layout.frame_key[1] for layout in LAYOUTS.values()}
+_CRC_EXTRA[CURRENT_MODE_LAYOUT.frame_key[0]] = CURRENT_MODE_LAYOUT.frame_key[1]  # a stream outside common
 STATUSTEXT_MAX = 50
 
 
@@ -126,6 +129,9 @@ GPS_GLOBAL_ORIGIN = _GPS_GLOBAL_ORIGIN.msg_id
 VFR_HUD = _VFR_HUD.msg_id
 BATTERY_STATUS = _BATTERY_STATUS.msg_id
 MISSION_CURRENT = _MISSION_CURRENT.msg_id
+ALTITUDE = _ALTITUDE.msg_id
+#: CURRENT_MODE (development.xml: fc.mavlink.standard_modes, which frames it).
+CURRENT_MODE = CURRENT_MODE_LAYOUT.msg_id
 
 #: Default stream rates (Hz) of the GCS link and of the API link. DEBUG_VECT carries the ESO estimates.
 GCS_RATES_HZ: dict[int, float] = {
@@ -133,14 +139,14 @@ GCS_RATES_HZ: dict[int, float] = {
     LOCAL_POSITION_NED: 50.0, POSITION_TARGET_LOCAL_NED: 1.5, ATTITUDE_TARGET: 2.0, HOME_POSITION: 0.5,
     ESTIMATOR_STATUS: 0.5, SYSTEM_TIME: 1.0, DEBUG_VECT: 10.0,
     GLOBAL_POSITION_INT: 5.0, GPS_RAW_INT: 1.0, GPS_GLOBAL_ORIGIN: 0.2, VFR_HUD: 4.0, BATTERY_STATUS: 0.5,
-    MISSION_CURRENT: 1.0,
+    MISSION_CURRENT: 1.0, ALTITUDE: 1.0, CURRENT_MODE: 0.5,
 }
 API_RATES_HZ: dict[int, float] = {
     HEARTBEAT: 1.0, SYS_STATUS: 5.0, EXTENDED_SYS_STATE: 5.0, ATTITUDE: 100.0, ATTITUDE_QUATERNION: 10.0,
     LOCAL_POSITION_NED: 100.0, POSITION_TARGET_LOCAL_NED: 10.0, ATTITUDE_TARGET: 10.0, HOME_POSITION: 0.5,
     ESTIMATOR_STATUS: 1.0, SYSTEM_TIME: 1.0, DEBUG_VECT: 10.0,
     GLOBAL_POSITION_INT: 50.0, GPS_RAW_INT: 5.0, GPS_GLOBAL_ORIGIN: 0.2, VFR_HUD: 10.0, BATTERY_STATUS: 0.5,
-    MISSION_CURRENT: 1.0,
+    MISSION_CURRENT: 1.0, ALTITUDE: 10.0, CURRENT_MODE: 0.5,
 }
 #: GPS_RAW_INT of the simulated receiver: 3D fix, satellites, HDOP/VDOP (x100), accuracies (mm).
 GPS_FIX_3D = 3
@@ -349,6 +355,14 @@ class Outbox:
                                    min(errors_comm, 0xFFFF), 0, 0, 0, 0, rem, sensors.present_extended,
                                    sensors.enabled_extended, sensors.health_extended)
         return self._frame(_SYS_STATUS.msg_id, payload)
+
+    def altitude(self, t_us: int, *, amsl_m: float, local_m: float, relative_m: float) -> bytes:
+        """ALTITUDE (PX4's stream): ``altitude_monotonic`` and ``altitude_amsl`` the altitude AMSL (no barometer
+        model: the state's), ``altitude_local`` above the local origin, ``altitude_relative`` above home (NaN
+        without one); no terrain or distance sensor: NaN."""
+        nan = math.nan
+        return self._frame(_ALTITUDE.msg_id, _ALTITUDE.pack_fields(t_us, amsl_m, amsl_m, local_m, relative_m, nan,
+                                                                   nan))
 
     def extended_sys_state(self, landed_state: int) -> bytes:
         return self._frame(_EXTENDED_SYS_STATE.msg_id, _PACK_EXTENDED_SYS_STATE(0, landed_state))

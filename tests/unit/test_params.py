@@ -17,6 +17,7 @@ from fc.params import (
     ALL_PARAMS,
     CONFIG_PARAMS,
     FAILSAFE_PARAMS,
+    HASH_CHECK,
     MAV_PARAM_TYPE_INT32,
     MAV_PARAM_TYPE_REAL32,
     UNNAMED,
@@ -26,6 +27,7 @@ from fc.params import (
     describe_table,
     ftp_nak,
     ftp_reply_payload,
+    hash_check,
     storage_command,
     value_from_wire,
     value_to_wire,
@@ -346,6 +348,37 @@ def test_read_by_name_index_and_unknown() -> None:
     assert server.read(link, "NOPE", -1).text == "unknown param NOPE"
     assert server.read(link, "", store.count).text == f"unknown param index {store.count}"
     assert link.messages() == []  # unknown: no PARAM_VALUE
+
+
+def _crc32_part_bitwise(data: bytes, crc: int) -> int:
+    """NuttX's crc32part, bit by bit: reflected CRC-32 (0xEDB88320) with no initial or final inversion."""
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0xEDB88320 if crc & 1 else crc >> 1
+    return crc
+
+
+def test_hash_check_is_pxs_crc_of_the_sorted_names_and_values_and_answers_a_read() -> None:
+    store = ParamStore()
+    server = ParamServer(store)
+    link = FakeLink()
+    expected = 0
+    for d in sorted(store.table, key=lambda d: d.name):
+        value = store.get(d.name)
+        expected = _crc32_part_bitwise(d.name.encode(), expected)
+        expected = _crc32_part_bitwise(struct.pack("<i", int(value)) if d.is_int else struct.pack("<f", value),
+                                       expected)
+    assert _crc32_part_bitwise(b"123456789", 0xFFFFFFFF) ^ 0xFFFFFFFF == 0xCBF43926  # CRC-32's check value
+    assert hash_check(store) == expected
+    assert server.read(link, HASH_CHECK, -1).text is None
+    (m,) = link.messages()
+    assert (m.param_id, m.param_type, m.param_index, m.param_count) == ("_HASH_CHECK", 5, 65535, store.count)
+    assert struct.unpack("<I", struct.pack("<f", m.param_value))[0] == expected  # the hash's bytes as the value
+    # Any value changed: another hash (QGC then downloads the list again).
+    ok, _ = store.set("POS_KP_Z", 6.0)
+    assert ok and hash_check(store) != expected
+    assert server.read(link, "", -1).text == "unknown param "  # an empty name is no hash request
 
 
 def test_set_echoes_on_every_link_new_or_old_value() -> None:

@@ -300,7 +300,9 @@ def reference_stream_frame(s: Any, link: Any, msg_id: int, *, links: Sequence[An
 
 # ---- the tests ---------------------------------------------------------------------------------------------------
 STATE = (0.5, -1.0, 2.0, 0.1, -0.2, 0.3, 0.05, -0.02, 0.4, 0.01, 0.02, -0.03)
-STREAMS = sorted(set(tm.API_RATES_HZ) | set(tm.GCS_RATES_HZ) | {tm.AUTOPILOT_VERSION, 12_345})
+# ALTITUDE and CURRENT_MODE came after that encoding (tests/unit/test_vehicle.py decodes them with pymavlink).
+STREAMS = sorted((set(tm.API_RATES_HZ) | set(tm.GCS_RATES_HZ) | {tm.AUTOPILOT_VERSION, 12_345})
+                 - {tm.ALTITUDE, tm.CURRENT_MODE})
 
 
 def _core(state: tuple[float, ...] | None) -> Vehicle:

@@ -22,6 +22,7 @@ from fc.commander import (
     MAV_RESULT_ACCEPTED,
     MISSION,
     OFFBOARD,
+    POSCTL,
     RTL,
     TAKEOFF,
     px4_custom_mode,
@@ -433,3 +434,44 @@ def test_sys_status_sensor_bits_are_pxs_and_clear_when_their_source_fails() -> N
     in_land = sys_status()
     assert b.v.commander.mode == LAND
     assert in_land.onboard_control_sensors_health == ok.onboard_control_sensors_health & ~prearm
+
+
+def test_current_mode_says_the_failsafes_mode_and_the_users_and_altitude_the_height() -> None:
+    """CURRENT_MODE (standard mode, custom mode, the mode the user asked for) and ALTITUDE from the snapshot, decoded
+    with pymavlink's development dialect: OFFBOARD (no standard mode) 3 m up, then the offboard-loss failsafe's
+    hold (AUTO.LOITER in force, OFFBOARD intended), then POSCTL asked for (POSITION_HOLD, intended too)."""
+    from pymavlink.dialects.v20 import development
+
+    from fc.mavlink import telemetry as tm
+    from fc.mavlink.assembly import stream_frame
+    from fc.mavlink.telemetry import Outbox
+
+    b = Bench({"COM_OBL_RC_ACT": 5, "COM_OF_LOSS_T": 0.5})
+    link = SimpleNamespace(outbox=Outbox(1), system_id=1, malformed=0)
+    mav = development.MAVLink(None)
+
+    def decode(msg_id: int) -> Any:
+        (msg,) = mav.parse_buffer(stream_frame(b.v.status(), link, msg_id, links=[link]))
+        return msg
+
+    fly_offboard(b)
+    cur = decode(tm.CURRENT_MODE)
+    off = px4_custom_mode(*OFFBOARD)
+    assert (cur.standard_mode, cur.custom_mode, cur.intended_custom_mode) == (0, off, off)
+    alt = decode(tm.ALTITUDE)
+    up = b.pos[2]
+    assert up == pytest.approx(3.0, abs=0.05)
+    assert alt.time_usec == b.v.t_now
+    assert (alt.altitude_amsl, alt.altitude_monotonic) == (pytest.approx(488.0 + up, abs=1e-4),) * 2
+    assert alt.altitude_local == pytest.approx(up, abs=1e-5)
+    assert alt.altitude_relative == pytest.approx(up - b.v.home[2], abs=1e-5)
+    assert math.isnan(alt.altitude_terrain) and math.isnan(alt.bottom_clearance)
+    b.stream = None
+    b.run(3.0, until=lambda: b.v.commander.failsafe is not None)
+    cur = decode(tm.CURRENT_MODE)
+    assert (cur.standard_mode, cur.custom_mode, cur.intended_custom_mode) == (0, px4_custom_mode(*LOITER), off)
+    assert b.set_mode(POSCTL) == MAV_RESULT_ACCEPTED
+    cur = decode(tm.CURRENT_MODE)
+    pos = px4_custom_mode(*POSCTL)
+    assert (cur.standard_mode, cur.custom_mode, cur.intended_custom_mode) == \
+        (development.MAV_STANDARD_MODE_POSITION_HOLD, pos, pos)
