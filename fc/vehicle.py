@@ -41,6 +41,7 @@ from fc.commander import (
     MAV_LANDED_STATE_TAKEOFF,
     MAV_RESULT_ACCEPTED,
     MAV_SEVERITY_CRITICAL,
+    MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
     TAKEOFF,
     Commander,
@@ -460,12 +461,23 @@ class Vehicle:
 
     # ---- what the navigator and the outputs read --------------------------------------------------------------
     def takeoff_target(self, z_now: float) -> float:
-        """NAV_TAKEOFF param7 (altitude AMSL, as PX4; 0 or NaN: not given) or MIS_TAKEOFF_ALT above home."""
+        """The takeoff altitude (local, m) as PX4's navigator sets it (``Takeoff::set_takeoff_position``): NAV_TAKEOFF
+        param7 (AMSL) if given, raised to home + MIS_TAKEOFF_ALT if below it ("Using minimum takeoff altitude",
+        critical when more than 0.1 m below); not given (NaN, or AUTO.TAKEOFF by a mode change): home +
+        MIS_TAKEOFF_ALT, with the same text as information. Without a home, from ``z_now``."""
+        min_alt = self._p["MIS_TAKEOFF_ALT"]
+        floor = (self.home[2] if self.home is not None else z_now) + min_alt
         alt = self.commander.takeoff_altitude
-        if alt is None or alt == 0.0:
-            home_z = self.home[2] if self.home is not None else z_now
-            return home_z + self._p["MIS_TAKEOFF_ALT"]
-        return float(alt) - self.geo.origin[2]
+        text = f"Using minimum takeoff altitude: {min_alt:.2f} m"
+        if alt is None:
+            self.notify(MAV_SEVERITY_INFO, text, "takeoff_altitude", requested=None, target_z=floor)
+            return floor
+        z = float(alt) - self.geo.origin[2]
+        if z < floor:
+            if z < floor - 0.1:
+                self.notify(MAV_SEVERITY_CRITICAL, text, "takeoff_altitude", requested=float(alt), target_z=floor)
+            return floor
+        return z
 
     def fence(self) -> Fence | None:
         p = self._p

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import development
 from stack_helpers import ARM, ARMED_FLAG, LAND, LOITER, SET_MODE, TAKEOFF, Station, vehicle
 
 from fc.mavlink.telemetry import API_RATES_HZ, CAPABILITIES, ESO_DRPY, ESO_DXYZ, GCS_RATES_HZ
@@ -31,7 +32,8 @@ NAMES = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT", mavlink.MAVLINK_MSG_ID_S
          mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: "GPS_RAW_INT",
          mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: "GPS_GLOBAL_ORIGIN",
          mavlink.MAVLINK_MSG_ID_VFR_HUD: "VFR_HUD", mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
-         mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT"}
+         mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT", mavlink.MAVLINK_MSG_ID_ALTITUDE: "ALTITUDE",
+         development.MAVLINK_MSG_ID_CURRENT_MODE: "CURRENT_MODE"}
 
 
 def _rate(station: Station, kind: str, start_ms: int, end_ms: int) -> float:
@@ -55,6 +57,8 @@ def _near(rate: float, expected: float, window_s: float) -> bool:
 def test_streams_arrive_at_their_default_rates_on_each_link(tmp_path: Path) -> None:
     with vehicle(tmp_path) as v:
         for station, rates in ((v.gcs, GCS_RATES_HZ), (v.api, API_RATES_HZ)):
+            station.mav = development.MAVLink(None, station.mav.srcSystem, station.mav.srcComponent)
+            station.mav.robust_parsing = True  # CURRENT_MODE is in the development dialect (a superset of common)
             start, end = _window(station, WINDOW_S)
             for msg_id, hz in rates.items():
                 rate = _rate(station, NAMES[msg_id], start, end)

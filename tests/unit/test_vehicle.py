@@ -219,6 +219,28 @@ def test_takeoff_completes_to_a_hold_at_mis_takeoff_alt() -> None:
     assert "Takeoff complete: AUTO.LOITER" in b.texts()
 
 
+@pytest.mark.parametrize(("param7", "up_m", "severity"), [(2.0, 2.5, 2), (488.0 + 2.45, 2.5, None),
+                                                           (math.nan, 2.5, 6), (488.0 + 4.0, 4.0, None)])
+def test_takeoff_altitude_below_home_plus_mis_takeoff_alt_is_raised_to_it(param7: float, up_m: float,
+                                                                          severity: int | None) -> None:
+    """PX4's rule: NAV_TAKEOFF param7 is AMSL (home 488 m); below home + MIS_TAKEOFF_ALT (2.5 m) it is raised to
+    it with "Using minimum takeoff altitude" (critical if more than 0.1 m below; information when no altitude was
+    given) and the vehicle flies there, armed, instead of landing at once."""
+    b = Bench()
+    b.arm()
+    assert b.command(MAV_CMD_NAV_TAKEOFF, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
+                     param7) == MAV_RESULT_ACCEPTED
+    b.run(10.0, until=lambda: b.v.commander.mode == LOITER)
+    assert b.v.commander.mode == LOITER and b.v.commander.armed
+    b.run(2.0)
+    assert b.pos[2] == pytest.approx(up_m, abs=0.05)
+    notes = [r for r in b.replies if isinstance(r, Text) and r.text.startswith("Using minimum takeoff altitude")]
+    if severity is None:
+        assert notes == []
+    else:
+        assert [(r.severity, r.text) for r in notes] == [(severity, "Using minimum takeoff altitude: 2.50 m")]
+
+
 def test_targets_no_trajectory_reaches_are_refused_and_the_hold_flies_on() -> None:
     """A DO_REPOSITION or NAV_TAKEOFF 1e15 m up, or at 1e-9 m/s, has no jerk-limited leg (Ruckig fails): each is
     denied with its reason (as is a speed above MPC_XY_CRUISE's 20 m/s), and the vehicle keeps holding where it was
