@@ -340,7 +340,13 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
              "geofence: largest vertical distance from home (0 = off)"),
     ParamDef("MIS_TAKEOFF_ALT", MAV_PARAM_TYPE_REAL32, 2.5, 0.0, 100.0, "m", "takeoff altitude above home"),
     ParamDef("MPC_TKO_SPEED", MAV_PARAM_TYPE_REAL32, 1.5, 0.1, 5.0, "m/s", "takeoff climb speed"),
-    ParamDef("MPC_LAND_SPEED", MAV_PARAM_TYPE_REAL32, 0.7, 0.1, 5.0, "m/s", "landing descent speed"),
+    ParamDef("MPC_LAND_SPEED", MAV_PARAM_TYPE_REAL32, 0.7, 0.1, 5.0, "m/s",
+             "landing descent speed below MPC_LAND_ALT2"),
+    # PX4's FlightTaskAuto landing profile: MPC_Z_V_AUTO_DN above MPC_LAND_ALT1, MPC_LAND_SPEED below MPC_LAND_ALT2.
+    ParamDef("MPC_LAND_ALT1", MAV_PARAM_TYPE_REAL32, 10.0, 0.0, 122.0, "m",
+             "landing: height above home below which the descent slows from MPC_Z_V_AUTO_DN"),
+    ParamDef("MPC_LAND_ALT2", MAV_PARAM_TYPE_REAL32, 5.0, 0.0, 122.0, "m",
+             "landing: height above home below which the descent is at MPC_LAND_SPEED"),
     ParamDef("COM_DISARM_LAND", MAV_PARAM_TYPE_REAL32, 2.0, -1.0, 20.0, "s",
              "time landed before the automatic disarm (-1 = never)"),
     # The navigator (fc.navigator): PX4's names and defaults (NAV_ACC_RAD: 2 m, PX4's 10 m is for big vehicles).
@@ -358,6 +364,12 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
     ParamDef("RTL_RETURN_ALT", MAV_PARAM_TYPE_REAL32, 60.0, 0.0, 150.0, "m", "RTL: return altitude above home"),
     ParamDef("RTL_DESCEND_ALT", MAV_PARAM_TYPE_REAL32, 30.0, 0.0, 100.0, "m",
              "RTL: descend to this above home before landing"),
+    # PX4 1.14+ (navigator rtl): within RTL_MIN_DIST of home the return altitude is the cone's.
+    ParamDef("RTL_CONE_ANG", MAV_PARAM_TYPE_INT32, 45, 0, 90, "deg",
+             "RTL: half-angle of the return altitude cone above home (0: always climb to RTL_RETURN_ALT; PX4's "
+             "choices 0, 25, 45, 65, 80, 90)"),
+    ParamDef("RTL_MIN_DIST", MAV_PARAM_TYPE_REAL32, 10.0, 0.5, 100.0, "m",
+             "RTL: horizontal radius from home within which the cone sets the return altitude"),
     # The battery model (fc.battery) and the low-battery failsafe.
     ParamDef("BAT1_CAPACITY", MAV_PARAM_TYPE_REAL32, 5000.0, 1.0, 100000.0, "mAh", "battery capacity"),
     ParamDef("BAT1_N_CELLS", MAV_PARAM_TYPE_INT32, 4, 1, 14, "", "battery cells in series"),

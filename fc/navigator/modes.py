@@ -140,7 +140,7 @@ class Navigator:
         elif mode == TAKEOFF:
             task = TakeoffTask(p, takeoff_target)
         elif mode == LAND:
-            task = LandTask(p)
+            task = LandTask(p, home)
         elif mode == MISSION and mission is not None:
             task = MissionTask(p, mission.items, mission.start_seq, mission.to_local, home)
         else:

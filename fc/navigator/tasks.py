@@ -37,11 +37,65 @@ Vec3 = tuple[float, float, float]
 #: The navigator's parameters: PX4's names; defaults, units and ranges in fc.params (the one table).
 NAV_NAMES = ("MPC_XY_CRUISE", "MPC_ACC_HOR", "MPC_Z_V_AUTO_UP", "MPC_Z_V_AUTO_DN", "MPC_ACC_UP_MAX",
              "MPC_ACC_DOWN_MAX", "MPC_JERK_AUTO", "NAV_ACC_RAD", "NAV_MC_ALT_RAD", "RTL_RETURN_ALT", "RTL_DESCEND_ALT",
-             "MPC_LAND_SPEED", "MIS_TAKEOFF_ALT", "MPC_TKO_SPEED")
+             "MPC_LAND_SPEED", "MIS_TAKEOFF_ALT", "MPC_TKO_SPEED", "MPC_LAND_ALT1", "MPC_LAND_ALT2", "RTL_CONE_ANG",
+             "RTL_MIN_DIST")
 NAV_DEFAULTS: dict[str, float] = {d.name: float(d.default) for d in FAILSAFE_PARAMS if d.name in NAV_NAMES}
 LAND_LEASH_M = 1.0
 #: A takeoff is complete within this of its altitude (once its reference got there).
 TAKEOFF_DONE_M = 0.1
+
+
+def gradual(x: float, x_low: float, x_high: float, y_low: float, y_high: float) -> float:
+    """PX4's ``math::gradual``: ``y_low`` below ``x_low``, ``y_high`` above ``x_high``, linear between."""
+    if x <= x_low:
+        return y_low
+    if x >= x_high:
+        return y_high
+    return y_low + (x - x_low) / (x_high - x_low) * (y_high - y_low)
+
+
+def landing_descent(z0: float, ground_z: float, p: Mapping[str, float]) -> Descent:
+    """The landing's profile from rest at ``z0`` as PX4's FlightTaskAuto schedules its speed by the height above
+    ground (here home's, ``ground_z``: no distance sensor): ``MPC_Z_V_AUTO_DN`` above ``MPC_LAND_ALT1``,
+    ``MPC_LAND_SPEED`` below ``MPC_LAND_ALT2``, in between linear in height (``gradual``). The speeds are
+    reached jerk-limited (``MPC_ACC_DOWN_MAX``, ``MPC_JERK_AUTO``, as every change of speed here): the descent
+    starts at the speed of its starting height, and from ``MPC_LAND_ALT1`` (or its start, if lower) slows to
+    ``MPC_LAND_SPEED`` evenly by ``MPC_LAND_ALT2`` (the constant deceleration that spends the band, at most
+    ``MPC_ACC_DOWN_MAX``: PX4's speed linear in height decelerates between 0.24 and 0.11 m/s^2 at the defaults,
+    this at 0.18). From ``MPC_LAND_ALT2`` or below: ``MPC_LAND_SPEED`` throughout."""
+    alt1, alt2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
+    v_land, a_max, j_max = p["MPC_LAND_SPEED"], p["MPC_ACC_DOWN_MAX"], p["MPC_JERK_AUTO"]
+    h0 = z0 - ground_z
+    v0 = gradual(h0, alt2, alt1, v_land, p["MPC_Z_V_AUTO_DN"])
+    if v0 == v_land:
+        return Descent(z0, -v_land, a_max=a_max, j_max=j_max)
+    h_slow = min(h0, alt1)  # where the slowing starts (the profile's height when it gets there)
+    band = h_slow - alt2
+    a_slow = a_max if band <= 0.0 else min(a_max, abs(v0 * v0 - v_land * v_land) / (2.0 * band))
+    return Descent(z0, -v0, a_max=a_max, j_max=j_max, then=(ground_z + h_slow, -v_land, a_slow))
+
+
+def rtl_return_z(pos: Vec3, home: Vec3, p: Mapping[str, float]) -> float:
+    """The altitude (local z, m) AUTO.RTL returns at, as PX4 1.14+'s ``RTL::computeReturnAltitude`` for a
+    multicopter: ``RTL_RETURN_ALT`` above home, but within ``RTL_MIN_DIST`` of home (horizontally) no higher
+    than the ``RTL_CONE_ANG`` cone above home (its half-angle clamped to 1..89 deg) and no lower than twice
+    ``NAV_ACC_RAD``; within ``NAV_ACC_RAD``, twice the distance; never below where the vehicle is (it does not
+    descend to return). ``RTL_CONE_ANG`` 0: ``RTL_RETURN_ALT`` wherever it is."""
+    top = home[2] + p["RTL_RETURN_ALT"]
+    cone = p["RTL_CONE_ANG"]
+    if cone <= 0.0:
+        return max(pos[2], top)
+    dist = math.hypot(pos[0] - home[0], pos[1] - home[1])
+    acc = p["NAV_ACC_RAD"]
+    if dist <= acc:
+        z = home[2] + 2.0 * dist
+    else:
+        z = top
+        if dist <= p["RTL_MIN_DIST"]:
+            half = math.radians(min(max(cone, 1.0), 89.0))
+            z = min(home[2] + dist / math.tan(half), z)
+        z = max(z, home[2] + 2.0 * acc)
+    return max(z, pos[2])
 
 
 class Event(NamedTuple):
@@ -93,16 +147,16 @@ class Task:
         r = radius_m if radius_m is not None and radius_m > 0.0 else self.p["NAV_ACC_RAD"]
         return math.hypot(pos[0] - e[0], pos[1] - e[1]) <= r and abs(pos[2] - e[2]) <= self.p["NAV_MC_ALT_RAD"]
 
-    def _land_sp(self, t_us: int, pos: Vec3, xy: tuple[float, float], z0: float | None = None) -> Setpoint:
-        """Descend above ``xy`` from ``z0`` (None: where the vehicle is) on the jerk-limited :class:`Descent` to
-        MPC_LAND_SPEED, with its velocity and acceleration fed forward, the reference leashed to the vehicle (at
-        most LAND_LEASH_M below it: on the ground it stays there, pushing down, until the land detector fires)."""
+    def _land_sp(self, t_us: int, pos: Vec3, xy: tuple[float, float], z0: float | None = None, *,
+                 ground_z: float = 0.0) -> Setpoint:
+        """Descend above ``xy`` from ``z0`` (None: where the vehicle is) on the jerk-limited landing profile
+        (:func:`landing_descent`: PX4's speeds by height above ``ground_z``, home's), with its velocity and
+        acceleration fed forward, the reference leashed to the vehicle (at most LAND_LEASH_M below it: on the
+        ground it stays there, pushing down, until the land detector fires)."""
         self.descending = True
         d = self._descent
         if d is None:
-            p = self.p
-            d = self._descent = Descent(pos[2] if z0 is None else z0, -p["MPC_LAND_SPEED"],
-                                        a_max=p["MPC_ACC_DOWN_MAX"], j_max=p["MPC_JERK_AUTO"])
+            d = self._descent = landing_descent(pos[2] if z0 is None else z0, ground_z, self.p)
             self._descent_t0, self._descent_dz = t_us, 0.0
         z, vz, az = d.sample((t_us - self._descent_t0) * 1e-6)
         z += self._descent_dz
@@ -153,9 +207,10 @@ class LandTask(Task):
 
     descending = True
 
-    def __init__(self, params: Mapping[str, float]) -> None:
+    def __init__(self, params: Mapping[str, float], home: Vec3 | None = None) -> None:
         super().__init__(params)
         self._xy: tuple[float, float] | None = None
+        self._ground_z = 0.0 if home is None else home[2]  # the landing profile's heights are above home
 
     def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
         self._xy, self._yaw = (pos[0], pos[1]), yaw
@@ -165,7 +220,7 @@ class LandTask(Task):
         if self._xy is None:
             self.enter(t_us, pos, yaw)
         assert self._xy is not None
-        return self._land_sp(t_us, pos, self._xy)
+        return self._land_sp(t_us, pos, self._xy, ground_z=self._ground_z)
 
 
 class GotoTask(Task):
@@ -192,8 +247,9 @@ class GotoTask(Task):
 
 
 class RtlTask(Task):
-    """AUTO.RTL: climb to ``RTL_RETURN_ALT`` above home (if lower), fly home at that altitude, descend to
-    ``RTL_DESCEND_ALT``, land (the land detector disarms)."""
+    """AUTO.RTL: climb to the return altitude (:func:`rtl_return_z`: ``RTL_RETURN_ALT`` above home, lower near
+    home by PX4's cone; never down), fly home at that altitude, descend to ``RTL_DESCEND_ALT``, land (the land
+    detector disarms)."""
 
     def __init__(self, params: Mapping[str, float], home: Vec3) -> None:
         super().__init__(params)
@@ -203,8 +259,7 @@ class RtlTask(Task):
     def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
         self._yaw = yaw
         self.phase = "climb"
-        z = max(pos[2], self.home[2] + self.p["RTL_RETURN_ALT"])
-        self._fly_to(t_us, pos, (pos[0], pos[1], z))
+        self._fly_to(t_us, pos, (pos[0], pos[1], rtl_return_z(pos, self.home, self.p)))
 
     def reference(self, t_us: int, pos: Vec3, yaw: float) -> Setpoint:
         if self._leg is None:
@@ -212,7 +267,7 @@ class RtlTask(Task):
         leg = self._leg
         assert leg is not None
         if self.phase == "land":
-            return self._land_sp(t_us, pos, (self.home[0], self.home[1]), leg.end[2])
+            return self._land_sp(t_us, pos, (self.home[0], self.home[1]), leg.end[2], ground_z=self.home[2])
         if self._arrived(t_us, pos, radius_m=1.0):
             end = leg.end
             if self.phase == "climb":
@@ -225,7 +280,7 @@ class RtlTask(Task):
             else:
                 self.phase = "land"
                 self.events.append(Event("landing"))
-                return self._land_sp(t_us, pos, (self.home[0], self.home[1]), end[2])
+                return self._land_sp(t_us, pos, (self.home[0], self.home[1]), end[2], ground_z=self.home[2])
         return self._leg_sp(t_us)
 
 
@@ -321,14 +376,14 @@ class MissionTask(Task):
         it = self.items[self.seq]
         if self._landing:
             end = self._leg.end if self._leg else pos
-            return self._land_sp(t_us, pos, (end[0], end[1]), end[2])
+            return self._land_sp(t_us, pos, (end[0], end[1]), end[2], ground_z=self.home[2])
         radius = it.params[1] if it.command == 16 and math.isfinite(it.params[1]) else None
         if self._hold_until is None and self._arrived(t_us, pos, radius):
             if it.command == MAV_CMD_NAV_LAND:
                 self._landing = True
                 self.events.append(Event("landing"))
                 end = self._leg.end  # type: ignore[union-attr]
-                return self._land_sp(t_us, pos, (end[0], end[1]), end[2])
+                return self._land_sp(t_us, pos, (end[0], end[1]), end[2], ground_z=self.home[2])
             hold = it.params[0] if it.command in (16, MAV_CMD_NAV_LOITER_TIME) and math.isfinite(it.params[0]) \
                 else 0.0
             self._hold_until = t_us + round(max(0.0, hold) * 1e6)

@@ -14,10 +14,11 @@ continuous and its rate bounded, so the reference is feasible for the controller
 limits along ``s``, so that neither the horizontal nor the vertical part of the reference exceeds its own.
 A long leg (cruise reached) takes ``L / v + v / (2 a) + a / (2 j) + v / (2 d) + d / (2 j)``.
 
-:class:`Descent` is the landing's profile: from rest at ``z0`` to a steady vertical speed (``MPC_LAND_SPEED``)
-on Ruckig's velocity interface (jerk-limited, ``MPC_ACC_DOWN_MAX`` / ``MPC_JERK_AUTO``), then on at that speed
-for ever: a landing ends when the land detector fires, not when the reference reaches the ground (PX4's
-landing descends at MPC_LAND_SPEED until then).
+:class:`Descent` is the landing's profile: from rest at ``z0`` to a steady vertical speed on Ruckig's velocity
+interface (jerk-limited, ``MPC_ACC_DOWN_MAX`` / ``MPC_JERK_AUTO``), optionally slowing to a second speed from a
+given height (``MPC_Z_V_AUTO_DN`` to ``MPC_LAND_SPEED``: ``fc.navigator.tasks.landing_descent``), then on at
+that speed for ever: a landing ends when the land detector fires, not when the reference reaches the ground
+(PX4's landing descends at MPC_LAND_SPEED until then).
 """
 
 from __future__ import annotations
@@ -116,11 +117,15 @@ def leg_limits(start: Vec3, end: Vec3, *, v_xy: float, v_up: float, v_down: floa
 class Descent:
     """Vertical: from rest at ``z0`` (m) to the steady speed ``v_mps`` (signed: negative descends), the change
     of speed jerk-limited (``a_max`` m/s^2, ``j_max`` m/s^3, time-optimal, Ruckig's velocity interface), then
-    on at ``v_mps`` without end. ``ramp_s``: when the steady speed is reached."""
+    on at ``v_mps`` without end. ``ramp_s``: when the steady speed is reached. ``then`` = ``(z, v, a)``: once the
+    steady descent is down to ``z`` (at once after the ramp if it is already below), change to the speed ``v``
+    the same way under the acceleration limit ``a`` (same jerk), and go on at ``v`` without end."""
 
-    __slots__ = ("_traj", "limits", "ramp_s", "v_mps", "z0", "z_ramp")
+    __slots__ = ("_slow", "_traj", "limits", "ramp_s", "slow_s", "t_slow", "v_end", "v_mps", "z0", "z_end",
+                 "z_ramp", "z_slow")
 
-    def __init__(self, z0: float, v_mps: float, *, a_max: float, j_max: float) -> None:
+    def __init__(self, z0: float, v_mps: float, *, a_max: float, j_max: float,
+                 then: tuple[float, float, float] | None = None) -> None:
         if not all(math.isfinite(x) and x > 0.0 for x in (a_max, j_max)) or not math.isfinite(v_mps):
             raise ValueError(f"descent limits must be positive and finite (v {v_mps!r}, a_max {a_max!r}, "
                              f"j_max {j_max!r})")
@@ -131,26 +136,56 @@ class Descent:
         self.ramp_s = 0.0
         self.z_ramp = z0
         if v_mps != 0.0:
-            inp = InputParameter(1)
-            inp.control_interface = ControlInterface.Velocity
-            inp.current_position, inp.current_velocity, inp.current_acceleration = [z0], [0.0], [0.0]
-            inp.target_velocity, inp.target_acceleration = [v_mps], [0.0]
-            inp.max_velocity, inp.max_acceleration, inp.max_jerk = [abs(v_mps)], [a_max], [j_max]
-            inp.min_acceleration = [-a_max]
-            traj = Trajectory(1)
-            result = Ruckig(1).calculate(inp, traj)
-            if result not in (Result.Working, Result.Finished):
-                raise ValueError(f"no descent profile to {v_mps} m/s under {self.limits}: {result}")
-            self._traj = traj
-            self.ramp_s = float(traj.duration)
-            self.z_ramp = float(traj.at_time(self.ramp_s)[0][0])
+            self._traj = _speed_change(z0, 0.0, v_mps, a_max, j_max)
+            self.ramp_s = float(self._traj.duration)
+            self.z_ramp = float(self._traj.at_time(self.ramp_s)[0][0])
+        self._slow: Trajectory | None = None
+        self.t_slow = math.inf
+        self.z_slow = self.z_end = self.z_ramp
+        self.slow_s = 0.0
+        self.v_end = v_mps
+        if then is not None and v_mps != 0.0:
+            z_at, v_then, a_then = then
+            if not (math.isfinite(z_at) and math.isfinite(v_then) and math.isfinite(a_then) and a_then > 0.0):
+                raise ValueError(f"descent's second speed must be finite, its acceleration positive ({then!r})")
+            self.t_slow = self.ramp_s + max(0.0, (z_at - self.z_ramp) / v_mps)
+            self.z_slow = self.z_ramp + v_mps * (self.t_slow - self.ramp_s)
+            self.v_end = v_then
+            if v_then != v_mps:
+                self._slow = _speed_change(self.z_slow, v_mps, v_then, a_then, j_max)
+                self.slow_s = float(self._slow.duration)
+                self.z_end = float(self._slow.at_time(self.slow_s)[0][0])
+            else:
+                self.z_end = self.z_slow
 
     def sample(self, tau_s: float) -> tuple[float, float, float]:
         """(z, vz, az) ``tau_s`` after the start (at rest at ``z0`` before it)."""
         traj = self._traj
         if traj is None or tau_s <= 0.0:
             return self.z0, 0.0, 0.0
+        if tau_s >= self.t_slow:
+            tau2 = tau_s - self.t_slow
+            slow = self._slow
+            if slow is None or tau2 >= self.slow_s:
+                return self.z_end + self.v_end * (tau2 - self.slow_s), self.v_end, 0.0
+            ps, vs, as_ = slow.at_time(tau2)
+            return ps[0], vs[0], as_[0]
         if tau_s >= self.ramp_s:
             return self.z_ramp + self.v_mps * (tau_s - self.ramp_s), self.v_mps, 0.0
         ps, vs, as_ = traj.at_time(tau_s)
         return ps[0], vs[0], as_[0]
+
+
+def _speed_change(z: float, v_from: float, v_to: float, a_max: float, j_max: float) -> Trajectory:
+    """Ruckig's velocity interface, one axis: from (``z``, ``v_from``, no acceleration) to ``v_to``."""
+    inp = InputParameter(1)
+    inp.control_interface = ControlInterface.Velocity
+    inp.current_position, inp.current_velocity, inp.current_acceleration = [z], [v_from], [0.0]
+    inp.target_velocity, inp.target_acceleration = [v_to], [0.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [max(abs(v_from), abs(v_to))], [a_max], [j_max]
+    inp.min_acceleration = [-a_max]
+    traj = Trajectory(1)
+    result = Ruckig(1).calculate(inp, traj)
+    if result not in (Result.Working, Result.Finished):
+        raise ValueError(f"no profile from {v_from} to {v_to} m/s under a_max {a_max}, j_max {j_max}: {result}")
+    return traj

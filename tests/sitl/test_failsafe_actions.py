@@ -58,7 +58,9 @@ def _holds(station: Station, mode: int, seconds: float) -> None:
 
 
 def test_offboard_loss_actions_position_hold_disarm_and_return(tmp_path: Path) -> None:
-    params = {"COM_FAIL_ACT_T": ACT_S, "COM_OF_LOSS_T": 0.5, "RTL_RETURN_ALT": 2.5, "RTL_DESCEND_ALT": 1.0}
+    # RTL_CONE_ANG 0: the Return climbs to RTL_RETURN_ALT (near home PX4's cone would keep it lower).
+    params = {"COM_FAIL_ACT_T": ACT_S, "COM_OF_LOSS_T": 0.5, "RTL_RETURN_ALT": 2.5, "RTL_DESCEND_ALT": 1.0,
+              "RTL_CONE_ANG": 0}
     with vehicle(tmp_path, params=params) as v:
         gcs, api = v.gcs, v.api
         # 5 Hold: hold, and after COM_FAIL_ACT_T keep holding in AUTO.LOITER.
@@ -120,7 +122,7 @@ def _gcs_loss(tmp_path: Path, action: int) -> dict[str, object]:
     # COM_OF_LOSS_T 10 s: four vehicles' streams share one Python process here, and a 0.25 s stall of one (1 s of
     # vehicle time at 4x) tripped the offboard-loss failsafe in a fresh-clone CI run: not what this test is about.
     params = {"COM_FAIL_ACT_T": ACT_S, "COM_DL_LOSS_T": 5, "NAV_DLL_ACT": action, "RTL_RETURN_ALT": 3.0,
-              "COM_OF_LOSS_T": 10.0}
+              "COM_OF_LOSS_T": 10.0, "RTL_CONE_ANG": 0}  # no cone: the Return climbs to RTL_RETURN_ALT
     with vehicle(tmp_path, params=params, speed="4") as v:
         gcs, api = v.gcs, v.api
         _offboard_up(api, gcs)

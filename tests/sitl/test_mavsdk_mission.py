@@ -54,6 +54,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
         w = s.watch
         s.param.set_param_float("RTL_RETURN_ALT", 3.5)
         s.param.set_param_float("RTL_DESCEND_ALT", 2.0)
+        s.param.set_param_int("RTL_CONE_ANG", 0)  # no cone: RTL climbs to RTL_RETURN_ALT however near home
         mission = Mission(s.system)
         lock = threading.Lock()
         positions: list[Any] = []

@@ -234,12 +234,15 @@ def test_mpc_jerk_auto_sets_the_peak_jerk_of_the_reference(jerk: float) -> None:
     assert float(np.max(np.abs(acc))) == pytest.approx(a_peak, abs=jerk * DT_US * 1e-6)
 
 
-def test_rtl_item_in_a_mission_hands_over_to_rtl() -> None:
+@pytest.mark.parametrize(("cone", "top"), [(0, 10.0), (45, 5.0)])
+def test_rtl_item_in_a_mission_hands_over_to_rtl(cone: int, top: float) -> None:
+    """5 m from home at 3 m: without a cone it climbs to RTL_RETURN_ALT (10 m); with PX4's 45 deg cone (inside
+    RTL_MIN_DIST) to 5 m, the cone's height there."""
     items = [item(0, MAV_CMD_NAV_WAYPOINT, 5.0, 0.0, 3.0), item(1, MAV_CMD_NAV_RETURN_TO_LAUNCH)]
-    task = MissionTask(P, items, 0, local, (0.0, 0.0, 0.0))
+    task = MissionTask(dict(P, RTL_CONE_ANG=cone), items, 0, local, (0.0, 0.0, 0.0))
     sim = Sim(task)
     sim.run(lambda: task.descending and sim.pos[2] < 0.5)
-    assert sim.pos[:2] == pytest.approx((0.0, 0.0)) and max(sp.pos[2] for _, sp in sim.track) == pytest.approx(10.0)
+    assert sim.pos[:2] == pytest.approx((0.0, 0.0)) and max(sp.pos[2] for _, sp in sim.track) == pytest.approx(top)
 
 
 def test_geo_frame_round_trip_and_bad_homes() -> None:

@@ -497,3 +497,68 @@ def test_current_mode_says_the_failsafes_mode_and_the_users_and_altitude_the_hei
     pos = px4_custom_mode(*POSCTL)
     assert (cur.standard_mode, cur.custom_mode, cur.intended_custom_mode) == \
         (development.MAV_STANDARD_MODE_POSITION_HOLD, pos, pos)
+
+
+def _climb_to(b: Bench, up_m: float) -> None:
+    b.arm()
+    assert b.command(MAV_CMD_NAV_TAKEOFF, *(math.nan,) * 6, 488.0 + up_m) == MAV_RESULT_ACCEPTED
+    b.run(40.0, until=lambda: b.v.commander.mode == LOITER)
+    b.run(1.0)
+    assert b.pos[2] == pytest.approx(up_m, abs=0.05)
+
+
+@pytest.mark.parametrize(("alt1", "alt2"), [(10.0, 5.0), (15.0, 8.0)])
+def test_landing_descends_at_mpc_z_v_auto_dn_and_slows_to_mpc_land_speed_by_mpc_land_alt2(alt1: float,
+                                                                                       alt2: float) -> None:
+    """PX4's landing speeds (FlightTaskAuto): MPC_Z_V_AUTO_DN (1.5 m/s) above MPC_LAND_ALT1, slowing evenly to
+    MPC_LAND_SPEED (0.7 m/s) by MPC_LAND_ALT2, heights above home; flown from 20 m with the plant in the loop."""
+    b = Bench({"MPC_LAND_ALT1": alt1, "MPC_LAND_ALT2": alt2})
+    _climb_to(b, 20.0)
+    assert b.command(MAV_CMD_NAV_LAND) == MAV_RESULT_ACCEPTED
+    track: list[tuple[float, float]] = []  # (height, reference vz)
+
+    def disarmed() -> bool:
+        track.append((b.pos[2], b.v.sp.vel[2]))
+        return not b.v.commander.armed
+
+    took = b.run(60.0, until=disarmed)
+    assert not b.v.commander.armed and b.pos[2] == pytest.approx(0.0, abs=0.05)
+    high = [vz for h, vz in track if alt1 + 1.0 < h < 18.0]
+    low = [vz for h, vz in track if 0.2 < h < alt2 - 0.5]
+    mid = [vz for h, vz in track if alt2 + 0.5 < h < alt1 - 0.5]
+    assert high and all(vz == pytest.approx(-1.5) for vz in high)
+    assert low and all(vz == pytest.approx(-0.7) for vz in low)
+    assert mid and all(-1.5 < vz < -0.7 for vz in mid) and mid == sorted(mid)  # slowing all the way
+    # The reference's time to the ground: (20 - alt1) / 1.5, the band at its mean speed, alt2 / 0.7 (+ ramps);
+    # the land detector then takes ~1.4 s and COM_DISARM_LAND 2 s. At MPC_LAND_SPEED all the way: 28.6 s + 3.4.
+    expected = (20.0 - alt1) / 1.5 + (alt1 - alt2) / 1.1 + alt2 / 0.7
+    assert expected + 2.5 < took < expected + 5.5, (took, expected)
+
+
+@pytest.mark.parametrize(("cone", "top_m"), [(45, 10.0), (0, 15.0)])
+def test_rtl_near_home_returns_inside_rtl_cone_ang(cone: int, top_m: float) -> None:
+    """RTL 10 m from home at 10 m (RTL_MIN_DIST 10 m): PX4 1.14+'s cone (45 deg: 10 m high there) needs no climb,
+    so it flies home at 10 m and lands; without a cone (0) it climbs to RTL_RETURN_ALT (15 m) first."""
+    b = Bench({"RTL_CONE_ANG": cone, "RTL_RETURN_ALT": 15.0, "COM_DISARM_LAND": 0.5})
+    _climb_to(b, 10.0)
+    b.stream = offboard_stream(0.0, 10.0, -10.0)  # NED: 10 m east
+    b.run(0.2)
+    assert b.set_mode(OFFBOARD) == MAV_RESULT_ACCEPTED
+    b.run(8.0)
+    b.stream = None
+    assert b.pos == pytest.approx((10.0, 0.0, 10.0), abs=0.05)
+    assert b.command(MAV_CMD_NAV_RETURN_TO_LAUNCH) == MAV_RESULT_ACCEPTED and b.v.commander.mode == RTL
+    top = 0.0
+    off_home = []
+
+    def disarmed() -> bool:
+        nonlocal top
+        top = max(top, b.pos[2])
+        if b.pos[2] < 9.0:
+            off_home.append(math.hypot(b.pos[0], b.pos[1]))
+        return not b.v.commander.armed
+
+    b.run(60.0, until=disarmed)
+    assert not b.v.commander.armed and b.pos[2] == pytest.approx(0.0, abs=0.05)
+    assert top == pytest.approx(top_m, abs=0.1)
+    assert math.hypot(b.pos[0], b.pos[1]) <= 0.1 and max(off_home) <= 0.2  # over home before it descends
