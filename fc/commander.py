@@ -100,6 +100,8 @@ LAND: tuple[int, int] = (MainMode.AUTO, AutoSubMode.LAND)
 OFFBOARD: tuple[int, int] = (MainMode.OFFBOARD, 0)
 MISSION: tuple[int, int] = (MainMode.AUTO, AutoSubMode.MISSION)
 RTL: tuple[int, int] = (MainMode.AUTO, AutoSubMode.RTL)
+#: PX4's orbit (PX4_CUSTOM_MAIN_MODE_POSCTL, PX4_CUSTOM_SUB_MODE_POSCTL_ORBIT): entered by MAV_CMD_DO_ORBIT only.
+ORBIT: tuple[int, int] = (MainMode.POSCTL, 1)
 
 # Failsafe actions (after the hold of COM_FAIL_ACT_T): keep holding (AUTO.LOITER), POSCTL (PX4's Position mode;
 # with no RC sticks it holds the position too), AUTO.LAND, disarm (motors off where the vehicle is).
@@ -140,6 +142,8 @@ def mode_name(main_mode: int, sub_mode: int = 0) -> str:
             return f"{main}.{AutoSubMode(sub_mode).name}"
         except ValueError:
             return f"{main}.{sub_mode}"
+    if (main_mode, sub_mode) == ORBIT:
+        return "POSCTL.ORBIT"
     return main if sub_mode == 0 else f"{main}.{sub_mode}"
 
 
@@ -246,7 +250,7 @@ class Commander:
             return Outcome(MAV_RESULT_ACCEPTED)
         self.armed = False
         self._end_failsafe()
-        if self.mode in (LAND, TAKEOFF, RTL):  # PX4: a landed (or aborted) auto flight ends in the hold mode
+        if self.mode in (LAND, TAKEOFF, RTL, ORBIT):  # PX4: a landed (or aborted) auto flight ends in the hold mode
             self.main_mode, self.sub_mode = LOITER
         text = f"Disarmed: {reason}" if reason else "Disarmed"
         return Outcome(MAV_RESULT_ACCEPTED, text, True, MAV_SEVERITY_INFO)
@@ -282,6 +286,15 @@ class Commander:
         if self.mode == TAKEOFF:
             return Outcome(MAV_RESULT_ACCEPTED, "Takeoff", True, MAV_SEVERITY_INFO)  # a new altitude
         return self._switch(TAKEOFF, "Takeoff")
+
+    def orbit(self) -> Outcome:
+        """MAV_CMD_DO_ORBIT (checked by the caller, which holds its parameters): the orbit mode; a new orbit while
+        orbiting changes nothing here (the caller makes its task anew)."""
+        if not self.armed:
+            return Outcome(MAV_RESULT_DENIED, "Orbit denied: not armed")
+        if self.mode == ORBIT:
+            return Outcome(MAV_RESULT_ACCEPTED)
+        return self._switch(ORBIT, "Orbit")
 
     def land(self) -> Outcome:
         """NAV_LAND: AUTO.LAND where the vehicle is (the position parameters are not used)."""

@@ -24,6 +24,7 @@ from fc.commander import (
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
     MISSION,
+    ORBIT,
 )
 from fc.mission import (
     GLOBAL_FRAMES,
@@ -40,6 +41,7 @@ from fc.mission import (
 )
 from fc.navigator import MissionTask, Task
 from fc.navigator.modes import GotoTarget, MissionStart
+from fc.navigator.tasks import ORBIT_YAW_FRONT_TO_CENTER, OrbitTarget
 from fc.replies import Ack, Messages
 
 if TYPE_CHECKING:
@@ -47,6 +49,14 @@ if TYPE_CHECKING:
     from fc.vehicle import Vehicle
 
 MAV_CMD_DO_REPOSITION = 192
+MAV_CMD_DO_ORBIT = 34
+INT32_MAX = 2**31 - 1
+#: PX4's orbit limits: MC_ORBIT_RAD_MAX, FlightTaskOrbit's 1 m least radius and 2 m/s^2 largest centripetal
+#: acceleration, MPC_XY_VEL_MAX's default (fc has no such parameters: these are PX4's defaults).
+ORBIT_RADIUS_MIN_M = 1.0
+ORBIT_RADIUS_MAX_M = 1000.0
+ORBIT_ACC_MAX_MPS2 = 2.0
+ORBIT_SPEED_MAX_MPS = 12.0
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
 MAV_FRAME_LOCAL_NED = 1
 
@@ -58,6 +68,7 @@ class MissionLink:
         self.fc = fc
         self._upload_link: str | None = None
         self._goto: GotoTarget | None = None  # a goto waiting for the mode change to AUTO.LOITER
+        self._orbit_target: OrbitTarget | None = None  # the last DO_ORBIT (the orbit mode's task; after a failsafe too)
 
     # ---- protocol --------------------------------------------------------------------------------------
     def _send(self, link: str | None, msgs: list[Msg]) -> None:
@@ -125,6 +136,12 @@ class MissionLink:
             else:
                 self.fc.notify(MAV_SEVERITY_WARNING, f"DO_SET_MISSION_CURRENT {seq!r}: no such item", "refused")
             return True
+        if req.command == MAV_CMD_DO_ORBIT:
+            result, text = self._orbit(req)
+            self.fc.replies.append(Ack(req.command, result, req.src_system, req.src_component, link))
+            if text:
+                self.fc.notify(MAV_SEVERITY_WARNING, text, "orbit")
+            return True
         if req.command == MAV_CMD_DO_REPOSITION:
             result, text = self._reposition(req)
             self.fc.replies.append(Ack(req.command, result, req.src_system, req.src_component, link))
@@ -182,6 +199,56 @@ class MissionLink:
         if out.changed is False:  # already AUTO.LOITER by another way (no mode change made the task)
             fc.navigator.goto(target)
         return MAV_RESULT_ACCEPTED, None
+
+    def _orbit(self, req: Command) -> tuple[int, str | None]:
+        """MAV_CMD_DO_ORBIT as PX4 (FlightTaskOrbit): param1 radius (m, > 0 clockwise, < 0 counter-clockwise;
+        NaN: the orbit's, else 1 m), param2 speed (m/s; NaN: the orbit's, else 1 m/s), param3 yaw behaviour
+        (ORBIT_YAW_BEHAVIOUR; NaN: the orbit's, else facing the centre), param5/6 the centre (degrees; degE7 in
+        COMMAND_INT whatever its frame; NaN / INT32_MAX: the orbit's, else where the vehicle is), param7 its
+        altitude (AMSL in any frame, as PX4 reads it; NaN: the orbit's, else the vehicle's). A radius outside
+        1..MC_ORBIT_RAD_MAX (1000 m) is DENIED; the speed is clipped to PX4's MPC_XY_VEL_MAX (12 m/s) and
+        lowered to sqrt(2 m/s^2 * radius) (PX4's largest centripetal acceleration)."""
+        fc = self.fc
+        cmd = fc.commander
+        st = fc.st
+        if not cmd.armed or st is None:
+            return MAV_RESULT_DENIED, "Orbit denied: not armed"
+        p = req.params
+        prev = self._orbit_target if cmd.mode == ORBIT else None
+        radius = abs(p[0]) if math.isfinite(p[0]) else (prev.radius_m if prev is not None else ORBIT_RADIUS_MIN_M)
+        clockwise = p[0] > 0.0 if math.isfinite(p[0]) else (prev.clockwise if prev is not None else True)
+        if not ORBIT_RADIUS_MIN_M <= radius <= ORBIT_RADIUS_MAX_M:
+            return MAV_RESULT_DENIED, f"Orbit denied: radius {radius:g} m outside {ORBIT_RADIUS_MIN_M:g}.." \
+                                      f"{ORBIT_RADIUS_MAX_M:g} m"
+        speed = abs(p[1]) if math.isfinite(p[1]) else (prev.speed_mps if prev is not None else 1.0)
+        speed = min(speed, ORBIT_SPEED_MAX_MPS, math.sqrt(ORBIT_ACC_MAX_MPS2 * radius))
+        if speed <= 0.0:
+            return MAV_RESULT_DENIED, "Orbit denied: speed 0"
+        yaw_b = (int(p[2]) if math.isfinite(p[2]) and 0 <= p[2] <= 4
+                 else prev.yaw_behaviour if prev is not None else ORBIT_YAW_FRONT_TO_CENTER)
+        lat, lon, alt = p[4], p[5], p[6]
+        if req.frame >= 0:  # COMMAND_INT: x, y in degE7 whatever the frame (PX4 reads them so)
+            unset = lat == INT32_MAX or lon == INT32_MAX
+            lat, lon = (math.nan, math.nan) if unset else (lat * 1e-7, lon * 1e-7)
+        centre = prev.centre if prev is not None else None
+        if math.isfinite(lat) and math.isfinite(lon):
+            if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+                return MAV_RESULT_DENIED, "Orbit denied: latitude/longitude out of range"
+            e, n, _ = fc.geo.to_local(lat, lon, fc.geo.origin[2])
+            centre = (e, n)
+        z = prev.z if prev is not None else None
+        if math.isfinite(alt):
+            if abs(alt) > TARGET_ALT_LIMIT_M:
+                return MAV_RESULT_DENIED, f"Orbit denied: altitude beyond +-{TARGET_ALT_LIMIT_M / 1e3:.0f} km"
+            z = alt - fc.geo.origin[2]  # AMSL in any frame, as PX4's orbit reads it (MAVSDK sends AMSL in a
+            # relative frame)
+        self._orbit_target = OrbitTarget(centre, z, radius, speed, clockwise, yaw_b)
+        if cmd.mode == ORBIT:  # a new orbit while orbiting: its task anew, from where the vehicle is
+            fc.navigator.orbit(self._orbit_target)
+            return MAV_RESULT_ACCEPTED, None
+        out = cmd.orbit()
+        fc.apply(out, command=MAV_CMD_DO_ORBIT)
+        return out.result, None
 
     def on_global_target(self, req: GlobalTarget) -> None:
         """SET_POSITION_TARGET_GLOBAL_INT -> the local NED setpoint PX4 makes of it (same type_mask)."""
@@ -261,7 +328,7 @@ class MissionLink:
         mission = self._mission_start() if cmd.armed and cmd.mode == MISSION and not cmd.offboard else None
         nav.mode_changed(cmd.mode, armed=cmd.armed, offboard=cmd.offboard, goto=self._goto,
                          home=fc.home if fc.home is not None else (0.0, 0.0, 0.0),
-                         takeoff_target=fc.takeoff_target, mission=mission)
+                         takeoff_target=fc.takeoff_target, mission=mission, orbit=self._orbit_target)
         server.in_mission_mode = cmd.mode == MISSION
         if not cmd.armed:
             if server.state == MISSION_STATE_ACTIVE:

@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import development as _dev
 
-from fc.commander import LAND, LOITER, MISSION, OFFBOARD, POSCTL, RTL, TAKEOFF, px4_custom_mode
+from fc.commander import LAND, LOITER, MISSION, OFFBOARD, ORBIT, POSCTL, RTL, TAKEOFF, px4_custom_mode
 from mavlean import Encoder, layout_from_class
 
 AVAILABLE_MODES_LAYOUT = layout_from_class(_dev.MAVLink_available_modes_message)
@@ -50,7 +50,8 @@ class ModeInfo(NamedTuple):
 
 #: fc's modes in PX4's nav-state order. PX4's standard modes for a multicopter: POSCTL is POSITION_HOLD,
 #: AUTO.RTL SAFE_RECOVERY, AUTO.MISSION MISSION, AUTO.LAND LAND, AUTO.TAKEOFF TAKEOFF; AUTO.LOITER ("Hold") and
-#: OFFBOARD ("Offboard", PX4's isAdvanced) have none. All are selectable (DO_SET_MODE, SET_MODE).
+#: OFFBOARD ("Offboard", PX4's isAdvanced) have none; the orbit is ORBIT. All but the orbit are selectable
+#: (DO_SET_MODE, SET_MODE); the orbit is entered by MAV_CMD_DO_ORBIT only (its parameters), so NOT_USER_SELECTABLE.
 MODES: tuple[ModeInfo, ...] = (
     ModeInfo(POSCTL, 2, _dev.MAV_STANDARD_MODE_POSITION_HOLD, "Position", 0),
     ModeInfo(MISSION, 3, _dev.MAV_STANDARD_MODE_MISSION, "Mission", 0),
@@ -59,6 +60,7 @@ MODES: tuple[ModeInfo, ...] = (
     ModeInfo(OFFBOARD, 14, _dev.MAV_STANDARD_MODE_NON_STANDARD, "Offboard", MAV_MODE_PROPERTY_ADVANCED),
     ModeInfo(TAKEOFF, 17, _dev.MAV_STANDARD_MODE_TAKEOFF, "Takeoff", 0),
     ModeInfo(LAND, 18, _dev.MAV_STANDARD_MODE_LAND, "Land", 0),
+    ModeInfo(ORBIT, 21, _dev.MAV_STANDARD_MODE_ORBIT, "Orbit", _dev.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE),
 )
 _BY_MODE = {m.mode: m for m in MODES}
 

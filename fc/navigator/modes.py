@@ -14,10 +14,10 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
-from fc.commander import LAND, LOITER, MISSION, RTL, TAKEOFF
+from fc.commander import LAND, LOITER, MISSION, ORBIT, RTL, TAKEOFF
 from fc.control.cascade import Measurement, Setpoint
 from fc.mission import MissionItem
-from fc.navigator.tasks import GotoTask, LandTask, MissionTask, RtlTask, TakeoffTask, Task
+from fc.navigator.tasks import GotoTask, LandTask, MissionTask, OrbitTarget, OrbitTask, RtlTask, TakeoffTask, Task
 from fc.setpoint import Fence, SetpointStore
 
 Vec3 = tuple[float, float, float]
@@ -124,9 +124,10 @@ class Navigator:
 
     def mode_changed(self, mode: tuple[int, int], *, armed: bool, offboard: bool, goto: GotoTarget | None,
                      home: Vec3, takeoff_target: Callable[[float], float],
-                     mission: MissionStart | None = None) -> None:
-        """The task of the new mode: ``goto`` for AUTO.LOITER entered to fly to a target, ``mission`` for
-        AUTO.MISSION (the mission server's items and where to start; None: no mission, hold)."""
+                     mission: MissionStart | None = None, orbit: OrbitTarget | None = None) -> None:
+        """The task of the new mode: ``goto`` for AUTO.LOITER entered to fly to a target, ``orbit`` for the orbit
+        mode (MAV_CMD_DO_ORBIT's), ``mission`` for AUTO.MISSION (the mission server's items and where to start;
+        None: no mission, hold)."""
         p = self.p
         task: Task
         if not armed:
@@ -135,6 +136,8 @@ class Navigator:
             task = OffboardTask(p, self.setpoints)
         elif mode == RTL:
             task = RtlTask(p, home)
+        elif mode == ORBIT and orbit is not None:
+            task = OrbitTask(p, orbit)
         elif mode == LOITER and goto is not None:
             task = GotoTask(p, goto.target, goto.yaw_rad, goto.speed_mps)
         elif mode == TAKEOFF:
@@ -155,6 +158,10 @@ class Navigator:
     def goto(self, target: GotoTarget) -> None:
         """Already in AUTO.LOITER: fly to a new target."""
         self.task = GotoTask(self.p, target.target, target.yaw_rad, target.speed_mps)
+
+    def orbit(self, target: OrbitTarget) -> None:
+        """Already orbiting: a new DO_ORBIT's task, from where the vehicle is."""
+        self.task = OrbitTask(self.p, target)
 
     def hold_at(self, sp: Setpoint) -> None:
         """Hold ``sp`` (AUTO.LOITER after a takeoff: at its altitude)."""

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from fc.control.cascade import Setpoint
 from fc.mission import (
@@ -29,8 +29,9 @@ from fc.mission import (
     MAV_CMD_NAV_TAKEOFF,
     MissionItem,
 )
-from fc.navigator.trajectory import Descent, Leg, leg_limits
+from fc.navigator.trajectory import Descent, Leg, leg_limits, speed_change
 from fc.params import FAILSAFE_PARAMS
+from sitl_common.frames import wrap_pi
 
 Vec3 = tuple[float, float, float]
 
@@ -393,3 +394,103 @@ class MissionTask(Task):
             self._start_item(t_us, pos)
             return sp if self.done else self._leg_sp(t_us)
         return self._leg_sp(t_us)
+
+
+# ORBIT_YAW_BEHAVIOUR (MAV_CMD_DO_ORBIT param3).
+ORBIT_YAW_FRONT_TO_CENTER = 0
+ORBIT_YAW_INITIAL_HEADING = 1
+ORBIT_YAW_UNCONTROLLED = 2
+ORBIT_YAW_FRONT_TANGENT = 3
+ORBIT_YAW_RC_CONTROLLED = 4
+
+
+class OrbitTarget(NamedTuple):
+    """A DO_ORBIT as the task flies it: centre (ENU east, north; None: where the vehicle is when it starts), the
+    altitude (local z; None: the vehicle's), radius (m, > 0), speed (m/s, > 0), clockwise seen from above, the
+    ORBIT_YAW_BEHAVIOUR."""
+
+    centre: tuple[float, float] | None
+    z: float | None
+    radius_m: float
+    speed_mps: float
+    clockwise: bool
+    yaw_behaviour: int
+
+
+class OrbitTask(Task):
+    """PX4's orbit (FlightTaskOrbit) as a reference the paper's position loop can fly: a leg (jerk-limited, as
+    every leg) to the nearest point of the circle at the orbit's altitude (PX4's perpendicular approach), then
+    round the circle, the speed along it brought from rest to ``speed_mps`` jerk-limited (``MPC_ACC_HOR``,
+    ``MPC_JERK_AUTO``) and held, with the circle's tangential and centripetal acceleration fed forward. Yaw:
+    facing the centre (PX4's default) or along the tangent, with the orbit's rate fed forward; the heading at the
+    start for HOLD_INITIAL_HEADING, and for UNCONTROLLED and RC_CONTROLLED too (fc has no RC and always flies a
+    yaw reference). ``done`` never: the orbit goes on until another mode."""
+
+    def __init__(self, params: Mapping[str, float], target: OrbitTarget) -> None:
+        super().__init__(params)
+        self.target = target
+        self.centre = (0.0, 0.0)
+        self.z = 0.0
+        self._theta0 = 0.0
+        self._initial_yaw = 0.0
+        self._speed_traj: Any = None
+        self._circle_t0: int | None = None
+
+    def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
+        tgt = self.target
+        self._initial_yaw = yaw
+        self.centre = tgt.centre if tgt.centre is not None else (pos[0], pos[1])
+        self.z = tgt.z if tgt.z is not None else pos[2]
+        dx, dy = pos[0] - self.centre[0], pos[1] - self.centre[1]
+        # The nearest point of the circle; from the centre itself, the one ahead of the vehicle.
+        self._theta0 = math.atan2(dy, dx) if math.hypot(dx, dy) > 1e-6 else yaw
+        start = self._circle_point(self._theta0)
+        self._yaw = wrap_pi(self._circle_yaw(self._theta0))  # the approach turns to the orbit's heading
+        self._fly_to(t_us, pos, (start[0], start[1], self.z))
+        self._circle_t0 = None
+
+    def _circle_point(self, theta: float) -> tuple[float, float]:
+        r = self.target.radius_m
+        return self.centre[0] + r * math.cos(theta), self.centre[1] + r * math.sin(theta)
+
+    def _circle_yaw(self, theta: float) -> float:
+        b = self.target.yaw_behaviour
+        if b == ORBIT_YAW_FRONT_TO_CENTER:
+            return theta + math.pi
+        if b == ORBIT_YAW_FRONT_TANGENT:
+            return theta - math.pi / 2.0 if self.target.clockwise else theta + math.pi / 2.0
+        return self._initial_yaw
+
+    def reference(self, t_us: int, pos: Vec3, yaw: float) -> Setpoint:
+        if self._leg is None:
+            self.enter(t_us, pos, yaw)
+        leg = self._leg
+        assert leg is not None
+        if self._circle_t0 is None:
+            if (t_us - self._leg_t0) * 1e-6 < leg.duration_s:
+                return self._leg_sp(t_us)
+            self._circle_t0 = t_us  # the leg is done: round the circle from its end
+            p = self.p
+            self._speed_traj = speed_change(0.0, 0.0, self.target.speed_mps, p["MPC_ACC_HOR"], p["MPC_JERK_AUTO"])
+        tau = (t_us - self._circle_t0) * 1e-6
+        traj = self._speed_traj
+        ramp = float(traj.duration)
+        v_set = self.target.speed_mps
+        if tau >= ramp:
+            s_end = float(traj.at_time(ramp)[0][0])
+            s, sd, sdd = s_end + v_set * (tau - ramp), v_set, 0.0
+        else:
+            ps, vs, as_ = traj.at_time(tau)
+            s, sd, sdd = ps[0], vs[0], as_[0]
+        r = self.target.radius_m
+        sign = -1.0 if self.target.clockwise else 1.0  # ENU: counter-clockwise is the positive angle
+        theta = self._theta0 + sign * s / r
+        c, sn = math.cos(theta), math.sin(theta)
+        x, y = self._circle_point(theta)
+        w = sign * sd / r  # angular rate, rad/s
+        vel = (-sn * sign * sd, c * sign * sd, 0.0)
+        acc = (-sn * sign * sdd - c * sd * sd / r, c * sign * sdd - sn * sd * sd / r, 0.0)
+        b = self.target.yaw_behaviour
+        turning = b in (ORBIT_YAW_FRONT_TO_CENTER, ORBIT_YAW_FRONT_TANGENT)
+        return Setpoint((x, y, self.z), vel, acc, yaw_rad=wrap_pi(self._circle_yaw(theta)),
+                        yaw_rate_radps=w if turning else 0.0)

@@ -136,7 +136,7 @@ class Descent:
         self.ramp_s = 0.0
         self.z_ramp = z0
         if v_mps != 0.0:
-            self._traj = _speed_change(z0, 0.0, v_mps, a_max, j_max)
+            self._traj = speed_change(z0, 0.0, v_mps, a_max, j_max)
             self.ramp_s = float(self._traj.duration)
             self.z_ramp = float(self._traj.at_time(self.ramp_s)[0][0])
         self._slow: Trajectory | None = None
@@ -152,7 +152,7 @@ class Descent:
             self.z_slow = self.z_ramp + v_mps * (self.t_slow - self.ramp_s)
             self.v_end = v_then
             if v_then != v_mps:
-                self._slow = _speed_change(self.z_slow, v_mps, v_then, a_then, j_max)
+                self._slow = speed_change(self.z_slow, v_mps, v_then, a_then, j_max)
                 self.slow_s = float(self._slow.duration)
                 self.z_end = float(self._slow.at_time(self.slow_s)[0][0])
             else:
@@ -176,8 +176,9 @@ class Descent:
         return ps[0], vs[0], as_[0]
 
 
-def _speed_change(z: float, v_from: float, v_to: float, a_max: float, j_max: float) -> Trajectory:
-    """Ruckig's velocity interface, one axis: from (``z``, ``v_from``, no acceleration) to ``v_to``."""
+def speed_change(z: float, v_from: float, v_to: float, a_max: float, j_max: float) -> Trajectory:
+    """Ruckig's velocity interface, one axis: from (``z``, ``v_from``, no acceleration) to ``v_to``, time-optimal
+    under ``a_max`` and ``j_max``; ``at_time(t)`` gives (position, velocity, acceleration) lists."""
     inp = InputParameter(1)
     inp.control_interface = ControlInterface.Velocity
     inp.current_position, inp.current_velocity, inp.current_acceleration = [z], [v_from], [0.0]

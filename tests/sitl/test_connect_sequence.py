@@ -102,28 +102,30 @@ def test_connect_sequence_answers(tmp_path: Path) -> None:
         gcs.wait(lambda: len(_protocol_versions(raw)) >= 2, "two PROTOCOL_VERSION")
         assert _protocol_versions(raw) == [(200, 100, 200, bytes(8), bytes(8))] * 2
 
-        # AVAILABLE_MODES: every mode fc flies, in PX4's nav-state order, then one by index; a bad index DENIED.
+        # AVAILABLE_MODES: every mode fc flies, in PX4's nav-state order (the orbit, entered by DO_ORBIT only, not
+        # selectable), then one by index; a bad index DENIED.
         start = len(gcs.seen)
         assert gcs.ack_result(REQUEST_MESSAGE, development.MAVLINK_MSG_ID_AVAILABLE_MODES, 0.0) == \
             mavlink.MAV_RESULT_ACCEPTED
-        gcs.wait(lambda: sum(m.get_type() == "AVAILABLE_MODES" for m in gcs.seen[start:]) >= 7, "7 AVAILABLE_MODES")
+        gcs.wait(lambda: sum(m.get_type() == "AVAILABLE_MODES" for m in gcs.seen[start:]) >= 8, "8 AVAILABLE_MODES")
         modes = [m for m in gcs.seen[start:] if m.get_type() == "AVAILABLE_MODES"]
         got = [(m.number_modes, m.mode_index, m.standard_mode, m.custom_mode, m.properties, m.mode_name)
                for m in modes]
         std = development
         assert got == [
-            (7, 1, std.MAV_STANDARD_MODE_POSITION_HOLD, POSCTL, 0, ""),
-            (7, 2, std.MAV_STANDARD_MODE_MISSION, 4 << 16 | 4 << 24, 0, ""),
-            (7, 3, std.MAV_STANDARD_MODE_NON_STANDARD, LOITER, 0, "Hold"),
-            (7, 4, std.MAV_STANDARD_MODE_SAFE_RECOVERY, 4 << 16 | 5 << 24, 0, ""),
-            (7, 5, std.MAV_STANDARD_MODE_NON_STANDARD, 6 << 16, std.MAV_MODE_PROPERTY_ADVANCED, "Offboard"),
-            (7, 6, std.MAV_STANDARD_MODE_TAKEOFF, 4 << 16 | 2 << 24, 0, ""),
-            (7, 7, std.MAV_STANDARD_MODE_LAND, 4 << 16 | 6 << 24, 0, ""),
+            (8, 1, std.MAV_STANDARD_MODE_POSITION_HOLD, POSCTL, 0, ""),
+            (8, 2, std.MAV_STANDARD_MODE_MISSION, 4 << 16 | 4 << 24, 0, ""),
+            (8, 3, std.MAV_STANDARD_MODE_NON_STANDARD, LOITER, 0, "Hold"),
+            (8, 4, std.MAV_STANDARD_MODE_SAFE_RECOVERY, 4 << 16 | 5 << 24, 0, ""),
+            (8, 5, std.MAV_STANDARD_MODE_NON_STANDARD, 6 << 16, std.MAV_MODE_PROPERTY_ADVANCED, "Offboard"),
+            (8, 6, std.MAV_STANDARD_MODE_TAKEOFF, 4 << 16 | 2 << 24, 0, ""),
+            (8, 7, std.MAV_STANDARD_MODE_LAND, 4 << 16 | 6 << 24, 0, ""),
+            (8, 8, std.MAV_STANDARD_MODE_ORBIT, 3 << 16 | 1 << 24, std.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE, ""),
         ]
         assert gcs.ack_result(REQUEST_MESSAGE, std.MAVLINK_MSG_ID_AVAILABLE_MODES, 3.0) == mavlink.MAV_RESULT_ACCEPTED
         one = gcs.expect_type("AVAILABLE_MODES", timeout=TIMEOUT_S)
         assert (one.mode_index, one.custom_mode, one.mode_name) == (3, LOITER, "Hold")
-        assert gcs.ack_result(REQUEST_MESSAGE, std.MAVLINK_MSG_ID_AVAILABLE_MODES, 8.0) == mavlink.MAV_RESULT_DENIED
+        assert gcs.ack_result(REQUEST_MESSAGE, std.MAVLINK_MSG_ID_AVAILABLE_MODES, 9.0) == mavlink.MAV_RESULT_DENIED
 
         # CURRENT_MODE requested (the boot mode, AUTO.LOITER: no standard mode), AVAILABLE_MODES_MONITOR (seq 0).
         assert gcs.ack_result(REQUEST_MESSAGE, std.MAVLINK_MSG_ID_CURRENT_MODE) == mavlink.MAV_RESULT_ACCEPTED

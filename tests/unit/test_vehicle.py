@@ -3,6 +3,7 @@ exchange rate, the ground plane) stepped in the loop, simulated time and wall ti
 
 from __future__ import annotations
 
+import itertools
 import math
 from types import SimpleNamespace
 from typing import Any
@@ -562,3 +563,71 @@ def test_rtl_near_home_returns_inside_rtl_cone_ang(cone: int, top_m: float) -> N
     assert not b.v.commander.armed and b.pos[2] == pytest.approx(0.0, abs=0.05)
     assert top == pytest.approx(top_m, abs=0.1)
     assert math.hypot(b.pos[0], b.pos[1]) <= 0.1 and max(off_home) <= 0.2  # over home before it descends
+
+
+MAV_CMD_DO_ORBIT = 34
+
+
+def test_do_orbit_flies_pxs_orbit_radius_speed_direction_yaw_and_centre() -> None:
+    """MAV_CMD_DO_ORBIT as PX4's orbit mode (POSCTL.ORBIT in HEARTBEAT): round the centre at the radius and speed
+    given, clockwise for a positive radius, facing the centre (yaw behaviour 0) or along the tangent (3); a speed
+    above sqrt(2 m/s^2 * r) is lowered to it; a radius outside 1..1000 m or a disarmed vehicle is DENIED."""
+    from fc.commander import ORBIT
+
+    nan = math.nan
+    b = Bench()
+    assert b.command(MAV_CMD_DO_ORBIT, 3.0, 2.0, 0.0, nan, nan, nan, nan) == 2  # MAV_RESULT_DENIED: disarmed
+    _climb_to(b, 5.0)
+    # Centre where the vehicle is (NaN), 3 m clockwise at 2 m/s facing the centre, at its altitude.
+    assert b.command(MAV_CMD_DO_ORBIT, 3.0, 2.0, 0.0, nan, nan, nan, nan) == MAV_RESULT_ACCEPTED
+    s = b.v.status()
+    assert s.mode == ORBIT and s.custom_mode == px4_custom_mode(3, 1) and s.mode_name == "POSCTL.ORBIT"
+    b.run(8.0)  # the approach leg and the speed-up
+
+    def orbit_track(seconds: float, centre: tuple[float, float]) -> list[tuple[float, float, float, float]]:
+        out = []
+        for _ in range(round(seconds * EXCHANGE_HZ)):
+            b.step()
+            st = b.v.st
+            e, n = st.pos[0] - centre[0], st.pos[1] - centre[1]
+            sp = b.v.sp
+            ang_sp = math.atan2(sp.pos[1] - centre[1], sp.pos[0] - centre[0])
+            out.append((math.hypot(e, n), math.atan2(n, e), math.hypot(st.vel[0], st.vel[1]), st.att[2]))
+            yaw_ref.append((ang_sp, sp.yaw_rad))
+        return out
+
+    yaw_ref: list[tuple[float, float]] = []  # (the reference's angle about the centre, its yaw)
+
+    def off(a: float, b_: float) -> float:
+        return abs((a - b_ + math.pi) % (2 * math.pi) - math.pi)
+
+    track = orbit_track(6.0, (0.0, 0.0))
+    assert max(abs(r - 3.0) for r, _, _, _ in track) < 0.1
+    assert max(abs(v - 2.0) for _, _, v, _ in track) < 0.1
+    swept = sum((b2 - a2 + math.pi) % (2 * math.pi) - math.pi for (_, a2, _, _), (_, b2, _, _)
+                in itertools.pairwise(track))
+    assert swept == pytest.approx(-2.0 / 3.0 * 6.0, rel=0.03)  # clockwise (ENU angle falling) at v / r
+    # The yaw reference faces the centre; the paper's attitude PD (no rate feed-forward by default) follows the
+    # turning reference at a steady lag (about a second of the turn: 0.67 rad at 0.67 rad/s).
+    assert max(off(yaw, ang + math.pi) for ang, yaw in yaw_ref) < 1e-9
+    facing = [off(yaw, ang + math.pi) for _, ang, _, yaw in track]
+    assert max(facing) - min(facing) < 0.02 and max(facing) < 0.75
+    yaw_ref.clear()
+    assert b.pos[2] == pytest.approx(5.0, abs=0.05)
+    # A new orbit while orbiting: centre 10 m north (lat/lon), 4 m counter-clockwise, 10 m/s asked, along the
+    # tangent, 7 m above home (AMSL 495): the speed is sqrt(2 * 4) = 2.83 m/s.
+    lat, lon, _ = b.v.geo.to_geodetic((0.0, 10.0, 0.0))
+    assert b.command(MAV_CMD_DO_ORBIT, -4.0, 10.0, 3.0, nan, lat, lon, 495.0) == MAV_RESULT_ACCEPTED
+    b.run(15.0)
+    track = orbit_track(5.0, (0.0, 10.0))
+    assert max(abs(r - 4.0) for r, _, _, _ in track) < 0.15
+    assert max(abs(v - math.sqrt(8.0)) for _, _, v, _ in track) < 0.15
+    swept = sum((b2 - a2 + math.pi) % (2 * math.pi) - math.pi for (_, a2, _, _), (_, b2, _, _)
+                in itertools.pairwise(track))
+    assert swept == pytest.approx(math.sqrt(8.0) / 4.0 * 5.0, rel=0.03)  # counter-clockwise
+    assert max(off(yaw, ang + math.pi / 2) for ang, yaw in yaw_ref) < 1e-9  # along the tangent
+    tangent = [off(yaw, ang + math.pi / 2) for _, ang, _, yaw in track]
+    assert max(tangent) - min(tangent) < 0.02 and max(tangent) < 0.8
+    assert b.pos[2] == pytest.approx(7.0, abs=0.05)
+    assert b.command(MAV_CMD_DO_ORBIT, 0.5, 1.0, 0.0, nan, nan, nan, nan) == 2  # radius below 1 m: DENIED
+    assert b.v.commander.mode == ORBIT
