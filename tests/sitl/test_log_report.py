@@ -12,7 +12,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import development
 
 from gcs_scripts.cases import load_cases
 from gcs_scripts.client import Vehicle
@@ -45,7 +45,9 @@ class _Tap:
         self.forward = ("127.0.0.1", forward_port)
         self.counts: Counter[str] = Counter()
         self.stop = threading.Event()
-        self._mav = mavlink.MAVLink(None)
+        # development: common and the standard-modes messages fc sends (CURRENT_MODE), which the recorder's
+        # mavutil dialect decodes too.
+        self._mav = development.MAVLink(None)
         self._mav.robust_parsing = True
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
