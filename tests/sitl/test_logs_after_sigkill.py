@@ -74,7 +74,8 @@ def _fly_up(v) -> int:  # type: ignore[no-untyped-def]
     gcs = v.gcs
     nan = math.nan
     assert gcs.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
-    assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 490.0) == \
+    # 2.5 m above home (488 m AMSL): MIS_TAKEOFF_ALT, the least takeoff altitude (a lower one is raised to it).
+    assert gcs.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 490.5) == \
         mavlink.MAV_RESULT_ACCEPTED
     gcs.wait(lambda: gcs.altitude() > 1.0, "1 m up")
     return gcs.ms * 1000
@@ -123,7 +124,7 @@ def test_sigkill_of_the_fc_log_writer_mid_flight(tmp_path: Path) -> None:
         # fc flies on: the takeoff completes and telemetry keeps coming.
         gcs.wait(gcs.mode_is(LOITER, armed=True), "the takeoff to complete")
         gcs.run_for(1.0)
-        assert gcs.altitude() == pytest.approx(2.0, abs=0.2)  # holding at the takeoff altitude
+        assert gcs.altitude() == pytest.approx(2.5, abs=0.2)  # holding at the takeoff altitude
         assert v.stack.alive()
         codes = v.stack.stop()
     assert codes["fc"] == 0 and codes["simlink"] == 0
