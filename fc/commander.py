@@ -47,6 +47,7 @@ MAV_CMD_MISSION_START = 300
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_PROTOCOL_VERSION = 519
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 
 # MAV_MODE_FLAG
@@ -99,6 +100,8 @@ LAND: tuple[int, int] = (MainMode.AUTO, AutoSubMode.LAND)
 OFFBOARD: tuple[int, int] = (MainMode.OFFBOARD, 0)
 MISSION: tuple[int, int] = (MainMode.AUTO, AutoSubMode.MISSION)
 RTL: tuple[int, int] = (MainMode.AUTO, AutoSubMode.RTL)
+#: PX4's orbit (PX4_CUSTOM_MAIN_MODE_POSCTL, PX4_CUSTOM_SUB_MODE_POSCTL_ORBIT): entered by MAV_CMD_DO_ORBIT only.
+ORBIT: tuple[int, int] = (MainMode.POSCTL, 1)
 
 # Failsafe actions (after the hold of COM_FAIL_ACT_T): keep holding (AUTO.LOITER), POSCTL (PX4's Position mode;
 # with no RC sticks it holds the position too), AUTO.LAND, disarm (motors off where the vehicle is).
@@ -139,6 +142,8 @@ def mode_name(main_mode: int, sub_mode: int = 0) -> str:
             return f"{main}.{AutoSubMode(sub_mode).name}"
         except ValueError:
             return f"{main}.{sub_mode}"
+    if (main_mode, sub_mode) == ORBIT:
+        return "POSCTL.ORBIT"
     return main if sub_mode == 0 else f"{main}.{sub_mode}"
 
 
@@ -190,6 +195,12 @@ class Commander:
         return px4_custom_mode(self.main_mode, self.sub_mode)
 
     @property
+    def intended_custom_mode(self) -> int:
+        """The mode the user last asked for (CURRENT_MODE.intended_custom_mode): the one a failsafe left."""
+        mode = self._user_mode if self.failsafe is not None else self.mode
+        return px4_custom_mode(*mode)
+
+    @property
     def base_mode(self) -> int:
         return MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
 
@@ -214,24 +225,32 @@ class Commander:
         if self.armed:
             return Outcome(MAV_RESULT_ACCEPTED)
         if not force:  # pre-arm checks (a copy of an accepted arm command is accepted again, as PX4 does)
-            if not ready.plant_ok:
-                return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: no plant state")
-            if not ready.state_valid:
-                return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: state estimate not valid")
-            if self.offboard and not ready.has_setpoint:
-                return Outcome(MAV_RESULT_DENIED, "Arming denied: OFFBOARD without a setpoint")
-            if self.mode == LAND:
-                return Outcome(MAV_RESULT_DENIED, "Arming denied: in AUTO.LAND")
+            refusal = self.prearm_refusal(ready)
+            if refusal is not None:
+                return refusal
         self.armed = True
         self._end_failsafe()
         return Outcome(MAV_RESULT_ACCEPTED, f"Armed ({self.mode_name})", True, MAV_SEVERITY_INFO)
+
+    def prearm_refusal(self, ready: Readiness) -> Outcome | None:
+        """The pre-arm checks in the current mode: the refusal of the first that fails, None if all pass (also
+        SYS_STATUS's PREARM_CHECK health bit, as PX4's ``can_arm_mode_flags`` for the current mode)."""
+        if not ready.plant_ok:
+            return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: no plant state")
+        if not ready.state_valid:
+            return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: state estimate not valid")
+        if self.offboard and not ready.has_setpoint:
+            return Outcome(MAV_RESULT_DENIED, "Arming denied: OFFBOARD without a setpoint")
+        if self.mode == LAND:
+            return Outcome(MAV_RESULT_DENIED, "Arming denied: in AUTO.LAND")
+        return None
 
     def disarm(self, *, reason: str = "") -> Outcome:
         if not self.armed:
             return Outcome(MAV_RESULT_ACCEPTED)
         self.armed = False
         self._end_failsafe()
-        if self.mode in (LAND, TAKEOFF, RTL):  # PX4: a landed (or aborted) auto flight ends in the hold mode
+        if self.mode in (LAND, TAKEOFF, RTL, ORBIT):  # PX4: a landed (or aborted) auto flight ends in the hold mode
             self.main_mode, self.sub_mode = LOITER
         text = f"Disarmed: {reason}" if reason else "Disarmed"
         return Outcome(MAV_RESULT_ACCEPTED, text, True, MAV_SEVERITY_INFO)
@@ -267,6 +286,15 @@ class Commander:
         if self.mode == TAKEOFF:
             return Outcome(MAV_RESULT_ACCEPTED, "Takeoff", True, MAV_SEVERITY_INFO)  # a new altitude
         return self._switch(TAKEOFF, "Takeoff")
+
+    def orbit(self) -> Outcome:
+        """MAV_CMD_DO_ORBIT (checked by the caller, which holds its parameters): the orbit mode; a new orbit while
+        orbiting changes nothing here (the caller makes its task anew)."""
+        if not self.armed:
+            return Outcome(MAV_RESULT_DENIED, "Orbit denied: not armed")
+        if self.mode == ORBIT:
+            return Outcome(MAV_RESULT_ACCEPTED)
+        return self._switch(ORBIT, "Orbit")
 
     def land(self) -> Outcome:
         """NAV_LAND: AUTO.LAND where the vehicle is (the position parameters are not used)."""

@@ -65,6 +65,7 @@ import math
 import os
 import struct
 import typing
+import zlib
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -339,7 +340,13 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
              "geofence: largest vertical distance from home (0 = off)"),
     ParamDef("MIS_TAKEOFF_ALT", MAV_PARAM_TYPE_REAL32, 2.5, 0.0, 100.0, "m", "takeoff altitude above home"),
     ParamDef("MPC_TKO_SPEED", MAV_PARAM_TYPE_REAL32, 1.5, 0.1, 5.0, "m/s", "takeoff climb speed"),
-    ParamDef("MPC_LAND_SPEED", MAV_PARAM_TYPE_REAL32, 0.7, 0.1, 5.0, "m/s", "landing descent speed"),
+    ParamDef("MPC_LAND_SPEED", MAV_PARAM_TYPE_REAL32, 0.7, 0.1, 5.0, "m/s",
+             "landing descent speed below MPC_LAND_ALT2"),
+    # PX4's FlightTaskAuto landing profile: MPC_Z_V_AUTO_DN above MPC_LAND_ALT1, MPC_LAND_SPEED below MPC_LAND_ALT2.
+    ParamDef("MPC_LAND_ALT1", MAV_PARAM_TYPE_REAL32, 10.0, 0.0, 122.0, "m",
+             "landing: height above home below which the descent slows from MPC_Z_V_AUTO_DN"),
+    ParamDef("MPC_LAND_ALT2", MAV_PARAM_TYPE_REAL32, 5.0, 0.0, 122.0, "m",
+             "landing: height above home below which the descent is at MPC_LAND_SPEED"),
     ParamDef("COM_DISARM_LAND", MAV_PARAM_TYPE_REAL32, 2.0, -1.0, 20.0, "s",
              "time landed before the automatic disarm (-1 = never)"),
     # The navigator (fc.navigator): PX4's names and defaults (NAV_ACC_RAD: 2 m, PX4's 10 m is for big vehicles).
@@ -357,6 +364,12 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
     ParamDef("RTL_RETURN_ALT", MAV_PARAM_TYPE_REAL32, 60.0, 0.0, 150.0, "m", "RTL: return altitude above home"),
     ParamDef("RTL_DESCEND_ALT", MAV_PARAM_TYPE_REAL32, 30.0, 0.0, 100.0, "m",
              "RTL: descend to this above home before landing"),
+    # PX4 1.14+ (navigator rtl): within RTL_MIN_DIST of home the return altitude is the cone's.
+    ParamDef("RTL_CONE_ANG", MAV_PARAM_TYPE_INT32, 45, 0, 90, "deg",
+             "RTL: half-angle of the return altitude cone above home (0: always climb to RTL_RETURN_ALT; PX4's "
+             "choices 0, 25, 45, 65, 80, 90)"),
+    ParamDef("RTL_MIN_DIST", MAV_PARAM_TYPE_REAL32, 10.0, 0.5, 100.0, "m",
+             "RTL: horizontal radius from home within which the cone sets the return altitude"),
     # The battery model (fc.battery) and the low-battery failsafe.
     ParamDef("BAT1_CAPACITY", MAV_PARAM_TYPE_REAL32, 5000.0, 1.0, 100000.0, "mAh", "battery capacity"),
     ParamDef("BAT1_N_CELLS", MAV_PARAM_TYPE_INT32, 4, 1, 14, "", "battery cells in series"),
@@ -612,8 +625,27 @@ MSG_ID_PARAM_SET = 23
 LIST_BURST = 10
 #: Wall time between two bursts of a list stream.
 LIST_PERIOD_S = 0.002
-#: A client's request to stop the stream (PX4's hash check; no hash is sent here).
+#: PX4's parameter-set hash: read by name it is answered with the hash (:func:`hash_check`); set, it stops a
+#: list stream (the GCS has the list cached).
 HASH_CHECK = "_HASH_CHECK"
+
+
+def _crc32_part(data: bytes, crc: int) -> int:
+    """NuttX's ``crc32part`` (PX4's and QGC's ``QGC::crc32``): CRC-32's reflected table update with no initial or
+    final inversion, i.e. zlib's CRC-32 with both inversions undone."""
+    return zlib.crc32(data, crc ^ 0xFFFFFFFF) ^ 0xFFFFFFFF
+
+
+def hash_check(store: ParamStore) -> int:
+    """PX4's ``param_hash_check``: the CRC over every parameter in name order (PX4's table is sorted; QGC walks
+    its cache's QMap, sorted too) of its name's bytes and its 4 value bytes (int32 or float32, little-endian).
+    QGC computes the same over its cache and, if equal, uses the cache instead of downloading the list."""
+    crc = 0
+    for d in sorted(store.table, key=lambda d: d.name.encode("ascii")):
+        value = store.get(d.name)
+        crc = _crc32_part(d.name.encode("ascii"), crc)
+        crc = _crc32_part(_I32.pack(int(value)) if d.is_int else _F32.pack(float(value)), crc)
+    return crc
 
 _PARAM_VALUE = get_layout("PARAM_VALUE")
 
@@ -677,7 +709,14 @@ class ParamServer:
             if index >= store.count:
                 return ParamOutcome(text=f"unknown param index {index}")
         else:
-            if name == HASH_CHECK:
+            if name == HASH_CHECK:  # PX4: a PARAM_VALUE of type UINT32, index -1, the hash's bytes as the value
+                payload = _PARAM_VALUE.pack_fields(_param_id(HASH_CHECK), 0.0, MAV_PARAM_TYPE_UINT32, store.count,
+                                                   0xFFFF)  # PX4's -1 in the uint16
+                # param_value leads the wire order: the hash's bytes as they are (through a Python float a
+                # signalling-NaN pattern would come back quieted).
+                payload = _U32.pack(hash_check(store)) + payload[4:]
+                link.send(link.outbox.encoder.encode_payload(_PARAM_VALUE.msg_id, payload))
+                self.sent += 1
                 return ParamOutcome()
             found = store.index_of(name)
             if found is None:

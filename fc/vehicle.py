@@ -28,6 +28,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
+from fc.battery import OK as BATTERY_OK
 from fc.battery import Battery
 from fc.commander import (
     LAND,
@@ -40,6 +41,7 @@ from fc.commander import (
     MAV_LANDED_STATE_TAKEOFF,
     MAV_RESULT_ACCEPTED,
     MAV_SEVERITY_CRITICAL,
+    MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
     TAKEOFF,
     Commander,
@@ -54,6 +56,7 @@ from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
 from fc.failsafe import FailsafeMonitor
 from fc.geo import DEFAULT_HOME, GeoFrame
+from fc.health import Sensors, gps_health, sys_status_sensors
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
 from fc.mavlink.plant import ZERO_CONTROLS
 from fc.mission import MissionServer
@@ -124,6 +127,10 @@ class Status(NamedTuple):
     #: The last HIL_GPS report (None: simlink sends none) and the local frame's geodetic origin.
     gps: plantlink.GpsReport | None
     geo: GeoFrame
+    #: SYS_STATUS's sensor masks as PX4 sets them (fc.health).
+    sensors: Sensors
+    #: CURRENT_MODE.intended_custom_mode: the mode the user last asked for (a failsafe's mode is not).
+    intended_custom_mode: int
 
 
 class Vehicle:
@@ -454,12 +461,23 @@ class Vehicle:
 
     # ---- what the navigator and the outputs read --------------------------------------------------------------
     def takeoff_target(self, z_now: float) -> float:
-        """NAV_TAKEOFF param7 (altitude AMSL, as PX4; 0 or NaN: not given) or MIS_TAKEOFF_ALT above home."""
+        """The takeoff altitude (local, m) as PX4's navigator sets it (``Takeoff::set_takeoff_position``): NAV_TAKEOFF
+        param7 (AMSL) if given, raised to home + MIS_TAKEOFF_ALT if below it ("Using minimum takeoff altitude",
+        critical when more than 0.1 m below); not given (NaN, or AUTO.TAKEOFF by a mode change): home +
+        MIS_TAKEOFF_ALT, with the same text as information. Without a home, from ``z_now``."""
+        min_alt = self._p["MIS_TAKEOFF_ALT"]
+        floor = (self.home[2] if self.home is not None else z_now) + min_alt
         alt = self.commander.takeoff_altitude
-        if alt is None or alt == 0.0:
-            home_z = self.home[2] if self.home is not None else z_now
-            return home_z + self._p["MIS_TAKEOFF_ALT"]
-        return float(alt) - self.geo.origin[2]
+        text = f"Using minimum takeoff altitude: {min_alt:.2f} m"
+        if alt is None:
+            self.notify(MAV_SEVERITY_INFO, text, "takeoff_altitude", requested=None, target_z=floor)
+            return floor
+        z = float(alt) - self.geo.origin[2]
+        if z < floor:
+            if z < floor - 0.1:
+                self.notify(MAV_SEVERITY_CRITICAL, text, "takeoff_altitude", requested=float(alt), target_z=floor)
+            return floor
+        return z
 
     def fence(self) -> Fence | None:
         p = self._p
@@ -494,8 +512,20 @@ class Vehicle:
             cmd.base_mode, px4_custom_mode(main, sub), cmd.system_status, self.plant_up and st is not None,
             st, self.odo, c.att_ref, c.thrust_mps2 / c.config.limits.thrust_max_mps2 if armed else 0.0,
             b.current_a, b.used_mah, b.level, int(self._p["BAT1_N_CELLS"]), self.missions.mission_current().fields,
-            self.gps, self.geo,
+            self.gps, self.geo, self.sensors(), cmd.intended_custom_mode,
         ))
+
+    def sensors(self) -> Sensors:
+        """SYS_STATUS's sensor masks now (fc.health: PX4's rule over fc's components)."""
+        seen = self.st is not None
+        up = self.plant_up
+        gps = self.gps
+        gps_present, gps_ok = gps_health(state_seen=seen, plant_up=up,
+                                         fix_type=None if gps is None else gps.fix_type,
+                                         fix_age_us=0 if gps is None else self.t_now - gps.time_usec)
+        return sys_status_sensors(state_seen=seen, plant_up=up, gps_present=gps_present, gps_ok=gps_ok,
+                                  battery_ok=self.battery.level <= BATTERY_OK,
+                                  can_arm=self.commander.prearm_refusal(self.readiness()) is None)
 
     # ---- output helpers -----------------------------------------------------------------------------------
     def _on_arm_tick(self, t: int) -> None:

@@ -18,11 +18,13 @@ import struct
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from fc.mavlink.standard_modes import CURRENT_MODE_LAYOUT
 from mavlean import Encoder, MessageLayout, get_layout
 from mavlean.crc import crc16
 from mavlean.layout import LAYOUTS
 
 if TYPE_CHECKING:
+    from fc.health import Sensors
     from sitl_common.plantlink import GpsReport
 
 MAV_TYPE_QUADROTOR = 2
@@ -56,10 +58,12 @@ _GPS_GLOBAL_ORIGIN = get_layout("GPS_GLOBAL_ORIGIN")
 _VFR_HUD = get_layout("VFR_HUD")
 _BATTERY_STATUS = get_layout("BATTERY_STATUS")
 _MISSION_CURRENT = get_layout("MISSION_CURRENT")
+_ALTITUDE = get_layout("ALTITUDE")
 _U32 = 0xFFFFFFFF
 _CRC_LE = struct.Struct("<H").pack
 #: crc_extra (as one byte) by the header's 3 message-id bytes.
 _CRC_EXTRA = {layout.frame_key[0]: layout.frame_key[1] for layout in LAYOUTS.values()}
+_CRC_EXTRA[CURRENT_MODE_LAYOUT.frame_key[0]] = CURRENT_MODE_LAYOUT.frame_key[1]  # a stream outside common
 STATUSTEXT_MAX = 50
 
 
@@ -125,6 +129,9 @@ GPS_GLOBAL_ORIGIN = _GPS_GLOBAL_ORIGIN.msg_id
 VFR_HUD = _VFR_HUD.msg_id
 BATTERY_STATUS = _BATTERY_STATUS.msg_id
 MISSION_CURRENT = _MISSION_CURRENT.msg_id
+ALTITUDE = _ALTITUDE.msg_id
+#: CURRENT_MODE (development.xml: fc.mavlink.standard_modes, which frames it).
+CURRENT_MODE = CURRENT_MODE_LAYOUT.msg_id
 
 #: Default stream rates (Hz) of the GCS link and of the API link. DEBUG_VECT carries the ESO estimates.
 GCS_RATES_HZ: dict[int, float] = {
@@ -132,14 +139,14 @@ GCS_RATES_HZ: dict[int, float] = {
     LOCAL_POSITION_NED: 50.0, POSITION_TARGET_LOCAL_NED: 1.5, ATTITUDE_TARGET: 2.0, HOME_POSITION: 0.5,
     ESTIMATOR_STATUS: 0.5, SYSTEM_TIME: 1.0, DEBUG_VECT: 10.0,
     GLOBAL_POSITION_INT: 5.0, GPS_RAW_INT: 1.0, GPS_GLOBAL_ORIGIN: 0.2, VFR_HUD: 4.0, BATTERY_STATUS: 0.5,
-    MISSION_CURRENT: 1.0,
+    MISSION_CURRENT: 1.0, ALTITUDE: 1.0, CURRENT_MODE: 0.5,
 }
 API_RATES_HZ: dict[int, float] = {
     HEARTBEAT: 1.0, SYS_STATUS: 5.0, EXTENDED_SYS_STATE: 5.0, ATTITUDE: 100.0, ATTITUDE_QUATERNION: 10.0,
     LOCAL_POSITION_NED: 100.0, POSITION_TARGET_LOCAL_NED: 10.0, ATTITUDE_TARGET: 10.0, HOME_POSITION: 0.5,
     ESTIMATOR_STATUS: 1.0, SYSTEM_TIME: 1.0, DEBUG_VECT: 10.0,
     GLOBAL_POSITION_INT: 50.0, GPS_RAW_INT: 5.0, GPS_GLOBAL_ORIGIN: 0.2, VFR_HUD: 10.0, BATTERY_STATUS: 0.5,
-    MISSION_CURRENT: 1.0,
+    MISSION_CURRENT: 1.0, ALTITUDE: 10.0, CURRENT_MODE: 0.5,
 }
 #: GPS_RAW_INT of the simulated receiver: 3D fix, satellites, HDOP/VDOP (x100), accuracies (mm).
 GPS_FIX_3D = 3
@@ -165,11 +172,6 @@ CAPABILITIES = (CAP_MAVLINK2 | CAP_MISSION_INT | CAP_COMMAND_INT
 #: AUTOPILOT_VERSION.flight_sw_version: 0.1.0, release (PX4's major << 24 | minor << 16 | patch << 8 | type).
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255
 
-# SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR).
-_SENSORS = (1 | 2 | 4 | 8  # gyro, accelerometer, magnetometer, absolute pressure
-            | 0x400 | 0x800 | 0x1000 | 0x2000 | 0x4000 | 0x8000  # rate, attitude, yaw, z, xy control, motors
-            | 0x200000)  # AHRS
-SENSOR_PREARM_CHECK = 0x10000000
 # ESTIMATOR_STATUS flags: attitude, horizontal/vertical velocity, relative horizontal position, vertical
 # position, predicted relative horizontal position.
 ESTIMATOR_FLAGS_GOOD = 1 | 2 | 4 | 8 | 32 | 256
@@ -343,17 +345,24 @@ class Outbox:
                                             0.0, 0.0, 0.0, 0.0)
         return self._frame(_ATTITUDE_QUATERNION.msg_id, payload)
 
-    def sys_status(self, *, healthy: bool, prearm_ok: bool, armed: bool, errors_comm: int,
+    def sys_status(self, sensors: Sensors, *, errors_comm: int,
                    battery: tuple[float, float, float] | None = None) -> bytes:
-        """``battery``: (voltage V, current A, remaining 0..1), None: not reported."""
-        present = _SENSORS | SENSOR_PREARM_CHECK
-        enabled = present if armed else (_SENSORS & 0x20000F) | SENSOR_PREARM_CHECK
-        health = (_SENSORS if healthy else 0) | (SENSOR_PREARM_CHECK if prearm_ok else 0)
+        """``sensors``: the sensor masks (fc.health); ``battery``: (voltage V, current A, remaining 0..1), None: not
+        reported."""
         mv, ca, rem = (0xFFFF, -1, -1) if battery is None else (
             min(0xFFFE, round(battery[0] * 1000.0)), min(32767, round(battery[1] * 100.0)), round(battery[2] * 100))
-        payload = _PACK_SYS_STATUS(present, enabled, health, 0, mv, ca, 0, min(errors_comm, 0xFFFF), 0, 0, 0, 0,
-                                   rem, 0, 0, 0)
+        payload = _PACK_SYS_STATUS(sensors.present, sensors.enabled, sensors.health, 0, mv, ca, 0,
+                                   min(errors_comm, 0xFFFF), 0, 0, 0, 0, rem, sensors.present_extended,
+                                   sensors.enabled_extended, sensors.health_extended)
         return self._frame(_SYS_STATUS.msg_id, payload)
+
+    def altitude(self, t_us: int, *, amsl_m: float, local_m: float, relative_m: float) -> bytes:
+        """ALTITUDE (PX4's stream): ``altitude_monotonic`` and ``altitude_amsl`` the altitude AMSL (no barometer
+        model: the state's), ``altitude_local`` above the local origin, ``altitude_relative`` above home (NaN
+        without one); no terrain or distance sensor: NaN."""
+        nan = math.nan
+        return self._frame(_ALTITUDE.msg_id, _ALTITUDE.pack_fields(t_us, amsl_m, amsl_m, local_m, relative_m, nan,
+                                                                   nan))
 
     def extended_sys_state(self, landed_state: int) -> bytes:
         return self._frame(_EXTENDED_SYS_STATE.msg_id, _PACK_EXTENDED_SYS_STATE(0, landed_state))

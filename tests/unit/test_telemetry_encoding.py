@@ -15,13 +15,14 @@ from types import SimpleNamespace
 from typing import Any
 
 import pytest
-from pymavlink.dialects.v20 import common as pm
+from pymavlink.dialects.v20 import development as pm
 
 from fc.config import load_config
+from fc.health import Sensors
+from fc.mavlink import standard_modes
 from fc.mavlink import telemetry as tm
 from fc.mavlink.assembly import PER_LINK, stream_frame, stream_frames
 from fc.mavlink.telemetry import (
-    _SENSORS,
     CAPABILITIES,
     ESO_DRPY,
     ESO_DXYZ,
@@ -31,7 +32,6 @@ from fc.mavlink.telemetry import (
     GPS_EPV,
     GPS_H_ACC_MM,
     GPS_V_ACC_MM,
-    SENSOR_PREARM_CHECK,
     Outbox,
     time_boot_ms,
 )
@@ -99,15 +99,30 @@ def expected(s: Any, link: Any, msg_id: int, links: Sequence[Any]) -> list[tuple
         return [("AUTOPILOT_VERSION", {"capabilities": CAPABILITIES, "flight_sw_version": FLIGHT_SW_VERSION,
                                        "uid": link.system_id})]
     if msg_id == tm.SYS_STATUS:
-        prearm = s.healthy and not s.armed
         return [("SYS_STATUS", {
             "errors_comm": min(0xFFFF, sum(x.malformed for x in links)),
             "voltage_battery": round(s.battery_voltage_v * 1000.0),
             "current_battery": min(32767, round(s.battery_current_a * 100.0)),
             "battery_remaining": round(s.battery_remaining * 100.0),
-            "onboard_control_sensors_present": _SENSORS | SENSOR_PREARM_CHECK,
-            "onboard_control_sensors_health": (_SENSORS if s.healthy else 0) | (SENSOR_PREARM_CHECK if prearm else 0),
+            "onboard_control_sensors_present": s.sensors.present,
+            "onboard_control_sensors_enabled": s.sensors.enabled,
+            "onboard_control_sensors_health": s.sensors.health,
+            "onboard_control_sensors_present_extended": s.sensors.present_extended,
+            "onboard_control_sensors_enabled_extended": s.sensors.enabled_extended,
+            "onboard_control_sensors_health_extended": s.sensors.health_extended,
         })]
+    if msg_id == tm.ALTITUDE:
+        if s.state is None:
+            return []
+        up = s.state.pos[2]
+        relative = up - s.home_enu[2] if s.home_enu is not None else math.nan
+        return [("ALTITUDE", {"time_usec": t, "altitude_monotonic": s.geo.origin[2] + up,
+                              "altitude_amsl": s.geo.origin[2] + up, "altitude_local": up,
+                              "altitude_relative": relative, "altitude_terrain": math.nan,
+                              "bottom_clearance": math.nan})]
+    if msg_id == tm.CURRENT_MODE:
+        return [("CURRENT_MODE", {"standard_mode": standard_modes.standard_mode(s.mode),
+                                  "custom_mode": s.custom_mode, "intended_custom_mode": s.intended_custom_mode})]
     if msg_id == tm.EXTENDED_SYS_STATE:
         return [("EXTENDED_SYS_STATE", {"vtol_state": 0, "landed_state": s.landed_state})]
     if msg_id == tm.MISSION_CURRENT:
@@ -212,7 +227,8 @@ def _snapshots() -> list[Any]:
     ground = _core(STATE).status()
     sp = ground.setpoint._replace(pos=(1.0, -2.0, 3.5), vel=(0.5, 0.25, -0.125), acc=(0.1, 0.0, -0.3),
                                   yaw_rad=0.7, yaw_rate_radps=-0.2)
-    flying = ground._replace(armed=True, base_mode=157, custom_mode=6 << 16, system_status=4, landed_state=2,
+    flying = ground._replace(armed=True, base_mode=157, mode=(6, 0), custom_mode=6 << 16, system_status=4,
+                             landed_state=2,
                              thrust=0.43, setpoint=sp, att_ref_rad=(0.05, -0.1, 1.2), battery_remaining=0.731,
                              battery_voltage_v=15.93, battery_current_a=11.7, battery_used_mah=512.4,
                              disturbance_estimates=(0.1, -0.2, 0.3, 0.01, -0.02, 0.03),
@@ -288,13 +304,16 @@ def test_the_outbox_methods_decode_with_pymavlink_on_edge_values() -> None:
         (ob.attitude_quaternion(9, (1.0, 0.0, 0.0, 0.0), (0.1, -0.2, 0.3)), "ATTITUDE_QUATERNION",
          {"time_boot_ms": 9, "q1": 1.0, "q2": 0.0, "q3": 0.0, "q4": 0.0, "rollspeed": 0.1, "pitchspeed": -0.2,
           "yawspeed": 0.3, "repr_offset_q": [0.0, 0.0, 0.0, 0.0]}),
-        (ob.sys_status(healthy=False, prearm_ok=False, armed=False, errors_comm=70_000, battery=None), "SYS_STATUS",
+        (ob.sys_status(Sensors(0, 0, 0), errors_comm=70_000, battery=None), "SYS_STATUS",
          {"errors_comm": 0xFFFF, "voltage_battery": 0xFFFF, "current_battery": -1, "battery_remaining": -1,
-          "onboard_control_sensors_health": 0}),
-        (ob.sys_status(healthy=True, prearm_ok=True, armed=True, errors_comm=0, battery=(80.0, 500.0, 1.0)),
+          "onboard_control_sensors_present": 0, "onboard_control_sensors_health": 0}),
+        (ob.sys_status(Sensors(0xFFFFFFFF, 0x80000001, 0x10000020, 1, 1, 1), errors_comm=0,
+                       battery=(80.0, 500.0, 1.0)),
          "SYS_STATUS", {"errors_comm": 0, "voltage_battery": 0xFFFE, "current_battery": 32767,
-                        "battery_remaining": 100, "onboard_control_sensors_enabled": _SENSORS | SENSOR_PREARM_CHECK,
-                        "onboard_control_sensors_health": _SENSORS | SENSOR_PREARM_CHECK}),
+                        "battery_remaining": 100, "onboard_control_sensors_present": 0xFFFFFFFF,
+                        "onboard_control_sensors_enabled": 0x80000001, "onboard_control_sensors_health": 0x10000020,
+                        "onboard_control_sensors_present_extended": 1, "onboard_control_sensors_enabled_extended": 1,
+                        "onboard_control_sensors_health_extended": 1}),
         (ob.extended_sys_state(0), "EXTENDED_SYS_STATE", {"vtol_state": 0, "landed_state": 0}),
         (ob.position_target_local_ned(1, (1.0, 2.0, 3.0), zero3, zero3, 0.0, 0.0, type_mask=0xFFFF),
          "POSITION_TARGET_LOCAL_NED", {"time_boot_ms": 1, "type_mask": 0xFFFF, "coordinate_frame": 1, "x": 1.0,

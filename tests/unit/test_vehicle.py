@@ -3,6 +3,7 @@ exchange rate, the ground plane) stepped in the loop, simulated time and wall ti
 
 from __future__ import annotations
 
+import itertools
 import math
 from types import SimpleNamespace
 from typing import Any
@@ -23,6 +24,7 @@ from fc.commander import (
     MAV_RESULT_ACCEPTED,
     MISSION,
     OFFBOARD,
+    POSCTL,
     RTL,
     TAKEOFF,
     px4_custom_mode,
@@ -218,6 +220,28 @@ def test_takeoff_completes_to_a_hold_at_mis_takeoff_alt() -> None:
     assert "Takeoff complete: AUTO.LOITER" in b.texts()
 
 
+@pytest.mark.parametrize(("param7", "up_m", "severity"), [(2.0, 2.5, 2), (488.0 + 2.45, 2.5, None),
+                                                           (math.nan, 2.5, 6), (488.0 + 4.0, 4.0, None)])
+def test_takeoff_altitude_below_home_plus_mis_takeoff_alt_is_raised_to_it(param7: float, up_m: float,
+                                                                          severity: int | None) -> None:
+    """PX4's rule: NAV_TAKEOFF param7 is AMSL (home 488 m); below home + MIS_TAKEOFF_ALT (2.5 m) it is raised to
+    it with "Using minimum takeoff altitude" (critical if more than 0.1 m below; information when no altitude was
+    given) and the vehicle flies there, armed, instead of landing at once."""
+    b = Bench()
+    b.arm()
+    assert b.command(MAV_CMD_NAV_TAKEOFF, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
+                     param7) == MAV_RESULT_ACCEPTED
+    b.run(10.0, until=lambda: b.v.commander.mode == LOITER)
+    assert b.v.commander.mode == LOITER and b.v.commander.armed
+    b.run(2.0)
+    assert b.pos[2] == pytest.approx(up_m, abs=0.05)
+    notes = [r for r in b.replies if isinstance(r, Text) and r.text.startswith("Using minimum takeoff altitude")]
+    if severity is None:
+        assert notes == []
+    else:
+        assert [(r.severity, r.text) for r in notes] == [(severity, "Using minimum takeoff altitude: 2.50 m")]
+
+
 def test_targets_no_trajectory_reaches_are_refused_and_the_hold_flies_on() -> None:
     """A DO_REPOSITION or NAV_TAKEOFF 1e15 m up, or at 1e-9 m/s, has no jerk-limited leg (Ruckig fails): each is
     denied with its reason (as is a speed above MPC_XY_CRUISE's 20 m/s), and the vehicle keeps holding where it was
@@ -367,3 +391,243 @@ def test_telemetry_is_built_from_the_status_snapshot_and_says_what_it_says() -> 
     assert seen[2] == (LAND, 4, "LandTask")  # MAV_LANDED_STATE_LANDING
     # The battery drains in flight: the snapshot and SYS_STATUS both below full.
     assert b.v.status().battery_remaining < 1.0
+
+
+def test_sys_status_sensor_bits_are_pxs_and_clear_when_their_source_fails() -> None:
+    """SYS_STATUS as PX4 sets it (fc.health): the plant-fed sources (IMU, magnetometer, barometer, attitude and
+    local position estimates, the odometry as VISION_POSITION) and the global position (GPS) present, enabled and
+    healthy on a vehicle with a plant state, PREARM_CHECK healthy while it can arm; a lost plant link clears
+    their health (they stay enabled: required, missing), a receiver's lost or stale fix clears GPS's."""
+    from pymavlink.dialects.v20 import common as m
+
+    from fc.mavlink import telemetry as tm
+    from fc.mavlink.assembly import stream_frame
+    from fc.mavlink.telemetry import Outbox
+    from sitl_common.plantlink import GpsReport
+
+    plant = (m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL | m.MAV_SYS_STATUS_SENSOR_3D_MAG
+             | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | m.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+             | m.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | m.MAV_SYS_STATUS_AHRS
+             | m.MAV_SYS_STATUS_SENSOR_VISION_POSITION)
+    gps = m.MAV_SYS_STATUS_SENSOR_GPS
+    battery = m.MAV_SYS_STATUS_SENSOR_BATTERY
+    absent_ok = (m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | m.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+                 | m.MAV_SYS_STATUS_LOGGING | m.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE)
+    prearm = m.MAV_SYS_STATUS_PREARM_CHECK
+    b = Bench()
+    link = SimpleNamespace(outbox=Outbox(1), system_id=1, malformed=0)
+
+    def sys_status() -> Any:
+        return _decode(stream_frame(b.v.status(), link, tm.SYS_STATUS, links=[link]))
+
+    ok = sys_status()
+    assert ok.onboard_control_sensors_present == plant | gps | battery
+    assert ok.onboard_control_sensors_enabled == plant | gps | battery
+    assert ok.onboard_control_sensors_health == plant | gps | battery | absent_ok | prearm
+    assert (ok.onboard_control_sensors_present_extended, ok.onboard_control_sensors_enabled_extended,
+            ok.onboard_control_sensors_health_extended) == (0, 0, m.MAV_SYS_STATUS_RECOVERY_SYSTEM)
+    b.arm()
+    assert sys_status().onboard_control_sensors_health & prearm  # still could arm (PX4: can_arm in this mode)
+    b.command(MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+    # The plant link lost: its sources unhealthy but still present and enabled; no arming.
+    b.v.plant_link(False)
+    lost = sys_status()
+    assert lost.onboard_control_sensors_present == plant | gps | battery
+    assert lost.onboard_control_sensors_enabled == plant | gps | battery
+    assert lost.onboard_control_sensors_health == battery | absent_ok
+    b.v.plant_link(True)
+    assert sys_status().onboard_control_sensors_health == ok.onboard_control_sensors_health
+    # A receiver's fix: healthy while 3D and current; NO_FIX or a fix over 1 s old is no global position.
+    t = b.v.t_now
+    fix = GpsReport(t, 3, 473977420, 85455940, 488000, 80, 120, 0, 0, 0, 0, 0, 10)
+    b.v.gps = fix
+    assert sys_status().onboard_control_sensors_health & gps
+    b.v.gps = fix._replace(fix_type=1)
+    no_fix = sys_status()
+    assert (no_fix.onboard_control_sensors_present & gps, no_fix.onboard_control_sensors_enabled & gps,
+            no_fix.onboard_control_sensors_health & gps) == (gps, gps, 0)
+    assert no_fix.onboard_control_sensors_health & plant == plant  # the odometry is still there
+    b.v.gps = fix._replace(time_usec=t - 1_000_000)
+    assert sys_status().onboard_control_sensors_health & gps
+    b.v.gps = fix._replace(time_usec=t - 1_000_001)
+    assert not sys_status().onboard_control_sensors_health & gps
+    # AUTO.LAND cannot arm: PREARM_CHECK unhealthy, the sensors as before.
+    b.v.gps = None
+    assert b.set_mode(LAND) == MAV_RESULT_ACCEPTED
+    in_land = sys_status()
+    assert b.v.commander.mode == LAND
+    assert in_land.onboard_control_sensors_health == ok.onboard_control_sensors_health & ~prearm
+
+
+def test_current_mode_says_the_failsafes_mode_and_the_users_and_altitude_the_height() -> None:
+    """CURRENT_MODE (standard mode, custom mode, the mode the user asked for) and ALTITUDE from the snapshot, decoded
+    with pymavlink's development dialect: OFFBOARD (no standard mode) 3 m up, then the offboard-loss failsafe's
+    hold (AUTO.LOITER in force, OFFBOARD intended), then POSCTL asked for (POSITION_HOLD, intended too)."""
+    from pymavlink.dialects.v20 import development
+
+    from fc.mavlink import telemetry as tm
+    from fc.mavlink.assembly import stream_frame
+    from fc.mavlink.telemetry import Outbox
+
+    b = Bench({"COM_OBL_RC_ACT": 5, "COM_OF_LOSS_T": 0.5})
+    link = SimpleNamespace(outbox=Outbox(1), system_id=1, malformed=0)
+    mav = development.MAVLink(None)
+
+    def decode(msg_id: int) -> Any:
+        (msg,) = mav.parse_buffer(stream_frame(b.v.status(), link, msg_id, links=[link]))
+        return msg
+
+    fly_offboard(b)
+    cur = decode(tm.CURRENT_MODE)
+    off = px4_custom_mode(*OFFBOARD)
+    assert (cur.standard_mode, cur.custom_mode, cur.intended_custom_mode) == (0, off, off)
+    alt = decode(tm.ALTITUDE)
+    up = b.pos[2]
+    assert up == pytest.approx(3.0, abs=0.05)
+    assert alt.time_usec == b.v.t_now
+    assert (alt.altitude_amsl, alt.altitude_monotonic) == (pytest.approx(488.0 + up, abs=1e-4),) * 2
+    assert alt.altitude_local == pytest.approx(up, abs=1e-5)
+    assert alt.altitude_relative == pytest.approx(up - b.v.home[2], abs=1e-5)
+    assert math.isnan(alt.altitude_terrain) and math.isnan(alt.bottom_clearance)
+    b.stream = None
+    b.run(3.0, until=lambda: b.v.commander.failsafe is not None)
+    cur = decode(tm.CURRENT_MODE)
+    assert (cur.standard_mode, cur.custom_mode, cur.intended_custom_mode) == (0, px4_custom_mode(*LOITER), off)
+    assert b.set_mode(POSCTL) == MAV_RESULT_ACCEPTED
+    cur = decode(tm.CURRENT_MODE)
+    pos = px4_custom_mode(*POSCTL)
+    assert (cur.standard_mode, cur.custom_mode, cur.intended_custom_mode) == \
+        (development.MAV_STANDARD_MODE_POSITION_HOLD, pos, pos)
+
+
+def _climb_to(b: Bench, up_m: float) -> None:
+    b.arm()
+    assert b.command(MAV_CMD_NAV_TAKEOFF, *(math.nan,) * 6, 488.0 + up_m) == MAV_RESULT_ACCEPTED
+    b.run(40.0, until=lambda: b.v.commander.mode == LOITER)
+    b.run(1.0)
+    assert b.pos[2] == pytest.approx(up_m, abs=0.05)
+
+
+@pytest.mark.parametrize(("alt1", "alt2"), [(10.0, 5.0), (15.0, 8.0)])
+def test_landing_descends_at_mpc_z_v_auto_dn_and_slows_to_mpc_land_speed_by_mpc_land_alt2(alt1: float,
+                                                                                       alt2: float) -> None:
+    """PX4's landing speeds (FlightTaskAuto): MPC_Z_V_AUTO_DN (1.5 m/s) above MPC_LAND_ALT1, slowing evenly to
+    MPC_LAND_SPEED (0.7 m/s) by MPC_LAND_ALT2, heights above home; flown from 20 m with the plant in the loop."""
+    b = Bench({"MPC_LAND_ALT1": alt1, "MPC_LAND_ALT2": alt2})
+    _climb_to(b, 20.0)
+    assert b.command(MAV_CMD_NAV_LAND) == MAV_RESULT_ACCEPTED
+    track: list[tuple[float, float]] = []  # (height, reference vz)
+
+    def disarmed() -> bool:
+        track.append((b.pos[2], b.v.sp.vel[2]))
+        return not b.v.commander.armed
+
+    took = b.run(60.0, until=disarmed)
+    assert not b.v.commander.armed and b.pos[2] == pytest.approx(0.0, abs=0.05)
+    high = [vz for h, vz in track if alt1 + 1.0 < h < 18.0]
+    low = [vz for h, vz in track if 0.2 < h < alt2 - 0.5]
+    mid = [vz for h, vz in track if alt2 + 0.5 < h < alt1 - 0.5]
+    assert high and all(vz == pytest.approx(-1.5) for vz in high)
+    assert low and all(vz == pytest.approx(-0.7) for vz in low)
+    assert mid and all(-1.5 < vz < -0.7 for vz in mid) and mid == sorted(mid)  # slowing all the way
+    # The reference's time to the ground: (20 - alt1) / 1.5, the band at its mean speed, alt2 / 0.7 (+ ramps);
+    # the land detector then takes ~1.4 s and COM_DISARM_LAND 2 s. At MPC_LAND_SPEED all the way: 28.6 s + 3.4.
+    expected = (20.0 - alt1) / 1.5 + (alt1 - alt2) / 1.1 + alt2 / 0.7
+    assert expected + 2.5 < took < expected + 5.5, (took, expected)
+
+
+@pytest.mark.parametrize(("cone", "top_m"), [(45, 10.0), (0, 15.0)])
+def test_rtl_near_home_returns_inside_rtl_cone_ang(cone: int, top_m: float) -> None:
+    """RTL 10 m from home at 10 m (RTL_MIN_DIST 10 m): PX4 1.14+'s cone (45 deg: 10 m high there) needs no climb,
+    so it flies home at 10 m and lands; without a cone (0) it climbs to RTL_RETURN_ALT (15 m) first."""
+    b = Bench({"RTL_CONE_ANG": cone, "RTL_RETURN_ALT": 15.0, "COM_DISARM_LAND": 0.5})
+    _climb_to(b, 10.0)
+    b.stream = offboard_stream(0.0, 10.0, -10.0)  # NED: 10 m east
+    b.run(0.2)
+    assert b.set_mode(OFFBOARD) == MAV_RESULT_ACCEPTED
+    b.run(8.0)
+    b.stream = None
+    assert b.pos == pytest.approx((10.0, 0.0, 10.0), abs=0.05)
+    assert b.command(MAV_CMD_NAV_RETURN_TO_LAUNCH) == MAV_RESULT_ACCEPTED and b.v.commander.mode == RTL
+    top = 0.0
+    off_home = []
+
+    def disarmed() -> bool:
+        nonlocal top
+        top = max(top, b.pos[2])
+        if b.pos[2] < 9.0:
+            off_home.append(math.hypot(b.pos[0], b.pos[1]))
+        return not b.v.commander.armed
+
+    b.run(60.0, until=disarmed)
+    assert not b.v.commander.armed and b.pos[2] == pytest.approx(0.0, abs=0.05)
+    assert top == pytest.approx(top_m, abs=0.1)
+    assert math.hypot(b.pos[0], b.pos[1]) <= 0.1 and max(off_home) <= 0.2  # over home before it descends
+
+
+MAV_CMD_DO_ORBIT = 34
+
+
+def test_do_orbit_flies_pxs_orbit_radius_speed_direction_yaw_and_centre() -> None:
+    """MAV_CMD_DO_ORBIT as PX4's orbit mode (POSCTL.ORBIT in HEARTBEAT): round the centre at the radius and speed
+    given, clockwise for a positive radius, facing the centre (yaw behaviour 0) or along the tangent (3); a speed
+    above sqrt(2 m/s^2 * r) is lowered to it; a radius outside 1..1000 m or a disarmed vehicle is DENIED."""
+    from fc.commander import ORBIT
+
+    nan = math.nan
+    b = Bench()
+    assert b.command(MAV_CMD_DO_ORBIT, 3.0, 2.0, 0.0, nan, nan, nan, nan) == 2  # MAV_RESULT_DENIED: disarmed
+    _climb_to(b, 5.0)
+    # Centre where the vehicle is (NaN), 3 m clockwise at 2 m/s facing the centre, at its altitude.
+    assert b.command(MAV_CMD_DO_ORBIT, 3.0, 2.0, 0.0, nan, nan, nan, nan) == MAV_RESULT_ACCEPTED
+    s = b.v.status()
+    assert s.mode == ORBIT and s.custom_mode == px4_custom_mode(3, 1) and s.mode_name == "POSCTL.ORBIT"
+    b.run(8.0)  # the approach leg and the speed-up
+
+    def orbit_track(seconds: float, centre: tuple[float, float]) -> list[tuple[float, float, float, float]]:
+        out = []
+        for _ in range(round(seconds * EXCHANGE_HZ)):
+            b.step()
+            st = b.v.st
+            e, n = st.pos[0] - centre[0], st.pos[1] - centre[1]
+            sp = b.v.sp
+            ang_sp = math.atan2(sp.pos[1] - centre[1], sp.pos[0] - centre[0])
+            out.append((math.hypot(e, n), math.atan2(n, e), math.hypot(st.vel[0], st.vel[1]), st.att[2]))
+            yaw_ref.append((ang_sp, sp.yaw_rad))
+        return out
+
+    yaw_ref: list[tuple[float, float]] = []  # (the reference's angle about the centre, its yaw)
+
+    def off(a: float, b_: float) -> float:
+        return abs((a - b_ + math.pi) % (2 * math.pi) - math.pi)
+
+    track = orbit_track(6.0, (0.0, 0.0))
+    assert max(abs(r - 3.0) for r, _, _, _ in track) < 0.1
+    assert max(abs(v - 2.0) for _, _, v, _ in track) < 0.1
+    swept = sum((b2 - a2 + math.pi) % (2 * math.pi) - math.pi for (_, a2, _, _), (_, b2, _, _)
+                in itertools.pairwise(track))
+    assert swept == pytest.approx(-2.0 / 3.0 * 6.0, rel=0.03)  # clockwise (ENU angle falling) at v / r
+    # The yaw reference faces the centre; the paper's attitude PD (no rate feed-forward by default) follows the
+    # turning reference at a steady lag (about a second of the turn: 0.67 rad at 0.67 rad/s).
+    assert max(off(yaw, ang + math.pi) for ang, yaw in yaw_ref) < 1e-9
+    facing = [off(yaw, ang + math.pi) for _, ang, _, yaw in track]
+    assert max(facing) - min(facing) < 0.02 and max(facing) < 0.75
+    yaw_ref.clear()
+    assert b.pos[2] == pytest.approx(5.0, abs=0.05)
+    # A new orbit while orbiting: centre 10 m north (lat/lon), 4 m counter-clockwise, 10 m/s asked, along the
+    # tangent, 7 m above home (AMSL 495): the speed is sqrt(2 * 4) = 2.83 m/s.
+    lat, lon, _ = b.v.geo.to_geodetic((0.0, 10.0, 0.0))
+    assert b.command(MAV_CMD_DO_ORBIT, -4.0, 10.0, 3.0, nan, lat, lon, 495.0) == MAV_RESULT_ACCEPTED
+    b.run(15.0)
+    track = orbit_track(5.0, (0.0, 10.0))
+    assert max(abs(r - 4.0) for r, _, _, _ in track) < 0.15
+    assert max(abs(v - math.sqrt(8.0)) for _, _, v, _ in track) < 0.15
+    swept = sum((b2 - a2 + math.pi) % (2 * math.pi) - math.pi for (_, a2, _, _), (_, b2, _, _)
+                in itertools.pairwise(track))
+    assert swept == pytest.approx(math.sqrt(8.0) / 4.0 * 5.0, rel=0.03)  # counter-clockwise
+    assert max(off(yaw, ang + math.pi / 2) for ang, yaw in yaw_ref) < 1e-9  # along the tangent
+    tangent = [off(yaw, ang + math.pi / 2) for _, ang, _, yaw in track]
+    assert max(tangent) - min(tangent) < 0.02 and max(tangent) < 0.8
+    assert b.pos[2] == pytest.approx(7.0, abs=0.05)
+    assert b.command(MAV_CMD_DO_ORBIT, 0.5, 1.0, 0.0, nan, nan, nan, nan) == 2  # radius below 1 m: DENIED
+    assert b.v.commander.mode == ORBIT
