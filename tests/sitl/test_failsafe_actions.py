@@ -140,7 +140,7 @@ def _gcs_loss(tmp_path: Path, action: int) -> dict[str, object]:
     # 10 s leaves a stall of the streams 10 s of wall time before the offboard-loss failsafe (not what this test
     # is about) could act.
     params = {"COM_FAIL_ACT_T": ACT_S, "COM_DL_LOSS_T": 5, "NAV_DLL_ACT": action, "RTL_RETURN_ALT": 3.0,
-              "COM_OF_LOSS_T": 10.0, "SIM_OF_WAIT": 1, "RTL_CONE_ANG": 0}  # no cone: the Return climbs to RTL_RETURN_ALT
+              "COM_OF_LOSS_T": 10.0, "SIM_OF_WAIT": 1, "RTL_CONE_ANG": 0}  # no cone: Return climbs to RTL_RETURN_ALT
     with vehicle(tmp_path, params=params, speed="4") as v:
         gcs, api = v.gcs, v.api
         _offboard_up(api, gcs, lead_ms=LEAD_MS)
