@@ -1157,8 +1157,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         gc.freeze()
         mark("fc:run")
         fc.run(wake=wake_r)
-        if not opts.quiet:  # no state is answered from here on (a launcher may stop simlink now)
-            print("fc: stopping; finishing the log", flush=True)
     finally:
         fc.close()
         signal.set_wakeup_fd(old_wakeup)

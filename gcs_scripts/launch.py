@@ -7,7 +7,6 @@ waits on a sleep: it waits on the processes' output lines with timeouts.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import queue
 import re
@@ -32,7 +31,6 @@ if TYPE_CHECKING:
 _LISTEN = re.compile(r"simlink: listening on udp://([\d.]+):(\d+)")
 _FC = re.compile(r"^fc: ")
 _NOTICE = re.compile(r"^(simlink|fc): compiling ")
-_FC_STOPPING = re.compile(r"^fc: stopping")
 
 
 class LaunchError(RuntimeError):
@@ -52,7 +50,6 @@ class Child:
         )
         self.lines: queue.Queue[tuple[str, str]] = queue.Queue()
         self.output: list[str] = []
-        self._terminated = False
         self._lock = threading.Lock()
         for stream, tag in ((self.proc.stdout, "out"), (self.proc.stderr, "err")):
             threading.Thread(target=self._pump, args=(stream, tag), daemon=True).start()
@@ -89,16 +86,10 @@ class Child:
         with self._lock:
             return "\n".join(self.output)
 
-    def terminate(self) -> None:
-        """SIGTERM, once: a second one could land after the process has put its handler back (exit -15)."""
-        if not self._terminated and self.proc.poll() is None:
-            self._terminated = True
-            self.proc.send_signal(signal.SIGTERM)
-
     def stop(self, timeout_s: float = 10.0) -> int:
-        """SIGTERM (unless sent already), then wait; SIGKILL if it does not go."""
+        """SIGTERM, then wait; SIGKILL if it does not go."""
         if self.proc.poll() is None:
-            self.terminate()
+            self.proc.send_signal(signal.SIGTERM)
             try:
                 self.proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
@@ -208,20 +199,12 @@ class Stack:
         return all(c is not None and c.proc.poll() is None for c in (self.sim, self.fc))
 
     def stop(self) -> dict[str, int]:
-        """Stop fc, then simlink (SIGTERM, logs complete); return their exit codes. simlink is signalled once fc
-        answers no more states (its line ``fc: stopping``, or its exit), so simlink's log holds every state fc
-        answered (and one more at most; stopped together, fc could log a tick of a state simlink had not logged
-        yet), and the two finish their logs side by side."""
+        """Stop fc, then simlink (SIGTERM, logs complete); return their exit codes. simlink is signalled only once
+        fc has exited: signalled as soon as fc's loop had returned, simlink's log lacked the state of fc's last
+        tick now and then (test_sitl_up's check of the two logs)."""
         mark("stack:stop")
         codes = {}
-        fc, sim = self.fc, self.sim
-        if fc is not None and fc.proc.poll() is None:
-            fc.terminate()
-            with contextlib.suppress(LaunchError):  # fc exited without the line: it answers nothing either
-                fc.wait_line(_FC_STOPPING, timeout_s=10.0)
-        if sim is not None:
-            sim.terminate()
-        for child in (fc, sim):
+        for child in (self.fc, self.sim):
             if child is not None:
                 codes[child.name] = child.stop()
         mark("stack:stopped")
