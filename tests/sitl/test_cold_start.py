@@ -68,10 +68,10 @@ def test_cold_numba_cache_is_announced_before_compiling(module: str, tmp_path: P
 
 
 def test_warm_cache_is_not_announced() -> None:
-    from simlink import fast
+    from simlink import fastlink
 
-    fast.verify()  # loads the kernels, or compiles them and writes the cache (a fresh clone)
-    assert not startup.cache_missing(fast)
+    fastlink.verify()  # loads the kernels, or compiles them and writes the cache (a fresh clone)
+    assert not startup.cache_missing(fastlink)
 
 
 def test_launcher_passes_the_notice_on(capfd: pytest.CaptureFixture[str]) -> None:
