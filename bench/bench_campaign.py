@@ -29,10 +29,10 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from gcs_scripts.campaign.batch import BatchRun, final_states, fly_batch
-from gcs_scripts.cases import PAPER_CASES, PAPER_CONTROLLERS, load_cases
-from gcs_scripts.inprocess import run_case
-from gcs_scripts.metrics import METRICS
+from gcs_scripts.experiments.campaign.batch import BatchRun, final_states, fly_batch
+from gcs_scripts.experiments.cases import PAPER_CASES, PAPER_CONTROLLERS, load_cases
+from gcs_scripts.experiments.inprocess import run_case
+from gcs_scripts.experiments.metrics import METRICS
 from simlink.world.config import world_names
 
 _BOOK = None

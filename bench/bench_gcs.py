@@ -23,7 +23,7 @@ from fc.control.cascade import Setpoint
 from fc.health import sys_status_sensors
 from fc.mavlink import telemetry as tm
 from fc.mavlink.telemetry import API_RATES_HZ, Outbox, Streams
-from gcs_scripts.client import Vehicle
+from gcs_scripts.station.client import Vehicle
 
 # SYS_STATUS's masks of a healthy armed vehicle (fc.health).
 HEALTHY = sys_status_sensors(state_seen=True, plant_up=True, gps_present=True, gps_ok=True, battery_ok=True,

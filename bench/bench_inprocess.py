@@ -6,7 +6,8 @@ Prints the factor for each case (PD alone, softer attitude gains: see CONTROLLER
 recording, in the ideal world (the baseline, measured in the same run) and in each ``--world`` (default:
 ``realistic``, every model on: sensor noise and delay, motor lag, Dryden wind, rotor drag, mismatch, compute
 delay), with the ratio to the baseline; then where the time goes from a profile of one run (the flight itself is
-one compiled call, ``gcs_scripts.campaign.batch``: what the profile shows beside it is the run's preparation,
+one compiled call, ``gcs_scripts.experiments.campaign.batch``: what the profile shows beside it is the run's
+preparation,
 configurations, world, schedule, setpoints, noise and wind blocks). One vehicle, one core. Each time is the best
 of ``--repeat`` runs, the worlds interleaved per case, so a busy machine slows the baseline and the world alike.
 """
@@ -19,8 +20,8 @@ import pstats
 import statistics
 import time
 
-from gcs_scripts.cases import PAPER_CASES, load_cases
-from gcs_scripts.inprocess import run_case
+from gcs_scripts.experiments.cases import PAPER_CASES, load_cases
+from gcs_scripts.experiments.inprocess import run_case
 from simlink.world.config import load_world, world_names
 
 # The realistic world's motors are too slow for the paper's attitude gains (wn = 100 rad/s) and its noise too

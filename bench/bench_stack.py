@@ -30,10 +30,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from gcs_scripts.cases import PAPER_CASES, load_cases
-from gcs_scripts.client import Vehicle
-from gcs_scripts.launch import Stack, start_live
-from gcs_scripts.sitl_flight import write_flight_files
+from gcs_scripts.experiments.cases import PAPER_CASES, load_cases
+from gcs_scripts.experiments.sitl_flight import write_flight_files
+from gcs_scripts.station.client import Vehicle
+from gcs_scripts.station.launch import Stack, start_live
 from sitl_common.cpus import move, others, plan_cpus
 from sitl_common.foxglove_out import LOGS_ENV
 

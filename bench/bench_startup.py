@@ -129,7 +129,7 @@ def run_paper(trace: Path, env: dict[str, str], tree: Path) -> dict[str, float]:
 FIXTURE = """
 import contextlib, sys, tempfile, time
 from pathlib import Path
-from gcs_scripts import pytest_plugin
+from gcs_scripts.station import pytest_plugin
 
 fixture = pytest_plugin.sitl_vehicle
 fixture = getattr(fixture, "__wrapped__", None) or getattr(fixture, "__pytest_wrapped__", fixture)
@@ -231,7 +231,8 @@ def main() -> int:
         summary.append(f"{name}: {statistics.median(values):.2f} s median ({', '.join(f'{v:.2f}' for v in values)})")
     if args.importtime:
         env = {**os.environ, "PYTHONPATH": str(args.tree.resolve())}
-        for module in ("gcs_scripts.cli", "fc.app", "simlink.app", "gcs_scripts.client", "sitl_common.logwriter"):
+        for module in ("gcs_scripts.cli", "fc.app", "simlink.app", "gcs_scripts.station.client",
+                       "sitl_common.logwriter"):
             print(f"\nimport {module}:")
             print("\n".join(importtime(module, env, args.tree.resolve())))
     print("\n" + "\n".join(summary))

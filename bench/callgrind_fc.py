@@ -8,7 +8,8 @@ armed with ``--log`` (the log writer child is not counted: it runs outside valgr
 
 ``--offboard``: only the case bench_stack.py flies (the measuring stick of fc's part of the stack): armed in
 OFFBOARD with ``--log``, a 50 Hz SET_POSITION_TARGET_LOCAL_NED stream (position, velocity, acceleration, yaw;
-stamped 2 s ahead, as ``gcs_scripts.client.Vehicle.fly`` sends it) on the API link, whose peer (the default remote,
+stamped 2 s ahead, as ``gcs_scripts.station.client.Vehicle.fly`` sends it) on the API link, whose peer (the default
+remote,
 as in the stack) has asked for ATTITUDE and LOCAL_POSITION_NED at 50 Hz; the GCS link at its defaults to a discard
 port; fc pinned (``--cpu``: no busy-poll, as ``sitl up`` runs it). The plant answers with a fixed hover state; the
 exit line's ``fast_exchanges`` says how many the exchange kernel took. ``--out-dir`` keeps the callgrind files
@@ -148,7 +149,7 @@ LEAD_MS = 2000
 
 def _offboard_start(exchange: Callable[..., None], warm: int, api: socket.socket,
                     fc_api: tuple[str, int]) -> tuple[int, Any]:
-    """The GCS script's start (gcs_scripts.client.Vehicle.fly): the two streams at 50 Hz, a pre-arm stream of
+    """The GCS script's start (gcs_scripts.station.client.Vehicle.fly): the two streams at 50 Hz, a pre-arm stream of
     samples, OFFBOARD, arm; then the samples stamped LEAD_MS ahead at 50 Hz from the exchange function (it sends
     one every STREAM_EVERY exchanges). Returns the next exchange and the stream's MAVLink encoder."""
     mav = mavlink.MAVLink(None, 255, 190)

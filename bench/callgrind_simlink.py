@@ -4,7 +4,7 @@
 
 Runs simlink under ``valgrind --tool=callgrind`` with instrumentation off until the measured window
 (``callgrind_control -i on/off`` around ``--n`` exchanges after a warm-up) in the stack's configuration:
-``--speed max``, ``--cpu`` (pinned: no busy-poll), the helix case's scenario (``gcs_scripts.sitl_flight``'s
+``--speed max``, ``--cpu`` (pinned: no busy-poll), the helix case's scenario (``gcs_scripts.experiments.sitl_flight``'s
 scenario file: the ideal world, no ground, no disturbance), without and with ``--log`` (the log writer child is
 not counted: it runs outside valgrind). The fake fc answers each state datagram with HIL_ACTUATOR_CONTROLS for its
 ``time_usec`` (armed, hover-ish thrust; the encoding precomputed); the resend timeout's floor is raised to its
@@ -34,9 +34,10 @@ COUNTERS = {"exchanges", "resends", "stale", "duplicate", "early_reads"}
 
 
 def helix_scenario(directory: str) -> Path:
-    """The scenario file bench_stack.py flies the helix with (gcs_scripts.sitl_flight.write_flight_files)."""
-    from gcs_scripts.cases import load_cases
-    from gcs_scripts.sitl_flight import write_flight_files
+    """The scenario file bench_stack.py flies the helix with
+    (gcs_scripts.experiments.sitl_flight.write_flight_files)."""
+    from gcs_scripts.experiments.cases import load_cases
+    from gcs_scripts.experiments.sitl_flight import write_flight_files
 
     _, scenario = write_flight_files(load_cases(), "helix", controller="pd_eso", flight_dir=Path(directory))
     return scenario

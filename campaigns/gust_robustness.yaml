@@ -5,7 +5,7 @@
 #   sitl campaign report results/gust_robustness
 name: gust_robustness
 description: z gust amplitude x onset x true mass / model mass, PD vs PD+ESO
-case: z_gust                     # hover at (5, 5, 10) after the climb; a pulse in z (gcs_scripts/cases.yaml)
+case: z_gust                     # hover at (5, 5, 10) after the climb; a pulse in z (gcs_scripts/experiments/cases.yaml)
 controllers: [pd, pd_eso]
 samples: 250                     # each sample flown by both controllers (the same gust and mass: paired)
 seed: 2026

@@ -8,7 +8,7 @@
 - ``sitl log --url udpin:0.0.0.0:14550 --out gcs.mcap``: record every MAVLink message received.
 - ``sitl report DIR... --out results/``: logs of flights -> the same metrics, report and figures.
 - ``sitl mission FILE --out DIR``: fly a QGC .plan or WPL 110 mission through the stack; path vs planned legs,
-  tracking error per leg (``gcs_scripts.mission``).
+  tracking error per leg (``gcs_scripts.station.mission``).
 - ``sitl campaign run SPEC.yaml --out DIR`` / ``report DIR`` / ``replay DIR RUN_ID``: many flights from a spec
   (``gcs_scripts/campaign``).
 - ``sitl analyze [--config F] [--world W] [--controller C] [--case N]``: per channel, the paper's circle
@@ -34,8 +34,8 @@ WORLD_HELP = ("the world: a name from simlink/worlds (ideal, mocap, rtk, realist
 
 
 def _paper(args: argparse.Namespace) -> int:
-    from gcs_scripts.paper import run_paper
-    from gcs_scripts.report import evaluate
+    from gcs_scripts.experiments.paper import run_paper
+    from gcs_scripts.experiments.report import evaluate
 
     metrics = run_paper(Path(args.out), mode="in-process" if args.in_process else "sitl",
                         cases=tuple(args.case or PAPER_CASES), fc_config=args.fc_config,
@@ -47,7 +47,7 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
-FOXGLOVE_PORT = 8765  # Foxglove's default WebSocket port (gcs_scripts.foxglove_live.DEFAULT_PORT)
+FOXGLOVE_PORT = 8765  # Foxglove's default WebSocket port (gcs_scripts.station.foxglove_live.DEFAULT_PORT)
 
 
 def _port(text: str) -> int:
@@ -61,7 +61,7 @@ def _port(text: str) -> int:
 
 
 def _up(args: argparse.Namespace) -> int:
-    from gcs_scripts.launch import sitl_up
+    from gcs_scripts.station.launch import sitl_up
 
     if args.world is not None:
         from simlink.world.config import load_world
@@ -93,13 +93,13 @@ def _up(args: argparse.Namespace) -> int:
 
 
 def _log(args: argparse.Namespace) -> int:
-    from gcs_scripts.record import record_until_signalled
+    from gcs_scripts.station.record import record_until_signalled
 
     return record_until_signalled(args.url, Path(args.out), duration_s=args.duration)
 
 
 def _report(args: argparse.Namespace) -> int:
-    from gcs_scripts.paper import report_from_logs
+    from gcs_scripts.experiments.paper import report_from_logs
 
     dirs = [Path(d) for d in args.logs]
     report_from_logs(dirs, Path(args.out), cases_file=args.cases, sim_config=args.sim_config)
@@ -108,7 +108,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _mission(args: argparse.Namespace) -> int:
-    from gcs_scripts.mission import main as mission_main
+    from gcs_scripts.station.mission import main as mission_main
 
     params = {}
     for text in args.param or []:
@@ -126,7 +126,7 @@ def _mission(args: argparse.Namespace) -> int:
 def _analyze(args: argparse.Namespace) -> int:
     import json
 
-    from gcs_scripts.analyze import format_table, load_world, run_analyze, to_json
+    from gcs_scripts.experiments.analyze import format_table, load_world, run_analyze, to_json
 
     try:
         runs = run_analyze(config_file=args.config, world=args.world, controller=args.controller,
@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     paper.add_argument("--speed", default="max", help="SITL speed factor: max (default), 0, or a number")
     paper.add_argument("--fc-config", help="flight-controller YAML over fc/defaults.yaml")
     paper.add_argument("--sim-config", help="plant YAML over simlink/defaults.yaml")
-    paper.add_argument("--cases", help="cases YAML over gcs_scripts/cases.yaml")
+    paper.add_argument("--cases", help="cases YAML over gcs_scripts/experiments/cases.yaml")
     paper.add_argument("--world", default="ideal", help=WORLD_HELP + " (default: ideal, the paper's world; "
                        "any other also flies PD+ESO robust)")
     paper.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
@@ -207,12 +207,12 @@ def main(argv: list[str] | None = None) -> int:
     analyze.add_argument("--controller", help="a named controller of the case book (default: all)")
     analyze.add_argument("--case", action="append", help="a case whose gains to use (repeatable; default: one "
                          "case per gain set)")
-    analyze.add_argument("--cases", help="cases YAML over gcs_scripts/cases.yaml")
+    analyze.add_argument("--cases", help="cases YAML over gcs_scripts/experiments/cases.yaml")
     analyze.add_argument("--e-max", type=float, default=1.0, help="error range (m, rad) the circle criterion's "
                          "sector covers (default 1)")
     analyze.add_argument("--json", help="also write the results as JSON here")
     analyze.set_defaults(func=_analyze)
-    from gcs_scripts.campaign.cli import add_parser as add_campaign
+    from gcs_scripts.experiments.campaign.cli import add_parser as add_campaign
 
     add_campaign(sub)
     args = parser.parse_args(argv)

@@ -83,7 +83,8 @@ _Alt = Annotated[float, Field(ge=-1000.0, le=20000.0, description="m AMSL")]
 class Scenario:
     """What the plant process flies: the vehicle starts at rest at ``initial_position_m`` (ENU, m) with yaw
     ``initial_yaw_deg`` and level attitude; ``disturbance`` components act in case time (as in
-    ``gcs_scripts/cases.yaml``); ``ground`` adds the ground plane z >= 0 (``simlink.world``). The paper's cases
+    ``gcs_scripts/experiments/cases.yaml``); ``ground`` adds the ground plane z >= 0 (``simlink.world``). The paper's
+    cases
     fly without ground (the default). ``world``: sensors, actuators, wind, rotor drag, model mismatch, compute
     delay (``simlink.world.config``; the default is the ideal world)."""
 

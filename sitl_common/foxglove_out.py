@@ -32,7 +32,7 @@ pose) and ``body_measured`` (fc.mcap: the pose fc measured) are the body frames 
 
 A scripted flight (``sitl paper``) also writes ``plan.mcap`` beside them: ``/plan/scene``, the whole planned
 path, known before the flight (``write_plan``). The same derivers feed the live WebSocket
-(``gcs_scripts.foxglove_live``) at the live rates.
+(``gcs_scripts.station.foxglove_live``) at the live rates.
 """
 
 from __future__ import annotations
@@ -438,7 +438,7 @@ def write_plan(path: str | Path, positions: Sequence[tuple[float, float, float]]
 
 _LIVE_HEAD = struct.Struct("<qHH")  # log time ns, topic length, schema name length; then topic, name, data
 LOGS_ENV = "SITL_FOXGLOVE_LOGS"  # "0": no Foxglove channels in the log files (bench/bench_stack.py's baseline)
-LIVE_ENV = "SITL_FOXGLOVE_LIVE"  # HOST:PORT of the live server's ingest socket (gcs_scripts.foxglove_live)
+LIVE_ENV = "SITL_FOXGLOVE_LIVE"  # HOST:PORT of the live server's ingest socket (gcs_scripts.station.foxglove_live)
 LIVE_PREFIX_ENV = "SITL_FOXGLOVE_PREFIX"  # the vehicle's topic/frame prefix ("" for vehicle 0)
 
 

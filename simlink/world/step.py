@@ -7,7 +7,7 @@ the disturbance at every RK4 stage time of the exchange (``disturbance_rows``), 
 (``simlink.world.kernel.exchange``) and case time by one period.
 
 Written once, over arrays: ``World`` calls ``step`` compiled (``step_compiled``), and the in-process closed loop
-(``gcs_scripts.campaign.batch``) compiles the very same functions into its kernel (``register_jitable``);
+(``gcs_scripts.experiments.campaign.batch``) compiles the very same functions into its kernel (``register_jitable``);
 ``NUMBA_DISABLE_JIT=1`` runs them as plain Python. Arrays: ``s``, ``p``, ``iv`` the kernel's float state,
 parameters and integer state (``iv[I_FIFO]`` the queue's oldest row, ``iv[I_PERIOD]`` the exchange period);
 ``fifo`` (>= delay, 4) the compute-delay queue; ``table`` (components, ``simlink.disturbance.C_SIZE``) the

@@ -14,14 +14,14 @@ import pyarrow.parquet as pq
 import pytest
 from campaign_helpers import rows_without_wall, write_spec
 
-from gcs_scripts.campaign.executors import run_campaign
-from gcs_scripts.campaign.replay import replay
-from gcs_scripts.campaign.report import write_report
-from gcs_scripts.campaign.results import CampaignDir
-from gcs_scripts.campaign.spec import SpecError, load_spec
 from gcs_scripts.cli import main
-from gcs_scripts.inprocess import DivergedError, run_case
-from gcs_scripts.metrics import METRICS
+from gcs_scripts.experiments.campaign.executors import run_campaign
+from gcs_scripts.experiments.campaign.replay import replay
+from gcs_scripts.experiments.campaign.report import write_report
+from gcs_scripts.experiments.campaign.results import CampaignDir
+from gcs_scripts.experiments.campaign.spec import SpecError, load_spec
+from gcs_scripts.experiments.inprocess import DivergedError, run_case
+from gcs_scripts.experiments.metrics import METRICS
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -230,8 +230,8 @@ def test_local_pool_worker_killed_mid_campaign_costs_only_its_chunk(tmp_path, ca
 def test_chunk_flies_the_runs_its_spec_numbers_with_two_grid_dimensions(tmp_path):
     """The grid's numbering follows the order of the spec's dimensions (here not their sorted order): the chunk
     flyer (and so the table) and the spec (and so replay) give every index the same values."""
-    from gcs_scripts.campaign.runner import fly_chunk
-    from gcs_scripts.campaign.spec import spec_record
+    from gcs_scripts.experiments.campaign.runner import fly_chunk
+    from gcs_scripts.experiments.campaign.spec import spec_record
 
     data = {**MIXED_TWO_GRIDS}
     spec = load_spec(write_spec(tmp_path, data))

@@ -13,10 +13,10 @@ import time
 import pytest
 from campaign_helpers import rows_without_wall, write_spec
 
-from gcs_scripts.campaign.executors import run_campaign
-from gcs_scripts.campaign.results import CampaignDir
-from gcs_scripts.campaign.spec import load_spec
 from gcs_scripts.cli import main
+from gcs_scripts.experiments.campaign.executors import run_campaign
+from gcs_scripts.experiments.campaign.results import CampaignDir
+from gcs_scripts.experiments.campaign.spec import load_spec
 
 
 def _wait(condition, timeout_s: float, what: str) -> None:

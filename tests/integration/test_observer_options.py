@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from gcs_scripts.cases import load_cases
-from gcs_scripts.inprocess import run_case
-from gcs_scripts.metrics import METRICS
+from gcs_scripts.experiments.cases import load_cases
+from gcs_scripts.experiments.inprocess import run_case
+from gcs_scripts.experiments.metrics import METRICS
 
 OPTIONS = {
     "linear ESO 30 rad/s": {"bandwidth_radps": [30.0] * 6},

@@ -6,9 +6,9 @@ import functools
 
 import pytest
 
-from gcs_scripts.cases import load_cases
-from gcs_scripts.inprocess import run_case
-from gcs_scripts.metrics import METRICS
+from gcs_scripts.experiments.cases import load_cases
+from gcs_scripts.experiments.inprocess import run_case
+from gcs_scripts.experiments.metrics import METRICS
 
 
 @functools.cache

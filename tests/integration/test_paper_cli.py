@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_scripts.cases import PAPER_CASES
+from gcs_scripts.experiments.cases import PAPER_CASES
 from simlink.world.config import WorldConfig, realistic, world_params
 
 KEYS = {
@@ -109,9 +109,9 @@ def test_sitl_paper_through_the_stack_takes_speed_no_pin_and_sim_config(tmp_path
     controllers flown through simlink + fc at the speed given, on a plant with the given thrust limit (the
     flights agree with the in-process reference on that plant and differ from the default one's), with the
     report."""
-    from gcs_scripts.cases import load_cases
-    from gcs_scripts.inprocess import run_case
-    from gcs_scripts.metrics import METRICS
+    from gcs_scripts.experiments.cases import load_cases
+    from gcs_scripts.experiments.inprocess import run_case
+    from gcs_scripts.experiments.metrics import METRICS
 
     sim_config = tmp_path / "weak.yaml"
     sim_config.write_text("vehicle:\n  thrust_max_mps2: 14.0\n", encoding="utf-8")  # 39.2 by default

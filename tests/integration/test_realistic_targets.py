@@ -9,10 +9,10 @@ import functools
 
 import numpy as np
 
-from gcs_scripts.cases import load_cases
-from gcs_scripts.inprocess import run_case
-from gcs_scripts.metrics import METRICS
-from gcs_scripts.paper import bounded
+from gcs_scripts.experiments.cases import load_cases
+from gcs_scripts.experiments.inprocess import run_case
+from gcs_scripts.experiments.metrics import METRICS
+from gcs_scripts.experiments.paper import bounded
 
 WORLD = "realistic"
 

@@ -21,7 +21,7 @@ from test_fc_process import Gcs
 
 from fc.commander import AutoSubMode, MainMode, px4_custom_mode
 from fc.params import ALL_PARAMS, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, value_from_wire
-from gcs_scripts.launch import Stack
+from gcs_scripts.station.launch import Stack
 
 TIMEOUT_S = 60.0
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM

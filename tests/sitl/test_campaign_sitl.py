@@ -10,10 +10,10 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
-from gcs_scripts.campaign.executors import run_campaign
-from gcs_scripts.campaign.replay import replay
-from gcs_scripts.campaign.spec import load_spec
-from gcs_scripts.report import agreement_tolerance
+from gcs_scripts.experiments.campaign.executors import run_campaign
+from gcs_scripts.experiments.campaign.replay import replay
+from gcs_scripts.experiments.campaign.spec import load_spec
+from gcs_scripts.experiments.report import agreement_tolerance
 
 pytestmark = pytest.mark.sitl
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_scripts.launch import Child
+from gcs_scripts.station.launch import Child
 from sitl_common import startup
 
 pytestmark = pytest.mark.sitl

@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 import yaml
 
-from gcs_scripts.launch import Stack
+from gcs_scripts.station.launch import Stack
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl
@@ -30,8 +30,8 @@ STALL_AT_S = 1.5  # case time of the sample the stalled script stops before send
 # than its lead at any speed above real time, so without SIM_OF_WAIT the vehicle would fly on stale samples.
 SCRIPT = """
 import os, signal, sys
-from gcs_scripts.client import Vehicle
-from gcs_scripts.trajectories import Helix
+from gcs_scripts.station.client import Vehicle
+from gcs_scripts.experiments.trajectories import Helix
 v = Vehicle("udpin:127.0.0.1:" + sys.argv[1], sync=True)
 print(v.local_port, flush=True)
 v.wait_heartbeat(timeout_s=120.0)  # the stack starts after this script (a cold numba cache compiles)
@@ -102,7 +102,7 @@ def test_a_script_that_dies_waiting_is_given_up_on_and_the_offboard_failsafe_act
     """SIM_OF_WAIT = 1 and then silence (the script never declares it is done): fc waits COM_OF_LOSS_T of wall
     time, then answers the plant again, and the offboard-loss failsafe takes over as without SIM_OF_WAIT."""
     from fc.control.cascade import Setpoint
-    from gcs_scripts.client import Vehicle
+    from gcs_scripts.station.client import Vehicle
 
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text(yaml.safe_dump({"initial_position_m": [0.0, 0.0, 1.0], "ground": False}), encoding="utf-8")

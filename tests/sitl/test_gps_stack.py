@@ -16,8 +16,8 @@ from mcap_protobuf.decoder import DecoderFactory
 from pymavlink import mavutil
 
 from fc.control.cascade import Setpoint
-from gcs_scripts.client import Vehicle
-from gcs_scripts.launch import Stack
+from gcs_scripts.station.client import Vehicle
+from gcs_scripts.station.launch import Stack
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl

@@ -15,13 +15,13 @@ import pytest
 from pymavlink.dialects.v20 import development
 from stack_helpers import bound_udp_port
 
-from gcs_scripts.cases import load_cases
-from gcs_scripts.client import Vehicle
-from gcs_scripts.inprocess import run_case
-from gcs_scripts.launch import Child, Stack
-from gcs_scripts.metrics import METRICS
-from gcs_scripts.report import agreement_tolerance
-from gcs_scripts.sitl_flight import fly_case_sitl
+from gcs_scripts.experiments.cases import load_cases
+from gcs_scripts.experiments.inprocess import run_case
+from gcs_scripts.experiments.metrics import METRICS
+from gcs_scripts.experiments.report import agreement_tolerance
+from gcs_scripts.experiments.sitl_flight import fly_case_sitl
+from gcs_scripts.station.client import Vehicle
+from gcs_scripts.station.launch import Child, Stack
 from simlink.world.config import WorldConfig, world_params
 from sitl_common.mcaplog import read_messages
 

@@ -14,8 +14,8 @@ import pytest
 import yaml
 from relay import ImpairingRelay
 
-from gcs_scripts.client import Vehicle
-from gcs_scripts.launch import Stack
+from gcs_scripts.station.client import Vehicle
+from gcs_scripts.station.launch import Stack
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl

@@ -30,7 +30,7 @@ from stack_helpers import bound_udp_port
 
 from fc.commander import MainMode, px4_custom_mode
 from fc.params import ALL_PARAMS, MAV_PARAM_TYPE_INT32, value_from_wire
-from gcs_scripts.launch import Stack
+from gcs_scripts.station.launch import Stack
 
 pytestmark = pytest.mark.sitl
 

@@ -29,7 +29,7 @@ from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
 from fc.params import ALL_PARAMS  # noqa: E402
-from gcs_scripts.launch import Stack  # noqa: E402
+from gcs_scripts.station.launch import Stack  # noqa: E402
 
 # One xdist worker for the module: its module-scoped flight is then flown once.
 pytestmark = [pytest.mark.sitl, pytest.mark.xdist_group("mavsdk")]

@@ -1,4 +1,5 @@
-"""``sitl mission FILE --out DIR`` (gcs_scripts.mission, the pymavlink mission example): a QGC .plan flown through
+"""``sitl mission FILE --out DIR`` (gcs_scripts.station.mission, the pymavlink mission example): a QGC .plan flown
+through
 the stack, its report (legs, path deviation, tracking error) and logs; WPL files parsed; bad files refused."""
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_scripts.mission import PlanError, load_plan
+from gcs_scripts.station.mission import PlanError, load_plan
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 

@@ -1,5 +1,5 @@
 """Missions, goto and return-to-launch through the real stack, driven by the project's own client
-(``gcs_scripts.client.Vehicle`` via the ``sitl_vehicle`` fixture): upload, start, progress, finish, RTL and the
+(``gcs_scripts.station.client.Vehicle`` via the ``sitl_vehicle`` fixture): upload, start, progress, finish, RTL and the
 land detector's disarm; geodetic telemetry against the local position."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pymap3d
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_scripts.client import ClientError, MissionItem, return_to_launch, takeoff, waypoint
+from gcs_scripts.station.client import ClientError, MissionItem, return_to_launch, takeoff, waypoint
 
 pytestmark = pytest.mark.sitl
 

@@ -18,8 +18,8 @@ from test_fc_process import Gcs, start_fc, stop_fc
 from fc.commander import MainMode, px4_custom_mode
 from fc.control.cascade import Setpoint
 from fc.mavlink.signing import signing_timestamp
-from gcs_scripts.client import Vehicle
-from gcs_scripts.launch import Stack
+from gcs_scripts.station.client import Vehicle
+from gcs_scripts.station.launch import Stack
 
 pytestmark = pytest.mark.sitl
 

@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from stack_helpers import Station
 
-from gcs_scripts.launch import Child
+from gcs_scripts.station.launch import Child
 from sitl_common.mcaplog import is_complete, read_messages
 
 pytestmark = pytest.mark.sitl
@@ -230,7 +230,7 @@ def test_instance_n_puts_simlink_and_fc_on_px4s_ports_for_n(tmp_path: Path) -> N
 
     from pymavlink.dialects.v20 import common as mavlink
 
-    from gcs_scripts.launch import Stack
+    from gcs_scripts.station.launch import Stack
 
     api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     api.bind(("127.0.0.1", 14543))  # taken by another run on this machine: EADDRINUSE, rerun alone

@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs_scripts.cases import load_cases
-from gcs_scripts.client import Vehicle
-from gcs_scripts.inprocess import run_case
-from gcs_scripts.launch import Stack
-from gcs_scripts.metrics import METRICS
-from gcs_scripts.sitl_flight import fly_case_sitl
-from gcs_scripts.trace import Trace
+from gcs_scripts.experiments.cases import load_cases
+from gcs_scripts.experiments.inprocess import run_case
+from gcs_scripts.experiments.metrics import METRICS
+from gcs_scripts.experiments.sitl_flight import fly_case_sitl
+from gcs_scripts.experiments.trace import Trace
+from gcs_scripts.station.client import Vehicle
+from gcs_scripts.station.launch import Stack
 from simlink.world.config import load_world
 from sitl_common.mcaplog import is_complete, read_messages
 

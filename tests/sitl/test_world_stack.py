@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fc.control.cascade import Setpoint
-from gcs_scripts.client import Vehicle
+from gcs_scripts.station.client import Vehicle
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl

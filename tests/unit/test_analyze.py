@@ -1,4 +1,4 @@
-"""sitl analyze (gcs_scripts.analyze) against loops with known answers, and against the simulation."""
+"""sitl analyze (gcs_scripts.experiments.analyze) against loops with known answers, and against the simulation."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from fc.config import load_config
-from gcs_scripts import analyze as an
-from gcs_scripts.cases import load_cases
 from gcs_scripts.cli import main
-from gcs_scripts.inprocess import run_case
+from gcs_scripts.experiments import analyze as an
+from gcs_scripts.experiments.cases import load_cases
+from gcs_scripts.experiments.inprocess import run_case
 from sitl_common.config import merge
 
 # Loop rates so high that the holds and the observer step are microseconds: the ideal world's loop is then the

@@ -1,4 +1,4 @@
-"""The in-process closed loop (gcs_scripts.campaign.batch; run_case is it with one run) against independent
+"""The in-process closed loop (gcs_scripts.experiments.campaign.batch; run_case is it with one run) against independent
 references: closed forms, the disturbance and trajectory objects themselves, a hand-computed divergence stop,
 and determinism for a given seed."""
 
@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from reference.closed_forms import hover_thrust_mps2
 
-from gcs_scripts.campaign import batch
-from gcs_scripts.campaign.batch import BatchRun, UnsupportedRunError, final_states, fly_batch, supported
-from gcs_scripts.cases import PAPER_CASES, PAPER_CONTROLLERS, load_cases
-from gcs_scripts.inprocess import DivergedError, run_case
+from gcs_scripts.experiments.campaign import batch
+from gcs_scripts.experiments.campaign.batch import BatchRun, UnsupportedRunError, final_states, fly_batch, supported
+from gcs_scripts.experiments.cases import PAPER_CASES, PAPER_CONTROLLERS, load_cases
+from gcs_scripts.experiments.inprocess import DivergedError, run_case
 from simlink.disturbance import Disturbance
 from simlink.plant import VehicleParams
 from simlink.world.config import load_world, world_names, world_params
@@ -284,8 +284,8 @@ def test_the_divergence_distance_is_the_positions_and_nan_for_a_state_not_finite
 _SHORT_FLIGHT = """
 import sys
 import numpy as np
-from gcs_scripts.cases import load_cases
-from gcs_scripts.inprocess import run_case
+from gcs_scripts.experiments.cases import load_cases
+from gcs_scripts.experiments.inprocess import run_case
 book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 0.3, "disturbance": [
     {"kind": "pulse", "channel": "z", "start_s": 0.1, "end_s": 0.2, "amplitude": 3.0}]}}})
 trace = run_case(book, "z_gust", controller="pd_eso", world="realistic", divergence_m=100.0)

@@ -276,9 +276,10 @@ def _flight_logs(flight_dir: Path, *, binary: bool, rng: np.random.Generator) ->
 
 
 def test_the_trace_of_binary_logs_is_the_trace_of_the_same_records_as_json(tmp_path: Path) -> None:
-    """gcs_scripts.logs reads binary logs in one numpy pass (read_records) and JSON logs of before row by row:
+    """gcs_scripts.experiments.logs reads binary logs in one numpy pass (read_records) and JSON logs of before row by
+    row:
     the same records give the same trace, exactly."""
-    from gcs_scripts.logs import trace_from_logs
+    from gcs_scripts.experiments.logs import trace_from_logs
 
     bounds = (20.0, 50.0, 50.0, 10.0)
     _flight_logs(tmp_path / "bin", binary=True, rng=np.random.default_rng(2))

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_scripts.campaign.spec import SpecError, build_spec
-from gcs_scripts.cases import load_cases
-from gcs_scripts.inprocess import run_case
+from gcs_scripts.experiments.campaign.spec import SpecError, build_spec
+from gcs_scripts.experiments.cases import load_cases
+from gcs_scripts.experiments.inprocess import run_case
 
 
 def _spec(**over):
@@ -160,7 +160,7 @@ def test_a_dimension_over_the_controllers_gains_wins():
 
 
 def test_spec_cases_file_adds_a_controller_and_is_part_of_the_digest(tmp_path):
-    from gcs_scripts.campaign.spec import load_spec
+    from gcs_scripts.experiments.campaign.spec import load_spec
 
     (tmp_path / "my_cases.yaml").write_text(
         "controllers:\n  pd_eso_fast: {label: PD+ESO fast, fc: {observer: {enabled: true, beta: [200.0, 3800.0, "
@@ -207,7 +207,7 @@ def test_sweeping_the_cases_gain_set_flies_its_gains():
 
 
 def test_world_keys_sweep_and_each_runs_seed_drives_its_noise():
-    from gcs_scripts.campaign.runner import run_case_args
+    from gcs_scripts.experiments.campaign.runner import run_case_args
 
     spec = _spec(samples=2, controllers=["pd_eso"],
                  fixed={"scenario.duration_s": 0.6, "scenario.initial_position_m": [5.0, 5.0, 10.0]},

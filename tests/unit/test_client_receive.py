@@ -1,4 +1,4 @@
-"""The client's lean receive path (gcs_scripts.receive) against mavutil.recv_match on the same datagrams.
+"""The client's lean receive path (gcs_scripts.station.receive) against mavutil.recv_match on the same datagrams.
 
 Every datagram is sent to the client under test and to a plain mavutil ``udpin`` connection; what the client
 hands out must equal what ``recv_match`` returns there, message for message (type, header, every field, the
@@ -17,7 +17,7 @@ from pymavlink import mavutil
 
 from fc.health import sys_status_sensors
 from fc.mavlink.telemetry import Outbox
-from gcs_scripts.client import Vehicle
+from gcs_scripts.station.client import Vehicle
 from mavlean import get_layout
 from mavlean.crc import crc16
 

@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from fc.log import TICK_FIELDS, TICK_FORMAT
-from gcs_scripts import foxglove_layout
+from gcs_scripts.station import foxglove_layout
 from simlink.app import STATE_FORMAT
 from sitl_common import foxglove_out
 from sitl_common.frames import quat_from_euler
@@ -109,7 +109,7 @@ def test_file_channels_off_leaves_the_log_as_it_was(tmp_path: Path, monkeypatch:
 
 
 def test_live_server_counts_a_malformed_datagram_and_keeps_serving() -> None:
-    from gcs_scripts.foxglove_live import LiveServer
+    from gcs_scripts.station.foxglove_live import LiveServer
 
     with LiveServer(port=0) as live, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
         host, port = live.ingest_address.split(":")
@@ -140,7 +140,7 @@ def _leaves(node: str | dict) -> list[str]:
 
 def test_docs_layout_is_the_generated_one_and_shows_only_channels_that_exist() -> None:
     shipped = foxglove_layout.LAYOUT_PATH.read_text(encoding="utf-8")
-    assert shipped == foxglove_layout.layout_json(), "regenerate: python -m gcs_scripts.foxglove_layout"
+    assert shipped == foxglove_layout.layout_json(), "regenerate: python -m gcs_scripts.station.foxglove_layout"
     layout = json.loads(shipped)
     home = foxglove_out.GeodeticHome(lat_deg=0.0, lon_deg=0.0)
     sim = foxglove_out.Deriver(foxglove_out.SIM_SOURCE, STATE_FORMAT.fields, lambda *a: None, home=home)
@@ -163,7 +163,7 @@ def test_docs_layout_is_the_generated_one_and_shows_only_channels_that_exist() -
 
 
 def test_plan_file_holds_the_whole_planned_path_from_the_start(tmp_path: Path) -> None:
-    from gcs_scripts.cases import load_cases
+    from gcs_scripts.experiments.cases import load_cases
 
     case = load_cases().cases["helix"]
     positions = [tuple(case.trajectory(k * 0.02).pos) for k in range(round(case.duration_s / 0.02) + 1)]

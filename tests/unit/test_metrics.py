@@ -1,4 +1,5 @@
-"""gcs_scripts.metrics on synthetic traces whose answers are known in closed form (every verdict of the report
+"""gcs_scripts.experiments.metrics on synthetic traces whose answers are known in closed form (every verdict of the
+report
 rests on these functions): a first-order step (settling times tau ln 20, tau ln 50), a second-order step
 (overshoot exp(-pi zeta / sqrt(1 - zeta^2))), a path with a known deviation from the straight line, a tracking
 error with known RMS, and a disturbance estimate with a known first-order lag (90 % after tau ln 10).
@@ -14,8 +15,8 @@ import math
 import numpy as np
 import pytest
 
-from gcs_scripts.metrics import helix_metrics, step_metrics, yaw_gust_metrics, z_gust_metrics
-from gcs_scripts.trace import Trace
+from gcs_scripts.experiments.metrics import helix_metrics, step_metrics, yaw_gust_metrics, z_gust_metrics
+from gcs_scripts.experiments.trace import Trace
 
 DT = 1e-3
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs_scripts.report import controllers_of, evaluate, markdown, write_figures
-from gcs_scripts.trace import Trace
+from gcs_scripts.experiments.report import controllers_of, evaluate, markdown, write_figures
+from gcs_scripts.experiments.trace import Trace
 
 
 def _doc(*, robust_late: float = 0.02, robust_yaw: float = 2.0) -> dict:

@@ -7,7 +7,7 @@ import pytest
 from fc.config import ConfigError, load_config
 from fc.config import load_config as load_fc_config
 from fc.scheduler import Divider
-from gcs_scripts.cases import load_cases
+from gcs_scripts.experiments.cases import load_cases
 from simlink.config import load_config as load_sim_config
 
 

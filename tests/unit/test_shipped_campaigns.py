@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_scripts.campaign.spec import load_spec
+from gcs_scripts.experiments.campaign.spec import load_spec
 
 CAMPAIGNS = Path(__file__).resolve().parents[2] / "campaigns"
 

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from gcs_scripts.cases import load_cases
-from gcs_scripts.inprocess import run_case
-from gcs_scripts.trajectories import Helix, Hold
+from gcs_scripts.experiments.cases import load_cases
+from gcs_scripts.experiments.inprocess import run_case
+from gcs_scripts.experiments.trajectories import Helix, Hold
 
 HELIX = Helix(kind="helix", radius_m=1.5, omega_radps=-2.0, climb_mps=0.5, center_m=(1.0, -2.0, 3.0), yaw_deg=30.0)
 

@@ -258,9 +258,9 @@ def test_timing_gives_the_realistic_worlds_lags_in_seconds() -> None:
 def test_every_named_world_flies_in_process(name: str) -> None:
     """Each shipped world, flown: the yaw gust with PD alone (attitude gains for lagged motors), every metric
     finite and the gust's yaw deviation in the band PD shows in the ideal world (23 deg) give or take the world."""
-    from gcs_scripts.cases import load_cases
-    from gcs_scripts.inprocess import run_case
-    from gcs_scripts.metrics import METRICS
+    from gcs_scripts.experiments.cases import load_cases
+    from gcs_scripts.experiments.inprocess import run_case
+    from gcs_scripts.experiments.metrics import METRICS
 
     book = load_cases(overrides={"cases": {"yaw_gust": {"duration_s": 8.0}}})
     soft = {"attitude": {"kp": [900.0, 900.0, 5.0], "kd": [42.0, 42.0, 5.0]}}
@@ -272,8 +272,8 @@ def test_every_named_world_flies_in_process(name: str) -> None:
 def test_the_euler_integrator_is_refused_by_the_world_runners(tmp_path: Path) -> None:
     """``physics.integrator: euler`` stays the tests' reference plant's (``reference.sim.Simulator``); the
     compiled world integrates with RK4 only, and says so rather than flying something else."""
-    from gcs_scripts.cases import load_cases
-    from gcs_scripts.inprocess import run_case
+    from gcs_scripts.experiments.cases import load_cases
+    from gcs_scripts.experiments.inprocess import run_case
     from simlink.app import main
 
     cfg = tmp_path / "sim.yaml"

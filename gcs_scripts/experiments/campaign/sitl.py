@@ -1,5 +1,5 @@
 """One campaign run through the real stack (``--through sitl``): simlink + fc processes on their own free
-ports, this process as the ground station, the trace rebuilt from the logs (``gcs_scripts.sitl_flight``).
+ports, this process as the ground station, the trace rebuilt from the logs (``gcs_scripts.experiments.sitl_flight``).
 
 The run's values reach the processes as files: the case with its scenario overrides and the controller with
 its fc overrides make a one-run case book (fc.yaml and scenario.yaml are written from it, the scenario with the
@@ -17,11 +17,11 @@ from pathlib import Path
 import yaml
 from pydantic import TypeAdapter
 
-from gcs_scripts.campaign.batch import resolve_world
-from gcs_scripts.campaign.spec import Run, Spec
-from gcs_scripts.cases import Case, CaseBook, Controller
-from gcs_scripts.sitl_flight import fly_case_sitl
-from gcs_scripts.trace import Trace
+from gcs_scripts.experiments.campaign.batch import resolve_world
+from gcs_scripts.experiments.campaign.spec import Run, Spec
+from gcs_scripts.experiments.cases import Case, CaseBook, Controller
+from gcs_scripts.experiments.sitl_flight import fly_case_sitl
+from gcs_scripts.experiments.trace import Trace
 from sitl_common.config import merge, validate
 
 _CASE = TypeAdapter(Case)

@@ -10,7 +10,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gcs_scripts.trace import Trace, tilt_deg
+from gcs_scripts.experiments.trace import Trace, tilt_deg
 
 YAW = 5  # channel index of yaw in the 6-channel layout
 Z = 2

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from gcs_scripts.cases import PAPER_CONTROLLERS
-from gcs_scripts.trace import Trace
+from gcs_scripts.experiments.cases import PAPER_CONTROLLERS
+from gcs_scripts.experiments.trace import Trace
 
 CONTROLLERS = PAPER_CONTROLLERS  # what the ideal world flies (and the default when metrics do not say)
 LABELS = {"pd": "PD", "pd_eso": "PD+ESO", "pd_eso_robust": "PD+ESO robust"}
@@ -103,7 +103,7 @@ WORLD_TARGETS: tuple[tuple[str, str, str, tuple[str, Callable[[float], bool]]], 
     for ctrl in ("pd", "pd_eso_robust")
 )
 # ... nothing diverges for these controllers: every metric finite and the tracking error over the flight's second
-# half (late_error_max_m, gcs_scripts.paper.bounded) under this bound ...
+# half (late_error_max_m, gcs_scripts.experiments.paper.bounded) under this bound ...
 WORLD_FINITE = ("pd", "pd_eso_robust")
 LATE_ERROR_MAX_M = 1.0
 # ... the robust observer cuts the disturbance-caused peak against PD ...

@@ -9,12 +9,12 @@ from pathlib import Path
 import yaml
 from pydantic import TypeAdapter
 
-from gcs_scripts.cases import CaseBook
-from gcs_scripts.client import Vehicle
-from gcs_scripts.launch import Stack
-from gcs_scripts.logs import trace_from_logs
-from gcs_scripts.record import GcsRecorder
-from gcs_scripts.trace import Trace
+from gcs_scripts.experiments.cases import CaseBook
+from gcs_scripts.experiments.logs import trace_from_logs
+from gcs_scripts.experiments.trace import Trace
+from gcs_scripts.station.client import Vehicle
+from gcs_scripts.station.launch import Stack
+from gcs_scripts.station.record import GcsRecorder
 from simlink.config import load_config as load_sim_config
 from simlink.disturbance import Component
 from simlink.world.config import WorldConfig, world_params

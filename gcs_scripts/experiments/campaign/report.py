@@ -1,7 +1,8 @@
 """``sitl campaign report DIR``: report.md + PNG figures from a campaign's results.
 
 Per controller: how many runs were ok / diverged / failed, the distribution of each metric (box plots), the
-share of runs meeting each of the case's targets (``gcs_scripts.report.TARGETS``), a heat map of the headline
+share of runs meeting each of the case's targets (``gcs_scripts.experiments.report.TARGETS``), a heat map of the
+headline
 metric over two dimensions (default: the first two), a ranking of which dimension moves which metric most
 (Spearman rank correlation over the ok runs, ``scipy.stats.spearmanr``) and the worst runs with their ids and
 the command that replays each.
@@ -17,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from gcs_scripts.campaign.results import FIRST, LAST, CampaignDir
-from gcs_scripts.campaign.spec import Dimension, Spec, spec_from_record
-from gcs_scripts.report import TARGETS
+from gcs_scripts.experiments.campaign.results import FIRST, LAST, CampaignDir
+from gcs_scripts.experiments.campaign.spec import Dimension, Spec, spec_from_record
+from gcs_scripts.experiments.report import TARGETS
 from sitl_common.config import ConfigError
 
 # The metric the heat maps and the worst-runs list rank by (larger is worse), per case.
@@ -159,7 +160,8 @@ def write_report(campaign_dir: Path, out_dir: Path | None = None, *, heatmap: tu
                          + ", ".join(shares) + ".")
     lines[lines.index("## Outcomes and targets") + 1:lines.index("## Outcomes and targets") + 1] = [
         "", "Headline:", "", *headlines, "",
-        "Targets are the paper's (`gcs_scripts/report.py`); PD's `>=` targets restate the paper's claim that PD "
+        "Targets are the paper's (`gcs_scripts/experiments/report.py`); PD's `>=` targets restate the paper's claim "
+        "that PD "
         "alone is pushed off by the disturbance, so meeting them means being disturbed. Diverged and failed runs "
         "count as missing every target."]
 

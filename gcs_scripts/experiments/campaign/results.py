@@ -17,7 +17,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from gcs_scripts.campaign.spec import Spec, SpecError, spec_record
+from gcs_scripts.experiments.campaign.spec import Spec, SpecError, spec_record
 
 FIRST = ("run_id", "index", "controller", "grid", "sample", "seed")
 LAST = ("status", "error", "wall_s")

@@ -2,7 +2,7 @@
 
 The run is rebuilt from the campaign's spec and its index (a run is a pure function of both), flown with its
 trace recorded (through SITL: with the processes' logs), and its metrics are compared with the table's row:
-in-process they must be equal exactly; through SITL within ``gcs_scripts.report.agreement_tolerance``.
+in-process they must be equal exactly; through SITL within ``gcs_scripts.experiments.report.agreement_tolerance``.
 """
 
 from __future__ import annotations
@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from gcs_scripts.campaign.results import FIRST, LAST, CampaignDir
-from gcs_scripts.campaign.runner import fly_run, metric_names
-from gcs_scripts.campaign.spec import spec_from_record
-from gcs_scripts.report import agreement_tolerance
-from gcs_scripts.trace import Trace
+from gcs_scripts.experiments.campaign.results import FIRST, LAST, CampaignDir
+from gcs_scripts.experiments.campaign.runner import fly_run, metric_names
+from gcs_scripts.experiments.campaign.spec import spec_from_record
+from gcs_scripts.experiments.report import agreement_tolerance
+from gcs_scripts.experiments.trace import Trace
 
 
 @dataclass

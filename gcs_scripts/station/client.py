@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 from pymavlink import mavutil
 
 from fc.control.samples import Setpoint
-from gcs_scripts.receive import Receiver, lean_writer, time_boot_ms_of
+from gcs_scripts.station.receive import Receiver, lean_writer, time_boot_ms_of
 from sitl_common import frames
 from sitl_common.startup import mark
 
@@ -97,7 +97,7 @@ class Vehicle:
         self.statustext: list[str] = []
         self._last_gcs_heartbeat = -math.inf
         self.leg_time_s = 0.0  # how far the current (or last) fly() leg got, on the vehicle's clock
-        # A listening UDP connection reads whole datagrams and decodes lazily (gcs_scripts.receive); any other
+        # A listening UDP connection reads whole datagrams and decodes lazily (gcs_scripts.station.receive); any other
         # kind of connection goes through mavutil.recv_match.
         conn = self.conn
         lean = isinstance(conn, mavutil.mavudp) and conn.udp_server

@@ -24,10 +24,10 @@ from typing import Any
 
 from tqdm import tqdm
 
-from gcs_scripts.campaign import EXECUTORS, THROUGH
-from gcs_scripts.campaign.results import CampaignDir
-from gcs_scripts.campaign.runner import fly_chunk, metric_names
-from gcs_scripts.campaign.spec import Spec, spec_record
+from gcs_scripts.experiments.campaign import EXECUTORS, THROUGH
+from gcs_scripts.experiments.campaign.results import CampaignDir
+from gcs_scripts.experiments.campaign.runner import fly_chunk, metric_names
+from gcs_scripts.experiments.campaign.spec import Spec, spec_record
 
 CONSOLIDATE_EVERY_S = 10.0
 

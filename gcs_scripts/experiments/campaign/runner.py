@@ -1,7 +1,8 @@
 """Flying a campaign's runs: ``fly_run`` (one run -> one result row) and ``fly_chunk`` (a chunk of runs -> rows).
 
 ``fly_chunk`` is the unit an executor hands to a worker (a process of the local pool, a Dask task). In-process,
-a chunk's runs go through the closed loop in one call (``gcs_scripts.campaign.batch.fly_batch``, each run being
+a chunk's runs go through the closed loop in one call (``gcs_scripts.experiments.campaign.batch.fly_batch``, each run
+being
 the keyword arguments ``run_case_args`` gives); ``fly_run`` flies one run through ``run_case`` (the same loop
 with one run), or through SITL.
 """
@@ -17,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from gcs_scripts.campaign.batch import BatchRun, fly_batch, supported
-from gcs_scripts.campaign.spec import Run, Spec, spec_from_record
-from gcs_scripts.inprocess import DivergedError, run_case
-from gcs_scripts.metrics import METRICS
-from gcs_scripts.trace import Trace
+from gcs_scripts.experiments.campaign.batch import BatchRun, fly_batch, supported
+from gcs_scripts.experiments.campaign.spec import Run, Spec, spec_from_record
+from gcs_scripts.experiments.inprocess import DivergedError, run_case
+from gcs_scripts.experiments.metrics import METRICS
+from gcs_scripts.experiments.trace import Trace
 
 STATUSES = ("ok", "diverged", "failed")
 
@@ -69,7 +70,7 @@ def _metric_names(record_json: str) -> tuple[str, ...]:
 def metric_names(spec: Spec) -> tuple[str, ...]:
     """The metric keys of the campaign's case (from one flight of the case as shipped), so that every row has
     every metric column, ``None`` where a run has none (diverged, failed)."""
-    from gcs_scripts.campaign.spec import spec_record
+    from gcs_scripts.experiments.campaign.spec import spec_record
 
     return _metric_names(json.dumps(spec_record(spec)))
 
@@ -88,7 +89,7 @@ def fly_run(spec: Spec, run: Run, *, through: str = "inprocess", record: bool = 
     metrics: dict[str, float] = {}
     try:
         if through == "sitl":
-            from gcs_scripts.campaign.sitl import fly_run_sitl
+            from gcs_scripts.experiments.campaign.sitl import fly_run_sitl
 
             trace = fly_run_sitl(spec, run, flight_dir=flight_dir)
             reason = diverged_reason(trace, limit_m=spec.divergence_m)

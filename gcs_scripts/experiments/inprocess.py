@@ -1,6 +1,7 @@
 """The in-process runner: one flight of a case through the in-process closed loop, no sockets.
 
-``run_case`` flies one ``BatchRun`` through ``gcs_scripts.campaign.batch.fly_batch`` (the one closed loop: fc's
+``run_case`` flies one ``BatchRun`` through ``gcs_scripts.experiments.campaign.batch.fly_batch`` (the one closed loop:
+fc's
 cascade and the plant's world pipeline, exchanged at the lockstep rate, compiled): the reference the SITL stack
 is held against. Case time starts at release (t = 0).
 """
@@ -10,9 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from gcs_scripts.campaign.batch import BatchRun, DivergedError, fly_batch
-from gcs_scripts.cases import CaseBook
-from gcs_scripts.trace import Trace
+from gcs_scripts.experiments.campaign.batch import BatchRun, DivergedError, fly_batch
+from gcs_scripts.experiments.cases import CaseBook
+from gcs_scripts.experiments.trace import Trace
 from simlink.world.config import WorldConfig
 
 __all__ = ["DivergedError", "run_case"]

@@ -26,7 +26,7 @@ from sitl_common.cpus import plan_cpus
 from sitl_common.startup import mark
 
 if TYPE_CHECKING:
-    from gcs_scripts.foxglove_live import LiveServer
+    from gcs_scripts.station.foxglove_live import LiveServer
 
 _LISTEN = re.compile(r"simlink: listening on udp://([\d.]+):(\d+)")
 _FC = re.compile(r"^fc: ")
@@ -220,7 +220,7 @@ class Stack:
 def start_live(port: int, pair_cpu: int | None) -> LiveServer:
     """foxglove-sdk's server, its threads off the lockstep pair's CPU (threads inherit the creating thread's
     CPUs; this thread gets all of its CPUs back afterwards, so the vehicles it starts can pin themselves)."""
-    from gcs_scripts.foxglove_live import LiveServer
+    from gcs_scripts.station.foxglove_live import LiveServer
 
     mine = cpus.allowed()
     if pair_cpu is not None:
@@ -239,7 +239,7 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
     ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``); ``signing_key``: every fc
     signs with that key (``sitl-fc --signing-key``). ``free_ports``: every socket on a free port (printed) and no
     default destination: fc talks to the peers that talk to it. ``foxglove_port``: serve every vehicle live on a
-    Foxglove WebSocket there (``gcs_scripts.foxglove_live``); without ``log_dir`` the logs that feed it go to a
+    Foxglove WebSocket there (``gcs_scripts.station.foxglove_live``); without ``log_dir`` the logs that feed it go to a
     scratch directory. ``home``: every vehicle's geodetic home (``Stack.home``: fc's and simlink's ``--home``)."""
     stacks = []
     placement = plan_cpus(instances) if pin else [None] * instances

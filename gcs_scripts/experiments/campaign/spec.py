@@ -47,7 +47,7 @@ from pydantic import TypeAdapter, ValidationError
 
 from fc.config import FcConfig
 from fc.config import load_config as load_fc_config
-from gcs_scripts.cases import Case, CaseBook, load_cases
+from gcs_scripts.experiments.cases import Case, CaseBook, load_cases
 from simlink.config import SimConfig
 from simlink.config import load_config as load_sim_config
 from simlink.world.config import WorldConfig, load_world, world_params
@@ -584,7 +584,7 @@ def build_spec(data: dict[str, Any], *, cases_data: dict[str, Any] | None = None
 
 def load_spec(path: str | Path, *, cases: str | Path | None = None) -> Spec:
     """Read and validate a campaign spec file; ``cases`` (or the spec's ``cases:``, relative to the spec file)
-    is a case-book YAML laid over gcs_scripts/cases.yaml."""
+    is a case-book YAML laid over gcs_scripts/experiments/cases.yaml."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))

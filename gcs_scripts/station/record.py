@@ -44,7 +44,7 @@ class GcsRecorder:
 
 def record_until_signalled(url: str, out: Path, *, duration_s: float | None = None) -> int:
     """``sitl log``: record everything arriving at ``url`` until Ctrl-C/SIGTERM (or ``duration_s``)."""
-    from gcs_scripts.client import Vehicle
+    from gcs_scripts.station.client import Vehicle
 
     recorder = GcsRecorder(out)
     vehicle = Vehicle(url, on_message=recorder)

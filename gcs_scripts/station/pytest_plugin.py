@@ -2,7 +2,7 @@
 
 Installed with this package (entry point ``pytest11: sitl``), it provides the fixture ``sitl_vehicle``: a
 simlink + fc stack on free UDP ports (ground plane, landed at the origin, lockstep as fast as the machine
-allows) and a connected ``gcs_scripts.client.Vehicle`` (heartbeat and position already received: ready to arm).
+allows) and a connected ``gcs_scripts.station.client.Vehicle`` (heartbeat and position already received: ready to arm).
 The stack is stopped after the test; its logs are in the test's ``tmp_path / "sitl"``.
 
     def test_takeoff(sitl_vehicle):
@@ -13,7 +13,7 @@ Mark a test with ``@pytest.mark.sitl_scenario(initial_position_m=[0, 0, 5], grou
 change the scenario; ``world="realistic"`` (a named world or world YAML, ``simlink/worlds``) puts the vehicle in
 another world; ``fc_config`` (a mapping) overrides the flight controller's configuration; ``foxglove=True``
 serves the vehicle live on a Foxglove WebSocket on a free port (``sitl_vehicle.foxglove``: the
-``gcs_scripts.foxglove_live.LiveServer``, its ``.port``).
+``gcs_scripts.station.foxglove_live.LiveServer``, its ``.port``).
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ from typing import Any
 import pytest
 import yaml
 
-from gcs_scripts.client import Vehicle
-from gcs_scripts.launch import Stack
+from gcs_scripts.station.client import Vehicle
+from gcs_scripts.station.launch import Stack
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -43,7 +43,7 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Veh
     world_name = options.pop("world", None)
     live = None
     if options.pop("foxglove", False):
-        from gcs_scripts.foxglove_live import LiveServer  # foxglove-sdk only for the tests that ask for it
+        from gcs_scripts.station.foxglove_live import LiveServer  # foxglove-sdk only for the tests that ask for it
 
         live = LiveServer(port=0)
     world = {"initial_position_m": [0.0, 0.0, 0.0], "ground": True, **options}

@@ -3,7 +3,7 @@
 ``configById`` with one configuration per panel id ``TYPE!ID``, and the ``layout`` tree of splits). The SDK's own
 ``Layout.to_json`` is the format of its notebook viewer, which the app does not import.
 
-    python -m gcs_scripts.foxglove_layout [docs/foxglove-layout.json]
+    python -m gcs_scripts.station.foxglove_layout [docs/foxglove-layout.json]
 
 It opens any flight (``sim.mcap`` and ``fc.mcap`` of a ``sitl paper`` flight directory, or ``sitl up
 --foxglove``'s vehicle 0 live): a 3D panel following the true body frame (the vehicle as simulated, the

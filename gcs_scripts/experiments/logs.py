@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs_scripts.cases import CaseBook
-from gcs_scripts.trace import Trace, lumped_disturbance
+from gcs_scripts.experiments.cases import CaseBook
+from gcs_scripts.experiments.trace import Trace, lumped_disturbance
 from sitl_common.mcaplog import read_messages, read_records
 
 

@@ -6,12 +6,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from gcs_scripts.campaign import EXECUTORS, THROUGH
+from gcs_scripts.experiments.campaign import EXECUTORS, THROUGH
 
 
 def _run(args: argparse.Namespace) -> int:
-    from gcs_scripts.campaign.executors import run_campaign
-    from gcs_scripts.campaign.spec import load_spec
+    from gcs_scripts.experiments.campaign.executors import run_campaign
+    from gcs_scripts.experiments.campaign.spec import load_spec
 
     if args.scheduler and args.executor != "dask":
         print("sitl campaign run: --scheduler needs --executor dask", file=sys.stderr)
@@ -31,7 +31,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from gcs_scripts.campaign.report import write_report
+    from gcs_scripts.experiments.campaign.report import write_report
 
     out = Path(args.out) if args.out else Path(args.dir)
     heatmap = tuple(args.heatmap.split(",")) if args.heatmap else None
@@ -41,7 +41,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from gcs_scripts.campaign.replay import replay
+    from gcs_scripts.experiments.campaign.replay import replay
 
     result = replay(Path(args.dir), args.run_id, Path(args.out), through=args.through)
     for line in result.lines:
@@ -63,7 +63,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--through", choices=THROUGH, default="inprocess",
                      help="inprocess (default) or sitl: every run through the real simlink + fc processes")
     run.add_argument("--chunk", type=int, help="runs per task (default: the spec's chunk, else automatic)")
-    run.add_argument("--cases", help="cases YAML over gcs_scripts/cases.yaml (default: the spec's cases:)")
+    run.add_argument("--cases", help="cases YAML over gcs_scripts/experiments/cases.yaml (default: the spec's cases:)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.set_defaults(func=_run)
     report = verbs.add_parser("report", help="DIR's results -> report.md and PNG figures")

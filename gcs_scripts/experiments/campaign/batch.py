@@ -2,7 +2,8 @@
 
 ``fly_batch(book, runs)`` flies each ``BatchRun`` (a case of the book, a controller, configurations, overrides,
 a world, a seed, a divergence limit) and returns, per run, its ``Trace`` or the ``DivergedError`` that stopped it.
-This is the one closed loop: ``gcs_scripts.inprocess.run_case`` is ``fly_batch`` with one run, and a campaign's
+This is the one closed loop: ``gcs_scripts.experiments.inprocess.run_case`` is ``fly_batch`` with one run, and a
+campaign's
 process pool gives each worker a chunk of runs. The same modules, the same scheduler and the same world
 pipeline the SITL processes run, exchanged at the lockstep rate: each exchange the cascade is given the world's
 measurement and its controls go back through the World's own exchange (``simlink.world.step.step``), exactly as
@@ -59,8 +60,8 @@ from fc.config import load_config as load_fc_config
 from fc.control import kernel
 from fc.control.cascade import Cascade, Measurement
 from fc.scheduler import Divider
-from gcs_scripts.cases import Case, CaseBook
-from gcs_scripts.trace import Trace, lumped_disturbance
+from gcs_scripts.experiments.cases import Case, CaseBook
+from gcs_scripts.experiments.trace import Trace, lumped_disturbance
 from simlink import disturbance as dist
 from simlink.config import SimConfig
 from simlink.config import load_config as load_sim_config
@@ -610,7 +611,8 @@ def trace_from_ticks(
     tick (``tick_us`` its time, then what it commanded, the setpoint and the observers' (6, 3) states), each
     held until the next tick; ``d_inj`` the injected disturbance at ``t_s``. With ``reference`` (a
     trajectory's ``reference_at``) the reference is the trajectory at every row's own time, as the SITL trace
-    takes it (``gcs_scripts.logs``), rather than the tick's setpoint held between ticks: the metrics then hold
+    takes it (``gcs_scripts.experiments.logs``), rather than the tick's setpoint held between ticks: the metrics then
+    hold
     the true state to the trajectory at the same instant (held, the helix's reference lags half the rows by one
     physics step: 3 mm at 3 m/s)."""
     held = np.searchsorted(tick_us * 1e-6, t_s + 1e-9, side="right") - 1
@@ -639,7 +641,7 @@ def verify(parallel: bool = False) -> None:
     kernel.warm_up()
     wk.warm_up()
     compiled = _KERNELS[parallel]
-    jit.verify(compiled, _probe, name="gcs_scripts.campaign.batch")
+    jit.verify(compiled, _probe, name="gcs_scripts.experiments.campaign.batch")
 
 
 _PROBE_CASES = {
@@ -674,7 +676,7 @@ _PROBE_WORLD = {
 def _probe(fn: Any) -> list[Any]:
     """Short flights with every world model and disturbance shape, a position loop at 250 Hz, a downward demand
     and a divergence check, recorded."""
-    from gcs_scripts.cases import load_cases
+    from gcs_scripts.experiments.cases import load_cases
 
     book = load_cases(overrides={"cases": _PROBE_CASES})
     world = load_world("ideal", overrides=_PROBE_WORLD)

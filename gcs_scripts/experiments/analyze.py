@@ -445,7 +445,7 @@ def run_analyze(*, config_file: str | None = None, world: str = "ideal", control
     every named controller), the configuration as ``sitl paper`` would fly it, analysed in ``world``.
     Returns (case, controller, results) triples."""
     from fc.config import load_config
-    from gcs_scripts.cases import load_cases
+    from gcs_scripts.experiments.cases import load_cases
 
     book = load_cases(cases_file)
     loop_world = load_world(world)

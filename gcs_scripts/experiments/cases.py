@@ -11,7 +11,7 @@ from pydantic.dataclasses import dataclass
 
 from fc.config import load_config as load_fc_config
 from gcs_scripts import PAPER_CASES as PAPER_CASES  # its home is the package (light for the command line)
-from gcs_scripts.trajectories import Trajectory
+from gcs_scripts.experiments.trajectories import Trajectory
 from simlink.disturbance import Component
 from sitl_common.config import ConfigError, load_layers, merge, package_yaml
 
@@ -133,4 +133,4 @@ _ADAPTER = TypeAdapter(CaseBook)
 
 def load_cases(path: str | Path | None = None, *, overrides: dict[str, Any] | None = None) -> CaseBook:
     """The shipped ``cases.yaml`` (or ``path`` over it, then ``overrides``), validated."""
-    return load_layers(_ADAPTER, package_yaml("gcs_scripts", "cases.yaml"), path, overrides)
+    return load_layers(_ADAPTER, package_yaml("gcs_scripts.experiments", "cases.yaml"), path, overrides)

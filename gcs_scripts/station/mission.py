@@ -2,7 +2,8 @@
 
 Also the pymavlink mission example: :func:`fly_mission` is what a mission script does against PX4 (connect,
 upload with the mission protocol, arm, AUTO.MISSION, follow MISSION_CURRENT / MISSION_ITEM_REACHED to the end,
-wait for the landing's disarm if the mission lands), with the project's client (``gcs_scripts.client``, pymavlink
+wait for the landing's disarm if the mission lands), with the project's client (``gcs_scripts.station.client``,
+pymavlink
 underneath). The stack's onboard logs (``fc.mcap``, ``sim.mcap``) are written to DIR beside the report.
 
 Files: a QGroundControl plan (``.plan``, JSON: ``mission.items`` of ``SimpleItem``; complex items such as surveys
@@ -29,8 +30,8 @@ import pymap3d
 import yaml
 from pymavlink import mavutil
 
-from gcs_scripts.client import ClientError, MissionItem, Vehicle
-from gcs_scripts.launch import Stack
+from gcs_scripts.station.client import ClientError, MissionItem, Vehicle
+from gcs_scripts.station.launch import Stack
 
 mavlink = mavutil.mavlink
 

@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from gcs_scripts.cases import PAPER_CASES, load_cases, paper_controllers
-from gcs_scripts.inprocess import run_case
-from gcs_scripts.metrics import METRICS
-from gcs_scripts.report import controllers_of, markdown, write_figures
-from gcs_scripts.trace import Trace
+from gcs_scripts.experiments.cases import PAPER_CASES, load_cases, paper_controllers
+from gcs_scripts.experiments.inprocess import run_case
+from gcs_scripts.experiments.metrics import METRICS
+from gcs_scripts.experiments.report import controllers_of, markdown, write_figures
+from gcs_scripts.experiments.trace import Trace
 from simlink.world.config import DEFAULT_WORLD, load_world, world_params
 from sitl_common.startup import mark
 
@@ -92,7 +92,7 @@ def run_paper(
                 into.append(run())
 
             if mode == "sitl":
-                from gcs_scripts.sitl_flight import fly_case_sitl
+                from gcs_scripts.experiments.sitl_flight import fly_case_sitl
 
                 # the in-process reference is computed while the stack's processes load their kernels
                 trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
@@ -142,7 +142,7 @@ def world_notes(metrics: dict[str, Any], *, book: Any, world: str, fc_config: st
     its loops in this world (the case book's configuration as flown), so the report says why a controller fails
     there. Derived from the analysis, not written by hand."""
     from fc.config import load_config
-    from gcs_scripts.analyze import CHANNELS, analyze_channel, load_world
+    from gcs_scripts.experiments.analyze import CHANNELS, analyze_channel, load_world
 
     try:
         loop_world = load_world(world)
@@ -194,7 +194,7 @@ def report_from_logs(flight_dirs: list[Path], out_dir: Path, *, cases_file: str 
                      sim_config: str | None = None) -> dict[str, Any]:
     """``sitl report``: flight log directories (sim.mcap, fc.mcap, run.json) -> metrics.json, report.md,
     figures; the same metrics and report as a ``sitl paper`` run."""
-    from gcs_scripts.logs import trace_from_logs
+    from gcs_scripts.experiments.logs import trace_from_logs
     from simlink.config import load_config as load_sim_config
 
     book = load_cases(cases_file)

@@ -1,0 +1,2 @@
+"""The experiments: the case book, trajectories, the in-process runner, `sitl paper`, metrics, reports, `sitl
+analyze`, campaigns."""
