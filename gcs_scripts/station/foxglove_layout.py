@@ -25,7 +25,7 @@ import foxglove.layouts as fl
 
 from sitl_common.foxglove_out import LOCATION_TOPIC, PLAN_TOPIC, STATUS_LOG_TOPIC
 
-LAYOUT_PATH = Path(__file__).resolve().parent.parent / "docs" / "foxglove-layout.json"
+LAYOUT_PATH = Path(__file__).resolve().parents[2] / "docs" / "foxglove-layout.json"
 _XYZ_COLORS = {"x": "#e6194b", "y": "#3cb44b", "z": "#4363d8"}
 
 

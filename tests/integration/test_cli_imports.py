@@ -26,5 +26,6 @@ def test_building_the_parser_imports_nothing_heavy() -> None:
 
 
 def test_sitl_up_imports_nothing_heavy_before_it_starts_the_stack() -> None:
-    code = "from gcs_scripts import cli, launch  # what `sitl up` runs before it spawns the processes"
+    code = ("from gcs_scripts import cli\nfrom gcs_scripts.station import launch  # what `sitl up` runs before it "
+            "spawns the processes")
     assert imported_after(code).isdisjoint(HEAVY), imported_after(code) & set(HEAVY)
