@@ -45,9 +45,8 @@ from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
 from simlink.fastlink import StateDatagram
 from simlink.gps_link import GpsLink
-from simlink.hotpath import LANDED_CHANGED
-from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
-from simlink.world.kernel import I_T
+from simlink.hotpath import DONE, GPS_DUE, LANDED_CHANGED, LENGTH, LOG_FULL
+from simlink.lockstep import Lockstep, Pacer, Reply, Timeout, field
 from simlink.world.pipeline import World
 from sitl_common import cpus, plantlink
 from sitl_common.config import ConfigError
@@ -61,7 +60,6 @@ _IDLE_WAIT_S = 1.0
 #: After a reply was not queued yet when simlink looked, this many exchanges wait for it first before looking again.
 EARLY_PROBE = 32
 _ONE_REPLY = (None,)  # the frames of a datagram fastlink.read_controls decoded: one reply, already decoded
-_NEVER_US = 1 << 62
 _monotonic = time.monotonic
 
 STATE_FORMAT = RecordFormat(
@@ -96,7 +94,17 @@ EVENT_SCHEMA: dict[str, Any] = {
 
 class LinkServer:
     """The plant process's loop: one world (``simlink.world.pipeline.World``) behind one UDP socket. ``run()``
-    returns when stopped."""
+    returns when stopped. The link's state lives in one record (``simlink.hotpath.LINK``): the counters below and
+    ``lockstep`` are views of it."""
+
+    bad_datagrams = field("bad_datagrams", int)
+    other_frames = field("other_frames", int)
+    invalid_controls = field("invalid_controls", int)
+    recv_errors = field("recv_errors", int)
+    send_errors = field("send_errors", int)
+    peer_changes = field("peer_changes", int)
+    foreign = field("foreign", int)  # valid frames from another address while the peer is alive: ignored
+    early_reads = field("early_reads", int)  # replies read before waiting for them (already queued)
 
     def __init__(
         self,
@@ -128,12 +136,23 @@ class LinkServer:
             ground=scenario.ground,
         )
         self._env_rows = np.zeros((self.sim.n_steps, 6))  # the injected disturbance per physics step (logged)
+        self.log = log
+        if log is not None:
+            self._state_ch = log.record_channel("/sim/state", STATE_FORMAT)
+            self._event_ch = log.channel("/sim/event", EVENT_SCHEMA)
+        # The exchange as one compiled call (simlink.hotpath), which owns the link's state and buffers; a live
+        # view gets each record at once.
+        self._hot = hotpath.HotPath(world=self.sim, period_us=self.period_us, system_id=system_id,
+                                    component_id=component_id, log_channel=None if log is None else self._state_ch,
+                                    log_cap=hotpath.RECORD_BYTES if getattr(log, "live", False) else hotpath.LOG_BYTES)
+        self._r = self._hot.r
         self.lockstep = Lockstep(
             period_us=self.period_us,
             resend_timeout_s=link.resend_timeout_ms * 1e-3,
             resend_backoff_max_s=link.resend_backoff_max_s,
             peer_timeout_s=link.peer_timeout_s,
             resend_timeout_min_s=link.resend_timeout_min_ms * 1e-3,
+            record=self._hot.state,
         )
         self.pacer = Pacer(speed, max_lag_s=link.pace_max_lag_s)
         # Busy-poll for replies only when running faster than real time: at real time or slower the wake-up
@@ -144,26 +163,15 @@ class LinkServer:
         sock.setblocking(False)
         self.encoder = Encoder(system_id, component_id)
         self.parser = Parser(hot_ids=(plantlink.ID_CONTROLS,))
-        self.log = log
         self.duration_us = None if duration_s is None else round(duration_s * 1e6)
+        if self.duration_us is not None:
+            self._r["duration_us"] = self.duration_us
         self.quiet = quiet
         self.err = sys.stderr if err is None else err
         self.peer: Any = None
         self.landed = self.sim.landed
         self.stopping = False
-        self.bad_datagrams = 0
-        self.other_frames = 0
-        self.invalid_controls = 0
-        self.recv_errors = 0
-        self.send_errors = 0
-        self.peer_changes = 0
-        self.foreign = 0  # valid frames from another address while the peer is alive: ignored
-        self.early_reads = 0  # replies read before waiting for them (already queued)
         self._damping_arr = np.array(self.sim.damping, dtype=np.float64)
-        # The accepted-reply path as one compiled call (simlink.hotpath), which owns the link's buffers.
-        self._hot = hotpath.HotPath(world=self.sim, period_us=self.period_us, system_id=system_id,
-                                    component_id=component_id, log=log is not None)
-        self._world_iv = self.sim._iv
         self._datagram: StateDatagram = self._hot.datagram
         self._record = self._hot.record
         self._out_view = memoryview(self._datagram.out)  # slicing a memoryview is cheaper than an ndarray
@@ -172,13 +180,14 @@ class LinkServer:
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
-        if log is not None:
-            self._state_ch = log.record_channel("/sim/state", STATE_FORMAT)
-            self._event_ch = log.channel("/sim/event", EVENT_SCHEMA)
-        self._state_bytes = self._encode(0)
+        #: What is sent (and resent) for the current state: a view of the datagram buffer of ``_state_length``
+        #: bytes (-1: other bytes, a GPS fix appended or the general path's encoding).
+        self._state_bytes: bytes | memoryview = self._encode(0)
+        self._state_length = -1
         # The world's GPS receiver (None without one): a HIL_GPS fix rides in the datagram when one is due.
         self._gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log)
-        self._gps_due_us = _NEVER_US if self._gps is None else self._gps.next_us
+        if self._gps is not None:
+            self._r["gps_due_us"] = self._gps.next_us
 
     # --- control from outside (signal handlers) ---------------------------------------------------------------
 
@@ -195,8 +204,11 @@ class LinkServer:
 
     def run(self) -> None:
         """Wait for the flight controller, then serve exchanges until ``stop()`` (or ``--duration``)."""
-        if self._wait_for_peer():
-            self._serve()
+        try:
+            if self._wait_for_peer():
+                self._serve()
+        finally:
+            self._flush_log()
 
     def close(self) -> None:
         """Release the wake-up socket pair (after the signal wake-up fd has been restored)."""
@@ -242,6 +254,7 @@ class LinkServer:
         sched_yield = os.sched_yield
         recv_into = sock.recvfrom_into
         rx = self._hot.rx
+        r = self._r
         sendto = sock.sendto
         paced = pacer.speed > 0.0  # else Pacer.wait_s is always 0
         pending_send = True
@@ -255,7 +268,7 @@ class LinkServer:
                     try:
                         sendto(self._state_bytes, self.peer)
                     except OSError:
-                        self.send_errors += 1  # a lost packet as far as lockstep is concerned: the resend timer
+                        r["send_errors"] += 1  # a lost packet as far as lockstep is concerned: the resend timer
                     pending_send = False
                     wait = ls.sent_state(now) - now  # the deadline
                     spin = spin_s
@@ -278,10 +291,10 @@ class LinkServer:
                 except (BlockingIOError, InterruptedError):
                     early = -EARLY_PROBE
                 except OSError:
-                    self.recv_errors += 1
+                    r["recv_errors"] += 1
                     continue
                 else:
-                    self.early_reads += 1
+                    r["early_reads"] += 1
                     pending_send = self._on_datagram(nbytes, addr, pending_send)
                     continue
             events = None
@@ -314,56 +327,54 @@ class LinkServer:
             except (BlockingIOError, InterruptedError):
                 continue
             except OSError:
-                self.recv_errors += 1
+                r["recv_errors"] += 1
                 continue
             pending_send = self._on_datagram(nbytes, addr, pending_send)
 
     def _on_datagram(self, nbytes: int, addr: Any, pending_send: bool) -> bool:
         """The datagram in ``self._hot.rx[:nbytes]``; returns the new ``pending_send`` (True: a reply was accepted,
-        the next state is to be sent). The awaited reply from the peer takes the compiled path
-        (``simlink.hotpath``) unless it is anything unusual; everything else, and that, the general path."""
-        ls = self.lockstep
-        if ls.awaiting and addr == self.peer and not ls.peer_lost:
-            now = _monotonic()
-            t_us = ls.t_us
-            enc = self.encoder
-            seq = enc.seq
-            log = self.log
-            if log is not None:  # the record's head: the instant the exchange starts from
-                head = (t_us, int(self._world_iv[I_T]), self.sim.released, self.landed)
-            code = self._hot.step(nbytes, t_us, seq)
+        the next state is to be sent). A datagram from the peer goes to the compiled exchange
+        (``simlink.hotpath``); what it declines, and anything from another address, to the general path."""
+        if addr == self.peer:
+            code = self._hot.step(nbytes, _monotonic())
             if code >= 0:
-                # What the general path does around the exchange (_on_general, _exchange): record, counters,
-                # lockstep, then _finish_hot: landed event, state bytes, GPS, duration.
-                if log is not None:
-                    log.write_record_bytes(self._state_ch, t_us * 1000, head, self._record.body_bytes())
-                self.parser.frames += 1  # as if the parser had seen it
-                ls.heard(now)
-                ls.accept(now)  # on_controls(t_us, now): awaited, not lost, the time checked by step -> ACCEPT
-                self._finish_hot(code, t_us, seq)
+                if code != self._state_length:
+                    self._after_exchange(code, self.lockstep.t_us - self.period_us)
                 return True
         return self._on_general(self._hot.rx[:nbytes].tobytes(), addr, pending_send)
 
-    def _finish_hot(self, code: int, t_us: int, seq: int) -> None:
-        """The rest of an exchange the hot path's step accepted for state ``t_us`` (``code``: its result, the next
-        state's frames numbered ``seq``) once recorded, counted and accepted: the landed event, the state bytes
-        (the reference encoding for code 0), the GPS fix, the duration."""
-        t_next = t_us + self.period_us
-        if code >= LANDED_CHANGED:
-            code -= LANDED_CHANGED
+    def _after_exchange(self, code: int, t_us: int) -> None:
+        """The rare events of an exchange accepted for state ``t_us`` (``code``: the compiled step's, or the general
+        path's in the same form): the log area to the writer, the landed event, the state bytes (0: out of
+        float32 range, raised as the reference encoding raises), the GPS fix, the duration."""
+        if code & LOG_FULL:
+            self._flush_log()
+        if code & LANDED_CHANGED:
             landed = self.landed = self.sim.landed
             self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
-        if code:
-            self.encoder.seq = seq + 2
-            self._state_bytes = self._out_view[:code].tobytes()
-        else:
+        n = code & LENGTH
+        if not n:
             raise OverflowError(fastlink.OVERFLOW)
-        if t_next >= self._gps_due_us:
-            gps = self._gps
-            self._state_bytes += gps.frame(t_next, self.sim.t_us, self.sim.state)  # type: ignore[union-attr]
-            self._gps_due_us = gps.next_us  # type: ignore[union-attr]
-        if self.duration_us is not None and self.lockstep.t_us >= self.duration_us:
+        self._state_bytes = self._out_view[:n]
+        self._state_length = n
+        if code & GPS_DUE:  # the GPS divider: one fix every 1 / gps.rate_hz s of simulated time
+            self._flush_log()  # the fix's record goes after the records before it
+            gps, r, enc = self._gps, self._r, self.encoder
+            enc.seq = int(r["seq"])
+            self._state_bytes = self._out_view[:n].tobytes() + gps.frame(  # type: ignore[union-attr]
+                t_us + self.period_us, self.sim.t_us, self.sim.state)
+            r["seq"] = enc.seq
+            r["gps_due_us"] = gps.next_us  # type: ignore[union-attr]
+            self._state_length = -1
+        if code & DONE:
             self.stopping = True
+
+    def _flush_log(self) -> None:
+        """Hand the records packed in the log area to the log writer (before anything else is written to it)."""
+        if self.log is not None:
+            packed = self._hot.take_log()
+            if packed is not None:
+                self.log.write_packed(packed, count=len(packed) // hotpath.RECORD_BYTES)
 
     def _on_general(self, data: bytes, addr: Any, pending_send: bool) -> bool:
         """One datagram from the link, the general way (parser, lockstep classification, ``_exchange``)."""
@@ -403,21 +414,21 @@ class LinkServer:
                     self._event("peer back", "flight controller back")
                 self._exchange(t_us, controls, armed)
                 pending_send = True
-                if self.duration_us is not None and ls.t_us >= self.duration_us:
-                    self.stopping = True
         return pending_send
 
     def _exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
-        """Controls for state t_us accepted: (release,) one world exchange (integrate one period, contact,
-        sensors), log, encode the measurement of t + T."""
+        """Controls for state t_us accepted (the lockstep advanced): (release,) one world exchange (integrate one
+        period, contact, sensors), log, encode the measurement of t + T; then the rare events as the compiled
+        exchange reports them (``_after_exchange``)."""
         sim = self.sim
         if armed and not sim.released:
             sim.release(controls)
             self._event("released", "vehicle released: case time 0", t_us=t_us)
+        code = 0
         if self.log is not None:
             # The record (STATE_FORMAT) from the world's arrays (simlink.fastlink.StateRecord): the instant the
             # exchange starts from, then what it applied.
-            case_t, released, landed = sim.t_us, sim.released, self.landed
+            head = (t_us, sim.t_us, sim.released, self.landed)
             rec = self._record
             s, _dist, wind = sim.sensor_inputs()
             rec.before(s, wind, sim.dropped)
@@ -427,21 +438,20 @@ class LinkServer:
             env = self._env_rows
             env[0] = 0.0
             sim.exchange(controls, armed, env=env)
-            rec.after(s, env[0], controls, released)
-            self.log.write_record_bytes(self._state_ch, t_us * 1000, (t_us, case_t, released, landed),
-                                        rec.body_bytes())
+            rec.after(s, env[0], controls, head[2])
+            code |= self._hot.put_record(t_us, head)
         else:
             sim.exchange(controls, armed)
-        landed = sim.landed
-        if landed != self.landed:
-            self.landed = landed
-            self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
+        if sim.landed != self.landed:
+            code |= LANDED_CHANGED
         t_next = t_us + self.period_us
         self._state_bytes = self._encode(t_next)
-        if t_next >= self._gps_due_us:  # the GPS divider: one fix every 1 / gps.rate_hz s of simulated time
-            gps = self._gps
-            self._state_bytes += gps.frame(t_next, sim.t_us, sim.state)  # type: ignore[union-attr]
-            self._gps_due_us = gps.next_us  # type: ignore[union-attr]
+        code |= len(self._state_bytes)
+        if t_next >= self._r["gps_due_us"]:
+            code |= GPS_DUE
+        if self.lockstep.t_us >= self._r["duration_us"]:
+            code |= DONE
+        self._after_exchange(code, t_us)
 
     def _encode(self, t_us: int) -> bytes:
         """The state datagram for ``t_us`` (compiled: ``simlink.fastlink``); a value beyond float32 raises
@@ -450,14 +460,14 @@ class LinkServer:
         # Held before release, or sitting on the ground, the support carries the weight: no acceleration.
         supported = not sim.released or self.landed
         s, dist, wind = sim.sensor_inputs()
-        enc = self.encoder
-        seq = enc.seq
+        r = self._r
+        seq = int(r["seq"])
         dg = self._datagram
         n = dg.write(s, dist, wind, self._damping_arr, self._gravity, supported, sim.dropped, t_us, seq,
                      self._sysid, self._compid)
         if n < 0:
             raise OverflowError(fastlink.OVERFLOW)
-        enc.seq = seq + 2
+        r["seq"] = (seq + 2) & 0xFF
         return dg.out[:n].tobytes()
 
     # --- rare paths ----------------------------------------------------------------------------------------
@@ -505,6 +515,7 @@ class LinkServer:
 
     def _event(self, event: str, text: str, *, t_us: int | None = None) -> None:
         t = self.lockstep.t_us if t_us is None else t_us
+        self._flush_log()  # the records before the event go first
         if not self.quiet:
             print(f"simlink: {text} (t_us={t})", file=self.err, flush=True)
         if self.log is not None:

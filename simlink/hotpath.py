@@ -1,61 +1,116 @@
-"""simlink's accepted-reply path as one compiled call: fc's controls datagram in, the next state datagram out.
+"""simlink's one exchange: fc's controls datagram in, the lockstep's bookkeeping, the world step, the next state
+datagram and the ``/sim/state`` record out, in one compiled call over the link's state.
 
-Per exchange ``LinkServer`` (``simlink.app``) reads fc's reply into a preallocated buffer and, when the reply
-comes from its peer while a state is awaited, calls :meth:`HotPath.step`: one numba call that
+The link's per-exchange state lives once, in one record of ``LINK`` (a structured dtype naming every field: the
+lockstep's ``simlink.lockstep.FIELDS``, the frames' sequence number, the counters, the log buffer's fill, the GPS
+and duration marks). ``Lockstep`` and ``LinkServer``'s counters are typed views of that record; the compiled step
+reads and writes the same memory. Its buffers live in one uint8 arena (receive buffer, state datagram, float32
+scratch, the record's 46 float64, the log area) whose offsets are derived from the sizes.
 
-- checks and decodes the datagram as ``fastlink.read_controls`` does (``fastlink.controls_frame``: one plain
-  HIL_ACTUATOR_CONTROLS frame, CRC included),
-- refuses anything unusual *before it changes anything* (returns ``GENERAL``): a datagram the parser must read,
-  a reply for another state than the awaited one (duplicate, stale, future), NaN controls, the release (the
-  first armed controls), a compute delay, a disturbance active over this exchange or the last one, a wind or
-  noise block to refill (Python draws those),
-- runs the world's exchange (``simlink.world.kernel.exchange``, the same compiled step ``World.exchange``
-  calls, on the World's own arrays), advances case time and the blocks' row counts as ``World.exchange`` does,
-- fills the ``/sim/state`` record's body (``fastlink``'s ``_record_before`` / ``_record_after``) when logging,
+Per exchange ``LinkServer`` (``simlink.app``) receives fc's reply into :attr:`HotPath.rx` and, when it comes from
+the peer, calls :meth:`HotPath.step`, which
+
+- takes only the awaited reply while the peer is not reported lost: one plain HIL_ACTUATOR_CONTROLS frame
+  (``fastlink.controls_frame``, CRC included) for ``t_us``, finite controls, no release (the first armed
+  controls), no compute delay, no disturbance over this exchange or the last one, no wind or noise block to
+  refill (Python draws those); anything else returns ``GENERAL`` *before it changes anything*: the general path
+  (parser, ``Lockstep.on_controls``, ``World.exchange``) takes it,
+- runs the world's exchange (``simlink.world.kernel.exchange``, the compiled step ``World.exchange`` calls, on the
+  World's own arrays) and advances case time and the blocks' row counts as ``World.exchange`` does,
 - writes the state datagram of ``t_us + period`` (``fastlink._datagram``, sequence numbers and CRCs included),
+- does the lockstep's accept (``lockstep.accept``: the RTT sample, t, the counters; the same function
+  ``Lockstep.accept`` runs),
+- appends the ``/sim/state`` record, framed as ``sitl_common.logwriter`` frames it (``put_record_head``), to the
+  log area (``put_state_record``, which the general path calls too),
 
-and returns the datagram's length (0: a value beyond float32, the caller takes the reference encoding, which
-raises as before), plus ``LANDED_CHANGED`` when the ground contact changed. Python keeps the sockets, the
-lockstep (its wall clock: deadline, RTT sample, counters), the events, the GPS fixes and every case above.
-The tests hold a LinkServer on this path to one whose every datagram takes the general path: datagram bytes, state
-bits, record bytes and counters, on valid and damaged input.
+and returns the datagram's length (0: a value beyond float32, the caller raises as the reference encoding does)
+plus the flags of the rare events Python handles: ``LANDED_CHANGED``, ``GPS_DUE``, ``LOG_FULL`` (hand the log
+area to the log writer), ``DONE`` (``--duration`` reached).
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
-from simlink import fastlink
+from simlink import fastlink, lockstep
 from simlink.fastlink import _datagram, _record_after, _record_before, controls_frame
 from simlink.world import kernel as wk
 from simlink.world.pipeline import World
 from sitl_common import jit
+from sitl_common.logwriter import RECORD_HEAD_BYTES, put_record_head
+
+register_jitable(put_record_head)  # plain Python from Python; compiled into put_state_record
 
 #: ``step`` could not take this reply: nothing changed, the general path (parser, lockstep, World) takes it.
 GENERAL = -1
-#: Added to the length when the exchange changed the ground contact (landed / lifted off).
-LANDED_CHANGED = 1 << 16
+#: The state datagram's length is the code's low bits; the flags of the rare events above them.
+LENGTH = (1 << 16) - 1
+LANDED_CHANGED = 1 << 16  # the exchange changed the ground contact (landed / lifted off)
+GPS_DUE = 1 << 17  # a GPS fix rides in the next datagram
+LOG_FULL = 1 << 18  # the log area cannot take another record: hand it to the log writer
+DONE = 1 << 19  # --duration reached
+
+#: The link's state: the lockstep's fields and the link's own, named once (``Lockstep`` and the counters are views).
+LINK = np.dtype([
+    *lockstep.FIELDS,
+    ("seq", np.int64),  # the next state datagram's first frame sequence number
+    ("system_id", np.int64),
+    ("component_id", np.int64),
+    ("log", np.bool_),
+    ("log_channel", np.int64),
+    ("log_fill", np.int64),  # bytes of records in the log area
+    ("log_cap", np.int64),  # LOG_FULL when the next record would not fit under this
+    ("gps_due_us", np.int64),  # the GPS divider: the state time of the next fix
+    ("duration_us", np.int64),  # DONE once t_us reaches it
+    ("bad_datagrams", np.int64),
+    ("other_frames", np.int64),
+    ("invalid_controls", np.int64),
+    ("recv_errors", np.int64),
+    ("send_errors", np.int64),
+    ("peer_changes", np.int64),
+    ("foreign", np.int64),  # valid frames from another address while the peer is alive: ignored
+    ("early_reads", np.int64),  # replies read before waiting for them (already queued)
+])
+NEVER_US = 1 << 62
 
 #: Receive buffer bytes (a UDP datagram's maximum, as ``recvfrom`` is asked for).
 RX_BYTES = 65536
-# The link's arena: one uint8 array (so the compiled call takes one argument for all of it), 8-aligned regions:
-# the receive buffer, the state datagram, its float32 scratch, the /sim/state record body, the link's integers.
+#: The /sim/state record: the four leading integers (as float64, ``simlink.app.STATE_FORMAT``) and the body.
+RECORD_VALUES = 4 + fastlink.RECORD_BODY
+RECORD_BYTES = RECORD_HEAD_BYTES + RECORD_VALUES * 8
+#: The log area: records for one hand-off of the log writer's buffer.
+LOG_BYTES = 128 * 1024
+# The arena's 8-aligned regions, each after the one before.
 _A_RX = 0
 _A_OUT = _A_RX + RX_BYTES
 _A_F32 = _A_OUT + (fastlink.DATAGRAM_BYTES + 7) // 8 * 8
 _A_REC = _A_F32 + fastlink.SCRATCH_F32 * 4
-_A_LI = _A_REC + fastlink.RECORD_BODY * 8
-L_PERIOD = 0
-L_SYSID = 1
-L_COMPID = 2
-L_LOG = 3
-L_SIZE = 4
-_A_SIZE = _A_LI + L_SIZE * 8
+_A_LOG = _A_REC + RECORD_VALUES * 8
+_A_SIZE = _A_LOG + LOG_BYTES
 
 
 @numba.njit(cache=True)
-def _step(link, nbytes, t_us, seq, f, iv, wind_block, noise_block):
+def put_state_record(link, r, t_us):
+    """Append the /sim/state record of state ``t_us`` (its values in the arena's record) to the log area: the R
+    header (``put_record_head``) and the values' bytes. Returns ``LOG_FULL`` or 0."""
+    pos = r["log_fill"]
+    area = link[_A_LOG:_A_SIZE]
+    put_record_head(area, pos, r["log_channel"], t_us * 1000, RECORD_VALUES)
+    pos += RECORD_HEAD_BYTES
+    area[pos:pos + RECORD_VALUES * 8] = link[_A_REC:_A_LOG]
+    pos += RECORD_VALUES * 8
+    r["log_fill"] = pos
+    return LOG_FULL if pos + RECORD_BYTES > r["log_cap"] else 0
+
+
+@numba.njit(cache=True)
+def _step(link, state, f, iv, wind_block, noise_block, nbytes, now):
+    r = state[0]
+    if not r["awaiting"] or r["peer_lost"]:
+        return GENERAL
+    t_us = r["t_us"]
     f32 = link[_A_F32:_A_REC].view(np.float32)
     ok, time_usec, c0, c1, c2, c3, armed = controls_frame(link[_A_RX:_A_OUT], nbytes, f32)
     if not ok or time_usec != np.uint64(t_us):
@@ -74,15 +129,20 @@ def _step(link, nbytes, t_us, seq, f, iv, wind_block, noise_block):
             return GENERAL
     elif armed:
         return GENERAL
-    li = link[_A_LI:_A_SIZE].view(np.int64)
-    rec = link[_A_REC:_A_LI].view(np.float64)
+    period = r["period_us"]
+    values = link[_A_REC:_A_LOG].view(np.float64)
+    rec = values[4:]
     zd, sc, hi, size = wk.arena_offsets(n, iv[wk.I_R])
     s = f[wk.F_S:wk.F_S + wk.S_SIZE]
     p = f[wk.F_P:wk.F_P + wk.P_SIZE]
     zero = f[zd:sc].reshape((2 * n + 1, 6))
-    log = li[L_LOG] != 0
+    log = r["log"]
     landed0 = iv[wk.I_LANDED]
-    if log:
+    if log:  # the record's head (the instant the exchange starts from) and body before the exchange
+        values[0] = t_us
+        values[1] = iv[wk.I_T]
+        values[2] = 1.0 if released else 0.0
+        values[3] = 1.0 if landed0 != 0 else 0.0
         _record_before(rec, s, wind_block[iv[wk.I_WIND]], iv[wk.I_DROPPED] != 0)
     if released:
         if iv[wk.I_TURBULENT] != 0:
@@ -90,51 +150,89 @@ def _step(link, nbytes, t_us, seq, f, iv, wind_block, noise_block):
         iv[wk.I_NOISE_LEFT] -= 1
         wk.exchange(s, (c0, c1, c2, c3), p, zero, wind_block, f[hi:size].reshape((iv[wk.I_R], 12)), iv,
                     noise_block, zero[0:0], f[sc:hi].reshape((n, 12)))
-        iv[wk.I_T] += li[L_PERIOD]
+        iv[wk.I_T] += period
     if log:
         # The injected disturbance the exchange sampled at its start: zero (a disturbance takes the general path).
         _record_after(rec, s, zero[0], c0, c1, c2, c3, released)
     landed = iv[wk.I_LANDED]
+    seq = r["seq"]
+    t_next = t_us + period
     m = _datagram(link[_A_OUT:_A_F32], f32, s, zero[2 * n], wind_block[iv[wk.I_WIND]],
                   p[wk.P_DAMPING:wk.P_DAMPING + 6], p[wk.P_GRAVITY], (not released) or landed != 0,
-                  iv[wk.I_DROPPED] != 0, t_us + li[L_PERIOD], seq, li[L_SYSID], li[L_COMPID])
-    code = m if m > 0 else 0
+                  iv[wk.I_DROPPED] != 0, t_next, seq, r["system_id"], r["component_id"])
+    code = 0
+    if m > 0:
+        code = m
+        r["seq"] = (seq + 2) & 0xFF
+    r["heard_s"] = now
+    lockstep.accept(r, now)  # awaited, not lost, the time checked above: ACCEPT
+    if log:
+        code |= put_state_record(link, r, t_us)
     if landed != landed0:
-        code += LANDED_CHANGED
+        code |= LANDED_CHANGED
+    if t_next >= r["gps_due_us"]:
+        code |= GPS_DUE
+    if r["t_us"] >= r["duration_us"]:
+        code |= DONE
     return code
+
+
+class HotPath:
+    """The link's state (:attr:`state`, one ``LINK`` record; :attr:`r` its element) and buffers (one arena):
+    :attr:`rx` (receive), :attr:`datagram` (the state datagram), :attr:`record` (the /sim/state body),
+    :attr:`log_area` (records packed for the log writer), and the compiled exchange over them and a World."""
+
+    __slots__ = ("_link", "datagram", "log_area", "r", "record", "rx", "state", "values", "world")
+
+    def __init__(self, *, world: World, period_us: int, system_id: int, component_id: int,
+                 log_channel: int | None = None, log_cap: int = LOG_BYTES) -> None:
+        """``log_channel``: the /sim/state channel of the log (None: no log); ``log_cap``: bytes of records the log
+        area collects before ``LOG_FULL`` (at least one record)."""
+        if world.period_us != period_us:
+            raise ValueError(f"the world's exchange period {world.period_us} us is not the link's {period_us} us")
+        if not RECORD_BYTES <= log_cap <= LOG_BYTES:
+            raise ValueError(f"log_cap {log_cap} is not in {RECORD_BYTES}..{LOG_BYTES}")
+        warm_up()
+        self.world = world
+        self.state = np.zeros(1, dtype=LINK)
+        r = self.r = self.state[0]
+        r["system_id"], r["component_id"] = system_id, component_id
+        r["log"] = log_channel is not None
+        r["log_channel"] = 0 if log_channel is None else log_channel
+        r["log_cap"] = log_cap
+        r["gps_due_us"] = r["duration_us"] = NEVER_US
+        link = self._link = np.zeros(_A_SIZE, dtype=np.uint8)
+        #: Receive buffer: ``socket.recvfrom_into(rx)``, then ``step(nbytes, now)``.
+        self.rx = link[_A_RX:_A_OUT]
+        self.datagram = fastlink.StateDatagram(out=link[_A_OUT:_A_F32], scratch=link[_A_F32:_A_REC].view(np.float32))
+        self.values = link[_A_REC:_A_LOG].view(np.float64)
+        self.record = fastlink.StateRecord(body=self.values[4:])
+        self.log_area = link[_A_LOG:_A_SIZE]
+
+    def step(self, nbytes: int, now: float) -> int:
+        """The reply in ``rx[:nbytes]``, received at wall time ``now`` from the peer. Returns ``GENERAL``
+        (nothing changed) or the next datagram's length in ``datagram.out`` (0: out of float32 range) with the
+        rare events' flags. Positional: it runs every exchange."""
+        w = self.world
+        return _step(self._link, self.state, w._f, w._iv, w._wind_block, w.noise.block, nbytes, now)
+
+    def put_record(self, t_us: int, head: tuple[int, int, bool, bool]) -> int:
+        """The general path's /sim/state record of state ``t_us``: ``head`` (t_us, case_t_us, released, landed)
+        and :attr:`record`'s body into the log area. Returns ``LOG_FULL`` or 0."""
+        self.values[:4] = head
+        return put_state_record(self._link, self.r, t_us)
+
+    def take_log(self) -> memoryview | None:
+        """The records packed so far (None: none), the log area emptied."""
+        fill = int(self.r["log_fill"])
+        if not fill:
+            return None
+        self.r["log_fill"] = 0
+        return memoryview(self.log_area)[:fill]
 
 
 #: The compiled step verify checks (``_step`` is what ``HotPath.step`` calls: the tests wrap it to count calls).
 _STEP = _step
-
-
-class HotPath:
-    """The compiled accepted-reply path of one LinkServer over its World; it owns the link's buffers (one arena):
-    :attr:`rx` (receive), :attr:`datagram` (the state datagram) and :attr:`record` (the /sim/state body)."""
-
-    __slots__ = ("_f", "_iv", "_link", "datagram", "record", "rx", "world")
-
-    def __init__(self, *, world: World, period_us: int, system_id: int, component_id: int, log: bool) -> None:
-        if world.period_us != period_us:
-            raise ValueError(f"the world's exchange period {world.period_us} us is not the link's {period_us} us")
-        warm_up()
-        self.world = world
-        self._f = world._f
-        self._iv = world._iv
-        link = self._link = np.zeros(_A_SIZE, dtype=np.uint8)
-        #: Receive buffer: ``socket.recvfrom_into(rx)``, then ``step(nbytes, ...)``.
-        self.rx = link[_A_RX:_A_OUT]
-        self.datagram = fastlink.StateDatagram(out=link[_A_OUT:_A_F32], scratch=link[_A_F32:_A_REC].view(np.float32))
-        self.record = fastlink.StateRecord(body=link[_A_REC:_A_LI].view(np.float64))
-        link[_A_LI:_A_SIZE].view(np.int64)[:] = (period_us, system_id, component_id, int(log))
-
-    def step(self, nbytes: int, t_us: int, seq: int) -> int:
-        """The reply in ``rx[:nbytes]`` to state ``t_us`` (awaited, from the peer); the next state's frames
-        numbered ``seq``, ``seq + 1``. Returns ``GENERAL`` (nothing changed) or the next datagram's length in
-        ``datagram.out`` (0: out of float32 range), ``+ LANDED_CHANGED`` if the ground contact changed.
-        Positional: it runs every exchange."""
-        w = self.world
-        return _step(self._link, nbytes, t_us, seq, self._f, self._iv, w._wind_block, w.noise.block)
 
 
 def verify() -> None:
@@ -161,14 +259,16 @@ def _probe(fn) -> list:
     world = World(params=load_config(None).vehicle, world=world_config,
                   initial_state=(0.0,) * 12, ground=True)
     world.exchange((0.0, 0.0, 0.0, 0.0), True)
-    hot = HotPath(world=world, period_us=world.period_us, system_id=3, component_id=200, log=True)
+    hot = HotPath(world=world, period_us=world.period_us, system_id=3, component_id=200, log_channel=1)
+    ls = lockstep.Lockstep(period_us=world.period_us, record=hot.state)
     enc = Encoder(1, 1)
     got: list = []
     for k in range(8):  # on the ground, a hop (lift-off, landing)
         data = plantlink.encode_controls(enc, time_usec=2000 * k, controls=(0.9 if k == 2 else 0.0, 0.01, -0.02, 0.0),
                                          armed=True)
         hot.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
+        ls.sent_state(0.001 * k)
         w = world
-        code = fn(hot._link, len(data), 2000 * k, k, w._f, w._iv, w._wind_block, w.noise.block)
-        got += [code, *w._f.tolist(), *w._iv.tolist(), *hot._link[_A_OUT:].tolist()]
+        code = fn(hot._link, hot.state, w._f, w._iv, w._wind_block, w.noise.block, len(data), 0.001 * k + 0.0003)
+        got += [code, *w._f.tolist(), *w._iv.tolist(), *hot._link[_A_OUT:].tolist(), *hot.state.tobytes()]
     return got

@@ -29,8 +29,13 @@ from __future__ import annotations
 
 import math
 from enum import IntEnum, IntFlag
+from typing import Any
+
+import numpy as np
+from numba.extending import register_jitable
 
 
+@register_jitable
 def rtt_sample(srtt_s: float, rttvar_s: float, rtt_s: float, lo_s: float, hi_s: float) -> tuple[float, float, float]:
     """RFC 6298 (2.2, 2.3) with K = 4, clock granularity 0: the round trip ``rtt_s`` (>= 0) taken into ``srtt_s``
     (NaN before the first sample) and ``rttvar_s``; returns them and the timeout clamped to [lo_s, hi_s]."""
@@ -42,6 +47,83 @@ def rtt_sample(srtt_s: float, rttvar_s: float, rtt_s: float, lo_s: float, hi_s: 
         srtt_s = 0.875 * srtt_s + 0.125 * rtt_s
     rto = srtt_s + 4.0 * rttvar_s
     return srtt_s, rttvar_s, (hi_s if rto > hi_s else (rto if rto > lo_s else lo_s))  # no NaN here
+
+
+#: The lockstep's state, named once: a ``Lockstep``'s attributes are views of one record with these fields (a
+#: structured dtype that holds them, ``simlink.hotpath.LINK`` for the plant process), which the compiled
+#: exchange reads and writes as the same memory through the functions below.
+FIELDS: list[tuple[str, type]] = [
+    ("period_us", np.int64),
+    ("t_us", np.int64),  # the simulated time of the current state
+    ("awaiting", np.bool_),  # state(t_us) has been sent and not yet answered
+    ("peer_lost", np.bool_),
+    ("resent", np.bool_),  # the current state went out more than once (Karn: no RTT sample)
+    ("exchanges", np.int64),
+    ("resends", np.int64),
+    ("duplicate", np.int64),
+    ("stale", np.int64),
+    ("future", np.int64),
+    ("resend_timeout_s", np.float64),  # the RTO's ceiling (and its value before the first sample)
+    ("resend_timeout_min_s", np.float64),
+    ("backoff_max_s", np.float64),
+    ("peer_timeout_s", np.float64),
+    ("rto_s", np.float64),
+    ("srtt_s", np.float64),  # NaN before the first sample
+    ("rttvar_s", np.float64),
+    ("sent_s", np.float64),
+    ("heard_s", np.float64),
+    ("interval_s", np.float64),
+    ("resend_at_s", np.float64),
+    ("lost_at_s", np.float64),
+]
+STATE = np.dtype(FIELDS)
+
+
+@register_jitable
+def deadline(r) -> float:
+    """Wall time of the next ``on_timeout`` action of the lockstep record ``r`` (inf when nothing is awaited)."""
+    if not r["awaiting"]:
+        return math.inf
+    resend, lost = r["resend_at_s"], r["lost_at_s"]
+    return resend if r["peer_lost"] or resend <= lost else lost
+
+
+@register_jitable
+def sent_state(r, now: float) -> float:
+    """State ``t_us`` of the lockstep record ``r`` went out at ``now``: wait for its reply. Returns the deadline."""
+    r["awaiting"] = True
+    r["sent_s"] = now
+    r["resent"] = False
+    interval = r["rto_s"]
+    r["interval_s"] = interval
+    resend = now + interval
+    r["resend_at_s"] = resend
+    lost = now + r["peer_timeout_s"]
+    r["lost_at_s"] = lost
+    return resend if r["peer_lost"] or resend <= lost else lost
+
+
+@register_jitable
+def accept(r, now: float) -> bool:
+    """The reply for the awaited state of the lockstep record ``r`` at wall time ``now`` (NaN: no RTT sample): a
+    round-trip sample if the state went out once (RFC 6298, ``rtt_sample``), t advances, nothing is awaited.
+    Returns True if the peer had been reported lost (``ACCEPT_RECOVERED``)."""
+    if now == now and not r["resent"]:
+        rtt = now - r["sent_s"]
+        if rtt >= 0.0:
+            srtt, rttvar, rto = rtt_sample(r["srtt_s"], r["rttvar_s"], rtt, r["resend_timeout_min_s"],
+                                           r["resend_timeout_s"])
+            r["srtt_s"] = srtt
+            r["rttvar_s"] = rttvar
+            r["rto_s"] = rto
+    r["t_us"] += r["period_us"]
+    r["awaiting"] = False
+    r["exchanges"] += 1
+    r["resend_at_s"] = math.inf
+    r["lost_at_s"] = math.inf
+    recovered = r["peer_lost"]
+    r["peer_lost"] = False
+    return recovered
 
 
 class Reply(IntEnum):
@@ -62,31 +144,23 @@ class Timeout(IntFlag):
     PEER_LOST = 2  # report the peer lost (once per loss)
 
 
-class Lockstep:
-    """The server side of the lockstep link. ``t_us`` is the simulated time of the current state."""
+def field(name: str, kind: type) -> property:
+    """A Lockstep attribute that reads and writes the field ``name`` of its record as a Python number."""
 
-    __slots__ = (
-        "_heard_s",
-        "_interval_s",
-        "_lost_at_s",
-        "_resend_at_s",
-        "_resent",
-        "_sent_s",
-        "awaiting",
-        "backoff_max_s",
-        "counts",
-        "exchanges",
-        "peer_lost",
-        "peer_timeout_s",
-        "period_us",
-        "resend_timeout_min_s",
-        "resend_timeout_s",
-        "resends",
-        "rto_s",
-        "rttvar_s",
-        "srtt_s",
-        "t_us",
-    )
+    def get(self: Lockstep) -> Any:
+        return kind(self._r[name])
+
+    def put(self: Lockstep, value: Any) -> None:
+        self._r[name] = value
+
+    return property(get, put, doc=f"The lockstep record's ``{name}``.")
+
+
+class Lockstep:
+    """The server side of the lockstep link: a typed view of one record (``FIELDS``) that the compiled exchange
+    shares. ``t_us`` is the simulated time of the current state."""
+
+    __slots__ = ("_r", "record")
 
     def __init__(
         self,
@@ -97,7 +171,10 @@ class Lockstep:
         peer_timeout_s: float = 2.0,
         resend_timeout_min_s: float | None = None,
         t0_us: int = 0,
+        record: np.ndarray | None = None,
     ) -> None:
+        """``record``: a one-element structured array holding ``FIELDS`` (its other fields are left alone) to keep
+        the state in, else a new one."""
         if period_us <= 0:
             raise ValueError(f"period_us must be positive, got {period_us}")
         if not (resend_timeout_s > 0 and resend_backoff_max_s > 0 and peer_timeout_s > 0):
@@ -105,110 +182,114 @@ class Lockstep:
         floor = resend_timeout_s if resend_timeout_min_s is None else resend_timeout_min_s
         if not 0 < floor <= resend_timeout_s:
             raise ValueError("resend_timeout_min_s must be in (0, resend_timeout_s]")
-        self.period_us = int(period_us)
-        self.resend_timeout_s = float(resend_timeout_s)
-        self.resend_timeout_min_s = float(floor)
-        self.rto_s = self.resend_timeout_s  # RFC 6298's RTO: the ceiling until the first sample
-        self.srtt_s: float | None = None
-        self.rttvar_s = 0.0
-        self._resent = False
-        self._heard_s = -math.inf
-        self.backoff_max_s = max(float(resend_backoff_max_s), self.resend_timeout_s)
-        self.peer_timeout_s = float(peer_timeout_s)
-        self.t_us = int(t0_us)
-        self.awaiting = False  # state(t_us) has been sent and not yet answered
-        self.peer_lost = False
-        self.exchanges = 0
-        self.resends = 0
-        self.counts = {Reply.DUPLICATE: 0, Reply.STALE: 0, Reply.FUTURE: 0}
-        self._interval_s = self.resend_timeout_s
-        self._resend_at_s = math.inf
-        self._lost_at_s = math.inf
-        self._sent_s = 0.0
+        #: The one-element array the state lives in (``self._r`` is its element: field access by name).
+        self.record = np.zeros(1, dtype=STATE) if record is None else record
+        r = self._r = self.record[0]
+        for name, _ in FIELDS:
+            r[name] = 0
+        r["period_us"] = int(period_us)
+        r["resend_timeout_s"] = float(resend_timeout_s)
+        r["resend_timeout_min_s"] = float(floor)
+        r["rto_s"] = float(resend_timeout_s)  # RFC 6298's RTO: the ceiling until the first sample
+        r["srtt_s"] = math.nan
+        r["heard_s"] = -math.inf
+        r["backoff_max_s"] = max(float(resend_backoff_max_s), float(resend_timeout_s))
+        r["peer_timeout_s"] = float(peer_timeout_s)
+        r["t_us"] = int(t0_us)
+        r["interval_s"] = float(resend_timeout_s)
+        r["resend_at_s"] = math.inf
+        r["lost_at_s"] = math.inf
+
+    period_us = field("period_us", int)
+    t_us = field("t_us", int)
+    awaiting = field("awaiting", bool)
+    peer_lost = field("peer_lost", bool)
+    exchanges = field("exchanges", int)
+    resends = field("resends", int)
+    resend_timeout_s = field("resend_timeout_s", float)
+    resend_timeout_min_s = field("resend_timeout_min_s", float)
+    backoff_max_s = field("backoff_max_s", float)
+    peer_timeout_s = field("peer_timeout_s", float)
+    rto_s = field("rto_s", float)
+    rttvar_s = field("rttvar_s", float)
+
+    @property
+    def srtt_s(self) -> float | None:
+        """The smoothed round trip (None before the first sample)."""
+        v = float(self._r["srtt_s"])
+        return None if v != v else v
+
+    @property
+    def counts(self) -> dict[Reply, int]:
+        """The replies classified and ignored, by kind."""
+        r = self._r
+        return {Reply.DUPLICATE: int(r["duplicate"]), Reply.STALE: int(r["stale"]), Reply.FUTURE: int(r["future"])}
 
     @property
     def deadline(self) -> float:
         """Wall time of the next ``on_timeout`` action (inf when nothing is awaited)."""
-        if not self.awaiting:
-            return math.inf
-        resend, lost = self._resend_at_s, self._lost_at_s
-        return resend if self.peer_lost or resend <= lost else lost
+        return float(deadline(self._r))
 
     def waiting_for(self, now: float) -> float:
         """Wall seconds since the current state was sent (0 when nothing is awaited)."""
-        return now - self._sent_s if self.awaiting else 0.0
+        return now - float(self._r["sent_s"]) if self._r["awaiting"] else 0.0
 
     def sent_state(self, now: float) -> float:
         """State ``t_us`` went out for the first time (or to a new peer): start waiting for its reply. Returns
         ``deadline``."""
-        self.awaiting = True
-        self._sent_s = now
-        self._resent = False
-        interval = self._interval_s = self.rto_s
-        resend = self._resend_at_s = now + interval
-        lost = self._lost_at_s = now + self.peer_timeout_s
-        return resend if self.peer_lost or resend <= lost else lost
+        return float(sent_state(self._r, now))
 
     def on_controls(self, time_usec: int, now: float | None = None) -> Reply:
         """Classify a reply stamped ``time_usec``; on ``ACCEPT*`` t has advanced and nothing is awaited. ``now``
         (wall s): the round trip of a state sent once is a sample of the resend timeout's estimate."""
-        t = self.t_us
-        if time_usec == t and self.awaiting:
+        r = self._r
+        t = int(r["t_us"])
+        if time_usec == t and r["awaiting"]:
             return self.accept(now)
-        if time_usec == t - self.period_us and self.exchanges:
-            kind = Reply.DUPLICATE
+        if time_usec == t - int(r["period_us"]) and r["exchanges"]:
+            kind = "duplicate"
         elif time_usec < t:
-            kind = Reply.STALE
+            kind = "stale"
         else:
-            kind = Reply.FUTURE
-        self.counts[kind] += 1
-        return kind
+            kind = "future"
+        r[kind] += 1
+        return _KINDS[kind]
 
     def accept(self, now: float | None = None) -> Reply:
         """The reply for the awaited state ``t_us`` (the caller checked its time and ``awaiting``): what
         ``on_controls`` does with it (``ACCEPT`` or ``ACCEPT_RECOVERED``)."""
-        if now is not None and not self._resent:
-            self._sample(now - self._sent_s)
-        self.t_us += self.period_us
-        self.awaiting = False
-        self.exchanges += 1
-        self._resend_at_s = self._lost_at_s = math.inf
-        if self.peer_lost:
-            self.peer_lost = False
-            return Reply.ACCEPT_RECOVERED
-        return Reply.ACCEPT
-
-    def _sample(self, rtt_s: float) -> None:
-        """RFC 6298 (``rtt_sample``), clamped to [floor, ceiling]."""
-        if rtt_s < 0.0:
-            return
-        srtt = math.nan if self.srtt_s is None else self.srtt_s
-        self.srtt_s, self.rttvar_s, self.rto_s = rtt_sample(srtt, self.rttvar_s, rtt_s, self.resend_timeout_min_s,
-                                                            self.resend_timeout_s)
+        recovered = accept(self._r, math.nan if now is None else now)
+        return Reply.ACCEPT_RECOVERED if recovered else Reply.ACCEPT
 
     def heard(self, now: float) -> None:
         """A valid frame came from the peer at ``now``."""
-        self._heard_s = now
+        self._r["heard_s"] = now
 
     def peer_silent(self, now: float) -> bool:
         """Nothing heard from the peer for ``peer_timeout_s``: another address may take over."""
-        return now - self._heard_s >= self.peer_timeout_s
+        r = self._r
+        return bool(now - r["heard_s"] >= r["peer_timeout_s"])
 
     def on_timeout(self, now: float) -> Timeout:
         """Call when ``now >= deadline``: resend (with back-off) and/or report the peer lost."""
-        if not self.awaiting:
+        r = self._r
+        if not r["awaiting"]:
             return Timeout.NONE
         action = Timeout.NONE
-        if not self.peer_lost and now >= self._lost_at_s:
-            self.peer_lost = True
+        if not r["peer_lost"] and now >= r["lost_at_s"]:
+            r["peer_lost"] = True
             action |= Timeout.PEER_LOST
-        if now >= self._resend_at_s:
-            self.resends += 1
-            self._resent = True
-            self._interval_s = min(2.0 * self._interval_s, self.backoff_max_s)
-            self._resend_at_s = now + self._interval_s
+        if now >= r["resend_at_s"]:
+            r["resends"] += 1
+            r["resent"] = True
+            interval = min(2.0 * float(r["interval_s"]), float(r["backoff_max_s"]))
+            r["interval_s"] = interval
+            r["resend_at_s"] = now + interval
             action |= Timeout.RESEND
         return action
+
+
+_KINDS = {"duplicate": Reply.DUPLICATE, "stale": Reply.STALE, "future": Reply.FUTURE}
 
 
 class Pacer:

@@ -175,12 +175,18 @@ class AsyncMcapLog:
         if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
-    def write_packed(self, record: bytes | memoryview) -> None:
-        """One record already packed as the pipe carries it (``b"R"`` header and values: fc.exchange's kernel
-        packs its ``/fc/tick`` records itself)."""
+    @property
+    def live(self) -> bool:
+        """Records also go to the child within ``LIVE_FLUSH_S`` of wall time (a live view is fed): a caller that
+        packs records in a buffer of its own hands each over at once."""
+        return bool(self._live_flush_s)
+
+    def write_packed(self, record: bytes | memoryview, count: int = 1) -> None:
+        """``count`` records already packed as the pipe carries them (``b"R"`` header and values: fc.exchange's
+        kernel packs its ``/fc/tick`` records itself, simlink.hotpath its ``/sim/state`` ones)."""
         buf = self._buf
         buf += record
-        self.messages += 1
+        self.messages += count
         if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
