@@ -105,6 +105,7 @@ class LinkServer:
     peer_changes = field("peer_changes", int)
     foreign = field("foreign", int)  # valid frames from another address while the peer is alive: ignored
     early_reads = field("early_reads", int)  # replies read before waiting for them (already queued)
+    seq = field("seq", int)  # the next state datagram's first frame sequence number
 
     def __init__(
         self,
@@ -166,6 +167,10 @@ class LinkServer:
         self.duration_us = None if duration_s is None else round(duration_s * 1e6)
         if self.duration_us is not None:
             self._r["duration_us"] = self.duration_us
+        self._r["paced"] = self.pacer.speed > 0.0
+        # The lockstep's deadline as the loop knows it, and whether the step already started the next state's wait.
+        self._deadline_s = math.inf
+        self._sent_by_step = False
         self.quiet = quiet
         self.err = sys.stderr if err is None else err
         self.peer: Any = None
@@ -208,7 +213,7 @@ class LinkServer:
             if self._wait_for_peer():
                 self._serve()
         finally:
-            self._flush_log()
+            self.flush_log()
 
     def close(self) -> None:
         """Release the wake-up socket pair (after the signal wake-up fd has been restored)."""
@@ -270,14 +275,19 @@ class LinkServer:
                     except OSError:
                         r["send_errors"] += 1  # a lost packet as far as lockstep is concerned: the resend timer
                     pending_send = False
-                    wait = ls.sent_state(now) - now  # the deadline
+                    if self._sent_by_step:
+                        self._sent_by_step = False
+                    else:
+                        self._deadline_s = ls.sent_state(now)
+                    wait = self._deadline_s - now
                     spin = spin_s
                 elif wait <= spin_s:
                     spin = wait  # a short pacing wait: poll it out rather than oversleep in a blocking wait
             else:
-                wait = ls.deadline - now
+                wait = self._deadline_s - now
                 if wait <= 0.0:
                     self._on_timeout(now)
+                    self._deadline_s = ls.deadline
                     continue
             if not pending_send and early <= 0:
                 early += 1
@@ -294,8 +304,7 @@ class LinkServer:
                     r["recv_errors"] += 1
                     continue
                 else:
-                    r["early_reads"] += 1
-                    pending_send = self._on_datagram(nbytes, addr, pending_send)
+                    pending_send = self._on_datagram(nbytes, addr, pending_send, 1)
                     continue
             events = None
             if spin > 0.0:
@@ -331,24 +340,32 @@ class LinkServer:
                 continue
             pending_send = self._on_datagram(nbytes, addr, pending_send)
 
-    def _on_datagram(self, nbytes: int, addr: Any, pending_send: bool) -> bool:
-        """The datagram in ``self._hot.rx[:nbytes]``; returns the new ``pending_send`` (True: a reply was accepted,
-        the next state is to be sent). A datagram from the peer goes to the compiled exchange
-        (``simlink.hotpath``); what it declines, and anything from another address, to the general path."""
+    def _on_datagram(self, nbytes: int, addr: Any, pending_send: bool, early: int = 0) -> bool:
+        """The datagram in ``self._hot.rx[:nbytes]`` (``early``: 1 if read before waiting for it); returns the new
+        ``pending_send`` (True: a reply was accepted, the next state is to be sent). A datagram from the peer goes
+        to the compiled exchange (``simlink.hotpath``); what it declines, and anything from another address, to
+        the general path."""
         if addr == self.peer:
-            code = self._hot.step(nbytes, _monotonic())
+            code, deadline = self._hot.step(nbytes, _monotonic(), early)
             if code >= 0:
+                self._deadline_s = deadline
+                self._sent_by_step = deadline == deadline
                 if code != self._state_length:
                     self._after_exchange(code, self.lockstep.t_us - self.period_us)
                 return True
-        return self._on_general(self._hot.rx[:nbytes].tobytes(), addr, pending_send)
+        if early:
+            self._r["early_reads"] += 1
+        pending_send = self._on_general(self._hot.rx[:nbytes].tobytes(), addr, pending_send)
+        self._deadline_s = self.lockstep.deadline
+        self._sent_by_step = False
+        return pending_send
 
     def _after_exchange(self, code: int, t_us: int) -> None:
         """The rare events of an exchange accepted for state ``t_us`` (``code``: the compiled step's, or the general
         path's in the same form): the log area to the writer, the landed event, the state bytes (0: out of
         float32 range, raised as the reference encoding raises), the GPS fix, the duration."""
         if code & LOG_FULL:
-            self._flush_log()
+            self.flush_log()
         if code & LANDED_CHANGED:
             landed = self.landed = self.sim.landed
             self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
@@ -358,7 +375,7 @@ class LinkServer:
         self._state_bytes = self._out_view[:n]
         self._state_length = n
         if code & GPS_DUE:  # the GPS divider: one fix every 1 / gps.rate_hz s of simulated time
-            self._flush_log()  # the fix's record goes after the records before it
+            self.flush_log()  # the fix's record goes after the records before it
             gps, r, enc = self._gps, self._r, self.encoder
             enc.seq = int(r["seq"])
             self._state_bytes = self._out_view[:n].tobytes() + gps.frame(  # type: ignore[union-attr]
@@ -369,7 +386,7 @@ class LinkServer:
         if code & DONE:
             self.stopping = True
 
-    def _flush_log(self) -> None:
+    def flush_log(self) -> None:
         """Hand the records packed in the log area to the log writer (before anything else is written to it)."""
         if self.log is not None:
             packed = self._hot.take_log()
@@ -443,6 +460,7 @@ class LinkServer:
         else:
             sim.exchange(controls, armed)
         if sim.landed != self.landed:
+            self.landed = sim.landed  # before the encoding: on the ground the support carries the weight
             code |= LANDED_CHANGED
         t_next = t_us + self.period_us
         self._state_bytes = self._encode(t_next)
@@ -515,7 +533,7 @@ class LinkServer:
 
     def _event(self, event: str, text: str, *, t_us: int | None = None) -> None:
         t = self.lockstep.t_us if t_us is None else t_us
-        self._flush_log()  # the records before the event go first
+        self.flush_log()  # the records before the event go first
         if not self.quiet:
             print(f"simlink: {text} (t_us={t})", file=self.err, flush=True)
         if self.log is not None:

@@ -59,6 +59,7 @@ LINK = np.dtype([
     ("system_id", np.int64),
     ("component_id", np.int64),
     ("log", np.bool_),
+    ("paced", np.bool_),  # the loop may delay the send: it starts the lockstep's wait itself (sent_state)
     ("log_channel", np.int64),
     ("log_fill", np.int64),  # bytes of records in the log area
     ("log_cap", np.int64),  # LOG_FULL when the next record would not fit under this
@@ -106,29 +107,29 @@ def put_state_record(link, r, t_us):
 
 
 @numba.njit(cache=True)
-def _step(link, state, f, iv, wind_block, noise_block, nbytes, now):
+def _step(link, state, f, iv, wind_block, noise_block, nbytes, now, early):
     r = state[0]
     if not r["awaiting"] or r["peer_lost"]:
-        return GENERAL
+        return GENERAL, 0.0
     t_us = r["t_us"]
     f32 = link[_A_F32:_A_REC].view(np.float32)
     ok, time_usec, c0, c1, c2, c3, armed = controls_frame(link[_A_RX:_A_OUT], nbytes, f32)
     if not ok or time_usec != np.uint64(t_us):
-        return GENERAL
+        return GENERAL, 0.0
     if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
-        return GENERAL
+        return GENERAL, 0.0
     released = iv[wk.I_RELEASED] != 0
     n = iv[wk.I_N]
     if iv[wk.I_DIST_LIVE] != 0:
-        return GENERAL
+        return GENERAL, 0.0
     if released:
         if iv[wk.I_COMPUTE_DELAY] != 0 or iv[wk.I_WIND_LEFT] < n or iv[wk.I_NOISE_LEFT] == 0:
-            return GENERAL
+            return GENERAL, 0.0
         t0_s = iv[wk.I_T] * 1e-6
         if not (t0_s + n * f[wk.F_P + wk.P_H] < f[wk.F_DIST_LO] or t0_s >= f[wk.F_DIST_HI]):
-            return GENERAL
+            return GENERAL, 0.0
     elif armed:
-        return GENERAL
+        return GENERAL, 0.0
     period = r["period_us"]
     values = link[_A_REC:_A_LOG].view(np.float64)
     rec = values[4:]
@@ -165,7 +166,10 @@ def _step(link, state, f, iv, wind_block, noise_block, nbytes, now):
         code = m
         r["seq"] = (seq + 2) & 0xFF
     r["heard_s"] = now
+    r["early_reads"] += early
     lockstep.accept(r, now)  # awaited, not lost, the time checked above: ACCEPT
+    # Unpaced, the next state goes out at once: its wait starts now (the step's microseconds count as sent).
+    deadline = np.nan if r["paced"] else lockstep.sent_state(r, now)
     if log:
         code |= put_state_record(link, r, t_us)
     if landed != landed0:
@@ -174,7 +178,7 @@ def _step(link, state, f, iv, wind_block, noise_block, nbytes, now):
         code |= GPS_DUE
     if r["t_us"] >= r["duration_us"]:
         code |= DONE
-    return code
+    return code, deadline
 
 
 class HotPath:
@@ -209,12 +213,14 @@ class HotPath:
         self.record = fastlink.StateRecord(body=self.values[4:])
         self.log_area = link[_A_LOG:_A_SIZE]
 
-    def step(self, nbytes: int, now: float) -> int:
-        """The reply in ``rx[:nbytes]``, received at wall time ``now`` from the peer. Returns ``GENERAL``
-        (nothing changed) or the next datagram's length in ``datagram.out`` (0: out of float32 range) with the
-        rare events' flags. Positional: it runs every exchange."""
+    def step(self, nbytes: int, now: float, early: int = 0) -> tuple[int, float]:
+        """The reply in ``rx[:nbytes]``, received at wall time ``now`` from the peer (``early``: 1 if read before
+        waiting for it, counted in ``early_reads``). Returns ``GENERAL`` (nothing changed) or the next datagram's
+        length in ``datagram.out`` (0: out of float32 range) with the rare events' flags, and the lockstep's
+        deadline for the next state (NaN when paced: the caller's ``sent_state`` at the send). Positional: it runs
+        every exchange."""
         w = self.world
-        return _step(self._link, self.state, w._f, w._iv, w._wind_block, w.noise.block, nbytes, now)
+        return _step(self._link, self.state, w._f, w._iv, w._wind_block, w.noise.block, nbytes, now, early)
 
     def put_record(self, t_us: int, head: tuple[int, int, bool, bool]) -> int:
         """The general path's /sim/state record of state ``t_us``: ``head`` (t_us, case_t_us, released, landed)
@@ -269,6 +275,6 @@ def _probe(fn) -> list:
         hot.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
         ls.sent_state(0.001 * k)
         w = world
-        code = fn(hot._link, hot.state, w._f, w._iv, w._wind_block, w.noise.block, len(data), 0.001 * k + 0.0003)
-        got += [code, *w._f.tolist(), *w._iv.tolist(), *hot._link[_A_OUT:].tolist(), *hot.state.tobytes()]
+        code = fn(hot._link, hot.state, w._f, w._iv, w._wind_block, w.noise.block, len(data), 0.001 * k + 0.0003, 1)
+        got += [*code, *w._f.tolist(), *w._iv.tolist(), *hot._link[_A_OUT:].tolist(), *hot.state.tobytes()]
     return got

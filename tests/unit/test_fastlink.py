@@ -164,7 +164,7 @@ def test_linkserver_sends_the_reference_bytes_while_the_world_flies(world: str) 
                 controls = (0.5 + 0.05 * float(rng.normal()), *(0.02 * rng.normal(size=3)).tolist())
                 server.sim.exchange(controls, armed)
                 t += server.period_us
-                seq = server.encoder.seq
+                seq = server.seq  # the link's sequence number (the encoder's is the GPS fixes')
                 fast_bytes = server._encode(t)
                 server.encoder.seq = seq
                 assert fast_bytes == world_datagram(server.sim, server.encoder, t, landed=server.landed,
@@ -185,12 +185,19 @@ class RecordingLog:
     def channel(self, topic: str, schema: object) -> int:
         return 1
 
-    def write_record_bytes(self, channel_id: int, t_ns: int, head: tuple, body: bytes) -> None:
-        assert channel_id == 0
-        self.records.append((t_ns, struct.pack(f"<{len(head)}d", *head) + body))
+    def write_packed(self, packed: memoryview, count: int = 1) -> None:
+        """Records as the pipe carries them: ``b"R" u16 channel i64 t_ns u16 count`` and the float64 values."""
+        data, pos = bytes(packed), 0
+        for _ in range(count):
+            kind, channel_id, t_ns, n = struct.unpack_from("<cHqH", data, pos)
+            assert kind == b"R" and channel_id == 0
+            pos += 13
+            self.records.append((t_ns, data[pos:pos + 8 * n]))
+            pos += 8 * n
+        assert pos == len(data)
 
     def write_record(self, channel_id: int, t_ns: int, values: tuple) -> None:
-        assert channel_id != 0  # /sim/state goes through write_record_bytes; the GPS's own records come here
+        assert channel_id != 0  # /sim/state comes packed (write_packed); the GPS's own records come here
 
     def write(self, channel_id: int, t_ns: int, record: dict) -> None:
         pass
@@ -229,6 +236,7 @@ def test_state_records_are_the_tuples_simlink_packed_before(world: str) -> None:
                 values = (t_us, case_t, released, landed, *before, *controls, *applied, *seen)
                 expected.append((t_us * 1000, struct.pack(f"<{len(values)}d", *values)))
                 server._exchange(t_us, controls, armed)
+            server.flush_log()
             assert log.records == expected
             assert any(struct.unpack_from("<d", r, 8 * 18)[0] != 0.0 for _, r in log.records)  # d_z seen
         finally:

@@ -41,8 +41,14 @@ class RecordingLog:
     def channel(self, topic: str, schema: object) -> int:
         return 1
 
-    def write_record_bytes(self, channel_id: int, t_ns: int, head: tuple, body: bytes) -> None:
-        self.items.append(("state", channel_id, t_ns, struct.pack(f"<{len(head)}d", *head) + body))
+    def write_packed(self, packed: memoryview, count: int = 1) -> None:
+        data, pos = bytes(packed), 0
+        for _ in range(count):
+            kind, channel_id, t_ns, n = struct.unpack_from("<cHqH", data, pos)
+            assert kind == b"R"
+            self.items.append(("state", channel_id, t_ns, data[pos + 13:pos + 13 + 8 * n]))
+            pos += 13 + 8 * n
+        assert pos == len(data)
 
     def write_record(self, channel_id: int, t_ns: int, values: tuple) -> None:
         self.items.append(("record", channel_id, t_ns, struct.pack(f"<{len(values)}d", *values)))
@@ -149,9 +155,9 @@ def feed(server: LinkServer, data: bytes, addr: tuple, pending_send: bool, *, ge
 
 def snapshot(server: LinkServer) -> tuple:
     sim = server.sim
-    return (server._state_bytes, sim._f.tobytes(), sim._iv.tolist(), sim._wind_block.tobytes(),
-            sim.noise.block.tobytes(), server.encoder.seq, server.counters(), server.landed, server.stopping,
-            server._gps_due_us, sim.t_us, sim.released, sim.dropped, sim.measurement, sim.state)
+    return (bytes(server._state_bytes), sim._f.tobytes(), sim._iv.tolist(), sim._wind_block.tobytes(),
+            sim.noise.block.tobytes(), server.seq, server.counters(), server.landed, server.stopping,
+            server.lockstep.record.tobytes(), sim.t_us, sim.released, sim.dropped, sim.measurement, sim.state)
 
 
 @pytest.mark.parametrize("log", [False, True], ids=["no-log", "log"])
@@ -190,6 +196,8 @@ def test_hot_path_is_the_general_path_bit_for_bit(name: str, log: bool, monkeypa
             assert snapshot(hot) == snapshot(ref), (kind, k)
         if log:
             assert hot_log is not None and ref_log is not None
+            hot.flush_log()
+            ref.flush_log()
             assert hot_log.items == ref_log.items
             assert sum(item[0] == "state" for item in hot_log.items) == hot.lockstep.exchanges
         counters = hot.counters()
@@ -218,11 +226,14 @@ def test_hot_path_refuses_without_changing_anything() -> None:
         t = server.lockstep.t_us
 
         def before() -> tuple:
-            return (sim._f.tobytes(), sim._iv.tolist(), hp.record.body.tobytes(), hp.datagram.out.tobytes())
+            return (sim._f.tobytes(), sim._iv.tolist(), hp.values.tobytes(), hp.datagram.out.tobytes(),
+                    hp.state.tobytes(), hp.log_area.tobytes())
 
-        def code_of(data: bytes, t_us: int = t) -> int:
+        def code_of(data: bytes) -> int:
             hp.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-            return hp.step(len(data), t_us, 0)
+            return hp.step(len(data), 2.0)
+
+        server.lockstep.sent_state(1.0)
 
         unarmed = plantlink.encode_controls(enc, time_usec=t, controls=(0.5, 0.0, 0.0, 0.0), armed=False)
         armed = plantlink.encode_controls(enc, time_usec=t, controls=(0.5, 0.0, 0.0, 0.0), armed=True)
@@ -240,6 +251,12 @@ def test_hot_path_refuses_without_changing_anything() -> None:
             seen = before()
             assert code_of(data) == hotpath.GENERAL, what
             assert before() == seen, what
+        server.lockstep.on_timeout(10.0)  # the peer reported lost: the first reply after is the general path's
+        seen = before()
+        assert code_of(unarmed) == hotpath.GENERAL
+        assert before() == seen
+        server.lockstep.accept(None)
+        server.lockstep.sent_state(20.0)
         assert code_of(unarmed) > 0  # held and unarmed: the hot path's
     finally:
         server.close()
