@@ -169,7 +169,7 @@ def test_hot_path_is_the_general_path_bit_for_bit(name: str, log: bool, monkeypa
 
     def counting(*args):  # type: ignore[no-untyped-def]
         code = step(*args)
-        taken.append(code)
+        taken.append(code[0])
         return code
 
     monkeypatch.setattr(hotpath, "_step", counting)
@@ -184,15 +184,15 @@ def test_hot_path_is_the_general_path_bit_for_bit(name: str, log: bool, monkeypa
         period = hot.period_us
         rng_hot, rng_ref = np.random.default_rng(5), np.random.default_rng(5)
         enc_hot, enc_ref = Encoder(1, 1), Encoder(1, 1)
-        pending = {id(hot): True, id(ref): True}
+        for server in (hot, ref):
+            server.lockstep.sent_state(0.5)  # _serve sends state 0 and waits for its reply
         for kind, k in script(name, n_exchanges):
             for server, enc, rng in ((hot, enc_hot, rng_hot), (ref, enc_ref, rng_ref)):
-                if pending[id(server)]:  # _serve sends the state and waits for its reply
-                    server.lockstep.sent_state(1.0 + k)
-                    pending[id(server)] = False
                 clock[0] = 1.0 + k + 0.0001 * (1 + k % 7)
                 data, addr = datagram(kind, k, server.lockstep.t_us, period, enc, name, rng)
-                pending[id(server)] = feed(server, data, addr, pending[id(server)], general=server is ref)
+                if feed(server, data, addr, False, general=server is ref):
+                    # _serve sends the next state at once and waits for its reply (the step started that wait).
+                    server.lockstep.sent_state(clock[0])
             assert snapshot(hot) == snapshot(ref), (kind, k)
         if log:
             assert hot_log is not None and ref_log is not None
@@ -231,7 +231,7 @@ def test_hot_path_refuses_without_changing_anything() -> None:
 
         def code_of(data: bytes) -> int:
             hp.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-            return hp.step(len(data), 2.0)
+            return hp.step(len(data), 2.0)[0]
 
         server.lockstep.sent_state(1.0)
 
@@ -251,13 +251,13 @@ def test_hot_path_refuses_without_changing_anything() -> None:
             seen = before()
             assert code_of(data) == hotpath.GENERAL, what
             assert before() == seen, what
-        server.lockstep.on_timeout(10.0)  # the peer reported lost: the first reply after is the general path's
-        seen = before()
-        assert code_of(unarmed) == hotpath.GENERAL
-        assert before() == seen
-        server.lockstep.accept(None)
-        server.lockstep.sent_state(20.0)
         assert code_of(unarmed) > 0  # held and unarmed: the hot path's
+        assert server.lockstep.awaiting  # unpaced, the step started the next state's wait
+        server.lockstep.on_timeout(1e3)  # the peer reported lost: the first reply after is the general path's
+        seen = before()
+        assert code_of(plantlink.encode_controls(enc, time_usec=server.lockstep.t_us, controls=(0.5, 0.0, 0.0, 0.0),
+                                                 armed=False)) == hotpath.GENERAL
+        assert before() == seen
     finally:
         server.close()
         sock.close()
