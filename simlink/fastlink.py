@@ -18,7 +18,6 @@ without the general parser's scan (anything else goes to the parser).
 from __future__ import annotations
 
 import math
-import sys
 from typing import Any
 
 import numba
@@ -143,7 +142,6 @@ class StateDatagram:
 #: The ``/sim/state`` record after its four leading integers (``simlink.app.STATE_FORMAT``): state 12, d 6,
 #: controls 4, applied 4, meas 12, wind 3, dropped: the body ``StateRecord`` fills.
 RECORD_BODY = 42
-_LITTLE = sys.byteorder == "little"
 
 
 @numba.njit(cache=True)
@@ -171,7 +169,7 @@ def _record_after(rec, s, d, c0, c1, c2, c3, released):
 class StateRecord:
     """One ``/sim/state`` record's body, filled from the world's arrays without a Python float in between:
     ``before(...)`` with the instant the exchange starts from, ``after(...)`` once it ran; :attr:`body` is then
-    the 42 float64 of ``state .. dropped`` (``AsyncMcapLog.write_record_bytes`` takes it with the four leading
+    the 42 float64 of ``state .. dropped`` (``simlink.hotpath.put_state_record`` packs it after the four leading
     integers as its head). The tests hold it to the tuple simlink packed before, byte for byte."""
 
     __slots__ = ("body",)
@@ -179,10 +177,6 @@ class StateRecord:
     def __init__(self, *, body: np.ndarray | None = None) -> None:
         """``body``: the float64 buffer (RECORD_BODY) to fill (a view of ``simlink.hotpath``'s arena), else new."""
         self.body = np.zeros(RECORD_BODY) if body is None else body
-
-    def body_bytes(self) -> bytes:
-        """The body as little-endian float64 (the log's wire order)."""
-        return self.body.tobytes() if _LITTLE else self.body.astype("<f8").tobytes()
 
     def before(self, s: np.ndarray, wind: np.ndarray, dropped: bool) -> None:
         """The true state and measurement in ``s`` (``S_*`` layout), the wind, the dropped flag: what the world is

@@ -30,6 +30,8 @@ area to the log writer), ``DONE`` (``--duration`` reached).
 
 from __future__ import annotations
 
+import sys
+
 import numba
 import numpy as np
 from numba.extending import register_jitable
@@ -42,6 +44,9 @@ from sitl_common import jit
 from sitl_common.logwriter import RECORD_HEAD_BYTES, put_record_head
 
 register_jitable(put_record_head)  # plain Python from Python; compiled into put_state_record
+
+if sys.byteorder != "little":  # the log area's float64 and the datagram's float32 are written in native order
+    raise ImportError("simlink.hotpath writes the little-endian wire and log formats natively")
 
 #: ``step`` could not take this reply: nothing changed, the general path (parser, lockstep, World) takes it.
 GENERAL = -1
