@@ -280,6 +280,8 @@ class LinkServer:
                     else:
                         self._deadline_s = ls.sent_state(now)
                     wait = self._deadline_s - now
+                    if wait <= 0.0:  # the step started the wait before this send and it is over: resend
+                        continue
                     spin = spin_s
                 elif wait <= spin_s:
                     spin = wait  # a short pacing wait: poll it out rather than oversleep in a blocking wait
