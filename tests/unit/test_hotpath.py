@@ -41,8 +41,14 @@ class RecordingLog:
     def channel(self, topic: str, schema: object) -> int:
         return 1
 
-    def write_record_bytes(self, channel_id: int, t_ns: int, head: tuple, body: bytes) -> None:
-        self.items.append(("state", channel_id, t_ns, struct.pack(f"<{len(head)}d", *head) + body))
+    def write_packed(self, packed: memoryview, count: int = 1) -> None:
+        data, pos = bytes(packed), 0
+        for _ in range(count):
+            kind, channel_id, t_ns, n = struct.unpack_from("<cHqH", data, pos)
+            assert kind == b"R"
+            self.items.append(("state", channel_id, t_ns, data[pos + 13:pos + 13 + 8 * n]))
+            pos += 13 + 8 * n
+        assert pos == len(data)
 
     def write_record(self, channel_id: int, t_ns: int, values: tuple) -> None:
         self.items.append(("record", channel_id, t_ns, struct.pack(f"<{len(values)}d", *values)))
@@ -149,9 +155,9 @@ def feed(server: LinkServer, data: bytes, addr: tuple, pending_send: bool, *, ge
 
 def snapshot(server: LinkServer) -> tuple:
     sim = server.sim
-    return (server._state_bytes, sim._f.tobytes(), sim._iv.tolist(), sim._wind_block.tobytes(),
-            sim.noise.block.tobytes(), server.encoder.seq, server.counters(), server.landed, server.stopping,
-            server._gps_due_us, sim.t_us, sim.released, sim.dropped, sim.measurement, sim.state)
+    return (bytes(server._state_bytes), sim._f.tobytes(), sim._iv.tolist(), sim._wind_block.tobytes(),
+            sim.noise.block.tobytes(), server.seq, server.counters(), server.landed, server.stopping,
+            server.lockstep.record.tobytes(), sim.t_us, sim.released, sim.dropped, sim.measurement, sim.state)
 
 
 @pytest.mark.parametrize("log", [False, True], ids=["no-log", "log"])
@@ -163,7 +169,7 @@ def test_hot_path_is_the_general_path_bit_for_bit(name: str, log: bool, monkeypa
 
     def counting(*args):  # type: ignore[no-untyped-def]
         code = step(*args)
-        taken.append(code)
+        taken.append(code[0])
         return code
 
     monkeypatch.setattr(hotpath, "_step", counting)
@@ -178,18 +184,20 @@ def test_hot_path_is_the_general_path_bit_for_bit(name: str, log: bool, monkeypa
         period = hot.period_us
         rng_hot, rng_ref = np.random.default_rng(5), np.random.default_rng(5)
         enc_hot, enc_ref = Encoder(1, 1), Encoder(1, 1)
-        pending = {id(hot): True, id(ref): True}
+        for server in (hot, ref):
+            server.lockstep.sent_state(0.5)  # _serve sends state 0 and waits for its reply
         for kind, k in script(name, n_exchanges):
             for server, enc, rng in ((hot, enc_hot, rng_hot), (ref, enc_ref, rng_ref)):
-                if pending[id(server)]:  # _serve sends the state and waits for its reply
-                    server.lockstep.sent_state(1.0 + k)
-                    pending[id(server)] = False
                 clock[0] = 1.0 + k + 0.0001 * (1 + k % 7)
                 data, addr = datagram(kind, k, server.lockstep.t_us, period, enc, name, rng)
-                pending[id(server)] = feed(server, data, addr, pending[id(server)], general=server is ref)
+                if feed(server, data, addr, False, general=server is ref):
+                    # _serve sends the next state at once and waits for its reply (the step started that wait).
+                    server.lockstep.sent_state(clock[0])
             assert snapshot(hot) == snapshot(ref), (kind, k)
         if log:
             assert hot_log is not None and ref_log is not None
+            hot.flush_log()
+            ref.flush_log()
             assert hot_log.items == ref_log.items
             assert sum(item[0] == "state" for item in hot_log.items) == hot.lockstep.exchanges
         counters = hot.counters()
@@ -218,11 +226,14 @@ def test_hot_path_refuses_without_changing_anything() -> None:
         t = server.lockstep.t_us
 
         def before() -> tuple:
-            return (sim._f.tobytes(), sim._iv.tolist(), hp.record.body.tobytes(), hp.datagram.out.tobytes())
+            return (sim._f.tobytes(), sim._iv.tolist(), hp.values.tobytes(), hp.datagram.out.tobytes(),
+                    hp.state.tobytes(), hp.log_area.tobytes())
 
-        def code_of(data: bytes, t_us: int = t) -> int:
+        def code_of(data: bytes) -> int:
             hp.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-            return hp.step(len(data), t_us, 0)
+            return hp.step(len(data), 2.0)[0]
+
+        server.lockstep.sent_state(1.0)
 
         unarmed = plantlink.encode_controls(enc, time_usec=t, controls=(0.5, 0.0, 0.0, 0.0), armed=False)
         armed = plantlink.encode_controls(enc, time_usec=t, controls=(0.5, 0.0, 0.0, 0.0), armed=True)
@@ -241,6 +252,12 @@ def test_hot_path_refuses_without_changing_anything() -> None:
             assert code_of(data) == hotpath.GENERAL, what
             assert before() == seen, what
         assert code_of(unarmed) > 0  # held and unarmed: the hot path's
+        assert server.lockstep.awaiting  # unpaced, the step started the next state's wait
+        server.lockstep.on_timeout(1e3)  # the peer reported lost: the first reply after is the general path's
+        seen = before()
+        assert code_of(plantlink.encode_controls(enc, time_usec=server.lockstep.t_us, controls=(0.5, 0.0, 0.0, 0.0),
+                                                 armed=False)) == hotpath.GENERAL
+        assert before() == seen
     finally:
         server.close()
         sock.close()
