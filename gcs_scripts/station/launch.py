@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from gcs_scripts.station.foxglove_live import LiveServer
 
 _LISTEN = re.compile(r"simlink: listening on udp://([\d.]+):(\d+)")
-_FC = re.compile(r"^fc: ")
+FC_READY = re.compile(r"^fc: plant udp://")  # fc's start line (FlightController.describe)
 _NOTICE = re.compile(r"^(simlink|fc): compiling ")
 
 
@@ -152,7 +152,7 @@ class Stack:
             assert self.sim is not None and self.fc is not None
             self.sim.wait_line(_LISTEN, timeout_s)
             mark("stack:sim-listening")
-            match = self.fc.wait_line(_FC, timeout_s)
+            match = self.fc.wait_line(FC_READY, timeout_s)
             mark("stack:fc-ready")
         except BaseException:
             self.stop()

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from gcs_scripts.station import launch
 from gcs_scripts.station.launch import Child
 from sitl_common import startup
 
@@ -68,10 +69,10 @@ def test_cold_numba_cache_is_announced_before_compiling(module: str, tmp_path: P
 
 
 def test_warm_cache_is_not_announced() -> None:
-    from simlink import fastlink
+    from simlink.world import kernel as wk
 
-    fastlink.verify()  # loads the kernels, or compiles them and writes the cache (a fresh clone)
-    assert not startup.cache_missing(fastlink)
+    wk.warm_up()  # loads the kernel, or compiles it and writes the cache (a fresh clone)
+    assert not startup.cache_missing(wk)
 
 
 def test_launcher_passes_the_notice_on(capfd: pytest.CaptureFixture[str]) -> None:
@@ -80,3 +81,15 @@ def test_launcher_passes_the_notice_on(capfd: pytest.CaptureFixture[str]) -> Non
     child.wait_line(re.compile(NOTICE), timeout_s=WAIT_S)  # the reader relays a line before it queues it
     child.stop()
     assert line in capfd.readouterr().err.splitlines()
+
+
+def test_fc_is_ready_at_its_start_line_not_at_the_notice() -> None:
+    """On a cold cache fc prints the notice first: the launcher waits on for fc's start line (its ports)."""
+    notice = f"fc: {NOTICE} (numba), once"
+    banner = "fc: plant udp://127.0.0.1:4560 gcs udp://127.0.0.1:18570->127.0.0.1:14550 api udp://x"
+    code = f"import sys; print({notice!r}, file=sys.stderr, flush=True); print({banner!r}, flush=True)"
+    child = Child("fc", [sys.executable, "-c", code])
+    try:
+        assert child.wait_line(launch.FC_READY, timeout_s=WAIT_S).string == banner
+    finally:
+        child.stop()
