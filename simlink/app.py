@@ -100,15 +100,15 @@ class LinkServer:
     returns when stopped. The link's state lives in one record (``simlink.hotpath.LINK``): the counters below and
     ``lockstep`` are views of it."""
 
-    bad_datagrams = field("bad_datagrams", int)
-    other_frames = field("other_frames", int)
-    invalid_controls = field("invalid_controls", int)
-    recv_errors = field("recv_errors", int)
-    send_errors = field("send_errors", int)
-    peer_changes = field("peer_changes", int)
-    foreign = field("foreign", int)  # valid frames from another address while the peer is alive: ignored
-    early_reads = field("early_reads", int)  # replies read before waiting for them (already queued)
-    seq = field("seq", int)  # the next state datagram's first frame sequence number
+    bad_datagrams = field("bad_datagrams")
+    other_frames = field("other_frames")
+    invalid_controls = field("invalid_controls")
+    recv_errors = field("recv_errors")
+    send_errors = field("send_errors")
+    peer_changes = field("peer_changes")
+    foreign = field("foreign")  # valid frames from another address while the peer is alive: ignored
+    early_reads = field("early_reads")  # replies read before waiting for them (already queued)
+    seq = field("seq")  # the next state datagram's first frame sequence number
 
     def __init__(
         self,

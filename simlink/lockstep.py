@@ -144,16 +144,17 @@ class Timeout(IntFlag):
     PEER_LOST = 2  # report the peer lost (once per loss)
 
 
-def field(name: str, kind: type) -> property:
-    """A Lockstep attribute that reads and writes the field ``name`` of its record as a Python number."""
+def field(name: str) -> property:
+    """An attribute that reads and writes the field ``name`` of its record (``self._r``) as the Python number its
+    dtype gives (``item()``: int, float or bool)."""
 
-    def get(self: Lockstep) -> Any:
-        return kind(self._r[name])
+    def get(self: Any) -> Any:
+        return self._r[name].item()
 
-    def put(self: Lockstep, value: Any) -> None:
+    def put(self: Any, value: Any) -> None:
         self._r[name] = value
 
-    return property(get, put, doc=f"The lockstep record's ``{name}``.")
+    return property(get, put, doc=f"The link record's ``{name}``.")
 
 
 class Lockstep:
@@ -200,18 +201,18 @@ class Lockstep:
         r["resend_at_s"] = math.inf
         r["lost_at_s"] = math.inf
 
-    period_us = field("period_us", int)
-    t_us = field("t_us", int)
-    awaiting = field("awaiting", bool)
-    peer_lost = field("peer_lost", bool)
-    exchanges = field("exchanges", int)
-    resends = field("resends", int)
-    resend_timeout_s = field("resend_timeout_s", float)
-    resend_timeout_min_s = field("resend_timeout_min_s", float)
-    backoff_max_s = field("backoff_max_s", float)
-    peer_timeout_s = field("peer_timeout_s", float)
-    rto_s = field("rto_s", float)
-    rttvar_s = field("rttvar_s", float)
+    period_us = field("period_us")
+    t_us = field("t_us")
+    awaiting = field("awaiting")
+    peer_lost = field("peer_lost")
+    exchanges = field("exchanges")
+    resends = field("resends")
+    resend_timeout_s = field("resend_timeout_s")
+    resend_timeout_min_s = field("resend_timeout_min_s")
+    backoff_max_s = field("backoff_max_s")
+    peer_timeout_s = field("peer_timeout_s")
+    rto_s = field("rto_s")
+    rttvar_s = field("rttvar_s")
 
     @property
     def srtt_s(self) -> float | None:
