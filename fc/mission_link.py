@@ -136,20 +136,16 @@ class MissionLink:
             else:
                 self.fc.notify(MAV_SEVERITY_WARNING, f"DO_SET_MISSION_CURRENT {seq!r}: no such item", "refused")
             return True
-        if req.command == MAV_CMD_DO_ORBIT:
-            result, text = self._orbit(req)
-            self.fc.replies.append(Ack(req.command, result, req.src_system, req.src_component, link))
-            if text:
-                self.fc.notify(MAV_SEVERITY_WARNING, text, "orbit")
-            return True
-        if req.command == MAV_CMD_DO_REPOSITION:
-            result, text = self._reposition(req)
-            self.fc.replies.append(Ack(req.command, result, req.src_system, req.src_component, link))
-            if text:
-                self.fc.notify(MAV_SEVERITY_WARNING if result != MAV_RESULT_ACCEPTED else MAV_SEVERITY_INFO,
-                                text, "reposition")
-            return True
-        return False
+        handler = {MAV_CMD_DO_ORBIT: (self._orbit, "orbit"),
+                   MAV_CMD_DO_REPOSITION: (self._reposition, "reposition")}.get(req.command)
+        if handler is None:
+            return False
+        run, event = handler
+        result, text = run(req)
+        self.fc.replies.append(Ack(req.command, result, req.src_system, req.src_component, link))
+        if text:
+            self.fc.notify(MAV_SEVERITY_WARNING if result != MAV_RESULT_ACCEPTED else MAV_SEVERITY_INFO, text, event)
+        return True
 
     def _reposition(self, req: Command) -> tuple[int, str | None]:
         """DO_REPOSITION (MAVSDK goto_location): AUTO.LOITER at lat/lon/alt (AMSL, or above home in a relative
