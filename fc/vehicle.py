@@ -106,9 +106,8 @@ class Status(NamedTuple):
     battery_voltage_v: float
     disturbance_estimates: tuple[float, ...]
     task: str
-    #: HEARTBEAT's fields (PX4's mode encoding, fc.commander).
+    #: HEARTBEAT's fields (PX4's mode encoding, fc.commander; its custom_mode is derived from ``mode``).
     base_mode: int
-    custom_mode: int
     system_status: int
     #: The plant link is up and a state arrived (SYS_STATUS health).
     healthy: bool
@@ -131,6 +130,11 @@ class Status(NamedTuple):
     sensors: Sensors
     #: CURRENT_MODE.intended_custom_mode: the mode the user last asked for (a failsafe's mode is not).
     intended_custom_mode: int
+
+    @property
+    def custom_mode(self) -> int:
+        """HEARTBEAT's custom_mode: ``mode`` in PX4's encoding."""
+        return px4_custom_mode(*self.mode)
 
 
 class Vehicle:
@@ -509,7 +513,7 @@ class Vehicle:
             self.t_now, armed, (main, sub), mode_name(main, sub), cmd.failsafe, self.landed_state(), self.t_arm,
             st.pos if st is not None else None, self.sp, self.controls, self.home, remaining, b.voltage_v,
             c.disturbance_estimates, type(self.navigator.task).__name__,
-            cmd.base_mode, px4_custom_mode(main, sub), cmd.system_status, self.plant_up and st is not None,
+            cmd.base_mode, cmd.system_status, self.plant_up and st is not None,
             st, self.odo, c.att_ref, c.thrust_mps2 / c.config.limits.thrust_max_mps2 if armed else 0.0,
             b.current_a, b.used_mah, b.level, int(self._p["BAT1_N_CELLS"]), self.missions.mission_current().fields,
             self.gps, self.geo, self.sensors(), cmd.intended_custom_mode,

@@ -227,8 +227,7 @@ def _snapshots() -> list[Any]:
     ground = _core(STATE).status()
     sp = ground.setpoint._replace(pos=(1.0, -2.0, 3.5), vel=(0.5, 0.25, -0.125), acc=(0.1, 0.0, -0.3),
                                   yaw_rad=0.7, yaw_rate_radps=-0.2)
-    flying = ground._replace(armed=True, base_mode=157, mode=(6, 0), custom_mode=6 << 16, system_status=4,
-                             landed_state=2,
+    flying = ground._replace(armed=True, base_mode=157, mode=(6, 0), system_status=4, landed_state=2,
                              thrust=0.43, setpoint=sp, att_ref_rad=(0.05, -0.1, 1.2), battery_remaining=0.731,
                              battery_voltage_v=15.93, battery_current_a=11.7, battery_used_mah=512.4,
                              disturbance_estimates=(0.1, -0.2, 0.3, 0.01, -0.02, 0.03),
