@@ -56,6 +56,7 @@ from fc.commander import (
 from fc.config import ConfigError, FcConfig, load_config
 from fc.control import kernel as ck
 from fc.control.cascade import Setpoint
+from fc.failure_injection import FailureInjection
 from fc.gcs_service import GcsServices
 from fc.geo import DEFAULT_HOME, GeoError, parse_home
 from fc.log import FcLog
@@ -84,7 +85,7 @@ from fc.params import (
 )
 from fc.scheduler import Divider
 from fc.vehicle import MAV_TYPE_GCS, Vehicle
-from sitl_common import cpus, plantlink, ports
+from sitl_common import cpus, failures, plantlink, ports
 from sitl_common.plantlink import PlantState
 from sitl_common.startup import mark, notice
 
@@ -178,6 +179,11 @@ class FlightController:
                                     setup_signing=opts.setup_signing, params_path=opts.params_path,
                                     params_save=opts.params_save, reset_due=self._reset_due)
         self.param_server = self.services.param_server
+        # MAV_CMD_INJECT_FAILURE (fc.failure_injection): the battery and the links here, the sensors in simlink.
+        self.failures = FailureInjection(params=v.params, battery=v.battery, links=self.links,
+                                         has_gps=lambda: v.gps is not None, plant_up=lambda: v.plant_up,
+                                         send_plant=self.plant.send, encoder=self.plant.outbox.encoder,
+                                         emit=self.out.emit)
         self.exposure_warning = self.services.exposure_warning
         self.warn_exposed = self.services.warn_exposed
         self._case_div = Divider(CASE_T0_HZ)
@@ -676,6 +682,8 @@ class FlightController:
         for frame in plant.parser.feed(data):
             if frame.msg_id == plantlink.ID_STATE:
                 self._on_state(frame)
+            elif frame.msg_id == failures.ID_COMMAND_ACK:  # simlink's answer to a forwarded failure
+                self.failures.on_plant_ack(*failures.decode_fields(frame))  # type: ignore[misc]
             elif frame.msg_id == plantlink.ID_GPS:  # the world's GPS receiver (a few Hz): GPS_RAW_INT reports it
                 gps = plantlink.decode_gps(frame)
                 last_gps = self.vehicle.gps
@@ -863,7 +871,9 @@ class FlightController:
         accepted = v.setpoints.accepted
         name = link.name
         for req in requests:
-            if isinstance(req, VEHICLE_REQUESTS) and not (isinstance(req, Command) and req.command in SHELL_COMMANDS):
+            if isinstance(req, Command) and req.command == failures.MAV_CMD_INJECT_FAILURE:
+                self.failures.handle(name, req, wall_s=self._wall())
+            elif isinstance(req, VEHICLE_REQUESTS) and not (isinstance(req, Command) and req.command in SHELL_COMMANDS):
                 replies = v.handle(req, link=name, wall_s=self._wall())
                 if replies:
                     self.out.emit(replies)
@@ -885,6 +895,7 @@ class FlightController:
         replies = v.housekeeping(wall_s=now)  # the mission upload's retries; the commander's parameters
         if replies:
             self.out.emit(replies)
+        self.failures.poll(now)  # forwarded failures simlink has not answered yet
         signing = self.services.signing
         if signing is not None:
             signing.advance()

@@ -21,8 +21,12 @@ BATTERY_NAMES = ("BAT1_CAPACITY", "BAT1_N_CELLS", "BAT1_V_EMPTY", "BAT1_V_CHARGE
                  "BAT_I_HOVER", "BAT_LOW_THR", "BAT_CRIT_THR", "BAT_EMERGEN_THR")
 BATTERY_DEFAULTS: dict[str, float] = {d.name: float(d.default) for d in FAILSAFE_PARAMS if d.name in BATTERY_NAMES}
 
-# Warning levels (MAV_BATTERY_CHARGE_STATE)
-OK, LOW, CRITICAL, EMERGENCY = 1, 2, 3, 4
+# Warning levels (MAV_BATTERY_CHARGE_STATE); UNHEALTHY: the pack is disconnected (an injected failure)
+OK, LOW, CRITICAL, EMERGENCY, UNHEALTHY = 1, 2, 3, 4, 6
+# The injected failure in force (FAILURE_TYPE, fc.failure_injection): none, disconnected, reading wrong
+FAULT_NONE, FAULT_OFF, FAULT_WRONG = 0, 1, 4
+#: A wrong pack reads this far below BAT_CRIT_THR (PX4's failure injection: "just below the threshold").
+WRONG_MARGIN = 0.01
 
 
 class Battery:
@@ -33,13 +37,18 @@ class Battery:
         self.reset()
 
     def reset(self) -> None:
+        self.fault = FAULT_NONE
         self.used_mah = 0.0
         self.current_a = self.p["BAT_I_IDLE"]
         self._t_us: int | None = None
 
     @property
     def remaining(self) -> float:
-        return max(0.0, 1.0 - self.used_mah / self.p["BAT1_CAPACITY"])
+        """The remaining fraction the pack reports (a wrong one: just below BAT_CRIT_THR, if not lower)."""
+        left = max(0.0, 1.0 - self.used_mah / self.p["BAT1_CAPACITY"])
+        if self.fault == FAULT_WRONG:
+            return min(left, self.p["BAT_CRIT_THR"] - WRONG_MARGIN)
+        return left
 
     @property
     def voltage_v(self) -> float:
@@ -49,6 +58,8 @@ class Battery:
 
     @property
     def level(self) -> int:
+        if self.fault == FAULT_OFF:
+            return UNHEALTHY
         r, p = self.remaining, self.p
         if r <= p["BAT_EMERGEN_THR"]:
             return EMERGENCY

@@ -7,6 +7,7 @@ and the wall time in (no clock is read here):
 - offboard setpoints: lost after ``COM_OF_LOSS_T`` without a sample of either kind (in OFFBOARD); then
   ``COM_OBL_RC_ACT``; the failsafe clears when the stream is back while it still holds;
 - battery: ``COM_LOW_BAT_ACT`` at each new level of the model (``fc.battery``);
+- global position (GPS): lost in a mode that needs it, PX4's mode fallback: land at once;
 - escalation: the failsafe's hold of ``COM_FAIL_ACT_T``, then its action (``Commander.failsafe_step``);
 - landed: disarm ``COM_DISARM_LAND`` after the land detector's LANDED (negative: never, as in PX4);
 - plant link: lost while armed, then restored: land.
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from fc.battery import CRITICAL, EMERGENCY, LOW, Battery
+from fc.battery import CRITICAL, EMERGENCY, LOW, UNHEALTHY, Battery
 from fc.commander import (
     ACTION_DISARM,
     ACTION_HOLD,
@@ -28,11 +29,16 @@ from fc.commander import (
     ACTION_RTL,
     LAND,
     LANDED,
+    LOITER,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
+    MISSION,
+    ORBIT,
+    RTL,
+    TAKEOFF,
     Commander,
     LandDetector,
     Outcome,
@@ -44,6 +50,11 @@ from fc.setpoint import SetpointStore
 #: NAV_DLL_ACT 0: report only).
 OBL_ACTIONS = {0: ACTION_POSITION, 3: ACTION_RTL, 4: ACTION_LAND, 5: ACTION_HOLD, 7: ACTION_DISARM}
 DLL_ACTIONS = {1: ACTION_HOLD, 2: ACTION_RTL, 3: ACTION_LAND, 6: ACTION_DISARM}
+
+#: The modes PX4 runs only with a global position (its mode requirements): AUTO.MISSION, AUTO.LOITER, AUTO.RTL,
+#: AUTO.TAKEOFF (its altitude is AMSL) and the orbit.
+GLOBAL_POSITION_MODES = (MISSION, LOITER, RTL, TAKEOFF, ORBIT)
+NO_GLOBAL_POSITION = "no global position"
 
 Apply = Callable[..., None]  # apply(outcome, *, command, event=None)
 Notify = Callable[..., None]  # notify(severity, text, event, **detail)
@@ -74,6 +85,7 @@ class FailsafeMonitor:
         self.plant_lost_armed = False
         self.bat_level_seen = 1
         self.landed_since: int | None = None  # when the land detector last said LANDED (armed)
+        self.global_lost = False
 
     # ---- events ----------------------------------------------------------------------------------------
     def gcs_heartbeat(self, t_us: int, wall_s: float) -> None:
@@ -143,6 +155,27 @@ class FailsafeMonitor:
             self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
         return True
 
+    def global_position_check(self, t: int, *, ok: bool) -> None:
+        """The global position (the GPS receiver's fix, ``fc.health.gps_health``) lost or back. PX4's mode fallback
+        (commander ``Failsafe::checkModeFallback``): a mode that needs it cannot run, nor can its fallback RTL;
+        LAND can (fc's local position, the odometry, is still valid), so the vehicle lands at once (no hold:
+        holding needs the global position too)."""
+        cmd = self.cmd
+        if ok:
+            if self.global_lost:
+                self.global_lost = False
+                self._notify(MAV_SEVERITY_INFO, "GPS regained", "gps_regained")
+            return
+        if not self.global_lost:
+            self.global_lost = True
+            self._notify(MAV_SEVERITY_CRITICAL, "GPS lost: no global position", "gps_lost")
+        if cmd.armed and cmd.mode in GLOBAL_POSITION_MODES:
+            self._apply(cmd.trigger_failsafe(NO_GLOBAL_POSITION, ACTION_LAND, t), command=MAV_CMD_DO_SET_MODE,
+                        event="failsafe")
+            step = cmd.failsafe_step(t, 0)
+            if step is not None:
+                self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+
     def check_landed(self, t: int) -> None:
         """Landed: disarm after COM_DISARM_LAND (negative: never)."""
         since = self.landed_since
@@ -158,7 +191,7 @@ class FailsafeMonitor:
         bat = self.battery
         bat.update(t, self.cascade.thrust_mps2 / self._g if cmd.armed else 0.0)
         level = bat.level
-        if level <= self.bat_level_seen:
+        if level <= self.bat_level_seen or level == UNHEALTHY:  # disconnected: a health error, no failsafe
             return
         self.bat_level_seen = level
         names = {LOW: "low", CRITICAL: "critical", EMERGENCY: "emergency"}

@@ -387,6 +387,9 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
     ParamDef("SIM_OF_WAIT", MAV_PARAM_TYPE_INT32, 0, 0, 1, "",
              "SITL: simulated time waits for the offboard setpoint stream (docs/sitl.md); a script sets 1 before "
              "it streams and 0 when it is done", values={0: "Off (PX4: the vehicle waits for no one)", 1: "Wait"}),
+    # PX4's failure injection switch (fc.failure_injection, docs/faults.md): MAV_CMD_INJECT_FAILURE is DENIED at 0.
+    ParamDef("SYS_FAILURE_EN", MAV_PARAM_TYPE_INT32, 0, 0, 1, "", "failure injection (MAV_CMD_INJECT_FAILURE)",
+             values={0: "Disabled", 1: "Enabled"}),
 )
 
 #: Every parameter in protocol order: ``param_index`` is the position here.

@@ -56,6 +56,7 @@ from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
 from fc.failsafe import FailsafeMonitor
 from fc.geo import DEFAULT_HOME, GeoFrame
+from fc.health import GPS as GPS_BIT
 from fc.health import Sensors, gps_health, sys_status_sensors
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
 from fc.mavlink.plant import ZERO_CONTROLS
@@ -311,6 +312,8 @@ class Vehicle:
         """The commander's periodic work (FAILSAFE_HZ, simulated time): failsafes, takeoff done, auto-disarm."""
         self.wall_s = wall_s
         cmd = self.commander
+        if self.gps is not None:  # a receiver: the global position rests on its fixes
+            self.failsafe.global_position_check(t, ok=self.sensors().health & GPS_BIT != 0)
         if not self.failsafe.check(t, wall_s):
             return
         # AUTO.TAKEOFF done: at the altitude, hold there.

@@ -49,8 +49,9 @@ from simlink.hotpath import DONE, GPS_DUE, LANDED_CHANGED, LENGTH, LOG_FULL
 from simlink.lockstep import Lockstep, Pacer, Reply, Timeout, field
 from simlink.world import kernel as wk
 from simlink.world import step as world_step
+from simlink.world.faults import Faults
 from simlink.world.pipeline import World
-from sitl_common import cpus, plantlink, ports
+from sitl_common import cpus, failures, plantlink, ports
 from sitl_common.config import ConfigError
 from sitl_common.logwriter import AsyncMcapLog
 from sitl_common.mcaplog import RecordFormat
@@ -166,7 +167,7 @@ class LinkServer:
         self.sock = sock
         sock.setblocking(False)
         self.encoder = Encoder(system_id, component_id)
-        self.parser = Parser(hot_ids=(plantlink.ID_CONTROLS,))
+        self.parser = Parser(hot_ids=(plantlink.ID_CONTROLS, failures.ID_COMMAND_LONG))
         self.duration_us = None if duration_s is None else round(duration_s * 1e6)
         if self.duration_us is not None:
             self._r["duration_us"] = self.duration_us
@@ -193,7 +194,10 @@ class LinkServer:
         self._state_bytes: bytes | memoryview = self._encode(0)
         self._state_length = -1
         # The world's GPS receiver (None without one): a HIL_GPS fix rides in the datagram when one is due.
-        self._gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log)
+        # The world's failures (simlink.world.faults): scheduled by the scenario, commanded through fc.
+        self.faults = Faults(scenario.world.faults)
+        self._gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log,
+                                         faults=self.faults)
         if self._gps is not None:
             self._r["gps_due_us"] = self._gps.next_us
 
@@ -422,7 +426,10 @@ class LinkServer:
             if frame is None:
                 t_us, controls, armed = fast  # type: ignore[misc]
             elif frame.msg_id != id_controls:
-                self.other_frames += 1
+                if frame.msg_id == failures.ID_COMMAND_LONG:
+                    self._on_command(frame)
+                else:
+                    self.other_frames += 1
                 continue
             else:
                 t_us, controls, armed = plantlink.decode_controls(frame)
@@ -437,6 +444,23 @@ class LinkServer:
                 self._exchange(t_us, controls, armed)
                 pending_send = True
         return pending_send
+
+    def _on_command(self, frame: Any) -> None:
+        """A COMMAND_LONG from fc (docs/sitl.md "Failure injection on the plant link"): INJECT_FAILURE goes to the
+        world's failures at the current case time; every command gets one COMMAND_ACK echoing param4."""
+        command, p1, p2, p3, p4 = failures.decode_fields(frame)  # type: ignore[misc]
+        request_id = int(p4) if p4 == p4 and abs(p4) < 2**31 else 0
+        result = failures.UNSUPPORTED
+        if command == failures.MAV_CMD_INJECT_FAILURE:
+            result, reason, failure = failures.check(p1, p2, p3)
+            if failure is not None:
+                result, reason = self.faults.command(failure, self.sim.t_us * 1e-6)
+            self._event("failure", f"failure {failure.describe() if failure else (p1, p2, p3)}: "
+                        f"{'accepted' if result == failures.ACCEPTED else reason}")
+        enc = self.encoder
+        enc.seq = int(self._r["seq"])  # the link record numbers the state datagrams too
+        self._send(failures.encode_ack(enc, command=int(command), result=result, request_id=request_id))
+        self._r["seq"] = enc.seq
 
     def _exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
         """Controls for state t_us accepted (the lockstep advanced): (release,) one world exchange (integrate one

@@ -11,6 +11,7 @@ from typing import Any
 
 from mavlean import Encoder
 from simlink.config import Scenario
+from simlink.world.faults import Faults
 from simlink.world.gps import GpsModel
 from sitl_common import plantlink
 from sitl_common.config import ConfigError
@@ -48,14 +49,15 @@ class GpsLink:
         self._ch = log.record_channel("/sim/gps", GPS_FORMAT) if log is not None else None
 
     @classmethod
-    def for_scenario(cls, scenario: Scenario, *, encoder: Encoder, exchange_hz: int, log: Any = None
-                     ) -> GpsLink | None:
-        """The scenario world's receiver, or None when it has none (``world.gps.enabled`` false)."""
+    def for_scenario(cls, scenario: Scenario, *, encoder: Encoder, exchange_hz: int, log: Any = None,
+                     faults: Faults | None = None) -> GpsLink | None:
+        """The scenario world's receiver, or None when it has none (``world.gps.enabled`` false); ``faults``: the
+        world's failures (``simlink.world.faults``), of which the receiver applies the GPS unit's."""
         world = scenario.world
         if not world.gps.enabled:
             return None
         model = GpsModel(world.gps, sensors=world.sensors, home=scenario.home, seed=world.seed,
-                         exchange_hz=exchange_hz)
+                         exchange_hz=exchange_hz, faults=faults)
         return cls(model, encoder, log)
 
     @staticmethod
@@ -72,9 +74,12 @@ class GpsLink:
         return self.model.next_us
 
     def frame(self, t_us: int, case_t_us: int, state: tuple[float, ...]) -> bytes:
-        """The fix of the true ``state`` (paper frame) at ``t_us``: HIL_GPS bytes; logged with its truth."""
+        """The fix of the true ``state`` (paper frame) at ``t_us``: HIL_GPS bytes, logged with its truth; empty
+        when the receiver reports nothing (an injected failure)."""
         pos, vel = (state[0], state[1], state[2]), (state[6], state[7], state[8])
         fix = self.model.sample(case_t_us * 1e-6, pos, vel)
+        if fix is None:
+            return b""
         ve, vn, vu = fix.vel_enu_mps
         if self._ch is not None:
             self.log.write_record(self._ch, t_us * 1000, (

@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
+from fc.battery import UNHEALTHY
 from fc.mavlink import standard_modes
 from fc.mavlink import telemetry as tm
 from fc.mavlink.telemetry import CAPABILITIES, time_boot_ms
@@ -79,8 +80,9 @@ def _autopilot_version(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> by
 
 
 def _sys_status(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
-    return link.outbox.sys_status(s.sensors, errors_comm=sum(x.malformed for x in links),
-                                  battery=(s.battery_voltage_v, s.battery_current_a, s.battery_remaining))
+    battery = None if s.battery_level == UNHEALTHY else (s.battery_voltage_v, s.battery_current_a,
+                                                          s.battery_remaining)  # disconnected: not reported
+    return link.outbox.sys_status(s.sensors, errors_comm=sum(x.malformed for x in links), battery=battery)
 
 
 def _extended_sys_state(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:

@@ -222,6 +222,8 @@ class GcsLink:
             data, addr = self.udp.sock.recvfrom(RECV_BYTES)
         except OSError:
             return []
+        if self.udp.silent:  # a failed link (injected): what arrives is lost
+            return []
         self.datagrams += 1
         parser = self._parser
         garbage = parser.garbage_bytes

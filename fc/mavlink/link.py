@@ -49,9 +49,10 @@ def open_udp(bind: Address) -> socket.socket:
 
 class UdpLink:
     """A bound socket and where to send: the default remote (if its port is not 0) and every peer that has sent
-    a valid frame. ``send`` never raises (errors are counted)."""
+    a valid frame. ``send`` never raises (errors are counted). ``silent``: the link has failed (an injected
+    MAVLink-signal failure, ``fc.failure_injection``): nothing is sent, and its reader drops what arrives."""
 
-    __slots__ = ("dests", "local", "name", "peers", "remote", "send_errors", "sock")
+    __slots__ = ("dests", "local", "name", "peers", "remote", "send_errors", "silent", "sock")
 
     def __init__(self, name: str, bind: Address, remote: Address | None) -> None:
         self.name = name
@@ -61,6 +62,7 @@ class UdpLink:
         self.peers: set[Address] = set()
         self.dests: tuple[Address, ...] = (self.remote,) if self.remote else ()
         self.send_errors = 0
+        self.silent = False
 
     def add_peer(self, addr: Address) -> None:
         if addr in self.peers or addr == self.remote or len(self.peers) >= MAX_PEERS:
@@ -69,6 +71,8 @@ class UdpLink:
         self.dests = (*self.dests, addr)
 
     def send(self, data: bytes) -> None:
+        if self.silent:
+            return
         sendto = self.sock.sendto
         for dest in self.dests:
             try:
@@ -77,6 +81,8 @@ class UdpLink:
                 self.send_errors += 1
 
     def sendto(self, data: bytes, dest: Address) -> None:
+        if self.silent:
+            return
         try:
             self.sock.sendto(data, dest)
         except OSError:

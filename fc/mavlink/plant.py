@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from mavlean import Parser
 from mavlean.codec import MSG_ID_ODOMETRY
-from sitl_common import plantlink
+from sitl_common import failures, plantlink
 
 from .fastplant import StateReader
 from .link import Address, open_udp
@@ -42,7 +42,7 @@ class PlantLink:
     def __init__(self, sim: Address, system_id: int) -> None:
         self.sim = sim
         self.sock = open_udp(("127.0.0.1" if sim[0].startswith("127.") else "0.0.0.0", 0))
-        self.parser = Parser(hot_ids=(MSG_ID_ODOMETRY,))
+        self.parser = Parser(hot_ids=(MSG_ID_ODOMETRY, failures.ID_COMMAND_ACK))
         self.reader = StateReader(self.parser)  # the plain state datagram, without the parser's scan
         self.outbox = Outbox(system_id)
         self.states = 0  # new states answered with a tick

@@ -29,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from simlink.world.config import GpsConfig, SensorsConfig
+from simlink.world.faults import Faults, GpsFaults
 from sitl_common.geodesy import EnuOrigin
 
 GPS_FIX_TYPE_NO_FIX = 1
@@ -76,7 +77,8 @@ class GpsModel:
     """The receiver of one world. ``due(t_us)`` says whether a fix is due at simulated time ``t_us`` (the caller's
     divider); ``sample(case_t_s, pos, vel)`` takes it."""
 
-    def __init__(self, gps: GpsConfig, *, sensors: SensorsConfig, home: Vec3, seed: int, exchange_hz: int) -> None:
+    def __init__(self, gps: GpsConfig, *, sensors: SensorsConfig, home: Vec3, seed: int, exchange_hz: int,
+                 faults: Faults | None = None) -> None:
         if exchange_hz % gps.rate_hz:
             raise ValueError(f"gps.rate_hz = {gps.rate_hz} must divide the exchange rate {exchange_hz} Hz")
         self.config = gps
@@ -89,6 +91,8 @@ class GpsModel:
         self.epv_cm = accuracy_cm(self.sigma_v)
         self._seed = seed
         self._outages = tuple((o.start_s, o.end_s) for o in gps.outages)
+        # the GPS unit's injected failures (simlink.world.faults), applied to each fix
+        self.faults = GpsFaults(faults if faults is not None else Faults(), seed=seed, rate_hz=gps.rate_hz)
         self.reset()
 
     def reset(self) -> None:
@@ -97,13 +101,15 @@ class GpsModel:
         self.next_us = 0
         self.fixes = 0
         self.last: GpsFix | None = None
+        self.faults.reset()
 
     def in_outage(self, case_t_s: float) -> bool:
         """``case_t_s`` (s) lies in a configured outage window."""
         return any(a <= case_t_s < b for a, b in self._outages)
 
-    def sample(self, case_t_s: float, pos_enu: Vec3, vel_enu: Vec3) -> GpsFix:
-        """The fix of the true ``pos_enu`` (m) / ``vel_enu`` (m/s) at case time ``case_t_s``; the next is due one
+    def sample(self, case_t_s: float, pos_enu: Vec3, vel_enu: Vec3) -> GpsFix | None:
+        """The fix of the true ``pos_enu`` (m) / ``vel_enu`` (m/s) at case time ``case_t_s`` as the receiver reports
+        it with the GPS failure in force (None: it reports nothing, ``simlink.world.faults``); the next is due one
         period later."""
         self.next_us += self.period_us
         self.fixes += 1
@@ -131,4 +137,4 @@ class GpsModel:
                          float(pos[2])), (float(vel[0]), float(vel[1]), float(vel[2])), self.eph_cm, self.epv_cm,
                          cog, cfg.satellites)
         self.last = fix
-        return fix
+        return self.faults.apply(case_t_s, fix, self._origin.to_geodetic)

@@ -143,12 +143,16 @@ class Vehicle:
 
 @contextmanager
 def vehicle(tmp_path: Path, *, ground: bool = True, initial: tuple[float, float, float] = (0.0, 0.0, 0.0),
-            speed: str = "max", params: dict[str, float] | None = None) -> Iterator[Vehicle]:
+            speed: str = "max", params: dict[str, float] | None = None,
+            world: dict[str, Any] | None = None) -> Iterator[Vehicle]:
     """simlink + fc on free ports; the GCS and API links' telemetry to two Stations (heartbeat and position
-    received: the plant link is up)."""
+    received: the plant link is up). ``world``: the scenario's ``world`` key (default: the ideal world)."""
     tmp_path.mkdir(parents=True, exist_ok=True)
     scenario = tmp_path / "scenario.yaml"
-    scenario.write_text(yaml.safe_dump({"initial_position_m": list(initial), "ground": ground}), encoding="utf-8")
+    spec: dict[str, Any] = {"initial_position_m": list(initial), "ground": ground}
+    if world is not None:
+        spec["world"] = world
+    scenario.write_text(yaml.safe_dump(spec), encoding="utf-8")
     extra: list[str] = []
     if params:
         pfile = tmp_path / "params.yaml"

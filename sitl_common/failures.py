@@ -1,0 +1,148 @@
+"""MAV_CMD_INJECT_FAILURE's units and types, and the one table of which of them this stack implements and where.
+
+fc checks a command against :data:`UNITS` (:func:`check`) and acts on the units it owns (battery, its MAVLink
+links); it forwards the plant's units (GPS, the odometry fc flies on) to simlink as a COMMAND_LONG on the plant
+link (:func:`encode_command`, answered by a COMMAND_ACK: docs/sitl.md "Failure injection on the plant link"),
+whose world applies them in its sensor step (``simlink.world.faults``). A scenario schedules the plant's units at
+case times by the same names (``faults:``). A new failure is one more entry here and its effect where it acts.
+Plain data and arithmetic: no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from mavlean import Encoder, Frame, get_layout
+
+MAV_CMD_INJECT_FAILURE = 420
+
+# FAILURE_UNIT (MAVLink common.xml; PX4's names in its `failure` shell command)
+UNIT_NAMES: dict[int, str] = {
+    0: "gyro", 1: "accel", 2: "mag", 3: "baro", 4: "gps", 5: "optical_flow", 6: "vio", 7: "distance_sensor",
+    8: "airspeed", 100: "battery", 101: "motor", 102: "servo", 103: "avoidance", 104: "rc_signal",
+    105: "mavlink_signal",
+}
+UNIT_GPS = 4
+UNIT_VIO = 6
+UNIT_BATTERY = 100
+UNIT_MOTOR = 101
+UNIT_MAVLINK_SIGNAL = 105
+
+# FAILURE_TYPE
+TYPE_NAMES: dict[int, str] = {0: "ok", 1: "off", 2: "stuck", 3: "garbage", 4: "wrong", 5: "slow", 6: "delayed",
+                              7: "intermittent"}
+TYPE_OK, TYPE_OFF, TYPE_STUCK, TYPE_GARBAGE, TYPE_WRONG, TYPE_SLOW, TYPE_DELAYED, TYPE_INTERMITTENT = range(8)
+
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+
+PLANT = "plant"  # simlink's world applies it (the sensors it simulates)
+FC = "fc"  # fc applies it (its battery model, its MAVLink links)
+
+
+class Unit(NamedTuple):
+    """One failure unit: ``where`` it acts, the failure ``types`` implemented (besides OK, which clears), and how
+    many ``instances`` it has (param3: 0 = all of them, 1..instances one)."""
+
+    where: str
+    types: frozenset[int]
+    instances: int
+
+
+_SENSOR_TYPES = frozenset({TYPE_OFF, TYPE_STUCK, TYPE_GARBAGE, TYPE_WRONG, TYPE_DELAYED, TYPE_INTERMITTENT})
+
+#: What is implemented. A unit not here, a type not in its entry, an instance beyond its count: UNSUPPORTED.
+#: The motor unit waits for the rotor-level vehicle (its off / wrong / stuck go into ``types`` then).
+UNITS: dict[int, Unit] = {
+    UNIT_GPS: Unit(PLANT, _SENSOR_TYPES, 1),
+    UNIT_VIO: Unit(PLANT, frozenset(), 1),  # the odometry fc flies on: its types go here with its sensor step
+    UNIT_BATTERY: Unit(FC, frozenset({TYPE_OFF, TYPE_WRONG}), 1),  # WRONG: reads just below BAT_CRIT_THR
+    UNIT_MAVLINK_SIGNAL: Unit(FC, frozenset({TYPE_OFF}), 2),  # instance 1 the GCS link, 2 the API link
+    UNIT_MOTOR: Unit(PLANT, frozenset(), 4),
+}
+
+
+class Failure(NamedTuple):
+    unit: int
+    type: int
+    instance: int
+
+    def describe(self) -> str:
+        inst = f" {self.instance}" if self.instance else ""
+        return f"{UNIT_NAMES.get(self.unit, str(self.unit))}{inst} {TYPE_NAMES.get(self.type, str(self.type))}"
+
+
+def _whole(x: float) -> int | None:
+    """PX4's ``static_cast<int>(param + 0.5f)`` for a finite number within int16; None for anything else."""
+    if not isinstance(x, (int, float)) or not math.isfinite(x) or abs(x) > 32767:
+        return None
+    return math.floor(x + 0.5)
+
+
+def check(param1: float, param2: float, param3: float) -> tuple[int, str, Failure | None]:
+    """``(MAV_RESULT, reason, failure)`` for INJECT_FAILURE's param1 unit, param2 type, param3 instance:
+    ACCEPTED with the failure, DENIED for a parameter that is no number, UNSUPPORTED (PX4's answer) for a unit,
+    type or instance that is not implemented; ``reason`` fits a STATUSTEXT."""
+    unit, ftype, instance = _whole(param1), _whole(param2), _whole(param3)
+    if unit is None or ftype is None or instance is None:
+        return DENIED, "Failure injection: parameters are not numbers", None
+    entry = UNITS.get(unit)
+    if entry is None:
+        return UNSUPPORTED, f"Failure injection: unit {UNIT_NAMES.get(unit, unit)} unsupported", None
+    if ftype != TYPE_OK and ftype not in entry.types:
+        return UNSUPPORTED, (f"Failure injection: {UNIT_NAMES[unit]} {TYPE_NAMES.get(ftype, ftype)} "
+                             "unsupported"), None
+    if not 0 <= instance <= entry.instances:
+        return UNSUPPORTED, f"Failure injection: {UNIT_NAMES[unit]} has no instance {instance}", None
+    return ACCEPTED, "", Failure(unit, ftype, instance)
+
+
+def unit_by_name(name: str) -> int:
+    """The FAILURE_UNIT of PX4's name (``gps``, ``vio``, ...); ``ValueError`` naming the allowed ones."""
+    for code, n in UNIT_NAMES.items():
+        if n == name:
+            return code
+    raise ValueError(f"unknown failure unit {name!r} (allowed: {', '.join(UNIT_NAMES.values())})")
+
+
+def type_by_name(name: str) -> int:
+    for code, n in TYPE_NAMES.items():
+        if n == name:
+            return code
+    raise ValueError(f"unknown failure type {name!r} (allowed: {', '.join(TYPE_NAMES.values())})")
+
+
+# ---- the plant link's encoding --------------------------------------------------------------------------------
+_LONG = get_layout("COMMAND_LONG")
+_ACK = get_layout("COMMAND_ACK")
+ID_COMMAND_LONG = _LONG.msg_id
+ID_COMMAND_ACK = _ACK.msg_id
+
+
+def encode_command(enc: Encoder, failure: Failure, *, request_id: int) -> bytes:
+    """fc -> simlink: COMMAND_LONG INJECT_FAILURE (param1 unit, param2 type, param3 instance, param4 the request
+    id simlink's COMMAND_ACK echoes in ``result_param2``)."""
+    return enc.encode_fields("COMMAND_LONG", target_system=0, target_component=0, command=MAV_CMD_INJECT_FAILURE,
+                             confirmation=0, param1=float(failure.unit), param2=float(failure.type),
+                             param3=float(failure.instance), param4=float(request_id), param5=0.0, param6=0.0,
+                             param7=0.0)
+
+
+def encode_ack(enc: Encoder, *, command: int, result: int, request_id: int) -> bytes:
+    """simlink -> fc: the COMMAND_ACK of a plant-link command."""
+    return enc.encode_fields("COMMAND_ACK", command=command, result=result, progress=0, result_param2=request_id,
+                             target_system=0, target_component=0)
+
+
+def decode_fields(frame: Frame) -> tuple[float, ...] | None:
+    """A COMMAND_LONG frame's (command, param1..param4) or a COMMAND_ACK's (command, result, result_param2); the
+    parser must decode these ids (``Parser(hot_ids=...)``); None for any other frame."""
+    f = frame.fields
+    if f is None:
+        return None
+    if frame.msg_id == ID_COMMAND_LONG:
+        return (f.command, f.param1, f.param2, f.param3, f.param4)
+    if frame.msg_id == ID_COMMAND_ACK:
+        return (f.command, f.result, f.result_param2)
+    return None

@@ -1,0 +1,80 @@
+"""MAV_CMD_INJECT_FAILURE through the real stack with pymavlink (docs/faults.md): DENIED while SYS_FAILURE_EN = 0,
+hostile parameters refused with a COMMAND_ACK, the GPS failure forwarded to simlink's receiver (fc's GPS health
+goes, then comes back on OK), the battery's failures in SYS_STATUS, the MAVLink signal's failure silencing one
+link both ways until OK."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+from stack_helpers import Station, after_ms, param_set, vehicle
+
+pytestmark = pytest.mark.sitl
+
+INJECT = mavlink.MAV_CMD_INJECT_FAILURE
+GPS, VIO, BATTERY, MOTOR, LINK = 4, 6, 100, 101, 105
+OK, OFF, WRONG = 0, 1, 4
+GPS_WORLD = {"gps": {"enabled": True}}
+GPS_BIT = mavlink.MAV_SYS_STATUS_SENSOR_GPS
+BATTERY_BIT = mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+
+
+def _inject(station: Station, unit: float, ftype: float, instance: float = 0.0) -> int:
+    return station.ack_result(INJECT, unit, ftype, instance, 0.0, 0.0, 0.0, 0.0)
+
+
+def _sys_status(station: Station) -> object:
+    return station.expect_type("SYS_STATUS", timeout=30.0)
+
+
+def test_inject_failure_denied_disabled_hostile_refused_gps_battery_and_link(tmp_path: Path) -> None:
+    with vehicle(tmp_path, world=GPS_WORLD) as v:
+        gcs, api = v.gcs, v.api
+        # SYS_FAILURE_EN = 0 (PX4's default): DENIED, with the reason.
+        assert _inject(api, GPS, OFF) == mavlink.MAV_RESULT_DENIED
+        api.wait(api.has_text("SYS_FAILURE_EN"), "the refusal's STATUSTEXT")
+        assert param_set(gcs, "SYS_FAILURE_EN", 1) == 1
+        # Hostile or unimplemented: one COMMAND_ACK each, nothing changes.
+        for params, result in (((55, OFF, 0), mavlink.MAV_RESULT_UNSUPPORTED),  # no such unit
+                               ((GPS, 99, 0), mavlink.MAV_RESULT_UNSUPPORTED),  # no such type
+                               ((GPS, OFF, 7), mavlink.MAV_RESULT_UNSUPPORTED),  # no such instance
+                               ((math.nan, OFF, 0), mavlink.MAV_RESULT_DENIED),
+                               ((GPS, math.inf, 0), mavlink.MAV_RESULT_DENIED),
+                               ((MOTOR, OFF, 1), mavlink.MAV_RESULT_UNSUPPORTED),  # until the rotor model
+                               ((VIO, OFF, 0), mavlink.MAV_RESULT_UNSUPPORTED)):
+            assert _inject(api, *params) == result, params
+        api.drain()
+        assert api.expect_type("SYS_STATUS", lambda m: m.onboard_control_sensors_health & GPS_BIT, timeout=30.0)
+        # GPS off: simlink's receiver goes silent; fc's GPS health goes after its 1 s timeout, and comes back on OK.
+        assert _inject(api, GPS, OFF) == mavlink.MAV_RESULT_ACCEPTED
+        api.wait(api.has_text("GPS lost"), "the GPS-lost STATUSTEXT")
+        lost = api.expect_type("SYS_STATUS", lambda m: not m.onboard_control_sensors_health & GPS_BIT, timeout=30.0)
+        assert lost.onboard_control_sensors_present & GPS_BIT  # present, in error: PX4's "required, but missing"
+        assert _inject(api, GPS, OK) == mavlink.MAV_RESULT_ACCEPTED
+        api.wait(api.has_text("GPS regained"), "the GPS-regained STATUSTEXT")
+        # Battery wrong: it reads just below BAT_CRIT_THR (7 %): 6 % and critical; off: disconnected (SYS_STATUS's
+        # battery fields unknown, the battery unhealthy); OK: the model's charge again.
+        assert _inject(api, BATTERY, WRONG) == mavlink.MAV_RESULT_ACCEPTED
+        api.wait(api.has_text("battery critical: 6% left"), "the critical-battery STATUSTEXT")
+        api.expect_type("SYS_STATUS", lambda m: m.battery_remaining == 6
+                        and not m.onboard_control_sensors_health & BATTERY_BIT, timeout=30.0)
+        assert _inject(api, BATTERY, OFF) == mavlink.MAV_RESULT_ACCEPTED
+        api.expect_type("SYS_STATUS", lambda m: (m.voltage_battery, m.current_battery, m.battery_remaining)
+                        == (0xFFFF, -1, -1) and not m.onboard_control_sensors_health & BATTERY_BIT, timeout=30.0)
+        assert _inject(api, BATTERY, OK) == mavlink.MAV_RESULT_ACCEPTED
+        api.expect_type("SYS_STATUS", lambda m: m.battery_remaining == 100
+                        and m.onboard_control_sensors_health & BATTERY_BIT, timeout=30.0)
+        # MAVLink signal off on the GCS link (instance 1), from the API link: answered, then silent both ways.
+        assert _inject(api, LINK, OFF, 1) == mavlink.MAV_RESULT_ACCEPTED
+        api.wait(after_ms(api, 0.2), "the GCS link's last datagrams")
+        gcs.drain()
+        heard = len(gcs.seen)
+        gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        api.wait(after_ms(api, 2.0), "2 s of vehicle time")  # 1 Hz HEARTBEAT, 50 Hz ATTITUDE: none arrive
+        gcs.drain()
+        assert len(gcs.seen) == heard
+        assert _inject(api, LINK, OK, 1) == mavlink.MAV_RESULT_ACCEPTED
+        gcs.expect_type("HEARTBEAT", timeout=30.0)
