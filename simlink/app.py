@@ -49,7 +49,6 @@ from simlink.hotpath import DONE, GPS_DUE, LANDED_CHANGED, LENGTH, LOG_FULL
 from simlink.lockstep import Lockstep, Pacer, Reply, Timeout, field
 from simlink.world import kernel as wk
 from simlink.world import step as world_step
-from simlink.world.faults import Faults
 from simlink.world.pipeline import World
 from sitl_common import cpus, failures, plantlink, ports
 from sitl_common.config import ConfigError
@@ -195,7 +194,7 @@ class LinkServer:
         self._state_length = -1
         # The world's GPS receiver (None without one): a HIL_GPS fix rides in the datagram when one is due.
         # The world's failures (simlink.world.faults): scheduled by the scenario, commanded through fc.
-        self.faults = Faults(scenario.world.faults)
+        self.faults = self.sim.faults
         self._gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log,
                                          faults=self.faults)
         if self._gps is not None:

@@ -56,7 +56,7 @@ _SENSOR_TYPES = frozenset({TYPE_OFF, TYPE_STUCK, TYPE_GARBAGE, TYPE_WRONG, TYPE_
 #: The motor unit waits for the rotor-level vehicle (its off / wrong / stuck go into ``types`` then).
 UNITS: dict[int, Unit] = {
     UNIT_GPS: Unit(PLANT, _SENSOR_TYPES, 1),
-    UNIT_VIO: Unit(PLANT, frozenset(), 1),  # the odometry fc flies on: its types go here with its sensor step
+    UNIT_VIO: Unit(PLANT, _SENSOR_TYPES, 1),  # the odometry fc flies on; WRONG: it drifts away from the truth
     UNIT_BATTERY: Unit(FC, frozenset({TYPE_OFF, TYPE_WRONG}), 1),  # WRONG: reads just below BAT_CRIT_THR
     UNIT_MAVLINK_SIGNAL: Unit(FC, frozenset({TYPE_OFF}), 2),  # instance 1 the GCS link, 2 the API link
     UNIT_MOTOR: Unit(PLANT, frozenset(), 4),

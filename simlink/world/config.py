@@ -201,6 +201,14 @@ class WorldConfig:
     gps: GpsConfig = GpsConfig()
     faults: tuple[FaultWindow, ...] = ()
 
+    @model_validator(mode="after")
+    def _one_window_per_unit(self) -> WorldConfig:
+        units = [w.unit for w in self.faults]
+        for unit in sorted(set(units)):
+            if units.count(unit) > 1:
+                raise ValueError(f"faults: {units.count(unit)} windows of {unit}: at most one per unit")
+        return self
+
 
 _ADAPTER = TypeAdapter(WorldConfig)
 DEFAULT_WORLD = "ideal"

@@ -1,23 +1,33 @@
 """The world's failures (PX4's MAV_CMD_INJECT_FAILURE units and types, ``sitl_common.failures``; docs/faults.md):
 what each does to what fc is told, written once for both ways a failure starts: commanded through fc (the plant
-link's COMMAND_LONG, :meth:`Faults.command`) and scheduled by the scenario at case times (``world.faults``).
+link's COMMAND_LONG, :meth:`Faults.command`) and scheduled by the scenario at case times (``world.faults``, one
+window per unit).
 
-:class:`Faults` says which failure of a unit is in force at a case time (a commanded one first, then a scheduled
-window, ``start_s <= t < end_s``); the unit's sensor model asks it at each sample and applies it there:
+:func:`in_force` says which failure of a unit is in force at a case time (a commanded one first, then the
+scheduled window, ``start_s <= t < end_s``); the unit's sensor model applies it at each sample:
 
+- the odometry fc flies on (:func:`odometry_fault`, compiled into ``simlink.world.kernel``'s sensor step, so the
+  plant process and the in-process runner apply the same code), per sample: ``off`` the last measurement again,
+  flagged lost (ODOMETRY quality -1, as a dropped sample); ``stuck`` the last measurement again, not flagged;
+  ``wrong`` the position drifting away from the truth at :data:`VIO_DRIFT_ENU_MPS` since the onset; ``garbage``
+  every value replaced by a pattern unrelated to the state (:data:`GARBAGE_SCALE` x sines of the time since the
+  onset: deterministic, no draws); ``delayed`` the state :data:`VIO_DELAY_S` older than the sample's time;
+  ``intermittent`` lost (as ``off``) in every other :data:`INTERMITTENT_SLOT_S` slot from the onset;
 - GPS (:class:`GpsFaults`, in ``simlink.world.gps.GpsModel.sample``), per fix: ``off`` no HIL_GPS at all (the
   receiver is silent); ``stuck`` the last fix before the onset, repeated with new time stamps; ``wrong`` the fix
   displaced by :data:`GPS_WRONG_OFFSET_ENU_M`; ``garbage`` a 3D fix anywhere on Earth at any velocity (drawn);
-  ``delayed`` the fix of :data:`GPS_DELAY_S` earlier; ``intermittent`` each fix lost with probability
-  :data:`INTERMITTENT_LOSS`.
+  ``delayed`` the fix of :data:`GPS_DELAY_S` earlier; ``intermittent`` no fix in every other
+  :data:`INTERMITTENT_SLOT_S` slot from the onset.
 
-Randomness: the failures' own generator, the world seed's fourth child (``SeedSequence(seed).spawn(4)[3]``: wind,
-sensors and the GPS noise keep the first three), seven draws per GPS fix whatever is in force, so the noise of
-everything else does not depend on the failures. Pure math: no sockets, no clock.
+Randomness (GPS garbage only): the failures' own generator, the world seed's fourth child
+(``SeedSequence(seed).spawn(4)[3]``: wind, sensors and the GPS noise keep the first three), six draws per GPS fix
+whatever is in force, so the noise of everything else does not depend on the failures. Pure math: no sockets, no
+clock.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, NamedTuple
@@ -32,7 +42,49 @@ if TYPE_CHECKING:
 
 GPS_WRONG_OFFSET_ENU_M = (0.0, 50.0, 0.0)  # a wrong fix: 50 m north of the truth
 GPS_DELAY_S = 0.5  # a delayed fix: this much older than its time stamp
-INTERMITTENT_LOSS = 0.5  # an intermittent sensor: the probability a sample is lost
+INTERMITTENT_SLOT_S = 0.5  # an intermittent sensor: lost for a slot, back for a slot, from the onset
+VIO_DRIFT_ENU_MPS = (0.5, 0.0, 0.0)  # a wrong odometry: its position drifts east at 0.5 m/s
+VIO_DELAY_S = 0.1  # a delayed odometry: the state this much older
+GARBAGE_SCALE = 100.0  # garbage odometry: values of this size (m, rad, m/s, rad/s)
+
+OK, OFF, STUCK, GARBAGE, WRONG, DELAYED, INTERMITTENT = (fl.TYPE_OK, fl.TYPE_OFF, fl.TYPE_STUCK, fl.TYPE_GARBAGE,
+                                                         fl.TYPE_WRONG, fl.TYPE_DELAYED, fl.TYPE_INTERMITTENT)
+
+
+def in_force(cmd_type: int, cmd_onset_s: float, win_type: int, win_start_s: float, win_end_s: float,
+             t_s: float) -> tuple[int, float]:
+    """(FAILURE_TYPE, onset s) of one unit at case time ``t_s``: the commanded failure (``cmd_type`` != OK) first,
+    else the scheduled window's while ``win_start_s <= t_s < win_end_s``, else (OK, 0)."""
+    if cmd_type != OK:
+        return cmd_type, cmd_onset_s
+    if win_type != OK and win_start_s <= t_s < win_end_s:
+        return win_type, win_start_s
+    return OK, 0.0
+
+
+def lost_slot(elapsed_s: float) -> bool:
+    """An intermittent sensor's sample ``elapsed_s`` after the onset is lost (the first slot, the third, ...)."""
+    return int(elapsed_s / INTERMITTENT_SLOT_S) % 2 == 0
+
+
+def odometry_fault(ftype: int, elapsed_s: float, meas, hold, dropped: bool) -> bool:
+    """The odometry failure ``ftype`` (OK: none), in force ``elapsed_s`` since its onset, applied to the sample
+    ``meas`` (12, in place; ``delayed`` is the caller's, which samples an older state); ``hold`` (12): the last
+    measurement delivered, kept up to date here. Returns whether the sample is flagged lost."""
+    if ftype in (OFF, STUCK) or (ftype == INTERMITTENT and lost_slot(elapsed_s)):
+        for i in range(12):
+            meas[i] = hold[i]
+        return ftype != STUCK
+    if ftype == WRONG:
+        for i in range(3):
+            meas[i] += VIO_DRIFT_ENU_MPS[i] * elapsed_s
+    elif ftype == GARBAGE:
+        for i in range(12):
+            meas[i] = GARBAGE_SCALE * math.sin((1.7 + 0.9 * i) * elapsed_s + i)
+    if not dropped:
+        for i in range(12):
+            hold[i] = meas[i]
+    return dropped
 
 
 def fault_seed(world_seed: int) -> np.random.SeedSequence:
@@ -47,16 +99,20 @@ class Active(NamedTuple):
     onset_s: float
 
 
-_NONE = Active(fl.TYPE_OK, 0.0)
+_NONE = Active(OK, 0.0)
 
 
 class Faults:
-    """The failures of one world's units: the scheduled windows and the commanded ones."""
+    """The failures of one world's units: the scheduled windows and the commanded ones. ``listeners`` are called
+    with ``(unit, Active or None)`` at each change of a commanded failure (the World copies the odometry's into
+    its kernel state)."""
 
     def __init__(self, windows: Sequence[FaultWindow] = ()) -> None:
-        self.windows = tuple((fl.unit_by_name(w.unit), fl.type_by_name(w.type), float(w.start_s), float(w.end_s))
-                             for w in windows)
+        #: unit -> (type, start_s, end_s): the scenario's window (at most one per unit, WorldConfig checks)
+        self.windows = {fl.unit_by_name(w.unit): (fl.type_by_name(w.type), float(w.start_s), float(w.end_s))
+                        for w in windows}
         self.commanded: dict[int, Active] = {}
+        self.listeners: list[Callable[[int, Active | None], None]] = []
 
     def command(self, failure: fl.Failure, case_t_s: float) -> tuple[int, str]:
         """A commanded failure (or its clearing, type OK) at case time ``case_t_s``: ``(MAV_RESULT, reason)``;
@@ -66,21 +122,25 @@ class Faults:
             return result, reason
         if fl.UNITS[failure.unit].where != fl.PLANT:
             return fl.UNSUPPORTED, f"Failure injection: {failure.describe()} is not the plant's"
-        if failure.type == fl.TYPE_OK:
-            self.commanded.pop(failure.unit, None)
+        if failure.type == OK:
+            if self.commanded.pop(failure.unit, None) is not None:
+                for listener in self.listeners:
+                    listener(failure.unit, None)
         elif self.commanded.get(failure.unit, _NONE).type != failure.type:  # a resent copy keeps its onset
-            self.commanded[failure.unit] = Active(failure.type, case_t_s)
+            got = self.commanded[failure.unit] = Active(failure.type, case_t_s)
+            for listener in self.listeners:
+                listener(failure.unit, got)
         return fl.ACCEPTED, ""
 
+    def window(self, unit: int) -> tuple[int, float, float]:
+        """The scheduled window of ``unit``: (type, start_s, end_s); (OK, 0, 0) without one."""
+        return self.windows.get(unit, (OK, 0.0, 0.0))
+
     def active(self, unit: int, case_t_s: float) -> Active:
-        """The failure of ``unit`` in force at ``case_t_s``: the commanded one, else a scheduled window's."""
-        got = self.commanded.get(unit)
-        if got is not None:
-            return got
-        for u, ftype, start, end in self.windows:
-            if u == unit and start <= case_t_s < end:
-                return Active(ftype, start)
-        return _NONE
+        """The failure of ``unit`` in force at ``case_t_s`` (:func:`in_force`)."""
+        cmd = self.commanded.get(unit, _NONE)
+        win = self.window(unit)
+        return Active(*in_force(cmd.type, cmd.onset_s, win[0], win[1], win[2], case_t_s))
 
 
 class GpsFaults:
@@ -101,29 +161,29 @@ class GpsFaults:
               ) -> GpsFix | None:
         """What the receiver reports of ``fix`` (its true measurement at ``case_t_s``) with the GPS failure in
         force; None: nothing (no HIL_GPS). ``place(e, n, u)``: the local point's (lat, lon, alt)."""
-        z = self._rng.random(7)
+        z = self._rng.random(6)
         self._history.append((case_t_s, fix))
-        ftype = self.faults.active(fl.UNIT_GPS, case_t_s).type
-        if ftype == fl.TYPE_OK:
+        ftype, onset_s = self.faults.active(fl.UNIT_GPS, case_t_s)
+        if ftype == OK:
             self._good = fix
             return fix
-        if ftype == fl.TYPE_OFF or (ftype == fl.TYPE_INTERMITTENT and z[0] < INTERMITTENT_LOSS):
+        if ftype == OFF or (ftype == INTERMITTENT and lost_slot(case_t_s - onset_s)):
             return None
-        if ftype == fl.TYPE_INTERMITTENT:
+        if ftype == INTERMITTENT:
             return fix
-        if ftype == fl.TYPE_STUCK:
+        if ftype == STUCK:
             return fix if self._good is None else self._good
-        if ftype == fl.TYPE_DELAYED:
+        if ftype == DELAYED:
             for t_s, old in self._history:  # oldest first: the first at most GPS_DELAY_S old
                 if t_s >= case_t_s - GPS_DELAY_S - 1e-9:
                     return old
             return fix
-        if ftype == fl.TYPE_WRONG:
+        if ftype == WRONG:
             de, dn, du = GPS_WRONG_OFFSET_ENU_M
             pos = (fix.pos_enu_m[0] + de, fix.pos_enu_m[1] + dn, fix.pos_enu_m[2] + du)
             lat, lon, alt = place(*pos)
             return fix._replace(lat_deg=float(lat), lon_deg=float(lon), alt_m=float(alt), pos_enu_m=pos)
         # garbage: a valid-looking 3D fix anywhere, at any velocity
-        vel = (float(200.0 * z[4] - 100.0), float(200.0 * z[5] - 100.0), float(40.0 * z[6] - 20.0))
-        return fix._replace(fix_type=3, lat_deg=float(180.0 * z[1] - 90.0), lon_deg=float(360.0 * z[2] - 180.0),
-                            alt_m=float(10000.0 * z[3] - 1000.0), vel_enu_mps=vel, satellites=max(fix.satellites, 6))
+        vel = (float(200.0 * z[3] - 100.0), float(200.0 * z[4] - 100.0), float(40.0 * z[5] - 20.0))
+        return fix._replace(fix_type=3, lat_deg=float(180.0 * z[0] - 90.0), lon_deg=float(360.0 * z[1] - 180.0),
+                            alt_m=float(10000.0 * z[2] - 1000.0), vel_enu_mps=vel, satellites=max(fix.satellites, 6))

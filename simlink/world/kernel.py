@@ -27,6 +27,7 @@ from numba.extending import register_jitable
 from simlink.fast import rk4_step_into
 from simlink.world.actuators import lag_step
 from simlink.world.contact import ground_core
+from simlink.world.faults import DELAYED, in_force, lost_slot, odometry_fault
 from simlink.world.sensors import measure_core
 from sitl_common import jit
 
@@ -42,7 +43,11 @@ P_BIAS = 36  # 12
 P_WALK = 48  # 12: bias_walk_sigma sqrt(T)
 P_DROPOUT = 60
 P_GROUND = 61  # 0/1
-P_SIZE = 62
+P_VIO_TYPE = 62  # the scenario's odometry failure (FAILURE_TYPE, 0 none: simlink.world.faults) ...
+P_VIO_START = 63  # ... in force from this case time (s) ...
+P_VIO_END = 64  # ... to this one
+P_VIO_DELAY = 65  # a delayed odometry's extra delay (physics steps)
+P_SIZE = 66
 
 I_HEAD = 0  # the delay line's newest row
 I_DELAY = 1  # delay_steps
@@ -63,7 +68,9 @@ I_N = 13  # physics steps per exchange
 I_R = 14  # rows of the delay line
 I_FIFO = 15  # the compute-delay queue's oldest row (``simlink.world.step``)
 I_PERIOD = 16  # the exchange period (us)
-I_SIZE = 17
+I_VIO_CMD = 17  # the commanded odometry failure (FAILURE_TYPE, 0 none) ...
+I_VIO_ONSET = 18  # ... since this case time (us)
+I_SIZE = 19
 
 S_X = 0  # 12: the true rigid-body state
 S_ACT = 12  # 4: actuator states (normalised)
@@ -71,7 +78,8 @@ S_WALK = 16  # 12: the sensors' bias walk
 S_MEAS = 28  # 12: the measurement (kept when dropped)
 S_APPLIED = 40  # 4: the inputs applied over the last physics step
 S_XT = 44  # 12: RK4's stage scratch (no state: written before it is read, every step)
-S_SIZE = 56
+S_VIO_HOLD = 56  # 12: the last odometry delivered (what a stuck or lost one repeats)
+S_SIZE = 68
 
 # The World's float arena (one array, so the plant process's hot path passes one argument for all of it):
 # ``s`` (S_SIZE), ``p`` (P_SIZE), the disturbance's active span, then rows that depend on n (physics steps per
@@ -93,7 +101,7 @@ def arena_offsets(n: int, rows: int) -> tuple[int, int, int, int]:
     return zd, scratch, hist, hist + rows * 12
 
 
-for _fn in (lag_step, ground_core, measure_core):
+for _fn in (lag_step, ground_core, measure_core, in_force, lost_slot, odometry_fault):
     register_jitable(_fn)
 
 
@@ -159,11 +167,17 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
             for i in range(12):
                 x[i] = new[i]
                 hist[head, i] = new[i]
-    src = head - iv[I_DELAY]
+    # The odometry failure in force at the sample's case time (simlink.world.faults): a delayed one samples an
+    # older state, the others act on the sample.
+    t_s = (iv[I_T] + iv[I_PERIOD]) * 1e-6
+    ftype, onset_s = in_force(iv[I_VIO_CMD], iv[I_VIO_ONSET] * 1e-6, int(p[P_VIO_TYPE]), p[P_VIO_START],
+                              p[P_VIO_END], t_s)
+    src = head - iv[I_DELAY] - (int(p[P_VIO_DELAY]) if ftype == DELAYED else 0)
     while src < 0:
         src += R
     dropped = measure_core(hist[src], noise, walk, p[P_SIGMA:P_SIGMA + 12], p[P_BIAS:P_BIAS + 12],
                            p[P_WALK:P_WALK + 12], p[P_DROPOUT], True, meas)
+    dropped = odometry_fault(ftype, t_s - onset_s, meas, s[S_VIO_HOLD:S_VIO_HOLD + 12], dropped)
     iv[I_DROPPED] = 1 if dropped else 0
 
 
@@ -191,12 +205,19 @@ def _probe(fn) -> list[float]:
     p[P_DROPOUT] = 0.01
     p[P_GROUND] = 1.0
     dist = np.linspace(-0.5, 0.5, (2 * n + 1) * 6).reshape(2 * n + 1, 6)
-    wind = np.linspace(3.0, 6.0, (2 * n + 2) * 3).reshape(2 * n + 2, 3)
+    wind = np.linspace(3.0, 6.0, (5 * n + 2) * 3).reshape(5 * n + 2, 3)
     hist = np.tile(s[:12], (4, 1))
-    iv = np.array([0, 3, 0, 0, 1, 0], dtype=np.int64)
-    noise = np.linspace(-1.0, 1.0, 3 * 25).reshape(3, 25)
+    p[P_VIO_TYPE], p[P_VIO_START], p[P_VIO_END], p[P_VIO_DELAY] = 4.0, 0.0, 1.0, 2.0  # a drifting odometry
+    iv = np.zeros(I_SIZE, dtype=np.int64)
+    iv[:6] = (0, 3, 0, 0, 1, 0)
+    iv[I_PERIOD] = 2000
+    noise = np.linspace(-1.0, 1.0, 6 * 25).reshape(6, 25)
     noise[1, 24] = 0.5
     env = np.zeros((n, 6))
     out = np.zeros((n, 12))
-    fn(s, (0.3, -0.1, 0.2, 0.05), p, dist, wind, hist, iv, noise, env, out)
-    return [*s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]
+    got: list[float] = []
+    for cmd in (0, 6, 3, 1):  # the scheduled drift, then commanded: delayed, garbage, off
+        iv[I_VIO_CMD] = cmd
+        fn(s, (0.3, -0.1, 0.2, 0.05), p, dist, wind, hist, iv, noise, env, out)
+        got += [*s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]
+    return got

@@ -25,8 +25,10 @@ from simlink.world import kernel as wk
 from simlink.world import step as ws
 from simlink.world.actuators import lag_coefficients
 from simlink.world.config import WorldConfig
+from simlink.world.faults import OK, VIO_DELAY_S, Active, Faults
 from simlink.world.sensors import BLOCK, Noise, measure_core, sensor_arrays
 from simlink.world.wind import Wind
+from sitl_common import failures as fl
 
 _WIND_BLOCK = 2048  # physics steps per draw of the wind's noise
 
@@ -81,7 +83,9 @@ class World:
         self.damping = true_damping(params, self.world)
         w = self.world
         n = self.n_steps
-        rows = w.sensors.delay_steps + 1
+        # The delay line: the sensors' delay and a delayed odometry's (simlink.world.faults) behind the newest row.
+        vio_delay = round(VIO_DELAY_S * physics_hz)
+        rows = w.sensors.delay_steps + vio_delay + 1
         _, scratch, hist, size = wk.arena_offsets(n, rows)
         # One float arena (``simlink.world.kernel``'s F_* layout): the exchange's state, parameters, delay line.
         self._f = np.zeros(size)
@@ -101,6 +105,12 @@ class World:
         p[wk.P_WALK:wk.P_WALK + 12] = walk
         p[wk.P_DROPOUT] = w.sensors.dropout_prob
         p[wk.P_GROUND] = float(ground)
+        # The world's failures: the scenario's odometry window in the parameters, a commanded one in the integer
+        # state (the kernel's sensor step applies both); the GPS receiver asks ``faults`` itself.
+        self.faults = Faults(w.faults)
+        p[wk.P_VIO_TYPE], p[wk.P_VIO_START], p[wk.P_VIO_END] = self.faults.window(fl.UNIT_VIO)
+        p[wk.P_VIO_DELAY] = vio_delay
+        self.faults.listeners.append(self._on_fault)
         self._p = p
         self.wind = Wind(w.wind, h_s=h)
         self.noise = Noise(random=w.sensors.random)
@@ -111,6 +121,7 @@ class World:
         self._walk = self._s[wk.S_WALK:wk.S_WALK + 12]
         self._meas = self._s[wk.S_MEAS:wk.S_MEAS + 12]
         self._applied = self._s[wk.S_APPLIED:wk.S_APPLIED + 4]
+        self._vio_hold = self._s[wk.S_VIO_HOLD:wk.S_VIO_HOLD + 12]
         self._iv = np.zeros(wk.I_SIZE, dtype=np.int64)
         self._f[wk.F_DIST_LO], self._f[wk.F_DIST_HI] = self.disturbance.span
         self._no_env = np.zeros((0, 6))
@@ -141,6 +152,8 @@ class World:
         iv[wk.I_N] = self.n_steps
         iv[wk.I_R] = self._hist.shape[0]
         iv[wk.I_PERIOD] = self.period_us
+        vio = self.faults.commanded.get(fl.UNIT_VIO)
+        self._on_fault(fl.UNIT_VIO, vio)
         self._fifo[:] = 0.0
         self._dist_rows[:] = 0.0
         if self.wind.turbulent:
@@ -155,6 +168,13 @@ class World:
         self._iv[wk.I_NOISE] = self.noise.index
         measure_core(self._x, self.noise.row(), self._walk, p[wk.P_SIGMA:wk.P_SIGMA + 12], p[wk.P_BIAS:wk.P_BIAS + 12],
                      p[wk.P_WALK:wk.P_WALK + 12], p[wk.P_DROPOUT], False, self._meas)
+        self._vio_hold[:] = self._meas
+
+    def _on_fault(self, unit: int, active: Active | None) -> None:
+        """A commanded failure of ``unit`` changed (``Faults.command``): the odometry's into the kernel state."""
+        if unit == fl.UNIT_VIO:
+            self._iv[wk.I_VIO_CMD] = OK if active is None else active.type
+            self._iv[wk.I_VIO_ONSET] = 0 if active is None else round(active.onset_s * 1e6)
 
     # Case time and the dropped flag live in the integer state (the compiled hot path of the plant
     # process advances them too, ``simlink.hotpath``).
