@@ -134,10 +134,12 @@ class Session:
 
 
 @contextmanager
-def _session(root: Path, speed: str = SPEED) -> Iterator[Session]:
+def _session(root: Path, speed: str = SPEED, *, world: str = "") -> Iterator[Session]:
+    """``world``: the scenario's ``world`` key as a YAML flow mapping (default: the ideal world)."""
     root.mkdir(parents=True, exist_ok=True)
     scenario = root / "scenario.yaml"
-    scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
+    scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n" + (f"world: {world}\n" if world else ""),
+                        encoding="utf-8")
     sdk, port = _listening_sdk()
     stack = Stack(speed=speed, scenario=scenario, sim_port=0, gcs_bind=0, api_bind=0,
                   api_remote=f"127.0.0.1:{port}", gcs_remote="127.0.0.1:9", log_dir=root)
