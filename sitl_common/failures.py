@@ -94,7 +94,7 @@ def check(param1: float, param2: float, param3: float) -> tuple[int, str, Failur
         return UNSUPPORTED, (f"Failure injection: {UNIT_NAMES[unit]} {TYPE_NAMES.get(ftype, ftype)} "
                              "unsupported"), None
     if not 0 <= instance <= entry.instances:
-        return UNSUPPORTED, f"Failure injection: {UNIT_NAMES[unit]} has no instance {instance}", None
+        return UNSUPPORTED, f"Failure injection: no {UNIT_NAMES[unit]} instance {instance}", None
     return ACCEPTED, "", Failure(unit, ftype, instance)
 
 

@@ -1,0 +1,268 @@
+"""Failure injection (docs/faults.md): the one table of what is implemented (sitl_common.failures), each failure
+type's effect on what fc receives (the GPS receiver's fixes, the odometry's samples: values, time stamps, delays,
+the lost flag), a scheduled failure and a commanded one giving the same samples, fc's MAV_CMD_INJECT_FAILURE
+service (its answers, forwarding and relaying simlink's, the battery's and the links' failures)."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import pymap3d
+import pytest
+from pydantic import TypeAdapter, ValidationError
+
+from fc.battery import BATTERY_DEFAULTS, CRITICAL, UNHEALTHY, Battery
+from fc.failure_injection import PLANT_ANSWER_S, FailureInjection
+from fc.replies import Ack, Text
+from mavlean import Encoder, Parser
+from simlink.plant import VehicleParams
+from simlink.world.config import GpsConfig, SensorsConfig, WorldConfig
+from simlink.world.faults import (
+    GARBAGE_SCALE,
+    GPS_DELAY_S,
+    GPS_WRONG_OFFSET_ENU_M,
+    VIO_DELAY_S,
+    VIO_DRIFT_ENU_MPS,
+    Faults,
+)
+from simlink.world.gps import GpsModel
+from simlink.world.pipeline import World
+from sitl_common import failures as fl
+
+HOME = (47.397742, 8.545594, 488.0)
+GPS, VIO, BATTERY, LINK = fl.UNIT_GPS, fl.UNIT_VIO, fl.UNIT_BATTERY, fl.UNIT_MAVLINK_SIGNAL
+OK, OFF, STUCK, GARBAGE, WRONG, DELAYED, INTERMITTENT = (fl.TYPE_OK, fl.TYPE_OFF, fl.TYPE_STUCK, fl.TYPE_GARBAGE,
+                                                         fl.TYPE_WRONG, fl.TYPE_DELAYED, fl.TYPE_INTERMITTENT)
+G = 9.80665
+
+
+# ---- the table --------------------------------------------------------------------------------------------------
+def test_the_table_accepts_what_is_implemented_and_refuses_the_rest_as_px4() -> None:
+    assert fl.check(GPS, OFF, 0) == (fl.ACCEPTED, "", fl.Failure(GPS, OFF, 0))
+    assert fl.check(4.2, 0.6, 0.4)[2] == fl.Failure(GPS, OFF, 0)  # PX4 rounds: (int)(x + 0.5)
+    for params, result in (((55, OFF, 0), fl.UNSUPPORTED), ((GPS, 99, 0), fl.UNSUPPORTED),
+                           ((GPS, OFF, 7), fl.UNSUPPORTED), ((GPS, fl.TYPE_SLOW, 0), fl.UNSUPPORTED),
+                           ((fl.UNIT_MOTOR, OFF, 1), fl.UNSUPPORTED), ((BATTERY, STUCK, 0), fl.UNSUPPORTED),
+                           ((LINK, OFF, 3), fl.UNSUPPORTED), ((math.nan, OFF, 0), fl.DENIED),
+                           ((GPS, math.inf, 0), fl.DENIED), ((GPS, OFF, 1e9), fl.DENIED)):
+        result_got, reason, failure = fl.check(*params)
+        assert (result_got, failure) == (result, None), params
+        assert reason.startswith("Failure injection") and len(reason) <= 50  # one STATUSTEXT
+    assert fl.check(LINK, OFF, 2)[0] == fl.check(BATTERY, WRONG, 1)[0] == fl.check(VIO, INTERMITTENT, 0)[0] == 0
+
+
+def test_plant_link_command_and_ack_round_trip() -> None:
+    enc = Encoder(1, 1)
+    data = fl.encode_command(enc, fl.Failure(VIO, DELAYED, 1), request_id=77) + fl.encode_ack(
+        enc, command=fl.MAV_CMD_INJECT_FAILURE, result=fl.UNSUPPORTED, request_id=77)
+    frames = Parser(hot_ids=(fl.ID_COMMAND_LONG, fl.ID_COMMAND_ACK)).feed(data)
+    assert [fl.decode_fields(f) for f in frames] == [(420, 6.0, 6.0, 1.0, 77.0), (420, 3, 77)]
+
+
+def test_a_scenario_schedules_only_implemented_failures_one_window_per_unit() -> None:
+    world = TypeAdapter(WorldConfig)
+    assert world.validate_python({"faults": [{"unit": "gps", "type": "off", "start_s": 1.0}]}).faults[0].end_s == 1e6
+    for bad, words in (([{"unit": "gps", "type": "slow", "start_s": 1.0}], "slow"),
+                       ([{"unit": "motor", "type": "off", "start_s": 1.0}], "unit"),
+                       ([{"unit": "gps", "type": "off", "start_s": 2.0, "end_s": 1.0}], "after start_s"),
+                       ([{"unit": "vio", "type": "off", "start_s": 1.0}, {"unit": "vio", "type": "stuck",
+                                                                          "start_s": 3.0}], "one per unit")):
+        with pytest.raises(ValidationError, match=words):
+            world.validate_python({"faults": bad})
+
+
+# ---- the GPS receiver ------------------------------------------------------------------------------------------
+def _gps(faults: Faults) -> GpsModel:
+    # the ideal world's sensors: no noise, so each fix is the truth placed from home
+    return GpsModel(GpsConfig(enabled=True), sensors=SensorsConfig(), home=HOME, seed=1, exchange_hz=500,
+                    faults=faults)
+
+
+def _fly(model: GpsModel, until_s: float, *, command: tuple[float, int] | None = None) -> list:
+    """Fixes at 10 Hz of the truth moving east at 1 m/s: [(t, fix or None)]; ``command``: (at s, type)."""
+    out = []
+    for k in range(round(until_s * 10) + 1):
+        t = round(k * 0.1, 1)
+        if command is not None and abs(t - command[0]) < 1e-9:
+            model.faults.faults.command(fl.Failure(GPS, command[1], 0), t)
+        out.append((t, model.sample(t, (t, 0.0, 10.0), (1.0, 0.0, 0.0))))
+    return out
+
+
+def _east(fix) -> float:
+    return pymap3d.geodetic2enu(fix.lat_deg, fix.lon_deg, fix.alt_m, *HOME)[0]
+
+
+def test_each_gps_failure_type_changes_the_fixes_as_documented() -> None:
+    before = dict(_fly(_gps(Faults()), 3.0))
+    for ftype in (OFF, STUCK, WRONG, GARBAGE, DELAYED, INTERMITTENT):
+        got = dict(_fly(_gps(Faults()), 3.0, command=(1.0, ftype)))
+        assert all(got[t] == before[t] for t in got if t < 1.0 - 1e-9), ftype  # nothing before the onset
+        after = [(t, f) for t, f in got.items() if t >= 1.0 - 1e-9]
+        if ftype == OFF:
+            assert all(f is None for _, f in after)  # no HIL_GPS at all
+        elif ftype == STUCK:  # the last fix before the onset, again
+            assert all(f == before[0.9] for _, f in after)
+        elif ftype == WRONG:
+            for t, f in after:
+                e, n, _ = pymap3d.geodetic2enu(f.lat_deg, f.lon_deg, f.alt_m, *HOME)
+                assert (e, n) == pytest.approx((t, GPS_WRONG_OFFSET_ENU_M[1]), abs=1e-6)
+        elif ftype == GARBAGE:  # a 3D fix anywhere, at any speed: nothing near the truth
+            assert all(f.fix_type == 3 and -90 <= f.lat_deg <= 90 and abs(f.lat_deg - HOME[0]) > 1e-3
+                       for _, f in after)
+        elif ftype == DELAYED:  # the fix of 0.5 s before
+            for t, f in after:
+                assert f == before[round(max(0.0, t - GPS_DELAY_S), 1)], t
+        else:  # intermittent: none in [1, 1.5), the fixes in [1.5, 2), none in [2, 2.5), ...
+            for t, f in after:
+                assert (f is None) == (int((t - 1.0 + 1e-9) / 0.5) % 2 == 0), t
+                assert f is None or f == before[t]
+    assert _east(before[2.0]) == pytest.approx(2.0, abs=1e-6)
+
+
+def test_a_scheduled_gps_failure_and_a_commanded_one_give_the_same_fixes() -> None:
+    windowed = Faults(TypeAdapter(WorldConfig).validate_python(
+        {"faults": [{"unit": "gps", "type": "intermittent", "start_s": 1.0, "end_s": 2.2}]}).faults)
+    scheduled = _fly(_gps(windowed), 3.0)
+    model = _gps(Faults())
+    commanded = _fly(model, 2.1, command=(1.0, INTERMITTENT))
+    model.faults.faults.command(fl.Failure(GPS, OK, 0), 2.2)  # type OK clears it
+    commanded += [(t, model.sample(t, (t, 0.0, 10.0), (1.0, 0.0, 0.0))) for t in (2.2, 2.3, 2.4, 2.5, 2.6)]
+    assert commanded == scheduled[:len(commanded)]
+    assert [f is None for _, f in scheduled[10:26]] == [True] * 5 + [False] * 5 + [True] * 2 + [False] * 4
+
+
+# ---- the odometry fc flies on (the world's compiled sensor step) -----------------------------------------------
+def _world(faults: list | None = None) -> World:
+    config = TypeAdapter(WorldConfig).validate_python({"faults": faults or []})
+    return World(params=VehicleParams(), world=config, initial_state=(0.0, 0.0, 100.0, *(0.0,) * 9))
+
+
+def _fall(world: World, until_s: float, *, command: tuple[float, int] | None = None) -> list:
+    """Free fall (zero thrust) from 100 m: [(case t of the sample, measurement, lost flag, true state)]."""
+    out = []
+    while world.t_us < round(until_s * 1e6):
+        t_s = (world.t_us + world.period_us) * 1e-6
+        if command is not None and abs(t_s - command[0]) < 1e-9:
+            world.faults.command(fl.Failure(VIO, command[1], 0), world.t_us * 1e-6)
+        world.exchange((0.0, 0.0, 0.0, 0.0), True)
+        out.append((round(world.t_us * 1e-6, 6), world.measurement, world.dropped, world.state))
+    return out
+
+
+def test_each_odometry_failure_type_changes_the_samples_as_documented() -> None:
+    base = _fall(_world(), 1.6)
+    by_t = {t: s for t, _, _, s in base}
+    assert all(m == s and not lost for _, m, lost, s in base)  # the ideal world: the truth, never lost
+    assert base[-1][3][2] < 100.0 - 0.5 * 0.9 * G * 1.6 ** 2  # falling (the plant's linear drag slows it a little)
+    onset = 0.5
+    for ftype in (OFF, STUCK, WRONG, GARBAGE, DELAYED, INTERMITTENT):
+        got = _fall(_world(), 1.6, command=(onset, ftype))
+        last = next(m for t, m, _, _ in reversed(got) if t < onset - 1e-9)
+        assert got[:len(got)][0][1] == base[0][1]
+        for t, m, lost, s in got:
+            assert s == pytest.approx(by_t[t], abs=1e-12)  # the vehicle falls alike: only fc's view changes
+            if t < onset - 1e-9:
+                assert (m, lost) == (s, False)
+                continue
+            dt = t - (onset - 0.002)  # the onset is the case time of the exchange it arrived in
+            if ftype in (OFF, STUCK):
+                assert (m, lost) == (last, ftype == OFF)
+            elif ftype == WRONG:
+                assert m[0] - s[0] == pytest.approx(VIO_DRIFT_ENU_MPS[0] * dt, abs=1e-9) and not lost
+                assert m[1:] == pytest.approx(s[1:], abs=1e-12)
+            elif ftype == GARBAGE:
+                assert m[2] == pytest.approx(GARBAGE_SCALE * math.sin((1.7 + 1.8) * dt + 2), abs=1e-9)
+            elif ftype == DELAYED:  # the state 0.1 s older
+                assert m == pytest.approx(by_t[round(t - VIO_DELAY_S, 6)], abs=1e-12) and not lost
+            else:
+                assert lost == (int(dt / 0.5) % 2 == 0), t
+                if not lost:
+                    assert m == s
+
+
+def test_a_scheduled_odometry_failure_and_a_commanded_one_give_the_same_samples() -> None:
+    scheduled = _fall(_world([{"unit": "vio", "type": "wrong", "start_s": 0.498}]), 1.0)
+    commanded = _fall(_world(), 1.0, command=(0.5, WRONG))
+    assert commanded == scheduled
+
+
+# ---- fc's service ----------------------------------------------------------------------------------------------
+class _Links:
+    def __init__(self) -> None:
+        self.links = [SimpleNamespace(name=n, udp=SimpleNamespace(silent=False)) for n in ("gcs", "api")]
+
+
+def _service(*, enabled: int = 1, gps: bool = True, plant_up: bool = True):
+    out: list = []
+    sent: list[bytes] = []
+    battery = Battery(dict(BATTERY_DEFAULTS))
+    links = _Links().links
+
+    def emit(replies) -> None:  # what the shell sends: the link's silence at that moment
+        out.extend((r, [link.udp.silent for link in links]) for r in replies)
+
+    svc = FailureInjection(params={"SYS_FAILURE_EN": float(enabled)}, battery=battery, links=links,
+                           has_gps=lambda: gps, plant_up=lambda: plant_up, send_plant=sent.append,
+                           encoder=Encoder(1, 1), emit=emit)
+    return svc, out, sent, battery, links
+
+
+def _req(unit: float, ftype: float, instance: float = 0.0) -> SimpleNamespace:
+    return SimpleNamespace(command=420, params=(unit, ftype, instance, 0.0, 0.0, 0.0, 0.0), src_system=255,
+                           src_component=190, addr=("127.0.0.1", 1))
+
+
+def _acks(out: list) -> list[int]:
+    return [r.result for r, _ in out if isinstance(r, Ack)]
+
+
+def test_fc_denies_while_disabled_and_refuses_what_it_cannot_do_with_one_ack_and_a_reason() -> None:
+    svc, out, sent, _, _ = _service(enabled=0)
+    svc.handle("api", _req(GPS, OFF), wall_s=0.0)
+    assert _acks(out) == [fl.DENIED] and out[1][0] == Text(4, "Failure injection disabled (SYS_FAILURE_EN)")
+    for kw, result, words in (({"gps": False}, fl.UNSUPPORTED, "no GPS receiver"),
+                              ({"plant_up": False}, fl.TEMPORARILY_REJECTED, "no plant link")):
+        svc, out, sent, _, _ = _service(**kw)
+        svc.handle("api", _req(GPS, OFF), wall_s=0.0)
+        assert _acks(out) == [result] and words in out[1][0].text and sent == []
+
+
+def test_fc_forwards_a_plant_failure_resends_it_and_relays_simlinks_answer_or_fails() -> None:
+    svc, out, sent, _, _ = _service()
+    svc.handle("gcs", _req(VIO, DELAYED), wall_s=10.0)
+    assert out == [] and len(sent) == 1  # no answer before simlink's
+    (frame,) = Parser(hot_ids=(fl.ID_COMMAND_LONG,)).feed(sent[0])
+    command, p1, p2, p3, request_id = fl.decode_fields(frame)
+    assert (command, p1, p2, p3) == (420, VIO, DELAYED, 0)
+    svc.poll(10.05)
+    assert len(sent) == 1
+    svc.poll(10.15)
+    assert len(sent) == 2  # resent: simlink keeps the first onset of a repeat
+    svc.on_plant_ack(420, fl.ACCEPTED, int(request_id))
+    svc.on_plant_ack(420, fl.ACCEPTED, int(request_id))  # a duplicate answer: nothing more
+    assert out[0] == (Ack(420, fl.ACCEPTED, 255, 190, "gcs"), [False, False])
+    assert [r.text for r, _ in out[1:]] == ["Failure injection: vio delayed"]
+    svc.handle("api", _req(GPS, OFF), wall_s=20.0)
+    svc.poll(20.0 + PLANT_ANSWER_S)
+    assert _acks(out)[-1] == fl.FAILED and svc.pending == {}
+
+
+def test_fc_applies_battery_and_link_failures_itself() -> None:
+    svc, out, sent, battery, links = _service()
+    svc.handle("api", _req(BATTERY, WRONG), wall_s=0.0)
+    assert battery.remaining == pytest.approx(BATTERY_DEFAULTS["BAT_CRIT_THR"] - 0.01) and battery.level == CRITICAL
+    svc.handle("api", _req(BATTERY, OFF), wall_s=0.0)
+    assert battery.level == UNHEALTHY
+    svc.handle("api", _req(BATTERY, OK), wall_s=0.0)
+    assert battery.remaining == 1.0 and battery.level == 1
+    out.clear()
+    svc.handle("api", _req(LINK, OFF, 1), wall_s=0.0)
+    # the answer and its text go out while the link still talks; then the GCS link (instance 1) is silent
+    assert [silent for _, silent in out] == [[False, False], [False, False]] and _acks(out) == [fl.ACCEPTED]
+    assert [link.udp.silent for link in links] == [True, False]
+    svc.handle("api", _req(LINK, OFF, 0), wall_s=0.0)
+    assert [link.udp.silent for link in links] == [True, True]
+    svc.handle("api", _req(LINK, OK, 0), wall_s=0.0)
+    assert [link.udp.silent for link in links] == [False, False] and sent == []
