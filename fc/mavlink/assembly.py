@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from fc.battery import UNHEALTHY
+from fc.health import GPS_TIMEOUT_US
 from fc.mavlink import standard_modes
 from fc.mavlink import telemetry as tm
 from fc.mavlink.telemetry import CAPABILITIES, time_boot_ms
@@ -162,6 +163,8 @@ def _gps_raw_int(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
     if st is None or odo is None:
         return b""
     if s.gps is not None:  # simlink's receiver (HIL_GPS); without one, a fix made of the state
+        if s.t_us - s.gps.time_usec > GPS_TIMEOUT_US:  # the receiver is silent: nothing new to report (PX4)
+            return b""
         return link.outbox.gps_raw_int_report(s.t_us, s.gps)
     return link.outbox.gps_raw_int(s.t_us, s.geo.to_geodetic(st.pos), (odo.vx, odo.vy, odo.vz))
 

@@ -44,7 +44,7 @@ def test_inject_failure_denied_disabled_hostile_refused_gps_battery_and_link(tmp
                                ((math.nan, OFF, 0), mavlink.MAV_RESULT_DENIED),
                                ((GPS, math.inf, 0), mavlink.MAV_RESULT_DENIED),
                                ((MOTOR, OFF, 1), mavlink.MAV_RESULT_UNSUPPORTED),  # until the rotor model
-                               ((VIO, OFF, 0), mavlink.MAV_RESULT_UNSUPPORTED)):
+                               ((VIO, 5, 0), mavlink.MAV_RESULT_UNSUPPORTED)):  # slow: not implemented
             assert _inject(api, *params) == result, params
         api.drain()
         assert api.expect_type("SYS_STATUS", lambda m: m.onboard_control_sensors_health & GPS_BIT, timeout=30.0)
@@ -53,8 +53,12 @@ def test_inject_failure_denied_disabled_hostile_refused_gps_battery_and_link(tmp
         api.wait(api.has_text("GPS lost"), "the GPS-lost STATUSTEXT")
         lost = api.expect_type("SYS_STATUS", lambda m: not m.onboard_control_sensors_health & GPS_BIT, timeout=30.0)
         assert lost.onboard_control_sensors_present & GPS_BIT  # present, in error: PX4's "required, but missing"
+        raw = sum(m.get_type() == "GPS_RAW_INT" for m in api.seen)
+        api.wait(after_ms(api, 1.0), "1 s of vehicle time")
+        assert sum(m.get_type() == "GPS_RAW_INT" for m in api.seen) == raw  # a silent receiver: nothing to report
         assert _inject(api, GPS, OK) == mavlink.MAV_RESULT_ACCEPTED
         api.wait(api.has_text("GPS regained"), "the GPS-regained STATUSTEXT")
+        assert api.expect_type("GPS_RAW_INT", timeout=30.0).fix_type == mavlink.GPS_FIX_TYPE_3D_FIX
         # Battery wrong: it reads just below BAT_CRIT_THR (7 %): 6 % and critical; off: disconnected (SYS_STATUS's
         # battery fields unknown, the battery unhealthy); OK: the model's charge again.
         assert _inject(api, BATTERY, WRONG) == mavlink.MAV_RESULT_ACCEPTED
