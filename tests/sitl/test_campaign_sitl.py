@@ -5,6 +5,7 @@ SITL-vs-in-process tolerances."""
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
@@ -33,14 +34,20 @@ SPEC = {
 }
 
 
+def fly_both_ways(spec: dict, root: Path, *, workers: int) -> tuple[Path, list[dict], list[dict]]:
+    """The campaign ``spec`` (written to ``root/spec.yaml``) run in-process and through the stack: (the spec's
+    path, the in-process rows, the SITL rows); every SITL run must end ok."""
+    path = root / "spec.yaml"
+    path.write_text(yaml.safe_dump(spec), encoding="utf-8")
+    run_campaign(load_spec(path), root / "inprocess", workers=workers, progress=False)
+    summary = run_campaign(load_spec(path), root / "sitl", workers=workers, through="sitl", progress=False)
+    assert summary.counts == {"ok": len(load_spec(path).runs()), "diverged": 0, "failed": 0}
+    return (path, pq.read_table(root / "inprocess" / "results.parquet").to_pylist(),
+            pq.read_table(root / "sitl" / "results.parquet").to_pylist())
+
+
 def test_campaign_through_sitl_agrees_with_in_process(tmp_path):
-    path = tmp_path / "spec.yaml"
-    path.write_text(yaml.safe_dump(SPEC), encoding="utf-8")
-    run_campaign(load_spec(path), tmp_path / "inprocess", workers=2, progress=False)
-    summary = run_campaign(load_spec(path), tmp_path / "sitl", workers=2, through="sitl", progress=False)
-    assert summary.counts == {"ok": 2, "diverged": 0, "failed": 0}
-    ref = pq.read_table(tmp_path / "inprocess" / "results.parquet").to_pylist()
-    got = pq.read_table(tmp_path / "sitl" / "results.parquet").to_pylist()
+    path, ref, got = fly_both_ways(SPEC, tmp_path, workers=2)
     assert [r["run_id"] for r in got] == [r["run_id"] for r in ref] == ["pd-g0-s0", "pd_eso-g0-s0"]
     for a, b in zip(ref, got):
         assert a["sim.vehicle.mass_kg"] == b["sim.vehicle.mass_kg"]

@@ -5,12 +5,9 @@ agree with that closed form and with each other."""
 
 from __future__ import annotations
 
-import pyarrow.parquet as pq
 import pytest
-import yaml
+from test_campaign_sitl import fly_both_ways
 
-from gcs_scripts.experiments.campaign.executors import run_campaign
-from gcs_scripts.experiments.campaign.spec import load_spec
 from simlink.world.faults import VIO_DRIFT_ENU_MPS
 
 pytestmark = pytest.mark.sitl
@@ -28,13 +25,7 @@ SPEC = {
 
 
 def test_scheduled_odometry_drift_moves_the_vehicle_alike_in_process_and_through_sitl(tmp_path):
-    path = tmp_path / "spec.yaml"
-    path.write_text(yaml.safe_dump(SPEC), encoding="utf-8")
-    run_campaign(load_spec(path), tmp_path / "inprocess", workers=1, progress=False)
-    summary = run_campaign(load_spec(path), tmp_path / "sitl", workers=1, through="sitl", progress=False)
-    assert summary.counts == {"ok": 1, "diverged": 0, "failed": 0}
-    (ref,) = pq.read_table(tmp_path / "inprocess" / "results.parquet").to_pylist()
-    (got,) = pq.read_table(tmp_path / "sitl" / "results.parquet").to_pylist()
+    _, (ref,), (got,) = fly_both_ways(SPEC, tmp_path, workers=1)
     # The step metrics' steady error: the mean distance from the hold point over the last second, where the
     # drift is 0.5 m/s x (t - 0.5 s) for t in [1, 2] s: 0.5 m (the loop's ramp response adds 2 cm).
     drift_m = VIO_DRIFT_ENU_MPS[0] * (DURATION_S - 0.5 - ONSET_S)

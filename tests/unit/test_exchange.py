@@ -205,7 +205,7 @@ class Pair:
             if damage and k % 11 == 5:
                 self.datagram(self.state_datagram(self.t), ("127.0.0.1", 1234))  # foreign
             extra = b""
-            if damage and k % 50 == 25:
+            if k % 50 == 25:  # the receiver's fixes (10 Hz): a flight with them silent lands (no global position)
                 extra = plantlink.encode_gps(self.gps_enc, time_usec=self.t, fix_type=3, lat_deg=47.39, lon_deg=8.54,
                                              alt_m=490.0, vel_ned_mps=(0.1, 0.0, 0.0), eph_cm=80, epv_cm=120,
                                              cog_cdeg=0, satellites=10)
