@@ -183,7 +183,9 @@ class GpsFaults:
             pos = (fix.pos_enu_m[0] + de, fix.pos_enu_m[1] + dn, fix.pos_enu_m[2] + du)
             lat, lon, alt = place(*pos)
             return fix._replace(lat_deg=float(lat), lon_deg=float(lon), alt_m=float(alt), pos_enu_m=pos)
-        # garbage: a valid-looking 3D fix anywhere, at any velocity
+        # garbage: a valid-looking 3D fix anywhere (no point of the local frame: its ENU position is NaN), at any
+        # velocity
         vel = (float(200.0 * z[3] - 100.0), float(200.0 * z[4] - 100.0), float(40.0 * z[5] - 20.0))
         return fix._replace(fix_type=3, lat_deg=float(180.0 * z[0] - 90.0), lon_deg=float(360.0 * z[1] - 180.0),
-                            alt_m=float(10000.0 * z[2] - 1000.0), vel_enu_mps=vel, satellites=max(fix.satellites, 6))
+                            alt_m=float(10000.0 * z[2] - 1000.0), pos_enu_m=(math.nan,) * 3, vel_enu_mps=vel,
+                            satellites=max(fix.satellites, 6))
