@@ -8,6 +8,7 @@ and the wall time in (no clock is read here):
   ``COM_OBL_RC_ACT``; the failsafe clears when the stream is back while it still holds;
 - battery: ``COM_LOW_BAT_ACT`` at each new level of the model (``fc.battery``);
 - global position (GPS): lost in a mode that needs it, PX4's mode fallback: land at once;
+- odometry: flagged lost (quality -1) for ``ODOMETRY_TIMEOUT_US``: reported (fc has no other estimate to fly on);
 - escalation: the failsafe's hold of ``COM_FAIL_ACT_T``, then its action (``Commander.failsafe_step``);
 - landed: disarm ``COM_DISARM_LAND`` after the land detector's LANDED (negative: never, as in PX4);
 - plant link: lost while armed, then restored: land.
@@ -44,6 +45,7 @@ from fc.commander import (
     Outcome,
 )
 from fc.control.cascade import Cascade
+from fc.health import ODOMETRY_TIMEOUT_US
 from fc.setpoint import SetpointStore
 
 #: What each supported COM_OBL_RC_ACT / NAV_DLL_ACT value does (fc.params' table refuses the others;
@@ -86,6 +88,8 @@ class FailsafeMonitor:
         self.bat_level_seen = 1
         self.landed_since: int | None = None  # when the land detector last said LANDED (armed)
         self.global_lost = False
+        self.odometry_lost_since: int | None = None  # the first check that saw the odometry flagged lost
+        self.odometry_lost = False
 
     # ---- events ----------------------------------------------------------------------------------------
     def gcs_heartbeat(self, t_us: int, wall_s: float) -> None:
@@ -175,6 +179,21 @@ class FailsafeMonitor:
             step = cmd.failsafe_step(t, 0)
             if step is not None:
                 self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+
+    def odometry_check(self, t: int, *, flagged_lost: bool) -> None:
+        """The odometry fc flies on, seen at this check: flagged lost (ODOMETRY quality -1, a dropped or failed
+        sample) or not. Lost once flagged at every check for ODOMETRY_TIMEOUT_US; back at the first good one."""
+        if not flagged_lost:
+            self.odometry_lost_since = None
+            if self.odometry_lost:
+                self.odometry_lost = False
+                self._notify(MAV_SEVERITY_INFO, "Odometry regained", "odometry_regained")
+            return
+        if self.odometry_lost_since is None:
+            self.odometry_lost_since = t
+        if not self.odometry_lost and t - self.odometry_lost_since >= ODOMETRY_TIMEOUT_US:
+            self.odometry_lost = True
+            self._notify(MAV_SEVERITY_CRITICAL, "Odometry lost: no local position", "odometry_lost")
 
     def check_landed(self, t: int) -> None:
         """Landed: disarm after COM_DISARM_LAND (negative: never)."""

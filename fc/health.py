@@ -36,6 +36,10 @@ RECOVERY_SYSTEM = 0x1
 
 #: A GPS fix older than this (simulated time) is no fix (PX4's sensor checks time a source out after 1 s).
 GPS_TIMEOUT_US = 1_000_000
+#: Odometry flagged lost (ODOMETRY quality -1: "odometry has failed") this long (simulated time) is lost, as a
+#: silent sensor.
+ODOMETRY_LOST = -1
+ODOMETRY_TIMEOUT_US = 1_000_000
 #: GPS_FIX_TYPE_3D_FIX: the least fix PX4's EKF2 fuses (EKF2_GPS_CHECK's fix check).
 GPS_FIX_3D = 3
 
@@ -62,14 +66,16 @@ def _component(masks: list[int], bits: int, *, present: bool, error: bool) -> No
 
 
 def sys_status_sensors(*, state_seen: bool, plant_up: bool, gps_present: bool, gps_ok: bool, battery_ok: bool,
-                       can_arm: bool) -> Sensors:
+                       can_arm: bool, odometry_ok: bool = True) -> Sensors:
     """The masks for fc's components.
 
     ``state_seen``: a plant state ever arrived (HIL_SENSOR's IMU, magnetometer and barometer and the ODOMETRY fc
     flies on are present from then); ``plant_up``: one arrived within the plant link's timeout (else those
     sources are in error, as PX4's sensor checks declare a sensor silent for 1 s); ``gps_present``: a global
     position source is in use (PX4: EKF2 fuses GPS), ``gps_ok``: it has a current 3D fix; ``battery_ok``: above
-    the low level (PX4's battery check warns below it); ``can_arm``: the pre-arm checks pass in the current mode.
+    the low level (PX4's battery check warns below it); ``can_arm``: the pre-arm checks pass in the current mode;
+    ``odometry_ok``: the odometry has not been flagged lost for :data:`ODOMETRY_TIMEOUT_US` (else it and the local
+    position estimate it is are in error).
     """
     masks = [0, 0, 0]
     # Before the first state and while the link is down every plant-fed source is missing: an error.
@@ -81,14 +87,15 @@ def sys_status_sensors(*, state_seen: bool, plant_up: bool, gps_present: bool, g
         _component(masks, bits, present=state_seen, error=error)
     _component(masks, GPS, present=gps_present, error=gps_present and not gps_ok)
     _component(masks, RC_RECEIVER, present=False, error=False)
-    for bits in (ATTITUDE_STABILIZATION, XY_POSITION_CONTROL, AHRS):  # attitude and local position estimates
+    for bits in (ATTITUDE_STABILIZATION, AHRS):  # the attitude estimate
         _component(masks, bits, present=state_seen, error=error)
+    _component(masks, XY_POSITION_CONTROL, present=state_seen, error=error or not odometry_ok)  # local position
     _component(masks, LOGGING, present=False, error=False)
     _component(masks, ABSOLUTE_PRESSURE, present=state_seen, error=error)
     _component(masks, DIFFERENTIAL_PRESSURE, present=False, error=False)
     # The odometry fc flies on (an external vision/odometry position to PX4; PX4 itself reports no such bit, so
     # MAVSDK's local position health would rest on GPS alone).
-    _component(masks, VISION_POSITION, present=state_seen, error=error)
+    _component(masks, VISION_POSITION, present=state_seen, error=error or not odometry_ok)
     if can_arm:
         masks[2] |= PREARM_CHECK
     ext = [0, 0, 0]

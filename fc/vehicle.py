@@ -57,7 +57,7 @@ from fc.control.cascade import Cascade, Measurement, Setpoint
 from fc.failsafe import FailsafeMonitor
 from fc.geo import DEFAULT_HOME, GeoFrame
 from fc.health import GPS as GPS_BIT
-from fc.health import Sensors, gps_health, sys_status_sensors
+from fc.health import ODOMETRY_LOST, Sensors, gps_health, sys_status_sensors
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
 from fc.mavlink.plant import ZERO_CONTROLS
 from fc.mission import MissionServer
@@ -314,6 +314,9 @@ class Vehicle:
         cmd = self.commander
         if self.gps is not None:  # a receiver: the global position rests on its fixes
             self.failsafe.global_position_check(t, ok=self.sensors().health & GPS_BIT != 0)
+        odo = self.odo
+        if odo is not None:
+            self.failsafe.odometry_check(t, flagged_lost=getattr(odo, "quality", 0) == ODOMETRY_LOST)
         if not self.failsafe.check(t, wall_s):
             return
         # AUTO.TAKEOFF done: at the altitude, hold there.
@@ -532,7 +535,8 @@ class Vehicle:
                                          fix_age_us=0 if gps is None else self.t_now - gps.time_usec)
         return sys_status_sensors(state_seen=seen, plant_up=up, gps_present=gps_present, gps_ok=gps_ok,
                                   battery_ok=self.battery.level <= BATTERY_OK,
-                                  can_arm=self.commander.prearm_refusal(self.readiness()) is None)
+                                  can_arm=self.commander.prearm_refusal(self.readiness()) is None,
+                                  odometry_ok=not self.failsafe.odometry_lost)
 
     # ---- output helpers -----------------------------------------------------------------------------------
     def _on_arm_tick(self, t: int) -> None:

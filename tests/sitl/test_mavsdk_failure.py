@@ -1,7 +1,8 @@
 """MAVSDK's Failure plugin (``failure.inject``) on fc as on PX4 SITL (docs/faults.md): with SYS_FAILURE_EN = 0 the
 injection is DENIED; enabled, GPS off in AUTO.LOITER after a takeoff
 takes PX4's failsafe for a mode that needs the global position: it lands at once (LAND), and the land detector
-disarms on the ground; the odometry fc flies on is untouched, so the landing is a controlled one."""
+disarms on the ground; the odometry fc flies on is untouched, so the landing is a controlled one. Then the
+odometry's own failure (off: every sample flagged lost) is reported and clears."""
 
 from __future__ import annotations
 
@@ -39,3 +40,10 @@ def test_failure_plugin_gps_off_in_hold_lands_and_is_denied_while_disabled(tmp_p
         w.wait(lambda: w.mode == FlightMode.LAND, "the failsafe landing")
         w.wait(lambda: w.armed is False, "disarmed by the land detector")
         assert w.pos is not None and abs(w.pos[0]) < 0.1 and abs(w.pos[1]) < 0.1  # where it was: a controlled descent
+        assert failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0) == FailureResult.SUCCESS
+        w.wait(lambda: "GPS regained" in w.texts, "the GPS-regained STATUSTEXT")
+        # The odometry off (flagged lost at every sample): after 1 s reported lost, back at the first good sample.
+        assert failure.inject(FailureUnit.SENSOR_VIO, FailureType.OFF, 0) == FailureResult.SUCCESS
+        w.wait(lambda: "Odometry lost: no local position" in w.texts, "the odometry-lost STATUSTEXT")
+        assert failure.inject(FailureUnit.SENSOR_VIO, FailureType.OK, 0) == FailureResult.SUCCESS
+        w.wait(lambda: "Odometry regained" in w.texts, "the odometry-regained STATUSTEXT")
