@@ -67,23 +67,26 @@ def lost_slot(elapsed_s: float) -> bool:
     return int(elapsed_s / INTERMITTENT_SLOT_S) % 2 == 0
 
 
-def odometry_fault(ftype: int, elapsed_s: float, meas, hold, dropped: bool) -> bool:
-    """The odometry failure ``ftype`` (OK: none), in force ``elapsed_s`` since its onset, applied to the sample
-    ``meas`` (12, in place; ``delayed`` is the caller's, which samples an older state); ``hold`` (12): the last
-    measurement delivered, kept up to date here. Returns whether the sample is flagged lost."""
-    if ftype in (OFF, STUCK) or (ftype == INTERMITTENT and lost_slot(elapsed_s)):
-        for i in range(12):
-            meas[i] = hold[i]
+def repeats_last(ftype: int, elapsed_s: float) -> bool:
+    """The odometry failure ``ftype``, ``elapsed_s`` after its onset, delivers the last measurement again (off,
+    stuck, an intermittent one's lost slot): the caller takes the sample elsewhere (its noise and bias walk go on)."""
+    return ftype in (OFF, STUCK) or (ftype == INTERMITTENT and lost_slot(elapsed_s))
+
+
+def odometry_fault(ftype: int, elapsed_s: float, meas, dropped: bool) -> bool:
+    """The odometry failure ``ftype`` (OK: none), in force ``elapsed_s`` since its onset, applied to ``meas`` (12,
+    in place): the sample just taken (``dropped``: not taken, the last one kept), or the last one where
+    :func:`repeats_last` (``delayed`` is the caller's, which samples an older state). Returns whether the sample
+    is flagged lost."""
+    if repeats_last(ftype, elapsed_s):
         return ftype != STUCK
-    if ftype == WRONG:
-        for i in range(3):
-            meas[i] += VIO_DRIFT_ENU_MPS[i] * elapsed_s
-    elif ftype == GARBAGE:
-        for i in range(12):
-            meas[i] = GARBAGE_SCALE * math.sin((1.7 + 0.9 * i) * elapsed_s + i)
     if not dropped:
-        for i in range(12):
-            hold[i] = meas[i]
+        if ftype == WRONG:
+            for i in range(3):
+                meas[i] += VIO_DRIFT_ENU_MPS[i] * elapsed_s
+        elif ftype == GARBAGE:
+            for i in range(12):
+                meas[i] = GARBAGE_SCALE * math.sin((1.7 + 0.9 * i) * elapsed_s + i)
     return dropped
 
 

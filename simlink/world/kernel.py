@@ -27,7 +27,7 @@ from numba.extending import register_jitable
 from simlink.fast import rk4_step_into
 from simlink.world.actuators import lag_step
 from simlink.world.contact import ground_core
-from simlink.world.faults import DELAYED, in_force, lost_slot, odometry_fault
+from simlink.world.faults import DELAYED, in_force, lost_slot, odometry_fault, repeats_last
 from simlink.world.sensors import measure_core
 from sitl_common import jit
 
@@ -78,8 +78,7 @@ S_WALK = 16  # 12: the sensors' bias walk
 S_MEAS = 28  # 12: the measurement (kept when dropped)
 S_APPLIED = 40  # 4: the inputs applied over the last physics step
 S_XT = 44  # 12: RK4's stage scratch (no state: written before it is read, every step)
-S_VIO_HOLD = 56  # 12: the last odometry delivered (what a stuck or lost one repeats)
-S_SIZE = 68
+S_SIZE = 56
 
 # The World's float arena (one array, so the plant process's hot path passes one argument for all of it):
 # ``s`` (S_SIZE), ``p`` (P_SIZE), the disturbance's active span, then rows that depend on n (physics steps per
@@ -101,7 +100,7 @@ def arena_offsets(n: int, rows: int) -> tuple[int, int, int, int]:
     return zd, scratch, hist, hist + rows * 12
 
 
-for _fn in (lag_step, ground_core, measure_core, in_force, lost_slot, odometry_fault):
+for _fn in (lag_step, ground_core, measure_core, in_force, lost_slot, repeats_last, odometry_fault):
     register_jitable(_fn)
 
 
@@ -168,16 +167,18 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
                 x[i] = new[i]
                 hist[head, i] = new[i]
     # The odometry failure in force at the sample's case time (simlink.world.faults): a delayed one samples an
-    # older state, the others act on the sample.
+    # older state, one that repeats the last measurement samples into the scratch (the sensors' noise and bias
+    # walk go on), the others act on the sample.
     t_s = (iv[I_T] + iv[I_PERIOD]) * 1e-6
     ftype, onset_s = in_force(iv[I_VIO_CMD], iv[I_VIO_ONSET] * 1e-6, int(p[P_VIO_TYPE]), p[P_VIO_START],
                               p[P_VIO_END], t_s)
+    elapsed_s = t_s - onset_s
     src = head - iv[I_DELAY] - (int(p[P_VIO_DELAY]) if ftype == DELAYED else 0)
     while src < 0:
         src += R
     dropped = measure_core(hist[src], noise, walk, p[P_SIGMA:P_SIGMA + 12], p[P_BIAS:P_BIAS + 12],
-                           p[P_WALK:P_WALK + 12], p[P_DROPOUT], True, meas)
-    dropped = odometry_fault(ftype, t_s - onset_s, meas, s[S_VIO_HOLD:S_VIO_HOLD + 12], dropped)
+                           p[P_WALK:P_WALK + 12], p[P_DROPOUT], True, xt if repeats_last(ftype, elapsed_s) else meas)
+    dropped = odometry_fault(ftype, elapsed_s, meas, dropped)
     iv[I_DROPPED] = 1 if dropped else 0
 
 
@@ -216,7 +217,7 @@ def _probe(fn) -> list[float]:
     env = np.zeros((n, 6))
     out = np.zeros((n, 12))
     got: list[float] = []
-    for cmd in (0, 6, 3, 1):  # the scheduled drift, then commanded: delayed, garbage, off
+    for cmd in (0, 6, 3, 1, 7):  # the scheduled drift, then commanded: delayed, garbage, off, intermittent
         iv[I_VIO_CMD] = cmd
         fn(s, (0.3, -0.1, 0.2, 0.05), p, dist, wind, hist, iv, noise, env, out)
         got += [*s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]

@@ -121,7 +121,6 @@ class World:
         self._walk = self._s[wk.S_WALK:wk.S_WALK + 12]
         self._meas = self._s[wk.S_MEAS:wk.S_MEAS + 12]
         self._applied = self._s[wk.S_APPLIED:wk.S_APPLIED + 4]
-        self._vio_hold = self._s[wk.S_VIO_HOLD:wk.S_VIO_HOLD + 12]
         self._iv = np.zeros(wk.I_SIZE, dtype=np.int64)
         self._f[wk.F_DIST_LO], self._f[wk.F_DIST_HI] = self.disturbance.span
         self._no_env = np.zeros((0, 6))
@@ -168,7 +167,6 @@ class World:
         self._iv[wk.I_NOISE] = self.noise.index
         measure_core(self._x, self.noise.row(), self._walk, p[wk.P_SIGMA:wk.P_SIGMA + 12], p[wk.P_BIAS:wk.P_BIAS + 12],
                      p[wk.P_WALK:wk.P_WALK + 12], p[wk.P_DROPOUT], False, self._meas)
-        self._vio_hold[:] = self._meas
 
     def _on_fault(self, unit: int, active: Active | None) -> None:
         """A commanded failure of ``unit`` changed (``Faults.command``): the odometry's into the kernel state."""
