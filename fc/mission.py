@@ -22,14 +22,17 @@ Targets: an altitude (AMSL or above home) beyond :data:`TARGET_ALT_LIMIT_M` and 
 DO_REPOSITION and NAV_TAKEOFF refuse them too): no jerk-limited leg (``fc.navigator.trajectory``) reaches a target
 that far or flies that slowly, and the fastest is ``MPC_XY_CRUISE``'s maximum.
 
-Mission types: only ``MAV_MISSION_TYPE_MISSION``. Uploading a geofence or rally points is refused with
-MISSION_ACK ``MAV_MISSION_UNSUPPORTED``; downloading them answers MISSION_COUNT 0 (there are none); clearing
-them is accepted (nothing to clear).
+Mission types: 0 (mission), 1 (fence) and 2 (rally), each stored on its own (uploading or clearing one leaves
+the others alone) and each with its own item checks (:func:`check_item`, :func:`check_fence_item` and
+:func:`check_fence`, :func:`check_rally_item`; fc.fence uses what they store). An item of another type in an
+upload ends it with MISSION_ACK ``MAV_MISSION_ERROR`` (PX4's answer); so does a polygon of fewer than 3 vertices.
+MISSION_CLEAR_ALL clears its ``mission_type`` (``MAV_MISSION_TYPE_ALL``: all three).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -84,6 +87,19 @@ MAV_CMD_DO_JUMP = 177
 MAV_CMD_DO_CHANGE_SPEED = 178
 NAV_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF})
 SUPPORTED_COMMANDS = NAV_COMMANDS | {MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_DO_JUMP, MAV_CMD_DO_CHANGE_SPEED}
+
+# MAV_CMD of the fence and rally items (fc.fence)
+MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
+MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
+MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION = 5003
+MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION = 5004
+MAV_CMD_NAV_RALLY_POINT = 5100
+POLYGON_COMMANDS = frozenset({MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION})
+CIRCLE_COMMANDS = frozenset({MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION})
+INCLUSION_COMMANDS = frozenset({MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION})
+#: Most items of each type PX4's dataman holds (DM_KEY_FENCE_POINTS_MAX, DM_KEY_SAFE_POINTS_MAX).
+MAX_FENCE_ITEMS = 64
+MAX_RALLY_ITEMS = 8
 
 # MAV_MISSION_STATE (MISSION_CURRENT.mission_state)
 MISSION_STATE_NO_MISSION = 1
@@ -186,26 +202,100 @@ def check_item(item: MissionItem, count: int) -> tuple[int, str] | None:
     return None
 
 
+Bad = tuple[int, str] | None
+
+
+def _check_position(item: MissionItem, what: str) -> Bad:
+    if item.frame not in GLOBAL_FRAMES:
+        return MAV_MISSION_UNSUPPORTED_FRAME, f"{what} {item.seq}: frame {item.frame} not supported"
+    if not (math.isfinite(item.lat_deg) and -90.0 <= item.lat_deg <= 90.0):
+        return MAV_MISSION_INVALID_PARAM5_X, f"{what} {item.seq}: latitude {item.lat_deg!r} out of range"
+    if not (math.isfinite(item.lon_deg) and -180.0 <= item.lon_deg <= 180.0):
+        return MAV_MISSION_INVALID_PARAM6_Y, f"{what} {item.seq}: longitude {item.lon_deg!r} out of range"
+    return None
+
+
+def check_fence_item(item: MissionItem) -> Bad:
+    """One fence item: None if good, else (MAV_MISSION_RESULT, text). A polygon of fewer than 3 vertices is
+    MAV_MISSION_ERROR, as PX4 answers it."""
+    cmd = item.command
+    if cmd not in POLYGON_COMMANDS and cmd not in CIRCLE_COMMANDS:
+        return MAV_MISSION_UNSUPPORTED, f"fence item {item.seq}: command {cmd} not supported"
+    bad = _check_position(item, "fence item")
+    if bad is not None:
+        return bad
+    p1 = item.params[0]
+    if cmd in POLYGON_COMMANDS and not (math.isfinite(p1) and round(p1) >= 3):
+        return MAV_MISSION_ERROR, f"fence item {item.seq}: polygon of {p1!r} vertices (at least 3)"
+    if cmd in CIRCLE_COMMANDS and not (math.isfinite(p1) and p1 > 0.0):
+        return MAV_MISSION_INVALID_PARAM1, f"fence item {item.seq}: circle radius {p1!r} m not positive"
+    return None
+
+
+def check_fence(items: Sequence[MissionItem]) -> Bad:
+    """The whole fence: each polygon is its vertex count of consecutive items of one command and count."""
+    i = 0
+    while i < len(items):
+        it = items[i]
+        if it.command in POLYGON_COMMANDS:
+            count = round(it.params[0])
+            group = items[i:i + count]
+            if len(group) < count or any(g.command != it.command or round(g.params[0]) != count for g in group):
+                return MAV_MISSION_ERROR, f"fence item {it.seq}: polygon of {count} vertices is incomplete"
+            i += count
+        else:
+            i += 1
+    return None
+
+
+def check_rally_item(item: MissionItem) -> Bad:
+    cmd = item.command
+    if cmd != MAV_CMD_NAV_RALLY_POINT:
+        return MAV_MISSION_UNSUPPORTED, f"rally item {item.seq}: command {cmd} not supported"
+    bad = _check_position(item, "rally item")
+    if bad is not None:
+        return bad
+    if not (math.isfinite(item.alt_m) and abs(item.alt_m) <= TARGET_ALT_LIMIT_M):
+        return MAV_MISSION_INVALID_PARAM7, f"rally item {item.seq}: altitude {item.alt_m!r} out of range"
+    return None
+
+
 @dataclass
 class _Upload:
     partner: tuple[int, int]
     count: int
+    mission_type: int = MAV_MISSION_TYPE_MISSION
     items: list[MissionItem] = field(default_factory=list)
     last_request_s: float = 0.0
     last_progress_s: float = 0.0
 
 
-class MissionServer:
-    """The mission store and the transfer state (one transfer at a time, as PX4).
+#: Per mission type: its name in texts, the most items it holds, the check of one item (and of the whole list).
+TYPE_NAMES = {MAV_MISSION_TYPE_MISSION: "mission", MAV_MISSION_TYPE_FENCE: "fence", MAV_MISSION_TYPE_RALLY: "rally"}
+TYPE_MAX_ITEMS = {MAV_MISSION_TYPE_MISSION: MAX_ITEMS, MAV_MISSION_TYPE_FENCE: MAX_FENCE_ITEMS,
+                  MAV_MISSION_TYPE_RALLY: MAX_RALLY_ITEMS}
 
-    ``items`` is the current mission, ``version`` counts replacements (the navigator restarts on a new one),
-    ``current`` the current item (the navigator reports progress with :meth:`set_current`), ``reached`` the
-    last MISSION_ITEM_REACHED. ``texts`` collects STATUSTEXTs for the process to send.
+
+def _check_typed(item: MissionItem, mission_type: int, count: int) -> Bad:
+    if mission_type == MAV_MISSION_TYPE_FENCE:
+        return check_fence_item(item)
+    if mission_type == MAV_MISSION_TYPE_RALLY:
+        return check_rally_item(item)
+    return check_item(item, count)
+
+
+class MissionServer:
+    """The stores of the three mission types and the transfer state (one transfer at a time, as PX4).
+
+    ``items`` is the current mission, ``fence`` and ``rally`` the other two types' items (each replaced only by
+    an upload or a clear of its own type); ``versions`` counts each type's replacements (``version``: the
+    mission's; the navigator restarts on a new one), ``current`` the current item (the navigator reports
+    progress with :meth:`set_current`). ``texts`` collects STATUSTEXTs for the process to send.
     """
 
     def __init__(self) -> None:
-        self.items: list[MissionItem] = []
-        self.version = 0
+        self.stored: dict[int, list[MissionItem]] = {t: [] for t in TYPE_NAMES}
+        self.versions: dict[int, int] = {t: 0 for t in TYPE_NAMES}
         self.current = 0
         self.state = MISSION_STATE_NO_MISSION
         self.in_mission_mode = False
@@ -214,10 +304,26 @@ class MissionServer:
         self.timeouts = 0
         self.texts: list[str] = []
         self._up: _Upload | None = None
-        self._up_done: tuple[tuple[int, int], int] | None = None  # (partner, last seq) of the last upload
+        self._up_done: tuple[tuple[int, int], int, int] | None = None  # (partner, last seq, type) of the last upload
         self._current_on_request: int | None = None
 
     # ---- views -----------------------------------------------------------------------------------------
+    @property
+    def items(self) -> list[MissionItem]:
+        return self.stored[MAV_MISSION_TYPE_MISSION]
+
+    @property
+    def fence(self) -> list[MissionItem]:
+        return self.stored[MAV_MISSION_TYPE_FENCE]
+
+    @property
+    def rally(self) -> list[MissionItem]:
+        return self.stored[MAV_MISSION_TYPE_RALLY]
+
+    @property
+    def version(self) -> int:
+        return self.versions[MAV_MISSION_TYPE_MISSION]
+
     @property
     def uploading(self) -> bool:
         return self._up is not None
@@ -243,77 +349,91 @@ class MissionServer:
         return Msg("MISSION_ACK", {"target_system": partner[0], "target_component": partner[1], "type": result,
                                    "mission_type": mission_type})
 
-    def _request(self, partner: tuple[int, int], seq: int) -> Msg:
+    def _request(self, partner: tuple[int, int], seq: int, mission_type: int) -> Msg:
         return Msg("MISSION_REQUEST_INT", {"target_system": partner[0], "target_component": partner[1],
-                                           "seq": seq, "mission_type": MAV_MISSION_TYPE_MISSION})
+                                           "seq": seq, "mission_type": mission_type})
+
+    def _done(self, partner: tuple[int, int], mission_type: int) -> list[Msg]:
+        """An upload or a clear of ``mission_type`` replaced its store: the ACK (and the mission's state)."""
+        out = [self._ack(partner, MAV_MISSION_ACCEPTED, mission_type)]
+        if mission_type == MAV_MISSION_TYPE_MISSION:
+            out.append(self.mission_current())
+        return out
 
     def count(self, partner: tuple[int, int], count: int, mission_type: int, now_s: float) -> list[Msg]:
-        """MISSION_COUNT: start an upload (a new one replaces one under way, as PX4)."""
-        if mission_type != MAV_MISSION_TYPE_MISSION:
+        """MISSION_COUNT: start an upload of ``mission_type`` (a new one replaces one under way, as PX4)."""
+        if mission_type not in TYPE_NAMES:
             self.uploads_refused += 1
-            self.texts.append(f"mission type {mission_type} (fence/rally) not supported")
+            self.texts.append(f"mission type {mission_type} not supported")
             return [self._ack(partner, MAV_MISSION_UNSUPPORTED, mission_type)]
         self._up = None
-        if count > MAX_ITEMS:
+        most = TYPE_MAX_ITEMS[mission_type]
+        if count > most:
             self.uploads_refused += 1
-            self.texts.append(f"mission of {count} items: at most {MAX_ITEMS}")
-            return [self._ack(partner, MAV_MISSION_NO_SPACE)]
+            self.texts.append(f"{TYPE_NAMES[mission_type]} of {count} items: at most {most}")
+            return [self._ack(partner, MAV_MISSION_NO_SPACE, mission_type)]
         if count <= 0:
-            self._replace([])
-            return [self._ack(partner, MAV_MISSION_ACCEPTED), self.mission_current()]
-        self._up = _Upload(partner, count, last_request_s=now_s, last_progress_s=now_s)
+            self._replace([], mission_type)
+            return self._done(partner, mission_type)
+        self._up = _Upload(partner, count, mission_type, last_request_s=now_s, last_progress_s=now_s)
         self._up_done = None
-        return [self._request(partner, 0)]
+        return [self._request(partner, 0, mission_type)]
 
     def item(self, partner: tuple[int, int], item: MissionItem, mission_type: int, now_s: float) -> list[Msg]:
         """MISSION_ITEM_INT / MISSION_ITEM of an upload."""
         up = self._up
         if up is None or up.partner != partner:
             done = self._up_done
-            if done is not None and done == (partner, item.seq):
-                return [self._ack(partner, MAV_MISSION_ACCEPTED)]  # the client did not get our final ACK
+            if done is not None and done == (partner, item.seq, mission_type):
+                return [self._ack(partner, MAV_MISSION_ACCEPTED, mission_type)]  # our final ACK was lost
             return []  # no upload under way (PX4 ignores it)
-        if mission_type != MAV_MISSION_TYPE_MISSION:
+        mtype = up.mission_type
+        name = TYPE_NAMES[mtype]
+        if mission_type != mtype:  # PX4: "Unexpected mission type", MAV_MISSION_ERROR, the transfer ends
             self._up = None
             self.uploads_refused += 1
-            return [self._ack(partner, MAV_MISSION_UNSUPPORTED, mission_type)]
+            self.texts.append(f"{name} upload: item of mission type {mission_type} received")
+            return [self._ack(partner, MAV_MISSION_ERROR, mtype)]
         expected = len(up.items)
         if item.seq == expected - 1:
             return []  # a duplicate of the previous item: our next request is on its way
         if item.seq != expected:
             self._up = None
             self.uploads_refused += 1
-            self.texts.append(f"mission upload: item {item.seq} received, {expected} expected")
-            return [self._ack(partner, MAV_MISSION_INVALID_SEQUENCE)]
-        bad = check_item(item, up.count)
+            self.texts.append(f"{name} upload: item {item.seq} received, {expected} expected")
+            return [self._ack(partner, MAV_MISSION_INVALID_SEQUENCE, mtype)]
+        bad = _check_typed(item, mtype, up.count)
+        if bad is None and len(up.items) + 1 == up.count and mtype == MAV_MISSION_TYPE_FENCE:
+            bad = check_fence([*up.items, item])
         if bad is not None:
             self._up = None
             self.uploads_refused += 1
-            self.texts.append("mission refused: " + bad[1])
-            return [self._ack(partner, bad[0])]
+            self.texts.append(f"{name} refused: " + bad[1])
+            return [self._ack(partner, bad[0], mtype)]
         up.items.append(item)
         up.last_progress_s = up.last_request_s = now_s
         if len(up.items) < up.count:
-            return [self._request(partner, len(up.items))]
+            return [self._request(partner, len(up.items), mtype)]
         self._up = None
-        self._up_done = (partner, item.seq)
+        self._up_done = (partner, item.seq, mtype)
         self.uploads += 1
-        self._replace(up.items)
-        return [self._ack(partner, MAV_MISSION_ACCEPTED), self.mission_current()]
+        self._replace(up.items, mtype)
+        return self._done(partner, mtype)
 
     def pump(self, now_s: float) -> list[Msg]:
-        """Retransmit the pending request, or abort a stalled upload (the previous mission stays)."""
+        """Retransmit the pending request, or abort a stalled upload (the previous items stay)."""
         up = self._up
         if up is None:
             return []
         if now_s - up.last_progress_s >= TIMEOUT_S:
             self._up = None
             self.timeouts += 1
-            self.texts.append("mission upload timed out: previous mission kept")
+            self.texts.append(f"{TYPE_NAMES[up.mission_type]} upload timed out: previous {TYPE_NAMES[up.mission_type]} "
+                              "kept")
             return []
         if now_s - up.last_request_s >= RETRY_S:
             up.last_request_s = now_s
-            return [self._request(up.partner, len(up.items))]
+            return [self._request(up.partner, len(up.items), up.mission_type)]
         return []
 
     def next_pump_s(self) -> float | None:
@@ -321,7 +441,7 @@ class MissionServer:
         return None if up is None else up.last_request_s + RETRY_S
 
     def request_list(self, partner: tuple[int, int], mission_type: int) -> list[Msg]:
-        n = len(self.items) if mission_type == MAV_MISSION_TYPE_MISSION else 0
+        n = len(self.stored.get(mission_type, ()))
         return [Msg("MISSION_COUNT", {"target_system": partner[0], "target_component": partner[1], "count": n,
                                       "mission_type": mission_type})]
 
@@ -329,19 +449,30 @@ class MissionServer:
         """MISSION_REQUEST_INT / MISSION_REQUEST of a download."""
         if self._up is not None and self._up.partner == partner:
             return []
-        if mission_type != MAV_MISSION_TYPE_MISSION or not 0 <= seq < len(self.items):
+        items = self.stored.get(mission_type, [])
+        if not 0 <= seq < len(items):
             return [self._ack(partner, MAV_MISSION_INVALID_SEQUENCE, mission_type)]
-        fields = self.items[seq].wire(mission_type, as_int=as_int)
-        fields["current"] = 1 if seq == self.current else 0
+        fields = items[seq].wire(mission_type, as_int=as_int)
+        fields["current"] = 1 if mission_type == MAV_MISSION_TYPE_MISSION and seq == self.current else 0
         fields.update(target_system=partner[0], target_component=partner[1])
         return [Msg("MISSION_ITEM_INT" if as_int else "MISSION_ITEM", fields)]
 
     def clear(self, partner: tuple[int, int], mission_type: int) -> list[Msg]:
-        if mission_type in (MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_ALL):
+        """MISSION_CLEAR_ALL of one type (MAV_MISSION_TYPE_ALL: of each)."""
+        if mission_type == MAV_MISSION_TYPE_ALL:
+            types = list(TYPE_NAMES)
+        elif mission_type in TYPE_NAMES:
+            types = [mission_type]
+        else:
+            return [self._ack(partner, MAV_MISSION_UNSUPPORTED, mission_type)]
+        if self._up is not None and self._up.mission_type in types:
             self._up = None
-            self._replace([])
-            return [self._ack(partner, MAV_MISSION_ACCEPTED, mission_type), self.mission_current()]
-        return [self._ack(partner, MAV_MISSION_ACCEPTED, mission_type)]
+        for t in types:
+            self._replace([], t)
+        out = [self._ack(partner, MAV_MISSION_ACCEPTED, mission_type)]
+        if MAV_MISSION_TYPE_MISSION in types:
+            out.append(self.mission_current())
+        return out
 
     def set_current_request(self, seq: int) -> list[Msg]:
         """MISSION_SET_CURRENT (or DO_SET_MISSION_CURRENT): the navigator picks it up from ``requested``."""
@@ -358,8 +489,9 @@ class MissionServer:
         seq, self._current_on_request = self._current_on_request, None
         return seq
 
-    def _replace(self, items: list[MissionItem]) -> None:
-        self.items = list(items)
-        self.version += 1
-        self.current = 0
-        self.state = MISSION_STATE_NOT_STARTED if items else MISSION_STATE_NO_MISSION
+    def _replace(self, items: list[MissionItem], mission_type: int = MAV_MISSION_TYPE_MISSION) -> None:
+        self.stored[mission_type] = list(items)
+        self.versions[mission_type] += 1
+        if mission_type == MAV_MISSION_TYPE_MISSION:
+            self.current = 0
+            self.state = MISSION_STATE_NOT_STARTED if items else MISSION_STATE_NO_MISSION

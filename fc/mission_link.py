@@ -25,9 +25,13 @@ from fc.commander import (
     MAV_SEVERITY_WARNING,
     MISSION,
     ORBIT,
+    RTL,
 )
+from fc.fence import build_geofence, rtl_destination
 from fc.mission import (
     GLOBAL_FRAMES,
+    MAV_MISSION_TYPE_FENCE,
+    MAV_MISSION_TYPE_RALLY,
     MAX_TARGET_SPEED_MPS,
     MIN_TARGET_SPEED_MPS,
     MISSION_STATE_ACTIVE,
@@ -93,6 +97,8 @@ class MissionLink:
         now = self.fc.wall_s
         mtype = int(getattr(msg, "mission_type", 0))
         version = server.version
+        fence_version = server.versions[MAV_MISSION_TYPE_FENCE]
+        rally_version = server.versions[MAV_MISSION_TYPE_RALLY]
         if mid == _M.MAVLINK_MSG_ID_MISSION_COUNT:
             self._upload_link = link
             out = server.count(partner, int(msg.count), mtype, now)
@@ -116,6 +122,11 @@ class MissionLink:
             self.fc.log_event("mission", items=len(server.items))
             if self.fc.commander.mode == MISSION:
                 self._restart_mission_task()
+        if server.versions[MAV_MISSION_TYPE_FENCE] != fence_version:
+            self.fc.geofence.load(build_geofence(server.fence, self.fc.geo))
+            self.fc.log_event("fence", items=len(server.fence))
+        if server.versions[MAV_MISSION_TYPE_RALLY] != rally_version:
+            self.fc.log_event("rally", items=len(server.rally))
 
     def pump(self, now: float) -> None:
         link = self._upload_link
@@ -322,9 +333,14 @@ class MissionLink:
             server.state = MISSION_STATE_COMPLETE
             self._broadcast([server.mission_current()])
         mission = self._mission_start() if cmd.armed and cmd.mode == MISSION and not cmd.offboard else None
-        nav.mode_changed(cmd.mode, armed=cmd.armed, offboard=cmd.offboard, goto=self._goto,
-                         home=fc.home if fc.home is not None else (0.0, 0.0, 0.0),
-                         takeoff_target=fc.takeoff_target, mission=mission, orbit=self._orbit_target)
+        home = fc.home if fc.home is not None else (0.0, 0.0, 0.0)
+        st = fc.st
+        rtl_to = None
+        if cmd.armed and cmd.mode == RTL and st is not None and server.rally:  # RTL_TYPE 0, the only one flown
+            rtl_to = rtl_destination(st.pos, home, server.rally, fc.geo)
+            fc.log_event("rtl_destination", enu=list(rtl_to), rally=rtl_to != home)
+        nav.mode_changed(cmd.mode, armed=cmd.armed, offboard=cmd.offboard, goto=self._goto, home=home,
+                         takeoff_target=fc.takeoff_target, mission=mission, orbit=self._orbit_target, rtl_to=rtl_to)
         server.in_mission_mode = cmd.mode == MISSION
         if not cmd.armed:
             if server.state == MISSION_STATE_ACTIVE:

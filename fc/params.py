@@ -29,10 +29,10 @@ six-channel ``ESO_K_`` group spells yaw ``_YAW`` so ``_Y`` stays the y axis ther
 
 :data:`FAILSAFE_PARAMS` are PX4's names and enum values for the commander's failsafes (not part of FcConfig;
 read with ``ParamStore.get(name)``): ``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``, ``COM_FAIL_ACT_T``,
-``COM_DL_LOSS_T``, ``NAV_DLL_ACT``, ``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, ``MIS_TAKEOFF_ALT``,
+``COM_DL_LOSS_T``, ``NAV_DLL_ACT``, ``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, ``GF_ACTION``, ``MIS_TAKEOFF_ALT``,
 ``MPC_TKO_SPEED``, ``MPC_LAND_SPEED``, ``COM_DISARM_LAND``; the navigator's (``MPC_XY_CRUISE``, ``MPC_ACC_HOR``,
 ``MPC_Z_V_AUTO_UP/DN``, ``MPC_ACC_UP_MAX``, ``MPC_ACC_DOWN_MAX``, ``MPC_JERK_AUTO``, ``NAV_ACC_RAD``,
-``NAV_MC_ALT_RAD``, ``RTL_RETURN_ALT``, ``RTL_DESCEND_ALT``); the battery model's (``BAT1_*``, ``BAT_*``,
+``NAV_MC_ALT_RAD``, ``RTL_RETURN_ALT``, ``RTL_DESCEND_ALT``, ``RTL_TYPE``); the battery model's (``BAT1_*``, ``BAT_*``,
 ``COM_LOW_BAT_ACT``); and ``SIM_OF_WAIT`` (the SITL's deterministic script mode, no PX4 parameter). Their
 defaults are the only ones (fc.vehicle, fc.failsafe, fc.navigator and fc.battery read them from here). An enum value PX4
 documents that fc does not fly (``ParamDef.refused``: Terminate, the RC modes) is refused with its reason, like
@@ -319,6 +319,9 @@ CONFIG_PARAMS, UNNAMED = _config_table()
 _NO_TERMINATE = "Terminate unsupported"
 _OBL_REFUSED: dict[int, str] = {1: "Altitude unsupported (no RC)", 2: "Manual unsupported (no RC)", 6: _NO_TERMINATE}
 _DLL_REFUSED: dict[int, str] = {5: _NO_TERMINATE}
+# RTL_TYPE 1-3 return by a mission landing or the mission's path, which fc does not fly (no DO_LAND_START).
+_RTL_REFUSED: dict[int, str] = {1: "mission landing unsupported", 2: "mission path unsupported",
+                                3: "mission landing unsupported"}
 
 #: The commander's failsafe and AUTO-mode settings (PX4 names, units and enum values; a subset of PX4's actions;
 #: the defaults here are the only ones: fc/app.py reads them from this table).
@@ -338,6 +341,9 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
              "geofence: largest horizontal distance from home (0 = off)"),
     ParamDef("GF_MAX_VER_DIST", MAV_PARAM_TYPE_REAL32, 0.0, 0.0, 10000.0, "m",
              "geofence: largest vertical distance from home (0 = off)"),
+    ParamDef("GF_ACTION", MAV_PARAM_TYPE_INT32, 2, 0, 5, "", "geofence violation action (fc.fence)",
+             values={0: "None", 1: "Warning", 2: "Hold mode", 3: "Return mode", 5: "Land mode"},
+             refused={4: _NO_TERMINATE}),
     ParamDef("MIS_TAKEOFF_ALT", MAV_PARAM_TYPE_REAL32, 2.5, 0.0, 100.0, "m", "takeoff altitude above home"),
     ParamDef("MPC_TKO_SPEED", MAV_PARAM_TYPE_REAL32, 1.5, 0.1, 5.0, "m/s", "takeoff climb speed"),
     ParamDef("MPC_LAND_SPEED", MAV_PARAM_TYPE_REAL32, 0.7, 0.1, 5.0, "m/s",
@@ -370,6 +376,10 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
              "choices 0, 25, 45, 65, 80, 90)"),
     ParamDef("RTL_MIN_DIST", MAV_PARAM_TYPE_REAL32, 10.0, 0.5, 100.0, "m",
              "RTL: horizontal radius from home within which the cone sets the return altitude"),
+    ParamDef("RTL_TYPE", MAV_PARAM_TYPE_INT32, 0, 0, 3, "",
+             "RTL destination: the closest of home and the rally points, direct path (fc.fence)",
+             values={0: "Return to closest safe point (home or rally point) via direct path"},
+             refused=_RTL_REFUSED),
     # The battery model (fc.battery) and the low-battery failsafe.
     ParamDef("BAT1_CAPACITY", MAV_PARAM_TYPE_REAL32, 5000.0, 1.0, 100000.0, "mAh", "battery capacity"),
     ParamDef("BAT1_N_CELLS", MAV_PARAM_TYPE_INT32, 4, 1, 14, "", "battery cells in series"),

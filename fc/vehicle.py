@@ -55,6 +55,7 @@ from fc.commander import (
 from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
 from fc.failsafe import FailsafeMonitor
+from fc.fence import FenceMonitor
 from fc.geo import DEFAULT_HOME, GeoFrame
 from fc.health import Sensors, gps_health, sys_status_sensors
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
@@ -160,6 +161,7 @@ class Vehicle:
         self.failsafe = FailsafeMonitor(self.commander, self.setpoints, self.battery, self.land, self.cascade,
                                         self._p, gravity_mps2=self._g, apply=self.apply, notify=self.notify,
                                         defer=self.pending.append)
+        self.geofence = FenceMonitor(self.commander, self._p, apply=self.apply, notify=self.notify)
         self._mission_io = MissionLink(self)
         self.fs_div = Divider(FAILSAFE_HZ)
         # Time base (simulated) and the tick's results.
@@ -312,10 +314,12 @@ class Vehicle:
         self.wall_s = wall_s
         cmd = self.commander
         if not self.failsafe.check(t, wall_s):
+            self.geofence.breached = False  # a new arming counts a breach afresh
             return
+        st = self.st
+        self.geofence.check(t, None if st is None else st.pos, self.fence())
         # AUTO.TAKEOFF done: at the altitude, hold there.
         task = self.navigator.task
-        st = self.st
         if cmd.mode == TAKEOFF and isinstance(task, TakeoffTask) and task.done and st is not None:
             self.apply(cmd.takeoff_complete(), command=MAV_CMD_DO_SET_MODE)
             self.navigator.hold_at(Setpoint((st.pos[0], st.pos[1], task.target_z), yaw_rad=self.sp.yaw_rad))

@@ -124,10 +124,11 @@ class Navigator:
 
     def mode_changed(self, mode: tuple[int, int], *, armed: bool, offboard: bool, goto: GotoTarget | None,
                      home: Vec3, takeoff_target: Callable[[float], float],
-                     mission: MissionStart | None = None, orbit: OrbitTarget | None = None) -> None:
+                     mission: MissionStart | None = None, orbit: OrbitTarget | None = None,
+                     rtl_to: Vec3 | None = None) -> None:
         """The task of the new mode: ``goto`` for AUTO.LOITER entered to fly to a target, ``orbit`` for the orbit
         mode (MAV_CMD_DO_ORBIT's), ``mission`` for AUTO.MISSION (the mission server's items and where to start;
-        None: no mission, hold)."""
+        None: no mission, hold), ``rtl_to`` AUTO.RTL's destination (None: home)."""
         p = self.p
         task: Task
         if not armed:
@@ -135,7 +136,7 @@ class Navigator:
         elif offboard:
             task = OffboardTask(p, self.setpoints)
         elif mode == RTL:
-            task = RtlTask(p, home)
+            task = RtlTask(p, home if rtl_to is None else rtl_to, ground_z=home[2])
         elif mode == ORBIT and orbit is not None:
             task = OrbitTask(p, orbit)
         elif mode == LOITER and goto is not None:

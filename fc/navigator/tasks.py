@@ -250,11 +250,14 @@ class GotoTask(Task):
 class RtlTask(Task):
     """AUTO.RTL: climb to the return altitude (:func:`rtl_return_z`: ``RTL_RETURN_ALT`` above home, lower near
     home by PX4's cone; never down), fly home at that altitude, descend to ``RTL_DESCEND_ALT``, land (the land
-    detector disarms)."""
+    detector disarms). ``home`` is the destination (home, or the rally point ``fc.fence.rtl_destination``
+    chose: the cone and the altitudes are above it, as PX4's); ``ground_z`` the ground the landing profile's
+    heights count from (home's, as PX4's height above the local origin without a distance sensor)."""
 
-    def __init__(self, params: Mapping[str, float], home: Vec3) -> None:
+    def __init__(self, params: Mapping[str, float], home: Vec3, *, ground_z: float | None = None) -> None:
         super().__init__(params)
         self.home = home
+        self.ground_z = home[2] if ground_z is None else ground_z
         self.phase = "climb"
 
     def enter(self, t_us: int, pos: Vec3, yaw: float) -> None:
@@ -268,7 +271,7 @@ class RtlTask(Task):
         leg = self._leg
         assert leg is not None
         if self.phase == "land":
-            return self._land_sp(t_us, pos, (self.home[0], self.home[1]), leg.end[2], ground_z=self.home[2])
+            return self._land_sp(t_us, pos, (self.home[0], self.home[1]), leg.end[2], ground_z=self.ground_z)
         if self._arrived(t_us, pos, radius_m=1.0):
             end = leg.end
             if self.phase == "climb":
@@ -281,7 +284,7 @@ class RtlTask(Task):
             else:
                 self.phase = "land"
                 self.events.append(Event("landing"))
-                return self._land_sp(t_us, pos, (self.home[0], self.home[1]), end[2], ground_z=self.home[2])
+                return self._land_sp(t_us, pos, (self.home[0], self.home[1]), end[2], ground_z=self.ground_z)
         return self._leg_sp(t_us)
 
 

@@ -87,13 +87,13 @@ def test_connect_sequence_answers(tmp_path: Path) -> None:
         gcs.mav = development.MAVLink(None, 255, 190)
         gcs.mav.robust_parsing = True
 
-        # AUTOPILOT_VERSION: no FTP, MISSION_FENCE or MISSION_RALLY (not served: QGC would use them).
+        # AUTOPILOT_VERSION: MISSION_FENCE and MISSION_RALLY (fc.fence), no FTP (not served: QGC would use it).
         assert gcs.ack_result(REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == mavlink.MAV_RESULT_ACCEPTED
         av = gcs.expect_type("AUTOPILOT_VERSION", timeout=TIMEOUT_S)
         assert av.capabilities == CAPABILITIES
-        for cap in (mavlink.MAV_PROTOCOL_CAPABILITY_FTP, mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
-                    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY):
-            assert not av.capabilities & cap
+        assert not av.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_FTP
+        for cap in (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE, mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY):
+            assert av.capabilities & cap
         assert av.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 
         # PROTOCOL_VERSION, both ways of asking: MAVLink 2 in use, 1..2 supported, no hashes.

@@ -125,7 +125,8 @@ def test_request_message_timesync_and_ping(tmp_path: Path) -> None:
                     mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
                     mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET,
                     mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
-                    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT):  # fc.mission
+                    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT,  # fc.mission
+                    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE, mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY):
             assert ver.capabilities & bit
         assert gcs.ack_result(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1) == mavlink.MAV_RESULT_ACCEPTED
         gcs.expect_type("AUTOPILOT_VERSION")

@@ -1,6 +1,6 @@
 """The mission server (fc.mission) on a fake clock: upload with retransmission and timeout, refusals with the
-specific MAV_MISSION_RESULT, an interrupted upload keeping the previous mission, download, clear, set-current,
-fence/rally."""
+specific MAV_MISSION_RESULT, an interrupted upload keeping the previous mission, download, clear, set-current
+(fence and rally: tests/unit/test_fence.py)."""
 
 from __future__ import annotations
 
@@ -137,12 +137,12 @@ def test_takeoff_here_and_do_jump_are_accepted() -> None:
     assert upload(s, items)[0].fields["type"] == MAV_MISSION_ACCEPTED
 
 
-def test_fence_and_rally_are_refused_for_upload_empty_for_download() -> None:
+def test_fence_and_rally_start_empty_an_unknown_type_is_refused_and_a_long_mission_has_no_space() -> None:
     s = MissionServer()
     for mtype in (MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY):
-        ack = only(s.count(GCS, 2, mtype, 0.0), "MISSION_ACK")
-        assert ack.fields["type"] == MAV_MISSION_UNSUPPORTED and ack.fields["mission_type"] == mtype
         assert only(s.request_list(GCS, mtype), "MISSION_COUNT").fields["count"] == 0
+    ack = only(s.count(GCS, 2, 3, 0.0), "MISSION_ACK")
+    assert ack.fields["type"] == MAV_MISSION_UNSUPPORTED and ack.fields["mission_type"] == 3
     assert only(s.count(GCS, MAX_ITEMS + 1, M, 0.0), "MISSION_ACK").fields["type"] == MAV_MISSION_NO_SPACE
 
 

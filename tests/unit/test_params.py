@@ -133,13 +133,18 @@ def test_failsafe_block() -> None:
 
 
 def test_failsafe_actions_cover_px4s_documented_values() -> None:
-    """Every value PX4 documents for COM_OBL_RC_ACT (0..7) and NAV_DLL_ACT (0, 1, 2, 3, 5, 6) is either one fc
-    flies (fc.failsafe maps each to an action) or refused with a reason: none is silently another action."""
+    """Every value PX4 documents for COM_OBL_RC_ACT (0..7), NAV_DLL_ACT (0, 1, 2, 3, 5, 6), GF_ACTION (0..5) and
+    RTL_TYPE (0..3) is either one fc flies (fc.failsafe and fc.fence map each to an action) or refused with a
+    reason: none is silently another action."""
     from fc.failsafe import DLL_ACTIONS, OBL_ACTIONS
 
     by = {d.name: d for d in FAILSAFE_PARAMS}
+    from fc.fence import GF_ACTIONS, GF_NONE, GF_WARNING
+
     for name, documented, flown in (("COM_OBL_RC_ACT", range(8), OBL_ACTIONS),
-                                    ("NAV_DLL_ACT", (0, 1, 2, 3, 5, 6), {0: None, **DLL_ACTIONS})):
+                                    ("NAV_DLL_ACT", (0, 1, 2, 3, 5, 6), {0: None, **DLL_ACTIONS}),
+                                    ("GF_ACTION", range(6), {GF_NONE: None, GF_WARNING: None, **GF_ACTIONS}),
+                                    ("RTL_TYPE", range(4), {0: None})):
         d = by[name]
         assert d.values is not None and d.refused is not None
         assert set(d.values) == set(flown), name
@@ -190,6 +195,8 @@ def test_set_in_range_changes_the_config() -> None:
         ("COM_OBL_RC_ACT", 8, "COM_OBL_RC_ACT 8: not one of 0, 3, 4, 5, 7"),
         ("NAV_DLL_ACT", 5, "NAV_DLL_ACT 5: Terminate unsupported"),
         ("NAV_DLL_ACT", 4, "NAV_DLL_ACT 4: not one of 0, 1, 2, 3, 6"),
+        ("GF_ACTION", 4, "GF_ACTION 4: Terminate unsupported"),
+        ("RTL_TYPE", 2, "RTL_TYPE 2: mission path unsupported"),
         ("ESO_OUT", "velocity", "not one of position, filtered_velocity"),
         ("NO_SUCH_PARAM", 1.0, "unknown parameter NO_SUCH_PARAM"),
         ("POS_KP_Z", "abc", "not a number"),
