@@ -97,11 +97,12 @@ class FenceMonitor:
     """Breach detection and GF_ACTION (module docstring); ``geofence`` is the stored fence's areas."""
 
     def __init__(self, commander: Commander, params: Mapping[str, float], *, apply: Callable[..., None],
-                 notify: Callable[..., None]) -> None:
+                 notify: Callable[..., None], hold: Callable[[], None]) -> None:
         self.cmd = commander
         self.p = params
         self._apply = apply
         self._notify = notify
+        self._hold = hold  # hold where the vehicle is (a breach in AUTO.LOITER: a goto's target is dropped)
         self.geofence = Geofence()
         self.breached = False
         self.breaches = 0
@@ -140,6 +141,8 @@ class FenceMonitor:
         if failsafe is not None:
             out = self.cmd.trigger_failsafe(BREACH_CAUSE, failsafe, t_us)
             self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+            if not out.changed and self.cmd.failsafe == BREACH_CAUSE:
+                self._hold()
 
 
 __all__ = ["BREACH_TEXT", "FenceMonitor", "build_geofence", "rtl_destination"]

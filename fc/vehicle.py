@@ -161,7 +161,8 @@ class Vehicle:
         self.failsafe = FailsafeMonitor(self.commander, self.setpoints, self.battery, self.land, self.cascade,
                                         self._p, gravity_mps2=self._g, apply=self.apply, notify=self.notify,
                                         defer=self.pending.append)
-        self.geofence = FenceMonitor(self.commander, self._p, apply=self.apply, notify=self.notify)
+        self.geofence = FenceMonitor(self.commander, self._p, apply=self.apply, notify=self.notify,
+                                     hold=self._hold_here)
         self._mission_io = MissionLink(self)
         self.fs_div = Divider(FAILSAFE_HZ)
         # Time base (simulated) and the tick's results.
@@ -486,6 +487,11 @@ class Vehicle:
                 self.notify(MAV_SEVERITY_CRITICAL, text, "takeoff_altitude", requested=float(alt), target_z=floor)
             return floor
         return z
+
+    def _hold_here(self) -> None:
+        st = self.st
+        if st is not None:
+            self.navigator.hold_at(Setpoint(st.pos, yaw_rad=self.sp.yaw_rad))
 
     def fence(self) -> Fence | None:
         p = self._p

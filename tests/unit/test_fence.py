@@ -197,12 +197,16 @@ class Recorder:
         self.cmd = cmd
         self.applied: list[Any] = []
         self.texts: list[tuple[int, str, str, dict[str, Any]]] = []
+        self.holds = 0
 
     def apply(self, out: Any, *, command: int, event: str | None = None) -> None:
         self.applied.append(out)
 
     def notify(self, severity: int, text: str, event: str, **detail: Any) -> None:
         self.texts.append((severity, text, event, detail))
+
+    def hold(self) -> None:
+        self.holds += 1
 
 
 def monitor(action: int, mode: tuple[int, int] = POSCTL) -> tuple[FenceMonitor, Commander, Recorder,
@@ -211,7 +215,7 @@ def monitor(action: int, mode: tuple[int, int] = POSCTL) -> tuple[FenceMonitor, 
     assert cmd.arm(Readiness(plant_ok=True)).result == 0
     params = {"GF_ACTION": float(action)}
     rec = Recorder(cmd)
-    mon = FenceMonitor(cmd, params, apply=rec.apply, notify=rec.notify)
+    mon = FenceMonitor(cmd, params, apply=rec.apply, notify=rec.notify, hold=rec.hold)
     mon.load(build_geofence(FENCE, GEO))
     return mon, cmd, rec, params
 
@@ -248,6 +252,12 @@ def test_gf_action_none_checks_nothing_and_a_new_breach_is_told_again() -> None:
     mon.check(40_000, IN, None)
     mon.check(60_000, OUT, None)
     assert mon.breaches == 2 and len(rec.texts) == 2
+
+
+def test_a_breach_in_auto_loiter_holds_where_the_vehicle_is() -> None:
+    mon, cmd, rec, _ = monitor(2, LOITER)  # e.g. flying to a goto's target
+    mon.check(0, OUT, None)
+    assert cmd.mode == LOITER and cmd.failsafe == "geofence violation" and rec.holds == 1
 
 
 def test_the_max_distance_limits_breach_beside_the_stored_fence() -> None:
