@@ -3,14 +3,18 @@ mission-protocol requests in, answers out (``fc.vehicle.Messages`` to the reques
 and where AUTO.MISSION starts (:class:`fc.navigator.modes.MissionStart`) at each mode change, for the navigator,
 which makes every mode's task (AUTO.MISSION's too); the navigator's progress
 out as MISSION_CURRENT / MISSION_ITEM_REACHED on every link; DO_REPOSITION, DO_SET_MISSION_CURRENT and
-SET_POSITION_TARGET_GLOBAL_INT (converted to the local frame, then the offboard setpoint path). No sockets: links
-are named, the shell sends.
+SET_POSITION_TARGET_GLOBAL_INT (converted to the local frame, then the offboard setpoint path); a new stored
+fence to the breach monitor (``fc.fence``), AUTO.RTL's destination among home and the rally points. No sockets:
+links are named, the shell sends.
+
+It talks to the vehicle core through :class:`MissionHost` only (the few things it reads and asks; fc.vehicle's
+``Vehicle`` is one).
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -49,8 +53,14 @@ from fc.navigator.tasks import ORBIT_YAW_FRONT_TO_CENTER, OrbitTarget
 from fc.replies import Ack, Messages
 
 if TYPE_CHECKING:
+    from fc.commander import Commander, Outcome, Readiness
+    from fc.fence import FenceMonitor
+    from fc.geo import GeoFrame
     from fc.mavlink.gcs import Command, GlobalTarget, MissionRequest
-    from fc.vehicle import Vehicle
+    from fc.mission import MissionServer
+    from fc.navigator.modes import Navigator
+    from fc.replies import Reply
+    from sitl_common.plantlink import PlantState
 
 MAV_CMD_DO_REPOSITION = 192
 MAV_CMD_DO_ORBIT = 34
@@ -67,8 +77,39 @@ MAV_FRAME_LOCAL_NED = 1
 _M = mavlink
 
 
+class MissionHost(Protocol):
+    """What :class:`MissionLink` reads and asks of the vehicle core: its stores and deciders, the state of the
+    last tick, and the few actions it takes (replies out, a commander outcome applied, a setpoint submitted)."""
+
+    replies: list[Reply]  # what the core answers (the shell sends it)
+    missions: MissionServer
+    commander: Commander
+    navigator: Navigator
+    geofence: FenceMonitor
+    geo: GeoFrame
+    home: tuple[float, float, float] | None
+    wall_s: float
+
+    @property
+    def st(self) -> PlantState | None: ...
+
+    def notify(self, severity: int, text: str, event: str, **detail: Any) -> None: ...
+
+    def log_event(self, event: str, **detail: Any) -> None: ...
+
+    def refusal(self, text: str, **detail: Any) -> None: ...
+
+    def apply(self, out: Outcome, *, command: int, event: str | None = None) -> None: ...
+
+    def readiness(self) -> Readiness: ...
+
+    def submit_setpoint(self, fields: dict[str, Any]) -> None: ...
+
+    def takeoff_target(self, z_now: float) -> float: ...
+
+
 class MissionLink:
-    def __init__(self, fc: Vehicle) -> None:
+    def __init__(self, fc: MissionHost) -> None:
         self.fc = fc
         self._upload_link: str | None = None
         self._goto: GotoTarget | None = None  # a goto waiting for the mode change to AUTO.LOITER

@@ -268,3 +268,81 @@ def test_the_max_distance_limits_breach_beside_the_stored_fence() -> None:
     assert rec.texts == []
     mon.check(20_000, (0.0, 8.0, 6.0), limits)
     assert rec.texts[0][3]["reason"] == "outside geofence: 6.0 m vertical > 5 m" and cmd.mode == LOITER
+
+
+# ---- the glue, over a host that is only fc.mission_link.MissionHost -------------------------------------------
+class Host:
+    """The members of MissionHost and nothing else, over real stores and deciders."""
+
+    def __init__(self) -> None:
+        from fc.navigator.modes import Navigator
+        from fc.params import FAILSAFE_PARAMS
+        from fc.setpoint import SetpointStore
+
+        self.params = {d.name: float(d.default) for d in FAILSAFE_PARAMS}
+        self.replies: list[Any] = []
+        self.missions = MissionServer()
+        self.commander = Commander(POSCTL)
+        self.navigator = Navigator(self.params, SetpointStore())
+        self.geo = GEO
+        self.home: tuple[float, float, float] | None = (0.0, 0.0, 0.0)
+        self.wall_s = 0.0
+        self.st: Any = None
+        self.events: list[str] = []
+        self.geofence = FenceMonitor(self.commander, self.params, apply=self.apply, notify=self.notify,
+                                     hold=lambda: None)
+
+    def notify(self, severity: int, text: str, event: str, **detail: Any) -> None:
+        self.events.append(event)
+
+    def log_event(self, event: str, **detail: Any) -> None:
+        self.events.append(event)
+
+    def refusal(self, text: str, **detail: Any) -> None:
+        self.events.append("refusal")
+
+    def apply(self, out: Any, *, command: int, event: str | None = None) -> None:
+        self.events.append("apply")
+
+    def readiness(self) -> Readiness:
+        return Readiness(plant_ok=True)
+
+    def submit_setpoint(self, fields: dict[str, Any]) -> None:
+        self.events.append("setpoint")
+
+    def takeoff_target(self, z_now: float) -> float:
+        return z_now + 2.5
+
+
+def _send(link: Any, msg_id: int, mtype: int, **fields: Any) -> None:
+    from types import SimpleNamespace
+
+    from fc.mavlink.gcs import MissionRequest
+
+    link.on_request("gcs", MissionRequest(msg_id, SimpleNamespace(**{"mission_type": mtype, **fields}), 255, 190,
+                                          ("127.0.0.1", 14550)))
+
+
+def test_mission_link_loads_an_uploaded_fence_and_returns_to_the_closest_rally_point() -> None:
+    from types import SimpleNamespace
+
+    from fc.mission_link import MissionLink
+    from fc.navigator.tasks import RtlTask
+
+    host = Host()
+    link = MissionLink(host)
+    ids = {"count": 44, "item_int": 73}  # MISSION_COUNT, MISSION_ITEM_INT (wire(): the item's fields)
+    for mtype, items in ((MAV_MISSION_TYPE_FENCE, FENCE), (MAV_MISSION_TYPE_RALLY, [rally(0, 30.0, 0.0, 2.0)])):
+        _send(link, ids["count"], mtype, count=len(items))
+        for it in items:
+            _send(link, ids["item_int"], mtype, **it.wire(mtype))
+    assert len(host.geofence.geofence.areas) == 2 and "fence" in host.events and "rally" in host.events
+    assert host.geofence.violation((25.0, 0.0, 3.0), None) == "outside the geofence"
+    assert host.commander.arm(host.readiness()).changed
+    host.st = SimpleNamespace(pos=(25.0, 5.0, 10.0))
+    host.commander.main_mode, host.commander.sub_mode = RTL
+    link.mode_changed()
+    task = host.navigator.task
+    assert isinstance(task, RtlTask)
+    assert task.home == pytest.approx((30.0, 0.0, 2.0), abs=0.01)  # degE7 on the wire: ~1 cm
+    assert task.ground_z == 0.0  # the landing profile's heights still count from home's ground
