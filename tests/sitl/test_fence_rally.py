@@ -1,7 +1,7 @@
 """Geofence (mission type 1) and rally points (type 2) through the real stack with pymavlink, as QGroundControl
 speaks them: upload, download and clear of each type beside the mission (each stored on its own); a polygon of 2
-vertices refused with MAV_MISSION_ERROR; a flight that leaves an inclusion polygon and takes GF_ACTION 3 (hold
-where it crossed, then return and land at home)."""
+vertices refused with MAV_MISSION_ERROR; a flight that leaves an inclusion polygon and takes GF_ACTION 5 (hold
+where it crossed, then land there)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pymap3d
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_scripts.station.client import PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER, PX4_SUB_AUTO_RTL, waypoint
+from gcs_scripts.station.client import PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND, PX4_SUB_AUTO_LOITER, waypoint
 
 pytestmark = pytest.mark.sitl
 
@@ -99,9 +99,9 @@ def _enu(v: Any) -> tuple[float, float, float]:
     return (lp.y, lp.x, -lp.z)
 
 
-def test_leaving_an_inclusion_polygon_holds_where_it_crossed_then_returns(sitl_vehicle) -> None:
+def test_leaving_an_inclusion_polygon_holds_where_it_crossed_then_lands_there(sitl_vehicle) -> None:
     v = sitl_vehicle
-    v.set_param_int("GF_ACTION", 3)  # Return mode (after COM_FAIL_ACT_T of hold)
+    v.set_param_int("GF_ACTION", 5)  # Land mode (after COM_FAIL_ACT_T of hold)
     v.set_param_float("COM_FAIL_ACT_T", 1.0)
     assert upload(v, vertices([(-4.0, -4.0), (4.0, -4.0), (4.0, 4.0), (-4.0, 4.0)]), FENCE_T) == 0
     v.arm()
@@ -116,13 +116,13 @@ def test_leaving_an_inclusion_polygon_holds_where_it_crossed_then_returns(sitl_v
     v.wait_for(lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("Geofence violation"), timeout_s=30.0,
                what="the breach's STATUSTEXT")
     crossed = _enu(v)
-    assert 4.0 <= crossed[0] <= 5.0  # told at the fence (within one check, 20 ms, at most 5 m/s)
+    assert 4.0 <= crossed[0] <= 4.3  # told at the fence (4.04 m: one check per 20 ms of flight; telemetry's age)
     v.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == (PX4_MAIN_AUTO << 16)
-               | (PX4_SUB_AUTO_RTL << 24), timeout_s=30.0, what="AUTO.RTL after COM_FAIL_ACT_T")
+               | (PX4_SUB_AUTO_LAND << 24), timeout_s=30.0, what="AUTO.LAND after COM_FAIL_ACT_T")
     held = _enu(v)
-    assert held[0] < 6.5 and math.dist(held, crossed) < 2.5  # held near where it crossed, not at the goto's 12 m
+    assert math.dist(held[:2], crossed[:2]) < 1.0 and abs(held[2] - 3.0) < 0.2  # held there (4.65 m), not at 12 m
     v.wait_disarmed(timeout_s=60.0)
-    assert max(p[0] for p in track) < 6.5
+    assert max(p[0] for p in track) < crossed[0] + 1.0  # braking from the goto's speed: 4.97 m at the farthest
     e, n, u = _enu(v)
-    assert math.hypot(e, n) < 0.3 and abs(u) < 0.05  # landed at home
+    assert math.dist((e, n), held[:2]) < 0.3 and abs(u) < 0.05  # landed where it held
     assert "Geofence violation" in v.statustext
