@@ -23,8 +23,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 
-import numpy as np
-
 from fc.commander import (
     ACTION_HOLD,
     ACTION_LAND,
@@ -63,8 +61,8 @@ def build_geofence(items: Sequence[MissionItem], geo: GeoFrame) -> Geofence:
         inclusion = it.command in INCLUSION_COMMANDS
         if it.command in POLYGON_COMMANDS:
             count = round(it.params[0])
-            en = [geo.to_local(v.lat_deg, v.lon_deg, alt)[:2] for v in items[i:i + count]]
-            areas.append(Polygon(np.array(en, dtype=float), inclusion))
+            en = tuple(geo.to_local(v.lat_deg, v.lon_deg, alt)[:2] for v in items[i:i + count])
+            areas.append(Polygon(en, inclusion))
             i += count
         else:
             e, n, _ = geo.to_local(it.lat_deg, it.lon_deg, alt)
