@@ -384,3 +384,42 @@ def test_navigator_makes_auto_missions_task_like_every_other_modes() -> None:
     assert isinstance(nav.task, HoldTask)
     nav.mode_changed(LOITER, **{**kw, "goto": GotoTarget((1.0, 2.0, 3.0), None, 2.0)})
     assert isinstance(nav.task, GotoTask) and nav.task.target == (1.0, 2.0, 3.0) and nav.task._speed == 2.0
+
+
+@pytest.mark.parametrize(
+    "change", [{}, {"BAT1_N_CELLS": 6}, {"BAT1_V_CHARGED": 4.35}, {"BAT1_V_EMPTY": 3.3}, {"BAT1_R_INTERNAL": 0.1},
+               {"BAT_I_IDLE": 2.0}, {"BAT_I_HOVER": 20.0}])
+def test_battery_voltage_and_current_follow_each_parameter(change: dict[str, float]) -> None:
+    """Terminal voltage n (V_empty + (V_charged - V_empty) remaining) - I R with I = I_idle + I_hover T^1.5."""
+    p = dict(BATTERY_DEFAULTS, BAT1_CAPACITY=100.0, **change)
+    b = Battery(p)
+    b.update(0, 0.0)
+    b.update(2_000_000, 0.64)  # 2 s at 0.64 of hover thrust: I_hover * 0.512
+    current = p["BAT_I_IDLE"] + p["BAT_I_HOVER"] * 0.64 ** 1.5
+    remaining = 1.0 - current * 2.0 / 3.6 / 100.0
+    ocv = p["BAT1_V_EMPTY"] + (p["BAT1_V_CHARGED"] - p["BAT1_V_EMPTY"]) * remaining
+    assert b.current_a == pytest.approx(current, rel=1e-12)
+    assert b.remaining == pytest.approx(remaining, rel=1e-12)
+    assert b.voltage_v == pytest.approx(p["BAT1_N_CELLS"] * ocv - current * p["BAT1_R_INTERNAL"], rel=1e-12)
+
+
+@pytest.mark.parametrize("v_up", [1.0, 3.0])
+def test_mpc_z_v_auto_up_is_the_climb_speed_of_a_leg(v_up: float) -> None:
+    task = GotoTask(dict(P, MPC_Z_V_AUTO_UP=v_up), (0.0, 0.0, 30.0), None)
+    sim = Sim(task, pos=(0.0, 0.0, 2.0))
+    sim.run(lambda: task.done)
+    vz = np.array([sp.vel[2] for _, sp in sim.track])
+    assert float(np.max(vz)) == pytest.approx(v_up, rel=1e-6)
+
+
+@pytest.mark.parametrize(("alt_rad", "arrives"), [(0.8, True), (0.2, False)])
+def test_nav_mc_alt_rad_is_the_vertical_acceptance_of_a_target(alt_rad: float, arrives: bool) -> None:
+    """A vehicle that stays 0.5 m below the reference: arrived only where NAV_MC_ALT_RAD admits 0.5 m."""
+    task = GotoTask(dict(P, NAV_MC_ALT_RAD=alt_rad), (3.0, 0.0, 5.0), None)
+    t, pos = 1_000_000, (0.0, 0.0, 4.5)
+    task.enter(t, pos, 0.0)
+    for _ in range(2000):  # 20 s, the leg takes about 4
+        t += DT_US
+        sp = task.reference(t, pos, 0.0)
+        pos = (sp.pos[0], sp.pos[1], sp.pos[2] - 0.5)
+    assert task.done is arrives

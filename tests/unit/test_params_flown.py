@@ -1,0 +1,65 @@
+"""Every parameter of the configuration table changes what the cascade commands (it is flown, not only stored)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fc.config import FcConfig
+from fc.control.cascade import Cascade, Measurement, Setpoint
+from fc.params import CONFIG_PARAMS, ParamDef, ParamStore
+
+
+def _changed_value(p: ParamDef) -> float | int:
+    if p.values is not None:
+        return next(v for v in p.values if v != p.default and (p.refused is None or v not in p.refused))
+    if p.divides is not None:
+        return next(v for v in range(int(p.default) + 1, int(p.max) + 1) if p.divides % v == 0)
+    if p.is_int:
+        return int(p.default) + 1 if p.default < p.max else int(p.default) - 1
+    base = float(p.default)
+    if p.name.startswith("LIM_"):  # a limit flies only where it binds
+        return max(base * 0.001, float(p.min) * 1.01 if p.min_exclusive else float(p.min))
+    value = base * 1.5 if base != 0.0 else 0.05
+    return value if value < float(p.max) else base * 0.5
+
+
+def _flight(config: FcConfig, ticks: int = 600) -> np.ndarray:
+    """The commands before and after saturation: 600 ms of the cascade at 1 kHz, tilted, drifting and yawed,
+    towards an offset setpoint."""
+    cascade = Cascade(config)
+    sp = Setpoint(pos=(0.6, -0.4, 1.2), yaw_rad=0.3)
+    out = np.empty((ticks, 8))
+    for k in range(ticks):
+        t_s = k * 1e-3
+        wave = math.sin(7.0 * t_s)  # every channel's measurement moves, so every filter sees a signal
+        meas = Measurement((0.1 * t_s + 0.01 * wave, 0.05 - 0.02 * wave, 0.2 * t_s), (0.1, 0.07 * wave, 0.2),
+                           (0.08 * math.cos(3.0 * t_s), -0.05 + 0.03 * wave, 0.1 + 0.2 * t_s), (0.3, -0.2, 0.2))
+        cascade.update(k * 1000, meas, sp)
+        out[k] = cascade.u_raw + cascade.u_clip  # the law, and what leaves the saturation
+    return out
+
+
+# Parameters that act only when another one selects them: flown with that one set, against the same base.
+DEPENDS: dict[str, dict[str, float]] = {"ESO_TAU": {"ESO_OUT": 1}}
+
+
+def _base(name: str) -> np.ndarray:
+    store = ParamStore()
+    for other, needed in DEPENDS.get(name, {}).items():
+        assert store.set(other, needed) == (True, "")
+    return _flight(store.to_config())
+
+
+@pytest.mark.parametrize("param", CONFIG_PARAMS, ids=[p.name for p in CONFIG_PARAMS])
+def test_parameter_changes_the_commands(param: ParamDef) -> None:
+    store = ParamStore()
+    for name, needed in DEPENDS.get(param.name, {}).items():
+        assert store.set(name, needed) == (True, "")
+    value = _changed_value(param)
+    ok, why = store.set(param.name, value)
+    assert ok, why
+    diff = np.max(np.abs(_flight(store.to_config()) - _base(param.name)))
+    assert diff > 1e-6, f"{param.name} = {value} (default {param.default}) changes nothing the cascade commands"
