@@ -40,7 +40,7 @@ def _paper(args: argparse.Namespace) -> int:
     metrics = run_paper(Path(args.out), mode="in-process" if args.in_process else "sitl",
                         cases=tuple(args.case or PAPER_CASES), fc_config=args.fc_config,
                         sim_config=args.sim_config, cases_file=args.cases, speed=args.speed, pin=not args.no_pin,
-                        world=args.world)
+                        world=args.world, jobs=args.jobs)
     rows = evaluate(metrics)
     met = sum(r["passed"] for r in rows)
     print(f"{met} of {len(rows)} checks passed; see {Path(args.out) / 'report.md'}")
@@ -48,6 +48,16 @@ def _paper(args: argparse.Namespace) -> int:
 
 
 FOXGLOVE_PORT = 8765  # Foxglove's default WebSocket port (gcs_scripts.station.foxglove_live.DEFAULT_PORT)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number >= 1") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not a whole number >= 1")
+    return value
 
 
 def _port(text: str) -> int:
@@ -163,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     paper.add_argument("--world", default="ideal", help=WORLD_HELP + " (default: ideal, the paper's world; "
                        "any other also flies PD+ESO robust)")
     paper.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
+    paper.add_argument("--jobs", type=_positive_int, default=None,
+                       help="SITL flights at once (default: one per CPU; each flight's pair on its own CPU)")
     paper.set_defaults(func=_paper)
     up = sub.add_parser("up", help="start simlink + fc (ground plane, landed at the origin)")
     up.add_argument("--instances", type=int, default=1)

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import sys
 import time
-from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +20,8 @@ from gcs_scripts.experiments.metrics import METRICS
 from gcs_scripts.experiments.report import controllers_of, markdown, write_figures
 from gcs_scripts.experiments.trace import Trace
 from simlink.world.config import DEFAULT_WORLD, load_world, world_params
+from sitl_common import cpus
+from sitl_common.cpus import plan_cpus
 from sitl_common.startup import mark
 
 NOTES = [
@@ -36,6 +40,80 @@ NOTES = [
 ]
 
 
+@dataclass(frozen=True)
+class Flight:
+    """One (case, controller) of ``sitl paper``, and what it is flown with."""
+
+    case: str
+    controller: str
+    out_dir: Path
+    mode: str
+    world: str
+    fc_config: str | None
+    sim_config: str | None
+    cases_file: str | None
+    speed: str
+    pin: bool
+
+
+@dataclass(frozen=True)
+class Flown:
+    """A flight's trace, metrics (and for SITL, its in-process reference's) and wall time."""
+
+    flight: Flight
+    trace: Trace
+    metrics: dict[str, float]
+    reference: dict[str, float] | None
+    wall_s: float
+
+
+_worker_cpu: list[int | None] = [None]  # a pool worker's CPU for its flights' lockstep pairs (set at its start)
+
+
+def _pin_worker(cpus: Any) -> None:
+    _worker_cpu[0] = cpus.get()
+
+
+def fly(flight: Flight) -> Flown:
+    """Fly one case with one controller (in-process, or through the SITL stack with the in-process reference
+    computed while the stack's processes start); save its trace."""
+    t0 = time.perf_counter()
+    book = load_cases(flight.cases_file)
+    world_cfg = load_world(flight.world)
+    name, ctrl = flight.case, flight.controller
+    # what the controller and the case's gain set are in this world (cases.yaml: worlds, world_gain_sets)
+    per_world = book.controller_overrides(name, controller=ctrl, world=flight.world)
+
+    def in_process() -> Trace:
+        trace = run_case(book, name, controller=ctrl, fc_config=flight.fc_config, sim_config=flight.sim_config,
+                         world=world_cfg, fc_overrides=per_world)
+        assert trace is not None
+        return trace
+
+    reference: dict[str, float] | None = None
+    if flight.mode == "sitl":
+        from gcs_scripts.experiments.sitl_flight import fly_case_sitl
+
+        refs: list[Trace] = []
+        trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=flight.out_dir / "logs" / f"{name}_{ctrl}",
+                              speed=flight.speed, fc_config=flight.fc_config, sim_config=flight.sim_config,
+                              pin=flight.pin, cpu=_worker_cpu[0], world=world_cfg, fc_overrides=per_world,
+                              while_starting=lambda: refs.append(in_process()))
+        reference = {**METRICS[name](refs[0]), **bounded(refs[0])}
+        mark("paper:reference")
+    else:
+        trace = in_process()
+    trace.save(str(flight.out_dir / "traces" / f"{name}_{ctrl}.npz"))
+    return Flown(flight, trace, {**METRICS[name](trace), **bounded(trace)}, reference, time.perf_counter() - t0)
+
+
+def default_jobs(mode: str) -> int:
+    """SITL flights at once: one per CPU a lockstep pair can be pinned on (1 where there is no pinning)."""
+    if mode != "sitl":
+        return 1
+    return len({c for c in plan_cpus(len(cpus.allowed())) if c is not None}) or 1
+
+
 def run_paper(
     out_dir: Path,
     *,
@@ -49,73 +127,62 @@ def run_paper(
     progress: bool = True,
     world: str = DEFAULT_WORLD,
     controllers: tuple[str, ...] | None = None,
+    jobs: int | None = None,
 ) -> dict[str, Any]:
     """Fly every case in ``world`` (a named world or a world YAML) with the world's controllers
     (``paper_controllers(world)``: PD and PD+ESO in the ideal world, and PD+ESO robust beside them in any other;
     or ``controllers``), in-process or through the SITL stack with the in-process reference beside it; write
-    metrics.json, report.md, figures and traces (and, for SITL, the logs)."""
+    metrics.json, report.md, figures and traces (and, for SITL, the logs).
+
+    ``jobs``: SITL flights at once (default :func:`default_jobs`), each in a worker process whose flights'
+    lockstep pairs share one CPU; every flight is the same at any ``jobs`` (lockstep: simulated time only)."""
     mark("paper:start")
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "traces").mkdir(exist_ok=True)
     book = load_cases(cases_file)
-    world_cfg = load_world(world)
     flown = controllers or paper_controllers(str(world))
     for ctrl in flown:
         if ctrl not in book.controllers:
             raise KeyError(f"controller {ctrl!r}: not one of {sorted(book.controllers)}")
+    jobs = default_jobs(mode) if jobs is None else jobs
+    if jobs < 1:
+        raise ValueError(f"jobs = {jobs}: must be >= 1")
     labels = {c: book.label(c) for c in flown}
-    metrics: dict[str, Any] = {"mode": mode, "world": str(world), "world_params": world_params(world_cfg),
+    metrics: dict[str, Any] = {"mode": mode, "world": str(world), "world_params": world_params(load_world(world)),
                                "controllers": list(flown), "labels": labels,
                                "cases": {}}
-    reference: dict[str, Any] | None = {} if mode == "sitl" else None
-    traces: dict[tuple[str, str], Trace] = {}
-    total = len(cases) * len(flown)
-    done = 0
-    for name in cases:
-        metrics["cases"][name] = {}
-        if reference is not None:
-            reference[name] = {}
-        for ctrl in flown:
-            t0 = time.perf_counter()
-            # what the controller and the case's gain set are in this world (cases.yaml: worlds, world_gain_sets)
-            per_world = book.controller_overrides(name, controller=ctrl, world=str(world))
+    flights = [Flight(name, ctrl, out_dir, mode, str(world), fc_config, sim_config, cases_file, speed, pin)
+               for name in cases for ctrl in flown]
+    results: dict[tuple[str, str], Flown] = {}
 
-            def in_process(name: str = name, ctrl: str = ctrl, per_world: dict = per_world) -> Trace:
-                trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                 world=world_cfg, fc_overrides=per_world)
-                assert trace is not None
-                return trace
+    def done(result: Flown) -> None:
+        f = result.flight
+        results[(f.case, f.controller)] = result
+        if progress:
+            print(f"[{len(results)}/{len(flights)}] {f.case:<13} {labels[f.controller]:<13} "
+                  f"{float(result.trace.t_s[-1]):5.1f} s simulated in {result.wall_s:5.2f} s wall ({mode})",
+                  file=sys.stderr, flush=True)
 
-            ref_traces: list[Trace] = []
-
-            def reference_run(into: list[Trace] = ref_traces, run: Callable[[], Trace] = in_process) -> None:
-                into.append(run())
-
-            if mode == "sitl":
-                from gcs_scripts.experiments.sitl_flight import fly_case_sitl
-
-                # the in-process reference is computed while the stack's processes load their kernels
-                trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
-                                      speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin,
-                                      world=world_cfg, fc_overrides=per_world,
-                                      while_starting=reference_run)
-            else:
-                trace = in_process()
-            wall = time.perf_counter() - t0
-            traces[(name, ctrl)] = trace
-            trace.save(str(out_dir / "traces" / f"{name}_{ctrl}.npz"))
-            metrics["cases"][name][ctrl] = {**METRICS[name](trace), **bounded(trace)}
-            if reference is not None:
-                (ref_trace,) = ref_traces
-                reference[name][ctrl] = {**METRICS[name](ref_trace), **bounded(ref_trace)}
-                mark("paper:reference")
-            done += 1
-            if progress:
-                sim_s = float(trace.t_s[-1])
-                print(f"[{done}/{total}] {name:<13} {labels[ctrl]:<13} {sim_s:5.1f} s simulated in "
-                      f"{wall:5.2f} s wall ({mode})", file=sys.stderr, flush=True)
-    if reference is not None:
+    if mode == "sitl" and jobs > 1:
+        context = multiprocessing.get_context("spawn")  # numba's threads do not survive a fork
+        pool_cpus = context.Queue()
+        planned = plan_cpus(jobs) if pin else [None] * jobs
+        for cpu in planned:
+            pool_cpus.put(cpu)
+        with ProcessPoolExecutor(jobs, mp_context=context, initializer=_pin_worker, initargs=(pool_cpus,)) as pool:
+            for future in as_completed([pool.submit(fly, f) for f in flights]):
+                done(future.result())
+    else:
+        for f in flights:
+            done(fly(f))
+    for f in flights:  # in the case book's order, whatever order the flights finished in
+        metrics["cases"].setdefault(f.case, {})[f.controller] = results[(f.case, f.controller)].metrics
+    if mode == "sitl":
+        reference = {}
+        for f in flights:
+            reference.setdefault(f.case, {})[f.controller] = results[(f.case, f.controller)].reference
         metrics["in_process_reference"] = reference
+    traces = {key: r.trace for key, r in results.items()}
     notes = NOTES if world == DEFAULT_WORLD else world_notes(metrics, book=book, world=str(world),
                                                              fc_config=fc_config)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")

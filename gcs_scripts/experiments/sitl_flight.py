@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -54,13 +55,14 @@ def write_flight_files(book: CaseBook, name: str, *, controller: str, flight_dir
 def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Path, speed: str = "max",
                   fc_config: str | Path | None = None, sim_config: str | Path | None = None,
                   timeout_s: float = 600.0, pin: bool = True, world: WorldConfig | None = None,
-                  fc_overrides: dict | None = None, while_starting: Callable[[], object] | None = None) -> Trace:
+                  fc_overrides: dict | None = None, while_starting: Callable[[], object] | None = None,
+                  cpu: int | None = None) -> Trace:
     """Start the stack for case ``name``, fly it from this process as a GCS would, stop, rebuild the trace.
 
-    ``pin``: simlink + fc on one CPU and this process (the GCS) on the others for the flight
-    (``sitl_common.cpus``); a no-op on a one-CPU machine. ``while_starting``: called once the processes are
-    spawned, before waiting for them to be ready (work of this process that needs neither: it runs while they
-    load their kernels)."""
+    ``pin``: simlink + fc on one CPU (``cpu``, else the highest: ``plan_cpus``) and this process (the GCS) on
+    the others for the flight (``sitl_common.cpus``); a no-op on a one-CPU machine. ``while_starting``: called
+    once the processes are spawned, before waiting for them to be ready (work of this process that needs
+    neither: it runs while they load their kernels)."""
     mark("flight:begin")
     fc_path, scenario_path = write_flight_files(book, name, controller=controller, flight_dir=flight_dir,
                                                 fc_config=fc_config, world=world, fc_overrides=fc_overrides)
@@ -75,8 +77,9 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
     stack = Stack(speed=speed, fc_config=fc_path, sim_config=Path(sim_config) if sim_config else None,
                   scenario=scenario_path, log_dir=flight_dir, sim_port=0, gcs_bind=0, api_bind=0,
                   api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9",
-                  cpu=plan_cpus(1)[0] if pin else None)
+                  cpu=(plan_cpus(1)[0] if cpu is None else cpu) if pin else None)
     mine = cpus.allowed()
+    started_s = time.time()
     try:
         stack.spawn()
         if while_starting is not None:
@@ -97,6 +100,7 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
         vehicle.close()
         (flight_dir / "run.json").write_text(json.dumps(
             {"case": name, "controller": controller, "speed": speed, "exit_codes": codes,
+             "wall_unix_s": [started_s, time.time()],
              "world_params": world_params(world if world is not None else WorldConfig())}, indent=2))
         for child in (stack.sim, stack.fc):
             if child is not None:

@@ -104,11 +104,11 @@ def test_bad_world_key_is_a_clear_error(tmp_path: Path) -> None:
 
 
 @pytest.mark.sitl
-def test_sitl_paper_through_the_stack_takes_speed_no_pin_and_sim_config(tmp_path: Path) -> None:
-    """``sitl paper --case step --speed 8 --no-pin --sim-config FILE`` (SITL mode, as a user runs it): both
-    controllers flown through simlink + fc at the speed given, on a plant with the given thrust limit (the
-    flights agree with the in-process reference on that plant and differ from the default one's), with the
-    report."""
+def test_sitl_paper_through_the_stack_takes_speed_no_pin_sim_config_and_jobs(tmp_path: Path) -> None:
+    """``sitl paper --case step --speed 8 --no-pin --sim-config FILE --jobs 2`` (SITL mode, as a user runs it):
+    both controllers flown at once, each through its own simlink + fc at the speed given, on a plant with the
+    given thrust limit (the flights agree with the in-process reference on that plant and differ from the
+    default one's), with the report."""
     from gcs_scripts.experiments.cases import load_cases
     from gcs_scripts.experiments.inprocess import run_case
     from gcs_scripts.experiments.metrics import METRICS
@@ -118,11 +118,13 @@ def test_sitl_paper_through_the_stack_takes_speed_no_pin_and_sim_config(tmp_path
     out = tmp_path / "results"
     proc = subprocess.run(
         [sys.executable, "-m", "gcs_scripts.cli", "paper", "--case", "step", "--speed", "8", "--no-pin",
-         "--sim-config", str(sim_config), "--out", str(out)],
+         "--sim-config", str(sim_config), "--jobs", "2", "--out", str(out)],
         capture_output=True, text=True, timeout=600, check=False,
     )
     assert proc.returncode == 0, proc.stderr
     assert "[2/2]" in proc.stderr and "(sitl)" in proc.stderr
+    a, b = (json.loads((out / "logs" / f"step_{c}" / "run.json").read_text())["wall_unix_s"] for c in ("pd", "pd_eso"))
+    assert a[0] < b[1] and b[0] < a[1]  # the two flights' wall-clock spans overlap: flown at once
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["mode"] == "sitl" and set(doc["cases"]) == {"step"}
     for ctrl in ("pd", "pd_eso"):
@@ -135,3 +137,10 @@ def test_sitl_paper_through_the_stack_takes_speed_no_pin_and_sim_config(tmp_path
         default = METRICS["step"](run_case(load_cases(), "step", controller=ctrl))
         assert abs(got["path_deviation_m"] - default["path_deviation_m"]) > 1e-2  # the weaker plant flew
     assert "step" in (out / "report.md").read_text()
+
+
+@pytest.mark.parametrize("jobs", ["0", "-1", "two"])
+def test_paper_refuses_a_jobs_count_below_one(jobs: str) -> None:
+    proc = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "paper", "--jobs", jobs, "--out", "/nonexistent"],
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert proc.returncode == 2 and "--jobs" in proc.stderr and "whole number >= 1" in proc.stderr
