@@ -72,10 +72,12 @@ from fc.mavlink.gcs import (
     PositionTarget,
 )
 from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
+from fc.mavlink.log_download import LogDownload, LogRequest
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
 from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, key_from_passphrase
 from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, Streams, time_boot_ms
 from fc.navigator.modes import HoldTask, OffboardTask
+from fc.onboard_logs import log_directory
 from fc.outputs import STATUS_CHECK_HZ, Outputs, StatusRecords
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
@@ -179,6 +181,10 @@ class FlightController:
                                     params_save=opts.params_save, reset_due=self._reset_due)
         self.param_server = self.services.param_server
         self.exposure_warning = self.services.exposure_warning
+        # Log download (LOG_REQUEST_*) over the directory of the onboard log.
+        self.log_download = LogDownload(directory=log_directory(opts.log_path), active=opts.log_path,
+                                        refuse=self.out.refusal,
+                                        notify=lambda sev, text: self.out.notify(sev, text, "log_erase"))
         self.warn_exposed = self.services.warn_exposed
         self._case_div = Divider(CASE_T0_HZ)
         # The onboard log's /fc/status records: the snapshot looked at STATUS_CHECK_HZ (simulated time).
@@ -249,6 +255,7 @@ class FlightController:
 
     def close(self) -> None:
         self._fx_leave()
+        self.log_download.close()
         if self.log is not None:
             self.out.log_event("counters", **self.stats())  # what arrived and what was dropped, as the exit line
             self.log.close()
@@ -279,6 +286,7 @@ class FlightController:
             "setpoint_refusals_suppressed": self.out.refusals_suppressed, "internal_errors": self.out.internal_errors,
             "setup_signing_refused": self.services.setup_signing_refused, "held_states": self.held_states,
             "plant_early_reads": self.plant_early_reads, "fast_exchanges": self.fast_exchanges,
+            **self.log_download.counters(),
         })
         return out
 
@@ -322,6 +330,8 @@ class FlightController:
             timeout = self._next_housekeeping - now
             if self.param_server.streaming:  # a PARAM_REQUEST_LIST answer goes out in wall-paced bursts
                 timeout = min(timeout, self.param_server.pump(now))
+            if self.log_download.streaming:  # LOG_ENTRY / LOG_DATA: wall-paced bursts too
+                timeout = min(timeout, self.log_download.pump(now))
             events = None
             if self._spin_until > now and spin_yield is not None:
                 # The plant has been answering within the spin window: poll without sleeping for a moment, its next
@@ -870,6 +880,8 @@ class FlightController:
             elif isinstance(req, PeerHeartbeat):
                 if req.mav_type == MAV_TYPE_GCS:
                     self.out.emit(v.gcs_heartbeat(wall_s=self._wall()))
+            elif isinstance(req, LogRequest):
+                self.log_download.handle(link, req)
             else:  # parameters, telemetry requests, time, signing, FTP
                 self.services.handle(link, req)
         if v.setpoints.accepted != accepted:

@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavlean import Parser
 
 from .link import RECV_BYTES, Address, UdpLink
+from .log_download import LOG_IDS, LogRequest
 from .signing import GOOD, UNSIGNED, UNSIGNED_OK, LinkSigning
 from .telemetry import MAV_COMP_ID_AUTOPILOT1, Outbox
 
@@ -52,6 +53,8 @@ MISSION_IDS = frozenset({mavlink.MAVLINK_MSG_ID_MISSION_COUNT, mavlink.MAVLINK_M
                          mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT})
 MSG_ID_SET_POSITION_TARGET_GLOBAL_INT = mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT
 HANDLED_IDS = HANDLED_IDS | MISSION_IDS | {MSG_ID_SET_POSITION_TARGET_GLOBAL_INT}
+# Log download (answered by fc.mavlink.log_download).
+HANDLED_IDS = HANDLED_IDS | LOG_IDS
 
 #: The SET_POSITION_TARGET_LOCAL_NED fields a setpoint is made of (``fc.setpoint.sample_from_local_ned``).
 POSITION_TARGET_FIELDS = ("coordinate_frame", "type_mask", "time_boot_ms", "x", "y", "z", "vx", "vy", "vz",
@@ -176,7 +179,7 @@ class SetupSigning(NamedTuple):
 Request = Command | ModeRequest | PositionTarget
 Request = Request | ParamRequest | FtpRequest
 Request = Request | PeerHeartbeat | AttitudeTargetRequest | TimeRequest | SetupSigning
-Request = Request | MissionRequest | GlobalTarget
+Request = Request | MissionRequest | GlobalTarget | LogRequest
 
 
 class GcsLink:
@@ -298,6 +301,10 @@ class GcsLink:
             if not self._for_us(msg.target_system, msg.target_component):
                 return None
             return GlobalTarget(msg, sysid, addr)
+        if msg_id in LOG_IDS:
+            if not self._for_us(msg.target_system, msg.target_component):
+                return None
+            return LogRequest(msg_id, msg, sysid, compid, addr)
         if msg_id == MSG_ID_SET_MODE:
             if not self._for_us(msg.target_system, None):
                 return None
