@@ -52,7 +52,8 @@ def log_directory(log_path: Path | None) -> Path | None:
 
 def list_logs(directory: Path | None, *, active: Path | None = None) -> list[LogFile]:
     """The log files of ``directory`` (none if it is None or missing), oldest first (modification time, then
-    name: the file being written is the last), at most :data:`MAX_ENTRIES`. ``active``: fc's own file."""
+    name: the file being written is the last), at most :data:`MAX_ENTRIES`. ``active``: fc's own file, listed
+    (size 0) even before its writer has created it."""
     if directory is None:
         return []
     active_path = None if active is None else Path(active).resolve()
@@ -69,6 +70,8 @@ def list_logs(directory: Path | None, *, active: Path | None = None) -> list[Log
         if not path.is_file():
             continue
         found.append(LogFile(path, int(st.st_size), int(st.st_mtime), path.resolve() == active_path))
+    if active_path is not None and not any(f.active for f in found) and active_path.parent == Path(directory).resolve():
+        found.append(LogFile(active_path, 0, 0, True))  # its writer has not created it yet
     found.sort(key=lambda f: (f.active, f.time_utc_s, f.path.name))
     return found[:MAX_ENTRIES]
 

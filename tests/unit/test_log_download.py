@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
+from reference.logs import TOPIC, finished_log
 
 from fc import onboard_logs
 from fc.mavlink.log_download import (
@@ -24,7 +25,7 @@ from fc.mavlink.log_download import (
     LogRequest,
 )
 from fc.mavlink.telemetry import Outbox
-from sitl_common.mcaplog import McapLog, number_schema, read_messages
+from sitl_common.mcaplog import read_messages
 
 ADDR = ("127.0.0.1", 14550)
 T_OLD = 1_700_000_000  # modification times of the prepared logs (UTC s)
@@ -77,16 +78,6 @@ class Server:
             self.logs.pump(self.now)
             self.now += 1.0
         return self.link.messages()
-
-
-def finished_log(path: Path, records: int, mtime_s: int) -> bytes:
-    log = McapLog(path)
-    ch = log.channel("/test", number_schema("test", {"i": "integer", "x": "number"}))
-    for i in range(records):
-        log.write(ch, i * 1000, {"i": i, "x": i * 0.5})
-    log.close()
-    os.utime(path, (mtime_s, mtime_s))
-    return path.read_bytes()
 
 
 @pytest.fixture
@@ -144,7 +135,7 @@ def test_download_to_the_end_equals_the_file_and_reads_back(logdir: Path, tmp_pa
     assert [m.count for m in msgs[:-1]] == [CHUNK_BYTES] * (len(msgs) - 1) and msgs[-1].count == size % 90
     out = tmp_path / "downloaded.mcap"
     out.write_bytes(data)
-    assert [r["i"] for _, _, r in read_messages(out, ["/test"])] == list(range(300))
+    assert [r["i"] for _, _, r in read_messages(out, [TOPIC])] == list(range(300))
 
 
 def test_download_in_pieces_and_past_the_end(logdir: Path) -> None:
@@ -252,3 +243,10 @@ def test_random_requests_never_raise_and_stay_within_the_files(logdir: Path) -> 
                 assert 0 <= m.count <= 90 and (m.count == 0 or m.ofs + m.count <= sizes[m.id])
             else:
                 assert m.get_type() == "LOG_ENTRY" and m.num_logs == 3 and m.id <= m.last_log_num <= 2
+
+
+def test_fc_own_log_is_listed_before_its_writer_creates_it(tmp_path: Path) -> None:
+    finished_log(tmp_path / "old.mcap", 5, T_OLD)
+    server = Server(tmp_path, active=tmp_path / "fc.mcap")
+    server.request(MSG_ID_LOG_REQUEST_LIST, start=0, end=0xFFFF)
+    assert [(e.id, e.num_logs, e.size) for e in server.drain()][1:] == [(1, 2, 0)]
