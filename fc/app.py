@@ -23,8 +23,8 @@ double-clock loss checks need it; everything the vehicle does runs on the simula
   link (``fc.mavlink.telemetry`` schedules, ``fc.mavlink.assembly`` builds each message from the core's state),
   only when due; HEARTBEAT at once on arm/mode changes;
 - what the GCS links decode goes to the core (``Vehicle.handle``) or to the process's own services
-  (``fc.gcs_service``: parameters, stream requests, TIMESYNC, signing); the core's replies go out through
-  ``fc.outputs``.
+  (``fc.gcs_service``: parameters, stream requests, TIMESYNC, signing; ``fc.mavlink.log_download``: the
+  onboard logs, its answers paced from the poll loop); the core's replies go out through ``fc.outputs``.
 """
 
 from __future__ import annotations
