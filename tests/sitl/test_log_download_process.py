@@ -28,20 +28,41 @@ T_OLD = 1_700_000_000
 OLD_RECORDS = 4000
 
 
-@pytest.fixture
-def fc_with_old_log(tmp_path: Path) -> Iterator[tuple[Stack, bytes]]:
-    old = finished_log(tmp_path / "flight_old.mcap", OLD_RECORDS, T_OLD)
-    s = start_fc(tmp_path)
+def _start(root: Path) -> tuple[Stack, bytes]:
+    """fc on ``root/fc.mcap`` beside a finished log of an earlier flight (returned), its own file created."""
+    old = finished_log(root / "flight_old.mcap", OLD_RECORDS, T_OLD)
+    s = start_fc(root)
+    for _ in range(20):  # some exchanges: fc's own log has records
+        s.plant.step()
+    deadline = time.monotonic() + 10.0
+    while not s.log.exists():  # the log writer child creates it
+        assert time.monotonic() < deadline, "fc's log writer created no file"
+        time.sleep(0.01)
+    return s, old
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Stack, bytes]]:
+    """One fc for the tests that only read its logs (each lists afresh from its own station); on the way out
+    it must stop cleanly, having reported no internal error."""
+    s, old = _start(tmp_path_factory.mktemp("served"))
     try:
-        for _ in range(20):  # some exchanges: fc's own log has records
-            s.plant.step()
-        deadline = time.monotonic() + 10.0
-        while not s.log.exists():  # the log writer child creates it
-            assert time.monotonic() < deadline, "fc's log writer created no file"
-            time.sleep(0.01)
         yield s, old
+        assert s.terminate() == 0
+        assert not any("internal error" in line for line in s.stderr), s.stderr
     finally:
         stop_fc(s)
+
+
+@pytest.fixture
+def station(served: tuple[Stack, bytes]) -> Iterator[Gcs]:
+    """A ground station of its own on the served fc's GCS link."""
+    gcs = Gcs()
+    gcs.fc_addr = served[0].gcs.fc_addr
+    try:
+        yield gcs
+    finally:
+        gcs.sock.close()
 
 
 def _list(gcs: Gcs, start: int = 0, end: int = 0xFFFF) -> list[Any]:
@@ -67,10 +88,10 @@ def _download(gcs: Gcs, log_id: int, ofs: int = 0, count: int = TO_END) -> tuple
             return b"".join(bytes(m.data[:m.count]) for m in msgs), msgs
 
 
-def test_list_and_download_whole_and_in_pieces_equal_the_files(fc_with_old_log: tuple[Stack, bytes],
+def test_list_and_download_whole_and_in_pieces_equal_the_files(served: tuple[Stack, bytes], station: Gcs,
                                                               tmp_path: Path) -> None:
-    s, old = fc_with_old_log
-    gcs = s.gcs
+    s, old = served
+    gcs = station
     entries = _list(gcs)
     assert [(e.id, e.num_logs, e.last_log_num) for e in entries] == [(0, 2, 1), (1, 2, 1)]
     assert (entries[0].size, entries[0].time_utc) == (len(old), T_OLD)
@@ -90,16 +111,15 @@ def test_list_and_download_whole_and_in_pieces_equal_the_files(fc_with_old_log: 
     tail, _ = _download(gcs, 0, 1000)
     assert head + tail == old
 
-    active, _ = _download(gcs, 1)  # fc's own file: up to the size listed
-    assert len(active) == entries[1].size
+    active, _ = _download(gcs, 1)  # fc's own file: up to the size listed (its writer only appends)
+    assert len(active) == entries[1].size and s.log.read_bytes()[:len(active)] == active
     gcs.send(gcs.mav.log_request_end_encode(1, 1))
-    assert s.terminate() == 0
-    assert s.log.read_bytes()[:len(active)] == active
 
 
-def test_bad_id_offset_and_range_are_answered_as_refusals_or_empty(fc_with_old_log: tuple[Stack, bytes]) -> None:
-    s, old = fc_with_old_log
-    gcs = s.gcs
+def test_bad_id_offset_and_range_are_answered_as_refusals_or_empty(served: tuple[Stack, bytes],
+                                                                   station: Gcs) -> None:
+    _, old = served
+    gcs = station
     _list(gcs)
     gcs.send(gcs.mav.log_request_data_encode(1, 1, 9, 0, TO_END))
     gcs.statustext("LOG_REQUEST_DATA: no log id 9 (2 logs)")
@@ -113,22 +133,24 @@ def test_bad_id_offset_and_range_are_answered_as_refusals_or_empty(fc_with_old_l
     assert _download(gcs, 0, 90, 90)[0] == old[90:180]  # lists afresh, serves
 
 
-def test_erase_removes_the_old_logs_not_the_one_being_written(fc_with_old_log: tuple[Stack, bytes],
-                                                             tmp_path: Path) -> None:
-    s, _ = fc_with_old_log
-    gcs = s.gcs
-    assert len(_list(gcs)) == 2
-    gcs.send(gcs.mav.log_erase_encode(1, 1))
-    gcs.statustext("Logs erased: 1 removed, 1 kept")
-    assert sorted(p.name for p in tmp_path.glob("*.mcap")) == ["fc.mcap"]
-    entries = _list(gcs)
-    assert [(e.id, e.num_logs) for e in entries] == [(0, 1)]
-    assert s.terminate() == 0
-    assert any(True for _ in read_messages(s.log, ["/fc/tick"]))  # fc's own log intact
+def test_erase_removes_the_old_logs_not_the_one_being_written(tmp_path: Path) -> None:
+    s, _ = _start(tmp_path)
+    try:
+        gcs = s.gcs
+        assert len(_list(gcs)) == 2
+        gcs.send(gcs.mav.log_erase_encode(1, 1))
+        gcs.statustext("Logs erased: 1 removed, 1 kept")
+        assert sorted(p.name for p in tmp_path.glob("*.mcap")) == ["fc.mcap"]
+        entries = _list(gcs)
+        assert [(e.id, e.num_logs) for e in entries] == [(0, 1)]
+        assert s.terminate() == 0
+        assert any(True for _ in read_messages(s.log, ["/fc/tick"]))  # fc's own log intact
+    finally:
+        stop_fc(s)
 
 
-def test_random_log_requests_leave_fc_answering(fc_with_old_log: tuple[Stack, bytes]) -> None:
-    s, old = fc_with_old_log
+def test_random_log_requests_leave_fc_answering(served: tuple[Stack, bytes], station: Gcs) -> None:
+    s, old = served
     rng = np.random.default_rng(21)
     mav = mavlink.MAVLink(None, 66, 190)
     junk: list[bytes] = []
@@ -147,17 +169,14 @@ def test_random_log_requests_leave_fc_answering(fc_with_old_log: tuple[Stack, by
         junk.append(frame)
         junk.append(frame[: int(rng.integers(1, len(frame)))])  # truncated
         junk.append(frame[:-1] + bytes([frame[-1] ^ 0x5A]))  # bad CRC
-    for i, data in enumerate(junk):
-        (s.gcs if i % 2 else s.api).send_raw(data)
-    station = Gcs()  # a fresh station: the answers to the junk went to the others
-    station.fc_addr = s.gcs.fc_addr
+    attacker = Gcs()  # on both links, from a socket of its own
     try:
-        entries = _list(station)
-        assert (entries[0].id, entries[0].num_logs, entries[0].size) == (0, 2, len(old))
-        assert _download(station, 0)[0] == old
+        for i, data in enumerate(junk):
+            attacker.fc_addr = s.gcs.fc_addr if i % 2 else s.api.fc_addr
+            attacker.send_raw(data)
     finally:
-        station.sock.close()
+        attacker.sock.close()
+    entries = _list(station)  # the station's request replaces whatever the junk left streaming
+    assert (entries[0].id, entries[0].num_logs, entries[0].size) == (0, 2, len(old))
+    assert _download(station, 0)[0] == old
     assert s.proc.poll() is None
-    assert s.terminate() == 0
-    assert not any("internal error" in line for line in s.stderr), s.stderr
-
