@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, NamedTuple
 
+from fc.commander import MAV_SEVERITY_INFO
 from fc.onboard_logs import LogFile, erase_logs, list_logs
 from mavlean import get_layout
 
@@ -55,7 +56,6 @@ TO_END = 0xFFFFFFFF
 #: Frames (LOG_ENTRY or LOG_DATA) per datagram, and the least wall time between two datagrams of one session.
 BURST = 10
 PERIOD_S = 0.002
-MAV_SEVERITY_INFO = 6
 
 
 class LogRequest(NamedTuple):
@@ -121,7 +121,7 @@ class LogDownload:
     @property
     def streaming(self) -> bool:
         """Whether a session has frames to send (:meth:`pump` is then due)."""
-        return any(s.busy for s in self._sessions.values())
+        return bool(self._sessions) and any(s.busy for s in self._sessions.values())
 
     def handle(self, link: GcsLink, req: LogRequest) -> None:
         """One request from ``link``."""
