@@ -43,6 +43,9 @@ if TYPE_CHECKING:
 
 _LOG_ENTRY = get_layout("LOG_ENTRY")
 _LOG_DATA = get_layout("LOG_DATA")
+if _LOG_DATA.wire_fieldnames != ("ofs", "id", "count", "data"):
+    raise AssertionError(f"LOG_DATA: wire order is {_LOG_DATA.wire_fieldnames}")
+_PACK_LOG_DATA = _LOG_DATA.packer.pack  # the wire-order values, the 90 data bytes one by one
 MSG_ID_LOG_REQUEST_LIST = get_layout("LOG_REQUEST_LIST").msg_id
 MSG_ID_LOG_REQUEST_DATA = get_layout("LOG_REQUEST_DATA").msg_id
 MSG_ID_LOG_ERASE = get_layout("LOG_ERASE").msg_id
@@ -231,8 +234,7 @@ class LogDownload:
                 data = s.file.read(n)
             except OSError:
                 data = b""
-        payload = _LOG_DATA.pack_fields(id=s.data_id, ofs=s.ofs & 0xFFFFFFFF, count=len(data),
-                                        data=data.ljust(CHUNK_BYTES, b"\0"))
+        payload = _PACK_LOG_DATA(s.ofs & 0xFFFFFFFF, s.data_id, len(data), *data.ljust(CHUNK_BYTES, b"\0"))
         s.ofs += len(data)
         s.remaining -= len(data)
         if len(data) < CHUNK_BYTES or s.remaining == 0:
