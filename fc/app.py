@@ -1016,7 +1016,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--api-remote", type=_hostport, metavar="HOST:PORT",
                    help="API default destination (default 127.0.0.1:14540+N; port 0 = peers only)")
     p.add_argument("--system-id", type=int, metavar="ID", help="MAVLink system id (default 1+N)")
-    p.add_argument("--log", metavar="PATH.mcap", help="onboard log (MCAP: /fc/tick, /fc/event)")
+    p.add_argument("--log", metavar="PATH.mcap", help="onboard log (MCAP: /fc/tick, /fc/event); the *.mcap files "
+                   "of its directory are served by log download (LOG_REQUEST_LIST)")
     p.add_argument("--quiet", action="store_true", help="only the start line (no status lines, no summary)")
     p.add_argument("--params", metavar="FILE.yaml", help="parameter file (NAME: value, fc.params) loaded at start")
     p.add_argument("--params-save", metavar="FILE.yaml",
