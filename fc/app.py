@@ -181,11 +181,11 @@ class FlightController:
                                     params_save=opts.params_save, reset_due=self._reset_due)
         self.param_server = self.services.param_server
         self.exposure_warning = self.services.exposure_warning
+        self.warn_exposed = self.services.warn_exposed
         # Log download (LOG_REQUEST_*) over the directory of the onboard log.
         self.log_download = LogDownload(directory=log_directory(opts.log_path), active=opts.log_path,
                                         refuse=self.out.refusal,
                                         notify=lambda sev, text: self.out.notify(sev, text, "log_erase"))
-        self.warn_exposed = self.services.warn_exposed
         self._case_div = Divider(CASE_T0_HZ)
         # The onboard log's /fc/status records: the snapshot looked at STATUS_CHECK_HZ (simulated time).
         self._status_div = Divider(STATUS_CHECK_HZ)
