@@ -22,7 +22,8 @@ ignores it).
 
 Pacing: the answers go out from :meth:`LogDownload.pump` (the process's poll loop), :data:`BURST` frames in one
 datagram every :data:`PERIOD_S` of wall time at most, so a download never holds up the lockstep exchange or the
-telemetry (each burst is a few tens of microseconds of work).
+telemetry (a burst is ten frames encoded and one ``sendto``; docs/performance.md has the download's speed and
+its cost to the lockstep).
 """
 
 from __future__ import annotations
