@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from stat import S_ISREG
 
 from sitl_common.mcaplog import is_complete
 
@@ -52,28 +53,29 @@ def log_directory(log_path: Path | None) -> Path | None:
 
 def list_logs(directory: Path | None, *, active: Path | None = None) -> list[LogFile]:
     """The log files of ``directory`` (none if it is None or missing), oldest first (modification time, then
-    name: the file being written is the last), at most :data:`MAX_ENTRIES`. ``active``: fc's own file, listed
+    name: the file being written is the last), the newest :data:`MAX_ENTRIES`. ``active``: fc's own file, listed
     (size 0) even before its writer has created it."""
     if directory is None:
         return []
+    root = Path(directory).resolve()
     active_path = None if active is None else Path(active).resolve()
     found: list[LogFile] = []
     try:
-        paths = sorted(Path(directory).glob(LOG_GLOB))
+        paths = sorted(root.glob(LOG_GLOB))
     except OSError:
         return []
     for path in paths:
         try:
-            st = path.stat()
+            st = path.lstat()
         except OSError:  # removed between the listing and the stat
             continue
-        if not path.is_file():
+        if not S_ISREG(st.st_mode):  # regular files only: no directory, nothing behind a link
             continue
-        found.append(LogFile(path, int(st.st_size), int(st.st_mtime), path.resolve() == active_path))
-    if active_path is not None and not any(f.active for f in found) and active_path.parent == Path(directory).resolve():
+        found.append(LogFile(path, int(st.st_size), int(st.st_mtime), path == active_path))
+    if active_path is not None and active_path.parent == root and not any(f.active for f in found):
         found.append(LogFile(active_path, 0, 0, True))  # its writer has not created it yet
     found.sort(key=lambda f: (f.active, f.time_utc_s, f.path.name))
-    return found[:MAX_ENTRIES]
+    return found[-MAX_ENTRIES:]
 
 
 def erasable(entry: LogFile, *, now_s: float) -> bool:

@@ -85,6 +85,7 @@ def logdir(tmp_path: Path) -> Path:
     finished_log(tmp_path / "b_flight.mcap", 300, T_OLD + 100)
     finished_log(tmp_path / "a_flight.mcap", 50, T_OLD)
     (tmp_path / "notes.txt").write_text("not a log")
+    (tmp_path / "elsewhere.mcap").symlink_to(tmp_path / "notes.txt")  # a link: not served, not erased
     (tmp_path / "fc.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 3)  # being written
     return tmp_path
 
@@ -209,7 +210,7 @@ def test_erase_keeps_the_active_file_and_files_still_written(logdir: Path) -> No
     server.request(MSG_ID_LOG_ERASE, target_system=1, target_component=1)
     assert not server.logs.streaming  # the download in progress ended
     assert server.notes == ["Logs erased: 3 removed, 2 kept (being written)"]
-    assert sorted(p.name for p in logdir.iterdir()) == ["fc.mcap", "notes.txt", "sim.mcap"]
+    assert sorted(p.name for p in logdir.iterdir()) == ["elsewhere.mcap", "fc.mcap", "notes.txt", "sim.mcap"]
     server.link.messages()
     server.request(MSG_ID_LOG_REQUEST_LIST, start=0, end=0xFFFF)
     assert [e.size for e in server.drain()] == [written.stat().st_size, active.stat().st_size]
