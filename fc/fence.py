@@ -1,7 +1,7 @@
-"""Geofence and rally points as PX4 keeps them: the items of mission types 1 (fence) and 2 (rally) checked as
-they arrive (PX4's ``mavlink_mission.cpp``), the stored fence turned into local-frame areas
-(:mod:`fc.geofence`), the breach monitor with ``GF_ACTION``, and AUTO.RTL's destination (``RTL_TYPE`` 0: the
-closest of home and the rally points, horizontally).
+"""Geofence and rally points as PX4 uses them: the items of mission types 1 (fence) and 2 (rally), stored and
+checked as they arrive by ``fc.mission`` (PX4's ``mavlink_mission.cpp``), the stored fence turned into
+local-frame areas (:mod:`fc.geofence`), the breach monitor with ``GF_ACTION``, and AUTO.RTL's destination
+(``RTL_TYPE`` 0: the closest of home and the rally points, horizontally).
 
 Fence items (QGroundControl's encoding, the MAVLink spec's): MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION /
 _EXCLUSION, one item per vertex, param1 the polygon's vertex count (param2 the inclusion group, stored and given

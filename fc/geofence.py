@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 def inside_polygon(vertices_en: Sequence[tuple[float, float]], e: float, n: float) -> bool:
     """Whether (``e``, ``n``) is inside the polygon of ``vertices_en`` ((east, north) pairs in order, at least 3,
     the first not repeated at the end): the crossing-number test PX4 uses (a ray towards +east crosses the
-    boundary an odd number of times; a point on an edge may count either way). A plain loop: for the few
-    vertices of a fence it is ~50 times quicker than the same test over numpy arrays."""
+    boundary an odd number of times; a point on an edge may count either way). A plain loop: a fence has few
+    vertices, so numpy's cost per call would be most of the work."""
     inside = False
     xj, yj = vertices_en[-1]
     for xi, yi in vertices_en:
