@@ -78,6 +78,14 @@ def rally_local(item: MissionItem, geo: GeoFrame, home: Vec3) -> Vec3:
     return (e, n, z)
 
 
+def max_distance_fence(home: Vec3 | None, params: Mapping[str, float]) -> Fence | None:
+    """GF_MAX_HOR_DIST / GF_MAX_VER_DIST around home (None: both 0, off, or no home yet): what the breach check
+    and the offboard setpoints (fc.setpoint) are held to beside the stored fence."""
+    if home is None or (params["GF_MAX_HOR_DIST"] <= 0.0 and params["GF_MAX_VER_DIST"] <= 0.0):
+        return None
+    return Fence(home, params["GF_MAX_HOR_DIST"], params["GF_MAX_VER_DIST"])
+
+
 def rtl_destination(pos: Vec3, home: Vec3, rally: Sequence[MissionItem], geo: GeoFrame) -> Vec3:
     """RTL_TYPE 0 (PX4's ``RTL::findRtlDestination``): the rally point closest to ``pos`` horizontally if it is
     closer than home, else home."""
@@ -143,4 +151,4 @@ class FenceMonitor:
                 self._hold()
 
 
-__all__ = ["BREACH_TEXT", "FenceMonitor", "build_geofence", "rtl_destination"]
+__all__ = ["BREACH_TEXT", "FenceMonitor", "build_geofence", "max_distance_fence", "rtl_destination"]

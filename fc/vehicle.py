@@ -55,7 +55,7 @@ from fc.commander import (
 from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
 from fc.failsafe import FailsafeMonitor
-from fc.fence import FenceMonitor
+from fc.fence import FenceMonitor, max_distance_fence
 from fc.geo import DEFAULT_HOME, GeoFrame
 from fc.health import Sensors, gps_health, sys_status_sensors
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
@@ -67,7 +67,7 @@ from fc.navigator.modes import Navigator
 from fc.params import FAILSAFE_PARAMS, ParamStore
 from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 from fc.scheduler import Divider
-from fc.setpoint import MAV_FRAME_BODY_NED, Fence, SetpointError, SetpointStore, attitude_from_target
+from fc.setpoint import MAV_FRAME_BODY_NED, SetpointError, SetpointStore, attitude_from_target
 from sitl_common import plantlink
 from sitl_common.plantlink import PlantState
 
@@ -162,7 +162,7 @@ class Vehicle:
                                         self._p, gravity_mps2=self._g, apply=self.apply, notify=self.notify,
                                         defer=self.pending.append)
         self.geofence = FenceMonitor(self.commander, self._p, apply=self.apply, notify=self.notify,
-                                     hold=self._hold_here)
+                                     hold=self.navigator.hold_here)
         self._mission_io = MissionLink(self)
         self.fs_div = Divider(FAILSAFE_HZ)
         # Time base (simulated) and the tick's results.
@@ -278,7 +278,7 @@ class Vehicle:
         case_t = t - t_arm
         if case_t >= cascade.next_tick_us():
             sp = nav.reference(t, t_arm, meas, offboard=self.commander.offboard, horizon_us=self.offboard_horizon_us,
-                               fence=self.fence())
+                               fence=max_distance_fence(self.home, self._p))
             cascade.attitude_override = nav.attitude_override
             task = nav.task
             if task.events:
@@ -318,7 +318,7 @@ class Vehicle:
             self.geofence.breached = False  # a new arming counts a breach afresh
             return
         st = self.st
-        self.geofence.check(t, None if st is None else st.pos, self.fence())
+        self.geofence.check(t, None if st is None else st.pos, max_distance_fence(self.home, self._p))
         # AUTO.TAKEOFF done: at the altitude, hold there.
         task = self.navigator.task
         if cmd.mode == TAKEOFF and isinstance(task, TakeoffTask) and task.done and st is not None:
@@ -416,7 +416,8 @@ class Vehicle:
             st = self.st
             if st is not None:
                 att = st.att
-        reason = self.setpoints.submit(self.t_now, self.wall_s, att_enu=att, fence=self.fence(), **fields)
+        fence = max_distance_fence(self.home, self._p)
+        reason = self.setpoints.submit(self.t_now, self.wall_s, att_enu=att, fence=fence, **fields)
         if reason is not None:
             self.refusal(reason)
 
@@ -487,17 +488,6 @@ class Vehicle:
                 self.notify(MAV_SEVERITY_CRITICAL, text, "takeoff_altitude", requested=float(alt), target_z=floor)
             return floor
         return z
-
-    def _hold_here(self) -> None:
-        st = self.st
-        if st is not None:
-            self.navigator.hold_at(Setpoint(st.pos, yaw_rad=self.sp.yaw_rad))
-
-    def fence(self) -> Fence | None:
-        p = self._p
-        if self.home is None or (p["GF_MAX_HOR_DIST"] <= 0.0 and p["GF_MAX_VER_DIST"] <= 0.0):
-            return None
-        return Fence(self.home, p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"])
 
     def landed_state(self) -> int:
         cmd = self.commander

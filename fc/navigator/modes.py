@@ -164,6 +164,11 @@ class Navigator:
         """Already orbiting: a new DO_ORBIT's task, from where the vehicle is."""
         self.task = OrbitTask(self.p, target)
 
+    def hold_here(self) -> None:
+        """Hold where the vehicle is at the next state (a geofence breach in AUTO.LOITER: a goto's target dropped)."""
+        self.task = HoldTask(self.p)
+        self.fresh = True
+
     def hold_at(self, sp: Setpoint) -> None:
         """Hold ``sp`` (AUTO.LOITER after a takeoff: at its altitude)."""
         self.task = HoldTask(self.p, sp)
