@@ -20,6 +20,7 @@ that streams in real time is never declared lost because the simulation runs man
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 from fc.battery import CRITICAL, EMERGENCY, LOW, UNHEALTHY, Battery
 from fc.commander import (
@@ -45,7 +46,7 @@ from fc.commander import (
     Outcome,
 )
 from fc.control.cascade import Cascade
-from fc.health import ODOMETRY_TIMEOUT_US
+from fc.health import ODOMETRY_LOST, ODOMETRY_TIMEOUT_US
 from fc.setpoint import SetpointStore
 
 #: What each supported COM_OBL_RC_ACT / NAV_DLL_ACT value does (fc.params' table refuses the others;
@@ -179,6 +180,14 @@ class FailsafeMonitor:
             step = cmd.failsafe_step(t, 0)
             if step is not None:
                 self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+
+    def position_checks(self, t: int, *, global_ok: bool | None, odometry: Any) -> None:
+        """The position sources at this check: ``global_ok`` the GPS receiver's health (None: no receiver, the
+        global position is the odometry's), ``odometry`` the last state's ODOMETRY fields (None before one)."""
+        if global_ok is not None:
+            self.global_position_check(t, ok=global_ok)
+        if odometry is not None:
+            self.odometry_check(t, flagged_lost=getattr(odometry, "quality", 0) == ODOMETRY_LOST)
 
     def odometry_check(self, t: int, *, flagged_lost: bool) -> None:
         """The odometry fc flies on, seen at this check: flagged lost (ODOMETRY quality -1, a dropped or failed

@@ -58,7 +58,7 @@ from fc.failsafe import FailsafeMonitor
 from fc.fence import FenceMonitor, max_distance_fence
 from fc.geo import DEFAULT_HOME, GeoFrame
 from fc.health import GPS as GPS_BIT
-from fc.health import ODOMETRY_LOST, Sensors, gps_health, sys_status_sensors
+from fc.health import Sensors, gps_health, sys_status_sensors
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
 from fc.mavlink.plant import ZERO_CONTROLS
 from fc.mission import MissionServer
@@ -315,11 +315,8 @@ class Vehicle:
         """The commander's periodic work (FAILSAFE_HZ, simulated time): failsafes, takeoff done, auto-disarm."""
         self.wall_s = wall_s
         cmd = self.commander
-        if self.gps is not None:  # a receiver: the global position rests on its fixes
-            self.failsafe.global_position_check(t, ok=self.sensors().health & GPS_BIT != 0)
-        odo = self.odo
-        if odo is not None:
-            self.failsafe.odometry_check(t, flagged_lost=getattr(odo, "quality", 0) == ODOMETRY_LOST)
+        gps_ok = None if self.gps is None else self.sensors().health & GPS_BIT != 0  # a receiver: its fixes
+        self.failsafe.position_checks(t, global_ok=gps_ok, odometry=self.odo)
         if not self.failsafe.check(t, wall_s):
             self.geofence.breached = False  # a new arming counts a breach afresh
             return

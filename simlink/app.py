@@ -445,20 +445,13 @@ class LinkServer:
         return pending_send
 
     def _on_command(self, frame: Any) -> None:
-        """A COMMAND_LONG from fc (docs/sitl.md "Failure injection on the plant link"): INJECT_FAILURE goes to the
-        world's failures at the current case time; every command gets one COMMAND_ACK echoing param4."""
-        command, p1, p2, p3, p4 = failures.decode_fields(frame)  # type: ignore[misc]
-        request_id = int(p4) if p4 == p4 and abs(p4) < 2**31 else 0
-        result = failures.UNSUPPORTED
-        if command == failures.MAV_CMD_INJECT_FAILURE:
-            result, reason, failure = failures.check(p1, p2, p3)
-            if failure is not None:
-                result, reason = self.faults.command(failure, self.sim.t_us * 1e-6)
-            self._event("failure", f"failure {failure.describe() if failure else (p1, p2, p3)}: "
-                        f"{'accepted' if result == failures.ACCEPTED else reason}")
+        """A COMMAND_LONG from fc: the world's failures answer it (``Faults.answer``), one COMMAND_ACK each."""
+        fields = failures.decode_fields(frame)
+        result, request_id, text = self.faults.answer(fields, self.sim.t_us * 1e-6)  # type: ignore[arg-type]
+        self._event("failure", text)
         enc = self.encoder
         enc.seq = int(self._r["seq"])  # the link record numbers the state datagrams too
-        self._send(failures.encode_ack(enc, command=int(command), result=result, request_id=request_id))
+        self._send(failures.encode_ack(enc, command=int(fields[0]), result=result, request_id=request_id))
         self._r["seq"] = enc.seq
 
     def _exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:

@@ -135,6 +135,20 @@ class Faults:
                 listener(failure.unit, got)
         return fl.ACCEPTED, ""
 
+    def answer(self, fields: tuple[float, ...], case_t_s: float) -> tuple[int, int, str]:
+        """A plant-link COMMAND_LONG's (command, param1..param4) at case time ``case_t_s`` (docs/sitl.md "Failure
+        injection on the plant link"): ``(MAV_RESULT, the request id to echo, what happened)``; INJECT_FAILURE goes
+        to :meth:`command`, any other command is UNSUPPORTED."""
+        command, p1, p2, p3, p4 = fields
+        request_id = int(p4) if p4 == p4 and abs(p4) < 2**31 else 0
+        if command != fl.MAV_CMD_INJECT_FAILURE:
+            return fl.UNSUPPORTED, request_id, f"command {command:g} unsupported"
+        result, reason, failure = fl.check(p1, p2, p3)
+        if failure is not None:
+            result, reason = self.command(failure, case_t_s)
+        what = failure.describe() if failure is not None else f"({p1:g}, {p2:g}, {p3:g})"
+        return result, request_id, f"failure {what}: {reason or 'accepted'}"
+
     def window(self, unit: int) -> tuple[int, float, float]:
         """The scheduled window of ``unit``: (type, start_s, end_s); (OK, 0, 0) without one."""
         return self.windows.get(unit, (OK, 0.0, 0.0))
