@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import ConfigDict, Field, Strict, TypeAdapter, model_validator
+from pydantic import ConfigDict, Field, Strict, TypeAdapter, field_validator, model_validator
 from pydantic.dataclasses import dataclass
 
 from sitl_common import failures
@@ -175,6 +175,11 @@ class FaultWindow:
     type: FaultType
     start_s: _real(ge=0.0, le=1e6, unit="s (case time)")
     end_s: _real(ge=0.0, le=1e6, unit="s (case time)") = 1e6
+
+    @field_validator("type", mode="before")
+    @classmethod
+    def _yaml_off(cls, value: Any) -> Any:
+        return "off" if value is False else value  # YAML 1.1 (PyYAML) reads an unquoted off as false
 
     @model_validator(mode="after")
     def _ordered(self) -> FaultWindow:

@@ -10,6 +10,7 @@ from types import SimpleNamespace
 
 import pymap3d
 import pytest
+import yaml
 from pydantic import TypeAdapter, ValidationError
 
 from fc.battery import BATTERY_DEFAULTS, CRITICAL, UNHEALTHY, Battery
@@ -63,6 +64,8 @@ def test_plant_link_command_and_ack_round_trip() -> None:
 def test_a_scenario_schedules_only_implemented_failures_one_window_per_unit() -> None:
     world = TypeAdapter(WorldConfig)
     assert world.validate_python({"faults": [{"unit": "gps", "type": "off", "start_s": 1.0}]}).faults[0].end_s == 1e6
+    unquoted = yaml.safe_load("faults: [{unit: vio, type: off, start_s: 1.0}]")  # YAML 1.1: off is false
+    assert world.validate_python(unquoted).faults[0].type == "off"
     for bad, words in (([{"unit": "gps", "type": "slow", "start_s": 1.0}], "slow"),
                        ([{"unit": "motor", "type": "off", "start_s": 1.0}], "unit"),
                        ([{"unit": "gps", "type": "off", "start_s": 2.0, "end_s": 1.0}], "after start_s"),
