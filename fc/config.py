@@ -142,6 +142,30 @@ class RatesConfig:
         return self
 
 
+_Pos = Annotated[float, Strict(), Field(ge=-100.0, le=100.0, description="m")]
+_ARM45 = 0.255 / math.sqrt(2.0)  # the model's arm length at 45 degrees (quad X)
+_Km = Annotated[float, Strict(), Field(ge=-1.0, le=1.0, description="m (Nm/N)")]
+
+
+@dataclass(frozen=True, config=_CFG)
+class AllocationConfig:
+    """What fc sends: ``rotor_count`` 0, the paper's virtual inputs U1..U4 (normalised by u_M); 4, PX4's quad
+    allocation (``fc.control.allocation``) of them to four motor commands in 0..1 over the rotor geometry
+    (PX4's CA_ROTORn_PX / PY / KM: body FRD position, moment ratio, > 0 counter-clockwise). The rotor's full
+    thrust is ``model.mass_kg * limits.thrust_max_mps2 / 4``. The world must fly rotors too (docs/sitl.md)."""
+
+    rotor_count: Annotated[int, Strict(), Field(ge=0, le=4, description="rotors (0: virtual inputs)")] = 0
+    rotor_px_m: tuple[_Pos, _Pos, _Pos, _Pos] = (_ARM45, -_ARM45, _ARM45, -_ARM45)
+    rotor_py_m: tuple[_Pos, _Pos, _Pos, _Pos] = (_ARM45, -_ARM45, -_ARM45, _ARM45)
+    rotor_km_m: tuple[_Km, _Km, _Km, _Km] = (0.05, 0.05, -0.05, -0.05)
+
+    @model_validator(mode="after")
+    def _quad(self) -> AllocationConfig:
+        if self.rotor_count not in (0, 4):
+            raise ValueError(f"allocation.rotor_count = {self.rotor_count}: 0 (virtual inputs) or 4 (quad X)")
+        return self
+
+
 @dataclass(frozen=True, config=_CFG)
 class FcConfig:
     model: ModelConfig = ModelConfig()
@@ -150,6 +174,7 @@ class FcConfig:
     observer: ObserverConfig = ObserverConfig()
     limits: LimitsConfig = LimitsConfig()
     rates: RatesConfig = RatesConfig()
+    allocation: AllocationConfig = AllocationConfig()
 
 
 _ADAPTER = TypeAdapter(FcConfig)

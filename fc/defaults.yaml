@@ -33,3 +33,9 @@ rates:
   position_hz: 100
   attitude_hz: 500
   observer_hz: 500
+allocation:                  # PX4's control allocation (fc.control.allocation); 0 rotors: the paper's virtual inputs
+  rotor_count: 0             # CA_ROTOR_COUNT: 4 for a world with rotors (docs/sitl.md)
+  # CA_ROTORn_PX / PY: quad X, the arm length l = 0.255 m at 45 degrees (l / sqrt(2)), body FRD
+  rotor_px_m: [0.18031222920256962, -0.18031222920256962, 0.18031222920256962, -0.18031222920256962]
+  rotor_py_m: [0.18031222920256962, -0.18031222920256962, -0.18031222920256962, 0.18031222920256962]
+  rotor_km_m: [0.05, 0.05, -0.05, -0.05]           # CA_ROTORn_KM (> 0 counter-clockwise)

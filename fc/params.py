@@ -22,6 +22,7 @@ group     parameters (config path)
           0 = Han's), ``ESO_DLT_X..YAW`` (fal delta, 0 = ESO_DELTA), ``ESO_PF_X..YAW`` (prefilter tau, 0 = off)
 ``LIM_``  ``LIM_THR_MAX``, ``LIM_ACC_R/P/Y``, ``LIM_TILT``
 ``RATE_`` ``RATE_POS``, ``RATE_ATT``, ``RATE_ESO`` (INT32 Hz; must divide 1e6)
+``CA_``   PX4's: ``CA_ROTOR_COUNT`` (0: virtual inputs, 4: quad X allocation), ``CA_ROTORn_PX/PY/KM``
 ========  ===================================================================================================
 
 Axis suffixes: ``_X/_Y/_Z`` in a translational group, ``_R/_P/_Y`` (roll, pitch, yaw) in a rotational one; the
@@ -196,6 +197,7 @@ class ParamDef:
 # per-element words). Values, ranges, units and types are NOT here: they come from the schema.
 _XYZ = ("x", "y", "z")
 _RPY = ("roll", "pitch", "yaw")
+_ROTORS = ("rotor 0", "rotor 1", "rotor 2", "rotor 3")
 _NAMES: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
     "model.mass_kg": (("MDL_MASS",), "controller model: vehicle mass", ()),
     "model.arm_length_m": (("MDL_ARM",), "controller model: arm length l", ()),
@@ -229,6 +231,11 @@ _NAMES: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
     "rates.position_hz": (("RATE_POS",), "position loop rate", ()),
     "rates.attitude_hz": (("RATE_ATT",), "attitude loop rate", ()),
     "rates.observer_hz": (("RATE_ESO",), "observer rate", ()),
+    "allocation.rotor_count": (("CA_ROTOR_COUNT",), "rotors allocated (0: virtual inputs sent, 4: quad X)", ()),
+    "allocation.rotor_px_m": (tuple(f"CA_ROTOR{i}_PX" for i in range(4)), "rotor position x (body FRD)", _ROTORS),
+    "allocation.rotor_py_m": (tuple(f"CA_ROTOR{i}_PY" for i in range(4)), "rotor position y (body FRD)", _ROTORS),
+    "allocation.rotor_km_m": (tuple(f"CA_ROTOR{i}_KM" for i in range(4)), "rotor moment ratio (> 0 counter-clockwise)",
+                              _ROTORS),
 }
 
 

@@ -21,6 +21,7 @@ import sys
 import numpy as np
 
 from fc.config import FcConfig
+from fc.control import allocation
 from fc.control import kernel as k
 from fc.control.attitude import wrap_pi
 from fc.control.samples import Measurement, Setpoint, Vec3
@@ -89,6 +90,14 @@ class Cascade:
             tau = obs.prefilter_tau_s[c]
             p[k.P_PF_GAIN + c] = prefilter_gain(tau, dt_obs) if tau > 0.0 else 0.0
         p[k.P_TAU] = obs.tau_s
+        alloc = config.allocation
+        p[k.P_ROTORS] = float(alloc.rotor_count)
+        if alloc.rotor_count:
+            b = allocation.effectiveness(px_m=alloc.rotor_px_m, py_m=alloc.rotor_py_m, km_m=alloc.rotor_km_m,
+                                         thrust_max_n=model.mass_kg * config.limits.thrust_max_mps2 / 4.0,
+                                         mass_kg=model.mass_kg, inertia_kgm2=model.inertia_kgm2)
+            p[k.P_EFF:k.P_EFF + 16] = b.ravel()
+            p[k.P_MIX:k.P_MIX + 16] = np.linalg.inv(b).ravel()
         self._filtered = obs.output == "filtered_velocity"
         self.pos_div = Divider(rates.position_hz)
         self.att_div = Divider(rates.attitude_hz)
@@ -102,7 +111,7 @@ class Cascade:
 
     @property
     def u_clip(self) -> tuple[float, float, float, float]:
-        """U1..U4 after the clip (Eq. 2): what is sent, times u_M."""
+        """U1..U4 after the clip (Eq. 2): what is sent, times u_M; with rotors, what the motor commands achieve."""
         return tuple(self._s[k.S_U_CLIP:k.S_U_CLIP + 4].tolist())  # type: ignore[return-value]
 
     @property
@@ -175,7 +184,8 @@ class Cascade:
         return min(a, b, c)
 
     def update(self, t_us: int, meas: Measurement, sp: Setpoint) -> tuple[float, float, float, float]:
-        """Run whichever loops are due at ``t_us``; return the normalised controls ``clip(U) / u_M``."""
+        """Run whichever loops are due at ``t_us``; return the normalised controls ``clip(U) / u_M`` (with
+        ``allocation.rotor_count`` 4: the four motor commands in 0..1)."""
         if not self.started:
             self.reset(meas)
         flags = ((k.POS_DUE if self.pos_div.due(t_us) else 0) | (k.ATT_DUE if self.att_div.due(t_us) else 0)

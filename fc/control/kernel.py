@@ -7,6 +7,8 @@
   channels x, y, z, roll, pitch, yaw each), the unwrapped yaw, the attitude reference
   and its rate feed-forward, ``u_raw``, ``u_clip`` and the normalised controls;
 - ``p``, the parameters (float64, layout ``P_*``), filled by ``Cascade.configure``;
+  with rotors (``P_ROTORS``), ``u_clip`` is the virtual input the motor commands achieve and the controls are
+  the four motor commands in 0..1 (``fc.control.allocation``);
 - ``flags`` (``POS_DUE | ATT_DUE | OBS_DUE | OVERRIDE``); with ``OVERRIDE``, (``thrust``, ``phi_d``,
   ``theta_d``) of an attitude setpoint replace the position loop's output;
 - ``meas`` = (x, y, z, vx, vy, vz, phi, theta, psi, p, q, r) and ``sp`` = (x, y, z, vx, vy, vz, ax, ay, az,
@@ -28,7 +30,7 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from fc.control import attitude, position
+from fc.control import allocation, attitude, position
 from fc.estimation import eso
 from sitl_common import frames, jit
 
@@ -46,7 +48,8 @@ S_CTRL = 32  # 4: u_clip / u_M
 S_LPF = 36  # 6: low-passed velocities (filtered_velocity output)
 S_PF = 42  # 6: the prefiltered observer outputs y_f (channels whose prefilter is on)
 S_REF_SET = 48  # 1 once a position tick (or an attitude override) has set the tilt reference, 0 after a reset
-S_SIZE = 49
+S_ALLOC_V = 49  # 4: the allocation's scratch (a desaturation direction)
+S_SIZE = 53
 
 # ---- parameter layout (p) --------------------------------------------------------------------------------
 P_KP_POS = 0  # 3
@@ -71,7 +74,10 @@ P_DELTA = 72  # 6: fal's linear zone per channel
 P_FAL_SLOPE = 78  # 18: delta_c**(alpha_j - 1), same layout as beta
 P_TAU = 96
 P_PF_GAIN = 97  # 6: prefilter gain 1 - exp(-dt/tau) per channel; 0 = no prefilter
-P_SIZE = 103
+P_ROTORS = 103  # 0: the controls are U / u_M; else four motor commands (fc.control.allocation)
+P_MIX = 104  # 16: the allocation's mix B^-1, row-major
+P_EFF = 120  # 16: the effectiveness B, row-major
+P_SIZE = 136
 
 POS_DUE = 1
 ATT_DUE = 2
@@ -132,9 +138,27 @@ def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d:
         u = attitude.clip(s[S_U_RAW + i], bound)
         s[S_U_CLIP + i] = u
         s[S_CTRL + i] = u / bound
+    if p[P_ROTORS] != 0.0:
+        _allocate(s, p)
     if flags & OBS_DUE:
         _observe(s, p, meas, psi)
     return (s[S_CTRL], s[S_CTRL + 1], s[S_CTRL + 2], s[S_CTRL + 3])
+
+
+def _allocate(s: np.ndarray, p: np.ndarray) -> None:
+    """The clipped virtual inputs -> four motor commands (PX4's allocation) into the controls; ``u_clip`` becomes
+    what they achieve, so the observers see the unallocatable remainder as disturbance."""
+    m = s[S_CTRL:S_CTRL + 4]
+    allocation.allocate(p[P_MIX:P_MIX + 16], s[S_U_CLIP:S_U_CLIP + 4], m, s[S_ALLOC_V:S_ALLOC_V + 4])
+    b = p[P_EFF:P_EFF + 16]
+    u0 = allocation.achieved(b, m, 0)
+    u1 = allocation.achieved(b, m, 1)
+    u2 = allocation.achieved(b, m, 2)
+    u3 = allocation.achieved(b, m, 3)
+    s[S_U_CLIP] = u0
+    s[S_U_CLIP + 1] = u1
+    s[S_U_CLIP + 2] = u2
+    s[S_U_CLIP + 3] = u3
 
 
 def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None:
@@ -183,7 +207,8 @@ def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None
 
 
 for _fn in (position.position_pd_core, position.invert_core, attitude.attitude_pd_core, attitude.clip,
-            eso.eso_step, eso.prefilter_step, frames.wrap_pi, _observe):
+            eso.eso_step, eso.prefilter_step, frames.wrap_pi, allocation.desaturation_gain, allocation.desaturate,
+            allocation.allocate, allocation.achieved, _allocate, _observe):
     register_jitable(_fn)  # plain Python when called from Python; compiled into ``tick``
 
 #: ``cascade_tick`` compiled (the first call compiles, or loads numba's on-disk cache). numba keys that cache
@@ -214,4 +239,14 @@ def _probe(fn: Callable[..., tuple[float, ...]]) -> list:
     high[2] = 100.0  # far above the reference: u1z < 0
     first = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, high, sp)
     out = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.5, sp)
-    return [(*first, *out), s]
+    # a quad's allocation, saturating (the bounds are small: the roll demand exceeds what the rotors give)
+    px, py, km = allocation.quad_x_geometry(0.255)
+    b = allocation.effectiveness(px_m=px, py_m=py, km_m=km, thrust_max_n=10.4, mass_kg=1.06,
+                                 inertia_kgm2=(0.02, 0.02, 0.05))
+    p[P_EFF:P_EFF + 16] = b.ravel()
+    p[P_MIX:P_MIX + 16] = np.linalg.inv(b).ravel()
+    p[P_BOUNDS:P_BOUNDS + 4] = (39.2, 400.0, 400.0, 30.0)
+    rotors = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas, sp)
+    p[P_ROTORS] = 0.0
+    virtual = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.7, sp)
+    return [(*first, *out, *rotors, *virtual), s]

@@ -58,3 +58,13 @@ cases:
     trajectory: {kind: helix, radius_m: 1.0, omega_radps: 3.0, climb_mps: 1.0}
     disturbance:
       - {kind: pulse, channel: z, start_s: 5.0, end_s: 7.0, amplitude: 3.0}
+  rotor_loe:                # issue 22: hover at 10 m; a rotor fault (the world's rotors.fault, e.g. at 5 s) in the campaign
+    duration_s: 10.0
+    gains: case_I
+    initial_position_m: [0.0, 0.0, 10.0]
+    trajectory: {kind: hold, position_m: [0.0, 0.0, 10.0], yaw_deg: 0.0}
+  rotor_loe_helix:          # the same fault on the helix (Case II)
+    duration_s: 10.0
+    gains: case_II
+    initial_position_m: [0.0, 1.0, 0.0]
+    trajectory: {kind: helix, radius_m: 1.0, omega_radps: 3.0, climb_mps: 1.0}

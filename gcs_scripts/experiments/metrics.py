@@ -137,10 +137,35 @@ def helix_z_gust_metrics(trace: Trace) -> dict[str, float]:
     }
 
 
+def _fault_metrics(trace: Trace, t0: float) -> dict[str, float]:
+    """A flight with a rotor fault (its onset is the world's, not in the trace): the largest 3-D error from
+    ``t0`` on, the last times it is above 0.1 m and 0.5 m (case time; 0 if never), the error at the end."""
+    err = _tracking_error(trace)
+    w = _window(trace, t0)
+    return {
+        "peak_deviation_m": float(err[w].max()),
+        "last_error_above_0p1m_s": _last_time_above(trace.t_s[w], err[w], 0.1),
+        "last_error_above_0p5m_s": _last_time_above(trace.t_s[w], err[w], 0.5),
+        "final_error_m": float(err[-1]),
+    }
+
+
+def rotor_loe_metrics(trace: Trace) -> dict[str, float]:
+    """Hover with a rotor fault: ``_fault_metrics`` over the whole flight (it starts at the hover point)."""
+    return _fault_metrics(trace, 0.0)
+
+
+def rotor_loe_helix_metrics(trace: Trace) -> dict[str, float]:
+    """The helix with a rotor fault: ``_fault_metrics`` from 3 s on (after the helix's start-up transient)."""
+    return _fault_metrics(trace, 3.0)
+
+
 METRICS: dict[str, Callable[[Trace], dict[str, float]]] = {
     "step": step_metrics,
     "helix": helix_metrics,
     "yaw_gust": yaw_gust_metrics,
     "z_gust": z_gust_metrics,
     "helix_z_gust": helix_z_gust_metrics,
+    "rotor_loe": rotor_loe_metrics,
+    "rotor_loe_helix": rotor_loe_helix_metrics,
 }

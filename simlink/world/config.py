@@ -160,6 +160,36 @@ class GpsConfig:
 
 
 @dataclass(frozen=True, config=_CFG)
+class RotorFault:
+    """From case time ``at_s`` on, rotor ``rotor`` (PX4's quad X numbering, ``sitl_common.rotors``) delivers
+    ``1 - loss`` of the thrust it is commanded (loss of effectiveness); ``loss`` 0: no fault."""
+
+    rotor: Annotated[int, Strict(), Field(ge=0, le=3, description="rotor index (0..3)")] = 0
+    loss: _real(ge=0.0, le=1.0, unit="fraction of the rotor's thrust lost") = 0.0
+    at_s: _real(ge=0.0, le=1e6, unit="s (case time)") = 0.0
+
+
+@dataclass(frozen=True, config=_CFG)
+class RotorsConfig:
+    """The rotor-level vehicle (``simlink.world.rotors``): off (the default), the plant takes the paper's virtual
+    inputs through ``u_M tanh`` (Eq. 3); on, four rotors of an X quadrotor from the vehicle's arm length, each
+    commanded in [0, 1] (HIL_ACTUATOR_CONTROLS from fc's allocation), thrust ``eff * clip(a, 0, 1) * T_max`` with
+    ``T_max = m * thrust_max_mps2 / 4``, its lag ``actuators.tau_s[i]`` (and rate limit) per rotor, the yaw
+    moment ``yaw_moment_m`` times the thrust; ``eff`` each rotor's effectiveness (1 healthy), ``fault`` a
+    scheduled loss of it."""
+
+    enabled: Annotated[bool, Strict()] = False
+    yaw_moment_m: _real(gt=0.0, le=1.0, unit="m (N m of yaw per N of thrust)") = 0.05
+    fault: RotorFault = RotorFault()
+
+    @model_validator(mode="after")
+    def _needs_rotors(self) -> RotorsConfig:
+        if self.fault.loss > 0.0 and not self.enabled:
+            raise ValueError(f"rotors.fault.loss = {self.fault.loss}: a rotor fault needs rotors.enabled: true")
+        return self
+
+
+@dataclass(frozen=True, config=_CFG)
 class WorldConfig:
     """Everything around the rigid body. The defaults are the ideal world."""
 
@@ -171,6 +201,7 @@ class WorldConfig:
     mismatch: MismatchConfig = MismatchConfig()
     compute_delay_exchanges: Annotated[int, Strict(), Field(ge=0, le=50, description="exchanges")] = 0
     gps: GpsConfig = GpsConfig()
+    rotors: RotorsConfig = RotorsConfig()
 
 
 _ADAPTER = TypeAdapter(WorldConfig)

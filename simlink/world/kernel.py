@@ -1,8 +1,8 @@
 """One lockstep exchange of the world, compiled (numba), from the same model functions as the pure pieces.
 
 Per physics step of ``h``: actuators (``simlink.world.actuators.lag_step`` per control, then ``u_M tanh`` and the
-mass / inertia mismatch), environment (the additive disturbance and the wind's drag on the air-relative
-velocity, ``damping * (w - v) = -damping v + damping w``: the wind enters as the acceleration ``damping * w``
+mass / inertia mismatch; with rotors per rotor command, ``simlink.world.rotors``, after the scheduled rotor
+fault), environment (the additive disturbance and the wind's drag on the air-relative velocity, ``damping * (w - v) = -damping v + damping w``: the wind enters as the acceleration ``damping * w``
 beside the disturbance), RK4 of the rigid body (``simlink.plant.derivative_kernel``), the true state into the
 delay line. Then once per exchange: contact (``simlink.world.contact.ground_core``) and sensors
 (``simlink.world.sensors.measure_core`` on the state ``delay_steps`` old).
@@ -25,6 +25,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from simlink.fast import rk4_step_into
+from simlink.world import rotors
 from simlink.world.actuators import lag_step
 from simlink.world.contact import ground_core
 from simlink.world.sensors import measure_core
@@ -42,7 +43,9 @@ P_BIAS = 36  # 12
 P_WALK = 48  # 12: bias_walk_sigma sqrt(T)
 P_DROPOUT = 60
 P_GROUND = 61  # 0/1
-P_SIZE = 62
+P_ROTORS = 62  # 0: the controls are U / u_M (tanh); 1: four rotor commands (simlink.world.rotors)
+P_ROTOR_B = 63  # 16: the rotors' effectiveness B (virtual inputs per unit command), row-major
+P_SIZE = 79
 
 I_HEAD = 0  # the delay line's newest row
 I_DELAY = 1  # delay_steps
@@ -71,7 +74,9 @@ S_WALK = 16  # 12: the sensors' bias walk
 S_MEAS = 28  # 12: the measurement (kept when dropped)
 S_APPLIED = 40  # 4: the inputs applied over the last physics step
 S_XT = 44  # 12: RK4's stage scratch (no state: written before it is read, every step)
-S_SIZE = 56
+S_EFF = 56  # 4: each rotor's effectiveness (1 healthy; simlink.world.rotors)
+S_FAULT = 60  # 4: the scheduled rotor fault: rotor, loss, onset (case time, us), 1 once applied
+S_SIZE = 64
 
 # The World's float arena (one array, so the plant process's hot path passes one argument for all of it):
 # ``s`` (S_SIZE), ``p`` (P_SIZE), the disturbance's active span, then rows that depend on n (physics steps per
@@ -93,7 +98,8 @@ def arena_offsets(n: int, rows: int) -> tuple[int, int, int, int]:
     return zd, scratch, hist, hist + rows * 12
 
 
-for _fn in (lag_step, ground_core, measure_core):
+for _fn in (lag_step, ground_core, measure_core, rotors.rotor_inputs, rotors.set_effectiveness,
+            rotors.scheduled_fault):
     register_jitable(_fn)
 
 
@@ -123,12 +129,25 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
     record = env.shape[0] > 0
     head = iv[I_HEAD]
     xt = s[S_XT:S_XT + 12]  # scratch in place: no allocation per exchange
+    with_rotors = p[P_ROTORS] != 0.0
+    if with_rotors:
+        eff = s[S_EFF:S_EFF + 4]
+        rotors.scheduled_fault(eff, s[S_FAULT:S_FAULT + 4], iv[I_T])
+        c = (min(max(ctrl[0], 0.0), 1.0), min(max(ctrl[1], 0.0), 1.0), min(max(ctrl[2], 0.0), 1.0),
+             min(max(ctrl[3], 0.0), 1.0))
+    else:
+        c = (ctrl[0], ctrl[1], ctrl[2], ctrl[3])
     for k in range(n):
         for i in range(12):
             out[k, i] = x[i]
-        for i in range(4):
-            act[i] = lag_step(act[i], ctrl[i], p[P_DECAY + i], p[P_MAX_STEP + i])
-            applied[i] = p[P_BOUNDS + i] * math.tanh(act[i]) * p[P_IN_SCALE + i]
+        if with_rotors:
+            for i in range(4):
+                act[i] = lag_step(act[i], c[i], p[P_DECAY + i], p[P_MAX_STEP + i])
+            rotors.rotor_inputs(act, eff, p[P_ROTOR_B:P_ROTOR_B + 16], p[P_IN_SCALE:P_IN_SCALE + 4], applied)
+        else:
+            for i in range(4):
+                act[i] = lag_step(act[i], c[i], p[P_DECAY + i], p[P_MAX_STEP + i])
+                applied[i] = p[P_BOUNDS + i] * math.tanh(act[i]) * p[P_IN_SCALE + i]
         u = (applied[0], applied[1], applied[2], applied[3])
         j = 2 * k
         d0 = (dist[j, 0] + D0 * wind[k, 0], dist[j, 1] + D1 * wind[k, 1], dist[j, 2] + D2 * wind[k, 2],
@@ -193,10 +212,17 @@ def _probe(fn) -> list[float]:
     dist = np.linspace(-0.5, 0.5, (2 * n + 1) * 6).reshape(2 * n + 1, 6)
     wind = np.linspace(3.0, 6.0, (2 * n + 2) * 3).reshape(2 * n + 2, 3)
     hist = np.tile(s[:12], (4, 1))
-    iv = np.array([0, 3, 0, 0, 1, 0], dtype=np.int64)
+    iv = np.zeros(I_SIZE, dtype=np.int64)
+    iv[:6] = (0, 3, 0, 0, 1, 0)
     noise = np.linspace(-1.0, 1.0, 3 * 25).reshape(3, 25)
     noise[1, 24] = 0.5
     env = np.zeros((n, 6))
     out = np.zeros((n, 12))
+    p[P_ROTORS] = 0.0
     fn(s, (0.3, -0.1, 0.2, 0.05), p, dist, wind, hist, iv, noise, env, out)
-    return [*s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]
+    got = [*s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]
+    p[P_ROTORS] = 1.0  # four rotors, one failing at this exchange
+    s[S_EFF:S_EFF + 4] = 1.0
+    s[S_FAULT:S_FAULT + 4] = (2.0, 0.4, 0.0, 0.0)
+    fn(s, (0.3, 1.2, -0.2, 0.25), p, dist, wind, hist, iv, noise, env, out)
+    return [*got, *s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]

@@ -25,6 +25,7 @@ from simlink.world import kernel as wk
 from simlink.world import step as ws
 from simlink.world.actuators import lag_coefficients
 from simlink.world.config import WorldConfig
+from simlink.world.rotors import rotor_effectiveness, set_effectiveness
 from simlink.world.sensors import BLOCK, Noise, measure_core, sensor_arrays
 from simlink.world.wind import Wind
 
@@ -101,6 +102,10 @@ class World:
         p[wk.P_WALK:wk.P_WALK + 12] = walk
         p[wk.P_DROPOUT] = w.sensors.dropout_prob
         p[wk.P_GROUND] = float(ground)
+        self.rotors = w.rotors.enabled
+        if self.rotors:
+            p[wk.P_ROTORS] = 1.0
+            p[wk.P_ROTOR_B:wk.P_ROTOR_B + 16] = rotor_effectiveness(params, w.rotors).ravel()
         self._p = p
         self.wind = Wind(w.wind, h_s=h)
         self.noise = Noise(random=w.sensors.random)
@@ -132,6 +137,9 @@ class World:
         self._act[:] = 0.0
         self._walk[:] = 0.0
         self._applied[:] = 0.0
+        self._s[wk.S_EFF:wk.S_EFF + 4] = 1.0
+        fault = self.world.rotors.fault
+        self._s[wk.S_FAULT:wk.S_FAULT + 4] = (fault.rotor, fault.loss, fault.at_s * 1e6, 0.0)
         iv = self._iv
         iv[:] = 0
         iv[wk.I_DELAY] = self.world.sensors.delay_steps
@@ -187,6 +195,20 @@ class World:
     def applied(self) -> tuple[float, float, float, float]:
         """The inputs applied over the last physics step (m/s^2, rad/s^2; zeros while held)."""
         return tuple(self._applied.tolist())  # type: ignore[return-value]
+
+    @property
+    def rotor_effectiveness(self) -> tuple[float, float, float, float]:
+        """Each rotor's effectiveness (1 healthy, 0 off; with ``world.rotors`` on)."""
+        return tuple(self._s[wk.S_EFF:wk.S_EFF + 4].tolist())  # type: ignore[return-value]
+
+    def set_rotor_effectiveness(self, rotor: int, value: float) -> None:
+        """Fail (or restore) rotor ``rotor`` (0..3, PX4's numbering) from the next exchange on: ``value`` in [0, 1]
+        of its commanded thrust (MAV_CMD_INJECT_FAILURE motor off: 0, wrong: 1 - loss, ok: 1)."""
+        if not self.rotors:
+            raise ValueError("set_rotor_effectiveness: this world flies virtual inputs (world.rotors.enabled is off)")
+        if not 0 <= rotor < 4:
+            raise ValueError(f"rotor = {rotor}: 0..3")
+        set_effectiveness(self._s[wk.S_EFF:wk.S_EFF + 4], int(rotor), float(value))
 
     @property
     def actuator_state(self) -> tuple[float, float, float, float]:

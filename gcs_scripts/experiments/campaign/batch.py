@@ -328,7 +328,8 @@ class _Prep:
             case = got
             if case.gains != book.cases[run.name].gains:  # the case's gain set is overridden too: the book must know it
                 book = dataclasses.replace(book, cases={**book.cases, run.name: case})
-        overrides = book.controller_overrides(run.name, controller=run.controller)
+        world_name = run.world if isinstance(run.world, str) else "ideal"  # the controller's additions for it
+        overrides = book.controller_overrides(run.name, controller=run.controller, world=world_name)
         if run.fc_overrides:
             overrides = merge(overrides, dict(run.fc_overrides))
         key = _key(run.fc_config, overrides)
@@ -343,9 +344,13 @@ class _Prep:
         return case, fcc, simc
 
     def reason(self, run: BatchRun) -> str | None:
-        _, _, simc = self.configs(run)
+        _, fcc, simc = self.configs(run)
         if simc.physics.integrator != "rk4":
             return f"sim.physics.integrator = {simc.physics.integrator!r}: the world pipeline integrates with rk4 only"
+        rotors = self.world(run).rotors.enabled
+        if rotors != (fcc.allocation.rotor_count != 0):
+            return (f"world.rotors.enabled = {rotors} but fc's allocation.rotor_count (CA_ROTOR_COUNT) = "
+                    f"{fcc.allocation.rotor_count}: a world with rotors needs 4, one with virtual inputs 0")
         return None
 
     def schedule(self, period_us: int, rates: tuple[int, int, int], n_exchanges: int) -> np.ndarray:
