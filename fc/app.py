@@ -727,7 +727,7 @@ class FlightController:
         odo = frame.fields
         controls = self._v_on_state(t, st, odo)  # the core: the cascade at t (zero controls disarmed)
         armed = v.armed
-        reply = plant.controls(t, controls, armed)
+        reply = plant.controls(t, controls, armed, rotors=v.cascade.rotors)
         self._reply = reply
         self._last_t = t
         plant.send(reply)

@@ -333,7 +333,8 @@ def _exchange(u8, n, c):
     for k in range(8):
         u8[pay + k] = tt & 0xFF
         tt >>= 8
-    u8[pay + 8] = plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP  # flags (u64)
+    rotors = plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS if c[C_P + ck.P_ROTORS] != 0.0 else 0
+    u8[pay + 8] = plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP | rotors  # flags (u64)
     for k in range(9, plantlink.CONTROLS_AT):
         u8[pay + k] = 0
     _f32_bytes(u8, pay + plantlink.CONTROLS_AT, c0)

@@ -140,6 +140,7 @@ class LinkServer:
             ground=scenario.ground,
         )
         self._env_rows = np.zeros((self.sim.n_steps, 6))  # the injected disturbance per physics step (logged)
+        self._rotors_refused = False  # the plant-link mismatch (rotors) has been stated
         self.log = log
         if log is not None:
             self._state_ch = log.record_channel("/sim/state", STATE_FORMAT)
@@ -429,6 +430,12 @@ class LinkServer:
             c0, c1, c2, c3 = controls
             if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
                 self.invalid_controls += 1  # NaN would poison the plant for good: refuse it, like a lost reply
+                continue
+            if plantlink.controls_rotors(data if frame is None else frame.raw) != self.sim.rotors:
+                self.invalid_controls += 1  # rotor commands for virtual inputs (or back): never flown
+                if not self._rotors_refused:
+                    self._rotors_refused = True
+                    self._event("plant link mismatch", plantlink.rotors_mismatch(self.sim.rotors))
                 continue
             reply = ls.on_controls(t_us, now)
             if reply is Reply.ACCEPT or reply is Reply.ACCEPT_RECOVERED:

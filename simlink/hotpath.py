@@ -40,7 +40,7 @@ from simlink import fastlink, lockstep
 from simlink.fastlink import _datagram, _record_after, _record_before, controls_frame
 from simlink.world import kernel as wk
 from simlink.world.pipeline import World
-from sitl_common import jit
+from sitl_common import jit, plantlink
 from sitl_common.logwriter import RECORD_HEAD_BYTES, put_record_head
 
 register_jitable(put_record_head)  # plain Python from Python; compiled into put_state_record
@@ -123,6 +123,10 @@ def _step(link, state, f, iv, wind_block, noise_block, nbytes, now, early):
         return GENERAL, 0.0
     if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
         return GENERAL, 0.0
+    rx = link[_A_RX:_A_OUT]
+    rotors = rx[1] > 8 and (rx[18] & plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS) != 0
+    if rotors != (f[wk.F_P + wk.P_ROTORS] != 0.0):
+        return GENERAL, 0.0  # controls for the other vehicle model: the general path refuses them
     released = iv[wk.I_RELEASED] != 0
     n = iv[wk.I_N]
     if iv[wk.I_DIST_LIVE] != 0:
@@ -261,7 +265,6 @@ def _probe(fn) -> list:
     from mavlean import Encoder
     from simlink.config import load_config
     from simlink.world.config import validate_world
-    from sitl_common import plantlink
 
     world_config = validate_world({
         "seed": 5, "sensors": {"position": {"noise_sigma": [0.01, 0.01, 0.02]}, "delay_steps": 2,
@@ -276,7 +279,7 @@ def _probe(fn) -> list:
     got: list = []
     for k in range(8):  # on the ground, a hop (lift-off, landing)
         data = plantlink.encode_controls(enc, time_usec=2000 * k, controls=(0.9 if k == 2 else 0.0, 0.01, -0.02, 0.0),
-                                         armed=True)
+                                         armed=True, rotors=k == 5)  # rotor commands: refused to the general path
         hot.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
         ls.sent_state(0.001 * k)
         w = world

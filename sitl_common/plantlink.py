@@ -11,7 +11,10 @@ One lockstep exchange at simulated time ``t`` (microseconds since simlink starte
   gyro (FRD, rad/s), a magnetometer (gauss), barometric pressure (hPa) and pressure altitude (m).
 - fc -> simlink: ``HIL_ACTUATOR_CONTROLS`` with the same ``time_usec``; ``controls[0..3]`` are the paper's
   U1..U4 clipped to +-u_M and normalised by u_M (``U1 / u_M`` in [0, 1], ``U2..4 / u_M`` in [-1, 1]); the rest
-  zero. ``mode`` has MAV_MODE_FLAG_SAFETY_ARMED (128) set while armed; ``flags`` = 1 (LOCKSTEP).
+  zero. ``mode`` has MAV_MODE_FLAG_SAFETY_ARMED (128) set while armed; ``flags`` = 1 (LOCKSTEP). With rotors
+  (fc's ``CA_ROTOR_COUNT`` = 4) ``controls[0..3]`` are the four rotor commands in [0, 1] (``sitl_common.rotors``:
+  PX4's quad X order) and ``flags`` = 3 (LOCKSTEP | ROTORS, bit 2 this project's); simlink refuses controls
+  whose ROTORS bit disagrees with its world's ``rotors.enabled`` (counted as invalid, stated once).
 
 - simlink -> fc, in a world with a GPS receiver (``world.gps``), every ``1 / gps.rate_hz`` s of simulated time:
   ``HIL_GPS`` appended to that exchange's datagram (``time_usec = t``): fix type, lat / lon (degE7) and alt (mm
@@ -37,6 +40,8 @@ from sitl_common import frames
 MAV_FRAME_LOCAL_NED = 1
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP = 1
+#: This project's flag (MAVLink defines only LOCKSTEP): ``controls[0..3]`` are rotor commands (sitl_common.rotors).
+HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS = 2
 HIL_SENSOR_ALL_FIELDS = 0x1FFF
 ZERO_CONTROLS_12 = (0.0,) * 12
 STANDARD_GRAVITY = 9.80665
@@ -223,12 +228,15 @@ def state_from_odometry(f: Any) -> PlantState:
     return tuple.__new__(PlantState, (f.time_usec, pos, vel, att, euler_rates))
 
 
-def encode_controls(enc: Encoder, *, time_usec: int, controls: tuple[float, ...], armed: bool) -> bytes:
+def encode_controls(enc: Encoder, *, time_usec: int, controls: tuple[float, ...], armed: bool,
+                    rotors: bool = False) -> bytes:
     """HIL_ACTUATOR_CONTROLS answering the state stamped ``time_usec`` (the bytes of
-    ``Encoder.hil_actuator_controls``, packed in wire order here: it is on the lockstep's hot path)."""
+    ``Encoder.hil_actuator_controls``, packed in wire order here: it is on the lockstep's hot path); ``rotors``:
+    the controls are rotor commands (the ROTORS flag)."""
     c0, c1, c2, c3 = controls
+    flags = HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP | (HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS if rotors else 0)
     return enc.encode_payload(MSG_ID_HIL_ACTUATOR_CONTROLS, _CONTROLS_PACK(
-        time_usec, HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP, c0, c1, c2, c3, *ZERO_CONTROLS_12,
+        time_usec, flags, c0, c1, c2, c3, *ZERO_CONTROLS_12,
         MAV_MODE_FLAG_SAFETY_ARMED if armed else 0,
     ))
 
@@ -238,6 +246,20 @@ def decode_controls(frame: Frame) -> tuple[int, tuple[float, float, float, float
     f = frame.fields
     c = f.controls
     return f.time_usec, (c[0], c[1], c[2], c[3]), bool(f.mode & MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+def controls_rotors(frame_bytes: bytes) -> bool:
+    """Whether a HIL_ACTUATOR_CONTROLS frame (its raw MAVLink 2 bytes) carries the ROTORS flag."""
+    return len(frame_bytes) > 18 and frame_bytes[1] > 8 and bool(frame_bytes[18] & HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS)
+
+
+def rotors_mismatch(world_rotors: bool) -> str:
+    """The refusal's text when fc's controls disagree with the world about rotors."""
+    if world_rotors:
+        return ("plant link: this world flies rotors (world.rotors.enabled) but fc sends virtual inputs: set "
+                "CA_ROTOR_COUNT = 4 (allocation.rotor_count); controls refused")
+    return ("plant link: fc sends rotor commands (CA_ROTOR_COUNT = 4) but this world takes virtual inputs: set "
+            "world.rotors.enabled or CA_ROTOR_COUNT = 0; controls refused")
 
 
 class GpsReport(NamedTuple):

@@ -115,6 +115,11 @@ class Cascade:
         return tuple(self._s[k.S_U_CLIP:k.S_U_CLIP + 4].tolist())  # type: ignore[return-value]
 
     @property
+    def rotors(self) -> bool:
+        """The controls are four rotor commands (``allocation.rotor_count`` 4), not U / u_M."""
+        return bool(self._p[k.P_ROTORS] != 0.0)
+
+    @property
     def thrust_mps2(self) -> float:
         """U1 after the clip (m/s^2): ``u_clip[0]``."""
         return float(self._s[k.S_U_CLIP])

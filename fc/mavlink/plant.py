@@ -54,8 +54,9 @@ class PlantLink:
         self.foreign = 0  # datagrams from another address than simlink's
         self.send_errors = 0
 
-    def controls(self, t_us: int, controls: tuple[float, ...], armed: bool) -> bytes:
-        return plantlink.encode_controls(self.outbox.encoder, time_usec=t_us, controls=controls, armed=armed)
+    def controls(self, t_us: int, controls: tuple[float, ...], armed: bool, *, rotors: bool = False) -> bytes:
+        return plantlink.encode_controls(self.outbox.encoder, time_usec=t_us, controls=controls, armed=armed,
+                                         rotors=rotors)
 
     def send_heartbeat(self, *, base_mode: int, custom_mode: int, system_status: int) -> None:
         """Tell simlink where we are (it learns its peer from the first datagram)."""

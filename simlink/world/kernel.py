@@ -2,8 +2,9 @@
 
 Per physics step of ``h``: actuators (``simlink.world.actuators.lag_step`` per control, then ``u_M tanh`` and the
 mass / inertia mismatch; with rotors per rotor command, ``simlink.world.rotors``, after the scheduled rotor
-fault), environment (the additive disturbance and the wind's drag on the air-relative velocity, ``damping * (w - v) = -damping v + damping w``: the wind enters as the acceleration ``damping * w``
-beside the disturbance), RK4 of the rigid body (``simlink.plant.derivative_kernel``), the true state into the
+fault), environment (the additive disturbance and the wind's drag on the air-relative velocity,
+``damping * (w - v) = -damping v + damping w``: the wind enters as the acceleration ``damping * w`` beside the
+disturbance), RK4 of the rigid body (``simlink.plant.derivative_kernel``), the true state into the
 delay line. Then once per exchange: contact (``simlink.world.contact.ground_core``) and sensors
 (``simlink.world.sensors.measure_core`` on the state ``delay_steps`` old).
 

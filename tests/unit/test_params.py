@@ -61,7 +61,7 @@ def _yaml_default(path: str) -> Any:
 def test_every_config_leaf_has_exactly_one_parameter() -> None:
     assert UNNAMED == ()
     assert sorted(d.path for d in CONFIG_PARAMS) == sorted(_schema_leaves())
-    assert len(CONFIG_PARAMS) == 67
+    assert len(CONFIG_PARAMS) == 80  # 67 + CA_ROTOR_COUNT and CA_ROTOR0..3_PX/PY/KM
 
 
 def test_names_are_short_unique_ascii_upper_case() -> None:

@@ -328,8 +328,7 @@ class _Prep:
             case = got
             if case.gains != book.cases[run.name].gains:  # the case's gain set is overridden too: the book must know it
                 book = dataclasses.replace(book, cases={**book.cases, run.name: case})
-        world_name = run.world if isinstance(run.world, str) else "ideal"  # the controller's additions for it
-        overrides = book.controller_overrides(run.name, controller=run.controller, world=world_name)
+        overrides = book.controller_overrides(run.name, controller=run.controller)
         if run.fc_overrides:
             overrides = merge(overrides, dict(run.fc_overrides))
         key = _key(run.fc_config, overrides)
