@@ -96,7 +96,8 @@ def test_thrust_is_traded_to_keep_attitude_and_roll_beyond_reach_is_cut() -> Non
 @pytest.mark.parametrize("world", ["ideal", "realistic"])
 def test_rotor_model_reproduces_the_virtual_inputs_before_tanh_on_the_paper_cases(world: str) -> None:
     """Each paper case's PD command history (in-process, virtual inputs; in the realistic world with its attitude
-    gains and quiet sensors, whose noise keeps the rotors at their limits) driven into two worlds: the virtual-input one (its lagged command ``a``, times u_M, before Eq. 3's tanh,
+    gains and quiet sensors, whose noise keeps the rotors at their limits) driven into two worlds: the
+    virtual-input one (its lagged command ``a``, times u_M, before Eq. 3's tanh,
     times the mismatch) and the rotor one (fc's allocation of the same command): wherever no rotor has been at a
     limit for 0.7 s (28 motor time constants: the lag's memory of a clipped command below 1e-12), the rotor
     model's applied inputs are those to 1e-9."""
@@ -159,7 +160,7 @@ def test_scheduled_rotor_fault_takes_effect_at_its_case_time() -> None:
 def test_a_fault_without_rotors_and_a_rotor_mismatch_are_refused() -> None:
     """A rotor fault in a virtual-input world is a config error naming the key; a run whose world and fc disagree
     about rotors is refused before it flies."""
-    with pytest.raises(Exception, match="rotors.enabled"):
+    with pytest.raises(Exception, match=r"rotors\.enabled"):
         load_world("ideal", overrides={"rotors": {"fault": {"loss": 0.2}}})
     book = load_cases()
     with pytest.raises(UnsupportedRunError, match="CA_ROTOR_COUNT"):
