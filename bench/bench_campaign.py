@@ -11,7 +11,9 @@ delays, motor lag, turbulence). Measured, in this order:
   its own preparation and kernel entry), on one core and over a pool of W processes (all cores);
 - ``fly_batch(record=False)``: one process one thread; one process with numba threads (prange); W processes
   each flying its share with one thread (what a campaign's process pool does);
-- ``fly_batch(record=True)`` (traces built) and with each case's metrics computed, in W processes.
+- ``fly_batch(record=True)`` (traces built) and with each case's metrics computed, in W processes;
+- ``fly_batch(record=False)`` of the same runs on the rotor-level vehicle (``world.rotors``, fc allocating), one
+  process and W processes: the rotors' cost against the virtual inputs.
 
 Each figure is the median of R rounds, each round timing every path once in turn (the one-process per-flight
 runner: one pass, for reference). The ratio is against ``run_case`` over the same pool of W processes.
@@ -21,6 +23,7 @@ Numbers on a shared machine move with the neighbours' load: read the ratio, and 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import statistics
 import time
@@ -54,6 +57,12 @@ def make_runs(n: int, rng: np.random.Generator, world: str = "ideal") -> list[Ba
         sim = {"vehicle": vehicle}
         runs.append(BatchRun(case, controller, sim_overrides=sim, world=world))
     return runs
+
+
+def with_rotors(runs: list[BatchRun]) -> list[BatchRun]:
+    """The same runs on the rotor-level vehicle (``world.rotors``), fc allocating (``CA_ROTOR_COUNT`` 4)."""
+    return [dataclasses.replace(r, fc_overrides={"allocation": {"rotor_count": 4}},
+                                scenario_overrides={"world": {"rotors": {"enabled": True}}}) for r in runs]
 
 
 def per_flight(runs: list[BatchRun]) -> int:
@@ -100,14 +109,17 @@ def main() -> None:
     parser.add_argument("--world", default="ideal", choices=world_names())
     args = parser.parse_args()
     runs = make_runs(args.runs, np.random.default_rng(1), args.world)
+    rotor_runs = with_rotors(runs)
     book = _book()
     vehicle_s = sum(book.cases[r.name].duration_s for r in runs)
     w = args.workers
     batch(runs[:2])  # compile or load the numba caches here and in the workers before any timing
     batch(runs[:2], parallel=True)
+    batch(rotor_runs[:2])
     per_flight(runs[:1])
     with ProcessPoolExecutor(w) as pool:
         _pooled(pool, batch, runs[: 2 * w], w)
+        _pooled(pool, batch, rotor_runs[: 2 * w], w)
         _pooled(pool, per_flight, runs[:w], w)
         paths: list[tuple[str, Callable[[], None]]] = [
             (f"run_case(record=False), {w} processes", lambda: _pooled(pool, per_flight, runs, w)),
@@ -116,6 +128,8 @@ def main() -> None:
             (f"fly_batch(record=False), {w} processes", lambda: _pooled(pool, batch, runs, w)),
             (f"fly_batch(record=True), {w} processes", lambda: _pooled(pool, batch_traces, runs, w)),
             (f"fly_batch + metrics, {w} processes", lambda: _pooled(pool, batch_metrics, runs, w)),
+            ("fly_batch(record=False), 1 process, rotors", lambda: batch(rotor_runs)),
+            (f"fly_batch(record=False), {w} processes, rotors", lambda: _pooled(pool, batch, rotor_runs, w)),
         ]
         walls: dict[str, list[float]] = {name: [] for name, _ in paths}
         single = _once(lambda: per_flight(runs))
@@ -131,6 +145,11 @@ def main() -> None:
     for name, wall in rows:
         rate = vehicle_s / wall
         print(f"{name:<46} {wall:>8.3f} {rate:>19.0f} {rate / baseline:>12.1f}x")
+    wall = dict(rows)
+    for one, rot in (("fly_batch(record=False), 1 process", "fly_batch(record=False), 1 process, rotors"),
+                     (f"fly_batch(record=False), {w} processes", f"fly_batch(record=False), {w} processes, rotors")):
+        print(f"rotor-level vehicle vs virtual inputs ({one[24:]}): throughput x{wall[one] / wall[rot]:.3f} "
+              f"(cost {100.0 * (wall[rot] / wall[one] - 1.0):+.1f} %)")
 
 
 def numba_threads() -> int:
