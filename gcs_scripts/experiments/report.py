@@ -83,6 +83,9 @@ TARGETS: tuple[Target, ...] = (
     Target("z_gust", "eso_error_at_6s", "zero estimation error in steady state", None, None),
     Target("helix_z_gust", "peak_z_deviation_m", "PD alone: bigger tracking error", None, _le(0.01)),
     Target("helix_z_gust", "rms_error_5_9s_m", "PD+ESO tracks well", None, None),
+    # issue 22: a rotor fault; "holding" is within 0.5 m all along (a diverged run holds nothing)
+    Target("rotor_loe", "peak_deviation_m", "(issue 22: holds the hover within 0.5 m)", _le(0.5), _le(0.5)),
+    Target("rotor_loe_helix", "peak_deviation_m", "(issue 22: holds the helix within 0.5 m)", _le(0.5), _le(0.5)),
     *(Target(case, "late_error_max_m", "-", None, None) for case in
       ("step", "helix", "yaw_gust", "z_gust", "helix_z_gust")),
 )

@@ -25,7 +25,8 @@ from sitl_common.config import ConfigError
 
 # The metric the heat maps and the worst-runs list rank by (larger is worse), per case.
 HEADLINE = {"step": "path_deviation_m", "helix": "rms_error_5_10s_m", "yaw_gust": "peak_deviation_deg",
-            "z_gust": "peak_deviation_m", "helix_z_gust": "peak_z_deviation_m"}
+            "z_gust": "peak_deviation_m", "helix_z_gust": "peak_z_deviation_m", "rotor_loe": "peak_deviation_m",
+            "rotor_loe_helix": "peak_deviation_m"}
 WORST_N = 10
 HEATMAP_BINS = 6
 
@@ -117,7 +118,7 @@ def write_report(campaign_dir: Path, out_dir: Path | None = None, *, heatmap: tu
         n = int(mine.sum())
         counts = [int((mine & (status == s)).sum()) for s in ("ok", "diverged", "failed")]
         cells = []
-        met_all = np.ones(n, dtype=bool)
+        met_all = status[mine] == "ok"  # a diverged or failed run meets nothing, even without targets
         for m, txt, check in targets_for(spec, c):
             col = values.get(m, np.full(len(table), np.nan))[mine]
             ok = status[mine] == "ok"
