@@ -37,7 +37,7 @@ ROTORS = {"allocation": {"rotor_count": 4}}  # fc allocates to the rotor-level v
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeat", type=int, default=5)
-    parser.add_argument("--case", choices=PAPER_CASES, default=None)
+    parser.add_argument("--case", choices=(*PAPER_CASES, "rotor_loe"), default=None)  # rotor_loe: a quiet hover
     parser.add_argument("--world", action="append", choices=world_names(), default=None)
     args = parser.parse_args()
     book = load_cases()

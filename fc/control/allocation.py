@@ -33,7 +33,7 @@ from __future__ import annotations
 from sitl_common.rotors import effectiveness, quad_x_geometry
 
 __all__ = ["YAW_MARGIN", "achieved", "allocate", "desaturate", "desaturation_gain", "effectiveness",
-           "quad_x_geometry"]
+           "inside_limits", "quad_x_geometry"]
 
 #: PX4's MINIMUM_YAW_MARGIN: the yaw desaturation may use commands up to 1 + this fraction of the range.
 YAW_MARGIN = 0.15
@@ -42,7 +42,8 @@ _EPS = 1.1920929e-07  # PX4's FLT_EPSILON: a direction component below it cannot
 
 def desaturation_gain(v, m, upper):
     """PX4's ``computeDesaturationGain`` with the limits [0, ``upper``]: the sum of the most negative and the
-    most positive gain k, over the commands outside the limits, that would put each on its limit along ``v``."""
+    most positive gain k, over the commands ``m`` outside the limits, that would put each on its limit along
+    ``v`` (both 4-tuples)."""
     k_min = 0.0
     k_max = 0.0
     for i in range(4):
@@ -60,45 +61,44 @@ def desaturation_gain(v, m, upper):
 
 
 def desaturate(m, v, increase_only, upper):
-    """PX4's ``desaturateActuators`` on ``m`` in place along ``v`` (limits [0, ``upper``]): the gain, then half
-    the remaining one; with ``increase_only`` nothing if the first gain is negative."""
+    """PX4's ``desaturateActuators``: ``m`` moved along ``v`` (limits [0, ``upper``]) by the gain, then by half
+    the gain that remains; with ``increase_only`` unchanged if the first gain is negative. Returns the new 4-tuple."""
     gain = desaturation_gain(v, m, upper)
     if increase_only and gain < 0.0:
-        return
-    for i in range(4):
-        m[i] += gain * v[i]
+        return m
+    m = (m[0] + gain * v[0], m[1] + gain * v[1], m[2] + gain * v[2], m[3] + gain * v[3])
     gain = 0.5 * desaturation_gain(v, m, upper)
-    for i in range(4):
-        m[i] += gain * v[i]
+    return (m[0] + gain * v[0], m[1] + gain * v[1], m[2] + gain * v[2], m[3] + gain * v[3])
 
 
-def allocate(mix, u, m, v):
-    """Commands ``m`` (4, in [0, 1]) for the virtual inputs ``u`` (U1..U4) with the mix ``M = B^-1`` (flat,
-    row-major: ``mix[4 i + j]``);
-    ``v`` is a 4-element scratch array. PX4's sequential desaturation, airmode off (see the module)."""
-    for i in range(4):
-        m[i] = mix[4 * i] * u[0] + mix[4 * i + 1] * u[1] + mix[4 * i + 2] * u[2]
-    for i in range(4):
-        v[i] = -mix[4 * i]  # PX4's thrust_z direction (thrust along -z): a positive gain lowers the thrust
-    desaturate(m, v, True, 1.0)
-    for i in range(4):
-        v[i] = mix[4 * i + 1]
-    desaturate(m, v, False, 1.0)
-    for i in range(4):
-        v[i] = mix[4 * i + 2]
-    desaturate(m, v, False, 1.0)
-    for i in range(4):
-        m[i] += mix[4 * i + 3] * u[3]
-        v[i] = mix[4 * i + 3]
-    desaturate(m, v, False, 1.0 + YAW_MARGIN)
-    for i in range(4):
-        v[i] = -mix[4 * i]
-    desaturate(m, v, True, 1.0)
-    for i in range(4):
-        m[i] = 0.0 if m[i] < 0.0 else (1.0 if m[i] > 1.0 else m[i])
+def inside_limits(m, upper):
+    """Every command of the 4-tuple ``m`` within [0, ``upper``]."""
+    return 0.0 <= m[0] <= upper and 0.0 <= m[1] <= upper and 0.0 <= m[2] <= upper and 0.0 <= m[3] <= upper
+
+
+def allocate(mix, u0, u1, u2, u3):
+    """The four commands (in [0, 1]) for the virtual inputs U1..U4 with the mix ``M = B^-1`` (flat, row-major:
+    ``mix[4 i + j]``). PX4's sequential desaturation, airmode off (see the module)."""
+    thrust = (mix[0], mix[4], mix[8], mix[12])
+    roll = (mix[1], mix[5], mix[9], mix[13])
+    pitch = (mix[2], mix[6], mix[10], mix[14])
+    yaw = (mix[3], mix[7], mix[11], mix[15])
+    m = (thrust[0] * u0 + roll[0] * u1 + pitch[0] * u2, thrust[1] * u0 + roll[1] * u1 + pitch[1] * u2,
+         thrust[2] * u0 + roll[2] * u1 + pitch[2] * u2, thrust[3] * u0 + roll[3] * u1 + pitch[3] * u2)
+    with_yaw = (m[0] + yaw[0] * u3, m[1] + yaw[1] * u3, m[2] + yaw[2] * u3, m[3] + yaw[3] * u3)
+    if inside_limits(m, 1.0) and inside_limits(with_yaw, 1.0):
+        return with_yaw  # every desaturation gain below would be zero: the same commands, without the passes
+    down = (-thrust[0], -thrust[1], -thrust[2], -thrust[3])  # PX4's thrust_z (along -z): a positive gain lowers it
+    m = desaturate(m, down, True, 1.0)
+    m = desaturate(m, roll, False, 1.0)
+    m = desaturate(m, pitch, False, 1.0)
+    m = (m[0] + yaw[0] * u3, m[1] + yaw[1] * u3, m[2] + yaw[2] * u3, m[3] + yaw[3] * u3)
+    m = desaturate(m, yaw, False, 1.0 + YAW_MARGIN)
+    m = desaturate(m, down, True, 1.0)
+    return (min(max(m[0], 0.0), 1.0), min(max(m[1], 0.0), 1.0), min(max(m[2], 0.0), 1.0), min(max(m[3], 0.0), 1.0))
 
 
 def achieved(b, m, j):
-    """Virtual input ``j`` that the commands ``m`` deliver: ``(B m)[j]`` (``b`` flat, row-major)."""
+    """Virtual input ``j`` that the commands ``m`` (a 4-tuple) deliver: ``(B m)[j]`` (``b`` flat, row-major)."""
     r = 4 * j
     return b[r] * m[0] + b[r + 1] * m[1] + b[r + 2] * m[2] + b[r + 3] * m[3]

@@ -48,8 +48,7 @@ S_CTRL = 32  # 4: u_clip / u_M
 S_LPF = 36  # 6: low-passed velocities (filtered_velocity output)
 S_PF = 42  # 6: the prefiltered observer outputs y_f (channels whose prefilter is on)
 S_REF_SET = 48  # 1 once a position tick (or an attitude override) has set the tilt reference, 0 after a reset
-S_ALLOC_V = 49  # 4: the allocation's scratch (a desaturation direction)
-S_SIZE = 53
+S_SIZE = 49
 
 # ---- parameter layout (p) --------------------------------------------------------------------------------
 P_KP_POS = 0  # 3
@@ -148,17 +147,11 @@ def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d:
 def _allocate(s: np.ndarray, p: np.ndarray) -> None:
     """The clipped virtual inputs -> four motor commands (PX4's allocation) into the controls; ``u_clip`` becomes
     what they achieve, so the observers see the unallocatable remainder as disturbance."""
-    m = s[S_CTRL:S_CTRL + 4]
-    allocation.allocate(p[P_MIX:P_MIX + 16], s[S_U_CLIP:S_U_CLIP + 4], m, s[S_ALLOC_V:S_ALLOC_V + 4])
+    m = allocation.allocate(p[P_MIX:P_MIX + 16], s[S_U_CLIP], s[S_U_CLIP + 1], s[S_U_CLIP + 2], s[S_U_CLIP + 3])
     b = p[P_EFF:P_EFF + 16]
-    u0 = allocation.achieved(b, m, 0)
-    u1 = allocation.achieved(b, m, 1)
-    u2 = allocation.achieved(b, m, 2)
-    u3 = allocation.achieved(b, m, 3)
-    s[S_U_CLIP] = u0
-    s[S_U_CLIP + 1] = u1
-    s[S_U_CLIP + 2] = u2
-    s[S_U_CLIP + 3] = u3
+    for j in range(4):
+        s[S_CTRL + j] = m[j]
+        s[S_U_CLIP + j] = allocation.achieved(b, m, j)
 
 
 def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None:
@@ -208,7 +201,7 @@ def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None
 
 for _fn in (position.position_pd_core, position.invert_core, attitude.attitude_pd_core, attitude.clip,
             eso.eso_step, eso.prefilter_step, frames.wrap_pi, allocation.desaturation_gain, allocation.desaturate,
-            allocation.allocate, allocation.achieved, _allocate, _observe):
+            allocation.inside_limits, allocation.allocate, allocation.achieved, _allocate, _observe):
     register_jitable(_fn)  # plain Python when called from Python; compiled into ``tick``
 
 #: ``cascade_tick`` compiled (the first call compiles, or loads numba's on-disk cache). numba keys that cache

@@ -131,8 +131,10 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
     head = iv[I_HEAD]
     xt = s[S_XT:S_XT + 12]  # scratch in place: no allocation per exchange
     with_rotors = p[P_ROTORS] != 0.0
+    rotor_b = p[P_ROTOR_B:P_ROTOR_B + 16]
+    in_scale = p[P_IN_SCALE:P_IN_SCALE + 4]
+    eff = s[S_EFF:S_EFF + 4]
     if with_rotors:
-        eff = s[S_EFF:S_EFF + 4]
         rotors.scheduled_fault(eff, s[S_FAULT:S_FAULT + 4], iv[I_T])
         c = (min(max(ctrl[0], 0.0), 1.0), min(max(ctrl[1], 0.0), 1.0), min(max(ctrl[2], 0.0), 1.0),
              min(max(ctrl[3], 0.0), 1.0))
@@ -144,7 +146,7 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
         if with_rotors:
             for i in range(4):
                 act[i] = lag_step(act[i], c[i], p[P_DECAY + i], p[P_MAX_STEP + i])
-            rotors.rotor_inputs(act, eff, p[P_ROTOR_B:P_ROTOR_B + 16], p[P_IN_SCALE:P_IN_SCALE + 4], applied)
+            rotors.rotor_inputs(act, eff, rotor_b, in_scale, applied)
         else:
             for i in range(4):
                 act[i] = lag_step(act[i], c[i], p[P_DECAY + i], p[P_MAX_STEP + i])

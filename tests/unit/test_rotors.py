@@ -28,8 +28,7 @@ def _b() -> np.ndarray:
 
 def _allocate(u: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
     b = _b()
-    m, v = np.zeros(4), np.zeros(4)
-    allocation.allocate(np.linalg.inv(b).ravel(), np.array(u, dtype=float), m, v)
+    m = np.array(allocation.allocate(np.linalg.inv(b).ravel(), *(float(x) for x in u)))
     return m, b @ m
 
 
@@ -113,7 +112,6 @@ def test_rotor_model_reproduces_the_virtual_inputs_before_tanh_on_the_paper_case
     scale = np.array([1.0 / base.mismatch.mass_scale] + [1.0 / base.mismatch.inertia_scale] * 3)
     b = _b()
     mix = np.linalg.inv(b).ravel()
-    m, v = np.zeros(4), np.zeros(4)
     spans = {}
     for name, trace in zip(PAPER_CASES, traces, strict=True):
         virtual = World(params=PARAMS, world=base, initial_state=trace.state[0])
@@ -122,7 +120,7 @@ def test_rotor_model_reproduces_the_virtual_inputs_before_tanh_on_the_paper_case
         clipped_row = -10_000
         for row in range(0, trace.t_s.size - 1, virtual.n_steps):
             u = np.clip(trace.u_cmd[row], -bounds, bounds)
-            allocation.allocate(mix, u, m, v)
+            m = np.array(allocation.allocate(mix, *u.tolist()))
             virtual.exchange(tuple((u / bounds).tolist()), True)
             rotors.exchange(tuple(m.tolist()), True)
             free = bool(np.all((m > 0.0) & (m < 1.0))) and np.allclose(b @ m, u, rtol=1e-12, atol=1e-9)
