@@ -12,8 +12,9 @@ delays, motor lag, turbulence). Measured, in this order:
 - ``fly_batch(record=False)``: one process one thread; one process with numba threads (prange); W processes
   each flying its share with one thread (what a campaign's process pool does);
 - ``fly_batch(record=True)`` (traces built) and with each case's metrics computed, in W processes;
-- ``fly_batch(record=False)`` of the same runs on the rotor-level vehicle (``world.rotors``, fc allocating), one
-  process and W processes: the rotors' cost against the virtual inputs.
+- ``fly_batch(record=False)`` of the runs as hovers (``rotor_loe``, no fault) on the virtual inputs and on the
+  rotor-level vehicle (``world.rotors``, fc allocating), one process and W processes: the rotors' cost (the
+  hover rate of vehicle-seconds is not comparable with the paper cases' above).
 
 Each figure is the median of R rounds, each round timing every path once in turn (the one-process per-flight
 runner: one pass, for reference). The ratio is against ``run_case`` over the same pool of W processes.
@@ -59,10 +60,12 @@ def make_runs(n: int, rng: np.random.Generator, world: str = "ideal") -> list[Ba
     return runs
 
 
-def with_rotors(runs: list[BatchRun]) -> list[BatchRun]:
-    """The same runs on the rotor-level vehicle (``world.rotors``), fc allocating (``CA_ROTOR_COUNT`` 4)."""
-    return [dataclasses.replace(r, fc_overrides={"allocation": {"rotor_count": 4}},
-                                scenario_overrides={"world": {"rotors": {"enabled": True}}}) for r in runs]
+def hovers(runs: list[BatchRun], *, rotors: bool) -> list[BatchRun]:
+    """The runs as hovers at 10 m (``rotor_loe`` without a fault: the same flight with either vehicle model, so
+    the difference is the model's cost; the paper's helix is beyond the rotors' authority and flies another
+    flight there), on the rotor-level vehicle (``world.rotors``, fc allocating) or on the virtual inputs."""
+    return [dataclasses.replace(r, name="rotor_loe", fc_overrides={"allocation": {"rotor_count": 4 if rotors else 0}},
+                                scenario_overrides={"world": {"rotors": {"enabled": rotors}}}) for r in runs]
 
 
 def per_flight(runs: list[BatchRun]) -> int:
@@ -109,17 +112,19 @@ def main() -> None:
     parser.add_argument("--world", default="ideal", choices=world_names())
     args = parser.parse_args()
     runs = make_runs(args.runs, np.random.default_rng(1), args.world)
-    rotor_runs = with_rotors(runs)
+    hover_runs, rotor_runs = hovers(runs, rotors=False), hovers(runs, rotors=True)
     book = _book()
     vehicle_s = sum(book.cases[r.name].duration_s for r in runs)
     w = args.workers
     batch(runs[:2])  # compile or load the numba caches here and in the workers before any timing
     batch(runs[:2], parallel=True)
     batch(rotor_runs[:2])
+    batch(hover_runs[:2])
     per_flight(runs[:1])
     with ProcessPoolExecutor(w) as pool:
         _pooled(pool, batch, runs[: 2 * w], w)
         _pooled(pool, batch, rotor_runs[: 2 * w], w)
+        _pooled(pool, batch, hover_runs[: 2 * w], w)
         _pooled(pool, per_flight, runs[:w], w)
         paths: list[tuple[str, Callable[[], None]]] = [
             (f"run_case(record=False), {w} processes", lambda: _pooled(pool, per_flight, runs, w)),
@@ -128,8 +133,10 @@ def main() -> None:
             (f"fly_batch(record=False), {w} processes", lambda: _pooled(pool, batch, runs, w)),
             (f"fly_batch(record=True), {w} processes", lambda: _pooled(pool, batch_traces, runs, w)),
             (f"fly_batch + metrics, {w} processes", lambda: _pooled(pool, batch_metrics, runs, w)),
-            ("fly_batch(record=False), 1 process, rotors", lambda: batch(rotor_runs)),
-            (f"fly_batch(record=False), {w} processes, rotors", lambda: _pooled(pool, batch, rotor_runs, w)),
+            ("fly_batch(record=False), 1 process, hover", lambda: batch(hover_runs)),
+            ("fly_batch(record=False), 1 process, hover, rotors", lambda: batch(rotor_runs)),
+            (f"fly_batch(record=False), {w} processes, hover", lambda: _pooled(pool, batch, hover_runs, w)),
+            (f"fly_batch(record=False), {w} processes, hover, rotors", lambda: _pooled(pool, batch, rotor_runs, w)),
         ]
         walls: dict[str, list[float]] = {name: [] for name, _ in paths}
         single = _once(lambda: per_flight(runs))
