@@ -5,8 +5,9 @@ functions it calls from other modules (``register_jitable`` math, the frame conv
 after an edit of one of those a cached kernel would still run yesterday's code. :func:`verify` runs a probe
 (fixed, non-trivial inputs in the types the process calls the kernel with, so the cached signature is the one
 loaded) once through the compiled kernel and once through its Python source (``kernel.py_func``, interpreted:
-nothing compiles); they must agree exactly. If they do not, the kernel is compiled afresh (which rewrites its
-cache) and probed again; if they still disagree, it raises. On a warm cache of today's source it compiles
+nothing compiles); they must agree exactly. If they do not (or the compiled probe raises: a stale cache of other
+array layouts), the kernel is compiled afresh (which rewrites its cache) and probed again; if they still
+disagree, it raises. On a warm cache of today's source it compiles
 nothing: it loads the cached code (what the first call would do anyway) and interprets the probe once.
 
 With ``NUMBA_DISABLE_JIT=1`` a kernel is its plain Python source, and there is nothing to verify.
@@ -56,7 +57,14 @@ def verify(kernel: Any, probe: Callable[[Callable[..., Any]], Any], *, name: str
     _VERIFIED.add(key)
     try:
         for attempt in range(2):
-            if same(probe(kernel), probe(kernel.py_func)):
+            try:
+                compiled = probe(kernel)
+            except Exception:  # a stale cache can fail where today's code does not (other array layouts)
+                if attempt == 1:
+                    raise
+                kernel.recompile()
+                continue
+            if same(compiled, probe(kernel.py_func)):
                 return
             if attempt == 0:
                 kernel.recompile()

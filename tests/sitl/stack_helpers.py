@@ -233,3 +233,19 @@ def after_ms(station: Station, seconds: float) -> Callable[[], bool]:
 
 def disarmed(station: Station) -> Callable[[], bool]:
     return lambda: (h := station.last("HEARTBEAT")) is not None and not h.base_mode & ARMED_FLAG
+
+
+def fly_both(book: Any, case: str, *, controller: str, flight_dir: Path, world: Any,
+             fc_overrides: dict | None) -> tuple[Any, Any]:
+    """One case through the SITL stack and in-process, the same configuration: ``(sitl, ref)`` traces, the SITL
+    one cut at the case's end (its log runs on past it: the stack is stopped after the last setpoint)."""
+    from gcs_scripts.experiments.inprocess import run_case
+    from gcs_scripts.experiments.sitl_flight import fly_case_sitl
+    from gcs_scripts.experiments.trace import Trace
+
+    sitl = fly_case_sitl(book, case, controller=controller, flight_dir=flight_dir, world=world,
+                         fc_overrides=fc_overrides)
+    ref = run_case(book, case, controller=controller, world=world, fc_overrides=fc_overrides)
+    assert ref is not None
+    keep = sitl.t_s <= ref.t_s[-1] + 1e-9
+    return Trace(**{k: getattr(sitl, k)[keep] for k in Trace.__dataclass_fields__}), ref

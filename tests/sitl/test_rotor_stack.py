@@ -7,13 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from stack_helpers import fly_both
 from test_simlink_process import FakeFc, SimProcess
 
 from gcs_scripts.experiments.cases import load_cases
-from gcs_scripts.experiments.inprocess import run_case
 from gcs_scripts.experiments.metrics import METRICS
-from gcs_scripts.experiments.sitl_flight import fly_case_sitl
-from gcs_scripts.experiments.trace import Trace
 from simlink.world.config import load_world
 from sitl_common import plantlink
 
@@ -29,12 +27,8 @@ def test_a_rotor_fault_flies_the_same_in_process_and_through_sitl(tmp_path: Path
     book = load_cases(overrides={"cases": {"rotor_loe": {"duration_s": 2.5}}})
     world = load_world("ideal", overrides={"rotors": {"enabled": True, "fault": {"rotor": 3, "loss": 0.4,
                                                                                  "at_s": 1.0}}})
-    sitl = fly_case_sitl(book, "rotor_loe", controller="pd_eso", flight_dir=tmp_path / "eso", world=world,
+    sitl, ref = fly_both(book, "rotor_loe", controller="pd_eso", flight_dir=tmp_path / "eso", world=world,
                          fc_overrides=ROTORS)
-    ref = run_case(book, "rotor_loe", controller="pd_eso", world=world, fc_overrides=ROTORS)
-    assert ref is not None
-    keep = sitl.t_s <= ref.t_s[-1] + 1e-9
-    sitl = Trace(**{k: getattr(sitl, k)[keep] for k in Trace.__dataclass_fields__})
     steps = ref.state[::2][: len(sitl.t_s)]
     assert len(sitl.t_s) == len(steps) == 1251
     assert abs(sitl.state[:, :3] - steps[:, :3]).max() < 1e-5

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from stack_helpers import fly_both
 
 from gcs_scripts.experiments.cases import load_cases
 from gcs_scripts.experiments.inprocess import run_case
@@ -123,13 +124,8 @@ def test_every_world_model_flies_the_same_in_process_and_through_sitl(tmp_path: 
     sample, to 1e-4 of its value)."""
     book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 6.0}}})
     world = load_world(EVERY_MODEL_ON)
-    sitl = fly_case_sitl(book, "z_gust", controller="pd", flight_dir=tmp_path / "pd", world=world,
+    sitl, ref = fly_both(book, "z_gust", controller="pd", flight_dir=tmp_path / "pd", world=world,
                          fc_overrides=SOFT_ATTITUDE)
-    ref = run_case(book, "z_gust", controller="pd", world=world, fc_overrides=SOFT_ATTITUDE)
-    assert ref is not None
-    # The SITL log runs on past the case's end (the stack is stopped after the last setpoint): compare the case.
-    keep = sitl.t_s <= ref.t_s[-1] + 1e-9
-    sitl = Trace(**{k: getattr(sitl, k)[keep] for k in Trace.__dataclass_fields__})
     m, r = METRICS["z_gust"](sitl), METRICS["z_gust"](ref)
     assert m["peak_deviation_m"] == pytest.approx(r["peak_deviation_m"], abs=1e-6)
     assert m["peak_z_m"] == pytest.approx(r["peak_z_m"], abs=1e-6)
