@@ -148,15 +148,16 @@ def main() -> None:
     print(f"{len(runs)} runs, {vehicle_s:.0f} vehicle-seconds, world {args.world}, default rates, median of "
           f"{args.rounds} interleaved rounds; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
           "(shared machine: numbers move with the neighbours' load)")
-    print(f"{'path':<46} {'wall s':>8} {'vehicle-s / wall s':>19} {'x per-flight':>13}")
+    print(f"{'path':<53} {'wall s':>8} {'vehicle-s / wall s':>19} {'x per-flight':>13}")
     for name, wall in rows:
         rate = vehicle_s / wall
-        print(f"{name:<46} {wall:>8.3f} {rate:>19.0f} {rate / baseline:>12.1f}x")
+        print(f"{name:<53} {wall:>8.3f} {rate:>19.0f} {rate / baseline:>12.1f}x")
     wall = dict(rows)
-    for one, rot in (("fly_batch(record=False), 1 process", "fly_batch(record=False), 1 process, rotors"),
-                     (f"fly_batch(record=False), {w} processes", f"fly_batch(record=False), {w} processes, rotors")):
-        print(f"rotor-level vehicle vs virtual inputs ({one[24:]}): throughput x{wall[one] / wall[rot]:.3f} "
-              f"(cost {100.0 * (wall[rot] / wall[one] - 1.0):+.1f} %)")
+    for procs in ("1 process", f"{w} processes"):
+        one = wall[f"fly_batch(record=False), {procs}, hover"]
+        rot = wall[f"fly_batch(record=False), {procs}, hover, rotors"]
+        print(f"rotor-level vehicle vs virtual inputs, hover, {procs}: throughput x{one / rot:.3f} "
+              f"(cost {100.0 * (rot / one - 1.0):+.1f} %)")
 
 
 def numba_threads() -> int:

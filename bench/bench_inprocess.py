@@ -1,6 +1,6 @@
 """Real-time factor of the in-process runner (simulated seconds per wall second) at the default rates.
 
-    python bench/bench_inprocess.py [--repeat N] [--case NAME] [--world NAME ...]
+    python bench/bench_inprocess.py [--repeat N] [--case NAME] [--world NAME ...] [--cpu]
 
 Prints the factor for each case (PD alone, softer attitude gains: see CONTROLLER), with and without trace
 recording, in the ideal world (the baseline, measured in the same run) and in each ``--world`` (default:
@@ -39,7 +39,10 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--case", choices=(*PAPER_CASES, "rotor_loe"), default=None)  # rotor_loe: a quiet hover
     parser.add_argument("--world", action="append", choices=world_names(), default=None)
+    parser.add_argument("--cpu", action="store_true", help="time this process's CPU time, not the wall clock "
+                        "(a shared machine's load then changes little)")
     args = parser.parse_args()
+    clock = time.process_time if args.cpu else time.perf_counter
     book = load_cases()
     named = ["ideal", *(args.world or ["realistic"])]
     worlds = [w + suffix for w in named for suffix in ("", "+rotors")]
@@ -59,10 +62,10 @@ def main() -> None:
             for w in worlds:
                 walls = []
                 for _ in range(args.repeat):
-                    t0 = time.perf_counter()
+                    t0 = clock()
                     run_case(book, name, controller=CONTROLLER, record=record, world=configs[w],
                              fc_overrides=fc[w])
-                    walls.append(time.perf_counter() - t0)
+                    walls.append(clock() - t0)
                 wall = min(walls)  # the least disturbed run: on a shared machine the median carries the others' load
                 factor = duration / wall
                 base = factor if w == "ideal" else base
