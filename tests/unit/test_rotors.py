@@ -180,3 +180,25 @@ def test_eso_holds_the_hover_through_a_25pct_rotor_loss_where_pd_drifts() -> Non
     assert err["eso"].max() < 0.01
     assert err["pd"][-1] == pytest.approx(0.163, abs=0.005)
     assert err["pd"][pd.t_s < 5.0].max() < 1e-9  # nothing before the fault
+
+
+def test_ca_parameters_set_the_allocation_and_a_rotor_count_fc_cannot_fly_is_refused() -> None:
+    """PARAM_SET CA_ROTOR_COUNT 4 and a moved rotor (CA_ROTOR0_PX, CA_ROTOR2_KM): the cascade allocates with that
+    geometry's matrix; CA_ROTOR_COUNT 3 is refused with its reason and the old value stays."""
+    from fc.control import kernel as k
+    from fc.control.cascade import Cascade
+    from fc.params import ParamStore
+
+    store = ParamStore()
+    assert store.set("CA_ROTOR_COUNT", 4)[0]
+    assert store.set("CA_ROTOR0_PX", 0.2)[0] and store.set("CA_ROTOR2_KM", -0.04)[0]
+    ok, why = store.set("CA_ROTOR_COUNT", 3)
+    assert not ok and "0 (virtual inputs) or 4" in why and store.get("CA_ROTOR_COUNT") == 4
+    cascade = Cascade(store.to_config())
+    px, py, km = quad_x_geometry(0.255)
+    b = effectiveness(px_m=(0.2, *px[1:]), py_m=py, km_m=(km[0], km[1], -0.04, km[3]), thrust_max_n=T_MAX_N,
+                      mass_kg=PARAMS.mass_kg, inertia_kgm2=INERTIA)
+    assert cascade.rotors
+    p = cascade.arrays[k.S_SIZE:k.S_SIZE + k.P_SIZE]  # the kernel's parameters (fc.control.kernel's layout)
+    np.testing.assert_array_equal(p[k.P_EFF:k.P_EFF + 16], b.ravel())
+    np.testing.assert_allclose(p[k.P_MIX:k.P_MIX + 16].reshape(4, 4) @ b, np.eye(4), atol=1e-12)
