@@ -13,6 +13,8 @@ from fc.params import CONFIG_PARAMS, ParamDef, ParamStore
 
 
 def _changed_value(p: ParamDef) -> float | int:
+    if p.name in CHANGED:
+        return CHANGED[p.name]
     if p.values is not None:
         return next(v for v in p.values if v != p.default and (p.refused is None or v not in p.refused))
     if p.divides is not None:
@@ -43,7 +45,11 @@ def _flight(config: FcConfig, ticks: int = 600) -> np.ndarray:
 
 
 # Parameters that act only when another one selects them: flown with that one set, against the same base.
-DEPENDS: dict[str, dict[str, float]] = {"ESO_TAU": {"ESO_OUT": 1}}
+DEPENDS: dict[str, dict[str, float]] = {
+    "ESO_TAU": {"ESO_OUT": 1},
+    **{p.name: {"CA_ROTOR_COUNT": 4} for p in CONFIG_PARAMS if p.name.startswith("CA_ROTOR") and p.name[8].isdigit()},
+}
+CHANGED: dict[str, float] = {"CA_ROTOR_COUNT": 4}  # 0 (virtual inputs) or 4 (quad X)
 
 
 def _base(name: str) -> np.ndarray:
