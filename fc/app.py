@@ -176,7 +176,8 @@ class FlightController:
         self.streams = {"gcs": Streams(GCS_RATES_HZ), "api": Streams(API_RATES_HZ)}
         self.services = GcsServices(v, self.links, self.streams, self.out, signing=sign,
                                     setup_signing=opts.setup_signing, params_path=opts.params_path,
-                                    params_save=opts.params_save, reset_due=self._reset_due)
+                                    params_save=opts.params_save, reset_due=self._reset_due,
+                                    log_dir=opts.log_path.parent if opts.log_path is not None else None)
         self.param_server = self.services.param_server
         self.exposure_warning = self.services.exposure_warning
         self.warn_exposed = self.services.warn_exposed
@@ -252,6 +253,7 @@ class FlightController:
         if self.log is not None:
             self.out.log_event("counters", **self.stats())  # what arrived and what was dropped, as the exit line
             self.log.close()
+        self.services.close()
         self.plant.close()
         for link in self.links:
             link.close()
@@ -322,6 +324,8 @@ class FlightController:
             timeout = self._next_housekeeping - now
             if self.param_server.streaming:  # a PARAM_REQUEST_LIST answer goes out in wall-paced bursts
                 timeout = min(timeout, self.param_server.pump(now))
+            if self.services.ftp_active:  # an FTP burst, or an open session's idle timeout
+                timeout = min(timeout, self.services.ftp_pump(now))
             events = None
             if self._spin_until > now and spin_yield is not None:
                 # The plant has been answering within the spin window: poll without sleeping for a moment, its next

@@ -1,8 +1,10 @@
 """The GCS-link services of the process that are not the vehicle (PX4's mavlink module keeps them apart the same
 way): parameters (``fc.params``: PARAM_* and MAV_CMD_PREFLIGHT_STORAGE), telemetry stream requests
 (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, REQUEST_PROTOCOL_VERSION), TIMESYNC and
-PING, MAVLink 2 signing (SETUP_SIGNING, the warning for links open beyond this machine unsigned) and the FTP
-refusal. Everything else a GCS link decodes goes to the vehicle core (``fc.vehicle``).
+PING, MAVLink 2 signing (SETUP_SIGNING, the warning for links open beyond this machine unsigned), MAVLink FTP
+(``fc.mavlink.ftp``: one server per link over the component metadata and the onboard logs directory) and
+COMPONENT_METADATA (``fc.mavlink.component_metadata``). Everything else a GCS link decodes goes to the vehicle
+core (``fc.vehicle``).
 """
 
 from __future__ import annotations
@@ -23,20 +25,21 @@ from fc.commander import (
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
 )
+from fc.mavlink import ftp
 from fc.mavlink import standard_modes as sm
 from fc.mavlink import telemetry as tm
 from fc.mavlink.assembly import stream_frame
+from fc.mavlink.component_metadata import COMPONENT_METADATA, MetadataFiles
 from fc.mavlink.gcs import MSG_ID_PING, Command, FtpRequest, GcsLink, ParamRequest, SetupSigning, TimeRequest
 from fc.mavlink.link import Address
 from fc.mavlink.signing import VehicleSigning
-from fc.mavlink.telemetry import Streams
+from fc.mavlink.telemetry import Streams, time_boot_ms
 from fc.outputs import Outputs
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
     MSG_ID_PARAM_REQUEST_LIST,
     MSG_ID_PARAM_REQUEST_READ,
     ParamServer,
-    ftp_nak,
     storage_command,
 )
 from fc.vehicle import Vehicle
@@ -52,7 +55,7 @@ class GcsServices:
 
     def __init__(self, vehicle: Vehicle, links: Sequence[GcsLink], streams: dict[str, Streams], out: Outputs, *,
                  signing: VehicleSigning | None, setup_signing: bool, params_path: Path | None,
-                 params_save: Path | None, reset_due: Callable[[], None]) -> None:
+                 params_save: Path | None, reset_due: Callable[[], None], log_dir: Path | None = None) -> None:
         self.vehicle = vehicle
         self.links = tuple(links)
         self.streams = streams
@@ -65,6 +68,10 @@ class GcsServices:
         self.params_path = params_path
         self.params_save = params_save
         self._reset_due = reset_due
+        # MAVLink FTP: the metadata files (PX4's /etc/extras) and the onboard logs directory (PX4 SITL's /log).
+        self.metadata = MetadataFiles(self.param_store.table)
+        tree = ftp.FtpTree(files=self.metadata.files(), mounts={"log": log_dir} if log_dir is not None else None)
+        self.ftp = {link.name: ftp.FtpServer(tree) for link in self.links}
 
     def handle(self, link: GcsLink, req: object) -> None:
         """One request of these services (a Command: MAV_CMD_PREFLIGHT_STORAGE or a telemetry command)."""
@@ -75,12 +82,37 @@ class GcsServices:
                 self._telemetry_command(link, req)
         elif isinstance(req, ParamRequest):
             self._param(link, req)
-        elif isinstance(req, FtpRequest):  # no FTP server: NAK, so clients fall back to PARAM_* at once
-            link.udp.sendto(ftp_nak(link.outbox.encoder, req.payload, req.src_system, req.src_component), req.addr)
+        elif isinstance(req, FtpRequest):
+            peer = (req.addr, req.src_system, req.src_component)
+            for payload in self.ftp[link.name].handle(req.payload, peer):
+                self._ftp_send(link, payload, peer)
         elif isinstance(req, TimeRequest):
             self._time_request(link, req)
         elif isinstance(req, SetupSigning):
             self._setup_signing(req)
+
+    @property
+    def ftp_active(self) -> bool:
+        return any(server.active for server in self.ftp.values())
+
+    def ftp_pump(self, now: float) -> float:
+        """Send the FTP bursts due at wall time ``now``; the seconds until the next call is useful."""
+        wait = math.inf
+        for link in self.links:
+            payloads, peer, due = self.ftp[link.name].pump(now)
+            for payload in payloads:
+                self._ftp_send(link, payload, peer)
+            wait = min(wait, due)
+        return wait
+
+    def close(self) -> None:
+        for server in self.ftp.values():
+            server.close()
+
+    @staticmethod
+    def _ftp_send(link: GcsLink, payload: bytes, peer: tuple[Address, int, int]) -> None:
+        addr, sysid, compid = peer
+        link.udp.sendto(ftp.encode(link.outbox.encoder, payload, sysid, compid), addr)
 
     def exposure_warning(self) -> str | None:
         """The warning for GCS/API links reachable from beyond this machine without signing (None if not)."""
@@ -161,6 +193,8 @@ class GcsServices:
                     text = f"AVAILABLE_MODES: no mode index {index} (1..{len(sm.MODES)}, 0 all)"
             elif msg_id == sm.AVAILABLE_MODES_MONITOR:
                 reply = sm.available_modes_monitor(enc)
+            elif msg_id == COMPONENT_METADATA:
+                reply = self.metadata.component_metadata(enc, time_boot_ms(v.t_now))
             elif msg_id in (tm.AUTOPILOT_VERSION, tm.CURRENT_MODE) or (v.st is not None
                                                                        and streams.streamable(msg_id)):
                 reply = stream_frame(v.status(), link, msg_id, links=self.links)

@@ -55,8 +55,8 @@ PARAM_REQUEST_READ by index (``param_index >= 0``) or by name (``-1``); PARAM_SE
 current value on every link (the new value, or the old one if refused). Unknown names/indexes get no
 PARAM_VALUE (PX4), only a text for a STATUSTEXT. INT32 values travel bytewise in the float field (the int32
 bytes reinterpreted as float32, as PX4 does) both ways; a PARAM_SET is decoded by the ``param_type`` it
-declares. MAVLink FTP is not served: :func:`ftp_nak` answers every FILE_TRANSFER_PROTOCOL request so clients
-that try ``@PARAM/param.pck`` first (MAVProxy) fall back to the parameter protocol at once.
+declares. MAVLink FTP (``fc.mavlink.ftp``) serves no ``@PARAM/param.pck``: clients
+that try it first (MAVProxy) get FileNotFound and fall back to the parameter protocol at once.
 """
 
 from __future__ import annotations
@@ -90,8 +90,8 @@ __all__ = [
     "ParamError",
     "ParamServer",
     "ParamStore",
+    "crc32_part",
     "describe_table",
-    "ftp_nak",
     "storage_command",
     "value_from_wire",
     "value_to_wire",
@@ -630,9 +630,9 @@ LIST_PERIOD_S = 0.002
 HASH_CHECK = "_HASH_CHECK"
 
 
-def _crc32_part(data: bytes, crc: int) -> int:
-    """NuttX's ``crc32part`` (PX4's and QGC's ``QGC::crc32``): CRC-32's reflected table update with no initial or
-    final inversion, i.e. zlib's CRC-32 with both inversions undone."""
+def crc32_part(data: bytes, crc: int = 0) -> int:
+    """NuttX's ``crc32part`` (PX4's and QGC's ``QGC::crc32``; PX4's MAVLink FTP CalcFileCRC32): CRC-32's
+    reflected table update with no initial or final inversion, i.e. zlib's CRC-32 with both inversions undone."""
     return zlib.crc32(data, crc ^ 0xFFFFFFFF) ^ 0xFFFFFFFF
 
 
@@ -643,8 +643,8 @@ def hash_check(store: ParamStore) -> int:
     crc = 0
     for d in sorted(store.table, key=lambda d: d.name.encode("ascii")):
         value = store.get(d.name)
-        crc = _crc32_part(d.name.encode("ascii"), crc)
-        crc = _crc32_part(_I32.pack(int(value)) if d.is_int else _F32.pack(float(value)), crc)
+        crc = crc32_part(d.name.encode("ascii"), crc)
+        crc = crc32_part(_I32.pack(int(value)) if d.is_int else _F32.pack(float(value)), crc)
     return crc
 
 _PARAM_VALUE = get_layout("PARAM_VALUE")
@@ -805,55 +805,6 @@ def storage_command(store: ParamStore, action: float, *, load_path: Path | None,
         return StorageOutcome(MAV_RESULT_ACCEPTED, f"Params reset to defaults ({len(changed)} changed)",
                               tuple(changed))
     return StorageOutcome(MAV_RESULT_UNSUPPORTED)
-
-
-# ---- MAVLink FTP: not served ---------------------------------------------------------------------------------
-_FTP = get_layout("FILE_TRANSFER_PROTOCOL")
-FTP_PAYLOAD_LEN = 251
-FTP_OP_TERMINATE_SESSION = 1
-FTP_OP_RESET_SESSIONS = 2
-FTP_OP_ACK = 128
-FTP_OP_NAK = 129
-FTP_ERR_FAIL = 1
-FTP_ERR_INVALID_SESSION = 4
-FTP_ERR_UNKNOWN_COMMAND = 7
-FTP_ERR_FILE_PROTECTED = 9
-FTP_ERR_FILE_NOT_FOUND = 10
-#: The error for each request opcode (MAVLink FTP opcodes): there are no files and no sessions here.
-_FTP_ERRORS = {
-    3: FTP_ERR_FILE_NOT_FOUND,  # ListDirectory
-    4: FTP_ERR_FILE_NOT_FOUND,  # OpenFileRO (e.g. "@PARAM/param.pck": the client falls back to PARAM_*)
-    5: FTP_ERR_INVALID_SESSION,  # ReadFile
-    6: FTP_ERR_FILE_PROTECTED,  # CreateFile
-    7: FTP_ERR_INVALID_SESSION,  # WriteFile
-    8: FTP_ERR_FILE_NOT_FOUND,  # RemoveFile
-    9: FTP_ERR_FILE_PROTECTED,  # CreateDirectory
-    10: FTP_ERR_FILE_NOT_FOUND,  # RemoveDirectory
-    11: FTP_ERR_FILE_PROTECTED,  # OpenFileWO
-    12: FTP_ERR_FILE_NOT_FOUND,  # TruncateFile
-    13: FTP_ERR_FILE_NOT_FOUND,  # Rename
-    14: FTP_ERR_FILE_NOT_FOUND,  # CalcFileCRC32
-    15: FTP_ERR_INVALID_SESSION,  # BurstReadFile
-}
-
-
-def ftp_reply_payload(request: bytes | Sequence[int]) -> bytes:
-    """The 251-byte FTP payload answering ``request``: seq + 1, same session, ACK for TerminateSession /
-    ResetSessions (nothing is open), else NAK with one error byte (FileNotFound for an open or a listing)."""
-    req = bytes(request[:12]).ljust(12, b"\0")
-    seq, session, opcode = struct.unpack_from("<HBB", req, 0)
-    if opcode in (FTP_OP_TERMINATE_SESSION, FTP_OP_RESET_SESSIONS):
-        header = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, FTP_OP_ACK, 0, opcode, 0, 0, 0)
-        return header.ljust(FTP_PAYLOAD_LEN, b"\0")
-    error = _FTP_ERRORS.get(opcode, FTP_ERR_UNKNOWN_COMMAND)
-    header = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, FTP_OP_NAK, 1, opcode, 0, 0, 0)
-    return (header + bytes([error])).ljust(FTP_PAYLOAD_LEN, b"\0")
-
-
-def ftp_nak(encoder: Encoder, request: bytes | Sequence[int], target_system: int, target_component: int) -> bytes:
-    """FILE_TRANSFER_PROTOCOL answering one request, addressed to its sender."""
-    payload = _FTP.pack_fields(0, target_system, target_component, ftp_reply_payload(request))
-    return encoder.encode_payload(_FTP.msg_id, payload)
 
 
 def describe_table(table: Sequence[ParamDef] = ALL_PARAMS) -> str:

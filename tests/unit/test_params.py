@@ -25,8 +25,6 @@ from fc.params import (
     ParamServer,
     ParamStore,
     describe_table,
-    ftp_nak,
-    ftp_reply_payload,
     hash_check,
     storage_command,
     value_from_wire,
@@ -423,20 +421,3 @@ def test_storage_command(tmp_path: Path) -> None:
     out = storage_command(store, 0, load_path=None, save_path=save)
     assert out.result == mavlink.MAV_RESULT_FAILED and "POS_KP_Y" in (out.text or "")
     assert storage_command(store, 3, load_path=None, save_path=save).result == mavlink.MAV_RESULT_UNSUPPORTED
-
-
-@pytest.mark.parametrize(("opcode", "reply", "error"), [(4, 129, 10), (15, 129, 4), (3, 129, 10), (6, 129, 9),
-                                                        (1, 128, None), (2, 128, None), (99, 129, 7)])
-def test_ftp_answer(opcode: int, reply: int, error: int | None) -> None:
-    request = struct.pack("<HBBBBBBI", 41, 3, opcode, 0, 0, 0, 0, 0) + b"@PARAM/param.pck"
-    payload = ftp_reply_payload(request)
-    assert len(payload) == 251
-    seq, session, op, size, req_opcode = struct.unpack_from("<HBBBB", payload)
-    assert (seq, session, op, req_opcode) == (42, 3, reply, opcode)
-    if error is None:
-        assert size == 0
-    else:
-        assert size == 1 and payload[12] == error
-    frame = ftp_nak(Encoder(1, 1), request, 255, 230)
-    msg = mavlink.MAVLink(None, 255, 230).decode(bytearray(frame))
-    assert (msg.target_system, msg.target_component) == (255, 230) and bytes(msg.payload) == payload
