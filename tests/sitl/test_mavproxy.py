@@ -1,7 +1,8 @@
 """Real MAVProxy against fc + simlink: it tries MAVLink FTP for the parameters, gets a NAK, falls back to the
-parameter protocol and loads the whole list; ``param show`` / ``param set`` / ``param fetch`` work, INT32 values
-round-trip bytewise (MAVProxy decodes them PX4-style because fc's HEARTBEAT says MAV_AUTOPILOT_PX4), a refused
-value comes back as the old value with a STATUSTEXT, and ``arm throttle`` arms the vehicle.
+parameter protocol and loads the whole list; ``ftp list`` lists the served root, the metadata and the logs;
+``param show`` / ``param set`` / ``param fetch`` work, INT32 values round-trip bytewise (MAVProxy decodes them
+PX4-style because fc's HEARTBEAT says MAV_AUTOPILOT_PX4), a refused value comes back as the old value with a
+STATUSTEXT, and ``arm throttle`` arms the vehicle.
 
 MAVProxy runs as a subprocess with commands on its standard input (interactive mode reads them line by line;
 end of input quits it). fc's GCS link gets MAVProxy as a peer (``--master=udpout:`` to fc's GCS port); a
@@ -29,6 +30,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from stack_helpers import bound_udp_port
 
 from fc.commander import MainMode, px4_custom_mode
+from fc.mavlink.component_metadata import MetadataFiles
 from fc.params import ALL_PARAMS, MAV_PARAM_TYPE_INT32, value_from_wire
 from gcs_scripts.station.launch import Stack
 
@@ -187,11 +189,26 @@ def vehicle(tmp_path: Path) -> Iterator[tuple[Stack, Listener, MavProxy]]:
         yield parts
 
 
-def test_mavproxy_loads_sets_and_arms(vehicle: tuple[Stack, Listener, MavProxy]) -> None:
+def test_mavproxy_loads_lists_ftp_sets_and_arms(vehicle: tuple[Stack, Listener, MavProxy]) -> None:
     stack, listener, proxy = vehicle
-    # The whole list by the parameter protocol (the FTP attempt was NAKed; "(ftp)" would mean it was served).
+    # The whole list by the parameter protocol (FTP has no @PARAM/param.pck: FileNotFound; "(ftp)" would mean it
+    # was read that way).
     m = proxy.expect(r"Received (\d+) parameters( \(ftp\))?")
     assert int(m.group(1)) == COUNT and m.group(2) is None
+
+    # ``ftp list``: the served root, the metadata files with their sizes, the onboard logs directory (MAVProxy
+    # asks ListDirectoryWithTime first, gets UnknownCommand as from PX4, and lists without times).
+    proxy.command("ftp list /")
+    proxy.expect(r"^ D etc$")
+    proxy.expect(r"^ D log$")
+    proxy.expect(r"Total size")
+    files = MetadataFiles()
+    proxy.command("ftp list /etc/extras")
+    proxy.expect(rf"^   component_general\.json\.xz\t{len(files.general)}$")
+    proxy.expect(rf"^   parameters\.json\.xz\t{len(files.parameters)}$")
+    proxy.command("ftp list /log")
+    proxy.expect(r"^   fc\.mcap\t\d+$")
+    proxy.expect(r"Total size")
 
     proxy.command("param show POS_KP_Z")
     proxy.expect(r"POS_KP_Z\s+5\.0\b")
