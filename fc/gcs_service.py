@@ -72,6 +72,8 @@ class GcsServices:
         self.metadata = MetadataFiles(self.param_store.table)
         tree = ftp.FtpTree(files=self.metadata.files(), mounts={"log": log_dir} if log_dir is not None else None)
         self.ftp = {link.name: ftp.FtpServer(tree) for link in self.links}
+        self.ftp_active = False  # a burst streams or a session is open: the shell calls ftp_pump (a plain flag:
+        # the poll loop reads it on every pass)
 
     def handle(self, link: GcsLink, req: object) -> None:
         """One request of these services (a Command: MAV_CMD_PREFLIGHT_STORAGE or a telemetry command)."""
@@ -86,14 +88,11 @@ class GcsServices:
             peer = (req.addr, req.src_system, req.src_component)
             for payload in self.ftp[link.name].handle(req.payload, peer):
                 self._ftp_send(link, payload, peer)
+            self.ftp_active = any(server.active for server in self.ftp.values())
         elif isinstance(req, TimeRequest):
             self._time_request(link, req)
         elif isinstance(req, SetupSigning):
             self._setup_signing(req)
-
-    @property
-    def ftp_active(self) -> bool:
-        return any(server.active for server in self.ftp.values())
 
     def ftp_pump(self, now: float) -> float:
         """Send the FTP bursts due at wall time ``now``; the seconds until the next call is useful."""
@@ -103,11 +102,13 @@ class GcsServices:
             for payload in payloads:
                 self._ftp_send(link, payload, peer)
             wait = min(wait, due)
+        self.ftp_active = any(server.active for server in self.ftp.values())
         return wait
 
     def close(self) -> None:
         for server in self.ftp.values():
             server.close()
+        self.ftp_active = False
 
     @staticmethod
     def _ftp_send(link: GcsLink, payload: bytes, peer: tuple[Address, int, int]) -> None:
