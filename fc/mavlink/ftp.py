@@ -299,7 +299,6 @@ class FtpServer:
         self._last_reply: bytes | None = None
         self._burst: _Burst | None = None
         self._next_burst = 0.0
-        self._requests = 0
         self._seen_requests = -1
         self._idle_deadline = 0.0
         self.requests = 0
@@ -322,7 +321,6 @@ class FtpServer:
     def handle(self, payload: bytes, peer: Any = None) -> list[bytes]:
         """The replies to one request payload (a started burst's packets come from :meth:`pump`, to ``peer``)."""
         self.requests += 1
-        self._requests += 1
         seq, session, opcode, size, _, _, _, offset = header(payload)
         data = bytes(payload[HEADER.size:HEADER.size + min(size, MAX_DATA)])
         last = self._last_reply
@@ -445,8 +443,8 @@ class FtpServer:
     # ---- pacing ------------------------------------------------------------------------------------------
     def pump(self, now: float) -> tuple[list[bytes], Any, float]:
         """(burst packets due now, the peer they go to, seconds until the next call is useful)."""
-        if self._requests != self._seen_requests:  # activity: the idle clock restarts
-            self._seen_requests = self._requests
+        if self.requests != self._seen_requests:  # activity: the idle clock restarts
+            self._seen_requests = self.requests
             self._idle_deadline = now + SESSION_IDLE_S
         if self.session is not None and self._burst is None and now >= self._idle_deadline:
             self.close()
