@@ -79,11 +79,14 @@ def test_random_requests_are_answered_and_leave_no_file_open(stack: Stack, tmp_p
         size = int(rng.integers(0, 256)) if rng.random() < 0.2 else None
         offset = int(rng.choice([0, 1, 238, 239, 102399, 102400, 2**31, 2**32 - 1]))
         session = int(rng.choice([0, 0, 0, 1, 255]))
-        if rng.random() < 0.1 and i:
-            sent = c.send(opcode, data=data[:239], offset=offset, session=session, size=size, seq=seq)  # a repeat
+        roll = rng.random()
+        if roll < 0.1 and i:
+            pass  # a repeat of the last sequence number
+        elif roll < 0.2:
+            seq = 0xFFFF if i == 1 else int(rng.integers(0, 0x10000))  # anywhere, the wrap to 0 among them
         else:
             seq = (seq + 1000) & 0xFFFF  # well clear of a burst's packet numbers
-            sent = c.send(opcode, data=data[:239], offset=offset, session=session, size=size, seq=seq)
+        sent = c.send(opcode, data=data[:239], offset=offset, session=session, size=size, seq=seq)
         r = c.reply(sent)  # every request gets its answer (a burst: its first packet)
         assert r.opcode in (ACK, NAK)
         naks += r.opcode == NAK
