@@ -1,10 +1,10 @@
 """QGroundControl's connect sequence against a real fc over UDP, in the order of QGC's InitialConnectStateMachine
 (AUTOPILOT_VERSION, PROTOCOL_VERSION, the standard modes, the component information: COMPONENT_METADATA and its
 files over MAVLink FTP, the parameters with ``_HASH_CHECK``, the mission), each answer asserted; then the answers
-around it (PROTOCOL_VERSION by MAV_CMD_REQUEST_PROTOCOL_VERSION, AVAILABLE_MODES by index, CURRENT_MODE requested,
-streamed and on a mode change, AVAILABLE_MODES_MONITOR, the ALTITUDE stream). Decoded with pymavlink's
-``development`` dialect (the standard-modes messages are not in ``common``). A step of QGC's sequence is one entry
-of :data:`QGC_STEPS` (fence and rally come after the mission).
+around it (COMPONENT_INFORMATION UNSUPPORTED, PROTOCOL_VERSION by MAV_CMD_REQUEST_PROTOCOL_VERSION,
+AVAILABLE_MODES by index, CURRENT_MODE requested, streamed and on a mode change, AVAILABLE_MODES_MONITOR, the
+ALTITUDE stream). Decoded with pymavlink's ``development`` dialect (the standard-modes messages are not in
+``common``). A step of QGC's sequence is one entry of :data:`QGC_STEPS` (fence and rally come after the mission).
 
 PROTOCOL_VERSION and COMPONENT_METADATA are in no dialect of this pymavlink (PROTOCOL_VERSION deprecated in
 common.xml, COMPONENT_METADATA newer than it): their frames are checked by hand, the CRC with pymavlink's x25crc and
@@ -39,6 +39,7 @@ REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE
 REQUEST_PROTOCOL_VERSION = mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION
 PROTOCOL_VERSION_ID = 300
 COMPONENT_METADATA_ID = 397
+COMPONENT_INFORMATION_ID = 395
 
 
 def _crc32_part(data: bytes, crc: int) -> int:
@@ -144,11 +145,13 @@ def _component_information(c: Connect) -> None:
     and decoded it names the parameter metadata file, which holds every parameter of fc.params with its type,
     unit, default and range."""
     gcs = c.gcs
+    before_ms = gcs.ms  # the vehicle's clock in the telemetry seen before the request
     assert gcs.ack_result(REQUEST_MESSAGE, COMPONENT_METADATA_ID) == mavlink.MAV_RESULT_ACCEPTED
+    after_ms = gcs.expect_type("LOCAL_POSITION_NED", timeout=TIMEOUT_S).time_boot_ms  # sent after the reply
     gcs.wait(lambda: _frames(c.raw, COMPONENT_METADATA_ID, 182, "<II100s"), "COMPONENT_METADATA")
     ((time_boot_ms, general_crc, uri),) = _frames(c.raw, COMPONENT_METADATA_ID, 182, "<II100s")
     uri = uri.rstrip(b"\0").decode()
-    assert uri == "mftp://etc/extras/component_general.json.xz" and time_boot_ms > 0
+    assert uri == "mftp://etc/extras/component_general.json.xz" and before_ms <= time_boot_ms <= after_ms
     ftp = FtpClient(gcs)
     general_xz = ftp.download(uri.removeprefix("mftp://"))
     assert zlib.crc32(general_xz) == general_crc
@@ -222,6 +225,8 @@ def test_qgc_connect_sequence_then_the_mode_and_altitude_answers(tmp_path: Path)
         for step in QGC_STEPS:
             step(c)
 
+        # COMPONENT_INFORMATION (deprecated; QGC asks it only when COMPONENT_METADATA fails): UNSUPPORTED.
+        assert gcs.ack_result(REQUEST_MESSAGE, COMPONENT_INFORMATION_ID) == mavlink.MAV_RESULT_UNSUPPORTED
         # PROTOCOL_VERSION by its own command too.
         assert gcs.ack_result(REQUEST_PROTOCOL_VERSION, 1.0) == mavlink.MAV_RESULT_ACCEPTED
         gcs.wait(lambda: len(_protocol_versions(raw)) >= 2, "a second PROTOCOL_VERSION")
