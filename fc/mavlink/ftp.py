@@ -16,21 +16,25 @@ What the server answers (PX4's behaviour and error codes):
 - a ``size`` above 239 is NAK InvalidDataSize; an unknown opcode NAK UnknownCommand;
 - ListDirectory: ``D<name>`` / ``F<name>\\t<size>`` entries from entry index ``offset`` (directories, then files,
   each by name; as many as fit); an offset at or past the last entry NAK EOF; no such directory NAK FileNotFound;
-- OpenFileRO: one session (id 0) per link; a second NAK NoSessionsAvailable; ACK with the file's size (fixed at
-  the open, as PX4); no such file NAK FileNotFound; a directory NAK FailErrno EISDIR;
-- ReadFile (up to 239 bytes from ``offset``) and BurstReadFile: session 0 open, else NAK InvalidSession; an offset
-  at or past the end NAK EOF. A burst streams ACKs of 239 bytes (sequence numbers counting on from the request's)
-  from :meth:`FtpServer.pump`, paced on the wall clock, and ends with ``burst_complete`` after 35 000 bytes (PX4's
-  chunk; the client asks again from where it stopped) or with NAK EOF at the end of the file;
+- OpenFileRO: one session per link (PX4); a second NAK NoSessionsAvailable; ACK with the file's size (fixed at
+  the open, as PX4); no such file NAK FileNotFound; a directory NAK FailErrno EISDIR. The session's id is the one
+  the opening request carries (PX4 answers 0 whatever was asked; QGC and MAVSDK ask 0 or take the answer's,
+  MAVProxy routes replies by the id it asked, as ArduPilot keeps it);
+- ReadFile (up to 239 bytes from ``offset``) and BurstReadFile: the open session's id, else NAK InvalidSession;
+  an offset at or past the end NAK EOF. A burst streams ACKs of 239 bytes (sequence numbers counting on from the
+  request's) from :meth:`FtpServer.pump`, paced on the wall clock, and ends with ``burst_complete`` after
+  35 000 bytes (PX4's chunk; the client asks again from where it stopped) or with NAK EOF at the end of the file;
 - CalcFileCRC32: ACK with the CRC (PX4's ``crc32part``: zlib's CRC-32 without its inversions) of the whole file;
-- TerminateSession: session 0 open, else NAK InvalidSession; ResetSessions: ACK, every session closed;
+- TerminateSession: the open session's id, else NAK InvalidSession; ResetSessions: ACK, every session closed;
 - CreateFile, OpenFileWO, RemoveFile, Rename, TruncateFile, CreateDirectory, RemoveDirectory: NAK FileProtected
   (nothing here is meant to be written); WriteFile: NAK InvalidSession (no session is open for writing);
 - a session idle for 10 s of wall time is closed (PX4), so a client that goes away leaks no file.
 
 Where fc differs from PX4: PX4 also lists ``.`` / ``..`` as skip entries and answers an empty directory with an
 ACK of no entries; fc lists neither and answers NAK EOF. PX4 accepts a BurstReadFile of session 0 with no file open
-(and then fails on the read); fc NAKs it InvalidSession.
+(and then fails on the read); fc NAKs it InvalidSession. PX4's session id is always 0; fc's is the one asked.
+PX4 keeps a burst's last packet as the reply to resend, so a client whose next request number follows the burst
+request's gets that packet back; fc keeps none (a repeated BurstReadFile just streams again).
 """
 
 from __future__ import annotations
@@ -259,9 +263,10 @@ def _open_regular(path: Path) -> tuple[int, int]:
 
 
 class _Session:
-    """The open file of session 0: in-memory bytes or a host file descriptor, its size fixed at the open."""
+    """The open file of session ``sid``: in-memory bytes or a host file descriptor, its size fixed at the open."""
 
-    def __init__(self, entry: _Entry) -> None:
+    def __init__(self, entry: _Entry, sid: int) -> None:
+        self.sid = sid
         self.data = entry.data
         self.fd = -1
         if entry.host is not None:
@@ -283,6 +288,7 @@ class _Session:
 
 @dataclass
 class _Burst:
+    sid: int
     seq: int
     offset: int
     sent: int
@@ -349,7 +355,7 @@ class FtpServer:
         if opcode == OP_NONE:
             return session, b""
         if opcode == OP_TERMINATE_SESSION:
-            if session != 0 or self.session is None:
+            if self.session is None or session != self.session.sid:
                 raise _NakError(ERR_INVALID_SESSION)
             self.close()
             return session, b""
@@ -363,18 +369,18 @@ class FtpServer:
                 raise _NakError(ERR_NO_SESSIONS_AVAILABLE)
             entry = self._file(_path(data))
             try:
-                self.session = _Session(entry)
+                self.session = _Session(entry, session)
             except OSError as exc:
                 raise _NakError(*_os_error(exc)) from None
-            return 0, struct.pack("<I", self.session.size & 0xFFFFFFFF)
+            return session, struct.pack("<I", self.session.size & 0xFFFFFFFF)
         if opcode in (OP_READ_FILE, OP_BURST_READ_FILE):
             s = self.session
-            if session != 0 or s is None:
+            if s is None or session != s.sid:
                 raise _NakError(ERR_INVALID_SESSION)
             if offset >= s.size:
                 raise _NakError(ERR_EOF)
             if opcode == OP_BURST_READ_FILE:
-                self._burst = _Burst(seq + 1, offset, 0, peer)
+                self._burst = _Burst(session, seq + 1, offset, 0, peer)
                 self._next_burst = 0.0
                 return session, b""
             try:
@@ -455,30 +461,29 @@ class FtpServer:
         if now < self._next_burst:
             return [], burst.peer, self._next_burst - now
         s = self.session
+        sid = burst.sid
         out: list[bytes] = []
         for _ in range(BURST_PACKETS):
             if s is None or burst.offset >= s.size:
-                out.append(_reply(burst.seq, 0, OP_NAK, OP_BURST_READ_FILE, burst.offset, bytes([ERR_EOF])))
+                out.append(_reply(burst.seq, sid, OP_NAK, OP_BURST_READ_FILE, burst.offset, bytes([ERR_EOF])))
                 self._burst = None
                 break
             try:
                 chunk = s.read(burst.offset)
             except OSError as exc:
                 code, err = _os_error(exc)
-                out.append(_reply(burst.seq, 0, OP_NAK, OP_BURST_READ_FILE, burst.offset, bytes([code, err])))
+                out.append(_reply(burst.seq, sid, OP_NAK, OP_BURST_READ_FILE, burst.offset, bytes([code, err])))
                 self._burst = None
                 break
             burst.sent += len(chunk)
             complete = burst.sent > BURST_CHUNK_BYTES or not chunk
-            out.append(_reply(burst.seq, 0, OP_ACK, OP_BURST_READ_FILE, burst.offset, chunk, complete))
+            out.append(_reply(burst.seq, sid, OP_ACK, OP_BURST_READ_FILE, burst.offset, chunk, complete))
             burst.seq = (burst.seq + 1) & 0xFFFF
             burst.offset += len(chunk)
             if complete:
                 self._burst = None
                 break
-        if out:
-            reply = out[-1]
-            self._last_reply = reply if reply[4] <= RESEND_MAX_DATA else None
+        self._last_reply = None  # a burst packet answers no request a client would repeat
         self._next_burst = now + BURST_PERIOD_S
         return out, burst.peer, BURST_PERIOD_S if self._burst is not None else SESSION_IDLE_S
 

@@ -1,5 +1,6 @@
 """Real MAVProxy against fc + simlink: it tries MAVLink FTP for the parameters, gets a NAK, falls back to the
-parameter protocol and loads the whole list; ``ftp list`` lists the served root, the metadata and the logs;
+parameter protocol and loads the whole list; ``ftp list`` lists the served root, the metadata and the logs and
+``ftp get`` downloads a file;
 ``param show`` / ``param set`` / ``param fetch`` work, INT32 values round-trip bytewise (MAVProxy decodes them
 PX4-style because fc's HEARTBEAT says MAV_AUTOPILOT_PX4), a refused value comes back as the old value with a
 STATUSTEXT, and ``arm throttle`` arms the vehicle.
@@ -189,7 +190,7 @@ def vehicle(tmp_path: Path) -> Iterator[tuple[Stack, Listener, MavProxy]]:
         yield parts
 
 
-def test_mavproxy_loads_lists_ftp_sets_and_arms(vehicle: tuple[Stack, Listener, MavProxy]) -> None:
+def test_mavproxy_loads_lists_ftp_sets_and_arms(vehicle: tuple[Stack, Listener, MavProxy], tmp_path: Path) -> None:
     stack, listener, proxy = vehicle
     # The whole list by the parameter protocol (FTP has no @PARAM/param.pck: FileNotFound; "(ftp)" would mean it
     # was read that way).
@@ -197,23 +198,29 @@ def test_mavproxy_loads_lists_ftp_sets_and_arms(vehicle: tuple[Stack, Listener, 
     assert int(m.group(1)) == COUNT and m.group(2) is None
 
     # ``ftp list``: the served root, the metadata files with their sizes, the onboard logs directory (MAVProxy
-    # asks ListDirectoryWithTime first, gets UnknownCommand as from PX4, and lists without times).
+    # asks ListDirectoryWithTime first, gets UnknownCommand as from PX4, and lists without times). Its output is
+    # asynchronous: a prompt may come first on a line.
     proxy.command("ftp list /")
-    proxy.expect(r"^ D etc$")
-    proxy.expect(r"^ D log$")
+    proxy.expect(r" D etc$")
+    proxy.expect(r" D log$")
     proxy.expect(r"Total size")
     files = MetadataFiles()
     proxy.command("ftp list /etc/extras")
-    proxy.expect(rf"^   component_general\.json\.xz\t{len(files.general)}$")
-    proxy.expect(rf"^   parameters\.json\.xz\t{len(files.parameters)}$")
+    proxy.expect(rf"   component_general\.json\.xz\t{len(files.general)}$")
+    proxy.expect(rf"   parameters\.json\.xz\t{len(files.parameters)}$")
+    # ``ftp get`` (burst reads), then the logs directory: by its listing MAVProxy has closed the file it wrote.
+    got = tmp_path / "general.json.xz"
+    proxy.command(f"ftp get /etc/extras/component_general.json.xz {got}")
+    proxy.expect(rf"Wrote {len(files.general)} bytes to ")
     proxy.command("ftp list /log")
-    proxy.expect(r"^   fc\.mcap\t\d+$")
+    proxy.expect(r"   fc\.mcap\t\d+$")
     proxy.expect(r"Total size")
+    assert got.read_bytes() == files.general
 
     proxy.command("param show POS_KP_Z")
-    proxy.expect(r"POS_KP_Z\s+5\.0\b")
+    proxy.expect(r"POS_KP_Z\s+5\.0(?!\d)")  # MAVProxy's prompt may follow on the same line
     proxy.command("param show RATE_POS")
-    proxy.expect(r"RATE_POS\s+100\b")  # INT32, decoded bytewise by MAVProxy
+    proxy.expect(r"RATE_POS\s+100(?!\d)")  # INT32, decoded bytewise by MAVProxy
 
     # A REAL32 set: applied in fc, broadcast on the other link too, read back by MAVProxy.
     proxy.command("param set POS_KP_Z 6.5")

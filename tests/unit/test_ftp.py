@@ -212,6 +212,20 @@ def test_bad_requests_get_px4s_error_codes(server: ftp.FtpServer) -> None:
     assert server.session is None
 
 
+def test_the_session_id_is_the_one_the_open_asked(server: ftp.FtpServer) -> None:
+    c = Client(server)
+    (reply,) = c.request(ftp.OP_OPEN_FILE_RO, path="/log/fc.mcap", session=223)  # MAVProxy picks its ids
+    assert ftp.header(reply)[1:3] == (223, ftp.OP_ACK)
+    assert c.nak(ftp.OP_READ_FILE, offset=0, session=0) == bytes([ftp.ERR_INVALID_SESSION])
+    (reply,) = c.request(ftp.OP_READ_FILE, offset=0, session=223)
+    assert ftp.header(reply)[1:3] == (223, ftp.OP_ACK) and reply[12:12 + ftp.MAX_DATA] == LOG_BYTES[:ftp.MAX_DATA]
+    assert c.request(ftp.OP_BURST_READ_FILE, offset=len(LOG_BYTES) - 10, session=223) == []
+    packets, _, _ = server.pump(0.0)
+    assert [ftp.header(p)[1:3] for p in packets] == [(223, ftp.OP_ACK), (223, ftp.OP_NAK)]
+    assert c.nak(ftp.OP_TERMINATE_SESSION, session=0) == bytes([ftp.ERR_INVALID_SESSION])
+    assert c.ack(ftp.OP_TERMINATE_SESSION, session=223) == b"" and server.session is None
+
+
 def test_a_repeated_sequence_number_gets_the_last_reply_again(server: ftp.FtpServer) -> None:
     c = Client(server)
     first = c.request(ftp.OP_OPEN_FILE_RO, path="/log/fc.mcap")
