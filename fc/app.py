@@ -281,6 +281,7 @@ class FlightController:
             "setpoint_refusals_suppressed": self.out.refusals_suppressed, "internal_errors": self.out.internal_errors,
             "setup_signing_refused": self.services.setup_signing_refused, "held_states": self.held_states,
             "plant_early_reads": self.plant_early_reads, "fast_exchanges": self.fast_exchanges,
+            **self.services.ftp_counters(),
         })
         return out
 

@@ -105,6 +105,12 @@ class GcsServices:
         self.ftp_active = any(server.active for server in self.ftp.values())
         return wait
 
+    def ftp_counters(self) -> dict[str, int]:
+        """MAVLink FTP requests, NAKs and resent replies (both links)."""
+        servers = self.ftp.values()
+        return {"ftp_requests": sum(s.requests for s in servers), "ftp_naks": sum(s.naks for s in servers),
+                "ftp_resends": sum(s.resends for s in servers)}
+
     def close(self) -> None:
         for server in self.ftp.values():
             server.close()

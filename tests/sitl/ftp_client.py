@@ -38,6 +38,8 @@ class FtpClient:
         self.station = station
         self.seq = seq
         self.timeout_s = timeout_s
+        self.sent = 0  # requests sent
+        self.naks = 0  # NAKs among the replies to them (not counting a burst's packets)
 
     def send(self, opcode: int, *, data: bytes = b"", offset: int = 0, session: int = 0,
              size: int | None = None, seq: int | None = None) -> int:
@@ -49,6 +51,7 @@ class FtpClient:
         payload = (HEADER.pack(seq, session, opcode, n, 0, 0, 0, offset) + data).ljust(251, b"\0")[:251]
         st = self.station
         st.send(st.mav.file_transfer_protocol_encode(0, 1, 1, list(payload)))
+        self.sent += 1
         return seq
 
     def reply(self, seq: int) -> Reply:
@@ -58,7 +61,9 @@ class FtpClient:
                                        timeout=self.timeout_s)
         assert (msg.target_system, msg.target_component) == (self.station.mav.srcSystem,
                                                             self.station.mav.srcComponent)
-        return parse(msg)
+        r = parse(msg)
+        self.naks += r.opcode == NAK
+        return r
 
     def request(self, opcode: int, **kw: Any) -> Reply:
         r = self.reply(self.send(opcode, **kw))

@@ -6,6 +6,7 @@ answering one by one, holding no file open after ResetSessions. Every wait is on
 from __future__ import annotations
 
 import os
+import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -44,6 +45,17 @@ def _open_files(pid: int, under: Path) -> list[str]:
         if target.startswith(str(under)):
             out.append(target)
     return out
+
+
+def _exit_line(stack: Stack, timeout_s: float = 10.0) -> str:
+    """fc's exit line, once the stderr reader has it (the process has exited)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        line = next((ln for ln in stack.stderr if ln.startswith("fc: stopped;")), None)
+        if line is not None:
+            return line
+        assert time.monotonic() < deadline, f"no exit line: {''.join(stack.stderr)}"
+        time.sleep(0.01)  # the reader thread appends it
 
 
 def test_logs_listed_and_downloaded_equal_the_files(stack: Stack, tmp_path: Path) -> None:
@@ -106,4 +118,9 @@ def test_random_requests_are_answered_and_leave_no_file_open(stack: Stack, tmp_p
     assert stack.proc.poll() is None
     stop_fc(stack)
     assert stack.proc.returncode == 0
+    exit_line = _exit_line(stack)
+    counters = {k: int(v) for k, v in re.findall(r"(\w+)=(-?\d+)", exit_line)}
+    # Every request counted; the NAKs fc sent are the client's less the ones that were resends of a NAK.
+    assert counters["ftp_requests"] == c.sent and counters["internal_errors"] == 0
+    assert c.naks - counters["ftp_resends"] <= counters["ftp_naks"] <= c.naks
     assert not any("Traceback" in line or "internal error" in line.lower() for line in stack.stderr)
