@@ -255,8 +255,11 @@ def test_metadata_files_hold_every_parameter_with_unit_and_range() -> None:
         general = json.load(f)
     assert general == {"version": 1, "metadataTypes": [
         {"type": 1, "uri": "mftp://" + PARAMETERS_PATH, "fileCrc": zlib.crc32(files.parameters)}]}
-    # xz as QGC's decoder reads it: CRC32 check (stream flags byte 7 = 0x01), one LZMA2 filter.
-    assert files.parameters[:6] == b"\xfd7zXZ\x00" and files.parameters[7] == 0x01
+    # xz as QGC's decoder (xz-embedded) reads it: the stream's check CRC32 (flags 0x00 0x01), one block whose one
+    # filter is LZMA2 (block flags 0x00: one filter, no size fields; filter 0x21, 1 property byte: dictionary
+    # 0x10 = 1 MiB).
+    for xz in (files.general, files.parameters):
+        assert xz[:8] == b"\xfd7zXZ\x00\x00\x01" and xz[13:17] == b"\x00\x21\x01\x10"
     doc = json.loads(lzma.decompress(files.parameters))
     assert doc["version"] == 1
     by_name = {p["name"]: p for p in doc["parameters"]}
