@@ -55,8 +55,8 @@ PARAM_REQUEST_READ by index (``param_index >= 0``) or by name (``-1``); PARAM_SE
 current value on every link (the new value, or the old one if refused). Unknown names/indexes get no
 PARAM_VALUE (PX4), only a text for a STATUSTEXT. INT32 values travel bytewise in the float field (the int32
 bytes reinterpreted as float32, as PX4 does) both ways; a PARAM_SET is decoded by the ``param_type`` it
-declares. MAVLink FTP (``fc.mavlink.ftp``) serves no ``@PARAM/param.pck``: clients
-that try it first (MAVProxy) get FileNotFound and fall back to the parameter protocol at once.
+declares. MAVLink FTP (``fc.mavlink.ftp``) serves no ``@PARAM/param.pck``: clients that try it first
+(MAVProxy) get FileNotFound and fall back to the parameter protocol at once.
 """
 
 from __future__ import annotations
