@@ -1,10 +1,10 @@
 """QGroundControl's connect sequence against a real fc over UDP, in the order of QGC's InitialConnectStateMachine
 (AUTOPILOT_VERSION, PROTOCOL_VERSION, the standard modes, the component information: COMPONENT_METADATA and its
-files over MAVLink FTP, the parameters with ``_HASH_CHECK``, the mission), each answer asserted; then the answers
-around it (COMPONENT_INFORMATION UNSUPPORTED, PROTOCOL_VERSION by MAV_CMD_REQUEST_PROTOCOL_VERSION,
-AVAILABLE_MODES by index, CURRENT_MODE requested, streamed and on a mode change, AVAILABLE_MODES_MONITOR, the
-ALTITUDE stream). Decoded with pymavlink's ``development`` dialect (the standard-modes messages are not in
-``common``). A step of QGC's sequence is one entry of :data:`QGC_STEPS` (fence and rally come after the mission).
+files over MAVLink FTP, the parameters with ``_HASH_CHECK``, the mission, the geofence, the rally points), each
+answer asserted; then the answers around it (COMPONENT_INFORMATION UNSUPPORTED, PROTOCOL_VERSION by
+MAV_CMD_REQUEST_PROTOCOL_VERSION, AVAILABLE_MODES by index, CURRENT_MODE requested, streamed and on a mode change,
+AVAILABLE_MODES_MONITOR, the ALTITUDE stream). Decoded with pymavlink's ``development`` dialect (the standard-modes
+messages are not in ``common``). A step of QGC's sequence is one entry of :data:`QGC_STEPS`.
 
 PROTOCOL_VERSION and COMPONENT_METADATA are in no dialect of this pymavlink (PROTOCOL_VERSION deprecated in
 common.xml, COMPONENT_METADATA newer than it): their frames are checked by hand, the CRC with pymavlink's x25crc and
@@ -99,13 +99,15 @@ class Connect:
 
 
 def _autopilot_version(c: Connect) -> None:
-    """AUTOPILOT_VERSION: PX4's capabilities of what fc serves, MAVLink FTP among them."""
+    """AUTOPILOT_VERSION: PX4's capabilities of what fc serves, MAVLink FTP, the geofence and rally points among
+    them."""
     gcs = c.gcs
     assert gcs.ack_result(REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == mavlink.MAV_RESULT_ACCEPTED
     av = gcs.expect_type("AUTOPILOT_VERSION", timeout=TIMEOUT_S)
     assert av.capabilities == CAPABILITIES
     for cap in (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2, mavlink.MAV_PROTOCOL_CAPABILITY_FTP,
-                mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT, mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE):
+                mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT, mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+                mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE, mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY):
         assert av.capabilities & cap, cap
     assert (av.flight_sw_version, av.uid) == (FLIGHT_SW_VERSION, 1)
 
@@ -194,17 +196,26 @@ def _parameters(c: Connect) -> None:
         assert value_from_wire(m.param_value, m.param_type) == pytest.approx(c.metadata[name]["default"]), name
 
 
-def _mission(c: Connect) -> None:
-    """The mission download: a fresh vehicle holds none (MISSION_COUNT 0 of mission_type 0, to the requester)."""
-    gcs = c.gcs
-    gcs.send(gcs.mav.mission_request_list_encode(1, 1, mavlink.MAV_MISSION_TYPE_MISSION))
-    count = gcs.expect_type("MISSION_COUNT", timeout=TIMEOUT_S)
-    assert (count.count, count.mission_type, count.target_system, count.target_component) == (0, 0, 255, 190)
+def _download(mission_type: int) -> Callable[[Connect], None]:
+    def step(c: Connect) -> None:
+        gcs = c.gcs
+        gcs.send(gcs.mav.mission_request_list_encode(1, 1, mission_type))
+        count = gcs.expect_type("MISSION_COUNT", lambda m: m.mission_type == mission_type, timeout=TIMEOUT_S)
+        assert (count.count, count.target_system, count.target_component) == (0, 255, 190)
+
+    step.__doc__ = f"The download of mission type {mission_type}: a fresh vehicle holds none (MISSION_COUNT 0)."
+    return step
 
 
-#: QGC's InitialConnectStateMachine, in its order (the geofence and rally points follow the mission).
+_mission = _download(mavlink.MAV_MISSION_TYPE_MISSION)
+_geofence = _download(mavlink.MAV_MISSION_TYPE_FENCE)
+_rally_points = _download(mavlink.MAV_MISSION_TYPE_RALLY)
+
+
+#: QGC's InitialConnectStateMachine, in its order.
 QGC_STEPS: tuple[Callable[[Connect], None], ...] = (
     _autopilot_version, _protocol_version, _standard_modes, _component_information, _parameters, _mission,
+    _geofence, _rally_points,
 )
 
 
