@@ -179,7 +179,7 @@ class FlightController:
         self.services = GcsServices(v, self.links, self.streams, self.out, signing=sign,
                                     setup_signing=opts.setup_signing, params_path=opts.params_path,
                                     params_save=opts.params_save, reset_due=self._reset_due,
-                                    log_dir=opts.log_path.parent if opts.log_path is not None else None)
+                                    log_dir=log_directory(opts.log_path))
         self.param_server = self.services.param_server
         self.exposure_warning = self.services.exposure_warning
         self.warn_exposed = self.services.warn_exposed

@@ -34,6 +34,7 @@ from fc.mavlink.gcs import MSG_ID_PING, Command, FtpRequest, GcsLink, ParamReque
 from fc.mavlink.link import Address
 from fc.mavlink.signing import VehicleSigning
 from fc.mavlink.telemetry import Streams, time_boot_ms
+from fc.onboard_logs import LOG_GLOB
 from fc.outputs import Outputs
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
@@ -70,7 +71,8 @@ class GcsServices:
         self._reset_due = reset_due
         # MAVLink FTP: the metadata files (PX4's /etc/extras) and the onboard logs directory (PX4 SITL's /log).
         self.metadata = MetadataFiles(self.param_store.table)
-        tree = ftp.FtpTree(files=self.metadata.files(), mounts={"log": log_dir} if log_dir is not None else None)
+        logs = ftp.Mount(log_dir, LOG_GLOB, subdirs=False) if log_dir is not None else None  # fc.onboard_logs' files
+        tree = ftp.FtpTree(files=self.metadata.files(), mounts={"log": logs} if logs is not None else None)
         self.ftp = {link.name: ftp.FtpServer(tree) for link in self.links}
         self.ftp_active = False  # a burst streams or a session is open: the shell calls ftp_pump (a plain flag:
         # the poll loop reads it on every pass)

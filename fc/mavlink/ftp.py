@@ -3,10 +3,10 @@
 
 The tree (:class:`FtpTree`) is virtual at the top: in-memory files at fixed paths (the component metadata,
 ``/etc/extras/...`` as on PX4) and directories of the host mounted read-only under a name (the onboard logs at
-``/log``, as PX4 SITL's root holds its ``log`` directory). A path is root-relative whether or not it starts with
-``/`` (PX4 prefixes its root to whatever the client sends); ``.`` and ``..`` are resolved lexically and a path
-that climbs above the root names nothing; inside a mount nothing that is a symbolic link, or that resolves outside
-the mount, is listed or opened.
+``/log``, as PX4 SITL's root holds its ``log`` directory: its log files only, :class:`Mount`). A path is
+root-relative whether or not it starts with ``/`` (PX4 prefixes its root to whatever the client sends); ``.`` and
+``..`` are resolved lexically and a path that climbs above the root names nothing; inside a mount nothing that is
+a symbolic link, that resolves outside the mount or that the mount does not show is listed or opened.
 
 What the server answers (PX4's behaviour and error codes):
 
@@ -40,13 +40,14 @@ request's gets that packet back; fc keeps none (a repeated BurstReadFile just st
 from __future__ import annotations
 
 import errno
+import fnmatch
 import os
 import stat
 import struct
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from fc.params import crc32_part
 from mavlean import Encoder, get_layout
@@ -56,6 +57,7 @@ __all__ = [
     "PAYLOAD_LEN",
     "FtpServer",
     "FtpTree",
+    "Mount",
     "encode",
     "header",
     "request_payload",
@@ -152,23 +154,41 @@ class _NakError(Exception):
 
 
 # ---- the served tree -----------------------------------------------------------------------------------------
+class Mount(NamedTuple):
+    """A host directory served read-only: the files whose names match ``pattern`` (fnmatch), and its
+    subdirectories if ``subdirs``."""
+
+    path: Path
+    pattern: str = "*"
+    subdirs: bool = True
+
+    def shows(self, name: str, is_dir: bool) -> bool:
+        return self.subdirs if is_dir else fnmatch.fnmatchcase(name, self.pattern)
+
+
 @dataclass(frozen=True)
 class _Entry:
-    """What a path names: a virtual directory (``children``), a virtual file (``data``) or a host path."""
+    """What a path names: a virtual directory (``children``), a virtual file (``data``) or a host path (of
+    ``mount``)."""
 
     children: tuple[tuple[str, bool, int], ...] | None = None  # (name, is_dir, size)
     data: bytes | None = None
     host: Path | None = None
+    mount: Mount | None = None
 
 
 class FtpTree:
     """The served root: ``files`` (root-relative path -> its bytes, or a callable giving them on first use) and
-    ``mounts`` (a top-level name -> a host directory served read-only)."""
+    ``mounts`` (a top-level name -> a host directory served read-only: a :class:`Mount`, or a path for the whole
+    directory)."""
 
     def __init__(self, *, files: Mapping[str, bytes | Callable[[], bytes]],
-                 mounts: Mapping[str, Path] | None = None) -> None:
+                 mounts: Mapping[str, Mount | Path] | None = None) -> None:
         self._files = {self.normalise(k): v for k, v in files.items()}
-        self._mounts = {name: Path(os.path.realpath(p)) for name, p in (mounts or {}).items()}
+        self._mounts: dict[str, Mount] = {}
+        for name, m in (mounts or {}).items():
+            mount = m if isinstance(m, Mount) else Mount(Path(m))
+            self._mounts[name] = mount._replace(path=Path(os.path.realpath(mount.path)))
         dirs: dict[str, set[str]] = {"": set(self._mounts)}
         for path in self._files:
             parts = path.split("/")
@@ -214,23 +234,29 @@ class FtpTree:
                     children.append((name, True, 0))
             return _Entry(children=tuple(children))
         top, _, rest = path.partition("/")
-        root = self._mounts.get(top)
-        if root is None:
+        mount = self._mounts.get(top)
+        if mount is None:
             return None
-        host = root / rest if rest else root
-        # Nothing that is a link, or that resolves outside the mount, is served.
+        root = mount.path
+        parts = rest.split("/") if rest else []
+        # Nothing that is a link, that resolves outside the mount or that the mount does not show is served.
         probe = root
-        for part in rest.split("/") if rest else ():
+        for i, part in enumerate(parts):
             probe = probe / part
             if probe.is_symlink():
                 return None
-        real = Path(os.path.realpath(host))
+            last = i == len(parts) - 1
+            if not (last and not probe.is_dir()) and not mount.subdirs:
+                return None
+            if last and not mount.shows(part, probe.is_dir()):
+                return None
+        real = Path(os.path.realpath(probe))
         if real != root and root not in real.parents:
             return None
-        return _Entry(host=real)
+        return _Entry(host=real, mount=mount)
 
 
-def _host_listing(directory: Path) -> tuple[tuple[str, bool, int], ...]:
+def _host_listing(directory: Path, mount: Mount) -> tuple[tuple[str, bool, int], ...]:
     dirs: list[tuple[str, bool, int]] = []
     files: list[tuple[str, bool, int]] = []
     with os.scandir(directory) as it:
@@ -242,8 +268,9 @@ def _host_listing(directory: Path) -> tuple[tuple[str, bool, int], ...]:
             except OSError:
                 continue
             if stat.S_ISDIR(st.st_mode):
-                dirs.append((de.name, True, 0))
-            elif stat.S_ISREG(st.st_mode):
+                if mount.shows(de.name, True):
+                    dirs.append((de.name, True, 0))
+            elif stat.S_ISREG(st.st_mode) and mount.shows(de.name, False):
                 files.append((de.name, False, st.st_size))
     return tuple(sorted(dirs) + sorted(files))
 
@@ -409,9 +436,9 @@ class FtpServer:
             raise _NakError(ERR_FILE_NOT_FOUND)
         if entry.children is not None:
             children = entry.children
-        elif entry.host is not None and entry.host.is_dir():
+        elif entry.host is not None and entry.mount is not None and entry.host.is_dir():
             try:
-                children = _host_listing(entry.host)
+                children = _host_listing(entry.host, entry.mount)
             except OSError:
                 raise _NakError(ERR_FILE_NOT_FOUND) from None
         else:

@@ -1,7 +1,8 @@
 """MAVLink FTP of the real ``python -m fc`` process (the fake plant of test_fc_process) over UDP, with the spec-built
-client of ``ftp_client``: the served root, the onboard log downloaded by burst reads equal to the file, the
-metadata file's CRC, and random requests (opcodes, sizes, offsets, sessions, paths, sequence numbers) that fc keeps
-answering one by one, holding no file open after ResetSessions. Every wait is on a message with a timeout."""
+client of ``ftp_client``: the served root, the onboard logs (and nothing else of their directory) downloaded by
+burst reads equal to the files, the metadata file's CRC, and random requests (opcodes, sizes, offsets, sessions,
+paths, sequence numbers) that fc keeps answering one by one, holding no file open after ResetSessions. Every wait
+is on a message with a timeout."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ftp_client import ACK, BURST, NAK, RESET, FtpClient
+from ftp_client import ACK, BURST, ERR_FILE_NOT_FOUND, NAK, OPEN_RO, RESET, FtpClient
 from test_fc_process import Stack, start_fc, stop_fc
 
 from fc.mavlink.component_metadata import GENERAL_PATH, MetadataFiles
@@ -26,7 +27,8 @@ REQUESTS = 400
 
 @pytest.fixture
 def stack(tmp_path: Path) -> Iterator[Stack]:
-    (tmp_path / "flight_1.bin").write_bytes(bytes(range(256)) * 400)  # an earlier flight's log: 102 400 bytes
+    (tmp_path / "flight_1.mcap").write_bytes(bytes(range(256)) * 400)  # an earlier flight's log: 102 400 bytes
+    (tmp_path / "notes.txt").write_text("not a log")  # beside the logs, not served
     s = start_fc(tmp_path)
     try:
         yield s
@@ -61,12 +63,14 @@ def _exit_line(stack: Stack, timeout_s: float = 10.0) -> str:
 def test_logs_listed_and_downloaded_equal_the_files(stack: Stack, tmp_path: Path) -> None:
     c = FtpClient(stack.gcs)
     assert c.list("/") == ["Detc", "Dlog"]
-    assert "Fflight_1.bin\t102400" in c.list("/log")
+    assert "Fflight_1.mcap\t102400" in c.list("/log")
+    assert not any("notes.txt" in e for e in c.list("/log"))
+    assert c.request(OPEN_RO, data=b"/log/notes.txt").data == bytes([ERR_FILE_NOT_FOUND])
     deadline = time.monotonic() + 30.0
     while not any(e.startswith("Ffc.mcap\t") for e in c.list("/log")):  # fc's log writer has created it
         assert time.monotonic() < deadline, "fc.mcap never listed"
-    assert c.download("/log/flight_1.bin") == (tmp_path / "flight_1.bin").read_bytes()
-    assert c.crc32("/log/flight_1.bin") == crc32_part((tmp_path / "flight_1.bin").read_bytes())
+    assert c.download("/log/flight_1.mcap") == (tmp_path / "flight_1.mcap").read_bytes()
+    assert c.crc32("/log/flight_1.mcap") == crc32_part((tmp_path / "flight_1.mcap").read_bytes())
     general = c.download("/" + GENERAL_PATH)
     assert general == MetadataFiles().general and c.crc32(GENERAL_PATH) == crc32_part(general)
     mcap = c.download("log/fc.mcap")  # the log being written: its bytes up to its size at the open
@@ -78,7 +82,7 @@ def test_logs_listed_and_downloaded_equal_the_files(stack: Stack, tmp_path: Path
 def test_random_requests_are_answered_and_leave_no_file_open(stack: Stack, tmp_path: Path) -> None:
     rng = np.random.default_rng(20261224)
     c = FtpClient(stack.gcs)
-    paths = [b"/", b"/log", b"log/flight_1.bin", b"/log/fc.mcap", b"/etc/extras/parameters.json.xz",
+    paths = [b"/", b"/log", b"log/flight_1.mcap", b"/log/fc.mcap", b"/etc/extras/parameters.json.xz",
              b"/../../etc/passwd", b"log/../../x", b"@PARAM/param.pck", b"/log/nope", b"\xff\xfe/log", b"/" * 239,
              b"a" * 300]
     opcodes = [*range(0, 17), 99, 128, 129, 255]
@@ -110,8 +114,8 @@ def test_random_requests_are_answered_and_leave_no_file_open(stack: Stack, tmp_p
     assert c.request(RESET).opcode == ACK
     assert _open_files(stack.proc.pid, tmp_path) == []
     # Still serving: a listing and a download after all that.
-    assert "Fflight_1.bin\t102400" in c.list("log")
-    assert c.download("log/flight_1.bin") == (tmp_path / "flight_1.bin").read_bytes()
+    assert "Fflight_1.mcap\t102400" in c.list("log")
+    assert c.download("log/flight_1.mcap") == (tmp_path / "flight_1.mcap").read_bytes()
     stack.gcs.send(stack.gcs.mav.param_request_read_encode(1, 1, b"MDL_MASS", -1))
     assert stack.gcs.expect_type("PARAM_VALUE", lambda m: m.param_id == "MDL_MASS").param_value == \
         pytest.approx(1.06)

@@ -135,6 +135,19 @@ def test_listing_splits_at_the_payload_size(tmp_path: Path) -> None:
     assert c.listing("log") == [f"F{n}\t7" for n in names]
 
 
+def test_a_mount_shows_only_its_pattern(tmp_path: Path) -> None:
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "deep.mcap").write_bytes(b"d")
+    (tmp_path / "flight.mcap").write_bytes(b"f" * 5)
+    (tmp_path / "key.txt").write_text("a signing key, say")
+    c = Client(ftp.FtpServer(ftp.FtpTree(files={}, mounts={"log": ftp.Mount(tmp_path, "*.mcap", subdirs=False)})))
+    assert c.listing("/log") == ["Fflight.mcap\t5"]
+    assert c.ack(ftp.OP_CALC_FILE_CRC32, path="/log/flight.mcap") == struct.pack("<I", crc32_part(b"f" * 5))
+    for hidden in ("/log/key.txt", "/log/sub/deep.mcap", "/log/sub"):
+        assert c.nak(ftp.OP_OPEN_FILE_RO, path=hidden) == bytes([ftp.ERR_FILE_NOT_FOUND]), hidden
+        assert c.nak(ftp.OP_LIST_DIRECTORY, path=hidden) == bytes([ftp.ERR_FILE_NOT_FOUND]), hidden
+
+
 def test_open_read_crc_and_terminate(server: ftp.FtpServer) -> None:
     c = Client(server)
     before = _open_fds()
