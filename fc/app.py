@@ -179,7 +179,8 @@ class FlightController:
         self.streams = {"gcs": Streams(GCS_RATES_HZ), "api": Streams(API_RATES_HZ)}
         self.services = GcsServices(v, self.links, self.streams, self.out, signing=sign,
                                     setup_signing=opts.setup_signing, params_path=opts.params_path,
-                                    params_save=opts.params_save, reset_due=self._reset_due)
+                                    params_save=opts.params_save, reset_due=self._reset_due,
+                                    log_dir=log_directory(opts.log_path))
         self.param_server = self.services.param_server
         # MAV_CMD_INJECT_FAILURE (fc.failure_injection): the battery and the links here, the sensors in simlink.
         self.failures = FailureInjection(params=v.params, battery=v.battery, links=self.links,
@@ -265,6 +266,7 @@ class FlightController:
         if self.log is not None:
             self.out.log_event("counters", **self.stats())  # what arrived and what was dropped, as the exit line
             self.log.close()
+        self.services.close()
         self.plant.close()
         for link in self.links:
             link.close()
@@ -292,6 +294,7 @@ class FlightController:
             "setpoint_refusals_suppressed": self.out.refusals_suppressed, "internal_errors": self.out.internal_errors,
             "setup_signing_refused": self.services.setup_signing_refused, "held_states": self.held_states,
             "plant_early_reads": self.plant_early_reads, "fast_exchanges": self.fast_exchanges,
+            **self.services.ftp_counters(),
             **self.log_download.counters(),
         })
         return out
@@ -336,6 +339,8 @@ class FlightController:
             timeout = self._next_housekeeping - now
             if self.param_server.streaming:  # a PARAM_REQUEST_LIST answer goes out in wall-paced bursts
                 timeout = min(timeout, self.param_server.pump(now))
+            if self.services.ftp_active:  # an FTP burst, or an open session's idle timeout
+                timeout = min(timeout, self.services.ftp_pump(now))
             if self.log_download.streaming:  # LOG_ENTRY / LOG_DATA: wall-paced bursts too
                 timeout = min(timeout, self.log_download.pump(now))
             events = None
@@ -745,7 +750,7 @@ class FlightController:
         odo = frame.fields
         controls = self._v_on_state(t, st, odo)  # the core: the cascade at t (zero controls disarmed)
         armed = v.armed
-        reply = plant.controls(t, controls, armed)
+        reply = plant.controls(t, controls, armed, rotors=v.cascade.rotors)
         self._reply = reply
         self._last_t = t
         plant.send(reply)
