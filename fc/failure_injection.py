@@ -5,9 +5,10 @@ UNSUPPORTED for any other unit, type or instance, DENIED for a parameter that is
 - the units fc owns act here: the battery (``off``: the pack reads disconnected; ``wrong``: it reads just below
   ``BAT_CRIT_THR``, so COM_LOW_BAT_ACT acts, as PX4's SYS_FAIL_BAT_LVL default), the MAVLink signal (``off``: the
   link goes silent both ways, instance 1 the GCS link, 2 the API link, 0 both; answered before it goes);
-- the plant's units (GPS, the odometry) are forwarded to simlink on the plant link (a COMMAND_LONG its world
-  applies in its sensor step, docs/sitl.md), and simlink's COMMAND_ACK is the answer relayed to the requester;
-  resent until answered, FAILED after :data:`PLANT_ANSWER_S` of wall time without one.
+- the plant's units (GPS, the odometry, the motors: a wrong one loses ``SIM_MOT_LOSS`` of its thrust) are
+  forwarded to simlink on the plant link (a COMMAND_LONG its world applies in its sensor step or its rotors,
+  docs/sitl.md), and simlink's COMMAND_ACK is the answer relayed to the requester; resent until answered, FAILED
+  after :data:`PLANT_ANSWER_S` of wall time without one.
 
 Type OK clears a failure. Every answer is one COMMAND_ACK on the requesting link, a refusal with a STATUSTEXT.
 """
@@ -122,7 +123,8 @@ class FailureInjection:
 
     def _forward(self, request_id: int, wall_s: float) -> None:
         self._sent_s[request_id] = wall_s
-        self._send_plant(fl.encode_command(self._encoder, self.pending[request_id].failure, request_id=request_id))
+        self._send_plant(fl.encode_command(self._encoder, self.pending[request_id].failure, request_id=request_id,
+                                           loss=self.p["SIM_MOT_LOSS"]))
 
     def _applied(self, failure: fl.Failure) -> None:
         self.injected += 1

@@ -407,6 +407,9 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
     # PX4's failure injection switch (fc.failure_injection, docs/faults.md): MAV_CMD_INJECT_FAILURE is DENIED at 0.
     ParamDef("SYS_FAILURE_EN", MAV_PARAM_TYPE_INT32, 0, 0, 1, "", "failure injection (MAV_CMD_INJECT_FAILURE)",
              values={0: "Disabled", 1: "Enabled"}),
+    ParamDef("SIM_MOT_LOSS", MAV_PARAM_TYPE_REAL32, 0.25, 0.0, 1.0, "",
+             "SITL: an injected motor failure of type wrong loses this fraction of the rotor's thrust (no PX4 "
+             "parameter)"),
 )
 
 #: Every parameter in protocol order: ``param_index`` is the position here.

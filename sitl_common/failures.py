@@ -53,13 +53,14 @@ class Unit(NamedTuple):
 _SENSOR_TYPES = frozenset({TYPE_OFF, TYPE_STUCK, TYPE_GARBAGE, TYPE_WRONG, TYPE_DELAYED, TYPE_INTERMITTENT})
 
 #: What is implemented. A unit not here, a type not in its entry, an instance beyond its count: UNSUPPORTED.
-#: The motor unit waits for the rotor-level vehicle (its off / wrong / stuck go into ``types`` then).
+#: The motor unit acts on the rotor-level vehicle's per-rotor effectiveness (instance 1..4: rotor 0..3, PX4's quad
+#: X order; off 0, wrong ``1 - SIM_MOT_LOSS``); stuck would need the actuator model to hold a rotor's command.
 UNITS: dict[int, Unit] = {
     UNIT_GPS: Unit(PLANT, _SENSOR_TYPES, 1),
     UNIT_VIO: Unit(PLANT, _SENSOR_TYPES, 1),  # the odometry fc flies on; WRONG: it drifts away from the truth
     UNIT_BATTERY: Unit(FC, frozenset({TYPE_OFF, TYPE_WRONG}), 1),  # WRONG: reads just below BAT_CRIT_THR
     UNIT_MAVLINK_SIGNAL: Unit(FC, frozenset({TYPE_OFF}), 2),  # instance 1 the GCS link, 2 the API link
-    UNIT_MOTOR: Unit(PLANT, frozenset(), 4),
+    UNIT_MOTOR: Unit(PLANT, frozenset({TYPE_OFF, TYPE_WRONG}), 4),
 }
 
 
@@ -120,12 +121,12 @@ ID_COMMAND_LONG = _LONG.msg_id
 ID_COMMAND_ACK = _ACK.msg_id
 
 
-def encode_command(enc: Encoder, failure: Failure, *, request_id: int) -> bytes:
+def encode_command(enc: Encoder, failure: Failure, *, request_id: int, loss: float = 0.0) -> bytes:
     """fc -> simlink: COMMAND_LONG INJECT_FAILURE (param1 unit, param2 type, param3 instance, param4 the request
-    id simlink's COMMAND_ACK echoes in ``result_param2``)."""
+    id simlink's COMMAND_ACK echoes in ``result_param2``, param5 a wrong motor's loss of thrust, 0..1)."""
     return enc.encode_fields("COMMAND_LONG", target_system=0, target_component=0, command=MAV_CMD_INJECT_FAILURE,
                              confirmation=0, param1=float(failure.unit), param2=float(failure.type),
-                             param3=float(failure.instance), param4=float(request_id), param5=0.0, param6=0.0,
+                             param3=float(failure.instance), param4=float(request_id), param5=float(loss), param6=0.0,
                              param7=0.0)
 
 
@@ -136,13 +137,13 @@ def encode_ack(enc: Encoder, *, command: int, result: int, request_id: int) -> b
 
 
 def decode_fields(frame: Frame) -> tuple[float, ...] | None:
-    """A COMMAND_LONG frame's (command, param1..param4) or a COMMAND_ACK's (command, result, result_param2); the
+    """A COMMAND_LONG frame's (command, param1..param5) or a COMMAND_ACK's (command, result, result_param2); the
     parser must decode these ids (``Parser(hot_ids=...)``); None for any other frame."""
     f = frame.fields
     if f is None:
         return None
     if frame.msg_id == ID_COMMAND_LONG:
-        return (f.command, f.param1, f.param2, f.param3, f.param4)
+        return (f.command, f.param1, f.param2, f.param3, f.param4, f.param5)
     if frame.msg_id == ID_COMMAND_ACK:
         return (f.command, f.result, f.result_param2)
     return None

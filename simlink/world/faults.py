@@ -116,15 +116,25 @@ class Faults:
                         for w in windows}
         self.commanded: dict[int, Active] = {}
         self.listeners: list[Callable[[int, Active | None], None]] = []
+        #: the motor unit's effect (the World's rotors: ``(instance, type, loss) -> refusal or ""``); None: no rotors
+        self.motors: Callable[[int, int, float], str] | None = None
 
-    def command(self, failure: fl.Failure, case_t_s: float) -> tuple[int, str]:
+    def command(self, failure: fl.Failure, case_t_s: float, *, loss: float = 0.0) -> tuple[int, str]:
         """A commanded failure (or its clearing, type OK) at case time ``case_t_s``: ``(MAV_RESULT, reason)``;
-        only the plant's units and the types ``sitl_common.failures.UNITS`` lists are accepted."""
+        only the plant's units and the types ``sitl_common.failures.UNITS`` lists are accepted. ``loss``: a wrong
+        motor's loss of thrust (0..1)."""
         result, reason, checked = fl.check(failure.unit, failure.type, failure.instance)
         if checked is None:
             return result, reason
         if fl.UNITS[failure.unit].where != fl.PLANT:
             return fl.UNSUPPORTED, f"Failure injection: {failure.describe()} is not the plant's"
+        if failure.unit == fl.UNIT_MOTOR:
+            if self.motors is None:
+                return fl.UNSUPPORTED, "Failure injection: no rotors in this world"
+            if not 0.0 <= loss <= 1.0:  # also NaN
+                return fl.DENIED, f"Failure injection: motor loss {loss!r} not in 0..1"
+            refusal = self.motors(failure.instance, failure.type, loss)
+            return (fl.UNSUPPORTED, refusal) if refusal else (fl.ACCEPTED, "")
         if failure.type == OK:
             if self.commanded.pop(failure.unit, None) is not None:
                 for listener in self.listeners:
@@ -136,16 +146,16 @@ class Faults:
         return fl.ACCEPTED, ""
 
     def answer(self, fields: tuple[float, ...], case_t_s: float) -> tuple[int, int, str]:
-        """A plant-link COMMAND_LONG's (command, param1..param4) at case time ``case_t_s`` (docs/sitl.md "Failure
+        """A plant-link COMMAND_LONG's (command, param1..param5) at case time ``case_t_s`` (docs/sitl.md "Failure
         injection on the plant link"): ``(MAV_RESULT, the request id to echo, what happened)``; INJECT_FAILURE goes
         to :meth:`command`, any other command is UNSUPPORTED."""
-        command, p1, p2, p3, p4 = fields
+        command, p1, p2, p3, p4, p5 = fields
         request_id = int(p4) if p4 == p4 and abs(p4) < 2**31 else 0
         if command != fl.MAV_CMD_INJECT_FAILURE:
             return fl.UNSUPPORTED, request_id, f"command {command:g} unsupported"
         result, reason, failure = fl.check(p1, p2, p3)
         if failure is not None:
-            result, reason = self.command(failure, case_t_s)
+            result, reason = self.command(failure, case_t_s, loss=p5)
         what = failure.describe() if failure is not None else f"({p1:g}, {p2:g}, {p3:g})"
         return result, request_id, f"failure {what}: {reason or 'accepted'}"
 

@@ -25,7 +25,7 @@ from simlink.world import kernel as wk
 from simlink.world import step as ws
 from simlink.world.actuators import lag_coefficients
 from simlink.world.config import WorldConfig
-from simlink.world.faults import OK, VIO_DELAY_S, Active, Faults
+from simlink.world.faults import OFF, OK, VIO_DELAY_S, WRONG, Active, Faults
 from simlink.world.rotors import rotor_effectiveness, set_effectiveness
 from simlink.world.sensors import BLOCK, Noise, measure_core, sensor_arrays
 from simlink.world.wind import Wind
@@ -116,6 +116,8 @@ class World:
         p[wk.P_VIO_TYPE], p[wk.P_VIO_START], p[wk.P_VIO_END] = self.faults.window(fl.UNIT_VIO)
         p[wk.P_VIO_DELAY] = vio_delay
         self.faults.listeners.append(self._on_fault)
+        if self.rotors:
+            self.faults.motors = self._motor_failure
         self._p = p
         self.wind = Wind(w.wind, h_s=h)
         self.noise = Noise(random=w.sensors.random)
@@ -175,6 +177,14 @@ class World:
         self._iv[wk.I_NOISE] = self.noise.index
         measure_core(self._x, self.noise.row(), self._walk, p[wk.P_SIGMA:wk.P_SIGMA + 12], p[wk.P_BIAS:wk.P_BIAS + 12],
                      p[wk.P_WALK:wk.P_WALK + 12], p[wk.P_DROPOUT], False, self._meas)
+
+    def _motor_failure(self, instance: int, ftype: int, loss: float) -> str:
+        """MAV_CMD_INJECT_FAILURE motor (``Faults.command``): rotor ``instance - 1`` (0: all) delivers nothing
+        (off), ``1 - loss`` of its thrust (wrong) or all of it again (ok), from the next exchange on."""
+        value = {OK: 1.0, OFF: 0.0, WRONG: 1.0 - loss}[ftype]
+        for rotor in range(4) if instance == 0 else (instance - 1,):
+            self.set_rotor_effectiveness(rotor, value)
+        return ""
 
     def _on_fault(self, unit: int, active: Active | None) -> None:
         """A commanded failure of ``unit`` changed (``Faults.command``): the odometry's into the kernel state."""

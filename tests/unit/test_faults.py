@@ -44,7 +44,8 @@ def test_the_table_accepts_what_is_implemented_and_refuses_the_rest_as_px4() -> 
     assert fl.check(4.2, 0.6, 0.4)[2] == fl.Failure(GPS, OFF, 0)  # PX4 rounds: (int)(x + 0.5)
     for params, result in (((55, OFF, 0), fl.UNSUPPORTED), ((GPS, 99, 0), fl.UNSUPPORTED),
                            ((GPS, OFF, 7), fl.UNSUPPORTED), ((GPS, fl.TYPE_SLOW, 0), fl.UNSUPPORTED),
-                           ((fl.UNIT_MOTOR, OFF, 1), fl.UNSUPPORTED), ((BATTERY, STUCK, 0), fl.UNSUPPORTED),
+                           ((fl.UNIT_MOTOR, STUCK, 1), fl.UNSUPPORTED), ((fl.UNIT_MOTOR, OFF, 5), fl.UNSUPPORTED),
+                           ((BATTERY, STUCK, 0), fl.UNSUPPORTED),
                            ((LINK, OFF, 3), fl.UNSUPPORTED), ((math.nan, OFF, 0), fl.DENIED),
                            ((GPS, math.inf, 0), fl.DENIED), ((GPS, OFF, 1e9), fl.DENIED)):
         result_got, reason, failure = fl.check(*params)
@@ -55,10 +56,10 @@ def test_the_table_accepts_what_is_implemented_and_refuses_the_rest_as_px4() -> 
 
 def test_plant_link_command_and_ack_round_trip() -> None:
     enc = Encoder(1, 1)
-    data = fl.encode_command(enc, fl.Failure(VIO, DELAYED, 1), request_id=77) + fl.encode_ack(
+    data = fl.encode_command(enc, fl.Failure(VIO, DELAYED, 1), request_id=77, loss=0.5) + fl.encode_ack(
         enc, command=fl.MAV_CMD_INJECT_FAILURE, result=fl.UNSUPPORTED, request_id=77)
     frames = Parser(hot_ids=(fl.ID_COMMAND_LONG, fl.ID_COMMAND_ACK)).feed(data)
-    assert [fl.decode_fields(f) for f in frames] == [(420, 6.0, 6.0, 1.0, 77.0), (420, 3, 77)]
+    assert [fl.decode_fields(f) for f in frames] == [(420, 6.0, 6.0, 1.0, 77.0, 0.5), (420, 3, 77)]
 
 
 def test_a_scenario_schedules_only_implemented_failures_one_window_per_unit() -> None:
@@ -191,6 +192,26 @@ def test_a_scheduled_odometry_failure_and_a_commanded_one_give_the_same_samples(
     assert commanded == scheduled
 
 
+def test_a_motor_failure_sets_the_rotors_effectiveness_and_a_world_without_rotors_refuses_it() -> None:
+    rotors = _world_config({"rotors": {"enabled": True}})
+    world = World(params=VehicleParams(), world=rotors, initial_state=(0.0, 0.0, 10.0, *(0.0,) * 9))
+    motor = fl.UNIT_MOTOR
+    assert world.faults.answer((420, motor, WRONG, 2, 1, 0.25), 0.0)[0] == fl.ACCEPTED  # rotor 1 (PX4's motor 2)
+    assert world.rotor_effectiveness == (1.0, 0.75, 1.0, 1.0)
+    assert world.faults.answer((420, motor, OFF, 4, 2, 0.25), 0.0)[0] == fl.ACCEPTED
+    assert world.rotor_effectiveness == (1.0, 0.75, 1.0, 0.0)
+    assert world.faults.answer((420, motor, WRONG, 1, 3, math.nan), 0.0)[0] == fl.DENIED
+    assert world.faults.answer((420, motor, OK, 0, 4, 0.0), 0.0)[0] == fl.ACCEPTED  # all four healthy again
+    assert world.rotor_effectiveness == (1.0, 1.0, 1.0, 1.0)
+    result, request_id, text = _world().faults.answer((420, motor, OFF, 1, 5, 0.0), 0.0)
+    assert (result, request_id, text) == (fl.UNSUPPORTED, 5, "failure motor 1 off: Failure injection: no rotors in "
+                                                            "this world")
+
+
+def _world_config(spec: dict) -> WorldConfig:
+    return TypeAdapter(WorldConfig).validate_python(spec)
+
+
 # ---- fc's service ----------------------------------------------------------------------------------------------
 class _Links:
     def __init__(self) -> None:
@@ -206,8 +227,8 @@ def _service(*, enabled: int = 1, gps: bool = True, plant_up: bool = True):
     def emit(replies) -> None:  # what the shell sends: the link's silence at that moment
         out.extend((r, [link.udp.silent for link in links]) for r in replies)
 
-    svc = FailureInjection(params={"SYS_FAILURE_EN": float(enabled)}, battery=battery, links=links,
-                           has_gps=lambda: gps, plant_up=lambda: plant_up, send_plant=sent.append,
+    svc = FailureInjection(params={"SYS_FAILURE_EN": float(enabled), "SIM_MOT_LOSS": 0.25}, battery=battery,
+                           links=links, has_gps=lambda: gps, plant_up=lambda: plant_up, send_plant=sent.append,
                            encoder=Encoder(1, 1), emit=emit)
     return svc, out, sent, battery, links
 
@@ -237,8 +258,8 @@ def test_fc_forwards_a_plant_failure_resends_it_and_relays_simlinks_answer_or_fa
     svc.handle("gcs", _req(VIO, DELAYED), wall_s=10.0)
     assert out == [] and len(sent) == 1  # no answer before simlink's
     (frame,) = Parser(hot_ids=(fl.ID_COMMAND_LONG,)).feed(sent[0])
-    command, p1, p2, p3, request_id = fl.decode_fields(frame)
-    assert (command, p1, p2, p3) == (420, VIO, DELAYED, 0)
+    command, p1, p2, p3, request_id, loss = fl.decode_fields(frame)
+    assert (command, p1, p2, p3, loss) == (420, VIO, DELAYED, 0, 0.25)
     svc.poll(10.05)
     assert len(sent) == 1
     svc.poll(10.15)
