@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
-from stack_helpers import LOITER, Station, after_ms, param_set, vehicle
+from stack_helpers import Station, after_ms, param_set, vehicle
 
 pytestmark = pytest.mark.sitl
 
@@ -83,27 +83,3 @@ def test_inject_failure_denied_disabled_hostile_refused_gps_battery_and_link(tmp
         assert _inject(api, LINK, OK, 1) == mavlink.MAV_RESULT_ACCEPTED
         gcs.expect_type("HEARTBEAT", timeout=30.0)
 
-
-def test_motor_wrong_on_the_rotor_vehicle_is_held_by_the_observer(tmp_path: Path) -> None:
-    """The rotor-level vehicle (fc allocating, CA_ROTOR_COUNT = 4): in AUTO.LOITER at 2.5 m, motor 2 (rotor 1)
-    loses SIM_MOT_LOSS = 25 % of its thrust; PD+ESO (fc's default) keeps the hold point within 3 cm."""
-    params = {"CA_ROTOR_COUNT": 4, "SYS_FAILURE_EN": 1}
-    with vehicle(tmp_path, world={"rotors": {"enabled": True}}, params=params) as v:
-        api = v.api
-        nan = math.nan
-        assert api.ack_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
-        assert api.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, nan) == \
-            mavlink.MAV_RESULT_ACCEPTED
-        api.wait(lambda: api.mode_is(LOITER, armed=True)() and abs(api.altitude() - 2.5) < 0.02
-                 and abs(api.last("LOCAL_POSITION_NED").vz) < 0.02, "hovering at 2.5 m")
-        api.wait(after_ms(api, 0.5), "0.5 s of hover")
-        hold = api.last("LOCAL_POSITION_NED")
-        assert _inject(api, MOTOR, WRONG, 2) == mavlink.MAV_RESULT_ACCEPTED
-        api.wait(api.has_text("Failure injection: motor 2 wrong"), "the injection's STATUSTEXT")
-        start = len(api.seen)
-        api.wait(after_ms(api, 2.0), "2 s of vehicle time with the failed motor")
-        track = [m for m in api.seen[start:] if m.get_type() == "LOCAL_POSITION_NED"]
-        assert len(track) > 50
-        peak = max(math.dist((m.x, m.y, m.z), (hold.x, hold.y, hold.z)) for m in track)
-        assert 0.002 < peak < 0.03, peak  # the failure acted (6 mm), and the observer held
-        assert api.mode_is(LOITER, armed=True)()

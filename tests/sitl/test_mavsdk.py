@@ -134,15 +134,20 @@ class Session:
 
 
 @contextmanager
-def _session(root: Path, speed: str = SPEED, *, world: str = "") -> Iterator[Session]:
-    """``world``: the scenario's ``world`` key as a YAML flow mapping (default: the ideal world)."""
+def _session(root: Path, speed: str = SPEED, *, world: str = "", params: str = "") -> Iterator[Session]:
+    """``world``: the scenario's ``world`` key as a YAML flow mapping (default: the ideal world); ``params``: fc's
+    parameter file's lines (``NAME: value``)."""
     root.mkdir(parents=True, exist_ok=True)
     scenario = root / "scenario.yaml"
     scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n" + (f"world: {world}\n" if world else ""),
                         encoding="utf-8")
+    extra: list[str] = []
+    if params:
+        (root / "params.yaml").write_text(params, encoding="utf-8")
+        extra = ["--params", str(root / "params.yaml")]
     sdk, port = _listening_sdk()
     stack = Stack(speed=speed, scenario=scenario, sim_port=0, gcs_bind=0, api_bind=0,
-                  api_remote=f"127.0.0.1:{port}", gcs_remote="127.0.0.1:9", log_dir=root)
+                  api_remote=f"127.0.0.1:{port}", gcs_remote="127.0.0.1:9", log_dir=root, extra_fc_args=extra)
     try:
         stack.start()
         system = sdk.first_autopilot(TIMEOUT_S)
