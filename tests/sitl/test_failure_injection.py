@@ -6,11 +6,12 @@ link both ways until OK."""
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
-from stack_helpers import Station, after_ms, param_set, vehicle
+from stack_helpers import LAND, Station, after_ms, param_set, vehicle
 
 pytestmark = pytest.mark.sitl
 
@@ -83,3 +84,25 @@ def test_inject_failure_denied_disabled_hostile_refused_gps_battery_and_link(tmp
         assert _inject(api, LINK, OK, 1) == mavlink.MAV_RESULT_ACCEPTED
         gcs.expect_type("HEARTBEAT", timeout=30.0)
 
+
+
+def test_mavlink_signal_off_loses_the_gcs_and_nav_dll_act_acts(tmp_path: Path) -> None:
+    """The GCS link (instance 1) failed while armed: its ground station goes on heartbeating, fc hears nothing; after
+    COM_DL_LOSS_T (5 s, simulated and wall) "GCS link lost" and NAV_DLL_ACT 3 (Land), seen on the API link; after
+    OK the heartbeats are heard again: "GCS link regained"."""
+    params = {"SYS_FAILURE_EN": 1, "NAV_DLL_ACT": 3, "COM_DL_LOSS_T": 5, "COM_DISARM_LAND": -1}
+    with vehicle(tmp_path, params=params) as v:
+        gcs, api = v.gcs, v.api
+        assert gcs.ack_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+        assert _inject(api, LINK, OFF, 1) == mavlink.MAV_RESULT_ACCEPTED
+        deadline = time.monotonic() + 30.0
+        while not api.mode_is(LAND, armed=True)():  # the GCS station heartbeats into the failed link
+            assert time.monotonic() < deadline, "no NAV_DLL_ACT landing"
+            gcs.heartbeat()
+            api._pump(time.monotonic() + 0.3)
+        assert api.has_text("GCS link lost")()
+        assert _inject(api, LINK, OK, 1) == mavlink.MAV_RESULT_ACCEPTED
+        while not api.has_text("GCS link regained")():
+            assert time.monotonic() < deadline + 30.0, "the link did not come back"
+            gcs.heartbeat()
+            api._pump(time.monotonic() + 0.3)
