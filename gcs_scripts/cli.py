@@ -40,7 +40,7 @@ def _paper(args: argparse.Namespace) -> int:
     metrics = run_paper(Path(args.out), mode="in-process" if args.in_process else "sitl",
                         cases=tuple(args.case or PAPER_CASES), fc_config=args.fc_config,
                         sim_config=args.sim_config, cases_file=args.cases, speed=args.speed, pin=not args.no_pin,
-                        world=args.world)
+                        world=args.world, controllers=tuple(args.controller) if args.controller else None)
     rows = evaluate(metrics)
     met = sum(r["passed"] for r in rows)
     print(f"{met} of {len(rows)} checks passed; see {Path(args.out) / 'report.md'}")
@@ -161,8 +161,13 @@ def main(argv: list[str] | None = None) -> int:
     paper.add_argument("--sim-config", help="plant YAML over simlink/defaults.yaml")
     paper.add_argument("--cases", help="cases YAML over gcs_scripts/experiments/cases.yaml")
     paper.add_argument("--world", default="ideal", help=WORLD_HELP + " (default: ideal, the paper's world; "
-                       "any other also flies PD+ESO robust)")
+                       "any other flies PD lag-tuned, PD+ESO and PD+ESO robust: each the same configuration in "
+                       "every world)")
     paper.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
+    paper.add_argument("--controller", action="append", metavar="NAME|FILE",
+                       help="fly this controller (repeatable): a name of the case book or an fc YAML such as sitl "
+                            "tune's tuned.yaml (default: PD and PD+ESO in the ideal world; PD lag-tuned, PD+ESO and "
+                            "PD+ESO robust in any other)")
     paper.set_defaults(func=_paper)
     up = sub.add_parser("up", help="start simlink + fc (ground plane, landed at the origin)")
     up.add_argument("--instances", type=int, default=1)

@@ -308,8 +308,9 @@ def _db(x: float) -> float:
 
 
 def analyze_channel(config: FcConfig, world: LoopWorld, channel: int, *, e_max: float = E_MAX,
-                    circle: bool = True) -> ChannelResult:
-    """The loop analysis of one channel (module docstring); ``circle=False`` skips the circle criterion."""
+                    circle: bool = True, noise: bool = True) -> ChannelResult:
+    """The loop analysis of one channel (module docstring); ``circle=False`` skips the circle criterion,
+    ``noise=False`` the noise gains (NaN: stability and margins only, e.g. ``sitl tune``'s constraint)."""
     closed = _system(config, world, channel, open_loop=False)
     poles = closed.poles()
     stable = bool(np.all(poles.real < 0.0))
@@ -330,6 +331,8 @@ def analyze_channel(config: FcConfig, world: LoopWorld, channel: int, *, e_max: 
         variance s^2 at fs has the flat two-sided PSD s^2 / fs over |f| < fs / 2."""
         if not stable:
             return math.inf, math.inf
+        if not noise:
+            return math.nan, math.nan
         t_nu = ct.ss(ss_closed.A, ss_closed.B[:, [column]], ss_closed.C[[0], :], ss_closed.D[[0], [column]])
         mag = np.abs(t_nu(1j * w)).ravel()
         return float(math.sqrt(2.0 / fs * np.trapezoid(mag**2, w / (2 * math.pi)))), float(mag.max())
@@ -337,6 +340,7 @@ def analyze_channel(config: FcConfig, world: LoopWorld, channel: int, *, e_max: 
     rms_gain, peak_gain = gains(0)
     rate_gain, _ = gains(1)
     total = math.hypot(rms_gain * world.noise[channel], rate_gain * world.rate_noise[channel]) if stable else math.inf
+    total = total if noise or not stable else math.nan
     result = ChannelResult(
         channel=CHANNELS[channel], stable=stable, rightmost_poles=[complex(z) for z in rightmost],
         gain_margin_db=_db(gm), phase_margin_deg=float(pm), crossover_radps=float(wgc),
@@ -461,7 +465,7 @@ def run_analyze(*, config_file: str | None = None, world: str = "ideal", control
     out = []
     for case in cases:
         for ctrl in controllers:
-            overrides = book.controller_overrides(case, controller=ctrl, world=loop_world.name)
+            overrides = book.controller_overrides(case, controller=ctrl)
             config = load_config(config_file, overrides=overrides)
             results = [analyze_channel(config, loop_world, c, e_max=e_max) for c in range(6)]
             out.append((case, ctrl, results))

@@ -1,14 +1,21 @@
 # The paper's five simulation cases (Section 4; DECISIONS.md), each flown with PD alone and with PD+ESO.
 # Times are case time: t = 0 when the vehicle is released. Frame: the paper's (ENU, z up).
-# Realistic-world values below are derived with `sitl analyze --world realistic` (docs/observer.md).
-controllers:               # named flight-controller configurations, laid over the case's gains
-  pd:                      # PD alone (measured velocity)
+# The lag-tuned and robust values below were derived with `sitl analyze --world realistic` (docs/observer.md).
+controllers:               # named flight-controller configurations: each is complete and flies the same in every
+                           # world (a vehicle's controller does not know its world); gain_sets: its own rows of
+                           # the position gains in place of Table 2's (per gain set; the rest fly Table 2's)
+  pd:                      # PD alone (measured velocity), the paper's gains
     label: PD
     fc: {observer: {enabled: false}}
-    worlds:                # the paper's attitude gains (wn = 100) are unstable behind 25 ms motors + 7 ms delay
-      realistic: {attitude: {kp: [196.0, 196.0, 5.0], kd: [28.0, 28.0, 5.0], feedforward: true}}
+  pd_lag:                  # PD tuned for motor lag and sensor delay (derived for the realistic world: the paper's
+    label: PD lag-tuned    # attitude gains, wn = 100, are unstable behind 25 ms motors + 7 ms delay)
+    fc:
+      observer: {enabled: false}
+      attitude: {kp: [196.0, 196.0, 5.0], kd: [28.0, 28.0, 5.0], feedforward: true}
+    gain_sets:             # Case II's y (20, 25) outruns the lag-tuned attitude loop: x, y, z derived for it
+      case_II: {kp: [10.0, 10.0, 100.0], kd: [6.0, 6.0, 25.0]}
   pd_eso:  {label: PD+ESO, fc: {observer: {enabled: true}}}    # the paper's PD+ESO (Table 3 observer), as is
-  pd_eso_robust:           # the recommended configuration for a realistic world (docs/observer.md)
+  pd_eso_robust:           # PD+ESO for lag, delay and noise: the recommended configuration (docs/observer.md)
     label: PD+ESO robust
     fc:
       attitude: {kp: [196.0, 196.0, 5.0], kd: [28.0, 28.0, 5.0], feedforward: true}
@@ -17,15 +24,11 @@ controllers:               # named flight-controller configurations, laid over t
         bandwidth_radps: [30.0, 30.0, 30.0, 150.0, 150.0, 30.0]   # linear ESOs (Gao 2003)
         compensation: [1.0, 1.0, 1.0, 0.0, 0.0, 1.0]   # roll/pitch: z2 as the rate, no compensation
     gain_sets:             # its own position gains (the z observer costs margin: Case II's z row is unstable)
-      realistic:
-        case_I:  {kp: [5.0, 5.0, 5.0], kd: [5.0, 5.0, 5.0]}
-        case_II: {kp: [5.0, 5.0, 10.0], kd: [5.0, 5.0, 3.0]}  # z stiffer on the helix: the attitude lag's thrust deficit
+      case_I:  {kp: [5.0, 5.0, 5.0], kd: [5.0, 5.0, 5.0]}
+      case_II: {kp: [5.0, 5.0, 10.0], kd: [5.0, 5.0, 3.0]}  # z stiffer on the helix: the attitude lag's thrust deficit
 gain_sets:                 # Table 2 (position PD gains, x y z)
   case_I:  {kp: [5.0, 5.0, 5.0],    kd: [5.0, 5.0, 5.0]}
   case_II: {kp: [10.0, 20.0, 35.0], kd: [10.0, 25.0, 35.0]}
-world_gain_sets:           # rows a world's loops cannot fly, replaced there (every controller without its own)
-  realistic:               # Case II's y (20, 25) outruns the realistic attitude loop: x, y, z derived for PD there
-    case_II: {kp: [10.0, 10.0, 100.0], kd: [6.0, 6.0, 25.0]}
 cases:
   step:                    # 4.1 Case I
     duration_s: 10.0

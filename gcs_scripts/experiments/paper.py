@@ -12,7 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from gcs_scripts.experiments.cases import PAPER_CASES, load_cases, paper_controllers
+from gcs_scripts.experiments.cases import PAPER_CASES, load_cases, paper_controllers, with_controllers
+from gcs_scripts.experiments.flown import flown_config, write_config
 from gcs_scripts.experiments.inprocess import run_case
 from gcs_scripts.experiments.metrics import METRICS
 from gcs_scripts.experiments.report import controllers_of, markdown, write_figures
@@ -51,22 +52,27 @@ def run_paper(
     controllers: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     """Fly every case in ``world`` (a named world or a world YAML) with the world's controllers
-    (``paper_controllers(world)``: PD and PD+ESO in the ideal world, and PD+ESO robust beside them in any other;
-    or ``controllers``), in-process or through the SITL stack with the in-process reference beside it; write
-    metrics.json, report.md, figures and traces (and, for SITL, the logs)."""
+    (``paper_controllers(world)``: PD and PD+ESO in the ideal world; PD tuned for lag and delay, PD+ESO and
+    PD+ESO robust in any other; or ``controllers``: names of the case book or controller files), in-process or
+    through the SITL stack with the in-process reference beside it; write metrics.json (with each flight's fc
+    configuration as flown: its digest and its file under ``controllers/``), report.md, figures and traces
+    (and, for SITL, the logs). A controller flies the same configuration in every world."""
     mark("paper:start")
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "traces").mkdir(exist_ok=True)
-    book = load_cases(cases_file)
+    layer, flown = with_controllers(None, controllers or paper_controllers(world))
+    book = load_cases(cases_file, overrides=layer)
     world_cfg = load_world(world)
-    flown = controllers or paper_controllers(str(world))
+    if progress:
+        print(f"sitl paper: world {world}: flying " + ", ".join(f"{c} ({book.label(c)})" for c in flown),
+              file=sys.stderr, flush=True)
     for ctrl in flown:
         if ctrl not in book.controllers:
             raise KeyError(f"controller {ctrl!r}: not one of {sorted(book.controllers)}")
     labels = {c: book.label(c) for c in flown}
     metrics: dict[str, Any] = {"mode": mode, "world": str(world), "world_params": world_params(world_cfg),
                                "controllers": list(flown), "labels": labels,
-                               "cases": {}}
+                               "cases": {}, "fc_configs": {}}
     reference: dict[str, Any] | None = {} if mode == "sitl" else None
     traces: dict[tuple[str, str], Trace] = {}
     total = len(cases) * len(flown)
@@ -75,14 +81,15 @@ def run_paper(
         metrics["cases"][name] = {}
         if reference is not None:
             reference[name] = {}
+        metrics["fc_configs"][name] = {}
         for ctrl in flown:
             t0 = time.perf_counter()
-            # what the controller and the case's gain set are in this world (cases.yaml: worlds, world_gain_sets)
-            per_world = book.controller_overrides(name, controller=ctrl, world=str(world))
+            metrics["fc_configs"][name][ctrl] = write_config(
+                flown_config(book, name, controller=ctrl, fc_config=fc_config), out_dir / "controllers")
 
-            def in_process(name: str = name, ctrl: str = ctrl, per_world: dict = per_world) -> Trace:
+            def in_process(name: str = name, ctrl: str = ctrl) -> Trace:
                 trace = run_case(book, name, controller=ctrl, fc_config=fc_config, sim_config=sim_config,
-                                 world=world_cfg, fc_overrides=per_world)
+                                 world=world_cfg)
                 assert trace is not None
                 return trace
 
@@ -97,8 +104,7 @@ def run_paper(
                 # the in-process reference is computed while the stack's processes load their kernels
                 trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=out_dir / "logs" / f"{name}_{ctrl}",
                                       speed=speed, fc_config=fc_config, sim_config=sim_config, pin=pin,
-                                      world=world_cfg, fc_overrides=per_world,
-                                      while_starting=reference_run)
+                                      world=world_cfg, while_starting=reference_run)
             else:
                 trace = in_process()
             wall = time.perf_counter() - t0
@@ -116,7 +122,7 @@ def run_paper(
                       f"{wall:5.2f} s wall ({mode})", file=sys.stderr, flush=True)
     if reference is not None:
         metrics["in_process_reference"] = reference
-    notes = NOTES if world == DEFAULT_WORLD else world_notes(metrics, book=book, world=str(world),
+    notes = NOTES if str(world) == DEFAULT_WORLD else world_notes(metrics, book=book, world=str(world),
                                                              fc_config=fc_config)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     (out_dir / "report.md").write_text(markdown(metrics, notes=notes), encoding="utf-8")
@@ -160,8 +166,8 @@ def world_notes(metrics: dict[str, Any], *, book: Any, world: str, fc_config: st
              "measurement noise causes):", ""]
     for ctrl in metrics["controllers"]:
         for case in cases:
-            gains = book.gains_for(case, world=world, controller=ctrl)
-            config = load_config(fc_config, overrides=book.controller_overrides(case, controller=ctrl, world=world))
+            gains = book.gains_for(case, controller=ctrl)
+            config = load_config(fc_config, overrides=book.controller_overrides(case, controller=ctrl))
             results = [analyze_channel(config, loop_world, c, circle=False) for c in range(6)]
             cells = []
             for c, r in enumerate(results):

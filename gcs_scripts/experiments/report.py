@@ -22,7 +22,8 @@ from gcs_scripts.experiments.cases import PAPER_CONTROLLERS
 from gcs_scripts.experiments.trace import Trace
 
 CONTROLLERS = PAPER_CONTROLLERS  # what the ideal world flies (and the default when metrics do not say)
-LABELS = {"pd": "PD", "pd_eso": "PD+ESO", "pd_eso_robust": "PD+ESO robust"}
+LABELS = {"pd": "PD", "pd_lag": "PD lag-tuned", "pd_eso": "PD+ESO", "pd_eso_robust": "PD+ESO robust"}
+NO_OBSERVER = ("pd", "pd_lag")  # the controllers without an ESO (no estimate to draw)
 
 
 def controllers_of(metrics: dict[str, Any]) -> tuple[str, ...]:
@@ -95,24 +96,25 @@ RATIOS = (
 )
 
 
-# Targets in any world other than the paper's ideal one (issue 8): (case, metric, controller, spec).
+# Targets in any world other than the paper's ideal one (issue 8), for PD tuned for lag and delay and PD+ESO
+# robust: (case, metric, controller, spec).
 _HELIX_RMS = _le(0.10)
 WORLD_TARGETS: tuple[tuple[str, str, str, tuple[str, Callable[[float], bool]]], ...] = tuple(
     (case, metric, ctrl, _HELIX_RMS)
     for case, metric in (("helix", "rms_error_5_10s_m"),)
-    for ctrl in ("pd", "pd_eso_robust")
+    for ctrl in ("pd_lag", "pd_eso_robust")
 )
 # ... nothing diverges for these controllers: every metric finite and the tracking error over the flight's second
 # half (late_error_max_m, gcs_scripts.experiments.paper.bounded) under this bound ...
-WORLD_FINITE = ("pd", "pd_eso_robust")
+WORLD_FINITE = ("pd_lag", "pd_eso_robust")
 LATE_ERROR_MAX_M = 1.0
 # ... the robust observer cuts the disturbance-caused peak against PD ...
 WORLD_RATIOS = (
-    ("yaw_gust", "peak_deviation_deg", "pd", "pd_eso_robust", 5.0),
-    ("z_gust", "peak_deviation_m", "pd", "pd_eso_robust", 5.0),
+    ("yaw_gust", "peak_deviation_deg", "pd_lag", "pd_eso_robust", 5.0),
+    ("z_gust", "peak_deviation_m", "pd_lag", "pd_eso_robust", 5.0),
 )
 # ... and tracks the helix no worse than PD.
-WORLD_NO_WORSE = (("helix", "rms_error_5_10s_m", "pd_eso_robust", "pd"),)
+WORLD_NO_WORSE = (("helix", "rms_error_5_10s_m", "pd_eso_robust", "pd_lag"),)
 
 # In SITL mode the flight-core targets hold too, except this one, which is relaxed to the PD target.
 SITL_OVERRIDES = {("helix", "rms_error_5_10s_m", "pd_eso"): _le(0.025)}
@@ -327,7 +329,7 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
         if not both(case):
             continue
         fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-        ref = traces[(case, "pd")]
+        ref = traces[(case, CONTROLLERS_FLOWN[0])]
         for i, axis in enumerate("xyz"):
             ax = axes[i]
             ax.plot(ref.t_s, ref.ref_pos[:, i], "k--", lw=1, label="reference")
@@ -347,7 +349,7 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
             continue
         fig = plt.figure(figsize=(7, 6))
         ax = fig.add_subplot(projection="3d")
-        ref = traces[(case, "pd")]
+        ref = traces[(case, CONTROLLERS_FLOWN[0])]
         if case == "step":
             ax.plot(*np.stack([ref.pos[0], ref.ref_pos[-1]]).T, "k--", lw=1, label="straight line")
         else:
@@ -368,7 +370,7 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
         ("yaw_gust", 5, "rad/s^2", "fig10_yaw_eso_estimate.png", "ESO estimate, yaw disturbance (Fig. 10)"),
         ("z_gust", 2, "m/s^2", "fig12_z_eso_estimate.png", "ESO estimate, z disturbance (Fig. 12)"),
     ):
-        observed = [c for c in CONTROLLERS_FLOWN if c != "pd" and (case, c) in traces]
+        observed = [c for c in CONTROLLERS_FLOWN if c not in NO_OBSERVER and (case, c) in traces]
         if not observed:
             continue
         tr = traces[(case, observed[0])]
@@ -398,7 +400,7 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
         if not both(case):
             continue
         fig, ax = plt.subplots(figsize=(8, 4))
-        ref = traces[(case, "pd")]
+        ref = traces[(case, CONTROLLERS_FLOWN[0])]
         ax.plot(ref.t_s, ref_series(ref), "k--", lw=1, label="reference")
         for ctrl in CONTROLLERS_FLOWN:
             tr = traces[(case, ctrl)]

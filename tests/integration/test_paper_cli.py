@@ -73,21 +73,23 @@ def test_sitl_paper_flies_a_named_world_and_records_its_parameters(tmp_path: Pat
     assert params["actuators"]["tau_s"] == [0.025] * 4 and params["sensors"]["delay_steps"] == 5
     assert params["wind"]["mean_mps"] == [5.0, 0.0, 0.0] and params["mismatch"]["mass_scale"] == 1.1
     # The yaw loop is slow enough for the lagged motors: the case flies, and the world shows in its numbers.
-    pd = doc["cases"]["yaw_gust"]["pd"]
+    pd = doc["cases"]["yaw_gust"]["pd_lag"]
     assert 20.0 < pd["peak_deviation_deg"] < 40.0
-    # Outside the ideal world the recommended observer flies beside the paper's two (labels from the case book),
-    # and the report says, from the loop analysis, why the paper's PD+ESO fails there.
-    assert doc["controllers"] == ["pd", "pd_eso", "pd_eso_robust"]
+    # Outside the ideal world PD tuned for lag and delay, the paper's PD+ESO and the recommended observer fly
+    # (labels from the case book; the command says which), and the report says, from the loop analysis, why
+    # the paper's PD+ESO fails there.
+    assert doc["controllers"] == ["pd_lag", "pd_eso", "pd_eso_robust"]
+    assert ("flying pd_lag (PD lag-tuned), pd_eso (PD+ESO), pd_eso_robust (PD+ESO robust)" in proc.stderr)
     assert doc["labels"]["pd_eso_robust"] == "PD+ESO robust"
     robust = doc["cases"]["yaw_gust"]["pd_eso_robust"]
     assert pd["peak_deviation_deg"] / robust["peak_deviation_deg"] >= 5.0
     report = (out / "report.md").read_text()
     assert "| target PD+ESO robust | PD+ESO robust |" in report
-    assert "| yaw_gust | peak_deviation_deg PD / PD+ESO robust | >= 5 |" in report
+    assert "| yaw_gust | peak_deviation_deg PD lag-tuned / PD+ESO robust | >= 5 |" in report
     # one line per controller and gain set flown (here Case I's, the gust's), analysed as flown
     assert "**PD+ESO**, yaw_gust (position kp 5/5/5, kd 5/5/5): the loops of x, y, roll, pitch are unstable here" \
         in report
-    assert "**PD**, yaw_gust (position kp 5/5/5, kd 5/5/5): every loop stable" in report
+    assert "**PD lag-tuned**, yaw_gust (position kp 5/5/5, kd 5/5/5): every loop stable" in report
     assert "--case helix" not in report
 
 

@@ -148,10 +148,8 @@ def test_the_realistic_helix_flies_the_same_in_process_and_through_sitl(tmp_path
     before the first tilt reference stopped feeding a rate forward, the two runs were metres apart by 1 s)."""
     book = load_cases(overrides={"cases": {"helix": {"duration_s": 3.0}}})
     world = load_world("realistic")
-    per_world = book.controller_overrides("helix", controller="pd_eso_robust", world="realistic")
-    sitl = fly_case_sitl(book, "helix", controller="pd_eso_robust", flight_dir=tmp_path / "robust", world=world,
-                         fc_overrides=per_world)
-    ref = run_case(book, "helix", controller="pd_eso_robust", world=world, fc_overrides=per_world)
+    sitl = fly_case_sitl(book, "helix", controller="pd_eso_robust", flight_dir=tmp_path / "robust", world=world)
+    ref = run_case(book, "helix", controller="pd_eso_robust", world=world)
     assert ref is not None
     assert sitl.t_s[-1] == ref.t_s[-1] == 3.0  # the SITL trace ends with the case, as the in-process one does
     steps = ref.state[::2]  # in-process rows per physics step, SITL per exchange

@@ -69,24 +69,23 @@ def test_linear_eso_loop_separates_into_the_pd_poles_and_the_observer_triple_pol
 def test_a_gain_set_the_simulation_shows_unstable_is_flagged_unstable() -> None:
     """PD alone in the realistic world (25 ms motors, 7 ms of delays): with the paper's attitude gains (wn = 100
     rad/s) the simulation diverges (hundreds of metres in 10 s) and analyze finds roll/pitch unstable; with the
-    case book's realistic attitude gains (kp 100, kd 20) both agree it holds."""
+    case book's PD tuned for lag and delay (kp 196, kd 28) both agree it holds."""
     book = load_cases()
     world = an.load_world("realistic")
     verdicts = {}
-    for settings in ("ideal", "realistic"):  # whose controller settings: the paper's, or the realistic world's
-        over = book.controller_overrides("yaw_gust", controller="pd", world=settings)
-        config = load_config(None, overrides=over)
+    for settings in ("pd", "pd_lag"):  # the paper's PD, and PD tuned for lag and delay
+        config = load_config(None, overrides=book.controller_overrides("yaw_gust", controller=settings))
         loops = [an.analyze_channel(config, world, c, circle=False) for c in (3, 4)]
         with np.errstate(all="ignore"):
-            trace = run_case(book, "yaw_gust", controller="pd", world="realistic", fc_overrides=over)
+            trace = run_case(book, "yaw_gust", controller=settings, world="realistic")
         assert trace is not None
         late = np.linalg.norm(trace.pos - trace.ref_pos, axis=1)[-2000:]  # the last 2 s
         verdicts[settings] = ([r.stable for r in loops], min(r.phase_margin_deg for r in loops),
                               float(np.nanmax(late)))
-    assert verdicts["ideal"][0] == [False, False] and verdicts["ideal"][1] < 0.0
-    assert not verdicts["ideal"][2] < 10.0  # diverged (or not finite)
-    assert verdicts["realistic"][0] == [True, True] and verdicts["realistic"][1] > 30.0
-    assert verdicts["realistic"][2] < 1.0
+    assert verdicts["pd"][0] == [False, False] and verdicts["pd"][1] < 0.0
+    assert not verdicts["pd"][2] < 10.0  # diverged (or not finite)
+    assert verdicts["pd_lag"][0] == [True, True] and verdicts["pd_lag"][1] > 30.0
+    assert verdicts["pd_lag"][2] < 1.0
 
 
 def test_the_papers_attitude_loop_loses_its_phase_margin_to_the_realistic_worlds_lag_and_delay() -> None:
@@ -112,11 +111,11 @@ def test_the_papers_eso_passes_the_circle_criterion_only_near_its_linear_zone() 
 
 
 def test_cli_analyze_prints_the_table_and_refuses_an_unknown_world(capsys: pytest.CaptureFixture[str]) -> None:
-    """PD alone in the realistic world flies the case book's attitude gains for that world (cases.yaml): every
-    loop stable (the paper's attitude gains are not: the test above)."""
-    assert main(["analyze", "--controller", "pd", "--case", "step", "--world", "realistic"]) == 0
+    """PD tuned for lag and delay (cases.yaml) in the realistic world: every loop stable (the paper's attitude
+    gains are not: the test above)."""
+    assert main(["analyze", "--controller", "pd_lag", "--case", "step", "--world", "realistic"]) == 0
     out = capsys.readouterr().out
-    assert "## step / pd in world 'realistic'" in out and "| roll | yes |" in out
+    assert "## step / pd_lag in world 'realistic'" in out and "| roll | yes |" in out
     assert "0 unstable channel loop(s)" in out
     assert main(["analyze", "--world", "nowhere"]) == 2
     assert "world = 'nowhere': not one of" in capsys.readouterr().err
@@ -128,15 +127,16 @@ def test_cli_analyze_json_is_the_table_as_numbers(tmp_path, capsys: pytest.Captu
     import json
 
     out = tmp_path / "analyze.json"
-    assert main(["analyze", "--controller", "pd", "--case", "step", "--world", "realistic", "--json", str(out)]) == 0
+    assert main(["analyze", "--controller", "pd_lag", "--case", "step", "--world", "realistic", "--json",
+                 str(out)]) == 0
     table = capsys.readouterr().out
 
     def strict(name: str) -> None:
         raise AssertionError(f"{name} in the JSON")
 
     doc = json.loads(out.read_text(encoding="utf-8"), parse_constant=strict)
-    assert list(doc) == ["step"] and list(doc["step"]) == ["pd"]
-    run = doc["step"]["pd"]
+    assert list(doc) == ["step"] and list(doc["step"]) == ["pd_lag"]
+    run = doc["step"]["pd_lag"]
     assert run["world"]["name"] == "realistic" and run["world"]["motor_tau_s"] > 0.0
     assert list(run["channels"]) == ["x", "y", "z", "roll", "pitch", "yaw"]
     for name, ch in run["channels"].items():

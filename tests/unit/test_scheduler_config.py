@@ -88,35 +88,31 @@ def test_a_controller_with_an_invalid_fc_key_is_refused_by_name() -> None:
         load_cases(overrides=bad)
 
 
-def test_a_world_can_replace_a_gain_set_and_add_controller_settings() -> None:
-    """cases.yaml: in the realistic world Case II's row is replaced (for every controller without its own row) and
-    PD alone flies the attitude gains that world's lag allows; the robust configuration flies its own rows
-    there; the ideal world is the paper's as before."""
+def test_each_named_controller_is_one_configuration_in_every_world() -> None:
+    """cases.yaml: a controller does not know its world. PD tuned for lag and delay flies the attitude gains the
+    realistic world's lag allows and its own Case II row; the robust configuration flies its own rows; the
+    paper's PD and PD+ESO fly Table 2; a controller's rows name gain sets of the book; a world key is refused."""
     book = load_cases()
-    ideal = load_fc_config(overrides=book.controller_overrides("helix", controller="pd"))
-    real = load_fc_config(overrides=book.controller_overrides("helix", controller="pd", world="realistic"))
-    assert ideal.position.kp == (10.0, 20.0, 35.0) and ideal.attitude.kp == (10000.0, 10000.0, 5.0)
-    assert real.position.kp == (10.0, 10.0, 100.0) and real.position.kd == (6.0, 6.0, 25.0)
-    assert real.attitude.kp == (196.0, 196.0, 5.0) and real.attitude.kd == (28.0, 28.0, 5.0)
-    assert real.attitude.feedforward is True and real.observer.enabled is False
-    paper_eso = load_fc_config(overrides=book.controller_overrides("helix", controller="pd_eso", world="realistic"))
-    assert paper_eso.attitude.kp == (10000.0, 10000.0, 5.0)  # reported as it is
-    assert paper_eso.position.kp == (10.0, 10.0, 100.0)
-    robust = load_fc_config(overrides=book.controller_overrides("z_gust", controller="pd_eso_robust",
-                                                                world="realistic"))
+    pd = load_fc_config(overrides=book.controller_overrides("helix", controller="pd"))
+    assert pd.position.kp == (10.0, 20.0, 35.0) and pd.attitude.kp == (10000.0, 10000.0, 5.0)
+    lag = load_fc_config(overrides=book.controller_overrides("helix", controller="pd_lag"))
+    assert lag.position.kp == (10.0, 10.0, 100.0) and lag.position.kd == (6.0, 6.0, 25.0)
+    assert lag.attitude.kp == (196.0, 196.0, 5.0) and lag.attitude.kd == (28.0, 28.0, 5.0)
+    assert lag.attitude.feedforward is True and lag.observer.enabled is False
+    lag_step = load_fc_config(overrides=book.controller_overrides("step", controller="pd_lag"))
+    assert lag_step.position.kp == (5.0, 5.0, 5.0)  # no row of its own for Case I: Table 2's
+    paper_eso = load_fc_config(overrides=book.controller_overrides("helix", controller="pd_eso"))
+    assert paper_eso.attitude.kp == (10000.0, 10000.0, 5.0) and paper_eso.position.kp == (10.0, 20.0, 35.0)
+    robust = load_fc_config(overrides=book.controller_overrides("z_gust", controller="pd_eso_robust"))
     assert robust.observer.bandwidth_radps[2] > 0.0 and robust.observer.compensation[3] == 0.0
     assert robust.position.kp == (5.0, 5.0, 5.0)
-    robust_helix = load_fc_config(overrides=book.controller_overrides("helix", controller="pd_eso_robust",
-                                                                      world="realistic"))
+    robust_helix = load_fc_config(overrides=book.controller_overrides("helix", controller="pd_eso_robust"))
     assert robust_helix.position.kp == (5.0, 5.0, 10.0) and robust_helix.position.kd == (5.0, 5.0, 3.0)
-    robust_ideal = load_fc_config(overrides=book.controller_overrides("helix", controller="pd_eso_robust"))
-    assert robust_ideal.position.kp == (10.0, 20.0, 35.0)  # no row of its own in the ideal world: Table 2's
     assert book.label("pd_eso_robust") == "PD+ESO robust"
-    with pytest.raises(ConfigError, match=r"world_gain_sets\.windy\.case_IX: not one of gain_sets"):
-        load_cases(overrides={"world_gain_sets": {"windy": {"case_IX": {"kp": [1.0] * 3, "kd": [1.0] * 3}}}})
-    bad_row = {"controllers": {"pd": {"gain_sets": {"windy": {"case_IX": {"kp": [1.0] * 3, "kd": [1.0] * 3}}}}}}
-    with pytest.raises(ConfigError, match=r"controllers\.pd\.gain_sets\.windy\.case_IX: not one of gain_sets"):
+    bad_row = {"controllers": {"pd": {"gain_sets": {"case_IX": {"kp": [1.0] * 3, "kd": [1.0] * 3}}}}}
+    with pytest.raises(ConfigError, match=r"controllers\.pd\.gain_sets\.case_IX: not one of gain_sets"):
         load_cases(overrides=bad_row)
-    bad = {"controllers": {"pd": {"worlds": {"windy": {"attitude": {"kd": [-1.0, 1.0, 1.0]}}}}}}
-    with pytest.raises(ConfigError, match=r"controllers\.pd\.worlds\.windy: .*attitude\.kd"):
-        load_cases(overrides=bad)
+    with pytest.raises(ConfigError, match=r"controllers\.pd\.worlds"):
+        load_cases(overrides={"controllers": {"pd": {"worlds": {"realistic": {}}}}})
+    with pytest.raises(ConfigError, match="world_gain_sets"):
+        load_cases(overrides={"world_gain_sets": {"realistic": {}}})

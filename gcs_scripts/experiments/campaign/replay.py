@@ -54,6 +54,11 @@ def replay(campaign_dir: Path, run_id: str, out_dir: Path, *, through: str = "in
                                                                                               "scenario."))]
     lines = [f"replay of {run_id} ({through}): status {row['status']} (table: {table_row['status']})"]
     agrees = row["status"] == table_row["status"] or through == "sitl"
+    if "fc_digest" in table_row:  # the controller's configuration as flown: the same file
+        same = row["fc_digest"] == table_row["fc_digest"]
+        lines.append(f"  fc configuration: {row['fc_digest']} (table {table_row['fc_digest']})"
+                     + ("" if same else "  MISMATCH"))
+        agrees &= same
     for m in metrics:
         ref, now = table_row.get(m), row.get(m)
         if ref is None or now is None:

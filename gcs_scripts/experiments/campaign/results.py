@@ -1,6 +1,7 @@
 """A campaign directory: ``campaign.json`` (the spec that made it), ``parts/`` (one parquet file per finished
-chunk, each written whole then renamed into place) and ``results.parquet`` (the parts consolidated, one row per
-run, sorted by run index).
+chunk, each written whole then renamed into place), ``controllers/`` (each fc configuration as flown, named by its
+digest: a row's ``fc_file``) and ``results.parquet`` (the parts consolidated, one row per run, sorted by run
+index).
 
 A killed campaign loses only the chunks in flight; ``run`` again on the same directory flies only the runs no
 part holds, and refuses a directory made by a different spec.
@@ -19,7 +20,11 @@ import pyarrow.parquet as pq
 
 from gcs_scripts.experiments.campaign.spec import Spec, SpecError, spec_record
 
-FIRST = ("run_id", "index", "controller", "grid", "sample", "seed")
+#: The row key carrying a run's flown fc configuration as YAML to ``write_part`` (written as the row's
+#: ``fc_file``, once; kept out of the table).
+FC_YAML = "fc_config_yaml"
+
+FIRST = ("run_id", "index", "controller", "grid", "sample", "seed", "fc_digest", "fc_file")
 LAST = ("status", "error", "wall_s")
 
 
@@ -60,7 +65,18 @@ class CampaignDir:
         return out
 
     def write_part(self, rows: Sequence[dict[str, Any]]) -> Path:
-        """Rows of one finished chunk -> ``parts/part-FIRST-LAST.parquet`` (whole or not at all)."""
+        """Rows of one finished chunk -> ``parts/part-FIRST-LAST.parquet`` (whole or not at all); each row's
+        configuration as flown -> its ``fc_file`` (once)."""
+        kept = []
+        for r in rows:
+            r = dict(r)
+            text = r.pop(FC_YAML, None)
+            if text is not None and not (self.path / r["fc_file"]).exists():
+                target = self.path / r["fc_file"]
+                target.parent.mkdir(parents=True, exist_ok=True)
+                _write_atomic(target, text.encode())
+            kept.append(r)
+        rows = kept
         table = rows_to_table(rows)
         idx = sorted(r["index"] for r in rows)
         path = self.parts / f"part-{idx[0]:07d}-{idx[-1]:07d}-{len(idx)}.parquet"

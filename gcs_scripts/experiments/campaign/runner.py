@@ -19,12 +19,16 @@ from typing import Any
 import numpy as np
 
 from gcs_scripts.experiments.campaign.batch import BatchRun, fly_batch, supported
+from gcs_scripts.experiments.campaign.results import FC_YAML
 from gcs_scripts.experiments.campaign.spec import Run, Spec, spec_from_record
+from gcs_scripts.experiments.flown import config_yaml, digest, flown_config
 from gcs_scripts.experiments.inprocess import DivergedError, run_case
 from gcs_scripts.experiments.metrics import METRICS
 from gcs_scripts.experiments.trace import Trace
 
 STATUSES = ("ok", "diverged", "failed")
+_FLOWN: dict[tuple[str, str, str], tuple[str, str]] = {}
+_FLOWN_MAX = 256
 
 
 def run_case_args(spec: Spec, run: Run) -> dict[str, Any]:
@@ -40,9 +44,26 @@ def column_value(spec: Spec, key: str, value: Any) -> Any:
     return float(value) if dim.numeric else json.dumps(value)
 
 
+def flown(spec: Spec, run: Run) -> tuple[str, str]:
+    """The digest and the YAML of the fc configuration ``run`` flies (``gcs_scripts.experiments.flown``)."""
+    key = (spec.digest, run.controller, json.dumps(run.fc_overrides, sort_keys=True))
+    got = _FLOWN.get(key)
+    if got is None:
+        if len(_FLOWN) >= _FLOWN_MAX:
+            del _FLOWN[next(iter(_FLOWN))]
+        config = flown_config(spec.book, spec.case, controller=run.controller, fc_overrides=run.fc_overrides)
+        d = digest(config)
+        got = _FLOWN[key] = (d, config_yaml(config, header=f"fc configuration as flown, digest {d}"))
+    return got
+
+
 def base_row(spec: Spec, run: Run) -> dict[str, Any]:
+    """The run's identity, its dimension values and its controller's configuration as flown (``fc_digest``,
+    ``fc_file`` in the campaign directory)."""
+    d, text = flown(spec, run)
     row: dict[str, Any] = {"run_id": run.run_id, "index": run.index, "controller": run.controller,
-                           "grid": run.grid, "sample": run.sample, "seed": run.seed}
+                           "grid": run.grid, "sample": run.sample, "seed": run.seed,
+                           "fc_digest": d, "fc_file": f"controllers/{d}.yaml", FC_YAML: text}
     for key, value in run.values.items():
         row[key] = column_value(spec, key, value)
     return row

@@ -35,7 +35,7 @@ def run_book(spec: Spec, run: Run) -> CaseBook:
     if scenario:
         case = validate(_CASE, merge(_CASE.dump_python(case), scenario), source="scenario overrides")
     ctrl = book.controllers[run.controller]
-    controller = Controller(label=ctrl.label, fc=merge(ctrl.fc, run.fc_overrides))
+    controller = Controller(label=ctrl.label, fc=merge(ctrl.fc, run.fc_overrides), gain_sets=ctrl.gain_sets)
     return dataclasses.replace(book, cases={**book.cases, spec.case: case},
                                controllers={**book.controllers, run.controller: controller})
 

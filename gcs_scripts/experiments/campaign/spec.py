@@ -47,7 +47,7 @@ from pydantic import TypeAdapter, ValidationError
 
 from fc.config import FcConfig
 from fc.config import load_config as load_fc_config
-from gcs_scripts.experiments.cases import Case, CaseBook, load_cases
+from gcs_scripts.experiments.cases import Case, CaseBook, is_controller_file, load_cases, with_controllers
 from simlink.config import SimConfig
 from simlink.config import load_config as load_sim_config
 from simlink.world.config import WorldConfig, load_world, world_params
@@ -600,6 +600,13 @@ def load_spec(path: str | Path, *, cases: str | Path | None = None) -> Spec:
             cases_path = path.parent / cases_path
         cases_data = read_yaml(cases_path)
     data = {k: v for k, v in data.items() if k != "cases"}
+    ctrls = data.get("controllers")
+    if isinstance(ctrls, list) and any(isinstance(c, str) and is_controller_file(c) for c in ctrls):
+        try:  # a controller file (e.g. sitl tune's tuned.yaml, relative to the spec) flies as its stem
+            cases_data, names = with_controllers(cases_data, ctrls, base=path.parent)
+        except ConfigError as exc:
+            raise SpecError(f"{path}: controllers: {exc}") from None
+        data["controllers"] = list(names)
     return build_spec(data, cases_data=cases_data, source=str(path))
 
 
