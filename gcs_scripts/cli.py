@@ -11,6 +11,8 @@
   tracking error per leg (``gcs_scripts.station.mission``).
 - ``sitl campaign run SPEC.yaml --out DIR`` / ``report DIR`` / ``replay DIR RUN_ID``: many flights from a spec
   (``gcs_scripts/campaign``).
+- ``sitl tune SPEC.yaml --out DIR``: gains that hold over a distribution of worlds (Optuna over campaigns):
+  tuned.yaml, report.md (``gcs_scripts/experiments/tune``).
 - ``sitl analyze [--config F] [--world W] [--controller C] [--case N]``: per channel, the paper's circle
   criterion and the loop linearised at hover with the world's lags and delays (poles, margins, noise gain).
 """
@@ -220,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     from gcs_scripts.experiments.campaign.cli import add_parser as add_campaign
 
     add_campaign(sub)
+    from gcs_scripts.experiments.tune.cli import add_parser as add_tune
+
+    add_tune(sub)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

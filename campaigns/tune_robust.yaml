@@ -1,0 +1,55 @@
+# Tune PD+ESO robust (hand-tuned at one point: the realistic world, seed 1) over a distribution of worlds around
+# it, for the helix's tracking and the z gust's peak, with every loop's margins met at the realistic world:
+#   sitl tune campaigns/tune_robust.yaml --out results/tune_robust [--executor dask] [--trials N]
+# Each trial flies 50 worlds per case (100 flights), the same worlds for every trial (seed); the hold-out flies
+# 100 other worlds per case (holdout.seed) with the result, the start and PD tuned for lag and delay.
+# Motor lag, position noise and delay are drawn from a list (one value for every motor / axis: the campaign's
+# uniform draws one value per key, which would give four different motors).
+name: tune_robust
+description: PD+ESO robust over wind 1-10 m/s (light or moderate turbulence), position noise 2-15 mm, mass x0.85-1.3, motor lag 15-40 ms, sensor delay 2-10 ms
+start: pd_eso_robust
+cases: [helix, z_gust]
+world: realistic
+samples: 50
+seed: 2026
+divergence: {max_error_m: 5.0}
+dimensions:
+  scenario.world.wind.mean_mps[0]: {uniform: [1.0, 10.0]}                       # m/s
+  scenario.world.wind.turbulence: {choice: [light, moderate]}
+  scenario.world.sensors.position.noise_sigma: {choice: [[0.002, 0.002, 0.002], [0.004, 0.004, 0.004],
+                                                        [0.006, 0.006, 0.006], [0.008, 0.008, 0.008],
+                                                        [0.010, 0.010, 0.010], [0.0125, 0.0125, 0.0125],
+                                                        [0.015, 0.015, 0.015]]}  # m
+  scenario.world.mismatch.mass_scale: {uniform: [0.85, 1.3]}                    # true mass / fc's model mass
+  scenario.world.actuators.tau_s: {choice: [[0.015, 0.015, 0.015, 0.015], [0.020, 0.020, 0.020, 0.020],
+                                            [0.025, 0.025, 0.025, 0.025], [0.030, 0.030, 0.030, 0.030],
+                                            [0.035, 0.035, 0.035, 0.035], [0.040, 0.040, 0.040, 0.040]]}  # s
+  scenario.world.sensors.delay_steps: {choice: [2, 3, 4, 5, 6, 7, 8, 9, 10]}  # ms (1 ms physics steps)
+params:                          # one value at each key (roll and pitch alike; x and y alike); bounds around
+                                 # where `sitl analyze --world realistic` finds the margins (docs/observer.md)
+  att_kp: {keys: ["fc.attitude.kp[0]", "fc.attitude.kp[1]"], low: 50.0, high: 200.0, log: true}
+  att_kd: {keys: ["fc.attitude.kd[0]", "fc.attitude.kd[1]"], low: 12.0, high: 30.0}
+  yaw_kp: {keys: ["fc.attitude.kp[2]"], low: 1.0, high: 8.0, log: true}
+  yaw_kd: {keys: ["fc.attitude.kd[2]"], low: 1.5, high: 6.0}
+  pos_kp_xy: {keys: ["fc.position.kp[0]", "fc.position.kp[1]"], low: 2.0, high: 10.0}
+  pos_kd_xy: {keys: ["fc.position.kd[0]", "fc.position.kd[1]"], low: 2.0, high: 10.0}
+  pos_kp_z: {keys: ["fc.position.kp[2]"], low: 4.0, high: 15.0}
+  pos_kd_z: {keys: ["fc.position.kd[2]"], low: 1.5, high: 6.0}
+  eso_bw_xy: {keys: ["fc.observer.bandwidth_radps[0]", "fc.observer.bandwidth_radps[1]"], low: 10.0, high: 50.0,
+              log: true}
+  eso_bw_z: {keys: ["fc.observer.bandwidth_radps[2]"], low: 15.0, high: 60.0, log: true}
+  eso_bw_att: {keys: ["fc.observer.bandwidth_radps[3]", "fc.observer.bandwidth_radps[4]"], low: 100.0,
+               high: 300.0, log: true}
+  eso_bw_yaw: {keys: ["fc.observer.bandwidth_radps[5]"], low: 10.0, high: 40.0, log: true}
+objective:                       # p90s, and a quarter of the worst runs (the worst corner counts)
+  - {case: helix, metric: rms_error_5_10s_m, quantile: 0.9, weight: 1.0}
+  - {case: z_gust, metric: peak_deviation_m, quantile: 0.9, weight: 1.0}
+  - {case: helix, metric: rms_error_5_10s_m, quantile: 1.0, weight: 0.25}
+  - {case: z_gust, metric: peak_deviation_m, quantile: 1.0, weight: 0.25}
+constraints: {phase_margin_deg: 30.0, gain_margin_db: 6.0, max_diverged: 0}
+optimizer: {sampler: tpe, trials: 100, seed: 1}
+holdout: {samples: 100, seed: 4242, compare: [pd_lag]}
+targets:                         # issue 23's, on the hold-out
+  - {case: helix, metric: rms_error_5_10s_m, stat: p90, max: 0.09}
+  - {case: z_gust, metric: peak_deviation_m, stat: p90, max: 0.18}
+worst_no_worse_than: pd_lag
