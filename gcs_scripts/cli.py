@@ -80,6 +80,10 @@ def _up(args: argparse.Namespace) -> int:
         except SigningKeyError as exc:
             print(f"sitl up: {exc}", file=sys.stderr)
             return 2
+    if args.fc_config is not None:
+        from fc.config import load_config as load_fc_config
+
+        load_fc_config(args.fc_config)  # refused here, naming key and range, before anything starts
     home = None
     if args.home is not None:
         from fc.geo import GeoError, parse_home
@@ -91,7 +95,8 @@ def _up(args: argparse.Namespace) -> int:
             return 2
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
                    pin=not args.no_pin, signing_key=key, world=args.world, free_ports=args.free_ports,
-                   foxglove_port=args.foxglove, home=home)
+                   foxglove_port=args.foxglove, home=home,
+                   fc_config=Path(args.fc_config) if args.fc_config else None)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -176,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--speed", default="1", help="1 = real time (default), max = as fast as possible")
     up.add_argument("--log-dir", help="write sim.mcap and fc.mcap per vehicle here")
     up.add_argument("--world", default=None, help=WORLD_HELP + " (default: ideal)")
+    up.add_argument("--fc-config", metavar="FILE", help="every fc's configuration (sitl-fc --config), e.g. a "
+                    "controller as flown (a campaign's controllers/*.yaml) or sitl tune's tuned.yaml")
     up.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
     up.add_argument("--signing-key", metavar="FILE",
                     help="MAVLink 2 signing with the key in FILE (64 hexadecimal characters), passed to every fc")

@@ -234,13 +234,15 @@ def start_live(port: int, pair_cpu: int | None) -> LiveServer:
 
 def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: bool = True, pin: bool = True,
             signing_key: Path | None = None, world: str | None = None, free_ports: bool = False,
-            foxglove_port: int | None = None, home: tuple[float, float, float] | None = None) -> int:
+            foxglove_port: int | None = None, home: tuple[float, float, float] | None = None,
+            fc_config: Path | None = None) -> int:
     """``sitl up``: start the stack(s), print the ports, stop everything on Ctrl-C; non-zero if one dies.
     ``pin``: each vehicle's simlink + fc on one CPU (``sitl_common.cpus.plan_cpus``); ``signing_key``: every fc
     signs with that key (``sitl-fc --signing-key``). ``free_ports``: every socket on a free port (printed) and no
     default destination: fc talks to the peers that talk to it. ``foxglove_port``: serve every vehicle live on a
     Foxglove WebSocket there (``gcs_scripts.station.foxglove_live``); without ``log_dir`` the logs that feed it go to a
-    scratch directory. ``home``: every vehicle's geodetic home (``Stack.home``: fc's and simlink's ``--home``)."""
+    scratch directory. ``home``: every vehicle's geodetic home (``Stack.home``: fc's and simlink's ``--home``).
+    ``fc_config``: every fc's configuration file (``sitl-fc --config``: e.g. a controller as flown, tuned.yaml)."""
     stacks = []
     placement = plan_cpus(instances) if pin else [None] * instances
     scenario = None
@@ -274,7 +276,8 @@ def sitl_up(*, instances: int, speed: str, log_dir: Path | None, world_ground: b
                          "api_remote": "127.0.0.1:0"}
             stack = Stack(instance=i, speed=speed, scenario=scenario, world=world,
                           log_dir=None if log_dir is None else log_dir / f"vehicle{i}", cpu=placement[i],
-                          signing_key=signing_key, env={} if live is None else live.env(i), home=home, **ports)
+                          signing_key=signing_key, env={} if live is None else live.env(i), home=home,
+                          fc_config=fc_config, **ports)
             stack.start()
             stacks.append(stack)
             assert stack.sim is not None and stack.fc is not None

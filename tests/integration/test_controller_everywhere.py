@@ -87,6 +87,16 @@ def test_a_controller_file_flies_as_a_named_controller_in_paper_and_campaigns(tm
         load_spec(spec_path)
 
 
+def test_sitl_up_refuses_a_bad_fc_config_before_anything_starts(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                                                ) -> None:
+    from gcs_scripts.cli import main
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("attitude: {kd: [-1.0, 1.0, 1.0]}\n", encoding="utf-8")
+    assert main(["up", "--fc-config", str(bad)]) == 2
+    assert "attitude.kd.0 = -1.0: Input should be greater than or equal to 0" in capsys.readouterr().err
+
+
 @pytest.mark.sitl
 def test_a_controller_flies_the_same_through_sitl_in_a_world_file(tmp_path: Path) -> None:
     """Through simlink + fc, PD tuned for lag and delay on 2 s of the helix in the world file: the in-process
