@@ -123,17 +123,16 @@ def score(spec: TuneSpec, flown: Flown) -> tuple[float, dict[str, float]]:
     return value, terms
 
 
+@dataclass(frozen=True)
 class Objective:
     """Optuna's objective: a trial's params -> candidate -> margins (pruned if short) -> flights -> score."""
 
-    def __init__(self, spec: TuneSpec, out_dir: Path, *, executor: str, workers: int | None,
-                 scheduler: str | None, progress: bool) -> None:
-        self.spec = spec
-        self.out_dir = out_dir
-        self.executor = executor
-        self.workers = workers
-        self.scheduler = scheduler
-        self.progress = progress
+    spec: TuneSpec
+    out_dir: Path
+    executor: str
+    workers: int | None
+    scheduler: str | None
+    progress: bool
 
     def __call__(self, trial: optuna.Trial) -> float:
         t0 = time.perf_counter()
