@@ -53,10 +53,10 @@ def checks(spec: TuneSpec, result: dict[str, Any], margins: Margins) -> list[tup
         v = result[t.case][TUNED][t.metric][t.stat]
         out.append((f"{t.case} {t.metric} {t.stat} = {v:.4g} <= {t.max:g}", v <= t.max))
     if d.worst_no_worse_than:
-        for term in d.objective:
-            mine = result[term.case][TUNED][term.metric]["max"]
-            theirs = result[term.case][d.worst_no_worse_than][term.metric]["max"]
-            out.append((f"{term.case} {term.metric} worst run {mine:.4g} <= {d.worst_no_worse_than}'s {theirs:.4g}",
+        for case, metric in dict.fromkeys((t.case, t.metric) for t in d.objective):
+            mine = result[case][TUNED][metric]["max"]
+            theirs = result[case][d.worst_no_worse_than][metric]["max"]
+            out.append((f"{case} {metric} worst run {mine:.4g} <= {d.worst_no_worse_than}'s {theirs:.4g}",
                         mine <= theirs))
     for case in result:
         n = result[case][TUNED]["diverged"]
