@@ -47,7 +47,15 @@ def _values(study: optuna.Study) -> list[tuple[int, str, float | None, dict]]:
     return [(t.number, t.state.name, t.value, t.params) for t in study.trials]
 
 
-def test_a_bad_tune_spec_is_refused_naming_each_key_and_range() -> None:
+def test_a_bad_tune_spec_is_refused_naming_each_key_and_range(tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    from gcs_scripts.cli import main
+
+    path = tmp_path / "t.yaml"
+    path.write_text(yaml.safe_dump({**TINY, "trials": 3}), encoding="utf-8")
+    assert main(["tune", str(path), "--out", str(tmp_path / "out")]) == 2  # sitl tune: nothing flies
+    assert "t.yaml: trials = 3: Unexpected keyword argument" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
     bad = copy.deepcopy(TINY)
     bad["optimizer"]["sampler"] = "grid"
     bad["params"]["kp_z"]["low"] = 30.0  # above high
