@@ -69,9 +69,8 @@ def test_a_controller_file_flies_as_a_named_controller_in_paper_and_campaigns(tm
     book = load_cases()
     mine = tmp_path / "mine.yaml"
     mine.write_text(yaml.safe_dump(book.controller_overrides("z_gust", controller="pd_lag")), encoding="utf-8")
-    doc = run_paper(tmp_path / "paper", cases=("z_gust",), world="realistic", controllers=(str(mine),),
-                    progress=False)
-    ref = run_case(book, "z_gust", controller="pd_lag", world="realistic")
+    doc = run_paper(tmp_path / "paper", cases=("z_gust",), controllers=(str(mine),), progress=False)
+    ref = run_case(book, "z_gust", controller="pd_lag")
     assert ref is not None
     assert doc["cases"]["z_gust"]["mine"]["peak_deviation_m"] == METRICS["z_gust"](ref)["peak_deviation_m"]
     spec_path = tmp_path / "spec.yaml"
