@@ -13,7 +13,7 @@ import numpy as np
 import optuna
 
 from fc.config import load_config as load_fc_config
-from gcs_scripts.experiments.flown import config_yaml
+from gcs_scripts.experiments.flown import config_yaml, digest
 from gcs_scripts.experiments.tune.spec import TuneSpec
 from gcs_scripts.experiments.tune.study import INFEASIBLE, Flown, Margins, best_trial, fly, margins_of
 
@@ -30,10 +30,12 @@ def stats(values: list[float]) -> dict[str, float]:
 
 def holdout(spec: TuneSpec, tuned: dict[str, Any], out_dir: Path, *, executor: str, workers: int | None,
             scheduler: str | None) -> dict[str, Any]:
-    """The hold-out: per case, controller and objective metric, median / p90 / max and the diverged count."""
+    """The hold-out (``DIR/holdout/<tuned digest>/<case>``): per case, controller and objective metric, median /
+    p90 / max and the diverged count."""
     h = spec.data.holdout
     controllers = {TUNED: tuned, **{c: {} for c in dict.fromkeys((spec.data.start, *h.compare)) if c != TUNED}}
-    flown = fly(spec, controllers, out_dir / "holdout", samples=h.samples, seed=h.seed, executor=executor,
+    key = digest(load_fc_config(overrides=tuned))  # a resumed tune's new best flies its own hold-out
+    flown = fly(spec, controllers, out_dir / "holdout" / key, samples=h.samples, seed=h.seed, executor=executor,
                 workers=workers, scheduler=scheduler)
     out: dict[str, Any] = {}
     for case, rows in flown.rows.items():
