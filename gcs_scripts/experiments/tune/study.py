@@ -9,6 +9,7 @@ import json
 import math
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -169,12 +170,14 @@ class Objective:
 
 
 def sampler_of(spec: TuneSpec) -> optuna.samplers.BaseSampler:
-    """TPE (it takes the trials' constraints: the margin deficits of the pruned candidates too), or CMA-ES from
-    the start's values (which learns from completed trials only)."""
+    """TPE (it takes the trials' constraints: the margin deficits of the pruned candidates too), or CMA-ES (from
+    the centre of the bounds; it learns from completed trials only). Trial 0 is the start either way."""
     opt = spec.data.optimizer
     if opt.sampler == "cmaes":
-        return optuna.samplers.CmaEsSampler(x0=spec.start_values(), seed=opt.seed, warn_independent_sampling=False)
-    return optuna.samplers.TPESampler(seed=opt.seed)
+        return optuna.samplers.CmaEsSampler(seed=opt.seed)
+    with warnings.catch_warnings():  # multivariate TPE is marked experimental by Optuna
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return optuna.samplers.TPESampler(seed=opt.seed, multivariate=opt.multivariate)
 
 
 def open_study(spec: TuneSpec, out_dir: Path) -> optuna.Study:
