@@ -11,7 +11,10 @@ delays, motor lag, turbulence). Measured, in this order:
   its own preparation and kernel entry), on one core and over a pool of W processes (all cores);
 - ``fly_batch(record=False)``: one process one thread; one process with numba threads (prange); W processes
   each flying its share with one thread (what a campaign's process pool does);
-- ``fly_batch(record=True)`` (traces built) and with each case's metrics computed, in W processes.
+- ``fly_batch(record=True)`` (traces built) and with each case's metrics computed, in W processes;
+- ``fly_batch(record=False)`` of the runs as hovers (``rotor_loe``, no fault) on the virtual inputs and on the
+  rotor-level vehicle (``world.rotors``, fc allocating), one process and W processes: the rotors' cost (the
+  hover rate of vehicle-seconds is not comparable with the paper cases' above).
 
 Each figure is the median of R rounds, each round timing every path once in turn (the one-process per-flight
 runner: one pass, for reference). The ratio is against ``run_case`` over the same pool of W processes.
@@ -21,6 +24,7 @@ Numbers on a shared machine move with the neighbours' load: read the ratio, and 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import statistics
 import time
@@ -54,6 +58,14 @@ def make_runs(n: int, rng: np.random.Generator, world: str = "ideal") -> list[Ba
         sim = {"vehicle": vehicle}
         runs.append(BatchRun(case, controller, sim_overrides=sim, world=world))
     return runs
+
+
+def hovers(runs: list[BatchRun], *, rotors: bool) -> list[BatchRun]:
+    """The runs as hovers at 10 m (``rotor_loe`` without a fault: the same flight with either vehicle model, so
+    the difference is the model's cost; the paper's helix is beyond the rotors' authority and flies another
+    flight there), on the rotor-level vehicle (``world.rotors``, fc allocating) or on the virtual inputs."""
+    return [dataclasses.replace(r, name="rotor_loe", fc_overrides={"allocation": {"rotor_count": 4 if rotors else 0}},
+                                scenario_overrides={"world": {"rotors": {"enabled": rotors}}}) for r in runs]
 
 
 def per_flight(runs: list[BatchRun]) -> int:
@@ -100,14 +112,19 @@ def main() -> None:
     parser.add_argument("--world", default="ideal", choices=world_names())
     args = parser.parse_args()
     runs = make_runs(args.runs, np.random.default_rng(1), args.world)
+    hover_runs, rotor_runs = hovers(runs, rotors=False), hovers(runs, rotors=True)
     book = _book()
     vehicle_s = sum(book.cases[r.name].duration_s for r in runs)
     w = args.workers
     batch(runs[:2])  # compile or load the numba caches here and in the workers before any timing
     batch(runs[:2], parallel=True)
+    batch(rotor_runs[:2])
+    batch(hover_runs[:2])
     per_flight(runs[:1])
     with ProcessPoolExecutor(w) as pool:
         _pooled(pool, batch, runs[: 2 * w], w)
+        _pooled(pool, batch, rotor_runs[: 2 * w], w)
+        _pooled(pool, batch, hover_runs[: 2 * w], w)
         _pooled(pool, per_flight, runs[:w], w)
         paths: list[tuple[str, Callable[[], None]]] = [
             (f"run_case(record=False), {w} processes", lambda: _pooled(pool, per_flight, runs, w)),
@@ -116,6 +133,10 @@ def main() -> None:
             (f"fly_batch(record=False), {w} processes", lambda: _pooled(pool, batch, runs, w)),
             (f"fly_batch(record=True), {w} processes", lambda: _pooled(pool, batch_traces, runs, w)),
             (f"fly_batch + metrics, {w} processes", lambda: _pooled(pool, batch_metrics, runs, w)),
+            ("fly_batch(record=False), 1 process, hover", lambda: batch(hover_runs)),
+            ("fly_batch(record=False), 1 process, hover, rotors", lambda: batch(rotor_runs)),
+            (f"fly_batch(record=False), {w} processes, hover", lambda: _pooled(pool, batch, hover_runs, w)),
+            (f"fly_batch(record=False), {w} processes, hover, rotors", lambda: _pooled(pool, batch, rotor_runs, w)),
         ]
         walls: dict[str, list[float]] = {name: [] for name, _ in paths}
         single = _once(lambda: per_flight(runs))
@@ -127,10 +148,16 @@ def main() -> None:
     print(f"{len(runs)} runs, {vehicle_s:.0f} vehicle-seconds, world {args.world}, default rates, median of "
           f"{args.rounds} interleaved rounds; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
           "(shared machine: numbers move with the neighbours' load)")
-    print(f"{'path':<46} {'wall s':>8} {'vehicle-s / wall s':>19} {'x per-flight':>13}")
+    print(f"{'path':<53} {'wall s':>8} {'vehicle-s / wall s':>19} {'x per-flight':>13}")
     for name, wall in rows:
         rate = vehicle_s / wall
-        print(f"{name:<46} {wall:>8.3f} {rate:>19.0f} {rate / baseline:>12.1f}x")
+        print(f"{name:<53} {wall:>8.3f} {rate:>19.0f} {rate / baseline:>12.1f}x")
+    wall = dict(rows)
+    for procs in ("1 process", f"{w} processes"):
+        one = wall[f"fly_batch(record=False), {procs}, hover"]
+        rot = wall[f"fly_batch(record=False), {procs}, hover, rotors"]
+        print(f"rotor-level vehicle vs virtual inputs, hover, {procs}: throughput x{one / rot:.3f} "
+              f"(cost {100.0 * (rot / one - 1.0):+.1f} %)")
 
 
 def numba_threads() -> int:

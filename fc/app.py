@@ -23,8 +23,8 @@ double-clock loss checks need it; everything the vehicle does runs on the simula
   link (``fc.mavlink.telemetry`` schedules, ``fc.mavlink.assembly`` builds each message from the core's state),
   only when due; HEARTBEAT at once on arm/mode changes;
 - what the GCS links decode goes to the core (``Vehicle.handle``) or to the process's own services
-  (``fc.gcs_service``: parameters, stream requests, TIMESYNC, signing); the core's replies go out through
-  ``fc.outputs``.
+  (``fc.gcs_service``: parameters, stream requests, TIMESYNC, signing; ``fc.mavlink.log_download``: the
+  onboard logs, its answers paced from the poll loop); the core's replies go out through ``fc.outputs``.
 """
 
 from __future__ import annotations
@@ -72,10 +72,12 @@ from fc.mavlink.gcs import (
     PositionTarget,
 )
 from fc.mavlink.link import RECV_BYTES, Address, parse_hostport, resolve
+from fc.mavlink.log_download import LogDownload, LogRequest
 from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
 from fc.mavlink.signing import SigningKeyError, VehicleSigning, key_from_file, key_from_passphrase
 from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, Streams, time_boot_ms
 from fc.navigator.modes import HoldTask, OffboardTask
+from fc.onboard_logs import log_directory
 from fc.outputs import STATUS_CHECK_HZ, Outputs, StatusRecords
 from fc.params import (
     MAV_CMD_PREFLIGHT_STORAGE,
@@ -176,10 +178,15 @@ class FlightController:
         self.streams = {"gcs": Streams(GCS_RATES_HZ), "api": Streams(API_RATES_HZ)}
         self.services = GcsServices(v, self.links, self.streams, self.out, signing=sign,
                                     setup_signing=opts.setup_signing, params_path=opts.params_path,
-                                    params_save=opts.params_save, reset_due=self._reset_due)
+                                    params_save=opts.params_save, reset_due=self._reset_due,
+                                    log_dir=log_directory(opts.log_path))
         self.param_server = self.services.param_server
         self.exposure_warning = self.services.exposure_warning
         self.warn_exposed = self.services.warn_exposed
+        # Log download (LOG_REQUEST_*) over the directory of the onboard log.
+        self.log_download = LogDownload(directory=log_directory(opts.log_path), active=opts.log_path,
+                                        refuse=self.out.refusal,
+                                        notify=lambda sev, text: self.out.notify(sev, text, "log_erase"))
         self._case_div = Divider(CASE_T0_HZ)
         # The onboard log's /fc/status records: the snapshot looked at STATUS_CHECK_HZ (simulated time).
         self._status_div = Divider(STATUS_CHECK_HZ)
@@ -249,9 +256,11 @@ class FlightController:
 
     def close(self) -> None:
         self._fx_leave()
+        self.log_download.close()
         if self.log is not None:
             self.out.log_event("counters", **self.stats())  # what arrived and what was dropped, as the exit line
             self.log.close()
+        self.services.close()
         self.plant.close()
         for link in self.links:
             link.close()
@@ -279,6 +288,8 @@ class FlightController:
             "setpoint_refusals_suppressed": self.out.refusals_suppressed, "internal_errors": self.out.internal_errors,
             "setup_signing_refused": self.services.setup_signing_refused, "held_states": self.held_states,
             "plant_early_reads": self.plant_early_reads, "fast_exchanges": self.fast_exchanges,
+            **self.services.ftp_counters(),
+            **self.log_download.counters(),
         })
         return out
 
@@ -322,6 +333,10 @@ class FlightController:
             timeout = self._next_housekeeping - now
             if self.param_server.streaming:  # a PARAM_REQUEST_LIST answer goes out in wall-paced bursts
                 timeout = min(timeout, self.param_server.pump(now))
+            if self.services.ftp_active:  # an FTP burst, or an open session's idle timeout
+                timeout = min(timeout, self.services.ftp_pump(now))
+            if self.log_download.streaming:  # LOG_ENTRY / LOG_DATA: wall-paced bursts too
+                timeout = min(timeout, self.log_download.pump(now))
             events = None
             if self._spin_until > now and spin_yield is not None:
                 # The plant has been answering within the spin window: poll without sleeping for a moment, its next
@@ -727,7 +742,7 @@ class FlightController:
         odo = frame.fields
         controls = self._v_on_state(t, st, odo)  # the core: the cascade at t (zero controls disarmed)
         armed = v.armed
-        reply = plant.controls(t, controls, armed)
+        reply = plant.controls(t, controls, armed, rotors=v.cascade.rotors)
         self._reply = reply
         self._last_t = t
         plant.send(reply)
@@ -870,6 +885,8 @@ class FlightController:
             elif isinstance(req, PeerHeartbeat):
                 if req.mav_type == MAV_TYPE_GCS:
                     self.out.emit(v.gcs_heartbeat(wall_s=self._wall()))
+            elif isinstance(req, LogRequest):
+                self.log_download.handle(link, req)
             else:  # parameters, telemetry requests, time, signing, FTP
                 self.services.handle(link, req)
         if v.setpoints.accepted != accepted:
@@ -1004,7 +1021,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--api-remote", type=_hostport, metavar="HOST:PORT",
                    help="API default destination (default 127.0.0.1:14540+N; port 0 = peers only)")
     p.add_argument("--system-id", type=int, metavar="ID", help="MAVLink system id (default 1+N)")
-    p.add_argument("--log", metavar="PATH.mcap", help="onboard log (MCAP: /fc/tick, /fc/event)")
+    p.add_argument("--log", metavar="PATH.mcap", help="onboard log (MCAP: /fc/tick, /fc/event); the *.mcap files "
+                   "of its directory are served by log download (LOG_REQUEST_LIST)")
     p.add_argument("--quiet", action="store_true", help="only the start line (no status lines, no summary)")
     p.add_argument("--params", metavar="FILE.yaml", help="parameter file (NAME: value, fc.params) loaded at start")
     p.add_argument("--params-save", metavar="FILE.yaml",

@@ -22,6 +22,7 @@ group     parameters (config path)
           0 = Han's), ``ESO_DLT_X..YAW`` (fal delta, 0 = ESO_DELTA), ``ESO_PF_X..YAW`` (prefilter tau, 0 = off)
 ``LIM_``  ``LIM_THR_MAX``, ``LIM_ACC_R/P/Y``, ``LIM_TILT``
 ``RATE_`` ``RATE_POS``, ``RATE_ATT``, ``RATE_ESO`` (INT32 Hz; must divide 1e6)
+``CA_``   PX4's: ``CA_ROTOR_COUNT`` (0: virtual inputs, 4: quad X allocation), ``CA_ROTORn_PX/PY/KM``
 ========  ===================================================================================================
 
 Axis suffixes: ``_X/_Y/_Z`` in a translational group, ``_R/_P/_Y`` (roll, pitch, yaw) in a rotational one; the
@@ -29,10 +30,10 @@ six-channel ``ESO_K_`` group spells yaw ``_YAW`` so ``_Y`` stays the y axis ther
 
 :data:`FAILSAFE_PARAMS` are PX4's names and enum values for the commander's failsafes (not part of FcConfig;
 read with ``ParamStore.get(name)``): ``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``, ``COM_FAIL_ACT_T``,
-``COM_DL_LOSS_T``, ``NAV_DLL_ACT``, ``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, ``MIS_TAKEOFF_ALT``,
+``COM_DL_LOSS_T``, ``NAV_DLL_ACT``, ``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, ``GF_ACTION``, ``MIS_TAKEOFF_ALT``,
 ``MPC_TKO_SPEED``, ``MPC_LAND_SPEED``, ``COM_DISARM_LAND``; the navigator's (``MPC_XY_CRUISE``, ``MPC_ACC_HOR``,
 ``MPC_Z_V_AUTO_UP/DN``, ``MPC_ACC_UP_MAX``, ``MPC_ACC_DOWN_MAX``, ``MPC_JERK_AUTO``, ``NAV_ACC_RAD``,
-``NAV_MC_ALT_RAD``, ``RTL_RETURN_ALT``, ``RTL_DESCEND_ALT``); the battery model's (``BAT1_*``, ``BAT_*``,
+``NAV_MC_ALT_RAD``, ``RTL_RETURN_ALT``, ``RTL_DESCEND_ALT``, ``RTL_TYPE``); the battery model's (``BAT1_*``, ``BAT_*``,
 ``COM_LOW_BAT_ACT``); and ``SIM_OF_WAIT`` (the SITL's deterministic script mode, no PX4 parameter). Their
 defaults are the only ones (fc.vehicle, fc.failsafe, fc.navigator and fc.battery read them from here). An enum value PX4
 documents that fc does not fly (``ParamDef.refused``: Terminate, the RC modes) is refused with its reason, like
@@ -55,8 +56,8 @@ PARAM_REQUEST_READ by index (``param_index >= 0``) or by name (``-1``); PARAM_SE
 current value on every link (the new value, or the old one if refused). Unknown names/indexes get no
 PARAM_VALUE (PX4), only a text for a STATUSTEXT. INT32 values travel bytewise in the float field (the int32
 bytes reinterpreted as float32, as PX4 does) both ways; a PARAM_SET is decoded by the ``param_type`` it
-declares. MAVLink FTP is not served: :func:`ftp_nak` answers every FILE_TRANSFER_PROTOCOL request so clients
-that try ``@PARAM/param.pck`` first (MAVProxy) fall back to the parameter protocol at once.
+declares. MAVLink FTP (``fc.mavlink.ftp``) serves no ``@PARAM/param.pck``: clients that try it first
+(MAVProxy) get FileNotFound and fall back to the parameter protocol at once.
 """
 
 from __future__ import annotations
@@ -90,8 +91,8 @@ __all__ = [
     "ParamError",
     "ParamServer",
     "ParamStore",
+    "crc32_part",
     "describe_table",
-    "ftp_nak",
     "storage_command",
     "value_from_wire",
     "value_to_wire",
@@ -196,6 +197,7 @@ class ParamDef:
 # per-element words). Values, ranges, units and types are NOT here: they come from the schema.
 _XYZ = ("x", "y", "z")
 _RPY = ("roll", "pitch", "yaw")
+_ROTORS = ("rotor 0", "rotor 1", "rotor 2", "rotor 3")
 _NAMES: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
     "model.mass_kg": (("MDL_MASS",), "controller model: vehicle mass", ()),
     "model.arm_length_m": (("MDL_ARM",), "controller model: arm length l", ()),
@@ -229,6 +231,11 @@ _NAMES: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
     "rates.position_hz": (("RATE_POS",), "position loop rate", ()),
     "rates.attitude_hz": (("RATE_ATT",), "attitude loop rate", ()),
     "rates.observer_hz": (("RATE_ESO",), "observer rate", ()),
+    "allocation.rotor_count": (("CA_ROTOR_COUNT",), "rotors allocated (0: virtual inputs sent, 4: quad X)", ()),
+    "allocation.rotor_px_m": (tuple(f"CA_ROTOR{i}_PX" for i in range(4)), "rotor position x (body FRD)", _ROTORS),
+    "allocation.rotor_py_m": (tuple(f"CA_ROTOR{i}_PY" for i in range(4)), "rotor position y (body FRD)", _ROTORS),
+    "allocation.rotor_km_m": (tuple(f"CA_ROTOR{i}_KM" for i in range(4)), "rotor moment ratio (> 0 counter-clockwise)",
+                              _ROTORS),
 }
 
 
@@ -319,6 +326,9 @@ CONFIG_PARAMS, UNNAMED = _config_table()
 _NO_TERMINATE = "Terminate unsupported"
 _OBL_REFUSED: dict[int, str] = {1: "Altitude unsupported (no RC)", 2: "Manual unsupported (no RC)", 6: _NO_TERMINATE}
 _DLL_REFUSED: dict[int, str] = {5: _NO_TERMINATE}
+# RTL_TYPE 1-3 return by a mission landing or the mission's path, which fc does not fly (no DO_LAND_START).
+_RTL_REFUSED: dict[int, str] = {1: "mission landing unsupported", 2: "mission path unsupported",
+                                3: "mission landing unsupported"}
 
 #: The commander's failsafe and AUTO-mode settings (PX4 names, units and enum values; a subset of PX4's actions;
 #: the defaults here are the only ones: fc/app.py reads them from this table).
@@ -338,6 +348,9 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
              "geofence: largest horizontal distance from home (0 = off)"),
     ParamDef("GF_MAX_VER_DIST", MAV_PARAM_TYPE_REAL32, 0.0, 0.0, 10000.0, "m",
              "geofence: largest vertical distance from home (0 = off)"),
+    ParamDef("GF_ACTION", MAV_PARAM_TYPE_INT32, 2, 0, 5, "", "geofence violation action (fc.fence)",
+             values={0: "None", 1: "Warning", 2: "Hold mode", 3: "Return mode", 5: "Land mode"},
+             refused={4: _NO_TERMINATE}),
     ParamDef("MIS_TAKEOFF_ALT", MAV_PARAM_TYPE_REAL32, 2.5, 0.0, 100.0, "m", "takeoff altitude above home"),
     ParamDef("MPC_TKO_SPEED", MAV_PARAM_TYPE_REAL32, 1.5, 0.1, 5.0, "m/s", "takeoff climb speed"),
     ParamDef("MPC_LAND_SPEED", MAV_PARAM_TYPE_REAL32, 0.7, 0.1, 5.0, "m/s",
@@ -370,6 +383,10 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
              "choices 0, 25, 45, 65, 80, 90)"),
     ParamDef("RTL_MIN_DIST", MAV_PARAM_TYPE_REAL32, 10.0, 0.5, 100.0, "m",
              "RTL: horizontal radius from home within which the cone sets the return altitude"),
+    ParamDef("RTL_TYPE", MAV_PARAM_TYPE_INT32, 0, 0, 3, "",
+             "RTL destination: the closest of home and the rally points, direct path (fc.fence)",
+             values={0: "Return to closest safe point (home or rally point) via direct path"},
+             refused=_RTL_REFUSED),
     # The battery model (fc.battery) and the low-battery failsafe.
     ParamDef("BAT1_CAPACITY", MAV_PARAM_TYPE_REAL32, 5000.0, 1.0, 100000.0, "mAh", "battery capacity"),
     ParamDef("BAT1_N_CELLS", MAV_PARAM_TYPE_INT32, 4, 1, 14, "", "battery cells in series"),
@@ -630,9 +647,9 @@ LIST_PERIOD_S = 0.002
 HASH_CHECK = "_HASH_CHECK"
 
 
-def _crc32_part(data: bytes, crc: int) -> int:
-    """NuttX's ``crc32part`` (PX4's and QGC's ``QGC::crc32``): CRC-32's reflected table update with no initial or
-    final inversion, i.e. zlib's CRC-32 with both inversions undone."""
+def crc32_part(data: bytes, crc: int = 0) -> int:
+    """NuttX's ``crc32part`` (PX4's and QGC's ``QGC::crc32``; PX4's MAVLink FTP CalcFileCRC32): CRC-32's
+    reflected table update with no initial or final inversion, i.e. zlib's CRC-32 with both inversions undone."""
     return zlib.crc32(data, crc ^ 0xFFFFFFFF) ^ 0xFFFFFFFF
 
 
@@ -643,8 +660,8 @@ def hash_check(store: ParamStore) -> int:
     crc = 0
     for d in sorted(store.table, key=lambda d: d.name.encode("ascii")):
         value = store.get(d.name)
-        crc = _crc32_part(d.name.encode("ascii"), crc)
-        crc = _crc32_part(_I32.pack(int(value)) if d.is_int else _F32.pack(float(value)), crc)
+        crc = crc32_part(d.name.encode("ascii"), crc)
+        crc = crc32_part(_I32.pack(int(value)) if d.is_int else _F32.pack(float(value)), crc)
     return crc
 
 _PARAM_VALUE = get_layout("PARAM_VALUE")
@@ -805,55 +822,6 @@ def storage_command(store: ParamStore, action: float, *, load_path: Path | None,
         return StorageOutcome(MAV_RESULT_ACCEPTED, f"Params reset to defaults ({len(changed)} changed)",
                               tuple(changed))
     return StorageOutcome(MAV_RESULT_UNSUPPORTED)
-
-
-# ---- MAVLink FTP: not served ---------------------------------------------------------------------------------
-_FTP = get_layout("FILE_TRANSFER_PROTOCOL")
-FTP_PAYLOAD_LEN = 251
-FTP_OP_TERMINATE_SESSION = 1
-FTP_OP_RESET_SESSIONS = 2
-FTP_OP_ACK = 128
-FTP_OP_NAK = 129
-FTP_ERR_FAIL = 1
-FTP_ERR_INVALID_SESSION = 4
-FTP_ERR_UNKNOWN_COMMAND = 7
-FTP_ERR_FILE_PROTECTED = 9
-FTP_ERR_FILE_NOT_FOUND = 10
-#: The error for each request opcode (MAVLink FTP opcodes): there are no files and no sessions here.
-_FTP_ERRORS = {
-    3: FTP_ERR_FILE_NOT_FOUND,  # ListDirectory
-    4: FTP_ERR_FILE_NOT_FOUND,  # OpenFileRO (e.g. "@PARAM/param.pck": the client falls back to PARAM_*)
-    5: FTP_ERR_INVALID_SESSION,  # ReadFile
-    6: FTP_ERR_FILE_PROTECTED,  # CreateFile
-    7: FTP_ERR_INVALID_SESSION,  # WriteFile
-    8: FTP_ERR_FILE_NOT_FOUND,  # RemoveFile
-    9: FTP_ERR_FILE_PROTECTED,  # CreateDirectory
-    10: FTP_ERR_FILE_NOT_FOUND,  # RemoveDirectory
-    11: FTP_ERR_FILE_PROTECTED,  # OpenFileWO
-    12: FTP_ERR_FILE_NOT_FOUND,  # TruncateFile
-    13: FTP_ERR_FILE_NOT_FOUND,  # Rename
-    14: FTP_ERR_FILE_NOT_FOUND,  # CalcFileCRC32
-    15: FTP_ERR_INVALID_SESSION,  # BurstReadFile
-}
-
-
-def ftp_reply_payload(request: bytes | Sequence[int]) -> bytes:
-    """The 251-byte FTP payload answering ``request``: seq + 1, same session, ACK for TerminateSession /
-    ResetSessions (nothing is open), else NAK with one error byte (FileNotFound for an open or a listing)."""
-    req = bytes(request[:12]).ljust(12, b"\0")
-    seq, session, opcode = struct.unpack_from("<HBB", req, 0)
-    if opcode in (FTP_OP_TERMINATE_SESSION, FTP_OP_RESET_SESSIONS):
-        header = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, FTP_OP_ACK, 0, opcode, 0, 0, 0)
-        return header.ljust(FTP_PAYLOAD_LEN, b"\0")
-    error = _FTP_ERRORS.get(opcode, FTP_ERR_UNKNOWN_COMMAND)
-    header = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, FTP_OP_NAK, 1, opcode, 0, 0, 0)
-    return (header + bytes([error])).ljust(FTP_PAYLOAD_LEN, b"\0")
-
-
-def ftp_nak(encoder: Encoder, request: bytes | Sequence[int], target_system: int, target_component: int) -> bytes:
-    """FILE_TRANSFER_PROTOCOL answering one request, addressed to its sender."""
-    payload = _FTP.pack_fields(0, target_system, target_component, ftp_reply_payload(request))
-    return encoder.encode_payload(_FTP.msg_id, payload)
 
 
 def describe_table(table: Sequence[ParamDef] = ALL_PARAMS) -> str:
