@@ -89,10 +89,10 @@ class Constraints:
 @dataclass(frozen=True, config=_CFG)
 class Optimizer:
     """The sampler (seeded), the trials to finish and, for TPE, whether it models the params jointly
-    (``multivariate``: Optuna's multivariate TPE) or one by one."""
+    (``multivariate``: Optuna's multivariate TPE, its default for one objective) or one by one."""
 
     sampler: Literal[SAMPLERS] = "tpe"  # type: ignore[valid-type]
-    multivariate: bool = False
+    multivariate: bool = True
     trials: Annotated[int, Strict(), Field(ge=1, le=100_000)] = 100
     seed: Annotated[int, Strict(), Field(ge=0)] = 0
 
