@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from gcs_scripts.experiments.cases import PAPER_CASES, load_cases, paper_controllers
+from gcs_scripts.experiments.cases import PAPER_CASES, load_cases, paper_controllers, with_controllers
+from gcs_scripts.experiments.flown import flown_config, write_config
 from gcs_scripts.experiments.inprocess import run_case
 from gcs_scripts.experiments.metrics import METRICS
 from gcs_scripts.experiments.report import controllers_of, markdown, write_figures
@@ -52,6 +53,7 @@ class Flight:
     fc_config: str | None
     sim_config: str | None
     cases_file: str | None
+    book_overrides: dict[str, Any] | None  # the controller files flown, as case-book layers
     speed: str
     pin: bool
 
@@ -78,15 +80,13 @@ def fly(flight: Flight) -> Flown:
     """Fly one case with one controller (in-process, or through the SITL stack with the in-process reference
     computed while the stack's processes start); save its trace."""
     t0 = time.perf_counter()
-    book = load_cases(flight.cases_file)
+    book = load_cases(flight.cases_file, overrides=flight.book_overrides)
     world_cfg = load_world(flight.world)
     name, ctrl = flight.case, flight.controller
-    # what the controller and the case's gain set are in this world (cases.yaml: worlds, world_gain_sets)
-    per_world = book.controller_overrides(name, controller=ctrl, world=flight.world)
 
     def in_process() -> Trace:
         trace = run_case(book, name, controller=ctrl, fc_config=flight.fc_config, sim_config=flight.sim_config,
-                         world=world_cfg, fc_overrides=per_world)
+                         world=world_cfg)
         assert trace is not None
         return trace
 
@@ -97,7 +97,7 @@ def fly(flight: Flight) -> Flown:
         refs: list[Trace] = []
         trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=flight.out_dir / "logs" / f"{name}_{ctrl}",
                               speed=flight.speed, fc_config=flight.fc_config, sim_config=flight.sim_config,
-                              pin=flight.pin, cpu=_worker_cpu[0], world=world_cfg, fc_overrides=per_world,
+                              pin=flight.pin, cpu=_worker_cpu[0], world=world_cfg,
                               while_starting=lambda: refs.append(in_process()))
         reference = {**METRICS[name](refs[0]), **bounded(refs[0])}
         mark("paper:reference")
@@ -130,17 +130,22 @@ def run_paper(
     jobs: int | None = None,
 ) -> dict[str, Any]:
     """Fly every case in ``world`` (a named world or a world YAML) with the world's controllers
-    (``paper_controllers(world)``: PD and PD+ESO in the ideal world, and PD+ESO robust beside them in any other;
-    or ``controllers``), in-process or through the SITL stack with the in-process reference beside it; write
-    metrics.json, report.md, figures and traces (and, for SITL, the logs).
+    (``paper_controllers(world)``: PD and PD+ESO in the ideal world; PD tuned for lag and delay, PD+ESO and
+    PD+ESO robust in any other; or ``controllers``: names of the case book or controller files), in-process or
+    through the SITL stack with the in-process reference beside it; write metrics.json (with each flight's fc
+    configuration as flown: its digest and its file under ``controllers/``), report.md, figures and traces
+    (and, for SITL, the logs). A controller flies the same configuration in every world.
 
     ``jobs``: SITL flights at once (default :func:`default_jobs`), each in a worker process whose flights'
     lockstep pairs share one CPU; every flight is the same at any ``jobs`` (lockstep: simulated time only)."""
     mark("paper:start")
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "traces").mkdir(exist_ok=True)
-    book = load_cases(cases_file)
-    flown = controllers or paper_controllers(str(world))
+    layer, flown = with_controllers(None, controllers or paper_controllers(world))
+    book = load_cases(cases_file, overrides=layer)
+    if progress:
+        print(f"sitl paper: world {world}: flying " + ", ".join(f"{c} ({book.label(c)})" for c in flown),
+              file=sys.stderr, flush=True)
     for ctrl in flown:
         if ctrl not in book.controllers:
             raise KeyError(f"controller {ctrl!r}: not one of {sorted(book.controllers)}")
@@ -150,9 +155,12 @@ def run_paper(
     labels = {c: book.label(c) for c in flown}
     metrics: dict[str, Any] = {"mode": mode, "world": str(world), "world_params": world_params(load_world(world)),
                                "controllers": list(flown), "labels": labels,
-                               "cases": {}}
-    flights = [Flight(name, ctrl, out_dir, mode, str(world), fc_config, sim_config, cases_file, speed, pin)
+                               "cases": {}, "fc_configs": {}}
+    flights = [Flight(name, ctrl, out_dir, mode, str(world), fc_config, sim_config, cases_file, layer, speed, pin)
                for name in cases for ctrl in flown]
+    for f in flights:  # each flight's fc configuration as flown: its digest and its file
+        metrics["fc_configs"].setdefault(f.case, {})[f.controller] = write_config(
+            flown_config(book, f.case, controller=f.controller, fc_config=fc_config), out_dir / "controllers")
     results: dict[tuple[str, str], Flown] = {}
 
     def done(result: Flown) -> None:
@@ -183,7 +191,7 @@ def run_paper(
             reference.setdefault(f.case, {})[f.controller] = results[(f.case, f.controller)].reference
         metrics["in_process_reference"] = reference
     traces = {key: r.trace for key, r in results.items()}
-    notes = NOTES if world == DEFAULT_WORLD else world_notes(metrics, book=book, world=str(world),
+    notes = NOTES if str(world) == DEFAULT_WORLD else world_notes(metrics, book=book, world=str(world),
                                                              fc_config=fc_config)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     (out_dir / "report.md").write_text(markdown(metrics, notes=notes), encoding="utf-8")
@@ -227,8 +235,8 @@ def world_notes(metrics: dict[str, Any], *, book: Any, world: str, fc_config: st
              "measurement noise causes):", ""]
     for ctrl in metrics["controllers"]:
         for case in cases:
-            gains = book.gains_for(case, world=world, controller=ctrl)
-            config = load_config(fc_config, overrides=book.controller_overrides(case, controller=ctrl, world=world))
+            gains = book.gains_for(case, controller=ctrl)
+            config = load_config(fc_config, overrides=book.controller_overrides(case, controller=ctrl))
             results = [analyze_channel(config, loop_world, c, circle=False) for c in range(6)]
             cells = []
             for c, r in enumerate(results):
