@@ -29,7 +29,10 @@ import math
 from enum import IntEnum
 from typing import NamedTuple
 
+import numpy as np
+
 from fc.mission import TARGET_ALT_LIMIT_M
+from fc.state import field, new_state
 
 # MAV_RESULT
 MAV_RESULT_ACCEPTED = 0
@@ -174,9 +177,13 @@ def _as_int(value: float) -> int | None:
 
 
 class Commander:
-    """Armed state and mode. ``command`` dispatches COMMAND_LONG / COMMAND_INT; the rest are the operations."""
+    """Armed state and mode. ``command`` dispatches COMMAND_LONG / COMMAND_INT; the rest are the operations.
+    ``record``: the record (``fc.state``) whose ``cmd_armed`` is the armed state (a fresh one if None)."""
 
-    def __init__(self, mode: tuple[int, int] = BOOT_MODE) -> None:
+    armed = field("cmd_armed")
+
+    def __init__(self, mode: tuple[int, int] = BOOT_MODE, *, record: np.ndarray | None = None) -> None:
+        self.record = record if record is not None else new_state()
         self.armed = False
         self.main_mode, self.sub_mode = int(mode[0]), int(mode[1])
         #: NAV_TAKEOFF param7 of the latest takeoff command (altitude AMSL, m), None: MIS_TAKEOFF_ALT above home.
@@ -426,21 +433,28 @@ class LandDetector:
     the vertical speed grows past ``max_vz`` within a few tens of milliseconds.
     """
 
-    __slots__ = ("_since_us", "contact_s", "landed_s", "low_thrust", "max_vxy", "max_vz", "state")
+    state = field("land_state")
+    low_thrust = field("low_thrust")
+    max_vz = field("max_vz")
+    max_vxy = field("max_vxy")
+    contact_s = field("contact_s")
+    landed_s = field("landed_s")
+    since_us = field("land_since", optional=True)
 
     def __init__(self, *, low_thrust: float = 0.3, max_vz: float = 0.25, max_vxy: float = 0.5,
-                 contact_s: float = 0.35, landed_s: float = 1.0) -> None:
+                 contact_s: float = 0.35, landed_s: float = 1.0, record: np.ndarray | None = None) -> None:
+        """``record``: the record (``fc.state``) holding the detector's fields (a fresh one if None)."""
+        self.record = record if record is not None else new_state()
         self.low_thrust = low_thrust
         self.max_vz = max_vz
         self.max_vxy = max_vxy
         self.contact_s = contact_s
         self.landed_s = landed_s
-        self.state = LANDED
-        self._since_us: int | None = None
+        self.reset()
 
     def reset(self, state: int = LANDED) -> None:
         self.state = state
-        self._since_us = None
+        self.since_us = None
 
     @property
     def on_ground(self) -> bool:
@@ -450,12 +464,12 @@ class LandDetector:
                descending: bool = False) -> int:
         """One tick: the thrust commanded (m/s^2), hover thrust, the measured velocity and whether a descent is
         commanded (AUTO.LAND); returns the state (:func:`land_step`)."""
-        since = self._since_us
-        state, since = land_step(self.state, -1 if since is None else since, t_us, thrust_mps2, hover_mps2,
+        r = self.record[0]
+        state, since = land_step(int(r["land_state"]), int(r["land_since"]), t_us, thrust_mps2, hover_mps2,
                                  vel[0], vel[1], vel[2], descending, self.low_thrust, self.max_vz, self.max_vxy,
                                  self.contact_s, self.landed_s)
-        self.state = state
-        self._since_us = None if since < 0 else since
+        r["land_state"] = state
+        r["land_since"] = since
         return state
 
 

@@ -46,7 +46,18 @@ from fc.commander import AIRBORNE, LANDED, land_step
 from fc.control import kernel as ck
 from fc.log import TICK_FORMAT
 from fc.scheduler import next_due_us
-from fc.setpoint import interpolate_core, propagate_core
+from fc.setpoint import due_promotions, interpolate_core, promote, propagate_core
+from fc.state import (
+    KEEP_BYTES,
+    RING,
+    SLOT_FULL,
+    SLOT_HAS_RATE,
+    SLOT_HAS_YAW,
+    TASK_GENERAL,
+    TASK_HOLD,
+    TASK_OFFBOARD,
+    new_state,
+)
 from mavlean.crc import CRC_TABLE, frame_crc
 from sitl_common import frames, jit, plantlink
 from sitl_common.logwriter import RECORD_HEAD_BYTES, put_record_head
@@ -59,78 +70,19 @@ TICK_WIDTH = TICK_FORMAT.width
 if TICK_WIDTH != 26 + ck.S_RECORD:
     raise ImportError(f"fc.exchange: /fc/tick has {TICK_WIDTH} values, the kernel writes {26 + ck.S_RECORD}")
 
-# ---- fi (int64) -------------------------------------------------------------------------------------------
-FI_MODE = 0  # OFF / DISARMED / HOLD / OFFBOARD: which exchanges this path takes (the shell sets it)
-FI_LAST_T = 1  # the last state answered (us)
-FI_DUE = 2  # the shell's next periodic work (us): at or after it, DUE
-FI_SEQ = 3  # the plant link's MAVLink sequence (its Encoder's)
-FI_SYSID = 4
-FI_COMPID = 5
-FI_T_ARM = 6
-FI_POS_NEXT = 7  # the cascade's dividers: next due (case time, us) and period
-FI_ATT_NEXT = 8
-FI_OBS_NEXT = 9
-FI_POS_PERIOD = 10
-FI_ATT_PERIOD = 11
-FI_OBS_PERIOD = 12
-FI_LAND_STATE = 13
-FI_LAND_SINCE = 14  # -1: None
-FI_DESCENDING = 15  # 0/1: the land detector's hint (AUTO.LAND, a descending task)
-FI_TICKED = 16  # the cascade ran at the last exchange (Vehicle.ticked)
-FI_COUNT = 17  # exchanges taken since the shell last read it (states; the parser's frames, two per state)
-FI_KEEP_LEN = 18  # length of the datagram kept at U8_KEEP
-FI_REPLY_LEN = 19
-# OFFBOARD: the setpoint store's samples (fc.setpoint.SetpointStore): slot 0 its latest, 1.. its queue's first
-FI_OF_WAIT = 20  # SIM_OF_WAIT in force: a state the newest sample is not stamped after is the shell's
-FI_NEWEST = 21  # the newest sample's stamp (us)
-FI_HORIZON = 22  # COM_OF_LOSS_T (us): propagation stops this long after a sample's receipt
-FI_SP_LAST_T = 23  # the store's last setpoint time (-1: None)
-FI_SP_SET = 24  # 1: a setpoint was computed since the shell last read ff[FF_SP]
-FI_NSLOT = 25  # slots loaded (1 + queued samples loaded)
-FI_PENDING = 26  # samples queued in the store (loaded or not)
-FI_BASE = 27  # the slot that is the store's latest now (queued samples promoted since the load)
-FI_LOG_CHANNEL = 28  # the log's /fc/tick channel id
-FI_SLOT = 29  # NSLOT x (stamp, received, flags)
-FI_SIZE = FI_SLOT + 3 * 4
-NSLOT = 4
-SLOT_HAS_YAW = 1
-SLOT_FULL = 2
-
-MODE_OFF = 0
-MODE_DISARMED = 1
-MODE_HOLD = 2
-MODE_OFFBOARD = 3
-
-# ---- f64 (float64) ----------------------------------------------------------------------------------------
-FF_HOVER = 0  # gravity (hover thrust, m/s^2)
-FF_LOW_THRUST = 1  # the land detector's thresholds (fc.commander.LandDetector)
-FF_MAX_VZ = 2
-FF_MAX_VXY = 3
-FF_CONTACT_S = 4
-FF_LANDED_S = 5
-FF_SP = 6  # 11: the setpoint (pos, vel, acc, yaw, yaw rate): the hold's, the last one flown (disarmed), or the
-#           one the OFFBOARD stream gave at the last tick
-FF_MEAS = 17  # 12: this exchange's measurement (pos, vel, att, euler rates)
-FF_HOLD_YAW = 29  # OFFBOARD: the yaw held where no sample commands one
-FF_SLOT = 30  # NSLOT x 11: each slot's pos, vel, acc (NaN: not used), yaw, yaw rate (0: none)
-FF_REC = FF_SLOT + 11 * NSLOT  # TICK_WIDTH: the /fc/tick record's values
-F64_SIZE = FF_REC + TICK_WIDTH
-
-# ---- u8 ---------------------------------------------------------------------------------------------------
+# ---- u8: the arena's buffers (the state they serve is the record, fc.state.STATE) ---------------------------
 U8_DATA = 0  # the received datagram (the shell receives into u8[:U8_DATA_BYTES])
 U8_DATA_BYTES = 8192
-U8_OUT = U8_DATA_BYTES  # the reply frame
+U8_OUT = U8_DATA_BYTES  # the reply frame (the record's reply_len bytes): the lockstep's cached reply
 OUT_SIZE = 12 + CONTROLS_SIZE
 U8_SCRATCH = U8_OUT + 96  # 64 bytes: the ODOMETRY payload's first fields, zero-padded (MAVLink 2 truncation)
 U8_F32 = U8_SCRATCH + 64  # 8 bytes: one float32 being packed
-U8_KEEP = U8_F32 + 64  # the accepted datagram (FI_KEEP_LEN bytes)
-U8_LOG = U8_KEEP + 512  # the /fc/tick record as the log writer's pipe carries it (sitl_common.logwriter)
+U8_LOG = U8_F32 + 64  # the /fc/tick record as the log writer's pipe carries it (sitl_common.logwriter)
 LOG_RECORD_BYTES = RECORD_HEAD_BYTES + 8 * TICK_WIDTH  # the log writer's R header, then the values as float64
-# fi and f64 live in u8 too (8-byte aligned), so a call passes two arrays (u8, the cascade's) instead of four:
-# numba's dispatch costs ~0.1 us per array argument, at every exchange.
-U8_FI = (U8_LOG + LOG_RECORD_BYTES + 7) // 8 * 8
-U8_F64 = U8_FI + 8 * FI_SIZE
-U8_SIZE = U8_F64 + 8 * F64_SIZE
+U8_REC = (U8_LOG + LOG_RECORD_BYTES + 7) // 8 * 8  # the /fc/tick record's TICK_WIDTH values (float64)
+U8_SIZE = U8_REC + 8 * TICK_WIDTH
+if KEEP_BYTES < 2 * 12 + plantlink.SENSOR_SIZE + plantlink.ODOMETRY_SIZE:
+    raise ImportError("fc.exchange: fc.state.KEEP_BYTES does not hold a state datagram")
 
 # ---- c (float64): the cascade's arrays, end to end (fc.control.cascade.Cascade.arrays) ---------------------
 C_S = 0
@@ -151,6 +103,8 @@ register_jitable(land_step)
 register_jitable(next_due_us)
 register_jitable(propagate_core)
 register_jitable(interpolate_core)
+register_jitable(due_promotions)
+register_jitable(promote)
 
 
 for _fn in (frame_crc, plantlink.frame_into, plantlink.state_frames, plantlink.state_crcs_ok, put_record_head):
@@ -166,25 +120,24 @@ def _f32_bytes(u8, pos, x):
 
 
 @register_jitable
-def _offboard_setpoint(fi, f64, t, k, t_arm):
-    """The store's setpoint at ``t`` with slot ``k`` its latest (``SetpointStore.setpoint_at``'s common case: a
-    position stream): interpolated towards the next slot, or propagated."""
-    o = FF_SLOT + 11 * k
-    stamp = fi[FI_SLOT + 3 * k]
-    flags = fi[FI_SLOT + 3 * k + 2]
-    if k + 1 < fi[FI_NSLOT] and stamp >= t_arm:
-        stamp1 = fi[FI_SLOT + 3 * (k + 1)]
-        flags1 = fi[FI_SLOT + 3 * (k + 1) + 2]
+def _offboard_setpoint(r, t, i):
+    """The store's setpoint at ``t`` with ring slot ``i`` its latest (``SetpointStore.setpoint_at``'s common case: a
+    position stream): interpolated towards the next queued sample, or propagated."""
+    v = r["ring"][i]
+    stamp = r["ring_stamp"][i]
+    flags = r["ring_flags"][i]
+    hold_yaw = r["hold_yaw"]
+    if r["sp_count"] > 1 and stamp >= r["t_arm"]:
+        j = (i + 1) % RING
+        stamp1 = r["ring_stamp"][j]
+        flags1 = r["ring_flags"][j]
         if stamp1 - stamp > 0 and flags & SLOT_FULL and flags1 & SLOT_FULL:
-            o1 = o + 11
-            return interpolate_core(t, stamp, stamp1, f64[o], f64[o + 1], f64[o + 2], f64[o + 3], f64[o + 4],
-                                    f64[o + 5], f64[o + 6], f64[o + 7], f64[o + 8], f64[o1], f64[o1 + 1],
-                                    f64[o1 + 2], f64[o1 + 3], f64[o1 + 4], f64[o1 + 5], f64[o1 + 6], f64[o1 + 7],
-                                    f64[o1 + 8], f64[o + 9], flags & SLOT_HAS_YAW != 0, f64[o1 + 9],
-                                    flags1 & SLOT_HAS_YAW != 0, f64[o + 10], f64[FF_HOLD_YAW])
-    return propagate_core(t, t_arm, stamp, fi[FI_SLOT + 3 * k + 1], fi[FI_HORIZON], f64[o], f64[o + 1], f64[o + 2],
-                          f64[o + 3], f64[o + 4], f64[o + 5], f64[o + 6], f64[o + 7], f64[o + 8], f64[o + 9],
-                          flags & SLOT_HAS_YAW != 0, f64[o + 10], f64[FF_HOLD_YAW])
+            v1 = r["ring"][j]
+            return interpolate_core(t, stamp, stamp1, v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v1[0],
+                                    v1[1], v1[2], v1[3], v1[4], v1[5], v1[6], v1[7], v1[8], v[9],
+                                    flags & SLOT_HAS_YAW != 0, v1[9], flags1 & SLOT_HAS_YAW != 0, v[10], hold_yaw)
+    return propagate_core(t, r["t_arm"], stamp, r["ring_received"][i], r["horizon_us"], v[0], v[1], v[2], v[3],
+                          v[4], v[5], v[6], v[7], v[8], v[9], flags & SLOT_HAS_YAW != 0, v[10], hold_yaw)
 
 
 @register_jitable
@@ -197,137 +150,10 @@ def _pack_record(u8, rec, channel, t):
         u8[U8_LOG + RECORD_HEAD_BYTES + k] = raw[k]
 
 
-def _exchange(u8, n, c):
-    fi = u8[U8_FI:U8_FI + 8 * FI_SIZE].view(np.int64)
-    f64 = u8[U8_F64:U8_F64 + 8 * F64_SIZE].view(np.float64)
-    crc_table = _CRC
-    mode = fi[FI_MODE]
-    if mode == MODE_OFF:
-        return DECLINED
-    data = u8
-    # ---- the datagram: plantlink's checks (fastplant's, in its order) ----------------------------------
-    e1 = plantlink.state_frames(data, n)
-    if e1 < 0 or not plantlink.state_crcs_ok(data, e1, n, crc_table):
-        return DECLINED
-    l2 = int(data[e1 + 1])
-    # ---- ODOMETRY's fields (a truncated payload reads as zeros) -----------------------------------------
-    p0 = e1 + 10
-    for k in range(64):
-        u8[U8_SCRATCH + k] = data[p0 + k] if k < l2 else 0
-    raw = u8[U8_SCRATCH:U8_SCRATCH + 64]
-    t_u = raw[0:8].view(np.uint64)[0]
-    if t_u >= T_MAX_US:
-        return DECLINED
-    t = int(t_u)
-    if t <= fi[FI_LAST_T]:
-        return DECLINED  # a repeat, stale or restart: the shell's lockstep logic
-    if mode == MODE_OFFBOARD and fi[FI_OF_WAIT] != 0 and fi[FI_NEWEST] <= t:
-        return DECLINED  # SIM_OF_WAIT: the shell holds this state
-    f = raw[8:64].view(np.float32)
-    for k in range(13):
-        if not math.isfinite(f[k]):
-            return DECLINED
-    d = np.float64  # (numba's float() of a float32 stays float32)
-    pos, vel, att, rates = frames.paper_state_from_ned(
-        d(f[0]), d(f[1]), d(f[2]), (d(f[3]), d(f[4]), d(f[5]), d(f[6])), d(f[7]), d(f[8]), d(f[9]), d(f[10]),
-        d(f[11]), d(f[12]))
-    total = (0.0 + pos[0] + pos[1] + pos[2]) + (0.0 + vel[0] + vel[1] + vel[2]) \
-        + (0.0 + att[0] + att[1] + att[2]) + (0.0 + rates[0] + rates[1] + rates[2])
-    if not math.isfinite(total):
-        return DECLINED  # bad_state: the general path counts it
-    armed = mode >= MODE_HOLD
-    ticking = False
-    case_t = 0
-    k_sp = 0
-    if armed:
-        if fi[FI_LAND_STATE] != AIRBORNE:
-            return DECLINED  # on the ground the observers are reset at each tick: the general path
-        case_t = t - fi[FI_T_ARM]
-        ticking = case_t >= min(fi[FI_POS_NEXT], fi[FI_ATT_NEXT], fi[FI_OBS_NEXT])
-        if ticking and mode == MODE_OFFBOARD:
-            # SetpointStore._select: queued samples due at t become the latest
-            k_sp = fi[FI_BASE]
-            nslot = fi[FI_NSLOT]
-            while k_sp + 1 < nslot and fi[FI_SLOT + 3 * (k_sp + 1)] <= t:
-                k_sp += 1
-            if k_sp + 1 == nslot and fi[FI_PENDING] > nslot - 1:
-                return DECLINED  # the next queued sample is not loaded: the general path
-    # ---- accepted: from here on the exchange is this path's ---------------------------------------------
-    m = f64[FF_MEAS:FF_MEAS + 12]
-    for i in range(3):
-        m[i] = pos[i]
-        m[3 + i] = vel[i]
-        m[6 + i] = att[i]
-        m[9 + i] = rates[i]
-    for k in range(n):
-        u8[U8_KEEP + k] = data[k]
-    fi[FI_KEEP_LEN] = n
-    fi[FI_LAST_T] = t
-    fi[FI_COUNT] += 1
-    s = c[C_S:C_P]
-    io = c[C_IO:C_SIZE]
-    rec = f64[FF_REC:FF_REC + TICK_WIDTH]
-    flags = 0
-    if armed:
-        flags |= ARMED
-        if ticking:
-            if mode == MODE_OFFBOARD:
-                fi[FI_BASE] = k_sp
-                sp = _offboard_setpoint(fi, f64, t, k_sp, fi[FI_T_ARM])
-                for k in range(11):
-                    f64[FF_SP + k] = sp[k]
-                fi[FI_SP_LAST_T] = t
-                fi[FI_SP_SET] = 1
-            due = 0
-            if case_t >= fi[FI_POS_NEXT]:
-                fi[FI_POS_NEXT] = next_due_us(case_t, fi[FI_POS_PERIOD])
-                due |= ck.POS_DUE
-            if case_t >= fi[FI_ATT_NEXT]:
-                fi[FI_ATT_NEXT] = next_due_us(case_t, fi[FI_ATT_PERIOD])
-                due |= ck.ATT_DUE
-            if case_t >= fi[FI_OBS_NEXT]:
-                fi[FI_OBS_NEXT] = next_due_us(case_t, fi[FI_OBS_PERIOD])
-                due |= ck.OBS_DUE
-            for k in range(12):
-                io[k] = m[k]
-            for k in range(11):
-                io[12 + k] = f64[FF_SP + k]
-            ck.tick(s, c[C_P:C_IO], due, 0.0, 0.0, 0.0, io[:12], io[12:])
-            before = fi[FI_LAND_STATE]
-            state, since = land_step(before, fi[FI_LAND_SINCE], t, s[ck.S_U_CLIP], f64[FF_HOVER], m[3], m[4], m[5],
-                                     fi[FI_DESCENDING] != 0, f64[FF_LOW_THRUST], f64[FF_MAX_VZ], f64[FF_MAX_VXY],
-                                     f64[FF_CONTACT_S], f64[FF_LANDED_S])
-            fi[FI_LAND_STATE] = state
-            fi[FI_LAND_SINCE] = since
-            if state == LANDED and before != LANDED:
-                flags |= LANDED_NOW
-            fi[FI_TICKED] = 1
-            flags |= LOGGED
-            rec[0] = t
-            rec[1] = case_t
-            rec[2] = 1.0
-            for k in range(23):
-                rec[3 + k] = io[k]
-            for k in range(ck.S_RECORD):
-                rec[26 + k] = s[k]
-        else:
-            fi[FI_TICKED] = 0
-        c0, c1, c2, c3 = s[ck.S_CTRL], s[ck.S_CTRL + 1], s[ck.S_CTRL + 2], s[ck.S_CTRL + 3]
-    else:
-        flags |= LOGGED
-        rec[0] = t
-        rec[1] = -1.0
-        rec[2] = 0.0
-        for k in range(12):
-            rec[3 + k] = m[k]
-        for k in range(11):
-            rec[15 + k] = f64[FF_SP + k]
-        for k in range(8):
-            rec[26 + k] = 0.0
-        for k in range(18):
-            rec[34 + k] = s[ck.S_Z1 + k]
-        c0 = c1 = c2 = c3 = 0.0
-    # ---- HIL_ACTUATOR_CONTROLS (plantlink.encode_controls) ----------------------------------------------
+@register_jitable
+def _frame_reply(u8, r, t, c0, c1, c2, c3, armed):
+    """HIL_ACTUATOR_CONTROLS(t) into the arena's out region (``plantlink.encode_controls``'s bytes) with the
+    record's sequence number; returns its length (the record's ``reply_len``)."""
     pay = U8_OUT + 10
     tt = t
     for k in range(8):
@@ -343,14 +169,166 @@ def _exchange(u8, n, c):
     for k in range(plantlink.CONTROLS_AT + 16, plantlink.CONTROLS_MODE_AT):
         u8[pay + k] = 0
     u8[pay + plantlink.CONTROLS_MODE_AT] = plantlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
-    seq = fi[FI_SEQ]
-    fi[FI_SEQ] = (seq + 1) & 0xFF
-    length = plantlink.frame_into(u8, U8_OUT, u8, pay, CONTROLS_SIZE, seq, fi[FI_SYSID], fi[FI_COMPID],
-                                  plantlink.ID_CONTROLS, plantlink.CONTROLS_CRC_EXTRA, crc_table) - U8_OUT
-    fi[FI_REPLY_LEN] = length
-    if flags & LOGGED:
-        _pack_record(u8, rec, fi[FI_LOG_CHANNEL], t)
-    if t >= fi[FI_DUE]:
+    seq = r["seq"]
+    r["seq"] = (seq + 1) & 0xFF
+    length = plantlink.frame_into(u8, U8_OUT, u8, pay, CONTROLS_SIZE, seq, r["system_id"], r["component_id"],
+                                  plantlink.ID_CONTROLS, plantlink.CONTROLS_CRC_EXTRA, _CRC) - U8_OUT
+    r["reply_len"] = length
+    return length
+
+
+@numba.njit(cache=True)
+def frame_reply(u8: np.ndarray, state: np.ndarray, t_us: int, c0: float, c1: float, c2: float, c3: float,
+                armed: bool) -> int:
+    """The general path's reply: :func:`_frame_reply`, the exchange's own framing (one implementation)."""
+    return _frame_reply(u8, state[0], t_us, c0, c1, c2, c3, armed)
+
+
+def _exchange(u8, n, c, state):
+    r = state[0]
+    # ---- what the core's state leaves to the general path (nothing is changed before a return) -------------
+    if r["last_t"] < 0 or not r["plant_up"] or r["held"] or r["pending"]:
+        return DECLINED  # no state answered yet (or a new time base), the link down, a state held, outcomes due
+    armed = r["cmd_armed"]
+    if armed != r["armed"]:
+        return DECLINED  # arming or disarming: the general path's tick
+    kind = r["task"]
+    if armed:
+        if r["t_arm"] < 0 or kind == TASK_GENERAL or r["override"] or r["land_state"] != AIRBORNE:
+            return DECLINED  # a reference only Python computes; on the ground the observers are reset each tick
+        if min(r["pos_next"], r["att_next"], r["obs_next"]) < 0:
+            return DECLINED  # a loop's phase is not set (the first tick after arming or a reconfiguration)
+        if kind == TASK_OFFBOARD and (r["attitude_active"] or r["sp_count"] == 0):
+            return DECLINED
+    crc_table = _CRC
+    data = u8
+    # ---- the datagram: plantlink's checks (fastplant's, in its order) ----------------------------------
+    e1 = plantlink.state_frames(data, n)
+    if e1 < 0 or not plantlink.state_crcs_ok(data, e1, n, crc_table):
+        return DECLINED
+    l2 = int(data[e1 + 1])
+    # ---- ODOMETRY's fields (a truncated payload reads as zeros) -----------------------------------------
+    p0 = e1 + 10
+    for k in range(64):
+        u8[U8_SCRATCH + k] = data[p0 + k] if k < l2 else 0
+    raw = u8[U8_SCRATCH:U8_SCRATCH + 64]
+    t_u = raw[0:8].view(np.uint64)[0]
+    if t_u >= T_MAX_US:
+        return DECLINED
+    t = int(t_u)
+    if t <= r["last_t"]:
+        return DECLINED  # a repeat, stale or restart: the shell's lockstep logic
+    if armed and kind == TASK_OFFBOARD and r["of_wait"] and not r["wait_suspended"] and r["newest_stamp"] <= t:
+        return DECLINED  # SIM_OF_WAIT: the shell holds this state
+    f = raw[8:64].view(np.float32)
+    for k in range(13):
+        if not math.isfinite(f[k]):
+            return DECLINED
+    d = np.float64  # (numba's float() of a float32 stays float32)
+    pos, vel, att, rates = frames.paper_state_from_ned(
+        d(f[0]), d(f[1]), d(f[2]), (d(f[3]), d(f[4]), d(f[5]), d(f[6])), d(f[7]), d(f[8]), d(f[9]), d(f[10]),
+        d(f[11]), d(f[12]))
+    total = (0.0 + pos[0] + pos[1] + pos[2]) + (0.0 + vel[0] + vel[1] + vel[2]) \
+        + (0.0 + att[0] + att[1] + att[2]) + (0.0 + rates[0] + rates[1] + rates[2])
+    if not math.isfinite(total):
+        return DECLINED  # bad_state: the general path counts it
+    ticking = False
+    case_t = 0
+    k_sp = 0
+    i_sp = 0
+    if armed:
+        case_t = t - r["t_arm"]
+        ticking = case_t >= min(r["pos_next"], r["att_next"], r["obs_next"])
+        if ticking and kind == TASK_OFFBOARD:
+            k_sp = due_promotions(r, t)  # SetpointStore._select: queued samples due at t become the latest
+            i_sp = (r["sp_head"] + k_sp) % RING
+            v = r["ring"][i_sp]
+            if v[0] != v[0] or v[1] != v[1] or v[2] != v[2] or (
+                    r["ring_flags"][i_sp] & (SLOT_HAS_YAW | SLOT_HAS_RATE) == SLOT_HAS_RATE):
+                return DECLINED  # a velocity or acceleration axis, an integrated yaw: the store's general path
+    # ---- accepted: from here on the exchange is this path's ---------------------------------------------
+    m = r["meas"]
+    for i in range(3):
+        m[i] = pos[i]
+        m[3 + i] = vel[i]
+        m[6 + i] = att[i]
+        m[9 + i] = rates[i]
+    keep = r["keep"]
+    for k in range(n):
+        keep[k] = data[k]
+    r["keep_len"] = n
+    r["kept"] = True
+    r["t_now"] = t
+    r["last_t"] = t
+    r["states"] += 1
+    r["fast"] += 1
+    s = c[C_S:C_P]
+    io = c[C_IO:C_SIZE]
+    rec = u8[U8_REC:U8_SIZE].view(np.float64)
+    sp = r["sp"]
+    flags = 0
+    if armed:
+        flags |= ARMED
+        if ticking:
+            if kind == TASK_OFFBOARD:
+                promote(r, k_sp)
+                o = _offboard_setpoint(r, t, i_sp)
+                for k in range(11):
+                    sp[k] = o[k]
+                r["sp_last_t"] = t
+            due = 0
+            if case_t >= r["pos_next"]:
+                r["pos_next"] = next_due_us(case_t, r["pos_period"])
+                due |= ck.POS_DUE
+            if case_t >= r["att_next"]:
+                r["att_next"] = next_due_us(case_t, r["att_period"])
+                due |= ck.ATT_DUE
+            if case_t >= r["obs_next"]:
+                r["obs_next"] = next_due_us(case_t, r["obs_period"])
+                due |= ck.OBS_DUE
+            for k in range(12):
+                io[k] = m[k]
+            for k in range(11):
+                io[12 + k] = sp[k]
+            ck.tick(s, c[C_P:C_IO], due, 0.0, 0.0, 0.0, io[:12], io[12:])
+            before = r["land_state"]
+            state_, since = land_step(before, r["land_since"], t, s[ck.S_U_CLIP], r["hover_mps2"], m[3], m[4], m[5],
+                                      r["descending"], r["low_thrust"], r["max_vz"], r["max_vxy"], r["contact_s"],
+                                      r["landed_s"])
+            r["land_state"] = state_
+            r["land_since"] = since
+            if state_ == LANDED and before != LANDED:
+                flags |= LANDED_NOW
+            r["ticked"] = True
+            flags |= LOGGED
+            rec[0] = t
+            rec[1] = case_t
+            rec[2] = 1.0
+            for k in range(23):
+                rec[3 + k] = io[k]
+            for k in range(ck.S_RECORD):
+                rec[26 + k] = s[k]
+        else:
+            r["ticked"] = False
+        c0, c1, c2, c3 = s[ck.S_CTRL], s[ck.S_CTRL + 1], s[ck.S_CTRL + 2], s[ck.S_CTRL + 3]
+    else:
+        flags |= LOGGED
+        rec[0] = t
+        rec[1] = -1.0
+        rec[2] = 0.0
+        for k in range(12):
+            rec[3 + k] = m[k]
+        for k in range(11):
+            rec[15 + k] = sp[k]
+        for k in range(8):
+            rec[26 + k] = 0.0
+        for k in range(18):
+            rec[34 + k] = s[ck.S_Z1 + k]
+        c0 = c1 = c2 = c3 = 0.0
+    length = _frame_reply(u8, r, t, c0, c1, c2, c3, armed)
+    if flags & LOGGED and r["log_channel"] >= 0:
+        _pack_record(u8, rec, r["log_channel"], t)
+    if t >= r["due_us"]:
         flags |= DUE
     return (t << 12) | (length << 4) | flags
 
@@ -361,16 +339,9 @@ _exchange_compiled = numba.njit(cache=True)(_exchange)
 exchange: Callable[..., int] = _exchange_compiled
 
 
-class Buffers:
-    """The kernel's preallocated arrays (but the cascade's, ``Cascade.arrays``): ``u8``, and ``fi`` / ``f64``,
-    views of its ``U8_FI`` / ``U8_F64`` regions."""
-
-    __slots__ = ("f64", "fi", "u8")
-
-    def __init__(self) -> None:
-        self.u8 = np.zeros(U8_SIZE, dtype=np.uint8)
-        self.fi = self.u8[U8_FI:U8_FI + 8 * FI_SIZE].view(np.int64)
-        self.f64 = self.u8[U8_F64:U8_F64 + 8 * F64_SIZE].view(np.float64)
+def new_arena() -> np.ndarray:
+    """The exchange's buffers (``U8_*``): the received datagram, the reply, scratch, the log record."""
+    return np.zeros(U8_SIZE, dtype=np.uint8)
 
 
 def warm_up() -> None:
@@ -389,7 +360,9 @@ def _probe(fn: Callable[..., int]) -> list[np.ndarray]:
 
     ck.warm_up()
     enc = Encoder(1, 200)
-    b = Buffers()
+    u8 = new_arena()
+    state = new_state()
+    r = state[0]
     c = np.zeros(C_SIZE)
     c[C_S:C_P] = np.linspace(-0.2, 0.3, ck.S_SIZE)
     p = c[C_P:C_IO]
@@ -397,36 +370,39 @@ def _probe(fn: Callable[..., int]) -> list[np.ndarray]:
     p[ck.P_FEEDFORWARD] = p[ck.P_ESO_ON] = 1.0
     p[ck.P_FILTERED] = 0.0
     p[ck.P_DELTA:ck.P_DELTA + 6] = 0.01
-    fi, f64 = b.fi, b.f64
-    fi[FI_MODE] = MODE_OFFBOARD
-    fi[FI_LAST_T] = 1000
-    fi[FI_DUE] = 9000
-    fi[FI_SEQ] = 250
-    fi[FI_SYSID], fi[FI_COMPID] = 1, 1
-    fi[FI_T_ARM] = 1000
-    fi[FI_POS_PERIOD], fi[FI_ATT_PERIOD], fi[FI_OBS_PERIOD] = 10000, 4000, 2000
-    fi[FI_POS_NEXT], fi[FI_ATT_NEXT], fi[FI_OBS_NEXT] = 0, 0, 0
-    fi[FI_LAND_SINCE] = -1
-    fi[FI_HORIZON] = 5000
-    fi[FI_NSLOT], fi[FI_PENDING] = 3, 2
+    r["plant_up"] = r["cmd_armed"] = r["armed"] = True
+    r["task"] = TASK_OFFBOARD
+    r["last_t"] = 1000
+    r["due_us"] = 9000
+    r["seq"] = 250
+    r["system_id"], r["component_id"] = 1, 1
+    r["log_channel"] = 3
+    r["t_arm"] = 1000
+    r["pos_period"], r["att_period"], r["obs_period"] = 10000, 4000, 2000
+    r["pos_next"], r["att_next"], r["obs_next"] = 0, 0, 0
+    r["land_state"] = AIRBORNE
+    r["horizon_us"] = 5000
+    r["sp_head"], r["sp_count"] = RING - 1, 3
     for k in range(3):
-        fi[FI_SLOT + 3 * k:FI_SLOT + 3 * k + 3] = (1000 + 3000 * k, 900 + 3000 * k, (SLOT_FULL | SLOT_HAS_YAW) if k < 2
-                                                    else SLOT_HAS_YAW)
-        f64[FF_SLOT + 11 * k:FF_SLOT + 11 * k + 11] = np.linspace(0.1 * k, -0.4, 11)
-    f64[FF_HOVER] = 9.81
-    f64[FF_LOW_THRUST], f64[FF_MAX_VZ], f64[FF_MAX_VXY] = 5.0, 0.25, 0.5
-    f64[FF_CONTACT_S], f64[FF_LANDED_S] = 0.014, 1.0
-    f64[FF_SP:FF_SP + 11] = np.linspace(0.1, -0.4, 11)
+        i = (RING - 1 + k) % RING
+        r["ring_stamp"][i], r["ring_received"][i] = 1000 + 3000 * k, 900 + 3000 * k
+        r["ring_flags"][i] = (SLOT_FULL | SLOT_HAS_YAW) if k < 2 else SLOT_HAS_YAW
+        r["ring"][i] = np.linspace(0.1 * k, -0.4, 11)
+    r["hover_mps2"] = 9.81
+    r["low_thrust"], r["max_vz"], r["max_vxy"] = 5.0, 0.25, 0.5
+    r["contact_s"], r["landed_s"] = 0.014, 1.0
+    r["sp"] = np.linspace(0.1, -0.4, 11)
     codes = []
     for k in range(9):
         t = 2000 * (k + 1)
         if k == 5:
-            fi[FI_MODE] = MODE_HOLD
+            r["task"] = TASK_HOLD
         if k == 7:
-            fi[FI_MODE] = MODE_DISARMED
-        state = (0.1 * k, -0.2, 1.0 + 0.01 * k, 0.05, -0.03, 0.4, 0.01, 0.002 * k, -0.01, 0.02, 0.0, -0.1)
-        gram = plantlink.encode_state(enc, time_usec=t if k != 8 else 3000, state=state, accel_enu=(0.1, 0.0, 0.2),
+            r["cmd_armed"] = r["armed"] = False
+        st = (0.1 * k, -0.2, 1.0 + 0.01 * k, 0.05, -0.03, 0.4, 0.01, 0.002 * k, -0.01, 0.02, 0.0, -0.1)
+        gram = plantlink.encode_state(enc, time_usec=t if k != 8 else 3000, state=st, accel_enu=(0.1, 0.0, 0.2),
                                       gravity_mps2=9.81)
-        b.u8[:len(gram)] = np.frombuffer(gram, dtype=np.uint8)
-        codes.append(fn(b.u8, len(gram), c))
-    return [np.array(codes), fi, f64, c, b.u8]
+        u8[:len(gram)] = np.frombuffer(gram, dtype=np.uint8)
+        codes.append(fn(u8, len(gram), c, state))
+    flat = state.view(np.uint8)
+    return [np.array(codes), flat, c, u8]

@@ -6,6 +6,8 @@ same simulated instants in both.
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class Divider:
     """Due once per period: at the first tick and then at every multiple of the period after it."""
@@ -30,6 +32,28 @@ class Divider:
             return False
         self.next_us = next_due_us(t_us, self.period_us)
         return True
+
+
+class FieldDivider(Divider):
+    """A :class:`Divider` whose next due time and period are fields of a record (``fc.state``: ``NAME_next``,
+    ``NAME_period``), which fc's compiled exchange advances too."""
+
+    __slots__ = ("_next", "record")
+
+    def __init__(self, rate_hz: int, record: Any, name: str) -> None:
+        self.record = record
+        self._next = f"{name}_next"
+        super().__init__(rate_hz)
+        record[f"{name}_period"] = self.period_us
+
+    @property  # type: ignore[override]
+    def next_us(self) -> int | None:
+        v = int(self.record[self._next][0])
+        return None if v < 0 else v
+
+    @next_us.setter
+    def next_us(self, value: int | None) -> None:
+        self.record[self._next] = -1 if value is None else value
 
 
 def next_due_us(t_us: int, period_us: int) -> int:

@@ -33,12 +33,13 @@ SET_ATTITUDE_TARGET: quaternion (body FRD in NED) and normalised thrust, see :fu
 
 from __future__ import annotations
 
-import bisect
 import math
-from operator import attrgetter
-from typing import NamedTuple
+from typing import Any, NamedTuple
+
+import numpy as np
 
 from fc.control.cascade import Setpoint
+from fc.state import RING, SLOT_FULL, SLOT_HAS_RATE, SLOT_HAS_YAW, field, new_state
 from sitl_common import frames
 
 MAV_FRAME_LOCAL_NED = 1
@@ -80,8 +81,7 @@ _ZERO: Vec3 = (0.0, 0.0, 0.0)
 _NAN = math.nan
 
 
-_STAMP = attrgetter("stamp_us")
-MAX_PENDING = 256  # queued future samples kept at most (5 s of a 50 Hz stream)
+MAX_PENDING = RING - 1  # queued future samples kept at most (5 s of a 50 Hz stream)
 # A setpoint stamp from 60 s behind to 5 s ahead of fc's clock is on that clock; any other means "now" (MAVSDK
 # stamps with the host's uptime, hours away). 5 s leaves room for a script streaming 2 s ahead (gcs_scripts).
 STAMP_BEHIND_US = 60_000_000
@@ -368,26 +368,115 @@ def interpolate_core(t_us: int, stamp0_us: int, stamp1_us: int, px0: float, py0:
             yaw, rate0)
 
 
+def due_promotions(r: Any, t_us: int) -> int:
+    """How many queued samples of the store's ring (record ``r``, ``fc.state``) are due at ``t_us`` (stamped at or
+    before it): the store's promotion, which fc's compiled exchange runs too (the one implementation)."""
+    head = r["sp_head"]
+    count = r["sp_count"]
+    k = 0
+    while k + 1 < count and r["ring_stamp"][(head + k + 1) % RING] <= t_us:
+        k += 1
+    return k
+
+
+def promote(r: Any, k: int) -> None:
+    """The ``k`` first queued samples were due: the last of them is the latest now."""
+    if k:
+        r["sp_head"] = (r["sp_head"] + k) % RING
+        r["sp_count"] -= k
+
+
+def _write_slot(r: Any, i: int, s: Sample) -> None:
+    r["ring_stamp"][i] = s.stamp_us
+    r["ring_received"][i] = s.received_us
+    r["ring_wall"][i] = s.received_wall_s
+    r["ring_flags"][i] = ((SLOT_HAS_YAW if s.yaw is not None else 0) | (SLOT_HAS_RATE if s.yaw_rate is not None else 0)
+                          | (SLOT_FULL if s.full else 0))
+    r["ring"][i] = (*s.pos, *s.vel, *s.acc, 0.0 if s.yaw is None else s.yaw,
+                    0.0 if s.yaw_rate is None else s.yaw_rate)
+
+
+def _copy_slot(r: Any, src: int, dst: int) -> None:
+    for name in ("ring_stamp", "ring_received", "ring_wall", "ring_flags", "ring"):
+        r[name][dst] = r[name][src]
+
+
+def _read_slot(r: Any, i: int) -> Sample:
+    v = r["ring"][i].tolist()
+    flags = int(r["ring_flags"][i])
+    return Sample(int(r["ring_stamp"][i]), (v[0], v[1], v[2]), (v[3], v[4], v[5]), (v[6], v[7], v[8]),
+                  v[9] if flags & SLOT_HAS_YAW else None, v[10] if flags & SLOT_HAS_RATE else None,
+                  int(r["ring_received"][i]), float(r["ring_wall"][i]), bool(flags & SLOT_FULL))
+
+
 class SetpointStore:
-    """The latest good offboard sample, with counters; ``setpoint_at`` gives the cascade's setpoint at a time."""
+    """The latest good offboard sample and the queued ones, with counters; ``setpoint_at`` gives the cascade's
+    setpoint at a time. The samples live in the exchange record's ring (``fc.state``: ``ring*``, ``sp_head``,
+    ``sp_count``), which fc's compiled exchange reads and advances too; ``latest`` and ``pending`` read it."""
 
-    __slots__ = ("_last_t", "_pending", "_ref_pos", "_ref_yaw", "accepted", "attitude", "attitude_active", "latest",
-                 "newest", "refused")
+    __slots__ = ("_newest", "_ref_pos", "_ref_yaw", "accepted", "attitude", "record", "refused")
 
-    def __init__(self) -> None:
-        self.latest: Sample | None = None
-        # Samples stamped ahead of the vehicle's clock wait here until they are the nearest to a tick: a GCS that
-        # streams ahead of time then gives the same references whatever its latency (docs/sitl.md).
-        self._pending: list[Sample] = []
-        self.newest: Sample | None = None  # the last sample to arrive (for freshness), pending or not
+    attitude_active = field("attitude_active")  # a SET_ATTITUDE_TARGET (not a position sample) came last
+    _last_t = field("sp_last_t", optional=True)
+
+    def __init__(self, *, record: np.ndarray | None = None) -> None:
+        """``record``: the exchange record (``fc.state``) holding the samples (a fresh one if None)."""
+        self.record = record if record is not None else new_state()
+        # Samples stamped ahead of the vehicle's clock wait in the ring until they are the nearest to a tick: a GCS
+        # that streams ahead of time then gives the same references whatever its latency (docs/sitl.md).
+        self.record["sp_count"] = 0
+        self.newest = None  # the last sample to arrive (for freshness), pending or not
         self.accepted = 0
         self.refused = 0
         self._ref_pos: list[float | None] = [None, None, None]  # moving references of velocity axes
         self._ref_yaw: float | None = None  # integrated yaw of a yaw-rate-only setpoint
-        self._last_t: int | None = None
+        self._last_t = None
         # SET_ATTITUDE_TARGET: the latest accepted one, and whether it (not a position sample) came last.
         self.attitude: AttitudeTarget | None = None
         self.attitude_active = False
+
+    # ---- the ring ----------------------------------------------------------------------------------------
+    @property
+    def newest(self) -> Sample | None:
+        return self._newest
+
+    @newest.setter
+    def newest(self, sample: Sample | None) -> None:
+        self._newest = sample
+        self.record["newest_stamp"] = 0 if sample is None else sample.stamp_us
+
+    @property
+    def latest(self) -> Sample | None:
+        """The sample in force (None: none accepted yet)."""
+        r = self.record[0]
+        return _read_slot(r, int(r["sp_head"])) if r["sp_count"] > 0 else None
+
+    @property
+    def pending(self) -> list[Sample]:
+        """The queued samples, in stamp order."""
+        r = self.record[0]
+        head = int(r["sp_head"])
+        return [_read_slot(r, (head + 1 + i) % RING) for i in range(int(r["sp_count"]) - 1)]
+
+    def _queue(self, sample: Sample) -> None:
+        """``sample`` (stamped ahead, a latest in force) into the queue where a stable sort by stamp puts it."""
+        r = self.record[0]
+        head = int(r["sp_head"])
+        count = int(r["sp_count"])
+        stamps = r["ring_stamp"]
+        if count - 1 >= MAX_PENDING:  # full: the first queued sample goes (the latest moves into its slot)
+            nxt = (head + 1) % RING
+            _copy_slot(r, head, nxt)
+            head = nxt
+            count -= 1
+            r["sp_head"] = head
+        k = count  # the sample's place, from the latest: after every queued one not stamped after it
+        while k > 1 and stamps[(head + k - 1) % RING] > sample.stamp_us:
+            k -= 1
+        for j in range(count, k, -1):  # (out of order only: a stream in time order moves nothing)
+            _copy_slot(r, (head + j - 1) % RING, (head + j) % RING)
+        _write_slot(r, (head + k) % RING, sample)
+        r["sp_count"] = count + 1
 
     def submit(self, now_us: int, now_wall_s: float = 0.0, *, att_enu: Vec3 = _ZERO, fence: Fence | None = None,
                **fields: float) -> str | None:
@@ -406,25 +495,22 @@ class SetpointStore:
         self.accepted += 1
         self.newest = sample
         self.attitude_active = False
-        if sample.stamp_us > now_us and self.latest is not None:
-            pending = self._pending
-            if len(pending) >= MAX_PENDING:
-                pending.pop(0)
-            if pending and sample.stamp_us < pending[-1].stamp_us:  # out of order: where a stable sort puts it
-                bisect.insort_right(pending, sample, key=_STAMP)
-            else:  # the usual case, a stream in time order: no sort of the whole queue per sample
-                pending.append(sample)
-        else:
-            self._pending.clear()  # a sample for now supersedes any queued ones
-            self.latest = sample
+        r = self.record[0]
+        if sample.stamp_us > now_us and r["sp_count"] > 0:
+            self._queue(sample)
+        else:  # a sample for now supersedes any queued ones
+            _write_slot(r, int(r["sp_head"]), sample)
+            r["sp_count"] = 1
         return None
 
     def _select(self, t_us: int) -> tuple[Sample | None, Sample | None]:
         """Promote queued samples that are due; return the current sample and the next queued one (if any)."""
-        pending = self._pending
-        while pending and pending[0].stamp_us <= t_us:
-            self.latest = pending.pop(0)
-        return self.latest, (pending[0] if pending else None)
+        r = self.record[0]
+        if r["sp_count"] == 0:
+            return None, None
+        promote(r, due_promotions(r, t_us))
+        head = int(r["sp_head"])
+        return _read_slot(r, head), (_read_slot(r, (head + 1) % RING) if r["sp_count"] > 1 else None)
 
     @property
     def has_setpoint(self) -> bool:
@@ -536,10 +622,9 @@ class SetpointStore:
 
     def clear(self) -> None:
         """Forget the samples and the attitude target (a new time base)."""
-        self.latest = None
+        self.record["sp_count"] = 0
         self.newest = None
         self.attitude = None
-        self._pending.clear()
         self.restart_references()
 
 

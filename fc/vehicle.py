@@ -25,7 +25,7 @@ battery model and the cascade (``fc.control``).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 from fc.battery import OK as BATTERY_OK
@@ -57,6 +57,7 @@ from fc.control.cascade import Cascade, Measurement, Setpoint
 from fc.failsafe import FailsafeMonitor
 from fc.geo import DEFAULT_HOME, GeoFrame
 from fc.health import Sensors, gps_health, sys_status_sensors
+from fc.mavlink.fastplant import odometry_fields
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
 from fc.mavlink.plant import ZERO_CONTROLS
 from fc.mission import MissionServer
@@ -67,6 +68,7 @@ from fc.params import FAILSAFE_PARAMS, ParamStore
 from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 from fc.scheduler import Divider
 from fc.setpoint import MAV_FRAME_BODY_NED, Fence, SetpointError, SetpointStore, attitude_from_target
+from fc.state import field, new_state
 from sitl_common import plantlink
 from sitl_common.plantlink import PlantState
 
@@ -140,38 +142,60 @@ class Status(NamedTuple):
 class Vehicle:
     """The core (module docstring). ``param_store`` holds every tunable; ``home`` the geodetic origin."""
 
+    t_now = field("t_now")  # simulated time of the state being handled / last handled (0 before the first)
+    t_arm = field("t_arm", optional=True)
+    armed = field("armed")  # the armed flag of the last tick (what the reply says)
+    ticked = field("ticked")  # the cascade ran at the last state
+    offboard_horizon_us = field("horizon_us")
+    of_wait = field("of_wait")
+
+    @property
+    def sp(self) -> Setpoint:
+        """The setpoint flown at the last tick."""
+        r = self.record["sp"][0].tolist()
+        return Setpoint((r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8]), r[9], r[10])
+
+    @sp.setter
+    def sp(self, sp: Setpoint) -> None:
+        self.record["sp"][0] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
+
+    @property
+    def controls(self) -> tuple[float, float, float, float]:
+        """The controls of the last tick: the cascade's, zero disarmed."""
+        return self.cascade.controls if self.armed else ZERO_CONTROLS
+
     def __init__(self, config: FcConfig, *, param_store: ParamStore | None = None,
                  home: tuple[float, float, float] = DEFAULT_HOME) -> None:
-        self.cascade = Cascade(config)
+        #: The per-exchange state (``fc.state``): the core's objects below are views of it, fc.exchange runs on it.
+        self.record = r = new_state()
+        self.cascade = Cascade(config, record=r)
         self.param_store = param_store if param_store is not None else ParamStore(config)
-        self.commander = Commander()
-        self.setpoints = SetpointStore()
+        self.commander = Commander(record=r)
+        self.setpoints = SetpointStore(record=r)
         self.geo = GeoFrame(home)
         self.missions = MissionServer()  # fc.mission: beside the parameter server
         self.replies: list[Reply] = []
         self._p = {d.name: float(d.default) for d in FAILSAFE_PARAMS}  # the commander's (refreshed at housekeeping)
         self.read_params()
-        self.navigator = Navigator(self._p, self.setpoints)
-        self.land = LandDetector()
-        self._g = config.model.gravity_mps2
+        self.navigator = Navigator(self._p, self.setpoints, record=r)
+        self.land = LandDetector(record=r)
+        self._g = r["hover_mps2"] = config.model.gravity_mps2
         self.battery = Battery(self._p)
         # Commander outcomes (outcome, command, event) of a tick, applied after the reply.
         self.pending: list[tuple[Outcome, int, str | None]] = []
         self.failsafe = FailsafeMonitor(self.commander, self.setpoints, self.battery, self.land, self.cascade,
                                         self._p, gravity_mps2=self._g, apply=self.apply, notify=self.notify,
-                                        defer=self.pending.append)
+                                        defer=self._defer)
         self._mission_io = MissionLink(self)
         self.fs_div = Divider(FAILSAFE_HZ)
         # Time base (simulated) and the tick's results.
-        self.t_now = 0  # simulated time of the state being handled / last handled (0 before the first)
-        self.t_arm: int | None = None
+        self.t_now = 0
+        self.t_arm = None
         self.sp = Setpoint(_ZERO3)
-        self.controls: tuple[float, float, float, float] = ZERO_CONTROLS
-        self.armed = False  # the armed flag of the last tick (what the reply says)
-        self.ticked = False  # the cascade ran at the last state
+        self.armed = False
+        self.ticked = False
         self._st: PlantState | None = None
         self._odo: Any = None  # the state's raw fields (the plant link's odometry: quaternion, body rates)
-        self._state_source: Callable[[], tuple[PlantState, Any]] | None = None
         self.home: tuple[float, float, float] | None = None
         self.gps: plantlink.GpsReport | None = None  # the last HIL_GPS from simlink (None: it sends none)
         self.plant_up = False  # set by the shell (wall-clock liveness of the plant link)
@@ -207,46 +231,43 @@ class Vehicle:
     @property
     def st(self) -> PlantState | None:
         """The plant state of ``t_now`` (paper frame)."""
-        if self._state_source is not None:
-            self._materialize()
+        if self.record["kept"][0]:
+            self._decode_kept()
         return self._st
 
     @st.setter
     def st(self, value: PlantState | None) -> None:
-        if self._state_source is not None:
-            self._materialize()
+        if self.record["kept"][0]:
+            self._decode_kept()
         self._st = value
 
     @property
     def odo(self) -> Any:
         """The raw fields of ``st``'s ODOMETRY (quaternion, NED, FRD body rates)."""
-        if self._state_source is not None:
-            self._materialize()
+        if self.record["kept"][0]:
+            self._decode_kept()
         return self._odo
 
     @odo.setter
     def odo(self, value: Any) -> None:
-        if self._state_source is not None:
-            self._materialize()
+        if self.record["kept"][0]:
+            self._decode_kept()
         self._odo = value
 
-    def state_from(self, t: int, source: Callable[[], tuple[PlantState, Any]]) -> None:
-        """The state of ``t`` was handled outside :meth:`on_state` (the process's exchange kernel, fc.exchange):
-        ``source()`` gives (``st``, ``odo``) when they are first read."""
-        self.t_now = t
-        self._state_source = source
-
-    def _materialize(self) -> None:
-        source = self._state_source
-        assert source is not None
-        self._state_source = None
-        self._st, self._odo = source()
+    def _decode_kept(self) -> None:
+        """The state fc.exchange took last (``kept``): its measurement (the exchange's, from the same
+        ``frames.paper_state_from_ned``) and its ODOMETRY fields (the datagram was checked)."""
+        r = self.record[0]
+        r["kept"] = False
+        m = r["meas"].tolist()
+        self._st = tuple.__new__(PlantState, (int(r["t_now"]), (m[0], m[1], m[2]), (m[3], m[4], m[5]),
+                                              (m[6], m[7], m[8]), (m[9], m[10], m[11])))
+        self._odo = odometry_fields(r["keep"][:int(r["keep_len"])].tobytes())
 
     def on_state(self, t: int, st: PlantState, odo: Any = None) -> tuple[float, float, float, float]:
         """The controller at simulated time ``t``: the controls to answer (``armed``: the flag to send)."""
         self.t_now = t
-        if self._state_source is not None:
-            self._state_source = None
+        self.record["kept"] = False
         self._st = st
         self._odo = odo
         if self.home is None:
@@ -255,8 +276,7 @@ class Vehicle:
             self.t_arm = None
             self.armed = False
             self.ticked = True
-            controls = self.controls = ZERO_CONTROLS
-            return controls
+            return ZERO_CONTROLS
         self.armed = True
         meas = Measurement(st.pos, st.vel, st.att, st.euler_rates)
         cascade = self.cascade
@@ -284,9 +304,9 @@ class Vehicle:
             land = self.land
             if land.on_ground:  # on the ground (or touching it): the support's reaction is no disturbance
                 cascade.reset_observers(meas)
-            self.controls = cascade.update(case_t, meas, sp)
+            cascade.update(case_t, meas, sp)
             before = land.state
-            descending = self.commander.mode == LAND or task.descending
+            descending = self.record["descending"][0] = self.commander.mode == LAND or task.descending
             if land.update(t, cascade.thrust_mps2, self._g, meas.vel, descending=descending) == LANDED \
                     and before != LANDED:
                 self.failsafe.landed_since = t
@@ -302,8 +322,14 @@ class Vehicle:
         if self.fs_div.due(t):
             self.checks(t, wall_s=wall_s)
 
+    def _defer(self, item: tuple[Outcome, int, str | None]) -> None:
+        """A commander outcome of a check, applied after the next state's reply (the general path's)."""
+        self.pending.append(item)
+        self.record["pending"] = True
+
     def apply_pending(self) -> None:
         pending, self.pending[:] = list(self.pending), []
+        self.record["pending"] = False
         for out, command, event in pending:
             self.apply(out, command=command, event=event)
 

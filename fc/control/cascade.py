@@ -25,7 +25,8 @@ from fc.control import kernel as k
 from fc.control.attitude import wrap_pi
 from fc.control.samples import Measurement, Setpoint, Vec3
 from fc.estimation.eso import Eso, EsoGains, prefilter_gain
-from fc.scheduler import Divider
+from fc.scheduler import FieldDivider
+from fc.state import new_state
 
 _BIG_ENDIAN = sys.byteorder == "big"
 
@@ -34,7 +35,8 @@ class Cascade:
     """The paper's controller. ``observer.enabled = False`` is "PD alone": same code, no compensation, and
     the measured velocity in place of the ESO's z2."""
 
-    def __init__(self, config: FcConfig) -> None:
+    def __init__(self, config: FcConfig, *, record: np.ndarray | None = None) -> None:
+        """``record``: the exchange record (``fc.state``) the loop dividers live in (a fresh one if None)."""
         k.warm_up()  # once per process: loads the compiled tick and checks it is today's code
         # The controller state (fc.control.kernel's layout), the parameters, and this tick's measurement (pos, vel,
         # att, rates) and setpoint (pos, vel, acc, yaw, yaw rate), flat and float64 whatever came in (one array, so
@@ -46,11 +48,10 @@ class Cascade:
         self._io = self.arrays[k.S_SIZE + k.P_SIZE:]
         self._meas = self._io[:12]
         self._sp = self._io[12:]
+        self.record = record if record is not None else new_state()
         self.configure(config)
-        self.controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.started = False
-        #: ``(U1, phi_d, theta_d)`` flown instead of the position loop's output (SET_ATTITUDE_TARGET), or None.
-        self.attitude_override: tuple[float, float, float] | None = None
+        self.attitude_override = None
 
     def configure(self, config: FcConfig) -> None:
         """(Re)read gains, limits and rates; takes effect at the next tick. Observer states are kept."""
@@ -90,11 +91,27 @@ class Cascade:
             p[k.P_PF_GAIN + c] = prefilter_gain(tau, dt_obs) if tau > 0.0 else 0.0
         p[k.P_TAU] = obs.tau_s
         self._filtered = obs.output == "filtered_velocity"
-        self.pos_div = Divider(rates.position_hz)
-        self.att_div = Divider(rates.attitude_hz)
-        self.obs_div = Divider(rates.observer_hz)
+        self.pos_div = FieldDivider(rates.position_hz, self.record, "pos")
+        self.att_div = FieldDivider(rates.attitude_hz, self.record, "att")
+        self.obs_div = FieldDivider(rates.observer_hz, self.record, "obs")
+
+    @property
+    def attitude_override(self) -> tuple[float, float, float] | None:
+        """``(U1, phi_d, theta_d)`` flown instead of the position loop's output (SET_ATTITUDE_TARGET), or None
+        (the record's ``override`` says which, for the compiled exchange)."""
+        return self._override
+
+    @attitude_override.setter
+    def attitude_override(self, value: tuple[float, float, float] | None) -> None:
+        self._override = value
+        self.record["override"] = value is not None
 
     # ---- the state, read-only views -------------------------------------------------------------------------
+    @property
+    def controls(self) -> tuple[float, float, float, float]:
+        """The normalised controls ``clip(U) / u_M`` of the last ticks (held between them)."""
+        return tuple(self._s[k.S_CTRL:k.S_CTRL + 4].tolist())  # type: ignore[return-value]
+
     @property
     def u_raw(self) -> tuple[float, float, float, float]:
         """U1..U4 before the clip."""
@@ -145,7 +162,6 @@ class Cascade:
         s[k.S_PSI] = meas.att[2]
         self._start_observers((*meas.pos, *meas.att), (*meas.vel, *meas.rates))
         s[k.S_ATT_REF + 2] = meas.att[2]
-        self.controls = (0.0, 0.0, 0.0, 0.0)
         for div in (self.pos_div, self.att_div, self.obs_div):
             div.reset()
         self.started = True
@@ -191,5 +207,5 @@ class Cascade:
         m, r = self._meas, self._sp
         m[:] = (*meas.pos, *meas.vel, *meas.att, *meas.rates)
         r[:] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
-        self.controls = k.tick(self._s, self._p, flags, thrust, phi_d, theta_d, m, r)
+        k.tick(self._s, self._p, flags, thrust, phi_d, theta_d, m, r)
         return self.controls

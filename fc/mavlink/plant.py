@@ -7,9 +7,11 @@ fc binds an ephemeral port, sends HEARTBEAT to simlink's address until states ar
 
 from __future__ import annotations
 
+import numpy as np
+
+from fc.state import field, new_state
 from mavlean import Parser
 from mavlean.codec import MSG_ID_ODOMETRY
-from sitl_common import plantlink
 
 from .fastplant import StateReader
 from .link import Address, open_udp
@@ -34,18 +36,22 @@ def classify(t_us: int, last_us: int | None) -> int:
 
 
 class PlantLink:
-    """Socket, parser and encoder of the plant link, and its counters."""
+    """Socket, parser and encoder of the plant link, and its counters. ``record``: the exchange record
+    (``fc.state``) holding the link's sequence number and its ``states`` counter (a fresh one if None)."""
 
-    __slots__ = ("bad_state", "foreign", "outbox", "parser", "reader", "repeats", "restarts", "send_errors", "sim",
-                 "sock", "stale", "stale_gps", "states")
+    __slots__ = ("bad_state", "foreign", "outbox", "parser", "reader", "record", "repeats", "restarts",
+                 "send_errors", "sim", "sock", "stale", "stale_gps")
 
-    def __init__(self, sim: Address, system_id: int) -> None:
+    states = field("states")  # new states answered with a tick (by either path)
+
+    def __init__(self, sim: Address, system_id: int, *, record: np.ndarray | None = None) -> None:
+        self.record = record if record is not None else new_state()
         self.sim = sim
         self.sock = open_udp(("127.0.0.1" if sim[0].startswith("127.") else "0.0.0.0", 0))
         self.parser = Parser(hot_ids=(MSG_ID_ODOMETRY,))
         self.reader = StateReader(self.parser)  # the plain state datagram, without the parser's scan
         self.outbox = Outbox(system_id)
-        self.states = 0  # new states answered with a tick
+        self.states = 0
         self.repeats = 0  # repeated states answered from the cache
         self.stale = 0  # older states ignored
         self.stale_gps = 0  # HIL_GPS not newer than the fix reported (duplicated or reordered datagrams)
@@ -54,12 +60,14 @@ class PlantLink:
         self.foreign = 0  # datagrams from another address than simlink's
         self.send_errors = 0
 
-    def controls(self, t_us: int, controls: tuple[float, ...], armed: bool) -> bytes:
-        return plantlink.encode_controls(self.outbox.encoder, time_usec=t_us, controls=controls, armed=armed)
-
     def send_heartbeat(self, *, base_mode: int, custom_mode: int, system_status: int) -> None:
-        """Tell simlink where we are (it learns its peer from the first datagram)."""
-        self.send(self.outbox.heartbeat(base_mode=base_mode, custom_mode=custom_mode, system_status=system_status))
+        """Tell simlink where we are (it learns its peer from the first datagram); the sequence number is the
+        record's, which the exchange's replies advance."""
+        enc = self.outbox.encoder
+        enc.seq = int(self.record["seq"][0])
+        frame = self.outbox.heartbeat(base_mode=base_mode, custom_mode=custom_mode, system_status=system_status)
+        self.record["seq"] = enc.seq
+        self.send(frame)
 
     def send(self, data: bytes) -> None:
         try:

@@ -14,11 +14,14 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
+import numpy as np
+
 from fc.commander import LAND, LOITER, MISSION, ORBIT, RTL, TAKEOFF
 from fc.control.cascade import Measurement, Setpoint
 from fc.mission import MissionItem
 from fc.navigator.tasks import GotoTask, LandTask, MissionTask, OrbitTarget, OrbitTask, RtlTask, TakeoffTask, Task
 from fc.setpoint import Fence, SetpointStore
+from fc.state import TASK_GENERAL, TASK_HOLD, TASK_OFFBOARD
 
 Vec3 = tuple[float, float, float]
 
@@ -105,13 +108,27 @@ class Navigator:
     """The task of the mode in force (``task``; an :class:`OffboardTask` in OFFBOARD, a :class:`HoldTask` in
     the modes without a reference of their own)."""
 
-    def __init__(self, params: Mapping[str, float], setpoints: SetpointStore) -> None:
+    def __init__(self, params: Mapping[str, float], setpoints: SetpointStore, *,
+                 record: np.ndarray | None = None) -> None:
+        """``record``: the exchange record (``fc.state``) whose ``task`` tells fc.exchange what the task is
+        (``setpoints.record`` if None)."""
         self.p = params
         self.setpoints = setpoints
-        self.task: Task = HoldTask(params)
+        self.record = record if record is not None else setpoints.record
+        self._task: Task = HoldTask(params)
         #: The task waits for the first state after a change (a hold-type task is entered there).
         self.fresh = True
         self.attitude_override: tuple[float, float, float] | None = None
+
+    @property
+    def task(self) -> Task:
+        return self._task
+
+    @task.setter
+    def task(self, task: Task) -> None:
+        """A new task: the compiled exchange leaves its reference to Python until the next tick says otherwise."""
+        self._task = task
+        self.record["task"] = TASK_GENERAL
 
     def reset(self) -> None:
         """A new time base or a new arming: hold-type tasks are entered afresh at the next state."""
@@ -120,6 +137,7 @@ class Navigator:
             task.sp = task._at
         elif isinstance(task, OffboardTask):
             task.hold = None
+        self.record["task"] = TASK_GENERAL
         self.fresh = True
 
     def mode_changed(self, mode: tuple[int, int], *, armed: bool, offboard: bool, goto: GotoTarget | None,
@@ -181,16 +199,25 @@ class Navigator:
 
         ``offboard``: the commander is in OFFBOARD. It left it without the task having changed yet only for a
         failsafe decided before the tick and applied after its reply (plant link back): hold then."""
-        task = self.task
+        task = self._task
+        r = self.record[0]
         if type(task) is OffboardTask:
             if offboard:
                 sp = task.reference_at(t_us, t_arm_us, meas, horizon_us=horizon_us, fence=fence)
-                self.attitude_override = task.attitude_override
+                override = self.attitude_override = task.attitude_override
+                if override is None and task.hold is not None:  # the stream (or the hold): fc.exchange can fly it
+                    r["task"] = TASK_OFFBOARD
+                    r["hold_yaw"] = task.hold.yaw_rad
+                else:
+                    r["task"] = TASK_GENERAL
                 return sp
             self.attitude_override = None
+            r["task"] = TASK_GENERAL
             return task.reference(t_us, meas.pos, meas.att[2])
         self.attitude_override = None
-        return task.reference(t_us, meas.pos, meas.att[2])  # type: ignore[attr-defined]
+        sp = task.reference(t_us, meas.pos, meas.att[2])  # type: ignore[attr-defined]
+        r["task"] = TASK_HOLD if type(task) is HoldTask and not offboard else TASK_GENERAL
+        return sp
 
     @property
     def descending(self) -> bool:

@@ -30,6 +30,7 @@ from fc.config import load_config
 from fc.mavlink.plant import ZERO_CONTROLS
 from fc.mavlink.signing import VehicleSigning, signing_timestamp
 from fc.params import ParamStore
+from fc.state import TASK_GENERAL, new_state
 from mavlean import Encoder, Parser
 from simlink.plant import VehicleParams
 from simlink.world.contact import apply_ground
@@ -92,8 +93,6 @@ class Pair:
         self.stream: tuple[float, float, float] | None = None
         self.helix_t0: int | None = None  # a helix streamed 200 ms ahead, full samples (interpolated, queued)
         self.helix_api = False  # the helix on the API link (else the GCS link)
-        self.kept = 0  # API datagrams after which the fast controller's kernel stayed loaded
-        self.slot_checks = 0  # exchanges after which check_slots compared the kernel's slots with the store
 
     def _make(self, log_path: Path, fast: bool) -> FlightController:
         config = load_config()
@@ -114,26 +113,8 @@ class Pair:
     # ---- inputs ---------------------------------------------------------------------------------------------
     def datagram(self, data: bytes, addr: tuple[str, int] = SIM) -> None:
         for f in self.fcs:
-            f._fx_data[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-            f._on_plant_received(len(data), addr)
-
-    def check_slots(self) -> None:
-        """The fast controller's kernel, flying the stream, holds in its slots the samples it would be loaded
-        with afresh (the store's latest and first queued ones, the kernel's promotions since not yet applied)."""
-        f = self.fast
-        if not (f._fx_ready and f._fx_mode == fx.MODE_OFFBOARD):
-            return
-        fi, ff = f._fx.fi, f._fx.f64
-        store = f.vehicle.setpoints
-        samples = (store.latest, *store._pending)
-        assert fi[fx.FI_NSLOT] == min(len(samples), fx.NSLOT) and fi[fx.FI_PENDING] == len(store._pending)
-        for k in range(fi[fx.FI_NSLOT]):
-            s = samples[k]
-            flags = (fx.SLOT_HAS_YAW if s.yaw is not None else 0) | (fx.SLOT_FULL if s.full else 0)
-            assert list(fi[fx.FI_SLOT + 3 * k:fx.FI_SLOT + 3 * k + 3]) == [s.stamp_us, s.received_us, flags]
-            want = (*s.pos, *s.vel, *s.acc, 0.0 if s.yaw is None else s.yaw, s.yaw_rate or 0.0)
-            assert np.array_equal(ff[fx.FF_SLOT + 11 * k:fx.FF_SLOT + 11 * k + 11], want, equal_nan=True)
-        self.slot_checks += 1
+            f.plant_side.data[:len(data)] = np.frombuffer(data, dtype=np.uint8)
+            f.plant_side.received(len(data), addr)
 
     def gcs(self, msg: Any) -> None:
         data = msg.pack(self.mav)
@@ -147,7 +128,6 @@ class Pair:
         for f in self.fcs:
             f.api.udp.sock.inbox.append((data, API_PEER))
             f._read_gcs(f.api)
-        self.kept += self.fast._fx_ready
 
     def housekeeping(self) -> None:
         for f in self.fcs:
@@ -170,7 +150,6 @@ class Pair:
             (self.api if self.helix_api else self.gcs)(self.helix_sample(t + 200_000))
         n_before = len(self.general.plant.sock.sent)
         self.datagram(self.state_datagram(t) + extra)
-        self.check_slots()
         self.exchanges += 1
         sent = self.general.plant.sock.sent
         controls = ZERO_CONTROLS
@@ -242,14 +221,14 @@ class Pair:
         sf.pop("fast_exchanges")
         assert sf == sg
         assert repr(f.vehicle.status()) == repr(g.vehicle.status())
-        assert f.plant.outbox.encoder.seq == g.plant.outbox.encoder.seq
-        assert f.plant.parser.frames == g.plant.parser.frames
-        assert (f._last_t, f._reply, f._due_us) == (g._last_t, g._reply, g._due_us)
+        fs, gs = f.plant_side, g.plant_side
+        assert (fs.last_t, fs.reply, f.periodic.due_us) == (gs.last_t, gs.reply, g.periodic.due_us)
+        assert f.vehicle.record["seq"] == g.vehicle.record["seq"]
         cf, cg = f.vehicle.cascade, g.vehicle.cascade
         assert np.array_equal(cf._s, cg._s) and np.array_equal(cf._io, cg._io)
         assert [d.next_us for d in (cf.pos_div, cf.att_div, cf.obs_div)] == \
             [d.next_us for d in (cg.pos_div, cg.att_div, cg.obs_div)]
-        assert (f.vehicle.land.state, f.vehicle.land._since_us) == (g.vehicle.land.state, g.vehicle.land._since_us)
+        assert (f.vehicle.land.state, f.vehicle.land.since_us) == (g.vehicle.land.state, g.vehicle.land.since_us)
         assert f.vehicle.failsafe.landed_since == g.vehicle.failsafe.landed_since
         assert f.log is not None and g.log is not None
         assert f.log._log.bytes() == g.log._log.bytes()  # type: ignore[attr-defined]
@@ -303,7 +282,7 @@ def test_fast_path_gives_the_general_paths_bytes_counters_and_state_over_a_fligh
     b.run(1500, damage=True)
     b.gcs(b.mav.param_set_encode(1, 1, b"SIM_OF_WAIT", 0.0, mavlink.MAV_PARAM_TYPE_INT32))
     assert b.general.vehicle.commander.offboard and b.general.vehicle.of_wait is False
-    assert len(b.general.vehicle.setpoints._pending) >= 8
+    assert len(b.general.vehicle.setpoints.pending) >= 8
     b.assert_same()
     assert b.fast.fast_exchanges - before > 1000
     b.set_mode(LOITER)  # a hold where the vehicle is
@@ -346,13 +325,11 @@ def test_setpoints_taken_while_the_kernel_flies_the_stream_give_the_general_path
     b.stream = None
     b.helix_t0 = b.t
     b.helix_api = True
-    kept, fast = b.kept, b.fast.fast_exchanges
+    fast = b.fast.fast_exchanges
     b.run(600)
     b.assert_same()
-    assert b.kept - kept >= 25  # of the 30 samples, all but the first ones taken without leaving the kernel
-    assert b.slot_checks > 500
     assert b.fast.fast_exchanges - fast > 550
-    assert b.general.api.udp.sock.sent and len(b.general.vehicle.setpoints._pending) >= 8
+    assert b.general.api.udp.sock.sent and len(b.general.vehicle.setpoints.pending) >= 8
     assert b.fast.api.udp.sock.sent[-1][0][2] == (1 if b.signing_key else 0)  # the incompat flag: signed
 
     def sample(stamp_ms: int, mask: int = 2048, frame: int = 1, vx: float = 0.0) -> Any:
@@ -382,16 +359,17 @@ def test_fast_path_off_at_the_arm_tick_and_while_a_task_needs_the_general_path(p
     b = pair
     b.run(20)
     f = b.fast
-    assert f._fx_eligible() == fx.MODE_DISARMED
+    taken = f.fast_exchanges
+    b.run(1)
+    assert f.fast_exchanges == taken + 1  # disarmed: the exchange's
     b.command(400, 1.0)  # armed: the arm tick (t_arm, the cascade's reset) is the general path's
-    assert f._fx_eligible() == fx.MODE_OFF
     taken = f.fast_exchanges
     b.run(1)
     assert f.fast_exchanges == taken and f.vehicle.t_arm is not None
     b.run(5)
     b.command(22, *(math.nan,) * 7)
     b.run(200)
-    assert f.vehicle.commander.mode == TAKEOFF and f._fx_eligible() == fx.MODE_OFF  # a takeoff leg: Python's
+    assert f.vehicle.commander.mode == TAKEOFF and f.vehicle.record["task"] == TASK_GENERAL  # a leg: Python's
     taken = f.fast_exchanges
     b.run(100)
     assert f.fast_exchanges == taken
@@ -412,26 +390,27 @@ def test_land_step_is_the_land_detectors_arithmetic() -> None:
 
 def test_kernel_declines_what_it_does_not_take_and_changes_nothing() -> None:
     fx.warm_up()
-    b = fx.Buffers()
+    u8 = fx.new_arena()
+    state = new_state()
     c = np.zeros(fx.C_SIZE)
     enc = Encoder(1, 200)
     good = plantlink.encode_state(enc, time_usec=10_000, state=(0.0,) * 12, accel_enu=(0, 0, 0), gravity_mps2=9.81)
-    b.fi[fx.FI_MODE] = fx.MODE_DISARMED
-    b.fi[fx.FI_LAST_T] = 8000
-    b.fi[fx.FI_DUE] = 1 << 40
+    state["plant_up"] = True
+    state["last_t"] = 8000
+    state["due_us"] = 1 << 40
 
     def run(data: bytes) -> int:
-        b.u8[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-        return fx.exchange(b.u8, len(data), c)
+        u8[:len(data)] = np.frombuffer(data, dtype=np.uint8)
+        return fx.exchange(u8, len(data), c, state)
 
-    fi0 = b.fi.copy()
+    before = state.copy()
     for bad in (good[:-1], good + b"\x00", good[:5] + bytes([good[5] ^ 1]) + good[6:],
                 bytes([0xFE]) + good[1:]):
         assert run(bad) == fx.DECLINED
-        assert np.array_equal(b.fi, fi0)
+        assert state.tobytes() == before.tobytes()
     ret = run(good)
     assert ret >= 0 and ret >> 12 == 10_000 and ret & fx.LOGGED and not ret & (fx.ARMED | fx.DUE)
-    reply = bytes(b.u8[fx.U8_OUT:fx.U8_OUT + ((ret >> 4) & 0xFF)])
+    reply = bytes(u8[fx.U8_OUT:fx.U8_OUT + ((ret >> 4) & 0xFF)])
     assert reply == plantlink.encode_controls(Encoder(0, 0, seq=0), time_usec=10_000, controls=ZERO_CONTROLS,
                                               armed=False)
     assert run(good) == fx.DECLINED  # the same t again: a repeat is the shell's

@@ -296,7 +296,7 @@ def test_store_keeps_the_last_good_sample_and_counts() -> None:
     good = store.latest
     reason = store.submit(1_100_000, 10.1, **msg(POS_YAW, x=math.nan))
     assert reason is not None and "non-finite" in reason
-    assert store.latest is good and store.accepted == 1 and store.refused == 1
+    assert repr(store.latest) == repr(good) and store.accepted == 1 and store.refused == 1
     sp = store.setpoint_at(2_000_000, 1_500_000, hold_yaw=0.0)
     assert sp is not None and sp.pos == (2.0, 1.0, 3.0) and sp.yaw_rad == pytest.approx(frames.yaw_ned_to_enu(0.25))
     store.clear()

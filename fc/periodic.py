@@ -1,0 +1,104 @@
+"""fc's periodic work on simulated time, when something is due: CASE_T0, the core's checks (FAILSAFE_HZ),
+telemetry per link (``fc.mavlink.telemetry`` schedules, ``fc.mavlink.assembly`` builds each message from the
+core's ``Status``), the onboard log's ``/fc/status`` records. The earliest next due time is the exchange record's
+``due_us`` (``fc.state``): the compiled exchange flags the state that reaches it."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+from fc.log import FcLog
+from fc.mavlink.assembly import stream_frames
+from fc.mavlink.gcs import GcsLink
+from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, Streams, time_boot_ms
+from fc.outputs import STATUS_CHECK_HZ, Outputs, StatusRecords
+from fc.scheduler import Divider
+from fc.state import field
+from fc.vehicle import Vehicle
+
+CASE_T0_HZ = 1
+CASE_T0_NAME = "CASE_T0"
+
+
+class Periodic:
+    """The periodic work of fc (module docstring); ``shared_frames``: a due time's telemetry is built once for
+    the unsigned links (``assembly.stream_frames``), else per link."""
+
+    due_us = field("due_us")  # the earliest time anything periodic is due: nothing to check before it
+
+    def __init__(self, vehicle: Vehicle, links: Sequence[GcsLink], out: Outputs, log: FcLog | None, *,
+                 wall: Callable[[], float], shared_frames: bool = True) -> None:
+        self.vehicle = vehicle
+        self.record = vehicle.record
+        self.links = tuple(links)
+        self.out = out
+        self.log = log
+        self.wall = wall
+        self.shared_frames = shared_frames
+        self.streams = {"gcs": Streams(GCS_RATES_HZ), "api": Streams(API_RATES_HZ)}
+        self.case_div = Divider(CASE_T0_HZ)
+        self.status_div = Divider(STATUS_CHECK_HZ)  # the /fc/status records: the snapshot looked at this rate
+        self.status_log = StatusRecords()
+        self.due_us = 0
+
+    def reset_due(self) -> None:
+        """A stream's interval changed: look again at the next state."""
+        self.due_us = 0
+
+    def arm_tick(self) -> None:
+        """The arm tick: CASE_T0 at once."""
+        self.case_div.reset()
+        self.due_us = 0
+
+    def new_time_base(self) -> None:
+        """simlink restarted: every schedule afresh."""
+        self.case_div.reset()
+        self.status_div.reset()
+        for streams in self.streams.values():
+            streams.reset()
+        self.due_us = 0
+
+    def send_case_t0(self) -> None:
+        v = self.vehicle
+        t_arm = v.t_arm
+        if t_arm is None:
+            return
+        for link in self.links:
+            link.send(link.outbox.named_value_int(time_boot_ms(v.t_now), CASE_T0_NAME, t_arm // 1000))
+
+    def run(self, t: int, armed: bool) -> None:
+        """What is due at ``t``; ``due_us`` then says when to look again."""
+        v = self.vehicle
+        log = self.log
+        if armed and self.case_div.due(t):
+            self.send_case_t0()
+        if v.fs_div.due(t):
+            v.checks(t, wall_s=self.wall())
+            if v.replies:
+                self.out.emit(v.take_replies())
+        # The earliest next due time of the simulated-time dividers (CASE_T0 only armed), the links' streams and the
+        # status records (None: due at once); plain comparisons, as this runs at every due time.
+        due_us = v.fs_div.next_us or 0
+        if armed:
+            nxt = self.case_div.next_us or 0
+            if nxt < due_us:
+                due_us = nxt
+        links = self.links
+        status = None  # one snapshot for every due stream of every link, and for the log's status record
+        shared = {} if self.shared_frames else None  # the frames of one link re-sequenced for the next (assembly)
+        for link in links:
+            streams = self.streams[link.name]
+            due = streams.due(t)
+            if due and link.udp.dests:
+                if status is None:
+                    status = v.status()
+                link.send(stream_frames(status, link, due, links=links, shared=shared))
+            if streams.next_us < due_us:
+                due_us = streams.next_us
+        if log is not None:
+            if self.status_div.due(t):
+                self.status_log.offer(log, status if status is not None else v.status())
+            nxt = self.status_div.next_us or 0
+            if nxt < due_us:
+                due_us = nxt
+        self.due_us = due_us

@@ -1,0 +1,305 @@
+"""fc's end of the lockstep with simlink (docs/sitl.md): each plant-port datagram to its answer.
+
+Every state datagram goes to the one exchange, ``fc.exchange.exchange``, over the vehicle's record
+(``fc.state``): it checks and decodes the state, runs the setpoint, the cascade's due loops and the land
+detector, frames HIL_ACTUATOR_CONTROLS(t) and the ``/fc/tick`` record, and returns the flags of what the shell
+does next (send the reply, log the record, the periodic work is due, the vehicle just landed). What the record
+says the exchange cannot take (no state answered yet, arming or disarming, a task whose reference Python
+computes, the ground, an attitude target, a sample that is not a position, SIM_OF_WAIT holding the state, a
+repeated, stale or restarted time, a damaged, foreign or GPS-bearing datagram, a non-finite state) it returns on
+with nothing changed, and :meth:`PlantSide.general` takes the datagram: the parser, the lockstep's
+classification, the core's tick (``Vehicle.on_state``), the same reply framing (``fc.exchange.frame_reply``).
+Either way the lockstep's state (last time answered, the reply's bytes, the sequence number, the counters) is
+the record's.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from fc import exchange as fx
+from fc.log import FcLog
+from fc.mavlink.link import RECV_BYTES, Address
+from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
+from fc.outputs import Outputs
+from fc.periodic import Periodic
+from fc.state import field
+from fc.vehicle import Vehicle
+from sitl_common import plantlink
+from sitl_common.plantlink import PlantState
+
+#: No state for this long (wall) means the plant link is lost.
+LINK_TIMEOUT_S = 1.0
+#: HEARTBEAT period (wall) to simlink before its first state / while the link is down.
+WALL_HEARTBEAT_S = 1.0
+#: After a reply, while the plant answers faster than this (wall), wait for its next state without sleeping.
+SPIN_S = 0.0005
+
+
+class PlantSide:
+    """The plant link's exchanges (module docstring). ``fast_path`` False: every datagram the general way (the
+    reference the tests hold the compiled exchange to); ``may_spin``: busy-poll after a reply (not when pinned to
+    a CPU shared with simlink)."""
+
+    last_t = field("last_t", optional=True)
+    plant_up = field("plant_up")
+    held_flag = field("held")
+    wait_suspended = field("wait_suspended")
+
+    def __init__(self, vehicle: Vehicle, plant: PlantLink, out: Outputs, periodic: Periodic, log: FcLog | None, *,
+                 wall: Callable[[], float], fast_path: bool = True, may_spin: bool = True) -> None:
+        self.vehicle = vehicle
+        self.record = r = vehicle.record
+        self.plant = plant
+        self.out = out
+        self.periodic = periodic
+        self.log = log
+        self.wall = wall
+        self.fast_path = fast_path
+        self.may_spin = may_spin
+        if fast_path:
+            fx.warm_up()
+        self.u8 = fx.new_arena()
+        assert fx.U8_DATA_BYTES == RECV_BYTES
+        self.data = self.u8[fx.U8_DATA:fx.U8_DATA + RECV_BYTES]  # every plant datagram is received into this
+        self._c = vehicle.cascade.arrays
+        self._replies = [memoryview(self.u8)[fx.U8_OUT:fx.U8_OUT + k] for k in range(fx.OUT_SIZE + 1)]
+        self._record_bytes = memoryview(self.u8)[fx.U8_LOG:fx.U8_LOG + fx.LOG_RECORD_BYTES]
+        self._log_packed = log.tick_packed if log is not None else None
+        r["system_id"] = plant.outbox.encoder.system_id
+        r["component_id"] = plant.outbox.encoder.component_id
+        if log is not None:
+            r["log_channel"] = log.tick_channel
+        # Wall-clock liveness and pacing.
+        self.ever_up = False
+        self.last_state_wall = 0.0
+        self.next_wall_hb = 0.0
+        self.spin_until = 0.0
+        self._fast_plant = False
+        self._replied_wall = -1.0
+        self._warned_foreign = False
+        # SIM_OF_WAIT: the plant state held until the setpoint stream covers its time, and since when (wall).
+        self.held: Any = None
+        self.held_since = 0.0
+        self.held_states = 0
+
+    @property
+    def fast_exchanges(self) -> int:
+        """States the compiled exchange took (the rest took the general path)."""
+        return int(self.record["fast"][0])
+
+    @property
+    def reply(self) -> bytes:
+        """The last reply sent (the lockstep's cache)."""
+        return bytes(self._replies[int(self.record["reply_len"][0])])
+
+    # ---- a datagram ------------------------------------------------------------------------------------------
+    def read(self) -> None:
+        try:
+            nbytes, addr = self.plant.sock.recvfrom_into(self.data)
+        except OSError:
+            return
+        self.received(nbytes, addr)
+
+    def received(self, nbytes: int, addr: Address) -> None:
+        """A plant-port datagram of ``nbytes`` in ``data``."""
+        if addr == self.plant.sim and self.fast_path:
+            try:
+                ret = fx.exchange(self.u8, nbytes, self._c, self.record)
+            except ArithmeticError:  # the frame conversion divided by zero: the general path counts it
+                ret = -1
+            if ret >= 0:
+                now = self.last_state_wall = self.wall()
+                self.plant.send(self._replies[(ret >> 4) & 0xFF])
+                if ret & fx.LOGGED and self._log_packed is not None:  # the record, packed for the log's pipe
+                    self._log_packed(self._record_bytes)
+                if ret & fx.LANDED_NOW:
+                    self.vehicle.failsafe.landed_since = ret >> 12
+                if ret & fx.DUE:
+                    self.periodic.run(ret >> 12, bool(ret & fx.ARMED))
+                if self.may_spin:
+                    self._fast_plant = now - self._replied_wall < SPIN_S
+                    now = self.wall()
+                    self.spin_until = now + SPIN_S if self._fast_plant else 0.0
+                    self._replied_wall = now
+                return
+        self.general(self.data[:nbytes].tobytes(), addr)
+
+    def general(self, data: bytes, addr: Address) -> None:
+        """A datagram the compiled exchange returned on: the parser and the lockstep's classification."""
+        plant = self.plant
+        if addr != plant.sim:
+            plant.foreign += 1
+            if not self._warned_foreign:
+                self._warned_foreign = True
+                self.out.say(f"fc: ignoring plant-port datagrams from {addr[0]}:{addr[1]} "
+                             f"(simlink is {plant.sim[0]}:{plant.sim[1]})")
+            return
+        fast = plant.reader.read(data)  # simlink's plain state datagram (fc.mavlink.fastplant); else the parser
+        if fast is not None:
+            self.on_state(fast[0], fast[1])
+            return
+        for frame in plant.parser.feed(data):
+            if frame.msg_id == plantlink.ID_STATE:
+                self.on_state(frame)
+            elif frame.msg_id == plantlink.ID_GPS:  # the world's GPS receiver (a few Hz): GPS_RAW_INT reports it
+                gps = plantlink.decode_gps(frame)
+                last_gps = self.vehicle.gps
+                if last_gps is None or gps.time_usec > last_gps.time_usec:
+                    self.vehicle.gps = gps
+                else:  # a duplicated or reordered datagram's fix: older than the one reported
+                    plant.stale_gps += 1
+
+    def on_state(self, frame: Any, decoded: PlantState | None = None) -> None:
+        """A state frame (ODOMETRY); ``decoded``: its ``plantlink.decode_state``, if already made."""
+        plant = self.plant
+        t = frame.fields.time_usec
+        last = self.last_t
+        if last is not None and t <= last:
+            kind = classify(t, last)
+            if kind == REPEAT:
+                plant.repeats += 1
+                plant.send(self.reply)
+                self.state_seen()
+                return
+            if kind != RESTART:
+                plant.stale += 1
+                return
+            self._restart(t)
+        v = self.vehicle
+        if v.of_wait and v.t_arm is not None and not self.wait_suspended and v.stream_behind(t):
+            # SIM_OF_WAIT: the script's samples do not reach t yet; answer when they do (or when it is done),
+            # unless it has been silent for COM_OF_LOSS_T of wall time (then the failsafes take over as usual).
+            self.state_seen()
+            now = self.wall()
+            if self.held is None:
+                self.held_since = now
+                self.held_states += 1
+            if now - self.held_since < v.params["COM_OF_LOSS_T"]:
+                self._hold(frame)
+                return
+            self._hold(None)
+            self.wait_suspended = True  # until the next sample: a dead script must not make every tick wait
+        try:
+            st = decoded if decoded is not None else plantlink.decode_state(frame)
+        except (ValueError, ZeroDivisionError, OverflowError):
+            plant.bad_state += 1
+            return
+        if not math.isfinite(sum(st.pos) + sum(st.vel) + sum(st.att) + sum(st.euler_rates)):
+            plant.bad_state += 1
+            return
+        self.state_seen()
+        plant.states += 1
+        odo = frame.fields
+        c0, c1, c2, c3 = v.on_state(t, st, odo)  # the core: the cascade at t (zero controls disarmed)
+        armed = v.armed
+        self.last_t = t
+        n = fx.frame_reply(self.u8, self.record, t, c0, c1, c2, c3, armed)
+        plant.send(self._replies[n])
+        self._after_tick(t, st, armed)
+        now = self.wall()
+        self.spin_until = now + SPIN_S if self._fast_plant else 0.0
+        self._replied_wall = now
+
+    def _hold(self, frame: Any) -> None:
+        self.held = frame
+        self.held_flag = frame is not None
+
+    def release_held(self) -> None:
+        """Answer the held state if nothing holds it any more (a sample arrived, SIM_OF_WAIT 0, a mode change)."""
+        frame = self.held
+        v = self.vehicle
+        if frame is not None and not (v.of_wait and v.stream_behind(frame.fields.time_usec)):
+            self._hold(None)
+            self.on_state(frame)
+
+    def streaming_again(self) -> None:
+        """The script's setpoints arrive again: SIM_OF_WAIT holds states again, and the held one may go."""
+        self.wait_suspended = False
+
+    def state_seen(self) -> None:
+        now = self.last_state_wall = self.wall()
+        # Pinned to one CPU (--cpu, shared with simlink in sitl up), a busy-poll would only keep simlink off it.
+        self._fast_plant = now - self._replied_wall < SPIN_S and self.may_spin
+        if not self.plant_up:
+            self.plant_up = True
+            v = self.vehicle
+            v.plant_link(True, first=not self.ever_up)  # restored while armed: the core lands the vehicle
+            self.ever_up = True
+            self.out.emit(v.take_replies())
+
+    def _restart(self, t: int) -> None:
+        """simlink restarted (its time went far back): a new time base, here and in the core (which disarms)."""
+        self.plant.restarts += 1
+        last = self.last_t
+        self.last_t = None
+        self.record["reply_len"] = 0
+        self.periodic.new_time_base()
+        v = self.vehicle
+        v.restart(t, last)
+        self.out.emit(v.take_replies())
+
+    def _after_tick(self, t: int, st: PlantState, armed: bool) -> None:
+        """What can wait until the reply is on its way: the core's replies, log, pending mode changes, checks,
+        telemetry."""
+        v = self.vehicle
+        if v.replies:
+            self.out.emit(v.take_replies())
+        if armed and v.t_arm == t:
+            self.periodic.arm_tick()
+        log = self.log
+        if log is not None and v.ticked:
+            self._log_tick(log, t, st, armed)
+        if v.pending:
+            v.apply_pending()
+            self.out.emit(v.take_replies())
+        if t >= self.periodic.due_us:
+            self.periodic.run(t, armed)
+
+    def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:
+        v = self.vehicle
+        c = v.cascade
+        if armed:  # the cascade ran this tick: its arrays hold the measurement, setpoint, controls and observers
+            log.tick_record(t, t - (v.t_arm or 0), c.tick_record())
+            return
+        sp = v.sp
+        log.tick((
+            t, -1, 0, *st.pos, *st.vel, *st.att, *st.euler_rates,
+            *sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps, *ZERO_CONTROLS, *ZERO_CONTROLS,
+            *c.observer_states,
+        ))
+
+    # ---- wall clock ------------------------------------------------------------------------------------------
+    def housekeeping(self, now: float) -> None:
+        """Wall-paced: a held state released once the script is silent too long, the link's liveness, HEARTBEAT
+        to simlink while it is down."""
+        v = self.vehicle
+        if self.held is not None and now - self.held_since >= v.params["COM_OF_LOSS_T"]:
+            frame = self.held
+            self._hold(None)
+            self.wait_suspended = True  # the script has been silent too long: stop waiting until it streams again
+            self.on_state(frame)
+        if self.plant_up and now - self.last_state_wall > LINK_TIMEOUT_S:
+            self.plant_up = False
+            v.plant_link(False)
+            self.out.emit(v.take_replies())
+        if not self.plant_up and now >= self.next_wall_hb:
+            self.next_wall_hb = now + WALL_HEARTBEAT_S
+            cmd = v.commander
+            self.plant.send_heartbeat(base_mode=cmd.base_mode, custom_mode=cmd.custom_mode,
+                                      system_status=cmd.system_status)
+            self.out.wall_status()
+
+
+def counters(plant: PlantLink) -> dict[str, int]:
+    """The plant port's counters (the exit line's ``states`` .. ``plant_unknown_id``)."""
+    pp = plant.parser
+    return {
+        "states": plant.states, "repeats": plant.repeats, "stale": plant.stale, "restarts": plant.restarts,
+        "stale_gps": plant.stale_gps, "bad_state": plant.bad_state, "foreign": plant.foreign,
+        "plant_garbage_bytes": pp.garbage_bytes,
+        "plant_bad_crc": pp.bad_crc, "plant_truncated": pp.truncated, "plant_unknown_id": pp.unknown_id,
+    }
+

@@ -1,0 +1,117 @@
+"""fc's per-exchange state, named once: one record of the structured dtype :data:`STATE`.
+
+The lockstep's end (the last state answered, the reply's length, the plant link's sequence number, the due time
+of the periodic work, the link's liveness flags and counters), the vehicle core's tick results (time, arming
+time, setpoint, the task's kind), the cascade's dividers, the land detector, the offboard setpoint store (its
+samples in a ring) and the state datagram last taken all live in this record. The Python objects that own
+them (``Vehicle``, ``Commander``, ``LandDetector``, ``SetpointStore``, the cascade's dividers, fc's plant side)
+are typed views of it (:func:`field`); the compiled exchange (``fc.exchange.exchange``) reads and writes the
+same memory. Numpy only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+#: The setpoint store's ring: the latest sample and up to RING - 1 queued ones.
+RING = 257
+#: The state datagram the exchange took last, kept for the core to decode when it reads the state.
+KEEP_BYTES = 512
+
+#: What the navigator's task is to the compiled exchange: GENERAL (Python computes the reference: a leg, a mission,
+#: a task not entered yet, an attitude target), HOLD (the setpoint ``sp`` is held), OFFBOARD (the setpoint store's
+#: position stream, ``hold_yaw`` where a sample gives no yaw).
+TASK_GENERAL, TASK_HOLD, TASK_OFFBOARD = 0, 1, 2
+
+#: A ring slot's flags.
+SLOT_HAS_YAW = 1
+SLOT_HAS_RATE = 2
+SLOT_FULL = 4  # position, velocity and acceleration on every axis
+
+STATE = np.dtype([
+    # ---- the lockstep (fc's plant side) -------------------------------------------------------------------
+    ("last_t", np.int64),  # the last state answered (us); -1: none yet
+    ("reply_len", np.int64),  # its reply's length (the frame is the exchange arena's out region)
+    ("seq", np.int64),  # the plant link's MAVLink sequence number
+    ("system_id", np.int64),
+    ("component_id", np.int64),
+    ("log_channel", np.int64),  # the onboard log's /fc/tick channel; -1: no log
+    ("due_us", np.int64),  # the periodic work (telemetry, checks, CASE_T0, status records) is due at this t
+    ("plant_up", np.bool_),  # wall-clock liveness of the plant link
+    ("held", np.bool_),  # SIM_OF_WAIT holds a state
+    ("wait_suspended", np.bool_),  # SIM_OF_WAIT: the script was silent too long, states are not held
+    ("states", np.int64),  # new states answered (either path)
+    ("fast", np.int64),  # of them, by the compiled exchange
+    # ---- the state taken last ----------------------------------------------------------------------------
+    ("kept", np.bool_),  # the core's state is the datagram in ``keep`` (decoded when read)
+    ("keep_len", np.int64),
+    ("keep", np.uint8, (KEEP_BYTES,)),
+    ("meas", np.float64, (12,)),  # its measurement (paper frame: pos, vel, att, euler rates)
+    # ---- the vehicle core --------------------------------------------------------------------------------
+    ("t_now", np.int64),  # the simulated time of the state handled last
+    ("t_arm", np.int64),  # the arm tick; -1: none
+    ("armed", np.bool_),  # the armed flag of the last tick (what the reply said)
+    ("ticked", np.bool_),  # the cascade ran at the last state
+    ("cmd_armed", np.bool_),  # the commander is armed
+    ("pending", np.bool_),  # commander outcomes wait for the next state's general path
+    ("task", np.int64),  # TASK_*
+    ("descending", np.bool_),  # the land detector's hint (AUTO.LAND, a descending task)
+    ("override", np.bool_),  # the cascade flies an attitude target
+    ("hover_mps2", np.float64),  # gravity: hover thrust
+    ("sp", np.float64, (11,)),  # the setpoint flown at the last tick: pos, vel, acc, yaw, yaw rate
+    ("of_wait", np.bool_),  # SIM_OF_WAIT = 1
+    ("horizon_us", np.int64),  # COM_OF_LOSS_T (us): propagation stops this long after a sample's receipt
+    ("hold_yaw", np.float64),  # OFFBOARD: the yaw held where no sample commands one
+    # ---- the cascade's dividers (next due in case time, us; -1: at the next tick) -------------------------
+    ("pos_next", np.int64), ("att_next", np.int64), ("obs_next", np.int64),
+    ("pos_period", np.int64), ("att_period", np.int64), ("obs_period", np.int64),
+    # ---- the land detector -------------------------------------------------------------------------------
+    ("land_state", np.int64),
+    ("land_since", np.int64),  # -1: none
+    ("low_thrust", np.float64), ("max_vz", np.float64), ("max_vxy", np.float64), ("contact_s", np.float64),
+    ("landed_s", np.float64),
+    # ---- the offboard setpoint store ---------------------------------------------------------------------
+    ("sp_head", np.int64),  # the ring slot of the latest sample
+    ("sp_count", np.int64),  # 0: no sample; else the latest and sp_count - 1 queued after it
+    ("sp_last_t", np.int64),  # the store's last setpoint time; -1: none
+    ("newest_stamp", np.int64),  # the stamp of the last sample to arrive (0: none)
+    ("attitude_active", np.bool_),  # a SET_ATTITUDE_TARGET came last
+    ("ring_stamp", np.int64, (RING,)),
+    ("ring_received", np.int64, (RING,)),
+    ("ring_wall", np.float64, (RING,)),
+    ("ring_flags", np.int64, (RING,)),
+    ("ring", np.float64, (RING, 11)),  # pos, vel, acc (NaN: not used), yaw, yaw rate (0: none)
+])
+
+
+def new_state() -> np.ndarray:
+    """A one-element array of :data:`STATE`, with the "none" values set."""
+    s = np.zeros(1, dtype=STATE)
+    for name in ("last_t", "t_arm", "log_channel", "pos_next", "att_next", "obs_next", "land_since", "sp_last_t"):
+        s[name] = -1
+    return s
+
+
+def field(name: str, *, optional: bool = False) -> property:
+    """A typed view of the record field ``name`` on an object whose ``record`` is a :func:`new_state` array: reads
+    give the Python value, writes go to the record. ``optional``: -1 reads as None and None writes -1."""
+
+    if optional:
+        def get_opt(self: Any) -> Any:
+            v = self.record[name][0].item()
+            return None if v < 0 else v
+
+        def set_opt(self: Any, value: Any) -> None:
+            self.record[name][0] = -1 if value is None else value
+
+        return property(get_opt, set_opt)
+
+    def get(self: Any) -> Any:
+        return self.record[name][0].item()
+
+    def set_(self: Any, value: Any) -> None:
+        self.record[name][0] = value
+
+    return property(get, set_)
