@@ -26,19 +26,14 @@ battery model and the cascade (``fc.control``).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
-from fc.battery import OK as BATTERY_OK
 from fc.battery import Battery
 from fc.commander import (
     LAND,
     LANDED,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
-    MAV_LANDED_STATE_IN_AIR,
-    MAV_LANDED_STATE_LANDING,
-    MAV_LANDED_STATE_ON_GROUND,
-    MAV_LANDED_STATE_TAKEOFF,
     MAV_RESULT_ACCEPTED,
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_INFO,
@@ -49,14 +44,11 @@ from fc.commander import (
     Outcome,
     Readiness,
     decode_custom_mode,
-    mode_name,
-    px4_custom_mode,
 )
 from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
 from fc.failsafe import FailsafeMonitor
 from fc.geo import DEFAULT_HOME, GeoFrame
-from fc.health import Sensors, gps_health, sys_status_sensors
 from fc.mavlink.fastplant import odometry_fields
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
 from fc.mavlink.plant import ZERO_CONTROLS
@@ -69,6 +61,7 @@ from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, R
 from fc.scheduler import Divider
 from fc.setpoint import MAV_FRAME_BODY_NED, Fence, SetpointError, SetpointStore, attitude_from_target
 from fc.state import field, new_state
+from fc.status import Status, snapshot
 from sitl_common import plantlink
 from sitl_common.plantlink import PlantState
 
@@ -79,64 +72,10 @@ FAILSAFE_NAMES: tuple[str, ...] = tuple(d.name for d in FAILSAFE_PARAMS)
 MAV_TYPE_GCS = 6
 
 _ZERO3 = (0.0, 0.0, 0.0)
-_new_status = tuple.__new__  # Status from its fields in order (NamedTuple's keyword __new__ costs ~10x more)
 _NO_REPLIES: tuple[Reply, ...] = ()
 
 __all__ = ["HEARTBEAT", "Ack", "Heartbeat", "LogEvent", "Messages", "Refusal", "Reply", "Say", "Status", "Text",
            "Vehicle"]
-
-
-class Status(NamedTuple):
-    """The vehicle at one moment (ENU metres in fc's local frame): the one read interface of the core.
-
-    Telemetry (``fc.mavlink.assembly``: every stream and REQUEST_MESSAGE), the onboard log's ``/fc/status``
-    records (and the Foxglove ``/fc/status_log`` derived from them) and tests read it; it is taken once per
-    telemetry tick where something is due (``Vehicle.status()``), never per exchange."""
-
-    t_us: int
-    armed: bool
-    mode: tuple[int, int]
-    mode_name: str
-    failsafe: str | None
-    landed_state: int
-    t_arm_us: int | None
-    pos_enu: tuple[float, float, float] | None
-    setpoint: Setpoint
-    controls: tuple[float, float, float, float]
-    home_enu: tuple[float, float, float] | None
-    battery_remaining: float
-    battery_voltage_v: float
-    disturbance_estimates: tuple[float, ...]
-    task: str
-    #: HEARTBEAT's fields (PX4's mode encoding, fc.commander; its custom_mode is derived from ``mode``).
-    base_mode: int
-    system_status: int
-    #: The plant link is up and a state arrived (SYS_STATUS health).
-    healthy: bool
-    #: The plant state of ``t_us`` and its raw fields (odometry: NED position/velocity, quaternion, body rates).
-    state: PlantState | None
-    odo: Any
-    #: The cascade's attitude reference (ENU ZYX Euler, rad) and thrust as a fraction of its maximum (0 disarmed).
-    att_ref_rad: tuple[float, float, float]
-    thrust: float
-    battery_current_a: float
-    battery_used_mah: float
-    battery_level: int
-    battery_cells: int
-    #: The mission: MISSION_CURRENT's fields (seq, total, mission_state, mission_mode).
-    mission: dict[str, int]
-    #: The last HIL_GPS report (None: simlink sends none) and the local frame's geodetic origin.
-    gps: plantlink.GpsReport | None
-    geo: GeoFrame
-    #: SYS_STATUS's sensor masks as PX4 sets them (fc.health).
-    sensors: Sensors
-    #: CURRENT_MODE.intended_custom_mode: the mode the user last asked for (a failsafe's mode is not).
-    intended_custom_mode: int
-
-    @property
-    def custom_mode(self) -> int:
-        """HEARTBEAT's custom_mode: ``mode`` in PX4's encoding."""
-        return px4_custom_mode(*self.mode)
 
 
 class Vehicle:
@@ -515,47 +454,9 @@ class Vehicle:
             return None
         return Fence(self.home, p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"])
 
-    def landed_state(self) -> int:
-        cmd = self.commander
-        if not cmd.armed or self.land.state == LANDED:
-            return MAV_LANDED_STATE_ON_GROUND
-        if cmd.mode == TAKEOFF:
-            return MAV_LANDED_STATE_TAKEOFF
-        if cmd.mode == LAND:
-            return MAV_LANDED_STATE_LANDING
-        return MAV_LANDED_STATE_IN_AIR
-
     def status(self) -> Status:
-        """The snapshot (:class:`Status`) at the last state handled (built positionally: it is taken at every
-        telemetry tick)."""
-        cmd = self.commander
-        st = self.st
-        c = self.cascade
-        b = self.battery
-        armed = cmd.armed
-        main, sub = cmd.main_mode, cmd.sub_mode
-        remaining = b.remaining
-        return _new_status(Status, (
-            self.t_now, armed, (main, sub), mode_name(main, sub), cmd.failsafe, self.landed_state(), self.t_arm,
-            st.pos if st is not None else None, self.sp, self.controls, self.home, remaining, b.voltage_v,
-            c.disturbance_estimates, type(self.navigator.task).__name__,
-            cmd.base_mode, cmd.system_status, self.plant_up and st is not None,
-            st, self.odo, c.att_ref, c.thrust_mps2 / c.config.limits.thrust_max_mps2 if armed else 0.0,
-            b.current_a, b.used_mah, b.level, int(self._p["BAT1_N_CELLS"]), self.missions.mission_current().fields,
-            self.gps, self.geo, self.sensors(), cmd.intended_custom_mode,
-        ))
-
-    def sensors(self) -> Sensors:
-        """SYS_STATUS's sensor masks now (fc.health: PX4's rule over fc's components)."""
-        seen = self.st is not None
-        up = self.plant_up
-        gps = self.gps
-        gps_present, gps_ok = gps_health(state_seen=seen, plant_up=up,
-                                         fix_type=None if gps is None else gps.fix_type,
-                                         fix_age_us=0 if gps is None else self.t_now - gps.time_usec)
-        return sys_status_sensors(state_seen=seen, plant_up=up, gps_present=gps_present, gps_ok=gps_ok,
-                                  battery_ok=self.battery.level <= BATTERY_OK,
-                                  can_arm=self.commander.prearm_refusal(self.readiness()) is None)
+        """The snapshot (:class:`Status`) at the last state handled (``fc.status.snapshot``)."""
+        return snapshot(self)
 
     # ---- output helpers -----------------------------------------------------------------------------------
     def _on_arm_tick(self, t: int) -> None:
