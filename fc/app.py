@@ -140,7 +140,7 @@ class FlightController:
         mark("fc:links")
         self.links = (self.gcs, self.api)
         self.out = Outputs(v, self.links, self.log, wall=wall_clock, quiet=opts.quiet, err=err)
-        fast = fast_path and sys.byteorder == "little"  # the exchange writes native floats
+        fast = fast_path
         self.periodic = Periodic(v, self.links, self.out, self.log, wall=wall_clock, shared_frames=fast)
         self.streams = self.periodic.streams
         self.services = GcsServices(v, self.links, self.streams, self.out, signing=sign,

@@ -36,6 +36,7 @@ LANDED), or :data:`DECLINED` (-1).
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 
 import numba
@@ -61,6 +62,9 @@ from fc.state import (
 from mavlean.crc import CRC_TABLE, frame_crc
 from sitl_common import frames, jit, plantlink
 from sitl_common.logwriter import RECORD_HEAD_BYTES, put_record_head
+
+if sys.byteorder != "little":  # the reply's float32 and the log record's float64 are written in native order
+    raise ImportError("fc.exchange writes the little-endian wire and log formats natively")
 
 CONTROLS_SIZE = plantlink.CONTROLS_SIZE
 _CRC = np.array(CRC_TABLE, dtype=np.int64)
@@ -141,13 +145,44 @@ def _offboard_setpoint(r, t, i):
 
 
 @register_jitable
-def _pack_record(u8, rec, channel, t):
-    """The log writer's ``R`` record of ``rec`` (TICK_WIDTH values) for ``channel`` at ``t`` us
-    (``AsyncMcapLog.write_record``'s bytes)."""
-    put_record_head(u8, U8_LOG, channel, t * 1000, TICK_WIDTH)
+def _tick_record(u8, r, c, t, armed):
+    """The ``/fc/tick`` record of the state ``t`` (``fc.log.TICK_FIELDS``) as the log writer's pipe carries it
+    (``AsyncMcapLog``'s ``R`` record: ``put_record_head``, then the values as float64) at ``U8_LOG``: armed, the
+    cascade's inputs and recorded state of the tick that ran; disarmed, the record's measurement and setpoint,
+    zero controls and the observers."""
+    rec = u8[U8_REC:U8_SIZE].view(np.float64)
+    s = c[C_S:C_P]
+    rec[0] = t
+    if armed:
+        rec[1] = t - r["t_arm"]
+        rec[2] = 1.0
+        for k in range(23):
+            rec[3 + k] = c[C_IO + k]
+        for k in range(ck.S_RECORD):
+            rec[26 + k] = s[k]
+    else:
+        rec[1] = -1.0
+        rec[2] = 0.0
+        m = r["meas"]
+        sp = r["sp"]
+        for k in range(12):
+            rec[3 + k] = m[k]
+        for k in range(11):
+            rec[15 + k] = sp[k]
+        for k in range(8):
+            rec[26 + k] = 0.0
+        for k in range(18):
+            rec[34 + k] = s[ck.S_Z1 + k]
+    put_record_head(u8, U8_LOG, r["log_channel"], t * 1000, TICK_WIDTH)
     raw = rec.view(np.uint8)
     for k in range(8 * TICK_WIDTH):
         u8[U8_LOG + RECORD_HEAD_BYTES + k] = raw[k]
+
+
+@numba.njit(cache=True)
+def tick_record(u8: np.ndarray, state: np.ndarray, c: np.ndarray, t_us: int, armed: bool) -> None:
+    """The general path's ``/fc/tick`` record: :func:`_tick_record`, the exchange's own (one implementation)."""
+    _tick_record(u8, state[0], c, t_us, armed)
 
 
 @register_jitable
@@ -264,7 +299,6 @@ def _exchange(u8, n, c, state):
     r["fast"] += 1
     s = c[C_S:C_P]
     io = c[C_IO:C_SIZE]
-    rec = u8[U8_REC:U8_SIZE].view(np.float64)
     sp = r["sp"]
     flags = 0
     if armed:
@@ -301,33 +335,15 @@ def _exchange(u8, n, c, state):
                 flags |= LANDED_NOW
             r["ticked"] = True
             flags |= LOGGED
-            rec[0] = t
-            rec[1] = case_t
-            rec[2] = 1.0
-            for k in range(23):
-                rec[3 + k] = io[k]
-            for k in range(ck.S_RECORD):
-                rec[26 + k] = s[k]
         else:
             r["ticked"] = False
         c0, c1, c2, c3 = s[ck.S_CTRL], s[ck.S_CTRL + 1], s[ck.S_CTRL + 2], s[ck.S_CTRL + 3]
     else:
         flags |= LOGGED
-        rec[0] = t
-        rec[1] = -1.0
-        rec[2] = 0.0
-        for k in range(12):
-            rec[3 + k] = m[k]
-        for k in range(11):
-            rec[15 + k] = sp[k]
-        for k in range(8):
-            rec[26 + k] = 0.0
-        for k in range(18):
-            rec[34 + k] = s[ck.S_Z1 + k]
         c0 = c1 = c2 = c3 = 0.0
     length = _frame_reply(u8, r, t, c0, c1, c2, c3, armed)
     if flags & LOGGED and r["log_channel"] >= 0:
-        _pack_record(u8, rec, r["log_channel"], t)
+        _tick_record(u8, r, c, t, armed)
     if t >= r["due_us"]:
         flags |= DUE
     return (t << 12) | (length << 4) | flags

@@ -9,8 +9,8 @@ Channels:
   ``meas`` (12: pos, vel, att, euler_rates; ENU, ZYX Euler), ``sp`` (11: pos 3, vel 3, acc 3, yaw, yaw rate; the
   setpoint the cascade flew at this tick, the last one while disarmed), ``u_raw`` (4), ``u_clip`` (4: what was
   sent, times u_M; zeros while disarmed), ``z1``, ``z2``, ``z3`` (6 each: the ESO states of x, y, z, roll, pitch,
-  yaw). Armed, the record after the first three fields is the cascade's own arrays
-  (``Cascade.tick_record``), copied without a Python float in between.
+  yaw). Every record is framed by fc's exchange (``fc.exchange``: armed, the cascade's own arrays after the first
+  three fields, copied without a Python float in between) and handed over packed (``FcLog.tick_packed``).
 - ``/fc/event``, JSON records ``{"t_us", "event", ...}``: arm/disarm, mode changes, refusals, plant link
   lost/restored/restarted.
 - ``/fc/status``, JSON records of the vehicle's status snapshot (``fc.vehicle.Status``), written when its
@@ -58,8 +58,8 @@ STATUS_SCHEMA: dict[str, str] = {"t_us": "integer", "mode": "string", "armed": "
 
 
 class FcLog:
-    """``tick(values)`` with the flat values of :data:`TICK_FIELDS`, or ``tick_record(t_us, case_t_us, body)``
-    for an armed tick with the rest packed (``Cascade.tick_record``); ``event(t_us, name, **detail)``."""
+    """``tick_packed(record)`` with one ``/fc/tick`` record as fc.exchange packs it (:data:`TICK_FIELDS`);
+    ``event(t_us, name, **detail)``; ``status(t_us, record)``."""
 
     def __init__(self, path: str | Path, *, cpus: set[int] | None = None, arm_length_m: float | None = None,
                  home: tuple[float, float, float] | None = None) -> None:
@@ -77,19 +77,9 @@ class FcLog:
             EVENT_TOPIC, number_schema("fc_event", {"t_us": "integer", "event": "string", "text": "string"})
         )
         self._status_ch = self._log.channel(STATUS_TOPIC, number_schema("fc_status", STATUS_SCHEMA))
-        self._write_record = self._log.write_record
-        self._write_bytes = self._log.write_record_bytes
-        # One /fc/tick record already packed for the writer's pipe (a buffer: fc.exchange's record, the same
-        # bytes tick and tick_record pack): the writer's own method, one Python call per exchange fewer.
+        # One /fc/tick record already packed for the writer's pipe (a buffer: fc.exchange's record): the writer's
+        # own method, one Python call per exchange fewer.
         self.tick_packed: Callable[[Any], None] = self._log.write_packed
-
-    def tick(self, values: tuple[Any, ...]) -> None:
-        """One ``/fc/tick`` record; ``values[0]`` is ``t_us``."""
-        self._write_record(self._tick_ch, values[0] * 1000, values)
-
-    def tick_record(self, t_us: int, case_t_us: int, body: bytes) -> None:
-        """One armed ``/fc/tick`` record: ``body`` packs ``meas`` .. ``z3`` as little-endian float64."""
-        self._write_bytes(self._tick_ch, t_us * 1000, (t_us, case_t_us, 1), body)
 
     @property
     def tick_channel(self) -> int:

@@ -22,7 +22,7 @@ from typing import Any
 from fc import exchange as fx
 from fc.log import FcLog
 from fc.mavlink.link import RECV_BYTES, Address
-from fc.mavlink.plant import REPEAT, RESTART, ZERO_CONTROLS, PlantLink, classify
+from fc.mavlink.plant import REPEAT, RESTART, PlantLink, classify
 from fc.outputs import Outputs
 from fc.periodic import Periodic
 from fc.state import field
@@ -259,17 +259,11 @@ class PlantSide:
             self.periodic.run(t, armed)
 
     def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:
-        v = self.vehicle
-        c = v.cascade
-        if armed:  # the cascade ran this tick: its arrays hold the measurement, setpoint, controls and observers
-            log.tick_record(t, t - (v.t_arm or 0), c.tick_record())
-            return
-        sp = v.sp
-        log.tick((
-            t, -1, 0, *st.pos, *st.vel, *st.att, *st.euler_rates,
-            *sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps, *ZERO_CONTROLS, *ZERO_CONTROLS,
-            *c.observer_states,
-        ))
+        """The tick's ``/fc/tick`` record, framed by the exchange's own code (``fx.tick_record``)."""
+        if not armed:
+            self.record["meas"][0] = (*st.pos, *st.vel, *st.att, *st.euler_rates)
+        fx.tick_record(self.u8, self.record, self._c, t, armed)
+        log.tick_packed(self._record_bytes)
 
     # ---- wall clock ------------------------------------------------------------------------------------------
     def housekeeping(self, now: float) -> None:

@@ -16,7 +16,6 @@ holds the configuration and presents the state.
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 
@@ -27,8 +26,6 @@ from fc.control.samples import Measurement, Setpoint, Vec3
 from fc.estimation.eso import Eso, EsoGains, prefilter_gain
 from fc.scheduler import FieldDivider
 from fc.state import new_state
-
-_BIG_ENDIAN = sys.byteorder == "big"
 
 
 class Cascade:
@@ -136,13 +133,6 @@ class Cascade:
     def observer_states(self) -> tuple[float, ...]:
         """z1 of the six channels (x, y, z, roll, pitch, yaw), then their z2, then their z3: 18 floats."""
         return tuple(self._s[k.S_Z1:k.S_Z3 + 6].tolist())
-
-    def tick_record(self) -> bytes:
-        """The last tick as 49 float64 (native order): meas (12: pos, vel, att, rates), sp (11: pos, vel, acc,
-        yaw, yaw rate), u_raw (4), u_clip (4), z1, z2, z3 (6 each): the body of the onboard log's record."""
-        if _BIG_ENDIAN:  # the log's wire order is little-endian
-            return self._io.astype("<f8").tobytes() + self._s[:k.S_RECORD].astype("<f8").tobytes()
-        return self._io.tobytes() + self._s[:k.S_RECORD].tobytes()
 
     def observer(self, channel: int) -> tuple[float, float, float]:
         """(z1, z2, z3) of one channel (0..5: x, y, z, roll, pitch, yaw)."""
