@@ -1,36 +1,33 @@
-"""fc's per-exchange hot path as one compiled call: simlink's state datagram in, the reply datagram and the
-``/fc/tick`` record out (numba).
+"""fc's one exchange: simlink's state datagram in, the reply datagram and the ``/fc/tick`` record out, in one
+compiled call (numba) over the vehicle's record (``fc.state.STATE``).
 
-In the steady states of a flight (disarmed on the ground; armed in a hold: AUTO.LOITER, POSCTL, ... once the hold
-was entered; airborne) an exchange is always the same work: check the datagram, decode ODOMETRY, convert NED to
-the paper frame, check it is finite, run the cascade's due loops on the hold setpoint, the land detector,
-frame HIL_ACTUATOR_CONTROLS and pack the log record. :func:`exchange` does all of it in one call over flat
-preallocated arrays; the process shell (``fc.app``) then only sends the reply, hands the record to the log and
-runs its general machinery when the returned code says something is due. Everything else (a mode or arming
-change, OFFBOARD, the ground, a repeated, stale or restarted time, a damaged, longer or GPS-bearing datagram, a
-non-finite state, anything this path does not recognise) returns :data:`DECLINED` with nothing changed, and the
-shell takes the general path (``fc.mavlink.fastplant``, ``Vehicle.on_state``, ``plantlink.encode_controls``) as
-before.
+The per-exchange state lives once, in that record: the lockstep's last time, reply length and sequence number,
+the due time of the periodic work, the cascade's dividers, the land detector, the setpoint store's ring, the
+tick's setpoint, the counters. ``Vehicle``, ``Commander``, ``LandDetector``, ``SetpointStore``, the dividers and
+``fc.plantside.PlantSide`` are typed views of it, so nothing is loaded or synced around a call: a command, a mode
+change, a parameter or a setpoint writes through the views, and :func:`exchange` reads the record's flags to
+know what it cannot take. It takes every state that is the same work each time (disarmed; armed and airborne
+in a hold or on an OFFBOARD position stream): check the datagram, decode ODOMETRY, convert NED to the paper
+frame, check it is finite, the setpoint (the hold's, or the store's samples promoted, interpolated or
+propagated), the cascade's due loops, the land detector, HIL_ACTUATOR_CONTROLS and the log record. On anything
+else (no state answered yet, arming or disarming, a task whose reference Python computes, the ground, an
+attitude target, a velocity or acceleration sample, SIM_OF_WAIT, a repeated, stale or restarted time, a damaged,
+longer or GPS-bearing datagram, a non-finite state) it returns :data:`DECLINED` before changing anything, and
+``PlantSide.general`` takes the datagram (``fc.mavlink.fastplant``, ``Vehicle.on_state``), answering with this
+module's framing (:func:`frame_reply`, :func:`tick_record`).
 
 The equations are not copied: the frame conversion is ``sitl_common.frames.paper_state_from_ned``, the cascade
 ``fc.control.kernel.tick``, the land detector ``fc.commander.land_step``, the dividers
-``fc.scheduler.next_due_us``, all the very functions the general path runs (``register_jitable``: plain Python
-from Python, compiled into this kernel). The checks and the framing are fastplant's and ``plantlink``'s
-byte for byte; tests/unit/test_exchange.py holds the fast path to the general path (reply bytes, log record
-bytes, counters, the vehicle's state) over flights with mode changes and damaged datagrams, and :func:`warm_up`
-checks at start-up that the compiled kernel is today's source (numba keys its cache on this file only).
+``fc.scheduler.next_due_us``, the store's promotion ``fc.setpoint.due_promotions`` / ``promote``, its
+interpolation and propagation ``interpolate_core`` / ``propagate_core``: the very functions the general path
+runs (``register_jitable``: plain Python from Python, compiled in). :func:`warm_up` checks at start-up that the
+compiled kernel is today's source (numba keys its cache on this file only).
 
-Arrays (layouts below; the call passes ``u8`` and the cascade's arrays, ``fi`` and ``ff`` are regions of ``u8``):
-``data`` (uint8, the received datagram; ``n`` its length), ``fi`` (int64: mode, times,
-dividers, land detector, sequence, counters), ``ff`` (float64: land-detector thresholds, the hold setpoint, the
-measurement), ``s`` / ``p`` / ``io`` (the cascade's own state, parameters and measurement+setpoint arrays,
-``fc.control.kernel``), ``out`` (uint8: the reply frame), ``rec`` (float64: the TICK_WIDTH values of the ``/fc/tick``
-record), ``work`` (uint8 scratch; the accepted datagram is kept at ``WORK_KEEP`` for the shell to decode the
-core's ``st`` / ``odo`` from when it needs them).
-
-The return value is ``t_us << 12 | reply_len << 4 | flags`` (``ARMED``, ``LOGGED``: a record is in ``rec``,
-``DUE``: t reached ``fi[FI_DUE]``, the shell's periodic work is due; ``LANDED_NOW``: the land detector just said
-LANDED), or :data:`DECLINED` (-1).
+Arguments: ``u8`` (the arena, ``new_arena``: the received datagram, ``n`` its length; the reply frame at
+``U8_OUT``; scratch; the packed log record at ``U8_LOG``), ``c`` (the cascade's arrays, ``Cascade.arrays``),
+``state`` (the vehicle's record). The return value is ``t_us << 12 | reply_len << 4 | flags`` (``ARMED``,
+``LOGGED``: a record is at ``U8_LOG``, ``DUE``: t reached the record's ``due_us``, the periodic work is due;
+``LANDED_NOW``: the land detector just said LANDED), or :data:`DECLINED` (-1).
 """
 
 from __future__ import annotations
