@@ -183,6 +183,46 @@ def tick_record(u8: np.ndarray, state: np.ndarray, c: np.ndarray, t_us: int, arm
 
 
 @register_jitable
+def _tick(r, c, t, case_t, override, thrust, phi_d, theta_d):
+    """The armed tick at ``t`` (case time ``case_t``) on the measurement and setpoint in the cascade's io: the due
+    loops (the dividers' ``next_due_us``; a phase of -1 is due), ``fc.control.kernel.tick`` (``override``: the
+    attitude target's thrust and tilt instead of the position loop's), the land detector (``land_step``).
+    Returns True if the detector just said LANDED."""
+    due = ck.OVERRIDE if override else 0
+    nxt = r["pos_next"]
+    if nxt < 0 or case_t >= nxt:
+        r["pos_next"] = next_due_us(case_t, r["pos_period"])
+        due |= ck.POS_DUE
+    nxt = r["att_next"]
+    if nxt < 0 or case_t >= nxt:
+        r["att_next"] = next_due_us(case_t, r["att_period"])
+        due |= ck.ATT_DUE
+    nxt = r["obs_next"]
+    if nxt < 0 or case_t >= nxt:
+        r["obs_next"] = next_due_us(case_t, r["obs_period"])
+        due |= ck.OBS_DUE
+    s = c[C_S:C_P]
+    io = c[C_IO:C_SIZE]
+    if due & (ck.POS_DUE | ck.ATT_DUE | ck.OBS_DUE):
+        ck.tick(s, c[C_P:C_IO], due, thrust, phi_d, theta_d, io[:12], io[12:])
+    before = r["land_state"]
+    state, since = land_step(before, r["land_since"], t, s[ck.S_U_CLIP], r["hover_mps2"], io[3], io[4], io[5],
+                             r["descending"], r["low_thrust"], r["max_vz"], r["max_vxy"], r["contact_s"],
+                             r["landed_s"])
+    r["land_state"] = state
+    r["land_since"] = since
+    r["ticked"] = True
+    return state == LANDED and before != LANDED
+
+
+@numba.njit(cache=True)
+def control_tick(state: np.ndarray, c: np.ndarray, t_us: int, case_t_us: int, override: bool, thrust: float,
+                 phi_d: float, theta_d: float) -> bool:
+    """The general path's armed tick (``Vehicle.on_state``): :func:`_tick`, the exchange's own."""
+    return _tick(state[0], c, t_us, case_t_us, override, thrust, phi_d, theta_d)
+
+
+@register_jitable
 def _frame_reply(u8, r, t, c0, c1, c2, c3, armed):
     """HIL_ACTUATOR_CONTROLS(t) into the arena's out region (``plantlink.encode_controls``'s bytes) with the
     record's sequence number; returns its length (the record's ``reply_len``)."""
@@ -307,30 +347,12 @@ def _exchange(u8, n, c, state):
                 for k in range(11):
                     sp[k] = o[k]
                 r["sp_last_t"] = t
-            due = 0
-            if case_t >= r["pos_next"]:
-                r["pos_next"] = next_due_us(case_t, r["pos_period"])
-                due |= ck.POS_DUE
-            if case_t >= r["att_next"]:
-                r["att_next"] = next_due_us(case_t, r["att_period"])
-                due |= ck.ATT_DUE
-            if case_t >= r["obs_next"]:
-                r["obs_next"] = next_due_us(case_t, r["obs_period"])
-                due |= ck.OBS_DUE
             for k in range(12):
                 io[k] = m[k]
             for k in range(11):
                 io[12 + k] = sp[k]
-            ck.tick(s, c[C_P:C_IO], due, 0.0, 0.0, 0.0, io[:12], io[12:])
-            before = r["land_state"]
-            state_, since = land_step(before, r["land_since"], t, s[ck.S_U_CLIP], r["hover_mps2"], m[3], m[4], m[5],
-                                      r["descending"], r["low_thrust"], r["max_vz"], r["max_vxy"], r["contact_s"],
-                                      r["landed_s"])
-            r["land_state"] = state_
-            r["land_since"] = since
-            if state_ == LANDED and before != LANDED:
+            if _tick(r, c, t, case_t, False, 0.0, 0.0, 0.0):
                 flags |= LANDED_NOW
-            r["ticked"] = True
             flags |= LOGGED
         else:
             r["ticked"] = False
@@ -362,6 +384,48 @@ def warm_up() -> None:
     (``sitl_common.jit.verify``: numba keys the cache on this file only, not on the functions it calls: frames,
     the land detector, the dividers, the cascade). Once per process."""
     jit.verify(_exchange_compiled, _probe, name="fc.exchange")
+    jit.verify(frame_reply, _probe_frame_reply, name="fc.exchange.frame_reply")
+    jit.verify(tick_record, _probe_tick_record, name="fc.exchange.tick_record")
+    jit.verify(control_tick, _probe_control_tick, name="fc.exchange.control_tick")
+
+
+def _probe_state() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An arena, a record and cascade arrays with values in every field the framing and the tick read."""
+    u8 = new_arena()
+    state = new_state()
+    r = state[0]
+    r["system_id"], r["component_id"], r["seq"], r["log_channel"] = 3, 200, 254, 2
+    r["t_arm"] = 1000
+    r["meas"] = np.linspace(-1.0, 1.0, 12)
+    r["sp"] = np.linspace(0.5, -0.5, 11)
+    r["pos_period"], r["att_period"], r["obs_period"] = 10000, 4000, 2000
+    r["hover_mps2"] = 9.81
+    r["low_thrust"], r["max_vz"], r["max_vxy"], r["contact_s"], r["landed_s"] = 5.0, 0.25, 0.5, 0.0, 0.0
+    c = np.linspace(-0.3, 0.7, C_SIZE)
+    c[C_P:C_IO] = np.linspace(0.5, 2.0, ck.P_SIZE)
+    c[C_P + ck.P_DELTA:C_P + ck.P_DELTA + 6] = 0.01
+    return u8, state, c
+
+
+def _probe_frame_reply(fn: Callable[..., int]) -> list[np.ndarray]:
+    u8, state, _ = _probe_state()
+    n = [fn(u8, state, 12345 + k, 0.1 * k, -0.2, 0.3, 1e-9, k % 2 == 0) for k in range(3)]
+    return [np.array(n), u8, state.view(np.uint8)]
+
+
+def _probe_tick_record(fn: Callable[..., None]) -> list[np.ndarray]:
+    u8, state, c = _probe_state()
+    fn(u8, state, c, 5000, True)
+    first = u8.copy()
+    fn(u8, state, c, 7000, False)
+    return [first, u8]
+
+
+def _probe_control_tick(fn: Callable[..., bool]) -> list[np.ndarray]:
+    ck.warm_up()
+    _, state, c = _probe_state()
+    landed = [fn(state, c, 1000 + 2000 * k, 2000 * k, k == 3, 9.0, 0.1, -0.1) for k in range(6)]
+    return [np.array(landed), state.view(np.uint8), c]
 
 
 def _probe(fn: Callable[..., int]) -> list[np.ndarray]:

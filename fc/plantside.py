@@ -36,6 +36,9 @@ LINK_TIMEOUT_S = 1.0
 WALL_HEARTBEAT_S = 1.0
 #: After a reply, while the plant answers faster than this (wall), wait for its next state without sleeping.
 SPIN_S = 0.0005
+_exchange = fx.exchange
+_LOGGED = fx.LOGGED
+_EVENTS = fx.LANDED_NOW | fx.DUE
 
 
 class PlantSide:
@@ -59,8 +62,7 @@ class PlantSide:
         self.wall = wall
         self.fast_path = fast_path
         self.may_spin = may_spin
-        if fast_path:
-            fx.warm_up()
+        fx.warm_up()  # (the general path frames its replies and records with the exchange's functions too)
         self.u8 = fx.new_arena()
         assert fx.U8_DATA_BYTES == RECV_BYTES
         self.data = self.u8[fx.U8_DATA:fx.U8_DATA + RECV_BYTES]  # every plant datagram is received into this
@@ -68,6 +70,8 @@ class PlantSide:
         self._replies = [memoryview(self.u8)[fx.U8_OUT:fx.U8_OUT + k] for k in range(fx.OUT_SIZE + 1)]
         self._record_bytes = memoryview(self.u8)[fx.U8_LOG:fx.U8_LOG + fx.LOG_RECORD_BYTES]
         self._log_packed = log.tick_packed if log is not None else None
+        self._sim = plant.sim
+        self._send = plant.send
         r["system_id"] = plant.outbox.encoder.system_id
         r["component_id"] = plant.outbox.encoder.component_id
         if log is not None:
@@ -105,20 +109,21 @@ class PlantSide:
 
     def received(self, nbytes: int, addr: Address) -> None:
         """A plant-port datagram of ``nbytes`` in ``data``."""
-        if addr == self.plant.sim and self.fast_path:
+        if addr == self._sim and self.fast_path:
             try:
-                ret = fx.exchange(self.u8, nbytes, self._c, self.record)
+                ret = _exchange(self.u8, nbytes, self._c, self.record)
             except ArithmeticError:  # the frame conversion divided by zero: the general path counts it
                 ret = -1
             if ret >= 0:
                 now = self.last_state_wall = self.wall()
-                self.plant.send(self._replies[(ret >> 4) & 0xFF])
-                if ret & fx.LOGGED and self._log_packed is not None:  # the record, packed for the log's pipe
+                self._send(self._replies[(ret >> 4) & 0xFF])
+                if ret & _LOGGED and self._log_packed is not None:  # the record, packed for the log's pipe
                     self._log_packed(self._record_bytes)
-                if ret & fx.LANDED_NOW:
-                    self.vehicle.failsafe.landed_since = ret >> 12
-                if ret & fx.DUE:
-                    self.periodic.run(ret >> 12, bool(ret & fx.ARMED))
+                if ret & _EVENTS:
+                    if ret & fx.LANDED_NOW:
+                        self.vehicle.failsafe.landed_since = ret >> 12
+                    if ret & fx.DUE:
+                        self.periodic.run(ret >> 12, bool(ret & fx.ARMED))
                 if self.may_spin:
                     self._fast_plant = now - self._replied_wall < SPIN_S
                     now = self.wall()

@@ -31,7 +31,6 @@ from typing import Any
 from fc.battery import Battery
 from fc.commander import (
     LAND,
-    LANDED,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_RESULT_ACCEPTED,
@@ -47,6 +46,7 @@ from fc.commander import (
 )
 from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
+from fc.exchange import control_tick
 from fc.failsafe import FailsafeMonitor
 from fc.geo import DEFAULT_HOME, GeoFrame
 from fc.mavlink.fastplant import odometry_fields
@@ -240,16 +240,16 @@ class Vehicle:
             if task.events:
                 self._mission_io.events(task)
             self.sp = sp
-            land = self.land
-            if land.on_ground:  # on the ground (or touching it): the support's reaction is no disturbance
+            if self.land.on_ground:  # on the ground (or touching it): the support's reaction is no disturbance
                 cascade.reset_observers(meas)
-            cascade.update(case_t, meas, sp)
-            before = land.state
-            descending = self.record["descending"][0] = self.commander.mode == LAND or task.descending
-            if land.update(t, cascade.thrust_mps2, self._g, meas.vel, descending=descending) == LANDED \
-                    and before != LANDED:
+            self.record["descending"] = self.commander.mode == LAND or task.descending
+            cascade.load(meas, sp)
+            override = cascade.attitude_override
+            thrust, phi_d, theta_d = override if override is not None else (0.0, 0.0, 0.0)
+            # The due loops, the cascade and the land detector: fc.exchange's own tick (one implementation).
+            if control_tick(self.record, cascade.arrays, t, case_t, override is not None, float(thrust),
+                            float(phi_d), float(theta_d)):
                 self.failsafe.landed_since = t
-            self.ticked = True
         else:
             self.ticked = False
         return self.controls

@@ -180,6 +180,14 @@ class Cascade:
             return 0
         return min(a, b, c)
 
+    def load(self, meas: Measurement, sp: Setpoint) -> None:
+        """This tick's measurement and setpoint into the arrays the tick reads (the observers started first if
+        they were not)."""
+        if not self.started:
+            self.reset(meas)
+        self._meas[:] = (*meas.pos, *meas.vel, *meas.att, *meas.rates)
+        self._sp[:] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
+
     def update(self, t_us: int, meas: Measurement, sp: Setpoint) -> tuple[float, float, float, float]:
         """Run whichever loops are due at ``t_us``; return the normalised controls ``clip(U) / u_M``."""
         if not self.started:
@@ -194,8 +202,6 @@ class Cascade:
         else:
             flags |= k.OVERRIDE
             thrust, phi_d, theta_d = float(override[0]), float(override[1]), float(override[2])
-        m, r = self._meas, self._sp
-        m[:] = (*meas.pos, *meas.vel, *meas.att, *meas.rates)
-        r[:] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
-        k.tick(self._s, self._p, flags, thrust, phi_d, theta_d, m, r)
+        self.load(meas, sp)
+        k.tick(self._s, self._p, flags, thrust, phi_d, theta_d, self._meas, self._sp)
         return self.controls
