@@ -153,6 +153,10 @@ class FlightController:
         self.log_download = LogDownload(directory=log_directory(opts.log_path), active=opts.log_path,
                                         refuse=self.out.refusal,
                                         notify=lambda sev, text: self.out.notify(sev, text, "log_erase"))
+        # The services: the GCS requests each answers (by type; the rest go to GcsServices), and those whose
+        # answers go out in wall-paced bursts (``streaming``, ``pump(now)`` -> seconds to the next burst).
+        self.handlers: dict[type, Callable[[GcsLink, Any], None]] = {LogRequest: self.log_download.handle}
+        self.paced: list[Any] = [self.param_server, self.log_download]
         self.plant_side = PlantSide(v, self.plant, self.out, self.periodic, self.log, wall=wall_clock,
                                     fast_path=fast, may_spin=opts.cpu is None)
         if fast:
@@ -242,10 +246,9 @@ class FlightController:
                     continue
             unpolled = 0
             timeout = self._next_housekeeping - now
-            if self.param_server.streaming:  # a PARAM_REQUEST_LIST answer goes out in wall-paced bursts
-                timeout = min(timeout, self.param_server.pump(now))
-            if self.log_download.streaming:  # LOG_ENTRY / LOG_DATA: wall-paced bursts too
-                timeout = min(timeout, self.log_download.pump(now))
+            for service in self.paced:  # PARAM_REQUEST_LIST's answer, LOG_ENTRY / LOG_DATA: wall-paced bursts
+                if service.streaming:
+                    timeout = min(timeout, service.pump(now))
             events = None
             if side.spin_until > now and spin_yield is not None:
                 # The plant has been answering within the spin window: poll without sleeping for a moment, its next
@@ -283,16 +286,18 @@ class FlightController:
         v = self.vehicle
         accepted = v.setpoints.accepted
         name = link.name
+        handlers = self.handlers
         for req in requests:
-            if isinstance(req, VEHICLE_REQUESTS) and not (isinstance(req, Command) and req.command in SHELL_COMMANDS):
+            handler = handlers.get(type(req))
+            if handler is not None:
+                handler(link, req)
+            elif isinstance(req, VEHICLE_REQUESTS) and not (isinstance(req, Command) and req.command in SHELL_COMMANDS):
                 replies = v.handle(req, link=name, wall_s=self._wall())
                 if replies:
                     self.out.emit(replies)
             elif isinstance(req, PeerHeartbeat):
                 if req.mav_type == MAV_TYPE_GCS:
                     self.out.emit(v.gcs_heartbeat(wall_s=self._wall()))
-            elif isinstance(req, LogRequest):
-                self.log_download.handle(link, req)
             else:  # parameters, telemetry requests, time, signing, FTP
                 self.services.handle(link, req)
         side = self.plant_side
