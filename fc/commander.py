@@ -32,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from fc.mission import TARGET_ALT_LIMIT_M
-from fc.state import field, new_state
+from fc.state import field, new_state, views
 
 # MAV_RESULT
 MAV_RESULT_ACCEPTED = 0
@@ -184,6 +184,7 @@ class Commander:
 
     def __init__(self, mode: tuple[int, int] = BOOT_MODE, *, record: np.ndarray | None = None) -> None:
         self.record = record if record is not None else new_state()
+        self.views = views(self.record)
         self.armed = False
         self.main_mode, self.sub_mode = int(mode[0]), int(mode[1])
         #: NAV_TAKEOFF param7 of the latest takeoff command (altitude AMSL, m), None: MIS_TAKEOFF_ALT above home.
@@ -445,6 +446,7 @@ class LandDetector:
                  contact_s: float = 0.35, landed_s: float = 1.0, record: np.ndarray | None = None) -> None:
         """``record``: the record (``fc.state``) holding the detector's fields (a fresh one if None)."""
         self.record = record if record is not None else new_state()
+        self.views = views(self.record)
         self.low_thrust = low_thrust
         self.max_vz = max_vz
         self.max_vxy = max_vxy
@@ -464,12 +466,12 @@ class LandDetector:
                descending: bool = False) -> int:
         """One tick: the thrust commanded (m/s^2), hover thrust, the measured velocity and whether a descent is
         commanded (AUTO.LAND); returns the state (:func:`land_step`)."""
-        r = self.record[0]
-        state, since = land_step(int(r["land_state"]), int(r["land_since"]), t_us, thrust_mps2, hover_mps2,
+        v = self.views
+        state, since = land_step(v["land_state"].item(0), v["land_since"].item(0), t_us, thrust_mps2, hover_mps2,
                                  vel[0], vel[1], vel[2], descending, self.low_thrust, self.max_vz, self.max_vxy,
                                  self.contact_s, self.landed_s)
-        r["land_state"] = state
-        r["land_since"] = since
+        v["land_state"][0] = state
+        v["land_since"][0] = since
         return state
 
 

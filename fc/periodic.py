@@ -30,6 +30,7 @@ class Periodic:
                  wall: Callable[[], float], shared_frames: bool = True) -> None:
         self.vehicle = vehicle
         self.record = vehicle.record
+        self.views = vehicle.views
         self.links = tuple(links)
         self.out = out
         self.log = log

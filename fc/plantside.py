@@ -25,7 +25,7 @@ from fc.mavlink.link import RECV_BYTES, Address
 from fc.mavlink.plant import REPEAT, RESTART, PlantLink, classify
 from fc.outputs import Outputs
 from fc.periodic import Periodic
-from fc.state import field
+from fc.state import field, views
 from fc.vehicle import Vehicle
 from sitl_common import plantlink
 from sitl_common.plantlink import PlantState
@@ -55,6 +55,7 @@ class PlantSide:
                  wall: Callable[[], float], fast_path: bool = True, may_spin: bool = True) -> None:
         self.vehicle = vehicle
         self.record = r = vehicle.record
+        self.views = views(r)
         self.plant = plant
         self.out = out
         self.periodic = periodic
@@ -92,12 +93,12 @@ class PlantSide:
     @property
     def fast_exchanges(self) -> int:
         """States the compiled exchange took (the rest took the general path)."""
-        return int(self.record["fast"][0])
+        return self.views["fast"].item(0)
 
     @property
     def reply(self) -> bytes:
         """The last reply sent (the lockstep's cache)."""
-        return bytes(self._replies[int(self.record["reply_len"][0])])
+        return bytes(self._replies[self.views["reply_len"].item(0)])
 
     # ---- a datagram ------------------------------------------------------------------------------------------
     def read(self) -> None:
@@ -240,7 +241,7 @@ class PlantSide:
         self.plant.restarts += 1
         last = self.last_t
         self.last_t = None
-        self.record["reply_len"] = 0
+        self.views["reply_len"][0] = 0
         self.periodic.new_time_base()
         v = self.vehicle
         v.restart(t, last)
@@ -266,7 +267,7 @@ class PlantSide:
     def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:
         """The tick's ``/fc/tick`` record, framed by the exchange's own code (``fx.tick_record``)."""
         if not armed:
-            self.record["meas"][0] = (*st.pos, *st.vel, *st.att, *st.euler_rates)
+            self.views["meas"][0] = (*st.pos, *st.vel, *st.att, *st.euler_rates)
         fx.tick_record(self.u8, self.record, self._c, t, armed)
         log.tick_packed(self._record_bytes)
 

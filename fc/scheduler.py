@@ -38,22 +38,21 @@ class FieldDivider(Divider):
     """A :class:`Divider` whose next due time and period are fields of a record (``fc.state``: ``NAME_next``,
     ``NAME_period``), which fc's compiled exchange advances too."""
 
-    __slots__ = ("_next", "record")
+    __slots__ = ("_next",)
 
     def __init__(self, rate_hz: int, record: Any, name: str) -> None:
-        self.record = record
-        self._next = f"{name}_next"
+        self._next = record[f"{name}_next"]  # a view of the field
         super().__init__(rate_hz)
         record[f"{name}_period"] = self.period_us
 
     @property  # type: ignore[override]
     def next_us(self) -> int | None:
-        v = int(self.record[self._next][0])
+        v = self._next.item(0)
         return None if v < 0 else v
 
     @next_us.setter
     def next_us(self, value: int | None) -> None:
-        self.record[self._next] = -1 if value is None else value
+        self._next[0] = -1 if value is None else value
 
 
 def next_due_us(t_us: int, period_us: int) -> int:

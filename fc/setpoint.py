@@ -39,7 +39,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from fc.control.cascade import Setpoint
-from fc.state import RING, SLOT_FULL, SLOT_HAS_RATE, SLOT_HAS_YAW, field, new_state
+from fc.state import RING, SLOT_FULL, SLOT_HAS_RATE, SLOT_HAS_YAW, field, new_state, views
 from sitl_common import frames
 
 MAV_FRAME_LOCAL_NED = 1
@@ -386,27 +386,29 @@ def promote(r: Any, k: int) -> None:
         r["sp_count"] -= k
 
 
-def _write_slot(r: Any, i: int, s: Sample) -> None:
-    r["ring_stamp"][i] = s.stamp_us
-    r["ring_received"][i] = s.received_us
-    r["ring_wall"][i] = s.received_wall_s
-    r["ring_flags"][i] = ((SLOT_HAS_YAW if s.yaw is not None else 0) | (SLOT_HAS_RATE if s.yaw_rate is not None else 0)
-                          | (SLOT_FULL if s.full else 0))
-    r["ring"][i] = (*s.pos, *s.vel, *s.acc, 0.0 if s.yaw is None else s.yaw,
-                    0.0 if s.yaw_rate is None else s.yaw_rate)
+def _write_slot(v: dict[str, np.ndarray], i: int, s: Sample) -> None:
+    """Sample ``s`` into ring slot ``i`` (``v``: the record's views, ``fc.state.views``)."""
+    v["ring_stamp"][0, i] = s.stamp_us
+    v["ring_received"][0, i] = s.received_us
+    v["ring_wall"][0, i] = s.received_wall_s
+    v["ring_flags"][0, i] = ((SLOT_HAS_YAW if s.yaw is not None else 0)
+                             | (SLOT_HAS_RATE if s.yaw_rate is not None else 0) | (SLOT_FULL if s.full else 0))
+    v["ring"][0, i] = (*s.pos, *s.vel, *s.acc, 0.0 if s.yaw is None else s.yaw,
+                       0.0 if s.yaw_rate is None else s.yaw_rate)
 
 
-def _copy_slot(r: Any, src: int, dst: int) -> None:
+def _copy_slot(v: dict[str, np.ndarray], src: int, dst: int) -> None:
     for name in ("ring_stamp", "ring_received", "ring_wall", "ring_flags", "ring"):
-        r[name][dst] = r[name][src]
+        a = v[name][0]
+        a[dst] = a[src]
 
 
-def _read_slot(r: Any, i: int) -> Sample:
-    v = r["ring"][i].tolist()
-    flags = int(r["ring_flags"][i])
-    return Sample(int(r["ring_stamp"][i]), (v[0], v[1], v[2]), (v[3], v[4], v[5]), (v[6], v[7], v[8]),
-                  v[9] if flags & SLOT_HAS_YAW else None, v[10] if flags & SLOT_HAS_RATE else None,
-                  int(r["ring_received"][i]), float(r["ring_wall"][i]), bool(flags & SLOT_FULL))
+def _read_slot(v: dict[str, np.ndarray], i: int) -> Sample:
+    x = v["ring"][0, i].tolist()
+    flags = v["ring_flags"].item(0, i)
+    return Sample(v["ring_stamp"].item(0, i), (x[0], x[1], x[2]), (x[3], x[4], x[5]), (x[6], x[7], x[8]),
+                  x[9] if flags & SLOT_HAS_YAW else None, x[10] if flags & SLOT_HAS_RATE else None,
+                  v["ring_received"].item(0, i), v["ring_wall"].item(0, i), bool(flags & SLOT_FULL))
 
 
 class SetpointStore:
@@ -414,17 +416,20 @@ class SetpointStore:
     setpoint at a time. The samples live in the exchange record's ring (``fc.state``: ``ring*``, ``sp_head``,
     ``sp_count``), which fc's compiled exchange reads and advances too; ``latest`` and ``pending`` read it."""
 
-    __slots__ = ("_newest", "_ref_pos", "_ref_yaw", "accepted", "attitude", "record", "refused")
+    __slots__ = ("_newest", "_ref_pos", "_ref_yaw", "accepted", "attitude", "record", "refused", "views")
 
     attitude_active = field("attitude_active")  # a SET_ATTITUDE_TARGET (not a position sample) came last
     _last_t = field("sp_last_t", optional=True)
+    _head = field("sp_head")
+    _count = field("sp_count")
 
     def __init__(self, *, record: np.ndarray | None = None) -> None:
         """``record``: the exchange record (``fc.state``) holding the samples (a fresh one if None)."""
         self.record = record if record is not None else new_state()
+        self.views = views(self.record)
         # Samples stamped ahead of the vehicle's clock wait in the ring until they are the nearest to a tick: a GCS
         # that streams ahead of time then gives the same references whatever its latency (docs/sitl.md).
-        self.record["sp_count"] = 0
+        self._count = 0
         self.newest = None  # the last sample to arrive (for freshness), pending or not
         self.accepted = 0
         self.refused = 0
@@ -443,40 +448,38 @@ class SetpointStore:
     @newest.setter
     def newest(self, sample: Sample | None) -> None:
         self._newest = sample
-        self.record["newest_stamp"] = 0 if sample is None else sample.stamp_us
+        self.views["newest_stamp"][0] = 0 if sample is None else sample.stamp_us
 
     @property
     def latest(self) -> Sample | None:
         """The sample in force (None: none accepted yet)."""
-        r = self.record[0]
-        return _read_slot(r, int(r["sp_head"])) if r["sp_count"] > 0 else None
+        return _read_slot(self.views, self._head) if self._count > 0 else None
 
     @property
     def pending(self) -> list[Sample]:
         """The queued samples, in stamp order."""
-        r = self.record[0]
-        head = int(r["sp_head"])
-        return [_read_slot(r, (head + 1 + i) % RING) for i in range(int(r["sp_count"]) - 1)]
+        head = self._head
+        return [_read_slot(self.views, (head + 1 + i) % RING) for i in range(self._count - 1)]
 
     def _queue(self, sample: Sample) -> None:
         """``sample`` (stamped ahead, a latest in force) into the queue where a stable sort by stamp puts it."""
-        r = self.record[0]
-        head = int(r["sp_head"])
-        count = int(r["sp_count"])
-        stamps = r["ring_stamp"]
+        v = self.views
+        head = self._head
+        count = self._count
+        stamps = v["ring_stamp"][0]
         if count - 1 >= MAX_PENDING:  # full: the first queued sample goes (the latest moves into its slot)
             nxt = (head + 1) % RING
-            _copy_slot(r, head, nxt)
+            _copy_slot(v, head, nxt)
             head = nxt
             count -= 1
-            r["sp_head"] = head
+            self._head = head
         k = count  # the sample's place, from the latest: after every queued one not stamped after it
         while k > 1 and stamps[(head + k - 1) % RING] > sample.stamp_us:
             k -= 1
         for j in range(count, k, -1):  # (out of order only: a stream in time order moves nothing)
-            _copy_slot(r, (head + j - 1) % RING, (head + j) % RING)
-        _write_slot(r, (head + k) % RING, sample)
-        r["sp_count"] = count + 1
+            _copy_slot(v, (head + j - 1) % RING, (head + j) % RING)
+        _write_slot(v, (head + k) % RING, sample)
+        self._count = count + 1
 
     def submit(self, now_us: int, now_wall_s: float = 0.0, *, att_enu: Vec3 = _ZERO, fence: Fence | None = None,
                **fields: float) -> str | None:
@@ -495,26 +498,25 @@ class SetpointStore:
         self.accepted += 1
         self.newest = sample
         self.attitude_active = False
-        r = self.record[0]
-        if sample.stamp_us > now_us and r["sp_count"] > 0:
+        if sample.stamp_us > now_us and self._count > 0:
             self._queue(sample)
         else:  # a sample for now supersedes any queued ones
-            _write_slot(r, int(r["sp_head"]), sample)
-            r["sp_count"] = 1
+            _write_slot(self.views, self._head, sample)
+            self._count = 1
         return None
 
     def _select(self, t_us: int) -> tuple[Sample | None, Sample | None]:
         """Promote queued samples that are due; return the current sample and the next queued one (if any)."""
-        r = self.record[0]
-        if r["sp_count"] == 0:
+        if self._count == 0:
             return None, None
+        r = self.record[0]
         promote(r, due_promotions(r, t_us))
-        head = int(r["sp_head"])
-        return _read_slot(r, head), (_read_slot(r, (head + 1) % RING) if r["sp_count"] > 1 else None)
+        head = self._head
+        return _read_slot(self.views, head), (_read_slot(self.views, (head + 1) % RING) if self._count > 1 else None)
 
     @property
     def has_setpoint(self) -> bool:
-        return self.latest is not None
+        return self._count > 0
 
     def fresh(self, now_us: int, now_wall_s: float) -> bool:
         """A sample arrived within the last 0.5 s of simulated time or of wall time.
@@ -594,7 +596,7 @@ class SetpointStore:
     @property
     def has_any(self) -> bool:
         """A position sample or an attitude target was ever accepted (OFFBOARD may be entered)."""
-        return self.latest is not None or self.attitude is not None
+        return self._count > 0 or self.attitude is not None
 
     def fresh_any(self, now_us: int, now_wall_s: float) -> bool:
         """:meth:`fresh`, or an attitude target within the same window."""
@@ -622,7 +624,7 @@ class SetpointStore:
 
     def clear(self) -> None:
         """Forget the samples and the attitude target (a new time base)."""
-        self.record["sp_count"] = 0
+        self._count = 0
         self.newest = None
         self.attitude = None
         self.restart_references()

@@ -94,24 +94,30 @@ def new_state() -> np.ndarray:
     return s
 
 
+def views(record: np.ndarray) -> dict[str, np.ndarray]:
+    """Every field of ``record`` (a :func:`new_state` array) as an array view of its memory, by name (a view's
+    element reads in ~0.2 us, a structured array's field in ~1.3 us)."""
+    return {name: record[name] for name in record.dtype.names or ()}
+
+
 def field(name: str, *, optional: bool = False) -> property:
-    """A typed view of the record field ``name`` on an object whose ``record`` is a :func:`new_state` array: reads
-    give the Python value, writes go to the record. ``optional``: -1 reads as None and None writes -1."""
+    """A typed view of the record field ``name`` on an object whose ``views`` is :func:`views` of its record:
+    reads give the Python value, writes go to the record. ``optional``: -1 reads as None and None writes -1."""
 
     if optional:
         def get_opt(self: Any) -> Any:
-            v = self.record[name][0].item()
+            v = self.views[name].item(0)
             return None if v < 0 else v
 
         def set_opt(self: Any, value: Any) -> None:
-            self.record[name][0] = -1 if value is None else value
+            self.views[name][0] = -1 if value is None else value
 
         return property(get_opt, set_opt)
 
     def get(self: Any) -> Any:
-        return self.record[name][0].item()
+        return self.views[name].item(0)
 
     def set_(self: Any, value: Any) -> None:
-        self.record[name][0] = value
+        self.views[name][0] = value
 
     return property(get, set_)

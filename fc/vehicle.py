@@ -60,7 +60,7 @@ from fc.params import FAILSAFE_PARAMS, ParamStore
 from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 from fc.scheduler import Divider
 from fc.setpoint import MAV_FRAME_BODY_NED, Fence, SetpointError, SetpointStore, attitude_from_target
-from fc.state import field, new_state
+from fc.state import field, new_state, views
 from fc.status import Status, snapshot
 from sitl_common import plantlink
 from sitl_common.plantlink import PlantState
@@ -91,12 +91,12 @@ class Vehicle:
     @property
     def sp(self) -> Setpoint:
         """The setpoint flown at the last tick."""
-        r = self.record["sp"][0].tolist()
+        r = self.views["sp"][0].tolist()
         return Setpoint((r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8]), r[9], r[10])
 
     @sp.setter
     def sp(self, sp: Setpoint) -> None:
-        self.record["sp"][0] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
+        self.views["sp"][0] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
 
     @property
     def controls(self) -> tuple[float, float, float, float]:
@@ -107,6 +107,8 @@ class Vehicle:
                  home: tuple[float, float, float] = DEFAULT_HOME) -> None:
         #: The per-exchange state (``fc.state``): the core's objects below are views of it, fc.exchange runs on it.
         self.record = r = new_state()
+        self.views = v = views(r)
+        self._kept = v["kept"]
         self.cascade = Cascade(config, record=r)
         self.param_store = param_store if param_store is not None else ParamStore(config)
         self.commander = Commander(record=r)
@@ -170,43 +172,43 @@ class Vehicle:
     @property
     def st(self) -> PlantState | None:
         """The plant state of ``t_now`` (paper frame)."""
-        if self.record["kept"][0]:
+        if self._kept[0]:
             self._decode_kept()
         return self._st
 
     @st.setter
     def st(self, value: PlantState | None) -> None:
-        if self.record["kept"][0]:
+        if self._kept[0]:
             self._decode_kept()
         self._st = value
 
     @property
     def odo(self) -> Any:
         """The raw fields of ``st``'s ODOMETRY (quaternion, NED, FRD body rates)."""
-        if self.record["kept"][0]:
+        if self._kept[0]:
             self._decode_kept()
         return self._odo
 
     @odo.setter
     def odo(self, value: Any) -> None:
-        if self.record["kept"][0]:
+        if self._kept[0]:
             self._decode_kept()
         self._odo = value
 
     def _decode_kept(self) -> None:
         """The state fc.exchange took last (``kept``): its measurement (the exchange's, from the same
         ``frames.paper_state_from_ned``) and its ODOMETRY fields (the datagram was checked)."""
-        r = self.record[0]
-        r["kept"] = False
-        m = r["meas"].tolist()
-        self._st = tuple.__new__(PlantState, (int(r["t_now"]), (m[0], m[1], m[2]), (m[3], m[4], m[5]),
+        v = self.views
+        v["kept"][0] = False
+        m = v["meas"][0].tolist()
+        odo = self._odo = odometry_fields(v["keep"][0, :v["keep_len"].item(0)].tobytes())
+        self._st = tuple.__new__(PlantState, (odo.time_usec, (m[0], m[1], m[2]), (m[3], m[4], m[5]),
                                               (m[6], m[7], m[8]), (m[9], m[10], m[11])))
-        self._odo = odometry_fields(r["keep"][:int(r["keep_len"])].tobytes())
 
     def on_state(self, t: int, st: PlantState, odo: Any = None) -> tuple[float, float, float, float]:
         """The controller at simulated time ``t``: the controls to answer (``armed``: the flag to send)."""
         self.t_now = t
-        self.record["kept"] = False
+        self.views["kept"][0] = False
         self._st = st
         self._odo = odo
         if self.home is None:
@@ -242,7 +244,7 @@ class Vehicle:
             self.sp = sp
             if self.land.on_ground:  # on the ground (or touching it): the support's reaction is no disturbance
                 cascade.reset_observers(meas)
-            self.record["descending"] = self.commander.mode == LAND or task.descending
+            self.views["descending"][0] = self.commander.mode == LAND or task.descending
             cascade.load(meas, sp)
             override = cascade.attitude_override
             thrust, phi_d, theta_d = override if override is not None else (0.0, 0.0, 0.0)
@@ -264,11 +266,11 @@ class Vehicle:
     def _defer(self, item: tuple[Outcome, int, str | None]) -> None:
         """A commander outcome of a check, applied after the next state's reply (the general path's)."""
         self.pending.append(item)
-        self.record["pending"] = True
+        self.views["pending"][0] = True
 
     def apply_pending(self) -> None:
         pending, self.pending[:] = list(self.pending), []
-        self.record["pending"] = False
+        self.views["pending"][0] = False
         for out, command, event in pending:
             self.apply(out, command=command, event=event)
 

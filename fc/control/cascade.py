@@ -46,6 +46,7 @@ class Cascade:
         self._meas = self._io[:12]
         self._sp = self._io[12:]
         self.record = record if record is not None else new_state()
+        self._override_on = self.record["override"]
         self.configure(config)
         self.started = False
         self.attitude_override = None
@@ -101,7 +102,7 @@ class Cascade:
     @attitude_override.setter
     def attitude_override(self, value: tuple[float, float, float] | None) -> None:
         self._override = value
-        self.record["override"] = value is not None
+        self._override_on[0] = value is not None
 
     # ---- the state, read-only views -------------------------------------------------------------------------
     @property

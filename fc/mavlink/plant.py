@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fc.state import field, new_state
+from fc.state import field, new_state, views
 from mavlean import Parser
 from mavlean.codec import MSG_ID_ODOMETRY
 
@@ -40,12 +40,13 @@ class PlantLink:
     (``fc.state``) holding the link's sequence number and its ``states`` counter (a fresh one if None)."""
 
     __slots__ = ("bad_state", "foreign", "outbox", "parser", "reader", "record", "repeats", "restarts",
-                 "send_errors", "sim", "sock", "stale", "stale_gps")
+                 "send_errors", "sim", "sock", "stale", "stale_gps", "views")
 
     states = field("states")  # new states answered with a tick (by either path)
 
     def __init__(self, sim: Address, system_id: int, *, record: np.ndarray | None = None) -> None:
         self.record = record if record is not None else new_state()
+        self.views = views(self.record)
         self.sim = sim
         self.sock = open_udp(("127.0.0.1" if sim[0].startswith("127.") else "0.0.0.0", 0))
         self.parser = Parser(hot_ids=(MSG_ID_ODOMETRY,))
@@ -64,9 +65,9 @@ class PlantLink:
         """Tell simlink where we are (it learns its peer from the first datagram); the sequence number is the
         record's, which the exchange's replies advance."""
         enc = self.outbox.encoder
-        enc.seq = int(self.record["seq"][0])
+        enc.seq = self.views["seq"].item(0)
         frame = self.outbox.heartbeat(base_mode=base_mode, custom_mode=custom_mode, system_status=system_status)
-        self.record["seq"] = enc.seq
+        self.views["seq"][0] = enc.seq
         self.send(frame)
 
     def send(self, data: bytes) -> None:

@@ -115,6 +115,8 @@ class Navigator:
         self.p = params
         self.setpoints = setpoints
         self.record = record if record is not None else setpoints.record
+        self._task_kind = self.record["task"]
+        self._hold_yaw = self.record["hold_yaw"]
         self._task: Task = HoldTask(params)
         #: The task waits for the first state after a change (a hold-type task is entered there).
         self.fresh = True
@@ -128,7 +130,7 @@ class Navigator:
     def task(self, task: Task) -> None:
         """A new task: the compiled exchange leaves its reference to Python until the next tick says otherwise."""
         self._task = task
-        self.record["task"] = TASK_GENERAL
+        self._task_kind[0] = TASK_GENERAL
 
     def reset(self) -> None:
         """A new time base or a new arming: hold-type tasks are entered afresh at the next state."""
@@ -137,7 +139,7 @@ class Navigator:
             task.sp = task._at
         elif isinstance(task, OffboardTask):
             task.hold = None
-        self.record["task"] = TASK_GENERAL
+        self._task_kind[0] = TASK_GENERAL
         self.fresh = True
 
     def mode_changed(self, mode: tuple[int, int], *, armed: bool, offboard: bool, goto: GotoTarget | None,
@@ -200,23 +202,23 @@ class Navigator:
         ``offboard``: the commander is in OFFBOARD. It left it without the task having changed yet only for a
         failsafe decided before the tick and applied after its reply (plant link back): hold then."""
         task = self._task
-        r = self.record[0]
+        kind = self._task_kind
         if type(task) is OffboardTask:
             if offboard:
                 sp = task.reference_at(t_us, t_arm_us, meas, horizon_us=horizon_us, fence=fence)
                 override = self.attitude_override = task.attitude_override
                 if override is None and task.hold is not None:  # the stream (or the hold): fc.exchange can fly it
-                    r["task"] = TASK_OFFBOARD
-                    r["hold_yaw"] = task.hold.yaw_rad
+                    kind[0] = TASK_OFFBOARD
+                    self._hold_yaw[0] = task.hold.yaw_rad
                 else:
-                    r["task"] = TASK_GENERAL
+                    kind[0] = TASK_GENERAL
                 return sp
             self.attitude_override = None
-            r["task"] = TASK_GENERAL
+            kind[0] = TASK_GENERAL
             return task.reference(t_us, meas.pos, meas.att[2])
         self.attitude_override = None
         sp = task.reference(t_us, meas.pos, meas.att[2])  # type: ignore[attr-defined]
-        r["task"] = TASK_HOLD if type(task) is HoldTask and not offboard else TASK_GENERAL
+        kind[0] = TASK_HOLD if type(task) is HoldTask and not offboard else TASK_GENERAL
         return sp
 
     @property
