@@ -145,7 +145,8 @@ class FlightController:
         self.streams = self.periodic.streams
         self.services = GcsServices(v, self.links, self.streams, self.out, signing=sign,
                                     setup_signing=opts.setup_signing, params_path=opts.params_path,
-                                    params_save=opts.params_save, reset_due=self.periodic.reset_due)
+                                    params_save=opts.params_save, reset_due=self.periodic.reset_due,
+                                    log_dir=log_directory(opts.log_path))
         self.param_server = self.services.param_server
         self.exposure_warning = self.services.exposure_warning
         self.warn_exposed = self.services.warn_exposed
@@ -184,6 +185,7 @@ class FlightController:
         if self.log is not None:
             self.out.log_event("counters", **self.stats())  # what arrived and what was dropped, as the exit line
             self.log.close()
+        self.services.close()
         self.plant.close()
         for link in self.links:
             link.close()
@@ -203,7 +205,7 @@ class FlightController:
             "setpoint_refusals_suppressed": self.out.refusals_suppressed, "internal_errors": self.out.internal_errors,
             "setup_signing_refused": self.services.setup_signing_refused,
             "held_states": self.plant_side.held_states, "plant_early_reads": self.plant_early_reads,
-            "fast_exchanges": self.fast_exchanges, **self.log_download.counters(),
+            "fast_exchanges": self.fast_exchanges, **self.services.ftp_counters(), **self.log_download.counters(),
         })
         return out
 
@@ -249,6 +251,8 @@ class FlightController:
             for service in self.paced:  # PARAM_REQUEST_LIST's answer, LOG_ENTRY / LOG_DATA: wall-paced bursts
                 if service.streaming:
                     timeout = min(timeout, service.pump(now))
+            if self.services.ftp_active:  # an FTP burst, or an open session's idle timeout
+                timeout = min(timeout, self.services.ftp_pump(now))
             events = None
             if side.spin_until > now and spin_yield is not None:
                 # The plant has been answering within the spin window: poll without sleeping for a moment, its next

@@ -223,15 +223,17 @@ def control_tick(state: np.ndarray, c: np.ndarray, t_us: int, case_t_us: int, ov
 
 
 @register_jitable
-def _frame_reply(u8, r, t, c0, c1, c2, c3, armed):
+def _frame_reply(u8, r, c, t, c0, c1, c2, c3, armed):
     """HIL_ACTUATOR_CONTROLS(t) into the arena's out region (``plantlink.encode_controls``'s bytes) with the
-    record's sequence number; returns its length (the record's ``reply_len``)."""
+    record's sequence number, the ROTORS flag if the cascade's arrays ``c`` say its controls are rotor commands;
+    returns its length (the record's ``reply_len``)."""
     pay = U8_OUT + 10
     tt = t
     for k in range(8):
         u8[pay + k] = tt & 0xFF
         tt >>= 8
-    u8[pay + 8] = plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP  # flags (u64)
+    rotors = plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS if c[C_P + ck.P_ROTORS] != 0.0 else 0
+    u8[pay + 8] = plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP | rotors  # flags (u64)
     for k in range(9, plantlink.CONTROLS_AT):
         u8[pay + k] = 0
     _f32_bytes(u8, pay + plantlink.CONTROLS_AT, c0)
@@ -250,10 +252,10 @@ def _frame_reply(u8, r, t, c0, c1, c2, c3, armed):
 
 
 @numba.njit(cache=True)
-def frame_reply(u8: np.ndarray, state: np.ndarray, t_us: int, c0: float, c1: float, c2: float, c3: float,
-                armed: bool) -> int:
+def frame_reply(u8: np.ndarray, state: np.ndarray, c: np.ndarray, t_us: int, c0: float, c1: float, c2: float,
+                c3: float, armed: bool) -> int:
     """The general path's reply: :func:`_frame_reply`, the exchange's own framing (one implementation)."""
-    return _frame_reply(u8, state[0], t_us, c0, c1, c2, c3, armed)
+    return _frame_reply(u8, state[0], c, t_us, c0, c1, c2, c3, armed)
 
 
 def _exchange(u8, n, c, state):
@@ -360,7 +362,7 @@ def _exchange(u8, n, c, state):
     else:
         flags |= LOGGED
         c0 = c1 = c2 = c3 = 0.0
-    length = _frame_reply(u8, r, t, c0, c1, c2, c3, armed)
+    length = _frame_reply(u8, r, c, t, c0, c1, c2, c3, armed)
     if flags & LOGGED and r["log_channel"] >= 0:
         _tick_record(u8, r, c, t, armed)
     if t >= r["due_us"]:
@@ -408,8 +410,11 @@ def _probe_state() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _probe_frame_reply(fn: Callable[..., int]) -> list[np.ndarray]:
-    u8, state, _ = _probe_state()
-    n = [fn(u8, state, 12345 + k, 0.1 * k, -0.2, 0.3, 1e-9, k % 2 == 0) for k in range(3)]
+    u8, state, c = _probe_state()
+    n = []
+    for k in range(4):
+        c[C_P + ck.P_ROTORS] = 4.0 if k >= 2 else 0.0
+        n.append(fn(u8, state, c, 12345 + k, 0.1 * k, -0.2, 0.3, 1e-9, k % 2 == 0))
     return [np.array(n), u8, state.view(np.uint8)]
 
 

@@ -202,7 +202,7 @@ class PlantSide:
         c0, c1, c2, c3 = v.on_state(t, st, odo)  # the core: the cascade at t (zero controls disarmed)
         armed = v.armed
         self.last_t = t
-        n = fx.frame_reply(self.u8, self.record, t, c0, c1, c2, c3, armed)
+        n = fx.frame_reply(self.u8, self.record, self._c, t, c0, c1, c2, c3, armed)
         plant.send(self._replies[n])
         self._after_tick(t, st, armed)
         now = self.wall()
