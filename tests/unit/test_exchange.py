@@ -306,9 +306,9 @@ def test_fast_path_gives_the_general_paths_bytes_counters_and_state_over_a_fligh
 @pytest.mark.parametrize("pair", [None, bytes(range(32))], ids=["unsigned", "signed"], indirect=True)
 def test_setpoints_taken_while_the_kernel_flies_the_stream_give_the_general_paths_bytes(pair: Pair) -> None:
     """The helix on the API link, whose peer asked for ATTITUDE and LOCAL_POSITION_NED at 50 Hz (as a GCS script
-    does): the kernel takes the samples that join the store's queue without being left (FlightController.
-    _fx_intake); a sample for now, one out of order, a refused one, one with a velocity axis, a burst of two and a
-    stream stamped too far ahead still end as on the general path. Signed (MAVLink 2 signing on both links, the
+    does): the samples join the store's ring in the record the kernel flies from, and the kernel goes on; a sample
+    for now, one out of order, a refused one, one with a velocity axis, a burst of two and a stream stamped too far
+    ahead still end as on the general path. Signed (MAVLink 2 signing on both links, the
     requests signed): the same, each link's telemetry its own (signed frames are not shared)."""
     b = pair
     for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
