@@ -16,7 +16,6 @@ holds the configuration and presents the state.
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 
@@ -26,16 +25,16 @@ from fc.control import kernel as k
 from fc.control.attitude import wrap_pi
 from fc.control.samples import Measurement, Setpoint, Vec3
 from fc.estimation.eso import Eso, EsoGains, prefilter_gain
-from fc.scheduler import Divider
-
-_BIG_ENDIAN = sys.byteorder == "big"
+from fc.scheduler import FieldDivider
+from fc.state import new_state
 
 
 class Cascade:
     """The paper's controller. ``observer.enabled = False`` is "PD alone": same code, no compensation, and
     the measured velocity in place of the ESO's z2."""
 
-    def __init__(self, config: FcConfig) -> None:
+    def __init__(self, config: FcConfig, *, record: np.ndarray | None = None) -> None:
+        """``record``: the exchange record (``fc.state``) the loop dividers live in (a fresh one if None)."""
         k.warm_up()  # once per process: loads the compiled tick and checks it is today's code
         # The controller state (fc.control.kernel's layout), the parameters, and this tick's measurement (pos, vel,
         # att, rates) and setpoint (pos, vel, acc, yaw, yaw rate), flat and float64 whatever came in (one array, so
@@ -47,11 +46,11 @@ class Cascade:
         self._io = self.arrays[k.S_SIZE + k.P_SIZE:]
         self._meas = self._io[:12]
         self._sp = self._io[12:]
+        self.record = record if record is not None else new_state()
+        self._override_on = self.record["override"]
         self.configure(config)
-        self.controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.started = False
-        #: ``(U1, phi_d, theta_d)`` flown instead of the position loop's output (SET_ATTITUDE_TARGET), or None.
-        self.attitude_override: tuple[float, float, float] | None = None
+        self.attitude_override = None
 
     def configure(self, config: FcConfig) -> None:
         """(Re)read gains, limits and rates; takes effect at the next tick. Observer states are kept."""
@@ -99,11 +98,27 @@ class Cascade:
             p[k.P_EFF:k.P_EFF + 16] = b.ravel()
             p[k.P_MIX:k.P_MIX + 16] = np.linalg.inv(b).ravel()
         self._filtered = obs.output == "filtered_velocity"
-        self.pos_div = Divider(rates.position_hz)
-        self.att_div = Divider(rates.attitude_hz)
-        self.obs_div = Divider(rates.observer_hz)
+        self.pos_div = FieldDivider(rates.position_hz, self.record, "pos")
+        self.att_div = FieldDivider(rates.attitude_hz, self.record, "att")
+        self.obs_div = FieldDivider(rates.observer_hz, self.record, "obs")
+
+    @property
+    def attitude_override(self) -> tuple[float, float, float] | None:
+        """``(U1, phi_d, theta_d)`` flown instead of the position loop's output (SET_ATTITUDE_TARGET), or None
+        (the record's ``override`` says which, for the compiled exchange)."""
+        return self._override
+
+    @attitude_override.setter
+    def attitude_override(self, value: tuple[float, float, float] | None) -> None:
+        self._override = value
+        self._override_on[0] = value is not None
 
     # ---- the state, read-only views -------------------------------------------------------------------------
+    @property
+    def controls(self) -> tuple[float, float, float, float]:
+        """The normalised controls ``clip(U) / u_M`` of the last ticks (held between them)."""
+        return tuple(self._s[k.S_CTRL:k.S_CTRL + 4].tolist())  # type: ignore[return-value]
+
     @property
     def u_raw(self) -> tuple[float, float, float, float]:
         """U1..U4 before the clip."""
@@ -134,13 +149,6 @@ class Cascade:
         """z1 of the six channels (x, y, z, roll, pitch, yaw), then their z2, then their z3: 18 floats."""
         return tuple(self._s[k.S_Z1:k.S_Z3 + 6].tolist())
 
-    def tick_record(self) -> bytes:
-        """The last tick as 49 float64 (native order): meas (12: pos, vel, att, rates), sp (11: pos, vel, acc,
-        yaw, yaw rate), u_raw (4), u_clip (4), z1, z2, z3 (6 each): the body of the onboard log's record."""
-        if _BIG_ENDIAN:  # the log's wire order is little-endian
-            return self._io.astype("<f8").tobytes() + self._s[:k.S_RECORD].astype("<f8").tobytes()
-        return self._io.tobytes() + self._s[:k.S_RECORD].tobytes()
-
     def observer(self, channel: int) -> tuple[float, float, float]:
         """(z1, z2, z3) of one channel (0..5: x, y, z, roll, pitch, yaw)."""
         s = self._s
@@ -159,7 +167,6 @@ class Cascade:
         s[k.S_PSI] = meas.att[2]
         self._start_observers((*meas.pos, *meas.att), (*meas.vel, *meas.rates))
         s[k.S_ATT_REF + 2] = meas.att[2]
-        self.controls = (0.0, 0.0, 0.0, 0.0)
         for div in (self.pos_div, self.att_div, self.obs_div):
             div.reset()
         self.started = True
@@ -188,6 +195,14 @@ class Cascade:
             return 0
         return min(a, b, c)
 
+    def load(self, meas: Measurement, sp: Setpoint) -> None:
+        """This tick's measurement and setpoint into the arrays the tick reads (the observers started first if
+        they were not)."""
+        if not self.started:
+            self.reset(meas)
+        self._meas[:] = (*meas.pos, *meas.vel, *meas.att, *meas.rates)
+        self._sp[:] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
+
     def update(self, t_us: int, meas: Measurement, sp: Setpoint) -> tuple[float, float, float, float]:
         """Run whichever loops are due at ``t_us``; return the normalised controls ``clip(U) / u_M`` (with
         ``allocation.rotor_count`` 4: the four motor commands in 0..1)."""
@@ -203,8 +218,6 @@ class Cascade:
         else:
             flags |= k.OVERRIDE
             thrust, phi_d, theta_d = float(override[0]), float(override[1]), float(override[2])
-        m, r = self._meas, self._sp
-        m[:] = (*meas.pos, *meas.vel, *meas.att, *meas.rates)
-        r[:] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
-        self.controls = k.tick(self._s, self._p, flags, thrust, phi_d, theta_d, m, r)
+        self.load(meas, sp)
+        k.tick(self._s, self._p, flags, thrust, phi_d, theta_d, self._meas, self._sp)
         return self.controls
