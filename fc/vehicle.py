@@ -25,20 +25,14 @@ battery model and the cascade (``fc.control``).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import Any, NamedTuple
+from collections.abc import Sequence
+from typing import Any
 
-from fc.battery import OK as BATTERY_OK
 from fc.battery import Battery
 from fc.commander import (
     LAND,
-    LANDED,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
-    MAV_LANDED_STATE_IN_AIR,
-    MAV_LANDED_STATE_LANDING,
-    MAV_LANDED_STATE_ON_GROUND,
-    MAV_LANDED_STATE_TAKEOFF,
     MAV_RESULT_ACCEPTED,
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_INFO,
@@ -49,16 +43,15 @@ from fc.commander import (
     Outcome,
     Readiness,
     decode_custom_mode,
-    mode_name,
-    px4_custom_mode,
 )
 from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
+from fc.exchange import control_tick
 from fc.failsafe import FailsafeMonitor
 from fc.fence import FenceMonitor, max_distance_fence
 from fc.geo import DEFAULT_HOME, GeoFrame
 from fc.health import GPS as GPS_BIT
-from fc.health import Sensors, gps_health, sys_status_sensors
+from fc.mavlink.fastplant import odometry_fields
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
 from fc.mavlink.plant import ZERO_CONTROLS
 from fc.mission import MissionServer
@@ -69,6 +62,8 @@ from fc.params import FAILSAFE_PARAMS, ParamStore
 from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 from fc.scheduler import Divider
 from fc.setpoint import MAV_FRAME_BODY_NED, SetpointError, SetpointStore, attitude_from_target
+from fc.state import field, new_state, views
+from fc.status import Status, sensors, snapshot
 from sitl_common import plantlink
 from sitl_common.plantlink import PlantState
 
@@ -79,103 +74,73 @@ FAILSAFE_NAMES: tuple[str, ...] = tuple(d.name for d in FAILSAFE_PARAMS)
 MAV_TYPE_GCS = 6
 
 _ZERO3 = (0.0, 0.0, 0.0)
-_new_status = tuple.__new__  # Status from its fields in order (NamedTuple's keyword __new__ costs ~10x more)
 _NO_REPLIES: tuple[Reply, ...] = ()
 
 __all__ = ["HEARTBEAT", "Ack", "Heartbeat", "LogEvent", "Messages", "Refusal", "Reply", "Say", "Status", "Text",
            "Vehicle"]
 
 
-class Status(NamedTuple):
-    """The vehicle at one moment (ENU metres in fc's local frame): the one read interface of the core.
-
-    Telemetry (``fc.mavlink.assembly``: every stream and REQUEST_MESSAGE), the onboard log's ``/fc/status``
-    records (and the Foxglove ``/fc/status_log`` derived from them) and tests read it; it is taken once per
-    telemetry tick where something is due (``Vehicle.status()``), never per exchange."""
-
-    t_us: int
-    armed: bool
-    mode: tuple[int, int]
-    mode_name: str
-    failsafe: str | None
-    landed_state: int
-    t_arm_us: int | None
-    pos_enu: tuple[float, float, float] | None
-    setpoint: Setpoint
-    controls: tuple[float, float, float, float]
-    home_enu: tuple[float, float, float] | None
-    battery_remaining: float
-    battery_voltage_v: float
-    disturbance_estimates: tuple[float, ...]
-    task: str
-    #: HEARTBEAT's fields (PX4's mode encoding, fc.commander; its custom_mode is derived from ``mode``).
-    base_mode: int
-    system_status: int
-    #: The plant link is up and a state arrived (SYS_STATUS health).
-    healthy: bool
-    #: The plant state of ``t_us`` and its raw fields (odometry: NED position/velocity, quaternion, body rates).
-    state: PlantState | None
-    odo: Any
-    #: The cascade's attitude reference (ENU ZYX Euler, rad) and thrust as a fraction of its maximum (0 disarmed).
-    att_ref_rad: tuple[float, float, float]
-    thrust: float
-    battery_current_a: float
-    battery_used_mah: float
-    battery_level: int
-    battery_cells: int
-    #: The mission: MISSION_CURRENT's fields (seq, total, mission_state, mission_mode).
-    mission: dict[str, int]
-    #: The last HIL_GPS report (None: simlink sends none) and the local frame's geodetic origin.
-    gps: plantlink.GpsReport | None
-    geo: GeoFrame
-    #: SYS_STATUS's sensor masks as PX4 sets them (fc.health).
-    sensors: Sensors
-    #: CURRENT_MODE.intended_custom_mode: the mode the user last asked for (a failsafe's mode is not).
-    intended_custom_mode: int
-
-    @property
-    def custom_mode(self) -> int:
-        """HEARTBEAT's custom_mode: ``mode`` in PX4's encoding."""
-        return px4_custom_mode(*self.mode)
-
-
 class Vehicle:
     """The core (module docstring). ``param_store`` holds every tunable; ``home`` the geodetic origin."""
 
+    t_now = field("t_now")  # simulated time of the state being handled / last handled (0 before the first)
+    t_arm = field("t_arm", optional=True)
+    armed = field("armed")  # the armed flag of the last tick (what the reply says)
+    ticked = field("ticked")  # the cascade ran at the last state
+    offboard_horizon_us = field("horizon_us")
+    of_wait = field("of_wait")
+
+    @property
+    def sp(self) -> Setpoint:
+        """The setpoint flown at the last tick."""
+        r = self.views["sp"][0].tolist()
+        return Setpoint((r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8]), r[9], r[10])
+
+    @sp.setter
+    def sp(self, sp: Setpoint) -> None:
+        self.views["sp"][0] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
+
+    @property
+    def controls(self) -> tuple[float, float, float, float]:
+        """The controls of the last tick: the cascade's, zero disarmed."""
+        return self.cascade.controls if self.armed else ZERO_CONTROLS
+
     def __init__(self, config: FcConfig, *, param_store: ParamStore | None = None,
                  home: tuple[float, float, float] = DEFAULT_HOME) -> None:
-        self.cascade = Cascade(config)
+        #: The per-exchange state (``fc.state``): the core's objects below are views of it, fc.exchange runs on it.
+        self.record = r = new_state()
+        self.views = v = views(r)
+        self._kept = v["kept"]
+        self.cascade = Cascade(config, record=r)
         self.param_store = param_store if param_store is not None else ParamStore(config)
-        self.commander = Commander()
-        self.setpoints = SetpointStore()
+        self.commander = Commander(record=r)
+        self.setpoints = SetpointStore(record=r)
         self.geo = GeoFrame(home)
         self.missions = MissionServer()  # fc.mission: beside the parameter server
         self.replies: list[Reply] = []
         self._p = {d.name: float(d.default) for d in FAILSAFE_PARAMS}  # the commander's (refreshed at housekeeping)
         self.read_params()
-        self.navigator = Navigator(self._p, self.setpoints)
-        self.land = LandDetector()
-        self._g = config.model.gravity_mps2
+        self.navigator = Navigator(self._p, self.setpoints, record=r)
+        self.land = LandDetector(record=r)
+        self._g = r["hover_mps2"] = config.model.gravity_mps2
         self.battery = Battery(self._p)
         # Commander outcomes (outcome, command, event) of a tick, applied after the reply.
         self.pending: list[tuple[Outcome, int, str | None]] = []
         self.failsafe = FailsafeMonitor(self.commander, self.setpoints, self.battery, self.land, self.cascade,
                                         self._p, gravity_mps2=self._g, apply=self.apply, notify=self.notify,
-                                        defer=self.pending.append)
+                                        defer=self._defer)
         self.geofence = FenceMonitor(self.commander, self._p, apply=self.apply, notify=self.notify,
                                      hold=self.navigator.hold_here)
         self._mission_io = MissionLink(self)
         self.fs_div = Divider(FAILSAFE_HZ)
         # Time base (simulated) and the tick's results.
-        self.t_now = 0  # simulated time of the state being handled / last handled (0 before the first)
-        self.t_arm: int | None = None
+        self.t_now = 0
+        self.t_arm = None
         self.sp = Setpoint(_ZERO3)
-        self.controls: tuple[float, float, float, float] = ZERO_CONTROLS
-        self.armed = False  # the armed flag of the last tick (what the reply says)
-        self.ticked = False  # the cascade ran at the last state
+        self.armed = False
+        self.ticked = False
         self._st: PlantState | None = None
         self._odo: Any = None  # the state's raw fields (the plant link's odometry: quaternion, body rates)
-        self._state_source: Callable[[], tuple[PlantState, Any]] | None = None
         self.home: tuple[float, float, float] | None = None
         self.gps: plantlink.GpsReport | None = None  # the last HIL_GPS from simlink (None: it sends none)
         self.plant_up = False  # set by the shell (wall-clock liveness of the plant link)
@@ -211,46 +176,43 @@ class Vehicle:
     @property
     def st(self) -> PlantState | None:
         """The plant state of ``t_now`` (paper frame)."""
-        if self._state_source is not None:
-            self._materialize()
+        if self._kept[0]:
+            self._decode_kept()
         return self._st
 
     @st.setter
     def st(self, value: PlantState | None) -> None:
-        if self._state_source is not None:
-            self._materialize()
+        if self._kept[0]:
+            self._decode_kept()
         self._st = value
 
     @property
     def odo(self) -> Any:
         """The raw fields of ``st``'s ODOMETRY (quaternion, NED, FRD body rates)."""
-        if self._state_source is not None:
-            self._materialize()
+        if self._kept[0]:
+            self._decode_kept()
         return self._odo
 
     @odo.setter
     def odo(self, value: Any) -> None:
-        if self._state_source is not None:
-            self._materialize()
+        if self._kept[0]:
+            self._decode_kept()
         self._odo = value
 
-    def state_from(self, t: int, source: Callable[[], tuple[PlantState, Any]]) -> None:
-        """The state of ``t`` was handled outside :meth:`on_state` (the process's exchange kernel, fc.exchange):
-        ``source()`` gives (``st``, ``odo``) when they are first read."""
-        self.t_now = t
-        self._state_source = source
-
-    def _materialize(self) -> None:
-        source = self._state_source
-        assert source is not None
-        self._state_source = None
-        self._st, self._odo = source()
+    def _decode_kept(self) -> None:
+        """The state fc.exchange took last (``kept``): its measurement (the exchange's, from the same
+        ``frames.paper_state_from_ned``) and its ODOMETRY fields (the datagram was checked)."""
+        v = self.views
+        v["kept"][0] = False
+        m = v["meas"][0].tolist()
+        odo = self._odo = odometry_fields(v["keep"][0, :v["keep_len"].item(0)].tobytes())
+        self._st = tuple.__new__(PlantState, (odo.time_usec, (m[0], m[1], m[2]), (m[3], m[4], m[5]),
+                                              (m[6], m[7], m[8]), (m[9], m[10], m[11])))
 
     def on_state(self, t: int, st: PlantState, odo: Any = None) -> tuple[float, float, float, float]:
         """The controller at simulated time ``t``: the controls to answer (``armed``: the flag to send)."""
         self.t_now = t
-        if self._state_source is not None:
-            self._state_source = None
+        self.views["kept"][0] = False
         self._st = st
         self._odo = odo
         if self.home is None:
@@ -259,8 +221,7 @@ class Vehicle:
             self.t_arm = None
             self.armed = False
             self.ticked = True
-            controls = self.controls = ZERO_CONTROLS
-            return controls
+            return ZERO_CONTROLS
         self.armed = True
         meas = Measurement(st.pos, st.vel, st.att, st.euler_rates)
         cascade = self.cascade
@@ -285,16 +246,16 @@ class Vehicle:
             if task.events:
                 self._mission_io.events(task)
             self.sp = sp
-            land = self.land
-            if land.on_ground:  # on the ground (or touching it): the support's reaction is no disturbance
+            if self.land.on_ground:  # on the ground (or touching it): the support's reaction is no disturbance
                 cascade.reset_observers(meas)
-            self.controls = cascade.update(case_t, meas, sp)
-            before = land.state
-            descending = self.commander.mode == LAND or task.descending
-            if land.update(t, cascade.thrust_mps2, self._g, meas.vel, descending=descending) == LANDED \
-                    and before != LANDED:
+            self.views["descending"][0] = self.commander.mode == LAND or task.descending
+            cascade.load(meas, sp)
+            override = cascade.attitude_override
+            thrust, phi_d, theta_d = override if override is not None else (0.0, 0.0, 0.0)
+            # The due loops, the cascade and the land detector: fc.exchange's own tick (one implementation).
+            if control_tick(self.record, cascade.arrays, t, case_t, override is not None, float(thrust),
+                            float(phi_d), float(theta_d)):
                 self.failsafe.landed_since = t
-            self.ticked = True
         else:
             self.ticked = False
         return self.controls
@@ -306,8 +267,14 @@ class Vehicle:
         if self.fs_div.due(t):
             self.checks(t, wall_s=wall_s)
 
+    def _defer(self, item: tuple[Outcome, int, str | None]) -> None:
+        """A commander outcome of a check, applied after the next state's reply (the general path's)."""
+        self.pending.append(item)
+        self.views["pending"][0] = True
+
     def apply_pending(self) -> None:
         pending, self.pending[:] = list(self.pending), []
+        self.views["pending"][0] = False
         for out, command, event in pending:
             self.apply(out, command=command, event=event)
 
@@ -315,7 +282,7 @@ class Vehicle:
         """The commander's periodic work (FAILSAFE_HZ, simulated time): failsafes, takeoff done, auto-disarm."""
         self.wall_s = wall_s
         cmd = self.commander
-        gps_ok = None if self.gps is None else self.sensors().health & GPS_BIT != 0  # a receiver: its fixes
+        gps_ok = None if self.gps is None else sensors(self).health & GPS_BIT != 0  # a receiver: its fixes
         self.failsafe.position_checks(t, global_ok=gps_ok, odometry=self.odo)
         if not self.failsafe.check(t, wall_s):
             self.geofence.breached = False  # a new arming counts a breach afresh
@@ -492,48 +459,10 @@ class Vehicle:
             return floor
         return z
 
-    def landed_state(self) -> int:
-        cmd = self.commander
-        if not cmd.armed or self.land.state == LANDED:
-            return MAV_LANDED_STATE_ON_GROUND
-        if cmd.mode == TAKEOFF:
-            return MAV_LANDED_STATE_TAKEOFF
-        if cmd.mode == LAND:
-            return MAV_LANDED_STATE_LANDING
-        return MAV_LANDED_STATE_IN_AIR
 
     def status(self) -> Status:
-        """The snapshot (:class:`Status`) at the last state handled (built positionally: it is taken at every
-        telemetry tick)."""
-        cmd = self.commander
-        st = self.st
-        c = self.cascade
-        b = self.battery
-        armed = cmd.armed
-        main, sub = cmd.main_mode, cmd.sub_mode
-        remaining = b.remaining
-        return _new_status(Status, (
-            self.t_now, armed, (main, sub), mode_name(main, sub), cmd.failsafe, self.landed_state(), self.t_arm,
-            st.pos if st is not None else None, self.sp, self.controls, self.home, remaining, b.voltage_v,
-            c.disturbance_estimates, type(self.navigator.task).__name__,
-            cmd.base_mode, cmd.system_status, self.plant_up and st is not None,
-            st, self.odo, c.att_ref, c.thrust_mps2 / c.config.limits.thrust_max_mps2 if armed else 0.0,
-            b.current_a, b.used_mah, b.level, int(self._p["BAT1_N_CELLS"]), self.missions.mission_current().fields,
-            self.gps, self.geo, self.sensors(), cmd.intended_custom_mode,
-        ))
-
-    def sensors(self) -> Sensors:
-        """SYS_STATUS's sensor masks now (fc.health: PX4's rule over fc's components)."""
-        seen = self.st is not None
-        up = self.plant_up
-        gps = self.gps
-        gps_present, gps_ok = gps_health(state_seen=seen, plant_up=up,
-                                         fix_type=None if gps is None else gps.fix_type,
-                                         fix_age_us=0 if gps is None else self.t_now - gps.time_usec)
-        return sys_status_sensors(state_seen=seen, plant_up=up, gps_present=gps_present, gps_ok=gps_ok,
-                                  battery_ok=self.battery.level <= BATTERY_OK,
-                                  can_arm=self.commander.prearm_refusal(self.readiness()) is None,
-                                  odometry_ok=not self.failsafe.odometry_lost)
+        """The snapshot (:class:`Status`) at the last state handled (``fc.status.snapshot``)."""
+        return snapshot(self)
 
     # ---- output helpers -----------------------------------------------------------------------------------
     def _on_arm_tick(self, t: int) -> None:

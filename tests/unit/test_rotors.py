@@ -103,9 +103,8 @@ def test_rotor_model_reproduces_the_virtual_inputs_before_tanh_on_the_paper_case
     book = load_cases()
     quiet = {"sensors": {"position": {"noise_sigma": [0.0] * 3}, "velocity": {"noise_sigma": [0.0] * 3},
                          "attitude": {"noise_sigma": [0.0] * 3}, "rates": {"noise_sigma": [0.0] * 3}}}
-    traces = fly_batch(book, [BatchRun(name, "pd", world=load_world(world, overrides=quiet),
-                                       fc_overrides=book.controller_overrides(name, controller="pd", world=world))
-                              for name in PAPER_CASES])
+    pd = "pd" if world == "ideal" else "pd_lag"  # the realistic world's: PD tuned for lag and delay
+    traces = fly_batch(book, [BatchRun(name, pd, world=load_world(world, overrides=quiet)) for name in PAPER_CASES])
     base = load_world(world)
     rotor_world = load_world(world, overrides={"rotors": {"enabled": True}})
     bounds = np.array(PARAMS.input_bounds)
