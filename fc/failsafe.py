@@ -46,6 +46,7 @@ from fc.commander import (
     Outcome,
 )
 from fc.control.cascade import Cascade
+from fc.health import GPS as GPS_BIT
 from fc.health import ODOMETRY_LOST, ODOMETRY_TIMEOUT_US
 from fc.setpoint import SetpointStore
 
@@ -181,11 +182,12 @@ class FailsafeMonitor:
             if step is not None:
                 self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
 
-    def position_checks(self, t: int, *, global_ok: bool | None, odometry: Any) -> None:
-        """The position sources at this check: ``global_ok`` the GPS receiver's health (None: no receiver, the
-        global position is the odometry's), ``odometry`` the last state's ODOMETRY fields (None before one)."""
-        if global_ok is not None:
-            self.global_position_check(t, ok=global_ok)
+    def position_checks(self, t: int, *, gps: Any, health: int, odometry: Any) -> None:
+        """The position sources at this check: ``gps`` the receiver's last fix (None: no receiver, the global
+        position is the odometry's) and SYS_STATUS's ``health`` mask (its GPS bit), ``odometry`` the last state's
+        ODOMETRY fields (None before one)."""
+        if gps is not None:
+            self.global_position_check(t, ok=health & GPS_BIT != 0)
         if odometry is not None:
             self.odometry_check(t, flagged_lost=getattr(odometry, "quality", 0) == ODOMETRY_LOST)
 

@@ -50,7 +50,6 @@ from fc.exchange import control_tick
 from fc.failsafe import FailsafeMonitor
 from fc.fence import FenceMonitor, max_distance_fence
 from fc.geo import DEFAULT_HOME, GeoFrame
-from fc.health import GPS as GPS_BIT
 from fc.mavlink.fastplant import odometry_fields
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
 from fc.mavlink.plant import ZERO_CONTROLS
@@ -282,8 +281,7 @@ class Vehicle:
         """The commander's periodic work (FAILSAFE_HZ, simulated time): failsafes, takeoff done, auto-disarm."""
         self.wall_s = wall_s
         cmd = self.commander
-        gps_ok = None if self.gps is None else sensors(self).health & GPS_BIT != 0  # a receiver: its fixes
-        self.failsafe.position_checks(t, global_ok=gps_ok, odometry=self.odo)
+        self.failsafe.position_checks(t, gps=self.gps, health=sensors(self).health, odometry=self.odo)
         if not self.failsafe.check(t, wall_s):
             self.geofence.breached = False  # a new arming counts a breach afresh
             return
