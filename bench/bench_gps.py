@@ -2,7 +2,7 @@
 
     python bench/bench_gps.py [--exchanges 20000] [--runs 5]
 
-Drives the plant process's exchange (``simlink.app.LinkServer._exchange``: one world exchange, the state
+Drives the plant process's exchange (``simlink.app.LinkServer.exchange``: one world exchange, the state
 datagram's encoding and, when due, the GPS divider's HIL_GPS fix; no sockets, no logs) for ``--exchanges``
 exchanges of a hovering vehicle, in the ideal world (the baseline, measured in the same invocation) and in the
 ideal world with a 10 Hz receiver (``world.gps.enabled``), alternating, ``--runs`` times each. Prints the median
@@ -35,18 +35,18 @@ def per_exchange_us(*, gps: bool, n: int) -> tuple[float, int, float]:
         controls = (hover, 0.0, 0.0, 0.0)
         period = server.period_us
         for k in range(200):  # warm-up (compiled kernels loaded, first fixes)
-            server._exchange(k * period, controls, True)
+            server.exchange(k * period, controls, True)
         t0 = time.perf_counter()
         for k in range(200, 200 + n):
-            server._exchange(k * period, controls, True)
+            server.exchange(k * period, controls, True)
         wall = time.perf_counter() - t0
-        fixes = server._gps.model.fixes if server._gps is not None else 0
+        fixes = server.gps.model.fixes if server.gps is not None else 0
         fix_us = 0.0
-        if server._gps is not None:
+        if server.gps is not None:
             state = server.sim.state
             t1 = time.perf_counter()
             for k in range(2000):
-                server._gps.frame(k * 100_000, k * 100_000, state)
+                server.gps.frame(k * 100_000, k * 100_000, state)
             fix_us = (time.perf_counter() - t1) / 2000 * 1e6
     finally:
         sock.close()

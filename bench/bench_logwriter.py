@@ -27,7 +27,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from fc.log import TICK_FORMAT
-from simlink.app import STATE_FORMAT
+from simlink.link.fastlink import STATE_FORMAT
 from sitl_common import foxglove_out, logwriter
 from sitl_common.mcaplog import CHUNK_BYTES, COMPRESSION, WRITERS, CompressionType, RecordFormat
 

@@ -39,14 +39,14 @@ from mavlean import Encoder
 from sitl_common import plantlink
 
 
-def _instructions(path: str) -> int:
+def instructions(path: str) -> int:
     with open(path) as f:
         m = re.search(r"^totals:\s+(\d+)", f.read(), re.M)
     assert m is not None, f"{path}: no totals line"
     return int(m.group(1))
 
 
-def _toggle(pid: int, on: bool) -> None:
+def toggle(pid: int, on: bool) -> None:
     subprocess.run(["callgrind_control", "-i", "on" if on else "off", str(pid)], check=True, capture_output=True)
 
 
@@ -126,10 +126,10 @@ def _run(n: int, out: str, *, armed: bool, log: bool, offboard: bool) -> tuple[f
             stream = None
             for k in range(warm // 2, warm):
                 exchange(k)
-        _toggle(proc.pid, True)
+        toggle(proc.pid, True)
         for k in range(warm, warm + n):
             exchange(k, stream)
-        _toggle(proc.pid, False)
+        toggle(proc.pid, False)
     finally:
         proc.terminate()
         proc.wait()
@@ -138,7 +138,7 @@ def _run(n: int, out: str, *, armed: bool, log: bool, offboard: bool) -> tuple[f
             counters[key] = int(value)
         errors.close()
         shutil.rmtree(tmp, ignore_errors=True)
-    return _instructions(out) / n, counters
+    return instructions(out) / n, counters
 
 
 #: The stream's sample (NED position, velocity, acceleration, yaw): where the fixed hover state is, at rest.
@@ -203,15 +203,15 @@ def run_echo(n: int, out: str) -> float:
         for _ in range(200):
             s.sendto(data, ("127.0.0.1", port))
             s.recvfrom(4096)
-        _toggle(proc.pid, True)
+        toggle(proc.pid, True)
         for _ in range(n):
             s.sendto(data, ("127.0.0.1", port))
             s.recvfrom(4096)
-        _toggle(proc.pid, False)
+        toggle(proc.pid, False)
     finally:
         proc.terminate()
         proc.wait()
-    return _instructions(out) / n
+    return instructions(out) / n
 
 
 def main() -> None:

@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_logwriter import fc_records, sim_records, stream
 
 from fc.log import TICK_FORMAT
-from simlink.app import STATE_FORMAT
+from simlink.link.fastlink import STATE_FORMAT
 from sitl_common.foxglove_out import LOGS_ENV
 
 RUN = (

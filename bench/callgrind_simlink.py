@@ -24,7 +24,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from callgrind_fc import _instructions, _toggle, run_echo  # bench/ is on sys.path: python bench/callgrind_simlink.py
+from callgrind_fc import instructions, run_echo, toggle  # bench/ is on sys.path: python bench/callgrind_simlink.py
 
 from mavlean import Encoder
 from sitl_common import plantlink
@@ -83,10 +83,10 @@ def run_simlink(n: int, log: bool, out: str, cpu: int) -> float:
 
             for _ in range(warm):
                 exchange()
-            _toggle(proc.pid, True)
+            toggle(proc.pid, True)
             for _ in range(n):
                 exchange()
-            _toggle(proc.pid, False)
+            toggle(proc.pid, False)
         finally:
             proc.terminate()
             proc.wait()
@@ -97,7 +97,7 @@ def run_simlink(n: int, log: bool, out: str, cpu: int) -> float:
                 print("   ", " ".join(w for w in counters[-1].split() if w.split("=")[0] in COUNTERS), flush=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return _instructions(out) / n
+    return instructions(out) / n
 
 
 def main() -> None:

@@ -58,7 +58,7 @@ def crc_accumulate_byte(crc: int, byte: int) -> int:
 def frame_crc(buf: Sequence[int], start: int, end: int, crc_extra: int, table: Sequence[int]) -> int:
     """The MAVLink CRC of ``buf[start:end]`` (a frame without its magic byte) followed by ``crc_extra``, with
     ``table`` (``CRC_TABLE`` as a sequence or integer array). Plain Python over any indexable of byte values; the
-    compiled plant-link kernels (``fc.exchange``, ``simlink.fastlink``) compile this same function with numba's
+    compiled plant-link kernels (``fc.exchange``, ``simlink.link.fastlink``) compile this same function with numba's
     ``register_jitable``."""
     crc = 0xFFFF
     for k in range(start, end):

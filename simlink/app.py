@@ -37,23 +37,21 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
-import numpy as np
-
 from mavlean import Encoder, Parser
-from simlink import fastlink, hotpath
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
-from simlink.fastlink import StateDatagram
-from simlink.gps_link import GpsLink
-from simlink.hotpath import DONE, GPS_DUE, LANDED_CHANGED, LENGTH, LOG_FULL
-from simlink.lockstep import Lockstep, Pacer, Reply, Timeout, field
+from simlink.link import fastlink, hotpath
+from simlink.link.events import Events, counters
+from simlink.link.general import GeneralPath
+from simlink.link.gps import GpsLink
+from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, LENGTH, LOG_FULL
+from simlink.link.lockstep import Lockstep, Pacer, Reply, Timeout, field
 from simlink.world import kernel as wk
 from simlink.world import step as world_step
 from simlink.world.pipeline import World
 from sitl_common import cpus, plantlink, ports
 from sitl_common.config import ConfigError
 from sitl_common.logwriter import AsyncMcapLog
-from sitl_common.mcaplog import RecordFormat
 from sitl_common.startup import mark, notice
 
 BASE_PORT = ports.PLANT_BASE
@@ -65,49 +63,11 @@ EARLY_PROBE = 32
 _ONE_REPLY = (None,)  # the frames of a datagram fastlink.read_controls decoded: one reply, already decoded
 _monotonic = time.monotonic
 
-STATE_FORMAT = RecordFormat(
-    "SimState",
-    [
-        ("t_us", "int"),  # simulated time (HIL time_usec) of the state
-        ("case_t_us", "int"),  # the world's case time (0 until release)
-        ("released", "int"),
-        ("landed", "int"),  # ground plane: sitting on the ground (always 0 without ground)
-        ("state", 12),  # the true state, paper frame (ENU, ZYX Euler): x y z phi theta psi vx vy vz phi' theta' psi'
-        ("d", 6),  # injected disturbance at case_t_us (zeros while held; the wind is logged apart)
-        ("controls", 4),  # normalised controls received for t_us
-        ("applied", 4),  # inputs applied over the last physics step of [t_us, t_us + period) (zeros while held)
-        ("meas", 12),  # what fc was sent for t_us (the world's sensors; = state in the ideal world)
-        ("wind", 3),  # the wind velocity at t_us, ENU m/s
-        ("dropped", "int"),  # 1: this measurement was dropped (the previous one repeated)
-    ],
-    exact=True,
-    encoding="cdr",  # binary records (sitl_common.mcaplog: ros2msg schema, CDR messages, the exact doubles)
-)
-EVENT_SCHEMA: dict[str, Any] = {
-    "title": "SimEvent",
-    "type": "object",
-    "properties": {
-        "t_us": {"type": "integer"},
-        "case_t_us": {"type": "integer"},
-        "event": {"type": "string"},
-        "text": {"type": "string"},
-    },
-}
-
-
 class LinkServer:
     """The plant process's loop: one world (``simlink.world.pipeline.World``) behind one UDP socket. ``run()``
-    returns when stopped. The link's state lives in one record (``simlink.hotpath.LINK``): the counters below and
-    ``lockstep`` are views of it."""
+    returns when stopped. The link's state lives in one record (``simlink.link.hotpath.LINK``): ``lockstep`` and
+    ``seq`` are views of it, ``hot`` the compiled exchange over it, ``general`` the path for what ``hot`` declines."""
 
-    bad_datagrams = field("bad_datagrams")
-    other_frames = field("other_frames")
-    invalid_controls = field("invalid_controls")
-    recv_errors = field("recv_errors")
-    send_errors = field("send_errors")
-    peer_changes = field("peer_changes")
-    foreign = field("foreign")  # valid frames from another address while the peer is alive: ignored
-    early_reads = field("early_reads")  # replies read before waiting for them (already queued)
     seq = field("seq")  # the next state datagram's first frame sequence number
 
     def __init__(
@@ -130,34 +90,19 @@ class LinkServer:
         self.n_steps = config.exchange_steps()
         link = config.link
         self.period_us = 1_000_000 // link.exchange_hz
-        self.sim = World(
-            params=config.vehicle,
-            world=scenario.world,
-            initial_state=scenario.initial_state,
-            disturbance=Disturbance(scenario.disturbance),
-            physics_hz=config.physics.rate_hz,
-            exchange_hz=link.exchange_hz,
-            ground=scenario.ground,
-        )
-        self._env_rows = np.zeros((self.sim.n_steps, 6))  # the injected disturbance per physics step (logged)
+        self.sim = World(params=config.vehicle, world=scenario.world, initial_state=scenario.initial_state,
+                         disturbance=Disturbance(scenario.disturbance), physics_hz=config.physics.rate_hz,
+                         exchange_hz=link.exchange_hz, ground=scenario.ground)
         self.log = log
-        if log is not None:
-            self._state_ch = log.record_channel("/sim/state", STATE_FORMAT)
-            self._event_ch = log.channel("/sim/event", EVENT_SCHEMA)
-        # The exchange as one compiled call (simlink.hotpath), which owns the link's state and buffers; a live
-        # view gets each record at once.
-        self._hot = hotpath.HotPath(world=self.sim, period_us=self.period_us, system_id=system_id,
-                                    component_id=component_id, log_channel=None if log is None else self._state_ch,
-                                    log_cap=hotpath.RECORD_BYTES if getattr(log, "live", False) else hotpath.LOG_BYTES)
-        self._r = self._hot.r
-        self.lockstep = Lockstep(
-            period_us=self.period_us,
-            resend_timeout_s=link.resend_timeout_ms * 1e-3,
-            resend_backoff_max_s=link.resend_backoff_max_s,
-            peer_timeout_s=link.peer_timeout_s,
-            resend_timeout_min_s=link.resend_timeout_min_ms * 1e-3,
-            record=self._hot.state,
-        )
+        self.events = events = Events(log=log, quiet=quiet, err=sys.stderr if err is None else err)
+        # The exchange as one compiled call, which owns the link's state and buffers.
+        self.hot = events.hot = hotpath.HotPath(world=self.sim, period_us=self.period_us, system_id=system_id,
+                                                component_id=component_id, log_channel=events.state_channel,
+                                                log_cap=events.log_cap)
+        self._r = r = self.hot.r
+        self.lockstep = Lockstep(period_us=self.period_us, resend_timeout_s=link.resend_timeout_ms * 1e-3,
+                                 resend_backoff_max_s=link.resend_backoff_max_s, peer_timeout_s=link.peer_timeout_s,
+                                 resend_timeout_min_s=link.resend_timeout_min_ms * 1e-3, record=self.hot.state)
         self.pacer = Pacer(speed, max_lag_s=link.pace_max_lag_s)
         # Busy-poll for replies only when running faster than real time: at real time or slower the wake-up
         # latency of a blocking wait does not matter and the core is better left idle. Never when sharing one CPU
@@ -167,35 +112,29 @@ class LinkServer:
         sock.setblocking(False)
         self.encoder = Encoder(system_id, component_id)
         self.parser = Parser(hot_ids=(plantlink.ID_CONTROLS,))
+        self.general = GeneralPath(world=self.sim, hot=self.hot, parser=self.parser, logging=log is not None)
         self.duration_us = None if duration_s is None else round(duration_s * 1e6)
         if self.duration_us is not None:
-            self._r["duration_us"] = self.duration_us
-        self._r["paced"] = self.pacer.speed > 0.0
+            r["duration_us"] = self.duration_us
+        r["paced"] = self.pacer.speed > 0.0
         # The lockstep's deadline as the loop knows it, and whether the step already started the next state's wait.
         self._deadline_s = math.inf
         self._sent_by_step = False
-        self.quiet = quiet
-        self.err = sys.stderr if err is None else err
         self.peer: Any = None
         self.landed = self.sim.landed
         self.stopping = False
-        self._damping_arr = np.array(self.sim.damping, dtype=np.float64)
-        self._datagram: StateDatagram = self._hot.datagram
-        self._record = self._hot.record
-        self._out_view = memoryview(self._datagram.out)  # slicing a memoryview is cheaper than an ndarray
-        self._sysid, self._compid = system_id, component_id
-        self._gravity = config.vehicle.gravity_mps2
+        self._out_view = memoryview(self.hot.datagram.out)  # slicing a memoryview is cheaper than an ndarray
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
         #: What is sent (and resent) for the current state: a view of the datagram buffer of ``_state_length``
-        #: bytes (-1: other bytes, a GPS fix appended or the general path's encoding).
-        self._state_bytes: bytes | memoryview = self._encode(0)
+        #: bytes (-1: other bytes, a GPS fix appended, or not yet an exchange's).
+        self.state_bytes: bytes | memoryview = self._out_view[:self.general.encode(0)]
         self._state_length = -1
         # The world's GPS receiver (None without one): a HIL_GPS fix rides in the datagram when one is due.
-        self._gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log)
-        if self._gps is not None:
-            self._r["gps_due_us"] = self._gps.next_us
+        self.gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log)
+        if self.gps is not None:
+            r["gps_due_us"] = self.gps.next_us
 
     # --- control from outside (signal handlers) ---------------------------------------------------------------
 
@@ -242,7 +181,7 @@ class LinkServer:
                 self.lockstep.heard(time.monotonic())
                 self._event("peer", f"flight controller at {_fmt_addr(addr)}")
                 return True
-            self.bad_datagrams += 1
+            self._r["bad_datagrams"] += 1
         return False
 
     def _serve(self) -> None:
@@ -261,9 +200,10 @@ class LinkServer:
         monotonic = time.monotonic
         sched_yield = os.sched_yield
         recv_into = sock.recvfrom_into
-        rx = self._hot.rx
+        rx = self.hot.rx
         r = self._r
         sendto = sock.sendto
+        on_datagram = self.on_datagram
         paced = pacer.speed > 0.0  # else Pacer.wait_s is always 0
         pending_send = True
         early = 1  # > 0: try to read the reply before waiting for it (see below)
@@ -274,7 +214,7 @@ class LinkServer:
                 wait = pacer.wait_s(ls.t_us, now) if paced else 0.0
                 if wait <= 0.0:
                     try:
-                        sendto(self._state_bytes, self.peer)
+                        sendto(self.state_bytes, self.peer)
                     except OSError:
                         r["send_errors"] += 1  # a lost packet as far as lockstep is concerned: the resend timer
                     pending_send = False
@@ -309,7 +249,7 @@ class LinkServer:
                     r["recv_errors"] += 1
                     continue
                 else:
-                    pending_send = self._on_datagram(nbytes, addr, pending_send, 1)
+                    pending_send = on_datagram(nbytes, addr, pending_send, 1)
                     continue
             events = None
             if spin > 0.0:
@@ -343,27 +283,59 @@ class LinkServer:
             except OSError:
                 r["recv_errors"] += 1
                 continue
-            pending_send = self._on_datagram(nbytes, addr, pending_send)
+            pending_send = on_datagram(nbytes, addr, pending_send)
 
-    def _on_datagram(self, nbytes: int, addr: Any, pending_send: bool, early: int = 0) -> bool:
-        """The datagram in ``self._hot.rx[:nbytes]`` (``early``: 1 if read before waiting for it); returns the new
+    def on_datagram(self, nbytes: int, addr: Any, pending_send: bool, early: int = 0) -> bool:
+        """The datagram in ``hot.rx[:nbytes]`` (``early``: 1 if read before waiting for it); returns the new
         ``pending_send`` (True: a reply was accepted, the next state is to be sent). A datagram from the peer goes
-        to the compiled exchange (``simlink.hotpath``); what it declines, and anything from another address, to
-        the general path."""
+        to the compiled exchange (``hot``); what it declines, and anything from another address, to the general
+        path (``on_general``)."""
         if addr == self.peer:
-            code, deadline = self._hot.step(nbytes, _monotonic(), early)
+            code, deadline = self.hot.step(nbytes, _monotonic(), early)
             if code >= 0:
                 self._deadline_s = deadline
                 self._sent_by_step = deadline == deadline
                 if code != self._state_length:
-                    self._after_exchange(code, self.lockstep.t_us - self.period_us)
+                    self._after_exchange(code, self._r["t_us"] - self.period_us)
                 return True
         if early:
             self._r["early_reads"] += 1
-        pending_send = self._on_general(self._hot.rx[:nbytes].tobytes(), addr, pending_send)
+        pending_send = self.on_general(self.hot.rx[:nbytes].tobytes(), addr, pending_send)
         self._deadline_s = self.lockstep.deadline
         self._sent_by_step = False
         return pending_send
+
+    def on_general(self, data: bytes, addr: Any, pending_send: bool) -> bool:
+        """One datagram from the link, the general way: its frames (``general``), the peer lock, the lockstep's
+        classification of each reply, ``exchange`` for an accepted one."""
+        frames = self.general.frames(data)
+        if frames is None:
+            return pending_send
+        ls = self.lockstep
+        now = time.monotonic()
+        if addr != self.peer:
+            if not ls.peer_silent(now):  # one flight controller at a time: a stranger changes nothing
+                self._r["foreign"] += 1
+                return pending_send
+            self._switch_peer(addr, resend=not pending_send)
+        ls.heard(now)
+        for t_us, controls, armed in self.general.controls(frames):
+            reply = ls.on_controls(t_us, now)
+            if reply is Reply.ACCEPT or reply is Reply.ACCEPT_RECOVERED:
+                if reply is Reply.ACCEPT_RECOVERED:
+                    self._event("peer back", "flight controller back")
+                self.exchange(t_us, controls, armed)
+                pending_send = True
+        return pending_send
+
+    def exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
+        """Controls for state ``t_us`` accepted (the lockstep advanced): the release (an event) if they are the
+        first armed ones, the general path's exchange, then its rare events (``_after_exchange``)."""
+        sim = self.sim
+        if armed and not sim.released:
+            sim.release(controls)
+            self._event("released", "vehicle released: case time 0", t_us=t_us)
+        self._after_exchange(self.general.exchange(t_us, controls, armed), t_us)
 
     def _after_exchange(self, code: int, t_us: int) -> None:
         """The rare events of an exchange accepted for state ``t_us`` (``code``: the compiled step's, or the general
@@ -377,13 +349,13 @@ class LinkServer:
         n = code & LENGTH
         if not n:
             raise OverflowError(fastlink.OVERFLOW)
-        self._state_bytes = self._out_view[:n]
+        self.state_bytes = self._out_view[:n]
         self._state_length = n
         if code & GPS_DUE:  # the GPS divider: one fix every 1 / gps.rate_hz s of simulated time
             self.flush_log()  # the fix's record goes after the records before it
-            gps, r, enc = self._gps, self._r, self.encoder
+            gps, r, enc = self.gps, self._r, self.encoder
             enc.seq = int(r["seq"])
-            self._state_bytes = self._out_view[:n].tobytes() + gps.frame(  # type: ignore[union-attr]
+            self.state_bytes = self._out_view[:n].tobytes() + gps.frame(  # type: ignore[union-attr]
                 t_us + self.period_us, self.sim.t_us, self.sim.state)
             r["seq"] = enc.seq
             r["gps_due_us"] = gps.next_us  # type: ignore[union-attr]
@@ -393,105 +365,7 @@ class LinkServer:
 
     def flush_log(self) -> None:
         """Hand the records packed in the log area to the log writer (before anything else is written to it)."""
-        if self.log is not None:
-            packed = self._hot.take_log()
-            if packed is not None:
-                self.log.write_packed(packed, count=len(packed) // hotpath.RECORD_BYTES)
-
-    def _on_general(self, data: bytes, addr: Any, pending_send: bool) -> bool:
-        """One datagram from the link, the general way (parser, lockstep classification, ``_exchange``)."""
-        fast = fastlink.read_controls(data)  # fc's plain reply, without the parser's scan
-        if fast is None:
-            frames = self.parser.feed(data)
-            if not frames:
-                self.bad_datagrams += 1
-                return pending_send
-        else:
-            frames = _ONE_REPLY
-            self.parser.frames += 1  # as if the parser had seen it
-        ls = self.lockstep
-        now = time.monotonic()
-        if addr != self.peer:
-            if not ls.peer_silent(now):  # one flight controller at a time: a stranger changes nothing
-                self.foreign += 1
-                return pending_send
-            self._switch_peer(addr, resend=not pending_send)
-        ls.heard(now)
-        id_controls = plantlink.ID_CONTROLS
-        for frame in frames:
-            if frame is None:
-                t_us, controls, armed = fast  # type: ignore[misc]
-            elif frame.msg_id != id_controls:
-                self.other_frames += 1
-                continue
-            else:
-                t_us, controls, armed = plantlink.decode_controls(frame)
-            c0, c1, c2, c3 = controls
-            if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
-                self.invalid_controls += 1  # NaN would poison the plant for good: refuse it, like a lost reply
-                continue
-            reply = ls.on_controls(t_us, now)
-            if reply is Reply.ACCEPT or reply is Reply.ACCEPT_RECOVERED:
-                if reply is Reply.ACCEPT_RECOVERED:
-                    self._event("peer back", "flight controller back")
-                self._exchange(t_us, controls, armed)
-                pending_send = True
-        return pending_send
-
-    def _exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
-        """Controls for state t_us accepted (the lockstep advanced): (release,) one world exchange (integrate one
-        period, contact, sensors), log, encode the measurement of t + T; then the rare events as the compiled
-        exchange reports them (``_after_exchange``)."""
-        sim = self.sim
-        if armed and not sim.released:
-            sim.release(controls)
-            self._event("released", "vehicle released: case time 0", t_us=t_us)
-        code = 0
-        if self.log is not None:
-            # The record (STATE_FORMAT) from the world's arrays (simlink.fastlink.StateRecord): the instant the
-            # exchange starts from, then what it applied.
-            head = (t_us, sim.t_us, sim.released, self.landed)
-            rec = self._record
-            s, _dist, wind = sim.sensor_inputs()
-            rec.before(s, wind, sim.dropped)
-            # The injected disturbance at this instant as the exchange samples it (its first physics step's row,
-            # what the in-process runner records there; World.injected() is the previous exchange's end, zero
-            # at an onset that exchange did not reach).
-            env = self._env_rows
-            env[0] = 0.0
-            sim.exchange(controls, armed, env=env)
-            rec.after(s, env[0], controls, head[2])
-            code |= self._hot.put_record(t_us, head)
-        else:
-            sim.exchange(controls, armed)
-        if sim.landed != self.landed:
-            self.landed = sim.landed  # before the encoding: on the ground the support carries the weight
-            code |= LANDED_CHANGED
-        t_next = t_us + self.period_us
-        self._state_bytes = self._encode(t_next)
-        code |= len(self._state_bytes)
-        if t_next >= self._r["gps_due_us"]:
-            code |= GPS_DUE
-        if self.lockstep.t_us >= self._r["duration_us"]:
-            code |= DONE
-        self._after_exchange(code, t_us)
-
-    def _encode(self, t_us: int) -> bytes:
-        """The state datagram for ``t_us`` (compiled: ``simlink.fastlink``); a value beyond float32 raises
-        ``OverflowError`` as ``struct`` does."""
-        sim = self.sim
-        # Held before release, or sitting on the ground, the support carries the weight: no acceleration.
-        supported = not sim.released or self.landed
-        s, dist, wind = sim.sensor_inputs()
-        r = self._r
-        seq = int(r["seq"])
-        dg = self._datagram
-        n = dg.write(s, dist, wind, self._damping_arr, self._gravity, supported, sim.dropped, t_us, seq,
-                     self._sysid, self._compid)
-        if n < 0:
-            raise OverflowError(fastlink.OVERFLOW)
-        r["seq"] = (seq + 2) & 0xFF
-        return dg.out[:n].tobytes()
+        self.events.flush()
 
     # --- rare paths ----------------------------------------------------------------------------------------
 
@@ -502,23 +376,23 @@ class LinkServer:
             silent = ls.waiting_for(now)
             self._event("peer lost", f"flight controller not responding for {silent:.1f} s")
         if action & Timeout.RESEND:
-            self._send(self._state_bytes)
+            self._send(self.state_bytes)
 
     def _switch_peer(self, addr: Any, *, resend: bool) -> None:
         old = self.peer
         self.peer = addr
-        self.peer_changes += 1
+        self._r["peer_changes"] += 1
         self._event("peer changed", f"flight controller moved from {_fmt_addr(old)} to {_fmt_addr(addr)}")
         if resend:
             # The new fc is waiting for state: give it the current one now, and restart the resend timer.
-            self._send(self._state_bytes)
+            self._send(self.state_bytes)
             self.lockstep.sent_state(time.monotonic())
 
-    def _send(self, data: bytes) -> None:
+    def _send(self, data: bytes | memoryview) -> None:
         try:
             self.sock.sendto(data, self.peer)
         except OSError:
-            self.send_errors += 1  # a lost packet as far as lockstep is concerned: the resend timer covers it
+            self._r["send_errors"] += 1  # a lost packet as far as lockstep is concerned: the resend timer covers it
 
     def _recv(self) -> tuple[bytes, Any] | None:
         try:
@@ -526,7 +400,7 @@ class LinkServer:
         except (BlockingIOError, InterruptedError):
             return None
         except OSError:
-            self.recv_errors += 1
+            self._r["recv_errors"] += 1
             return None
 
     def _drain_wake(self) -> None:
@@ -537,47 +411,14 @@ class LinkServer:
             pass
 
     def _event(self, event: str, text: str, *, t_us: int | None = None) -> None:
-        t = self.lockstep.t_us if t_us is None else t_us
-        self.flush_log()  # the records before the event go first
-        if not self.quiet:
-            print(f"simlink: {text} (t_us={t})", file=self.err, flush=True)
-        if self.log is not None:
-            self.log.write(
-                self._event_ch, t * 1000, {"t_us": t, "case_t_us": self.sim.t_us, "event": event, "text": text}
-            )
+        self.events.event(event, text, t_us=self.lockstep.t_us if t_us is None else t_us, case_t_us=self.sim.t_us)
 
     def counters(self) -> dict[str, int]:
-        """Everything counted so far (the exit line prints these)."""
-        ls = self.lockstep
-        p = self.parser
-        return {
-            "exchanges": ls.exchanges,
-            "resends": ls.resends,
-            "stale": ls.counts[Reply.STALE],
-            "duplicate": ls.counts[Reply.DUPLICATE],
-            "future": ls.counts[Reply.FUTURE],
-            "invalid_controls": self.invalid_controls,
-            "bad_datagrams": self.bad_datagrams,
-            "bad_frames": p.bad_crc + p.truncated + p.unknown_id + p.bad_flags,
-            "bad_crc": p.bad_crc,
-            "truncated": p.truncated,
-            "unknown_id": p.unknown_id,
-            "bad_flags": p.bad_flags,
-            "garbage_bytes": p.garbage_bytes,
-            "other_frames": self.other_frames,
-            "peer_changes": self.peer_changes,
-            "foreign": self.foreign,
-            "rto_us": round(ls.rto_s * 1e6),
-            "send_errors": self.send_errors,
-            "recv_errors": self.recv_errors,
-            "t_us": ls.t_us,
-            "case_t_us": self.sim.t_us,
-            "early_reads": self.early_reads,
-        }
+        """Everything counted so far (the exit line prints these: ``simlink.link.events.counters``)."""
+        return counters(lockstep=self.lockstep, parser=self.parser, record=self._r, case_t_us=self.sim.t_us)
 
     def counters_line(self) -> str:
-        """One line: ``simlink: exchanges=N resends=N stale=N ...`` (bad_frames = bad_crc + truncated +
-        unknown_id + bad_flags from the Parser; bad_datagrams = datagrams without a single valid frame)."""
+        """One line: ``simlink: exchanges=N resends=N stale=N ...``."""
         return "simlink: " + " ".join(f"{k}={v}" for k, v in self.counters().items())
 
 

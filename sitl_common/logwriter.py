@@ -186,7 +186,7 @@ class AsyncMcapLog:
 
     def write_packed(self, record: bytes | memoryview, count: int = 1) -> None:
         """``count`` records already packed as the pipe carries them (``b"R"`` header and values: fc.exchange's
-        kernel packs its ``/fc/tick`` records itself, simlink.hotpath its ``/sim/state`` ones)."""
+        kernel packs its ``/fc/tick`` records itself, simlink.link.hotpath its ``/sim/state`` ones)."""
         buf = self._buf
         buf += record
         self.messages += count

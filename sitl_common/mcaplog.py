@@ -125,6 +125,13 @@ class RecordFormat:
             self._slots.append((name, k, k + n, kind == "int"))
             k += n or 1
 
+    def offset(self, name: str) -> int:
+        """The index of field ``name``'s first value among the record's flat values."""
+        for field, start, _, _ in self._slots:
+            if field == name:
+                return start
+        raise KeyError(f"{self.title} has no field {name!r}")
+
     @staticmethod
     def _positions(fields: list[tuple[str, int | str]], wanted: str) -> list[int]:
         out, k = [], 0

@@ -120,7 +120,7 @@ def frame_into(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra
     """One unsigned MAVLink 2 frame of the payload ``pay[start:start + size]`` (trailing zeros dropped, >= 1
     byte kept: MAVLink 2 truncation) at ``out[pos]``; returns the position after it. ``pay`` may be ``out``
     itself with ``start = pos + 10`` (the payload already in place). Plain Python over byte arrays; the
-    compiled plant-link kernels (``fc.exchange``, ``simlink.fastlink``) compile it in (``register_jitable``)."""
+    compiled plant-link kernels (``fc.exchange``, ``simlink.link.fastlink``) compile it in (``register_jitable``)."""
     plen = size
     while plen > 1 and pay[start + plen - 1] == 0:
         plen -= 1
@@ -176,12 +176,13 @@ def state_crcs_ok(data, e1, n, crc_table):
 _CONTROLS_PACK = _CONTROLS_LAYOUT.packer.pack
 _SENSOR_PACK = _SENSOR_LAYOUT.packer.pack
 _ODOMETRY_HEAD = struct.Struct("<Q13f")
-_ODOMETRY_TAIL = struct.pack("<21f21fBBBBb", *UNKNOWN_COVARIANCE, *UNKNOWN_COVARIANCE, MAV_FRAME_LOCAL_NED,
-                             MAV_FRAME_LOCAL_NED, 0, 0, 0)
+#: ODOMETRY's payload after its 13 leading floats: the two covariances and the frame bytes, constant but for quality.
+ODOMETRY_TAIL = struct.pack("<21f21fBBBBb", *UNKNOWN_COVARIANCE, *UNKNOWN_COVARIANCE, MAV_FRAME_LOCAL_NED,
+                            MAV_FRAME_LOCAL_NED, 0, 0, 0)
 # A dropped measurement (the world's sensors delivered nothing new: the previous one is repeated) is flagged with
 # ODOMETRY quality -1 ("odometry has failed"); the lockstep datagram itself always goes, it is the clock.
-_ODOMETRY_TAIL_DROPPED = struct.pack("<21f21fBBBBb", *UNKNOWN_COVARIANCE, *UNKNOWN_COVARIANCE, MAV_FRAME_LOCAL_NED,
-                                     MAV_FRAME_LOCAL_NED, 0, 0, -1)
+ODOMETRY_TAIL_DROPPED = struct.pack("<21f21fBBBBb", *UNKNOWN_COVARIANCE, *UNKNOWN_COVARIANCE, MAV_FRAME_LOCAL_NED,
+                                    MAV_FRAME_LOCAL_NED, 0, 0, -1)
 
 
 def encode_state_fields(enc: Encoder, time_usec: int, f: tuple[float, ...], dropped: bool = False) -> bytes:
@@ -191,7 +192,7 @@ def encode_state_fields(enc: Encoder, time_usec: int, f: tuple[float, ...], drop
     sensor = _SENSOR_PACK(time_usec, f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], 0.0, f[10], 15.0,
                           HIL_SENSOR_ALL_FIELDS, 0)
     odometry = _ODOMETRY_HEAD.pack(time_usec, f[11], f[12], f[13], f[14], f[15], f[16], f[17], f[18], f[19], f[20],
-                                   f[21], f[22], f[23]) + (_ODOMETRY_TAIL_DROPPED if dropped else _ODOMETRY_TAIL)
+                                   f[21], f[22], f[23]) + (ODOMETRY_TAIL_DROPPED if dropped else ODOMETRY_TAIL)
     return enc.encode_payload(MSG_ID_HIL_SENSOR, sensor) + enc.encode_payload(MSG_ID_ODOMETRY, odometry)
 
 

@@ -51,7 +51,7 @@ I_DROPPED = 3
 I_WIND = 4  # the wind block's row of the current instant
 I_NOISE = 5  # the noise block's row of the current measurement (the kernel takes the next)
 # The World's own integer state beyond the exchange's (``world_exchange`` neither reads nor writes these; the
-# compiled hot path of the plant process does, ``simlink.hotpath``):
+# compiled hot path of the plant process does, ``simlink.link.hotpath``):
 I_T = 6  # case time (us): 0 until release, then + period per exchange
 I_RELEASED = 7  # 0/1
 I_WIND_LEFT = 8  # rows of the wind block after the current instant's

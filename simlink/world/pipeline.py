@@ -156,8 +156,30 @@ class World:
         measure_core(self._x, self.noise.row(), self._walk, p[wk.P_SIGMA:wk.P_SIGMA + 12], p[wk.P_BIAS:wk.P_BIAS + 12],
                      p[wk.P_WALK:wk.P_WALK + 12], p[wk.P_DROPOUT], False, self._meas)
 
+    # The arrays the compiled exchanges step in place (``simlink.world.kernel``'s layout): views, not copies.
+
+    @property
+    def arena(self) -> np.ndarray:
+        """The float arena (``F_*``): the float state (``S_*``), the parameters (``P_*``), the delay line."""
+        return self._f
+
+    @property
+    def int_state(self) -> np.ndarray:
+        """The integer state (``I_*``)."""
+        return self._iv
+
+    @property
+    def wind_block(self) -> np.ndarray:
+        """The wind at every physics step instant from row ``int_state[I_WIND]`` on (replaced when refilled)."""
+        return self._wind_block
+
+    @property
+    def delay_line(self) -> np.ndarray:
+        """The sensors' delay line (rows, 12): the true state of the last steps, newest at ``int_state[I_HEAD]``."""
+        return self._hist
+
     # Case time and the dropped flag live in the integer state (the compiled hot path of the plant
-    # process advances them too, ``simlink.hotpath``).
+    # process advances them too, ``simlink.link.hotpath``).
 
     @property
     def t_us(self) -> int:
@@ -212,7 +234,7 @@ class World:
         """Views (not copies, valid until the next ``exchange``) of what the state datagram is made of: the float
         state (``simlink.world.kernel``'s ``S_*`` layout: the measurement, the true state, the inputs applied over
         the last step, ...), the injected disturbance (6) and the wind (3, ENU) at the current instant
-        (``simlink.fastlink``; ``environment()`` is the disturbance plus ``damping * wind``)."""
+        (``simlink.link.fastlink``; ``environment()`` is the disturbance plus ``damping * wind``)."""
         return self._s, self._dist_rows[2 * self.n_steps], self._wind_block[self._iv[wk.I_WIND]]
 
     def wind_now(self) -> tuple[float, float, float]:

@@ -1,6 +1,6 @@
 """The tests' reference state datagram: ``plantlink.state_fields`` of the world's measurement and the IMU's
 acceleration from the true state's derivative (compiled, as the process once sent it), packed by
-``plantlink.encode_state_fields`` in Python. ``simlink.fastlink`` writes the same bytes in one compiled call."""
+``plantlink.encode_state_fields`` in Python. ``simlink.link.fastlink`` writes the same bytes in one compiled call."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numba
 from numba.extending import register_jitable
 
 from mavlean import Encoder
-from simlink.fast import _derivative
+from simlink.fast import derivative
 from simlink.world.pipeline import World
 from sitl_common import frames, jit, plantlink
 
@@ -25,7 +25,7 @@ def _measured_fields(meas, x, u, d, damping, gravity, supported):
     if supported:
         accel = (0.0, 0.0, 0.0)
     else:
-        k = _derivative(x, u, d, damping, gravity)
+        k = derivative(x, u, d, damping, gravity)
         accel = (k[6], k[7], k[8])
     return plantlink.state_fields(meas, accel, gravity)
 

@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from stack_helpers import ARM, LOITER, vehicle
 
 from fc.log import EVENT_TOPIC, TICK_FIELDS, TICK_TOPIC
-from simlink.fastlink import RECORD_BODY
+from simlink.link.fastlink import RECORD_BODY
 from sitl_common.logwriter import FLUSH_BYTES
 from sitl_common.mcaplog import is_complete, read_messages
 

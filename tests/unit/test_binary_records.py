@@ -16,7 +16,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory
 
 from fc.log import TICK_FORMAT
-from simlink.app import STATE_FORMAT
+from simlink.link.fastlink import STATE_FORMAT
 from sitl_common import logwriter
 from sitl_common.logwriter import AsyncMcapLog
 from sitl_common.mcaplog import CDR_HEADER, McapLog, RecordFormat, read_messages, read_records

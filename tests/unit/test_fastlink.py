@@ -1,4 +1,4 @@
-"""simlink.fastlink (the compiled state datagram) == the Python reference path, byte for byte."""
+"""simlink.link.fastlink (the compiled state datagram) == the Python reference path, byte for byte."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import pytest
 from reference.link import measured_fields, world_datagram
 
 from mavlean import Encoder, Parser
-from simlink import fastlink
 from simlink.app import LinkServer
 from simlink.config import load_config, load_scenario
-from simlink.fastlink import StateDatagram
+from simlink.link import fastlink
+from simlink.link.fastlink import StateDatagram
 from simlink.world import kernel as wk
 from sitl_common import plantlink
 
@@ -149,7 +149,7 @@ def test_read_controls_leaves_every_damaged_reply_to_the_parser_or_reads_it_iden
 
 @pytest.mark.parametrize("world", ["ideal", "realistic"])
 def test_linkserver_sends_the_reference_bytes_while_the_world_flies(world: str) -> None:
-    """LinkServer._encode (the compiled datagram over World.sensor_inputs) against the reference encoding of the
+    """LinkServer.general.encode (the compiled datagram over World.sensor_inputs) against the reference encoding of the
     World's tuples (tests/reference/link.py) for every exchange of a short flight: held, released, wind, drops."""
     config = load_config(None)
     scenario = load_scenario(None, world=world)
@@ -165,7 +165,7 @@ def test_linkserver_sends_the_reference_bytes_while_the_world_flies(world: str) 
                 server.sim.exchange(controls, armed)
                 t += server.period_us
                 seq = server.seq  # the link's sequence number (the encoder's is the GPS fixes')
-                fast_bytes = server._encode(t)
+                fast_bytes = bytes(server.hot.datagram.out[:server.general.encode(t)])
                 server.encoder.seq = seq
                 assert fast_bytes == world_datagram(server.sim, server.encoder, t, landed=server.landed,
                                                     gravity_mps2=config.vehicle.gravity_mps2), k
@@ -205,7 +205,7 @@ class RecordingLog:
 
 @pytest.mark.parametrize("world", ["ideal", "realistic"])
 def test_state_records_are_the_tuples_simlink_packed_before(world: str) -> None:
-    """LinkServer's /sim/state records (simlink.fastlink.StateRecord over the world's arrays) against the tuple
+    """LinkServer's /sim/state records (simlink.link.fastlink.StateRecord over the world's arrays) against the tuple
     the Python path built from a second, identical World's properties, byte for byte, held and released."""
     config = load_config(None)
     # A pulse in z from 0.1 s of case time on: the injected disturbance is in the records too.
@@ -235,7 +235,7 @@ def test_state_records_are_the_tuples_simlink_packed_before(world: str) -> None:
                 applied = twin.applied if released else (0.0,) * 4
                 values = (t_us, case_t, released, landed, *before, *controls, *applied, *seen)
                 expected.append((t_us * 1000, struct.pack(f"<{len(values)}d", *values)))
-                server._exchange(t_us, controls, armed)
+                server.exchange(t_us, controls, armed)
             server.flush_log()
             assert log.records == expected
             assert any(struct.unpack_from("<d", r, 8 * 18)[0] != 0.0 for _, r in log.records)  # d_z seen

@@ -15,7 +15,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from fc.log import TICK_FIELDS, TICK_FORMAT
 from gcs_scripts.station import foxglove_layout
-from simlink.app import STATE_FORMAT
+from simlink.link.fastlink import STATE_FORMAT
 from sitl_common import foxglove_out
 from sitl_common.frames import quat_from_euler
 from sitl_common.logwriter import AsyncMcapLog

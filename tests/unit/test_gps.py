@@ -153,7 +153,7 @@ def test_a_diverged_plant_gets_no_fix_and_a_far_altitude_saturates_instead_of_cr
 @pytest.mark.parametrize(("rate_hz", "fix_type"), [(1, 3), (10, 4), (25, 5), (50, 6)])
 def test_the_plant_process_sends_one_hil_gps_per_period_with_the_configured_fix_type(rate_hz: int,
                                                                                      fix_type: int) -> None:
-    """simlink's exchange path (``LinkServer._exchange``, no peer): over 2 s of simulated time at the 500 Hz
+    """simlink's exchange path (``LinkServer.exchange``, no peer): over 2 s of simulated time at the 500 Hz
     exchange rate, HIL_GPS rides in every ``500 / rate_hz``-th state datagram, stamped with that datagram's time,
     with the world's ``fix_type`` (the documented rates' ends 1 and 50 and two between; every type 3..6)."""
     datagrams = _exchanges({"world": {"gps": {"enabled": True, "rate_hz": rate_hz, "fix_type": fix_type}}}, 1000)
@@ -184,7 +184,7 @@ def test_a_receiver_leaves_the_worlds_other_draws_alone() -> None:
 
 
 def _exchanges(overrides: dict, n: int, *, world: str | None = None) -> list[tuple[int, list]]:
-    """simlink's exchange path (``LinkServer._exchange``, no peer) for ``n`` exchanges of a hovering vehicle: each
+    """simlink's exchange path (``LinkServer.exchange``, no peer) for ``n`` exchanges of a hovering vehicle: each
     state datagram's time and its frames."""
     import socket
 
@@ -202,8 +202,8 @@ def _exchanges(overrides: dict, n: int, *, world: str | None = None) -> list[tup
         period = server.period_us
         out = []
         for k in range(n):
-            server._exchange(k * period, (hover, 0.0, 0.0, 0.0), True)
-            out.append(((k + 1) * period, parser.feed(server._state_bytes)))
+            server.exchange(k * period, (hover, 0.0, 0.0, 0.0), True)
+            out.append(((k + 1) * period, parser.feed(bytes(server.state_bytes))))
     finally:
         sock.close()
     return out

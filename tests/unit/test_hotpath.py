@@ -1,8 +1,8 @@
-"""simlink.hotpath (the accepted-reply path as one compiled call) == LinkServer's general path, bit for bit.
+"""simlink.link.hotpath (the accepted-reply path as one compiled call) == LinkServer's general path, bit for bit.
 
 Two LinkServers over the same scenario are fed the same datagrams as ``_serve`` hands them over: one through
-``_on_datagram`` on the receive buffer (the hot path, and the general path for what it declines), the reference
-through ``_on_general`` (every datagram takes the parser, the lockstep's classification and ``World.exchange``)
+``on_datagram`` on the receive buffer (the hot path, and the general path for what it declines), the reference
+through ``on_general`` (every datagram takes the parser, the lockstep's classification and ``World.exchange``)
 - fc's replies on the ground and in the
 air, held and released, with damaged, duplicate, stale, future, NaN, foreign and doubled datagrams among them,
 across the noise and wind blocks' refills, a disturbance pulse and GPS fixes - and must agree after every
@@ -20,9 +20,10 @@ import numpy as np
 import pytest
 
 from mavlean import Encoder
-from simlink import app, hotpath
+from simlink import app
 from simlink.app import LinkServer
 from simlink.config import load_config, load_scenario
+from simlink.link import hotpath
 from sitl_common import plantlink
 
 PEER = ("127.0.0.1", 45001)
@@ -144,18 +145,18 @@ def datagram(kind: str, k: int, t_us: int, period_us: int, enc: Encoder, name: s
 
 
 def feed(server: LinkServer, data: bytes, addr: tuple, pending_send: bool, *, general: bool = False) -> bool:
-    """What _serve does with one datagram: it lands in the receive buffer, _on_datagram takes it; ``general``:
+    """What _serve does with one datagram: it lands in the receive buffer, on_datagram takes it; ``general``:
     the general path takes it, whatever it is (the reference)."""
-    rx = server._hot.rx
+    rx = server.hot.rx
     rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
     if general:
-        return server._on_general(data, addr, pending_send)
-    return server._on_datagram(len(data), addr, pending_send)
+        return server.on_general(data, addr, pending_send)
+    return server.on_datagram(len(data), addr, pending_send)
 
 
 def snapshot(server: LinkServer) -> tuple:
     sim = server.sim
-    return (bytes(server._state_bytes), sim._f.tobytes(), sim._iv.tolist(), sim._wind_block.tobytes(),
+    return (bytes(server.state_bytes), sim.arena.tobytes(), sim.int_state.tolist(), sim.wind_block.tobytes(),
             sim.noise.block.tobytes(), server.seq, server.counters(), server.landed, server.stopping,
             server.lockstep.record.tobytes(), sim.t_us, sim.released, sim.dropped, sim.measurement, sim.state)
 
@@ -221,12 +222,12 @@ def test_hot_path_refuses_without_changing_anything() -> None:
     """Each unusual reply returns GENERAL and leaves the World, the record and the datagram buffer alone."""
     server, _, sock = make_server("noisy-gps-pulse", log=True)
     try:
-        sim, hp = server.sim, server._hot
+        sim, hp = server.sim, server.hot
         enc = Encoder(1, 1)
         t = server.lockstep.t_us
 
         def before() -> tuple:
-            return (sim._f.tobytes(), sim._iv.tolist(), hp.values.tobytes(), hp.datagram.out.tobytes(),
+            return (sim.arena.tobytes(), sim.int_state.tolist(), hp.values.tobytes(), hp.datagram.out.tobytes(),
                     hp.state.tobytes(), hp.log_area.tobytes())
 
         def code_of(data: bytes) -> int:

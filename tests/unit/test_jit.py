@@ -112,17 +112,17 @@ def test_same_compares_values_exactly_with_nan_equal_to_nan() -> None:
 def _production_kernels() -> list[tuple[str, object, object]]:
     from fc import exchange as fx
     from fc.control import kernel as ck
-    from simlink import fastlink, hotpath
+    from simlink.link import fastlink, hotpath
     from simlink.world import kernel as wk
 
     return [("fc.control.kernel", ck.tick, ck.warm_up), ("fc.exchange", fx._exchange_compiled, fx.warm_up),
             ("simlink.world.kernel", wk.exchange, wk.warm_up),
-            ("simlink.fastlink", fastlink._datagram, fastlink.verify),
-            ("simlink.hotpath", hotpath._step, hotpath.verify)]
+            ("simlink.link.fastlink", fastlink.write_datagram, fastlink.verify),
+            ("simlink.link.hotpath", hotpath._step, hotpath.verify)]
 
 
 @pytest.mark.parametrize("index", range(5), ids=[
-    "fc.control.kernel", "fc.exchange", "simlink.world.kernel", "simlink.fastlink", "simlink.hotpath"])
+    "fc.control.kernel", "fc.exchange", "simlink.world.kernel", "simlink.link.fastlink", "simlink.link.hotpath"])
 def test_each_production_kernel_is_todays_source_and_its_probe_exercises_it(
         index: int, monkeypatch: pytest.MonkeyPatch) -> None:
     """Each process's verify: today's kernel passes without recompiling; its probe, run compiled and
@@ -162,7 +162,7 @@ def _flat(x: object) -> np.ndarray:
 _WARM_UP = """
 from fc import exchange as fx
 from fc.control import kernel as ck
-from simlink import fastlink, hotpath
+from simlink.link import fastlink, hotpath
 from simlink.world import kernel as wk
 ck.warm_up(); fx.warm_up(); wk.warm_up(); fastlink.verify(); hotpath.verify()
 # production calls of two of them: the probes' signatures are the ones these use (no second signature)
@@ -173,7 +173,7 @@ from simlink.world.pipeline import World
 zero = (0.0, 0.0, 0.0)
 Cascade(fc_config(None)).update(0, Measurement((0.0, 0.0, 1.0), zero, zero, zero), Setpoint((1.0, 0.0, 1.0)))
 World(params=sim_config(None).vehicle).exchange((0.25, 0.0, 0.0, 0.0), True)
-kernels = (ck.tick, fx._exchange_compiled, wk.exchange, fastlink._datagram, hotpath._step)
+kernels = (ck.tick, fx._exchange_compiled, wk.exchange, fastlink.write_datagram, hotpath._step)
 print(sum(sum(k.stats.cache_misses.values()) for k in kernels), sum(len(k.signatures) for k in kernels))
 """
 

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from simlink.lockstep import Lockstep, Pacer, Reply, Timeout
+from simlink.link.lockstep import Lockstep, Pacer, Reply, Timeout
 
 
 def _ls(**kw: float) -> Lockstep:

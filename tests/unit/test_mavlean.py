@@ -156,7 +156,7 @@ def test_crc_reference_vector_and_backends_agree() -> None:
 
 
 def test_frame_crc_is_the_crc_of_the_span_then_crc_extra_in_python_and_compiled() -> None:
-    # The one CRC loop the compiled plant-link kernels (fc.exchange, simlink.fastlink) compile.
+    # The one CRC loop the compiled plant-link kernels (fc.exchange, simlink.link.fastlink) compile.
     from numba import njit
 
     compiled = njit(mcrc.frame_crc)

@@ -431,12 +431,12 @@ class _Batch:
                 n_sp += table.shape[0]
             cascade = Cascade(fcc)
             cascade.reset(Measurement.from_state(world.measurement))  # what update() does at the first tick
-            self.s[v] = cascade._s
-            self.par[v] = cascade._p
-            self.ws[v] = world._s
-            self.wp[v] = world._p
-            self.wiv[v] = world._iv
-            hist = world._hist.copy()
+            self.s[v] = cascade.arrays[:kernel.S_SIZE]
+            self.par[v] = cascade.arrays[kernel.S_SIZE:kernel.S_SIZE + kernel.P_SIZE]
+            self.ws[v] = world.arena[wk.F_S:wk.F_S + wk.S_SIZE]
+            self.wp[v] = world.arena[wk.F_P:wk.F_P + wk.P_SIZE]
+            self.wiv[v] = world.int_state
+            hist = world.delay_line.copy()
             noise = _noise_rows(world, n_exchanges + 2)  # None: no randomness, the shared quiet rows below
             wind = _wind_rows(world, n_exchanges * world.n_steps + 1)
             components = world.disturbance.table
@@ -538,7 +538,7 @@ def _noise_rows(world: World, rows: int) -> np.ndarray | None:
 def _wind_rows(world: World, rows: int) -> np.ndarray:
     """The wind at every step instant the world would see (its blocks, in order), at least ``rows`` (+ one
     exchange); still air or a steady wind: the world's one short block, which the kernel holds in place."""
-    block = world._wind_block
+    block = world.wind_block
     if not world.wind.turbulent:
         return block.copy()
     blocks = [block.copy()]

@@ -50,7 +50,7 @@ def rtt_sample(srtt_s: float, rttvar_s: float, rtt_s: float, lo_s: float, hi_s: 
 
 
 #: The lockstep's state, named once: a ``Lockstep``'s attributes are views of one record with these fields (a
-#: structured dtype that holds them, ``simlink.hotpath.LINK`` for the plant process), which the compiled
+#: structured dtype that holds them, ``simlink.link.hotpath.LINK`` for the plant process), which the compiled
 #: exchange reads and writes as the same memory through the functions below.
 FIELDS: list[tuple[str, type]] = [
     ("period_us", np.int64),

@@ -25,16 +25,17 @@ import numpy as np
 from numba.extending import register_jitable
 
 from mavlean.crc import CRC_TABLE, frame_crc
-from simlink.fast import _derivative
+from simlink.fast import derivative
 from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
 from sitl_common import frames, jit, plantlink
+from sitl_common.mcaplog import RecordFormat
 
 SENSOR_CRC_EXTRA = plantlink.SENSOR_CRC_EXTRA
 ODOMETRY_CRC_EXTRA = plantlink.ODOMETRY_CRC_EXTRA
 _CRC = np.array(CRC_TABLE, dtype=np.uint16)
 # ODOMETRY after its 13 floats (byte 60 on): the two covariances and the frame bytes, constant but for quality.
-_TAIL = np.frombuffer(plantlink._ODOMETRY_TAIL, dtype=np.uint8).copy()
-_TAIL_DROPPED = np.frombuffer(plantlink._ODOMETRY_TAIL_DROPPED, dtype=np.uint8).copy()
+_TAIL = np.frombuffer(plantlink.ODOMETRY_TAIL, dtype=np.uint8).copy()
+_TAIL_DROPPED = np.frombuffer(plantlink.ODOMETRY_TAIL_DROPPED, dtype=np.uint8).copy()
 _FLT_MAX = float(np.finfo(np.float32).max)
 #: What ``struct`` says packing a finite value beyond float32 (the state datagram's -1): the sender raises it.
 OVERFLOW = "float too large to pack with f format"
@@ -69,7 +70,7 @@ def _f32(f32, idx, v):
 
 
 @numba.njit(cache=True)
-def _datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid, compid):
+def write_datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid, compid):
     pay = f32.view(np.uint8)
     meas = s[S_MEAS:S_MEAS + 12]
     x = s[S_X:S_X + 12]
@@ -80,7 +81,7 @@ def _datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped, t_u
         # The environment as World.environment() has it: the disturbance plus the wind's drag, per channel.
         d = (dist[0] + damping[0] * wind[0], dist[1] + damping[1] * wind[1], dist[2] + damping[2] * wind[2],
              dist[3], dist[4], dist[5])
-        k = _derivative((x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11]),
+        k = derivative((x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11]),
                         (u[0], u[1], u[2], u[3]), d,
                         (damping[0], damping[1], damping[2], damping[3], damping[4], damping[5]), gravity)
         accel = (k[6], k[7], k[8])
@@ -119,13 +120,13 @@ def _datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped, t_u
 class StateDatagram:
     """The state datagram's buffers; ``write(...)`` fills :attr:`out` and returns the datagram's length."""
 
-    __slots__ = ("_f32", "out")
+    __slots__ = ("out", "scratch")
 
     def __init__(self, *, out: np.ndarray | None = None, scratch: np.ndarray | None = None) -> None:
         """``out`` (uint8, >= DATAGRAM_BYTES) and ``scratch`` (float32, SCRATCH_F32): buffers to use (views of
-        ``simlink.hotpath``'s arena), else new ones."""
+        ``simlink.link.hotpath``'s arena), else new ones."""
         self.out = np.zeros(DATAGRAM_BYTES, dtype=np.uint8) if out is None else out
-        self._f32 = np.zeros(SCRATCH_F32, dtype=np.float32) if scratch is None else scratch
+        self.scratch = np.zeros(SCRATCH_F32, dtype=np.float32) if scratch is None else scratch
 
     def write(self, s: np.ndarray, dist: np.ndarray, wind: np.ndarray, damping: np.ndarray, gravity_mps2: float,
               supported: bool, dropped: bool, t_us: int, seq: int, system_id: int, component_id: int) -> int:
@@ -135,65 +136,94 @@ class StateDatagram:
         ``seq + 1``; ``supported``: no acceleration (held, or on the ground); ``dropped``: ODOMETRY quality -1.
         Returns its length (-1: a value out of float32 range, see the module docstring). Positional: it runs
         every exchange."""
-        return _datagram(self.out, self._f32, s, dist, wind, damping, gravity_mps2, supported, dropped, t_us, seq,
-                         system_id, component_id)
+        return write_datagram(self.out, self.scratch, s, dist, wind, damping, gravity_mps2, supported, dropped,
+                              t_us, seq, system_id, component_id)
 
 
-#: The ``/sim/state`` record after its four leading integers (``simlink.app.STATE_FORMAT``): state 12, d 6,
-#: controls 4, applied 4, meas 12, wind 3, dropped: the body ``StateRecord`` fills.
-RECORD_BODY = 42
+#: ``/sim/state``: one record per exchange, its values written by ``StateRecord`` (the body) and
+#: ``simlink.link.hotpath`` (the four leading integers), at the offsets below.
+STATE_FORMAT = RecordFormat(
+    "SimState",
+    [
+        ("t_us", "int"),  # simulated time (HIL time_usec) of the state
+        ("case_t_us", "int"),  # the world's case time (0 until release)
+        ("released", "int"),
+        ("landed", "int"),  # ground plane: sitting on the ground (always 0 without ground)
+        ("state", 12),  # the true state, paper frame (ENU, ZYX Euler): x y z phi theta psi vx vy vz phi' theta' psi'
+        ("d", 6),  # injected disturbance at case_t_us (zeros while held; the wind is logged apart)
+        ("controls", 4),  # normalised controls received for t_us
+        ("applied", 4),  # inputs applied over the last physics step of [t_us, t_us + period) (zeros while held)
+        ("meas", 12),  # what fc was sent for t_us (the world's sensors; = state in the ideal world)
+        ("wind", 3),  # the wind velocity at t_us, ENU m/s
+        ("dropped", "int"),  # 1: this measurement was dropped (the previous one repeated)
+    ],
+    exact=True,
+    encoding="cdr",  # binary records (sitl_common.mcaplog: ros2msg schema, CDR messages, the exact doubles)
+)
+#: The record's values after its four leading integers: the body ``StateRecord`` fills.
+RECORD_HEAD = STATE_FORMAT.offset("state")
+RECORD_BODY = STATE_FORMAT.width - RECORD_HEAD
+_R_STATE = STATE_FORMAT.offset("state") - RECORD_HEAD
+_R_D = STATE_FORMAT.offset("d") - RECORD_HEAD
+_R_CONTROLS = STATE_FORMAT.offset("controls") - RECORD_HEAD
+_R_APPLIED = STATE_FORMAT.offset("applied") - RECORD_HEAD
+_R_MEAS = STATE_FORMAT.offset("meas") - RECORD_HEAD
+_R_WIND = STATE_FORMAT.offset("wind") - RECORD_HEAD
+_R_DROPPED = STATE_FORMAT.offset("dropped") - RECORD_HEAD
 
 
 @numba.njit(cache=True)
-def _record_before(rec, s, wind, dropped):
+def record_before(rec, s, wind, dropped):
+    """The record body's true state, measurement, wind and dropped flag: the instant the exchange starts from."""
     for i in range(12):
-        rec[i] = s[S_X + i]
-        rec[26 + i] = s[S_MEAS + i]
+        rec[_R_STATE + i] = s[S_X + i]
+        rec[_R_MEAS + i] = s[S_MEAS + i]
     for i in range(3):
-        rec[38 + i] = wind[i]
-    rec[41] = 1.0 if dropped else 0.0
+        rec[_R_WIND + i] = wind[i]
+    rec[_R_DROPPED] = 1.0 if dropped else 0.0
 
 
 @numba.njit(cache=True)
-def _record_after(rec, s, d, c0, c1, c2, c3, released):
+def record_after(rec, s, d, c0, c1, c2, c3, released):
+    """The record body's injected disturbance, controls received and inputs applied (zeros unless released)."""
     for i in range(6):
-        rec[12 + i] = d[i]
-    rec[18] = c0
-    rec[19] = c1
-    rec[20] = c2
-    rec[21] = c3
+        rec[_R_D + i] = d[i]
+    rec[_R_CONTROLS] = c0
+    rec[_R_CONTROLS + 1] = c1
+    rec[_R_CONTROLS + 2] = c2
+    rec[_R_CONTROLS + 3] = c3
     for i in range(4):
-        rec[22 + i] = s[S_APPLIED + i] if released else 0.0
+        rec[_R_APPLIED + i] = s[S_APPLIED + i] if released else 0.0
 
 
 class StateRecord:
     """One ``/sim/state`` record's body, filled from the world's arrays without a Python float in between:
     ``before(...)`` with the instant the exchange starts from, ``after(...)`` once it ran; :attr:`body` is then
-    the 42 float64 of ``state .. dropped`` (``simlink.hotpath.put_state_record`` packs it after the four leading
+    the 42 float64 of ``state .. dropped`` (``simlink.link.hotpath.put_state_record`` packs it after the four leading
     integers as its head). The tests hold it to the tuple simlink packed before, byte for byte."""
 
     __slots__ = ("body",)
 
     def __init__(self, *, body: np.ndarray | None = None) -> None:
-        """``body``: the float64 buffer (RECORD_BODY) to fill (a view of ``simlink.hotpath``'s arena), else new."""
+        """``body``: the float64 buffer (RECORD_BODY) to fill (a view of ``simlink.link.hotpath``'s arena), else new."""
         self.body = np.zeros(RECORD_BODY) if body is None else body
 
     def before(self, s: np.ndarray, wind: np.ndarray, dropped: bool) -> None:
         """The true state and measurement in ``s`` (``S_*`` layout), the wind, the dropped flag: what the world is
         at the exchange's start."""
-        _record_before(self.body, s, wind, dropped)
+        record_before(self.body, s, wind, dropped)
 
     def after(self, s: np.ndarray, d: np.ndarray, controls: tuple[float, float, float, float],
               released: bool) -> None:
         """The injected disturbance ``d`` (6) as the exchange sampled it at its start, the controls received and
         the inputs applied over its last step (zeros unless ``released`` before it)."""
-        _record_after(self.body, s, d, controls[0], controls[1], controls[2], controls[3], released)
+        record_after(self.body, s, d, controls[0], controls[1], controls[2], controls[3], released)
 
 
 def verify() -> None:
-    """The compiled ``_datagram`` must be today's code (``sitl_common.jit.verify``: numba keys its cache on this
+    """The compiled ``write_datagram`` must be today's code (``sitl_common.jit.verify``: numba keys its cache on this
     module only, and it compiles ``plantlink.state_fields`` and the plant's derivative in). Once per process."""
-    jit.verify(_datagram, _probe, name="simlink.fastlink")
+    jit.verify(write_datagram, _probe, name="simlink.link.fastlink")
 
 
 def _probe(fn: Any) -> bytes:
@@ -202,7 +232,7 @@ def _probe(fn: Any) -> bytes:
     s[S_MEAS:S_MEAS + 12] = np.linspace(0.1, 1.2, 12)
     s[S_APPLIED:S_APPLIED + 4] = (10.0, 0.5, -0.3, 0.2)
     dg = StateDatagram()
-    n = fn(dg.out, dg._f32, s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
+    n = fn(dg.out, dg.scratch, s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
            np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789, 254, 3, 200)
     return dg.out[:n].tobytes()
 

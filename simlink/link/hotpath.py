@@ -2,7 +2,7 @@
 datagram and the ``/sim/state`` record out, in one compiled call over the link's state.
 
 The link's per-exchange state lives once, in one record of ``LINK`` (a structured dtype naming every field: the
-lockstep's ``simlink.lockstep.FIELDS``, the frames' sequence number, the counters, the log buffer's fill, the GPS
+lockstep's ``simlink.link.lockstep.FIELDS``, the frames' sequence number, the counters, the log buffer's fill, the GPS
 and duration marks). ``Lockstep`` and ``LinkServer``'s counters are typed views of that record; the compiled step
 reads and writes the same memory. Its buffers live in one uint8 arena (receive buffer, state datagram, float32
 scratch, the record's 46 float64, the log area) whose offsets are derived from the sizes.
@@ -17,7 +17,7 @@ the peer, calls :meth:`HotPath.step`, which
   (parser, ``Lockstep.on_controls``, ``World.exchange``) takes it,
 - runs the world's exchange (``simlink.world.kernel.exchange``, the compiled step ``World.exchange`` calls, on the
   World's own arrays) and advances case time and the blocks' row counts as ``World.exchange`` does,
-- writes the state datagram of ``t_us + period`` (``fastlink._datagram``, sequence numbers and CRCs included),
+- writes the state datagram of ``t_us + period`` (``fastlink.write_datagram``, sequence numbers and CRCs included),
 - does the lockstep's accept (``lockstep.accept``: the RTT sample, t, the counters; the same function
   ``Lockstep.accept`` runs),
 - appends the ``/sim/state`` record, framed as ``sitl_common.logwriter`` frames it (``put_record_head``), to the
@@ -36,8 +36,8 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from simlink import fastlink, lockstep
-from simlink.fastlink import _datagram, _record_after, _record_before, controls_frame
+from simlink.link import fastlink, lockstep
+from simlink.link.fastlink import controls_frame, record_after, record_before, write_datagram
 from simlink.world import kernel as wk
 from simlink.world.pipeline import World
 from sitl_common import jit
@@ -46,7 +46,7 @@ from sitl_common.logwriter import RECORD_HEAD_BYTES, put_record_head
 register_jitable(put_record_head)  # plain Python from Python; compiled into put_state_record
 
 if sys.byteorder != "little":  # the log area's float64 and the datagram's float32 are written in native order
-    raise ImportError("simlink.hotpath writes the little-endian wire and log formats natively")
+    raise ImportError("simlink.link.hotpath writes the little-endian wire and log formats natively")
 
 #: ``step`` could not take this reply: nothing changed, the general path (parser, lockstep, World) takes it.
 GENERAL = -1
@@ -83,8 +83,8 @@ NEVER_US = 1 << 62
 
 #: Receive buffer bytes (a UDP datagram's maximum, as ``recvfrom`` is asked for).
 RX_BYTES = 65536
-#: The /sim/state record: the four leading integers (as float64, ``simlink.app.STATE_FORMAT``) and the body.
-RECORD_VALUES = 4 + fastlink.RECORD_BODY
+#: The /sim/state record (``fastlink.STATE_FORMAT``): the four leading integers (as float64) and the body.
+RECORD_VALUES = fastlink.STATE_FORMAT.width
 RECORD_BYTES = RECORD_HEAD_BYTES + RECORD_VALUES * 8
 #: The log area: records for one hand-off of the log writer's buffer.
 LOG_BYTES = 128 * 1024
@@ -149,7 +149,7 @@ def _step(link, state, f, iv, wind_block, noise_block, nbytes, now, early):
         values[1] = iv[wk.I_T]
         values[2] = 1.0 if released else 0.0
         values[3] = 1.0 if landed0 != 0 else 0.0
-        _record_before(rec, s, wind_block[iv[wk.I_WIND]], iv[wk.I_DROPPED] != 0)
+        record_before(rec, s, wind_block[iv[wk.I_WIND]], iv[wk.I_DROPPED] != 0)
     if released:
         if iv[wk.I_TURBULENT] != 0:
             iv[wk.I_WIND_LEFT] -= n
@@ -159,11 +159,11 @@ def _step(link, state, f, iv, wind_block, noise_block, nbytes, now, early):
         iv[wk.I_T] += period
     if log:
         # The injected disturbance the exchange sampled at its start: zero (a disturbance takes the general path).
-        _record_after(rec, s, zero[0], c0, c1, c2, c3, released)
+        record_after(rec, s, zero[0], c0, c1, c2, c3, released)
     landed = iv[wk.I_LANDED]
     seq = r["seq"]
     t_next = t_us + period
-    m = _datagram(link[_A_OUT:_A_F32], f32, s, zero[2 * n], wind_block[iv[wk.I_WIND]],
+    m = write_datagram(link[_A_OUT:_A_F32], f32, s, zero[2 * n], wind_block[iv[wk.I_WIND]],
                   p[wk.P_DAMPING:wk.P_DAMPING + 6], p[wk.P_GRAVITY], (not released) or landed != 0,
                   iv[wk.I_DROPPED] != 0, t_next, seq, r["system_id"], r["component_id"])
     code = 0
@@ -191,7 +191,7 @@ class HotPath:
     :attr:`rx` (receive), :attr:`datagram` (the state datagram), :attr:`record` (the /sim/state body),
     :attr:`log_area` (records packed for the log writer), and the compiled exchange over them and a World."""
 
-    __slots__ = ("_link", "datagram", "log_area", "r", "record", "rx", "state", "values", "world")
+    __slots__ = ("_f", "_iv", "_link", "datagram", "log_area", "r", "record", "rx", "state", "values", "world")
 
     def __init__(self, *, world: World, period_us: int, system_id: int, component_id: int,
                  log_channel: int | None = None, log_cap: int = LOG_BYTES) -> None:
@@ -203,6 +203,8 @@ class HotPath:
             raise ValueError(f"log_cap {log_cap} is not in {RECORD_BYTES}..{LOG_BYTES}")
         warm_up()
         self.world = world
+        self._f = world.arena  # the World's arrays: the same objects for its life (its blocks are replaced)
+        self._iv = world.int_state
         self.state = np.zeros(1, dtype=LINK)
         r = self.r = self.state[0]
         r["system_id"], r["component_id"] = system_id, component_id
@@ -225,7 +227,7 @@ class HotPath:
         deadline for the next state (NaN when paced: the caller's ``sent_state`` at the send). Positional: it runs
         every exchange."""
         w = self.world
-        return _step(self._link, self.state, w._f, w._iv, w._wind_block, w.noise.block, nbytes, now, early)
+        return _step(self._link, self.state, self._f, self._iv, w.wind_block, w.noise.block, nbytes, now, early)
 
     def put_record(self, t_us: int, head: tuple[int, int, bool, bool]) -> int:
         """The general path's /sim/state record of state ``t_us``: ``head`` (t_us, case_t_us, released, landed)
@@ -251,7 +253,7 @@ def verify() -> None:
     its cache on this module only: ``sitl_common.jit.verify`` on a probe (a world with ground contact, wind,
     noise and a delay line, logging). Once per process; every HotPath is built after it (a stale cache never
     runs)."""
-    jit.verify(_STEP, _probe, name="simlink.hotpath")
+    jit.verify(_STEP, _probe, name="simlink.link.hotpath")
 
 
 warm_up = verify
@@ -280,6 +282,7 @@ def _probe(fn) -> list:
         hot.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
         ls.sent_state(0.001 * k)
         w = world
-        code = fn(hot._link, hot.state, w._f, w._iv, w._wind_block, w.noise.block, len(data), 0.001 * k + 0.0003, 1)
-        got += [*code, *w._f.tolist(), *w._iv.tolist(), *hot._link[_A_OUT:].tolist(), *hot.state.tobytes()]
+        code = fn(hot._link, hot.state, w.arena, w.int_state, w.wind_block, w.noise.block, len(data),
+                  0.001 * k + 0.0003, 1)
+        got += [*code, *w.arena.tolist(), *w.int_state.tolist(), *hot._link[_A_OUT:].tolist(), *hot.state.tobytes()]
     return got

@@ -1,0 +1,129 @@
+"""The plant link's general path: a datagram the compiled exchange (``simlink.link.hotpath``) declines, the
+general way.
+
+The frames of the datagram (fc's plain reply decoded without the parser's scan, else ``mavlean.Parser``), the
+valid controls among them (other messages and NaN controls counted and dropped), and the exchange of controls
+the lockstep accepted: ``World.exchange`` (which releases, queues the compute delay, samples the disturbance), the
+``/sim/state`` record and the next state datagram, written into the same buffers the compiled step writes (the
+link record's sequence number and counters, ``HotPath.datagram``, the log area), and the rare events in the form
+the compiled step returns them (``hotpath.LANDED_CHANGED``, ``GPS_DUE``, ``DONE``, ``LOG_FULL``, the length).
+The lockstep's classification and the events are the shell's (``simlink.app.LinkServer``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import numpy as np
+
+from mavlean import Parser
+from simlink.link import fastlink
+from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, HotPath
+from simlink.world.pipeline import World
+from sitl_common import plantlink
+
+Controls = tuple[float, float, float, float]
+
+
+class GeneralPath:
+    """The general path over one World and the compiled exchange's buffers (``hot``)."""
+
+    __slots__ = ("_damping", "_env_rows", "_gravity", "hot", "logging", "parser", "world")
+
+    def __init__(self, *, world: World, hot: HotPath, parser: Parser, logging: bool) -> None:
+        """``logging``: each exchange appends its ``/sim/state`` record to the log area."""
+        self.world = world
+        self.hot = hot
+        self.parser = parser
+        self.logging = logging
+        self._env_rows = np.zeros((world.n_steps, 6))  # the injected disturbance per physics step (logged)
+        self._damping = np.array(world.damping, dtype=np.float64)
+        self._gravity = world.params.gravity_mps2
+
+    def frames(self, data: bytes) -> Sequence[Any] | None:
+        """The frames of one datagram: fc's plain reply already decoded (a ``(t_us, controls, armed)`` tuple,
+        counted in the parser's ``frames`` as if it had seen it), else the parser's frames; None (counted in
+        ``bad_datagrams``) when it holds no valid frame."""
+        fast = fastlink.read_controls(data)
+        if fast is not None:
+            self.parser.frames += 1
+            return (fast,)
+        frames = self.parser.feed(data)
+        if not frames:
+            self.hot.r["bad_datagrams"] += 1
+            return None
+        return frames
+
+    def controls(self, frames: Sequence[Any]) -> Iterator[tuple[int, Controls, bool]]:
+        """The controls of each HIL_ACTUATOR_CONTROLS among ``frames`` (``frames``' output), in order: ``(t_us,
+        controls, armed)``; other messages are counted in ``other_frames``, NaN controls (they would poison the
+        plant for good: refused like a lost reply) in ``invalid_controls``."""
+        r = self.hot.r
+        id_controls = plantlink.ID_CONTROLS
+        for frame in frames:
+            if type(frame) is tuple:
+                decoded = frame
+            elif frame.msg_id != id_controls:
+                r["other_frames"] += 1
+                continue
+            else:
+                decoded = plantlink.decode_controls(frame)
+            c0, c1, c2, c3 = decoded[1]
+            if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
+                r["invalid_controls"] += 1
+                continue
+            yield decoded
+
+    def exchange(self, t_us: int, controls: Controls, armed: bool) -> int:
+        """Controls for state ``t_us`` accepted (the lockstep advanced; the World released by the caller if they
+        release it): one world exchange, its record, the state datagram of ``t_us + period``. Returns the
+        datagram's length with the rare events' flags, as the compiled step does."""
+        sim = self.world
+        landed = sim.landed
+        code = 0
+        if self.logging:
+            # The record (simlink.app.STATE_FORMAT) from the world's arrays (fastlink.StateRecord): the instant the
+            # exchange starts from, then what it applied.
+            head = (t_us, sim.t_us, sim.released, landed)
+            rec = self.hot.record
+            s, _dist, wind = sim.sensor_inputs()
+            rec.before(s, wind, sim.dropped)
+            # The injected disturbance at this instant as the exchange samples it (its first physics step's row,
+            # what the in-process runner records there; World.injected() is the previous exchange's end, zero
+            # at an onset that exchange did not reach).
+            env = self._env_rows
+            env[0] = 0.0
+            sim.exchange(controls, armed, env=env)
+            rec.after(s, env[0], controls, head[2])
+            code |= self.hot.put_record(t_us, head)
+        else:
+            sim.exchange(controls, armed)
+        if sim.landed != landed:
+            code |= LANDED_CHANGED
+        t_next = t_us + sim.period_us
+        code |= self.encode(t_next)
+        r = self.hot.r
+        if t_next >= r["gps_due_us"]:
+            code |= GPS_DUE
+        if r["t_us"] >= r["duration_us"]:
+            code |= DONE
+        return code
+
+    def encode(self, t_us: int) -> int:
+        """The state datagram for ``t_us`` into ``hot.datagram.out`` (compiled: ``fastlink``), numbered from the
+        link's sequence number; returns its length. A value beyond float32 raises ``OverflowError`` as ``struct``
+        does."""
+        sim = self.world
+        # Held before release, or sitting on the ground, the support carries the weight: no acceleration.
+        supported = not sim.released or sim.landed
+        s, dist, wind = sim.sensor_inputs()
+        hot = self.hot
+        r = hot.r
+        seq = int(r["seq"])
+        n = hot.datagram.write(s, dist, wind, self._damping, self._gravity, supported, sim.dropped, t_us, seq,
+                               int(r["system_id"]), int(r["component_id"]))
+        if n < 0:
+            raise OverflowError(fastlink.OVERFLOW)
+        r["seq"] = (seq + 2) & 0xFF
+        return n
