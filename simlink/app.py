@@ -27,8 +27,6 @@ from __future__ import annotations
 import argparse
 import gc
 import math
-import os
-import select
 import signal
 import socket
 import sys
@@ -46,6 +44,7 @@ from simlink.link.general import GeneralPath
 from simlink.link.gps import GpsLink
 from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, LENGTH, LOG_FULL
 from simlink.link.lockstep import Lockstep, Pacer, Reply, Timeout, field
+from simlink.link.poller import Poller
 from simlink.world import kernel as wk
 from simlink.world import step as world_step
 from simlink.world.pipeline import World
@@ -124,9 +123,7 @@ class LinkServer:
         self.landed = self.sim.landed
         self.stopping = False
         self._out_view = memoryview(self.hot.datagram.out)  # slicing a memoryview is cheaper than an ndarray
-        self._wake_r, self._wake_w = socket.socketpair()
-        self._wake_r.setblocking(False)
-        self._wake_w.setblocking(False)
+        self._poller = Poller(sock)
         #: What is sent (and resent) for the current state: a view of the datagram buffer of ``_state_length``
         #: bytes (-1: other bytes, a GPS fix appended, or not yet an exchange's).
         self.state_bytes: bytes | memoryview = self._out_view[:self.general.encode(0)]
@@ -141,7 +138,7 @@ class LinkServer:
     @property
     def wakeup_fd(self) -> int:
         """A non-blocking fd for ``signal.set_wakeup_fd``: a signal wakes the loop at once."""
-        return self._wake_w.fileno()
+        return self._poller.wakeup_fd
 
     def stop(self) -> None:
         """Ask the loop to finish (safe from a signal handler)."""
@@ -159,18 +156,12 @@ class LinkServer:
 
     def close(self) -> None:
         """Release the wake-up socket pair (after the signal wake-up fd has been restored)."""
-        self._wake_r.close()
-        self._wake_w.close()
+        self._poller.close()
 
     def _wait_for_peer(self) -> bool:
         """Block until any datagram with a valid MAVLink frame arrives; remember its sender."""
-        rlist = [self.sock, self._wake_r]
         while not self.stopping:
-            ready = select.select(rlist, [], [], _IDLE_WAIT_S)[0]
-            if self._wake_r in ready:
-                self._drain_wake()
-                continue
-            if not ready:
+            if not self._poller.wait(time.monotonic(), _IDLE_WAIT_S, 0.0, True):
                 continue
             got = self._recv()
             if got is None:
@@ -187,22 +178,13 @@ class LinkServer:
     def _serve(self) -> None:
         ls = self.lockstep
         pacer = self.pacer
-        sock = self.sock
-        wake = self._wake_r
-        rlist = [sock, wake]
-        sel = select.select
-        poll = select.poll()
-        poll.register(sock, select.POLLIN)
-        poll.register(wake, select.POLLIN)
-        poll0 = poll.poll
-        wake_fd = wake.fileno()
+        wait_for = self._poller.wait
         spin_s = self.spin_s
         monotonic = time.monotonic
-        sched_yield = os.sched_yield
-        recv_into = sock.recvfrom_into
-        rx = self.hot.rx
+        recv_into = self.sock.recvfrom_into
+        rx = memoryview(self.hot.rx)  # a memoryview hands recvfrom_into its buffer cheaper than the ndarray does
         r = self._r
-        sendto = sock.sendto
+        sendto = self.sock.sendto
         on_datagram = self.on_datagram
         paced = pacer.speed > 0.0  # else Pacer.wait_s is always 0
         pending_send = True
@@ -251,30 +233,7 @@ class LinkServer:
                 else:
                     pending_send = on_datagram(nbytes, addr, pending_send, 1)
                     continue
-            events = None
-            if spin > 0.0:
-                # Bounded busy-poll, yielding the core to anything runnable: a reply usually comes within tens of
-                # microseconds, well below the wake-up latency of a blocking wait. Then block as usual.
-                end = now + min(spin, wait)
-                events = poll0(0)
-                while not events and monotonic() < end:
-                    sched_yield()
-                    events = poll0(0)
-                if not events:
-                    wait = now + wait - monotonic()
-                    if wait <= 0.0:
-                        continue
-            if not events:
-                # A pacing wait or a short (adaptive) resend deadline: select's timeout has sub-millisecond
-                # resolution, poll would round it up to 1 ms.
-                if pending_send or wait < 0.002:
-                    events = [(r.fileno(), 0) for r in sel(rlist, [], [], wait)[0]]
-                else:  # waiting for the reply until the resend deadline: poll (cheaper; rounds up to whole ms)
-                    events = poll0(wait * 1e3)
-                if not events:
-                    continue
-            if len(events) > 1 or events[0][0] == wake_fd:  # the wake-up socket is ready (two fds are watched)
-                self._drain_wake()
+            if not wait_for(now, wait, spin, pending_send):
                 continue
             try:
                 nbytes, addr = recv_into(rx)
@@ -402,13 +361,6 @@ class LinkServer:
         except OSError:
             self._r["recv_errors"] += 1
             return None
-
-    def _drain_wake(self) -> None:
-        try:
-            while self._wake_r.recv(4096):
-                pass
-        except OSError:
-            pass
 
     def _event(self, event: str, text: str, *, t_us: int | None = None) -> None:
         self.events.event(event, text, t_us=self.lockstep.t_us if t_us is None else t_us, case_t_us=self.sim.t_us)

@@ -88,8 +88,9 @@ RECORD_VALUES = fastlink.STATE_FORMAT.width
 RECORD_BYTES = RECORD_HEAD_BYTES + RECORD_VALUES * 8
 #: The log area: records for one hand-off of the log writer's buffer.
 LOG_BYTES = 128 * 1024
-# The arena's 8-aligned regions, each after the one before.
-_A_RX = 0
+# The arena's 8-aligned regions, each after the one before: the link's record first.
+_LINK_BYTES = LINK.itemsize
+_A_RX = (_LINK_BYTES + 7) // 8 * 8
 _A_OUT = _A_RX + RX_BYTES
 _A_F32 = _A_OUT + (fastlink.DATAGRAM_BYTES + 7) // 8 * 8
 _A_REC = _A_F32 + fastlink.SCRATCH_F32 * 4
@@ -112,8 +113,8 @@ def put_state_record(link, r, t_us):
 
 
 @numba.njit(cache=True)
-def _step(link, state, f, iv, wind_block, noise_block, nbytes, now, early):
-    r = state[0]
+def _step(link, f, iv, wind_block, noise_block, nbytes, now, early):
+    r = link[0:_LINK_BYTES].view(LINK)[0]
     if not r["awaiting"] or r["peer_lost"]:
         return GENERAL, 0.0
     t_us = r["t_us"]
@@ -205,14 +206,15 @@ class HotPath:
         self.world = world
         self._f = world.arena  # the World's arrays: the same objects for its life (its blocks are replaced)
         self._iv = world.int_state
-        self.state = np.zeros(1, dtype=LINK)
+        link = self._link = np.zeros(_A_SIZE, dtype=np.uint8)
+        #: The link's record, one ``LINK`` element at the arena's start (the step passes one array for both).
+        self.state = link[0:_LINK_BYTES].view(LINK)
         r = self.r = self.state[0]
         r["system_id"], r["component_id"] = system_id, component_id
         r["log"] = log_channel is not None
         r["log_channel"] = 0 if log_channel is None else log_channel
         r["log_cap"] = log_cap
         r["gps_due_us"] = r["duration_us"] = NEVER_US
-        link = self._link = np.zeros(_A_SIZE, dtype=np.uint8)
         #: Receive buffer: ``socket.recvfrom_into(rx)``, then ``step(nbytes, now)``.
         self.rx = link[_A_RX:_A_OUT]
         self.datagram = fastlink.StateDatagram(out=link[_A_OUT:_A_F32], scratch=link[_A_F32:_A_REC].view(np.float32))
@@ -227,7 +229,7 @@ class HotPath:
         deadline for the next state (NaN when paced: the caller's ``sent_state`` at the send). Positional: it runs
         every exchange."""
         w = self.world
-        return _step(self._link, self.state, self._f, self._iv, w.wind_block, w.noise.block, nbytes, now, early)
+        return _step(self._link, self._f, self._iv, w.wind_block, w.noise.block, nbytes, now, early)
 
     def put_record(self, t_us: int, head: tuple[int, int, bool, bool]) -> int:
         """The general path's /sim/state record of state ``t_us``: ``head`` (t_us, case_t_us, released, landed)
@@ -282,7 +284,6 @@ def _probe(fn) -> list:
         hot.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
         ls.sent_state(0.001 * k)
         w = world
-        code = fn(hot._link, hot.state, w.arena, w.int_state, w.wind_block, w.noise.block, len(data),
-                  0.001 * k + 0.0003, 1)
+        code = fn(hot._link, w.arena, w.int_state, w.wind_block, w.noise.block, len(data), 0.001 * k + 0.0003, 1)
         got += [*code, *w.arena.tolist(), *w.int_state.tolist(), *hot._link[_A_OUT:].tolist(), *hot.state.tobytes()]
     return got
