@@ -113,8 +113,7 @@ class LinkServer:
         self.parser = Parser(hot_ids=(plantlink.ID_CONTROLS,))
         self.general = GeneralPath(world=self.sim, hot=self.hot, parser=self.parser, logging=log is not None)
         self.duration_us = None if duration_s is None else round(duration_s * 1e6)
-        if self.duration_us is not None:
-            r["duration_us"] = self.duration_us
+        r["duration_us"] = hotpath.NEVER_US if self.duration_us is None else self.duration_us
         r["paced"] = self.pacer.speed > 0.0
         # The lockstep's deadline as the loop knows it, and whether the step already started the next state's wait.
         self._deadline_s = math.inf
@@ -163,10 +162,13 @@ class LinkServer:
         while not self.stopping:
             if not self._poller.wait(time.monotonic(), _IDLE_WAIT_S, 0.0, True):
                 continue
-            got = self._recv()
-            if got is None:
+            try:
+                data, addr = self.sock.recvfrom(_RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
                 continue
-            data, addr = got
+            except OSError:
+                self._r["recv_errors"] += 1
+                continue
             if self.parser.feed(data):
                 self.peer = addr
                 self.lockstep.heard(time.monotonic())
@@ -312,12 +314,8 @@ class LinkServer:
         self._state_length = n
         if code & GPS_DUE:  # the GPS divider: one fix every 1 / gps.rate_hz s of simulated time
             self.flush_log()  # the fix's record goes after the records before it
-            gps, r, enc = self.gps, self._r, self.encoder
-            enc.seq = int(r["seq"])
-            self.state_bytes = self._out_view[:n].tobytes() + gps.frame(  # type: ignore[union-attr]
-                t_us + self.period_us, self.sim.t_us, self.sim.state)
-            r["seq"] = enc.seq
-            r["gps_due_us"] = gps.next_us  # type: ignore[union-attr]
+            self.state_bytes = self.gps.append(self.state_bytes, t_us + self.period_us,  # type: ignore[union-attr]
+                                               world=self.sim, record=self._r)
             self._state_length = -1
         if code & DONE:
             self.stopping = True
@@ -352,15 +350,6 @@ class LinkServer:
             self.sock.sendto(data, self.peer)
         except OSError:
             self._r["send_errors"] += 1  # a lost packet as far as lockstep is concerned: the resend timer covers it
-
-    def _recv(self) -> tuple[bytes, Any] | None:
-        try:
-            return self.sock.recvfrom(_RECV_BYTES)
-        except (BlockingIOError, InterruptedError):
-            return None
-        except OSError:
-            self._r["recv_errors"] += 1
-            return None
 
     def _event(self, event: str, text: str, *, t_us: int | None = None) -> None:
         self.events.event(event, text, t_us=self.lockstep.t_us if t_us is None else t_us, case_t_us=self.sim.t_us)

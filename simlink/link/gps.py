@@ -84,3 +84,13 @@ class GpsLink:
                                     lon_deg=fix.lon_deg, alt_m=fix.alt_m, vel_ned_mps=(vn, ve, -vu),
                                     eph_cm=fix.eph_cm, epv_cm=fix.epv_cm, cog_cdeg=fix.cog_cdeg,
                                     satellites=fix.satellites)
+
+    def append(self, datagram: bytes | memoryview, t_us: int, *, world: Any, record: Any) -> bytes:
+        """The state datagram of ``t_us`` with the fix of ``world``'s true state appended (``frame``), numbered
+        after the datagram's frames from the link record's ``seq``, which it advances; the record's ``gps_due_us``
+        becomes the next fix's time."""
+        self.encoder.seq = int(record["seq"])
+        out = bytes(datagram) + self.frame(t_us, world.t_us, world.state)
+        record["seq"] = self.encoder.seq
+        record["gps_due_us"] = self.next_us
+        return out
