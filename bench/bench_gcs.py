@@ -6,7 +6,7 @@ setpoints, through the client's receive path and, as the baseline in the same ru
 The telemetry is what fc sends on the API link while ``Vehicle.fly`` streams (``API_RATES_HZ``, ATTITUDE and
 LOCAL_POSITION_NED at 50 Hz, CASE_T0 at 1 Hz), scheduled by fc's own ``Streams`` and encoded by its ``Outbox``,
 the streams due at one tick in one datagram. Per 20 ms of simulated time this process sends that time's
-datagrams to the client's socket, then runs the loop of ``fly()`` on them (``Vehicle._recv_all`` until they are
+datagrams to the client's socket, then runs the loop of ``fly()`` on them (``Vehicle.recv_all`` until they are
 handled, the vehicle clock from ATTITUDE/LOCAL_POSITION_NED, a SET_POSITION_TARGET_LOCAL_NED per 20 ms of it). CPU time
 (``time.process_time``) per simulated second / 500 exchanges; best of ``--repeat``. The wake-ups of a real
 flight (one per datagram) are not in it: bench_stack's ``gcs (this)`` line has them.
@@ -115,9 +115,9 @@ def fly_on(vehicle: Vehicle, chunks: list[list[bytes]], counts: list[int]) -> fl
         c0 = time.process_time()
         mav = vehicle.conn.mav
         goal = mav.total_packets_received + count
-        while mav.total_packets_received < goal:  # Vehicle._fly's loop
-            vehicle._pose_seen = False
-            if not vehicle._recv_all(1.0) or not vehicle._pose_seen:
+        while mav.total_packets_received < goal:  # stream.fly_leg's loop
+            vehicle.pose_seen = False
+            if not vehicle.recv_all(1.0) or not vehicle.pose_seen:
                 continue
             t_ms = vehicle.time_boot_ms - t0_ms
             while k * period_ms <= t_ms:
@@ -137,7 +137,7 @@ def fly_on(vehicle: Vehicle, chunks: list[list[bytes]], counts: list[int]) -> fl
 def measure(lean: bool, chunks: list[list[bytes]], counts: list[int]) -> float:
     vehicle = Vehicle("udpin:127.0.0.1:0")
     if not lean:
-        vehicle._rx = None  # mavutil.recv_match, as before the lean path
+        vehicle.receiver = None  # mavutil.recv_match, as before the lean path
     try:
         return fly_on(vehicle, chunks, counts)
     finally:

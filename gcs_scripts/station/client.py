@@ -29,7 +29,6 @@ from pymavlink import mavutil
 from fc.control.samples import Setpoint
 from gcs_scripts.station.receive import Receiver, lean_writer, time_boot_ms_of
 from sitl_common import frames
-from sitl_common.startup import mark
 
 mavlink = mavutil.mavlink
 
@@ -101,11 +100,12 @@ class Vehicle:
         # kind of connection goes through mavutil.recv_match.
         conn = self.conn
         lean = isinstance(conn, mavutil.mavudp) and conn.udp_server
-        self._rx: Receiver | None = Receiver(conn) if lean else None
+        #: The lean receive path (None: mavutil.recv_match).
+        self.receiver: Receiver | None = Receiver(conn) if lean else None
         if lean:  # its sends (setpoints, heartbeats) without mavudp.write's per-call bookkeeping
             conn.write = lean_writer(conn)
         self._queue: deque[Any] = deque()  # messages of the datagrams read, not yet handed out
-        self._pose_seen = False  # an ATTITUDE or LOCAL_POSITION_NED was handled (fly()'s loop resets it)
+        self.pose_seen = False  # an ATTITUDE or LOCAL_POSITION_NED was handled (fly()'s loop resets it)
 
     @property
     def local_port(self) -> int:
@@ -127,7 +127,7 @@ class Vehicle:
                 if t is not None and t > self.time_boot_ms:
                     self.time_boot_ms = t
                 if kind != "NAMED_VALUE_INT":
-                    self._pose_seen = True
+                    self.pose_seen = True
             if kind == "HEARTBEAT" and msg.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1:
                 self.target_system = msg.get_srcSystem()
                 self.target_component = msg.get_srcComponent()
@@ -138,7 +138,7 @@ class Vehicle:
         if self.on_message is not None:
             self.on_message(msg)
 
-    def _recv_all(self, timeout_s: float) -> bool:
+    def recv_all(self, timeout_s: float) -> bool:
         """Handle the messages of the next datagram (with the lean path; else the next message) and any still
         queued; False after ``timeout_s`` of silence. fly()'s loop: its decisions follow the vehicle clock,
         which is the same for every message of one datagram."""
@@ -158,7 +158,7 @@ class Vehicle:
         queue = self._queue
         if queue:
             return True
-        rx = self._rx
+        rx = self.receiver
         if rx is None:
             msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
             if msg is None:
@@ -438,81 +438,18 @@ class Vehicle:
         collector leaves the objects that existed before the flight alone while it streams (``gc.freeze``): in a
         big process (a pytest session) one full collection took 87 ms.
         """
+        from gcs_scripts.station.stream import fly_leg  # (it imports this module)
+
         sync = self.sync if sync is None else sync
         frozen_before = gc.get_freeze_count() > 0
         gc.freeze()
         try:
             if sync:
                 self.set_param_int("SIM_OF_WAIT", 1)
-            self._fly(trajectory, duration_s=duration_s, rate_hz=rate_hz, lead_s=lead_s, pre_arm_s=pre_arm_s,
-                      timeout_s=timeout_s)
+            fly_leg(self, trajectory, duration_s=duration_s, rate_hz=rate_hz, lead_s=lead_s, pre_arm_s=pre_arm_s,
+                    timeout_s=timeout_s)
             if sync:
                 self.set_param_int("SIM_OF_WAIT", 0)  # done: the vehicle waits for no more samples
         finally:
             if not frozen_before:  # the caller's own frozen objects stay frozen
                 gc.unfreeze()
-
-    def _offboard_now(self) -> bool:
-        hb = self.last.get("HEARTBEAT")
-        return hb is not None and self.armed and (hb.custom_mode >> 16) & 0xFF == PX4_MAIN_OFFBOARD
-
-    def _fly(self, trajectory: Callable[[float], Setpoint], *, duration_s: float, rate_hz: float, lead_s: float,
-             pre_arm_s: float, timeout_s: float) -> None:
-        """One leg. Disarmed: the first leg (stream, OFFBOARD, arm; its t = 0 is the arming, CASE_T0). Armed: a
-        chained leg, flown on from wherever the vehicle is, its t = 0 the moment it starts (no re-arming; OFFBOARD
-        again first if the vehicle is in another mode)."""
-        chained = self.armed
-        if not chained:
-            self.case_t0_ms = None
-        # Only what this loop uses, at its own rate (as MAVSDK and QGC ask for their streams): at --speed max a
-        # script that has to parse the onboard profile's 100 Hz ATTITUDE and LOCAL_POSITION_NED falls behind
-        # the vehicle, and every setpoint it sends is late by its backlog.
-        for message_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
-            self.set_message_rate(message_id, rate_hz)
-        period_ms = 1000.0 / rate_hz
-        lead_ms = round(lead_s * 1000.0)
-        deadline = time.monotonic() + timeout_s
-        start_ms = None
-        next_ms = -math.inf
-        while not self._offboard_now():  # pre-OFFBOARD stream of the trajectory's first sample
-            msg = self.recv(0.5)
-            if time.monotonic() > deadline:
-                raise ClientError("timed out streaming pre-arm setpoints")
-            if msg is None or msg.get_type() not in ("LOCAL_POSITION_NED", "ATTITUDE"):
-                continue
-            start_ms = self.time_boot_ms if start_ms is None else start_ms
-            if self.time_boot_ms >= next_ms:
-                next_ms = self.time_boot_ms + period_ms
-                self.send_setpoint(trajectory(0.0), stamp_ms=self.time_boot_ms)
-            if self.time_boot_ms - start_ms >= pre_arm_s * 1000.0:
-                break
-        if not self._offboard_now():
-            self.set_offboard()
-        if chained:
-            t0_ms = self.time_boot_ms  # this leg's t = 0
-        else:
-            self.send_setpoint(trajectory(0.0), stamp_ms=self.time_boot_ms)
-            mark("fly:offboard")
-            self.arm()
-            self.wait_for(lambda m: self.case_t0_ms is not None, timeout_s=30.0, what="CASE_T0")
-            mark("fly:armed")
-            assert self.case_t0_ms is not None
-            t0_ms = self.case_t0_ms
-        sent_ms = float(self.time_boot_ms - t0_ms)  # leg time (ms) of the last sample sent
-        k = 0
-        while k * period_ms <= sent_ms + lead_ms:  # catch up: every sample from the leg's start to the lead
-            self.send_setpoint(trajectory(k * period_ms * 1e-3), stamp_ms=t0_ms + round(k * period_ms))
-            k += 1
-        while True:
-            if time.monotonic() > deadline:
-                raise ClientError(f"timed out flying {duration_s} s of leg time")
-            self._pose_seen = False
-            if not self._recv_all(1.0) or not self._pose_seen:
-                continue
-            t_case = (self.time_boot_ms - t0_ms) * 1e-3
-            self.leg_time_s = t_case
-            if t_case >= duration_s:
-                return
-            while k * period_ms <= t_case * 1000.0 + lead_ms:
-                self.send_setpoint(trajectory(k * period_ms * 1e-3), stamp_ms=t0_ms + round(k * period_ms))
-                k += 1

@@ -37,7 +37,7 @@ class Pair:
                                               robust_parsing=True)
         self.tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.tx.bind(("127.0.0.1", 0))
-        assert self.v._rx is not None
+        assert self.v.receiver is not None
 
     def send(self, data: bytes, timeout_s: float = 2.0) -> tuple[list[Any], list[Any]]:
         """``data`` to both; (the client's messages, the reference's)."""
@@ -111,7 +111,7 @@ def test_every_telemetry_message_equals_recv_match_s_and_streams_stay_undecoded(
     frames = telemetry(ob, 12_340)
     got, want = pair.send(b"".join(frames))  # one datagram, as fc sends the streams due at one tick
     assert len(got) == len(want) == len(frames)
-    rx = pair.v._rx
+    rx = pair.v.receiver
     assert rx is not None and rx.lean_datagrams == 1
     # Streamed messages arrive undecoded; the client's clock was read from ATTITUDE's frame.
     att = pair.v.last["ATTITUDE"]
@@ -156,7 +156,7 @@ def test_truncated_payloads_and_a_sequence_gap_are_read_as_mavutil_reads_them(pa
 
 def test_damaged_v1_signed_and_partial_datagrams_take_mavutil_s_path(pair: Pair) -> None:
     ob = Outbox(1)
-    rx = pair.v._rx
+    rx = pair.v.receiver
     assert rx is not None
     good = ob.attitude(50, (0.1, 0.2, 0.3), (0.0, 0.0, 0.0))
     bad = bytearray(ob.local_position_ned(50, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0)))
@@ -196,7 +196,7 @@ def test_damaged_v1_signed_and_partial_datagrams_take_mavutil_s_path(pair: Pair)
 def test_recv_returns_none_after_its_timeout_of_silence() -> None:
     v = Vehicle("udpin:127.0.0.1:0")
     try:
-        assert v._rx is not None and v.recv(0.05) is None
+        assert v.receiver is not None and v.recv(0.05) is None
     finally:
         v.close()
 
@@ -204,7 +204,7 @@ def test_recv_returns_none_after_its_timeout_of_silence() -> None:
 def test_connections_other_than_a_listening_udp_port_use_recv_match() -> None:
     v = Vehicle("udpout:127.0.0.1:9")
     try:
-        assert v._rx is None and v.recv(0.05) is None
+        assert v.receiver is None and v.recv(0.05) is None
     finally:
         v.close()
 
