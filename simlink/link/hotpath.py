@@ -85,6 +85,8 @@ NEVER_US = 1 << 62
 RX_BYTES = 65536
 #: The /sim/state record (``fastlink.STATE_FORMAT``): the four leading integers (as float64) and the body.
 RECORD_VALUES = fastlink.STATE_FORMAT.width
+_V_T, _V_CASE_T, _V_RELEASED, _V_LANDED = (fastlink.STATE_FORMAT.offset(name)
+                                           for name in ("t_us", "case_t_us", "released", "landed"))
 RECORD_BYTES = RECORD_HEAD_BYTES + RECORD_VALUES * 8
 #: The log area: records for one hand-off of the log writer's buffer.
 LOG_BYTES = 128 * 1024
@@ -138,7 +140,7 @@ def _step(link, f, iv, wind_block, noise_block, nbytes, now, early):
         return GENERAL, 0.0
     period = r["period_us"]
     values = link[_A_REC:_A_LOG].view(np.float64)
-    rec = values[4:]
+    rec = values[fastlink.RECORD_HEAD:]
     zd, sc, hi, size = wk.arena_offsets(n, iv[wk.I_R])
     s = f[wk.F_S:wk.F_S + wk.S_SIZE]
     p = f[wk.F_P:wk.F_P + wk.P_SIZE]
@@ -146,10 +148,10 @@ def _step(link, f, iv, wind_block, noise_block, nbytes, now, early):
     log = r["log"]
     landed0 = iv[wk.I_LANDED]
     if log:  # the record's head (the instant the exchange starts from) and body before the exchange
-        values[0] = t_us
-        values[1] = iv[wk.I_T]
-        values[2] = 1.0 if released else 0.0
-        values[3] = 1.0 if landed0 != 0 else 0.0
+        values[_V_T] = t_us
+        values[_V_CASE_T] = iv[wk.I_T]
+        values[_V_RELEASED] = 1.0 if released else 0.0
+        values[_V_LANDED] = 1.0 if landed0 != 0 else 0.0
         record_before(rec, s, wind_block[iv[wk.I_WIND]], iv[wk.I_DROPPED] != 0)
     if released:
         if iv[wk.I_TURBULENT] != 0:
@@ -219,7 +221,7 @@ class HotPath:
         self.rx = link[_A_RX:_A_OUT]
         self.datagram = fastlink.StateDatagram(out=link[_A_OUT:_A_F32], scratch=link[_A_F32:_A_REC].view(np.float32))
         self.values = link[_A_REC:_A_LOG].view(np.float64)
-        self.record = fastlink.StateRecord(body=self.values[4:])
+        self.record = fastlink.StateRecord(body=self.values[fastlink.RECORD_HEAD:])
         self.log_area = link[_A_LOG:_A_SIZE]
 
     def step(self, nbytes: int, now: float, early: int = 0) -> tuple[int, float]:
@@ -234,7 +236,7 @@ class HotPath:
     def put_record(self, t_us: int, head: tuple[int, int, bool, bool]) -> int:
         """The general path's /sim/state record of state ``t_us``: ``head`` (t_us, case_t_us, released, landed)
         and :attr:`record`'s body into the log area. Returns ``LOG_FULL`` or 0."""
-        self.values[:4] = head
+        self.values[:fastlink.RECORD_HEAD] = head
         return put_state_record(self._link, self.r, t_us)
 
     def take_log(self) -> memoryview | None:
