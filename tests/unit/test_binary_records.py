@@ -373,3 +373,13 @@ def test_the_child_takes_a_nan_in_an_integer_field_of_a_json_or_derived_record(t
     assert logwriter.serve(str(path), io.BufferedReader(io.BytesIO(bytes(data)))) == 0
     got = {t: r for t, _, r in read_messages(path)}
     assert math.isnan(got["/fc/tick"]["t_us"]) and got["/j"] == {"t_us": None, "x": [1.0, 2.0]}
+
+
+def test_a_fields_offset_is_its_first_value_among_the_flat_values() -> None:
+    """RecordFormat.offset: where simlink's compiled record writers put each field of /sim/state (the order and
+    widths of STATE_FORMAT's msgdef above); an unknown name raises."""
+    assert [STATE_FORMAT.offset(name) for name in ("t_us", "landed", "state", "d", "controls", "applied", "meas",
+                                                   "wind", "dropped")] == [0, 3, 4, 16, 22, 26, 30, 42, 45]
+    assert STATE_FORMAT.width == 46
+    with pytest.raises(KeyError, match="no field 'x'"):
+        STATE_FORMAT.offset("x")
