@@ -111,7 +111,7 @@ class LinkServer:
         sock.setblocking(False)
         self.encoder = Encoder(system_id, component_id)
         self.parser = Parser(hot_ids=(plantlink.ID_CONTROLS,))
-        self.general = GeneralPath(world=self.sim, hot=self.hot, parser=self.parser, logging=log is not None)
+        self.general = GeneralPath(world=self.sim, hot=self.hot, parser=self.parser, events=events)
         self.duration_us = None if duration_s is None else round(duration_s * 1e6)
         r["duration_us"] = hotpath.NEVER_US if self.duration_us is None else self.duration_us
         r["paced"] = self.pacer.speed > 0.0

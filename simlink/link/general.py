@@ -19,6 +19,7 @@ import numpy as np
 
 from mavlean import Parser
 from simlink.link import fastlink
+from simlink.link.events import Events
 from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, HotPath
 from simlink.world.pipeline import World
 from sitl_common import plantlink
@@ -29,26 +30,30 @@ Controls = tuple[float, float, float, float]
 class GeneralPath:
     """The general path over one World and the compiled exchange's buffers (``hot``)."""
 
-    __slots__ = ("_damping", "_env_rows", "_gravity", "hot", "logging", "parser", "world")
+    __slots__ = ("_damping", "_env_rows", "_gravity", "_rotors_refused", "events", "hot", "logging", "parser",
+                 "world")
 
-    def __init__(self, *, world: World, hot: HotPath, parser: Parser, logging: bool) -> None:
-        """``logging``: each exchange appends its ``/sim/state`` record to the log area."""
+    def __init__(self, *, world: World, hot: HotPath, parser: Parser, events: Events) -> None:
+        """``events``: where a refusal is stated; with a log, each exchange appends its ``/sim/state`` record to the
+        log area."""
         self.world = world
         self.hot = hot
         self.parser = parser
-        self.logging = logging
+        self.events = events
+        self.logging = events.log is not None
+        self._rotors_refused = False  # the plant-link mismatch (rotors) has been stated
         self._env_rows = np.zeros((world.n_steps, 6))  # the injected disturbance per physics step (logged)
         self._damping = np.array(world.damping, dtype=np.float64)
         self._gravity = world.params.gravity_mps2
 
     def frames(self, data: bytes) -> Sequence[Any] | None:
-        """The frames of one datagram: fc's plain reply already decoded (a ``(t_us, controls, armed)`` tuple,
-        counted in the parser's ``frames`` as if it had seen it), else the parser's frames; None (counted in
-        ``bad_datagrams``) when it holds no valid frame."""
+        """The frames of one datagram: fc's plain reply already decoded (a ``(t_us, controls, armed, frame
+        bytes)`` tuple, counted in the parser's ``frames`` as if it had seen it), else the parser's frames; None
+        (counted in ``bad_datagrams``) when it holds no valid frame."""
         fast = fastlink.read_controls(data)
         if fast is not None:
             self.parser.frames += 1
-            return (fast,)
+            return ((*fast, data),)
         frames = self.parser.feed(data)
         if not frames:
             self.hot.r["bad_datagrams"] += 1
@@ -58,22 +63,31 @@ class GeneralPath:
     def controls(self, frames: Sequence[Any]) -> Iterator[tuple[int, Controls, bool]]:
         """The controls of each HIL_ACTUATOR_CONTROLS among ``frames`` (``frames``' output), in order: ``(t_us,
         controls, armed)``; other messages are counted in ``other_frames``, NaN controls (they would poison the
-        plant for good: refused like a lost reply) in ``invalid_controls``."""
+        plant for good: refused like a lost reply) and controls for the other vehicle model (rotor commands for
+        virtual inputs or back: never flown, stated once) in ``invalid_controls``."""
         r = self.hot.r
         id_controls = plantlink.ID_CONTROLS
+        rotors = self.world.rotors
         for frame in frames:
             if type(frame) is tuple:
-                decoded = frame
+                t_us, controls, armed, raw = frame
             elif frame.msg_id != id_controls:
                 r["other_frames"] += 1
                 continue
             else:
-                decoded = plantlink.decode_controls(frame)
-            c0, c1, c2, c3 = decoded[1]
+                (t_us, controls, armed), raw = plantlink.decode_controls(frame), frame.raw
+            c0, c1, c2, c3 = controls
             if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
                 r["invalid_controls"] += 1
                 continue
-            yield decoded
+            if plantlink.controls_rotors(raw) != rotors:
+                r["invalid_controls"] += 1
+                if not self._rotors_refused:
+                    self._rotors_refused = True
+                    self.events.event("plant link mismatch", plantlink.rotors_mismatch(rotors),
+                                      t_us=int(r["t_us"]), case_t_us=self.world.t_us)
+                continue
+            yield t_us, controls, armed
 
     def exchange(self, t_us: int, controls: Controls, armed: bool) -> int:
         """Controls for state ``t_us`` accepted (the lockstep advanced; the World released by the caller if they

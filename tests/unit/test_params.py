@@ -25,8 +25,6 @@ from fc.params import (
     ParamServer,
     ParamStore,
     describe_table,
-    ftp_nak,
-    ftp_reply_payload,
     hash_check,
     storage_command,
     value_from_wire,
@@ -61,7 +59,7 @@ def _yaml_default(path: str) -> Any:
 def test_every_config_leaf_has_exactly_one_parameter() -> None:
     assert UNNAMED == ()
     assert sorted(d.path for d in CONFIG_PARAMS) == sorted(_schema_leaves())
-    assert len(CONFIG_PARAMS) == 67
+    assert len(CONFIG_PARAMS) == 80  # 67 + CA_ROTOR_COUNT and CA_ROTOR0..3_PX/PY/KM
 
 
 def test_names_are_short_unique_ascii_upper_case() -> None:
@@ -133,13 +131,18 @@ def test_failsafe_block() -> None:
 
 
 def test_failsafe_actions_cover_px4s_documented_values() -> None:
-    """Every value PX4 documents for COM_OBL_RC_ACT (0..7) and NAV_DLL_ACT (0, 1, 2, 3, 5, 6) is either one fc
-    flies (fc.failsafe maps each to an action) or refused with a reason: none is silently another action."""
+    """Every value PX4 documents for COM_OBL_RC_ACT (0..7), NAV_DLL_ACT (0, 1, 2, 3, 5, 6), GF_ACTION (0..5) and
+    RTL_TYPE (0..3) is either one fc flies (fc.failsafe and fc.fence map each to an action) or refused with a
+    reason: none is silently another action."""
     from fc.failsafe import DLL_ACTIONS, OBL_ACTIONS
 
     by = {d.name: d for d in FAILSAFE_PARAMS}
+    from fc.fence import GF_ACTIONS, GF_NONE, GF_WARNING
+
     for name, documented, flown in (("COM_OBL_RC_ACT", range(8), OBL_ACTIONS),
-                                    ("NAV_DLL_ACT", (0, 1, 2, 3, 5, 6), {0: None, **DLL_ACTIONS})):
+                                    ("NAV_DLL_ACT", (0, 1, 2, 3, 5, 6), {0: None, **DLL_ACTIONS}),
+                                    ("GF_ACTION", range(6), {GF_NONE: None, GF_WARNING: None, **GF_ACTIONS}),
+                                    ("RTL_TYPE", range(4), {0: None})):
         d = by[name]
         assert d.values is not None and d.refused is not None
         assert set(d.values) == set(flown), name
@@ -190,6 +193,8 @@ def test_set_in_range_changes_the_config() -> None:
         ("COM_OBL_RC_ACT", 8, "COM_OBL_RC_ACT 8: not one of 0, 3, 4, 5, 7"),
         ("NAV_DLL_ACT", 5, "NAV_DLL_ACT 5: Terminate unsupported"),
         ("NAV_DLL_ACT", 4, "NAV_DLL_ACT 4: not one of 0, 1, 2, 3, 6"),
+        ("GF_ACTION", 4, "GF_ACTION 4: Terminate unsupported"),
+        ("RTL_TYPE", 2, "RTL_TYPE 2: mission path unsupported"),
         ("ESO_OUT", "velocity", "not one of position, filtered_velocity"),
         ("NO_SUCH_PARAM", 1.0, "unknown parameter NO_SUCH_PARAM"),
         ("POS_KP_Z", "abc", "not a number"),
@@ -423,20 +428,3 @@ def test_storage_command(tmp_path: Path) -> None:
     out = storage_command(store, 0, load_path=None, save_path=save)
     assert out.result == mavlink.MAV_RESULT_FAILED and "POS_KP_Y" in (out.text or "")
     assert storage_command(store, 3, load_path=None, save_path=save).result == mavlink.MAV_RESULT_UNSUPPORTED
-
-
-@pytest.mark.parametrize(("opcode", "reply", "error"), [(4, 129, 10), (15, 129, 4), (3, 129, 10), (6, 129, 9),
-                                                        (1, 128, None), (2, 128, None), (99, 129, 7)])
-def test_ftp_answer(opcode: int, reply: int, error: int | None) -> None:
-    request = struct.pack("<HBBBBBBI", 41, 3, opcode, 0, 0, 0, 0, 0) + b"@PARAM/param.pck"
-    payload = ftp_reply_payload(request)
-    assert len(payload) == 251
-    seq, session, op, size, req_opcode = struct.unpack_from("<HBBBB", payload)
-    assert (seq, session, op, req_opcode) == (42, 3, reply, opcode)
-    if error is None:
-        assert size == 0
-    else:
-        assert size == 1 and payload[12] == error
-    frame = ftp_nak(Encoder(1, 1), request, 255, 230)
-    msg = mavlink.MAVLink(None, 255, 230).decode(bytearray(frame))
-    assert (msg.target_system, msg.target_component) == (255, 230) and bytes(msg.payload) == payload
