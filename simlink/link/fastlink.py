@@ -276,7 +276,7 @@ def read_controls(data: bytes) -> tuple[int, tuple[float, float, float, float], 
     """``plantlink.decode_controls`` of fc's plain reply, a datagram that is exactly one unsigned MAVLink 2
     HIL_ACTUATOR_CONTROLS frame (``controls_frame``, compiled: the hot path's own check); None for anything else,
     which the caller gives to the parser (whose ``frames`` counter it then advances by one itself on success, see
-    ``LinkServer._on_datagram``)."""
+    ``simlink.link.general.GeneralPath.frames``)."""
     ok, t_us, c0, c1, c2, c3, armed = controls_frame(data, len(data), _READ_SCRATCH)
     if not ok:
         return None

@@ -3,9 +3,10 @@ datagram and the ``/sim/state`` record out, in one compiled call over the link's
 
 The link's per-exchange state lives once, in one record of ``LINK`` (a structured dtype naming every field: the
 lockstep's ``simlink.link.lockstep.FIELDS``, the frames' sequence number, the counters, the log buffer's fill, the GPS
-and duration marks). ``Lockstep`` and ``LinkServer``'s counters are typed views of that record; the compiled step
-reads and writes the same memory. Its buffers live in one uint8 arena (receive buffer, state datagram, float32
-scratch, the record's 46 float64, the log area) whose offsets are derived from the sizes.
+and duration marks). ``Lockstep`` and ``LinkServer.seq`` are typed views of that record; the compiled step
+reads and writes the same memory. The record and the buffers live in one uint8 arena (the record, receive
+buffer, state datagram, float32 scratch, the ``/sim/state`` values, the log area) whose offsets are derived from
+the sizes, so the step unboxes one array for all of them.
 
 Per exchange ``LinkServer`` (``simlink.app``) receives fc's reply into :attr:`HotPath.rx` and, when it comes from
 the peer, calls :meth:`HotPath.step`, which
@@ -14,7 +15,7 @@ the peer, calls :meth:`HotPath.step`, which
   (``fastlink.controls_frame``, CRC included) for ``t_us``, finite controls, no release (the first armed
   controls), no compute delay, no disturbance over this exchange or the last one, no wind or noise block to
   refill (Python draws those); anything else returns ``GENERAL`` *before it changes anything*: the general path
-  (parser, ``Lockstep.on_controls``, ``World.exchange``) takes it,
+  (``simlink.link.general``: the parser, ``Lockstep.on_controls``, ``World.exchange``) takes it,
 - runs the world's exchange (``simlink.world.kernel.exchange``, the compiled step ``World.exchange`` calls, on the
   World's own arrays) and advances case time and the blocks' row counts as ``World.exchange`` does,
 - writes the state datagram of ``t_us + period`` (``fastlink.write_datagram``, sequence numbers and CRCs included),
