@@ -11,6 +11,8 @@
   tracking error per leg (``gcs_scripts.station.mission``).
 - ``sitl campaign run SPEC.yaml --out DIR`` / ``report DIR`` / ``replay DIR RUN_ID``: many flights from a spec
   (``gcs_scripts/campaign``).
+- ``sitl tune SPEC.yaml --out DIR``: gains that hold over a distribution of worlds (Optuna over campaigns):
+  tuned.yaml, report.md (``gcs_scripts/experiments/tune``).
 - ``sitl analyze [--config F] [--world W] [--controller C] [--case N]``: per channel, the paper's circle
   criterion and the loop linearised at hover with the world's lags and delays (poles, margins, noise gain).
 """
@@ -40,7 +42,8 @@ def _paper(args: argparse.Namespace) -> int:
     metrics = run_paper(Path(args.out), mode="in-process" if args.in_process else "sitl",
                         cases=tuple(args.case or PAPER_CASES), fc_config=args.fc_config,
                         sim_config=args.sim_config, cases_file=args.cases, speed=args.speed, pin=not args.no_pin,
-                        world=args.world, jobs=args.jobs)
+                        world=args.world, controllers=tuple(args.controller) if args.controller else None,
+                        jobs=args.jobs)
     rows = evaluate(metrics)
     met = sum(r["passed"] for r in rows)
     print(f"{met} of {len(rows)} checks passed; see {Path(args.out) / 'report.md'}")
@@ -88,6 +91,10 @@ def _up(args: argparse.Namespace) -> int:
         except SigningKeyError as exc:
             print(f"sitl up: {exc}", file=sys.stderr)
             return 2
+    if args.fc_config is not None:
+        from fc.config import load_config as load_fc_config
+
+        load_fc_config(args.fc_config)  # refused here, naming key and range, before anything starts
     home = None
     if args.home is not None:
         from fc.geo import GeoError, parse_home
@@ -99,7 +106,8 @@ def _up(args: argparse.Namespace) -> int:
             return 2
     return sitl_up(instances=args.instances, speed=args.speed, log_dir=Path(args.log_dir) if args.log_dir else None,
                    pin=not args.no_pin, signing_key=key, world=args.world, free_ports=args.free_ports,
-                   foxglove_port=args.foxglove, home=home)
+                   foxglove_port=args.foxglove, home=home,
+                   fc_config=Path(args.fc_config) if args.fc_config else None)
 
 
 def _log(args: argparse.Namespace) -> int:
@@ -171,8 +179,13 @@ def main(argv: list[str] | None = None) -> int:
     paper.add_argument("--sim-config", help="plant YAML over simlink/defaults.yaml")
     paper.add_argument("--cases", help="cases YAML over gcs_scripts/experiments/cases.yaml")
     paper.add_argument("--world", default="ideal", help=WORLD_HELP + " (default: ideal, the paper's world; "
-                       "any other also flies PD+ESO robust)")
+                       "any other flies PD lag-tuned, PD+ESO and PD+ESO robust: each the same configuration in "
+                       "every world)")
     paper.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
+    paper.add_argument("--controller", action="append", metavar="NAME|FILE",
+                       help="fly this controller (repeatable): a name of the case book or an fc YAML such as sitl "
+                            "tune's tuned.yaml (default: PD and PD+ESO in the ideal world; PD lag-tuned, PD+ESO and "
+                            "PD+ESO robust in any other)")
     paper.add_argument("--jobs", type=_positive_int, default=None,
                        help="SITL flights at once (default: one per CPU; each flight's pair on its own CPU)")
     paper.set_defaults(func=_paper)
@@ -181,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument("--speed", default="1", help="1 = real time (default), max = as fast as possible")
     up.add_argument("--log-dir", help="write sim.mcap and fc.mcap per vehicle here")
     up.add_argument("--world", default=None, help=WORLD_HELP + " (default: ideal)")
+    up.add_argument("--fc-config", metavar="FILE", help="every fc's configuration (sitl-fc --config), e.g. a "
+                    "controller as flown (a campaign's controllers/*.yaml) or sitl tune's tuned.yaml")
     up.add_argument("--no-pin", action="store_true", help=NO_PIN_HELP)
     up.add_argument("--signing-key", metavar="FILE",
                     help="MAVLink 2 signing with the key in FILE (64 hexadecimal characters), passed to every fc")
@@ -227,6 +242,9 @@ def main(argv: list[str] | None = None) -> int:
     from gcs_scripts.experiments.campaign.cli import add_parser as add_campaign
 
     add_campaign(sub)
+    from gcs_scripts.experiments.tune.cli import add_parser as add_tune
+
+    add_tune(sub)
     args = parser.parse_args(argv)
     try:
         return args.func(args)
