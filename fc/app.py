@@ -40,6 +40,7 @@ from fc.commander import (
 )
 from fc.config import ConfigError, FcConfig, load_config
 from fc.control import kernel as ck
+from fc.failure_injection import FailureInjection
 from fc.gcs_service import GcsServices
 from fc.geo import DEFAULT_HOME, GeoError, parse_home
 from fc.log import FcLog
@@ -68,7 +69,7 @@ from fc.periodic import Periodic
 from fc.plantside import PlantSide
 from fc.plantside import counters as plant_counters
 from fc.vehicle import MAV_TYPE_GCS, Vehicle
-from sitl_common import cpus, ports
+from sitl_common import cpus, failures, ports
 from sitl_common.startup import mark, notice
 
 #: Where the GCS and API links bind unless ``--listen`` says otherwise: reachable from this machine only.
@@ -160,6 +161,12 @@ class FlightController:
         self.paced: list[Any] = [self.param_server, self.log_download]
         self.plant_side = PlantSide(v, self.plant, self.out, self.periodic, self.log, wall=wall_clock,
                                     fast_path=fast, may_spin=opts.cpu is None)
+        # MAV_CMD_INJECT_FAILURE (fc.failure_injection): the battery and the links here, the sensors in simlink.
+        self.failures = FailureInjection(params=v.params, battery=v.battery, links=self.links,
+                                         has_gps=lambda: v.gps is not None, plant_up=lambda: v.plant_up,
+                                         send_plant=self.plant.send, encoder=self.plant.outbox.encoder,
+                                         emit=self.out.emit)
+        self.plant_side.on_command_ack = self.failures.on_plant_ack
         if fast:
             mark("fc:verified:exchange")
         self._next_housekeeping = 0.0
@@ -293,7 +300,9 @@ class FlightController:
         handlers = self.handlers
         for req in requests:
             handler = handlers.get(type(req))
-            if handler is not None:
+            if isinstance(req, Command) and req.command == failures.MAV_CMD_INJECT_FAILURE:
+                self.failures.handle(name, req, wall_s=self._wall())
+            elif handler is not None:
                 handler(link, req)
             elif isinstance(req, VEHICLE_REQUESTS) and not (isinstance(req, Command) and req.command in SHELL_COMMANDS):
                 replies = v.handle(req, link=name, wall_s=self._wall())
@@ -317,6 +326,7 @@ class FlightController:
         replies = v.housekeeping(wall_s=now)  # the mission upload's retries; the commander's parameters
         if replies:
             self.out.emit(replies)
+        self.failures.poll(now)  # forwarded failures simlink has not answered yet
         signing = self.services.signing
         if signing is not None:
             signing.advance()

@@ -7,6 +7,8 @@ and the wall time in (no clock is read here):
 - offboard setpoints: lost after ``COM_OF_LOSS_T`` without a sample of either kind (in OFFBOARD); then
   ``COM_OBL_RC_ACT``; the failsafe clears when the stream is back while it still holds;
 - battery: ``COM_LOW_BAT_ACT`` at each new level of the model (``fc.battery``);
+- global position (GPS): lost in a mode that needs it, PX4's mode fallback: land at once;
+- odometry: flagged lost (quality -1) for ``ODOMETRY_TIMEOUT_US``: reported (fc has no other estimate to fly on);
 - escalation: the failsafe's hold of ``COM_FAIL_ACT_T``, then its action (``Commander.failsafe_step``);
 - landed: disarm ``COM_DISARM_LAND`` after the land detector's LANDED (negative: never, as in PX4);
 - plant link: lost while armed, then restored: land.
@@ -18,8 +20,9 @@ that streams in real time is never declared lost because the simulation runs man
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
-from fc.battery import CRITICAL, EMERGENCY, LOW, Battery
+from fc.battery import CRITICAL, EMERGENCY, LOW, UNHEALTHY, Battery
 from fc.commander import (
     ACTION_DISARM,
     ACTION_HOLD,
@@ -28,22 +31,34 @@ from fc.commander import (
     ACTION_RTL,
     LAND,
     LANDED,
+    LOITER,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
+    MISSION,
+    ORBIT,
+    RTL,
+    TAKEOFF,
     Commander,
     LandDetector,
     Outcome,
 )
 from fc.control.cascade import Cascade
+from fc.health import GPS as GPS_BIT
+from fc.health import ODOMETRY_LOST, ODOMETRY_TIMEOUT_US
 from fc.setpoint import SetpointStore
 
 #: What each supported COM_OBL_RC_ACT / NAV_DLL_ACT value does (fc.params' table refuses the others;
 #: NAV_DLL_ACT 0: report only).
 OBL_ACTIONS = {0: ACTION_POSITION, 3: ACTION_RTL, 4: ACTION_LAND, 5: ACTION_HOLD, 7: ACTION_DISARM}
 DLL_ACTIONS = {1: ACTION_HOLD, 2: ACTION_RTL, 3: ACTION_LAND, 6: ACTION_DISARM}
+
+#: The modes PX4 runs only with a global position (its mode requirements): AUTO.MISSION, AUTO.LOITER, AUTO.RTL,
+#: AUTO.TAKEOFF (its altitude is AMSL) and the orbit.
+GLOBAL_POSITION_MODES = (MISSION, LOITER, RTL, TAKEOFF, ORBIT)
+NO_GLOBAL_POSITION = "no global position"
 
 Apply = Callable[..., None]  # apply(outcome, *, command, event=None)
 Notify = Callable[..., None]  # notify(severity, text, event, **detail)
@@ -74,6 +89,9 @@ class FailsafeMonitor:
         self.plant_lost_armed = False
         self.bat_level_seen = 1
         self.landed_since: int | None = None  # when the land detector last said LANDED (armed)
+        self.global_lost = False
+        self.odometry_lost_since: int | None = None  # the first check that saw the odometry flagged lost
+        self.odometry_lost = False
 
     # ---- events ----------------------------------------------------------------------------------------
     def gcs_heartbeat(self, t_us: int, wall_s: float) -> None:
@@ -143,6 +161,51 @@ class FailsafeMonitor:
             self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
         return True
 
+    def global_position_check(self, t: int, *, ok: bool) -> None:
+        """The global position (the GPS receiver's fix, ``fc.health.gps_health``) lost or back. PX4's mode fallback
+        (commander ``Failsafe::checkModeFallback``): a mode that needs it cannot run, nor can its fallback RTL;
+        LAND can (fc's local position, the odometry, is still valid), so the vehicle lands at once (no hold:
+        holding needs the global position too)."""
+        cmd = self.cmd
+        if ok:
+            if self.global_lost:
+                self.global_lost = False
+                self._notify(MAV_SEVERITY_INFO, "GPS regained", "gps_regained")
+            return
+        if not self.global_lost:
+            self.global_lost = True
+            self._notify(MAV_SEVERITY_CRITICAL, "GPS lost: no global position", "gps_lost")
+        if cmd.armed and cmd.mode in GLOBAL_POSITION_MODES:
+            self._apply(cmd.trigger_failsafe(NO_GLOBAL_POSITION, ACTION_LAND, t), command=MAV_CMD_DO_SET_MODE,
+                        event="failsafe")
+            step = cmd.failsafe_step(t, 0)
+            if step is not None:
+                self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+
+    def position_checks(self, t: int, *, gps: Any, health: int, odometry: Any) -> None:
+        """The position sources at this check: ``gps`` the receiver's last fix (None: no receiver, the global
+        position is the odometry's) and SYS_STATUS's ``health`` mask (its GPS bit), ``odometry`` the last state's
+        ODOMETRY fields (None before one)."""
+        if gps is not None:
+            self.global_position_check(t, ok=health & GPS_BIT != 0)
+        if odometry is not None:
+            self.odometry_check(t, flagged_lost=getattr(odometry, "quality", 0) == ODOMETRY_LOST)
+
+    def odometry_check(self, t: int, *, flagged_lost: bool) -> None:
+        """The odometry fc flies on, seen at this check: flagged lost (ODOMETRY quality -1, a dropped or failed
+        sample) or not. Lost once flagged at every check for ODOMETRY_TIMEOUT_US; back at the first good one."""
+        if not flagged_lost:
+            self.odometry_lost_since = None
+            if self.odometry_lost:
+                self.odometry_lost = False
+                self._notify(MAV_SEVERITY_INFO, "Odometry regained", "odometry_regained")
+            return
+        if self.odometry_lost_since is None:
+            self.odometry_lost_since = t
+        if not self.odometry_lost and t - self.odometry_lost_since >= ODOMETRY_TIMEOUT_US:
+            self.odometry_lost = True
+            self._notify(MAV_SEVERITY_CRITICAL, "Odometry lost: no local position", "odometry_lost")
+
     def check_landed(self, t: int) -> None:
         """Landed: disarm after COM_DISARM_LAND (negative: never)."""
         since = self.landed_since
@@ -158,7 +221,7 @@ class FailsafeMonitor:
         bat = self.battery
         bat.update(t, self.cascade.thrust_mps2 / self._g if cmd.armed else 0.0)
         level = bat.level
-        if level <= self.bat_level_seen:
+        if level <= self.bat_level_seen or level == UNHEALTHY:  # disconnected: a health error, no failsafe
             return
         self.bat_level_seen = level
         names = {LOW: "low", CRITICAL: "critical", EMERGENCY: "emergency"}

@@ -27,7 +27,7 @@ from fc.outputs import Outputs
 from fc.periodic import Periodic
 from fc.state import field, views
 from fc.vehicle import Vehicle
-from sitl_common import plantlink
+from sitl_common import failures, plantlink
 from sitl_common.plantlink import PlantState
 
 #: No state for this long (wall) means the plant link is lost.
@@ -63,6 +63,8 @@ class PlantSide:
         self.wall = wall
         self.fast_path = fast_path
         self.may_spin = may_spin
+        #: simlink's COMMAND_ACK of a forwarded failure (fc.failure_injection): (command, result, request id)
+        self.on_command_ack: Callable[..., None] | None = None
         fx.warm_up()  # (the general path frames its replies and records with the exchange's functions too)
         self.u8 = fx.new_arena()
         assert fx.U8_DATA_BYTES == RECV_BYTES
@@ -150,6 +152,8 @@ class PlantSide:
         for frame in plant.parser.feed(data):
             if frame.msg_id == plantlink.ID_STATE:
                 self.on_state(frame)
+            elif frame.msg_id == failures.ID_COMMAND_ACK and self.on_command_ack is not None:
+                self.on_command_ack(*failures.decode_fields(frame))  # type: ignore[misc]
             elif frame.msg_id == plantlink.ID_GPS:  # the world's GPS receiver (a few Hz): GPS_RAW_INT reports it
                 gps = plantlink.decode_gps(frame)
                 last_gps = self.vehicle.gps

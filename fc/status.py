@@ -123,4 +123,5 @@ def sensors(v: Vehicle) -> Sensors:
                                      fix_age_us=0 if gps is None else v.t_now - gps.time_usec)
     return sys_status_sensors(state_seen=seen, plant_up=up, gps_present=gps_present, gps_ok=gps_ok,
                               battery_ok=v.battery.level <= BATTERY_OK,
-                              can_arm=v.commander.prearm_refusal(v.readiness()) is None)
+                              can_arm=v.commander.prearm_refusal(v.readiness()) is None,
+                              odometry_ok=not v.failsafe.odometry_lost)

@@ -48,7 +48,7 @@ from simlink.link.poller import Poller
 from simlink.world import kernel as wk
 from simlink.world import step as world_step
 from simlink.world.pipeline import World
-from sitl_common import cpus, plantlink, ports
+from sitl_common import cpus, failures, plantlink, ports
 from sitl_common.config import ConfigError
 from sitl_common.logwriter import AsyncMcapLog
 from sitl_common.startup import mark, notice
@@ -110,8 +110,9 @@ class LinkServer:
         self.sock = sock
         sock.setblocking(False)
         self.encoder = Encoder(system_id, component_id)
-        self.parser = Parser(hot_ids=(plantlink.ID_CONTROLS,))
+        self.parser = Parser(hot_ids=(plantlink.ID_CONTROLS, failures.ID_COMMAND_LONG))
         self.general = GeneralPath(world=self.sim, hot=self.hot, parser=self.parser, events=events)
+        self.general.on_command = self._on_command  # the world's failures (simlink.world.faults), through fc
         self.duration_us = None if duration_s is None else round(duration_s * 1e6)
         r["duration_us"] = hotpath.NEVER_US if self.duration_us is None else self.duration_us
         r["paced"] = self.pacer.speed > 0.0
@@ -128,7 +129,8 @@ class LinkServer:
         self.state_bytes: bytes | memoryview = self._out_view[:self.general.encode(0)]
         self._state_length = -1
         # The world's GPS receiver (None without one): a HIL_GPS fix rides in the datagram when one is due.
-        self.gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log)
+        self.gps = GpsLink.for_scenario(scenario, encoder=self.encoder, exchange_hz=link.exchange_hz, log=log,
+                                        faults=self.sim.faults)
         if self.gps is not None:
             r["gps_due_us"] = self.gps.next_us
 
@@ -325,6 +327,16 @@ class LinkServer:
         self.events.flush()
 
     # --- rare paths ----------------------------------------------------------------------------------------
+
+    def _on_command(self, frame: Any) -> None:
+        """A COMMAND_LONG from fc: the world's failures answer it (``Faults.answer``), one COMMAND_ACK each."""
+        fields = failures.decode_fields(frame)
+        result, request_id, text = self.sim.faults.answer(fields, self.sim.t_us * 1e-6)  # type: ignore[arg-type]
+        self._event("failure", text)
+        enc = self.encoder
+        enc.seq = int(self._r["seq"])  # the link record numbers the state datagrams too
+        self._send(failures.encode_ack(enc, command=int(fields[0]), result=result, request_id=request_id))
+        self._r["seq"] = enc.seq
 
     def _on_timeout(self, now: float) -> None:
         ls = self.lockstep

@@ -12,6 +12,7 @@ import numpy as np
 from fc.state import field, new_state, views
 from mavlean import Parser
 from mavlean.codec import MSG_ID_ODOMETRY
+from sitl_common import failures
 
 from .fastplant import StateReader
 from .link import Address, open_udp
@@ -49,7 +50,7 @@ class PlantLink:
         self.views = views(self.record)
         self.sim = sim
         self.sock = open_udp(("127.0.0.1" if sim[0].startswith("127.") else "0.0.0.0", 0))
-        self.parser = Parser(hot_ids=(MSG_ID_ODOMETRY,))
+        self.parser = Parser(hot_ids=(MSG_ID_ODOMETRY, failures.ID_COMMAND_ACK))
         self.reader = StateReader(self.parser)  # the plain state datagram, without the parser's scan
         self.outbox = Outbox(system_id)
         self.states = 0

@@ -12,7 +12,7 @@ The lockstep's classification and the events are the shell's (``simlink.app.Link
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -22,7 +22,7 @@ from simlink.link import fastlink
 from simlink.link.events import Events
 from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, HotPath
 from simlink.world.pipeline import World
-from sitl_common import plantlink
+from sitl_common import failures, plantlink
 
 Controls = tuple[float, float, float, float]
 
@@ -30,8 +30,8 @@ Controls = tuple[float, float, float, float]
 class GeneralPath:
     """The general path over one World and the compiled exchange's buffers (``hot``)."""
 
-    __slots__ = ("_damping", "_env_rows", "_gravity", "_rotors_refused", "events", "hot", "logging", "parser",
-                 "world")
+    __slots__ = ("_damping", "_env_rows", "_gravity", "_rotors_refused", "events", "hot", "logging", "on_command",
+                 "parser", "world")
 
     def __init__(self, *, world: World, hot: HotPath, parser: Parser, events: Events) -> None:
         """``events``: where a refusal is stated; with a log, each exchange appends its ``/sim/state`` record to the
@@ -45,6 +45,8 @@ class GeneralPath:
         self._env_rows = np.zeros((world.n_steps, 6))  # the injected disturbance per physics step (logged)
         self._damping = np.array(world.damping, dtype=np.float64)
         self._gravity = world.params.gravity_mps2
+        #: a COMMAND_LONG from fc (the failures it forwards, docs/sitl.md): the shell answers it
+        self.on_command: Callable[[Any], None] | None = None
 
     def frames(self, data: bytes) -> Sequence[Any] | None:
         """The frames of one datagram: fc's plain reply already decoded (a ``(t_us, controls, armed, frame
@@ -72,7 +74,10 @@ class GeneralPath:
             if type(frame) is tuple:
                 t_us, controls, armed, raw = frame
             elif frame.msg_id != id_controls:
-                r["other_frames"] += 1
+                if frame.msg_id == failures.ID_COMMAND_LONG and self.on_command is not None:
+                    self.on_command(frame)
+                else:
+                    r["other_frames"] += 1
                 continue
             else:
                 (t_us, controls, armed), raw = plantlink.decode_controls(frame), frame.raw

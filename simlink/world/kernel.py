@@ -29,6 +29,7 @@ from simlink.fast import rk4_step_into
 from simlink.world import rotors
 from simlink.world.actuators import lag_step
 from simlink.world.contact import ground_core
+from simlink.world.faults import DELAYED, in_force, lost_slot, odometry_fault, repeats_last
 from simlink.world.sensors import measure_core
 from sitl_common import jit
 
@@ -46,7 +47,11 @@ P_DROPOUT = 60
 P_GROUND = 61  # 0/1
 P_ROTORS = 62  # 0: the controls are U / u_M (tanh); 1: four rotor commands (simlink.world.rotors)
 P_ROTOR_B = 63  # 16: the rotors' effectiveness B (virtual inputs per unit command), row-major
-P_SIZE = 79
+P_VIO_TYPE = 79  # the scenario's odometry failure (FAILURE_TYPE, 0 none: simlink.world.faults) ...
+P_VIO_START = 80  # ... in force from this case time (s) ...
+P_VIO_END = 81  # ... to this one
+P_VIO_DELAY = 82  # a delayed odometry's extra delay (physics steps)
+P_SIZE = 83
 
 I_HEAD = 0  # the delay line's newest row
 I_DELAY = 1  # delay_steps
@@ -67,7 +72,9 @@ I_N = 13  # physics steps per exchange
 I_R = 14  # rows of the delay line
 I_FIFO = 15  # the compute-delay queue's oldest row (``simlink.world.step``)
 I_PERIOD = 16  # the exchange period (us)
-I_SIZE = 17
+I_VIO_CMD = 17  # the commanded odometry failure (FAILURE_TYPE, 0 none) ...
+I_VIO_ONSET = 18  # ... since this case time (us)
+I_SIZE = 19
 
 S_X = 0  # 12: the true rigid-body state
 S_ACT = 12  # 4: actuator states (normalised)
@@ -100,7 +107,7 @@ def arena_offsets(n: int, rows: int) -> tuple[int, int, int, int]:
 
 
 for _fn in (lag_step, ground_core, measure_core, rotors.rotor_inputs, rotors.set_effectiveness,
-            rotors.scheduled_fault):
+            rotors.scheduled_fault, in_force, lost_slot, repeats_last, odometry_fault):
     register_jitable(_fn)
 
 
@@ -181,11 +188,19 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
             for i in range(12):
                 x[i] = new[i]
                 hist[head, i] = new[i]
-    src = head - iv[I_DELAY]
+    # The odometry failure in force at the sample's case time (simlink.world.faults): a delayed one samples an
+    # older state, one that repeats the last measurement samples into the scratch (the sensors' noise and bias
+    # walk go on), the others act on the sample.
+    t_s = (iv[I_T] + iv[I_PERIOD]) * 1e-6
+    ftype, onset_s = in_force(iv[I_VIO_CMD], iv[I_VIO_ONSET] * 1e-6, int(p[P_VIO_TYPE]), p[P_VIO_START],
+                              p[P_VIO_END], t_s)
+    elapsed_s = t_s - onset_s
+    src = head - iv[I_DELAY] - (int(p[P_VIO_DELAY]) if ftype == DELAYED else 0)
     while src < 0:
         src += R
     dropped = measure_core(hist[src], noise, walk, p[P_SIGMA:P_SIGMA + 12], p[P_BIAS:P_BIAS + 12],
-                           p[P_WALK:P_WALK + 12], p[P_DROPOUT], True, meas)
+                           p[P_WALK:P_WALK + 12], p[P_DROPOUT], True, xt if repeats_last(ftype, elapsed_s) else meas)
+    dropped = odometry_fault(ftype, elapsed_s, meas, dropped)
     iv[I_DROPPED] = 1 if dropped else 0
 
 
@@ -213,17 +228,23 @@ def _probe(fn) -> list[float]:
     p[P_DROPOUT] = 0.01
     p[P_GROUND] = 1.0
     dist = np.linspace(-0.5, 0.5, (2 * n + 1) * 6).reshape(2 * n + 1, 6)
-    wind = np.linspace(3.0, 6.0, (2 * n + 2) * 3).reshape(2 * n + 2, 3)
+    wind = np.linspace(3.0, 6.0, (8 * n + 2) * 3).reshape(8 * n + 2, 3)
     hist = np.tile(s[:12], (4, 1))
+    p[P_VIO_TYPE], p[P_VIO_START], p[P_VIO_END], p[P_VIO_DELAY] = 4.0, 0.0, 1.0, 2.0  # a drifting odometry
     iv = np.zeros(I_SIZE, dtype=np.int64)
     iv[:6] = (0, 3, 0, 0, 1, 0)
-    noise = np.linspace(-1.0, 1.0, 3 * 25).reshape(3, 25)
+    iv[I_PERIOD] = 2000
+    noise = np.linspace(-1.0, 1.0, 8 * 25).reshape(8, 25)
     noise[1, 24] = 0.5
     env = np.zeros((n, 6))
     out = np.zeros((n, 12))
     p[P_ROTORS] = 0.0
-    fn(s, (0.3, -0.1, 0.2, 0.05), p, dist, wind, hist, iv, noise, env, out)
-    got = [*s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]
+    got: list[float] = []
+    for cmd in (0, 6, 3, 1, 7):  # the scheduled drift, then commanded: delayed, garbage, off, intermittent
+        iv[I_VIO_CMD] = cmd
+        fn(s, (0.3, -0.1, 0.2, 0.05), p, dist, wind, hist, iv, noise, env, out)
+        got += [*s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]
+    iv[I_VIO_CMD] = 0
     p[P_ROTORS] = 1.0  # four rotors, one failing at this exchange
     s[S_EFF:S_EFF + 4] = 1.0
     s[S_FAULT:S_FAULT + 4] = (2.0, 0.4, 0.0, 0.0)

@@ -25,9 +25,11 @@ from simlink.world import kernel as wk
 from simlink.world import step as ws
 from simlink.world.actuators import lag_coefficients
 from simlink.world.config import WorldConfig
+from simlink.world.faults import OFF, OK, VIO_DELAY_S, WRONG, Active, Faults
 from simlink.world.rotors import rotor_effectiveness, set_effectiveness
 from simlink.world.sensors import BLOCK, Noise, measure_core, sensor_arrays
 from simlink.world.wind import Wind
+from sitl_common import failures as fl
 
 _WIND_BLOCK = 2048  # physics steps per draw of the wind's noise
 
@@ -82,7 +84,9 @@ class World:
         self.damping = true_damping(params, self.world)
         w = self.world
         n = self.n_steps
-        rows = w.sensors.delay_steps + 1
+        # The delay line: the sensors' delay and a delayed odometry's (simlink.world.faults) behind the newest row.
+        vio_delay = round(VIO_DELAY_S * physics_hz)
+        rows = w.sensors.delay_steps + vio_delay + 1
         _, scratch, hist, size = wk.arena_offsets(n, rows)
         # One float arena (``simlink.world.kernel``'s F_* layout): the exchange's state, parameters, delay line.
         self._f = np.zeros(size)
@@ -106,6 +110,14 @@ class World:
         if self.rotors:
             p[wk.P_ROTORS] = 1.0
             p[wk.P_ROTOR_B:wk.P_ROTOR_B + 16] = rotor_effectiveness(params, w.rotors).ravel()
+        # The world's failures: the scenario's odometry window in the parameters, a commanded one in the integer
+        # state (the kernel's sensor step applies both); the GPS receiver asks ``faults`` itself.
+        self.faults = Faults(w.faults)
+        p[wk.P_VIO_TYPE], p[wk.P_VIO_START], p[wk.P_VIO_END] = self.faults.window(fl.UNIT_VIO)
+        p[wk.P_VIO_DELAY] = vio_delay
+        self.faults.listeners.append(self._on_fault)
+        if self.rotors:
+            self.faults.motors = self._motor_failure
         self._p = p
         self.wind = Wind(w.wind, h_s=h)
         self.noise = Noise(random=w.sensors.random)
@@ -149,6 +161,8 @@ class World:
         iv[wk.I_N] = self.n_steps
         iv[wk.I_R] = self._hist.shape[0]
         iv[wk.I_PERIOD] = self.period_us
+        vio = self.faults.commanded.get(fl.UNIT_VIO)
+        self._on_fault(fl.UNIT_VIO, vio)
         self._fifo[:] = 0.0
         self._dist_rows[:] = 0.0
         if self.wind.turbulent:
@@ -163,6 +177,20 @@ class World:
         self._iv[wk.I_NOISE] = self.noise.index
         measure_core(self._x, self.noise.row(), self._walk, p[wk.P_SIGMA:wk.P_SIGMA + 12], p[wk.P_BIAS:wk.P_BIAS + 12],
                      p[wk.P_WALK:wk.P_WALK + 12], p[wk.P_DROPOUT], False, self._meas)
+
+    def _motor_failure(self, instance: int, ftype: int, loss: float) -> str:
+        """MAV_CMD_INJECT_FAILURE motor (``Faults.command``): rotor ``instance - 1`` (0: all) delivers nothing
+        (off), ``1 - loss`` of its thrust (wrong) or all of it again (ok), from the next exchange on."""
+        value = {OK: 1.0, OFF: 0.0, WRONG: 1.0 - loss}[ftype]
+        for rotor in range(4) if instance == 0 else (instance - 1,):
+            self.set_rotor_effectiveness(rotor, value)
+        return ""
+
+    def _on_fault(self, unit: int, active: Active | None) -> None:
+        """A commanded failure of ``unit`` changed (``Faults.command``): the odometry's into the kernel state."""
+        if unit == fl.UNIT_VIO:
+            self._iv[wk.I_VIO_CMD] = OK if active is None else active.type
+            self._iv[wk.I_VIO_ONSET] = 0 if active is None else round(active.onset_s * 1e6)
 
     # The arrays the compiled exchanges step in place (``simlink.world.kernel``'s layout): views, not copies.
 
