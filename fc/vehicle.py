@@ -451,12 +451,9 @@ class Vehicle:
             self.notify(MAV_SEVERITY_INFO, text, "takeoff_altitude", requested=None, target_z=floor)
             return floor
         z = float(alt) - self.geo.origin[2]
-        if z < floor:
-            if z < floor - 0.1:
-                self.notify(MAV_SEVERITY_CRITICAL, text, "takeoff_altitude", requested=float(alt), target_z=floor)
-            return floor
-        return z
-
+        if z < floor - 0.1:
+            self.notify(MAV_SEVERITY_CRITICAL, text, "takeoff_altitude", requested=float(alt), target_z=floor)
+        return max(z, floor)
 
     def status(self) -> Status:
         """The snapshot (:class:`Status`) at the last state handled (``fc.status.snapshot``)."""

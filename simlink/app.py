@@ -40,6 +40,7 @@ from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
 from simlink.link import fastlink, hotpath
 from simlink.link.events import Events, counters
+from simlink.link.fault_commands import FaultCommands
 from simlink.link.general import GeneralPath
 from simlink.link.gps import GpsLink
 from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, LENGTH, LOG_FULL
@@ -69,21 +70,10 @@ class LinkServer:
 
     seq = field("seq")  # the next state datagram's first frame sequence number
 
-    def __init__(
-        self,
-        *,
-        config: SimConfig,
-        scenario: Scenario,
-        sock: socket.socket,
-        speed: float = 0.0,
-        system_id: int = 1,
-        component_id: int = MAV_COMP_ID_IMU,
-        log: AsyncMcapLog | None = None,
-        duration_s: float | None = None,
-        quiet: bool = False,
-        err: TextIO | None = None,
-        busy_poll: bool = True,
-    ) -> None:
+    def __init__(self, *, config: SimConfig, scenario: Scenario, sock: socket.socket, speed: float = 0.0,
+                 system_id: int = 1, component_id: int = MAV_COMP_ID_IMU, log: AsyncMcapLog | None = None,
+                 duration_s: float | None = None, quiet: bool = False, err: TextIO | None = None,
+                 busy_poll: bool = True) -> None:
         self.config = config
         self.scenario = scenario
         self.n_steps = config.exchange_steps()
@@ -112,7 +102,8 @@ class LinkServer:
         self.encoder = Encoder(system_id, component_id)
         self.parser = Parser(hot_ids=(plantlink.ID_CONTROLS, failures.ID_COMMAND_LONG))
         self.general = GeneralPath(world=self.sim, hot=self.hot, parser=self.parser, events=events)
-        self.general.on_command = self._on_command  # the world's failures (simlink.world.faults), through fc
+        self.general.on_command = FaultCommands(world=self.sim, encoder=self.encoder, record=self._r, send=self._send,
+                                                event=self._event)
         self.duration_us = None if duration_s is None else round(duration_s * 1e6)
         r["duration_us"] = hotpath.NEVER_US if self.duration_us is None else self.duration_us
         r["paced"] = self.pacer.speed > 0.0
@@ -327,16 +318,6 @@ class LinkServer:
         self.events.flush()
 
     # --- rare paths ----------------------------------------------------------------------------------------
-
-    def _on_command(self, frame: Any) -> None:
-        """A COMMAND_LONG from fc: the world's failures answer it (``Faults.answer``), one COMMAND_ACK each."""
-        fields = failures.decode_fields(frame)
-        result, request_id, text = self.sim.faults.answer(fields, self.sim.t_us * 1e-6)  # type: ignore[arg-type]
-        self._event("failure", text)
-        enc = self.encoder
-        enc.seq = int(self._r["seq"])  # the link record numbers the state datagrams too
-        self._send(failures.encode_ack(enc, command=int(fields[0]), result=result, request_id=request_id))
-        self._r["seq"] = enc.seq
 
     def _on_timeout(self, now: float) -> None:
         ls = self.lockstep
