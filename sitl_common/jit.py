@@ -14,13 +14,21 @@ With ``NUMBA_DISABLE_JIT=1`` a kernel is its plain Python source, and there is n
 
 Each kernel is verified once per process; a probe may build objects that verify the same kernel again (it then
 counts as verified while its probe runs).
+
+A probe covers the paths it takes, not every path of a kernel, so the cache is also dropped as a whole when any
+source it could hold changed (:func:`refresh_cache`, run when ``sitl_common`` is imported: before any kernel
+loads): a stamp of the sources beside the cache, and on a mismatch every cached kernel of the project is removed
+and compiles afresh (announced: ``sitl_common.startup.notice``).
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 from collections.abc import Callable
 from numbers import Number
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -78,3 +86,54 @@ def verify(kernel: Any, probe: Callable[[Callable[..., Any]], Any], *, name: str
 def forget(kernel: Any) -> None:
     """Verify ``kernel`` again at its next :func:`verify` (the tests' way to check a kernel afresh)."""
     _VERIFIED.discard(id(kernel))
+
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Where the compiled kernels and everything they compile in live (gcs_scripts/experiments: the batch engine).
+KERNEL_SOURCES = ("fc", "simlink", "sitl_common", "mavlean", "gcs_scripts/experiments")
+STAMP = "quad_eso_sitl_sources.stamp"
+
+
+def source_stamp(root: Path = ROOT) -> str:
+    """A digest of every Python source under :data:`KERNEL_SOURCES` (paths and bytes)."""
+    digest = hashlib.blake2b(digest_size=16)
+    for top in KERNEL_SOURCES:
+        for path in sorted((root / top).rglob("*.py")):
+            digest.update(path.relative_to(root).as_posix().encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _cache_dirs(root: Path, cache_dir: str | None) -> tuple[Path, list[Path]]:
+    """(where the stamp lives, the directories numba caches the project's kernels in): each package
+    directory's ``__pycache__``, or with ``NUMBA_CACHE_DIR`` numba's ``<dir name>_<sha1 of its path>`` there."""
+    dirs = sorted({p.parent for top in KERNEL_SOURCES for p in (root / top).rglob("*.py")})
+    if not cache_dir:
+        return root / "sitl_common" / "__pycache__", [d / "__pycache__" for d in dirs]
+    base = Path(cache_dir)
+    return base, [base / f"{d.name}_{hashlib.sha1(str(d).encode()).hexdigest()}" for d in dirs]
+
+
+def refresh_cache(root: Path = ROOT, *, cache_dir: str | None = None) -> bool:
+    """Remove the project's cached kernels (``*.nbi``, ``*.nbc``) if the sources changed since they were
+    written (the stamp differs or is missing); returns whether it did. ``cache_dir``: numba's
+    ``NUMBA_CACHE_DIR`` (default: the environment's). A cache it cannot write is left alone."""
+    stamp_dir, dirs = _cache_dirs(root, os.environ.get("NUMBA_CACHE_DIR") if cache_dir is None else cache_dir)
+    stamp_file = stamp_dir / STAMP
+    stamp = source_stamp(root)
+    try:
+        if stamp_file.read_text(encoding="ascii") == stamp:
+            return False
+    except OSError:
+        pass
+    try:
+        for d in dirs:
+            for cached in [*d.glob("*.nbi"), *d.glob("*.nbc")]:
+                cached.unlink(missing_ok=True)
+        stamp_dir.mkdir(parents=True, exist_ok=True)
+        partial = stamp_file.with_name(f"{STAMP}.{os.getpid()}")
+        partial.write_text(stamp, encoding="ascii")
+        partial.replace(stamp_file)  # atomic: a process starting beside this one reads the old or the new stamp
+    except OSError:
+        return False
+    return True

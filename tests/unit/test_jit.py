@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import types
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -189,3 +190,35 @@ def test_verify_on_a_warm_cache_compiles_nothing() -> None:
             for _ in range(2)]
     misses, signatures = (int(v) for v in runs[1].stdout.split())
     assert (misses, signatures) == (0, 5), runs[1].stdout
+
+
+def _fake_project(root: Path) -> tuple[Path, Path]:
+    """A project tree with one kernel source and a cached kernel of it beside it."""
+    (root / "fc" / "__pycache__").mkdir(parents=True)
+    source = root / "fc" / "kern.py"
+    source.write_text("X = 1\n", encoding="utf-8")
+    cached = root / "fc" / "__pycache__" / "kern.tick-10.py311.nbi"
+    cached.write_bytes(b"index")
+    return source, cached
+
+
+def test_refresh_cache_drops_the_cached_kernels_when_any_source_changed(tmp_path: Path) -> None:
+    source, cached = _fake_project(tmp_path)
+    assert jit.refresh_cache(tmp_path, cache_dir="") is True and not cached.exists()  # no stamp yet: dropped
+    cached.write_bytes(b"index")
+    assert jit.refresh_cache(tmp_path, cache_dir="") is False and cached.exists()  # the sources it was built from
+    source.write_text("X = 2\n", encoding="utf-8")
+    assert jit.refresh_cache(tmp_path, cache_dir="") is True and not cached.exists()  # an edited source
+
+
+def test_refresh_cache_follows_numba_cache_dir(tmp_path: Path) -> None:
+    """With NUMBA_CACHE_DIR, numba keeps a module's kernels in ``<dir name>_<sha1 of the dir>`` there."""
+    import hashlib
+
+    _fake_project(tmp_path / "repo")
+    package = (tmp_path / "repo" / "fc").resolve()
+    where = tmp_path / "cache" / f"fc_{hashlib.sha1(str(package).encode()).hexdigest()}"
+    where.mkdir(parents=True)
+    (where / "kern.tick-10.py311.1.nbc").write_bytes(b"code")
+    assert jit.refresh_cache(tmp_path / "repo", cache_dir=str(tmp_path / "cache")) is True
+    assert list(where.iterdir()) == [] and (tmp_path / "cache" / jit.STAMP).exists()
