@@ -115,6 +115,31 @@ def run_tier(args: list[str]) -> tuple[int, str]:
     return proc.wait(), out.decode(errors="replace")
 
 
+# Every compiled kernel, loaded (or on a cold cache compiled) once before the tiers, in two processes side by
+# side: fc's, and simlink's with the batch engine's. Without it each xdist worker and every process its first
+# tests start compile the same kernels at once.
+WARM_UP = (
+    "from fc.control import kernel; from fc import exchange; kernel.warm_up(); exchange.warm_up()",
+    "from simlink.link import fastlink, hotpath; from simlink.world import step; fastlink.verify(); "
+    "hotpath.verify(); step.warm_up(); from gcs_scripts.experiments.campaign import batch; batch.verify(); "
+    "batch.verify(parallel=True)",
+)
+
+
+def warm_up() -> int:
+    """Load (or compile) every kernel once (:data:`WARM_UP`); nothing to do with ``NUMBA_DISABLE_JIT=1``."""
+    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
+        return 0
+    procs = [subprocess.Popen([str(PY), "-c", code], cwd=ROOT, stderr=subprocess.PIPE) for code in WARM_UP]
+    code = 0
+    for proc in procs:
+        _, err = proc.communicate()
+        if proc.returncode != 0:
+            sys.stderr.write(err.decode(errors="replace"))
+            code = proc.returncode
+    return code
+
+
 def test(rest: list[str]) -> int:
     """The suite in two tiers: everything not marked ``serial`` on one xdist worker per CPU, then the ``serial``
     tests in one process. Ends with one closing line in pytest's format summing both tiers (what CI reads)."""
@@ -125,6 +150,10 @@ def test(rest: list[str]) -> int:
     counts: dict[str, int] = {}
     codes = []
     start = time.monotonic()
+    print("--- dev.py test: the compiled kernels, once", flush=True)
+    if warm_up() != 0:
+        print("dev.py test: a kernel failed to load or compile (above)", file=sys.stderr)
+        return 1
     for name, args in tiers.items():
         print(f"--- dev.py test: {name} tier: pytest {' '.join(args + rest)}", flush=True)
         code, out = run_tier(args + rest)

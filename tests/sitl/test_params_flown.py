@@ -69,7 +69,10 @@ class Flight:
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
     tmp = tmp_path_factory.mktemp("params_flown")
     params = {"MPC_TKO_SPEED": TKO_SPEED, "MPC_LAND_SPEED": LAND_SPEED, "MIS_TAKEOFF_ALT": TAKEOFF_ALT,
-              "COM_DISARM_LAND": -1.0, "MPC_JERK_AUTO": JERK}
+              "COM_DISARM_LAND": -1.0, "MPC_JERK_AUTO": JERK,
+              # The stations stop streaming during each PARAM_SET's round trip: on a loaded machine that can
+              # outlast the default 1 s (on both clocks), and the offboard failsafe would change the flight.
+              "COM_OF_LOSS_T": 60.0}
     echoes: dict[str, float] = {}
     with vehicle(tmp, params=params) as v:
         gcs, api = v.gcs, v.api
