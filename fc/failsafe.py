@@ -46,8 +46,7 @@ from fc.commander import (
     Outcome,
 )
 from fc.control.cascade import Cascade
-from fc.health import GPS as GPS_BIT
-from fc.health import ODOMETRY_LOST, ODOMETRY_TIMEOUT_US
+from fc.health import ODOMETRY_LOST, ODOMETRY_TIMEOUT_US, fix_valid
 from fc.setpoint import SetpointStore
 
 #: What each supported COM_OBL_RC_ACT / NAV_DLL_ACT value does (fc.params' table refuses the others;
@@ -182,12 +181,12 @@ class FailsafeMonitor:
             if step is not None:
                 self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
 
-    def position_checks(self, t: int, *, gps: Any, health: int, odometry: Any) -> None:
+    def position_checks(self, t: int, *, gps: Any, odometry: Any) -> None:
         """The position sources at this check: ``gps`` the receiver's last fix (None: no receiver, the global
-        position is the odometry's) and SYS_STATUS's ``health`` mask (its GPS bit), ``odometry`` the last state's
-        ODOMETRY fields (None before one)."""
+        position is the odometry's), valid by ``fc.health.fix_valid`` at ``t``; ``odometry`` the last state's
+        ODOMETRY fields (None before one). A plant link that stalls is the plant-link failsafe's, not a GPS loss."""
         if gps is not None:
-            self.global_position_check(t, ok=health & GPS_BIT != 0)
+            self.global_position_check(t, ok=fix_valid(fix_type=gps.fix_type, fix_age_us=t - gps.time_usec))
         if odometry is not None:
             self.odometry_check(t, flagged_lost=getattr(odometry, "quality", 0) == ODOMETRY_LOST)
 

@@ -109,4 +109,10 @@ def gps_health(*, state_seen: bool, plant_up: bool, fix_type: int | None, fix_ag
     receiver's last fix, ok while 3D or better and at most :data:`GPS_TIMEOUT_US` old."""
     if fix_type is None:
         return state_seen, state_seen and plant_up
-    return True, plant_up and fix_type >= GPS_FIX_3D and fix_age_us <= GPS_TIMEOUT_US
+    return True, plant_up and fix_valid(fix_type=fix_type, fix_age_us=fix_age_us)
+
+
+def fix_valid(*, fix_type: int, fix_age_us: int) -> bool:
+    """The receiver's fix is a global position: 3D or better and at most :data:`GPS_TIMEOUT_US` old (simulated
+    time, so a stalled plant link, which stops simulated time too, does not age it)."""
+    return fix_type >= GPS_FIX_3D and fix_age_us <= GPS_TIMEOUT_US

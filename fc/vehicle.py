@@ -62,7 +62,7 @@ from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, R
 from fc.scheduler import Divider
 from fc.setpoint import MAV_FRAME_BODY_NED, SetpointError, SetpointStore, attitude_from_target
 from fc.state import field, new_state, views
-from fc.status import Status, sensors, snapshot
+from fc.status import Status, snapshot
 from sitl_common import plantlink
 from sitl_common.plantlink import PlantState
 
@@ -281,7 +281,7 @@ class Vehicle:
         """The commander's periodic work (FAILSAFE_HZ, simulated time): failsafes, takeoff done, auto-disarm."""
         self.wall_s = wall_s
         cmd = self.commander
-        self.failsafe.position_checks(t, gps=self.gps, health=sensors(self).health, odometry=self.odo)
+        self.failsafe.position_checks(t, gps=self.gps, odometry=self.odo)
         if not self.failsafe.check(t, wall_s):
             self.geofence.breached = False  # a new arming counts a breach afresh
             return
