@@ -182,6 +182,10 @@ def main(argv: list[str]) -> int:
         print(__doc__)
         return 0
     command, rest = argv[0], argv[1:]
+    # What this runs caches its bytecode (the project's __pycache__, beside numba's kernels): with
+    # PYTHONDONTWRITEBYTECODE every fc and simlink a test starts compiles its modules from source again, and each
+    # pytest process rewrites every test module's asserts again (5-6 s a collection here).
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
     ensure_env()
     if command == "paper":
         return run("-m", "gcs_scripts.cli", "paper", "--out", "results/", *rest)
