@@ -94,40 +94,45 @@ KERNEL_SOURCES = ("fc", "simlink", "sitl_common", "mavlean", "gcs_scripts/experi
 STAMP = "quad_eso_sitl_sources.stamp"
 
 
-def source_stamp(root: Path = ROOT) -> str:
-    """A digest of every Python source under :data:`KERNEL_SOURCES` (paths and bytes)."""
+def sources(root: Path = ROOT) -> list[Path]:
+    """Every Python source under :data:`KERNEL_SOURCES`, in a fixed order."""
+    return [path for top in KERNEL_SOURCES for path in sorted((root / top).rglob("*.py"))]
+
+
+def source_stamp(root: Path, files: list[Path]) -> str:
+    """A digest of ``files`` (their paths below ``root`` and their bytes)."""
     digest = hashlib.blake2b(digest_size=16)
-    for top in KERNEL_SOURCES:
-        for path in sorted((root / top).rglob("*.py")):
-            digest.update(path.relative_to(root).as_posix().encode())
-            digest.update(path.read_bytes())
+    for path in files:
+        digest.update(path.relative_to(root).as_posix().encode())
+        digest.update(path.read_bytes())
     return digest.hexdigest()
 
 
-def _cache_dirs(root: Path, cache_dir: str | None) -> tuple[Path, list[Path]]:
-    """(where the stamp lives, the directories numba caches the project's kernels in): each package
-    directory's ``__pycache__``, or with ``NUMBA_CACHE_DIR`` numba's ``<dir name>_<sha1 of its path>`` there."""
-    dirs = sorted({p.parent for top in KERNEL_SOURCES for p in (root / top).rglob("*.py")})
+def _cache_dirs(files: list[Path], cache_dir: str | None) -> list[Path]:
+    """The directories numba caches the kernels of ``files`` in: each one's ``__pycache__``, or with
+    ``NUMBA_CACHE_DIR`` numba's ``<dir name>_<sha1 of its path>`` there."""
+    dirs = sorted({p.parent for p in files})
     if not cache_dir:
-        return root / "sitl_common" / "__pycache__", [d / "__pycache__" for d in dirs]
-    base = Path(cache_dir)
-    return base, [base / f"{d.name}_{hashlib.sha1(str(d).encode()).hexdigest()}" for d in dirs]
+        return [d / "__pycache__" for d in dirs]
+    return [Path(cache_dir) / f"{d.name}_{hashlib.sha1(str(d).encode()).hexdigest()}" for d in dirs]
 
 
 def refresh_cache(root: Path = ROOT, *, cache_dir: str | None = None) -> bool:
     """Remove the project's cached kernels (``*.nbi``, ``*.nbc``) if the sources changed since they were
     written (the stamp differs or is missing); returns whether it did. ``cache_dir``: numba's
     ``NUMBA_CACHE_DIR`` (default: the environment's). A cache it cannot write is left alone."""
-    stamp_dir, dirs = _cache_dirs(root, os.environ.get("NUMBA_CACHE_DIR") if cache_dir is None else cache_dir)
+    cache_dir = os.environ.get("NUMBA_CACHE_DIR") if cache_dir is None else cache_dir
+    stamp_dir = Path(cache_dir) if cache_dir else root / "sitl_common" / "__pycache__"
     stamp_file = stamp_dir / STAMP
-    stamp = source_stamp(root)
+    files = sources(root)
+    stamp = source_stamp(root, files)
     try:
         if stamp_file.read_text(encoding="ascii") == stamp:
             return False
     except OSError:
         pass
     try:
-        for d in dirs:
+        for d in _cache_dirs(files, cache_dir):
             for cached in [*d.glob("*.nbi"), *d.glob("*.nbc")]:
                 cached.unlink(missing_ok=True)
         stamp_dir.mkdir(parents=True, exist_ok=True)
