@@ -78,6 +78,8 @@ def test_sitl_log_records_every_message_and_survives_ctrl_c(tmp_path: Path) -> N
                    api_remote=f"127.0.0.1:{api.local_port}"):
             for _ in range(3):  # three heartbeats on the API link: the GCS link has had its streams running too
                 api.wait_heartbeat(timeout_s=30)
+            # ATTITUDE flows once simlink's states arrive, which a loaded host may delay past the heartbeats
+            api.wait_for(lambda _m: tap.counts["ATTITUDE"] > 50, timeout_s=60, what="50 ATTITUDE on the GCS link")
     finally:
         api.close()
         tap.close()  # fc has stopped: everything it sent has passed the tap
