@@ -239,7 +239,8 @@ class GcsServices:
         if req.msg_id == MSG_ID_PARAM_REQUEST_READ:
             out = server.read(link, req.param_id, req.param_index)
         else:
-            out = server.set(self.links, req.param_id, req.param_value, req.param_type)
+            out = server.set(self.links, req.param_id, req.param_value, req.param_type,
+                             armed=self.vehicle.commander.armed)
         if out.text:
             self.out.refusal(out.text, param=req.param_id)
         if out.changed:

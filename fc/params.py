@@ -748,8 +748,10 @@ class ParamServer:
         self._send(link, index)
         return ParamOutcome()
 
-    def set(self, links: Iterable[_Link], name: str, raw: float, param_type: int) -> ParamOutcome:
-        """PARAM_SET: apply, then PARAM_VALUE with the current value on every link (new, or old if refused)."""
+    def set(self, links: Iterable[_Link], name: str, raw: float, param_type: int, *,
+            armed: bool = False) -> ParamOutcome:
+        """PARAM_SET: apply, then PARAM_VALUE with the current value on every link (new, or old if refused).
+        While ``armed``, a parameter of :func:`disarmed_only` is refused."""
         store = self.store
         if name == HASH_CHECK:  # PX4: the GCS has the list cached, stop streaming
             self._streams.clear()
@@ -760,6 +762,8 @@ class ParamServer:
         value = value_from_wire(raw, param_type)
         if value is None:
             ok, reason = False, f"{name}: param_type {param_type} not supported"
+        elif armed and disarmed_only(name):
+            ok, reason = False, f"{name}: only while disarmed"
         else:
             before = store.version
             ok, reason = store.set(name, value)
@@ -782,6 +786,14 @@ class ParamServer:
                 del self._streams[link]
         self._next_burst = now + LIST_PERIOD_S
         return LIST_PERIOD_S if self._streams else math.inf
+
+
+def disarmed_only(name: str) -> bool:
+    """The parameters a PARAM_SET changes only while disarmed: the allocation's rotor count and geometry
+    (``CA_ROTOR*``). The count decides what fc sends on the plant link (rotor commands or virtual inputs, which
+    the world refuses if it takes the other: the lockstep would stall in flight), the geometry the matrix the
+    rotors are flown with. PX4's control allocator takes them in flight (docs/faults.md)."""
+    return name.startswith("CA_ROTOR")
 
 
 # ---- MAV_CMD_PREFLIGHT_STORAGE -------------------------------------------------------------------------------

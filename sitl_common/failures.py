@@ -53,14 +53,14 @@ class Unit(NamedTuple):
 _SENSOR_TYPES = frozenset({TYPE_OFF, TYPE_STUCK, TYPE_GARBAGE, TYPE_WRONG, TYPE_DELAYED, TYPE_INTERMITTENT})
 
 #: What is implemented. A unit not here, a type not in its entry, an instance beyond its count: UNSUPPORTED.
-#: The motor unit acts on the rotor-level vehicle's per-rotor effectiveness (instance 1..4: rotor 0..3, PX4's quad
-#: X order; off 0, wrong ``1 - SIM_MOT_LOSS``); stuck would need the actuator model to hold a rotor's command.
+#: The motor unit acts on the rotor-level vehicle's rotors (instance 1..4: rotor 0..3, PX4's quad X order): off
+#: and wrong on the effectiveness (0, ``1 - SIM_MOT_LOSS``), stuck holds the rotor's command (``simlink.world.rotors``).
 UNITS: dict[int, Unit] = {
     UNIT_GPS: Unit(PLANT, _SENSOR_TYPES, 1),
     UNIT_VIO: Unit(PLANT, _SENSOR_TYPES, 1),  # the odometry fc flies on; WRONG: it drifts away from the truth
     UNIT_BATTERY: Unit(FC, frozenset({TYPE_OFF, TYPE_WRONG}), 1),  # WRONG: reads just below BAT_CRIT_THR
     UNIT_MAVLINK_SIGNAL: Unit(FC, frozenset({TYPE_OFF}), 2),  # instance 1 the GCS link, 2 the API link
-    UNIT_MOTOR: Unit(PLANT, frozenset({TYPE_OFF, TYPE_WRONG}), 4),
+    UNIT_MOTOR: Unit(PLANT, frozenset({TYPE_OFF, TYPE_STUCK, TYPE_WRONG}), 4),
 }
 
 

@@ -195,11 +195,13 @@ class FaultWindow:
 @dataclass(frozen=True, config=_CFG)
 class RotorFault:
     """From case time ``at_s`` on, rotor ``rotor`` (PX4's quad X numbering, ``sitl_common.rotors``) delivers
-    ``1 - loss`` of the thrust it is commanded (loss of effectiveness); ``loss`` 0: no fault."""
+    ``1 - loss`` of the thrust it is commanded (loss of effectiveness); ``stuck``: it also holds the command it
+    had at ``at_s`` whatever fc sends (MAV_CMD_INJECT_FAILURE motor stuck). ``loss`` 0 and not stuck: no fault."""
 
     rotor: Annotated[int, Strict(), Field(ge=0, le=3, description="rotor index (0..3)")] = 0
     loss: _real(ge=0.0, le=1.0, unit="fraction of the rotor's thrust lost") = 0.0
     at_s: _real(ge=0.0, le=1e6, unit="s (case time)") = 0.0
+    stuck: Annotated[bool, Strict()] = False
 
 
 @dataclass(frozen=True, config=_CFG)
@@ -217,8 +219,8 @@ class RotorsConfig:
 
     @model_validator(mode="after")
     def _needs_rotors(self) -> RotorsConfig:
-        if self.fault.loss > 0.0 and not self.enabled:
-            raise ValueError(f"rotors.fault.loss = {self.fault.loss}: a rotor fault needs rotors.enabled: true")
+        if (self.fault.loss > 0.0 or self.fault.stuck) and not self.enabled:
+            raise ValueError(f"rotors.fault = {self.fault}: a rotor fault needs rotors.enabled: true")
         return self
 
 

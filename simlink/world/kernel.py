@@ -2,10 +2,10 @@
 
 Per physics step of ``h``: actuators (``simlink.world.actuators.lag_step`` per control, then ``u_M tanh`` and the
 mass / inertia mismatch; with rotors per rotor command, ``simlink.world.rotors``, after the scheduled rotor
-fault), environment (the additive disturbance and the wind's drag on the air-relative velocity,
-``damping * (w - v) = -damping v + damping w``: the wind enters as the acceleration ``damping * w`` beside the
-disturbance), RK4 of the rigid body (``simlink.plant.derivative_kernel``), the true state into the
-delay line. Then once per exchange: contact (``simlink.world.contact.ground_core``) and sensors
+fault; a stuck rotor holds its command), environment (the additive disturbance and the wind's drag on the
+air-relative velocity, ``damping * (w - v) = -damping v + damping w``: the wind enters as the acceleration
+``damping * w`` beside the disturbance), RK4 of the rigid body (``simlink.plant.derivative_kernel``), the true
+state into the delay line. Then once per exchange: contact (``simlink.world.contact.ground_core``) and sensors
 (``simlink.world.sensors.measure_core`` on the state ``delay_steps`` old).
 
 Arrays: ``s`` (``S_*``) the float state: true state, actuator states, bias walk, measurement (kept when
@@ -83,8 +83,9 @@ S_MEAS = 28  # 12: the measurement (kept when dropped)
 S_APPLIED = 40  # 4: the inputs applied over the last physics step
 S_XT = 44  # 12: RK4's stage scratch (no state: written before it is read, every step)
 S_EFF = 56  # 4: each rotor's effectiveness (1 healthy; simlink.world.rotors)
-S_FAULT = 60  # 4: the scheduled rotor fault: rotor, loss, onset (case time, us), 1 once applied
-S_SIZE = 64
+S_FAULT = 60  # 5: the scheduled rotor fault: rotor, loss, onset (case time, us), 1 once applied, 1 stuck
+S_STUCK = 65  # 4: each rotor's stuck command (simlink.world.rotors; negative: the rotor follows its command)
+S_SIZE = 69
 
 # The World's float arena (one array, so the plant process's hot path passes one argument for all of it):
 # ``s`` (S_SIZE), ``p`` (P_SIZE), the disturbance's active span, then rows that depend on n (physics steps per
@@ -106,8 +107,8 @@ def arena_offsets(n: int, rows: int) -> tuple[int, int, int, int]:
     return zd, scratch, hist, hist + rows * 12
 
 
-for _fn in (lag_step, ground_core, measure_core, rotors.rotor_inputs, rotors.set_effectiveness,
-            rotors.scheduled_fault, in_force, lost_slot, repeats_last, odometry_fault):
+for _fn in (lag_step, ground_core, measure_core, rotors.rotor_inputs, rotors.rotor_command, rotors.set_effectiveness,
+            rotors.stick, rotors.scheduled_fault, in_force, lost_slot, repeats_last, odometry_fault):
     register_jitable(_fn)
 
 
@@ -142,9 +143,10 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
     in_scale = p[P_IN_SCALE:P_IN_SCALE + 4]
     eff = s[S_EFF:S_EFF + 4]
     if with_rotors:
-        rotors.scheduled_fault(eff, s[S_FAULT:S_FAULT + 4], iv[I_T])
-        c = (min(max(ctrl[0], 0.0), 1.0), min(max(ctrl[1], 0.0), 1.0), min(max(ctrl[2], 0.0), 1.0),
-             min(max(ctrl[3], 0.0), 1.0))
+        stuck = s[S_STUCK:S_STUCK + 4]
+        rotors.scheduled_fault(eff, stuck, act, s[S_FAULT:S_FAULT + 5], iv[I_T])
+        c = (rotors.rotor_command(ctrl[0], stuck[0]), rotors.rotor_command(ctrl[1], stuck[1]),
+             rotors.rotor_command(ctrl[2], stuck[2]), rotors.rotor_command(ctrl[3], stuck[3]))
     else:
         c = (ctrl[0], ctrl[1], ctrl[2], ctrl[3])
     for k in range(n):
@@ -247,6 +249,7 @@ def _probe(fn) -> list[float]:
     iv[I_VIO_CMD] = 0
     p[P_ROTORS] = 1.0  # four rotors, one failing at this exchange
     s[S_EFF:S_EFF + 4] = 1.0
-    s[S_FAULT:S_FAULT + 4] = (2.0, 0.4, 0.0, 0.0)
+    s[S_FAULT:S_FAULT + 5] = (2.0, 0.4, 0.0, 0.0, 1.0)  # and stuck
+    s[S_STUCK:S_STUCK + 4] = (-1.0, 0.6, -1.0, -1.0)
     fn(s, (0.3, 1.2, -0.2, 0.25), p, dist, wind, hist, iv, noise, env, out)
     return [*got, *s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]

@@ -25,8 +25,8 @@ from simlink.world import kernel as wk
 from simlink.world import step as ws
 from simlink.world.actuators import lag_coefficients
 from simlink.world.config import WorldConfig
-from simlink.world.faults import OFF, OK, VIO_DELAY_S, WRONG, Active, Faults
-from simlink.world.rotors import rotor_effectiveness, set_effectiveness
+from simlink.world.faults import OFF, OK, STUCK, VIO_DELAY_S, WRONG, Active, Faults
+from simlink.world.rotors import FREE, rotor_effectiveness, set_effectiveness, stick
 from simlink.world.sensors import BLOCK, Noise, measure_core, sensor_arrays
 from simlink.world.wind import Wind
 from sitl_common import failures as fl
@@ -151,7 +151,8 @@ class World:
         self._applied[:] = 0.0
         self._s[wk.S_EFF:wk.S_EFF + 4] = 1.0
         fault = self.world.rotors.fault
-        self._s[wk.S_FAULT:wk.S_FAULT + 4] = (fault.rotor, fault.loss, fault.at_s * 1e6, 0.0)
+        self._s[wk.S_FAULT:wk.S_FAULT + 5] = (fault.rotor, fault.loss, fault.at_s * 1e6, 0.0, float(fault.stuck))
+        self._s[wk.S_STUCK:wk.S_STUCK + 4] = FREE
         iv = self._iv
         iv[:] = 0
         iv[wk.I_DELAY] = self.world.sensors.delay_steps
@@ -180,10 +181,15 @@ class World:
 
     def _motor_failure(self, instance: int, ftype: int, loss: float) -> str:
         """MAV_CMD_INJECT_FAILURE motor (``Faults.command``): rotor ``instance - 1`` (0: all) delivers nothing
-        (off), ``1 - loss`` of its thrust (wrong) or all of it again (ok), from the next exchange on."""
-        value = {OK: 1.0, OFF: 0.0, WRONG: 1.0 - loss}[ftype]
+        (off), ``1 - loss`` of its thrust (wrong), holds the command it delivers now (stuck) or is healthy
+        again (ok: all of its thrust, following its command), from the next exchange on."""
         for rotor in range(4) if instance == 0 else (instance - 1,):
-            self.set_rotor_effectiveness(rotor, value)
+            if ftype == STUCK:
+                stick(self._s[wk.S_STUCK:wk.S_STUCK + 4], self._act, rotor)
+                continue
+            if ftype == OK:
+                self._s[wk.S_STUCK + rotor] = FREE
+            self.set_rotor_effectiveness(rotor, {OK: 1.0, OFF: 0.0, WRONG: 1.0 - loss}[ftype])
         return ""
 
     def _on_fault(self, unit: int, active: Active | None) -> None:
@@ -250,6 +256,11 @@ class World:
     def rotor_effectiveness(self) -> tuple[float, float, float, float]:
         """Each rotor's effectiveness (1 healthy, 0 off; with ``world.rotors`` on)."""
         return tuple(self._s[wk.S_EFF:wk.S_EFF + 4].tolist())  # type: ignore[return-value]
+
+    @property
+    def rotor_stuck(self) -> tuple[float, float, float, float]:
+        """Each rotor's stuck command (negative: it follows fc's; with ``world.rotors`` on)."""
+        return tuple(self._s[wk.S_STUCK:wk.S_STUCK + 4].tolist())  # type: ignore[return-value]
 
     def set_rotor_effectiveness(self, rotor: int, value: float) -> None:
         """Fail (or restore) rotor ``rotor`` (0..3, PX4's numbering) from the next exchange on: ``value`` in [0, 1]

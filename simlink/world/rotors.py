@@ -9,10 +9,13 @@ inertia mismatch. No ``u_M tanh``: the rotors' limits are the saturation. With n
 virtual-input model before Eq. 3 (``B B^-1 u = u``; the lag is linear).
 
 ``eff`` (``simlink.world.kernel.S_EFF``, one per rotor, 1 = healthy) is world state: a fault is one value.
-``scheduled_fault`` applies the scenario's ``rotors.fault`` at its case time, inside the world's exchange (one
-implementation for SITL, in-process and the batch engine); ``set_effectiveness`` is the entry point for anything
-else that fails a rotor (MAV_CMD_INJECT_FAILURE motor off = 0, wrong = 1 - loss; ``World.set_rotor_effectiveness``
-calls it). Plain float math (``simlink.world.kernel`` compiles it in); numpy only.
+So is ``stuck`` (``S_STUCK``, one per rotor): negative, the rotor follows its command; else the command it
+holds whatever fc sends (:func:`rotor_command`), set to the rotor's delivered command at the failure's onset
+(:func:`stick`), so its thrust stays what it was. ``scheduled_fault`` applies the scenario's ``rotors.fault``
+at its case time, inside the world's exchange (one implementation for SITL, in-process and the batch engine);
+``set_effectiveness`` and ``stick`` are the entry points for anything else that fails a rotor
+(MAV_CMD_INJECT_FAILURE motor off: effectiveness 0, wrong: 1 - loss, stuck: :func:`stick`; ``World`` calls
+them). Plain float math (``simlink.world.kernel`` compiles it in); numpy only.
 """
 
 from __future__ import annotations
@@ -23,7 +26,9 @@ from simlink.plant import VehicleParams
 from simlink.world.config import RotorsConfig
 from sitl_common.rotors import effectiveness, quad_x_geometry
 
-__all__ = ["rotor_effectiveness", "rotor_inputs", "scheduled_fault", "set_effectiveness"]
+__all__ = ["rotor_command", "rotor_effectiveness", "rotor_inputs", "scheduled_fault", "set_effectiveness", "stick"]
+
+FREE = -1.0  # ``stuck``: the rotor follows its command
 
 
 def rotor_effectiveness(params: VehicleParams, rotors: RotorsConfig) -> np.ndarray:
@@ -51,9 +56,26 @@ def set_effectiveness(eff, rotor, value):
     eff[rotor] = min(max(value, 0.0), 1.0)
 
 
-def scheduled_fault(eff, fault, t_us):
-    """The scenario's fault (``fault`` = rotor, loss, onset in us, done flag) once case time ``t_us`` reaches its
-    onset: rotor ``fault[0]``'s effectiveness becomes ``1 - loss``, once (a later change stays)."""
-    if fault[3] == 0.0 and fault[1] > 0.0 and t_us >= fault[2]:
-        set_effectiveness(eff, int(fault[0]), 1.0 - fault[1])
+def rotor_command(command, stuck):
+    """What rotor's lag is driven to: fc's ``command`` clipped to [0, 1], or the ``stuck`` one (>= 0)."""
+    if stuck >= 0.0:
+        return stuck
+    return min(max(command, 0.0), 1.0)
+
+
+def stick(stuck, act, rotor):
+    """Rotor ``rotor`` stuck (``stuck`` the world's four): it holds its delivered command ``act[rotor]`` (clipped
+    to [0, 1]) from now on; :data:`FREE` again releases it."""
+    stuck[rotor] = min(max(act[rotor], 0.0), 1.0)
+
+
+def scheduled_fault(eff, stuck, act, fault, t_us):
+    """The scenario's fault (``fault`` = rotor, loss, onset in us, done flag, stuck flag) once case time ``t_us``
+    reaches its onset: rotor ``fault[0]``'s effectiveness becomes ``1 - loss`` and, with the stuck flag, the
+    rotor holds its command (:func:`stick`); once (a later change stays)."""
+    if fault[3] == 0.0 and (fault[1] > 0.0 or fault[4] != 0.0) and t_us >= fault[2]:
+        rotor = int(fault[0])
+        set_effectiveness(eff, rotor, 1.0 - fault[1])
+        if fault[4] != 0.0:
+            stick(stuck, act, rotor)
         fault[3] = 1.0

@@ -44,7 +44,7 @@ def test_the_table_accepts_what_is_implemented_and_refuses_the_rest_as_px4() -> 
     assert fl.check(4.2, 0.6, 0.4)[2] == fl.Failure(GPS, OFF, 0)  # PX4 rounds: (int)(x + 0.5)
     for params, result in (((55, OFF, 0), fl.UNSUPPORTED), ((GPS, 99, 0), fl.UNSUPPORTED),
                            ((GPS, OFF, 7), fl.UNSUPPORTED), ((GPS, fl.TYPE_SLOW, 0), fl.UNSUPPORTED),
-                           ((fl.UNIT_MOTOR, STUCK, 1), fl.UNSUPPORTED), ((fl.UNIT_MOTOR, OFF, 5), fl.UNSUPPORTED),
+                           ((fl.UNIT_MOTOR, OFF, 5), fl.UNSUPPORTED),
                            ((BATTERY, STUCK, 0), fl.UNSUPPORTED),
                            ((LINK, OFF, 3), fl.UNSUPPORTED), ((math.nan, OFF, 0), fl.DENIED),
                            ((GPS, math.inf, 0), fl.DENIED), ((GPS, OFF, 1e9), fl.DENIED)):

@@ -355,6 +355,27 @@ def test_read_by_name_index_and_unknown() -> None:
     assert link.messages() == []  # unknown: no PARAM_VALUE
 
 
+def test_rotor_count_and_geometry_are_refused_while_armed_with_the_old_value_echoed() -> None:
+    """PARAM_SET CA_ROTOR_COUNT 4 and CA_ROTOR1_PX while armed: refused with the reason, the old value stays and
+    goes back in the PARAM_VALUE; disarmed, the same set is taken; other parameters are taken while armed."""
+    store = ParamStore()
+    server = ParamServer(store)
+    link = FakeLink()
+    for name, value in (("CA_ROTOR_COUNT", 4), ("CA_ROTOR1_PX", 0.3)):
+        d = store.definition(name)
+        old = store.get(name)
+        out = server.set([link], name, value_to_wire(d, value), d.type, armed=True)
+        assert out.changed == () and out.text == f"{name}: only while disarmed"
+        (echo,) = link.messages()
+        assert echo.param_id == name
+        assert value_from_wire(echo.param_value, echo.param_type) == pytest.approx(old, rel=1e-7)
+        assert store.get(name) == old
+    d = store.definition("CA_ROTOR_COUNT")
+    assert server.set([link], "CA_ROTOR_COUNT", value_to_wire(d, 4), d.type).changed == ("CA_ROTOR_COUNT",)
+    d = store.definition("ESO_DELTA")
+    assert server.set([link], "ESO_DELTA", 0.02, d.type, armed=True).changed == ("ESO_DELTA",)
+
+
 def _crc32_part_bitwise(data: bytes, crc: int) -> int:
     """NuttX's crc32part, bit by bit: reflected CRC-32 (0xEDB88320) with no initial or final inversion."""
     for byte in data:

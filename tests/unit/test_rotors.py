@@ -154,6 +154,40 @@ def test_scheduled_rotor_fault_takes_effect_at_its_case_time() -> None:
     assert w.applied == pytest.approx((9.8, 0.0, 0.0, 0.0), abs=1e-12)
 
 
+def test_a_stuck_rotor_holds_its_thrust_while_the_commands_change_scheduled_or_commanded() -> None:
+    """Rotor 1 stuck at 0.01 s (instant actuators): it keeps the command it was delivering (0.25) while fc's
+    commands for it go to 0.9 and 0.0, so its thrust stays T_max / 4 and U1 is 9.8 (0.25 + 3 c) (the other
+    three at c); a scheduled ``rotors.fault.stuck`` and MAV_CMD_INJECT_FAILURE motor 2 stuck give the same
+    inputs, and ok frees the rotor again."""
+    from sitl_common import failures as fl
+
+    def fly(world: World, *, command_at_us: int | None) -> list[tuple[float, ...]]:
+        got = []
+        for k in range(12):
+            if command_at_us is not None and world.t_us == command_at_us:
+                assert world.faults.answer((420, fl.UNIT_MOTOR, fl.TYPE_STUCK, 2, 1, 0.25), 0.0)[0] == fl.ACCEPTED
+            c = 0.25 if k < 5 else (0.9 if k < 9 else 0.0)
+            world.exchange((c, c, c, c), True)
+            got.append((world.t_us, c, *world.applied, *world.actuator_state))
+        return got
+
+    over = {"rotors": {"enabled": True, "fault": {"rotor": 1, "stuck": True, "at_s": 0.01}}}
+    scheduled = World(params=PARAMS, world=load_world("ideal", overrides=over),
+                      initial_state=(0.0, 0.0, 10.0, *(0.0,) * 9))
+    commanded = World(params=PARAMS, world=load_world("ideal", overrides={"rotors": {"enabled": True}}),
+                      initial_state=(0.0, 0.0, 10.0, *(0.0,) * 9))
+    sched, cmd = fly(scheduled, command_at_us=None), fly(commanded, command_at_us=10_000)
+    assert sched == cmd
+    for t_us, c, u1, *_, a0, a1, a2, a3 in sched:
+        held = 0.25 if t_us > 10_000 else c
+        assert a1 == held and (a0, a2, a3) == (c, c, c)
+        assert u1 == pytest.approx(9.8 * (held + 3 * c), rel=1e-12)
+    assert commanded.rotor_stuck == (-1.0, 0.25, -1.0, -1.0)
+    commanded.faults.answer((420, fl.UNIT_MOTOR, fl.TYPE_OK, 0, 2, 0.0), 0.0)
+    commanded.exchange((0.5, 0.5, 0.5, 0.5), True)
+    assert commanded.actuator_state == (0.5,) * 4 and commanded.rotor_stuck == (-1.0,) * 4
+
+
 def test_a_fault_without_rotors_and_a_rotor_mismatch_are_refused() -> None:
     """A rotor fault in a virtual-input world is a config error naming the key; a run whose world and fc disagree
     about rotors is refused before it flies."""
