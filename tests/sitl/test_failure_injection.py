@@ -17,7 +17,7 @@ pytestmark = pytest.mark.sitl
 
 INJECT = mavlink.MAV_CMD_INJECT_FAILURE
 GPS, VIO, BATTERY, MOTOR, LINK = 4, 6, 100, 101, 105
-OK, OFF, WRONG = 0, 1, 4
+OK, OFF, STUCK, WRONG = 0, 1, 2, 4
 GPS_WORLD = {"gps": {"enabled": True}}
 GPS_BIT = mavlink.MAV_SYS_STATUS_SENSOR_GPS
 BATTERY_BIT = mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
@@ -106,3 +106,32 @@ def test_mavlink_signal_off_loses_the_gcs_and_nav_dll_act_acts(tmp_path: Path) -
             assert time.monotonic() < deadline + 30.0, "the link did not come back"
             gcs.heartbeat()
             api._pump(time.monotonic() + 0.3)
+
+
+def test_motor_stuck_holds_its_rotor_and_the_rotor_count_is_refused_while_armed(tmp_path: Path) -> None:
+    """The rotor-level vehicle hovering at 3 m (AUTO.LOITER): PARAM_SET CA_ROTOR_COUNT 0 while armed is refused (the
+    old 4 echoed, a STATUSTEXT, the lockstep goes on); motor 3 stuck (rotor 2) is accepted and simlink's rotor 2
+    then delivers one command whatever fc sends it, through the landing fc is switched to: simlink's log shows
+    U1 = 9.8 (c0 + c1 + held + c3) with ``held`` constant while fc's c2 moves."""
+    from sitl_common.mcaplog import read_messages
+
+    params = {"SYS_FAILURE_EN": 1, "CA_ROTOR_COUNT": 4, "COM_DISARM_LAND": -1}
+    with vehicle(tmp_path, initial=(0.0, 0.0, 3.0), params=params, world={"rotors": {"enabled": True}}) as v:
+        gcs, api = v.gcs, v.api
+        assert gcs.ack_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+        api.wait(after_ms(api, 0.5), "0.5 s of hover")
+        assert param_set(gcs, "CA_ROTOR_COUNT", 0) == 4
+        gcs.wait(gcs.has_text("CA_ROTOR_COUNT: only while disarmed"), "the refusal's STATUSTEXT")
+        assert _inject(api, MOTOR, STUCK, 3) == mavlink.MAV_RESULT_ACCEPTED
+        api.wait(api.has_text("Failure injection: motor 3 stuck"), "the injection's STATUSTEXT")
+        api.wait(after_ms(api, 0.5), "0.5 s stuck in the hover")
+        assert gcs.ack_result(mavlink.MAV_CMD_NAV_LAND, 0.0) == mavlink.MAV_RESULT_ACCEPTED
+        api.wait(after_ms(api, 1.5), "1.5 s of landing")
+    rows = [(r["controls"], r["applied"]) for _, _, r in read_messages(tmp_path / "sim.mcap", topics=["/sim/state"])
+            if r["released"]]
+    rotor2 = [a[0] / 9.8 - (c[0] + c[1] + c[3]) for c, a in rows]  # what rotor 2 delivered (instant actuators)
+    onset = next(i for i, (c, _) in enumerate(rows) if abs(rotor2[i] - c[2]) > 1e-6)
+    assert all(abs(rotor2[i] - rows[i][0][2]) < 1e-6 for i in range(onset))  # before: it follows fc
+    held = rotor2[onset]
+    assert max(abs(r - held) for r in rotor2[onset:]) < 1e-6 and 0.15 < held < 0.35  # a hover command, held
+    assert max(abs(c[2] - held) for c, _ in rows[onset:]) > 0.05  # while fc's command for it moved away
