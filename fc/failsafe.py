@@ -8,7 +8,8 @@ and the wall time in (no clock is read here):
   ``COM_OBL_RC_ACT``; the failsafe clears when the stream is back while it still holds;
 - battery: ``COM_LOW_BAT_ACT`` at each new level of the model (``fc.battery``);
 - global position (GPS): lost in a mode that needs it, PX4's mode fallback: land at once;
-- odometry: flagged lost (quality -1) for ``ODOMETRY_TIMEOUT_US``: reported (fc has no other estimate to fly on);
+- odometry: flagged lost (quality -1) for ``ODOMETRY_TIMEOUT_US``: in a mode that needs the local position, PX4's
+  mode fallback: Descend (fc's AUTO.LAND on the height and attitude the odometry still gives);
 - escalation: the failsafe's hold of ``COM_FAIL_ACT_T``, then its action (``Commander.failsafe_step``);
 - landed: disarm ``COM_DISARM_LAND`` after the land detector's LANDED (negative: never, as in PX4);
 - plant link: lost while armed, then restored: land.
@@ -38,7 +39,9 @@ from fc.commander import (
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
     MISSION,
+    OFFBOARD,
     ORBIT,
+    POSCTL,
     RTL,
     TAKEOFF,
     Commander,
@@ -58,6 +61,10 @@ DLL_ACTIONS = {1: ACTION_HOLD, 2: ACTION_RTL, 3: ACTION_LAND, 6: ACTION_DISARM}
 #: AUTO.TAKEOFF (its altitude is AMSL) and the orbit.
 GLOBAL_POSITION_MODES = (MISSION, LOITER, RTL, TAKEOFF, ORBIT)
 NO_GLOBAL_POSITION = "no global position"
+#: The modes PX4 runs only with a local position: every mode fc flies but AUTO.LAND, which on its loss is PX4's
+#: Descend (shown as AUTO.LAND too, PX4's px4_custom_mode.h).
+LOCAL_POSITION_MODES = (*GLOBAL_POSITION_MODES, POSCTL, OFFBOARD)
+NO_LOCAL_POSITION = "no local position"
 
 Apply = Callable[..., None]  # apply(outcome, *, command, event=None)
 Notify = Callable[..., None]  # notify(severity, text, event, **detail)
@@ -204,6 +211,24 @@ class FailsafeMonitor:
         if not self.odometry_lost and t - self.odometry_lost_since >= ODOMETRY_TIMEOUT_US:
             self.odometry_lost = True
             self._notify(MAV_SEVERITY_CRITICAL, "Odometry lost: no local position", "odometry_lost")
+        if self.odometry_lost:
+            self.descend(t)
+
+    def descend(self, t: int) -> None:
+        """The local position lost, armed in a mode that needs it: PX4's mode fallback (commander
+        ``Failsafe::checkModeFallback``, then the framework's chain: RTL needs the global position, AUTO.LAND the
+        horizontal one) ends in Descend, at once (no hold: holding needs the position). PX4's Descend
+        (``FlightTaskDescend``: level, the heading kept, down at MPC_LAND_SPEED while the vertical velocity is
+        valid, then the land detector) is fc's AUTO.LAND on what the odometry still gives: its held horizontal
+        position (so the horizontal loop commands no tilt of its own) and its live height, vertical velocity and
+        attitude (``simlink.world.faults.lost_sample``)."""
+        cmd = self.cmd
+        if cmd.armed and cmd.mode in LOCAL_POSITION_MODES:
+            self._apply(cmd.trigger_failsafe(NO_LOCAL_POSITION, ACTION_LAND, t), command=MAV_CMD_DO_SET_MODE,
+                        event="failsafe")
+            step = cmd.failsafe_step(t, 0)
+            if step is not None:
+                self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
 
     def check_landed(self, t: int) -> None:
         """Landed: disarm after COM_DISARM_LAND (negative: never)."""

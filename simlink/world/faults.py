@@ -7,8 +7,9 @@ window per unit).
 scheduled window, ``start_s <= t < end_s``); the unit's sensor model applies it at each sample:
 
 - the odometry fc flies on (:func:`odometry_fault`, compiled into ``simlink.world.kernel``'s sensor step, so the
-  plant process and the in-process runner apply the same code), per sample: ``off`` the last measurement again,
-  flagged lost (ODOMETRY quality -1, as a dropped sample); ``stuck`` the last measurement again, not flagged;
+  plant process and the in-process runner apply the same code), per sample: ``off`` the last horizontal position
+  and velocity again, the height, attitude and rates fresh (:func:`lost_sample`), flagged lost (ODOMETRY quality
+  -1); ``stuck`` the last measurement again, not flagged;
   ``wrong`` the position drifting away from the truth at :data:`VIO_DRIFT_ENU_MPS` since the onset; ``garbage``
   every value replaced by a pattern unrelated to the state (:data:`GARBAGE_SCALE` x sines of the time since the
   onset: deterministic, no draws); ``delayed`` the state :data:`VIO_DELAY_S` older than the sample's time;
@@ -73,13 +74,28 @@ def repeats_last(ftype: int, elapsed_s: float) -> bool:
     return ftype in (OFF, STUCK) or (ftype == INTERMITTENT and lost_slot(elapsed_s))
 
 
-def odometry_fault(ftype: int, elapsed_s: float, meas, dropped: bool) -> bool:
+def lost_sample(meas, fresh) -> None:
+    """A lost odometry sample: ``meas`` keeps its horizontal position and velocity (slots x, y, vx, vy: the vision
+    source's part, gone), the rest from ``fresh`` (12): the height and vertical velocity (the barometer's) and the
+    attitude and rates (the IMU's) an estimator such as PX4's EKF2 keeps when its vision source stops."""
+    for i in range(12):
+        if i != 0 and i != 1 and i != 6 and i != 7:
+            meas[i] = fresh[i]
+
+
+def odometry_fault(ftype: int, elapsed_s: float, meas, dropped: bool, fresh) -> bool:
     """The odometry failure ``ftype`` (OK: none), in force ``elapsed_s`` since its onset, applied to ``meas`` (12,
     in place): the sample just taken (``dropped``: not taken, the last one kept), or the last one where
-    :func:`repeats_last` (``delayed`` is the caller's, which samples an older state). Returns whether the sample
-    is flagged lost."""
+    :func:`repeats_last`, the sample then taken into ``fresh`` (``delayed`` is the caller's, which samples an
+    older state). A lost sample (off, an intermittent one's lost slot) keeps the last horizontal position and
+    velocity and takes the fresh sample's height, attitude, vertical velocity and rates (:func:`lost_sample`).
+    Returns whether the sample is flagged lost."""
     if repeats_last(ftype, elapsed_s):
-        return ftype != STUCK
+        if ftype == STUCK:
+            return False
+        if not dropped:
+            lost_sample(meas, fresh)
+        return True
     if not dropped:
         if ftype == WRONG:
             for i in range(3):

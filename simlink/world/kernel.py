@@ -29,7 +29,7 @@ from simlink.fast import rk4_step_into
 from simlink.world import rotors
 from simlink.world.actuators import lag_step
 from simlink.world.contact import ground_core
-from simlink.world.faults import DELAYED, in_force, lost_slot, odometry_fault, repeats_last
+from simlink.world.faults import DELAYED, in_force, lost_sample, lost_slot, odometry_fault, repeats_last
 from simlink.world.sensors import measure_core
 from sitl_common import jit
 
@@ -108,7 +108,7 @@ def arena_offsets(n: int, rows: int) -> tuple[int, int, int, int]:
 
 
 for _fn in (lag_step, ground_core, measure_core, rotors.rotor_inputs, rotors.rotor_command, rotors.set_effectiveness,
-            rotors.stick, rotors.scheduled_fault, in_force, lost_slot, repeats_last, odometry_fault):
+            rotors.stick, rotors.scheduled_fault, in_force, lost_slot, repeats_last, lost_sample, odometry_fault):
     register_jitable(_fn)
 
 
@@ -192,7 +192,7 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
                 hist[head, i] = new[i]
     # The odometry failure in force at the sample's case time (simlink.world.faults): a delayed one samples an
     # older state, one that repeats the last measurement samples into the scratch (the sensors' noise and bias
-    # walk go on), the others act on the sample.
+    # walk go on; a lost sample takes its height, attitude and rates from there), the others act on the sample.
     t_s = (iv[I_T] + iv[I_PERIOD]) * 1e-6
     ftype, onset_s = in_force(iv[I_VIO_CMD], iv[I_VIO_ONSET] * 1e-6, int(p[P_VIO_TYPE]), p[P_VIO_START],
                               p[P_VIO_END], t_s)
@@ -202,7 +202,7 @@ def world_exchange(s, ctrl, p, dist, wind_block, hist, iv, noise_block, env, out
         src += R
     dropped = measure_core(hist[src], noise, walk, p[P_SIGMA:P_SIGMA + 12], p[P_BIAS:P_BIAS + 12],
                            p[P_WALK:P_WALK + 12], p[P_DROPOUT], True, xt if repeats_last(ftype, elapsed_s) else meas)
-    dropped = odometry_fault(ftype, elapsed_s, meas, dropped)
+    dropped = odometry_fault(ftype, elapsed_s, meas, dropped, xt)
     iv[I_DROPPED] = 1 if dropped else 0
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
-from stack_helpers import LAND, Station, after_ms, param_set, vehicle
+from stack_helpers import CUSTOM, LAND, POSCTL, SET_MODE, Station, after_ms, disarmed, param_set, vehicle
 
 pytestmark = pytest.mark.sitl
 
@@ -135,3 +135,29 @@ def test_motor_stuck_holds_its_rotor_and_the_rotor_count_is_refused_while_armed(
     held = rotor2[onset]
     assert max(abs(r - held) for r in rotor2[onset:]) < 1e-6 and 0.15 < held < 0.35  # a hover command, held
     assert max(abs(c[2] - held) for c, _ in rows[onset:]) > 0.05  # while fc's command for it moved away
+
+
+def test_odometry_off_in_position_mode_descends_and_lands_where_it_was(tmp_path: Path) -> None:
+    """POSCTL at 1.5 m in the ideal world, the odometry off: after 1 s "Odometry lost", PX4's mode fallback
+    (Descend, shown as AUTO.LAND) at once; fc descends on the height the odometry still gives, at MPC_LAND_SPEED
+    (0.7 m/s), and the land detector disarms. The true vehicle (simlink's log) lands within 2 cm of where it was
+    when the odometry went, and never sinks faster than 0.8 m/s."""
+    from sitl_common.mcaplog import read_messages
+
+    with vehicle(tmp_path, initial=(0.0, 0.0, 1.5), params={"SYS_FAILURE_EN": 1, "COM_DISARM_LAND": 0.5}) as v:
+        gcs, api = v.gcs, v.api
+        assert gcs.ack_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+        assert gcs.ack_result(SET_MODE, CUSTOM, 3, 0) == mavlink.MAV_RESULT_ACCEPTED  # POSCTL
+        gcs.wait(gcs.mode_is(POSCTL, armed=True), "POSCTL")
+        api.wait(after_ms(api, 0.3), "0.3 s in POSCTL")
+        assert _inject(api, VIO, OFF) == mavlink.MAV_RESULT_ACCEPTED
+        gcs.wait(gcs.has_text("Odometry lost: no local position"), "the odometry-lost STATUSTEXT")
+        gcs.wait(gcs.mode_is(LAND), "the Descend (AUTO.LAND)")
+        gcs.wait(gcs.has_text("Failsafe: no local position"), "the failsafe's STATUSTEXT")
+        gcs.wait(disarmed(gcs), "disarmed by the land detector")
+    rows = [r for _, _, r in read_messages(tmp_path / "sim.mcap", topics=["/sim/state"]) if r["released"]]
+    onset = next(i for i, r in enumerate(rows) if r["dropped"])
+    start, end = rows[onset]["state"], rows[-1]["state"]
+    assert math.hypot(end[0] - start[0], end[1] - start[1]) < 0.02
+    assert end[2] < 0.01 and start[2] == pytest.approx(1.5, abs=0.02)
+    assert min(r["state"][8] for r in rows) > -0.8

@@ -1,6 +1,6 @@
 """Failure injection (docs/faults.md): the one table of what is implemented (sitl_common.failures), each failure
 type's effect on what fc receives (the GPS receiver's fixes, the odometry's samples: values, time stamps, delays,
-the lost flag), a scheduled failure and a commanded one giving the same samples, fc's MAV_CMD_INJECT_FAILURE
+the lost flag, what a lost sample keeps), a scheduled failure and a commanded one giving the same samples, fc's MAV_CMD_INJECT_FAILURE
 service (its answers, forwarding and relaying simlink's, the battery's and the links' failures)."""
 
 from __future__ import annotations
@@ -36,6 +36,12 @@ GPS, VIO, BATTERY, LINK = fl.UNIT_GPS, fl.UNIT_VIO, fl.UNIT_BATTERY, fl.UNIT_MAV
 OK, OFF, STUCK, GARBAGE, WRONG, DELAYED, INTERMITTENT = (fl.TYPE_OK, fl.TYPE_OFF, fl.TYPE_STUCK, fl.TYPE_GARBAGE,
                                                          fl.TYPE_WRONG, fl.TYPE_DELAYED, fl.TYPE_INTERMITTENT)
 G = 9.80665
+HORIZONTAL = (0, 1, 6, 7)  # x, y, vx, vy: what a lost odometry sample holds
+
+
+def last_good(samples: list, t: float) -> tuple[float, ...]:
+    """The last measurement not flagged lost before case time ``t``."""
+    return next(m for u, m, lost, _ in reversed(samples) if u < t - 1e-9 and not lost)
 
 
 # ---- the table --------------------------------------------------------------------------------------------------
@@ -171,8 +177,12 @@ def test_each_odometry_failure_type_changes_the_samples_as_documented() -> None:
                 assert (m, lost) == (s, False)
                 continue
             dt = t - (onset - 0.002)  # the onset is the case time of the exchange it arrived in
-            if ftype in (OFF, STUCK):
-                assert (m, lost) == (last, ftype == OFF)
+            if ftype == STUCK:
+                assert (m, lost) == (last, False)
+            elif ftype == OFF:  # the horizontal position and velocity held, the rest (the falling height...) fresh
+                assert lost and [m[i] for i in HORIZONTAL] == [last[i] for i in HORIZONTAL]
+                assert [m[i] for i in range(12) if i not in HORIZONTAL] == [s[i] for i in range(12)
+                                                                           if i not in HORIZONTAL]
             elif ftype == WRONG:
                 assert m[0] - s[0] == pytest.approx(VIO_DRIFT_ENU_MPS[0] * dt, abs=1e-9) and not lost
                 assert m[1:] == pytest.approx(s[1:], abs=1e-12)
@@ -184,6 +194,8 @@ def test_each_odometry_failure_type_changes_the_samples_as_documented() -> None:
                 assert lost == (int(dt / 0.5) % 2 == 0), t
                 if not lost:
                     assert m == s
+                else:
+                    assert m[2] == s[2] and m[0] == last_good(got, t)[0]
 
 
 def test_a_scheduled_odometry_failure_and_a_commanded_one_give_the_same_samples() -> None:
