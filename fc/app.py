@@ -40,7 +40,7 @@ from fc.commander import (
 )
 from fc.config import ConfigError, FcConfig, load_config
 from fc.control import kernel as ck
-from fc.failure_injection import FailureInjection
+from fc.failure_injection import FailureInjection, scenario_windows
 from fc.gcs_service import GcsServices
 from fc.geo import DEFAULT_HOME, GeoError, parse_home
 from fc.log import FcLog
@@ -104,6 +104,7 @@ class Options:
     signing_key: bytes | None = field(default=None, repr=False)  # --signing-key / --signing-passphrase
     setup_signing: bool = True  # SETUP_SIGNING accepted (from this machine, signed with the key if there is one)
     home: tuple[float, float, float] = DEFAULT_HOME  # --home: the local frame's geodetic origin (fc.geo)
+    failure_windows: tuple[Any, ...] = ()  # --scenario: its world.faults of fc's units (fc.failure_injection)
 
 
 class FlightController:
@@ -165,8 +166,11 @@ class FlightController:
         self.failures = FailureInjection(params=v.params, battery=v.battery, links=self.links,
                                          has_gps=lambda: v.gps is not None, plant_up=lambda: v.plant_up,
                                          send_plant=self.plant.send, encoder=self.plant.outbox.encoder,
-                                         emit=self.out.emit)
+                                         emit=self.out.emit, schedule=opts.failure_windows)
         self.plant_side.on_command_ack = self.failures.on_plant_ack
+        if opts.failure_windows:
+            self.periodic.before_checks = lambda t: self.failures.at_case_time(
+                None if v.t_arm is None else (t - v.t_arm) * 1e-6)
         if fast:
             mark("fc:verified:exchange")
         self._next_housekeeping = 0.0
@@ -418,6 +422,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "of its directory are served by log download (LOG_REQUEST_LIST)")
     p.add_argument("--quiet", action="store_true", help="only the start line (no status lines, no summary)")
     p.add_argument("--params", metavar="FILE.yaml", help="parameter file (NAME: value, fc.params) loaded at start")
+    p.add_argument("--scenario", metavar="FILE.yaml",
+                   help="the scenario simlink flies: fc applies its world.faults of fc's units (battery, "
+                        "mavlink_signal) at their case times")
     p.add_argument("--params-save", metavar="FILE.yaml",
                    help="where MAV_CMD_PREFLIGHT_STORAGE saves the parameters (none: saving is denied)")
     p.add_argument("--signing-key", metavar="FILE",
@@ -467,6 +474,10 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
             home = parse_home(args.home)
         except GeoError as exc:
             parser.error(f"--home: {exc}")
+    try:
+        windows = scenario_windows(args.scenario) if args.scenario else ()
+    except ConfigError as exc:
+        parser.error(f"--scenario: {exc}")
     key = None
     try:
         if args.signing_key:
@@ -480,7 +491,7 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
         system_id=sysid, log_path=Path(args.log) if args.log else None, quiet=args.quiet,
         params_path=Path(args.params) if args.params else None,
         params_save=Path(args.params_save) if args.params_save else None, cpu=args.cpu,
-        signing_key=key, setup_signing=not args.no_setup_signing, home=home,
+        signing_key=key, setup_signing=not args.no_setup_signing, home=home, failure_windows=windows,
     )
 
 

@@ -41,6 +41,8 @@ class Periodic:
         self.status_div = Divider(STATUS_CHECK_HZ)  # the /fc/status records: the snapshot looked at this rate
         self.status_log = StatusRecords()
         self.due_us = 0
+        #: called with the time of each check before the core's (the shell's scheduled failures), if set
+        self.before_checks: Callable[[int], None] | None = None
 
     def reset_due(self) -> None:
         """A stream's interval changed: look again at the next state."""
@@ -74,6 +76,8 @@ class Periodic:
         if armed and self.case_div.due(t):
             self.send_case_t0()
         if v.fs_div.due(t):
+            if self.before_checks is not None:
+                self.before_checks(t)
             v.checks(t, wall_s=self.wall())
             if v.replies:
                 self.out.emit(v.take_replies())

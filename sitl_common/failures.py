@@ -3,15 +3,20 @@
 fc checks a command against :data:`UNITS` (:func:`check`) and acts on the units it owns (battery, its MAVLink
 links); it forwards the plant's units (GPS, the odometry fc flies on) to simlink as a COMMAND_LONG on the plant
 link (:func:`encode_command`, answered by a COMMAND_ACK: docs/sitl.md "Failure injection on the plant link"),
-whose world applies them in its sensor step (``simlink.world.faults``). A scenario schedules the plant's units at
-case times by the same names (``faults:``). A new failure is one more entry here and its effect where it acts.
+whose world applies them in its sensor step (``simlink.world.faults``). A scenario schedules failures at case
+times by the same names (``world.faults``, :class:`FaultWindow`, checked by :func:`window_problem`): simlink's
+world applies the plant's windows, fc its own (it reads the same scenario file); :func:`in_force` says which
+failure of a unit acts, on both sides. A new failure is one more entry here and its effect where it acts.
 Plain data and arithmetic: no I/O.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Annotated, Any, Literal, NamedTuple
+
+from pydantic import ConfigDict, Field, Strict, field_validator, model_validator
+from pydantic.dataclasses import dataclass
 
 from mavlean import Encoder, Frame, get_layout
 
@@ -112,6 +117,73 @@ def type_by_name(name: str) -> int:
         if n == name:
             return code
     raise ValueError(f"unknown failure type {name!r} (allowed: {', '.join(TYPE_NAMES.values())})")
+
+
+def window_problem(unit: str, ftype: str, instance: int) -> str:
+    """Why a scheduled window of ``unit`` / ``ftype`` / ``instance`` (PX4's names) cannot be flown, or "": the
+    one check of the scenario's ``world.faults`` for both processes (simlink's world, fc's units)."""
+    try:
+        code = unit_by_name(unit)
+    except ValueError as exc:
+        return str(exc)
+    entry = UNITS.get(code)
+    if entry is None:
+        return f"fault {unit}: not implemented (units: {', '.join(UNIT_NAMES[u] for u in sorted(UNITS))})"
+    try:
+        t = type_by_name(ftype)
+    except ValueError as exc:
+        return str(exc)
+    if t not in entry.types:
+        allowed = ", ".join(TYPE_NAMES[x] for x in sorted(entry.types))
+        return f"fault {unit} {ftype}: not implemented (allowed: {allowed})"
+    if not 0 <= instance <= entry.instances:
+        return f"fault {unit} instance {instance}: 0..{entry.instances}"
+    return ""
+
+
+FaultUnit = Literal["gps", "vio", "battery", "mavlink_signal"]
+FaultType = Literal["off", "stuck", "garbage", "wrong", "delayed", "intermittent"]
+_CaseTime = Annotated[float, Strict(), Field(ge=0.0, le=1e6, description="s (case time)")]
+
+
+@dataclass(frozen=True, config=ConfigDict(extra="forbid"))
+class FaultWindow:
+    """A failure injected from ``start_s`` to ``end_s`` (case time, s; PX4's MAV_CMD_INJECT_FAILURE unit and type
+    names and its instance, 0 all, docs/faults.md), as a command would inject and clear it: an entry of the
+    scenario's ``world.faults``. The plant's units (gps, vio) act in simlink's world, fc's (battery,
+    mavlink_signal) in fc, which reads the same scenario file."""
+
+    unit: FaultUnit
+    type: FaultType
+    start_s: _CaseTime
+    end_s: _CaseTime = 1e6
+    instance: Annotated[int, Strict(), Field(ge=0, le=16, description="FAILURE instance (0: all)")] = 0
+
+    @field_validator("type", mode="before")
+    @classmethod
+    def _yaml_off(cls, value: Any) -> Any:
+        return "off" if value is False else value  # YAML 1.1 (PyYAML) reads an unquoted off as false
+
+    @model_validator(mode="after")
+    def _ordered(self) -> FaultWindow:
+        if not self.end_s > self.start_s:
+            raise ValueError(f"fault end_s = {self.end_s} must be after start_s = {self.start_s}")
+        problem = window_problem(self.unit, self.type, self.instance)
+        if problem:
+            raise ValueError(problem)
+        return self
+
+
+def in_force(cmd_type: int, cmd_onset_s: float, win_type: int, win_start_s: float, win_end_s: float,
+             t_s: float) -> tuple[int, float]:
+    """(FAILURE_TYPE, onset s) of one unit at case time ``t_s``: the commanded failure (``cmd_type`` != OK) first,
+    else the scheduled window's while ``win_start_s <= t_s < win_end_s``, else (OK, 0). Plain float arithmetic
+    (simlink's world compiles it in; fc evaluates its own units' windows with it)."""
+    if cmd_type != TYPE_OK:
+        return cmd_type, cmd_onset_s
+    if win_type != TYPE_OK and win_start_s <= t_s < win_end_s:
+        return win_type, win_start_s
+    return TYPE_OK, 0.0
 
 
 # ---- the plant link's encoding --------------------------------------------------------------------------------

@@ -186,7 +186,8 @@ class Stack:
                    "--sim", f"127.0.0.1:{self.sim_port}"]
         for flag, value in (("--gcs-bind", self.gcs_bind), ("--gcs-remote", self.gcs_remote),
                             ("--api-bind", self.api_bind), ("--api-remote", self.api_remote),
-                            ("--config", self.fc_config), ("--signing-key", self.signing_key)):
+                            ("--config", self.fc_config), ("--signing-key", self.signing_key),
+                            ("--scenario", self.scenario)):  # fc applies the scenario's failures of its units
             if value is not None:
                 fc_argv += [flag, str(value)]
         if self.log_dir:

@@ -17,11 +17,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import ConfigDict, Field, Strict, TypeAdapter, field_validator, model_validator
+from pydantic import ConfigDict, Field, Strict, TypeAdapter, model_validator
 from pydantic.dataclasses import dataclass
 
-from sitl_common import failures
 from sitl_common.config import ConfigError, load_layers, package_yaml, read_yaml
+from sitl_common.failures import FaultWindow
 
 _CFG = ConfigDict(extra="forbid")
 
@@ -160,38 +160,6 @@ class GpsConfig:
     outages: tuple[GpsOutage, ...] = ()
 
 
-#: The failure units a scenario can schedule: the sensors this world simulates (``simlink.world.faults``); the
-#: types each implements are ``sitl_common.failures.UNITS``'.
-FaultUnit = Literal["gps", "vio"]
-FaultType = Literal["off", "stuck", "garbage", "wrong", "delayed", "intermittent"]
-
-
-@dataclass(frozen=True, config=_CFG)
-class FaultWindow:
-    """A failure injected from ``start_s`` to ``end_s`` (case time, s; PX4's MAV_CMD_INJECT_FAILURE unit and type
-    names, docs/faults.md), as a command would inject and clear it."""
-
-    unit: FaultUnit
-    type: FaultType
-    start_s: _real(ge=0.0, le=1e6, unit="s (case time)")
-    end_s: _real(ge=0.0, le=1e6, unit="s (case time)") = 1e6
-
-    @field_validator("type", mode="before")
-    @classmethod
-    def _yaml_off(cls, value: Any) -> Any:
-        return "off" if value is False else value  # YAML 1.1 (PyYAML) reads an unquoted off as false
-
-    @model_validator(mode="after")
-    def _ordered(self) -> FaultWindow:
-        if not self.end_s > self.start_s:
-            raise ValueError(f"fault end_s = {self.end_s} must be after start_s = {self.start_s}")
-        types = failures.UNITS[failures.unit_by_name(self.unit)].types
-        if failures.type_by_name(self.type) not in types:
-            allowed = ", ".join(failures.TYPE_NAMES[t] for t in sorted(types)) or "none yet"
-            raise ValueError(f"fault {self.unit} {self.type}: not implemented (allowed: {allowed})")
-        return self
-
-
 @dataclass(frozen=True, config=_CFG)
 class RotorFault:
     """From case time ``at_s`` on, rotor ``rotor`` (PX4's quad X numbering, ``sitl_common.rotors``) delivers
@@ -237,6 +205,8 @@ class WorldConfig:
     compute_delay_exchanges: Annotated[int, Strict(), Field(ge=0, le=50, description="exchanges")] = 0
     gps: GpsConfig = GpsConfig()
     rotors: RotorsConfig = RotorsConfig()
+    #: failures scheduled at case times (``sitl_common.failures.FaultWindow``, the types each unit implements are
+    #: ``sitl_common.failures.UNITS``'): the plant's act in this world (``simlink.world.faults``), fc's in fc
     faults: tuple[FaultWindow, ...] = ()
 
     @model_validator(mode="after")

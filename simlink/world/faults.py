@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from sitl_common import failures as fl
+from sitl_common.failures import in_force
 
 if TYPE_CHECKING:
     from simlink.world.config import FaultWindow
@@ -50,17 +51,6 @@ GARBAGE_SCALE = 100.0  # garbage odometry: values of this size (m, rad, m/s, rad
 
 OK, OFF, STUCK, GARBAGE, WRONG, DELAYED, INTERMITTENT = (fl.TYPE_OK, fl.TYPE_OFF, fl.TYPE_STUCK, fl.TYPE_GARBAGE,
                                                          fl.TYPE_WRONG, fl.TYPE_DELAYED, fl.TYPE_INTERMITTENT)
-
-
-def in_force(cmd_type: int, cmd_onset_s: float, win_type: int, win_start_s: float, win_end_s: float,
-             t_s: float) -> tuple[int, float]:
-    """(FAILURE_TYPE, onset s) of one unit at case time ``t_s``: the commanded failure (``cmd_type`` != OK) first,
-    else the scheduled window's while ``win_start_s <= t_s < win_end_s``, else (OK, 0)."""
-    if cmd_type != OK:
-        return cmd_type, cmd_onset_s
-    if win_type != OK and win_start_s <= t_s < win_end_s:
-        return win_type, win_start_s
-    return OK, 0.0
 
 
 def lost_slot(elapsed_s: float) -> bool:
@@ -127,9 +117,10 @@ class Faults:
     its kernel state)."""
 
     def __init__(self, windows: Sequence[FaultWindow] = ()) -> None:
-        #: unit -> (type, start_s, end_s): the scenario's window (at most one per unit, WorldConfig checks)
+        #: unit -> (type, start_s, end_s): the scenario's window of a plant unit (at most one per unit, WorldConfig
+        #: checks; fc's units' windows are fc's)
         self.windows = {fl.unit_by_name(w.unit): (fl.type_by_name(w.type), float(w.start_s), float(w.end_s))
-                        for w in windows}
+                        for w in windows if fl.UNITS[fl.unit_by_name(w.unit)].where == fl.PLANT}
         self.commanded: dict[int, Active] = {}
         self.listeners: list[Callable[[int, Active | None], None]] = []
         #: the motor unit's effect (the World's rotors: ``(instance, type, loss) -> refusal or ""``); None: no rotors

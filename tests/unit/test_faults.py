@@ -1,7 +1,8 @@
 """Failure injection (docs/faults.md): the one table of what is implemented (sitl_common.failures), each failure
 type's effect on what fc receives (the GPS receiver's fixes, the odometry's samples: values, time stamps, delays,
-the lost flag, what a lost sample keeps), a scheduled failure and a commanded one giving the same samples, fc's MAV_CMD_INJECT_FAILURE
-service (its answers, forwarding and relaying simlink's, the battery's and the links' failures)."""
+the lost flag, what a lost sample keeps), a scheduled failure and a commanded one giving the same samples, fc's
+MAV_CMD_INJECT_FAILURE service (its answers, forwarding and relaying simlink's, the battery's and the links'
+failures, commanded or scheduled in the scenario)."""
 
 from __future__ import annotations
 
@@ -230,7 +231,7 @@ class _Links:
         self.links = [SimpleNamespace(name=n, udp=SimpleNamespace(silent=False)) for n in ("gcs", "api")]
 
 
-def _service(*, enabled: int = 1, gps: bool = True, plant_up: bool = True):
+def _service(*, enabled: int = 1, gps: bool = True, plant_up: bool = True, schedule: tuple = ()):
     out: list = []
     sent: list[bytes] = []
     battery = Battery(dict(BATTERY_DEFAULTS))
@@ -241,7 +242,7 @@ def _service(*, enabled: int = 1, gps: bool = True, plant_up: bool = True):
 
     svc = FailureInjection(params={"SYS_FAILURE_EN": float(enabled), "SIM_MOT_LOSS": 0.25}, battery=battery,
                            links=links, has_gps=lambda: gps, plant_up=lambda: plant_up, send_plant=sent.append,
-                           encoder=Encoder(1, 1), emit=emit)
+                           encoder=Encoder(1, 1), emit=emit, schedule=schedule)
     return svc, out, sent, battery, links
 
 
@@ -302,3 +303,52 @@ def test_fc_applies_battery_and_link_failures_itself() -> None:
     assert [link.udp.silent for link in links] == [True, True]
     svc.handle("api", _req(LINK, OK, 0), wall_s=0.0)
     assert [link.udp.silent for link in links] == [False, False] and sent == []
+
+
+def test_fc_reads_its_own_units_windows_from_the_scenario_and_refuses_a_bad_one(tmp_path) -> None:
+    from fc.failure_injection import scenario_windows
+    from sitl_common.config import ConfigError
+
+    good = tmp_path / "scenario.yaml"
+    good.write_text("world:\n  faults:\n    - {unit: gps, type: off, start_s: 1.0}\n"
+                    "    - {unit: battery, type: wrong, start_s: 2.0, end_s: 3.0}\n"
+                    "    - {unit: mavlink_signal, type: off, instance: 1, start_s: 0.5}\n", encoding="utf-8")
+    got = scenario_windows(good)
+    assert [(w.unit, w.type, w.instance, w.start_s, w.end_s) for w in got] == [
+        ("battery", "wrong", 0, 2.0, 3.0), ("mavlink_signal", "off", 1, 0.5, 1e6)]  # the GPS window is simlink's
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("world: {faults: [{unit: battery, type: stuck, start_s: 1.0}]}\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"world\.faults.*battery stuck: not implemented \(allowed: off, wrong\)"):
+        scenario_windows(bad)
+    with pytest.raises(ValidationError, match=r"mavlink_signal instance 3: 0\.\.2"):
+        TypeAdapter(WorldConfig).validate_python({"faults": [{"unit": "mavlink_signal", "type": "off",
+                                                              "instance": 3, "start_s": 1.0}]})
+
+
+def test_a_scheduled_battery_or_link_failure_acts_in_its_window_as_a_commanded_one_and_yields_to_one() -> None:
+    """Battery wrong from 1 s to 2 s of case time and the GCS link off from 0.5 s to 1.5 s: in force exactly in
+    their windows (not unarmed), with the commanded failure's STATUSTEXT at each change; a commanded battery off
+    in the window takes precedence, and its OK gives the window back."""
+    windows = TypeAdapter(WorldConfig).validate_python({"faults": [
+        {"unit": "battery", "type": "wrong", "start_s": 1.0, "end_s": 2.0},
+        {"unit": "mavlink_signal", "type": "off", "instance": 1, "start_s": 0.5, "end_s": 1.5}]}).faults
+    svc, out, _, battery, links = _service(schedule=windows)
+    seen = []
+    for t in (None, 0.0, 0.48, 0.5, 0.98, 1.0, 1.48, 1.5, 1.98, 2.0, None):
+        svc.at_case_time(t)
+        seen.append((t, battery.level, [link.udp.silent for link in links]))
+    healthy, gcs_off = (1, [False, False]), [True, False]
+    assert [x[1:] for x in seen] == [healthy, healthy, healthy, (1, gcs_off), (1, gcs_off), (CRITICAL, gcs_off),
+                                     (CRITICAL, gcs_off), (CRITICAL, [False, False]), (CRITICAL, [False, False]),
+                                     healthy, healthy]
+    assert [r.text for r, _ in out] == ["Failure injection: mavlink_signal 1 off", "Failure injection: battery wrong",
+                                        "Failure injection: mavlink_signal 1 ok", "Failure injection: battery ok"]
+    out.clear()
+    svc.at_case_time(1.2)
+    assert battery.level == CRITICAL
+    svc.handle("api", _req(BATTERY, OFF), wall_s=0.0)
+    assert battery.level == UNHEALTHY
+    svc.at_case_time(1.3)
+    assert battery.level == UNHEALTHY  # the commanded one first
+    svc.handle("api", _req(BATTERY, OK), wall_s=0.0)
+    assert battery.level == CRITICAL  # the window's again

@@ -70,6 +70,7 @@ from simlink.world import step as world_step
 from simlink.world.config import WorldConfig, load_world, validate_world, world_params
 from simlink.world.pipeline import World
 from simlink.world.sensors import ROW as NOISE_ROW
+from sitl_common import failures as fl
 from sitl_common import jit
 from sitl_common.config import ConfigError, merge, validate
 
@@ -346,7 +347,12 @@ class _Prep:
         _, fcc, simc = self.configs(run)
         if simc.physics.integrator != "rk4":
             return f"sim.physics.integrator = {simc.physics.integrator!r}: the world pipeline integrates with rk4 only"
-        rotors = self.world(run).rotors.enabled
+        world = self.world(run)
+        fc_units = sorted({w.unit for w in world.faults if fl.UNITS[fl.unit_by_name(w.unit)].where == fl.FC})
+        if fc_units:
+            return (f"world.faults of {', '.join(fc_units)}: fc's own failures (its battery, its links) fly only "
+                    "through the stack (--through sitl)")
+        rotors = world.rotors.enabled
         if rotors != (fcc.allocation.rotor_count != 0):
             return (f"world.rotors.enabled = {rotors} but fc's allocation.rotor_count (CA_ROTOR_COUNT) = "
                     f"{fcc.allocation.rotor_count}: a world with rotors needs 4, one with virtual inputs 0")
