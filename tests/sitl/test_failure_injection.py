@@ -5,6 +5,7 @@ link both ways until OK."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from pathlib import Path
@@ -161,3 +162,29 @@ def test_odometry_off_in_position_mode_descends_and_lands_where_it_was(tmp_path:
     assert math.hypot(end[0] - start[0], end[1] - start[1]) < 0.02
     assert end[2] < 0.01 and start[2] == pytest.approx(1.5, abs=0.02)
     assert min(r["state"][8] for r in rows) > -0.8
+
+
+def test_battery_and_link_failures_scheduled_in_the_scenario_act_at_their_case_times(tmp_path: Path) -> None:
+    """The scenario's world.faults schedules fc's own units (fc reads the file simlink flies): the battery wrong
+    from 0.5 s of case time (critical: COM_LOW_BAT_ACT 2 lands after the failsafe's hold of 0.5 s) and the GCS link
+    off from 0.5 s to 1.5 s (its ATTITUDE stream stops for that second, the API link's does not)."""
+    world = {"faults": [{"unit": "battery", "type": "wrong", "start_s": 0.5},
+                        {"unit": "mavlink_signal", "type": "off", "instance": 1, "start_s": 0.5, "end_s": 1.5}]}
+    params = {"COM_LOW_BAT_ACT": 2, "COM_FAIL_ACT_T": 0.5, "COM_DISARM_LAND": -1}
+    with vehicle(tmp_path, initial=(0.0, 0.0, 1.0), params=params, world=world) as v:
+        gcs, api = v.gcs, v.api
+        assert api.ack_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+        api.wait(api.has_text("battery critical: 6% left"), "the scheduled battery failure")
+        api.wait(api.mode_is(LAND, armed=True), "COM_LOW_BAT_ACT's landing")
+        api.wait(api.has_text("Failure injection: mavlink_signal 1 ok"), "the GCS link's window end")
+        gcs.wait(lambda: gcs.ms > api.ms - 100, "the GCS link's telemetry again")
+        arm_ms = next(m.value for m in api.seen if m.get_type() == "NAMED_VALUE_INT" and m.name == "CASE_T0")
+    assert api.has_text("Failure injection: battery wrong")()
+
+    def gaps(station: Station) -> list[tuple[int, int]]:
+        t = sorted({m.time_boot_ms for m in station.seen if m.get_type() == "ATTITUDE"})
+        return [(a - arm_ms, b - a) for a, b in itertools.pairwise(t) if b - a > 100]
+
+    ((start_ms, gap_ms),) = gaps(gcs)
+    assert 480 <= start_ms <= 520 and 950 <= gap_ms <= 1050
+    assert gaps(api) == []
