@@ -319,7 +319,10 @@ class Commander:
 
     # ---- failsafes -----------------------------------------------------------------------------------------
     def trigger_failsafe(self, cause: str, action: str, t_us: int) -> Outcome:
-        """``cause`` (e.g. "offboard setpoints lost") happened at ``t_us``: hold now, ``action`` later.
+        """``cause`` (e.g. "offboard setpoints lost") happened at ``t_us``: hold now, ``action`` later. The text
+        is "Failsafe: <cause>, <then>": PX4's STATUSTEXT is "Failsafe activated" (failsafe/framework.cpp
+        ``notifyUser``, mavlink_log_critical), the cause and action only in its events, which fc does not speak;
+        fc's names both within STATUSTEXT's 50 characters.
 
         A failsafe already in force keeps its start and its mode to go back to; a landing is never turned back
         into a hold."""

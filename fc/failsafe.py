@@ -3,7 +3,8 @@
 Checked at ``FAILSAFE_HZ`` of simulated time by the vehicle core (``fc.vehicle``), which passes the simulated time
 and the wall time in (no clock is read here):
 
-- GCS link: lost after ``COM_DL_LOSS_T`` without a GCS HEARTBEAT; then ``NAV_DLL_ACT``; regained on the next one;
+- GCS link: lost after ``COM_DL_LOSS_T`` without a GCS HEARTBEAT ("Connection to ground station lost", PX4's
+  text); then ``NAV_DLL_ACT``; regained on the next one ("GCS connection regained");
 - offboard setpoints: lost after ``COM_OF_LOSS_T`` without a sample of either kind (in OFFBOARD); then
   ``COM_OBL_RC_ACT``; the failsafe clears when the stream is back while it still holds;
 - battery: ``COM_LOW_BAT_ACT`` at each new level of the model (``fc.battery``);
@@ -66,6 +67,13 @@ NO_GLOBAL_POSITION = "no global position"
 LOCAL_POSITION_MODES = (*GLOBAL_POSITION_MODES, POSCTL, OFFBOARD)
 NO_LOCAL_POSITION = "no local position"
 
+#: The GCS link's loss and return, PX4's words (src/modules/commander/Commander.cpp, dataLinkCheck:
+#: mavlink_log_critical "Connection to ground station lost", mavlink_log_info "GCS connection regained");
+#: ``GCS_LOST`` is the failsafe's cause in its own texts ("Failsafe: GCS link lost, then land").
+GCS_LOST_TEXT = "Connection to ground station lost"
+GCS_REGAINED_TEXT = "GCS connection regained"
+GCS_LOST = "GCS link lost"
+
 Apply = Callable[..., None]  # apply(outcome, *, command, event=None)
 Notify = Callable[..., None]  # notify(severity, text, event, **detail)
 
@@ -105,11 +113,10 @@ class FailsafeMonitor:
         self.gcs_hb_wall = wall_s
         if self.gcs_lost:
             self.gcs_lost = False
-            out = self.cmd.clear_failsafe("GCS link lost")
+            self._notify(MAV_SEVERITY_INFO, GCS_REGAINED_TEXT, "gcs_link_regained")
+            out = self.cmd.clear_failsafe(GCS_LOST)
             if out is not None:
                 self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe_cleared")
-            else:
-                self._notify(MAV_SEVERITY_INFO, "GCS link regained", "gcs_link_regained")
 
     def new_time_base(self, t_us: int) -> None:
         """The plant restarted at ``t_us``: the GCS's HEARTBEAT age counts from there."""
@@ -141,12 +148,11 @@ class FailsafeMonitor:
             loss = p["COM_DL_LOSS_T"]
             if (t - self.gcs_hb_us) * 1e-6 > loss and now - self.gcs_hb_wall > loss:
                 self.gcs_lost = True
+                self._notify(MAV_SEVERITY_CRITICAL, GCS_LOST_TEXT, "gcs_link_lost")
                 action = DLL_ACTIONS.get(int(p["NAV_DLL_ACT"]))
                 if cmd.armed and action is not None:
-                    out = cmd.trigger_failsafe("GCS link lost", action, t)
+                    out = cmd.trigger_failsafe(GCS_LOST, action, t)
                     self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
-                else:
-                    self._notify(MAV_SEVERITY_CRITICAL, "GCS link lost", "gcs_link_lost")
         self.battery_check(t)
         if not cmd.armed:
             return False
@@ -180,6 +186,8 @@ class FailsafeMonitor:
             return
         if not self.global_lost:
             self.global_lost = True
+            # fc's words: PX4 reports the lost estimate in its events and health ("...: switching to Land"), its
+            # STATUSTEXT for the reaction is the framework's "Failsafe activated" (failsafe/framework.cpp).
             self._notify(MAV_SEVERITY_CRITICAL, "GPS lost: no global position", "gps_lost")
         if cmd.armed and cmd.mode in GLOBAL_POSITION_MODES:
             self._apply(cmd.trigger_failsafe(NO_GLOBAL_POSITION, ACTION_LAND, t), command=MAV_CMD_DO_SET_MODE,
@@ -249,6 +257,9 @@ class FailsafeMonitor:
             return
         self.bat_level_seen = level
         names = {LOW: "low", CRITICAL: "critical", EMERGENCY: "emergency"}
+        # PX4's STATUSTEXT is "Low battery level" at every level (HealthAndArmingChecks/checks/batteryCheck.cpp,
+        # mavlink_log_emergency), the level and its advice only in its events ("Critical battery level, land now",
+        # failsafe/framework.cpp), which fc does not speak: fc's text carries the level and the charge instead.
         text = f"battery {names.get(level, '?')}: {bat.remaining * 100.0:.0f}% left"
         act = int(self.p["COM_LOW_BAT_ACT"])
         if not cmd.armed or level == LOW or act == 0:

@@ -63,16 +63,16 @@ def test_gcs_link_loss_is_reported_and_lands(tmp_path: Path) -> None:
             assert time.monotonic() < deadline, "no takeoff"
             gcs.heartbeat()
             gcs._pump(time.monotonic() + 0.3)
-        assert not gcs.has_text("gcs link lost")()
+        assert not gcs.has_text("connection to ground station lost")()
         # The ground station goes silent (no HEARTBEAT from any GCS): reported, hold, land, disarmed.
-        api.wait(api.has_text("GCS link lost"), "the GCS-loss STATUSTEXT", TIMEOUT_S)
+        api.wait(api.has_text("Connection to ground station lost"), "the GCS-loss STATUSTEXT", TIMEOUT_S)
         api.wait(api.mode_is(LAND, armed=True), "the failsafe landing", TIMEOUT_S)
         api.wait(disarmed(api), "disarmed by the land detector", TIMEOUT_S)
         # It comes back, heartbeating as a ground station does: regained, reported. It reads what queued up while
         # it was silent first, or the kernel would drop the report on its full socket buffer.
         gcs.drain()
         deadline = time.monotonic() + TIMEOUT_S
-        while not gcs.has_text("GCS link regained")():
+        while not gcs.has_text("GCS connection regained")():
             assert time.monotonic() < deadline, "timed out waiting for the GCS-regained STATUSTEXT"
             gcs.heartbeat()
             gcs._pump(time.monotonic() + 0.3)

@@ -89,8 +89,8 @@ def test_inject_failure_denied_disabled_hostile_refused_gps_battery_and_link(tmp
 
 def test_mavlink_signal_off_loses_the_gcs_and_nav_dll_act_acts(tmp_path: Path) -> None:
     """The GCS link (instance 1) failed while armed: its ground station goes on heartbeating, fc hears nothing; after
-    COM_DL_LOSS_T (5 s, simulated and wall) "GCS link lost" and NAV_DLL_ACT 3 (Land), seen on the API link; after
-    OK the heartbeats are heard again: "GCS link regained"."""
+    COM_DL_LOSS_T (5 s, simulated and wall) "Connection to ground station lost" and NAV_DLL_ACT 3 (Land), seen on
+    the API link; after OK the heartbeats are heard again: "GCS connection regained"."""
     params = {"SYS_FAILURE_EN": 1, "NAV_DLL_ACT": 3, "COM_DL_LOSS_T": 5, "COM_DISARM_LAND": -1}
     with vehicle(tmp_path, params=params) as v:
         gcs, api = v.gcs, v.api
@@ -101,9 +101,9 @@ def test_mavlink_signal_off_loses_the_gcs_and_nav_dll_act_acts(tmp_path: Path) -
             assert time.monotonic() < deadline, "no NAV_DLL_ACT landing"
             gcs.heartbeat()
             api._pump(time.monotonic() + 0.3)
-        assert api.has_text("GCS link lost")()
+        assert api.has_text("Connection to ground station lost")()
         assert _inject(api, LINK, OK, 1) == mavlink.MAV_RESULT_ACCEPTED
-        while not api.has_text("GCS link regained")():
+        while not api.has_text("GCS connection regained")():
             assert time.monotonic() < deadline + 30.0, "the link did not come back"
             gcs.heartbeat()
             api._pump(time.monotonic() + 0.3)

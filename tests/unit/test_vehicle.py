@@ -203,7 +203,7 @@ def test_gcs_loss_after_com_dl_loss_t_does_nav_dll_act_return() -> None:
     held = b.run(2.0, until=lambda: b.v.commander.mode == RTL)
     assert b.v.commander.mode == RTL and held == pytest.approx(0.5, abs=0.03)
     back = b.v.gcs_heartbeat(wall_s=b.wall_s)  # the GCS is back: the return carries on (acting, not holding)
-    assert b.v.commander.mode == RTL and "GCS link regained" in [r.text for r in back if isinstance(r, Text)]
+    assert b.v.commander.mode == RTL and "GCS connection regained" in [r.text for r in back if isinstance(r, Text)]
 
 
 def test_takeoff_completes_to_a_hold_at_mis_takeoff_alt() -> None:
