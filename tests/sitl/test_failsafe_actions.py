@@ -144,7 +144,8 @@ def _gcs_loss(tmp_path: Path, action: int) -> dict[str, object]:
     with vehicle(tmp_path, params=params, speed="4") as v:
         gcs, api = v.gcs, v.api
         _offboard_up(api, gcs, lead_ms=LEAD_MS)
-        stream_until(api, TARGET, api.has_text("GCS link lost"), "the GCS-loss STATUSTEXT", lead_ms=LEAD_MS)
+        stream_until(api, TARGET, api.has_text("Connection to ground station lost"), "the GCS-loss STATUSTEXT",
+                     lead_ms=LEAD_MS)
         if action == 6:
             stream_until(api, TARGET, disarmed(api), "the failsafe disarm", lead_ms=LEAD_MS)
             stream_until(api, TARGET, lambda: api.altitude() < 0.01, "on the ground", lead_ms=LEAD_MS)
@@ -166,6 +167,7 @@ def test_gcs_loss_actions_disabled_hold_return_and_disarm(tmp_path: Path) -> Non
     assert hb.custom_mode == OFFBOARD and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert out[0]["altitude"] == pytest.approx(ALT_M, abs=0.1)
     assert not any("Failsafe" in t for t in out[0]["texts"]), out[0]["texts"]  # type: ignore[union-attr]
+    assert all("Connection to ground station lost" in out[a]["texts"] for a in (0, 1, 2, 6))  # type: ignore[operator]
     # 1 Hold: AUTO.LOITER, still there after COM_FAIL_ACT_T.
     hb = out[1]["heartbeat"]
     assert hb.custom_mode == LOITER and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED

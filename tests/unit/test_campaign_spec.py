@@ -225,3 +225,22 @@ def test_world_keys_sweep_and_each_runs_seed_drives_its_noise():
         _spec(dimensions={"scenario.world.sensors.position.noise_sigma[2]": {"grid": [20.0]}})
     with pytest.raises(SpecError, match="world: world = 'realistc': not one of"):
         _spec(world="realistc")
+
+
+def test_a_dimension_sets_one_failure_windows_onset_in_the_spec_world():
+    """The spec's world schedules the odometry drifting (vio wrong); ``scenario.world.faults[0].start_s`` sweeps its
+    onset: each run holds its point exactly until its own onset and is pushed off it after (0.5 m/s of drift the
+    controller follows); an onset beyond the window's range is refused before flying."""
+    from gcs_scripts.experiments.campaign.runner import run_case_args
+
+    drift = {"faults": [{"unit": "vio", "type": "wrong", "start_s": 9.0}]}
+    spec = _spec(samples=1, controllers=["pd_eso"], world=drift,
+                 fixed={"scenario.duration_s": 0.8, "scenario.initial_position_m": [5.0, 5.0, 10.0]},
+                 dimensions={"scenario.world.faults[0].start_s": {"grid": [0.2, 0.4]}})
+    for run, onset in zip(spec.runs(), (0.2, 0.4), strict=True):
+        assert run.scenario_overrides["world"]["faults"][0]["start_s"] == onset
+        trace = run_case(spec.book, **run_case_args(spec, run))
+        off = np.abs(trace.state[:, 0] - 5.0)
+        assert off[trace.t_s < onset - 1e-9].max() < 1e-9 and off[-1] > 1e-3, onset
+    with pytest.raises(SpecError, match=r"scenario\.world\.faults\.0\.start_s = 2000000\.0"):
+        _spec(world=drift, dimensions={"scenario.world.faults[0].start_s": {"grid": [2e6]}})
