@@ -178,7 +178,6 @@ class FailsafeMonitor:
         (commander ``Failsafe::checkModeFallback``): a mode that needs it cannot run, nor can its fallback RTL;
         LAND can (fc's local position, the odometry, is still valid), so the vehicle lands at once (no hold:
         holding needs the global position too)."""
-        cmd = self.cmd
         if ok:
             if self.global_lost:
                 self.global_lost = False
@@ -189,12 +188,7 @@ class FailsafeMonitor:
             # fc's words: PX4 reports the lost estimate in its events and health ("...: switching to Land"), its
             # STATUSTEXT for the reaction is the framework's "Failsafe activated" (failsafe/framework.cpp).
             self._notify(MAV_SEVERITY_CRITICAL, "GPS lost: no global position", "gps_lost")
-        if cmd.armed and cmd.mode in GLOBAL_POSITION_MODES:
-            self._apply(cmd.trigger_failsafe(NO_GLOBAL_POSITION, ACTION_LAND, t), command=MAV_CMD_DO_SET_MODE,
-                        event="failsafe")
-            step = cmd.failsafe_step(t, 0)
-            if step is not None:
-                self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+        self.mode_fallback(t, NO_GLOBAL_POSITION, GLOBAL_POSITION_MODES)
 
     def position_checks(self, t: int, *, gps: Any, odometry: Any) -> None:
         """The position sources at this check: ``gps`` the receiver's last fix (None: no receiver, the global
@@ -230,10 +224,13 @@ class FailsafeMonitor:
         valid, then the land detector) is fc's AUTO.LAND on what the odometry still gives: its held horizontal
         position (so the horizontal loop commands no tilt of its own) and its live height, vertical velocity and
         attitude (``simlink.world.faults.lost_sample``)."""
+        self.mode_fallback(t, NO_LOCAL_POSITION, LOCAL_POSITION_MODES)
+
+    def mode_fallback(self, t: int, cause: str, needs: tuple[tuple[int, int], ...]) -> None:
+        """Armed in one of the modes that ``needs`` what ``cause`` lost: land at once (the failsafe with no hold)."""
         cmd = self.cmd
-        if cmd.armed and cmd.mode in LOCAL_POSITION_MODES:
-            self._apply(cmd.trigger_failsafe(NO_LOCAL_POSITION, ACTION_LAND, t), command=MAV_CMD_DO_SET_MODE,
-                        event="failsafe")
+        if cmd.armed and cmd.mode in needs:
+            self._apply(cmd.trigger_failsafe(cause, ACTION_LAND, t), command=MAV_CMD_DO_SET_MODE, event="failsafe")
             step = cmd.failsafe_step(t, 0)
             if step is not None:
                 self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
