@@ -352,3 +352,17 @@ def test_a_scheduled_battery_or_link_failure_acts_in_its_window_as_a_commanded_o
     assert battery.level == UNHEALTHY  # the commanded one first
     svc.handle("api", _req(BATTERY, OK), wall_s=0.0)
     assert battery.level == CRITICAL  # the window's again
+
+
+def test_the_in_process_runner_refuses_fcs_own_scheduled_failures() -> None:
+    """A battery or link window needs fc's battery model and links: the batch engine refuses the run before flying,
+    naming the units and where they fly."""
+    from gcs_scripts.experiments.campaign.batch import BatchRun, UnsupportedRunError, fly_batch
+    from gcs_scripts.experiments.cases import load_cases
+
+    book = load_cases()
+    battery = {"world": {"faults": [{"unit": "battery", "type": "wrong", "start_s": 1.0},
+                                    {"unit": "mavlink_signal", "type": "off", "start_s": 1.0}]}}
+    with pytest.raises(UnsupportedRunError, match=r"world\.faults of battery, mavlink_signal: fc's own failures .*"
+                                                  r"--through sitl"):
+        fly_batch(book, [BatchRun("rotor_loe", "pd", scenario_overrides=battery)])
