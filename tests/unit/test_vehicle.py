@@ -631,3 +631,28 @@ def test_do_orbit_flies_pxs_orbit_radius_speed_direction_yaw_and_centre() -> Non
     assert b.pos[2] == pytest.approx(7.0, abs=0.05)
     assert b.command(MAV_CMD_DO_ORBIT, 0.5, 1.0, 0.0, nan, nan, nan, nan) == 2  # radius below 1 m: DENIED
     assert b.v.commander.mode == ORBIT
+
+
+def test_odometry_lost_in_a_position_mode_descends_at_once_and_not_while_disarmed() -> None:
+    """The odometry flagged lost at every 50 Hz check: after 1 s "Odometry lost: no local position" and, in
+    AUTO.LOITER, PX4's mode fallback at once (no hold): AUTO.LAND, "Failsafe: no local position: landing"; further
+    checks change nothing, and the landing stays one when the odometry is back. Disarmed: reported only."""
+    idle = Bench()
+    for k in range(60):
+        idle.v.failsafe.odometry_check(idle.t_us + k * 20_000, flagged_lost=True)
+    idle.replies += idle.v.take_replies()
+    assert "Odometry lost: no local position" in idle.texts() and idle.v.commander.mode == LOITER
+    b = Bench()
+    b.take_off()
+    fs, t0 = b.v.failsafe, b.t_us
+    modes = []
+    for k in range(60):
+        fs.odometry_check(t0 + k * 20_000, flagged_lost=True)
+        modes.append(b.v.commander.mode)
+    b.replies += b.v.take_replies()
+    assert modes == [LOITER] * 50 + [LAND] * 10  # lost at 1.0 s of flagged checks
+    assert b.v.commander.failsafe == "no local position" and b.v.commander.armed
+    assert "Odometry lost: no local position" in b.texts() and "Failsafe: no local position: landing" in b.texts()
+    fs.odometry_check(t0 + 60 * 20_000, flagged_lost=False)
+    b.replies += b.v.take_replies()
+    assert "Odometry regained" in b.texts() and b.v.commander.mode == LAND
