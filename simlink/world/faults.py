@@ -7,8 +7,9 @@ window per unit).
 scheduled window, ``start_s <= t < end_s``); the unit's sensor model applies it at each sample:
 
 - the odometry fc flies on (:func:`odometry_fault`, compiled into ``simlink.world.kernel``'s sensor step, so the
-  plant process and the in-process runner apply the same code), per sample: ``off`` the last measurement again,
-  flagged lost (ODOMETRY quality -1, as a dropped sample); ``stuck`` the last measurement again, not flagged;
+  plant process and the in-process runner apply the same code), per sample: ``off`` the last horizontal position
+  and velocity again, the height, attitude and rates fresh (:func:`lost_sample`), flagged lost (ODOMETRY quality
+  -1); ``stuck`` the last measurement again, not flagged;
   ``wrong`` the position drifting away from the truth at :data:`VIO_DRIFT_ENU_MPS` since the onset; ``garbage``
   every value replaced by a pattern unrelated to the state (:data:`GARBAGE_SCALE` x sines of the time since the
   onset: deterministic, no draws); ``delayed`` the state :data:`VIO_DELAY_S` older than the sample's time;
@@ -35,6 +36,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from sitl_common import failures as fl
+from sitl_common.failures import in_force
 
 if TYPE_CHECKING:
     from simlink.world.config import FaultWindow
@@ -51,17 +53,6 @@ OK, OFF, STUCK, GARBAGE, WRONG, DELAYED, INTERMITTENT = (fl.TYPE_OK, fl.TYPE_OFF
                                                          fl.TYPE_WRONG, fl.TYPE_DELAYED, fl.TYPE_INTERMITTENT)
 
 
-def in_force(cmd_type: int, cmd_onset_s: float, win_type: int, win_start_s: float, win_end_s: float,
-             t_s: float) -> tuple[int, float]:
-    """(FAILURE_TYPE, onset s) of one unit at case time ``t_s``: the commanded failure (``cmd_type`` != OK) first,
-    else the scheduled window's while ``win_start_s <= t_s < win_end_s``, else (OK, 0)."""
-    if cmd_type != OK:
-        return cmd_type, cmd_onset_s
-    if win_type != OK and win_start_s <= t_s < win_end_s:
-        return win_type, win_start_s
-    return OK, 0.0
-
-
 def lost_slot(elapsed_s: float) -> bool:
     """An intermittent sensor's sample ``elapsed_s`` after the onset is lost (the first slot, the third, ...)."""
     return int(elapsed_s / INTERMITTENT_SLOT_S) % 2 == 0
@@ -73,13 +64,28 @@ def repeats_last(ftype: int, elapsed_s: float) -> bool:
     return ftype in (OFF, STUCK) or (ftype == INTERMITTENT and lost_slot(elapsed_s))
 
 
-def odometry_fault(ftype: int, elapsed_s: float, meas, dropped: bool) -> bool:
+def lost_sample(meas, fresh) -> None:
+    """A lost odometry sample: ``meas`` keeps its horizontal position and velocity (slots x, y, vx, vy: the vision
+    source's part, gone), the rest from ``fresh`` (12): the height and vertical velocity (the barometer's) and the
+    attitude and rates (the IMU's) an estimator such as PX4's EKF2 keeps when its vision source stops."""
+    for i in range(12):
+        if i != 0 and i != 1 and i != 6 and i != 7:
+            meas[i] = fresh[i]
+
+
+def odometry_fault(ftype: int, elapsed_s: float, meas, dropped: bool, fresh) -> bool:
     """The odometry failure ``ftype`` (OK: none), in force ``elapsed_s`` since its onset, applied to ``meas`` (12,
     in place): the sample just taken (``dropped``: not taken, the last one kept), or the last one where
-    :func:`repeats_last` (``delayed`` is the caller's, which samples an older state). Returns whether the sample
-    is flagged lost."""
+    :func:`repeats_last`, the sample then taken into ``fresh`` (``delayed`` is the caller's, which samples an
+    older state). A lost sample (off, an intermittent one's lost slot) keeps the last horizontal position and
+    velocity and takes the fresh sample's height, attitude, vertical velocity and rates (:func:`lost_sample`).
+    Returns whether the sample is flagged lost."""
     if repeats_last(ftype, elapsed_s):
-        return ftype != STUCK
+        if ftype == STUCK:
+            return False
+        if not dropped:
+            lost_sample(meas, fresh)
+        return True
     if not dropped:
         if ftype == WRONG:
             for i in range(3):
@@ -111,9 +117,10 @@ class Faults:
     its kernel state)."""
 
     def __init__(self, windows: Sequence[FaultWindow] = ()) -> None:
-        #: unit -> (type, start_s, end_s): the scenario's window (at most one per unit, WorldConfig checks)
+        #: unit -> (type, start_s, end_s): the scenario's window of a plant unit (at most one per unit, WorldConfig
+        #: checks; fc's units' windows are fc's)
         self.windows = {fl.unit_by_name(w.unit): (fl.type_by_name(w.type), float(w.start_s), float(w.end_s))
-                        for w in windows}
+                        for w in windows if fl.UNITS[fl.unit_by_name(w.unit)].where == fl.PLANT}
         self.commanded: dict[int, Active] = {}
         self.listeners: list[Callable[[int, Active | None], None]] = []
         #: the motor unit's effect (the World's rotors: ``(instance, type, loss) -> refusal or ""``); None: no rotors
