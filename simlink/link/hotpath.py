@@ -291,5 +291,5 @@ def _probe(fn) -> list:
         ls.sent_state(0.001 * k)
         w = world
         code = fn(hot._link, w.arena, w.int_state, w.wind_block, w.noise.block, len(data), 0.001 * k + 0.0003, 1)
-        got += [*code, *w.arena.tolist(), *w.int_state.tolist(), *hot._link[_A_OUT:].tolist(), *hot.state.tobytes()]
+        got += [*code, w.arena.copy(), w.int_state.copy(), hot._link[_A_OUT:].copy(), hot.state.tobytes()]
     return got
