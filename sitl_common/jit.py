@@ -24,14 +24,11 @@ and compiles afresh (announced: ``sitl_common.startup.notice``).
 from __future__ import annotations
 
 import hashlib
-import math
 import os
 from collections.abc import Callable
 from numbers import Number
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 #: Kernels verified in this process (or being verified), by identity.
 _VERIFIED: set[int] = set()
@@ -39,6 +36,9 @@ _VERIFIED: set[int] = set()
 
 def same(a: Any, b: Any) -> bool:
     """``a`` and ``b`` (numbers, bytes, arrays, nested lists / tuples of them) hold equal values; NaN equals NaN."""
+    import numpy as np  # here, not at import: the processes that only stamp the cache (the log writers, the
+    # launcher: sitl_common's import runs refresh_cache) start without numpy
+
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         a, b = np.asarray(a), np.asarray(b)
         if a.shape != b.shape or a.dtype != b.dtype:
@@ -52,7 +52,7 @@ def same(a: Any, b: Any) -> bool:
 
 
 def _nan(x: Number) -> bool:
-    return isinstance(x, (float, np.floating)) and math.isnan(x)
+    return bool(x != x)  # NaN is the one number unequal to itself (Python's and numpy's floats alike)
 
 
 def verify(kernel: Any, probe: Callable[[Callable[..., Any]], Any], *, name: str) -> None:

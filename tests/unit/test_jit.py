@@ -108,6 +108,8 @@ def test_same_compares_values_exactly_with_nan_equal_to_nan() -> None:
     assert not jit.same([1.0, 2.0], [1.0])
     assert not jit.same(b"ab", b"ac")
     assert jit.same(float("nan"), np.float64("nan"))
+    assert jit.same(np.float32("nan"), np.float32("nan")) and not jit.same(np.float32("nan"), np.float32(1.0))
+    assert not jit.same(1.0, float("nan")) and jit.same(3, 3.0)
 
 
 def _production_kernels() -> list[tuple[str, object, object]]:
