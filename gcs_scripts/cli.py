@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import sys
 from pathlib import Path
 
@@ -168,6 +169,11 @@ def _analyze(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     mark("cli:main")
+    # The processes this starts (fc, simlink, their log writers) and the modules it imports from here on cache
+    # their bytecode, as under dev.py: with PYTHONDONTWRITEBYTECODE each of them compiles every module from source
+    # at every start (0.1-0.3 s of CPU a process on this project's 2-core machine).
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+    sys.dont_write_bytecode = False
     parser = argparse.ArgumentParser(prog="sitl", description="Quadrotor PD+ESO SITL stack")
     sub = parser.add_subparsers(dest="command", required=True)
     paper = sub.add_parser("paper", help="fly the paper's five cases (PD and PD+ESO) and report")
