@@ -24,9 +24,10 @@ from .codec import (
     Parser,
 )
 from .crc import HAVE_FASTCRC, crc16, crc16_pure
-from .layout import LAYOUTS, LAYOUTS_BY_NAME, MessageLayout, get_layout, layout_from_class
+from .layout import CRC_EXTRAS, LAYOUTS, LAYOUTS_BY_NAME, MessageLayout, get_layout, layout_from_class
 
 __all__ = [
+    "CRC_EXTRAS",
     "DEFAULT_HOT_IDS",
     "HAVE_FASTCRC",
     "LAYOUTS",

@@ -22,7 +22,7 @@ from typing import Any, NamedTuple
 from pymavlink.dialects.v20 import common as _dialect
 
 from .crc import CRC_TABLE, crc16
-from .layout import LAYOUTS, MessageLayout, get_layout
+from .layout import CRC_EXTRAS, LAYOUTS, MessageLayout, get_layout
 
 __all__ = [
     "DEFAULT_HOT_IDS",
@@ -303,9 +303,10 @@ class Encoder:
 _Entry = tuple[int, int, Any, bytes, Any, Any]
 
 
-def _entry(layout: MessageLayout, hot: bool) -> _Entry:
-    if not hot:
-        return (layout.crc_extra, 0, None, b"", None, None)
+def _entry(crc_extra: int, layout: MessageLayout | None) -> _Entry:
+    """``layout``: a hot message's (its fields are decoded); None: a message whose CRC only is checked."""
+    if layout is None:
+        return (crc_extra, 0, None, b"", None, None)
     if layout.has_char:
         # Rare path: strip NULs of char fields like pymavlink does.
         return (
@@ -379,7 +380,8 @@ class Parser:
         garbage instead of being decoded.
         """
         hot = {get_layout(m).msg_id for m in hot_ids}
-        self._table: dict[int, _Entry] = {mid: _entry(layout, mid in hot) for mid, layout in LAYOUTS.items()}
+        self._table: dict[int, _Entry] = {mid: _entry(crc, LAYOUTS[mid] if mid in hot else None)
+                                          for mid, crc in CRC_EXTRAS.items()}
         self.accept_v1 = bool(accept_v1)
         self.frames = 0
         self.garbage_bytes = 0

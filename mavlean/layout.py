@@ -1,4 +1,4 @@
-"""Wire layouts derived at import time from pymavlink's generated classes.
+"""Wire layouts derived from pymavlink's generated classes, each on its first lookup.
 
 Nothing here is hand-copied from the MAVLink XML: for every class in
 ``pymavlink.dialects.v20.common.mavlink_map`` we read
@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 from pymavlink.dialects.v20 import common as _dialect
 
 __all__ = [
+    "CRC_EXTRAS",
     "LAYOUTS",
     "LAYOUTS_BY_NAME",
     "MessageLayout",
@@ -273,13 +274,55 @@ def _build(cls: type) -> MessageLayout:
     )
 
 
+class _Lazy(dict):  # type: ignore[type-arg]
+    """A read-only mapping (behind ``MappingProxyType``) of every key in ``ids`` to ``build(ids[key])``, built on
+    the key's first lookup and kept: a process derives the layouts it uses (a dozen), not all ~210 (~40 ms of
+    every start). A lookup of a built key is a plain dict lookup."""
+
+    def __init__(self, ids: Mapping[Any, int], build: Callable[[int], MessageLayout]) -> None:
+        super().__init__()
+        self._ids = ids
+        self._make = build
+
+    def __missing__(self, key: Any) -> MessageLayout:
+        layout = self._make(self._ids[key])  # (KeyError: not a message of the dialect)
+        dict.__setitem__(self, key, layout)
+        return layout
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._ids
+
+    def __iter__(self) -> Any:
+        return iter(self._ids)
+
+    def __len__(self) -> int:
+        return len(self._ids)
+
+    def get(self, key: Any, default: Any = None) -> Any:
+        return self[key] if key in self._ids else default
+
+    def keys(self) -> Any:
+        return self._ids.keys()
+
+    def values(self) -> Any:
+        return [self[k] for k in self._ids]
+
+    def items(self) -> Any:
+        return [(k, self[k]) for k in self._ids]
+
+
+_CLASSES: Mapping[int, type] = {int(mid): cls for mid, cls in sorted(_dialect.mavlink_map.items())}
+
 #: Layout of every message of the common dialect, by message id (read-only).
-LAYOUTS: Mapping[int, MessageLayout] = MappingProxyType(
-    {int(mid): _build(cls) for mid, cls in sorted(_dialect.mavlink_map.items())}
-)
+LAYOUTS: Mapping[int, MessageLayout] = MappingProxyType(_Lazy({mid: mid for mid in _CLASSES},
+                                                              lambda mid: _build(_CLASSES[mid])))
 
 #: Same layouts keyed by message name, e.g. ``"ODOMETRY"``.
-LAYOUTS_BY_NAME: Mapping[str, MessageLayout] = MappingProxyType({lay.name: lay for lay in LAYOUTS.values()})
+LAYOUTS_BY_NAME: Mapping[str, MessageLayout] = MappingProxyType(
+    _Lazy({str(cls.msgname): mid for mid, cls in _CLASSES.items()}, LAYOUTS.__getitem__))
+
+#: Every message's CRC extra by id (what a parser needs of the messages whose fields it does not decode).
+CRC_EXTRAS: Mapping[int, int] = MappingProxyType({mid: int(cls.crc_extra) for mid, cls in _CLASSES.items()})
 
 
 def layout_from_class(cls: type) -> MessageLayout:
