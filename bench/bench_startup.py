@@ -1,6 +1,6 @@
 """Where the wall time of start-up goes: ``sitl up`` to ready, one ``sitl paper --case step``, the fixture.
 
-    python bench/bench_startup.py [--runs 3] [--only up|paper|fixture] [--importtime]
+    python bench/bench_startup.py [--runs 3] [--only up|paper|fixture|cpu] [--importtime]
 
 Each run starts the real command in a fresh process with ``SITL_STARTUP_TRACE`` naming a file: every process of
 the stack (the command, simlink, fc, their log writers) appends its start-up timestamps to it
@@ -15,6 +15,9 @@ verify, log writers, sockets, GCS connect, arm, flight, stop, trace rebuild), ov
 - ``fixture``: the ``sitl_vehicle`` fixture's set-up (stack started, heartbeat and position received) and
   tear-down (stack stopped, logs complete), in this process, as pytest runs it.
 - ``--importtime``: also ``python -X importtime`` of each process's entry module: the ten largest imports.
+- ``cpu`` (only with ``--only``): the CPU time (user + system, from the interpreter's exec) each of fc and simlink
+  has used at each of its start marks up to ready, as ``sitl up`` starts them (free ports, no log), median of
+  ``--runs``: what a start costs an idle core, nearly independent of the host's load.
 
 The targets (docs/performance.md "Start-up") are absolute wall times on the project's 2-core machine with warm
 numba caches; the bench prints ``uptime`` first, since the host is shared.
@@ -168,6 +171,44 @@ def run_fixture(trace: Path, env: dict[str, str], tree: Path) -> dict[str, float
     return {**read_trace(trace, t0), "bench|set-up done": (t1 - t0) * 1e-9, "bench|tear-down done": (t2 - t0) * 1e-9}
 
 
+CPU_PROBE = """
+import os, sys, time
+from sitl_common import startup
+
+role = sys.argv[1]
+marks = [("imports before the first mark", time.process_time())]
+
+
+def mark(event):
+    marks.append((event, time.process_time()))
+    if event == role + ":ready":
+        print(" ".join(f"{e.replace(' ', '_')}={t:.4f}" for e, t in marks), flush=True)
+        os._exit(0)  # (no log: nothing to finish)
+
+
+startup.mark = mark
+sys.argv = [role, *sys.argv[2:]]
+if role == "fc":
+    from fc import app
+else:
+    from simlink import app
+app.mark = mark
+sys.exit(app.main(sys.argv[1:]))
+"""
+CPU_ARGS = {"sim": ["--bind", "127.0.0.1:0"],
+            "fc": ["--sim", "127.0.0.1:9", "--gcs-bind", "127.0.0.1:0", "--api-bind", "127.0.0.1:0"]}
+
+
+def run_cpu(role: str, env: dict[str, str], tree: Path) -> dict[str, float]:
+    """One ``role`` (fc or sim) process to ready: {event: CPU seconds it had used at that mark}."""
+    done = subprocess.run([sys.executable, "-c", CPU_PROBE, role, *CPU_ARGS[role]], cwd=tree, env=env,
+                          capture_output=True, text=True, check=False, timeout=600)
+    if done.returncode != 0:
+        raise RuntimeError(f"{role} did not start:\n{done.stderr}")
+    pairs = (item.split("=") for item in done.stdout.splitlines()[-1].split())
+    return {event.replace("_", " "): float(t) for event, t in pairs}
+
+
 def table(runs: list[dict[str, float]]) -> list[str]:
     """Per event (ordered by median time): median time since spawn, median step from the process's previous event
     (for its first, from the latest spawn before it: interpreter start and the imports before the first mark)."""
@@ -207,7 +248,7 @@ def importtime(module: str, env: dict[str, str], tree: Path) -> list[str]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--only", choices=("up", "paper", "fixture"), action="append")
+    parser.add_argument("--only", choices=("up", "paper", "fixture", "cpu"), action="append")
     parser.add_argument("--importtime", action="store_true")
     parser.add_argument("--tree", type=Path, default=ROOT,
                         help="run another checkout (e.g. a baseline's git archive), this environment's packages")
@@ -217,7 +258,7 @@ def main() -> int:
     runners = {"up": run_up, "paper": run_paper, "fixture": run_fixture}
     headline = {"up": "bench|fc answers (first datagram)", "paper": "bench|exited", "fixture": "bench|tear-down done"}
     summary = []
-    for name in which:
+    for name in [w for w in which if w != "cpu"]:
         runs = []
         for _ in range(args.runs):
             with tempfile.TemporaryDirectory(prefix="bench-trace-") as tmp:
@@ -229,6 +270,19 @@ def main() -> int:
         print("\n".join(table(runs)))
         values = [r[headline[name]] for r in runs]
         summary.append(f"{name}: {statistics.median(values):.2f} s median ({', '.join(f'{v:.2f}' for v in values)})")
+    if "cpu" in which:
+        env = {**os.environ, "PYTHONPATH": str(args.tree.resolve())}
+        for role in ("sim", "fc"):
+            runs = [run_cpu(role, env, args.tree.resolve()) for _ in range(args.runs)]
+            med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+            print(f"\n{role}: CPU time used (s) at each start mark, median of {len(runs)} runs")
+            previous = 0.0
+            for event, t in sorted(med.items(), key=lambda kv: kv[1]):
+                print(f"  {event:<34} {t:8.3f} {t - previous:9.3f}")
+                previous = t
+            ready = [r[f"{role}:ready"] for r in runs]
+            summary.append(f"{role} CPU to ready: {statistics.median(ready):.3f} s median "
+                           f"({', '.join(f'{v:.3f}' for v in ready)})")
     if args.importtime:
         env = {**os.environ, "PYTHONPATH": str(args.tree.resolve())}
         for module in ("gcs_scripts.cli", "fc.app", "simlink.app", "gcs_scripts.station.client",
