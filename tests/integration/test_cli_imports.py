@@ -1,6 +1,6 @@
 """``sitl``'s parser, ``sitl up`` and the log writers start without the machinery they do not use: the case book
-and the configuration schemas (pydantic), the compiled kernels (numba), numpy, the campaign tables (pyarrow), the
-plots. Checked in a fresh interpreter, by what it has imported."""
+and the configuration schemas (pydantic), the compiled kernels (numba), numpy, the campaign tables (pyarrow), the tuner
+(optuna), the plots. Checked in a fresh interpreter, by what it has imported."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import json
 import subprocess
 import sys
 
-HEAVY = ("numba", "pydantic", "pyarrow", "matplotlib", "scipy", "dask", "distributed", "control", "foxglove")
+HEAVY = ("numba", "pydantic", "pyarrow", "matplotlib", "scipy", "dask", "distributed", "control", "foxglove",
+         "optuna")
 #: What the log writer child needs of these: the Foxglove schemas of the channels it derives.
 LOG_WRITER = ("foxglove",)
 
