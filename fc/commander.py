@@ -114,6 +114,12 @@ ACTION_LAND = "land"
 ACTION_RTL = "rtl"
 ACTION_DISARM = "disarm"
 POSCTL: tuple[int, int] = (MainMode.POSCTL, 0)
+#: The modes PX4 runs only with a global position (its mode requirements): AUTO.MISSION, AUTO.LOITER, AUTO.RTL,
+#: AUTO.TAKEOFF (its altitude is AMSL) and the orbit.
+GLOBAL_POSITION_MODES = (MISSION, LOITER, RTL, TAKEOFF, ORBIT)
+#: The modes PX4 runs only with a local position: every mode fc flies but AUTO.LAND, which on its loss is PX4's
+#: Descend (shown as AUTO.LAND too, PX4's px4_custom_mode.h).
+LOCAL_POSITION_MODES = (*GLOBAL_POSITION_MODES, POSCTL, OFFBOARD)
 _THEN = {ACTION_HOLD: "holding", ACTION_POSITION: "then Position mode", ACTION_LAND: "then land",
          ACTION_DISARM: "then disarm", ACTION_RTL: "then return"}
 
@@ -158,6 +164,8 @@ class Readiness(NamedTuple):
     has_setpoint: bool = False  # an offboard setpoint is stored
     state_valid: bool = True  # the latest state estimate is finite (a valid position and attitude)
     has_mission: bool = False  # a mission is stored (AUTO.MISSION needs one)
+    local_position_valid: bool = True  # the odometry fc flies on is not lost (``FailsafeMonitor.odometry_lost``)
+    global_position_valid: bool = True  # the GPS fix is not lost (``FailsafeMonitor.global_lost``)
 
 
 class Outcome(NamedTuple):
@@ -247,6 +255,11 @@ class Commander:
             return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: no plant state")
         if not ready.state_valid:
             return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: state estimate not valid")
+        # PX4's mode requirements (commander HealthAndArmingChecks/checks/modeCheck.cpp, its words)
+        if not ready.local_position_valid and self.mode in LOCAL_POSITION_MODES:
+            return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: No valid local position estimate")
+        if not ready.global_position_valid and self.mode in GLOBAL_POSITION_MODES:
+            return Outcome(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: No valid global position estimate")
         if self.offboard and not ready.has_setpoint:
             return Outcome(MAV_RESULT_DENIED, "Arming denied: OFFBOARD without a setpoint")
         if self.mode == LAND:

@@ -31,20 +31,15 @@ from fc.commander import (
     ACTION_LAND,
     ACTION_POSITION,
     ACTION_RTL,
+    GLOBAL_POSITION_MODES,
     LAND,
     LANDED,
-    LOITER,
+    LOCAL_POSITION_MODES,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
-    MISSION,
-    OFFBOARD,
-    ORBIT,
-    POSCTL,
-    RTL,
-    TAKEOFF,
     Commander,
     LandDetector,
     Outcome,
@@ -58,13 +53,7 @@ from fc.setpoint import SetpointStore
 OBL_ACTIONS = {0: ACTION_POSITION, 3: ACTION_RTL, 4: ACTION_LAND, 5: ACTION_HOLD, 7: ACTION_DISARM}
 DLL_ACTIONS = {1: ACTION_HOLD, 2: ACTION_RTL, 3: ACTION_LAND, 6: ACTION_DISARM}
 
-#: The modes PX4 runs only with a global position (its mode requirements): AUTO.MISSION, AUTO.LOITER, AUTO.RTL,
-#: AUTO.TAKEOFF (its altitude is AMSL) and the orbit.
-GLOBAL_POSITION_MODES = (MISSION, LOITER, RTL, TAKEOFF, ORBIT)
 NO_GLOBAL_POSITION = "no global position"
-#: The modes PX4 runs only with a local position: every mode fc flies but AUTO.LAND, which on its loss is PX4's
-#: Descend (shown as AUTO.LAND too, PX4's px4_custom_mode.h).
-LOCAL_POSITION_MODES = (*GLOBAL_POSITION_MODES, POSCTL, OFFBOARD)
 NO_LOCAL_POSITION = "no local position"
 
 #: The GCS link's loss and return, PX4's words (src/modules/commander/Commander.cpp, dataLinkCheck:

@@ -409,6 +409,8 @@ class Vehicle:
             has_setpoint=store.has_any,
             state_valid=self.st is not None,
             has_mission=bool(self.missions.items),
+            local_position_valid=not self.failsafe.odometry_lost,
+            global_position_valid=not self.failsafe.global_lost,
         )
 
     def apply(self, out: Outcome, *, command: int, event: str | None = None) -> None:

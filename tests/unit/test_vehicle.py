@@ -22,6 +22,7 @@ from fc.commander import (
     MAV_LANDED_STATE_ON_GROUND,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_RESULT_ACCEPTED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
     MISSION,
     OFFBOARD,
     POSCTL,
@@ -656,3 +657,29 @@ def test_odometry_lost_in_a_position_mode_descends_at_once_and_not_while_disarme
     fs.odometry_check(t0 + 60 * 20_000, flagged_lost=False)
     b.replies += b.v.take_replies()
     assert "Odometry regained" in b.texts() and b.v.commander.mode == LAND
+
+
+def test_arming_is_refused_in_a_mode_whose_position_estimate_is_lost_and_allowed_once_it_is_back() -> None:
+    """PX4's mode requirements as arming checks (modeCheck.cpp): with the odometry lost, no mode that needs the
+    local position arms ("No valid local position estimate"); with only the GPS fix lost, AUTO.LOITER does not
+    ("No valid global position estimate") while POSCTL, which needs only the local position, does."""
+    b = Bench()
+    fs, t0 = b.v.failsafe, b.t_us
+    for k in range(60):
+        fs.odometry_check(t0 + k * 20_000, flagged_lost=True)
+    assert fs.odometry_lost and b.v.commander.mode == LOITER
+    for mode in (LOITER, POSCTL):
+        assert b.set_mode(mode) == MAV_RESULT_ACCEPTED
+        assert b.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == MAV_RESULT_TEMPORARILY_REJECTED
+        assert not b.v.commander.armed
+    b.replies += b.v.take_replies()
+    assert "Arming denied: No valid local position estimate" in b.texts()
+    fs.odometry_check(t0 + 60 * 20_000, flagged_lost=False)
+    fs.global_position_check(t0 + 60 * 20_000, ok=False)
+    assert b.set_mode(LOITER) == MAV_RESULT_ACCEPTED
+    assert b.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == MAV_RESULT_TEMPORARILY_REJECTED
+    b.replies += b.v.take_replies()
+    assert "Arming denied: No valid global position estimate" in b.texts()
+    assert b.set_mode(POSCTL) == MAV_RESULT_ACCEPTED
+    b.arm()
+    assert b.v.commander.armed and b.v.commander.mode == POSCTL
