@@ -248,7 +248,7 @@ class GcsServices:
 
     def _param_storage(self, link: GcsLink, req: Command) -> None:
         out = storage_command(self.param_store, req.params[0], load_path=self.params_path,
-                              save_path=self.params_save)
+                              save_path=self.params_save, armed=self.vehicle.commander.armed)
         link.send(link.outbox.command_ack(req.command, out.result, req.src_system, req.src_component))
         if out.text:
             ok = out.result == MAV_RESULT_ACCEPTED

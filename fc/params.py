@@ -76,7 +76,13 @@ from typing import Any, Literal, NamedTuple, Protocol
 import yaml
 from pydantic import TypeAdapter, ValidationError
 
-from fc.commander import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED, MAV_RESULT_UNSUPPORTED
+from fc.commander import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
+)
 from fc.config import FcConfig
 from mavlean import Encoder, get_layout
 
@@ -813,10 +819,13 @@ class StorageOutcome(NamedTuple):
 
 
 def storage_command(store: ParamStore, action: float, *, load_path: Path | None,
-                    save_path: Path | None) -> StorageOutcome:
+                    save_path: Path | None, armed: bool = False) -> StorageOutcome:
     """MAV_CMD_PREFLIGHT_STORAGE param1: 0 reads the parameter file (``save_path`` if it exists, else
     ``load_path``), 1 writes ``save_path``, 2 or 4 resets every parameter to its default. No file configured:
-    DENIED; a file that fails: FAILED (nothing changed); other param1 values: UNSUPPORTED."""
+    DENIED; a file that fails: FAILED (nothing changed); other param1 values: UNSUPPORTED. While ``armed``:
+    TEMPORARILY_REJECTED, whatever param1 (PX4's Commander rejects the command while armed)."""
+    if armed:
+        return StorageOutcome(MAV_RESULT_TEMPORARILY_REJECTED, "Param storage denied: armed")
     code = round(action) if isinstance(action, (int, float)) and math.isfinite(action) else None
     if code == STORAGE_READ:
         source = save_path if save_path is not None and save_path.exists() else load_path

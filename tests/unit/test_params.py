@@ -449,3 +449,17 @@ def test_storage_command(tmp_path: Path) -> None:
     out = storage_command(store, 0, load_path=None, save_path=save)
     assert out.result == mavlink.MAV_RESULT_FAILED and "POS_KP_Y" in (out.text or "")
     assert storage_command(store, 3, load_path=None, save_path=save).result == mavlink.MAV_RESULT_UNSUPPORTED
+
+
+def test_storage_command_is_rejected_while_armed_and_changes_nothing(tmp_path: Path) -> None:
+    """As PX4's Commander: MAV_CMD_PREFLIGHT_STORAGE while armed is TEMPORARILY_REJECTED for every param1 (a
+    load or reset would change CA_ROTOR_COUNT, which a PARAM_SET may not while armed), nothing read or written."""
+    store = ParamStore()
+    save = tmp_path / "saved.yaml"
+    save.write_text("CA_ROTOR_COUNT: 4\n")
+    store.set("POS_KP_Y", 3.0)
+    for action in (0, 1, 2, 4):
+        out = storage_command(store, action, load_path=None, save_path=save, armed=True)
+        assert out.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED and out.changed == () and out.text
+    assert store.get("POS_KP_Y") == 3.0 and store.get("CA_ROTOR_COUNT") == 0.0
+    assert save.read_text() == "CA_ROTOR_COUNT: 4\n"
