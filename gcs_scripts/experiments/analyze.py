@@ -45,6 +45,9 @@ from fc.config import FcConfig
 CHANNELS = ("x", "y", "z", "roll", "pitch", "yaw")
 PADE_ORDER = 3
 FREQS = np.geomspace(1e-2, 1e5, 4000)  # rad/s: the grid of every frequency-domain check
+#: rad/s: the grid the gain and phase margins are read from (python-control interpolates between its points):
+#: on 150 loops of the tune's range it gives FREQS's margins to 4e-5 deg and 1e-5 dB, in a tenth of the time
+MARGIN_FREQS = np.geomspace(1e-2, 1e5, 400)
 E_MAX = 1.0  # the error range (m or rad) the circle criterion's sector covers
 
 
@@ -319,7 +322,7 @@ def analyze_channel(config: FcConfig, world: LoopWorld, channel: int, *, e_max: 
     ss_open = ct.ss(opened)
     loop = -ct.ss(ss_open.A, ss_open.B[:, [0]], ss_open.C[[0], :], ss_open.D[[0], [0]])  # L = -u / uin
     # margins from the frequency response (robust for any order; the Pade poles stay far above the crossovers)
-    gm, pm, _sm, _wpc, wgc, _wms = ct.stability_margins(ct.frd(loop, FREQS))
+    gm, pm, _sm, _wpc, wgc, _wms = ct.stability_margins(ct.frd(loop, MARGIN_FREQS))
     delay_margin = math.radians(pm) / wgc * 1e3 if wgc and math.isfinite(wgc) and wgc > 0 and pm > 0 else 0.0
     ss_closed = ct.ss(closed)
     fs = float(config.rates.observer_hz)

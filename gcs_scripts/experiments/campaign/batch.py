@@ -281,6 +281,32 @@ _SETPOINTS: dict[tuple[Any, ...], np.ndarray] = {}
 _CACHE_MAX = 64
 
 
+@dataclass(frozen=True)
+class _Prepared:
+    """A run's world as the kernel starts it (read-only arrays): a function of the world, its seed, the plant's
+    configuration and the case only."""
+
+    measurement: Measurement
+    ws: np.ndarray
+    wp: np.ndarray
+    wiv: np.ndarray
+    hist: np.ndarray
+    noise: np.ndarray | None  # None: sensors that draw nothing (the shared quiet rows)
+    wind: np.ndarray
+    components: np.ndarray
+    n_exchanges: int
+    period_us: int
+    n_steps: int
+    step_us: int
+    compute_delay_exchanges: int
+
+
+#: prepared worlds of this process (about 1.3 MB each for a 10 s case with noise and turbulence), oldest dropped
+#: first: a tune's worker keeps the worlds of its trials' runs (common random numbers) from trial to trial
+_PREPARED: dict[tuple[str, str, str], _Prepared] = {}
+_PREPARED_MAX = 256
+
+
 def _remember(cache: dict[Any, np.ndarray], key: Any, value: np.ndarray) -> np.ndarray:
     if len(cache) >= _CACHE_MAX:
         del cache[next(iter(cache))]
@@ -302,13 +328,18 @@ class _Prep:
         self._sched = _SCHEDULES
         self._sp = _SETPOINTS
 
+    @staticmethod
+    def _world_key(run: BatchRun) -> str:
+        overrides = (run.scenario_overrides or {}).get("world")
+        return _key(repr(run.world) if isinstance(run.world, WorldConfig) else run.world, {"seed": run.seed,
+                                                                                          "world": overrides})
+
     def world(self, run: BatchRun) -> WorldConfig:
         """The run's world: ``run.world`` with the run's seed and the scenario's ``world`` overrides."""
         overrides = (run.scenario_overrides or {}).get("world")
         if isinstance(run.world, WorldConfig) and run.seed is None and not overrides:
             return run.world
-        key = _key(repr(run.world) if isinstance(run.world, WorldConfig) else run.world, {"seed": run.seed,
-                                                                                          "world": overrides})
+        key = self._world_key(run)
         got = self._world.get(key)
         if got is None:
             got = self._world[key] = resolve_world(run.world, overrides=overrides, seed=run.seed)
@@ -351,6 +382,34 @@ class _Prep:
             return (f"world.rotors.enabled = {rotors} but fc's allocation.rotor_count (CA_ROTOR_COUNT) = "
                     f"{fcc.allocation.rotor_count}: a world with rotors needs 4, one with virtual inputs 0")
         return None
+
+    def prepared(self, run: BatchRun, case: Case, simc: SimConfig) -> _Prepared:
+        """The run's world before it flies (its arrays, its noise and wind drawn), once per (world, seed, plant
+        configuration, case) in this process: runs that differ only in fc's configuration (a tune's candidates on
+        common random numbers) share it."""
+        scenario = {k: v for k, v in (run.scenario_overrides or {}).items() if k != "world"}
+        key = (self._world_key(run), _key(run.sim_config, run.sim_overrides), _key(run.name, scenario))
+        got = _PREPARED.get(key)
+        if got is None:
+            world = World(params=simc.vehicle, world=self.world(run), initial_state=case.initial_state,
+                          disturbance=dist.Disturbance(case.disturbance), physics_hz=simc.physics.rate_hz,
+                          exchange_hz=simc.link.exchange_hz)
+            n_exchanges = round(case.duration_s * 1e6 / world.period_us)
+            arrays = (world.arena[wk.F_S:wk.F_S + wk.S_SIZE].copy(), world.arena[wk.F_P:wk.F_P + wk.P_SIZE].copy(),
+                      world.int_state.copy(), world.delay_line.copy())
+            got = _Prepared(measurement=Measurement.from_state(world.measurement), ws=arrays[0], wp=arrays[1],
+                            wiv=arrays[2], hist=arrays[3], noise=_noise_rows(world, n_exchanges + 2),
+                            wind=_wind_rows(world, n_exchanges * world.n_steps + 1),
+                            components=world.disturbance.table.copy(), n_exchanges=n_exchanges,
+                            period_us=world.period_us, n_steps=world.n_steps, step_us=world.step_us,
+                            compute_delay_exchanges=world.world.compute_delay_exchanges)
+            for a in (got.ws, got.wp, got.wiv, got.hist, got.noise, got.wind, got.components):
+                if a is not None:
+                    a.flags.writeable = False
+            if len(_PREPARED) >= _PREPARED_MAX:
+                del _PREPARED[next(iter(_PREPARED))]
+            _PREPARED[key] = got
+        return got
 
     def schedule(self, period_us: int, rates: tuple[int, int, int], n_exchanges: int) -> np.ndarray:
         """Rows (t_us, flags), one per exchange: the cascade ticks where ``t_us`` has reached
@@ -416,10 +475,8 @@ class _Batch:
         n_sched = n_sp = n_states = n_ticks = n_hist = n_noise = n_wind = quiet_rows = 0
         for v, run in enumerate(runs):
             case, fcc, simc = prep.configs(run)
-            world = World(params=simc.vehicle, world=prep.world(run), initial_state=case.initial_state,
-                          disturbance=dist.Disturbance(case.disturbance), physics_hz=simc.physics.rate_hz,
-                          exchange_hz=simc.link.exchange_hz)
-            n_exchanges = round(case.duration_s * 1e6 / world.period_us)
+            world = prep.prepared(run, case, simc)
+            n_exchanges = world.n_exchanges
             rates = (fcc.rates.position_hz, fcc.rates.attitude_hz, fcc.rates.observer_hz)
             key = (world.period_us, *rates, n_exchanges)
             sched = prep.schedule(world.period_us, rates, n_exchanges)
@@ -434,23 +491,23 @@ class _Batch:
                 tables.append(table)
                 n_sp += table.shape[0]
             cascade = Cascade(fcc)
-            cascade.reset(Measurement.from_state(world.measurement))  # what update() does at the first tick
+            cascade.reset(world.measurement)  # what update() does at the first tick
             self.s[v] = cascade.arrays[:kernel.S_SIZE]
             self.par[v] = cascade.arrays[kernel.S_SIZE:kernel.S_SIZE + kernel.P_SIZE]
-            self.ws[v] = world.arena[wk.F_S:wk.F_S + wk.S_SIZE]
-            self.wp[v] = world.arena[wk.F_P:wk.F_P + wk.P_SIZE]
-            self.wiv[v] = world.int_state
-            hist = world.delay_line.copy()
-            noise = _noise_rows(world, n_exchanges + 2)  # None: no randomness, the shared quiet rows below
-            wind = _wind_rows(world, n_exchanges * world.n_steps + 1)
-            components = world.disturbance.table
+            self.ws[v] = world.ws
+            self.wp[v] = world.wp
+            self.wiv[v] = world.wiv
+            hist = world.hist
+            noise = world.noise  # None: no randomness, the shared quiet rows below
+            wind = world.wind
+            components = world.components
             if run.divergence_m is not None:
                 self.div[v, _DV_LIMIT] = run.divergence_m
             n_rows = n_exchanges * world.n_steps + 1
             self.ivec[v] = (sched_at[id(sched)], sched.shape[0], table_at[id(table)], n_comps, components.shape[0],
                             n_states, n_ticks, world.n_steps, n_hist, hist.shape[0], -1 if noise is None else n_noise,
                             n_exchanges + 2 if noise is None else noise.shape[0], n_wind, wind.shape[0],
-                            world.world.compute_delay_exchanges)
+                            world.compute_delay_exchanges)
             self.bounds.append(simc.vehicle.input_bounds)
             self.step_us.append(world.step_us)
             comps.append(components)

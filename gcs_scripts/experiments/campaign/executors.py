@@ -60,10 +60,38 @@ def chunk_size(n_missing: int, workers: int, requested: int | None) -> int:
     return max(1, min(16, math.ceil(n_missing / (4 * max(1, workers)))))
 
 
+class LocalPool:
+    """A local process pool kept across campaigns (``sitl tune``: every trial's campaigns), started at the first
+    campaign that needs it: its workers keep what they have prepared (``batch``'s worlds, schedules, setpoints)
+    from campaign to campaign. ``close()`` (or ``with``) ends it."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    def get(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context(method))
+        return self._pool
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> LocalPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def run_campaign(spec: Spec, out_dir: str | Path, *, executor: str = "local", workers: int | None = None,
                  scheduler: str | None = None, through: str = "inprocess", chunk: int | None = None,
-                 progress: bool = True) -> Summary:
-    """Fly every run of ``spec`` that ``out_dir`` does not hold yet; return the counts and the wall time."""
+                 progress: bool = True, pool: LocalPool | None = None) -> Summary:
+    """Fly every run of ``spec`` that ``out_dir`` does not hold yet; return the counts and the wall time.
+    ``pool`` (local executor): fly on it (its workers) instead of a pool of this campaign's own."""
     if executor not in EXECUTORS:
         raise ValueError(f"executor {executor!r}: one of {', '.join(EXECUTORS)}")
     if through not in THROUGH:
@@ -91,10 +119,10 @@ def run_campaign(spec: Spec, out_dir: str | Path, *, executor: str = "local", wo
 
     try:
         if missing:
-            workers = workers or default_workers()
+            workers = pool.workers if pool is not None and executor == "local" else workers or default_workers()
             if executor == "local":
                 _local(record, missing, workers=workers, chunk=chunk, through=through, work_dir=work_dir,
-                       store=store, finished=finished)
+                       store=store, finished=finished, pool=pool)
             else:
                 _dask(record, missing, workers=workers, scheduler=scheduler, chunk=chunk, through=through,
                       work_dir=work_dir, finished=finished)
@@ -107,28 +135,33 @@ def run_campaign(spec: Spec, out_dir: str | Path, *, executor: str = "local", wo
 
 
 def _local(record: dict[str, Any], missing: list[int], *, workers: int, chunk: int | None, through: str,
-           work_dir: str | None, store: CampaignDir, finished: Callable[[list[dict[str, Any]]], None]) -> None:
-    """A process pool; rebuilt (up to 3 times) if a worker process dies, flying what is still missing."""
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+           work_dir: str | None, store: CampaignDir, finished: Callable[[list[dict[str, Any]]], None],
+           pool: LocalPool | None = None) -> None:
+    """A process pool (``pool``'s, or one of this campaign's own); rebuilt (up to 3 times) if a worker process
+    dies, flying what is still missing."""
     for attempt in range(4):
         size = chunk_size(len(missing), workers, chunk)
+        own = LocalPool(min(workers, math.ceil(len(missing) / size))) if pool is None else None
+        executor = (own or pool).get()  # type: ignore[union-attr]
         try:
-            with ProcessPoolExecutor(max_workers=min(workers, math.ceil(len(missing) / size)),
-                                     mp_context=multiprocessing.get_context(method)) as pool:
-                pending = {pool.submit(fly_chunk, record, c, through=through, work_dir=work_dir)
-                           for c in chunks_of(missing, size)}
-                while pending:
-                    ready, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in ready:
-                        finished(fut.result())
+            pending = {executor.submit(fly_chunk, record, c, through=through, work_dir=work_dir)
+                       for c in chunks_of(missing, size)}
+            while pending:
+                ready, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in ready:
+                    finished(fut.result())
             return
         except BrokenProcessPool:
             if attempt == 3:
                 raise
+            (own or pool).close()  # type: ignore[union-attr]
             done = store.done()
             missing = [i for i in missing if i not in done]
             print(f"campaign: a worker process died; flying the {len(missing)} runs still missing again",
                   file=sys.stderr)
+        finally:
+            if own is not None:
+                own.close()
 
 
 def _dask(record: dict[str, Any], missing: list[int], *, workers: int, scheduler: str | None, chunk: int | None,

@@ -11,6 +11,7 @@ from gcs_scripts.experiments.campaign import EXECUTORS
 
 
 def _tune(args: argparse.Namespace) -> int:
+    from gcs_scripts.experiments.campaign.executors import LocalPool, default_workers
     from gcs_scripts.experiments.tune.report import write_outputs
     from gcs_scripts.experiments.tune.spec import load_tune_spec
     from gcs_scripts.experiments.tune.study import run_study
@@ -26,11 +27,12 @@ def _tune(args: argparse.Namespace) -> int:
     spec = load_tune_spec(args.spec)
     out = Path(args.out)
     t0 = time.perf_counter()
-    study = run_study(spec, out, executor=args.executor, workers=args.workers, scheduler=args.scheduler,
-                      trials=args.trials, progress=not args.quiet)
-    tuned_s = time.perf_counter() - t0
-    result = write_outputs(spec, study, out, executor=args.executor, workers=args.workers,
-                           scheduler=args.scheduler, wall_s=tuned_s)
+    with LocalPool(args.workers or default_workers()) as pool:  # local: one pool for the trials and the hold-out
+        study = run_study(spec, out, executor=args.executor, workers=args.workers, scheduler=args.scheduler,
+                          trials=args.trials, progress=not args.quiet, pool=pool)
+        tuned_s = time.perf_counter() - t0
+        result = write_outputs(spec, study, out, executor=args.executor, workers=args.workers,
+                               scheduler=args.scheduler, wall_s=tuned_s, pool=pool)
     if result["best"] is None:
         print(f"{spec.data.name}: no feasible trial in {len(study.trials)}; see {out / 'report.md'}")
         return 1

@@ -13,6 +13,7 @@ import numpy as np
 import optuna
 
 from fc.config import load_config as load_fc_config
+from gcs_scripts.experiments.campaign.executors import LocalPool
 from gcs_scripts.experiments.flown import config_yaml, digest
 from gcs_scripts.experiments.tune.spec import TuneSpec
 from gcs_scripts.experiments.tune.study import INFEASIBLE, Flown, Margins, best_trial, fly, margins_of
@@ -29,14 +30,14 @@ def stats(values: list[float]) -> dict[str, float]:
 
 
 def holdout(spec: TuneSpec, tuned: dict[str, Any], out_dir: Path, *, executor: str, workers: int | None,
-            scheduler: str | None) -> dict[str, Any]:
+            scheduler: str | None, pool: LocalPool | None = None) -> dict[str, Any]:
     """The hold-out (``DIR/holdout/<tuned digest>/<case>``): per case, controller and objective metric, median /
     p90 / max and the diverged count."""
     h = spec.data.holdout
     controllers = {TUNED: tuned, **{c: {} for c in dict.fromkeys((spec.data.start, *h.compare)) if c != TUNED}}
     key = digest(load_fc_config(overrides=tuned))  # a resumed tune's new best flies its own hold-out
     flown = fly(spec, controllers, out_dir / "holdout" / key, samples=h.samples, seed=h.seed, executor=executor,
-                workers=workers, scheduler=scheduler)
+                workers=workers, scheduler=scheduler, pool=pool)
     out: dict[str, Any] = {}
     for case, rows in flown.rows.items():
         metrics = sorted({t.metric for t in spec.data.objective if t.case == case})
@@ -118,8 +119,8 @@ def _margin_table(margins: dict[str, Margins]) -> list[str]:
 
 
 def write_outputs(spec: TuneSpec, study: optuna.Study, out_dir: Path, *, executor: str = "local",
-                  workers: int | None = None, scheduler: str | None = None, wall_s: float | None = None
-                  ) -> dict[str, Any]:
+                  workers: int | None = None, scheduler: str | None = None, wall_s: float | None = None,
+                  pool: LocalPool | None = None) -> dict[str, Any]:
     """tuned.yaml, the hold-out and report.md (with convergence.png) of a finished study."""
     d = spec.data
     best = best_trial(spec, study)
@@ -140,7 +141,7 @@ def write_outputs(spec: TuneSpec, study: optuna.Study, out_dir: Path, *, executo
                                            encoding="utf-8")
     convergence_plot(study, out_dir / "convergence.png")
     margins = {TUNED: margins_of(spec, tuned), d.start: margins_of(spec, spec.start_mapping)}
-    result = holdout(spec, tuned, out_dir, executor=executor, workers=workers, scheduler=scheduler)
+    result = holdout(spec, tuned, out_dir, executor=executor, workers=workers, scheduler=scheduler, pool=pool)
     verdicts = checks(spec, result, margins[TUNED])
     lines += [f"Best feasible trial: **{best.number}**, objective {best.value:.4g} "
               f"({', '.join(f'{k} {v:.4g}' for k, v in best.user_attrs.get('terms', {}).items())}).", "",

@@ -18,7 +18,7 @@ import numpy as np
 import optuna
 
 from fc.config import load_config as load_fc_config
-from gcs_scripts.experiments.campaign.executors import run_campaign
+from gcs_scripts.experiments.campaign.executors import LocalPool, default_workers, run_campaign
 from gcs_scripts.experiments.campaign.results import CampaignDir
 from gcs_scripts.experiments.campaign.spec import SpecError
 from gcs_scripts.experiments.flown import digest
@@ -100,15 +100,15 @@ class Flown:
 
 
 def fly(spec: TuneSpec, controllers: dict[str, dict[str, Any]], directory: Path, *, samples: int, seed: int,
-        executor: str, workers: int | None, scheduler: str | None) -> Flown:
+        executor: str, workers: int | None, scheduler: str | None, pool: LocalPool | None = None) -> Flown:
     """Fly every case of the spec over the distribution (``samples`` worlds from ``seed``) with ``controllers``
     (name -> complete fc configuration, or ``{}`` for a case-book controller), one campaign per case in
-    ``directory/<case>`` (runs it already holds are not flown again)."""
+    ``directory/<case>`` (runs it already holds are not flown again), on ``pool`` if given (local)."""
     rows = {}
     for case in spec.data.cases:
         campaign = spec.campaign(case, controllers, samples=samples, seed=seed)
         run_campaign(campaign, directory / case, executor=executor, workers=workers, scheduler=scheduler,
-                     progress=False)
+                     progress=False, pool=pool)
         rows[case] = CampaignDir(directory / case).table().to_pylist()
     return Flown(rows)
 
@@ -134,6 +134,7 @@ class Objective:
     workers: int | None
     scheduler: str | None
     progress: bool
+    pool: LocalPool | None = None
 
     def __call__(self, trial: optuna.Trial) -> float:
         t0 = time.perf_counter()
@@ -155,7 +156,7 @@ class Objective:
             self._say(trial, "pruned (margins: " + "; ".join(short) + ")", t0)
             raise optuna.TrialPruned("; ".join(short))
         flown = fly(self.spec, {CANDIDATE: fc}, self.out_dir / "flights" / key, samples=d.samples, seed=d.seed,
-                    executor=self.executor, workers=self.workers, scheduler=self.scheduler)
+                    executor=self.executor, workers=self.workers, scheduler=self.scheduler, pool=self.pool)
         value, terms = score(self.spec, flown)
         trial.set_constraint("diverged_beyond", float(flown.diverged - c.max_diverged))
         trial.set_user_attr("terms", terms)
@@ -211,12 +212,16 @@ def finished(study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
 
 
 def run_study(spec: TuneSpec, out_dir: str | Path, *, executor: str = "local", workers: int | None = None,
-              scheduler: str | None = None, trials: int | None = None, progress: bool = True) -> optuna.Study:
-    """Run the tune's trials until ``trials`` (default the spec's) have finished (completed or pruned)."""
+              scheduler: str | None = None, trials: int | None = None, progress: bool = True,
+              pool: LocalPool | None = None) -> optuna.Study:
+    """Run the tune's trials until ``trials`` (default the spec's) have finished (completed or pruned). Local:
+    every trial's campaigns fly on one process pool (``pool``, or one of the tune's own), whose workers keep the
+    worlds they have prepared (the same worlds every trial)."""
     out = Path(out_dir)
     study = open_study(spec, out)
     target = trials if trials is not None else spec.data.optimizer.trials
     cluster = None
+    own = LocalPool(workers or default_workers()) if executor == "local" and pool is None else None
     if executor == "dask" and scheduler is None:  # one cluster for every trial's campaigns
         from distributed import LocalCluster
 
@@ -225,13 +230,15 @@ def run_study(spec: TuneSpec, out_dir: str | Path, *, executor: str = "local", w
         scheduler = cluster.scheduler_address
     try:
         objective = Objective(spec, out, executor=executor, workers=workers, scheduler=scheduler,
-                              progress=progress)
+                              progress=progress, pool=pool or own)
         remaining = target - len(finished(study))
         if remaining > 0:
             study.optimize(objective, n_trials=remaining)
     finally:
         if cluster is not None:
             cluster.close()
+        if own is not None:
+            own.close()
     return study
 
 
