@@ -15,7 +15,7 @@ import pytest
 from campaign_helpers import rows_without_wall, write_spec
 
 from gcs_scripts.cli import main
-from gcs_scripts.experiments.campaign.executors import run_campaign
+from gcs_scripts.experiments.campaign.executors import LocalPool, run_campaign
 from gcs_scripts.experiments.campaign.replay import replay
 from gcs_scripts.experiments.campaign.report import write_report
 from gcs_scripts.experiments.campaign.results import CampaignDir
@@ -24,6 +24,22 @@ from gcs_scripts.experiments.inprocess import DivergedError, run_case
 from gcs_scripts.experiments.metrics import METRICS
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_a_pool_kept_across_campaigns_flies_them_on_the_same_workers_with_the_same_rows(tmp_path):
+    """``sitl tune``'s pool: campaigns on one LocalPool fly on the same two worker processes (which keep their
+    prepared worlds) and write the rows a campaign writes on a pool of its own."""
+    spec = load_spec(write_spec(tmp_path, samples=1))
+    other = load_spec(write_spec(tmp_path, name="other", samples=1, seed=6))
+    run_campaign(spec, tmp_path / "own", workers=2, progress=False)
+    with LocalPool(2) as pool:
+        run_campaign(other, tmp_path / "other", progress=False, pool=pool)
+        first = {pool.get().submit(os.getpid).result() for _ in range(8)}
+        run_campaign(spec, tmp_path / "kept", progress=False, pool=pool)
+        assert {pool.get().submit(os.getpid).result() for _ in range(8)} <= first and len(first) <= 2
+    assert pq.read_table(tmp_path / "other" / "results.parquet").num_rows == other.total == 6
+    assert rows_without_wall(pq.read_table(tmp_path / "kept" / "results.parquet")) == rows_without_wall(
+        pq.read_table(tmp_path / "own" / "results.parquet"))
 
 
 def test_local_pool_rows_equal_run_case_run_by_run(tmp_path):

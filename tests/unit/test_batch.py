@@ -180,6 +180,25 @@ def test_every_world_flies_the_same_flight_for_a_seed_and_another_for_another(wo
     assert np.array_equal(first[1].state, first[2].state) != drawn
 
 
+def test_a_world_prepared_for_one_controller_flies_the_same_under_the_next() -> None:
+    """A process keeps each prepared world (its arrays, noise and wind drawn) per world, seed, plant and case, and
+    runs that differ only in fc's configuration share it (a tune's candidates on the same worlds): flown again
+    after another controller used it, a run is the same flight bit for bit, and the other controller's flight is
+    its own."""
+    book = load_cases(overrides=EXTRA_CASES)
+
+    def run(controller: str) -> BatchRun:
+        return BatchRun("all_shapes", controller, world="realistic", seed=424242,
+                        scenario_overrides={"duration_s": 1.0})
+
+    (first,) = fly_batch(book, [run("pd")])
+    eso, again, eso_again = fly_batch(book, [run("pd_eso"), run("pd"), run("pd_eso")])
+    _assert_traces_equal(first, again, "kept world")
+    _assert_traces_equal(eso, eso_again, "shared in one call")
+    assert not np.array_equal(first.state, eso.state)
+    assert first.state.shape == (1001, 12)
+
+
 def test_a_scenario_world_override_is_the_world_with_that_key() -> None:
     """The scenario's ``world`` key lays over the run's world: the same flight as that world given whole."""
     book = load_cases(overrides=EXTRA_CASES)
