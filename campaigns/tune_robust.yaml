@@ -25,27 +25,30 @@ dimensions:
                                             [0.025, 0.025, 0.025, 0.025], [0.030, 0.030, 0.030, 0.030],
                                             [0.035, 0.035, 0.035, 0.035], [0.040, 0.040, 0.040, 0.040]]}  # s
   scenario.world.sensors.delay_steps: {choice: [2, 3, 4, 5, 6, 7, 8, 9, 10]}  # ms (1 ms physics steps)
-params:                          # one value at each key (roll and pitch alike; x and y alike); bounds around
-                                 # where `sitl analyze --world realistic` finds the margins (docs/observer.md)
-  att_kp: {keys: ["fc.attitude.kp[0]", "fc.attitude.kp[1]"], low: 50.0, high: 200.0, log: true}
-  att_kd: {keys: ["fc.attitude.kd[0]", "fc.attitude.kd[1]"], low: 12.0, high: 30.0}
-  yaw_kp: {keys: ["fc.attitude.kp[2]"], low: 1.0, high: 8.0, log: true}
-  yaw_kd: {keys: ["fc.attitude.kd[2]"], low: 1.5, high: 6.0}
-  pos_kp_xy: {keys: ["fc.position.kp[0]", "fc.position.kp[1]"], low: 2.0, high: 10.0}
-  pos_kd_xy: {keys: ["fc.position.kd[0]", "fc.position.kd[1]"], low: 2.0, high: 10.0}
-  pos_kp_z: {keys: ["fc.position.kp[2]"], low: 4.0, high: 15.0}
-  pos_kd_z: {keys: ["fc.position.kd[2]"], low: 1.5, high: 6.0}
-  eso_bw_xy: {keys: ["fc.observer.bandwidth_radps[0]", "fc.observer.bandwidth_radps[1]"], low: 10.0, high: 50.0,
+params:                          # one value at each key (roll and pitch alike; x and y alike), every one on a log
+                                 # scale (gains and bandwidths: ratios matter); x/y gains and the x/y observer up
+                                 # to where the helix stops gaining (docs/observer.md, "Why the helix is hard")
+  att_kp: {keys: ["fc.attitude.kp[0]", "fc.attitude.kp[1]"], low: 50.0, high: 250.0, log: true}
+  att_kd: {keys: ["fc.attitude.kd[0]", "fc.attitude.kd[1]"], low: 10.0, high: 35.0, log: true}
+  yaw_kp: {keys: ["fc.attitude.kp[2]"], low: 1.0, high: 10.0, log: true}
+  yaw_kd: {keys: ["fc.attitude.kd[2]"], low: 1.5, high: 8.0, log: true}
+  pos_kp_xy: {keys: ["fc.position.kp[0]", "fc.position.kp[1]"], low: 2.0, high: 16.0, log: true}
+  pos_kd_xy: {keys: ["fc.position.kd[0]", "fc.position.kd[1]"], low: 2.0, high: 10.0, log: true}
+  pos_kp_z: {keys: ["fc.position.kp[2]"], low: 3.0, high: 15.0, log: true}
+  pos_kd_z: {keys: ["fc.position.kd[2]"], low: 1.5, high: 8.0, log: true}
+  eso_bw_xy: {keys: ["fc.observer.bandwidth_radps[0]", "fc.observer.bandwidth_radps[1]"], low: 10.0, high: 70.0,
               log: true}
-  eso_bw_z: {keys: ["fc.observer.bandwidth_radps[2]"], low: 15.0, high: 60.0, log: true}
-  eso_bw_att: {keys: ["fc.observer.bandwidth_radps[3]", "fc.observer.bandwidth_radps[4]"], low: 100.0,
-               high: 300.0, log: true}
-  eso_bw_yaw: {keys: ["fc.observer.bandwidth_radps[5]"], low: 10.0, high: 40.0, log: true}
-objective:                       # p90s, and a quarter of the worst runs (the worst corner counts)
-  - {case: helix, metric: rms_error_5_10s_m, quantile: 0.9, weight: 1.0}
-  - {case: z_gust, metric: peak_deviation_m, quantile: 0.9, weight: 1.0}
-  - {case: helix, metric: rms_error_5_10s_m, quantile: 1.0, weight: 0.25}
-  - {case: z_gust, metric: peak_deviation_m, quantile: 1.0, weight: 0.25}
+  eso_bw_z: {keys: ["fc.observer.bandwidth_radps[2]"], low: 10.0, high: 60.0, log: true}
+  eso_bw_att: {keys: ["fc.observer.bandwidth_radps[3]", "fc.observer.bandwidth_radps[4]"], low: 80.0,
+               high: 400.0, log: true}
+  eso_bw_yaw: {keys: ["fc.observer.bandwidth_radps[5]"], low: 10.0, high: 50.0, log: true}
+objective:                       # each term over its target (p90s: the issue's targets; worst runs: PD lag-tuned's
+                                 # worst on the hold-out, a quarter weight), so no term is traded for another's
+                                 # metres (the helix's p90 is twice the z gust's in metres, half in its target)
+  - {case: helix, metric: rms_error_5_10s_m, quantile: 0.9, weight: 11.11}     # 1 / 0.09 m
+  - {case: z_gust, metric: peak_deviation_m, quantile: 0.9, weight: 5.556}     # 1 / 0.18 m
+  - {case: helix, metric: rms_error_5_10s_m, quantile: 1.0, weight: 0.5}       # 0.25 / 0.5 m
+  - {case: z_gust, metric: peak_deviation_m, quantile: 1.0, weight: 0.34}      # 0.25 / 0.73 m
 constraints: {phase_margin_deg: 30.0, gain_margin_db: 6.0, max_diverged: 0}
 optimizer: {sampler: tpe, trials: 100, seed: 1}
 holdout: {samples: 100, seed: 4242, compare: [pd_lag]}
