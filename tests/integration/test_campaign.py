@@ -36,7 +36,8 @@ def test_a_pool_kept_across_campaigns_flies_them_on_the_same_workers_with_the_sa
         run_campaign(other, tmp_path / "other", progress=False, pool=pool)
         first = {pool.get().submit(os.getpid).result() for _ in range(8)}
         run_campaign(spec, tmp_path / "kept", progress=False, pool=pool)
-        assert {pool.get().submit(os.getpid).result() for _ in range(8)} <= first and len(first) <= 2
+        later = {pool.get().submit(os.getpid).result() for _ in range(8)}
+        assert len(first | later) <= 2  # the pool's two workers, never new ones
     assert pq.read_table(tmp_path / "other" / "results.parquet").num_rows == other.total == 6
     assert rows_without_wall(pq.read_table(tmp_path / "kept" / "results.parquet")) == rows_without_wall(
         pq.read_table(tmp_path / "own" / "results.parquet"))

@@ -141,10 +141,9 @@ def _local(record: dict[str, Any], missing: list[int], *, workers: int, chunk: i
     dies, flying what is still missing."""
     for attempt in range(4):
         size = chunk_size(len(missing), workers, chunk)
-        own = LocalPool(min(workers, math.ceil(len(missing) / size))) if pool is None else None
-        executor = (own or pool).get()  # type: ignore[union-attr]
+        active = pool if pool is not None else LocalPool(min(workers, math.ceil(len(missing) / size)))
         try:
-            pending = {executor.submit(fly_chunk, record, c, through=through, work_dir=work_dir)
+            pending = {active.get().submit(fly_chunk, record, c, through=through, work_dir=work_dir)
                        for c in chunks_of(missing, size)}
             while pending:
                 ready, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -154,14 +153,14 @@ def _local(record: dict[str, Any], missing: list[int], *, workers: int, chunk: i
         except BrokenProcessPool:
             if attempt == 3:
                 raise
-            (own or pool).close()  # type: ignore[union-attr]
+            active.close()  # a broken pool: the next attempt starts a new one
             done = store.done()
             missing = [i for i in missing if i not in done]
             print(f"campaign: a worker process died; flying the {len(missing)} runs still missing again",
                   file=sys.stderr)
         finally:
-            if own is not None:
-                own.close()
+            if active is not pool:
+                active.close()
 
 
 def _dask(record: dict[str, Any], missing: list[int], *, workers: int, scheduler: str | None, chunk: int | None,
