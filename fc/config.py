@@ -72,11 +72,14 @@ class PositionConfig:
 
 @dataclass(frozen=True, config=_CFG)
 class AttitudeConfig:
-    """Attitude PD gains per axis (roll, pitch, yaw) and whether desired-rate feed-forward is used."""
+    """Attitude PD gains per axis (roll, pitch, yaw), whether desired-rate feed-forward is used and what the roll
+    and pitch rates fed forward are the change of: the tilt reference (``command``: the position loop's output,
+    feedback and measurement noise in it) or the tilt the trajectory alone demands (``reference``)."""
 
     kp: _triple(ge=0, le=1e7, unit="1/s^2") = (10000.0, 10000.0, 5.0)
     kd: _triple(ge=0, le=1e5, unit="1/s") = (140.0, 140.0, 5.0)
     feedforward: Annotated[bool, Strict()] = False
+    feedforward_source: Literal["command", "reference"] = "command"
 
 
 @dataclass(frozen=True, config=_CFG)

@@ -78,7 +78,9 @@ class Cascade:
         p[k.P_DT_OBS] = 1.0 / rates.observer_hz
         p[k.P_DT_POS] = 1.0 / rates.position_hz
         p[k.P_LPF_GAIN] = 1.0 - math.exp(-(1.0 / rates.observer_hz) / obs.tau_s)
-        p[k.P_FEEDFORWARD] = float(config.attitude.feedforward)
+        att = config.attitude
+        p[k.P_FEEDFORWARD] = (0.0 if not att.feedforward else k.FF_REFERENCE if att.feedforward_source == "reference"
+                              else 1.0)
         p[k.P_ESO_ON] = float(obs.enabled)
         p[k.P_FILTERED] = float(obs.output == "filtered_velocity")
         for c, (beta, alpha, delta, slopes) in enumerate(channels):

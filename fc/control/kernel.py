@@ -48,7 +48,9 @@ S_CTRL = 32  # 4: u_clip / u_M
 S_LPF = 36  # 6: low-passed velocities (filtered_velocity output)
 S_PF = 42  # 6: the prefiltered observer outputs y_f (channels whose prefilter is on)
 S_REF_SET = 48  # 1 once a position tick (or an attitude override) has set the tilt reference, 0 after a reset
-S_SIZE = 49
+S_FF_TILT = 49  # 2: the reference's own tilt (phi, theta) at the last position tick (feed-forward from the reference)
+S_FF_SET = 51  # 1 once a position tick has set S_FF_TILT, 0 after a reset or an attitude override
+S_SIZE = 52
 
 # ---- parameter layout (p) --------------------------------------------------------------------------------
 P_KP_POS = 0  # 3
@@ -63,7 +65,7 @@ P_TILT_MAX = 29
 P_DT_OBS = 30
 P_DT_POS = 31
 P_LPF_GAIN = 32
-P_FEEDFORWARD = 33  # 0/1
+P_FEEDFORWARD = 33  # 0: off; 1: the tilt reference's change; 2: the trajectory's own tilt's change (FF_REFERENCE)
 P_ESO_ON = 34  # 0/1: the loops use the observers' z2 (else the measured rates)
 P_FILTERED = 35  # 0/1: observer output is the low-passed velocity (Eq. 22)
 # Observer settings per channel c (0..5: x, y, z, roll, pitch, yaw), options applied (ObserverConfig.channel_gains)
@@ -78,6 +80,7 @@ P_MIX = 104  # 16: the allocation's mix B^-1, row-major
 P_EFF = 120  # 16: the effectiveness B, row-major
 P_SIZE = 136
 
+FF_REFERENCE = 2.0  # P_FEEDFORWARD: the rate fed forward is the change of the tilt the reference alone demands
 POS_DUE = 1
 ATT_DUE = 2
 OBS_DUE = 4
@@ -101,6 +104,7 @@ def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d:
             s[S_ATT_REF] = phi_d
             s[S_ATT_REF + 1] = theta_d
             s[S_REF_SET] = 1.0
+            s[S_FF_SET] = 0.0
         else:
             vel = (s[S_Z2], s[S_Z2 + 1], s[S_Z2 + 2]) if eso_on else (meas[3], meas[4], meas[5])
             u1 = position.position_pd_core(
@@ -114,7 +118,19 @@ def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d:
             # The rate feed-forward is the tilt reference's change over one position period; the first reference
             # after a reset has no predecessor (the zeros there are no reference), so it feeds no rate forward: a
             # step from 0 to the helix's 44 deg tilt over 10 ms would command 77 rad/s and tumble the vehicle.
-            if feedforward and s[S_REF_SET] != 0.0:
+            if p[P_FEEDFORWARD] == FF_REFERENCE:
+                # The tilt the trajectory alone demands (its acceleration, damping and gravity, along the setpoint
+                # yaw): no measurement enters it, so position noise is not differenced into the rate reference.
+                _, r_phi, r_theta = position.invert_core(
+                    (sp[6] + p[P_DAMPING] * sp[3], sp[7] + p[P_DAMPING + 1] * sp[4],
+                     sp[8] + p[P_DAMPING + 2] * sp[5] + p[P_GRAVITY]), sp[9], p[P_TILT_MAX])
+                if s[S_FF_SET] != 0.0:
+                    s[S_RATE_REF] = (r_phi - s[S_FF_TILT]) / p[P_DT_POS]
+                    s[S_RATE_REF + 1] = (r_theta - s[S_FF_TILT + 1]) / p[P_DT_POS]
+                s[S_FF_TILT] = r_phi
+                s[S_FF_TILT + 1] = r_theta
+                s[S_FF_SET] = 1.0
+            elif feedforward and s[S_REF_SET] != 0.0:
                 s[S_RATE_REF] = (u_phi - s[S_ATT_REF]) / p[P_DT_POS]
                 s[S_RATE_REF + 1] = (u_theta - s[S_ATT_REF + 1]) / p[P_DT_POS]
             s[S_U_RAW] = u_thrust

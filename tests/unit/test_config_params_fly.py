@@ -47,6 +47,7 @@ def _flight(config: FcConfig, ticks: int = 600) -> np.ndarray:
 # Parameters that act only when another one selects them: flown with that one set, against the same base.
 DEPENDS: dict[str, dict[str, float]] = {
     "ESO_TAU": {"ESO_OUT": 1},
+    "ATT_FF_SRC": {"ATT_FF": 1},
     **{p.name: {"CA_ROTOR_COUNT": 4} for p in CONFIG_PARAMS if p.name.startswith("CA_ROTOR") and p.name[8].isdigit()},
 }
 CHANGED: dict[str, float] = {"CA_ROTOR_COUNT": 4}  # 0 (virtual inputs) or 4 (quad X)

@@ -8,6 +8,7 @@ import pytest
 from fc.config import load_config
 from fc.control import kernel as k
 from fc.control.cascade import Cascade, Measurement, Setpoint
+from fc.control.position import invert_virtual_inputs
 from fc.estimation.eso import Eso, EsoGains
 
 ALL = k.POS_DUE | k.ATT_DUE | k.OBS_DUE
@@ -18,6 +19,7 @@ def _params(overrides: dict | None = None) -> np.ndarray:
 
 
 @pytest.mark.parametrize("overrides", [None, {"observer": {"enabled": False}}, {"attitude": {"feedforward": True}},
+                                       {"attitude": {"feedforward": True, "feedforward_source": "reference"}},
                                        {"observer": {"output": "filtered_velocity"}}])
 def test_compiled_tick_equals_its_python_source_bit_for_bit(overrides: dict | None) -> None:
     """Also catches a stale numba cache after an edit of the math modules the kernel calls."""
@@ -157,3 +159,42 @@ def test_the_first_tilt_reference_after_a_reset_feeds_no_rate_forward() -> None:
     cascade.reset(level)  # a new flight: no predecessor again
     cascade.update(0, level, helix)
     assert s[k.S_RATE_REF] == 0.0
+
+
+def test_the_reference_feed_forward_is_the_trajectorys_own_tilt_rate_whatever_is_measured() -> None:
+    """``feedforward_source: reference``: the roll/pitch rate fed forward is the change over one position period of
+    the tilt the trajectory alone demands (its acceleration, the damping of its velocity and gravity, along the
+    setpoint's yaw); the measurement does not enter it, so position noise is not differenced into it. Nothing on
+    the first tick after a reset or after an attitude override."""
+    config = load_config(None, overrides={"attitude": {"feedforward": True, "feedforward_source": "reference"}})
+    dt_pos_us = round(1e6 / config.rates.position_hz)
+    helix = Setpoint(pos=(0.0, 1.0, 0.0), vel=(3.0, 0.0, 1.0), acc=(0.0, -9.0, 0.0), yaw_rad=0.2)
+    later = helix._replace(acc=(0.5, -8.0, 0.1))
+
+    def tilt(sp: Setpoint, damping: np.ndarray) -> tuple[float, float]:
+        u1 = (sp.acc[0] + damping[0] * sp.vel[0], sp.acc[1] + damping[1] * sp.vel[1],
+              sp.acc[2] + damping[2] * sp.vel[2] + config.model.gravity_mps2)
+        _, phi, theta = invert_virtual_inputs(u1, sp.yaw_rad, tilt_max_rad=config.limits.tilt_max_rad)
+        return phi, theta
+
+    rates = []
+    for offset in (0.0, 0.05):  # two different measurements: the same rate fed forward
+        cascade = Cascade(config)
+        level = Measurement((offset, 1.0, -offset), (offset, 0.0, 0.0), (0.0, offset, 0.1), (0.0, 0.0, 0.0))
+        cascade.reset(level)
+        cascade.update(0, level, helix)
+        s = cascade._s
+        assert s[k.S_RATE_REF] == 0.0 and s[k.S_RATE_REF + 1] == 0.0
+        moved = level._replace(pos=(2 * offset, 1.0 + offset, 0.0))
+        cascade.update(dt_pos_us, moved, later)
+        damping = cascade._p[k.P_DAMPING:k.P_DAMPING + 3]
+        (a_phi, a_theta), (b_phi, b_theta) = tilt(helix, damping), tilt(later, damping)
+        assert s[k.S_RATE_REF] == pytest.approx((b_phi - a_phi) * 1e6 / dt_pos_us, rel=1e-12)
+        assert s[k.S_RATE_REF + 1] == pytest.approx((b_theta - a_theta) * 1e6 / dt_pos_us, rel=1e-12)
+        rates.append(s[k.S_RATE_REF:k.S_RATE_REF + 2].copy())
+        cascade.attitude_override = (9.8, 0.1, 0.0)  # an offboard attitude setpoint, then the trajectory again
+        cascade.update(2 * dt_pos_us, moved, later)
+        cascade.attitude_override = None
+        cascade.update(3 * dt_pos_us, moved, helix)
+        assert s[k.S_RATE_REF] == 0.0 and s[k.S_RATE_REF + 1] == 0.0
+    assert np.array_equal(rates[0], rates[1]) and abs(rates[0][0]) > 1.0
