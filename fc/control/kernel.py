@@ -233,8 +233,8 @@ def warm_up() -> None:
 
 
 def _probe(fn: Callable[..., tuple[float, ...]]) -> list:
-    """Three ticks with every loop due on fixed non-trivial inputs (both branches of fal, the override, a
-    downward demand that the inversion takes as no thrust along z)."""
+    """Ticks with every loop due on fixed non-trivial inputs (both branches of fal, the override, a downward
+    demand that the inversion takes as no thrust along z, the rotors' allocation, both rate feed-forwards)."""
     s = np.zeros(S_SIZE)
     p = np.linspace(0.5, 2.0, P_SIZE)
     p[P_FEEDFORWARD] = p[P_ESO_ON] = 1.0
@@ -258,4 +258,7 @@ def _probe(fn: Callable[..., tuple[float, ...]]) -> list:
     rotors = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas, sp)
     p[P_ROTORS] = 0.0
     virtual = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.7, sp)
-    return [(*first, *out, *rotors, *virtual), s]
+    p[P_FEEDFORWARD] = FF_REFERENCE  # the rate feed-forward from the trajectory's tilt, twice (set, then differenced)
+    fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas, sp)
+    reference = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.6, sp * 0.9)
+    return [(*first, *out, *rotors, *virtual, *reference), s]
