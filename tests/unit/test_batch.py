@@ -197,6 +197,11 @@ def test_a_world_prepared_for_one_controller_flies_the_same_under_the_next() -> 
     _assert_traces_equal(eso, eso_again, "shared in one call")
     assert not np.array_equal(first.state, eso.state)
     assert first.state.shape == (1001, 12)
+    # kept by value: another book's case of the same name is another world
+    shorter = load_cases(overrides={"cases": {"all_shapes": {**EXTRA_CASES["cases"]["all_shapes"], "duration_s": 0.5}}})
+    (short,) = fly_batch(shorter, [BatchRun("all_shapes", "pd", world="realistic", seed=424242)])
+    assert short.state.shape == (501, 12)
+    assert np.array_equal(short.state, first.state[:501])  # the same world, noise and wind, for half as long
 
 
 def test_a_scenario_world_override_is_the_world_with_that_key() -> None:

@@ -328,18 +328,13 @@ class _Prep:
         self._sched = _SCHEDULES
         self._sp = _SETPOINTS
 
-    @staticmethod
-    def _world_key(run: BatchRun) -> str:
-        overrides = (run.scenario_overrides or {}).get("world")
-        return _key(repr(run.world) if isinstance(run.world, WorldConfig) else run.world, {"seed": run.seed,
-                                                                                          "world": overrides})
-
     def world(self, run: BatchRun) -> WorldConfig:
         """The run's world: ``run.world`` with the run's seed and the scenario's ``world`` overrides."""
         overrides = (run.scenario_overrides or {}).get("world")
         if isinstance(run.world, WorldConfig) and run.seed is None and not overrides:
             return run.world
-        key = self._world_key(run)
+        key = _key(repr(run.world) if isinstance(run.world, WorldConfig) else run.world, {"seed": run.seed,
+                                                                                          "world": overrides})
         got = self._world.get(key)
         if got is None:
             got = self._world[key] = resolve_world(run.world, overrides=overrides, seed=run.seed)
@@ -387,11 +382,11 @@ class _Prep:
         """The run's world before it flies (its arrays, its noise and wind drawn), once per (world, seed, plant
         configuration, case) in this process: runs that differ only in fc's configuration (a tune's candidates on
         common random numbers) share it."""
-        scenario = {k: v for k, v in (run.scenario_overrides or {}).items() if k != "world"}
-        key = (self._world_key(run), _key(run.sim_config, run.sim_overrides), _key(run.name, scenario))
+        world_config = self.world(run)
+        key = (repr(world_config), repr(simc), repr(case))  # by value: a book may give a case name other contents
         got = _PREPARED.get(key)
         if got is None:
-            world = World(params=simc.vehicle, world=self.world(run), initial_state=case.initial_state,
+            world = World(params=simc.vehicle, world=world_config, initial_state=case.initial_state,
                           disturbance=dist.Disturbance(case.disturbance), physics_hz=simc.physics.rate_hz,
                           exchange_hz=simc.link.exchange_hz)
             n_exchanges = round(case.duration_s * 1e6 / world.period_us)
