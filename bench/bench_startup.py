@@ -36,8 +36,9 @@ from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-ROLES = {"sim:start": "sim", "fc:start": "fc", "logchild:imported": "log"}
-SPAWNS = {"sim": "|stack:spawn-sim", "fc": "|stack:spawn-fc", "log": "|log:spawn"}  # the mark before each role
+ROLES = {"sim:start": "sim", "fc:start": "fc", "logchild:imported": "log", "zygote:start": "zygote"}
+# the mark before each role's first
+SPAWNS = {"sim": "|stack:spawn-sim", "fc": "|stack:spawn-fc", "log": "|log:spawn", "zygote": "|zygote:spawn"}
 
 
 def read_trace(path: Path, t0_ns: int) -> dict[str, float]:
@@ -127,45 +128,36 @@ def run_paper(trace: Path, env: dict[str, str], tree: Path) -> dict[str, float]:
 
 
 FIXTURE = """
-import contextlib, sys, tempfile, time
+import sys, tempfile, time
 from pathlib import Path
-from gcs_scripts.station import pytest_plugin
+from gcs_scripts.station.pytest_plugin import session_zygote, vehicle_stack
 
-fixture = pytest_plugin.sitl_vehicle
-fixture = getattr(fixture, "__wrapped__", None) or getattr(fixture, "__pytest_wrapped__", fixture)
-fixture = getattr(fixture, "obj", fixture)
-
-
-class Node:
-    def get_closest_marker(self, name):
-        return None
-
-
-class Request:
-    node = Node()
-
-
-with tempfile.TemporaryDirectory(prefix="bench-fixture-") as tmp:
-    t0 = time.time_ns()
-    gen = fixture(Request(), Path(tmp))
-    next(gen)
-    t1 = time.time_ns()
-    with contextlib.suppress(StopIteration):
-        next(gen)
-    t2 = time.time_ns()
-print(t0, t1, t2)
+with session_zygote() as zygote:
+    for _ in range(int(sys.argv[1])):
+        with tempfile.TemporaryDirectory(prefix="bench-fixture-") as tmp:
+            t0 = time.time_ns()
+            with vehicle_stack(Path(tmp) / "sitl", {}, zygote):
+                t1 = time.time_ns()
+            t2 = time.time_ns()
+        print(t0, t1, t2)
 """
 
 
-def run_fixture(trace: Path, env: dict[str, str], tree: Path) -> dict[str, float]:
-    """The ``sitl_vehicle`` fixture's body (set-up to its yield, then tear-down) in a process that has imported
-    what a test module would (the plugin, the client): the times are from the fixture's call on."""
-    done = subprocess.run([sys.executable, "-c", FIXTURE], cwd=tree, env=env, capture_output=True, text=True,
-                          check=False)
+def run_fixture(trace: Path, env: dict[str, str], tree: Path, repeat: int = 1) -> dict[str, float]:
+    """The ``sitl_vehicle`` fixture's body (set-up to its yield, then tear-down) ``repeat`` times in a process that
+    has imported what a test module would (the plugin, the client), with the session's ``sitl_zygote`` as pytest
+    gives it: the first set-up (which starts the zygote) and the median of the later ones, each from its call."""
+    done = subprocess.run([sys.executable, "-c", FIXTURE, str(repeat)], cwd=tree, env=env, capture_output=True,
+                          text=True, check=False)
     if done.returncode != 0:
         raise RuntimeError(f"the fixture failed:\n{done.stderr}")
-    t0, t1, t2 = (int(v) for v in done.stdout.split()[-3:])
-    return {**read_trace(trace, t0), "bench|set-up done": (t1 - t0) * 1e-9, "bench|tear-down done": (t2 - t0) * 1e-9}
+    rows = [[int(v) for v in line.split()] for line in done.stdout.split("\n") if line.strip()][-repeat:]
+    (t0, t1, t2), later = rows[0], rows[1:]
+    marks = {"bench|set-up done": (t1 - t0) * 1e-9, "bench|tear-down done": (t2 - t0) * 1e-9}
+    if later:
+        marks["bench|later set-up done"] = statistics.median((b - a) * 1e-9 for a, b, _ in later)
+        marks["bench|later tear-down done"] = statistics.median((c - a) * 1e-9 for a, _, c in later)
+    return {**read_trace(trace, t0), **marks}
 
 
 def table(runs: list[dict[str, float]]) -> list[str]:
@@ -209,12 +201,15 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--only", choices=("up", "paper", "fixture"), action="append")
     parser.add_argument("--importtime", action="store_true")
+    parser.add_argument("--repeat", type=int, default=4,
+                        help="fixture: set-ups and tear-downs per process (the first starts the zygote)")
     parser.add_argument("--tree", type=Path, default=ROOT,
                         help="run another checkout (e.g. a baseline's git archive), this environment's packages")
     args = parser.parse_args()
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
     which = args.only or ["up", "paper", "fixture"]
-    runners = {"up": run_up, "paper": run_paper, "fixture": run_fixture}
+    runners = {"up": run_up, "paper": run_paper,
+               "fixture": lambda trace, env, tree: run_fixture(trace, env, tree, args.repeat)}
     headline = {"up": "bench|fc answers (first datagram)", "paper": "bench|exited", "fixture": "bench|tear-down done"}
     summary = []
     for name in which:
@@ -227,8 +222,12 @@ def main() -> int:
                 runs.append(runners[name](trace, env, args.tree.resolve()))
         print(f"\n{name}: median of {len(runs)} runs")
         print("\n".join(table(runs)))
-        values = [r[headline[name]] for r in runs]
-        summary.append(f"{name}: {statistics.median(values):.2f} s median ({', '.join(f'{v:.2f}' for v in values)})")
+        keys = [headline[name]] + (["bench|later tear-down done"] if name == "fixture" and args.repeat > 1 else [])
+        for key in keys:
+            values = [r[key] for r in runs]
+            label = name + (" (later set-ups)" if "later" in key else "")
+            summary.append(f"{label}: {statistics.median(values):.2f} s median "
+                           f"({', '.join(f'{v:.2f}' for v in values)})")
     if args.importtime:
         env = {**os.environ, "PYTHONPATH": str(args.tree.resolve())}
         for module in ("gcs_scripts.cli", "fc.app", "simlink.app", "gcs_scripts.station.client",

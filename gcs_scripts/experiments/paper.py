@@ -70,10 +70,15 @@ class Flown:
 
 
 _worker_cpu: list[int | None] = [None]  # a pool worker's CPU for its flights' lockstep pairs (set at its start)
+_worker_zygote: list[Any] = [None]  # the run's zygote (gcs_scripts.station.zygote), if any, for its SITL flights
 
 
-def _pin_worker(cpus: Any) -> None:
+def _pin_worker(cpus: Any, zygote: tuple[str, dict[str, str], int] | None) -> None:
     _worker_cpu[0] = cpus.get()
+    if zygote is not None:
+        from gcs_scripts.station.zygote import Zygote
+
+        _worker_zygote[0] = Zygote.attach(*zygote)
 
 
 def fly(flight: Flight) -> Flown:
@@ -97,7 +102,7 @@ def fly(flight: Flight) -> Flown:
         refs: list[Trace] = []
         trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=flight.out_dir / "logs" / f"{name}_{ctrl}",
                               speed=flight.speed, fc_config=flight.fc_config, sim_config=flight.sim_config,
-                              pin=flight.pin, cpu=_worker_cpu[0], world=world_cfg,
+                              pin=flight.pin, cpu=_worker_cpu[0], world=world_cfg, zygote=_worker_zygote[0],
                               while_starting=lambda: refs.append(in_process()))
         reference = {**METRICS[name](refs[0]), **bounded(refs[0])}
         mark("paper:reference")
@@ -137,8 +142,28 @@ def run_paper(
     (and, for SITL, the logs). A controller flies the same configuration in every world.
 
     ``jobs``: SITL flights at once (default :func:`default_jobs`), each in a worker process whose flights'
-    lockstep pairs share one CPU; every flight is the same at any ``jobs`` (lockstep: simulated time only)."""
+    lockstep pairs share one CPU; every flight is the same at any ``jobs`` (lockstep: simulated time only).
+    SITL flights fork their processes from one zygote of the run (``gcs_scripts.station.zygote``; ``SITL_ZYGOTE=0``:
+    exec'd), started first, so that it warms up while the run prepares."""
     mark("paper:start")
+    zygote = None
+    if mode == "sitl":
+        from gcs_scripts.station.zygote import Zygote, enabled
+
+        zygote = Zygote().start() if enabled() else None
+    try:
+        return _run(out_dir, mode=mode, cases=cases, fc_config=fc_config, sim_config=sim_config,
+                    cases_file=cases_file, speed=speed, pin=pin, progress=progress, world=world,
+                    controllers=controllers, jobs=jobs, zygote=zygote)
+    finally:
+        if zygote is not None:
+            zygote.close()
+        _worker_zygote[0] = None
+
+
+def _run(out_dir: Path, *, mode: str, cases: tuple[str, ...], fc_config: str | None, sim_config: str | None,
+         cases_file: str | None, speed: str, pin: bool, progress: bool, world: str,
+         controllers: tuple[str, ...] | None, jobs: int | None, zygote: Any) -> dict[str, Any]:
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "traces").mkdir(exist_ok=True)
     layer, flown = with_controllers(None, controllers or paper_controllers(world))
@@ -177,10 +202,13 @@ def run_paper(
         planned = plan_cpus(jobs) if pin else [None] * jobs
         for cpu in planned:
             pool_cpus.put(cpu)
-        with ProcessPoolExecutor(jobs, mp_context=context, initializer=_pin_worker, initargs=(pool_cpus,)) as pool:
+        shared = None if zygote is None else zygote.shared()
+        with ProcessPoolExecutor(jobs, mp_context=context, initializer=_pin_worker,
+                                 initargs=(pool_cpus, shared)) as pool:
             for future in as_completed([pool.submit(fly, f) for f in flights]):
                 done(future.result())
     else:
+        _worker_zygote[0] = zygote
         for f in flights:
             done(fly(f))
     for f in flights:  # in the case book's order, whatever order the flights finished in

@@ -6,6 +6,7 @@ import json
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import yaml
 from pydantic import TypeAdapter
@@ -24,6 +25,9 @@ from sitl_common.config import merge, read_yaml
 from sitl_common.cpus import plan_cpus
 from sitl_common.foxglove_out import write_plan
 from sitl_common.startup import mark
+
+if TYPE_CHECKING:
+    from gcs_scripts.station.zygote import Zygote
 
 _COMPONENT = TypeAdapter(Component)
 
@@ -56,13 +60,13 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
                   fc_config: str | Path | None = None, sim_config: str | Path | None = None,
                   timeout_s: float = 600.0, pin: bool = True, world: WorldConfig | None = None,
                   fc_overrides: dict | None = None, while_starting: Callable[[], object] | None = None,
-                  cpu: int | None = None) -> Trace:
+                  cpu: int | None = None, zygote: Zygote | None = None) -> Trace:
     """Start the stack for case ``name``, fly it from this process as a GCS would, stop, rebuild the trace.
 
     ``pin``: simlink + fc on one CPU (``cpu``, else the highest: ``plan_cpus``) and this process (the GCS) on
     the others for the flight (``sitl_common.cpus``); a no-op on a one-CPU machine. ``while_starting``: called
     once the processes are spawned, before waiting for them to be ready (work of this process that needs
-    neither: it runs while they load their kernels)."""
+    neither: it runs while they load their kernels). ``zygote``: fork the processes from it (``Stack.zygote``)."""
     mark("flight:begin")
     fc_path, scenario_path = write_flight_files(book, name, controller=controller, flight_dir=flight_dir,
                                                 fc_config=fc_config, world=world, fc_overrides=fc_overrides)
@@ -77,7 +81,7 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
     stack = Stack(speed=speed, fc_config=fc_path, sim_config=Path(sim_config) if sim_config else None,
                   scenario=scenario_path, log_dir=flight_dir, sim_port=0, gcs_bind=0, api_bind=0,
                   api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9",
-                  cpu=(plan_cpus(1)[0] if cpu is None else cpu) if pin else None)
+                  cpu=(plan_cpus(1)[0] if cpu is None else cpu) if pin else None, zygote=zygote)
     mine = cpus.allowed()
     started_s = time.time()
     try:

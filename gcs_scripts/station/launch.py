@@ -27,6 +27,7 @@ from sitl_common.startup import mark
 
 if TYPE_CHECKING:
     from gcs_scripts.station.foxglove_live import LiveServer
+    from gcs_scripts.station.zygote import Zygote
 
 _LISTEN = re.compile(r"simlink: listening on udp://([\d.]+):(\d+)")
 FC_READY = re.compile(r"^fc: plant udp://")  # fc's start line (FlightController.describe)
@@ -38,16 +39,28 @@ class LaunchError(RuntimeError):
 
 
 class Child:
-    """A subprocess whose stdout/stderr lines are collected by reader threads."""
+    """A subprocess whose stdout/stderr lines are collected by reader threads. With a ``zygote``, ``python -m APP
+    ARGS`` is forked from it (``gcs_scripts.station.zygote``: ``proc`` is then its ``ForkedProcess``); where the
+    zygote cannot serve, it is exec'd (``subprocess.Popen``) after a warning."""
 
     def __init__(self, name: str, argv: list[str], *, env: dict[str, str] | None = None,
-                 pass_fds: tuple[int, ...] = ()) -> None:
+                 pass_fds: tuple[int, ...] = (), zygote: Zygote | None = None) -> None:
         self.name = name
         self.argv = argv
-        self.proc = subprocess.Popen(
-            argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1, env=env,
-            start_new_session=True, pass_fds=pass_fds,
-        )
+        self.proc: Any = None
+        if zygote is not None:
+            from gcs_scripts.station.zygote import ZygoteError
+
+            try:
+                self.proc = zygote.spawn(argv[2], argv[3:], env=os.environ if env is None else env,
+                                         pass_fds=pass_fds)
+            except ZygoteError as exc:
+                zygote.warn(f"launch: {exc}; starting {name} by exec")
+        if self.proc is None:
+            self.proc = subprocess.Popen(
+                argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1, env=env,
+                start_new_session=True, pass_fds=pass_fds,
+            )
         self.lines: queue.Queue[tuple[str, str]] = queue.Queue()
         self.output: list[str] = []
         self._lock = threading.Lock()
@@ -120,6 +133,7 @@ class Stack:
     extra_sim_args: list[str] = field(default_factory=list)
     extra_fc_args: list[str] = field(default_factory=list)
     env: dict[str, str] = field(default_factory=dict)  # added to both processes' environment (LiveServer.env)
+    zygote: Zygote | None = None  # fork both processes from it (gcs_scripts.station.zygote); None: exec them
     sim: Child | None = None
     fc: Child | None = None
 
@@ -181,7 +195,7 @@ class Stack:
         pin = [] if self.cpu is None else ["--cpu", str(self.cpu)]
         sim_argv += pin
         mark("stack:spawn-sim")
-        self.sim = Child("simlink", sim_argv + self.extra_sim_args, env=env, pass_fds=(sim_fd,))
+        self.sim = Child("simlink", sim_argv + self.extra_sim_args, env=env, pass_fds=(sim_fd,), zygote=self.zygote)
         fc_argv = [sys.executable, "-m", "fc", "--instance", str(self.instance),
                    "--sim", f"127.0.0.1:{self.sim_port}"]
         for flag, value in (("--gcs-bind", self.gcs_bind), ("--gcs-remote", self.gcs_remote),
@@ -193,7 +207,7 @@ class Stack:
             fc_argv += ["--log", str(self.log_dir / "fc.mcap")]
         fc_argv += home
         mark("stack:spawn-fc")
-        self.fc = Child("fc", fc_argv + pin + self.extra_fc_args, env=env)
+        self.fc = Child("fc", fc_argv + pin + self.extra_fc_args, env=env, zygote=self.zygote)
 
     def alive(self) -> bool:
         return all(c is not None and c.proc.poll() is None for c in (self.sim, self.fc))

@@ -5,6 +5,12 @@ simlink + fc stack on free UDP ports (ground plane, landed at the origin, lockst
 allows) and a connected ``gcs_scripts.station.client.Vehicle`` (heartbeat and position already received: ready to arm).
 The stack is stopped after the test; its logs are in the test's ``tmp_path / "sitl"``.
 
+Both processes are forked from a zygote (``gcs_scripts.station.zygote``: one per pytest process, so one per
+pytest-xdist worker, started at the first test that asks for a vehicle and stopped at the session's end), so
+only the first vehicle of a session pays the interpreter, the imports and the kernels' load; ``SITL_ZYGOTE=0``
+execs them instead. The fixture ``sitl_zygote`` is that zygote (``None`` when off), for tests that build their
+own ``Stack(zygote=...)``.
+
     def test_takeoff(sitl_vehicle):
         sitl_vehicle.fly(lambda t: Setpoint(pos=(0.0, 0.0, 2.0)), duration_s=5.0)
         assert sitl_vehicle.last["LOCAL_POSITION_NED"].z == pytest.approx(-2.0, abs=0.1)
@@ -19,6 +25,7 @@ serves the vehicle live on a Foxglove WebSocket on a free port (``sitl_vehicle.f
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -27,17 +34,32 @@ import yaml
 
 from gcs_scripts.station.client import Vehicle
 from gcs_scripts.station.launch import Stack
+from gcs_scripts.station.zygote import Zygote, enabled
 
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "sitl_scenario(**world): world and fc overrides for the sitl_vehicle fixture")
 
 
-@pytest.fixture
-def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Vehicle]:
-    """A connected client of a fresh SITL stack on free ports; ``.stack`` is the running ``Stack``."""
-    marker = request.node.get_closest_marker("sitl_scenario")
-    options: dict[str, Any] = dict(marker.kwargs) if marker else {}
+@contextmanager
+def session_zygote() -> Iterator[Zygote | None]:
+    """The zygote of a session (started here: it warms up while the first stack is asked for, and stops on the
+    way out), or ``None`` with ``SITL_ZYGOTE=0``: what ``sitl_zygote`` is."""
+    if not enabled():
+        yield None
+        return
+    zygote = Zygote().start()
+    try:
+        yield zygote
+    finally:
+        zygote.close()
+
+
+@contextmanager
+def vehicle_stack(root: Path, options: dict[str, Any], zygote: Zygote | None) -> Iterator[Vehicle]:
+    """What ``sitl_vehicle`` is: a connected client of a fresh stack (``options``: the ``sitl_scenario`` marker's),
+    its files and logs in ``root``, its processes forked from ``zygote`` (``None``: exec'd); stopped on exit."""
+    options = dict(options)
     speed = str(options.pop("speed", "max"))
     fc_overrides = options.pop("fc_config", None)
     world_name = options.pop("world", None)
@@ -47,7 +69,6 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Veh
 
         live = LiveServer(port=0)
     world = {"initial_position_m": [0.0, 0.0, 0.0], "ground": True, **options}
-    root = tmp_path / "sitl"
     root.mkdir(parents=True, exist_ok=True)
     scenario = root / "scenario.yaml"
     scenario.write_text(yaml.safe_dump(world), encoding="utf-8")
@@ -58,7 +79,7 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Veh
     vehicle = Vehicle("udpin:127.0.0.1:0", sync=True)  # fly() is deterministic (SIM_OF_WAIT, docs/sitl.md)
     stack = Stack(speed=speed, scenario=scenario, world=world_name, fc_config=fc_config, log_dir=root, sim_port=0,
                   gcs_bind=0, api_bind=0, api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9",
-                  env={} if live is None else live.env(0))
+                  env={} if live is None else live.env(0), zygote=zygote)
     try:
         stack.start()
         vehicle.stack = stack  # type: ignore[attr-defined]
@@ -72,3 +93,18 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Veh
         vehicle.close()
         if live is not None:
             live.close()
+
+
+@pytest.fixture(scope="session")
+def sitl_zygote() -> Iterator[Zygote | None]:
+    """This pytest process's zygote (``session_zygote``), or ``None`` with ``SITL_ZYGOTE=0``."""
+    with session_zygote() as zygote:
+        yield zygote
+
+
+@pytest.fixture
+def sitl_vehicle(request: pytest.FixtureRequest, tmp_path: Path, sitl_zygote: Zygote | None) -> Iterator[Vehicle]:
+    """A connected client of a fresh SITL stack on free ports; ``.stack`` is the running ``Stack``."""
+    marker = request.node.get_closest_marker("sitl_scenario")
+    with vehicle_stack(tmp_path / "sitl", dict(marker.kwargs) if marker else {}, sitl_zygote) as vehicle:
+        yield vehicle
