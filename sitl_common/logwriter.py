@@ -1,9 +1,10 @@
 """An MCAP log written by a child process, so the loops that log pay ~1 us per record instead of ~15 us.
 
 ``AsyncMcapLog`` (in the logging process) packs records as raw 8-byte values into a buffer and hands them to a
-child (``python -m sitl_common.logwriter PATH``) through a pipe; the child writes the MCAP file with ``McapLog``:
-a binary channel's message is the CDR header and the bytes the pipe carried (``sitl_common.mcaplog``, "Binary
-records"), a JSON channel's is formatted by ``RecordFormat``. The child finishes the file when the pipe
+child through a pipe (a fork of the logging process, which has the writer's imports already; where that process
+runs a second Python thread, ``python -m sitl_common.logwriter PATH`` exec'd); the child writes the MCAP file with
+``McapLog``: a binary channel's message is the CDR header and the bytes the pipe carried (``sitl_common.mcaplog``,
+"Binary records"), a JSON channel's is formatted by ``RecordFormat``. The child finishes the file when the pipe
 closes, whichever way the parent ends (``close()``, SIGTERM, even SIGKILL: at most the unflushed buffer is lost),
 and ignores SIGINT so a Ctrl-C in the terminal cannot cut the file short.
 
@@ -26,11 +27,14 @@ import fcntl
 import gc
 import json
 import os
+import select
 import signal
 import struct
 import subprocess
 import sys
+import threading
 import time
+import traceback
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -110,21 +114,25 @@ class AsyncMcapLog:
         a geodetic origin: ``sitl_common.foxglove_out``)."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        argv = [sys.executable, "-m", "sitl_common.logwriter", str(self.path)]
-        if meta:
-            argv.append(json.dumps(meta))
         mark("log:spawn")
-        self._proc = subprocess.Popen(argv, stdin=subprocess.PIPE, start_new_session=False)
+        read_fd, write_fd = os.pipe()
+        if hasattr(fcntl, "F_SETPIPE_SZ"):
+            # Room for ~2400 records (8 hand-offs): the loop does not block on the pipe while the child starts.
+            with contextlib.suppress(OSError):
+                fcntl.fcntl(write_fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+        try:
+            self._proc: Any = _fork_writer(str(self.path), meta, read_fd)
+        except ForkUnsafeError:
+            argv = [sys.executable, "-m", "sitl_common.logwriter", str(self.path)]
+            if meta:
+                argv.append(json.dumps(meta))
+            self._proc = subprocess.Popen(argv, stdin=read_fd, start_new_session=False)
+        finally:
+            os.close(read_fd)
         if cpus:
             with contextlib.suppress(OSError):  # a writer on any CPU still writes the log
                 os.sched_setaffinity(self._proc.pid, cpus)
-        assert self._proc.stdin is not None
-        if hasattr(fcntl, "F_SETPIPE_SZ"):
-            # Room for ~2400 records (8 hand-offs): the loop does not block on the pipe while the child is still
-            # importing.
-            with contextlib.suppress(OSError):
-                fcntl.fcntl(self._proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
-        self._pipe: BinaryIO = self._proc.stdin
+        self._pipe: BinaryIO = os.fdopen(write_fd, "wb")
         self._buf = bytearray()
         self._structs: dict[int, struct.Struct] = {}
         self._next = 0
@@ -447,19 +455,83 @@ def _open_channel(log: McapLog, spec: dict[str, Any], meta: dict[str, Any],
     return c
 
 
-def main() -> int:
+def run(path: str, meta: dict[str, Any] | None, stream: BinaryIO) -> int:
+    """The writer child's life: ``serve`` ``stream`` into ``path``, deaf to SIGINT and SIGTERM (it ends on the
+    pipe's EOF), niced."""
     mark("logchild:imported")
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # finish on EOF, not on the terminal's Ctrl-C
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the parent's close() (or its death) ends us via EOF
     with contextlib.suppress(OSError):
         os.nice(NICE)  # bulk work: a ground station sharing the CPU answers first; the 1 MB pipe absorbs the lag
-    meta = json.loads(sys.argv[2]) if len(sys.argv) > 2 else None
     live_addr = os.environ.get(foxglove_out.LIVE_ENV)
     live = foxglove_out.LiveSender(live_addr) if live_addr else None
-    code = serve(sys.argv[1], os.fdopen(sys.stdin.fileno(), "rb", buffering=0), meta=meta, live=live)
+    code = serve(path, stream, meta=meta, live=live)
     mark("logchild:done")
     gc.freeze()  # the file is complete: the exit's collections need not walk the writer's objects
     return code
+
+
+class ForkUnsafeError(RuntimeError):
+    """This process runs more than one Python thread: its writer is exec'd instead of forked."""
+
+
+class ForkedWriter:
+    """The writer child forked from this process: ``pid``, ``poll``, ``wait``, ``kill`` as ``subprocess.Popen``'s."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+        self._pidfd = os.pidfd_open(pid)  # (its parent has not reaped it: the pid is still this child's)
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+                os.close(self._pidfd)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        if self.returncode is None and not select.select([self._pidfd], [], [], timeout)[0]:
+            raise subprocess.TimeoutExpired(["sitl_common.logwriter"], timeout or 0.0)
+        while self.poll() is None:  # readable: it has exited (reaping it returns at once)
+            select.select([self._pidfd], [], [], 0.01)
+        assert self.returncode is not None
+        return self.returncode
+
+    def kill(self) -> None:
+        if self.returncode is None:
+            os.kill(self.pid, signal.SIGKILL)
+
+
+def _fork_writer(path: str, meta: dict[str, Any] | None, read_fd: int) -> ForkedWriter:
+    """Fork the writer child (it has what it runs imported already: this module's imports) reading ``read_fd``;
+    it keeps its standard output and error and closes every other descriptor, as an exec'd child would."""
+    if threading.active_count() != 1:
+        raise ForkUnsafeError("another thread may hold a lock the child would need")
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid:
+        return ForkedWriter(pid)
+    code = 1
+    try:
+        gc.freeze()  # the parent's objects are never collected here: none closes a descriptor reused below
+        with contextlib.suppress(ValueError):
+            signal.set_wakeup_fd(-1)
+        os.dup2(read_fd, 0)
+        os.closerange(3, os.sysconf("SC_OPEN_MAX"))
+        code = run(path, meta, os.fdopen(0, "rb", buffering=0, closefd=False))
+    except BaseException:
+        traceback.print_exc()
+    finally:
+        os._exit(code)  # the parent's atexit work and buffers are its own
+
+
+def main() -> int:
+    """``python -m sitl_common.logwriter PATH [META_JSON]``: the writer exec'd, reading its stdin."""
+    meta = json.loads(sys.argv[2]) if len(sys.argv) > 2 else None
+    return run(sys.argv[1], meta, os.fdopen(sys.stdin.fileno(), "rb", buffering=0))
 
 
 if __name__ == "__main__":

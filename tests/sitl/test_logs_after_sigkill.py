@@ -38,7 +38,7 @@ MAX_LOST_STATES = FLUSH_BYTES // (13 + 8 * (4 + RECORD_BODY)) + 1
 
 
 def _writers(pid: int) -> list[int]:
-    """The log-writer children of ``pid``."""
+    """The log-writer children of ``pid`` (forked: they run its command line; or exec'd ones)."""
     out = []
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
@@ -49,7 +49,7 @@ def _writers(pid: int) -> list[int]:
         except OSError:
             continue
         ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        if ppid == pid and b"sitl_common.logwriter" in cmd:
+        if ppid == pid and (b"sitl_common.logwriter" in cmd or cmd == Path(f"/proc/{pid}/cmdline").read_bytes()):
             out.append(int(entry))
     return out
 
