@@ -16,7 +16,6 @@ import numpy as np
 
 from gcs_scripts.experiments.cases import PAPER_CASES, load_cases, paper_controllers, with_controllers
 from gcs_scripts.experiments.flown import flown_config, write_config
-from gcs_scripts.experiments.inprocess import run_case
 from gcs_scripts.experiments.metrics import METRICS
 from gcs_scripts.experiments.report import controllers_of, markdown, write_figures
 from gcs_scripts.experiments.trace import Trace
@@ -90,6 +89,8 @@ def fly(flight: Flight) -> Flown:
     name, ctrl = flight.case, flight.controller
 
     def in_process() -> Trace:
+        from gcs_scripts.experiments.inprocess import run_case  # the batch engine: not in a process that never flies
+
         trace = run_case(book, name, controller=ctrl, fc_config=flight.fc_config, sim_config=flight.sim_config,
                          world=world_cfg)
         assert trace is not None
