@@ -331,7 +331,16 @@ def zygote_main(argv: list[str] | None = None) -> int:
     job = server.serve()
     if job is None:
         return 0
-    return job.run()
+    code = job.run()
+    # The app is done (its logs finished, its last line written): end here, as a forked multiprocessing child
+    # does, instead of the interpreter's finalization, whose decrefs of every inherited object would copy each
+    # page shared with the zygote (~0.5 s a process on a loaded machine). What is left to skip: numba's,
+    # llvmlite's and foxglove's exit hooks (shutdown flags, no output).
+    if threading.active_count() == 1:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 # --- the starter's side -------------------------------------------------------------------------------------------
