@@ -6,7 +6,7 @@ allows) and a connected ``gcs_scripts.station.client.Vehicle`` (heartbeat and po
 The stack is stopped after the test; its logs are in the test's ``tmp_path / "sitl"``.
 
 Both processes are forked from a zygote (``gcs_scripts.station.zygote``: one per pytest process, so one per
-pytest-xdist worker, started at the first test that asks for a vehicle and stopped at the session's end), so
+pytest-xdist worker, started once a collected test asks for a vehicle and stopped at the session's end), so
 only the first vehicle of a session pays the interpreter, the imports and the kernels' load; ``SITL_ZYGOTE=0``
 execs them instead. The fixture ``sitl_zygote`` is that zygote (``None`` when off), for tests that build their
 own ``Stack(zygote=...)``.
@@ -95,9 +95,30 @@ def vehicle_stack(root: Path, options: dict[str, Any], zygote: Zygote | None) ->
             live.close()
 
 
+_EARLY = pytest.StashKey[Zygote]()
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Start the zygote as soon as a collected test will want it: it warms up while the tests before run."""
+    if enabled() and any({"sitl_vehicle", "sitl_zygote"} & set(getattr(item, "fixturenames", ()))
+                         for item in session.items):
+        session.config.stash[_EARLY] = Zygote().start()
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    early = config.stash.get(_EARLY, None)
+    if early is not None:
+        early.close()
+
+
 @pytest.fixture(scope="session")
-def sitl_zygote() -> Iterator[Zygote | None]:
-    """This pytest process's zygote (``session_zygote``), or ``None`` with ``SITL_ZYGOTE=0``."""
+def sitl_zygote(request: pytest.FixtureRequest) -> Iterator[Zygote | None]:
+    """This pytest process's zygote (the one started at collection, else ``session_zygote``'s), or ``None`` with
+    ``SITL_ZYGOTE=0``."""
+    early = request.config.stash.get(_EARLY, None)
+    if early is not None:
+        yield early
+        return
     with session_zygote() as zygote:
         yield zygote
 
