@@ -587,5 +587,19 @@ class Zygote:
             self.failed = self.failed or "closed"
 
 
+_PROCESS: list[Zygote] = []  # this process's own, once process_zygote has started it
+
+
+def process_zygote() -> Zygote | None:
+    """This process's zygote, started on the first call (it lives until this process exits: its lifeline is
+    this process's end of its stdin), or ``None`` with ``SITL_ZYGOTE=0``: for runners that fly many stacks
+    without a session of their own (a campaign's workers)."""
+    if not enabled():
+        return None
+    if not _PROCESS:
+        _PROCESS.append(Zygote().start())
+    return _PROCESS[0]
+
+
 if __name__ == "__main__":
     raise SystemExit(zygote_main())

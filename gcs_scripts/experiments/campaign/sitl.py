@@ -22,6 +22,7 @@ from gcs_scripts.experiments.campaign.spec import Run, Spec
 from gcs_scripts.experiments.cases import Case, CaseBook, Controller
 from gcs_scripts.experiments.sitl_flight import fly_case_sitl
 from gcs_scripts.experiments.trace import Trace
+from gcs_scripts.station.zygote import process_zygote
 from sitl_common.config import merge, validate
 
 _CASE = TypeAdapter(Case)
@@ -41,7 +42,8 @@ def run_book(spec: Spec, run: Run) -> CaseBook:
 
 
 def fly_run_sitl(spec: Spec, run: Run, *, flight_dir: Path | None = None, speed: str = "max") -> Trace:
-    """Fly ``run`` through simlink + fc; its logs go to ``flight_dir`` (a scratch directory if None)."""
+    """Fly ``run`` through simlink + fc (forked from this process's zygote: ``process_zygote``); its logs go to
+    ``flight_dir`` (a scratch directory if None)."""
     scratch = None
     if flight_dir is None:
         scratch = tempfile.TemporaryDirectory(prefix=f"campaign-{run.run_id}-")
@@ -54,7 +56,7 @@ def fly_run_sitl(spec: Spec, run: Run, *, flight_dir: Path | None = None, speed:
             sim_config.write_text(yaml.safe_dump(run.sim_overrides), encoding="utf-8")
         world = resolve_world(spec.world, overrides=run.scenario_overrides.get("world"), seed=run.seed)
         return fly_case_sitl(run_book(spec, run), spec.case, controller=run.controller, flight_dir=flight_dir,
-                             speed=speed, sim_config=sim_config, pin=False, world=world)
+                             speed=speed, sim_config=sim_config, pin=False, world=world, zygote=process_zygote())
     finally:
         if scratch is not None:
             scratch.cleanup()
