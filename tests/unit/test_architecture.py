@@ -15,7 +15,9 @@ SHELLS = {("fc/app.py", "FlightController"): 300, ("simlink/app.py", "LinkServer
 # writes them, and a signed packet's buffer; argparse's subparsers type (for a type hint).
 FOREIGN = {("gcs_scripts/station/receive.py", n) for n in ("_instances", "_lz", "_posted", "_timestamp", "_lz_ms")} | {
     ("fc/mavlink/signing.py", "_msgbuf"), ("gcs_scripts/experiments/campaign/cli.py", "_SubParsersAction"),
-    ("gcs_scripts/experiments/tune/cli.py", "_SubParsersAction")}
+    ("gcs_scripts/experiments/tune/cli.py", "_SubParsersAction"),
+    # os._exit: the documented end of a forked child (no finalization of what it inherited)
+    ("gcs_scripts/station/zygote.py", "_exit"), ("sitl_common/logwriter.py", "_exit")}
 NAMEDTUPLE = {"_replace", "_asdict", "_fields", "_make"}  # the namedtuple API: public despite the underscore
 
 
