@@ -72,7 +72,7 @@ _worker_cpu: list[int | None] = [None]  # a pool worker's CPU for its flights' l
 _worker_zygote: list[Any] = [None]  # the run's zygote (gcs_scripts.station.zygote), if any, for its SITL flights
 
 
-def _pin_worker(cpus: Any, zygote: tuple[str, dict[str, str], int] | None) -> None:
+def _pin_worker(cpus: Any, zygote: tuple[str, dict[str, str]] | None) -> None:
     _worker_cpu[0] = cpus.get()
     if zygote is not None:
         from gcs_scripts.station.zygote import Zygote

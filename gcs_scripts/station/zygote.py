@@ -147,11 +147,9 @@ class Job:
 class Server:
     """The zygote's loop: accept requests, fork, reap, report exit statuses. One thread."""
 
-    def __init__(self, path: str) -> None:
+    def __init__(self, path: str, listener_fd: int) -> None:
         self.path = path
-        self.listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        self.listener.bind(path)
-        self.listener.listen(64)
+        self.listener = socket.socket(fileno=listener_fd)  # bound and listening: the starter's (Zygote.start)
         self.wake_r, self.wake_w = socket.socketpair()
         for s in (self.wake_r, self.wake_w):
             s.setblocking(False)
@@ -314,13 +312,14 @@ def _reopen(stream: IO[str], fd: int, mode: str) -> IO[str]:
 
 
 def zygote_main(argv: list[str] | None = None) -> int:
-    """``python -m gcs_scripts.station.zygote PATH``: warm up, print the ready line, serve ``PATH``."""
+    """``python -m gcs_scripts.station.zygote PATH FD``: warm up, print the ready line, serve the Unix socket
+    ``PATH`` listening on the inherited descriptor ``FD`` (requests made while it warms up wait in its backlog)."""
     args = sys.argv[1:] if argv is None else argv
-    if len(args) != 1:
-        print("usage: python -m gcs_scripts.station.zygote SOCKET_PATH", file=sys.stderr)
+    if len(args) != 2 or not args[1].isdigit():
+        print("usage: python -m gcs_scripts.station.zygote SOCKET_PATH LISTENING_FD", file=sys.stderr)
         return 2
     mark("zygote:start")
-    server = Server(args[0])  # bound first: a request that comes while it warms up waits in the backlog
+    server = Server(args[0], int(args[1]))
     warm_up()
     mark("zygote:warm")
     import gc
@@ -440,7 +439,6 @@ class Zygote:
         self._ready = threading.Event()
         self._lock = threading.Lock()
         self._warned = False
-        self._pid: int | None = None
 
     def warn(self, text: str) -> None:
         """Say ``text`` on stderr, the first time only (a fallback to exec is announced once per zygote)."""
@@ -456,45 +454,43 @@ class Zygote:
             self._dir = tempfile.TemporaryDirectory(prefix="sitl-zygote-")  # mode 0700: this user's only
             path = str(Path(self._dir.name) / "socket")
             self.env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-            mark("zygote:spawn")
-            self.proc = subprocess.Popen([sys.executable, "-m", "gcs_scripts.station.zygote", path],
-                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, text=True,
-                                         env=self.env, start_new_session=True)
+            # Bound and listening here, so that the path is there from now on: a request (from this process or
+            # one it attached) waits in the backlog while the zygote warms up, and fails once it has died.
+            listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            try:
+                listener.bind(path)
+                listener.listen(64)
+                mark("zygote:spawn")
+                self.proc = subprocess.Popen(
+                    [sys.executable, "-m", "gcs_scripts.station.zygote", path, str(listener.fileno())],
+                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, text=True, env=self.env,
+                    start_new_session=True, pass_fds=(listener.fileno(),))
+            finally:
+                listener.close()  # the zygote's copy is the one that serves
             self.path = path
         return self
 
-    def shared(self) -> tuple[str, dict[str, str], int]:
+    def shared(self) -> tuple[str, dict[str, str]]:
         """What another process needs to :meth:`attach` to this zygote."""
-        assert self.path is not None and self.proc is not None
-        return self.path, self.env, self.proc.pid
+        assert self.path is not None
+        return self.path, self.env
 
     @classmethod
-    def attach(cls, path: str, env: Mapping[str, str], pid: int) -> Zygote:
-        """A handle on the zygote (process ``pid``) another process started (``shared``)."""
+    def attach(cls, path: str, env: Mapping[str, str]) -> Zygote:
+        """A handle on the zygote another process started (``shared``)."""
         z = cls()
-        z.path, z.env, z._pid = path, dict(env), pid
+        z.path, z.env = path, dict(env)
         return z
 
     def wait_ready(self, timeout_s: float) -> None:
-        """Wait for the ready line (attached: for the socket, which a request may use while the zygote warms
-        up); ``ZygoteError`` if the zygote exits or is not there within ``timeout_s``."""
+        """Wait for the ready line (attached: nothing to wait for, a request waits in the zygote's backlog);
+        ``ZygoteError`` if the zygote exits or is not ready within ``timeout_s``."""
         if self._ready.is_set():
             return
         with self._lock:
             if self._ready.is_set():
                 return
-            if self.proc is None and self._pid is not None and self.path is not None:
-                deadline = time.monotonic() + timeout_s
-                while not os.path.exists(self.path):
-                    try:
-                        os.kill(self._pid, 0)
-                    except ProcessLookupError:
-                        self.failed = "the zygote exited before it was ready"
-                        raise ZygoteError(self.failed) from None
-                    if time.monotonic() > deadline:
-                        self.failed = f"the zygote was not there within {timeout_s:.0f} s"
-                        raise ZygoteError(self.failed)
-                    time.sleep(0.01)  # (a wait on a file appearing, bounded by the deadline and the pid)
+            if self.proc is None and self.path is not None:  # attached: the socket is there from the start
                 self._ready.set()
                 return
             if self.failed is not None or self.proc is None or self.proc.stdout is None:
