@@ -48,24 +48,49 @@ class Child:
         self.name = name
         self.argv = argv
         self.proc: Any = None
+        self.lines: queue.Queue[tuple[str, str]] = queue.Queue()
+        self.output: list[str] = []
+        self._lock = threading.Lock()
+        self._env, self._pass_fds, self._zygote = env, pass_fds, zygote
+        self._pending: Any = None
         if zygote is not None:
             from gcs_scripts.station.zygote import ZygoteError
 
             try:
-                self.proc = zygote.spawn(argv[2], argv[3:], env=os.environ if env is None else env,
-                                         pass_fds=pass_fds)
+                self._pending = zygote.request(argv[2], argv[3:], env=os.environ if env is None else env,
+                                               pass_fds=pass_fds)
             except ZygoteError as exc:
                 zygote.warn(f"launch: {exc}; starting {name} by exec")
-        if self.proc is None:
-            self.proc = subprocess.Popen(
-                argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1, env=env,
-                start_new_session=True, pass_fds=pass_fds,
-            )
-        self.lines: queue.Queue[tuple[str, str]] = queue.Queue()
-        self.output: list[str] = []
-        self._lock = threading.Lock()
+        if self._pending is None:
+            self._exec()
+
+    def _exec(self) -> None:
+        self.proc = subprocess.Popen(
+            self.argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1, env=self._env,
+            start_new_session=True, pass_fds=self._pass_fds,
+        )
+        self._pump_streams()
+
+    def _pump_streams(self) -> None:
         for stream, tag in ((self.proc.stdout, "out"), (self.proc.stderr, "err")):
             threading.Thread(target=self._pump, args=(stream, tag), daemon=True).start()
+
+    def started(self, timeout_s: float) -> None:
+        """A forked child's fork confirmed by the zygote (``proc`` set), or where the zygote failed, the process
+        exec'd instead (its descriptors to pass must still be open); nothing to do for an exec'd one."""
+        if self._pending is None:
+            return
+        from gcs_scripts.station.zygote import ZygoteError
+
+        pending, self._pending = self._pending, None
+        try:
+            self.proc = pending.result(timeout_s)
+        except ZygoteError as exc:
+            assert self._zygote is not None
+            self._zygote.warn(f"launch: {exc}; starting {self.name} by exec")
+            self._exec()
+            return
+        self._pump_streams()
 
     def _pump(self, stream: IO[str] | None, tag: str) -> None:
         assert stream is not None
@@ -80,6 +105,7 @@ class Child:
     def wait_line(self, pattern: re.Pattern[str], timeout_s: float) -> re.Match[str]:
         """Block until a line matching ``pattern`` arrives (or the process dies, or the timeout passes)."""
         deadline = time.monotonic() + timeout_s
+        self.started(timeout_s)
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -101,6 +127,7 @@ class Child:
 
     def stop(self, timeout_s: float = 10.0) -> int:
         """SIGTERM, then wait; SIGKILL if it does not go."""
+        self.started(timeout_s)
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
             try:
@@ -136,6 +163,7 @@ class Stack:
     zygote: Zygote | None = None  # fork both processes from it (gcs_scripts.station.zygote); None: exec them
     sim: Child | None = None
     fc: Child | None = None
+    _listen: socket.socket | None = field(default=None, repr=False)
 
     def start(self, timeout_s: float = 300.0) -> Stack:
         """``spawn``, then ``wait_ready``."""
@@ -156,14 +184,19 @@ class Stack:
         try:
             self.sim_port = listen.getsockname()[1]
             self._spawn(listen.fileno())
-        finally:
-            listen.close()  # simlink holds its own copy
+        except BaseException:
+            listen.close()
+            raise
+        self._listen = listen  # until simlink has its own copy (a fork or an exec: ``wait_ready``)
 
     def wait_ready(self, timeout_s: float = 300.0) -> Stack:
         """Wait for both start lines; on a failure stop both. ``timeout_s`` covers a cold numba cache (the
         kernels compile once, ~40 s on a 2-core machine)."""
         try:
             assert self.sim is not None and self.fc is not None
+            self.sim.started(timeout_s)
+            self.fc.started(timeout_s)
+            self._close_listen()
             self.sim.wait_line(_LISTEN, timeout_s)
             mark("stack:sim-listening")
             match = self.fc.wait_line(FC_READY, timeout_s)
@@ -209,6 +242,11 @@ class Stack:
         mark("stack:spawn-fc")
         self.fc = Child("fc", fc_argv + pin + self.extra_fc_args, env=env, zygote=self.zygote)
 
+    def _close_listen(self) -> None:
+        if self._listen is not None:
+            self._listen.close()
+            self._listen = None
+
     def alive(self) -> bool:
         return all(c is not None and c.proc.poll() is None for c in (self.sim, self.fc))
 
@@ -217,6 +255,7 @@ class Stack:
         fc has exited: signalled as soon as fc's loop had returned, simlink's log lacked the state of fc's last
         tick now and then (test_sitl_up's check of the two logs)."""
         mark("stack:stop")
+        self._close_listen()
         codes = {}
         for child in (self.fc, self.sim):
             if child is not None:

@@ -58,7 +58,6 @@ IMPORT_TIME_PREFIXES = ("PYTHON", "NUMBA_")
 OWN_ENV = ("PYTHONUNBUFFERED",)
 #: The returncode reported for a child whose zygote died before it did (its status is its parent's to read).
 STATUS_LOST = -255
-READY = "zygote: ready "
 _LEN = struct.Struct("<I")
 _MAX_FDS = 16
 _MAX_REQUEST = 1 << 20
@@ -312,7 +311,7 @@ def _reopen(stream: IO[str], fd: int, mode: str) -> IO[str]:
 
 
 def zygote_main(argv: list[str] | None = None) -> int:
-    """``python -m gcs_scripts.station.zygote PATH FD``: warm up, print the ready line, serve the Unix socket
+    """``python -m gcs_scripts.station.zygote PATH FD``: warm up, then serve the Unix socket
     ``PATH`` listening on the inherited descriptor ``FD`` (requests made while it warms up wait in its backlog)."""
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 2 or not args[1].isdigit():
@@ -326,7 +325,6 @@ def zygote_main(argv: list[str] | None = None) -> int:
 
     gc.collect()
     gc.freeze()  # what the children share stays shared: their collections do not touch (copy) these pages
-    print(READY + args[0], flush=True)
     job = server.serve()
     if job is None:
         return 0
@@ -425,6 +423,36 @@ class ForkedProcess:
         self.send_signal(signal.SIGKILL)
 
 
+class PendingFork:
+    """A request sent to the zygote: :meth:`result` is the forked process once the zygote has forked it."""
+
+    def __init__(self, zygote: Zygote, conn: socket.socket, out_r: int, err_r: int, args: list[str]) -> None:
+        self.zygote, self.conn, self.out_r, self.err_r, self.args = zygote, conn, out_r, err_r, args
+
+    def result(self, timeout_s: float) -> ForkedProcess:
+        """The forked process (its pid and pidfd from the zygote's answer, within ``timeout_s``); ``ZygoteError``
+        if the zygote refused, died or did not answer."""
+        self.conn.settimeout(timeout_s)
+        try:
+            reply, fds = _recv_message(self.conn)
+        except (OSError, ValueError) as exc:
+            reply, fds = {"error": f"does not answer: {exc}"}, []
+        if reply is None or "pid" not in reply or len(fds) != 1:
+            for fd in (*fds, self.out_r, self.err_r):
+                os.close(fd)
+            self.conn.close()
+            why = "closed the connection" if reply is None else reply.get("error", "answered without a pid")
+            if reply is None or why.startswith("does not answer"):
+                self.zygote.failed = f"the zygote {why}"
+            raise ZygoteError(f"the zygote {why}")
+        stdout = open(self.out_r, encoding="utf-8", errors="replace", buffering=1)  # noqa: SIM115 (its stream)
+        stderr = open(self.err_r, encoding="utf-8", errors="replace", buffering=1)  # noqa: SIM115
+        self.conn.settimeout(None)
+        proc = ForkedProcess(int(reply["pid"]), fds[0], self.conn, stdout, stderr)
+        proc.args = self.args
+        return proc
+
+
 class Zygote:
     """The starter's handle on one zygote process: ``start`` it (it warms up meanwhile), ``spawn`` through it,
     ``close`` it. Usable from any thread; one per pytest worker or ``sitl paper`` run (its pool's workers reach it
@@ -436,7 +464,6 @@ class Zygote:
         self.env: dict[str, str] = {}
         self.failed: str | None = None
         self._dir: tempfile.TemporaryDirectory[str] | None = None
-        self._ready = threading.Event()
         self._lock = threading.Lock()
         self._warned = False
 
@@ -463,7 +490,7 @@ class Zygote:
                 mark("zygote:spawn")
                 self.proc = subprocess.Popen(
                     [sys.executable, "-m", "gcs_scripts.station.zygote", path, str(listener.fileno())],
-                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, text=True, env=self.env,
+                    stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=None, text=True, env=self.env,
                     start_new_session=True, pass_fds=(listener.fileno(),))
             finally:
                 listener.close()  # the zygote's copy is the one that serves
@@ -477,46 +504,27 @@ class Zygote:
 
     @classmethod
     def attach(cls, path: str, env: Mapping[str, str]) -> Zygote:
-        """A handle on the zygote another process started (``shared``)."""
+        """A handle on the zygote another process started (``shared``): its requests go to the same socket."""
         z = cls()
         z.path, z.env = path, dict(env)
         return z
-
-    def wait_ready(self, timeout_s: float) -> None:
-        """Wait for the ready line (attached: nothing to wait for, a request waits in the zygote's backlog);
-        ``ZygoteError`` if the zygote exits or is not ready within ``timeout_s``."""
-        if self._ready.is_set():
-            return
-        with self._lock:
-            if self._ready.is_set():
-                return
-            if self.proc is None and self.path is not None:  # attached: the socket is there from the start
-                self._ready.set()
-                return
-            if self.failed is not None or self.proc is None or self.proc.stdout is None:
-                raise ZygoteError(self.failed or "the zygote was not started")
-            ready, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
-            line = self.proc.stdout.readline() if ready else ""
-            if not line.startswith(READY):
-                code = self.proc.poll()
-                self.failed = (f"the zygote exited with {code} before it was ready" if code is not None
-                               else f"the zygote was not ready within {timeout_s:.0f} s")
-                self._stop_proc()
-                raise ZygoteError(self.failed)
-            self._ready.set()
 
     def serves(self, env: Mapping[str, str]) -> bool:
         """Whether a child with environment ``env`` would import as the zygote did (``IMPORT_TIME_PREFIXES``)."""
         return self.failed is None and import_env(env) == import_env(self.env)
 
-    def spawn(self, app: str, argv: list[str], *, env: Mapping[str, str], pass_fds: tuple[int, ...] = (),
-              timeout_s: float = 300.0) -> ForkedProcess:
-        """Fork ``python -m APP ARGV`` with ``env``, this process's working directory, CPUs and stdin, stdout and
-        stderr to new pipes (text, line by line, as ``Popen(stdout=PIPE, stderr=PIPE, text=True)``), and
-        ``pass_fds`` at their numbers. ``ZygoteError`` if the zygote cannot (the caller then execs)."""
+    def request(self, app: str, argv: list[str], *, env: Mapping[str, str], pass_fds: tuple[int, ...] = (),
+                timeout_s: float = 300.0) -> PendingFork:
+        """Ask for ``python -m APP ARGV`` forked with ``env``, this process's working directory, CPUs and stdin,
+        stdout and stderr to new pipes (text, line by line, as ``Popen(stdout=PIPE, stderr=PIPE, text=True)``),
+        and ``pass_fds`` at their numbers; the fork itself is :meth:`PendingFork.result`'s (a zygote still warming
+        up serves the request once warm: the caller works meanwhile). ``ZygoteError`` if the zygote cannot (the
+        caller then execs)."""
         if not self.serves(env):
             raise ZygoteError(self.failed or "the environment differs from the zygote's in what imports read")
-        self.wait_ready(timeout_s)
+        if self.proc is not None and self.proc.poll() is not None:
+            self.failed = f"the zygote exited with {self.proc.returncode}"
+            raise ZygoteError(self.failed)
         assert self.path is not None
         try:
             os.fstat(0)
@@ -526,16 +534,15 @@ class Zygote:
         out_r, out_w = os.pipe()
         err_r, err_w = os.pipe()
         conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        conn.settimeout(timeout_s)  # (an attached request may wait for the zygote's warm-up in its backlog)
+        conn.settimeout(timeout_s)
         try:
             conn.connect(self.path)
             request = {"app": app, "argv": argv, "env": dict(env), "cwd": os.getcwd(),
                        "cpus": sorted(os.sched_getaffinity(0)), "fds": [0, 1, 2, *pass_fds]}
             _send_message(conn, request, [stdin, out_w, err_w, *pass_fds])
-            reply, fds = _recv_message(conn)
         except (OSError, ValueError) as exc:
             conn.close()
-            for fd in (out_r, out_w, err_r, err_w):
+            for fd in (out_r, err_r):
                 os.close(fd)
             self.failed = f"the zygote does not answer: {exc}"
             raise ZygoteError(self.failed) from None
@@ -543,20 +550,7 @@ class Zygote:
             for fd in (out_w, err_w, *([stdin] if stdin else [])):
                 with contextlib.suppress(OSError):
                     os.close(fd)
-        if reply is None or "pid" not in reply or len(fds) != 1:
-            for fd in (*fds, out_r, err_r):
-                os.close(fd)
-            conn.close()
-            why = "closed the connection" if reply is None else reply.get("error", "answered without a pid")
-            if reply is None:
-                self.failed = f"the zygote {why}"
-            raise ZygoteError(f"the zygote {why}")
-        stdout = open(out_r, encoding="utf-8", errors="replace", buffering=1)  # noqa: SIM115 (the process's stream)
-        stderr = open(err_r, encoding="utf-8", errors="replace", buffering=1)  # noqa: SIM115
-        conn.settimeout(None)
-        proc = ForkedProcess(int(reply["pid"]), fds[0], conn, stdout, stderr)
-        proc.args = [sys.executable, "-m", app, *argv]
-        return proc
+        return PendingFork(self, conn, out_r, err_r, [sys.executable, "-m", app, *argv])
 
     def _stop_proc(self) -> None:
         if self.proc is None:
@@ -569,8 +563,6 @@ class Zygote:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait(timeout=5.0)
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
 
     def close(self) -> None:
         """Stop the zygote (its running children run on: each belongs to its Stack) and remove its socket."""
