@@ -3,12 +3,14 @@
 Checked at ``FAILSAFE_HZ`` of simulated time by the vehicle core (``fc.vehicle``), which passes the simulated time
 and the wall time in (no clock is read here):
 
-- GCS link: lost after ``COM_DL_LOSS_T`` without a GCS HEARTBEAT; then ``NAV_DLL_ACT``; regained on the next one;
+- GCS link: lost after ``COM_DL_LOSS_T`` without a GCS HEARTBEAT ("Connection to ground station lost", PX4's
+  text); then ``NAV_DLL_ACT``; regained on the next one ("GCS connection regained");
 - offboard setpoints: lost after ``COM_OF_LOSS_T`` without a sample of either kind (in OFFBOARD); then
   ``COM_OBL_RC_ACT``; the failsafe clears when the stream is back while it still holds;
 - battery: ``COM_LOW_BAT_ACT`` at each new level of the model (``fc.battery``);
 - global position (GPS): lost in a mode that needs it, PX4's mode fallback: land at once;
-- odometry: flagged lost (quality -1) for ``ODOMETRY_TIMEOUT_US``: reported (fc has no other estimate to fly on);
+- odometry: flagged lost (quality -1) for ``ODOMETRY_TIMEOUT_US``: in a mode that needs the local position, PX4's
+  mode fallback: Descend (fc's AUTO.LAND on the height and attitude the odometry still gives);
 - escalation: the failsafe's hold of ``COM_FAIL_ACT_T``, then its action (``Commander.failsafe_step``);
 - landed: disarm ``COM_DISARM_LAND`` after the land detector's LANDED (negative: never, as in PX4);
 - plant link: lost while armed, then restored: land.
@@ -29,18 +31,15 @@ from fc.commander import (
     ACTION_LAND,
     ACTION_POSITION,
     ACTION_RTL,
+    GLOBAL_POSITION_MODES,
     LAND,
     LANDED,
-    LOITER,
+    LOCAL_POSITION_MODES,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_SEVERITY_CRITICAL,
     MAV_SEVERITY_INFO,
     MAV_SEVERITY_WARNING,
-    MISSION,
-    ORBIT,
-    RTL,
-    TAKEOFF,
     Commander,
     LandDetector,
     Outcome,
@@ -54,10 +53,15 @@ from fc.setpoint import SetpointStore
 OBL_ACTIONS = {0: ACTION_POSITION, 3: ACTION_RTL, 4: ACTION_LAND, 5: ACTION_HOLD, 7: ACTION_DISARM}
 DLL_ACTIONS = {1: ACTION_HOLD, 2: ACTION_RTL, 3: ACTION_LAND, 6: ACTION_DISARM}
 
-#: The modes PX4 runs only with a global position (its mode requirements): AUTO.MISSION, AUTO.LOITER, AUTO.RTL,
-#: AUTO.TAKEOFF (its altitude is AMSL) and the orbit.
-GLOBAL_POSITION_MODES = (MISSION, LOITER, RTL, TAKEOFF, ORBIT)
 NO_GLOBAL_POSITION = "no global position"
+NO_LOCAL_POSITION = "no local position"
+
+#: The GCS link's loss and return, PX4's words (src/modules/commander/Commander.cpp, dataLinkCheck:
+#: mavlink_log_critical "Connection to ground station lost", mavlink_log_info "GCS connection regained");
+#: ``GCS_LOST`` is the failsafe's cause in its own texts ("Failsafe: GCS link lost, then land").
+GCS_LOST_TEXT = "Connection to ground station lost"
+GCS_REGAINED_TEXT = "GCS connection regained"
+GCS_LOST = "GCS link lost"
 
 Apply = Callable[..., None]  # apply(outcome, *, command, event=None)
 Notify = Callable[..., None]  # notify(severity, text, event, **detail)
@@ -98,11 +102,10 @@ class FailsafeMonitor:
         self.gcs_hb_wall = wall_s
         if self.gcs_lost:
             self.gcs_lost = False
-            out = self.cmd.clear_failsafe("GCS link lost")
+            self._notify(MAV_SEVERITY_INFO, GCS_REGAINED_TEXT, "gcs_link_regained")
+            out = self.cmd.clear_failsafe(GCS_LOST)
             if out is not None:
                 self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe_cleared")
-            else:
-                self._notify(MAV_SEVERITY_INFO, "GCS link regained", "gcs_link_regained")
 
     def new_time_base(self, t_us: int) -> None:
         """The plant restarted at ``t_us``: the GCS's HEARTBEAT age counts from there."""
@@ -134,12 +137,11 @@ class FailsafeMonitor:
             loss = p["COM_DL_LOSS_T"]
             if (t - self.gcs_hb_us) * 1e-6 > loss and now - self.gcs_hb_wall > loss:
                 self.gcs_lost = True
+                self._notify(MAV_SEVERITY_CRITICAL, GCS_LOST_TEXT, "gcs_link_lost")
                 action = DLL_ACTIONS.get(int(p["NAV_DLL_ACT"]))
                 if cmd.armed and action is not None:
-                    out = cmd.trigger_failsafe("GCS link lost", action, t)
+                    out = cmd.trigger_failsafe(GCS_LOST, action, t)
                     self._apply(out, command=MAV_CMD_DO_SET_MODE, event="failsafe")
-                else:
-                    self._notify(MAV_SEVERITY_CRITICAL, "GCS link lost", "gcs_link_lost")
         self.battery_check(t)
         if not cmd.armed:
             return False
@@ -165,7 +167,6 @@ class FailsafeMonitor:
         (commander ``Failsafe::checkModeFallback``): a mode that needs it cannot run, nor can its fallback RTL;
         LAND can (fc's local position, the odometry, is still valid), so the vehicle lands at once (no hold:
         holding needs the global position too)."""
-        cmd = self.cmd
         if ok:
             if self.global_lost:
                 self.global_lost = False
@@ -173,13 +174,10 @@ class FailsafeMonitor:
             return
         if not self.global_lost:
             self.global_lost = True
+            # fc's words: PX4 reports the lost estimate in its events and health ("...: switching to Land"), its
+            # STATUSTEXT for the reaction is the framework's "Failsafe activated" (failsafe/framework.cpp).
             self._notify(MAV_SEVERITY_CRITICAL, "GPS lost: no global position", "gps_lost")
-        if cmd.armed and cmd.mode in GLOBAL_POSITION_MODES:
-            self._apply(cmd.trigger_failsafe(NO_GLOBAL_POSITION, ACTION_LAND, t), command=MAV_CMD_DO_SET_MODE,
-                        event="failsafe")
-            step = cmd.failsafe_step(t, 0)
-            if step is not None:
-                self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
+        self.mode_fallback(t, NO_GLOBAL_POSITION, GLOBAL_POSITION_MODES)
 
     def position_checks(self, t: int, *, gps: Any, odometry: Any) -> None:
         """The position sources at this check: ``gps`` the receiver's last fix (None: no receiver, the global
@@ -204,6 +202,27 @@ class FailsafeMonitor:
         if not self.odometry_lost and t - self.odometry_lost_since >= ODOMETRY_TIMEOUT_US:
             self.odometry_lost = True
             self._notify(MAV_SEVERITY_CRITICAL, "Odometry lost: no local position", "odometry_lost")
+        if self.odometry_lost:
+            self.descend(t)
+
+    def descend(self, t: int) -> None:
+        """The local position lost, armed in a mode that needs it: PX4's mode fallback (commander
+        ``Failsafe::checkModeFallback``, then the framework's chain: RTL needs the global position, AUTO.LAND the
+        horizontal one) ends in Descend, at once (no hold: holding needs the position). PX4's Descend
+        (``FlightTaskDescend``: level, the heading kept, down at MPC_LAND_SPEED while the vertical velocity is
+        valid, then the land detector) is fc's AUTO.LAND on what the odometry still gives: its held horizontal
+        position (so the horizontal loop commands no tilt of its own) and its live height, vertical velocity and
+        attitude (``simlink.world.faults.lost_sample``)."""
+        self.mode_fallback(t, NO_LOCAL_POSITION, LOCAL_POSITION_MODES)
+
+    def mode_fallback(self, t: int, cause: str, needs: tuple[tuple[int, int], ...]) -> None:
+        """Armed in one of the modes that ``needs`` what ``cause`` lost: land at once (the failsafe with no hold)."""
+        cmd = self.cmd
+        if cmd.armed and cmd.mode in needs:
+            self._apply(cmd.trigger_failsafe(cause, ACTION_LAND, t), command=MAV_CMD_DO_SET_MODE, event="failsafe")
+            step = cmd.failsafe_step(t, 0)
+            if step is not None:
+                self._apply(step, command=MAV_CMD_DO_SET_MODE, event="failsafe")
 
     def check_landed(self, t: int) -> None:
         """Landed: disarm after COM_DISARM_LAND (negative: never)."""
@@ -224,6 +243,9 @@ class FailsafeMonitor:
             return
         self.bat_level_seen = level
         names = {LOW: "low", CRITICAL: "critical", EMERGENCY: "emergency"}
+        # PX4's STATUSTEXT is "Low battery level" at every level (HealthAndArmingChecks/checks/batteryCheck.cpp,
+        # mavlink_log_emergency), the level and its advice only in its events ("Critical battery level, land now",
+        # failsafe/framework.cpp), which fc does not speak: fc's text carries the level and the charge instead.
         text = f"battery {names.get(level, '?')}: {bat.remaining * 100.0:.0f}% left"
         act = int(self.p["COM_LOW_BAT_ACT"])
         if not cmd.armed or level == LOW or act == 0:

@@ -239,7 +239,8 @@ class GcsServices:
         if req.msg_id == MSG_ID_PARAM_REQUEST_READ:
             out = server.read(link, req.param_id, req.param_index)
         else:
-            out = server.set(self.links, req.param_id, req.param_value, req.param_type)
+            out = server.set(self.links, req.param_id, req.param_value, req.param_type,
+                             armed=self.vehicle.commander.armed)
         if out.text:
             self.out.refusal(out.text, param=req.param_id)
         if out.changed:
@@ -247,7 +248,7 @@ class GcsServices:
 
     def _param_storage(self, link: GcsLink, req: Command) -> None:
         out = storage_command(self.param_store, req.params[0], load_path=self.params_path,
-                              save_path=self.params_save)
+                              save_path=self.params_save, armed=self.vehicle.commander.armed)
         link.send(link.outbox.command_ack(req.command, out.result, req.src_system, req.src_component))
         if out.text:
             ok = out.result == MAV_RESULT_ACCEPTED

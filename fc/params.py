@@ -76,7 +76,13 @@ from typing import Any, Literal, NamedTuple, Protocol
 import yaml
 from pydantic import TypeAdapter, ValidationError
 
-from fc.commander import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED, MAV_RESULT_UNSUPPORTED
+from fc.commander import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
+)
 from fc.config import FcConfig
 from mavlean import Encoder, get_layout
 
@@ -748,8 +754,10 @@ class ParamServer:
         self._send(link, index)
         return ParamOutcome()
 
-    def set(self, links: Iterable[_Link], name: str, raw: float, param_type: int) -> ParamOutcome:
-        """PARAM_SET: apply, then PARAM_VALUE with the current value on every link (new, or old if refused)."""
+    def set(self, links: Iterable[_Link], name: str, raw: float, param_type: int, *,
+            armed: bool = False) -> ParamOutcome:
+        """PARAM_SET: apply, then PARAM_VALUE with the current value on every link (new, or old if refused).
+        While ``armed``, a parameter of :func:`disarmed_only` is refused."""
         store = self.store
         if name == HASH_CHECK:  # PX4: the GCS has the list cached, stop streaming
             self._streams.clear()
@@ -760,6 +768,8 @@ class ParamServer:
         value = value_from_wire(raw, param_type)
         if value is None:
             ok, reason = False, f"{name}: param_type {param_type} not supported"
+        elif armed and disarmed_only(name):
+            ok, reason = False, f"{name}: only while disarmed"
         else:
             before = store.version
             ok, reason = store.set(name, value)
@@ -784,6 +794,14 @@ class ParamServer:
         return LIST_PERIOD_S if self._streams else math.inf
 
 
+def disarmed_only(name: str) -> bool:
+    """The parameters a PARAM_SET changes only while disarmed: the allocation's rotor count and geometry
+    (``CA_ROTOR*``). The count decides what fc sends on the plant link (rotor commands or virtual inputs, which
+    the world refuses if it takes the other: the lockstep would stall in flight), the geometry the matrix the
+    rotors are flown with. PX4's control allocator takes them in flight (docs/faults.md)."""
+    return name.startswith("CA_ROTOR")
+
+
 # ---- MAV_CMD_PREFLIGHT_STORAGE -------------------------------------------------------------------------------
 MAV_CMD_PREFLIGHT_STORAGE = 245
 STORAGE_READ = 0
@@ -801,10 +819,13 @@ class StorageOutcome(NamedTuple):
 
 
 def storage_command(store: ParamStore, action: float, *, load_path: Path | None,
-                    save_path: Path | None) -> StorageOutcome:
+                    save_path: Path | None, armed: bool = False) -> StorageOutcome:
     """MAV_CMD_PREFLIGHT_STORAGE param1: 0 reads the parameter file (``save_path`` if it exists, else
     ``load_path``), 1 writes ``save_path``, 2 or 4 resets every parameter to its default. No file configured:
-    DENIED; a file that fails: FAILED (nothing changed); other param1 values: UNSUPPORTED."""
+    DENIED; a file that fails: FAILED (nothing changed); other param1 values: UNSUPPORTED. While ``armed``:
+    TEMPORARILY_REJECTED, whatever param1 (PX4's Commander rejects the command while armed)."""
+    if armed:
+        return StorageOutcome(MAV_RESULT_TEMPORARILY_REJECTED, "Param storage denied: armed")
     code = round(action) if isinstance(action, (int, float)) and math.isfinite(action) else None
     if code == STORAGE_READ:
         source = save_path if save_path is not None and save_path.exists() else load_path

@@ -355,6 +355,27 @@ def test_read_by_name_index_and_unknown() -> None:
     assert link.messages() == []  # unknown: no PARAM_VALUE
 
 
+def test_rotor_count_and_geometry_are_refused_while_armed_with_the_old_value_echoed() -> None:
+    """PARAM_SET CA_ROTOR_COUNT 4 and CA_ROTOR1_PX while armed: refused with the reason, the old value stays and
+    goes back in the PARAM_VALUE; disarmed, the same set is taken; other parameters are taken while armed."""
+    store = ParamStore()
+    server = ParamServer(store)
+    link = FakeLink()
+    for name, value in (("CA_ROTOR_COUNT", 4), ("CA_ROTOR1_PX", 0.3)):
+        d = store.definition(name)
+        old = store.get(name)
+        out = server.set([link], name, value_to_wire(d, value), d.type, armed=True)
+        assert out.changed == () and out.text == f"{name}: only while disarmed"
+        (echo,) = link.messages()
+        assert echo.param_id == name
+        assert value_from_wire(echo.param_value, echo.param_type) == pytest.approx(old, rel=1e-7)
+        assert store.get(name) == old
+    d = store.definition("CA_ROTOR_COUNT")
+    assert server.set([link], "CA_ROTOR_COUNT", value_to_wire(d, 4), d.type).changed == ("CA_ROTOR_COUNT",)
+    d = store.definition("ESO_DELTA")
+    assert server.set([link], "ESO_DELTA", 0.02, d.type, armed=True).changed == ("ESO_DELTA",)
+
+
 def _crc32_part_bitwise(data: bytes, crc: int) -> int:
     """NuttX's crc32part, bit by bit: reflected CRC-32 (0xEDB88320) with no initial or final inversion."""
     for byte in data:
@@ -428,3 +449,17 @@ def test_storage_command(tmp_path: Path) -> None:
     out = storage_command(store, 0, load_path=None, save_path=save)
     assert out.result == mavlink.MAV_RESULT_FAILED and "POS_KP_Y" in (out.text or "")
     assert storage_command(store, 3, load_path=None, save_path=save).result == mavlink.MAV_RESULT_UNSUPPORTED
+
+
+def test_storage_command_is_rejected_while_armed_and_changes_nothing(tmp_path: Path) -> None:
+    """As PX4's Commander: MAV_CMD_PREFLIGHT_STORAGE while armed is TEMPORARILY_REJECTED for every param1 (a
+    load or reset would change CA_ROTOR_COUNT, which a PARAM_SET may not while armed), nothing read or written."""
+    store = ParamStore()
+    save = tmp_path / "saved.yaml"
+    save.write_text("CA_ROTOR_COUNT: 4\n")
+    store.set("POS_KP_Y", 3.0)
+    for action in (0, 1, 2, 4):
+        out = storage_command(store, action, load_path=None, save_path=save, armed=True)
+        assert out.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED and out.changed == () and out.text
+    assert store.get("POS_KP_Y") == 3.0 and store.get("CA_ROTOR_COUNT") == 0.0
+    assert save.read_text() == "CA_ROTOR_COUNT: 4\n"
