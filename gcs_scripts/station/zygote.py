@@ -3,12 +3,16 @@
 A stack started many times (the ``sitl_vehicle`` fixture: every SITL test; ``sitl paper``: ten flights) would
 otherwise pay, per process, the interpreter, the imports of ``fc.app`` or ``simlink.app`` and the load and check
 of their numba kernels. The zygote (``python -m gcs_scripts.station.zygote``, as multiprocessing's forkserver or
-Android's zygote) is one single-threaded process that imports both apps by module name, loads and verifies their
+Android's zygote) is one process with one Python thread (numpy's OpenBLAS pool aside: idle native threads that
+pthread_atfork makes fork-safe) that imports both apps by module name, loads and verifies their
 kernels (``sitl_common.jit.verify``), then serves a Unix socket: each request names the app (``fc`` or
 ``simlink``), its argv, environment, working directory, CPUs and file descriptors (stdin, stdout, stderr and the
 ones it passes, ``socket.send_fds``); the zygote forks a child that becomes that process (a new session, the
 CPUs, the descriptors at their numbers, the environment, ``sys.argv``) and runs the app's ``main`` as
-``python -m APP`` would, up to the interpreter's normal exit. The zygote answers with the child's pid and a pidfd
+``python -m APP`` would, then ends with ``os._exit`` (the interpreter's finalization would only decref, and so
+copy, every page it shares with the zygote; numba's, llvmlite's and foxglove's exit hooks are skipped). The
+socket is bound by the starter and handed over, so a request made while the zygote warms up waits in its
+backlog. The zygote answers with the child's pid and a pidfd
 (signals reach that process, never a reused pid), reaps the child and reports its exit status on the request's
 connection. The child's state is a fresh process's in all but its imports and compiled code: the zygote creates
 nothing else before it forks (no flight state, no sockets of its own left open in the child).
