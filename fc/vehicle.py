@@ -402,16 +402,11 @@ class Vehicle:
         self.setpoints.submit_attitude(target)
 
     def readiness(self) -> Readiness:
-        store = self.setpoints
-        return Readiness(
-            plant_ok=self.plant_up,
-            setpoint_fresh=store.fresh_any(self.t_now, self.wall_s),
-            has_setpoint=store.has_any,
-            state_valid=self.st is not None,
-            has_mission=bool(self.missions.items),
-            local_position_valid=not self.failsafe.odometry_lost,
-            global_position_valid=not self.failsafe.global_lost,
-        )
+        store, fs = self.setpoints, self.failsafe
+        return Readiness(plant_ok=self.plant_up, setpoint_fresh=store.fresh_any(self.t_now, self.wall_s),
+                         has_setpoint=store.has_any, state_valid=self.st is not None,
+                         has_mission=bool(self.missions.items), local_position_valid=not fs.odometry_lost,
+                         global_position_valid=not fs.global_lost)
 
     def apply(self, out: Outcome, *, command: int, event: str | None = None) -> None:
         """Act on the commander's answer: refusal text, or a change (heartbeat now, event, the new mode's task).
