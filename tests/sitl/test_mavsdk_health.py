@@ -18,7 +18,7 @@ import pytest
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
-from test_mavsdk import TIMEOUT_S, _session  # noqa: E402
+from test_mavsdk import FLY_SPEED, TIMEOUT_S, _session  # noqa: E402
 
 pytestmark = pytest.mark.sitl
 
@@ -64,7 +64,7 @@ def _ready(h: Any) -> bool:
 
 
 def test_health_flags_gate_arming_and_clear_while_the_plant_link_is_lost(tmp_path: Path) -> None:
-    with _session(tmp_path) as s:
+    with _session(tmp_path, FLY_SPEED) as s:
         hw = HealthWatch(s.watch.telemetry)
         hw.wait(_ready, "global and local position, home and armable")
         h = hw.health

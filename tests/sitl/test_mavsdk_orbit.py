@@ -14,7 +14,7 @@ import pytest
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.action import OrbitYawBehavior  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
-from test_mavsdk import _session  # noqa: E402
+from test_mavsdk import FLY_SPEED, _session  # noqa: E402
 
 pytestmark = pytest.mark.sitl
 
@@ -25,7 +25,7 @@ CENTRE_NORTH_M = 3.0
 
 
 def test_do_orbit_goes_round_the_centre_at_the_radius_speed_and_height(tmp_path: Path) -> None:
-    with _session(tmp_path) as s:
+    with _session(tmp_path, FLY_SPEED) as s:
         w = s.watch
         s.action.set_takeoff_altitude(ALT_M)
         s.action.arm()
