@@ -47,8 +47,8 @@ _R_BODY = struct.Struct("<HqH")  # the "R" header after its kind byte
 _J_BODY = struct.Struct("<HqI")
 _C_BODY = struct.Struct("<HI")
 #: The parent hands its buffer to the child when it holds this much (~300 /fc/tick records, 0.6 s of simulated
-#: time): each hand-off wakes the child, which then runs with its caches cold. 128 KiB against the 32 KiB of before:
-#: the writers' CPU per exchange in bench_stack ~40 % lower together with ``mcaplog.ZSTD_LEVEL``.
+#: time): each hand-off wakes the child, which then runs with its caches cold, so fewer, larger hand-offs cost
+#: less CPU per record (docs/performance.md, "Log writers").
 FLUSH_BYTES = 128 * 1024
 LIVE_FLUSH_S = 0.01
 NICE = 10

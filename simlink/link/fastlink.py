@@ -200,7 +200,7 @@ class StateRecord:
     """One ``/sim/state`` record's body, filled from the world's arrays without a Python float in between:
     ``before(...)`` with the instant the exchange starts from, ``after(...)`` once it ran; :attr:`body` is then
     the 42 float64 of ``state .. dropped`` (``simlink.link.hotpath.put_state_record`` packs it after the four leading
-    integers as its head). The tests hold it to the tuple simlink packed before, byte for byte."""
+    integers as its head). The tests hold it to the tuple built from the World's properties, byte for byte."""
 
     __slots__ = ("body",)
 

@@ -7,8 +7,8 @@ STATUSTEXT, and ``arm throttle`` arms the vehicle.
 
 MAVProxy runs as a subprocess with commands on its standard input (interactive mode reads them line by line;
 end of input quits it). fc's GCS link gets MAVProxy as a peer (``--master=udpout:`` to fc's GCS port); a
-pymavlink listener on the API link checks what fc broadcasts. simlink runs at real time (the flights at 4x), as with a real GCS.
-Every wait is on a line or a message with a timeout.
+pymavlink listener on the API link checks what fc broadcasts. simlink runs at real time (the flights at 4x), as
+with a real GCS. Every wait is on a line or a message with a timeout.
 """
 
 from __future__ import annotations

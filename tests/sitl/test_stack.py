@@ -140,8 +140,7 @@ def test_the_realistic_helix_flies_the_same_in_process_and_through_sitl(tmp_path
     """The realistic world with the recommended configuration on the helix: the reference streamed at 50 Hz in
     float32 and interpolated by fc, the attitude feed-forward differencing it, noise, wind, delays and lagged
     motors. Through the stack the flight is the in-process one up to the links' float32: the same state to
-    1e-4 m over 3 s (before the interpolation took velocity and acceleration from their own Hermite cubics, and
-    before the first tilt reference stopped feeding a rate forward, the two runs were metres apart by 1 s)."""
+    1e-4 m over 3 s."""
     book = load_cases(overrides={"cases": {"helix": {"duration_s": 3.0}}})
     world = load_world("realistic")
     sitl = fly_case_sitl(book, "helix", controller="pd_eso_robust", flight_dir=tmp_path / "robust", world=world)

@@ -276,8 +276,7 @@ def _flight_logs(flight_dir: Path, *, binary: bool, rng: np.random.Generator) ->
 
 
 def test_the_trace_of_binary_logs_is_the_trace_of_the_same_records_as_json(tmp_path: Path) -> None:
-    """gcs_scripts.experiments.logs reads binary logs in one numpy pass (read_records) and JSON logs of before row by
-    row:
+    """gcs_scripts.experiments.logs reads binary logs in one numpy pass (read_records) and JSON logs row by row:
     the same records give the same trace, exactly."""
     from gcs_scripts.experiments.logs import trace_from_logs
 

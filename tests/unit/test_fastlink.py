@@ -204,7 +204,7 @@ class RecordingLog:
 
 
 @pytest.mark.parametrize("world", ["ideal", "realistic"])
-def test_state_records_are_the_tuples_simlink_packed_before(world: str) -> None:
+def test_state_records_are_the_tuples_of_the_worlds_properties(world: str) -> None:
     """LinkServer's /sim/state records (simlink.link.fastlink.StateRecord over the world's arrays) against the tuple
     the Python path built from a second, identical World's properties, byte for byte, held and released."""
     config = load_config(None)
