@@ -3,10 +3,11 @@ SITL: ``udpin://0.0.0.0:P``, the first autopilot, Param, Action, Offboard and Te
 
 MAVSDK's timeouts are wall-clock (command retries, offboard's 20 Hz setpoint resend); fc's failsafes act only
 after their timeout has passed in both the vehicle's time and the wall's (fc/failsafe.py), so a resend 20 Hz of
-wall time apart is no loss at any speed. Flights that wait on the vehicle's clock and on commands only fly at
-``FLY_SPEED`` (as fast as the machine allows); flights the test streams, one setpoint per telemetry sample, at
-``STREAM_SPEED`` (fast, but slow enough that the stream keeps up with the vehicle on a loaded machine); sessions
-that fly nothing (FTP, logs) at ``SPEED``. Every wait is on a telemetry condition with a timeout; the circle is
+wall time apart is no loss at any speed. Sessions that fly do so at ``FLY_SPEED`` (4x real time), those that fly
+nothing (FTP, logs) at ``SPEED`` (2x). Not faster: under ``python3 dev.py test`` the stack shares the xdist
+worker's one CPU with MAVSDK, and at ``--speed max`` the pair takes that CPU while MAVSDK has 25x the telemetry
+to digest per wall second, so MAVSDK's view falls behind the vehicle (a mission flown at max took 3-10x the wall
+time it takes at 4x on a loaded host). Every wait is on a telemetry condition with a timeout; the circle is
 paced on the vehicle's clock (``EulerAngle.timestamp_us``, from ATTITUDE.time_boot_ms), so its assertions do not
 depend on the wall clock.
 """
@@ -38,10 +39,9 @@ from gcs_scripts.station.launch import Stack  # noqa: E402
 # One xdist worker for the module: its module-scoped flight is then flown once.
 pytestmark = [pytest.mark.sitl, pytest.mark.xdist_group("mavsdk")]
 
-# x real time (SITL_MAVSDK_SPEED overrides all three)
+# x real time (SITL_MAVSDK_SPEED overrides both)
 SPEED = os.environ.get("SITL_MAVSDK_SPEED", "2")
-FLY_SPEED = os.environ.get("SITL_MAVSDK_SPEED", "max")
-STREAM_SPEED = os.environ.get("SITL_MAVSDK_SPEED", "4")
+FLY_SPEED = os.environ.get("SITL_MAVSDK_SPEED", "4")
 TIMEOUT_S = 30.0  # wall seconds for any single condition
 TARGET = (1.0, 0.0, -2.0)  # NED: 1 m north, 2 m up
 RADIUS_M = 1.0
@@ -207,7 +207,7 @@ def _fly_circle(session: Session, *, feed_forward: bool) -> list[tuple[float, fl
 
 
 START = (0.0, 0.0, -1.0)  # the setpoint offboard starts with
-UPDATE_TIMEOUT_S = 10.0  # wall seconds to reach an updated setpoint (3 vehicle s at STREAM_SPEED: plenty)
+UPDATE_TIMEOUT_S = 10.0  # wall seconds to reach an updated setpoint (3 vehicle s at FLY_SPEED: plenty)
 
 
 @dataclass
@@ -239,7 +239,7 @@ class Flight:
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
-    with _session(tmp_path_factory.mktemp("mavsdk"), STREAM_SPEED) as s:
+    with _session(tmp_path_factory.mktemp("mavsdk"), FLY_SPEED) as s:
         w = s.watch
         params = s.param.get_all_params()
         names = [p.name for p in params.int_params] + [p.name for p in params.float_params]
@@ -342,7 +342,7 @@ def test_circle_with_velocity_feed_forward(tmp_path: Path) -> None:
     """set_position_velocity_acceleration_ned: the circle with its velocity and acceleration as feed-forward (how
     MAVSDK users fly paths): the PD then tracks the setpoint circle itself, not a lagging smaller one.
     Offboard starts at the circle's first point, so only the streamed updates depend on the stamps."""
-    with _session(tmp_path, STREAM_SPEED) as s:
+    with _session(tmp_path, FLY_SPEED) as s:
         w = s.watch
         s.action.arm()
         s.offboard.set_position_ned(PositionNedYaw(*TARGET, 0.0))
