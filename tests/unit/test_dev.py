@@ -21,15 +21,25 @@ def _dev() -> ModuleType:
 
 def _run(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], outputs: list[tuple[int, str]],
          rest: list[str]) -> tuple[int, list[list[str]], str]:
+    """``dev.test(rest)`` with each tier's pytest answering the next of ``outputs`` and the kernels' warm-up (two
+    processes loading every kernel, exercised by every real run) recorded instead of run: it comes once, first."""
     dev = _dev()
     calls: list[list[str]] = []
+    order: list[str] = []
 
     def fake_tier(args: list[str]) -> tuple[int, str]:
         calls.append(args)
+        order.append("tier")
         return outputs[len(calls) - 1]
 
+    def fake_warm_up() -> int:
+        order.append("warm-up")
+        return 0
+
     monkeypatch.setattr(dev, "run_tier", fake_tier)
+    monkeypatch.setattr(dev, "warm_up", fake_warm_up)
     code = dev.test(rest)
+    assert order == ["warm-up"] + ["tier"] * len(calls)
     return code, calls, capsys.readouterr().out
 
 
