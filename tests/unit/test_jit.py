@@ -186,10 +186,16 @@ def test_verify_on_a_warm_cache_compiles_nothing() -> None:
     import subprocess
     import sys
 
-    runs = [subprocess.run([sys.executable, "-c", _WARM_UP], capture_output=True, text=True, timeout=600, check=True)
-            for _ in range(2)]
-    misses, signatures = (int(v) for v in runs[1].stdout.split())
-    assert (misses, signatures) == (0, 5), runs[1].stdout
+    def run() -> tuple[int, int]:
+        out = subprocess.run([sys.executable, "-c", _WARM_UP], capture_output=True, text=True, timeout=600,
+                             check=True).stdout
+        misses, signatures = (int(v) for v in out.split())
+        return misses, signatures
+
+    got = run()
+    if got[0]:  # the cache was cold (or stale): that process filled it, so the next one starts warm
+        got = run()
+    assert got == (0, 5)
 
 
 def _fake_project(root: Path) -> tuple[Path, Path]:
