@@ -3,8 +3,8 @@
 
     python3 dev.py paper      # the main job: the paper's five cases through the SITL stack -> results/
                               #   (add --in-process for the single-process reference run)
-    python3 dev.py test       # the test suite (what CI runs): a parallel tier (pytest-xdist, one worker per
-                              #   CPU) and then the tests marked `serial`; extra arguments go to both tiers
+    python3 dev.py test       # the test suite (what CI runs): pytest-xdist, one worker per CPU, after the
+                              #   kernels' warm-up; extra arguments go to pytest
     python3 dev.py lint       # ruff
     python3 dev.py bench [NAME ...]   # benchmarks (all, or bench/bench_NAME.py); each one's output replaces its
                               #   section of docs/performance.md, stamped with the date, machine and command
@@ -102,7 +102,7 @@ _ORDER = ("failed", "passed", "skipped", "deselected", "xfailed", "xpassed", "wa
           "error")
 
 
-def run_tier(args: list[str]) -> tuple[int, str]:
+def run_pytest(args: list[str]) -> tuple[int, str]:
     """pytest with ``args``, its output passed through as it comes; returns its exit code and its output."""
     proc = subprocess.Popen([str(PY), "-m", "pytest", *args], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT)
@@ -115,7 +115,7 @@ def run_tier(args: list[str]) -> tuple[int, str]:
     return proc.wait(), out.decode(errors="replace")
 
 
-# Every compiled kernel, loaded (or on a cold cache compiled) once before the tiers, in two processes side by
+# Every compiled kernel, loaded (or on a cold cache compiled) once before the tests, in two processes side by
 # side: fc's, and simlink's with the batch engine's. Without it each xdist worker and every process its first
 # tests start compile the same kernels at once.
 WARM_UP = (
@@ -141,36 +141,28 @@ def warm_up() -> int:
 
 
 def test(rest: list[str]) -> int:
-    """The suite in two tiers: everything not marked ``serial`` on one xdist worker per CPU, then the ``serial``
-    tests in one process. Ends with one closing line in pytest's format summing both tiers (what CI reads)."""
+    """The suite after the kernels' warm-up: every test on one xdist worker per CPU (``tests/conftest.py`` gives
+    each worker a CPU of its own and a ``serial`` test every CPU). Ends with one closing line in pytest's format
+    whose time is the whole run's, warm-up and pytest's start included (what CI reads)."""
     n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     own_n = any(a in ("-n", "--numprocesses") or a.startswith(("-n", "--numprocesses=")) for a in rest)
-    parallel = ["-m", "not serial", "--dist", "loadgroup"] + ([] if own_n else ["-n", str(n)])
-    tiers = {"parallel": parallel, "serial": ["-m", "serial"]}
-    counts: dict[str, int] = {}
-    codes = []
+    args = ["--dist", "loadgroup"] + ([] if own_n else ["-n", str(n)]) + rest
     start = time.monotonic()
     print("--- dev.py test: the compiled kernels, once", flush=True)
     if warm_up() != 0:
         print("dev.py test: a kernel failed to load or compile (above)", file=sys.stderr)
         return 1
-    for name, args in tiers.items():
-        print(f"--- dev.py test: {name} tier: pytest {' '.join(args + rest)}", flush=True)
-        code, out = run_tier(args + rest)
-        found = _SUMMARY.findall(out)
-        if found:
-            for part in found[-1][0].split(", "):
-                k, word = part.split(" ", 1)
-                counts[word] = counts.get(word, 0) + int(k)
-        codes.append(code)
-        if code not in (0, 5) and ("-x" in rest or "--exitfirst" in rest):
-            break
-    # 5: nothing collected in a tier (a path with no serial test, say) is no failure when the other one ran.
-    failing = [c for c in codes if c not in (0, 5)]
-    code = max(failing) if failing else (0 if 0 in codes else 5)
+    print(f"--- dev.py test: pytest {' '.join(args)}", flush=True)
+    code, out = run_pytest(args)
+    counts: dict[str, int] = {}
+    found = _SUMMARY.findall(out)
+    if found:
+        for part in found[-1][0].split(", "):
+            k, word = part.split(" ", 1)
+            counts[word] = counts.get(word, 0) + int(k)
     words = sorted(counts, key=lambda w: _ORDER.index(w) if w in _ORDER else len(_ORDER))
     summary = ", ".join(f"{counts[w]} {w}" for w in words if w != "deselected") or "no tests ran"
-    total_s = time.monotonic() - start  # both tiers, wall time, start-up of pytest and its workers included
+    total_s = time.monotonic() - start
     minutes, seconds = divmod(round(total_s), 60)
     hours, minutes = divmod(minutes, 60)
     print(f"{'=' * 20} {summary} in {total_s:.2f}s ({hours}:{minutes:02d}:{seconds:02d}) {'=' * 20}", flush=True)

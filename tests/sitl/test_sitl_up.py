@@ -134,11 +134,12 @@ def _children(pid: int) -> list[int]:
 
 
 @pytest.mark.serial  # the whole machine's CPUs (an xdist worker has one)
-@pytest.mark.skipif(not sys.platform.startswith("linux") or len(os.sched_getaffinity(0)) < 2,
-                    reason="CPU placement needs Linux and two CPUs")
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="CPU placement needs Linux")
 @pytest.mark.parametrize("pin", [True, False])
 def test_sitl_up_puts_simlink_and_fc_on_one_cpu_and_their_log_writers_elsewhere(tmp_path: Path, pin: bool) -> None:
     everything = set(os.sched_getaffinity(0))
+    if len(everything) < 2:  # asked here: under xdist the CPUs are widened for this test only (tests/conftest.py)
+        pytest.skip("CPU placement needs two CPUs")
     with _sitl_up("--speed", "max", "--log-dir", str(tmp_path), "--free-ports",
                   *([] if pin else ["--no-pin"])) as child:
         text = child.text()

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
 import pytest
 
 from sitl_common import cpus
@@ -35,9 +33,11 @@ def test_pin_refuses_a_cpu_outside_the_allowed_set_and_names_them() -> None:
 
 
 @pytest.mark.serial  # the whole machine's CPUs (an xdist worker has one)
-@pytest.mark.skipif(not cpus.available() or len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
+@pytest.mark.skipif(not cpus.available(), reason="no CPU affinity on this OS")
 def test_others_excludes_the_pair_cpu_unless_nothing_would_remain() -> None:
     allowed = cpus.allowed()
+    if len(allowed) < 2:  # asked here: under xdist the CPUs are widened for this test only (tests/conftest.py)
+        pytest.skip("needs two CPUs")
     top = max(allowed)
     assert cpus.others(top) == allowed - {top}
     assert cpus.others(4096) == allowed

@@ -1,4 +1,5 @@
-"""``python3 dev.py test``: its two tiers and the one closing line that sums them (what CI reads)."""
+"""``python3 dev.py test``: the kernels' warm-up, one pytest run on xdist workers, and the closing line (what CI
+reads)."""
 
 from __future__ import annotations
 
@@ -19,50 +20,49 @@ def _dev() -> ModuleType:
     return module
 
 
-def _run(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], outputs: list[tuple[int, str]],
-         rest: list[str]) -> tuple[int, list[list[str]], str]:
-    """``dev.test(rest)`` with each tier's pytest answering the next of ``outputs`` and the kernels' warm-up (two
-    processes loading every kernel, exercised by every real run) recorded instead of run: it comes once, first."""
+def _run(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], output: tuple[int, str],
+         rest: list[str], *, warm: int = 0) -> tuple[int, list[list[str]], str]:
+    """``dev.test(rest)`` with pytest answering ``output`` and the kernels' warm-up (two processes loading every
+    kernel, which every real run exercises) answering ``warm`` instead of running; returns the exit code, pytest's
+    argument lists and what was printed."""
     dev = _dev()
     calls: list[list[str]] = []
     order: list[str] = []
 
-    def fake_tier(args: list[str]) -> tuple[int, str]:
+    def fake_pytest(args: list[str]) -> tuple[int, str]:
         calls.append(args)
-        order.append("tier")
-        return outputs[len(calls) - 1]
+        order.append("pytest")
+        return output
 
     def fake_warm_up() -> int:
         order.append("warm-up")
-        return 0
+        return warm
 
-    monkeypatch.setattr(dev, "run_tier", fake_tier)
+    monkeypatch.setattr(dev, "run_pytest", fake_pytest)
     monkeypatch.setattr(dev, "warm_up", fake_warm_up)
     code = dev.test(rest)
-    assert order == ["warm-up"] + ["tier"] * len(calls)
+    assert order == ["warm-up"] + ["pytest"] * len(calls)
     return code, calls, capsys.readouterr().out
 
 
-def test_both_tiers_run_and_the_closing_line_sums_them(monkeypatch, capsys) -> None:
-    outputs = [(0, "....\n640 passed, 3 skipped, 5 deselected in 250.10s (0:04:10)\n"),
-               (0, "=== 5 passed, 648 deselected, 1 warning in 75.79s (0:01:15) ===\n")]
-    code, calls, out = _run(monkeypatch, capsys, outputs, ["-q"])
-    assert code == 0
-    assert calls[0][:2] == ["-m", "not serial"] and "-n" in calls[0] and calls[0][-1] == "-q"
-    assert calls[1] == ["-m", "serial", "-q"]
+def test_one_run_on_xdist_workers_and_the_closing_line_is_pytests_without_deselected(monkeypatch, capsys) -> None:
+    code, calls, out = _run(monkeypatch, capsys, (0, "....\n640 passed, 3 skipped, 5 deselected, 1 warning in "
+                                                     "250.10s (0:04:10)\n"), ["-q"])
+    assert code == 0 and len(calls) == 1
+    assert calls[0][:2] == ["--dist", "loadgroup"] and "-n" in calls[0] and calls[0][-1] == "-q"
     last = out.strip().splitlines()[-1]
-    assert last.startswith("=") and " 645 passed, 3 skipped, 1 warning in " in last  # deselected: not a result
+    assert last.startswith("=") and " 640 passed, 3 skipped, 1 warning in " in last  # deselected: not a result
 
 
-def test_a_failing_tier_fails_the_run_and_a_tier_with_nothing_collected_does_not(monkeypatch, capsys) -> None:
-    code, _, out = _run(monkeypatch, capsys, [(1, "1 failed, 9 passed in 3.00s\n"), (5, "no tests ran in 0.1s\n")],
-                        [])
+def test_a_failing_run_and_nothing_collected_keep_pytests_exit_code(monkeypatch, capsys) -> None:
+    code, _, out = _run(monkeypatch, capsys, (1, "1 failed, 9 passed in 3.00s\n"), [])
     assert code == 1 and "1 failed, 9 passed in " in out.splitlines()[-1]
-    code, _, _ = _run(monkeypatch, capsys, [(5, "no tests ran in 0.1s\n"), (0, "2 passed in 1.0s\n")], [])
-    assert code == 0
+    code, _, out = _run(monkeypatch, capsys, (5, "no tests ran in 0.1s\n"), [])
+    assert code == 5 and "no tests ran in " in out.splitlines()[-1]
 
 
-def test_exitfirst_stops_after_a_failing_tier_and_an_own_n_is_kept(monkeypatch, capsys) -> None:
-    code, calls, _ = _run(monkeypatch, capsys, [(1, "1 failed in 1.0s\n")], ["-x", "-n", "3"])
-    assert code == 1 and len(calls) == 1
-    assert calls[0].count("-n") == 1 and calls[0][-2:] == ["-n", "3"]
+def test_an_own_n_is_kept_and_a_failed_warm_up_runs_no_test(monkeypatch, capsys) -> None:
+    code, calls, _ = _run(monkeypatch, capsys, (0, "1 passed in 1.0s\n"), ["-x", "-n", "3"])
+    assert code == 0 and calls[0].count("-n") == 1 and calls[0][-3:] == ["-x", "-n", "3"]
+    code, calls, _ = _run(monkeypatch, capsys, (0, "1 passed in 1.0s\n"), [], warm=1)
+    assert code == 1 and calls == []
