@@ -7,8 +7,8 @@ STATUSTEXT, and ``arm throttle`` arms the vehicle.
 
 MAVProxy runs as a subprocess with commands on its standard input (interactive mode reads them line by line;
 end of input quits it). fc's GCS link gets MAVProxy as a peer (``--master=udpout:`` to fc's GCS port); a
-pymavlink listener on the API link checks what fc broadcasts. simlink runs at real time (the flights at 4x), as
-with a real GCS. Every wait is on a line or a message with a timeout.
+pymavlink listener on the API link checks what fc broadcasts. simlink runs at real time, as with a real GCS.
+Every wait is on a line or a message with a timeout.
 """
 
 from __future__ import annotations
@@ -285,9 +285,7 @@ def test_mavproxy_with_signing_arms_flies_offboard_and_lands(tmp_path: Path) -> 
     # port of the kernel's choice (udpin port 0) before fc starts, and fc is told that port.
     proxy: MavProxy | None = MavProxy(0, tmp_path, modules="signing,arm,mode,cmdlong,param,message",
                                       master="udpin:127.0.0.1:0")
-    # 4x real time: fc's link-loss failsafes need their timeout in wall time too, so MAVProxy's 1 Hz heartbeats
-    # (wall) keep the link at any speed; the climb and the landing take a quarter of their vehicle time.
-    stack = Stack(speed="4", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
+    stack = Stack(speed="1", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
                   api_remote=f"127.0.0.1:{listener.port}", extra_fc_args=["--signing-passphrase", passphrase])
     try:
         stack.gcs_remote = f"127.0.0.1:{bound_udp_port(proxy.proc.pid)}"
