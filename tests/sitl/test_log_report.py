@@ -76,8 +76,10 @@ def test_sitl_log_records_every_message_and_survives_ctrl_c(tmp_path: Path) -> N
     try:
         with Stack(speed="1", sim_port=0, gcs_bind=0, api_bind=0, gcs_remote=f"127.0.0.1:{tap.port}",
                    api_remote=f"127.0.0.1:{api.local_port}"):
-            for _ in range(3):  # three heartbeats on the API link: the GCS link has had its streams running too
-                api.wait_heartbeat(timeout_s=30)
+            # The GCS link's streams run once fc has the plant's state (on a loaded host that can take seconds):
+            # until three HEARTBEATs and 50 ATTITUDEs have passed the tap (checked at each API message).
+            api.wait_for(lambda _m: tap.counts["HEARTBEAT"] >= 3 and tap.counts["ATTITUDE"] > 50, timeout_s=60.0,
+                         what="3 HEARTBEAT and 50 ATTITUDE through the tap")
     finally:
         api.close()
         tap.close()  # fc has stopped: everything it sent has passed the tap
