@@ -6,7 +6,8 @@ bench/callgrind_simlink.py counts the whole process against a fake fc, and its c
 reply is already queued when simlink looks (an early read saves the wait's syscall: the share of hits is the
 scheduler's, not the code's). This one takes the race out: a LinkServer over the default scenario (in the air,
 no log) and a second socket in the same process; per exchange that socket sends fc's reply (precomputed), the
-server's socket receives it into the step's buffer (``recvfrom_into`` as ``_serve`` does) and
+server's peer socket (``LinkServer.peer_socket``, connected to the sender) receives it into the step's buffer
+(``recv_into`` as ``_serve`` does) and
 ``LinkServer.on_datagram`` takes it (the compiled step, the rare events' check). Counted inside callgrind's
 window (``callgrind_control -i on/off`` around the ``--n`` exchanges after the release): the sender's
 ``sendto`` is in the count, the waits are not.
@@ -44,7 +45,8 @@ def inner(n: int) -> None:
     tx.bind(("127.0.0.1", 0))
     scenario = load_scenario(None, overrides={"initial_position_m": [0.0, 0.0, 2.0]})
     server = LinkServer(config=load_config(None), scenario=scenario, sock=sock, quiet=True)
-    server.peer = tx.getsockname()
+    server.peer = peer = tx.getsockname()
+    assert not server.peer_socket.connect(peer)
     enc = Encoder(1, 1)
     replies = [plantlink.encode_controls(enc, time_usec=k * server.period_us, controls=(0.5, 0.0, 0.0, 0.0),
                                          armed=k > 0) for k in range(n + 2)]
@@ -53,15 +55,15 @@ def inner(n: int) -> None:
     server.lockstep.sent_state(0.0)
     for k in range(2):  # held, then the release: the general path's, outside the window
         tx.sendto(replies[k], dest)
-        nbytes, addr = sock.recvfrom_into(rx)
-        server.on_datagram(nbytes, addr, False)
+        nbytes = server.peer_socket.sock.recv_into(rx)
+        server.on_datagram(nbytes, peer, False)
         server.lockstep.sent_state(0.0)  # the send's part of _serve: the wait for the next reply starts
-    send, recv_into, on_datagram = tx.sendto, sock.recvfrom_into, server.on_datagram
+    send, recv_into, on_datagram = tx.sendto, server.peer_socket.sock.recv_into, server.on_datagram
     toggle(True)
     for k in range(2, n + 2):  # the compiled step's (unpaced, it starts the next reply's wait itself)
         send(replies[k], dest)
-        nbytes, addr = recv_into(rx)
-        on_datagram(nbytes, addr, False)
+        nbytes = recv_into(rx)
+        on_datagram(nbytes, server.peer, False)
     toggle(False)
     exchanges = server.counters()["exchanges"]
     if exchanges != n + 2:
@@ -88,7 +90,7 @@ def main() -> None:
         with open(out) as f:
             m = re.search(r"^totals:\s+(\d+)", f.read(), re.M)
         assert m is not None, f"{out}: no totals line"
-        print(f"simlink's per-exchange path (recv + on_datagram, the sender's sendto): "
+        print(f"simlink's per-exchange path (recv_into + on_datagram, the sender's sendto): "
               f"{int(m.group(1)) / args.n:,.0f} instructions per exchange over {args.n} exchanges")
 
 

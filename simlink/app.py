@@ -45,6 +45,7 @@ from simlink.link.general import GeneralPath
 from simlink.link.gps import GpsLink
 from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, LENGTH, LOG_FULL
 from simlink.link.lockstep import Lockstep, Pacer, Reply, Timeout, field
+from simlink.link.peer_socket import PeerSocket
 from simlink.link.poller import Poller
 from simlink.world import kernel as wk
 from simlink.world import step as world_step
@@ -89,6 +90,7 @@ class LinkServer:
                                                 component_id=component_id, log_channel=events.state_channel,
                                                 log_cap=events.log_cap)
         self._r = r = self.hot.r
+        self._link = self.hot.link
         self.lockstep = Lockstep(period_us=self.period_us, resend_timeout_s=link.resend_timeout_ms * 1e-3,
                                  resend_backoff_max_s=link.resend_backoff_max_s, peer_timeout_s=link.peer_timeout_s,
                                  resend_timeout_min_s=link.resend_timeout_min_ms * 1e-3, record=self.hot.state)
@@ -113,8 +115,11 @@ class LinkServer:
         self.peer: Any = None
         self.landed = self.sim.landed
         self.stopping = False
-        self._out_view = memoryview(self.hot.datagram.out)  # slicing a memoryview is cheaper than an ndarray
+        self._out_view = memoryview(self.hot.out)  # slicing a memoryview is cheaper than an ndarray
         self._poller = Poller(sock)
+        #: The peer's datagrams once it is known (the rest, and the peer's before, queue on ``sock``).
+        self.peer_socket = PeerSocket(sock)
+        self._backlog: list[tuple[bytes, Any]] = []  # datagrams of the peer's socket that are another sender's
         #: What is sent (and resent) for the current state: a view of the datagram buffer of ``_state_length``
         #: bytes (-1: other bytes, a GPS fix appended, or not yet an exchange's).
         self.state_bytes: bytes | memoryview = self._out_view[:self.general.encode(0)]
@@ -149,6 +154,7 @@ class LinkServer:
     def close(self) -> None:
         """Release the wake-up socket pair (after the signal wake-up fd has been restored)."""
         self._poller.close()
+        self.peer_socket.close()
 
     def _wait_for_peer(self) -> bool:
         """Block until any datagram with a valid MAVLink frame arrives; remember its sender."""
@@ -164,6 +170,8 @@ class LinkServer:
                 continue
             if self.parser.feed(data):
                 self.peer = addr
+                self._backlog += self.peer_socket.connect(addr)
+                self._poller.watch(self.peer_socket.sock)
                 self.lockstep.heard(time.monotonic())
                 self._event("peer", f"flight controller at {_fmt_addr(addr)}")
                 return True
@@ -176,7 +184,7 @@ class LinkServer:
         wait_for = self._poller.wait
         spin_s = self.spin_s
         monotonic = time.monotonic
-        recv_into = self.sock.recvfrom_into
+        recv_peer = self.peer_socket.sock.recv_into  # the peer's datagrams, without their sender's address
         rx = memoryview(self.hot.rx)  # a memoryview hands recvfrom_into its buffer cheaper than the ndarray does
         r = self._r
         sendto = self.sock.sendto
@@ -219,25 +227,43 @@ class LinkServer:
                 # signal's stop flag is checked above, the wake-up socket is drained by the next wait). After a
                 # miss the loop waits first for EARLY_PROBE exchanges, then tries again.
                 try:
-                    nbytes, addr = recv_into(rx)
+                    nbytes = recv_peer(rx)
                 except (BlockingIOError, InterruptedError):
                     early = -EARLY_PROBE
+                except ConnectionRefusedError:
+                    continue  # an ICMP for a state sent (the peer's port closed): as a lost reply
                 except OSError:
                     r["recv_errors"] += 1
                     continue
                 else:
-                    pending_send = on_datagram(nbytes, addr, pending_send, 1)
+                    pending_send = on_datagram(nbytes, self.peer, pending_send, 1)
                     continue
             if not wait_for(now, wait, spin, pending_send):
                 continue
             try:
-                nbytes, addr = recv_into(rx)
+                nbytes = recv_peer(rx)
             except (BlockingIOError, InterruptedError):
+                got = self._read_bound(rx)  # not the peer's socket that is readable
+                if got is not None:
+                    pending_send = on_datagram(*got, pending_send)
+                continue
+            except ConnectionRefusedError:
                 continue
             except OSError:
                 r["recv_errors"] += 1
                 continue
-            pending_send = on_datagram(nbytes, addr, pending_send)
+            pending_send = on_datagram(nbytes, self.peer, pending_send)
+
+    def _read_bound(self, rx: memoryview) -> tuple[int, Any] | None:
+        """A datagram of the bound socket (anyone's; the peer's before its socket was connected) into ``rx``:
+        (length, sender), or None if none is queued."""
+        try:
+            return self.sock.recvfrom_into(rx)
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError:
+            self._r["recv_errors"] += 1
+            return None
 
     def on_datagram(self, nbytes: int, addr: Any, pending_send: bool, early: int = 0) -> bool:
         """The datagram in ``hot.rx[:nbytes]`` (``early``: 1 if read before waiting for it); returns the new
@@ -245,7 +271,9 @@ class LinkServer:
         to the compiled exchange (``hot``); what it declines, and anything from another address, to the general
         path (``on_general``)."""
         if addr == self.peer:
-            code, deadline = self.hot.step(nbytes, _monotonic(), early)
+            sim = self.sim
+            code, deadline = hotpath.step(self._link, sim.arena, sim.int_state, sim.wind_block, sim.noise.block,
+                                          nbytes, _monotonic(), early)
             if code >= 0:
                 self._deadline_s = deadline
                 self._sent_by_step = deadline == deadline
@@ -280,6 +308,9 @@ class LinkServer:
                     self._event("peer back", "flight controller back")
                 self.exchange(t_us, controls, armed)
                 pending_send = True
+        while self._backlog:  # after a peer switch: what the peer's socket had queued, with its senders
+            data, addr = self._backlog.pop(0)
+            pending_send = self.on_general(data, addr, pending_send)
         return pending_send
 
     def exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
@@ -312,6 +343,10 @@ class LinkServer:
             self._state_length = -1
         if code & DONE:
             self.stopping = True
+            # The other senders' datagrams queued so far are counted before the exit line, as if in one queue.
+            rx = memoryview(self.hot.rx)
+            while (got := self._read_bound(rx)) is not None:
+                self.on_datagram(*got, False)
 
     def flush_log(self) -> None:
         """Hand the records packed in the log area to the log writer (before anything else is written to it)."""
@@ -331,6 +366,7 @@ class LinkServer:
     def _switch_peer(self, addr: Any, *, resend: bool) -> None:
         old = self.peer
         self.peer = addr
+        self._backlog += self.peer_socket.connect(addr)
         self._r["peer_changes"] += 1
         self._event("peer changed", f"flight controller moved from {_fmt_addr(old)} to {_fmt_addr(addr)}")
         if resend:

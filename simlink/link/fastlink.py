@@ -3,8 +3,8 @@
 Per exchange simlink sends one datagram (``sitl_common.plantlink``: the 24 numbers of ``state_fields`` of the
 world's measurement, the IMU's specific force from the true state's derivative). In Python that is a numba call
 with tuples (~8 us of argument conversion), two ``struct`` packs, MAVLink 2 truncation and two CRCs. Here it is
-one compiled call over the world's own arrays that writes the finished datagram, sequence numbers and CRCs
-(MCRF4XX with each message's ``crc_extra``) included, into ``out`` and returns its length.
+one compiled call (``write_datagram``) over the world's own arrays that writes the finished datagram, sequence
+numbers and CRCs (MCRF4XX with each message's ``crc_extra``) included, into ``out`` and returns its length.
 
 The bytes are those of ``plantlink.encode_state_fields(Encoder(sysid, compid, seq=seq), t_us, fields, dropped)``
 of the same numbers (tests/reference/link.py), which the unit tests hold this to byte for byte on random inputs.
@@ -71,6 +71,12 @@ def _f32(f32, idx, v):
 
 @numba.njit(cache=True)
 def write_datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid, compid):
+    """The datagram of the world's float state ``s`` (``simlink.world.kernel``'s ``S_*`` layout: the measurement,
+    the true state and the inputs applied over the last step) in the environment ``dist`` (6, the injected
+    disturbance) + ``damping`` (6) * ``wind`` (3, ENU) at ``t_us`` into ``out`` (uint8, >= ``DATAGRAM_BYTES``;
+    ``f32``: float32 scratch of ``SCRATCH_F32``), frames numbered ``seq`` and ``seq + 1``; ``supported``: no
+    acceleration (held, or on the ground); ``dropped``: ODOMETRY quality -1. Returns its length (-1: a value out
+    of float32 range, see the module docstring)."""
     pay = f32.view(np.uint8)
     meas = s[S_MEAS:S_MEAS + 12]
     x = s[S_X:S_X + 12]
@@ -117,31 +123,8 @@ def write_datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped
                                 plantlink.ID_STATE, ODOMETRY_CRC_EXTRA, _CRC)
 
 
-class StateDatagram:
-    """The state datagram's buffers; ``write(...)`` fills :attr:`out` and returns the datagram's length."""
-
-    __slots__ = ("out", "scratch")
-
-    def __init__(self, *, out: np.ndarray | None = None, scratch: np.ndarray | None = None) -> None:
-        """``out`` (uint8, >= DATAGRAM_BYTES) and ``scratch`` (float32, SCRATCH_F32): buffers to use (views of
-        ``simlink.link.hotpath``'s arena), else new ones."""
-        self.out = np.zeros(DATAGRAM_BYTES, dtype=np.uint8) if out is None else out
-        self.scratch = np.zeros(SCRATCH_F32, dtype=np.float32) if scratch is None else scratch
-
-    def write(self, s: np.ndarray, dist: np.ndarray, wind: np.ndarray, damping: np.ndarray, gravity_mps2: float,
-              supported: bool, dropped: bool, t_us: int, seq: int, system_id: int, component_id: int) -> int:
-        """The datagram of the world's float state ``s`` (``simlink.world.kernel``'s ``S_*`` layout: the
-        measurement, the true state and the inputs applied over the last step) in the environment ``dist`` (6,
-        the injected disturbance) + ``damping`` (6) * ``wind`` (3, ENU) at ``t_us``, frames numbered ``seq`` and
-        ``seq + 1``; ``supported``: no acceleration (held, or on the ground); ``dropped``: ODOMETRY quality -1.
-        Returns its length (-1: a value out of float32 range, see the module docstring). Positional: it runs
-        every exchange."""
-        return write_datagram(self.out, self.scratch, s, dist, wind, damping, gravity_mps2, supported, dropped,
-                              t_us, seq, system_id, component_id)
-
-
-#: ``/sim/state``: one record per exchange, its values written by ``StateRecord`` (the body) and
-#: ``simlink.link.hotpath`` (the four leading integers), at the offsets below.
+#: ``/sim/state``: one record per exchange, its body written by ``record_before`` and ``record_after``, its four
+#: leading integers by ``simlink.link.hotpath``, at the offsets below.
 STATE_FORMAT = RecordFormat(
     "SimState",
     [
@@ -160,7 +143,7 @@ STATE_FORMAT = RecordFormat(
     exact=True,
     encoding="cdr",  # binary records (sitl_common.mcaplog: ros2msg schema, CDR messages, the exact doubles)
 )
-#: The record's values after its four leading integers: the body ``StateRecord`` fills.
+#: The record's values after its four leading integers: the body (``state .. dropped``, 42 float64).
 RECORD_HEAD = STATE_FORMAT.offset("state")
 RECORD_BODY = STATE_FORMAT.width - RECORD_HEAD
 _R_STATE = STATE_FORMAT.offset("state") - RECORD_HEAD
@@ -196,30 +179,6 @@ def record_after(rec, s, d, c0, c1, c2, c3, released):
         rec[_R_APPLIED + i] = s[S_APPLIED + i] if released else 0.0
 
 
-class StateRecord:
-    """One ``/sim/state`` record's body, filled from the world's arrays without a Python float in between:
-    ``before(...)`` with the instant the exchange starts from, ``after(...)`` once it ran; :attr:`body` is then
-    the 42 float64 of ``state .. dropped`` (``simlink.link.hotpath.put_state_record`` packs it after the four leading
-    integers as its head). The tests hold it to the tuple simlink packed before, byte for byte."""
-
-    __slots__ = ("body",)
-
-    def __init__(self, *, body: np.ndarray | None = None) -> None:
-        """``body``: the float64 buffer (RECORD_BODY) to fill (a view of ``simlink.link.hotpath``'s arena), else new."""
-        self.body = np.zeros(RECORD_BODY) if body is None else body
-
-    def before(self, s: np.ndarray, wind: np.ndarray, dropped: bool) -> None:
-        """The true state and measurement in ``s`` (``S_*`` layout), the wind, the dropped flag: what the world is
-        at the exchange's start."""
-        record_before(self.body, s, wind, dropped)
-
-    def after(self, s: np.ndarray, d: np.ndarray, controls: tuple[float, float, float, float],
-              released: bool) -> None:
-        """The injected disturbance ``d`` (6) as the exchange sampled it at its start, the controls received and
-        the inputs applied over its last step (zeros unless ``released`` before it)."""
-        record_after(self.body, s, d, controls[0], controls[1], controls[2], controls[3], released)
-
-
 def verify() -> None:
     """The compiled ``write_datagram`` must be today's code (``sitl_common.jit.verify``: numba keys its cache on this
     module only, and it compiles ``plantlink.state_fields`` and the plant's derivative in). Once per process."""
@@ -231,10 +190,10 @@ def _probe(fn: Any) -> bytes:
     s[S_X:S_X + 12] = np.linspace(-0.5, 0.6, 12)
     s[S_MEAS:S_MEAS + 12] = np.linspace(0.1, 1.2, 12)
     s[S_APPLIED:S_APPLIED + 4] = (10.0, 0.5, -0.3, 0.2)
-    dg = StateDatagram()
-    n = fn(dg.out, dg.scratch, s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
+    out, scratch = np.zeros(DATAGRAM_BYTES, dtype=np.uint8), np.zeros(SCRATCH_F32, dtype=np.float32)
+    n = fn(out, scratch, s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
            np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789, 254, 3, 200)
-    return dg.out[:n].tobytes()
+    return out[:n].tobytes()
 
 
 _CONTROLS_ID0, _CONTROLS_ID1, _CONTROLS_ID2 = plantlink.CONTROLS_ID0, plantlink.CONTROLS_ID1, plantlink.CONTROLS_ID2

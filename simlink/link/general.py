@@ -5,7 +5,7 @@ The frames of the datagram (fc's plain reply decoded without the parser's scan, 
 valid controls among them (other messages and NaN controls counted and dropped), and the exchange of controls
 the lockstep accepted: ``World.exchange`` (which releases, queues the compute delay, samples the disturbance), the
 ``/sim/state`` record and the next state datagram, written into the same buffers the compiled step writes (the
-link record's sequence number and counters, ``HotPath.datagram``, the log area), and the rare events in the form
+link record's sequence number and counters, ``HotPath.out``, the log area), and the rare events in the form
 the compiled step returns them (``hotpath.LANDED_CHANGED``, ``GPS_DUE``, ``DONE``, ``LOG_FULL``, the length).
 The lockstep's classification and the events are the shell's (``simlink.app.LinkServer``).
 """
@@ -20,6 +20,7 @@ import numpy as np
 from mavlean import Parser
 from simlink.link import fastlink
 from simlink.link.events import Events
+from simlink.link.fastlink import record_after, record_before, write_datagram
 from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, HotPath
 from simlink.world.pipeline import World
 from sitl_common import failures, plantlink
@@ -102,19 +103,19 @@ class GeneralPath:
         landed = sim.landed
         code = 0
         if self.logging:
-            # The record (simlink.app.STATE_FORMAT) from the world's arrays (fastlink.StateRecord): the instant the
-            # exchange starts from, then what it applied.
+            # The record (fastlink.STATE_FORMAT) from the world's arrays: the instant the exchange starts from,
+            # then what it applied.
             head = (t_us, sim.t_us, sim.released, landed)
-            rec = self.hot.record
+            body = self.hot.body
             s, _dist, wind = sim.sensor_inputs()
-            rec.before(s, wind, sim.dropped)
+            record_before(body, s, wind, sim.dropped)
             # The injected disturbance at this instant as the exchange samples it (its first physics step's row,
             # what the in-process runner records there; World.injected() is the previous exchange's end, zero
             # at an onset that exchange did not reach).
             env = self._env_rows
             env[0] = 0.0
             sim.exchange(controls, armed, env=env)
-            rec.after(s, env[0], controls, head[2])
+            record_after(body, s, env[0], *controls, head[2])
             code |= self.hot.put_record(t_us, head)
         else:
             sim.exchange(controls, armed)
@@ -130,7 +131,7 @@ class GeneralPath:
         return code
 
     def encode(self, t_us: int) -> int:
-        """The state datagram for ``t_us`` into ``hot.datagram.out`` (compiled: ``fastlink``), numbered from the
+        """The state datagram for ``t_us`` into ``hot.out`` (compiled: ``fastlink.write_datagram``), numbered from the
         link's sequence number; returns its length. A value beyond float32 raises ``OverflowError`` as ``struct``
         does."""
         sim = self.world
@@ -140,8 +141,8 @@ class GeneralPath:
         hot = self.hot
         r = hot.r
         seq = int(r["seq"])
-        n = hot.datagram.write(s, dist, wind, self._damping, self._gravity, supported, sim.dropped, t_us, seq,
-                               int(r["system_id"]), int(r["component_id"]))
+        n = write_datagram(hot.out, hot.scratch, s, dist, wind, self._damping, self._gravity, supported, sim.dropped,
+                           t_us, seq, int(r["system_id"]), int(r["component_id"]))
         if n < 0:
             raise OverflowError(fastlink.OVERFLOW)
         r["seq"] = (seq + 2) & 0xFF

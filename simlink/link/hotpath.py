@@ -9,7 +9,7 @@ buffer, state datagram, float32 scratch, the ``/sim/state`` values, the log area
 the sizes, so the step unboxes one array for all of them.
 
 Per exchange ``LinkServer`` (``simlink.app``) receives fc's reply into :attr:`HotPath.rx` and, when it comes from
-the peer, calls :meth:`HotPath.step`, which
+the peer, calls :func:`step` over the arena (:attr:`HotPath.link`) and the World's arrays, which
 
 - takes only the awaited reply while the peer is not reported lost: one plain HIL_ACTUATOR_CONTROLS frame
   (``fastlink.controls_frame``, CRC included) for ``t_us``, finite controls, no release (the first armed
@@ -116,7 +116,12 @@ def put_state_record(link, r, t_us):
 
 
 @numba.njit(cache=True)
-def _step(link, f, iv, wind_block, noise_block, nbytes, now, early):
+def step(link, f, iv, wind_block, noise_block, nbytes, now, early):
+    """The reply in the arena's ``rx[:nbytes]``, received at wall time ``now`` from the peer (``early``: 1 if read
+    before waiting for it, counted in ``early_reads``), over the World's ``arena``, ``int_state``, ``wind_block``
+    and ``noise.block``. Returns ``GENERAL`` (nothing changed) or the next datagram's length in ``out`` (0: out of
+    float32 range) with the rare events' flags, and the lockstep's deadline for the next state (NaN when paced:
+    the caller's ``sent_state`` at the send)."""
     r = link[0:_LINK_BYTES].view(LINK)[0]
     if not r["awaiting"] or r["peer_lost"]:
         return GENERAL, 0.0
@@ -195,11 +200,12 @@ def _step(link, f, iv, wind_block, noise_block, nbytes, now, early):
 
 
 class HotPath:
-    """The link's state (:attr:`state`, one ``LINK`` record; :attr:`r` its element) and buffers (one arena):
-    :attr:`rx` (receive), :attr:`datagram` (the state datagram), :attr:`record` (the /sim/state body),
-    :attr:`log_area` (records packed for the log writer), and the compiled exchange over them and a World."""
+    """The link's state (:attr:`state`, one ``LINK`` record; :attr:`r` its element) and buffers in one arena
+    (:attr:`link`, what ``step`` takes): :attr:`rx` (receive), :attr:`out` (the state datagram; :attr:`scratch`
+    its float32 payloads), :attr:`values` (the /sim/state record; :attr:`body` its body), :attr:`log_area`
+    (records packed for the log writer)."""
 
-    __slots__ = ("_f", "_iv", "_link", "datagram", "log_area", "r", "record", "rx", "state", "values", "world")
+    __slots__ = ("body", "link", "log_area", "out", "r", "rx", "scratch", "state", "values")
 
     def __init__(self, *, world: World, period_us: int, system_id: int, component_id: int,
                  log_channel: int | None = None, log_cap: int = LOG_BYTES) -> None:
@@ -209,11 +215,8 @@ class HotPath:
             raise ValueError(f"the world's exchange period {world.period_us} us is not the link's {period_us} us")
         if not RECORD_BYTES <= log_cap <= LOG_BYTES:
             raise ValueError(f"log_cap {log_cap} is not in {RECORD_BYTES}..{LOG_BYTES}")
-        warm_up()
-        self.world = world
-        self._f = world.arena  # the World's arrays: the same objects for its life (its blocks are replaced)
-        self._iv = world.int_state
-        link = self._link = np.zeros(_A_SIZE, dtype=np.uint8)
+        verify()
+        link = self.link = np.zeros(_A_SIZE, dtype=np.uint8)
         #: The link's record, one ``LINK`` element at the arena's start (the step passes one array for both).
         self.state = link[0:_LINK_BYTES].view(LINK)
         r = self.r = self.state[0]
@@ -222,27 +225,19 @@ class HotPath:
         r["log_channel"] = 0 if log_channel is None else log_channel
         r["log_cap"] = log_cap
         r["gps_due_us"] = r["duration_us"] = NEVER_US
-        #: Receive buffer: ``socket.recvfrom_into(rx)``, then ``step(nbytes, now)``.
+        #: Receive buffer: ``socket.recv_into(rx)``, then ``step``.
         self.rx = link[_A_RX:_A_OUT]
-        self.datagram = fastlink.StateDatagram(out=link[_A_OUT:_A_F32], scratch=link[_A_F32:_A_REC].view(np.float32))
+        self.out = link[_A_OUT:_A_F32]
+        self.scratch = link[_A_F32:_A_REC].view(np.float32)
         self.values = link[_A_REC:_A_LOG].view(np.float64)
-        self.record = fastlink.StateRecord(body=self.values[fastlink.RECORD_HEAD:])
+        self.body = self.values[fastlink.RECORD_HEAD:]
         self.log_area = link[_A_LOG:_A_SIZE]
-
-    def step(self, nbytes: int, now: float, early: int = 0) -> tuple[int, float]:
-        """The reply in ``rx[:nbytes]``, received at wall time ``now`` from the peer (``early``: 1 if read before
-        waiting for it, counted in ``early_reads``). Returns ``GENERAL`` (nothing changed) or the next datagram's
-        length in ``datagram.out`` (0: out of float32 range) with the rare events' flags, and the lockstep's
-        deadline for the next state (NaN when paced: the caller's ``sent_state`` at the send). Positional: it runs
-        every exchange."""
-        w = self.world
-        return _step(self._link, self._f, self._iv, w.wind_block, w.noise.block, nbytes, now, early)
 
     def put_record(self, t_us: int, head: tuple[int, int, bool, bool]) -> int:
         """The general path's /sim/state record of state ``t_us``: ``head`` (t_us, case_t_us, released, landed)
-        and :attr:`record`'s body into the log area. Returns ``LOG_FULL`` or 0."""
+        and :attr:`body` into the log area. Returns ``LOG_FULL`` or 0."""
         self.values[:fastlink.RECORD_HEAD] = head
-        return put_state_record(self._link, self.r, t_us)
+        return put_state_record(self.link, self.r, t_us)
 
     def take_log(self) -> memoryview | None:
         """The records packed so far (None: none), the log area emptied."""
@@ -253,19 +248,16 @@ class HotPath:
         return memoryview(self.log_area)[:fill]
 
 
-#: The compiled step verify checks (``_step`` is what ``HotPath.step`` calls: the tests wrap it to count calls).
-_STEP = _step
+#: The compiled step verify checks (the tests wrap ``step`` to count calls).
+_STEP = step
 
 
 def verify() -> None:
-    """``_step`` compiles the world's exchange, the controls check, the record and the datagram in, but numba keys
+    """``step`` compiles the world's exchange, the controls check, the record and the datagram in, but numba keys
     its cache on this module only: ``sitl_common.jit.verify`` on a probe (a world with ground contact, wind,
     noise and a delay line, logging). Once per process; every HotPath is built after it (a stale cache never
     runs)."""
     jit.verify(_STEP, _probe, name="simlink.link.hotpath")
-
-
-warm_up = verify
 
 
 def _probe(fn) -> list:
@@ -290,6 +282,6 @@ def _probe(fn) -> list:
         hot.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
         ls.sent_state(0.001 * k)
         w = world
-        code = fn(hot._link, w.arena, w.int_state, w.wind_block, w.noise.block, len(data), 0.001 * k + 0.0003, 1)
-        got += [*code, *w.arena.tolist(), *w.int_state.tolist(), *hot._link[_A_OUT:].tolist(), *hot.state.tobytes()]
+        code = fn(hot.link, w.arena, w.int_state, w.wind_block, w.noise.block, len(data), 0.001 * k + 0.0003, 1)
+        got += [*code, *w.arena.tolist(), *w.int_state.tolist(), *hot.link[_A_OUT:].tolist(), *hot.state.tobytes()]
     return got

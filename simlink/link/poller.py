@@ -19,7 +19,7 @@ FINE_S = 0.002
 
 
 class Poller:
-    """Waits on one socket and a wake-up socket pair."""
+    """Waits on the link's sockets (one, and the peer's own once ``watch`` added it) and a wake-up socket pair."""
 
     __slots__ = ("_fds", "_poll", "_wake_fd", "_wake_r", "_wake_w")
 
@@ -33,6 +33,11 @@ class Poller:
         for fd in self._fds:
             self._poll.register(fd, select.POLLIN)
 
+    def watch(self, sock: socket.socket) -> None:
+        """Wait on ``sock`` too."""
+        self._fds.insert(0, sock.fileno())
+        self._poll.register(sock.fileno(), select.POLLIN)
+
     @property
     def wakeup_fd(self) -> int:
         """A non-blocking fd for ``signal.set_wakeup_fd``: a signal wakes the wait at once."""
@@ -45,7 +50,7 @@ class Poller:
 
     def wait(self, now: float, wait_s: float, spin_s: float, fine: bool) -> bool:
         """Wait from wall time ``now`` up to ``wait_s`` seconds (busy-polling the first ``spin_s`` of them; ``fine``:
-        to the microsecond whatever the length, a pacing wait). True: the socket is readable; False: the time
+        to the microsecond whatever the length, a pacing wait). True: a socket is readable; False: the time
         is up, or a signal came (the wake-up socket drained: the caller checks why)."""
         events = None
         if spin_s > 0.0:
@@ -65,16 +70,16 @@ class Poller:
                 ready = select.select(self._fds, [], [], wait_s)[0]
                 if not ready:
                     return False
-                if len(ready) == 1 and ready[0] != self._wake_fd:
+                if self._wake_fd not in ready:
                     return True
                 self.drain()
                 return False
             events = self._poll.poll(wait_s * 1e3)
             if not events:
                 return False
-        if len(events) == 1 and events[0][0] != self._wake_fd:
+        if (len(events) == 1 and events[0][0] != self._wake_fd) or all(fd != self._wake_fd for fd, _ in events):
             return True
-        self.drain()  # the wake-up socket is ready (two fds are watched)
+        self.drain()  # the wake-up socket is ready
         return False
 
     def drain(self) -> None:

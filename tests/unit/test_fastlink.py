@@ -14,7 +14,7 @@ from mavlean import Encoder, Parser
 from simlink.app import LinkServer
 from simlink.config import load_config, load_scenario
 from simlink.link import fastlink
-from simlink.link.fastlink import StateDatagram
+from simlink.link.fastlink import DATAGRAM_BYTES, SCRATCH_F32, write_datagram
 from simlink.world import kernel as wk
 from sitl_common import plantlink
 
@@ -29,13 +29,22 @@ def reference(meas, x, u, dist, wind, damping, gravity, supported, dropped, t_us
     return plantlink.encode_state_fields(Encoder(sysid, compid, seq=seq), t_us, fields, dropped)
 
 
+class StateDatagram:
+    """The buffers ``write_datagram`` writes: ``out`` and its float32 scratch."""
+
+    def __init__(self) -> None:
+        self.out = np.zeros(DATAGRAM_BYTES, dtype=np.uint8)
+        self.scratch = np.zeros(SCRATCH_F32, dtype=np.float32)
+
+
 def compiled(dg: StateDatagram, meas, x, u, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid,
              compid) -> int:
     s = np.full(wk.S_SIZE, 1e300)  # the world's float state; what is not read is poison
     s[wk.S_MEAS:wk.S_MEAS + 12] = meas
     s[wk.S_X:wk.S_X + 12] = x
     s[wk.S_APPLIED:wk.S_APPLIED + 4] = u
-    return dg.write(s, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid, compid)
+    return write_datagram(dg.out, dg.scratch, s, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid,
+                          compid)
 
 
 def random_case(rng: np.random.Generator, k: int) -> tuple:
@@ -165,7 +174,7 @@ def test_linkserver_sends_the_reference_bytes_while_the_world_flies(world: str) 
                 server.sim.exchange(controls, armed)
                 t += server.period_us
                 seq = server.seq  # the link's sequence number (the encoder's is the GPS fixes')
-                fast_bytes = bytes(server.hot.datagram.out[:server.general.encode(t)])
+                fast_bytes = bytes(server.hot.out[:server.general.encode(t)])
                 server.encoder.seq = seq
                 assert fast_bytes == world_datagram(server.sim, server.encoder, t, landed=server.landed,
                                                     gravity_mps2=config.vehicle.gravity_mps2), k
@@ -205,8 +214,9 @@ class RecordingLog:
 
 @pytest.mark.parametrize("world", ["ideal", "realistic"])
 def test_state_records_are_the_tuples_simlink_packed_before(world: str) -> None:
-    """LinkServer's /sim/state records (simlink.link.fastlink.StateRecord over the world's arrays) against the tuple
-    the Python path built from a second, identical World's properties, byte for byte, held and released."""
+    """LinkServer's /sim/state records (simlink.link.fastlink.record_before / record_after over the world's arrays)
+    against the tuple the Python path built from a second, identical World's properties, byte for byte, held and
+    released."""
     config = load_config(None)
     # A pulse in z from 0.1 s of case time on: the injected disturbance is in the records too.
     scenario = load_scenario(None, world=world, overrides={"disturbance": [

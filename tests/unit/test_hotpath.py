@@ -164,16 +164,16 @@ def snapshot(server: LinkServer) -> tuple:
 @pytest.mark.parametrize("log", [False, True], ids=["no-log", "log"])
 @pytest.mark.parametrize("name", list(SCENARIOS))
 def test_hot_path_is_the_general_path_bit_for_bit(name: str, log: bool, monkeypatch: pytest.MonkeyPatch) -> None:
-    hotpath.warm_up()  # verify the real kernel before it is wrapped
+    hotpath.verify()  # verify the real kernel before it is wrapped
     taken = []
-    step = hotpath._step
+    step = hotpath.step
 
     def counting(*args):  # type: ignore[no-untyped-def]
         code = step(*args)
         taken.append(code[0])
         return code
 
-    monkeypatch.setattr(hotpath, "_step", counting)
+    monkeypatch.setattr(hotpath, "step", counting)
     clock = [0.0]  # the wall clock both servers read (the lockstep's RTT samples, peer silence)
     monkeypatch.setattr(app, "_monotonic", lambda: clock[0])
     monkeypatch.setattr(app.time, "monotonic", lambda: clock[0])
@@ -227,12 +227,13 @@ def test_hot_path_refuses_without_changing_anything() -> None:
         t = server.lockstep.t_us
 
         def before() -> tuple:
-            return (sim.arena.tobytes(), sim.int_state.tolist(), hp.values.tobytes(), hp.datagram.out.tobytes(),
+            return (sim.arena.tobytes(), sim.int_state.tolist(), hp.values.tobytes(), hp.out.tobytes(),
                     hp.state.tobytes(), hp.log_area.tobytes())
 
         def code_of(data: bytes) -> int:
             hp.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-            return hp.step(len(data), 2.0)[0]
+            return hotpath.step(hp.link, sim.arena, sim.int_state, sim.wind_block, sim.noise.block, len(data), 2.0,
+                                0)[0]
 
         server.lockstep.sent_state(1.0)
 

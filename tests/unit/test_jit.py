@@ -119,7 +119,7 @@ def _production_kernels() -> list[tuple[str, object, object]]:
     return [("fc.control.kernel", ck.tick, ck.warm_up), ("fc.exchange", fx._exchange_compiled, fx.warm_up),
             ("simlink.world.kernel", wk.exchange, wk.warm_up),
             ("simlink.link.fastlink", fastlink.write_datagram, fastlink.verify),
-            ("simlink.link.hotpath", hotpath._step, hotpath.verify)]
+            ("simlink.link.hotpath", hotpath.step, hotpath.verify)]
 
 
 @pytest.mark.parametrize("index", range(5), ids=[
@@ -174,7 +174,7 @@ from simlink.world.pipeline import World
 zero = (0.0, 0.0, 0.0)
 Cascade(fc_config(None)).update(0, Measurement((0.0, 0.0, 1.0), zero, zero, zero), Setpoint((1.0, 0.0, 1.0)))
 World(params=sim_config(None).vehicle).exchange((0.25, 0.0, 0.0, 0.0), True)
-kernels = (ck.tick, fx._exchange_compiled, wk.exchange, fastlink.write_datagram, hotpath._step)
+kernels = (ck.tick, fx._exchange_compiled, wk.exchange, fastlink.write_datagram, hotpath.step)
 print(sum(sum(k.stats.cache_misses.values()) for k in kernels), sum(len(k.signatures) for k in kernels))
 """
 

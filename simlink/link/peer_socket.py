@@ -1,0 +1,73 @@
+"""The peer's own socket: fc's datagrams received without building their sender's address.
+
+``recvfrom_into`` formats the sender's address into a new tuple for every datagram (~3,500 instructions, a tenth
+of simlink's exchange), only for the loop to compare it with the peer's. Once the peer is known, a second UDP
+socket is bound to the plant link's address and connected to the peer: Linux delivers a datagram to the socket
+whose bound and connected addresses match it best, so the peer's datagrams queue on this one (read with
+``recv_into``: the sender is the peer by construction) and everyone else's on the bound socket as before (read
+with ``recvfrom_into``, counted and answered as ever). Both sockets share the address with ``SO_REUSEADDR``,
+which Linux requires of each. States are still sent from the bound socket (``sendto``): a send on a connected
+socket fails once a port-unreachable ICMP came back, where the bound socket's send goes out regardless. The
+ICMP is still reported to the connected socket: a read there raises ``ConnectionRefusedError``, which
+means nothing (the peer's reply did not come, as with a loss) and is not counted.
+
+Where the second bind is refused (an OS without Linux's sharing rule), ``sock`` stays an unconnected socket pair
+end that never receives: every datagram is then read from the bound socket with its address, as without this.
+"""
+
+from __future__ import annotations
+
+import socket
+from typing import Any
+
+
+class PeerSocket:
+    """The socket :attr:`sock` on which the peer's datagrams queue (``connect``)."""
+
+    __slots__ = ("_bound", "_idle", "_tried", "sock")
+
+    def __init__(self, bound: socket.socket) -> None:
+        self._bound = bound
+        self._tried = False
+        # Until connect (or where the OS refuses the shared bind): a socket nothing writes to.
+        self.sock, self._idle = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+
+    def connect(self, addr: Any) -> list[tuple[bytes, Any]]:
+        """Queue the datagrams from ``addr`` on :attr:`sock` from now on (the first call makes the connected
+        socket; where the OS refuses it nothing changes, then or later). Returns what was still queued on it
+        (datagram, sender), read with their senders: the previous peer's, or the new one's sent before the
+        switch, for the caller to take as datagrams of the bound socket."""
+        left: list[tuple[bytes, Any]] = []
+        if self._idle is None:  # connected: move it to the new peer, then take what it queued meanwhile
+            self.sock.connect(addr)
+            while True:
+                try:
+                    left.append(self.sock.recvfrom(65536))
+                except ConnectionRefusedError:
+                    continue  # a reported ICMP: nothing was queued by it
+                except OSError:
+                    return left
+        if self._tried:
+            return left
+        self._tried = True
+        peer = socket.socket(self._bound.family, socket.SOCK_DGRAM)
+        try:
+            self._bound.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            peer.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            peer.bind(self._bound.getsockname())
+            peer.connect(addr)
+        except OSError:
+            peer.close()
+            return left
+        peer.setblocking(False)
+        self.sock.close()
+        self._idle.close()
+        self.sock, self._idle = peer, None
+        return left
+
+    def close(self) -> None:
+        """Release the socket(s)."""
+        self.sock.close()
+        if self._idle is not None:
+            self._idle.close()
