@@ -46,7 +46,7 @@ def inner(n: int) -> None:
     scenario = load_scenario(None, overrides={"initial_position_m": [0.0, 0.0, 2.0]})
     server = LinkServer(config=load_config(None), scenario=scenario, sock=sock, quiet=True)
     server.peer = peer = tx.getsockname()
-    assert not server.peer_socket.connect(peer)
+    server.peer_socket.connect(peer)
     enc = Encoder(1, 1)
     replies = [plantlink.encode_controls(enc, time_usec=k * server.period_us, controls=(0.5, 0.0, 0.0, 0.0),
                                          armed=k > 0) for k in range(n + 2)]

@@ -39,7 +39,7 @@ from mavlean import Encoder, Parser
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
 from simlink.link import fastlink, hotpath
-from simlink.link.events import Events, counters
+from simlink.link.events import Events, counters, counters_line
 from simlink.link.fault_commands import FaultCommands
 from simlink.link.general import GeneralPath
 from simlink.link.gps import GpsLink
@@ -57,11 +57,9 @@ from sitl_common.startup import mark, notice
 
 BASE_PORT = ports.PLANT_BASE
 MAV_COMP_ID_IMU = 200
-_RECV_BYTES = hotpath.RX_BYTES
 _IDLE_WAIT_S = 1.0
 #: After a reply was not queued yet when simlink looked, this many exchanges wait for it first before looking again.
 EARLY_PROBE = 32
-_ONE_REPLY = (None,)  # the frames of a datagram fastlink.read_controls decoded: one reply, already decoded
 _monotonic = time.monotonic
 
 class LinkServer:
@@ -75,15 +73,11 @@ class LinkServer:
                  system_id: int = 1, component_id: int = MAV_COMP_ID_IMU, log: AsyncMcapLog | None = None,
                  duration_s: float | None = None, quiet: bool = False, err: TextIO | None = None,
                  busy_poll: bool = True) -> None:
-        self.config = config
-        self.scenario = scenario
-        self.n_steps = config.exchange_steps()
         link = config.link
         self.period_us = 1_000_000 // link.exchange_hz
         self.sim = World(params=config.vehicle, world=scenario.world, initial_state=scenario.initial_state,
                          disturbance=Disturbance(scenario.disturbance), physics_hz=config.physics.rate_hz,
                          exchange_hz=link.exchange_hz, ground=scenario.ground)
-        self.log = log
         self.events = events = Events(log=log, quiet=quiet, err=sys.stderr if err is None else err)
         # The exchange as one compiled call, which owns the link's state and buffers.
         self.hot = events.hot = hotpath.HotPath(world=self.sim, period_us=self.period_us, system_id=system_id,
@@ -106,8 +100,7 @@ class LinkServer:
         self.general = GeneralPath(world=self.sim, hot=self.hot, parser=self.parser, events=events)
         self.general.on_command = FaultCommands(world=self.sim, encoder=self.encoder, record=self._r, send=self._send,
                                                 event=self._event)
-        self.duration_us = None if duration_s is None else round(duration_s * 1e6)
-        r["duration_us"] = hotpath.NEVER_US if self.duration_us is None else self.duration_us
+        r["duration_us"] = hotpath.NEVER_US if duration_s is None else round(duration_s * 1e6)
         r["paced"] = self.pacer.speed > 0.0
         # The lockstep's deadline as the loop knows it, and whether the step already started the next state's wait.
         self._deadline_s = math.inf
@@ -118,8 +111,7 @@ class LinkServer:
         self._out_view = memoryview(self.hot.out)  # slicing a memoryview is cheaper than an ndarray
         self._poller = Poller(sock)
         #: The peer's datagrams once it is known (the rest, and the peer's before, queue on ``sock``).
-        self.peer_socket = PeerSocket(sock)
-        self._backlog: list[tuple[bytes, Any]] = []  # datagrams of the peer's socket that are another sender's
+        self.peer_socket = PeerSocket(sock, record=r)
         #: What is sent (and resent) for the current state: a view of the datagram buffer of ``_state_length``
         #: bytes (-1: other bytes, a GPS fix appended, or not yet an exchange's).
         self.state_bytes: bytes | memoryview = self._out_view[:self.general.encode(0)]
@@ -149,7 +141,7 @@ class LinkServer:
             if self._wait_for_peer():
                 self._serve()
         finally:
-            self.flush_log()
+            self.events.flush()
 
     def close(self) -> None:
         """Release the wake-up socket pair (after the signal wake-up fd has been restored)."""
@@ -158,19 +150,17 @@ class LinkServer:
 
     def _wait_for_peer(self) -> bool:
         """Block until any datagram with a valid MAVLink frame arrives; remember its sender."""
+        rx = memoryview(self.hot.rx)
         while not self.stopping:
             if not self._poller.wait(time.monotonic(), _IDLE_WAIT_S, 0.0, True):
                 continue
-            try:
-                data, addr = self.sock.recvfrom(_RECV_BYTES)
-            except (BlockingIOError, InterruptedError):
+            got = self.peer_socket.read_bound(rx)
+            if got is None:
                 continue
-            except OSError:
-                self._r["recv_errors"] += 1
-                continue
-            if self.parser.feed(data):
+            nbytes, addr = got
+            if self.parser.feed(rx[:nbytes].tobytes()):
                 self.peer = addr
-                self._backlog += self.peer_socket.connect(addr)
+                self.peer_socket.connect(addr)
                 self._poller.watch(self.peer_socket.sock)
                 self.lockstep.heard(time.monotonic())
                 self._event("peer", f"flight controller at {_fmt_addr(addr)}")
@@ -185,6 +175,7 @@ class LinkServer:
         spin_s = self.spin_s
         monotonic = time.monotonic
         recv_peer = self.peer_socket.sock.recv_into  # the peer's datagrams, without their sender's address
+        read_bound = self.peer_socket.read_bound
         rx = memoryview(self.hot.rx)  # a memoryview hands recvfrom_into its buffer cheaper than the ndarray does
         r = self._r
         sendto = self.sock.sendto
@@ -243,7 +234,7 @@ class LinkServer:
             try:
                 nbytes = recv_peer(rx)
             except (BlockingIOError, InterruptedError):
-                got = self._read_bound(rx)  # not the peer's socket that is readable
+                got = read_bound(rx)  # not the peer's socket that is readable
                 if got is not None:
                     pending_send = on_datagram(*got, pending_send)
                 continue
@@ -253,17 +244,6 @@ class LinkServer:
                 r["recv_errors"] += 1
                 continue
             pending_send = on_datagram(nbytes, self.peer, pending_send)
-
-    def _read_bound(self, rx: memoryview) -> tuple[int, Any] | None:
-        """A datagram of the bound socket (anyone's; the peer's before its socket was connected) into ``rx``:
-        (length, sender), or None if none is queued."""
-        try:
-            return self.sock.recvfrom_into(rx)
-        except (BlockingIOError, InterruptedError):
-            return None
-        except OSError:
-            self._r["recv_errors"] += 1
-            return None
 
     def on_datagram(self, nbytes: int, addr: Any, pending_send: bool, early: int = 0) -> bool:
         """The datagram in ``hot.rx[:nbytes]`` (``early``: 1 if read before waiting for it); returns the new
@@ -308,9 +288,9 @@ class LinkServer:
                     self._event("peer back", "flight controller back")
                 self.exchange(t_us, controls, armed)
                 pending_send = True
-        while self._backlog:  # after a peer switch: what the peer's socket had queued, with its senders
-            data, addr = self._backlog.pop(0)
-            pending_send = self.on_general(data, addr, pending_send)
+        backlog = self.peer_socket.backlog  # after a peer switch: what the peer's socket had queued
+        while backlog:
+            pending_send = self.on_general(*backlog.pop(0), pending_send)
         return pending_send
 
     def exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
@@ -327,7 +307,7 @@ class LinkServer:
         path's in the same form): the log area to the writer, the landed event, the state bytes (0: out of
         float32 range, raised as the reference encoding raises), the GPS fix, the duration."""
         if code & LOG_FULL:
-            self.flush_log()
+            self.events.flush()
         if code & LANDED_CHANGED:
             landed = self.landed = self.sim.landed
             self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
@@ -337,7 +317,7 @@ class LinkServer:
         self.state_bytes = self._out_view[:n]
         self._state_length = n
         if code & GPS_DUE:  # the GPS divider: one fix every 1 / gps.rate_hz s of simulated time
-            self.flush_log()  # the fix's record goes after the records before it
+            self.events.flush()  # the fix's record goes after the records before it
             self.state_bytes = self.gps.append(self.state_bytes, t_us + self.period_us,  # type: ignore[union-attr]
                                                world=self.sim, record=self._r)
             self._state_length = -1
@@ -345,12 +325,8 @@ class LinkServer:
             self.stopping = True
             # The other senders' datagrams queued so far are counted before the exit line, as if in one queue.
             rx = memoryview(self.hot.rx)
-            while (got := self._read_bound(rx)) is not None:
+            while (got := self.peer_socket.read_bound(rx)) is not None:
                 self.on_datagram(*got, False)
-
-    def flush_log(self) -> None:
-        """Hand the records packed in the log area to the log writer (before anything else is written to it)."""
-        self.events.flush()
 
     # --- rare paths ----------------------------------------------------------------------------------------
 
@@ -358,15 +334,14 @@ class LinkServer:
         ls = self.lockstep
         action = ls.on_timeout(now)
         if action & Timeout.PEER_LOST:
-            silent = ls.waiting_for(now)
-            self._event("peer lost", f"flight controller not responding for {silent:.1f} s")
+            self._event("peer lost", f"flight controller not responding for {ls.waiting_for(now):.1f} s")
         if action & Timeout.RESEND:
             self._send(self.state_bytes)
 
     def _switch_peer(self, addr: Any, *, resend: bool) -> None:
         old = self.peer
         self.peer = addr
-        self._backlog += self.peer_socket.connect(addr)
+        self.peer_socket.connect(addr)
         self._r["peer_changes"] += 1
         self._event("peer changed", f"flight controller moved from {_fmt_addr(old)} to {_fmt_addr(addr)}")
         if resend:
@@ -386,10 +361,6 @@ class LinkServer:
     def counters(self) -> dict[str, int]:
         """Everything counted so far (the exit line prints these: ``simlink.link.events.counters``)."""
         return counters(lockstep=self.lockstep, parser=self.parser, record=self._r, case_t_us=self.sim.t_us)
-
-    def counters_line(self) -> str:
-        """One line: ``simlink: exchanges=N resends=N stale=N ...``."""
-        return "simlink: " + " ".join(f"{k}={v}" for k, v in self.counters().items())
 
 
 def _fmt_addr(addr: Any) -> str:
@@ -621,7 +592,7 @@ def main(argv: list[str] | None = None) -> int:
             for s, handler in previous.items():
                 signal.signal(s, handler)
             server.close()
-        print(server.counters_line(), file=err, flush=True)
+        print(counters_line(server.counters()), file=err, flush=True)
         return 0
     finally:
         if log is not None:

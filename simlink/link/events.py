@@ -89,3 +89,8 @@ def counters(*, lockstep: Lockstep, parser: Parser, record: Any, case_t_us: int)
         "case_t_us": case_t_us,
         "early_reads": int(r["early_reads"]),
     }
+
+
+def counters_line(values: dict[str, int]) -> str:
+    """The exit line of ``counters``: ``simlink: exchanges=N resends=N stale=N ...``."""
+    return "simlink: " + " ".join(f"{k}={v}" for k, v in values.items())

@@ -22,23 +22,27 @@ from typing import Any
 
 
 class PeerSocket:
-    """The socket :attr:`sock` on which the peer's datagrams queue (``connect``)."""
+    """The socket :attr:`sock` on which the peer's datagrams queue (``connect``) beside the bound one."""
 
-    __slots__ = ("_bound", "_idle", "_tried", "sock")
+    __slots__ = ("_bound", "_idle", "_record", "_tried", "backlog", "sock")
 
-    def __init__(self, bound: socket.socket) -> None:
+    def __init__(self, bound: socket.socket, *, record: Any) -> None:
+        """``record``: the link's record (``simlink.link.hotpath.LINK``), whose ``recv_errors`` counts the bound
+        socket's failed reads."""
         self._bound = bound
+        self._record = record
         self._tried = False
+        #: Datagrams (datagram, sender) ``connect`` found queued on :attr:`sock`, for the caller to take.
+        self.backlog: list[tuple[bytes, Any]] = []
         # Until connect (or where the OS refuses the shared bind): a socket nothing writes to.
         self.sock, self._idle = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
 
-    def connect(self, addr: Any) -> list[tuple[bytes, Any]]:
+    def connect(self, addr: Any) -> None:
         """Queue the datagrams from ``addr`` on :attr:`sock` from now on (the first call makes the connected
-        socket; where the OS refuses it nothing changes, then or later). Returns what was still queued on it
-        (datagram, sender), read with their senders: the previous peer's, or the new one's sent before the
-        switch, for the caller to take as datagrams of the bound socket."""
-        left: list[tuple[bytes, Any]] = []
+        socket; where the OS refuses it nothing changes, then or later). What was still queued on it (the
+        previous peer's, or the new one's sent before the switch) goes to :attr:`backlog` with its senders."""
+        left = self.backlog
         if self._idle is None:  # connected: move it to the new peer, then take what it queued meanwhile
             self.sock.connect(addr)
             while True:
@@ -47,9 +51,9 @@ class PeerSocket:
                 except ConnectionRefusedError:
                     continue  # a reported ICMP: nothing was queued by it
                 except OSError:
-                    return left
+                    return
         if self._tried:
-            return left
+            return
         self._tried = True
         peer = socket.socket(self._bound.family, socket.SOCK_DGRAM)
         try:
@@ -59,12 +63,22 @@ class PeerSocket:
             peer.connect(addr)
         except OSError:
             peer.close()
-            return left
+            return
         peer.setblocking(False)
         self.sock.close()
         self._idle.close()
         self.sock, self._idle = peer, None
-        return left
+
+    def read_bound(self, rx: memoryview) -> tuple[int, Any] | None:
+        """A datagram of the bound socket (anyone's; the peer's before :attr:`sock` was connected) into ``rx``:
+        (length, sender), or None if none is queued."""
+        try:
+            return self._bound.recvfrom_into(rx)
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError:
+            self._record["recv_errors"] += 1
+            return None
 
     def close(self) -> None:
         """Release the socket(s)."""

@@ -246,7 +246,7 @@ def test_state_records_are_the_tuples_simlink_packed_before(world: str) -> None:
                 values = (t_us, case_t, released, landed, *before, *controls, *applied, *seen)
                 expected.append((t_us * 1000, struct.pack(f"<{len(values)}d", *values)))
                 server.exchange(t_us, controls, armed)
-            server.flush_log()
+            server.events.flush()
             assert log.records == expected
             assert any(struct.unpack_from("<d", r, 8 * 18)[0] != 0.0 for _, r in log.records)  # d_z seen
         finally:

@@ -197,8 +197,8 @@ def test_hot_path_is_the_general_path_bit_for_bit(name: str, log: bool, monkeypa
             assert snapshot(hot) == snapshot(ref), (kind, k)
         if log:
             assert hot_log is not None and ref_log is not None
-            hot.flush_log()
-            ref.flush_log()
+            hot.events.flush()
+            ref.events.flush()
             assert hot_log.items == ref_log.items
             assert sum(item[0] == "state" for item in hot_log.items) == hot.lockstep.exchanges
         counters = hot.counters()
