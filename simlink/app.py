@@ -39,12 +39,13 @@ from mavlean import Encoder, Parser
 from simlink.config import Scenario, SimConfig, load_config, load_scenario
 from simlink.disturbance import Disturbance
 from simlink.link import fastlink, hotpath
-from simlink.link.events import Events, counters
+from simlink.link.events import Events, counters, counters_line
 from simlink.link.fault_commands import FaultCommands
 from simlink.link.general import GeneralPath
 from simlink.link.gps import GpsLink
 from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, LENGTH, LOG_FULL
 from simlink.link.lockstep import Lockstep, Pacer, Reply, Timeout, field
+from simlink.link.peer_socket import PeerSocket
 from simlink.link.poller import Poller
 from simlink.world import kernel as wk
 from simlink.world import step as world_step
@@ -56,11 +57,9 @@ from sitl_common.startup import mark, notice
 
 BASE_PORT = ports.PLANT_BASE
 MAV_COMP_ID_IMU = 200
-_RECV_BYTES = hotpath.RX_BYTES
 _IDLE_WAIT_S = 1.0
 #: After a reply was not queued yet when simlink looked, this many exchanges wait for it first before looking again.
 EARLY_PROBE = 32
-_ONE_REPLY = (None,)  # the frames of a datagram fastlink.read_controls decoded: one reply, already decoded
 _monotonic = time.monotonic
 
 class LinkServer:
@@ -74,21 +73,18 @@ class LinkServer:
                  system_id: int = 1, component_id: int = MAV_COMP_ID_IMU, log: AsyncMcapLog | None = None,
                  duration_s: float | None = None, quiet: bool = False, err: TextIO | None = None,
                  busy_poll: bool = True) -> None:
-        self.config = config
-        self.scenario = scenario
-        self.n_steps = config.exchange_steps()
         link = config.link
         self.period_us = 1_000_000 // link.exchange_hz
         self.sim = World(params=config.vehicle, world=scenario.world, initial_state=scenario.initial_state,
                          disturbance=Disturbance(scenario.disturbance), physics_hz=config.physics.rate_hz,
                          exchange_hz=link.exchange_hz, ground=scenario.ground)
-        self.log = log
         self.events = events = Events(log=log, quiet=quiet, err=sys.stderr if err is None else err)
         # The exchange as one compiled call, which owns the link's state and buffers.
         self.hot = events.hot = hotpath.HotPath(world=self.sim, period_us=self.period_us, system_id=system_id,
                                                 component_id=component_id, log_channel=events.state_channel,
                                                 log_cap=events.log_cap)
         self._r = r = self.hot.r
+        self._link = self.hot.link
         self.lockstep = Lockstep(period_us=self.period_us, resend_timeout_s=link.resend_timeout_ms * 1e-3,
                                  resend_backoff_max_s=link.resend_backoff_max_s, peer_timeout_s=link.peer_timeout_s,
                                  resend_timeout_min_s=link.resend_timeout_min_ms * 1e-3, record=self.hot.state)
@@ -104,8 +100,7 @@ class LinkServer:
         self.general = GeneralPath(world=self.sim, hot=self.hot, parser=self.parser, events=events)
         self.general.on_command = FaultCommands(world=self.sim, encoder=self.encoder, record=self._r, send=self._send,
                                                 event=self._event)
-        self.duration_us = None if duration_s is None else round(duration_s * 1e6)
-        r["duration_us"] = hotpath.NEVER_US if self.duration_us is None else self.duration_us
+        r["duration_us"] = hotpath.NEVER_US if duration_s is None else round(duration_s * 1e6)
         r["paced"] = self.pacer.speed > 0.0
         # The lockstep's deadline as the loop knows it, and whether the step already started the next state's wait.
         self._deadline_s = math.inf
@@ -113,8 +108,10 @@ class LinkServer:
         self.peer: Any = None
         self.landed = self.sim.landed
         self.stopping = False
-        self._out_view = memoryview(self.hot.datagram.out)  # slicing a memoryview is cheaper than an ndarray
+        self._out_view = memoryview(self.hot.out)  # slicing a memoryview is cheaper than an ndarray
         self._poller = Poller(sock)
+        #: The peer's datagrams once it is known (the rest, and the peer's before, queue on ``sock``).
+        self.peer_socket = PeerSocket(sock, record=r)
         #: What is sent (and resent) for the current state: a view of the datagram buffer of ``_state_length``
         #: bytes (-1: other bytes, a GPS fix appended, or not yet an exchange's).
         self.state_bytes: bytes | memoryview = self._out_view[:self.general.encode(0)]
@@ -144,26 +141,27 @@ class LinkServer:
             if self._wait_for_peer():
                 self._serve()
         finally:
-            self.flush_log()
+            self.events.flush()
 
     def close(self) -> None:
         """Release the wake-up socket pair (after the signal wake-up fd has been restored)."""
         self._poller.close()
+        self.peer_socket.close()
 
     def _wait_for_peer(self) -> bool:
         """Block until any datagram with a valid MAVLink frame arrives; remember its sender."""
+        rx = memoryview(self.hot.rx)
         while not self.stopping:
             if not self._poller.wait(time.monotonic(), _IDLE_WAIT_S, 0.0, True):
                 continue
-            try:
-                data, addr = self.sock.recvfrom(_RECV_BYTES)
-            except (BlockingIOError, InterruptedError):
+            got = self.peer_socket.read_bound(rx)
+            if got is None:
                 continue
-            except OSError:
-                self._r["recv_errors"] += 1
-                continue
-            if self.parser.feed(data):
+            nbytes, addr = got
+            if self.parser.feed(rx[:nbytes].tobytes()):
                 self.peer = addr
+                self.peer_socket.connect(addr)
+                self._poller.watch(self.peer_socket.sock)
                 self.lockstep.heard(time.monotonic())
                 self._event("peer", f"flight controller at {_fmt_addr(addr)}")
                 return True
@@ -176,7 +174,8 @@ class LinkServer:
         wait_for = self._poller.wait
         spin_s = self.spin_s
         monotonic = time.monotonic
-        recv_into = self.sock.recvfrom_into
+        recv_peer = self.peer_socket.sock.recv_into  # the peer's datagrams, without their sender's address
+        read_bound = self.peer_socket.read_bound
         rx = memoryview(self.hot.rx)  # a memoryview hands recvfrom_into its buffer cheaper than the ndarray does
         r = self._r
         sendto = self.sock.sendto
@@ -219,25 +218,32 @@ class LinkServer:
                 # signal's stop flag is checked above, the wake-up socket is drained by the next wait). After a
                 # miss the loop waits first for EARLY_PROBE exchanges, then tries again.
                 try:
-                    nbytes, addr = recv_into(rx)
+                    nbytes = recv_peer(rx)
                 except (BlockingIOError, InterruptedError):
                     early = -EARLY_PROBE
+                except ConnectionRefusedError:
+                    continue  # an ICMP for a state sent (the peer's port closed): as a lost reply
                 except OSError:
                     r["recv_errors"] += 1
                     continue
                 else:
-                    pending_send = on_datagram(nbytes, addr, pending_send, 1)
+                    pending_send = on_datagram(nbytes, self.peer, pending_send, 1)
                     continue
             if not wait_for(now, wait, spin, pending_send):
                 continue
             try:
-                nbytes, addr = recv_into(rx)
+                nbytes = recv_peer(rx)
             except (BlockingIOError, InterruptedError):
+                got = read_bound(rx)  # not the peer's socket that is readable
+                if got is not None:
+                    pending_send = on_datagram(*got, pending_send)
+                continue
+            except ConnectionRefusedError:
                 continue
             except OSError:
                 r["recv_errors"] += 1
                 continue
-            pending_send = on_datagram(nbytes, addr, pending_send)
+            pending_send = on_datagram(nbytes, self.peer, pending_send)
 
     def on_datagram(self, nbytes: int, addr: Any, pending_send: bool, early: int = 0) -> bool:
         """The datagram in ``hot.rx[:nbytes]`` (``early``: 1 if read before waiting for it); returns the new
@@ -245,7 +251,9 @@ class LinkServer:
         to the compiled exchange (``hot``); what it declines, and anything from another address, to the general
         path (``on_general``)."""
         if addr == self.peer:
-            code, deadline = self.hot.step(nbytes, _monotonic(), early)
+            sim = self.sim
+            code, deadline = hotpath.step(self._link, sim.arena, sim.int_state, sim.wind_block, sim.noise.block,
+                                          nbytes, _monotonic(), early)
             if code >= 0:
                 self._deadline_s = deadline
                 self._sent_by_step = deadline == deadline
@@ -280,6 +288,9 @@ class LinkServer:
                     self._event("peer back", "flight controller back")
                 self.exchange(t_us, controls, armed)
                 pending_send = True
+        backlog = self.peer_socket.backlog  # after a peer switch: what the peer's socket had queued
+        while backlog:
+            pending_send = self.on_general(*backlog.pop(0), pending_send)
         return pending_send
 
     def exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
@@ -296,7 +307,7 @@ class LinkServer:
         path's in the same form): the log area to the writer, the landed event, the state bytes (0: out of
         float32 range, raised as the reference encoding raises), the GPS fix, the duration."""
         if code & LOG_FULL:
-            self.flush_log()
+            self.events.flush()
         if code & LANDED_CHANGED:
             landed = self.landed = self.sim.landed
             self._event("landed" if landed else "lift-off", "landed" if landed else "lifted off")
@@ -306,16 +317,16 @@ class LinkServer:
         self.state_bytes = self._out_view[:n]
         self._state_length = n
         if code & GPS_DUE:  # the GPS divider: one fix every 1 / gps.rate_hz s of simulated time
-            self.flush_log()  # the fix's record goes after the records before it
+            self.events.flush()  # the fix's record goes after the records before it
             self.state_bytes = self.gps.append(self.state_bytes, t_us + self.period_us,  # type: ignore[union-attr]
                                                world=self.sim, record=self._r)
             self._state_length = -1
         if code & DONE:
             self.stopping = True
-
-    def flush_log(self) -> None:
-        """Hand the records packed in the log area to the log writer (before anything else is written to it)."""
-        self.events.flush()
+            # The other senders' datagrams queued so far are counted before the exit line, as if in one queue.
+            rx = memoryview(self.hot.rx)
+            while (got := self.peer_socket.read_bound(rx)) is not None:
+                self.on_datagram(*got, False)
 
     # --- rare paths ----------------------------------------------------------------------------------------
 
@@ -323,14 +334,14 @@ class LinkServer:
         ls = self.lockstep
         action = ls.on_timeout(now)
         if action & Timeout.PEER_LOST:
-            silent = ls.waiting_for(now)
-            self._event("peer lost", f"flight controller not responding for {silent:.1f} s")
+            self._event("peer lost", f"flight controller not responding for {ls.waiting_for(now):.1f} s")
         if action & Timeout.RESEND:
             self._send(self.state_bytes)
 
     def _switch_peer(self, addr: Any, *, resend: bool) -> None:
         old = self.peer
         self.peer = addr
+        self.peer_socket.connect(addr)
         self._r["peer_changes"] += 1
         self._event("peer changed", f"flight controller moved from {_fmt_addr(old)} to {_fmt_addr(addr)}")
         if resend:
@@ -350,10 +361,6 @@ class LinkServer:
     def counters(self) -> dict[str, int]:
         """Everything counted so far (the exit line prints these: ``simlink.link.events.counters``)."""
         return counters(lockstep=self.lockstep, parser=self.parser, record=self._r, case_t_us=self.sim.t_us)
-
-    def counters_line(self) -> str:
-        """One line: ``simlink: exchanges=N resends=N stale=N ...``."""
-        return "simlink: " + " ".join(f"{k}={v}" for k, v in self.counters().items())
 
 
 def _fmt_addr(addr: Any) -> str:
@@ -585,7 +592,7 @@ def main(argv: list[str] | None = None) -> int:
             for s, handler in previous.items():
                 signal.signal(s, handler)
             server.close()
-        print(server.counters_line(), file=err, flush=True)
+        print(counters_line(server.counters()), file=err, flush=True)
         return 0
     finally:
         if log is not None:
