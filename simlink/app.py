@@ -60,6 +60,10 @@ MAV_COMP_ID_IMU = 200
 _IDLE_WAIT_S = 1.0
 #: After a reply was not queued yet when simlink looked, this many exchanges wait for it first before looking again.
 EARLY_PROBE = 32
+#: The peer's datagrams (on their own socket, ``simlink.link.peer_socket``) read before the bound socket is read
+#: too, whether or not the poll woke for it: a peer that always answers at once never leaves its socket empty, and
+#: the other senders' datagrams would wait unread (and overflow unseen) while it flies.
+BOUND_EVERY = 64
 _monotonic = time.monotonic
 
 class LinkServer:
@@ -140,6 +144,7 @@ class LinkServer:
         try:
             if self._wait_for_peer():
                 self._serve()
+                self.peer_socket.drain(memoryview(self.hot.rx), self.on_datagram, False)  # before the exit line
         finally:
             self.events.flush()
 
@@ -169,19 +174,16 @@ class LinkServer:
         return False
 
     def _serve(self) -> None:
-        ls = self.lockstep
-        pacer = self.pacer
-        wait_for = self._poller.wait
-        spin_s = self.spin_s
-        monotonic = time.monotonic
+        ls, pacer, wait_for, spin_s, monotonic = self.lockstep, self.pacer, self._poller.wait, self.spin_s, _monotonic
         recv_peer = self.peer_socket.sock.recv_into  # the peer's datagrams, without their sender's address
-        read_bound = self.peer_socket.read_bound
+        drain = self.peer_socket.drain  # the other senders' datagrams, each with its sender
         rx = memoryview(self.hot.rx)  # a memoryview hands recvfrom_into its buffer cheaper than the ndarray does
         r = self._r
         sendto = self.sock.sendto
         on_datagram = self.on_datagram
         paced = pacer.speed > 0.0  # else Pacer.wait_s is always 0
         pending_send = True
+        fair = BOUND_EVERY  # peer datagrams until the bound socket is read whether or not the poll woke for it
         early = 1  # > 0: try to read the reply before waiting for it (see below)
         while not self.stopping:
             now = monotonic()
@@ -228,15 +230,16 @@ class LinkServer:
                     continue
                 else:
                     pending_send = on_datagram(nbytes, self.peer, pending_send, 1)
+                    fair -= 1
+                    if not fair:
+                        fair, pending_send = BOUND_EVERY, drain(rx, on_datagram, pending_send)
                     continue
             if not wait_for(now, wait, spin, pending_send):
                 continue
             try:
                 nbytes = recv_peer(rx)
             except (BlockingIOError, InterruptedError):
-                got = read_bound(rx)  # not the peer's socket that is readable
-                if got is not None:
-                    pending_send = on_datagram(*got, pending_send)
+                pending_send = drain(rx, on_datagram, pending_send)  # not the peer's socket that is readable
                 continue
             except ConnectionRefusedError:
                 continue
@@ -244,6 +247,9 @@ class LinkServer:
                 r["recv_errors"] += 1
                 continue
             pending_send = on_datagram(nbytes, self.peer, pending_send)
+            fair -= 1
+            if not fair:
+                fair, pending_send = BOUND_EVERY, drain(rx, on_datagram, pending_send)
 
     def on_datagram(self, nbytes: int, addr: Any, pending_send: bool, early: int = 0) -> bool:
         """The datagram in ``hot.rx[:nbytes]`` (``early``: 1 if read before waiting for it); returns the new
@@ -323,10 +329,6 @@ class LinkServer:
             self._state_length = -1
         if code & DONE:
             self.stopping = True
-            # The other senders' datagrams queued so far are counted before the exit line, as if in one queue.
-            rx = memoryview(self.hot.rx)
-            while (got := self.peer_socket.read_bound(rx)) is not None:
-                self.on_datagram(*got, False)
 
     # --- rare paths ----------------------------------------------------------------------------------------
 

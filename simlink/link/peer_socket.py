@@ -18,6 +18,7 @@ end that never receives: every datagram is then read from the bound socket with 
 from __future__ import annotations
 
 import socket
+from collections.abc import Callable
 from typing import Any
 
 
@@ -85,3 +86,10 @@ class PeerSocket:
         self.sock.close()
         if self._idle is not None:
             self._idle.close()
+
+    def drain(self, rx: memoryview, handle: Callable[[int, Any, bool], bool], pending_send: bool) -> bool:
+        """Every datagram queued on the bound socket into ``rx``, each to ``handle(nbytes, sender, pending_send)``
+        (the other senders', as if in the peer's queue); returns the last ``pending_send``."""
+        while (got := self.read_bound(rx)) is not None:
+            pending_send = handle(*got, pending_send)
+        return pending_send

@@ -111,3 +111,30 @@ def test_the_poller_wakes_for_either_socket_and_both_at_once(link) -> None:
             assert peer.sock.recv(8) == b"b" and bound.recv(8) == b"a"
     finally:
         poller.close()
+
+
+def test_drain_hands_every_queued_strangers_datagram_with_its_sender_and_threads_the_flag(link) -> None:
+    bound, fc, other, peer, _record = link
+    here = bound.getsockname()
+    peer.connect(fc.getsockname())
+    for k in range(3):
+        other.sendto(f"stranger {k}".encode(), here)
+    fc.sendto(b"reply", here)  # on the peer's socket: not the drain's
+    _settle(bound)
+    deadline = time.monotonic() + 2.0  # loopback delivers at once; this only bounds the wait for all three
+    seen: list[tuple[bytes, object, bool]] = []
+    rx = memoryview(bytearray(64))
+
+    def handle(nbytes: int, sender: object, pending: bool) -> bool:
+        seen.append((bytes(rx[:nbytes]), sender, pending))
+        return not pending
+
+    pending = True
+    while len(seen) < 3 and time.monotonic() < deadline:
+        pending = peer.drain(rx, handle, pending)
+    assert [s[0] for s in seen] == [b"stranger 0", b"stranger 1", b"stranger 2"]
+    assert all(s[1] == other.getsockname() for s in seen)
+    assert [s[2] for s in seen] == [True, False, True] and pending is False
+    assert peer.drain(rx, handle, pending) is False and len(seen) == 3  # nothing left: the flag comes back as given
+    buf = bytearray(64)
+    assert bytes(buf[:peer.sock.recv_into(buf)]) == b"reply"
