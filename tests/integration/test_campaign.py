@@ -218,6 +218,7 @@ def test_local_pool_worker_killed_mid_campaign_costs_only_its_chunk(tmp_path, ca
     out = tmp_path / "out"
     store = CampaignDir(out)
     killed = {}
+    before = {p.pid for p in psutil.Process().children()}  # this pytest process's own (its SITL zygote, say)
 
     def kill_a_pool_worker() -> None:
         deadline = time.monotonic() + 60.0
@@ -225,7 +226,8 @@ def test_local_pool_worker_killed_mid_campaign_costs_only_its_chunk(tmp_path, ca
             if time.monotonic() > deadline:
                 return
             time.sleep(0.02)
-        workers = [p for p in psutil.Process().children() if "resource_tracker" not in " ".join(p.cmdline())]
+        workers = [p for p in psutil.Process().children()
+                   if p.pid not in before and "resource_tracker" not in " ".join(p.cmdline())]
         killed["parts_before"] = len(store.part_files())
         killed["pid"] = workers[0].pid
         os.kill(workers[0].pid, signal.SIGKILL)
