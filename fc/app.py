@@ -7,7 +7,7 @@ liveness and I/O pacing and handed to the core where its PX4-like double-clock l
 the vehicle does runs on the simulated time of the plant's states (docs/sitl.md):
 
 - plant-port datagrams go to ``fc.plantside.PlantSide``: the lockstep's end (the compiled exchange,
-  ``fc.exchange``, and the general path for what it returns on), SIM_OF_WAIT, the plant link's liveness;
+  ``fc.exchange``, and the core's tick for what it returns on), SIM_OF_WAIT, the plant link's liveness;
 - the periodic work on simulated time (CASE_T0, the core's checks, telemetry, status records) is
   ``fc.periodic.Periodic``;
 - what the GCS links decode goes to the core (``Vehicle.handle``) or to the process's own services
@@ -111,11 +111,7 @@ class FlightController:
     ``run`` until ``stop`` (safe from a signal handler); then ``close``."""
 
     def __init__(self, config: FcConfig, opts: Options, *, err: TextIO = sys.stderr,
-                 wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None,
-                 fast_path: bool = True) -> None:
-        """``fast_path``: take the exchanges through the compiled exchange (``fc.exchange``) and build a due
-        time's telemetry once for the unsigned links (``assembly.stream_frames``); False: every exchange takes
-        the general path and every link's frames are built (the reference the tests hold the fast path to)."""
+                 wall_clock: Callable[[], float] = time.monotonic, params: ParamStore | None = None) -> None:
         self.opts = opts
         self._wall = wall_clock
         self.vehicle = v = Vehicle(config, param_store=params, home=opts.home)
@@ -141,8 +137,7 @@ class FlightController:
         mark("fc:links")
         self.links = (self.gcs, self.api)
         self.out = Outputs(v, self.links, self.log, wall=wall_clock, quiet=opts.quiet, err=err)
-        fast = fast_path
-        self.periodic = Periodic(v, self.links, self.out, self.log, wall=wall_clock, shared_frames=fast)
+        self.periodic = Periodic(v, self.links, self.out, self.log, wall=wall_clock)
         self.streams = self.periodic.streams
         self.services = GcsServices(v, self.links, self.streams, self.out, signing=sign,
                                     setup_signing=opts.setup_signing, params_path=opts.params_path,
@@ -160,22 +155,21 @@ class FlightController:
         self.handlers: dict[type, Callable[[GcsLink, Any], None]] = {LogRequest: self.log_download.handle}
         self.paced: list[Any] = [self.param_server, self.log_download]
         self.plant_side = PlantSide(v, self.plant, self.out, self.periodic, self.log, wall=wall_clock,
-                                    fast_path=fast, may_spin=opts.cpu is None)
+                                    may_spin=opts.cpu is None)
         # MAV_CMD_INJECT_FAILURE (fc.failure_injection): the battery and the links here, the sensors in simlink.
         self.failures = FailureInjection(params=v.params, battery=v.battery, links=self.links,
                                          has_gps=lambda: v.gps is not None, plant_up=lambda: v.plant_up,
                                          send_plant=self.plant.send, encoder=self.plant.outbox.encoder,
                                          emit=self.out.emit)
         self.plant_side.on_command_ack = self.failures.on_plant_ack
-        if fast:
-            mark("fc:verified:exchange")
+        mark("fc:verified:exchange")
         self._next_housekeeping = 0.0
         self.plant_early_reads = 0  # plant datagrams read without a poll (run: PLANT_BURST)
         self._stop = False
 
     @property
     def fast_exchanges(self) -> int:
-        """Exchanges the compiled exchange took (the rest took the general path)."""
+        """States the compiled exchange ticked alone (the rest the core ticked)."""
         return self.plant_side.fast_exchanges
 
     # ---- lifecycle -----------------------------------------------------------------------------------------

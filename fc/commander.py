@@ -178,9 +178,11 @@ def _as_int(value: float) -> int | None:
 
 class Commander:
     """Armed state and mode. ``command`` dispatches COMMAND_LONG / COMMAND_INT; the rest are the operations.
-    ``record``: the record (``fc.state``) whose ``cmd_armed`` is the armed state (a fresh one if None)."""
+    ``record``: the record (``fc.state``) whose ``cmd_armed`` and ``main_mode`` are the armed state and the main
+    mode (a fresh one if None)."""
 
     armed = field("cmd_armed")
+    main_mode = field("main_mode")  # (the compiled exchange reads it: SIM_OF_WAIT holds OFFBOARD's states)
 
     def __init__(self, mode: tuple[int, int] = BOOT_MODE, *, record: np.ndarray | None = None) -> None:
         self.record = record if record is not None else new_state()

@@ -1,25 +1,30 @@
-"""fc's one exchange: simlink's state datagram in, the reply datagram and the ``/fc/tick`` record out, in one
-compiled call (numba) over the vehicle's record (``fc.state.STATE``).
+"""fc's one exchange: every state datagram from simlink in, the reply datagram and the ``/fc/tick`` record out,
+in one compiled call (numba) over the vehicle's record (``fc.state.STATE``).
 
 The per-exchange state lives once, in that record: the lockstep's last time, reply length and sequence number,
 the due time of the periodic work, the cascade's dividers, the land detector, the setpoint store's ring, the
-tick's setpoint, the counters. ``Vehicle``, ``Commander``, ``LandDetector``, ``SetpointStore``, the dividers and
-``fc.plantside.PlantSide`` are typed views of it, so nothing is loaded or synced around a call: a command, a mode
-change, a parameter or a setpoint writes through the views, and :func:`exchange` reads the record's flags to
-know what it cannot take. It takes every state that is the same work each time (disarmed; armed and airborne
-in a hold or on an OFFBOARD position stream): check the datagram, decode ODOMETRY, convert NED to the paper
-frame, check it is finite, the setpoint (the hold's, or the store's samples promoted, interpolated or
-propagated), the cascade's due loops, the land detector, HIL_ACTUATOR_CONTROLS and the log record. On anything
-else (no state answered yet, arming or disarming, a task whose reference Python computes, the ground, an
-attitude target, a velocity or acceleration sample, SIM_OF_WAIT, a repeated, stale or restarted time, a damaged,
-longer or GPS-bearing datagram, a non-finite state) it returns :data:`DECLINED` before changing anything, and
-``PlantSide.general`` takes the datagram (``fc.mavlink.fastplant``, ``Vehicle.on_state``), answering with this
-module's framing (:func:`frame_reply`, :func:`tick_record`).
+tick's setpoint, the state taken last, the counters. ``Vehicle``, ``Commander``, ``LandDetector``,
+``SetpointStore``, the dividers, ``PlantLink``'s counters and ``fc.plantside.PlantSide`` are typed views of it,
+so nothing is loaded or synced around a call: a command, a mode change, a parameter or a setpoint writes
+through the views, and :func:`exchange` reads the record's flags.
+
+Every state datagram goes through it: the datagram checked (plantlink's checks: one plain HIL_SENSOR +
+ODOMETRY datagram; or, ``lone``, an ODOMETRY frame the parser found in another), its time classified against
+the last answered (``fc.mavlink.plant.classify``: a repeat, a stale state, a restart), SIM_OF_WAIT's hold, ODOMETRY
+decoded and converted to the paper frame (``frames.paper_state_from_ned``), checked finite, and the state kept
+in the record (``meas``, ``odo``). Where the record says the vehicle flies what this function computes (disarmed;
+armed and airborne in a hold or on an OFFBOARD position stream) it runs the tick: the setpoint (the hold's, or
+the store's samples promoted, interpolated or propagated), the cascade's due loops, the land detector,
+HIL_ACTUATOR_CONTROLS and the log record. Otherwise (the first state, the link coming up, arming or disarming, a
+task whose reference Python computes, the ground, an attitude target, a velocity or acceleration sample,
+commander outcomes waiting) it returns :data:`GENERAL` with the state in the record, and the shell runs the
+core's tick (``Vehicle.on_state``) on it, through this module's tick, reply framing and record
+(:func:`control_tick`, :func:`frame_reply`, :func:`tick_record`).
 
 The equations are not copied: the frame conversion is ``sitl_common.frames.paper_state_from_ned``, the cascade
 ``fc.control.kernel.tick``, the land detector ``fc.commander.land_step``, the dividers
 ``fc.scheduler.next_due_us``, the store's promotion ``fc.setpoint.due_promotions`` / ``promote``, its
-interpolation and propagation ``interpolate_core`` / ``propagate_core``: the very functions the general path
+interpolation and propagation ``interpolate_core`` / ``propagate_core``: the very functions the rest of fc
 runs (``register_jitable``: plain Python from Python, compiled in). :func:`warm_up` checks at start-up that the
 compiled kernel is today's source (numba keys its cache on this file only).
 
@@ -27,7 +32,8 @@ Arguments: ``u8`` (the arena, ``new_arena``: the received datagram, ``n`` its le
 ``U8_OUT``; scratch; the packed log record at ``U8_LOG``), ``c`` (the cascade's arrays, ``Cascade.arrays``),
 ``state`` (the vehicle's record). The return value is ``t_us << 12 | reply_len << 4 | flags`` (``ARMED``,
 ``LOGGED``: a record is at ``U8_LOG``, ``DUE``: t reached the record's ``due_us``, the periodic work is due;
-``LANDED_NOW``: the land detector just said LANDED), or :data:`DECLINED` (-1).
+``LANDED_NOW``: the land detector just said LANDED) when it answered with its own tick, else one of the
+negative codes (:data:`PARSE` .. :data:`GENERAL`) for the shell.
 """
 
 from __future__ import annotations
@@ -40,13 +46,13 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from fc.commander import AIRBORNE, LANDED, land_step
+from fc.commander import AIRBORNE, LANDED, MainMode, land_step
 from fc.control import kernel as ck
 from fc.log import TICK_FORMAT
+from fc.mavlink.plant import REPEAT, RESTART, STALE, classify
 from fc.scheduler import next_due_us
 from fc.setpoint import due_promotions, interpolate_core, promote, propagate_core
 from fc.state import (
-    KEEP_BYTES,
     RING,
     SLOT_FULL,
     SLOT_HAS_RATE,
@@ -82,8 +88,6 @@ U8_LOG = U8_F32 + 64  # the /fc/tick record as the log writer's pipe carries it 
 LOG_RECORD_BYTES = RECORD_HEAD_BYTES + 8 * TICK_WIDTH  # the log writer's R header, then the values as float64
 U8_REC = (U8_LOG + LOG_RECORD_BYTES + 7) // 8 * 8  # the /fc/tick record's TICK_WIDTH values (float64)
 U8_SIZE = U8_REC + 8 * TICK_WIDTH
-if KEEP_BYTES < 2 * 12 + plantlink.SENSOR_SIZE + plantlink.ODOMETRY_SIZE:
-    raise ImportError("fc.exchange: fc.state.KEEP_BYTES does not hold a state datagram")
 
 # ---- c (float64): the cascade's arrays, end to end (fc.control.cascade.Cascade.arrays) ---------------------
 C_S = 0
@@ -95,9 +99,19 @@ ARMED = 1
 LOGGED = 2
 DUE = 4
 LANDED_NOW = 8
-DECLINED = -1
-#: Times at or beyond this (us, ~35 years) are declined: the return value packs t_us << 12 in an int64.
+#: What the exchange returns when it did not answer with its own tick (negative: the shell's part).
+PARSE = -1  # not one plain state datagram (nor, ``lone``, an ODOMETRY frame): the parser's (damaged, GPS, ...)
+AGAIN = -2  # a repeated state: resend the cached reply (counted)
+OLD = -3  # a stale state: ignored (counted)
+RESTARTED = -4  # simlink restarted (its time went far back): a new time base, then the state again
+HOLD = -5  # SIM_OF_WAIT: the stream's samples do not reach the state's time yet
+BAD = -6  # not a finite state, or a time at or beyond T_MAX_US (counted)
+GENERAL = -7  # the state decoded into the record (``meas``, ``odo``), for Python's tick (fc.plantside)
+#: Times at or beyond this (us, ~35 years) are bad states: the return value packs t_us << 12 in an int64.
 T_MAX_US = 1 << 50
+#: ODOMETRY's ``quality`` (int8) in its payload.
+ODOMETRY_QUALITY_AT = plantlink.ODOMETRY_SIZE - 1
+OFFBOARD_MAIN = int(MainMode.OFFBOARD)
 
 register_jitable(frames.paper_state_from_ned)
 register_jitable(land_step)
@@ -106,6 +120,7 @@ register_jitable(propagate_core)
 register_jitable(interpolate_core)
 register_jitable(due_promotions)
 register_jitable(promote)
+register_jitable(classify)
 
 
 for _fn in (frame_crc, plantlink.frame_into, plantlink.state_frames, plantlink.state_crcs_ok, put_record_head):
@@ -178,7 +193,7 @@ def _tick_record(u8, r, c, t, armed):
 
 @numba.njit(cache=True)
 def tick_record(u8: np.ndarray, state: np.ndarray, c: np.ndarray, t_us: int, armed: bool) -> None:
-    """The general path's ``/fc/tick`` record: :func:`_tick_record`, the exchange's own (one implementation)."""
+    """The core's tick's ``/fc/tick`` record (``fc.plantside``): :func:`_tick_record`, the exchange's own."""
     _tick_record(u8, state[0], c, t_us, armed)
 
 
@@ -218,7 +233,7 @@ def _tick(r, c, t, case_t, override, thrust, phi_d, theta_d):
 @numba.njit(cache=True)
 def control_tick(state: np.ndarray, c: np.ndarray, t_us: int, case_t_us: int, override: bool, thrust: float,
                  phi_d: float, theta_d: float) -> bool:
-    """The general path's armed tick (``Vehicle.on_state``): :func:`_tick`, the exchange's own."""
+    """The core's armed tick (``Vehicle.on_state``): :func:`_tick`, the exchange's own."""
     return _tick(state[0], c, t_us, case_t_us, override, thrust, phi_d, theta_d)
 
 
@@ -254,32 +269,23 @@ def _frame_reply(u8, r, c, t, c0, c1, c2, c3, armed):
 @numba.njit(cache=True)
 def frame_reply(u8: np.ndarray, state: np.ndarray, c: np.ndarray, t_us: int, c0: float, c1: float, c2: float,
                 c3: float, armed: bool) -> int:
-    """The general path's reply: :func:`_frame_reply`, the exchange's own framing (one implementation)."""
+    """The core's tick's reply (``fc.plantside``): :func:`_frame_reply`, the exchange's own framing."""
     return _frame_reply(u8, state[0], c, t_us, c0, c1, c2, c3, armed)
 
 
 def _exchange(u8, n, c, state):
     r = state[0]
-    # ---- what the core's state leaves to the general path (nothing is changed before a return) -------------
-    if r["last_t"] < 0 or not r["plant_up"] or r["held"] or r["pending"]:
-        return DECLINED  # no state answered yet (or a new time base), the link down, a state held, outcomes due
-    armed = r["cmd_armed"]
-    if armed != r["armed"]:
-        return DECLINED  # arming or disarming: the general path's tick
-    kind = r["task"]
-    if armed:
-        if r["t_arm"] < 0 or kind == TASK_GENERAL or r["override"] or r["land_state"] != AIRBORNE:
-            return DECLINED  # a reference only Python computes; on the ground the observers are reset each tick
-        if min(r["pos_next"], r["att_next"], r["obs_next"]) < 0:
-            return DECLINED  # a loop's phase is not set (the first tick after arming or a reconfiguration)
-        if kind == TASK_OFFBOARD and (r["attitude_active"] or r["sp_count"] == 0):
-            return DECLINED
-    crc_table = _CRC
     data = u8
-    # ---- the datagram: plantlink's checks (fastplant's, in its order) ----------------------------------
-    e1 = plantlink.state_frames(data, n)
-    if e1 < 0 or not plantlink.state_crcs_ok(data, e1, n, crc_table):
-        return DECLINED
+    # ---- the datagram: one plain state datagram (plantlink's checks), or an ODOMETRY frame the parser found ----
+    if r["lone"]:
+        e1 = 0
+        if n < 12 or data[7] != plantlink.ODOMETRY_ID0 or data[8] != plantlink.ODOMETRY_ID1 \
+                or data[9] != plantlink.ODOMETRY_ID2:
+            return PARSE
+    else:
+        e1 = plantlink.state_frames(data, n)
+        if e1 < 0 or not plantlink.state_crcs_ok(data, e1, n, _CRC):
+            return PARSE
     l2 = int(data[e1 + 1])
     # ---- ODOMETRY's fields (a truncated payload reads as zeros) -----------------------------------------
     p0 = e1 + 10
@@ -288,16 +294,30 @@ def _exchange(u8, n, c, state):
     raw = u8[U8_SCRATCH:U8_SCRATCH + 64]
     t_u = raw[0:8].view(np.uint64)[0]
     if t_u >= T_MAX_US:
-        return DECLINED
+        r["bad_state"] += 1
+        return BAD
     t = int(t_u)
-    if t <= r["last_t"]:
-        return DECLINED  # a repeat, stale or restart: the shell's lockstep logic
-    if armed and kind == TASK_OFFBOARD and r["of_wait"] and not r["wait_suspended"] and r["newest_stamp"] <= t:
-        return DECLINED  # SIM_OF_WAIT: the shell holds this state
+    r["t_in"] = t
+    # ---- the lockstep: a repeat is answered from the cache, a stale state ignored, a restart the shell's ------
+    kind = classify(t, r["last_t"])
+    if kind == REPEAT:
+        r["repeats"] += 1
+        return AGAIN
+    if kind == STALE:
+        r["stale"] += 1
+        return OLD
+    if kind == RESTART:
+        return RESTARTED
+    armed = r["cmd_armed"]
+    if r["of_wait"] and armed and r["t_arm"] >= 0 and not r["wait_suspended"] and r["main_mode"] == OFFBOARD_MAIN \
+            and not r["attitude_active"] and r["newest_stamp"] <= t:
+        return HOLD  # SIM_OF_WAIT: the stream's samples do not reach t yet (Vehicle.stream_behind)
+    # ---- the state: NED to the paper frame, finite ----------------------------------------------------------
     f = raw[8:64].view(np.float32)
     for k in range(13):
         if not math.isfinite(f[k]):
-            return DECLINED
+            r["bad_state"] += 1
+            return BAD
     d = np.float64  # (numba's float() of a float32 stays float32)
     pos, vel, att, rates = frames.paper_state_from_ned(
         d(f[0]), d(f[1]), d(f[2]), (d(f[3]), d(f[4]), d(f[5]), d(f[6])), d(f[7]), d(f[8]), d(f[9]), d(f[10]),
@@ -305,36 +325,50 @@ def _exchange(u8, n, c, state):
     total = (0.0 + pos[0] + pos[1] + pos[2]) + (0.0 + vel[0] + vel[1] + vel[2]) \
         + (0.0 + att[0] + att[1] + att[2]) + (0.0 + rates[0] + rates[1] + rates[2])
     if not math.isfinite(total):
-        return DECLINED  # bad_state: the general path counts it
-    ticking = False
-    case_t = 0
-    k_sp = 0
-    i_sp = 0
-    if armed:
-        case_t = t - r["t_arm"]
-        ticking = case_t >= min(r["pos_next"], r["att_next"], r["obs_next"])
-        if ticking and kind == TASK_OFFBOARD:
-            k_sp = due_promotions(r, t)  # SetpointStore._select: queued samples due at t become the latest
-            i_sp = (r["sp_head"] + k_sp) % RING
-            v = r["ring"][i_sp]
-            if v[0] != v[0] or v[1] != v[1] or v[2] != v[2] or (
-                    r["ring_flags"][i_sp] & (SLOT_HAS_YAW | SLOT_HAS_RATE) == SLOT_HAS_RATE):
-                return DECLINED  # a velocity or acceleration axis, an integrated yaw: the store's general path
-    # ---- accepted: from here on the exchange is this path's ---------------------------------------------
+        r["bad_state"] += 1
+        return BAD
     m = r["meas"]
     for i in range(3):
         m[i] = pos[i]
         m[3 + i] = vel[i]
         m[6 + i] = att[i]
         m[9 + i] = rates[i]
-    keep = r["keep"]
-    for k in range(n):
-        keep[k] = data[k]
-    r["keep_len"] = n
+    odo = r["odo"]
+    for k in range(13):
+        odo[k] = f[k]
+    r["odo_quality"] = np.int8(data[p0 + ODOMETRY_QUALITY_AT]) if l2 > ODOMETRY_QUALITY_AT else 0
+    r["kept_t"] = t
     r["kept"] = True
+    r["states"] += 1
+    # ---- what the core's state leaves to Python's tick (the state is the record's: ``meas``, ``odo``) -------
+    if not r["plant_up"] or r["last_t"] < 0 or r["pending"]:
+        return GENERAL  # the link coming up, the first state (or a new time base), commander outcomes due
+    if armed != r["armed"]:
+        return GENERAL  # arming or disarming
+    task = r["task"]
+    case_t = 0
+    k_sp = 0
+    i_sp = 0
+    ticking = False
+    if armed:
+        if r["t_arm"] < 0 or task == TASK_GENERAL or r["override"] or r["land_state"] != AIRBORNE:
+            return GENERAL  # a reference only Python computes; on the ground the observers are reset each tick
+        if min(r["pos_next"], r["att_next"], r["obs_next"]) < 0:
+            return GENERAL  # a loop's phase is not set (the first tick after arming or a reconfiguration)
+        if task == TASK_OFFBOARD and (r["attitude_active"] or r["sp_count"] == 0):
+            return GENERAL
+        case_t = t - r["t_arm"]
+        ticking = case_t >= min(r["pos_next"], r["att_next"], r["obs_next"])
+        if ticking and task == TASK_OFFBOARD:
+            k_sp = due_promotions(r, t)  # SetpointStore._select: queued samples due at t become the latest
+            i_sp = (r["sp_head"] + k_sp) % RING
+            v = r["ring"][i_sp]
+            if v[0] != v[0] or v[1] != v[1] or v[2] != v[2] or (
+                    r["ring_flags"][i_sp] & (SLOT_HAS_YAW | SLOT_HAS_RATE) == SLOT_HAS_RATE):
+                return GENERAL  # a velocity or acceleration axis, an integrated yaw: the store's Python
+    # ---- the tick: from here on the exchange is this function's ---------------------------------------------
     r["t_now"] = t
     r["last_t"] = t
-    r["states"] += 1
     r["fast"] += 1
     s = c[C_S:C_P]
     io = c[C_IO:C_SIZE]
@@ -343,7 +377,7 @@ def _exchange(u8, n, c, state):
     if armed:
         flags |= ARMED
         if ticking:
-            if kind == TASK_OFFBOARD:
+            if task == TASK_OFFBOARD:
                 promote(r, k_sp)
                 o = _offboard_setpoint(r, t, i_sp)
                 for k in range(11):
@@ -360,6 +394,7 @@ def _exchange(u8, n, c, state):
             r["ticked"] = False
         c0, c1, c2, c3 = s[ck.S_CTRL], s[ck.S_CTRL + 1], s[ck.S_CTRL + 2], s[ck.S_CTRL + 3]
     else:
+        r["ticked"] = True
         flags |= LOGGED
         c0 = c1 = c2 = c3 = 0.0
     length = _frame_reply(u8, r, c, t, c0, c1, c2, c3, armed)
@@ -484,6 +519,21 @@ def _probe(fn: Callable[..., int]) -> list[np.ndarray]:
         st = (0.1 * k, -0.2, 1.0 + 0.01 * k, 0.05, -0.03, 0.4, 0.01, 0.002 * k, -0.01, 0.02, 0.0, -0.1)
         gram = plantlink.encode_state(enc, time_usec=t if k != 8 else 3000, state=st, accel_enu=(0.1, 0.0, 0.2),
                                       gravity_mps2=9.81)
+        u8[:len(gram)] = np.frombuffer(gram, dtype=np.uint8)
+        codes.append(fn(u8, len(gram), c, state))
+    # The other classes: a repeat, a restart, a non-finite state, a lone ODOMETRY frame, SIM_OF_WAIT's hold.
+    st = (0.0,) * 12
+    grams = [plantlink.encode_state(enc, time_usec=t, state=st, accel_enu=(0.0, 0.0, 0.0), gravity_mps2=9.81)
+             for t in (16000, 0, 20000, 22000, 24000)]
+    grams[2] = plantlink.encode_state(enc, time_usec=20000, state=(math.nan,) * 12, accel_enu=(0.0, 0.0, 0.0),
+                                      gravity_mps2=9.81)
+    grams[3] = grams[3][12 + grams[3][1]:]
+    for k, gram in enumerate(grams):
+        r["lone"] = k == 3
+        if k == 4:
+            r["cmd_armed"] = r["of_wait"] = True
+            r["main_mode"] = OFFBOARD_MAIN
+            r["newest_stamp"] = 24000
         u8[:len(gram)] = np.frombuffer(gram, dtype=np.uint8)
         codes.append(fn(u8, len(gram), c, state))
     flat = state.view(np.uint8)

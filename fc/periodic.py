@@ -21,13 +21,13 @@ CASE_T0_NAME = "CASE_T0"
 
 
 class Periodic:
-    """The periodic work of fc (module docstring); ``shared_frames``: a due time's telemetry is built once for
-    the unsigned links (``assembly.stream_frames``), else per link."""
+    """The periodic work of fc (module docstring): a due time's telemetry is built once for the unsigned links
+    (``assembly.stream_frames``)."""
 
     due_us = field("due_us")  # the earliest time anything periodic is due: nothing to check before it
 
     def __init__(self, vehicle: Vehicle, links: Sequence[GcsLink], out: Outputs, log: FcLog | None, *,
-                 wall: Callable[[], float], shared_frames: bool = True) -> None:
+                 wall: Callable[[], float]) -> None:
         self.vehicle = vehicle
         self.record = vehicle.record
         self.views = vehicle.views
@@ -35,7 +35,6 @@ class Periodic:
         self.out = out
         self.log = log
         self.wall = wall
-        self.shared_frames = shared_frames
         self.streams = {"gcs": Streams(GCS_RATES_HZ), "api": Streams(API_RATES_HZ)}
         self.case_div = Divider(CASE_T0_HZ)
         self.status_div = Divider(STATUS_CHECK_HZ)  # the /fc/status records: the snapshot looked at this rate
@@ -86,7 +85,7 @@ class Periodic:
                 due_us = nxt
         links = self.links
         status = None  # one snapshot for every due stream of every link, and for the log's status record
-        shared = {} if self.shared_frames else None  # the frames of one link re-sequenced for the next (assembly)
+        shared: dict[int, bytes] = {}  # the frames of one link re-sequenced for the next (assembly)
         for link in links:
             streams = self.streams[link.name]
             due = streams.due(t)

@@ -1,28 +1,29 @@
 """fc's end of the lockstep with simlink (docs/sitl.md): each plant-port datagram to its answer.
 
-Every state datagram goes to the one exchange, ``fc.exchange.exchange``, over the vehicle's record
-(``fc.state``): it checks and decodes the state, runs the setpoint, the cascade's due loops and the land
-detector, frames HIL_ACTUATOR_CONTROLS(t) and the ``/fc/tick`` record, and returns the flags of what the shell
-does next (send the reply, log the record, the periodic work is due, the vehicle just landed). What the record
-says the exchange cannot take (no state answered yet, arming or disarming, a task whose reference Python
-computes, the ground, an attitude target, a sample that is not a position, SIM_OF_WAIT holding the state, a
-repeated, stale or restarted time, a damaged, foreign or GPS-bearing datagram, a non-finite state) it returns on
-with nothing changed, and :meth:`PlantSide.general` takes the datagram: the parser, the lockstep's
-classification, the core's tick (``Vehicle.on_state``), the same reply framing (``fc.exchange.frame_reply``).
-Either way the lockstep's state (last time answered, the reply's bytes, the sequence number, the counters) is
-the record's.
+Every state goes through the one exchange, ``fc.exchange.exchange``, over the vehicle's record (``fc.state``):
+it checks and decodes the datagram, classifies it (a repeat answered from the cache, a stale or non-finite
+state counted and dropped, a restart, a state SIM_OF_WAIT holds), and where the record says the vehicle flies
+what the exchange computes (disarmed; a hold or an OFFBOARD position stream, airborne) runs the setpoint, the
+cascade's due loops and the land detector, frames HIL_ACTUATOR_CONTROLS(t) and the ``/fc/tick`` record, and
+returns the flags of what the shell does next (send the reply, log the record, the periodic work is due, the
+vehicle just landed). A state whose tick needs Python (the first one, arming or disarming, a task whose
+reference Python computes, the ground, an attitude target, a sample that is not a position, the link coming
+up, commander outcomes waiting) it leaves decoded in the record (``GENERAL``), and :meth:`PlantSide.tick` runs
+the core's tick (``Vehicle.on_state``: the navigator's reference, then the exchange's own tick, reply framing
+and log record, ``control_tick``, ``frame_reply``, ``tick_record``). What is not one plain state datagram goes
+to the parser (:meth:`PlantSide.parse`: HIL_GPS, simlink's COMMAND_ACK, damage counted); an ODOMETRY frame it
+finds goes back to the exchange (``lone``). Either way the lockstep's state (last time answered, the reply's
+bytes, the sequence number, the counters) is the record's.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
-from typing import Any
 
 from fc import exchange as fx
 from fc.log import FcLog
 from fc.mavlink.link import RECV_BYTES, Address
-from fc.mavlink.plant import REPEAT, RESTART, PlantLink, classify
+from fc.mavlink.plant import PlantLink
 from fc.outputs import Outputs
 from fc.periodic import Periodic
 from fc.state import field, views
@@ -42,8 +43,7 @@ _EVENTS = fx.LANDED_NOW | fx.DUE
 
 
 class PlantSide:
-    """The plant link's exchanges (module docstring). ``fast_path`` False: every datagram the general way (the
-    reference the tests hold the compiled exchange to); ``may_spin``: busy-poll after a reply (not when pinned to
+    """The plant link's exchanges (module docstring). ``may_spin``: busy-poll after a reply (not when pinned to
     a CPU shared with simlink)."""
 
     last_t = field("last_t", optional=True)
@@ -52,7 +52,7 @@ class PlantSide:
     wait_suspended = field("wait_suspended")
 
     def __init__(self, vehicle: Vehicle, plant: PlantLink, out: Outputs, periodic: Periodic, log: FcLog | None, *,
-                 wall: Callable[[], float], fast_path: bool = True, may_spin: bool = True) -> None:
+                 wall: Callable[[], float], may_spin: bool = True) -> None:
         self.vehicle = vehicle
         self.record = r = vehicle.record
         self.views = views(r)
@@ -61,11 +61,10 @@ class PlantSide:
         self.periodic = periodic
         self.log = log
         self.wall = wall
-        self.fast_path = fast_path
         self.may_spin = may_spin
         #: simlink's COMMAND_ACK of a forwarded failure (fc.failure_injection): (command, result, request id)
         self.on_command_ack: Callable[..., None] | None = None
-        fx.warm_up()  # (the general path frames its replies and records with the exchange's functions too)
+        fx.warm_up()
         self.u8 = fx.new_arena()
         assert fx.U8_DATA_BYTES == RECV_BYTES
         self.data = self.u8[fx.U8_DATA:fx.U8_DATA + RECV_BYTES]  # every plant datagram is received into this
@@ -75,6 +74,7 @@ class PlantSide:
         self._log_packed = log.tick_packed if log is not None else None
         self._sim = plant.sim
         self._send = plant.send
+        self._lone = self.views["lone"]
         r["system_id"] = plant.outbox.encoder.system_id
         r["component_id"] = plant.outbox.encoder.component_id
         if log is not None:
@@ -87,14 +87,15 @@ class PlantSide:
         self._fast_plant = False
         self._replied_wall = -1.0
         self._warned_foreign = False
-        # SIM_OF_WAIT: the plant state held until the setpoint stream covers its time, and since when (wall).
-        self.held: Any = None
+        # SIM_OF_WAIT: the plant state held (its bytes, whether a lone ODOMETRY frame, its time) until the setpoint
+        # stream covers its time, and since when (wall).
+        self.held: tuple[bytes, bool, int] | None = None
         self.held_since = 0.0
         self.held_states = 0
 
     @property
     def fast_exchanges(self) -> int:
-        """States the compiled exchange took (the rest took the general path)."""
+        """States the compiled exchange ticked alone (the rest took the core's tick)."""
         return self.views["fast"].item(0)
 
     @property
@@ -112,46 +113,77 @@ class PlantSide:
 
     def received(self, nbytes: int, addr: Address) -> None:
         """A plant-port datagram of ``nbytes`` in ``data``."""
-        if addr == self._sim and self.fast_path:
-            try:
-                ret = _exchange(self.u8, nbytes, self._c, self.record)
-            except ArithmeticError:  # the frame conversion divided by zero: the general path counts it
-                ret = -1
-            if ret >= 0:
-                now = self.last_state_wall = self.wall()
-                self._send(self._replies[(ret >> 4) & 0xFF])
-                if ret & _LOGGED and self._log_packed is not None:  # the record, packed for the log's pipe
-                    self._log_packed(self._record_bytes)
-                if ret & _EVENTS:
-                    if ret & fx.LANDED_NOW:
-                        self.vehicle.failsafe.landed_since = ret >> 12
-                    if ret & fx.DUE:
-                        self.periodic.run(ret >> 12, bool(ret & fx.ARMED))
-                if self.may_spin:
-                    self._fast_plant = now - self._replied_wall < SPIN_S
-                    now = self.wall()
-                    self.spin_until = now + SPIN_S if self._fast_plant else 0.0
-                    self._replied_wall = now
-                return
-        self.general(self.data[:nbytes].tobytes(), addr)
+        if addr != self._sim:
+            self.foreign(addr)
+            return
+        try:
+            ret = _exchange(self.u8, nbytes, self._c, self.record)
+        except ArithmeticError:  # the frame conversion divided by zero (a zero quaternion)
+            self.plant.bad_state += 1
+            return
+        if ret >= 0:
+            now = self.last_state_wall = self.wall()
+            self._send(self._replies[(ret >> 4) & 0xFF])
+            if ret & _LOGGED and self._log_packed is not None:  # the record, packed for the log's pipe
+                self._log_packed(self._record_bytes)
+            if ret & _EVENTS:
+                if ret & fx.LANDED_NOW:
+                    self.vehicle.failsafe.landed_since = ret >> 12
+                if ret & fx.DUE:
+                    self.periodic.run(ret >> 12, bool(ret & fx.ARMED))
+            if self.may_spin:
+                self._fast_plant = now - self._replied_wall < SPIN_S
+                now = self.wall()
+                self.spin_until = now + SPIN_S if self._fast_plant else 0.0
+                self._replied_wall = now
+            return
+        self.declined(ret, nbytes)
 
-    def general(self, data: bytes, addr: Address) -> None:
-        """A datagram the compiled exchange returned on: the parser and the lockstep's classification."""
+    def declined(self, ret: int, nbytes: int) -> None:
+        """What the exchange returned on (``ret``, fc.exchange's codes) for the datagram of ``nbytes`` in ``data``."""
+        if ret == fx.GENERAL:
+            self.state_seen()
+            self.tick()
+        elif ret == fx.AGAIN:
+            self._send(self.reply)
+            self.state_seen()
+        elif ret == fx.PARSE:
+            if not self._lone[0]:
+                self.parse(self.data[:nbytes].tobytes())
+        elif ret == fx.RESTARTED:
+            self._restart(self.views["t_in"].item(0))
+            self.received(nbytes, self._sim)
+        elif ret == fx.HOLD:
+            # SIM_OF_WAIT: the script's samples do not reach t yet; answer when they do (or when it is done),
+            # unless it has been silent for COM_OF_LOSS_T of wall time (then the failsafes take over as usual).
+            self.state_seen()
+            now = self.wall()
+            if self.held is None:
+                self.held_since = now
+                self.held_states += 1
+            if now - self.held_since < self.vehicle.params["COM_OF_LOSS_T"]:
+                self._hold((self.data[:nbytes].tobytes(), bool(self._lone[0]), self.views["t_in"].item(0)))
+                return
+            self._hold(None)
+            self.wait_suspended = True  # until the next sample: a dead script must not make every tick wait
+            self.received(nbytes, self._sim)
+        # OLD, BAD: counted by the exchange, dropped
+
+    def foreign(self, addr: Address) -> None:
         plant = self.plant
-        if addr != plant.sim:
-            plant.foreign += 1
-            if not self._warned_foreign:
-                self._warned_foreign = True
-                self.out.say(f"fc: ignoring plant-port datagrams from {addr[0]}:{addr[1]} "
-                             f"(simlink is {plant.sim[0]}:{plant.sim[1]})")
-            return
-        fast = plant.reader.read(data)  # simlink's plain state datagram (fc.mavlink.fastplant); else the parser
-        if fast is not None:
-            self.on_state(fast[0], fast[1])
-            return
+        plant.foreign += 1
+        if not self._warned_foreign:
+            self._warned_foreign = True
+            self.out.say(f"fc: ignoring plant-port datagrams from {addr[0]}:{addr[1]} "
+                         f"(simlink is {plant.sim[0]}:{plant.sim[1]})")
+
+    def parse(self, data: bytes) -> None:
+        """A datagram that is not one plain state datagram: the parser (its counters say what was wrong); each
+        ODOMETRY frame it finds goes to the exchange."""
+        plant = self.plant
         for frame in plant.parser.feed(data):
             if frame.msg_id == plantlink.ID_STATE:
-                self.on_state(frame)
+                self._again(frame.raw, lone=True)
             elif frame.msg_id == failures.ID_COMMAND_ACK and self.on_command_ack is not None:
                 self.on_command_ack(*failures.decode_fields(frame))  # type: ignore[misc]
             elif frame.msg_id == plantlink.ID_GPS:  # the world's GPS receiver (a few Hz): GPS_RAW_INT reports it
@@ -162,68 +194,43 @@ class PlantSide:
                 else:  # a duplicated or reordered datagram's fix: older than the one reported
                     plant.stale_gps += 1
 
-    def on_state(self, frame: Any, decoded: PlantState | None = None) -> None:
-        """A state frame (ODOMETRY); ``decoded``: its ``plantlink.decode_state``, if already made."""
-        plant = self.plant
-        t = frame.fields.time_usec
-        last = self.last_t
-        if last is not None and t <= last:
-            kind = classify(t, last)
-            if kind == REPEAT:
-                plant.repeats += 1
-                plant.send(self.reply)
-                self.state_seen()
-                return
-            if kind != RESTART:
-                plant.stale += 1
-                return
-            self._restart(t)
-        v = self.vehicle
-        if v.of_wait and v.t_arm is not None and not self.wait_suspended and v.stream_behind(t):
-            # SIM_OF_WAIT: the script's samples do not reach t yet; answer when they do (or when it is done),
-            # unless it has been silent for COM_OF_LOSS_T of wall time (then the failsafes take over as usual).
-            self.state_seen()
-            now = self.wall()
-            if self.held is None:
-                self.held_since = now
-                self.held_states += 1
-            if now - self.held_since < v.params["COM_OF_LOSS_T"]:
-                self._hold(frame)
-                return
-            self._hold(None)
-            self.wait_suspended = True  # until the next sample: a dead script must not make every tick wait
+    def _again(self, data: bytes, *, lone: bool) -> None:
+        """``data`` (a held state, an ODOMETRY frame the parser found) through the exchange."""
+        n = len(data)
+        self.data[:n] = memoryview(data)
+        self._lone[0] = lone
         try:
-            st = decoded if decoded is not None else plantlink.decode_state(frame)
-        except (ValueError, ZeroDivisionError, OverflowError):
-            plant.bad_state += 1
-            return
-        if not math.isfinite(sum(st.pos) + sum(st.vel) + sum(st.att) + sum(st.euler_rates)):
-            plant.bad_state += 1
-            return
-        self.state_seen()
-        plant.states += 1
-        odo = frame.fields
-        c0, c1, c2, c3 = v.on_state(t, st, odo)  # the core: the cascade at t (zero controls disarmed)
+            self.received(n, self._sim)
+        finally:
+            self._lone[0] = False
+
+    def tick(self) -> None:
+        """The core's tick of the state the exchange left in the record (``GENERAL``)."""
+        v = self.vehicle
+        st = v.st
+        assert st is not None
+        t = st.time_usec
+        c0, c1, c2, c3 = v.on_state(t, st, v.odo)  # the core: the cascade at t (zero controls disarmed)
         armed = v.armed
         self.last_t = t
         n = fx.frame_reply(self.u8, self.record, self._c, t, c0, c1, c2, c3, armed)
-        plant.send(self._replies[n])
+        self._send(self._replies[n])
         self._after_tick(t, st, armed)
         now = self.wall()
         self.spin_until = now + SPIN_S if self._fast_plant else 0.0
         self._replied_wall = now
 
-    def _hold(self, frame: Any) -> None:
-        self.held = frame
-        self.held_flag = frame is not None
+    def _hold(self, held: tuple[bytes, bool, int] | None) -> None:
+        self.held = held
+        self.held_flag = held is not None
 
     def release_held(self) -> None:
         """Answer the held state if nothing holds it any more (a sample arrived, SIM_OF_WAIT 0, a mode change)."""
-        frame = self.held
+        held = self.held
         v = self.vehicle
-        if frame is not None and not (v.of_wait and v.stream_behind(frame.fields.time_usec)):
+        if held is not None and not (v.of_wait and v.stream_behind(held[2])):
             self._hold(None)
-            self.on_state(frame)
+            self._again(held[0], lone=held[1])
 
     def streaming_again(self) -> None:
         """The script's setpoints arrive again: SIM_OF_WAIT holds states again, and the held one may go."""
@@ -270,8 +277,6 @@ class PlantSide:
 
     def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:
         """The tick's ``/fc/tick`` record, framed by the exchange's own code (``fx.tick_record``)."""
-        if not armed:
-            self.views["meas"][0] = (*st.pos, *st.vel, *st.att, *st.euler_rates)
         fx.tick_record(self.u8, self.record, self._c, t, armed)
         log.tick_packed(self._record_bytes)
 
@@ -280,11 +285,11 @@ class PlantSide:
         """Wall-paced: a held state released once the script is silent too long, the link's liveness, HEARTBEAT
         to simlink while it is down."""
         v = self.vehicle
-        if self.held is not None and now - self.held_since >= v.params["COM_OF_LOSS_T"]:
-            frame = self.held
+        held = self.held
+        if held is not None and now - self.held_since >= v.params["COM_OF_LOSS_T"]:
             self._hold(None)
             self.wait_suspended = True  # the script has been silent too long: stop waiting until it streams again
-            self.on_state(frame)
+            self._again(held[0], lone=held[1])
         if self.plant_up and now - self.last_state_wall > LINK_TIMEOUT_S:
             self.plant_up = False
             v.plant_link(False)

@@ -11,14 +11,12 @@ same memory. Numpy only.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 #: The setpoint store's ring: the latest sample and up to RING - 1 queued ones.
 RING = 257
-#: The state datagram the exchange took last, kept for the core to decode when it reads the state.
-KEEP_BYTES = 512
 
 #: What the navigator's task is to the compiled exchange: GENERAL (Python computes the reference: a leg, a mission,
 #: a task not entered yet, an attitude target), HOLD (the setpoint ``sp`` is held), OFFBOARD (the setpoint store's
@@ -42,20 +40,27 @@ STATE = np.dtype([
     ("plant_up", np.bool_),  # wall-clock liveness of the plant link
     ("held", np.bool_),  # SIM_OF_WAIT holds a state
     ("wait_suspended", np.bool_),  # SIM_OF_WAIT: the script was silent too long, states are not held
-    ("states", np.int64),  # new states answered (either path)
-    ("fast", np.int64),  # of them, by the compiled exchange
+    ("states", np.int64),  # new states taken (answered by the exchange's tick or by the core's)
+    ("fast", np.int64),  # of them, ticked by the compiled exchange alone
+    ("repeats", np.int64),  # repeated states answered from the cache
+    ("stale", np.int64),  # older states ignored
+    ("bad_state", np.int64),  # ODOMETRY that did not decode to a finite state (or a time beyond T_MAX_US)
+    ("lone", np.bool_),  # the datagram is one ODOMETRY frame the parser found (its checks done)
+    ("t_in", np.int64),  # the time of the state datagram read last
     # ---- the state taken last ----------------------------------------------------------------------------
-    ("kept", np.bool_),  # the core's state is the datagram in ``keep`` (decoded when read)
-    ("keep_len", np.int64),
-    ("keep", np.uint8, (KEEP_BYTES,)),
+    ("kept", np.bool_),  # the core's state is this record's (``meas``, ``odo``: made into objects when read)
+    ("kept_t", np.int64),  # its time
     ("meas", np.float64, (12,)),  # its measurement (paper frame: pos, vel, att, euler rates)
+    ("odo", np.float64, (13,)),  # its ODOMETRY fields: x, y, z, q (4), vx, vy, vz, roll/pitch/yaw speed (NED, FRD)
+    ("odo_quality", np.int64),  # its ODOMETRY quality (-1: failed)
     # ---- the vehicle core --------------------------------------------------------------------------------
     ("t_now", np.int64),  # the simulated time of the state handled last
     ("t_arm", np.int64),  # the arm tick; -1: none
     ("armed", np.bool_),  # the armed flag of the last tick (what the reply said)
     ("ticked", np.bool_),  # the cascade ran at the last state
     ("cmd_armed", np.bool_),  # the commander is armed
-    ("pending", np.bool_),  # commander outcomes wait for the next state's general path
+    ("main_mode", np.int64),  # the commander's PX4 main mode (fc.commander.MainMode)
+    ("pending", np.bool_),  # commander outcomes wait for the next state (the core's tick)
     ("task", np.int64),  # TASK_*
     ("descending", np.bool_),  # the land detector's hint (AUTO.LAND, a descending task)
     ("override", np.bool_),  # the cascade flies an attitude target
@@ -84,6 +89,32 @@ STATE = np.dtype([
     ("ring_flags", np.int64, (RING,)),
     ("ring", np.float64, (RING, 11)),  # pos, vel, acc (NaN: not used), yaw, yaw rate (0: none)
 ])
+
+
+class Odometry(NamedTuple):
+    """The ODOMETRY fields of the state taken last (the record's ``odo``): NED position and velocity (m, m/s),
+    the quaternion (w, x, y, z), FRD body rates (rad/s), quality (-1: failed)."""
+
+    time_usec: int
+    x: float
+    y: float
+    z: float
+    q: tuple[float, float, float, float]
+    vx: float
+    vy: float
+    vz: float
+    rollspeed: float
+    pitchspeed: float
+    yawspeed: float
+    quality: int
+
+
+def odometry(record: np.ndarray) -> Odometry:
+    """The record's ODOMETRY fields (``odo``, ``odo_quality``, ``kept_t``) as an :class:`Odometry`."""
+    r = record[0]
+    o = r["odo"].tolist()
+    return Odometry(int(r["kept_t"]), o[0], o[1], o[2], (o[3], o[4], o[5], o[6]), o[7], o[8], o[9], o[10], o[11],
+                    o[12], int(r["odo_quality"]))
 
 
 def new_state() -> np.ndarray:

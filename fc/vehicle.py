@@ -50,7 +50,6 @@ from fc.exchange import control_tick
 from fc.failsafe import FailsafeMonitor
 from fc.fence import FenceMonitor, max_distance_fence
 from fc.geo import DEFAULT_HOME, GeoFrame
-from fc.mavlink.fastplant import odometry_fields
 from fc.mavlink.gcs import AttitudeTargetRequest, Command, GlobalTarget, MissionRequest, ModeRequest, PositionTarget
 from fc.mavlink.plant import ZERO_CONTROLS
 from fc.mission import MissionServer
@@ -61,7 +60,7 @@ from fc.params import FAILSAFE_PARAMS, ParamStore
 from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 from fc.scheduler import Divider
 from fc.setpoint import MAV_FRAME_BODY_NED, SetpointError, SetpointStore, attitude_from_target
-from fc.state import field, new_state, views
+from fc.state import field, new_state, odometry, views
 from fc.status import Status, snapshot
 from sitl_common import plantlink
 from sitl_common.plantlink import PlantState
@@ -199,12 +198,11 @@ class Vehicle:
         self._odo = value
 
     def _decode_kept(self) -> None:
-        """The state fc.exchange took last (``kept``): its measurement (the exchange's, from the same
-        ``frames.paper_state_from_ned``) and its ODOMETRY fields (the datagram was checked)."""
+        """The state fc.exchange took last (``kept``): its measurement and ODOMETRY fields, from the record."""
         v = self.views
         v["kept"][0] = False
         m = v["meas"][0].tolist()
-        odo = self._odo = odometry_fields(v["keep"][0, :v["keep_len"].item(0)].tobytes())
+        odo = self._odo = odometry(self.record)
         self._st = tuple.__new__(PlantState, (odo.time_usec, (m[0], m[1], m[2]), (m[3], m[4], m[5]),
                                               (m[6], m[7], m[8]), (m[9], m[10], m[11])))
 
@@ -267,7 +265,7 @@ class Vehicle:
             self.checks(t, wall_s=wall_s)
 
     def _defer(self, item: tuple[Outcome, int, str | None]) -> None:
-        """A commander outcome of a check, applied after the next state's reply (the general path's)."""
+        """A commander outcome of a check, applied after the next state's reply (the core's tick)."""
         self.pending.append(item)
         self.views["pending"][0] = True
 

@@ -14,7 +14,6 @@ from mavlean import Parser
 from mavlean.codec import MSG_ID_ODOMETRY
 from sitl_common import failures
 
-from .fastplant import StateReader
 from .link import Address, open_udp
 from .telemetry import Outbox
 
@@ -25,9 +24,10 @@ RESTART_GAP_US = 1_000_000
 ZERO_CONTROLS: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
-def classify(t_us: int, last_us: int | None) -> int:
-    """NEW (run a tick), REPEAT (resend the cached reply), STALE (ignore) or RESTART (new time base)."""
-    if last_us is None or t_us > last_us:
+def classify(t_us: int, last_us: int) -> int:
+    """NEW (run a tick), REPEAT (resend the cached reply), STALE (ignore) or RESTART (new time base); ``last_us``
+    -1: no state answered yet. Plain Python over integers: fc's exchange compiles it in."""
+    if last_us < 0 or t_us > last_us:
         return NEW
     if t_us == last_us:
         return REPEAT
@@ -40,10 +40,14 @@ class PlantLink:
     """Socket, parser and encoder of the plant link, and its counters. ``record``: the exchange record
     (``fc.state``) holding the link's sequence number and its ``states`` counter (a fresh one if None)."""
 
-    __slots__ = ("bad_state", "foreign", "outbox", "parser", "reader", "record", "repeats", "restarts",
-                 "send_errors", "sim", "sock", "stale", "stale_gps", "views")
+    __slots__ = ("foreign", "outbox", "parser", "record", "restarts", "send_errors", "sim", "sock", "stale_gps",
+                 "views")
 
-    states = field("states")  # new states answered with a tick (by either path)
+    # The exchange's counters (fc.exchange counts them in the record).
+    states = field("states")  # new states answered with a tick
+    repeats = field("repeats")  # repeated states answered from the cache
+    stale = field("stale")  # older states ignored
+    bad_state = field("bad_state")  # ODOMETRY that did not decode to a finite state
 
     def __init__(self, sim: Address, system_id: int, *, record: np.ndarray | None = None) -> None:
         self.record = record if record is not None else new_state()
@@ -51,14 +55,9 @@ class PlantLink:
         self.sim = sim
         self.sock = open_udp(("127.0.0.1" if sim[0].startswith("127.") else "0.0.0.0", 0))
         self.parser = Parser(hot_ids=(MSG_ID_ODOMETRY, failures.ID_COMMAND_ACK))
-        self.reader = StateReader(self.parser)  # the plain state datagram, without the parser's scan
         self.outbox = Outbox(system_id)
-        self.states = 0
-        self.repeats = 0  # repeated states answered from the cache
-        self.stale = 0  # older states ignored
         self.stale_gps = 0  # HIL_GPS not newer than the fix reported (duplicated or reordered datagrams)
         self.restarts = 0  # far older states: simlink restarted
-        self.bad_state = 0  # ODOMETRY that did not decode to a finite state
         self.foreign = 0  # datagrams from another address than simlink's
         self.send_errors = 0
 
