@@ -1,16 +1,17 @@
 """The PD+ESO cascade: position loop, attitude loop and six observers at their own fixed rates.
 
-Stateful but pure: no I/O, no clock. ``update(t_us, meas, sp)`` is called with the simulated time; each loop
-runs when its divider says so and every output is held between its ticks (zero-order hold), as a real
-autopilot does. Paper frame (ENU, z up) throughout; the MAVLink link converts at its boundary.
+Stateful but pure: no I/O, no clock. Each loop runs when its divider (in the exchange record, ``fc.state``) says
+so and every output is held between its ticks (zero-order hold), as a real autopilot does; the tick that
+schedules and runs them is fc's exchange's (``fc.exchange.control_tick``, compiled). Paper frame (ENU, z up)
+throughout; the MAVLink link converts at its boundary.
 
 Per observer tick the order is: position law (if due) and attitude law (if due) from the estimates propagated
 to this instant, hard clip to +-u_M (Eq. 2), then each ESO folds in this measurement and propagates with the
 clipped command it will see held (DECISIONS.md: the observers are fed the clipped command).
 
 The tick's arithmetic runs in ``fc.control.kernel`` (compiled, over flat arrays) from the same math functions
-(``fc.control.position``, ``fc.control.attitude``, ``fc.estimation.eso``); this class schedules the loops,
-holds the configuration and presents the state.
+(``fc.control.position``, ``fc.control.attitude``, ``fc.estimation.eso``); this class holds the loops' rates,
+loads the configuration and the tick's inputs and presents the state.
 """
 
 from __future__ import annotations
@@ -202,22 +203,3 @@ class Cascade:
             self.reset(meas)
         self._meas[:] = (*meas.pos, *meas.vel, *meas.att, *meas.rates)
         self._sp[:] = (*sp.pos, *sp.vel, *sp.acc, sp.yaw_rad, sp.yaw_rate_radps)
-
-    def update(self, t_us: int, meas: Measurement, sp: Setpoint) -> tuple[float, float, float, float]:
-        """Run whichever loops are due at ``t_us``; return the normalised controls ``clip(U) / u_M`` (with
-        ``allocation.rotor_count`` 4: the four motor commands in 0..1)."""
-        if not self.started:
-            self.reset(meas)
-        flags = ((k.POS_DUE if self.pos_div.due(t_us) else 0) | (k.ATT_DUE if self.att_div.due(t_us) else 0)
-                 | (k.OBS_DUE if self.obs_div.due(t_us) else 0))
-        if not flags:
-            return self.controls
-        override = self.attitude_override
-        if override is None:
-            thrust = phi_d = theta_d = 0.0
-        else:
-            flags |= k.OVERRIDE
-            thrust, phi_d, theta_d = float(override[0]), float(override[1]), float(override[2])
-        self.load(meas, sp)
-        k.tick(self._s, self._p, flags, thrust, phi_d, theta_d, self._meas, self._sp)
-        return self.controls

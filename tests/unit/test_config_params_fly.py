@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from reference.cascade import update as cascade_update
 
 from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
@@ -39,7 +40,7 @@ def _flight(config: FcConfig, ticks: int = 600) -> np.ndarray:
         wave = math.sin(7.0 * t_s)  # every channel's measurement moves, so every filter sees a signal
         meas = Measurement((0.1 * t_s + 0.01 * wave, 0.05 - 0.02 * wave, 0.2 * t_s), (0.1, 0.07 * wave, 0.2),
                            (0.08 * math.cos(3.0 * t_s), -0.05 + 0.03 * wave, 0.1 + 0.2 * t_s), (0.3, -0.2, 0.2))
-        cascade.update(k * 1000, meas, sp)
+        cascade_update(cascade, k * 1000, meas, sp)
         out[k] = cascade.u_raw + cascade.u_clip  # the law, and what leaves the saturation
     return out
 

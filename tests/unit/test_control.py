@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from reference.cascade import update as cascade_update
 from reference.closed_forms import virtual_inputs
 
 from fc.config import load_config
@@ -92,7 +93,7 @@ def test_cascade_holds_outputs_between_ticks_at_configured_rates() -> None:
     # thrust then sits at the no-downward-thrust floor, unchanging from one position tick to the next.
     meas_seq = [_hover_meas(z=0.0001 * k, psi=0.0001 * k) for k in range(40)]
     for k in range(40):  # 40 ms at 1 kHz
-        cascade.update(k * 1000, meas_seq[k], sp)
+        cascade_update(cascade, k * 1000, meas_seq[k], sp)
         thrusts.append(cascade.u_raw[0])
         yaws.append(cascade.u_raw[3])
     changes_thrust = [k for k in range(1, 40) if thrusts[k] != thrusts[k - 1]]
@@ -103,7 +104,7 @@ def test_cascade_holds_outputs_between_ticks_at_configured_rates() -> None:
 
 def test_cascade_normalises_clipped_commands() -> None:
     cascade = Cascade(load_config())
-    controls = cascade.update(0, _hover_meas(), Setpoint(pos=(0.0, 0.0, 100.0)))  # huge climb: clipped
+    controls = cascade_update(cascade, 0, _hover_meas(), Setpoint(pos=(0.0, 0.0, 100.0)))  # huge climb: clipped
     assert controls[0] == 1.0
     assert cascade.u_raw[0] > cascade.u_clip[0] == 39.2
 
@@ -114,7 +115,7 @@ def test_yaw_unwrapping_avoids_observer_jumps(eso: bool) -> None:
     sp = Setpoint(pos=(0.0, 0.0, 0.0), yaw_rad=math.pi - 0.01)
     for k in range(200):
         psi = wrap_pi(math.pi - 0.02 + 0.0002 * k)  # crosses +pi -> -pi at k = 100
-        cascade.update(k * 2000, _hover_meas(psi=psi), sp)
+        cascade_update(cascade, k * 2000, _hover_meas(psi=psi), sp)
     assert abs(cascade.observer(5)[0] - (math.pi - 0.02 + 0.0002 * 199)) < 0.01  # continuous, no 2 pi jump
     if not eso:
         # PD alone: kp * wrapped error (0.03 rad) + kd * 0 rate: the law sees the short way round.

@@ -172,9 +172,11 @@ from fc.control.cascade import Cascade, Measurement, Setpoint
 from simlink.config import load_config as sim_config
 from simlink.world.pipeline import World
 zero = (0.0, 0.0, 0.0)
-Cascade(fc_config(None)).update(0, Measurement((0.0, 0.0, 1.0), zero, zero, zero), Setpoint((1.0, 0.0, 1.0)))
+cascade = Cascade(fc_config(None))
+cascade.load(Measurement((0.0, 0.0, 1.0), zero, zero, zero), Setpoint((1.0, 0.0, 1.0)))
+fx.control_tick(cascade.record, cascade.arrays, 0, 0, False, 0.0, 0.0, 0.0)
 World(params=sim_config(None).vehicle).exchange((0.25, 0.0, 0.0, 0.0), True)
-kernels = (ck.tick, fx._exchange_compiled, wk.exchange, fastlink.write_datagram, hotpath._step)
+kernels = (ck.tick, fx._exchange_compiled, fx.control_tick, wk.exchange, fastlink.write_datagram, hotpath._step)
 print(sum(sum(k.stats.cache_misses.values()) for k in kernels), sum(len(k.signatures) for k in kernels))
 """
 
@@ -189,7 +191,7 @@ def test_verify_on_a_warm_cache_compiles_nothing() -> None:
     runs = [subprocess.run([sys.executable, "-c", _WARM_UP], capture_output=True, text=True, timeout=600, check=True)
             for _ in range(2)]
     misses, signatures = (int(v) for v in runs[1].stdout.split())
-    assert (misses, signatures) == (0, 5), runs[1].stdout
+    assert (misses, signatures) == (0, 6), runs[1].stdout
 
 
 def _fake_project(root: Path) -> tuple[Path, Path]:
