@@ -28,12 +28,13 @@ interpolation and propagation ``interpolate_core`` / ``propagate_core``: the ver
 runs (``register_jitable``: plain Python from Python, compiled in). :func:`warm_up` checks at start-up that the
 compiled kernel is today's source (numba keys its cache on this file only).
 
-Arguments: ``u8`` (the arena, ``new_arena``: the received datagram, ``n`` its length; the reply frame at
-``U8_OUT``; scratch; the packed log record at ``U8_LOG``), ``c`` (the cascade's arrays, ``Cascade.arrays``),
-``state`` (the vehicle's record). The return value is ``t_us << 12 | reply_len << 4 | flags`` (``ARMED``,
-``LOGGED``: a record is at ``U8_LOG``, ``DUE``: t reached the record's ``due_us``, the periodic work is due;
-``LANDED_NOW``: the land detector just said LANDED) when it answered with its own tick, else one of the
-negative codes (:data:`PARSE` .. :data:`GENERAL`) for the shell.
+Arguments: the arena (``new_arena``, one array: one call unboxes one array) and ``n``, the received datagram's
+length. The arena holds the vehicle's record (``record_of``), the byte buffers (``buffers_of``: the received
+datagram at ``U8_DATA``, the reply frame at ``U8_OUT``, scratch, the packed log record at ``U8_LOG``) and the
+cascade's arrays (``cascade_of``: ``Cascade.arrays``). The return value is ``t_us << 12 | reply_len << 4 |
+flags`` (``ARMED``, ``LOGGED``: a record is at ``U8_LOG``, ``DUE``: t reached the record's ``due_us``, the
+periodic work is due; ``LANDED_NOW``: the land detector just said LANDED) when it answered with its own tick,
+else one of the negative codes (:data:`PARSE` .. :data:`GENERAL`) for the shell.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ from numba.extending import register_jitable
 
 from fc.commander import AIRBORNE, LANDED, MainMode, land_step
 from fc.control import kernel as ck
+from fc.control.cascade import ARRAYS_SIZE
 from fc.log import TICK_FORMAT
 from fc.mavlink.plant import REPEAT, RESTART, STALE, classify
 from fc.scheduler import next_due_us
@@ -57,6 +59,7 @@ from fc.state import (
     SLOT_FULL,
     SLOT_HAS_RATE,
     SLOT_HAS_YAW,
+    STATE,
     TASK_GENERAL,
     TASK_HOLD,
     TASK_OFFBOARD,
@@ -93,7 +96,13 @@ U8_SIZE = U8_REC + 8 * TICK_WIDTH
 C_S = 0
 C_P = ck.S_SIZE
 C_IO = ck.S_SIZE + ck.P_SIZE
-C_SIZE = C_IO + 23
+C_SIZE = ARRAYS_SIZE  # C_IO + 23: the measurement and the setpoint
+
+# ---- the arena: the one array the exchange takes: the record, the byte buffers (u8), the cascade's arrays (c) --
+STATE_BYTES = STATE.itemsize
+U8_AT = (STATE_BYTES + 7) // 8 * 8
+C_AT = U8_AT + (U8_SIZE + 7) // 8 * 8
+ARENA_BYTES = C_AT + 8 * C_SIZE
 
 ARMED = 1
 LOGGED = 2
@@ -273,8 +282,11 @@ def frame_reply(u8: np.ndarray, state: np.ndarray, c: np.ndarray, t_us: int, c0:
     return _frame_reply(u8, state[0], c, t_us, c0, c1, c2, c3, armed)
 
 
-def _exchange(u8, n, c, state):
+def _exchange(a, n):
+    state = a[:STATE_BYTES].view(STATE)
     r = state[0]
+    u8 = a[U8_AT:U8_AT + U8_SIZE]
+    c = a[C_AT:ARENA_BYTES].view(np.float64)
     data = u8
     # ---- the datagram: one plain state datagram (plantlink's checks), or an ODOMETRY frame the parser found ----
     if r["lone"]:
@@ -412,8 +424,27 @@ exchange: Callable[..., int] = _exchange_compiled
 
 
 def new_arena() -> np.ndarray:
-    """The exchange's buffers (``U8_*``): the received datagram, the reply, scratch, the log record."""
-    return np.zeros(U8_SIZE, dtype=np.uint8)
+    """The exchange's one array (``ARENA_BYTES``): the vehicle's record (:func:`record_of`, its "none" values set),
+    the byte buffers (:func:`buffers_of`: the received datagram, the reply, scratch, the log record) and the
+    cascade's arrays (:func:`cascade_of`)."""
+    a = np.zeros(ARENA_BYTES, dtype=np.uint8)
+    new_state(a)
+    return a
+
+
+def record_of(arena: np.ndarray) -> np.ndarray:
+    """The arena's record (``fc.state.STATE``, one element): a view."""
+    return arena[:STATE_BYTES].view(STATE)
+
+
+def buffers_of(arena: np.ndarray) -> np.ndarray:
+    """The arena's byte buffers (``U8_*``): a view."""
+    return arena[U8_AT:U8_AT + U8_SIZE]
+
+
+def cascade_of(arena: np.ndarray) -> np.ndarray:
+    """The arena's cascade arrays (``C_*``, float64; ``Cascade.arrays``): a view."""
+    return arena[C_AT:ARENA_BYTES].view(np.float64)
 
 
 def warm_up() -> None:
@@ -427,8 +458,8 @@ def warm_up() -> None:
 
 
 def _probe_state() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """An arena, a record and cascade arrays with values in every field the framing and the tick read."""
-    u8 = new_arena()
+    """Byte buffers, a record and cascade arrays with values in every field the framing and the tick read."""
+    u8 = np.zeros(U8_SIZE, dtype=np.uint8)
     state = new_state()
     r = state[0]
     r["system_id"], r["component_id"], r["seq"], r["log_channel"] = 3, 200, 254, 2
@@ -477,10 +508,9 @@ def _probe(fn: Callable[..., int]) -> list[np.ndarray]:
 
     ck.warm_up()
     enc = Encoder(1, 200)
-    u8 = new_arena()
-    state = new_state()
+    a = new_arena()
+    u8, state, c = buffers_of(a), record_of(a), cascade_of(a)
     r = state[0]
-    c = np.zeros(C_SIZE)
     c[C_S:C_P] = np.linspace(-0.2, 0.3, ck.S_SIZE)
     p = c[C_P:C_IO]
     p[:] = np.linspace(0.5, 2.0, ck.P_SIZE)
@@ -520,7 +550,7 @@ def _probe(fn: Callable[..., int]) -> list[np.ndarray]:
         gram = plantlink.encode_state(enc, time_usec=t if k != 8 else 3000, state=st, accel_enu=(0.1, 0.0, 0.2),
                                       gravity_mps2=9.81)
         u8[:len(gram)] = np.frombuffer(gram, dtype=np.uint8)
-        codes.append(fn(u8, len(gram), c, state))
+        codes.append(fn(a, len(gram)))
     # The other classes: a repeat, a restart, a non-finite state, a lone ODOMETRY frame, SIM_OF_WAIT's hold.
     st = (0.0,) * 12
     grams = [plantlink.encode_state(enc, time_usec=t, state=st, accel_enu=(0.0, 0.0, 0.0), gravity_mps2=9.81)
@@ -535,6 +565,5 @@ def _probe(fn: Callable[..., int]) -> list[np.ndarray]:
             r["main_mode"] = OFFBOARD_MAIN
             r["newest_stamp"] = 24000
         u8[:len(gram)] = np.frombuffer(gram, dtype=np.uint8)
-        codes.append(fn(u8, len(gram), c, state))
-    flat = state.view(np.uint8)
-    return [np.array(codes), flat, c, u8]
+        codes.append(fn(a, len(gram)))
+    return [np.array(codes), a]

@@ -65,7 +65,8 @@ class PlantSide:
         #: simlink's COMMAND_ACK of a forwarded failure (fc.failure_injection): (command, result, request id)
         self.on_command_ack: Callable[..., None] | None = None
         fx.warm_up()
-        self.u8 = fx.new_arena()
+        self.arena = vehicle.arena  # the exchange's one array: the record, these buffers, the cascade's arrays
+        self.u8 = fx.buffers_of(self.arena)
         assert fx.U8_DATA_BYTES == RECV_BYTES
         self.data = self.u8[fx.U8_DATA:fx.U8_DATA + RECV_BYTES]  # every plant datagram is received into this
         self._c = vehicle.cascade.arrays
@@ -117,7 +118,7 @@ class PlantSide:
             self.foreign(addr)
             return
         try:
-            ret = _exchange(self.u8, nbytes, self._c, self.record)
+            ret = _exchange(self.arena, nbytes)
         except ArithmeticError:  # the frame conversion divided by zero (a zero quaternion)
             self.plant.bad_state += 1
             return

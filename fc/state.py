@@ -117,9 +117,10 @@ def odometry(record: np.ndarray) -> Odometry:
                     o[12], int(r["odo_quality"]))
 
 
-def new_state() -> np.ndarray:
-    """A one-element array of :data:`STATE`, with the "none" values set."""
-    s = np.zeros(1, dtype=STATE)
+def new_state(buffer: np.ndarray | None = None) -> np.ndarray:
+    """A one-element array of :data:`STATE`, with the "none" values set: fresh, or a view of the first
+    ``STATE.itemsize`` bytes of the zeroed uint8 array ``buffer`` (``fc.exchange.new_arena``)."""
+    s = np.zeros(1, dtype=STATE) if buffer is None else buffer[:STATE.itemsize].view(STATE)
     for name in ("last_t", "t_arm", "log_channel", "pos_next", "att_next", "obs_next", "land_since", "sp_last_t"):
         s[name] = -1
     return s

@@ -46,7 +46,7 @@ from fc.commander import (
 )
 from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
-from fc.exchange import control_tick
+from fc.exchange import cascade_of, control_tick, new_arena, record_of
 from fc.failsafe import FailsafeMonitor
 from fc.fence import FenceMonitor, max_distance_fence
 from fc.geo import DEFAULT_HOME, GeoFrame
@@ -60,7 +60,7 @@ from fc.params import FAILSAFE_PARAMS, ParamStore
 from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 from fc.scheduler import Divider
 from fc.setpoint import MAV_FRAME_BODY_NED, SetpointError, SetpointStore, attitude_from_target
-from fc.state import field, new_state, odometry, views
+from fc.state import field, odometry, views
 from fc.status import Status, snapshot
 from sitl_common import plantlink
 from sitl_common.plantlink import PlantState
@@ -106,10 +106,11 @@ class Vehicle:
     def __init__(self, config: FcConfig, *, param_store: ParamStore | None = None,
                  home: tuple[float, float, float] = DEFAULT_HOME) -> None:
         #: The per-exchange state (``fc.state``): the core's objects below are views of it, fc.exchange runs on it.
-        self.record = r = new_state()
+        self.arena = new_arena()  # fc.exchange's one array: the record, its byte buffers, the cascade's arrays
+        self.record = r = record_of(self.arena)
         self.views = v = views(r)
         self._kept = v["kept"]
-        self.cascade = Cascade(config, record=r)
+        self.cascade = Cascade(config, record=r, arrays=cascade_of(self.arena))
         self.param_store = param_store if param_store is not None else ParamStore(config)
         self.commander = Commander(record=r)
         self.setpoints = SetpointStore(record=r)

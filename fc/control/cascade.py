@@ -29,19 +29,28 @@ from fc.estimation.eso import Eso, EsoGains, prefilter_gain
 from fc.scheduler import FieldDivider
 from fc.state import new_state
 
+#: The cascade's arrays: the kernel's state, its parameters, the tick's measurement (12) and setpoint (11).
+ARRAYS_SIZE = k.S_SIZE + k.P_SIZE + 23
+
 
 class Cascade:
     """The paper's controller. ``observer.enabled = False`` is "PD alone": same code, no compensation, and
     the measured velocity in place of the ESO's z2."""
 
-    def __init__(self, config: FcConfig, *, record: np.ndarray | None = None) -> None:
-        """``record``: the exchange record (``fc.state``) the loop dividers live in (a fresh one if None)."""
+    def __init__(self, config: FcConfig, *, record: np.ndarray | None = None, arrays: np.ndarray | None = None) -> None:
+        """``record``: the exchange record (``fc.state``) the loop dividers live in (a fresh one if None);
+        ``arrays``: the zeroed float64 array of ``ARRAYS_SIZE`` the state lives in (``fc.exchange.cascade_of``: the
+        exchange's arena; a fresh one if None)."""
         k.warm_up()  # once per process: loads the compiled tick and checks it is today's code
         # The controller state (fc.control.kernel's layout), the parameters, and this tick's measurement (pos, vel,
         # att, rates) and setpoint (pos, vel, acc, yaw, yaw rate), flat and float64 whatever came in (one array, so
         # the onboard log can take both in one copy): views of one array, ``arrays`` (fc.exchange's kernel takes
         # them in one argument).
-        self.arrays = np.zeros(k.S_SIZE + k.P_SIZE + 23)
+        if arrays is None:
+            arrays = np.zeros(ARRAYS_SIZE)
+        elif arrays.shape != (ARRAYS_SIZE,):
+            raise ValueError(f"Cascade: arrays of {ARRAYS_SIZE} float64 expected, got {arrays.shape}")
+        self.arrays = arrays
         self._s = self.arrays[:k.S_SIZE]
         self._p = self.arrays[k.S_SIZE:k.S_SIZE + k.P_SIZE]
         self._io = self.arrays[k.S_SIZE + k.P_SIZE:]

@@ -19,7 +19,6 @@ from fc.commander import AIRBORNE, LANDED, LandDetector, land_step
 from fc.config import load_config
 from fc.mavlink.plant import ZERO_CONTROLS
 from fc.params import ParamStore
-from fc.state import new_state
 from mavlean import Encoder
 from mavlean.codec import MSG_ID_ODOMETRY
 from mavlean.layout import get_layout
@@ -310,9 +309,8 @@ def test_kernel_classifies_each_datagram_and_changes_nothing_it_should_not() -> 
     a stale time, a restart and a non-finite state each its code (repeats, stale and bad states counted); a
     state the record leaves to Python's tick is decoded into it; a disarmed state answered with zero controls."""
     fx.warm_up()
-    u8 = fx.new_arena()
-    state = new_state()
-    c = np.zeros(fx.C_SIZE)
+    arena = fx.new_arena()
+    u8, state = fx.buffers_of(arena), fx.record_of(arena)
     enc = Encoder(1, 200)
 
     def gram(t: int, st: tuple[float, ...] = HOVER) -> bytes:
@@ -320,7 +318,7 @@ def test_kernel_classifies_each_datagram_and_changes_nothing_it_should_not() -> 
 
     def run(data: bytes) -> int:
         u8[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-        return fx.exchange(u8, len(data), c, state)
+        return fx.exchange(arena, len(data))
 
     good = gram(10_000)
     assert run(good) == fx.GENERAL  # no state answered yet: the core's first tick
