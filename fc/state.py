@@ -109,12 +109,12 @@ class Odometry(NamedTuple):
     quality: int
 
 
-def odometry(record: np.ndarray) -> Odometry:
-    """The record's ODOMETRY fields (``odo``, ``odo_quality``, ``kept_t``) as an :class:`Odometry`."""
-    r = record[0]
-    o = r["odo"].tolist()
-    return Odometry(int(r["kept_t"]), o[0], o[1], o[2], (o[3], o[4], o[5], o[6]), o[7], o[8], o[9], o[10], o[11],
-                    o[12], int(r["odo_quality"]))
+def odometry(v: dict[str, np.ndarray]) -> Odometry:
+    """The record's ODOMETRY fields (``odo``, ``odo_quality``, ``kept_t``; ``v`` its :func:`views`) as an
+    :class:`Odometry`."""
+    o = v["odo"][0].tolist()
+    return Odometry(v["kept_t"].item(0), o[0], o[1], o[2], (o[3], o[4], o[5], o[6]), o[7], o[8], o[9], o[10], o[11],
+                    o[12], v["odo_quality"].item(0))
 
 
 def new_state(buffer: np.ndarray | None = None) -> np.ndarray:

@@ -203,7 +203,7 @@ class Vehicle:
         v = self.views
         v["kept"][0] = False
         m = v["meas"][0].tolist()
-        odo = self._odo = odometry(self.record)
+        odo = self._odo = odometry(v)
         self._st = tuple.__new__(PlantState, (odo.time_usec, (m[0], m[1], m[2]), (m[3], m[4], m[5]),
                                               (m[6], m[7], m[8]), (m[9], m[10], m[11])))
 
