@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from fc import exchange as fx
 from fc.app import FlightController, Options
-from fc.commander import AIRBORNE, LANDED, LandDetector, land_step
+from fc.commander import AIRBORNE, LANDED, OFFBOARD, LandDetector, land_step, px4_custom_mode
 from fc.config import load_config
 from fc.mavlink.plant import ZERO_CONTROLS
 from fc.params import ParamStore
@@ -171,6 +171,52 @@ def test_each_datagram_class_is_answered_resent_counted_or_dropped(fcn: Fc) -> N
     assert not m.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and not fcn.fc.vehicle.commander.armed
     c = fcn.counters()
     assert (c["restarts"], c["states"]) == (1, 54)
+
+
+def test_sim_of_wait_holds_a_state_until_a_sample_covers_it_or_the_script_is_silent(fcn: Fc) -> None:
+    """SIM_OF_WAIT 1, armed in OFFBOARD: a state the newest sample is not stamped after is not answered (held); a sample
+    stamped after it answers it at once (the reply for its time); a state held for COM_OF_LOSS_T of wall time
+    is answered by the housekeeping, and the next states are not held until the script streams again."""
+    mav = fcn.gcs_mav
+
+    def sample(stamp_us: int) -> Any:
+        return mav.set_position_target_local_ned_encode(stamp_us // 1000, 1, 1, 1, 0b0000_1111_1111_1000, 0.0, 0.0,
+                                                        -1.0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+    t = 0
+    for _ in range(50):
+        t += STEP_US
+        controls(fcn.send(fcn.state(t)), t)
+    int_one = np.frombuffer(np.int32(1).tobytes(), dtype=np.float32)[0]
+    fcn._gcs(mav.param_set_encode(1, 1, b"SIM_OF_WAIT", float(int_one), mavlink.MAV_PARAM_TYPE_INT32))
+    assert fcn.fc.vehicle.of_wait
+    stamp = t + 100_000
+    fcn._gcs(sample(stamp))
+    fcn._gcs(mav.set_mode_encode(1, 1, px4_custom_mode(*OFFBOARD)))
+    fcn.arm()
+    assert fcn.fc.vehicle.commander.offboard and fcn.fc.vehicle.commander.armed
+    while t + STEP_US < stamp:  # before the sample's stamp: answered
+        t += STEP_US
+        controls(fcn.send(fcn.state(t)), t)
+    t += STEP_US
+    assert fcn.send(fcn.state(t)) == [] and fcn.fc.plant_side.held is not None  # at it: held
+    n = len(fcn.tap.sent)
+    stamp = t + 40_000
+    fcn._gcs(sample(stamp))  # the stream covers t: the held state's reply goes out
+    assert fcn.fc.plant_side.held is None
+    controls([m for raw in fcn.tap.sent[n:] for m in fcn.mav.parse_buffer(raw) or []], t)
+    while t + STEP_US < stamp:
+        t += STEP_US
+        controls(fcn.send(fcn.state(t)), t)
+    t += STEP_US
+    assert fcn.send(fcn.state(t)) == []  # held again; the script is silent
+    fcn.wall[0] += fcn.fc.vehicle.params["COM_OF_LOSS_T"]
+    n = len(fcn.tap.sent)
+    fcn.fc._housekeeping(fcn.wall[0])
+    controls([m for raw in fcn.tap.sent[n:] for m in fcn.mav.parse_buffer(raw) or []], t)
+    t += STEP_US
+    controls(fcn.send(fcn.state(t)), t)  # not held while the script stays silent
+    assert fcn.counters()["held_states"] == 2
 
 
 def random_datagrams(rng: np.random.Generator, enc: Encoder, t0: int, count: int) -> list[bytes]:
