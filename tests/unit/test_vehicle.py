@@ -22,6 +22,7 @@ from fc.commander import (
     MAV_LANDED_STATE_ON_GROUND,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MAV_RESULT_ACCEPTED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
     MISSION,
     OFFBOARD,
     POSCTL,
@@ -203,7 +204,7 @@ def test_gcs_loss_after_com_dl_loss_t_does_nav_dll_act_return() -> None:
     held = b.run(2.0, until=lambda: b.v.commander.mode == RTL)
     assert b.v.commander.mode == RTL and held == pytest.approx(0.5, abs=0.03)
     back = b.v.gcs_heartbeat(wall_s=b.wall_s)  # the GCS is back: the return carries on (acting, not holding)
-    assert b.v.commander.mode == RTL and "GCS link regained" in [r.text for r in back if isinstance(r, Text)]
+    assert b.v.commander.mode == RTL and "GCS connection regained" in [r.text for r in back if isinstance(r, Text)]
 
 
 def test_takeoff_completes_to_a_hold_at_mis_takeoff_alt() -> None:
@@ -631,3 +632,54 @@ def test_do_orbit_flies_pxs_orbit_radius_speed_direction_yaw_and_centre() -> Non
     assert b.pos[2] == pytest.approx(7.0, abs=0.05)
     assert b.command(MAV_CMD_DO_ORBIT, 0.5, 1.0, 0.0, nan, nan, nan, nan) == 2  # radius below 1 m: DENIED
     assert b.v.commander.mode == ORBIT
+
+
+def test_odometry_lost_in_a_position_mode_descends_at_once_and_not_while_disarmed() -> None:
+    """The odometry flagged lost at every 50 Hz check: after 1 s "Odometry lost: no local position" and, in
+    AUTO.LOITER, PX4's mode fallback at once (no hold): AUTO.LAND, "Failsafe: no local position: landing"; further
+    checks change nothing, and the landing stays one when the odometry is back. Disarmed: reported only."""
+    idle = Bench()
+    for k in range(60):
+        idle.v.failsafe.odometry_check(idle.t_us + k * 20_000, flagged_lost=True)
+    idle.replies += idle.v.take_replies()
+    assert "Odometry lost: no local position" in idle.texts() and idle.v.commander.mode == LOITER
+    b = Bench()
+    b.take_off()
+    fs, t0 = b.v.failsafe, b.t_us
+    modes = []
+    for k in range(60):
+        fs.odometry_check(t0 + k * 20_000, flagged_lost=True)
+        modes.append(b.v.commander.mode)
+    b.replies += b.v.take_replies()
+    assert modes == [LOITER] * 50 + [LAND] * 10  # lost at 1.0 s of flagged checks
+    assert b.v.commander.failsafe == "no local position" and b.v.commander.armed
+    assert "Odometry lost: no local position" in b.texts() and "Failsafe: no local position: landing" in b.texts()
+    fs.odometry_check(t0 + 60 * 20_000, flagged_lost=False)
+    b.replies += b.v.take_replies()
+    assert "Odometry regained" in b.texts() and b.v.commander.mode == LAND
+
+
+def test_arming_is_refused_in_a_mode_whose_position_estimate_is_lost_and_allowed_once_it_is_back() -> None:
+    """PX4's mode requirements as arming checks (modeCheck.cpp): with the odometry lost, no mode that needs the
+    local position arms ("No valid local position estimate"); with only the GPS fix lost, AUTO.LOITER does not
+    ("No valid global position estimate") while POSCTL, which needs only the local position, does."""
+    b = Bench()
+    fs, t0 = b.v.failsafe, b.t_us
+    for k in range(60):
+        fs.odometry_check(t0 + k * 20_000, flagged_lost=True)
+    assert fs.odometry_lost and b.v.commander.mode == LOITER
+    for mode in (LOITER, POSCTL):
+        assert b.set_mode(mode) == MAV_RESULT_ACCEPTED
+        assert b.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == MAV_RESULT_TEMPORARILY_REJECTED
+        assert not b.v.commander.armed
+    b.replies += b.v.take_replies()
+    assert "Arming denied: No valid local position estimate" in b.texts()
+    fs.odometry_check(t0 + 60 * 20_000, flagged_lost=False)
+    fs.global_position_check(t0 + 60 * 20_000, ok=False)
+    assert b.set_mode(LOITER) == MAV_RESULT_ACCEPTED
+    assert b.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == MAV_RESULT_TEMPORARILY_REJECTED
+    b.replies += b.v.take_replies()
+    assert "Arming denied: No valid global position estimate" in b.texts()
+    assert b.set_mode(POSCTL) == MAV_RESULT_ACCEPTED
+    b.arm()
+    assert b.v.commander.armed and b.v.commander.mode == POSCTL
