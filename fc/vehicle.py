@@ -179,24 +179,12 @@ class Vehicle:
             self._decode_kept()
         return self._st
 
-    @st.setter
-    def st(self, value: PlantState | None) -> None:
-        if self._kept[0]:
-            self._decode_kept()
-        self._st = value
-
     @property
     def odo(self) -> Any:
         """The raw fields of ``st``'s ODOMETRY (quaternion, NED, FRD body rates)."""
         if self._kept[0]:
             self._decode_kept()
         return self._odo
-
-    @odo.setter
-    def odo(self, value: Any) -> None:
-        if self._kept[0]:
-            self._decode_kept()
-        self._odo = value
 
     def _decode_kept(self) -> None:
         """The state fc.exchange took last (``kept``): its measurement and ODOMETRY fields, from the record."""
