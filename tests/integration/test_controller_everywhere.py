@@ -20,6 +20,7 @@ from gcs_scripts.experiments.flown import digest, flown_config
 from gcs_scripts.experiments.inprocess import run_case
 from gcs_scripts.experiments.metrics import METRICS
 from gcs_scripts.experiments.paper import run_paper
+from gcs_scripts.station.zygote import Zygote
 from simlink.world.config import load_world, world_params
 
 
@@ -97,14 +98,15 @@ def test_sitl_up_refuses_a_bad_fc_config_before_anything_starts(tmp_path: Path, 
 
 
 @pytest.mark.sitl
-def test_a_controller_flies_the_same_through_sitl_in_a_world_file(tmp_path: Path) -> None:
+def test_a_controller_flies_the_same_through_sitl_in_a_world_file(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """Through simlink + fc, PD tuned for lag and delay on 2 s of the helix in the world file: the in-process
     flight up to the link's float32."""
     from gcs_scripts.experiments.sitl_flight import fly_case_sitl
 
     world = load_world(_world_file(tmp_path))
     book = load_cases(overrides={"cases": {"helix": {"duration_s": 2.0}}})
-    sitl = fly_case_sitl(book, "helix", controller="pd_lag", flight_dir=tmp_path / "flight", world=world)
+    sitl = fly_case_sitl(book, "helix", controller="pd_lag", flight_dir=tmp_path / "flight", world=world,
+                         zygote=sitl_zygote)
     ref = run_case(book, "helix", controller="pd_lag", world=world)
     assert ref is not None
     steps = ref.state[::2]

@@ -12,14 +12,16 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 from stack_helpers import ARM, LAND, LOITER, RTL, disarmed, vehicle
 
+from gcs_scripts.station.zygote import Zygote
+
 pytestmark = pytest.mark.sitl
 
 PARAMS = {"BAT1_CAPACITY": 20.0, "BAT_LOW_THR": 0.5, "BAT_CRIT_THR": 0.25, "BAT_EMERGEN_THR": 0.03,
           "COM_FAIL_ACT_T": 0.5, "RTL_RETURN_ALT": 3.0, "RTL_DESCEND_ALT": 2.0, "MPC_LAND_SPEED": 1.5}
 
 
-def _fly(tmp_path: Path, action: int):
-    ctx = vehicle(tmp_path, params={**PARAMS, "COM_LOW_BAT_ACT": action})
+def _fly(tmp_path: Path, action: int, *, zygote: Zygote | None = None):
+    ctx = vehicle(tmp_path, params={**PARAMS, "COM_LOW_BAT_ACT": action}, zygote=zygote)
     v = ctx.__enter__()
     api = v.api
     assert api.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
@@ -33,8 +35,8 @@ def _fly(tmp_path: Path, action: int):
     return ctx, v
 
 
-def test_low_battery_warning_only(tmp_path: Path) -> None:
-    ctx, v = _fly(tmp_path, 0)
+def test_low_battery_warning_only(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    ctx, v = _fly(tmp_path, 0, zygote=sitl_zygote)
     try:
         api = v.api
         api.wait(api.has_text("battery critical"), "the critical-battery warning")
@@ -45,8 +47,8 @@ def test_low_battery_warning_only(tmp_path: Path) -> None:
         ctx.__exit__(None, None, None)
 
 
-def test_low_battery_land(tmp_path: Path) -> None:
-    ctx, v = _fly(tmp_path, 2)
+def test_low_battery_land(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    ctx, v = _fly(tmp_path, 2, zygote=sitl_zygote)
     try:
         api = v.api
         api.wait(api.has_text("Failsafe: battery critical"), "the failsafe")
@@ -56,8 +58,8 @@ def test_low_battery_land(tmp_path: Path) -> None:
         ctx.__exit__(None, None, None)
 
 
-def test_low_battery_return_then_land_at_emergency(tmp_path: Path) -> None:
-    ctx, v = _fly(tmp_path, 3)
+def test_low_battery_return_then_land_at_emergency(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    ctx, v = _fly(tmp_path, 3, zygote=sitl_zygote)
     try:
         api = v.api
         api.wait(api.has_text("battery critical"), "the failsafe")

@@ -32,6 +32,7 @@ from stack_helpers import LOITER, POSCTL, TIMEOUT_S, Station, vehicle
 
 from fc.mavlink.telemetry import CAPABILITIES, FLIGHT_SW_VERSION
 from fc.params import ALL_PARAMS, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, value_from_wire
+from gcs_scripts.station.zygote import Zygote
 
 pytestmark = pytest.mark.sitl
 
@@ -219,8 +220,8 @@ QGC_STEPS: tuple[Callable[[Connect], None], ...] = (
 )
 
 
-def test_qgc_connect_sequence_then_the_mode_and_altitude_answers(tmp_path: Path) -> None:
-    with vehicle(tmp_path) as v:
+def test_qgc_connect_sequence_then_the_mode_and_altitude_answers(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    with vehicle(tmp_path, zygote=sitl_zygote) as v:
         gcs: Station = v.gcs
         raw: list[bytes] = []
         ingest = gcs._ingest

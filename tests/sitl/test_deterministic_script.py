@@ -20,6 +20,7 @@ import pytest
 import yaml
 
 from gcs_scripts.station.launch import Stack
+from gcs_scripts.station.zygote import Zygote
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl
@@ -48,7 +49,8 @@ print("done", flush=True)
 """
 
 
-def _flight(tmp_path: Path, *, stall: bool) -> tuple[list[dict[str, Any]], dict[str, int]]:
+def _flight(tmp_path: Path, *, stall: bool,
+            zygote: Zygote | None = None) -> tuple[list[dict[str, Any]], dict[str, int]]:
     tmp_path.mkdir(parents=True, exist_ok=True)
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text(yaml.safe_dump({"initial_position_m": [0.0, 0.0, 1.0], "ground": False}), encoding="utf-8")
@@ -57,7 +59,7 @@ def _flight(tmp_path: Path, *, stall: bool) -> tuple[list[dict[str, Any]], dict[
     assert script.stdout is not None
     port = int(script.stdout.readline())
     stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
-                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{port}")
+                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{port}", zygote=zygote)
     try:
         stack.start()
         assert stack.fc is not None
@@ -87,9 +89,9 @@ def _flight(tmp_path: Path, *, stall: bool) -> tuple[list[dict[str, Any]], dict[
     return records, counters
 
 
-def test_a_stalled_script_changes_nothing_in_the_plant_trajectory(tmp_path: Path) -> None:
-    first, _ = _flight(tmp_path / "first", stall=False)
-    second, c2 = _flight(tmp_path / "stalled", stall=True)
+def test_a_stalled_script_changes_nothing_in_the_plant_trajectory(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    first, _ = _flight(tmp_path / "first", stall=False, zygote=sitl_zygote)
+    second, c2 = _flight(tmp_path / "stalled", stall=True, zygote=sitl_zygote)
     assert len(first) == round(DURATION_S * 500) + 1
     assert second == first  # every record from release to the end of the stream, bit for bit
     # The vehicle flew the helix (not a hold), and the stall made fc wait for the script at least once.
@@ -98,7 +100,8 @@ def test_a_stalled_script_changes_nothing_in_the_plant_trajectory(tmp_path: Path
     assert c2["held_states"] >= 1
 
 
-def test_a_script_that_dies_waiting_is_given_up_on_and_the_offboard_failsafe_acts(tmp_path: Path) -> None:
+def test_a_script_that_dies_waiting_is_given_up_on_and_the_offboard_failsafe_acts(tmp_path: Path,
+                                                                                  sitl_zygote: Zygote | None) -> None:
     """SIM_OF_WAIT = 1 and then silence (the script never declares it is done): fc waits COM_OF_LOSS_T of wall
     time, then answers the plant again, and the offboard-loss failsafe takes over as without SIM_OF_WAIT."""
     from fc.control.cascade import Setpoint
@@ -108,7 +111,7 @@ def test_a_script_that_dies_waiting_is_given_up_on_and_the_offboard_failsafe_act
     scenario.write_text(yaml.safe_dump({"initial_position_m": [0.0, 0.0, 1.0], "ground": False}), encoding="utf-8")
     v = Vehicle("udpin:127.0.0.1:0")
     stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
-                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{v.local_port}")
+                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{v.local_port}", zygote=sitl_zygote)
     try:
         stack.start()
         v.wait_heartbeat()

@@ -32,6 +32,8 @@ from stack_helpers import (
     vehicle,
 )
 
+from gcs_scripts.station.zygote import Zygote
+
 pytestmark = pytest.mark.sitl
 
 ALT_M = 1.5
@@ -67,11 +69,11 @@ def _holds(station: Station, mode: int, seconds: float) -> None:
         station._pump(time.monotonic() + 0.05)
 
 
-def test_offboard_loss_actions_position_hold_disarm_and_return(tmp_path: Path) -> None:
+def test_offboard_loss_actions_position_hold_disarm_and_return(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     # RTL_CONE_ANG 0: the Return climbs to RTL_RETURN_ALT (near home PX4's cone would keep it lower).
     params = {"COM_FAIL_ACT_T": ACT_S, "COM_OF_LOSS_T": 0.5, "RTL_RETURN_ALT": 2.5, "RTL_DESCEND_ALT": 1.0,
               "RTL_CONE_ANG": 0}
-    with vehicle(tmp_path, params=params) as v:
+    with vehicle(tmp_path, params=params, zygote=sitl_zygote) as v:
         gcs, api = v.gcs, v.api
         # 5 Hold: hold, and after COM_FAIL_ACT_T keep holding in AUTO.LOITER.
         assert param_set(gcs, "COM_OBL_RC_ACT", 5) == 5
@@ -110,9 +112,9 @@ def test_offboard_loss_actions_position_hold_disarm_and_return(tmp_path: Path) -
                  and e.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND, "landed state ON_GROUND")
 
 
-def test_unsupported_failsafe_actions_are_refused_at_param_set(tmp_path: Path) -> None:
+def test_unsupported_failsafe_actions_are_refused_at_param_set(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """PX4's documented values fc does not fly: STATUSTEXT with the reason, PARAM_VALUE echoes the old value."""
-    with vehicle(tmp_path) as v:
+    with vehicle(tmp_path, zygote=sitl_zygote) as v:
         gcs = v.gcs
         for name, value, old, reason in (("COM_OBL_RC_ACT", 1, 4, "Altitude unsupported"),
                                          ("COM_OBL_RC_ACT", 2, 4, "Manual unsupported"),
@@ -132,7 +134,7 @@ def test_unsupported_failsafe_action_in_a_params_file_stops_fc_at_start(tmp_path
     assert "NAV_DLL_ACT 5: Terminate unsupported" in proc.stderr and "params.yaml" in proc.stderr
 
 
-def _gcs_loss(tmp_path: Path, action: int) -> dict[str, object]:
+def _gcs_loss(tmp_path: Path, action: int, *, zygote: Zygote | None = None) -> dict[str, object]:
     """One vehicle in OFFBOARD at ALT_M; the ground station goes silent (the API keeps streaming setpoints)."""
     # The GCS loss takes COM_DL_LOSS_T of both vehicle and wall time. Four vehicles' streams share one Python
     # process here, and on a loaded machine one falls behind its vehicle: SIM_OF_WAIT holds each vehicle in
@@ -141,7 +143,7 @@ def _gcs_loss(tmp_path: Path, action: int) -> dict[str, object]:
     # is about) could act.
     params = {"COM_FAIL_ACT_T": ACT_S, "COM_DL_LOSS_T": 5, "NAV_DLL_ACT": action, "RTL_RETURN_ALT": 3.0,
               "COM_OF_LOSS_T": 10.0, "SIM_OF_WAIT": 1, "RTL_CONE_ANG": 0}  # no cone: Return climbs to RTL_RETURN_ALT
-    with vehicle(tmp_path, params=params, speed="4") as v:
+    with vehicle(tmp_path, params=params, speed="4", zygote=zygote) as v:
         gcs, api = v.gcs, v.api
         _offboard_up(api, gcs, lead_ms=LEAD_MS)
         stream_until(api, TARGET, api.has_text("Connection to ground station lost"), "the GCS-loss STATUSTEXT",

@@ -18,6 +18,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 from stack_helpers import ARM, CUSTOM, LAND, LOITER, OFFBOARD, SET_MODE, Station, disarmed, stream_until, vehicle
 
+from gcs_scripts.station.zygote import Zygote
+
 pytestmark = pytest.mark.sitl
 
 TIMEOUT_S = 90.0
@@ -28,8 +30,8 @@ def _stream_until(station: Station, target_ned: tuple[float, float, float], done
     return stream_until(station, target_ned, done, what, heartbeats=heartbeats, timeout=TIMEOUT_S)
 
 
-def test_offboard_setpoint_loss_holds_resumes_then_holds_and_lands(tmp_path: Path) -> None:
-    with vehicle(tmp_path, ground=True) as v:
+def test_offboard_setpoint_loss_holds_resumes_then_holds_and_lands(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    with vehicle(tmp_path, ground=True, zygote=sitl_zygote) as v:
         api, gcs = v.api, v.gcs
         target = (0.0, 0.0, -3.0)
         _stream_until(api, target, lambda: api.ms > 500, "a pre-arm stream", heartbeats=(gcs,))
@@ -50,9 +52,9 @@ def test_offboard_setpoint_loss_holds_resumes_then_holds_and_lands(tmp_path: Pat
         assert api.altitude() == pytest.approx(0.0, abs=0.01)
 
 
-def test_gcs_link_loss_is_reported_and_lands(tmp_path: Path) -> None:
+def test_gcs_link_loss_is_reported_and_lands(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     params = {"NAV_DLL_ACT": 3, "COM_DL_LOSS_T": 5}  # land (PX4's default is 0: disabled); the shortest timeout
-    with vehicle(tmp_path, ground=True, params=params) as v:
+    with vehicle(tmp_path, ground=True, params=params, zygote=sitl_zygote) as v:
         gcs, api = v.gcs, v.api
         nan = math.nan
         assert gcs.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
@@ -78,8 +80,9 @@ def test_gcs_link_loss_is_reported_and_lands(tmp_path: Path) -> None:
             gcs._pump(time.monotonic() + 0.3)
 
 
-def test_plant_link_loss_is_reported_and_on_restore_the_vehicle_lands_and_disarms(tmp_path: Path) -> None:
-    with vehicle(tmp_path, ground=True) as v:
+def test_plant_link_loss_is_reported_and_on_restore_the_vehicle_lands_and_disarms(tmp_path: Path,
+                                                                                  sitl_zygote: Zygote | None) -> None:
+    with vehicle(tmp_path, ground=True, zygote=sitl_zygote) as v:
         gcs = v.gcs
         sim = v.stack.sim
         assert sim is not None

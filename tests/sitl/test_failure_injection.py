@@ -14,6 +14,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 from stack_helpers import CUSTOM, LAND, POSCTL, SET_MODE, Station, after_ms, disarmed, param_set, vehicle
 
+from gcs_scripts.station.zygote import Zygote
+
 pytestmark = pytest.mark.sitl
 
 INJECT = mavlink.MAV_CMD_INJECT_FAILURE
@@ -32,8 +34,9 @@ def _sys_status(station: Station) -> object:
     return station.expect_type("SYS_STATUS", timeout=30.0)
 
 
-def test_inject_failure_denied_disabled_hostile_refused_gps_battery_and_link(tmp_path: Path) -> None:
-    with vehicle(tmp_path, world=GPS_WORLD) as v:
+def test_inject_failure_denied_disabled_hostile_refused_gps_battery_and_link(tmp_path: Path,
+                                                                             sitl_zygote: Zygote | None) -> None:
+    with vehicle(tmp_path, world=GPS_WORLD, zygote=sitl_zygote) as v:
         gcs, api = v.gcs, v.api
         # SYS_FAILURE_EN = 0 (PX4's default): DENIED, with the reason.
         assert _inject(api, GPS, OFF) == mavlink.MAV_RESULT_DENIED
@@ -87,12 +90,12 @@ def test_inject_failure_denied_disabled_hostile_refused_gps_battery_and_link(tmp
 
 
 
-def test_mavlink_signal_off_loses_the_gcs_and_nav_dll_act_acts(tmp_path: Path) -> None:
+def test_mavlink_signal_off_loses_the_gcs_and_nav_dll_act_acts(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """The GCS link (instance 1) failed while armed: its ground station goes on heartbeating, fc hears nothing; after
     COM_DL_LOSS_T (5 s, simulated and wall) "Connection to ground station lost" and NAV_DLL_ACT 3 (Land), seen on
     the API link; after OK the heartbeats are heard again: "GCS connection regained"."""
     params = {"SYS_FAILURE_EN": 1, "NAV_DLL_ACT": 3, "COM_DL_LOSS_T": 5, "COM_DISARM_LAND": -1}
-    with vehicle(tmp_path, params=params) as v:
+    with vehicle(tmp_path, params=params, zygote=sitl_zygote) as v:
         gcs, api = v.gcs, v.api
         assert gcs.ack_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
         assert _inject(api, LINK, OFF, 1) == mavlink.MAV_RESULT_ACCEPTED
@@ -109,7 +112,8 @@ def test_mavlink_signal_off_loses_the_gcs_and_nav_dll_act_acts(tmp_path: Path) -
             api._pump(time.monotonic() + 0.3)
 
 
-def test_motor_stuck_holds_its_rotor_and_the_rotor_count_is_refused_while_armed(tmp_path: Path) -> None:
+def test_motor_stuck_holds_its_rotor_and_the_rotor_count_is_refused_while_armed(tmp_path: Path,
+                                                                                sitl_zygote: Zygote | None) -> None:
     """The rotor-level vehicle hovering at 3 m (AUTO.LOITER): PARAM_SET CA_ROTOR_COUNT 0 while armed is refused (the
     old 4 echoed, a STATUSTEXT, the lockstep goes on); motor 3 stuck (rotor 2) is accepted and simlink's rotor 2
     then delivers one command whatever fc sends it, through the landing fc is switched to: simlink's log shows
@@ -117,7 +121,8 @@ def test_motor_stuck_holds_its_rotor_and_the_rotor_count_is_refused_while_armed(
     from sitl_common.mcaplog import read_messages
 
     params = {"SYS_FAILURE_EN": 1, "CA_ROTOR_COUNT": 4, "COM_DISARM_LAND": -1}
-    with vehicle(tmp_path, initial=(0.0, 0.0, 3.0), params=params, world={"rotors": {"enabled": True}}) as v:
+    with vehicle(tmp_path, initial=(0.0, 0.0, 3.0), params=params, world={"rotors": {"enabled": True}},
+                 zygote=sitl_zygote) as v:
         gcs, api = v.gcs, v.api
         assert gcs.ack_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
         api.wait(after_ms(api, 0.5), "0.5 s of hover")
@@ -138,14 +143,16 @@ def test_motor_stuck_holds_its_rotor_and_the_rotor_count_is_refused_while_armed(
     assert max(abs(c[2] - held) for c, _ in rows[onset:]) > 0.05  # while fc's command for it moved away
 
 
-def test_odometry_off_in_position_mode_descends_and_lands_where_it_was(tmp_path: Path) -> None:
+def test_odometry_off_in_position_mode_descends_and_lands_where_it_was(tmp_path: Path,
+                                                                       sitl_zygote: Zygote | None) -> None:
     """POSCTL at 1.5 m in the ideal world, the odometry off: after 1 s "Odometry lost", PX4's mode fallback
     (Descend, shown as AUTO.LAND) at once; fc descends on the height the odometry still gives, at MPC_LAND_SPEED
     (0.7 m/s), and the land detector disarms. The true vehicle (simlink's log) lands within 2 cm of where it was
     when the odometry went, and never sinks faster than 0.8 m/s."""
     from sitl_common.mcaplog import read_messages
 
-    with vehicle(tmp_path, initial=(0.0, 0.0, 1.5), params={"SYS_FAILURE_EN": 1, "COM_DISARM_LAND": 0.5}) as v:
+    with vehicle(tmp_path, initial=(0.0, 0.0, 1.5), params={"SYS_FAILURE_EN": 1, "COM_DISARM_LAND": 0.5},
+                 zygote=sitl_zygote) as v:
         gcs, api = v.gcs, v.api
         assert gcs.ack_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
         assert gcs.ack_result(SET_MODE, CUSTOM, 3, 0) == mavlink.MAV_RESULT_ACCEPTED  # POSCTL
@@ -164,14 +171,15 @@ def test_odometry_off_in_position_mode_descends_and_lands_where_it_was(tmp_path:
     assert min(r["state"][8] for r in rows) > -0.8
 
 
-def test_battery_and_link_failures_scheduled_in_the_scenario_act_at_their_case_times(tmp_path: Path) -> None:
+def test_battery_and_link_failures_scheduled_in_the_scenario_act_at_their_case_times(
+        tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """The scenario's world.faults schedules fc's own units (fc reads the file simlink flies): the battery wrong
     from 0.5 s of case time (critical: COM_LOW_BAT_ACT 2 lands after the failsafe's hold of 0.5 s) and the GCS link
     off from 0.5 s to 1.5 s (its ATTITUDE stream stops for that second, the API link's does not)."""
     world = {"faults": [{"unit": "battery", "type": "wrong", "start_s": 0.5},
                         {"unit": "mavlink_signal", "type": "off", "instance": 1, "start_s": 0.5, "end_s": 1.5}]}
     params = {"COM_LOW_BAT_ACT": 2, "COM_FAIL_ACT_T": 0.5, "COM_DISARM_LAND": -1}
-    with vehicle(tmp_path, initial=(0.0, 0.0, 1.0), params=params, world=world) as v:
+    with vehicle(tmp_path, initial=(0.0, 0.0, 1.0), params=params, world=world, zygote=sitl_zygote) as v:
         gcs, api = v.gcs, v.api
         assert api.ack_result(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
         api.wait(api.has_text("battery critical: 6% left"), "the scheduled battery failure")

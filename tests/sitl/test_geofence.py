@@ -19,6 +19,7 @@ from stack_helpers import ARM, CUSTOM, OFFBOARD, POS_MASK, SET_MODE, Station, af
 
 from fc.log import EVENT_TOPIC
 from fc.outputs import REFUSAL_REPEAT_S
+from gcs_scripts.station.zygote import Zygote
 from sitl_common.mcaplog import read_messages
 
 # One xdist worker for the module: its module-scoped flight is then flown once.
@@ -66,11 +67,11 @@ def _paced(station: Station, n: int, positions: list[tuple[float, float, float]]
 
 
 @pytest.fixture(scope="module")
-def fenced(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fenced]:
+def fenced(tmp_path_factory: pytest.TempPathFactory, sitl_zygote: Zygote | None) -> Iterator[Fenced]:
     tmp = tmp_path_factory.mktemp("geofence")
     params = {"GF_MAX_HOR_DIST": 3.0, "GF_MAX_VER_DIST": 2.0}
     positions: list[tuple[float, float, float]] = []
-    with vehicle(tmp, initial=HOME_ENU, params=params) as v:
+    with vehicle(tmp, initial=HOME_ENU, params=params, zygote=sitl_zygote) as v:
         gcs, api = v.gcs, v.api
         stream_until(api, INSIDE_NED, after_ms(api, 0.3), "a pre-OFFBOARD stream", heartbeats=(gcs,))
         assert api.ack_result(SET_MODE, CUSTOM, 6, 0) == mavlink.MAV_RESULT_ACCEPTED

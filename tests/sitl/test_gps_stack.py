@@ -18,6 +18,7 @@ from pymavlink import mavutil
 from fc.control.cascade import Setpoint
 from gcs_scripts.station.client import Vehicle
 from gcs_scripts.station.launch import Stack
+from gcs_scripts.station.zygote import Zygote
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl
@@ -28,7 +29,7 @@ SIGMA_H, SIGMA_V = 0.5, 0.8
 OUTAGE = (2.0, 3.0)  # case time, s
 
 
-def test_gps_raw_int_reports_the_receivers_noisy_fix_and_its_outage(tmp_path: Path) -> None:
+def test_gps_raw_int_reports_the_receivers_noisy_fix_and_its_outage(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text(yaml.safe_dump({
         "initial_position_m": [0.0, 0.0, 0.0], "ground": True,
@@ -48,7 +49,7 @@ def test_gps_raw_int_reports_the_receivers_noisy_fix_and_its_outage(tmp_path: Pa
 
     vehicle = Vehicle("udpin:127.0.0.1:0", sync=True, on_message=on_message)
     stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
-                  api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", home=HOME)
+                  api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", home=HOME, zygote=sitl_zygote)
     try:
         stack.start()
         vehicle.wait_heartbeat(timeout_s=30.0)
@@ -118,14 +119,14 @@ def _fixes(path: Path, topic: str) -> list[tuple[int, float, float, float]]:
                 reader.iter_decoded_messages(topics=[topic])]
 
 
-def test_foxglove_location_fix_is_placed_from_the_vehicles_home(tmp_path: Path) -> None:
+def test_foxglove_location_fix_is_placed_from_the_vehicles_home(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """Landed at the origin, both logs' LocationFix (``/sim/location`` the truth, ``/fc/location`` what fc
     measured) are the non-default home given to the stack, to 1e-7 deg."""
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text(yaml.safe_dump({"initial_position_m": [0.0, 0.0, 0.0], "ground": True}), encoding="utf-8")
     vehicle = Vehicle("udpin:127.0.0.1:0")
     stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
-                  api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", home=HOME)
+                  api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9", home=HOME, zygote=sitl_zygote)
     try:
         stack.start()
         vehicle.wait_heartbeat(timeout_s=30.0)

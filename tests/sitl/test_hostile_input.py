@@ -21,6 +21,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 from stack_helpers import ARM, LOITER, Station, vehicle
 
+from gcs_scripts.station.zygote import Zygote
 from mavlean.crc import crc16
 from sitl_common.mcaplog import read_messages
 
@@ -87,9 +88,10 @@ def _counters(text: str) -> dict[str, int]:
     return {k: int(v) for k, v in re.findall(r"(\w+)=(-?\d+)", line)}
 
 
-def test_fc_keeps_holding_counts_the_garbage_and_logs_every_exchange(tmp_path: Path) -> None:
+def test_fc_keeps_holding_counts_the_garbage_and_logs_every_exchange(tmp_path: Path,
+                                                                     sitl_zygote: Zygote | None) -> None:
     rng = np.random.default_rng(20240611)
-    with vehicle(tmp_path, ground=True) as v:
+    with vehicle(tmp_path, ground=True, zygote=sitl_zygote) as v:
         gcs, api = v.gcs, v.api
         nan = math.nan
         assert gcs.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED

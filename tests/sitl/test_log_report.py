@@ -22,6 +22,7 @@ from gcs_scripts.experiments.report import agreement_tolerance
 from gcs_scripts.experiments.sitl_flight import fly_case_sitl
 from gcs_scripts.station.client import Vehicle
 from gcs_scripts.station.launch import Child, Stack
+from gcs_scripts.station.zygote import Zygote
 from simlink.world.config import WorldConfig, world_params
 from sitl_common.mcaplog import read_messages
 
@@ -65,7 +66,7 @@ class _Tap:
         self.sock.close()
 
 
-def test_sitl_log_records_every_message_and_survives_ctrl_c(tmp_path: Path) -> None:
+def test_sitl_log_records_every_message_and_survives_ctrl_c(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     out = tmp_path / "gcs.mcap"
     recorder = Child("sitl log", [sys.executable, "-m", "gcs_scripts.cli", "log", "--url", "udpin:127.0.0.1:0",
                                   "--out", str(out)])
@@ -75,7 +76,7 @@ def test_sitl_log_records_every_message_and_survives_ctrl_c(tmp_path: Path) -> N
     api = Vehicle("udpin:127.0.0.1:0")
     try:
         with Stack(speed="1", sim_port=0, gcs_bind=0, api_bind=0, gcs_remote=f"127.0.0.1:{tap.port}",
-                   api_remote=f"127.0.0.1:{api.local_port}"):
+                   api_remote=f"127.0.0.1:{api.local_port}", zygote=sitl_zygote):
             # The GCS link's streams run once fc has the plant's state (on a loaded host that can take seconds):
             # until three HEARTBEATs and 50 ATTITUDEs have passed the tap (checked at each API message).
             api.wait_for(lambda _m: tap.counts["HEARTBEAT"] >= 3 and tap.counts["ATTITUDE"] > 50, timeout_s=60.0,
@@ -93,11 +94,11 @@ def test_sitl_log_records_every_message_and_survives_ctrl_c(tmp_path: Path) -> N
     assert hb["autopilot"] == 12 and hb["type"] == 2  # PX4, quadrotor
 
 
-def test_sitl_report_rebuilds_the_metrics_from_logs(tmp_path: Path) -> None:
+def test_sitl_report_rebuilds_the_metrics_from_logs(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 8.0}}})
     flights = {}
     for ctrl in ("pd", "pd_eso"):
-        trace = fly_case_sitl(book, "z_gust", controller=ctrl, flight_dir=tmp_path / ctrl)
+        trace = fly_case_sitl(book, "z_gust", controller=ctrl, flight_dir=tmp_path / ctrl, zygote=sitl_zygote)
         flights[ctrl] = METRICS["z_gust"](trace)
     cases = tmp_path / "cases.yaml"
     cases.write_text("cases:\n  z_gust:\n    duration_s: 8.0\n")

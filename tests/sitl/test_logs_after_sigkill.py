@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from stack_helpers import ARM, LOITER, vehicle
 
 from fc.log import EVENT_TOPIC, TICK_FIELDS, TICK_TOPIC
+from gcs_scripts.station.zygote import Zygote
 from simlink.link.fastlink import RECORD_BODY
 from sitl_common.logwriter import FLUSH_BYTES
 from sitl_common.mcaplog import is_complete, read_messages
@@ -81,8 +82,8 @@ def _fly_up(v) -> int:  # type: ignore[no-untyped-def]
     return gcs.ms * 1000
 
 
-def test_sigkill_of_fc_and_simlink_mid_flight_leaves_complete_logs(tmp_path: Path) -> None:
-    with vehicle(tmp_path) as v:
+def test_sigkill_of_fc_and_simlink_mid_flight_leaves_complete_logs(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    with vehicle(tmp_path, zygote=sitl_zygote) as v:
         seen_us = _fly_up(v)
         fc, sim = v.stack.fc, v.stack.sim
         assert fc is not None and sim is not None
@@ -106,8 +107,8 @@ def test_sigkill_of_fc_and_simlink_mid_flight_leaves_complete_logs(tmp_path: Pat
     assert "arm" in events and "counters" not in events  # the exit line's counters need an orderly stop
 
 
-def test_sigkill_of_the_fc_log_writer_mid_flight(tmp_path: Path) -> None:
-    with vehicle(tmp_path) as v:
+def test_sigkill_of_the_fc_log_writer_mid_flight(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    with vehicle(tmp_path, zygote=sitl_zygote) as v:
         gcs = v.gcs
         seen_us = _fly_up(v)
         fc = v.stack.fc

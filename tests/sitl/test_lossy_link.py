@@ -16,6 +16,7 @@ from relay import ImpairingRelay
 
 from gcs_scripts.station.client import Vehicle
 from gcs_scripts.station.launch import Stack
+from gcs_scripts.station.zygote import Zygote
 from sitl_common.mcaplog import read_messages
 
 pytestmark = pytest.mark.sitl
@@ -41,7 +42,8 @@ def _counters(text: str, prefix: str) -> dict[str, int]:
     return {k: int(v) for k, v in (kv.split("=") for kv in m.group(1).split() if "=" in kv)}
 
 
-def _flight(tmp_path: Path, *, lossy: bool) -> tuple[list[Any], dict[str, int], dict[str, int], Any]:
+def _flight(tmp_path: Path, *, lossy: bool,
+            zygote: Zygote | None = None) -> tuple[list[Any], dict[str, int], dict[str, int], Any]:
     """Armed in AUTO.LOITER at 2 m, a vertical gust at 0.3-0.6 s case time: the plant's records from release to
     HOLD_S (every input after arming is the plant's and fc's own, so the trajectory is a function of the link)."""
     tmp_path.mkdir(parents=True, exist_ok=True)
@@ -58,7 +60,7 @@ def _flight(tmp_path: Path, *, lossy: bool) -> tuple[list[Any], dict[str, int], 
     client = Vehicle("udpin:127.0.0.1:0")
     stack = Stack(speed="max", scenario=scenario, sim_config=sim_config, log_dir=tmp_path, sim_port=sim_port,
                   gcs_bind=0, api_bind=0, gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{client.local_port}",
-                  extra_fc_args=extra)
+                  extra_fc_args=extra, zygote=zygote)
     try:
         stack.start()
         client.wait_heartbeat()
@@ -80,9 +82,9 @@ def _flight(tmp_path: Path, *, lossy: bool) -> tuple[list[Any], dict[str, int], 
     return records, sim_c, fc_c, relay
 
 
-def test_lossy_plant_link_flies_the_lossless_trajectory_bit_for_bit(tmp_path: Path) -> None:
-    clean, clean_sim, _, _ = _flight(tmp_path / "clean", lossy=False)
-    lossy, lossy_sim, lossy_fc, relay = _flight(tmp_path / "lossy", lossy=True)
+def test_lossy_plant_link_flies_the_lossless_trajectory_bit_for_bit(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    clean, clean_sim, _, _ = _flight(tmp_path / "clean", lossy=False, zygote=sitl_zygote)
+    lossy, lossy_sim, lossy_fc, relay = _flight(tmp_path / "lossy", lossy=True, zygote=sitl_zygote)
     assert len(clean) == round(HOLD_S * 500) + 1 and clean[-1]["case_t_us"] == HOLD_S * 1e6
     assert any(r["d"][2] == 2.0 for r in clean) and abs(clean[-1]["state"][2] - 2.0) > 1e-4  # the gust moved it
     assert lossy == clean  # state, disturbance, controls received and applied: every record, bit for bit

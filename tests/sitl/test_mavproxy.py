@@ -34,6 +34,7 @@ from fc.commander import MainMode, px4_custom_mode
 from fc.mavlink.component_metadata import MetadataFiles
 from fc.params import ALL_PARAMS, MAV_PARAM_TYPE_INT32, value_from_wire
 from gcs_scripts.station.launch import Stack
+from gcs_scripts.station.zygote import Zygote
 
 pytestmark = pytest.mark.sitl
 
@@ -161,7 +162,7 @@ class Listener:
 
 
 @contextmanager
-def landed_vehicle(tmp_path: Path, *, speed: str = "1",
+def landed_vehicle(tmp_path: Path, *, speed: str = "1", zygote: Zygote | None = None,
                    **mavproxy_options: Any) -> Iterator[tuple[Stack, Listener, MavProxy]]:
     """A stack on the ground at the origin (free ports), a listener on its API link and MAVProxy on its GCS link;
     all three stopped on the way out."""
@@ -169,7 +170,7 @@ def landed_vehicle(tmp_path: Path, *, speed: str = "1",
     scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
     listener = Listener()  # on the API link: sees fc's broadcasts
     stack = Stack(speed=speed, scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
-                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{listener.port}")
+                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{listener.port}", zygote=zygote)
     proxy: MavProxy | None = None
     try:
         stack.start()
@@ -185,8 +186,8 @@ def landed_vehicle(tmp_path: Path, *, speed: str = "1",
 
 
 @pytest.fixture
-def vehicle(tmp_path: Path) -> Iterator[tuple[Stack, Listener, MavProxy]]:
-    with landed_vehicle(tmp_path) as parts:
+def vehicle(tmp_path: Path, sitl_zygote: Zygote | None) -> Iterator[tuple[Stack, Listener, MavProxy]]:
+    with landed_vehicle(tmp_path, zygote=sitl_zygote) as parts:
         yield parts
 
 
@@ -272,7 +273,7 @@ def test_mavproxy_loads_lists_ftp_sets_and_arms(vehicle: tuple[Stack, Listener, 
     assert stack.alive()
 
 
-def test_mavproxy_with_signing_arms_flies_offboard_and_lands(tmp_path: Path) -> None:
+def test_mavproxy_with_signing_arms_flies_offboard_and_lands(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """fc with ``--signing-passphrase``; MAVProxy's ``signing key`` derives the same key (SHA-256 of the text).
     Signed, MAVProxy loads the parameters, sets two, arms, flies OFFBOARD to a target and lands; every frame of
     its fc accepted was correctly signed."""
@@ -286,7 +287,8 @@ def test_mavproxy_with_signing_arms_flies_offboard_and_lands(tmp_path: Path) -> 
     proxy: MavProxy | None = MavProxy(0, tmp_path, modules="signing,arm,mode,cmdlong,param,message",
                                       master="udpin:127.0.0.1:0")
     stack = Stack(speed="1", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
-                  api_remote=f"127.0.0.1:{listener.port}", extra_fc_args=["--signing-passphrase", passphrase])
+                  api_remote=f"127.0.0.1:{listener.port}", extra_fc_args=["--signing-passphrase", passphrase],
+                  zygote=sitl_zygote)
     try:
         stack.gcs_remote = f"127.0.0.1:{bound_udp_port(proxy.proc.pid)}"
         stack.start()
@@ -325,7 +327,7 @@ def test_mavproxy_with_signing_arms_flies_offboard_and_lands(tmp_path: Path) -> 
     assert passphrase not in stack.fc.text()
 
 
-def test_mavproxy_wp_load_list_and_fly_the_mission(tmp_path: Path) -> None:
+def test_mavproxy_wp_load_list_and_fly_the_mission(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """``wp load`` of a QGC WPL 110 file (home item, takeoff, two waypoints, land), ``wp list`` reads it back,
     DO_SET_MODE AUTO.MISSION flies it (at 4x real time): each item reached, landed and disarmed at the end."""
     import pymap3d
@@ -339,7 +341,8 @@ def test_mavproxy_wp_load_list_and_fly_the_mission(tmp_path: Path) -> None:
     wpl.write_text("QGC WPL 110\n" + "".join(
         f"{i}\t{cur}\t{frame}\t{cmd}\t0\t0\t0\t0\t{lat:.8f}\t{lon:.8f}\t{alt}\t1\n"
         for i, cur, frame, cmd, lat, lon, alt in rows), encoding="utf-8")
-    with landed_vehicle(tmp_path, speed="4", modules="wp,arm,mode,cmdlong") as (_stack, listener, proxy):
+    with landed_vehicle(tmp_path, speed="4", modules="wp,arm,mode,cmdlong",
+                        zygote=sitl_zygote) as (_stack, listener, proxy):
         proxy.expect(r"PX4|Detected vehicle|online system 1")
         proxy.command(f"wp load {wpl}")
         proxy.expect(r"Sent all 5 waypoints")

@@ -11,6 +11,8 @@ import pymap3d
 import pytest
 from test_mavproxy import landed_vehicle
 
+from gcs_scripts.station.zygote import Zygote
+
 pytestmark = pytest.mark.sitl
 
 HOME = (47.397742, 8.545594, 488.0)
@@ -26,11 +28,11 @@ def _wpl(path: Path, rows: list[tuple[int, int, float, float, float, float]]) ->
     return path
 
 
-def test_mavproxy_fence_and_rally_load_list_and_clear(tmp_path: Path) -> None:
+def test_mavproxy_fence_and_rally_load_list_and_clear(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     square = [(0, 5001, 4.0, e, n, 0.0) for e, n in ((-30, -30), (30, -30), (30, 30), (-30, 30))]
     fence = _wpl(tmp_path / "fence.txt", [*square, (0, 5004, 5.0, 10.0, 10.0, 0.0)])
     rally = _wpl(tmp_path / "rally.txt", [(3, 5100, 0.0, 12.0, 0.0, 0.0), (3, 5100, 0.0, -8.0, 6.0, 2.0)])
-    with landed_vehicle(tmp_path, modules="fence,rally") as (_stack, _listener, proxy):
+    with landed_vehicle(tmp_path, modules="fence,rally", zygote=sitl_zygote) as (_stack, _listener, proxy):
         proxy.expect(r"PX4|Detected vehicle|online system 1")
         proxy.command(f"fence load {fence}")
         proxy.expect(r"Sent all 5 fence items")

@@ -9,17 +9,19 @@ import pytest
 from reference.logs import finished_log
 from test_mavproxy import landed_vehicle
 
+from gcs_scripts.station.zygote import Zygote
+
 pytestmark = pytest.mark.sitl
 
 T_OLD = 1_700_000_000
 RECORDS = 2000
 
 
-def test_mavproxy_log_list_and_download(tmp_path: Path) -> None:
+def test_mavproxy_log_list_and_download(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     logdir = tmp_path / "sitl"
     logdir.mkdir()
     old = finished_log(logdir / "flight_old.mcap", RECORDS, T_OLD)
-    with landed_vehicle(tmp_path, modules="log") as (_stack, listener, proxy):
+    with landed_vehicle(tmp_path, modules="log", zygote=sitl_zygote) as (_stack, listener, proxy):
         listener.expect_type("HEARTBEAT")
         for name in ("sim.mcap", "fc.mcap"):  # the log writer children have created them
             listener.expect_type("HEARTBEAT", lambda _m, n=name: (logdir / n).exists())

@@ -35,6 +35,7 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa:
 
 from fc.params import ALL_PARAMS  # noqa: E402
 from gcs_scripts.station.launch import Stack  # noqa: E402
+from gcs_scripts.station.zygote import Zygote  # noqa: E402
 
 # One xdist worker for the module: its module-scoped flight is then flown once.
 pytestmark = [pytest.mark.sitl, pytest.mark.xdist_group("mavsdk")]
@@ -140,7 +141,8 @@ class Session:
 
 
 @contextmanager
-def _session(root: Path, speed: str = SPEED, *, world: str = "", params: str = "") -> Iterator[Session]:
+def _session(root: Path, speed: str = SPEED, *, world: str = "", params: str = "",
+             zygote: Zygote | None = None) -> Iterator[Session]:
     """``world``: the scenario's ``world`` key as a YAML flow mapping (default: the ideal world); ``params``: fc's
     parameter file's lines (``NAME: value``)."""
     root.mkdir(parents=True, exist_ok=True)
@@ -153,7 +155,8 @@ def _session(root: Path, speed: str = SPEED, *, world: str = "", params: str = "
         extra = ["--params", str(root / "params.yaml")]
     sdk, port = _listening_sdk()
     stack = Stack(speed=speed, scenario=scenario, sim_port=0, gcs_bind=0, api_bind=0,
-                  api_remote=f"127.0.0.1:{port}", gcs_remote="127.0.0.1:9", log_dir=root, extra_fc_args=extra)
+                  api_remote=f"127.0.0.1:{port}", gcs_remote="127.0.0.1:9", log_dir=root, extra_fc_args=extra,
+                  zygote=zygote)
     try:
         stack.start()
         system = sdk.first_autopilot(TIMEOUT_S)
@@ -238,8 +241,8 @@ class Flight:
 
 
 @pytest.fixture(scope="module")
-def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
-    with _session(tmp_path_factory.mktemp("mavsdk"), FLY_SPEED) as s:
+def flight(tmp_path_factory: pytest.TempPathFactory, sitl_zygote: Zygote | None) -> Flight:
+    with _session(tmp_path_factory.mktemp("mavsdk"), FLY_SPEED, zygote=sitl_zygote) as s:
         w = s.watch
         params = s.param.get_all_params()
         names = [p.name for p in params.int_params] + [p.name for p in params.float_params]
@@ -321,9 +324,9 @@ def test_land_disarms_on_the_ground(flight: Flight) -> None:
     assert flight.disarm_text, "a STATUSTEXT saying why it disarmed"
 
 
-def test_offboard_stop_holds_position(tmp_path: Path) -> None:
+def test_offboard_stop_holds_position(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """Offboard.stop() switches to Hold (PX4 AUTO.LOITER): the vehicle stays where it was."""
-    with _session(tmp_path, FLY_SPEED) as s:
+    with _session(tmp_path, FLY_SPEED, zygote=sitl_zygote) as s:
         w = s.watch
         s.action.arm()
         s.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -1.5, 0.0))
@@ -338,11 +341,11 @@ def test_offboard_stop_holds_position(tmp_path: Path) -> None:
         assert w.armed and w.mode == FlightMode.HOLD
 
 
-def test_circle_with_velocity_feed_forward(tmp_path: Path) -> None:
+def test_circle_with_velocity_feed_forward(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """set_position_velocity_acceleration_ned: the circle with its velocity and acceleration as feed-forward (how
     MAVSDK users fly paths): the PD then tracks the setpoint circle itself, not a lagging smaller one.
     Offboard starts at the circle's first point, so only the streamed updates depend on the stamps."""
-    with _session(tmp_path, FLY_SPEED) as s:
+    with _session(tmp_path, FLY_SPEED, zygote=sitl_zygote) as s:
         w = s.watch
         s.action.arm()
         s.offboard.set_position_ned(PositionNedYaw(*TARGET, 0.0))

@@ -17,14 +17,17 @@ from mavsdk.plugins.failure import Failure, FailureError, FailureResult, Failure
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
 from test_mavsdk import _session  # noqa: E402
 
+from gcs_scripts.station.zygote import Zygote  # noqa: E402
+
 pytestmark = pytest.mark.sitl
 
 ALT_M = 2.5
 
 
-def test_failure_plugin_motor_wrong_is_held_gps_off_lands_and_denied_while_disabled(tmp_path: Path) -> None:
+def test_failure_plugin_motor_wrong_is_held_gps_off_lands_and_denied_while_disabled(tmp_path: Path,
+                                                                                    sitl_zygote: Zygote | None) -> None:
     with _session(tmp_path, "max", world="{gps: {enabled: true}, rotors: {enabled: true}}",
-                  params="CA_ROTOR_COUNT: 4\n") as s:
+                  params="CA_ROTOR_COUNT: 4\n", zygote=sitl_zygote) as s:
         w = s.watch
         failure = Failure(s.system)
         with pytest.raises(FailureError) as refused:

@@ -19,6 +19,8 @@ from mavsdk.plugins.mission_raw import MissionItem, MissionRaw  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState  # noqa: E402
 from test_mavsdk import _session  # noqa: E402
 
+from gcs_scripts.station.zygote import Zygote  # noqa: E402
+
 # One xdist worker for the module: its module-scoped session is then run once.
 pytestmark = [pytest.mark.sitl, pytest.mark.xdist_group("mavsdk_fence")]
 
@@ -56,9 +58,9 @@ class Session:
 
 
 @pytest.fixture(scope="module")
-def session(tmp_path_factory: pytest.TempPathFactory) -> Session:
+def session(tmp_path_factory: pytest.TempPathFactory, sitl_zygote: Zygote | None) -> Session:
     out = Session()
-    with _session(tmp_path_factory.mktemp("mavsdk_fence"), speed="max") as s:
+    with _session(tmp_path_factory.mktemp("mavsdk_fence"), speed="max", zygote=sitl_zygote) as s:
         w = s.watch
         geofence = Geofence(s.system)
         square = Polygon([Point(*_geo(e, n)[:2]) for e, n in SQUARE_ENU], FenceType.INCLUSION)

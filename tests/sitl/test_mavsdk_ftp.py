@@ -21,6 +21,7 @@ from test_mavsdk import TIMEOUT_S, _session  # noqa: E402
 
 from fc.mavlink.component_metadata import GENERAL_PATH, MetadataFiles  # noqa: E402
 from fc.params import ALL_PARAMS  # noqa: E402
+from gcs_scripts.station.zygote import Zygote  # noqa: E402
 
 pytestmark = pytest.mark.sitl
 
@@ -42,10 +43,10 @@ def _download(ftp: Ftp, remote: str, local_dir: Path, *, burst: bool) -> Path:
     return local_dir / Path(remote).name
 
 
-def test_ftp_lists_downloads_and_serves_parameter_metadata(tmp_path: Path) -> None:
+def test_ftp_lists_downloads_and_serves_parameter_metadata(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     earlier = np.random.default_rng(7).integers(0, 256, 60_000, dtype=np.uint8).tobytes()
     (tmp_path / EARLIER).write_bytes(earlier)
-    with _session(tmp_path) as s:
+    with _session(tmp_path, zygote=sitl_zygote) as s:
         ftp = Ftp(s.system)
         listing = ftp.list_directory("/log")
         files = {e.name: e.size_bytes for e in listing.entries if e.entry_type == FilesystemEntry.EntryType.FILE}

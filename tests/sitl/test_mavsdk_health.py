@@ -20,6 +20,8 @@ mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
 from test_mavsdk import FLY_SPEED, TIMEOUT_S, _session  # noqa: E402
 
+from gcs_scripts.station.zygote import Zygote  # noqa: E402
+
 pytestmark = pytest.mark.sitl
 
 TAKEOFF_ALT_M = 4.0
@@ -63,8 +65,9 @@ def _ready(h: Any) -> bool:
     return bool(h.is_global_position_ok and h.is_local_position_ok and h.is_home_position_ok and h.is_armable)
 
 
-def test_health_flags_gate_arming_and_clear_while_the_plant_link_is_lost(tmp_path: Path) -> None:
-    with _session(tmp_path, FLY_SPEED) as s:
+def test_health_flags_gate_arming_and_clear_while_the_plant_link_is_lost(tmp_path: Path,
+                                                                         sitl_zygote: Zygote | None) -> None:
+    with _session(tmp_path, FLY_SPEED, zygote=sitl_zygote) as s:
         hw = HealthWatch(s.watch.telemetry)
         hw.wait(_ready, "global and local position, home and armable")
         h = hw.health

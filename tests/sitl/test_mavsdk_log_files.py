@@ -16,6 +16,7 @@ from mavsdk.plugins.log_files import LogFiles, LogFilesResult  # noqa: E402
 from reference.logs import TOPIC, finished_log  # noqa: E402
 from test_mavsdk import TIMEOUT_S, _session  # noqa: E402
 
+from gcs_scripts.station.zygote import Zygote  # noqa: E402
 from sitl_common.mcaplog import read_messages  # noqa: E402
 
 pytestmark = pytest.mark.sitl
@@ -42,11 +43,11 @@ def _download(logs: LogFiles, entry: Any, path: Path) -> list[float]:
     return progress
 
 
-def test_mavsdk_lists_downloads_and_erases_logs(tmp_path: Path) -> None:
+def test_mavsdk_lists_downloads_and_erases_logs(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     logdir = tmp_path / "logs"
     logdir.mkdir()
     old = finished_log(logdir / "flight_old.mcap", RECORDS, T_OLD)
-    with _session(logdir) as session:
+    with _session(logdir, zygote=sitl_zygote) as session:
         logs = LogFiles(session.system)
         for name in ("sim.mcap", "fc.mcap"):  # created by the log writer children at their start
             session.watch.wait(lambda n=name: (logdir / n).exists(), name, timeout_s=TIMEOUT_S)

@@ -20,6 +20,8 @@ from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan  # noqa: E4
 from mavsdk.plugins.telemetry import FlightMode, LandedState  # noqa: E402
 from test_mavsdk import FLY_SPEED, _session  # noqa: E402
 
+from gcs_scripts.station.zygote import Zygote  # noqa: E402
+
 # One xdist worker for the module: its module-scoped flight is then flown once.
 pytestmark = [pytest.mark.sitl, pytest.mark.xdist_group("mavsdk_mission")]
 
@@ -49,9 +51,9 @@ class Flight:
 
 
 @pytest.fixture(scope="module")
-def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
+def flight(tmp_path_factory: pytest.TempPathFactory, sitl_zygote: Zygote | None) -> Flight:
     out = Flight()
-    with _session(tmp_path_factory.mktemp("mavsdk_mission"), speed=FLY_SPEED) as s:
+    with _session(tmp_path_factory.mktemp("mavsdk_mission"), speed=FLY_SPEED, zygote=sitl_zygote) as s:
         w = s.watch
         s.param.set_param_float("RTL_RETURN_ALT", 3.5)
         s.param.set_param_float("RTL_DESCEND_ALT", 2.0)

@@ -16,6 +16,8 @@ from mavsdk.plugins.action import OrbitYawBehavior  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
 from test_mavsdk import FLY_SPEED, _session  # noqa: E402
 
+from gcs_scripts.station.zygote import Zygote  # noqa: E402
+
 pytestmark = pytest.mark.sitl
 
 ALT_M = 4.0
@@ -24,8 +26,9 @@ SPEED_MPS = 1.5
 CENTRE_NORTH_M = 3.0
 
 
-def test_do_orbit_goes_round_the_centre_at_the_radius_speed_and_height(tmp_path: Path) -> None:
-    with _session(tmp_path, FLY_SPEED) as s:
+def test_do_orbit_goes_round_the_centre_at_the_radius_speed_and_height(tmp_path: Path,
+                                                                       sitl_zygote: Zygote | None) -> None:
+    with _session(tmp_path, FLY_SPEED, zygote=sitl_zygote) as s:
         w = s.watch
         s.action.set_takeoff_altitude(ALT_M)
         s.action.arm()

@@ -33,6 +33,7 @@ from stack_helpers import (
 )
 
 from fc.log import EVENT_TOPIC, STATUS_TOPIC, TICK_TOPIC
+from gcs_scripts.station.zygote import Zygote
 from sitl_common.mcaplog import read_messages
 
 # One xdist worker for the module: its module-scoped flight is then flown once.
@@ -66,7 +67,7 @@ class Flight:
 
 
 @pytest.fixture(scope="module")
-def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
+def flight(tmp_path_factory: pytest.TempPathFactory, sitl_zygote: Zygote | None) -> Iterator[Flight]:
     tmp = tmp_path_factory.mktemp("params_flown")
     params = {"MPC_TKO_SPEED": TKO_SPEED, "MPC_LAND_SPEED": LAND_SPEED, "MIS_TAKEOFF_ALT": TAKEOFF_ALT,
               "COM_DISARM_LAND": -1.0, "MPC_JERK_AUTO": JERK,
@@ -74,7 +75,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
               # outlast the default 1 s (on both clocks), and the offboard failsafe would change the flight.
               "COM_OF_LOSS_T": 60.0}
     echoes: dict[str, float] = {}
-    with vehicle(tmp, params=params) as v:
+    with vehicle(tmp, params=params, zygote=sitl_zygote) as v:
         gcs, api = v.gcs, v.api
         nan = math.nan
         assert gcs.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED

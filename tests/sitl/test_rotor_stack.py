@@ -12,6 +12,7 @@ from test_simlink_process import FakeFc, SimProcess
 
 from gcs_scripts.experiments.cases import load_cases
 from gcs_scripts.experiments.metrics import METRICS
+from gcs_scripts.station.zygote import Zygote
 from simlink.world.config import load_world
 from sitl_common import plantlink
 
@@ -20,7 +21,7 @@ pytestmark = pytest.mark.sitl
 ROTORS = {"allocation": {"rotor_count": 4}}
 
 
-def test_a_rotor_fault_flies_the_same_in_process_and_through_sitl(tmp_path: Path) -> None:
+def test_a_rotor_fault_flies_the_same_in_process_and_through_sitl(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """rotor_loe (hover at 10 m) with rotor 3 losing 40 % at 1 s, PD+ESO: through the stack (fc allocating, the
     ROTORS flag on the link, simlink's rotor model and the fault in its exchange) the flight is the in-process
     one up to the link's float32 (the state to 1e-5 m), and the observer holds the hover (peak below 2 cm)."""
@@ -28,7 +29,7 @@ def test_a_rotor_fault_flies_the_same_in_process_and_through_sitl(tmp_path: Path
     world = load_world("ideal", overrides={"rotors": {"enabled": True, "fault": {"rotor": 3, "loss": 0.4,
                                                                                  "at_s": 1.0}}})
     sitl, ref = fly_both(book, "rotor_loe", controller="pd_eso", flight_dir=tmp_path / "eso", world=world,
-                         fc_overrides=ROTORS)
+                         fc_overrides=ROTORS, zygote=sitl_zygote)
     steps = ref.state[::2][: len(sitl.t_s)]
     assert len(sitl.t_s) == len(steps) == 1251
     assert abs(sitl.state[:, :3] - steps[:, :3]).max() < 1e-5

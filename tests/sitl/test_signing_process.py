@@ -20,6 +20,7 @@ from fc.control.cascade import Setpoint
 from fc.mavlink.signing import signing_timestamp
 from gcs_scripts.station.client import Vehicle
 from gcs_scripts.station.launch import Stack
+from gcs_scripts.station.zygote import Zygote
 
 pytestmark = pytest.mark.sitl
 
@@ -50,14 +51,16 @@ def _counters(text: str) -> dict[str, int]:
     return {k: int(v) for k, v in (kv.split("=") for kv in m.group(1).split())}
 
 
-def test_signed_client_flies_unsigned_forged_and_replayed_frames_change_nothing(tmp_path: Path) -> None:
+def test_signed_client_flies_unsigned_forged_and_replayed_frames_change_nothing(tmp_path: Path,
+                                                                                sitl_zygote: Zygote | None) -> None:
     key_file = tmp_path / "vehicle.key"
     key_file.write_text(KEY.hex() + "\n", encoding="ascii")
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text("initial_position_m: [0.0, 0.0, 0.0]\nground: true\n", encoding="utf-8")
     client = Vehicle("udpin:127.0.0.1:0")
     stack = Stack(speed="max", scenario=scenario, log_dir=tmp_path / "sitl", sim_port=0, gcs_bind=0, api_bind=0,
-                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{client.local_port}", signing_key=key_file)
+                  gcs_remote="127.0.0.1:9", api_remote=f"127.0.0.1:{client.local_port}", signing_key=key_file,
+                  zygote=sitl_zygote)
     other = Gcs()  # one socket for the intruder, the forger and the replayer: fc reads its datagrams in order
     try:
         stack.start()

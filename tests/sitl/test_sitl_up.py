@@ -19,6 +19,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from stack_helpers import Station
 
 from gcs_scripts.station.launch import Child
+from gcs_scripts.station.zygote import Zygote
 from sitl_common.mcaplog import is_complete, read_messages
 
 pytestmark = pytest.mark.sitl
@@ -223,7 +224,7 @@ def test_sitl_up_default_ports_are_px4s_per_instance_layout() -> None:
 
 
 @pytest.mark.xdist_group("px4_ports")
-def test_instance_n_puts_simlink_and_fc_on_px4s_ports_for_n(tmp_path: Path) -> None:
+def test_instance_n_puts_simlink_and_fc_on_px4s_ports_for_n(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """``sitl-sim --instance 3`` and ``sitl-fc --instance 3`` with no port given: simlink on 4563, fc on
     18573 (GCS) and 14583 (API) with system id 4, its API link sending to 14543 where a ground station hears
     it, its GCS link to 14550."""
@@ -236,7 +237,7 @@ def test_instance_n_puts_simlink_and_fc_on_px4s_ports_for_n(tmp_path: Path) -> N
     api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     api.bind(("127.0.0.1", 14543))  # taken by another run on this machine: EADDRINUSE, rerun alone
     api.settimeout(30.0)
-    stack = Stack(instance=3, speed="max", log_dir=tmp_path)
+    stack = Stack(instance=3, speed="max", log_dir=tmp_path, zygote=sitl_zygote)
     try:
         stack.start()
         assert stack.sim_port == 4563

@@ -19,6 +19,7 @@ from gcs_scripts.experiments.sitl_flight import fly_case_sitl
 from gcs_scripts.experiments.trace import Trace
 from gcs_scripts.station.client import Vehicle
 from gcs_scripts.station.launch import Stack
+from gcs_scripts.station.zygote import Zygote
 from simlink.world.config import load_world
 from sitl_common.mcaplog import is_complete, read_messages
 
@@ -47,10 +48,11 @@ def _assert_agrees(sitl: dict[str, float], ref: dict[str, float]) -> None:
         assert abs(sitl[key] - value) <= tol, (key, sitl[key], value, tol)
 
 
-def test_step_case_through_the_stack(tmp_path: Path) -> None:
+def test_step_case_through_the_stack(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     book = load_cases()
-    pd = METRICS["step"](fly_case_sitl(book, "step", controller="pd", flight_dir=tmp_path / "pd"))
-    eso = METRICS["step"](fly_case_sitl(book, "step", controller="pd_eso", flight_dir=tmp_path / "eso"))
+    pd = METRICS["step"](fly_case_sitl(book, "step", controller="pd", flight_dir=tmp_path / "pd", zygote=sitl_zygote))
+    eso = METRICS["step"](fly_case_sitl(book, "step", controller="pd_eso", flight_dir=tmp_path / "eso",
+                                        zygote=sitl_zygote))
     for m in (pd, eso):
         assert m["settle_5pct_s"] <= 3.0
         assert m["overshoot_pct"] <= 0.5
@@ -75,10 +77,12 @@ def test_step_case_through_the_stack(tmp_path: Path) -> None:
     assert lpos == sorted(lpos) and lpos[-1] - lpos[0] >= case_s * 1000 * 0.99
 
 
-def test_z_gust_case_through_the_stack(tmp_path: Path) -> None:
+def test_z_gust_case_through_the_stack(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     book = load_cases()
-    pd = METRICS["z_gust"](fly_case_sitl(book, "z_gust", controller="pd", flight_dir=tmp_path / "pd"))
-    eso = METRICS["z_gust"](fly_case_sitl(book, "z_gust", controller="pd_eso", flight_dir=tmp_path / "eso"))
+    pd = METRICS["z_gust"](fly_case_sitl(book, "z_gust", controller="pd", flight_dir=tmp_path / "pd",
+                                         zygote=sitl_zygote))
+    eso = METRICS["z_gust"](fly_case_sitl(book, "z_gust", controller="pd_eso", flight_dir=tmp_path / "eso",
+                                          zygote=sitl_zygote))
     assert pd["peak_z_m"] >= 10.5
     assert eso["peak_deviation_m"] <= 0.03
     assert eso["eso_90pct_s"] <= 0.15
@@ -100,7 +104,7 @@ def _released_states(flight_dir: Path) -> list[tuple[int, tuple[float, ...]]]:
 
 
 @pytest.mark.serial  # pinned (simlink and fc on one CPU of two) against placed by the kernel
-def test_lockstep_runs_are_bit_identical_at_any_speed(tmp_path: Path) -> None:
+def test_lockstep_runs_are_bit_identical_at_any_speed(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """At --speed max with simlink and fc sharing a CPU, and at --speed 4 placed by the kernel (busy-polling),
     with every world model on (noise, bias walks, delay, dropouts, motor lag and rate limit, Dryden wind, rotor
     drag, mismatch, compute delay): the same true trajectory, measurements, wind and dropouts."""
@@ -108,7 +112,7 @@ def test_lockstep_runs_are_bit_identical_at_any_speed(tmp_path: Path) -> None:
     world = load_world(EVERY_MODEL_ON)
     for name, speed, pin in (("fast", "max", True), ("slow", "4", False)):
         fly_case_sitl(book, "z_gust", controller="pd_eso", flight_dir=tmp_path / name, speed=speed, pin=pin,
-                      world=world, fc_overrides=SOFT_ATTITUDE)
+                      world=world, fc_overrides=SOFT_ATTITUDE, zygote=sitl_zygote)
     fast, slow = _released_states(tmp_path / "fast"), _released_states(tmp_path / "slow")
     n = min(len(fast), len(slow))
     assert n >= 2900  # 6 s of case time at 500 exchanges per second
@@ -117,7 +121,8 @@ def test_lockstep_runs_are_bit_identical_at_any_speed(tmp_path: Path) -> None:
     assert len({row[-2] for _, row in fast[:n]}) > 1000  # the wind is turbulent
 
 
-def test_every_world_model_flies_the_same_in_process_and_through_sitl(tmp_path: Path) -> None:
+def test_every_world_model_flies_the_same_in_process_and_through_sitl(tmp_path: Path,
+                                                                      sitl_zygote: Zygote | None) -> None:
     """The in-process runner and the SITL stack draw the same noise and wind and take the same dropouts: z_gust
     with every model on gives the same metrics and the same true trajectory (up to the plant link's float32:
     measured 2.4e-8 m on the peaks, 4.6e-8 m on the state; the observer's error 1 s into the gust, one noisy
@@ -125,7 +130,7 @@ def test_every_world_model_flies_the_same_in_process_and_through_sitl(tmp_path: 
     book = load_cases(overrides={"cases": {"z_gust": {"duration_s": 6.0}}})
     world = load_world(EVERY_MODEL_ON)
     sitl, ref = fly_both(book, "z_gust", controller="pd", flight_dir=tmp_path / "pd", world=world,
-                         fc_overrides=SOFT_ATTITUDE)
+                         fc_overrides=SOFT_ATTITUDE, zygote=sitl_zygote)
     m, r = METRICS["z_gust"](sitl), METRICS["z_gust"](ref)
     assert m["peak_deviation_m"] == pytest.approx(r["peak_deviation_m"], abs=1e-6)
     assert m["peak_z_m"] == pytest.approx(r["peak_z_m"], abs=1e-6)
@@ -136,14 +141,16 @@ def test_every_world_model_flies_the_same_in_process_and_through_sitl(tmp_path: 
     assert 0.2 < r["peak_deviation_m"] < 1.0  # the gust and the wind act: a real flight, not a flat line
 
 
-def test_the_realistic_helix_flies_the_same_in_process_and_through_sitl(tmp_path: Path) -> None:
+def test_the_realistic_helix_flies_the_same_in_process_and_through_sitl(tmp_path: Path,
+                                                                        sitl_zygote: Zygote | None) -> None:
     """The realistic world with the recommended configuration on the helix: the reference streamed at 50 Hz in
     float32 and interpolated by fc, the attitude feed-forward differencing it, noise, wind, delays and lagged
     motors. Through the stack the flight is the in-process one up to the links' float32: the same state to
     1e-4 m over 3 s."""
     book = load_cases(overrides={"cases": {"helix": {"duration_s": 3.0}}})
     world = load_world("realistic")
-    sitl = fly_case_sitl(book, "helix", controller="pd_eso_robust", flight_dir=tmp_path / "robust", world=world)
+    sitl = fly_case_sitl(book, "helix", controller="pd_eso_robust", flight_dir=tmp_path / "robust", world=world,
+                         zygote=sitl_zygote)
     ref = run_case(book, "helix", controller="pd_eso_robust", world=world)
     assert ref is not None
     assert sitl.t_s[-1] == ref.t_s[-1] == 3.0  # the SITL trace ends with the case, as the in-process one does
@@ -187,11 +194,12 @@ def test_killing_fc_leaves_simlink_alive_and_reporting(sitl_vehicle: Vehicle) ->
 HELIX_RMS_M = {"pd": 0.019654, "pd_eso": 0.016055}  # rms_error_5_10s_m through the stack, measured
 
 
-def test_helix_case_through_the_stack(tmp_path: Path) -> None:
+def test_helix_case_through_the_stack(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     """The setpoint stream matters here: 50 Hz samples, propagated by fc with their feed-forward."""
     book = load_cases()
     for ctrl in ("pd", "pd_eso"):
-        m = METRICS["helix"](fly_case_sitl(book, "helix", controller=ctrl, flight_dir=tmp_path / ctrl))
+        m = METRICS["helix"](fly_case_sitl(book, "helix", controller=ctrl, flight_dir=tmp_path / ctrl,
+                                           zygote=sitl_zygote))
         ref = _reference("helix", ctrl)
         assert m["error_at_1s_m"] <= 0.20
         # Measured: 0.016055 m with the ESO, 0.019654 m PD alone (in-process 0.016054 / 0.019653): held to that

@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import development
 from stack_helpers import ARM, ARMED_FLAG, LAND, LOITER, SET_MODE, TAKEOFF, Station, vehicle
 
 from fc.mavlink.telemetry import API_RATES_HZ, CAPABILITIES, ESO_DRPY, ESO_DXYZ, GCS_RATES_HZ
+from gcs_scripts.station.zygote import Zygote
 
 pytestmark = pytest.mark.sitl
 
@@ -54,8 +55,8 @@ def _near(rate: float, expected: float, window_s: float) -> bool:
     return abs(rate - expected) <= 1.0 / window_s + 0.1 * expected
 
 
-def test_streams_arrive_at_their_default_rates_on_each_link(tmp_path: Path) -> None:
-    with vehicle(tmp_path) as v:
+def test_streams_arrive_at_their_default_rates_on_each_link(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    with vehicle(tmp_path, zygote=sitl_zygote) as v:
         for station, rates in ((v.gcs, GCS_RATES_HZ), (v.api, API_RATES_HZ)):
             station.mav = development.MAVLink(None, station.mav.srcSystem, station.mav.srcComponent)
             station.mav.robust_parsing = True  # CURRENT_MODE is in the development dialect (a superset of common)
@@ -88,10 +89,11 @@ def test_streams_arrive_at_their_default_rates_on_each_link(tmp_path: Path) -> N
         assert math.hypot(q.q1, q.q2, q.q3, q.q4) == pytest.approx(1.0, abs=1e-5)
 
 
-def test_set_message_interval_changes_disables_and_restores_a_stream(tmp_path: Path) -> None:
+def test_set_message_interval_changes_disables_and_restores_a_stream(tmp_path: Path,
+                                                                     sitl_zygote: Zygote | None) -> None:
     quat = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
     interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
-    with vehicle(tmp_path) as v:
+    with vehicle(tmp_path, zygote=sitl_zygote) as v:
         api = v.api
         assert api.ack_result(interval, quat, 50_000) == mavlink.MAV_RESULT_ACCEPTED  # 20 Hz
         start, end = _window(api, WINDOW_S)
@@ -114,9 +116,9 @@ def test_set_message_interval_changes_disables_and_restores_a_stream(tmp_path: P
         assert len(acks) == 5  # one per command, none for REQUEST_DATA_STREAM
 
 
-def test_request_message_timesync_and_ping(tmp_path: Path) -> None:
+def test_request_message_timesync_and_ping(tmp_path: Path, sitl_zygote: Zygote | None) -> None:
     request = mavlink.MAV_CMD_REQUEST_MESSAGE
-    with vehicle(tmp_path) as v:
+    with vehicle(tmp_path, zygote=sitl_zygote) as v:
         gcs = v.gcs
         assert gcs.ack_result(request, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == mavlink.MAV_RESULT_ACCEPTED
         ver = gcs.expect_type("AUTOPILOT_VERSION")
@@ -151,9 +153,10 @@ def test_request_message_timesync_and_ping(tmp_path: Path) -> None:
         assert ping.time_usec == 42 and ping.target_system == 255 and ping.target_component == 190
 
 
-def test_takeoff_to_altitude_then_land_and_the_land_detector_disarms(tmp_path: Path) -> None:
+def test_takeoff_to_altitude_then_land_and_the_land_detector_disarms(tmp_path: Path,
+                                                                     sitl_zygote: Zygote | None) -> None:
     nan = math.nan
-    with vehicle(tmp_path, ground=True) as v:
+    with vehicle(tmp_path, ground=True, zygote=sitl_zygote) as v:
         api = v.api
         assert api.ack_result(ARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
         assert api.ack_result(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 492.0) == \
@@ -180,8 +183,9 @@ def test_takeoff_to_altitude_then_land_and_the_land_detector_disarms(tmp_path: P
                  "landed state ON_GROUND")
 
 
-def test_mode_takeoff_uses_the_default_altitude_and_heartbeat_shows_each_mode_at_once(tmp_path: Path) -> None:
-    with vehicle(tmp_path, ground=True) as v:
+def test_mode_takeoff_uses_the_default_altitude_and_heartbeat_shows_each_mode_at_once(
+        tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    with vehicle(tmp_path, ground=True, zygote=sitl_zygote) as v:
         gcs = v.gcs
         assert gcs.ack_result(SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 2) == mavlink.MAV_RESULT_ACCEPTED
         # The HEARTBEAT right after the ACK already shows the new mode (sent at once, not at the next 1 Hz one).
