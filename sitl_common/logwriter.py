@@ -26,6 +26,7 @@ import contextlib
 import fcntl
 import gc
 import json
+import math
 import os
 import select
 import signal
@@ -481,21 +482,28 @@ class ForkedWriter:
     def __init__(self, pid: int) -> None:
         self.pid = pid
         self.returncode: int | None = None
-        self._pidfd = os.pidfd_open(pid)  # (its parent has not reaped it: the pid is still this child's)
+        try:
+            self._pidfd: int | None = os.pidfd_open(pid)  # (not reaped yet: the pid is still this child's)
+        except OSError:  # no pidfd_open (valgrind's Linux emulation, say): wait by polling the pid instead
+            self._pidfd = None
 
     def poll(self) -> int | None:
         if self.returncode is None:
             pid, status = os.waitpid(self.pid, os.WNOHANG)
             if pid:
                 self.returncode = os.waitstatus_to_exitcode(status)
-                os.close(self._pidfd)
+                if self._pidfd is not None:
+                    os.close(self._pidfd)
         return self.returncode
 
     def wait(self, timeout: float | None = None) -> int:
-        if self.returncode is None and not select.select([self._pidfd], [], [], timeout)[0]:
-            raise subprocess.TimeoutExpired(["sitl_common.logwriter"], timeout or 0.0)
-        while self.poll() is None:  # readable: it has exited (reaping it returns at once)
-            select.select([self._pidfd], [], [], 0.01)
+        fds = [] if self._pidfd is None else [self._pidfd]
+        deadline = math.inf if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:  # the pidfd readable: it has exited (reaping it returns at once)
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                raise subprocess.TimeoutExpired(["sitl_common.logwriter"], timeout or 0.0)
+            select.select(fds, [], [], min(left, 0.01 if not fds else left))
         assert self.returncode is not None
         return self.returncode
 

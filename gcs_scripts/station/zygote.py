@@ -58,8 +58,11 @@ ENV = "SITL_ZYGOTE"
 APPS = ("fc", "simlink")
 #: Environment variables read while importing (interpreter, numba): a request whose values differ is not served.
 IMPORT_TIME_PREFIXES = ("PYTHON", "NUMBA_")
-#: Variables the zygote sets for itself (its children get the requested environment).
-OWN_ENV = ("PYTHONUNBUFFERED",)
+#: Variables not compared: the zygote sets PYTHONUNBUFFERED for itself (its children get the requested
+#: environment); PYTHONHASHSEED only seeds str hashing, which nothing fc or simlink computes depends on (the flights
+#: are bit for bit at any seed), and dask's multiprocessing sets it in the process that imports it, after which
+#: every stack of that process would be exec'd.
+OWN_ENV = ("PYTHONUNBUFFERED", "PYTHONHASHSEED")
 #: The returncode reported for a child whose zygote died before it did (its status is its parent's to read).
 STATUS_LOST = -255
 _LEN = struct.Struct("<I")

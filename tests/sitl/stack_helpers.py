@@ -22,6 +22,7 @@ from test_fc_process import Gcs
 from fc.commander import AutoSubMode, MainMode, px4_custom_mode
 from fc.params import ALL_PARAMS, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, value_from_wire
 from gcs_scripts.station.launch import Stack
+from gcs_scripts.station.zygote import Zygote
 
 TIMEOUT_S = 60.0
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
@@ -144,9 +145,10 @@ class Vehicle:
 @contextmanager
 def vehicle(tmp_path: Path, *, ground: bool = True, initial: tuple[float, float, float] = (0.0, 0.0, 0.0),
             speed: str = "max", params: dict[str, float] | None = None,
-            world: dict[str, Any] | None = None) -> Iterator[Vehicle]:
+            world: dict[str, Any] | None = None, zygote: Zygote | None = None) -> Iterator[Vehicle]:
     """simlink + fc on free ports; the GCS and API links' telemetry to two Stations (heartbeat and position
-    received: the plant link is up). ``world``: the scenario's ``world`` key (default: the ideal world)."""
+    received: the plant link is up). ``world``: the scenario's ``world`` key (default: the ideal world);
+    ``zygote``: fork both processes from it (the ``sitl_zygote`` fixture; None: exec them)."""
     tmp_path.mkdir(parents=True, exist_ok=True)
     scenario = tmp_path / "scenario.yaml"
     spec: dict[str, Any] = {"initial_position_m": list(initial), "ground": ground}
@@ -160,7 +162,8 @@ def vehicle(tmp_path: Path, *, ground: bool = True, initial: tuple[float, float,
         extra = ["--params", str(pfile)]
     gcs, api = Station(), Station(system_id=254)
     stack = Stack(speed=speed, scenario=scenario, log_dir=tmp_path, sim_port=0, gcs_bind=0, api_bind=0,
-                  gcs_remote=f"127.0.0.1:{gcs.port}", api_remote=f"127.0.0.1:{api.port}", extra_fc_args=extra)
+                  gcs_remote=f"127.0.0.1:{gcs.port}", api_remote=f"127.0.0.1:{api.port}", extra_fc_args=extra,
+                  zygote=zygote)
     try:
         stack.start()
         m = _PORTS.search(stack.fc_banner)
@@ -240,7 +243,7 @@ def disarmed(station: Station) -> Callable[[], bool]:
 
 
 def fly_both(book: Any, case: str, *, controller: str, flight_dir: Path, world: Any,
-             fc_overrides: dict | None) -> tuple[Any, Any]:
+             fc_overrides: dict | None, zygote: Zygote | None = None) -> tuple[Any, Any]:
     """One case through the SITL stack and in-process, the same configuration: ``(sitl, ref)`` traces, the SITL
     one cut at the case's end (its log runs on past it: the stack is stopped after the last setpoint)."""
     from gcs_scripts.experiments.inprocess import run_case
@@ -248,7 +251,7 @@ def fly_both(book: Any, case: str, *, controller: str, flight_dir: Path, world: 
     from gcs_scripts.experiments.trace import Trace
 
     sitl = fly_case_sitl(book, case, controller=controller, flight_dir=flight_dir, world=world,
-                         fc_overrides=fc_overrides)
+                         fc_overrides=fc_overrides, zygote=zygote)
     ref = run_case(book, case, controller=controller, world=world, fc_overrides=fc_overrides)
     assert ref is not None
     keep = sitl.t_s <= ref.t_s[-1] + 1e-9
