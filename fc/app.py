@@ -489,6 +489,14 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
     )
 
 
+def warm_up() -> None:
+    """Load the compiled kernels (numba cache; a cold one compiles, announced) and check they are today's code
+    (``sitl_common.jit.verify``): what fc's first vehicle loads (the zygote loads it through this too)."""
+    notice("fc", fx, ck)
+    ck.warm_up()
+    fx.warm_up()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     gc.freeze()  # the modules just imported live as long as the process (the collection before run skips them)
     parser = build_parser()
@@ -506,8 +514,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ParamError as exc:
             print(f"fc: parameter error:\n{exc}", file=sys.stderr)
             return 2
-    notice("fc", fx, ck)
     mark("fc:config")
+    warm_up()
     try:
         fc = FlightController(store.to_config(), opts, params=store)
     except OSError as exc:

@@ -518,9 +518,10 @@ def _inherited(fd: int) -> socket.socket:
     return sock
 
 
-def _warm_up(config: SimConfig, n_steps: int) -> None:
-    """Load the compiled kernels (numba cache) before listening, so the first exchange is not slow, and check
-    they are today's code (``sitl_common.jit.verify``)."""
+def warm_up(config: SimConfig) -> None:
+    """Load the compiled kernels (numba cache; a cold one compiles, announced) before listening, so the first
+    exchange is not slow, and check they are today's code (``sitl_common.jit.verify``). What simlink loads at start
+    (the zygote loads it through this too)."""
     notice("simlink", fastlink, hotpath, wk, world_step)
     fastlink.verify()
     mark("sim:verified:fastlink")
@@ -538,7 +539,7 @@ def main(argv: list[str] | None = None) -> int:
     overrides = {"link": {"exchange_hz": args.exchange_hz}} if args.exchange_hz is not None else None
     try:
         config = load_config(args.config, overrides=overrides)
-        n_steps = config.exchange_steps()
+        config.exchange_steps()  # the rates must divide: a ConfigError names the key
         scenario = load_scenario(args.scenario, world=args.world, overrides=_home_override(args.home))
         GpsLink.check(scenario, exchange_hz=config.link.exchange_hz)
         if config.physics.integrator != "rk4":
@@ -550,7 +551,7 @@ def main(argv: list[str] | None = None) -> int:
     host, port = args.bind if args.bind is not None else ("127.0.0.1", BASE_PORT + args.instance)
     system_id = args.system_id if args.system_id is not None else 1 + args.instance
     mark("sim:config")
-    _warm_up(config, n_steps)
+    warm_up(config)
     try:
         sock = _bind(host, port) if args.socket_fd is None else _inherited(args.socket_fd)
     except OSError as exc:

@@ -89,23 +89,17 @@ def import_env(environ: Mapping[str, str]) -> dict[str, str]:
 
 
 def warm_up() -> None:
-    """Import both apps and load and verify every kernel they run (what each process does before it answers)."""
+    """Import both apps and load and verify every kernel they run: each app's own ``warm_up``, what its process
+    does before it answers."""
     for app in APPS:
         importlib.import_module(f"{app}.app")
     importlib.import_module("sitl_common.logwriter")
-    from fc import exchange as fx
-    from fc.control import kernel as ck
-    from simlink.link import fastlink, hotpath
-    from simlink.world import kernel as wk
-    from simlink.world import step as world_step
-    from sitl_common.startup import notice
+    from fc import app as fc_app
+    from simlink import app as sim_app
+    from simlink.config import load_config
 
-    notice("zygote", fx, ck, fastlink, hotpath, wk, world_step)
-    ck.warm_up()
-    fx.warm_up()
-    fastlink.verify()
-    hotpath.verify()
-    world_step.warm_up()
+    fc_app.warm_up()
+    sim_app.warm_up(load_config(None))
 
 
 def _send_message(sock: socket.socket, message: dict[str, Any], fds: list[int] | None = None) -> None:
