@@ -119,10 +119,9 @@ def run_pytest(args: list[str]) -> tuple[int, str]:
 # side: fc's, and simlink's with the batch engine's. Without it each xdist worker and every process its first
 # tests start compile the same kernels at once.
 WARM_UP = (
-    "from fc.control import kernel; from fc import exchange; kernel.warm_up(); exchange.warm_up()",
-    "from simlink.link import fastlink, hotpath; from simlink.world import step; fastlink.verify(); "
-    "hotpath.verify(); step.warm_up(); from gcs_scripts.experiments.campaign import batch; batch.verify(); "
-    "batch.verify(parallel=True)",
+    "from fc.app import warm_up; warm_up()",
+    "from simlink.app import warm_up; from simlink.config import load_config; warm_up(load_config(None)); "
+    "from gcs_scripts.experiments.campaign import batch; batch.verify(); batch.verify(parallel=True)",
 )
 
 
