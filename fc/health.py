@@ -67,6 +67,17 @@ def _component(masks: list[int], bits: int, *, present: bool, error: bool) -> No
 
 def sys_status_sensors(*, state_seen: bool, plant_up: bool, gps_present: bool, gps_ok: bool, battery_ok: bool,
                        can_arm: bool, odometry_ok: bool = True) -> Sensors:
+    """The masks for fc's components (:func:`_masks`, computed once per combination of its seven flags: the
+    telemetry's snapshot asks at every due time)."""
+    key = (state_seen, plant_up, gps_present, gps_ok, battery_ok, can_arm, odometry_ok)
+    masks = _MASKS.get(key)
+    if masks is None:
+        masks = _MASKS[key] = _masks(*key)
+    return masks
+
+
+def _masks(state_seen: bool, plant_up: bool, gps_present: bool, gps_ok: bool, battery_ok: bool, can_arm: bool,
+           odometry_ok: bool) -> Sensors:
     """The masks for fc's components.
 
     ``state_seen``: a plant state ever arrived (HIL_SENSOR's IMU, magnetometer and barometer and the ODOMETRY fc
@@ -101,6 +112,10 @@ def sys_status_sensors(*, state_seen: bool, plant_up: bool, gps_present: bool, g
     ext = [0, 0, 0]
     _component(ext, RECOVERY_SYSTEM, present=False, error=False)
     return Sensors(masks[0], masks[1], masks[2], ext[0], ext[1], ext[2])
+
+
+#: :func:`_masks` by its arguments (at most 2**7 entries).
+_MASKS: dict[tuple[bool, ...], Sensors] = {}
 
 
 def gps_health(*, state_seen: bool, plant_up: bool, fix_type: int | None, fix_age_us: int) -> tuple[bool, bool]:

@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from fc.log import FcLog
 from fc.mavlink.assembly import stream_frames
 from fc.mavlink.gcs import GcsLink
-from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, Streams, time_boot_ms
+from fc.mavlink.telemetry import API_RATES_HZ, GCS_RATES_HZ, SYS_STATUS, Streams, time_boot_ms
 from fc.outputs import STATUS_CHECK_HZ, Outputs, StatusRecords
 from fc.scheduler import Divider
 from fc.state import field
@@ -88,20 +88,25 @@ class Periodic:
             if nxt < due_us:
                 due_us = nxt
         links = self.links
-        status = None  # one snapshot for every due stream of every link, and for the log's status record
-        shared: dict[int, bytes] = {}  # the frames of one link re-sequenced for the next (assembly)
+        sending = []  # (link, its due streams) of the links with somewhere to send them
+        sensors = False  # SYS_STATUS is due on one of them: the snapshot takes the sensor masks
         for link in links:
             streams = self.streams[link.name]
             due = streams.due(t)
             if due and link.udp.dests:
-                if status is None:
-                    status = v.status()
-                link.send(stream_frames(status, link, due, links=links, shared=shared))
+                sending.append((link, due))
+                sensors = sensors or SYS_STATUS in due
             if streams.next_us < due_us:
                 due_us = streams.next_us
+        status = None  # one snapshot for every due stream of every link, and for the log's status record
+        if sending:
+            status = v.status(sensors=sensors)
+            shared: dict[int, bytes] = {}  # the frames of one link re-sequenced for the next (assembly)
+            for link, due in sending:
+                link.send(stream_frames(status, link, due, links=links, shared=shared))
         if log is not None:
             if self.status_div.due(t):
-                self.status_log.offer(log, status if status is not None else v.status())
+                self.status_log.offer(log, status if status is not None else v.status(sensors=False))
             nxt = self.status_div.next_us or 0
             if nxt < due_us:
                 due_us = nxt

@@ -71,8 +71,9 @@ class Status(NamedTuple):
     #: The last HIL_GPS report (None: simlink sends none) and the local frame's geodetic origin.
     gps: plantlink.GpsReport | None
     geo: GeoFrame
-    #: SYS_STATUS's sensor masks as PX4 sets them (fc.health).
-    sensors: Sensors
+    #: SYS_STATUS's sensor masks as PX4 sets them (fc.health); None in a snapshot taken without them
+    #: (``Vehicle.status(sensors=False)``: the periodic work's, where no SYS_STATUS is due).
+    sensors: Sensors | None
     #: CURRENT_MODE.intended_custom_mode: the mode the user last asked for (a failsafe's mode is not).
     intended_custom_mode: int
 
@@ -94,9 +95,9 @@ def landed_state(v: Vehicle) -> int:
     return MAV_LANDED_STATE_IN_AIR
 
 
-def snapshot(v: Vehicle) -> Status:
+def snapshot(v: Vehicle, *, with_sensors: bool = True) -> Status:
     """The snapshot of ``v`` at the last state handled (built positionally: it is taken at every telemetry
-    tick)."""
+    tick); ``with_sensors`` False leaves SYS_STATUS's masks out (``sensors`` None)."""
     cmd = v.commander
     st = v.st
     c = v.cascade
@@ -110,7 +111,7 @@ def snapshot(v: Vehicle) -> Status:
         cmd.base_mode, cmd.system_status, v.plant_up and st is not None,
         st, v.odo, c.att_ref, c.thrust_mps2 / c.config.limits.thrust_max_mps2 if armed else 0.0,
         b.current_a, b.used_mah, b.level, int(v.params["BAT1_N_CELLS"]), v.missions.mission_current().fields,
-        v.gps, v.geo, sensors(v), cmd.intended_custom_mode,
+        v.gps, v.geo, sensors(v) if with_sensors else None, cmd.intended_custom_mode,
     ))
 
 

@@ -439,9 +439,10 @@ class Vehicle:
             self.notify(MAV_SEVERITY_CRITICAL, text, "takeoff_altitude", requested=float(alt), target_z=floor)
         return max(z, floor)
 
-    def status(self) -> Status:
-        """The snapshot (:class:`Status`) at the last state handled (``fc.status.snapshot``)."""
-        return snapshot(self)
+    def status(self, *, sensors: bool = True) -> Status:
+        """The snapshot (:class:`Status`) at the last state handled (``fc.status.snapshot``); ``sensors`` False:
+        without SYS_STATUS's sensor masks."""
+        return snapshot(self, with_sensors=sensors)
 
     # ---- output helpers -----------------------------------------------------------------------------------
     def _on_arm_tick(self, t: int) -> None:

@@ -55,6 +55,8 @@ _C_BODY = struct.Struct("<HI")
 #: time): each hand-off wakes the child, which then runs with its caches cold, so fewer, larger hand-offs cost
 #: less CPU per record (docs/performance.md, "Log writers").
 FLUSH_BYTES = 128 * 1024
+#: The buffer's size: a hand-off and the record that reaches FLUSH_BYTES (longer records grow it).
+BUFFER_BYTES = FLUSH_BYTES + 64 * 1024
 LIVE_FLUSH_S = 0.01
 NICE = 10
 PIPE_BYTES = 1 << 20  # Linux's default pipe-max-size for unprivileged processes
@@ -134,7 +136,10 @@ class AsyncMcapLog:
             with contextlib.suppress(OSError):  # a writer on any CPU still writes the log
                 os.sched_setaffinity(self._proc.pid, cpus)
         self._pipe: BinaryIO = os.fdopen(write_fd, "wb")
-        self._buf = bytearray()
+        # The hand-off buffer, allocated once: records are copied in at ``_n`` (a growing bytearray would be
+        # reallocated and copied as it fills, for every hand-off).
+        self._buf = bytearray(BUFFER_BYTES)
+        self._n = 0
         self._structs: dict[int, struct.Struct] = {}
         self._next = 0
         # Feeding a live view (SITL_FOXGLOVE_LIVE), records also go to the child within LIVE_FLUSH_S of wall time,
@@ -148,8 +153,18 @@ class AsyncMcapLog:
     def _register(self, topic: str, schema: dict[str, Any], fmt: RecordFormat | None) -> int:
         ch = self._next
         self._next += 1
-        self._buf += channel_bytes(ch, topic, schema, fmt)
+        self._put(channel_bytes(ch, topic, schema, fmt))
         return ch
+
+    def _put(self, data: bytes | memoryview) -> None:
+        """``data`` at the end of the buffer (grown for a record longer than its room)."""
+        n = self._n
+        end = n + len(data)
+        buf = self._buf
+        if end > len(buf):
+            buf.extend(bytes(end - len(buf)))
+        buf[n:end] = data
+        self._n = end
 
     def channel(self, topic: str, schema: dict[str, Any]) -> int:
         """A channel for JSON dict records (``write``/``write_raw``)."""
@@ -165,11 +180,9 @@ class AsyncMcapLog:
 
     def write_record(self, channel_id: int, t_ns: int, values: tuple[float, ...]) -> None:
         st = self._structs[channel_id]
-        buf = self._buf
-        buf += _R.pack(b"R", channel_id, t_ns, len(values))
-        buf += st.pack(*values)
+        self._put(_R.pack(b"R", channel_id, t_ns, len(values)) + st.pack(*values))
         self.messages += 1
-        if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
+        if self._n >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
     def write_record_bytes(self, channel_id: int, t_ns: int, head: tuple[float, ...], body: bytes) -> None:
@@ -179,12 +192,9 @@ class AsyncMcapLog:
         count = st.size // 8
         if len(head) * 8 + len(body) != st.size:
             raise ValueError(f"record of {len(head)} + {len(body) // 8} values for a channel of {count}")
-        buf = self._buf
-        buf += _R.pack(b"R", channel_id, t_ns, count)
-        buf += _HEAD[len(head)].pack(*head)
-        buf += body
+        self._put(_R.pack(b"R", channel_id, t_ns, count) + _HEAD[len(head)].pack(*head) + body)
         self.messages += 1
-        if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
+        if self._n >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
     @property
@@ -196,31 +206,37 @@ class AsyncMcapLog:
     def write_packed(self, record: bytes | memoryview, count: int = 1) -> None:
         """``count`` records already packed as the pipe carries them (``b"R"`` header and values: fc.exchange's
         kernel packs its ``/fc/tick`` records itself, simlink.link.hotpath its ``/sim/state`` ones)."""
-        buf = self._buf
-        buf += record
+        n = self._n
+        end = n + len(record)
+        if end <= BUFFER_BYTES:
+            self._buf[n:end] = record
+            self._n = end
+        else:
+            self._put(record)
         self.messages += count
-        if len(buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
+        if self._n >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
     def write(self, channel_id: int, t_ns: int, record: dict[str, Any]) -> None:
         self.write_raw(channel_id, t_ns, json.dumps(record, default=str).encode())
 
     def write_raw(self, channel_id: int, t_ns: int, data: bytes) -> None:
-        self._buf += _J.pack(b"J", channel_id, t_ns, len(data)) + data
+        self._put(_J.pack(b"J", channel_id, t_ns, len(data)) + data)
         self.messages += 1
-        if len(self._buf) >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
+        if self._n >= FLUSH_BYTES or (self._live_flush_s and time.monotonic() >= self._next_flush_s):
             self.flush()
 
     def flush(self) -> None:
         if self._live_flush_s:
             self._next_flush_s = time.monotonic() + self._live_flush_s
-        if self._buf and not self.closed:
+        if self._n and not self.closed:
             try:
-                self._pipe.write(self._buf)
+                with memoryview(self._buf) as view, view[:self._n] as data:
+                    self._pipe.write(data)
                 self._pipe.flush()
             except (BrokenPipeError, OSError):
                 self.closed = True
-            self._buf = bytearray()
+            self._n = 0
 
     def close(self, timeout_s: float = 30.0) -> None:
         """Flush, close the pipe and wait for the child to finish the file. Idempotent."""

@@ -81,6 +81,7 @@ def _autopilot_version(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> by
 
 
 def _sys_status(s: Status, link: GcsLink, links: Sequence[GcsLink]) -> bytes:
+    assert s.sensors is not None, "SYS_STATUS from a snapshot taken without its sensor masks"
     battery = None if s.battery_level == UNHEALTHY else (s.battery_voltage_v, s.battery_current_a,
                                                           s.battery_remaining)  # disconnected: not reported
     return link.outbox.sys_status(s.sensors, errors_comm=sum(x.malformed for x in links), battery=battery)
