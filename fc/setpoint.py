@@ -34,16 +34,24 @@ SET_ATTITUDE_TARGET: quaternion (body FRD in NED) and normalised thrust, see :fu
 from __future__ import annotations
 
 import math
+import struct
+from operator import itemgetter
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from fc.control.cascade import Setpoint
-from fc.state import RING, SLOT_FULL, SLOT_HAS_RATE, SLOT_HAS_YAW, field, new_state, views
+from fc.state import RING, SLOT_FULL, SLOT_HAS_RATE, SLOT_HAS_YAW, STATE, field, new_state, views
 from sitl_common import frames
 
 MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_BODY_NED = 8
+
+#: The SET_POSITION_TARGET_LOCAL_NED fields a sample is made of, in the order :meth:`SetpointStore.submit_values`
+#: takes them (:func:`local_ned_values` picks them from a dict by name).
+LOCAL_NED_FIELDS = ("coordinate_frame", "type_mask", "time_boot_ms", "x", "y", "z", "vx", "vy", "vz", "afx", "afy",
+                    "afz", "yaw", "yaw_rate")
+local_ned_values = itemgetter(*LOCAL_NED_FIELDS)
 
 # POSITION_TARGET_TYPEMASK (bit set = ignore)
 IGNORE_X = 1
@@ -139,6 +147,9 @@ class Sample(NamedTuple):
     full: bool = False  # position, velocity and acceleration on every axis (what interpolate needs)
 
 
+_new_sample = tuple.__new__
+
+
 def _finite(values: tuple[float, ...], name: str) -> None:
     for v in values:
         if not math.isfinite(v):
@@ -198,6 +209,14 @@ def sample_from_local_ned(
 
     ``att_enu`` is the vehicle's attitude now (for BODY_NED); ``fence`` the geofence positions must be inside.
     """
+    return _sample((coordinate_frame, type_mask, time_boot_ms, x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate),
+                   now_us, now_wall_s, att_enu, fence)
+
+
+def _sample(values: tuple[Any, ...], now_us: int, now_wall_s: float, att_enu: Vec3, fence: Fence | None) -> Sample:
+    """:func:`sample_from_local_ned` of the fields in :data:`LOCAL_NED_FIELDS` order (positional: this runs for
+    every sample of a 50 Hz stream)."""
+    coordinate_frame, type_mask, time_boot_ms, x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate = values
     mask = int(type_mask)
     frame = int(coordinate_frame)
     if frame not in (MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_NED):
@@ -244,18 +263,18 @@ def sample_from_local_ned(
     stamp_us = int(time_boot_ms) * 1000 if time_boot_ms else now_us
     if not now_us - STAMP_BEHIND_US <= stamp_us <= now_us + STAMP_AHEAD_US:
         stamp_us = now_us
-    return Sample(
-        stamp_us=stamp_us,
-        pos=pos_enu,
-        vel=frames.ned_to_enu(vel),
-        acc=frames.ned_to_enu(acc),
-        yaw=frames.yaw_ned_to_enu(yaw) if use_yaw else None,
-        yaw_rate=frames.yaw_rate_ned_to_enu(yaw_rate) if use_rate else None,
-        received_us=now_us,
-        received_wall_s=now_wall_s,
-        full=(pos[0] == pos[0] and pos[1] == pos[1] and pos[2] == pos[2] and vel[0] == vel[0] and vel[1] == vel[1]
-              and vel[2] == vel[2] and acc[0] == acc[0] and acc[1] == acc[1] and acc[2] == acc[2]),
-    )
+    return _new_sample(Sample, (  # Sample's fields in order (its keyword __new__ costs several times more)
+        stamp_us,
+        pos_enu,
+        frames.ned_to_enu(vel),
+        frames.ned_to_enu(acc),
+        frames.yaw_ned_to_enu(yaw) if use_yaw else None,
+        frames.yaw_rate_ned_to_enu(yaw_rate) if use_rate else None,
+        now_us,
+        now_wall_s,
+        (pos[0] == pos[0] and pos[1] == pos[1] and pos[2] == pos[2] and vel[0] == vel[0] and vel[1] == vel[1]
+         and vel[2] == vel[2] and acc[0] == acc[0] and acc[1] == acc[1] and acc[2] == acc[2]),
+    ))
 
 
 def _zero_nan(v: Vec3) -> Vec3:
@@ -386,15 +405,30 @@ def promote(r: Any, k: int) -> None:
         r["sp_count"] -= k
 
 
-def _write_slot(v: dict[str, np.ndarray], i: int, s: Sample) -> None:
-    """Sample ``s`` into ring slot ``i`` (``v``: the record's views, ``fc.state.views``)."""
-    v["ring_stamp"][0, i] = s.stamp_us
-    v["ring_received"][0, i] = s.received_us
-    v["ring_wall"][0, i] = s.received_wall_s
-    v["ring_flags"][0, i] = ((SLOT_HAS_YAW if s.yaw is not None else 0)
-                             | (SLOT_HAS_RATE if s.yaw_rate is not None else 0) | (SLOT_FULL if s.full else 0))
-    v["ring"][0, i] = (*s.pos, *s.vel, *s.acc, 0.0 if s.yaw is None else s.yaw,
-                       0.0 if s.yaw_rate is None else s.yaw_rate)
+# A ring slot's fields packed straight into the record's bytes, at the offsets of STATE (fc.state).
+_OFFSET = {name: STATE.fields[name][1] for name in ("ring_stamp", "ring_received", "ring_wall", "ring_flags", "ring")}
+_PACK_I64 = struct.Struct("<q").pack_into
+_PACK_F64 = struct.Struct("<d").pack_into
+_PACK_VALUES = struct.Struct("<11d").pack_into
+_SLOT_VALUES_BYTES = 11 * 8
+assert STATE.fields["ring"][0].shape == (RING, 11) and STATE.fields["ring_wall"][0].base == np.float64
+
+
+def _write_slot(raw: memoryview, i: int, s: Sample) -> None:
+    """Sample ``s`` into ring slot ``i`` (``raw``: the record's bytes, :func:`record_bytes`)."""
+    _PACK_I64(raw, _OFFSET["ring_stamp"] + 8 * i, s.stamp_us)
+    _PACK_I64(raw, _OFFSET["ring_received"] + 8 * i, s.received_us)
+    _PACK_F64(raw, _OFFSET["ring_wall"] + 8 * i, s.received_wall_s)
+    _PACK_I64(raw, _OFFSET["ring_flags"] + 8 * i, (SLOT_HAS_YAW if s.yaw is not None else 0)
+              | (SLOT_HAS_RATE if s.yaw_rate is not None else 0) | (SLOT_FULL if s.full else 0))
+    pos, vel, acc = s.pos, s.vel, s.acc
+    _PACK_VALUES(raw, _OFFSET["ring"] + _SLOT_VALUES_BYTES * i, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2],
+                 acc[0], acc[1], acc[2], 0.0 if s.yaw is None else s.yaw, 0.0 if s.yaw_rate is None else s.yaw_rate)
+
+
+def record_bytes(record: np.ndarray) -> memoryview:
+    """The bytes of the one-element STATE array ``record``, writable (:func:`_write_slot`)."""
+    return memoryview(record.view(np.uint8))
 
 
 def _copy_slot(v: dict[str, np.ndarray], src: int, dst: int) -> None:
@@ -416,7 +450,7 @@ class SetpointStore:
     setpoint at a time. The samples live in the exchange record's ring (``fc.state``: ``ring*``, ``sp_head``,
     ``sp_count``), which fc's compiled exchange reads and advances too; ``latest`` and ``pending`` read it."""
 
-    __slots__ = ("_newest", "_ref_pos", "_ref_yaw", "accepted", "attitude", "record", "refused", "views")
+    __slots__ = ("_newest", "_raw", "_ref_pos", "_ref_yaw", "accepted", "attitude", "record", "refused", "views")
 
     attitude_active = field("attitude_active")  # a SET_ATTITUDE_TARGET (not a position sample) came last
     _last_t = field("sp_last_t", optional=True)
@@ -427,6 +461,7 @@ class SetpointStore:
         """``record``: the exchange record (``fc.state``) holding the samples (a fresh one if None)."""
         self.record = record if record is not None else new_state()
         self.views = views(self.record)
+        self._raw = record_bytes(self.record)
         # Samples stamped ahead of the vehicle's clock wait in the ring until they are the nearest to a tick: a GCS
         # that streams ahead of time then gives the same references whatever its latency (docs/sitl.md).
         self._count = 0
@@ -478,15 +513,19 @@ class SetpointStore:
             k -= 1
         for j in range(count, k, -1):  # (out of order only: a stream in time order moves nothing)
             _copy_slot(v, (head + j - 1) % RING, (head + j) % RING)
-        _write_slot(v, (head + k) % RING, sample)
+        _write_slot(self._raw, (head + k) % RING, sample)
         self._count = count + 1
 
     def submit(self, now_us: int, now_wall_s: float = 0.0, *, att_enu: Vec3 = _ZERO, fence: Fence | None = None,
                **fields: float) -> str | None:
         """Offer one SET_POSITION_TARGET_LOCAL_NED (its fields by name): ``None`` if accepted, else why not."""
+        return self.submit_values(now_us, now_wall_s, local_ned_values(fields), att_enu, fence)
+
+    def submit_values(self, now_us: int, now_wall_s: float, values: tuple[Any, ...], att_enu: Vec3 = _ZERO,
+                      fence: Fence | None = None) -> str | None:
+        """:meth:`submit` of the fields in :data:`LOCAL_NED_FIELDS` order."""
         try:
-            sample = sample_from_local_ned(now_us=now_us, now_wall_s=now_wall_s, att_enu=att_enu, fence=fence,
-                                           **fields)
+            sample = _sample(values, now_us, now_wall_s, att_enu, fence)
         except SetpointError as exc:
             self.refused += 1
             return str(exc)
@@ -501,7 +540,7 @@ class SetpointStore:
         if sample.stamp_us > now_us and self._count > 0:
             self._queue(sample)
         else:  # a sample for now supersedes any queued ones
-            _write_slot(self.views, self._head, sample)
+            _write_slot(self._raw, self._head, sample)
             self._count = 1
         return None
 

@@ -59,7 +59,7 @@ from fc.navigator.modes import Navigator
 from fc.params import FAILSAFE_PARAMS, ParamStore
 from fc.replies import HEARTBEAT, Ack, Heartbeat, LogEvent, Messages, Refusal, Reply, Say, Text
 from fc.scheduler import Divider
-from fc.setpoint import MAV_FRAME_BODY_NED, SetpointError, SetpointStore, attitude_from_target
+from fc.setpoint import MAV_FRAME_BODY_NED, SetpointError, SetpointStore, attitude_from_target, local_ned_values
 from fc.state import field, odometry, views
 from fc.status import Status, snapshot
 from sitl_common import plantlink
@@ -318,7 +318,7 @@ class Vehicle:
         """One decoded GCS request (``fc.mavlink.gcs``) arrived on ``link`` at ``wall_s``: the replies."""
         self.wall_s = wall_s
         if isinstance(req, PositionTarget):
-            self.submit_setpoint(req.fields)
+            self._submit_values(req.values)
         elif isinstance(req, Command):
             self._on_command(link, req)
         elif isinstance(req, ModeRequest):
@@ -366,13 +366,17 @@ class Vehicle:
 
     def submit_setpoint(self, fields: dict[str, Any]) -> None:
         """One SET_POSITION_TARGET_LOCAL_NED (by field name): into the store, or refused."""
+        self._submit_values(local_ned_values(fields))
+
+    def _submit_values(self, values: tuple[Any, ...]) -> None:
+        """:meth:`submit_setpoint` of the fields in ``fc.setpoint.LOCAL_NED_FIELDS`` order."""
         att = _ZERO3
-        if fields["coordinate_frame"] == MAV_FRAME_BODY_NED:  # only a body-frame sample reads the attitude
+        if values[0] == MAV_FRAME_BODY_NED:  # coordinate_frame: only a body-frame sample reads the attitude
             st = self.st
             if st is not None:
                 att = st.att
         fence = max_distance_fence(self.home, self._p)
-        reason = self.setpoints.submit(self.t_now, self.wall_s, att_enu=att, fence=fence, **fields)
+        reason = self.setpoints.submit_values(self.t_now, self.wall_s, values, att, fence)
         if reason is not None:
             self.refusal(reason)
 

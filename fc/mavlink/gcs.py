@@ -14,6 +14,7 @@ from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from fc.setpoint import LOCAL_NED_FIELDS
 from mavlean import Parser
 
 from .link import RECV_BYTES, Address, UdpLink
@@ -57,8 +58,7 @@ HANDLED_IDS = HANDLED_IDS | MISSION_IDS | {MSG_ID_SET_POSITION_TARGET_GLOBAL_INT
 HANDLED_IDS = HANDLED_IDS | LOG_IDS
 
 #: The SET_POSITION_TARGET_LOCAL_NED fields a setpoint is made of (``fc.setpoint.sample_from_local_ned``).
-POSITION_TARGET_FIELDS = ("coordinate_frame", "type_mask", "time_boot_ms", "x", "y", "z", "vx", "vy", "vz",
-                          "afx", "afy", "afz", "yaw", "yaw_rate")
+POSITION_TARGET_FIELDS = LOCAL_NED_FIELDS
 _POSITION_TARGET_VALUES = attrgetter(*POSITION_TARGET_FIELDS)
 
 
@@ -102,9 +102,9 @@ class ModeRequest(NamedTuple):
 
 
 class PositionTarget(NamedTuple):
-    """SET_POSITION_TARGET_LOCAL_NED; ``fields`` by name (:data:`POSITION_TARGET_FIELDS`)."""
+    """SET_POSITION_TARGET_LOCAL_NED; ``values``: its fields in :data:`POSITION_TARGET_FIELDS` order."""
 
-    fields: dict[str, Any]
+    values: tuple[Any, ...]
     src_system: int
     addr: Address
 
@@ -270,7 +270,7 @@ class GcsLink:
         if msg_id == MSG_ID_SET_POSITION_TARGET_LOCAL_NED:  # first: an OFFBOARD stream sends it at 50 Hz
             if not self._for_us(msg.target_system, msg.target_component):
                 return None
-            return PositionTarget(dict(zip(POSITION_TARGET_FIELDS, _POSITION_TARGET_VALUES(msg))), sysid, addr)
+            return PositionTarget(_POSITION_TARGET_VALUES(msg), sysid, addr)
         if msg_id in PARAM_IDS or msg_id == MSG_ID_FILE_TRANSFER_PROTOCOL:
             return self._param_request(msg_id, msg, sysid, compid, addr)
         if msg_id == MSG_ID_HEARTBEAT:

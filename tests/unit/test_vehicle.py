@@ -36,6 +36,7 @@ from fc.mission import MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_MISSION_TYPE_MISSI
 from fc.navigator.modes import HoldTask, OffboardTask
 from fc.params import ParamStore
 from fc.replies import Ack, Heartbeat, Messages, Text
+from fc.setpoint import local_ned_values
 from fc.vehicle import Vehicle
 from simlink.plant import VehicleParams
 from simlink.world.contact import apply_ground
@@ -78,7 +79,7 @@ class Bench:
         s = self.sim.state
         t = self.t_us
         if self.stream is not None and t % 20_000 == 0:
-            self.send(PositionTarget({"time_boot_ms": 0, **self.stream}, 255, ADDR))
+            self.send(PositionTarget(local_ned_values({"time_boot_ms": 0, **self.stream}), 255, ADDR))
         st = PlantState(t, (s[0], s[1], s[2]), (s[6], s[7], s[8]), (s[3], s[4], s[5]), (s[9], s[10], s[11]))
         controls = self.v.on_state(t, st)
         self.v.after_state(t, wall_s=self.wall_s)
