@@ -141,7 +141,23 @@ def decode_custom_mode(custom_mode: int) -> tuple[int, int]:
 
 
 def mode_name(main_mode: int, sub_mode: int = 0) -> str:
-    """A readable name, e.g. ``AUTO.LOITER``, ``OFFBOARD``, ``MODE(9.0)`` for unknown values."""
+    """A readable name, e.g. ``AUTO.LOITER``, ``OFFBOARD``, ``MODE(9.0)`` for unknown values (:func:`_name`, once
+    per mode: the telemetry's snapshot asks at every due time)."""
+    key = (main_mode, sub_mode)
+    name = _MODE_NAMES.get(key)
+    if name is None:
+        name = _name(main_mode, sub_mode)
+        if len(_MODE_NAMES) < MODE_NAMES_KEPT:
+            _MODE_NAMES[key] = name
+    return name
+
+
+#: :func:`mode_name` by (main, sub) mode, at most MODE_NAMES_KEPT of them (a peer may ask for any number of modes).
+_MODE_NAMES: dict[tuple[int, int], str] = {}
+MODE_NAMES_KEPT = 64
+
+
+def _name(main_mode: int, sub_mode: int) -> str:
     try:
         main = MainMode(main_mode).name
     except ValueError:

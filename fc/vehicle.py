@@ -72,6 +72,7 @@ FAILSAFE_NAMES: tuple[str, ...] = tuple(d.name for d in FAILSAFE_PARAMS)
 MAV_TYPE_GCS = 6
 
 _ZERO3 = (0.0, 0.0, 0.0)
+_new_setpoint = tuple.__new__  # Setpoint from its five fields in order (its keyword __new__ costs more)
 _NO_REPLIES: tuple[Reply, ...] = ()
 
 __all__ = ["HEARTBEAT", "Ack", "Heartbeat", "LogEvent", "Messages", "Refusal", "Reply", "Say", "Status", "Text",
@@ -92,7 +93,7 @@ class Vehicle:
     def sp(self) -> Setpoint:
         """The setpoint flown at the last tick."""
         r = self.views["sp"][0].tolist()
-        return Setpoint((r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8]), r[9], r[10])
+        return _new_setpoint(Setpoint, ((r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8]), r[9], r[10]))
 
     @sp.setter
     def sp(self, sp: Setpoint) -> None:

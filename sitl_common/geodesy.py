@@ -44,8 +44,9 @@ class EnuOrigin:
         u = math.sqrt(0.5 * (r * r - e * e) + 0.5 * math.hypot(r * r - e * e, 2.0 * e * z))  # eqn. 4a
         hxy = math.hypot(x, y)
         hue = math.hypot(u, e)
-        if math.isclose(u, 0.0, abs_tol=1e-8) or math.isclose(hxy, 0.0, abs_tol=1e-8):  # the axis or the centre
-            beta = 0.0 if math.isclose(z, 0.0, abs_tol=1e-8) else (math.pi / 2 if z > 0 else -math.pi / 2)
+        # the axis or the centre (pymap3d's ``isclose(., 0, abs_tol=1e-8)``, which is ``abs(.) <= 1e-8`` against 0)
+        if abs(u) <= 1e-8 or abs(hxy) <= 1e-8:
+            beta = 0.0 if abs(z) <= 1e-8 else (math.pi / 2 if z > 0 else -math.pi / 2)
         else:
             beta = math.atan(hue / u * z / hxy)  # eqn. 4b, then 13
             beta += ((b * u - a * hue + e * e) * math.sin(beta)) / (a * hue / math.cos(beta) - e * e * math.cos(beta))

@@ -184,7 +184,8 @@ Vec3 = tuple[float, float, float]
 
 
 def _i16(x: float) -> int:
-    return max(-32768, min(32767, round(x)))
+    r = round(x)
+    return r if -32768 <= r <= 32767 else (32767 if r > 0 else -32768)
 
 
 def time_boot_ms(t_us: int) -> int:
