@@ -81,26 +81,19 @@ class Periodic:
             if v.replies:
                 self.out.emit(v.take_replies())
         # The earliest next due time of the simulated-time dividers (CASE_T0 only armed), the links' streams and the
-        # status records (None: due at once); plain comparisons, as this runs at every due time.
+        # status records (None: due at once).
         due_us = v.fs_div.next_us or 0
         if armed:
             nxt = self.case_div.next_us or 0
             if nxt < due_us:
                 due_us = nxt
-        links = self.links
-        sending = []  # (link, its due streams) of the links with somewhere to send them
-        sensors = False  # SYS_STATUS is due on one of them: the snapshot takes the sensor masks
+        links, streams = self.links, self.streams
+        sending = [(link, due) for link in links if (due := streams[link.name].due(t)) and link.udp.dests]
         for link in links:
-            streams = self.streams[link.name]
-            due = streams.due(t)
-            if due and link.udp.dests:
-                sending.append((link, due))
-                sensors = sensors or SYS_STATUS in due
-            if streams.next_us < due_us:
-                due_us = streams.next_us
+            due_us = min(due_us, streams[link.name].next_us)
         status = None  # one snapshot for every due stream of every link, and for the log's status record
-        if sending:
-            status = v.status(sensors=sensors)
+        if sending:  # (SYS_STATUS's sensor masks only where one is due)
+            status = v.status(sensors=any(SYS_STATUS in due for _, due in sending))
             shared: dict[int, bytes] = {}  # the frames of one link re-sequenced for the next (assembly)
             for link, due in sending:
                 link.send(stream_frames(status, link, due, links=links, shared=shared))
