@@ -172,6 +172,16 @@ def _name(main_mode: int, sub_mode: int) -> str:
     return main if sub_mode == 0 else f"{main}.{sub_mode}"
 
 
+def base_mode_of(armed: bool) -> int:
+    """HEARTBEAT.base_mode of a vehicle armed or not (custom mode always enabled)."""
+    return MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+
+
+def system_status_of(armed: bool) -> int:
+    """HEARTBEAT.system_status of a vehicle armed or not."""
+    return MAV_STATE_ACTIVE if armed else MAV_STATE_STANDBY
+
+
 class Readiness(NamedTuple):
     """What the commander is told of the world when it decides (judged by the caller, with its clocks)."""
 
@@ -236,11 +246,11 @@ class Commander:
 
     @property
     def base_mode(self) -> int:
-        return MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        return base_mode_of(self.armed)
 
     @property
     def system_status(self) -> int:
-        return MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY
+        return system_status_of(self.armed)
 
     @property
     def offboard(self) -> bool:

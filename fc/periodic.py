@@ -84,23 +84,24 @@ class Periodic:
         # status records (None: due at once).
         due_us = v.fs_div.next_us or 0
         if armed:
-            nxt = self.case_div.next_us or 0
-            if nxt < due_us:
-                due_us = nxt
+            due_us = min(due_us, self.case_div.next_us or 0)
         links, streams = self.links, self.streams
-        sending = [(link, due) for link in links if (due := streams[link.name].due(t)) and link.udp.dests]
+        sending = []  # (link, its due streams) of the links with somewhere to send them
+        sensors = False  # SYS_STATUS is due on one of them: the snapshot takes its sensor masks
         for link in links:
+            due = streams[link.name].due(t)
+            if due and link.udp.dests:
+                sending.append((link, due))
+                sensors = sensors or SYS_STATUS in due
             due_us = min(due_us, streams[link.name].next_us)
         status = None  # one snapshot for every due stream of every link, and for the log's status record
-        if sending:  # (SYS_STATUS's sensor masks only where one is due)
-            status = v.status(sensors=any(SYS_STATUS in due for _, due in sending))
+        if sending:
+            status = v.status(sensors=sensors)
             shared: dict[int, bytes] = {}  # the frames of one link re-sequenced for the next (assembly)
             for link, due in sending:
                 link.send(stream_frames(status, link, due, links=links, shared=shared))
         if log is not None:
             if self.status_div.due(t):
                 self.status_log.offer(log, status if status is not None else v.status(sensors=False))
-            nxt = self.status_div.next_us or 0
-            if nxt < due_us:
-                due_us = nxt
+            due_us = min(due_us, self.status_div.next_us or 0)
         self.due_us = due_us

@@ -14,8 +14,10 @@ from fc.commander import (
     MAV_LANDED_STATE_ON_GROUND,
     MAV_LANDED_STATE_TAKEOFF,
     TAKEOFF,
+    base_mode_of,
     mode_name,
     px4_custom_mode,
+    system_status_of,
 )
 from fc.control.cascade import Setpoint
 from fc.geo import GeoFrame
@@ -86,11 +88,15 @@ class Status(NamedTuple):
 def landed_state(v: Vehicle) -> int:
     """EXTENDED_SYS_STATE.landed_state of the vehicle ``v``."""
     cmd = v.commander
-    if not cmd.armed or v.land.state == LANDED:
+    return _landed_state(cmd.armed, v.land.state, cmd.mode)
+
+
+def _landed_state(armed: bool, land_state: int, mode: tuple[int, int]) -> int:
+    if not armed or land_state == LANDED:
         return MAV_LANDED_STATE_ON_GROUND
-    if cmd.mode == TAKEOFF:
+    if mode == TAKEOFF:
         return MAV_LANDED_STATE_TAKEOFF
-    if cmd.mode == LAND:
+    if mode == LAND:
         return MAV_LANDED_STATE_LANDING
     return MAV_LANDED_STATE_IN_AIR
 
@@ -102,13 +108,13 @@ def snapshot(v: Vehicle, *, with_sensors: bool = True) -> Status:
     st = v.st
     c = v.cascade
     b = v.battery
-    armed = cmd.armed
-    main, sub = cmd.main_mode, cmd.sub_mode
+    armed = cmd.armed  # (the record's fields read once each)
+    mode = main, sub = cmd.main_mode, cmd.sub_mode
     return _new_status(Status, (
-        v.t_now, armed, (main, sub), mode_name(main, sub), cmd.failsafe, landed_state(v), v.t_arm,
+        v.t_now, armed, mode, mode_name(main, sub), cmd.failsafe, _landed_state(armed, v.land.state, mode), v.t_arm,
         st.pos if st is not None else None, v.sp, v.controls, v.home, b.remaining, b.voltage_v,
         c.disturbance_estimates, type(v.navigator.task).__name__,
-        cmd.base_mode, cmd.system_status, v.plant_up and st is not None,
+        base_mode_of(armed), system_status_of(armed), v.plant_up and st is not None,
         st, v.odo, c.att_ref, c.thrust_mps2 / c.config.limits.thrust_max_mps2 if armed else 0.0,
         b.current_a, b.used_mah, b.level, int(v.params["BAT1_N_CELLS"]), v.missions.mission_current().fields,
         v.gps, v.geo, sensors(v) if with_sensors else None, cmd.intended_custom_mode,
