@@ -110,3 +110,26 @@ def test_a_file_cut_anywhere_reads_back_a_prefix_without_error(tmp_path: Path) -
         assert got == list(range(len(got)))  # a prefix: nothing out of order, nothing skipped
         lengths.append(len(got))
     assert lengths == sorted(lengths) and lengths[-1] > 550  # more survives the later the cut
+
+
+def test_async_log_carries_packed_records_and_a_record_longer_than_its_buffer(tmp_path: Path) -> None:
+    """The hand-off buffer is allocated once: packed records across many hand-offs, and a record longer than the
+    buffer's room (which grows it), all arrive whole and in order."""
+    from sitl_common.logwriter import BUFFER_BYTES, AsyncMcapLog, record_bytes
+
+    path = tmp_path / "p.mcap"
+    log = AsyncMcapLog(path)
+    fmt = RecordFormat("Tick", [("t_us", "int"), ("x", 2)], exact=True)
+    ch = log.record_channel("/tick", fmt)
+    ev = log.channel("/event", {"title": "Event", "type": "object"})
+    big = "x" * (BUFFER_BYTES + 1000)
+    for k in range(10_000):
+        log.write_packed(memoryview(record_bytes(ch, k * 1000, fmt, (k, 0.5 * k, -1.0 / 3))))
+        if k == 6_000:
+            log.write(ev, k * 1000, {"text": big})
+    log.close()
+    ticks = list(read_messages(path, topics=["/tick"]))
+    assert [t for _, t, _ in ticks] == [k * 1000 for k in range(10_000)]
+    assert ticks[7777][2] == {"t_us": 7777, "x": [0.5 * 7777, -1.0 / 3]}
+    (event,) = read_messages(path, topics=["/event"])
+    assert event[1] == 6_000_000 and event[2] == {"text": big}

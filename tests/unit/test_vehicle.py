@@ -166,6 +166,13 @@ def test_offboard_setpoint_stream_flies_the_vehicle_there_through_on_state() -> 
     assert any(isinstance(r, Heartbeat) for r in b.replies)  # arm and mode changes announced at once
 
 
+def test_a_snapshot_without_the_sensor_masks_is_the_full_snapshot_but_for_them() -> None:
+    b = Bench()
+    full, lean = b.v.status(), b.v.status(sensors=False)
+    assert full.sensors is not None and lean.sensors is None
+    assert lean._replace(sensors=full.sensors) == full
+
+
 @pytest.mark.parametrize(("action", "then"), [(4, LAND), (5, LOITER)])
 def test_offboard_loss_holds_com_fail_act_t_then_does_com_obl_rc_act(action: int, then: tuple[int, int]) -> None:
     b = Bench({"COM_OBL_RC_ACT": action, "COM_OF_LOSS_T": 0.5, "COM_FAIL_ACT_T": 1.0})
