@@ -61,8 +61,8 @@ def frame_crc(buf: Sequence[int], start: int, end: int, crc_extra: int, table: S
     compiled plant-link kernels (``fc.exchange``, ``simlink.link.fastlink``) compile this same function with numba's
     ``register_jitable``."""
     crc = 0xFFFF
-    for k in range(start, end):
-        crc = (crc >> 8) ^ table[(crc ^ int(buf[k])) & 0xFF]
+    for b in buf[start:end]:  # over a slice: compiled, no per-byte check of a negative index
+        crc = (crc >> 8) ^ table[(crc ^ int(b)) & 0xFF]
     return (crc >> 8) ^ table[(crc ^ crc_extra) & 0xFF]
 
 

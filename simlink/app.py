@@ -212,6 +212,7 @@ class LinkServer:
                     self._on_timeout(now)
                     self._deadline_s = ls.deadline
                     continue
+            read_early = 0  # 1: the reply was read before waiting for it
             if not pending_send and early <= 0:
                 early += 1
             elif not pending_send:
@@ -221,6 +222,7 @@ class LinkServer:
                 # miss the loop waits first for EARLY_PROBE exchanges, then tries again.
                 try:
                     nbytes = recv_peer(rx)
+                    read_early = 1
                 except (BlockingIOError, InterruptedError):
                     early = -EARLY_PROBE
                 except ConnectionRefusedError:
@@ -228,25 +230,20 @@ class LinkServer:
                 except OSError:
                     r["recv_errors"] += 1
                     continue
-                else:
-                    pending_send = on_datagram(nbytes, self.peer, pending_send, 1)
-                    fair -= 1
-                    if not fair:
-                        fair, pending_send = BOUND_EVERY, drain(rx, on_datagram, pending_send)
+            if not read_early:
+                if not wait_for(now, wait, spin, pending_send):
                     continue
-            if not wait_for(now, wait, spin, pending_send):
-                continue
-            try:
-                nbytes = recv_peer(rx)
-            except (BlockingIOError, InterruptedError):
-                pending_send = drain(rx, on_datagram, pending_send)  # not the peer's socket that is readable
-                continue
-            except ConnectionRefusedError:
-                continue
-            except OSError:
-                r["recv_errors"] += 1
-                continue
-            pending_send = on_datagram(nbytes, self.peer, pending_send)
+                try:
+                    nbytes = recv_peer(rx)
+                except (BlockingIOError, InterruptedError):
+                    pending_send = drain(rx, on_datagram, pending_send)  # not the peer's socket that is readable
+                    continue
+                except ConnectionRefusedError:
+                    continue
+                except OSError:
+                    r["recv_errors"] += 1
+                    continue
+            pending_send = on_datagram(nbytes, self.peer, pending_send, read_early)
             fair -= 1
             if not fair:
                 fair, pending_send = BOUND_EVERY, drain(rx, on_datagram, pending_send)

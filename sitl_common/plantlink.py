@@ -124,10 +124,11 @@ ODOMETRY_HEAD_BYTES = 8 + 4 * 13
 def frame_into(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra, crc_table):
     """One unsigned MAVLink 2 frame of the payload ``pay[start:start + size]`` (trailing zeros dropped, >= 1
     byte kept: MAVLink 2 truncation) at ``out[pos]``; returns the position after it. ``pay`` may be ``out``
-    itself with ``start = pos + 10`` (the payload already in place). Plain Python over byte arrays; the
+    itself with ``start = pos + 10`` (the payload already in place). Plain Python over numpy uint8 arrays; the
     compiled plant-link kernels (``fc.exchange``, ``simlink.link.fastlink``) compile it in (``register_jitable``)."""
+    src = pay[start:start + size]  # views indexed from 0: compiled, no per-byte check of a negative index
     plen = size
-    while plen > 1 and pay[start + plen - 1] == 0:
+    while plen > 1 and src[plen - 1] == 0:
         plen -= 1
     out[pos] = 0xFD
     out[pos + 1] = plen
@@ -139,9 +140,10 @@ def frame_into(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra
     out[pos + 7] = msg_id & 0xFF
     out[pos + 8] = (msg_id >> 8) & 0xFF
     out[pos + 9] = (msg_id >> 16) & 0xFF
-    for k in range(plen):
-        out[pos + 10 + k] = pay[start + k]
     end = pos + 10 + plen
+    dst = out[pos + 10:end]
+    for k in range(plen):
+        dst[k] = src[k]
     crc = frame_crc(out, pos + 1, end, crc_extra, crc_table)
     out[end] = crc & 0xFF
     out[end + 1] = (crc >> 8) & 0xFF
