@@ -81,14 +81,15 @@ class LinkServer:
         self.period_us = 1_000_000 // link.exchange_hz
         self.sim = World(params=config.vehicle, world=scenario.world, initial_state=scenario.initial_state,
                          disturbance=Disturbance(scenario.disturbance), physics_hz=config.physics.rate_hz,
-                         exchange_hz=link.exchange_hz, ground=scenario.ground)
+                         exchange_hz=link.exchange_hz, ground=scenario.ground,
+                         reserve_bytes=hotpath.ARENA_LINK_BYTES)
         self.events = events = Events(log=log, quiet=quiet, err=sys.stderr if err is None else err)
         # The exchange as one compiled call, which owns the link's state and buffers.
         self.hot = events.hot = hotpath.HotPath(world=self.sim, period_us=self.period_us, system_id=system_id,
                                                 component_id=component_id, log_channel=events.state_channel,
                                                 log_cap=events.log_cap)
         self._r = r = self.hot.r
-        self._link = self.hot.link
+        self._arena = self.hot.arena  # the link's record and buffers, the World's arrays: what the step takes
         self.lockstep = Lockstep(period_us=self.period_us, resend_timeout_s=link.resend_timeout_ms * 1e-3,
                                  resend_backoff_max_s=link.resend_backoff_max_s, peer_timeout_s=link.peer_timeout_s,
                                  resend_timeout_min_s=link.resend_timeout_min_ms * 1e-3, record=self.hot.state)
@@ -254,9 +255,7 @@ class LinkServer:
         to the compiled exchange (``hot``); what it declines, and anything from another address, to the general
         path (``on_general``)."""
         if addr == self.peer:
-            sim = self.sim
-            code, deadline = hotpath.step(self._link, sim.arena, sim.int_state, sim.wind_block, sim.noise.block,
-                                          nbytes, _monotonic(), early)
+            code, deadline = hotpath.step(self._arena, nbytes, _monotonic(), early)
             if code >= 0:
                 self._deadline_s = deadline
                 self._sent_by_step = deadline == deadline

@@ -40,7 +40,8 @@ from numba.extending import register_jitable
 from simlink.link import fastlink, lockstep
 from simlink.link.fastlink import controls_frame, record_after, record_before, write_datagram
 from simlink.world import kernel as wk
-from simlink.world.pipeline import World
+from simlink.world.pipeline import World, regions
+from simlink.world.sensors import BLOCK, ROW
 from sitl_common import jit, plantlink
 from sitl_common.logwriter import RECORD_HEAD_BYTES, put_record_head
 
@@ -79,6 +80,12 @@ LINK = np.dtype([
     ("peer_changes", np.int64),
     ("foreign", np.int64),  # valid frames from another address while the peer is alive: ignored
     ("early_reads", np.int64),  # replies read before waiting for them (already queued)
+    # Where the World's arrays are in the arena (``World.layout``): the integer state (bytes), the float arena,
+    # the wind block and the noise block (float64 slots after ``values``).
+    ("at_iv", np.int64),
+    ("at_f", np.int64),
+    ("at_wind", np.int64),
+    ("at_noise", np.int64),
 ])
 NEVER_US = 1 << 62
 
@@ -91,48 +98,52 @@ _V_T, _V_CASE_T, _V_RELEASED, _V_LANDED = (fastlink.STATE_FORMAT.offset(name)
 RECORD_BYTES = RECORD_HEAD_BYTES + RECORD_VALUES * 8
 #: The log area: records for one hand-off of the log writer's buffer.
 LOG_BYTES = 128 * 1024
-# The arena's 8-aligned regions, each after the one before: the link's record first.
+#: The arena's regions, each after the one before (8-aligned): the link's record, the receive buffer, the state
+#: datagram, its float32 payloads, the log area, the /sim/state record's values; the World's arrays after
+#: ``ARENA_LINK_BYTES`` (``World(reserve_bytes=ARENA_LINK_BYTES)``), float64 from ``values`` on.
+_AT, ARENA_LINK_BYTES = regions((("link", LINK.itemsize), ("rx", RX_BYTES), ("out", fastlink.DATAGRAM_BYTES),
+                                 ("f32", fastlink.SCRATCH_F32 * 4), ("log", LOG_BYTES), ("values", RECORD_VALUES * 8)))
 _LINK_BYTES = LINK.itemsize
-_A_RX = (_LINK_BYTES + 7) // 8 * 8
-_A_OUT = _A_RX + RX_BYTES
-_A_F32 = _A_OUT + (fastlink.DATAGRAM_BYTES + 7) // 8 * 8
-_A_REC = _A_F32 + fastlink.SCRATCH_F32 * 4
-_A_LOG = _A_REC + RECORD_VALUES * 8
-_A_SIZE = _A_LOG + LOG_BYTES
+_A_RX, _A_OUT, _A_F32, _A_LOG, _A_VALUES = (_AT[k] for k in ("rx", "out", "f32", "log", "values"))
+_A_OUT_END = _A_OUT + fastlink.DATAGRAM_BYTES
 
 
 @numba.njit(cache=True)
-def put_state_record(link, r, t_us):
-    """Append the /sim/state record of state ``t_us`` (its values in the arena's record) to the log area: the R
-    header (``put_record_head``) and the values' bytes. Returns ``LOG_FULL`` or 0."""
+def put_state_record(arena, r, t_us):
+    """Append the /sim/state record of state ``t_us`` (its values in the arena's ``values``) to the log area: the
+    R header (``put_record_head``) and the values' bytes. Returns ``LOG_FULL`` or 0."""
     pos = r["log_fill"]
-    area = link[_A_LOG:_A_SIZE]
+    area = arena[_A_LOG:_A_LOG + LOG_BYTES]
     put_record_head(area, pos, r["log_channel"], t_us * 1000, RECORD_VALUES)
     pos += RECORD_HEAD_BYTES
-    area[pos:pos + RECORD_VALUES * 8] = link[_A_REC:_A_LOG]
+    area[pos:pos + RECORD_VALUES * 8] = arena[_A_VALUES:_A_VALUES + RECORD_VALUES * 8]
     pos += RECORD_VALUES * 8
     r["log_fill"] = pos
     return LOG_FULL if pos + RECORD_BYTES > r["log_cap"] else 0
 
 
 @numba.njit(cache=True)
-def step(link, f, iv, wind_block, noise_block, nbytes, now, early):
+def step(arena, nbytes, now, early):
     """The reply in the arena's ``rx[:nbytes]``, received at wall time ``now`` from the peer (``early``: 1 if read
-    before waiting for it, counted in ``early_reads``), over the World's ``arena``, ``int_state``, ``wind_block``
-    and ``noise.block``. Returns ``GENERAL`` (nothing changed) or the next datagram's length in ``out`` (0: out of
-    float32 range) with the rare events' flags, and the lockstep's deadline for the next state (NaN when paced:
-    the caller's ``sent_state`` at the send)."""
-    r = link[0:_LINK_BYTES].view(LINK)[0]
+    before waiting for it, counted in ``early_reads``), over the World's arrays in the same arena. Returns
+    ``GENERAL`` (nothing changed) or the next datagram's length in ``out`` (0: out of float32 range) with the rare
+    events' flags, and the lockstep's deadline for the next state (NaN when paced: the caller's ``sent_state`` at
+    the send)."""
+    r = arena[0:_LINK_BYTES].view(LINK)[0]
     if not r["awaiting"] or r["peer_lost"]:
         return GENERAL, 0.0
     t_us = r["t_us"]
-    f32 = link[_A_F32:_A_REC].view(np.float32)
-    ok, time_usec, c0, c1, c2, c3, armed = controls_frame(link[_A_RX:_A_OUT], nbytes, f32)
+    f32 = arena[_A_F32:_A_LOG].view(np.float32)
+    rx = arena[_A_RX:_A_OUT]
+    ok, time_usec, c0, c1, c2, c3, armed = controls_frame(rx, nbytes, f32)
     if not ok or time_usec != np.uint64(t_us):
         return GENERAL, 0.0
     if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
         return GENERAL, 0.0
-    rx = link[_A_RX:_A_OUT]
+    at_iv = r["at_iv"]
+    iv = arena[at_iv:at_iv + wk.I_SIZE * 8].view(np.int64)
+    v = arena[_A_VALUES:at_iv].view(np.float64)  # the record's values, then the World's float arrays
+    f = v[r["at_f"]:r["at_wind"]]
     rotors = rx[1] > 8 and (rx[18] & plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS) != 0
     if rotors != (f[wk.F_P + wk.P_ROTORS] != 0.0):
         return GENERAL, 0.0  # controls for the other vehicle model: the general path refuses them
@@ -148,13 +159,14 @@ def step(link, f, iv, wind_block, noise_block, nbytes, now, early):
             return GENERAL, 0.0
     elif armed:
         return GENERAL, 0.0
+    wind_block = wk.grid(v[r["at_wind"]:r["at_noise"]], iv[wk.I_WIND] + iv[wk.I_WIND_LEFT] + 1, 3)
     period = r["period_us"]
-    values = link[_A_REC:_A_LOG].view(np.float64)
+    values = v[0:RECORD_VALUES]
     rec = values[fastlink.RECORD_HEAD:]
     zd, sc, hi, size = wk.arena_offsets(n, iv[wk.I_R])
     s = f[wk.F_S:wk.F_S + wk.S_SIZE]
     p = f[wk.F_P:wk.F_P + wk.P_SIZE]
-    zero = f[zd:sc].reshape((2 * n + 1, 6))
+    zero = wk.grid(f[zd:sc], 2 * n + 1, 6)
     log = r["log"]
     landed0 = iv[wk.I_LANDED]
     if log:  # the record's head (the instant the exchange starts from) and body before the exchange
@@ -167,8 +179,8 @@ def step(link, f, iv, wind_block, noise_block, nbytes, now, early):
         if iv[wk.I_TURBULENT] != 0:
             iv[wk.I_WIND_LEFT] -= n
         iv[wk.I_NOISE_LEFT] -= 1
-        wk.exchange(s, (c0, c1, c2, c3), p, zero, wind_block, f[hi:size].reshape((iv[wk.I_R], 12)), iv,
-                    noise_block, zero[0:0], f[sc:hi].reshape((n, 12)))
+        wk.exchange(s, (c0, c1, c2, c3), p, zero, wind_block, wk.grid(f[hi:size], iv[wk.I_R], 12), iv,
+                    wk.grid(v[r["at_noise"]:], BLOCK, ROW), zero[0:0], wk.grid(f[sc:hi], n, 12))
         iv[wk.I_T] += period
     if log:
         # The injected disturbance the exchange sampled at its start: zero (a disturbance takes the general path).
@@ -176,9 +188,9 @@ def step(link, f, iv, wind_block, noise_block, nbytes, now, early):
     landed = iv[wk.I_LANDED]
     seq = r["seq"]
     t_next = t_us + period
-    m = write_datagram(link[_A_OUT:_A_F32], f32, s, zero[2 * n], wind_block[iv[wk.I_WIND]],
-                  p[wk.P_DAMPING:wk.P_DAMPING + 6], p[wk.P_GRAVITY], (not released) or landed != 0,
-                  iv[wk.I_DROPPED] != 0, t_next, seq, r["system_id"], r["component_id"])
+    m = write_datagram(arena[_A_OUT:_A_OUT_END], f32, s, zero[2 * n], wind_block[iv[wk.I_WIND]],
+                       p[wk.P_DAMPING:wk.P_DAMPING + 6], p[wk.P_GRAVITY], (not released) or landed != 0,
+                       iv[wk.I_DROPPED] != 0, t_next, seq, r["system_id"], r["component_id"])
     code = 0
     if m > 0:
         code = m
@@ -189,7 +201,7 @@ def step(link, f, iv, wind_block, noise_block, nbytes, now, early):
     # Unpaced, the next state goes out at once: its wait starts now (the step's microseconds count as sent).
     deadline = np.nan if r["paced"] else lockstep.sent_state(r, now)
     if log:
-        code |= put_state_record(link, r, t_us)
+        code |= put_state_record(arena, r, t_us)
     if landed != landed0:
         code |= LANDED_CHANGED
     if t_next >= r["gps_due_us"]:
@@ -200,44 +212,51 @@ def step(link, f, iv, wind_block, noise_block, nbytes, now, early):
 
 
 class HotPath:
-    """The link's state (:attr:`state`, one ``LINK`` record; :attr:`r` its element) and buffers in one arena
-    (:attr:`link`, what ``step`` takes): :attr:`rx` (receive), :attr:`out` (the state datagram; :attr:`scratch`
-    its float32 payloads), :attr:`values` (the /sim/state record; :attr:`body` its body), :attr:`log_area`
-    (records packed for the log writer)."""
+    """The link's state (:attr:`state`, one ``LINK`` record; :attr:`r` its element) and buffers in the World's
+    buffer (:attr:`arena`, ``World.memory``: what ``step`` takes, the World's arrays after them): :attr:`rx`
+    (receive), :attr:`out` (the state datagram; :attr:`scratch` its float32 payloads), :attr:`values` (the
+    /sim/state record; :attr:`body` its body), :attr:`log_area` (records packed for the log writer)."""
 
-    __slots__ = ("body", "link", "log_area", "out", "r", "rx", "scratch", "state", "values")
+    __slots__ = ("arena", "body", "log_area", "out", "r", "rx", "scratch", "state", "values")
 
     def __init__(self, *, world: World, period_us: int, system_id: int, component_id: int,
                  log_channel: int | None = None, log_cap: int = LOG_BYTES) -> None:
-        """``log_channel``: the /sim/state channel of the log (None: no log); ``log_cap``: bytes of records the log
-        area collects before ``LOG_FULL`` (at least one record)."""
+        """``world``: built with ``reserve_bytes=ARENA_LINK_BYTES``; ``log_channel``: the /sim/state channel of the
+        log (None: no log); ``log_cap``: bytes of records the log area collects before ``LOG_FULL`` (at least one
+        record)."""
         if world.period_us != period_us:
             raise ValueError(f"the world's exchange period {world.period_us} us is not the link's {period_us} us")
         if not RECORD_BYTES <= log_cap <= LOG_BYTES:
             raise ValueError(f"log_cap {log_cap} is not in {RECORD_BYTES}..{LOG_BYTES}")
+        at = world.layout
+        if at["f"] < ARENA_LINK_BYTES:
+            raise ValueError(f"the World keeps {at['f']} leading bytes of its memory for the link, not "
+                             f"{ARENA_LINK_BYTES} (World(reserve_bytes=hotpath.ARENA_LINK_BYTES))")
         verify()
-        link = self.link = np.zeros(_A_SIZE, dtype=np.uint8)
+        arena = self.arena = world.memory
         #: The link's record, one ``LINK`` element at the arena's start (the step passes one array for both).
-        self.state = link[0:_LINK_BYTES].view(LINK)
+        self.state = arena[0:_LINK_BYTES].view(LINK)
         r = self.r = self.state[0]
         r["system_id"], r["component_id"] = system_id, component_id
         r["log"] = log_channel is not None
         r["log_channel"] = 0 if log_channel is None else log_channel
         r["log_cap"] = log_cap
         r["gps_due_us"] = r["duration_us"] = NEVER_US
+        r["at_iv"] = at["iv"]
+        r["at_f"], r["at_wind"], r["at_noise"] = ((at[k] - _A_VALUES) // 8 for k in ("f", "wind", "noise"))
         #: Receive buffer: ``socket.recv_into(rx)``, then ``step``.
-        self.rx = link[_A_RX:_A_OUT]
-        self.out = link[_A_OUT:_A_F32]
-        self.scratch = link[_A_F32:_A_REC].view(np.float32)
-        self.values = link[_A_REC:_A_LOG].view(np.float64)
+        self.rx = arena[_A_RX:_A_OUT]
+        self.out = arena[_A_OUT:_A_OUT_END]
+        self.scratch = arena[_A_F32:_A_LOG].view(np.float32)
+        self.values = arena[_A_VALUES:_A_VALUES + RECORD_VALUES * 8].view(np.float64)
         self.body = self.values[fastlink.RECORD_HEAD:]
-        self.log_area = link[_A_LOG:_A_SIZE]
+        self.log_area = arena[_A_LOG:_A_LOG + LOG_BYTES]
 
     def put_record(self, t_us: int, head: tuple[int, int, bool, bool]) -> int:
         """The general path's /sim/state record of state ``t_us``: ``head`` (t_us, case_t_us, released, landed)
         and :attr:`body` into the log area. Returns ``LOG_FULL`` or 0."""
         self.values[:fastlink.RECORD_HEAD] = head
-        return put_state_record(self.link, self.r, t_us)
+        return put_state_record(self.arena, self.r, t_us)
 
     def take_log(self) -> memoryview | None:
         """The records packed so far (None: none), the log area emptied."""
@@ -270,7 +289,7 @@ def _probe(fn) -> list:
                                "dropout_prob": 0.2},
         "wind": {"mean_mps": [2.0, -1.0, 0.0], "turbulence": "light"}})
     world = World(params=load_config(None).vehicle, world=world_config,
-                  initial_state=(0.0,) * 12, ground=True)
+                  initial_state=(0.0,) * 12, ground=True, reserve_bytes=ARENA_LINK_BYTES)
     world.exchange((0.0, 0.0, 0.0, 0.0), True)
     hot = HotPath(world=world, period_us=world.period_us, system_id=3, component_id=200, log_channel=1)
     ls = lockstep.Lockstep(period_us=world.period_us, record=hot.state)
@@ -281,7 +300,6 @@ def _probe(fn) -> list:
                                          armed=True, rotors=k == 5)  # rotor commands: refused to the general path
         hot.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
         ls.sent_state(0.001 * k)
-        w = world
-        code = fn(hot.link, w.arena, w.int_state, w.wind_block, w.noise.block, len(data), 0.001 * k + 0.0003, 1)
-        got += [*code, w.arena.copy(), w.int_state.copy(), hot.link[_A_OUT:].copy(), hot.state.tobytes()]
+        code = fn(hot.arena, len(data), 0.001 * k + 0.0003, 1)
+        got += [*code, hot.arena[_A_OUT:].copy(), hot.state.tobytes()]
     return got

@@ -24,6 +24,7 @@ import math
 import numba
 import numpy as np
 from numba.extending import register_jitable
+from numpy.lib.stride_tricks import as_strided
 
 from simlink.fast import rk4_step_into
 from simlink.world import rotors
@@ -96,6 +97,13 @@ F_P = S_SIZE
 F_DIST_LO = F_P + P_SIZE  # Disturbance.span: nothing acts outside [lo, hi)
 F_DIST_HI = F_DIST_LO + 1
 F_ROWS = F_DIST_HI + 1
+
+
+@register_jitable
+def grid(flat, rows, cols):
+    """``flat[:rows * cols]`` (contiguous) as a (rows, cols) array in C order: a view, built inline when compiled
+    (numba's ``reshape`` calls a helper of ~250 instructions)."""
+    return as_strided(flat[:rows * cols], shape=(rows, cols), strides=(cols * flat.itemsize, flat.itemsize))
 
 
 @register_jitable

@@ -17,6 +17,8 @@ in-process as in SITL, at any speed.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from simlink.disturbance import Disturbance
@@ -27,11 +29,22 @@ from simlink.world.actuators import lag_coefficients
 from simlink.world.config import WorldConfig
 from simlink.world.faults import OFF, OK, STUCK, VIO_DELAY_S, WRONG, Active, Faults
 from simlink.world.rotors import FREE, rotor_effectiveness, set_effectiveness, stick
-from simlink.world.sensors import BLOCK, Noise, measure_core, sensor_arrays
+from simlink.world.sensors import BLOCK, ROW, Noise, measure_core, sensor_arrays
 from simlink.world.wind import Wind
 from sitl_common import failures as fl
 
 _WIND_BLOCK = 2048  # physics steps per draw of the wind's noise
+
+
+def regions(sizes: Sequence[tuple[str, int]], *, start: int = 0) -> tuple[dict[str, int], int]:
+    """The byte offset of each ``(name, bytes)`` region laid end to end from ``start``, each 8-aligned, and the
+    end (8-aligned): the layout of one buffer from its table of regions."""
+    at: dict[str, int] = {}
+    pos = (start + 7) // 8 * 8
+    for name, nbytes in sizes:
+        at[name] = pos
+        pos = (pos + nbytes + 7) // 8 * 8
+    return at, pos
 
 
 def true_damping(params: VehicleParams, world: WorldConfig) -> tuple[float, ...]:
@@ -63,7 +76,10 @@ class World:
         physics_hz: int = 1000,
         exchange_hz: int = 500,
         ground: bool = False,
+        reserve_bytes: int = 0,
     ) -> None:
+        """``reserve_bytes``: leading bytes of :attr:`memory` left to its owner (simlink's link keeps its record and
+        buffers there, ``simlink.link.hotpath``), the World's arrays after them."""
         if len(initial_state) != 12:
             raise ValueError(f"initial_state needs 12 entries, got {len(initial_state)}")
         if 1_000_000 % physics_hz or physics_hz % exchange_hz:
@@ -88,8 +104,18 @@ class World:
         vio_delay = round(VIO_DELAY_S * physics_hz)
         rows = w.sensors.delay_steps + vio_delay + 1
         _, scratch, hist, size = wk.arena_offsets(n, rows)
-        # One float arena (``simlink.world.kernel``'s F_* layout): the exchange's state, parameters, delay line.
-        self._f = np.zeros(size)
+        self.wind = Wind(w.wind, h_s=h)
+        # The wind block's rows at most: a refill keeps the rows after the current instant's (< n) and the current.
+        wind_rows = _WIND_BLOCK + n if self.wind.turbulent else n + 1
+        # The World's arrays in one buffer (``memory``, laid out by ``layout``): the float arena (``simlink.world.
+        # kernel``'s F_* layout: the exchange's state, parameters, delay line), the wind block, the noise block,
+        # the integer state; float64 end to end from the float arena to the integer state.
+        self.layout, end = regions((("f", size * 8), ("wind", wind_rows * 3 * 8), ("noise", BLOCK * ROW * 8),
+                                    ("iv", wk.I_SIZE * 8)), start=reserve_bytes)
+        self.memory = np.zeros(end, dtype=np.uint8)
+        at = self.layout
+        self._f = self.memory[at["f"]:at["f"] + size * 8].view(np.float64)
+        self._wind_store = self.memory[at["wind"]:at["noise"]].view(np.float64)[:wind_rows * 3].reshape(wind_rows, 3)
         p = self._f[wk.F_P:wk.F_P + wk.P_SIZE]
         p[wk.P_BOUNDS:wk.P_BOUNDS + 4] = params.input_bounds
         ms, js = w.mismatch.mass_scale, w.mismatch.inertia_scale
@@ -119,8 +145,8 @@ class World:
         if self.rotors:
             self.faults.motors = self._motor_failure
         self._p = p
-        self.wind = Wind(w.wind, h_s=h)
-        self.noise = Noise(random=w.sensors.random)
+        noise = self.memory[at["noise"]:at["noise"] + BLOCK * ROW * 8].view(np.float64).reshape(BLOCK, ROW)
+        self.noise = Noise(random=w.sensors.random, block=noise)
         self._hist = self._f[hist:hist + rows * 12].reshape(rows, 12)
         self._s = self._f[wk.F_S:wk.F_S + wk.S_SIZE]
         self._x = self._s[wk.S_X:wk.S_X + 12]
@@ -128,7 +154,7 @@ class World:
         self._walk = self._s[wk.S_WALK:wk.S_WALK + 12]
         self._meas = self._s[wk.S_MEAS:wk.S_MEAS + 12]
         self._applied = self._s[wk.S_APPLIED:wk.S_APPLIED + 4]
-        self._iv = np.zeros(wk.I_SIZE, dtype=np.int64)
+        self._iv = self.memory[at["iv"]:at["iv"] + wk.I_SIZE * 8].view(np.int64)
         self._f[wk.F_DIST_LO], self._f[wk.F_DIST_HI] = self.disturbance.span
         self._no_env = np.zeros((0, 6))
         self._scratch = self._f[scratch:hist].reshape(n, 12)
@@ -166,10 +192,13 @@ class World:
         self._on_fault(fl.UNIT_VIO, vio)
         self._fifo[:] = 0.0
         self._dist_rows[:] = 0.0
+        store = self._wind_store
         if self.wind.turbulent:
-            self._wind_block = self.wind.samples(_WIND_BLOCK)
+            store[:_WIND_BLOCK] = self.wind.samples(_WIND_BLOCK)
+            self._wind_block = store[:_WIND_BLOCK]
         else:
-            self._wind_block = np.tile(self.wind.mean, (self.n_steps + 1, 1))
+            store[:] = self.wind.mean
+            self._wind_block = store
         self.released = False  # mirrored in iv[I_RELEASED] for the compiled hot path (which never releases)
         iv[wk.I_WIND_LEFT] = self._wind_block.shape[0] - 1  # rows after the current instant's
         iv[wk.I_NOISE_LEFT] = BLOCK - 1 - self.noise.index  # rows after the current measurement's
@@ -212,7 +241,8 @@ class World:
 
     @property
     def wind_block(self) -> np.ndarray:
-        """The wind at every physics step instant from row ``int_state[I_WIND]`` on (replaced when refilled)."""
+        """The wind at every physics step instant from row ``int_state[I_WIND]`` on: its rows are ``int_state[I_WIND]
+        + int_state[I_WIND_LEFT] + 1`` (a view of :attr:`memory`, replaced when refilled)."""
         return self._wind_block
 
     @property
@@ -326,9 +356,13 @@ class World:
         n = self.n_steps
         iv = self._iv
         # The rows left in the wind and noise blocks (the kernel advances the indices; Python refills).
-        if iv[wk.I_WIND_LEFT] < n:
+        if iv[wk.I_WIND_LEFT] < n:  # the rows from the current instant's on to the store's start, new ones after
             i = int(iv[wk.I_WIND])
-            self._wind_block = np.concatenate([self._wind_block[i:], self.wind.samples(_WIND_BLOCK)])
+            kept = self._wind_block.shape[0] - i
+            store = self._wind_store
+            store[:kept] = store[i:i + kept]
+            store[kept:kept + _WIND_BLOCK] = self.wind.samples(_WIND_BLOCK)
+            self._wind_block = store[:kept + _WIND_BLOCK]
             iv[wk.I_WIND] = 0
             iv[wk.I_WIND_LEFT] = self._wind_block.shape[0] - 1
         if self.wind.turbulent:

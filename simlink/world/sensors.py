@@ -58,25 +58,29 @@ def measure_core(src, noise, walk, sigma, bias, walk_step, dropout_prob, commit,
 class Noise:
     """Blocks of standard normals and uniforms from one generator, taken a row at a time."""
 
-    def __init__(self, *, random: bool) -> None:
+    def __init__(self, *, random: bool, block: np.ndarray | None = None) -> None:
+        """``block``: the (BLOCK, ROW) array the rows are drawn into (default: its own); every draw writes it in
+        place, so a view of it stays the block."""
         self.random = random
-        self.block = np.zeros((BLOCK, ROW))
+        self.block = np.zeros((BLOCK, ROW)) if block is None else block
+        if self.block.shape != (BLOCK, ROW):
+            raise ValueError(f"Noise: the block is {self.block.shape}, not ({BLOCK}, {ROW})")
         self.index = 0
         self._rng: np.random.Generator | None = None
 
     def reset(self, rng: np.random.Generator) -> None:
         self._rng = rng
         self.index = 0
-        self.block = self._draw() if self.random else np.zeros((BLOCK, ROW))
-        if not self.random:
+        if self.random:
+            self._draw()
+        else:
+            self.block[:] = 0.0
             self.block[:, 24] = 1.0  # never below a dropout probability (which is 0 here anyway)
 
-    def _draw(self) -> np.ndarray:
+    def _draw(self) -> None:
         assert self._rng is not None
-        block = np.empty((BLOCK, ROW))
-        block[:, :24] = self._rng.standard_normal((BLOCK, 24))
-        block[:, 24] = self._rng.random(BLOCK)
-        return block
+        self.block[:, :24] = self._rng.standard_normal((BLOCK, 24))
+        self.block[:, 24] = self._rng.random(BLOCK)
 
     def row(self) -> np.ndarray:
         """The current row (not consumed)."""
@@ -90,7 +94,7 @@ class Noise:
     def refill(self) -> None:
         """The next block (the same rows again without randomness); the current row becomes its first."""
         if self.random:
-            self.block = self._draw()
+            self._draw()
         self.index = 0
 
 

@@ -232,8 +232,7 @@ def test_hot_path_refuses_without_changing_anything() -> None:
 
         def code_of(data: bytes) -> int:
             hp.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-            return hotpath.step(hp.link, sim.arena, sim.int_state, sim.wind_block, sim.noise.block, len(data), 2.0,
-                                0)[0]
+            return hotpath.step(hp.arena, len(data), 2.0, 0)[0]
 
         server.lockstep.sent_state(1.0)
 
