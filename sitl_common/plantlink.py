@@ -121,11 +121,13 @@ CONTROLS_MODE_AT = CONTROLS_SIZE - 1
 ODOMETRY_HEAD_BYTES = 8 + 4 * 13
 
 
-def frame_into(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra, crc_table):
+def frame_into(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra, crc_table, tail=0, tail_crc=None):
     """One unsigned MAVLink 2 frame of the payload ``pay[start:start + size]`` (trailing zeros dropped, >= 1
     byte kept: MAVLink 2 truncation) at ``out[pos]``; returns the position after it. ``pay`` may be ``out``
-    itself with ``start = pos + 10`` (the payload already in place). Plain Python over numpy uint8 arrays; the
-    compiled plant-link kernels (``fc.exchange``, ``simlink.link.fastlink``) compile it in (``register_jitable``)."""
+    itself with ``start = pos + 10`` (the payload already in place). ``tail_crc``: the payload as sent (truncated)
+    always ends in the same ``tail`` bytes, and this is their ``mavlean.crc.tail_map`` with ``crc_extra``, which
+    stands for running the CRC over them. Plain Python over numpy uint8 arrays; the compiled
+    plant-link kernels (``fc.exchange``, ``simlink.link.fastlink``) compile it in (``register_jitable``)."""
     src = pay[start:start + size]  # views indexed from 0: compiled, no per-byte check of a negative index
     plen = size
     while plen > 1 and src[plen - 1] == 0:
@@ -144,7 +146,13 @@ def frame_into(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra
     dst = out[pos + 10:end]
     for k in range(plen):
         dst[k] = src[k]
-    crc = frame_crc(out, pos + 1, end, crc_extra, crc_table)
+    if tail_crc is None:  # (numba types the rest only when tail_crc is given)
+        crc = frame_crc(out, pos + 1, end, crc_extra, crc_table)
+        out[end] = crc & 0xFF
+        out[end + 1] = (crc >> 8) & 0xFF
+        return end + 2
+    g = frame_crc(out, pos + 1, end - tail, 0, crc_table)
+    crc = tail_crc[g & 0xFF] ^ tail_crc[256 + (g >> 8)] ^ tail_crc[512]
     out[end] = crc & 0xFF
     out[end + 1] = (crc >> 8) & 0xFF
     return end + 2

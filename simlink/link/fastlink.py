@@ -24,7 +24,7 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from mavlean.crc import CRC_TABLE, frame_crc
+from mavlean.crc import CRC_TABLE, frame_crc, tail_map
 from simlink.fast import derivative
 from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
 from sitl_common import frames, jit, plantlink
@@ -36,6 +36,11 @@ _CRC = np.array(CRC_TABLE, dtype=np.uint16)
 # ODOMETRY after its 13 floats (byte 60 on): the two covariances and the frame bytes, constant but for quality.
 _TAIL = np.frombuffer(plantlink.ODOMETRY_TAIL, dtype=np.uint8).copy()
 _TAIL_DROPPED = np.frombuffer(plantlink.ODOMETRY_TAIL_DROPPED, dtype=np.uint8).copy()
+# The CRC over the tail as sent (MAVLink 2 truncation drops its trailing zeros; the frame bytes before them are not
+# zero) and ODOMETRY's crc_extra, as one map of the CRC of the frame's bytes before it (``plantlink.frame_into``).
+_TAILS_SENT = tuple(t.rstrip(b"\0") for t in (plantlink.ODOMETRY_TAIL, plantlink.ODOMETRY_TAIL_DROPPED))
+_TAIL_SENT = np.array([len(t) for t in _TAILS_SENT], dtype=np.int64)
+_TAIL_CRC = np.array([tail_map(t, ODOMETRY_CRC_EXTRA) for t in _TAILS_SENT], dtype=np.uint16)
 _FLT_MAX = float(np.finfo(np.float32).max)
 #: What ``struct`` says packing a finite value beyond float32 (the state datagram's -1): the sender raises it.
 OVERFLOW = "float too large to pack with f format"
@@ -120,7 +125,8 @@ def write_datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped
     n = plantlink.frame_into(out, 0, pay, 0, plantlink.SENSOR_SIZE, seq, sysid, compid, plantlink.ID_SENSOR,
                              SENSOR_CRC_EXTRA, _CRC)
     return plantlink.frame_into(out, n, pay, _ODO_OFF, plantlink.ODOMETRY_SIZE, (seq + 1) & 0xFF, sysid, compid,
-                                plantlink.ID_STATE, ODOMETRY_CRC_EXTRA, _CRC)
+                                plantlink.ID_STATE, ODOMETRY_CRC_EXTRA, _CRC, _TAIL_SENT[1 if dropped else 0],
+                                _TAIL_CRC[1 if dropped else 0])
 
 
 #: ``/sim/state``: one record per exchange, its body written by ``record_before`` and ``record_after``, its four
