@@ -296,11 +296,9 @@ class LinkServer:
         return pending_send
 
     def exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
-        """Controls for state ``t_us`` accepted (the lockstep advanced): the release (an event) if they are the
-        first armed ones, the general path's exchange, then its rare events (``_after_exchange``)."""
-        sim = self.sim
-        if armed and not sim.released:
-            sim.release(controls)
+        """Controls for state ``t_us`` accepted (the lockstep advanced): the general path's exchange (which releases
+        the World with the first armed controls: an event), then its rare events (``_after_exchange``)."""
+        if armed and not self.sim.released:
             self._event("released", "vehicle released: case time 0", t_us=t_us)
         self._after_exchange(self.general.exchange(t_us, controls, armed), t_us)
 

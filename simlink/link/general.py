@@ -21,7 +21,7 @@ from mavlean import Parser
 from simlink.link import fastlink
 from simlink.link.events import Events
 from simlink.link.fastlink import record_after, record_before, write_datagram
-from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, HotPath
+from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, HotPath, put_state_record
 from simlink.world.pipeline import World
 from sitl_common import failures, plantlink
 
@@ -96,8 +96,8 @@ class GeneralPath:
             yield t_us, controls, armed
 
     def exchange(self, t_us: int, controls: Controls, armed: bool) -> int:
-        """Controls for state ``t_us`` accepted (the lockstep advanced; the World released by the caller if they
-        release it): one world exchange, its record, the state datagram of ``t_us + period``. Returns the
+        """Controls for state ``t_us`` accepted (the lockstep advanced): one world exchange (which releases the World
+        if they are its first armed controls), its record, the state datagram of ``t_us + period``. Returns the
         datagram's length with the rare events' flags, as the compiled step does."""
         sim = self.world
         landed = sim.landed
@@ -105,18 +105,19 @@ class GeneralPath:
         if self.logging:
             # The record (fastlink.STATE_FORMAT) from the world's arrays: the instant the exchange starts from,
             # then what it applied.
-            head = (t_us, sim.t_us, sim.released, landed)
+            head = (t_us, sim.t_us, sim.released or armed, landed)  # released over this exchange
             body = self.hot.body
             s, _dist, wind = sim.sensor_inputs()
             record_before(body, s, wind, sim.dropped)
             # The injected disturbance at this instant as the exchange samples it (its first physics step's row,
-            # what the in-process runner records there; World.injected() is the previous exchange's end, zero
-            # at an onset that exchange did not reach).
+            # what the in-process runner records there; the one ``sensor_inputs()`` gives is the previous
+            # exchange's end, zero at an onset that exchange did not reach).
             env = self._env_rows
             env[0] = 0.0
             sim.exchange(controls, armed, env=env)
             record_after(body, s, env[0], *controls, head[2])
-            code |= self.hot.put_record(t_us, head)
+            self.hot.values[:fastlink.RECORD_HEAD] = head
+            code |= put_state_record(self.hot.arena, self.hot.r, t_us)
         else:
             sim.exchange(controls, armed)
         if sim.landed != landed:

@@ -252,12 +252,6 @@ class HotPath:
         self.body = self.values[fastlink.RECORD_HEAD:]
         self.log_area = arena[_A_LOG:_A_LOG + LOG_BYTES]
 
-    def put_record(self, t_us: int, head: tuple[int, int, bool, bool]) -> int:
-        """The general path's /sim/state record of state ``t_us``: ``head`` (t_us, case_t_us, released, landed)
-        and :attr:`body` into the log area. Returns ``LOG_FULL`` or 0."""
-        self.values[:fastlink.RECORD_HEAD] = head
-        return put_state_record(self.arena, self.r, t_us)
-
     def take_log(self) -> memoryview | None:
         """The records packed so far (None: none), the log area emptied."""
         fill = int(self.r["log_fill"])

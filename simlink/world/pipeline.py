@@ -315,12 +315,6 @@ class World:
         return (float(d[0] + D[0] * w[0]), float(d[1] + D[1] * w[1]), float(d[2] + D[2] * w[2]), float(d[3]),
                 float(d[4]), float(d[5]))
 
-    def injected(self) -> tuple[float, ...]:
-        """The scenario's injected disturbance (without the wind) at the current instant, per channel."""
-        if not self.released:
-            return (0.0,) * 6
-        return tuple(self._dist_rows[2 * self.n_steps].tolist())
-
     def sensor_inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Views (not copies, valid until the next ``exchange``) of what the state datagram is made of: the float
         state (``simlink.world.kernel``'s ``S_*`` layout: the measurement, the true state, the inputs applied over

@@ -242,7 +242,7 @@ def _fly_vehicle(v, ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, div,
         for j in range(12):
             states_out[rows, j] = w[wk.S_X + j]
         for j in range(6):
-            dinj_out[rows, j] = d[2 * n, j]  # World.injected(): the last exchange's end (zero if it was quiet)
+            dinj_out[rows, j] = d[2 * n, j]  # the last exchange's end (zero if it was quiet)
 
 
 def _fly_all(ws, wp, wiv, hist_all, noise_all, wind_all, s_all, par, div, ivec, sched, sptab, comps,
