@@ -6,10 +6,11 @@ socket is bound to the plant link's address and connected to the peer: Linux del
 whose bound and connected addresses match it best, so the peer's datagrams queue on this one (read with
 ``recv_into``: the sender is the peer by construction) and everyone else's on the bound socket as before (read
 with ``recvfrom_into``, counted and answered as ever). Both sockets share the address with ``SO_REUSEADDR``,
-which Linux requires of each. States are still sent from the bound socket (``sendto``): a send on a connected
-socket fails once a port-unreachable ICMP came back, where the bound socket's send goes out regardless. The
-ICMP is still reported to the connected socket: a read there raises ``ConnectionRefusedError``, which
-means nothing (the peer's reply did not come, as with a loss) and is not counted.
+which Linux requires of each. The serve loop sends each state on the connected socket too (``send``: no address
+to parse, the same source address); a port-unreachable ICMP that came back is reported to it, on a read as
+``ConnectionRefusedError``, which means nothing (the peer's reply did not come, as with a loss) and is not
+counted, or on a send, which then sent nothing: the loop sends that state from the bound socket (``sendto``),
+which goes out regardless.
 
 Where the second bind is refused (an OS without Linux's sharing rule), ``sock`` stays an unconnected socket pair
 end that never receives: every datagram is then read from the bound socket with its address, as without this.
@@ -69,6 +70,11 @@ class PeerSocket:
         self.sock.close()
         self._idle.close()
         self.sock, self._idle = peer, None
+
+    @property
+    def connected(self) -> bool:
+        """:attr:`sock` is connected to the peer (the OS took the shared bind): it can send to the peer."""
+        return self._idle is None
 
     def read_bound(self, rx: memoryview) -> tuple[int, Any] | None:
         """A datagram of the bound socket (anyone's; the peer's before :attr:`sock` was connected) into ``rx``:
