@@ -75,14 +75,13 @@ def _f32(f32, idx, v):
 
 
 @numba.njit(cache=True)
-def write_datagram(out, f32, s, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid, compid):
+def write_datagram(out, f32, pay, s, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid, compid):
     """The datagram of the world's float state ``s`` (``simlink.world.kernel``'s ``S_*`` layout: the measurement,
     the true state and the inputs applied over the last step) in the environment ``dist`` (6, the injected
     disturbance) + ``damping`` (6) * ``wind`` (3, ENU) at ``t_us`` into ``out`` (uint8, >= ``DATAGRAM_BYTES``;
-    ``f32``: float32 scratch of ``SCRATCH_F32``), frames numbered ``seq`` and ``seq + 1``; ``supported``: no
-    acceleration (held, or on the ground); ``dropped``: ODOMETRY quality -1. Returns its length (-1: a value out
-    of float32 range, see the module docstring)."""
-    pay = f32.view(np.uint8)
+    ``f32``: float32 scratch of ``SCRATCH_F32``, ``pay`` the same memory as bytes), frames numbered ``seq`` and
+    ``seq + 1``; ``supported``: no acceleration (held, or on the ground); ``dropped``: ODOMETRY quality -1.
+    Returns its length (-1: a value out of float32 range, see the module docstring)."""
     meas = s[S_MEAS:S_MEAS + 12]
     x = s[S_X:S_X + 12]
     u = s[S_APPLIED:S_APPLIED + 4]
@@ -197,8 +196,9 @@ def _probe(fn: Any) -> bytes:
     s[S_MEAS:S_MEAS + 12] = np.linspace(0.1, 1.2, 12)
     s[S_APPLIED:S_APPLIED + 4] = (10.0, 0.5, -0.3, 0.2)
     out, scratch = np.zeros(DATAGRAM_BYTES, dtype=np.uint8), np.zeros(SCRATCH_F32, dtype=np.float32)
-    n = fn(out, scratch, s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]), np.array([1.0, -2.0, 0.5]),
-           np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789, 254, 3, 200)
+    n = fn(out, scratch, scratch.view(np.uint8), s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]),
+           np.array([1.0, -2.0, 0.5]), np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789,
+           254, 3, 200)
     return out[:n].tobytes()
 
 
@@ -210,12 +210,13 @@ _ARMED = plantlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
 @numba.njit(cache=True)
-def controls_frame(data, n, scratch):
+def controls_frame(data, n, scratch, head):
     """fc's plain reply in ``data[:n]`` (bytes or a uint8 array): exactly one unsigned MAVLink 2
     HIL_ACTUATOR_CONTROLS frame (magic, length within the definition, incompat flags 0, id and CRC checked as
     ``mavlean.Parser`` checks them), decoded as ``plantlink.decode_controls`` decodes it (payload truncation:
     zeros). Returns ``(ok, time_usec, c0, c1, c2, c3, armed)``; ``ok`` False: anything else (the rest is then
-    zeros). ``scratch``: a float32 array of at least 8 (the payload's head is copied there to read its floats)."""
+    zeros). ``scratch``: a float32 array of at least 8 (the payload's head is copied there to read its floats),
+    ``head`` the same memory as bytes."""
     if (n < 12 or data[0] != 0xFD or data[2] != 0 or data[7] != _CONTROLS_ID0 or data[8] != _CONTROLS_ID1
             or data[9] != _CONTROLS_ID2):
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
@@ -225,16 +226,18 @@ def controls_frame(data, n, scratch):
     crc = frame_crc(data, 1, 10 + plen, _CONTROLS_EXTRA, _CRC)
     if crc != np.int64(data[10 + plen]) | (np.int64(data[11 + plen]) << 8):
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
-    b = scratch.view(np.uint8)  # time_usec, flags, controls[0..3] (the first 32 payload bytes, zero padded)
+    t_us = np.uint64(0)  # time_usec, flags, controls[0..3] (the first 32 payload bytes, zero padded) to head
     for k in range(32):
-        b[k] = data[10 + k] if k < plen else 0
-    t_us = scratch[0:2].view(np.uint64)[0]
+        head[k] = data[10 + k] if k < plen else 0
+    for k in range(8):
+        t_us |= np.uint64(head[k]) << np.uint64(8 * k)
     mode = data[_MODE_AT] if plen == _CONTROLS_SIZE else 0
     return (True, t_us, np.float64(scratch[4]), np.float64(scratch[5]), np.float64(scratch[6]),
             np.float64(scratch[7]), (mode & _ARMED) != 0)
 
 
 _READ_SCRATCH = np.zeros(8, dtype=np.float32)
+_READ_HEAD = _READ_SCRATCH.view(np.uint8)
 
 
 def read_controls(data: bytes) -> tuple[int, tuple[float, float, float, float], bool] | None:
@@ -242,7 +245,7 @@ def read_controls(data: bytes) -> tuple[int, tuple[float, float, float, float], 
     HIL_ACTUATOR_CONTROLS frame (``controls_frame``, compiled: the hot path's own check); None for anything else,
     which the caller gives to the parser (whose ``frames`` counter it then advances by one itself on success, see
     ``simlink.link.general.GeneralPath.frames``)."""
-    ok, t_us, c0, c1, c2, c3, armed = controls_frame(data, len(data), _READ_SCRATCH)
+    ok, t_us, c0, c1, c2, c3, armed = controls_frame(data, len(data), _READ_SCRATCH, _READ_HEAD)
     if not ok:
         return None
     return int(t_us), (c0, c1, c2, c3), armed

@@ -142,8 +142,8 @@ class GeneralPath:
         hot = self.hot
         r = hot.r
         seq = int(r["seq"])
-        n = write_datagram(hot.out, hot.scratch, s, dist, wind, self._damping, self._gravity, supported, sim.dropped,
-                           t_us, seq, int(r["system_id"]), int(r["component_id"]))
+        n = write_datagram(hot.out, hot.scratch, hot.scratch_bytes, s, dist, wind, self._damping, self._gravity,
+                           supported, sim.dropped, t_us, seq, int(r["system_id"]), int(r["component_id"]))
         if n < 0:
             raise OverflowError(fastlink.OVERFLOW)
         r["seq"] = (seq + 2) & 0xFF

@@ -135,7 +135,7 @@ def step(arena, nbytes, now, early):
     t_us = r["t_us"]
     f32 = arena[_A_F32:_A_LOG].view(np.float32)
     rx = arena[_A_RX:_A_OUT]
-    ok, time_usec, c0, c1, c2, c3, armed = controls_frame(rx, nbytes, f32)
+    ok, time_usec, c0, c1, c2, c3, armed = controls_frame(rx, nbytes, f32, arena[_A_F32:_A_LOG])
     if not ok or time_usec != np.uint64(t_us):
         return GENERAL, 0.0
     if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
@@ -188,7 +188,7 @@ def step(arena, nbytes, now, early):
     landed = iv[wk.I_LANDED]
     seq = r["seq"]
     t_next = t_us + period
-    m = write_datagram(arena[_A_OUT:_A_OUT_END], f32, s, zero[2 * n], wind_block[iv[wk.I_WIND]],
+    m = write_datagram(arena[_A_OUT:_A_OUT_END], f32, arena[_A_F32:_A_LOG], s, zero[2 * n], wind_block[iv[wk.I_WIND]],
                        p[wk.P_DAMPING:wk.P_DAMPING + 6], p[wk.P_GRAVITY], (not released) or landed != 0,
                        iv[wk.I_DROPPED] != 0, t_next, seq, r["system_id"], r["component_id"])
     code = 0
@@ -214,10 +214,11 @@ def step(arena, nbytes, now, early):
 class HotPath:
     """The link's state (:attr:`state`, one ``LINK`` record; :attr:`r` its element) and buffers in the World's
     buffer (:attr:`arena`, ``World.memory``: what ``step`` takes, the World's arrays after them): :attr:`rx`
-    (receive), :attr:`out` (the state datagram; :attr:`scratch` its float32 payloads), :attr:`values` (the
+    (receive), :attr:`out` (the state datagram; :attr:`scratch` its float32 payloads, :attr:`scratch_bytes` as
+    bytes), :attr:`values` (the
     /sim/state record; :attr:`body` its body), :attr:`log_area` (records packed for the log writer)."""
 
-    __slots__ = ("arena", "body", "log_area", "out", "r", "rx", "scratch", "state", "values")
+    __slots__ = ("arena", "body", "log_area", "out", "r", "rx", "scratch", "scratch_bytes", "state", "values")
 
     def __init__(self, *, world: World, period_us: int, system_id: int, component_id: int,
                  log_channel: int | None = None, log_cap: int = LOG_BYTES) -> None:
@@ -248,6 +249,7 @@ class HotPath:
         self.rx = arena[_A_RX:_A_OUT]
         self.out = arena[_A_OUT:_A_OUT_END]
         self.scratch = arena[_A_F32:_A_LOG].view(np.float32)
+        self.scratch_bytes = arena[_A_F32:_A_LOG]
         self.values = arena[_A_VALUES:_A_VALUES + RECORD_VALUES * 8].view(np.float64)
         self.body = self.values[fastlink.RECORD_HEAD:]
         self.log_area = arena[_A_LOG:_A_LOG + LOG_BYTES]

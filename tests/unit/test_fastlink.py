@@ -43,8 +43,8 @@ def compiled(dg: StateDatagram, meas, x, u, dist, wind, damping, gravity, suppor
     s[wk.S_MEAS:wk.S_MEAS + 12] = meas
     s[wk.S_X:wk.S_X + 12] = x
     s[wk.S_APPLIED:wk.S_APPLIED + 4] = u
-    return write_datagram(dg.out, dg.scratch, s, dist, wind, damping, gravity, supported, dropped, t_us, seq, sysid,
-                          compid)
+    return write_datagram(dg.out, dg.scratch, dg.scratch.view(np.uint8), s, dist, wind, damping, gravity, supported,
+                          dropped, t_us, seq, sysid, compid)
 
 
 def random_case(rng: np.random.Generator, k: int) -> tuple:
