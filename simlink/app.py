@@ -180,9 +180,8 @@ class LinkServer:
         drain = self.peer_socket.drain  # the other senders' datagrams, each with its sender
         rx = memoryview(self.hot.rx)  # a memoryview hands recvfrom_into its buffer cheaper than the ndarray does
         r = self._r
-        sendto = self.sock.sendto
         # The state goes out on the peer's connected socket where there is one: sendto parses its address each time.
-        send_peer = self.peer_socket.sock.send if self.peer_socket.connected else None
+        send = self.peer_socket.sock.send if self.peer_socket.connected else self._send
         on_datagram = self.on_datagram
         paced = pacer.speed > 0.0  # else Pacer.wait_s is always 0
         pending_send = True
@@ -195,10 +194,7 @@ class LinkServer:
                 wait = pacer.wait_s(ls.t_us, now) if paced else 0.0
                 if wait <= 0.0:
                     try:
-                        if send_peer is None:
-                            sendto(self.state_bytes, self.peer)
-                        else:
-                            send_peer(self.state_bytes)
+                        send(self.state_bytes)
                     except ConnectionRefusedError:  # an earlier datagram's ICMP, reported on the connected socket
                         self._send(self.state_bytes)  # (which then sent nothing): the bound socket sends it regardless
                     except OSError:
