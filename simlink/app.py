@@ -16,7 +16,7 @@ the socket and a wake-up socket, so a signal wakes it at once (``signal.set_wake
 right after sending a state the loop busy-polls (yielding the core) for up to ``link.spin_us`` before blocking,
 because a reply normally comes far sooner than a blocked process is woken; a missing peer therefore costs no CPU
 beyond that bounded window. The reply is received into the preallocated buffer the hot path's step reads
-(``recvfrom_into``).
+(``recv_into`` on the peer's connected socket, ``simlink.link.peer_socket``).
 
 Identity: frames are sent as system ``1 + instance`` (the vehicle whose sensors the plant simulates; override
 with ``--system-id``), component 200 (``MAV_COMP_ID_IMU``, as PX4's Gazebo bridge sends HIL_SENSOR).
@@ -178,7 +178,7 @@ class LinkServer:
         ls, pacer, wait_for, spin_s, monotonic = self.lockstep, self.pacer, self._poller.wait, self.spin_s, _monotonic
         recv_peer = self.peer_socket.sock.recv_into  # the peer's datagrams, without their sender's address
         drain = self.peer_socket.drain  # the other senders' datagrams, each with its sender
-        rx = memoryview(self.hot.rx)  # a memoryview hands recvfrom_into its buffer cheaper than the ndarray does
+        rx = memoryview(self.hot.rx)  # a memoryview hands recv_into its buffer cheaper than the ndarray does
         r = self._r
         # The state goes out on the peer's connected socket where there is one: sendto parses its address each time.
         send = self.peer_socket.sock.send if self.peer_socket.connected else self._send

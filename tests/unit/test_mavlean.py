@@ -170,6 +170,19 @@ def test_frame_crc_is_the_crc_of_the_span_then_crc_extra_in_python_and_compiled(
             assert compiled(frame, start, end, extra, table) == ref
 
 
+def test_tail_map_gives_a_frames_crc_from_the_crc_of_its_leading_bytes() -> None:
+    # What simlink's state datagram does with ODOMETRY's constant tail (plantlink.frame_into's tail_crc).
+    rng = np.random.default_rng(4)
+    for n_head, n_tail, extra in ((1, 1, 0), (9, 170, 50), (69, 173, 255), (40, 3, 124)):
+        tail = rng.integers(0, 256, size=n_tail, dtype=np.uint8).tobytes()
+        m = mcrc.tail_map(tail, extra)
+        assert len(m) == 513
+        for _ in range(20):
+            head = rng.integers(0, 256, size=n_head, dtype=np.uint8).tobytes()
+            g = mcrc.frame_crc(head, 0, n_head, 0, mcrc.CRC_TABLE)
+            assert m[g & 0xFF] ^ m[256 + (g >> 8)] ^ m[512] == x25crc_slow(head + tail + bytes([extra])).crc
+
+
 def test_pure_python_crc_fallback_end_to_end(monkeypatch: pytest.MonkeyPatch) -> None:
     rng = np.random.default_rng(2)
     layout = get_layout("ODOMETRY")
