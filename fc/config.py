@@ -170,6 +170,22 @@ class AllocationConfig:
 
 
 @dataclass(frozen=True, config=_CFG)
+class HoverThrustConfig:
+    """PX4's hover thrust estimator (``MPC_USE_HTE``, ``HTE_*``; ``fc.estimation.hover_thrust``), off by default.
+    On, the position loop scales its thrust by the estimated hover thrust over the model's (``MDL_G /
+    LIM_THR_MAX``: fc's thrust command is an acceleration of the model mass), and the x, y, z observers are told
+    the acceleration that thrust gives the vehicle so estimated; the estimate fuses the z observer's acceleration."""
+
+    enabled: Annotated[bool, Strict()] = False
+    process_noise: _real(ge=0.0001, le=1.0, unit="normalized_thrust/s") = 0.0036
+    acc_gate: _real(ge=1.0, le=10.0, unit="SD") = 3.0
+    err_init: _real(ge=0.0, le=1.0, unit="normalized_thrust") = 0.1
+    vxy_thr_mps: _real(ge=1.0, le=20.0, unit="m/s") = 10.0
+    vz_thr_mps: _real(ge=1.0, le=10.0, unit="m/s") = 2.0
+    thr_range: _real(ge=0.01, le=0.4, unit="normalized_thrust") = 0.2
+
+
+@dataclass(frozen=True, config=_CFG)
 class FcConfig:
     model: ModelConfig = ModelConfig()
     position: PositionConfig = PositionConfig()
@@ -178,6 +194,14 @@ class FcConfig:
     limits: LimitsConfig = LimitsConfig()
     rates: RatesConfig = RatesConfig()
     allocation: AllocationConfig = AllocationConfig()
+    hover_thrust: HoverThrustConfig = HoverThrustConfig()
+
+    @model_validator(mode="after")
+    def _hover_thrust_needs_gravity(self) -> FcConfig:
+        if self.hover_thrust.enabled and self.model.gravity_mps2 <= 0.0:
+            raise ValueError("hover_thrust.enabled needs model.gravity_mps2 > 0 (the hover thrust is MDL_G / "
+                             "LIM_THR_MAX)")
+        return self
 
 
 _ADAPTER = TypeAdapter(FcConfig)

@@ -40,3 +40,11 @@ allocation:                  # PX4's control allocation (fc.control.allocation);
   rotor_px_m: [0.18031222920256962, -0.18031222920256962, 0.18031222920256962, -0.18031222920256962]
   rotor_py_m: [0.18031222920256962, -0.18031222920256962, -0.18031222920256962, 0.18031222920256962]
   rotor_km_m: [0.05, 0.05, -0.05, -0.05]           # CA_ROTORn_KM (> 0 counter-clockwise)
+hover_thrust:                # PX4's hover thrust estimator (MPC_USE_HTE, HTE_*); off: the thrust is the model mass's
+  enabled: false
+  process_noise: 0.0036      # normalized_thrust/s (HTE_HT_NOISE)
+  acc_gate: 3.0              # SD (HTE_ACC_GATE)
+  err_init: 0.1              # normalized_thrust (HTE_HT_ERR_INIT)
+  vxy_thr_mps: 10.0          # HTE_VXY_THR
+  vz_thr_mps: 2.0            # HTE_VZ_THR
+  thr_range: 0.2             # normalized_thrust around MDL_G / LIM_THR_MAX (HTE_THR_RANGE)

@@ -24,6 +24,8 @@ group     parameters (config path)
 ``LIM_``  ``LIM_THR_MAX``, ``LIM_ACC_R/P/Y``, ``LIM_TILT``
 ``RATE_`` ``RATE_POS``, ``RATE_ATT``, ``RATE_ESO`` (INT32 Hz; must divide 1e6)
 ``CA_``   PX4's: ``CA_ROTOR_COUNT`` (0: virtual inputs, 4: quad X allocation), ``CA_ROTORn_PX/PY/KM``
+``HTE_``  PX4's hover thrust estimator: ``MPC_USE_HTE`` (INT32 0/1), ``HTE_HT_NOISE``, ``HTE_ACC_GATE``,
+          ``HTE_HT_ERR_INIT``, ``HTE_VXY_THR``, ``HTE_VZ_THR``, ``HTE_THR_RANGE``
 ========  ===================================================================================================
 
 Axis suffixes: ``_X/_Y/_Z`` in a translational group, ``_R/_P/_Y`` (roll, pitch, yaw) in a rotational one; the
@@ -245,6 +247,16 @@ _NAMES: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
     "allocation.rotor_py_m": (tuple(f"CA_ROTOR{i}_PY" for i in range(4)), "rotor position y (body FRD)", _ROTORS),
     "allocation.rotor_km_m": (tuple(f"CA_ROTOR{i}_KM" for i in range(4)), "rotor moment ratio (> 0 counter-clockwise)",
                               _ROTORS),
+    "hover_thrust.enabled": (("MPC_USE_HTE",), "hover thrust estimator: thrust scaled by its estimate", ()),
+    "hover_thrust.process_noise": (("HTE_HT_NOISE",), "hover thrust estimator: process noise", ()),
+    "hover_thrust.acc_gate": (("HTE_ACC_GATE",), "hover thrust estimator: acceleration innovation gate", ()),
+    "hover_thrust.err_init": (("HTE_HT_ERR_INIT",), "hover thrust estimator: initial 1-sigma uncertainty", ()),
+    "hover_thrust.vxy_thr_mps": (("HTE_VXY_THR",), "hover thrust estimator: horizontal speed above which its "
+                                 "measurement noise rises", ()),
+    "hover_thrust.vz_thr_mps": (("HTE_VZ_THR",), "hover thrust estimator: vertical speed above which its "
+                                "measurement noise rises", ()),
+    "hover_thrust.thr_range": (("HTE_THR_RANGE",), "hover thrust estimator: largest deviation from the model's "
+                               "hover thrust", ()),
 }
 
 

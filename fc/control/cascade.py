@@ -26,6 +26,7 @@ from fc.control import kernel as k
 from fc.control.attitude import wrap_pi
 from fc.control.samples import Measurement, Setpoint, Vec3
 from fc.estimation.eso import Eso, EsoGains, prefilter_gain
+from fc.estimation.hover_thrust import hover_range
 from fc.scheduler import FieldDivider
 from fc.state import new_state
 
@@ -109,6 +110,15 @@ class Cascade:
                                          mass_kg=model.mass_kg, inertia_kgm2=model.inertia_kgm2)
             p[k.P_EFF:k.P_EFF + 16] = b.ravel()
             p[k.P_MIX:k.P_MIX + 16] = np.linalg.inv(b).ravel()
+        hte = config.hover_thrust
+        p[k.P_HTE] = float(hte.enabled)
+        p[k.P_HT_NOISE] = hte.process_noise
+        p[k.P_HT_GATE] = hte.acc_gate
+        p[k.P_HT_VXY] = hte.vxy_thr_mps
+        p[k.P_HT_VZ] = hte.vz_thr_mps
+        p[k.P_HT_H0] = model.gravity_mps2 / config.limits.thrust_max_mps2  # fc's thrust: the model mass's acceleration
+        p[k.P_HT_MIN], p[k.P_HT_MAX] = hover_range(p[k.P_HT_H0], hte.thr_range)
+        p[k.P_HT_VAR0] = hte.err_init * hte.err_init
         self._filtered = obs.output == "filtered_velocity"
         self.pos_div = FieldDivider(rates.position_hz, self.record, "pos")
         self.att_div = FieldDivider(rates.attitude_hz, self.record, "att")
@@ -167,6 +177,13 @@ class Cascade:
         return float(s[k.S_Z1 + channel]), float(s[k.S_Z2 + channel]), float(s[k.S_Z3 + channel])
 
     @property
+    def hover_thrust(self) -> tuple[float, float, float]:
+        """The hover thrust estimator's (estimate, variance, thrust scale the loops use): normalised thrust,
+        its square, thrust per unit acceleration (``fc.estimation.hover_thrust``; meaningful with MPC_USE_HTE)."""
+        s = self._s
+        return float(s[k.S_HT]), float(s[k.S_HT_VAR]), float(s[k.S_HT_SCALE])
+
+    @property
     def disturbance_estimates(self) -> tuple[float, ...]:
         """The six z3 (x, y, z in m/s^2; roll, pitch, yaw in rad/s^2)."""
         return tuple(self._s[k.S_Z3:k.S_Z3 + 6].tolist())
@@ -176,6 +193,7 @@ class Cascade:
         """Observers start at the measured state with zero disturbance estimate; outputs and phases cleared."""
         s = self._s
         s[:] = 0.0
+        k.reset_hover_thrust(s, self._p)
         s[k.S_PSI] = meas.att[2]
         self._start_observers((*meas.pos, *meas.att), (*meas.vel, *meas.rates))
         s[k.S_ATT_REF + 2] = meas.att[2]
@@ -186,6 +204,7 @@ class Cascade:
     def reset_observers(self, meas: Measurement) -> None:
         """The observers back at the measured state with zero disturbance estimate (loop phases and outputs kept):
         called while the vehicle sits on the ground, where the support's reaction is no disturbance to learn."""
+        self._s[k.S_HT_GROUND] = 1.0  # the hover thrust estimator fuses nothing there (PX4: not in air)
         psi_prev = float(self._s[k.S_PSI])
         psi = psi_prev + wrap_pi(meas.att[2] - psi_prev)
         self._start_observers((*meas.pos, meas.att[0], meas.att[1], psi), (*meas.vel, *meas.rates))

@@ -31,7 +31,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from fc.control import allocation, attitude, position
-from fc.estimation import eso
+from fc.estimation import eso, hover_thrust
 from sitl_common import frames, jit
 
 # ---- state layout (s) ------------------------------------------------------------------------------------
@@ -50,7 +50,18 @@ S_PF = 42  # 6: the prefiltered observer outputs y_f (channels whose prefilter i
 S_REF_SET = 48  # 1 once a position tick (or an attitude override) has set the tilt reference, 0 after a reset
 S_FF_TILT = 49  # 2: the reference's own tilt (phi, theta) at the last position tick (feed-forward from the reference)
 S_FF_SET = 51  # 1 once a position tick has set S_FF_TILT, 0 after a reset or an attitude override
-S_SIZE = 52
+# The hover thrust estimator (P_HTE; fc.estimation.hover_thrust): its estimate (normalised thrust), variance, learned
+# acceleration noise variance, the residual's and the signed test ratio's low-passes, the last test ratio
+S_HT = 52
+S_HT_VAR = 53
+S_HT_ACC_VAR = 54
+S_HT_RES_LPF = 55
+S_HT_RATIO_LPF = 56
+S_HT_RATIO = 57
+S_HT_SCALE = 58  # the thrust per unit of acceleration the loops use (u_M h / g of the last valid estimate)
+S_HT_VALID_S = 59  # how long (s) the estimate has met PX4's validity condition
+S_HT_GROUND = 60  # 1: on the ground since the last position tick (Cascade.reset_observers): no fusion
+S_SIZE = 61
 
 # ---- parameter layout (p) --------------------------------------------------------------------------------
 P_KP_POS = 0  # 3
@@ -78,7 +89,16 @@ P_PF_GAIN = 97  # 6: prefilter gain 1 - exp(-dt/tau) per channel; 0 = no prefilt
 P_ROTORS = 103  # 0: the controls are U / u_M; else four motor commands (fc.control.allocation)
 P_MIX = 104  # 16: the allocation's mix B^-1, row-major
 P_EFF = 120  # 16: the effectiveness B, row-major
-P_SIZE = 136
+P_HTE = 136  # 0/1: the hover thrust estimator scales the thrust (MPC_USE_HTE)
+P_HT_NOISE = 137  # HTE_HT_NOISE (normalised thrust/s)
+P_HT_GATE = 138  # HTE_ACC_GATE (SD)
+P_HT_VXY = 139  # HTE_VXY_THR (m/s)
+P_HT_VZ = 140  # HTE_VZ_THR (m/s)
+P_HT_MIN = 141  # the estimate's bounds (normalised thrust; HTE_THR_RANGE around P_HT_H0)
+P_HT_MAX = 142
+P_HT_H0 = 143  # the model's hover thrust MDL_G / LIM_THR_MAX: the estimate's start
+P_HT_VAR0 = 144  # HTE_HT_ERR_INIT^2: its variance's start
+P_SIZE = 145
 
 FF_REFERENCE = 2.0  # P_FEEDFORWARD: the rate fed forward is the change of the tilt the reference alone demands
 POS_DUE = 1
@@ -96,7 +116,10 @@ def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d:
     theta = meas[7]
     eso_on = p[P_ESO_ON] != 0.0
     feedforward = p[P_FEEDFORWARD] != 0.0
+    hte = p[P_HTE] != 0.0
     if flags & POS_DUE:
+        if hte:
+            _hover_thrust(s, p, meas, psi)
         if flags & OVERRIDE:
             s[S_RATE_REF] = 0.0
             s[S_RATE_REF + 1] = 0.0
@@ -115,6 +138,8 @@ def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d:
                 (p[P_K_COMP], p[P_K_COMP + 1], p[P_K_COMP + 2]),
             )
             u_thrust, u_phi, u_theta = position.invert_core(u1, psi, p[P_TILT_MAX])
+            if hte:  # the acceleration demanded of the vehicle as the estimator has it, not of the model mass
+                u_thrust *= s[S_HT_SCALE]
             # The rate feed-forward is the tilt reference's change over one position period; the first reference
             # after a reset has no predecessor (the zeros there are no reference), so it feeds no rate forward: a
             # step from 0 to the helix's 44 deg tilt over 10 ms would command 77 rad/s and tumble the vehicle.
@@ -178,6 +203,8 @@ def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None
     cth, sth = math.cos(theta), math.sin(theta)
     cps, sps = math.cos(psi), math.sin(psi)
     thrust = s[S_U_CLIP]
+    if p[P_HTE] != 0.0:
+        thrust /= s[S_HT_SCALE]  # the acceleration that thrust gives the vehicle, as the estimator has it
     known = (
         thrust * (cph * sth * cps + sph * sps),
         thrust * (cph * sth * sps - sph * cps),
@@ -215,9 +242,68 @@ def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None
         s[S_Z3 + i] = z3
 
 
+def _hover_thrust(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None:
+    """PX4's hover thrust estimator at the position tick: one fusion of the z observer's vertical acceleration
+    (its known input plus its disturbance estimate) at the thrust acting now; once the estimate has been valid
+    for PX4's 2 s, the loops' thrust scale follows it, and each x, y, z observer's z3 takes the change of its known
+    input, so its acceleration estimate (and the command) does not jump (PX4 moves its velocity integrator so)."""
+    if s[S_HT_GROUND] != 0.0:  # on the ground (PX4: not in air): no fusion, not valid
+        s[S_HT_GROUND] = 0.0
+        s[S_HT_VALID_S] = 0.0
+        return
+    g = p[P_GRAVITY]
+    phi = meas[6]
+    theta = meas[7]
+    cph, sph = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cps, sps = math.cos(psi), math.sin(psi)
+    u = s[S_U_CLIP]
+    scale = s[S_HT_SCALE]
+    acc_z = u * cph * cth / scale - g + s[S_Z3 + 2]
+    dt = p[P_DT_POS]
+    coeff = hover_thrust.noise_scale(math.sqrt(meas[3] * meas[3] + meas[4] * meas[4]), meas[5], p[P_HT_VXY],
+                                     p[P_HT_VZ])
+    h, var, acc_var, res_lpf, ratio_lpf, ratio = hover_thrust.hte_fuse(
+        s[S_HT], s[S_HT_VAR], s[S_HT_ACC_VAR], s[S_HT_RES_LPF], s[S_HT_RATIO_LPF], acc_z, u * cph * cth / p[P_BOUNDS],
+        dt, p[P_HT_NOISE], p[P_HT_GATE], coeff, p[P_HT_MIN], p[P_HT_MAX], g)
+    s[S_HT] = h
+    s[S_HT_VAR] = var
+    s[S_HT_ACC_VAR] = acc_var
+    s[S_HT_RES_LPF] = res_lpf
+    s[S_HT_RATIO_LPF] = ratio_lpf
+    s[S_HT_RATIO] = ratio
+    was_valid = s[S_HT_VALID_S] >= hover_thrust.VALID_HYSTERESIS_S
+    if var < hover_thrust.VALID_VAR and (was_valid or ratio < 1.0):
+        s[S_HT_VALID_S] += dt
+    else:
+        s[S_HT_VALID_S] = 0.0
+    if s[S_HT_VALID_S] >= hover_thrust.VALID_HYSTERESIS_S:
+        new = p[P_BOUNDS] * h / g
+        change = u * (1.0 / new - 1.0 / scale)
+        s[S_Z3] -= change * (cph * sth * cps + sph * sps)
+        s[S_Z3 + 1] -= change * (cph * sth * sps - sph * cps)
+        s[S_Z3 + 2] -= change * cph * cth
+        s[S_HT_SCALE] = new
+
+
+def reset_hover_thrust(s: np.ndarray, p: np.ndarray) -> None:
+    """The estimator at its start (PX4's reset on disarm): the model's hover thrust, HTE_HT_ERR_INIT, PX4's
+    acceleration noise; the loops' scale that of the model's hover thrust, not valid."""
+    s[S_HT] = p[P_HT_H0]
+    s[S_HT_VAR] = p[P_HT_VAR0]
+    s[S_HT_ACC_VAR] = hover_thrust.ACC_VAR_INIT
+    s[S_HT_RES_LPF] = 0.0
+    s[S_HT_RATIO_LPF] = 0.0
+    s[S_HT_RATIO] = 0.0
+    s[S_HT_SCALE] = p[P_BOUNDS] * p[P_HT_H0] / p[P_GRAVITY]
+    s[S_HT_VALID_S] = 0.0
+    s[S_HT_GROUND] = 0.0
+
+
 for _fn in (position.position_pd_core, position.invert_core, attitude.attitude_pd_core, attitude.clip,
             eso.eso_step, eso.prefilter_step, frames.wrap_pi, allocation.desaturation_gain, allocation.desaturate,
-            allocation.inside_limits, allocation.allocate, allocation.achieved, _allocate, _observe):
+            allocation.inside_limits, allocation.allocate, allocation.achieved, _allocate, _observe,
+            hover_thrust.noise_scale, hover_thrust.hte_fuse, _hover_thrust):
     register_jitable(_fn)  # plain Python when called from Python; compiled into ``tick``
 
 #: ``cascade_tick`` compiled (the first call compiles, or loads numba's on-disk cache). numba keys that cache
@@ -237,6 +323,8 @@ def _probe(fn: Callable[..., tuple[float, ...]]) -> list:
     demand that the inversion takes as no thrust along z, the rotors' allocation, both rate feed-forwards)."""
     s = np.zeros(S_SIZE)
     p = np.linspace(0.5, 2.0, P_SIZE)
+    p[P_HTE] = 0.0  # the hover thrust estimator off first, on at the end
+    reset_hover_thrust(s, p)
     p[P_FEEDFORWARD] = p[P_ESO_ON] = 1.0
     p[P_FILTERED] = 0.0
     p[P_DELTA:P_DELTA + 6] = 0.01
@@ -261,4 +349,14 @@ def _probe(fn: Callable[..., tuple[float, ...]]) -> list:
     p[P_FEEDFORWARD] = FF_REFERENCE  # the rate feed-forward from the trajectory's tilt, twice (set, then differenced)
     fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas, sp)
     reference = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.6, sp * 0.9)
-    return [(*first, *out, *rotors, *virtual, *reference), s]
+    # the hover thrust estimator: a fusion, one on the ground, one with a valid estimate (the scale follows it)
+    p[P_HTE] = 1.0
+    p[P_HT_H0], p[P_HT_MIN], p[P_HT_MAX], p[P_HT_VAR0] = 0.25, 0.05, 0.45, 0.01
+    p[P_BOUNDS], p[P_GRAVITY], p[P_HT_GATE] = 39.2, 9.8, 3.0
+    reset_hover_thrust(s, p)
+    fused = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.5, sp)
+    s[S_HT_GROUND] = 1.0
+    ground = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.5, sp)
+    s[S_HT_VAR], s[S_HT_VALID_S] = 1e-5, 5.0
+    valid = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.5, sp)
+    return [(*first, *out, *rotors, *virtual, *reference, *fused, *ground, *valid), s]

@@ -26,9 +26,20 @@ def as_mapping(config: FcConfig) -> dict[str, Any]:
     return _FC.dump_python(config, mode="json")
 
 
+#: Sections left out of the digest while at their defaults (each off by default and added after digests were
+#: recorded: a configuration that does not use one flies as before and keeps its digest).
+OPTIONAL_SECTIONS = ("hover_thrust",)
+
+
 def digest(config: FcConfig) -> str:
-    """The first ``DIGEST_CHARS`` hex digits of the SHA-256 of the configuration's canonical JSON."""
-    blob = json.dumps(as_mapping(config), sort_keys=True, separators=(",", ":"))
+    """The first ``DIGEST_CHARS`` hex digits of the SHA-256 of the configuration's canonical JSON (without the
+    ``OPTIONAL_SECTIONS`` at their defaults)."""
+    data = as_mapping(config)
+    defaults = as_mapping(FcConfig())
+    for section in OPTIONAL_SECTIONS:
+        if data[section] == defaults[section]:
+            del data[section]
+    blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:DIGEST_CHARS]
 
 
