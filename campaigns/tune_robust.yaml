@@ -13,6 +13,11 @@ world: realistic
 samples: 50
 seed: 2026
 divergence: {max_error_m: 5.0}
+fixed:                           # the rate feed-forward from the trajectory (no measurement noise differenced into it)
+                                 # and PX4's hover thrust estimator (the thrust's scale: a heavier vehicle gets more
+                                 # thrust in every axis); docs/observer.md
+  fc.attitude.feedforward_source: reference
+  fc.hover_thrust.enabled: true
 dimensions:
   scenario.world.wind.mean_mps[0]: {uniform: [1.0, 10.0]}                       # m/s
   scenario.world.wind.turbulence: {choice: [light, moderate]}
@@ -42,6 +47,7 @@ params:                          # one value at each key (roll and pitch alike; 
   eso_bw_att: {keys: ["fc.observer.bandwidth_radps[3]", "fc.observer.bandwidth_radps[4]"], low: 80.0,
                high: 400.0, log: true}
   eso_bw_yaw: {keys: ["fc.observer.bandwidth_radps[5]"], low: 10.0, high: 50.0, log: true}
+  hte_noise: {keys: ["fc.hover_thrust.process_noise"], low: 0.0005, high: 0.05, log: true}   # HTE_HT_NOISE
 objective:                       # each term over its target (p90s: the issue's targets; worst runs: PD lag-tuned's
                                  # worst on the hold-out, a quarter weight), so no term is traded for another's
                                  # metres (the helix's p90 is twice the z gust's in metres, half in its target)

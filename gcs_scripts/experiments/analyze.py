@@ -33,7 +33,7 @@ sensor noise, the plant's extra damping.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -313,7 +313,12 @@ def _db(x: float) -> float:
 def analyze_channel(config: FcConfig, world: LoopWorld, channel: int, *, e_max: float = E_MAX,
                     circle: bool = True, noise: bool = True) -> ChannelResult:
     """The loop analysis of one channel (module docstring); ``circle=False`` skips the circle criterion,
-    ``noise=False`` the noise gains (NaN: stability and margins only, e.g. ``sitl tune``'s constraint)."""
+    ``noise=False`` the noise gains (NaN: stability and margins only, e.g. ``sitl tune``'s constraint).
+
+    With the hover thrust estimator on (``MPC_USE_HTE``) the loop is taken with its estimate converged: the thrust
+    scaled by the true hover thrust over the model's, so x, y and z see the model's input gain whatever the mass."""
+    if config.hover_thrust.enabled:
+        world = replace(world, mass_scale=1.0)
     closed = _system(config, world, channel, open_loop=False)
     poles = closed.poles()
     stable = bool(np.all(poles.real < 0.0))
