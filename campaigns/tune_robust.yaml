@@ -13,10 +13,11 @@ world: realistic
 samples: 50
 seed: 2026
 divergence: {max_error_m: 5.0}
-fixed:                           # the rate feed-forward from the trajectory (no measurement noise differenced into it)
+fixed:                           # the rate and acceleration feed-forward from the trajectory (no measurement noise in it)
                                  # and PX4's hover thrust estimator (the thrust's scale: a heavier vehicle gets more
                                  # thrust in every axis); docs/observer.md
   fc.attitude.feedforward_source: reference
+  fc.attitude.feedforward_acceleration: true
   fc.hover_thrust.enabled: true
 dimensions:
   scenario.world.wind.mean_mps[0]: {uniform: [1.0, 10.0]}                       # m/s

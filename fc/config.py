@@ -74,12 +74,15 @@ class PositionConfig:
 class AttitudeConfig:
     """Attitude PD gains per axis (roll, pitch, yaw), whether desired-rate feed-forward is used and what the roll
     and pitch rates fed forward are the change of: the tilt reference (``command``: the position loop's output,
-    feedback and measurement noise in it) or the tilt the trajectory alone demands (``reference``)."""
+    feedback and measurement noise in it) or the tilt the trajectory alone demands (``reference``); with
+    ``reference``, ``feedforward_acceleration`` feeds that tilt's angular acceleration forward too (Eq. 20's
+    acceleration term)."""
 
     kp: _triple(ge=0, le=1e7, unit="1/s^2") = (10000.0, 10000.0, 5.0)
     kd: _triple(ge=0, le=1e5, unit="1/s") = (140.0, 140.0, 5.0)
     feedforward: Annotated[bool, Strict()] = False
     feedforward_source: Literal["command", "reference"] = "command"
+    feedforward_acceleration: Annotated[bool, Strict()] = False  # with "reference": its tilt acceleration too
 
 
 @dataclass(frozen=True, config=_CFG)

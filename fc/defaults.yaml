@@ -14,6 +14,7 @@ attitude:                    # roll, pitch (wn = 100 rad/s, zeta = 0.7), yaw
   kd: [140.0, 140.0, 5.0]
   feedforward: false         # desired roll/pitch rates and accelerations not fed forward
   feedforward_source: command  # the rate fed forward: the tilt command's change (or reference: the trajectory's tilt)
+  feedforward_acceleration: false  # with reference: the trajectory's tilt acceleration fed forward too
 observer:                    # the six ESOs (Table 3, Han's fal)
   enabled: true
   beta: [100.0, 950.0, 6800.0]

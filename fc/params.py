@@ -16,7 +16,8 @@ group     parameters (config path)
           roll, pitch, yaw; the paper's K1..K6), ``MDL_IXX/IYY/IZZ`` (inertia)
 ``POS_``  ``POS_KP_X/Y/Z``, ``POS_KD_X/Y/Z`` (position PD gains)
 ``ATT_``  ``ATT_KP_R/P/Y``, ``ATT_KD_R/P/Y`` (roll, pitch, yaw), ``ATT_FF`` (INT32 0/1: rate feed-forward),
-          ``ATT_FF_SRC`` (INT32 enum: 0 command, 1 reference: what the rate fed forward is the change of)
+          ``ATT_FF_SRC`` (INT32 enum: 0 command, 1 reference: what the rate fed forward is the change of),
+          ``ATT_FF_ACC`` (INT32 0/1: with ATT_FF_SRC 1, the reference tilt's acceleration fed forward too)
 ``ESO_``  ``ESO_EN`` (INT32 0/1), ``ESO_B1..B3`` (beta), ``ESO_A1..A3`` (alpha), ``ESO_DELTA``,
           ``ESO_K_X/Y/Z/R/P/YAW`` (compensation k_i of the six channels), ``ESO_OUT`` (INT32 enum: 0 position,
           1 filtered_velocity), ``ESO_TAU``; per channel: ``ESO_W_X/Y/Z/R/P/YAW`` (linear-ESO bandwidth,
@@ -221,6 +222,8 @@ _NAMES: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
     "attitude.feedforward": (("ATT_FF",), "attitude: feed desired roll/pitch rates forward", ()),
     "attitude.feedforward_source": (("ATT_FF_SRC",), "attitude: roll/pitch rate feed-forward from the tilt "
                                     "command or the trajectory's own tilt", ()),
+    "attitude.feedforward_acceleration": (("ATT_FF_ACC",), "attitude: with ATT_FF_SRC 1, the trajectory's tilt "
+                                          "acceleration fed forward too", ()),
     "observer.enabled": (("ESO_EN",), "extended state observers on (0 = PD alone)", ()),
     "observer.beta": (("ESO_B1", "ESO_B2", "ESO_B3"), "ESO gain beta", ("beta1", "beta2", "beta3")),
     "observer.alpha": (("ESO_A1", "ESO_A2", "ESO_A3"), "ESO fal exponent alpha", ("alpha1", "alpha2", "alpha3")),

@@ -92,6 +92,7 @@ class Cascade:
         att = config.attitude
         p[k.P_FEEDFORWARD] = (0.0 if not att.feedforward else k.FF_REFERENCE if att.feedforward_source == "reference"
                               else 1.0)
+        p[k.P_FF_ACC] = float(att.feedforward_acceleration)
         p[k.P_ESO_ON] = float(obs.enabled)
         p[k.P_FILTERED] = float(obs.output == "filtered_velocity")
         for c, (beta, alpha, delta, slopes) in enumerate(channels):

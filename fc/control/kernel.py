@@ -49,7 +49,7 @@ S_LPF = 36  # 6: low-passed velocities (filtered_velocity output)
 S_PF = 42  # 6: the prefiltered observer outputs y_f (channels whose prefilter is on)
 S_REF_SET = 48  # 1 once a position tick (or an attitude override) has set the tilt reference, 0 after a reset
 S_FF_TILT = 49  # 2: the reference's own tilt (phi, theta) at the last position tick (feed-forward from the reference)
-S_FF_SET = 51  # 1 once a position tick has set S_FF_TILT, 0 after a reset or an attitude override
+S_FF_SET = 51  # 1 once a position tick has set S_FF_TILT (2 once it has differenced it), 0 after a reset or an override
 # The hover thrust estimator (P_HTE; fc.estimation.hover_thrust): its estimate (normalised thrust), variance, learned
 # acceleration noise variance, the residual's and the signed test ratio's low-passes, the last test ratio
 S_HT = 52
@@ -61,7 +61,8 @@ S_HT_RATIO = 57
 S_HT_SCALE = 58  # the thrust per unit of acceleration the loops use (u_M h / g of the last valid estimate)
 S_HT_VALID_S = 59  # how long (s) the estimate has met PX4's validity condition
 S_HT_GROUND = 60  # 1: on the ground since the last position tick (Cascade.reset_observers): no fusion
-S_SIZE = 61
+S_ACC_REF = 61  # 2: phi_d, theta_d angular acceleration feed-forward (rad/s^2; P_FF_ACC)
+S_SIZE = 63
 
 # ---- parameter layout (p) --------------------------------------------------------------------------------
 P_KP_POS = 0  # 3
@@ -98,7 +99,8 @@ P_HT_MIN = 141  # the estimate's bounds (normalised thrust; HTE_THR_RANGE around
 P_HT_MAX = 142
 P_HT_H0 = 143  # the model's hover thrust MDL_G / LIM_THR_MAX: the estimate's start
 P_HT_VAR0 = 144  # HTE_HT_ERR_INIT^2: its variance's start
-P_SIZE = 145
+P_FF_ACC = 145  # 0/1: with FF_REFERENCE, the trajectory's tilt acceleration fed forward too (Eq. 20's acc_ref)
+P_SIZE = 146
 
 FF_REFERENCE = 2.0  # P_FEEDFORWARD: the rate fed forward is the change of the tilt the reference alone demands
 POS_DUE = 1
@@ -123,6 +125,8 @@ def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d:
         if flags & OVERRIDE:
             s[S_RATE_REF] = 0.0
             s[S_RATE_REF + 1] = 0.0
+            s[S_ACC_REF] = 0.0
+            s[S_ACC_REF + 1] = 0.0
             s[S_U_RAW] = thrust
             s[S_ATT_REF] = phi_d
             s[S_ATT_REF + 1] = theta_d
@@ -150,11 +154,19 @@ def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d:
                     (sp[6] + p[P_DAMPING] * sp[3], sp[7] + p[P_DAMPING + 1] * sp[4],
                      sp[8] + p[P_DAMPING + 2] * sp[5] + p[P_GRAVITY]), sp[9], p[P_TILT_MAX])
                 if s[S_FF_SET] != 0.0:
-                    s[S_RATE_REF] = (r_phi - s[S_FF_TILT]) / p[P_DT_POS]
-                    s[S_RATE_REF + 1] = (r_theta - s[S_FF_TILT + 1]) / p[P_DT_POS]
+                    rate_phi = (r_phi - s[S_FF_TILT]) / p[P_DT_POS]
+                    rate_theta = (r_theta - s[S_FF_TILT + 1]) / p[P_DT_POS]
+                    # its acceleration: the rates' change, once there are two (Eq. 20's acc_ref, from the reference)
+                    if p[P_FF_ACC] != 0.0 and s[S_FF_SET] == 2.0:
+                        s[S_ACC_REF] = (rate_phi - s[S_RATE_REF]) / p[P_DT_POS]
+                        s[S_ACC_REF + 1] = (rate_theta - s[S_RATE_REF + 1]) / p[P_DT_POS]
+                    s[S_RATE_REF] = rate_phi
+                    s[S_RATE_REF + 1] = rate_theta
+                    s[S_FF_SET] = 2.0
+                else:
+                    s[S_FF_SET] = 1.0
                 s[S_FF_TILT] = r_phi
                 s[S_FF_TILT + 1] = r_theta
-                s[S_FF_SET] = 1.0
             elif feedforward and s[S_REF_SET] != 0.0:
                 s[S_RATE_REF] = (u_phi - s[S_ATT_REF]) / p[P_DT_POS]
                 s[S_RATE_REF + 1] = (u_theta - s[S_ATT_REF + 1]) / p[P_DT_POS]
@@ -167,10 +179,11 @@ def cascade_tick(s: np.ndarray, p: np.ndarray, flags: int, thrust: float, phi_d:
         s[S_ATT_REF + 2] = psi_d
         errors = (phi - s[S_ATT_REF], theta - s[S_ATT_REF + 1], frames.wrap_pi(psi - psi_d))
         rate_refs = (s[S_RATE_REF], s[S_RATE_REF + 1], sp[10]) if feedforward else (0.0, 0.0, 0.0)
+        acc_refs = (s[S_ACC_REF], s[S_ACC_REF + 1], 0.0)  # zero unless P_FF_ACC set them
         for i in range(3):
             rate = s[S_Z2 + 3 + i] if eso_on else meas[9 + i]
             s[S_U_RAW + 1 + i] = attitude.attitude_pd_core(
-                errors[i], rate, rate_refs[i], 0.0, s[S_Z3 + 3 + i], p[P_KP_ATT + i], p[P_KD_ATT + i],
+                errors[i], rate, rate_refs[i], acc_refs[i], s[S_Z3 + 3 + i], p[P_KP_ATT + i], p[P_KD_ATT + i],
                 p[P_DAMPING + 3 + i], p[P_K_COMP + 3 + i],
             )
     for i in range(4):

@@ -26,19 +26,23 @@ def as_mapping(config: FcConfig) -> dict[str, Any]:
     return _FC.dump_python(config, mode="json")
 
 
-#: Sections left out of the digest while at their defaults (each off by default and added after digests were
-#: recorded: a configuration that does not use one flies as before and keeps its digest).
-OPTIONAL_SECTIONS = ("hover_thrust",)
+#: Keys (a section or ``section.field``) left out of the digest while at their defaults: each off by default and
+#: added after digests were recorded, so a configuration that does not use one flies as before and keeps its digest.
+OPTIONAL_KEYS = ("hover_thrust", "attitude.feedforward_acceleration")
 
 
 def digest(config: FcConfig) -> str:
     """The first ``DIGEST_CHARS`` hex digits of the SHA-256 of the configuration's canonical JSON (without the
-    ``OPTIONAL_SECTIONS`` at their defaults)."""
+    ``OPTIONAL_KEYS`` at their defaults)."""
     data = as_mapping(config)
     defaults = as_mapping(FcConfig())
-    for section in OPTIONAL_SECTIONS:
-        if data[section] == defaults[section]:
-            del data[section]
+    for key in OPTIONAL_KEYS:
+        *parents, leaf = key.split(".")
+        node, default = data, defaults
+        for part in parents:
+            node, default = node[part], default[part]
+        if node[leaf] == default[leaf]:
+            del node[leaf]
     blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:DIGEST_CHARS]
 

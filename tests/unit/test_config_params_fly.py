@@ -29,7 +29,7 @@ def _changed_value(p: ParamDef) -> float | int:
     return value if value < float(p.max) else base * 0.5
 
 
-def _flight(config: FcConfig, ticks: int = 600, speed: float = 1.0) -> np.ndarray:
+def _flight(config: FcConfig, ticks: int = 600, speed: float = 1.0, turning: bool = False) -> np.ndarray:
     """The commands before and after saturation: 600 ms of the cascade at 1 kHz, tilted, drifting and yawed,
     towards an offset setpoint."""
     cascade = Cascade(config)
@@ -41,6 +41,9 @@ def _flight(config: FcConfig, ticks: int = 600, speed: float = 1.0) -> np.ndarra
         meas = Measurement((0.1 * t_s + 0.01 * wave, 0.05 - 0.02 * wave, 0.2 * t_s),
                            (0.1 * speed, 0.07 * wave * speed, 0.2 * speed),
                            (0.08 * math.cos(3.0 * t_s), -0.05 + 0.03 * wave, 0.1 + 0.2 * t_s), (0.3, -0.2, 0.2))
+        if turning:  # a reference whose acceleration turns (its tilt has an acceleration to feed forward)
+            sp = Setpoint(pos=(0.6, -0.4, 1.2), acc=(2.0 * math.cos(3.0 * t_s), 2.0 * math.sin(3.0 * t_s), 0.0),
+                          yaw_rad=0.3)
         cascade_update(cascade, k * 1000, meas, sp)
         out[k] = cascade.u_raw + cascade.u_clip  # the law, and what leaves the saturation
     return out
@@ -50,6 +53,7 @@ def _flight(config: FcConfig, ticks: int = 600, speed: float = 1.0) -> np.ndarra
 DEPENDS: dict[str, dict[str, float]] = {
     "ESO_TAU": {"ESO_OUT": 1},
     "ATT_FF_SRC": {"ATT_FF": 1},
+    "ATT_FF_ACC": {"ATT_FF": 1, "ATT_FF_SRC": 1},
     # the hover thrust estimator's parameters, without z compensation (which would wind up against a measurement that
     # does not follow the thrust, and the estimate with it to its bound) and, for its speed thresholds, the flight
     # ten times faster (above the lowest threshold)
@@ -67,11 +71,12 @@ def _base(name: str) -> np.ndarray:
     return _flight(store.to_config(), *_how(name))
 
 
-def _how(name: str) -> tuple[int, float]:
-    """Ticks and speed: the hover thrust estimator's scale acts once its estimate has been valid for 2 s (PX4), so
-    its parameters fly 3 s; its speed thresholds act above 1 m/s."""
-    return (3000 if name.startswith(("HTE_", "MPC_USE_HTE")) else 600), (10.0 if name in ("HTE_VXY_THR",
-                                                                                            "HTE_VZ_THR") else 1.0)
+def _how(name: str) -> tuple[int, float, bool]:
+    """Ticks, speed and a turning reference: the hover thrust estimator's scale acts once its estimate has been
+    valid for 2 s (PX4), so its parameters fly 3 s; its speed thresholds act above 1 m/s; the tilt acceleration
+    fed forward needs a reference whose tilt accelerates."""
+    ticks = 3000 if name.startswith(("HTE_", "MPC_USE_HTE")) else 600
+    return ticks, (10.0 if name in ("HTE_VXY_THR", "HTE_VZ_THR") else 1.0), name == "ATT_FF_ACC"
 
 
 @pytest.mark.parametrize("param", CONFIG_PARAMS, ids=[p.name for p in CONFIG_PARAMS])

@@ -59,7 +59,7 @@ def _yaml_default(path: str) -> Any:
 def test_every_config_leaf_has_exactly_one_parameter() -> None:
     assert UNNAMED == ()
     assert sorted(d.path for d in CONFIG_PARAMS) == sorted(_schema_leaves())
-    assert len(CONFIG_PARAMS) == 88  # 67 + CA_ROTOR_COUNT and CA_ROTOR0..3_PX/PY/KM, ATT_FF_SRC, MPC_USE_HTE, HTE_*
+    assert len(CONFIG_PARAMS) == 89  # 67 + CA_ROTOR_COUNT, CA_ROTOR0..3_PX/PY/KM, ATT_FF_SRC/ACC, MPC_USE_HTE, HTE_*
 
 
 def test_names_are_short_unique_ascii_upper_case() -> None:
