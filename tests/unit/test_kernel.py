@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from reference.cascade import update as cascade_update
@@ -199,3 +201,39 @@ def test_the_reference_feed_forward_is_the_trajectorys_own_tilt_rate_whatever_is
         cascade_update(cascade, 3 * dt_pos_us, moved, helix)
         assert s[k.S_RATE_REF] == 0.0 and s[k.S_RATE_REF + 1] == 0.0
     assert np.array_equal(rates[0], rates[1]) and abs(rates[0][0]) > 1.0
+
+
+def test_the_acceleration_feed_forward_is_the_trajectorys_tilt_second_difference_in_the_attitude_law() -> None:
+    """``feedforward_acceleration`` with the reference feed-forward: from the third position tick after a reset the
+    roll/pitch angular acceleration fed forward is the change of the reference tilt's rate over one position
+    period (the tilt's second difference), and the attitude law adds it to Eq. 20 (the roll command moves by it
+    exactly: kp, kd, damping and the rest equal); nothing before, nothing after an attitude override."""
+    base = {"attitude": {"feedforward": True, "feedforward_source": "reference"}}
+    configs = [load_config(None, overrides=base),
+               load_config(None, overrides={"attitude": {**base["attitude"], "feedforward_acceleration": True}})]
+    dt_pos_us = round(1e6 / configs[0].rates.position_hz)
+    level = Measurement((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    samples = [Setpoint(pos=(0.0, 1.0, 0.0), acc=(3.0 * math.sin(0.3 * i), -9.0 * math.cos(0.3 * i), 0.0))
+               for i in range(4)]
+    cascades = [Cascade(c) for c in configs]
+    for cascade in cascades:
+        cascade.reset(level)
+    tilts = []
+    for i, sp in enumerate(samples):
+        for cascade in cascades:
+            cascade_update(cascade, i * dt_pos_us, level, sp)
+        s = cascades[1]._s
+        tilts.append(s[k.S_FF_TILT:k.S_FF_TILT + 2].copy())
+        if i < 2:
+            assert s[k.S_ACC_REF] == 0.0 and s[k.S_ACC_REF + 1] == 0.0
+    dt = dt_pos_us * 1e-6
+    second = (tilts[3] - 2.0 * tilts[2] + tilts[1]) / (dt * dt)
+    s = cascades[1]._s
+    assert s[k.S_ACC_REF:k.S_ACC_REF + 2] == pytest.approx(second, rel=1e-9)
+    assert abs(second[0]) > 10.0
+    off = cascades[0]._s
+    assert off[k.S_ACC_REF] == 0.0 and off[k.S_ACC_REF + 1] == 0.0
+    assert s[k.S_U_RAW + 1] - off[k.S_U_RAW + 1] == pytest.approx(s[k.S_ACC_REF], rel=1e-9)
+    cascades[1].attitude_override = (9.8, 0.1, 0.0)
+    cascade_update(cascades[1], 4 * dt_pos_us, level, samples[0])
+    assert s[k.S_ACC_REF] == 0.0 and s[k.S_ACC_REF + 1] == 0.0
