@@ -52,7 +52,7 @@ GROUPS = {
     "ESO": "Extended State Observer", "LIM": "Control Limits", "RATE": "Loop Rates",
     "COM": "Commander", "NAV": "Mission", "MIS": "Mission", "GF": "Geofence",
     "MPC": "Multicopter Position Control", "RTL": "Return Mode", "BAT": "Battery Calibration",
-    "BAT1": "Battery Calibration", "SIM": "SITL",
+    "BAT1": "Battery Calibration", "SIM": "SITL", "HTE": "Hover Thrust Estimator",
 }
 _TYPES = {6: "Int32", 9: "Float"}
 

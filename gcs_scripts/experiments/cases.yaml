@@ -26,6 +26,19 @@ controllers:               # named flight-controller configurations: each is com
     gain_sets:             # its own position gains (the z observer costs margin: Case II's z row is unstable)
       case_I:  {kp: [5.0, 5.0, 5.0], kd: [5.0, 5.0, 5.0]}
       case_II: {kp: [5.0, 5.0, 10.0], kd: [5.0, 5.0, 3.0]}  # z stiffer on the helix: the attitude lag's thrust deficit
+  pd_eso_tuned:            # PD+ESO robust tuned over a distribution of worlds around the realistic one (`sitl tune
+    label: PD+ESO tuned    # campaigns/tune_robust.yaml`, rounded): every loop PM >= 30 deg, GM >= 6 dB (docs/observer.md)
+    fc:
+      attitude: {kp: [130.0, 130.0, 1.6], kd: [17.2, 17.2, 2.4], feedforward: true,
+                 feedforward_source: reference, feedforward_acceleration: true}   # rate and tilt acceleration
+      observer:                                                                   # from the trajectory
+        enabled: true
+        bandwidth_radps: [19.6, 19.6, 31.4, 163.0, 163.0, 49.0]
+        compensation: [1.0, 1.0, 1.0, 0.0, 0.0, 1.0]
+      hover_thrust: {enabled: true, process_noise: 0.00125}   # PX4's hover thrust estimator: the thrust's scale
+    gain_sets:             # one position row for every case (a tune flies one configuration)
+      case_I:  {kp: [2.48, 2.48, 3.27], kd: [2.9, 2.9, 3.0]}
+      case_II: {kp: [2.48, 2.48, 3.27], kd: [2.9, 2.9, 3.0]}
 gain_sets:                 # Table 2 (position PD gains, x y z)
   case_I:  {kp: [5.0, 5.0, 5.0],    kd: [5.0, 5.0, 5.0]}
   case_II: {kp: [10.0, 20.0, 35.0], kd: [10.0, 25.0, 35.0]}
