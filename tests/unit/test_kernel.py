@@ -23,12 +23,17 @@ def _params(overrides: dict | None = None) -> np.ndarray:
 
 @pytest.mark.parametrize("overrides", [None, {"observer": {"enabled": False}}, {"attitude": {"feedforward": True}},
                                        {"attitude": {"feedforward": True, "feedforward_source": "reference"}},
-                                       {"observer": {"output": "filtered_velocity"}}])
+                                       {"observer": {"output": "filtered_velocity"}},
+                                       {"attitude": {"feedforward": True, "feedforward_source": "reference",
+                                                     "feedforward_acceleration": True},
+                                        "hover_thrust": {"enabled": True}}])
 def test_compiled_tick_equals_its_python_source_bit_for_bit(overrides: dict | None) -> None:
     """Also catches a stale numba cache after an edit of the math modules the kernel calls."""
     p = _params(overrides)
     rng = np.random.default_rng(11)
     s_jit, s_py = np.zeros(k.S_SIZE), np.zeros(k.S_SIZE)
+    for s in (s_jit, s_py):
+        k.reset_hover_thrust(s, p)  # the estimator's start (Cascade.reset)
     for n in range(400):
         flags = int(rng.integers(1, 16))
         ov = tuple(rng.normal(size=3))
