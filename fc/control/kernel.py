@@ -208,19 +208,26 @@ def _allocate(s: np.ndarray, p: np.ndarray) -> None:
         s[S_U_CLIP + j] = allocation.achieved(b, m, j)
 
 
+def _thrust_axis(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    """The body z axis in the paper's frame at ZYX Euler angles: its x and y components, and the cosines of roll and
+    pitch, whose product is its z component."""
+    cph, sph = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cps, sps = math.cos(psi), math.sin(psi)
+    return cph * sth * cps + sph * sps, cph * sth * sps - sph * cps, cph, cth
+
+
 def _observe(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) -> None:
     """Each ESO folds in this measurement and propagates with the clipped command it will see held."""
     phi = meas[6]
     theta = meas[7]
-    cph, sph = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cps, sps = math.cos(psi), math.sin(psi)
+    ax, ay, cph, cth = _thrust_axis(phi, theta, psi)
     thrust = s[S_U_CLIP]
     if p[P_HTE] != 0.0:
         thrust /= s[S_HT_SCALE]  # the acceleration that thrust gives the vehicle, as the estimator has it
     known = (
-        thrust * (cph * sth * cps + sph * sps),
-        thrust * (cph * sth * sps - sph * cps),
+        thrust * ax,
+        thrust * ay,
         thrust * cph * cth - p[P_GRAVITY],
         s[S_U_CLIP + 1],
         s[S_U_CLIP + 2],
@@ -265,11 +272,7 @@ def _hover_thrust(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) ->
         s[S_HT_VALID_S] = 0.0
         return
     g = p[P_GRAVITY]
-    phi = meas[6]
-    theta = meas[7]
-    cph, sph = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cps, sps = math.cos(psi), math.sin(psi)
+    ax, ay, cph, cth = _thrust_axis(meas[6], meas[7], psi)
     u = s[S_U_CLIP]
     scale = s[S_HT_SCALE]
     acc_z = u * cph * cth / scale - g + s[S_Z3 + 2]
@@ -293,8 +296,8 @@ def _hover_thrust(s: np.ndarray, p: np.ndarray, meas: np.ndarray, psi: float) ->
     if s[S_HT_VALID_S] >= hover_thrust.VALID_HYSTERESIS_S:
         new = p[P_BOUNDS] * h / g
         change = u * (1.0 / new - 1.0 / scale)
-        s[S_Z3] -= change * (cph * sth * cps + sph * sps)
-        s[S_Z3 + 1] -= change * (cph * sth * sps - sph * cps)
+        s[S_Z3] -= change * ax
+        s[S_Z3 + 1] -= change * ay
         s[S_Z3 + 2] -= change * cph * cth
         s[S_HT_SCALE] = new
 
@@ -315,7 +318,7 @@ def reset_hover_thrust(s: np.ndarray, p: np.ndarray) -> None:
 
 for _fn in (position.position_pd_core, position.invert_core, attitude.attitude_pd_core, attitude.clip,
             eso.eso_step, eso.prefilter_step, frames.wrap_pi, allocation.desaturation_gain, allocation.desaturate,
-            allocation.inside_limits, allocation.allocate, allocation.achieved, _allocate, _observe,
+            allocation.inside_limits, allocation.allocate, allocation.achieved, _allocate, _thrust_axis, _observe,
             hover_thrust.noise_scale, hover_thrust.hte_fuse, _hover_thrust):
     register_jitable(_fn)  # plain Python when called from Python; compiled into ``tick``
 
