@@ -737,7 +737,8 @@ _PROBE_WORLD = {
 
 def _probe(fn: Any) -> list[Any]:
     """Short flights with every world model and disturbance shape, a position loop at 250 Hz, a downward demand,
-    a divergence check and the rotor-level vehicle with a rotor fault, recorded."""
+    a divergence check and the rotor-level vehicle with a rotor fault (with the trajectory's feed-forward and the
+    hover thrust estimator), recorded."""
     from gcs_scripts.experiments.cases import load_cases
 
     book = load_cases(overrides={"cases": _PROBE_CASES})
@@ -747,7 +748,10 @@ def _probe(fn: Any) -> list[Any]:
     runs = [BatchRun("_probe", "pd_eso", fc_overrides={"rates": {"position_hz": 250}}, world=world,
                      divergence_m=100.0),
             BatchRun("_probe_down", "pd_eso", fc_overrides={"attitude": {"feedforward": True}}, world=world),
-            BatchRun("_probe", "pd_eso", fc_overrides={"allocation": {"rotor_count": 4}}, world=rotors)]
+            BatchRun("_probe", "pd_eso", fc_overrides={  # the trajectory's feed-forward, the hover thrust estimator
+                "allocation": {"rotor_count": 4}, "hover_thrust": {"enabled": True},
+                "attitude": {"feedforward": True, "feedforward_source": "reference", "feedforward_acceleration": True}},
+                world=rotors)]
     b = _Batch(_Prep(book), runs, True)
     fn(b.ws, b.wp, b.wiv, b.hist, b.noise, b.wind, b.s, b.par, b.div, b.ivec, b.sched, b.sptab, b.comps,
        b.states, b.dinj, b.ticks_u, b.ticks_z, b.tick_rows, b.status, True)
