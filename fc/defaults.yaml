@@ -14,6 +14,7 @@ attitude:                    # roll, pitch (wn = 100 rad/s, zeta = 0.7), yaw
   kd: [140.0, 140.0, 5.0]
   feedforward: false         # desired roll/pitch rates and accelerations not fed forward
   feedforward_source: command  # the rate fed forward: the tilt command's change (or reference: the trajectory's tilt)
+  feedforward_acceleration: false  # with reference: the trajectory's tilt acceleration fed forward too
 observer:                    # the six ESOs (Table 3, Han's fal)
   enabled: true
   beta: [100.0, 950.0, 6800.0]
@@ -40,3 +41,11 @@ allocation:                  # PX4's control allocation (fc.control.allocation);
   rotor_px_m: [0.18031222920256962, -0.18031222920256962, 0.18031222920256962, -0.18031222920256962]
   rotor_py_m: [0.18031222920256962, -0.18031222920256962, -0.18031222920256962, 0.18031222920256962]
   rotor_km_m: [0.05, 0.05, -0.05, -0.05]           # CA_ROTORn_KM (> 0 counter-clockwise)
+hover_thrust:                # PX4's hover thrust estimator (MPC_USE_HTE, HTE_*); off: the thrust is the model mass's
+  enabled: false
+  process_noise: 0.0036      # normalized_thrust/s (HTE_HT_NOISE)
+  acc_gate: 3.0              # SD (HTE_ACC_GATE)
+  err_init: 0.1              # normalized_thrust (HTE_HT_ERR_INIT)
+  vxy_thr_mps: 10.0          # HTE_VXY_THR
+  vz_thr_mps: 2.0            # HTE_VZ_THR
+  thr_range: 0.2             # normalized_thrust around MDL_G / LIM_THR_MAX (HTE_THR_RANGE)
