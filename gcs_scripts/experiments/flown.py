@@ -26,8 +26,8 @@ def as_mapping(config: FcConfig) -> dict[str, Any]:
     return _FC.dump_python(config, mode="json")
 
 
-#: Keys (a section or ``section.field``) left out of the digest while at their defaults: each off by default and
-#: added after digests were recorded, so a configuration that does not use one flies as before and keeps its digest.
+#: Keys (a section or ``section.field``) left out of the digest while at their defaults: options that are off by
+#: default, so a configuration that does not use them digests the same whether or not fc knows them.
 OPTIONAL_KEYS = ("hover_thrust", "attitude.feedforward_acceleration")
 
 
