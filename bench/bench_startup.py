@@ -39,28 +39,34 @@ from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-ROLES = {"sim:start": "sim", "fc:start": "fc", "logchild:imported": "log", "zygote:start": "zygote"}
+ROLES = {"sim:start": "sim", "fc:start": "fc", "logchild:imported": "log", "zygote:start": "zygote",
+         "worker:start": "worker"}
 # the mark before each role's first
-SPAWNS = {"sim": "|stack:spawn-sim", "fc": "|stack:spawn-fc", "log": "|log:spawn", "zygote": "|zygote:spawn"}
+SPAWNS = {"sim": "|stack:spawn-sim", "fc": "|stack:spawn-fc", "log": "|log:spawn", "zygote": "|zygote:spawn",
+          "worker": "|paper:warm"}
+CPU = "@cpu"  # suffix of the key holding the CPU time (s) a process had used at an event
 
 
 def read_trace(path: Path, t0_ns: int) -> dict[str, float]:
-    """``SITL_STARTUP_TRACE`` lines -> {key: seconds since t0}. A key is ``ROLE[N]:EVENT[#K]``: the process's role
-    (sim, fc, log, or cmd for the command) numbered by start order, and the event's occurrence in that process."""
-    lines = path.read_text().split() if path.exists() else []
-    rows = [(int(lines[i]), lines[i + 1], int(lines[i + 2])) for i in range(0, len(lines), 3)]
+    """``SITL_STARTUP_TRACE`` lines -> {key: seconds since t0, key + CPU: the process's CPU seconds then}. A key
+    is ``ROLE[N]|EVENT[#K]``: the process's role (sim, fc, log, zygote, worker (``sitl paper``'s pool), or cmd
+    for the command) numbered by start order, and the event's occurrence in that process."""
+    rows = [line.split() for line in path.read_text().splitlines()] if path.exists() else []
     roles: dict[int, str] = {}
     counts: dict[str, int] = defaultdict(int)
     seen: dict[tuple[int, str], int] = defaultdict(int)
     out: dict[str, float] = {}
-    for pid, event, t_ns in rows:
+    for pid_text, event, t_text, cpu_text in rows:
+        pid = int(pid_text)
         if pid not in roles:
             role = ROLES.get(event, "cmd")
             counts[role] += 1
             roles[pid] = role if role == "cmd" else f"{role}{counts[role]}"
         seen[(pid, event)] += 1
         k = seen[(pid, event)]
-        out[f"{roles[pid]}|{event}" + (f"#{k}" if k > 1 else "")] = (t_ns - t0_ns) * 1e-9
+        key = f"{roles[pid]}|{event}" + (f"#{k}" if k > 1 else "")
+        out[key] = (int(t_text) - t0_ns) * 1e-9
+        out[key + CPU] = int(cpu_text) * 1e-9
     return out
 
 
@@ -203,24 +209,31 @@ def run_cpu(role: str, env: dict[str, str], tree: Path) -> dict[str, float]:
 
 def table(runs: list[dict[str, float]]) -> list[str]:
     """Per event (ordered by median time): median time since spawn, median step from the process's previous event
-    (for its first, from the latest spawn before it: interpreter start and the imports before the first mark)."""
-    keys = {k for r in runs for k in r}
+    (for its first, from the latest spawn before it: interpreter start and the imports before the first mark),
+    and the median CPU time the process used in that step (for its first event: since it started; a forked
+    process's counts from its fork), which the host's load hardly changes."""
+    keys = {k for r in runs for k in r if not k.endswith(CPU)}
     med = {k: statistics.median([r[k] for r in runs if k in r]) for k in keys}
     order = sorted(keys, key=lambda k: med[k])
-    rows = [f"  {'process':<8} {'event':<34} {'at (s)':>8} {'step (s)':>9}"]
+    rows = [f"  {'process':<8} {'event':<34} {'at (s)':>8} {'step (s)':>9} {'cpu (s)':>8}"]
     for k in order:
         proc, event = k.split("|", 1)
-        steps = []
+        steps, cpu_steps = [], []
         for r in runs:
             if k not in r:
                 continue
-            before = [v for kk, v in r.items() if kk.split("|", 1)[0] == proc and v < r[k]]
+            mine = [(v, kk) for kk, v in r.items() if not kk.endswith(CPU) and kk.split("|", 1)[0] == proc
+                    and v < r[k]]
+            if k + CPU in r:
+                cpu_steps.append(r[k + CPU] - (r[max(mine)[1] + CPU] if mine else 0.0))
+            before = [v for v, _ in mine]
             if not before:  # a process's first event: since its spawn (the launcher's or its parent's mark)
                 spawn = SPAWNS.get(proc.rstrip("0123456789"), "")
                 before = [v for kk, v in r.items() if spawn and kk.split("#")[0].endswith(spawn) and v <= r[k]]
             steps.append(r[k] - max(before) if before else r[k])
         step = statistics.median(steps)
-        rows.append(f"  {proc:<8} {event:<34} {med[k]:8.3f} {step:9.3f}")
+        cpu = f"{statistics.median(cpu_steps):8.3f}" if cpu_steps else f"{'':8}"
+        rows.append(f"  {proc:<8} {event:<34} {med[k]:8.3f} {step:9.3f} {cpu}")
     return rows
 
 

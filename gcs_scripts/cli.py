@@ -37,14 +37,24 @@ WORLD_HELP = ("the world: a name from simlink/worlds (ideal, mocap, rtk, realist
 
 
 def _paper(args: argparse.Namespace) -> int:
-    from gcs_scripts.experiments.paper import run_paper
-    from gcs_scripts.experiments.report import evaluate
+    zygote = None
+    if not args.in_process:  # started before the run's imports: it warms up meanwhile
+        from gcs_scripts.station.zygote import Zygote, enabled
 
-    metrics = run_paper(Path(args.out), mode="in-process" if args.in_process else "sitl",
-                        cases=tuple(args.case or PAPER_CASES), fc_config=args.fc_config,
-                        sim_config=args.sim_config, cases_file=args.cases, speed=args.speed, pin=not args.no_pin,
-                        world=args.world, controllers=tuple(args.controller) if args.controller else None,
-                        jobs=args.jobs)
+        zygote = Zygote().start() if enabled() else None
+    try:
+        from gcs_scripts.experiments.paper import run_paper
+        from gcs_scripts.experiments.report import evaluate
+
+        metrics = run_paper(Path(args.out), mode="in-process" if args.in_process else "sitl",
+                            cases=tuple(args.case or PAPER_CASES), fc_config=args.fc_config,
+                            sim_config=args.sim_config, cases_file=args.cases, speed=args.speed,
+                            pin=not args.no_pin, world=args.world,
+                            controllers=tuple(args.controller) if args.controller else None, jobs=args.jobs,
+                            zygote=zygote)
+    finally:
+        if zygote is not None:
+            zygote.close()
     rows = evaluate(metrics)
     met = sum(r["passed"] for r in rows)
     print(f"{met} of {len(rows)} checks passed; see {Path(args.out) / 'report.md'}")

@@ -1,7 +1,8 @@
 """Start-up timestamps for ``bench/bench_startup.py``, and the cold-cache notice.
 
-With ``SITL_STARTUP_TRACE`` naming a file, ``mark(event)`` appends one line ``PID EVENT UNIX_NS`` to it (one
-``write`` of an ``O_APPEND`` descriptor: the lines of concurrent processes do not interleave); without it,
+With ``SITL_STARTUP_TRACE`` naming a file, ``mark(event)`` appends one line ``PID EVENT UNIX_NS CPU_NS`` to it
+(``CPU_NS``: the CPU time, user and system, the process has used so far; one ``write`` of an ``O_APPEND``
+descriptor: the lines of concurrent processes do not interleave); without it,
 ``mark`` returns at once. The processes mark their start (before their imports), their imports, each kernel
 verified and the moment they answer; the launcher and the GCS side mark spawn, connect, arm, flight and stop.
 Only start-up and stop are marked, never the lockstep loop.
@@ -17,11 +18,12 @@ TRACE_ENV = "SITL_STARTUP_TRACE"
 
 
 def mark(event: str) -> None:
-    """Append ``PID EVENT UNIX_NS`` to ``$SITL_STARTUP_TRACE`` (nothing without it). ``event``: no whitespace."""
+    """Append ``PID EVENT UNIX_NS CPU_NS`` to ``$SITL_STARTUP_TRACE`` (nothing without it). ``event``: no
+    whitespace."""
     path = os.environ.get(TRACE_ENV)
     if not path:
         return
-    line = f"{os.getpid()} {event} {time.time_ns()}\n".encode()
+    line = f"{os.getpid()} {event} {time.time_ns()} {time.process_time_ns()}\n".encode()
     fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:
         os.write(fd, line)

@@ -5,24 +5,30 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing
+import os
+import select
 import sys
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from gcs_scripts.experiments.cases import PAPER_CASES, load_cases, paper_controllers, with_controllers
 from gcs_scripts.experiments.flown import flown_config, write_config
 from gcs_scripts.experiments.metrics import METRICS
-from gcs_scripts.experiments.report import controllers_of, markdown, write_figures
+from gcs_scripts.experiments.report import controllers_of, load_figures, markdown, write_figures, write_figures_split
 from gcs_scripts.experiments.trace import Trace
 from simlink.world.config import DEFAULT_WORLD, load_world, world_params
 from sitl_common import cpus
 from sitl_common.cpus import plan_cpus
 from sitl_common.startup import mark
+
+if TYPE_CHECKING:
+    from gcs_scripts.station.zygote import Zygote
 
 NOTES = [
     "Notes on reading these numbers:",
@@ -72,17 +78,42 @@ _worker_cpu: list[int | None] = [None]  # a pool worker's CPU for its flights' l
 _worker_zygote: list[Any] = [None]  # the run's zygote (gcs_scripts.station.zygote), if any, for its SITL flights
 
 
-def _pin_worker(cpus: Any, zygote: tuple[str, dict[str, str]] | None) -> None:
+def _pin_worker(cpus: Any, zygote: tuple[str, dict[str, str]] | None, lifeline_fd: int | None) -> None:
+    """A forked pool worker's start: its CPU, the run's zygote, and its end when the run's process ends (a fork
+    holds the pool's pipes too, so it would not see them close)."""
+    mark("worker:start")
     _worker_cpu[0] = cpus.get()
+    if lifeline_fd is not None:  # the zygote's lifeline (its stdin) stays the run's alone
+        os.close(lifeline_fd)
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(target=_end_with, args=(parent.sentinel,), daemon=True).start()
     if zygote is not None:
         from gcs_scripts.station.zygote import Zygote
 
         _worker_zygote[0] = Zygote.attach(*zygote)
 
 
+def _end_with(sentinel: int) -> None:
+    """Wait for the run's process to end (its sentinel readable), then end this worker."""
+    select.select([sentinel], [], [])
+    os._exit(1)
+
+
+def warm_up_sitl() -> None:
+    """Import what a SITL flight runs on the ground-station side and load (verify) the in-process reference's
+    compiled batch kernel: done once in the run's process, whose forked pool workers inherit it."""
+    from gcs_scripts.experiments import sitl_flight  # noqa: F401 (the client, the launcher, the log reader)
+    from gcs_scripts.experiments.campaign import batch
+    from gcs_scripts.station import client
+
+    client.warm_up()
+    batch.verify()
+
+
 def fly(flight: Flight) -> Flown:
-    """Fly one case with one controller (in-process, or through the SITL stack with the in-process reference
-    computed while the stack's processes start); save its trace."""
+    """Fly one case with one controller (in-process, or through the SITL stack after its in-process reference);
+    save its trace."""
     t0 = time.perf_counter()
     book = load_cases(flight.cases_file, overrides=flight.book_overrides)
     world_cfg = load_world(flight.world)
@@ -94,18 +125,20 @@ def fly(flight: Flight) -> Flown:
         trace = run_case(book, name, controller=ctrl, fc_config=flight.fc_config, sim_config=flight.sim_config,
                          world=world_cfg)
         assert trace is not None
+        mark("paper:reference-flown")
         return trace
 
     reference: dict[str, float] | None = None
     if flight.mode == "sitl":
         from gcs_scripts.experiments.sitl_flight import fly_case_sitl
 
-        refs: list[Trace] = []
+        # The reference first: flown while the stack starts, it would take CPU from the pair's start, whose
+        # simulated time runs until the script arms (every second of it telemetry to read and log to write).
+        ref = in_process()
         trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=flight.out_dir / "logs" / f"{name}_{ctrl}",
                               speed=flight.speed, fc_config=flight.fc_config, sim_config=flight.sim_config,
-                              pin=flight.pin, cpu=_worker_cpu[0], world=world_cfg, zygote=_worker_zygote[0],
-                              while_starting=lambda: refs.append(in_process()))
-        reference = {**METRICS[name](refs[0]), **bounded(refs[0])}
+                              pin=flight.pin, cpu=_worker_cpu[0], world=world_cfg, zygote=_worker_zygote[0])
+        reference = {**METRICS[name](ref), **bounded(ref)}
         mark("paper:reference")
     else:
         trace = in_process()
@@ -134,6 +167,7 @@ def run_paper(
     world: str = DEFAULT_WORLD,
     controllers: tuple[str, ...] | None = None,
     jobs: int | None = None,
+    zygote: Zygote | None = None,
 ) -> dict[str, Any]:
     """Fly every case in ``world`` (a named world or a world YAML) with the world's controllers
     (``paper_controllers(world)``: PD and PD+ESO in the ideal world; PD tuned for lag and delay, PD+ESO and
@@ -145,20 +179,21 @@ def run_paper(
     ``jobs``: SITL flights at once (default :func:`default_jobs`), each in a worker process whose flights'
     lockstep pairs share one CPU; every flight is the same at any ``jobs`` (lockstep: simulated time only).
     SITL flights fork their processes from one zygote of the run (``gcs_scripts.station.zygote``; ``SITL_ZYGOTE=0``:
-    exec'd), started first, so that it warms up while the run prepares."""
+    exec'd), started first, so that it warms up while the run prepares: ``zygote``, one the caller started (and
+    closes; ``sitl paper`` starts it before it imports this module), else one started here."""
     mark("paper:start")
-    zygote = None
-    if mode == "sitl":
+    own = None
+    if mode == "sitl" and zygote is None:
         from gcs_scripts.station.zygote import Zygote, enabled
 
-        zygote = Zygote().start() if enabled() else None
+        own = zygote = Zygote().start() if enabled() else None
     try:
         return _run(out_dir, mode=mode, cases=cases, fc_config=fc_config, sim_config=sim_config,
                     cases_file=cases_file, speed=speed, pin=pin, progress=progress, world=world,
-                    controllers=controllers, jobs=jobs, zygote=zygote)
+                    controllers=controllers, jobs=jobs, zygote=zygote if mode == "sitl" else None)
     finally:
-        if zygote is not None:
-            zygote.close()
+        if own is not None:
+            own.close()
         _worker_zygote[0] = None
 
 
@@ -198,15 +233,24 @@ def _run(out_dir: Path, *, mode: str, cases: tuple[str, ...], fc_config: str | N
                   file=sys.stderr, flush=True)
 
     if mode == "sitl" and jobs > 1:
-        context = multiprocessing.get_context("spawn")  # numba's threads do not survive a fork
-        pool_cpus = context.Queue()
+        # Workers forked from this process once it has imported and loaded what a flight runs (the batch kernel
+        # never starts numba's threads here: a fork is safe), while the zygote warms up: no interpreter, imports
+        # or kernel load per worker, and each ends with os._exit (multiprocessing's fork), not finalization.
+        warm_up_sitl()
+        mark("paper:warm")
+        context = multiprocessing.get_context("fork")
+        pool_cpus = context.SimpleQueue()  # (no feeder thread: nothing but this thread runs at the fork)
         planned = plan_cpus(jobs) if pin else [None] * jobs
         for cpu in planned:
             pool_cpus.put(cpu)
         shared = None if zygote is None else zygote.shared()
+        lifeline = None if zygote is None or zygote.proc is None or zygote.proc.stdin is None \
+            else zygote.proc.stdin.fileno()
         with ProcessPoolExecutor(jobs, mp_context=context, initializer=_pin_worker,
-                                 initargs=(pool_cpus, shared)) as pool:
-            for future in as_completed([pool.submit(fly, f) for f in flights]):
+                                 initargs=(pool_cpus, shared, lifeline)) as pool:
+            futures = [pool.submit(fly, f) for f in flights]
+            load_figures()  # while the workers fly their references and start their stacks
+            for future in as_completed(futures):
                 done(future.result())
     else:
         _worker_zygote[0] = zygote
@@ -225,7 +269,7 @@ def _run(out_dir: Path, *, mode: str, cases: tuple[str, ...], fc_config: str | N
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     (out_dir / "report.md").write_text(markdown(metrics, notes=notes), encoding="utf-8")
     mark("paper:report")
-    figures = write_figures(out_dir, traces, labels=labels)
+    figures = write_figures_split(out_dir, traces, labels=labels)
     mark("paper:figures")
     if progress:
         print(f"wrote {out_dir / 'metrics.json'}, {out_dir / 'report.md'} and {len(figures)} figures",

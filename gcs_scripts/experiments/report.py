@@ -11,7 +11,7 @@ paper's targets (``TARGETS``, ``RATIOS``) apply; in any other world the realisti
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -285,13 +285,22 @@ def markdown(metrics: dict[str, Any], *, notes: list[str] | None = None) -> str:
     return "\n".join(lines)
 
 
-def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
-                  labels: dict[str, str] | None = None) -> list[Path]:
-    """PNG figures after the paper's Figures 6-14, for whichever cases have traces."""
+def load_figures() -> Any:
+    """matplotlib's pyplot on the Agg backend (imported on first use: ~0.4 s a process), as ``write_figures``
+    draws with it; a run may call it early, while it waits for its flights."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    return plt
+
+
+def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
+                  labels: dict[str, str] | None = None, only: Collection[str] | None = None) -> list[Path]:
+    """PNG figures after the paper's Figures 6-14, for whichever cases have traces (``only``: of these file
+    names alone)."""
+    plt = load_figures()
 
     written: list[Path] = []
     flown: list[str] = []
@@ -324,12 +333,12 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
         plt.close(fig)
         written.append(path)
 
-    def both(case: str) -> bool:
-        return all((case, c) in traces for c in CONTROLLERS_FLOWN)
+    def both(case: str, fig_name: str) -> bool:
+        return (only is None or fig_name in only) and all((case, c) in traces for c in CONTROLLERS_FLOWN)
 
     for case, fig_name, title in (("step", "fig06_step_response.png", "Step response (Fig. 6)"),
                                   ("helix", "fig08_helix_tracking.png", "Helix tracking (Fig. 8)")):
-        if not both(case):
+        if not both(case, fig_name):
             continue
         fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
         ref = traces[(case, CONTROLLERS_FLOWN[0])]
@@ -348,7 +357,7 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
         save(fig, fig_name)
     for case, fig_name, title in (("step", "fig07_step_3d.png", "3-D path, step (Fig. 7)"),
                                   ("helix", "fig09_helix_3d.png", "3-D path, helix (Fig. 9)")):
-        if not both(case):
+        if not both(case, fig_name):
             continue
         fig = plt.figure(figsize=(7, 6))
         ax = fig.add_subplot(projection="3d")
@@ -374,7 +383,7 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
         ("z_gust", 2, "m/s^2", "fig12_z_eso_estimate.png", "ESO estimate, z disturbance (Fig. 12)"),
     ):
         observed = [c for c in CONTROLLERS_FLOWN if c not in NO_OBSERVER and (case, c) in traces]
-        if not observed:
+        if not observed or (only is not None and fig_name not in only):
             continue
         tr = traces[(case, observed[0])]
         fig, ax = plt.subplots(figsize=(8, 4))
@@ -400,7 +409,7 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
          "z - z_ref [m]", lambda tr: tr.pos[:, 2] - tr.ref_pos[:, 2], lambda tr: 0.0 * tr.t_s),
     )
     for case, fig_name, title, ylabel, series, ref_series in comparisons:
-        if not both(case):
+        if not both(case, fig_name):
             continue
         fig, ax = plt.subplots(figsize=(8, 4))
         ref = traces[(case, CONTROLLERS_FLOWN[0])]
@@ -417,3 +426,41 @@ def write_figures(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
         ax.set_title(title)
         save(fig, fig_name)
     return written
+
+
+#: The figures ``write_figures`` can draw, as two halves that split every case's pair (each of the 2-D and 3-D
+#: figures of the step and the helix, each of the ESO estimate and the response of the gust cases).
+FIGURE_HALVES = (("fig06_step_response.png", "fig08_helix_tracking.png", "fig10_yaw_eso_estimate.png",
+                  "fig12_z_eso_estimate.png"),
+                 ("fig07_step_3d.png", "fig09_helix_3d.png", "fig11_yaw_response.png", "fig13_z_response.png",
+                  "fig14_helix_z_gust.png"))
+
+
+def write_figures_split(out_dir: Path, traces: dict[tuple[str, str], Trace], *,
+                        labels: dict[str, str] | None = None) -> list[Path]:
+    """``write_figures``, the figures drawn in two processes at once (this one and a fork of it, after
+    ``load_figures``: neither imports matplotlib again), each one half (:data:`FIGURE_HALVES`). Where this
+    process runs other threads (a fork copies none of them, and perhaps a lock one holds), in this one alone."""
+    import multiprocessing
+    import threading
+
+    if threading.active_count() != 1:
+        return write_figures(out_dir, traces, labels=labels)
+    load_figures()
+    context = multiprocessing.get_context("fork")
+    answer = context.SimpleQueue()
+    child = context.Process(target=_write_half, args=(answer, out_dir, traces, labels, FIGURE_HALVES[1]))
+    child.start()
+    try:
+        written = write_figures(out_dir, traces, labels=labels, only=FIGURE_HALVES[0])
+    finally:
+        child.join()
+    if child.exitcode != 0:
+        raise RuntimeError(f"drawing the figures {', '.join(FIGURE_HALVES[1])} failed (exit {child.exitcode})")
+    theirs = answer.get()
+    return sorted([*written, *theirs])
+
+
+def _write_half(answer: Any, out_dir: Path, traces: dict[tuple[str, str], Trace], labels: dict[str, str] | None,
+                names: tuple[str, ...]) -> None:
+    answer.put(write_figures(out_dir, traces, labels=labels, only=names))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -59,14 +59,12 @@ def write_flight_files(book: CaseBook, name: str, *, controller: str, flight_dir
 def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Path, speed: str = "max",
                   fc_config: str | Path | None = None, sim_config: str | Path | None = None,
                   timeout_s: float = 600.0, pin: bool = True, world: WorldConfig | None = None,
-                  fc_overrides: dict | None = None, while_starting: Callable[[], object] | None = None,
-                  cpu: int | None = None, zygote: Zygote | None = None) -> Trace:
+                  fc_overrides: dict | None = None, cpu: int | None = None, zygote: Zygote | None = None) -> Trace:
     """Start the stack for case ``name``, fly it from this process as a GCS would, stop, rebuild the trace.
 
     ``pin``: simlink + fc on one CPU (``cpu``, else the highest: ``plan_cpus``) and this process (the GCS) on
-    the others for the flight (``sitl_common.cpus``); a no-op on a one-CPU machine. ``while_starting``: called
-    once the processes are spawned, before waiting for them to be ready (work of this process that needs
-    neither: it runs while they load their kernels). ``zygote``: fork the processes from it (``Stack.zygote``)."""
+    the others for the flight (``sitl_common.cpus``); a no-op on a one-CPU machine. ``zygote``: fork the
+    processes from it (``Stack.zygote``)."""
     mark("flight:begin")
     fc_path, scenario_path = write_flight_files(book, name, controller=controller, flight_dir=flight_dir,
                                                 fc_config=fc_config, world=world, fc_overrides=fc_overrides)
@@ -76,7 +74,7 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
     write_plan(flight_dir / "plan.mcap", [tuple(case.trajectory(k * case.duration_s / steps).pos)
                                           for k in range(steps + 1)])
     mark("flight:files")
-    recorder = GcsRecorder(flight_dir / "gcs.mcap")
+    recorder = GcsRecorder(flight_dir / "gcs.mcap", deferred=True, writer="foxglove")  # written after the flight
     vehicle = Vehicle("udpin:127.0.0.1:0", on_message=recorder, sync=True)  # deterministic: SIM_OF_WAIT
     stack = Stack(speed=speed, fc_config=fc_path, sim_config=Path(sim_config) if sim_config else None,
                   scenario=scenario_path, log_dir=flight_dir, sim_port=0, gcs_bind=0, api_bind=0,
@@ -86,9 +84,7 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
     started_s = time.time()
     try:
         stack.spawn()
-        if while_starting is not None:
-            while_starting()
-            mark("flight:while-starting")
+        mark("flight:spawned")
         stack.wait_ready()
         if stack.cpu is not None:
             cpus.move(cpus.others(stack.cpu))
@@ -99,8 +95,10 @@ def fly_case_sitl(book: CaseBook, name: str, *, controller: str, flight_dir: Pat
     finally:
         if stack.cpu is not None:
             cpus.move(mine)
-        codes = stack.stop()
-        recorder.close()
+        with ThreadPoolExecutor(1) as io:  # gcs.mcap written while the processes stop (their waits hold no GIL)
+            written = io.submit(recorder.close)
+            codes = stack.stop()
+            written.result()
         vehicle.close()
         (flight_dir / "run.json").write_text(json.dumps(
             {"case": name, "controller": controller, "speed": speed, "exit_codes": codes,

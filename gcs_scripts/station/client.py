@@ -17,7 +17,9 @@ depend on when the samples arrive, even if this process is stalled (docs/sitl.md
 from __future__ import annotations
 
 import gc
+import importlib
 import math
+import socket
 import struct
 import time
 from collections import deque
@@ -74,6 +76,16 @@ _CLOCK_TYPES = frozenset({"ATTITUDE", "LOCAL_POSITION_NED", "NAMED_VALUE_INT"})
 _WATCHED = _CLOCK_TYPES | {"HEARTBEAT", "STATUSTEXT"}
 
 
+#: The listening socket's receive buffer asked for (the kernel caps it at net.core.rmem_max).
+RECEIVE_BUFFER_BYTES = 4 << 20
+
+
+def warm_up() -> None:
+    """Import the MAVLink 2 dialect module that mavutil switches to on a connection's first MAVLink 2 frame
+    (``mavutil.set_dialect``: ~0.3 s), so that neither a first message nor a process forked after this waits for it."""
+    importlib.import_module(f"pymavlink.dialects.v20.{mavutil.current_dialect}")
+
+
 class ClientError(RuntimeError):
     """A condition was not met in time, or a command was refused."""
 
@@ -104,6 +116,9 @@ class Vehicle:
         self.receiver: Receiver | None = Receiver(conn) if lean else None
         if lean:  # its sends (setpoints, heartbeats) without mavudp.write's per-call bookkeeping
             conn.write = lean_writer(conn)
+            # Room for the telemetry of a busy moment (up to net.core.rmem_max): a datagram dropped on a full
+            # buffer may be the COMMAND_ACK or PARAM_VALUE a command waits for, which costs a resend timeout.
+            conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         self._queue: deque[Any] = deque()  # messages of the datagrams read, not yet handed out
         self.pose_seen = False  # an ATTITUDE or LOCAL_POSITION_NED was handled (fly()'s loop resets it)
 

@@ -17,14 +17,28 @@ from sitl_common.mcaplog import McapLog
 
 
 class GcsRecorder:
-    """Callable on each pymavlink message; ``close()`` finishes the MCAP file."""
+    """Callable on each pymavlink message; ``close()`` finishes the MCAP file.
 
-    def __init__(self, path: str | Path) -> None:
-        self.log = McapLog(path)
+    ``deferred``: keep each message (and its arrival time) until ``close()`` and encode them there, so that the
+    receive loop pays a list append per message instead of a decode and a JSON record (~35 us: a script that
+    records while it streams setpoints falls behind a vehicle at ``--speed max`` otherwise); for flights of a
+    bounded length (the messages stay in memory), not for ``sitl log``, whose file is written as it goes.
+    ``writer``: the MCAP library that writes the file (``sitl_common.mcaplog.McapLog``)."""
+
+    def __init__(self, path: str | Path, *, deferred: bool = False, writer: str = "mcap") -> None:
+        self.log = McapLog(path, writer=writer)
         self._channels: dict[str, int] = {}
         self.count = 0
+        self._pending: list[tuple[int, Any]] | None = [] if deferred else None
 
     def __call__(self, msg: Any) -> None:
+        pending = self._pending
+        if pending is not None:
+            pending.append((time.time_ns(), msg))
+            return
+        self._write(time.time_ns(), msg)
+
+    def _write(self, t_ns: int, msg: Any) -> None:
         kind = msg.get_type()
         channel = self._channels.get(kind)
         if channel is None:
@@ -35,10 +49,13 @@ class GcsRecorder:
         for key, value in list(record.items()):
             if isinstance(value, bytes | bytearray):
                 record[key] = list(value)
-        self.log.write(channel, time.time_ns(), record)
+        self.log.write(channel, t_ns, record)
         self.count += 1
 
     def close(self) -> None:
+        pending, self._pending = self._pending, None
+        for t_ns, msg in pending or ():
+            self._write(t_ns, msg)
         self.log.close()
 
 
