@@ -56,7 +56,7 @@ def read_trace(path: Path, t0_ns: int) -> dict[str, float]:
     counts: dict[str, int] = defaultdict(int)
     seen: dict[tuple[int, str], int] = defaultdict(int)
     out: dict[str, float] = {}
-    for pid_text, event, t_text, cpu_text in rows:
+    for pid_text, event, t_text, *cpu_text in rows:  # (a baseline's tree may write no CPU column)
         pid = int(pid_text)
         if pid not in roles:
             role = ROLES.get(event, "cmd")
@@ -66,7 +66,8 @@ def read_trace(path: Path, t0_ns: int) -> dict[str, float]:
         k = seen[(pid, event)]
         key = f"{roles[pid]}|{event}" + (f"#{k}" if k > 1 else "")
         out[key] = (int(t_text) - t0_ns) * 1e-9
-        out[key + CPU] = int(cpu_text) * 1e-9
+        if cpu_text:
+            out[key + CPU] = int(cpu_text[0]) * 1e-9
     return out
 
 

@@ -111,37 +111,43 @@ def warm_up_sitl() -> None:
     batch.verify()
 
 
-def fly(flight: Flight) -> Flown:
-    """Fly one case with one controller (in-process, or through the SITL stack after its in-process reference);
-    save its trace."""
-    t0 = time.perf_counter()
+def _in_process(flight: Flight) -> Trace:
+    """The flight's case and controller in-process (the batch engine: imported only in a process that flies)."""
+    from gcs_scripts.experiments.inprocess import run_case
+
     book = load_cases(flight.cases_file, overrides=flight.book_overrides)
-    world_cfg = load_world(flight.world)
+    trace = run_case(book, flight.case, controller=flight.controller, fc_config=flight.fc_config,
+                     sim_config=flight.sim_config, world=load_world(flight.world))
+    assert trace is not None
+    return trace
+
+
+def reference_of(flight: Flight) -> dict[str, float]:
+    """A SITL flight's in-process reference: its metrics."""
+    ref = _in_process(flight)
+    mark("paper:reference-flown")
+    return {**METRICS[flight.case](ref), **bounded(ref)}
+
+
+def fly(flight: Flight, reference: dict[str, float] | None = None) -> Flown:
+    """Fly one case with one controller (in-process, or through the SITL stack after its in-process reference,
+    unless ``reference`` gives it); save its trace."""
+    t0 = time.perf_counter()
     name, ctrl = flight.case, flight.controller
-
-    def in_process() -> Trace:
-        from gcs_scripts.experiments.inprocess import run_case  # the batch engine: not in a process that never flies
-
-        trace = run_case(book, name, controller=ctrl, fc_config=flight.fc_config, sim_config=flight.sim_config,
-                         world=world_cfg)
-        assert trace is not None
-        mark("paper:reference-flown")
-        return trace
-
-    reference: dict[str, float] | None = None
     if flight.mode == "sitl":
         from gcs_scripts.experiments.sitl_flight import fly_case_sitl
 
         # The reference first: flown while the stack starts, it would take CPU from the pair's start, whose
         # simulated time runs until the script arms (every second of it telemetry to read and log to write).
-        ref = in_process()
-        trace = fly_case_sitl(book, name, controller=ctrl, flight_dir=flight.out_dir / "logs" / f"{name}_{ctrl}",
+        if reference is None:
+            reference = reference_of(flight)
+        trace = fly_case_sitl(load_cases(flight.cases_file, overrides=flight.book_overrides), name,
+                              controller=ctrl, flight_dir=flight.out_dir / "logs" / f"{name}_{ctrl}",
                               speed=flight.speed, fc_config=flight.fc_config, sim_config=flight.sim_config,
-                              pin=flight.pin, cpu=_worker_cpu[0], world=world_cfg, zygote=_worker_zygote[0])
-        reference = {**METRICS[name](ref), **bounded(ref)}
-        mark("paper:reference")
+                              pin=flight.pin, cpu=_worker_cpu[0], world=load_world(flight.world),
+                              zygote=_worker_zygote[0])
     else:
-        trace = in_process()
+        trace = _in_process(flight)
     trace.save(str(flight.out_dir / "traces" / f"{name}_{ctrl}.npz"))
     return Flown(flight, trace, {**METRICS[name](trace), **bounded(trace)}, reference, time.perf_counter() - t0)
 
@@ -237,6 +243,9 @@ def _run(out_dir: Path, *, mode: str, cases: tuple[str, ...], fc_config: str | N
         # never starts numba's threads here: a fork is safe), while the zygote warms up: no interpreter, imports
         # or kernel load per worker, and each ends with os._exit (multiprocessing's fork), not finalization.
         warm_up_sitl()
+        # Every reference here, before the workers start their stacks (measured: ~15 ms of CPU each in this warm
+        # process, ~0.1 s each in a freshly forked worker).
+        references = [reference_of(f) for f in flights]
         mark("paper:warm")
         context = multiprocessing.get_context("fork")
         pool_cpus = context.SimpleQueue()  # (no feeder thread: nothing but this thread runs at the fork)
@@ -248,7 +257,7 @@ def _run(out_dir: Path, *, mode: str, cases: tuple[str, ...], fc_config: str | N
             else zygote.proc.stdin.fileno()
         with ProcessPoolExecutor(jobs, mp_context=context, initializer=_pin_worker,
                                  initargs=(pool_cpus, shared, lifeline)) as pool:
-            futures = [pool.submit(fly, f) for f in flights]
+            futures = [pool.submit(fly, f, r) for f, r in zip(flights, references, strict=True)]
             load_figures()  # while the workers fly their references and start their stacks
             for future in as_completed(futures):
                 done(future.result())
