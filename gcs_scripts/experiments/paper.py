@@ -7,6 +7,7 @@ import math
 import multiprocessing
 import os
 import select
+import signal
 import sys
 import threading
 import time
@@ -74,7 +75,10 @@ class Flown:
     wall_s: float
 
 
+#: How long a worker whose run's process died may take to stop its stack before it is ended outright.
+ORPHAN_GRACE_S = 15.0
 _worker_cpu: list[int | None] = [None]  # a pool worker's CPU for its flights' lockstep pairs (set at its start)
+_orphaned = [False]  # a pool worker's run's process has died (_end_with)
 _worker_zygote: list[Any] = [None]  # the run's zygote (gcs_scripts.station.zygote), if any, for its SITL flights
 
 
@@ -95,9 +99,24 @@ def _pin_worker(cpus: Any, zygote: tuple[str, dict[str, str]] | None, lifeline_f
 
 
 def _end_with(sentinel: int) -> None:
-    """Wait for the run's process to end (its sentinel readable), then end this worker."""
+    """Wait for the run's process to end (its sentinel readable), then interrupt this worker's main thread as
+    Ctrl-C would (a flight in progress stops its stack on the way out, :func:`_fly_in_worker`); end it outright
+    if that has not ended it in time."""
     select.select([sentinel], [], [])
+    _orphaned[0] = True
+    signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)  # (to that thread: its wait returns at once)
+    time.sleep(ORPHAN_GRACE_S)  # (a deadline, not a wait for logic: the interrupt ends the process before it)
     os._exit(1)
+
+
+def _fly_in_worker(flight: Flight, reference: dict[str, float] | None) -> Flown:
+    """:func:`fly` in a pool worker, which ends once its flight has stopped when the run's process has died."""
+    try:
+        return fly(flight, reference)
+    except KeyboardInterrupt:
+        if _orphaned[0]:
+            os._exit(1)  # the flight's stack stopped on the way here; nobody is left to answer
+        raise
 
 
 def warm_up_sitl() -> None:
@@ -257,7 +276,7 @@ def _run(out_dir: Path, *, mode: str, cases: tuple[str, ...], fc_config: str | N
             else zygote.proc.stdin.fileno()
         with ProcessPoolExecutor(jobs, mp_context=context, initializer=_pin_worker,
                                  initargs=(pool_cpus, shared, lifeline)) as pool:
-            futures = [pool.submit(fly, f, r) for f, r in zip(flights, references, strict=True)]
+            futures = [pool.submit(_fly_in_worker, f, r) for f, r in zip(flights, references, strict=True)]
             load_figures()  # while the workers fly their references and start their stacks
             for future in as_completed(futures):
                 done(future.result())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from gcs_scripts.experiments.cases import PAPER_CASES
+from gcs_scripts.experiments.report import FIGURE_HALVES
 from simlink.world.config import WorldConfig, realistic, world_params
 
 KEYS = {
@@ -43,6 +45,7 @@ def test_sitl_paper_in_process_writes_metrics_report_and_figures(tmp_path: Path)
     assert "targets met" in report
     figures = sorted(p.name for p in out.glob("fig*.png"))
     assert len(figures) == 9
+    assert set(figures) == set(FIGURE_HALVES[0]) | set(FIGURE_HALVES[1])  # what the two drawing processes share out
     assert all((out / f).stat().st_size > 10_000 for f in figures)
 
 
@@ -134,6 +137,10 @@ def test_sitl_paper_through_the_stack_takes_speed_no_pin_sim_config_and_jobs(tmp
         run = json.loads((flight / "run.json").read_text())
         assert run["speed"] == "8" and run["exit_codes"] == {"fc": 0, "simlink": 0}
         assert "listening on udp://" in (flight / "simlink.out").read_text()
+        # The script was ready before its stack started: armed within seconds of simulated time (a reference
+        # flown beside the starting stack let it run on unarmed for 35-90 s, every second of it read and logged).
+        t_arm_us = int(re.search(r"t_arm = (\d+) us", (flight / "fc.out").read_text()).group(1))
+        assert t_arm_us < 10_000_000
         got, ref = doc["cases"]["step"][ctrl], doc["in_process_reference"]["step"][ctrl]
         assert abs(got["path_deviation_m"] - ref["path_deviation_m"]) < 5e-6  # test_stack.AGREEMENT
         default = METRICS["step"](run_case(load_cases(), "step", controller=ctrl))
@@ -146,3 +153,59 @@ def test_paper_refuses_a_jobs_count_below_one(jobs: str) -> None:
     proc = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "paper", "--jobs", jobs, "--out", "/nonexistent"],
                           capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == 2 and "--jobs" in proc.stderr and "whole number >= 1" in proc.stderr
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live descendant of ``pid`` (Linux /proc)."""
+    parents: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if fields[0] != "Z":
+                parents[int(entry.name)] = int(fields[1])
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {p for p, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.sitl
+def test_sitl_paper_killed_while_flying_leaves_no_process_behind(tmp_path: Path) -> None:
+    """SIGKILL of ``sitl paper`` while both flights fly: its forked workers stop their stacks and end, and its
+    zygote ends (its lifeline is the run's alone): no process it started is left (as after Ctrl-C)."""
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "results"
+    proc = subprocess.Popen([sys.executable, "-m", "gcs_scripts.cli", "paper", "--case", "step", "--speed", "2",
+                             "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120.0
+        started: set[int] = set()
+        # flying: both stacks' processes and log writers up (workers 2, zygote 1, fc + simlink 4, writers 4)
+        while len(started) < 11 or not all((out / "logs" / f"step_{c}" / "fc.mcap").exists() for c in ("pd", "pd_eso")):
+            assert proc.poll() is None and time.monotonic() < deadline, "sitl paper did not start both flights"
+            started |= _descendants(proc.pid)
+            time.sleep(0.05)
+        started |= _descendants(proc.pid)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 30.0
+        while any(_alive(p) for p in started) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not [p for p in started if _alive(p)]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
