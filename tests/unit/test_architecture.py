@@ -17,7 +17,8 @@ FOREIGN = {("gcs_scripts/station/receive.py", n) for n in ("_instances", "_lz", 
     ("fc/mavlink/signing.py", "_msgbuf"), ("gcs_scripts/experiments/campaign/cli.py", "_SubParsersAction"),
     ("gcs_scripts/experiments/tune/cli.py", "_SubParsersAction"),
     # os._exit: the documented end of a forked child (no finalization of what it inherited)
-    ("gcs_scripts/station/zygote.py", "_exit"), ("sitl_common/logwriter.py", "_exit")}
+    ("gcs_scripts/station/zygote.py", "_exit"), ("sitl_common/logwriter.py", "_exit"),
+    ("gcs_scripts/experiments/paper.py", "_exit")}
 NAMEDTUPLE = {"_replace", "_asdict", "_fields", "_make"}  # the namedtuple API: public despite the underscore
 
 
