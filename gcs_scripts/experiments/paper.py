@@ -12,7 +12,7 @@ import sys
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -109,10 +109,11 @@ def _end_with(sentinel: int) -> None:
     os._exit(1)
 
 
-def _fly_in_worker(flight: Flight, reference: dict[str, float] | None) -> Flown:
-    """:func:`fly` in a pool worker, which ends once its flight has stopped when the run's process has died."""
+def _fly_in_worker(flight: Flight) -> Flown:
+    """:func:`fly` in a pool worker (the run flies the reference), which ends once its flight has stopped when the
+    run's process has died."""
     try:
-        return fly(flight, reference)
+        return fly(flight, with_reference=False)
     except KeyboardInterrupt:
         if _orphaned[0]:
             os._exit(1)  # the flight's stack stopped on the way here; nobody is left to answer
@@ -148,17 +149,18 @@ def reference_of(flight: Flight) -> dict[str, float]:
     return {**METRICS[flight.case](ref), **bounded(ref)}
 
 
-def fly(flight: Flight, reference: dict[str, float] | None = None) -> Flown:
-    """Fly one case with one controller (in-process, or through the SITL stack after its in-process reference,
-    unless ``reference`` gives it); save its trace."""
+def fly(flight: Flight, *, with_reference: bool = True) -> Flown:
+    """Fly one case with one controller (in-process, or through the SITL stack after its in-process reference
+    unless not ``with_reference``); save its trace."""
     t0 = time.perf_counter()
     name, ctrl = flight.case, flight.controller
+    reference: dict[str, float] | None = None
     if flight.mode == "sitl":
         from gcs_scripts.experiments.sitl_flight import fly_case_sitl
 
         # The reference first: flown while the stack starts, it would take CPU from the pair's start, whose
         # simulated time runs until the script arms (every second of it telemetry to read and log to write).
-        if reference is None:
+        if with_reference:
             reference = reference_of(flight)
         trace = fly_case_sitl(load_cases(flight.cases_file, overrides=flight.book_overrides), name,
                               controller=ctrl, flight_dir=flight.out_dir / "logs" / f"{name}_{ctrl}",
@@ -262,9 +264,6 @@ def _run(out_dir: Path, *, mode: str, cases: tuple[str, ...], fc_config: str | N
         # never starts numba's threads here: a fork is safe), while the zygote warms up: no interpreter, imports
         # or kernel load per worker, and each ends with os._exit (multiprocessing's fork), not finalization.
         warm_up_sitl()
-        # Every reference here, before the workers start their stacks (measured: ~15 ms of CPU each in this warm
-        # process, ~0.1 s each in a freshly forked worker).
-        references = [reference_of(f) for f in flights]
         mark("paper:warm")
         context = multiprocessing.get_context("fork")
         pool_cpus = context.SimpleQueue()  # (no feeder thread: nothing but this thread runs at the fork)
@@ -276,10 +275,15 @@ def _run(out_dir: Path, *, mode: str, cases: tuple[str, ...], fc_config: str | N
             else zygote.proc.stdin.fileno()
         with ProcessPoolExecutor(jobs, mp_context=context, initializer=_pin_worker,
                                  initargs=(pool_cpus, shared, lifeline)) as pool:
-            futures = [pool.submit(_fly_in_worker, f, r) for f, r in zip(flights, references, strict=True)]
-            load_figures()  # while the workers fly their references and start their stacks
+            futures = [pool.submit(_fly_in_worker, f) for f in flights]
+            # Every reference here, while the workers start their stacks (measured: ~15 ms of CPU each in this
+            # warm process, ~0.1 s each in a freshly forked worker), then matplotlib.
+            references = {(f.case, f.controller): reference_of(f) for f in flights}
+            load_figures()
             for future in as_completed(futures):
                 done(future.result())
+        for key, reference in references.items():
+            results[key] = replace(results[key], reference=reference)
     else:
         _worker_zygote[0] = zygote
         for f in flights:
