@@ -3,15 +3,19 @@
     python bench/bench_startup.py [--runs 3] [--only up|paper|fixture|cpu] [--importtime]
 
 Each run starts the real command in a fresh process with ``SITL_STARTUP_TRACE`` naming a file: every process of
-the stack (the command, simlink, fc, their log writers) appends its start-up timestamps to it
-(``sitl_common.startup.mark``), and the bench prints, per event, its median time since the command was spawned
-and the median step from the same process's previous event (interpreter and imports, numba cache load and each
-verify, log writers, sockets, GCS connect, arm, flight, stop, trace rebuild), over ``--runs`` runs.
+the stack (the command, simlink, fc, their log writers, ``sitl paper``'s zygote and pool workers) appends its
+start-up timestamps and CPU times to it (``sitl_common.startup.mark``), and the bench prints, per event, its
+median time since the command was spawned, the median step from the same process's previous event (interpreter
+and imports, numba cache load and each verify, log writers, sockets, GCS connect, arm, flight, stop, trace
+rebuild) and the median CPU time the process used in that step (nearly independent of the host's load), over
+``--runs`` runs.
 
 - ``up``: ``sitl up --free-ports``; ready is fc answering a GCS: the bench sends HEARTBEAT to fc's GCS port (as
   QGC does) and times fc's first datagram back (the headline) and its first HEARTBEAT (fc's 1 Hz); then SIGINT
   and the time to exit.
-- ``paper``: ``sitl paper --case step`` (two SITL flights, the in-process reference, report and figures).
+- ``paper``: ``sitl paper --case step`` (two SITL flights, the in-process reference, report and figures): the
+  command (its imports, the ground station's warm-up ``paper:warm``, the references, report, figures), the zygote,
+  and per pool worker (forked after ``paper:warm``) its flight from its stack's spawn to its trace.
 - ``fixture``: the ``sitl_vehicle`` fixture's set-up (stack started, heartbeat and position received) and
   tear-down (stack stopped, logs complete), in this process, as pytest runs it.
 - ``--importtime``: also ``python -X importtime`` of each process's entry module: the ten largest imports.

@@ -324,8 +324,9 @@ def zygote_main(argv: list[str] | None = None) -> int:
     mark("zygote:warm")
     import gc
 
-    gc.collect()
-    gc.freeze()  # what the children share stays shared: their collections do not touch (copy) these pages
+    # What the children share stays shared: their collections do not touch (copy) these pages. No collection
+    # first: after the warm-up it finds ~100 objects to free and costs ~70 ms before the first fork.
+    gc.freeze()
     job = server.serve()
     if job is None:
         return 0
