@@ -33,6 +33,7 @@ import pytest
 import yaml
 
 from gcs_scripts.station.client import Vehicle
+from gcs_scripts.station.client import warm_up as client_warm_up
 from gcs_scripts.station.launch import Stack
 from gcs_scripts.station.zygote import Zygote, enabled
 
@@ -81,7 +82,9 @@ def vehicle_stack(root: Path, options: dict[str, Any], zygote: Zygote | None) ->
                   gcs_bind=0, api_bind=0, api_remote=f"127.0.0.1:{vehicle.local_port}", gcs_remote="127.0.0.1:9",
                   env={} if live is None else live.env(0), zygote=zygote)
     try:
-        stack.start()
+        stack.spawn()
+        client_warm_up()  # (the dialect the first message needs, imported while the processes start)
+        stack.wait_ready()
         vehicle.stack = stack  # type: ignore[attr-defined]
         vehicle.foxglove = live  # type: ignore[attr-defined]
         vehicle.wait_heartbeat(timeout_s=30.0)
