@@ -26,9 +26,24 @@ def as_mapping(config: FcConfig) -> dict[str, Any]:
     return _FC.dump_python(config, mode="json")
 
 
+#: Keys (a section or ``section.field``) left out of the digest while at their defaults: options that are off by
+#: default, so a configuration that does not use them digests the same whether or not fc knows them.
+OPTIONAL_KEYS = ("hover_thrust", "attitude.feedforward_acceleration")
+
+
 def digest(config: FcConfig) -> str:
-    """The first ``DIGEST_CHARS`` hex digits of the SHA-256 of the configuration's canonical JSON."""
-    blob = json.dumps(as_mapping(config), sort_keys=True, separators=(",", ":"))
+    """The first ``DIGEST_CHARS`` hex digits of the SHA-256 of the configuration's canonical JSON (without the
+    ``OPTIONAL_KEYS`` at their defaults)."""
+    data = as_mapping(config)
+    defaults = as_mapping(FcConfig())
+    for key in OPTIONAL_KEYS:
+        *parents, leaf = key.split(".")
+        node, default = data, defaults
+        for part in parents:
+            node, default = node[part], default[part]
+        if node[leaf] == default[leaf]:
+            del node[leaf]
+    blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:DIGEST_CHARS]
 
 
