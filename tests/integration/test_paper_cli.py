@@ -182,15 +182,16 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.sitl
 def test_sitl_paper_killed_while_flying_leaves_no_process_behind(tmp_path: Path) -> None:
-    """SIGKILL of ``sitl paper`` while both flights fly: its forked workers stop their stacks and end, and its
-    zygote ends (its lifeline is the run's alone): no process it started is left (as after Ctrl-C)."""
+    """SIGKILL of ``sitl paper --jobs 2`` (two workers on any number of CPUs) while both flights fly: its forked
+    workers stop their stacks and end, and its zygote ends (its lifeline is the run's alone): no process it started
+    is left (as after Ctrl-C)."""
     import os
     import signal
     import time
 
     out = tmp_path / "results"
     proc = subprocess.Popen([sys.executable, "-m", "gcs_scripts.cli", "paper", "--case", "step", "--speed", "2",
-                             "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             "--jobs", "2", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120.0
         started: set[int] = set()
