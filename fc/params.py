@@ -16,7 +16,8 @@ group     parameters (config path)
           roll, pitch, yaw; the paper's K1..K6), ``MDL_IXX/IYY/IZZ`` (inertia)
 ``POS_``  ``POS_KP_X/Y/Z``, ``POS_KD_X/Y/Z`` (position PD gains)
 ``ATT_``  ``ATT_KP_R/P/Y``, ``ATT_KD_R/P/Y`` (roll, pitch, yaw), ``ATT_FF`` (INT32 0/1: rate feed-forward),
-          ``ATT_FF_SRC`` (INT32 enum: 0 command, 1 reference: what the rate fed forward is the change of)
+          ``ATT_FF_SRC`` (INT32 enum: 0 command, 1 reference: what the rate fed forward is the change of),
+          ``ATT_FF_ACC`` (INT32 0/1: with ATT_FF_SRC 1, the reference tilt's acceleration fed forward too)
 ``ESO_``  ``ESO_EN`` (INT32 0/1), ``ESO_B1..B3`` (beta), ``ESO_A1..A3`` (alpha), ``ESO_DELTA``,
           ``ESO_K_X/Y/Z/R/P/YAW`` (compensation k_i of the six channels), ``ESO_OUT`` (INT32 enum: 0 position,
           1 filtered_velocity), ``ESO_TAU``; per channel: ``ESO_W_X/Y/Z/R/P/YAW`` (linear-ESO bandwidth,
@@ -24,6 +25,8 @@ group     parameters (config path)
 ``LIM_``  ``LIM_THR_MAX``, ``LIM_ACC_R/P/Y``, ``LIM_TILT``
 ``RATE_`` ``RATE_POS``, ``RATE_ATT``, ``RATE_ESO`` (INT32 Hz; must divide 1e6)
 ``CA_``   PX4's: ``CA_ROTOR_COUNT`` (0: virtual inputs, 4: quad X allocation), ``CA_ROTORn_PX/PY/KM``
+``HTE_``  PX4's hover thrust estimator: ``MPC_USE_HTE`` (INT32 0/1), ``HTE_HT_NOISE``, ``HTE_ACC_GATE``,
+          ``HTE_HT_ERR_INIT``, ``HTE_VXY_THR``, ``HTE_VZ_THR``, ``HTE_THR_RANGE``
 ========  ===================================================================================================
 
 Axis suffixes: ``_X/_Y/_Z`` in a translational group, ``_R/_P/_Y`` (roll, pitch, yaw) in a rotational one; the
@@ -219,6 +222,8 @@ _NAMES: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
     "attitude.feedforward": (("ATT_FF",), "attitude: feed desired roll/pitch rates forward", ()),
     "attitude.feedforward_source": (("ATT_FF_SRC",), "attitude: roll/pitch rate feed-forward from the tilt "
                                     "command or the trajectory's own tilt", ()),
+    "attitude.feedforward_acceleration": (("ATT_FF_ACC",), "attitude: with ATT_FF_SRC 1, the trajectory's tilt "
+                                          "acceleration fed forward too", ()),
     "observer.enabled": (("ESO_EN",), "extended state observers on (0 = PD alone)", ()),
     "observer.beta": (("ESO_B1", "ESO_B2", "ESO_B3"), "ESO gain beta", ("beta1", "beta2", "beta3")),
     "observer.alpha": (("ESO_A1", "ESO_A2", "ESO_A3"), "ESO fal exponent alpha", ("alpha1", "alpha2", "alpha3")),
@@ -245,6 +250,16 @@ _NAMES: dict[str, tuple[tuple[str, ...], str, tuple[str, ...]]] = {
     "allocation.rotor_py_m": (tuple(f"CA_ROTOR{i}_PY" for i in range(4)), "rotor position y (body FRD)", _ROTORS),
     "allocation.rotor_km_m": (tuple(f"CA_ROTOR{i}_KM" for i in range(4)), "rotor moment ratio (> 0 counter-clockwise)",
                               _ROTORS),
+    "hover_thrust.enabled": (("MPC_USE_HTE",), "hover thrust estimator: thrust scaled by its estimate", ()),
+    "hover_thrust.process_noise": (("HTE_HT_NOISE",), "hover thrust estimator: process noise", ()),
+    "hover_thrust.acc_gate": (("HTE_ACC_GATE",), "hover thrust estimator: acceleration innovation gate", ()),
+    "hover_thrust.err_init": (("HTE_HT_ERR_INIT",), "hover thrust estimator: initial 1-sigma uncertainty", ()),
+    "hover_thrust.vxy_thr_mps": (("HTE_VXY_THR",), "hover thrust estimator: horizontal speed above which its "
+                                 "measurement noise rises", ()),
+    "hover_thrust.vz_thr_mps": (("HTE_VZ_THR",), "hover thrust estimator: vertical speed above which its "
+                                "measurement noise rises", ()),
+    "hover_thrust.thr_range": (("HTE_THR_RANGE",), "hover thrust estimator: largest deviation from the model's "
+                               "hover thrust", ()),
 }
 
 

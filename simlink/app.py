@@ -16,7 +16,7 @@ the socket and a wake-up socket, so a signal wakes it at once (``signal.set_wake
 right after sending a state the loop busy-polls (yielding the core) for up to ``link.spin_us`` before blocking,
 because a reply normally comes far sooner than a blocked process is woken; a missing peer therefore costs no CPU
 beyond that bounded window. The reply is received into the preallocated buffer the hot path's step reads
-(``recvfrom_into``).
+(``recv_into`` on the peer's connected socket, ``simlink.link.peer_socket``).
 
 Identity: frames are sent as system ``1 + instance`` (the vehicle whose sensors the plant simulates; override
 with ``--system-id``), component 200 (``MAV_COMP_ID_IMU``, as PX4's Gazebo bridge sends HIL_SENSOR).
@@ -81,14 +81,15 @@ class LinkServer:
         self.period_us = 1_000_000 // link.exchange_hz
         self.sim = World(params=config.vehicle, world=scenario.world, initial_state=scenario.initial_state,
                          disturbance=Disturbance(scenario.disturbance), physics_hz=config.physics.rate_hz,
-                         exchange_hz=link.exchange_hz, ground=scenario.ground)
+                         exchange_hz=link.exchange_hz, ground=scenario.ground,
+                         reserve_bytes=hotpath.ARENA_LINK_BYTES)
         self.events = events = Events(log=log, quiet=quiet, err=sys.stderr if err is None else err)
         # The exchange as one compiled call, which owns the link's state and buffers.
         self.hot = events.hot = hotpath.HotPath(world=self.sim, period_us=self.period_us, system_id=system_id,
                                                 component_id=component_id, log_channel=events.state_channel,
                                                 log_cap=events.log_cap)
         self._r = r = self.hot.r
-        self._link = self.hot.link
+        self._arena = self.hot.arena  # the link's record and buffers, the World's arrays: what the step takes
         self.lockstep = Lockstep(period_us=self.period_us, resend_timeout_s=link.resend_timeout_ms * 1e-3,
                                  resend_backoff_max_s=link.resend_backoff_max_s, peer_timeout_s=link.peer_timeout_s,
                                  resend_timeout_min_s=link.resend_timeout_min_ms * 1e-3, record=self.hot.state)
@@ -177,9 +178,10 @@ class LinkServer:
         ls, pacer, wait_for, spin_s, monotonic = self.lockstep, self.pacer, self._poller.wait, self.spin_s, _monotonic
         recv_peer = self.peer_socket.sock.recv_into  # the peer's datagrams, without their sender's address
         drain = self.peer_socket.drain  # the other senders' datagrams, each with its sender
-        rx = memoryview(self.hot.rx)  # a memoryview hands recvfrom_into its buffer cheaper than the ndarray does
+        rx = memoryview(self.hot.rx)  # a memoryview hands recv_into its buffer cheaper than the ndarray does
         r = self._r
-        sendto = self.sock.sendto
+        # The state goes out on the peer's connected socket where there is one: sendto parses its address each time.
+        send = self.peer_socket.sock.send if self.peer_socket.connected else self._send
         on_datagram = self.on_datagram
         paced = pacer.speed > 0.0  # else Pacer.wait_s is always 0
         pending_send = True
@@ -192,7 +194,9 @@ class LinkServer:
                 wait = pacer.wait_s(ls.t_us, now) if paced else 0.0
                 if wait <= 0.0:
                     try:
-                        sendto(self.state_bytes, self.peer)
+                        send(self.state_bytes)
+                    except ConnectionRefusedError:  # an earlier datagram's ICMP, reported on the connected socket
+                        self._send(self.state_bytes)  # (which then sent nothing): the bound socket sends it regardless
                     except OSError:
                         r["send_errors"] += 1  # a lost packet as far as lockstep is concerned: the resend timer
                     pending_send = False
@@ -212,6 +216,7 @@ class LinkServer:
                     self._on_timeout(now)
                     self._deadline_s = ls.deadline
                     continue
+            read_early = 0  # 1: the reply was read before waiting for it
             if not pending_send and early <= 0:
                 early += 1
             elif not pending_send:
@@ -221,6 +226,7 @@ class LinkServer:
                 # miss the loop waits first for EARLY_PROBE exchanges, then tries again.
                 try:
                     nbytes = recv_peer(rx)
+                    read_early = 1
                 except (BlockingIOError, InterruptedError):
                     early = -EARLY_PROBE
                 except ConnectionRefusedError:
@@ -228,25 +234,20 @@ class LinkServer:
                 except OSError:
                     r["recv_errors"] += 1
                     continue
-                else:
-                    pending_send = on_datagram(nbytes, self.peer, pending_send, 1)
-                    fair -= 1
-                    if not fair:
-                        fair, pending_send = BOUND_EVERY, drain(rx, on_datagram, pending_send)
+            if not read_early:
+                if not wait_for(now, wait, spin, pending_send):
                     continue
-            if not wait_for(now, wait, spin, pending_send):
-                continue
-            try:
-                nbytes = recv_peer(rx)
-            except (BlockingIOError, InterruptedError):
-                pending_send = drain(rx, on_datagram, pending_send)  # not the peer's socket that is readable
-                continue
-            except ConnectionRefusedError:
-                continue
-            except OSError:
-                r["recv_errors"] += 1
-                continue
-            pending_send = on_datagram(nbytes, self.peer, pending_send)
+                try:
+                    nbytes = recv_peer(rx)
+                except (BlockingIOError, InterruptedError):
+                    pending_send = drain(rx, on_datagram, pending_send)  # not the peer's socket that is readable
+                    continue
+                except ConnectionRefusedError:
+                    continue
+                except OSError:
+                    r["recv_errors"] += 1
+                    continue
+            pending_send = on_datagram(nbytes, self.peer, pending_send, read_early)
             fair -= 1
             if not fair:
                 fair, pending_send = BOUND_EVERY, drain(rx, on_datagram, pending_send)
@@ -257,9 +258,7 @@ class LinkServer:
         to the compiled exchange (``hot``); what it declines, and anything from another address, to the general
         path (``on_general``)."""
         if addr == self.peer:
-            sim = self.sim
-            code, deadline = hotpath.step(self._link, sim.arena, sim.int_state, sim.wind_block, sim.noise.block,
-                                          nbytes, _monotonic(), early)
+            code, deadline = hotpath.step(self._arena, nbytes, _monotonic(), early)
             if code >= 0:
                 self._deadline_s = deadline
                 self._sent_by_step = deadline == deadline
@@ -300,11 +299,9 @@ class LinkServer:
         return pending_send
 
     def exchange(self, t_us: int, controls: tuple[float, float, float, float], armed: bool) -> None:
-        """Controls for state ``t_us`` accepted (the lockstep advanced): the release (an event) if they are the
-        first armed ones, the general path's exchange, then its rare events (``_after_exchange``)."""
-        sim = self.sim
-        if armed and not sim.released:
-            sim.release(controls)
+        """Controls for state ``t_us`` accepted (the lockstep advanced): the general path's exchange (which releases
+        the World with the first armed controls: an event), then its rare events (``_after_exchange``)."""
+        if armed and not self.sim.released:
             self._event("released", "vehicle released: case time 0", t_us=t_us)
         self._after_exchange(self.general.exchange(t_us, controls, armed), t_us)
 
