@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from stack_helpers import fly_both
 
+from gcs_scripts.experiments.campaign.batch import resolve_world
 from gcs_scripts.experiments.cases import load_cases
 from gcs_scripts.experiments.inprocess import run_case
 from gcs_scripts.experiments.metrics import METRICS
@@ -163,6 +164,27 @@ def test_the_realistic_helix_flies_the_same_in_process_and_through_sitl(tmp_path
 
     assert error_at_1s(sitl) == pytest.approx(error_at_1s(ref), abs=1e-4)
     assert 0.1 < error_at_1s(ref) < 1.0  # a real start: the vehicle still catching up with the helix
+
+
+def test_the_tuned_controller_with_its_hover_thrust_estimate_flies_the_same_through_sitl(
+        tmp_path: Path, sitl_zygote: Zygote | None) -> None:
+    """``pd_eso_tuned`` (PX4's hover thrust estimator and the trajectory's rate and tilt acceleration fed forward)
+    on the realistic helix, the vehicle 1.3x its model's mass: through the stack the flight is the in-process one
+    up to the links' float32 (1e-4 m over 4 s; measured 2.3e-5 m), and the estimate acts in it: the flight with it
+    off is the same for the 2 s before it is valid, and tens of centimetres apart after."""
+    book = load_cases(overrides={"cases": {"helix": {"duration_s": 4.0}}})
+    world = resolve_world("realistic", overrides={"mismatch": {"mass_scale": 1.3}})
+    sitl, ref = fly_both(book, "helix", controller="pd_eso_tuned", flight_dir=tmp_path / "tuned", world=world,
+                         fc_overrides=None, zygote=sitl_zygote)
+    steps = ref.state[::2]  # in-process rows per physics step, SITL per exchange
+    assert len(sitl.t_s) == len(steps) == 2001
+    assert abs(sitl.state[:, :3] - steps[:, :3]).max() < 1e-4
+    off = run_case(book, "helix", controller="pd_eso_tuned", world=world,
+                   fc_overrides={"hover_thrust": {"enabled": False}})
+    assert off is not None
+    valid = ref.t_s >= 2.0  # PX4: the estimate is used once valid for 2 s
+    assert abs(ref.pos[~valid] - off.pos[~valid]).max() == 0.0  # before: the same flight to the bit
+    assert abs(ref.pos[valid] - off.pos[valid]).max() > 0.05  # after: the thrust scale flew (measured 0.30 m)
 
 
 def _wait_statustext(vehicle: Vehicle, text: str, timeout_s: float) -> None:
