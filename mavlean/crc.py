@@ -67,26 +67,22 @@ def frame_crc(buf: Sequence[int], start: int, end: int, crc_extra: int, table: S
     return (crc >> 8) ^ table[(crc ^ crc_extra) & 0xFF]
 
 
-def tail_map(tail: bytes, crc_extra: int, table: Sequence[int] = CRC_TABLE) -> tuple[int, ...]:
+def tail_map(tail: bytes, crc_extra: int) -> tuple[int, ...]:
     """513 numbers ``m`` such that a frame whose bytes end in the constant ``tail`` has the MAVLink CRC
-    ``m[g & 0xFF] ^ m[256 + (g >> 8)] ^ m[512]``, where ``g = frame_crc(buf, start, end, 0, table)`` is the CRC of
-    its leading bytes ``buf[start:end]`` (closed with a ``crc_extra`` of 0): the tail is then not run byte by byte.
+    ``m[g & 0xFF] ^ m[256 + (g >> 8)] ^ m[512]``, where ``g = frame_crc(buf, start, end, 0, CRC_TABLE)`` is the CRC
+    of its leading bytes ``buf[start:end]`` (closed with a ``crc_extra`` of 0): the tail is then not run byte by
+    byte.
 
     The CRC register's update is affine over GF(2) in the register and invertible for a fixed byte, so the CRC
     after the tail and ``crc_extra`` is an affine map of ``g``: its value at 0 (``m[512]``) and its linear part on
     each byte of ``g`` (two tables of 256), built here from the 16 unit vectors."""
-
-    def run(crc: int, data: bytes) -> int:
-        for b in data:
-            crc = (crc >> 8) ^ table[(crc ^ b) & 0xFF]
-        return crc
-
+    table = CRC_TABLE
     by_high = {table[x] >> 8: x for x in range(256)}  # a CRC table's high bytes are a permutation of 0..255
+    rest = bytes(tail) + bytes((crc_extra,))
 
     def whole(g: int) -> int:
         x = by_high[g >> 8]  # undo the closing step with byte 0: the register before it
-        before = ((g ^ table[x]) & 0xFF) << 8 | x
-        return run(before, bytes(tail) + bytes((crc_extra,)))
+        return crc16_pure(rest, ((g ^ table[x]) & 0xFF) << 8 | x)
 
     k = whole(0)
     unit = [whole(1 << j) ^ k for j in range(16)]
