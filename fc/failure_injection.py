@@ -46,7 +46,7 @@ def scenario_windows(path: str | Path) -> tuple[fl.FaultWindow, ...]:
     world = read_yaml(path).get("world")
     faults = world.get("faults") if isinstance(world, dict) else None
     windows = validate(_WINDOWS, faults or [], source=f"{path}: world.faults")  # type: ignore[arg-type]
-    return tuple(w for w in windows if fl.UNITS[fl.unit_by_name(w.unit)].where == fl.FC)
+    return fl.windows_at(windows, fl.FC)
 
 
 class _Pending(NamedTuple):

@@ -13,6 +13,7 @@ Plain data and arithmetic: no I/O.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import Annotated, Any, Literal, NamedTuple
 
 from pydantic import ConfigDict, Field, Strict, field_validator, model_validator
@@ -185,6 +186,11 @@ def in_force(cmd_type: int, cmd_onset_s: float, win_type: int, win_start_s: floa
         return win_type, win_start_s
     return TYPE_OK, 0.0
 
+
+
+def windows_at(windows: Iterable[FaultWindow], where: str) -> tuple[FaultWindow, ...]:
+    """The windows of ``windows`` whose unit acts ``where`` (:data:`PLANT`: simlink's world; :data:`FC`: fc)."""
+    return tuple(w for w in windows if UNITS[unit_by_name(w.unit)].where == where)
 
 # ---- the plant link's encoding --------------------------------------------------------------------------------
 _LONG = get_layout("COMMAND_LONG")

@@ -120,7 +120,7 @@ class Faults:
         #: unit -> (type, start_s, end_s): the scenario's window of a plant unit (at most one per unit, WorldConfig
         #: checks; fc's units' windows are fc's)
         self.windows = {fl.unit_by_name(w.unit): (fl.type_by_name(w.type), float(w.start_s), float(w.end_s))
-                        for w in windows if fl.UNITS[fl.unit_by_name(w.unit)].where == fl.PLANT}
+                        for w in fl.windows_at(windows, fl.PLANT)}
         self.commanded: dict[int, Active] = {}
         self.listeners: list[Callable[[int, Active | None], None]] = []
         #: the motor unit's effect (the World's rotors: ``(instance, type, loss) -> refusal or ""``); None: no rotors

@@ -374,7 +374,7 @@ class _Prep:
         if simc.physics.integrator != "rk4":
             return f"sim.physics.integrator = {simc.physics.integrator!r}: the world pipeline integrates with rk4 only"
         world = self.world(run)
-        fc_units = sorted({w.unit for w in world.faults if fl.UNITS[fl.unit_by_name(w.unit)].where == fl.FC})
+        fc_units = sorted({w.unit for w in fl.windows_at(world.faults, fl.FC)})
         if fc_units:
             return (f"world.faults of {', '.join(fc_units)}: fc's own failures (its battery, its links) fly only "
                     "through the stack (--through sitl)")
