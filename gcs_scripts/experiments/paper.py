@@ -121,14 +121,14 @@ def _fly_in_worker(flight: Flight) -> Flown:
 
 
 def warm_up_sitl() -> None:
-    """Import what a SITL flight runs on the ground-station side and load (verify) the in-process reference's
+    """Import what a SITL flight runs on the ground-station side and load the in-process reference's
     compiled batch kernel: done once in the run's process, whose forked pool workers inherit it."""
     from gcs_scripts.experiments import sitl_flight  # noqa: F401 (the client, the launcher, the log reader)
     from gcs_scripts.experiments.campaign import batch
     from gcs_scripts.station import client
 
     client.warm_up()
-    batch.verify()
+    batch.warm_up()
 
 
 def _in_process(flight: Flight) -> Trace:

@@ -329,3 +329,17 @@ def test_numba_disable_jit_flies_the_same_code_interpreted(tmp_path) -> None:
     assert out["0"].shape == (301, 12 + 6 + 4 + 18)
     assert np.array_equal(out["0"], out["1"])
     assert np.any(out["0"][:, 12 + 2])  # the gust was injected
+
+
+@pytest.mark.parametrize("parallel", [False, True], ids=["serial", "threads"])
+def test_the_compiled_batch_kernel_equals_its_python_source_on_every_world_model(parallel: bool) -> None:
+    """The warm-up's flights (every world model and disturbance shape, a 250 Hz position loop, a downward demand,
+    a divergence check, the rotor-level vehicle losing a rotor, the hover thrust estimator), through the compiled
+    kernel and through its Python source interpreted: the same recorded arrays, bit for bit, and not trivial."""
+    from sitl_common.jit import same
+
+    compiled = batch._KERNELS[parallel]
+    got, want = batch._probe(compiled), batch._probe(compiled.py_func)
+    assert same(got, want)
+    states = np.asarray(got[4])
+    assert states.shape[0] > 20 and np.count_nonzero(states) > 100

@@ -71,7 +71,6 @@ from simlink.world.config import WorldConfig, load_world, validate_world, world_
 from simlink.world.pipeline import World
 from simlink.world.sensors import ROW as NOISE_ROW
 from sitl_common import failures as fl
-from sitl_common import jit
 from sitl_common.config import ConfigError, merge, validate
 
 __all__ = ["DIVERGENCE_CHECK_US", "BatchRun", "DivergedError", "UnsupportedRunError", "final_states", "fly_batch",
@@ -639,7 +638,6 @@ def _fly(book: CaseBook, runs: Sequence[BatchRun], *, record: bool, parallel: bo
          chunk: int) -> tuple[list[Outcome], np.ndarray]:
     if chunk < 1:
         raise ValueError(f"chunk = {chunk}: must be >= 1")
-    verify(parallel)
     prep = _Prep(book)
     for v, run in enumerate(runs):  # refuse before anything flies
         why = prep.reason(run)
@@ -695,15 +693,11 @@ def trace_from_ticks(
     )
 
 
-def verify(parallel: bool = False) -> None:
-    """Make sure the compiled batch kernel (the threaded one if ``parallel``) is today's code
-    (``sitl_common.jit.verify``: numba keys its cache on this file only, not on the kernel, world step, plant and
-    disturbance modules it compiles in): a short probe flight with every disturbance shape, compiled and in plain
-    Python (over the compiled tick and RK4, which check themselves), must agree bit for bit."""
-    kernel.warm_up()
-    wk.warm_up()
-    compiled = _KERNELS[parallel]
-    jit.verify(compiled, _probe, name="gcs_scripts.experiments.campaign.batch")
+def warm_up(parallel: bool = False) -> None:
+    """Load the compiled batch kernel (the threaded one if ``parallel``) from numba's cache, or compile it, by
+    flying :func:`_probe`'s short runs through it: a pool worker's first flight is then not slow. The cache holds
+    today's code: ``sitl_common.jit.refresh_cache`` drops it whenever a kernel source changed."""
+    _probe(_KERNELS[parallel])
 
 
 _PROBE_CASES = {
