@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
 from collections.abc import Callable
 from numbers import Number
 from pathlib import Path
@@ -140,5 +141,19 @@ def refresh_cache(root: Path = ROOT, *, cache_dir: str | None = None) -> bool:
         partial.write_text(stamp, encoding="ascii")
         partial.replace(stamp_file)  # atomic: a process starting beside this one reads the old or the new stamp
     except OSError:
+        use_private_cache(stamp)
         return False
     return True
+
+
+def use_private_cache(stamp: str) -> Path:
+    """Point numba's cache (``NUMBA_CACHE_DIR``) at a directory of its own for the sources of digest ``stamp``
+    (under ``$XDG_CACHE_HOME``, default ``~/.cache``): where the project's cache cannot be refreshed (a read-only
+    install), numba would otherwise fall back to a user-wide cache that nothing drops when a source changes."""
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    where = base / "quad_eso_sitl" / "numba" / stamp
+    os.environ["NUMBA_CACHE_DIR"] = str(where)
+    numba = sys.modules.get("numba")
+    if numba is not None:  # already imported: its configuration is read at import
+        numba.core.config.reload_config()
+    return where
