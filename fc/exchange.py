@@ -18,23 +18,24 @@ the store's samples promoted, interpolated or propagated), the cascade's due loo
 HIL_ACTUATOR_CONTROLS and the log record. Otherwise (the first state, the link coming up, arming or disarming, a
 task whose reference Python computes, the ground, an attitude target, a velocity or acceleration sample,
 commander outcomes waiting) it returns :data:`GENERAL` with the state in the record, and the shell runs the
-core's tick (``Vehicle.on_state``) on it, through this module's tick, reply framing and record
-(:func:`control_tick`, :func:`frame_reply`, :func:`tick_record`).
+core's tick (``Vehicle.on_state``) on it: the navigator's reference loaded into the cascade's io, then this
+function again with ``n`` = :data:`CORE_TICK`, which answers the record's state as its own tick does (the
+cascade's due loops, the land detector, the reply, the record: one implementation).
 
 The equations are not copied: the frame conversion is ``sitl_common.frames.paper_state_from_ned``, the cascade
 ``fc.control.kernel.tick``, the land detector ``fc.commander.land_step``, the dividers
 ``fc.scheduler.next_due_us``, the store's promotion ``fc.setpoint.due_promotions`` / ``promote``, its
 interpolation and propagation ``interpolate_core`` / ``propagate_core``: the very functions the rest of fc
-runs (``register_jitable``: plain Python from Python, compiled in). :func:`warm_up` checks at start-up that the
-compiled kernel is today's source (numba keys its cache on this file only).
+runs (``register_jitable``: plain Python from Python, compiled in). :func:`warm_up` loads the compiled kernel
+at start-up; that numba's cache holds today's source of all of them is ``sitl_common.jit.refresh_cache``'s job.
 
 Arguments: the arena (``new_arena``, one array: one call unboxes one array) and ``n``, the received datagram's
-length. The arena holds the vehicle's record (``record_of``), the byte buffers (``buffers_of``: the received
-datagram at ``U8_DATA``, the reply frame at ``U8_OUT``, scratch, the packed log record at ``U8_LOG``) and the
-cascade's arrays (``cascade_of``: ``Cascade.arrays``). The return value is ``t_us << 12 | reply_len << 4 |
-flags`` (``ARMED``, ``LOGGED``: a record is at ``U8_LOG``, ``DUE``: t reached the record's ``due_us``, the
-periodic work is due; ``LANDED_NOW``: the land detector just said LANDED) when it answered with its own tick,
-else one of the negative codes (:data:`PARSE` .. :data:`GENERAL`) for the shell.
+length (or :data:`CORE_TICK`). The arena holds the vehicle's record (``record_of``), the byte buffers
+(``buffers_of``: the received datagram at ``U8_DATA``, the reply frame at ``U8_OUT``, scratch, the packed log
+record at ``U8_LOG``) and the cascade's arrays (``cascade_of``: ``Cascade.arrays``). The return value is
+``t_us << 12 | reply_len << 4 | flags`` (``ARMED``, ``LOGGED``: a record is at ``U8_LOG``, ``DUE``: t reached the
+record's ``due_us``, the periodic work is due; ``LANDED_NOW``: the land detector just said LANDED) when it
+answered the state, else one of the negative codes (:data:`PARSE` .. :data:`GENERAL`) for the shell.
 """
 
 from __future__ import annotations
@@ -61,12 +62,11 @@ from fc.state import (
     SLOT_HAS_YAW,
     STATE,
     TASK_GENERAL,
-    TASK_HOLD,
     TASK_OFFBOARD,
     new_state,
 )
 from mavlean.crc import CRC_TABLE, frame_crc
-from sitl_common import frames, jit, plantlink
+from sitl_common import frames, plantlink
 from sitl_common.logwriter import RECORD_HEAD_BYTES, put_record_head
 
 if sys.byteorder != "little":  # the reply's float32 and the log record's float64 are written in native order
@@ -86,7 +86,7 @@ U8_DATA_BYTES = 8192
 U8_OUT = U8_DATA_BYTES  # the reply frame (the record's reply_len bytes): the lockstep's cached reply
 OUT_SIZE = 12 + CONTROLS_SIZE
 U8_SCRATCH = U8_OUT + 96  # 64 bytes: the ODOMETRY payload's first fields, zero-padded (MAVLink 2 truncation)
-U8_F32 = U8_SCRATCH + 64  # 8 bytes: one float32 being packed
+U8_F32 = U8_SCRATCH + 64  # 16 bytes: the controls as float32, being packed
 U8_LOG = U8_F32 + 64  # the /fc/tick record as the log writer's pipe carries it (sitl_common.logwriter)
 LOG_RECORD_BYTES = RECORD_HEAD_BYTES + 8 * TICK_WIDTH  # the log writer's R header, then the values as float64
 U8_REC = (U8_LOG + LOG_RECORD_BYTES + 7) // 8 * 8  # the /fc/tick record's TICK_WIDTH values (float64)
@@ -116,6 +116,8 @@ RESTARTED = -4  # simlink restarted (its time went far back): a new time base, t
 HOLD = -5  # SIM_OF_WAIT: the stream's samples do not reach the state's time yet
 BAD = -6  # not a finite state, or a time at or beyond T_MAX_US (counted)
 GENERAL = -7  # the state decoded into the record (``meas``, ``odo``), for Python's tick (fc.plantside)
+#: The datagram length that asks for the answer of the core's tick (``Vehicle.on_state``: its reference loaded)
+CORE_TICK = -1
 #: Times at or beyond this (us, ~35 years) are bad states: the return value packs t_us << 12 in an int64.
 T_MAX_US = 1 << 50
 #: ODOMETRY's ``quality`` (int8) in its payload.
@@ -134,14 +136,6 @@ register_jitable(classify)
 
 for _fn in (frame_crc, plantlink.frame_into, plantlink.state_frames, plantlink.state_crcs_ok, put_record_head):
     register_jitable(_fn)  # the wire's one implementation (mavlean, plantlink, the log writer), compiled in
-
-
-@register_jitable
-def _f32_bytes(u8, pos, x):
-    """``x`` as little-endian float32 at ``u8[pos]`` (``struct.pack('<f')``'s rounding)."""
-    u8[U8_F32:U8_F32 + 4].view(np.float32)[0] = x
-    for k in range(4):
-        u8[pos + k] = u8[U8_F32 + k]
 
 
 @register_jitable
@@ -177,42 +171,26 @@ def _tick_record(u8, r, c, t, armed):
     if armed:
         rec[1] = t - r["t_arm"]
         rec[2] = 1.0
-        for k in range(23):
-            rec[3 + k] = c[C_IO + k]
-        for k in range(ck.S_RECORD):
-            rec[26 + k] = s[k]
+        rec[3:26] = c[C_IO:C_SIZE]
+        rec[26:] = s[:ck.S_RECORD]
     else:
         rec[1] = -1.0
         rec[2] = 0.0
-        m = r["meas"]
-        sp = r["sp"]
-        for k in range(12):
-            rec[3 + k] = m[k]
-        for k in range(11):
-            rec[15 + k] = sp[k]
-        for k in range(8):
-            rec[26 + k] = 0.0
-        for k in range(18):
-            rec[34 + k] = s[ck.S_Z1 + k]
+        rec[3:15] = r["meas"]
+        rec[15:26] = r["sp"]
+        rec[26:34] = 0.0
+        rec[34:] = s[ck.S_Z1:ck.S_Z1 + 18]
     put_record_head(u8, U8_LOG, r["log_channel"], t * 1000, TICK_WIDTH)
-    raw = rec.view(np.uint8)
-    for k in range(8 * TICK_WIDTH):
-        u8[U8_LOG + RECORD_HEAD_BYTES + k] = raw[k]
-
-
-@numba.njit(cache=True)
-def tick_record(u8: np.ndarray, state: np.ndarray, c: np.ndarray, t_us: int, armed: bool) -> None:
-    """The core's tick's ``/fc/tick`` record (``fc.plantside``): :func:`_tick_record`, the exchange's own."""
-    _tick_record(u8, state[0], c, t_us, armed)
+    u8[U8_LOG + RECORD_HEAD_BYTES:U8_LOG + LOG_RECORD_BYTES] = rec.view(np.uint8)
 
 
 @register_jitable
-def _tick(r, c, t, case_t, override, thrust, phi_d, theta_d):
+def control_step(r, c, t, case_t):
     """The armed tick at ``t`` (case time ``case_t``) on the measurement and setpoint in the cascade's io: the due
-    loops (the dividers' ``next_due_us``; a phase of -1 is due), ``fc.control.kernel.tick`` (``override``: the
-    attitude target's thrust and tilt instead of the position loop's), the land detector (``land_step``).
-    Returns True if the detector just said LANDED."""
-    due = ck.OVERRIDE if override else 0
+    loops (the dividers' ``next_due_us``; a phase of -1 is due), ``fc.control.kernel.tick`` (the record's
+    ``override``: the attitude target's thrust and tilt ``override_u`` instead of the position loop's), the land
+    detector (``land_step``). Returns True if the detector just said LANDED."""
+    due = ck.OVERRIDE if r["override"] else 0
     nxt = r["pos_next"]
     if nxt < 0 or case_t >= nxt:
         r["pos_next"] = next_due_us(case_t, r["pos_period"])
@@ -228,29 +206,22 @@ def _tick(r, c, t, case_t, override, thrust, phi_d, theta_d):
     s = c[C_S:C_P]
     io = c[C_IO:C_SIZE]
     if due & (ck.POS_DUE | ck.ATT_DUE | ck.OBS_DUE):
-        ck.tick(s, c[C_P:C_IO], due, thrust, phi_d, theta_d, io[:12], io[12:])
+        u = r["override_u"]
+        ck.tick(s, c[C_P:C_IO], due, u[0], u[1], u[2], io[:12], io[12:])
     before = r["land_state"]
     state, since = land_step(before, r["land_since"], t, s[ck.S_U_CLIP], r["hover_mps2"], io[3], io[4], io[5],
                              r["descending"], r["low_thrust"], r["max_vz"], r["max_vxy"], r["contact_s"],
                              r["landed_s"])
     r["land_state"] = state
     r["land_since"] = since
-    r["ticked"] = True
     return state == LANDED and before != LANDED
 
 
-@numba.njit(cache=True)
-def control_tick(state: np.ndarray, c: np.ndarray, t_us: int, case_t_us: int, override: bool, thrust: float,
-                 phi_d: float, theta_d: float) -> bool:
-    """The core's armed tick (``Vehicle.on_state``): :func:`_tick`, the exchange's own."""
-    return _tick(state[0], c, t_us, case_t_us, override, thrust, phi_d, theta_d)
-
-
 @register_jitable
-def _frame_reply(u8, r, c, t, c0, c1, c2, c3, armed):
-    """HIL_ACTUATOR_CONTROLS(t) into the arena's out region (``plantlink.encode_controls``'s bytes) with the
-    record's sequence number, the ROTORS flag if the cascade's arrays ``c`` say its controls are rotor commands;
-    returns its length (the record's ``reply_len``)."""
+def _frame_reply(u8, r, c, t, armed):
+    """HIL_ACTUATOR_CONTROLS(t) into the arena's out region (``plantlink.encode_controls``'s bytes): the
+    cascade's controls armed, zero disarmed, the record's sequence number, the ROTORS flag if the cascade's
+    arrays ``c`` say its controls are rotor commands; returns its length (the record's ``reply_len``)."""
     pay = U8_OUT + 10
     tt = t
     for k in range(8):
@@ -258,14 +229,13 @@ def _frame_reply(u8, r, c, t, c0, c1, c2, c3, armed):
         tt >>= 8
     rotors = plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS if c[C_P + ck.P_ROTORS] != 0.0 else 0
     u8[pay + 8] = plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP | rotors  # flags (u64)
-    for k in range(9, plantlink.CONTROLS_AT):
-        u8[pay + k] = 0
-    _f32_bytes(u8, pay + plantlink.CONTROLS_AT, c0)
-    _f32_bytes(u8, pay + plantlink.CONTROLS_AT + 4, c1)
-    _f32_bytes(u8, pay + plantlink.CONTROLS_AT + 8, c2)
-    _f32_bytes(u8, pay + plantlink.CONTROLS_AT + 12, c3)
-    for k in range(plantlink.CONTROLS_AT + 16, plantlink.CONTROLS_MODE_AT):
-        u8[pay + k] = 0
+    u8[pay + 9:pay + plantlink.CONTROLS_MODE_AT] = 0
+    f32 = u8[U8_F32:U8_F32 + 16].view(np.float32)  # (aligned scratch: the payload's floats are not)
+    if armed:
+        f32[:] = c[C_S + ck.S_CTRL:C_S + ck.S_CTRL + 4]  # struct.pack('<f')'s rounding
+    else:
+        f32[:] = 0.0
+    u8[pay + plantlink.CONTROLS_AT:pay + plantlink.CONTROLS_AT + 16] = u8[U8_F32:U8_F32 + 16]
     u8[pay + plantlink.CONTROLS_MODE_AT] = plantlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
     seq = r["seq"]
     r["seq"] = (seq + 1) & 0xFF
@@ -275,11 +245,24 @@ def _frame_reply(u8, r, c, t, c0, c1, c2, c3, armed):
     return length
 
 
-@numba.njit(cache=True)
-def frame_reply(u8: np.ndarray, state: np.ndarray, c: np.ndarray, t_us: int, c0: float, c1: float, c2: float,
-                c3: float, armed: bool) -> int:
-    """The core's tick's reply (``fc.plantside``): :func:`_frame_reply`, the exchange's own framing."""
-    return _frame_reply(u8, state[0], c, t_us, c0, c1, c2, c3, armed)
+@register_jitable
+def _answer(u8, r, c, t, armed, ticking):
+    """The answer to the state ``t``: armed, the cascade's tick if ``ticking`` (:func:`control_step` on the
+    io loaded); HIL_ACTUATOR_CONTROLS(t) framed; the ``/fc/tick`` record if the cascade ran (or disarmed) and the
+    log is on. Returns ``t_us << 12 | reply_len << 4 | flags``."""
+    r["last_t"] = t
+    r["ticked"] = ticking or not armed
+    flags = LOGGED if r["ticked"] else 0
+    if armed:
+        flags |= ARMED
+        if ticking and control_step(r, c, t, t - r["t_arm"]):
+            flags |= LANDED_NOW
+    length = _frame_reply(u8, r, c, t, armed)
+    if flags & LOGGED and r["log_channel"] >= 0:
+        _tick_record(u8, r, c, t, armed)
+    if t >= r["due_us"]:
+        flags |= DUE
+    return (t << 12) | (length << 4) | flags
 
 
 def _exchange(a, n):
@@ -287,6 +270,8 @@ def _exchange(a, n):
     r = state[0]
     u8 = a[U8_AT:U8_AT + U8_SIZE]
     c = a[C_AT:ARENA_BYTES].view(np.float64)
+    if n == CORE_TICK:
+        return _answer(u8, r, c, r["t_now"], r["armed"], r["ticked"])
     data = u8
     # ---- the datagram: one plain state datagram (plantlink's checks), or an ODOMETRY frame the parser found ----
     if r["lone"]:
@@ -380,47 +365,23 @@ def _exchange(a, n):
                 return GENERAL  # a velocity or acceleration axis, an integrated yaw: the store's Python
     # ---- the tick: from here on the exchange is this function's ---------------------------------------------
     r["t_now"] = t
-    r["last_t"] = t
     r["fast"] += 1
-    s = c[C_S:C_P]
-    io = c[C_IO:C_SIZE]
-    sp = r["sp"]
-    flags = 0
-    if armed:
-        flags |= ARMED
-        if ticking:
-            if task == TASK_OFFBOARD:
-                promote(r, k_sp)
-                o = _offboard_setpoint(r, t, i_sp)
-                for k in range(11):
-                    sp[k] = o[k]
-                r["sp_last_t"] = t
-            for k in range(12):
-                io[k] = m[k]
+    if ticking:
+        sp = r["sp"]
+        if task == TASK_OFFBOARD:
+            promote(r, k_sp)
+            o = _offboard_setpoint(r, t, i_sp)
             for k in range(11):
-                io[12 + k] = sp[k]
-            if _tick(r, c, t, case_t, False, 0.0, 0.0, 0.0):
-                flags |= LANDED_NOW
-            flags |= LOGGED
-        else:
-            r["ticked"] = False
-        c0, c1, c2, c3 = s[ck.S_CTRL], s[ck.S_CTRL + 1], s[ck.S_CTRL + 2], s[ck.S_CTRL + 3]
-    else:
-        r["ticked"] = True
-        flags |= LOGGED
-        c0 = c1 = c2 = c3 = 0.0
-    length = _frame_reply(u8, r, c, t, c0, c1, c2, c3, armed)
-    if flags & LOGGED and r["log_channel"] >= 0:
-        _tick_record(u8, r, c, t, armed)
-    if t >= r["due_us"]:
-        flags |= DUE
-    return (t << 12) | (length << 4) | flags
+                sp[k] = o[k]
+            r["sp_last_t"] = t
+        io = c[C_IO:C_SIZE]
+        io[:12] = m
+        io[12:] = sp
+    return _answer(u8, r, c, t, armed, ticking)
 
-
-_exchange_compiled = numba.njit(cache=True)(_exchange)
 
 #: The kernel, compiled (the first call compiles, or loads numba's on-disk cache); :func:`warm_up` first.
-exchange: Callable[..., int] = _exchange_compiled
+exchange: Callable[..., int] = numba.njit(cache=True)(_exchange)
 
 
 def new_arena() -> np.ndarray:
@@ -448,122 +409,7 @@ def cascade_of(arena: np.ndarray) -> np.ndarray:
 
 
 def warm_up() -> None:
-    """Compile (or load numba's cache) now and check the compiled kernel is today's source
-    (``sitl_common.jit.verify``: numba keys the cache on this file only, not on the functions it calls: frames,
-    the land detector, the dividers, the cascade). Once per process."""
-    jit.verify(_exchange_compiled, _probe, name="fc.exchange")
-    jit.verify(frame_reply, _probe_frame_reply, name="fc.exchange.frame_reply")
-    jit.verify(tick_record, _probe_tick_record, name="fc.exchange.tick_record")
-    jit.verify(control_tick, _probe_control_tick, name="fc.exchange.control_tick")
-
-
-def _probe_state() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Byte buffers, a record and cascade arrays with values in every field the framing and the tick read."""
-    u8 = np.zeros(U8_SIZE, dtype=np.uint8)
-    state = new_state()
-    r = state[0]
-    r["system_id"], r["component_id"], r["seq"], r["log_channel"] = 3, 200, 254, 2
-    r["t_arm"] = 1000
-    r["meas"] = np.linspace(-1.0, 1.0, 12)
-    r["sp"] = np.linspace(0.5, -0.5, 11)
-    r["pos_period"], r["att_period"], r["obs_period"] = 10000, 4000, 2000
-    r["hover_mps2"] = 9.81
-    r["low_thrust"], r["max_vz"], r["max_vxy"], r["contact_s"], r["landed_s"] = 5.0, 0.25, 0.5, 0.0, 0.0
-    c = np.linspace(-0.3, 0.7, C_SIZE)
-    c[C_P:C_IO] = np.linspace(0.5, 2.0, ck.P_SIZE)
-    c[C_P + ck.P_DELTA:C_P + ck.P_DELTA + 6] = 0.01
-    return u8, state, c
-
-
-def _probe_frame_reply(fn: Callable[..., int]) -> list[np.ndarray]:
-    u8, state, c = _probe_state()
-    n = []
-    for k in range(4):
-        c[C_P + ck.P_ROTORS] = 4.0 if k >= 2 else 0.0
-        n.append(fn(u8, state, c, 12345 + k, 0.1 * k, -0.2, 0.3, 1e-9, k % 2 == 0))
-    return [np.array(n), u8, state.view(np.uint8)]
-
-
-def _probe_tick_record(fn: Callable[..., None]) -> list[np.ndarray]:
-    u8, state, c = _probe_state()
-    fn(u8, state, c, 5000, True)
-    first = u8.copy()
-    fn(u8, state, c, 7000, False)
-    return [first, u8]
-
-
-def _probe_control_tick(fn: Callable[..., bool]) -> list[np.ndarray]:
-    ck.warm_up()
-    _, state, c = _probe_state()
-    landed = [fn(state, c, 1000 + 2000 * k, 2000 * k, k == 3, 9.0, 0.1, -0.1) for k in range(6)]
-    return [np.array(landed), state.view(np.uint8), c]
-
-
-def _probe(fn: Callable[..., int]) -> list[np.ndarray]:
-    """Exchanges in each mode on fixed datagram-shaped inputs: a hold whose loops fall due at different
-    exchanges, an OFFBOARD stream interpolated, promoted and propagated, the land detector's candidate branch,
-    a disarmed exchange, a declined one."""
-    from mavlean import Encoder
-    from sitl_common import plantlink
-
-    ck.warm_up()
-    enc = Encoder(1, 200)
-    a = new_arena()
-    u8, state, c = buffers_of(a), record_of(a), cascade_of(a)
-    r = state[0]
-    c[C_S:C_P] = np.linspace(-0.2, 0.3, ck.S_SIZE)
-    p = c[C_P:C_IO]
-    p[:] = np.linspace(0.5, 2.0, ck.P_SIZE)
-    p[ck.P_FEEDFORWARD] = p[ck.P_ESO_ON] = 1.0
-    p[ck.P_FILTERED] = 0.0
-    p[ck.P_DELTA:ck.P_DELTA + 6] = 0.01
-    r["plant_up"] = r["cmd_armed"] = r["armed"] = True
-    r["task"] = TASK_OFFBOARD
-    r["last_t"] = 1000
-    r["due_us"] = 9000
-    r["seq"] = 250
-    r["system_id"], r["component_id"] = 1, 1
-    r["log_channel"] = 3
-    r["t_arm"] = 1000
-    r["pos_period"], r["att_period"], r["obs_period"] = 10000, 4000, 2000
-    r["pos_next"], r["att_next"], r["obs_next"] = 0, 0, 0
-    r["land_state"] = AIRBORNE
-    r["horizon_us"] = 5000
-    r["sp_head"], r["sp_count"] = RING - 1, 3
-    for k in range(3):
-        i = (RING - 1 + k) % RING
-        r["ring_stamp"][i], r["ring_received"][i] = 1000 + 3000 * k, 900 + 3000 * k
-        r["ring_flags"][i] = (SLOT_FULL | SLOT_HAS_YAW) if k < 2 else SLOT_HAS_YAW
-        r["ring"][i] = np.linspace(0.1 * k, -0.4, 11)
-    r["hover_mps2"] = 9.81
-    r["low_thrust"], r["max_vz"], r["max_vxy"] = 5.0, 0.25, 0.5
-    r["contact_s"], r["landed_s"] = 0.014, 1.0
-    r["sp"] = np.linspace(0.1, -0.4, 11)
-    codes = []
-    for k in range(9):
-        t = 2000 * (k + 1)
-        if k == 5:
-            r["task"] = TASK_HOLD
-        if k == 7:
-            r["cmd_armed"] = r["armed"] = False
-        st = (0.1 * k, -0.2, 1.0 + 0.01 * k, 0.05, -0.03, 0.4, 0.01, 0.002 * k, -0.01, 0.02, 0.0, -0.1)
-        gram = plantlink.encode_state(enc, time_usec=t if k != 8 else 3000, state=st, accel_enu=(0.1, 0.0, 0.2),
-                                      gravity_mps2=9.81)
-        u8[:len(gram)] = np.frombuffer(gram, dtype=np.uint8)
-        codes.append(fn(a, len(gram)))
-    # The other classes: a repeat, a restart, a non-finite state, a lone ODOMETRY frame, SIM_OF_WAIT's hold.
-    st = (0.0,) * 12
-    grams = [plantlink.encode_state(enc, time_usec=t, state=st, accel_enu=(0.0, 0.0, 0.0), gravity_mps2=9.81)
-             for t in (16000, 0, 20000, 22000, 24000)]
-    grams[2] = plantlink.encode_state(enc, time_usec=20000, state=(math.nan,) * 12, accel_enu=(0.0, 0.0, 0.0),
-                                      gravity_mps2=9.81)
-    grams[3] = grams[3][12 + grams[3][1]:]
-    for k, gram in enumerate(grams):
-        r["lone"] = k == 3
-        if k == 4:
-            r["cmd_armed"] = r["of_wait"] = True
-            r["main_mode"] = OFFBOARD_MAIN
-            r["newest_stamp"] = 24000
-        u8[:len(gram)] = np.frombuffer(gram, dtype=np.uint8)
-        codes.append(fn(a, len(gram)))
-    return [np.array(codes), a]
+    """Load the compiled exchange now (numba's cache; a cold one compiles) so the first state is on time: one
+    call with the process's argument types, which returns PARSE at once. That the cache holds today's source is
+    ``sitl_common.jit.refresh_cache``'s job."""
+    exchange(new_arena(), 0)

@@ -9,8 +9,8 @@ returns the flags of what the shell does next (send the reply, log the record, t
 vehicle just landed). A state whose tick needs Python (the first one, arming or disarming, a task whose
 reference Python computes, the ground, an attitude target, a sample that is not a position, the link coming
 up, commander outcomes waiting) it leaves decoded in the record (``GENERAL``), and :meth:`PlantSide.tick` runs
-the core's tick (``Vehicle.on_state``: the navigator's reference, then the exchange's own tick, reply framing
-and log record, ``control_tick``, ``frame_reply``, ``tick_record``). What is not one plain state datagram goes
+the core's tick (``Vehicle.on_state``: the navigator's reference, then the exchange's own answer of the state,
+``fc.exchange.CORE_TICK``). What is not one plain state datagram goes
 to the parser (:meth:`PlantSide.parse`: HIL_GPS, simlink's COMMAND_ACK, damage counted); an ODOMETRY frame it
 finds goes back to the exchange (``lone``). Either way the lockstep's state (last time answered, the reply's
 bytes, the sequence number, the counters) is the record's.
@@ -29,7 +29,6 @@ from fc.periodic import Periodic
 from fc.state import field, views
 from fc.vehicle import Vehicle
 from sitl_common import failures, plantlink
-from sitl_common.plantlink import PlantState
 
 #: No state for this long (wall) means the plant link is lost.
 LINK_TIMEOUT_S = 1.0
@@ -48,7 +47,6 @@ class PlantSide:
 
     last_t = field("last_t", optional=True)
     plant_up = field("plant_up")
-    held_flag = field("held")
     wait_suspended = field("wait_suspended")
 
     def __init__(self, vehicle: Vehicle, plant: PlantLink, out: Outputs, periodic: Periodic, log: FcLog | None, *,
@@ -69,7 +67,6 @@ class PlantSide:
         self.u8 = fx.buffers_of(self.arena)
         assert fx.U8_DATA_BYTES == RECV_BYTES
         self.data = self.u8[fx.U8_DATA:fx.U8_DATA + RECV_BYTES]  # every plant datagram is received into this
-        self._c = vehicle.cascade.arrays
         self._replies = [memoryview(self.u8)[fx.U8_OUT:fx.U8_OUT + k] for k in range(fx.OUT_SIZE + 1)]
         self._record_bytes = memoryview(self.u8)[fx.U8_LOG:fx.U8_LOG + fx.LOG_RECORD_BYTES]
         self._log_packed = log.tick_packed if log is not None else None
@@ -163,9 +160,9 @@ class PlantSide:
                 self.held_since = now
                 self.held_states += 1
             if now - self.held_since < self.vehicle.params["COM_OF_LOSS_T"]:
-                self._hold((self.data[:nbytes].tobytes(), bool(self._lone[0]), self.views["t_in"].item(0)))
+                self.held = (self.data[:nbytes].tobytes(), bool(self._lone[0]), self.views["t_in"].item(0))
                 return
-            self._hold(None)
+            self.held = None
             self.wait_suspended = True  # until the next sample: a dead script must not make every tick wait
             self.received(nbytes, self._sim)
         # OLD, BAD: counted by the exchange, dropped
@@ -206,31 +203,37 @@ class PlantSide:
             self._lone[0] = False
 
     def tick(self) -> None:
-        """The core's tick of the state the exchange left in the record (``GENERAL``)."""
+        """The core's tick of the state the exchange left in the record (``GENERAL``): the core answers it through
+        the exchange (``Vehicle.on_state``); then what can wait until the reply is on its way: the core's replies,
+        the log record, pending mode changes, checks, telemetry."""
         v = self.vehicle
         st = v.st
         assert st is not None
         t = st.time_usec
-        c0, c1, c2, c3 = v.on_state(t, st, v.odo)  # the core: the cascade at t (zero controls disarmed)
+        ret = v.on_state(t, st, v.odo)
+        self._send(self._replies[(ret >> 4) & 0xFF])
+        if v.replies:
+            self.out.emit(v.take_replies())
         armed = v.armed
-        self.last_t = t
-        n = fx.frame_reply(self.u8, self.record, self._c, t, c0, c1, c2, c3, armed)
-        self._send(self._replies[n])
-        self._after_tick(t, st, armed)
+        if armed and v.t_arm == t:
+            self.periodic.arm_tick()
+        if ret & _LOGGED and self._log_packed is not None:
+            self._log_packed(self._record_bytes)
+        if v.pending:
+            v.apply_pending()
+            self.out.emit(v.take_replies())
+        if t >= self.periodic.due_us:
+            self.periodic.run(t, armed)
         now = self.wall()
         self.spin_until = now + SPIN_S if self._fast_plant else 0.0
         self._replied_wall = now
-
-    def _hold(self, held: tuple[bytes, bool, int] | None) -> None:
-        self.held = held
-        self.held_flag = held is not None
 
     def release_held(self) -> None:
         """Answer the held state if nothing holds it any more (a sample arrived, SIM_OF_WAIT 0, a mode change)."""
         held = self.held
         v = self.vehicle
         if held is not None and not (v.of_wait and v.stream_behind(held[2])):
-            self._hold(None)
+            self.held = None
             self._again(held[0], lone=held[1])
 
     def streaming_again(self) -> None:
@@ -259,28 +262,6 @@ class PlantSide:
         v.restart(t, last)
         self.out.emit(v.take_replies())
 
-    def _after_tick(self, t: int, st: PlantState, armed: bool) -> None:
-        """What can wait until the reply is on its way: the core's replies, log, pending mode changes, checks,
-        telemetry."""
-        v = self.vehicle
-        if v.replies:
-            self.out.emit(v.take_replies())
-        if armed and v.t_arm == t:
-            self.periodic.arm_tick()
-        log = self.log
-        if log is not None and v.ticked:
-            self._log_tick(log, t, st, armed)
-        if v.pending:
-            v.apply_pending()
-            self.out.emit(v.take_replies())
-        if t >= self.periodic.due_us:
-            self.periodic.run(t, armed)
-
-    def _log_tick(self, log: FcLog, t: int, st: PlantState, armed: bool) -> None:
-        """The tick's ``/fc/tick`` record, framed by the exchange's own code (``fx.tick_record``)."""
-        fx.tick_record(self.u8, self.record, self._c, t, armed)
-        log.tick_packed(self._record_bytes)
-
     # ---- wall clock ------------------------------------------------------------------------------------------
     def housekeeping(self, now: float) -> None:
         """Wall-paced: a held state released once the script is silent too long, the link's liveness, HEARTBEAT
@@ -288,7 +269,7 @@ class PlantSide:
         v = self.vehicle
         held = self.held
         if held is not None and now - self.held_since >= v.params["COM_OF_LOSS_T"]:
-            self._hold(None)
+            self.held = None
             self.wait_suspended = True  # the script has been silent too long: stop waiting until it streams again
             self._again(held[0], lone=held[1])
         if self.plant_up and now - self.last_state_wall > LINK_TIMEOUT_S:

@@ -38,7 +38,6 @@ STATE = np.dtype([
     ("log_channel", np.int64),  # the onboard log's /fc/tick channel; -1: no log
     ("due_us", np.int64),  # the periodic work (telemetry, checks, CASE_T0, status records) is due at this t
     ("plant_up", np.bool_),  # wall-clock liveness of the plant link
-    ("held", np.bool_),  # SIM_OF_WAIT holds a state
     ("wait_suspended", np.bool_),  # SIM_OF_WAIT: the script was silent too long, states are not held
     ("states", np.int64),  # new states taken (answered by the exchange's tick or by the core's)
     ("fast", np.int64),  # of them, ticked by the compiled exchange alone
@@ -63,7 +62,8 @@ STATE = np.dtype([
     ("pending", np.bool_),  # commander outcomes wait for the next state (the core's tick)
     ("task", np.int64),  # TASK_*
     ("descending", np.bool_),  # the land detector's hint (AUTO.LAND, a descending task)
-    ("override", np.bool_),  # the cascade flies an attitude target
+    ("override", np.bool_),  # the cascade flies an attitude target: its thrust and tilt (U1, phi_d, theta_d)
+    ("override_u", np.float64, (3,)),
     ("hover_mps2", np.float64),  # gravity: hover thrust
     ("sp", np.float64, (11,)),  # the setpoint flown at the last tick: pos, vel, acc, yaw, yaw rate
     ("of_wait", np.bool_),  # SIM_OF_WAIT = 1
@@ -132,24 +132,17 @@ def views(record: np.ndarray) -> dict[str, np.ndarray]:
     return {name: record[name] for name in record.dtype.names or ()}
 
 
-def field(name: str, *, optional: bool = False) -> property:
+class field:  # noqa: N801 (used as a property)
     """A typed view of the record field ``name`` on an object whose ``views`` is :func:`views` of its record:
     reads give the Python value, writes go to the record. ``optional``: -1 reads as None and None writes -1."""
 
-    if optional:
-        def get_opt(self: Any) -> Any:
-            v = self.views[name].item(0)
-            return None if v < 0 else v
+    def __init__(self, name: str, *, optional: bool = False) -> None:
+        self.name = name
+        self.optional = optional
 
-        def set_opt(self: Any, value: Any) -> None:
-            self.views[name][0] = -1 if value is None else value
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        v = obj.views[self.name].item(0)
+        return None if self.optional and v < 0 else v
 
-        return property(get_opt, set_opt)
-
-    def get(self: Any) -> Any:
-        return self.views[name].item(0)
-
-    def set_(self: Any, value: Any) -> None:
-        self.views[name][0] = value
-
-    return property(get, set_)
+    def __set__(self, obj: Any, value: Any) -> None:
+        obj.views[self.name][0] = -1 if value is None else value

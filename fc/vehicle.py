@@ -4,9 +4,10 @@ Time comes in as arguments: the simulated time ``t_us`` of each plant state, and
 PX4-like double-clock loss checks and the mission upload's retries need it. The process shell (``fc.app``) feeds
 it and sends what it answers:
 
-- ``on_state(t_us, state, odo) -> controls`` at each new plant state (the controls of HIL_ACTUATOR_CONTROLS; the
-  cascade runs armed, zero controls disarmed); then, once the reply is on its way, ``after_state(t_us,
-  wall_s=...)``: commander outcomes of the tick, the failsafe monitor and the navigator's progress at FAILSAFE_HZ;
+- ``on_state(t_us, state, odo)`` at each new plant state: the answer (HIL_ACTUATOR_CONTROLS and the ``/fc/tick``
+  record) framed by ``fc.exchange`` in the vehicle's arena (the cascade runs armed, zero controls disarmed);
+  then, once the reply is on its way, ``after_state(t_us, wall_s=...)``: commander outcomes of the tick, the
+  failsafe monitor and the navigator's progress at FAILSAFE_HZ;
 - ``handle(request, link=..., wall_s=...) -> replies`` for what a GCS link decoded (``fc.mavlink.gcs``: commands,
   mode requests, offboard setpoints, GCS HEARTBEATs, the mission protocol);
 - ``status()``: the snapshot (:class:`Status`: mode, armed, failsafe, landed state, task, setpoint, home,
@@ -46,7 +47,7 @@ from fc.commander import (
 )
 from fc.config import FcConfig
 from fc.control.cascade import Cascade, Measurement, Setpoint
-from fc.exchange import cascade_of, control_tick, new_arena, record_of
+from fc.exchange import CORE_TICK, LANDED_NOW, cascade_of, exchange, new_arena, record_of
 from fc.failsafe import FailsafeMonitor
 from fc.fence import FenceMonitor, max_distance_fence
 from fc.geo import DEFAULT_HOME, GeoFrame
@@ -196,20 +197,19 @@ class Vehicle:
         self._st = tuple.__new__(PlantState, (odo.time_usec, (m[0], m[1], m[2]), (m[3], m[4], m[5]),
                                               (m[6], m[7], m[8]), (m[9], m[10], m[11])))
 
-    def on_state(self, t: int, st: PlantState, odo: Any = None) -> tuple[float, float, float, float]:
-        """The controller at simulated time ``t``: the controls to answer (``armed``: the flag to send)."""
+    def on_state(self, t: int, st: PlantState, odo: Any = None) -> int:
+        """The controller at simulated time ``t``: the answer ``fc.exchange`` frames in the arena (its return
+        value: ``t << 12 | reply length << 4 | flags``; ``controls``: the controls it sends, ``armed``: the flag)."""
         self.t_now = t
         self.views["kept"][0] = False
         self._st = st
         self._odo = odo
         if self.home is None:
             self.home = st.pos  # PX4: home where the position first became valid, then at each arming
-        if not self.commander.armed:
+        self.armed = armed = self.commander.armed
+        if not armed:
             self.t_arm = None
-            self.armed = False
-            self.ticked = True
-            return ZERO_CONTROLS
-        self.armed = True
+            return exchange(self.arena, CORE_TICK)  # zero controls
         meas = Measurement(st.pos, st.vel, st.att, st.euler_rates)
         cascade = self.cascade
         nav = self.navigator
@@ -224,8 +224,8 @@ class Vehicle:
             self._on_arm_tick(t)
         if nav.fresh:
             nav.enter_state(t, meas.pos, meas.att[2])
-        case_t = t - t_arm
-        if case_t >= cascade.next_tick_us():
+        self.ticked = ticking = t - t_arm >= cascade.next_tick_us()
+        if ticking:
             sp = nav.reference(t, t_arm, meas, offboard=self.commander.offboard, horizon_us=self.offboard_horizon_us,
                                fence=max_distance_fence(self.home, self._p))
             cascade.attitude_override = nav.attitude_override
@@ -237,15 +237,11 @@ class Vehicle:
                 cascade.reset_observers(meas)
             self.views["descending"][0] = self.commander.mode == LAND or task.descending
             cascade.load(meas, sp)
-            override = cascade.attitude_override
-            thrust, phi_d, theta_d = override if override is not None else (0.0, 0.0, 0.0)
-            # The due loops, the cascade and the land detector: fc.exchange's own tick (one implementation).
-            if control_tick(self.record, cascade.arrays, t, case_t, override is not None, float(thrust),
-                            float(phi_d), float(theta_d)):
-                self.failsafe.landed_since = t
-        else:
-            self.ticked = False
-        return self.controls
+        # The due loops, the cascade, the land detector, the reply and the log record: fc.exchange's own answer.
+        ret = exchange(self.arena, CORE_TICK)
+        if ret & LANDED_NOW:
+            self.failsafe.landed_since = t
+        return ret
 
     def after_state(self, t: int, *, wall_s: float) -> None:
         """After the reply: the tick's pending outcomes (:meth:`apply_pending`) and the periodic checks if due."""

@@ -2,7 +2,7 @@
 
 Stateful but pure: no I/O, no clock. Each loop runs when its divider (in the exchange record, ``fc.state``) says
 so and every output is held between its ticks (zero-order hold), as a real autopilot does; the tick that
-schedules and runs them is fc's exchange's (``fc.exchange.control_tick``, compiled). Paper frame (ENU, z up)
+schedules and runs them is fc's exchange's (``fc.exchange.control_step``, compiled in). Paper frame (ENU, z up)
 throughout; the MAVLink link converts at its boundary.
 
 Per observer tick the order is: position law (if due) and attitude law (if due) from the estimates propagated
@@ -42,7 +42,7 @@ class Cascade:
         """``record``: the exchange record (``fc.state``) the loop dividers live in (a fresh one if None);
         ``arrays``: the zeroed float64 array of ``ARRAYS_SIZE`` the state lives in (``fc.exchange.cascade_of``: the
         exchange's arena; a fresh one if None)."""
-        k.warm_up()  # once per process: loads the compiled tick and checks it is today's code
+        k.warm_up()  # loads the compiled tick
         # The controller state (fc.control.kernel's layout), the parameters, and this tick's measurement (pos, vel,
         # att, rates) and setpoint (pos, vel, acc, yaw, yaw rate), flat and float64 whatever came in (one array, so
         # the onboard log can take both in one copy): views of one array, ``arrays`` (fc.exchange's kernel takes
@@ -59,6 +59,7 @@ class Cascade:
         self._sp = self._io[12:]
         self.record = record if record is not None else new_state()
         self._override_on = self.record["override"]
+        self._override_u = self.record["override_u"][0]
         self.configure(config)
         self.started = False
         self.attitude_override = None
@@ -135,6 +136,7 @@ class Cascade:
     def attitude_override(self, value: tuple[float, float, float] | None) -> None:
         self._override = value
         self._override_on[0] = value is not None
+        self._override_u[:] = value if value is not None else 0.0
 
     # ---- the state, read-only views -------------------------------------------------------------------------
     @property

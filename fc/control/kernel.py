@@ -24,7 +24,6 @@ runs once per lockstep exchange, and as plain Python it was the largest single c
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -32,7 +31,7 @@ from numba.extending import register_jitable
 
 from fc.control import allocation, attitude, position
 from fc.estimation import eso, hover_thrust
-from sitl_common import frames, jit
+from sitl_common import frames
 
 # ---- state layout (s) ------------------------------------------------------------------------------------
 S_U_RAW = 0  # 4: U1..U4 before the clip
@@ -322,57 +321,12 @@ for _fn in (position.position_pd_core, position.invert_core, attitude.attitude_p
             hover_thrust.noise_scale, hover_thrust.hte_fuse, _hover_thrust):
     register_jitable(_fn)  # plain Python when called from Python; compiled into ``tick``
 
-#: ``cascade_tick`` compiled (the first call compiles, or loads numba's on-disk cache). numba keys that cache
-#: on this file only; ``warm_up`` catches a cache older than the math modules it calls, and recompiles.
+#: ``cascade_tick`` compiled (the first call compiles, or loads numba's on-disk cache; that the cache holds today's
+#: source of this file and the math modules it calls is ``sitl_common.jit.refresh_cache``'s job).
 tick = numba.njit(cache=True)(cascade_tick)
 
 
 def warm_up() -> None:
-    """Compile (or load numba's cache) now, so the first real tick is on time, and check the compiled code is
-    today's (``sitl_common.jit.verify``: numba keys the cache on this file only, not on the math modules it
-    calls). Once per process."""
-    jit.verify(tick, _probe, name="fc.control.kernel")
-
-
-def _probe(fn: Callable[..., tuple[float, ...]]) -> list:
-    """Ticks with every loop due on fixed non-trivial inputs (both branches of fal, the override, a downward
-    demand that the inversion takes as no thrust along z, the rotors' allocation, both rate feed-forwards)."""
-    s = np.zeros(S_SIZE)
-    p = np.linspace(0.5, 2.0, P_SIZE)
-    p[P_HTE] = 0.0  # the hover thrust estimator off first, on at the end
-    reset_hover_thrust(s, p)
-    p[P_FEEDFORWARD] = p[P_ESO_ON] = 1.0
-    p[P_FILTERED] = 0.0
-    p[P_DELTA:P_DELTA + 6] = 0.01
-    p[P_PF_GAIN:P_PF_GAIN + 3] = 0.0  # prefilter off on three channels, on (gains 1.9..2) on the others
-    meas = np.linspace(-0.3, 0.4, 12)
-    sp = np.linspace(0.2, -0.5, 11)
-    fn(s, p, POS_DUE | ATT_DUE | OBS_DUE | OVERRIDE, 9.0, 0.1, -0.1, meas, sp)
-    high = meas * 0.5
-    high[2] = 100.0  # far above the reference: u1z < 0
-    first = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, high, sp)
-    out = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.5, sp)
-    # a quad's allocation, saturating (the bounds are small: the roll demand exceeds what the rotors give)
-    px, py, km = allocation.quad_x_geometry(0.255)
-    b = allocation.effectiveness(px_m=px, py_m=py, km_m=km, thrust_max_n=10.4, mass_kg=1.06,
-                                 inertia_kgm2=(0.02, 0.02, 0.05))
-    p[P_EFF:P_EFF + 16] = b.ravel()
-    p[P_MIX:P_MIX + 16] = np.linalg.inv(b).ravel()
-    p[P_BOUNDS:P_BOUNDS + 4] = (39.2, 400.0, 400.0, 30.0)
-    rotors = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas, sp)
-    p[P_ROTORS] = 0.0
-    virtual = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.7, sp)
-    p[P_FEEDFORWARD] = FF_REFERENCE  # the rate feed-forward from the trajectory's tilt, twice (set, then differenced)
-    fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas, sp)
-    reference = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.6, sp * 0.9)
-    # the hover thrust estimator: a fusion, one on the ground, one with a valid estimate (the scale follows it)
-    p[P_HTE] = 1.0
-    p[P_HT_H0], p[P_HT_MIN], p[P_HT_MAX], p[P_HT_VAR0] = 0.25, 0.05, 0.45, 0.01
-    p[P_BOUNDS], p[P_GRAVITY], p[P_HT_GATE] = 39.2, 9.8, 3.0
-    reset_hover_thrust(s, p)
-    fused = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.5, sp)
-    s[S_HT_GROUND] = 1.0
-    ground = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.5, sp)
-    s[S_HT_VAR], s[S_HT_VALID_S] = 1e-5, 5.0
-    valid = fn(s, p, POS_DUE | ATT_DUE | OBS_DUE, 0.0, 0.0, 0.0, meas * 0.5, sp)
-    return [(*first, *out, *rotors, *virtual, *reference, *fused, *ground, *valid), s]
+    """Load the compiled tick now (numba's cache; a cold one compiles) so the first real tick is on time: one call
+    with the argument types fc passes (no loop due; unit parameters: no division by zero)."""
+    tick(np.zeros(S_SIZE), np.ones(P_SIZE), 0, 0.0, 0.0, 0.0, np.zeros(12), np.zeros(11))

@@ -113,19 +113,16 @@ def test_same_compares_values_exactly_with_nan_equal_to_nan() -> None:
 
 
 def _production_kernels() -> list[tuple[str, object, object]]:
-    from fc import exchange as fx
-    from fc.control import kernel as ck
     from simlink.link import fastlink, hotpath
     from simlink.world import kernel as wk
 
-    return [("fc.control.kernel", ck.tick, ck.warm_up), ("fc.exchange", fx._exchange_compiled, fx.warm_up),
-            ("simlink.world.kernel", wk.exchange, wk.warm_up),
+    return [("simlink.world.kernel", wk.exchange, wk.warm_up),
             ("simlink.link.fastlink", fastlink.write_datagram, fastlink.verify),
             ("simlink.link.hotpath", hotpath.step, hotpath.verify)]
 
 
-@pytest.mark.parametrize("index", range(5), ids=[
-    "fc.control.kernel", "fc.exchange", "simlink.world.kernel", "simlink.link.fastlink", "simlink.link.hotpath"])
+@pytest.mark.parametrize("index", range(3),
+                         ids=["simlink.world.kernel", "simlink.link.fastlink", "simlink.link.hotpath"])
 def test_each_production_kernel_is_todays_source_and_its_probe_exercises_it(
         index: int, monkeypatch: pytest.MonkeyPatch) -> None:
     """Each process's verify: today's kernel passes without recompiling; its probe, run compiled and
@@ -168,7 +165,7 @@ from fc.control import kernel as ck
 from simlink.link import fastlink, hotpath
 from simlink.world import kernel as wk
 ck.warm_up(); fx.warm_up(); wk.warm_up(); fastlink.verify(); hotpath.verify()
-# production calls of two of them: the probes' signatures are the ones these use (no second signature)
+# production calls of some of them: the warm-ups' signatures are the ones these use (no second signature)
 from fc.config import load_config as fc_config
 from fc.control.cascade import Cascade, Measurement, Setpoint
 from simlink.config import load_config as sim_config
@@ -176,9 +173,10 @@ from simlink.world.pipeline import World
 zero = (0.0, 0.0, 0.0)
 cascade = Cascade(fc_config(None))
 cascade.load(Measurement((0.0, 0.0, 1.0), zero, zero, zero), Setpoint((1.0, 0.0, 1.0)))
-fx.control_tick(cascade.record, cascade.arrays, 0, 0, False, 0.0, 0.0, 0.0)
+fx.control_step(cascade.record[0], cascade.arrays, 0, 0)
+fx.exchange(fx.new_arena(), fx.CORE_TICK)
 World(params=sim_config(None).vehicle).exchange((0.25, 0.0, 0.0, 0.0), True)
-kernels = (ck.tick, fx._exchange_compiled, fx.control_tick, wk.exchange, fastlink.write_datagram, hotpath.step)
+kernels = (ck.tick, fx.exchange, wk.exchange, fastlink.write_datagram, hotpath.step)
 print(sum(sum(k.stats.cache_misses.values()) for k in kernels), sum(len(k.signatures) for k in kernels))
 """
 
@@ -199,7 +197,7 @@ def test_verify_on_a_warm_cache_compiles_nothing() -> None:
     got = run()
     if got[0]:  # the cache was cold (or stale): that process filled it, so the next one starts warm
         got = run()
-    assert got == (0, 6)
+    assert got == (0, 5)
 
 
 def _fake_project(root: Path) -> tuple[Path, Path]:

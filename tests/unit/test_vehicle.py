@@ -81,10 +81,10 @@ class Bench:
         if self.stream is not None and t % 20_000 == 0:
             self.send(PositionTarget(local_ned_values({"time_boot_ms": 0, **self.stream}), 255, ADDR))
         st = PlantState(t, (s[0], s[1], s[2]), (s[6], s[7], s[8]), (s[3], s[4], s[5]), (s[9], s[10], s[11]))
-        controls = self.v.on_state(t, st)
+        self.v.on_state(t, st)
         self.v.after_state(t, wall_s=self.wall_s)
         self.replies += self.v.take_replies()
-        self.sim.step(controls)
+        self.sim.step(self.v.controls)
         self.sim.state, _ = apply_ground(self.sim.state, self.sim.applied, params=self.vp)
         self.t_us += STEP_US
         self.wall_s += STEP_US * 1e-6 * self.wall_rate
