@@ -490,8 +490,8 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
 
 
 def warm_up() -> None:
-    """Load the compiled kernels (numba cache; a cold one compiles, announced) and check they are today's code
-    (``sitl_common.jit.verify``): what fc's first vehicle loads (the zygote loads it through this too)."""
+    """Load the compiled kernels (numba cache; a cold one compiles, announced): what fc's first vehicle loads
+    (the zygote loads it through this too)."""
     notice("fc", fx, ck)
     ck.warm_up()
     fx.warm_up()

@@ -124,18 +124,10 @@ T_MAX_US = 1 << 50
 ODOMETRY_QUALITY_AT = plantlink.ODOMETRY_SIZE - 1
 OFFBOARD_MAIN = int(MainMode.OFFBOARD)
 
-register_jitable(frames.paper_state_from_ned)
-register_jitable(land_step)
-register_jitable(next_due_us)
-register_jitable(propagate_core)
-register_jitable(interpolate_core)
-register_jitable(due_promotions)
-register_jitable(promote)
-register_jitable(classify)
-
-
-for _fn in (frame_crc, plantlink.frame_into, plantlink.state_frames, plantlink.state_crcs_ok, put_record_head):
-    register_jitable(_fn)  # the wire's one implementation (mavlean, plantlink, the log writer), compiled in
+for _fn in (frames.paper_state_from_ned, land_step, next_due_us, propagate_core, interpolate_core, due_promotions,
+            promote, classify, frame_crc, plantlink.frame_into, plantlink.state_frames, plantlink.state_crcs_ok,
+            put_record_head):
+    register_jitable(_fn)  # the one implementation (fc's, the wire's: mavlean, plantlink, the log writer), compiled in
 
 
 @register_jitable
@@ -330,9 +322,7 @@ def _exchange(a, n):
         m[3 + i] = vel[i]
         m[6 + i] = att[i]
         m[9 + i] = rates[i]
-    odo = r["odo"]
-    for k in range(13):
-        odo[k] = f[k]
+    r["odo"][:] = f[:13]
     r["odo_quality"] = np.int8(data[p0 + ODOMETRY_QUALITY_AT]) if l2 > ODOMETRY_QUALITY_AT else 0
     r["kept_t"] = t
     r["kept"] = True
@@ -343,7 +333,6 @@ def _exchange(a, n):
     if armed != r["armed"]:
         return GENERAL  # arming or disarming
     task = r["task"]
-    case_t = 0
     k_sp = 0
     i_sp = 0
     ticking = False
@@ -354,8 +343,7 @@ def _exchange(a, n):
             return GENERAL  # a loop's phase is not set (the first tick after arming or a reconfiguration)
         if task == TASK_OFFBOARD and (r["attitude_active"] or r["sp_count"] == 0):
             return GENERAL
-        case_t = t - r["t_arm"]
-        ticking = case_t >= min(r["pos_next"], r["att_next"], r["obs_next"])
+        ticking = t - r["t_arm"] >= min(r["pos_next"], r["att_next"], r["obs_next"])  # (case time)
         if ticking and task == TASK_OFFBOARD:
             k_sp = due_promotions(r, t)  # SetpointStore._select: queued samples due at t become the latest
             i_sp = (r["sp_head"] + k_sp) % RING

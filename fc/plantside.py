@@ -96,11 +96,6 @@ class PlantSide:
         """States the compiled exchange ticked alone (the rest took the core's tick)."""
         return self.views["fast"].item(0)
 
-    @property
-    def reply(self) -> bytes:
-        """The last reply sent (the lockstep's cache)."""
-        return bytes(self._replies[self.views["reply_len"].item(0)])
-
     # ---- a datagram ------------------------------------------------------------------------------------------
     def read(self) -> None:
         try:
@@ -143,7 +138,7 @@ class PlantSide:
             self.state_seen()
             self.tick()
         elif ret == fx.AGAIN:
-            self._send(self.reply)
+            self._send(self._replies[self.views["reply_len"].item(0)])  # the lockstep's cache: the last reply
             self.state_seen()
         elif ret == fx.PARSE:
             if not self._lone[0]:
@@ -159,12 +154,8 @@ class PlantSide:
             if self.held is None:
                 self.held_since = now
                 self.held_states += 1
-            if now - self.held_since < self.vehicle.params["COM_OF_LOSS_T"]:
-                self.held = (self.data[:nbytes].tobytes(), bool(self._lone[0]), self.views["t_in"].item(0))
-                return
-            self.held = None
-            self.wait_suspended = True  # until the next sample: a dead script must not make every tick wait
-            self.received(nbytes, self._sim)
+            self.held = (self.data[:nbytes].tobytes(), bool(self._lone[0]), self.views["t_in"].item(0))
+            self._stop_waiting_if_silent(now)
         # OLD, BAD: counted by the exchange, dropped
 
     def foreign(self, addr: Address) -> None:
@@ -236,6 +227,15 @@ class PlantSide:
             self.held = None
             self._again(held[0], lone=held[1])
 
+    def _stop_waiting_if_silent(self, now: float) -> None:
+        """SIM_OF_WAIT: the script silent for COM_OF_LOSS_T of wall time since the state was held: answer it, and
+        hold no state until the script streams again (a dead script must not make every tick wait)."""
+        held = self.held
+        if held is not None and now - self.held_since >= self.vehicle.params["COM_OF_LOSS_T"]:
+            self.held = None
+            self.wait_suspended = True
+            self._again(held[0], lone=held[1])
+
     def streaming_again(self) -> None:
         """The script's setpoints arrive again: SIM_OF_WAIT holds states again, and the held one may go."""
         self.wait_suspended = False
@@ -267,11 +267,8 @@ class PlantSide:
         """Wall-paced: a held state released once the script is silent too long, the link's liveness, HEARTBEAT
         to simlink while it is down."""
         v = self.vehicle
-        held = self.held
-        if held is not None and now - self.held_since >= v.params["COM_OF_LOSS_T"]:
-            self.held = None
-            self.wait_suspended = True  # the script has been silent too long: stop waiting until it streams again
-            self._again(held[0], lone=held[1])
+        if self.held is not None:
+            self._stop_waiting_if_silent(now)
         if self.plant_up and now - self.last_state_wall > LINK_TIMEOUT_S:
             self.plant_up = False
             v.plant_link(False)

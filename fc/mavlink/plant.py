@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fc.state import field, new_state, views
+from fc.state import field, views
 from mavlean import Parser
 from mavlean.codec import MSG_ID_ODOMETRY
 from sitl_common import failures
@@ -38,10 +38,9 @@ def classify(t_us: int, last_us: int) -> int:
 
 class PlantLink:
     """Socket, parser and encoder of the plant link, and its counters. ``record``: the exchange record
-    (``fc.state``) holding the link's sequence number and its ``states`` counter (a fresh one if None)."""
+    (``fc.state``) holding the link's sequence number and its ``states`` counter."""
 
-    __slots__ = ("foreign", "outbox", "parser", "record", "restarts", "send_errors", "sim", "sock", "stale_gps",
-                 "views")
+    __slots__ = ("foreign", "outbox", "parser", "restarts", "send_errors", "sim", "sock", "stale_gps", "views")
 
     # The exchange's counters (fc.exchange counts them in the record).
     states = field("states")  # new states answered with a tick
@@ -49,9 +48,8 @@ class PlantLink:
     stale = field("stale")  # older states ignored
     bad_state = field("bad_state")  # ODOMETRY that did not decode to a finite state
 
-    def __init__(self, sim: Address, system_id: int, *, record: np.ndarray | None = None) -> None:
-        self.record = record if record is not None else new_state()
-        self.views = views(self.record)
+    def __init__(self, sim: Address, system_id: int, *, record: np.ndarray) -> None:
+        self.views = views(record)
         self.sim = sim
         self.sock = open_udp(("127.0.0.1" if sim[0].startswith("127.") else "0.0.0.0", 0))
         self.parser = Parser(hot_ids=(MSG_ID_ODOMETRY, failures.ID_COMMAND_ACK))
