@@ -52,23 +52,22 @@ class PlantSide:
     def __init__(self, vehicle: Vehicle, plant: PlantLink, out: Outputs, periodic: Periodic, log: FcLog | None, *,
                  wall: Callable[[], float], may_spin: bool = True) -> None:
         self.vehicle = vehicle
-        self.record = r = vehicle.record
+        r = vehicle.record
         self.views = views(r)
         self.plant = plant
         self.out = out
         self.periodic = periodic
-        self.log = log
         self.wall = wall
         self.may_spin = may_spin
         #: simlink's COMMAND_ACK of a forwarded failure (fc.failure_injection): (command, result, request id)
         self.on_command_ack: Callable[..., None] | None = None
         fx.warm_up()
         self.arena = vehicle.arena  # the exchange's one array: the record, these buffers, the cascade's arrays
-        self.u8 = fx.buffers_of(self.arena)
+        u8 = fx.buffers_of(self.arena)
         assert fx.U8_DATA_BYTES == RECV_BYTES
-        self.data = self.u8[fx.U8_DATA:fx.U8_DATA + RECV_BYTES]  # every plant datagram is received into this
-        self._replies = [memoryview(self.u8)[fx.U8_OUT:fx.U8_OUT + k] for k in range(fx.OUT_SIZE + 1)]
-        self._record_bytes = memoryview(self.u8)[fx.U8_LOG:fx.U8_LOG + fx.LOG_RECORD_BYTES]
+        self.data = u8[fx.U8_DATA:fx.U8_DATA + RECV_BYTES]  # every plant datagram is received into this
+        self._replies = [memoryview(u8)[fx.U8_OUT:fx.U8_OUT + k] for k in range(fx.OUT_SIZE + 1)]
+        self._record_bytes = memoryview(u8)[fx.U8_LOG:fx.U8_LOG + fx.LOG_RECORD_BYTES]
         self._log_packed = log.tick_packed if log is not None else None
         self._sim = plant.sim
         self._send = plant.send
