@@ -163,17 +163,27 @@ def _tick_record(u8, r, c, t, armed):
     if armed:
         rec[1] = t - r["t_arm"]
         rec[2] = 1.0
-        rec[3:26] = c[C_IO:C_SIZE]
-        rec[26:] = s[:ck.S_RECORD]
+        for k in range(23):
+            rec[3 + k] = c[C_IO + k]
+        for k in range(ck.S_RECORD):
+            rec[26 + k] = s[k]
     else:
         rec[1] = -1.0
         rec[2] = 0.0
-        rec[3:15] = r["meas"]
-        rec[15:26] = r["sp"]
-        rec[26:34] = 0.0
-        rec[34:] = s[ck.S_Z1:ck.S_Z1 + 18]
+        m = r["meas"]
+        sp = r["sp"]
+        for k in range(12):
+            rec[3 + k] = m[k]
+        for k in range(11):
+            rec[15 + k] = sp[k]
+        for k in range(8):
+            rec[26 + k] = 0.0
+        for k in range(18):
+            rec[34 + k] = s[ck.S_Z1 + k]
     put_record_head(u8, U8_LOG, r["log_channel"], t * 1000, TICK_WIDTH)
-    u8[U8_LOG + RECORD_HEAD_BYTES:U8_LOG + LOG_RECORD_BYTES] = rec.view(np.uint8)
+    raw = rec.view(np.uint8)
+    for k in range(8 * TICK_WIDTH):
+        u8[U8_LOG + RECORD_HEAD_BYTES + k] = raw[k]
 
 
 @register_jitable
@@ -221,13 +231,13 @@ def _frame_reply(u8, r, c, t, armed):
         tt >>= 8
     rotors = plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS if c[C_P + ck.P_ROTORS] != 0.0 else 0
     u8[pay + 8] = plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP | rotors  # flags (u64)
-    u8[pay + 9:pay + plantlink.CONTROLS_MODE_AT] = 0
+    for k in range(9, plantlink.CONTROLS_MODE_AT):
+        u8[pay + k] = 0
     f32 = u8[U8_F32:U8_F32 + 16].view(np.float32)  # (aligned scratch: the payload's floats are not)
-    if armed:
-        f32[:] = c[C_S + ck.S_CTRL:C_S + ck.S_CTRL + 4]  # struct.pack('<f')'s rounding
-    else:
-        f32[:] = 0.0
-    u8[pay + plantlink.CONTROLS_AT:pay + plantlink.CONTROLS_AT + 16] = u8[U8_F32:U8_F32 + 16]
+    for k in range(4):
+        f32[k] = c[C_S + ck.S_CTRL + k] if armed else 0.0  # struct.pack('<f')'s rounding
+    for k in range(16):
+        u8[pay + plantlink.CONTROLS_AT + k] = u8[U8_F32 + k]
     u8[pay + plantlink.CONTROLS_MODE_AT] = plantlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
     seq = r["seq"]
     r["seq"] = (seq + 1) & 0xFF
@@ -362,9 +372,10 @@ def _exchange(a, n):
             for k in range(11):
                 sp[k] = o[k]
             r["sp_last_t"] = t
-        io = c[C_IO:C_SIZE]
-        io[:12] = m
-        io[12:] = sp
+        for k in range(12):
+            c[C_IO + k] = m[k]
+        for k in range(11):
+            c[C_IO + 12 + k] = sp[k]
     return _answer(u8, r, c, t, armed, ticking)
 
 

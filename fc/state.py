@@ -132,17 +132,19 @@ def views(record: np.ndarray) -> dict[str, np.ndarray]:
     return {name: record[name] for name in record.dtype.names or ()}
 
 
-class field:  # noqa: N801 (used as a property)
+def field(name: str, *, optional: bool = False) -> property:
     """A typed view of the record field ``name`` on an object whose ``views`` is :func:`views` of its record:
     reads give the Python value, writes go to the record. ``optional``: -1 reads as None and None writes -1."""
 
-    def __init__(self, name: str, *, optional: bool = False) -> None:
-        self.name = name
-        self.optional = optional
+    if optional:
+        def get(self: Any) -> Any:
+            v = self.views[name].item(0)
+            return None if v < 0 else v
+    else:
+        def get(self: Any) -> Any:
+            return self.views[name].item(0)
 
-    def __get__(self, obj: Any, owner: type | None = None) -> Any:
-        v = obj.views[self.name].item(0)
-        return None if self.optional and v < 0 else v
+    def set_(self: Any, value: Any) -> None:
+        self.views[name][0] = -1 if value is None else value
 
-    def __set__(self, obj: Any, value: Any) -> None:
-        obj.views[self.name][0] = -1 if value is None else value
+    return property(get, set_)
