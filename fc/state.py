@@ -38,7 +38,6 @@ STATE = np.dtype([
     ("log_channel", np.int64),  # the onboard log's /fc/tick channel; -1: no log
     ("due_us", np.int64),  # the periodic work (telemetry, checks, CASE_T0, status records) is due at this t
     ("plant_up", np.bool_),  # wall-clock liveness of the plant link
-    ("held", np.bool_),  # SIM_OF_WAIT holds a state
     ("wait_suspended", np.bool_),  # SIM_OF_WAIT: the script was silent too long, states are not held
     ("states", np.int64),  # new states taken (answered by the exchange's tick or by the core's)
     ("fast", np.int64),  # of them, ticked by the compiled exchange alone
@@ -63,7 +62,8 @@ STATE = np.dtype([
     ("pending", np.bool_),  # commander outcomes wait for the next state (the core's tick)
     ("task", np.int64),  # TASK_*
     ("descending", np.bool_),  # the land detector's hint (AUTO.LAND, a descending task)
-    ("override", np.bool_),  # the cascade flies an attitude target
+    ("override", np.bool_),  # the cascade flies an attitude target: its thrust and tilt (U1, phi_d, theta_d)
+    ("override_u", np.float64, (3,)),
     ("hover_mps2", np.float64),  # gravity: hover thrust
     ("sp", np.float64, (11,)),  # the setpoint flown at the last tick: pos, vel, acc, yaw, yaw rate
     ("of_wait", np.bool_),  # SIM_OF_WAIT = 1
@@ -137,19 +137,14 @@ def field(name: str, *, optional: bool = False) -> property:
     reads give the Python value, writes go to the record. ``optional``: -1 reads as None and None writes -1."""
 
     if optional:
-        def get_opt(self: Any) -> Any:
+        def get(self: Any) -> Any:
             v = self.views[name].item(0)
             return None if v < 0 else v
-
-        def set_opt(self: Any, value: Any) -> None:
-            self.views[name][0] = -1 if value is None else value
-
-        return property(get_opt, set_opt)
-
-    def get(self: Any) -> Any:
-        return self.views[name].item(0)
+    else:
+        def get(self: Any) -> Any:
+            return self.views[name].item(0)
 
     def set_(self: Any, value: Any) -> None:
-        self.views[name][0] = value
+        self.views[name][0] = -1 if value is None else value
 
     return property(get, set_)
