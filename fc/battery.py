@@ -52,15 +52,27 @@ class Battery:
 
     @property
     def voltage_v(self) -> float:
-        p = self.p
-        ocv = p["BAT1_V_EMPTY"] + (p["BAT1_V_CHARGED"] - p["BAT1_V_EMPTY"]) * self.remaining
-        return max(0.0, p["BAT1_N_CELLS"] * ocv - self.current_a * p["BAT1_R_INTERNAL"])
+        return self._voltage_v(self.remaining)
 
     @property
     def level(self) -> int:
+        return self._level(self.remaining)
+
+    def reading(self) -> tuple[float, float, int]:
+        """(``remaining``, ``voltage_v``, ``level``) at once: the remaining fraction computed once (the status
+        snapshot's)."""
+        r = self.remaining
+        return r, self._voltage_v(r), self._level(r)
+
+    def _voltage_v(self, remaining: float) -> float:
+        p = self.p
+        ocv = p["BAT1_V_EMPTY"] + (p["BAT1_V_CHARGED"] - p["BAT1_V_EMPTY"]) * remaining
+        return max(0.0, p["BAT1_N_CELLS"] * ocv - self.current_a * p["BAT1_R_INTERNAL"])
+
+    def _level(self, r: float) -> int:
         if self.fault == FAULT_OFF:
             return UNHEALTHY
-        r, p = self.remaining, self.p
+        p = self.p
         if r <= p["BAT_EMERGEN_THR"]:
             return EMERGENCY
         if r <= p["BAT_CRIT_THR"]:

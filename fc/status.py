@@ -110,13 +110,14 @@ def snapshot(v: Vehicle, *, with_sensors: bool = True) -> Status:
     b = v.battery
     armed = cmd.armed  # (the record's fields read once each)
     mode = main, sub = cmd.main_mode, cmd.sub_mode
+    remaining, voltage_v, level = b.reading()
     return _new_status(Status, (
         v.t_now, armed, mode, mode_name(main, sub), cmd.failsafe, _landed_state(armed, v.land.state, mode), v.t_arm,
-        st.pos if st is not None else None, v.sp, v.controls, v.home, b.remaining, b.voltage_v,
+        st.pos if st is not None else None, v.sp, v.controls, v.home, remaining, voltage_v,
         c.disturbance_estimates, type(v.navigator.task).__name__,
         base_mode_of(armed), system_status_of(armed), v.plant_up and st is not None,
         st, v.odo, c.att_ref, c.thrust_mps2 / c.config.limits.thrust_max_mps2 if armed else 0.0,
-        b.current_a, b.used_mah, b.level, int(v.params["BAT1_N_CELLS"]), v.missions.mission_current().fields,
+        b.current_a, b.used_mah, level, int(v.params["BAT1_N_CELLS"]), v.missions.mission_current().fields,
         v.gps, v.geo, sensors(v) if with_sensors else None, cmd.intended_custom_mode,
     ))
 
