@@ -10,7 +10,18 @@ import math
 import numpy as np
 import pytest
 
-from fc.battery import BATTERY_DEFAULTS, CRITICAL, LOW, OK, Battery
+from fc.battery import (
+    BATTERY_DEFAULTS,
+    CRITICAL,
+    EMERGENCY,
+    FAULT_NONE,
+    FAULT_OFF,
+    FAULT_WRONG,
+    LOW,
+    OK,
+    UNHEALTHY,
+    Battery,
+)
 from fc.geo import DEFAULT_HOME, GeoError, GeoFrame, parse_home
 from fc.mission import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -281,6 +292,21 @@ def test_battery_drains_with_thrust_and_sags_with_current() -> None:
     # Critical at 7 % left: 93 % of 100 mAh at 9.5 A from t = 0, 35.2 s (to the 0.1 s step).
     assert t * 1e-6 == pytest.approx(0.93 * 100.0 * 3.6 / 9.5, abs=0.11)
 
+
+
+def test_battery_reading_is_remaining_voltage_and_level_at_every_level_and_fault() -> None:
+    b = Battery(dict(BATTERY_DEFAULTS, BAT1_CAPACITY=100.0))
+    b.update(0, 0.0)
+    t, seen = 0, set()
+    while b.remaining > 0.0:
+        for fault in (FAULT_NONE, FAULT_WRONG, FAULT_OFF):
+            b.fault = fault
+            assert b.reading() == (b.remaining, b.voltage_v, b.level)
+            seen.add(b.level)
+        b.fault = FAULT_NONE
+        t += 500_000
+        b.update(t, 1.0)
+    assert seen == {OK, LOW, CRITICAL, EMERGENCY, UNHEALTHY}
 
 def _sampled_task(task, pos, until, dt_us: int = 1_000, max_s: float = 30.0, move=True):
     """A task's reference every ``dt_us`` (a perfect vehicle at it if ``move``): times s, z, vz, az."""
