@@ -517,16 +517,18 @@ def _inherited(fd: int) -> socket.socket:
 
 def warm_up(config: SimConfig) -> None:
     """Load the compiled kernels (numba cache; a cold one compiles, announced) before listening, so the first
-    exchange is not slow, and check they are today's code (``sitl_common.jit.verify``). What simlink loads at start
-    (the zygote loads it through this too)."""
+    exchange is not slow: one cheap call of each in the argument types the process passes (the cache's freshness
+    is ``sitl_common.jit.refresh_cache``'s). What simlink loads at start (the zygote loads it through this too)."""
     notice("simlink", fastlink, hotpath, wk, world_step)
-    fastlink.verify()
-    mark("sim:verified:fastlink")
-    hotpath.verify()
-    mark("sim:verified:hotpath")
-    sim = World(params=config.vehicle, physics_hz=config.physics.rate_hz, exchange_hz=config.link.exchange_hz)
+    sim = World(params=config.vehicle, physics_hz=config.physics.rate_hz, exchange_hz=config.link.exchange_hz,
+                reserve_bytes=hotpath.ARENA_LINK_BYTES)
+    hot = hotpath.HotPath(world=sim, period_us=sim.period_us, system_id=1, component_id=MAV_COMP_ID_IMU)
+    hotpath.step(hot.arena, 0, 0.0, 0)  # nothing awaited: GENERAL at once
+    mark("sim:loaded:hotpath")
+    GeneralPath(world=sim, hot=hot, parser=Parser(), events=Events(log=None, quiet=True, err=sys.stderr)).encode(0)
+    mark("sim:loaded:fastlink")
     sim.exchange((0.25, 0.0, 0.0, 0.0), True)
-    mark("sim:verified:world")
+    mark("sim:loaded:world")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,7 +18,6 @@ without the general parser's scan (anything else goes to the parser).
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numba
 import numpy as np
@@ -26,8 +25,8 @@ from numba.extending import register_jitable
 
 from mavlean.crc import CRC_TABLE, frame_crc, tail_map
 from simlink.fast import derivative
-from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
-from sitl_common import frames, jit, plantlink
+from simlink.world.kernel import S_APPLIED, S_MEAS, S_X
+from sitl_common import frames, plantlink
 from sitl_common.mcaplog import RecordFormat
 
 SENSOR_CRC_EXTRA = plantlink.SENSOR_CRC_EXTRA
@@ -182,24 +181,6 @@ def record_after(rec, s, d, c0, c1, c2, c3, released):
     rec[_R_CONTROLS + 3] = c3
     for i in range(4):
         rec[_R_APPLIED + i] = s[S_APPLIED + i] if released else 0.0
-
-
-def verify() -> None:
-    """The compiled ``write_datagram`` must be today's code (``sitl_common.jit.verify``: numba keys its cache on this
-    module only, and it compiles ``plantlink.state_fields`` and the plant's derivative in). Once per process."""
-    jit.verify(write_datagram, _probe, name="simlink.link.fastlink")
-
-
-def _probe(fn: Any) -> bytes:
-    s = np.zeros(S_SIZE)
-    s[S_X:S_X + 12] = np.linspace(-0.5, 0.6, 12)
-    s[S_MEAS:S_MEAS + 12] = np.linspace(0.1, 1.2, 12)
-    s[S_APPLIED:S_APPLIED + 4] = (10.0, 0.5, -0.3, 0.2)
-    out, scratch = np.zeros(DATAGRAM_BYTES, dtype=np.uint8), np.zeros(SCRATCH_F32, dtype=np.float32)
-    n = fn(out, scratch, scratch.view(np.uint8), s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]),
-           np.array([1.0, -2.0, 0.5]), np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789,
-           254, 3, 200)
-    return out[:n].tobytes()
 
 
 _CONTROLS_ID0, _CONTROLS_ID1, _CONTROLS_ID2 = plantlink.CONTROLS_ID0, plantlink.CONTROLS_ID1, plantlink.CONTROLS_ID2

@@ -42,7 +42,7 @@ from simlink.link.fastlink import controls_frame, record_after, record_before, w
 from simlink.world import kernel as wk
 from simlink.world.pipeline import World, regions
 from simlink.world.sensors import BLOCK, ROW
-from sitl_common import jit, plantlink
+from sitl_common import plantlink
 from sitl_common.logwriter import RECORD_HEAD_BYTES, put_record_head
 
 register_jitable(put_record_head)  # plain Python from Python; compiled into put_state_record
@@ -233,7 +233,6 @@ class HotPath:
         if at["f"] < ARENA_LINK_BYTES:
             raise ValueError(f"the World keeps {at['f']} leading bytes of its memory for the link, not "
                              f"{ARENA_LINK_BYTES} (World(reserve_bytes=hotpath.ARENA_LINK_BYTES))")
-        verify()
         arena = self.arena = world.memory
         #: The link's record, one ``LINK`` element at the arena's start (the step passes one array for both).
         self.state = arena[0:_LINK_BYTES].view(LINK)
@@ -261,41 +260,3 @@ class HotPath:
             return None
         self.r["log_fill"] = 0
         return memoryview(self.log_area)[:fill]
-
-
-#: The compiled step verify checks (the tests wrap ``step`` to count calls).
-_STEP = step
-
-
-def verify() -> None:
-    """``step`` compiles the world's exchange, the controls check, the record and the datagram in, but numba keys
-    its cache on this module only: ``sitl_common.jit.verify`` on a probe (a world with ground contact, wind,
-    noise and a delay line, logging). Once per process; every HotPath is built after it (a stale cache never
-    runs)."""
-    jit.verify(_STEP, _probe, name="simlink.link.hotpath")
-
-
-def _probe(fn) -> list:
-    from mavlean import Encoder
-    from simlink.config import load_config
-    from simlink.world.config import validate_world
-
-    world_config = validate_world({
-        "seed": 5, "sensors": {"position": {"noise_sigma": [0.01, 0.01, 0.02]}, "delay_steps": 2,
-                               "dropout_prob": 0.2},
-        "wind": {"mean_mps": [2.0, -1.0, 0.0], "turbulence": "light"}})
-    world = World(params=load_config(None).vehicle, world=world_config,
-                  initial_state=(0.0,) * 12, ground=True, reserve_bytes=ARENA_LINK_BYTES)
-    world.exchange((0.0, 0.0, 0.0, 0.0), True)
-    hot = HotPath(world=world, period_us=world.period_us, system_id=3, component_id=200, log_channel=1)
-    ls = lockstep.Lockstep(period_us=world.period_us, record=hot.state)
-    enc = Encoder(1, 1)
-    got: list = []
-    for k in range(8):  # on the ground, a hop (lift-off, landing)
-        data = plantlink.encode_controls(enc, time_usec=2000 * k, controls=(0.9 if k == 2 else 0.0, 0.01, -0.02, 0.0),
-                                         armed=True, rotors=k == 5)  # rotor commands: refused to the general path
-        hot.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-        ls.sent_state(0.001 * k)
-        code = fn(hot.arena, len(data), 0.001 * k + 0.0003, 1)
-        got += [*code, hot.arena[_A_OUT:].copy(), hot.state.tobytes()]
-    return got

@@ -31,8 +31,7 @@ from simlink.world import rotors
 from simlink.world.actuators import lag_step
 from simlink.world.contact import ground_core
 from simlink.world.faults import DELAYED, in_force, lost_sample, lost_slot, odometry_fault, repeats_last
-from simlink.world.sensors import measure_core
-from sitl_common import jit
+from simlink.world.sensors import ROW, measure_core
 
 P_BOUNDS = 0  # 4: u_M per control
 P_IN_SCALE = 4  # 4: 1 / mass_scale, 1 / inertia_scale (x3)
@@ -218,46 +217,9 @@ exchange = numba.njit(cache=True)(world_exchange)
 
 
 def warm_up() -> None:
-    """Load the compiled exchange (numba's cache: the first exchange is then on time) and check it is today's
-    source (``sitl_common.jit.verify``: numba caches per compiling module only, so after an edit of plant,
-    actuators, contact or sensors a cached kernel would run the old models), on a probe with every model on.
-    Once per process."""
-    jit.verify(exchange, _probe, name="simlink.world.kernel")
-
-
-def _probe(fn) -> list[float]:
-    n = 2
-    s = np.linspace(-0.2, 0.3, S_SIZE)
-    s[S_X + 2] = -0.001  # touching the ground: contact acts
-    s[S_WALK:S_WALK + 12] = 0.0
-    p = np.linspace(0.1, 0.9, P_SIZE)
-    p[P_BOUNDS:P_BOUNDS + 4] = (39.2, 1000.0, 1000.0, 1000.0)
-    p[P_GRAVITY] = 9.8
-    p[P_H] = 1e-3
-    p[P_MAX_STEP] = 1e-3
-    p[P_DROPOUT] = 0.01
-    p[P_GROUND] = 1.0
-    dist = np.linspace(-0.5, 0.5, (2 * n + 1) * 6).reshape(2 * n + 1, 6)
-    wind = np.linspace(3.0, 6.0, (8 * n + 2) * 3).reshape(8 * n + 2, 3)
-    hist = np.tile(s[:12], (4, 1))
-    p[P_VIO_TYPE], p[P_VIO_START], p[P_VIO_END], p[P_VIO_DELAY] = 4.0, 0.0, 1.0, 2.0  # a drifting odometry
-    iv = np.zeros(I_SIZE, dtype=np.int64)
-    iv[:6] = (0, 3, 0, 0, 1, 0)
-    iv[I_PERIOD] = 2000
-    noise = np.linspace(-1.0, 1.0, 8 * 25).reshape(8, 25)
-    noise[1, 24] = 0.5
-    env = np.zeros((n, 6))
-    out = np.zeros((n, 12))
-    p[P_ROTORS] = 0.0
-    got: list[float] = []
-    for cmd in (0, 6, 3, 1, 7):  # the scheduled drift, then commanded: delayed, garbage, off, intermittent
-        iv[I_VIO_CMD] = cmd
-        fn(s, (0.3, -0.1, 0.2, 0.05), p, dist, wind, hist, iv, noise, env, out)
-        got += [*s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]
-    iv[I_VIO_CMD] = 0
-    p[P_ROTORS] = 1.0  # four rotors, one failing at this exchange
-    s[S_EFF:S_EFF + 4] = 1.0
-    s[S_FAULT:S_FAULT + 5] = (2.0, 0.4, 0.0, 0.0, 1.0)  # and stuck
-    s[S_STUCK:S_STUCK + 4] = (-1.0, 0.6, -1.0, -1.0)
-    fn(s, (0.3, 1.2, -0.2, 0.25), p, dist, wind, hist, iv, noise, env, out)
-    return [*got, *s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]
+    """Load the compiled exchange (numba's cache: the first exchange is then on time) with one call of no physics
+    step in the argument types its callers pass. Whether the cache is today's source is
+    ``sitl_common.jit.refresh_cache``'s to ensure."""
+    exchange(np.zeros(S_SIZE), (0.0, 0.0, 0.0, 0.0), np.zeros(P_SIZE), np.zeros((1, 6)), np.zeros((1, 3)),
+             np.zeros((1, 12)), np.zeros(I_SIZE, dtype=np.int64), np.zeros((1, ROW)), np.zeros((0, 6)),
+             np.zeros((0, 12)))

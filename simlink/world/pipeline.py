@@ -85,7 +85,6 @@ class World:
         if 1_000_000 % physics_hz or physics_hz % exchange_hz:
             raise ValueError(f"physics_hz={physics_hz} must divide 1e6 and be a multiple of exchange_hz="
                              f"{exchange_hz}")
-        ws.warm_up()
         self.params = params
         self.world = world if world is not None else WorldConfig()
         self.physics_hz = physics_hz

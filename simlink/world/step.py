@@ -18,12 +18,10 @@ acts); the rest as ``kernel.exchange`` takes them.
 from __future__ import annotations
 
 import numba
-import numpy as np
 from numba.extending import register_jitable
 
 from simlink import disturbance as dist
 from simlink.world import kernel as wk
-from sitl_common import jit
 
 for _fn in (dist.pulse_value, dist.half_sine_value, dist.one_minus_cosine_value, dist.sinusoid_value):
     register_jitable(_fn)
@@ -105,42 +103,3 @@ def step(s, p, iv, ctrl, fifo, table, rows, wind_block, hist, noise_block, env, 
 
 #: ``step`` compiled, for ``World.exchange`` (the closed loop compiles ``step`` into its own kernel instead).
 step_compiled = numba.njit(cache=True)(step)
-
-
-def warm_up() -> None:
-    """Once per process: the compiled ``step`` must be today's source (``sitl_common.jit.verify`` on a probe with
-    every branch taken: release, the compute-delay queue filling and turning over, the disturbance on and off)."""
-    wk.warm_up()
-    jit.verify(step_compiled, _probe, name="simlink.world.step")
-
-
-def _probe(fn) -> list[float]:
-    n = 2
-    s = np.linspace(-0.2, 0.3, wk.S_SIZE)
-    s[wk.S_WALK:wk.S_WALK + 12] = 0.0
-    p = np.linspace(0.1, 0.9, wk.P_SIZE)
-    p[wk.P_BOUNDS:wk.P_BOUNDS + 4] = (39.2, 1000.0, 1000.0, 1000.0)
-    p[wk.P_GRAVITY] = 9.8
-    p[wk.P_H] = 1e-3
-    p[wk.P_DROPOUT] = 0.0
-    p[wk.P_GROUND] = 0.0
-    iv = np.zeros(wk.I_SIZE, dtype=np.int64)
-    iv[wk.I_DELAY] = 1
-    iv[wk.I_COMPUTE_DELAY] = 2
-    iv[wk.I_N] = n
-    iv[wk.I_PERIOD] = 2000
-    table = np.array([(0.0, 2.0, 0.0, 0.003, 1.5, 0.0, 0.0), (1.0, 5.0, 0.001, 0.005, 2.0, 0.0, 0.0),
-                      (2.0, 0.0, 0.0, 0.004, -1.0, 0.0, 0.0), (3.0, 3.0, 0.0, 0.004, 0.7, 40.0, 0.3)])
-    table.flags.writeable = False  # as ``Disturbance.table``: the signature World.exchange compiles
-    fifo = np.zeros((2, 4))
-    rows = np.zeros((2 * n + 1, 6))
-    wind = np.linspace(3.0, 6.0, 10 * 3).reshape(10, 3)
-    hist = np.tile(s[:12], (2, 1))
-    noise = np.linspace(-1.0, 1.0, 6 * 25).reshape(6, 25)
-    env = np.zeros((n, 6))
-    out = np.zeros((n, 12))
-    got: list[float] = []
-    for k in range(4):  # release, the queue filling and turning over, the disturbance on and off
-        fn(s, p, iv, (0.3 + k, -0.1, 0.2, 0.05 * k), fifo, table, rows, wind, hist, noise, env, out)
-        got += [*s, *iv, *fifo.ravel(), *rows.ravel(), *hist.ravel(), *env.ravel(), *out.ravel()]
-    return got

@@ -164,7 +164,6 @@ def snapshot(server: LinkServer) -> tuple:
 @pytest.mark.parametrize("log", [False, True], ids=["no-log", "log"])
 @pytest.mark.parametrize("name", list(SCENARIOS))
 def test_hot_path_is_the_general_path_bit_for_bit(name: str, log: bool, monkeypatch: pytest.MonkeyPatch) -> None:
-    hotpath.verify()  # verify the real kernel before it is wrapped
     taken = []
     step = hotpath.step
 

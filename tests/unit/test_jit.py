@@ -115,17 +115,11 @@ def test_same_compares_values_exactly_with_nan_equal_to_nan() -> None:
 def _production_kernels() -> list[tuple[str, object, object]]:
     from fc import exchange as fx
     from fc.control import kernel as ck
-    from simlink.link import fastlink, hotpath
-    from simlink.world import kernel as wk
 
-    return [("fc.control.kernel", ck.tick, ck.warm_up), ("fc.exchange", fx._exchange_compiled, fx.warm_up),
-            ("simlink.world.kernel", wk.exchange, wk.warm_up),
-            ("simlink.link.fastlink", fastlink.write_datagram, fastlink.verify),
-            ("simlink.link.hotpath", hotpath.step, hotpath.verify)]
+    return [("fc.control.kernel", ck.tick, ck.warm_up), ("fc.exchange", fx._exchange_compiled, fx.warm_up)]
 
 
-@pytest.mark.parametrize("index", range(5), ids=[
-    "fc.control.kernel", "fc.exchange", "simlink.world.kernel", "simlink.link.fastlink", "simlink.link.hotpath"])
+@pytest.mark.parametrize("index", range(2), ids=["fc.control.kernel", "fc.exchange"])
 def test_each_production_kernel_is_todays_source_and_its_probe_exercises_it(
         index: int, monkeypatch: pytest.MonkeyPatch) -> None:
     """Each process's verify: today's kernel passes without recompiling; its probe, run compiled and
@@ -165,9 +159,11 @@ def _flat(x: object) -> np.ndarray:
 _WARM_UP = """
 from fc import exchange as fx
 from fc.control import kernel as ck
+from simlink import app as sim_app
 from simlink.link import fastlink, hotpath
 from simlink.world import kernel as wk
-ck.warm_up(); fx.warm_up(); wk.warm_up(); fastlink.verify(); hotpath.verify()
+from simlink.config import load_config as sim_config
+ck.warm_up(); fx.warm_up(); wk.warm_up(); sim_app.warm_up(sim_config(None))
 # production calls of two of them: the probes' signatures are the ones these use (no second signature)
 from fc.config import load_config as fc_config
 from fc.control.cascade import Cascade, Measurement, Setpoint

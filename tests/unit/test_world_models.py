@@ -11,7 +11,6 @@ from reference.sim import Simulator
 
 from simlink.disturbance import Disturbance, Pulse
 from simlink.plant import VehicleParams
-from simlink.world import kernel
 from simlink.world.actuators import Actuators
 from simlink.world.config import (
     ActuatorsConfig,
@@ -188,10 +187,6 @@ def test_mismatch_and_rotor_drag_scale_the_plant() -> None:
     _fly_open_loop(drift, 15000)  # 30 s, time constant m / K = 2 s
     assert drift.state[6] == pytest.approx(4.0, rel=1e-4)
     assert drift.state[7] == pytest.approx(0.0, abs=1e-9)
-
-
-def test_compiled_exchange_matches_its_python_source() -> None:
-    assert kernel._probe(kernel.exchange) == kernel._probe(kernel.world_exchange)
 
 
 def test_named_worlds_load_and_realistic_meets_the_issue_floor() -> None:
