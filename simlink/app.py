@@ -158,7 +158,7 @@ class LinkServer:
         """Block until any datagram with a valid MAVLink frame arrives; remember its sender."""
         rx = memoryview(self.hot.rx)
         while not self.stopping:
-            if not self._poller.wait(time.monotonic(), _IDLE_WAIT_S, 0.0, True):
+            if not self._poller.wait(time.monotonic(), _IDLE_WAIT_S, 0.0):
                 continue
             got = self.peer_socket.read_bound(rx)
             if got is None:
@@ -216,37 +216,32 @@ class LinkServer:
                     self._on_timeout(now)
                     self._deadline_s = ls.deadline
                     continue
-            read_early = 0  # 1: the reply was read before waiting for it
-            if not pending_send and early <= 0:
+            # Awaiting the reply: if fc ran as soon as the state woke it (it does when the kernel lets the woken
+            # process preempt the sender), its answer is queued already; read it without a wait (a signal's stop
+            # flag is checked above, the wake-up socket is drained by the next wait). After a miss the loop waits
+            # first for EARLY_PROBE exchanges, then tries again.
+            read_early = 0 if pending_send else int(early > 0)  # 1: the reply is read before waiting for it
+            if not pending_send and not read_early:
                 early += 1
-            elif not pending_send:
-                # Awaiting the reply: if fc ran as soon as the state woke it (it does when the kernel lets the
-                # woken process preempt the sender), its answer is queued already; read it without a wait (a
-                # signal's stop flag is checked above, the wake-up socket is drained by the next wait). After a
-                # miss the loop waits first for EARLY_PROBE exchanges, then tries again.
-                try:
+            try:
+                if read_early:
+                    try:
+                        nbytes = recv_peer(rx)
+                    except (BlockingIOError, InterruptedError):
+                        read_early = 0
+                        early = -EARLY_PROBE
+                if not read_early:
+                    if not wait_for(now, wait, spin):
+                        continue
                     nbytes = recv_peer(rx)
-                    read_early = 1
-                except (BlockingIOError, InterruptedError):
-                    early = -EARLY_PROBE
-                except ConnectionRefusedError:
-                    continue  # an ICMP for a state sent (the peer's port closed): as a lost reply
-                except OSError:
-                    r["recv_errors"] += 1
-                    continue
-            if not read_early:
-                if not wait_for(now, wait, spin, pending_send):
-                    continue
-                try:
-                    nbytes = recv_peer(rx)
-                except (BlockingIOError, InterruptedError):
-                    pending_send = drain(rx, on_datagram, pending_send)  # not the peer's socket that is readable
-                    continue
-                except ConnectionRefusedError:
-                    continue
-                except OSError:
-                    r["recv_errors"] += 1
-                    continue
+            except (BlockingIOError, InterruptedError):
+                pending_send = drain(rx, on_datagram, pending_send)  # not the peer's socket that is readable
+                continue
+            except ConnectionRefusedError:
+                continue  # an ICMP for a state sent (the peer's port closed): as a lost reply
+            except OSError:
+                r["recv_errors"] += 1
+                continue
             pending_send = on_datagram(nbytes, self.peer, pending_send, read_early)
             fair -= 1
             if not fair:

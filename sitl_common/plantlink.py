@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 from mavlean import Encoder, Frame
 from mavlean.codec import MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR, MSG_ID_ODOMETRY, UNKNOWN_COVARIANCE
@@ -44,7 +44,6 @@ HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP = 1
 HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS = 2
 HIL_SENSOR_ALL_FIELDS = 0x1FFF
 ZERO_CONTROLS_12 = (0.0,) * 12
-STANDARD_GRAVITY = 9.80665
 # A mid-latitude field (gauss) in NED; the simulated magnetometer rotates it into the body frame.
 EARTH_FIELD_NED_GAUSS = (0.21, 0.01, 0.42)
 
@@ -117,8 +116,6 @@ CONTROLS_CRC_EXTRA = _CONTROLS_LAYOUT.crc_extra
 #: Byte offsets in HIL_ACTUATOR_CONTROLS' payload: controls[0] (float32), mode (u8).
 CONTROLS_AT = 16
 CONTROLS_MODE_AT = CONTROLS_SIZE - 1
-#: ODOMETRY's payload bytes through its 13 leading floats (time_usec, x y z, q, vx vy vz, body rates).
-ODOMETRY_HEAD_BYTES = 8 + 4 * 13
 
 
 def frame_into(out, pos, pay, start, size, seq, sysid, compid, msg_id, crc_extra, crc_table, tail=0, tail_crc=None):
@@ -196,8 +193,7 @@ ODOMETRY_TAIL = struct.pack("<21f21fBBBBb", *UNKNOWN_COVARIANCE, *UNKNOWN_COVARI
                             MAV_FRAME_LOCAL_NED, 0, 0, 0)
 # A dropped measurement (the world's sensors delivered nothing new: the previous one is repeated) is flagged with
 # ODOMETRY quality -1 ("odometry has failed"); the lockstep datagram itself always goes, it is the clock.
-ODOMETRY_TAIL_DROPPED = struct.pack("<21f21fBBBBb", *UNKNOWN_COVARIANCE, *UNKNOWN_COVARIANCE, MAV_FRAME_LOCAL_NED,
-                                    MAV_FRAME_LOCAL_NED, 0, 0, -1)
+ODOMETRY_TAIL_DROPPED = ODOMETRY_TAIL[:-1] + struct.pack("<b", -1)
 
 
 def encode_state_fields(enc: Encoder, time_usec: int, f: tuple[float, ...], dropped: bool = False) -> bytes:
@@ -227,13 +223,9 @@ def encode_state(
 
 
 def decode_state(frame: Frame) -> PlantState:
-    """An ODOMETRY frame (decoded by ``mavlean.Parser``) -> the paper-frame state."""
-    return state_from_odometry(frame.fields)
-
-
-def state_from_odometry(f: Any) -> PlantState:
-    """ODOMETRY's fields (``Frame.fields``) -> the paper-frame state (raises as ``frames.paper_state_from_ned``
-    does on a degenerate quaternion or values beyond float range)."""
+    """An ODOMETRY frame (decoded by ``mavlean.Parser``) -> the paper-frame state (raises as
+    ``frames.paper_state_from_ned`` does on a degenerate quaternion or values beyond float range)."""
+    f = frame.fields
     pos, vel, att, euler_rates = frames.paper_state_from_ned(f.x, f.y, f.z, f.q, f.vx, f.vy, f.vz, f.rollspeed,
                                                              f.pitchspeed, f.yawspeed)
     return tuple.__new__(PlantState, (f.time_usec, pos, vel, att, euler_rates))
@@ -291,12 +283,8 @@ class GpsReport(NamedTuple):
     satellites_visible: int
 
 
-def _i16(x: float) -> int:
-    return max(-32767, min(32767, round(x)))
-
-
-def _i32(x: float) -> int:
-    return max(-2147483647, min(2147483647, round(x)))
+def _clamped(x: float, limit: int) -> int:
+    return max(-limit, min(limit, round(x)))
 
 
 def encode_gps(enc: Encoder, *, time_usec: int, fix_type: int, lat_deg: float, lon_deg: float, alt_m: float,
@@ -306,8 +294,8 @@ def encode_gps(enc: Encoder, *, time_usec: int, fix_type: int, lat_deg: float, l
     vel = min(0xFFFE, round(math.hypot(vn, ve)))
     return enc.encode_payload(ID_GPS, _HIL_GPS.pack_fields(
         time_usec=time_usec, fix_type=fix_type, lat=round(lat_deg * 1e7), lon=round(lon_deg * 1e7),
-        alt=_i32(alt_m * 1000.0), eph=eph_cm, epv=epv_cm, vel=vel, vn=_i16(vn), ve=_i16(ve), vd=_i16(vd),
-        cog=cog_cdeg, satellites_visible=satellites, id=0, yaw=0))
+        alt=_clamped(alt_m * 1000.0, 2147483647), eph=eph_cm, epv=epv_cm, vel=vel, vn=_clamped(vn, 32767),
+        ve=_clamped(ve, 32767), vd=_clamped(vd, 32767), cog=cog_cdeg, satellites_visible=satellites, id=0, yaw=0))
 
 
 def decode_gps(frame: Frame) -> GpsReport:

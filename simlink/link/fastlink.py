@@ -29,8 +29,6 @@ from simlink.world.kernel import S_APPLIED, S_MEAS, S_X
 from sitl_common import frames, plantlink
 from sitl_common.mcaplog import RecordFormat
 
-SENSOR_CRC_EXTRA = plantlink.SENSOR_CRC_EXTRA
-ODOMETRY_CRC_EXTRA = plantlink.ODOMETRY_CRC_EXTRA
 _CRC = np.array(CRC_TABLE, dtype=np.uint16)
 # ODOMETRY after its 13 floats (byte 60 on): the two covariances and the frame bytes, constant but for quality.
 _TAIL = np.frombuffer(plantlink.ODOMETRY_TAIL, dtype=np.uint8).copy()
@@ -39,7 +37,7 @@ _TAIL_DROPPED = np.frombuffer(plantlink.ODOMETRY_TAIL_DROPPED, dtype=np.uint8).c
 # zero) and ODOMETRY's crc_extra, as one map of the CRC of the frame's bytes before it (``plantlink.frame_into``).
 _TAILS_SENT = tuple(t.rstrip(b"\0") for t in (plantlink.ODOMETRY_TAIL, plantlink.ODOMETRY_TAIL_DROPPED))
 _TAIL_SENT = np.array([len(t) for t in _TAILS_SENT], dtype=np.int64)
-_TAIL_CRC = np.array([tail_map(t, ODOMETRY_CRC_EXTRA) for t in _TAILS_SENT], dtype=np.uint16)
+_TAIL_CRC = np.array([tail_map(t, plantlink.ODOMETRY_CRC_EXTRA) for t in _TAILS_SENT], dtype=np.uint16)
 _FLT_MAX = float(np.finfo(np.float32).max)
 #: What ``struct`` says packing a finite value beyond float32 (the state datagram's -1): the sender raises it.
 OVERFLOW = "float too large to pack with f format"
@@ -121,9 +119,9 @@ def write_datagram(out, f32, pay, s, dist, wind, damping, gravity, supported, dr
     if not ok:
         return -1
     n = plantlink.frame_into(out, 0, pay, 0, plantlink.SENSOR_SIZE, seq, sysid, compid, plantlink.ID_SENSOR,
-                             SENSOR_CRC_EXTRA, _CRC)
+                             plantlink.SENSOR_CRC_EXTRA, _CRC)
     return plantlink.frame_into(out, n, pay, _ODO_OFF, plantlink.ODOMETRY_SIZE, (seq + 1) & 0xFF, sysid, compid,
-                                plantlink.ID_STATE, ODOMETRY_CRC_EXTRA, _CRC, _TAIL_SENT[1 if dropped else 0],
+                                plantlink.ID_STATE, plantlink.ODOMETRY_CRC_EXTRA, _CRC, _TAIL_SENT[1 if dropped else 0],
                                 _TAIL_CRC[1 if dropped else 0])
 
 
@@ -150,13 +148,9 @@ STATE_FORMAT = RecordFormat(
 #: The record's values after its four leading integers: the body (``state .. dropped``, 42 float64).
 RECORD_HEAD = STATE_FORMAT.offset("state")
 RECORD_BODY = STATE_FORMAT.width - RECORD_HEAD
-_R_STATE = STATE_FORMAT.offset("state") - RECORD_HEAD
-_R_D = STATE_FORMAT.offset("d") - RECORD_HEAD
-_R_CONTROLS = STATE_FORMAT.offset("controls") - RECORD_HEAD
-_R_APPLIED = STATE_FORMAT.offset("applied") - RECORD_HEAD
-_R_MEAS = STATE_FORMAT.offset("meas") - RECORD_HEAD
-_R_WIND = STATE_FORMAT.offset("wind") - RECORD_HEAD
-_R_DROPPED = STATE_FORMAT.offset("dropped") - RECORD_HEAD
+_R_STATE, _R_D, _R_CONTROLS, _R_APPLIED, _R_MEAS, _R_WIND, _R_DROPPED = (
+    STATE_FORMAT.offset(name) - RECORD_HEAD
+    for name in ("state", "d", "controls", "applied", "meas", "wind", "dropped"))
 
 
 @numba.njit(cache=True)
@@ -175,17 +169,12 @@ def record_after(rec, s, d, c0, c1, c2, c3, released):
     """The record body's injected disturbance, controls received and inputs applied (zeros unless released)."""
     for i in range(6):
         rec[_R_D + i] = d[i]
-    rec[_R_CONTROLS] = c0
-    rec[_R_CONTROLS + 1] = c1
-    rec[_R_CONTROLS + 2] = c2
-    rec[_R_CONTROLS + 3] = c3
+    c = (c0, c1, c2, c3)
     for i in range(4):
+        rec[_R_CONTROLS + i] = c[i]
         rec[_R_APPLIED + i] = s[S_APPLIED + i] if released else 0.0
 
 
-_CONTROLS_ID0, _CONTROLS_ID1, _CONTROLS_ID2 = plantlink.CONTROLS_ID0, plantlink.CONTROLS_ID1, plantlink.CONTROLS_ID2
-_CONTROLS_EXTRA = plantlink.CONTROLS_CRC_EXTRA
-_CONTROLS_SIZE = plantlink.CONTROLS_SIZE
 _MODE_AT = 10 + plantlink.CONTROLS_MODE_AT  # the mode byte in the frame
 _ARMED = plantlink.MAV_MODE_FLAG_SAFETY_ARMED
 
@@ -198,13 +187,13 @@ def controls_frame(data, n, scratch, head):
     zeros). Returns ``(ok, time_usec, c0, c1, c2, c3, armed)``; ``ok`` False: anything else (the rest is then
     zeros). ``scratch``: a float32 array of at least 8 (the payload's head is copied there to read its floats),
     ``head`` the same memory as bytes."""
-    if (n < 12 or data[0] != 0xFD or data[2] != 0 or data[7] != _CONTROLS_ID0 or data[8] != _CONTROLS_ID1
-            or data[9] != _CONTROLS_ID2):
+    if (n < 12 or data[0] != 0xFD or data[2] != 0 or data[7] != plantlink.CONTROLS_ID0
+            or data[8] != plantlink.CONTROLS_ID1 or data[9] != plantlink.CONTROLS_ID2):
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
     plen = np.int64(data[1])
-    if plen > _CONTROLS_SIZE or n != 12 + plen:
+    if plen > plantlink.CONTROLS_SIZE or n != 12 + plen:
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
-    crc = frame_crc(data, 1, 10 + plen, _CONTROLS_EXTRA, _CRC)
+    crc = frame_crc(data, 1, 10 + plen, plantlink.CONTROLS_CRC_EXTRA, _CRC)
     if crc != np.int64(data[10 + plen]) | (np.int64(data[11 + plen]) << 8):
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
     t_us = np.uint64(0)  # time_usec, flags, controls[0..3] (the first 32 payload bytes, zero padded) to head
@@ -212,7 +201,7 @@ def controls_frame(data, n, scratch, head):
         head[k] = data[10 + k] if k < plen else 0
     for k in range(8):
         t_us |= np.uint64(head[k]) << np.uint64(8 * k)
-    mode = data[_MODE_AT] if plen == _CONTROLS_SIZE else 0
+    mode = data[_MODE_AT] if plen == plantlink.CONTROLS_SIZE else 0
     return (True, t_us, np.float64(scratch[4]), np.float64(scratch[5]), np.float64(scratch[6]),
             np.float64(scratch[7]), (mode & _ARMED) != 0)
 

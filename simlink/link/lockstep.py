@@ -96,11 +96,9 @@ def sent_state(r, now: float) -> float:
     r["resent"] = False
     interval = r["rto_s"]
     r["interval_s"] = interval
-    resend = now + interval
-    r["resend_at_s"] = resend
-    lost = now + r["peer_timeout_s"]
-    r["lost_at_s"] = lost
-    return resend if r["peer_lost"] or resend <= lost else lost
+    r["resend_at_s"] = now + interval
+    r["lost_at_s"] = now + r["peer_timeout_s"]
+    return deadline(r)
 
 
 @register_jitable
@@ -201,16 +199,11 @@ class Lockstep:
         r["resend_at_s"] = math.inf
         r["lost_at_s"] = math.inf
 
-    period_us = field("period_us")
     t_us = field("t_us")
     awaiting = field("awaiting")
     peer_lost = field("peer_lost")
     exchanges = field("exchanges")
     resends = field("resends")
-    resend_timeout_s = field("resend_timeout_s")
-    resend_timeout_min_s = field("resend_timeout_min_s")
-    backoff_max_s = field("backoff_max_s")
-    peer_timeout_s = field("peer_timeout_s")
     rto_s = field("rto_s")
     rttvar_s = field("rttvar_s")
 
@@ -248,13 +241,13 @@ class Lockstep:
         if time_usec == t and r["awaiting"]:
             return self.accept(now)
         if time_usec == t - int(r["period_us"]) and r["exchanges"]:
-            kind = "duplicate"
+            kind = Reply.DUPLICATE
         elif time_usec < t:
-            kind = "stale"
+            kind = Reply.STALE
         else:
-            kind = "future"
-        r[kind] += 1
-        return _KINDS[kind]
+            kind = Reply.FUTURE
+        r[kind.name.lower()] += 1
+        return kind
 
     def accept(self, now: float | None = None) -> Reply:
         """The reply for the awaited state ``t_us`` (the caller checked its time and ``awaiting``): what
@@ -288,9 +281,6 @@ class Lockstep:
             r["resend_at_s"] = now + interval
             action |= Timeout.RESEND
         return action
-
-
-_KINDS = {"duplicate": Reply.DUPLICATE, "stale": Reply.STALE, "future": Reply.FUTURE}
 
 
 class Pacer:

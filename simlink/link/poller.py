@@ -1,10 +1,10 @@
 """Waiting for the plant link's socket: a datagram, a timeout or a signal, whichever comes first.
 
-A signal wakes the wait at once through a wake-up socket pair (``signal.set_wakeup_fd(wakeup_fd)``). A short wait
-(a pacing delay, an adaptive resend deadline under 2 ms) is a ``select`` (sub-millisecond resolution), a longer
-one a ``poll`` (cheaper; rounds its timeout up to whole milliseconds). Faster than real time the caller may ask
-for a bounded busy-poll first (``spin_s``), yielding the core to anything runnable: a reply usually comes within
-tens of microseconds, well below the wake-up latency of a blocking wait.
+A signal wakes the wait at once through a wake-up socket pair (``signal.set_wakeup_fd(wakeup_fd)``). Every wait is
+a ``select`` (microsecond resolution: a pacing delay or an adaptive resend deadline of a fraction of a
+millisecond is kept, where ``poll`` / ``epoll`` would round it up to whole milliseconds). Faster than real time
+the caller may ask for a bounded busy-poll first (``spin_s``), yielding the core to anything runnable: a reply
+usually comes within tens of microseconds, well below the wake-up latency of a blocking wait.
 """
 
 from __future__ import annotations
@@ -14,14 +14,11 @@ import select
 import socket
 import time
 
-#: Waits shorter than this take select (poll would round them up to whole milliseconds).
-FINE_S = 0.002
-
 
 class Poller:
     """Waits on the link's sockets (one, and the peer's own once ``watch`` added it) and a wake-up socket pair."""
 
-    __slots__ = ("_fds", "_poll", "_wake_fd", "_wake_r", "_wake_w")
+    __slots__ = ("_fds", "_wake_fd", "_wake_r", "_wake_w")
 
     def __init__(self, sock: socket.socket) -> None:
         self._wake_r, self._wake_w = socket.socketpair()
@@ -29,14 +26,10 @@ class Poller:
         self._wake_w.setblocking(False)
         self._wake_fd = self._wake_r.fileno()
         self._fds = [sock.fileno(), self._wake_fd]
-        self._poll = select.poll()
-        for fd in self._fds:
-            self._poll.register(fd, select.POLLIN)
 
     def watch(self, sock: socket.socket) -> None:
         """Wait on ``sock`` too."""
         self._fds.insert(0, sock.fileno())
-        self._poll.register(sock.fileno(), select.POLLIN)
 
     @property
     def wakeup_fd(self) -> int:
@@ -48,38 +41,30 @@ class Poller:
         self._wake_r.close()
         self._wake_w.close()
 
-    def wait(self, now: float, wait_s: float, spin_s: float, fine: bool) -> bool:
-        """Wait from wall time ``now`` up to ``wait_s`` seconds (busy-polling the first ``spin_s`` of them; ``fine``:
-        to the microsecond whatever the length, a pacing wait). True: a socket is readable; False: the time
-        is up, or a signal came (the wake-up socket drained: the caller checks why)."""
-        events = None
+    def wait(self, now: float, wait_s: float, spin_s: float) -> bool:
+        """Wait from wall time ``now`` up to ``wait_s`` (> 0) seconds, busy-polling the first ``spin_s`` of them.
+        True: a socket is readable; False: the time is up, or a signal came (the wake-up socket drained: the
+        caller checks why)."""
+        fds, select_ = self._fds, select.select
+        ready = None
         if spin_s > 0.0:
             end = now + min(spin_s, wait_s)
-            poll = self._poll.poll
             monotonic = time.monotonic
-            events = poll(0)
-            while not events and monotonic() < end:
+            ready = select_(fds, [], [], 0.0)[0]
+            while not ready and monotonic() < end:
                 os.sched_yield()
-                events = poll(0)
-            if not events:
+                ready = select_(fds, [], [], 0.0)[0]
+            if not ready:
                 wait_s = now + wait_s - monotonic()
                 if wait_s <= 0.0:
                     return False
-        if not events:
-            if fine or wait_s < FINE_S:
-                ready = select.select(self._fds, [], [], wait_s)[0]
-                if not ready:
-                    return False
-                if self._wake_fd not in ready:
-                    return True
-                self.drain()
+        if not ready:
+            ready = select_(fds, [], [], wait_s)[0]
+            if not ready:
                 return False
-            events = self._poll.poll(wait_s * 1e3)
-            if not events:
-                return False
-        if (len(events) == 1 and events[0][0] != self._wake_fd) or all(fd != self._wake_fd for fd, _ in events):
+        if self._wake_fd not in ready:
             return True
-        self.drain()  # the wake-up socket is ready
+        self.drain()
         return False
 
     def drain(self) -> None:

@@ -38,7 +38,7 @@ def _settle(sock: socket.socket, poller: Poller | None = None) -> None:
     """Wait (bounded) until ``sock`` has a datagram queued: loopback delivery is immediate, this only guards it."""
     p = poller or Poller(sock)
     try:
-        assert p.wait(time.monotonic(), 2.0, 0.0, False)
+        assert p.wait(time.monotonic(), 2.0, 0.0)
     finally:
         if poller is None:
             p.close()
@@ -103,11 +103,11 @@ def test_the_poller_wakes_for_either_socket_and_both_at_once(link) -> None:
     poller = Poller(bound)
     poller.watch(peer.sock)
     try:
-        for fine in (False, True):
-            assert not poller.wait(time.monotonic(), 0.001, 0.0, fine)
+        for _ in range(2):
+            assert not poller.wait(time.monotonic(), 0.001, 0.0)
             other.sendto(b"a", here)
             fc.sendto(b"b", here)
-            assert poller.wait(time.monotonic(), 2.0, 0.0, fine)  # two sockets ready: still a datagram
+            assert poller.wait(time.monotonic(), 2.0, 0.0)  # two sockets ready: still a datagram
             assert peer.sock.recv(8) == b"b" and bound.recv(8) == b"a"
     finally:
         poller.close()

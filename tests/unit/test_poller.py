@@ -25,38 +25,37 @@ def pair():
     tx.close()
 
 
-@pytest.mark.parametrize("fine", [False, True], ids=["poll", "select"])
-def test_a_queued_datagram_ends_the_wait_at_once(pair, fine: bool) -> None:
+def test_a_queued_datagram_ends_the_wait_at_once(pair) -> None:
     rx, tx, poller = pair
     tx.sendto(b"x", rx.getsockname())
     t0 = time.monotonic()
-    assert poller.wait(t0, 5.0, 0.0, fine)
+    assert poller.wait(t0, 5.0, 0.0)
     assert time.monotonic() - t0 < 1.0
     assert rx.recv(16) == b"x"
 
 
-@pytest.mark.parametrize(("wait_s", "fine"), [(0.0005, False), (0.003, False), (0.003, True)])
-def test_without_a_datagram_the_wait_lasts_its_timeout(pair, wait_s: float, fine: bool) -> None:
+@pytest.mark.parametrize("wait_s", [0.0005, 0.003])
+def test_without_a_datagram_the_wait_lasts_its_timeout(pair, wait_s: float) -> None:
     _, _, poller = pair
     t0 = time.monotonic()
-    assert not poller.wait(t0, wait_s, 0.0, fine)
+    assert not poller.wait(t0, wait_s, 0.0)
     elapsed = time.monotonic() - t0
-    assert elapsed >= wait_s  # never early (poll rounds its timeout up to whole milliseconds, select does not)
+    assert elapsed >= wait_s  # never early
     assert elapsed < wait_s + 0.5  # and it ends (the bound is the loaded host's scheduling slack)
 
 
 def test_a_busy_poll_sees_a_datagram_sent_during_it(pair) -> None:
     rx, tx, poller = pair
     tx.sendto(b"y", rx.getsockname())
-    assert poller.wait(time.monotonic(), 0.5, 0.01, False)
+    assert poller.wait(time.monotonic(), 0.5, 0.01)
 
 
 def test_the_wake_up_byte_ends_the_wait_and_is_drained(pair) -> None:
     _, _, poller = pair
     os.write(poller.wakeup_fd, b"\x02")  # what signal.set_wakeup_fd writes on a signal
     t0 = time.monotonic()
-    assert not poller.wait(t0, 5.0, 0.0, False)
+    assert not poller.wait(t0, 5.0, 0.0)
     assert time.monotonic() - t0 < 1.0
     t1 = time.monotonic()
-    assert not poller.wait(t1, 0.01, 0.0, False)  # drained: the next wait lasts its timeout
+    assert not poller.wait(t1, 0.01, 0.0)  # drained: the next wait lasts its timeout
     assert time.monotonic() - t1 >= 0.01
