@@ -18,6 +18,7 @@ without the general parser's scan (anything else goes to the parser).
 from __future__ import annotations
 
 import math
+import struct
 
 import numba
 import numpy as np
@@ -33,6 +34,8 @@ _CRC = np.array(CRC_TABLE, dtype=np.uint16)
 # ODOMETRY after its 13 floats (byte 60 on): the two covariances and the frame bytes, constant but for quality.
 _TAIL = np.frombuffer(plantlink.ODOMETRY_TAIL, dtype=np.uint8).copy()
 _TAIL_DROPPED = np.frombuffer(plantlink.ODOMETRY_TAIL_DROPPED, dtype=np.uint8).copy()
+# HIL_SENSOR after its 13 floats (byte 60 on): fields_updated (every field) and id 0.
+_SENSOR_TAIL = np.frombuffer(struct.pack("<IB", plantlink.HIL_SENSOR_ALL_FIELDS, 0), dtype=np.uint8).copy()
 # The CRC over the tail as sent (MAVLink 2 truncation drops its trailing zeros; the frame bytes before them are not
 # zero) and ODOMETRY's crc_extra, as one map of the CRC of the frame's bytes before it (``plantlink.frame_into``).
 _TAILS_SENT = tuple(t.rstrip(b"\0") for t in (plantlink.ODOMETRY_TAIL, plantlink.ODOMETRY_TAIL_DROPPED))
@@ -103,19 +106,13 @@ def write_datagram(out, f32, pay, s, dist, wind, damping, gravity, supported, dr
     f32[12] = 0.0
     ok &= _f32(f32, 13, f[10])
     f32[14] = 15.0
-    fields = plantlink.HIL_SENSOR_ALL_FIELDS
-    pay[60] = fields & 0xFF
-    pay[61] = (fields >> 8) & 0xFF
-    pay[62] = (fields >> 16) & 0xFF
-    pay[63] = (fields >> 24) & 0xFF
-    pay[64] = 0
+    pay[60:65] = _SENSOR_TAIL
     # ODOMETRY: time_usec, 13 floats (x y z, q, vx vy vz, body rates), then the constant tail.
     _put_u64(pay, _ODO_OFF, t_us)
     for i in range(13):
         ok &= _f32(f32, 19 + i, f[11 + i])
     tail = _TAIL_DROPPED if dropped else _TAIL
-    for k in range(tail.shape[0]):
-        pay[_ODO_OFF + 60 + k] = tail[k]
+    pay[_ODO_OFF + 60:_ODO_OFF + 60 + tail.shape[0]] = tail
     if not ok:
         return -1
     n = plantlink.frame_into(out, 0, pay, 0, plantlink.SENSOR_SIZE, seq, sysid, compid, plantlink.ID_SENSOR,
@@ -146,16 +143,20 @@ STATE_FORMAT = RecordFormat(
     encoding="cdr",  # binary records (sitl_common.mcaplog: ros2msg schema, CDR messages, the exact doubles)
 )
 #: The record's values after its four leading integers: the body (``state .. dropped``, 42 float64).
-RECORD_HEAD = STATE_FORMAT.offset("state")
-RECORD_BODY = STATE_FORMAT.width - RECORD_HEAD
-_R_STATE, _R_D, _R_CONTROLS, _R_APPLIED, _R_MEAS, _R_WIND, _R_DROPPED = (
-    STATE_FORMAT.offset(name) - RECORD_HEAD
-    for name in ("state", "d", "controls", "applied", "meas", "wind", "dropped"))
+RECORD_BODY = STATE_FORMAT.width - STATE_FORMAT.offset("state")
+_R_T, _R_CASE_T, _R_RELEASED, _R_LANDED, _R_STATE, _R_D, _R_CONTROLS, _R_APPLIED, _R_MEAS, _R_WIND, _R_DROPPED = (
+    STATE_FORMAT.offset(name) for name in ("t_us", "case_t_us", "released", "landed", "state", "d", "controls",
+                                           "applied", "meas", "wind", "dropped"))
 
 
 @numba.njit(cache=True)
-def record_before(rec, s, wind, dropped):
-    """The record body's true state, measurement, wind and dropped flag: the instant the exchange starts from."""
+def record_before(rec, t_us, case_t_us, released, landed, s, wind, dropped):
+    """The record's head (state ``t_us``, the world's case time, released over this exchange, landed) and its
+    true state, measurement, wind and dropped flag: the instant the exchange starts from."""
+    rec[_R_T] = t_us
+    rec[_R_CASE_T] = case_t_us
+    rec[_R_RELEASED] = 1.0 if released else 0.0
+    rec[_R_LANDED] = 1.0 if landed else 0.0
     for i in range(12):
         rec[_R_STATE + i] = s[S_X + i]
         rec[_R_MEAS + i] = s[S_MEAS + i]
@@ -166,7 +167,7 @@ def record_before(rec, s, wind, dropped):
 
 @numba.njit(cache=True)
 def record_after(rec, s, d, c0, c1, c2, c3, released):
-    """The record body's injected disturbance, controls received and inputs applied (zeros unless released)."""
+    """The record's injected disturbance, controls received and inputs applied (zeros unless released)."""
     for i in range(6):
         rec[_R_D + i] = d[i]
     c = (c0, c1, c2, c3)

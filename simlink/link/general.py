@@ -21,7 +21,7 @@ from mavlean import Parser
 from simlink.link import fastlink
 from simlink.link.events import Events
 from simlink.link.fastlink import record_after, record_before, write_datagram
-from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, HotPath, put_state_record
+from simlink.link.hotpath import HotPath, put_state_record, rare_events
 from simlink.world.pipeline import World
 from sitl_common import failures, plantlink
 
@@ -105,31 +105,22 @@ class GeneralPath:
         if self.logging:
             # The record (fastlink.STATE_FORMAT) from the world's arrays: the instant the exchange starts from,
             # then what it applied.
-            head = (t_us, sim.t_us, sim.released or armed, landed)  # released over this exchange
-            body = self.hot.body
+            released = sim.released or armed  # over this exchange
+            values = self.hot.values
             s, _dist, wind = sim.sensor_inputs()
-            record_before(body, s, wind, sim.dropped)
+            record_before(values, t_us, sim.t_us, released, landed, s, wind, sim.dropped)
             # The injected disturbance at this instant as the exchange samples it (its first physics step's row,
             # what the in-process runner records there; the one ``sensor_inputs()`` gives is the previous
             # exchange's end, zero at an onset that exchange did not reach).
             env = self._env_rows
             env[0] = 0.0
             sim.exchange(controls, armed, env=env)
-            record_after(body, s, env[0], *controls, head[2])
-            self.hot.values[:fastlink.RECORD_HEAD] = head
+            record_after(values, s, env[0], *controls, released)
             code |= put_state_record(self.hot.arena, self.hot.r, t_us)
         else:
             sim.exchange(controls, armed)
-        if sim.landed != landed:
-            code |= LANDED_CHANGED
         t_next = t_us + sim.period_us
-        code |= self.encode(t_next)
-        r = self.hot.r
-        if t_next >= r["gps_due_us"]:
-            code |= GPS_DUE
-        if r["t_us"] >= r["duration_us"]:
-            code |= DONE
-        return code
+        return code | self.encode(t_next) | rare_events(self.hot.r, sim.landed != landed, t_next)
 
     def encode(self, t_us: int) -> int:
         """The state datagram for ``t_us`` into ``hot.out`` (compiled: ``fastlink.write_datagram``), numbered from the

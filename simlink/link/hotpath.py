@@ -93,8 +93,6 @@ NEVER_US = 1 << 62
 RX_BYTES = 65536
 #: The /sim/state record (``fastlink.STATE_FORMAT``): the four leading integers (as float64) and the body.
 RECORD_VALUES = fastlink.STATE_FORMAT.width
-_V_T, _V_CASE_T, _V_RELEASED, _V_LANDED = (fastlink.STATE_FORMAT.offset(name)
-                                           for name in ("t_us", "case_t_us", "released", "landed"))
 RECORD_BYTES = RECORD_HEAD_BYTES + RECORD_VALUES * 8
 #: The log area: records for one hand-off of the log writer's buffer.
 LOG_BYTES = 128 * 1024
@@ -120,6 +118,18 @@ def put_state_record(arena, r, t_us):
     pos += RECORD_VALUES * 8
     r["log_fill"] = pos
     return LOG_FULL if pos + RECORD_BYTES > r["log_cap"] else 0
+
+
+@register_jitable
+def rare_events(r, landed_changed, t_next_us):
+    """The flags of the rare events of an exchange whose next state is ``t_next_us`` (the link record ``r`` after
+    its accept; ``landed_changed``: the exchange changed the ground contact)."""
+    code = LANDED_CHANGED if landed_changed else 0
+    if t_next_us >= r["gps_due_us"]:
+        code |= GPS_DUE
+    if r["t_us"] >= r["duration_us"]:
+        code |= DONE
+    return code
 
 
 @numba.njit(cache=True)
@@ -161,20 +171,16 @@ def step(arena, nbytes, now, early):
         return GENERAL, 0.0
     wind_block = wk.grid(v[r["at_wind"]:r["at_noise"]], iv[wk.I_WIND] + iv[wk.I_WIND_LEFT] + 1, 3)
     period = r["period_us"]
-    values = v[0:RECORD_VALUES]
-    rec = values[fastlink.RECORD_HEAD:]
+    rec = v[0:RECORD_VALUES]
     zd, sc, hi, size = wk.arena_offsets(n, iv[wk.I_R])
     s = f[wk.F_S:wk.F_S + wk.S_SIZE]
     p = f[wk.F_P:wk.F_P + wk.P_SIZE]
     zero = wk.grid(f[zd:sc], 2 * n + 1, 6)
     log = r["log"]
     landed0 = iv[wk.I_LANDED]
-    if log:  # the record's head (the instant the exchange starts from) and body before the exchange
-        values[_V_T] = t_us
-        values[_V_CASE_T] = iv[wk.I_T]
-        values[_V_RELEASED] = 1.0 if released else 0.0
-        values[_V_LANDED] = 1.0 if landed0 != 0 else 0.0
-        record_before(rec, s, wind_block[iv[wk.I_WIND]], iv[wk.I_DROPPED] != 0)
+    if log:  # the record's head and body before the exchange
+        record_before(rec, t_us, iv[wk.I_T], released, landed0 != 0, s, wind_block[iv[wk.I_WIND]],
+                      iv[wk.I_DROPPED] != 0)
     if released:
         if iv[wk.I_TURBULENT] != 0:
             iv[wk.I_WIND_LEFT] -= n
@@ -191,9 +197,8 @@ def step(arena, nbytes, now, early):
     m = write_datagram(arena[_A_OUT:_A_OUT_END], f32, arena[_A_F32:_A_LOG], s, zero[2 * n], wind_block[iv[wk.I_WIND]],
                        p[wk.P_DAMPING:wk.P_DAMPING + 6], p[wk.P_GRAVITY], (not released) or landed != 0,
                        iv[wk.I_DROPPED] != 0, t_next, seq, r["system_id"], r["component_id"])
-    code = 0
+    code = max(m, 0)
     if m > 0:
-        code = m
         r["seq"] = (seq + 2) & 0xFF
     r["heard_s"] = now
     r["early_reads"] += early
@@ -202,13 +207,7 @@ def step(arena, nbytes, now, early):
     deadline = np.nan if r["paced"] else lockstep.sent_state(r, now)
     if log:
         code |= put_state_record(arena, r, t_us)
-    if landed != landed0:
-        code |= LANDED_CHANGED
-    if t_next >= r["gps_due_us"]:
-        code |= GPS_DUE
-    if r["t_us"] >= r["duration_us"]:
-        code |= DONE
-    return code, deadline
+    return code | rare_events(r, landed != landed0, t_next), deadline
 
 
 class HotPath:
@@ -216,9 +215,9 @@ class HotPath:
     buffer (:attr:`arena`, ``World.memory``: what ``step`` takes, the World's arrays after them): :attr:`rx`
     (receive), :attr:`out` (the state datagram; :attr:`scratch` its float32 payloads, :attr:`scratch_bytes` as
     bytes), :attr:`values` (the
-    /sim/state record; :attr:`body` its body), :attr:`log_area` (records packed for the log writer)."""
+    /sim/state record), :attr:`log_area` (records packed for the log writer)."""
 
-    __slots__ = ("arena", "body", "log_area", "out", "r", "rx", "scratch", "scratch_bytes", "state", "values")
+    __slots__ = ("arena", "log_area", "out", "r", "rx", "scratch", "scratch_bytes", "state", "values")
 
     def __init__(self, *, world: World, period_us: int, system_id: int, component_id: int,
                  log_channel: int | None = None, log_cap: int = LOG_BYTES) -> None:
@@ -250,7 +249,6 @@ class HotPath:
         self.scratch = arena[_A_F32:_A_LOG].view(np.float32)
         self.scratch_bytes = arena[_A_F32:_A_LOG]
         self.values = arena[_A_VALUES:_A_VALUES + RECORD_VALUES * 8].view(np.float64)
-        self.body = self.values[fastlink.RECORD_HEAD:]
         self.log_area = arena[_A_LOG:_A_LOG + LOG_BYTES]
 
     def take_log(self) -> memoryview | None:

@@ -306,11 +306,8 @@ class Pacer:
         if self._inv == 0.0:
             return 0.0
         offset = t_us * self._inv
-        if self._anchor_s is None:
+        anchor = self._anchor_s
+        if anchor is None or anchor + offset - now < -self.max_lag_s:
             self._anchor_s = now - offset
             return 0.0
-        wait = self._anchor_s + offset - now
-        if wait < -self.max_lag_s:
-            self._anchor_s = now - offset
-            return 0.0
-        return wait
+        return anchor + offset - now
