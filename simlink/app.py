@@ -163,14 +163,13 @@ class LinkServer:
             if got is None:
                 continue
             nbytes, addr = got
-            if self.parser.feed(rx[:nbytes].tobytes()):
+            if self.general.frames(rx[:nbytes].tobytes()) is not None:  # (else counted in bad_datagrams)
                 self.peer = addr
                 self.peer_socket.connect(addr)
                 self._poller.watch(self.peer_socket.sock)
                 self.lockstep.heard(time.monotonic())
                 self._event("peer", f"flight controller at {_fmt_addr(addr)}")
                 return True
-            self._r["bad_datagrams"] += 1
         return False
 
     def _serve(self) -> None:

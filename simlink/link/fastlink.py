@@ -51,9 +51,9 @@ _ODO_OFF = (plantlink.SENSOR_SIZE + 3) // 4 * 4
 SCRATCH_F32 = (_ODO_OFF + plantlink.ODOMETRY_SIZE + 3) // 4
 
 
-for _fn in (frame_crc, plantlink.frame_into, plantlink.state_fields, frames.wrap_pi, frames.yaw_enu_to_ned,
-            frames.euler_enu_to_ned, frames.quat_from_euler, frames.enu_to_ned, frames.ned_to_enu, frames.flu_to_frd,
-            frames.body_rates_flu, frames.rotate_world_to_body):
+for _fn in (frame_crc, plantlink.frame_into, plantlink.state_fields, plantlink.controls_rotors, frames.wrap_pi,
+            frames.yaw_enu_to_ned, frames.euler_enu_to_ned, frames.quat_from_euler, frames.enu_to_ned,
+            frames.ned_to_enu, frames.flu_to_frd, frames.body_rates_flu, frames.rotate_world_to_body):
     register_jitable(_fn)  # plain Python from Python, one implementation each; compiled into the kernels below
 
 

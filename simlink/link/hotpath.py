@@ -154,8 +154,7 @@ def step(arena, nbytes, now, early):
     iv = arena[at_iv:at_iv + wk.I_SIZE * 8].view(np.int64)
     v = arena[_A_VALUES:at_iv].view(np.float64)  # the record's values, then the World's float arrays
     f = v[r["at_f"]:r["at_wind"]]
-    rotors = rx[1] > 8 and (rx[18] & plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS) != 0
-    if rotors != (f[wk.F_P + wk.P_ROTORS] != 0.0):
+    if plantlink.controls_rotors(rx) != (f[wk.F_P + wk.P_ROTORS] != 0.0):
         return GENERAL, 0.0  # controls for the other vehicle model: the general path refuses them
     released = iv[wk.I_RELEASED] != 0
     n = iv[wk.I_N]

@@ -216,8 +216,7 @@ class Lockstep:
     @property
     def counts(self) -> dict[Reply, int]:
         """The replies classified and ignored, by kind."""
-        r = self._r
-        return {Reply.DUPLICATE: int(r["duplicate"]), Reply.STALE: int(r["stale"]), Reply.FUTURE: int(r["future"])}
+        return {kind: int(self._r[kind.name.lower()]) for kind in (Reply.DUPLICATE, Reply.STALE, Reply.FUTURE)}
 
     @property
     def deadline(self) -> float:
@@ -238,22 +237,16 @@ class Lockstep:
         (wall s): the round trip of a state sent once is a sample of the resend timeout's estimate."""
         r = self._r
         t = int(r["t_us"])
-        if time_usec == t and r["awaiting"]:
-            return self.accept(now)
+        if time_usec == t and r["awaiting"]:  # the awaited reply: ``accept``, what the compiled exchange runs
+            return Reply.ACCEPT_RECOVERED if accept(r, math.nan if now is None else now) else Reply.ACCEPT
         if time_usec == t - int(r["period_us"]) and r["exchanges"]:
             kind = Reply.DUPLICATE
         elif time_usec < t:
             kind = Reply.STALE
         else:
             kind = Reply.FUTURE
-        r[kind.name.lower()] += 1
+        r[kind.name.lower()] += 1  # the counter of each kind is named after it
         return kind
-
-    def accept(self, now: float | None = None) -> Reply:
-        """The reply for the awaited state ``t_us`` (the caller checked its time and ``awaiting``): what
-        ``on_controls`` does with it (``ACCEPT`` or ``ACCEPT_RECOVERED``)."""
-        recovered = accept(self._r, math.nan if now is None else now)
-        return Reply.ACCEPT_RECOVERED if recovered else Reply.ACCEPT
 
     def heard(self, now: float) -> None:
         """A valid frame came from the peer at ``now``."""
@@ -267,9 +260,7 @@ class Lockstep:
     def on_timeout(self, now: float) -> Timeout:
         """Call when ``now >= deadline``: resend (with back-off) and/or report the peer lost."""
         r = self._r
-        if not r["awaiting"]:
-            return Timeout.NONE
-        action = Timeout.NONE
+        action = Timeout.NONE  # (nothing awaited: both times are inf)
         if not r["peer_lost"] and now >= r["lost_at_s"]:
             r["peer_lost"] = True
             action |= Timeout.PEER_LOST

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from simlink.link.lockstep import Lockstep, Pacer, Reply, Timeout
+from simlink.link.lockstep import Lockstep, Pacer, Reply, Timeout, accept
 
 
 def _ls(**kw: float) -> Lockstep:
@@ -181,8 +181,8 @@ def test_the_peer_may_change_only_after_it_was_silent_for_the_peer_timeout() -> 
 
 
 def test_sent_state_returns_the_deadline_and_accept_is_on_controls_accept() -> None:
-    """The hot path's calls (simlink.app): sent_state's return is ``deadline``; accept(now) does what
-    on_controls(t_us, now) does with the awaited reply, RTT sample, recovery and counters included."""
+    """The hot path's calls (simlink.link.hotpath): sent_state's return is ``deadline``; ``accept(record, now)``
+    does what on_controls(t_us, now) does with the awaited reply, RTT sample, recovery and counters included."""
     kwargs = dict(period_us=2000, resend_timeout_s=0.02, resend_backoff_max_s=0.5, peer_timeout_s=0.1,
                   resend_timeout_min_s=0.001)
     a, b = Lockstep(**kwargs), Lockstep(**kwargs)
@@ -199,7 +199,7 @@ def test_sent_state_returns_the_deadline_and_accept_is_on_controls_accept() -> N
             b.sent_state(later)
             now = later
         now += 0.0002 + 0.0001 * (k % 4)
-        assert a.on_controls(a.t_us, now) == b.accept(now)
+        assert a.on_controls(a.t_us, now) == (Reply.ACCEPT_RECOVERED if accept(b.record[0], now) else Reply.ACCEPT)
         assert (a.t_us, a.exchanges, a.rto_s, a.srtt_s, a.rttvar_s, a.peer_lost, a.awaiting, a.resends) == \
                (b.t_us, b.exchanges, b.rto_s, b.srtt_s, b.rttvar_s, b.peer_lost, b.awaiting, b.resends)
     assert a.rto_s < 0.02 and a.exchanges == 60
