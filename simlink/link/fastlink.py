@@ -11,7 +11,7 @@ of the same numbers (tests/reference/link.py), which the unit tests hold this to
 A finite value too large for float32 (where ``struct`` raises ``OverflowError``) returns -1: the caller raises
 ``OverflowError(OVERFLOW)``, as the Python encoding did.
 
-``read_controls`` is the other direction: fc's reply, one plain HIL_ACTUATOR_CONTROLS frame, checked and decoded
+``controls_frame`` is the other direction: fc's reply, one plain HIL_ACTUATOR_CONTROLS frame, checked and decoded
 without the general parser's scan (anything else goes to the parser).
 """
 
@@ -205,18 +205,3 @@ def controls_frame(data, n, scratch, head):
     mode = data[_MODE_AT] if plen == plantlink.CONTROLS_SIZE else 0
     return (True, t_us, np.float64(scratch[4]), np.float64(scratch[5]), np.float64(scratch[6]),
             np.float64(scratch[7]), (mode & _ARMED) != 0)
-
-
-_READ_SCRATCH = np.zeros(8, dtype=np.float32)
-_READ_HEAD = _READ_SCRATCH.view(np.uint8)
-
-
-def read_controls(data: bytes) -> tuple[int, tuple[float, float, float, float], bool] | None:
-    """``plantlink.decode_controls`` of fc's plain reply, a datagram that is exactly one unsigned MAVLink 2
-    HIL_ACTUATOR_CONTROLS frame (``controls_frame``, compiled: the hot path's own check); None for anything else,
-    which the caller gives to the parser (whose ``frames`` counter it then advances by one itself on success, see
-    ``simlink.link.general.GeneralPath.frames``)."""
-    ok, t_us, c0, c1, c2, c3, armed = controls_frame(data, len(data), _READ_SCRATCH, _READ_HEAD)
-    if not ok:
-        return None
-    return int(t_us), (c0, c1, c2, c3), armed

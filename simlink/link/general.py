@@ -20,7 +20,7 @@ import numpy as np
 from mavlean import Parser
 from simlink.link import fastlink
 from simlink.link.events import Events
-from simlink.link.fastlink import record_after, record_before, write_datagram
+from simlink.link.fastlink import controls_frame, record_after, record_before, write_datagram
 from simlink.link.hotpath import HotPath, put_state_record, rare_events
 from simlink.world.pipeline import World
 from sitl_common import failures, plantlink
@@ -53,10 +53,11 @@ class GeneralPath:
         """The frames of one datagram: fc's plain reply already decoded (a ``(t_us, controls, armed, frame
         bytes)`` tuple, counted in the parser's ``frames`` as if it had seen it), else the parser's frames; None
         (counted in ``bad_datagrams``) when it holds no valid frame."""
-        fast = fastlink.read_controls(data)
-        if fast is not None:
+        hot = self.hot
+        ok, t_us, c0, c1, c2, c3, armed = controls_frame(data, len(data), hot.scratch, hot.scratch_bytes)
+        if ok:
             self.parser.frames += 1
-            return ((*fast, data),)
+            return ((int(t_us), (c0, c1, c2, c3), armed, data),)
         frames = self.parser.feed(data)
         if not frames:
             self.hot.r["bad_datagrams"] += 1

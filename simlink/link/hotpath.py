@@ -113,11 +113,9 @@ def put_state_record(arena, r, t_us):
     pos = r["log_fill"]
     area = arena[_A_LOG:_A_LOG + LOG_BYTES]
     put_record_head(area, pos, r["log_channel"], t_us * 1000, RECORD_VALUES)
-    pos += RECORD_HEAD_BYTES
-    area[pos:pos + RECORD_VALUES * 8] = arena[_A_VALUES:_A_VALUES + RECORD_VALUES * 8]
-    pos += RECORD_VALUES * 8
-    r["log_fill"] = pos
-    return LOG_FULL if pos + RECORD_BYTES > r["log_cap"] else 0
+    area[pos + RECORD_HEAD_BYTES:pos + RECORD_BYTES] = arena[_A_VALUES:_A_VALUES + RECORD_VALUES * 8]
+    r["log_fill"] = pos + RECORD_BYTES
+    return LOG_FULL if pos + 2 * RECORD_BYTES > r["log_cap"] else 0
 
 
 @register_jitable

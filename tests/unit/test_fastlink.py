@@ -115,10 +115,18 @@ def replies(rng: np.random.Generator, count: int) -> list[bytes]:
     return out
 
 
+def read_controls(data: bytes) -> tuple | None:
+    """``fastlink.controls_frame`` of one datagram as the general path takes it: ``(t_us, controls, armed)`` or
+    None (the parser's datagram)."""
+    scratch = np.zeros(8, dtype=np.float32)
+    ok, t_us, c0, c1, c2, c3, armed = fastlink.controls_frame(data, len(data), scratch, scratch.view(np.uint8))
+    return (int(t_us), (c0, c1, c2, c3), armed) if ok else None
+
+
 def check_reply(datagram: bytes) -> None:
     parser = Parser(hot_ids=(plantlink.ID_CONTROLS,))
     frames = parser.feed(datagram)
-    got = fastlink.read_controls(datagram)
+    got = read_controls(datagram)
     if got is None:
         return  # the parser's datagram: LinkServer gives it to the parser
     # Fast path only for what the parser reads as exactly one controls frame and nothing else.
@@ -127,14 +135,14 @@ def check_reply(datagram: bytes) -> None:
     assert repr(got) == repr(plantlink.decode_controls(frames[0]))
 
 
-def test_read_controls_is_the_parsers_decode_on_fcs_replies() -> None:
+def test_controls_frame_is_the_parsers_decode_on_fcs_replies() -> None:
     rng = np.random.default_rng(21)
     for datagram in replies(rng, 400):
-        assert fastlink.read_controls(datagram) is not None
+        assert read_controls(datagram) is not None
         check_reply(datagram)
 
 
-def test_read_controls_leaves_every_damaged_reply_to_the_parser_or_reads_it_identically() -> None:
+def test_controls_frame_leaves_every_damaged_reply_to_the_parser_or_reads_it_identically() -> None:
     rng = np.random.default_rng(22)
     good = replies(rng, 100)
     seen_fast = 0
@@ -151,7 +159,7 @@ def test_read_controls_leaves_every_damaged_reply_to_the_parser_or_reads_it_iden
             data[2] = 1  # signed flag (no signature: the parser calls it truncated or a bad CRC)
         else:
             data += good[(k + 1) % len(good)]  # two replies in one datagram
-        seen_fast += fastlink.read_controls(bytes(data)) is not None
+        seen_fast += read_controls(bytes(data)) is not None
         check_reply(bytes(data))
     assert seen_fast == 0  # every kind of damage above leaves the fast path
 
