@@ -200,10 +200,8 @@ def encode_state_fields(enc: Encoder, time_usec: int, f: tuple[float, ...], drop
     """One datagram, HIL_SENSOR + ODOMETRY at ``time_usec``, from :func:`state_fields`' numbers (the bytes of
     ``Encoder.hil_sensor`` + ``Encoder.odometry``, without their keyword handling); ``dropped``: ODOMETRY
     quality -1 (the numbers repeat the previous measurement)."""
-    sensor = _SENSOR_PACK(time_usec, f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], 0.0, f[10], 15.0,
-                          HIL_SENSOR_ALL_FIELDS, 0)
-    odometry = _ODOMETRY_HEAD.pack(time_usec, f[11], f[12], f[13], f[14], f[15], f[16], f[17], f[18], f[19], f[20],
-                                   f[21], f[22], f[23]) + (ODOMETRY_TAIL_DROPPED if dropped else ODOMETRY_TAIL)
+    sensor = _SENSOR_PACK(time_usec, *f[:10], 0.0, f[10], 15.0, HIL_SENSOR_ALL_FIELDS, 0)
+    odometry = _ODOMETRY_HEAD.pack(time_usec, *f[11:24]) + (ODOMETRY_TAIL_DROPPED if dropped else ODOMETRY_TAIL)
     return enc.encode_payload(MSG_ID_HIL_SENSOR, sensor) + enc.encode_payload(MSG_ID_ODOMETRY, odometry)
 
 

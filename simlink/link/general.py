@@ -70,12 +70,11 @@ class GeneralPath:
         plant for good: refused like a lost reply) and controls for the other vehicle model (rotor commands for
         virtual inputs or back: never flown, stated once) in ``invalid_controls``."""
         r = self.hot.r
-        id_controls = plantlink.ID_CONTROLS
         rotors = self.world.rotors
         for frame in frames:
             if type(frame) is tuple:
                 t_us, controls, armed, raw = frame
-            elif frame.msg_id != id_controls:
+            elif frame.msg_id != plantlink.ID_CONTROLS:
                 if frame.msg_id == failures.ID_COMMAND_LONG and self.on_command is not None:
                     self.on_command(frame)
                 else:
