@@ -11,7 +11,7 @@ log (``--log``; log time = simulated time, ``t_us * 1000`` ns) is finished on th
 counters goes to stderr. Exit codes: 0 normal or signalled, 2 bad arguments or configuration (the message names
 key, value and range), 1 cannot bind / open.
 
-Waiting: every wait is a select() / poll() with a timeout (resend timer, pacing deadline, 1 s while no peer) on
+Waiting: every wait is a select() with a timeout (resend timer, pacing deadline, 1 s while no peer) on
 the socket and a wake-up socket, so a signal wakes it at once (``signal.set_wakeup_fd``). Faster than real time,
 right after sending a state the loop busy-polls (yielding the core) for up to ``link.spin_us`` before blocking,
 because a reply normally comes far sooner than a blocked process is woken; a missing peer therefore costs no CPU

@@ -20,12 +20,12 @@ the peer, calls :func:`step` over the arena (:attr:`HotPath.link`) and the World
   World's own arrays) and advances case time and the blocks' row counts as ``World.exchange`` does,
 - writes the state datagram of ``t_us + period`` (``fastlink.write_datagram``, sequence numbers and CRCs included),
 - does the lockstep's accept (``lockstep.accept``: the RTT sample, t, the counters; the same function
-  ``Lockstep.accept`` runs),
+  ``Lockstep.on_controls`` runs on the awaited reply),
 - appends the ``/sim/state`` record, framed as ``sitl_common.logwriter`` frames it (``put_record_head``), to the
   log area (``put_state_record``, which the general path calls too),
 
 and returns the datagram's length (0: a value beyond float32, the caller raises as the reference encoding does)
-plus the flags of the rare events Python handles: ``LANDED_CHANGED``, ``GPS_DUE``, ``LOG_FULL`` (hand the log
+plus the flags of the rare events Python handles (``rare_events``, which the general path calls too): ``LANDED_CHANGED``, ``GPS_DUE``, ``LOG_FULL`` (hand the log
 area to the log writer), ``DONE`` (``--duration`` reached).
 """
 
