@@ -15,17 +15,7 @@ from simlink.world import step as ws
 from sitl_common import jit
 
 
-def _flat(x: Any) -> np.ndarray:
-    if isinstance(x, bytes):
-        return np.frombuffer(x, dtype=np.uint8).astype(float)
-    if isinstance(x, np.ndarray):
-        return x.astype(float).ravel()
-    if isinstance(x, (list, tuple)):
-        return np.concatenate([_flat(v) for v in x] or [np.zeros(0)])
-    return np.array([float(x)])
-
-
-def hotpath_probe(fn: Any) -> list:
+def link_exchanges(fn: Any) -> list[tuple[int, float, np.ndarray]]:
     """Eight exchanges of a world with ground contact, wind, noise, dropouts and a delay line, logging: on the
     ground, a hop (lift-off, landing), rotor commands for virtual inputs (declined: GENERAL)."""
     from mavlean import Encoder
@@ -44,18 +34,22 @@ def hotpath_probe(fn: Any) -> list:
     hot = hotpath.HotPath(world=world, period_us=world.period_us, system_id=3, component_id=200, log_channel=1)
     ls = lockstep.Lockstep(period_us=world.period_us, record=hot.state)
     enc = Encoder(1, 1)
-    got: list = []
+    got = []
     for k in range(8):
         data = plantlink.encode_controls(enc, time_usec=2000 * k, controls=(0.9 if k == 2 else 0.0, 0.01, -0.02, 0.0),
                                          armed=True, rotors=k == 5)
         hot.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
         ls.sent_state(0.001 * k)
         code = fn(hot.arena, len(data), 0.001 * k + 0.0003, 1)
-        got += [*code, hot.arena.copy()]  # the link's record, the buffers, the log area, the World's arrays
+        got.append((*code, hot.arena.copy()))  # the link's record, the buffers, the log area, the World's arrays
     return got
 
 
-def fastlink_probe(fn: Any) -> bytes:
+def hotpath_probe(fn: Any) -> np.ndarray:
+    return np.concatenate([np.concatenate(([code, deadline], arena)) for code, deadline, arena in link_exchanges(fn)])
+
+
+def fastlink_probe(fn: Any) -> np.ndarray:
     """One state datagram in the air (the IMU's acceleration from the derivative), a dropped measurement."""
     s = np.zeros(wk.S_SIZE)
     s[wk.S_X:wk.S_X + 12] = np.linspace(-0.5, 0.6, 12)
@@ -65,10 +59,10 @@ def fastlink_probe(fn: Any) -> bytes:
     n = fn(out, scratch, scratch.view(np.uint8), s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]),
            np.array([1.0, -2.0, 0.5]), np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789,
            254, 3, 200)
-    return out[:n].tobytes()
+    return out[:n].copy()
 
 
-def step_probe(fn: Any) -> list[float]:
+def step_probe(fn: Any) -> np.ndarray:
     """Four World steps: release, the compute-delay queue filling and turning over, the disturbance on and off."""
     n = 2
     s = np.linspace(-0.2, 0.3, wk.S_SIZE)
@@ -98,10 +92,10 @@ def step_probe(fn: Any) -> list[float]:
     for k in range(4):
         fn(s, p, iv, (0.3 + k, -0.1, 0.2, 0.05 * k), fifo, table, rows, wind, hist, noise, env, out)
         got += [*s, *iv, *fifo.ravel(), *rows.ravel(), *hist.ravel(), *env.ravel(), *out.ravel()]
-    return got
+    return np.array(got)
 
 
-def kernel_probe(fn: Any) -> list[float]:
+def kernel_probe(fn: Any) -> np.ndarray:
     """The physics exchange with every model on: ground contact, dropouts, a scheduled then commanded odometry
     failure (drifting, delayed, garbage, off, intermittent), then four rotors, one failing and stuck."""
     n = 2
@@ -138,7 +132,7 @@ def kernel_probe(fn: Any) -> list[float]:
     s[wk.S_FAULT:wk.S_FAULT + 5] = (2.0, 0.4, 0.0, 0.0, 1.0)
     s[wk.S_STUCK:wk.S_STUCK + 4] = (-1.0, 0.6, -1.0, -1.0)
     fn(s, (0.3, 1.2, -0.2, 0.25), p, dist, wind, hist, iv, noise, env, out)
-    return [*got, *s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()]
+    return np.array([*got, *s, *hist.ravel(), *iv, *env.ravel(), *out.ravel()])
 
 
 KERNELS = {
@@ -154,11 +148,11 @@ def test_compiled_kernel_equals_its_python_source(name: str) -> None:
     kernel, probe = KERNELS[name]
     compiled = probe(kernel)
     assert jit.same(compiled, probe(getattr(kernel, "py_func", kernel))), name
-    assert np.count_nonzero(_flat(compiled)) > 10, name  # the probe reaches the kernel's code, not only zeros
+    assert np.count_nonzero(compiled) > 10, name  # the probe reaches the kernel's code, not only zeros
 
 
 def test_the_link_step_probe_takes_exchanges_flags_the_lift_off_and_declines_rotor_commands() -> None:
-    codes = hotpath_probe(hotpath.step)[0::3]
+    codes = [code for code, _, _ in link_exchanges(hotpath.step)]
     assert all(c & hotpath.LENGTH == 316 for c in codes[:5])  # taken: a 316-byte state datagram each
     assert [bool(c & hotpath.LANDED_CHANGED) for c in codes[:5]] == [False, False, True, False, False]
     assert codes[5:] == [hotpath.GENERAL] * 3  # rotor commands declined: t stays, the later replies are early
