@@ -107,8 +107,9 @@ class LinkServer:
                                                 event=self._event)
         r["duration_us"] = hotpath.NEVER_US if duration_s is None else round(duration_s * 1e6)
         r["paced"] = self.pacer.speed > 0.0
-        # The lockstep's deadline as the loop knows it.
+        # The lockstep's deadline as the loop knows it, and whether the step already started the next state's wait.
         self._deadline_s = math.inf
+        self._sent_by_step = False
         self.peer: Any = None
         self.landed = self.sim.landed
         self.stopping = False
@@ -198,7 +199,9 @@ class LinkServer:
                     except OSError:
                         r["send_errors"] += 1  # a lost packet as far as lockstep is concerned: the resend timer
                     pending_send = False
-                    if not r["awaiting"]:  # (awaiting: the step started this state's wait before the send)
+                    if self._sent_by_step:
+                        self._sent_by_step = False
+                    else:
                         self._deadline_s = ls.sent_state(now)
                     wait = self._deadline_s - now
                     if wait <= 0.0:  # the step started the wait before this send and it is over: resend
@@ -252,6 +255,7 @@ class LinkServer:
             code, deadline = hotpath.step(self._arena, nbytes, _monotonic(), early)
             if code >= 0:
                 self._deadline_s = deadline
+                self._sent_by_step = deadline == deadline
                 if code != self._state_length:
                     self._after_exchange(code, self._r["t_us"] - self.period_us)
                 return True
@@ -259,6 +263,7 @@ class LinkServer:
             self._r["early_reads"] += 1
         pending_send = self.on_general(self.hot.rx[:nbytes].tobytes(), addr, pending_send)
         self._deadline_s = self.lockstep.deadline
+        self._sent_by_step = False
         return pending_send
 
     def on_general(self, data: bytes, addr: Any, pending_send: bool) -> bool:
