@@ -215,32 +215,37 @@ class LinkServer:
                     self._on_timeout(now)
                     self._deadline_s = ls.deadline
                     continue
-            # Awaiting the reply: if fc ran as soon as the state woke it (it does when the kernel lets the woken
-            # process preempt the sender), its answer is queued already; read it without a wait (a signal's stop
-            # flag is checked above, the wake-up socket is drained by the next wait). After a miss the loop waits
-            # first for EARLY_PROBE exchanges, then tries again.
-            read_early = 0 if pending_send else int(early > 0)  # 1: the reply is read before waiting for it
-            if not pending_send and not read_early:
+            read_early = 0  # 1: the reply was read before waiting for it
+            if not pending_send and early <= 0:
                 early += 1
-            try:
-                if read_early:
-                    try:
-                        nbytes = recv_peer(rx)
-                    except (BlockingIOError, InterruptedError):
-                        read_early = 0
-                        early = -EARLY_PROBE
-                if not read_early:
-                    if not wait_for(now, wait, spin):
-                        continue
+            elif not pending_send:
+                # Awaiting the reply: if fc ran as soon as the state woke it (it does when the kernel lets the
+                # woken process preempt the sender), its answer is queued already; read it without a wait (a
+                # signal's stop flag is checked above, the wake-up socket is drained by the next wait). After a
+                # miss the loop waits first for EARLY_PROBE exchanges, then tries again.
+                try:
                     nbytes = recv_peer(rx)
-            except (BlockingIOError, InterruptedError):
-                pending_send = drain(rx, on_datagram, pending_send)  # not the peer's socket that is readable
-                continue
-            except ConnectionRefusedError:
-                continue  # an ICMP for a state sent (the peer's port closed): as a lost reply
-            except OSError:
-                r["recv_errors"] += 1
-                continue
+                    read_early = 1
+                except (BlockingIOError, InterruptedError):
+                    early = -EARLY_PROBE
+                except ConnectionRefusedError:
+                    continue  # an ICMP for a state sent (the peer's port closed): as a lost reply
+                except OSError:
+                    r["recv_errors"] += 1
+                    continue
+            if not read_early:
+                if not wait_for(now, wait, spin):
+                    continue
+                try:
+                    nbytes = recv_peer(rx)
+                except (BlockingIOError, InterruptedError):
+                    pending_send = drain(rx, on_datagram, pending_send)  # not the peer's socket that is readable
+                    continue
+                except ConnectionRefusedError:
+                    continue
+                except OSError:
+                    r["recv_errors"] += 1
+                    continue
             pending_send = on_datagram(nbytes, self.peer, pending_send, read_early)
             fair -= 1
             if not fair:
@@ -324,10 +329,9 @@ class LinkServer:
     # --- rare paths ----------------------------------------------------------------------------------------
 
     def _on_timeout(self, now: float) -> None:
-        ls = self.lockstep
-        action = ls.on_timeout(now)
+        action = self.lockstep.on_timeout(now)
         if action & Timeout.PEER_LOST:
-            self._event("peer lost", f"flight controller not responding for {ls.waiting_for(now):.1f} s")
+            self._event("peer lost", f"flight controller not responding for {self.lockstep.waiting_for(now):.1f} s")
         if action & Timeout.RESEND:
             self._send(self.state_bytes)
 

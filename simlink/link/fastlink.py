@@ -106,13 +106,15 @@ def write_datagram(out, f32, pay, s, dist, wind, damping, gravity, supported, dr
     f32[12] = 0.0
     ok &= _f32(f32, 13, f[10])
     f32[14] = 15.0
-    pay[60:65] = _SENSOR_TAIL
+    for k in range(5):  # (byte loops: a slice assignment checks the operands' overlap, several times the cost)
+        pay[60 + k] = _SENSOR_TAIL[k]
     # ODOMETRY: time_usec, 13 floats (x y z, q, vx vy vz, body rates), then the constant tail.
     _put_u64(pay, _ODO_OFF, t_us)
     for i in range(13):
         ok &= _f32(f32, 19 + i, f[11 + i])
     tail = _TAIL_DROPPED if dropped else _TAIL
-    pay[_ODO_OFF + 60:_ODO_OFF + 60 + tail.shape[0]] = tail
+    for k in range(tail.shape[0]):
+        pay[_ODO_OFF + 60 + k] = tail[k]
     if not ok:
         return -1
     n = plantlink.frame_into(out, 0, pay, 0, plantlink.SENSOR_SIZE, seq, sysid, compid, plantlink.ID_SENSOR,

@@ -53,8 +53,7 @@ class GeneralPath:
         """The frames of one datagram: fc's plain reply already decoded (a ``(t_us, controls, armed, frame
         bytes)`` tuple, counted in the parser's ``frames`` as if it had seen it), else the parser's frames; None
         (counted in ``bad_datagrams``) when it holds no valid frame."""
-        hot = self.hot
-        ok, t_us, c0, c1, c2, c3, armed = controls_frame(data, len(data), hot.scratch, hot.scratch_bytes)
+        ok, t_us, c0, c1, c2, c3, armed = controls_frame(data, len(data), self.hot.scratch, self.hot.scratch_bytes)
         if ok:
             self.parser.frames += 1
             return ((int(t_us), (c0, c1, c2, c3), armed, data),)

@@ -25,8 +25,9 @@ the peer, calls :func:`step` over the arena (:attr:`HotPath.link`) and the World
   log area (``put_state_record``, which the general path calls too),
 
 and returns the datagram's length (0: a value beyond float32, the caller raises as the reference encoding does)
-plus the flags of the rare events Python handles (``rare_events``, which the general path calls too): ``LANDED_CHANGED``, ``GPS_DUE``, ``LOG_FULL`` (hand the log
-area to the log writer), ``DONE`` (``--duration`` reached).
+plus the flags of the rare events Python handles (``rare_events``, which the general path calls too):
+``LANDED_CHANGED``, ``GPS_DUE``, ``LOG_FULL`` (hand the log area to the log writer), ``DONE`` (``--duration``
+reached).
 """
 
 from __future__ import annotations

@@ -50,16 +50,16 @@ class Poller:
         if spin_s > 0.0:
             end = now + min(spin_s, wait_s)
             monotonic = time.monotonic
-            ready = select_(fds, [], [], 0.0)[0]
+            ready = select_(fds, (), (), 0.0)[0]
             while not ready and monotonic() < end:
                 os.sched_yield()
-                ready = select_(fds, [], [], 0.0)[0]
+                ready = select_(fds, (), (), 0.0)[0]
             if not ready:
                 wait_s = now + wait_s - monotonic()
                 if wait_s <= 0.0:
                     return False
         if not ready:
-            ready = select_(fds, [], [], wait_s)[0]
+            ready = select_(fds, (), (), wait_s)[0]
             if not ready:
                 return False
         if self._wake_fd not in ready:
