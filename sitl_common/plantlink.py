@@ -245,8 +245,7 @@ def encode_controls(enc: Encoder, *, time_usec: int, controls: tuple[float, ...]
 def decode_controls(frame: Frame) -> tuple[int, tuple[float, float, float, float], bool]:
     """A HIL_ACTUATOR_CONTROLS frame -> (time_usec, normalised U1..U4, armed)."""
     f = frame.fields
-    c = f.controls
-    return f.time_usec, (c[0], c[1], c[2], c[3]), bool(f.mode & MAV_MODE_FLAG_SAFETY_ARMED)
+    return f.time_usec, f.controls[:4], bool(f.mode & MAV_MODE_FLAG_SAFETY_ARMED)
 
 
 def controls_rotors(frame_bytes: bytes) -> bool:
@@ -301,5 +300,4 @@ def decode_gps(frame: Frame) -> GpsReport:
     raw = frame.raw
     payload = raw[10:10 + raw[1]] if raw[0] == 0xFD else raw[6:6 + raw[1]]  # MAVLink 2 / 1 header
     f = _HIL_GPS.unpack_payload(bytes(payload))
-    return GpsReport(f.time_usec, f.fix_type, f.lat, f.lon, f.alt, f.eph, f.epv, f.vel, f.vn, f.ve, f.vd, f.cog,
-                     f.satellites_visible)
+    return GpsReport(*(getattr(f, name) for name in GpsReport._fields))

@@ -69,7 +69,6 @@ class GeneralPath:
         plant for good: refused like a lost reply) and controls for the other vehicle model (rotor commands for
         virtual inputs or back: never flown, stated once) in ``invalid_controls``."""
         r = self.hot.r
-        rotors = self.world.rotors
         for frame in frames:
             if type(frame) is tuple:
                 t_us, controls, armed, raw = frame
@@ -85,11 +84,11 @@ class GeneralPath:
             if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
                 r["invalid_controls"] += 1
                 continue
-            if plantlink.controls_rotors(raw) != rotors:
+            if plantlink.controls_rotors(raw) != self.world.rotors:
                 r["invalid_controls"] += 1
                 if not self._rotors_refused:
                     self._rotors_refused = True
-                    self.events.event("plant link mismatch", plantlink.rotors_mismatch(rotors),
+                    self.events.event("plant link mismatch", plantlink.rotors_mismatch(self.world.rotors),
                                       t_us=int(r["t_us"]), case_t_us=self.world.t_us)
                 continue
             yield t_us, controls, armed

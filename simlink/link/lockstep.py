@@ -195,7 +195,6 @@ class Lockstep:
         r["backoff_max_s"] = max(float(resend_backoff_max_s), float(resend_timeout_s))
         r["peer_timeout_s"] = float(peer_timeout_s)
         r["t_us"] = int(t0_us)
-        r["interval_s"] = float(resend_timeout_s)
         r["resend_at_s"] = math.inf
         r["lost_at_s"] = math.inf
 
