@@ -11,7 +11,7 @@ log (``--log``; log time = simulated time, ``t_us * 1000`` ns) is finished on th
 counters goes to stderr. Exit codes: 0 normal or signalled, 2 bad arguments or configuration (the message names
 key, value and range), 1 cannot bind / open.
 
-Waiting: every wait is a select() / poll() with a timeout (resend timer, pacing deadline, 1 s while no peer) on
+Waiting: every wait is a select() with a timeout (resend timer, pacing deadline, 1 s while no peer) on
 the socket and a wake-up socket, so a signal wakes it at once (``signal.set_wakeup_fd``). Faster than real time,
 right after sending a state the loop busy-polls (yielding the core) for up to ``link.spin_us`` before blocking,
 because a reply normally comes far sooner than a blocked process is woken; a missing peer therefore costs no CPU
@@ -158,20 +158,19 @@ class LinkServer:
         """Block until any datagram with a valid MAVLink frame arrives; remember its sender."""
         rx = memoryview(self.hot.rx)
         while not self.stopping:
-            if not self._poller.wait(time.monotonic(), _IDLE_WAIT_S, 0.0, True):
+            if not self._poller.wait(time.monotonic(), _IDLE_WAIT_S, 0.0):
                 continue
             got = self.peer_socket.read_bound(rx)
             if got is None:
                 continue
             nbytes, addr = got
-            if self.parser.feed(rx[:nbytes].tobytes()):
+            if self.general.frames(rx[:nbytes].tobytes()) is not None:  # (else counted in bad_datagrams)
                 self.peer = addr
                 self.peer_socket.connect(addr)
                 self._poller.watch(self.peer_socket.sock)
                 self.lockstep.heard(time.monotonic())
                 self._event("peer", f"flight controller at {_fmt_addr(addr)}")
                 return True
-            self._r["bad_datagrams"] += 1
         return False
 
     def _serve(self) -> None:
@@ -235,7 +234,7 @@ class LinkServer:
                     r["recv_errors"] += 1
                     continue
             if not read_early:
-                if not wait_for(now, wait, spin, pending_send):
+                if not wait_for(now, wait, spin):
                     continue
                 try:
                     nbytes = recv_peer(rx)
@@ -330,10 +329,9 @@ class LinkServer:
     # --- rare paths ----------------------------------------------------------------------------------------
 
     def _on_timeout(self, now: float) -> None:
-        ls = self.lockstep
-        action = ls.on_timeout(now)
+        action = self.lockstep.on_timeout(now)
         if action & Timeout.PEER_LOST:
-            self._event("peer lost", f"flight controller not responding for {ls.waiting_for(now):.1f} s")
+            self._event("peer lost", f"flight controller not responding for {self.lockstep.waiting_for(now):.1f} s")
         if action & Timeout.RESEND:
             self._send(self.state_bytes)
 
@@ -517,16 +515,18 @@ def _inherited(fd: int) -> socket.socket:
 
 def warm_up(config: SimConfig) -> None:
     """Load the compiled kernels (numba cache; a cold one compiles, announced) before listening, so the first
-    exchange is not slow, and check they are today's code (``sitl_common.jit.verify``). What simlink loads at start
-    (the zygote loads it through this too)."""
+    exchange is not slow: one cheap call of each in the argument types the process passes (the cache's freshness
+    is ``sitl_common.jit.refresh_cache``'s). What simlink loads at start (the zygote loads it through this too)."""
     notice("simlink", fastlink, hotpath, wk, world_step)
-    fastlink.verify()
-    mark("sim:verified:fastlink")
-    hotpath.verify()
-    mark("sim:verified:hotpath")
-    sim = World(params=config.vehicle, physics_hz=config.physics.rate_hz, exchange_hz=config.link.exchange_hz)
+    sim = World(params=config.vehicle, physics_hz=config.physics.rate_hz, exchange_hz=config.link.exchange_hz,
+                reserve_bytes=hotpath.ARENA_LINK_BYTES)
+    hot = hotpath.HotPath(world=sim, period_us=sim.period_us, system_id=1, component_id=MAV_COMP_ID_IMU)
+    hotpath.step(hot.arena, 0, 0.0, 0)  # nothing awaited: GENERAL at once
+    mark("sim:loaded:hotpath")
+    GeneralPath(world=sim, hot=hot, parser=Parser(), events=Events(log=None, quiet=True, err=sys.stderr)).encode(0)
+    mark("sim:loaded:fastlink")
     sim.exchange((0.25, 0.0, 0.0, 0.0), True)
-    mark("sim:verified:world")
+    mark("sim:loaded:world")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,24 +1,14 @@
-"""A compiled kernel checked against its own source before it runs: :func:`verify`.
+"""numba's on-disk cache holds today's code: :func:`refresh_cache`.
 
-numba keys a kernel's on-disk cache (``cache=True``) on the file that compiles it only. A kernel compiles in the
-functions it calls from other modules (``register_jitable`` math, the frame conversions, the wire framing), so
-after an edit of one of those a cached kernel would still run yesterday's code. :func:`verify` runs a probe
-(fixed, non-trivial inputs in the types the process calls the kernel with, so the cached signature is the one
-loaded) once through the compiled kernel and once through its Python source (``kernel.py_func``, interpreted:
-nothing compiles); they must agree exactly. If they do not (or the compiled probe raises: a stale cache of other
-array layouts), the kernel is compiled afresh (which rewrites its cache) and probed again; if they still
-disagree, it raises. On a warm cache of today's source it compiles
-nothing: it loads the cached code (what the first call would do anyway) and interprets the probe once.
+numba keys a kernel's cache (``cache=True``) on the file that compiles it only. A kernel compiles in the functions
+it calls from other modules (``register_jitable`` math, the frame conversions, the wire framing), so after an edit
+of one of those a cached kernel would still run yesterday's code. :func:`refresh_cache`, run when ``sitl_common``
+is imported (before any kernel loads), keeps a stamp of every kernel source beside the cache; on a mismatch every
+cached kernel of the project is removed and compiles afresh (announced: ``sitl_common.startup.notice``). Where it
+cannot write the cache (a read-only install), it points numba at a private cache directory named after the
+sources' digest (:func:`use_private_cache`), so a cache of other sources is never loaded.
 
-With ``NUMBA_DISABLE_JIT=1`` a kernel is its plain Python source, and there is nothing to verify.
-
-Each kernel is verified once per process; a probe may build objects that verify the same kernel again (it then
-counts as verified while its probe runs).
-
-A probe covers the paths it takes, not every path of a kernel, so the cache is also dropped as a whole when any
-source it could hold changed (:func:`refresh_cache`, run when ``sitl_common`` is imported: before any kernel
-loads): a stamp of the sources beside the cache, and on a mismatch every cached kernel of the project is removed
-and compiles afresh (announced: ``sitl_common.startup.notice``).
+With ``NUMBA_DISABLE_JIT=1`` a kernel is its plain Python source, and nothing is cached.
 """
 
 from __future__ import annotations
@@ -26,68 +16,7 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
-from collections.abc import Callable
-from numbers import Number
 from pathlib import Path
-from typing import Any
-
-#: Kernels verified in this process (or being verified), by identity.
-_VERIFIED: set[int] = set()
-
-
-def same(a: Any, b: Any) -> bool:
-    """``a`` and ``b`` (numbers, bytes, arrays, nested lists / tuples of them) hold equal values; NaN equals NaN."""
-    import numpy as np  # here, not at import: the processes that only stamp the cache (the log writers, the
-    # launcher: sitl_common's import runs refresh_cache) start without numpy
-
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        a, b = np.asarray(a), np.asarray(b)
-        if a.shape != b.shape or a.dtype != b.dtype:
-            return False
-        return bool(np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"))
-    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
-    if isinstance(a, Number) and isinstance(b, Number):
-        return bool(a == b) or (_nan(a) and _nan(b))
-    return bool(a == b)
-
-
-def _nan(x: Number) -> bool:
-    return bool(x != x)  # NaN is the one number unequal to itself (Python's and numpy's floats alike)
-
-
-def verify(kernel: Any, probe: Callable[[Callable[..., Any]], Any], *, name: str) -> None:
-    """Make sure the compiled ``kernel`` (a numba dispatcher) is today's source: ``probe(kernel)`` must equal
-    (:func:`same`) ``probe(kernel.py_func)``; if not, recompile once and probe again; if still not, raise
-    ``RuntimeError`` naming ``name``. Once per process per kernel."""
-    key = id(kernel)
-    if key in _VERIFIED or not hasattr(kernel, "py_func"):  # (NUMBA_DISABLE_JIT=1: the kernel is its source)
-        return
-    _VERIFIED.add(key)
-    try:
-        for attempt in range(2):
-            try:
-                compiled = probe(kernel)
-            except Exception:  # a stale cache can fail where today's code does not (other array layouts)
-                if attempt == 1:
-                    raise
-                kernel.recompile()
-                continue
-            if same(compiled, probe(kernel.py_func)):
-                return
-            if attempt == 0:
-                kernel.recompile()
-    except BaseException:
-        _VERIFIED.discard(key)
-        raise
-    _VERIFIED.discard(key)
-    raise RuntimeError(f"{name}: the compiled {kernel.py_func.__name__} disagrees with its Python source")
-
-
-def forget(kernel: Any) -> None:
-    """Verify ``kernel`` again at its next :func:`verify` (the tests' way to check a kernel afresh)."""
-    _VERIFIED.discard(id(kernel))
-
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Where the compiled kernels and everything they compile in live (gcs_scripts/experiments: the batch engine).

@@ -4,8 +4,9 @@ A stack started many times (the ``sitl_vehicle`` fixture: every SITL test; ``sit
 otherwise pay, per process, the interpreter, the imports of ``fc.app`` or ``simlink.app`` and the load and check
 of their numba kernels. The zygote (``python -m gcs_scripts.station.zygote``, as multiprocessing's forkserver or
 Android's zygote) is one process with one Python thread (numpy's OpenBLAS pool aside: idle native threads that
-pthread_atfork makes fork-safe) that imports both apps by module name, loads and verifies their
-kernels (``sitl_common.jit.verify``), then serves a Unix socket: each request names the app (``fc`` or
+pthread_atfork makes fork-safe) that imports both apps by module name, loads their kernels (each app's
+``warm_up``: numba's cache, which ``sitl_common.jit.refresh_cache`` keeps to today's sources), then serves a
+Unix socket: each request names the app (``fc`` or
 ``simlink``), its argv, environment, working directory, CPUs and file descriptors (stdin, stdout, stderr and the
 ones it passes, ``socket.send_fds``); the zygote forks a child that becomes that process (a new session, the
 CPUs, the descriptors at their numbers, the environment, ``sys.argv``) and runs the app's ``main`` as
@@ -89,8 +90,8 @@ def import_env(environ: Mapping[str, str]) -> dict[str, str]:
 
 
 def warm_up() -> None:
-    """Import both apps and load and verify every kernel they run: each app's own ``warm_up``, what its process
-    does before it answers."""
+    """Import both apps and load every kernel they run: each app's own ``warm_up``, what its process does before
+    it answers."""
     for app in APPS:
         importlib.import_module(f"{app}.app")
     importlib.import_module("sitl_common.logwriter")

@@ -11,14 +11,14 @@ of the same numbers (tests/reference/link.py), which the unit tests hold this to
 A finite value too large for float32 (where ``struct`` raises ``OverflowError``) returns -1: the caller raises
 ``OverflowError(OVERFLOW)``, as the Python encoding did.
 
-``read_controls`` is the other direction: fc's reply, one plain HIL_ACTUATOR_CONTROLS frame, checked and decoded
+``controls_frame`` is the other direction: fc's reply, one plain HIL_ACTUATOR_CONTROLS frame, checked and decoded
 without the general parser's scan (anything else goes to the parser).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+import struct
 
 import numba
 import numpy as np
@@ -26,21 +26,21 @@ from numba.extending import register_jitable
 
 from mavlean.crc import CRC_TABLE, frame_crc, tail_map
 from simlink.fast import derivative
-from simlink.world.kernel import S_APPLIED, S_MEAS, S_SIZE, S_X
-from sitl_common import frames, jit, plantlink
+from simlink.world.kernel import S_APPLIED, S_MEAS, S_X
+from sitl_common import frames, plantlink
 from sitl_common.mcaplog import RecordFormat
 
-SENSOR_CRC_EXTRA = plantlink.SENSOR_CRC_EXTRA
-ODOMETRY_CRC_EXTRA = plantlink.ODOMETRY_CRC_EXTRA
 _CRC = np.array(CRC_TABLE, dtype=np.uint16)
 # ODOMETRY after its 13 floats (byte 60 on): the two covariances and the frame bytes, constant but for quality.
 _TAIL = np.frombuffer(plantlink.ODOMETRY_TAIL, dtype=np.uint8).copy()
 _TAIL_DROPPED = np.frombuffer(plantlink.ODOMETRY_TAIL_DROPPED, dtype=np.uint8).copy()
+# HIL_SENSOR after its 13 floats (byte 60 on): fields_updated (every field) and id 0.
+_SENSOR_TAIL = np.frombuffer(struct.pack("<IB", plantlink.HIL_SENSOR_ALL_FIELDS, 0), dtype=np.uint8).copy()
 # The CRC over the tail as sent (MAVLink 2 truncation drops its trailing zeros; the frame bytes before them are not
 # zero) and ODOMETRY's crc_extra, as one map of the CRC of the frame's bytes before it (``plantlink.frame_into``).
 _TAILS_SENT = tuple(t.rstrip(b"\0") for t in (plantlink.ODOMETRY_TAIL, plantlink.ODOMETRY_TAIL_DROPPED))
 _TAIL_SENT = np.array([len(t) for t in _TAILS_SENT], dtype=np.int64)
-_TAIL_CRC = np.array([tail_map(t, ODOMETRY_CRC_EXTRA) for t in _TAILS_SENT], dtype=np.uint16)
+_TAIL_CRC = np.array([tail_map(t, plantlink.ODOMETRY_CRC_EXTRA) for t in _TAILS_SENT], dtype=np.uint16)
 _FLT_MAX = float(np.finfo(np.float32).max)
 #: What ``struct`` says packing a finite value beyond float32 (the state datagram's -1): the sender raises it.
 OVERFLOW = "float too large to pack with f format"
@@ -51,9 +51,9 @@ _ODO_OFF = (plantlink.SENSOR_SIZE + 3) // 4 * 4
 SCRATCH_F32 = (_ODO_OFF + plantlink.ODOMETRY_SIZE + 3) // 4
 
 
-for _fn in (frame_crc, plantlink.frame_into, plantlink.state_fields, frames.wrap_pi, frames.yaw_enu_to_ned,
-            frames.euler_enu_to_ned, frames.quat_from_euler, frames.enu_to_ned, frames.ned_to_enu, frames.flu_to_frd,
-            frames.body_rates_flu, frames.rotate_world_to_body):
+for _fn in (frame_crc, plantlink.frame_into, plantlink.state_fields, plantlink.controls_rotors, frames.wrap_pi,
+            frames.yaw_enu_to_ned, frames.euler_enu_to_ned, frames.quat_from_euler, frames.enu_to_ned,
+            frames.ned_to_enu, frames.flu_to_frd, frames.body_rates_flu, frames.rotate_world_to_body):
     register_jitable(_fn)  # plain Python from Python, one implementation each; compiled into the kernels below
 
 
@@ -106,12 +106,8 @@ def write_datagram(out, f32, pay, s, dist, wind, damping, gravity, supported, dr
     f32[12] = 0.0
     ok &= _f32(f32, 13, f[10])
     f32[14] = 15.0
-    fields = plantlink.HIL_SENSOR_ALL_FIELDS
-    pay[60] = fields & 0xFF
-    pay[61] = (fields >> 8) & 0xFF
-    pay[62] = (fields >> 16) & 0xFF
-    pay[63] = (fields >> 24) & 0xFF
-    pay[64] = 0
+    for k in range(5):  # (byte loops: a slice assignment checks the operands' overlap, several times the cost)
+        pay[60 + k] = _SENSOR_TAIL[k]
     # ODOMETRY: time_usec, 13 floats (x y z, q, vx vy vz, body rates), then the constant tail.
     _put_u64(pay, _ODO_OFF, t_us)
     for i in range(13):
@@ -122,9 +118,9 @@ def write_datagram(out, f32, pay, s, dist, wind, damping, gravity, supported, dr
     if not ok:
         return -1
     n = plantlink.frame_into(out, 0, pay, 0, plantlink.SENSOR_SIZE, seq, sysid, compid, plantlink.ID_SENSOR,
-                             SENSOR_CRC_EXTRA, _CRC)
+                             plantlink.SENSOR_CRC_EXTRA, _CRC)
     return plantlink.frame_into(out, n, pay, _ODO_OFF, plantlink.ODOMETRY_SIZE, (seq + 1) & 0xFF, sysid, compid,
-                                plantlink.ID_STATE, ODOMETRY_CRC_EXTRA, _CRC, _TAIL_SENT[1 if dropped else 0],
+                                plantlink.ID_STATE, plantlink.ODOMETRY_CRC_EXTRA, _CRC, _TAIL_SENT[1 if dropped else 0],
                                 _TAIL_CRC[1 if dropped else 0])
 
 
@@ -149,20 +145,20 @@ STATE_FORMAT = RecordFormat(
     encoding="cdr",  # binary records (sitl_common.mcaplog: ros2msg schema, CDR messages, the exact doubles)
 )
 #: The record's values after its four leading integers: the body (``state .. dropped``, 42 float64).
-RECORD_HEAD = STATE_FORMAT.offset("state")
-RECORD_BODY = STATE_FORMAT.width - RECORD_HEAD
-_R_STATE = STATE_FORMAT.offset("state") - RECORD_HEAD
-_R_D = STATE_FORMAT.offset("d") - RECORD_HEAD
-_R_CONTROLS = STATE_FORMAT.offset("controls") - RECORD_HEAD
-_R_APPLIED = STATE_FORMAT.offset("applied") - RECORD_HEAD
-_R_MEAS = STATE_FORMAT.offset("meas") - RECORD_HEAD
-_R_WIND = STATE_FORMAT.offset("wind") - RECORD_HEAD
-_R_DROPPED = STATE_FORMAT.offset("dropped") - RECORD_HEAD
+RECORD_BODY = STATE_FORMAT.width - STATE_FORMAT.offset("state")
+_R_T, _R_CASE_T, _R_RELEASED, _R_LANDED, _R_STATE, _R_D, _R_CONTROLS, _R_APPLIED, _R_MEAS, _R_WIND, _R_DROPPED = (
+    STATE_FORMAT.offset(name) for name in ("t_us", "case_t_us", "released", "landed", "state", "d", "controls",
+                                           "applied", "meas", "wind", "dropped"))
 
 
 @numba.njit(cache=True)
-def record_before(rec, s, wind, dropped):
-    """The record body's true state, measurement, wind and dropped flag: the instant the exchange starts from."""
+def record_before(rec, t_us, case_t_us, released, landed, s, wind, dropped):
+    """The record's head (state ``t_us``, the world's case time, released over this exchange, landed) and its
+    true state, measurement, wind and dropped flag: the instant the exchange starts from."""
+    rec[_R_T] = t_us
+    rec[_R_CASE_T] = case_t_us
+    rec[_R_RELEASED] = 1.0 if released else 0.0
+    rec[_R_LANDED] = 1.0 if landed else 0.0
     for i in range(12):
         rec[_R_STATE + i] = s[S_X + i]
         rec[_R_MEAS + i] = s[S_MEAS + i]
@@ -173,38 +169,15 @@ def record_before(rec, s, wind, dropped):
 
 @numba.njit(cache=True)
 def record_after(rec, s, d, c0, c1, c2, c3, released):
-    """The record body's injected disturbance, controls received and inputs applied (zeros unless released)."""
+    """The record's injected disturbance, controls received and inputs applied (zeros unless released)."""
     for i in range(6):
         rec[_R_D + i] = d[i]
-    rec[_R_CONTROLS] = c0
-    rec[_R_CONTROLS + 1] = c1
-    rec[_R_CONTROLS + 2] = c2
-    rec[_R_CONTROLS + 3] = c3
+    c = (c0, c1, c2, c3)
     for i in range(4):
+        rec[_R_CONTROLS + i] = c[i]
         rec[_R_APPLIED + i] = s[S_APPLIED + i] if released else 0.0
 
 
-def verify() -> None:
-    """The compiled ``write_datagram`` must be today's code (``sitl_common.jit.verify``: numba keys its cache on this
-    module only, and it compiles ``plantlink.state_fields`` and the plant's derivative in). Once per process."""
-    jit.verify(write_datagram, _probe, name="simlink.link.fastlink")
-
-
-def _probe(fn: Any) -> bytes:
-    s = np.zeros(S_SIZE)
-    s[S_X:S_X + 12] = np.linspace(-0.5, 0.6, 12)
-    s[S_MEAS:S_MEAS + 12] = np.linspace(0.1, 1.2, 12)
-    s[S_APPLIED:S_APPLIED + 4] = (10.0, 0.5, -0.3, 0.2)
-    out, scratch = np.zeros(DATAGRAM_BYTES, dtype=np.uint8), np.zeros(SCRATCH_F32, dtype=np.float32)
-    n = fn(out, scratch, scratch.view(np.uint8), s, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.03]),
-           np.array([1.0, -2.0, 0.5]), np.array([0.01, 0.01, 0.01, 0.15, 0.15, 0.06]), 9.8, False, True, 123456789,
-           254, 3, 200)
-    return out[:n].tobytes()
-
-
-_CONTROLS_ID0, _CONTROLS_ID1, _CONTROLS_ID2 = plantlink.CONTROLS_ID0, plantlink.CONTROLS_ID1, plantlink.CONTROLS_ID2
-_CONTROLS_EXTRA = plantlink.CONTROLS_CRC_EXTRA
-_CONTROLS_SIZE = plantlink.CONTROLS_SIZE
 _MODE_AT = 10 + plantlink.CONTROLS_MODE_AT  # the mode byte in the frame
 _ARMED = plantlink.MAV_MODE_FLAG_SAFETY_ARMED
 
@@ -217,13 +190,13 @@ def controls_frame(data, n, scratch, head):
     zeros). Returns ``(ok, time_usec, c0, c1, c2, c3, armed)``; ``ok`` False: anything else (the rest is then
     zeros). ``scratch``: a float32 array of at least 8 (the payload's head is copied there to read its floats),
     ``head`` the same memory as bytes."""
-    if (n < 12 or data[0] != 0xFD or data[2] != 0 or data[7] != _CONTROLS_ID0 or data[8] != _CONTROLS_ID1
-            or data[9] != _CONTROLS_ID2):
+    if (n < 12 or data[0] != 0xFD or data[2] != 0 or data[7] != plantlink.CONTROLS_ID0
+            or data[8] != plantlink.CONTROLS_ID1 or data[9] != plantlink.CONTROLS_ID2):
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
     plen = np.int64(data[1])
-    if plen > _CONTROLS_SIZE or n != 12 + plen:
+    if plen > plantlink.CONTROLS_SIZE or n != 12 + plen:
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
-    crc = frame_crc(data, 1, 10 + plen, _CONTROLS_EXTRA, _CRC)
+    crc = frame_crc(data, 1, 10 + plen, plantlink.CONTROLS_CRC_EXTRA, _CRC)
     if crc != np.int64(data[10 + plen]) | (np.int64(data[11 + plen]) << 8):
         return False, np.uint64(0), 0.0, 0.0, 0.0, 0.0, False
     t_us = np.uint64(0)  # time_usec, flags, controls[0..3] (the first 32 payload bytes, zero padded) to head
@@ -231,21 +204,6 @@ def controls_frame(data, n, scratch, head):
         head[k] = data[10 + k] if k < plen else 0
     for k in range(8):
         t_us |= np.uint64(head[k]) << np.uint64(8 * k)
-    mode = data[_MODE_AT] if plen == _CONTROLS_SIZE else 0
+    mode = data[_MODE_AT] if plen == plantlink.CONTROLS_SIZE else 0
     return (True, t_us, np.float64(scratch[4]), np.float64(scratch[5]), np.float64(scratch[6]),
             np.float64(scratch[7]), (mode & _ARMED) != 0)
-
-
-_READ_SCRATCH = np.zeros(8, dtype=np.float32)
-_READ_HEAD = _READ_SCRATCH.view(np.uint8)
-
-
-def read_controls(data: bytes) -> tuple[int, tuple[float, float, float, float], bool] | None:
-    """``plantlink.decode_controls`` of fc's plain reply, a datagram that is exactly one unsigned MAVLink 2
-    HIL_ACTUATOR_CONTROLS frame (``controls_frame``, compiled: the hot path's own check); None for anything else,
-    which the caller gives to the parser (whose ``frames`` counter it then advances by one itself on success, see
-    ``simlink.link.general.GeneralPath.frames``)."""
-    ok, t_us, c0, c1, c2, c3, armed = controls_frame(data, len(data), _READ_SCRATCH, _READ_HEAD)
-    if not ok:
-        return None
-    return int(t_us), (c0, c1, c2, c3), armed

@@ -20,8 +20,8 @@ import numpy as np
 from mavlean import Parser
 from simlink.link import fastlink
 from simlink.link.events import Events
-from simlink.link.fastlink import record_after, record_before, write_datagram
-from simlink.link.hotpath import DONE, GPS_DUE, LANDED_CHANGED, HotPath, put_state_record
+from simlink.link.fastlink import controls_frame, record_after, record_before, write_datagram
+from simlink.link.hotpath import HotPath, put_state_record, rare_events
 from simlink.world.pipeline import World
 from sitl_common import failures, plantlink
 
@@ -53,10 +53,10 @@ class GeneralPath:
         """The frames of one datagram: fc's plain reply already decoded (a ``(t_us, controls, armed, frame
         bytes)`` tuple, counted in the parser's ``frames`` as if it had seen it), else the parser's frames; None
         (counted in ``bad_datagrams``) when it holds no valid frame."""
-        fast = fastlink.read_controls(data)
-        if fast is not None:
+        ok, t_us, c0, c1, c2, c3, armed = controls_frame(data, len(data), self.hot.scratch, self.hot.scratch_bytes)
+        if ok:
             self.parser.frames += 1
-            return ((*fast, data),)
+            return ((int(t_us), (c0, c1, c2, c3), armed, data),)
         frames = self.parser.feed(data)
         if not frames:
             self.hot.r["bad_datagrams"] += 1
@@ -69,12 +69,10 @@ class GeneralPath:
         plant for good: refused like a lost reply) and controls for the other vehicle model (rotor commands for
         virtual inputs or back: never flown, stated once) in ``invalid_controls``."""
         r = self.hot.r
-        id_controls = plantlink.ID_CONTROLS
-        rotors = self.world.rotors
         for frame in frames:
             if type(frame) is tuple:
                 t_us, controls, armed, raw = frame
-            elif frame.msg_id != id_controls:
+            elif frame.msg_id != plantlink.ID_CONTROLS:
                 if frame.msg_id == failures.ID_COMMAND_LONG and self.on_command is not None:
                     self.on_command(frame)
                 else:
@@ -86,11 +84,11 @@ class GeneralPath:
             if c0 != c0 or c1 != c1 or c2 != c2 or c3 != c3:
                 r["invalid_controls"] += 1
                 continue
-            if plantlink.controls_rotors(raw) != rotors:
+            if plantlink.controls_rotors(raw) != self.world.rotors:
                 r["invalid_controls"] += 1
                 if not self._rotors_refused:
                     self._rotors_refused = True
-                    self.events.event("plant link mismatch", plantlink.rotors_mismatch(rotors),
+                    self.events.event("plant link mismatch", plantlink.rotors_mismatch(self.world.rotors),
                                       t_us=int(r["t_us"]), case_t_us=self.world.t_us)
                 continue
             yield t_us, controls, armed
@@ -105,31 +103,22 @@ class GeneralPath:
         if self.logging:
             # The record (fastlink.STATE_FORMAT) from the world's arrays: the instant the exchange starts from,
             # then what it applied.
-            head = (t_us, sim.t_us, sim.released or armed, landed)  # released over this exchange
-            body = self.hot.body
+            released = sim.released or armed  # over this exchange
+            values = self.hot.values
             s, _dist, wind = sim.sensor_inputs()
-            record_before(body, s, wind, sim.dropped)
+            record_before(values, t_us, sim.t_us, released, landed, s, wind, sim.dropped)
             # The injected disturbance at this instant as the exchange samples it (its first physics step's row,
             # what the in-process runner records there; the one ``sensor_inputs()`` gives is the previous
             # exchange's end, zero at an onset that exchange did not reach).
             env = self._env_rows
             env[0] = 0.0
             sim.exchange(controls, armed, env=env)
-            record_after(body, s, env[0], *controls, head[2])
-            self.hot.values[:fastlink.RECORD_HEAD] = head
+            record_after(values, s, env[0], *controls, released)
             code |= put_state_record(self.hot.arena, self.hot.r, t_us)
         else:
             sim.exchange(controls, armed)
-        if sim.landed != landed:
-            code |= LANDED_CHANGED
         t_next = t_us + sim.period_us
-        code |= self.encode(t_next)
-        r = self.hot.r
-        if t_next >= r["gps_due_us"]:
-            code |= GPS_DUE
-        if r["t_us"] >= r["duration_us"]:
-            code |= DONE
-        return code
+        return code | self.encode(t_next) | rare_events(self.hot.r, sim.landed != landed, t_next)
 
     def encode(self, t_us: int) -> int:
         """The state datagram for ``t_us`` into ``hot.out`` (compiled: ``fastlink.write_datagram``), numbered from the

@@ -20,13 +20,14 @@ the peer, calls :func:`step` over the arena (:attr:`HotPath.link`) and the World
   World's own arrays) and advances case time and the blocks' row counts as ``World.exchange`` does,
 - writes the state datagram of ``t_us + period`` (``fastlink.write_datagram``, sequence numbers and CRCs included),
 - does the lockstep's accept (``lockstep.accept``: the RTT sample, t, the counters; the same function
-  ``Lockstep.accept`` runs),
+  ``Lockstep.on_controls`` runs on the awaited reply),
 - appends the ``/sim/state`` record, framed as ``sitl_common.logwriter`` frames it (``put_record_head``), to the
   log area (``put_state_record``, which the general path calls too),
 
 and returns the datagram's length (0: a value beyond float32, the caller raises as the reference encoding does)
-plus the flags of the rare events Python handles: ``LANDED_CHANGED``, ``GPS_DUE``, ``LOG_FULL`` (hand the log
-area to the log writer), ``DONE`` (``--duration`` reached).
+plus the flags of the rare events Python handles (``rare_events``, which the general path calls too):
+``LANDED_CHANGED``, ``GPS_DUE``, ``LOG_FULL`` (hand the log area to the log writer), ``DONE`` (``--duration``
+reached).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from simlink.link.fastlink import controls_frame, record_after, record_before, w
 from simlink.world import kernel as wk
 from simlink.world.pipeline import World, regions
 from simlink.world.sensors import BLOCK, ROW
-from sitl_common import jit, plantlink
+from sitl_common import plantlink
 from sitl_common.logwriter import RECORD_HEAD_BYTES, put_record_head
 
 register_jitable(put_record_head)  # plain Python from Python; compiled into put_state_record
@@ -93,8 +94,6 @@ NEVER_US = 1 << 62
 RX_BYTES = 65536
 #: The /sim/state record (``fastlink.STATE_FORMAT``): the four leading integers (as float64) and the body.
 RECORD_VALUES = fastlink.STATE_FORMAT.width
-_V_T, _V_CASE_T, _V_RELEASED, _V_LANDED = (fastlink.STATE_FORMAT.offset(name)
-                                           for name in ("t_us", "case_t_us", "released", "landed"))
 RECORD_BYTES = RECORD_HEAD_BYTES + RECORD_VALUES * 8
 #: The log area: records for one hand-off of the log writer's buffer.
 LOG_BYTES = 128 * 1024
@@ -115,11 +114,21 @@ def put_state_record(arena, r, t_us):
     pos = r["log_fill"]
     area = arena[_A_LOG:_A_LOG + LOG_BYTES]
     put_record_head(area, pos, r["log_channel"], t_us * 1000, RECORD_VALUES)
-    pos += RECORD_HEAD_BYTES
-    area[pos:pos + RECORD_VALUES * 8] = arena[_A_VALUES:_A_VALUES + RECORD_VALUES * 8]
-    pos += RECORD_VALUES * 8
-    r["log_fill"] = pos
-    return LOG_FULL if pos + RECORD_BYTES > r["log_cap"] else 0
+    area[pos + RECORD_HEAD_BYTES:pos + RECORD_BYTES] = arena[_A_VALUES:_A_VALUES + RECORD_VALUES * 8]
+    r["log_fill"] = pos + RECORD_BYTES
+    return LOG_FULL if pos + 2 * RECORD_BYTES > r["log_cap"] else 0
+
+
+@register_jitable
+def rare_events(r, landed_changed, t_next_us):
+    """The flags of the rare events of an exchange whose next state is ``t_next_us`` (the link record ``r`` after
+    its accept; ``landed_changed``: the exchange changed the ground contact)."""
+    code = LANDED_CHANGED if landed_changed else 0
+    if t_next_us >= r["gps_due_us"]:
+        code |= GPS_DUE
+    if r["t_us"] >= r["duration_us"]:
+        code |= DONE
+    return code
 
 
 @numba.njit(cache=True)
@@ -144,8 +153,7 @@ def step(arena, nbytes, now, early):
     iv = arena[at_iv:at_iv + wk.I_SIZE * 8].view(np.int64)
     v = arena[_A_VALUES:at_iv].view(np.float64)  # the record's values, then the World's float arrays
     f = v[r["at_f"]:r["at_wind"]]
-    rotors = rx[1] > 8 and (rx[18] & plantlink.HIL_ACTUATOR_CONTROLS_FLAGS_ROTORS) != 0
-    if rotors != (f[wk.F_P + wk.P_ROTORS] != 0.0):
+    if plantlink.controls_rotors(rx) != (f[wk.F_P + wk.P_ROTORS] != 0.0):
         return GENERAL, 0.0  # controls for the other vehicle model: the general path refuses them
     released = iv[wk.I_RELEASED] != 0
     n = iv[wk.I_N]
@@ -161,20 +169,16 @@ def step(arena, nbytes, now, early):
         return GENERAL, 0.0
     wind_block = wk.grid(v[r["at_wind"]:r["at_noise"]], iv[wk.I_WIND] + iv[wk.I_WIND_LEFT] + 1, 3)
     period = r["period_us"]
-    values = v[0:RECORD_VALUES]
-    rec = values[fastlink.RECORD_HEAD:]
+    rec = v[0:RECORD_VALUES]
     zd, sc, hi, size = wk.arena_offsets(n, iv[wk.I_R])
     s = f[wk.F_S:wk.F_S + wk.S_SIZE]
     p = f[wk.F_P:wk.F_P + wk.P_SIZE]
     zero = wk.grid(f[zd:sc], 2 * n + 1, 6)
     log = r["log"]
     landed0 = iv[wk.I_LANDED]
-    if log:  # the record's head (the instant the exchange starts from) and body before the exchange
-        values[_V_T] = t_us
-        values[_V_CASE_T] = iv[wk.I_T]
-        values[_V_RELEASED] = 1.0 if released else 0.0
-        values[_V_LANDED] = 1.0 if landed0 != 0 else 0.0
-        record_before(rec, s, wind_block[iv[wk.I_WIND]], iv[wk.I_DROPPED] != 0)
+    if log:  # the record's head and body before the exchange
+        record_before(rec, t_us, iv[wk.I_T], released, landed0 != 0, s, wind_block[iv[wk.I_WIND]],
+                      iv[wk.I_DROPPED] != 0)
     if released:
         if iv[wk.I_TURBULENT] != 0:
             iv[wk.I_WIND_LEFT] -= n
@@ -191,9 +195,8 @@ def step(arena, nbytes, now, early):
     m = write_datagram(arena[_A_OUT:_A_OUT_END], f32, arena[_A_F32:_A_LOG], s, zero[2 * n], wind_block[iv[wk.I_WIND]],
                        p[wk.P_DAMPING:wk.P_DAMPING + 6], p[wk.P_GRAVITY], (not released) or landed != 0,
                        iv[wk.I_DROPPED] != 0, t_next, seq, r["system_id"], r["component_id"])
-    code = 0
+    code = max(m, 0)
     if m > 0:
-        code = m
         r["seq"] = (seq + 2) & 0xFF
     r["heard_s"] = now
     r["early_reads"] += early
@@ -202,13 +205,7 @@ def step(arena, nbytes, now, early):
     deadline = np.nan if r["paced"] else lockstep.sent_state(r, now)
     if log:
         code |= put_state_record(arena, r, t_us)
-    if landed != landed0:
-        code |= LANDED_CHANGED
-    if t_next >= r["gps_due_us"]:
-        code |= GPS_DUE
-    if r["t_us"] >= r["duration_us"]:
-        code |= DONE
-    return code, deadline
+    return code | rare_events(r, landed != landed0, t_next), deadline
 
 
 class HotPath:
@@ -216,9 +213,9 @@ class HotPath:
     buffer (:attr:`arena`, ``World.memory``: what ``step`` takes, the World's arrays after them): :attr:`rx`
     (receive), :attr:`out` (the state datagram; :attr:`scratch` its float32 payloads, :attr:`scratch_bytes` as
     bytes), :attr:`values` (the
-    /sim/state record; :attr:`body` its body), :attr:`log_area` (records packed for the log writer)."""
+    /sim/state record), :attr:`log_area` (records packed for the log writer)."""
 
-    __slots__ = ("arena", "body", "log_area", "out", "r", "rx", "scratch", "scratch_bytes", "state", "values")
+    __slots__ = ("arena", "log_area", "out", "r", "rx", "scratch", "scratch_bytes", "state", "values")
 
     def __init__(self, *, world: World, period_us: int, system_id: int, component_id: int,
                  log_channel: int | None = None, log_cap: int = LOG_BYTES) -> None:
@@ -233,7 +230,6 @@ class HotPath:
         if at["f"] < ARENA_LINK_BYTES:
             raise ValueError(f"the World keeps {at['f']} leading bytes of its memory for the link, not "
                              f"{ARENA_LINK_BYTES} (World(reserve_bytes=hotpath.ARENA_LINK_BYTES))")
-        verify()
         arena = self.arena = world.memory
         #: The link's record, one ``LINK`` element at the arena's start (the step passes one array for both).
         self.state = arena[0:_LINK_BYTES].view(LINK)
@@ -251,7 +247,6 @@ class HotPath:
         self.scratch = arena[_A_F32:_A_LOG].view(np.float32)
         self.scratch_bytes = arena[_A_F32:_A_LOG]
         self.values = arena[_A_VALUES:_A_VALUES + RECORD_VALUES * 8].view(np.float64)
-        self.body = self.values[fastlink.RECORD_HEAD:]
         self.log_area = arena[_A_LOG:_A_LOG + LOG_BYTES]
 
     def take_log(self) -> memoryview | None:
@@ -261,41 +256,3 @@ class HotPath:
             return None
         self.r["log_fill"] = 0
         return memoryview(self.log_area)[:fill]
-
-
-#: The compiled step verify checks (the tests wrap ``step`` to count calls).
-_STEP = step
-
-
-def verify() -> None:
-    """``step`` compiles the world's exchange, the controls check, the record and the datagram in, but numba keys
-    its cache on this module only: ``sitl_common.jit.verify`` on a probe (a world with ground contact, wind,
-    noise and a delay line, logging). Once per process; every HotPath is built after it (a stale cache never
-    runs)."""
-    jit.verify(_STEP, _probe, name="simlink.link.hotpath")
-
-
-def _probe(fn) -> list:
-    from mavlean import Encoder
-    from simlink.config import load_config
-    from simlink.world.config import validate_world
-
-    world_config = validate_world({
-        "seed": 5, "sensors": {"position": {"noise_sigma": [0.01, 0.01, 0.02]}, "delay_steps": 2,
-                               "dropout_prob": 0.2},
-        "wind": {"mean_mps": [2.0, -1.0, 0.0], "turbulence": "light"}})
-    world = World(params=load_config(None).vehicle, world=world_config,
-                  initial_state=(0.0,) * 12, ground=True, reserve_bytes=ARENA_LINK_BYTES)
-    world.exchange((0.0, 0.0, 0.0, 0.0), True)
-    hot = HotPath(world=world, period_us=world.period_us, system_id=3, component_id=200, log_channel=1)
-    ls = lockstep.Lockstep(period_us=world.period_us, record=hot.state)
-    enc = Encoder(1, 1)
-    got: list = []
-    for k in range(8):  # on the ground, a hop (lift-off, landing)
-        data = plantlink.encode_controls(enc, time_usec=2000 * k, controls=(0.9 if k == 2 else 0.0, 0.01, -0.02, 0.0),
-                                         armed=True, rotors=k == 5)  # rotor commands: refused to the general path
-        hot.rx[:len(data)] = np.frombuffer(data, dtype=np.uint8)
-        ls.sent_state(0.001 * k)
-        code = fn(hot.arena, len(data), 0.001 * k + 0.0003, 1)
-        got += [*code, hot.arena[_A_OUT:].copy(), hot.state.tobytes()]
-    return got

@@ -96,11 +96,9 @@ def sent_state(r, now: float) -> float:
     r["resent"] = False
     interval = r["rto_s"]
     r["interval_s"] = interval
-    resend = now + interval
-    r["resend_at_s"] = resend
-    lost = now + r["peer_timeout_s"]
-    r["lost_at_s"] = lost
-    return resend if r["peer_lost"] or resend <= lost else lost
+    r["resend_at_s"] = now + interval
+    r["lost_at_s"] = now + r["peer_timeout_s"]
+    return deadline(r)
 
 
 @register_jitable
@@ -197,20 +195,14 @@ class Lockstep:
         r["backoff_max_s"] = max(float(resend_backoff_max_s), float(resend_timeout_s))
         r["peer_timeout_s"] = float(peer_timeout_s)
         r["t_us"] = int(t0_us)
-        r["interval_s"] = float(resend_timeout_s)
         r["resend_at_s"] = math.inf
         r["lost_at_s"] = math.inf
 
-    period_us = field("period_us")
     t_us = field("t_us")
     awaiting = field("awaiting")
     peer_lost = field("peer_lost")
     exchanges = field("exchanges")
     resends = field("resends")
-    resend_timeout_s = field("resend_timeout_s")
-    resend_timeout_min_s = field("resend_timeout_min_s")
-    backoff_max_s = field("backoff_max_s")
-    peer_timeout_s = field("peer_timeout_s")
     rto_s = field("rto_s")
     rttvar_s = field("rttvar_s")
 
@@ -223,8 +215,7 @@ class Lockstep:
     @property
     def counts(self) -> dict[Reply, int]:
         """The replies classified and ignored, by kind."""
-        r = self._r
-        return {Reply.DUPLICATE: int(r["duplicate"]), Reply.STALE: int(r["stale"]), Reply.FUTURE: int(r["future"])}
+        return {kind: int(self._r[kind.name.lower()]) for kind in (Reply.DUPLICATE, Reply.STALE, Reply.FUTURE)}
 
     @property
     def deadline(self) -> float:
@@ -245,22 +236,16 @@ class Lockstep:
         (wall s): the round trip of a state sent once is a sample of the resend timeout's estimate."""
         r = self._r
         t = int(r["t_us"])
-        if time_usec == t and r["awaiting"]:
-            return self.accept(now)
+        if time_usec == t and r["awaiting"]:  # the awaited reply: ``accept``, what the compiled exchange runs
+            return Reply.ACCEPT_RECOVERED if accept(r, math.nan if now is None else now) else Reply.ACCEPT
         if time_usec == t - int(r["period_us"]) and r["exchanges"]:
-            kind = "duplicate"
+            kind = Reply.DUPLICATE
         elif time_usec < t:
-            kind = "stale"
+            kind = Reply.STALE
         else:
-            kind = "future"
-        r[kind] += 1
-        return _KINDS[kind]
-
-    def accept(self, now: float | None = None) -> Reply:
-        """The reply for the awaited state ``t_us`` (the caller checked its time and ``awaiting``): what
-        ``on_controls`` does with it (``ACCEPT`` or ``ACCEPT_RECOVERED``)."""
-        recovered = accept(self._r, math.nan if now is None else now)
-        return Reply.ACCEPT_RECOVERED if recovered else Reply.ACCEPT
+            kind = Reply.FUTURE
+        r[kind.name.lower()] += 1  # the counter of each kind is named after it
+        return kind
 
     def heard(self, now: float) -> None:
         """A valid frame came from the peer at ``now``."""
@@ -274,9 +259,7 @@ class Lockstep:
     def on_timeout(self, now: float) -> Timeout:
         """Call when ``now >= deadline``: resend (with back-off) and/or report the peer lost."""
         r = self._r
-        if not r["awaiting"]:
-            return Timeout.NONE
-        action = Timeout.NONE
+        action = Timeout.NONE  # (nothing awaited: both times are inf)
         if not r["peer_lost"] and now >= r["lost_at_s"]:
             r["peer_lost"] = True
             action |= Timeout.PEER_LOST
@@ -288,9 +271,6 @@ class Lockstep:
             r["resend_at_s"] = now + interval
             action |= Timeout.RESEND
         return action
-
-
-_KINDS = {"duplicate": Reply.DUPLICATE, "stale": Reply.STALE, "future": Reply.FUTURE}
 
 
 class Pacer:
@@ -316,11 +296,8 @@ class Pacer:
         if self._inv == 0.0:
             return 0.0
         offset = t_us * self._inv
-        if self._anchor_s is None:
+        anchor = self._anchor_s
+        if anchor is None or anchor + offset - now < -self.max_lag_s:
             self._anchor_s = now - offset
             return 0.0
-        wait = self._anchor_s + offset - now
-        if wait < -self.max_lag_s:
-            self._anchor_s = now - offset
-            return 0.0
-        return wait
+        return anchor + offset - now

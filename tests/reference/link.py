@@ -10,9 +10,10 @@ import numba
 from numba.extending import register_jitable
 
 from mavlean import Encoder
+from reference import jitcheck
 from simlink.fast import derivative
 from simlink.world.pipeline import World
-from sitl_common import frames, jit, plantlink
+from sitl_common import frames, plantlink
 
 for _fn in (frames.wrap_pi, frames.yaw_enu_to_ned, frames.euler_enu_to_ned, frames.quat_from_euler, frames.enu_to_ned,
             frames.ned_to_enu, frames.flu_to_frd, frames.body_rates_flu, frames.rotate_world_to_body,
@@ -62,4 +63,4 @@ def _probe(fn: Any) -> tuple[float, ...]:
               (0.01, 0.01, 0.01, 0.15, 0.15, 0.06), 9.8, False)
 
 
-jit.verify(_measured_fields, _probe, name="reference.link")  # cached on this file only: check today's source
+jitcheck.verify(_measured_fields, _probe, name="reference.link")  # cached on this file only: check today's source

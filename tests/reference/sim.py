@@ -15,11 +15,11 @@ import math
 import numba
 import numpy as np
 
+from reference import jitcheck
 from reference.integrate import INTEGRATORS
 from simlink.disturbance import Disturbance
 from simlink.fast import rk4_step_into
 from simlink.plant import VehicleParams, derivative
-from sitl_common import jit
 
 HOVER_AT_ORIGIN: tuple[float, ...] = (0.0,) * 12
 
@@ -71,7 +71,7 @@ def _probe(fn: object) -> list:
     return [fn(x, (10.0, 0.5, -0.3, 0.2), (0.01, 0.01, 0.01, 0.15, 0.15, 0.06), 9.8, 1e-3, dist, out), out]
 
 
-jit.verify(_rk4_steps, _probe, name="reference.sim")  # cached on this file only: check it compiles today's step
+jitcheck.verify(_rk4_steps, _probe, name="reference.sim")  # cached on this file only: check it compiles today's step
 
 
 class Simulator:

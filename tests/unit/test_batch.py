@@ -12,6 +12,7 @@ import sys
 import numpy as np
 import pytest
 from reference.closed_forms import hover_thrust_mps2
+from reference.jitcheck import same
 
 from gcs_scripts.experiments.campaign import batch
 from gcs_scripts.experiments.campaign.batch import BatchRun, UnsupportedRunError, final_states, fly_batch, supported
@@ -336,10 +337,8 @@ def test_the_compiled_batch_kernel_equals_its_python_source_on_every_world_model
     """The warm-up's flights (every world model and disturbance shape, a 250 Hz position loop, a downward demand,
     a divergence check, the rotor-level vehicle losing a rotor, the hover thrust estimator), through the compiled
     kernel and through its Python source interpreted: the same recorded arrays, bit for bit, and not trivial."""
-    from sitl_common.jit import same
-
-    compiled = batch._KERNELS[parallel]
-    got, want = batch._probe(compiled), batch._probe(compiled.py_func)
+    compiled = batch.KERNELS[parallel]
+    got, want = batch.probe(compiled), batch.probe(compiled.py_func)
     assert same(got, want)
     states = np.asarray(got[4])
     assert states.shape[0] > 20 and np.count_nonzero(states) > 100

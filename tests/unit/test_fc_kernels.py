@@ -10,6 +10,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from reference.jitcheck import same
 
 from fc import exchange as fx
 from fc.commander import AIRBORNE
@@ -17,7 +18,7 @@ from fc.control import allocation
 from fc.control import kernel as ck
 from fc.state import RING, SLOT_FULL, SLOT_HAS_YAW, TASK_HOLD, TASK_OFFBOARD
 from mavlean import Encoder
-from sitl_common import jit, plantlink
+from sitl_common import plantlink
 
 
 def exchange_probe(fn: Callable[..., int]) -> list[np.ndarray]:
@@ -157,7 +158,7 @@ def test_compiled_kernel_equals_its_python_source_on_every_branch_the_probe_reac
         kernel: object, probe: Callable[[Callable[..., object]], list]) -> None:
     py_func = getattr(kernel, "py_func", kernel)  # (NUMBA_DISABLE_JIT=1: the kernel is its source)
     compiled, interpreted = probe(kernel), probe(py_func)  # type: ignore[arg-type]
-    assert jit.same(compiled, interpreted)
+    assert same(compiled, interpreted)
     assert np.count_nonzero(_flat(compiled)) > 10  # the probe reaches the kernel's code, not only zeros
 
 

@@ -258,7 +258,7 @@ def _fly_all_prange(a_ws, a_wp, a_wiv, a_hist, a_noise, a_wind, a_s, a_par, a_di
                      a_sptab, a_comps, a_states, a_dinj, a_ticks_u, a_ticks_z, a_tick_rows, a_status, a_record)
 
 
-_KERNELS = {
+KERNELS = {
     False: numba.njit(cache=True)(_fly_all),
     True: numba.njit(cache=True, parallel=True)(_fly_all_prange),
 }
@@ -543,7 +543,7 @@ class _Batch:
         self.record = record
 
     def run(self, parallel: bool) -> None:
-        _KERNELS[parallel](self.ws, self.wp, self.wiv, self.hist, self.noise, self.wind, self.s, self.par,
+        KERNELS[parallel](self.ws, self.wp, self.wiv, self.hist, self.noise, self.wind, self.s, self.par,
                            self.div, self.ivec, self.sched, self.sptab, self.comps, self.states, self.dinj,
                            self.ticks_u, self.ticks_z, self.tick_rows, self.status, self.record)
 
@@ -695,9 +695,9 @@ def trace_from_ticks(
 
 def warm_up(parallel: bool = False) -> None:
     """Load the compiled batch kernel (the threaded one if ``parallel``) from numba's cache, or compile it, by
-    flying :func:`_probe`'s short runs through it: a pool worker's first flight is then not slow. The cache holds
+    flying :func:`probe`'s short runs through it: a pool worker's first flight is then not slow. The cache holds
     today's code: ``sitl_common.jit.refresh_cache`` drops it whenever a kernel source changed."""
-    _probe(_KERNELS[parallel])
+    probe(KERNELS[parallel])
 
 
 _PROBE_CASES = {
@@ -729,10 +729,11 @@ _PROBE_WORLD = {
 }
 
 
-def _probe(fn: Any) -> list[Any]:
+def probe(fn: Any) -> list[Any]:
     """Short flights with every world model and disturbance shape, a position loop at 250 Hz, a downward demand,
     a divergence check and the rotor-level vehicle with a rotor fault (with the trajectory's feed-forward and the
-    hover thrust estimator), recorded."""
+    hover thrust estimator), recorded, through ``fn`` (one of :data:`KERNELS`, or its ``py_func``); returns the
+    recorded arrays as lists."""
     from gcs_scripts.experiments.cases import load_cases
 
     book = load_cases(overrides={"cases": _PROBE_CASES})
