@@ -121,7 +121,7 @@ def run_pytest(args: list[str]) -> tuple[int, str]:
 WARM_UP = (
     "from fc.app import warm_up; warm_up()",
     "from simlink.app import warm_up; from simlink.config import load_config; warm_up(load_config(None)); "
-    "from gcs_scripts.experiments.campaign import batch; batch.verify(); batch.verify(parallel=True)",
+    "from gcs_scripts.experiments.campaign import batch; batch.warm_up(); batch.warm_up(parallel=True)",
 )
 
 

@@ -6,7 +6,7 @@ Each run starts the real command in a fresh process with ``SITL_STARTUP_TRACE`` 
 the stack (the command, simlink, fc, their log writers, ``sitl paper``'s zygote and pool workers) appends its
 start-up timestamps and CPU times to it (``sitl_common.startup.mark``), and the bench prints, per event, its
 median time since the command was spawned, the median step from the same process's previous event (interpreter
-and imports, numba cache load and each verify, log writers, sockets, GCS connect, arm, flight, stop, trace
+and imports, numba cache load and each warm-up, log writers, sockets, GCS connect, arm, flight, stop, trace
 rebuild) and the median CPU time the process used in that step (nearly independent of the host's load), over
 ``--runs`` runs.
 
