@@ -332,7 +332,9 @@ def _exchange(a, n):
         m[3 + i] = vel[i]
         m[6 + i] = att[i]
         m[9 + i] = rates[i]
-    r["odo"][:] = f[:13]
+    odo = r["odo"]
+    for k in range(13):  # (a loop: numba's slice assignment checks the operands' overlap, several times the cost)
+        odo[k] = f[k]
     r["odo_quality"] = np.int8(data[p0 + ODOMETRY_QUALITY_AT]) if l2 > ODOMETRY_QUALITY_AT else 0
     r["kept_t"] = t
     r["kept"] = True
