@@ -266,8 +266,7 @@ class PlantSide:
         """Wall-paced: a held state released once the script is silent too long, the link's liveness, HEARTBEAT
         to simlink while it is down."""
         v = self.vehicle
-        if self.held is not None:
-            self._stop_waiting_if_silent(now)
+        self._stop_waiting_if_silent(now)
         if self.plant_up and now - self.last_state_wall > LINK_TIMEOUT_S:
             self.plant_up = False
             v.plant_link(False)
