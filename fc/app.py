@@ -166,7 +166,7 @@ class FlightController:
         if opts.failure_windows:
             self.periodic.before_checks = lambda t: self.failures.at_case_time(
                 None if v.t_arm is None else (t - v.t_arm) * 1e-6)
-        mark("fc:verified:exchange")
+        mark("fc:loaded:exchange")
         self._next_housekeeping = 0.0
         self.plant_early_reads = 0  # plant datagrams read without a poll (run: PLANT_BURST)
         self._stop = False

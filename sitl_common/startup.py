@@ -4,7 +4,7 @@ With ``SITL_STARTUP_TRACE`` naming a file, ``mark(event)`` appends one line ``PI
 (``CPU_NS``: the CPU time, user and system, the process has used so far; one ``write`` of an ``O_APPEND``
 descriptor: the lines of concurrent processes do not interleave); without it,
 ``mark`` returns at once. The processes mark their start (before their imports), their imports, each kernel
-verified and the moment they answer; the launcher and the GCS side mark spawn, connect, arm, flight and stop.
+loaded and the moment they answer; the launcher and the GCS side mark spawn, connect, arm, flight and stop.
 Only start-up and stop are marked, never the lockstep loop.
 """
 
